@@ -28,6 +28,7 @@ Parameters and broadcasting: ``x`` has any shape (batch..., act_dim); ``low``, `
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -61,61 +62,140 @@ def pwl_branch(x: Any, x0: Any, y0: Any, x_end: Any, y_end: Any) -> Any:
 
 
 def hyp_terms(xl: Any, x0: Any, xu: Any, yl: Any, y0: Any, yu: Any) -> tuple[Any, Any, Any]:
-    """p, q, r of σ_hyp (paper §3.2), each divided by (y_U - y_L).
-
-    The common factor cancels in p t / (q t + r); dividing it out keeps every term of the order of
-    the interval width, so nothing overflows for bounds up to ~1e150 (the printed p is cubic).
-    """
-    s = 1 / (yu - yl)
-    p = (yl - y0) * ((yu - y0) * s) * (xu - xl)
-    q = (yl - y0) * s * (xu - x0) - (yu - y0) * s * (xl - x0)
-    r = (xl - x0) * (xu - x0)
+    """p, q, r of σ_hyp exactly as printed in paper §3.2: σ_hyp(x) = y_0 + p t / (q t + r), t = x - x_0."""
+    p = (yl - y0) * (yu - y0) * (xu - xl)
+    q = (yl - y0) * (xu - x0) - (yu - y0) * (xl - x0)
+    r = (xl - x0) * (xu - x0) * (yu - yl)
     return p, q, r
 
 
 def hyp_formula(x: Any, xl: Any, x0: Any, xu: Any, yl: Any, y0: Any, yu: Any) -> Any:
-    """σ_hyp(x) = y_0 + p (x - x_0) / (q (x - x_0) + r) (paper §3.2)."""
-    p, q, r = hyp_terms(xl, x0, xu, yl, y0, yu)
+    """σ_hyp, in the form that is evaluated: with gaps a = x_0 - x_L, c = x_U - x_0, α = y_0 - y_L,
+    β = y_U - y_0 (all > 0) and t = x - x_0,
+
+        σ_hyp(x) = y_0 + α β (a + c) / (a β (c/t - 1) + c α (1 + a/t)).
+
+    It equals the printed y_0 + p t / (q t + r) for t != 0 (``sdab prove`` checks the identity):
+    q t + r = -(a β (c - t) + c α (t + a)), a sum of two same-signed terms on [x_L, x_U], so nothing
+    cancels, and dividing through by t makes every rounding step monotone in t (the printed form's
+    rounded values decrease between 1934 of 1e6 adjacent-float pairs). At t = ±0 IEEE arithmetic gives
+    c/t = ±inf and the quotient ±0, i.e. y_0, the correct limit. The normalized variant α/(α+β)
+    underflows for extreme anchors (α/β < 1e-308) and then yields 0/0; products α β do not underflow
+    to 0 for any positive float64 gaps of order one, and overflow only for widths > 1e150 (refused).
+    """
+    a, c = x0 - xl, xu - x0
+    alpha, beta = y0 - yl, yu - y0
     t = x - x0
-    return y0 + p * t / (q * t + r)
+    return y0 + alpha * beta * (a + c) / (a * beta * (c / t - 1) + c * alpha * (1 + a / t))
+
+
+def hyp_formula_rational(x: Any, xl: Any, x0: Any, xu: Any, yl: Any, y0: Any, yu: Any) -> Any:
+    """σ_hyp = y_0 + α β (a + c) t / (a β (c - t) + c α (t + a)): smooth at t = 0 (used for gradients)."""
+    a, c = x0 - xl, xu - x0
+    alpha, beta = y0 - yl, yu - y0
+    t = x - x0
+    return y0 + alpha * beta * (a + c) * t / (a * beta * (c - t) + c * alpha * (t + a))
+
+
+def hyp_slope(x: Any, xl: Any, x0: Any, xu: Any, yl: Any, y0: Any, yu: Any) -> Any:
+    """dσ_hyp/dx = α β (a + c) · a c (α + β) / (a β (c - t) + c α (t + a))² (> 0 on [x_L, x_U])."""
+    a, c = x0 - xl, xu - x0
+    alpha, beta = y0 - yl, yu - y0
+    t = x - x0
+    den = a * beta * (c - t) + c * alpha * (t + a)
+    return alpha * beta * (a + c) * (a * c * (alpha + beta)) / (den * den)
+
+
+HYP_MAX_WIDTH = 1e150  # α β stays finite in float64 below this
 
 
 # --------------------------------------------------------------------------------------------
-# Array backends: the few non-arithmetic operations, for numpy and torch.
+# Array backends: the few non-arithmetic operations, for numpy arrays, numpy scalars and torch.
 # --------------------------------------------------------------------------------------------
+_INF = float("inf")
+
+
 def _is_torch(*values: Any) -> bool:
-    return any(type(v).__module__.startswith("torch") for v in values)
+    for v in values:
+        if type(v).__module__.startswith("torch"):
+            return True
+    return False
 
 
 class _Numpy:
+    """numpy arrays; reductions (min/max) instead of boolean masks wherever a check allows."""
+
     where = staticmethod(np.where)
-    minimum = staticmethod(np.minimum)
-    maximum = staticmethod(np.maximum)
     log = staticmethod(np.log)
     abs = staticmethod(np.abs)
+    nextafter = staticmethod(np.nextafter)
 
     @staticmethod
-    def asarray(v: Any, like: Any = None) -> np.ndarray:
-        arr = np.asarray(v)
-        if arr.dtype.kind not in "f":
-            arr = arr.astype(np.float64)
-        return arr
+    def clamp(y: Any, lo: Any, hi: Any) -> Any:
+        return np.clip(y, lo, hi, out=y if isinstance(y, np.ndarray) and y.flags.writeable else None)
 
     @staticmethod
     def any(mask: Any) -> bool:
         return bool(np.any(mask))
 
     @staticmethod
+    def min(a: Any) -> Any:
+        return a.min()
+
+    @staticmethod
+    def max(a: Any) -> Any:
+        return a.max()
+
+    @staticmethod
     def first_index(mask: Any) -> tuple[int, ...]:
         return tuple(int(i) for i in np.argwhere(mask)[0])
 
     @staticmethod
-    def dtype_info(dtype: Any) -> tuple[Any, Any]:
-        return np.dtype(dtype), np.nextafter
+    def cast(v: Any, dtype: Any) -> Any:
+        return np.asarray(v).astype(dtype, copy=False)
+
+    @staticmethod
+    def dtype_of(v: Any) -> Any:
+        return np.asarray(v).dtype
+
+    @staticmethod
+    def with_gradient_of(value: Any, smooth: Any) -> Any:
+        return value
+
+    @staticmethod
+    def scalar_like(v: Any, c: float) -> Any:
+        """c in v's dtype: numpy's where() of two Python floats would promote float32 to float64."""
+        return v.dtype.type(c)
+
+
+class _Scalar(_Numpy):
+    """numpy float scalars, one element at a time: the batch-1 fast path (same code, no arrays)."""
+
+    @staticmethod
+    def where(cond: Any, a: Any, b: Any) -> Any:
+        return a if cond else b
+
+    @staticmethod
+    def clamp(y: Any, lo: Any, hi: Any) -> Any:
+        return lo if y < lo else (hi if y > hi else y)
+
+    @staticmethod
+    def any(mask: Any) -> bool:
+        return bool(mask)
+
+    @staticmethod
+    def min(a: Any) -> Any:
+        return a
+
+    max = min
+
+    @staticmethod
+    def first_index(mask: Any) -> tuple[int, ...]:
+        return ()
 
     @staticmethod
     def cast(v: Any, dtype: Any) -> Any:
-        return np.asarray(v).astype(dtype, copy=False)
+        return np.dtype(dtype).type(v)
 
 
 class _Torch:
@@ -124,67 +204,99 @@ class _Torch:
 
         self.torch = torch
         self.where = torch.where
-        self.minimum = torch.minimum
-        self.maximum = torch.maximum
         self.log = torch.log
         self.abs = torch.abs
+        self.nextafter = torch.nextafter
 
-    def asarray(self, v: Any, like: Any = None) -> Any:
-        torch = self.torch
-        if isinstance(v, torch.Tensor):
-            return v if v.is_floating_point() else v.to(torch.get_default_dtype())
-        dtype = like.dtype if isinstance(like, torch.Tensor) else torch.get_default_dtype()
-        device = like.device if isinstance(like, torch.Tensor) else None
-        return torch.as_tensor(np.asarray(v, dtype=np.float64), dtype=dtype, device=device)
+    def clamp(self, y: Any, lo: Any, hi: Any) -> Any:
+        # torch.clamp passes the gradient through at y == lo (maximum/minimum would halve it)
+        return self.torch.clamp(y, min=lo, max=hi)
 
     def any(self, mask: Any) -> bool:
         return bool(mask.any())
 
+    def min(self, a: Any) -> Any:
+        return a.min()
+
+    def max(self, a: Any) -> Any:
+        return a.max()
+
     def first_index(self, mask: Any) -> tuple[int, ...]:
         return tuple(int(i) for i in self.torch.nonzero(mask)[0])
-
-    def dtype_info(self, dtype: Any) -> tuple[Any, Any]:
-        return dtype, self.torch.nextafter
 
     def cast(self, v: Any, dtype: Any) -> Any:
         return v.to(dtype)
 
+    @staticmethod
+    def scalar_like(v: Any, c: float) -> Any:
+        return c  # torch treats Python scalars as weakly typed
 
-_NUMPY = _Numpy()
+    def dtype_of(self, v: Any) -> Any:
+        return v.dtype
+
+    def as_tensor(self, v: Any, like: Any) -> Any:
+        torch = self.torch
+        if isinstance(v, torch.Tensor):
+            return v if v.is_floating_point() else v.to(torch.get_default_dtype())
+        dtype = like.dtype if isinstance(like, torch.Tensor) and like.is_floating_point() else torch.float64
+        return torch.as_tensor(np.asarray(v, dtype=np.float64), dtype=dtype, device=getattr(like, "device", None))
+
+    def with_gradient_of(self, value: Any, smooth: Any) -> Any:
+        """``value`` exactly, with the gradient of ``smooth()`` (equal in exact arithmetic).
+
+        The monotone σ_hyp form has a 0 * inf gradient at t = 0; the rational form's is p / r there.
+        ``s - s.detach()`` is exactly 0 for finite s, so the forward value is untouched.
+        """
+        if not self.torch.is_grad_enabled() or not value.requires_grad:
+            return value
+        s = smooth()
+        return value.detach() + (s - s.detach())
+
+
+_NUMPY, _SCALAR = _Numpy(), _Scalar()
 _TORCH: _Torch | None = None
 
 
-def _backend(*values: Any) -> Any:
+def _torch_backend() -> _Torch:
     global _TORCH
-    if _is_torch(*values):
-        if _TORCH is None:
-            _TORCH = _Torch()
-        return _TORCH
-    return _NUMPY
+    if _TORCH is None:
+        _TORCH = _Torch()
+    return _TORCH
 
 
 # --------------------------------------------------------------------------------------------
-# Validation
+# Validation (raises RescaleError naming how many elements and the first offending index)
 # --------------------------------------------------------------------------------------------
 def _row_error(what: str, mask: Any, be: Any) -> RescaleError:
     count = int(mask.sum())
     return RescaleError(f"{what} in {count} element(s); first at index {be.first_index(mask)}")
 
 
-def _check_interval(lo: Any, hi: Any, be: Any, name: str) -> None:
-    bad = ~((lo <= hi) & (hi - lo < float("inf")) & (lo > -float("inf")))
-    if be.any(bad):
+def _interval_width_min(lo: Any, hi: Any, be: Any, name: str) -> Any:
+    """Check low <= high with a finite width everywhere; return the smallest width.
+
+    min/max propagate NaN, so two reductions over hi - lo catch NaN, inf and inverted rows."""
+    w = hi - lo
+    w_min, w_max = be.min(w), be.max(w)
+    if not (w_min >= 0 and w_max < _INF):
+        bad = ~((lo <= hi) & (hi - lo < _INF))
         raise _row_error(f"{name}: interval not finite with low <= high", bad, be)
+    return w_min
 
 
-def _check_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any) -> None:
+def _check_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any, has_degenerate: bool) -> None:
     if method == "hyp":
-        bad = ~(((lo < a0) & (a0 < hi)) | (lo == hi))
+        ok = be.min(a0 - lo) > 0 and be.min(hi - a0) > 0
+        if ok or has_degenerate:
+            bad = ~(((lo < a0) & (a0 < hi)) | ((lo == hi) & (a0 == lo)))
+            ok = not be.any(bad)
         what = "anchor not strictly inside (low, high) as σ_hyp requires"
     else:
-        bad = ~((lo <= a0) & (a0 <= hi))
+        ok = be.min(a0 - lo) >= 0 and be.min(hi - a0) >= 0
         what = "anchor outside [low, high]"
-    if be.any(bad):
+    if not ok:
+        bad = ~((lo < a0) & (a0 < hi)) if method == "hyp" else ~((lo <= a0) & (a0 <= hi))
+        bad = bad & ~((lo == hi) & (a0 == lo))
         raise _row_error(
             f"{what}; check the spec with `sdab check`, or opt into anchor_fallback='clip'", bad, be
         )
@@ -192,46 +304,57 @@ def _check_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any) -> None:
 
 def _fallback_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any) -> tuple[Any, Any]:
     """The opt-in fallback: clamp a0 into [low, high]; σ_hyp rows whose clamped anchor is not
-    strictly inside (or lies on an end) use σ_lin instead. Returns (anchor, use_lin mask)."""
-    a = be.minimum(be.maximum(a0, lo), hi)
-    use_lin = ((a <= lo) | (a >= hi)) & (lo < hi) if method == "hyp" else (a != a)
+    strictly inside use σ_lin instead. Returns (anchor, use_lin mask or None)."""
+    a = be.clamp(a0 + 0 * lo, lo, hi)
+    if method != "hyp":
+        return a, None
+    use_lin = ((a <= lo) | (a >= hi)) & (lo < hi)
     # keep the σ_hyp arithmetic well-defined on the rows that go to σ_lin
     return be.where(use_lin, (lo + hi) / 2, a), use_lin
 
 
 def _prepare_x(x: Any, xl: Any, x0: Any, xu: Any, invalid: str, be: Any) -> Any:
     if invalid == "raise":
-        ok = (x >= xl) & (x <= xu)  # NaN fails both comparisons
-        if not bool(ok.all()):
-            raise _row_error(
-                f"normalized action outside [{_fmt(xl)}, {_fmt(xu)}] or not finite "
-                "(pass invalid='clip' for the documented safe mapping)",
-                ~ok,
-                be,
-            )
-        return x
+        if np.ndim(xl) == 0 and be.min(x) >= xl and be.max(x) <= xu:  # NaN fails both
+            return x
+        ok = (x >= xl) & (x <= xu)
+        if not be.any(~ok):
+            return x
+        raise _row_error(
+            f"value outside [{_fmt(xl)}, {_fmt(xu)}] or not finite "
+            "(pass invalid='clip' for the documented safe mapping)",
+            ~ok,
+            be,
+        )
     if invalid == "clip":
-        x = be.where(x != x, x0 + 0 * x, x)  # NaN -> anchor
-        return be.minimum(be.maximum(x, xl + 0 * x), xu + 0 * x)
+        x = be.where(x != x, x0, x)  # NaN -> anchor
+        return be.clamp(x, xl, xu)
     raise RescaleError(f"invalid must be 'raise' or 'clip', not {invalid!r}")
+
+
+def _dtype_name(dtype: Any) -> str:
+    try:
+        return np.dtype(dtype).name
+    except TypeError:
+        return str(dtype).replace("torch.", "")
 
 
 def _fmt(v: Any) -> str:
     try:
         return f"{float(v):g}"
     except (TypeError, ValueError):
-        return "array"
+        return "low, high"
 
 
 def _inward_bounds(lo: Any, hi: Any, dtype: Any, be: Any) -> tuple[Any, Any]:
     """[lo, hi] shrunk to the nearest values representable in ``dtype`` (so a cast cannot leave it)."""
-    target, nextafter = be.dtype_info(dtype)
-    lo_c, hi_c = be.cast(lo, target), be.cast(hi, target)
-    lo_c = be.where(be.cast(lo_c, lo.dtype) < lo, nextafter(lo_c, be.cast(hi, target) + 0 * lo_c), lo_c)
-    hi_c = be.where(be.cast(hi_c, hi.dtype) > hi, nextafter(hi_c, be.cast(lo, target) + 0 * hi_c), hi_c)
-    empty = (be.cast(lo_c, lo.dtype) > hi) | (be.cast(hi_c, hi.dtype) < lo) | (lo_c > hi_c)
+    lo_c, hi_c = be.cast(lo, dtype), be.cast(hi, dtype)
+    src = be.dtype_of(lo)
+    lo_c = be.where(be.cast(lo_c, src) < lo, be.nextafter(lo_c, hi_c + 0 * lo_c + _INF), lo_c)
+    hi_c = be.where(be.cast(hi_c, src) > hi, be.nextafter(hi_c, lo_c + 0 * hi_c - _INF), hi_c)
+    empty = lo_c > hi_c
     if be.any(empty):
-        raise _row_error(f"interval contains no {target} value (it is narrower than one ulp)", empty, be)
+        raise _row_error(f"interval contains no {_dtype_name(dtype)} value (narrower than one ulp)", empty, be)
     return lo_c, hi_c
 
 
@@ -243,121 +366,101 @@ def _sigma(method: str, v: Any, il: Any, i0: Any, iu: Any, ol: Any, o0: Any, ou:
     if method == "lin":
         return lin_formula(v, il, iu, ol, ou)
     if method == "pwl":
-        upper = v >= i0
+        upper = _upper_branch(v, i0, iu, be)
         return pwl_branch(v, i0, o0, be.where(upper, iu, il), be.where(upper, ou, ol))
     if method == "hyp":
-        return hyp_formula(v, il, i0, iu, ol, o0, ou)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            value = hyp_formula(v, il, i0, iu, ol, o0, ou)
+        return be.with_gradient_of(value, lambda: hyp_formula_rational(v, il, i0, iu, ol, o0, ou))
     raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+def _upper_branch(v: Any, i0: Any, iu: Any, be: Any) -> Any:
+    """x >= x_0 takes the upper piece -- unless that piece has zero length (the inverse of σ_pwl
+    whose anchor sits on the upper end), where its slope would be inf and inf * 0 = NaN."""
+    if np.ndim(i0) == 0 and np.ndim(iu) == 0:  # forward: scalar x-parameters, x_0 < x_U
+        return v >= i0 if iu > i0 else v > i0
+    return (v > i0) | ((v == i0) & (iu > i0))
 
 
 def _sigma_slope(method: str, v: Any, il: Any, i0: Any, iu: Any, ol: Any, o0: Any, ou: Any, be: Any) -> Any:
     if method == "lin":
         return (ou - ol) / (iu - il) + 0 * v
     if method == "pwl":
-        upper = v >= i0
+        upper = _upper_branch(v, i0, iu, be)
         return (be.where(upper, ou, ol) - o0) / (be.where(upper, iu, il) - i0)
-    p, q, r = hyp_terms(il, i0, iu, ol, o0, ou)
-    den = q * (v - i0) + r
-    return p * r / (den * den)
-
-
-def _broadcast(be: Any, x: Any, *vals: Any) -> list[Any]:
-    arrays = [be.asarray(v, like=x) for v in vals]
-    if be is _NUMPY:
-        return list(np.broadcast_arrays(*arrays))
-    return list(be.torch.broadcast_tensors(*arrays))
-
-
-def _anchor_or_default(anchor: Any, lo: Any, hi: Any, method: str) -> Any:
-    if anchor is None:
-        if method in ANCHORED:
-            raise RescaleError(f"method {method!r} needs an anchor a0 (the spec's anchor per action dim)")
-        return (lo + hi) / 2
-    return anchor
-
-
-def _map(
-    forward: bool,
-    v: Any,
-    low: Any,
-    high: Any,
-    method: str,
-    anchor: Any,
-    x_anchor: float,
-    x_low: float,
-    x_high: float,
-    invalid: str,
-    anchor_fallback: str | None,
-    dtype: Any,
-    action_low: Any,
-    action_high: Any,
-) -> Any:
-    be = _backend(v, low, high, anchor)
-    v = be.asarray(v)
-    if not (x_low < x_anchor < x_high):
-        raise RescaleError(f"need x_low < x_anchor < x_high, got {x_low}, {x_anchor}, {x_high}")
-    if method not in METHODS:
-        raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    if method == "clip":
-        return _clip_map(forward, v, low, high, action_low, action_high, x_low, x_high, invalid, dtype, be)
-    lo, hi = _broadcast(be, v, low, high)
-    _check_interval(lo, hi, be, "bounds")
-    a0 = be.asarray(_anchor_or_default(anchor, lo, hi, method), like=v) + 0 * lo
-    use_lin = None
-    if method in ANCHORED:
-        if anchor_fallback is None:
-            _check_anchor(lo, a0, hi, method, be)
-        elif anchor_fallback == "clip":
-            a0, use_lin = _fallback_anchor(lo, a0, hi, method, be)
-        else:
-            raise RescaleError(f"anchor_fallback must be None or 'clip', not {anchor_fallback!r}")
-    degenerate = lo == hi
-    if forward:
-        v = _prepare_x(v, x_low, x_anchor, x_high, invalid, be)
-        lo_s, a0_s, hi_s = _standin(degenerate, lo, a0, hi, be)
-        y = _sigma(method, v, x_low, x_anchor, x_high, lo_s, a0_s, hi_s, be)
-        if use_lin is not None and be.any(use_lin):
-            y = be.where(use_lin, lin_formula(v, x_low, x_high, lo_s, hi_s), y)
-        return _clamp(be.where(degenerate, lo, y), lo, hi, dtype, be)
-    # inverse: the same σ with in/out parameters swapped (Lemma 2); degenerate -> x_anchor
-    v = _prepare_x(v, lo, a0, hi, invalid, be)
-    lo_s, a0_s, hi_s = _standin(degenerate, lo, a0, hi, be)
-    v_s = be.where(degenerate, 0 * v, v) if be.any(degenerate) else v
-    x = _sigma(method, v_s, lo_s, a0_s, hi_s, x_low, x_anchor, x_high, be)
-    if use_lin is not None and be.any(use_lin):
-        x = be.where(use_lin, lin_formula(v_s, lo_s, hi_s, x_low, x_high), x)
-    x_mid = x_anchor if method in ANCHORED else (x_low + x_high) / 2
-    x = be.where(degenerate, x_mid + 0 * x, x)
-    return _clamp(x, x_low + 0 * x, x_high + 0 * x, dtype, be)
+    return hyp_slope(v, il, i0, iu, ol, o0, ou)
 
 
 def _standin(degenerate: Any, lo: Any, a0: Any, hi: Any, be: Any) -> tuple[Any, Any, Any]:
     """Degenerate rows (low == high) get the stand-in interval (-1, 0, 1): it keeps the unselected
     arithmetic finite (no 0/0, so no NaN gradients through ``where``); their output is set apart."""
-    if not be.any(degenerate):
-        return lo, a0, hi
     return (be.where(degenerate, 0 * lo - 1, lo), be.where(degenerate, 0 * a0, a0),
             be.where(degenerate, 0 * hi + 1, hi))
 
 
 def _clamp(y: Any, lo: Any, hi: Any, dtype: Any, be: Any) -> Any:
     if dtype is None:
-        return be.minimum(be.maximum(y, lo), hi)
+        return be.clamp(y, lo, hi)
     lo_c, hi_c = _inward_bounds(lo, hi, dtype, be)
-    return be.minimum(be.maximum(be.cast(y, lo_c.dtype), lo_c), hi_c)
+    return be.clamp(be.cast(y, dtype), lo_c, hi_c)
 
 
-def _clip_map(forward, v, low, high, action_low, action_high, x_low, x_high, invalid, dtype, be):
+def _map_block(be: Any, forward: bool, method: str, v: Any, lo: Any, hi: Any, a0: Any, alo: Any, ahi: Any,
+               x_anchor: float, x_low: float, x_high: float, invalid: str, anchor_fallback: str | None,
+               dtype: Any) -> Any:
+    """σ or σ⁻¹ on one block of already-broadcast values with backend ``be``."""
+    x_low, x_anchor, x_high = (be.scalar_like(v, c) for c in (x_low, x_anchor, x_high))
+    if method == "clip":
+        return _clip_block(be, forward, v, lo, hi, alo, ahi, x_low, x_high, invalid, dtype)
+    w_min = _interval_width_min(lo, hi, be, "bounds")
+    has_degenerate = not (w_min > 0)
+    if method == "hyp" and be.max(hi - lo) > HYP_MAX_WIDTH:
+        raise RescaleError(f"σ_hyp supports interval widths up to {HYP_MAX_WIDTH:g}; use lin or pwl")
+    if a0 is None:
+        if method in ANCHORED:
+            raise RescaleError(f"method {method!r} needs an anchor a0 (the spec's anchor per action dim)")
+        a0 = (lo + hi) / 2
+    use_lin = None
+    if method in ANCHORED:
+        if anchor_fallback is None:
+            _check_anchor(lo, a0, hi, method, be, has_degenerate)
+        elif anchor_fallback == "clip":
+            a0, use_lin = _fallback_anchor(lo, a0, hi, method, be)
+        else:
+            raise RescaleError(f"anchor_fallback must be None or 'clip', not {anchor_fallback!r}")
+    degenerate = lo == hi if has_degenerate else None
+    lo_s, a0_s, hi_s = _standin(degenerate, lo, a0, hi, be) if has_degenerate else (lo, a0, hi)
+    if forward:
+        v = _prepare_x(v, x_low, x_anchor, x_high, invalid, be)
+        y = _sigma(method, v, x_low, x_anchor, x_high, lo_s, a0_s, hi_s, be)
+        if use_lin is not None and be.any(use_lin):
+            y = be.where(use_lin, lin_formula(v, x_low, x_high, lo_s, hi_s), y)
+        if has_degenerate:
+            y = be.where(degenerate, lo + 0 * y, y)
+        return _clamp(y, lo, hi, dtype, be)
+    # inverse: the same σ with in/out parameters swapped (Lemma 2); degenerate -> x_anchor
+    v = _prepare_x(v, lo, a0, hi, invalid, be)
+    v_s = be.where(degenerate, 0 * v, v) if has_degenerate else v
+    x = _sigma(method, v_s, lo_s, a0_s, hi_s, x_low, x_anchor, x_high, be)
+    if use_lin is not None and be.any(use_lin):
+        x = be.where(use_lin, lin_formula(v_s, lo_s, hi_s, x_low, x_high), x)
+    if has_degenerate:
+        x_mid = x_anchor if method in ANCHORED else (x_low + x_high) / 2
+        x = be.where(degenerate, x_mid + 0 * x, x)
+    return _clamp(x, x_low + 0 * x, x_high + 0 * x, dtype, be)
+
+
+def _clip_block(be, forward, v, lo, hi, alo, ahi, x_low, x_high, invalid, dtype):
     """The clipping baseline: linear onto the static action range, then clip to [low, high].
 
     Not a bijection: every x whose static image falls outside [low, high] maps to an end, so the
     inverse returns the static pre-image (one of many in the clipped regions).
     """
-    if action_low is None or action_high is None:
+    if alo is None or ahi is None:
         raise RescaleError("method 'clip' needs action_low and action_high (the static action space)")
-    lo, hi, alo, ahi = _broadcast(be, v, low, high, action_low, action_high)
-    _check_interval(lo, hi, be, "bounds")
-    _check_interval(alo, ahi, be, "action space")
+    _interval_width_min(lo, hi, be, "bounds")
+    _interval_width_min(alo, ahi, be, "action space")
     if forward:
         v = _prepare_x(v, x_low, (x_low + x_high) / 2, x_high, invalid, be)
         return _clamp(lin_formula(v, x_low, x_high, alo, ahi), lo, hi, dtype, be)
@@ -366,6 +469,116 @@ def _clip_map(forward, v, low, high, action_low, action_high, x_low, x_high, inv
     return _clamp(x, x_low + 0 * x, x_high + 0 * x, dtype, be)
 
 
+# --------------------------------------------------------------------------------------------
+# Dispatch: torch tensors as one block; numpy by size (scalar loop, one block, or cache-sized chunks)
+# --------------------------------------------------------------------------------------------
+_SMALL = 4            # up to this many elements: numpy scalars, no array overhead
+_CHUNK = 1 << 14      # elements per chunk for large arrays: the temporaries stay in cache
+_FLOAT_KINDS = "f"
+
+
+def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x_anchor: float,
+         x_low: float, x_high: float, invalid: str, anchor_fallback: str | None, dtype: Any,
+         action_low: Any, action_high: Any) -> Any:
+    if not (x_low < x_anchor < x_high):
+        raise RescaleError(f"need x_low < x_anchor < x_high, got {x_low}, {x_anchor}, {x_high}")
+    if method not in METHODS:
+        raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    values = [v, low, high, anchor, action_low, action_high]
+    if _is_torch(*values):
+        be, blocks = _broadcast_all(values)
+        if method == "hyp" and blocks[0].dtype.itemsize < 8:  # α β would overflow float32
+            dtype = dtype if dtype is not None else blocks[0].dtype
+            blocks = [None if b is None else b.double() for b in blocks]
+        opts = (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
+        return _map_block(be, forward, method, *blocks, *opts)
+    arrays = [None if a is None else _as_float_array(a) for a in values]
+    if method == "hyp" and _result_dtype(arrays).itemsize < 8:  # α β would overflow float32
+        dtype = dtype if dtype is not None else _result_dtype(arrays)
+        arrays = [None if a is None else a.astype(np.float64) for a in arrays]
+    opts = (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
+    shape = _common_shape(arrays)
+    size = math.prod(shape)
+    try:
+        if size <= _SMALL:
+            return _map_scalars(forward, method, arrays, shape, opts)
+        if size >= 4 * _CHUNK and len(shape) >= 1:
+            return _map_chunks(forward, method, arrays, shape, opts)
+    except RescaleError:
+        pass  # re-run as one block below, so the message names the element in the full array
+    be, blocks = _broadcast_all(arrays)
+    return np.asarray(_map_block(be, forward, method, *blocks, *opts))
+
+
+def _broadcast_all(values: list) -> tuple[Any, list]:
+    """Broadcast the present values (None stays None); the first one is copied (numpy) so the
+    block may clamp it in place."""
+    if _is_torch(*values):
+        be = _torch_backend()
+        first = be.as_tensor(values[0], None)
+        tensors = [first] + [None if a is None else be.as_tensor(a, first) for a in values[1:]]
+        shaped = iter(be.torch.broadcast_tensors(*(t for t in tensors if t is not None)))
+        return be, [None if t is None else next(shaped) for t in tensors]
+    arrays = [None if a is None else _as_float_array(a) for a in values]
+    shape = np.broadcast_shapes(*(a.shape for a in arrays if a is not None))
+    blocks = [None if a is None else np.broadcast_to(a, shape) for a in arrays]
+    blocks[0] = np.array(blocks[0])
+    return _NUMPY, blocks
+
+
+def _common_shape(arrays: list) -> tuple[int, ...]:
+    """np.broadcast_shapes, with a shortcut for the common case (every array size 1 or one shape)."""
+    shape = ()
+    for a in arrays:
+        if a is not None and a.shape != shape:
+            if a.size == 1 and len(a.shape) <= len(shape):
+                continue
+            if math.prod(shape) == 1 and len(shape) <= len(a.shape):
+                shape = a.shape
+                continue
+            return np.broadcast_shapes(*(b.shape for b in arrays if b is not None))
+    return shape
+
+
+def _result_dtype(arrays: list) -> np.dtype:
+    rt = arrays[0].dtype
+    for a in arrays[1:]:
+        if a is not None and a.dtype != rt:
+            rt = np.result_type(rt, a.dtype)
+    return rt
+
+
+def _as_float_array(a: Any) -> np.ndarray:
+    arr = np.asarray(a)
+    return arr if arr.dtype.kind in _FLOAT_KINDS else arr.astype(np.float64)
+
+
+def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, opts: tuple) -> np.ndarray:
+    dtype = opts[-1]
+    rt = _result_dtype(arrays)
+    flat = [None if a is None else (a.reshape(-1) if a.size == 1 else np.broadcast_to(a, shape).ravel())
+            for a in arrays]
+    out = np.empty(shape, dtype=dtype if dtype is not None else rt)
+    out_flat = out.reshape(-1)
+    scalar = rt.type
+    for i in range(out_flat.size):
+        vals = [None if f is None else scalar(f[i if f.size > 1 else 0]) for f in flat]
+        out_flat[i] = _map_block(_SCALAR, forward, method, *vals, *opts)
+    return out
+
+
+def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, opts: tuple) -> np.ndarray:
+    blocks = [None if a is None else np.broadcast_to(a, shape) for a in arrays]
+    row = int(np.prod(shape[1:])) if len(shape) > 1 else 1
+    step = max(1, _CHUNK // row)
+    out = None
+    for start in range(0, shape[0], step):
+        part = [None if b is None else b[start:start + step] for b in blocks]
+        y = _map_block(_NUMPY, forward, method, np.array(part[0]), *part[1:], *opts)
+        if out is None:
+            out = np.empty(shape, dtype=y.dtype)
+        out[start:start + step] = y
+    return out
 # --------------------------------------------------------------------------------------------
 # Public API
 # --------------------------------------------------------------------------------------------
@@ -448,18 +661,18 @@ def derivative(
     action_high: Any = None,
 ) -> Any:
     """dσ/dx at ``x`` (pwl: the right derivative at x_0; clip: 0 where clipped; degenerate: 0)."""
-    be = _backend(x, low, high, anchor)
-    x = be.asarray(x)
+    be, (x, lo, hi, a0, alo, ahi) = _broadcast_all([x, low, high, anchor, action_low, action_high])
     if method == "clip":
-        lo, hi, alo, ahi = _broadcast(be, x, low, high, action_low, action_high)
         y = lin_formula(x, x_low, x_high, alo, ahi)
         inside = (y >= lo) & (y <= hi)
         return be.where(inside, (ahi - alo) / (x_high - x_low), 0 * y)
-    lo, hi = _broadcast(be, x, low, high)
-    _check_interval(lo, hi, be, "bounds")
-    a0 = be.asarray(_anchor_or_default(anchor, lo, hi, method), like=x) + 0 * lo
+    has_degenerate = not (_interval_width_min(lo, hi, be, "bounds") > 0)
+    if a0 is None:
+        if method in ANCHORED:
+            raise RescaleError(f"method {method!r} needs an anchor a0 (the spec's anchor per action dim)")
+        a0 = (lo + hi) / 2
     if method in ANCHORED:
-        _check_anchor(lo, a0, hi, method, be)
+        _check_anchor(lo, a0, hi, method, be, has_degenerate)
     degenerate = lo == hi
     lo_s, a0_s, hi_s = _standin(degenerate, lo, a0, hi, be)
     slope = _sigma_slope(method, x, x_low, x_anchor, x_high, lo_s, a0_s, hi_s, be)
@@ -470,17 +683,16 @@ def log_abs_derivative(x: Any, low: Any, high: Any, method: Method = "lin", anch
                        x_anchor: float = 0.0, **kwargs: Any) -> Any:
     """log|dσ/dx| (the change-of-variables term of paper §3.3); -inf where σ is flat."""
     d = derivative(x, low, high, method, anchor, x_anchor, **kwargs)
-    be = _backend(d)
+    be = _torch_backend() if _is_torch(d) else _NUMPY
     with np.errstate(divide="ignore"):
         return be.log(be.abs(d))
 
 
 def anchor_feasible(low: Any, high: Any, anchor: Any, method: Method) -> Any:
     """Boolean mask: where ``anchor`` is admissible for ``method`` (hyp: strictly inside or degenerate)."""
-    be = _backend(low, high, anchor)
-    lo, hi, a0 = _broadcast(be, be.asarray(low), low, high, anchor)
+    _, (lo, hi, a0) = _broadcast_all([low, high, anchor])
     if method == "hyp":
-        return ((lo < a0) & (a0 < hi)) | (lo == hi)
+        return ((lo < a0) & (a0 < hi)) | ((lo == hi) & (a0 == lo))
     if method == "pwl":
         return (lo <= a0) & (a0 <= hi)
-    return (lo <= hi) | (lo != lo)
+    return lo <= hi

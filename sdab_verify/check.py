@@ -1,0 +1,1578 @@
+"""``sdab check``: prove or refute a bound spec's obligations for *every* state of its domain.
+
+Obligations, per action dim d (``rescale`` selects which apply):
+
+* ``well-defined[d]`` -- a_L, a_U (and a_0 for pwl/hyp) are finite real numbers: some Piecewise
+  case matches, no sqrt of a negative, no division by zero, no log of a non-positive number;
+* ``non-empty[d]`` -- a_L(s) <= a_U(s);
+* ``inside-action-space[d]`` -- act_low <= a_L(s) and a_U(s) <= act_high;
+* ``anchor-feasible[d]`` -- pwl: a_L <= a_0 <= a_U; hyp: a_L < a_0 < a_U or a_L = a_0 = a_U
+  (σ_hyp needs the anchor strictly inside; a degenerate interval at the anchor is allowed, as in
+  :func:`sdab_verify.rescale.anchor_feasible`).
+
+The non-well-defined obligations are checked where the bounds are defined (a state where a bound is
+undefined is a counterexample of ``well-defined``).
+
+Method (sound first):
+
+1. **Falsification** first: random states, points on and one ulp beside every threshold
+   (predicates, Min/Max switch points, sqrt/denominator zeros) and their pairwise corners, and a
+   hypothesis search, all projected onto the spec's relations (cos²+sin² = 1) and evaluated with
+   the *compiled* evaluator -- a violation found here is a real violation of the executed bounds.
+2. **Region split**: Piecewise / Min / Max / Abs whose switching conditions are affine are split
+   into regions (a conjunction of affine constraints, strict ones kept strict); infeasible partial
+   regions are pruned only with an exact proof (exact rational interval reasoning, or an LP with an
+   exactly checked certificate).
+3. **Affine regions**: an LP (cvxpy/HiGHS) maximizes the slack t of "region ∧ violation" with t on
+   every strict row; the region is free of violations iff t* <= 0. The proof is then confirmed
+   **exactly**: the dual vector y is rationalized and checked in ``fractions.Fraction``
+   (y >= 0, Mᵀy = e_t, hᵀy <= 0; or a Farkas ray Mᵀy = 0, hᵀy < 0 when the LP is infeasible), so
+   no proof rests on a solver tolerance. If the certificate cannot be repaired, z3 (exact linear
+   real arithmetic) decides the region instead.
+4. **Nonlinear regions** (sqrt, products, division, unsplit Min/Max over nonlinear terms): z3's
+   nonlinear real arithmetic on the polynomial form (sqrt u -> r with r >= 0, r² = u).
+5. **Relations** (e.g. cos²θ + sin²θ = 1) are over-approximated by the box in the LP (sound: the
+   box contains every real state). A violation found only in the box is projected onto the
+   relations and re-evaluated; if that fails, z3 re-decides the region *with* the relations
+   (exact); only if z3 cannot, the verdict is ``unknown`` with the reason.
+
+Every ``counterexample`` is a concrete state re-evaluated with the compiled evaluator; a violation
+that only exists in exact arithmetic at a point no float reproduces is reported as ``unknown``.
+Exit codes: 0 all proved, 1 a counterexample or unknown, 2 bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from fractions import Fraction
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from sdab_verify.errors import SdabError, SpecError
+
+RESCALERS = ("lin", "pwl", "hyp", "clip")
+VERDICTS = ("proved", "counterexample", "unknown")
+_SPLIT_HEADS = ("Piecewise", "Min", "Max", "Abs")
+
+
+# =============================================================================================
+# Results
+# =============================================================================================
+@dataclass
+class ObligationResult:
+    """One obligation's verdict.
+
+    :param name: e.g. ``non-empty[0]``.
+    :param verdict: ``proved`` | ``counterexample`` | ``unknown``.
+    :param method: how the verdict was reached (e.g. ``lp+exact-dual``).
+    :param counterexample: the violating state and the evaluated bounds, or None.
+    :param reason: why the verdict is ``unknown`` (or a note on a proof/counterexample).
+    """
+
+    name: str
+    verdict: str
+    method: str
+    counterexample: dict | None = None
+    reason: str | None = None
+    regions: int = 0
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        out = {"name": self.name, "verdict": self.verdict, "counterexample": self.counterexample,
+               "method": self.method}
+        if self.reason:
+            out["reason"] = self.reason
+        out["regions"] = self.regions
+        return out
+
+
+@dataclass
+class CheckResult:
+    """All obligations of one spec for one rescaler (or all of them)."""
+
+    spec: str
+    rescale: str
+    obligations: list[ObligationResult]
+    seconds: float
+    content_hash: str = ""
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if all(o.verdict == "proved" for o in self.obligations) else 1
+
+    @property
+    def proved(self) -> bool:
+        return self.exit_code == 0
+
+    def verdict(self, name: str) -> ObligationResult:
+        for o in self.obligations:
+            if o.name == name:
+                return o
+        raise KeyError(name)
+
+    def to_json(self) -> dict:
+        return {"spec": self.spec, "rescale": self.rescale,
+                "obligations": [o.to_json() for o in self.obligations],
+                "seconds": round(self.seconds, 4)}
+
+
+# =============================================================================================
+# Obligations
+# =============================================================================================
+@dataclass(frozen=True)
+class _Obligation:
+    kind: str          # well-defined | non-empty | inside-action-space | anchor-pwl | anchor-hyp
+    dim: int
+    name: str
+    anchored: bool     # does this obligation involve a_0 (pwl / hyp in scope)
+
+
+def _obligations(spec: Any, rescale: str | None) -> list[_Obligation]:
+    methods = RESCALERS if rescale is None else (rescale,)
+    anchored = any(m in ("pwl", "hyp") for m in methods)
+    out: list[_Obligation] = []
+    for d in range(spec.act_dim):
+        out.append(_Obligation("well-defined", d, f"well-defined[{d}]", anchored))
+        out.append(_Obligation("non-empty", d, f"non-empty[{d}]", False))
+        out.append(_Obligation("inside-action-space", d, f"inside-action-space[{d}]", False))
+        for m in ("pwl", "hyp"):
+            if m in methods:
+                label = "anchor-feasible" if rescale is not None else f"anchor-feasible-{m}"
+                out.append(_Obligation(f"anchor-{m}", d, f"{label}[{d}]", True))
+    return out
+
+
+def _violated(ob: _Obligation, spec: Any, lo: np.ndarray, hi: np.ndarray,
+              a0: np.ndarray | None) -> np.ndarray:
+    """Float violation mask of one obligation for evaluated bounds (rows = states)."""
+    d = ob.dim
+    l, h = lo[:, d], hi[:, d]
+    a = a0[:, d] if a0 is not None else None
+    finite = np.isfinite(l) & np.isfinite(h)
+    if ob.kind == "well-defined":
+        bad = ~finite
+        if ob.anchored and a is not None:
+            bad |= ~np.isfinite(a)
+        return bad
+    if ob.kind == "non-empty":
+        return finite & (l > h)
+    if ob.kind == "inside-action-space":
+        return finite & ((l < spec.act_low[d]) | (h > spec.act_high[d]))
+    if a is None:
+        return np.zeros(len(l), dtype=bool)
+    finite &= np.isfinite(a)
+    if ob.kind == "anchor-pwl":
+        return finite & ~((l <= a) & (a <= h))
+    return finite & ~(((l < a) & (a < h)) | ((l == a) & (a == h)))
+
+
+def _violation_text(ob: _Obligation, spec: Any, l: float, h: float, a: float | None) -> str:
+    d = ob.dim
+    if ob.kind == "well-defined":
+        return f"a_L[{d}]={l!r}, a_U[{d}]={h!r}" + (f", a0[{d}]={a!r}" if a is not None else "") + " is not finite"
+    if ob.kind == "non-empty":
+        return f"a_L[{d}]={l!r} > a_U[{d}]={h!r}"
+    if ob.kind == "inside-action-space":
+        if l < spec.act_low[d]:
+            return f"a_L[{d}]={l!r} < act_low[{d}]={spec.act_low[d]!r}"
+        return f"a_U[{d}]={h!r} > act_high[{d}]={spec.act_high[d]!r}"
+    if l == a == h:
+        return f"degenerate interval a_L[{d}]=a_U[{d}]={l!r}"
+    relation = "strictly inside" if ob.kind == "anchor-hyp" else "inside"
+    return f"anchor a0[{d}]={a!r} not {relation} [a_L, a_U] = [{l!r}, {h!r}]"
+
+
+# =============================================================================================
+# Exact affine forms and atoms
+# =============================================================================================
+def _frac(r: Any) -> Fraction:
+    import sympy as sp
+
+    r = sp.Rational(r)
+    return Fraction(int(r.p), int(r.q))
+
+
+@dataclass(frozen=True)
+class _Atom:
+    """``expr < 0`` (strict) or ``expr <= 0``; ``affine`` = (coeffs, const) when expr is affine."""
+
+    expr: Any
+    strict: bool
+    affine: tuple[tuple[Fraction, ...], Fraction] | None
+
+    def __str__(self) -> str:
+        return f"{self.expr} {'<' if self.strict else '<='} 0"
+
+
+class _Context:
+    """Per-spec symbolic context: symbols, the box, caches."""
+
+    def __init__(self, spec: Any) -> None:
+        self.spec = spec
+        self.symbols = tuple(spec.symbols)
+        self.n = len(self.symbols)
+        self.box_low = [Fraction(float(v)) for v in spec.obs_low]
+        self.box_high = [Fraction(float(v)) for v in spec.obs_high]
+        self._affine_cache: dict[Any, Any] = {}
+        self._feasible_cache: dict[frozenset, bool | None] = {}
+        self.lp = _LPSolver(self.n)
+        self.stats = {"lp": 0, "z3": 0, "interval": 0}
+
+    def affine(self, expr: Any) -> tuple[tuple[Fraction, ...], Fraction] | None:
+        if expr in self._affine_cache:
+            return self._affine_cache[expr]
+        result = None
+        if not expr.has(*_heads()) and not _has_function(expr):
+            poly = expr.as_poly(*self.symbols)
+            if poly is not None and poly.total_degree() <= 1 and all(c.is_Rational for c in poly.coeffs()):
+                coeffs = tuple(_frac(poly.coeff_monomial(s)) for s in self.symbols)
+                result = (coeffs, _frac(poly.coeff_monomial(1)))
+        self._affine_cache[expr] = result
+        return result
+
+    def atom(self, expr: Any, strict: bool) -> _Atom:
+        import sympy as sp
+
+        expr = sp.expand(expr) if expr.is_polynomial(*self.symbols) else expr
+        return _Atom(expr, strict, self.affine(expr))
+
+    # -- relations -> atoms (DNF) -----------------------------------------------------------
+    def relational(self, rel: Any, negate: bool) -> list[list[_Atom]]:
+        """DNF (list of conjunctions) of a relational atom or its negation."""
+        d = rel.lhs - rel.rhs
+        kind = type(rel).__name__
+        if negate:
+            kind = {"StrictLessThan": "GreaterThan", "LessThan": "StrictGreaterThan",
+                    "StrictGreaterThan": "LessThan", "GreaterThan": "StrictLessThan",
+                    "Equality": "Unequality", "Unequality": "Equality"}[kind]
+        if kind == "StrictLessThan":
+            return [[self.atom(d, True)]]
+        if kind == "LessThan":
+            return [[self.atom(d, False)]]
+        if kind == "StrictGreaterThan":
+            return [[self.atom(-d, True)]]
+        if kind == "GreaterThan":
+            return [[self.atom(-d, False)]]
+        if kind == "Equality":
+            return [[self.atom(d, False), self.atom(-d, False)]]
+        return [[self.atom(d, True)], [self.atom(-d, True)]]
+
+
+def _heads() -> tuple:
+    import sympy as sp
+
+    return (sp.Piecewise, sp.Min, sp.Max, sp.Abs)
+
+
+def _has_function(expr: Any) -> bool:
+    import sympy as sp
+
+    return any(isinstance(node, sp.Function) for node in sp.preorder_traversal(expr)) or any(
+        isinstance(node, sp.Pow) and not node.exp.is_Integer for node in sp.preorder_traversal(expr))
+
+
+# =============================================================================================
+# Exact interval reasoning for single-variable atoms (a proof by itself, no solver)
+# =============================================================================================
+def _interval_empty(atoms: Sequence[_Atom], ctx: _Context) -> bool:
+    """True iff the single-variable/constant affine atoms alone are unsatisfiable in the box (exact)."""
+    lo = [(b, False) for b in ctx.box_low]   # (value, strict)
+    hi = [(b, False) for b in ctx.box_high]
+    for atom in atoms:
+        if atom.affine is None:
+            continue
+        coeffs, const = atom.affine
+        nz = [i for i, c in enumerate(coeffs) if c != 0]
+        if not nz:
+            if const > 0 or (atom.strict and const == 0):
+                return True
+            continue
+        if len(nz) > 1:
+            continue
+        i = nz[0]
+        bound = -const / coeffs[i]
+        if coeffs[i] > 0:   # x < bound
+            if bound < hi[i][0] or (bound == hi[i][0] and atom.strict):
+                hi[i] = (bound, atom.strict)
+        else:               # x > bound
+            if bound > lo[i][0] or (bound == lo[i][0] and atom.strict):
+                lo[i] = (bound, atom.strict)
+    for (l, ls), (h, hs) in zip(lo, hi):
+        if l > h or (l == h and (ls or hs)):
+            return True
+    return False
+
+
+# =============================================================================================
+# LP with exactly checked certificates
+# =============================================================================================
+class _LPSolver:
+    """max t s.t. a·x + [strict]·t <= -c (every atom), box, -1 <= t <= 1 -- via cvxpy/HiGHS.
+
+    The problem is built once per row-count bucket with cvxpy Parameters (DPP), so each solve only
+    re-fills the matrix.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._problems: dict[tuple[str, int], Any] = {}
+
+    def _problem(self, kind: str, rows: int) -> Any:
+        import cvxpy as cp
+
+        key = (kind, rows)
+        if key not in self._problems:
+            A = cp.Parameter((rows, self.n + 1))
+            b = cp.Parameter(rows)
+            if kind == "primal":
+                z = cp.Variable(self.n + 1)
+                con = A @ z <= b
+                prob = cp.Problem(cp.Maximize(z[self.n]), [con])
+                self._problems[key] = (prob, A, b, z, con)
+            else:  # Farkas: y >= 0, Aᵀy = 0, bᵀy = -1
+                y = cp.Variable(rows, nonneg=True)
+                prob = cp.Problem(cp.Minimize(0), [A.T @ y == 0, b @ y == -1])
+                self._problems[key] = (prob, A, b, y, None)
+        return self._problems[key]
+
+    def system(self, atoms: Sequence[_Atom], ctx: _Context) -> tuple[list[list[Fraction]], list[Fraction]]:
+        """Exact rows M z <= h (z = (x, t)), each atom row scaled to max |coefficient| = 1."""
+        M: list[list[Fraction]] = []
+        h: list[Fraction] = []
+        for atom in atoms:
+            coeffs, const = atom.affine  # type: ignore[misc]
+            scale = max((abs(c) for c in coeffs), default=Fraction(0)) or Fraction(1)
+            M.append([c / scale for c in coeffs] + [Fraction(1 if atom.strict else 0)])
+            h.append(-const / scale)
+        for i in range(self.n):
+            unit = [Fraction(0)] * (self.n + 1)
+            unit[i] = Fraction(1)
+            M.append(unit)
+            h.append(ctx.box_high[i])
+            M.append([-u for u in unit])
+            h.append(-ctx.box_low[i])
+        t_row = [Fraction(0)] * self.n
+        M.append(t_row + [Fraction(1)])
+        h.append(Fraction(1))
+        M.append(t_row + [Fraction(-1)])
+        h.append(Fraction(1))
+        return M, h
+
+    def solve(self, atoms: Sequence[_Atom], ctx: _Context) -> tuple[str, Any]:
+        """("empty", certificate kind) | ("point", x) | ("uncertain", reason)."""
+        M, h = self.system(atoms, ctx)
+        rows = max(8, 1 << (len(M) - 1).bit_length())
+        prob, A, b, z, con = self._problem("primal", rows)
+        A.value = _padded(M, rows, self.n + 1)
+        b.value = _padded_vec(h, rows)
+        status = _quiet_solve(prob)
+        ctx.stats["lp"] += 1
+        if status == "optimal":
+            t_star = float(z.value[self.n])
+            if t_star > 1e-9:
+                return "point", np.array(z.value[: self.n], dtype=np.float64)
+            y = np.asarray(con.dual_value, dtype=np.float64)[: len(M)]
+            if _check_bound_certificate(M, h, y, self.n):
+                return "empty", "lp+exact-dual"
+            return "uncertain", f"dual certificate did not verify exactly (t*={t_star:.3g})"
+        if status == "infeasible":
+            prob2, A2, b2, y2, _ = self._problem("farkas", rows)
+            A2.value, b2.value = A.value, b.value
+            if _quiet_solve(prob2) == "optimal":
+                y = np.asarray(y2.value, dtype=np.float64)[: len(M)]
+                if _check_farkas_certificate(M, h, y, self.n):
+                    return "empty", "lp+exact-farkas"
+            return "uncertain", "Farkas certificate did not verify exactly"
+        return "uncertain", f"LP status {status}"
+
+
+def _padded(M: list[list[Fraction]], rows: int, cols: int) -> np.ndarray:
+    out = np.zeros((rows, cols))
+    out[: len(M)] = np.array([[float(v) for v in r] for r in M])
+    return out
+
+
+def _padded_vec(h: list[Fraction], rows: int) -> np.ndarray:
+    out = np.ones(rows)  # padding rows read 0 <= 1
+    out[: len(h)] = [float(v) for v in h]
+    return out
+
+
+_BANNER_SILENCED = False
+
+
+def _quiet_solve(prob: Any) -> str:
+    """Solve with HiGHS; its one-time banner goes to fd 1, which must stay clean for --json."""
+    global _BANNER_SILENCED
+    import cvxpy as cp
+
+    try:
+        if _BANNER_SILENCED:
+            prob.solve(solver=cp.HIGHS)
+        else:
+            with _silenced_stdout():
+                prob.solve(solver=cp.HIGHS)
+            _BANNER_SILENCED = True
+    except cp.error.SolverError:
+        return "error"
+    return prob.status
+
+
+@contextlib.contextmanager
+def _silenced_stdout() -> Iterator[None]:
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _check_bound_certificate(M: list[list[Fraction]], h: list[Fraction], y: np.ndarray, n: int) -> bool:
+    """Exact check of y >= 0, Mᵀy = e_t, hᵀy <= 0 (so t <= 0 on the whole system)."""
+    target = [Fraction(0)] * n + [Fraction(1)]
+    for candidate in _rational_candidates(M, y, target):
+        if _verify(M, h, candidate, target, strict_objective=False):
+            return True
+    return False
+
+
+def _check_farkas_certificate(M: list[list[Fraction]], h: list[Fraction], y: np.ndarray, n: int) -> bool:
+    """Exact check of y >= 0, Mᵀy = 0, hᵀy < 0 (the system has no solution at all)."""
+    target = [Fraction(0)] * (n + 1)
+    for candidate in _rational_candidates(M, y, target, extra=(h, Fraction(-1))):
+        if _verify(M, h, candidate, target, strict_objective=True):
+            return True
+    return False
+
+
+def _verify(M, h, y, target, strict_objective: bool) -> bool:
+    if any(v < 0 for v in y):
+        return False
+    cols = len(target)
+    for j in range(cols):
+        if sum((M[i][j] * y[i] for i in range(len(M)) if y[i]), Fraction(0)) != target[j]:
+            return False
+    value = sum((h[i] * y[i] for i in range(len(M)) if y[i]), Fraction(0))
+    return value < 0 if strict_objective else value <= 0
+
+
+def _rational_candidates(M, y: np.ndarray, target, extra=None) -> Iterator[list[Fraction]]:
+    """Exact rational vectors near the float dual y: (1) the exact solution on y's support,
+    (2) y rounded, with the residual absorbed by the box and t rows (which sit last in M)."""
+    m = len(M)
+    y = np.where(np.isfinite(y), np.maximum(y, 0.0), 0.0)
+    scale = float(np.max(y)) if y.size and np.max(y) > 0 else 1.0
+    support = [i for i in range(m) if y[i] > 1e-9 * scale]
+    exact = _solve_on_support(M, support, target, extra)
+    if exact is not None:
+        yield exact
+    yield _repaired(M, y, target)
+
+
+def _solve_on_support(M, support: list[int], target, extra) -> list[Fraction] | None:
+    """Solve Σ_{i∈S} y_i M_i = target (+ the extra equation) exactly by Gaussian elimination."""
+    if not support:
+        return None
+    eqs = [[M[i][j] for i in support] + [target[j]] for j in range(len(target))]
+    if extra is not None:
+        h, rhs = extra
+        eqs.append([h[i] for i in support] + [rhs])
+    k = len(support)
+    pivots: list[int] = []
+    row = 0
+    for col in range(k):
+        pivot = next((r for r in range(row, len(eqs)) if eqs[r][col] != 0), None)
+        if pivot is None:
+            continue
+        eqs[row], eqs[pivot] = eqs[pivot], eqs[row]
+        p = eqs[row][col]
+        eqs[row] = [v / p for v in eqs[row]]
+        for r in range(len(eqs)):
+            if r != row and eqs[r][col] != 0:
+                f = eqs[r][col]
+                eqs[r] = [a - f * b for a, b in zip(eqs[r], eqs[row])]
+        pivots.append(col)
+        row += 1
+        if row == len(eqs):
+            break
+    if any(all(v == 0 for v in r[:k]) and r[k] != 0 for r in eqs):
+        return None  # inconsistent
+    sol = [Fraction(0)] * k  # free variables at 0 (a basic solution)
+    for r, col in enumerate(pivots):
+        sol[col] = eqs[r][k]
+    full = [Fraction(0)] * len(M)
+    for idx, i in enumerate(support):
+        full[i] = sol[idx]
+    return full
+
+
+def _repaired(M, y: np.ndarray, target) -> list[Fraction]:
+    """Round y to rationals and fix Mᵀy = target exactly with the box / t rows (last 2n+2 rows)."""
+    m, cols = len(M), len(target)
+    n = cols - 1
+    yq = [Fraction(float(v)) for v in y]
+    residual = [target[j] - sum((M[i][j] * yq[i] for i in range(m) if yq[i]), Fraction(0)) for j in range(cols)]
+    box0 = m - (2 * n + 2)
+    for j in range(n):
+        r = residual[j]
+        if r > 0:
+            yq[box0 + 2 * j] += r          # row  x_j <= high_j
+        elif r < 0:
+            yq[box0 + 2 * j + 1] += -r     # row -x_j <= -low_j
+    r = residual[n]
+    if r > 0:
+        yq[m - 2] += r                     # row  t <= 1
+    elif r < 0:
+        yq[m - 1] += -r                    # row -t <= 1
+    return yq
+
+
+# =============================================================================================
+# z3: exact linear / nonlinear real arithmetic
+# =============================================================================================
+class _Z3Encoder:
+    """sympy -> z3 with sqrt/division as auxiliary variables and definedness tracked per term."""
+
+    def __init__(self, ctx: _Context) -> None:
+        import z3
+
+        self.z3 = z3
+        self.ctx = ctx
+        self.vars = [z3.Real(f"x{i}") for i in range(ctx.n)]
+        self.side: list[Any] = []
+        self.nonlinear = False
+        self._count = 0
+        self._cache: dict[Any, tuple[Any, Any]] = {}
+
+    def fresh(self) -> Any:
+        self._count += 1
+        return self.z3.Real(f"aux{self._count}")
+
+    def num(self, r: Any) -> Any:
+        f = _frac(r)
+        return self.z3.RealVal(f"{f.numerator}/{f.denominator}")
+
+    def term(self, e: Any) -> tuple[Any, Any]:
+        """(z3 term, z3 bool 'defined')."""
+        if e in self._cache:
+            return self._cache[e]
+        out = self._term(e)
+        self._cache[e] = out
+        return out
+
+    def _term(self, e: Any) -> tuple[Any, Any]:
+        import sympy as sp
+
+        z3 = self.z3
+        T = z3.BoolVal(True)
+        if e in self.ctx.symbols:
+            return self.vars[self.ctx.symbols.index(e)], T
+        if e.is_Rational:
+            return self.num(e), T
+        if e is _UNDEF:
+            return self.num(0), z3.BoolVal(False)
+        if e.is_Add:
+            parts = [self.term(a) for a in e.args]
+            return z3.Sum([p[0] for p in parts]), z3.And([p[1] for p in parts])
+        if e.is_Mul:
+            parts = [self.term(a) for a in e.args]
+            if sum(1 for a in e.args if not a.is_Rational) > 1:
+                self.nonlinear = True
+            prod = parts[0][0]
+            for p in parts[1:]:
+                prod = prod * p[0]
+            return prod, z3.And([p[1] for p in parts])
+        if e.is_Pow:
+            base, bdef = self.term(e.base)
+            exp = e.exp
+            if exp.is_Integer and exp > 0:
+                self.nonlinear = self.nonlinear or int(exp) > 1
+                out = base
+                for _ in range(int(exp) - 1):
+                    out = out * base
+                return out, bdef
+            if exp.is_Integer and exp < 0:
+                power, pdef = self.term(e.base ** (-exp))
+                q = self.fresh()
+                self.nonlinear = True
+                self.side.append(z3.Implies(power != 0, q * power == 1))
+                return q, z3.And(pdef, power != 0)
+            if exp == sp.S.Half or exp == -sp.S.Half:
+                r = self.fresh()
+                self.nonlinear = True
+                self.side.append(z3.Implies(base >= 0, z3.And(r >= 0, r * r == base)))
+                if exp == sp.S.Half:
+                    return r, z3.And(bdef, base >= 0)
+                q = self.fresh()
+                self.side.append(z3.Implies(base > 0, q * r == 1))
+                return q, z3.And(bdef, base > 0)
+            raise _Unsupported(f"power {e}")
+        if isinstance(e, sp.Abs):
+            a, adef = self.term(e.args[0])
+            return z3.If(a >= 0, a, -a), adef
+        if isinstance(e, (sp.Min, sp.Max)):
+            parts = [self.term(a) for a in e.args]
+            acc = parts[0][0]
+            for p in parts[1:]:
+                acc = z3.If(p[0] < acc, p[0], acc) if isinstance(e, sp.Min) else z3.If(p[0] > acc, p[0], acc)
+            return acc, z3.And([p[1] for p in parts])
+        if isinstance(e, sp.Piecewise):
+            value, defined = self.num(0), z3.BoolVal(False)
+            for v, c in reversed(e.args):
+                vt, vdef = self.term(v)
+                ct, cdef = self.boolean(c)
+                value = z3.If(ct, vt, value)
+                defined = z3.And(cdef, z3.If(ct, vdef, defined))
+            return value, defined
+        if e in (sp.oo, -sp.oo):
+            return self.num(0), z3.BoolVal(False)
+        raise _Unsupported(f"{type(e).__name__} ({e})")
+
+    def boolean(self, c: Any) -> tuple[Any, Any]:
+        import sympy as sp
+
+        z3 = self.z3
+        if c is sp.S.true:
+            return z3.BoolVal(True), z3.BoolVal(True)
+        if c is sp.S.false:
+            return z3.BoolVal(False), z3.BoolVal(True)
+        if isinstance(c, (sp.And, sp.Or)):
+            parts = [self.boolean(a) for a in c.args]
+            op = z3.And if isinstance(c, sp.And) else z3.Or
+            return op([p[0] for p in parts]), z3.And([p[1] for p in parts])
+        if isinstance(c, sp.Not):
+            inner, idef = self.boolean(c.args[0])
+            return z3.Not(inner), idef
+        if c.is_Relational:
+            (l, ldef), (r, rdef) = self.term(c.lhs), self.term(c.rhs)
+            ops = {"StrictLessThan": l < r, "LessThan": l <= r, "StrictGreaterThan": l > r,
+                   "GreaterThan": l >= r, "Equality": l == r, "Unequality": l != r}
+            return ops[type(c).__name__], z3.And(ldef, rdef)
+        raise _Unsupported(f"condition {c}")
+
+    def atom(self, a: _Atom) -> tuple[Any, Any]:
+        t, d = self.term(a.expr)
+        return (t < 0 if a.strict else t <= 0), d
+
+
+class _Unsupported(Exception):
+    pass
+
+
+def _z3_decide(ctx: _Context, atoms: Sequence[_Atom], extra: Sequence[Any] = (), *,
+               relations: bool, defined_exprs: Sequence[Any] = (), undefined_exprs: Sequence[Any] = (),
+               timeout_ms: int = 10000) -> tuple[str, Any]:
+    """("empty", method) | ("point", {x: Fraction}) | ("unknown", reason).
+
+    Decides: box ∧ atoms ∧ [relations] ∧ (all defined_exprs defined) ∧ (some undefined_exprs
+    undefined).
+    """
+    import sympy as sp
+
+    try:
+        import z3
+    except ImportError:  # pragma: no cover - a declared dependency
+        return "unknown", "z3-solver is not installed"
+    ctx.stats["z3"] += 1
+    enc = _Z3Encoder(ctx)
+    try:
+        constraints = []
+        for i, v in enumerate(enc.vars):
+            constraints += [v >= enc.num(sp.Rational(ctx.box_low[i].numerator, ctx.box_low[i].denominator)),
+                            v <= enc.num(sp.Rational(ctx.box_high[i].numerator, ctx.box_high[i].denominator))]
+        for a in atoms:
+            formula, defined = enc.atom(a)
+            constraints += [formula, defined]
+        for e in defined_exprs:
+            constraints.append(enc.term(e)[1])
+        if undefined_exprs:
+            constraints.append(z3.Or([z3.Not(enc.term(e)[1]) for e in undefined_exprs]))
+        if relations:
+            for rel in ctx.spec.relations:
+                t, d = enc.term(rel)
+                constraints += [t == 0, d]
+        constraints += list(extra)
+    except _Unsupported as err:
+        return "unknown", f"z3 encoding does not support {err}"
+    solver = z3.SolverFor("QF_NRA") if enc.nonlinear or (relations and ctx.spec.relations) else z3.SolverFor("QF_LRA")
+    solver.set("timeout", timeout_ms)
+    solver.add(*constraints, *enc.side)
+    answer = solver.check()
+    kind = "z3-nra" if enc.nonlinear or (relations and ctx.spec.relations) else "z3-lra"
+    if answer == z3.unsat:
+        return "empty", kind
+    if answer == z3.sat:
+        model = solver.model()
+        point = []
+        for v in enc.vars:
+            value = model.eval(v, model_completion=True)
+            point.append(_z3_fraction(value))
+        return "point", point
+    return "unknown", f"{kind}: {solver.reason_unknown() or 'unknown'}"
+
+
+def _z3_fraction(value: Any) -> Fraction:
+    if hasattr(value, "as_fraction"):
+        return Fraction(value.as_fraction())
+    approx = value.approx(30)
+    return Fraction(approx.as_fraction())
+
+
+# =============================================================================================
+# Region split
+# =============================================================================================
+import sympy as _sp_probe  # noqa: E402  (sympy is needed for the sentinel only)
+
+_UNDEF = _sp_probe.Symbol("__sdab_undefined__", real=True)
+del _sp_probe
+
+
+@dataclass
+class _Region:
+    atoms: tuple[_Atom, ...]
+    leaves: tuple[Any, ...]      # (a_L, a_U, a_0 or None) with splittable constructs removed
+
+
+def _split_cases(node: Any) -> list[tuple[Any, Any]] | None:
+    """(condition, replacement) cases of a splittable node, or None if it is not splittable."""
+    import sympy as sp
+
+    if isinstance(node, sp.Piecewise):
+        cases, previous = [], []
+        for value, cond in node.args:
+            cases.append((sp.And(*[sp.Not(p) for p in previous], cond), value))
+            previous.append(cond)
+            if cond is sp.S.true:
+                break
+        else:
+            cases.append((sp.And(*[sp.Not(p) for p in previous]), _UNDEF))
+        return cases
+    if isinstance(node, (sp.Min, sp.Max)):
+        args = node.args
+        cmp = (lambda a, b: a <= b) if isinstance(node, sp.Min) else (lambda a, b: a >= b)
+        return [(sp.And(*[cmp(a, b) for b in args if b is not a]), a) for a in args]
+    if isinstance(node, sp.Abs):
+        u = node.args[0]
+        return [(u >= 0, u), (u < 0, -u)]
+    return None
+
+
+def _decision_affine(node: Any, ctx: _Context) -> bool:
+    import sympy as sp
+
+    if isinstance(node, sp.Piecewise):
+        conds = [c for _, c in node.args]
+        for c in conds:
+            for rel in c.atoms(sp.core.relational.Relational):
+                if ctx.affine(rel.lhs - rel.rhs) is None:
+                    return False
+        return True
+    return all(ctx.affine(a) is not None for a in node.args)
+
+
+def _find_split(exprs: Sequence[Any], ctx: _Context) -> Any:
+    import sympy as sp
+
+    for e in exprs:
+        if e is None:
+            continue
+        for node in sp.preorder_traversal(e):
+            if isinstance(node, _heads()) and _decision_affine(node, ctx):
+                return node
+    return None
+
+
+class _RegionSplitter:
+    def __init__(self, ctx: _Context, budget: int = 20000) -> None:
+        self.ctx = ctx
+        self.budget = budget
+        self.count = 0
+
+    def feasible(self, atoms: tuple[_Atom, ...]) -> bool:
+        """False only when the affine part is *proved* empty (exactly); else True (keep)."""
+        key = frozenset(atoms)
+        cache = self.ctx._feasible_cache
+        if key in cache:
+            return cache[key] is not False
+        affine = [a for a in atoms if a.affine is not None]
+        result: bool | None = True
+        if _interval_empty(affine, self.ctx):
+            self.ctx.stats["interval"] += 1
+            result = False
+        elif any(sum(1 for c in a.affine[0] if c != 0) > 1 for a in affine):
+            status, _ = self.ctx.lp.solve(affine, self.ctx)
+            result = False if status == "empty" else True
+        cache[key] = result
+        return result is not False
+
+    def sat(self, cond: Any, atoms: tuple[_Atom, ...], negate: bool = False) -> Iterator[tuple[_Atom, ...]]:
+        """Extensions of ``atoms`` (pruned) under which ``cond`` (or its negation) holds."""
+        import sympy as sp
+
+        if cond is sp.S.true:
+            if not negate:
+                yield atoms
+            return
+        if cond is sp.S.false:
+            if negate:
+                yield atoms
+            return
+        if isinstance(cond, sp.Not):
+            yield from self.sat(cond.args[0], atoms, not negate)
+            return
+        if isinstance(cond, (sp.And, sp.Or)):
+            conjunctive = isinstance(cond, sp.And) != negate
+            if conjunctive:
+                yield from self._chain(list(cond.args), atoms, negate)
+            else:
+                for arg in cond.args:
+                    yield from self.sat(arg, atoms, negate)
+            return
+        if cond.is_Relational:
+            for conj in self.ctx.relational(cond, negate):
+                extended = atoms + tuple(a for a in conj if a not in atoms)
+                if self.feasible(extended):
+                    yield extended
+            return
+        raise SpecError(f"unsupported condition {cond}")
+
+    def _chain(self, conds: list, atoms: tuple[_Atom, ...], negate: bool) -> Iterator[tuple[_Atom, ...]]:
+        if not conds:
+            yield atoms
+            return
+        for extended in self.sat(conds[0], atoms, negate):
+            yield from self._chain(conds[1:], extended, negate)
+
+    def regions(self, exprs: tuple[Any, ...], atoms: tuple[_Atom, ...] = ()) -> Iterator[_Region]:
+        self.count += 1
+        if self.count > self.budget:
+            raise _Budget()
+        if any(e is not None and e.has(_UNDEF) for e in exprs):
+            exprs = tuple(None if e is None else (_UNDEF if e.has(_UNDEF) else e) for e in exprs)
+        node = _find_split(exprs, self.ctx)
+        if node is None:
+            yield _Region(atoms, exprs)
+            return
+        for cond, replacement in _split_cases(node):
+            for extended in self.sat(cond, atoms):
+                replaced = tuple(None if e is None else e.xreplace({node: replacement}) for e in exprs)
+                yield from self.regions(replaced, extended)
+
+
+class _Budget(Exception):
+    pass
+
+
+# =============================================================================================
+# Proving one obligation on the regions
+# =============================================================================================
+def _domain_conditions(expr: Any) -> list[list[tuple[Any, str]]]:
+    """Violations of definedness of a split-free leaf: list of conjunctions of (expr, op)."""
+    import sympy as sp
+
+    out: list[list[tuple[Any, str]]] = []
+    for node in sp.preorder_traversal(expr):
+        if isinstance(node, sp.Pow):
+            if node.exp.is_Integer and node.exp < 0:
+                out.append([(node.base, "==0")])
+            elif not node.exp.is_Integer:
+                q = sp.Rational(node.exp).q if node.exp.is_Rational else 2
+                if q % 2 == 0 or not node.exp.is_Rational:
+                    out.append([(node.base, "<0")] if node.exp > 0 else [(node.base, "<=0")])
+        elif isinstance(node, sp.log):
+            out.append([(node.args[0], "<=0")])
+    return out
+
+
+def _leaf_atoms(ctx: _Context, spec_expr_op: list[tuple[Any, str]]) -> list[list[_Atom]]:
+    """(expr, op) with op in <0, <=0, ==0, >0, >=0 -> DNF of atoms (a single conjunction)."""
+    conj: list[_Atom] = []
+    for e, op in spec_expr_op:
+        if op == "<0":
+            conj.append(ctx.atom(e, True))
+        elif op == "<=0":
+            conj.append(ctx.atom(e, False))
+        elif op == ">0":
+            conj.append(ctx.atom(-e, True))
+        elif op == ">=0":
+            conj.append(ctx.atom(-e, False))
+        elif op == "==0":
+            conj += [ctx.atom(e, False), ctx.atom(-e, False)]
+    return [conj]
+
+
+def _violation_conjunctions(ob: _Obligation, spec: Any, leaves: tuple) -> list[list[tuple[Any, str]]]:
+    """The obligation's violation on a region as a DNF over the leaf expressions."""
+    l, h, a = leaves
+    d = ob.dim
+    if ob.kind == "non-empty":
+        return [[(l - h, ">0")]]
+    if ob.kind == "inside-action-space":
+        return [[(l - _exact_float(spec.act_low[d]), "<0")], [(h - _exact_float(spec.act_high[d]), ">0")]]
+    if ob.kind == "anchor-pwl":
+        return [[(l - a, ">0")], [(a - h, ">0")]]
+    if ob.kind == "anchor-hyp":
+        return [[(l - a, ">0")], [(a - h, ">0")], [(l - a, "==0"), (h - a, ">0")],
+                [(h - a, "==0"), (l - a, "<0")]]
+    raise AssertionError(ob.kind)
+
+
+def _exact_float(v: float) -> Any:
+    import sympy as sp
+
+    return sp.Rational(float(v))
+
+
+def _is_split_free(expr: Any) -> bool:
+    return not expr.has(*_heads())
+
+
+class _Prover:
+    """Decides one obligation region by region; collects a counterexample or proof methods."""
+
+    def __init__(self, ctx: _Context, ob: _Obligation, spec: Any, z3_timeout_ms: int) -> None:
+        self.ctx, self.ob, self.spec = ctx, ob, spec
+        self.methods: set[str] = set()
+        self.unknown: list[str] = []
+        self.z3_timeout_ms = z3_timeout_ms
+
+    def region(self, region: _Region) -> dict | None:
+        """Returns a confirmed counterexample, or None (proved here or recorded as unknown)."""
+        l, h, a = region.leaves
+        involved = [l, h] + ([a] if (self.ob.anchored and a is not None) else [])
+        if self.ob.kind == "well-defined":
+            return self._well_defined(region, involved)
+        if any(e is _UNDEF for e in involved):
+            return None  # undefined here: that is well-defined's counterexample
+        if self.ob.kind.startswith("anchor") and a is None:
+            return None
+        # "where defined": the leaves' own domain conditions hold (sqrt args >= 0 ...)
+        defined_atoms: list[_Atom] = []
+        nonaffine_domain = False
+        for e in involved:
+            for conj in _domain_conditions(e):
+                for expr, op in conj:
+                    flipped = {"<0": ">=0", "<=0": ">0", "==0": None}[op]
+                    if flipped is None:
+                        nonaffine_domain = True  # division: handled by z3's definedness
+                        continue
+                    defined_atoms += _leaf_atoms(self.ctx, [(expr, flipped)])[0]
+        for conj in _violation_conjunctions(self.ob, self.spec, (l, h, a)):
+            atoms = region.atoms + tuple(defined_atoms) + tuple(_leaf_atoms(self.ctx, conj)[0])
+            cex = self._decide(atoms, involved, nonaffine_domain)
+            if cex is not None:
+                return cex
+        return None
+
+    def _well_defined(self, region: _Region, involved: list) -> dict | None:
+        if any(e is _UNDEF or e.has(_UNDEF) for e in involved):
+            return self._decide(region.atoms, involved, False, whole=True)
+        for e in involved:
+            if e.has(_sp().oo, -_sp().oo) and e.is_number:
+                return self._decide(region.atoms, involved, False, whole=True)
+            if not _is_split_free(e):
+                cex = self._decide_z3(region.atoms, [], undefined=[e])
+                if cex is not None:
+                    return cex
+                continue
+            for conj in _domain_conditions(e):
+                atoms = region.atoms + tuple(_leaf_atoms(self.ctx, conj)[0])
+                cex = self._decide(atoms, involved, False)
+                if cex is not None:
+                    return cex
+        return None
+
+    def _decide(self, atoms: tuple[_Atom, ...], involved: list, nonaffine_domain: bool,
+                whole: bool = False) -> dict | None:
+        affine = all(a.affine is not None for a in atoms) and not nonaffine_domain
+        if not affine:
+            return self._decide_z3(atoms, involved)
+        status, info = self.ctx.lp.solve(atoms, self.ctx)
+        if status == "empty":
+            self.methods.add(info + (" (box over-approximates the relations)" if self.spec.relations else ""))
+            return None
+        if status == "point":
+            cex = _confirm(self.spec, self.ob, [info], self.ctx, keep=_atom_vars(atoms, self.ctx))
+            if cex is not None:
+                cex["found_by"] = "lp witness"
+                return cex
+        # uncertain certificate or an unconfirmed witness: let z3 decide exactly
+        return self._decide_z3(atoms, involved)
+
+    def _decide_z3(self, atoms: tuple[_Atom, ...], involved: list, undefined: Sequence[Any] = ()) -> dict | None:
+        defined = [] if undefined else [e for e in involved if not _is_split_free(e) or _domain_conditions(e)]
+        status, info = _z3_decide(self.ctx, atoms, relations=True, defined_exprs=defined,
+                                  undefined_exprs=undefined, timeout_ms=self.z3_timeout_ms)
+        if status == "empty":
+            self.methods.add(info + (" (with the relations)" if self.spec.relations else ""))
+            return None
+        if status == "point":
+            floats = np.array([float(v) for v in info])
+            cex = _confirm(self.spec, self.ob, [floats], self.ctx, keep=_atom_vars(atoms, self.ctx))
+            if cex is not None:
+                cex["found_by"] = "z3 model"
+                return cex
+            self.unknown.append(
+                f"exact violation at {dict(zip(self.spec.obs_names, [str(v) for v in info]))} "
+                f"is not reproduced by the floating-point evaluator there")
+            return None
+        self.unknown.append(str(info))
+        return None
+
+
+def _sp() -> Any:
+    import sympy as sp
+
+    return sp
+
+
+def _atom_vars(atoms: Sequence[_Atom], ctx: _Context) -> set[int]:
+    out: set[int] = set()
+    for a in atoms:
+        for s in a.expr.free_symbols:
+            if s in ctx.symbols:
+                out.add(ctx.symbols.index(s))
+    return out
+
+
+# =============================================================================================
+# Confirmation on real states: project onto the relations, evaluate the compiled evaluator
+# =============================================================================================
+class _Relations:
+    """Vectorized residuals and gradients of the spec's relations (for projection)."""
+
+    def __init__(self, spec: Any) -> None:
+        import sympy as sp
+
+        self.exprs = list(spec.relations)
+        self.symbols = spec.symbols
+        self.fns = [sp.lambdify(self.symbols, e, "numpy") for e in self.exprs]
+        self.grads = [[sp.lambdify(self.symbols, sp.diff(e, s), "numpy") for s in self.symbols]
+                      for e in self.exprs]
+        self.vars = [sorted(self.symbols.index(s) for s in e.free_symbols) for e in self.exprs]
+
+    def residual(self, X: np.ndarray) -> np.ndarray:
+        if not self.exprs:
+            return np.zeros(len(X))
+        cols = X.T
+        return np.max(np.abs(np.stack([np.broadcast_to(f(*cols), (len(X),)) for f in self.fns])), axis=0)
+
+    def project(self, X: np.ndarray, keep: set[int]) -> list[np.ndarray]:
+        """Candidate projections of the rows of X onto the relations, moving one coordinate each."""
+        if not self.exprs:
+            return [X]
+        out = []
+        for k, _ in enumerate(self.exprs):
+            movable = [v for v in self.vars[k] if v not in keep] or self.vars[k]
+            for v in movable:
+                out.append(self._newton_1d(X.copy(), k, v))
+        return out
+
+    def _newton_1d(self, X: np.ndarray, k: int, v: int) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            for _ in range(60):
+                cols = X.T
+                g = np.broadcast_to(self.fns[k](*cols), (len(X),))
+                dg = np.broadcast_to(self.grads[k][v](*cols), (len(X),))
+                step = np.where(dg != 0, g / np.where(dg != 0, dg, 1.0), 0.0)
+                X[:, v] = X[:, v] - step
+                if np.all(np.abs(g) < 1e-15):
+                    break
+        return X
+
+
+def _real_states(spec: Any, X: np.ndarray, keep: set[int], relations: _Relations | None = None) -> np.ndarray:
+    """Rows of X (and projections of them) that are real states: in the box, relations hold."""
+    relations = relations or _Relations(spec)
+    candidates = [X] if not spec.relations else relations.project(X, keep)
+    out = []
+    for C in candidates:
+        ok = np.all(np.isfinite(C), axis=1) & np.all(C >= spec.obs_low, axis=1) & np.all(C <= spec.obs_high, axis=1)
+        if spec.relations:
+            ok &= relations.residual(C) <= 1e-12
+        out.append(C[ok])
+    return np.concatenate(out) if out else np.zeros((0, spec.obs_dim))
+
+
+def _confirm(spec: Any, ob: _Obligation, points: Sequence[np.ndarray], ctx: _Context | None,
+             keep: set[int] = frozenset()) -> dict | None:
+    """Re-evaluate candidate points (plus small snaps/projections) with the compiled evaluator."""
+    X = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    variants = [X, _snapped(X)]
+    for V in variants:
+        R = _real_states(spec, np.clip(V, spec.obs_low, spec.obs_high), set(keep))
+        cex = _first_violation(spec, ob, R)
+        if cex is not None:
+            return cex
+    return None
+
+
+def _snapped(X: np.ndarray) -> np.ndarray:
+    """Snap coordinates to nearby short rationals (LP vertices sit on thresholds like 0.3, 0)."""
+    out = X.copy()
+    for idx, v in np.ndenumerate(X):
+        if np.isfinite(v):
+            out[idx] = float(Fraction(float(v)).limit_denominator(10**6))
+    return out
+
+
+def _first_violation(spec: Any, ob: _Obligation, R: np.ndarray) -> dict | None:
+    if len(R) == 0:
+        return None
+    lo, hi = spec.evaluate_unguarded(R)
+    a0 = spec.anchor_unguarded(R)
+    mask = _violated(ob, spec, lo, hi, a0)
+    if not mask.any():
+        return None
+    i = int(np.argmax(mask))
+    return _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
+
+
+def _counterexample(spec: Any, ob: _Obligation, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    a0: np.ndarray | None) -> dict:
+    d = ob.dim
+    a = None if a0 is None else float(a0[d])
+    return {
+        "obs": {n: float(v) for n, v in zip(spec.obs_names, x)},
+        "obs_vector": [float(v) for v in x],
+        "a_low": [float(v) for v in lo],
+        "a_high": [float(v) for v in hi],
+        "anchor": None if a0 is None else [float(v) for v in a0],
+        "violation": _violation_text(ob, spec, float(lo[d]), float(hi[d]), a if ob.anchored else None),
+        "confirmed_by": "compiled evaluator",
+        "exact": _exact_recheck(spec, ob, x),
+    }
+
+
+def _exact_recheck(spec: Any, ob: _Obligation, x: np.ndarray) -> str:
+    """Re-evaluate the violation in exact rational arithmetic at the float state."""
+    import sympy as sp
+
+    subs = {s: sp.Rational(float(v)) for s, v in zip(spec.symbols, x)}
+    d = ob.dim
+    try:
+        l = spec.lower[d].xreplace(subs)
+        h = spec.upper[d].xreplace(subs)
+        a = spec.anchor_exprs[d].xreplace(subs) if spec.anchor_exprs is not None else None
+        vals = [v for v in (l, h, a) if v is not None]
+        if ob.kind == "well-defined":
+            ok = all(v.is_real and v.is_finite for v in vals)
+            return "also violated in exact arithmetic" if not ok else "holds in exact arithmetic: a floating-point effect"
+        if not all(v.is_Rational for v in vals):
+            return "not decidable exactly at this point"
+        L, H = _frac(l), _frac(h)
+        A = _frac(a) if a is not None else None
+        if ob.kind == "non-empty":
+            bad = L > H
+        elif ob.kind == "inside-action-space":
+            bad = L < Fraction(float(spec.act_low[d])) or H > Fraction(float(spec.act_high[d]))
+        elif ob.kind == "anchor-pwl":
+            bad = not (L <= A <= H)
+        else:
+            bad = not ((L < A < H) or (L == A == H))
+        return "also violated in exact arithmetic" if bad else "holds in exact arithmetic: a floating-point effect"
+    except (TypeError, ValueError, AttributeError):
+        return "not decidable exactly at this point"
+
+
+# =============================================================================================
+# Falsification (runs first, on the compiled evaluator)
+# =============================================================================================
+def _thresholds(spec: Any) -> list[Any]:
+    """Expressions g whose zero set is a switching point: predicates, Min/Max ties, sqrt/denominator zeros."""
+    import sympy as sp
+
+    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or []) + list(spec.predicates.values())
+    out: list[Any] = []
+    for e in exprs:
+        for node in sp.preorder_traversal(e):
+            if isinstance(node, sp.core.relational.Relational):
+                out.append(node.lhs - node.rhs)
+            elif isinstance(node, (sp.Min, sp.Max)):
+                out += [a - b for a, b in itertools.combinations(node.args, 2)]
+            elif isinstance(node, sp.Abs):
+                out.append(node.args[0])
+            elif isinstance(node, sp.Pow) and not (node.exp.is_Integer and node.exp > 0):
+                out.append(node.base)
+    unique = []
+    for g in out:
+        if g.free_symbols and g not in unique:
+            unique.append(g)
+    return unique
+
+
+def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 24) -> tuple[np.ndarray, list[set[int]], dict[int, list[float]]]:
+    """Points on and one ulp beside every threshold (moving one coordinate), plus pairwise corners."""
+    import sympy as sp
+
+    blocks, keeps = [], []
+    values: dict[int, set[float]] = {}
+    for g in _thresholds(spec):
+        for s in g.free_symbols:
+            v = spec.symbols.index(s)
+            base = _uniform(spec, rng, per_threshold)
+            root = _solve_along(spec, g, s, v, base)
+            if root is None:
+                continue
+            ok = np.isfinite(root)
+            if not ok.any():
+                continue
+            for shifted in (root, np.nextafter(root, -np.inf), np.nextafter(root, np.inf)):
+                block = base[ok].copy()
+                block[:, v] = shifted[ok]
+                blocks.append(block)
+                keeps.append({v})
+            if len(g.free_symbols) == 1:
+                r = float(root[ok][0])
+                values.setdefault(v, set()).update({r, float(np.nextafter(r, -np.inf)), float(np.nextafter(r, np.inf))})
+    # pairwise corners of single-variable thresholds
+    grid_vars = sorted(values)
+    for v, w in itertools.combinations(grid_vars, 2):
+        combos = list(itertools.product(sorted(values[v]), sorted(values[w])))
+        block = _uniform(spec, rng, len(combos))
+        block[:, v] = [c[0] for c in combos]
+        block[:, w] = [c[1] for c in combos]
+        blocks.append(block)
+        keeps.append({v, w})
+    return blocks, keeps, {v: sorted(vals) for v, vals in values.items()}
+
+
+def _solve_along(spec: Any, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
+    """Roots of g along coordinate v for each base row (closed form if affine, else Newton)."""
+    import sympy as sp
+
+    with np.errstate(all="ignore"):
+        poly = g.as_poly(s)
+        if poly is not None and poly.degree() == 1:
+            a, b = poly.all_coeffs()
+            fa = sp.lambdify(spec.symbols, a, "numpy")
+            fb = sp.lambdify(spec.symbols, b, "numpy")
+            A = np.broadcast_to(fa(*base.T), (len(base),)).astype(float)
+            B = np.broadcast_to(fb(*base.T), (len(base),)).astype(float)
+            return np.where(A != 0, -B / np.where(A != 0, A, 1.0), np.nan)
+        try:
+            fg = sp.lambdify(spec.symbols, g, "numpy")
+            fd = sp.lambdify(spec.symbols, sp.diff(g, s), "numpy")
+        except Exception:  # noqa: BLE001  (a threshold we cannot differentiate: skip it)
+            return None
+        X = base.copy()
+        for _ in range(40):
+            G = np.broadcast_to(fg(*X.T), (len(X),)).astype(float)
+            D = np.broadcast_to(fd(*X.T), (len(X),)).astype(float)
+            X[:, v] = X[:, v] - np.where(D != 0, G / np.where(D != 0, D, 1.0), 0.0)
+        G = np.broadcast_to(fg(*X.T), (len(X),)).astype(float)
+        return np.where(np.abs(G) < 1e-9, X[:, v], np.nan)
+
+
+def _uniform(spec: Any, rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
+
+
+def _falsify(spec: Any, obligations: Sequence[_Obligation], *, seed: int = 0, n_random: int = 20000,
+             hypothesis_examples: int = 150) -> dict[str, dict]:
+    """First counterexample per obligation from random, threshold and hypothesis states."""
+    rng = np.random.default_rng(seed)
+    relations = _Relations(spec)
+    blocks, keeps, values = _threshold_points(spec, rng)
+    found: dict[str, dict] = {}
+
+    def scan(X: np.ndarray, keep: set[int], label: str) -> None:
+        R = _real_states(spec, np.clip(X, spec.obs_low, spec.obs_high), keep, relations)
+        if len(R) == 0:
+            return
+        lo, hi = spec.evaluate_unguarded(R)
+        a0 = spec.anchor_unguarded(R)
+        for ob in obligations:
+            if ob.name in found:
+                continue
+            mask = _violated(ob, spec, lo, hi, a0)
+            if mask.any():
+                i = int(np.argmax(mask))
+                cex = _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
+                cex["found_by"] = label
+                found[ob.name] = cex
+
+    for block, keep in zip(blocks, keeps):
+        scan(block, keep, "threshold points")
+    scan(_uniform(spec, rng, n_random), set(), "random states")
+    if hypothesis_examples and len(found) < len(obligations):
+        _hypothesis_search(spec, obligations, values, hypothesis_examples, seed, scan)
+    return found
+
+
+def _hypothesis_search(spec, obligations, values, examples: int, seed: int, scan) -> None:
+    """A hypothesis search over the box, biased to threshold values; violations go to ``scan``."""
+    try:
+        from hypothesis import HealthCheck, Phase, find, settings
+        from hypothesis import strategies as st
+        from hypothesis.errors import NoSuchExample
+    except ImportError:  # pragma: no cover - a declared dependency
+        return
+    coords = []
+    for i in range(spec.obs_dim):
+        floats = st.floats(float(spec.obs_low[i]), float(spec.obs_high[i]), allow_nan=False)
+        coords.append(st.one_of(floats, st.sampled_from(values[i])) if values.get(i) else floats)
+    batch: list[list[float]] = []
+
+    def collect(point: tuple) -> bool:
+        batch.append(list(point))
+        return False
+
+    config = settings(max_examples=examples, database=None, deadline=None, phases=[Phase.generate],
+                      suppress_health_check=list(HealthCheck), derandomize=True)
+    with contextlib.suppress(NoSuchExample):
+        find(st.tuples(*coords), collect, settings=config)
+    if batch:
+        scan(np.array(batch, dtype=np.float64), set(), "hypothesis search")
+
+
+# =============================================================================================
+# The public entry point
+# =============================================================================================
+def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool = True,
+          z3_timeout_ms: int = 10000, region_budget: int = 20000) -> CheckResult:
+    """Prove or refute a spec's obligations for every state of its declared domain.
+
+    :param spec: a loaded spec, a shipped name, or a path ``file.py[:NAME]``.
+    :param rescale: ``lin`` | ``pwl`` | ``hyp`` | ``clip``, or None for the obligations of all four
+        (anchor obligations then named ``anchor-feasible-pwl[d]`` / ``anchor-feasible-hyp[d]``).
+    :param seed: seed of the falsifier (random and hypothesis states).
+    :param falsify: run the falsifier first (counterexamples fast, and a cross-check of proofs).
+    :param z3_timeout_ms: per-query z3 time limit; a timeout gives ``unknown``.
+    :param region_budget: the most split nodes explored per action dim before ``unknown``.
+    :returns: a :class:`CheckResult` (``exit_code`` 0 when every obligation is proved).
+    :raises SdabError: unknown rescaler; :class:`SpecError` for a malformed spec.
+    """
+    from sdab_verify.spec import load
+
+    if rescale is not None and rescale not in RESCALERS:
+        raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(RESCALERS)}")
+    start = time.perf_counter()
+    spec = load(spec)
+    obligations = _obligations(spec, rescale)
+    falsified = _falsify(spec, obligations, seed=seed) if falsify else {}
+    ctx = _Context(spec)
+    results = []
+    regions_by_dim: dict[int, list[_Region] | str] = {}
+    for ob in obligations:
+        t0 = time.perf_counter()
+        results.append(_check_one(spec, ob, ctx, falsified, regions_by_dim, z3_timeout_ms, region_budget))
+        results[-1].seconds = time.perf_counter() - t0
+    return CheckResult(spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash)
+
+
+def _regions_for(spec: Any, d: int, ctx: _Context, cache: dict, budget: int) -> list[_Region] | str:
+    if d not in cache:
+        anchor = spec.anchor_exprs[d] if spec.anchor_exprs is not None else None
+        splitter = _RegionSplitter(ctx, budget)
+        try:
+            cache[d] = list(splitter.regions((spec.lower[d], spec.upper[d], anchor)))
+        except _Budget:
+            cache[d] = f"region split exceeded its budget of {budget} nodes"
+    return cache[d]
+
+
+def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict, cache: dict,
+               z3_timeout_ms: int, budget: int) -> ObligationResult:
+    if ob.anchored and ob.kind.startswith("anchor") and spec.anchor_exprs is None:
+        return ObligationResult(ob.name, "unknown", "none",
+                                reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim")
+    if ob.name in falsified:
+        cex = falsified[ob.name]
+        return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
+    regions = _regions_for(spec, ob.dim, ctx, cache, budget)
+    if isinstance(regions, str):
+        return ObligationResult(ob.name, "unknown", "region split", reason=regions)
+    prover = _Prover(ctx, ob, spec, z3_timeout_ms)
+    for region in regions:
+        cex = prover.region(region)
+        if cex is not None:
+            return ObligationResult(ob.name, "counterexample", cex["found_by"], cex, regions=len(regions))
+    if prover.unknown:
+        return ObligationResult(ob.name, "unknown", ", ".join(sorted(prover.methods)) or "z3",
+                                reason="; ".join(dict.fromkeys(prover.unknown)), regions=len(regions))
+    method = ", ".join(sorted(prover.methods)) or "region split (no region can violate)"
+    return ObligationResult(ob.name, "proved", method, regions=len(regions))
+
+
+# =============================================================================================
+# All shipped specs: report and benchmark
+# =============================================================================================
+def shipped_specs() -> list[str]:
+    """Every shipped spec, corrected and as printed."""
+    from sdab_verify.spec import names
+
+    return names(include_as_printed=True)
+
+
+def check_all(specs: Sequence[str] | None = None, rescalers: Sequence[str] = RESCALERS,
+              seed: int = 0) -> list[CheckResult]:
+    """Check every spec x rescaler (obligations shared by rescalers are re-checked per rescaler)."""
+    return [check(name, r, seed=seed) for name in (specs or shipped_specs()) for r in rescalers]
+
+
+def render_report(results: Sequence[CheckResult]) -> str:
+    """Markdown: a verdict matrix spec x rescaler, then every counterexample / unknown."""
+    from sdab_verify.spec import load
+
+    lines = ["# Verdicts of the shipped bound specs", "",
+             "Generated by `sdab check --all --report reports/specs.md` (do not edit by hand).",
+             "Each cell: the verdict of every obligation for that rescaler "
+             "(✅ all proved, ❌ a counterexample, ❓ unknown).", ""]
+    specs = list(dict.fromkeys(r.spec for r in results))
+    rescalers = list(dict.fromkeys(r.rescale for r in results))
+    lines.append("| spec | " + " | ".join(rescalers) + " | seconds |")
+    lines.append("|---|" + "---|" * len(rescalers) + "---|")
+    by_key = {(r.spec, r.rescale): r for r in results}
+    for s in specs:
+        cells = []
+        for rs in rescalers:
+            r = by_key.get((s, rs))
+            cells.append(_cell(r) if r else "")
+        total = sum(by_key[(s, rs)].seconds for rs in rescalers if (s, rs) in by_key)
+        lines.append(f"| `{s}` | " + " | ".join(cells) + f" | {total:.2f} |")
+    lines += ["", "## Obligations", ""]
+    for s in specs:
+        spec = load(s)
+        lines += [f"### `{s}`", "", f"{spec.description}", "",
+                  f"Source `{_relative(spec.source)}`, sha256 `{spec.content_hash[:16]}…`.", ""]
+        lines.append("| obligation | " + " | ".join(rescalers) + " |")
+        lines.append("|---|" + "---|" * len(rescalers))
+        names_ = list(dict.fromkeys(o.name for rs in rescalers if (s, rs) in by_key for o in by_key[(s, rs)].obligations))
+        for n in names_:
+            row = []
+            for rs in rescalers:
+                r = by_key.get((s, rs))
+                o = next((o for o in r.obligations if o.name == n), None) if r else None
+                row.append(f"{o.verdict} ({o.method})" if o else "—")
+            lines.append(f"| {n} | " + " | ".join(row) + " |")
+        lines.append("")
+        seen = set()
+        for rs in rescalers:
+            r = by_key.get((s, rs))
+            for o in (r.obligations if r else []):
+                key = (o.name, o.verdict, json.dumps(o.counterexample, sort_keys=True))
+                if o.verdict == "proved" or key in seen:
+                    continue
+                seen.add(key)
+                if o.counterexample:
+                    c = o.counterexample
+                    obs = ", ".join(f"{k}={v:.6g}" for k, v in c["obs"].items())
+                    lines.append(f"- **{o.name}** ({rs}): counterexample at {obs}: {c['violation']} "
+                                 f"(found by {c.get('found_by', o.method)}; {c['confirmed_by']}; {c['exact']}).")
+                else:
+                    lines.append(f"- **{o.name}** ({rs}): unknown -- {o.reason}")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(r: CheckResult) -> str:
+    counts = {v: sum(1 for o in r.obligations if o.verdict == v) for v in VERDICTS}
+    if counts["counterexample"]:
+        bad = [o.name for o in r.obligations if o.verdict == "counterexample"]
+        return "❌ " + ", ".join(bad)
+    if counts["unknown"]:
+        return "❓ " + ", ".join(o.name for o in r.obligations if o.verdict == "unknown")
+    return f"✅ {counts['proved']} proved"
+
+
+def _relative(path: str) -> str:
+    try:
+        return os.path.relpath(path, os.getcwd())
+    except ValueError:
+        return path
+
+
+def write_report(path: str, results: Sequence[CheckResult]) -> None:
+    from sdab_verify.atomic import write_text_atomic
+
+    write_text_atomic(path, render_report(results))
+
+
+def bench_check() -> dict:
+    """Time per shipped spec for all obligations x all rescalers, measured in one run."""
+    rows = []
+    total_start = time.perf_counter()
+    for name in shipped_specs():
+        t0 = time.perf_counter()
+        results = [check(name, r) for r in RESCALERS]
+        seconds = time.perf_counter() - t0
+        rows.append({"spec": name, "seconds": round(seconds, 4),
+                     "obligations": sum(len(r.obligations) for r in results),
+                     "proved": sum(o.verdict == "proved" for r in results for o in r.obligations)})
+    total = time.perf_counter() - total_start
+    for row in rows:
+        row["share_of_total"] = round(row["seconds"] / total, 4) if total else None
+    return {"name": "check", "rows": rows, "total_seconds": round(total, 4), "limit_seconds": 20.0,
+            "within_limit": total <= 20.0}
+
+
+# =============================================================================================
+# CLI
+# =============================================================================================
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``sdab check``."""
+    parser.add_argument("spec", nargs="?", help="shipped spec name or path/to/spec.py[:NAME]")
+    parser.add_argument("--rescale", choices=RESCALERS, default=None,
+                        help="obligations for one rescaler (default: all four)")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--all", action="store_true",
+                        help="check every shipped spec (corrected and as printed) x every rescaler")
+    parser.add_argument("--report", metavar="PATH", help="with --all: write the markdown report (atomically)")
+    parser.add_argument("--seed", type=int, default=0, help="falsifier seed")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    """Run ``sdab check``; returns the exit code (0 all proved, 1 counterexample/unknown)."""
+    if args.all:
+        if args.spec:
+            raise SdabError("give either SPEC or --all, not both")
+        rescalers = (args.rescale,) if args.rescale else RESCALERS
+        results = check_all(rescalers=rescalers, seed=args.seed)
+        if args.report:
+            write_report(args.report, results)
+        if args.json:
+            print(json.dumps([r.to_json() for r in results], indent=2))
+        else:
+            for r in results:
+                _print_human(r)
+            if args.report:
+                print(f"report written to {args.report}")
+        return max(r.exit_code for r in results)
+    if not args.spec:
+        raise SdabError("missing SPEC (a shipped name, path/to/spec.py[:NAME]) or --all")
+    if args.report:
+        raise SdabError("--report needs --all")
+    result = check(args.spec, args.rescale, seed=args.seed)
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        _print_human(result)
+    return result.exit_code
+
+
+def _print_human(result: CheckResult) -> None:
+    marks = {"proved": "proved        ", "counterexample": "COUNTEREXAMPLE", "unknown": "unknown       "}
+    print(f"{result.spec} (rescale {result.rescale}): {result.seconds:.2f} s")
+    for o in result.obligations:
+        line = f"  {marks[o.verdict]}  {o.name:<28} {o.method}"
+        if o.counterexample:
+            c = o.counterexample
+            obs = ", ".join(f"{k}={v:.6g}" for k, v in c["obs"].items())
+            line += f"\n      at {obs}: {c['violation']} ({c['exact']})"
+        elif o.reason:
+            line += f"\n      reason: {o.reason}"
+        print(line)

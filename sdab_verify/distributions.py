@@ -1,0 +1,556 @@
+"""The truncated normal distribution on [low, high] in torch (paper §3.1), stable deep in the tails.
+
+``TruncatedNormal(loc, scale, low=-1.0, high=1.0)`` is N(loc, scale²) conditioned on [low, high]:
+sampling by inverse CDF, ``rsample`` with gradients by *implicit reparameterization* (Figurnov et
+al. 2018, the paper's [11]), ``log_prob``, ``cdf``, ``icdf``, ``entropy``, ``mode``, ``mean`` and
+``variance``.
+
+Guarantee: every sample is finite and lies in [low, high] *in the dtype it is returned in* -- the
+inverse CDF is clamped after the cast, to the bounds rounded inward to the dtype's grid.
+
+Numerics. Everything is computed in float64, whatever the parameters' dtype, and the standardized
+interval [α, β] = [(low - μ)/σ, (high - μ)/σ] falls in one of three regimes:
+
+* **centre** (α <= 0 <= β): the mean lies in the interval; Z = Φ(β) - Φ(α) is a *sum* of two
+  non-negative erf terms (no cancellation, even for σ = 1e3 where Z ~ 1e-3), and the inverse CDF is
+  ``ndtri`` on whichever tail (lower or upper, via the symmetry Φ(-x) = 1 - Φ(x)) is the smaller.
+* **left / right tail** (β < 0 or α > 0): the whole interval lies on one side of the mean, possibly
+  1e9 standard deviations away (μ = 1e3, σ = 1e-6), where Φ underflows and every textbook formula
+  cancels catastrophically. Mirrored by the upper-tail symmetry into one case, the sample is written
+  as an *offset from the bound nearest to the mean*, x = bound ∓ σ s, and s is solved for from the
+  exact equation log Φ(-(w+s)) - log Φ(-w) = c with w the bound's distance from the mean in
+  standard deviations. Written with the Mills ratio R(z) = Φ(-z)/φ(z) (``erfcx``) the Gaussian
+  factors cancel analytically, so s keeps full relative precision for every w; Newton's method
+  converges monotonically because the left side is concave in s.
+
+Moments deep in a tail (w > 10) use the expansion of exp(-s²/2) around the exponential distribution
+that the truncated normal tends to; intervals narrower than one σ use
+Gauss-Legendre quadrature; elsewhere the closed forms are accurate to ~w⁴·eps (< 1e-12).
+Gradients of ``rsample`` are exact implicit derivatives dx/dθ = -(∂F/∂θ)/(∂F/∂x), evaluated in the
+same stable parameterization and attached through a first-order surrogate (so second derivatives
+are not available). Their error is absolute, ~eps times the size of the terms; relative accuracy can
+be lost where a derivative is itself ~1e-12 or smaller, which only happens deep in a tail.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import torch
+from torch.distributions import Distribution, constraints
+from torch.distributions.utils import broadcast_all
+
+_LN2 = math.log(2.0)
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+_LOG_SQRT_PI_2 = 0.5 * math.log(math.pi / 2.0)
+_SQRT_PI_2 = math.sqrt(math.pi / 2.0)
+_SQRT1_2 = math.sqrt(0.5)
+_HALF_LOG_2PIE = 0.5 * math.log(2.0 * math.pi * math.e)
+_EPS64 = torch.finfo(torch.float64).eps
+
+_CF_FROM = 6.0  # e(z) by continued fraction from here on (direct formula loses ~z² eps)
+_CF_TERMS = 40  # relative error < 3e-16 for z >= 6 (checked against mpmath in the tests)
+_SERIES_FROM = 10.0  # tail moments by the series from here on (closed forms lose ~w⁴ eps)
+_SERIES_TERMS = 30  # truncation error < (2/w²)^n n! ~ 1e-18 for w >= 10
+_NARROW = 1.0  # intervals at most this many σ wide: moments by Gauss-Legendre quadrature
+_QUAD_NODES = 32
+_NEWTON_MAX_ITER = 60
+
+
+# --------------------------------------------------------------------------------------------
+# Special functions in float64
+# --------------------------------------------------------------------------------------------
+def _log1mexp(x: torch.Tensor) -> torch.Tensor:
+    """log(1 - exp(x)) for x <= 0, accurate at both ends (Mächler 2012)."""
+    near = x > -_LN2
+    # Each branch gets only the inputs it is accurate for, so neither produces NaN/inf gradients.
+    x_near = torch.where(near, x, torch.full_like(x, -_LN2))
+    x_far = torch.where(near, torch.full_like(x, -_LN2), x)
+    return torch.where(near, torch.log(-torch.expm1(x_near)), torch.log1p(-torch.exp(x_far)))
+
+
+def _mills_excess(z: torch.Tensor) -> torch.Tensor:
+    """e(z) = φ(z)/Φ(-z) - z for z >= 0: the inverse Mills ratio minus z (~1/z for large z).
+
+    Direct below ``_CF_FROM``; above, Laplace's continued fraction e(z) = 1/(z + 2/(z + 3/(z + ...))),
+    which keeps full relative precision where the direct difference would cancel.
+    """
+    small = z < _CF_FROM
+    z_small = torch.where(small, z, torch.full_like(z, _CF_FROM))
+    direct = 1.0 / (_SQRT_PI_2 * torch.special.erfcx(z_small * _SQRT1_2)) - z_small
+    z_large = torch.where(small, torch.full_like(z, _CF_FROM), z)
+    tail = torch.zeros_like(z)
+    for k in range(_CF_TERMS, 1, -1):
+        tail = k / (z_large + tail)
+    return torch.where(small, direct, 1.0 / (z_large + tail))
+
+
+class _LogMills(torch.autograd.Function):
+    """log R(z) = log(Φ(-z)/φ(z)) for z >= 0, with the stable derivative d/dz log R = -e(z).
+
+    (Autograd through ``erfcx`` computes 2x·erfcx(x) - 2/√π, which cancels to 0 for large x.)
+    """
+
+    @staticmethod
+    def forward(ctx: Any, z: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(z)
+        return torch.log(torch.special.erfcx(z * _SQRT1_2)) + _LOG_SQRT_PI_2
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        (z,) = ctx.saved_tensors
+        return -grad * _mills_excess(z)
+
+
+def _log_mills(z: torch.Tensor) -> torch.Tensor:
+    return _LogMills.apply(z)
+
+
+def _log_gauss_mass(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """log(Φ(b) - Φ(a)) for a <= b (any signs), never subtracting two numbers close to 1."""
+    left, right = b <= 0, a >= 0
+    centre = ~(left | right)
+    la, lb = torch.special.log_ndtr(a), torch.special.log_ndtr(b)
+    lma, lmb = torch.special.log_ndtr(-a), torch.special.log_ndtr(-b)
+    in_left = lb + _log1mexp(torch.clamp(la - lb, max=0.0))
+    in_right = lma + _log1mexp(torch.clamp(lmb - lma, max=0.0))
+    a_c = torch.where(centre, a, -torch.ones_like(a))
+    b_c = torch.where(centre, b, torch.ones_like(b))
+    in_centre = torch.log(0.5 * (torch.erf(b_c * _SQRT1_2) - torch.erf(a_c * _SQRT1_2)))
+    return torch.where(left, in_left, torch.where(right, in_right, in_centre))
+
+
+def _inward_bound(value: torch.Tensor, dtype: torch.dtype, up: bool) -> torch.Tensor:
+    """``value`` (float64) rounded to ``dtype`` towards the inside of the interval."""
+    cast = value.to(dtype)
+    if up:  # a lower bound: the result must be >= value
+        return torch.where(cast.double() < value, torch.nextafter(cast, torch.full_like(cast, math.inf)), cast)
+    return torch.where(cast.double() > value, torch.nextafter(cast, torch.full_like(cast, -math.inf)), cast)
+
+
+class _Std(NamedTuple):
+    """The standardized interval and its regime, all float64 (see the module docstring)."""
+
+    mu: torch.Tensor
+    sigma: torch.Tensor
+    low: torch.Tensor
+    high: torch.Tensor
+    alpha: torch.Tensor
+    beta: torch.Tensor
+    centre: torch.Tensor  # bool: α <= 0 <= β
+    left: torch.Tensor  # bool: β < 0, interval below the mean; its near bound is ``high``
+    w: torch.Tensor  # tails: distance of the near bound from the mean (in σ); 1 elsewhere
+    span: torch.Tensor  # (high - low)/σ
+    log_z: torch.Tensor  # log(Φ(β) - Φ(α))
+    log_c: torch.Tensor  # tails: log(Z/φ(w)); 0 elsewhere
+    log_r: torch.Tensor  # tails: log(Φ(-(w+span))/Φ(-w)) (mass ratio far/near end); 0 elsewhere
+    all_centre: bool
+    any_centre: bool
+
+
+# --------------------------------------------------------------------------------------------
+# The distribution
+# --------------------------------------------------------------------------------------------
+class TruncatedNormal(Distribution):
+    """N(loc, scale²) truncated to [low, high].
+
+    :param loc: mean μ of the untruncated normal (any real; need not lie in [low, high]).
+    :param scale: its standard deviation σ > 0 (tested from 1e-6 to 1e3).
+    :param low: lower end of the support (float or tensor broadcastable with ``loc``).
+    :param high: upper end of the support, > low.
+    :param validate_args: as for every torch distribution (checks loc finite, scale > 0, and that
+        ``log_prob`` values lie in the support).
+    """
+
+    arg_constraints = {"loc": constraints.real, "scale": constraints.positive}
+    has_rsample = True
+
+    def __init__(
+        self,
+        loc: torch.Tensor | float,
+        scale: torch.Tensor | float,
+        low: torch.Tensor | float = -1.0,
+        high: torch.Tensor | float = 1.0,
+        validate_args: bool | None = None,
+    ) -> None:
+        self.loc, self.scale = broadcast_all(loc, scale)
+        dtype = self.loc.dtype
+        low64 = torch.as_tensor(low, dtype=torch.float64, device=self.loc.device)
+        high64 = torch.as_tensor(high, dtype=torch.float64, device=self.loc.device)
+        if not (torch.isfinite(low64).all() and torch.isfinite(high64).all() and (low64 < high64).all()):
+            raise ValueError(f"TruncatedNormal needs finite low < high, got low={low!r}, high={high!r}")
+        batch_shape = torch.broadcast_shapes(self.loc.shape, low64.shape, high64.shape)
+        self._low64, self._high64 = low64.expand(batch_shape), high64.expand(batch_shape)
+        self.low = _inward_bound(self._low64, dtype, up=True)
+        self.high = _inward_bound(self._high64, dtype, up=False)
+        super().__init__(batch_shape, validate_args=validate_args)
+
+    @constraints.dependent_property(is_discrete=False, event_dim=0)
+    def support(self) -> constraints.Constraint:
+        return constraints.interval(self.low, self.high)
+
+    def expand(self, batch_shape: torch.Size, _instance: Any = None) -> "TruncatedNormal":
+        shape = torch.Size(batch_shape)
+        return TruncatedNormal(
+            self.loc.expand(shape), self.scale.expand(shape), self._low64.expand(shape), self._high64.expand(shape),
+            validate_args=False,
+        )
+
+    # ---- standardization ---------------------------------------------------------------------
+    def _standardize(self) -> _Std:
+        mu = self.loc.double().expand(self.batch_shape)
+        sigma = self.scale.double().expand(self.batch_shape)
+        low, high = self._low64, self._high64
+        alpha, beta = (low - mu) / sigma, (high - mu) / sigma
+        left, right = beta < 0, alpha > 0
+        centre = ~(left | right)
+        all_centre, any_centre = bool(centre.all()), bool(centre.any())
+        span = (high - low) / sigma
+        one, zero = torch.ones_like(mu), torch.zeros_like(mu)
+        if all_centre:
+            w, log_c, log_r = one, zero, zero
+            log_z = self._centre_log_z(alpha, beta)
+        else:
+            w = torch.where(left, -beta, torch.where(right, alpha, one))
+            log_w = _log_mills(w)
+            log_r = -span * (w + 0.5 * span) + _log_mills(w + span) - log_w
+            log_c = log_w + _log1mexp(log_r)
+            log_z_tail = log_c - 0.5 * w * w - _LOG_SQRT_2PI
+            if any_centre:
+                log_z = torch.where(centre, self._centre_log_z(alpha, beta), log_z_tail)
+                log_c, log_r = torch.where(centre, zero, log_c), torch.where(centre, zero, log_r)
+            else:
+                log_z = log_z_tail
+        return _Std(mu, sigma, low, high, alpha, beta, centre, left, w, span, log_z, log_c, log_r,
+                    all_centre, any_centre)
+
+    @staticmethod
+    def _centre_log_z(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+        # α <= 0 <= β: erf(β/√2) >= 0 >= erf(α/√2), so this difference is a sum (no cancellation).
+        centre = (alpha <= 0) & (beta >= 0)
+        a = torch.where(centre, alpha, -torch.ones_like(alpha))
+        b = torch.where(centre, beta, torch.ones_like(beta))
+        return torch.log(0.5 * (torch.erf(b * _SQRT1_2) - torch.erf(a * _SQRT1_2)))
+
+    @staticmethod
+    def _tail_offset(p: _Std, x: torch.Tensor) -> torch.Tensor:
+        """s = distance of x from the near bound, in σ (>= 0 on the support)."""
+        return torch.where(p.left, p.high - x, x - p.low) / p.sigma
+
+    # ---- density -----------------------------------------------------------------------------
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        """log density; -inf outside [low, high] (with validation off)."""
+        if self._validate_args:
+            self._validate_sample(value)
+        p = self._standardize()
+        x = torch.as_tensor(value, device=p.mu.device).double()
+        xi = (x - p.mu) / p.sigma
+        centre_lp = -0.5 * xi * xi - _LOG_SQRT_2PI - torch.log(p.sigma) - p.log_z
+        if p.all_centre:
+            lp = centre_lp
+        else:
+            s = self._tail_offset(p, x)
+            tail_lp = -s * (p.w + 0.5 * s) - p.log_c - torch.log(p.sigma)
+            lp = torch.where(p.centre, centre_lp, tail_lp) if p.any_centre else tail_lp
+        inside = (x >= p.low) & (x <= p.high)
+        return torch.where(inside, lp, torch.full_like(lp, -math.inf)).to(self.loc.dtype)
+
+    def cdf(self, value: torch.Tensor) -> torch.Tensor:
+        """P(X <= value)."""
+        if self._validate_args:
+            self._validate_sample(value)
+        p = self._standardize()
+        x = torch.as_tensor(value, device=p.mu.device).double()
+        x = torch.minimum(torch.maximum(x, p.low), p.high)
+        xi = (x - p.mu) / p.sigma
+        centre_f = torch.exp(_log_gauss_mass(torch.minimum(p.alpha, xi), xi) - p.log_z)
+        if p.all_centre:
+            f = centre_f
+        else:
+            s = self._tail_offset(p, x)
+            log_g = _log_mills(p.w + s) - _log_mills(p.w) - s * (p.w + 0.5 * s)  # log Φ(-(w+s))/Φ(-w)
+            one_minus_r = -torch.expm1(p.log_r)
+            from_near = -torch.expm1(log_g) / one_minus_r  # mass between the near bound and x
+            tail_f = torch.where(p.left, 1.0 - from_near, from_near)
+            f = torch.where(p.centre, centre_f, tail_f) if p.any_centre else tail_f
+        return f.clamp(0.0, 1.0).to(self.loc.dtype)
+
+    # ---- sampling ----------------------------------------------------------------------------
+    def icdf(self, value: torch.Tensor) -> torch.Tensor:
+        """Quantile function on [0, 1] (not differentiable; use ``rsample`` for gradients)."""
+        with torch.no_grad():
+            p = self._standardize()
+            u = torch.as_tensor(value, device=p.mu.device).double().clamp(0.0, 1.0)
+            return self._to_dtype(self._icdf64(p, u))
+
+    def sample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def rsample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:
+        """Inverse-CDF sample with implicit-reparameterization gradients w.r.t. loc and scale."""
+        shape = self._extended_shape(sample_shape)
+        with torch.no_grad():
+            p = self._standardize()
+            u = torch.rand(shape, dtype=torch.float64, device=p.mu.device)
+            x = self._icdf64(p, u)
+        needs_grad = torch.is_grad_enabled() and (self.loc.requires_grad or self.scale.requires_grad)
+        if needs_grad:
+            with torch.no_grad():
+                dx_dmu, dx_dsigma = self._implicit_grads(p, x)
+            mu = self.loc.double()
+            sigma = self.scale.double()
+            # Value stays x exactly (the bracketed terms are 0); gradients are the implicit ones.
+            x = x + dx_dmu * (mu - mu.detach()) + dx_dsigma * (sigma - sigma.detach())
+        return self._to_dtype(x)
+
+    def _to_dtype(self, x64: torch.Tensor) -> torch.Tensor:
+        """Cast, then clamp to the bounds rounded inward in the dtype: the hard guarantee."""
+        x = torch.nan_to_num(x64.to(self.loc.dtype), nan=0.0)  # NaN cannot arise from valid parameters
+        return torch.minimum(torch.maximum(x, self.low), self.high)
+
+    def _icdf64(self, p: _Std, u: torch.Tensor) -> torch.Tensor:
+        shape = u.shape
+        bs = lambda t: t.expand(shape)  # noqa: E731
+        log_u, log_1mu = torch.log(u), torch.log1p(-u)
+        x = torch.empty(shape, dtype=torch.float64, device=u.device)
+        centre = bs(p.centre)
+        if p.any_centre:
+            # Φ(ξ) = Φ(α) + u Z and Φ(-ξ) = Φ(-β) + (1 - u) Z; invert the smaller one.
+            log_lower = torch.logaddexp(bs(torch.special.log_ndtr(p.alpha)), log_u + bs(p.log_z))
+            log_upper = torch.logaddexp(bs(torch.special.log_ndtr(-p.beta)), log_1mu + bs(p.log_z))
+            xi = torch.where(
+                log_lower < log_upper,
+                torch.special.ndtri(torch.exp(log_lower)),
+                -torch.special.ndtri(torch.exp(log_upper)),
+            )
+            x_centre = bs(p.mu) + bs(p.sigma) * xi
+            x = x_centre if p.all_centre else torch.where(centre, x_centre, x)
+        if not p.all_centre:
+            tail = ~centre
+            left = bs(p.left)[tail]
+            log_r = bs(p.log_r)[tail]
+            # The fraction of the tail mass between the near bound and x is u' (u' = 1 - u on the
+            # left, where the near bound is ``high``). c = log(1 - u'(1 - r)).
+            lu, l1mu = log_u[tail], log_1mu[tail]
+            c = torch.where(left, torch.logaddexp(lu, l1mu + log_r), torch.logaddexp(l1mu, lu + log_r))
+            s = _solve_tail_offset(bs(p.w)[tail], bs(p.span)[tail], c)
+            sigma = bs(p.sigma)[tail]
+            x[tail] = torch.where(left, bs(p.high)[tail] - sigma * s, bs(p.low)[tail] + sigma * s)
+        return torch.minimum(torch.maximum(x, bs(p.low)), bs(p.high))
+
+    def _implicit_grads(self, p: _Std, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """dx/dμ and dx/dσ at fixed CDF level, i.e. -(∂F/∂θ)/(∂F/∂x), for samples x (float64)."""
+        shape = x.shape
+        bs = lambda t: t.expand(shape)  # noqa: E731
+        d_mu, d_sigma = torch.zeros_like(x), torch.zeros_like(x)
+        centre = bs(p.centre)
+        if p.any_centre:
+            dm, ds = _centre_grads(bs(p.mu), bs(p.sigma), bs(p.alpha), bs(p.beta), bs(p.log_z), x)
+            d_mu, d_sigma = (dm, ds) if p.all_centre else (torch.where(centre, dm, d_mu), torch.where(centre, ds, d_sigma))
+        if not p.all_centre:
+            tail = ~centre
+            s = self._tail_offset(p, x.expand(shape))  # broadcasts p fields against x
+            dm, ds = _tail_grads(bs(p.w)[tail], bs(p.span)[tail], bs(p.log_r)[tail], s.expand(shape)[tail])
+            d_mu[tail] = dm
+            d_sigma[tail] = torch.where(bs(p.left)[tail], -ds, ds)
+        finite = lambda t: torch.nan_to_num(t, nan=0.0, posinf=0.0, neginf=0.0)  # noqa: E731
+        return finite(d_mu), finite(d_sigma)
+
+    # ---- summaries ---------------------------------------------------------------------------
+    @property
+    def mode(self) -> torch.Tensor:
+        return torch.minimum(torch.maximum(self.loc, self.low), self.high)
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return self._moments()[0].to(self.loc.dtype)
+
+    @property
+    def variance(self) -> torch.Tensor:
+        return self._moments()[1].to(self.loc.dtype)
+
+    @property
+    def stddev(self) -> torch.Tensor:
+        return self.variance.sqrt()
+
+    def entropy(self) -> torch.Tensor:
+        return self._moments()[2].to(self.loc.dtype)
+
+    def _moments(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mean, variance, entropy) in float64."""
+        p = self._standardize()
+        mean, var, ent = _centre_moments(p) if p.any_centre else (None, None, None)
+        if not p.all_centre:
+            t_mean, t_var, t_ent = _tail_moments(p)
+            if mean is None:
+                mean, var, ent = t_mean, t_var, t_ent
+            else:
+                mean, var, ent = (torch.where(p.centre, c, t) for c, t in ((mean, t_mean), (var, t_var), (ent, t_ent)))
+        deep = (~p.centre) & (p.w > _SERIES_FROM)
+        narrow = (p.span <= _NARROW) & ~deep
+        for regime, moments in ((deep, _deep_tail_moments), (narrow, _narrow_moments)):
+            if bool(regime.any()):
+                mean, var, ent = (torch.where(regime, new, old) for new, old in zip(moments(p, regime), (mean, var, ent)))
+        return mean, var, ent
+
+
+def _centre_moments(p: _Std) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Closed forms with a = φ(α)/Z, b = φ(β)/Z (valid where α <= 0 <= β, Z from the erf sum)."""
+    a = torch.exp(-0.5 * p.alpha * p.alpha - _LOG_SQRT_2PI - p.log_z)
+    b = torch.exp(-0.5 * p.beta * p.beta - _LOG_SQRT_2PI - p.log_z)
+    # α a and β b where a or b underflowed to 0 next to a huge |α|, |β|: keep 0·inf out.
+    aa = torch.where(a > 0, p.alpha * a, torch.zeros_like(a))
+    bb = torch.where(b > 0, p.beta * b, torch.zeros_like(b))
+    m1, m2 = a - b, 1.0 + aa - bb
+    mean = p.mu + p.sigma * m1
+    var = p.sigma * p.sigma * torch.clamp(m2 - m1 * m1, min=0.0)
+    ent = _HALF_LOG_2PIE + torch.log(p.sigma) + p.log_z + 0.5 * (aa - bb)
+    return mean, var, ent
+
+
+def _tail_moments(p: _Std) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Closed forms in the offset s = |x - near bound|/σ, density ∝ exp(-w s - s²/2) on [0, S].
+
+    Integrating by parts: w + E[s] = (1 - q)/C and w E[s] + E[s²] = 1 - S q/C, q = exp(-S(w + S/2)),
+    C = Z/φ(w). Working about the near bound keeps the mean and variance accurate for narrow
+    intervals far from μ (σ = 1e3, μ = 1e3), where the centred closed forms cancel; the remaining
+    loss, ~w² eps, is why w > 10 goes to the series.
+    """
+    exponent = -p.span * (p.w + 0.5 * p.span)  # log q
+    inv_c = torch.exp(-p.log_c)
+    e_s = -inv_c * torch.expm1(exponent) - p.w
+    e_s2 = 1.0 - p.span * torch.exp(exponent) * inv_c - p.w * e_s
+    mean = torch.where(p.left, p.high - p.sigma * e_s, p.low + p.sigma * e_s)
+    var = p.sigma * p.sigma * torch.clamp(e_s2 - e_s * e_s, min=0.0)
+    ent = torch.log(p.sigma) + p.log_c + p.w * e_s + 0.5 * e_s2
+    return mean, var, ent
+
+
+# --------------------------------------------------------------------------------------------
+# Tail machinery (float64, no autograd)
+# --------------------------------------------------------------------------------------------
+def _solve_tail_offset(w: torch.Tensor, span: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """s in [0, span] with k(s) = log R(w+s) - log R(w) - s (w + s/2) = c, c <= 0.
+
+    k(s) = log Φ(-(w+s)) - log Φ(-w) is concave and decreasing with k'(s) = -1/R(w+s), so Newton's
+    method started to the right of the root converges monotonically. Two upper bounds of the root
+    start it: the tangent at 0 (s <= -c R(w)) and k(s) <= -s(w + s/2).
+    """
+    log_r_w = _log_mills(w)
+    s_tangent = -c * torch.exp(log_r_w)
+    s_quad = -2.0 * c / (w + torch.sqrt(w * w - 2.0 * c))
+    s = torch.minimum(torch.minimum(s_tangent, s_quad), span)
+    s = torch.nan_to_num(s, nan=0.0).clamp(min=0.0)
+    for _ in range(_NEWTON_MAX_ITER):
+        log_r_ws = _log_mills(w + s)
+        k = log_r_ws - log_r_w - s * (w + 0.5 * s)
+        r_ws = torch.exp(log_r_ws)
+        s_new = torch.minimum((s + (k - c) * r_ws).clamp(min=0.0), span)
+        # Stop at the noise floor: k and c carry absolute errors ~eps (1 + |c|), i.e. ~eps R(w+s) in s.
+        floor = 8.0 * _EPS64 * (s_new + r_ws * (1.0 + c.abs() - log_r_w))
+        done = bool(((s_new - s).abs() <= floor).all())
+        s = s_new
+        if done:
+            break
+    return s
+
+
+def _centre_grads(mu, sigma, alpha, beta, log_z, x) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: ANN001
+    """Implicit derivatives when α <= 0 <= β.
+
+    With F the CDF, T_A = (1 - F) φ(α)/φ(ξ) and T_B = F φ(β)/φ(ξ):
+    dx/dμ = 1 - T_A - T_B and dx/dσ = ξ - α T_A - β T_B (→ 1 and ξ without truncation).
+    """
+    xi = torch.minimum(torch.maximum((x - mu) / sigma, alpha), beta)
+    log_f = _log_gauss_mass(alpha, xi) - log_z
+    log_1mf = _log_gauss_mass(xi, beta) - log_z
+    t_a = torch.exp(log_1mf + 0.5 * (xi - alpha) * (xi + alpha))
+    t_b = torch.exp(log_f + 0.5 * (xi - beta) * (xi + beta))
+    aa = torch.where(t_a > 0, alpha * t_a, torch.zeros_like(t_a))
+    bb = torch.where(t_b > 0, beta * t_b, torch.zeros_like(t_b))
+    return 1.0 - t_a - t_b, xi - aa - bb
+
+
+def _tail_grads(w, span, log_r, s) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: ANN001
+    """Implicit derivatives in the tails, in the offset parameterization x = bound ∓ σ s.
+
+    G(s) = (1 - g(s))/(1 - r), g(s) = Φ(-(w+s))/Φ(-w), is held fixed; with λ = 1/R = z + e(z):
+    ds/dw = [(λ(w) - λ(w+s)) - ρ (λ(w) - λ(w+S))] R(w+s), ds/dS = ρ λ(w+S) R(w+s), ρ = G r / g(s).
+    Then dx/dμ = -ds/dw and dx/dσ = ∓(s - w ds/dw - S ds/dS) (- when the near bound is high).
+    Returns (dx/dμ, s - w ds/dw - S ds/dS).
+    """
+    log_r_ws = _log_mills(w + s)
+    log_g = log_r_ws - _log_mills(w) - s * (w + 0.5 * s)
+    big_g = torch.expm1(log_g) / torch.expm1(log_r)
+    rho = big_g * torch.exp(log_r - log_g)
+    e_w, e_ws, e_wspan = _mills_excess(w), _mills_excess(w + s), _mills_excess(w + span)
+    r_ws = torch.exp(log_r_ws)
+    ds_dw = ((-s + e_w - e_ws) - rho * (-span + e_w - e_wspan)) * r_ws
+    ds_dspan = rho * (w + span + e_wspan) * r_ws
+    return -ds_dw, s - w * ds_dw - span * ds_dspan
+
+
+def _narrow_moments(p: _Std, narrow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mean, variance, entropy of intervals at most one σ wide (not deep in a tail), by quadrature.
+
+    Closed forms lose ~eps/S² there (the variance ~S²/12 is a difference of O(1) terms). In the offset
+    s from the end nearer to μ (from ``low`` in the centre) the density is ∝ exp(-(w s + s²/2)) on
+    [0, S] with |w| S <= 10, a smooth integrand that 32 Gauss-Legendre nodes integrate to ~1e-16;
+    the variance is summed about the mean, so nothing cancels.
+    """
+    nodes, weights = _gauss_legendre(p.mu.device)
+    shape = (-1,) + (1,) * p.mu.dim()
+    span = torch.where(narrow, p.span, torch.ones_like(p.span))
+    w = torch.where(p.left, -p.beta, p.alpha)
+    w = torch.where(narrow, w, torch.zeros_like(w))
+    s = 0.5 * span * (1.0 + nodes.reshape(shape))
+    quad_w = 0.5 * span * weights.reshape(shape)
+    energy = s * (w + 0.5 * s)
+    g = quad_w * torch.exp(-energy)
+    c = g.sum(0)
+    e_s = (g * s).sum(0) / c
+    var_s = (g * (s - e_s) ** 2).sum(0) / c
+    ent_s = torch.log(c) + (g * energy).sum(0) / c
+    mean = torch.where(p.left, p.high - p.sigma * e_s, p.low + p.sigma * e_s)
+    return mean, p.sigma * p.sigma * var_s, torch.log(p.sigma) + ent_s
+
+
+_GL_CACHE: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def _gauss_legendre(device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    key = str(device)
+    if key not in _GL_CACHE:
+        import numpy as np
+
+        x, wts = np.polynomial.legendre.leggauss(_QUAD_NODES)
+        _GL_CACHE[key] = (torch.as_tensor(x, device=device), torch.as_tensor(wts, device=device))
+    return _GL_CACHE[key]
+
+
+def _deep_tail_moments(p: _Std, deep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mean, variance, entropy where the near bound is w > 10 σ from the mean.
+
+    With v = w s the density is ∝ exp(-v) exp(-ε v²/2) on [0, V], ε = 1/w², V = w S. Expanding the
+    second factor, I_m = ∫ v^m e^{-v} e^{-εv²/2} = Σ_n (-ε/2)^n/n! Γ(m+2n+1) P(m+2n+1, V), with P the
+    regularized incomplete gamma function; the terms shrink by ~2εn, so 30 terms reach ~1e-18.
+    """
+    w = torch.where(deep, p.w, torch.full_like(p.w, 2 * _SERIES_FROM))
+    big_v = torch.where(deep, p.span, torch.ones_like(p.span)) * w
+    eps = 1.0 / (w * w)
+    n = torch.arange(_SERIES_TERMS, dtype=torch.float64, device=w.device).reshape((-1,) + (1,) * w.dim())
+    sign = torch.where(n % 2 == 0, 1.0, -1.0)
+
+    def integral(m: int) -> torch.Tensor:
+        k = m + 2.0 * n + 1.0
+        log_coef = n * torch.log(0.5 * eps) - torch.lgamma(n + 1.0) + torch.lgamma(k)
+        return (sign * torch.exp(log_coef) * torch.special.gammainc(k, big_v)).sum(0)
+
+    i0, i1, i2 = integral(0), integral(1), integral(2)
+    ev, ev2 = i1 / i0, i2 / i0
+    unit = p.sigma / w  # one unit of v, in x
+    mean = torch.where(p.left, p.high - unit * ev, p.low + unit * ev)
+    var = unit * unit * torch.clamp(ev2 - ev * ev, min=0.0)
+    ent = torch.log(unit) + torch.log(i0) + ev + 0.5 * eps * ev2
+    return mean, var, ent

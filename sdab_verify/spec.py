@@ -1,0 +1,853 @@
+"""Bound specs: one symbolic source, compiled to fast numpy / torch / scalar evaluators.
+
+A spec is a plain Python module that defines ``SPEC = Spec(...)`` (see the README for a complete
+example). The bounds a_L(s), a_U(s) (and optionally the anchor a_0(s)) are sympy expressions in the
+observation symbols, built from ``+ - * /``, powers, ``sqrt``, ``Abs``, ``Min``, ``Max``,
+``Piecewise`` and a few elementary functions. From that one source this module compiles
+
+* a vectorized numpy evaluator (``bounds(obs)`` for a batch),
+* a scalar pure-Python evaluator (the same code printed for ``math``; used for a single
+  observation because numpy's per-call overhead dominates at batch 1),
+* a torch evaluator (``bounds_torch``),
+
+and keeps the symbolic expressions (``lower``, ``upper``, ``anchor_exprs``, ``predicates``,
+``relations``) for :mod:`sdab_verify.check`, which proves or refutes the spec for all states.
+
+Parameters (ε, θ_T, ...) are substituted as the *exact* rational value of the number given (a
+Python float 0.3 becomes the rational 5404319552844595/2**54, the very number the compiled
+evaluator uses), so predicate thresholds in the proof and in floating point are the same numbers.
+
+Runtime guard: a non-finite observation, a bound that is not a finite number, or an empty
+interval (a_L > a_U) raises :class:`~sdab_verify.errors.SpecError`; an inverted interval is never
+returned.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import math
+import pkgutil
+import re
+import sys
+from fractions import Fraction
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from sdab_verify.errors import SpecError
+
+__all__ = ["Spec", "load", "names", "SpecError"]
+
+#: sympy function name -> (numpy, math, torch) spelling. Anything else in a bound is rejected.
+_ELEMENTARY: dict[str, tuple[str, str, str]] = {
+    "exp": ("_np.exp", "_m.exp", "_torch.exp"),
+    "log": ("_np.log", "_m.log", "_torch.log"),
+    "sin": ("_np.sin", "_m.sin", "_torch.sin"),
+    "cos": ("_np.cos", "_m.cos", "_torch.cos"),
+    "tan": ("_np.tan", "_m.tan", "_torch.tan"),
+    "tanh": ("_np.tanh", "_m.tanh", "_torch.tanh"),
+    "atan": ("_np.arctan", "_m.atan", "_torch.atan"),
+    "floor": ("_np.floor", "_m.floor", "_torch.floor"),
+    "ceiling": ("_np.ceil", "_m.ceil", "_torch.ceil"),
+    "sign": ("_np.sign", "_sign", "_torch.sign"),
+}
+#: the structural heads the printers understand (besides the elementary functions)
+_STRUCTURAL = {"Add", "Mul", "Pow", "Abs", "Min", "Max", "Piecewise"}
+_BOOLEAN_HEADS = {"And", "Or", "Not", "StrictLessThan", "LessThan", "StrictGreaterThan",
+                  "GreaterThan", "Equality", "Unequality", "BooleanTrue", "BooleanFalse"}
+
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_ANCHORED = ("pwl", "hyp")
+
+
+# ---------------------------------------------------------------------------------------------
+# Printing sympy expressions to Python source for three backends
+# ---------------------------------------------------------------------------------------------
+class _Printer:
+    """Print a (parameter-free) sympy expression as Python source for one backend.
+
+    ``backend`` is ``"numpy"`` (vectorized; Piecewise -> nested ``where``), ``"math"`` (scalar
+    floats; Piecewise -> conditional expressions, evaluated lazily) or ``"torch"``. Constants are
+    hoisted into ``self.constants`` (name -> float) so the torch backend can pre-build tensors.
+    """
+
+    def __init__(self, backend: str, variables: dict[Any, str]) -> None:
+        self.backend = backend
+        self.variables = variables
+        self.constants: dict[str, float] = {}
+
+    # -- leaves ------------------------------------------------------------------------------
+    def const(self, value: float) -> str:
+        if self.backend != "torch":
+            if math.isnan(value):
+                return "_nan"
+            if math.isinf(value):
+                return "_inf" if value > 0 else "(-_inf)"
+            return repr(float(value))
+        key = f"_c{len(self.constants)}"
+        for name, existing in self.constants.items():
+            if existing == value or (math.isnan(existing) and math.isnan(value)):
+                return name
+        self.constants[key] = value
+        return key
+
+    def emit(self, e: Any) -> str:
+        import sympy as sp
+
+        if e in self.variables:
+            return self.variables[e]
+        if e is sp.S.true:
+            return "True"
+        if e is sp.S.false:
+            return "False"
+        if e.is_Number or e in (sp.oo, -sp.oo, sp.zoo, sp.nan):
+            return self.const(float(e) if e not in (sp.zoo, sp.nan) else float("nan"))
+        if e.is_NumberSymbol:  # pi, E
+            return self.const(float(e))
+        head = type(e).__name__
+        method = getattr(self, f"_{head}", None)
+        if method is not None:
+            return method(e)
+        if head in _ELEMENTARY:
+            column = {"numpy": 0, "math": 1, "torch": 2}[self.backend]
+            return f"{_ELEMENTARY[head][column]}({self.emit(e.args[0])})"
+        raise ValueError(f"unsupported construct {head} in {e}")
+
+    # -- arithmetic ----------------------------------------------------------------------------
+    def _Add(self, e: Any) -> str:
+        return "(" + " + ".join(self.emit(a) for a in e.args) + ")"
+
+    def _Mul(self, e: Any) -> str:
+        numer, denom = [], []
+        for factor in e.args:
+            if factor.is_Pow and factor.exp.is_Integer and factor.exp < 0:
+                denom.append(self.emit(factor.base ** (-factor.exp)))
+            else:
+                numer.append(self.emit(factor))
+        text = "*".join(numer) if numer else self.const(1.0)
+        if denom:
+            text = f"({text})/({'*'.join(denom)})"
+        return f"({text})"
+
+    def _Pow(self, e: Any) -> str:
+        import sympy as sp
+
+        base, exp = e.base, e.exp
+        if exp == sp.S.Half:
+            return f"{self._fn('sqrt')}({self.emit(base)})"
+        if exp == -sp.S.Half:
+            return f"({self.const(1.0)}/{self._fn('sqrt')}({self.emit(base)}))"
+        if exp.is_Integer:
+            n = int(exp)
+            b = self.emit(base)
+            power = "*".join([b] * abs(n)) if abs(n) <= 3 else f"{b}**{abs(n)}"
+            return f"({power})" if n > 0 else f"({self.const(1.0)}/({power}))"
+        return f"{self._fn('pow')}({self.emit(base)}, {self.emit(exp)})"
+
+    def _fn(self, name: str) -> str:
+        table = {
+            "sqrt": ("_np.sqrt", "_m.sqrt", "_torch.sqrt"),
+            "pow": ("_np.power", "_m.pow", "_torch.pow"),
+            "abs": ("_np.abs", "abs", "_torch.abs"),
+            "min": ("_np.minimum", "_min2", "_torch.minimum"),
+            "max": ("_np.maximum", "_max2", "_torch.maximum"),
+            "where": ("_np.where", None, "_torch.where"),
+        }
+        return table[name][{"numpy": 0, "math": 1, "torch": 2}[self.backend]]
+
+    def _Abs(self, e: Any) -> str:
+        return f"{self._fn('abs')}({self.emit(e.args[0])})"
+
+    def _extremum(self, e: Any, which: str) -> str:
+        args = [self.emit(a) for a in e.args]
+        text = args[0]
+        for other in args[1:]:
+            text = f"{self._fn(which)}({text}, {other})"
+        return text
+
+    def _Min(self, e: Any) -> str:
+        return self._extremum(e, "min")
+
+    def _Max(self, e: Any) -> str:
+        return self._extremum(e, "max")
+
+    def _Piecewise(self, e: Any) -> str:
+        import sympy as sp
+
+        text = self.const(float("nan"))  # no case matches: undefined (the checker reports it)
+        for value, cond in reversed(e.args):
+            if cond is sp.S.true:
+                text = self.emit(value)
+                continue
+            if cond is sp.S.false:
+                continue
+            v, c = self.emit(value), self.emit(cond)
+            if self.backend == "math":
+                text = f"({v} if {c} else {text})"
+            else:
+                text = f"{self._fn('where')}({c}, {v}, {text})"
+        return text
+
+    # -- booleans --------------------------------------------------------------------------------
+    def _relation(self, e: Any, op: str) -> str:
+        return f"({self.emit(e.lhs)} {op} {self.emit(e.rhs)})"
+
+    def _StrictLessThan(self, e: Any) -> str:
+        return self._relation(e, "<")
+
+    def _LessThan(self, e: Any) -> str:
+        return self._relation(e, "<=")
+
+    def _StrictGreaterThan(self, e: Any) -> str:
+        return self._relation(e, ">")
+
+    def _GreaterThan(self, e: Any) -> str:
+        return self._relation(e, ">=")
+
+    def _Equality(self, e: Any) -> str:
+        return self._relation(e, "==")
+
+    def _Unequality(self, e: Any) -> str:
+        return self._relation(e, "!=")
+
+    def _junction(self, e: Any, vector_op: str, scalar_op: str) -> str:
+        op = scalar_op if self.backend == "math" else vector_op
+        return "(" + f" {op} ".join(self.emit(a) for a in e.args) + ")"
+
+    def _And(self, e: Any) -> str:
+        return self._junction(e, "&", "and")
+
+    def _Or(self, e: Any) -> str:
+        return self._junction(e, "|", "or")
+
+    def _Not(self, e: Any) -> str:
+        inner = self.emit(e.args[0])
+        return f"(not {inner})" if self.backend == "math" else f"(~{inner})"
+
+
+def _min2(a: float, b: float) -> float:
+    """Scalar min that propagates NaN like ``np.minimum`` (Python's ``min`` does not)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a <= b else b
+
+
+def _max2(a: float, b: float) -> float:
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+def _sign(a: float) -> float:
+    return math.copysign(1.0, a) if a != 0 else 0.0 * a
+
+
+def _compile(exprs: Sequence[Any], symbols: Sequence[Any], backend: str) -> Callable:
+    """Compile ``exprs`` into one Python function of the observation columns/values."""
+    variables = {s: f"x{i}" for i, s in enumerate(symbols)}
+    printer = _Printer(backend, variables)
+    bodies = [printer.emit(e) for e in exprs]
+    args = ", ".join(variables.values())
+    src = f"def _f({args}):\n    return ({', '.join(bodies)},)\n"
+    namespace: dict[str, Any] = {"_np": np, "_m": math, "_nan": math.nan, "_inf": math.inf,
+                                 "_min2": _min2, "_max2": _max2, "_sign": _sign}
+    if backend == "torch":
+        import torch
+
+        namespace["_torch"] = torch
+        for name, value in printer.constants.items():
+            namespace[name] = torch.tensor(value, dtype=torch.float64)
+    exec(compile(src, f"<sdab spec {backend} evaluator>", "exec"), namespace)  # noqa: S102
+    fn = namespace["_f"]
+    fn.source = src  # type: ignore[attr-defined]  (kept for debugging / the README)
+    return fn
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation helpers: every failure names the field
+# ---------------------------------------------------------------------------------------------
+class _FieldError(Exception):
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"field '{field}': {reason}")
+        self.field, self.reason = field, reason
+
+
+def _as_vector(field: str, values: Any, length: int | None = None) -> np.ndarray:
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise _FieldError(field, f"expected a list of numbers ({err})") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise _FieldError(field, f"expected a non-empty 1-D list of numbers, got shape {arr.shape}")
+    if length is not None and arr.size != length:
+        raise _FieldError(field, f"expected {length} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise _FieldError(field, "entries must be finite numbers (the verifier needs a bounded box)")
+    return arr
+
+
+def _exact(field: str, value: Any) -> Any:
+    """The exact rational value of a parameter (floats: their exact binary value)."""
+    import sympy as sp
+
+    if isinstance(value, bool) or not isinstance(value, (int, float, Fraction, sp.Rational, np.number)):
+        if isinstance(value, sp.Basic) and value.is_Number and value.is_finite:
+            return sp.Rational(value)
+        raise _FieldError(field, f"expected a finite number, got {type(value).__name__} {value!r}")
+    if isinstance(value, Fraction):
+        return sp.Rational(value.numerator, value.denominator)
+    if isinstance(value, sp.Rational):
+        return value
+    value = float(value) if isinstance(value, (float, np.floating)) else int(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise _FieldError(field, f"expected a finite number, got {value!r}")
+    return sp.Rational(value)
+
+
+def _float_to_rational(expr: Any) -> Any:
+    """Replace every sympy Float by its exact binary rational value (proof == evaluator)."""
+    import sympy as sp
+
+    floats = expr.atoms(sp.Float)
+    return expr.xreplace({f: sp.Rational(f) for f in floats}) if floats else expr
+
+
+def _check_heads(field: str, expr: Any, boolean: bool) -> None:
+    """Reject functions the compilers and the verifier do not know (e.g. an undefined f(x))."""
+    import sympy as sp
+
+    for node in sp.preorder_traversal(expr):
+        if node is sp.I or node in (sp.nan, sp.zoo):
+            raise _FieldError(field, f"{node} is not a real number (in {expr})")
+        if node.is_Atom:
+            if not (node.is_Symbol or node.is_Number or node.is_NumberSymbol
+                    or node in (sp.S.true, sp.S.false)):
+                raise _FieldError(field, f"unsupported atom {node!r}")
+            continue
+        head = type(node).__name__
+        if head in _STRUCTURAL or head in _ELEMENTARY or head in _BOOLEAN_HEADS or head == "ExprCondPair":
+            continue
+        raise _FieldError(field, f"unsupported function or construct {head} in {expr}")
+
+
+def _sympify(field: str, value: Any, boolean: bool = False) -> Any:
+    import sympy as sp
+
+    if isinstance(value, str) or callable(value) and not isinstance(value, sp.Basic):
+        kind = "a string" if isinstance(value, str) else f"Python code ({type(value).__name__})"
+        raise _FieldError(field, f"expected a sympy expression, got {kind}; write the bound with sympy")
+    try:
+        expr = sp.sympify(value, strict=True)
+    except (sp.SympifyError, TypeError, ValueError) as err:
+        raise _FieldError(field, f"not a symbolic expression: {type(value).__name__} ({err})") from None
+    if boolean:
+        if not isinstance(expr, sp.logic.boolalg.Boolean) or not (expr.is_Relational or isinstance(expr, sp.logic.boolalg.BooleanFunction) or expr in (sp.S.true, sp.S.false)):
+            raise _FieldError(field, f"expected a boolean condition (e.g. x > 0), got {expr}")
+    elif not isinstance(expr, sp.Expr):
+        raise _FieldError(field, f"expected a number-valued expression, got {type(expr).__name__} {expr}")
+    if not boolean and expr.has(sp.I):
+        raise _FieldError(field, f"{expr} is complex, not a real number")
+    _check_heads(field, expr, boolean)
+    return _float_to_rational(expr)
+
+
+def _caller_file(depth: int = 2) -> str:
+    frame = sys._getframe(depth)
+    return frame.f_code.co_filename
+
+
+# ---------------------------------------------------------------------------------------------
+# The spec
+# ---------------------------------------------------------------------------------------------
+class Spec:
+    """A state-dependent action-bound spec (see the module docstring and the README).
+
+    :param name: the spec's name, e.g. ``"pendulum-stabilize"``.
+    :param env_id: the gymnasium id the spec is for (``"Pendulum-v1"``).
+    :param obs: the observation symbols (sympy Symbols or names), one per observation dim.
+    :param obs_low: declared domain, lower corner of the observation box (finite).
+    :param obs_high: declared domain, upper corner of the observation box (finite).
+    :param act_low: the environment's static action space, lower end per action dim.
+    :param act_high: the environment's static action space, upper end per action dim.
+    :param lower: a_L(s) per action dim (sympy expressions in the obs and parameter symbols).
+    :param upper: a_U(s) per action dim.
+    :param env_kwargs: keyword arguments for ``gymnasium.make``.
+    :param description: one paragraph for reports.
+    :param parameters: name (or Symbol) -> number, substituted exactly.
+    :param predicates: name -> sympy boolean, for reports and the falsifier's threshold points.
+    :param anchor: a_0(s) per action dim for σ_pwl / σ_hyp (constants or expressions), or None.
+    :param relations: expressions known to be 0 on every real state (e.g. cos²+sin²-1).
+    """
+
+    def __init__(self, *, name: Any = None, env_id: Any = None, obs: Any = None, obs_low: Any = None,
+                 obs_high: Any = None, act_low: Any = None, act_high: Any = None, lower: Any = None,
+                 upper: Any = None, env_kwargs: Any = None, description: str = "",
+                 parameters: Any = None, predicates: Any = None, anchor: Any = None,
+                 relations: Any = None) -> None:
+        self.source = _caller_file()
+        try:
+            self._build(name, env_id, obs, obs_low, obs_high, act_low, act_high, lower, upper,
+                        env_kwargs, description, parameters, predicates, anchor, relations)
+        except _FieldError as err:
+            label = f"spec '{name}'" if isinstance(name, str) else "spec"
+            raise SpecError(f"{self.source}: {label}: {err}") from None
+
+    # -- construction ---------------------------------------------------------------------------
+    def _build(self, name, env_id, obs, obs_low, obs_high, act_low, act_high, lower, upper,
+               env_kwargs, description, parameters, predicates, anchor, relations) -> None:
+        import sympy as sp
+
+        for field, value in (("name", name), ("env_id", env_id), ("obs", obs), ("obs_low", obs_low),
+                             ("obs_high", obs_high), ("act_low", act_low), ("act_high", act_high),
+                             ("lower", lower), ("upper", upper)):
+            if value is None:
+                raise _FieldError(field, "missing (required)")
+        if not isinstance(name, str) or not re.match(r"^[a-z0-9][a-z0-9._-]*$", name):
+            raise _FieldError("name", f"expected a lower-case name like 'pendulum-stabilize', got {name!r}")
+        if not isinstance(env_id, str) or not env_id:
+            raise _FieldError("env_id", f"expected a gymnasium id string, got {env_id!r}")
+        if env_kwargs is not None and not isinstance(env_kwargs, dict):
+            raise _FieldError("env_kwargs", f"expected a dict, got {type(env_kwargs).__name__}")
+        if not isinstance(description, str):
+            raise _FieldError("description", "expected a string")
+        self.name, self.env_id = name, env_id
+        self.env_kwargs = dict(env_kwargs or {})
+        self.description = description
+
+        self.obs_names = self._obs_names(obs)
+        self.symbols = tuple(sp.Symbol(n, real=True) for n in self.obs_names)
+        self.obs_dim = len(self.symbols)
+        self.obs_low = _as_vector("obs_low", obs_low, self.obs_dim)
+        self.obs_high = _as_vector("obs_high", obs_high, self.obs_dim)
+        if np.any(self.obs_low > self.obs_high):
+            i = int(np.argmax(self.obs_low > self.obs_high))
+            raise _FieldError("obs_low", f"domain is empty: obs_low[{i}]={self.obs_low[i]} > obs_high[{i}]={self.obs_high[i]}")
+        self.act_low = _as_vector("act_low", act_low)
+        self.act_dim = self.act_low.size
+        self.act_high = _as_vector("act_high", act_high, self.act_dim)
+        if np.any(self.act_low > self.act_high):
+            raise _FieldError("act_low", "action space is empty: act_low > act_high")
+
+        self.parameters, substitution = self._parameters(parameters)
+        self._substitution = substitution
+        self.lower = self._bound_list("lower", lower)
+        self.upper = self._bound_list("upper", upper)
+        self.anchor_exprs = None if anchor is None else self._bound_list("anchor", anchor)
+        self.predicates = self._predicates(predicates)
+        self.relations = self._relations(relations)
+        self._compile_evaluators()
+        self._smoke_test()
+
+    def _obs_names(self, obs: Any) -> tuple[str, ...]:
+        import sympy as sp
+
+        if isinstance(obs, (str, sp.Basic)) or not isinstance(obs, Iterable):
+            raise _FieldError("obs", "expected a list of sympy Symbols or names, one per observation dim")
+        names_: list[str] = []
+        for item in obs:
+            label = item.name if isinstance(item, sp.Symbol) else item
+            if not isinstance(label, str) or not _NAME_RE.match(label):
+                raise _FieldError("obs", f"{item!r} is not a Symbol or a valid identifier")
+            names_.append(label)
+        if not names_:
+            raise _FieldError("obs", "no observation symbols")
+        if len(set(names_)) != len(names_):
+            dup = next(n for n in names_ if names_.count(n) > 1)
+            raise _FieldError("obs", f"duplicate observation name {dup!r}")
+        return tuple(names_)
+
+    def _parameters(self, parameters: Any) -> tuple[dict[str, float], dict[str, Any]]:
+        import sympy as sp
+
+        if parameters is None:
+            return {}, {}
+        if not isinstance(parameters, dict):
+            raise _FieldError("parameters", f"expected a dict name -> number, got {type(parameters).__name__}")
+        values: dict[str, float] = {}
+        exact: dict[str, Any] = {}
+        for key, value in parameters.items():
+            label = key.name if isinstance(key, sp.Symbol) else key
+            if not isinstance(label, str) or not _NAME_RE.match(label):
+                raise _FieldError("parameters", f"{key!r} is not a Symbol or a valid name")
+            if label in self.obs_names:
+                raise _FieldError("parameters", f"{label!r} is also an observation name")
+            exact[label] = _exact(f"parameters[{label}]", value)
+            values[label] = float(exact[label])
+        return values, exact
+
+    def _resolve(self, field: str, expr: Any) -> Any:
+        """Map free symbols by *name* to the canonical obs symbols / parameter values."""
+        mapping = {}
+        by_name = dict(zip(self.obs_names, self.symbols))
+        for sym in expr.free_symbols:
+            if sym.name in self._substitution:
+                mapping[sym] = self._substitution[sym.name]
+            elif sym.name in by_name:
+                mapping[sym] = by_name[sym.name]
+            else:
+                known = ", ".join(list(self.obs_names) + list(self._substitution))
+                raise _FieldError(field, f"unknown name {sym.name!r} (known: {known})")
+        return expr.xreplace(mapping) if mapping else expr
+
+    def _bound_list(self, field: str, values: Any) -> list[Any]:
+        import sympy as sp
+
+        if isinstance(values, (str, sp.Basic)) or not isinstance(values, (list, tuple)):
+            raise _FieldError(field, f"expected a list with one expression per action dim ({self.act_dim})")
+        if len(values) != self.act_dim:
+            raise _FieldError(field, f"expected {self.act_dim} expression(s) (one per action dim), got {len(values)}")
+        out = []
+        for j, value in enumerate(values):
+            label = f"{field}[{j}]"
+            expr = self._resolve(label, _sympify(label, value))
+            if expr.has(sp.nan, sp.zoo):
+                raise _FieldError(label, f"evaluates to a non-number ({expr})")
+            out.append(expr)
+        return out
+
+    def _predicates(self, predicates: Any) -> dict[str, Any]:
+        if predicates is None:
+            return {}
+        if not isinstance(predicates, dict):
+            raise _FieldError("predicates", "expected a dict name -> boolean expression")
+        out = {}
+        for key, value in predicates.items():
+            if not isinstance(key, str):
+                raise _FieldError("predicates", f"predicate names must be strings, got {key!r}")
+            out[key] = self._resolve(f"predicates[{key}]", _sympify(f"predicates[{key}]", value, boolean=True))
+        return out
+
+    def _relations(self, relations: Any) -> list[Any]:
+        import sympy as sp
+
+        if relations is None:
+            return []
+        if not isinstance(relations, (list, tuple)):
+            raise _FieldError("relations", "expected a list of expressions that equal 0 on every state")
+        out = []
+        for j, value in enumerate(relations):
+            label = f"relations[{j}]"
+            if isinstance(value, sp.Equality):
+                value = value.lhs - value.rhs
+            out.append(self._resolve(label, _sympify(label, value)))
+        return out
+
+    def _compile_evaluators(self) -> None:
+        exprs = list(self.lower) + list(self.upper)
+        try:
+            self._np_fn = _compile(exprs, self.symbols, "numpy")
+            self._scalar_fn = _compile(exprs, self.symbols, "math")
+            self._torch_fn = None  # compiled on first use: importing torch is slow
+            if self.anchor_exprs is not None:
+                self._np_anchor = _compile(self.anchor_exprs, self.symbols, "numpy")
+        except (ValueError, SyntaxError, TypeError) as err:
+            raise _FieldError("lower/upper", f"cannot compile: {err}") from None
+
+    def _smoke_test(self) -> None:
+        """Evaluate once at the domain centre: a bound that is not a number fails here, early."""
+        centre = (self.obs_low + self.obs_high) / 2
+        with np.errstate(all="ignore"):
+            try:
+                values = self._np_fn(*centre[:, None])
+            except Exception as err:  # noqa: BLE001  (user code: report, never a traceback)
+                raise _FieldError("lower/upper", f"evaluating at the domain centre failed: {type(err).__name__}: {err}") from None
+        for j, v in enumerate(values):
+            arr = np.asarray(v)
+            if arr.dtype.kind not in "fiub":
+                field = ("lower" if j < self.act_dim else "upper") + f"[{j % self.act_dim}]"
+                raise _FieldError(field, f"evaluates to a non-number ({arr.dtype})")
+
+    # -- identity ----------------------------------------------------------------------------------
+    @property
+    def content_hash(self) -> str:
+        """sha256 hex of the spec's source file (falls back to the symbolic content)."""
+        try:
+            return hashlib.sha256(Path(self.source).read_bytes()).hexdigest()
+        except OSError:
+            return hashlib.sha256(repr(self).encode()).hexdigest()
+
+    @property
+    def has_anchor(self) -> bool:
+        return self.anchor_exprs is not None
+
+    def __repr__(self) -> str:
+        return (f"Spec(name={self.name!r}, env_id={self.env_id!r}, obs={self.obs_names}, "
+                f"lower={self.lower}, upper={self.upper}, anchor={self.anchor_exprs})")
+
+    # -- evaluation ----------------------------------------------------------------------------------
+    def _as_batch(self, obs: Any) -> tuple[np.ndarray, bool]:
+        try:
+            arr = np.asarray(obs, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise SpecError(f"spec '{self.name}': observation is not numeric ({err})") from None
+        single = arr.ndim == 1
+        if single:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != self.obs_dim:
+            raise SpecError(f"spec '{self.name}': expected obs of shape (batch, {self.obs_dim}) or "
+                            f"({self.obs_dim},), got {np.shape(obs)}")
+        if not np.all(np.isfinite(arr)):
+            row = int(np.argmax(~np.all(np.isfinite(arr), axis=1)))
+            raise SpecError(f"spec '{self.name}': non-finite observation at row {row}: {arr[row].tolist()}")
+        return arr, single
+
+    def _evaluate_batch(self, arr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = arr.shape[0]
+        with np.errstate(all="ignore"):
+            values = self._np_fn(*arr.T)
+        out = np.empty((2 * self.act_dim, n), dtype=np.float64)
+        for j, v in enumerate(values):
+            out[j] = v
+        return out[: self.act_dim].T, out[self.act_dim:].T
+
+    def evaluate_unguarded(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high), each (batch, act_dim), **without** the runtime guard (NaN / empty allowed).
+
+        For the verifier and the fuzzer, which must see violations instead of an exception.
+        """
+        arr, _ = self._as_batch(obs)
+        return self._evaluate_batch(arr)
+
+    def bounds(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Evaluate a_L(s), a_U(s).
+
+        :param obs: shape (batch, obs_dim) or (obs_dim,).
+        :returns: ``(low, high)`` float64, shape (batch, act_dim) or (act_dim,).
+        :raises SpecError: non-finite obs, a bound that is not a finite number, or low > high.
+        """
+        if isinstance(obs, np.ndarray) and obs.ndim == 1 and obs.shape[0] == self.obs_dim:
+            result = self._bounds_single(obs.tolist())
+            if result is not None:
+                return result
+        arr, single = self._as_batch(obs)
+        low, high = self._evaluate_batch(arr)
+        self._guard(arr, low, high)
+        return (low[0], high[0]) if single else (low, high)
+
+    def _bounds_single(self, values: list) -> tuple[np.ndarray, np.ndarray] | None:
+        """The batch-1 fast path; None -> let the vectorized path produce the diagnosis."""
+        for v in values:
+            if not (-math.inf < v < math.inf):
+                return None
+        try:
+            out = self._scalar_fn(*values)
+        except (ValueError, ZeroDivisionError, OverflowError, TypeError):
+            return None  # sqrt of a negative etc.: the vectorized path reports it
+        d = self.act_dim
+        for j in range(d):
+            lo, hi = out[j], out[j + d]
+            if not (-math.inf < lo <= hi < math.inf):
+                return None
+        return np.array(out[:d], dtype=np.float64), np.array(out[d:], dtype=np.float64)
+
+    def _guard(self, arr: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
+        finite = np.isfinite(low) & np.isfinite(high)
+        if not finite.all():
+            i, j = (int(k) for k in np.argwhere(~finite)[0])
+            raise SpecError(
+                f"spec '{self.name}': bound is not a finite number in action dim {j} at obs "
+                f"{arr[i].tolist()} (a_L={float(low[i, j])}, a_U={float(high[i, j])}): no Piecewise case matches, "
+                f"or sqrt/log/division is out of its domain; run `sdab check {self.name}`")
+        empty = low > high
+        if empty.any():
+            i, j = (int(k) for k in np.argwhere(empty)[0])
+            raise SpecError(
+                f"spec '{self.name}': empty action interval in dim {j} at obs {arr[i].tolist()}: "
+                f"a_L={float(low[i, j])!r} > a_U={float(high[i, j])!r}; refusing to hand an inverted interval to a "
+                f"rescaler; run `sdab check {self.name}`")
+
+    def anchor_unguarded(self, obs: Any) -> np.ndarray | None:
+        """a_0(s) (batch, act_dim) without the finiteness guard (for the verifier); None if none."""
+        if self.anchor_exprs is None:
+            return None
+        arr, _ = self._as_batch(obs)
+        with np.errstate(all="ignore"):
+            values = self._np_anchor(*arr.T)
+        out = np.empty((self.act_dim, arr.shape[0]), dtype=np.float64)
+        for j, v in enumerate(values):
+            out[j] = v
+        return out.T
+
+    def anchor(self, obs: Any) -> np.ndarray | None:
+        """a_0(s), float64 of shape (batch, act_dim) or (act_dim,); None if the spec has no anchor."""
+        if self.anchor_exprs is None:
+            return None
+        arr, single = self._as_batch(obs)
+        with np.errstate(all="ignore"):
+            values = self._np_anchor(*arr.T)
+        out = np.empty((self.act_dim, arr.shape[0]), dtype=np.float64)
+        for j, v in enumerate(values):
+            out[j] = v
+        if not np.all(np.isfinite(out)):
+            raise SpecError(f"spec '{self.name}': anchor is not a finite number at some observation")
+        return out.T[0] if single else out.T
+
+    def bounds_torch(self, obs: Any) -> tuple[Any, Any]:
+        """Torch evaluator: same contract as :meth:`bounds`, tensors of the input's dtype.
+
+        Computed in float64, then rounded *inward* to the input dtype (low up, high down), so the
+        returned interval lies inside the exact one; an interval with no number of that dtype
+        inside raises :class:`SpecError`.
+        """
+        import torch
+
+        if not isinstance(obs, torch.Tensor):
+            raise SpecError(f"spec '{self.name}': bounds_torch expects a torch.Tensor, got {type(obs).__name__}")
+        if not obs.is_floating_point():
+            obs = obs.to(torch.get_default_dtype())
+        single = obs.dim() == 1
+        x = obs.unsqueeze(0) if single else obs
+        if x.dim() != 2 or x.shape[1] != self.obs_dim:
+            raise SpecError(f"spec '{self.name}': expected obs of shape (batch, {self.obs_dim}) or "
+                            f"({self.obs_dim},), got {tuple(obs.shape)}")
+        if not bool(torch.isfinite(x).all()):
+            raise SpecError(f"spec '{self.name}': non-finite observation")
+        x64 = x.to(torch.float64)
+        if self._torch_fn is None:
+            self._torch_fn = _compile(list(self.lower) + list(self.upper), self.symbols, "torch")
+        values = self._torch_fn(*x64.unbind(1))
+        cols = [torch.as_tensor(v, dtype=torch.float64, device=x.device).expand(x.shape[0]) for v in values]
+        low64 = torch.stack(cols[: self.act_dim], dim=1)
+        high64 = torch.stack(cols[self.act_dim:], dim=1)
+        low, high = _inward(low64, high64, obs.dtype)
+        if not bool((torch.isfinite(low) & torch.isfinite(high)).all()) or bool((low > high).any()):
+            self._guard(x64.detach().cpu().numpy(), low.detach().to(torch.float64).cpu().numpy(),
+                        high.detach().to(torch.float64).cpu().numpy())
+        return (low[0], high[0]) if single else (low, high)
+
+
+def _inward(low64: Any, high64: Any, dtype: Any) -> tuple[Any, Any]:
+    """Cast to ``dtype`` rounding low up and high down (never outward)."""
+    import torch
+
+    if dtype == torch.float64:
+        return low64, high64
+    low, high = low64.to(dtype), high64.to(dtype)
+    inf = torch.tensor(float("inf"), dtype=dtype, device=low.device)
+    low = torch.where(low.to(torch.float64) < low64, torch.nextafter(low, inf), low)
+    high = torch.where(high.to(torch.float64) > high64, torch.nextafter(high, -inf), high)
+    return low, high
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------------
+_AS_PRINTED_SUFFIX = "-as-printed"
+_BOUNDS_PACKAGE = "sdab_verify.bounds"
+_CACHE: dict[tuple[str, str], Spec] = {}
+
+
+def _bounds_dir(sub: str = "") -> Path:
+    package = importlib.import_module(_BOUNDS_PACKAGE + (f".{sub}" if sub else ""))
+    return Path(package.__file__).parent
+
+
+def names(include_as_printed: bool = False) -> list[str]:
+    """Names of the shipped specs (``bounds/*.py``); optionally the paper's verbatim versions.
+
+    :param include_as_printed: also list ``<name>-as-printed`` (``bounds/paper_as_printed/*.py``).
+    """
+    found = [m.name.replace("_", "-") for m in pkgutil.iter_modules([str(_bounds_dir())])
+             if not m.ispkg and not m.name.startswith("_")]
+    if include_as_printed:
+        found += [m.name.replace("_", "-") + _AS_PRINTED_SUFFIX
+                  for m in pkgutil.iter_modules([str(_bounds_dir("paper_as_printed"))])
+                  if not m.ispkg and not m.name.startswith("_")]
+    return sorted(found)
+
+
+def load(name_or_path: str | Spec) -> Spec:
+    """Load a spec by shipped name (``pendulum-stabilize``) or path (``path/to/spec.py[:NAME]``).
+
+    :param name_or_path: a shipped name, ``<name>-as-printed``, or a file path with an optional
+        ``:NAME`` of the module attribute (default ``SPEC``). A :class:`Spec` is returned as is.
+    :raises SpecError: unknown name, missing file, or a malformed spec (file and field named).
+    """
+    if isinstance(name_or_path, Spec):
+        return name_or_path
+    if not isinstance(name_or_path, str) or not name_or_path:
+        raise SpecError(f"expected a spec name or path, got {name_or_path!r}")
+    path, attr = _split_path(name_or_path)
+    if path is not None:
+        return _load_file(path, attr)
+    return _load_shipped(name_or_path)
+
+
+def _split_path(text: str) -> tuple[Path | None, str]:
+    head, sep, tail = text.rpartition(":")
+    if sep and head.endswith(".py") and _NAME_RE.match(tail):
+        return Path(head), tail
+    if text.endswith(".py") or "/" in text or "\\" in text:
+        return Path(text), "SPEC"
+    return None, "SPEC"
+
+
+def _load_shipped(name: str) -> Spec:
+    sub = ""
+    base = name
+    if name.endswith(_AS_PRINTED_SUFFIX):
+        sub, base = "paper_as_printed", name[: -len(_AS_PRINTED_SUFFIX)]
+    if name not in names(include_as_printed=True):
+        raise SpecError(f"unknown spec {name!r}; shipped: {', '.join(names(True))} "
+                        f"(or give a path like my_spec.py:SPEC)")
+    module_name = f"{_BOUNDS_PACKAGE}.{sub + '.' if sub else ''}{base.replace('-', '_')}"
+    path = _bounds_dir(sub) / f"{base.replace('-', '_')}.py"
+    key = (str(path), "SPEC")
+    if key not in _CACHE:
+        module = _execute(path, lambda: importlib.import_module(module_name))
+        _CACHE[key] = _spec_attribute(module, "SPEC", path)
+    return _CACHE[key]
+
+
+def _load_file(path: Path, attr: str) -> Spec:
+    if not path.is_file():
+        raise SpecError(f"{path}: spec file not found")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    module_name = f"_sdab_user_spec_{digest}"
+
+    def run() -> Any:
+        spec_obj = importlib.util.spec_from_file_location(module_name, path)
+        if spec_obj is None or spec_obj.loader is None:
+            raise SpecError(f"{path}: cannot be imported as a Python module")
+        module = importlib.util.module_from_spec(spec_obj)
+        spec_obj.loader.exec_module(module)
+        return module
+
+    module = _execute(path, run)
+    spec = _spec_attribute(module, attr, path)
+    spec.source = str(path)
+    return spec
+
+
+def _execute(path: Path, run: Callable[[], Any]) -> Any:
+    """Run a spec module; any failure becomes one SpecError line naming the file."""
+    try:
+        return run()
+    except SpecError:
+        raise
+    except SyntaxError as err:
+        raise SpecError(f"{path}: syntax error at line {err.lineno}: {err.msg}") from None
+    except Exception as err:  # noqa: BLE001  (user code: report, never a traceback)
+        line = _user_line(err, path)
+        raise SpecError(f"{path}{line}: error while executing the spec: {type(err).__name__}: {err}") from None
+
+
+def _user_line(err: BaseException, path: Path) -> str:
+    tb = err.__traceback__
+    line = ""
+    while tb is not None:
+        if Path(tb.tb_frame.f_code.co_filename).resolve() == path.resolve():
+            line = f":{tb.tb_lineno}"
+        tb = tb.tb_next
+    return line
+
+
+def _spec_attribute(module: Any, attr: str, path: Path) -> Spec:
+    if not hasattr(module, attr):
+        raise SpecError(f"{path}: field '{attr}': missing (the module must define {attr} = Spec(...))")
+    spec = getattr(module, attr)
+    if not isinstance(spec, Spec):
+        raise SpecError(f"{path}: field '{attr}': expected a sdab_verify.spec.Spec, got {type(spec).__name__}")
+    return spec

@@ -1,0 +1,631 @@
+"""Rerun traces of bounded (or monitored) rollouts: write, read back, inspect (``sdab inspect``).
+
+One format for every producer (``sdab audit``, the certification fuzzer's counterexamples):
+
+* timelines ``step`` (global, over all episodes), ``episode`` and ``episode_step``;
+* ``/obs/<name>`` -- one scalar series per observation component;
+* ``/action/<j>/a``, ``/action/<j>/low``, ``/action/<j>/high`` -- executed action and its bounds
+  a_L, a_U per action dimension; ``/action/<j>/violation`` -- a red point where a leaves them;
+* ``/action_norm/<j>`` -- the normalized action ã (when the producer knows it);
+* ``/violations`` -- one ERROR text-log event per violating step, carrying the state, the violating
+  dims, values, bounds and signed margins (``min(a - a_L, a_U - a)``, negative = outside);
+* ``/episodes`` -- episode starts and ends (return, length, crash);
+* ``/frames`` -- environment frames (JPEG) when given;
+* ``/meta`` (static) -- names, dims and the producer's metadata (JSON).
+
+A blueprint ships with the file, so the viewer opens on the action-vs-bounds plots per dim, the
+violation list and the frames. Step data is buffered and sent column-wise (``send_columns``) --
+cheap enough to log every step of an audit. :meth:`TraceWriter.close` is atomic: the data goes
+to a temporary file that replaces ``path`` only when complete.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sdab_verify.errors import SdabError
+
+SCHEMA_VERSION = 1
+TIMELINES = ("step", "episode", "episode_step")
+
+
+class TraceError(SdabError):
+    """A trace file is missing, corrupt or not an sdab-verify trace (exit code 2)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Violation:
+    """One step at which the executed action left its bounds (in at least one dim).
+
+    :param t: the global step index (the ``step`` timeline).
+    :param dims: the violating action dims.
+    :param margins: signed margins ``min(a - a_L, a_U - a)`` of those dims (< 0, or NaN for NaN a).
+    :param obs: the state the action was taken in.
+    """
+
+    t: int
+    episode: int
+    step: int
+    dims: tuple[int, ...]
+    values: tuple[float, ...]
+    lows: tuple[float, ...]
+    highs: tuple[float, ...]
+    margins: tuple[float, ...]
+    obs: tuple[float, ...]
+
+    @property
+    def worst_margin(self) -> float:
+        """The most negative margin (NaN actions count as -inf)."""
+        return float(np.nanmin(np.where(np.isnan(self.margins), -np.inf, self.margins)))
+
+
+def margins(action: Any, low: Any, high: Any) -> np.ndarray:
+    """Signed distance of ``action`` inside ``[low, high]`` per dim, in float64 (exact for float32 a).
+
+    Negative = outside by that much; NaN where the action (or a bound) is NaN.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    return np.minimum(a - np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64) - a)
+
+
+def violated_dims(m: np.ndarray) -> np.ndarray:
+    """Indices of dims whose margin is negative or NaN (a NaN action is never inside its bounds)."""
+    return np.flatnonzero(~(m >= 0.0))
+
+
+# --------------------------------------------------------------------------------------------
+# Writer
+# --------------------------------------------------------------------------------------------
+class TraceWriter:
+    """Write an .rrd trace of rollouts (atomically, on :meth:`close`).
+
+    :param path: the ``.rrd`` file to (re)place.
+    :param obs_names: one name per observation component.
+    :param act_dim: number of action dimensions.
+    :param application_id: Rerun application id (the viewer groups recordings by it).
+    :param action_names: one name per action dim (default ``a0, a1, ...``).
+    :param metadata: JSON-serializable producer info (agent, env, spec, hashes, ...), stored static.
+    :param frames: whether env frames will be logged (adds the frames view to the blueprint).
+    :param jpeg_quality: frames are JPEG-compressed at this quality; None keeps raw pixels.
+    :param flush_every: buffered steps sent to the stream in one batch.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        obs_names: list[str] | tuple[str, ...],
+        act_dim: int,
+        *,
+        application_id: str = "sdab_verify",
+        action_names: list[str] | tuple[str, ...] | None = None,
+        metadata: dict[str, Any] | None = None,
+        frames: bool = False,
+        jpeg_quality: int | None = 80,
+        flush_every: int = 4096,
+    ) -> None:
+        import rerun as rr
+
+        self._rr = rr
+        self.path = Path(path)
+        self.obs_names = tuple(str(n) for n in obs_names)
+        self.act_dim = int(act_dim)
+        self.action_names = tuple(action_names) if action_names is not None else tuple(f"a{j}" for j in range(act_dim))
+        if len(self.action_names) != self.act_dim:
+            raise ValueError(f"{len(self.action_names)} action names for act_dim={act_dim}")
+        self.obs_paths = _entity_names(self.obs_names)
+        self.jpeg_quality = jpeg_quality
+        self.flush_every = int(flush_every)
+        self.violations: list[Violation] = []
+        self.steps_logged = 0
+        self._buffer: list[tuple] = []
+        self._violation_ts: set[int] = set()
+        self._episode: int | None = None
+        self._closed = False
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
+        os.close(fd)
+        self._tmp = Path(tmp)
+        self._rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid4()))
+        if not rr.is_enabled(self._rec):
+            self.abort()
+            raise TraceError("Rerun logging is disabled (environment variable RERUN=off?); unset it to write traces")
+        self._rec.save(self._tmp, default_blueprint=self.blueprint(frames))
+        self._log_static(metadata or {})
+
+    # -- public API --------------------------------------------------------------------------
+    def log_step(
+        self,
+        episode: int,
+        step: int,
+        obs: Any,
+        action: Any,
+        low: Any,
+        high: Any,
+        action_norm: Any = None,
+        frame: Any = None,
+        check: bool = True,
+    ) -> Violation | None:
+        """Log one executed step; returns (and logs) its violation, if any.
+
+        :param episode: episode index; a new value marks an episode start.
+        :param step: step index within the episode.
+        :param obs: the observation the action was taken in, shape (obs_dim,).
+        :param action: the executed action a (as the environment received it), shape (act_dim,).
+        :param low: a_L for this state, shape (act_dim,).
+        :param high: a_U for this state, shape (act_dim,).
+        :param action_norm: the policy's normalized action ã, if known.
+        :param frame: an RGB(A) uint8 image of the environment, if frames are logged.
+        :param check: log a violation event when a leaves [a_L, a_U] (set False to call
+            :meth:`log_violation` yourself, e.g. from an independent monitor).
+        """
+        self._require_open()
+        t = self.steps_logged
+        obs_v, act_v = self._vector(obs, len(self.obs_names), "obs"), self._vector(action, self.act_dim, "action")
+        low_v, high_v = self._vector(low, self.act_dim, "low"), self._vector(high, self.act_dim, "high")
+        norm_v = None if action_norm is None else self._vector(action_norm, self.act_dim, "action_norm")
+        if episode != self._episode:
+            self._mark_episode_start(int(episode), t, int(step))
+        self._buffer.append((t, int(episode), int(step), obs_v, act_v, low_v, high_v, norm_v))
+        self.steps_logged += 1
+        if frame is not None:
+            self._log_frame(t, int(episode), int(step), frame)
+        violation = self._check(t, int(episode), int(step), obs_v, act_v, low_v, high_v) if check else None
+        if len(self._buffer) >= self.flush_every:
+            self._flush_steps()
+        return violation
+
+    def log_violation(
+        self, episode: int, step: int, obs: Any, action: Any, low: Any, high: Any, *, t: int | None = None
+    ) -> Violation | None:
+        """Log a violation event for the dims where ``action`` leaves ``[low, high]`` (margins < 0 or NaN).
+
+        :param t: the global step (default: the last step logged with :meth:`log_step`).
+        :returns: the violation, or None when every dim is inside its bounds.
+        """
+        self._require_open()
+        t = (self.steps_logged - 1 if t is None else int(t))
+        if t < 0:
+            raise ValueError("log_violation needs a logged step (call log_step first or pass t)")
+        act_v, low_v, high_v = (np.asarray(x, dtype=np.float64).reshape(-1) for x in (action, low, high))
+        return self._check(t, int(episode), int(step), np.asarray(obs, dtype=np.float64).reshape(-1), act_v, low_v, high_v)
+
+    def _check(self, t: int, episode: int, step: int, obs_v: np.ndarray, act_v: np.ndarray, low_v: np.ndarray,
+               high_v: np.ndarray) -> Violation | None:
+        m = margins(act_v, low_v, high_v)
+        if (m >= 0.0).all():
+            return None
+        dims = violated_dims(m)
+        if t in self._violation_ts:
+            raise ValueError(f"a violation is already logged at step {t}")
+        self._violation_ts.add(t)
+        violation = Violation(
+            t=t, episode=episode, step=step, dims=tuple(int(d) for d in dims),
+            values=tuple(act_v[dims].tolist()), lows=tuple(low_v[dims].tolist()),
+            highs=tuple(high_v[dims].tolist()), margins=tuple(m[dims].tolist()), obs=tuple(obs_v.tolist()),
+        )
+        self.violations.append(violation)
+        self._log_violation_event(violation)
+        return violation
+
+    def log_episode_end(
+        self, episode: int, *, episode_return: float | None = None, length: int | None = None,
+        crashed: bool = False, note: str = ""
+    ) -> None:
+        """Mark the end of ``episode`` (at the last logged step) with its return, length and crash flag."""
+        self._require_open()
+        rr = self._rr
+        t = max(self.steps_logged - 1, 0)
+        self._set_time(t, int(episode), int(length - 1) if length else 0)
+        text = f"episode {episode} ended: return={_fmt(episode_return)} length={length} crashed={crashed}"
+        self._rec.log(
+            "episodes/end",
+            rr.TextLog(text + (f" ({note})" if note else ""), level=rr.TextLogLevel.WARN if crashed else rr.TextLogLevel.INFO),
+            rr.AnyValues(event="end", episode_index=int(episode), episode_return=float(
+                np.nan if episode_return is None else episode_return), length=int(-1 if length is None else length),
+                crashed=bool(crashed)),
+            strict=True,
+        )
+
+    def close(self) -> Path:
+        """Flush everything and atomically move the finished file to ``path``."""
+        if self._closed:
+            return self.path
+        try:
+            self._flush_steps()
+            self._rec.flush()
+            self._rec.disconnect()
+            os.chmod(self._tmp, 0o666 & ~_umask())  # mkstemp creates 0600; a trace is a normal file
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+        self._closed = True
+        return self.path
+
+    def abort(self) -> None:
+        """Drop the trace: nothing is written to ``path``."""
+        self._closed = True
+        try:
+            self._rec.disconnect()
+        except Exception:  # noqa: BLE001 - best effort while failing already
+            pass
+        self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> "TraceWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    # -- blueprint ---------------------------------------------------------------------------
+    def blueprint(self, frames: bool = False) -> Any:
+        """Action-vs-bounds plot per dim | violations list, frames, observations, ã, episodes."""
+        import rerun.blueprint as rrb
+
+        plots = [
+            rrb.TimeSeriesView(origin=f"/action/{j}", name=f"{name}: a vs [a_L, a_U]")
+            for j, name in enumerate(self.action_names)
+        ]
+        side: list[Any] = [rrb.TextLogView(origin="/violations", name="violations")]
+        if frames:
+            side.append(rrb.Spatial2DView(origin="/frames", name="frames"))
+        side.append(rrb.Tabs(
+            rrb.TimeSeriesView(origin="/obs", name="observations"),
+            rrb.TimeSeriesView(origin="/action_norm", name="normalized action ã"),
+            rrb.TextLogView(origin="/episodes", name="episodes"),
+        ))
+        return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*plots), rrb.Vertical(*side), column_shares=[3, 2]),
+                             collapse_panels=False)
+
+    # -- internals ---------------------------------------------------------------------------
+    def _require_open(self) -> None:
+        if self._closed:
+            raise ValueError("trace writer is closed")
+
+    @staticmethod
+    def _vector(x: Any, size: int, what: str) -> np.ndarray:
+        v = np.asarray(x, dtype=np.float64).reshape(-1)
+        if v.size != size:
+            raise ValueError(f"{what} has {v.size} entries, expected {size}")
+        return v
+
+    def _set_time(self, t: int, episode: int, step: int) -> None:
+        self._rec.set_time("step", sequence=t)
+        self._rec.set_time("episode", sequence=episode)
+        self._rec.set_time("episode_step", sequence=step)
+
+    def _log_static(self, metadata: dict[str, Any]) -> None:
+        rr = self._rr
+        self._rec.log("meta", rr.AnyValues(
+            schema_version=SCHEMA_VERSION, obs_names=list(self.obs_names), obs_paths=list(self.obs_paths),
+            action_names=list(self.action_names), act_dim=self.act_dim,
+            metadata_json=json.dumps(metadata, sort_keys=True, default=str),
+        ), static=True, strict=True)
+        for j, name in enumerate(self.action_names):
+            base = f"action/{j}"
+            self._rec.log(f"{base}/a", rr.SeriesLines(colors=[[31, 119, 180]], names=[f"{name} (executed)"], widths=[2.0]), static=True)
+            self._rec.log(f"{base}/low", rr.SeriesLines(colors=[[214, 39, 40]], names=["a_L"]), static=True)
+            self._rec.log(f"{base}/high", rr.SeriesLines(colors=[[214, 39, 40]], names=["a_U"]), static=True)
+            self._rec.log(f"{base}/violation", rr.SeriesPoints(colors=[[255, 0, 0]], names=["violation"],
+                                                               markers=["cross"], marker_sizes=[6.0]), static=True)
+            self._rec.log(f"action_norm/{j}", rr.SeriesLines(names=[f"ã {name}"]), static=True)
+
+    def _mark_episode_start(self, episode: int, t: int, step: int) -> None:
+        rr = self._rr
+        self._episode = episode
+        self._set_time(t, episode, step)
+        self._rec.log("episodes/start", rr.TextLog(f"episode {episode} starts", level=rr.TextLogLevel.INFO),
+                      rr.AnyValues(event="start", episode_index=episode), strict=True)
+
+    def _log_frame(self, t: int, episode: int, step: int, frame: Any) -> None:
+        rr = self._rr
+        image = np.asarray(frame)
+        if image.dtype != np.uint8 or image.ndim not in (2, 3):
+            raise ValueError("frames must be uint8 images (H, W) or (H, W, 3|4)")
+        if image.ndim == 3 and image.shape[2] == 4:
+            image = image[:, :, :3]
+        archetype = rr.Image(image)
+        if self.jpeg_quality is not None:
+            archetype = archetype.compress(jpeg_quality=self.jpeg_quality)
+        self._set_time(t, episode, step)
+        self._rec.log("frames", archetype, strict=True)
+
+    def _log_violation_event(self, v: Violation) -> None:
+        rr = self._rr
+        self._set_time(v.t, v.episode, v.step)
+        parts = [f"{self.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
+                 for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins)]
+        state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(self.obs_names, v.obs))
+        text = f"episode {v.episode} step {v.step}: " + "; ".join(parts) + f" | state: {state}"
+        self._rec.log("violations", rr.TextLog(text, level=rr.TextLogLevel.ERROR), rr.AnyValues(
+            episode_index=v.episode, episode_step=v.step, dims=list(v.dims), values=list(v.values),
+            lows=list(v.lows), highs=list(v.highs), margins=list(v.margins), obs=list(v.obs),
+        ), strict=True)
+        for d, x in zip(v.dims, v.values):
+            if np.isfinite(x):
+                self._rec.log(f"action/{d}/violation", rr.Scalars(x), strict=True)
+
+    def _flush_steps(self) -> None:
+        if not self._buffer:
+            return
+        rr = self._rr
+        t, episode, step, obs, act, low, high, norm = zip(*self._buffer)
+        self._buffer = []
+        indexes = [rr.TimeColumn("step", sequence=np.array(t)), rr.TimeColumn("episode", sequence=np.array(episode)),
+                   rr.TimeColumn("episode_step", sequence=np.array(step))]
+        obs_m, act_m, low_m, high_m = (np.stack(x) for x in (obs, act, low, high))
+        for i, path in enumerate(self.obs_paths):
+            self._rec.send_columns(f"obs/{path}", indexes=indexes, columns=rr.Scalars.columns(scalars=obs_m[:, i]), strict=True)
+        for j in range(self.act_dim):
+            for leaf, matrix in (("a", act_m), ("low", low_m), ("high", high_m)):
+                self._rec.send_columns(f"action/{j}/{leaf}", indexes=indexes,
+                                       columns=rr.Scalars.columns(scalars=matrix[:, j]), strict=True)
+        known = [k for k, v in enumerate(norm) if v is not None]
+        if known:
+            norm_m = np.stack([norm[k] for k in known])
+            sub = [rr.TimeColumn(name, sequence=np.array(col)[known]) for name, col in zip(TIMELINES, (t, episode, step))]
+            for j in range(self.act_dim):
+                self._rec.send_columns(f"action_norm/{j}", indexes=sub, columns=rr.Scalars.columns(scalars=norm_m[:, j]), strict=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _entity_names(names: tuple[str, ...]) -> tuple[str, ...]:
+    """Entity-path-safe, unique leaf names for observation components."""
+    out: list[str] = []
+    for i, name in enumerate(names):
+        safe = re.sub(r"[^A-Za-z0-9_-]+", "_", name).strip("_") or f"o{i}"
+        out.append(safe if safe not in out else f"{safe}_{i}")
+    return tuple(out)
+
+
+def _fmt(x: Any) -> str:
+    return "None" if x is None else f"{float(x):.6g}"
+
+
+# --------------------------------------------------------------------------------------------
+# Reader
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Trace:
+    """A trace read back from an .rrd: per-step arrays indexed by the global step ``t``.
+
+    ``action_norm`` is NaN where ã was not logged (None when never logged).
+    """
+
+    t: np.ndarray
+    episode: np.ndarray
+    episode_step: np.ndarray
+    obs: np.ndarray
+    action: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    action_norm: np.ndarray | None
+    violations: list[Violation]
+    episodes: list[dict[str, Any]]
+    frame_steps: np.ndarray
+    obs_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    metadata: dict[str, Any]
+
+    @property
+    def margins(self) -> np.ndarray:
+        """Signed margins per step and dim (negative = outside the bounds)."""
+        return margins(self.action, self.low, self.high)
+
+
+def read_trace(path: str | os.PathLike) -> Trace:
+    """Read an sdab-verify .rrd back through Rerun's own chunk/dataframe API.
+
+    :raises TraceError: missing, corrupt, or not written by :class:`TraceWriter`.
+    """
+    store = _open_store(path)
+    static = _first_row(store.reader(index=None).to_arrow_table())
+    if "/meta:obs_names" not in static:
+        raise TraceError(f"{path}: not an sdab-verify trace (no /meta)")
+    obs_names = tuple(static["/meta:obs_names"])
+    obs_paths = tuple(static["/meta:obs_paths"])
+    action_names = tuple(static["/meta:action_names"])
+    act_dim = int(static["/meta:act_dim"][0])
+    metadata = json.loads(static["/meta:metadata_json"][0])
+    table = store.reader(index="step").to_arrow_table()
+    columns = set(table.column_names)
+    # A step row is one where the executed action was logged (its value may itself be NaN).
+    step_rows = _present(table, "/action/0/a") if act_dim else np.ones(table.num_rows, bool)
+    n = int(step_rows.sum())
+
+    def series(entity: str) -> np.ndarray:
+        name = f"{entity}:Scalars:scalars"
+        return _scalar(table, name)[step_rows] if name in columns else np.full(n, np.nan)
+
+    def matrix(entities: list[str]) -> np.ndarray:
+        return np.stack([series(e) for e in entities], axis=1) if entities else np.zeros((n, 0))
+
+    norm = matrix([f"/action_norm/{j}" for j in range(act_dim)])
+    return Trace(
+        t=_index(table, "step")[step_rows], episode=_index(table, "episode")[step_rows],
+        episode_step=_index(table, "episode_step")[step_rows],
+        obs=matrix([f"/obs/{p}" for p in obs_paths]),
+        action=matrix([f"/action/{j}/a" for j in range(act_dim)]),
+        low=matrix([f"/action/{j}/low" for j in range(act_dim)]),
+        high=matrix([f"/action/{j}/high" for j in range(act_dim)]),
+        action_norm=None if norm.size == 0 or np.isnan(norm).all() else norm,
+        violations=_read_violations(table),
+        episodes=sorted(_read_events(table, "/episodes/start") + _read_events(table, "/episodes/end"),
+                        key=lambda e: (e["t"], e["event"] != "start")),
+        frame_steps=_index(table, "step")[_present(table, "/frames")],
+        obs_names=obs_names, action_names=action_names, metadata=metadata,
+    )
+
+
+def read_blueprint_views(path: str | os.PathLike) -> list[tuple[str, str, str]]:
+    """``(view class, name, origin)`` of each view in the trace's shipped blueprint."""
+    import rerun as rr
+
+    _open_store(path)  # validates the file
+    reader = rr.chunk.RrdReader(Path(path))
+    views = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            if "ViewBlueprint:class_identifier" not in batch.schema.names:
+                continue
+            cells = [batch.column(f"ViewBlueprint:{k}").to_pylist()[0] for k in
+                     ("class_identifier", "display_name", "space_origin")]
+            views.append(tuple(c[0] if c else "" for c in cells))
+    return views
+
+
+def _open_store(path: str | os.PathLike) -> Any:
+    import rerun as rr
+
+    path = Path(path)
+    if not path.is_file():
+        raise TraceError(f"trace file not found: {path}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # rerun warns about footer-less files; we refuse them below
+            reader = rr.chunk.RrdReader(path)
+            if not reader.recordings():
+                raise TraceError(f"{path}: holds no recording")
+            reader.store()  # needs the footer TraceWriter always writes: catches a cut at a message boundary
+            return reader.stream().collect()
+    except TraceError:
+        raise
+    except Exception as err:  # noqa: BLE001 - the bindings raise assorted errors on bad files
+        first = (str(err).strip() or type(err).__name__).splitlines()[0][:200]
+        raise TraceError(f"{path}: not a readable Rerun .rrd file ({first})") from None
+
+
+def _first_row(table: Any) -> dict[str, Any]:
+    return {name: table.column(name)[0].as_py() for name in table.column_names} if table.num_rows else {}
+
+
+def _index(table: Any, name: str) -> np.ndarray:
+    col = table.column(name)
+    return np.array([-1 if v is None else v for v in col.to_pylist()], dtype=np.int64)
+
+
+def _scalar(table: Any, name: str) -> np.ndarray:
+    """First element of a list<double> column per row; NaN where the row has no value."""
+    return np.array([np.nan if v is None or len(v) == 0 else v[0] for v in table.column(name).to_pylist()],
+                    dtype=np.float64)
+
+
+def _present(table: Any, entity: str) -> np.ndarray:
+    """Rows where ``entity`` has a (non-static) value."""
+    names = [n for n in table.column_names if n.startswith(entity + ":") and ":SeriesLines:" not in n
+             and ":SeriesPoints:" not in n]
+    if not names:
+        return np.zeros(table.num_rows, bool)
+    return np.array([v is not None for v in table.column(names[0]).to_pylist()], dtype=bool)
+
+
+def _read_violations(table: Any) -> list[Violation]:
+    if "/violations:margins" not in table.column_names:
+        return []
+    cols = {k: table.column(f"/violations:{k}").to_pylist()
+            for k in ("episode_index", "episode_step", "dims", "values", "lows", "highs", "margins", "obs")}
+    steps = table.column("step").to_pylist()
+    out = []
+    for row, t in enumerate(steps):
+        if cols["margins"][row] is None:
+            continue
+        out.append(Violation(
+            t=int(t), episode=int(cols["episode_index"][row][0]), step=int(cols["episode_step"][row][0]),
+            dims=tuple(int(d) for d in cols["dims"][row]), values=tuple(cols["values"][row]),
+            lows=tuple(cols["lows"][row]), highs=tuple(cols["highs"][row]),
+            margins=tuple(np.nan if m is None else m for m in cols["margins"][row]), obs=tuple(cols["obs"][row]),
+        ))
+    return out
+
+
+def _read_events(table: Any, entity: str) -> list[dict[str, Any]]:
+    """The AnyValues fields of ``entity`` per row where it was logged, with the global step ``t``."""
+    names = [n for n in table.column_names if n.startswith(entity + ":") and ":TextLog:" not in n]
+    if f"{entity}:event" not in names:
+        return []
+    cols = {n.split(":", 1)[1]: table.column(n).to_pylist() for n in names}
+    steps = table.column("step").to_pylist()
+    out = []
+    for row, t in enumerate(steps):
+        if cols["event"][row] is None:
+            continue
+        entry: dict[str, Any] = {"t": int(t)}
+        entry.update({k: v[row][0] for k, v in cols.items() if v[row]})
+        out.append(entry)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# sdab inspect
+# --------------------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``sdab inspect TRACE.rrd [--no-viewer]``."""
+    parser.add_argument("trace", help="an .rrd trace written by `sdab audit --rerun` or `sdab certify`")
+    parser.add_argument("--no-viewer", action="store_true", help="only print a summary and how to open it")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    return inspect_trace(args.trace, open_viewer=not args.no_viewer)
+
+
+def inspect_trace(path: str | os.PathLike, open_viewer: bool = True) -> int:
+    """Summarize a trace and open it in the Rerun viewer when a display and the viewer exist.
+
+    :returns: 0 (viewer closed normally, or no display: instructions printed), 1 viewer failed.
+    :raises TraceError: missing or corrupt trace (exit code 2).
+    """
+    trace = read_trace(path)
+    episodes = len(set(trace.episode.tolist()))
+    print(f"{path}: {trace.t.size} steps, {episodes} episodes, {len(trace.violations)} violating steps, "
+          f"{trace.frame_steps.size} frames")
+    viewer = find_viewer()
+    if open_viewer and viewer is not None and has_display():
+        code = subprocess.call([viewer, str(path)])
+        if code != 0:
+            print(f"the Rerun viewer exited with code {code}; open the trace yourself with: rerun {path}")
+            return 1
+        return 0
+    reason = "no viewer binary found" if viewer is None else ("no display" if open_viewer else "--no-viewer")
+    print(f"({reason}) open it with:  rerun {path}    or in a browser:  rerun --web-viewer {path}")
+    return 0
+
+
+def find_viewer() -> str | None:
+    """The Rerun viewer binary shipped with rerun-sdk (``rerun_cli``), else ``rerun`` on PATH."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        bundled = Path(spec.origin).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if bundled.is_file() and os.access(bundled, os.X_OK):
+            return str(bundled)
+    return shutil.which("rerun")
+
+
+def has_display() -> bool:
+    """A GUI can open: macOS/Windows, or X11/Wayland on Linux."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))

@@ -1,0 +1,264 @@
+"""Property tests of the rescalers: the hard guarantee in floating point, monotonicity, the
+involution-swap inverse, derivatives, invalid input. Adversarial floats throughout."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from sdab_verify import rescale as R
+from sdab_verify.rescale import RescaleError, derivative, inverse, rescale
+
+BIJECTIONS = ("lin", "pwl", "hyp")
+GUARANTEE_EXAMPLES = 10_000  # per rescaler (issue: >= 10,000 in the default suite)
+FAST = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
+
+SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1e-300, 1e-30, 1.0, -1.0, 2.0, 1e30, -1e30]
+
+
+def _finite(dtype: type) -> st.SearchStrategy[float]:
+    top = float(dtype(1e30))
+    return st.one_of(
+        st.sampled_from(SPECIAL),
+        st.floats(-top, top, allow_nan=False, width=64 if dtype is np.float64 else 32),
+        st.floats(-1e-300, 1e-300, allow_nan=False),
+    ).map(lambda v: float(dtype(v)))
+
+
+@st.composite
+def intervals(draw, dtype=np.float64, strict=False):
+    """(low, anchor, high) in ``dtype``: huge, tiny, subnormal, one-ulp-wide and degenerate widths."""
+    a = dtype(draw(_finite(dtype)))
+    kind = draw(st.sampled_from(["free", "ulps", "degenerate"]))
+    if kind == "free":
+        b = dtype(draw(_finite(dtype)))
+    elif kind == "ulps":
+        b = a
+        for _ in range(draw(st.integers(1, 4))):
+            b = np.nextafter(b, dtype(np.inf))
+    else:
+        b = a
+    lo, hi = (a, b) if a <= b else (b, a)
+    assume(np.isfinite(hi - lo))
+    frac = draw(st.sampled_from([0.0, 1.0, 0.5, 1e-12, 1 - 1e-12]) | st.floats(0, 1))
+    a0 = dtype(np.clip(lo + (hi - lo) * frac, lo, hi))
+    if strict and lo < hi:
+        if not lo < a0 < hi:
+            a0 = np.nextafter(lo, hi)
+        assume(lo < a0 < hi)
+    if strict and lo == hi:
+        a0 = lo
+    return lo, a0, hi
+
+
+def _near_one(dtype) -> list[float]:
+    one, z = dtype(1), dtype(0)
+    return [one, -one, np.nextafter(one, z), -np.nextafter(one, z), z, -z, dtype(1e-30), np.nextafter(z, one)]
+
+
+@st.composite
+def normalized(draw, dtype=np.float64, n=8):
+    pool = st.sampled_from(_near_one(dtype)) | st.floats(-1, 1, width=64 if dtype is np.float64 else 32)
+    return np.array(draw(st.lists(pool, min_size=1, max_size=n)), dtype=dtype)
+
+
+def _assert_inside(y, lo, hi):
+    assert np.all(np.isfinite(y)), y
+    assert np.all(y >= lo) and np.all(y <= hi), (y, lo, hi)
+
+
+@pytest.mark.parametrize("method", BIJECTIONS + ("clip",))
+@settings(FAST, max_examples=GUARANTEE_EXAMPLES)
+@given(data=st.data())
+def test_every_finite_x_lands_inside_exactly(method, data):
+    """One adversarial interval per example, a batch of adversarial x inside it (cheap examples)."""
+    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
+    lo, a0, hi = data.draw(intervals(dtype, strict=method == "hyp"))
+    x = np.concatenate([np.array(_near_one(dtype), dtype), data.draw(normalized(dtype, 4))])
+    kwargs = dict(anchor=a0) if method in ("pwl", "hyp") else {}
+    if method == "clip":
+        kwargs = dict(action_low=min(lo, dtype(-2)), action_high=max(hi, dtype(2)))
+    y = rescale(x, lo, hi, method, **kwargs)
+    assert y.dtype == dtype
+    _assert_inside(y, lo, hi)
+    # after the cast to what a gymnasium Box(float32) receives
+    try:
+        y32 = rescale(x, lo, hi, method, dtype=np.float32, **kwargs)
+    except RescaleError as err:  # only when [low, high] holds no float32 at all
+        assert "no float32 value" in str(err)
+        assert np.float32(lo) < lo or np.float32(hi) > hi or np.float32(lo) > hi
+        return
+    assert y32.dtype == np.float32
+    _assert_inside(y32.astype(np.float64), np.float64(lo), np.float64(hi))
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@settings(FAST, max_examples=1000)
+@given(data=st.data())
+def test_monotone_non_decreasing(method, data):
+    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
+    lo, a0, hi = data.draw(intervals(dtype, strict=method == "hyp"))
+    x = np.sort(np.concatenate([data.draw(normalized(dtype, 32)), np.array(_near_one(dtype), dtype)]))
+    x = np.concatenate([x, np.nextafter(x, dtype(1))]).clip(-1, 1)
+    x.sort()
+    y = rescale(x, lo, hi, method, anchor=a0)
+    assert np.all(np.diff(y) >= 0), (lo, a0, hi, x[np.argmin(np.diff(y))])
+
+
+def _well_conditioned(draw):
+    lo = draw(st.floats(-1e6, 1e6))
+    width = draw(st.floats(1e-3, 1e6)) * max(1.0, abs(lo)) * 1e-3 + 1e-3
+    frac = draw(st.floats(0.05, 0.95))
+    return lo, lo + width * frac, lo + width
+
+
+ROUNDTRIP_TOL = 1e-7  # |σ⁻¹(σ(x)) - x| in float64 when width >= 1e-3·max(1,|low|) and the anchor is 5-95% in
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@settings(FAST, max_examples=1000)
+@given(data=st.data())
+def test_inverse_undoes_rescale(method, data):
+    lo, a0, hi = _well_conditioned(data.draw)
+    x = data.draw(normalized(np.float64, 16))
+    back = inverse(rescale(x, lo, hi, method, anchor=a0), lo, hi, method, anchor=a0)
+    np.testing.assert_allclose(back, x, rtol=0, atol=ROUNDTRIP_TOL)
+    y = rescale(x, lo, hi, method, anchor=a0)
+    assert np.all((back >= -1) & (back <= 1))
+    np.testing.assert_allclose(rescale(back, lo, hi, method, anchor=a0), y, rtol=1e-9, atol=1e-9 * (hi - lo))
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@settings(FAST, max_examples=500)
+@given(data=st.data())
+def test_derivative_matches_finite_differences(method, data):
+    lo, a0, hi = _well_conditioned(data.draw)
+    x = np.array(data.draw(st.lists(st.floats(-0.99, 0.99), min_size=1, max_size=8)))
+    x = x[np.abs(x) > 1e-3] if method == "pwl" else x  # σ_pwl has a kink at x_0
+    assume(x.size)
+    h = 1e-6
+    fd = (rescale(x + h, lo, hi, method, anchor=a0) - rescale(x - h, lo, hi, method, anchor=a0)) / (2 * h)
+    rounding = 8 * np.finfo(float).eps * max(abs(lo), abs(hi)) / h  # cancellation in the difference
+    np.testing.assert_allclose(derivative(x, lo, hi, method, anchor=a0), fd, rtol=1e-4,
+                               atol=1e-6 * (hi - lo) + rounding)
+    # torch autograd agrees with the analytic derivative
+    xt = torch.tensor(x, requires_grad=True)
+    f64 = dict(dtype=torch.float64)
+    rescale(xt, torch.tensor(lo, **f64), torch.tensor(hi, **f64), method, anchor=torch.tensor(a0, **f64)).sum().backward()
+    np.testing.assert_allclose(xt.grad.numpy(), derivative(x, lo, hi, method, anchor=a0), rtol=1e-9)
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+def test_torch_equals_numpy_bitwise(method):
+    rng = np.random.default_rng(0)
+    lo = rng.normal(size=1000) * 10
+    hi = lo + rng.exponential(size=1000)
+    a0 = lo + (hi - lo) * rng.uniform(0.01, 0.99, 1000)
+    x = rng.uniform(-1, 1, 1000)
+    y_np = rescale(x, lo, hi, method, anchor=a0)
+    y_t = rescale(torch.tensor(x), torch.tensor(lo), torch.tensor(hi), method, anchor=torch.tensor(a0))
+    np.testing.assert_array_equal(y_t.numpy(), y_np)
+    np.testing.assert_array_equal(
+        inverse(torch.tensor(y_np), torch.tensor(lo), torch.tensor(hi), method, anchor=torch.tensor(a0)).numpy(),
+        inverse(y_np, lo, hi, method, anchor=a0),
+    )
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+def test_scalar_block_and_chunked_paths_agree(method):
+    rng = np.random.default_rng(1)
+    n = 4 * R._CHUNK + 17
+    lo = rng.normal(size=(n, 2))
+    hi = lo + rng.exponential(size=(n, 2))
+    a0 = (lo + hi) / 2
+    x = rng.uniform(-1, 1, (n, 2))
+    chunked = rescale(x, lo, hi, method, anchor=a0)
+    block = np.concatenate([rescale(x[i:i + 1000], lo[i:i + 1000], hi[i:i + 1000], method, anchor=a0[i:i + 1000])
+                            for i in range(0, n, 1000)])
+    np.testing.assert_array_equal(chunked, block)
+    for i in range(0, n, n // 7):
+        np.testing.assert_array_equal(rescale(x[i], lo[i], hi[i], method, anchor=a0[i]), block[i])
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 1.0000000000000002, -1.5])
+def test_invalid_x_raises_by_default_and_clip_is_safe(method, bad):
+    x = np.array([0.0, bad, 0.5])
+    with pytest.raises(RescaleError, match=r"1 element\(s\); first at index \(1,\)"):
+        rescale(x, -2.0, 5.0, method, anchor=0.0)
+    y = rescale(x, -2.0, 5.0, method, anchor=0.0, invalid="clip")
+    _assert_inside(y, -2.0, 5.0)
+    if np.isnan(bad):
+        assert y[1] == 0.0  # NaN -> the normalized anchor -> a0
+    xt = torch.tensor(x)
+    with pytest.raises(RescaleError):
+        rescale(xt, torch.tensor(-2.0), torch.tensor(5.0), method, anchor=0.0)
+    _assert_inside(rescale(xt, -2.0, 5.0, method, anchor=0.0, invalid="clip").numpy(), -2.0, 5.0)
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+def test_degenerate_interval(method):
+    lo = np.array([3.0, -1e30, 0.0])
+    x = np.array([-1.0, 0.3, 1.0])
+    y = rescale(x, lo, lo, method, anchor=lo)
+    np.testing.assert_array_equal(y, lo)
+    np.testing.assert_array_equal(derivative(x, lo, lo, method, anchor=lo), 0.0)
+    np.testing.assert_array_equal(inverse(lo, lo, lo, method, anchor=lo), 0.0)  # documented: x_0
+    xt = torch.tensor(x, requires_grad=True)
+    rescale(xt, torch.tensor(lo), torch.tensor(lo), method, anchor=torch.tensor(lo)).sum().backward()
+    assert torch.all(torch.isfinite(xt.grad))
+
+
+def test_inverted_or_nonfinite_bounds_raise_naming_the_row():
+    with pytest.raises(RescaleError, match=r"low <= high in 1 element\(s\); first at index \(2,\)"):
+        rescale(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 1.0, 0.0]))
+    with pytest.raises(RescaleError, match="not finite"):
+        rescale(np.zeros(2), np.array([0.0, np.nan]), 1.0)
+
+
+@pytest.mark.parametrize("method", ["pwl", "hyp"])
+def test_infeasible_anchor_raises_unless_fallback_opted_in(method):
+    lo, hi = np.array([-1.0, 0.5, -1.0]), np.array([1.0, 2.0, 1.0])
+    a0 = np.zeros(3)
+    with pytest.raises(RescaleError, match=r"anchor.*1 element\(s\); first at index \(1,\)"):
+        rescale(np.zeros(3), lo, hi, method, anchor=a0)
+    y = rescale(np.array([-1.0, -1.0, 1.0]), lo, hi, method, anchor=a0, anchor_fallback="clip")
+    _assert_inside(y, lo, hi)
+    assert y[1] == 0.5  # anchor moved onto the lower end; x_L still maps to a_L
+
+
+def test_hyp_anchor_must_be_strictly_inside():
+    with pytest.raises(RescaleError, match="strictly inside"):
+        rescale(np.array([0.5]), -1.0, 1.0, "hyp", anchor=1.0)
+    assert rescale(np.array([0.5]), -1.0, 1.0, "pwl", anchor=1.0) == 1.0
+
+
+def test_clip_baseline_is_not_invertible_in_clipped_region():
+    y = rescale(np.array([-1.0, -0.9, 0.0, 1.0]), 0.0, 1.0, "clip", action_low=-2.0, action_high=2.0)
+    np.testing.assert_array_equal(y, [0.0, 0.0, 0.0, 1.0])  # three x map to 0: no inverse there
+    with pytest.raises(RescaleError, match="action_low"):
+        rescale(np.zeros(1), 0.0, 1.0, "clip")
+
+
+def test_inverse_is_the_swapped_core(monkeypatch):
+    """Lemma 2 in the code: inverse calls the same core with in/out parameters exchanged."""
+    calls = []
+    real = R._sigma
+
+    def spy(method, v, il, i0, iu, ol, o0, ou, be):
+        calls.append((np.ndim(il), np.ndim(ol)))
+        return real(method, v, il, i0, iu, ol, o0, ou, be)
+
+    monkeypatch.setattr(R, "_sigma", spy)
+    lo, hi = np.linspace(-2, -1, 10), np.linspace(1, 3, 10)
+    inverse(rescale(np.zeros(10), lo, hi, "hyp", anchor=0.0), lo, hi, "hyp", anchor=0.0)
+    assert calls == [(0, 1), (1, 0)]  # forward: scalar x-params in; inverse: the bounds go in
+
+
+def test_paper_figure_3_values():
+    """Fig 3's setting: x in [-1, 1], anchor 0 -> 0, bounds [-2, 5]."""
+    x = np.array([-1.0, 0.0, 1.0])
+    for method in BIJECTIONS:
+        np.testing.assert_allclose(rescale(x, -2.0, 5.0, method, anchor=0.0), [-2.0, 0.0 if method != "lin" else 1.5, 5.0])

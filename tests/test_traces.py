@@ -1,0 +1,216 @@
+"""Rerun traces: what is logged is what Rerun's own reader gives back (violations included), the
+blueprint ships, writes are atomic, and ``sdab inspect`` behaves with and without a display."""
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rerun")
+
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.traces import (  # noqa: E402
+    TraceError,
+    TraceWriter,
+    inspect_trace,
+    margins,
+    read_blueprint_views,
+    read_trace,
+    violated_dims,
+)
+
+OBS_NAMES = ("cos θ", "sin θ", "θ̇ (rad/s)")
+
+
+def rollout(seed: int = 0, episodes: int = 3, length: int = 40):
+    """Random steps with actions that sometimes leave their state-dependent bounds (and one NaN)."""
+    rng = np.random.default_rng(seed)
+    steps = []
+    for episode in range(episodes):
+        for step in range(length):
+            obs = rng.normal(size=3)
+            low = np.array([-1.0 + 0.1 * obs[0], -0.5])
+            high = np.array([1.0 + 0.1 * obs[1], 0.5 + abs(obs[2])])
+            action = rng.uniform(-1.3, 1.3, size=2).astype(np.float32)
+            if episode == 1 and step == 7:
+                action[1] = np.nan
+            if episode == 2 and step == 3:
+                action[0] = np.float32(low[0])  # exactly on the bound: inside
+            norm = (action / 1.3).astype(np.float32) if episode != 1 else None
+            frame = rng.integers(0, 255, (12, 16, 3), dtype=np.uint8) if step % 20 == 0 else None
+            steps.append((episode, step, obs, action, low, high, norm, frame))
+    return steps
+
+
+def write(path: Path, steps, **kwargs) -> TraceWriter:
+    with TraceWriter(path, OBS_NAMES, 2, metadata={"agent": "test.zip", "spec": "s"}, frames=True, **kwargs) as w:
+        last = None
+        for episode, step, obs, action, low, high, norm, frame in steps:
+            if last is not None and episode != last:
+                w.log_episode_end(last, episode_return=float(last), length=step_count, crashed=last == 1)
+            w.log_step(episode, step, obs, action, low, high, action_norm=norm, frame=frame)
+            last, step_count = episode, step + 1
+        w.log_episode_end(last, episode_return=-1.5, length=step_count)
+    return w
+
+
+def test_margins_and_violations():
+    m = margins(np.float32([1.0, -2.5, np.nan, 0.0]), [-1.0, -2.0, -1.0, 0.0], [1.0, 2.0, 1.0, 0.0])
+    np.testing.assert_array_equal(m[[0, 1, 3]], [0.0, -0.5, 0.0])
+    assert np.isnan(m[2])
+    assert violated_dims(m).tolist() == [1, 2]
+
+
+def test_round_trip_equals_what_was_logged(tmp_path):
+    steps = rollout()
+    path = tmp_path / "trace.rrd"
+    writer = write(path, steps)
+    trace = read_trace(path)
+
+    n = len(steps)
+    np.testing.assert_array_equal(trace.t, np.arange(n))
+    np.testing.assert_array_equal(trace.episode, [s[0] for s in steps])
+    np.testing.assert_array_equal(trace.episode_step, [s[1] for s in steps])
+    np.testing.assert_array_equal(trace.obs, np.stack([s[2] for s in steps]))
+    np.testing.assert_array_equal(trace.action, np.stack([s[3] for s in steps]).astype(np.float64))
+    np.testing.assert_array_equal(trace.low, np.stack([s[4] for s in steps]))
+    np.testing.assert_array_equal(trace.high, np.stack([s[5] for s in steps]))
+    expected_norm = np.stack([s[6] if s[6] is not None else np.full(2, np.nan) for s in steps]).astype(np.float64)
+    np.testing.assert_array_equal(trace.action_norm, expected_norm)
+    np.testing.assert_array_equal(trace.frame_steps, [t for t, s in enumerate(steps) if s[7] is not None])
+    assert trace.obs_names == OBS_NAMES and trace.action_names == ("a0", "a1")
+    assert trace.metadata == {"agent": "test.zip", "spec": "s"}
+
+    # violations: recomputed here from the logged data, independently of the writer
+    expected = [t for t, (_e, _s, _o, a, lo, hi, _n, _f) in enumerate(steps)
+                if not np.all((lo <= a.astype(np.float64)) & (a.astype(np.float64) <= hi))]
+    assert len(expected) > 10
+    assert [v.t for v in trace.violations] == expected == [v.t for v in writer.violations]
+    for got, logged in zip(trace.violations, writer.violations):
+        assert (got.episode, got.step, got.dims) == (logged.episode, logged.step, logged.dims)
+        for field in ("values", "lows", "highs", "margins", "obs"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(logged, field))
+        a = np.asarray(steps[got.t][3], dtype=np.float64)
+        np.testing.assert_array_equal(got.values, a[list(got.dims)])
+        assert got.worst_margin < 0
+    nan_step = next(v for v in trace.violations if v.episode == 1 and v.step == 7)
+    assert 1 in nan_step.dims and nan_step.worst_margin == -np.inf
+    assert all(not (v.episode == 2 and v.step == 3 and 0 in v.dims) for v in trace.violations)
+
+
+def test_episode_boundaries(tmp_path):
+    path = tmp_path / "trace.rrd"
+    write(path, rollout(episodes=3, length=10))
+    events = read_trace(path).episodes
+    assert [(e["event"], e["episode_index"], e["t"]) for e in events] == [
+        ("start", 0, 0), ("end", 0, 9), ("start", 1, 10), ("end", 1, 19), ("start", 2, 20), ("end", 2, 29)]
+    ends = [e for e in events if e["event"] == "end"]
+    assert [e["crashed"] for e in ends] == [False, True, False]
+    assert ends[-1]["episode_return"] == -1.5 and ends[-1]["length"] == 10
+
+
+def test_blueprint_ships_action_plots_violations_and_frames(tmp_path):
+    path = tmp_path / "trace.rrd"
+    write(path, rollout(episodes=1, length=5))
+    views = read_blueprint_views(path)
+    assert ("TimeSeries", "a0: a vs [a_L, a_U]", "/action/0") in views
+    assert ("TimeSeries", "a1: a vs [a_L, a_U]", "/action/1") in views
+    assert ("TextLog", "violations", "/violations") in views
+    assert ("2D", "frames", "/frames") in views
+
+
+def test_flushing_in_batches_keeps_every_step(tmp_path):
+    steps = rollout(episodes=2, length=30)
+    path = tmp_path / "trace.rrd"
+    write(path, steps, flush_every=7)
+    trace = read_trace(path)
+    np.testing.assert_array_equal(trace.obs, np.stack([s[2] for s in steps]))
+
+
+def test_close_is_atomic(tmp_path):
+    path = tmp_path / "trace.rrd"
+    path.write_bytes(b"previous")
+    with pytest.raises(RuntimeError):
+        with TraceWriter(path, OBS_NAMES, 2) as writer:
+            writer.log_step(0, 0, np.zeros(3), np.zeros(2), -np.ones(2), np.ones(2))
+            assert path.read_bytes() == b"previous"  # nothing replaced while writing
+            raise RuntimeError("crash mid-rollout")
+    assert path.read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trace.rrd"]  # no temporary left behind
+    with TraceWriter(path, OBS_NAMES, 2) as writer:
+        writer.log_step(0, 0, np.zeros(3), np.zeros(2), -np.ones(2), np.ones(2))
+    assert read_trace(path).t.tolist() == [0]
+    assert stat.S_IMODE(path.stat().st_mode) & 0o044  # readable like any other output file
+
+
+def test_bad_input_to_the_writer(tmp_path):
+    writer = TraceWriter(tmp_path / "t.rrd", OBS_NAMES, 2)
+    with pytest.raises(ValueError, match="obs has 2 entries"):
+        writer.log_step(0, 0, np.zeros(2), np.zeros(2), -np.ones(2), np.ones(2))
+    writer.log_step(0, 0, np.zeros(3), np.full(2, 3.0), -np.ones(2), np.ones(2))
+    with pytest.raises(ValueError, match="already logged"):
+        writer.log_violation(0, 0, np.zeros(3), np.full(2, 3.0), -np.ones(2), np.ones(2))
+    writer.abort()
+    assert not (tmp_path / "t.rrd").exists()
+
+
+def test_read_rejects_missing_corrupt_and_foreign_files(tmp_path):
+    good = tmp_path / "good.rrd"
+    write(good, rollout(episodes=1, length=5))
+    truncated = tmp_path / "truncated.rrd"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 3])
+    garbage = tmp_path / "garbage.rrd"
+    garbage.write_bytes(np.random.default_rng(0).bytes(2000))
+    for path in (tmp_path / "missing.rrd", garbage, truncated):
+        with pytest.raises(TraceError) as info:
+            read_trace(path)
+        assert info.value.exit_code == 2 and "\n" not in str(info.value)
+
+
+# --------------------------------------------------------------------------------------------
+# sdab inspect
+# --------------------------------------------------------------------------------------------
+@pytest.fixture
+def trace_file(tmp_path):
+    path = tmp_path / "trace.rrd"
+    write(path, rollout(episodes=2, length=10))
+    return path
+
+
+def test_inspect_without_display_says_how_to_open(trace_file, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    assert sdab_main(["inspect", str(trace_file)]) == 0
+    out = capsys.readouterr().out
+    assert f"rerun {trace_file}" in out and "20 steps, 2 episodes" in out
+
+
+def fake_viewer(tmp_path: Path, code: int) -> Path:
+    script = tmp_path / "fake-rerun"
+    script.write_text(f"#!/bin/sh\necho \"$@\" > {tmp_path / 'viewer-args'}\nexit {code}\n")
+    script.chmod(0o755)
+    return script
+
+
+@pytest.mark.skipif(os.name != "posix", reason="uses a shell script as the viewer")
+def test_inspect_with_display_opens_the_viewer(trace_file, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr("sdab_verify.traces.find_viewer", lambda: str(fake_viewer(tmp_path, 0)))
+    assert inspect_trace(trace_file) == 0
+    assert (tmp_path / "viewer-args").read_text().strip() == str(trace_file)
+    monkeypatch.setattr("sdab_verify.traces.find_viewer", lambda: str(fake_viewer(tmp_path, 3)))
+    assert inspect_trace(trace_file) == 1
+    assert "exited with code 3" in capsys.readouterr().out
+
+
+def test_inspect_bad_files_exit_2(tmp_path, capsys):
+    garbage = tmp_path / "garbage.rrd"
+    garbage.write_bytes(b"not an rrd at all")
+    for path in (tmp_path / "missing.rrd", garbage):
+        assert sdab_main(["inspect", str(path), "--no-viewer"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("sdab: error:") and "\n" not in err
