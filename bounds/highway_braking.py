@@ -24,7 +24,7 @@ the lower bound 0 (the action space's) the interval is never empty.
 d_ref ∈ [d_L, d_U]: the paper's D_SAFE asks for the nearest, largest interval of lateral positions
 d for which (4) holds with every visible vehicle overlapping d (ego as follower of a vehicle ahead,
 as leader of one behind). Constructed symbolically as the connected safe set around the ego's
-current position c = clamp(d_ego, d_min, d_max) -- the nearest interval, at distance zero:
+current position c = clamp(d_ego, d_left, d_right) -- the nearest interval, at distance zero:
   * vehicle k *blocks* if it is present, does not overlap the ego now (|dy_k| ≥ w) and fails (4)
     with the ego at the current speed; it blocks the positions (d_k − w, d_k + w);
   * d_U = max(c, min(d_max, min over right-hand blockers of d_ego + dy_k − w)),
@@ -34,8 +34,10 @@ Conservative choices (stated, not hidden): (a) vehicles overlapping the ego now 
 the lateral test -- a vehicle ahead is handled by v_U, one behind cannot be escaped laterally
 anyway, and moving away is never blocked; (b) blocked bands are open at ±w, so d_U can sit exactly
 w from a blocker's center (a LATERAL_MARGIN gap between the bodies); (c) when the ego is outside
-[d_min, d_max] the interval is built around the clamped c, so d_L ≤ c ≤ d_U holds by
-construction: the interval is never empty, for any presence pattern (0..N vehicles).
+[d_min, d_max] (still on the road) the interval reaches from its position towards the band, never
+pulling it sideways into a blocked band. d_L ≤ c ≤ d_U holds by construction: the interval is
+never empty, for any presence pattern (0..N vehicles). A blocker never overlaps the ego now, so
+its band edge lies beyond c and the interval never reaches into a blocked band.
 
 Assumptions (the crash campaign tests them): every vehicle brakes with at most b and the ego can
 brake with b (the env clips IDM and the ego at BRAKE_DECEL); the ego reacts instantly (the real
@@ -44,6 +46,9 @@ delay is the 0.2 s decision period plus the speed controller's lag -- the RSS va
 
 Anchor (σ_pwl): v_0 = min(speed limit, v_U) ∈ [0, v_U]; d_0 = c ∈ [d_L, d_U] (keep the current
 lateral position).
+
+Checking every vehicle count: ``build(n_vehicles=n)`` is the spec for n observed slots; absent
+slots (present_k = 0) contribute nothing, so the N-slot spec covers 0..N visible vehicles.
 """
 from __future__ import annotations
 
@@ -131,7 +136,7 @@ def build(name: str = "highway-braking", n_vehicles: int = N_VEHICLES, criterion
     w = p["W_veh"] + p["lat_margin"]
     d_min = sp.Rational(D_LEFT) + p["W_veh"] / 2 + p["road_margin"]
     d_max = sp.Rational(D_RIGHT) - p["W_veh"] / 2 - p["road_margin"]
-    c = _min(_max(d_ego, d_min), d_max)
+    c = _min(_max(d_ego, sp.Rational(D_LEFT)), sp.Rational(D_RIGHT))  # the ego's position, in the action space
 
     speed_caps, right_edges, left_edges, predicates = [p["v_max"]], [d_max], [d_min], {}
     for k in range(n_vehicles):

@@ -1,4 +1,4 @@
-"""Obligations O1-O7 and C1 for σ_lin, σ_pwl, σ_hyp (issue 3 §1), each with a sympy and a z3 decider.
+"""Obligations O1-O7, C1 and C2 for σ_lin, σ_pwl, σ_hyp (issue 3 §1), sympy and z3 deciders.
 
 Assumptions: x_L < x_0 < x_U and y_L < y_0 < y_U (σ_lin: x_L < x_U, y_L < y_U). The sympy decider
 works per *piece* (σ_pwl's two lines; one piece for σ_lin and σ_hyp) over the gap substitution of
@@ -14,8 +14,8 @@ import sympy as sp
 import z3
 
 from sdab_verify import rescale as R
-from sdab_verify.proofs import paper, sigmas, sym, zsolve
-from sdab_verify.proofs.engine import FAILED, PROVED, UNKNOWN, Obligation, Outcome, all_of
+from sdab_verify.proofs import numeric, paper, sigmas, sym, zsolve
+from sdab_verify.proofs.engine import UNKNOWN, Obligation, Outcome, all_of
 
 RESCALERS = ("lin", "pwl", "hyp")
 ANCHORED = ("pwl", "hyp")
@@ -245,9 +245,11 @@ _DECOMPOSED = {"lin": [("lin", sigmas.lin, 0, 2)],
                "hyp": [("hyp", sigmas.hyp, 0, 2)]}
 
 
-def decomposition_claims_sympy(method: str, table: dict) -> list[Outcome]:
+def decomposition_claims_sympy(method: str, table: dict, only: str | None = None,
+                               with_identity: bool = True) -> list[Outcome]:
     """σ = τ_y + σ_y f(σ_x x + τ_x) on each piece, conditions (3), σ_x σ_y ≠ 0 (and f's argument
-    ≠ 0 on the piece for 1/x), with the parameters of ``table`` (corrected or printed).
+    ≠ 0 on the piece for 1/x), with the parameters of ``table`` (corrected or printed); ``only``
+    restricts to one decomposition (e.g. "pwl,L"); ``with_identity=False`` leaves out σ = m(x; θ).
 
     σ_hyp's parameters divide by D = (y_U-y_0)(x_L-x_0) - (y_L-y_0)(x_U-x_0), which vanishes for
     admissible ρ (the anchor splits both intervals in the same ratio); there q = 0, σ_hyp is
@@ -256,6 +258,8 @@ def decomposition_claims_sympy(method: str, table: dict) -> list[Outcome]:
     rho, swapped = P.rho, P.swapped
     claims = []
     for name, piece, lo_i, hi_i in _DECOMPOSED[method]:
+        if only not in (None, name):
+            continue
         params, f = table[name]
         nonzero = (P.g(paper.hyp_D(rho)),) if method == "hyp" else ()
         theta, theta_p = params(rho), params(swapped)
@@ -263,8 +267,9 @@ def decomposition_claims_sympy(method: str, table: dict) -> list[Outcome]:
         on_piece = P.on(P.x, rho[lo_i], rho[hi_i])
         domain = sym.Domain(on_piece.cases, nonzero, on_piece.description)
         anywhere = sym.Domain(P.anywhere().cases, nonzero, "ρ")
-        claims.append(sym.identity(piece(P.x, rho), paper.m(P.x, theta, f), domain,
-                                   f"{name}: σ = m(x; θ(ρ))"))
+        if with_identity:
+            claims.append(sym.identity(piece(P.x, rho), paper.m(P.x, theta, f), domain,
+                                       f"{name}: σ = m(x; θ(ρ))"))
         for k, label in enumerate(paper.PARAM_NAMES):
             claims.append(sym.identity(theta_p[k], inv[k], anywhere, f"{name}: (3) for {label}"))
         claims.append(sym.sign(theta[1], "!=0", anywhere, f"{name}: σ_y ≠ 0"))
@@ -282,16 +287,20 @@ def hyp_degenerate_sympy() -> Outcome:
     return sym.identity(lhs, rhs, sym.Domain(description="D = 0"), "D = 0: σ_hyp = σ_lin")
 
 
-def decomposition_claims_z3(method: str, table: dict) -> list[Outcome]:
+def decomposition_claims_z3(method: str, table: dict, only: str | None = None,
+                            with_identity: bool = True) -> list[Outcome]:
     rho, swapped = Z.rho, Z.swapped
     claims = []
     for name, piece, lo_i, hi_i in _DECOMPOSED[method]:
+        if only not in (None, name):
+            continue
         params, f = table[name]
         assume = _assume(method) + ([paper.hyp_D(rho) != 0] if method == "hyp" else [])
         theta, theta_p = params(rho), params(swapped)
         inv = paper.lemma1_inverse_params(theta)
         on_piece = assume + [rho[lo_i] <= Z.x, Z.x <= rho[hi_i]]
-        claims.append(zsolve.prove(on_piece, piece(Z.x, rho) == paper.m(Z.x, theta, f)))
+        if with_identity:
+            claims.append(zsolve.prove(on_piece, piece(Z.x, rho) == paper.m(Z.x, theta, f)))
         conditions = z3.And(*[theta_p[k] == inv[k] for k in range(4)], theta[1] != 0, theta[3] != 0)
         claims.append(zsolve.prove(assume, conditions))
         if f is paper.reciprocal_f:
@@ -420,11 +429,9 @@ def _c1_sympy(method: str) -> Outcome:
         claims.append(sym.identity(value, sigmas.hyp(P.x, g), off_anchor, f"{layout}: value, x ≠ x_0"))
         claims += [sym.identity(form, sigmas.hyp(P.x, g), P.on(P.x, P.xL, P.xU), f"{layout}: gradient form")
                    for form in be.gradient_forms]
-    if method == "hyp":
-        claims.append(sym.sign(R.hyp_terms(*P.rho)[2], "!=0", P.anywhere(), "r ≠ 0 (IEEE value y_0 at x_0)"))
     return all_of(claims, {"lin": "_sigma = lin_formula",
                            "pwl": "the code's branches agree with σ_pwl below, at and above x_0",
-                           "hyp": "value form = rational form for x ≠ x_0; r ≠ 0; gradient form = "
+                           "hyp": "value form = rational form for x ≠ x_0; gradient form = "
                                   "rational form"}[method] + " (scalar, forward and inverse layouts)")
 
 
@@ -460,29 +467,35 @@ def _c1_z3(method: str) -> Outcome:
             rational = sigmas.hyp(Z.x, Z.rho)
             claims.append(zsolve.prove(hyps + [Z.x != Z.x0], value == rational))
             claims += [zsolve.prove(hyps, form == rational) for form in forms]
-    if method == "hyp":
-        claims.append(zsolve.prove(_assume(method), R.hyp_terms(*Z.rho)[2] != 0))
     return all_of(claims, f"{len(claims)} queries unsat")
 
 
 def c1(method: str) -> Obligation:
-    extra = {"lin": "", "pwl": " (its branch test included)",
-             "hyp": ": the evaluated y_0 + p/(q + r/t) equals y_0 + p t/(q t + r) for t = x - x_0 ≠ 0; "
-                    "at t = 0 IEEE gives r/0 = ±inf, p/±inf = 0, i.e. y_0, since r ≠ 0; "
-                    "the gradient form (hyp_formula_rational) equals it"}[method]
+    extra = {"lin": "", "pwl": " (its branch tests included, x below, at and above x_0)",
+             "hyp": ": the evaluated form (hyp_formula) equals y_0 + p t/(q t + r) for t = x - x_0 ≠ 0, "
+                    "and the gradient form (hyp_formula_rational) equals it on [x_L, x_U]; the value "
+                    "at t = 0 comes from IEEE ±inf arithmetic, checked exactly in C2"}[method]
     return Obligation("C1", method,
-                      "code: rescale._sigma, the one core of rescale() (ρ) and inverse() (P ρ), "
-                      "evaluated on symbols, is the σ of O1-O7" + extra,
+                      "code: rescale._sigma, the one core of rescale() (ρ) and inverse() (P ρ), run on "
+                      "symbols in scalar and array layouts, is the σ of O1-O7" + extra,
                       {"sympy": lambda: _c1_sympy(method), "z3": lambda: _c1_z3(method)})
 
 
-# --------------------------------------------------------------------------------------------
+def c2(method: str) -> Obligation:
+    return Obligation("C2", method,
+                      "code: rescale(), inverse(), derivative() (numpy scalar, block, chunked and torch "
+                      "paths) on exact dyadic ρ and points agree with σ(x; ρ), σ(y; P ρ), dσ/dx of "
+                      "O1-O7 within 16 ulp, σ(x_0) = y_0 exactly, outputs inside [low, high] "
+                      "(float64 and float32) -- sampled, not a proof",
+                      {"numeric": lambda: numeric.check(method)})
+
+
 def obligations(methods: tuple[str, ...] = RESCALERS) -> list[Obligation]:
-    """O1..O7 and C1 for each rescaler in ``methods`` (O2 only for the anchored ones)."""
+    """O1..O7, C1, C2 for each rescaler in ``methods`` (O2 only for the anchored ones)."""
     out: list[Obligation] = []
     for method in methods:
         out.append(o1(method))
         if method in ANCHORED:
             out.append(o2(method))
-        out += [o3(method), o4(method), o5(method), o6(method), o7(method), c1(method)]
+        out += [o3(method), o4(method), o5(method), o6(method), o7(method), c1(method), c2(method)]
     return out

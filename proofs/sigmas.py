@@ -4,10 +4,11 @@ Every function here only *calls* the code's pure-arithmetic formulas (looked up 
 call time, so a monkeypatched or edited formula is what gets proved) and works for sympy symbols,
 z3 reals and Python ``Fraction`` alike. ρ = (x_L, x_0, x_U, y_L, y_0, y_U); P ρ swaps x and y.
 
-σ_hyp is proved in the rational form y_0 + p t / (q t + r), t = x - x_0, with (p, q, r) from
-``rescale.hyp_terms``. The code *evaluates* ``hyp_formula`` = y_0 + p / (q + r / t) (monotone in
-floating point) and takes gradients from ``hyp_formula_rational``; obligation C1 proves both equal
-this form (for t ≠ 0, and at t = 0 by IEEE semantics), so O1-O7 apply to what the code computes.
+σ_hyp is proved in the printed rational form y_0 + p t / (q t + r), t = x - x_0, with (p, q, r)
+from ``rescale.hyp_terms`` (any common factor of p, q, r cancels). The code may *evaluate* σ_hyp in
+another algebraically equal form (``hyp_formula``, chosen for floating-point monotonicity) and take
+gradients from a third (``hyp_formula_rational``); obligation C1 proves those equal this one, so
+O1-O7 apply to what the code computes.
 """
 from __future__ import annotations
 

@@ -14,6 +14,11 @@ Nothing here calls ``simplify``. The three primitive facts a proof rests on:
 
 A claim that fails is refuted by a witness: an exact rational point in the domain where it is
 false (and every denominator is non-zero).
+
+Caveat on (2): sympy evaluates some quotients when an expression is *built* (``a / a`` becomes 1),
+so a divisor can vanish from the expression before it is inspected. The z3 decider sees every
+division the code performs (z3 terms are not rewritten on construction) and proves each divisor
+non-zero, which is why definedness is stated as a z3 result too.
 """
 from __future__ import annotations
 
@@ -185,22 +190,39 @@ def _assignments(symbols: Iterable) -> Iterable[dict]:
         yield dict(zip(symbols, values))
 
 
+_GAP_NAMES = {"d_1", "d_2", "e_1", "e_2", "lambda", "mu"}
+
+
 def find_witness(expr: Any, domain: Domain, bad: Any) -> str | None:
-    """An exact rational point in ``domain`` where ``bad(value)`` and every denominator ≠ 0."""
+    """An exact rational point in ``domain`` where ``bad(value)`` and every denominator ≠ 0,
+    reported in the original variables (ρ, x), not in the gap variables."""
     dens = denominators(expr)
     for case in domain.cases:
         e = sp.sympify(expr).xreplace(case)
+        if not e.free_symbols and e.is_number and e.is_finite and bad(e):
+            return f"every point of {domain.description or 'the domain'} (identically {e})"
         case_dens = [sp.sympify(d).xreplace(case) for d in dens]
         for values in _assignments(e.free_symbols | set().union(*(d.free_symbols for d in case_dens))):
-            if any(h.xreplace(values) == 0 for h in domain.nonzero):
+            if any(sp.sympify(h).xreplace(values) == 0 for h in domain.nonzero):
                 continue
             if any(d.xreplace(values) == 0 for d in case_dens):
                 continue
             value = e.xreplace(values)
             if value.is_number and value.is_finite and bad(value):
-                point = ", ".join(f"{k}={v}" for k, v in values.items())
-                return f"{point} gives {value}"
+                return f"{_original_point(case, values)} (value {value})"
     return None
+
+
+def _original_point(case: dict, values: dict) -> str:
+    point = {k: v for k, v in values.items() if str(k) not in _GAP_NAMES}
+    unset: set = set()
+    for k, v in case.items():
+        point[k] = sp.sympify(v).xreplace(values)
+        unset |= point[k].free_symbols
+    zeros = {s: 0 for s in unset}  # symbols the value does not depend on: any value will do
+    point.update(zeros)
+    return ", ".join(f"{k}={sp.sympify(v).xreplace(zeros)}"
+                     for k, v in sorted(point.items(), key=lambda kv: str(kv[0])))
 
 
 # --------------------------------------------------------------------------------------------
@@ -254,7 +276,7 @@ def sign(expr: Any, relation: str, domain: Domain, name: str = "") -> Outcome:
         s = sign_certificate(e, domain.nonzero)
         if s is not None and accept(s):
             continue
-        witness = find_witness(e, Domain([{}], domain.nonzero), violated)
+        witness = find_witness(expr, Domain([case], domain.nonzero, domain.description), violated)
         if witness:
             return Outcome(FAILED, f"{label}{relation} violated at {witness}")
         return Outcome(UNKNOWN, f"{label}no sign certificate for {relation} on {domain.description}")

@@ -11,6 +11,7 @@ it, ``unsat`` does not depend on how division by zero is interpreted.
 """
 from __future__ import annotations
 
+import operator
 from typing import Any, Iterable
 
 import numpy as np
@@ -104,12 +105,23 @@ class Unresolved(Exception):
     """The code branches (Python ``if``) on a condition the assumptions do not decide."""
 
 
+def _op(op: Any, result: str, reflected: bool = False) -> Any:
+    """A dunder method of :class:`Traced`: apply ``op`` to the z3 terms (arrays defer to numpy,
+    which then applies the operation element by element)."""
+    def method(self: "Traced", other: Any) -> Any:
+        if isinstance(other, np.ndarray):
+            return NotImplemented
+        a, b = (Traced.raw(other), self.e) if reflected else (self.e, Traced.raw(other))
+        return (Traced if result == "value" else TracedBool)(op(a, b), self.hyps)
+    return method
+
+
 class Traced:
     """A z3 real that the code under test can compute with, ``if`` on, and pass to numpy.
 
     Arithmetic and comparisons build z3 terms; ``bool()`` of a comparison (a Python-level branch in
-    the code, e.g. ``if x_U > x_0``) is decided by z3 from ``hypotheses``: the branch taken is the
-    one every admissible ρ takes, or :class:`Unresolved` is raised.
+    the code, e.g. ``if x_U > x_0``) is decided by z3 from ``hyps``: the branch taken is the one
+    every admissible ρ takes, or :class:`Unresolved` is raised.
     """
 
     __slots__ = ("e", "hyps")
@@ -117,30 +129,25 @@ class Traced:
     def __init__(self, e: Any, hyps: list) -> None:
         self.e, self.hyps = e, hyps
 
-    def _wrap(self, e: Any) -> "Traced":
-        return Traced(e, self.hyps)
-
     @staticmethod
     def raw(v: Any) -> Any:
+        """The z3 term inside a traced value (other values unchanged)."""
         return v.e if isinstance(v, (Traced, TracedBool)) else v
 
-    def __add__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.e + self.raw(o))
-    def __radd__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.raw(o) + self.e)
-    def __sub__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.e - self.raw(o))
-    def __rsub__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.raw(o) - self.e)
-    def __mul__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.e * self.raw(o))
-    def __rmul__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.raw(o) * self.e)
-    def __truediv__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.e / self.raw(o))
-    def __rtruediv__(self, o): return NotImplemented if isinstance(o, np.ndarray) else self._wrap(self.raw(o) / self.e)
-    def __neg__(self): return self._wrap(-self.e)
-    def __pos__(self): return self
-    def __lt__(self, o): return NotImplemented if isinstance(o, np.ndarray) else TracedBool(self.e < self.raw(o), self.hyps)
-    def __le__(self, o): return NotImplemented if isinstance(o, np.ndarray) else TracedBool(self.e <= self.raw(o), self.hyps)
-    def __gt__(self, o): return NotImplemented if isinstance(o, np.ndarray) else TracedBool(self.e > self.raw(o), self.hyps)
-    def __ge__(self, o): return NotImplemented if isinstance(o, np.ndarray) else TracedBool(self.e >= self.raw(o), self.hyps)
-    def __eq__(self, o): return NotImplemented if isinstance(o, np.ndarray) else TracedBool(self.e == self.raw(o), self.hyps)  # type: ignore[override]
-    def __ne__(self, o): return NotImplemented if isinstance(o, np.ndarray) else TracedBool(self.e != self.raw(o), self.hyps)  # type: ignore[override]
+    __add__, __radd__ = _op(operator.add, "value"), _op(operator.add, "value", True)
+    __sub__, __rsub__ = _op(operator.sub, "value"), _op(operator.sub, "value", True)
+    __mul__, __rmul__ = _op(operator.mul, "value"), _op(operator.mul, "value", True)
+    __truediv__, __rtruediv__ = _op(operator.truediv, "value"), _op(operator.truediv, "value", True)
+    __lt__, __le__ = _op(operator.lt, "bool"), _op(operator.le, "bool")
+    __gt__, __ge__ = _op(operator.gt, "bool"), _op(operator.ge, "bool")
+    __eq__, __ne__ = _op(operator.eq, "bool"), _op(operator.ne, "bool")  # type: ignore[assignment]
     __hash__ = object.__hash__
+
+    def __neg__(self) -> "Traced":
+        return Traced(-self.e, self.hyps)
+
+    def __pos__(self) -> "Traced":
+        return self
 
 
 class TracedBool:
@@ -151,11 +158,24 @@ class TracedBool:
     def __init__(self, e: Any, hyps: list) -> None:
         self.e, self.hyps = e, hyps
 
-    def __and__(self, o): return TracedBool(z3.And(self.e, Traced.raw(o)), self.hyps)
-    def __rand__(self, o): return TracedBool(z3.And(Traced.raw(o), self.e), self.hyps)
-    def __or__(self, o): return TracedBool(z3.Or(self.e, Traced.raw(o)), self.hyps)
-    def __ror__(self, o): return TracedBool(z3.Or(Traced.raw(o), self.e), self.hyps)
-    def __invert__(self): return TracedBool(z3.Not(self.e), self.hyps)
+    def _join(self, join: Any, other: Any, reflected: bool = False) -> "TracedBool":
+        a, b = (Traced.raw(other), self.e) if reflected else (self.e, Traced.raw(other))
+        return TracedBool(join(a, b), self.hyps)
+
+    def __and__(self, other: Any) -> "TracedBool":
+        return self._join(z3.And, other)
+
+    def __rand__(self, other: Any) -> "TracedBool":
+        return self._join(z3.And, other, True)
+
+    def __or__(self, other: Any) -> "TracedBool":
+        return self._join(z3.Or, other)
+
+    def __ror__(self, other: Any) -> "TracedBool":
+        return self._join(z3.Or, other, True)
+
+    def __invert__(self) -> "TracedBool":
+        return TracedBool(z3.Not(self.e), self.hyps)
 
     def __bool__(self) -> bool:
         if prove(self.hyps, self.e, 5_000).verdict == PROVED:

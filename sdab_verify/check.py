@@ -282,9 +282,10 @@ def _has_function(expr: Any) -> bool:
 # =============================================================================================
 # Exact interval reasoning for single-variable atoms (a proof by itself, no solver)
 # =============================================================================================
-def _interval_empty(atoms: Sequence[_Atom], ctx: _Context) -> bool:
-    """True iff the single-variable/constant affine atoms alone are unsatisfiable in the box (exact)."""
-    lo = [(b, False) for b in ctx.box_low]   # (value, strict)
+def _intervals(atoms: Sequence[_Atom], ctx: _Context) -> list[tuple[Fraction, bool, Fraction, bool]] | None:
+    """Per-variable (low, low_strict, high, high_strict) implied by the single-variable affine
+    atoms and the box; None when they are contradictory (an exact proof of emptiness)."""
+    lo = [(b, False) for b in ctx.box_low]
     hi = [(b, False) for b in ctx.box_high]
     for atom in atoms:
         if atom.affine is None:
@@ -293,22 +294,43 @@ def _interval_empty(atoms: Sequence[_Atom], ctx: _Context) -> bool:
         nz = [i for i, c in enumerate(coeffs) if c != 0]
         if not nz:
             if const > 0 or (atom.strict and const == 0):
-                return True
+                return None
             continue
         if len(nz) > 1:
             continue
         i = nz[0]
         bound = -const / coeffs[i]
-        if coeffs[i] > 0:   # x < bound
+        if coeffs[i] > 0:   # x < bound (or <=)
             if bound < hi[i][0] or (bound == hi[i][0] and atom.strict):
                 hi[i] = (bound, atom.strict)
-        else:               # x > bound
-            if bound > lo[i][0] or (bound == lo[i][0] and atom.strict):
-                lo[i] = (bound, atom.strict)
+        elif bound > lo[i][0] or (bound == lo[i][0] and atom.strict):
+            lo[i] = (bound, atom.strict)
+    out = []
     for (l, ls), (h, hs) in zip(lo, hi):
         if l > h or (l == h and (ls or hs)):
-            return True
-    return False
+            return None
+        out.append((l, ls, h, hs))
+    return out
+
+
+def _single_variable(atom: _Atom) -> bool:
+    return atom.affine is not None and sum(1 for c in atom.affine[0] if c != 0) <= 1
+
+
+def _decide_affine(atoms: Sequence[_Atom], ctx: _Context, witness: bool = True) -> tuple[str, Any]:
+    """Is the conjunction of affine atoms (within the box) empty?  Exact.
+
+    ("empty", method) | ("point", float x) | ("uncertain", reason). Single-variable systems are
+    decided by exact rational interval reasoning; others by the LP with an exact certificate.
+    """
+    boxes = _intervals(atoms, ctx)
+    if boxes is None:
+        ctx.stats["interval"] += 1
+        return "empty", "exact interval reasoning"
+    if all(_single_variable(a) for a in atoms):
+        point = [float(l) if l == h else float((l + h) / 2) for l, _, h, _ in boxes]
+        return "point", np.array(point)
+    return ctx.lp.solve(atoms, ctx)
 
 
 # =============================================================================================
@@ -770,32 +792,63 @@ def _split_cases(node: Any) -> list[tuple[Any, Any]] | None:
     return None
 
 
-def _decision_affine(node: Any, ctx: _Context) -> bool:
+def _form(rel: Any, ctx: _Context) -> tuple[tuple, Fraction] | None:
+    """Canonical affine form of a relational: (key, c0) with lhs - rhs = c0 * g_key, g_key's
+    leading coefficient +1; None when lhs - rhs is not affine."""
+    aff = ctx.affine(rel.lhs - rel.rhs)
+    if aff is None:
+        return None
+    coeffs, const = aff
+    c0 = next((c for c in coeffs if c != 0), None)
+    if c0 is None:
+        return None
+    return tuple(c / c0 for c in coeffs) + (const / c0,), c0
+
+
+def _form_expr(key: tuple, ctx: _Context) -> Any:
     import sympy as sp
 
-    if isinstance(node, sp.Piecewise):
-        conds = [c for _, c in node.args]
-        for c in conds:
-            for rel in c.atoms(sp.core.relational.Relational):
-                if ctx.affine(rel.lhs - rel.rhs) is None:
-                    return False
-        return True
-    return all(ctx.affine(a) is not None for a in node.args)
+    terms = [sp.Rational(c.numerator, c.denominator) * s for c, s in zip(key[:-1], ctx.symbols) if c != 0]
+    const = key[-1]
+    return sp.Add(*terms) + sp.Rational(const.numerator, const.denominator)
 
 
-def _find_split(exprs: Sequence[Any], ctx: _Context) -> Any:
+def _truth(rel: Any, sign_d: int) -> bool:
+    kind = type(rel).__name__
+    return {"StrictLessThan": sign_d < 0, "LessThan": sign_d <= 0, "StrictGreaterThan": sign_d > 0,
+            "GreaterThan": sign_d >= 0, "Equality": sign_d == 0, "Unequality": sign_d != 0}[kind]
+
+
+def _next_split(exprs: Sequence[Any], ctx: _Context) -> tuple[str, Any] | None:
+    """The next case split: ("form", key) for an affine relational inside a Piecewise condition,
+    or ("node", n) for a Min / Max / Abs with affine arguments."""
     import sympy as sp
 
     for e in exprs:
         if e is None:
             continue
         for node in sp.preorder_traversal(e):
-            if isinstance(node, _heads()) and _decision_affine(node, ctx):
-                return node
+            if isinstance(node, sp.Piecewise):
+                for _, cond in node.args:
+                    for rel in sp.preorder_traversal(cond):
+                        if isinstance(rel, sp.core.relational.Relational):
+                            form = _form(rel, ctx)
+                            if form is not None:
+                                return "form", form[0]
+            elif isinstance(node, (sp.Min, sp.Max, sp.Abs)) and all(ctx.affine(a) is not None for a in node.args):
+                return "node", node
     return None
 
 
 class _RegionSplitter:
+    """Splits a tuple of expressions into regions on which they are Piecewise/Min/Max-free.
+
+    An affine relational g·x + c (any operator) is split three ways, g < 0, g = 0, g > 0, which
+    decides *every* relational with the same form at once (so the regions are disjoint); Min /
+    Max / Abs with affine arguments are split on the comparisons of their arguments. Partial
+    regions are pruned only when proved empty exactly.
+    """
+
     def __init__(self, ctx: _Context, budget: int = 20000) -> None:
         self.ctx = ctx
         self.budget = budget
@@ -805,49 +858,33 @@ class _RegionSplitter:
         """False only when the affine part is *proved* empty (exactly); else True (keep)."""
         key = frozenset(atoms)
         cache = self.ctx._feasible_cache
-        if key in cache:
-            return cache[key] is not False
-        affine = [a for a in atoms if a.affine is not None]
-        result: bool | None = True
-        if _interval_empty(affine, self.ctx):
-            self.ctx.stats["interval"] += 1
-            result = False
-        elif any(sum(1 for c in a.affine[0] if c != 0) > 1 for a in affine):
-            status, _ = self.ctx.lp.solve(affine, self.ctx)
-            result = False if status == "empty" else True
-        cache[key] = result
-        return result is not False
+        if key not in cache:
+            status, _ = _decide_affine([a for a in atoms if a.affine is not None], self.ctx, witness=False)
+            cache[key] = status != "empty"
+        return cache[key]
 
     def sat(self, cond: Any, atoms: tuple[_Atom, ...], negate: bool = False) -> Iterator[tuple[_Atom, ...]]:
         """Extensions of ``atoms`` (pruned) under which ``cond`` (or its negation) holds."""
         import sympy as sp
 
-        if cond is sp.S.true:
-            if not negate:
-                yield atoms
-            return
-        if cond is sp.S.false:
-            if negate:
+        if cond is sp.S.true or cond is sp.S.false:
+            if (cond is sp.S.true) != negate:
                 yield atoms
             return
         if isinstance(cond, sp.Not):
             yield from self.sat(cond.args[0], atoms, not negate)
             return
         if isinstance(cond, (sp.And, sp.Or)):
-            conjunctive = isinstance(cond, sp.And) != negate
-            if conjunctive:
+            if isinstance(cond, sp.And) != negate:
                 yield from self._chain(list(cond.args), atoms, negate)
             else:
                 for arg in cond.args:
                     yield from self.sat(arg, atoms, negate)
             return
-        if cond.is_Relational:
-            for conj in self.ctx.relational(cond, negate):
-                extended = atoms + tuple(a for a in conj if a not in atoms)
-                if self.feasible(extended):
-                    yield extended
-            return
-        raise SpecError(f"unsupported condition {cond}")
+        for conj in self.ctx.relational(cond, negate):
+            extended = atoms + tuple(a for a in conj if a not in atoms)
+            if self.feasible(extended):
+                yield extended
 
     def _chain(self, conds: list, atoms: tuple[_Atom, ...], negate: bool) -> Iterator[tuple[_Atom, ...]]:
         if not conds:
@@ -857,18 +894,33 @@ class _RegionSplitter:
             yield from self._chain(conds[1:], extended, negate)
 
     def regions(self, exprs: tuple[Any, ...], atoms: tuple[_Atom, ...] = ()) -> Iterator[_Region]:
+        import sympy as sp
+
         self.count += 1
         if self.count > self.budget:
             raise _Budget()
-        if any(e is not None and e.has(_UNDEF) for e in exprs):
-            exprs = tuple(None if e is None else (_UNDEF if e.has(_UNDEF) else e) for e in exprs)
-        node = _find_split(exprs, self.ctx)
-        if node is None:
+        exprs = tuple(None if e is None else (_UNDEF if e.has(_UNDEF) else e) for e in exprs)
+        split = _next_split(exprs, self.ctx)
+        if split is None:
             yield _Region(atoms, exprs)
             return
-        for cond, replacement in _split_cases(node):
+        kind, payload = split
+        if kind == "form":
+            g = _form_expr(payload, self.ctx)
+            rels = {rel: _form(rel, self.ctx) for e in exprs if e is not None
+                    for rel in e.atoms(sp.core.relational.Relational)}
+            same = {rel: f[1] for rel, f in rels.items() if f is not None and f[0] == payload}
+            for sign, conj in ((-1, [(g, "<0")]), (0, [(g, "==0")]), (1, [(g, ">0")])):
+                extended = atoms + tuple(a for a in _leaf_atoms(self.ctx, conj)[0] if a not in atoms)
+                if not self.feasible(extended):
+                    continue
+                mapping = {rel: sp.true if _truth(rel, sign * (1 if c0 > 0 else -1)) else sp.false
+                           for rel, c0 in same.items()}
+                yield from self.regions(tuple(None if e is None else e.xreplace(mapping) for e in exprs), extended)
+            return
+        for cond, replacement in _split_cases(payload):
             for extended in self.sat(cond, atoms):
-                replaced = tuple(None if e is None else e.xreplace({node: replacement}) for e in exprs)
+                replaced = tuple(None if e is None else e.xreplace({payload: replacement}) for e in exprs)
                 yield from self.regions(replaced, extended)
 
 
@@ -1000,9 +1052,9 @@ class _Prover:
         affine = all(a.affine is not None for a in atoms) and not nonaffine_domain
         if not affine:
             return self._decide_z3(atoms, involved)
-        status, info = self.ctx.lp.solve(atoms, self.ctx)
+        status, info = _decide_affine(atoms, self.ctx)
         if status == "empty":
-            self.methods.add(info + (" (box over-approximates the relations)" if self.spec.relations else ""))
+            self.methods.add(info + (" (relations over-approximated by the box)" if self.spec.relations else ""))
             return None
         if status == "point":
             cex = _confirm(self.spec, self.ob, [info], self.ctx, keep=_atom_vars(atoms, self.ctx))

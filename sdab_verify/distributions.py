@@ -33,6 +33,8 @@ be lost where a derivative is itself ~1e-12 or smaller, which only happens deep 
 """
 from __future__ import annotations
 
+import functools
+import numbers
 import math
 from typing import Any, NamedTuple
 
@@ -102,6 +104,27 @@ class _LogMills(torch.autograd.Function):
         return -grad * _mills_excess(z)
 
 
+class _ImplicitSample(torch.autograd.Function):
+    """Attach implicit-reparameterization gradients to inverse-CDF samples x (Figurnov et al. 2018).
+
+    Forward returns x unchanged; backward maps the upstream gradient g to g·dx/dμ and g·dx/dσ,
+    summed over the sample dimensions.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, mu: torch.Tensor, sigma: torch.Tensor, x: torch.Tensor, d_mu: torch.Tensor,
+                d_sigma: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(d_mu, d_sigma)
+        ctx.shapes = (mu.shape, sigma.shape)
+        return x.clone()
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        d_mu, d_sigma = ctx.saved_tensors
+        mu_shape, sigma_shape = ctx.shapes
+        return (grad * d_mu).sum_to_size(mu_shape), (grad * d_sigma).sum_to_size(sigma_shape), None, None, None
+
+
 def _log_mills(z: torch.Tensor) -> torch.Tensor:
     return _LogMills.apply(z)
 
@@ -128,18 +151,33 @@ def _inward_bound(value: torch.Tensor, dtype: torch.dtype, up: bool) -> torch.Te
     return torch.where(cast.double() > value, torch.nextafter(cast, torch.full_like(cast, -math.inf)), cast)
 
 
+def _check_bounds(low: Any, high: Any, finite: bool, ordered: bool) -> None:
+    if not (finite and ordered):
+        raise ValueError(f"TruncatedNormal needs finite low < high, got low={low!r}, high={high!r}")
+
+
+@functools.lru_cache(maxsize=256)
+def _inward_scalar(value: float, dtype: torch.dtype, up: bool) -> float:
+    """``value`` rounded to ``dtype`` towards the inside of the interval, as a Python float."""
+    return float(_inward_bound(torch.tensor(value, dtype=torch.float64), dtype, up))
+
+
+def _bound_at(bound: torch.Tensor | float, shape: torch.Size, mask: torch.Tensor) -> torch.Tensor | float:
+    return bound if isinstance(bound, float) else bound.expand(shape)[mask]
+
+
 class _Std(NamedTuple):
     """The standardized interval and its regime, all float64 (see the module docstring)."""
 
     mu: torch.Tensor
     sigma: torch.Tensor
-    low: torch.Tensor
-    high: torch.Tensor
+    low: torch.Tensor | float
+    high: torch.Tensor | float
     alpha: torch.Tensor
     beta: torch.Tensor
     centre: torch.Tensor  # bool: α <= 0 <= β
     left: torch.Tensor  # bool: β < 0, interval below the mean; its near bound is ``high``
-    w: torch.Tensor  # tails: distance of the near bound from the mean (in σ); 1 elsewhere
+    w: torch.Tensor  # tails: distance of the near bound from the mean (in σ); 0 or 1 elsewhere
     span: torch.Tensor  # (high - low)/σ
     log_z: torch.Tensor  # log(Φ(β) - Φ(α))
     log_c: torch.Tensor  # tails: log(Z/φ(w)); 0 elsewhere
@@ -156,7 +194,8 @@ class TruncatedNormal(Distribution):
 
     :param loc: mean μ of the untruncated normal (any real; need not lie in [low, high]).
     :param scale: its standard deviation σ > 0 (tested from 1e-6 to 1e3).
-    :param low: lower end of the support (float or tensor broadcastable with ``loc``).
+    :param low: lower end of the support (float, or a tensor broadcastable with ``loc``). ``self.low``
+        and ``self.high`` are the bounds rounded inward to the dtype: every sample lies in them.
     :param high: upper end of the support, > low.
     :param validate_args: as for every torch distribution (checks loc finite, scale > 0, and that
         ``log_prob`` values lie in the support).
@@ -175,14 +214,22 @@ class TruncatedNormal(Distribution):
     ) -> None:
         self.loc, self.scale = broadcast_all(loc, scale)
         dtype = self.loc.dtype
-        low64 = torch.as_tensor(low, dtype=torch.float64, device=self.loc.device)
-        high64 = torch.as_tensor(high, dtype=torch.float64, device=self.loc.device)
-        if not (torch.isfinite(low64).all() and torch.isfinite(high64).all() and (low64 < high64).all()):
-            raise ValueError(f"TruncatedNormal needs finite low < high, got low={low!r}, high={high!r}")
-        batch_shape = torch.broadcast_shapes(self.loc.shape, low64.shape, high64.shape)
-        self._low64, self._high64 = low64.expand(batch_shape), high64.expand(batch_shape)
-        self.low = _inward_bound(self._low64, dtype, up=True)
-        self.high = _inward_bound(self._high64, dtype, up=False)
+        if isinstance(low, numbers.Real) and isinstance(high, numbers.Real):
+            # Scalar bounds (the common case) stay Python floats: no tensor work per construction.
+            _check_bounds(float(low), float(high), math.isfinite(low) and math.isfinite(high), low < high)
+            self._low64, self._high64 = float(low), float(high)
+            self.low = _inward_scalar(self._low64, dtype, up=True)
+            self.high = _inward_scalar(self._high64, dtype, up=False)
+            batch_shape = self.loc.shape
+        else:
+            low64 = torch.as_tensor(low, dtype=torch.float64, device=self.loc.device)
+            high64 = torch.as_tensor(high, dtype=torch.float64, device=self.loc.device)
+            finite = bool(torch.isfinite(low64).all() and torch.isfinite(high64).all())
+            _check_bounds(low, high, finite, bool((low64 < high64).all()))
+            batch_shape = torch.broadcast_shapes(self.loc.shape, low64.shape, high64.shape)
+            self._low64, self._high64 = low64.expand(batch_shape), high64.expand(batch_shape)
+            self.low = _inward_bound(self._low64, dtype, up=True)
+            self.high = _inward_bound(self._high64, dtype, up=False)
         super().__init__(batch_shape, validate_args=validate_args)
 
     @constraints.dependent_property(is_discrete=False, event_dim=0)
@@ -191,26 +238,29 @@ class TruncatedNormal(Distribution):
 
     def expand(self, batch_shape: torch.Size, _instance: Any = None) -> "TruncatedNormal":
         shape = torch.Size(batch_shape)
+        bound = lambda b: b if isinstance(b, float) else b.expand(shape)  # noqa: E731
         return TruncatedNormal(
-            self.loc.expand(shape), self.scale.expand(shape), self._low64.expand(shape), self._high64.expand(shape),
+            self.loc.expand(shape), self.scale.expand(shape), bound(self._low64), bound(self._high64),
             validate_args=False,
         )
 
     # ---- standardization ---------------------------------------------------------------------
     def _standardize(self) -> _Std:
-        mu = self.loc.double().expand(self.batch_shape)
-        sigma = self.scale.double().expand(self.batch_shape)
+        mu, sigma = self.loc.double(), self.scale.double()
+        if mu.shape != self.batch_shape:  # tensor bounds of a larger shape
+            mu, sigma = mu.expand(self.batch_shape), sigma.expand(self.batch_shape)
         low, high = self._low64, self._high64
         alpha, beta = (low - mu) / sigma, (high - mu) / sigma
         left, right = beta < 0, alpha > 0
         centre = ~(left | right)
-        all_centre, any_centre = bool(centre.all()), bool(centre.any())
+        all_centre = bool(centre.all())
+        any_centre = all_centre or bool(centre.any())
         span = (high - low) / sigma
-        one, zero = torch.ones_like(mu), torch.zeros_like(mu)
-        if all_centre:
-            w, log_c, log_r = one, zero, zero
-            log_z = self._centre_log_z(alpha, beta)
+        if all_centre:  # the case in BSAC (tanh mean): skip the tail machinery entirely
+            w = log_c = log_r = torch.zeros_like(mu)
+            log_z = self._centre_log_z(alpha, beta, sanitize=False)
         else:
+            one, zero = torch.ones_like(mu), torch.zeros_like(mu)
             w = torch.where(left, -beta, torch.where(right, alpha, one))
             log_w = _log_mills(w)
             log_r = -span * (w + 0.5 * span) + _log_mills(w + span) - log_w
@@ -225,11 +275,13 @@ class TruncatedNormal(Distribution):
                     all_centre, any_centre)
 
     @staticmethod
-    def _centre_log_z(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    def _centre_log_z(alpha: torch.Tensor, beta: torch.Tensor, sanitize: bool = True) -> torch.Tensor:
         # α <= 0 <= β: erf(β/√2) >= 0 >= erf(α/√2), so this difference is a sum (no cancellation).
-        centre = (alpha <= 0) & (beta >= 0)
-        a = torch.where(centre, alpha, -torch.ones_like(alpha))
-        b = torch.where(centre, beta, torch.ones_like(beta))
+        a, b = alpha, beta
+        if sanitize:  # elsewhere, keep log(0) and its infinite gradient out of torch.where
+            centre = (alpha <= 0) & (beta >= 0)
+            a = torch.where(centre, alpha, -torch.ones_like(alpha))
+            b = torch.where(centre, beta, torch.ones_like(beta))
         return torch.log(0.5 * (torch.erf(b * _SQRT1_2) - torch.erf(a * _SQRT1_2)))
 
     @staticmethod
@@ -242,7 +294,9 @@ class TruncatedNormal(Distribution):
         """log density; -inf outside [low, high] (with validation off)."""
         if self._validate_args:
             self._validate_sample(value)
-        p = self._standardize()
+        return self._log_prob(self._standardize(), value)
+
+    def _log_prob(self, p: _Std, value: torch.Tensor, in_support: bool = False) -> torch.Tensor:
         x = torch.as_tensor(value, device=p.mu.device).double()
         xi = (x - p.mu) / p.sigma
         centre_lp = -0.5 * xi * xi - _LOG_SQRT_2PI - torch.log(p.sigma) - p.log_z
@@ -252,8 +306,10 @@ class TruncatedNormal(Distribution):
             s = self._tail_offset(p, x)
             tail_lp = -s * (p.w + 0.5 * s) - p.log_c - torch.log(p.sigma)
             lp = torch.where(p.centre, centre_lp, tail_lp) if p.any_centre else tail_lp
-        inside = (x >= p.low) & (x <= p.high)
-        return torch.where(inside, lp, torch.full_like(lp, -math.inf)).to(self.loc.dtype)
+        if not in_support:
+            inside = (x >= p.low) & (x <= p.high)
+            lp = torch.where(inside, lp, torch.full_like(lp, -math.inf))
+        return lp.to(self.loc.dtype)
 
     def cdf(self, value: torch.Tensor) -> torch.Tensor:
         """P(X <= value)."""
@@ -261,7 +317,7 @@ class TruncatedNormal(Distribution):
             self._validate_sample(value)
         p = self._standardize()
         x = torch.as_tensor(value, device=p.mu.device).double()
-        x = torch.minimum(torch.maximum(x, p.low), p.high)
+        x = torch.clamp(x, p.low, p.high)
         xi = (x - p.mu) / p.sigma
         centre_f = torch.exp(_log_gauss_mass(torch.minimum(p.alpha, xi), xi) - p.log_z)
         if p.all_centre:
@@ -269,8 +325,7 @@ class TruncatedNormal(Distribution):
         else:
             s = self._tail_offset(p, x)
             log_g = _log_mills(p.w + s) - _log_mills(p.w) - s * (p.w + 0.5 * s)  # log Φ(-(w+s))/Φ(-w)
-            one_minus_r = -torch.expm1(p.log_r)
-            from_near = -torch.expm1(log_g) / one_minus_r  # mass between the near bound and x
+            from_near = torch.expm1(log_g) / torch.expm1(p.log_r)  # mass between the near bound and x
             tail_f = torch.where(p.left, 1.0 - from_near, from_near)
             f = torch.where(p.centre, centre_f, tail_f) if p.any_centre else tail_f
         return f.clamp(0.0, 1.0).to(self.loc.dtype)
@@ -289,45 +344,51 @@ class TruncatedNormal(Distribution):
 
     def rsample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:
         """Inverse-CDF sample with implicit-reparameterization gradients w.r.t. loc and scale."""
+        return self._rsample(self._standardize(), sample_shape)
+
+    def rsample_and_log_prob(self, sample_shape: torch.Size = torch.Size()) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x = rsample()`` and ``log_prob(x)``, sharing one standardization (what SAC needs)."""
+        p = self._standardize()
+        x = self._rsample(p, sample_shape)
+        return x, self._log_prob(p, x, in_support=True)
+
+    def _rsample(self, p: _Std, sample_shape: torch.Size) -> torch.Tensor:
         shape = self._extended_shape(sample_shape)
+        needs_grad = torch.is_grad_enabled() and (p.mu.requires_grad or p.sigma.requires_grad)
         with torch.no_grad():
-            p = self._standardize()
-            u = torch.rand(shape, dtype=torch.float64, device=p.mu.device)
-            x = self._icdf64(p, u)
-        needs_grad = torch.is_grad_enabled() and (self.loc.requires_grad or self.scale.requires_grad)
+            q = _Std(*(f.detach() if isinstance(f, torch.Tensor) else f for f in p))
+            u = torch.rand(shape, dtype=torch.float64, device=q.mu.device)
+            log_u, log_1mu = torch.log(u), torch.log1p(-u)
+            x = self._icdf64(q, u, (log_u, log_1mu))
+            if needs_grad:
+                d_mu, d_sigma = self._implicit_grads(q, x, log_u, log_1mu)
         if needs_grad:
-            with torch.no_grad():
-                dx_dmu, dx_dsigma = self._implicit_grads(p, x)
-            mu = self.loc.double()
-            sigma = self.scale.double()
-            # Value stays x exactly (the bracketed terms are 0); gradients are the implicit ones.
-            x = x + dx_dmu * (mu - mu.detach()) + dx_dsigma * (sigma - sigma.detach())
+            x = _ImplicitSample.apply(p.mu, p.sigma, x, d_mu, d_sigma)
         return self._to_dtype(x)
 
     def _to_dtype(self, x64: torch.Tensor) -> torch.Tensor:
         """Cast, then clamp to the bounds rounded inward in the dtype: the hard guarantee."""
         x = torch.nan_to_num(x64.to(self.loc.dtype), nan=0.0)  # NaN cannot arise from valid parameters
-        return torch.minimum(torch.maximum(x, self.low), self.high)
+        return torch.clamp(x, self.low, self.high)
 
-    def _icdf64(self, p: _Std, u: torch.Tensor) -> torch.Tensor:
+    def _icdf64(self, p: _Std, u: torch.Tensor, logs: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         shape = u.shape
         bs = lambda t: t.expand(shape)  # noqa: E731
-        log_u, log_1mu = torch.log(u), torch.log1p(-u)
-        x = torch.empty(shape, dtype=torch.float64, device=u.device)
-        centre = bs(p.centre)
+        log_u, log_1mu = logs if logs is not None else (torch.log(u), torch.log1p(-u))
         if p.any_centre:
             # Φ(ξ) = Φ(α) + u Z and Φ(-ξ) = Φ(-β) + (1 - u) Z; invert the smaller one.
-            log_lower = torch.logaddexp(bs(torch.special.log_ndtr(p.alpha)), log_u + bs(p.log_z))
-            log_upper = torch.logaddexp(bs(torch.special.log_ndtr(-p.beta)), log_1mu + bs(p.log_z))
+            log_lower = torch.logaddexp(torch.special.log_ndtr(p.alpha), log_u + p.log_z)
+            log_upper = torch.logaddexp(torch.special.log_ndtr(-p.beta), log_1mu + p.log_z)
             xi = torch.where(
                 log_lower < log_upper,
                 torch.special.ndtri(torch.exp(log_lower)),
                 -torch.special.ndtri(torch.exp(log_upper)),
             )
-            x_centre = bs(p.mu) + bs(p.sigma) * xi
-            x = x_centre if p.all_centre else torch.where(centre, x_centre, x)
+            x = p.mu + p.sigma * xi
+        else:
+            x = torch.empty(shape, dtype=torch.float64, device=u.device)
         if not p.all_centre:
-            tail = ~centre
+            tail = ~bs(p.centre)
             left = bs(p.left)[tail]
             log_r = bs(p.log_r)[tail]
             # The fraction of the tail mass between the near bound and x is u' (u' = 1 - u on the
@@ -336,22 +397,25 @@ class TruncatedNormal(Distribution):
             c = torch.where(left, torch.logaddexp(lu, l1mu + log_r), torch.logaddexp(l1mu, lu + log_r))
             s = _solve_tail_offset(bs(p.w)[tail], bs(p.span)[tail], c)
             sigma = bs(p.sigma)[tail]
-            x[tail] = torch.where(left, bs(p.high)[tail] - sigma * s, bs(p.low)[tail] + sigma * s)
-        return torch.minimum(torch.maximum(x, bs(p.low)), bs(p.high))
+            x = x.expand(shape).clone()
+            low, high = _bound_at(p.low, shape, tail), _bound_at(p.high, shape, tail)
+            x[tail] = torch.where(left, high - sigma * s, low + sigma * s)
+        return torch.clamp(x, p.low, p.high)
 
-    def _implicit_grads(self, p: _Std, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """dx/dμ and dx/dσ at fixed CDF level, i.e. -(∂F/∂θ)/(∂F/∂x), for samples x (float64)."""
+    def _implicit_grads(self, p: _Std, x: torch.Tensor, log_u: torch.Tensor,
+                        log_1mu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """dx/dμ and dx/dσ at the fixed CDF level u of each sample x: -(∂F/∂θ)/(∂F/∂x)."""
         shape = x.shape
         bs = lambda t: t.expand(shape)  # noqa: E731
-        d_mu, d_sigma = torch.zeros_like(x), torch.zeros_like(x)
-        centre = bs(p.centre)
         if p.any_centre:
-            dm, ds = _centre_grads(bs(p.mu), bs(p.sigma), bs(p.alpha), bs(p.beta), bs(p.log_z), x)
-            d_mu, d_sigma = (dm, ds) if p.all_centre else (torch.where(centre, dm, d_mu), torch.where(centre, ds, d_sigma))
+            d_mu, d_sigma = _centre_grads(p.mu, p.sigma, p.alpha, p.beta, x, log_u, log_1mu)
+        else:
+            d_mu, d_sigma = torch.zeros_like(x), torch.zeros_like(x)
         if not p.all_centre:
-            tail = ~centre
-            s = self._tail_offset(p, x.expand(shape))  # broadcasts p fields against x
-            dm, ds = _tail_grads(bs(p.w)[tail], bs(p.span)[tail], bs(p.log_r)[tail], s.expand(shape)[tail])
+            tail = ~bs(p.centre)
+            s = self._tail_offset(p, x)[tail]
+            dm, ds = _tail_grads(bs(p.w)[tail], bs(p.span)[tail], bs(p.log_r)[tail], s)
+            d_mu, d_sigma = d_mu.expand(shape).clone(), d_sigma.expand(shape).clone()
             d_mu[tail] = dm
             d_sigma[tail] = torch.where(bs(p.left)[tail], -ds, ds)
         finite = lambda t: torch.nan_to_num(t, nan=0.0, posinf=0.0, neginf=0.0)  # noqa: E731
@@ -360,7 +424,7 @@ class TruncatedNormal(Distribution):
     # ---- summaries ---------------------------------------------------------------------------
     @property
     def mode(self) -> torch.Tensor:
-        return torch.minimum(torch.maximum(self.loc, self.low), self.high)
+        return torch.clamp(self.loc, self.low, self.high)
 
     @property
     def mean(self) -> torch.Tensor:
@@ -456,20 +520,17 @@ def _solve_tail_offset(w: torch.Tensor, span: torch.Tensor, c: torch.Tensor) -> 
     return s
 
 
-def _centre_grads(mu, sigma, alpha, beta, log_z, x) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: ANN001
-    """Implicit derivatives when α <= 0 <= β.
+def _centre_grads(mu, sigma, alpha, beta, x, log_u, log_1mu) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: ANN001
+    """Implicit derivatives when α <= 0 <= β, at CDF level F = u.
 
-    With F the CDF, T_A = (1 - F) φ(α)/φ(ξ) and T_B = F φ(β)/φ(ξ):
+    With T_A = (1 - F) φ(α)/φ(ξ) and T_B = F φ(β)/φ(ξ) (log space: no overflow for |α|, |β| ~ 1e9):
     dx/dμ = 1 - T_A - T_B and dx/dσ = ξ - α T_A - β T_B (→ 1 and ξ without truncation).
+    α and β are finite and T_A, T_B <= ~1 there, so the products cannot be 0·inf.
     """
-    xi = torch.minimum(torch.maximum((x - mu) / sigma, alpha), beta)
-    log_f = _log_gauss_mass(alpha, xi) - log_z
-    log_1mf = _log_gauss_mass(xi, beta) - log_z
-    t_a = torch.exp(log_1mf + 0.5 * (xi - alpha) * (xi + alpha))
-    t_b = torch.exp(log_f + 0.5 * (xi - beta) * (xi + beta))
-    aa = torch.where(t_a > 0, alpha * t_a, torch.zeros_like(t_a))
-    bb = torch.where(t_b > 0, beta * t_b, torch.zeros_like(t_b))
-    return 1.0 - t_a - t_b, xi - aa - bb
+    xi = (x - mu) / sigma
+    t_a = torch.exp(log_1mu + 0.5 * (xi - alpha) * (xi + alpha))
+    t_b = torch.exp(log_u + 0.5 * (xi - beta) * (xi + beta))
+    return 1.0 - t_a - t_b, xi - alpha * t_a - beta * t_b
 
 
 def _tail_grads(w, span, log_r, s) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: ANN001

@@ -205,6 +205,23 @@ def load_agent(
     return agent
 
 
+def read_agent_metadata(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) -> tuple[dict[str, Any], str]:
+    """The zip's readable metadata (blobs removed) and its policy class ``module.Name``; no weights.
+
+    For deciding how to run an agent before building its environment (e.g. whether it acts in
+    the normalized action space of the enforcement wrapper). Nothing is unpickled or imported.
+
+    :raises AgentFileError: as :func:`load_agent`.
+    """
+    members, _ = _read_agent(Path(path), limits)
+    data = _parse_data_json(members["data"])
+    entry = data.get("policy_class")
+    if not isinstance(entry, dict) or not isinstance(entry.get(":serialized:"), str):
+        raise AgentFileError("agent metadata has no policy_class")
+    module, name = pickled_global(_b64decode(entry[":serialized:"], "policy_class"))
+    return _readable(data), f"{module}.{name}"
+
+
 def read_agent_zip(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) -> dict[str, bytes]:
     """Read the members we need from an agent zip, each capped in decompressed size.
 
@@ -471,11 +488,13 @@ def _build_policy(policy_cls: type, obs_space: Any, act_space: Any, kwargs: dict
             warnings.simplefilter("ignore")  # SB3's net_arch format deprecation for old zips
             policy = policy_cls(obs_space, act_space, lambda _progress: 0.0, **kwargs)
     except Exception as err:  # noqa: BLE001 - our own class, fed the file's JSON kwargs
-        raise AgentFileError(f"cannot rebuild {policy_cls.__name__} from the agent metadata ({_first_line(err)})") from None
+        raise AgentFileError(
+            f"cannot rebuild {policy_cls.__name__} from the agent metadata ({_first_line(err)})") from None
     try:
         policy.load_state_dict(state, strict=True)
     except RuntimeError as err:
-        raise AgentFileError(f"policy.pth does not match {policy_cls.__name__} for these spaces ({_first_line(err)})") from None
+        raise AgentFileError(
+            f"policy.pth does not match {policy_cls.__name__} for these spaces ({_first_line(err)})") from None
     policy.set_training_mode(False)
     return policy
 
@@ -771,9 +790,11 @@ def restricted_loads(blob: bytes, what: str = "pickle") -> Any:
     try:
         return RestrictedUnpickler(io.BytesIO(blob)).load()
     except pickle.UnpicklingError as err:
-        raise AgentFileError(f"{what}: refused ({_first_line(err)}); it is not plain normalization statistics") from None
+        raise AgentFileError(
+            f"{what}: refused ({_first_line(err)}); it is not plain normalization statistics") from None
     except Exception as err:  # noqa: BLE001 - truncated/corrupt pickles raise many types
-        raise AgentFileError(f"{what}: not a readable normalization pickle ({type(err).__name__}: {_first_line(err)})") from None
+        raise AgentFileError(
+            f"{what}: not a readable normalization pickle ({type(err).__name__}: {_first_line(err)})") from None
 
 
 def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] | None) -> NormalizationStats:

@@ -138,12 +138,16 @@ class TraceWriter:
         fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
         os.close(fd)
         self._tmp = Path(tmp)
-        self._rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid4()))
-        if not rr.is_enabled(self._rec):
+        self._rec = None
+        try:
+            self._rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid4()))
+            if not rr.is_enabled(self._rec):
+                raise TraceError("Rerun logging is disabled (environment variable RERUN=off?); unset it to write traces")
+            self._rec.save(self._tmp, default_blueprint=self.blueprint(frames))
+            self._log_static(metadata or {})
+        except BaseException:
             self.abort()
-            raise TraceError("Rerun logging is disabled (environment variable RERUN=off?); unset it to write traces")
-        self._rec.save(self._tmp, default_blueprint=self.blueprint(frames))
-        self._log_static(metadata or {})
+            raise
 
     # -- public API --------------------------------------------------------------------------
     def log_step(
@@ -200,7 +204,8 @@ class TraceWriter:
         if t < 0:
             raise ValueError("log_violation needs a logged step (call log_step first or pass t)")
         act_v, low_v, high_v = (np.asarray(x, dtype=np.float64).reshape(-1) for x in (action, low, high))
-        return self._check(t, int(episode), int(step), np.asarray(obs, dtype=np.float64).reshape(-1), act_v, low_v, high_v)
+        obs_v = np.asarray(obs, dtype=np.float64).reshape(-1)
+        return self._check(t, int(episode), int(step), obs_v, act_v, low_v, high_v)
 
     def _check(self, t: int, episode: int, step: int, obs_v: np.ndarray, act_v: np.ndarray, low_v: np.ndarray,
                high_v: np.ndarray) -> Violation | None:
@@ -232,7 +237,8 @@ class TraceWriter:
         text = f"episode {episode} ended: return={_fmt(episode_return)} length={length} crashed={crashed}"
         self._rec.log(
             "episodes/end",
-            rr.TextLog(text + (f" ({note})" if note else ""), level=rr.TextLogLevel.WARN if crashed else rr.TextLogLevel.INFO),
+            rr.TextLog(text + (f" ({note})" if note else ""),
+                       level=rr.TextLogLevel.WARN if crashed else rr.TextLogLevel.INFO),
             rr.AnyValues(event="end", episode_index=int(episode), episode_return=float(
                 np.nan if episode_return is None else episode_return), length=int(-1 if length is None else length),
                 crashed=bool(crashed)),
@@ -259,7 +265,8 @@ class TraceWriter:
         """Drop the trace: nothing is written to ``path``."""
         self._closed = True
         try:
-            self._rec.disconnect()
+            if self._rec is not None:
+                self._rec.disconnect()
         except Exception:  # noqa: BLE001 - best effort while failing already
             pass
         self._tmp.unlink(missing_ok=True)
@@ -319,7 +326,8 @@ class TraceWriter:
         ), static=True, strict=True)
         for j, name in enumerate(self.action_names):
             base = f"action/{j}"
-            self._rec.log(f"{base}/a", rr.SeriesLines(colors=[[31, 119, 180]], names=[f"{name} (executed)"], widths=[2.0]), static=True)
+            self._rec.log(f"{base}/a", rr.SeriesLines(colors=[[31, 119, 180]], names=[f"{name} (executed)"],
+                                                      widths=[2.0]), static=True)
             self._rec.log(f"{base}/low", rr.SeriesLines(colors=[[214, 39, 40]], names=["a_L"]), static=True)
             self._rec.log(f"{base}/high", rr.SeriesLines(colors=[[214, 39, 40]], names=["a_U"]), static=True)
             self._rec.log(f"{base}/violation", rr.SeriesPoints(colors=[[255, 0, 0]], names=["violation"],
@@ -371,17 +379,19 @@ class TraceWriter:
                    rr.TimeColumn("episode_step", sequence=np.array(step))]
         obs_m, act_m, low_m, high_m = (np.stack(x) for x in (obs, act, low, high))
         for i, path in enumerate(self.obs_paths):
-            self._rec.send_columns(f"obs/{path}", indexes=indexes, columns=rr.Scalars.columns(scalars=obs_m[:, i]), strict=True)
+            self._send_series(f"obs/{path}", indexes, obs_m[:, i])
         for j in range(self.act_dim):
             for leaf, matrix in (("a", act_m), ("low", low_m), ("high", high_m)):
-                self._rec.send_columns(f"action/{j}/{leaf}", indexes=indexes,
-                                       columns=rr.Scalars.columns(scalars=matrix[:, j]), strict=True)
+                self._send_series(f"action/{j}/{leaf}", indexes, matrix[:, j])
         known = [k for k, v in enumerate(norm) if v is not None]
-        if known:
+        if known:  # ã only where the producer knew it
             norm_m = np.stack([norm[k] for k in known])
             sub = [rr.TimeColumn(name, sequence=np.array(col)[known]) for name, col in zip(TIMELINES, (t, episode, step))]
             for j in range(self.act_dim):
-                self._rec.send_columns(f"action_norm/{j}", indexes=sub, columns=rr.Scalars.columns(scalars=norm_m[:, j]), strict=True)
+                self._send_series(f"action_norm/{j}", sub, norm_m[:, j])
+
+    def _send_series(self, entity: str, indexes: list, values: np.ndarray) -> None:
+        self._rec.send_columns(entity, indexes=indexes, columns=self._rr.Scalars.columns(scalars=values), strict=True)
 
 
 def _umask() -> int:

@@ -558,7 +558,8 @@ def test_dqn_on_a_discrete_env(tmp_path):
     obs = np.random.default_rng(2).normal(size=(32, 4)).astype(np.float32)
     agent = load_agent(path, cartpole)
     assert agent.algo == "DQN"
-    np.testing.assert_array_equal(agent.predict(obs)[0], DQN.load(path, device="cpu").predict(obs, deterministic=True)[0])
+    expected = DQN.load(path, device="cpu").predict(obs, deterministic=True)[0]
+    np.testing.assert_array_equal(agent.predict(obs)[0], expected)
     assert load_agent(path).action_space == spaces.Discrete(2)
     with pytest.raises(AgentFileError, match="3 discrete actions|2 discrete actions"):
         load_agent(path, observation_space=cartpole.observation_space, action_space=spaces.Discrete(3))

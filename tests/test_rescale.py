@@ -191,7 +191,7 @@ def test_invalid_x_raises_by_default_and_clip_is_safe(method, bad):
     y = rescale(x, -2.0, 5.0, method, anchor=0.0, invalid="clip")
     _assert_inside(y, -2.0, 5.0)
     if np.isnan(bad):
-        assert y[1] == 0.0  # NaN -> the normalized anchor -> a0
+        assert y[1] == rescale(np.array([0.0]), -2.0, 5.0, method, anchor=0.0)[0]  # NaN -> x_0
     xt = torch.tensor(x)
     with pytest.raises(RescaleError):
         rescale(xt, torch.tensor(-2.0), torch.tensor(5.0), method, anchor=0.0)

@@ -214,3 +214,10 @@ def test_inspect_bad_files_exit_2(tmp_path, capsys):
         assert sdab_main(["inspect", str(path), "--no-viewer"]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("sdab: error:") and "\n" not in err
+
+
+def test_disabled_rerun_is_an_error_not_an_empty_trace(tmp_path, monkeypatch):
+    monkeypatch.setenv("RERUN", "off")
+    with pytest.raises(TraceError, match="disabled"):
+        TraceWriter(tmp_path / "t.rrd", OBS_NAMES, 2)
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,277 @@
+"""The enforcement wrapper and the independent monitor (paper §3: the rescaling is part of the env).
+
+``BoundedActionWrapper`` -- the agent's side. Action space ``Box(-1, 1, (act_dim,), float32)``
+(normalized actions ã); observation space unchanged. Each step it evaluates the spec's bounds at the
+current observation, rescales ã with the chosen σ into [a_L(s), a_U(s)] *in the dtype of the
+wrapped env's action space*, and executes that. ``info["sdab"]`` carries ``a_low``, ``a_high``,
+``action_norm`` and ``action`` (executed). The agent stores ã in its replay buffer.
+
+``BoundsMonitor`` -- the auditor's side. Wrap it *inside* the enforcement wrapper (directly around
+the raw env) so it sees exactly the action the environment executes. It re-evaluates the spec at
+the observation it saw and compares, in exact float comparisons, with no tolerance; it never calls
+the rescaler, so a broken rescaler cannot hide its own violations. Its counts are what tests and
+reports trust. Optionally (``reference=True``) it also re-derives the bounds from the spec's
+*symbolic* form (sympy, 30 significant digits) and counts disagreements of the compiled evaluator.
+
+Bad input: a NaN/inf/out-of-range normalized action raises :class:`~sdab_verify.rescale.RescaleError`
+(one line, exit code 2 in the CLI) and nothing is executed; a non-finite observation or an empty
+interval raises :class:`~sdab_verify.errors.SpecError`. Never an out-of-bounds action.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+from sdab_verify.rescale import METHODS, rescale
+
+#: relative disagreement between compiled and symbolic bounds that counts as an evaluator bug
+#: (float64 rounding of a few operations is ~1e-15; anything at 1e-9 is not rounding)
+REFERENCE_RTOL = 1e-9
+
+
+class BoundedActionWrapper(gym.Wrapper):
+    """Normalized actions in, state-dependent bounded actions out.
+
+    :param env: the environment, with a ``Box`` action space matching ``spec.act_dim``.
+    :param spec: a loaded bound spec (:func:`sdab_verify.spec.load`).
+    :param method: the rescaler: ``"lin"``, ``"pwl"``, ``"hyp"`` or ``"clip"`` (baseline).
+    :param anchor_fallback: ``None`` (default) raises where the spec's anchor is infeasible for
+        pwl/hyp; ``"clip"`` opts into moving it (counted in ``anchor_moved``, shown in ``info``).
+    """
+
+    def __init__(self, env: gym.Env, spec: Any, method: str = "lin", anchor_fallback: str | None = None) -> None:
+        super().__init__(env)
+        if method not in METHODS:
+            raise ValueError(f"unknown rescaler {method!r}; choose one of {', '.join(METHODS)}")
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box) or space.shape != (spec.act_dim,):
+            raise ValueError(f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), "
+                             f"the env has {space}")
+        self.bound_spec, self.method, self.anchor_fallback = spec, method, anchor_fallback
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
+        self._env_dtype = space.dtype
+        self._static = (np.asarray(space.low, np.float64), np.asarray(space.high, np.float64))
+        self._obs: np.ndarray | None = None
+        self._constant_anchor = _constant_anchor(spec)
+        self.anchor_moved = 0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        obs, info = self.env.reset(**kwargs)
+        self._obs = np.asarray(obs, dtype=np.float64)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        if self._obs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        action_norm = np.asarray(action).reshape(self.bound_spec.act_dim)
+        low, high = self.bound_spec.bounds(self._obs)
+        executed = self.executed_action(action_norm, low, high)
+        obs, reward, terminated, truncated, info = self.env.step(executed)
+        info["sdab"] = {"a_low": low, "a_high": high, "action_norm": action_norm, "action": executed}
+        self._obs = np.asarray(obs, dtype=np.float64)
+        return obs, reward, terminated, truncated, info
+
+    def executed_action(self, action_norm: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+        """σ(ã; s) in the env's dtype, inside [low, high] exactly."""
+        anchor = None
+        if self.method in ("pwl", "hyp"):
+            anchor = self._constant_anchor if self._constant_anchor is not None else self.bound_spec.anchor(self._obs)
+        if anchor is not None and self.anchor_fallback is not None:
+            moved = (anchor < low) | (anchor > high) if self.method == "pwl" else (anchor <= low) | (anchor >= high)
+            self.anchor_moved += int(np.any(moved & (low < high)))
+        return rescale(action_norm, low, high, self.method, anchor=anchor, anchor_fallback=self.anchor_fallback,
+                       dtype=self._env_dtype, action_low=self._static[0], action_high=self._static[1])
+
+
+@dataclass
+class Violation:
+    """One executed action outside its bounds (margin > 0 is by how much)."""
+
+    step: int
+    episode: int
+    obs: list[float]
+    action: list[float]
+    low: list[float]
+    high: list[float]
+    margin: float
+    dim: int
+
+
+@dataclass
+class MonitorStats:
+    """What the monitor saw: counts, worst margins per action dim and the first violations."""
+
+    steps: int = 0
+    episodes: int = 0
+    violations: int = 0
+    violating_steps: int = 0
+    outside_action_space: int = 0
+    reference_disagreements: int = 0
+    worst_margin: list[float] = field(default_factory=list)  # max over steps of max(low - a, a - high)
+    first_violations: list[Violation] = field(default_factory=list)
+
+    def merge(self, other: "MonitorStats") -> "MonitorStats":
+        worst = [max(a, b) for a, b in zip(self.worst_margin, other.worst_margin)] or other.worst_margin
+        return MonitorStats(
+            self.steps + other.steps, self.episodes + other.episodes, self.violations + other.violations,
+            self.violating_steps + other.violating_steps, self.outside_action_space + other.outside_action_space,
+            self.reference_disagreements + other.reference_disagreements, worst,
+            (self.first_violations + other.first_violations)[:KEEP_VIOLATIONS])
+
+
+KEEP_VIOLATIONS = 100
+
+
+class BoundsMonitor(gym.Wrapper):
+    """Independently checks every executed action against the spec; counts, never corrects.
+
+    Spaces are the wrapped env's, unchanged. Put it directly around the raw environment.
+
+    :param env: the raw environment (what actually executes actions).
+    :param spec: the bound spec to check against.
+    :param reference: also recompute the bounds from the spec's symbolic form and count
+        disagreements with the compiled evaluator (slow: for certification, not training).
+    :param on_violation: optional callback ``f(violation)`` (e.g. a trace writer).
+    """
+
+    def __init__(self, env: gym.Env, spec: Any, reference: bool = False,
+                 on_violation: Callable[[Violation], None] | None = None) -> None:
+        super().__init__(env)
+        self.bound_spec, self.reference, self.on_violation = spec, reference, on_violation
+        self.stats = MonitorStats(worst_margin=[-np.inf] * spec.act_dim)
+        self._obs: np.ndarray | None = None
+        self._reference_fn = _symbolic_evaluator(spec) if reference else None
+        space = env.action_space
+        self._space = (np.asarray(space.low, np.float64), np.asarray(space.high, np.float64))
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        obs, info = self.env.reset(**kwargs)
+        self._obs = np.asarray(obs, dtype=np.float64)
+        self.stats.episodes += 1
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._check(np.asarray(action))
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._obs = np.asarray(obs, dtype=np.float64)
+        return obs, reward, terminated, truncated, info
+
+    def _check(self, action: np.ndarray) -> None:
+        stats = self.stats
+        a = action.astype(np.float64).reshape(-1)  # exact: every float32 is a float64
+        low, high = _bounds_unguarded(self.bound_spec, self._obs)
+        if self._reference_fn is not None:
+            ref_low, ref_high = self._reference_fn(self._obs)
+            scale = np.maximum(1.0, np.maximum(np.abs(ref_low), np.abs(ref_high)))
+            off = (np.abs(low - ref_low) > REFERENCE_RTOL * scale) | (np.abs(high - ref_high) > REFERENCE_RTOL * scale)
+            stats.reference_disagreements += int(off.any())
+        with np.errstate(invalid="ignore"):
+            margin = np.maximum(low - a, a - high)
+        margin = np.where(np.isfinite(margin), margin, np.inf)  # NaN action or bound: a violation
+        stats.steps += 1
+        stats.worst_margin = [max(w, float(m)) for w, m in zip(stats.worst_margin, margin)]
+        stats.outside_action_space += int(np.any((a < self._space[0]) | (a > self._space[1]) | ~np.isfinite(a)))
+        bad = margin > 0
+        if bad.any():
+            stats.violating_steps += 1
+            stats.violations += int(bad.sum())
+            dim = int(np.argmax(margin))
+            record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), a.tolist(),
+                               low.tolist(), high.tolist(), float(margin[dim]), dim)
+            if len(stats.first_violations) < KEEP_VIOLATIONS:
+                stats.first_violations.append(record)
+            if self.on_violation is not None:
+                self.on_violation(record)
+
+    def monitor_stats(self) -> MonitorStats:
+        return self.stats
+
+
+def _bounds_unguarded(spec: Any, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The spec's bounds at one observation, NaN or inverted intervals included (they are violations).
+
+    The guarded batch-1 path is the fast one; only where it refuses do we ask for the raw values."""
+    from sdab_verify.errors import SpecError
+
+    try:
+        return spec.bounds(obs)
+    except SpecError:
+        low, high = spec.evaluate_unguarded(obs[None])
+        return low[0], high[0]
+
+
+def _constant_anchor(spec: Any) -> np.ndarray | None:
+    """The spec's anchor as an array when it does not depend on the state (evaluated once)."""
+    exprs = getattr(spec, "anchor_exprs", None)
+    if exprs is None or any(getattr(e, "free_symbols", None) for e in exprs):
+        return None
+    return np.array([float(e) for e in exprs], dtype=np.float64)
+
+
+def _symbolic_evaluator(spec: Any) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Bounds from the symbolic form with sympy (30 digits), a code path separate from the compiled one."""
+    import sympy as sp
+
+    exprs = list(spec.lower) + list(spec.upper)
+    symbols = list(spec.symbols)
+
+    def evaluate(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        subs = {s: sp.Float(float(v), 30) for s, v in zip(symbols, obs)}
+        values = []
+        for e in exprs:
+            try:
+                v = complex(sp.N(e.subs(subs), 30))
+                values.append(v.real if v.imag == 0 else np.nan)
+            except (TypeError, ValueError):
+                values.append(np.nan)
+        out = np.array(values, dtype=np.float64)
+        return out[: spec.act_dim], out[spec.act_dim:]
+
+    return evaluate
+
+
+def find_monitor(env: gym.Env) -> BoundsMonitor | None:
+    """The BoundsMonitor inside a wrapper stack, if any."""
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, BoundsMonitor):
+            return env
+        env = env.env
+    return None
+
+
+def make_env(spec: Any, method: str | None = "lin", monitor: bool = True, reference: bool = False,
+             anchor_fallback: str | None = None, env_id: str | None = None, render_mode: str | None = None,
+             on_violation: Callable[[Violation], None] | None = None, **env_kwargs: Any) -> gym.Env:
+    """``gymnasium.make(spec.env_id)`` -> [BoundsMonitor] -> [BoundedActionWrapper].
+
+    :param spec: the bound spec; its ``env_id``/``env_kwargs`` pick the environment.
+    :param method: the rescaler, or ``None`` for no enforcement (an unconstrained agent, monitor only).
+    :param monitor: wrap the raw env in a :class:`BoundsMonitor`.
+    :param reference: the monitor also checks the compiled bounds against the symbolic form.
+    :param anchor_fallback: see :class:`BoundedActionWrapper`.
+    :param env_id: override ``spec.env_id``.
+    :param render_mode: passed to ``gymnasium.make``.
+    :param on_violation: the monitor's callback.
+    """
+    import sdab_verify.envs  # noqa: F401 -- registers sdab/Highway-v0
+
+    kwargs = {**spec.env_kwargs, **env_kwargs}
+    env = gym.make(env_id or spec.env_id, render_mode=render_mode, **kwargs)
+    if monitor:
+        env = BoundsMonitor(env, spec, reference=reference, on_violation=on_violation)
+    if method is not None:
+        env = BoundedActionWrapper(env, spec, method, anchor_fallback=anchor_fallback)
+    return env
+
+
+def make_vec_env(spec: Any, num_envs: int, method: str | None = "lin", asynchronous: bool = False,
+                 **kwargs: Any) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of :func:`make_env` in a gymnasium vector env (each sub-env monitored).
+
+    Read the monitors back with ``envs.call("monitor_stats")``.
+    """
+    fns = [lambda: make_env(spec, method, **kwargs) for _ in range(num_envs)]
+    return gym.vector.AsyncVectorEnv(fns) if asynchronous else gym.vector.SyncVectorEnv(fns)
