@@ -124,8 +124,9 @@ def _anchor_remark() -> AuditItem:
         "σ_pwl is a monotonically increasing bijection under a_L(s) ≤ a_0 ≤ a_U(s)", "§3.2 (remark)",
         "a_L(s) ≤ a_0 ≤ a_U(s) should be satisfied (non-strict)",
         "σ_pwl one-to-one for every ρ with y_L ≤ y_0 ≤ y_U", {"sympy": by_sympy, "z3": by_z3},
-        "a_L(s) < a_0 < a_U(s) (strict); with a_0 = a_L or a_U one piece is constant (σ_hyp: constant "
-        "altogether), a monotone surjection but no bijection; strict: O3, O4 for pwl", corrected)
+        "a_L(s) < a_0 < a_U(s) (strict): with a_0 = a_L or a_U one σ_pwl piece is constant, a monotone "
+        "surjection but not a bijection (σ_hyp is then constant, y_0 everywhere); strict: O3, O4 for pwl",
+        corrected)
 
 
 # --------------------------------------------------------------------------------------------

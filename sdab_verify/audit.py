@@ -467,13 +467,17 @@ def _markdown(result: dict, spec: Any) -> str:
 # --------------------------------------------------------------------------------------------
 # Benchmark: audit (monitor + Rerun trace) vs a raw rollout of the same agent, same run
 # --------------------------------------------------------------------------------------------
-def bench_audit(rounds: int = 4, steps_per_round: int = 200, seed: int = 0) -> dict[str, Any]:
+def bench_audit(rounds: int = 5, steps_per_round: int = 200, seed: int = 0) -> dict[str, Any]:
     """Seconds per step of a raw rollout vs ``audit``'s rollout (monitor + Rerun logging) on Pendulum.
 
     Same loaded agent (an untrained SB3 SAC with the paper's [400, 300] networks, loaded safely),
-    same seeds; raw and audited episodes alternate, ``rounds`` times, so machine load hits both.
+    same seeds, torch on one thread; raw and audited episodes alternate ``rounds`` times so machine
+    load hits both sides. The audit side is timed like a real audit of ``rounds`` episodes: making
+    the monitored env and opening the trace once, each episode, and closing the trace.
     """
     import gymnasium as gym
+    import rerun  # noqa: F401 -- a process start-up cost, paid before timing like torch's and SB3's
+    import torch
     from stable_baselines3 import SAC
 
     from sdab_verify import spec as spec_module
@@ -481,30 +485,35 @@ def bench_audit(rounds: int = 4, steps_per_round: int = 200, seed: int = 0) -> d
     from sdab_verify.traces import TraceWriter
     from sdab_verify.wrappers import make_env
 
+    torch.set_num_threads(1)
     spec = spec_module.load("pendulum-stabilize")
+    seconds = {"raw": 0.0, "audit": 0.0}
+    steps = {"raw": 0, "audit": 0}
     with tempfile.TemporaryDirectory() as tmp:
         zip_path = Path(tmp) / "sac.zip"
         SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [400, 300]}, buffer_size=1,
             seed=seed, device="cpu").save(zip_path)
         raw_env = gym.make("Pendulum-v1", max_episode_steps=steps_per_round)
         agent = load_agent(zip_path, raw_env)
-        seconds = {"raw": 0.0, "audit": 0.0}
-        steps = {"raw": 0, "audit": 0}
+
+        start = time.perf_counter()
+        recorder = _Recorder()
+        env = make_env(spec, method=None, monitor=True, on_violation=recorder.on_violation,
+                       max_episode_steps=steps_per_round)
+        recorder.writer = writer = TraceWriter(Path(tmp) / "audit.rrd", spec.obs_names, spec.act_dim)
+        seconds["audit"] += time.perf_counter() - start
         for r in range(rounds):
             start = time.perf_counter()
             steps["raw"] += _raw_rollout(agent, raw_env, seed + r)
             seconds["raw"] += time.perf_counter() - start
 
             start = time.perf_counter()
-            recorder = _Recorder()
-            env = make_env(spec, method=None, monitor=True, on_violation=recorder.on_violation,
-                           max_episode_steps=steps_per_round)
-            with TraceWriter(Path(tmp) / f"audit{r}.rrd", spec.obs_names, spec.act_dim) as writer:
-                recorder.writer = writer
-                log = rollout(agent, env, spec, episodes=1, seed=seed + r, recorder=recorder)
+            steps["audit"] += len(rollout(agent, env, spec, episodes=1, seed=seed + r, recorder=recorder).episode)
             seconds["audit"] += time.perf_counter() - start
-            steps["audit"] += len(log.episode)
-            env.close()
+        start = time.perf_counter()
+        writer.close()
+        seconds["audit"] += time.perf_counter() - start
+        env.close()
     raw_us, audit_us = (1e6 * seconds[k] / steps[k] for k in ("raw", "audit"))
     rows = [
         {"mode": "raw rollout (predict + env.step)", "steps": steps["raw"], "seconds": seconds["raw"],
@@ -513,9 +522,9 @@ def bench_audit(rounds: int = 4, steps_per_round: int = 200, seed: int = 0) -> d
          "us_per_step": audit_us, "ratio_to_raw": audit_us / raw_us},
     ]
     notes = (f"Pendulum-v1, spec pendulum-stabilize, untrained SB3 SAC [400, 300] loaded by sdab_verify.loading, "
-             f"{rounds} alternating rounds of {steps_per_round} steps each side, deterministic actions; the audit "
-             f"side includes making the monitored env and writing/closing one .rrd per round. "
-             f"Target (issue 7): audit <= 2x raw.")
+             f"torch 1 thread, {rounds} alternating episodes of {steps_per_round} steps each side, deterministic "
+             f"actions; the audit side includes making the monitored env, opening and closing the .rrd trace "
+             f"(once, as one audit of {rounds} episodes does); imports are not timed. Target (issue 7): audit <= 2x raw.")
     return {"rows": rows, "notes": notes}
 
 

@@ -899,7 +899,7 @@ class _RegionSplitter:
         self.count += 1
         if self.count > self.budget:
             raise _Budget()
-        exprs = tuple(None if e is None else (_UNDEF if e.has(_UNDEF) else e) for e in exprs)
+        exprs = tuple(None if e is None else (_UNDEF if e.has(_UNDEF, sp.nan, sp.zoo) else e) for e in exprs)
         split = _next_split(exprs, self.ctx)
         if split is None:
             yield _Region(atoms, exprs)
@@ -1454,8 +1454,10 @@ def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict, cache
         if cex is not None:
             return ObligationResult(ob.name, "counterexample", cex["found_by"], cex, regions=len(regions))
     if prover.unknown:
+        reasons = list(dict.fromkeys(prover.unknown))
+        more = f"; and {len(reasons) - 3} more" if len(reasons) > 3 else ""
         return ObligationResult(ob.name, "unknown", ", ".join(sorted(prover.methods)) or "z3",
-                                reason="; ".join(dict.fromkeys(prover.unknown)), regions=len(regions))
+                                reason="; ".join(reasons[:3]) + more, regions=len(regions))
     method = ", ".join(sorted(prover.methods)) or "region split (no region can violate)"
     return ObligationResult(ob.name, "proved", method, regions=len(regions))
 

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certify": ("sdab_verify.certify", "run the CI safety certification campaign"),
     "audit": ("sdab_verify.audit", "audit a trained agent's actions against a bound spec"),
     "inspect": ("sdab_verify.traces", "open a Rerun trace written by audit or certify"),
+    "report": ("sdab_verify.report", "regenerate reports/reproduction.md and its figures from the logs"),
     "bench": ("sdab_verify.bench", "benchmarks measured side by side (rescale, check, train, ...)"),
 }
 

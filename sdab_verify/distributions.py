@@ -189,6 +189,16 @@ class _Std(NamedTuple):
 # --------------------------------------------------------------------------------------------
 # The distribution
 # --------------------------------------------------------------------------------------------
+class _FiniteReal(constraints.Constraint):
+    """Finite reals (torch's ``real`` lets ±inf through)."""
+
+    def check(self, value: torch.Tensor) -> torch.Tensor:
+        return torch.isfinite(value)
+
+
+_FINITE = _FiniteReal()
+
+
 class TruncatedNormal(Distribution):
     """N(loc, scale²) truncated to [low, high].
 
@@ -201,7 +211,7 @@ class TruncatedNormal(Distribution):
         ``log_prob`` values lie in the support).
     """
 
-    arg_constraints = {"loc": constraints.real, "scale": constraints.positive}
+    arg_constraints = {"loc": _FINITE, "scale": constraints.positive}
     has_rsample = True
 
     def __init__(

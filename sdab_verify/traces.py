@@ -132,6 +132,7 @@ class TraceWriter:
         self.steps_logged = 0
         self._buffer: list[tuple] = []
         self._violation_ts: set[int] = set()
+        self._pending_violations: list[Violation] = []
         self._episode: int | None = None
         self._closed = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -251,6 +252,7 @@ class TraceWriter:
             return self.path
         try:
             self._flush_steps()
+            self._flush_violations()
             self._rec.flush()
             self._rec.disconnect()
             os.chmod(self._tmp, 0o666 & ~_umask())  # mkstemp creates 0600; a trace is a normal file
@@ -355,19 +357,46 @@ class TraceWriter:
         self._rec.log("frames", archetype, strict=True)
 
     def _log_violation_event(self, v: Violation) -> None:
-        rr = self._rr
-        self._set_time(v.t, v.episode, v.step)
+        """Buffered like the steps: one ``rr.log`` per event costs ~0.5 ms, a column batch far less."""
+        self._pending_violations.append(v)
+        if len(self._pending_violations) >= self.flush_every:
+            self._flush_violations()
+
+    def _violation_text(self, v: Violation) -> str:
         parts = [f"{self.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
                  for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins)]
         state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(self.obs_names, v.obs))
-        text = f"episode {v.episode} step {v.step}: " + "; ".join(parts) + f" | state: {state}"
-        self._rec.log("violations", rr.TextLog(text, level=rr.TextLogLevel.ERROR), rr.AnyValues(
-            episode_index=v.episode, episode_step=v.step, dims=list(v.dims), values=list(v.values),
-            lows=list(v.lows), highs=list(v.highs), margins=list(v.margins), obs=list(v.obs),
-        ), strict=True)
-        for d, x in zip(v.dims, v.values):
-            if np.isfinite(x):
-                self._rec.log(f"action/{d}/violation", rr.Scalars(x), strict=True)
+        return f"episode {v.episode} step {v.step}: " + "; ".join(parts) + f" | state: {state}"
+
+    def _flush_violations(self) -> None:
+        """One ERROR text-log event per violating step on /violations, plus red markers per dim."""
+        pending, self._pending_violations = self._pending_violations, []
+        if not pending:
+            return
+        rr = self._rr
+        indexes = self._time_columns([v.t for v in pending], [v.episode for v in pending], [v.step for v in pending])
+        columns = list(rr.TextLog.columns(text=[self._violation_text(v) for v in pending],
+                                          level=["ERROR"] * len(pending)))
+        columns += list(rr.AnyValues.columns(episode_index=np.array([v.episode for v in pending]),
+                                             episode_step=np.array([v.step for v in pending])))
+        for name in ("dims", "values", "lows", "highs", "margins", "obs"):
+            rows = [getattr(v, name) for v in pending]
+            flat = np.concatenate([np.asarray(r, dtype=np.int64 if name == "dims" else np.float64) for r in rows])
+            columns.append(rr.AnyBatchValue.column(name, flat).partition([len(r) for r in rows]))
+        self._rec.send_columns("violations", indexes=indexes, columns=columns, strict=True)
+        for d in range(self.act_dim):
+            marks = [(v, v.values[v.dims.index(d)]) for v in pending if d in v.dims]
+            marks = [(v, x) for v, x in marks if np.isfinite(x)]
+            if marks:
+                self._send_series(f"action/{d}/violation",
+                                  self._time_columns([v.t for v, _ in marks], [v.episode for v, _ in marks],
+                                                     [v.step for v, _ in marks]),
+                                  np.array([x for _, x in marks]))
+
+    def _time_columns(self, t: Any, episode: Any, step: Any) -> list:
+        rr = self._rr
+        return [rr.TimeColumn(name, sequence=np.asarray(values, dtype=np.int64))
+                for name, values in zip(TIMELINES, (t, episode, step))]
 
     def _flush_steps(self) -> None:
         if not self._buffer:
@@ -375,8 +404,7 @@ class TraceWriter:
         rr = self._rr
         t, episode, step, obs, act, low, high, norm = zip(*self._buffer)
         self._buffer = []
-        indexes = [rr.TimeColumn("step", sequence=np.array(t)), rr.TimeColumn("episode", sequence=np.array(episode)),
-                   rr.TimeColumn("episode_step", sequence=np.array(step))]
+        indexes = self._time_columns(t, episode, step)
         obs_m, act_m, low_m, high_m = (np.stack(x) for x in (obs, act, low, high))
         for i, path in enumerate(self.obs_paths):
             self._send_series(f"obs/{path}", indexes, obs_m[:, i])

@@ -134,13 +134,16 @@ class BoundsMonitor(gym.Wrapper):
     :param spec: the bound spec to check against.
     :param reference: also recompute the bounds from the spec's symbolic form and count
         disagreements with the compiled evaluator (slow: for certification, not training).
+    :param reference_every: with ``reference``, cross-check every n-th step only (1 = all).
     :param on_violation: optional callback ``f(violation)`` (e.g. a trace writer).
     """
 
     def __init__(self, env: gym.Env, spec: Any, reference: bool = False,
-                 on_violation: Callable[[Violation], None] | None = None) -> None:
+                 on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1) -> None:
         super().__init__(env)
         self.bound_spec, self.reference, self.on_violation = spec, reference, on_violation
+        self.reference_every = max(1, int(reference_every))
+        self.reference_checks = 0
         self.stats = MonitorStats(worst_margin=[-np.inf] * spec.act_dim)
         self._obs: np.ndarray | None = None
         self._reference_fn = _symbolic_evaluator(spec) if reference else None
@@ -163,7 +166,8 @@ class BoundsMonitor(gym.Wrapper):
         stats = self.stats
         a = action.astype(np.float64).reshape(-1)  # exact: every float32 is a float64
         low, high = _bounds_unguarded(self.bound_spec, self._obs)
-        if self._reference_fn is not None:
+        if self._reference_fn is not None and stats.steps % self.reference_every == 0:
+            self.reference_checks += 1
             ref_low, ref_high = self._reference_fn(self._obs)
             scale = np.maximum(1.0, np.maximum(np.abs(ref_low), np.abs(ref_high)))
             off = (np.abs(low - ref_low) > REFERENCE_RTOL * scale) | (np.abs(high - ref_high) > REFERENCE_RTOL * scale)
@@ -244,7 +248,8 @@ def find_monitor(env: gym.Env) -> BoundsMonitor | None:
 
 def make_env(spec: Any, method: str | None = "lin", monitor: bool = True, reference: bool = False,
              anchor_fallback: str | None = None, env_id: str | None = None, render_mode: str | None = None,
-             on_violation: Callable[[Violation], None] | None = None, **env_kwargs: Any) -> gym.Env:
+             on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1,
+             **env_kwargs: Any) -> gym.Env:
     """``gymnasium.make(spec.env_id)`` -> [BoundsMonitor] -> [BoundedActionWrapper].
 
     :param spec: the bound spec; its ``env_id``/``env_kwargs`` pick the environment.
@@ -255,13 +260,15 @@ def make_env(spec: Any, method: str | None = "lin", monitor: bool = True, refere
     :param env_id: override ``spec.env_id``.
     :param render_mode: passed to ``gymnasium.make``.
     :param on_violation: the monitor's callback.
+    :param reference_every: the monitor's symbolic cross-check period.
     """
     import sdab_verify.envs  # noqa: F401 -- registers sdab/Highway-v0
 
     kwargs = {**spec.env_kwargs, **env_kwargs}
     env = gym.make(env_id or spec.env_id, render_mode=render_mode, **kwargs)
     if monitor:
-        env = BoundsMonitor(env, spec, reference=reference, on_violation=on_violation)
+        env = BoundsMonitor(env, spec, reference=reference, on_violation=on_violation,
+                            reference_every=reference_every)
     if method is not None:
         env = BoundedActionWrapper(env, spec, method, anchor_fallback=anchor_fallback)
     return env

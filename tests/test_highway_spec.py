@@ -164,9 +164,10 @@ def test_bounds_keep_criterion_4_on_random_traffic(spec):
         assert not violations(low[i], high[i], obs[i], rng=rng), violations(low[i], high[i], obs[i])
 
 
-@pytest.mark.parametrize("bug", ["swapped_roles", "no_margin", "sqrt_sign"])
+@pytest.mark.parametrize("bug", ["none", "swapped_roles", "no_margin", "sqrt_sign"])
 def test_the_meaning_check_catches_planted_bugs(bug):
-    """The numeric meaning check is not vacuous: each planted bug in the construction is caught."""
+    """The numeric meaning check is not vacuous: each planted bug in the construction is caught
+    (and the unmodified construction, same data, is not flagged)."""
     params = dict(P)
     criterion, speed_bound = hb.braking_criterion, hb.braking_speed_bound
     if bug == "swapped_roles":  # leader/follower speeds swapped in the lateral criterion
@@ -174,7 +175,7 @@ def test_the_meaning_check_catches_planted_bugs(bug):
             return hb.braking_criterion(gap, v_follow, v_lead, p)
     elif bug == "no_margin":  # the spec believes vehicles are narrower than they are
         params["lat_margin"] = -1.0
-    else:  # a sign error in the speed bound
+    elif bug == "sqrt_sign":  # a sign error in the speed bound
         import sympy as sp
 
         def speed_bound(gap, v_lead, p):
@@ -192,7 +193,7 @@ def test_the_meaning_check_catches_planted_bugs(bug):
             continue
         extended = np.concatenate([row, np.zeros(hl.obs_dim() - len(row))])
         found += bool(violations(low, high, extended, rng=rng))
-    assert found > 0
+    assert (found == 0) if bug == "none" else (found > 0)
 
 
 def test_bounds_on_real_environment_observations(spec, spec_rss):
@@ -241,13 +242,14 @@ def rss_numeric(v_rear, v_front, rho, a, b_min, b_max):
     return max(0.0, v_rear * rho + a * rho**2 / 2 + (v_rear + rho * a) ** 2 / (2 * b_min) - v_front**2 / (2 * b_max))
 
 
-def test_rss_with_zero_reaction_and_equal_braking_is_highway_braking(spec):
+def test_rss_with_zero_reaction_and_equal_braking_is_highway_braking():
     params = {**rss.PARAMETERS_RSS, "rho": 0.0, "b_min": P["b"], "b_max": P["b"]}
-    reduced = hb.build(name="rss-reduced", criterion=rss.rss_criterion, speed_bound=rss.rss_speed_bound,
-                       parameters=params)
+    reduced = hb.build(name="rss-reduced", n_vehicles=3, criterion=rss.rss_criterion,
+                       speed_bound=rss.rss_speed_bound, parameters=params)
+    braking = hb.build(name="braking-3", n_vehicles=3)
     rng = np.random.default_rng(3)
-    obs = np.array([random_traffic_obs(rng) for _ in range(300)])
-    for a, b in zip(reduced.bounds(obs), spec.bounds(obs)):
+    obs = np.array([random_traffic_obs(rng, 3) for _ in range(300)])
+    for a, b in zip(reduced.bounds(obs), braking.bounds(obs)):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
 
