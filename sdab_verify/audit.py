@@ -495,6 +495,8 @@ def bench_audit(rounds: int = 5, steps_per_round: int = 200, seed: int = 0) -> d
             seed=seed, device="cpu").save(zip_path)
         raw_env = gym.make("Pendulum-v1", max_episode_steps=steps_per_round)
         agent = load_agent(zip_path, raw_env)
+        _raw_rollout(agent, raw_env, seed)  # untimed warm-ups: torch's first calls, rerun's lazy imports
+        TraceWriter(Path(tmp) / "warmup.rrd", spec.obs_names, spec.act_dim).close()
 
         start = time.perf_counter()
         recorder = _Recorder()
@@ -524,7 +526,7 @@ def bench_audit(rounds: int = 5, steps_per_round: int = 200, seed: int = 0) -> d
     notes = (f"Pendulum-v1, spec pendulum-stabilize, untrained SB3 SAC [400, 300] loaded by sdab_verify.loading, "
              f"torch 1 thread, {rounds} alternating episodes of {steps_per_round} steps each side, deterministic "
              f"actions; the audit side includes making the monitored env, opening and closing the .rrd trace "
-             f"(once, as one audit of {rounds} episodes does); imports are not timed. Target (issue 7): audit <= 2x raw.")
+             f"(once, as one audit of {rounds} episodes does); imports and one warm-up of each side are not timed. Target (issue 7): audit <= 2x raw.")
     return {"rows": rows, "notes": notes}
 
 

@@ -321,3 +321,50 @@ def run_cli(args: argparse.Namespace) -> int:
           f"eval {final['monitor_violations']}")
     print(f"model: {Path(args.out or default_stem(args.env, meta['spec'], args.algo, rescale, args.seed)).with_suffix('.zip')}")
     return 0
+
+
+def _env_steps_per_s(make: Any, steps: int, seed: int = 0) -> float:
+    env = make()
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(256)]
+    start = time.perf_counter()
+    for t in range(steps):
+        _, _, term, trunc, _ = env.step(actions[t % 256])
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
+    """`sdab bench train`: env steps/s raw vs wrapped (enforcement, enforcement + monitor) and the
+    training steps/s of bsac vs sac and btd3 vs td3 (:func:`sdab_verify.algos.bench_algos`), same run."""
+    import gymnasium as gym
+
+    from sdab_verify.algos import bench_algos
+    from sdab_verify.spec import load
+    from sdab_verify.wrappers import make_env
+
+    rows = []
+    for env_id, spec_name in (("Pendulum-v1", "pendulum-stabilize"), ("LunarLander-v3", "lunar-stabilize")):
+        spec = load(spec_name)
+        raw = _env_steps_per_s(lambda: gym.make(env_id, **spec.env_kwargs), env_steps)
+        for label, method, monitor in (("wrapped lin", "lin", False), ("wrapped hyp", "hyp", False),
+                                       ("wrapped lin + monitor", "lin", True)):
+            fallback = "clip" if method == "hyp" else None
+            wrapped = _env_steps_per_s(lambda: make_env(spec, method, monitor=monitor, anchor_fallback=fallback),
+                                       env_steps)
+            rows.append({"what": f"{env_id} {label}", "raw_steps_per_s": raw, "steps_per_s": wrapped,
+                         "ratio": wrapped / raw, "overhead_us_per_step": 1e6 * (1 / wrapped - 1 / raw)})
+    algos = bench_algos(steps=train_steps)
+    for r in algos["ratios"]:
+        rows.append({"what": f"training {r['name']}", "raw_steps_per_s": "", "steps_per_s": "",
+                     "ratio": r["value"], "overhead_us_per_step": ""})
+    for r in algos["rows"]:
+        rows.append({"what": f"training {r['algo']} steps/s", "raw_steps_per_s": "", "steps_per_s": r["steps_per_s"],
+                     "ratio": "", "overhead_us_per_step": ""})
+    notes = ("Env rows: random actions, raw = gymnasium.make alone; the wrapper evaluates the spec and "
+             "rescales every step (hyp with anchor_fallback=clip). Training rows: "
+             f"{algos.get('settings', {})}. Targets (issue 4): bsac/sac >= 0.9; wrapper overhead <= 20 us/step "
+             "on Pendulum.")
+    return {"rows": rows, "notes": notes}
