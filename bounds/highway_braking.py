@@ -11,9 +11,15 @@ Vehicles: slot k of the observation (present_k, dx_k, dy_k, dvx_k, dvy_k); its l
 is v_k = max(0, v_long + dvx_k) (a reversing car is treated as standing: conservative for both
 roles), the ego's is v_long ≥ 0. "Ahead" means dx_k ≥ 0 (highway-env's front-vehicle rule);
 "overlapping" means |dy_k| < w = VEHICLE_WIDTH + LATERAL_MARGIN (the margin covers the yaw of the
-ego and of a lane-changing car).
+ego and of a lane-changing car). Lateral motion: the paper's criterion looks at positions only;
+here a closing lateral motion (relative lateral speed towards the other car, dvy_k) is
+extrapolated over t_lat, so a car cutting in -- or the ego drifting towards it -- counts as
+overlapping (for v_U) and blocks (for d_ref) before the bodies are within w. t_lat covers the
+0.2 s decision period plus the lateral controller's response (the ego's lateral speed is capped at
+3 m/s by the env; an IDM lane change starts at up to ~7 m/s).
 
-v_ref ∈ [0, v_U] with v_U = min(v_max, min_k v_U,k) over present vehicles ahead that overlap, and
+v_ref ∈ [0, v_U] with v_U = min(v_max, min_k v_U,k) over present vehicles ahead that overlap
+(now or within t_lat), and
     v_U,k = sqrt(max(0, v_k² + 2b(dx_k − L − Δx_SAFE))).
 Domain: for Δx ≥ Δx_SAFE the radicand is ≥ v_k² ≥ 0 and v_U,k is the paper's bound (the largest
 ego speed satisfying (4)). For Δx < Δx_SAFE no speed satisfies (4); there the clamped radicand
@@ -26,9 +32,10 @@ d for which (4) holds with every visible vehicle overlapping d (ego as follower 
 as leader of one behind). Constructed symbolically as the connected safe set around the ego's
 current position c = clamp(d_ego, d_left, d_right) -- the nearest interval, at distance zero:
   * vehicle k *blocks* if it is present, does not overlap the ego now (|dy_k| ≥ w) and fails (4)
-    with the ego at the current speed; it blocks the positions (d_k − w, d_k + w);
-  * d_U = max(c, min(d_max, min over right-hand blockers of d_ego + dy_k − w)),
-    d_L = min(c, max(d_min, max over left-hand blockers of d_ego + dy_k + w)),
+    with the ego at the current speed; it blocks the positions within w of it, widened on the
+    ego's side by t_lat times the closing lateral speed;
+  * d_U = max(c, min(d_max, min over right-hand blockers of d_ego + dy_k − w − t_lat·max(0, −dvy_k))),
+    d_L = min(c, max(d_min, max over left-hand blockers of d_ego + dy_k + w + t_lat·max(0, dvy_k))),
   * d_min, d_max keep the car body ROAD_MARGIN inside the road boundaries.
 Conservative choices (stated, not hidden): (a) vehicles overlapping the ego now are excluded from
 the lateral test -- a vehicle ahead is handled by v_U, one behind cannot be escaped laterally
@@ -36,8 +43,8 @@ anyway, and moving away is never blocked; (b) blocked bands are open at ±w, so 
 w from a blocker's center (a LATERAL_MARGIN gap between the bodies); (c) when the ego is outside
 [d_min, d_max] (still on the road) the interval reaches from its position towards the band, never
 pulling it sideways into a blocked band. d_L ≤ c ≤ d_U holds by construction: the interval is
-never empty, for any presence pattern (0..N vehicles). A blocker never overlaps the ego now, so
-its band edge lies beyond c and the interval never reaches into a blocked band.
+never empty, for any presence pattern (0..N vehicles). Where a widened band already reaches the
+ego, the interval ends at c on that side: the ego may hold its position or move away.
 
 Assumptions (the crash campaign tests them): every vehicle brakes with at most b and the ego can
 brake with b (the env clips IDM and the ego at BRAKE_DECEL); the ego reacts instantly (the real
@@ -75,6 +82,7 @@ PARAMETERS = {
     "dx_safe": 10.0,  # Δx_SAFE [m]
     "lat_margin": 1.0,  # lateral margin added to W_veh for "overlap" [m]
     "road_margin": 0.5,  # body kept this far inside the road boundaries [m]
+    "t_lat": 0.6,  # lateral horizon: closing lateral motion extrapolated this far [s]
     "v_max": MAX_SPEED,  # top of the v_ref action range [m/s]
     "v_limit": SPEED_LIMIT,  # anchor speed [m/s]
 }
@@ -140,18 +148,22 @@ def build(name: str = "highway-braking", n_vehicles: int = N_VEHICLES, criterion
 
     speed_caps, right_edges, left_edges, predicates = [p["v_max"]], [d_max], [d_min], {}
     for k in range(n_vehicles):
-        present, dx, dy, dvx = (x[f"{f}_{k}"] for f in ("present", "dx", "dy", "dvx"))
+        present, dx, dy, dvx, dvy = (x[f"{f}_{k}"] for f in VEHICLE_FEATURES)
         is_present, ahead, overlaps = present > sp.Rational(1, 2), dx >= 0, sp.Abs(dy) < w
+        # lateral closing motion (either car moving towards the other), extrapolated t_lat ahead
+        reach_from_right = p["t_lat"] * _max(0, -dvy)  # k on the right moving left, relatively
+        reach_from_left = p["t_lat"] * _max(0, dvy)
+        overlaps_soon = sp.And(dy < w + reach_from_right, dy > -w - reach_from_left)
         v_other = sp.Max(0, v_ego + dvx)
         safe = sp.Or(sp.And(ahead, criterion(dx - p["L_veh"], v_other, v_ego, p)),
                      sp.And(sp.Not(ahead), criterion(-dx - p["L_veh"], v_ego, v_other, p)))
         blocks = sp.And(is_present, sp.Not(overlaps), sp.Not(safe))
-        speed_caps.append(sp.Piecewise((speed_bound(dx - p["L_veh"], v_other, p), sp.And(is_present, ahead, overlaps)),
-                                       (p["v_max"], True)))
-        right_edges.append(sp.Piecewise((d_ego + dy - w, sp.And(blocks, dy > 0)), (d_max, True)))
-        left_edges.append(sp.Piecewise((d_ego + dy + w, sp.And(blocks, dy < 0)), (d_min, True)))
+        limits_speed = sp.And(is_present, ahead, overlaps_soon)
+        speed_caps.append(sp.Piecewise((speed_bound(dx - p["L_veh"], v_other, p), limits_speed), (p["v_max"], True)))
+        right_edges.append(sp.Piecewise((d_ego + dy - w - reach_from_right, sp.And(blocks, dy > 0)), (d_max, True)))
+        left_edges.append(sp.Piecewise((d_ego + dy + w + reach_from_left, sp.And(blocks, dy < 0)), (d_min, True)))
         predicates[f"blocks_{k}"] = blocks
-        predicates[f"limits_speed_{k}"] = sp.And(is_present, ahead, overlaps)
+        predicates[f"limits_speed_{k}"] = limits_speed
 
     v_upper = _min(*speed_caps)
     d_upper = _max(c, _min(*right_edges))

@@ -490,7 +490,8 @@ def _box_from_json(desc: dict[str, Any]) -> spaces.Box:
 # Benchmark
 # --------------------------------------------------------------------------------------------
 def _bench_env() -> gym.Env:
-    return gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    one = np.ones(1, dtype=np.float32)
+    return gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -one, one)
 
 
 def bench_algos(steps: int = 2000, net_arch: list[int] | None = None, chunks: int = 4, seed: int = 0,

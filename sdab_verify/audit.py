@@ -3,10 +3,10 @@
 Any Stable-Baselines3 zip (ours, rl-baselines3-zoo's, a third party's) is loaded without
 unpickling (:mod:`sdab_verify.loading`) and run in the spec's environment:
 
-* **enforced** -- an sdab-verify agent (a policy from :mod:`sdab_verify.algos`, or a zip whose
-  ``data["sdab"]`` names a rescaler) acts in normalized actions ã and runs through the
-  enforcement wrapper with that rescaler; a spec hash recorded in ``data["sdab"]["spec_hash"]``
-  that differs from the given spec's is reported.
+* **enforced** -- an sdab-verify agent (a policy from :mod:`sdab_verify.algos`, or one whose
+  recorded metadata names a rescaler: ``sdab train``'s sidecar ``<stem>.json`` or the zip's
+  ``data["sdab"]``) acts in normalized actions ã and runs through the enforcement wrapper with that
+  rescaler; a recorded spec name/hash that differs from the given spec's is reported.
 * **monitor** -- an unconstrained agent acts directly; the audit says how often, where and by how
   much it would leave the bounds.
 
@@ -20,6 +20,7 @@ Exit code 0 when no violation, 1 with violations, 2 on bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import heapq
 import io
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.errors import SdabError
+from sdab_verify.rescale import METHODS
 
 REPORT_DIR = Path("reports/audits")
 KEEP_WORST = 5
@@ -52,10 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rerun", default=None, metavar="OUT.rrd", help="write a Rerun trace")
     parser.add_argument("--frames", action="store_true", help="log environment frames into the trace")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--rescale", default=None, choices=("lin", "pwl", "hyp", "clip"),
+    parser.add_argument("--rescale", default=None, choices=METHODS,
                         help="run through the enforcement wrapper with this rescaler (default: the agent's own)")
     parser.add_argument("--anchor-fallback", default=None, choices=("clip",),
-                        help="let the wrapper move an infeasible pwl/hyp anchor (default: the agent's own, else refuse)")
+                        help="let the wrapper move an infeasible pwl/hyp anchor "
+                             "(default: the agent's own setting, else refuse)")
     parser.add_argument("--vecnormalize", default=None, help="rl-zoo vecnormalize.pkl (default: found next to AGENT)")
     parser.add_argument("--max-steps", type=int, default=None, help="cap on steps per episode")
     parser.add_argument("--report-dir", default=str(REPORT_DIR), help=f"where reports go (default {REPORT_DIR})")
@@ -124,24 +127,20 @@ def audit(
     spec_obj = spec_module.load(spec) if not hasattr(spec, "bounds") else spec
     agent_path = Path(agent_path)
     metadata, policy_class = read_agent_metadata(agent_path)
-    plan = _plan(metadata, policy_class, spec_obj, rescale, anchor_fallback)
-    norm_path, notes = _vecnormalize_path(agent_path, vecnormalize)
+    recorded, notes = recorded_metadata(agent_path, metadata)
+    plan = _plan(recorded, policy_class, spec_obj, rescale, anchor_fallback)
+    norm_path, norm_notes = _vecnormalize_path(agent_path, vecnormalize)
+    notes += norm_notes
     recorder = _Recorder()
     env = _make_env(spec_obj, plan, env_id, frames, recorder)
     try:
         agent = load_agent(agent_path, env, vecnormalize=norm_path)
         notes += agent.warnings
-        writer = _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames)
-        recorder.writer = writer
-        try:
+        # the trace is closed atomically when the rollout completes and dropped when it fails
+        with _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames) or contextlib.nullcontext() as writer:
+            recorder.writer = writer
             log = rollout(agent, env, spec_obj, episodes=episodes, seed=seed, recorder=recorder,
                           frames=frames, max_steps=max_steps)
-        except BaseException:
-            if writer is not None:
-                writer.abort()
-            raise
-        if writer is not None:
-            writer.close()
         stats = find_monitor(env).stats
     finally:
         env.close()
@@ -151,11 +150,45 @@ def audit(
     return result
 
 
-def _plan(metadata: dict[str, Any], policy_class: str, spec: Any, rescale: str | None,
+SIDECAR_FORMAT = "sdab-agent/"
+MAX_SIDECAR_BYTES = 1024 * 1024
+
+
+def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """What an sdab-verify agent records about its training: spec, spec_hash, rescale, anchor_fallback.
+
+    Read from the zip's ``data["sdab"]`` (a dict an algorithm attribute ``sdab`` saves), else from
+    the ``sdab train`` sidecar ``<stem>.json`` (``"format": "sdab-agent/1"``) whose ``model``
+    names this zip. Both are plain JSON; an empty dict means nothing is recorded (a third-party zip).
+
+    :raises AgentFileError: a sidecar that is oversized or not a JSON object.
+    """
+    from sdab_verify.errors import AgentFileError
+
+    if isinstance(data.get("sdab"), dict):
+        return data["sdab"], []
+    sidecar = agent_path.with_suffix(".json")
+    if not sidecar.is_file():
+        return {}, []
+    if sidecar.stat().st_size > MAX_SIDECAR_BYTES:
+        raise AgentFileError(f"{sidecar}: larger than {MAX_SIDECAR_BYTES} bytes; not agent metadata")
+    try:
+        meta = json.loads(sidecar.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise AgentFileError(f"{sidecar}: agent metadata is not valid JSON ({str(err).splitlines()[0]})") from None
+    if not (isinstance(meta, dict) and str(meta.get("format", "")).startswith(SIDECAR_FORMAT)):
+        return {}, [f"{sidecar.name} is not sdab-verify agent metadata; ignored"]
+    if meta.get("model") not in (None, agent_path.name):
+        return {}, [f"{sidecar.name} describes {meta.get('model')!r}, not {agent_path.name}; ignored"]
+    return meta, [f"training metadata read from {sidecar.name}"]
+
+
+def _plan(recorded: dict[str, Any], policy_class: str, spec: Any, rescale: str | None,
           anchor_fallback: str | None) -> dict[str, Any]:
     """Enforced or monitor mode, the rescaler, and the recorded-vs-given spec comparison."""
-    recorded = metadata.get("sdab") if isinstance(metadata.get("sdab"), dict) else {}
     method = rescale or recorded.get("rescale")
+    if method is not None and method not in METHODS:
+        raise SdabError(f"the agent's metadata names an unknown rescaler {str(method)[:40]!r}; pass --rescale")
     ours = policy_class.startswith("sdab_verify.algos.")
     if ours and method is None:
         raise SdabError(f"{policy_class} acts in normalized actions but the agent names no rescaler; pass --rescale")
@@ -526,7 +559,8 @@ def bench_audit(rounds: int = 5, steps_per_round: int = 200, seed: int = 0) -> d
     notes = (f"Pendulum-v1, spec pendulum-stabilize, untrained SB3 SAC [400, 300] loaded by sdab_verify.loading, "
              f"torch 1 thread, {rounds} alternating episodes of {steps_per_round} steps each side, deterministic "
              f"actions; the audit side includes making the monitored env, opening and closing the .rrd trace "
-             f"(once, as one audit of {rounds} episodes does); imports and one warm-up of each side are not timed. Target (issue 7): audit <= 2x raw.")
+             f"(once, as one audit of {rounds} episodes does); imports and one warm-up of each side are not timed. "
+             f"Target (issue 7): audit <= 2x raw.")
     return {"rows": rows, "notes": notes}
 
 

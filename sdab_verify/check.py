@@ -339,31 +339,12 @@ def _decide_affine(atoms: Sequence[_Atom], ctx: _Context, witness: bool = True) 
 class _LPSolver:
     """max t s.t. a·x + [strict]·t <= -c (every atom), box, -1 <= t <= 1 -- via cvxpy/HiGHS.
 
-    The problem is built once per row-count bucket with cvxpy Parameters (DPP), so each solve only
-    re-fills the matrix.
+    A fresh cvxpy problem per LP: these LPs are tiny and few, and cvxpy's parametrized (DPP)
+    compilation costs far more than it saves here.
     """
 
     def __init__(self, n: int) -> None:
         self.n = n
-        self._problems: dict[tuple[str, int], Any] = {}
-
-    def _problem(self, kind: str, rows: int) -> Any:
-        import cvxpy as cp
-
-        key = (kind, rows)
-        if key not in self._problems:
-            A = cp.Parameter((rows, self.n + 1))
-            b = cp.Parameter(rows)
-            if kind == "primal":
-                z = cp.Variable(self.n + 1)
-                con = A @ z <= b
-                prob = cp.Problem(cp.Maximize(z[self.n]), [con])
-                self._problems[key] = (prob, A, b, z, con)
-            else:  # Farkas: y >= 0, Aᵀy = 0, bᵀy = -1
-                y = cp.Variable(rows, nonneg=True)
-                prob = cp.Problem(cp.Minimize(0), [A.T @ y == 0, b @ y == -1])
-                self._problems[key] = (prob, A, b, y, None)
-        return self._problems[key]
 
     def system(self, atoms: Sequence[_Atom], ctx: _Context) -> tuple[list[list[Fraction]], list[Fraction]]:
         """Exact rows M z <= h (z = (x, t)), each atom row scaled to max |coefficient| = 1."""
@@ -390,28 +371,29 @@ class _LPSolver:
 
     def solve(self, atoms: Sequence[_Atom], ctx: _Context) -> tuple[str, Any]:
         """("empty", certificate kind) | ("point", x) | ("uncertain", reason)."""
+        import cvxpy as cp
+
         M, h = self.system(atoms, ctx)
-        rows = max(8, 1 << (len(M) - 1).bit_length())
-        prob, A, b, z, con = self._problem("primal", rows)
-        A.value = _padded(M, rows, self.n + 1)
-        b.value = _padded_vec(h, rows)
+        A = np.array([[float(v) for v in row] for row in M])
+        b = np.array([float(v) for v in h])
+        z = cp.Variable(self.n + 1)
+        con = A @ z <= b
+        prob = cp.Problem(cp.Maximize(z[self.n]), [con])
         status = _quiet_solve(prob)
         ctx.stats["lp"] += 1
         if status == "optimal":
             t_star = float(z.value[self.n])
             if t_star > 1e-9:
                 return "point", np.array(z.value[: self.n], dtype=np.float64)
-            y = np.asarray(con.dual_value, dtype=np.float64)[: len(M)]
+            y = np.asarray(con.dual_value, dtype=np.float64)
             if _check_bound_certificate(M, h, y, self.n):
                 return "empty", "lp+exact-dual"
             return "uncertain", f"dual certificate did not verify exactly (t*={t_star:.3g})"
         if status == "infeasible":
-            prob2, A2, b2, y2, _ = self._problem("farkas", rows)
-            A2.value, b2.value = A.value, b.value
-            if _quiet_solve(prob2) == "optimal":
-                y = np.asarray(y2.value, dtype=np.float64)[: len(M)]
-                if _check_farkas_certificate(M, h, y, self.n):
-                    return "empty", "lp+exact-farkas"
+            y = cp.Variable(len(M), nonneg=True)
+            farkas = cp.Problem(cp.Minimize(0), [A.T @ y == 0, b @ y == -1])
+            if _quiet_solve(farkas) == "optimal" and _check_farkas_certificate(M, h, np.asarray(y.value), self.n):
+                return "empty", "lp+exact-farkas"
             return "uncertain", "Farkas certificate did not verify exactly"
         return "uncertain", f"LP status {status}"
 
@@ -584,7 +566,7 @@ class _Z3Encoder:
         return self.z3.Real(f"aux{self._count}")
 
     def num(self, r: Any) -> Any:
-        f = _frac(r)
+        f = r if isinstance(r, Fraction) else _frac(r)
         return self.z3.RealVal(f"{f.numerator}/{f.denominator}")
 
     def term(self, e: Any) -> tuple[Any, Any]:
@@ -694,16 +676,11 @@ class _Unsupported(Exception):
     pass
 
 
-def _z3_decide(ctx: _Context, atoms: Sequence[_Atom], extra: Sequence[Any] = (), *,
-               relations: bool, defined_exprs: Sequence[Any] = (), undefined_exprs: Sequence[Any] = (),
-               timeout_ms: int = 10000) -> tuple[str, Any]:
-    """("empty", method) | ("point", {x: Fraction}) | ("unknown", reason).
-
-    Decides: box ∧ atoms ∧ [relations] ∧ (all defined_exprs defined) ∧ (some undefined_exprs
-    undefined).
-    """
-    import sympy as sp
-
+def _z3_decide(ctx: _Context, atoms: Sequence[_Atom], *, booleans: Sequence[Any] = (),
+               rels: Sequence[tuple[Any, str]] = (), relations: bool,
+               defined_exprs: Sequence[Any] = (), timeout_ms: int = 10000) -> tuple[str, Any]:
+    """("empty", method) | ("point", [Fraction]) | ("unknown", reason), deciding
+    box ∧ atoms ∧ booleans ∧ (D op 0 for rels) ∧ [relations] ∧ every defined_expr defined."""
     try:
         import z3
     except ImportError:  # pragma: no cover - a declared dependency
@@ -713,36 +690,33 @@ def _z3_decide(ctx: _Context, atoms: Sequence[_Atom], extra: Sequence[Any] = (),
     try:
         constraints = []
         for i, v in enumerate(enc.vars):
-            constraints += [v >= enc.num(sp.Rational(ctx.box_low[i].numerator, ctx.box_low[i].denominator)),
-                            v <= enc.num(sp.Rational(ctx.box_high[i].numerator, ctx.box_high[i].denominator))]
+            constraints += [v >= enc.num(ctx.box_low[i]), v <= enc.num(ctx.box_high[i])]
         for a in atoms:
-            formula, defined = enc.atom(a)
-            constraints += [formula, defined]
+            constraints += list(enc.atom(a))
+        for b in booleans:
+            constraints += list(enc.boolean(b))
+        for D, op in rels:
+            t, d = enc.term(D)
+            constraints += [{"<": t < 0, "<=": t <= 0, "==": t == 0}[op], d]
         for e in defined_exprs:
             constraints.append(enc.term(e)[1])
-        if undefined_exprs:
-            constraints.append(z3.Or([z3.Not(enc.term(e)[1]) for e in undefined_exprs]))
         if relations:
             for rel in ctx.spec.relations:
                 t, d = enc.term(rel)
                 constraints += [t == 0, d]
-        constraints += list(extra)
     except _Unsupported as err:
         return "unknown", f"z3 encoding does not support {err}"
-    solver = z3.SolverFor("QF_NRA") if enc.nonlinear or (relations and ctx.spec.relations) else z3.SolverFor("QF_LRA")
+    nonlinear = enc.nonlinear or bool(relations and ctx.spec.relations)
+    solver = z3.SolverFor("QF_NRA") if nonlinear else z3.SolverFor("QF_LRA")
     solver.set("timeout", timeout_ms)
     solver.add(*constraints, *enc.side)
     answer = solver.check()
-    kind = "z3-nra" if enc.nonlinear or (relations and ctx.spec.relations) else "z3-lra"
+    kind = "z3-nra" if nonlinear else "z3-lra"
     if answer == z3.unsat:
         return "empty", kind
     if answer == z3.sat:
         model = solver.model()
-        point = []
-        for v in enc.vars:
-            value = model.eval(v, model_completion=True)
-            point.append(_z3_fraction(value))
-        return "point", point
+        return "point", [_z3_fraction(model.eval(v, model_completion=True)) for v in enc.vars]
     return "unknown", f"{kind}: {solver.reason_unknown() or 'unknown'}"
 
 
@@ -916,11 +890,11 @@ class _RegionSplitter:
                     continue
                 mapping = {rel: sp.true if _truth(rel, sign * (1 if c0 > 0 else -1)) else sp.false
                            for rel, c0 in same.items()}
-                yield from self.regions(tuple(None if e is None else e.xreplace(mapping) for e in exprs), extended)
+                yield from self.regions(tuple(None if e is None else _subs(e, mapping) for e in exprs), extended)
             return
         for cond, replacement in _split_cases(payload):
             for extended in self.sat(cond, atoms):
-                replaced = tuple(None if e is None else e.xreplace({payload: replacement}) for e in exprs)
+                replaced = tuple(None if e is None else _subs(e, {payload: replacement}) for e in exprs)
                 yield from self.regions(replaced, extended)
 
 
@@ -966,123 +940,333 @@ def _leaf_atoms(ctx: _Context, spec_expr_op: list[tuple[Any, str]]) -> list[list
     return [conj]
 
 
-def _violation_conjunctions(ob: _Obligation, spec: Any, leaves: tuple) -> list[list[tuple[Any, str]]]:
-    """The obligation's violation on a region as a DNF over the leaf expressions."""
-    l, h, a = leaves
-    d = ob.dim
-    if ob.kind == "non-empty":
-        return [[(l - h, ">0")]]
-    if ob.kind == "inside-action-space":
-        return [[(l - _exact_float(spec.act_low[d]), "<0")], [(h - _exact_float(spec.act_high[d]), ">0")]]
-    if ob.kind == "anchor-pwl":
-        return [[(l - a, ">0")], [(a - h, ">0")]]
-    if ob.kind == "anchor-hyp":
-        return [[(l - a, ">0")], [(a - h, ">0")], [(l - a, "==0"), (h - a, ">0")],
-                [(h - a, "==0"), (l - a, "<0")]]
-    raise AssertionError(ob.kind)
-
-
-def _exact_float(v: float) -> Any:
-    import sympy as sp
-
-    return sp.Rational(float(v))
-
-
 def _is_split_free(expr: Any) -> bool:
     return not expr.has(*_heads())
 
 
-class _Prover:
-    """Decides one obligation region by region; collects a counterexample or proof methods."""
+def _subs(expr: Any, mapping: dict) -> Any:
+    """xreplace that rebuilds Min/Max unevaluated (sympy's Min/Max simplification is quadratic
+    and very slow on large arguments); everything else (Piecewise, And, ...) evaluates."""
+    import sympy as sp
 
-    def __init__(self, ctx: _Context, ob: _Obligation, spec: Any, z3_timeout_ms: int) -> None:
-        self.ctx, self.ob, self.spec = ctx, ob, spec
+    if expr in mapping:
+        return mapping[expr]
+    if expr.is_Atom or not expr.args:
+        return expr
+    args = [_subs(a, mapping) for a in expr.args]
+    if all(a is b for a, b in zip(args, expr.args)):
+        return expr
+    if isinstance(expr, (sp.Min, sp.Max)):
+        return expr.func(*args, evaluate=False)
+    if isinstance(expr, sp.Piecewise):
+        return sp.Piecewise(*[(v, c) for v, c in args]) if False else expr.func(*args)
+    return expr.func(*args)
+
+
+def _push(D: Any) -> Any:
+    """Rewrite D so that a Piecewise / Min / Max sits on top where that is exact:
+    X + r -> X's cases + r, c·X -> X's cases · c (c < 0 swaps Min and Max)."""
+    import sympy as sp
+
+    if D.is_Add:
+        args = list(D.args)
+        for kind in (sp.Piecewise, sp.Min, sp.Max):
+            for i, a in enumerate(args):
+                a2 = _push(a)
+                if isinstance(a2, kind):
+                    rest = sp.Add(*(args[:i] + args[i + 1:]))
+                    return _map_cases(a2, lambda v: v + rest)
+        return D
+    if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational:
+        c, X = D.args
+        X2 = _push(X)
+        if isinstance(X2, (sp.Piecewise, sp.Min, sp.Max)):
+            return _map_cases(X2, lambda v: c * v, swap=c < 0)
+        return D
+    return D
+
+
+def _map_cases(X: Any, f: Any, swap: bool = False) -> Any:
+    import sympy as sp
+
+    if isinstance(X, sp.Piecewise):
+        return sp.Piecewise(*[(v if v.has(_UNDEF, sp.nan) else f(v), c) for v, c in X.args])
+    func = X.func
+    if swap:
+        func = sp.Max if isinstance(X, sp.Min) else sp.Min
+    return func(*[f(a) for a in X.args], evaluate=False)
+
+
+def _is_pwa(e: Any, ctx: _Context, cache: dict) -> bool:
+    """Piecewise affine: built from + , constant ·, Min, Max, Abs, Piecewise with PWA conditions."""
+    import sympy as sp
+
+    if e in cache:
+        return cache[e]
+    if e.is_Atom:
+        ok = e.is_Symbol or e.is_Rational or e is sp.nan or e in (sp.S.true, sp.S.false)
+    elif e.is_Add or isinstance(e, (sp.Min, sp.Max, sp.Abs, sp.And, sp.Or, sp.Not)):
+        ok = all(_is_pwa(a, ctx, cache) for a in e.args)
+    elif e.is_Mul:
+        ok = sum(1 for a in e.args if not a.is_Rational) <= 1 and all(_is_pwa(a, ctx, cache) for a in e.args)
+    elif isinstance(e, sp.Piecewise):
+        ok = all(_is_pwa(v, ctx, cache) and _is_pwa(c, ctx, cache) for v, c in e.args)
+    elif e.is_Relational:
+        ok = _is_pwa(e.lhs, ctx, cache) and _is_pwa(e.rhs, ctx, cache)
+    else:
+        ok = False
+    cache[e] = ok
+    return ok
+
+
+def _undefined_value(e: Any) -> bool:
+    import sympy as sp
+
+    return e is _UNDEF or e is sp.nan or e is sp.zoo or e in (sp.oo, -sp.oo)
+
+
+@dataclass(frozen=True)
+class _Goal:
+    """Find a state with all guards true, every ``D op 0`` (op in <, <=, ==) and the context
+    expressions defined -- or, when ``undefined`` is set, a state where it is undefined."""
+
+    guards: tuple = ()
+    rels: tuple = ()
+    context: tuple = ()
+    undefined: Any = None
+
+
+def _obligation_goals(ob: _Obligation, spec: Any) -> list[_Goal]:
+    """The obligation's violation as a disjunction of goals."""
+    import sympy as sp
+
+    d = ob.dim
+    l, h = spec.lower[d], spec.upper[d]
+    a = spec.anchor_exprs[d] if spec.anchor_exprs is not None else None
+    if ob.kind == "well-defined":
+        exprs = [l, h] + ([a] if (ob.anchored and a is not None) else [])
+        return [_Goal(undefined=e) for e in exprs]
+    if ob.kind == "non-empty":
+        return [_Goal(rels=((h - l, "<"),))]
+    if ob.kind == "inside-action-space":
+        lo, hi = sp.Rational(float(spec.act_low[d])), sp.Rational(float(spec.act_high[d]))
+        return [_Goal(rels=((l - lo, "<"),)), _Goal(rels=((hi - h, "<"),))]
+    ctx_ = (l, h, a)
+    if ob.kind == "anchor-pwl":
+        return [_Goal(rels=((a - l, "<"),), context=ctx_), _Goal(rels=((h - a, "<"),), context=ctx_)]
+    return [_Goal(rels=((a - l, "<"),), context=ctx_), _Goal(rels=((h - a, "<"),), context=ctx_),
+            _Goal(rels=((l - a, "=="), (a - h, "<")), context=ctx_),
+            _Goal(rels=((h - a, "=="), (l - a, "<")), context=ctx_)]
+
+
+class _GoalSolver:
+    """Decides goals exactly: monotone / case decomposition first (Min, Max, Piecewise on top of a
+    violation split into smaller goals, exactly), then a region split + exact LP for piecewise-
+    affine goals, z3 for the rest. Every witness is confirmed on the full obligation."""
+
+    def __init__(self, ctx: _Context, spec: Any, ob: _Obligation, z3_timeout_ms: int, budget: int) -> None:
+        self.ctx, self.spec, self.ob = ctx, spec, ob
+        self.z3_timeout_ms, self.budget = z3_timeout_ms, budget
         self.methods: set[str] = set()
         self.unknown: list[str] = []
-        self.z3_timeout_ms = z3_timeout_ms
+        self.regions = 0
+        self._memo: dict[_Goal, tuple[str, Any]] = {}
+        self._pwa: dict[Any, bool] = {}
 
-    def region(self, region: _Region) -> dict | None:
-        """Returns a confirmed counterexample, or None (proved here or recorded as unknown)."""
-        l, h, a = region.leaves
-        involved = [l, h] + ([a] if (self.ob.anchored and a is not None) else [])
-        if self.ob.kind == "well-defined":
-            return self._well_defined(region, involved)
-        if any(e is _UNDEF for e in involved):
-            return None  # undefined here: that is well-defined's counterexample
-        if self.ob.kind.startswith("anchor") and a is None:
-            return None
-        # "where defined": the leaves' own domain conditions hold (sqrt args >= 0 ...)
-        defined_atoms: list[_Atom] = []
-        nonaffine_domain = False
-        for e in involved:
-            for conj in _domain_conditions(e):
-                for expr, op in conj:
-                    flipped = {"<0": ">=0", "<=0": ">0", "==0": None}[op]
-                    if flipped is None:
-                        nonaffine_domain = True  # division: handled by z3's definedness
-                        continue
-                    defined_atoms += _leaf_atoms(self.ctx, [(expr, flipped)])[0]
-        for conj in _violation_conjunctions(self.ob, self.spec, (l, h, a)):
-            atoms = region.atoms + tuple(defined_atoms) + tuple(_leaf_atoms(self.ctx, conj)[0])
-            cex = self._decide(atoms, involved, nonaffine_domain)
-            if cex is not None:
-                return cex
-        return None
+    # -- combinators --------------------------------------------------------------------------
+    def any_of(self, goals: Sequence[_Goal]) -> tuple[str, Any]:
+        """OR: the first confirmed counterexample; proved iff every goal is proved."""
+        unknown = None
+        for g in goals:
+            status, info = self.solve(g)
+            if status == "cex":
+                return status, info
+            if status == "unknown":
+                unknown = unknown or info
+        return ("unknown", unknown) if unknown else ("proved", None)
 
-    def _well_defined(self, region: _Region, involved: list) -> dict | None:
-        if any(e is _UNDEF or e.has(_UNDEF) for e in involved):
-            return self._decide(region.atoms, involved, False, whole=True)
-        for e in involved:
-            if e.has(_sp().oo, -_sp().oo) and e.is_number:
-                return self._decide(region.atoms, involved, False, whole=True)
-            if not _is_split_free(e):
-                cex = self._decide_z3(region.atoms, [], undefined=[e])
-                if cex is not None:
-                    return cex
+    def solve(self, goal: _Goal) -> tuple[str, Any]:
+        if goal not in self._memo:
+            self._memo[goal] = self._solve(goal)
+        return self._memo[goal]
+
+    def _solve(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        guards = tuple(g for g in goal.guards if g is not sp.S.true)
+        if any(g is sp.S.false for g in guards):
+            return "proved", None
+        goal = _Goal(guards, goal.rels, goal.context, goal.undefined)
+        if goal.undefined is not None:
+            return self._undefined(goal)
+        return self._violation(goal)
+
+    # -- definedness --------------------------------------------------------------------------
+    def _undefined(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        e, guards = goal.undefined, goal.guards
+        if _undefined_value(e):
+            return self.direct(_Goal(guards, (), ()))
+        if e.is_Atom:
+            return "proved", None
+        subs: list[_Goal] = []
+        if isinstance(e, sp.Piecewise):
+            previous: list = []
+            for v, c in e.args:
+                subs += [_Goal(guards + tuple(sp.Not(p) for p in previous), undefined=side)
+                         for rel in c.atoms(sp.core.relational.Relational) for side in (rel.lhs, rel.rhs)
+                         if not side.is_Atom]
+                subs.append(_Goal(guards + tuple(sp.Not(p) for p in previous) + (c,), undefined=v))
+                previous.append(c)
+                if c is sp.S.true:
+                    break
+            else:
+                subs.append(_Goal(guards + tuple(sp.Not(p) for p in previous), undefined=_UNDEF))
+            return self.any_of(subs)
+        subs = [_Goal(guards, undefined=a) for a in e.args if not a.is_Atom or _undefined_value(a)]
+        if e.is_Pow and not (e.exp.is_Integer and e.exp > 0):
+            if e.exp.is_Integer:
+                subs.append(_Goal(guards, ((e.base, "=="),)))
+            elif not e.exp.is_Rational or e.exp.q % 2 == 0:
+                subs.append(_Goal(guards, ((e.base, "<" if e.exp > 0 else "<="),)))
+        elif isinstance(e, sp.log):
+            subs.append(_Goal(guards, ((e.args[0], "<="),)))
+        elif isinstance(e, sp.Function) and type(e).__name__ not in ("Abs", "Min", "Max", "sign", "floor", "ceiling", "exp", "sin", "cos", "tanh", "atan"):
+            return "unknown", f"definedness of {type(e).__name__} is not modelled"
+        return self.any_of(subs)
+
+    # -- violations -----------------------------------------------------------------------------
+    def _violation(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        exprs = self._exprs(goal)
+        if all(e is None or _is_pwa(e, self.ctx, self._pwa) for e in exprs):
+            result = self._by_regions(goal, exprs)  # small piecewise-affine goals: split at once
+            if result is not None:
+                return result
+        rels = list(goal.rels)
+        for k, (D, op) in enumerate(rels):
+            D2 = _push(D)
+            others = rels[:k] + rels[k + 1:]
+            if isinstance(D2, sp.Piecewise):
+                subs, previous = [], []
+                for v, c in D2.args:
+                    guard = goal.guards + tuple(sp.Not(p) for p in previous) + (c,)
+                    previous.append(c)
+                    if not _undefined_value(v):
+                        subs.append(_Goal(guard, tuple(others + [(v, op)]), goal.context))
+                    if c is sp.S.true:
+                        break
+                return self.any_of(subs)
+            if isinstance(D2, sp.Min) and op != "==":
+                args = D2.args
+                return self.any_of([_Goal(goal.guards, tuple(others + [(a, op)]),
+                                          goal.context + tuple(b for b in args if b is not a)) for a in args])
+            if isinstance(D2, sp.Max) and op != "==":
+                # Max(d_i) < 0 iff every d_i < 0: more conjuncts, no branching
+                split = _Goal(goal.guards, tuple(others + [(a, op) for a in D2.args]), goal.context)
+                return self._conjunction(split)
+        return self._conjunction(goal)
+
+    def _conjunction(self, goal: _Goal) -> tuple[str, Any]:
+        if len(goal.rels) > 1:
+            # a conjunction is refuted as soon as one conjunct alone is (sound, exact)
+            for rel in goal.rels:
+                status, _ = self.solve(_Goal(goal.guards, (rel,), goal.context))
+                if status == "proved":
+                    return "proved", None
+            if any(isinstance(_push(D), (_sp().Min, _sp().Max, _sp().Piecewise)) for D, _ in goal.rels):
+                return self._violation_rest(goal)
+        return self.direct(goal)
+
+    def _violation_rest(self, goal: _Goal) -> tuple[str, Any]:
+        """Multi-conjunct goals with Min/Max/Piecewise left inside: split case-wise (exact)."""
+        return self.direct(goal)
+
+    # -- the exact deciders -----------------------------------------------------------------------
+    def _exprs(self, goal: _Goal) -> tuple:
+        """(guard indicator, the rels' D, the context): what a region split has to split."""
+        import sympy as sp
+
+        G = sp.And(*goal.guards) if goal.guards else sp.S.true
+        exprs = [sp.Piecewise((1, G), (0, True)) if G is not sp.S.true else sp.Integer(1)]
+        return tuple(exprs + [D for D, _ in goal.rels] + list(goal.context))
+
+    def direct(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        exprs = self._exprs(goal)
+        if all(e is None or _is_pwa(e, self.ctx, self._pwa) for e in exprs):
+            result = self._by_regions(goal, exprs)
+            if result is not None:
+                return result
+        G = sp.And(*goal.guards) if goal.guards else sp.S.true
+        return self._by_z3(goal, G, atoms=())
+
+    def _by_regions(self, goal: _Goal, exprs: tuple) -> tuple[str, Any] | None:
+        splitter = _RegionSplitter(self.ctx, self.budget)
+        regions: list[_Region] = []
+        try:
+            for region in splitter.regions(exprs):
+                regions.append(region)
+        except _Budget:
+            return None  # too many regions: z3 decides the whole goal instead
+        self.regions += len(regions)
+        nrel = len(goal.rels)
+        unknown = None
+        for region in regions:
+            g, *rest = region.leaves
+            Ds, context = rest[:nrel], rest[nrel:]
+            if g == 0 or any(e is not None and _undefined_value(e) for e in list(Ds) + list(context)):
                 continue
-            for conj in _domain_conditions(e):
-                atoms = region.atoms + tuple(_leaf_atoms(self.ctx, conj)[0])
-                cex = self._decide(atoms, involved, False)
-                if cex is not None:
-                    return cex
-        return None
+            atoms = region.atoms
+            for D, (_, op) in zip(Ds, goal.rels):
+                atoms = atoms + tuple(_leaf_atoms(self.ctx, [(D, {"<": "<0", "<=": "<=0", "==": "==0"}[op])])[0])
+            if g != 1 or any(a.affine is None for a in atoms):
+                status, info = self._by_z3(goal, _sp().S.true, atoms, extra=[] if g == 1 else [g])
+            else:
+                status, info = self._affine(goal, atoms)
+            if status == "cex":
+                return status, info
+            if status == "unknown":
+                unknown = unknown or info
+        return ("unknown", unknown) if unknown else ("proved", None)
 
-    def _decide(self, atoms: tuple[_Atom, ...], involved: list, nonaffine_domain: bool,
-                whole: bool = False) -> dict | None:
-        affine = all(a.affine is not None for a in atoms) and not nonaffine_domain
-        if not affine:
-            return self._decide_z3(atoms, involved)
+    def _affine(self, goal: _Goal, atoms: tuple[_Atom, ...]) -> tuple[str, Any]:
         status, info = _decide_affine(atoms, self.ctx)
         if status == "empty":
             self.methods.add(info + (" (relations over-approximated by the box)" if self.spec.relations else ""))
-            return None
+            return "proved", None
         if status == "point":
             cex = _confirm(self.spec, self.ob, [info], self.ctx, keep=_atom_vars(atoms, self.ctx))
             if cex is not None:
-                cex["found_by"] = "lp witness"
-                return cex
-        # uncertain certificate or an unconfirmed witness: let z3 decide exactly
-        return self._decide_z3(atoms, involved)
+                cex["found_by"] = "region witness (" + ("LP" if not all(_single_variable(a) for a in atoms) else "exact interval") + ")"
+                return "cex", cex
+        # an uncertain certificate, or a witness that is not a real state: z3 decides exactly
+        return self._by_z3(goal, _sp().S.true, atoms)
 
-    def _decide_z3(self, atoms: tuple[_Atom, ...], involved: list, undefined: Sequence[Any] = ()) -> dict | None:
-        defined = [] if undefined else [e for e in involved if not _is_split_free(e) or _domain_conditions(e)]
-        status, info = _z3_decide(self.ctx, atoms, relations=True, defined_exprs=defined,
-                                  undefined_exprs=undefined, timeout_ms=self.z3_timeout_ms)
+    def _by_z3(self, goal: _Goal, G: Any, atoms: tuple, extra: Sequence[Any] = ()) -> tuple[str, Any]:
+        import sympy as sp
+
+        booleans = [G] if G is not sp.S.true else []
+        booleans += [sp.Eq(e, 1) for e in extra]
+        rels = [] if atoms else list(goal.rels)
+        defined = [D for D, _ in goal.rels] + [e for e in goal.context if e is not None]
+        status, info = _z3_decide(self.ctx, atoms, booleans=booleans, rels=rels, relations=True,
+                                  defined_exprs=defined, timeout_ms=self.z3_timeout_ms)
         if status == "empty":
             self.methods.add(info + (" (with the relations)" if self.spec.relations else ""))
-            return None
+            return "proved", None
         if status == "point":
             floats = np.array([float(v) for v in info])
             cex = _confirm(self.spec, self.ob, [floats], self.ctx, keep=_atom_vars(atoms, self.ctx))
             if cex is not None:
                 cex["found_by"] = "z3 model"
-                return cex
-            self.unknown.append(
-                f"exact violation at {dict(zip(self.spec.obs_names, [str(v) for v in info]))} "
-                f"is not reproduced by the floating-point evaluator there")
-            return None
-        self.unknown.append(str(info))
-        return None
+                return "cex", cex
+            point = {n: str(v) for n, v in zip(self.spec.obs_names, info)}
+            return "unknown", f"exact violation at {point} is not reproduced by the floating-point evaluator"
+        return "unknown", str(info)
 
 
 def _sp() -> Any:
@@ -1395,7 +1579,7 @@ def _hypothesis_search(spec, obligations, values, examples: int, seed: int, scan
 # The public entry point
 # =============================================================================================
 def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool = True,
-          z3_timeout_ms: int = 10000, region_budget: int = 20000) -> CheckResult:
+          z3_timeout_ms: int = 10000, region_budget: int = 2000) -> CheckResult:
     """Prove or refute a spec's obligations for every state of its declared domain.
 
     :param spec: a loaded spec, a shipped name, or a path ``file.py[:NAME]``.
@@ -1418,48 +1602,30 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     falsified = _falsify(spec, obligations, seed=seed) if falsify else {}
     ctx = _Context(spec)
     results = []
-    regions_by_dim: dict[int, list[_Region] | str] = {}
     for ob in obligations:
         t0 = time.perf_counter()
-        results.append(_check_one(spec, ob, ctx, falsified, regions_by_dim, z3_timeout_ms, region_budget))
+        results.append(_check_one(spec, ob, ctx, falsified, z3_timeout_ms, region_budget))
         results[-1].seconds = time.perf_counter() - t0
     return CheckResult(spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash)
 
 
-def _regions_for(spec: Any, d: int, ctx: _Context, cache: dict, budget: int) -> list[_Region] | str:
-    if d not in cache:
-        anchor = spec.anchor_exprs[d] if spec.anchor_exprs is not None else None
-        splitter = _RegionSplitter(ctx, budget)
-        try:
-            cache[d] = list(splitter.regions((spec.lower[d], spec.upper[d], anchor)))
-        except _Budget:
-            cache[d] = f"region split exceeded its budget of {budget} nodes"
-    return cache[d]
-
-
-def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict, cache: dict,
+def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
                z3_timeout_ms: int, budget: int) -> ObligationResult:
-    if ob.anchored and ob.kind.startswith("anchor") and spec.anchor_exprs is None:
+    if ob.kind.startswith("anchor") and spec.anchor_exprs is None:
         return ObligationResult(ob.name, "unknown", "none",
                                 reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim")
     if ob.name in falsified:
         cex = falsified[ob.name]
         return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
-    regions = _regions_for(spec, ob.dim, ctx, cache, budget)
-    if isinstance(regions, str):
-        return ObligationResult(ob.name, "unknown", "region split", reason=regions)
-    prover = _Prover(ctx, ob, spec, z3_timeout_ms)
-    for region in regions:
-        cex = prover.region(region)
-        if cex is not None:
-            return ObligationResult(ob.name, "counterexample", cex["found_by"], cex, regions=len(regions))
-    if prover.unknown:
-        reasons = list(dict.fromkeys(prover.unknown))
-        more = f"; and {len(reasons) - 3} more" if len(reasons) > 3 else ""
-        return ObligationResult(ob.name, "unknown", ", ".join(sorted(prover.methods)) or "z3",
-                                reason="; ".join(reasons[:3]) + more, regions=len(regions))
-    method = ", ".join(sorted(prover.methods)) or "region split (no region can violate)"
-    return ObligationResult(ob.name, "proved", method, regions=len(regions))
+    solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
+    status, info = solver.any_of(_obligation_goals(ob, spec))
+    if status == "cex":
+        return ObligationResult(ob.name, "counterexample", info["found_by"], info, regions=solver.regions)
+    if status == "unknown":
+        return ObligationResult(ob.name, "unknown", ", ".join(sorted(solver.methods)) or "none",
+                                reason=str(info), regions=solver.regions)
+    method = ", ".join(sorted(solver.methods)) or "decomposition (no case can violate)"
+    return ObligationResult(ob.name, "proved", method, regions=solver.regions)
 
 
 # =============================================================================================

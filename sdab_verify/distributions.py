@@ -26,16 +26,18 @@ interval [α, β] = [(low - μ)/σ, (high - μ)/σ] falls in one of three regime
 Moments deep in a tail (w > 10) use the expansion of exp(-s²/2) around the exponential distribution
 that the truncated normal tends to; intervals narrower than one σ use
 Gauss-Legendre quadrature; elsewhere the closed forms are accurate to ~w⁴·eps (< 1e-12).
-Gradients of ``rsample`` are exact implicit derivatives dx/dθ = -(∂F/∂θ)/(∂F/∂x), evaluated in the
-same stable parameterization and attached through a first-order surrogate (so second derivatives
-are not available). Their error is absolute, ~eps times the size of the terms; relative accuracy can
-be lost where a derivative is itself ~1e-12 or smaller, which only happens deep in a tail.
+Gradients of ``rsample`` are the implicit derivatives dx/dθ = -(∂F/∂θ)/(∂F/∂x) at the sample's
+CDF level, in closed form and in the same stable parameterization (tails: through the Mills-ratio
+excess e(z) = 1/R(z) - z, by continued fraction for large z), attached by a custom autograd Function
+(first order only: no second derivatives). Tested against finite differences and, deep in the
+tails, against 80-digit mpmath. (torch's own ``log_ndtr`` backward is wrong far in the left tail --
+0.399 instead of ~1e9 at x = -1e9 -- so no differentiated path here goes through it.)
 """
 from __future__ import annotations
 
 import functools
-import numbers
 import math
+import numbers
 from typing import Any, NamedTuple
 
 import torch

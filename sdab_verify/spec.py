@@ -485,7 +485,8 @@ class Spec:
             if sym.name in self._substitution:
                 mapping[sym] = self._substitution[sym.name]
             elif sym.name in by_name:
-                mapping[sym] = by_name[sym.name]
+                if sym != by_name[sym.name]:  # same name, other assumptions: unify
+                    mapping[sym] = by_name[sym.name]
             else:
                 known = ", ".join(list(self.obs_names) + list(self._substitution))
                 raise _FieldError(field, f"unknown name {sym.name!r} (known: {known})")

@@ -143,7 +143,8 @@ class TraceWriter:
         try:
             self._rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid4()))
             if not rr.is_enabled(self._rec):
-                raise TraceError("Rerun logging is disabled (environment variable RERUN=off?); unset it to write traces")
+                raise TraceError("Rerun logging is disabled (environment variable RERUN=off?); "
+                                 "unset it to write traces")
             self._rec.save(self._tmp, default_blueprint=self.blueprint(frames))
             self._log_static(metadata or {})
         except BaseException:
@@ -401,7 +402,6 @@ class TraceWriter:
     def _flush_steps(self) -> None:
         if not self._buffer:
             return
-        rr = self._rr
         t, episode, step, obs, act, low, high, norm = zip(*self._buffer)
         self._buffer = []
         indexes = self._time_columns(t, episode, step)
@@ -414,7 +414,7 @@ class TraceWriter:
         known = [k for k, v in enumerate(norm) if v is not None]
         if known:  # ã only where the producer knew it
             norm_m = np.stack([norm[k] for k in known])
-            sub = [rr.TimeColumn(name, sequence=np.array(col)[known]) for name, col in zip(TIMELINES, (t, episode, step))]
+            sub = self._time_columns(*(np.array(col)[known] for col in (t, episode, step)))
             for j in range(self.act_dim):
                 self._send_series(f"action_norm/{j}", sub, norm_m[:, j])
 

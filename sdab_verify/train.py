@@ -17,6 +17,7 @@ counts how often they would leave the bounds.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -169,7 +170,9 @@ class TrainRun:
         self.eval_every, self.eval_episodes = eval_every, eval_episodes
         self.checkpoint_every = checkpoint_every
         self.anchor_fallback, self.progress_bar, self.threads = anchor_fallback, progress_bar, threads
-        self.run_dir = RUNS_DIR / self.stem.name
+        # unique per output path: the same file name under two specs must not share checkpoints
+        digest = hashlib.sha1(str(self.stem.resolve()).encode()).hexdigest()[:10]
+        self.run_dir = RUNS_DIR / f"{self.stem.name}-{digest}"
         self.eval_log = self.stem.with_suffix(".eval.jsonl")
 
     # -- pieces ------------------------------------------------------------------------------
@@ -213,13 +216,23 @@ class TrainRun:
         model.save(self.run_dir / "checkpoint.zip")
         if hasattr(model, "save_replay_buffer"):
             model.save_replay_buffer(self.run_dir / "replay_buffer.pkl")
-        write_json_atomic(self.run_dir / "checkpoint.json", {"timesteps": int(model.num_timesteps)})
+        write_json_atomic(self.run_dir / "checkpoint.json", {"timesteps": int(model.num_timesteps), **self.identity()})
+
+    def identity(self) -> dict:
+        """What a checkpoint must match to be resumed by this run."""
+        return {"env_id": self.env_id, "spec_hash": self.spec.content_hash, "algo": self.algo,
+                "rescale": self.rescale, "seed": self.seed, "stem": str(self.stem)}
 
     def _resume_or_new(self, env: Any) -> Any:
         from sdab_verify.algos import ALGOS, make_algo
 
         ckpt = self.run_dir / "checkpoint.zip"
         if ckpt.exists():
+            saved = json.loads((self.run_dir / "checkpoint.json").read_text())
+            theirs = {k: saved.get(k) for k in self.identity()}
+            if theirs != self.identity():
+                raise SdabError(f"checkpoint {ckpt} belongs to another run ({theirs}); delete {self.run_dir} "
+                                "or choose another --out")
             # our own checkpoint from an interrupted run of this command: trusted, SB3's loader
             model = ALGOS[self.algo].load(ckpt, env=env, seed=self.seed)
             buffer = self.run_dir / "replay_buffer.pkl"

@@ -161,6 +161,44 @@ def test_bounded_agent_without_rescaler_needs_one(spec, tmp_path):
     assert run(path, spec, tmp_path, rescale="lin", episodes=1)["violations"] == 0
 
 
+def test_sidecar_metadata_from_sdab_train(spec, tmp_path, capsys):
+    """``sdab train`` records spec, hash and rescaler in ``<stem>.json`` next to the zip."""
+    from sdab_verify.algos import BTD3
+    from sdab_verify.wrappers import make_env
+
+    path = tmp_path / "btd3.zip"
+    BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]}, buffer_size=10,
+         device="cpu").save(path)
+    sidecar = path.with_suffix(".json")
+    meta = {"format": "sdab-agent/1", "spec": spec.name, "spec_hash": spec.content_hash, "rescale": "lin",
+            "anchor_fallback": None, "model": path.name}
+    sidecar.write_text(json.dumps(meta))
+    result = run(path, spec, tmp_path, episodes=1)
+    assert (result["mode"], result["rescale"], result["spec_mismatch"]) == ("enforced", "lin", False)
+    sidecar.write_text(json.dumps({**meta, "spec_hash": "0" * 64}))
+    assert run(path, spec, tmp_path, episodes=1)["spec_mismatch"] is True
+    sidecar.write_text(json.dumps({**meta, "model": "other.zip"}))  # describes another agent: ignored
+    with pytest.raises(SdabError, match="--rescale"):
+        run(path, spec, tmp_path)
+    sidecar.write_text("{not json")
+    assert sdab_main(["audit", str(path), "--spec", spec.name, "--no-report"]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+SHIPPED = sorted(p.with_suffix(".zip") for p in (Path(__file__).parent.parent / "reports" / "agents").rglob("*.json")
+                 if p.with_suffix(".zip").is_file())
+
+
+@pytest.mark.skipif(not SHIPPED, reason="no shipped agents (reports/agents/**/*.zip with metadata) yet")
+@pytest.mark.parametrize("agent", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_agents_audit(agent, tmp_path):
+    meta = json.loads(agent.with_suffix(".json").read_text())
+    result = run(agent, meta["spec"], tmp_path, env_id=meta.get("env_id"), episodes=1, max_steps=50)
+    assert result["spec_mismatch"] is False and result["steps"] > 0
+    if meta.get("rescale"):  # enforced: the independent monitor finds nothing
+        assert result["mode"] == "enforced" and result["violations"] == 0
+
+
 # --------------------------------------------------------------------------------------------
 # zips in the layout of older SB3/gym releases
 # --------------------------------------------------------------------------------------------

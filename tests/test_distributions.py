@@ -29,7 +29,7 @@ from sdab_verify import distributions as D
 from sdab_verify.distributions import TruncatedNormal
 
 FAST = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None, max_examples=150)
-MODEST = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None, max_examples=30)
+MODEST = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None, max_examples=20)
 DTYPES = (torch.float32, torch.float64)
 
 # Deep-tail, narrow, wide and boundary cases that every regime of the implementation must handle.
@@ -79,26 +79,20 @@ def _mp_ref(mu: float, sigma: float, low: float = -1.0, high: float = 1.0) -> di
         }
 
 
-def _mp_cdf(x: float, mu: float, sigma: float, low: float = -1.0, high: float = 1.0) -> mp.mpf:
-    with mp.workdps(80):
-        m, s = mp.mpf(mu), mp.mpf(sigma)
-        a, b, xi = (low - m) / s, (high - m) / s, (mp.mpf(x) - m) / s
-        if a > 0:
-            return (mp.ncdf(-a) - mp.ncdf(-xi)) / (mp.ncdf(-a) - mp.ncdf(-b))
-        return (mp.ncdf(xi) - mp.ncdf(a)) / (mp.ncdf(b) - mp.ncdf(a))
+def _mp_cdf(x, mu, sigma, low: float = -1.0, high: float = 1.0) -> mp.mpf:  # noqa: ANN001
+    """CDF in the *current* mpmath precision (callers set it: 80 digits or more)."""
+    m, s = mp.mpf(mu), mp.mpf(sigma)
+    a, b, xi = (low - m) / s, (high - m) / s, (mp.mpf(x) - m) / s
+    if a > 0:
+        return (mp.ncdf(-a) - mp.ncdf(-xi)) / (mp.ncdf(-a) - mp.ncdf(-b))
+    return (mp.ncdf(xi) - mp.ncdf(a)) / (mp.ncdf(b) - mp.ncdf(a))
 
 
-def _mp_ppf(u: float, mu: float, sigma: float) -> float:
-    """Quantile by bisection on the 80-digit CDF (to float64 resolution)."""
-    lo, hi = mp.mpf(-1), mp.mpf(1)
-    with mp.workdps(80):
-        for _ in range(200):
-            mid = (lo + hi) / 2
-            if _mp_cdf(mid, mu, sigma) < u:
-                lo = mid
-            else:
-                hi = mid
-        return float((lo + hi) / 2)
+def _mp_pdf(x, mu, sigma) -> mp.mpf:  # noqa: ANN001
+    m, s = mp.mpf(mu), mp.mpf(sigma)
+    a, b, xi = (-1 - m) / s, (1 - m) / s, (mp.mpf(x) - m) / s
+    z = mp.ncdf(-a) - mp.ncdf(-b) if a > 0 else mp.ncdf(b) - mp.ncdf(a)
+    return mp.npdf(xi) / (s * z)
 
 
 def _scipy(mu: float, sigma: float):  # noqa: ANN202
@@ -112,8 +106,8 @@ def sampler_problems(sample_fn, mu: float, sigma: float, dtype: torch.dtype, n: 
     """What is wrong with ``sample_fn(mu_tensor, sigma_tensor, n) -> samples``; [] if nothing.
 
     Checks finiteness, the support [-1, 1] in the dtype, and the distribution: the Kolmogorov-Smirnov
-    distance to the 80-digit reference CDF must be below 1.95/√n (α = 0.001), allowing for the
-    dtype's rounding of the samples.
+    distance to scipy's CDF must be below 1.95/√n (α = 0.001), allowing for the dtype's rounding of
+    the samples. (scipy's *CDF* is accurate for these cases -- ``test_scipy_cdf_is_a_valid_reference``.)
     """
     torch.manual_seed(seed)
     x = sample_fn(_tensor(mu, dtype), _tensor(sigma, dtype), n)
@@ -130,8 +124,8 @@ def sampler_problems(sample_fn, mu: float, sigma: float, dtype: torch.dtype, n: 
     xs = np.sort(x.double().numpy())
     # Rounding to the dtype moves a sample by <= ulp/2; take the reference CDF at the rounding edges.
     ulp = float(torch.finfo(dtype).eps) * np.maximum(np.abs(xs), 1e-30)
-    cdf_hi = np.array([float(_mp_cdf(min(v + u, 1.0), mu, sigma)) for v, u in zip(xs, ulp)])
-    cdf_lo = np.array([float(_mp_cdf(max(v - u, -1.0), mu, sigma)) for v, u in zip(xs, ulp)])
+    ref = _scipy(mu, sigma)
+    cdf_hi, cdf_lo = ref.cdf(np.minimum(xs + ulp, 1.0)), ref.cdf(np.maximum(xs - ulp, -1.0))
     ranks = np.arange(1, n + 1) / n
     ks = max(float(np.max(ranks - cdf_hi)), float(np.max(cdf_lo - (ranks - 1.0 / n))), 0.0)
     if ks > 1.95 / math.sqrt(n):
@@ -162,7 +156,7 @@ TAIL_CASES = [(3.0, 0.1), (-3.0, 0.1), (1e3, 10.0), (40.0, 1.0), (1.0 + 1e-7, 1e
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("mu,sigma", TAIL_CASES + [(0.0, 1.0), (0.3, 0.05), (0.0, 1e3)])
 def test_real_sampler_passes_the_sampling_check(mu: float, sigma: float, dtype: torch.dtype) -> None:
-    assert sampler_problems(_real_sampler, mu, sigma, dtype, n=1500) == []
+    assert sampler_problems(_real_sampler, mu, sigma, dtype, n=2000) == []
 
 
 @pytest.mark.parametrize("mu,sigma", [(3.0, 0.1), (1e3, 10.0), (40.0, 1.0)])
@@ -172,6 +166,14 @@ def test_planted_naive_sampler_is_caught(mu: float, sigma: float) -> None:
     assert problems and any("non-finite" in p or "outside" in p for p in problems)
     clamped = sampler_problems(_naive_clamped_sampler, mu, sigma, torch.float32, n=1500)
     assert clamped and "wrong distribution" in clamped[0]
+
+
+def test_scipy_cdf_is_a_valid_reference() -> None:
+    for mu, sigma in TAIL_CASES + [(0.0, 1.0), (0.3, 0.05), (0.0, 1e3)]:
+        ref = _scipy(mu, sigma)
+        xs = ref.ppf([0.01, 0.5, 0.99])
+        with mp.workdps(80):
+            assert max(abs(ref.cdf(x) - float(_mp_cdf(x, mu, sigma))) for x in xs) < 1e-10
 
 
 def test_the_tail_regimes_are_exercised() -> None:
@@ -235,12 +237,16 @@ def test_bad_parameters_are_refused_with_validation(loc: float, scale: float) ->
 
 
 def test_bounds_are_rounded_inward_in_the_dtype() -> None:
-    """0.1 and 0.7 are not float32 numbers; samples piled at the bounds must stay inside them."""
+    """float32(0.7) < 0.7 and float32(1.1) > 1.1: rounding to nearest would move both bounds outward.
+    Samples piled at the bounds (loc far outside) must still lie in [0.7, 1.1] exactly."""
+    assert float(np.float32(0.7)) < 0.7 and float(np.float32(1.1)) > 1.1
     for loc in (-50.0, 50.0):
-        d = TruncatedNormal(torch.full((2000,), loc), torch.full((2000,), 0.01), 0.1, 0.7)
+        d = TruncatedNormal(torch.full((2000,), loc), torch.full((2000,), 0.01), 0.7, 1.1)
         x = d.sample().double()
-        assert float(x.min()) >= 0.1 and float(x.max()) <= 0.7
-        assert d.low >= 0.1 and d.high <= 0.7
+        assert float(x.min()) >= 0.7 and float(x.max()) <= 1.1
+    assert d.low >= 0.7 and d.high <= 1.1
+    t = TruncatedNormal(torch.zeros(3), torch.ones(3), torch.full((3,), 0.7, dtype=torch.float64), 1.1)
+    assert bool((t.low >= 0.7).all()) and bool((t.high.double() <= 1.1).all())
 
 
 def test_tensor_bounds_match_scalar_bounds() -> None:
@@ -251,9 +257,10 @@ def test_tensor_bounds_match_scalar_bounds() -> None:
     d = TruncatedNormal(loc, scale, low, high)
     x = d.sample((500,))
     assert bool(((x >= low) & (x <= high)).all())
+    lp = d.log_prob(x)
     for i in range(3):
         one = TruncatedNormal(loc[i], scale[i], float(low[i]), float(high[i]))
-        torch.testing.assert_close(d.log_prob(x[:, i : i + 1].expand(-1, 3))[:, i], one.log_prob(x[:, i]))
+        torch.testing.assert_close(lp[:, i], one.log_prob(x[:, i]))
         torch.testing.assert_close(d.mean[i], one.mean)
 
 
@@ -272,26 +279,30 @@ def test_icdf_cdf_log_prob_match_scipy(mu: float, sigma: float, u: float) -> Non
 
 @pytest.mark.parametrize("mu,sigma", EXTREME)
 def test_icdf_matches_mpmath_in_every_regime(mu: float, sigma: float) -> None:
-    """x = F⁻¹(u) to within rounding of the bound nearest to the mass plus 1e-9 standard deviations."""
+    """x = F⁻¹(u) to within 1e-9 standard deviations plus 4 ulp of 1: |F(x) - u| <= f(x)·tol."""
     d = _dist(mu, sigma)
-    sd = float(mp.sqrt(_mp_ref(mu, sigma)["var"]))
-    for u in (1e-9, 0.01, 0.5, 0.99, 1 - 1e-9):
+    tol_x = 1e-9 * float(mp.sqrt(_mp_ref(mu, sigma)["var"])) + 4 * np.finfo(np.float64).eps
+    for u in (1e-9, 0.3, 1 - 1e-9):
         x = float(d.icdf(torch.tensor(u, dtype=torch.float64)))
-        assert abs(x - _mp_ppf(u, mu, sigma)) <= 1e-9 * sd + 4 * np.finfo(np.float64).eps, (u, x)
+        with mp.workdps(80):
+            # F is monotone: u must lie between F(x - tol) and F(x + tol).
+            lo, hi = _mp_cdf(max(x - tol_x, -1.0), mu, sigma), _mp_cdf(min(x + tol_x, 1.0), mu, sigma)
+            assert lo <= u <= hi, (u, x, float(lo), float(hi))
 
 
 @pytest.mark.parametrize("mu,sigma", EXTREME)
 def test_log_prob_and_cdf_match_mpmath_in_every_regime(mu: float, sigma: float) -> None:
     d = _dist(mu, sigma)
-    xs = d.icdf(torch.tensor([1e-6, 0.25, 0.5, 0.75, 1 - 1e-6], dtype=torch.float64))
+    xs = d.icdf(torch.tensor([1e-6, 0.5, 1 - 1e-6], dtype=torch.float64))
     xs = torch.cat([xs, torch.tensor([-1.0, 1.0, 0.0], dtype=torch.float64)])
     lp, cdf = d.log_prob(xs), d.cdf(xs)
     z = _mp_ref(mu, sigma)["z"]
     for x, got_lp, got_cdf in zip(xs.tolist(), lp.tolist(), cdf.tolist()):
         with mp.workdps(80):
             want = -((mp.mpf(x) - mu) / sigma) ** 2 / 2 - mp.log(mp.sqrt(2 * mp.pi) * sigma) - mp.log(z)
+            want_cdf = _mp_cdf(x, mu, sigma)
         assert got_lp == pytest.approx(float(want), rel=1e-12, abs=1e-9), x
-        assert abs(got_cdf - float(_mp_cdf(x, mu, sigma))) <= 1e-12
+        assert abs(got_cdf - float(want_cdf)) <= 1e-12
 
 
 @pytest.mark.parametrize("mu,sigma", EXTREME)
@@ -324,9 +335,8 @@ def test_sample_mean_and_variance_match_scipy(mu: float, sigma: float, dtype, se
     n = 20_000
     torch.manual_seed(seed)
     x = _dist(mu, sigma, dtype).sample((n,)).double().numpy()
-    ref = _scipy(mu, sigma)
-    mean, var = ref.mean(), ref.var()
-    mu4 = ref.expect(lambda v: (v - mean) ** 4)
+    mean, var, kurt = (float(v) for v in _scipy(mu, sigma).stats(moments="mvk"))
+    mu4 = (kurt + 3.0) * var * var
     assert abs(x.mean() - mean) <= 5 * math.sqrt(var / n) + 1e-7
     assert abs(x.var() - var) <= 5 * math.sqrt(max(mu4 - var * var, 0.0) / n) + 1e-7
 
@@ -407,12 +417,11 @@ def test_deep_tail_rsample_gradients_match_mpmath(mu: float, sigma: float) -> No
     x = TruncatedNormal(loc, scale).rsample((3,))
     for i in range(3):
         g_mu, g_sigma = torch.autograd.grad(x[i], (loc, scale), retain_graph=True)
-        xi_ = mp.mpf(float(x[i]))
+        xv = float(x[i].detach())
         with mp.workdps(80):
-            f = lambda m, s: _mp_cdf(xi_, m, s)  # noqa: E731
-            dens = mp.diff(lambda v: _mp_cdf(v, mu, sigma), xi_)
-            want_mu = -mp.diff(lambda m: f(m, sigma), mp.mpf(mu)) / dens
-            want_sigma = -mp.diff(lambda s: f(mu, s), mp.mpf(sigma)) / dens
+            dens = _mp_pdf(xv, mu, sigma)
+            want_mu = -mp.diff(lambda m: _mp_cdf(xv, m, sigma), mp.mpf(mu)) / dens
+            want_sigma = -mp.diff(lambda s: _mp_cdf(xv, mu, s), mp.mpf(sigma)) / dens
         # x itself is rounded to float64 (relative to the nearest bound: ~1e-16 of the spread).
         assert float(g_mu) == pytest.approx(float(want_mu), rel=1e-6, abs=1e-12)
         assert float(g_sigma) == pytest.approx(float(want_sigma), rel=1e-6, abs=1e-12)

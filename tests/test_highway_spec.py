@@ -49,23 +49,26 @@ def criterion4(gap: float, v_lead: float, v_follow: float, b: float = P["b"], sa
 
 
 def vehicles_of(obs: np.ndarray, n: int = hl.N_VEHICLES):
+    """(dx, dy, speed, reach): reach = how far towards the ego the car closes in t_lat."""
     v_ego = obs[hl.LANES]
     for k in range(n):
         if obs[hl.vehicle_index(k, "present")] > 0.5:
-            dx, dy, dvx = (obs[hl.vehicle_index(k, f)] for f in ("dx", "dy", "dvx"))
-            yield dx, dy, max(0.0, v_ego + dvx)
+            dx, dy, dvx, dvy = (obs[hl.vehicle_index(k, f)] for f in ("dx", "dy", "dvx", "dvy"))
+            closing = max(0.0, -dvy) if dy >= 0 else max(0.0, dvy)
+            yield dx, dy, max(0.0, v_ego + dvx), P["t_lat"] * closing
 
 
 def violations(low: np.ndarray, high: np.ndarray, obs: np.ndarray, crit=criterion4, rng=None) -> list[str]:
     """What the spec promises, checked numerically: every speed in [0, v_U) keeps (4) with each
-    overlapping vehicle ahead whose gap allows it; every lateral position in [d_L, d_U] keeps (4)
-    with each vehicle overlapping that position that does not overlap the ego now; v_U is the
-    largest such speed (up to v_max)."""
+    vehicle ahead overlapping now or within t_lat whose gap allows it; v_U is the largest such
+    speed (up to v_max); every lateral position in [d_L, d_U] keeps (4) with each vehicle
+    overlapping that position that does not overlap the ego now. (The t_lat widening of blocked
+    bands only shrinks the interval; it is tested by hand-computed cases.)"""
     rng = rng or np.random.default_rng(0)
     d_ego, v_ego = obs[0], obs[hl.LANES]
     out = []
     cars = list(vehicles_of(obs))
-    ahead = [(dx, v) for dx, dy, v in cars if dx >= 0 and abs(dy) < W]
+    ahead = [(dx, v) for dx, dy, v, reach in cars if dx >= 0 and abs(dy) < W + reach]
     for v in [0.0, high[0] * (1 - 1e-9), *rng.uniform(0, high[0], 5)]:
         for dx, v_lead in ahead:
             gap = dx - P["L_veh"]
@@ -76,7 +79,7 @@ def violations(low: np.ndarray, high: np.ndarray, obs: np.ndarray, crit=criterio
         if all(crit(dx - P["L_veh"], v_lead, faster) for dx, v_lead in ahead):
             out.append(f"v_U={high[0]} is not the largest safe speed")
     for d in [low[1], high[1], *rng.uniform(low[1], high[1], 8)]:
-        for dx, dy, v_other in cars:
+        for dx, dy, v_other, reach in cars:
             if abs(dy) < W or abs(d - (d_ego + dy)) >= W - 1e-9:  # band edges: rounding only
                 continue
             ok = crit(dx - P["L_veh"], v_other, v_ego) if dx >= 0 else crit(-dx - P["L_veh"], v_ego, v_other)
@@ -87,11 +90,16 @@ def violations(low: np.ndarray, high: np.ndarray, obs: np.ndarray, crit=criterio
 
 def random_traffic_obs(rng: np.random.Generator, n: int = hl.N_VEHICLES) -> np.ndarray:
     d = rng.uniform(-1.0, 9.0)
-    cars = []
+    cars, lateral = [], []
     for _ in range(rng.integers(0, n + 1)):
-        lane_d = rng.choice([0.0, 4.0, 8.0]) + rng.uniform(-2.5, 2.5) * (rng.uniform() < 0.3)
+        changing = rng.uniform() < 0.3
+        lane_d = rng.choice([0.0, 4.0, 8.0]) + rng.uniform(-2.5, 2.5) * changing
         cars.append((rng.uniform(-hl.PERCEPTION_RANGE, hl.PERCEPTION_RANGE), lane_d - d, rng.uniform(-15, 15)))
-    return make_obs(d, rng.uniform(0, hl.MAX_SPEED), cars, n)
+        lateral.append(rng.uniform(-7, 7) * changing)
+    obs = make_obs(d, rng.uniform(0, hl.MAX_SPEED), cars, n)
+    for k, dvy in enumerate(lateral):
+        obs[hl.vehicle_index(k, "dvy")] = dvy
+    return obs
 
 
 # ---- layout and constants --------------------------------------------------------------------------
@@ -145,6 +153,23 @@ def test_lateral_bounds_block_unsafe_neighbours_only(spec):
     # the nearest blocker wins; a blocker beyond it does not matter
     low, high = spec.bounds(make_obs(0.0, 25.0, [(0.0, 4.0, 0.0), (0.0, 8.0, 0.0)]))
     assert high[1] == pytest.approx(4.0 - W)
+
+
+def test_lateral_closing_motion_widens_the_blocked_band(spec):
+    obs = make_obs(4.0, 25.0, [(3.0, 4.0, 0.0), (-20.0, -4.0, 10.0)])
+    obs[hl.vehicle_index(0, "dvy")] = -1.0  # the right-hand car moves towards the ego
+    obs[hl.vehicle_index(1, "dvy")] = -3.0  # the left-hand car moves away: no widening
+    low, high = spec.bounds(obs)
+    assert high[1] == pytest.approx(4.0 + 4.0 - W - P["t_lat"] * 1.0) and low[1] == pytest.approx(4.0 - 4.0 + W)
+    obs[hl.vehicle_index(0, "dvy")] = -10.0  # the band reaches the ego: hold position or move away
+    assert spec.bounds(obs)[1][1] == pytest.approx(4.0)
+
+
+def test_a_car_cutting_in_limits_the_speed_before_it_overlaps(spec):
+    obs = make_obs(4.0, 30.0, [(20.0, 4.0, -10.0)])  # 20 m ahead in the right lane, 10 m/s slower
+    assert spec.bounds(obs)[1][0] == hl.MAX_SPEED
+    obs[hl.vehicle_index(0, "dvy")] = -3.0  # moving left at 3 m/s: within t_lat it overlaps
+    assert spec.bounds(obs)[1][0] == pytest.approx(np.sqrt(20.0**2 + 2 * 6 * (20 - 5 - 10)))
 
 
 def test_interval_is_never_empty_even_off_the_band_or_squeezed(spec):

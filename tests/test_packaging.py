@@ -38,5 +38,5 @@ def test_installed_package_resolves_specs_outside_the_source_tree(tmp_path):
 def test_sdab_help_lists_the_subcommands():
     out = subprocess.run([str(Path(sys.executable).parent / "sdab"), "--help"], capture_output=True, text=True)
     assert out.returncode == 0
-    for command in ("prove", "check", "train", "certify", "audit", "inspect", "bench"):
-        assert command in out.stdout
+    listed = {line.split()[0] for line in out.stdout.splitlines() if line.startswith("    ") and line.split()}
+    assert {"prove", "check", "train", "certify", "audit", "inspect", "bench", "report"} <= listed

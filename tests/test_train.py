@@ -7,6 +7,7 @@ import json
 import pytest
 
 from sdab_verify.cli import main
+from sdab_verify.errors import SdabError
 from sdab_verify.train import TrainRun
 
 
@@ -33,9 +34,16 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch):
     kwargs = dict(out=tmp_path / "td3_none_seed0", checkpoint_every=100,
                   overrides={"learning_starts": 50, "batch_size": 16})
     TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", 200, 0, **kwargs).run()
-    assert json.loads((tmp_path / "runs" / "td3_none_seed0" / "checkpoint.json").read_text())["timesteps"] == 200
+    (ckpt,) = (tmp_path / "runs").glob("td3_none_seed0-*/checkpoint.json")
+    assert json.loads(ckpt.read_text())["timesteps"] == 200
     meta = TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", 300, 0, **kwargs).run()
     assert meta["steps"] == 300  # continued from 200, not from scratch
+    # the same file name under another folder (another spec) never picks up this checkpoint
+    other = dict(kwargs, out=tmp_path / "other" / "td3_none_seed0")
+    assert TrainRun("Pendulum-v1", "pendulum-stabilize", "td3", "none", 100, 0, **other).run()["steps"] == 100
+    # a checkpoint of another run under the same path is refused, not silently resumed
+    with pytest.raises(SdabError, match="belongs to another run"):
+        TrainRun("Pendulum-v1", "pendulum-stabilize", "td3", "none", 400, 0, **kwargs).run()
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -68,13 +68,16 @@ class ReferenceVehicle(ControlledVehicle):
     Longitudinal: highway-env's proportional speed controller, clipped to [-BRAKE_DECEL, MAX_ACCEL]
     (the ego brakes as hard as traffic, the criterion's "same b"). Lateral: highway-env's cascade
     (lateral position -> lateral speed -> heading -> heading rate -> steering) with the lateral error
-    measured to ``d_ref`` on the road rather than to a lane center, and the heading offset limited to
+    measured to ``d_ref`` on the road rather than to a lane center, the lateral speed command limited
+    to ``MAX_LATERAL_SPEED`` (so the ego can arrest a lateral move within the bounds' lateral
+    horizon), and the heading offset limited to
     ``MAX_HEADING_OFFSET`` (highway-env allows π/4): a yawed car is wider across the road
     (L/2·sinψ + W/2·cosψ), and the bounds' lateral margin (``LATERAL_MARGIN``) must cover the ego's
     yaw plus that of a lane-changing IDM car (≈0.5 m at 30 m/s).
     """
 
     MAX_HEADING_OFFSET = 0.15  # [rad]: +0.36 m half-width at most
+    MAX_LATERAL_SPEED = hl.EGO_MAX_LATERAL_SPEED  # [m/s]: a lane change takes ~2 s; see highway_layout
 
     def __init__(self, road: Road, position: Any, heading: float = 0.0, speed: float = 0.0, **kwargs: Any):
         super().__init__(road, position, heading, speed, **kwargs)
@@ -94,7 +97,7 @@ class ReferenceVehicle(ControlledVehicle):
         lane = reference_lane(self.road)
         s, d = lane.local_coordinates(self.position)
         future_heading = lane.heading_at(s + self.speed * self.TAU_PURSUIT)
-        lateral_speed_command = -self.KP_LATERAL * (d - d_ref)
+        lateral_speed_command = np.clip(-self.KP_LATERAL * (d - d_ref), -self.MAX_LATERAL_SPEED, self.MAX_LATERAL_SPEED)
         heading_command = np.arcsin(np.clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1))
         heading_ref = future_heading + np.clip(heading_command, -self.MAX_HEADING_OFFSET, self.MAX_HEADING_OFFSET)
         heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)

@@ -49,6 +49,8 @@ MAX_ACCEL = 3.0  # max acceleration of every vehicle (IDM COMFORT_ACC_MAX, ego c
 MAX_SPEED = 40.0  # highway-env Vehicle.MAX_SPEED; also the top of the v_ref action range [m/s]
 SAFE_GAP = 10.0  # Δx_SAFE of criterion (4): bumper-to-bumper gap kept even after an emergency stop [m]
 LATERAL_MARGIN = 1.0  # two vehicles "overlap laterally" when |dy| < VEHICLE_WIDTH + this [m]
+LATERAL_HORIZON = 0.6  # bounds extrapolate lateral closing motion this far [s]
+EGO_MAX_LATERAL_SPEED = 3.0  # the ego's lateral speed command limit [m/s]
 
 # ---- action: (v_ref, d_ref) in physical units -------------------------------------------------
 ACT_NAMES = ("v_ref", "d_ref")

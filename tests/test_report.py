@@ -1,0 +1,173 @@
+"""`sdab report` on synthetic logs (documented train.py format, no trained agents): markdown and PNGs
+written, numbers computed from the logs, missing/in-progress/corrupt agents reported, stale figures
+removed, a bounded agent's violation fails the run; Fig 5's densities integrate to 1 (and would not
+without the Jacobian); Fig 9 re-runs real (untrained) agent zips through the enforcement wrapper."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdab_verify import report
+from sdab_verify.cli import main
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _eval_record(t: int, mean_return: float, episodes: int = 5, length: float = 200.0,
+                 outcomes: dict | None = None, violations: int = 0) -> dict:
+    return {"mean_return": mean_return, "std_return": 10.0, "mean_length": length,
+            "outcomes": outcomes or {"done": 1.0}, "crashes": 0, "monitor_steps": int(episodes * length),
+            "monitor_violations": violations, "timesteps": t, "wall_s": 1.0, "train_monitor_steps": t,
+            "train_monitor_violations": 0, "train_crashes": 0}
+
+
+def _write_run(agents: Path, env: str, spec: str, stem: str, returns: list[float], *, every: int = 1000,
+               finished: bool = True, train_violations: int = 0, outcomes: list[dict] | None = None,
+               length: float = 200.0, net: list[int] = (64, 64)) -> Path:
+    algo, rescale, seed = stem.split("_")
+    folder = agents / env / spec
+    folder.mkdir(parents=True, exist_ok=True)
+    records = [_eval_record(k * every, r, length=length, outcomes=(outcomes or [None] * len(returns))[k])
+               for k, r in enumerate(returns)]
+    (folder / f"{stem}.eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    if finished:
+        steps = (len(returns) - 1) * every
+        meta = {"format": "sdab-agent/1", "env_id": "Pendulum-v1" if env == "pendulum" else "LunarLander-v3",
+                "spec": spec, "spec_hash": "0" * 64, "algo": algo, "rescale": rescale,
+                "anchor_fallback": "clip" if rescale in ("pwl", "hyp") else None, "seed": int(seed[4:]),
+                "steps": steps, "profile": "cpu",
+                "hyperparameters": {"policy_kwargs": {"net_arch": list(net)}, "learning_starts": 500},
+                "train_monitor": {"steps": steps, "violations": train_violations, "episodes": 3,
+                                  "worst_margin": [-0.01]},
+                "train_outcomes": {"crash": 4, "landed": 1} if env == "lunar" else {"done": 3},
+                "final_eval": records[-1], "eval_log": f"{stem}.eval.jsonl", "model": f"{stem}.zip"}
+        (folder / f"{stem}.json").write_text(json.dumps(meta))
+    return folder / stem
+
+
+@pytest.fixture
+def agents(tmp_path: Path) -> Path:
+    root = tmp_path / "agents"
+    _write_run(root, "pendulum", "pendulum-stabilize", "bsac_lin_seed0", [-1200, -800, -300, -150, -100])
+    _write_run(root, "pendulum", "pendulum-stabilize", "bsac_lin_seed1", [-1000, -600, -500, -250, -200])
+    _write_run(root, "pendulum", "pendulum-stabilize", "sac_none_seed0", [-1300, -1100, -400, -190, -160])
+    _write_run(root, "pendulum", "pendulum-stabilize", "bsac_hyp_seed0", [-1200, -900], finished=False)
+    _write_run(root, "pendulum", "pendulum-avoid", "bsac_pwl_seed0", [-1200, -700, -250])  # no .zip
+    corrupt = root / "pendulum" / "pendulum-avoid"
+    (corrupt / "bsac_hyp_seed0.json").write_text("{not json")
+    lunar = [{"crash": 0.8, "astray": 0.2}, {"crash": 0.4, "astray": 0.2, "landed": 0.4}, {"landed": 1.0}]
+    _write_run(root, "lunar", "lunar-stabilize", "sac_none_seed0", [-300, -100, 150], every=5000,
+               outcomes=lunar, length=400.0)
+    _write_run(root, "lunar", "lunar-stabilize", "bsac_lin_seed0", [-200, 50, 220], every=5000,
+               outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}], length=400.0)
+    return root
+
+
+def _section(text: str, title: str) -> str:
+    start = text.index(title)
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end > 0 else None]
+
+
+def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
+    out = tmp_path / "reports" / "reproduction.md"
+    result = report.generate_report(out, agents, episodes=1)
+    text = out.read_text()
+    drawn = {p.name for p in result.figures}
+    assert drawn == {report.FIGURE_FILES[k] for k in ("fig3", "fig5", "fig8", "fig10", "fig11")}
+    for path in result.figures:
+        assert path.parent == out.parent / "figures" and path.read_bytes()[:8] == PNG_MAGIC
+        assert f"](figures/{path.name})" in text
+    # Fig 9: sac has no run, bsac σ_pwl has no zip -> skipped with both reasons, no image
+    assert set(result.skipped) == {"fig9"}
+    fig9 = _section(text, "## Fig 9")
+    assert "Figure skipped" in fig9 and "no finished run" in fig9 and ".zip is missing" in fig9
+    assert not (out.parent / "figures" / report.FIGURE_FILES["fig9"]).exists()
+    # numbers come from the logs: seed mean of the last evaluations (-100, -200) and the baseline
+    fig8 = _section(text, "## Fig 8")
+    assert "| bsac σ_lin | 2 | 4000 | -1100.0 | -700.0 | -150.0 ± 10.0 | 3000 |" in fig8
+    assert "| sac (unconstrained) | 1 | 4000 | -1300.0 | -1100.0 | -160.0 ± 10.0 | 3000 |" in fig8
+    assert "steps 2,000, 4,000 vs 50,000" in fig8 and "[64, 64] vs [400, 300]" in fig8
+    fig10 = _section(text, "## Fig 10")
+    assert "| sac (unconstrained) | 1 | 3 | 0.20 | 0.10 | 0.00 / 0.00 / 1.00 / 0.00 | 4 / 0 / 1 / 0 |" in fig10
+    # missing, unfinished and unreadable agents are named, never silently dropped
+    missing = "\n".join(result.missing)
+    assert "pendulum/pendulum-avoid/bsac_lin_seed*: missing" in missing
+    assert "pendulum/pendulum-stabilize/bsac_hyp_seed0: unfinished: no metadata .json, in progress or failed "
+            "(2 evaluations, last at t=1000)" in missing
+    assert "pendulum/pendulum-avoid/bsac_hyp_seed0: unreadable" in missing
+    assert "lunar/lunar-stabilize/bsac_hyp_seed*: missing" in missing
+    assert "**Invariant holds:**" in text and "spec hash 000000000000" in text
+    assert not list(out.parent.glob(".*.tmp"))  # atomic writes leave nothing behind
+
+
+def test_no_agents_skips_agent_figures_and_removes_stale_images(tmp_path: Path):
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    stale = figures / report.FIGURE_FILES["fig8"]
+    stale.write_bytes(PNG_MAGIC + b"old")
+    result = report.generate_report(tmp_path / "reproduction.md", tmp_path / "nothing-here", episodes=1)
+    assert set(result.skipped) == {"fig8", "fig9", "fig10", "fig11"}
+    assert not stale.exists()
+    assert [p.name for p in result.figures] == [report.FIGURE_FILES["fig3"], report.FIGURE_FILES["fig5"]]
+    text = (tmp_path / "reproduction.md").read_text()
+    assert text.count("**Figure skipped:**") == 4 and "invariant has nothing to be checked" in text
+    assert len(result.missing) == sum(len(v) for v in report.EXPECTED.values())
+
+
+def test_bounded_violation_breaks_the_invariant_and_the_exit_code(tmp_path: Path, capsys):
+    root = tmp_path / "agents"
+    _write_run(root, "pendulum", "pendulum-avoid", "sac_none_seed0", [-900, -300], train_violations=50)
+    args = ["report", "--out", str(tmp_path / "r.md"), "--agents", str(root), "--episodes", "1"]
+    assert main(args) == 0  # an unconstrained agent leaving the bounds is expected, not a failure
+    _write_run(root, "pendulum", "pendulum-avoid", "bsac_lin_seed0", [-900, -300], train_violations=2)
+    assert main(args) == 1
+    assert "INVARIANT BROKEN" in (tmp_path / "r.md").read_text()
+    assert "pendulum/pendulum-avoid/bsac_lin_seed0: 2 violations" in capsys.readouterr().out
+    assert main(args[:-1] + ["0"]) == 2  # bad input: one-line error, exit code 2
+
+
+def test_fig5_densities_integrate_to_one_within_tolerance(monkeypatch):
+    integrals = report.density_integrals()
+    assert set(integrals) == {"normalized", "lin", "pwl", "hyp"}
+    for value, _ in integrals.values():
+        assert abs(value - 1.0) <= report.DENSITY_TOL
+    # planted bug: forget the Jacobian |σ'| -> the check must notice (σ_lin: ∫ = (a_U - a_L) / 2 = 3.5)
+    import sdab_verify.rescale as rescaling
+
+    monkeypatch.setattr(rescaling, "log_abs_derivative", lambda x, *a, **k: np.zeros_like(x))
+    broken = report.density_integrals()
+    assert abs(broken["lin"][0] - 3.5) < 1e-6 and abs(broken["hyp"][0] - 1.0) > report.DENSITY_TOL
+
+
+def test_ema_smooth_is_the_per_datapoint_average():
+    values, counts, alpha = [3.0, -1.0, 5.0], [2, 3, 1], 0.1
+    num = den = 0.0
+    expected = []
+    for value, n in zip(values, counts):
+        for _ in range(n):  # feed each datapoint separately
+            num, den = (1 - alpha) * num + value, (1 - alpha) * den + 1
+        expected.append(num / den)
+    assert np.allclose(report.ema_smooth(values, counts, alpha), expected, rtol=1e-12)
+    assert np.allclose(report.ema_smooth([7.0] * 4, [5] * 4), 7.0)
+
+
+def test_fig9_replays_agent_zips_through_the_enforcement(tmp_path: Path):
+    from sdab_verify.algos import make_algo
+    from sdab_verify.spec import load
+    from sdab_verify.wrappers import make_env
+
+    root = tmp_path / "agents"
+    spec = load("pendulum-avoid")
+    for stem, method in (("sac_none_seed0", None), ("bsac_pwl_seed0", "pwl")):
+        path = _write_run(root, "pendulum", "pendulum-avoid", stem, [-900, -800])
+        env = make_env(spec, method, anchor_fallback="clip" if method else None)
+        make_algo(stem.split("_")[0], env, 0, {"policy_kwargs": {"net_arch": [8]}}).save(path.with_suffix(".zip"))
+    result = report.generate_report(tmp_path / "r.md", root, episodes=1)
+    assert "fig9" not in result.skipped and not result.invariant_broken
+    fig9 = _section((tmp_path / "r.md").read_text(), "## Fig 9")
+    assert "| bsac_pwl_seed0 | 200 |" in fig9 and "| 0 of 200 steps |" in fig9
+    assert (tmp_path / "figures" / report.FIGURE_FILES["fig9"]).read_bytes()[:8] == PNG_MAGIC
