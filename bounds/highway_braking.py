@@ -31,20 +31,21 @@ d_ref ∈ [d_L, d_U]: the paper's D_SAFE asks for the nearest, largest interval 
 d for which (4) holds with every visible vehicle overlapping d (ego as follower of a vehicle ahead,
 as leader of one behind). Constructed symbolically as the connected safe set around the ego's
 current position c = clamp(d_ego, d_left, d_right) -- the nearest interval, at distance zero:
-  * vehicle k *blocks* if it is present, does not overlap the ego now (|dy_k| ≥ w) and fails (4)
-    with the ego at the current speed; it blocks the positions within w of it, widened on the
-    ego's side by t_lat times the closing lateral speed;
+  * vehicle k *blocks* if it is present and fails (4) with the ego at the current speed; it
+    blocks the positions within w of it, widened on the ego's side by t_lat times the closing
+    lateral speed;
   * d_U = max(c, min(d_max, min over right-hand blockers of d_ego + dy_k − w − t_lat·max(0, −dvy_k))),
     d_L = min(c, max(d_min, max over left-hand blockers of d_ego + dy_k + w + t_lat·max(0, dvy_k))),
   * d_min, d_max keep the car body ROAD_MARGIN inside the road boundaries.
-Conservative choices (stated, not hidden): (a) vehicles overlapping the ego now are excluded from
-the lateral test -- a vehicle ahead is handled by v_U, one behind cannot be escaped laterally
-anyway, and moving away is never blocked; (b) blocked bands are open at ±w, so d_U can sit exactly
-w from a blocker's center (a LATERAL_MARGIN gap between the bodies); (c) when the ego is outside
-[d_min, d_max] (still on the road) the interval reaches from its position towards the band, never
-pulling it sideways into a blocked band. d_L ≤ c ≤ d_U holds by construction: the interval is
-never empty, for any presence pattern (0..N vehicles). Where a widened band already reaches the
-ego, the interval ends at c on that side: the ego may hold its position or move away.
+Conservative choices (stated, not hidden): (a) a blocker that already overlaps the ego (its band,
+widened, reaches the ego) puts its band edge beyond c, so on that side the interval ends at c: the
+ego may hold its lateral position or move away from it, never further towards its center (that
+is where it would have to pass through the blocker; a blocker exactly centered on the ego,
+dy_k = 0, restricts neither side -- v_U handles it if it is ahead); (b) blocked bands are open at
+±w, so d_U can sit exactly w from a blocker's center (a LATERAL_MARGIN gap between the bodies);
+(c) when the ego is outside [d_min, d_max] (still on the road) the interval reaches from its
+position towards the band, never pulling it sideways into a blocked band. d_L ≤ c ≤ d_U holds by
+construction: the interval is never empty, for any presence pattern (0..N vehicles).
 
 Assumptions (the crash campaign tests them): every vehicle brakes with at most b and the ego can
 brake with b (the env clips IDM and the ego at BRAKE_DECEL); the ego reacts instantly (the real
@@ -149,7 +150,7 @@ def build(name: str = "highway-braking", n_vehicles: int = N_VEHICLES, criterion
     speed_caps, right_edges, left_edges, predicates = [p["v_max"]], [d_max], [d_min], {}
     for k in range(n_vehicles):
         present, dx, dy, dvx, dvy = (x[f"{f}_{k}"] for f in VEHICLE_FEATURES)
-        is_present, ahead, overlaps = present > sp.Rational(1, 2), dx >= 0, sp.Abs(dy) < w
+        is_present, ahead = present > sp.Rational(1, 2), dx >= 0
         # lateral closing motion (either car moving towards the other), extrapolated t_lat ahead
         reach_from_right = p["t_lat"] * _max(0, -dvy)  # k on the right moving left, relatively
         reach_from_left = p["t_lat"] * _max(0, dvy)
@@ -157,7 +158,7 @@ def build(name: str = "highway-braking", n_vehicles: int = N_VEHICLES, criterion
         v_other = sp.Max(0, v_ego + dvx)
         safe = sp.Or(sp.And(ahead, criterion(dx - p["L_veh"], v_other, v_ego, p)),
                      sp.And(sp.Not(ahead), criterion(-dx - p["L_veh"], v_ego, v_other, p)))
-        blocks = sp.And(is_present, sp.Not(overlaps), sp.Not(safe))
+        blocks = sp.And(is_present, sp.Not(safe))
         limits_speed = sp.And(is_present, ahead, overlaps_soon)
         speed_caps.append(sp.Piecewise((speed_bound(dx - p["L_veh"], v_other, p), limits_speed), (p["v_max"], True)))
         right_edges.append(sp.Piecewise((d_ego + dy - w - reach_from_right, sp.And(blocks, dy > 0)), (d_max, True)))

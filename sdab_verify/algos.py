@@ -42,7 +42,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import LinearSchedule
-from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor as SACActor, SACPolicy
+from stable_baselines3.sac.policies import Actor as SACActor, SACPolicy
 from stable_baselines3.td3.policies import Actor as TD3Actor, TD3Policy
 
 from sdab_verify.distributions import TruncatedNormal
@@ -251,7 +251,9 @@ class BTD3(TD3):
         scale = torch.full_like(loc, self.current_exploration_std())
         return TruncatedNormal(loc, scale, -1.0, 1.0).sample().numpy()
 
-    def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
         if self.num_timesteps < learning_starts:
             # Warm-up: uniform on Box(-1, 1), like SB3 (the enforcement wrapper bounds them too).
             action = np.array([self.action_space.sample() for _ in range(n_envs)])
@@ -352,7 +354,9 @@ def hyperparams_for(env_id: str, algo: str, profile: str = "paper") -> dict[str,
     if table is None:
         raise SdabError(f"unknown hyperparameter profile {profile!r}; choose from {sorted(PROFILES)}")
     if env_id not in table or algo not in table[env_id]:
-        raise SdabError(f"no default hyperparameters for {algo!r} on {env_id!r}; known: {sorted(table)} x {sorted(ALGOS)}")
+        raise SdabError(
+            f"no default hyperparameters for {algo!r} on {env_id!r}; known: {sorted(table)} x {sorted(ALGOS)}"
+        )
     return copy.deepcopy(table[env_id][algo])
 
 
@@ -458,7 +462,9 @@ def policy_metadata(model: BaseAlgorithm) -> dict[str, Any]:
 def _box_json(space: spaces.Space) -> dict[str, Any]:
     if not isinstance(space, spaces.Box):
         raise SdabError(f"only Box spaces are supported, got {space}")
-    return {"shape": list(space.shape), "dtype": str(space.dtype), "low": space.low.tolist(), "high": space.high.tolist()}
+    return {
+        "shape": list(space.shape), "dtype": str(space.dtype), "low": space.low.tolist(), "high": space.high.tolist()
+    }
 
 
 def rebuild_policy(metadata: dict[str, Any]) -> torch.nn.Module:

@@ -1072,6 +1072,8 @@ class _GoalSolver:
         self.regions = 0
         self._memo: dict[_Goal, tuple[str, Any]] = {}
         self._pwa: dict[Any, bool] = {}
+        #: set once well-defined is proved for this dim: definedness side conditions are vacuous
+        self.assume_defined = False
 
     # -- combinators --------------------------------------------------------------------------
     def any_of(self, goals: Sequence[_Goal]) -> tuple[str, Any]:
@@ -1096,7 +1098,17 @@ class _GoalSolver:
         guards = tuple(g for g in goal.guards if g is not sp.S.true)
         if any(g is sp.S.false for g in guards):
             return "proved", None
-        goal = _Goal(guards, goal.rels, goal.context, goal.undefined)
+        rels = []
+        for D, op in goal.rels:
+            if D.is_Rational:  # decided without a solver
+                if not {"<": D < 0, "<=": D <= 0, "==": D == 0}[op]:
+                    return "proved", None
+                continue
+            rels.append((D, op))
+        context = () if self.assume_defined else goal.context
+        goal = _Goal(guards, tuple(rels), context, goal.undefined)
+        if goal.undefined is None and not rels:
+            return self.direct(goal)
         if goal.undefined is not None:
             return self._undefined(goal)
         return self._violation(goal)
@@ -1252,7 +1264,7 @@ class _GoalSolver:
         booleans = [G] if G is not sp.S.true else []
         booleans += [sp.Eq(e, 1) for e in extra]
         rels = [] if atoms else list(goal.rels)
-        defined = [D for D, _ in goal.rels] + [e for e in goal.context if e is not None]
+        defined = [] if self.assume_defined else [D for D, _ in goal.rels] + [e for e in goal.context if e is not None]
         status, info = _z3_decide(self.ctx, atoms, booleans=booleans, rels=rels, relations=True,
                                   defined_exprs=defined, timeout_ms=self.z3_timeout_ms)
         if status == "empty":
@@ -1602,15 +1614,22 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     falsified = _falsify(spec, obligations, seed=seed) if falsify else {}
     ctx = _Context(spec)
     results = []
-    for ob in obligations:
+    defined_dims: set[int] = set()
+    for ob in obligations:  # well-defined[d] comes first: once proved, the rest may assume it
         t0 = time.perf_counter()
-        results.append(_check_one(spec, ob, ctx, falsified, z3_timeout_ms, region_budget))
-        results[-1].seconds = time.perf_counter() - t0
+        result = _check_one(spec, ob, ctx, falsified, z3_timeout_ms, region_budget,
+                            assume_defined=ob.dim in defined_dims)
+        result.seconds = time.perf_counter() - t0
+        if ob.kind == "well-defined" and result.verdict == "proved":
+            defined_dims.add(ob.dim)
+        elif ob.kind != "well-defined" and ob.dim not in defined_dims and result.verdict == "proved":
+            result.reason = f"holds wherever the bounds are defined; see well-defined[{ob.dim}]"
+        results.append(result)
     return CheckResult(spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash)
 
 
 def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
-               z3_timeout_ms: int, budget: int) -> ObligationResult:
+               z3_timeout_ms: int, budget: int, assume_defined: bool = False) -> ObligationResult:
     if ob.kind.startswith("anchor") and spec.anchor_exprs is None:
         return ObligationResult(ob.name, "unknown", "none",
                                 reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim")
@@ -1618,6 +1637,7 @@ def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
         cex = falsified[ob.name]
         return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
     solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
+    solver.assume_defined = assume_defined and ob.kind != "well-defined"
     status, info = solver.any_of(_obligation_goals(ob, spec))
     if status == "cex":
         return ObligationResult(ob.name, "counterexample", info["found_by"], info, regions=solver.regions)

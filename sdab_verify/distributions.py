@@ -467,7 +467,8 @@ class TruncatedNormal(Distribution):
         narrow = (p.span <= _NARROW) & ~deep
         for regime, moments in ((deep, _deep_tail_moments), (narrow, _narrow_moments)):
             if bool(regime.any()):
-                mean, var, ent = (torch.where(regime, new, old) for new, old in zip(moments(p, regime), (mean, var, ent)))
+                new = moments(p, regime)
+                mean, var, ent = (torch.where(regime, n, o) for n, o in zip(new, (mean, var, ent)))
         return mean, var, ent
 
 

@@ -4,9 +4,8 @@ One command, no hand-edited numbers: every figure and every number in the report
 from what exists under ``reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>.{json,eval.jsonl,zip}``
 (the layout :mod:`sdab_verify.train` writes). A run counts as *finished* when its metadata ``.json``
 exists; a run with only an eval log is *unfinished* (in progress, or failed before its metadata) and
-is listed, not plotted. An expected agent
-that is absent is reported as missing, and a figure with no data is skipped with the reason (its
-old PNG is removed, so the report never links a stale image).
+is listed, not plotted. An expected agent that is absent is reported as missing, and a figure with
+no data is skipped with the reason (its old PNG is removed: the report never links a stale image).
 
 Figures (paper numbering): 3 the rescalers, 5 normalized vs rescaled densities (change of
 variables, integrals checked numerically), 8 Pendulum returns, 9 polar state histogram of the
@@ -400,7 +399,8 @@ def _plot_returns(ax: Any, groups: dict[tuple[str, str], list[Run]], title: str)
     for (algo, rescale), runs in groups.items():
         curve = seed_curve(runs, _mean_return)
         color = _COLORS.get(rescale)
-        ax.plot(curve.timesteps, ema_smooth(curve.mean, curve.datapoints), color=color,
+        style = "-" if algo in ("bsac", "sac") else "--"  # td3-family agents, if any, dashed
+        ax.plot(curve.timesteps, ema_smooth(curve.mean, curve.datapoints), style, color=color,
                 label=f"{label(algo, rescale)} ({curve.seeds} seed{'s' if curve.seeds > 1 else ''})")
         ax.plot(curve.timesteps, curve.mean, "o", color=color, alpha=0.4, ms=4)
         if curve.seeds > 1:
@@ -785,7 +785,7 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
         lines.append(f"| {run.name} | {run.algo} | {run.rescale} | {run.meta.get('anchor_fallback') or '–'} | "
                      f"{run.meta.get('steps')} | {train.get('steps', 0)}{'' if covered else ' (partial)'} / "
                      f"{train.get('violations', 0)} | "
-                     f"{_fmt(worst, 4)} | {eval_steps} / {eval_viol} | "
+                     f"{'n/a' if not math.isfinite(worst) else f'{worst:.3g}'} | {eval_steps} / {eval_viol} | "
                      f"{f'{replay.monitor_steps} / {replay.monitor_violations}' if replay else '–'} |")
     return "\n".join(lines) + "\n", broken, partial
 
@@ -799,15 +799,18 @@ def _monitor_section(runs: list[Run], replays: list[Replay]) -> tuple[str, list[
         verdict = "**INVARIANT BROKEN** — bounded agents with violations: " + "; ".join(broken) + "."
     else:
         steps = sum(r.meta.get("train_monitor", {}).get("steps", 0) + sum(e.get("monitor_steps", 0) for e in r.evals)
-                    for r in bounded)
+                    for r in bounded) + sum(r.monitor_steps for r in replays if r.run.bounded)
         verdict = (f"**Invariant holds:** the {len(bounded)} finished bounded agents executed {steps:,} monitored "
-                   "actions (training, warm-up included, and evaluation) with **0** violations.")
+                   "actions (training, warm-up included, evaluation, and the Fig 9 replays) with **0** violations.")
+    if partial:
+        verdict += (" Training was only partly monitored for: " + "; ".join(partial) + " — resumed runs, whose "
+                    "metadata holds the counts of the last process only; the earlier steps are not covered here.")
     text = ("## The invariant: the independent monitor's counts\n\n"
             "`BoundsMonitor` sits directly around the raw environment and re-checks every executed action against "
             "the spec in exact float comparisons; it shares no code with the rescaler. Training counts come from "
             "the metadata, evaluation counts are summed over the eval log (each evaluation uses a fresh monitor). "
             "For the unconstrained baselines (`none`) the counts say how often their actions would leave the "
-            "bounds — expected, not a bug. Worst margin = max over steps of max(a_L − a, a − a_U) (≤ 0: inside).\n\n"
+            "bounds — expected, not a bug. Worst margin = max over steps of max(a_L − a, a − a_U) (≤ 0: inside the bounds, 0: on a bound — allowed).\n\n"
             + table + "\n" + verdict + "\n")
     return text, broken
 

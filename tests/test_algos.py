@@ -262,10 +262,12 @@ def test_default_hyperparameters_build_every_algorithm(name: str, profile: str) 
 
 def test_paper_tables_are_what_the_defaults_say() -> None:
     pend, lunar = algos.DEFAULT_HYPERPARAMS["Pendulum-v1"]["bsac"], algos.DEFAULT_HYPERPARAMS["LunarLander-v3"]["bsac"]
-    assert (pend["gamma"], pend["buffer_size"], pend["learning_rate"], pend["learning_starts"]) == (0.98, 200_000, 1e-3, 10_000)
+    assert (pend["gamma"], pend["buffer_size"], pend["learning_rate"]) == (0.98, 200_000, 1e-3)
+    assert pend["learning_starts"] == 10_000 and pend["n_timesteps"] == 50_000
     assert (lunar["gamma"], lunar["buffer_size"], lunar["learning_rate"]) == (0.99, 1_000_000, 7.3e-4)
     for hp in (pend, lunar):
-        assert (hp["batch_size"], hp["tau"], hp["policy_kwargs"], hp["ent_coef"]) == (256, 5e-3, {"net_arch": [400, 300]}, "auto")
+        assert (hp["batch_size"], hp["tau"], hp["ent_coef"]) == (256, 5e-3, "auto")
+        assert hp["policy_kwargs"] == {"net_arch": [400, 300]}
     cpu = algos.CPU_HYPERPARAMS["Pendulum-v1"]["bsac"]
     assert cpu["policy_kwargs"] == {"net_arch": [64, 64]} and cpu["learning_starts"] < pend["learning_starts"]
     copy = algos.hyperparams_for("Pendulum-v1", "bsac")

@@ -328,7 +328,7 @@ def test_entropy_matches_scipy_in_the_centre(mu: float, sigma: float) -> None:
     assert float(_dist(mu, sigma).entropy()) == pytest.approx(_scipy(mu, sigma).entropy(), abs=1e-10)
 
 
-@MODEST
+@settings(MODEST, derandomize=True)  # statistical test: the same draws every run
 @given(mu=st.floats(-3.0, 3.0), sigma=st.floats(math.log10(0.05), math.log10(30.0)).map(lambda e: 10.0**e),
        dtype=st.sampled_from(DTYPES), seed=st.integers(0, 1000))
 def test_sample_mean_and_variance_match_scipy(mu: float, sigma: float, dtype, seed: int) -> None:
@@ -385,7 +385,8 @@ def test_rsample_gradients_match_finite_differences(mu: float, sigma: float, see
     x = TruncatedNormal(loc, scale).rsample((n,))
     h_mu, h_sigma = 1e-6 * max(sigma, 1.0), 1e-6 * sigma
     fd_mu = (_sample_at_seed(mu + h_mu, sigma, seed, n) - _sample_at_seed(mu - h_mu, sigma, seed, n)) / (2 * h_mu)
-    fd_sigma = (_sample_at_seed(mu, sigma + h_sigma, seed, n) - _sample_at_seed(mu, sigma - h_sigma, seed, n)) / (2 * h_sigma)
+    fd_sigma = _sample_at_seed(mu, sigma + h_sigma, seed, n) - _sample_at_seed(mu, sigma - h_sigma, seed, n)
+    fd_sigma = fd_sigma / (2 * h_sigma)
     for i in range(n):
         g_mu, g_sigma = torch.autograd.grad(x[i], (loc, scale), retain_graph=True)
         assert float(g_mu) == pytest.approx(float(fd_mu[i]), abs=1e-6 * (1 + abs(float(fd_mu[i]))))

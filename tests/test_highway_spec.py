@@ -62,8 +62,9 @@ def violations(low: np.ndarray, high: np.ndarray, obs: np.ndarray, crit=criterio
     """What the spec promises, checked numerically: every speed in [0, v_U) keeps (4) with each
     vehicle ahead overlapping now or within t_lat whose gap allows it; v_U is the largest such
     speed (up to v_max); every lateral position in [d_L, d_U] keeps (4) with each vehicle
-    overlapping that position that does not overlap the ego now. (The t_lat widening of blocked
-    bands only shrinks the interval; it is tested by hand-computed cases.)"""
+    overlapping that position that does not overlap the ego now; an unsafe vehicle overlapping
+    the ego now is never approached laterally. (The t_lat widening of blocked bands only shrinks
+    the interval; it is tested by hand-computed cases.)"""
     rng = rng or np.random.default_rng(0)
     d_ego, v_ego = obs[0], obs[hl.LANES]
     out = []
@@ -78,12 +79,16 @@ def violations(low: np.ndarray, high: np.ndarray, obs: np.ndarray, crit=criterio
         faster = high[0] * (1 + 1e-6) + 1e-6
         if all(crit(dx - P["L_veh"], v_lead, faster) for dx, v_lead in ahead):
             out.append(f"v_U={high[0]} is not the largest safe speed")
-    for d in [low[1], high[1], *rng.uniform(low[1], high[1], 8)]:
-        for dx, dy, v_other, reach in cars:
-            if abs(dy) < W or abs(d - (d_ego + dy)) >= W - 1e-9:  # band edges: rounding only
-                continue
-            ok = crit(dx - P["L_veh"], v_other, v_ego) if dx >= 0 else crit(-dx - P["L_veh"], v_ego, v_other)
-            if not ok:
+    c = min(max(d_ego, hl.D_LEFT), hl.D_RIGHT)
+    for dx, dy, v_other, reach in cars:
+        if crit(dx - P["L_veh"], v_other, v_ego) if dx >= 0 else crit(-dx - P["L_veh"], v_ego, v_other):
+            continue
+        if abs(dy) < W:  # unsafe and overlapping now: hold position or move away, never towards it
+            if (dy > 0 and high[1] > c) or (dy < 0 and low[1] < c):
+                out.append(f"interval [{low[1]}, {high[1]}] moves towards an overlapping unsafe car dy={dy}")
+            continue
+        for d in [low[1], high[1], *rng.uniform(low[1], high[1], 8)]:
+            if abs(d - (d_ego + dy)) < W - 1e-9:  # band edges: rounding only
                 out.append(f"lateral position {d} overlaps an unsafe car at dx={dx}, dy={dy}")
     return out
 
@@ -115,6 +120,7 @@ def test_spec_layout_matches_the_environment(spec, spec_rss):
         hl.BRAKE_DECEL, hl.VEHICLE_LENGTH, hl.VEHICLE_WIDTH, hl.SAFE_GAP, hl.LATERAL_MARGIN, hl.MAX_SPEED, hl.SPEED_LIMIT)
     assert (hb.LANES, hb.LANE_WIDTH, hb.D_LEFT, hb.D_RIGHT, hb.PERCEPTION_RANGE) == (
         hl.LANES, hl.LANE_WIDTH, hl.D_LEFT, hl.D_RIGHT, hl.PERCEPTION_RANGE)
+    assert P["t_lat"] == hl.LATERAL_HORIZON
     assert rss.RSS_PARAMETERS["a_accel"] == hl.MAX_ACCEL and rss.RSS_PARAMETERS["b_max"] == hl.BRAKE_DECEL
     assert {"highway-braking", "highway-braking-rss"} <= set(spec_mod.names())
 
@@ -153,6 +159,15 @@ def test_lateral_bounds_block_unsafe_neighbours_only(spec):
     # the nearest blocker wins; a blocker beyond it does not matter
     low, high = spec.bounds(make_obs(0.0, 25.0, [(0.0, 4.0, 0.0), (0.0, 8.0, 0.0)]))
     assert high[1] == pytest.approx(4.0 - W)
+
+
+def test_an_overlapping_unsafe_car_is_never_approached(spec):
+    # ego drifted to d=3 while slow; a fast car 20 m behind in lane 0 (dy=-3: overlapping now)
+    low, high = spec.bounds(make_obs(3.0, 2.0, [(-20.0, -3.0, 20.0)]))
+    assert low[1] == 3.0 and high[1] == D_MAX  # hold or move away (right), not into lane 0
+    # the same car centered behind the ego (dy=0) restricts neither side
+    low, high = spec.bounds(make_obs(3.0, 2.0, [(-20.0, 0.0, 20.0)]))
+    assert low[1] == D_MIN and high[1] == D_MAX
 
 
 def test_lateral_closing_motion_widens_the_blocked_band(spec):

@@ -26,7 +26,7 @@ def _eval_record(t: int, mean_return: float, episodes: int = 5, length: float = 
 
 def _write_run(agents: Path, env: str, spec: str, stem: str, returns: list[float], *, every: int = 1000,
                finished: bool = True, train_violations: int = 0, outcomes: list[dict] | None = None,
-               length: float = 200.0, net: list[int] = (64, 64)) -> Path:
+               length: float = 200.0, net: list[int] = (64, 64), monitored: int | None = None) -> Path:
     algo, rescale, seed = stem.split("_")
     folder = agents / env / spec
     folder.mkdir(parents=True, exist_ok=True)
@@ -40,7 +40,7 @@ def _write_run(agents: Path, env: str, spec: str, stem: str, returns: list[float
                 "anchor_fallback": "clip" if rescale in ("pwl", "hyp") else None, "seed": int(seed[4:]),
                 "steps": steps, "profile": "cpu",
                 "hyperparameters": {"policy_kwargs": {"net_arch": list(net)}, "learning_starts": 500},
-                "train_monitor": {"steps": steps, "violations": train_violations, "episodes": 3,
+                "train_monitor": {"steps": steps if monitored is None else monitored, "violations": train_violations, "episodes": 3,
                                   "worst_margin": [-0.01]},
                 "train_outcomes": {"crash": 4, "landed": 1} if env == "lunar" else {"done": 3},
                 "final_eval": records[-1], "eval_log": f"{stem}.eval.jsonl", "model": f"{stem}.zip"}
@@ -62,7 +62,7 @@ def agents(tmp_path: Path) -> Path:
     _write_run(root, "lunar", "lunar-stabilize", "sac_none_seed0", [-300, -100, 150], every=5000,
                outcomes=lunar, length=400.0)
     _write_run(root, "lunar", "lunar-stabilize", "bsac_lin_seed0", [-200, 50, 220], every=5000,
-               outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}], length=400.0)
+               outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}], length=400.0, monitored=6000)
     return root
 
 
@@ -96,11 +96,13 @@ def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
     # missing, unfinished and unreadable agents are named, never silently dropped
     missing = "\n".join(result.missing)
     assert "pendulum/pendulum-avoid/bsac_lin_seed*: missing" in missing
-    assert "pendulum/pendulum-stabilize/bsac_hyp_seed0: unfinished: no metadata .json, in progress or failed "
-            "(2 evaluations, last at t=1000)" in missing
+    assert ("pendulum/pendulum-stabilize/bsac_hyp_seed0: unfinished: no metadata .json, in progress or failed "
+            "(2 evaluations, last at t=1000)") in missing
     assert "pendulum/pendulum-avoid/bsac_hyp_seed0: unreadable" in missing
     assert "lunar/lunar-stabilize/bsac_hyp_seed*: missing" in missing
     assert "**Invariant holds:**" in text and "spec hash 000000000000" in text
+    # a resumed run's metadata covers only its last process: said, not hidden
+    assert "partly monitored for: lunar/lunar-stabilize/bsac_lin_seed0 (6000 of 10000 training steps)" in text
     assert not list(out.parent.glob(".*.tmp"))  # atomic writes leave nothing behind
 
 
