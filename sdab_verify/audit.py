@@ -187,6 +187,8 @@ def _plan(recorded: dict[str, Any], policy_class: str, spec: Any, rescale: str |
           anchor_fallback: str | None) -> dict[str, Any]:
     """Enforced or monitor mode, the rescaler, and the recorded-vs-given spec comparison."""
     method = rescale or recorded.get("rescale")
+    if method == "none":  # `sdab train --rescale none`: an unconstrained agent, audited in monitor mode
+        method = None
     if method is not None and method not in METHODS:
         raise SdabError(f"the agent's metadata names an unknown rescaler {str(method)[:40]!r}; pass --rescale")
     ours = policy_class.startswith("sdab_verify.algos.")

@@ -195,7 +195,7 @@ def test_shipped_agents_audit(agent, tmp_path):
     meta = json.loads(agent.with_suffix(".json").read_text())
     result = run(agent, meta["spec"], tmp_path, env_id=meta.get("env_id"), episodes=1, max_steps=50)
     assert result["spec_mismatch"] is False and result["steps"] > 0
-    if meta.get("rescale"):  # enforced: the independent monitor finds nothing
+    if meta.get("rescale") not in (None, "none"):  # enforced: the independent monitor finds nothing
         assert result["mode"] == "enforced" and result["violations"] == 0
 
 
