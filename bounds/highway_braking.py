@@ -53,7 +53,9 @@ delay is the 0.2 s decision period plus the speed controller's lag -- the RSS va
 ``highway-braking-rss`` budgets for it); vehicles outside the N observed slots are ignored.
 
 Anchor (σ_pwl): v_0 = min(speed limit, v_U) ∈ [0, v_U]; d_0 = c ∈ [d_L, d_U] (keep the current
-lateral position).
+lateral position). Not for σ_hyp, which needs the anchor strictly inside: v_0 = v_U whenever
+v_U < 30 and c = d_L on a blocked side, so ``sdab check --rescale hyp`` reports anchor
+counterexamples (the paper trains σ_lin / σ_pwl here).
 
 Checking every vehicle count: ``build(n_vehicles=n)`` is the spec for n observed slots; absent
 slots (present_k = 0) contribute nothing, so the N-slot spec covers 0..N visible vehicles.

@@ -225,6 +225,7 @@ class _Context:
         self._feasible_cache: dict[frozenset, bool | None] = {}
         self.lp = _LPSolver(self.n)
         self.stats = {"lp": 0, "z3": 0, "interval": 0}
+        self.proved_goals: set = set()
 
     def affine(self, expr: Any) -> tuple[tuple[Fraction, ...], Fraction] | None:
         if expr in self._affine_cache:
@@ -986,6 +987,22 @@ def _push(D: Any) -> Any:
     return D
 
 
+def _top_piecewise(D: Any) -> Any:
+    """A Piecewise reachable from D through + and constant factors only (or None)."""
+    import sympy as sp
+
+    if isinstance(D, sp.Piecewise):
+        return D
+    if D.is_Add:
+        for a in D.args:
+            found = _top_piecewise(a)
+            if found is not None:
+                return found
+    if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational:
+        return _top_piecewise(D.args[1])
+    return None
+
+
 def _map_cases(X: Any, f: Any, swap: bool = False) -> Any:
     import sympy as sp
 
@@ -1074,6 +1091,8 @@ class _GoalSolver:
         self._pwa: dict[Any, bool] = {}
         #: set once well-defined is proved for this dim: definedness side conditions are vacuous
         self.assume_defined = False
+        self.time_budget = 20.0
+        self.deadline = time.perf_counter() + self.time_budget
 
     # -- combinators --------------------------------------------------------------------------
     def any_of(self, goals: Sequence[_Goal]) -> tuple[str, Any]:
@@ -1088,8 +1107,15 @@ class _GoalSolver:
         return ("unknown", unknown) if unknown else ("proved", None)
 
     def solve(self, goal: _Goal) -> tuple[str, Any]:
+        if time.perf_counter() > self.deadline:
+            return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
+        key = (goal, self.assume_defined)
+        if key in self.ctx.proved_goals:  # unsat does not depend on the obligation
+            return "proved", None
         if goal not in self._memo:
             self._memo[goal] = self._solve(goal)
+            if self._memo[goal][0] == "proved":
+                self.ctx.proved_goals.add(key)
         return self._memo[goal]
 
     def _solve(self, goal: _Goal) -> tuple[str, Any]:
@@ -1158,42 +1184,60 @@ class _GoalSolver:
             if result is not None:
                 return result
         rels = list(goal.rels)
-        for k, (D, op) in enumerate(rels):
-            D2 = _push(D)
-            others = rels[:k] + rels[k + 1:]
-            if isinstance(D2, sp.Piecewise):
-                subs, previous = [], []
-                for v, c in D2.args:
-                    guard = goal.guards + tuple(sp.Not(p) for p in previous) + (c,)
-                    previous.append(c)
-                    if not _undefined_value(v):
-                        subs.append(_Goal(guard, tuple(others + [(v, op)]), goal.context))
-                    if c is sp.S.true:
-                        break
-                return self.any_of(subs)
-            if isinstance(D2, sp.Min) and op != "==":
-                args = D2.args
+        pushed = [_push(D) for D, _ in rels]
+        # 1. AND: Max(d_i) < 0 iff every d_i < 0 -- more conjuncts, no branching
+        for k, ((D, op), P) in enumerate(zip(rels, pushed)):
+            if isinstance(P, sp.Max) and op != "==":
+                others = rels[:k] + rels[k + 1:]
+                return self.solve(_Goal(goal.guards, tuple(others + [(a, op) for a in P.args]), goal.context))
+        # 2. OR over the cases of a Piecewise on top of a violation (substituted everywhere)
+        for D, _ in rels:
+            node = _top_piecewise(D)
+            if node is not None:
+                return self.any_of(self._piecewise_cases(goal, node))
+        # 3. Min(d_i) = 0 iff some d_i = 0 and every d_j >= 0 (Max: every d_j <= 0)
+        for k, ((D, op), P) in enumerate(zip(rels, pushed)):
+            if isinstance(P, (sp.Min, sp.Max)) and op == "==":
+                others = rels[:k] + rels[k + 1:]
+                sign = -1 if isinstance(P, sp.Min) else 1
+                return self.any_of([_Goal(goal.guards, tuple(others + [(a, "==")] +
+                                                             [(sign * b, "<=") for b in P.args if b is not a]),
+                                          goal.context) for a in P.args])
+        # 4. OR: Min(d_i) < 0 iff some d_i < 0 (the other d_j must be defined)
+        for k, ((D, op), P) in enumerate(zip(rels, pushed)):
+            if isinstance(P, sp.Min) and op != "==":
+                others = rels[:k] + rels[k + 1:]
                 return self.any_of([_Goal(goal.guards, tuple(others + [(a, op)]),
-                                          goal.context + tuple(b for b in args if b is not a)) for a in args])
-            if isinstance(D2, sp.Max) and op != "==":
-                # Max(d_i) < 0 iff every d_i < 0: more conjuncts, no branching
-                split = _Goal(goal.guards, tuple(others + [(a, op) for a in D2.args]), goal.context)
-                return self._conjunction(split)
+                                          goal.context + tuple(b for b in P.args if b is not a))
+                                    for a in P.args])
         return self._conjunction(goal)
+
+    def _piecewise_cases(self, goal: _Goal, node: Any) -> list[_Goal]:
+        import sympy as sp
+
+        subs, previous = [], []
+        for v, c in node.args:
+            guard = goal.guards + tuple(sp.Not(p) for p in previous) + (c,)
+            mapping = {node: v}
+            mapping.update({a: sp.true for a in (c.args if isinstance(c, sp.And) else (c,)) if a.is_Relational})
+            for p in previous:
+                mapping.update({a: sp.false for a in (p.args if isinstance(p, sp.Or) else (p,)) if a.is_Relational})
+            previous.append(c)
+            if not _undefined_value(v):
+                rels = tuple((_subs(D, mapping), op) for D, op in goal.rels)
+                context = tuple(e if e is None else _subs(e, mapping) for e in goal.context)
+                subs.append(_Goal(guard, rels, context))
+            if c is sp.S.true:
+                break
+        return subs
 
     def _conjunction(self, goal: _Goal) -> tuple[str, Any]:
         if len(goal.rels) > 1:
-            # a conjunction is refuted as soon as one conjunct alone is (sound, exact)
-            for rel in goal.rels:
+            # a conjunction is refuted as soon as one conjunct alone is (sound, exact); cheap first
+            for rel in sorted(goal.rels, key=lambda r: _sp().count_ops(r[0])):
                 status, _ = self.solve(_Goal(goal.guards, (rel,), goal.context))
                 if status == "proved":
                     return "proved", None
-            if any(isinstance(_push(D), (_sp().Min, _sp().Max, _sp().Piecewise)) for D, _ in goal.rels):
-                return self._violation_rest(goal)
-        return self.direct(goal)
-
-    def _violation_rest(self, goal: _Goal) -> tuple[str, Any]:
-        """Multi-conjunct goals with Min/Max/Piecewise left inside: split case-wise (exact)."""
         return self.direct(goal)
 
     # -- the exact deciders -----------------------------------------------------------------------
@@ -1265,8 +1309,11 @@ class _GoalSolver:
         booleans += [sp.Eq(e, 1) for e in extra]
         rels = [] if atoms else list(goal.rels)
         defined = [] if self.assume_defined else [D for D, _ in goal.rels] + [e for e in goal.context if e is not None]
+        remaining_ms = int(1000 * (self.deadline - time.perf_counter()))
+        if remaining_ms <= 0:
+            return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
         status, info = _z3_decide(self.ctx, atoms, booleans=booleans, rels=rels, relations=True,
-                                  defined_exprs=defined, timeout_ms=self.z3_timeout_ms)
+                                  defined_exprs=defined, timeout_ms=min(self.z3_timeout_ms, remaining_ms))
         if status == "empty":
             self.methods.add(info + (" (with the relations)" if self.spec.relations else ""))
             return "proved", None
@@ -1591,7 +1638,7 @@ def _hypothesis_search(spec, obligations, values, examples: int, seed: int, scan
 # The public entry point
 # =============================================================================================
 def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool = True,
-          z3_timeout_ms: int = 10000, region_budget: int = 2000) -> CheckResult:
+          z3_timeout_ms: int = 5000, region_budget: int = 2000, time_budget: float = 10.0) -> CheckResult:
     """Prove or refute a spec's obligations for every state of its declared domain.
 
     :param spec: a loaded spec, a shipped name, or a path ``file.py[:NAME]``.
@@ -1600,7 +1647,8 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     :param seed: seed of the falsifier (random and hypothesis states).
     :param falsify: run the falsifier first (counterexamples fast, and a cross-check of proofs).
     :param z3_timeout_ms: per-query z3 time limit; a timeout gives ``unknown``.
-    :param region_budget: the most split nodes explored per action dim before ``unknown``.
+    :param region_budget: split nodes per piecewise-affine goal before z3 takes over the goal.
+    :param time_budget: seconds per obligation; when spent, the verdict is ``unknown``.
     :returns: a :class:`CheckResult` (``exit_code`` 0 when every obligation is proved).
     :raises SdabError: unknown rescaler; :class:`SpecError` for a malformed spec.
     """
@@ -1618,7 +1666,7 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     for ob in obligations:  # well-defined[d] comes first: once proved, the rest may assume it
         t0 = time.perf_counter()
         result = _check_one(spec, ob, ctx, falsified, z3_timeout_ms, region_budget,
-                            assume_defined=ob.dim in defined_dims)
+                            assume_defined=ob.dim in defined_dims, time_budget=time_budget)
         result.seconds = time.perf_counter() - t0
         if ob.kind == "well-defined" and result.verdict == "proved":
             defined_dims.add(ob.dim)
@@ -1629,7 +1677,8 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
 
 
 def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
-               z3_timeout_ms: int, budget: int, assume_defined: bool = False) -> ObligationResult:
+               z3_timeout_ms: int, budget: int, assume_defined: bool = False,
+               time_budget: float = 10.0) -> ObligationResult:
     if ob.kind.startswith("anchor") and spec.anchor_exprs is None:
         return ObligationResult(ob.name, "unknown", "none",
                                 reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim")
@@ -1638,6 +1687,8 @@ def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
         return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
     solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
     solver.assume_defined = assume_defined and ob.kind != "well-defined"
+    solver.time_budget = time_budget
+    solver.deadline = time.perf_counter() + time_budget
     status, info = solver.any_of(_obligation_goals(ob, spec))
     if status == "cex":
         return ObligationResult(ob.name, "counterexample", info["found_by"], info, regions=solver.regions)

@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "audit": ("sdab_verify.audit", "audit a trained agent's actions against a bound spec"),
     "inspect": ("sdab_verify.traces", "open a Rerun trace written by audit or certify"),
     "report": ("sdab_verify.report", "regenerate reports/reproduction.md and its figures from the logs"),
+    "highway-report": ("sdab_verify.highway_eval",
+                       "evaluate the highway agents on randomized traffic and write reports/highway.md"),
     "bench": ("sdab_verify.bench", "benchmarks measured side by side (rescale, check, train, ...)"),
 }
 

@@ -494,8 +494,22 @@ def fig8_pendulum(runs: list[Run], figures_dir: Path, report_dir: Path) -> Secti
             continue
         text.append(_returns_table(groups, PENDULUM_SOLVED))
         text.append("\n" + _head_start_sentence(groups, PENDULUM_SOLVED))
+    text.append("\n" + _baseline_identity_note(panels))
     text.append("\n" + _budget_paragraph(runs, "pendulum"))
     return Section("fig8", "\n".join(text), path)
+
+
+def _baseline_identity_note(panels: dict[str, dict[tuple[str, str], list[Run]]]) -> str:
+    """The unconstrained agent never sees the spec: same seed, same training, whatever the spec."""
+    curves = {spec: [[e["mean_return"] for e in r.evals] for r in groups.get(("sac", "none"), [])]
+              for spec, groups in panels.items()}
+    if any(not c for c in curves.values()):
+        return ""
+    same = len({json.dumps(c) for c in curves.values()}) == 1
+    return ("The unconstrained `sac` runs of the two specs are the same training (the spec only decides what the "
+            "monitor checks): their evaluation returns are "
+            + ("identical, as they must be with the same seed; only the monitor's counts differ.\n" if same else
+               "**not** identical — different seeds or budgets (see the budget table).\n"))
 
 
 def _smoothing_note() -> str:
@@ -513,6 +527,7 @@ class Replay:
 
     run: Run
     states: np.ndarray  # (N, 2): θ, θ̇
+    episode_of: np.ndarray  # (N,): the episode index of each state
     episodes: int
     mean_return: float
     monitor_steps: int
@@ -537,12 +552,13 @@ def replay_agent(run: Run, episodes: int) -> Replay:
     method = None if run.rescale == "none" else run.rescale
     env = make_env(spec, method, monitor=True, anchor_fallback=run.meta.get("anchor_fallback"))
     model = ALGOS[run.algo].load(run.stem.with_suffix(".zip"), device="cpu")
-    states, returns = [], []
+    states, returns, episode_of = [], [], []
     for k in range(episodes):
         obs, _ = env.reset(seed=REPLAY_SEED + k)
         done, total = False, 0.0
         while not done:
             states.append(obs)
+            episode_of.append(k)
             obs, reward, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
             total, done = total + float(reward), terminated or truncated
         returns.append(total)
@@ -550,7 +566,8 @@ def replay_agent(run: Run, episodes: int) -> Replay:
     stats = find_monitor(env).stats
     moved = env.anchor_moved if isinstance(env, BoundedActionWrapper) else 0
     env.close()
-    return Replay(run, np.column_stack([np.arctan2(obs_arr[:, 1], obs_arr[:, 0]), obs_arr[:, 2]]), episodes,
+    return Replay(run, np.column_stack([np.arctan2(obs_arr[:, 1], obs_arr[:, 0]), obs_arr[:, 2]]),
+                  np.asarray(episode_of), episodes,
                   float(np.mean(returns)), stats.steps, stats.violations, moved)
 
 
@@ -566,7 +583,10 @@ def fig9_polar(runs: list[Run], figures_dir: Path, report_dir: Path, episodes: i
         if not with_zip:
             reasons.append(f"{label(*key)}: " + ("finished but its .zip is missing" if finished else "no finished run"))
             continue
-        replays.append([replay_agent(run, episodes) for run in with_zip])  # all seeds, pooled per panel
+        try:
+            replays.append([replay_agent(run, episodes) for run in with_zip])  # all seeds, pooled per panel
+        except Exception as err:  # noqa: BLE001 -- a corrupt zip fails in many ways inside SB3/torch; report it
+            reasons.append(f"{label(*key)}: its .zip could not be re-run ({type(err).__name__}: {_first_line(err)})")
     if not replays:
         return _skip("fig9", title, figures_dir, "; ".join(reasons)), []
     path = _save(_polar_figure(replays), figures_dir / FIGURE_FILES["fig9"])
@@ -579,13 +599,18 @@ def fig9_polar(runs: list[Run], figures_dir: Path, report_dir: Path, episodes: i
             "\n**Paper (App. B.1):** the unconstrained policy uses left and right about equally (nearly symmetric "
             "histogram); the constrained σ_pwl policy uses the right side only to swing up (high velocities, lower "
             "right) and to leave initial states there (low velocities, upper right).\n",
-            "**Ours:**\n", _replay_table(replays),
+            "**Ours:**\n", _replay_table(replays), "\n" + _side_sentence(replays),
             "\nWhere the metadata says `anchor_fallback: clip` (σ_pwl/σ_hyp on a spec whose anchor a_0 = 0 is not "
             "inside [a_L(s), a_U(s)] in every state) the wrapper moves the anchor into the interval on those steps; "
             "the last column counts them.\n"]
     if reasons:
         text.append("\nMissing panel(s): " + "; ".join(reasons) + ".\n")
     return Section("fig9", "\n".join(text), path), replays
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return text[0][:200] if text else "no message"
 
 
 def _polar_figure(panels: list[list[Replay]]) -> Any:
@@ -618,18 +643,77 @@ def _polar_figure(panels: list[list[Replay]]) -> Any:
     return fig
 
 
+AVOID_THETA_T = 0.3  # θ_T of the avoid spec (paper B.1): |sin θ| < θ_T, cos θ > 0 is "near upright"
+
+
+@dataclass
+class SideUse:
+    """Where an agent's visited states lie, split so that balancing and swinging are told apart."""
+
+    right: float  # all states with sin θ < 0 (the spec's "right")
+    upright: float  # near upright: cos θ > 0 and |sin θ| < θ_T (balancing)
+    balance_deg: float  # mean θ of the near-upright states, degrees (> 0: left)
+    away_right: float  # of the states away from upright, the share with sin θ < 0 (swing-up side)
+
+
+def side_use(states: np.ndarray) -> SideUse:
+    """:param states: (N, 2) θ, θ̇ of visited states."""
+    theta = states[:, 0]
+    sin, cos = np.sin(theta), np.cos(theta)
+    upright = (cos > 0) & (np.abs(sin) < AVOID_THETA_T)
+    away = ~upright
+    return SideUse(float((sin < 0).mean()), float(upright.mean()),
+                   float(np.degrees(theta[upright].mean())) if upright.any() else math.nan,
+                   float((sin[away] < 0).mean()) if away.any() else math.nan)
+
+
 def _replay_table(replays: list[Replay]) -> str:
-    lines = ["| agent | states | right half (sin θ < 0) | upper right (cos θ > 0, sin θ < 0) | lower right, fast (cos θ ≤ 0, sin θ < 0, abs(θ̇) > 3) "
-             "| mean return | monitor violations | anchor moved into [a_L, a_U] (steps) |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| agent | states | right half (sin θ < 0) | near upright (cos θ > 0, abs(sin θ) < 0.3) | mean θ near upright "
+             "| away from upright: share on the right | mean return | monitor violations | anchor moved into [a_L, a_U] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in replays:
-        theta, rate = r.states[:, 0], r.states[:, 1]
-        right = np.sin(theta) < 0
-        upper = right & (np.cos(theta) > 0)
-        lower_fast = right & (np.cos(theta) <= 0) & (np.abs(rate) > 3)
-        lines.append(f"| {r.run.stem.name} | {len(theta)} | {right.mean():.1%} | {upper.mean():.1%} | "
-                     f"{lower_fast.mean():.1%} | {r.mean_return:.1f} | {r.monitor_violations} of {r.monitor_steps} steps | "
-                     f"{r.anchor_moved} of {r.monitor_steps} |")
+        use = side_use(r.states)
+        lines.append(f"| {r.run.stem.name} | {len(r.states)} | {use.right:.1%} | {use.upright:.1%} | "
+                     f"{_fmt(use.balance_deg)}° | {use.away_right:.1%} | {r.mean_return:.1f} | "
+                     f"{r.monitor_violations} of {r.monitor_steps} steps | {r.anchor_moved} of {r.monitor_steps} steps |")
     return "\n".join(lines) + "\n"
+
+
+def away_right_by_episode(replay: Replay) -> np.ndarray:
+    """Per episode: the share of its away-from-upright states that lie on the right (NaN if none)."""
+    shares = []
+    for k in range(replay.episodes):
+        mine = replay.states[replay.episode_of == k]
+        shares.append(side_use(mine).away_right if len(mine) else math.nan)
+    return np.asarray(shares)
+
+
+def _side_sentence(replays: list[Replay]) -> str:
+    """The Fig 9 comparison in words, from the numbers (first replay of each kind)."""
+    by_kind = {}
+    for r in replays:
+        by_kind.setdefault(r.run.rescale == "none", r)
+    if len(by_kind) < 2:
+        return ""
+    free, bounded = side_use(by_kind[True].states), side_use(by_kind[False].states)
+    spreads = [away_right_by_episode(by_kind[k]) for k in (True, False)]
+    spreads = [x[np.isfinite(x)] for x in spreads]
+    # standard error of the difference of the per-episode means; "clear" = beyond 2 standard errors
+    stderr = math.sqrt(sum(x.var(ddof=1) / len(x) for x in spreads)) if min(map(len, spreads)) > 1 else math.nan
+    shift = float(spreads[1].mean() - spreads[0].mean()) if min(map(len, spreads)) else math.nan
+    verdict = ("not decidable" if not math.isfinite(stderr) else "no clear difference" if abs(shift) <= 2 * stderr
+               else "less use of the right side" if shift < 0 else "more use of the right side")
+    return (f"Away from upright, the constrained agent's share of right-side states is {bounded.away_right:.1%} "
+            f"against {free.away_right:.1%} unconstrained; per episode the difference of the means is "
+            f"{shift * 100:+.1f} points with a standard error of {stderr * 100:.1f} points over "
+            f"{len(spreads[1])} and {len(spreads[0])} episodes: **{verdict}** (rule: beyond 2 standard errors). "
+            f"Near upright, the constrained agent balances at θ ≈ {_fmt(bounded.balance_deg)}° (unconstrained: "
+            f"{_fmt(free.balance_deg)}°). Why the balance point moves: Pendulum-v1 has θ̈ = 15 sin θ + 3a, so "
+            "holding the pendulum at θ takes a = −5 sin θ, while the avoid bounds demand a ≥ a_L(s) = 1.9 sin θ / θ_T "
+            "> 0 for 0 < sin θ < θ_T near the top: no balance point exists there, and the admissible ones lie at "
+            "sin θ ≤ 0 (the spec's \"right\") or at 0.3 ≤ sin θ ≤ 0.4 (held with a ≤ −1.5). The right-half column "
+            "therefore mostly measures where the "
+            "pendulum balances, not which side it swings on.\n")
 
 
 # --------------------------------------------------------------------------------------------
@@ -931,6 +1015,8 @@ def _assemble(runs: list[Run], sections: list[Section], monitor: str, agents_dir
 # CLI
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = ("exit status: 0 report written; 1 report written but a bounded agent's monitor counted a "
+                     "violation; 2 bad input")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="markdown report (default %(default)s)")
     parser.add_argument("--agents", default=str(DEFAULT_AGENTS), help="agents folder (default %(default)s)")
     parser.add_argument("--figures", default=None, help="PNG folder (default: figures/ beside --out)")

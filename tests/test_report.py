@@ -56,6 +56,8 @@ def agents(tmp_path: Path) -> Path:
     _write_run(root, "pendulum", "pendulum-stabilize", "sac_none_seed0", [-1300, -1100, -400, -190, -160])
     _write_run(root, "pendulum", "pendulum-stabilize", "bsac_hyp_seed0", [-1200, -900], finished=False)
     _write_run(root, "pendulum", "pendulum-avoid", "bsac_pwl_seed0", [-1200, -700, -250])  # no .zip
+    garbage = _write_run(root, "pendulum", "pendulum-avoid", "sac_none_seed0", [-1300, -900, -200])
+    garbage.with_suffix(".zip").write_bytes(b"PK\x03\x04 not really a zip")
     corrupt = root / "pendulum" / "pendulum-avoid"
     (corrupt / "bsac_hyp_seed0.json").write_text("{not json")
     lunar = [{"crash": 0.8, "astray": 0.2}, {"crash": 0.4, "astray": 0.2, "landed": 0.4}, {"landed": 1.0}]
@@ -81,10 +83,11 @@ def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
     for path in result.figures:
         assert path.parent == out.parent / "figures" and path.read_bytes()[:8] == PNG_MAGIC
         assert f"](figures/{path.name})" in text
-    # Fig 9: sac has no run, bsac σ_pwl has no zip -> skipped with both reasons, no image
+    # Fig 9: sac's zip is corrupt, bsac σ_pwl has none -> skipped with both reasons, no image
     assert set(result.skipped) == {"fig9"}
     fig9 = _section(text, "## Fig 9")
-    assert "Figure skipped" in fig9 and "no finished run" in fig9 and ".zip is missing" in fig9
+    assert "Figure skipped" in fig9 and "sac (unconstrained): its .zip could not be re-run" in fig9
+    assert "bsac σ_pwl: finished but its .zip is missing" in fig9
     assert not (out.parent / "figures" / report.FIGURE_FILES["fig9"]).exists()
     # numbers come from the logs: seed mean of the last evaluations (-100, -200) and the baseline
     fig8 = _section(text, "## Fig 8")
@@ -173,3 +176,10 @@ def test_fig9_replays_agent_zips_through_the_enforcement(tmp_path: Path):
     fig9 = _section((tmp_path / "r.md").read_text(), "## Fig 9")
     assert "| bsac_pwl_seed0 | 200 |" in fig9 and "| 0 of 200 steps |" in fig9
     assert (tmp_path / "figures" / report.FIGURE_FILES["fig9"]).read_bytes()[:8] == PNG_MAGIC
+
+
+def test_side_use_separates_balancing_from_swinging():
+    states = np.array([[-0.1, 0.0], [2.5, 3.0], [-2.5, -3.0], [0.1, 0.0]])  # θ, θ̇
+    use = report.side_use(states)
+    assert use.right == 0.5 and use.upright == 0.5 and use.away_right == 0.5
+    assert abs(use.balance_deg) < 1e-12  # mean of ±0.1 rad

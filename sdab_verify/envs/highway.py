@@ -70,8 +70,8 @@ class ReferenceVehicle(ControlledVehicle):
     (lateral position -> lateral speed -> heading -> heading rate -> steering) with the lateral error
     measured to ``d_ref`` on the road rather than to a lane center, the lateral speed command limited
     to ``MAX_LATERAL_SPEED`` (so the ego can arrest a lateral move within the bounds' lateral
-    horizon), and the heading offset limited to
-    ``MAX_HEADING_OFFSET`` (highway-env allows π/4): a yawed car is wider across the road
+    horizon), and the heading offset limited to ``MAX_HEADING_OFFSET`` (highway-env allows π/4):
+    a yawed car is wider across the road
     (L/2·sinψ + W/2·cosψ), and the bounds' lateral margin (``LATERAL_MARGIN``) must cover the ego's
     yaw plus that of a lane-changing IDM car (≈0.5 m at 30 m/s).
     """
