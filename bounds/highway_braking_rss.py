@@ -16,6 +16,10 @@ solves the quadratic in u = v_r + ρ a_max:
 clamped: radicand at 0 and v_U at 0 (where even standing still is not enough the ego must stop).
 For ρ = 0 and b_min = b_max = b this is sqrt(v_f² + 2b(Δx − Δx_SAFE)) clamped, highway-braking's.
 
+The formulas are ``sdab_verify.proofs.rss.rss_safe_distance`` (the bracket, before [·]₊) and
+``rss_speed_bound_terms`` ((R, c) of v_U = sqrt(R) − c), imported so that the proofs R1-R5 of
+``sdab prove`` and this spec evaluate one formula.
+
 Everything else (vehicle selection, overlap, lateral construction, anchors, domain) is
 highway-braking's ``build`` -- see bounds/highway_braking.py.
 
@@ -30,6 +34,7 @@ from __future__ import annotations
 import sympy as sp
 
 from sdab_verify.bounds.highway_braking import PARAMETERS, build
+from sdab_verify.proofs.rss import rss_safe_distance, rss_speed_bound_terms
 
 RSS_PARAMETERS = {
     "rho": 0.5,  # response time [s]
@@ -39,27 +44,20 @@ RSS_PARAMETERS = {
 }
 
 
-def rss_safe_distance(v_rear, v_front, rho, a_max, b_min, b_max):
-    """RSS minimal safe longitudinal gap [m] (sympy or numbers; see the module docstring).
-
-    Private until ``sdab_verify.proofs.rss.rss_safe_distance`` (same signature) lands; then this
-    spec should import that one so the proof and the spec share one formula.
-    """
-    reach = v_rear * rho + a_max * rho**2 / 2 + (v_rear + rho * a_max) ** 2 / (2 * b_min)
-    return sp.Max(0, reach - v_front**2 / (2 * b_max))
-
-
 def rss_criterion(gap: sp.Expr, v_lead: sp.Expr, v_follow: sp.Expr, p: dict) -> sp.Basic:
-    """Δx − Δx_SAFE > d_min(v_follow, v_lead)."""
-    return gap - p["dx_safe"] > rss_safe_distance(v_follow, v_lead, p["rho"], p["a_accel"], p["b_min"], p["b_max"])
+    """Δx − Δx_SAFE > [d_min(v_follow, v_lead)]₊ (the RSS bracket is proofs/rss.py's, the one formula)."""
+    d_min = rss_safe_distance(v_follow, v_lead, p["rho"], p["a_accel"], p["b_min"], p["b_max"])
+    return gap - p["dx_safe"] > sp.Max(0, d_min)
 
 
 def rss_speed_bound(gap: sp.Expr, v_lead: sp.Expr, p: dict) -> sp.Expr:
-    """Largest rear speed with d_min ≤ Δx − Δx_SAFE, clamped at 0 (see the module docstring)."""
-    rho, a, b_min = p["rho"], p["a_accel"], p["b_min"]
-    budget = gap - p["dx_safe"] + v_lead**2 / (2 * p["b_max"])
-    radicand = b_min**2 * rho**2 + b_min * a * rho**2 + 2 * b_min * budget
-    return sp.Max(0, sp.sqrt(sp.Max(0, radicand)) - rho * (b_min + a))
+    """Largest rear speed with d_min ≤ Δx − Δx_SAFE, v_U = sqrt(R) − c, radicand and v_U clamped at 0.
+
+    (R, c) are proofs/rss.py's ``rss_speed_bound_terms`` (obligation R5 proves them exact).
+    """
+    radicand, offset = rss_speed_bound_terms(v_lead, gap - p["dx_safe"], p["rho"], p["a_accel"],
+                                             p["b_min"], p["b_max"])
+    return sp.Max(0, sp.sqrt(sp.Max(0, radicand)) - offset)
 
 
 PARAMETERS_RSS = {**{k: v for k, v in PARAMETERS.items() if k != "b"}, **RSS_PARAMETERS}

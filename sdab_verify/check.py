@@ -1509,34 +1509,46 @@ def _thresholds(spec: Any) -> list[Any]:
     return unique
 
 
-def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 24) -> tuple[np.ndarray, list[set[int]], dict[int, list[float]]]:
-    """Points on and one ulp beside every threshold (moving one coordinate), plus pairwise corners."""
+def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 16,
+                      max_nonaffine: int = 40, max_corners: int = 6000) -> tuple[list, list, dict]:
+    """Points on and one ulp beside every threshold (moving one coordinate), plus corners of
+    pairs of single-variable thresholds. Returns (blocks, kept coordinates, threshold values)."""
     import sympy as sp
 
     blocks, keeps = [], []
     values: dict[int, set[float]] = {}
+    nonaffine = 0
     for g in _thresholds(spec):
-        for s in g.free_symbols:
+        poly = g.as_poly(*spec.symbols)
+        affine = poly is not None and poly.total_degree() <= 1
+        if not affine:
+            nonaffine += 1
+            if nonaffine > max_nonaffine:
+                continue
+        syms = sorted(g.free_symbols, key=lambda s_: s_.name)
+        for s in syms if len(syms) <= 3 else list(rng.choice(syms, 3, replace=False)):
             v = spec.symbols.index(s)
             base = _uniform(spec, rng, per_threshold)
-            root = _solve_along(spec, g, s, v, base)
-            if root is None:
+            root = _affine_root(spec, poly, v, base) if affine else _solve_along(spec, g, s, v, base)
+            if root is None or not np.isfinite(root).any():
                 continue
             ok = np.isfinite(root)
-            if not ok.any():
-                continue
             for shifted in (root, np.nextafter(root, -np.inf), np.nextafter(root, np.inf)):
                 block = base[ok].copy()
                 block[:, v] = shifted[ok]
                 blocks.append(block)
                 keeps.append({v})
-            if len(g.free_symbols) == 1:
+            if len(syms) == 1:
                 r = float(root[ok][0])
                 values.setdefault(v, set()).update({r, float(np.nextafter(r, -np.inf)), float(np.nextafter(r, np.inf))})
-    # pairwise corners of single-variable thresholds
-    grid_vars = sorted(values)
-    for v, w in itertools.combinations(grid_vars, 2):
+    pairs = list(itertools.combinations(sorted(values), 2))
+    rng.shuffle(pairs)
+    budget = max_corners
+    for v, w in pairs:
         combos = list(itertools.product(sorted(values[v]), sorted(values[w])))
+        if budget < len(combos):
+            break
+        budget -= len(combos)
         block = _uniform(spec, rng, len(combos))
         block[:, v] = [c[0] for c in combos]
         block[:, w] = [c[1] for c in combos]
@@ -1545,31 +1557,33 @@ def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 
     return blocks, keeps, {v: sorted(vals) for v, vals in values.items()}
 
 
+def _affine_root(spec: Any, poly: Any, v: int, base: np.ndarray) -> np.ndarray | None:
+    """Root of the affine threshold along coordinate v for each base row."""
+    coeffs = np.array([float(poly.coeff_monomial(s)) for s in spec.symbols])
+    const = float(poly.coeff_monomial(1))
+    if coeffs[v] == 0:
+        return None
+    others = base @ coeffs - base[:, v] * coeffs[v]
+    return -(const + others) / coeffs[v]
+
+
 def _solve_along(spec: Any, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
-    """Roots of g along coordinate v for each base row (closed form if affine, else Newton)."""
+    """Roots of a nonlinear threshold g along coordinate v for each base row (Newton)."""
     import sympy as sp
 
+    try:
+        fg = sp.lambdify(spec.symbols, g, "numpy")
+        fd = sp.lambdify(spec.symbols, sp.diff(g, s), "numpy")
+    except Exception:  # noqa: BLE001  (a threshold we cannot differentiate: skip it)
+        return None
+    X = base.copy()
     with np.errstate(all="ignore"):
-        poly = g.as_poly(s)
-        if poly is not None and poly.degree() == 1:
-            a, b = poly.all_coeffs()
-            fa = sp.lambdify(spec.symbols, a, "numpy")
-            fb = sp.lambdify(spec.symbols, b, "numpy")
-            A = np.broadcast_to(fa(*base.T), (len(base),)).astype(float)
-            B = np.broadcast_to(fb(*base.T), (len(base),)).astype(float)
-            return np.where(A != 0, -B / np.where(A != 0, A, 1.0), np.nan)
-        try:
-            fg = sp.lambdify(spec.symbols, g, "numpy")
-            fd = sp.lambdify(spec.symbols, sp.diff(g, s), "numpy")
-        except Exception:  # noqa: BLE001  (a threshold we cannot differentiate: skip it)
-            return None
-        X = base.copy()
-        for _ in range(40):
+        for _ in range(30):
             G = np.broadcast_to(fg(*X.T), (len(X),)).astype(float)
             D = np.broadcast_to(fd(*X.T), (len(X),)).astype(float)
             X[:, v] = X[:, v] - np.where(D != 0, G / np.where(D != 0, D, 1.0), 0.0)
         G = np.broadcast_to(fg(*X.T), (len(X),)).astype(float)
-        return np.where(np.abs(G) < 1e-9, X[:, v], np.nan)
+    return np.where(np.abs(G) < 1e-9, X[:, v], np.nan)
 
 
 def _uniform(spec: Any, rng: np.random.Generator, n: int) -> np.ndarray:

@@ -396,11 +396,16 @@ def _fig5_text(integrals: dict[str, tuple[float, float]]) -> str:
 # Returns over training (Fig 8, Fig 11)
 # --------------------------------------------------------------------------------------------
 def _plot_returns(ax: Any, groups: dict[tuple[str, str], list[Run]], title: str) -> None:
+    drawn: list[tuple[np.ndarray, np.ndarray]] = []
     for (algo, rescale), runs in groups.items():
         curve = seed_curve(runs, _mean_return)
         color = _COLORS.get(rescale)
-        style = "-" if algo in ("bsac", "sac") else "--"  # td3-family agents, if any, dashed
-        ax.plot(curve.timesteps, ema_smooth(curve.mean, curve.datapoints), style, color=color,
+        smooth = ema_smooth(curve.mean, curve.datapoints)
+        # td3-family agents dashed; a curve identical to one already drawn dotted, so both stay visible
+        same = any(np.array_equal(t, curve.timesteps) and np.array_equal(y, smooth) for t, y in drawn)
+        style = ":" if same else "-" if algo in ("bsac", "sac") else "--"
+        drawn.append((curve.timesteps, smooth))
+        ax.plot(curve.timesteps, smooth, style, color=color, lw=2.5 if same else 1.5,
                 label=f"{label(algo, rescale)} ({curve.seeds} seed{'s' if curve.seeds > 1 else ''})")
         ax.plot(curve.timesteps, curve.mean, "o", color=color, alpha=0.4, ms=4)
         if curve.seeds > 1:
@@ -602,7 +607,7 @@ def fig9_polar(runs: list[Run], figures_dir: Path, report_dir: Path, episodes: i
             "**Ours:**\n", _replay_table(replays), "\n" + _side_sentence(replays),
             "\nWhere the metadata says `anchor_fallback: clip` (σ_pwl/σ_hyp on a spec whose anchor a_0 = 0 is not "
             "inside [a_L(s), a_U(s)] in every state) the wrapper moves the anchor into the interval on those steps; "
-            "the last column counts them.\n"]
+            "the last column counts them. " + _fallback_example() + "\n"]
     if reasons:
         text.append("\nMissing panel(s): " + "; ".join(reasons) + ".\n")
     return Section("fig9", "\n".join(text), path), replays
@@ -623,7 +628,7 @@ def _polar_figure(panels: list[list[Replay]]) -> Any:
     hists = [np.histogram2d(s[:, 0], s[:, 1], [theta_edges, rate_edges])[0] / len(s) for s in pooled]
     # log colour scale: the upright equilibrium holds most states; the swing-up paths are the story
     norm = LogNorm(vmin=min(h[h > 0].min() for h in hists), vmax=max(h.max() for h in hists))
-    fig = _new_figure(5.0 * len(panels) + 1.0, 5.0)
+    fig = _new_figure(5.0 * len(panels) + 1.0, 5.8)
     for k, (panel, hist) in enumerate(zip(panels, hists)):
         replay = panel[0]
         ax = fig.add_subplot(1, len(panels), k + 1, projection="polar")
@@ -638,7 +643,7 @@ def _polar_figure(panels: list[list[Replay]]) -> Any:
         ax.tick_params(labelsize=8)
         seeds = f"{len(panel)} seed{'s' if len(panel) > 1 else ''}, {sum(len(r.states) for r in panel)} states"
         ax.set_title(f"{label(replay.run.algo, replay.run.rescale)} ({seeds})\nθ angular, θ̇ radial (centre -8, rim 8)",
-                     fontsize=10)
+                     fontsize=10, pad=22)
     fig.colorbar(mesh, ax=fig.axes, shrink=0.7, label="fraction of visited states (log scale)")
     return fig
 
@@ -677,6 +682,18 @@ def _replay_table(replays: list[Replay]) -> str:
                      f"{_fmt(use.balance_deg)}° | {use.away_right:.1%} | {r.mean_return:.1f} | "
                      f"{r.monitor_violations} of {r.monitor_steps} steps | {r.anchor_moved} of {r.monitor_steps} steps |")
     return "\n".join(lines) + "\n"
+
+
+def _fallback_example() -> str:
+    """What σ_pwl does on a step whose anchor is moved: computed, on one interval that excludes a_0 = 0."""
+    from sdab_verify.rescale import rescale
+
+    x = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])
+    y = rescale(x, 0.5, 1.0, "pwl", anchor=0.0, anchor_fallback="clip")
+    flat = int(np.sum(y == y[0]))
+    return (f"On such a step σ_pwl is not a bijection: e.g. on [0.5, 1] it maps ã = {', '.join(f'{v:g}' for v in x)} "
+            f"to a = {', '.join(f'{v:g}' for v in y)} ({flat} of {len(x)} normalized actions onto the moved anchor), "
+            "so the paper's MDP-preservation argument (§3.3, σ bijective) does not hold on those steps.")
 
 
 def away_right_by_episode(replay: Replay) -> np.ndarray:
@@ -732,7 +749,7 @@ def fig10_lunar_outcomes(runs: list[Run], figures_dir: Path, report_dir: Path) -
         _plot_outcomes(ax, group, label(*key))
     path = _save(fig, figures_dir / FIGURE_FILES["fig10"])
     text = [_image(title, path, report_dir),
-            "Stacked raw fractions (mean over seeds) of each evaluation's episodes ending in a crash or astray "
+            "Stacked bars: raw fractions (mean over seeds) of each evaluation's episodes ending in a crash or astray "
             "(`sdab_verify.train.episode_outcome`: astray = |x| ≥ 1, crash = terminal reward ≤ -100), not smoothed: "
             "with E episodes per evaluation each fraction is a multiple of 1/E.",
             "\n**Paper (App. B.2):** early in training most unconstrained evaluation episodes end without a correct "
@@ -750,8 +767,10 @@ def _plot_outcomes(ax: Any, group: list[Run], title: str) -> None:
         ax.text(0.5, 0.5, "no finished runs", ha="center", va="center", transform=ax.transAxes)
         return
     crash, astray = seed_curve(group, _outcome("crash")), seed_curve(group, _outcome("astray"))
-    ax.stackplot(crash.timesteps, crash.mean, astray.mean, labels=["crash", "astray"],
-                 colors=["tab:red", "tab:orange"], alpha=0.75, step=None)
+    # stacked bars, one per evaluation: the fractions are discrete measurements, not a continuum
+    width = 0.6 * (np.diff(crash.timesteps).min() if len(crash.timesteps) > 1 else 1.0)
+    ax.bar(crash.timesteps, crash.mean, width, color="tab:red", alpha=0.8, label="crash")
+    ax.bar(astray.timesteps, astray.mean, width, bottom=crash.mean, color="tab:orange", alpha=0.8, label="astray")
     ax.legend(fontsize=8, loc="upper right")
 
 
@@ -786,8 +805,57 @@ def fig11_lunar_returns(runs: list[Run], figures_dir: Path, report_dir: Path) ->
             "**Paper (App. B.2):** the constrained policies have a head start (fewer crashes, higher early returns) "
             "and, unlike Pendulum, most converge faster overall; only σ_hyp does not turn its head start into "
             "faster convergence.\n", "**Ours:**\n", _returns_table(groups, LUNAR_SOLVED),
-            "\n" + _head_start_sentence(groups, LUNAR_SOLVED)]
+            "\n" + _head_start_sentence(groups, LUNAR_SOLVED),
+            _identical_runs_note("lunar-stabilize", groups,
+                                 why="On lunar-stabilize every bound interval is [-1, 1] (anchor a_0 = 0 at its "
+                                     "midpoint, where σ_hyp reduces to σ_lin) or excludes a_0 (then the fallback "
+                                     "uses σ_lin). To make σ_hyp a distinct experiment the spec needs an anchor "
+                                     "strictly inside the tightened intervals.")]
     return Section("fig11", "\n".join(text), path)
+
+
+def _identical_runs_note(spec_name: str, groups: dict[tuple[str, str], list[Run]], why: str = "") -> str:
+    """Bounded agents with identical evaluation returns: say so, and check whether their rescalers differ at all."""
+    bounded = [(k, v[0]) for k, v in groups.items() if k[0] in BOUNDED_ALGOS]
+    notes = []
+    for i, (key_a, run_a) in enumerate(bounded):
+        for key_b, run_b in bounded[i + 1:]:
+            if [e["mean_return"] for e in run_a.evals] != [e["mean_return"] for e in run_b.evals]:
+                continue
+            n, diff = rescaler_difference(spec_name, key_a[1], run_a.meta.get("anchor_fallback"),
+                                          key_b[1], run_b.meta.get("anchor_fallback"))
+            notes.append(f"**{label(*key_a)} and {label(*key_b)} have identical evaluation returns** (seed "
+                         f"{run_a.seed} and {run_b.seed}). On {n:,} states sampled uniformly from the spec's declared "
+                         f"observation box and random ã ∈ [-1, 1], the two rescalers (with the anchor fallbacks in the "
+                         f"metadata) execute actions that differ by at most {diff:g} in float32"
+                         + (f": the same map on this spec, so these are one experiment, not two. {why}" if diff == 0
+                            else "."))
+    return ("\n" + "\n\n".join(notes) + "\n") if notes else ""
+
+
+def rescaler_difference(spec_name: str, method_a: str, fallback_a: str | None, method_b: str,
+                        fallback_b: str | None, n: int = 10_000, seed: int = 0) -> tuple[int, float]:
+    """Max |σ_a(ã; s) − σ_b(ã; s)| in float32 over ``n`` random states of the spec's box and random ã.
+
+    :param spec_name: the spec whose bounds and anchor are used.
+    :param method_a: first rescaler (``lin``/``pwl``/``hyp``), with its ``fallback_a``.
+    :param method_b: second rescaler, with its ``fallback_b``.
+    """
+    from sdab_verify.rescale import rescale
+    from sdab_verify.spec import load
+
+    spec = load(spec_name)
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
+    low, high = spec.bounds(obs)
+    anchor = spec.anchor(obs)
+    x = rng.uniform(-1.0, 1.0, size=low.shape)
+
+    def act(method: str, fallback: str | None) -> np.ndarray:
+        return rescale(x, low, high, method, anchor=None if method == "lin" else anchor, anchor_fallback=fallback,
+                       dtype=np.float32).astype(np.float64)
+
+    return n, float(np.max(np.abs(act(method_a, fallback_a) - act(method_b, fallback_b))))
 
 
 # --------------------------------------------------------------------------------------------
@@ -894,7 +962,7 @@ def _monitor_section(runs: list[Run], replays: list[Replay]) -> tuple[str, list[
             "the spec in exact float comparisons; it shares no code with the rescaler. Training counts come from "
             "the metadata, evaluation counts are summed over the eval log (each evaluation uses a fresh monitor). "
             "For the unconstrained baselines (`none`) the counts say how often their actions would leave the "
-            "bounds — expected, not a bug. Worst margin = max over steps of max(a_L − a, a − a_U) (≤ 0: inside the bounds, 0: on a bound — allowed).\n\n"
+            "bounds — expected, not a bug. Violations are counted per action dimension (a 2-D action outside on both dims counts 2, so counts can exceed steps). Worst margin = max over steps of max(a_L − a, a − a_U) (≤ 0: inside the bounds, 0: on a bound — allowed).\n\n"
             + table + "\n" + verdict + "\n")
     return text, broken
 

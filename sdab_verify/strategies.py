@@ -86,10 +86,11 @@ class Policy:
         ``truncated-normal``, ``agent``, ``callable``).
     :param params: JSON-able parameters that rebuild the policy (:func:`policy_from_json`).
 
-    Call :meth:`reset` before each rollout (it restarts the source's random stream, so a replay
-    is exact); ``__call__`` gets ``obs`` of shape (n_envs, obs_dim) and the step index ``t`` and
-    returns (n_envs, act_dim) -- in the policy's own dtype, which may hold NaN or values outside
-    [-1, 1] for adversarial sources.
+    Call :meth:`reset` with the sub-envs' reset seeds before each rollout: random sources keep
+    one stream per sub-env, keyed by (policy seed, env seed), so a replay is exact and a sub-env
+    replays alone. ``__call__`` gets ``obs`` of shape (n_envs, obs_dim) and the step index ``t``
+    and returns (n_envs, act_dim) -- in the policy's own dtype, which may hold NaN or values
+    outside [-1, 1] for adversarial sources.
     """
 
     kind = "policy"
@@ -97,8 +98,8 @@ class Policy:
     def __init__(self, params: dict[str, Any]) -> None:
         self.params = params
 
-    def reset(self, n_envs: int) -> None:
-        """Restart the random stream (no-op for deterministic sources)."""
+    def reset(self, env_seeds: Sequence[int]) -> None:
+        """Restart the random streams, one per sub-env (no-op for deterministic sources)."""
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -383,13 +384,14 @@ class _RandomExtremes(Policy):
 
     kind = "random-extremes"
 
-    def reset(self, n_envs: int) -> None:
-        self._rng = np.random.default_rng(int(self.params["seed"]))
+    def reset(self, env_seeds: Sequence[int]) -> None:
+        self._rngs = _streams(self.params["seed"], env_seeds)
         self._values = np.array(_action_specials(np.dtype(self.params["dtype"]), bool(self.params["valid_only"])),
                                 dtype=self.params["dtype"])
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
-        picks = self._rng.integers(0, len(self._values), size=(obs.shape[0], int(self.params["act_dim"])))
+        d = int(self.params["act_dim"])
+        picks = np.stack([rng.integers(0, len(self._values), size=d) for rng in self._rngs[: obs.shape[0]]])
         return self._values[picks]
 
 
@@ -398,7 +400,7 @@ class _MLP(Policy):
 
     kind = "mlp"
 
-    def reset(self, n_envs: int) -> None:
+    def reset(self, env_seeds: Sequence[int]) -> None:
         p = self.params
         dtype = np.dtype(p["dtype"])
         rng = np.random.default_rng(int(p["seed"]))
@@ -431,7 +433,7 @@ class _TruncNormal(Policy):
 
     kind = "truncated-normal"
 
-    def reset(self, n_envs: int) -> None:
+    def reset(self, env_seeds: Sequence[int]) -> None:
         import torch
 
         from sdab_verify.distributions import TruncatedNormal
@@ -439,13 +441,18 @@ class _TruncNormal(Policy):
         tdtype = torch.float32 if self.params["dtype"] == "float32" else torch.float64
         self._dist = TruncatedNormal(torch.tensor(self.params["mu"], dtype=tdtype),
                                      torch.tensor(self.params["sigma"], dtype=tdtype))
-        self._rng = np.random.default_rng(int(self.params["seed"]))
+        self._rngs = _streams(self.params["seed"], env_seeds)
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
         import torch
 
-        u = self._rng.random((obs.shape[0], len(self.params["mu"])))
+        u = np.stack([rng.random(len(self.params["mu"])) for rng in self._rngs[: obs.shape[0]]])
         return self._dist.icdf(torch.from_numpy(u)).numpy()
+
+
+def _streams(seed: int, env_seeds: Sequence[int]) -> list[np.random.Generator]:
+    """One generator per sub-env, keyed by (policy seed, env seed): independent of the batch."""
+    return [np.random.default_rng([int(seed), int(s)]) for s in env_seeds]
 
 
 _AGENTS: dict[str, Any] = {}
@@ -456,7 +463,7 @@ class _Agent(Policy):
 
     kind = "agent"
 
-    def reset(self, n_envs: int) -> None:
+    def reset(self, env_seeds: Sequence[int]) -> None:
         self._agent = _load_agent(self.params["path"])
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:

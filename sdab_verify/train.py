@@ -281,8 +281,9 @@ class TrainRun:
             "spec_hash": self.spec.content_hash, "algo": self.algo, "rescale": self.rescale,
             "anchor_fallback": self.anchor_fallback, "seed": self.seed, "steps": int(model.num_timesteps),
             "profile": self.profile, "hyperparameters": params, "versions": _versions(),
-            "train_monitor": {"steps": stats.steps, "violations": stats.violations,
-                              "episodes": stats.episodes, "worst_margin": stats.worst_margin},
+            "train_monitor": {"steps": stats.steps, "violations": stats.violations, "episodes": stats.episodes,
+                              # None: no step seen (JSON has no -inf)
+                              "worst_margin": [m if np.isfinite(m) else None for m in stats.worst_margin]},
             "train_outcomes": dict(self._train_outcomes[0].outcomes),
             "final_eval": final, "eval_log": self.eval_log.name,
             "model": self.stem.with_suffix(".zip").name,

@@ -65,6 +65,7 @@ def agents(tmp_path: Path) -> Path:
                outcomes=lunar, length=400.0)
     _write_run(root, "lunar", "lunar-stabilize", "bsac_lin_seed0", [-200, 50, 220], every=5000,
                outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}], length=400.0, monitored=6000)
+    _write_run(root, "lunar", "lunar-stabilize", "bsac_hyp_seed0", [-200, 50, 220], every=5000, length=400.0)
     return root
 
 
@@ -102,7 +103,9 @@ def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
     assert ("pendulum/pendulum-stabilize/bsac_hyp_seed0: unfinished: no metadata .json, in progress or failed "
             "(2 evaluations, last at t=1000)") in missing
     assert "pendulum/pendulum-avoid/bsac_hyp_seed0: unreadable" in missing
-    assert "lunar/lunar-stabilize/bsac_hyp_seed*: missing" in missing
+    # identical curves of two rescalers are called out, with a computed check that the maps coincide
+    assert "bsac σ_lin and bsac σ_hyp have identical evaluation returns" in _section(text, "## Fig 11")
+    assert "differ by at most 0 in float32: the same map on this spec" in text
     assert "**Invariant holds:**" in text and "spec hash 000000000000" in text
     # a resumed run's metadata covers only its last process: said, not hidden
     assert "partly monitored for: lunar/lunar-stabilize/bsac_lin_seed0 (6000 of 10000 training steps)" in text
@@ -183,3 +186,8 @@ def test_side_use_separates_balancing_from_swinging():
     use = report.side_use(states)
     assert use.right == 0.5 and use.upright == 0.5 and use.away_right == 0.5
     assert abs(use.balance_deg) < 1e-12  # mean of ±0.1 rad
+
+
+def test_rescaler_difference_sees_maps_that_differ():
+    assert report.rescaler_difference("lunar-stabilize", "hyp", "clip", "lin", None, n=2000)[1] == 0.0
+    assert report.rescaler_difference("lunar-stabilize", "pwl", "clip", "lin", None, n=2000)[1] > 0.1

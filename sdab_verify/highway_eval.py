@@ -1,0 +1,1123 @@
+"""``sdab highway-report``: the highway agents on randomized traffic, crash cases, ``reports/highway.md``.
+
+Issue 5 §4-§5. Every trained agent under ``reports/agents/highway/<spec>/`` (the layout
+:mod:`sdab_verify.train` writes: ``<algo>_<rescale>_seed<S>.{zip,json,eval.jsonl}``) is run
+deterministically for N episodes (default 200) of *randomized* traffic:
+
+* episode k has seed ``seed + k`` and a traffic configuration drawn from ``default_rng([seed, k])``:
+  ``vehicles_density`` uniform in :data:`DENSITY_RANGE` vehicles/km/lane, ``speed_spread`` in
+  :data:`SPREAD_RANGE` m/s (traffic target speeds 30 ± spread), ``lane_keeper_fraction`` in
+  :data:`KEEPER_RANGE`, and a time limit of ``duration`` s (default 20 s = 100 decisions; shorter
+  than training's 60 s, to fit the CPU budget);
+* through :func:`sdab_verify.wrappers.make_env` with the agent's recorded rescaler and anchor
+  fallback (unconstrained agents act on the raw env), the independent :class:`BoundsMonitor`
+  directly around the env counting every executed action outside the spec's bounds;
+* a crash is ``info["crashed"]`` (collision with a vehicle, or the body touching a road boundary).
+
+Every crash is kept as a replayable case ``reports/highway_crashes/<agent>__<spec>__ep<k>.json``
+(agent file and hash, seed, configuration, step count, every observation, normalized and executed
+action, bounds and reward, the ego's road state each step and the whole traffic over the last
+:data:`TRAFFIC_TAIL` steps), plus the crash episodes in a Rerun trace
+``<agent>__<spec>.crashes.rrd`` (:class:`sdab_verify.traces.TraceWriter`, with the monitor's
+violations). :func:`replay_case` re-runs a case -- with the agent, or open loop with its recorded
+actions -- and says whether it reproduces exactly. :func:`diagnose` names the assumption of the
+safety argument that failed (heuristic rules over the recorded facts, stated in the case).
+
+Constrained agents are also run through ``highway-braking-rss`` (the agent's ã rescaled into the
+RSS bounds instead), for fewer episodes; their recorded spec hash then differs on purpose.
+
+The results go to ``reports/highway_crashes/summary.json``; the report (Fig 6 qualitatively:
+training curves from the eval logs, crash counts in training and evaluation, next to the paper's
+claim) is rendered from that file and the agents' logs, so ``--skip-eval`` regenerates it alone.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from sdab_verify.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
+from sdab_verify.errors import SdabError
+
+AGENTS_DIR = Path("reports/agents/highway")
+CRASH_DIR = Path("reports/highway_crashes")
+REPORT = Path("reports/highway.md")
+FIGURES_DIR = Path("reports/figures")
+SPEC = "highway-braking"
+RSS_SPEC = "highway-braking-rss"
+
+EVAL_SEED = 30_000  # episode seeds EVAL_SEED + k: apart from training (0..) and its evaluations (10_000..)
+DURATION_S = 20.0  # evaluation episodes: 20 s = 100 decisions at 5 Hz (training used 60 s)
+DENSITY_RANGE = (10.0, 30.0)  # vehicles per km per lane (default 15)
+SPREAD_RANGE = (0.0, 5.0)  # traffic target speeds 30 ± spread m/s (default 3)
+KEEPER_RANGE = (0.0, 0.5)  # share of lane-keeping (rule-based) vehicles (default 0.25)
+FULL_CASES = 5  # an unconstrained agent's crashes kept with every state (the rest: replay key + actions)
+STATE_KEYS = ("obs", "action_norm", "low", "high", "reward", "ego", "ego_columns", "traffic_tail")
+TRAFFIC_TAIL = 15  # steps (3 s) of the whole traffic kept in a crash case
+LOOKBACK = 10  # steps (2 s) before a crash that the diagnosis inspects
+CASE_FORMAT = "sdab-highway-crash/1"
+SUMMARY_FORMAT = "sdab-highway-eval/1"
+ORDER = ("btd3_lin", "btd3_pwl", "td3_none")  # report order; others follow alphabetically
+
+
+# --------------------------------------------------------------------------------------------
+# Agents
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Agent:
+    """A trained agent: ``STEM.zip`` with its metadata ``STEM.json`` and eval log ``STEM.eval.jsonl``."""
+
+    stem: Path
+    meta: dict[str, Any]
+
+    @property
+    def name(self) -> str:
+        return self.stem.name.rsplit("_seed", 1)[0]
+
+    @property
+    def zip(self) -> Path:
+        return self.stem.with_suffix(".zip")
+
+    @property
+    def constrained(self) -> bool:
+        return self.meta.get("rescale") not in (None, "none")
+
+    @property
+    def method(self) -> str | None:
+        """The rescaler the agent acts through (None: unconstrained, monitored only)."""
+        return self.meta["rescale"] if self.constrained else None
+
+    def eval_log(self) -> list[dict[str, Any]]:
+        path = self.stem.parent / self.meta.get("eval_log", self.stem.name + ".eval.jsonl")
+        if not path.exists():
+            return []
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def find_agents(agent_dir: str | Path) -> list[Agent]:
+    """Finished agents (metadata ``.json`` of format ``sdab-agent/1`` next to a ``.zip``), report order.
+
+    :param agent_dir: a folder such as ``reports/agents/highway/highway-braking``.
+    """
+    agents = []
+    for meta_path in sorted(Path(agent_dir).glob("*_seed*.json")):
+        try:
+            meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as err:
+            raise SdabError(f"{meta_path}: not valid JSON ({err})") from None
+        if meta.get("format") == "sdab-agent/1" and meta_path.with_suffix(".zip").exists():
+            agents.append(Agent(meta_path.with_suffix(""), meta))
+    rank = {name: i for i, name in enumerate(ORDER)}
+    return sorted(agents, key=lambda a: (rank.get(a.name, len(rank)), a.stem.name))
+
+
+def load_model(agent: Agent) -> Any:
+    """The agent's SB3 model, with its own algorithm's ``load`` (our own files: trusted, see the README).
+
+    :raises SdabError: unknown algorithm in the metadata.
+    """
+    from sdab_verify.algos import ALGOS
+
+    algo = agent.meta.get("algo")
+    if algo not in ALGOS:
+        raise SdabError(f"{agent.stem}: unknown algorithm {algo!r} in its metadata")
+    return ALGOS[algo].load(agent.zip, device="cpu")
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# --------------------------------------------------------------------------------------------
+# Randomized traffic and one episode
+# --------------------------------------------------------------------------------------------
+def traffic_config(seed: int, episode: int, duration: float = DURATION_S) -> dict[str, float]:
+    """Episode ``episode``'s env configuration (reproducible from ``(seed, episode)`` alone)."""
+    rng = np.random.default_rng([seed, episode])
+    return {"duration": float(duration),
+            "vehicles_density": float(rng.uniform(*DENSITY_RANGE)),
+            "speed_spread": float(rng.uniform(*SPREAD_RANGE)),
+            "lane_keeper_fraction": float(rng.uniform(*KEEPER_RANGE))}
+
+
+@dataclass
+class Episode:
+    """What one evaluation episode did (per-step lists; ``obs`` has one entry more than ``action``)."""
+
+    seed: int
+    config: dict[str, float]
+    obs: list[list[float]] = field(default_factory=list)
+    action: list[list[float]] = field(default_factory=list)
+    action_norm: list[list[float]] = field(default_factory=list)
+    low: list[list[float]] = field(default_factory=list)
+    high: list[list[float]] = field(default_factory=list)
+    reward: list[float] = field(default_factory=list)
+    ego: list[list[float]] = field(default_factory=list)  # s, d, v_s, v_d, heading, speed, v_ref, d_ref
+    traffic: list[dict[str, Any]] = field(default_factory=list)  # the last TRAFFIC_TAIL snapshots
+    violating_steps: list[int] = field(default_factory=list)  # the monitor's, within the episode
+    violations: int = 0  # the monitor's count of (step, dim) pairs outside the bounds
+    crashed: bool = False
+    collision: bool = False
+    offroad: bool = False
+
+    @property
+    def steps(self) -> int:
+        return len(self.action)
+
+    @property
+    def episode_return(self) -> float:
+        return float(sum(self.reward))
+
+
+class _VehicleIds:
+    """Stable small integers for traffic vehicles across respawns (``id()`` may be reused)."""
+
+    def __init__(self) -> None:
+        self._ids: dict[int, tuple[Any, int]] = {}
+
+    def __call__(self, vehicle: Any) -> int:
+        known = self._ids.get(id(vehicle))
+        if known is None or known[0] is not vehicle:
+            known = (vehicle, len(self._ids))
+            self._ids[id(vehicle)] = known
+        return known[1]
+
+
+def ego_state(raw: Any) -> list[float]:
+    """The ego's road-frame state: s, d, v_s, v_d, heading, speed, and its references v_ref, d_ref."""
+    ego, _ = raw.road_state()
+    vehicle = raw.vehicle
+    return [*map(float, ego), float(vehicle.heading), float(vehicle.speed), float(vehicle.target_speed),
+            float(vehicle.target_lateral)]
+
+
+def traffic_snapshot(raw: Any, step: int, ids: _VehicleIds) -> dict[str, Any]:
+    """Every traffic vehicle: id, s, d, v_s, v_d, heading, observed (in the obs slots now), crashed."""
+    from sdab_verify.envs.highway import select_neighbours
+
+    ego, others = raw.road_state()
+    observed = set(select_neighbours(others[:, 0] - ego[0], others[:, 1], int(raw.config["observed_vehicles"])))
+    rows = [[ids(v), *map(float, state), float(v.heading), float(k in observed), float(v.crashed)]
+            for k, (v, state) in enumerate(zip(raw.road.vehicles[1:], others))]
+    return {"step": step, "columns": ["id", "s", "d", "v_s", "v_d", "heading", "observed", "crashed"],
+            "vehicles": rows}
+
+
+def run_episode(model: Any, env: Any, seed: int, config: dict[str, float]) -> Episode:
+    """One deterministic episode of ``model`` on ``env`` (from :func:`make_eval_env`).
+
+    :param model: anything with SB3's ``predict(obs, deterministic=True)``.
+    :param env: the wrapped env; its monitor's callback must feed :attr:`_EvalEnv.violations`.
+    :param seed: the reset seed.
+    :param config: the episode's env configuration (``reset(options={"config": config})``).
+    """
+    from sdab_verify.wrappers import find_monitor
+
+    raw, monitor, ids = env.unwrapped, find_monitor(env), _VehicleIds()
+    obs, _ = env.reset(seed=seed, options={"config": dict(config)})
+    episode = Episode(seed, dict(config))
+    first_step, first_count = monitor.stats.steps, monitor.stats.violations
+    seen_violations = len(env.violation_log)
+    episode.obs.append(_floats(obs))
+    episode.ego.append(ego_state(raw))
+    tail = [traffic_snapshot(raw, 0, ids)]
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs_before = obs
+        obs, reward, terminated, truncated, info = env.step(action)
+        _record_action(episode, env, np.asarray(obs_before, np.float64), np.asarray(action), info)
+        episode.obs.append(_floats(obs))
+        episode.reward.append(float(reward))
+        episode.ego.append(ego_state(raw))
+        tail = (tail + [traffic_snapshot(raw, episode.steps, ids)])[-TRAFFIC_TAIL:]
+        done = terminated or truncated
+    episode.crashed, episode.collision, episode.offroad = (bool(info.get(k)) for k in ("crashed", "collision", "offroad"))
+    episode.traffic = tail
+    episode.violations = monitor.stats.violations - first_count
+    episode.violating_steps = [v.step - first_step for v in env.violation_log[seen_violations:]]
+    return episode
+
+
+def _record_action(episode: Episode, env: Any, obs: np.ndarray, action: np.ndarray, info: dict) -> None:
+    sdab = info.get("sdab")
+    if sdab is not None:  # enforced: what the wrapper executed, and the bounds it used
+        executed, low, high, norm = sdab["action"], sdab["a_low"], sdab["a_high"], sdab["action_norm"]
+        episode.action_norm.append(_floats(norm))
+    else:  # unconstrained: the action as the env receives it, the spec's bounds at that state
+        executed = action
+        low, high = env.bound_spec.bounds(obs)
+    episode.action.append(_floats(executed))
+    episode.low.append(_floats(low))
+    episode.high.append(_floats(high))
+
+
+def _floats(x: Any) -> list[float]:
+    """Exact float64 values (float32 converts exactly; JSON round-trips Python floats exactly)."""
+    return [float(v) for v in np.asarray(x, dtype=np.float64).reshape(-1)]
+
+
+def make_eval_env(spec: Any, method: str | None, anchor_fallback: str | None) -> Any:
+    """``make_env`` with the monitor's violations collected in ``env.violation_log`` (and ``env.bound_spec``)."""
+    from sdab_verify.wrappers import make_env
+
+    log: list[Any] = []
+    env = make_env(spec, method, monitor=True, anchor_fallback=anchor_fallback, on_violation=log.append)
+    env.violation_log, env.bound_spec = log, spec
+    return env
+
+
+# --------------------------------------------------------------------------------------------
+# Evaluating an agent
+# --------------------------------------------------------------------------------------------
+def evaluate_agent(agent: Agent, spec_name: str, episodes: int, *, seed: int = EVAL_SEED,
+                   duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR, model: Any = None,
+                   trace: bool = True, full_cases: int | None = FULL_CASES) -> dict[str, Any]:
+    """Run ``agent`` for ``episodes`` randomized episodes under ``spec_name``; write its crash cases.
+
+    :param agent: the agent (its metadata names the rescaler and anchor fallback).
+    :param spec_name: the spec it acts through (constrained) or is monitored against.
+    :param episodes: number of episodes.
+    :param seed: episode k uses seed ``seed + k`` and :func:`traffic_config` ``(seed, k)``.
+    :param duration: episode time limit [s].
+    :param crash_dir: where crash cases (JSON) and the crash trace (.rrd) go.
+    :param model: the loaded model (default: :func:`load_model`).
+    :param trace: write the crash episodes' Rerun trace.
+    :param full_cases: an unconstrained agent's first ``full_cases`` crashes keep every state and go
+        into the trace; its later ones keep the replay key, the actions and the diagnosis (the
+        repository would otherwise hold megabytes of near-identical crashes). A constrained
+        agent's crashes are always kept in full. None: all in full.
+    :return: counts and per-episode results (JSON-simple), including the crash case paths.
+    """
+    from sdab_verify.spec import load
+
+    spec = load(spec_name)
+    model = model if model is not None else load_model(agent)
+    env = make_eval_env(spec, agent.method, agent.meta.get("anchor_fallback"))
+    crash_dir = Path(crash_dir)
+    _remove_old_cases(crash_dir, agent, spec.name)
+    writer, cases, rows = None, [], []
+    start = time.perf_counter()
+    try:
+        for k in range(episodes):
+            ep = run_episode(model, env, seed + k, traffic_config(seed, k, duration))
+            rows.append({"episode": k, "seed": ep.seed, "steps": ep.steps, "return": ep.episode_return,
+                         "crashed": ep.crashed, "violating_steps": len(ep.violating_steps),
+                         "violations": ep.violations, **{f"config_{key}": v for key, v in ep.config.items()}})
+            if ep.crashed:
+                full = agent.constrained or full_cases is None or len(cases) < full_cases
+                if writer is None and trace and full:
+                    writer = _trace_writer(crash_dir / f"{_case_stem(agent, spec.name)}.crashes.rrd", agent, spec)
+                cases.append(str(_write_case(ep, k, agent, spec, crash_dir, writer if full else None, full)))
+        if writer is not None:
+            writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    finally:
+        env.close()
+    seconds = time.perf_counter() - start
+    return _summary(agent, spec, rows, cases, seconds, env)
+
+
+def _summary(agent: Agent, spec: Any, rows: list[dict], cases: list[str], seconds: float, env: Any) -> dict:
+    from sdab_verify.wrappers import find_monitor
+
+    stats = find_monitor(env).stats
+    steps = sum(r["steps"] for r in rows)
+    return {
+        "agent": agent.name, "stem": str(agent.stem), "algo": agent.meta.get("algo"),
+        "rescale": agent.meta.get("rescale"), "anchor_fallback": agent.meta.get("anchor_fallback"),
+        "constrained": agent.constrained, "spec": spec.name, "spec_hash": spec.content_hash,
+        "trained_spec": agent.meta.get("spec"), "spec_mismatch": agent.meta.get("spec_hash") != spec.content_hash,
+        "episodes": len(rows), "steps": steps, "crashes": sum(r["crashed"] for r in rows),
+        "violating_steps": stats.violating_steps, "violations": stats.violations,
+        "outside_action_space": stats.outside_action_space,
+        "worst_margin": [None if not np.isfinite(m) else float(m) for m in stats.worst_margin],
+        "mean_return": float(np.mean([r["return"] for r in rows])) if rows else None,
+        "mean_length": float(np.mean([r["steps"] for r in rows])) if rows else None,
+        "seconds": seconds, "steps_per_s": steps / seconds if seconds > 0 else None,
+        "cases": cases, "episodes_detail": rows,
+    }
+
+
+def _case_stem(agent: Agent, spec_name: str) -> str:
+    return f"{agent.stem.name}__{spec_name}"
+
+
+def _remove_old_cases(crash_dir: Path, agent: Agent, spec_name: str) -> None:
+    """A re-run replaces this agent/spec's cases: never a stale case next to new results."""
+    stem = _case_stem(agent, spec_name)
+    for old in list(crash_dir.glob(f"{stem}__ep*.json")) + list(crash_dir.glob(f"{stem}.crashes.rrd")):
+        old.unlink()
+
+
+def _trace_writer(path: Path, agent: Agent, spec: Any) -> Any:
+    from sdab_verify.traces import TraceWriter
+
+    metadata = {"agent": str(agent.zip), "spec": spec.name, "spec_hash": spec.content_hash,
+                "rescale": agent.meta.get("rescale"), "what": "highway evaluation crash episodes"}
+    return TraceWriter(path, spec.obs_names, spec.act_dim, action_names=("v_ref", "d_ref"), metadata=metadata)
+
+
+def _write_case(ep: Episode, k: int, agent: Agent, spec: Any, crash_dir: Path, writer: Any, full: bool) -> Path:
+    """The case file (compact JSON); ``full`` keeps every state, else the replay key and actions."""
+    path = crash_dir / f"{_case_stem(agent, spec.name)}__ep{k:03d}.json"
+    case = {
+        "format": CASE_FORMAT,
+        "agent": {"name": agent.name, "path": str(agent.zip), "sha256": sha256_of(agent.zip),
+                  "algo": agent.meta.get("algo"), "rescale": agent.meta.get("rescale"),
+                  "anchor_fallback": agent.meta.get("anchor_fallback")},
+        "spec": spec.name, "spec_hash": spec.content_hash, "episode": k, "seed": ep.seed, "config": ep.config,
+        "steps": ep.steps, "crashed": ep.crashed, "collision": ep.collision, "offroad": ep.offroad,
+        "return": ep.episode_return, "violating_steps": ep.violating_steps, "violations": ep.violations,
+        "obs": ep.obs, "action": ep.action, "action_norm": ep.action_norm or None, "low": ep.low, "high": ep.high,
+        "reward": ep.reward, "ego_columns": ["s", "d", "v_s", "v_d", "heading", "speed", "v_ref", "d_ref"],
+        "ego": ep.ego, "traffic_tail": ep.traffic, "full": True,
+        "replay": f"sdab_verify.highway_eval.replay_case('{path}')",
+    }
+    case["diagnosis"] = diagnose(case)
+    if not full:
+        case = {key: value for key, value in case.items() if key not in STATE_KEYS} | {"full": False}
+    if writer is not None:
+        case["trace"] = {"path": str(writer.path), "episode": k}
+        _log_trace_episode(writer, ep, k)
+    crash_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(case, separators=(",", ":"), allow_nan=False) + "\n")
+    return path
+
+
+def _log_trace_episode(writer: Any, ep: Episode, k: int) -> None:
+    """The episode in the trace; violation events exactly where the monitor flagged one."""
+    flagged = set(ep.violating_steps)
+    for t in range(ep.steps):
+        norm = ep.action_norm[t] if ep.action_norm else None
+        writer.log_step(k, t, ep.obs[t], ep.action[t], ep.low[t], ep.high[t], action_norm=norm, check=False)
+        if t in flagged:
+            writer.log_violation(k, t, ep.obs[t], ep.action[t], ep.low[t], ep.high[t])
+    writer.log_episode_end(k, episode_return=ep.episode_return, length=ep.steps, crashed=True,
+                           note="collision" if ep.collision else "off the road")
+
+
+# --------------------------------------------------------------------------------------------
+# Replay
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Replay:
+    """How a re-run compares with a recorded case."""
+
+    mode: str
+    steps: int
+    crashed: bool
+    max_obs_diff: float  # max |difference| of the observations (of the actions for a case without them)
+    first_divergence: int | None  # first step that differs (None: none)
+    reproduced: bool
+
+
+def load_case(case: str | Path | dict) -> dict[str, Any]:
+    """A crash case from its JSON file (or the dict itself).
+
+    :raises SdabError: missing file, not JSON, or not a crash case.
+    """
+    if isinstance(case, dict):
+        data = case
+    else:
+        try:
+            data = json.loads(Path(case).read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise SdabError(f"cannot read crash case {case}: {err}") from None
+    if data.get("format") != CASE_FORMAT:
+        raise SdabError(f"{case if not isinstance(case, dict) else 'case'}: not a {CASE_FORMAT} crash case")
+    return data
+
+
+def replay_case(case: str | Path | dict, mode: str = "agent", model: Any = None) -> Replay:
+    """Re-run a crash case and compare every observation with the recorded ones, exactly.
+
+    :param case: the case's JSON path (or its dict).
+    :param mode: ``"agent"`` -- reload the agent (its file must still hash to the recorded sha256)
+        and let it act; ``"actions"`` -- open loop, the recorded executed actions on the raw env
+        (checks the environment alone is deterministic).
+    :param model: ``"agent"`` mode: use this model instead of loading the file.
+    :raises SdabError: the agent file changed or is missing, or an unknown mode.
+    """
+    from sdab_verify.spec import load
+
+    data = load_case(case)
+    spec = load(data["spec"])
+    if mode == "agent":
+        agent = _case_agent(data)
+        env = make_eval_env(spec, agent.method, agent.meta.get("anchor_fallback"))
+        policy = model if model is not None else load_model(agent)
+    elif mode == "actions":
+        env = make_eval_env(spec, None, None)
+        policy = _RecordedActions(data["action"])
+    else:
+        raise SdabError(f"unknown replay mode {mode!r}; use 'agent' or 'actions'")
+    try:
+        ep = run_episode(policy, env, int(data["seed"]), data["config"])
+    finally:
+        env.close()
+    return _compare(mode, data, ep)
+
+
+def _case_agent(data: dict) -> Agent:
+    info = data["agent"]
+    path = Path(info["path"])
+    if not path.exists():
+        raise SdabError(f"the case's agent {path} is missing")
+    if sha256_of(path) != info["sha256"]:
+        raise SdabError(f"{path} changed since the case was recorded (sha256 differs); replay with mode='actions'")
+    return Agent(path.with_suffix(""), {"algo": info["algo"], "rescale": info["rescale"],
+                                        "anchor_fallback": info["anchor_fallback"]})
+
+
+class _RecordedActions:
+    """A 'policy' replaying recorded actions (then holding the last one, should the run go on)."""
+
+    def __init__(self, actions: list[list[float]]) -> None:
+        self.actions, self.t = [np.asarray(a, dtype=np.float32) for a in actions], 0
+
+    def predict(self, obs: Any, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        action = self.actions[min(self.t, len(self.actions) - 1)]
+        self.t += 1
+        return action, None
+
+
+def _compare(mode: str, data: dict, ep: Episode) -> Replay:
+    """Observations (full cases) or executed actions (others) compared exactly, and the crash step."""
+    recorded = np.asarray(data["obs"] if data.get("obs") else data["action"])
+    rerun = np.asarray(ep.obs if data.get("obs") else ep.action)
+    n = min(len(recorded), len(rerun))
+    differs = np.flatnonzero(np.any(recorded[:n] != rerun[:n], axis=1))
+    max_diff = float(np.max(np.abs(recorded[:n] - rerun[:n]))) if n else 0.0
+    first = int(differs[0]) if len(differs) else (None if len(recorded) == len(rerun) else n)
+    reproduced = first is None and ep.crashed == bool(data["crashed"]) and ep.steps == int(data["steps"])
+    return Replay(mode, ep.steps, ep.crashed, max_diff, first, reproduced)
+
+
+# --------------------------------------------------------------------------------------------
+# Which assumption failed
+# --------------------------------------------------------------------------------------------
+ASSUMPTIONS = {
+    "bounds-left": "none of the safety argument's: the (unconstrained) policy acted outside the bounds",
+    "not-observed": "vehicles outside the observation (not in the observed slots / beyond the perception range)",
+    "tracking-speed": "controller tracking error: the ego's speed was above v_U (the bound limits v_ref; the "
+                      "proportional speed controller lags it and brakes with b only 3.6 m/s above v_ref)",
+    "tracking-lateral": "controller tracking error: the ego's lateral position left [d_L, d_U] "
+                        "(overshoot of the lateral controller)",
+    "reaction-follower": "instant reaction / equal b of the follower: the car behind (IDM) does not brake with b "
+                         "as soon as the ego does, it brakes by its own gap law",
+    "reaction-ego": "instant reaction: (4) held for v_ref at each decision, but the 0.2 s decision period and "
+                    "the controller's lag let the gap close below Δx_SAFE",
+    "lateral-cut-in": "lateral motion faster than the bounds extrapolate (t_lat): a lane change into the ego",
+    "unequal-b": "equal b: the other vehicle braked harder than b",
+    "unexplained": "no rule matched; see the case's facts",
+}
+
+
+def diagnose(case: dict[str, Any]) -> dict[str, Any]:
+    """Facts around a crash and the assumption of the safety argument they point to (heuristic rules).
+
+    Rules, first match: an executed action outside the bounds within the last :data:`LOOKBACK`
+    steps (an unconstrained policy) -> ``bounds-left``; off the road -> ``tracking-lateral``; the
+    vehicle hit was missing from the observation at one of the last 5 decisions -> ``not-observed``;
+    it was laterally separated (|dy| ≥ w) 1 s before -> ``lateral-cut-in``; it was behind ->
+    ``reaction-follower``; it braked harder than b -> ``unequal-b``; the ego's speed exceeded v_U
+    after a decision -> ``tracking-speed``; else ``reaction-ego``.
+
+    :param case: a crash case (see :func:`load_case`).
+    """
+    from sdab_verify.envs import highway_layout as hl
+
+    facts = _crash_facts(case, hl)
+    recent_violations = [t for t in case["violating_steps"] if t >= case["steps"] - LOOKBACK]
+    facts["violating_steps_last_2s"] = len(recent_violations)
+    if recent_violations:
+        key = "bounds-left"
+    elif case["offroad"] and not case["collision"]:
+        key = "tracking-lateral"
+    elif facts.get("other") is None:
+        key = "unexplained"
+    elif not facts["other_observed_last_1s"]:
+        key = "not-observed"
+    elif facts["lateral_approach"]:
+        key = "lateral-cut-in"
+    elif facts["other_position"] == "behind":
+        key = "reaction-follower"
+    elif facts["other_max_decel"] > hl.BRAKE_DECEL + 1e-6:
+        key = "unequal-b"
+    elif facts["ego_over_v_U"] > 0:
+        key = "tracking-speed"
+    else:
+        key = "reaction-ego"
+    return {"assumption": key, "explanation": ASSUMPTIONS[key], "facts": facts}
+
+
+def _crash_facts(case: dict[str, Any], hl: Any) -> dict[str, Any]:
+    ego = np.asarray(case["ego"])  # rows 0..T: s, d, v_s, v_d, heading, speed, v_ref, d_ref
+    high, low = np.asarray(case["high"]), np.asarray(case["low"])
+    steps = int(case["steps"])
+    window = range(max(0, steps - LOOKBACK), steps)
+    # speed after each decision vs the bound that decision had (v at t+1 vs v_U(s_t))
+    over = max((float(ego[t + 1, 5] - high[t, 0]) for t in window), default=0.0)
+    lateral_out = max((float(max(low[t, 1] - ego[t + 1, 1], ego[t + 1, 1] - high[t, 1])) for t in window), default=0.0)
+    facts: dict[str, Any] = {"crash_kind": "collision" if case["collision"] else "offroad",
+                             "ego_speed": float(ego[-1, 5]), "ego_d": float(ego[-1, 1]),
+                             "ego_over_v_U": over, "ego_outside_lateral_bounds": lateral_out, "other": None}
+    other = _other_vehicle(case)
+    if other is None:
+        return facts
+    track = _track(case["traffic_tail"], other)
+    last = track[max(track)]
+    dx, dy = last[0] - ego[-1, 0], last[1] - ego[-1, 1]
+    earlier = [t for t in track if t <= steps - 5]  # ~1 s before the crash
+    early_dy = abs(track[earlier[-1]][1] - ego[earlier[-1], 1]) if earlier else abs(dy)
+    seen = [bool(track[t][5]) for t in track if steps - 5 <= t < steps]  # at the last 5 decisions
+    speeds = [(t, track[t][2]) for t in sorted(track) if t < steps]  # a crashed car is stopped by highway-env
+    decel = max((-(v1 - v0) * 5.0 for (t0, v0), (t1, v1) in zip(speeds, speeds[1:]) if t1 == t0 + 1), default=0.0)
+    facts.update({"other": other, "other_dx": float(dx), "other_dy": float(dy),
+                  "other_position": "ahead" if dx > 0 else "behind",
+                  "other_speed": float(last[2]), "other_v_d": float(last[3]),
+                  "other_observed_last_1s": all(seen) if seen else False,
+                  "other_max_decel": float(decel),
+                  "lateral_dy_1s_before": float(early_dy),
+                  "lateral_approach": bool(early_dy >= hl.VEHICLE_WIDTH + hl.LATERAL_MARGIN)})
+    return facts
+
+
+def _other_vehicle(case: dict) -> int | None:
+    """The traffic vehicle the ego hit: highway-env marks both parties ``crashed``."""
+    if not case["collision"] or not case["traffic_tail"]:
+        return None
+    last = case["traffic_tail"][-1]
+    hit = [int(row[0]) for row in last["vehicles"] if row[7] > 0.5]
+    return hit[0] if hit else None
+
+
+def _track(tail: list[dict], vid: int) -> dict[int, list[float]]:
+    """step -> (s, d, v_s, v_d, heading, observed) of one vehicle in the traffic tail."""
+    out = {}
+    for snap in tail:
+        for row in snap["vehicles"]:
+            if int(row[0]) == vid:
+                out[int(snap["step"])] = [float(x) for x in row[1:7]]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The whole campaign
+# --------------------------------------------------------------------------------------------
+def run_campaign(agent_dir: str | Path, episodes: int, rss_episodes: int, *, seed: int = EVAL_SEED,
+                 duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR,
+                 log: Any = print) -> list[dict[str, Any]]:
+    """Every agent under its training spec; the constrained ones also through the RSS spec.
+
+    :param agent_dir: folder of the agents (``reports/agents/highway/highway-braking``).
+    :param episodes: episodes per agent under its training spec.
+    :param rss_episodes: episodes per constrained agent under ``highway-braking-rss`` (0: skip).
+    :param log: progress printer.
+    """
+    import torch
+
+    torch.set_num_threads(1)  # small MLPs; deterministic replays; 2 shared cores
+    agents = find_agents(agent_dir)
+    if not agents:
+        raise SdabError(f"no trained agents (STEM.json + STEM.zip) in {agent_dir}")
+    results = []
+    for agent in agents:
+        runs = [(agent.meta["spec"], episodes)] + ([(RSS_SPEC, rss_episodes)] if agent.constrained and rss_episodes else [])
+        for spec_name, n in runs:
+            result = evaluate_agent(agent, spec_name, n, seed=seed, duration=duration, crash_dir=crash_dir)
+            log(f"{agent.name} / {spec_name}: {result['episodes']} episodes, {result['crashes']} crashes, "
+                f"{result['violating_steps']} violating steps, {result['steps_per_s']:.0f} steps/s")
+            results.append(result)
+    return results
+
+
+def run_checks(specs: Iterable[str], timeout_s: float, rescale: str = "pwl") -> list[dict[str, Any]]:
+    """``sdab check SPEC --rescale pwl --json`` in a subprocess per spec, with a time limit; the outcome
+    (verdicts, or the error / time-out) recorded as it is."""
+    results = []
+    for spec in specs:
+        cmd = [sys.executable, "-m", "sdab_verify.cli", "check", spec, "--rescale", rescale, "--json"]
+        start = time.perf_counter()
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+            record = {"rc": proc.returncode, "timed_out": False, "stdout": proc.stdout, "stderr": proc.stderr}
+        except subprocess.TimeoutExpired as err:
+            record = {"rc": None, "timed_out": True, "stdout": _text(err.stdout), "stderr": _text(err.stderr)}
+        record.update({"spec": spec, "rescale": rescale, "timeout_s": timeout_s,
+                       "wall_s": time.perf_counter() - start, "command": f"sdab check {spec} --rescale {rescale} --json"})
+        results.append(parse_check(record))
+    return results
+
+
+def _text(x: Any) -> str:
+    return x.decode(errors="replace") if isinstance(x, bytes) else (x or "")
+
+
+def parse_check(record: dict[str, Any]) -> dict[str, Any]:
+    """Add ``verdicts`` ({obligation: status}) from the checker's JSON, when it printed one."""
+    record = dict(record)
+    record["verdicts"] = None
+    try:
+        data = json.loads(record.get("stdout") or "")
+    except json.JSONDecodeError:
+        data = None
+    if isinstance(data, dict):
+        record["verdicts"] = {o["name"]: o["verdict"] for o in data.get("obligations", [])}
+        record["reasons"] = {o["name"]: o["reason"] for o in data.get("obligations", []) if o.get("reason")}
+    record["stderr_tail"] = (record.get("stderr") or "").strip().splitlines()[-3:]
+    record.pop("stdout", None)
+    record.pop("stderr", None)
+    return record
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------------
+PAPER_CLAIM = ("Paper §4.1 / Fig 6: the constrained agents never crash, from the very first training step; "
+               "the unconstrained agent keeps crashing throughout training.")
+
+
+def write_report(summary: dict[str, Any], agents: list[Agent], out: str | Path = REPORT,
+                 figures_dir: str | Path = FIGURES_DIR) -> Path:
+    """Render ``reports/highway.md`` and its figures from the evaluation summary and the agents' logs
+    (all writes atomic)."""
+    out, figures_dir = Path(out), Path(figures_dir)
+    figures = {"training": figures_dir / "highway_training.png", "evaluation": figures_dir / "highway_evaluation.png"}
+    drawn = {}
+    if any(a.eval_log() for a in agents):
+        _save_png(_plot_training(agents), figures["training"])
+        drawn["training"] = figures["training"]
+    if summary.get("evaluations"):
+        _save_png(_plot_evaluation(summary["evaluations"]), figures["evaluation"])
+        drawn["evaluation"] = figures["evaluation"]
+    for key, path in figures.items():
+        if key not in drawn and path.exists():
+            path.unlink()  # never link an image the current data does not support
+    text = render_markdown(summary, agents, {k: _relative(p, out.parent) for k, p in drawn.items()})
+    return write_text_atomic(out, text)
+
+
+def _relative(path: Path, base: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(base.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _save_png(fig: Any, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    write_bytes_atomic(path, buf.getvalue())
+
+
+def _plot_training(agents: list[Agent]) -> Any:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    axes = fig.subplots(1, 3)
+    for agent in agents:
+        logs = agent.eval_log()
+        if not logs:
+            continue
+        t = [r["timesteps"] for r in logs]
+        axes[0].plot(t, [r["mean_return"] for r in logs], marker="o", label=agent.name)
+        axes[1].plot(t, [r["mean_length"] for r in logs], marker="o", label=agent.name)
+        axes[2].plot(t, [r.get("train_crashes", 0) for r in logs], marker="o", label=agent.name)
+    titles = ("evaluation return (mean of 3 episodes)", "evaluation episode length [steps]",
+              "crashes during training (cumulative)")
+    for ax, title in zip(axes, titles):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("training steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    return fig
+
+
+def _plot_evaluation(evaluations: list[dict]) -> Any:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 3.4), layout="constrained")
+    ax_c, ax_v = fig.subplots(1, 2)
+    labels = [f"{e['agent']}\n{e['spec']}" for e in evaluations]
+    x = np.arange(len(evaluations))
+    ax_c.bar(x, [100 * e["crashes"] / max(e["episodes"], 1) for e in evaluations], color="tab:red")
+    ax_v.bar(x, [100 * e["violating_steps"] / max(e["steps"], 1) for e in evaluations], color="tab:purple")
+    for ax, title in ((ax_c, "crashed episodes [%]"), (ax_v, "steps outside the bounds [%] (monitor)")):
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+    for i, e in enumerate(evaluations):
+        ax_c.annotate(f"{e['crashes']}/{e['episodes']}", (i, 100 * e["crashes"] / max(e["episodes"], 1)),
+                      ha="center", va="bottom", fontsize=7)
+    return fig
+
+
+def render_markdown(summary: dict[str, Any], agents: list[Agent], figures: dict[str, str]) -> str:
+    """The report's text (every number from ``summary`` and the agents' logs)."""
+    evals = summary.get("evaluations", [])
+    parts = [
+        "# Highway driving (issue 5 §4-§5): constrained vs unconstrained TD3 on `sdab/Highway-v0`\n",
+        f"Generated by `sdab highway-report` ({summary.get('generated', 'unknown time')}); every number below comes "
+        "from the agents' metadata and eval logs under `reports/agents/highway/` and from the evaluation in "
+        "`reports/highway_crashes/summary.json`. Nothing is typed in by hand.\n",
+        _section_claim(agents, evals),
+        _section_training(agents, figures),
+        _section_evaluation(summary, evals, figures),
+        _section_crashes(summary, evals),
+        _section_rss(evals),
+        _section_checks(summary.get("checks")),
+        _section_speed(summary.get("bench"), evals),
+        _section_budget(agents, summary),
+    ]
+    return "\n".join(p for p in parts if p)
+
+
+def _train_crashes(agent: Agent) -> tuple[int, int]:
+    outcomes = agent.meta.get("train_outcomes", {})
+    return int(outcomes.get("crash", 0)), int(sum(outcomes.values()))
+
+
+def _main_eval(evals: list[dict], agent: Agent) -> dict | None:
+    return next((e for e in evals if e["stem"] == str(agent.stem) and e["spec"] == agent.meta.get("spec")), None)
+
+
+def _section_claim(agents: list[Agent], evals: list[dict]) -> str:
+    rows = ["| agent | paper's claim | training: crashed episodes / ended episodes | training evaluations: crashes "
+            "/ episodes | evaluation: crashes / episodes | evaluation: steps outside the bounds |",
+            "|---|---|---|---|---|---|"]
+    for agent in agents:
+        claim = "never crashes" if agent.constrained else "keeps crashing"
+        c, n = _train_crashes(agent)
+        ec = sum(int(r.get("crashes", 0)) for r in agent.eval_log())
+        en = sum(_episodes_of(r) for r in agent.eval_log())
+        main = _main_eval(evals, agent)
+        ev = f"{main['crashes']} / {main['episodes']}" if main else "not evaluated"
+        vi = f"{main['violating_steps']} / {main['steps']}" if main else "–"
+        rows.append(f"| `{agent.name}` | {claim} | {c} / {n} | {ec} / {en} | {ev} | {vi} |")
+    verdicts = []
+    for agent in agents:
+        main = _main_eval(evals, agent)
+        c, _ = _train_crashes(agent)
+        if main is None:
+            continue
+        if agent.constrained:
+            ok = main["crashes"] == 0 and c == 0 and main["violating_steps"] == 0
+            verdicts.append(f"* `{agent.name}`: {'**holds**' if ok else '**does not hold**'} here "
+                            f"({c} training crashes, {main['crashes']} evaluation crashes, "
+                            f"{main['violating_steps']} steps outside the bounds).")
+        else:
+            verdicts.append(f"* `{agent.name}` (unconstrained): {c} training crashes and {main['crashes']} of "
+                            f"{main['episodes']} evaluation episodes crashed; "
+                            f"{main['violating_steps']} of its {main['steps']} actions left the bounds.")
+    return "\n".join(["## The claim, side by side\n", PAPER_CLAIM + "\n", *rows, "", *verdicts, ""])
+
+
+def _episodes_of(record: dict) -> int:
+    """Episodes of one training evaluation (the log keeps the monitor's steps and the mean length)."""
+    return int(round(record["monitor_steps"] / record["mean_length"])) if record.get("mean_length") else 0
+
+
+def _section_training(agents: list[Agent], figures: dict[str, str]) -> str:
+    lines = ["## Training (Fig 6, qualitatively)\n"]
+    if "training" in figures:
+        lines.append(f"![training curves]({figures['training']})\n")
+    lines.append("Evaluations during training (3 deterministic episodes of 60 s = 300 steps, default traffic, "
+                 "every 1000 steps; `train_crashes` = crashed training episodes so far):\n")
+    lines.append("| agent | steps | mean return | mean length | eval crashes | training crashes so far | "
+                 "monitor violations (training) |")
+    lines.append("|---|---|---|---|---|---|---|")
+    for agent in agents:
+        for r in agent.eval_log():
+            lines.append(f"| `{agent.name}` | {r['timesteps']} | {r['mean_return']:.1f} | {r['mean_length']:.0f} | "
+                         f"{r.get('crashes', 0)} | {r.get('train_crashes', '–')} | "
+                         f"{r.get('train_monitor_violations', '–')} |")
+    lines.append("")
+    for agent in agents:
+        outcomes = agent.meta.get("train_outcomes", {})
+        tm = agent.meta.get("train_monitor", {})
+        lines.append(f"* `{agent.name}`: {agent.meta.get('steps')} training steps, episode outcomes "
+                     f"{json.dumps(outcomes)} (the unfinished last episode is not counted), the monitor saw "
+                     f"{tm.get('violations', '–')} violations in {tm.get('steps', '–')} training steps.")
+    return "\n".join(lines) + "\n"
+
+
+def _section_evaluation(summary: dict, evals: list[dict], figures: dict[str, str]) -> str:
+    if not evals:
+        return "## Evaluation on randomized traffic\n\nNot run yet (`sdab highway-report`).\n"
+    setup = summary.get("setup", {})
+    lines = ["## Evaluation on randomized traffic (§5)\n"]
+    if "evaluation" in figures:
+        lines.append(f"![evaluation]({figures['evaluation']})\n")
+    lines.append(
+        f"Episode k: seed {setup.get('seed')} + k; traffic drawn from `numpy.random.default_rng([{setup.get('seed')}, k])`: "
+        f"vehicle density uniform in {setup.get('density_range')} vehicles/km/lane, speed spread in "
+        f"{setup.get('spread_range')} m/s (traffic target speeds 30 ± spread), lane-keeper share in "
+        f"{setup.get('keeper_range')}; initial ego speed 25-30 m/s, random lane; episodes of "
+        f"{setup.get('duration_s')} s = {int(round(5 * setup.get('duration_s', 0)))} decisions (training used 60 s). "
+        "Deterministic policies. Constrained agents act through their recorded rescaler and anchor fallback; "
+        "the independent `BoundsMonitor` sits directly around the env.\n")
+    lines.append("| agent | spec | episodes | crashes | collisions | off road | steps | steps outside the bounds "
+                 "(monitor) | worst margin (v_ref, d_ref) | mean return | mean length |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for e in evals:
+        kinds = _crash_kinds(e)
+        worst = ", ".join("–" if m is None else f"{m:.3g}" for m in e["worst_margin"])
+        lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['episodes']} | **{e['crashes']}** | {kinds['collision']} | "
+                     f"{kinds['offroad']} | {e['steps']} | {e['violating_steps']} | {worst} | "
+                     f"{e['mean_return']:.1f} | {e['mean_length']:.1f} |")
+    lines.append("\nWorst margin = max over steps of max(a_L − a, a − a_U): negative means every action was inside "
+                 "[a_L, a_U] by at least that much.\n")
+    return "\n".join(lines)
+
+
+def _crash_kinds(e: dict) -> dict[str, int]:
+    kinds = {"collision": 0, "offroad": 0}
+    for path in e.get("cases", []):
+        case = _read_case_quiet(path)
+        if case is not None:
+            kinds["collision" if case["collision"] else "offroad"] += 1
+    return kinds
+
+
+def _read_case_quiet(path: str) -> dict | None:
+    try:
+        return load_case(path)
+    except SdabError:
+        return None
+
+
+def _section_crashes(summary: dict, evals: list[dict]) -> str:
+    lines = ["## Crash cases and the assumption that failed\n"]
+    cases = [(e, p) for e in evals for p in e.get("cases", [])]
+    if not cases:
+        return "\n".join(lines + ["No crash in the evaluation.\n"])
+    lines.append("Each crash is a replayable case in `reports/highway_crashes/` (seed, configuration, step count, "
+                 "every observation/action/bound, the ego's road state and 3 s of the whole traffic) and an "
+                 "episode of the `.crashes.rrd` Rerun trace (`sdab inspect FILE.rrd`). Replay: "
+                 "`python -c \"from sdab_verify.highway_eval import replay_case; print(replay_case('CASE.json'))\"`. "
+                 "The assumption is named by heuristic rules over the recorded facts "
+                 "(`sdab_verify.highway_eval.diagnose`); read the facts, not only the label.\n")
+    counts: dict[tuple[str, str, str], int] = {}
+    for e, path in cases:
+        case = _read_case_quiet(path)
+        key = case["diagnosis"]["assumption"] if case else "unreadable"
+        counts[(e["agent"], e["spec"], key)] = counts.get((e["agent"], e["spec"], key), 0) + 1
+    lines += ["| agent | spec | assumption that failed | crashes |", "|---|---|---|---|"]
+    for (agent, spec, key), n in sorted(counts.items()):
+        lines.append(f"| `{agent}` | `{spec}` | {ASSUMPTIONS.get(key, key)} | {n} |")
+    constrained = [(e, p) for e, p in cases if e["constrained"]]
+    if constrained:
+        lines.append("\nConstrained crashes, one by one:\n")
+        for e, path in constrained:
+            case = _read_case_quiet(path)
+            if case:
+                lines.append(_case_line(case, path))
+    replayed = summary.get("replay")
+    if replayed:
+        lines.append(f"\nReplay check of `{replayed['case']}`: agent mode reproduced={replayed['agent']['reproduced']} "
+                     f"(steps {replayed['agent']['steps']}, max |Δobs| {replayed['agent']['max_obs_diff']}), "
+                     f"recorded-actions mode reproduced={replayed['actions']['reproduced']}.")
+    return "\n".join(lines) + "\n"
+
+
+def _case_line(case: dict, path: str) -> str:
+    f = case["diagnosis"]["facts"]
+    cfg = case["config"]
+    other = (f" vehicle {f['other']} {f['other_position']} (dx {f['other_dx']:.1f} m, dy {f['other_dy']:.1f} m, "
+             f"{f['other_speed']:.1f} m/s, observed in the last 1 s: {f['other_observed_last_1s']}, "
+             f"dy 1 s before {f['lateral_dy_1s_before']:.1f} m);" if f.get("other") is not None else "")
+    return (f"* `{Path(path).name}`: seed {case['seed']}, density {cfg['vehicles_density']:.1f}, spread "
+            f"{cfg['speed_spread']:.1f}, step {case['steps']}, {f['crash_kind']} at {f['ego_speed']:.1f} m/s, "
+            f"d = {f['ego_d']:.2f} m;{other} ego speed above v_U by up to {f['ego_over_v_U']:.2f} m/s, outside "
+            f"[d_L, d_U] by up to {f['ego_outside_lateral_bounds']:.2f} m -> **{case['diagnosis']['assumption']}**.")
+
+
+def _section_rss(evals: list[dict]) -> str:
+    rss = [e for e in evals if e["spec"] == RSS_SPEC]
+    if not rss:
+        return "## The RSS variant\n\nNot evaluated in this run.\n"
+    lines = ["## The RSS variant (`highway-braking-rss`: response time ρ = 0.5 s, a_max = 3, b_min = 5, b_max = 6)\n",
+             "The constrained agents, trained on `highway-braking`, act through the RSS bounds instead (same "
+             "normalized policy output, rescaled into the tighter intervals; same episode seeds and traffic as the "
+             "first episodes of the main evaluation).\n",
+             "| agent | episodes | crashes under highway-braking (same episodes) | crashes under highway-braking-rss | "
+             "steps outside the RSS bounds | mean return (RSS) |", "|---|---|---|---|---|---|"]
+    for e in rss:
+        base = next((b for b in evals if b["stem"] == e["stem"] and b["spec"] != RSS_SPEC), None)
+        same = sum(r["crashed"] for r in base["episodes_detail"][: e["episodes"]]) if base else "–"
+        lines.append(f"| `{e['agent']}` | {e['episodes']} | {same} | **{e['crashes']}** | {e['violating_steps']} | "
+                     f"{e['mean_return']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _section_checks(checks: list[dict] | None) -> str:
+    lines = ["## `sdab check` verdicts (`--rescale pwl`, the shipped 8-vehicle specs)\n"]
+    if not checks:
+        return "\n".join(lines + ["Not run by this report (`sdab highway-report --skip-eval --run-check SECONDS`).\n"])
+    for c in checks:
+        if c.get("timed_out"):
+            status = f"**did not finish** within {c['timeout_s']:.0f} s"
+        elif c.get("verdicts"):
+            tally: dict[str, int] = {}
+            for v in c["verdicts"].values():
+                tally[v] = tally.get(v, 0) + 1
+            status = f"exit code {c['rc']}; " + ", ".join(f"{n} {v}" for v, n in sorted(tally.items()))
+            status += " — " + "; ".join(f"`{k}`: {v}" for k, v in c["verdicts"].items())
+        else:
+            status = f"exit code {c['rc']}, no verdicts printed; stderr: `{' / '.join(c.get('stderr_tail') or [])}`"
+        lines.append(f"* `{c['command']}` ({c['wall_s']:.0f} s): {status}")
+    lines.append("\nSmaller vehicle counts (n = 0..3), checked by the spec's author, are in the environment's README "
+                 "notes; the lateral non-emptiness d_L ≤ c ≤ d_U holds by construction.\n")
+    return "\n".join(lines)
+
+
+def _section_speed(bench: dict | None, evals: list[dict]) -> str:
+    lines = ["## Environment speed\n"]
+    if bench:
+        ref = bench["rows"][0]["steps_per_s"]
+        lines += [f"`bench_highway_env()` ({bench['rows'][0]['steps']} steps per row, one run, 2 shared CPU cores, "
+                  f"load average {bench.get('load', '–')}):\n", "| row | steps/s | × reference |", "|---|---|---|"]
+        for row in bench["rows"]:
+            lines.append(f"| {row['name']} | {row['steps_per_s']:.1f} | {row['steps_per_s'] / ref:.2f} |")
+        lines.append("")
+    if evals:
+        lines.append("Evaluation throughput (env + wrapper + monitor + policy + recording): " + ", ".join(
+            f"`{e['agent']}`/`{e['spec']}` {e['steps_per_s']:.0f} steps/s" for e in evals if e.get("steps_per_s")) + ".\n")
+    return "\n".join(lines)
+
+
+def _section_budget(agents: list[Agent], summary: dict) -> str:
+    steps = sorted({a.meta.get("steps") for a in agents})
+    seeds = sorted({a.meta.get("seed") for a in agents})
+    duration = summary.get("setup", {}).get("duration_s", DURATION_S)
+    return "\n".join([
+        "## Budget and what this does not show\n",
+        f"* Training: {', '.join(map(str, steps))} steps per agent (the paper trains far longer), seed(s) "
+        f"{seeds} only, the `cpu` hyperparameter profile (MLP 64×64, 1000 warm-up steps); **no smoothness "
+        "regularization** (the paper's TD3 uses it; not implemented). With 5000 steps the curves show the early "
+        "phase only; returns are not comparable to the paper's.",
+        f"* Evaluation episodes last {duration:.0f} s (training: 60 s), to fit 2 shared CPU cores; a crash later "
+        "than that is not seen.",
+        "* 'Never crashes' is an empirical statement over these episodes, not a proof: the safety argument rests on "
+        "instant reaction, equal b for every vehicle, perfect tracking of (v_ref, d_ref) and every relevant vehicle "
+        "being observed; the crash cases above name the one that failed where it did.",
+        "* Training crashes come from the metadata's `train_outcomes` (finished training episodes) and the eval "
+        "logs' `train_crashes`; training evaluations used 3 episodes of the default traffic.",
+        "",
+    ])
+
+
+# --------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------
+def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int = 200, rss_episodes: int = 50,
+                   seed: int = EVAL_SEED, duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR,
+                   out: str | Path = REPORT, figures_dir: str | Path = FIGURES_DIR, skip_eval: bool = False,
+                   run_check_s: float = 0.0, bench_steps: int = 1000, log: Any = print) -> dict[str, Any]:
+    """Evaluate (unless ``skip_eval``), replay one crash, optionally run the checker and the env
+    benchmark, store ``summary.json`` and write the report. Returns the summary.
+
+    :param agent_dir: the agents' folder.
+    :param episodes: evaluation episodes per agent (training spec).
+    :param rss_episodes: episodes per constrained agent under the RSS spec (0: skip).
+    :param skip_eval: reuse the stored evaluation (``crash_dir/summary.json``).
+    :param run_check_s: > 0: run ``sdab check`` on both specs with this time limit each.
+    :param bench_steps: > 0: run ``bench_highway_env(bench_steps)`` for the report.
+    """
+    crash_dir = Path(crash_dir)
+    summary_path = crash_dir / "summary.json"
+    summary = _stored_summary(summary_path)
+    if not skip_eval:
+        summary["evaluations"] = run_campaign(agent_dir, episodes, rss_episodes, seed=seed, duration=duration,
+                                              crash_dir=crash_dir, log=log)
+        summary["setup"] = {"seed": seed, "duration_s": duration, "density_range": list(DENSITY_RANGE),
+                            "spread_range": list(SPREAD_RANGE), "keeper_range": list(KEEPER_RANGE),
+                            "episodes": episodes, "rss_episodes": rss_episodes}
+        summary["replay"] = _replay_one(summary["evaluations"], log)
+    if run_check_s > 0:
+        summary["checks"] = run_checks([SPEC, RSS_SPEC], run_check_s)
+    if bench_steps > 0:
+        summary["bench"] = _bench(bench_steps)
+    summary["format"] = SUMMARY_FORMAT
+    summary["generated"] = time.strftime("%Y-%m-%d %H:%M:%S")
+    crash_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(summary_path, summary)
+    write_report(summary, find_agents(agent_dir), out, figures_dir)
+    return summary
+
+
+def _stored_summary(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise SdabError(f"{path}: not valid JSON ({err}); delete it and re-run the evaluation") from None
+    if data.get("format") != SUMMARY_FORMAT:
+        raise SdabError(f"{path}: not a {SUMMARY_FORMAT} summary")
+    return data
+
+
+def _replay_one(evaluations: list[dict], log: Any) -> dict | None:
+    """Replay the first constrained crash (else the first crash) both ways; None without crashes."""
+    ordered = [e for e in evaluations if e["constrained"]] + [e for e in evaluations if not e["constrained"]]
+    path = next((p for e in ordered for p in e["cases"]), None)
+    if path is None:
+        return None
+    result = {"case": path, "agent": vars(replay_case(path, "agent")), "actions": vars(replay_case(path, "actions"))}
+    log(f"replayed {path}: agent {result['agent']['reproduced']}, actions {result['actions']['reproduced']}")
+    return result
+
+
+def _bench(steps: int) -> dict:
+    import os
+
+    from sdab_verify.envs.highway import bench_highway_env
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    result = bench_highway_env(steps=steps)
+    result["load"] = None if load is None else round(load, 2)
+    return result
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--agents", default=str(AGENTS_DIR / SPEC), help="folder of the trained highway agents")
+    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per agent")
+    parser.add_argument("--rss-episodes", type=int, default=50,
+                        help="episodes per constrained agent through highway-braking-rss (0: skip)")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED, help="episode k uses seed SEED + k")
+    parser.add_argument("--duration", type=float, default=DURATION_S, help="evaluation episode length [s]")
+    parser.add_argument("--crash-dir", default=str(CRASH_DIR), help="crash cases, trace and summary.json")
+    parser.add_argument("--out", default=str(REPORT), help="the report (markdown)")
+    parser.add_argument("--figures", default=str(FIGURES_DIR), help="folder of the report's figures")
+    parser.add_argument("--skip-eval", action="store_true", help="reuse the stored evaluation (summary.json)")
+    parser.add_argument("--run-check", type=float, default=0.0, metavar="SECONDS",
+                        help="also run `sdab check` on both highway specs, SECONDS each (0: keep stored results)")
+    parser.add_argument("--bench-steps", type=int, default=1000, help="bench_highway_env steps per row (0: skip)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    if args.episodes < 1 or args.rss_episodes < 0 or args.duration <= 0:
+        raise SdabError("--episodes must be >= 1, --rss-episodes >= 0 and --duration > 0")
+    summary = highway_report(args.agents, episodes=args.episodes, rss_episodes=args.rss_episodes, seed=args.seed,
+                             duration=args.duration, crash_dir=args.crash_dir, out=args.out,
+                             figures_dir=args.figures, skip_eval=args.skip_eval, run_check_s=args.run_check,
+                             bench_steps=args.bench_steps)
+    print(f"wrote {args.out}")
+    constrained_crashes = sum(e["crashes"] + e["violating_steps"] for e in summary.get("evaluations", [])
+                              if e["constrained"])
+    return 1 if constrained_crashes else 0
