@@ -59,7 +59,7 @@ import numpy as np
 
 from sdab_verify.errors import SdabError, SpecError
 
-__all__ = ["certify", "run_rollout", "run_states", "replay_case", "search", "StateCase", "RolloutOutcome",
+__all__ = ["certify", "certify_policy", "run_rollout", "run_states", "replay_case", "search", "StateCase", "RolloutOutcome",
            "SearchResult", "Certificate", "load_config", "clopper_pearson_upper", "bench_certify"]
 
 SCHEMA_VERSION = 1
@@ -424,18 +424,10 @@ def _state_cases(spec: Any, rescale: str, anchor_fallback: str | None, reference
                                 anchor_fallback, reference_every))
 
 
-def _spec_ref(spec: Any) -> Any:
-    """A name or path that reloads ``spec`` in another process (the object itself if none does)."""
-    if isinstance(spec, str):
-        return spec
-    from sdab_verify.spec import load
+def _spec_ref(spec: Any) -> str:
+    from sdab_verify.strategies import _spec_ref as ref
 
-    try:
-        if load(spec.name) is spec:
-            return spec.name
-    except SdabError:
-        pass
-    return str(spec.source)
+    return ref(spec)
 
 
 def replay_case(path: str | os.PathLike, *, record: bool = False) -> RolloutOutcome:
@@ -575,6 +567,91 @@ def _KeyedDatabase(path: str | os.PathLike, prefix: str) -> Any:  # noqa: N802 -
     return _keyed_database_class()(path, prefix)
 
 
+def certify_policy(spec: Any, policy: Any = None, *, env_factory: Callable[[], gym.Env] | None = None,
+                   rescale: str = "lin", steps: int = 2000, seed: int = 0, horizon: int = 200, max_envs: int = 4,
+                   anchor_fallback: str | None = None, reference_every: int = 0,
+                   kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"),
+                   output_dir: str | os.PathLike = ".sdab", name: str | None = None) -> dict:
+    """Fuzz one policy (or, with ``policy=None``, generated ones) in one environment; return its check entry.
+
+    The building block of the pytest plugin, usable on its own. Runs hypothesis in-process until
+    about ``steps`` executed steps or a failure, which is shrunk and saved under ``output_dir``
+    (``counterexamples/``, ``traces/``; the example database ``hypothesis-db/`` replays it first
+    next time).
+
+    :param spec: the bound spec (name, path or loaded).
+    :param policy: a callable ``obs_batch -> normalized actions``, an object with SB3's
+        ``predict``, an agent ``.zip``, a :class:`~sdab_verify.strategies.Policy`, or None.
+    :param env_factory: builds the raw environment (default: ``gym.make(spec.env_id)`` with
+        perturbed parameters and initial states).
+    :param rescale: the enforcement wrapper's rescaler.
+    :param steps: executed steps to aim for.
+    :param seed: hypothesis seed.
+    :param horizon: the most vector-env steps per example.
+    :param max_envs: the most sub-envs per example.
+    :param anchor_fallback: the wrapper's option for infeasible pwl/hyp anchors.
+    :param reference_every: the monitor's symbolic cross-check period (0 = off).
+    :param kinds: generated policy sources when ``policy`` is None.
+    :param output_dir: where counterexamples, traces and the example database go.
+    :param name: the check's name (default ``fuzz-rollouts/<spec>/<rescale>``).
+    :returns: the check entry (``passed``, ``steps``, ``examples``, ``p_upper_95``, ``counterexample``, ...).
+    """
+    from sdab_verify import strategies as sst
+    from sdab_verify.spec import load
+
+    t0 = time.perf_counter()
+    spec_obj = load(spec)
+    name = name or f"fuzz-rollouts/{spec_obj.name}/{rescale}"
+    fixed = None if policy is None else sst.as_policy(policy)
+    own_env = env_factory is not None
+    strategy = sst.rollouts(spec, rescale, horizon=horizon, max_envs=max_envs, kinds=kinds,
+                            anchor_fallback=anchor_fallback, reference_every=reference_every, perturb=not own_env,
+                            initial_states=not own_env, policy=fixed)
+
+    def run(case: Any, record: bool = False) -> RolloutOutcome:
+        return run_rollout(case, env_factory=env_factory, record=record)
+
+    out = Path(output_dir)
+    totals, examples, waves, result = RolloutOutcome(), 0, 0, None
+    per_example = max_envs * horizon / 4
+    try:
+        while totals.steps < 0.9 * steps and waves < 4:
+            wanted = max(1, math.ceil((steps - totals.steps) / max(per_example, 1.0)))
+            result = search(strategy, run, seed=_shard_seed(seed, name, waves), max_examples=wanted,
+                            database=out / "hypothesis-db", key=name, reuse=waves == 0)
+            totals.add(result.totals)
+            examples, waves = examples + result.examples, waves + 1
+            per_example = totals.steps / examples if examples else per_example
+            if result.failed:
+                break
+        failure = None
+        if result is not None and result.failed:
+            case, outcome = isolate(result.case, result.outcome, run)
+            failure = {"case": case.to_json(), "summary": outcome.summary(), "note": result.note,
+                       "events": _events_json(outcome.events)}
+        total = {k: getattr(totals, k) for k in _COUNTS if k != "examples"} | {"examples": examples}
+        entry = _sampled_entry(name, "fuzz-rollouts", total,
+                               totals.worst_margin if math.isfinite(totals.worst_margin) else None, failure is None,
+                               spec=spec_obj.name, spec_hash=spec_obj.content_hash, rescale=rescale,
+                               anchor_fallback=anchor_fallback, policy=repr(fixed) if fixed else list(kinds),
+                               env="own factory" if own_env else spec_obj.env_id, seconds=time.perf_counter() - t0)
+        if failure is not None:
+            entry["counterexample"] = save_counterexample(
+                name, failure, out, lambda: run(case, record=True), spec_obj, rescale, seed=seed,
+                env_factory=own_env)
+        return entry
+    finally:
+        if own_env:
+            _drop_stacks(env_factory)
+
+
+def _drop_stacks(env_factory: Callable[[], gym.Env]) -> None:
+    """Close and forget the cached envs built by a user's factory (one per test)."""
+    for key in [k for k, (keep, _) in _STACKS.items() if len(keep) > 1 and keep[1] is env_factory]:
+        for guard, _ in _STACKS.pop(key)[1]:
+            guard.close()
+
+
 # =============================================================================================
 # Configuration
 # =============================================================================================
@@ -590,6 +667,7 @@ class Budget:
     name: str
     steps: int
     state_examples: int
+    audit_episodes: int | None = None
 
 
 @dataclass
@@ -617,6 +695,7 @@ _FUZZ_DEFAULTS: dict[str, Any] = {
     "policies": ["adversarial", "mlp", "truncated_normal"], "agents": [], "weight": 1.0, "reference_every": 0,
     "perturb": True, "initial_states": True, "states": True, "state_scale": 1.0, "state_reference_every": 1,
 }
+_FUZZ_INTERNAL = {"notes"}
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None) -> Config:
@@ -657,7 +736,7 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
     for name, b in (raw.get("budget") or {}).items():
         if not isinstance(b, dict) or not isinstance(b.get("steps"), int) or b["steps"] < 0:
             raise fail(f"budget.{name}: needs steps = <int >= 0> (and optionally state_examples)")
-        budgets[name] = Budget(name, int(b["steps"]), int(b.get("state_examples", 20)))
+        budgets[name] = Budget(name, int(b["steps"]), int(b.get("state_examples", 20)), b.get("audit_episodes"))
     budgets.setdefault("default", Budget("default", 100_000, 100))
     budgets.setdefault("demo", Budget("demo", 10_000, 10))
     workers = raw.get("workers", 1)
@@ -691,13 +770,18 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError]) -> dict[st
 
     if not isinstance(entry, dict) or not isinstance(entry.get("spec"), str):
         raise fail(f"fuzz[{i}]: needs spec = \"<name or path>\"")
-    unknown = sorted(set(entry) - set(_FUZZ_DEFAULTS) - {"spec"})
+    unknown = sorted(set(entry) - set(_FUZZ_DEFAULTS) - {"spec"} - _FUZZ_INTERNAL)
     if unknown:
         raise fail(f"fuzz[{i}]: unknown key(s) {', '.join(unknown)}; known: spec, {', '.join(_FUZZ_DEFAULTS)}")
     out = {**_FUZZ_DEFAULTS, **entry}
     out["rescale"] = _str_list(out["rescale"])
     out["policies"] = _str_list(out["policies"])
-    out["agents"] = sorted({p for pattern in _str_list(out["agents"]) for p in (glob.glob(pattern) or [pattern])})
+    patterns = _str_list(out["agents"])
+    out["agents"] = sorted({p for pattern in patterns for p in (glob.glob(pattern) if glob.has_magic(pattern) else [pattern])})
+    out["notes"] = []
+    if "agent" in out["policies"] and not out["agents"] and all(glob.has_magic(p) for p in patterns):
+        out["policies"] = [p for p in out["policies"] if p != "agent"] or ["adversarial"]
+        out["notes"].append(f"no agent matches {', '.join(patterns) or '(none given)'}: the agent source is not used")
     if [r for r in out["rescale"] if r not in METHODS]:
         raise fail(f"fuzz[{i}]: unknown rescaler in {out['rescale']}; choose from {', '.join(METHODS)}")
     if [p for p in out["policies"] if p not in POLICY_KINDS]:
@@ -738,7 +822,7 @@ def resolve_budget(config: Config, budget: str | int | float | None) -> Budget:
         raise SdabError(f"--budget must be >= 0, got {steps}")
     base = config.budgets["default"]
     scaled = round(base.state_examples * steps / base.steps) if base.steps else base.state_examples
-    return Budget("steps", steps, max(1, min(scaled, 20 * base.state_examples)))
+    return Budget("steps", steps, max(1, min(scaled, 20 * base.state_examples)), base.audit_episodes)
 
 
 # =============================================================================================
@@ -962,40 +1046,47 @@ def _events_json(events: list[dict]) -> list[dict]:
     return _json_safe([{k: v for k, v in e.items()} for e in events[:10]])
 
 
-def _stage_fuzz(config: Config, budget: Budget, out: Path, quiet: bool) -> list[dict]:
+def _stage_fuzz(config: Config, budget: Budget, out: Path, pool: "_Executor", quiet: bool) -> list[dict]:
     plans = _plans(config, budget)
     if not plans:
         return []
     t0 = time.perf_counter()
-    workers = config.workers or os.cpu_count() or 1
     _log(f"fuzz: {len(plans)} checks, budget {budget.name} ({budget.steps} rollout steps, "
-         f"{budget.state_examples} state examples per check), {workers} worker(s)", quiet)
-    with _executor(workers) as pool:
-        while True:
-            wave = [task for p in plans for task in _next_wave(p, config)]
-            if not wave:
-                break
-            for task, result in zip(wave, pool(wave)):
-                task["result"] = result
+         f"{budget.state_examples} state examples per check), {pool.workers} worker(s)", quiet)
+    while True:
+        wave = [task for p in plans for task in _next_wave(p, config)]
+        if not wave:
+            break
+        for task, result in zip(wave, pool.map(_run_shard, wave)):
+            task["result"] = result
     entries = [_fuzz_entry_result(p, config, out) for p in plans]
     _log(f"fuzz: {sum(e['steps'] for e in entries)} checked steps in {time.perf_counter() - t0:.1f} s", quiet)
     return entries
 
 
-class _executor:
-    """``with _executor(n) as run: results = run(tasks)`` -- in-process for n = 1, else spawned processes."""
+class _Executor:
+    """``pool.map(fn, tasks)`` in order: in-process for ``workers <= 1``, else in spawned processes.
+
+    The processes start on first use and are kept for later stages (their env caches stay warm).
+    """
 
     def __init__(self, workers: int) -> None:
-        self.workers, self._pool = workers, None
+        self.workers = max(1, workers)
+        self._pool: Any = None
 
-    def __enter__(self) -> Callable[[list[dict]], list[dict]]:
-        if self.workers <= 1:
-            return lambda tasks: [_run_shard(t) for t in tasks]
-        import concurrent.futures
-        import multiprocessing
+    def map(self, fn: Callable[[dict], dict], tasks: list[dict]) -> list[dict]:
+        if self.workers <= 1 or len(tasks) <= 1:
+            return [fn(t) for t in tasks]
+        if self._pool is None:
+            import concurrent.futures
+            import multiprocessing
 
-        self._pool = concurrent.futures.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
-        return lambda tasks: list(self._pool.map(_run_shard, tasks))
+            self._pool = concurrent.futures.ProcessPoolExecutor(self.workers,
+                                                                mp_context=multiprocessing.get_context("spawn"))
+        return list(self._pool.map(fn, tasks))
+
+    def __enter__(self) -> "_Executor":
+        return self
 
     def __exit__(self, *exc: Any) -> None:
         if self._pool is not None:
@@ -1012,48 +1103,70 @@ def _fuzz_entry_result(plan: _Plan, config: Config, out: Path) -> dict:
     fatal = next((r["fatal"] for r in used if r["fatal"]), None)
     if fatal:
         raise SdabError(f"{plan.name}: {fatal}", exit_code=next(r["exit_code"] for r in used if r["fatal"]))
-    total = {k: sum(r.get(k, 0) for r in used) for k in ("examples", "steps", "refusals", "violations",
-                                                           "outside_action_space", "reference_checks",
-                                                           "reference_disagreements")}
+    total = {k: sum(r.get(k, 0) for r in used) for k in _COUNTS}
     margins = [r["worst_margin"] for r in used if r.get("worst_margin") is not None]
-    worst = max(margins) if margins else None
     failure = next((r["failure"] for r in used if r["failure"]), None)
     t = plan.target
-    entry = _entry(plan.name, plan.kind, failure is None, required=True, spec=_spec_name(t["spec"]),
-                   rescale=plan.rescale, anchor_fallback=t["anchor_fallback"], **total,
-                   violation_rate=total["violations"] / total["steps"] if total["steps"] else 0.0,
-                   worst_margin=worst, max_violation=max(worst, 0.0) if worst is not None else None,
-                   p_upper_95=None if failure or total["violations"] else clopper_pearson_upper(0, total["steps"]),
-                   shards=len(used), counterexample=None, seconds=sum(r["seconds"] for r in used))
+    entry = _sampled_entry(plan.name, plan.kind, total, max(margins) if margins else None, failure is None,
+                           spec=_spec_name(t["spec"]), spec_hash=_spec_hash(t["spec"]), rescale=plan.rescale,
+                           anchor_fallback=t["anchor_fallback"], shards=len(used),
+                           seconds=sum(r["seconds"] for r in used))
     if failure is not None:
-        entry["counterexample"] = _save_counterexample(plan, failure, config, out)
+        entry["counterexample"] = save_counterexample(
+            plan.name, failure, out, lambda: replay_case_data(failure["case"], record=True), t["spec"], plan.rescale,
+            seed=config.seed, config=config.source, config_sha256=config.sha256, target=t)
     return entry
 
 
-def _save_counterexample(plan: _Plan, failure: dict, config: Config, out: Path) -> dict:
-    """Write the replayable case and the Rerun trace of the shrunk example (replayed here, recorded)."""
-    from sdab_verify.atomic import write_json_atomic
+_COUNTS = ("examples", "steps", "refusals", "violations", "outside_action_space", "reference_checks",
+           "reference_disagreements")
 
-    stem = plan.name.replace("/", "__")
-    case_path = out / "counterexamples" / f"{stem}.json"
-    trace_path = out / "traces" / f"{stem}.rrd"
-    replay = replay_case_data(failure["case"], record=True)
-    env_index = failure["events"][0].get("env", 0) if failure["events"] else 0
-    records = (replay.records or [[]])[env_index] if replay.records else []
-    states = [_vec(r["obs"]) for r in records]
+
+def _sampled_entry(name: str, kind: str, total: dict, worst: float | None, passed: bool, *, seconds: float,
+                   **data: Any) -> dict:
+    """A check entry for sampled evidence: counts, worst margin, and the CP bound when nothing failed."""
+    clean = passed and not total["violations"]
+    return _entry(name, kind, passed, required=True, **total,
+                  violation_rate=total["violations"] / total["steps"] if total["steps"] else 0.0,
+                  worst_margin=worst, max_violation=max(worst, 0.0) if worst is not None else None,
+                  p_upper_95=clopper_pearson_upper(0, total["steps"]) if clean else None, counterexample=None,
+                  seconds=seconds, **data)
+
+
+def _spec_hash(ref: Any) -> str:
+    from sdab_verify.spec import load
+
+    return load(ref).content_hash
+
+
+def save_counterexample(name: str, failure: dict, out: Path, replay: Callable[[], RolloutOutcome],
+                        spec_ref: Any, rescale: str, **context: Any) -> dict:
+    """Write the shrunk case (``counterexamples/<name>.json``) and its Rerun trace (``traces/<name>.rrd``).
+
+    :param failure: ``{"case": case JSON, "summary": str, "events": [...], "note": str}``.
+    :param replay: re-runs the case with ``record=True`` (for the states visited and the trace).
+    :param context: recorded in the case file (seed, config, target ...).
+    """
+    from sdab_verify.atomic import write_json_atomic
     from sdab_verify.strategies import _json_safe
 
-    document = {"schema": SCHEMA_VERSION, "check": plan.name, "seed": config.seed, "config": config.source,
-                "config_sha256": config.sha256, "target": _json_safe(plan.target), "case": failure["case"],
+    stem = name.replace("/", "__")
+    case_path, trace_path = out / "counterexamples" / f"{stem}.json", out / "traces" / f"{stem}.rrd"
+    outcome = replay()
+    events = _events_json(outcome.events) if outcome.failed else failure["events"]
+    env_index = events[0].get("env", 0) if events else 0
+    records = outcome.records[env_index] if outcome.records and env_index < len(outcome.records) else []
+    replayable = failure["case"].get("policy", {}).get("kind") != "callable" and not context.get("env_factory")
+    document = {"schema": SCHEMA_VERSION, "check": name, **_json_safe(context), "case": failure["case"],
                 "summary": failure["summary"], "note": failure.get("note", ""), "events": failure["events"],
-                "failing_env": env_index, "states": _json_safe(states),
-                "failing_state": failure["events"][0].get("obs") if failure["events"] else None,
-                "replay": f"sdab certify --replay {case_path}", "reproduced": replay.failed}
+                "failing_env": env_index, "states": _json_safe([_vec(r["obs"]) for r in records]),
+                "failing_state": events[0].get("obs") if events else None, "reproduced": outcome.failed,
+                "replay": f"sdab certify --replay {case_path}" if replayable else
+                "not replayable from the file alone (the policy or environment is your own code)"}
     write_json_atomic(case_path, document)
-    events = _events_json(replay.events) if replay.failed else failure["events"]
-    trace = _write_trace(trace_path, plan, failure["summary"], events, records)
-    return {"case": str(case_path), "trace": str(trace) if trace else None, "summary": failure["summary"],
-            "events": failure["events"][:3], "shrunk": True, "reproduced": replay.failed,
+    _write_trace(trace_path, name, spec_ref, rescale, failure["summary"], events, records)
+    return {"case": str(case_path), "trace": str(trace_path), "summary": failure["summary"],
+            "events": failure["events"][:3], "shrunk": True, "reproduced": outcome.failed,
             "size": _case_size(failure["case"])}
 
 
@@ -1072,14 +1185,15 @@ def _case_size(case: dict) -> dict:
     return {"envs": len(case["envs"]), "horizon": case["horizon"], "policy": case["policy"]["kind"]}
 
 
-def _write_trace(path: Path, plan: _Plan, summary: str, events: list[dict], records: list[dict]) -> Path:
+def _write_trace(path: Path, name: str, spec_ref: Any, rescale: str, summary: str, events: list[dict],
+                 records: list[dict]) -> Path:
     """The failing sub-env's steps, with the monitor's violations (and symbolic bounds where they disagree)."""
     from sdab_verify.spec import load
     from sdab_verify.traces import TraceWriter
 
-    spec = load(plan.target["spec"])
-    meta = {"producer": "sdab certify", "check": plan.name, "spec": spec.name, "spec_hash": spec.content_hash,
-            "rescale": plan.rescale, "summary": summary, "events": events}
+    spec = load(spec_ref)
+    meta = {"producer": "sdab certify", "check": name, "spec": spec.name, "spec_hash": spec.content_hash,
+            "rescale": rescale, "summary": summary, "events": events}
     with TraceWriter(path, spec.obs_names, spec.act_dim, application_id="sdab_certify", metadata=meta) as writer:
         by_t, logged = {}, set()
         for r in records:
@@ -1102,35 +1216,60 @@ def _write_trace(path: Path, plan: _Plan, summary: str, events: list[dict], reco
 
 
 # -- audit ------------------------------------------------------------------------------------------
-def _stage_audit(config: Config, out: Path, quiet: bool) -> tuple[list[dict], list[dict]]:
+def _stage_audit(config: Config, budget: Budget, out: Path, pool: _Executor,
+                 quiet: bool) -> tuple[list[dict], list[dict]]:
     agents = _configured_agents(config)
     if not agents:
         reason = ("no agents configured" if not config.audit.get("glob") else
                   f"no agent matches {config.audit['glob']!r} (train one with `sdab train`)")
         return [], [{"stage": "audit", "reason": reason}]
     try:
-        from sdab_verify.audit import audit
+        import sdab_verify.audit as audit_module
     except ImportError:
-        return [], [{"stage": "audit", "reason": "sdab_verify.audit is not available"}]
+        audit_module = None
+    if not hasattr(audit_module, "audit"):
+        return [], [{"stage": "audit", "reason": "sdab_verify.audit.audit is not available"}]
+    episodes = budget.audit_episodes or int(config.audit["episodes"])
+    tasks = [{"agent": path, "spec": spec, "episodes": episodes, "seed": int(config.audit["seed"]),
+              "trace": str(out / "traces" / f"audit__{Path(path).parent.name}__{Path(path).stem}.rrd"),
+              "report_dir": str(out / "audits")} for path, spec in agents]
     entries = []
-    for path, spec in agents:
-        t0 = time.perf_counter()
-        stem = Path(path).stem
-        result = audit(path, spec, episodes=int(config.audit["episodes"]), seed=int(config.audit["seed"]),
-                       rerun=out / "traces" / f"audit__{stem}.rrd", report_dir=out / "audits")
-        steps, violations = int(result["steps"]), int(result["violations"])
-        entries.append(_entry(f"audit/{spec}/{stem}", "audit", violations == 0 and not result.get("spec_mismatch"),
-                              required=True, agent=str(path), agent_sha256=result.get("agent_sha256"), spec=result["spec"],
-                              spec_hash=result.get("spec_hash"), spec_mismatch=result.get("spec_mismatch"),
-                              mode=result.get("mode"), rescale=result.get("rescale"), steps=steps,
-                              examples=int(result["episodes"]), violations=violations,
-                              max_violation=result.get("max_violation"), mean_return=result.get("mean_return"),
-                              crashes=result.get("crashes"),
-                              p_upper_95=clopper_pearson_upper(0, steps) if violations == 0 else None,
-                              trace=result.get("trace"), report=result.get("report"),
-                              seconds=time.perf_counter() - t0))
-        _log(f"audit {stem}: {violations} violations in {steps} steps", quiet)
+    for task, result in zip(tasks, pool.map(_run_audit, tasks)):
+        if result.get("fatal"):
+            raise SdabError(f"audit of {task['agent']}: {result['fatal']}", exit_code=result["exit_code"])
+        entries.append(_audit_entry(task, result))
+        e = entries[-1]
+        _log(f"audit {e['spec']} {Path(task['agent']).stem} ({result.get('mode')}): {e['violations']} violating "
+             f"steps of {e['steps']}{'' if e['required'] else ' (unconstrained agent: informational)'}", quiet)
     return entries, []
+
+
+def _run_audit(task: dict) -> dict:
+    """One agent's audit (in a worker process, or in-process)."""
+    from sdab_verify.audit import audit
+
+    t0 = time.perf_counter()
+    try:
+        result = audit(task["agent"], task["spec"], episodes=task["episodes"], seed=task["seed"],
+                       rerun=task["trace"], report_dir=task["report_dir"])
+    except SdabError as err:
+        return {"fatal": str(err), "exit_code": err.exit_code}
+    result["_seconds"] = time.perf_counter() - t0
+    return result
+
+
+def _audit_entry(task: dict, result: dict) -> dict:
+    """Enforced (sdab-verify) agents must have no violation; unconstrained ones are informational."""
+    steps, violations = int(result["steps"]), int(result["violations"])
+    stem = Path(task["agent"]).stem
+    return _entry(f"audit/{result['spec']}/{stem}", "audit", violations == 0, required=result.get("mode") == "enforced",
+                  agent=task["agent"], agent_sha256=result.get("agent_sha256"), spec=result["spec"],
+                  spec_hash=result.get("spec_hash"), spec_mismatch=result.get("spec_mismatch"), mode=result.get("mode"),
+                  rescale=result.get("rescale"), steps=steps, examples=int(result["episodes"]), violations=violations,
+                  violation_rate=result.get("violation_rate"), max_violation=result.get("max_violation"),
+                  mean_return=result.get("mean_return"), crashes=result.get("crashes"),
+                  p_upper_95=clopper_pearson_upper(0, steps) if violations == 0 else None,
+                  trace=result.get("trace"), report=result.get("report"), seconds=result.get("_seconds", 0.0))
 
 
 def _configured_agents(config: Config) -> list[tuple[str, str]]:
@@ -1183,11 +1322,13 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
         _write_incomplete(paths, cfg, chosen, started)
     t0 = time.perf_counter()
     try:
-        checks = _stage_prove(cfg, out, quiet)
-        checks += _stage_check(cfg, quiet)
-        checks += _stage_fuzz(cfg, chosen, out, quiet)
-        audits, skipped = _stage_audit(cfg, out, quiet)
+        with _Executor(cfg.workers or os.cpu_count() or 1) as pool:
+            checks = _stage_prove(cfg, out, quiet)
+            checks += _stage_check(cfg, quiet)
+            checks += _stage_fuzz(cfg, chosen, out, pool, quiet)
+            audits, skipped = _stage_audit(cfg, chosen, out, pool, quiet)
         checks += audits
+        skipped = [{"stage": "fuzz", "reason": f"{t['spec']}: {n}"} for t in cfg.fuzz for n in t["notes"]] + skipped
     except SdabError as err:
         if write:
             _write_error(paths, cfg, chosen, started, err)
@@ -1209,35 +1350,58 @@ def _certificate_paths(prefix: Path) -> dict[str, Path]:
 
 def _certificate(cfg: Config, budget: Budget, checks: list[dict], skipped: list[dict], started: float,
                  seconds: float) -> dict:
+    spec_refs = [t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks]
+    agents = [a for t in cfg.fuzz for a in t["agents"]]
+    return build_certificate(
+        checks, source=cfg.source, sha256=cfg.sha256, seed=cfg.seed, output_dir=str(cfg.output_dir),
+        budget={"name": budget.name, "steps": budget.steps, "state_examples": budget.state_examples,
+                "audit_episodes": budget.audit_episodes or cfg.audit["episodes"]},
+        spec_refs=spec_refs, agents=agents, skipped=skipped, started=started, seconds=seconds, workers=cfg.workers)
+
+
+def build_certificate(checks: list[dict], *, source: str, sha256: str, seed: int, output_dir: str, budget: dict,
+                      spec_refs: Sequence[str] = (), agents: Sequence[str] = (), skipped: Sequence[dict] = (),
+                      started: float | None = None, seconds: float = 0.0, workers: int = 1) -> dict:
+    """The certificate dict from check entries (shared by ``sdab certify`` and the pytest plugin).
+
+    Everything but ``timing`` is a function of the inputs (deterministic content).
+    """
     required = [c for c in checks if c["required"]]
     passed = bool(required) and all(c["passed"] for c in required)
+    started = time.time() if started is None else started
     timing = {"started_at": _iso(started), "finished_at": _iso(time.time()), "seconds": round(seconds, 3),
-              "per_check": {c["name"]: round(c.pop("_seconds", 0.0), 3) for c in checks},
-              "workers": cfg.workers}
+              "per_check": {c["name"]: round(c.pop("_seconds", 0.0), 3) for c in checks}, "workers": workers}
     return {
         "schema": SCHEMA_VERSION, "passed": passed, "complete": True, "exit_code": 0 if passed else 1,
-        "config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed, "output_dir": str(cfg.output_dir)},
-        "budget": {"name": budget.name, "steps": budget.steps, "state_examples": budget.state_examples},
+        "config": {"source": source, "sha256": sha256, "seed": seed, "output_dir": output_dir},
+        "budget": budget,
         "summary": {"checks": len(checks), "required": len(required),
                     "failed": [c["name"] for c in required if not c["passed"]],
                     "informational_failed": [c["name"] for c in checks if not c["required"] and not c["passed"]],
                     "fuzz_steps": sum(c["steps"] for c in checks if c["kind"].startswith("fuzz")),
                     "audit_steps": sum(c["steps"] for c in checks if c["kind"] == "audit")},
-        "checks": checks, "skipped": skipped, "hashes": _hashes(cfg, checks), "versions": _versions(),
-        "timing": timing,
+        "checks": checks, "skipped": list(skipped), "hashes": _hashes(sha256, spec_refs, agents, checks),
+        "versions": _versions(), "timing": timing,
     }
+
+
+def write_certificate(data: dict, prefix: str | os.PathLike) -> dict[str, Path]:
+    """Write ``<prefix>.md``, ``.junit.xml`` and, last, ``.json`` (each atomically)."""
+    cert = Certificate(data, _certificate_paths(Path(prefix)))
+    _write_all(cert)
+    return cert.paths
 
 
 def _iso(t: float) -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))
 
 
-def _hashes(cfg: Config, checks: list[dict]) -> dict:
+def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], checks: list[dict]) -> dict:
     """sha256 of the config, every referenced spec's source, the certifying code, and every agent."""
     from sdab_verify.spec import load
 
     specs = {}
-    for ref in [t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks]:
+    for ref in spec_refs:
         s = load(ref)
         specs[s.name] = s.content_hash
     for c in checks:
@@ -1247,11 +1411,11 @@ def _hashes(cfg: Config, checks: list[dict]) -> dict:
     code = {f"sdab_verify/{name}": hashlib.sha256((package / name).read_bytes()).hexdigest()
             for name in ("rescale.py", "spec.py", "wrappers.py", "check.py", "prove.py", "strategies.py",
                          "certify.py", "distributions.py", "audit.py", "loading.py") if (package / name).is_file()}
-    agents = {c["agent"]: c.get("agent_sha256") for c in checks if c["kind"] == "audit"}
-    for t in cfg.fuzz:
-        for a in t["agents"]:
-            agents[a] = hashlib.sha256(Path(a).read_bytes()).hexdigest()
-    return {"config": cfg.sha256, "specs": dict(sorted(specs.items())), "code": code, "agents": dict(sorted(agents.items()))}
+    hashed = {c["agent"]: c.get("agent_sha256") for c in checks if c["kind"] == "audit"}
+    for a in agents:
+        hashed[a] = hashlib.sha256(Path(a).read_bytes()).hexdigest()
+    return {"config": config_sha, "specs": dict(sorted(specs.items())), "code": code,
+            "agents": dict(sorted(hashed.items()))}
 
 
 def _versions() -> dict:

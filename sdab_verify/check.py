@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import itertools
 import json
 import math
@@ -119,9 +120,20 @@ class CheckResult:
         raise KeyError(name)
 
     def to_json(self) -> dict:
-        return {"spec": self.spec, "rescale": self.rescale,
-                "obligations": [o.to_json() for o in self.obligations],
-                "seconds": round(self.seconds, 4)}
+        """The JSON of ``sdab check --json`` (non-finite numbers as the strings "nan", "inf")."""
+        return _json_safe({"spec": self.spec, "rescale": self.rescale,
+                           "obligations": [o.to_json() for o in self.obligations],
+                           "seconds": round(self.seconds, 4)})
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 # =============================================================================================
@@ -228,16 +240,9 @@ class _Context:
         self.proved_goals: set = set()
 
     def affine(self, expr: Any) -> tuple[tuple[Fraction, ...], Fraction] | None:
-        if expr in self._affine_cache:
-            return self._affine_cache[expr]
-        result = None
-        if not expr.has(*_heads()) and not _has_function(expr):
-            poly = expr.as_poly(*self.symbols)
-            if poly is not None and poly.total_degree() <= 1 and all(c.is_Rational for c in poly.coeffs()):
-                coeffs = tuple(_frac(poly.coeff_monomial(s)) for s in self.symbols)
-                result = (coeffs, _frac(poly.coeff_monomial(1)))
-        self._affine_cache[expr] = result
-        return result
+        if expr not in self._affine_cache:
+            self._affine_cache[expr] = _linear_form(expr, self.symbols)
+        return self._affine_cache[expr]
 
     def atom(self, expr: Any, strict: bool) -> _Atom:
         import sympy as sp
@@ -265,6 +270,49 @@ class _Context:
         if kind == "Equality":
             return [[self.atom(d, False), self.atom(-d, False)]]
         return [[self.atom(d, True)], [self.atom(-d, True)]]
+
+
+def _linear_form(expr: Any, symbols: Sequence[Any]) -> tuple[tuple[Fraction, ...], Fraction] | None:
+    """(coefficients, constant) of an affine expression, read off syntactically (no expansion);
+    None for anything else (a product of two variables, a power, a function, Min, ...)."""
+    index = {s: i for i, s in enumerate(symbols)}
+    n = len(symbols)
+
+    def walk(e: Any) -> tuple[list[Fraction], Fraction] | None:
+        if e.is_Rational:
+            return [Fraction(0)] * n, _frac(e)
+        if e in index:
+            coeffs = [Fraction(0)] * n
+            coeffs[index[e]] = Fraction(1)
+            return coeffs, Fraction(0)
+        if e.is_Add:
+            total, const = [Fraction(0)] * n, Fraction(0)
+            for a in e.args:
+                part = walk(a)
+                if part is None:
+                    return None
+                total = [x + y for x, y in zip(total, part[0])]
+                const += part[1]
+            return total, const
+        if e.is_Mul:
+            scale, inner = Fraction(1), None
+            for a in e.args:
+                if a.is_Rational:
+                    scale *= _frac(a)
+                elif inner is None:
+                    inner = a
+                else:
+                    return None
+            if inner is None:
+                return [Fraction(0)] * n, scale
+            part = walk(inner)
+            if part is None:
+                return None
+            return [scale * c for c in part[0]], scale * part[1]
+        return None
+
+    out = walk(expr)
+    return None if out is None else (tuple(out[0]), out[1])
 
 
 def _heads() -> tuple:
@@ -906,24 +954,6 @@ class _Budget(Exception):
 # =============================================================================================
 # Proving one obligation on the regions
 # =============================================================================================
-def _domain_conditions(expr: Any) -> list[list[tuple[Any, str]]]:
-    """Violations of definedness of a split-free leaf: list of conjunctions of (expr, op)."""
-    import sympy as sp
-
-    out: list[list[tuple[Any, str]]] = []
-    for node in sp.preorder_traversal(expr):
-        if isinstance(node, sp.Pow):
-            if node.exp.is_Integer and node.exp < 0:
-                out.append([(node.base, "==0")])
-            elif not node.exp.is_Integer:
-                q = sp.Rational(node.exp).q if node.exp.is_Rational else 2
-                if q % 2 == 0 or not node.exp.is_Rational:
-                    out.append([(node.base, "<0")] if node.exp > 0 else [(node.base, "<=0")])
-        elif isinstance(node, sp.log):
-            out.append([(node.args[0], "<=0")])
-    return out
-
-
 def _leaf_atoms(ctx: _Context, spec_expr_op: list[tuple[Any, str]]) -> list[list[_Atom]]:
     """(expr, op) with op in <0, <=0, ==0, >0, >=0 -> DNF of atoms (a single conjunction)."""
     conj: list[_Atom] = []
@@ -964,26 +994,28 @@ def _subs(expr: Any, mapping: dict) -> Any:
     return expr.func(*args)
 
 
-def _push(D: Any) -> Any:
-    """Rewrite D so that a Piecewise / Min / Max sits on top where that is exact:
-    X + r -> X's cases + r, c·X -> X's cases · c (c < 0 swaps Min and Max)."""
+def _push(D: Any, kind: Any) -> Any:
+    """Rewrite D exactly so that a ``kind`` (sp.Min or sp.Max) sits on top, if one is reachable
+    through + and constant factors: X + r -> X's args + r, c·X -> c·X's args (c < 0 swaps
+    Min and Max). Returns D unchanged otherwise."""
     import sympy as sp
 
+    if isinstance(D, kind):
+        return D
     if D.is_Add:
         args = list(D.args)
-        for kind in (sp.Piecewise, sp.Min, sp.Max):
-            for i, a in enumerate(args):
-                a2 = _push(a)
-                if isinstance(a2, kind):
-                    rest = sp.Add(*(args[:i] + args[i + 1:]))
-                    return _map_cases(a2, lambda v: v + rest)
+        for i, a in enumerate(args):
+            a2 = _push(a, kind)
+            if isinstance(a2, kind):
+                rest = sp.Add(*(args[:i] + args[i + 1:]))
+                return kind(*[v + rest for v in a2.args], evaluate=False)
         return D
-    if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational:
+    if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational and D.args[0] != 0:
         c, X = D.args
-        X2 = _push(X)
-        if isinstance(X2, (sp.Piecewise, sp.Min, sp.Max)):
-            return _map_cases(X2, lambda v: c * v, swap=c < 0)
-        return D
+        inner = kind if c > 0 else (sp.Max if kind is sp.Min else sp.Min)
+        X2 = _push(X, inner)
+        if isinstance(X2, inner):
+            return kind(*[c * v for v in X2.args], evaluate=False)
     return D
 
 
@@ -1001,17 +1033,6 @@ def _top_piecewise(D: Any) -> Any:
     if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational:
         return _top_piecewise(D.args[1])
     return None
-
-
-def _map_cases(X: Any, f: Any, swap: bool = False) -> Any:
-    import sympy as sp
-
-    if isinstance(X, sp.Piecewise):
-        return sp.Piecewise(*[(v if v.has(_UNDEF, sp.nan) else f(v), c) for v, c in X.args])
-    func = X.func
-    if swap:
-        func = sp.Max if isinstance(X, sp.Min) else sp.Min
-    return func(*[f(a) for a in X.args], evaluate=False)
 
 
 def _is_pwa(e: Any, ctx: _Context, cache: dict) -> bool:
@@ -1184,9 +1205,14 @@ class _GoalSolver:
             if result is not None:
                 return result
         rels = list(goal.rels)
-        pushed = [_push(D) for D, _ in rels]
+        if len(rels) > 1:  # refute by the piecewise-affine part alone first (cheap, exact)
+            pwa = tuple(r for r in rels if _is_pwa(r[0], self.ctx, self._pwa))
+            if pwa and len(pwa) < len(rels):
+                pwa_guards = tuple(g for g in goal.guards if _is_pwa(g, self.ctx, self._pwa))
+                if self.solve(_Goal(pwa_guards, pwa, ()))[0] == "proved":
+                    return "proved", None
         # 1. AND: Max(d_i) < 0 iff every d_i < 0 -- more conjuncts, no branching
-        for k, ((D, op), P) in enumerate(zip(rels, pushed)):
+        for k, ((D, op), P) in enumerate(zip(rels, [_push(D, sp.Max) for D, _ in rels])):
             if isinstance(P, sp.Max) and op != "==":
                 others = rels[:k] + rels[k + 1:]
                 return self.solve(_Goal(goal.guards, tuple(others + [(a, op) for a in P.args]), goal.context))
@@ -1196,7 +1222,7 @@ class _GoalSolver:
             if node is not None:
                 return self.any_of(self._piecewise_cases(goal, node))
         # 3. Min(d_i) = 0 iff some d_i = 0 and every d_j >= 0 (Max: every d_j <= 0)
-        for k, ((D, op), P) in enumerate(zip(rels, pushed)):
+        for k, ((D, op), P) in enumerate(zip(rels, [_push(_push(D, sp.Min), sp.Max) for D, _ in rels])):
             if isinstance(P, (sp.Min, sp.Max)) and op == "==":
                 others = rels[:k] + rels[k + 1:]
                 sign = -1 if isinstance(P, sp.Min) else 1
@@ -1204,7 +1230,7 @@ class _GoalSolver:
                                                              [(sign * b, "<=") for b in P.args if b is not a]),
                                           goal.context) for a in P.args])
         # 4. OR: Min(d_i) < 0 iff some d_i < 0 (the other d_j must be defined)
-        for k, ((D, op), P) in enumerate(zip(rels, pushed)):
+        for k, ((D, op), P) in enumerate(zip(rels, [_push(D, sp.Min) for D, _ in rels])):
             if isinstance(P, sp.Min) and op != "==":
                 others = rels[:k] + rels[k + 1:]
                 return self.any_of([_Goal(goal.guards, tuple(others + [(a, op)]),
@@ -1232,10 +1258,19 @@ class _GoalSolver:
         return subs
 
     def _conjunction(self, goal: _Goal) -> tuple[str, Any]:
+        """A conjunction is refuted as soon as a part of it is (sound, exact): first each
+        piecewise-affine conjunct, then all of them jointly (cheap, LP), then each other one,
+        and only then the whole goal."""
         if len(goal.rels) > 1:
-            # a conjunction is refuted as soon as one conjunct alone is (sound, exact); cheap first
-            for rel in sorted(goal.rels, key=lambda r: _sp().count_ops(r[0])):
-                status, _ = self.solve(_Goal(goal.guards, (rel,), goal.context))
+            pwa = [r for r in goal.rels if _is_pwa(r[0], self.ctx, self._pwa)]
+            rest = sorted((r for r in goal.rels if r not in pwa), key=lambda r: _sp().count_ops(r[0]))
+            pwa_guards = tuple(g for g in goal.guards if _is_pwa(g, self.ctx, self._pwa))
+            parts = [(goal.guards, (r,)) for r in pwa]
+            if 1 < len(pwa) < len(goal.rels):
+                parts.append((pwa_guards, tuple(pwa)))  # fewer constraints: a sound relaxation
+            parts += [(goal.guards, (r,)) for r in rest]
+            for guards, rels in parts:
+                status, _ = self.solve(_Goal(guards, rels, goal.context))
                 if status == "proved":
                     return "proved", None
         return self.direct(goal)
@@ -1347,46 +1382,43 @@ def _atom_vars(atoms: Sequence[_Atom], ctx: _Context) -> set[int]:
 # Confirmation on real states: project onto the relations, evaluate the compiled evaluator
 # =============================================================================================
 class _Relations:
-    """Vectorized residuals and gradients of the spec's relations (for projection)."""
+    """The spec's relations compiled for projection of points onto them."""
 
     def __init__(self, spec: Any) -> None:
-        import sympy as sp
+        from sdab_verify.spec import _compile
 
         self.exprs = list(spec.relations)
         self.symbols = spec.symbols
-        self.fns = [sp.lambdify(self.symbols, e, "numpy") for e in self.exprs]
-        self.grads = [[sp.lambdify(self.symbols, sp.diff(e, s), "numpy") for s in self.symbols]
-                      for e in self.exprs]
+        self.fns = [_compile([e], self.symbols, "numpy") for e in self.exprs]
         self.vars = [sorted(self.symbols.index(s) for s in e.free_symbols) for e in self.exprs]
+
+    def value(self, k: int, X: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.fns[k](*X.T)[0], (len(X),)).astype(float)
 
     def residual(self, X: np.ndarray) -> np.ndarray:
         if not self.exprs:
             return np.zeros(len(X))
-        cols = X.T
-        return np.max(np.abs(np.stack([np.broadcast_to(f(*cols), (len(X),)) for f in self.fns])), axis=0)
+        with np.errstate(all="ignore"):
+            return np.max(np.abs(np.stack([self.value(k, X) for k in range(len(self.exprs))])), axis=0)
 
     def project(self, X: np.ndarray, keep: set[int]) -> list[np.ndarray]:
-        """Candidate projections of the rows of X onto the relations, moving one coordinate each."""
+        """Projections of the rows of X onto all relations: each relation moves one coordinate
+        (not a kept one, and not one another relation moves); a few choices of coordinates."""
         if not self.exprs:
             return [X]
         out = []
-        for k, _ in enumerate(self.exprs):
-            movable = [v for v in self.vars[k] if v not in keep] or self.vars[k]
-            for v in movable:
-                out.append(self._newton_1d(X.copy(), k, v))
+        for choice in range(2):
+            moved: list[int] = []
+            for k in range(len(self.exprs)):
+                free = [v for v in self.vars[k] if v not in keep and v not in moved] or \
+                       [v for v in self.vars[k] if v not in moved] or self.vars[k]
+                moved.append(free[-1] if choice == 0 else free[0])
+            P = X.copy()
+            for _ in range(2):  # Gauss-Seidel sweeps for coupled relations
+                for k, v in enumerate(moved):
+                    P = _newton(lambda Z, k=k: self.value(k, Z), P, v, tol=1e-12)
+            out.append(P)
         return out
-
-    def _newton_1d(self, X: np.ndarray, k: int, v: int) -> np.ndarray:
-        with np.errstate(all="ignore"):
-            for _ in range(60):
-                cols = X.T
-                g = np.broadcast_to(self.fns[k](*cols), (len(X),))
-                dg = np.broadcast_to(self.grads[k][v](*cols), (len(X),))
-                step = np.where(dg != 0, g / np.where(dg != 0, dg, 1.0), 0.0)
-                X[:, v] = X[:, v] - step
-                if np.all(np.abs(g) < 1e-15):
-                    break
-        return X
 
 
 def _real_states(spec: Any, X: np.ndarray, keep: set[int], relations: _Relations | None = None) -> np.ndarray:
@@ -1519,8 +1551,8 @@ def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 
     values: dict[int, set[float]] = {}
     nonaffine = 0
     for g in _thresholds(spec):
-        poly = g.as_poly(*spec.symbols)
-        affine = poly is not None and poly.total_degree() <= 1
+        form = _linear_form(g, spec.symbols)
+        affine = form is not None
         if not affine:
             nonaffine += 1
             if nonaffine > max_nonaffine:
@@ -1529,7 +1561,7 @@ def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 
         for s in syms if len(syms) <= 3 else list(rng.choice(syms, 3, replace=False)):
             v = spec.symbols.index(s)
             base = _uniform(spec, rng, per_threshold)
-            root = _affine_root(spec, poly, v, base) if affine else _solve_along(spec, g, s, v, base)
+            root = _affine_root(form, v, base) if affine else _solve_along(spec, g, s, v, base)
             if root is None or not np.isfinite(root).any():
                 continue
             ok = np.isfinite(root)
@@ -1557,10 +1589,10 @@ def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 
     return blocks, keeps, {v: sorted(vals) for v, vals in values.items()}
 
 
-def _affine_root(spec: Any, poly: Any, v: int, base: np.ndarray) -> np.ndarray | None:
+def _affine_root(form: tuple, v: int, base: np.ndarray) -> np.ndarray | None:
     """Root of the affine threshold along coordinate v for each base row."""
-    coeffs = np.array([float(poly.coeff_monomial(s)) for s in spec.symbols])
-    const = float(poly.coeff_monomial(1))
+    coeffs = np.array([float(c) for c in form[0]])
+    const = float(form[1])
     if coeffs[v] == 0:
         return None
     others = base @ coeffs - base[:, v] * coeffs[v]
@@ -1568,22 +1600,32 @@ def _affine_root(spec: Any, poly: Any, v: int, base: np.ndarray) -> np.ndarray |
 
 
 def _solve_along(spec: Any, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
-    """Roots of a nonlinear threshold g along coordinate v for each base row (Newton)."""
-    import sympy as sp
+    """Roots of a nonlinear threshold g along coordinate v for each base row (secant Newton)."""
+    from sdab_verify.spec import _compile
 
     try:
-        fg = sp.lambdify(spec.symbols, g, "numpy")
-        fd = sp.lambdify(spec.symbols, sp.diff(g, s), "numpy")
-    except Exception:  # noqa: BLE001  (a threshold we cannot differentiate: skip it)
+        fn = _compile([g], spec.symbols, "numpy")
+    except (ValueError, TypeError):
         return None
-    X = base.copy()
+    return _newton(lambda X: np.broadcast_to(fn(*X.T)[0], (len(X),)).astype(float), base.copy(), v)[:, v]
+
+
+def _newton(f: Any, X: np.ndarray, v: int, iterations: int = 30, tol: float = 1e-9) -> np.ndarray:
+    """Move coordinate v of each row of X to a zero of f (numerical derivative); NaN where not."""
     with np.errstate(all="ignore"):
-        for _ in range(30):
-            G = np.broadcast_to(fg(*X.T), (len(X),)).astype(float)
-            D = np.broadcast_to(fd(*X.T), (len(X),)).astype(float)
-            X[:, v] = X[:, v] - np.where(D != 0, G / np.where(D != 0, D, 1.0), 0.0)
-        G = np.broadcast_to(fg(*X.T), (len(X),)).astype(float)
-    return np.where(np.abs(G) < 1e-9, X[:, v], np.nan)
+        for _ in range(iterations):
+            G = f(X)
+            h = 1e-7 * np.maximum(1.0, np.abs(X[:, v]))
+            Xh = X.copy()
+            Xh[:, v] += h
+            D = (f(Xh) - G) / h
+            step = np.where((D != 0) & np.isfinite(G), G / np.where(D != 0, D, 1.0), 0.0)
+            X[:, v] = X[:, v] - step
+            if np.all(np.abs(step) <= 1e-15 * np.maximum(1.0, np.abs(X[:, v]))):
+                break
+        G = f(X)
+    X[~(np.abs(G) < tol), v] = np.nan
+    return X
 
 
 def _uniform(spec: Any, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -1595,7 +1637,8 @@ def _falsify(spec: Any, obligations: Sequence[_Obligation], *, seed: int = 0, n_
     """First counterexample per obligation from random, threshold and hypothesis states."""
     rng = np.random.default_rng(seed)
     relations = _Relations(spec)
-    blocks, keeps, values = _threshold_points(spec, rng)
+    # base points per threshold: fewer in high dimensions, where there are many thresholds
+    blocks, keeps, values = _threshold_points(spec, rng, per_threshold=max(6, min(16, 400 // spec.obs_dim)))
     found: dict[str, dict] = {}
 
     def scan(X: np.ndarray, keep: set[int], label: str) -> None:
@@ -1605,20 +1648,25 @@ def _falsify(spec: Any, obligations: Sequence[_Obligation], *, seed: int = 0, n_
         lo, hi = spec.evaluate_unguarded(R)
         a0 = spec.anchor_unguarded(R)
         for ob in obligations:
-            if ob.name in found:
+            if _key(ob) in found:
                 continue
             mask = _violated(ob, spec, lo, hi, a0)
             if mask.any():
                 i = int(np.argmax(mask))
                 cex = _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
                 cex["found_by"] = label
-                found[ob.name] = cex
+                found[_key(ob)] = cex
 
-    for block, keep in zip(blocks, keeps):
-        scan(block, keep, "threshold points")
+    groups: dict[frozenset, list[np.ndarray]] = {}
+    related = {v for vs in relations.vars for v in vs}
+    for block, keep in zip(blocks, keeps):  # one projection + evaluation per kept-coordinate set
+        groups.setdefault(frozenset(keep & related), []).append(block)
+    for keep, group in groups.items():
+        scan(np.concatenate(group), set(keep), "threshold points")
     scan(_uniform(spec, rng, n_random), set(), "random states")
-    if hypothesis_examples and len(found) < len(obligations):
-        _hypothesis_search(spec, obligations, values, hypothesis_examples, seed, scan)
+    examples = min(hypothesis_examples, max(30, 3000 // spec.obs_dim))  # hypothesis is slow per dim
+    if examples and len(found) < len(obligations):
+        _hypothesis_search(spec, obligations, values, examples, seed, scan)
     return found
 
 
@@ -1652,7 +1700,8 @@ def _hypothesis_search(spec, obligations, values, examples: int, seed: int, scan
 # The public entry point
 # =============================================================================================
 def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool = True,
-          z3_timeout_ms: int = 5000, region_budget: int = 2000, time_budget: float = 10.0) -> CheckResult:
+          z3_timeout_ms: int = 5000, region_budget: int = 2000, time_budget: float = 10.0,
+          _shared: dict | None = None) -> CheckResult:
     """Prove or refute a spec's obligations for every state of its declared domain.
 
     :param spec: a loaded spec, a shipped name, or a path ``file.py[:NAME]``.
@@ -1663,6 +1712,8 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     :param z3_timeout_ms: per-query z3 time limit; a timeout gives ``unknown``.
     :param region_budget: split nodes per piecewise-affine goal before z3 takes over the goal.
     :param time_budget: seconds per obligation; when spent, the verdict is ``unknown``.
+    :param _shared: a dict reused across calls for the *same* spec (``check_all``): falsification
+        and verdicts of obligations that several rescalers share are computed once.
     :returns: a :class:`CheckResult` (``exit_code`` 0 when every obligation is proved).
     :raises SdabError: unknown rescaler; :class:`SpecError` for a malformed spec.
     """
@@ -1673,15 +1724,26 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     start = time.perf_counter()
     spec = load(spec)
     obligations = _obligations(spec, rescale)
-    falsified = _falsify(spec, obligations, seed=seed) if falsify else {}
-    ctx = _Context(spec)
+    shared = _shared if _shared is not None else {}
+    falsified: dict = shared.setdefault("falsified", {})
+    if falsify:
+        # with a shared cache, falsify every rescaler's obligations in one pass (one set of states)
+        pool = obligations if _shared is None else list(
+            {_key(ob): ob for r in RESCALERS for ob in _obligations(spec, r)}.values())
+        todo = [ob for ob in pool if _key(ob) not in falsified]
+        found = _falsify(spec, todo, seed=seed) if todo else {}
+        falsified.update({_key(ob): found.get(_key(ob)) for ob in todo})
+    ctx = shared.setdefault("ctx", _Context(spec))
+    done: dict = shared.setdefault("results", {})
     results = []
     defined_dims: set[int] = set()
     for ob in obligations:  # well-defined[d] comes first: once proved, the rest may assume it
         t0 = time.perf_counter()
-        result = _check_one(spec, ob, ctx, falsified, z3_timeout_ms, region_budget,
-                            assume_defined=ob.dim in defined_dims, time_budget=time_budget)
-        result.seconds = time.perf_counter() - t0
+        if _key(ob) not in done:
+            found = {_key(ob): falsified[_key(ob)]} if falsify and falsified.get(_key(ob)) else {}
+            done[_key(ob)] = _check_one(spec, ob, ctx, found, z3_timeout_ms, region_budget,
+                                        assume_defined=ob.dim in defined_dims, time_budget=time_budget)
+        result = dataclasses.replace(done[_key(ob)], name=ob.name, seconds=time.perf_counter() - t0)
         if ob.kind == "well-defined" and result.verdict == "proved":
             defined_dims.add(ob.dim)
         elif ob.kind != "well-defined" and ob.dim not in defined_dims and result.verdict == "proved":
@@ -1690,14 +1752,19 @@ def check(spec: Any, rescale: str | None = None, *, seed: int = 0, falsify: bool
     return CheckResult(spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash)
 
 
+def _key(ob: _Obligation) -> tuple:
+    """Obligations are the same across rescalers when kind, dim and the anchor's role agree."""
+    return ob.kind, ob.dim, ob.anchored if ob.kind == "well-defined" else None
+
+
 def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
                z3_timeout_ms: int, budget: int, assume_defined: bool = False,
                time_budget: float = 10.0) -> ObligationResult:
     if ob.kind.startswith("anchor") and spec.anchor_exprs is None:
         return ObligationResult(ob.name, "unknown", "none",
                                 reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim")
-    if ob.name in falsified:
-        cex = falsified[ob.name]
+    if _key(ob) in falsified:
+        cex = falsified[_key(ob)]
         return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
     solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
     solver.assume_defined = assume_defined and ob.kind != "well-defined"
@@ -1709,7 +1776,7 @@ def _check_one(spec: Any, ob: _Obligation, ctx: _Context, falsified: dict,
     if status == "unknown":
         return ObligationResult(ob.name, "unknown", ", ".join(sorted(solver.methods)) or "none",
                                 reason=str(info), regions=solver.regions)
-    method = ", ".join(sorted(solver.methods)) or "decomposition (no case can violate)"
+    method = ", ".join(sorted(solver.methods)) or "exact decomposition (no case can violate; no solver needed)"
     return ObligationResult(ob.name, "proved", method, regions=solver.regions)
 
 
@@ -1725,63 +1792,82 @@ def shipped_specs() -> list[str]:
 
 def check_all(specs: Sequence[str] | None = None, rescalers: Sequence[str] = RESCALERS,
               seed: int = 0) -> list[CheckResult]:
-    """Check every spec x rescaler (obligations shared by rescalers are re-checked per rescaler)."""
-    return [check(name, r, seed=seed) for name in (specs or shipped_specs()) for r in rescalers]
+    """Check every spec x rescaler; obligations that rescalers share are decided once per spec."""
+    results = []
+    for name in (specs or shipped_specs()):
+        shared: dict = {}
+        results += [check(name, r, seed=seed, _shared=shared) for r in rescalers]
+    return results
 
 
 def render_report(results: Sequence[CheckResult]) -> str:
-    """Markdown: a verdict matrix spec x rescaler, then every counterexample / unknown."""
+    """Markdown: a verdict matrix spec x rescaler, then each spec's obligations and every
+    counterexample / unknown with the violating state (deterministic: no timings)."""
     from sdab_verify.spec import load
 
     lines = ["# Verdicts of the shipped bound specs", "",
-             "Generated by `sdab check --all --report reports/specs.md` (do not edit by hand).",
-             "Each cell: the verdict of every obligation for that rescaler "
-             "(✅ all proved, ❌ a counterexample, ❓ unknown).", ""]
+             "Generated by `sdab check --all --report reports/specs.md` -- do not edit by hand.", "",
+             "Obligations per action dim d: `well-defined[d]`, `non-empty[d]` (a_L <= a_U), "
+             "`inside-action-space[d]`, and for pwl / hyp `anchor-feasible[d]` (pwl: a_L <= a0 <= a_U; "
+             "hyp: a_L < a0 < a_U, or a degenerate interval at a0). Proofs are exact over the reals "
+             "on the declared observation box (relations such as cos²+sin² = 1 are over-approximated "
+             "by the box in the LP, and used exactly by z3); every counterexample is a concrete state "
+             "re-evaluated with the compiled evaluator. See `sdab check --help` and the README.", "",
+             "Cells: ✅ every obligation proved · ❌ counterexample(s) · ❓ unknown.", ""]
     specs = list(dict.fromkeys(r.spec for r in results))
     rescalers = list(dict.fromkeys(r.rescale for r in results))
-    lines.append("| spec | " + " | ".join(rescalers) + " | seconds |")
-    lines.append("|---|" + "---|" * len(rescalers) + "---|")
     by_key = {(r.spec, r.rescale): r for r in results}
+    lines.append("| spec | " + " | ".join(rescalers) + " |")
+    lines.append("|---|" + "---|" * len(rescalers))
     for s in specs:
-        cells = []
-        for rs in rescalers:
-            r = by_key.get((s, rs))
-            cells.append(_cell(r) if r else "")
-        total = sum(by_key[(s, rs)].seconds for rs in rescalers if (s, rs) in by_key)
-        lines.append(f"| `{s}` | " + " | ".join(cells) + f" | {total:.2f} |")
-    lines += ["", "## Obligations", ""]
+        cells = [_cell(by_key[(s, rs)]) if (s, rs) in by_key else "" for rs in rescalers]
+        lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
+    lines += ["", "Methods: *decomposition* = exact Min/Max/Piecewise case reasoning that needs no "
+              "solver; *intervals* = exact rational interval reasoning on single-variable regions; "
+              "*LP+dual* / *LP+Farkas* = cvxpy/HiGHS LP whose certificate is re-checked in exact "
+              "rational arithmetic; *z3-lra* / *z3-nra* = z3 exact linear / nonlinear real arithmetic "
+              "(with the spec's relations); *falsification* = a state found by the falsifier.", ""]
     for s in specs:
         spec = load(s)
-        lines += [f"### `{s}`", "", f"{spec.description}", "",
-                  f"Source `{_relative(spec.source)}`, sha256 `{spec.content_hash[:16]}…`.", ""]
-        lines.append("| obligation | " + " | ".join(rescalers) + " |")
-        lines.append("|---|" + "---|" * len(rescalers))
-        names_ = list(dict.fromkeys(o.name for rs in rescalers if (s, rs) in by_key for o in by_key[(s, rs)].obligations))
+        lines += [f"## `{s}`", "", spec.description, "",
+                  f"Source `{_relative(spec.source)}`, sha256 `{spec.content_hash[:16]}…`.", "",
+                  "| obligation | " + " | ".join(rescalers) + " |",
+                  "|---|" + "---|" * len(rescalers)]
+        names_ = list(dict.fromkeys(o.name for rs in rescalers if (s, rs) in by_key
+                                    for o in by_key[(s, rs)].obligations))
         for n in names_:
             row = []
             for rs in rescalers:
-                r = by_key.get((s, rs))
-                o = next((o for o in r.obligations if o.name == n), None) if r else None
-                row.append(f"{o.verdict} ({o.method})" if o else "—")
+                o = next((o for o in by_key[(s, rs)].obligations if o.name == n), None) if (s, rs) in by_key else None
+                row.append(f"{o.verdict} ({_short(o.method)})" if o else "—")
             lines.append(f"| {n} | " + " | ".join(row) + " |")
         lines.append("")
         seen = set()
         for rs in rescalers:
-            r = by_key.get((s, rs))
-            for o in (r.obligations if r else []):
-                key = (o.name, o.verdict, json.dumps(o.counterexample, sort_keys=True))
-                if o.verdict == "proved" or key in seen:
+            for o in (by_key[(s, rs)].obligations if (s, rs) in by_key else []):
+                key = (o.name, o.verdict, json.dumps(o.counterexample, sort_keys=True), o.reason)
+                if key in seen or (o.verdict == "proved" and not o.reason):
                     continue
                 seen.add(key)
                 if o.counterexample:
                     c = o.counterexample
                     obs = ", ".join(f"{k}={v:.6g}" for k, v in c["obs"].items())
-                    lines.append(f"- **{o.name}** ({rs}): counterexample at {obs}: {c['violation']} "
-                                 f"(found by {c.get('found_by', o.method)}; {c['confirmed_by']}; {c['exact']}).")
+                    lines.append(f"- **{o.name}** ({rs}): {c['violation']} at {obs} "
+                                 f"(found by {c.get('found_by', o.method)}; re-evaluated by the "
+                                 f"{c['confirmed_by']}; {c['exact']}).")
                 else:
-                    lines.append(f"- **{o.name}** ({rs}): unknown -- {o.reason}")
+                    lines.append(f"- **{o.name}** ({rs}): {o.verdict} -- {o.reason}")
         lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def _short(method: str) -> str:
+    text = method.replace("exact decomposition (no case can violate; no solver needed)", "decomposition")
+    text = text.replace("exact interval reasoning", "intervals").replace("lp+exact-dual", "LP+dual")
+    text = text.replace("lp+exact-farkas", "LP+Farkas").replace(" (relations over-approximated by the box)", "")
+    text = text.replace(" (with the relations)", "").replace("falsification (", "falsification: ")
+    return text.replace("threshold points)", "threshold points").replace("random states)", "random states") \
+        .replace("hypothesis search)", "hypothesis search")
 
 
 def _cell(r: CheckResult) -> str:
@@ -1808,12 +1894,13 @@ def write_report(path: str, results: Sequence[CheckResult]) -> None:
 
 
 def bench_check() -> dict:
-    """Time per shipped spec for all obligations x all rescalers, measured in one run."""
+    """Time per shipped spec (corrected and as printed) for all obligations x all rescalers,
+    measured side by side in one run, as ``sdab check --all`` runs them."""
     rows = []
     total_start = time.perf_counter()
     for name in shipped_specs():
         t0 = time.perf_counter()
-        results = [check(name, r) for r in RESCALERS]
+        results = check_all([name])
         seconds = time.perf_counter() - t0
         rows.append({"spec": name, "seconds": round(seconds, 4),
                      "obligations": sum(len(r.obligations) for r in results),
@@ -1850,7 +1937,7 @@ def run_cli(args: argparse.Namespace) -> int:
         if args.report:
             write_report(args.report, results)
         if args.json:
-            print(json.dumps([r.to_json() for r in results], indent=2))
+            print(json.dumps([r.to_json() for r in results], indent=2, allow_nan=False))
         else:
             for r in results:
                 _print_human(r)
@@ -1863,7 +1950,7 @@ def run_cli(args: argparse.Namespace) -> int:
         raise SdabError("--report needs --all")
     result = check(args.spec, args.rescale, seed=args.seed)
     if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+        print(json.dumps(result.to_json(), indent=2, allow_nan=False))
     else:
         _print_human(result)
     return result.exit_code

@@ -19,8 +19,10 @@ Every crash is kept as a replayable case ``reports/highway_crashes/<agent>__<spe
 action, bounds and reward, the ego's road state each step and the whole traffic over the last
 :data:`TRAFFIC_TAIL` steps), plus the crash episodes in a Rerun trace
 ``<agent>__<spec>.crashes.rrd`` (:class:`sdab_verify.traces.TraceWriter`, with the monitor's
-violations). :func:`replay_case` re-runs a case -- with the agent, or open loop with its recorded
-actions -- and says whether it reproduces exactly. :func:`diagnose` names the assumption of the
+violations). An unconstrained agent's crashes after its first :data:`FULL_CASES` keep only the
+replay key, the executed actions and the diagnosis (they still replay). :func:`replay_case`
+re-runs a case -- with the agent, or open loop with its recorded actions -- and says whether it
+reproduces exactly. :func:`diagnose` names the assumption of the
 safety argument that failed (heuristic rules over the recorded facts, stated in the case).
 
 Constrained agents are also run through ``highway-braking-rss`` (the agent's ã rescaled into the
@@ -29,6 +31,7 @@ RSS bounds instead), for fewer episodes; their recorded spec hash then differs o
 The results go to ``reports/highway_crashes/summary.json``; the report (Fig 6 qualitatively:
 training curves from the eval logs, crash counts in training and evaluation, next to the paper's
 claim) is rendered from that file and the agents' logs, so ``--skip-eval`` regenerates it alone.
+Exit code 1 when a constrained agent crashed or left its bounds in the evaluation, else 0.
 """
 from __future__ import annotations
 
@@ -81,6 +84,12 @@ class Agent:
 
     @property
     def name(self) -> str:
+        """``<algo>_<rescale>_seed<S>``, the file stem."""
+        return self.stem.name
+
+    @property
+    def kind(self) -> str:
+        """``<algo>_<rescale>``: the agent without its seed."""
         return self.stem.name.rsplit("_seed", 1)[0]
 
     @property
@@ -103,21 +112,25 @@ class Agent:
         return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def find_agents(agent_dir: str | Path) -> list[Agent]:
+def find_agents(agent_dir: str | Path, seeds: Iterable[int] | None = None) -> list[Agent]:
     """Finished agents (metadata ``.json`` of format ``sdab-agent/1`` next to a ``.zip``), report order.
 
     :param agent_dir: a folder such as ``reports/agents/highway/highway-braking``.
+    :param seeds: only these training seeds (None: all).
     """
+    wanted = None if seeds is None else {int(s) for s in seeds}
     agents = []
     for meta_path in sorted(Path(agent_dir).glob("*_seed*.json")):
         try:
             meta = json.loads(meta_path.read_text())
         except json.JSONDecodeError as err:
             raise SdabError(f"{meta_path}: not valid JSON ({err})") from None
-        if meta.get("format") == "sdab-agent/1" and meta_path.with_suffix(".zip").exists():
+        if meta.get("format") != "sdab-agent/1" or not meta_path.with_suffix(".zip").exists():
+            continue
+        if wanted is None or meta.get("seed") in wanted:
             agents.append(Agent(meta_path.with_suffix(""), meta))
-    rank = {name: i for i, name in enumerate(ORDER)}
-    return sorted(agents, key=lambda a: (rank.get(a.name, len(rank)), a.stem.name))
+    rank = {kind: i for i, kind in enumerate(ORDER)}
+    return sorted(agents, key=lambda a: (rank.get(a.kind, len(rank)), a.kind, a.meta.get("seed", 0)))
 
 
 def load_model(agent: Agent) -> Any:
@@ -216,7 +229,7 @@ def run_episode(model: Any, env: Any, seed: int, config: dict[str, float]) -> Ep
     """One deterministic episode of ``model`` on ``env`` (from :func:`make_eval_env`).
 
     :param model: anything with SB3's ``predict(obs, deterministic=True)``.
-    :param env: the wrapped env; its monitor's callback must feed :attr:`_EvalEnv.violations`.
+    :param env: from :func:`make_eval_env` (the monitor's violations arrive in ``env.violation_log``).
     :param seed: the reset seed.
     :param config: the episode's env configuration (``reset(options={"config": config})``).
     """
@@ -241,11 +254,50 @@ def run_episode(model: Any, env: Any, seed: int, config: dict[str, float]) -> Ep
         episode.ego.append(ego_state(raw))
         tail = (tail + [traffic_snapshot(raw, episode.steps, ids)])[-TRAFFIC_TAIL:]
         done = terminated or truncated
-    episode.crashed, episode.collision, episode.offroad = (bool(info.get(k)) for k in ("crashed", "collision", "offroad"))
+    episode.crashed, episode.collision, episode.offroad = (bool(info.get(k))
+                                                           for k in ("crashed", "collision", "offroad"))
     episode.traffic = tail
     episode.violations = monitor.stats.violations - first_count
     episode.violating_steps = [v.step - first_step for v in env.violation_log[seen_violations:]]
     return episode
+
+
+def closeness(ep: Episode) -> dict[str, float | int]:
+    """How close an episode came to the safety argument's edge, from its observations and bounds.
+
+    * ``states_speed_over_v_U`` / ``max_speed_over_v_U``: states where the ego's *actual* speed
+      v_long exceeded that state's v_U (the bounds limit v_ref; the speed lags it), and by how much
+      at most [m/s] -- there (4) failed for the real speed;
+    * ``min_gap_overlapping``: the smallest bumper gap |dx| − L [m] to an observed vehicle whose
+      body overlapped the ego's laterally (|dy| < W), ahead or behind (Δx_SAFE = 10 m); None if
+      no such vehicle was observed.
+    """
+    from sdab_verify.envs import highway_layout as hl
+
+    obs = np.asarray(ep.obs[:-1] if ep.action else ep.obs)  # the states decisions were taken in
+    over = obs[:, hl.LANES] - np.asarray(ep.high)[:, 0] if ep.action else np.zeros(0)
+    gaps: list[float] = []
+    for k in range((obs.shape[1] - hl.EGO_FEATURES) // len(hl.VEHICLE_FEATURES)):
+        present, dx, dy = (obs[:, hl.vehicle_index(k, f)] for f in ("present", "dx", "dy"))
+        mask = (present > 0.5) & (np.abs(dy) < hl.VEHICLE_WIDTH)
+        gaps += list(np.abs(dx[mask]) - hl.VEHICLE_LENGTH)
+    return {"states_speed_over_v_U": int(np.sum(over > 0)),
+            "max_speed_over_v_U": float(over.max()) if len(over) else 0.0,
+            "min_gap_overlapping": float(min(gaps)) if gaps else None}
+
+
+def behaviour(ep: Episode) -> dict[str, float | int]:
+    """What the policy did: mean speed [m/s], lane changes (nearest lane center switched), states where
+    a vehicle capped the speed (v_U < v_max) and decisions with v_ref within 0.5 m/s of v_U."""
+    from sdab_verify.envs import highway_layout as hl
+
+    obs = np.asarray(ep.obs)
+    lanes = np.argmin(np.abs(obs[:, : hl.LANES]), axis=1)
+    high, action = np.asarray(ep.high).reshape(-1, 2), np.asarray(ep.action).reshape(-1, 2)
+    return {"mean_speed": float(obs[:, hl.LANES].mean()),
+            "lane_changes": int(np.count_nonzero(np.diff(lanes))),
+            "states_speed_capped": int(np.sum(high[:, 0] < hl.MAX_SPEED)),
+            "decisions_at_v_U": int(np.sum(action[:, 0] >= high[:, 0] - 0.5))}
 
 
 def _record_action(episode: Episode, env: Any, obs: np.ndarray, action: np.ndarray, info: dict) -> None:
@@ -312,7 +364,8 @@ def evaluate_agent(agent: Agent, spec_name: str, episodes: int, *, seed: int = E
             ep = run_episode(model, env, seed + k, traffic_config(seed, k, duration))
             rows.append({"episode": k, "seed": ep.seed, "steps": ep.steps, "return": ep.episode_return,
                          "crashed": ep.crashed, "violating_steps": len(ep.violating_steps),
-                         "violations": ep.violations, **{f"config_{key}": v for key, v in ep.config.items()}})
+                         "violations": ep.violations, **closeness(ep), **behaviour(ep),
+                         **{f"config_{key}": v for key, v in ep.config.items()}})
             if ep.crashed:
                 full = agent.constrained or full_cases is None or len(cases) < full_cases
                 if writer is None and trace and full:
@@ -346,6 +399,12 @@ def _summary(agent: Agent, spec: Any, rows: list[dict], cases: list[str], second
         "worst_margin": [None if not np.isfinite(m) else float(m) for m in stats.worst_margin],
         "mean_return": float(np.mean([r["return"] for r in rows])) if rows else None,
         "mean_length": float(np.mean([r["steps"] for r in rows])) if rows else None,
+        "states_speed_over_v_U": sum(r["states_speed_over_v_U"] for r in rows),
+        "max_speed_over_v_U": max((r["max_speed_over_v_U"] for r in rows), default=None),
+        "min_gap_overlapping": min((r["min_gap_overlapping"] for r in rows if r["min_gap_overlapping"] is not None),
+                                   default=None),
+        "mean_speed": float(np.mean([r["mean_speed"] for r in rows])) if rows else None,
+        **{key: sum(r[key] for r in rows) for key in ("lane_changes", "states_speed_capped", "decisions_at_v_U")},
         "seconds": seconds, "steps_per_s": steps / seconds if seconds > 0 else None,
         "cases": cases, "episodes_detail": rows,
     }
@@ -619,21 +678,23 @@ def _track(tail: list[dict], vid: int) -> dict[int, list[float]]:
 # The whole campaign
 # --------------------------------------------------------------------------------------------
 def run_campaign(agent_dir: str | Path, episodes: int, rss_episodes: int, *, seed: int = EVAL_SEED,
-                 duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR,
+                 duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR, seeds: Iterable[int] | None = None,
                  log: Any = print) -> list[dict[str, Any]]:
     """Every agent under its training spec; the constrained ones also through the RSS spec.
 
     :param agent_dir: folder of the agents (``reports/agents/highway/highway-braking``).
     :param episodes: episodes per agent under its training spec.
     :param rss_episodes: episodes per constrained agent under ``highway-braking-rss`` (0: skip).
+    :param seeds: the agents' training seeds to evaluate (None: all found).
     :param log: progress printer.
     """
     import torch
 
     torch.set_num_threads(1)  # small MLPs; deterministic replays; 2 shared cores
-    agents = find_agents(agent_dir)
+    agents = find_agents(agent_dir, seeds)
     if not agents:
-        raise SdabError(f"no trained agents (STEM.json + STEM.zip) in {agent_dir}")
+        raise SdabError(f"no trained agents (STEM.json + STEM.zip) in {agent_dir}"
+                        + (f" with training seed in {sorted(seeds)}" if seeds is not None else ""))
     results = []
     for agent in agents:
         runs = [(agent.meta["spec"], episodes)] + ([(RSS_SPEC, rss_episodes)] if agent.constrained and rss_episodes else [])
@@ -729,14 +790,18 @@ def _plot_training(agents: list[Agent]) -> Any:
 
     fig = Figure(figsize=(12, 3.6), layout="constrained")
     axes = fig.subplots(1, 3)
+    kinds = sorted({a.kind for a in agents}, key=lambda k: (ORDER.index(k) if k in ORDER else len(ORDER), k))
+    styles = ("-", "--", ":", "-.")
     for agent in agents:
         logs = agent.eval_log()
         if not logs:
             continue
         t = [r["timesteps"] for r in logs]
-        axes[0].plot(t, [r["mean_return"] for r in logs], marker="o", label=agent.name)
-        axes[1].plot(t, [r["mean_length"] for r in logs], marker="o", label=agent.name)
-        axes[2].plot(t, [r.get("train_crashes", 0) for r in logs], marker="o", label=agent.name)
+        style = {"color": f"C{kinds.index(agent.kind)}", "linestyle": styles[int(agent.meta.get("seed", 0)) % 4],
+                 "marker": "o", "markersize": 3, "label": agent.name}
+        axes[0].plot(t, [r["mean_return"] for r in logs], **style)
+        axes[1].plot(t, [r["mean_length"] for r in logs], **style)
+        axes[2].plot(t, [r.get("train_crashes", 0) for r in logs], **style)
     titles = ("evaluation return (mean of 3 episodes)", "evaluation episode length [steps]",
               "crashes during training (cumulative)")
     for ax, title in zip(axes, titles):
@@ -795,35 +860,54 @@ def _main_eval(evals: list[dict], agent: Agent) -> dict | None:
     return next((e for e in evals if e["stem"] == str(agent.stem) and e["spec"] == agent.meta.get("spec")), None)
 
 
+def _claim_counts(agent: Agent, evals: list[dict]) -> dict[str, int] | None:
+    """Crash and violation counts of one agent: training, training evaluations, evaluation (None: not evaluated)."""
+    crashes, ended = _train_crashes(agent)
+    logs = agent.eval_log()
+    main = _main_eval(evals, agent)
+    return {"train_crashes": crashes, "train_episodes": ended,
+            "train_eval_crashes": sum(int(r.get("crashes", 0)) for r in logs),
+            "train_eval_episodes": sum(_episodes_of(r) for r in logs),
+            "crashes": main["crashes"] if main else None, "episodes": main["episodes"] if main else None,
+            "violating_steps": main["violating_steps"] if main else None, "steps": main["steps"] if main else None}
+
+
+def _claim_row(label: str, constrained: bool, c: dict) -> str:
+    evaluated = c["episodes"] is not None
+    return (f"| {label} | {'never crashes' if constrained else 'keeps crashing'} | {c['train_crashes']} / "
+            f"{c['train_episodes']} | {c['train_eval_crashes']} / {c['train_eval_episodes']} | "
+            + (f"{c['crashes']} / {c['episodes']} | {c['violating_steps']} / {c['steps']} |" if evaluated
+               else "not evaluated | – |"))
+
+
 def _section_claim(agents: list[Agent], evals: list[dict]) -> str:
     rows = ["| agent | paper's claim | training: crashed episodes / ended episodes | training evaluations: crashes "
             "/ episodes | evaluation: crashes / episodes | evaluation: steps outside the bounds |",
             "|---|---|---|---|---|---|"]
-    for agent in agents:
-        claim = "never crashes" if agent.constrained else "keeps crashing"
-        c, n = _train_crashes(agent)
-        ec = sum(int(r.get("crashes", 0)) for r in agent.eval_log())
-        en = sum(_episodes_of(r) for r in agent.eval_log())
-        main = _main_eval(evals, agent)
-        ev = f"{main['crashes']} / {main['episodes']}" if main else "not evaluated"
-        vi = f"{main['violating_steps']} / {main['steps']}" if main else "–"
-        rows.append(f"| `{agent.name}` | {claim} | {c} / {n} | {ec} / {en} | {ev} | {vi} |")
-    verdicts = []
-    for agent in agents:
-        main = _main_eval(evals, agent)
-        c, _ = _train_crashes(agent)
-        if main is None:
-            continue
-        if agent.constrained:
-            ok = main["crashes"] == 0 and c == 0 and main["violating_steps"] == 0
-            verdicts.append(f"* `{agent.name}`: {'**holds**' if ok else '**does not hold**'} here "
-                            f"({c} training crashes, {main['crashes']} evaluation crashes, "
-                            f"{main['violating_steps']} steps outside the bounds).")
-        else:
-            verdicts.append(f"* `{agent.name}` (unconstrained): {c} training crashes and {main['crashes']} of "
-                            f"{main['episodes']} evaluation episodes crashed; "
-                            f"{main['violating_steps']} of its {main['steps']} actions left the bounds.")
+    counts = {a.name: _claim_counts(a, evals) for a in agents}
+    rows += [_claim_row(f"`{a.name}`", a.constrained, counts[a.name]) for a in agents]
+    kinds = list(dict.fromkeys(a.kind for a in agents))
+    for kind in kinds if len(agents) > len(kinds) else []:  # several seeds: totals per kind
+        members = [a for a in agents if a.kind == kind]
+        evaluated = [counts[a.name] for a in members if counts[a.name]["episodes"] is not None]
+        total = {k: sum(counts[a.name][k] for a in members) for k in counts[members[0].name] if "train" in k}
+        for k in ("crashes", "episodes", "violating_steps", "steps"):
+            total[k] = sum(c[k] for c in evaluated) if evaluated else None
+        rows.append(_claim_row(f"**`{kind}`, {len(members)} seeds**", members[0].constrained, total))
+    verdicts = [_verdict(a, counts[a.name]) for a in agents if counts[a.name]["episodes"] is not None]
     return "\n".join(["## The claim, side by side\n", PAPER_CLAIM + "\n", *rows, "", *verdicts, ""])
+
+
+def _verdict(agent: Agent, c: dict) -> str:
+    if agent.constrained:
+        crashes = c["train_crashes"] + c["train_eval_crashes"] + c["crashes"]
+        ok = crashes == 0 and c["violating_steps"] == 0
+        return (f"* `{agent.name}`: {'**holds**' if ok else '**does not hold**'} here ({c['train_crashes']} training "
+                f"crashes, {c['train_eval_crashes']} in training evaluations, {c['crashes']} evaluation crashes, "
+                f"{c['violating_steps']} steps outside the bounds).")
+    return (f"* `{agent.name}` (unconstrained): {c['train_crashes']} training crashes, {c['train_eval_crashes']} of "
+            f"{c['train_eval_episodes']} training-evaluation episodes and {c['crashes']} of {c['episodes']} "
+            f"evaluation episodes crashed; {c['violating_steps']} of its {c['steps']} actions left the bounds.")
 
 
 def _episodes_of(record: dict) -> int:
@@ -835,8 +919,9 @@ def _section_training(agents: list[Agent], figures: dict[str, str]) -> str:
     lines = ["## Training (Fig 6, qualitatively)\n"]
     if "training" in figures:
         lines.append(f"![training curves]({figures['training']})\n")
-    lines.append("Evaluations during training (3 deterministic episodes of 60 s = 300 steps, default traffic, "
-                 "every 1000 steps; `train_crashes` = crashed training episodes so far):\n")
+    per_eval = sorted({_episodes_of(r) for a in agents for r in a.eval_log()})
+    lines.append(f"Evaluations during training ({'/'.join(map(str, per_eval))} deterministic episodes each, default "
+                 "traffic, 60 s = 300 steps at most; `train_crashes` = crashed training episodes so far):\n")
     lines.append("| agent | steps | mean return | mean length | eval crashes | training crashes so far | "
                  "monitor violations (training) |")
     lines.append("|---|---|---|---|---|---|---|")
@@ -881,7 +966,35 @@ def _section_evaluation(summary: dict, evals: list[dict], figures: dict[str, str
                      f"{e['mean_return']:.1f} | {e['mean_length']:.1f} |")
     lines.append("\nWorst margin = max over steps of max(a_L − a, a − a_U): negative means every action was inside "
                  "[a_L, a_U] by at least that much.\n")
+    lines += _closeness_table(evals)
     return "\n".join(lines)
+
+
+def _closeness_table(evals: list[dict]) -> list[str]:
+    """How close the runs came to the edge of the safety argument (see :func:`closeness`)."""
+    if not all("states_speed_over_v_U" in e for e in evals):
+        return []
+    lines = ["How close to the edge (the bounds limit the *reference* v_ref; the criterion needs the actual "
+             "speed): states where the ego's speed v_long was above that state's v_U, and the smallest bumper "
+             "gap to an observed vehicle overlapping the ego's body (|dy| < 2 m), against Δx_SAFE = 10 m:\n",
+             "| agent | spec | states with v_long > v_U | max v_long − v_U [m/s] | min bumper gap, overlapping [m] |",
+             "|---|---|---|---|---|"]
+    for e in evals:
+        gap = "–" if e["min_gap_overlapping"] is None else f"{e['min_gap_overlapping']:.2f}"
+        lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['states_speed_over_v_U']} / {e['steps']} | "
+                     f"{e['max_speed_over_v_U']:.2f} | {gap} |")
+    lines.append("")
+    if all("lane_changes" in e for e in evals):
+        lines += ["What the policies did (a policy that never changes lane or never meets a slower car tests little "
+                  "of the bounds):\n",
+                  "| agent | spec | mean speed [m/s] | lane changes (per episode) | states with v_U < 40 "
+                  "(a car caps the speed) | decisions with v_ref ≥ v_U − 0.5 |", "|---|---|---|---|---|---|"]
+        for e in evals:
+            lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['mean_speed']:.1f} | {e['lane_changes']} "
+                         f"({e['lane_changes'] / max(e['episodes'], 1):.2f}) | {e['states_speed_capped']} / {e['steps']} | "
+                         f"{e['decisions_at_v_U']} / {e['steps']} |")
+        lines.append("")
+    return lines
 
 
 def _crash_kinds(e: dict) -> dict[str, int]:
@@ -1000,23 +1113,34 @@ def _section_speed(bench: dict | None, evals: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _hp(agent: Agent, key: str) -> Any:
+    return agent.meta.get("hyperparameters", {}).get(key, "?")
+
+
+def _net(agent: Agent) -> str:
+    arch = (agent.meta.get("hyperparameters", {}).get("policy_kwargs") or {}).get("net_arch")
+    return "×".join(map(str, arch)) if isinstance(arch, list) else "?"
+
+
 def _section_budget(agents: list[Agent], summary: dict) -> str:
     steps = sorted({a.meta.get("steps") for a in agents})
     seeds = sorted({a.meta.get("seed") for a in agents})
+    profile = sorted({f"`{a.meta.get('profile')}` profile: MLP {_net(a)}, {_hp(a, 'learning_starts')} warm-up steps, "
+                      f"batch {_hp(a, 'batch_size')}, learning rate {_hp(a, 'learning_rate')}, γ {_hp(a, 'gamma')}"
+                      for a in agents})
     duration = summary.get("setup", {}).get("duration_s", DURATION_S)
     return "\n".join([
         "## Budget and what this does not show\n",
-        f"* Training: {', '.join(map(str, steps))} steps per agent (the paper trains far longer), seed(s) "
-        f"{seeds} only, the `cpu` hyperparameter profile (MLP 64×64, 1000 warm-up steps); **no smoothness "
-        "regularization** (the paper's TD3 uses it; not implemented). With 5000 steps the curves show the early "
-        "phase only; returns are not comparable to the paper's.",
+        f"* Training: {', '.join(map(str, steps))} steps per agent (the paper trains far longer), training seed(s) "
+        f"{seeds} only, {'; '.join(profile)}; **no smoothness regularization** (the paper's TD3 uses it [9]; not "
+        "implemented). The curves show the early phase of training only; returns are not comparable to the paper's.",
         f"* Evaluation episodes last {duration:.0f} s (training: 60 s), to fit 2 shared CPU cores; a crash later "
         "than that is not seen.",
         "* 'Never crashes' is an empirical statement over these episodes, not a proof: the safety argument rests on "
         "instant reaction, equal b for every vehicle, perfect tracking of (v_ref, d_ref) and every relevant vehicle "
         "being observed; the crash cases above name the one that failed where it did.",
         "* Training crashes come from the metadata's `train_outcomes` (finished training episodes) and the eval "
-        "logs' `train_crashes`; training evaluations used 3 episodes of the default traffic.",
+        "logs' `train_crashes`; the training evaluations ran the default traffic, not the randomized one.",
         "",
     ])
 
@@ -1027,7 +1151,8 @@ def _section_budget(agents: list[Agent], summary: dict) -> str:
 def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int = 200, rss_episodes: int = 50,
                    seed: int = EVAL_SEED, duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR,
                    out: str | Path = REPORT, figures_dir: str | Path = FIGURES_DIR, skip_eval: bool = False,
-                   run_check_s: float = 0.0, bench_steps: int = 1000, log: Any = print) -> dict[str, Any]:
+                   run_check_s: float = 0.0, bench_steps: int = 1000, seeds: Iterable[int] | None = None,
+                   log: Any = print) -> dict[str, Any]:
     """Evaluate (unless ``skip_eval``), replay one crash, optionally run the checker and the env
     benchmark, store ``summary.json`` and write the report. Returns the summary.
 
@@ -1037,16 +1162,18 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
     :param skip_eval: reuse the stored evaluation (``crash_dir/summary.json``).
     :param run_check_s: > 0: run ``sdab check`` on both specs with this time limit each.
     :param bench_steps: > 0: run ``bench_highway_env(bench_steps)`` for the report.
+    :param seeds: the agents' training seeds (None: all found); stored, and reused with ``skip_eval``.
     """
     crash_dir = Path(crash_dir)
     summary_path = crash_dir / "summary.json"
     summary = _stored_summary(summary_path)
     if not skip_eval:
         summary["evaluations"] = run_campaign(agent_dir, episodes, rss_episodes, seed=seed, duration=duration,
-                                              crash_dir=crash_dir, log=log)
+                                              crash_dir=crash_dir, seeds=seeds, log=log)
         summary["setup"] = {"seed": seed, "duration_s": duration, "density_range": list(DENSITY_RANGE),
                             "spread_range": list(SPREAD_RANGE), "keeper_range": list(KEEPER_RANGE),
-                            "episodes": episodes, "rss_episodes": rss_episodes}
+                            "episodes": episodes, "rss_episodes": rss_episodes,
+                            "training_seeds": None if seeds is None else sorted(seeds)}
         summary["replay"] = _replay_one(summary["evaluations"], log)
     if run_check_s > 0:
         summary["checks"] = run_checks([SPEC, RSS_SPEC], run_check_s)
@@ -1056,7 +1183,8 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
     summary["generated"] = time.strftime("%Y-%m-%d %H:%M:%S")
     crash_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(summary_path, summary)
-    write_report(summary, find_agents(agent_dir), out, figures_dir)
+    chosen = summary.get("setup", {}).get("training_seeds") if skip_eval else seeds
+    write_report(summary, find_agents(agent_dir, chosen), out, figures_dir)
     return summary
 
 
@@ -1108,15 +1236,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-check", type=float, default=0.0, metavar="SECONDS",
                         help="also run `sdab check` on both highway specs, SECONDS each (0: keep stored results)")
     parser.add_argument("--bench-steps", type=int, default=1000, help="bench_highway_env steps per row (0: skip)")
+    parser.add_argument("--seeds", default=None, metavar="S,S,...",
+                        help="only the agents trained with these seeds (default: all found)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.rss_episodes < 0 or args.duration <= 0:
         raise SdabError("--episodes must be >= 1, --rss-episodes >= 0 and --duration > 0")
+    try:
+        seeds = None if args.seeds is None else [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        raise SdabError(f"--seeds {args.seeds!r}: give integers separated by commas, e.g. 0,1") from None
     summary = highway_report(args.agents, episodes=args.episodes, rss_episodes=args.rss_episodes, seed=args.seed,
                              duration=args.duration, crash_dir=args.crash_dir, out=args.out,
                              figures_dir=args.figures, skip_eval=args.skip_eval, run_check_s=args.run_check,
-                             bench_steps=args.bench_steps)
+                             bench_steps=args.bench_steps, seeds=seeds)
     print(f"wrote {args.out}")
     constrained_crashes = sum(e["crashes"] + e["violating_steps"] for e in summary.get("evaluations", [])
                               if e["constrained"])

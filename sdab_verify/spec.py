@@ -386,7 +386,7 @@ class Spec:
                  upper: Any = None, env_kwargs: Any = None, description: str = "",
                  parameters: Any = None, predicates: Any = None, anchor: Any = None,
                  relations: Any = None) -> None:
-        self.source = _caller_file()
+        self.source = self._built_in = _caller_file()
         try:
             self._build(name, env_id, obs, obs_low, obs_high, act_low, act_high, lower, upper,
                         env_kwargs, description, parameters, predicates, anchor, relations)
@@ -563,11 +563,15 @@ class Spec:
     # -- identity ----------------------------------------------------------------------------------
     @property
     def content_hash(self) -> str:
-        """sha256 hex of the spec's source file (falls back to the symbolic content)."""
+        """sha256 hex of the spec's source file -- and of the file that called ``Spec(...)`` when
+        that is another one (a shared builder) -- falling back to the symbolic content."""
+        digest = hashlib.sha256()
         try:
-            return hashlib.sha256(Path(self.source).read_bytes()).hexdigest()
+            for path in dict.fromkeys([self.source, self._built_in]):
+                digest.update(Path(path).read_bytes())
         except OSError:
             return hashlib.sha256(repr(self).encode()).hexdigest()
+        return digest.hexdigest()
 
     @property
     def has_anchor(self) -> bool:
@@ -799,6 +803,7 @@ def _load_shipped(name: str) -> Spec:
     if key not in _CACHE:
         module = _execute(path, lambda: importlib.import_module(module_name))
         _CACHE[key] = _spec_attribute(module, "SPEC", path)
+        _CACHE[key].source = str(path)
     return _CACHE[key]
 
 

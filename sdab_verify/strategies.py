@@ -141,7 +141,7 @@ class EnvCase:
 class RolloutCase:
     """A rollout to check: every action the environments execute must lie in [a_L(s), a_U(s)].
 
-    :param spec: the spec (shipped name or ``path.py[:NAME]``).
+    :param spec: the spec (shipped name or ``path.py[:NAME]``, or a loaded spec for in-process runs).
     :param rescale: ``lin`` | ``pwl`` | ``hyp`` | ``clip``.
     :param envs: one :class:`EnvCase` per sub-environment of the vector env.
     :param policy: the normalized-action source.
@@ -150,7 +150,7 @@ class RolloutCase:
     :param reference_every: the monitor's symbolic cross-check period (0 = off).
     """
 
-    spec: str
+    spec: Any
     rescale: str
     envs: list[EnvCase]
     policy: Policy
@@ -159,7 +159,7 @@ class RolloutCase:
     reference_every: int = 0
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "rollout", "spec": self.spec, "rescale": self.rescale, "anchor_fallback": self.anchor_fallback,
+        return {"kind": "rollout", "spec": _spec_ref(self.spec), "rescale": self.rescale, "anchor_fallback": self.anchor_fallback,
                 "reference_every": self.reference_every, "horizon": self.horizon,
                 "envs": [e.to_json() for e in self.envs], "policy": self.policy.to_json()}
 
@@ -338,13 +338,13 @@ def rollouts(spec: Any, rescale: str = "lin", *, horizon: int = 200, max_envs: i
     :param policy: a fixed policy instead of ``kinds`` (e.g. the user's own).
     """
     spec_obj = _spec(spec)
-    spec_ref = spec if isinstance(spec, str) else spec_obj.source if not _is_shipped(spec_obj) else spec_obj.name
     if horizon < 1 or max_envs < 1:
         raise SdabError(f"horizon and max_envs must be >= 1, got {horizon} and {max_envs}")
     envs = st.lists(environments(spec_obj, perturb=perturb, initial_states=initial_states),
                     min_size=1, max_size=max_envs)
     source = st.just(policy) if policy is not None else policies(spec_obj, kinds, agents)
-    return st.builds(lambda e, p, h: RolloutCase(spec_ref, rescale, e, p, h, anchor_fallback, reference_every),
+    keep = spec if isinstance(spec, str) else spec_obj  # an object stays in-process (it may be patched)
+    return st.builds(lambda e, p, h: RolloutCase(keep, rescale, e, p, h, anchor_fallback, reference_every),
                      envs, source, st.integers(1, horizon))
 
 
@@ -858,10 +858,18 @@ def _spec(spec: Any) -> Any:
     return load(spec)
 
 
-def _is_shipped(spec: Any) -> bool:
-    from sdab_verify.spec import names
+def _spec_ref(spec: Any) -> str:
+    """A string that reloads ``spec`` in another process: its shipped name, else its source path."""
+    if isinstance(spec, str):
+        return spec
+    from sdab_verify.spec import load
 
-    return spec.name in names(include_as_printed=True) and "bounds" in str(spec.source)
+    try:
+        if load(spec.name) is spec:
+            return spec.name
+    except SdabError:
+        pass
+    return str(spec.source)
 
 
 def _width(dtype: np.dtype) -> int:
