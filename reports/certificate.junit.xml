@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<testsuites name="sdab certify" tests="52" failures="0">
-  <testsuite name="sdab-certify" tests="52" failures="0" errors="0" skipped="0">
+<testsuites name="sdab certify" tests="59" failures="0">
+  <testsuite name="sdab-certify" tests="59" failures="0" errors="0" skipped="0">
     <testcase classname="sdab.certify.prove" name="prove">
       <system-out>prove: passed</system-out>
     </testcase>
@@ -32,88 +32,88 @@
       <system-out>check/lunar-stabilize/hyp: FAILED (informational: not required)</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/lin">
-      <system-out>fuzz-rollouts/pendulum-stabilize/lin: passed, 3329 steps in 12 examples, max violation 0, p_upper_95 0.000899</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/lin: passed, 1849 steps in 8 examples, max violation 0, p_upper_95 0.00162</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/lin">
-      <system-out>fuzz-states/pendulum-stabilize/lin: passed, 25 steps in 12 examples, max violation 0, p_upper_95 0.113</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/lin: passed, 22 steps in 12 examples, max violation 0, p_upper_95 0.127</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/pwl">
-      <system-out>fuzz-rollouts/pendulum-stabilize/pwl: passed, 2849 steps in 16 examples, max violation 0, p_upper_95 0.00105</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/pwl: passed, 2255 steps in 14 examples, max violation 0, p_upper_95 0.00133</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/pwl">
-      <system-out>fuzz-states/pendulum-stabilize/pwl: passed, 25 steps in 12 examples, max violation 0, p_upper_95 0.113</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/pwl: passed, 31 steps in 12 examples, max violation 0, p_upper_95 0.0921</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/hyp">
-      <system-out>fuzz-rollouts/pendulum-stabilize/hyp: passed, 2621 steps in 12 examples, max violation 0, p_upper_95 0.00114</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/hyp: passed, 2843 steps in 14 examples, max violation 0, p_upper_95 0.00105</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/hyp">
       <system-out>fuzz-states/pendulum-stabilize/hyp: passed, 36 steps in 12 examples, max violation 0, p_upper_95 0.0798</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/clip">
-      <system-out>fuzz-rollouts/pendulum-stabilize/clip: passed, 2880 steps in 16 examples, max violation 0, p_upper_95 0.00104</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/clip: passed, 1614 steps in 8 examples, max violation 0, p_upper_95 0.00185</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/clip">
-      <system-out>fuzz-states/pendulum-stabilize/clip: passed, 51 steps in 12 examples, max violation 0, p_upper_95 0.057</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/clip: passed, 44 steps in 12 examples, max violation 0, p_upper_95 0.0658</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-avoid/lin">
-      <system-out>fuzz-rollouts/pendulum-avoid/lin: passed, 3505 steps in 12 examples, max violation 0, p_upper_95 0.000854</system-out>
+      <system-out>fuzz-rollouts/pendulum-avoid/lin: passed, 2132 steps in 8 examples, max violation 0, p_upper_95 0.0014</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-avoid/lin">
-      <system-out>fuzz-states/pendulum-avoid/lin: passed, 33 steps in 12 examples, max violation 0, p_upper_95 0.0868</system-out>
+      <system-out>fuzz-states/pendulum-avoid/lin: passed, 38 steps in 12 examples, max violation 0, p_upper_95 0.0758</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-avoid/pwl">
-      <system-out>fuzz-rollouts/pendulum-avoid/pwl: passed, 2178 steps in 15 examples, max violation 0, p_upper_95 0.00137</system-out>
+      <system-out>fuzz-rollouts/pendulum-avoid/pwl: passed, 2502 steps in 25 examples, max violation 0, p_upper_95 0.0012</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-avoid/pwl">
       <system-out>fuzz-states/pendulum-avoid/pwl: passed, 31 steps in 12 examples, max violation 0, p_upper_95 0.0921</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-avoid/hyp">
-      <system-out>fuzz-rollouts/pendulum-avoid/hyp: passed, 2621 steps in 15 examples, max violation 0, p_upper_95 0.00114</system-out>
+      <system-out>fuzz-rollouts/pendulum-avoid/hyp: passed, 1618 steps in 8 examples, max violation 0, p_upper_95 0.00185</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-avoid/hyp">
-      <system-out>fuzz-states/pendulum-avoid/hyp: passed, 32 steps in 12 examples, max violation 0, p_upper_95 0.0894</system-out>
+      <system-out>fuzz-states/pendulum-avoid/hyp: passed, 30 steps in 12 examples, max violation 0, p_upper_95 0.095</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/lunar-stabilize/lin">
-      <system-out>fuzz-rollouts/lunar-stabilize/lin: passed, 4346 steps in 37 examples, max violation 0, p_upper_95 0.000689</system-out>
+      <system-out>fuzz-rollouts/lunar-stabilize/lin: passed, 3282 steps in 36 examples, max violation 0, p_upper_95 0.000912</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/lunar-stabilize/lin">
-      <system-out>fuzz-states/lunar-stabilize/lin: passed, 28 steps in 12 examples, max violation 0, p_upper_95 0.101</system-out>
+      <system-out>fuzz-states/lunar-stabilize/lin: passed, 43 steps in 12 examples, max violation 0, p_upper_95 0.0673</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/lunar-stabilize/pwl">
-      <system-out>fuzz-rollouts/lunar-stabilize/pwl: passed, 3173 steps in 20 examples, max violation 0, p_upper_95 0.000944</system-out>
+      <system-out>fuzz-rollouts/lunar-stabilize/pwl: passed, 1500 steps in 18 examples, max violation 0, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/lunar-stabilize/pwl">
-      <system-out>fuzz-states/lunar-stabilize/pwl: passed, 41 steps in 12 examples, max violation 0, p_upper_95 0.0705</system-out>
+      <system-out>fuzz-states/lunar-stabilize/pwl: passed, 30 steps in 12 examples, max violation 0, p_upper_95 0.095</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/lunar-stabilize/hyp">
-      <system-out>fuzz-rollouts/lunar-stabilize/hyp: passed, 3121 steps in 23 examples, max violation 0, p_upper_95 0.000959</system-out>
+      <system-out>fuzz-rollouts/lunar-stabilize/hyp: passed, 1615 steps in 8 examples, max violation 0, p_upper_95 0.00185</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/lunar-stabilize/hyp">
-      <system-out>fuzz-states/lunar-stabilize/hyp: passed, 21 steps in 12 examples, max violation 0, p_upper_95 0.133</system-out>
+      <system-out>fuzz-states/lunar-stabilize/hyp: passed, 25 steps in 12 examples, max violation 0, p_upper_95 0.113</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/highway-braking/lin">
-      <system-out>fuzz-rollouts/highway-braking/lin: passed, 316 steps in 88 examples, max violation 0, p_upper_95 0.00944</system-out>
+      <system-out>fuzz-rollouts/highway-braking/lin: passed, 165 steps in 43 examples, max violation 0, p_upper_95 0.018</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/highway-braking/lin">
-      <system-out>fuzz-states/highway-braking/lin: passed, 15 steps in 6 examples, max violation 0, p_upper_95 0.181</system-out>
+      <system-out>fuzz-states/highway-braking/lin: passed, 14 steps in 6 examples, max violation 0, p_upper_95 0.193</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed0">
-      <system-out>audit/highway-braking/btd3_lin_seed0: passed, 300 steps in 1 examples, max violation 0, p_upper_95 0.00994</system-out>
+      <system-out>audit/highway-braking/btd3_lin_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed1">
-      <system-out>audit/highway-braking/btd3_lin_seed1: passed, 300 steps in 1 examples, max violation 0, p_upper_95 0.00994</system-out>
+      <system-out>audit/highway-braking/btd3_lin_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed2">
-      <system-out>audit/highway-braking/btd3_lin_seed2: passed, 300 steps in 1 examples, max violation 0, p_upper_95 0.00994</system-out>
+      <system-out>audit/highway-braking/btd3_lin_seed2: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_pwl_seed0">
-      <system-out>audit/highway-braking/btd3_pwl_seed0: passed, 300 steps in 1 examples, max violation 0, p_upper_95 0.00994</system-out>
+      <system-out>audit/highway-braking/btd3_pwl_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_pwl_seed1">
-      <system-out>audit/highway-braking/btd3_pwl_seed1: passed, 300 steps in 1 examples, max violation 0, p_upper_95 0.00994</system-out>
+      <system-out>audit/highway-braking/btd3_pwl_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_pwl_seed2">
-      <system-out>audit/highway-braking/btd3_pwl_seed2: passed, 300 steps in 1 examples, max violation 0, p_upper_95 0.00994</system-out>
+      <system-out>audit/highway-braking/btd3_pwl_seed2: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/td3_none_seed0">
       <system-out>audit/highway-braking/td3_none_seed0: FAILED, 90 steps in 1 examples, max violation 17.9 (informational: not required)</system-out>
@@ -122,40 +122,61 @@
       <system-out>audit/highway-braking/td3_none_seed1: FAILED, 16 steps in 1 examples, max violation 6.84 (informational: not required)</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/td3_none_seed2">
-      <system-out>audit/highway-braking/td3_none_seed2: FAILED, 300 steps in 1 examples, max violation 9.64 (informational: not required)</system-out>
+      <system-out>audit/highway-braking/td3_none_seed2: FAILED, 100 steps in 1 examples, max violation 9.64 (informational: not required)</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/bsac_hyp_seed0">
-      <system-out>audit/lunar-stabilize/bsac_hyp_seed0: passed, 214 steps in 1 examples, max violation 0, p_upper_95 0.0139</system-out>
+      <system-out>audit/lunar-stabilize/bsac_hyp_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/bsac_lin_seed0">
-      <system-out>audit/lunar-stabilize/bsac_lin_seed0: passed, 214 steps in 1 examples, max violation 0, p_upper_95 0.0139</system-out>
+      <system-out>audit/lunar-stabilize/bsac_lin_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/sac_none_seed0">
-      <system-out>audit/lunar-stabilize/sac_none_seed0: FAILED, 528 steps in 1 examples, max violation 0.562 (informational: not required)</system-out>
+      <system-out>audit/lunar-stabilize/sac_none_seed0: FAILED, 100 steps in 1 examples, max violation 0.115 (informational: not required)</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_hyp_seed0">
-      <system-out>audit/pendulum-avoid/bsac_hyp_seed0: passed, 200 steps in 1 examples, max violation 0, p_upper_95 0.0149</system-out>
+      <system-out>audit/pendulum-avoid/bsac_hyp_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_hyp_seed1">
+      <system-out>audit/pendulum-avoid/bsac_hyp_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_lin_seed0">
-      <system-out>audit/pendulum-avoid/bsac_lin_seed0: passed, 200 steps in 1 examples, max violation 0, p_upper_95 0.0149</system-out>
+      <system-out>audit/pendulum-avoid/bsac_lin_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_lin_seed1">
+      <system-out>audit/pendulum-avoid/bsac_lin_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_pwl_seed0">
-      <system-out>audit/pendulum-avoid/bsac_pwl_seed0: passed, 200 steps in 1 examples, max violation 0, p_upper_95 0.0149</system-out>
+      <system-out>audit/pendulum-avoid/bsac_pwl_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_pwl_seed1">
+      <system-out>audit/pendulum-avoid/bsac_pwl_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/sac_none_seed0">
-      <system-out>audit/pendulum-avoid/sac_none_seed0: FAILED, 200 steps in 1 examples, max violation 3.47 (informational: not required)</system-out>
+      <system-out>audit/pendulum-avoid/sac_none_seed0: FAILED, 100 steps in 1 examples, max violation 3.47 (informational: not required)</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_hyp_seed0">
-      <system-out>audit/pendulum-stabilize/bsac_hyp_seed0: passed, 200 steps in 1 examples, max violation 0, p_upper_95 0.0149</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_hyp_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_hyp_seed1">
+      <system-out>audit/pendulum-stabilize/bsac_hyp_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_lin_seed0">
-      <system-out>audit/pendulum-stabilize/bsac_lin_seed0: passed, 200 steps in 1 examples, max violation 0, p_upper_95 0.0149</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_lin_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_lin_seed1">
+      <system-out>audit/pendulum-stabilize/bsac_lin_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_pwl_seed0">
-      <system-out>audit/pendulum-stabilize/bsac_pwl_seed0: passed, 200 steps in 1 examples, max violation 0, p_upper_95 0.0149</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_pwl_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_pwl_seed1">
+      <system-out>audit/pendulum-stabilize/bsac_pwl_seed1: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/sac_none_seed0">
-      <system-out>audit/pendulum-stabilize/sac_none_seed0: FAILED, 200 steps in 1 examples, max violation 2.78 (informational: not required)</system-out>
+      <system-out>audit/pendulum-stabilize/sac_none_seed0: FAILED, 100 steps in 1 examples, max violation 2.78 (informational: not required)</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/sac_none_seed1">
+      <system-out>audit/pendulum-stabilize/sac_none_seed1: FAILED, 100 steps in 1 examples, max violation 2.31 (informational: not required)</system-out>
     </testcase>
   </testsuite>
 </testsuites>

@@ -37,12 +37,15 @@ replaces any old certificate before the campaign starts, and the final files rep
 so an interrupted or killed run never leaves a certificate that reads as passing.
 
 Exit codes: 0 every required check passed, 1 otherwise, 2 bad input (config, spec, agent file).
-Parallelism: the fuzz campaign runs in ``workers`` spawned processes (``workers = 1`` runs
-in-process, which is what tests that monkeypatch the enforcement rely on).
+Parallelism: the fuzz shards and the audits run in ``workers`` spawned processes (``workers = 1``
+runs them in-process, which is what tests that monkeypatch the enforcement rely on); the check
+stage always runs in spawned processes with ``PYTHONHASHSEED=0`` (the checker's falsifier depends
+on hash order), overlapping ``prove``, which runs here.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import hashlib
 import json
@@ -52,15 +55,17 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 from sdab_verify.errors import SdabError, SpecError
 
-__all__ = ["certify", "certify_policy", "run_rollout", "run_states", "replay_case", "search", "StateCase", "RolloutOutcome",
-           "SearchResult", "Certificate", "load_config", "clopper_pearson_upper", "bench_certify"]
+__all__ = ["certify", "certify_policy", "run_rollout", "run_states", "replay_case", "replay_case_data", "search",
+           "StateCase", "RolloutOutcome", "SearchResult", "Certificate", "Config", "Budget", "load_config",
+           "resolve_budget", "build_certificate", "write_certificate", "save_counterexample", "render_markdown",
+           "clopper_pearson_upper", "bench_certify"]
 
 SCHEMA_VERSION = 1
 DEFAULT_CONFIG = "certify_default.toml"
@@ -267,7 +272,7 @@ def _stack_key(spec: Any, *parts: Any) -> tuple:
 def _guards(spec: Any, rescale: str, anchor_fallback: str | None, reference_every: int,
             env_factory: Callable[[], gym.Env] | None, n: int) -> list[tuple[_Guard, _Adapter]]:
     key = _stack_key(spec, rescale, anchor_fallback, reference_every, id(env_factory) if env_factory else None)
-    keep, pool = _STACKS.setdefault(key, ((spec, env_factory), []))
+    _, pool = _STACKS.setdefault(key, ((spec, env_factory), []))  # the key objects stay alive: ids stay unique
     while len(pool) < n:
         pool.append(_build_stack(spec, rescale, anchor_fallback, reference_every, env_factory))
     return pool[:n]
@@ -400,7 +405,8 @@ def _collect(guards: Sequence[_Guard], record: bool) -> RolloutOutcome:
     out = RolloutOutcome(records=[] if record else None)
     for i, g in enumerate(guards):
         s = g.monitor.stats
-        out.add(RolloutOutcome(s.steps, g.refusals, s.violating_steps, s.outside_action_space, g.monitor.reference_checks,
+        out.add(RolloutOutcome(s.steps, g.refusals, s.violating_steps, s.outside_action_space,
+                               g.monitor.reference_checks,
                                s.reference_disagreements, max(s.worst_margin, default=-math.inf)))
         out.events += [{"env": i, **e} for e in g.events]
         if record:
@@ -517,10 +523,12 @@ def search(strategy: Any, run: Callable[[Any], RolloutOutcome], *, seed: int = 0
     config = settings(max_examples=max(1, int(max_examples)), database=db, deadline=None, phases=phases,
                       suppress_health_check=list(HealthCheck), report_multiple_bugs=False, print_blob=False,
                       verbosity=Verbosity.quiet, derandomize=False)
-    test = hypothesis.seed(int(seed))(config(given(strategy)(prop)))
+    # settings outermost: ``hypothesis.seed`` alone would switch the example database off
+    test = config(hypothesis.seed(int(seed))(given(strategy)(prop)))
     note = ""
     try:
-        test()
+        with _pinned_hypothesis_constants():
+            test()
     except PropertyFailed:
         pass
     except SdabError:
@@ -535,6 +543,39 @@ def search(strategy: Any, run: Callable[[Any], RolloutOutcome], *, seed: int = 0
         raise fatal[0]
     case, outcome = failures[-1] if failures else (None, None)
     return SearchResult(count[0], totals, case, outcome, note)
+
+
+@contextlib.contextmanager
+def _pinned_hypothesis_constants() -> Iterator[None]:
+    """Generate from the seed alone, not from which modules happen to be imported.
+
+    hypothesis (>= 6.131) mixes numeric literals found in the source of every imported *local*
+    module into its draws, so the same seed gives other examples in a process that imported one
+    more module (a worker vs the parent, a plugin run vs the CLI). The certificate must be the same
+    in any process, so that pool is pinned to empty during a search. This reaches into hypothesis'
+    internals; if they move, nothing is patched and ``test_number_of_workers_does_not_change_the_content``
+    reports the lost determinism.
+    """
+    try:
+        from hypothesis.internal.conjecture import providers
+    except ImportError:  # pragma: no cover - hypothesis reorganized
+        yield
+        return
+    original = getattr(providers, "_get_local_constants", None)
+    cache = getattr(providers, "CONSTANTS_CACHE", None)
+    if original is None or not hasattr(providers, "Constants"):
+        yield
+        return
+    empty = providers.Constants()
+    providers._get_local_constants = lambda: empty
+    if cache is not None:
+        cache.cache.clear()
+    try:
+        yield
+    finally:
+        providers._get_local_constants = original
+        if cache is not None:
+            cache.cache.clear()
 
 
 def _keyed_database_class() -> type:
@@ -626,7 +667,7 @@ def certify_policy(spec: Any, policy: Any = None, *, env_factory: Callable[[], g
                 break
         failure = None
         if result is not None and result.failed:
-            case, outcome = isolate(result.case, result.outcome, run)
+            case, outcome = _isolate(result.case, result.outcome, run)
             failure = {"case": case.to_json(), "summary": outcome.summary(), "note": result.note,
                        "events": _events_json(outcome.events)}
         total = {k: getattr(totals, k) for k in _COUNTS if k != "examples"} | {"examples": examples}
@@ -668,6 +709,7 @@ class Budget:
     steps: int
     state_examples: int
     audit_episodes: int | None = None
+    audit_max_steps: int | None = None
 
 
 @dataclass
@@ -736,7 +778,8 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
     for name, b in (raw.get("budget") or {}).items():
         if not isinstance(b, dict) or not isinstance(b.get("steps"), int) or b["steps"] < 0:
             raise fail(f"budget.{name}: needs steps = <int >= 0> (and optionally state_examples)")
-        budgets[name] = Budget(name, int(b["steps"]), int(b.get("state_examples", 20)), b.get("audit_episodes"))
+        budgets[name] = Budget(name, int(b["steps"]), int(b.get("state_examples", 20)), b.get("audit_episodes"),
+                               b.get("audit_max_steps"))
     budgets.setdefault("default", Budget("default", 100_000, 100))
     budgets.setdefault("demo", Budget("demo", 10_000, 10))
     workers = raw.get("workers", 1)
@@ -777,7 +820,8 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError]) -> dict[st
     out["rescale"] = _str_list(out["rescale"])
     out["policies"] = _str_list(out["policies"])
     patterns = _str_list(out["agents"])
-    out["agents"] = sorted({p for pattern in patterns for p in (glob.glob(pattern) if glob.has_magic(pattern) else [pattern])})
+    out["agents"] = sorted({p for pattern in patterns
+                            for p in (glob.glob(pattern) if glob.has_magic(pattern) else [pattern])})
     out["notes"] = []
     if "agent" in out["policies"] and not out["agents"] and all(glob.has_magic(p) for p in patterns):
         out["policies"] = [p for p in out["policies"] if p != "agent"] or ["adversarial"]
@@ -822,7 +866,8 @@ def resolve_budget(config: Config, budget: str | int | float | None) -> Budget:
         raise SdabError(f"--budget must be >= 0, got {steps}")
     base = config.budgets["default"]
     scaled = round(base.state_examples * steps / base.steps) if base.steps else base.state_examples
-    return Budget("steps", steps, max(1, min(scaled, 20 * base.state_examples)), base.audit_episodes)
+    return Budget("steps", steps, max(1, min(scaled, 20 * base.state_examples)), base.audit_episodes,
+                  base.audit_max_steps)
 
 
 # =============================================================================================
@@ -861,9 +906,12 @@ def clopper_pearson_upper(violations: int, trials: int, confidence: float = 0.95
     return float(beta.ppf(confidence, violations + 1, trials - violations))
 
 
+_T0 = time.perf_counter()
+
+
 def _log(msg: str, quiet: bool) -> None:
     if not quiet:
-        print(f"[certify] {msg}", file=sys.stderr, flush=True)
+        print(f"[certify {time.perf_counter() - _T0:6.1f}s] {msg}", file=sys.stderr, flush=True)
 
 
 def _stage_prove(config: Config, out: Path, quiet: bool) -> list[dict]:
@@ -882,24 +930,39 @@ def _stage_prove(config: Config, out: Path, quiet: bool) -> list[dict]:
                    seconds=time.perf_counter() - t0)]
 
 
-def _stage_check(config: Config, quiet: bool) -> list[dict]:
+def _start_check(config: Config, pool: "_Executor") -> Callable[[bool], list[dict]]:
+    """Start ``check`` per (spec, rescaler) in spawned processes with a fixed PYTHONHASHSEED.
+
+    The checker's falsifier draws depend on hash order (sympy's argument order), so the
+    counterexamples it reports are only reproducible under a fixed hash seed. The processes work
+    while ``prove`` runs here; the returned function collects the entries (in config order).
+    """
+    tasks = [{"spec": c["spec"], "rescale": r, "required": req, "seed": config.seed}
+             for c in config.checks
+             for r, req in [(r, True) for r in c["rescale"]] + [(r, False) for r in c["informational"]]]
+    collect = pool.submit(_run_check, tasks, isolate=True)
+
+    def finish(quiet: bool) -> list[dict]:
+        entries = collect()
+        for e in entries:
+            _log(f"check {e['spec']} {e['rescale']}: {'proved' if e['passed'] else 'NOT proved'}"
+                 f"{'' if e['required'] else ' (informational)'}", quiet)
+        return entries
+
+    return finish
+
+
+def _run_check(task: dict) -> dict:
     from sdab_verify.check import check
 
-    entries = []
-    for c in config.checks:
-        for rescale, required in [(r, True) for r in c["rescale"]] + [(r, False) for r in c["informational"]]:
-            t0 = time.perf_counter()
-            result = check(c["spec"], rescale, seed=config.seed)
-            bad = [o for o in result.obligations if o.verdict != "proved"]
-            entries.append(_entry(
-                f"check/{result.spec}/{rescale}", "check", result.proved, required=required, spec=result.spec,
-                rescale=rescale, spec_hash=result.content_hash,
-                verdicts={o.name: o.verdict for o in result.obligations},
-                counterexamples=[{"obligation": o.name, "verdict": o.verdict, "counterexample": o.counterexample,
-                                  "reason": o.reason} for o in bad], seconds=time.perf_counter() - t0))
-            _log(f"check {result.spec} {rescale}: {'proved' if result.proved else 'NOT proved'}"
-                 f"{'' if required else ' (informational)'}", quiet)
-    return entries
+    t0 = time.perf_counter()
+    result = check(task["spec"], task["rescale"], seed=task["seed"])
+    bad = [o for o in result.obligations if o.verdict != "proved"]
+    return _entry(f"check/{result.spec}/{task['rescale']}", "check", result.proved, required=task["required"],
+                  spec=result.spec, rescale=task["rescale"], spec_hash=result.content_hash,
+                  verdicts={o.name: o.verdict for o in result.obligations},
+                  counterexamples=[{"obligation": o.name, "verdict": o.verdict, "counterexample": o.counterexample,
+                                    "reason": o.reason} for o in bad], seconds=time.perf_counter() - t0)
 
 
 def _entry(name: str, kind: str, passed: bool, *, required: bool, seconds: float = 0.0, **data: Any) -> dict:
@@ -972,7 +1035,8 @@ def _next_wave(plan: _Plan, config: Config) -> list[dict]:
     start = len(plan.shards)
     wave = [{"plan": plan.name, "kind": plan.kind, "target": plan.target, "rescale": plan.rescale,
              "index": start + i, "seed": _shard_seed(config.seed, plan.name, start + i), "max_examples": n,
-             "database": str(config.output_dir / "hypothesis-db"), "reuse": start + i == 0} for i, n in enumerate(sizes)]
+             "database": str(config.output_dir / "hypothesis-db"), "reuse": start + i == 0}
+            for i, n in enumerate(sizes)]
     plan.waves += 1
     plan.shards += wave
     return wave
@@ -1001,7 +1065,7 @@ def _run_shard(task: dict) -> dict:
     totals = result.totals
     failure = None
     if result.failed:
-        case, outcome = isolate(result.case, result.outcome, run)
+        case, outcome = _isolate(result.case, result.outcome, run)
         failure = {"case": case.to_json(), "summary": outcome.summary(), "note": result.note,
                    "events": _events_json(outcome.events)}
     return {"fatal": None, "failure": failure, "examples": result.examples, "steps": totals.steps,
@@ -1012,7 +1076,7 @@ def _run_shard(task: dict) -> dict:
             "seconds": time.perf_counter() - t0}
 
 
-def isolate(case: Any, outcome: RolloutOutcome, run: Callable[[Any], RolloutOutcome]) -> tuple[Any, RolloutOutcome]:
+def _isolate(case: Any, outcome: RolloutOutcome, run: Callable[[Any], RolloutOutcome]) -> tuple[Any, RolloutOutcome]:
     """After hypothesis's shrinking: keep only the failing sub-env / state, cut the horizon at the failure.
 
     Sub-envs (and the states of a StateCase) are independent -- random policy streams are keyed
@@ -1067,30 +1131,46 @@ def _stage_fuzz(config: Config, budget: Budget, out: Path, pool: "_Executor", qu
 class _Executor:
     """``pool.map(fn, tasks)`` in order: in-process for ``workers <= 1``, else in spawned processes.
 
-    The processes start on first use and are kept for later stages (their env caches stay warm).
+    The processes start on first use (with ``PYTHONHASHSEED=0``, so hash order is the same in every
+    run) and are kept for later stages. ``isolate=True`` always uses the processes.
     """
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, workers)
         self._pool: Any = None
 
-    def map(self, fn: Callable[[dict], dict], tasks: list[dict]) -> list[dict]:
-        if self.workers <= 1 or len(tasks) <= 1:
-            return [fn(t) for t in tasks]
-        if self._pool is None:
-            import concurrent.futures
-            import multiprocessing
+    def map(self, fn: Callable[[dict], dict], tasks: list[dict], isolate: bool = False) -> list[dict]:
+        return self.submit(fn, tasks, isolate)()
 
-            self._pool = concurrent.futures.ProcessPoolExecutor(self.workers,
-                                                                mp_context=multiprocessing.get_context("spawn"))
-        return list(self._pool.map(fn, tasks))
+    def submit(self, fn: Callable[[dict], dict], tasks: list[dict], isolate: bool = False) -> Callable[[], list[dict]]:
+        """Start the tasks; the returned function waits for their results (in task order)."""
+        if not tasks:
+            return lambda: []
+        if not isolate and (self.workers <= 1 or len(tasks) <= 1):
+            return lambda: [fn(t) for t in tasks]
+        previous = os.environ.get("PYTHONHASHSEED")
+        os.environ["PYTHONHASHSEED"] = "0"  # inherited by the processes spawned during this call
+        try:
+            if self._pool is None:
+                import concurrent.futures
+                import multiprocessing
+
+                self._pool = concurrent.futures.ProcessPoolExecutor(
+                    self.workers, mp_context=multiprocessing.get_context("spawn"))
+            futures = [self._pool.submit(fn, t) for t in tasks]
+        finally:
+            if previous is None:
+                os.environ.pop("PYTHONHASHSEED", None)
+            else:
+                os.environ["PYTHONHASHSEED"] = previous
+        return lambda: [f.result() for f in futures]
 
     def __enter__(self) -> "_Executor":
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        if self._pool is not None:  # interrupted: do not wait for the running shards
+            self._pool.shutdown(wait=exc_type is None, cancel_futures=True)
 
 
 def _fuzz_entry_result(plan: _Plan, config: Config, out: Path) -> dict:
@@ -1231,6 +1311,7 @@ def _stage_audit(config: Config, budget: Budget, out: Path, pool: _Executor,
         return [], [{"stage": "audit", "reason": "sdab_verify.audit.audit is not available"}]
     episodes = budget.audit_episodes or int(config.audit["episodes"])
     tasks = [{"agent": path, "spec": spec, "episodes": episodes, "seed": int(config.audit["seed"]),
+              "max_steps": budget.audit_max_steps,
               "trace": str(out / "traces" / f"audit__{Path(path).parent.name}__{Path(path).stem}.rrd"),
               "report_dir": str(out / "audits")} for path, spec in agents]
     entries = []
@@ -1251,7 +1332,7 @@ def _run_audit(task: dict) -> dict:
     t0 = time.perf_counter()
     try:
         result = audit(task["agent"], task["spec"], episodes=task["episodes"], seed=task["seed"],
-                       rerun=task["trace"], report_dir=task["report_dir"])
+                       max_steps=task["max_steps"], rerun=task["trace"], report_dir=task["report_dir"])
     except SdabError as err:
         return {"fatal": str(err), "exit_code": err.exit_code}
     result["_seconds"] = time.perf_counter() - t0
@@ -1323,8 +1404,9 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
     t0 = time.perf_counter()
     try:
         with _Executor(cfg.workers or os.cpu_count() or 1) as pool:
+            finish_check = _start_check(cfg, pool)
             checks = _stage_prove(cfg, out, quiet)
-            checks += _stage_check(cfg, quiet)
+            checks += finish_check(quiet)
             checks += _stage_fuzz(cfg, chosen, out, pool, quiet)
             audits, skipped = _stage_audit(cfg, chosen, out, pool, quiet)
         checks += audits
@@ -1355,7 +1437,8 @@ def _certificate(cfg: Config, budget: Budget, checks: list[dict], skipped: list[
     return build_certificate(
         checks, source=cfg.source, sha256=cfg.sha256, seed=cfg.seed, output_dir=str(cfg.output_dir),
         budget={"name": budget.name, "steps": budget.steps, "state_examples": budget.state_examples,
-                "audit_episodes": budget.audit_episodes or cfg.audit["episodes"]},
+                "audit_episodes": budget.audit_episodes or cfg.audit["episodes"],
+                "audit_max_steps": budget.audit_max_steps},
         spec_refs=spec_refs, agents=agents, skipped=skipped, started=started, seconds=seconds, workers=cfg.workers)
 
 
@@ -1481,8 +1564,9 @@ def _junit(checks: list[dict], *, skipped: Sequence[dict] = (), incomplete: str 
     import xml.etree.ElementTree as ET
 
     failures = sum(1 for c in checks if c["required"] and not c["passed"]) + (1 if incomplete else 0)
-    suite = ET.Element("testsuite", name="sdab-certify", tests=str(len(checks) + len(skipped) + (1 if incomplete else 0)),
-                       failures=str(failures), errors="0", skipped=str(len(skipped)))
+    tests = len(checks) + len(skipped) + (1 if incomplete else 0)
+    suite = ET.Element("testsuite", name="sdab-certify", tests=str(tests), failures=str(failures), errors="0",
+                       skipped=str(len(skipped)))
     if incomplete:
         case = ET.SubElement(suite, "testcase", classname="sdab.certify", name="certificate")
         ET.SubElement(case, "failure", message=incomplete)
@@ -1541,7 +1625,7 @@ def render_markdown(data: dict) -> str:
              "| check | kind | required | verdict | examples | steps | refusals | max violation | p_upper_95 |",
              "|---|---|---|---|---|---|---|---|---|"]
     for c in data["checks"]:
-        mark = "✅ pass" if c["passed"] else ("❌ FAIL" if c["required"] else "ℹ️ not proved")
+        mark = "✅ pass" if c["passed"] else ("❌ FAIL" if c["required"] else "ℹ️ fails (informational)")
         lines.append(f"| `{c['name']}` | {c['kind']} | {'yes' if c['required'] else 'info'} | {mark} | "
                      f"{c['examples'] or ''} | {c['steps'] or ''} | {c.get('refusals', '') or ''} | "
                      f"{_fmt(c.get('max_violation'))} | {_fmt(c.get('p_upper_95'))} |")
@@ -1599,7 +1683,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", nargs="?", default=None,
                         help="TOML config (default: the packaged sdab_verify/certify_default.toml)")
     parser.add_argument("--budget", default=None,
-                        help="'demo', a profile of the config, or executed rollout steps (e.g. 1e6); default: 'default'")
+                        help="'demo', a profile of the config, or executed rollout steps (e.g. 1e6); "
+                             "default: the 'default' profile")
     parser.add_argument("--json", action="store_true", help="print the certificate JSON on stdout")
     parser.add_argument("--workers", type=int, default=None, help="fuzz worker processes (0 = all cores)")
     parser.add_argument("--seed", type=int, default=None, help="override the config's seed")

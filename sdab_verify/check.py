@@ -19,22 +19,31 @@ Method (sound first):
    (predicates, Min/Max switch points, sqrt/denominator zeros) and their pairwise corners, and a
    hypothesis search, all projected onto the spec's relations (cos²+sin² = 1) and evaluated with
    the *compiled* evaluator -- a violation found here is a real violation of the executed bounds.
-2. **Region split**: Piecewise / Min / Max / Abs whose switching conditions are affine are split
-   into regions (a conjunction of affine constraints, strict ones kept strict); infeasible partial
-   regions are pruned only with an exact proof (exact rational interval reasoning, or an LP with an
-   exactly checked certificate).
-3. **Affine regions**: an LP (cvxpy/HiGHS) maximizes the slack t of "region ∧ violation" with t on
-   every strict row; the region is free of violations iff t* <= 0. The proof is then confirmed
-   **exactly**: the dual vector y is rationalized and checked in ``fractions.Fraction``
-   (y >= 0, Mᵀy = e_t, hᵀy <= 0; or a Farkas ray Mᵀy = 0, hᵀy < 0 when the LP is infeasible), so
-   no proof rests on a solver tolerance. If the certificate cannot be repaired, z3 (exact linear
-   real arithmetic) decides the region instead.
-4. **Nonlinear regions** (sqrt, products, division, unsplit Min/Max over nonlinear terms): z3's
+   Obligations it refutes are not re-proved; the others go to the prover, which cross-checks
+   (its own counterexamples must re-evaluate as real violations too).
+2. **Exact decomposition** of each violation goal: Max(d_i) < 0 iff every d_i < 0, Min(d_i) < 0 iff
+   some d_i < 0, a Piecewise splits into its cases (substituted everywhere), and a conjunction is
+   refuted as soon as a part of it is -- the piecewise-affine part first.
+3. **Region split** of piecewise-affine goals: every affine relational form is split three ways
+   (< 0, = 0, > 0), which decides all relationals of that form at once and keeps strict
+   predicates strict; Min / Max / Abs of affine terms split on their comparisons. Partial regions
+   are pruned only with an exact proof.
+4. **Affine regions**: single-variable systems are decided by exact rational interval reasoning;
+   others by an LP (cvxpy/HiGHS) maximizing the slack t of "region ∧ violation" with t on every
+   strict row (empty iff t* <= 0), confirmed **exactly**: the dual vector is rationalized and
+   checked in ``fractions.Fraction`` (y >= 0, Mᵀy = e_t, hᵀy <= 0; or a Farkas ray Mᵀy = 0,
+   hᵀy < 0 when the LP is infeasible), so no proof rests on a solver tolerance. If the certificate
+   cannot be made exact, z3 (exact linear real arithmetic) decides the region instead.
+5. **Nonlinear goals** (sqrt, products, division, Min/Max/Piecewise over nonlinear terms): z3's
    nonlinear real arithmetic on the polynomial form (sqrt u -> r with r >= 0, r² = u).
-5. **Relations** (e.g. cos²θ + sin²θ = 1) are over-approximated by the box in the LP (sound: the
-   box contains every real state). A violation found only in the box is projected onto the
-   relations and re-evaluated; if that fails, z3 re-decides the region *with* the relations
-   (exact); only if z3 cannot, the verdict is ``unknown`` with the reason.
+6. **Relations** (e.g. cos²θ + sin²θ = 1) are over-approximated by the box in the LP and interval
+   steps (sound: the box contains every real state). A witness found only in the box is projected
+   onto the relations and re-evaluated; if it is not a real violation, z3 re-decides the region
+   *with* the relations (exact); only if z3 cannot, the verdict is ``unknown`` with the reason.
+
+Proofs are about the exact real semantics (parameters are exact rationals, see
+:mod:`sdab_verify.spec`); rounding in the compiled float evaluator is covered by the falsifier's
+threshold ± 1 ulp points and, at run time, by the spec's runtime guard.
 
 Every ``counterexample`` is a concrete state re-evaluated with the compiled evaluator; a violation
 that only exists in exact arithmetic at a point no float reproduces is reported as ``unknown``.
@@ -51,17 +60,16 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from sdab_verify.errors import SdabError, SpecError
+from sdab_verify.errors import SdabError
 
 RESCALERS = ("lin", "pwl", "hyp", "clip")
 VERDICTS = ("proved", "counterexample", "unknown")
-_SPLIT_HEADS = ("Piecewise", "Min", "Max", "Abs")
 
 
 # =============================================================================================
@@ -321,13 +329,6 @@ def _heads() -> tuple:
     return (sp.Piecewise, sp.Min, sp.Max, sp.Abs)
 
 
-def _has_function(expr: Any) -> bool:
-    import sympy as sp
-
-    return any(isinstance(node, sp.Function) for node in sp.preorder_traversal(expr)) or any(
-        isinstance(node, sp.Pow) and not node.exp.is_Integer for node in sp.preorder_traversal(expr))
-
-
 # =============================================================================================
 # Exact interval reasoning for single-variable atoms (a proof by itself, no solver)
 # =============================================================================================
@@ -445,18 +446,6 @@ class _LPSolver:
                 return "empty", "lp+exact-farkas"
             return "uncertain", "Farkas certificate did not verify exactly"
         return "uncertain", f"LP status {status}"
-
-
-def _padded(M: list[list[Fraction]], rows: int, cols: int) -> np.ndarray:
-    out = np.zeros((rows, cols))
-    out[: len(M)] = np.array([[float(v) for v in r] for r in M])
-    return out
-
-
-def _padded_vec(h: list[Fraction], rows: int) -> np.ndarray:
-    out = np.ones(rows)  # padding rows read 0 <= 1
-    out[: len(h)] = [float(v) for v in h]
-    return out
 
 
 _BANNER_SILENCED = False
@@ -971,10 +960,6 @@ def _leaf_atoms(ctx: _Context, spec_expr_op: list[tuple[Any, str]]) -> list[list
     return [conj]
 
 
-def _is_split_free(expr: Any) -> bool:
-    return not expr.has(*_heads())
-
-
 def _subs(expr: Any, mapping: dict) -> Any:
     """xreplace that rebuilds Min/Max unevaluated (sympy's Min/Max simplification is quadratic
     and very slow on large arguments); everything else (Piecewise, And, ...) evaluates."""
@@ -989,8 +974,6 @@ def _subs(expr: Any, mapping: dict) -> Any:
         return expr
     if isinstance(expr, (sp.Min, sp.Max)):
         return expr.func(*args, evaluate=False)
-    if isinstance(expr, sp.Piecewise):
-        return sp.Piecewise(*[(v, c) for v, c in args]) if False else expr.func(*args)
     return expr.func(*args)
 
 

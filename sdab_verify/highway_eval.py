@@ -288,16 +288,22 @@ def closeness(ep: Episode) -> dict[str, float | int]:
 
 def behaviour(ep: Episode) -> dict[str, float | int]:
     """What the policy did: mean speed [m/s], lane changes (nearest lane center switched), states where
-    a vehicle capped the speed (v_U < v_max) and decisions with v_ref within 0.5 m/s of v_U."""
+    a vehicle capped the speed (v_U < v_max), decisions with v_ref within 0.5 m/s of v_U, and
+    decisions on an interval edge (inside [a_L, a_U] but within 1 % of its width of an end, in some
+    dim: a saturated policy acts there)."""
     from sdab_verify.envs import highway_layout as hl
 
     obs = np.asarray(ep.obs)
     lanes = np.argmin(np.abs(obs[:, : hl.LANES]), axis=1)
-    high, action = np.asarray(ep.high).reshape(-1, 2), np.asarray(ep.action).reshape(-1, 2)
+    low, high = np.asarray(ep.low).reshape(-1, 2), np.asarray(ep.high).reshape(-1, 2)
+    action = np.asarray(ep.action).reshape(-1, 2)
+    room = np.minimum(action - low, high - action)
+    on_edge = (room >= 0) & (room <= 0.01 * (high - low)) & (high > low)
     return {"mean_speed": float(obs[:, hl.LANES].mean()),
             "lane_changes": int(np.count_nonzero(np.diff(lanes))),
             "states_speed_capped": int(np.sum(high[:, 0] < hl.MAX_SPEED)),
-            "decisions_at_v_U": int(np.sum(action[:, 0] >= high[:, 0] - 0.5))}
+            "decisions_at_v_U": int(np.sum(action[:, 0] >= high[:, 0] - 0.5)),
+            "decisions_on_edge": int(np.sum(on_edge.any(axis=1)))}
 
 
 def _record_action(episode: Episode, env: Any, obs: np.ndarray, action: np.ndarray, info: dict) -> None:
@@ -404,7 +410,8 @@ def _summary(agent: Agent, spec: Any, rows: list[dict], cases: list[str], second
         "min_gap_overlapping": min((r["min_gap_overlapping"] for r in rows if r["min_gap_overlapping"] is not None),
                                    default=None),
         "mean_speed": float(np.mean([r["mean_speed"] for r in rows])) if rows else None,
-        **{key: sum(r[key] for r in rows) for key in ("lane_changes", "states_speed_capped", "decisions_at_v_U")},
+        **{key: sum(r[key] for r in rows)
+           for key in ("lane_changes", "states_speed_capped", "decisions_at_v_U", "decisions_on_edge")},
         "seconds": seconds, "steps_per_s": steps / seconds if seconds > 0 else None,
         "cases": cases, "episodes_detail": rows,
     }
@@ -709,6 +716,9 @@ def run_campaign(agent_dir: str | Path, episodes: int, rss_episodes: int, *, see
 def run_checks(specs: Iterable[str], timeout_s: float, rescale: str = "pwl") -> list[dict[str, Any]]:
     """``sdab check SPEC --rescale pwl --json`` in a subprocess per spec, with a time limit; the outcome
     (verdicts, or the error / time-out) recorded as it is."""
+    from sdab_verify import check
+
+    checker = sha256_of(Path(check.__file__))  # which checker gave the verdicts (it is still evolving)
     results = []
     for spec in specs:
         cmd = [sys.executable, "-m", "sdab_verify.cli", "check", spec, "--rescale", rescale, "--json"]
@@ -718,7 +728,7 @@ def run_checks(specs: Iterable[str], timeout_s: float, rescale: str = "pwl") -> 
             record = {"rc": proc.returncode, "timed_out": False, "stdout": proc.stdout, "stderr": proc.stderr}
         except subprocess.TimeoutExpired as err:
             record = {"rc": None, "timed_out": True, "stdout": _text(err.stdout), "stderr": _text(err.stderr)}
-        record.update({"spec": spec, "rescale": rescale, "timeout_s": timeout_s,
+        record.update({"spec": spec, "rescale": rescale, "timeout_s": timeout_s, "checker_sha256": checker,
                        "wall_s": time.perf_counter() - start, "command": f"sdab check {spec} --rescale {rescale} --json"})
         results.append(parse_check(record))
     return results
@@ -802,7 +812,8 @@ def _plot_training(agents: list[Agent]) -> Any:
         axes[0].plot(t, [r["mean_return"] for r in logs], **style)
         axes[1].plot(t, [r["mean_length"] for r in logs], **style)
         axes[2].plot(t, [r.get("train_crashes", 0) for r in logs], **style)
-    titles = ("evaluation return (mean of 3 episodes)", "evaluation episode length [steps]",
+    per_eval = "/".join(map(str, sorted({_episodes_of(r) for a in agents for r in a.eval_log()})))
+    titles = (f"evaluation return (mean of {per_eval} episodes)", "evaluation episode length [steps]",
               "crashes during training (cumulative)")
     for ax, title in zip(axes, titles):
         ax.set_title(title, fontsize=10)
@@ -815,19 +826,24 @@ def _plot_training(agents: list[Agent]) -> Any:
 def _plot_evaluation(evaluations: list[dict]) -> Any:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(9, 3.4), layout="constrained")
-    ax_c, ax_v = fig.subplots(1, 2)
-    labels = [f"{e['agent']}\n{e['spec']}" for e in evaluations]
-    x = np.arange(len(evaluations))
-    ax_c.bar(x, [100 * e["crashes"] / max(e["episodes"], 1) for e in evaluations], color="tab:red")
-    ax_v.bar(x, [100 * e["violating_steps"] / max(e["steps"], 1) for e in evaluations], color="tab:purple")
-    for ax, title in ((ax_c, "crashed episodes [%]"), (ax_v, "steps outside the bounds [%] (monitor)")):
-        ax.set_xticks(x, labels, fontsize=7)
+    n = len(evaluations)
+    fig = Figure(figsize=(10, 1.2 + 0.32 * n), layout="constrained")
+    ax_c, ax_v = fig.subplots(1, 2, sharey=True)
+    y = np.arange(n)[::-1]  # first run on top
+    crashed = [100 * e["crashes"] / max(e["episodes"], 1) for e in evaluations]
+    outside = [100 * e["violating_steps"] / max(e["steps"], 1) for e in evaluations]
+    ax_c.barh(y, crashed, color="tab:red")
+    ax_v.barh(y, outside, color="tab:purple")
+    ax_c.set_yticks(y, [f"{e['agent']} · {e['spec']}" for e in evaluations], fontsize=8)
+    for ax, title, values in ((ax_c, "crashed episodes [%]", crashed),
+                              (ax_v, "decisions outside the bounds [%] (monitor)", outside)):
         ax.set_title(title, fontsize=10)
-        ax.grid(alpha=0.3, axis="y")
-    for i, e in enumerate(evaluations):
-        ax_c.annotate(f"{e['crashes']}/{e['episodes']}", (i, 100 * e["crashes"] / max(e["episodes"], 1)),
-                      ha="center", va="bottom", fontsize=7)
+        ax.set_xlim(0, 105)
+        ax.grid(alpha=0.3, axis="x")
+    for yi, e, value in zip(y, evaluations, crashed):
+        ax_c.annotate(f" {e['crashes']}/{e['episodes']}", (value, yi), va="center", fontsize=7)
+    for yi, e, value in zip(y, evaluations, outside):
+        ax_v.annotate(f" {e['violating_steps']}/{e['steps']}", (value, yi), va="center", fontsize=7)
     return fig
 
 
@@ -840,6 +856,7 @@ def render_markdown(summary: dict[str, Any], agents: list[Agent], figures: dict[
         "from the agents' metadata and eval logs under `reports/agents/highway/` and from the evaluation in "
         "`reports/highway_crashes/summary.json`. Nothing is typed in by hand.\n",
         _section_claim(agents, evals),
+        _section_findings(evals),
         _section_training(agents, figures),
         _section_evaluation(summary, evals, figures),
         _section_crashes(summary, evals),
@@ -908,6 +925,44 @@ def _verdict(agent: Agent, c: dict) -> str:
     return (f"* `{agent.name}` (unconstrained): {c['train_crashes']} training crashes, {c['train_eval_crashes']} of "
             f"{c['train_eval_episodes']} training-evaluation episodes and {c['crashes']} of {c['episodes']} "
             f"evaluation episodes crashed; {c['violating_steps']} of its {c['steps']} actions left the bounds.")
+
+
+def _section_findings(evals: list[dict]) -> str:
+    """What the numbers say about the assumptions, for the constrained runs (written from the numbers)."""
+    lines = []
+    for spec in dict.fromkeys(e["spec"] for e in evals if e["constrained"]):
+        runs = [e for e in evals if e["constrained"] and e["spec"] == spec and "states_speed_over_v_U" in e]
+        if not runs:
+            continue
+        states = sum(e["steps"] for e in runs)
+        over = sum(e["states_speed_over_v_U"] for e in runs)
+        worst = max(e["max_speed_over_v_U"] for e in runs)
+        gaps = [e["min_gap_overlapping"] for e in runs if e["min_gap_overlapping"] is not None]
+        crashes = sum(e["crashes"] for e in runs)
+        text = (f"* `{spec}`, constrained agents ({len(runs)} runs, {sum(e['episodes'] for e in runs)} episodes, "
+                f"{states} decisions, {crashes} crashes): ")
+        if over:
+            text += (f"the ego's *actual* speed was above v_U in {over} of {states} states ({100 * over / states:.0f} %), "
+                     f"by up to {worst:.2f} m/s -- the bounds hold v_ref ≤ v_U exactly, but the speed controller lags "
+                     "v_ref (proportional, full braking b only 3.6 m/s above v_ref) and the bound is re-evaluated "
+                     "every 0.2 s, so the *instant reaction / perfect tracking* assumption behind (4) does not hold. ")
+        else:
+            text += "the ego's actual speed never exceeded v_U. "
+        if gaps:
+            gap = min(gaps)
+            text += (f"The smallest bumper gap to an observed vehicle overlapping the ego was {gap:.2f} m, "
+                     + ("**below** Δx_SAFE = 10 m: the standstill margin absorbed the tracking error"
+                        + (", and no crash followed." if crashes == 0 else "; crashes did follow (see the cases).")
+                        if gap < 10 else "never below Δx_SAFE = 10 m."))
+        if all("decisions_on_edge" in e for e in runs):
+            edge = sum(e["decisions_on_edge"] for e in runs)
+            text += (f" {edge} of {states} decisions ({100 * edge / states:.0f} %) sat on an interval edge: the "
+                     "briefly trained policies are largely saturated (ã ≈ ±1, e.g. 'as fast and as far right as "
+                     "allowed'), which makes this a test of the bounds' edges rather than of a cautious driver.")
+        lines.append(text)
+    if not lines:
+        return ""
+    return "\n".join(["### What the numbers say about the assumptions\n", *lines, ""])
 
 
 def _episodes_of(record: dict) -> int:
@@ -988,11 +1043,12 @@ def _closeness_table(evals: list[dict]) -> list[str]:
         lines += ["What the policies did (a policy that never changes lane or never meets a slower car tests little "
                   "of the bounds):\n",
                   "| agent | spec | mean speed [m/s] | lane changes (per episode) | states with v_U < 40 "
-                  "(a car caps the speed) | decisions with v_ref ≥ v_U − 0.5 |", "|---|---|---|---|---|---|"]
+                  "(a car caps the speed) | decisions with v_ref ≥ v_U − 0.5 | decisions on an interval edge |",
+                  "|---|---|---|---|---|---|---|"]
         for e in evals:
             lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['mean_speed']:.1f} | {e['lane_changes']} "
                          f"({e['lane_changes'] / max(e['episodes'], 1):.2f}) | {e['states_speed_capped']} / {e['steps']} | "
-                         f"{e['decisions_at_v_U']} / {e['steps']} |")
+                         f"{e['decisions_at_v_U']} / {e['steps']} | {e.get('decisions_on_edge', '–')} / {e['steps']} |")
         lines.append("")
     return lines
 
@@ -1032,6 +1088,15 @@ def _section_crashes(summary: dict, evals: list[dict]) -> str:
     lines += ["| agent | spec | assumption that failed | crashes |", "|---|---|---|---|"]
     for (agent, spec, key), n in sorted(counts.items()):
         lines.append(f"| `{agent}` | `{spec}` | {ASSUMPTIONS.get(key, key)} | {n} |")
+    lines += ["", "What physically happened (the vehicle hit, from the recorded traffic):\n",
+              "| agent | spec | " + " | ".join(CRASH_GEOMETRY) + " |", "|---|---|" + "---|" * len(CRASH_GEOMETRY)]
+    for agent, spec in dict.fromkeys((e["agent"], e["spec"]) for e, _ in cases):
+        tally = dict.fromkeys(CRASH_GEOMETRY, 0)
+        for e, path in cases:
+            case = _read_case_quiet(path) if (e["agent"], e["spec"]) == (agent, spec) else None
+            if case:
+                tally[crash_geometry(case)] += 1
+        lines.append(f"| `{agent}` | `{spec}` | " + " | ".join(str(tally[k]) for k in CRASH_GEOMETRY) + " |")
     constrained = [(e, p) for e, p in cases if e["constrained"]]
     if constrained:
         lines.append("\nConstrained crashes, one by one:\n")
@@ -1045,6 +1110,23 @@ def _section_crashes(summary: dict, evals: list[dict]) -> str:
                      f"(steps {replayed['agent']['steps']}, max |Δobs| {replayed['agent']['max_obs_diff']}), "
                      f"recorded-actions mode reproduced={replayed['actions']['reproduced']}.")
     return "\n".join(lines) + "\n"
+
+
+CRASH_GEOMETRY = ("ran into a car ahead", "hit by a car behind", "side: into a car ahead", "side: a car behind",
+                  "off the road", "other")
+
+
+def crash_geometry(case: dict) -> str:
+    """One of :data:`CRASH_GEOMETRY`, from the diagnosis facts ("side": laterally apart 1 s before)."""
+    f = case["diagnosis"]["facts"]
+    if case["offroad"] and not case["collision"]:
+        return "off the road"
+    if f.get("other") is None:
+        return "other"
+    ahead = f["other_position"] == "ahead"
+    if f["lateral_approach"]:
+        return "side: into a car ahead" if ahead else "side: a car behind"
+    return "ran into a car ahead" if ahead else "hit by a car behind"
 
 
 def _case_line(case: dict, path: str) -> str:
@@ -1092,7 +1174,8 @@ def _section_checks(checks: list[dict] | None) -> str:
             status += " — " + "; ".join(f"`{k}`: {v}" for k, v in c["verdicts"].items())
         else:
             status = f"exit code {c['rc']}, no verdicts printed; stderr: `{' / '.join(c.get('stderr_tail') or [])}`"
-        lines.append(f"* `{c['command']}` ({c['wall_s']:.0f} s): {status}")
+        checker = f", checker `sdab_verify/check.py` sha256 {c['checker_sha256'][:12]}" if c.get("checker_sha256") else ""
+        lines.append(f"* `{c['command']}` ({c['wall_s']:.0f} s{checker}): {status}")
     lines.append("\nSmaller vehicle counts (n = 0..3), checked by the spec's author, are in the environment's README "
                  "notes; the lateral non-emptiness d_L ≤ c ≤ d_U holds by construction.\n")
     return "\n".join(lines)

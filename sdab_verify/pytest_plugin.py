@@ -19,9 +19,10 @@ also generated action sources) and fails the test, through pytest, with the shru
 when an executed action leaves its bounds. The evidence of every call goes into one certificate
 for the session (the format of ``sdab certify``), written at the end as an artifact:
 ``--sdab-certificate PREFIX`` (default ``<rootdir>/.sdab/certificate``) -> ``.json``, ``.md``,
-``.junit.xml`` (one per worker under pytest-xdist); counterexamples, traces and the example database go under ``--sdab-output``
-(default ``<rootdir>/.sdab``). With pytest's ``--junitxml`` each test also carries the properties
-``sdab_steps``, ``sdab_examples``, ``sdab_p_upper_95``.
+``.junit.xml`` (one per worker under pytest-xdist); counterexamples, traces and the example
+database go under ``--sdab-output`` (default ``<rootdir>/.sdab``). With pytest's ``--junitxml``
+each test also carries the properties ``sdab_steps``, ``sdab_examples``, ``sdab_p_upper_95``,
+``sdab_violations``.
 
 Options: ``--sdab-steps N`` overrides every call's step budget (e.g. more in nightly CI),
 ``--sdab-seed S`` the seed.

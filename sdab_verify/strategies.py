@@ -39,6 +39,8 @@ Public surface (everything else here is private):
   lunar lander velocities; highway ego lane and speed).
 * :func:`rollouts` -- :class:`RolloutCase`: spec, rescaler, a batch of environments (one gymnasium
   vector env), a policy and a horizon; run it with :func:`sdab_verify.certify.run_rollout`.
+* :func:`policy_from_json` rebuilds a saved source; :func:`as_policy` wraps your own (a callable
+  ``obs_batch -> ã``, an SB3-like ``predict`` object, or an agent ``.zip``).
 
 Every drawn object shrinks toward the simplest case (default parameters, native reset, the first
 action source, one environment, short horizons), so a failure reads as a minimal example.
@@ -57,7 +59,7 @@ from sdab_verify.errors import SdabError
 __all__ = [
     "observations", "normalized_actions", "policies", "adversarial_policies", "mlp_policies",
     "truncated_normal_policies", "agent_policies", "environments", "rollouts",
-    "Policy", "EnvCase", "RolloutCase", "policy_from_json", "PARAMETER_RANGES", "POLICY_KINDS",
+    "Policy", "EnvCase", "RolloutCase", "policy_from_json", "as_policy", "PARAMETER_RANGES", "POLICY_KINDS",
 ]
 
 #: the normalized-action sources :func:`policies` knows, simplest first (shrinking goes that way)
@@ -159,8 +161,9 @@ class RolloutCase:
     reference_every: int = 0
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "rollout", "spec": _spec_ref(self.spec), "rescale": self.rescale, "anchor_fallback": self.anchor_fallback,
-                "reference_every": self.reference_every, "horizon": self.horizon,
+        return {"kind": "rollout", "spec": _spec_ref(self.spec), "rescale": self.rescale,
+                "anchor_fallback": self.anchor_fallback, "reference_every": self.reference_every,
+                "horizon": self.horizon,
                 "envs": [e.to_json() for e in self.envs], "policy": self.policy.to_json()}
 
     @classmethod
@@ -193,7 +196,8 @@ def observations(spec: Any, *, dtype: Any = np.float64, thresholds: bool = True,
     return _observation(core, thresholds, relations)
 
 
-def normalized_actions(spec: Any, *, dtype: Any = np.float32, valid_only: bool = False) -> st.SearchStrategy[np.ndarray]:
+def normalized_actions(spec: Any, *, dtype: Any = np.float32,
+                       valid_only: bool = False) -> st.SearchStrategy[np.ndarray]:
     """One normalized action ã of shape ``(act_dim,)``, adversarial values weighted.
 
     :param spec: a spec (for ``act_dim``), or an int ``act_dim``.
@@ -337,7 +341,11 @@ def rollouts(spec: Any, rescale: str = "lin", *, horizon: int = 200, max_envs: i
     :param initial_states: set initial states directly.
     :param policy: a fixed policy instead of ``kinds`` (e.g. the user's own).
     """
+    from sdab_verify.rescale import METHODS
+
     spec_obj = _spec(spec)
+    if rescale not in METHODS:
+        raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(METHODS)}")
     if horizon < 1 or max_envs < 1:
         raise SdabError(f"horizon and max_envs must be >= 1, got {horizon} and {max_envs}")
     envs = st.lists(environments(spec_obj, perturb=perturb, initial_states=initial_states),
@@ -614,6 +622,7 @@ def _thresholds(spec: Any) -> list[_Threshold]:
                 found.append(node.args[0])
     out, seen = [], set()
     index = {s: i for i, s in enumerate(spec.symbols)}
+    found.sort(key=str)  # sympy's traversal order follows hash order: sort, so draws replay in any process
     for g in found:
         if not g.free_symbols or g in seen or len(out) >= _MAX_THRESHOLDS:
             continue
@@ -631,7 +640,7 @@ def _relations(spec: Any) -> list[_Relation]:
         solutions: dict[int, list[Callable[..., float]]] = {}
         for i, s in enumerate(spec.symbols):
             if s in r.free_symbols and sp.degree(r, s) <= 2:
-                roots = sp.solve(r, s)
+                roots = sorted(sp.solve(r, s), key=str)
                 if roots:
                     solutions[i] = [sp.lambdify(list(spec.symbols), root, modules="math") for root in roots]
         if solutions:
@@ -676,7 +685,8 @@ def _move_onto(core: _ObsCore, thr: _Threshold, x: np.ndarray, pick: int, offset
         fixed.add(c)
 
 
-def _bracket_root(g: Callable[..., float], x: np.ndarray, c: int, lo: float, hi: float, dtype: np.dtype) -> float | None:
+def _bracket_root(g: Callable[..., float], x: np.ndarray, c: int, lo: float, hi: float,
+                  dtype: np.dtype) -> float | None:
     """The float (of ``dtype``) where g changes sign along coordinate c: bisection to adjacent floats."""
     def sign(v: float) -> float:
         y = x.copy()

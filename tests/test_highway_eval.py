@@ -136,9 +136,10 @@ def test_closeness_measures_speed_above_v_U_and_the_smallest_overlapping_gap():
     ep = he.Episode(0, {}, obs=obs.tolist(), action=[[0.0, 0.0]] * 2, high=[[18.0, 8.5], [18.0, 8.5]])
     assert he.closeness(ep) == {"states_speed_over_v_U": 1, "max_speed_over_v_U": 2.0, "min_gap_overlapping": 4.0}
     obs[:, : hl.LANES] = np.array([[3.0], [1.5], [-1.9]]) - hl.LANE_WIDTH * np.arange(hl.LANES)  # lane 1, 0, 0
-    ep = he.Episode(0, {}, obs=obs.tolist(), action=[[18.0, 0.0], [10.0, 0.0]], high=[[18.0, 8.5], [40.0, 8.5]])
+    ep = he.Episode(0, {}, obs=obs.tolist(), action=[[18.0, 0.0], [10.0, 0.0]], high=[[18.0, 8.5], [40.0, 8.5]],
+                    low=[[0.0, -0.5], [0.0, -0.5]])
     assert he.behaviour(ep) == {"mean_speed": pytest.approx(53 / 3), "lane_changes": 1, "states_speed_capped": 1,
-                                "decisions_at_v_U": 1}
+                                "decisions_at_v_U": 1, "decisions_on_edge": 1}
 
 
 def synthetic_case(**changes) -> dict:
@@ -172,6 +173,8 @@ def test_diagnosis_names_the_failed_assumption():
     assert he.diagnose(cut_in)["assumption"] == "lateral-cut-in"
     assert he.diagnose(synthetic_case(collision=False, offroad=True))["assumption"] == "tracking-lateral"
     assert he.diagnose(synthetic_case(violating_steps=[10]))["assumption"] == "bounds-left"
+    geometry = [he.crash_geometry(dict(c, diagnosis=he.diagnose(c))) for c in (base, behind, cut_in)]
+    assert geometry == ["ran into a car ahead", "hit by a car behind", "side: into a car ahead"]
 
 
 def synthetic_agent_dir(root: Path) -> list[he.Agent]:
@@ -199,7 +202,7 @@ def synthetic_eval(agent: he.Agent, crashes: int, violating: int, spec: str = SP
             "episodes": 200, "steps": 19_000, "crashes": crashes, "violating_steps": violating, "violations": violating,
             "worst_margin": [-1e-9, 0.0], "states_speed_over_v_U": 12, "max_speed_over_v_U": 0.75,
             "min_gap_overlapping": 3.25, "mean_speed": 27.5, "lane_changes": 50, "states_speed_capped": 900,
-            "decisions_at_v_U": 800, "mean_return": 70.0, "mean_length": 95.0, "steps_per_s": 150.0,
+            "decisions_at_v_U": 800, "decisions_on_edge": 950, "mean_return": 70.0, "mean_length": 95.0, "steps_per_s": 150.0,
             "cases": [], "episodes_detail": [{"crashed": k < crashes} for k in range(200)]}
 
 
@@ -226,7 +229,10 @@ def test_report_from_synthetic_logs(tmp_path):
     assert "`btd3_lin_seed0`: **holds**" in text and "`btd3_pwl_seed0`: **does not hold**" in text
     assert "**did not finish** within 600 s" in text and "1 proved, 1 unknown" in text
     assert "| `td3_none_seed0` | `highway-braking` | 12 / 19000 | 0.75 | 3.25 |" in text
-    assert "| `td3_none_seed0` | `highway-braking` | 27.5 | 50 (0.25) | 900 / 19000 | 800 / 19000 |" in text
+    assert "| `td3_none_seed0` | `highway-braking` | 27.5 | 50 (0.25) | 900 / 19000 | 800 / 19000 | 950 / 19000 |" in text
+    assert ("`highway-braking`, constrained agents (2 runs, 400 episodes, 38000 decisions, 1 crashes): the ego's "
+            "*actual* speed was above v_U in 24 of 38000 states") in text
+    assert "was 3.25 m, **below** Δx_SAFE = 10 m" in text and "crashes did follow" in text
     assert "no smoothness regularization" in text and "2000 steps" in text and "MLP 64×64" in text
     assert (tmp_path / "figures" / "highway_training.png").stat().st_size > 0 and stale.exists()
     he.write_report({}, agents, out, tmp_path / "figures")  # no evaluation: its figure goes, not left stale

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, find, given, settings
+from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 
 from sdab_verify import strategies as sst
@@ -14,7 +14,7 @@ from sdab_verify.spec import load
 PENDULUM = load("pendulum-stabilize")
 LUNAR = load("lunar-stabilize")
 FAST = settings(max_examples=60, deadline=None, database=None, suppress_health_check=list(HealthCheck))
-FIND = settings(max_examples=2000, database=None, suppress_health_check=list(HealthCheck))
+FIND = settings(max_examples=2000, database=None, suppress_health_check=list(HealthCheck), phases=[Phase.generate])
 
 
 def _find(strategy, condition):
@@ -146,7 +146,7 @@ def test_environment_parameters_stay_in_their_stated_ranges(case):
 
 
 def test_environments_shrink_to_defaults_and_the_native_reset():
-    case = _find(sst.environments(PENDULUM), lambda c: True)
+    case = find(sst.environments(PENDULUM), lambda c: True, settings=settings(database=None))
     assert case.state is None and case.params == {"g": 10.0, "m": 1.0, "l": 1.0}
 
 
@@ -157,9 +157,9 @@ def test_pendulum_initial_states_come_from_threshold_weighted_observations():
     assert abs(math.sin(case.state["theta"]) - 0.3) < 1e-6
 
 
-def test_rollout_cases_round_trip_through_json():
-    case = _find(sst.rollouts(PENDULUM, "hyp", horizon=20, anchor_fallback="clip"),
-                 lambda c: c.policy.kind == "mlp" and len(c.envs) == 2)
+@settings(max_examples=15, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@given(case=sst.rollouts(PENDULUM, "hyp", horizon=20, anchor_fallback="clip"))
+def test_rollout_cases_round_trip_through_json(case):
     data = json.loads(json.dumps(case.to_json(), allow_nan=False))
     again = sst.RolloutCase.from_json(data)
     assert again.to_json() == data and data["spec"] == "pendulum-stabilize"

@@ -1,0 +1,326 @@
+"""sdab certify: the property, shrunk counterexamples, negative controls, determinism, atomicity, JUnit."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdab_verify import certify as C
+from sdab_verify import wrappers
+from sdab_verify.cli import main
+from sdab_verify.errors import SdabError
+from sdab_verify.strategies import EnvCase, RolloutCase, _Constant
+from sdab_verify.traces import read_trace
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _config(tmp_path: Path, fuzz: str, *, steps: int = 1500, state_examples: int = 15, extra: str = "") -> Path:
+    """A small in-process config (no prove/check/audit unless ``extra`` adds them)."""
+    text = textwrap.dedent(f"""
+        seed = 0
+        output_dir = "{tmp_path / 'out'}"
+        certificate = "{tmp_path / 'certificate'}"
+        workers = 1
+        [budget.default]
+        steps = {steps}
+        state_examples = {state_examples}
+        [prove]
+        enabled = false
+    """) + textwrap.dedent(extra) + textwrap.dedent(fuzz)
+    path = tmp_path / "certify.toml"
+    path.write_text(text)
+    return path
+
+
+PENDULUM_LIN = """
+    [[fuzz]]
+    spec = "pendulum-stabilize"
+    rescale = ["lin"]
+    horizon = 40
+    max_envs = 2
+"""
+
+
+# -- the statistics ------------------------------------------------------------------------------
+def test_clopper_pearson_upper_bound():
+    assert C.clopper_pearson_upper(0, 1000) == pytest.approx(1 - 0.05 ** (1 / 1000), rel=1e-9)
+    assert C.clopper_pearson_upper(0, 0) is None
+    assert 0.0 < C.clopper_pearson_upper(3, 100) < 1.0
+
+
+# -- the runners ---------------------------------------------------------------------------------
+def test_run_rollout_counts_executed_steps_and_refusals():
+    ok = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 1), EnvCase("Pendulum-v1", 2)],
+                     _Constant({"value": [1.0], "dtype": "float32"}), 30)
+    outcome = C.run_rollout(ok, record=True)
+    assert not outcome.failed and outcome.steps == 60 and outcome.refusals == 0
+    assert outcome.worst_margin <= 0 and len(outcome.records) == 2 and len(outcome.records[0]) == 30
+    nan = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 1)],
+                      _Constant({"value": [float("nan")], "dtype": "float32"}), 10)
+    outcome = C.run_rollout(nan)
+    assert not outcome.failed and outcome.steps == 0 and outcome.refusals == 10  # refused, nothing executed
+
+
+def test_initial_state_is_set_directly():
+    case = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 0, {"g": 9.0}, {"theta": 0.25,
+                                                                                           "theta_dot": -1.5})],
+                       _Constant({"value": [0.0], "dtype": "float32"}), 1)
+    first = C.run_rollout(case, record=True).records[0][0]["obs"]
+    np.testing.assert_allclose(first, [np.cos(0.25), np.sin(0.25), -1.5], rtol=1e-6)
+
+
+def test_states_case_round_trips_and_flags_a_valid_action_refused_for_an_infeasible_anchor():
+    # pendulum-stabilize S.1 (upright, fast negative spin): [a_L, a_U] = [1.9, 2] excludes the anchor 0
+    state = np.array([1.0, 0.0, -1.0], np.float32)
+    case = C.StateCase("pendulum-stabilize", "pwl", [state], [np.array([0.5], np.float32)])
+    outcome = C.run_states(case)
+    assert outcome.failed and outcome.events[0]["kind"] == "refused-valid-action"
+    again = C.StateCase.from_json(json.loads(json.dumps(case.to_json())))
+    assert C.run_states(again).events[0]["kind"] == "refused-valid-action"
+    clipped = C.StateCase("pendulum-stabilize", "pwl", [state], [np.array([0.5], np.float32)], anchor_fallback="clip")
+    assert not C.run_states(clipped).failed
+
+
+# -- a passing campaign, determinism, JUnit ------------------------------------------------------------
+def _content(cert_path: Path) -> dict:
+    data = json.loads(cert_path.read_text())
+    data.pop("timing")
+    return data
+
+
+CHECK_STAGE = """
+    [[check]]
+    spec = "pendulum-stabilize"
+    rescale = ["lin"]
+    informational = ["pwl"]
+"""
+
+
+def test_passing_campaign_writes_all_three_files_and_is_deterministic_across_processes(tmp_path):
+    path = _config(tmp_path, PENDULUM_LIN, extra=CHECK_STAGE)
+    first = C.certify(path, quiet=True)
+    assert first.exit_code == 0 and first.passed
+    rollouts = first.check("fuzz-rollouts/pendulum-stabilize/lin")
+    assert rollouts["steps"] > 500 and rollouts["violations"] == 0
+    assert rollouts["p_upper_95"] == pytest.approx(C.clopper_pearson_upper(0, rollouts["steps"]))
+    states = first.check("fuzz-states/pendulum-stabilize/lin")
+    assert states["reference_checks"] == states["steps"] > 0  # every state cross-checked symbolically
+    pwl = first.check("check/pendulum-stabilize/pwl")  # the anchor a_0 = 0 is infeasible in S.1: informational
+    assert not pwl["passed"] and not pwl["required"] and pwl["verdicts"]["anchor-feasible[0]"] == "counterexample"
+    content = _content(tmp_path / "certificate.json")
+    assert content["hashes"]["specs"]["pendulum-stabilize"] and content["versions"]["hypothesis"]
+
+    suite = ET.parse(tmp_path / "certificate.junit.xml").getroot().find("testsuite")
+    names = [c.get("name") for c in suite.iter("testcase")]
+    assert "fuzz-rollouts/pendulum-stabilize/lin" in names and suite.get("failures") == "0"
+    assert suite.find("testcase/skipped") is not None  # the audit stage: no agents configured
+    assert "PASSED" in (tmp_path / "certificate.md").read_text()
+
+    # same config and seed, another process: other imports, hash seed and number of workers
+    env = {**os.environ, "PYTHONHASHSEED": "7"}
+    done = subprocess.run([sys.executable, "-m", "sdab_verify.cli", "certify", str(path), "--workers", "2"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert str(tmp_path / "certificate.json") in done.stdout  # says where its output went
+    assert _content(tmp_path / "certificate.json") == content
+
+
+# -- negative controls ----------------------------------------------------------------------------------
+def _assert_shrunk_counterexample(cert, name, **size_max):
+    assert cert.exit_code == 1 and not cert.passed
+    entry = cert.check(name)
+    assert not entry["passed"] and entry["p_upper_95"] is None
+    ce = entry["counterexample"]
+    for key, limit in size_max.items():
+        assert ce["size"][key] <= limit, (key, ce["size"])
+    assert ce["reproduced"] and Path(ce["case"]).is_file() and Path(ce["trace"]).is_file()
+    assert C.replay_case(ce["case"]).failed
+    return entry, json.loads(Path(ce["case"]).read_text())
+
+
+def test_negative_control_rescaling_bypassed(tmp_path, monkeypatch):
+    def bypass(self, action_norm, low, high):  # maps onto the static action space, ignoring a_L(s), a_U(s)
+        lo, hi = self._static
+        return (lo + (hi - lo) * (np.clip(action_norm, -1, 1) + 1) / 2).astype(self._env_dtype)
+
+    monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action", bypass)
+    cert = C.certify(_config(tmp_path, PENDULUM_LIN), quiet=True)
+    entry, case = _assert_shrunk_counterexample(cert, "fuzz-rollouts/pendulum-stabilize/lin", envs=1)
+    assert case["events"][0]["kind"] == "violation" and len(case["states"]) == case["case"]["horizon"]
+    trace = read_trace(entry["counterexample"]["trace"])
+    assert len(trace.violations) == 1 and trace.violations[0].margins[0] < 0
+    np.testing.assert_array_equal(trace.obs[-1], np.float64(np.float32(case["failing_state"])))
+    _assert_shrunk_counterexample(cert, "fuzz-states/pendulum-stabilize/lin", states=1)
+
+
+def test_negative_control_rescaler_one_ulp_outside(tmp_path, monkeypatch):
+    real = wrappers.rescale
+
+    def planted(x, low, high, method="lin", **kwargs):  # the top end lands one float32 ulp above a_U
+        y = real(x, low, high, method, **kwargs)
+        return np.where(np.asarray(x) >= 1, np.nextafter(y, np.array(np.inf, y.dtype)), y).astype(y.dtype)
+
+    monkeypatch.setattr(wrappers, "rescale", planted)
+    cert = C.certify(_config(tmp_path, PENDULUM_LIN), quiet=True)
+    entry, case = _assert_shrunk_counterexample(cert, "fuzz-rollouts/pendulum-stabilize/lin", envs=1, horizon=1)
+    event = case["events"][0]
+    assert event["kind"] == "violation" and 0 < event["margin"] < 1e-6  # one float32 ulp
+    assert case["case"]["policy"]["kind"] == "constant"
+    _assert_shrunk_counterexample(cert, "fuzz-states/pendulum-stabilize/lin", states=1)
+
+
+BUGGY_SPEC = '''
+import copy
+import numpy as np
+from sdab_verify.spec import load
+
+_BASE = load("pendulum-stabilize")
+SPEC = copy.copy(_BASE)
+
+def _buggy_bounds(obs):
+    """Planted evaluator bug: a_U is 0.5 too high in the S.2 region (cos > 0, 0 <= sin < 0.3, slow)."""
+    low, high = _BASE.bounds(obs)
+    o = np.asarray(obs, dtype=np.float64)
+    region = (o[..., 0] > 0) & (o[..., 1] >= 0) & (o[..., 1] < 0.3) & (np.abs(o[..., 2]) <= 0.3)
+    region = region[..., None] if np.ndim(high) == 2 else region
+    return low, np.where(region, np.minimum(high + 0.5, 2.0), high)
+
+SPEC.bounds = _buggy_bounds
+'''
+
+
+def test_negative_control_runtime_evaluator_disagrees_with_the_symbolic_form(tmp_path):
+    spec_file = tmp_path / "buggy_spec.py"
+    spec_file.write_text(BUGGY_SPEC)
+    fuzz = f"""
+        [[fuzz]]
+        spec = "{spec_file}"
+        rescale = ["lin"]
+        horizon = 30
+        max_envs = 1
+    """
+    cert = C.certify(_config(tmp_path, fuzz, steps=300, state_examples=60), quiet=True)
+    entry, case = _assert_shrunk_counterexample(cert, "fuzz-states/pendulum-stabilize/lin", states=1)
+    event = case["events"][0]
+    assert event["kind"] == "reference-disagreement"
+    assert event["high"][0] == pytest.approx(min(event["symbolic_high"][0] + 0.5, 2.0))
+    # the compiled-vs-symbolic check is the only one that can see it: the rollouts (no cross-check) pass
+    assert cert.check("fuzz-rollouts/pendulum-stabilize/lin")["passed"]
+
+
+def test_example_database_replays_the_failure_first(tmp_path, monkeypatch):
+    monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action",
+                        lambda self, a, low, high: np.full(low.shape, 2.0, self._env_dtype))
+    path = _config(tmp_path, PENDULUM_LIN, state_examples=5)
+    first = C.certify(path, quiet=True).check("fuzz-rollouts/pendulum-stabilize/lin")
+    assert any((tmp_path / "out" / "hypothesis-db").rglob("*"))
+    second = C.certify(path, quiet=True).check("fuzz-rollouts/pendulum-stabilize/lin")
+    assert not second["passed"] and second["examples"] < first["examples"]
+    assert second["counterexample"]["summary"] == first["counterexample"]["summary"]
+
+
+def test_replay_cli_exit_codes(tmp_path, monkeypatch, capsys):
+    case = {"case": RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 3)],
+                                _Constant({"value": [1.0], "dtype": "float32"}), 2).to_json()}
+    path = tmp_path / "case.json"
+    path.write_text(json.dumps(case))
+    assert main(["certify", "--replay", str(path)]) == 0
+    monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action",
+                        lambda self, a, low, high: np.full(low.shape, 3.0, self._env_dtype))
+    assert main(["certify", "--replay", str(path)]) == 1
+    assert "violation" in capsys.readouterr().out
+
+
+# -- atomicity -------------------------------------------------------------------------------------------
+def test_an_interrupted_run_leaves_a_certificate_that_reads_as_failing(tmp_path, monkeypatch):
+    path = _config(tmp_path, PENDULUM_LIN, steps=200, state_examples=2)
+    assert C.certify(path, quiet=True).passed  # an old, passing certificate ...
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(C, "_stage_fuzz", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        C.certify(path, quiet=True)
+    data = json.loads((tmp_path / "certificate.json").read_text())  # ... is replaced by the marker first
+    assert data["passed"] is False and data["complete"] is False and data["incomplete"] is True
+    suite = ET.parse(tmp_path / "certificate.junit.xml").getroot().find("testsuite")
+    assert suite.get("failures") == "1"
+
+
+def test_a_killed_run_leaves_a_certificate_that_reads_as_failing(tmp_path):
+    path = _config(tmp_path, PENDULUM_LIN, steps=10**7, state_examples=10**5)
+    cert = tmp_path / "certificate.json"
+    cert.write_text(json.dumps({"passed": True}))  # a stale passing certificate
+    proc = subprocess.Popen([sys.executable, "-m", "sdab_verify.cli", "certify", str(path)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and b"fuzz:" not in (proc.stderr.readline() or b"fuzz:"):
+            pass
+        time.sleep(1.0)  # mid-campaign
+        assert proc.poll() is None, "the campaign ended before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    data = json.loads(cert.read_text())
+    assert data["passed"] is False and data.get("incomplete") is True
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+# -- configuration errors ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("text, message", [
+    ("bogus = 1\n", "unknown key"),
+    ("seed = [\n", "invalid TOML"),
+    ('[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = ["nope"]\n', "unknown rescaler"),
+    ('[[fuzz]]\nspec = "pendulum-stabilize"\nagents = ["missing.zip"]\npolicies = ["agent"]\n', "not found"),
+    ('[[fuzz]]\nspec = "pendulum-stabilize"\nhorizon = 0\n', "horizon must be"),
+])
+def test_bad_config_is_one_line_and_exit_code_2(tmp_path, capsys, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SdabError, match=message) as err:
+        C.load_config(path)
+    assert err.value.exit_code == 2
+    assert main(["certify", str(path)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_budget_argument():
+    cfg = C.load_config()
+    assert C.resolve_budget(cfg, "demo").name == "demo"
+    assert C.resolve_budget(cfg, "1e6").steps == 10**6
+    with pytest.raises(SdabError, match="expected a number of steps"):
+        C.resolve_budget(cfg, "lots")
+
+
+def test_default_config_lists_only_existing_agents():
+    cfg = C.load_config()
+    assert cfg.checks and cfg.fuzz and cfg.output_dir == Path("reports/certify")
+    assert all(Path(a).is_file() for t in cfg.fuzz for a in t["agents"])
+    assert all(Path(a).is_file() for a, _ in C._configured_agents(cfg))
+
+
+def test_bench_certify_measures_both_sides_in_one_run():
+    result = C.bench_certify(steps=200, n_envs=2)
+    for row in result["rows"]:
+        assert row["checked_steps"] > 0 and row["raw_steps"] > 0
+        assert row["ratio"] == pytest.approx(row["checked_steps_per_s"] / row["raw_steps_per_s"])
+
+
+@pytest.mark.slow
+def test_demo_budget_passes_on_the_shipped_defaults(tmp_path):
+    """What `make demo` runs, with its output redirected (minutes; run with -m slow)."""
+    cfg = C.load_config(None, {"output_dir": str(tmp_path / "out"), "certificate": str(tmp_path / "cert")})
+    cert = C.certify(cfg, budget="demo", quiet=True)
+    assert cert.passed, cert.data["summary"]
