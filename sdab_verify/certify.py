@@ -1117,15 +1117,41 @@ def _stage_fuzz(config: Config, budget: Budget, out: Path, pool: "_Executor", qu
     t0 = time.perf_counter()
     _log(f"fuzz: {len(plans)} checks, budget {budget.name} ({budget.steps} rollout steps, "
          f"{budget.state_examples} state examples per check), {pool.workers} worker(s)", quiet)
-    while True:
-        wave = [task for p in plans for task in _next_wave(p, config)]
-        if not wave:
-            break
-        for task, result in zip(wave, pool.map(_run_shard, wave)):
-            task["result"] = result
+    # Each check moves to its next wave as soon as its own shards are back (no barrier across
+    # checks); a wave depends only on the same check's earlier shards, so the result does not
+    # depend on scheduling.
+    running = {}
+    for plan in plans:
+        wave = _next_wave(plan, config)
+        running[plan.name] = (plan, wave, pool.start(_run_shard, wave))
+    while running:
+        name = pool.first_done({n: handles for n, (_, _, handles) in running.items()})
+        plan, wave, handles = running.pop(name)
+        for task, handle in zip(wave, handles):
+            task["result"] = handle.result()
+        wave = _next_wave(plan, config)
+        if wave:
+            running[name] = (plan, wave, pool.start(_run_shard, wave))
+        else:
+            steps = sum(s["result"]["steps"] for s in plan.shards)
+            _log(f"fuzz {name}: {steps} steps, {len(plan.shards)} shard(s), "
+                 f"{'FAILED' if any(s['result']['failure'] for s in plan.shards) else 'ok'}", quiet)
     entries = [_fuzz_entry_result(p, config, out) for p in plans]
     _log(f"fuzz: {sum(e['steps'] for e in entries)} checked steps in {time.perf_counter() - t0:.1f} s", quiet)
     return entries
+
+
+class _Done:
+    """A finished in-process task, with the two methods of a future that the campaign uses."""
+
+    def __init__(self, value: dict) -> None:
+        self._value = value
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> dict:
+        return self._value
 
 
 class _Executor:
@@ -1144,10 +1170,24 @@ class _Executor:
 
     def submit(self, fn: Callable[[dict], dict], tasks: list[dict], isolate: bool = False) -> Callable[[], list[dict]]:
         """Start the tasks; the returned function waits for their results (in task order)."""
-        if not tasks:
-            return lambda: []
-        if not isolate and (self.workers <= 1 or len(tasks) <= 1):
-            return lambda: [fn(t) for t in tasks]
+        handles = self.start(fn, tasks, isolate)
+        return lambda: [h.result() for h in handles]
+
+    def first_done(self, handles: dict[str, list[Any]]) -> str:
+        """The first key (in order) whose handles are all done; waits for one if none is."""
+        import concurrent.futures
+
+        while True:
+            for key, hs in handles.items():
+                if all(h.done() for h in hs):
+                    return key
+            pending = [h for hs in handles.values() for h in hs if not h.done()]
+            concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
+
+    def start(self, fn: Callable[[dict], dict], tasks: list[dict], isolate: bool = False) -> list[Any]:
+        """Futures of ``fn(task)`` (computed right here, in order, when running in-process)."""
+        if not isolate and self.workers <= 1:
+            return [_Done(fn(t)) for t in tasks]
         previous = os.environ.get("PYTHONHASHSEED")
         os.environ["PYTHONHASHSEED"] = "0"  # inherited by the processes spawned during this call
         try:
@@ -1157,13 +1197,12 @@ class _Executor:
 
                 self._pool = concurrent.futures.ProcessPoolExecutor(
                     self.workers, mp_context=multiprocessing.get_context("spawn"))
-            futures = [self._pool.submit(fn, t) for t in tasks]
+            return [self._pool.submit(fn, t) for t in tasks]
         finally:
             if previous is None:
                 os.environ.pop("PYTHONHASHSEED", None)
             else:
                 os.environ["PYTHONHASHSEED"] = previous
-        return lambda: [f.result() for f in futures]
 
     def __enter__(self) -> "_Executor":
         return self
