@@ -63,6 +63,8 @@ DURATION_S = 20.0  # evaluation episodes: 20 s = 100 decisions at 5 Hz (training
 DENSITY_RANGE = (10.0, 30.0)  # vehicles per km per lane (default 15)
 SPREAD_RANGE = (0.0, 5.0)  # traffic target speeds 30 ± spread m/s (default 3)
 KEEPER_RANGE = (0.0, 0.5)  # share of lane-keeping (rule-based) vehicles (default 0.25)
+DECISION_S = 0.2  # the policy period of sdab/Highway-v0 (5 Hz) [s]
+AFTER_DROP = 5  # decisions (1 s) after a bound drop to which a speed excess is attributed
 FULL_CASES = 5  # an unconstrained agent's crashes kept with every state (the rest: replay key + actions)
 STATE_KEYS = ("obs", "action_norm", "low", "high", "reward", "ego", "ego_columns", "traffic_tail")
 TRAFFIC_TAIL = 15  # steps (3 s) of the whole traffic kept in a crash case
@@ -262,28 +264,54 @@ def run_episode(model: Any, env: Any, seed: int, config: dict[str, float]) -> Ep
     return episode
 
 
-def closeness(ep: Episode) -> dict[str, float | int]:
+def closeness(ep: Episode) -> dict[str, Any]:
     """How close an episode came to the safety argument's edge, from its observations and bounds.
 
-    * ``states_speed_over_v_U`` / ``max_speed_over_v_U``: states where the ego's *actual* speed
-      v_long exceeded that state's v_U (the bounds limit v_ref; the speed lags it), and by how much
-      at most [m/s] -- there (4) failed for the real speed;
-    * ``min_gap_overlapping``: the smallest bumper gap |dx| − L [m] to an observed vehicle whose
-      body overlapped the ego's laterally (|dy| < W), ahead or behind (Δx_SAFE = 10 m); None if
-      no such vehicle was observed.
+    * ``states_speed_over_v_U`` / ``max_speed_over_v_U`` / ``sum_speed_over_v_U``: states where the
+      ego's *actual* speed v_long exceeded that state's v_U (the bounds limit v_ref; the speed lags
+      it) -- there (4) failed for the real speed -- and by how much at most / in total [m/s];
+    * ``bound_drops``: decisions where v_U fell by more than full braking can follow in one decision
+      period (b·0.2 s = 1.2 m/s): another vehicle came into overlap ahead (a lane change, or its
+      lateral motion extrapolated over t_lat); ``states_over_after_drop`` of the states above lie
+      within 1 s after one, and ``max_speed_over_v_U_lag`` is the largest excess outside those
+      (the controller's lag alone);
+    * ``min_gap_overlapping``: the smallest bumper gap |dx| − L [m] to an observed vehicle whose body
+      overlapped the ego's laterally (|dy| < W), ahead or behind (Δx_SAFE = 10 m; None if none was
+      seen), with that vehicle's position (``min_gap_position``: ahead/behind) and whether the two
+      were closing laterally then (``min_gap_lateral_closing``: a lane change in progress).
     """
     from sdab_verify.envs import highway_layout as hl
 
-    obs = np.asarray(ep.obs[:-1] if ep.action else ep.obs)  # the states decisions were taken in
-    over = obs[:, hl.LANES] - np.asarray(ep.high)[:, 0] if ep.action else np.zeros(0)
-    gaps: list[float] = []
-    for k in range((obs.shape[1] - hl.EGO_FEATURES) // len(hl.VEHICLE_FEATURES)):
-        present, dx, dy = (obs[:, hl.vehicle_index(k, f)] for f in ("present", "dx", "dy"))
-        mask = (present > 0.5) & (np.abs(dy) < hl.VEHICLE_WIDTH)
-        gaps += list(np.abs(dx[mask]) - hl.VEHICLE_LENGTH)
+    n = len(ep.action)
+    obs = np.asarray(ep.obs[:n] if n else ep.obs[:1])  # the states the decisions were taken in
+    v_u = np.asarray(ep.high).reshape(-1, 2)[:, 0]
+    over = obs[:n, hl.LANES] - v_u
+    drops = np.zeros(n, dtype=bool)
+    drops[1:] = np.diff(v_u) < -hl.BRAKE_DECEL * DECISION_S
+    after_drop = np.convolve(drops, np.ones(AFTER_DROP), mode="full")[:n] > 0
+    lag = (over > 0) & ~after_drop
     return {"states_speed_over_v_U": int(np.sum(over > 0)),
-            "max_speed_over_v_U": float(over.max()) if len(over) else 0.0,
-            "min_gap_overlapping": float(min(gaps)) if gaps else None}
+            "max_speed_over_v_U": float(over.max()) if n else 0.0,
+            "sum_speed_over_v_U": float(over[over > 0].sum()),
+            "bound_drops": int(drops.sum()), "states_over_after_drop": int(np.sum((over > 0) & after_drop)),
+            "max_speed_over_v_U_lag": float(over[lag].max()) if lag.any() else 0.0,
+            **_closest_overlap(obs, hl)}
+
+
+def _closest_overlap(obs: np.ndarray, hl: Any) -> dict[str, Any]:
+    best = None  # (gap, dx, closing laterally)
+    for k in range((obs.shape[1] - hl.EGO_FEATURES) // len(hl.VEHICLE_FEATURES)):
+        present, dx, dy, dvy = (obs[:, hl.vehicle_index(k, f)] for f in ("present", "dx", "dy", "dvy"))
+        mask = (present > 0.5) & (np.abs(dy) < hl.VEHICLE_WIDTH)
+        if mask.any():
+            t = np.flatnonzero(mask)[np.argmin(np.abs(dx[mask]))]
+            gap = float(abs(dx[t]) - hl.VEHICLE_LENGTH)
+            if best is None or gap < best[0]:
+                best = (gap, float(dx[t]), bool(dy[t] * dvy[t] < 0))
+    if best is None:
+        return {"min_gap_overlapping": None, "min_gap_position": None, "min_gap_lateral_closing": None}
+    return {"min_gap_overlapping": best[0], "min_gap_position": "ahead" if best[1] >= 0 else "behind",
+            "min_gap_lateral_closing": best[2]}
 
 
 def behaviour(ep: Episode) -> dict[str, float | int]:
@@ -405,16 +433,26 @@ def _summary(agent: Agent, spec: Any, rows: list[dict], cases: list[str], second
         "worst_margin": [None if not np.isfinite(m) else float(m) for m in stats.worst_margin],
         "mean_return": float(np.mean([r["return"] for r in rows])) if rows else None,
         "mean_length": float(np.mean([r["steps"] for r in rows])) if rows else None,
-        "states_speed_over_v_U": sum(r["states_speed_over_v_U"] for r in rows),
-        "max_speed_over_v_U": max((r["max_speed_over_v_U"] for r in rows), default=None),
-        "min_gap_overlapping": min((r["min_gap_overlapping"] for r in rows if r["min_gap_overlapping"] is not None),
-                                   default=None),
+        **{key: sum(r[key] for r in rows) for key in ("states_speed_over_v_U", "sum_speed_over_v_U", "bound_drops",
+                                                       "states_over_after_drop")},
+        **{key: max((r[key] for r in rows), default=None) for key in ("max_speed_over_v_U", "max_speed_over_v_U_lag")},
+        **_closest_of(rows),
         "mean_speed": float(np.mean([r["mean_speed"] for r in rows])) if rows else None,
         **{key: sum(r[key] for r in rows)
            for key in ("lane_changes", "states_speed_capped", "decisions_at_v_U", "decisions_on_edge")},
         "seconds": seconds, "steps_per_s": steps / seconds if seconds > 0 else None,
         "cases": cases, "episodes_detail": rows,
     }
+
+
+def _closest_of(rows: list[dict]) -> dict[str, Any]:
+    """The smallest overlapping gap of a run, with its episode and circumstances."""
+    seen = [r for r in rows if r["min_gap_overlapping"] is not None]
+    if not seen:
+        return {"min_gap_overlapping": None}
+    r = min(seen, key=lambda r: r["min_gap_overlapping"])
+    return {"min_gap_overlapping": r["min_gap_overlapping"], "min_gap_episode": r["episode"],
+            "min_gap_position": r["min_gap_position"], "min_gap_lateral_closing": r["min_gap_lateral_closing"]}
 
 
 def _case_stem(agent: Agent, spec_name: str) -> str:
@@ -931,38 +969,48 @@ def _section_findings(evals: list[dict]) -> str:
     """What the numbers say about the assumptions, for the constrained runs (written from the numbers)."""
     lines = []
     for spec in dict.fromkeys(e["spec"] for e in evals if e["constrained"]):
-        runs = [e for e in evals if e["constrained"] and e["spec"] == spec and "states_speed_over_v_U" in e]
-        if not runs:
-            continue
-        states = sum(e["steps"] for e in runs)
-        over = sum(e["states_speed_over_v_U"] for e in runs)
-        worst = max(e["max_speed_over_v_U"] for e in runs)
-        gaps = [e["min_gap_overlapping"] for e in runs if e["min_gap_overlapping"] is not None]
-        crashes = sum(e["crashes"] for e in runs)
-        text = (f"* `{spec}`, constrained agents ({len(runs)} runs, {sum(e['episodes'] for e in runs)} episodes, "
-                f"{states} decisions, {crashes} crashes): ")
-        if over:
-            text += (f"the ego's *actual* speed was above v_U in {over} of {states} states ({100 * over / states:.0f} %), "
-                     f"by up to {worst:.2f} m/s -- the bounds hold v_ref ≤ v_U exactly, but the speed controller lags "
-                     "v_ref (proportional, full braking b only 3.6 m/s above v_ref) and the bound is re-evaluated "
-                     "every 0.2 s, so the *instant reaction / perfect tracking* assumption behind (4) does not hold. ")
-        else:
-            text += "the ego's actual speed never exceeded v_U. "
-        if gaps:
-            gap = min(gaps)
-            text += (f"The smallest bumper gap to an observed vehicle overlapping the ego was {gap:.2f} m, "
-                     + ("**below** Δx_SAFE = 10 m: the standstill margin absorbed the tracking error"
-                        + (", and no crash followed." if crashes == 0 else "; crashes did follow (see the cases).")
-                        if gap < 10 else "never below Δx_SAFE = 10 m."))
-        if all("decisions_on_edge" in e for e in runs):
-            edge = sum(e["decisions_on_edge"] for e in runs)
-            text += (f" {edge} of {states} decisions ({100 * edge / states:.0f} %) sat on an interval edge: the "
-                     "briefly trained policies are largely saturated (ã ≈ ±1, e.g. 'as fast and as far right as "
-                     "allowed'), which makes this a test of the bounds' edges rather than of a cautious driver.")
-        lines.append(text)
+        runs = [e for e in evals if e["constrained"] and e["spec"] == spec and "bound_drops" in e]
+        if runs:
+            lines.append(_finding(spec, runs))
     if not lines:
         return ""
     return "\n".join(["### What the numbers say about the assumptions\n", *lines, ""])
+
+
+def _finding(spec: str, runs: list[dict]) -> str:
+    total = {k: sum(e[k] for e in runs) for k in ("steps", "episodes", "crashes", "states_speed_over_v_U",
+                                                  "sum_speed_over_v_U", "bound_drops", "states_over_after_drop")}
+    states, over = total["steps"], total["states_speed_over_v_U"]
+    text = (f"* `{spec}`, constrained agents ({len(runs)} runs, {total['episodes']} episodes, {states} decisions, "
+            f"{total['crashes']} crashes): ")
+    if over:
+        text += (f"the ego's *actual* speed was above v_U in {over} of {states} states ({100 * over / states:.0f} %), "
+                 f"by {total['sum_speed_over_v_U'] / over:.2f} m/s on average -- the bounds hold v_ref ≤ v_U exactly, "
+                 "but the proportional speed controller trails a v_ref that keeps falling while the ego closes in, "
+                 "and brakes with the full b only 3.6 m/s above v_ref: the *instant reaction / perfect tracking* "
+                 "assumption behind (4) does not hold. Outside the 1 s after a bound drop the excess was at most "
+                 f"{max(e['max_speed_over_v_U_lag'] for e in runs):.2f} m/s (the lag alone). {total['bound_drops']} "
+                 "times v_U fell by more than full braking follows in one decision (b · 0.2 s = 1.2 m/s: another "
+                 "vehicle came into overlap ahead, by a lane change or its lateral motion extrapolated over t_lat); "
+                 f"{total['states_over_after_drop']} of the states above followed such a drop, with the largest "
+                 f"excess, {max(e['max_speed_over_v_U'] for e in runs):.2f} m/s. ")
+    else:
+        text += "the ego's actual speed never exceeded v_U. "
+    gaps = [e for e in runs if e.get("min_gap_overlapping") is not None]
+    if gaps:
+        g = min(gaps, key=lambda e: e["min_gap_overlapping"])
+        how = "while the two closed laterally (a lane change)" if g["min_gap_lateral_closing"] else "in the same lane"
+        text += (f"The smallest bumper gap to an observed vehicle overlapping the ego was {g['min_gap_overlapping']:.2f} m "
+                 f"(`{g['agent']}`, episode {g['min_gap_episode']}, a vehicle {g['min_gap_position']} {how}), "
+                 + ("**below** Δx_SAFE = 10 m: the standstill margin absorbed it"
+                    + (", and no crash followed." if total["crashes"] == 0 else "; crashes did follow (see the cases).")
+                    if g["min_gap_overlapping"] < 10 else "never below Δx_SAFE = 10 m."))
+    if all("decisions_on_edge" in e for e in runs):
+        edge = sum(e["decisions_on_edge"] for e in runs)
+        text += (f" {edge} of {states} decisions ({100 * edge / states:.0f} %) sat on an interval edge: the briefly "
+                 "trained policies are saturated (ã ≈ ±1: as fast and as far to one side as allowed), so this "
+                 "tests the bounds' edges rather than a cautious driver.")
+    return text
 
 
 def _episodes_of(record: dict) -> int:
@@ -1019,25 +1067,28 @@ def _section_evaluation(summary: dict, evals: list[dict], figures: dict[str, str
         lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['episodes']} | **{e['crashes']}** | {kinds['collision']} | "
                      f"{kinds['offroad']} | {e['steps']} | {e['violating_steps']} | {worst} | "
                      f"{e['mean_return']:.1f} | {e['mean_length']:.1f} |")
-    lines.append("\nWorst margin = max over steps of max(a_L − a, a − a_U): negative means every action was inside "
-                 "[a_L, a_U] by at least that much.\n")
+    lines.append("\nWorst margin = max over steps of max(a_L − a, a − a_U), exact float64: positive is by how much an "
+                 "action left [a_L, a_U]; 0 means some action sat exactly on an edge (the interval is closed: "
+                 "allowed), negative that every action stayed inside by at least that much.\n")
     lines += _closeness_table(evals)
     return "\n".join(lines)
 
 
 def _closeness_table(evals: list[dict]) -> list[str]:
     """How close the runs came to the edge of the safety argument (see :func:`closeness`)."""
-    if not all("states_speed_over_v_U" in e for e in evals):
+    if not all("bound_drops" in e for e in evals):
         return []
-    lines = ["How close to the edge (the bounds limit the *reference* v_ref; the criterion needs the actual "
-             "speed): states where the ego's speed v_long was above that state's v_U, and the smallest bumper "
-             "gap to an observed vehicle overlapping the ego's body (|dy| < 2 m), against Δx_SAFE = 10 m:\n",
-             "| agent | spec | states with v_long > v_U | max v_long − v_U [m/s] | min bumper gap, overlapping [m] |",
-             "|---|---|---|---|---|"]
+    lines = ["How close to the edge (the bounds limit the *reference* v_ref; criterion (4) needs the actual "
+             "speed): states where the ego's speed v_long was above that state's v_U; bound drops (v_U fell by more "
+             "than b · 0.2 s within one decision); the largest excess outside the 1 s after a drop; the smallest "
+             "bumper gap to an observed vehicle overlapping the ego's body (|dy| < 2 m), against Δx_SAFE = 10 m:\n",
+             "| agent | spec | states with v_long > v_U | max v_long − v_U [m/s] | bound drops | max excess, "
+             "no drop in the last 1 s [m/s] | min bumper gap, overlapping [m] |",
+             "|---|---|---|---|---|---|---|"]
     for e in evals:
-        gap = "–" if e["min_gap_overlapping"] is None else f"{e['min_gap_overlapping']:.2f}"
+        gap = "–" if e["min_gap_overlapping"] is None else f"{e['min_gap_overlapping']:.2f} ({e['min_gap_position']})"
         lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['states_speed_over_v_U']} / {e['steps']} | "
-                     f"{e['max_speed_over_v_U']:.2f} | {gap} |")
+                     f"{e['max_speed_over_v_U']:.2f} | {e['bound_drops']} | {e['max_speed_over_v_U_lag']:.2f} | {gap} |")
     lines.append("")
     if all("lane_changes" in e for e in evals):
         lines += ["What the policies did (a policy that never changes lane or never meets a slower car tests little "
@@ -1150,13 +1201,35 @@ def _section_rss(evals: list[dict]) -> str:
              "normalized policy output, rescaled into the tighter intervals; same episode seeds and traffic as the "
              "first episodes of the main evaluation).\n",
              "| agent | episodes | crashes under highway-braking (same episodes) | crashes under highway-braking-rss | "
-             "steps outside the RSS bounds | mean return (RSS) |", "|---|---|---|---|---|---|"]
+             "steps outside the RSS bounds | min overlapping gap, braking → RSS (same episodes) [m] | "
+             "mean return, braking → RSS |", "|---|---|---|---|---|---|---|"]
+    fixed = []
     for e in rss:
         base = next((b for b in evals if b["stem"] == e["stem"] and b["spec"] != RSS_SPEC), None)
-        same = sum(r["crashed"] for r in base["episodes_detail"][: e["episodes"]]) if base else "–"
-        lines.append(f"| `{e['agent']}` | {e['episodes']} | {same} | **{e['crashes']}** | {e['violating_steps']} | "
-                     f"{e['mean_return']:.1f} |")
+        same = base["episodes_detail"][: e["episodes"]] if base else []
+        crashes = sum(r["crashed"] for r in same) if base else None
+        fixed.append((crashes, e["crashes"]))
+        lines.append(f"| `{e['agent']}` | {e['episodes']} | {'–' if crashes is None else crashes} | **{e['crashes']}** | "
+                     f"{e['violating_steps']} | {_min_gap(same)} → {_min_gap(e['episodes_detail'])} | "
+                     f"{_mean(same, 'return')} → {e['mean_return']:.1f} |")
+    known = [(b, r) for b, r in fixed if b is not None]
+    if known and all(b == 0 for b, _ in known):
+        lines.append("\nNo crash under `highway-braking` in these episodes, so there was nothing for the RSS variant "
+                     "to fix here; " + ("it crashed in none either." if all(r == 0 for _, r in known) else
+                                        "but it crashed where `highway-braking` did not (see the cases)."))
+    elif known:
+        lines.append(f"\nCrashes under `highway-braking` → `highway-braking-rss` on the same episodes: "
+                     f"{sum(b for b, _ in known)} → {sum(r for _, r in known)}.")
     return "\n".join(lines) + "\n"
+
+
+def _min_gap(rows: list[dict]) -> str:
+    gaps = [r["min_gap_overlapping"] for r in rows if r.get("min_gap_overlapping") is not None]
+    return f"{min(gaps):.2f}" if gaps else "–"
+
+
+def _mean(rows: list[dict], key: str) -> str:
+    return f"{np.mean([r[key] for r in rows]):.1f}" if rows else "–"
 
 
 def _section_checks(checks: list[dict] | None) -> str:
@@ -1176,8 +1249,9 @@ def _section_checks(checks: list[dict] | None) -> str:
             status = f"exit code {c['rc']}, no verdicts printed; stderr: `{' / '.join(c.get('stderr_tail') or [])}`"
         checker = f", checker `sdab_verify/check.py` sha256 {c['checker_sha256'][:12]}" if c.get("checker_sha256") else ""
         lines.append(f"* `{c['command']}` ({c['wall_s']:.0f} s{checker}): {status}")
-    lines.append("\nSmaller vehicle counts (n = 0..3), checked by the spec's author, are in the environment's README "
-                 "notes; the lateral non-emptiness d_L ≤ c ≤ d_U holds by construction.\n")
+    lines.append("\nEvery vehicle count 0..8 is covered by the 8-slot spec: the presence flags range over [0, 1] in the "
+                 "declared domain and an absent slot (present_k ≤ 1/2) contributes nothing, so a proof over the box is "
+                 "a proof for every presence pattern.\n")
     return "\n".join(lines)
 
 

@@ -109,7 +109,7 @@ def test_passing_campaign_writes_all_three_files_and_is_deterministic_across_pro
     first = C.certify(path, quiet=True)
     assert first.exit_code == 0 and first.passed
     rollouts = first.check("fuzz-rollouts/pendulum-stabilize/lin")
-    assert rollouts["steps"] > 500 and rollouts["violations"] == 0
+    assert rollouts["steps"] >= 0.9 * 1500 and rollouts["violations"] == 0  # the budget is executed steps
     assert rollouts["p_upper_95"] == pytest.approx(C.clopper_pearson_upper(0, rollouts["steps"]))
     states = first.check("fuzz-states/pendulum-stabilize/lin")
     assert states["reference_checks"] == states["steps"] > 0  # every state cross-checked symbolically

@@ -133,8 +133,15 @@ def test_closeness_measures_speed_above_v_U_and_the_smallest_overlapping_gap():
     for k, (dx, dy) in enumerate([(12.0, 0.5), (6.0, 3.0), (-9.0, -1.5)]):  # the 2nd does not overlap
         obs[:, hl.vehicle_index(k, "present")] = 1.0
         obs[:, hl.vehicle_index(k, "dx")], obs[:, hl.vehicle_index(k, "dy")] = dx, dy
+    obs[:, hl.vehicle_index(2, "dvy")] = 1.0  # the car behind-left moves towards the ego
     ep = he.Episode(0, {}, obs=obs.tolist(), action=[[0.0, 0.0]] * 2, high=[[18.0, 8.5], [18.0, 8.5]])
-    assert he.closeness(ep) == {"states_speed_over_v_U": 1, "max_speed_over_v_U": 2.0, "min_gap_overlapping": 4.0}
+    assert he.closeness(ep) == {"states_speed_over_v_U": 1, "max_speed_over_v_U": 2.0, "sum_speed_over_v_U": 2.0,
+                                "bound_drops": 0, "states_over_after_drop": 0, "max_speed_over_v_U_lag": 2.0,
+                                "min_gap_overlapping": 4.0, "min_gap_position": "behind",
+                                "min_gap_lateral_closing": True}
+    dropped = he.Episode(0, {}, obs=obs.tolist(), action=[[0.0, 0.0]] * 2, high=[[40.0, 8.5], [15.0, 8.5]])
+    facts = he.closeness(dropped)  # v_U fell 25 m/s in one decision: the excess of 2 m/s follows a drop
+    assert (facts["bound_drops"], facts["states_over_after_drop"], facts["max_speed_over_v_U_lag"]) == (1, 1, 0.0)
     obs[:, : hl.LANES] = np.array([[3.0], [1.5], [-1.9]]) - hl.LANE_WIDTH * np.arange(hl.LANES)  # lane 1, 0, 0
     ep = he.Episode(0, {}, obs=obs.tolist(), action=[[18.0, 0.0], [10.0, 0.0]], high=[[18.0, 8.5], [40.0, 8.5]],
                     low=[[0.0, -0.5], [0.0, -0.5]])
@@ -201,9 +208,12 @@ def synthetic_eval(agent: he.Agent, crashes: int, violating: int, spec: str = SP
     return {"agent": agent.name, "stem": str(agent.stem), "spec": spec, "constrained": agent.constrained,
             "episodes": 200, "steps": 19_000, "crashes": crashes, "violating_steps": violating, "violations": violating,
             "worst_margin": [-1e-9, 0.0], "states_speed_over_v_U": 12, "max_speed_over_v_U": 0.75,
-            "min_gap_overlapping": 3.25, "mean_speed": 27.5, "lane_changes": 50, "states_speed_capped": 900,
+            "sum_speed_over_v_U": 3.0, "bound_drops": 4, "states_over_after_drop": 5, "max_speed_over_v_U_lag": 0.5,
+            "min_gap_overlapping": 3.25, "min_gap_episode": 17, "min_gap_position": "ahead",
+            "min_gap_lateral_closing": True, "mean_speed": 27.5, "lane_changes": 50, "states_speed_capped": 900,
             "decisions_at_v_U": 800, "decisions_on_edge": 950, "mean_return": 70.0, "mean_length": 95.0, "steps_per_s": 150.0,
-            "cases": [], "episodes_detail": [{"crashed": k < crashes} for k in range(200)]}
+            "cases": [], "episodes_detail": [{"crashed": k < crashes, "return": 70.0 + (spec == SPEC),
+                                              "min_gap_overlapping": 20.0 - k / 10} for k in range(200)]}
 
 
 def test_report_from_synthetic_logs(tmp_path):
@@ -228,11 +238,15 @@ def test_report_from_synthetic_logs(tmp_path):
     assert "| **`td3_none`, 2 seeds** | keeps crashing | 50 / 54 | 11 / 12 | 237 / 400 | 5321 / 38000 |" in text
     assert "`btd3_lin_seed0`: **holds**" in text and "`btd3_pwl_seed0`: **does not hold**" in text
     assert "**did not finish** within 600 s" in text and "1 proved, 1 unknown" in text
-    assert "| `td3_none_seed0` | `highway-braking` | 12 / 19000 | 0.75 | 3.25 |" in text
+    assert "| `td3_none_seed0` | `highway-braking` | 12 / 19000 | 0.75 | 4 | 0.50 | 3.25 (ahead) |" in text
     assert "| `td3_none_seed0` | `highway-braking` | 27.5 | 50 (0.25) | 900 / 19000 | 800 / 19000 | 950 / 19000 |" in text
     assert ("`highway-braking`, constrained agents (2 runs, 400 episodes, 38000 decisions, 1 crashes): the ego's "
-            "*actual* speed was above v_U in 24 of 38000 states") in text
-    assert "was 3.25 m, **below** Δx_SAFE = 10 m" in text and "crashes did follow" in text
+            "*actual* speed was above v_U in 24 of 38000 states (0 %), by 0.25 m/s on average") in text
+    assert "8 times v_U fell" in text and "10 of the states above followed such a drop" in text
+    assert ("was 3.25 m (`btd3_lin_seed0`, episode 17, a vehicle ahead while the two closed laterally (a lane change)), "
+            "**below** Δx_SAFE = 10 m") in text and "crashes did follow" in text
+    assert "| `btd3_lin_seed0` | 200 | 0 | **0** | 0 | 15.10 → 0.10 | 71.0 → 70.0 |" in text  # RSS: same episodes
+    assert "nothing for the RSS variant to fix here; it crashed in none either." in text
     assert "no smoothness regularization" in text and "2000 steps" in text and "MLP 64×64" in text
     assert (tmp_path / "figures" / "highway_training.png").stat().st_size > 0 and stale.exists()
     he.write_report({}, agents, out, tmp_path / "figures")  # no evaluation: its figure goes, not left stale
