@@ -689,7 +689,8 @@ def _crash_facts(case: dict[str, Any], hl: Any) -> dict[str, Any]:
     early_dy = abs(track[earlier[-1]][1] - ego[earlier[-1], 1]) if earlier else abs(dy)
     seen = [bool(track[t][5]) for t in track if steps - 5 <= t < steps]  # at the last 5 decisions
     speeds = [(t, track[t][2]) for t in sorted(track) if t < steps]  # a crashed car is stopped by highway-env
-    decel = max((-(v1 - v0) * 5.0 for (t0, v0), (t1, v1) in zip(speeds, speeds[1:]) if t1 == t0 + 1), default=0.0)
+    decel = max(((v0 - v1) / DECISION_S for (t0, v0), (t1, v1) in zip(speeds, speeds[1:]) if t1 == t0 + 1),
+                default=0.0)
     facts.update({"other": other, "other_dx": float(dx), "other_dy": float(dy),
                   "other_position": "ahead" if dx > 0 else "behind",
                   "other_speed": float(last[2]), "other_v_d": float(last[3]),

@@ -213,7 +213,8 @@ def synthetic_eval(agent: he.Agent, crashes: int, violating: int, spec: str = SP
             "min_gap_lateral_closing": True, "mean_speed": 27.5, "lane_changes": 50, "states_speed_capped": 900,
             "decisions_at_v_U": 800, "decisions_on_edge": 950, "mean_return": 70.0, "mean_length": 95.0, "steps_per_s": 150.0,
             "cases": [], "episodes_detail": [{"crashed": k < crashes, "return": 70.0 + (spec == SPEC),
-                                              "min_gap_overlapping": 20.0 - k / 10} for k in range(200)]}
+                                              "min_gap_overlapping": 20.0 - k / 10 + 10 * (spec != SPEC)}
+                                             for k in range(200)]}
 
 
 def test_report_from_synthetic_logs(tmp_path):
@@ -245,7 +246,7 @@ def test_report_from_synthetic_logs(tmp_path):
     assert "8 times v_U fell" in text and "10 of the states above followed such a drop" in text
     assert ("was 3.25 m (`btd3_lin_seed0`, episode 17, a vehicle ahead while the two closed laterally (a lane change)), "
             "**below** Δx_SAFE = 10 m") in text and "crashes did follow" in text
-    assert "| `btd3_lin_seed0` | 200 | 0 | **0** | 0 | 15.10 → 0.10 | 71.0 → 70.0 |" in text  # RSS: same episodes
+    assert "| `btd3_lin_seed0` | 200 | 0 | **0** | 0 | 0.10 → 10.10 | 71.0 → 70.0 |" in text  # RSS: same episodes
     assert "nothing for the RSS variant to fix here; it crashed in none either." in text
     assert "no smoothness regularization" in text and "2000 steps" in text and "MLP 64×64" in text
     assert (tmp_path / "figures" / "highway_training.png").stat().st_size > 0 and stale.exists()

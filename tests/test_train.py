@@ -57,3 +57,12 @@ def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys):
     assert main(base + argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_short_highway_training_run(tmp_path, monkeypatch):
+    """issue 5: a short-budget btd3 run on sdab/Highway-v0 with the braking-criterion bounds."""
+    monkeypatch.chdir(tmp_path)
+    meta = TrainRun("sdab/Highway-v0", "highway-braking", "btd3", "lin", 60, 0, out=tmp_path / "btd3_lin_seed0",
+                    eval_every=30, eval_episodes=1, overrides={"learning_starts": 20, "batch_size": 16}).run()
+    assert meta["steps"] == 60 and meta["train_monitor"]["violations"] == 0
+    assert meta["final_eval"]["monitor_violations"] == 0 and meta["train_outcomes"].get("crash", 0) == 0
