@@ -20,6 +20,7 @@ def test_wheel_maps_bounds_and_proofs_under_the_package(tmp_path):
     assert "sdab_verify/bounds/pendulum_stabilize.py" in names
     assert "sdab_verify/bounds/paper_as_printed/__init__.py" in names
     assert "sdab_verify/proofs/rss.py" in names
+    assert "sdab_verify/certify_default.toml" in names  # `sdab certify` without a config needs it
     assert not [n for n in names if n.startswith(("bounds/", "proofs/", "tests/"))]
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry_points).decode()
