@@ -1503,25 +1503,9 @@ def _exact_recheck(spec: Any, ob: _Obligation, x: np.ndarray) -> str:
 # =============================================================================================
 def _thresholds(spec: Any) -> list[Any]:
     """Expressions g whose zero set is a switching point: predicates, Min/Max ties, sqrt/denominator zeros."""
-    import sympy as sp
+    from sdab_verify.spec import switching_expressions
 
-    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or []) + list(spec.predicates.values())
-    out: list[Any] = []
-    for e in exprs:
-        for node in sp.preorder_traversal(e):
-            if isinstance(node, sp.core.relational.Relational):
-                out.append(node.lhs - node.rhs)
-            elif isinstance(node, (sp.Min, sp.Max)):
-                out += [a - b for a, b in itertools.combinations(node.args, 2)]
-            elif isinstance(node, sp.Abs):
-                out.append(node.args[0])
-            elif isinstance(node, sp.Pow) and not (node.exp.is_Integer and node.exp > 0):
-                out.append(node.base)
-    unique = []
-    for g in out:
-        if g.free_symbols and g not in unique:
-            unique.append(g)
-    return unique
+    return switching_expressions(spec, domain_zeros=True)
 
 
 def _threshold_points(spec: Any, rng: np.random.Generator, per_threshold: int = 16,

@@ -723,6 +723,37 @@ class Spec:
         return (low[0], high[0]) if single else (low, high)
 
 
+def switching_expressions(spec: Spec, domain_zeros: bool = True) -> list[Any]:
+    """Expressions g whose zero set is a switching point of the spec's bounds, sorted and unique.
+
+    Predicates and Piecewise conditions (lhs - rhs), Min/Max ties, Abs arguments and, with
+    ``domain_zeros``, the bases of sqrt / negative powers (where a bound stops being defined). The
+    falsifier of :mod:`sdab_verify.check` and :mod:`sdab_verify.strategies` probe on and next to them.
+    Sorted by their text: sympy's traversal order follows hash order, and draws must replay in any process.
+    """
+    import itertools
+
+    import sympy as sp
+
+    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or []) + list(spec.predicates.values())
+    found: list[Any] = []
+    for e in exprs:
+        for node in sp.preorder_traversal(e):
+            if isinstance(node, sp.core.relational.Relational):
+                found.append(node.lhs - node.rhs)
+            elif isinstance(node, (sp.Min, sp.Max)):
+                found += [a - b for a, b in itertools.combinations(node.args, 2)]
+            elif isinstance(node, sp.Abs):
+                found.append(node.args[0])
+            elif domain_zeros and isinstance(node, sp.Pow) and not (node.exp.is_Integer and node.exp > 0):
+                found.append(node.base)
+    unique: dict[str, Any] = {}
+    for g in sorted(found, key=str):
+        if g.free_symbols and g not in unique.values():
+            unique.setdefault(str(g), g)
+    return list(unique.values())
+
+
 def _inward(low64: Any, high64: Any, dtype: Any) -> tuple[Any, Any]:
     """Cast to ``dtype`` rounding low up and high down (never outward)."""
     import torch

@@ -606,23 +606,13 @@ def _coordinate_specials(lo: float, hi: float, dtype: np.dtype) -> list[float]:
 
 def _thresholds(spec: Any) -> list[_Threshold]:
     """Zero sets of predicates, Piecewise conditions, Min/Max ties and Abs arguments."""
-    import itertools
-
     import sympy as sp
 
-    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or []) + list(spec.predicates.values())
-    found: list[Any] = []
-    for e in exprs:
-        for node in sp.preorder_traversal(e):
-            if isinstance(node, sp.core.relational.Relational):
-                found.append(node.lhs - node.rhs)
-            elif isinstance(node, (sp.Min, sp.Max)):
-                found += [a - b for a, b in itertools.combinations(node.args, 2)]
-            elif isinstance(node, sp.Abs):
-                found.append(node.args[0])
+    from sdab_verify.spec import switching_expressions
+
+    found = switching_expressions(spec, domain_zeros=False)  # sorted: draws replay in any process
     out, seen = [], set()
     index = {s: i for i, s in enumerate(spec.symbols)}
-    found.sort(key=str)  # sympy's traversal order follows hash order: sort, so draws replay in any process
     for g in found:
         if not g.free_symbols or g in seen or len(out) >= _MAX_THRESHOLDS:
             continue
