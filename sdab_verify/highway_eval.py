@@ -48,7 +48,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from sdab_verify.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
+from sdab_verify.atomic import write_bytes_atomic, write_text_atomic
 from sdab_verify.errors import SdabError
 
 AGENTS_DIR = Path("reports/agents/highway")
@@ -989,7 +989,7 @@ def _finding(spec: str, runs: list[dict]) -> str:
                  f"by {total['sum_speed_over_v_U'] / over:.2f} m/s on average -- the bounds hold v_ref ≤ v_U exactly, "
                  "but the proportional speed controller trails a v_ref that keeps falling while the ego closes in, "
                  "and brakes with the full b only 3.6 m/s above v_ref: the *instant reaction / perfect tracking* "
-                 "assumption behind (4) does not hold. Outside the 1 s after a bound drop the excess was at most "
+                 "assumption behind the spec's criterion does not hold. Outside the 1 s after a bound drop the excess was at most "
                  f"{max(e['max_speed_over_v_U_lag'] for e in runs):.2f} m/s (the lag alone). {total['bound_drops']} "
                  "times v_U fell by more than full braking follows in one decision (b · 0.2 s = 1.2 m/s: another "
                  "vehicle came into overlap ahead, by a lane change or its lateral motion extrapolated over t_lat); "
@@ -1340,7 +1340,7 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
     summary["format"] = SUMMARY_FORMAT
     summary["generated"] = time.strftime("%Y-%m-%d %H:%M:%S")
     crash_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(summary_path, summary)
+    write_text_atomic(summary_path, json.dumps(pack_summary(summary), sort_keys=True, allow_nan=False) + "\n")
     chosen = summary.get("setup", {}).get("training_seeds") if skip_eval else seeds
     write_report(summary, find_agents(agent_dir, chosen), out, figures_dir)
     return summary
@@ -1355,7 +1355,34 @@ def _stored_summary(path: Path) -> dict[str, Any]:
         raise SdabError(f"{path}: not valid JSON ({err}); delete it and re-run the evaluation") from None
     if data.get("format") != SUMMARY_FORMAT:
         raise SdabError(f"{path}: not a {SUMMARY_FORMAT} summary")
-    return data
+    return unpack_summary(data)
+
+
+def pack_summary(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary with each run's per-episode rows stored as columns + rows (a tenth of the size)."""
+    out = dict(summary)
+    out["evaluations"] = [_pack_rows(e) for e in summary.get("evaluations", [])]
+    return out
+
+
+def unpack_summary(data: dict[str, Any]) -> dict[str, Any]:
+    """Inverse of :func:`pack_summary`."""
+    out = dict(data)
+    out["evaluations"] = [_unpack_rows(e) for e in data.get("evaluations", [])]
+    return out
+
+
+def _pack_rows(evaluation: dict) -> dict:
+    rows = evaluation.get("episodes_detail", [])
+    columns = list(rows[0]) if rows else []
+    return {**evaluation, "episodes_detail": {"columns": columns, "rows": [[r[c] for c in columns] for r in rows]}}
+
+
+def _unpack_rows(evaluation: dict) -> dict:
+    packed = evaluation.get("episodes_detail")
+    if not isinstance(packed, dict):
+        return evaluation
+    return {**evaluation, "episodes_detail": [dict(zip(packed["columns"], row)) for row in packed["rows"]]}
 
 
 def _replay_one(evaluations: list[dict], log: Any) -> dict | None:

@@ -230,6 +230,7 @@ def test_report_from_synthetic_logs(tmp_path):
                            "timed_out": False, "verdicts": {"non-empty[1]": "unknown", "well-defined[0]": "proved"}},
                           {"command": "sdab check highway-braking-rss --rescale pwl --json", "wall_s": 600.0,
                            "rc": None, "timed_out": True, "timeout_s": 600.0, "verdicts": None}]}
+    assert he.unpack_summary(json.loads(json.dumps(he.pack_summary(summary)))) == summary  # summary.json round trip
     out = tmp_path / "report" / "highway.md"
     stale = tmp_path / "figures" / "highway_evaluation.png"
     he.write_report(summary, agents, out, tmp_path / "figures")
