@@ -25,7 +25,7 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 
-from sdab_verify.rescale import METHODS, rescale
+from sdab_verify.rescale import METHODS, anchor_feasible, rescale
 
 #: relative disagreement between compiled and symbolic bounds that counts as an evaluator bug
 #: (float64 rounding of a few operations is ~1e-15; anything at 1e-9 is not rounding)
@@ -80,8 +80,7 @@ class BoundedActionWrapper(gym.Wrapper):
         if self.method in ("pwl", "hyp"):
             anchor = self._constant_anchor if self._constant_anchor is not None else self.bound_spec.anchor(self._obs)
         if anchor is not None and self.anchor_fallback is not None:
-            moved = (anchor < low) | (anchor > high) if self.method == "pwl" else (anchor <= low) | (anchor >= high)
-            self.anchor_moved += int(np.any(moved & (low < high)))
+            self.anchor_moved += int(not np.all(anchor_feasible(low, high, anchor, self.method)))
         return rescale(action_norm, low, high, self.method, anchor=anchor, anchor_fallback=self.anchor_fallback,
                        dtype=self._env_dtype, action_low=self._static[0], action_high=self._static[1])
 
