@@ -5,7 +5,6 @@ from __future__ import annotations
 import base64
 import importlib.abc
 import json
-import pickletools
 import sys
 import zipfile
 from pathlib import Path
@@ -202,17 +201,7 @@ def test_shipped_agents_audit(agent, tmp_path):
 # --------------------------------------------------------------------------------------------
 # zips in the layout of older SB3/gym releases
 # --------------------------------------------------------------------------------------------
-def rewrite_pickle_strings(blob: bytes, mapping: dict[str, str]) -> bytes:
-    out, last = bytearray(), 0
-    for op, arg, pos in pickletools.genops(blob):
-        if op.name == "FRAME":
-            out += blob[last:pos]
-            last = pos + 9
-        elif op.name == "SHORT_BINUNICODE" and arg in mapping:
-            new = mapping[arg].encode()
-            out += blob[last:pos] + b"\x8c" + bytes([len(new)]) + new
-            last = pos + 2 + len(arg.encode())
-    return bytes(out + blob[last:])
+from test_loading import rewrite_pickle_strings  # noqa: E402 -- one pickle rewriter for both test files
 
 
 class BlockGym(importlib.abc.MetaPathFinder):
