@@ -361,6 +361,10 @@ class _Backend:
         self.gradient_forms.append(_scalar(smooth()))
         return value
 
+    @staticmethod
+    def quietly(f: Callable, *args: Any) -> Any:
+        return f(*args)  # exact arithmetic: no floating-point warnings to silence
+
     def __getattr__(self, name: str) -> Any:
         raise AttributeError(f"rescale._sigma uses backend.{name}, which the proofs do not model "
                              "(update proofs/rescalers.py)")

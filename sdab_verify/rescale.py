@@ -29,7 +29,7 @@ Parameters and broadcasting: ``x`` has any shape (batch..., act_dim); ``low``, `
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 
@@ -56,9 +56,11 @@ def pwl_branch(x: Any, x0: Any, y0: Any, x_end: Any, y_end: Any) -> Any:
     """One piece of σ_pwl: the line through the anchor (x_0, y_0) and an end (x_end, y_end).
 
     σ_pwl is ``pwl_branch(x, x0, y0, xl, yl)`` for x < x_0 and ``pwl_branch(x, x0, y0, xu, yu)``
-    for x >= x_0 (paper §3.2).
+    for x >= x_0 (paper §3.2). Evaluated as y_0 + (y_end - y_0) · ((x - x_0) / (x_end - x_0)): the
+    ratio lies in [0, 1], so nothing overflows -- the slope-first form (y_end - y_0) / (x_end - x_0)
+    overflows to inf for the inverse of a sub-1e-308 piece, and inf · 0 at x = x_0 is NaN.
     """
-    return y0 + (y_end - y0) / (x_end - x0) * (x - x0)
+    return y0 + (y_end - y0) * ((x - x0) / (x_end - x0))
 
 
 def hyp_terms(xl: Any, x0: Any, xu: Any, yl: Any, y0: Any, yu: Any) -> tuple[Any, Any, Any]:
@@ -115,9 +117,12 @@ HYP_MAX_WIDTH = 1e150  # α β stays finite in float64 below this
 _INF = float("inf")
 
 
+_NOT_TORCH = frozenset({np.ndarray, float, int, type(None), np.float64, np.float32})
+
+
 def _is_torch(*values: Any) -> bool:
     for v in values:
-        if type(v).__module__.startswith("torch"):
+        if type(v) not in _NOT_TORCH and type(v).__module__.startswith("torch"):
             return True
     return False
 
@@ -163,9 +168,20 @@ class _Numpy:
         return value
 
     @staticmethod
+    def quietly(f: Callable, *args: Any) -> Any:
+        """f(*args) where a division by zero or an overflow is an IEEE inf/NaN, not a warning."""
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return f(*args)
+
+    @staticmethod
     def scalar_like(v: Any, c: float) -> Any:
         """c in v's dtype: numpy's where() of two Python floats would promote float32 to float64."""
         return v.dtype.type(c)
+
+    @staticmethod
+    def full_like(v: Any, c: Any) -> Any:
+        """c in v's shape and dtype (``c + 0 * v`` would be NaN where v is ±inf)."""
+        return np.full_like(v, c) if isinstance(v, np.ndarray) else v.dtype.type(c)
 
 
 class _Scalar(_Numpy):
@@ -198,6 +214,25 @@ class _Scalar(_Numpy):
         return np.dtype(dtype).type(v)
 
 
+class _Float:
+    """Python floats, one element: the batch-1 fast path (:func:`_float_element`)."""
+
+    @staticmethod
+    def where(cond: bool, a: float, b: float) -> float:
+        return a if cond else b
+
+    @staticmethod
+    def quietly(f: Callable, *args: Any) -> float:
+        try:
+            return f(*args)
+        except ZeroDivisionError:  # numpy's ±inf would do; NaN makes the caller defer
+            return math.nan
+
+    @staticmethod
+    def with_gradient_of(value: float, smooth: Any) -> float:
+        return value
+
+
 class _Torch:
     def __init__(self) -> None:
         import torch
@@ -228,6 +263,13 @@ class _Torch:
         return v.to(dtype)
 
     @staticmethod
+    def quietly(f: Callable, *args: Any) -> Any:
+        return f(*args)  # torch never warns on inf/NaN
+
+    def full_like(self, v: Any, c: Any) -> Any:
+        return self.torch.full_like(v, c)
+
+    @staticmethod
     def scalar_like(v: Any, c: float) -> Any:
         return c  # torch treats Python scalars as weakly typed
 
@@ -253,7 +295,7 @@ class _Torch:
         return value.detach() + (s - s.detach())
 
 
-_NUMPY, _SCALAR = _Numpy(), _Scalar()
+_NUMPY, _SCALAR, _FLOAT = _Numpy(), _Scalar(), _Float()
 _TORCH: _Torch | None = None
 
 
@@ -305,6 +347,9 @@ def _check_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any, has_degenerat
 def _fallback_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any) -> tuple[Any, Any]:
     """The opt-in fallback: clamp a0 into [low, high]; σ_hyp rows whose clamped anchor is not
     strictly inside use σ_lin instead. Returns (anchor, use_lin mask or None)."""
+    if be.any(a0 != a0):  # NaN cannot be clamped anywhere: a spec bug, not an infeasible anchor
+        raise _row_error("anchor is NaN (anchor_fallback='clip' moves anchors, it cannot invent one)",
+                         a0 != a0, be)
     a = be.clamp(a0 + 0 * lo, lo, hi)
     if method != "hyp":
         return a, None
@@ -369,8 +414,7 @@ def _sigma(method: str, v: Any, il: Any, i0: Any, iu: Any, ol: Any, o0: Any, ou:
         upper = _upper_branch(v, i0, iu, be)
         return pwl_branch(v, i0, o0, be.where(upper, iu, il), be.where(upper, ou, ol))
     if method == "hyp":
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            value = hyp_formula(v, il, i0, iu, ol, o0, ou)
+        value = be.quietly(hyp_formula, v, il, i0, iu, ol, o0, ou)
         return be.with_gradient_of(value, lambda: hyp_formula_rational(v, il, i0, iu, ol, o0, ou))
     raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
 
@@ -378,7 +422,7 @@ def _sigma(method: str, v: Any, il: Any, i0: Any, iu: Any, ol: Any, o0: Any, ou:
 def _upper_branch(v: Any, i0: Any, iu: Any, be: Any) -> Any:
     """x >= x_0 takes the upper piece -- unless that piece has zero length (the inverse of σ_pwl
     whose anchor sits on the upper end), where its slope would be inf and inf * 0 = NaN."""
-    if np.ndim(i0) == 0 and np.ndim(iu) == 0:  # forward: scalar x-parameters, x_0 < x_U
+    if isinstance(i0, float) and isinstance(iu, float) or np.ndim(i0) == 0 and np.ndim(iu) == 0:  # scalars
         return v >= i0 if iu > i0 else v > i0
     return (v > i0) | ((v == i0) & (iu > i0))
 
@@ -417,10 +461,10 @@ def _map_block(be: Any, forward: bool, method: str, v: Any, lo: Any, hi: Any, a0
     has_degenerate = not (w_min > 0)
     if method == "hyp" and be.max(hi - lo) > HYP_MAX_WIDTH:
         raise RescaleError(f"σ_hyp supports interval widths up to {HYP_MAX_WIDTH:g}; use lin or pwl")
-    if a0 is None:
-        if method in ANCHORED:
-            raise RescaleError(f"method {method!r} needs an anchor a0 (the spec's anchor per action dim)")
-        a0 = (lo + hi) / 2
+    if a0 is None and method in ANCHORED:
+        raise RescaleError(f"method {method!r} needs an anchor a0 (the spec's anchor per action dim)")
+    if method not in ANCHORED:
+        a0 = (lo + hi) / 2  # σ_lin has no anchor; this is only the pre-image of NaN under invalid='clip'
     use_lin = None
     if method in ANCHORED:
         if anchor_fallback is None:
@@ -437,7 +481,7 @@ def _map_block(be: Any, forward: bool, method: str, v: Any, lo: Any, hi: Any, a0
         if use_lin is not None and be.any(use_lin):
             y = be.where(use_lin, lin_formula(v, x_low, x_high, lo_s, hi_s), y)
         if has_degenerate:
-            y = be.where(degenerate, lo + 0 * y, y)
+            y = be.where(degenerate, lo, y)
         return _clamp(y, lo, hi, dtype, be)
     # inverse: the same σ with in/out parameters swapped (Lemma 2); degenerate -> x_anchor
     v = _prepare_x(v, lo, a0, hi, invalid, be)
@@ -447,8 +491,8 @@ def _map_block(be: Any, forward: bool, method: str, v: Any, lo: Any, hi: Any, a0
         x = be.where(use_lin, lin_formula(v_s, lo_s, hi_s, x_low, x_high), x)
     if has_degenerate:
         x_mid = x_anchor if method in ANCHORED else (x_low + x_high) / 2
-        x = be.where(degenerate, x_mid + 0 * x, x)
-    return _clamp(x, x_low + 0 * x, x_high + 0 * x, dtype, be)
+        x = be.where(degenerate, be.full_like(x, x_mid), x)
+    return _clamp(x, be.full_like(x, x_low), be.full_like(x, x_high), dtype, be)
 
 
 def _clip_block(be, forward, v, lo, hi, alo, ahi, x_low, x_high, invalid, dtype):
@@ -466,7 +510,7 @@ def _clip_block(be, forward, v, lo, hi, alo, ahi, x_low, x_high, invalid, dtype)
         return _clamp(lin_formula(v, x_low, x_high, alo, ahi), lo, hi, dtype, be)
     v = _prepare_x(v, lo, (lo + hi) / 2, hi, invalid, be)
     x = lin_formula(v, alo, ahi, x_low, x_high)
-    return _clamp(x, x_low + 0 * x, x_high + 0 * x, dtype, be)
+    return _clamp(x, be.full_like(x, x_low), be.full_like(x, x_high), dtype, be)
 
 
 # --------------------------------------------------------------------------------------------
@@ -493,20 +537,21 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
         opts = (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
         return _map_block(be, forward, method, *blocks, *opts)
     arrays = [None if a is None else _as_float_array(a) for a in values]
-    if method == "hyp" and _result_dtype(arrays).itemsize < 8:  # α β would overflow float32
-        dtype = dtype if dtype is not None else _result_dtype(arrays)
-        arrays = [None if a is None else a.astype(np.float64) for a in arrays]
+    rt = _result_dtype(arrays)
+    if method == "hyp" and rt.itemsize < 8:  # α β would overflow float32: compute in float64
+        dtype, rt = (dtype if dtype is not None else rt), np.dtype(np.float64)
     opts = (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
     shape = _common_shape(arrays)
     size = math.prod(shape)
     try:
         if size <= _SMALL:
-            return _map_scalars(forward, method, arrays, shape, opts)
+            return _map_scalars(forward, method, arrays, shape, rt, opts)
+        arrays = [None if a is None else a.astype(rt, copy=False) for a in arrays]
         if size >= 4 * _CHUNK and len(shape) >= 1:
             return _map_chunks(forward, method, arrays, shape, opts)
     except RescaleError:
         pass  # re-run as one block below, so the message names the element in the full array
-    be, blocks = _broadcast_all(arrays)
+    be, blocks = _broadcast_all([None if a is None else a.astype(rt, copy=False) for a in arrays])
     return np.asarray(_map_block(be, forward, method, *blocks, *opts))
 
 
@@ -540,31 +585,124 @@ def _common_shape(arrays: list) -> tuple[int, ...]:
     return shape
 
 
+_RESULT_TYPES: dict[tuple, np.dtype] = {}
+
+
 def _result_dtype(arrays: list) -> np.dtype:
-    rt = arrays[0].dtype
-    for a in arrays[1:]:
-        if a is not None and a.dtype != rt:
-            rt = np.result_type(rt, a.dtype)
+    """np.result_type of the arrays' dtypes (cached: it is a large share of a batch-1 call)."""
+    key = tuple(None if a is None else a.dtype for a in arrays)
+    rt = _RESULT_TYPES.get(key)
+    if rt is None:
+        rt = _RESULT_TYPES[key] = np.result_type(*(d for d in key if d is not None))
     return rt
 
 
 def _as_float_array(a: Any) -> np.ndarray:
+    if type(a) is np.ndarray and a.dtype.kind in _FLOAT_KINDS:
+        return a
     arr = np.asarray(a)
     return arr if arr.dtype.kind in _FLOAT_KINDS else arr.astype(np.float64)
 
 
-def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, opts: tuple) -> np.ndarray:
+def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype,
+                 opts: tuple) -> np.ndarray:
+    """Up to ``_SMALL`` elements one at a time, computed in ``rt``: float64 ones on Python floats
+    (:func:`_float_element`), anything it declines on numpy scalars through the general block code."""
     dtype = opts[-1]
-    rt = _result_dtype(arrays)
-    flat = [None if a is None else (a.reshape(-1) if a.size == 1 else np.broadcast_to(a, shape).ravel())
-            for a in arrays]
-    out = np.empty(shape, dtype=dtype if dtype is not None else rt)
+    out_dtype = np.dtype(dtype) if dtype is not None else rt
+    n = math.prod(shape)
+    if rt == np.float64 and out_dtype.kind == "f":
+        cast = None if out_dtype == np.float64 else out_dtype.type
+        if n == 1:
+            y = _float_element(forward, method, *(None if a is None else a.item() for a in arrays), *opts[:-1], cast)
+            if y is not None:
+                return np.array(y, dtype=out_dtype).reshape(shape)
+        cols = [None if a is None else _python_floats(a, shape, n) for a in arrays]
+        ys = [_float_element(forward, method, *(None if c is None else c[i] for c in cols), *opts[:-1], cast)
+              for i in range(n)]
+    else:
+        ys = [None] * n
+    out = np.empty(shape, dtype=out_dtype)
     out_flat = out.reshape(-1)
-    scalar = rt.type
-    for i in range(out_flat.size):
-        vals = [None if f is None else scalar(f[i if f.size > 1 else 0]) for f in flat]
-        out_flat[i] = _map_block(_SCALAR, forward, method, *vals, *opts)
+    for i, y in enumerate(ys):
+        out_flat[i] = y if y is not None else _general_element(forward, method, arrays, shape, i, rt, opts)
     return out
+
+
+def _python_floats(a: np.ndarray, shape: tuple, n: int) -> list[float]:
+    if a.size == 1:
+        return [a.item()] * n
+    return (a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1).tolist()
+
+
+def _general_element(forward: bool, method: str, arrays: list, shape: tuple, i: int, rt: np.dtype,
+                     opts: tuple) -> Any:
+    index = np.unravel_index(i, shape) if shape else ()
+    vals = [None if a is None else rt.type(np.broadcast_to(a, shape)[index]) for a in arrays]
+    return _map_block(_SCALAR, forward, method, *vals, *opts)
+
+
+def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a0: float | None,
+                   alo: float | None, ahi: float | None, x_anchor: float, x_low: float, x_high: float,
+                   invalid: str, anchor_fallback: str | None, cast: type | None) -> float | None:
+    """The batch-1 fast path: σ or σ⁻¹ of one float64 element with Python floats, the result
+    rounded to ``cast`` (a numpy float type; None: stay float64).
+
+    The same formulas as the block code, the same IEEE operations in the same order, so the result
+    is bitwise the block code's (tests/test_rescale.py checks it). It handles only the common case and
+    returns None -- the general code then decides, raises or maps -- for everything else: degenerate
+    or invalid intervals, infeasible or non-finite anchors, x exactly at σ_hyp's anchor, a formula
+    that divides by zero or yields NaN, an interval with no value of ``cast``.
+    """
+    if not (lo < hi and hi - lo < _INF):
+        return None
+    use_lin = False
+    if method == "clip":
+        if alo is None or ahi is None or not (alo <= ahi and ahi - alo < _INF):
+            return None
+        in_lo, in_0, in_hi = (x_low, (x_low + x_high) / 2, x_high) if forward else (lo, (lo + hi) / 2, hi)
+    else:
+        if method in ANCHORED:
+            if a0 is None or a0 != a0:
+                return None
+            if anchor_fallback == "clip":
+                a0 = lo if a0 < lo else (hi if a0 > hi else a0)
+                if method == "hyp" and not (lo < a0 < hi):
+                    use_lin, a0 = True, (lo + hi) / 2
+            elif anchor_fallback is not None or not (lo < a0 < hi if method == "hyp" else lo <= a0 <= hi):
+                return None
+            if method == "hyp" and hi - lo > HYP_MAX_WIDTH:
+                return None
+        else:
+            a0 = (lo + hi) / 2
+        in_lo, in_0, in_hi = (x_low, x_anchor, x_high) if forward else (lo, a0, hi)
+    if not (in_lo <= v <= in_hi):  # NaN fails too
+        if invalid != "clip":
+            return None
+        v = in_0 if v != v else (in_lo if v < in_lo else in_hi)
+    if method == "clip":
+        y = lin_formula(v, x_low, x_high, alo, ahi) if forward else lin_formula(v, alo, ahi, x_low, x_high)
+    else:
+        params = (x_low, x_anchor, x_high, lo, a0, hi) if forward else (lo, a0, hi, x_low, x_anchor, x_high)
+        y = _sigma("lin" if use_lin else method, v, *params, _FLOAT)
+    if y != y:
+        return None
+    return _float_clamp(y, lo, hi, cast) if forward else _float_clamp(y, x_low, x_high, cast)
+
+
+def _float_clamp(y: float, lo: float, hi: float, cast: type | None) -> float | None:
+    """``_clamp`` for one float: into [lo, hi] shrunk inward to the grid of ``cast``, rounded to it."""
+    if cast is not None:
+        # compare as Python floats: numpy (NEP 50) would round the float64 side to ``cast`` first
+        lo_c, hi_c = cast(lo), cast(hi)
+        if float(lo_c) < lo:
+            lo_c = np.nextafter(lo_c, cast(_INF))
+        if float(hi_c) > hi:
+            hi_c = np.nextafter(hi_c, cast(-_INF))
+        y, lo, hi = float(cast(y)), float(lo_c), float(hi_c)
+        if not lo <= hi:
+            return None
+    return lo if y < lo else (hi if y > hi else y)
 
 
 def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, opts: tuple) -> np.ndarray:
@@ -690,7 +828,20 @@ def log_abs_derivative(x: Any, low: Any, high: Any, method: Method = "lin", anch
 
 def anchor_feasible(low: Any, high: Any, anchor: Any, method: Method) -> Any:
     """Boolean mask: where ``anchor`` is admissible for ``method`` (hyp: strictly inside or degenerate)."""
-    _, (lo, hi, a0) = _broadcast_all([low, high, anchor])
+    values = [low, high, anchor]
+    if not _is_torch(*values):
+        arrays = [_as_float_array(a) for a in values]
+        shape = _common_shape(arrays)
+        n = math.prod(shape)
+        if n <= _SMALL:  # Python floats: the wrapper asks this every step
+            cols = [_python_floats(a, shape, n) for a in arrays]
+            return np.array([_feasible(lo, hi, a0, method) for lo, hi, a0 in zip(*cols)], bool).reshape(shape)
+    _, (lo, hi, a0) = _broadcast_all(values)
+    return _feasible(lo, hi, a0, method)
+
+
+def _feasible(lo: Any, hi: Any, a0: Any, method: str) -> Any:
+    """The admissibility predicate, on floats or arrays alike (``& |`` work on both)."""
     if method == "hyp":
         return ((lo < a0) & (a0 < hi)) | ((lo == hi) & (a0 == lo))
     if method == "pwl":

@@ -19,6 +19,7 @@ interval raises :class:`~sdab_verify.errors.SpecError`. Never an out-of-bounds a
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -80,7 +81,7 @@ class BoundedActionWrapper(gym.Wrapper):
         if self.method in ("pwl", "hyp"):
             anchor = self._constant_anchor if self._constant_anchor is not None else self.bound_spec.anchor(self._obs)
         if anchor is not None and self.anchor_fallback is not None:
-            self.anchor_moved += int(not np.all(anchor_feasible(low, high, anchor, self.method)))
+            self.anchor_moved += int(not anchor_feasible(low, high, anchor, self.method).all())
         return rescale(action_norm, low, high, self.method, anchor=anchor, anchor_fallback=self.anchor_fallback,
                        dtype=self._env_dtype, action_low=self._static[0], action_high=self._static[1])
 
@@ -147,7 +148,8 @@ class BoundsMonitor(gym.Wrapper):
         self._obs: np.ndarray | None = None
         self._reference_fn = _symbolic_evaluator(spec) if reference else None
         space = env.action_space
-        self._space = (np.asarray(space.low, np.float64), np.asarray(space.high, np.float64))
+        self._space = (np.asarray(space.low, np.float64).reshape(-1).tolist(),
+                       np.asarray(space.high, np.float64).reshape(-1).tolist())
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
@@ -166,31 +168,45 @@ class BoundsMonitor(gym.Wrapper):
         a = action.astype(np.float64).reshape(-1)  # exact: every float32 is a float64
         low, high = _bounds_unguarded(self.bound_spec, self._obs)
         if self._reference_fn is not None and stats.steps % self.reference_every == 0:
-            self.reference_checks += 1
-            ref_low, ref_high = self._reference_fn(self._obs)
-            scale = np.maximum(1.0, np.maximum(np.abs(ref_low), np.abs(ref_high)))
-            off = (np.abs(low - ref_low) > REFERENCE_RTOL * scale) | (np.abs(high - ref_high) > REFERENCE_RTOL * scale)
-            stats.reference_disagreements += int(off.any())
-        with np.errstate(invalid="ignore"):
-            margin = np.maximum(low - a, a - high)
-        margin = np.where(np.isfinite(margin), margin, np.inf)  # NaN action or bound: a violation
+            self._cross_check(low, high)
+        # Python floats, not numpy ops: a handful of action dims, checked every step
+        margins = [_margin(lo, x, hi) for lo, x, hi in zip(low.tolist(), a.tolist(), high.tolist())]
         stats.steps += 1
-        stats.worst_margin = [max(w, float(m)) for w, m in zip(stats.worst_margin, margin)]
-        stats.outside_action_space += int(np.any((a < self._space[0]) | (a > self._space[1]) | ~np.isfinite(a)))
-        bad = margin > 0
-        if bad.any():
+        stats.worst_margin = [w if w >= m else m for w, m in zip(stats.worst_margin, margins)]
+        space_lo, space_hi = self._space
+        stats.outside_action_space += int(any(not (lo <= x <= hi and -math.inf < x < math.inf)
+                                               for lo, x, hi in zip(space_lo, a.tolist(), space_hi)))
+        bad = sum(m > 0 for m in margins)
+        if bad:
             stats.violating_steps += 1
-            stats.violations += int(bad.sum())
-            dim = int(np.argmax(margin))
+            stats.violations += bad
+            dim = max(range(len(margins)), key=margins.__getitem__)
             record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), a.tolist(),
-                               low.tolist(), high.tolist(), float(margin[dim]), dim)
+                               low.tolist(), high.tolist(), margins[dim], dim)
             if len(stats.first_violations) < KEEP_VIOLATIONS:
                 stats.first_violations.append(record)
             if self.on_violation is not None:
                 self.on_violation(record)
 
+    def _cross_check(self, low: np.ndarray, high: np.ndarray) -> None:
+        """Count a disagreement of the compiled bounds with the symbolic form at this observation."""
+        self.reference_checks += 1
+        ref_low, ref_high = self._reference_fn(self._obs)
+        scale = np.maximum(1.0, np.maximum(np.abs(ref_low), np.abs(ref_high)))
+        off = (np.abs(low - ref_low) > REFERENCE_RTOL * scale) | (np.abs(high - ref_high) > REFERENCE_RTOL * scale)
+        self.stats.reference_disagreements += int(off.any())
+
     def monitor_stats(self) -> MonitorStats:
         return self.stats
+
+
+def _margin(low: float, a: float, high: float) -> float:
+    """max(low - a, a - high): > 0 is a violation; NaN or inf anywhere counts as one (inf)."""
+    below, above = low - a, a - high
+    if below != below or above != above:  # NaN: Python's max() would drop it depending on order
+        return math.inf
+    margin = below if below >= above else above
+    return margin if margin < math.inf else math.inf
 
 
 def _bounds_unguarded(spec: Any, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -83,15 +83,25 @@ def test_every_finite_x_lands_inside_exactly(method, data):
     y = rescale(x, lo, hi, method, **kwargs)
     assert y.dtype == dtype
     _assert_inside(y, lo, hi)
+    # the batch-1 path (Python floats) as well as the block path
+    singles = np.concatenate([rescale(x[i:i + 1], lo, hi, method, **kwargs) for i in range(x.size)])
+    assert singles.dtype == dtype
+    _assert_inside(singles, lo, hi)
     # after the cast to what a gymnasium Box(float32) receives
     try:
         y32 = rescale(x, lo, hi, method, dtype=np.float32, **kwargs)
     except RescaleError as err:  # only when [low, high] holds no float32 at all
         assert "no float32 value" in str(err)
         assert np.float32(lo) < lo or np.float32(hi) > hi or np.float32(lo) > hi
+        with pytest.raises(RescaleError, match="no float32 value"):
+            rescale(x[:1], lo, hi, method, dtype=np.float32, **kwargs)
         return
     assert y32.dtype == np.float32
     _assert_inside(y32.astype(np.float64), np.float64(lo), np.float64(hi))
+    for i in range(x.size):
+        y1 = rescale(x[i:i + 1], lo, hi, method, dtype=np.float32, **kwargs)
+        assert y1.dtype == np.float32
+        _assert_inside(y1.astype(np.float64), np.float64(lo), np.float64(hi))
 
 
 @pytest.mark.parametrize("method", BIJECTIONS)
@@ -180,6 +190,40 @@ def test_scalar_block_and_chunked_paths_agree(method):
     np.testing.assert_array_equal(chunked, block)
     for i in range(0, n, n // 7):
         np.testing.assert_array_equal(rescale(x[i], lo[i], hi[i], method, anchor=a0[i]), block[i])
+
+
+def _outcome(f):
+    try:
+        return f()
+    except RescaleError:
+        return "raises"
+
+
+@pytest.mark.parametrize("method", BIJECTIONS + ("clip",))
+@settings(FAST, max_examples=2000)
+@given(data=st.data())
+def test_batch_one_fast_path_equals_block_path(method, data):
+    """Up to 4 elements run on Python floats (rescale._float_element); beyond, numpy blocks.
+    Both must give the same values -- or both raise -- for adversarial input, both directions."""
+    lo, a0, hi = data.draw(intervals(np.float64, strict=method == "hyp"))
+    a0 = data.draw(st.sampled_from([a0, lo - 1.0, hi + 1.0, np.nan])) if data.draw(st.booleans()) else a0
+    pool = st.sampled_from(_near_one(np.float64) + [np.nan, np.inf, 1.5, lo, hi, a0]) | st.floats(-1, 1)
+    v = np.array(data.draw(st.lists(pool, min_size=1, max_size=4)))
+    kwargs = dict(anchor=a0, invalid=data.draw(st.sampled_from(["raise", "clip"])),
+                  anchor_fallback=data.draw(st.sampled_from([None, "clip"])),
+                  dtype=data.draw(st.sampled_from([None, np.float32, np.float64])))
+    if method == "clip":
+        kwargs.update(action_low=min(lo, -2.0), action_high=max(hi, 2.0))
+    f = data.draw(st.sampled_from([rescale, inverse]))
+    small = _outcome(lambda: f(v, lo, hi, method, **kwargs))
+    block = _outcome(lambda: f(np.tile(v, 5), lo, hi, method, **kwargs))
+    if isinstance(block, str) or isinstance(small, str):
+        assert isinstance(small, str) and isinstance(block, str), (small, block)
+        return
+    assert small.dtype == block.dtype
+    np.testing.assert_array_equal(small, block[: v.size])
+    out_lo, out_hi = (lo, hi) if f is rescale else (-1.0, 1.0)  # the inverse lands in [x_L, x_U]
+    _assert_inside(small.astype(np.float64), out_lo, out_hi)
 
 
 @pytest.mark.parametrize("method", BIJECTIONS)
