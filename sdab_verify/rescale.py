@@ -608,13 +608,11 @@ def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.
                  opts: tuple) -> np.ndarray:
     """Up to ``_SMALL`` elements one at a time, computed in ``rt``: float64 ones on Python floats
     (:func:`_float_element`), anything it declines on numpy scalars through the general block code."""
-    dtype = opts[-1]
-    out_dtype = np.dtype(dtype) if dtype is not None else rt
+    out_dtype, cast = _scalar_plan(rt, opts[-1])
     n = math.prod(shape)
-    if rt == np.float64 and out_dtype.kind == "f":
-        cast = None if out_dtype == np.float64 else out_dtype.type
+    if cast is not False:
         if n == 1:
-            y = _float_element(forward, method, *(None if a is None else a.item() for a in arrays), *opts[:-1], cast)
+            y = _float_element(forward, method, *[None if a is None else a.item() for a in arrays], *opts[:-1], cast)
             if y is not None:
                 return np.array(y, dtype=out_dtype).reshape(shape)
         cols = [None if a is None else _python_floats(a, shape, n) for a in arrays]
@@ -627,6 +625,20 @@ def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.
     for i, y in enumerate(ys):
         out_flat[i] = y if y is not None else _general_element(forward, method, arrays, shape, i, rt, opts)
     return out
+
+
+_SCALAR_PLANS: dict[tuple, tuple] = {}
+
+
+def _scalar_plan(rt: np.dtype, dtype: Any) -> tuple[np.dtype, Any]:
+    """(output dtype, what _float_element rounds to: None = float64, a dtype, or False = no fast path)."""
+    key = (rt, dtype)
+    plan = _SCALAR_PLANS.get(key)
+    if plan is None:
+        out = np.dtype(dtype) if dtype is not None else rt
+        fast = rt == np.float64 and out.kind == "f"
+        plan = _SCALAR_PLANS[key] = (out, (None if out == np.float64 else out) if fast else False)
+    return plan
 
 
 def _python_floats(a: np.ndarray, shape: tuple, n: int) -> list[float]:
@@ -644,9 +656,9 @@ def _general_element(forward: bool, method: str, arrays: list, shape: tuple, i: 
 
 def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a0: float | None,
                    alo: float | None, ahi: float | None, x_anchor: float, x_low: float, x_high: float,
-                   invalid: str, anchor_fallback: str | None, cast: type | None) -> float | None:
+                   invalid: str, anchor_fallback: str | None, cast: np.dtype | None) -> float | None:
     """The batch-1 fast path: σ or σ⁻¹ of one float64 element with Python floats, the result
-    rounded to ``cast`` (a numpy float type; None: stay float64).
+    rounded to ``cast`` (a numpy float dtype; None: stay float64).
 
     The same formulas as the block code, the same IEEE operations in the same order, so the result
     is bitwise the block code's (tests/test_rescale.py checks it). It handles only the common case and
@@ -690,18 +702,18 @@ def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a
     return _float_clamp(y, lo, hi, cast) if forward else _float_clamp(y, x_low, x_high, cast)
 
 
-def _float_clamp(y: float, lo: float, hi: float, cast: type | None) -> float | None:
+def _float_clamp(y: float, lo: float, hi: float, cast: np.dtype | None) -> float | None:
     """``_clamp`` for one float: into [lo, hi] shrunk inward to the grid of ``cast``, rounded to it."""
     if cast is not None:
-        # compare as Python floats: numpy (NEP 50) would round the float64 side to ``cast`` first
-        lo_c, hi_c = cast(lo), cast(hi)
-        if float(lo_c) < lo:
-            lo_c = np.nextafter(lo_c, cast(_INF))
-        if float(hi_c) > hi:
-            hi_c = np.nextafter(hi_c, cast(-_INF))
-        y, lo, hi = float(cast(y)), float(lo_c), float(hi_c)
-        if not lo <= hi:
+        y, lo_c, hi_c = np.array((y, lo, hi), dtype=cast).tolist()  # one rounding each, in one call
+        # compared as Python floats (numpy's NEP 50 would round the float64 side to ``cast`` first)
+        if lo_c < lo:
+            lo_c = float(np.nextafter(cast.type(lo_c), cast.type(_INF)))
+        if hi_c > hi:
+            hi_c = float(np.nextafter(cast.type(hi_c), cast.type(-_INF)))
+        if not lo_c <= hi_c:
             return None
+        lo, hi = lo_c, hi_c
     return lo if y < lo else (hi if y > hi else y)
 
 

@@ -645,7 +645,8 @@ class Spec:
             lo, hi = out[j], out[j + d]
             if not (-math.inf < lo <= hi < math.inf):
                 return None
-        return np.array(out[:d], dtype=np.float64), np.array(out[d:], dtype=np.float64)
+        both = np.array(out, dtype=np.float64)
+        return both[:d], both[d:]
 
     def _guard(self, arr: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
         finite = np.isfinite(low) & np.isfinite(high)

@@ -337,17 +337,28 @@ def run_cli(args: argparse.Namespace) -> int:
     return 0
 
 
-def _env_steps_per_s(make: Any, steps: int, seed: int = 0) -> float:
-    env = make()
-    env.reset(seed=seed)
-    env.action_space.seed(seed)
-    actions = [env.action_space.sample() for _ in range(256)]
-    start = time.perf_counter()
-    for t in range(steps):
-        _, _, term, trunc, _ = env.step(actions[t % 256])
-        if term or trunc:
-            env.reset()
-    return steps / (time.perf_counter() - start)
+def _env_steps_per_s(makers: dict[str, Any], steps: int, rounds: int = 5, seed: int = 0) -> dict[str, float]:
+    """Steps/s of each env, measured interleaved: ``rounds`` rounds of ``steps`` steps per env, the
+    envs taking turns, best round kept (so a burst of load on a shared machine hits one round of
+    one env, not a whole column)."""
+    envs, actions, best = {}, {}, {}
+    for name, make in makers.items():
+        env = envs[name] = make()
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        actions[name] = [env.action_space.sample() for _ in range(256)]
+    for _ in range(rounds):
+        for name, env in envs.items():
+            acts = actions[name]
+            start = time.perf_counter()
+            for t in range(steps):
+                _, _, term, trunc, _ = env.step(acts[t % 256])
+                if term or trunc:
+                    env.reset()
+            best[name] = max(best.get(name, 0.0), steps / (time.perf_counter() - start))
+    for env in envs.values():
+        env.close()
+    return best
 
 
 def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
@@ -360,14 +371,19 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
     from sdab_verify.wrappers import make_env
 
     rows = []
+    variants = (("wrapped lin", "lin", False), ("wrapped pwl", "pwl", False), ("wrapped hyp", "hyp", False),
+                ("wrapped lin + monitor", "lin", True))
     for env_id, spec_name in (("Pendulum-v1", "pendulum-stabilize"), ("LunarLander-v3", "lunar-stabilize")):
         spec = load(spec_name)
-        raw = _env_steps_per_s(lambda: gym.make(env_id, **spec.env_kwargs), env_steps)
-        for label, method, monitor in (("wrapped lin", "lin", False), ("wrapped hyp", "hyp", False),
-                                       ("wrapped lin + monitor", "lin", True)):
-            fallback = "clip" if method == "hyp" else None
-            wrapped = _env_steps_per_s(lambda: make_env(spec, method, monitor=monitor, anchor_fallback=fallback),
-                                       env_steps)
+        makers = {"raw": lambda: gym.make(env_id, **spec.env_kwargs)}
+        for label, method, monitor in variants:
+            fallback = "clip" if method in ("pwl", "hyp") else None
+            makers[label] = (lambda m=method, mon=monitor, fb=fallback:
+                             make_env(spec, m, monitor=mon, anchor_fallback=fb))
+        rates = _env_steps_per_s(makers, env_steps)
+        raw = rates["raw"]
+        for label, _, _ in variants:
+            wrapped = rates[label]
             rows.append({"what": f"{env_id} {label}", "raw_steps_per_s": raw, "steps_per_s": wrapped,
                          "ratio": wrapped / raw, "overhead_us_per_step": 1e6 * (1 / wrapped - 1 / raw)})
     algos = bench_algos(steps=train_steps)
@@ -378,7 +394,8 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
         rows.append({"what": f"training {r['algo']} steps/s", "raw_steps_per_s": "", "steps_per_s": r["steps_per_s"],
                      "ratio": "", "overhead_us_per_step": ""})
     notes = ("Env rows: random actions, raw = gymnasium.make alone; the wrapper evaluates the spec and "
-             "rescales every step (hyp with anchor_fallback=clip). Training rows: "
+             "rescales every step (pwl/hyp with anchor_fallback=clip); raw and wrapped envs take turns, "
+             f"5 rounds of {env_steps} steps each, best round per env. Training rows: "
              f"{algos.get('settings', {})}. Targets (issue 4): bsac/sac >= 0.9; wrapper overhead <= 20 us/step "
              "on Pendulum.")
     return {"rows": rows, "notes": notes}

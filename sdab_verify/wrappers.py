@@ -81,9 +81,10 @@ class BoundedActionWrapper(gym.Wrapper):
         if self.method in ("pwl", "hyp"):
             anchor = self._constant_anchor if self._constant_anchor is not None else self.bound_spec.anchor(self._obs)
         if anchor is not None and self.anchor_fallback is not None:
-            self.anchor_moved += int(not anchor_feasible(low, high, anchor, self.method).all())
+            self.anchor_moved += False in anchor_feasible(low, high, anchor, self.method).tolist()
+        static = self._static if self.method == "clip" else (None, None)  # only the baseline maps onto it
         return rescale(action_norm, low, high, self.method, anchor=anchor, anchor_fallback=self.anchor_fallback,
-                       dtype=self._env_dtype, action_low=self._static[0], action_high=self._static[1])
+                       dtype=self._env_dtype, action_low=static[0], action_high=static[1])
 
 
 @dataclass
@@ -165,24 +166,26 @@ class BoundsMonitor(gym.Wrapper):
 
     def _check(self, action: np.ndarray) -> None:
         stats = self.stats
-        a = action.astype(np.float64).reshape(-1)  # exact: every float32 is a float64
+        # Python floats: exact for every float32 and float64
+        a = (action if action.dtype.kind == "f" else action.astype(np.float64)).reshape(-1).tolist()
         low, high = _bounds_unguarded(self.bound_spec, self._obs)
         if self._reference_fn is not None and stats.steps % self.reference_every == 0:
             self._cross_check(low, high)
         # Python floats, not numpy ops: a handful of action dims, checked every step
-        margins = [_margin(lo, x, hi) for lo, x, hi in zip(low.tolist(), a.tolist(), high.tolist())]
+        low, high = low.tolist(), high.tolist()
+        margins = [_margin(lo, x, hi) for lo, x, hi in zip(low, a, high)]
         stats.steps += 1
         stats.worst_margin = [w if w >= m else m for w, m in zip(stats.worst_margin, margins)]
         space_lo, space_hi = self._space
         stats.outside_action_space += int(any(not (lo <= x <= hi and -math.inf < x < math.inf)
-                                               for lo, x, hi in zip(space_lo, a.tolist(), space_hi)))
+                                               for lo, x, hi in zip(space_lo, a, space_hi)))
         bad = sum(m > 0 for m in margins)
         if bad:
             stats.violating_steps += 1
             stats.violations += bad
             dim = max(range(len(margins)), key=margins.__getitem__)
-            record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), a.tolist(),
-                               low.tolist(), high.tolist(), margins[dim], dim)
+            record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), a,
+                               low, high, margins[dim], dim)
             if len(stats.first_violations) < KEEP_VIOLATIONS:
                 stats.first_violations.append(record)
             if self.on_violation is not None:
