@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<testsuites name="sdab certify" tests="63" failures="0">
-  <testsuite name="sdab-certify" tests="63" failures="0" errors="0" skipped="0">
+<testsuites name="sdab certify" tests="71" failures="0">
+  <testsuite name="sdab-certify" tests="71" failures="0" errors="0" skipped="0">
     <testcase classname="sdab.certify.prove" name="prove">
       <system-out>prove: passed</system-out>
     </testcase>
@@ -31,6 +31,24 @@
     <testcase classname="sdab.certify.check" name="check/lunar-stabilize/hyp">
       <system-out>check/lunar-stabilize/hyp: FAILED (informational: not required)</system-out>
     </testcase>
+    <testcase classname="sdab.certify.check" name="check/highway-braking/lin">
+      <system-out>check/highway-braking/lin: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.check" name="check/highway-braking/pwl">
+      <system-out>check/highway-braking/pwl: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.check" name="check/highway-braking/hyp">
+      <system-out>check/highway-braking/hyp: FAILED (informational: not required)</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.check" name="check/highway-braking-rss/lin">
+      <system-out>check/highway-braking-rss/lin: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.check" name="check/highway-braking-rss/pwl">
+      <system-out>check/highway-braking-rss/pwl: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.check" name="check/highway-braking-rss/hyp">
+      <system-out>check/highway-braking-rss/hyp: FAILED (informational: not required)</system-out>
+    </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/lin">
       <system-out>fuzz-rollouts/pendulum-stabilize/lin: passed, 1849 steps in 8 examples, max violation 0, p_upper_95 0.00162</system-out>
     </testcase>
@@ -44,7 +62,7 @@
       <system-out>fuzz-states/pendulum-stabilize/pwl: passed, 31 steps in 12 examples, max violation 0, p_upper_95 0.0921</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/hyp">
-      <system-out>fuzz-rollouts/pendulum-stabilize/hyp: passed, 2843 steps in 14 examples, max violation 0, p_upper_95 0.00105</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/hyp: passed, 2670 steps in 13 examples, max violation 0, p_upper_95 0.00112</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/hyp">
       <system-out>fuzz-states/pendulum-stabilize/hyp: passed, 36 steps in 12 examples, max violation 0, p_upper_95 0.0798</system-out>
@@ -92,10 +110,16 @@
       <system-out>fuzz-states/lunar-stabilize/hyp: passed, 25 steps in 12 examples, max violation 0, p_upper_95 0.113</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/highway-braking/lin">
-      <system-out>fuzz-rollouts/highway-braking/lin: passed, 165 steps in 43 examples, max violation 0, p_upper_95 0.018</system-out>
+      <system-out>fuzz-rollouts/highway-braking/lin: passed, 164 steps in 42 examples, max violation 0, p_upper_95 0.0181</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/highway-braking/lin">
       <system-out>fuzz-states/highway-braking/lin: passed, 14 steps in 6 examples, max violation 0, p_upper_95 0.193</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/highway-braking/pwl">
+      <system-out>fuzz-rollouts/highway-braking/pwl: passed, 187 steps in 58 examples, max violation 0, p_upper_95 0.0159</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/highway-braking/pwl">
+      <system-out>fuzz-states/highway-braking/pwl: passed, 11 steps in 6 examples, max violation 0, p_upper_95 0.238</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed0">
       <system-out>audit/highway-braking/btd3_lin_seed0: passed, 100 steps in 1 examples, max violation 0, p_upper_95 0.0295</system-out>

@@ -1760,11 +1760,13 @@ def run_cli(args: argparse.Namespace) -> int:
 # =============================================================================================
 # Benchmark
 # =============================================================================================
-def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0) -> dict:
+def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0, rounds: int = 5) -> dict:
     """Checked env steps/s (the campaign's vector env: enforced, monitored) vs raw env steps/s, same run.
 
     Both sides step a ``SyncVectorEnv`` of ``n_envs`` sub-envs with the same random-MLP policy;
-    the raw side gets the policy's output mapped linearly onto the static action space.
+    the raw side gets the policy's output mapped linearly onto the static action space. The two
+    sides take turns for ``rounds`` rounds; each keeps its best round (a burst of load on a
+    shared machine then costs one round, not the ratio).
     """
     from sdab_verify.spec import load
     from sdab_verify.strategies import EnvCase, RolloutCase, _MLP
@@ -1778,17 +1780,21 @@ def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0) -> dict:
         horizon = max(1, steps // n_envs)
         case = RolloutCase(name, "lin", [EnvCase(spec.env_id, seed + i) for i in range(n_envs)], policy, horizon)
         run_rollout(RolloutCase(name, "lin", case.envs, policy, 5))  # build the cached stacks first
-        t0 = time.perf_counter()
-        outcome = run_rollout(case)
-        checked = time.perf_counter() - t0
-        raw_steps, raw = _raw_rollout(spec, policy, n_envs, horizon, seed)
+        checked_rate = raw_rate = 0.0
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            outcome = run_rollout(case)
+            checked_rate = max(checked_rate, outcome.steps / (time.perf_counter() - t0))
+            raw_steps, raw = _raw_rollout(spec, policy, n_envs, horizon, seed)
+            raw_rate = max(raw_rate, raw_steps / raw)
         rows.append({"env": spec.env_id, "spec": name, "n_envs": n_envs,
-                     "checked_steps_per_s": outcome.steps / checked, "raw_steps_per_s": raw_steps / raw,
-                     "ratio": (outcome.steps / checked) / (raw_steps / raw), "target_ratio": 0.3,
+                     "checked_steps_per_s": checked_rate, "raw_steps_per_s": raw_rate,
+                     "ratio": checked_rate / raw_rate, "target_ratio": 0.3,
                      "checked_steps": outcome.steps, "raw_steps": raw_steps})
     notes = ("checked = the certify campaign's SyncVectorEnv of raw env -> BoundsMonitor -> BoundedActionWrapper "
              "(lin) -> refusal guard, policy included; raw = SyncVectorEnv of the bare env with the same policy; "
-             "one process, measured back to back in the same run. Target (issue 6): ratio >= 0.3.")
+             f"one process, the two sides taking turns for {rounds} rounds, best round each (steps per round "
+             "in the last columns). Target (issue 6): ratio >= 0.3.")
     return {"rows": rows, "notes": notes}
 
 
