@@ -236,9 +236,9 @@ class _Guard(gym.Wrapper):
         self._event("violation", action=v.action, low=v.low, high=v.high, margin=v.margin, dim=v.dim)
 
     def _disagreement(self, sdab: dict | None) -> None:
-        from sdab_verify.wrappers import _symbolic_evaluator
+        from sdab_verify.wrappers import symbolic_evaluator
 
-        ref_low, ref_high = _symbolic_evaluator(self.bound_spec)(np.asarray(self._obs, np.float64))
+        ref_low, ref_high = symbolic_evaluator(self.bound_spec)(np.asarray(self._obs, np.float64))
         self._event("reference-disagreement", action=_vec(sdab and sdab["action"]),
                     low=_vec(sdab and sdab["a_low"]), high=_vec(sdab and sdab["a_high"]),
                     symbolic_low=_vec(ref_low), symbolic_high=_vec(ref_high),

@@ -11,7 +11,8 @@ the raw env) so it sees exactly the action the environment executes. It re-evalu
 the observation it saw and compares, in exact float comparisons, with no tolerance; it never calls
 the rescaler, so a broken rescaler cannot hide its own violations. Its counts are what tests and
 reports trust. Optionally (``reference=True``) it also re-derives the bounds from the spec's
-*symbolic* form (sympy, 30 significant digits) and counts disagreements of the compiled evaluator.
+*symbolic* form (:func:`symbolic_evaluator`: sympy's mpmath printer, 30 significant digits) and
+counts disagreements of the compiled evaluator.
 
 Bad input: a NaN/inf/out-of-range normalized action raises :class:`~sdab_verify.rescale.RescaleError`
 (one line, exit code 2 in the CLI) and nothing is executed; a non-finite observation or an empty
@@ -147,7 +148,7 @@ class BoundsMonitor(gym.Wrapper):
         self.reference_checks = 0
         self.stats = MonitorStats(worst_margin=[-np.inf] * spec.act_dim)
         self._obs: np.ndarray | None = None
-        self._reference_fn = _symbolic_evaluator(spec) if reference else None
+        self._reference_fn = symbolic_evaluator(spec) if reference else None
         space = env.action_space
         self._space = (np.asarray(space.low, np.float64).reshape(-1).tolist(),
                        np.asarray(space.high, np.float64).reshape(-1).tolist())
@@ -233,26 +234,42 @@ def _constant_anchor(spec: Any) -> np.ndarray | None:
     return np.array([float(e) for e in exprs], dtype=np.float64)
 
 
-def _symbolic_evaluator(spec: Any) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Bounds from the symbolic form with sympy (30 digits), a code path separate from the compiled one."""
+def symbolic_evaluator(spec: Any) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """``obs -> (low, high)`` from the spec's symbolic form in 30-digit mpmath arithmetic.
+
+    A code path separate from the spec's compiled float evaluators: sympy's own printer
+    (``lambdify(..., "mpmath")``) instead of the spec compiler, arbitrary precision instead of
+    float64. A bound that is undefined at ``obs`` (division by zero, a complex value, no Piecewise
+    case) is NaN. Building it takes milliseconds; one evaluation ~0.1 ms (pendulum) to ~0.5 ms (the
+    45-dim highway spec) -- the former ``sympy.N(expr.subs(...))`` took ~1 min per highway state.
+    """
+    import mpmath
     import sympy as sp
 
-    exprs = list(spec.lower) + list(spec.upper)
     symbols = list(spec.symbols)
+    fns = [sp.lambdify(symbols, e, modules="mpmath") for e in list(spec.lower) + list(spec.upper)]
 
     def evaluate(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        subs = {s: sp.Float(float(v), 30) for s, v in zip(symbols, obs)}
-        values = []
-        for e in exprs:
-            try:
-                v = complex(sp.N(e.subs(subs), 30))
-                values.append(v.real if v.imag == 0 else np.nan)
-            except (TypeError, ValueError):
-                values.append(np.nan)
-        out = np.array(values, dtype=np.float64)
+        with mpmath.workdps(30):
+            args = [mpmath.mpf(float(v)) for v in np.asarray(obs, dtype=np.float64).reshape(-1)]
+            out = np.array([_real_value(f, args) for f in fns], dtype=np.float64)
         return out[: spec.act_dim], out[spec.act_dim:]
 
     return evaluate
+
+
+def _real_value(fn: Callable, args: list) -> float:
+    import mpmath
+
+    try:
+        value = fn(*args)
+    except (ZeroDivisionError, ValueError, TypeError):
+        return math.nan
+    if value is None:  # a Piecewise without a matching case
+        return math.nan
+    if isinstance(value, mpmath.mpc):
+        return float(value.real) if value.imag == 0 else math.nan
+    return float(value)
 
 
 def find_monitor(env: gym.Env) -> BoundsMonitor | None:

@@ -119,3 +119,58 @@ def test_vector_env():
         envs.step(envs.action_space.sample())
     stats = envs.call("monitor_stats")
     assert [s.steps for s in stats] == [50, 50, 50] and sum(s.violations for s in stats) == 0
+
+
+def _sympy_substitution(spec, obs):
+    """The slow, plainly independent reference: sympy substitution and 30-digit evaluation."""
+    import sympy as sp
+
+    subs = {s: sp.Float(float(v), 30) for s, v in zip(spec.symbols, obs)}
+    out = []
+    for e in list(spec.lower) + list(spec.upper):
+        try:
+            v = complex(sp.N(e.subs(subs), 30))
+            out.append(v.real if v.imag == 0 else np.nan)
+        except (TypeError, ValueError):
+            out.append(np.nan)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", SPECS)
+def test_symbolic_evaluator_matches_sympy_substitution(name):
+    """The monitor's reference (sympy's mpmath printer) against substitution, at threshold-weighted states."""
+    from hypothesis import HealthCheck, given, settings
+
+    from sdab_verify.strategies import observations
+    from sdab_verify.wrappers import symbolic_evaluator
+
+    spec = load(name)
+    evaluate = symbolic_evaluator(spec)
+
+    @settings(max_examples=60, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @given(observations(spec))
+    def agree(obs):
+        low, high = evaluate(obs)
+        np.testing.assert_allclose(np.concatenate([low, high]), _sympy_substitution(spec, obs), rtol=1e-25, atol=0)
+
+    agree()
+
+
+def test_symbolic_evaluator_agrees_with_the_compiled_highway_spec():
+    """45 dims: substitution takes minutes per state there; the compiled evaluator is the comparison."""
+    from hypothesis import HealthCheck, given, settings
+
+    from sdab_verify.strategies import observations
+    from sdab_verify.wrappers import symbolic_evaluator
+
+    spec = load("highway-braking")
+    evaluate = symbolic_evaluator(spec)
+
+    @settings(max_examples=40, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @given(observations(spec))
+    def agree(obs):
+        ref = np.concatenate(evaluate(obs))
+        low, high = spec.evaluate_unguarded(obs[None])
+        np.testing.assert_allclose(np.concatenate([low[0], high[0]]), ref, rtol=1e-12, atol=1e-12)
+
+    agree()
