@@ -99,6 +99,7 @@ class RolloutOutcome:
     events: list[dict] = field(default_factory=list)
     records: list[list[dict]] | None = None
     vector_steps: int = 0
+    reference_max_deviation: float = 0.0
 
     @property
     def failed(self) -> bool:
@@ -113,6 +114,7 @@ class RolloutOutcome:
         self.reference_checks += other.reference_checks
         self.reference_disagreements += other.reference_disagreements
         self.worst_margin = max(self.worst_margin, other.worst_margin)
+        self.reference_max_deviation = max(self.reference_max_deviation, other.reference_max_deviation)
 
     def summary(self) -> str:
         """One line: the first failure, or the counts."""
@@ -407,7 +409,8 @@ def _collect(guards: Sequence[_Guard], record: bool) -> RolloutOutcome:
         s = g.monitor.stats
         out.add(RolloutOutcome(s.steps, g.refusals, s.violating_steps, s.outside_action_space,
                                g.monitor.reference_checks,
-                               s.reference_disagreements, max(s.worst_margin, default=-math.inf)))
+                               s.reference_disagreements, max(s.worst_margin, default=-math.inf),
+                               reference_max_deviation=s.reference_max_deviation))
         out.events += [{"env": i, **e} for e in g.events]
         if record:
             out.records.append(g.records or [])
@@ -674,7 +677,8 @@ def certify_policy(spec: Any, policy: Any = None, *, env_factory: Callable[[], g
         entry = _sampled_entry(name, "fuzz-rollouts", total,
                                totals.worst_margin if math.isfinite(totals.worst_margin) else None, failure is None,
                                spec=spec_obj.name, spec_hash=spec_obj.content_hash, rescale=rescale,
-                               anchor_fallback=anchor_fallback, policy=repr(fixed) if fixed else list(kinds),
+                               anchor_fallback=anchor_fallback, reference_max_deviation=totals.reference_max_deviation,
+                               policy=repr(fixed) if fixed else list(kinds),
                                env="own factory" if own_env else spec_obj.env_id, seconds=time.perf_counter() - t0)
         if failure is not None:
             entry["counterexample"] = save_counterexample(
@@ -1072,6 +1076,7 @@ def _run_shard(task: dict) -> dict:
             "refusals": totals.refusals, "violations": totals.violations,
             "outside_action_space": totals.outside_action_space, "reference_checks": totals.reference_checks,
             "reference_disagreements": totals.reference_disagreements,
+            "reference_max_deviation": totals.reference_max_deviation,
             "worst_margin": totals.worst_margin if math.isfinite(totals.worst_margin) else None,
             "seconds": time.perf_counter() - t0}
 
@@ -1229,6 +1234,8 @@ def _fuzz_entry_result(plan: _Plan, config: Config, out: Path) -> dict:
     entry = _sampled_entry(plan.name, plan.kind, total, max(margins) if margins else None, failure is None,
                            spec=_spec_name(t["spec"]), spec_hash=_spec_hash(t["spec"]), rescale=plan.rescale,
                            anchor_fallback=t["anchor_fallback"], shards=len(used),
+                           reference_max_deviation=max((r.get("reference_max_deviation", 0.0) for r in used),
+                                                       default=0.0),
                            seconds=sum(r["seconds"] for r in used))
     if failure is not None:
         entry["counterexample"] = save_counterexample(

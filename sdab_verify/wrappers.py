@@ -29,9 +29,14 @@ import numpy as np
 
 from sdab_verify.rescale import METHODS, anchor_feasible, rescale
 
-#: relative disagreement between compiled and symbolic bounds that counts as an evaluator bug
-#: (float64 rounding of a few operations is ~1e-15; anything at 1e-9 is not rounding)
-REFERENCE_RTOL = 1e-9
+#: disagreement between compiled (float64) and symbolic (30-digit) bounds, in units of
+#: max(1, |bound|), that counts as an evaluator bug. Not 1e-15: float64 evaluation of a bound is not
+#: always that accurate. Next to a zero of a sqrt (the highway speed bound sqrt(v² - 2 b d) at the
+#: braking distance) cancellation in the argument costs ~sqrt(eps · |terms|): hypothesis found a state
+#: where the compiled v_U is 1.69e-7 and the exact one 1.32e-7 (3.6e-8 m/s apart). A wrong printer,
+#: branch or constant is off by far more; the deviation actually seen is reported
+#: (``MonitorStats.reference_max_deviation``, the certificate's ``reference_max_deviation``).
+REFERENCE_RTOL = 1e-6
 
 
 class BoundedActionWrapper(gym.Wrapper):
@@ -114,6 +119,8 @@ class MonitorStats:
     reference_disagreements: int = 0
     worst_margin: list[float] = field(default_factory=list)  # max over steps of max(low - a, a - high)
     first_violations: list[Violation] = field(default_factory=list)
+    #: largest |compiled - symbolic| / max(1, |symbolic|) over the cross-checked steps (finite bounds)
+    reference_max_deviation: float = 0.0
 
     def merge(self, other: "MonitorStats") -> "MonitorStats":
         worst = [max(a, b) for a, b in zip(self.worst_margin, other.worst_margin)] or other.worst_margin
@@ -121,7 +128,8 @@ class MonitorStats:
             self.steps + other.steps, self.episodes + other.episodes, self.violations + other.violations,
             self.violating_steps + other.violating_steps, self.outside_action_space + other.outside_action_space,
             self.reference_disagreements + other.reference_disagreements, worst,
-            (self.first_violations + other.first_violations)[:KEEP_VIOLATIONS])
+            (self.first_violations + other.first_violations)[:KEEP_VIOLATIONS],
+            max(self.reference_max_deviation, other.reference_max_deviation))
 
 
 KEEP_VIOLATIONS = 100
@@ -197,8 +205,11 @@ class BoundsMonitor(gym.Wrapper):
         self.reference_checks += 1
         ref_low, ref_high = self._reference_fn(self._obs)
         scale = np.maximum(1.0, np.maximum(np.abs(ref_low), np.abs(ref_high)))
-        off = (np.abs(low - ref_low) > REFERENCE_RTOL * scale) | (np.abs(high - ref_high) > REFERENCE_RTOL * scale)
-        self.stats.reference_disagreements += int(off.any())
+        deviation = np.maximum(np.abs(low - ref_low), np.abs(high - ref_high)) / scale  # NaN where undefined
+        self.stats.reference_disagreements += int(np.any(deviation > REFERENCE_RTOL))
+        finite = deviation[np.isfinite(deviation)]
+        if finite.size:
+            self.stats.reference_max_deviation = max(self.stats.reference_max_deviation, float(finite.max()))
 
     def monitor_stats(self) -> MonitorStats:
         return self.stats

@@ -95,12 +95,14 @@ def test_reference_cross_check_catches_a_wrong_evaluator(monkeypatch):
     for _ in range(5):
         env.step(np.zeros(1, np.float32))
     assert find_monitor(env).stats.reference_disagreements == 5
+    assert 0.01 / 2 - 1e-12 <= find_monitor(env).stats.reference_max_deviation <= 0.01 + 1e-12  # scale: |a| <= 2
 
 
 def test_reference_cross_check_is_quiet_on_the_shipped_spec():
     env = make_env(load("pendulum-stabilize"), "hyp", reference=True, anchor_fallback="clip")
     _rollout(env, 50, np.random.default_rng(3))
     assert find_monitor(env).stats.reference_disagreements == 0
+    assert find_monitor(env).stats.reference_max_deviation < 1e-15  # pendulum bounds: a few exact operations
 
 
 def test_unconstrained_monitor_mode_counts_violations():
@@ -147,7 +149,8 @@ def test_symbolic_evaluator_matches_sympy_substitution(name):
     spec = load(name)
     evaluate = symbolic_evaluator(spec)
 
-    @settings(max_examples=60, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=60, deadline=None, database=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
     @given(observations(spec))
     def agree(obs):
         low, high = evaluate(obs)
@@ -157,20 +160,27 @@ def test_symbolic_evaluator_matches_sympy_substitution(name):
 
 
 def test_symbolic_evaluator_agrees_with_the_compiled_highway_spec():
-    """45 dims: substitution takes minutes per state there; the compiled evaluator is the comparison."""
-    from hypothesis import HealthCheck, given, settings
+    """45 dims: substitution takes minutes per state there; the compiled evaluator is the comparison,
+    within the monitor's tolerance (float64 loses digits next to the speed bound's sqrt zero)."""
+    from hypothesis import HealthCheck, example, given, settings
 
     from sdab_verify.strategies import observations
-    from sdab_verify.wrappers import symbolic_evaluator
+    from sdab_verify.wrappers import REFERENCE_RTOL, symbolic_evaluator
 
     spec = load("highway-braking")
     evaluate = symbolic_evaluator(spec)
 
-    @settings(max_examples=40, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=40, deadline=None, database=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @example(np.array([-4.0, -8.0, -12.0, 13.416407864998739, -40.0, 0.0, -150.0, -12.0, -80.0, -80.0, 0.0, 0.0,
+                       -12.0, 0.0, -80.0, 0.0, -150.0, -12.0, -80.0, -80.0, 0.0, -150.0, -12.0, -80.0, -80.0,
+                       0.0, -150.0, -12.0, -80.0, -80.0, 0.0, -150.0, -12.0, -80.0, -80.0, 1.0, 0.0, 12.0, 0.0,
+                       -80.0, 0.0, -150.0, -12.0, -80.0, -80.0]))  # found by hypothesis: 3.6e-8 apart
     @given(observations(spec))
     def agree(obs):
         ref = np.concatenate(evaluate(obs))
         low, high = spec.evaluate_unguarded(obs[None])
-        np.testing.assert_allclose(np.concatenate([low[0], high[0]]), ref, rtol=1e-12, atol=1e-12)
+        scale = max(1.0, float(np.max(np.abs(ref))))
+        np.testing.assert_allclose(np.concatenate([low[0], high[0]]), ref, rtol=0, atol=REFERENCE_RTOL * scale)
 
     agree()
