@@ -660,8 +660,8 @@ def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a
     """The batch-1 fast path: σ or σ⁻¹ of one float64 element with Python floats, the result
     rounded to ``cast`` (a numpy float dtype; None: stay float64).
 
-    The same formulas as the block code, the same IEEE operations in the same order, so the result
-    is bitwise the block code's (tests/test_rescale.py checks it). It handles only the common case and
+    The same core (``_sigma``), the same IEEE operations in the same order, so the result equals the
+    block code's (tests/test_rescale.py checks it on adversarial input). It handles only the common case and
     returns None -- the general code then decides, raises or maps -- for everything else: degenerate
     or invalid intervals, infeasible or non-finite anchors, x exactly at σ_hyp's anchor, a formula
     that divides by zero or yields NaN, an interval with no value of ``cast``.
@@ -679,9 +679,9 @@ def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a
                 return None
             if anchor_fallback == "clip":
                 a0 = lo if a0 < lo else (hi if a0 > hi else a0)
-                if method == "hyp" and not (lo < a0 < hi):
+                if not _feasible(lo, hi, a0, method):  # hyp with the anchor moved onto an end
                     use_lin, a0 = True, (lo + hi) / 2
-            elif anchor_fallback is not None or not (lo < a0 < hi if method == "hyp" else lo <= a0 <= hi):
+            elif anchor_fallback is not None or not _feasible(lo, hi, a0, method):
                 return None
             if method == "hyp" and hi - lo > HYP_MAX_WIDTH:
                 return None
@@ -729,6 +729,8 @@ def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, opts: tu
             out = np.empty(shape, dtype=y.dtype)
         out[start:start + step] = y
     return out
+
+
 # --------------------------------------------------------------------------------------------
 # Public API
 # --------------------------------------------------------------------------------------------
