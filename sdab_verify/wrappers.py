@@ -216,12 +216,12 @@ class BoundsMonitor(gym.Wrapper):
 
 
 def _margin(low: float, a: float, high: float) -> float:
-    """max(low - a, a - high): > 0 is a violation; NaN or inf anywhere counts as one (inf)."""
+    """max(low - a, a - high): > 0 is a violation; a NaN or infinite margin counts as one (inf)."""
     below, above = low - a, a - high
     if below != below or above != above:  # NaN: Python's max() would drop it depending on order
         return math.inf
     margin = below if below >= above else above
-    return margin if margin < math.inf else math.inf
+    return margin if -math.inf < margin < math.inf else math.inf  # -inf: the bounds are (-inf, inf)
 
 
 def _bounds_unguarded(spec: Any, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -184,3 +184,14 @@ def test_symbolic_evaluator_agrees_with_the_compiled_highway_spec():
         np.testing.assert_allclose(np.concatenate([low[0], high[0]]), ref, rtol=0, atol=REFERENCE_RTOL * scale)
 
     agree()
+
+
+@pytest.mark.parametrize("low, a, high, expected", [
+    (-1.0, 0.5, 1.0, -0.5), (-1.0, 1.5, 1.0, 0.5), (0.0, -0.25, 1.0, 0.25),
+    (-1.0, np.nan, 1.0, np.inf), (np.nan, 0.0, 1.0, np.inf), (-1.0, 0.0, np.nan, np.inf),
+    (-np.inf, 0.0, np.inf, np.inf), (-1.0, np.inf, 1.0, np.inf), (-np.inf, 0.0, 1.0, -1.0),
+])
+def test_monitor_margin_counts_nan_and_infinite_margins_as_violations(low, a, high, expected):
+    from sdab_verify.wrappers import _margin
+
+    assert _margin(low, a, high) == expected
