@@ -27,6 +27,20 @@ from typing import Callable, Iterable
 PROVED, FAILED, UNKNOWN = "proved", "failed", "unknown"
 
 
+class RhoOrder:
+    """ρ = (x_L, x_0, x_U, y_L, y_0, y_U) and its swap P ρ (Lemma 2), over any prover's variables
+    (the subclass sets ``xL, x0, xU, yL, y0, yU``)."""
+
+    @property
+    def rho(self) -> tuple:
+        return (self.xL, self.x0, self.xU, self.yL, self.y0, self.yU)
+
+    @property
+    def swapped(self) -> tuple:
+        """P ρ: the x- and y- entries exchanged."""
+        return (self.yL, self.y0, self.yU, self.xL, self.x0, self.xU)
+
+
 @dataclass(frozen=True)
 class Outcome:
     """One decider's verdict on one obligation.

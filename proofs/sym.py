@@ -29,14 +29,14 @@ from typing import Any, Iterable
 
 import sympy as sp
 
-from sdab_verify.proofs.engine import FAILED, PROVED, UNKNOWN, Outcome, all_of
+from sdab_verify.proofs.engine import FAILED, PROVED, UNKNOWN, Outcome, RhoOrder, all_of
 
 _REAL_VALUES = (sp.Integer(0), sp.Integer(-1), sp.Rational(3, 2), sp.Integer(2))
 _POSITIVE_VALUES = (sp.Integer(1), sp.Integer(2), sp.Rational(1, 3), sp.Integer(5))
 _WITNESS_TRIES = 48
 
 
-class Rho:
+class Rho(RhoOrder):
     """Symbols for ρ = (x_L, x_0, x_U, y_L, y_0, y_U), the gap substitution and interval points.
 
     Under x_L < x_0 < x_U and y_L < y_0 < y_U every ρ is x_0 = x_L + d_1, x_U = x_0 + d_2,
@@ -52,15 +52,6 @@ class Rho:
         self.lam, self.mu = sp.symbols("lambda mu", positive=True)
         self.gaps = {self.x0: self.xL + self.d1, self.xU: self.xL + self.d1 + self.d2,
                      self.y0: self.yL + self.e1, self.yU: self.yL + self.e1 + self.e2}
-
-    @property
-    def rho(self) -> tuple:
-        return (self.xL, self.x0, self.xU, self.yL, self.y0, self.yU)
-
-    @property
-    def swapped(self) -> tuple:
-        """P ρ: the x- and y- entries exchanged."""
-        return (self.yL, self.y0, self.yU, self.xL, self.x0, self.xU)
 
     def g(self, expr: Any) -> Any:
         """``expr`` with the gap substitution applied."""

@@ -17,25 +17,17 @@ from typing import Any, Iterable
 import numpy as np
 import z3
 
-from sdab_verify.proofs.engine import FAILED, PROVED, UNKNOWN, Outcome
+from sdab_verify.proofs.engine import FAILED, PROVED, UNKNOWN, Outcome, RhoOrder
 
 TIMEOUT_MS = 20_000
 
 
-class ZRho:
+class ZRho(RhoOrder):
     """z3 reals for ρ, the variables x, x', y, and the assumptions on ρ."""
 
     def __init__(self) -> None:
         self.xL, self.x0, self.xU, self.yL, self.y0, self.yU = z3.Reals("x_L x_0 x_U y_L y_0 y_U")
         self.x, self.x2, self.y = z3.Reals("x x' y")
-
-    @property
-    def rho(self) -> tuple:
-        return (self.xL, self.x0, self.xU, self.yL, self.y0, self.yU)
-
-    @property
-    def swapped(self) -> tuple:
-        return (self.yL, self.y0, self.yU, self.xL, self.x0, self.xU)
 
     def assumptions(self, anchored: bool) -> list:
         """x_L < x_0 < x_U, y_L < y_0 < y_U (σ_lin: x_L < x_U, y_L < y_U)."""
