@@ -21,13 +21,17 @@ interval raises :class:`~sdab_verify.errors.SpecError`. Never an out-of-bounds a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from sdab_verify.rescale import METHODS, anchor_feasible, rescale
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 #: disagreement between compiled (float64) and symbolic (30-digit) bounds, in units of
 #: max(1, |bound|), that counts as an evaluator bug. Not 1e-15: float64 evaluation of a bound is not
@@ -109,7 +113,14 @@ class Violation:
 
 @dataclass
 class MonitorStats:
-    """What the monitor saw: counts, worst margins per action dim and the first violations."""
+    """What the monitor saw: counts, worst margins per action dim and the first violations.
+
+    Field names are stable (training metadata and reports record them): ``steps`` (actions
+    checked), ``violating_steps``, ``violations`` (violating dims), ``non_finite_actions``
+    (NaN/±inf actions stopped before execution), ``outside_action_space``, ``reference_checks``
+    (steps cross-checked against the symbolic form), ``reference_disagreements``,
+    ``reference_max_deviation``.
+    """
 
     steps: int = 0
     episodes: int = 0
@@ -121,69 +132,125 @@ class MonitorStats:
     first_violations: list[Violation] = field(default_factory=list)
     #: largest |compiled - symbolic| / max(1, |symbolic|) over the cross-checked steps (finite bounds)
     reference_max_deviation: float = 0.0
+    reference_checks: int = 0
+    non_finite_actions: int = 0
 
-    def merge(self, other: "MonitorStats") -> "MonitorStats":
+    @property
+    def executed_steps(self) -> int:
+        """Actions the environment actually executed (a non-finite one is stopped, not executed)."""
+        return self.steps - self.non_finite_actions
+
+    def merge(self, other: MonitorStats) -> MonitorStats:
         worst = [max(a, b) for a, b in zip(self.worst_margin, other.worst_margin)] or other.worst_margin
         return MonitorStats(
-            self.steps + other.steps, self.episodes + other.episodes, self.violations + other.violations,
-            self.violating_steps + other.violating_steps, self.outside_action_space + other.outside_action_space,
-            self.reference_disagreements + other.reference_disagreements, worst,
-            (self.first_violations + other.first_violations)[:KEEP_VIOLATIONS],
-            max(self.reference_max_deviation, other.reference_max_deviation))
+            steps=self.steps + other.steps, episodes=self.episodes + other.episodes,
+            violations=self.violations + other.violations,
+            violating_steps=self.violating_steps + other.violating_steps,
+            outside_action_space=self.outside_action_space + other.outside_action_space,
+            reference_disagreements=self.reference_disagreements + other.reference_disagreements,
+            worst_margin=worst, first_violations=(self.first_violations + other.first_violations)[:KEEP_VIOLATIONS],
+            reference_max_deviation=max(self.reference_max_deviation, other.reference_max_deviation),
+            reference_checks=self.reference_checks + other.reference_checks,
+            non_finite_actions=self.non_finite_actions + other.non_finite_actions)
+
+    def counts(self) -> dict[str, Any]:
+        """The stable counters as a plain dict (for metadata and reports)."""
+        return {"steps": self.steps, "executed_steps": self.executed_steps, "episodes": self.episodes,
+                "violating_steps": self.violating_steps, "violations": self.violations,
+                "non_finite_actions": self.non_finite_actions, "outside_action_space": self.outside_action_space,
+                "reference_checks": self.reference_checks, "reference_disagreements": self.reference_disagreements,
+                "reference_max_deviation": self.reference_max_deviation}
 
 
 KEEP_VIOLATIONS = 100
+#: the sampled reference's default: the fraction of steps cross-checked (plus those near a threshold)
+REFERENCE_RATE = 0.01
+#: a step is "near a switching threshold" when some switching expression g has |g(s)| <= this
+REFERENCE_NEAR = 1e-3
+_GOLDEN = 0x9E3779B97F4A7C15  # Fibonacci hashing: a deterministic, aperiodic sample of step indices
+_MASK64 = (1 << 64) - 1
 
 
 class BoundsMonitor(gym.Wrapper):
     """Independently checks every executed action against the spec; counts, never corrects.
 
     Spaces are the wrapped env's, unchanged. Put it directly around the raw environment.
+    A non-finite action (NaN, ±inf) is a violation that is *not* passed on: the episode ends
+    there (``terminated``, reward 0, ``info["sdab_monitor"]["stopped"]``), nothing is executed.
 
     :param env: the raw environment (what actually executes actions).
     :param spec: the bound spec to check against.
-    :param reference: also recompute the bounds from the spec's symbolic form and count
-        disagreements with the compiled evaluator (slow: for certification, not training).
-    :param reference_every: with ``reference``, cross-check every n-th step only (1 = all).
+    :param reference: the independent cross-check of the compiled bounds against the spec's symbolic
+        form (:func:`symbolic_evaluator`), counted in ``stats.reference_checks`` /
+        ``stats.reference_disagreements``. ``False``: off; ``True``: every ``reference_every``-th
+        step; ``"sampled"``: a deterministic pseudo-random ``reference_rate`` of the steps plus
+        every step near a switching threshold (what :func:`make_env` uses by default).
+    :param reference_every: with ``reference=True``, cross-check every n-th step only (1 = all).
+    :param reference_rate: with ``"sampled"``, the fraction of steps checked (0..1).
+    :param reference_near: with ``"sampled"``, also check every step where a switching expression
+        of the spec (:func:`sdab_verify.spec.switching_expressions`) is within this of 0.
     :param on_violation: optional callback ``f(violation)`` (e.g. a trace writer).
     """
 
-    def __init__(self, env: gym.Env, spec: Any, reference: bool = False,
-                 on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1) -> None:
+    def __init__(self, env: gym.Env, spec: Spec, reference: bool | str = False,
+                 on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1,
+                 reference_rate: float = REFERENCE_RATE, reference_near: float = REFERENCE_NEAR) -> None:
         super().__init__(env)
+        if reference not in (True, False, "sampled"):
+            raise ValueError(f"reference must be True, False or 'sampled', got {reference!r}")
+        if not 0.0 <= reference_rate <= 1.0:
+            raise ValueError(f"reference_rate must be in [0, 1], got {reference_rate}")
         self.bound_spec, self.reference, self.on_violation = spec, reference, on_violation
         self.reference_every = max(1, int(reference_every))
-        self.reference_checks = 0
+        self.reference_rate, self.reference_near = float(reference_rate), float(reference_near)
+        self._sample_below = int(self.reference_rate * (1 << 64))
         self.stats = MonitorStats(worst_margin=[-np.inf] * spec.act_dim)
         self._obs: np.ndarray | None = None
         self._reference_fn = symbolic_evaluator(spec) if reference else None
+        self._switching = _switching_function(spec) if reference == "sampled" and reference_near >= 0 else None
         space = env.action_space
         self._space = (np.asarray(space.low, np.float64).reshape(-1).tolist(),
                        np.asarray(space.high, np.float64).reshape(-1).tolist())
 
+    @property
+    def reference_checks(self) -> int:
+        """Steps cross-checked against the symbolic form (``stats.reference_checks``)."""
+        return self.stats.reference_checks
+
+    @reference_checks.setter
+    def reference_checks(self, value: int) -> None:
+        self.stats.reference_checks = int(value)
+
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
         self._obs = np.asarray(obs, dtype=np.float64)
+        self._last_obs = obs
         self.stats.episodes += 1
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
-        self._check(np.asarray(action))
+        if not self._check(np.asarray(action)):
+            # a NaN/inf action: recorded as a violation, never executed; the episode ends here
+            return self._last_obs, 0.0, True, False, {"sdab_monitor": {"stopped": "non-finite action"}}
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._obs = np.asarray(obs, dtype=np.float64)
+        self._last_obs = obs
         return obs, reward, terminated, truncated, info
 
-    def _check(self, action: np.ndarray) -> None:
+    def _check(self, action: np.ndarray) -> bool:
+        """Check one action; False when it is non-finite (and must not be executed)."""
         stats = self.stats
         # Python floats: exact for every float32 and float64
         a = (action if action.dtype.kind == "f" else action.astype(np.float64)).reshape(-1).tolist()
+        finite = all(-math.inf < x < math.inf for x in a)
         low, high = _bounds_unguarded(self.bound_spec, self._obs)
-        if self._reference_fn is not None and stats.steps % self.reference_every == 0:
+        if self._reference_fn is not None and self._reference_due(stats.steps):
             self._cross_check(low, high)
         # Python floats, not numpy ops: a handful of action dims, checked every step
         low, high = low.tolist(), high.tolist()
         margins = [_margin(lo, x, hi) for lo, x, hi in zip(low, a, high)]
         stats.steps += 1
+        stats.non_finite_actions += not finite
         stats.worst_margin = [w if w >= m else m for w, m in zip(stats.worst_margin, margins)]
         space_lo, space_hi = self._space
         stats.outside_action_space += int(any(not (lo <= x <= hi and -math.inf < x < math.inf)
@@ -199,10 +266,19 @@ class BoundsMonitor(gym.Wrapper):
                 stats.first_violations.append(record)
             if self.on_violation is not None:
                 self.on_violation(record)
+        return finite
+
+    def _reference_due(self, k: int) -> bool:
+        """Whether step ``k`` is cross-checked: periodic (``True``) or sampled + near a threshold."""
+        if self.reference is True:
+            return k % self.reference_every == 0
+        if (k * _GOLDEN) & _MASK64 < self._sample_below:
+            return True
+        return self._switching is not None and self._switching(self._obs, self.reference_near)
 
     def _cross_check(self, low: np.ndarray, high: np.ndarray) -> None:
         """Count a disagreement of the compiled bounds with the symbolic form at this observation."""
-        self.reference_checks += 1
+        self.stats.reference_checks += 1
         ref_low, ref_high = self._reference_fn(self._obs)
         scale = np.maximum(1.0, np.maximum(np.abs(ref_low), np.abs(ref_high)))
         deviation = np.maximum(np.abs(low - ref_low), np.abs(high - ref_high)) / scale  # NaN where undefined
@@ -213,6 +289,32 @@ class BoundsMonitor(gym.Wrapper):
 
     def monitor_stats(self) -> MonitorStats:
         return self.stats
+
+
+def _switching_function(spec: Spec) -> Callable[[np.ndarray, float], bool] | None:
+    """``(obs, tol) -> bool``: is some switching expression of the spec within ``tol`` of 0 at ``obs``?
+
+    One function over Python floats (sympy's ``math`` printer, not the spec compiler). Where an
+    expression cannot be evaluated (a domain error, NaN) the step counts as near: checking it costs
+    a little, skipping it could hide exactly the state an evaluator gets wrong.
+    """
+    import sympy as sp
+
+    from sdab_verify.spec import switching_expressions
+
+    exprs = switching_expressions(spec)
+    if not exprs:
+        return None
+    fn = sp.lambdify(list(spec.symbols), exprs, modules="math")
+
+    def near(obs: np.ndarray, tol: float) -> bool:
+        try:
+            values = fn(*obs.tolist())
+        except (ArithmeticError, ValueError, TypeError):
+            return True
+        return any(not abs(v) > tol for v in values)
+
+    return near
 
 
 def _margin(low: float, a: float, high: float) -> float:
@@ -292,21 +394,33 @@ def find_monitor(env: gym.Env) -> BoundsMonitor | None:
     return None
 
 
-def make_env(spec: Any, method: str | None = "lin", monitor: bool = True, reference: bool = False,
+def make_env(spec: Spec, method: str | None = "lin", monitor: bool = True, reference: bool | str = "sampled",
              anchor_fallback: str | None = None, env_id: str | None = None, render_mode: str | None = None,
              on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1,
+             reference_rate: float = REFERENCE_RATE, reference_near: float = REFERENCE_NEAR,
              **env_kwargs: Any) -> gym.Env:
     """``gymnasium.make(spec.env_id)`` -> [BoundsMonitor] -> [BoundedActionWrapper].
 
     :param spec: the bound spec; its ``env_id``/``env_kwargs`` pick the environment.
     :param method: the rescaler, or ``None`` for no enforcement (an unconstrained agent, monitor only).
     :param monitor: wrap the raw env in a :class:`BoundsMonitor`.
-    :param reference: the monitor also checks the compiled bounds against the symbolic form.
+    :param reference: the monitor's independent symbolic cross-check (see :class:`BoundsMonitor`):
+        ``"sampled"`` (default: ``reference_rate`` of the steps plus those near a switching
+        threshold), ``True`` (every ``reference_every``-th step) or ``False``.
     :param anchor_fallback: see :class:`BoundedActionWrapper`.
     :param env_id: override ``spec.env_id``.
     :param render_mode: passed to ``gymnasium.make``.
     :param on_violation: the monitor's callback.
-    :param reference_every: the monitor's symbolic cross-check period.
+    :param reference_every: the monitor's symbolic cross-check period with ``reference=True``.
+    :param reference_rate: the sampled fraction with ``reference="sampled"``.
+    :param reference_near: the threshold band with ``reference="sampled"``.
+
+    >>> from sdab_verify.spec import load
+    >>> env = make_env(load("pendulum-stabilize"), "lin")
+    >>> _ = env.reset(seed=0)
+    >>> _ = env.step(env.action_space.sample())
+    >>> find_monitor(env).stats.steps
+    1
     """
     import sdab_verify.envs  # noqa: F401 -- registers sdab/Highway-v0
 
@@ -314,7 +428,8 @@ def make_env(spec: Any, method: str | None = "lin", monitor: bool = True, refere
     env = gym.make(env_id or spec.env_id, render_mode=render_mode, **kwargs)
     if monitor:
         env = BoundsMonitor(env, spec, reference=reference, on_violation=on_violation,
-                            reference_every=reference_every)
+                            reference_every=reference_every, reference_rate=reference_rate,
+                            reference_near=reference_near)
     if method is not None:
         env = BoundedActionWrapper(env, spec, method, anchor_fallback=anchor_fallback)
     return env

@@ -195,3 +195,99 @@ def test_monitor_margin_counts_nan_and_infinite_margins_as_violations(low, a, hi
     from sdab_verify.wrappers import _margin
 
     assert _margin(low, a, high) == expected
+
+
+# --------------------------------------------------------------------------------------------
+# The monitor stops non-finite actions, and its sampled symbolic reference is independent
+# --------------------------------------------------------------------------------------------
+def test_monitor_stops_a_non_finite_action_and_records_it():
+    env = make_env(load("pendulum-stabilize"), method=None)
+    env.reset(seed=0)
+    before = env.unwrapped.state.copy()
+    _, reward, terminated, truncated, info = env.step(np.array([np.nan], np.float32))
+    assert terminated and not truncated and reward == 0.0 and info["sdab_monitor"]["stopped"]
+    np.testing.assert_array_equal(env.unwrapped.state, before)  # nothing was executed
+    stats = find_monitor(env).stats
+    assert (stats.steps, stats.executed_steps, stats.non_finite_actions, stats.violating_steps) == (1, 0, 1, 1)
+    assert stats.first_violations[0].margin == np.inf
+
+
+class _States(gym.Env):
+    """Observations given by ``reset(options={"obs": ...})``; every step ends the episode."""
+
+    def __init__(self, spec):
+        self.observation_space = gym.spaces.Box(spec.obs_low.astype(np.float32), spec.obs_high.astype(np.float32))
+        self.action_space = gym.spaces.Box(spec.act_low.astype(np.float32), spec.act_high.astype(np.float32))
+        self._obs = np.zeros(spec.obs_dim, np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        self._obs = np.asarray(options["obs"], np.float32)
+        return self._obs.copy(), {}
+
+    def step(self, action):
+        return self._obs.copy(), 0.0, True, False, {}
+
+
+def _plant_compiler_bug(monkeypatch, spec, wrong_at):
+    """The compiled evaluator (what wrapper and monitor both call) is wrong where ``wrong_at(obs)``."""
+    original = spec.bounds
+
+    def compiled(obs):
+        low, high = original(obs)
+        return (low, high - 0.25 * (high - low)) if wrong_at(np.asarray(obs, np.float64)) else (low, high)
+
+    monkeypatch.setattr(spec, "bounds", compiled)
+
+
+def test_sampled_reference_catches_a_compiler_bug_the_monitor_cannot(monkeypatch):
+    """Wrapper and monitor share the compiled evaluator: a bug there gives 0 violations; the sampled
+    symbolic reference (on by default in make_env) counts the disagreements."""
+    from sdab_verify.wrappers import REFERENCE_RATE
+
+    spec = load("pendulum-stabilize")
+    _plant_compiler_bug(monkeypatch, spec, lambda obs: True)
+    env = make_env(spec, "lin")
+    rng = np.random.default_rng(0)
+    _rollout(env, 1000, rng)  # asserts executed actions inside the (wrong) bounds
+    stats = find_monitor(env).stats
+    assert stats.violations == 0, "the planted bug is invisible to the bounds check"
+    assert stats.reference_checks >= REFERENCE_RATE * stats.steps
+    assert stats.reference_disagreements > 0
+    off = make_env(spec, "lin", reference=False)
+    _rollout(off, 200, rng)
+    assert find_monitor(off).stats.reference_checks == 0
+
+
+def test_every_step_near_a_switching_threshold_is_cross_checked(monkeypatch):
+    """A bug only at a case boundary (a `>=` printed as `>`): the 1 % sample misses it, the threshold check not."""
+    from sdab_verify.wrappers import BoundsMonitor
+
+    spec = load("pendulum-stabilize")
+    _plant_compiler_bug(monkeypatch, spec, lambda obs: obs[1] == 0.0)  # sin_theta is a switching expression
+    rng = np.random.default_rng(1)
+    states = [np.array([1.0, 0.0, 0.3]) if k % 10 == 0 else rng.uniform(spec.obs_low, spec.obs_high)
+              for k in range(200)]
+
+    def disagreements(**kwargs):
+        monitor = BoundsMonitor(_States(spec), spec, **kwargs)
+        for obs in states:
+            monitor.reset(options={"obs": obs})
+            monitor.step(np.zeros(1, np.float32))
+        return monitor.stats
+
+    sampled = disagreements(reference="sampled", reference_rate=0.0)  # thresholds only
+    assert sampled.reference_disagreements == 20 and sampled.reference_checks < 200
+    assert disagreements(reference=False).reference_disagreements == 0
+    assert disagreements(reference="sampled", reference_near=-1.0, reference_rate=0.0).reference_checks == 0
+
+
+def test_reference_sample_is_deterministic_and_near_the_rate():
+    from sdab_verify.wrappers import BoundsMonitor
+
+    spec = load("pendulum-stabilize")
+    a, b = (BoundsMonitor(_States(spec), spec, reference="sampled", reference_near=-1.0, reference_rate=0.05)
+            for _ in range(2))
+    for m in (a, b):
+        m.reset(options={"obs": np.ones(3)})
+    picks = [[m._reference_due(k) for k in range(4000)] for m in (a, b)]
+    assert picks[0] == picks[1] and 150 <= sum(picks[0]) <= 250
