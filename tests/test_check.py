@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sdab_verify import check as chk
+from sdab_verify.check import lp as chk_lp
 from sdab_verify.spec import load
 
 
@@ -228,19 +229,19 @@ def test_certificate_checker_rejects_a_wrong_dual_and_accepts_the_right_one():
          [Fraction(-1), Fraction(0)], [Fraction(0), Fraction(1)], [Fraction(0), Fraction(-1)]]
     h = [Fraction(0), Fraction(0), Fraction(1), Fraction(0), Fraction(1), Fraction(1)]
     good = [Fraction(1), Fraction(1), 0, 0, 0, 0]
-    assert chk._verify(M, h, good, [Fraction(0), Fraction(1)], strict_objective=False)
+    assert chk_lp._verify(M, h, good, [Fraction(0), Fraction(1)], strict_objective=False)
     wrong = [Fraction(1), Fraction(1, 2), 0, 0, 0, 0]      # Mᵀy != e_t
-    assert not chk._verify(M, h, wrong, [Fraction(0), Fraction(1)], strict_objective=False)
+    assert not chk_lp._verify(M, h, wrong, [Fraction(0), Fraction(1)], strict_objective=False)
     negative = [Fraction(1), Fraction(1), 0, 0, Fraction(-1), Fraction(1)]  # y >= 0 violated
-    assert not chk._verify(M, h, negative, [Fraction(0), Fraction(1)], strict_objective=False)
-    assert chk._check_bound_certificate(M, h, np.array([1.0, 1.0, 0, 0, 0, 0]), 1)
+    assert not chk_lp._verify(M, h, negative, [Fraction(0), Fraction(1)], strict_objective=False)
+    assert chk_lp._check_bound_certificate(M, h, np.array([1.0, 1.0, 0, 0, 0, 0]), 1)
     # if x > 0 were allowed (drop x <= 0), no certificate exists: a float dual cannot fake one
-    assert not chk._check_bound_certificate(M[:1] + M[2:], h[:1] + h[2:], np.array([1.0, 0, 0, 0, 0]), 1)
+    assert not chk_lp._check_bound_certificate(M[:1] + M[2:], h[:1] + h[2:], np.array([1.0, 0, 0, 0, 0]), 1)
 
 
 def test_lp_failure_of_the_certificate_falls_back_to_exact_z3(tmp_path, monkeypatch):
-    monkeypatch.setattr(chk, "_check_bound_certificate", lambda *a: False)
-    monkeypatch.setattr(chk, "_check_farkas_certificate", lambda *a: False)
+    monkeypatch.setattr(chk_lp, "_check_bound_certificate", lambda *a: False)
+    monkeypatch.setattr(chk_lp, "_check_farkas_certificate", lambda *a: False)
     path = _spec_file(tmp_path, BOX_2D, """
     SPEC = Spec(name="lp-fallback", lower=[(x + y) / 4], upper=[(1 + 2 * x) / 4], **COMMON)
     """)

@@ -1,0 +1,62 @@
+"""Per-spec symbolic context: symbols, the box, caches of affine forms, feasibility and proved goals."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from typing import Any
+
+from sdab_verify.check.forms import _Atom, _linear_form
+from sdab_verify.check.lp import _LPSolver
+
+
+class _Context:
+    """Per-spec symbolic context: symbols, the box, caches."""
+
+    def __init__(self, spec: Any) -> None:
+        self.spec = spec
+        self.symbols = tuple(spec.symbols)
+        self.n = len(self.symbols)
+        self.box_low = [Fraction(float(v)) for v in spec.obs_low]
+        self.box_high = [Fraction(float(v)) for v in spec.obs_high]
+        self._affine_cache: dict[Any, Any] = {}
+        self._feasible_cache: dict[frozenset, bool | None] = {}
+        self.lp = _LPSolver(self.n)
+        self.stats = {"lp": 0, "z3": 0, "interval": 0}
+        self.proved_goals: set = set()
+
+    def affine(self, expr: Any) -> tuple[tuple[Fraction, ...], Fraction] | None:
+        if expr not in self._affine_cache:
+            self._affine_cache[expr] = _linear_form(expr, self.symbols)
+        return self._affine_cache[expr]
+
+    def atom(self, expr: Any, strict: bool) -> _Atom:
+        import sympy as sp
+
+        expr = sp.expand(expr) if expr.is_polynomial(*self.symbols) else expr
+        return _Atom(expr, strict, self.affine(expr))
+
+    # -- relations -> atoms (DNF) -----------------------------------------------------------
+    def relational(self, rel: Any, negate: bool) -> list[list[_Atom]]:
+        """DNF (list of conjunctions) of a relational atom or its negation."""
+        d = rel.lhs - rel.rhs
+        kind = type(rel).__name__
+        if negate:
+            kind = {
+                "StrictLessThan": "GreaterThan",
+                "LessThan": "StrictGreaterThan",
+                "StrictGreaterThan": "LessThan",
+                "GreaterThan": "StrictLessThan",
+                "Equality": "Unequality",
+                "Unequality": "Equality",
+            }[kind]
+        if kind == "StrictLessThan":
+            return [[self.atom(d, True)]]
+        if kind == "LessThan":
+            return [[self.atom(d, False)]]
+        if kind == "StrictGreaterThan":
+            return [[self.atom(-d, True)]]
+        if kind == "GreaterThan":
+            return [[self.atom(-d, False)]]
+        if kind == "Equality":
+            return [[self.atom(d, False), self.atom(-d, False)]]
+        return [[self.atom(d, True)], [self.atom(-d, True)]]

@@ -1,0 +1,138 @@
+"""The public entry points :func:`check` and :func:`check_all`."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from sdab_verify.check.context import _Context
+from sdab_verify.check.falsify import _falsify
+from sdab_verify.check.goals import _GoalSolver, _obligation_goals
+from sdab_verify.check.obligations import _key, _Obligation, _obligations
+from sdab_verify.check.results import CheckResult, ObligationResult
+from sdab_verify.errors import SdabError
+from sdab_verify.vocab import RESCALERS
+
+
+def check(
+    spec: Any,
+    rescale: str | None = None,
+    *,
+    seed: int = 0,
+    falsify: bool = True,
+    z3_timeout_ms: int = 5000,
+    region_budget: int = 2000,
+    time_budget: float = 10.0,
+    _shared: dict | None = None,
+) -> CheckResult:
+    """Prove or refute a spec's obligations for every state of its declared domain.
+
+    :param spec: a loaded spec, a shipped name, or a path ``file.py[:NAME]``.
+    :param rescale: ``lin`` | ``pwl`` | ``hyp`` | ``clip``, or None for the obligations of all four
+        (anchor obligations then named ``anchor-feasible-pwl[d]`` / ``anchor-feasible-hyp[d]``).
+    :param seed: seed of the falsifier (random and hypothesis states).
+    :param falsify: run the falsifier first (counterexamples fast, and a cross-check of proofs).
+    :param z3_timeout_ms: per-query z3 time limit; a timeout gives ``unknown``.
+    :param region_budget: split nodes per piecewise-affine goal before z3 takes over the goal.
+    :param time_budget: seconds per obligation; when spent, the verdict is ``unknown``.
+    :param _shared: a dict reused across calls for the *same* spec (``check_all``): falsification
+        and verdicts of obligations that several rescalers share are computed once.
+    :returns: a :class:`CheckResult` (``exit_code`` 0 when every obligation is proved).
+    :raises SdabError: unknown rescaler; :class:`SpecError` for a malformed spec.
+    """
+    from sdab_verify.spec import load
+
+    if rescale is not None and rescale not in RESCALERS:
+        raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(RESCALERS)}")
+    start = time.perf_counter()
+    spec = load(spec)
+    obligations = _obligations(spec, rescale)
+    shared = _shared if _shared is not None else {}
+    falsified: dict = shared.setdefault("falsified", {})
+    if falsify:
+        # with a shared cache, falsify every rescaler's obligations in one pass (one set of states)
+        pool = (
+            obligations
+            if _shared is None
+            else list({_key(ob): ob for r in RESCALERS for ob in _obligations(spec, r)}.values())
+        )
+        todo = [ob for ob in pool if _key(ob) not in falsified]
+        found = _falsify(spec, todo, seed=seed) if todo else {}
+        falsified.update({_key(ob): found.get(_key(ob)) for ob in todo})
+    ctx = shared.setdefault("ctx", _Context(spec))
+    done: dict = shared.setdefault("results", {})
+    results = []
+    defined_dims: set[int] = set()
+    for ob in obligations:  # well-defined[d] comes first: once proved, the rest may assume it
+        t0 = time.perf_counter()
+        if _key(ob) not in done:
+            found = {_key(ob): falsified[_key(ob)]} if falsify and falsified.get(_key(ob)) else {}
+            done[_key(ob)] = _check_one(
+                spec,
+                ob,
+                ctx,
+                found,
+                z3_timeout_ms,
+                region_budget,
+                assume_defined=ob.dim in defined_dims,
+                time_budget=time_budget,
+            )
+        result = dataclasses.replace(done[_key(ob)], name=ob.name, seconds=time.perf_counter() - t0)
+        if ob.kind == "well-defined" and result.verdict == "proved":
+            defined_dims.add(ob.dim)
+        elif ob.kind != "well-defined" and ob.dim not in defined_dims and result.verdict == "proved":
+            result.reason = f"holds wherever the bounds are defined; see well-defined[{ob.dim}]"
+        results.append(result)
+    return CheckResult(spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash)
+
+
+def _check_one(
+    spec: Any,
+    ob: _Obligation,
+    ctx: _Context,
+    falsified: dict,
+    z3_timeout_ms: int,
+    budget: int,
+    assume_defined: bool = False,
+    time_budget: float = 10.0,
+) -> ObligationResult:
+    if ob.kind.startswith("anchor") and spec.anchor_exprs is None:
+        return ObligationResult(
+            ob.name, "unknown", "none", reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim"
+        )
+    if _key(ob) in falsified:
+        cex = falsified[_key(ob)]
+        return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
+    solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
+    solver.assume_defined = assume_defined and ob.kind != "well-defined"
+    solver.time_budget = time_budget
+    solver.deadline = time.perf_counter() + time_budget
+    status, info = solver.any_of(_obligation_goals(ob, spec))
+    if status == "cex":
+        return ObligationResult(ob.name, "counterexample", info["found_by"], info, regions=solver.regions)
+    if status == "unknown":
+        return ObligationResult(
+            ob.name, "unknown", ", ".join(sorted(solver.methods)) or "none", reason=str(info), regions=solver.regions
+        )
+    method = ", ".join(sorted(solver.methods)) or "exact decomposition (no case can violate; no solver needed)"
+    return ObligationResult(ob.name, "proved", method, regions=solver.regions)
+
+
+def shipped_specs() -> list[str]:
+    """Every shipped spec, corrected and as printed."""
+    from sdab_verify.spec import names
+
+    return names(include_as_printed=True)
+
+
+def check_all(
+    specs: Sequence[str] | None = None, rescalers: Sequence[str] = RESCALERS, seed: int = 0
+) -> list[CheckResult]:
+    """Check every spec x rescaler; obligations that rescalers share are decided once per spec."""
+    results = []
+    for name in specs or shipped_specs():
+        shared: dict = {}
+        results += [check(name, r, seed=seed, _shared=shared) for r in rescalers]
+    return results

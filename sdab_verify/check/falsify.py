@@ -1,0 +1,330 @@
+"""The falsifier and the confirmation of witnesses on real states with the compiled evaluator."""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+from collections.abc import Sequence
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+
+from sdab_verify.check.context import _Context
+from sdab_verify.check.forms import _frac, _linear_form
+from sdab_verify.check.obligations import _key, _Obligation, _violated, _violation_text
+
+
+class _Relations:
+    """The spec's relations compiled for projection of points onto them."""
+
+    def __init__(self, spec: Any) -> None:
+        from sdab_verify.spec import _compile
+
+        self.exprs = list(spec.relations)
+        self.symbols = spec.symbols
+        self.fns = [_compile([e], self.symbols, "numpy") for e in self.exprs]
+        self.vars = [sorted(self.symbols.index(s) for s in e.free_symbols) for e in self.exprs]
+
+    def value(self, k: int, X: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.fns[k](*X.T)[0], (len(X),)).astype(float)
+
+    def residual(self, X: np.ndarray) -> np.ndarray:
+        if not self.exprs:
+            return np.zeros(len(X))
+        with np.errstate(all="ignore"):
+            return np.max(np.abs(np.stack([self.value(k, X) for k in range(len(self.exprs))])), axis=0)
+
+    def project(self, X: np.ndarray, keep: set[int]) -> list[np.ndarray]:
+        """Projections of the rows of X onto all relations: each relation moves one coordinate
+        (not a kept one, and not one another relation moves); a few choices of coordinates."""
+        if not self.exprs:
+            return [X]
+        out = []
+        for choice in range(2):
+            moved: list[int] = []
+            for k in range(len(self.exprs)):
+                free = (
+                    [v for v in self.vars[k] if v not in keep and v not in moved]
+                    or [v for v in self.vars[k] if v not in moved]
+                    or self.vars[k]
+                )
+                moved.append(free[-1] if choice == 0 else free[0])
+            P = X.copy()
+            for _ in range(2):  # Gauss-Seidel sweeps for coupled relations
+                for k, v in enumerate(moved):
+                    P = _newton(lambda Z, k=k: self.value(k, Z), P, v, tol=1e-12)
+            out.append(P)
+        return out
+
+
+def _real_states(spec: Any, X: np.ndarray, keep: set[int], relations: _Relations | None = None) -> np.ndarray:
+    """Rows of X (and projections of them) that are real states: in the box, relations hold."""
+    relations = relations or _Relations(spec)
+    candidates = [X] if not spec.relations else relations.project(X, keep)
+    out = []
+    for C in candidates:
+        ok = np.all(np.isfinite(C), axis=1) & np.all(C >= spec.obs_low, axis=1) & np.all(C <= spec.obs_high, axis=1)
+        if spec.relations:
+            ok &= relations.residual(C) <= 1e-12
+        out.append(C[ok])
+    return np.concatenate(out) if out else np.zeros((0, spec.obs_dim))
+
+
+def _confirm(
+    spec: Any, ob: _Obligation, points: Sequence[np.ndarray], ctx: _Context | None, keep: set[int] = frozenset()
+) -> dict | None:
+    """Re-evaluate candidate points (plus small snaps/projections) with the compiled evaluator."""
+    X = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    variants = [X, _snapped(X)]
+    for V in variants:
+        R = _real_states(spec, np.clip(V, spec.obs_low, spec.obs_high), set(keep))
+        cex = _first_violation(spec, ob, R)
+        if cex is not None:
+            return cex
+    return None
+
+
+def _snapped(X: np.ndarray) -> np.ndarray:
+    """Snap coordinates to nearby short rationals (LP vertices sit on thresholds like 0.3, 0)."""
+    out = X.copy()
+    for idx, v in np.ndenumerate(X):
+        if np.isfinite(v):
+            out[idx] = float(Fraction(float(v)).limit_denominator(10**6))
+    return out
+
+
+def _first_violation(spec: Any, ob: _Obligation, R: np.ndarray) -> dict | None:
+    if len(R) == 0:
+        return None
+    lo, hi = spec.evaluate_unguarded(R)
+    a0 = spec.anchor_unguarded(R)
+    mask = _violated(ob, spec, lo, hi, a0)
+    if not mask.any():
+        return None
+    i = int(np.argmax(mask))
+    return _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
+
+
+def _counterexample(
+    spec: Any, ob: _Obligation, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None
+) -> dict:
+    d = ob.dim
+    a = None if a0 is None else float(a0[d])
+    return {
+        "obs": {n: float(v) for n, v in zip(spec.obs_names, x)},
+        "obs_vector": [float(v) for v in x],
+        "a_low": [float(v) for v in lo],
+        "a_high": [float(v) for v in hi],
+        "anchor": None if a0 is None else [float(v) for v in a0],
+        "violation": _violation_text(ob, spec, float(lo[d]), float(hi[d]), a if ob.anchored else None),
+        "confirmed_by": "compiled evaluator",
+        "exact": _exact_recheck(spec, ob, x),
+    }
+
+
+def _exact_recheck(spec: Any, ob: _Obligation, x: np.ndarray) -> str:
+    """Re-evaluate the violation in exact rational arithmetic at the float state."""
+    import sympy as sp
+
+    subs = {s: sp.Rational(float(v)) for s, v in zip(spec.symbols, x)}
+    d = ob.dim
+    try:
+        l = spec.lower[d].xreplace(subs)
+        h = spec.upper[d].xreplace(subs)
+        a = spec.anchor_exprs[d].xreplace(subs) if spec.anchor_exprs is not None else None
+        vals = [v for v in (l, h, a) if v is not None]
+        if ob.kind == "well-defined":
+            ok = all(v.is_real and v.is_finite for v in vals)
+            return (
+                "also violated in exact arithmetic" if not ok else "holds in exact arithmetic: a floating-point effect"
+            )
+        if not all(v.is_Rational for v in vals):
+            return "not decidable exactly at this point"
+        L, H = _frac(l), _frac(h)
+        A = _frac(a) if a is not None else None
+        if ob.kind == "non-empty":
+            bad = L > H
+        elif ob.kind == "inside-action-space":
+            bad = L < Fraction(float(spec.act_low[d])) or H > Fraction(float(spec.act_high[d]))
+        elif ob.kind == "anchor-pwl":
+            bad = not (L <= A <= H)
+        else:
+            bad = not ((L < A < H) or (L == A == H))
+        return "also violated in exact arithmetic" if bad else "holds in exact arithmetic: a floating-point effect"
+    except (TypeError, ValueError, AttributeError):
+        return "not decidable exactly at this point"
+
+
+def _thresholds(spec: Any) -> list[Any]:
+    """Expressions g whose zero set is a switching point: predicates, Min/Max ties, sqrt/denominator zeros."""
+    from sdab_verify.spec import switching_expressions
+
+    return switching_expressions(spec, domain_zeros=True)
+
+
+def _threshold_points(
+    spec: Any, rng: np.random.Generator, per_threshold: int = 16, max_nonaffine: int = 40, max_corners: int = 6000
+) -> tuple[list, list, dict]:
+    """Points on and one ulp beside every threshold (moving one coordinate), plus corners of
+    pairs of single-variable thresholds. Returns (blocks, kept coordinates, threshold values)."""
+
+    blocks, keeps = [], []
+    values: dict[int, set[float]] = {}
+    nonaffine = 0
+    for g in _thresholds(spec):
+        form = _linear_form(g, spec.symbols)
+        affine = form is not None
+        if not affine:
+            nonaffine += 1
+            if nonaffine > max_nonaffine:
+                continue
+        syms = sorted(g.free_symbols, key=lambda s_: s_.name)
+        for s in syms if len(syms) <= 3 else list(rng.choice(syms, 3, replace=False)):
+            v = spec.symbols.index(s)
+            base = _uniform(spec, rng, per_threshold)
+            root = _affine_root(form, v, base) if affine else _solve_along(spec, g, s, v, base)
+            if root is None or not np.isfinite(root).any():
+                continue
+            ok = np.isfinite(root)
+            for shifted in (root, np.nextafter(root, -np.inf), np.nextafter(root, np.inf)):
+                block = base[ok].copy()
+                block[:, v] = shifted[ok]
+                blocks.append(block)
+                keeps.append({v})
+            if len(syms) == 1:
+                r = float(root[ok][0])
+                values.setdefault(v, set()).update({r, float(np.nextafter(r, -np.inf)), float(np.nextafter(r, np.inf))})
+    pairs = list(itertools.combinations(sorted(values), 2))
+    rng.shuffle(pairs)
+    budget = max_corners
+    for v, w in pairs:
+        combos = list(itertools.product(sorted(values[v]), sorted(values[w])))
+        if budget < len(combos):
+            break
+        budget -= len(combos)
+        block = _uniform(spec, rng, len(combos))
+        block[:, v] = [c[0] for c in combos]
+        block[:, w] = [c[1] for c in combos]
+        blocks.append(block)
+        keeps.append({v, w})
+    return blocks, keeps, {v: sorted(vals) for v, vals in values.items()}
+
+
+def _affine_root(form: tuple, v: int, base: np.ndarray) -> np.ndarray | None:
+    """Root of the affine threshold along coordinate v for each base row."""
+    coeffs = np.array([float(c) for c in form[0]])
+    const = float(form[1])
+    if coeffs[v] == 0:
+        return None
+    others = base @ coeffs - base[:, v] * coeffs[v]
+    return -(const + others) / coeffs[v]
+
+
+def _solve_along(spec: Any, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
+    """Roots of a nonlinear threshold g along coordinate v for each base row (secant Newton)."""
+    from sdab_verify.spec import _compile
+
+    try:
+        fn = _compile([g], spec.symbols, "numpy")
+    except (ValueError, TypeError):
+        return None
+    return _newton(lambda X: np.broadcast_to(fn(*X.T)[0], (len(X),)).astype(float), base.copy(), v)[:, v]
+
+
+def _newton(f: Any, X: np.ndarray, v: int, iterations: int = 30, tol: float = 1e-9) -> np.ndarray:
+    """Move coordinate v of each row of X to a zero of f (numerical derivative); NaN where not."""
+    with np.errstate(all="ignore"):
+        for _ in range(iterations):
+            G = f(X)
+            h = 1e-7 * np.maximum(1.0, np.abs(X[:, v]))
+            Xh = X.copy()
+            Xh[:, v] += h
+            D = (f(Xh) - G) / h
+            step = np.where((D != 0) & np.isfinite(G), G / np.where(D != 0, D, 1.0), 0.0)
+            X[:, v] = X[:, v] - step
+            if np.all(np.abs(step) <= 1e-15 * np.maximum(1.0, np.abs(X[:, v]))):
+                break
+        G = f(X)
+    X[~(np.abs(G) < tol), v] = np.nan
+    return X
+
+
+def _uniform(spec: Any, rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
+
+
+def _falsify(
+    spec: Any,
+    obligations: Sequence[_Obligation],
+    *,
+    seed: int = 0,
+    n_random: int = 20000,
+    hypothesis_examples: int = 150,
+) -> dict[str, dict]:
+    """First counterexample per obligation from random, threshold and hypothesis states."""
+    rng = np.random.default_rng(seed)
+    relations = _Relations(spec)
+    # base points per threshold: fewer in high dimensions, where there are many thresholds
+    blocks, keeps, values = _threshold_points(spec, rng, per_threshold=max(6, min(16, 400 // spec.obs_dim)))
+    found: dict[str, dict] = {}
+
+    def scan(X: np.ndarray, keep: set[int], label: str) -> None:
+        R = _real_states(spec, np.clip(X, spec.obs_low, spec.obs_high), keep, relations)
+        if len(R) == 0:
+            return
+        lo, hi = spec.evaluate_unguarded(R)
+        a0 = spec.anchor_unguarded(R)
+        for ob in obligations:
+            if _key(ob) in found:
+                continue
+            mask = _violated(ob, spec, lo, hi, a0)
+            if mask.any():
+                i = int(np.argmax(mask))
+                cex = _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
+                cex["found_by"] = label
+                found[_key(ob)] = cex
+
+    groups: dict[frozenset, list[np.ndarray]] = {}
+    related = {v for vs in relations.vars for v in vs}
+    for block, keep in zip(blocks, keeps):  # one projection + evaluation per kept-coordinate set
+        groups.setdefault(frozenset(keep & related), []).append(block)
+    for keep, group in groups.items():
+        scan(np.concatenate(group), set(keep), "threshold points")
+    scan(_uniform(spec, rng, n_random), set(), "random states")
+    examples = min(hypothesis_examples, max(30, 3000 // spec.obs_dim))  # hypothesis is slow per dim
+    if examples and len(found) < len(obligations):
+        _hypothesis_search(spec, obligations, values, examples, seed, scan)
+    return found
+
+
+def _hypothesis_search(spec, obligations, values, examples: int, seed: int, scan) -> None:
+    """A hypothesis search over the box, biased to threshold values; violations go to ``scan``."""
+    try:
+        from hypothesis import HealthCheck, Phase, find, settings
+        from hypothesis import strategies as st
+        from hypothesis.errors import NoSuchExample
+    except ImportError:  # pragma: no cover - a declared dependency
+        return
+    coords = []
+    for i in range(spec.obs_dim):
+        floats = st.floats(float(spec.obs_low[i]), float(spec.obs_high[i]), allow_nan=False)
+        coords.append(st.one_of(floats, st.sampled_from(values[i])) if values.get(i) else floats)
+    batch: list[list[float]] = []
+
+    def collect(point: tuple) -> bool:
+        batch.append(list(point))
+        return False
+
+    config = settings(
+        max_examples=examples,
+        database=None,
+        deadline=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+        derandomize=True,
+    )
+    with contextlib.suppress(NoSuchExample):
+        find(st.tuples(*coords), collect, settings=config)
+    if batch:
+        scan(np.array(batch, dtype=np.float64), set(), "hypothesis search")

@@ -1,0 +1,439 @@
+"""The goal solver: an obligation's violation as goals, decided by exact decomposition, regions + LP, or z3."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sdab_verify.check.context import _Context
+from sdab_verify.check.falsify import _confirm
+from sdab_verify.check.forms import _UNDEF, _Atom, _sp, _undefined_value
+from sdab_verify.check.lp import _decide_affine, _single_variable
+from sdab_verify.check.obligations import _Obligation
+from sdab_verify.check.regions import (
+    _Budget,
+    _leaf_atoms,
+    _Region,
+    _RegionSplitter,
+    _subs,
+)
+from sdab_verify.check.z3enc import _z3_decide
+
+
+def _push(D: Any, kind: Any) -> Any:
+    """Rewrite D exactly so that a ``kind`` (sp.Min or sp.Max) sits on top, if one is reachable
+    through + and constant factors: X + r -> X's args + r, c·X -> c·X's args (c < 0 swaps
+    Min and Max). Returns D unchanged otherwise."""
+    import sympy as sp
+
+    if isinstance(D, kind):
+        return D
+    if D.is_Add:
+        args = list(D.args)
+        for i, a in enumerate(args):
+            a2 = _push(a, kind)
+            if isinstance(a2, kind):
+                rest = sp.Add(*(args[:i] + args[i + 1 :]))
+                return kind(*[v + rest for v in a2.args], evaluate=False)
+        return D
+    if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational and D.args[0] != 0:
+        c, X = D.args
+        inner = kind if c > 0 else (sp.Max if kind is sp.Min else sp.Min)
+        X2 = _push(X, inner)
+        if isinstance(X2, inner):
+            return kind(*[c * v for v in X2.args], evaluate=False)
+    return D
+
+
+def _top_piecewise(D: Any) -> Any:
+    """A Piecewise reachable from D through + and constant factors only (or None)."""
+    import sympy as sp
+
+    if isinstance(D, sp.Piecewise):
+        return D
+    if D.is_Add:
+        for a in D.args:
+            found = _top_piecewise(a)
+            if found is not None:
+                return found
+    if D.is_Mul and len(D.args) == 2 and D.args[0].is_Rational:
+        return _top_piecewise(D.args[1])
+    return None
+
+
+def _is_pwa(e: Any, ctx: _Context, cache: dict) -> bool:
+    """Piecewise affine: built from + , constant ·, Min, Max, Abs, Piecewise with PWA conditions."""
+    import sympy as sp
+
+    if e in cache:
+        return cache[e]
+    if e.is_Atom:
+        ok = e.is_Symbol or e.is_Rational or e is sp.nan or e in (sp.S.true, sp.S.false)
+    elif e.is_Add or isinstance(e, (sp.Min, sp.Max, sp.Abs, sp.And, sp.Or, sp.Not)):
+        ok = all(_is_pwa(a, ctx, cache) for a in e.args)
+    elif e.is_Mul:
+        ok = sum(1 for a in e.args if not a.is_Rational) <= 1 and all(_is_pwa(a, ctx, cache) for a in e.args)
+    elif isinstance(e, sp.Piecewise):
+        ok = all(_is_pwa(v, ctx, cache) and _is_pwa(c, ctx, cache) for v, c in e.args)
+    elif e.is_Relational:
+        ok = _is_pwa(e.lhs, ctx, cache) and _is_pwa(e.rhs, ctx, cache)
+    else:
+        ok = False
+    cache[e] = ok
+    return ok
+
+
+@dataclass(frozen=True)
+class _Goal:
+    """Find a state with all guards true, every ``D op 0`` (op in <, <=, ==) and the context
+    expressions defined -- or, when ``undefined`` is set, a state where it is undefined."""
+
+    guards: tuple = ()
+    rels: tuple = ()
+    context: tuple = ()
+    undefined: Any = None
+
+
+def _obligation_goals(ob: _Obligation, spec: Any) -> list[_Goal]:
+    """The obligation's violation as a disjunction of goals."""
+    import sympy as sp
+
+    d = ob.dim
+    l, h = spec.lower[d], spec.upper[d]
+    a = spec.anchor_exprs[d] if spec.anchor_exprs is not None else None
+    if ob.kind == "well-defined":
+        exprs = [l, h] + ([a] if (ob.anchored and a is not None) else [])
+        return [_Goal(undefined=e) for e in exprs]
+    if ob.kind == "non-empty":
+        return [_Goal(rels=((h - l, "<"),))]
+    if ob.kind == "inside-action-space":
+        lo, hi = sp.Rational(float(spec.act_low[d])), sp.Rational(float(spec.act_high[d]))
+        return [_Goal(rels=((l - lo, "<"),)), _Goal(rels=((hi - h, "<"),))]
+    ctx_ = (l, h, a)
+    if ob.kind == "anchor-pwl":
+        return [_Goal(rels=((a - l, "<"),), context=ctx_), _Goal(rels=((h - a, "<"),), context=ctx_)]
+    return [
+        _Goal(rels=((a - l, "<"),), context=ctx_),
+        _Goal(rels=((h - a, "<"),), context=ctx_),
+        _Goal(rels=((l - a, "=="), (a - h, "<")), context=ctx_),
+        _Goal(rels=((h - a, "=="), (l - a, "<")), context=ctx_),
+    ]
+
+
+class _GoalSolver:
+    """Decides goals exactly: monotone / case decomposition first (Min, Max, Piecewise on top of a
+    violation split into smaller goals, exactly), then a region split + exact LP for piecewise-
+    affine goals, z3 for the rest. Every witness is confirmed on the full obligation."""
+
+    def __init__(self, ctx: _Context, spec: Any, ob: _Obligation, z3_timeout_ms: int, budget: int) -> None:
+        self.ctx, self.spec, self.ob = ctx, spec, ob
+        self.z3_timeout_ms, self.budget = z3_timeout_ms, budget
+        self.methods: set[str] = set()
+        self.unknown: list[str] = []
+        self.regions = 0
+        self._memo: dict[_Goal, tuple[str, Any]] = {}
+        self._pwa: dict[Any, bool] = {}
+        #: set once well-defined is proved for this dim: definedness side conditions are vacuous
+        self.assume_defined = False
+        self.time_budget = 20.0
+        self.deadline = time.perf_counter() + self.time_budget
+
+    # -- combinators --------------------------------------------------------------------------
+    def any_of(self, goals: Sequence[_Goal]) -> tuple[str, Any]:
+        """OR: the first confirmed counterexample; proved iff every goal is proved."""
+        unknown = None
+        for g in goals:
+            status, info = self.solve(g)
+            if status == "cex":
+                return status, info
+            if status == "unknown":
+                unknown = unknown or info
+        return ("unknown", unknown) if unknown else ("proved", None)
+
+    def solve(self, goal: _Goal) -> tuple[str, Any]:
+        if time.perf_counter() > self.deadline:
+            return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
+        key = (goal, self.assume_defined)
+        if key in self.ctx.proved_goals:  # unsat does not depend on the obligation
+            return "proved", None
+        if goal not in self._memo:
+            self._memo[goal] = self._solve(goal)
+            if self._memo[goal][0] == "proved":
+                self.ctx.proved_goals.add(key)
+        return self._memo[goal]
+
+    def _solve(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        guards = tuple(g for g in goal.guards if g is not sp.S.true)
+        if any(g is sp.S.false for g in guards):
+            return "proved", None
+        rels = []
+        for D, op in goal.rels:
+            if D.is_Rational:  # decided without a solver
+                if not {"<": D < 0, "<=": D <= 0, "==": D == 0}[op]:
+                    return "proved", None
+                continue
+            rels.append((D, op))
+        context = () if self.assume_defined else goal.context
+        goal = _Goal(guards, tuple(rels), context, goal.undefined)
+        if goal.undefined is None and not rels:
+            return self.direct(goal)
+        if goal.undefined is not None:
+            return self._undefined(goal)
+        return self._violation(goal)
+
+    # -- definedness --------------------------------------------------------------------------
+    def _undefined(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        e, guards = goal.undefined, goal.guards
+        if _undefined_value(e):
+            return self.direct(_Goal(guards, (), ()))
+        if e.is_Atom:
+            return "proved", None
+        subs: list[_Goal] = []
+        if isinstance(e, sp.Piecewise):
+            previous: list = []
+            for v, c in e.args:
+                subs += [
+                    _Goal(guards + tuple(sp.Not(p) for p in previous), undefined=side)
+                    for rel in c.atoms(sp.core.relational.Relational)
+                    for side in (rel.lhs, rel.rhs)
+                    if not side.is_Atom
+                ]
+                subs.append(_Goal(guards + tuple(sp.Not(p) for p in previous) + (c,), undefined=v))
+                previous.append(c)
+                if c is sp.S.true:
+                    break
+            else:
+                subs.append(_Goal(guards + tuple(sp.Not(p) for p in previous), undefined=_UNDEF))
+            return self.any_of(subs)
+        subs = [_Goal(guards, undefined=a) for a in e.args if not a.is_Atom or _undefined_value(a)]
+        if e.is_Pow and not (e.exp.is_Integer and e.exp > 0):
+            if e.exp.is_Integer:
+                subs.append(_Goal(guards, ((e.base, "=="),)))
+            elif not e.exp.is_Rational or e.exp.q % 2 == 0:
+                subs.append(_Goal(guards, ((e.base, "<" if e.exp > 0 else "<="),)))
+        elif isinstance(e, sp.log):
+            subs.append(_Goal(guards, ((e.args[0], "<="),)))
+        elif isinstance(e, sp.Function) and type(e).__name__ not in (
+            "Abs",
+            "Min",
+            "Max",
+            "sign",
+            "floor",
+            "ceiling",
+            "exp",
+            "sin",
+            "cos",
+            "tanh",
+            "atan",
+        ):
+            return "unknown", f"definedness of {type(e).__name__} is not modelled"
+        return self.any_of(subs)
+
+    # -- violations -----------------------------------------------------------------------------
+    def _violation(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        exprs = self._exprs(goal)
+        if all(e is None or _is_pwa(e, self.ctx, self._pwa) for e in exprs):
+            result = self._by_regions(goal, exprs)  # small piecewise-affine goals: split at once
+            if result is not None:
+                return result
+        rels = list(goal.rels)
+        if len(rels) > 1:  # refute by the piecewise-affine part alone first (cheap, exact)
+            pwa = tuple(r for r in rels if _is_pwa(r[0], self.ctx, self._pwa))
+            if pwa and len(pwa) < len(rels):
+                pwa_guards = tuple(g for g in goal.guards if _is_pwa(g, self.ctx, self._pwa))
+                if self.solve(_Goal(pwa_guards, pwa, ()))[0] == "proved":
+                    return "proved", None
+        # 1. AND: Max(d_i) < 0 iff every d_i < 0 -- more conjuncts, no branching
+        for k, ((_D, op), P) in enumerate(zip(rels, [_push(D, sp.Max) for D, _ in rels])):
+            if isinstance(P, sp.Max) and op != "==":
+                others = rels[:k] + rels[k + 1 :]
+                return self.solve(_Goal(goal.guards, tuple(others + [(a, op) for a in P.args]), goal.context))
+        # 2. OR over the cases of a Piecewise on top of a violation (substituted everywhere)
+        for D, _ in rels:
+            node = _top_piecewise(D)
+            if node is not None:
+                return self.any_of(self._piecewise_cases(goal, node))
+        # 3. Min(d_i) = 0 iff some d_i = 0 and every d_j >= 0 (Max: every d_j <= 0)
+        for k, ((_D, op), P) in enumerate(zip(rels, [_push(_push(D, sp.Min), sp.Max) for D, _ in rels])):
+            if isinstance(P, (sp.Min, sp.Max)) and op == "==":
+                others = rels[:k] + rels[k + 1 :]
+                sign = -1 if isinstance(P, sp.Min) else 1
+                return self.any_of(
+                    [
+                        _Goal(
+                            goal.guards,
+                            tuple(others + [(a, "==")] + [(sign * b, "<=") for b in P.args if b is not a]),
+                            goal.context,
+                        )
+                        for a in P.args
+                    ]
+                )
+        # 4. OR: Min(d_i) < 0 iff some d_i < 0 (the other d_j must be defined)
+        for k, ((_D, op), P) in enumerate(zip(rels, [_push(D, sp.Min) for D, _ in rels])):
+            if isinstance(P, sp.Min) and op != "==":
+                others = rels[:k] + rels[k + 1 :]
+                return self.any_of(
+                    [
+                        _Goal(
+                            goal.guards,
+                            tuple(others + [(a, op)]),
+                            goal.context + tuple(b for b in P.args if b is not a),
+                        )
+                        for a in P.args
+                    ]
+                )
+        return self._conjunction(goal)
+
+    def _piecewise_cases(self, goal: _Goal, node: Any) -> list[_Goal]:
+        import sympy as sp
+
+        subs, previous = [], []
+        for v, c in node.args:
+            guard = goal.guards + tuple(sp.Not(p) for p in previous) + (c,)
+            mapping = {node: v}
+            mapping.update({a: sp.true for a in (c.args if isinstance(c, sp.And) else (c,)) if a.is_Relational})
+            for p in previous:
+                mapping.update({a: sp.false for a in (p.args if isinstance(p, sp.Or) else (p,)) if a.is_Relational})
+            previous.append(c)
+            if not _undefined_value(v):
+                rels = tuple((_subs(D, mapping), op) for D, op in goal.rels)
+                context = tuple(e if e is None else _subs(e, mapping) for e in goal.context)
+                subs.append(_Goal(guard, rels, context))
+            if c is sp.S.true:
+                break
+        return subs
+
+    def _conjunction(self, goal: _Goal) -> tuple[str, Any]:
+        """A conjunction is refuted as soon as a part of it is (sound, exact): first each
+        piecewise-affine conjunct, then all of them jointly (cheap, LP), then each other one,
+        and only then the whole goal."""
+        if len(goal.rels) > 1:
+            pwa = [r for r in goal.rels if _is_pwa(r[0], self.ctx, self._pwa)]
+            rest = sorted((r for r in goal.rels if r not in pwa), key=lambda r: _sp().count_ops(r[0]))
+            pwa_guards = tuple(g for g in goal.guards if _is_pwa(g, self.ctx, self._pwa))
+            parts = [(goal.guards, (r,)) for r in pwa]
+            if 1 < len(pwa) < len(goal.rels):
+                parts.append((pwa_guards, tuple(pwa)))  # fewer constraints: a sound relaxation
+            parts += [(goal.guards, (r,)) for r in rest]
+            for guards, rels in parts:
+                status, _ = self.solve(_Goal(guards, rels, goal.context))
+                if status == "proved":
+                    return "proved", None
+        return self.direct(goal)
+
+    # -- the exact deciders -----------------------------------------------------------------------
+    def _exprs(self, goal: _Goal) -> tuple:
+        """(guard indicator, the rels' D, the context): what a region split has to split."""
+        import sympy as sp
+
+        G = sp.And(*goal.guards) if goal.guards else sp.S.true
+        exprs = [sp.Piecewise((1, G), (0, True)) if G is not sp.S.true else sp.Integer(1)]
+        return tuple(exprs + [D for D, _ in goal.rels] + list(goal.context))
+
+    def direct(self, goal: _Goal) -> tuple[str, Any]:
+        import sympy as sp
+
+        exprs = self._exprs(goal)
+        if all(e is None or _is_pwa(e, self.ctx, self._pwa) for e in exprs):
+            result = self._by_regions(goal, exprs)
+            if result is not None:
+                return result
+        G = sp.And(*goal.guards) if goal.guards else sp.S.true
+        return self._by_z3(goal, G, atoms=())
+
+    def _by_regions(self, goal: _Goal, exprs: tuple) -> tuple[str, Any] | None:
+        splitter = _RegionSplitter(self.ctx, self.budget)
+        regions: list[_Region] = []
+        try:
+            for region in splitter.regions(exprs):
+                regions.append(region)
+        except _Budget:
+            return None  # too many regions: z3 decides the whole goal instead
+        self.regions += len(regions)
+        nrel = len(goal.rels)
+        unknown = None
+        for region in regions:
+            g, *rest = region.leaves
+            Ds, context = rest[:nrel], rest[nrel:]
+            if g == 0 or any(e is not None and _undefined_value(e) for e in list(Ds) + list(context)):
+                continue
+            atoms = region.atoms
+            for D, (_, op) in zip(Ds, goal.rels):
+                atoms = atoms + tuple(_leaf_atoms(self.ctx, [(D, {"<": "<0", "<=": "<=0", "==": "==0"}[op])])[0])
+            if g != 1 or any(a.affine is None for a in atoms):
+                status, info = self._by_z3(goal, _sp().S.true, atoms, extra=[] if g == 1 else [g])
+            else:
+                status, info = self._affine(goal, atoms)
+            if status == "cex":
+                return status, info
+            if status == "unknown":
+                unknown = unknown or info
+        return ("unknown", unknown) if unknown else ("proved", None)
+
+    def _affine(self, goal: _Goal, atoms: tuple[_Atom, ...]) -> tuple[str, Any]:
+        status, info = _decide_affine(atoms, self.ctx)
+        if status == "empty":
+            self.methods.add(info + (" (relations over-approximated by the box)" if self.spec.relations else ""))
+            return "proved", None
+        if status == "point":
+            cex = _confirm(self.spec, self.ob, [info], self.ctx, keep=_atom_vars(atoms, self.ctx))
+            if cex is not None:
+                cex["found_by"] = (
+                    "region witness ("
+                    + ("LP" if not all(_single_variable(a) for a in atoms) else "exact interval")
+                    + ")"
+                )
+                return "cex", cex
+        # an uncertain certificate, or a witness that is not a real state: z3 decides exactly
+        return self._by_z3(goal, _sp().S.true, atoms)
+
+    def _by_z3(self, goal: _Goal, G: Any, atoms: tuple, extra: Sequence[Any] = ()) -> tuple[str, Any]:
+        import sympy as sp
+
+        booleans = [G] if G is not sp.S.true else []
+        booleans += [sp.Eq(e, 1) for e in extra]
+        rels = [] if atoms else list(goal.rels)
+        defined = [] if self.assume_defined else [D for D, _ in goal.rels] + [e for e in goal.context if e is not None]
+        remaining_ms = int(1000 * (self.deadline - time.perf_counter()))
+        if remaining_ms <= 0:
+            return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
+        status, info = _z3_decide(
+            self.ctx,
+            atoms,
+            booleans=booleans,
+            rels=rels,
+            relations=True,
+            defined_exprs=defined,
+            timeout_ms=min(self.z3_timeout_ms, remaining_ms),
+        )
+        if status == "empty":
+            self.methods.add(info + (" (with the relations)" if self.spec.relations else ""))
+            return "proved", None
+        if status == "point":
+            floats = np.array([float(v) for v in info])
+            cex = _confirm(self.spec, self.ob, [floats], self.ctx, keep=_atom_vars(atoms, self.ctx))
+            if cex is not None:
+                cex["found_by"] = "z3 model"
+                return "cex", cex
+            point = {n: str(v) for n, v in zip(self.spec.obs_names, info)}
+            return "unknown", f"exact violation at {point} is not reproduced by the floating-point evaluator"
+        return "unknown", str(info)
+
+
+def _atom_vars(atoms: Sequence[_Atom], ctx: _Context) -> set[int]:
+    out: set[int] = set()
+    for a in atoms:
+        for s in a.expr.free_symbols:
+            if s in ctx.symbols:
+                out.add(ctx.symbols.index(s))
+    return out
