@@ -2,14 +2,26 @@
 
 Each subcommand lives in the module that owns its concern and exposes two functions,
 ``add_arguments(parser)`` and ``run_cli(args) -> int``; tests call the same public functions
-the subcommands call. Modules are imported lazily so ``sdab --help`` stays fast.
+the subcommands call. Modules are imported lazily so ``sdab --help`` stays fast. A new subcommand
+is one line in :data:`COMMANDS`.
+
+Conventions for every subcommand (applied here, so no module has to): ``--help`` shows each option's
+default (:class:`DefaultsHelpFormatter`); a usage error is one line on stderr and exit code 2
+(:class:`OneLineErrorParser`), like an :class:`~sdab_verify.errors.SdabError`; ``sdab --version``.
+
+>>> parser = build_parser("bench")
+>>> parser.prog
+'sdab'
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
+from typing import NoReturn
 
+from sdab_verify import __version__
 from sdab_verify.errors import SdabError
 
 #: subcommand -> (module, one-line help)
@@ -20,9 +32,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certify": ("sdab_verify.certify", "run the CI safety certification campaign"),
     "audit": ("sdab_verify.audit", "audit a trained agent's actions against a bound spec"),
     "inspect": ("sdab_verify.traces", "open a Rerun trace written by audit or certify"),
-    "report": ("sdab_verify.report", "regenerate reports/reproduction.md and its figures from the logs"),
-    "highway-report": ("sdab_verify.highway_eval",
-                       "evaluate the highway agents on randomized traffic and write reports/highway.md"),
+    "report": ("sdab_verify.reproduction.report",
+               "paper reproduction: write the reproduction report and its figures from the agents' logs"),
+    "highway-report": ("sdab_verify.reproduction.highway_eval",
+                       "paper reproduction: evaluate the highway agents on randomized traffic, write the report"),
     "bench": ("sdab_verify.bench", "benchmarks measured side by side (rescale, check, train, ...)"),
 }
 
@@ -35,22 +48,72 @@ def _available() -> dict[str, tuple[str, str]]:
     return found
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Appends ``(default: X)`` to an option's help unless the help already states its default.
+
+    Nothing is appended where there is no value to show: flags (default False), options whose
+    default is None ("not set") or empty, and required positionals. An option without help text
+    still gets its default shown.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if not _default_worth_showing(action) or "%(default)" in text or "default" in text.lower():
+            return action.help
+        return f"{text} (default: %(default)s)"
+
+
+def _default_worth_showing(action: argparse.Action) -> bool:
+    default = action.default
+    nothing_to_show = (default is None or default is False or default is argparse.SUPPRESS
+                       or (isinstance(default, (list, tuple, dict)) and not default))
+    positional_required = not action.option_strings and action.nargs not in ("?", "*")
+    return not (nothing_to_show or positional_required)
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line on stderr and exit code 2 (no usage dump)."""
+
+    def error(self, message: str) -> NoReturn:
+        """:param message: argparse's description of what is wrong with the command line."""
+        first = " ".join(message.split())
+        self.exit(2, f"{self.prog}: error: {first} (see `{self.prog} --help`)\n")
+
+
 def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
-    """Build the parser; only the ``selected`` subcommand's module is imported (for speed)."""
-    parser = argparse.ArgumentParser(
-        prog="sdab",
+    """Build the parser; only the ``selected`` subcommand's module is imported (for speed).
+
+    :param selected: the subcommand whose options are added (None: only the list of subcommands).
+    """
+    parser = OneLineErrorParser(
+        prog="sdab", formatter_class=DefaultsHelpFormatter,
         description="sdab-verify: prove, check, enforce, certify and audit state-dependent action bounds.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"sdab-verify {__version__}",
+                        help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineErrorParser)
     for name, (module, help_text) in _available().items():
-        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text,
+                                    formatter_class=DefaultsHelpFormatter)
         sub_parser.set_defaults(_module=module)
         if name == selected:
             importlib.import_module(module).add_arguments(sub_parser)
+            _give_every_option_help(sub_parser)
     return parser
 
 
+def _give_every_option_help(parser: argparse.ArgumentParser) -> None:
+    """argparse prints nothing for an option without help; give it one so its default is shown."""
+    for action in parser._actions:
+        if action.help is None and action.option_strings and _default_worth_showing(action):
+            action.help = "(default: %(default)s)"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``sdab`` with ``argv`` (default: ``sys.argv[1:]``); return the exit code.
+
+    :param argv: the command line without the program name.
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(selected)
