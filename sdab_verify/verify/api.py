@@ -1,0 +1,194 @@
+"""``verify_agent``: load, extract the actor, run the branch and bound, summarise (:class:`VerifyResult`).
+
+Two modes:
+
+* **network** -- an unconstrained actor (SAC/TD3/DDPG): the property is a_L(s) <= π(s) <= a_U(s)
+  on the whole domain (box ∧ relations).
+* **by construction** -- the user says the agent runs behind a rescaler (``enforce="lin"`` etc.;
+  the flag decides, never the file's own metadata): the bound holds by the rescaler's proofs
+  (``sdab prove``) and the spec's check (``sdab check SPEC --rescale R``), both cited; what
+  remains to verify is that the actor's output is a finite number everywhere on the domain.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sdab_verify.errors import SdabError
+from sdab_verify.spec import Spec
+from sdab_verify.verify.search import EXCLUDED, Options, Search
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, RESCALERS, UNKNOWN, versions
+
+SCHEMA = "sdab-verify/verify/1"
+
+
+@dataclasses.dataclass
+class VerifyResult:
+    """What a verification run found (its JSON form is documented in docs/verify.md).
+
+    :param verdict: ``proved`` (every cell proved or excluded), ``counterexample`` (a confirmed
+        violation) or ``unknown`` (budget spent / no complete verifier on some cells).
+    :param shares: proved / counterexample / unknown share of the live domain volume (cells not
+        excluded by the relations); they sum to 1.
+    """
+
+    verdict: str
+    mode: str
+    property: str
+    shares: dict[str, float]
+    cells: dict[str, int]
+    excluded_share: float
+    counterexamples: list[dict[str, Any]]
+    n_counterexamples: int
+    history: list[tuple[float, float]]
+    elapsed_s: float
+    agent: dict[str, Any]
+    spec: dict[str, Any]
+    options: dict[str, Any]
+    backend: dict[str, Any]
+    stats: dict[str, Any]
+    by_construction: dict[str, Any] | None = None
+    search: Search | None = dataclasses.field(default=None, repr=False)
+
+    @property
+    def exit_code(self) -> int:
+        """0 all proved, 1 a counterexample or unknown cells left."""
+        return 0 if self.verdict == PROVED else 1
+
+    @property
+    def decided_share(self) -> float:
+        return self.shares[PROVED] + self.shares[COUNTEREXAMPLE]
+
+    def to_json(self) -> dict[str, Any]:
+        """The documented JSON document (strict JSON through :func:`sdab_verify.vocab.dumps`)."""
+        out = {k: v for k, v in dataclasses.asdict(self).items() if k != "search"}
+        out["schema"] = SCHEMA
+        out["decided_share"] = self.decided_share
+        out["history"] = [list(h) for h in self.history]
+        out["versions"] = versions()
+        return out
+
+
+def verify_agent(
+    agent_path: str | Path,
+    spec: Spec,
+    *,
+    budget_s: float = 600.0,
+    enforce: str | None = None,
+    options: Options | None = None,
+    marabou: bool = True,
+    on_progress: Callable[[float, float], None] | None = None,
+) -> VerifyResult:
+    """Verify an agent's deterministic policy against ``spec`` over the spec's whole domain.
+
+    :param agent_path: an SB3 / sdab-verify agent zip (loaded by the safe loader).
+    :param spec: the loaded spec (its domain: obs_low/obs_high and relations).
+    :param budget_s: wall-clock budget of the search (overrides ``options.budget_s``).
+    :param enforce: the rescaler the agent runs behind (``lin``/``pwl``/``hyp``/``clip``): verify by
+        construction (see the module docstring); None verifies the network's actions themselves.
+    :param options: search knobs (:class:`~sdab_verify.verify.search.Options`).
+    :param marabou: send leaf cells to Marabou when it is installed.
+    :param on_progress: called with (elapsed_s, decided_share) after each batch of cells.
+    :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
+
+    >>> from sdab_verify import spec as specs
+    >>> r = verify_agent("reports/agents/pendulum/pendulum-stabilize/bsac_lin_seed0.zip",
+    ...                  specs.load("pendulum-stabilize"), budget_s=30, enforce="lin")  # doctest: +SKIP
+    >>> r.verdict  # doctest: +SKIP
+    'proved'
+    """
+    from sdab_verify.loading import load_agent
+    from sdab_verify.verify.network import extract_actor
+
+    if enforce is not None and enforce not in RESCALERS:
+        raise SdabError(f"verify: unknown rescaler {enforce!r} for --enforce; choose one of {', '.join(RESCALERS)}")
+    if not (budget_s > 0):
+        raise SdabError(f"verify: the budget must be a positive number of seconds, got {budget_s!r}")
+    opt = dataclasses.replace(options or Options(), budget_s=float(budget_s))
+    agent = load_agent(agent_path)
+    net = extract_actor(agent)
+    _check_agent_fits(agent, net, spec, enforce)
+    by_construction = None
+    if enforce is not None:
+        opt = dataclasses.replace(opt, property="finite")
+        by_construction = _by_construction(spec, enforce)
+    backend = None
+    if marabou and opt.property == "bounds":
+        from sdab_verify.verify.marabou import MarabouBackend
+
+        backend = MarabouBackend(net)
+    start = time.monotonic()
+    search = Search(agent, net, spec, opt, backend, on_progress=on_progress)
+    search.run()
+    return _result(search, agent, net, spec, opt, backend, by_construction, time.monotonic() - start)
+
+
+def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> None:
+    if net.in_dim != spec.obs_dim:
+        raise SdabError(f"verify: the agent observes {net.in_dim} dims, spec '{spec.name}' has {spec.obs_dim}")
+    if net.out_dim != spec.act_dim:
+        raise SdabError(f"verify: the agent acts in {net.out_dim} dims, spec '{spec.name}' has {spec.act_dim}")
+    normalized = bool(net.identity_scaling or (all(net.action_low == -1) and all(net.action_high == 1)))
+    if enforce is None and agent.algo.startswith("sdab:"):
+        raise SdabError(f"verify: {agent.algo} acts in normalized actions in [-1, 1] behind a rescaler; "
+                        f"pass --enforce RESCALER (the one it runs behind) to verify it by construction")
+    if enforce is not None and not normalized:
+        raise SdabError("verify: --enforce needs an actor with normalized actions in [-1, 1] "
+                        f"(this one acts in [{net.action_low.tolist()}, {net.action_high.tolist()}])")
+
+
+def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
+    return {
+        "rescaler": rescaler,
+        "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
+                 f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
+        "proofs": [f"sdab prove  (the rescaler proofs, sigma_{rescaler})",
+                   f"sdab check {spec.name} --rescale {rescaler}  (the spec's bounds: defined, non-empty"
+                   f"{', anchor feasible' if rescaler in ('pwl', 'hyp') else ''})"],
+        "verified_here": "the actor's output is a finite number on the whole domain (sound bound propagation "
+                         "of the float32 network)",
+        "decided_by": "the user's --enforce flag (the agent file's own metadata is not trusted)",
+    }
+
+
+def _result(search: Search, agent: Any, net: Any, spec: Spec, opt: Options, backend: Any,
+            by_construction: dict[str, Any] | None, elapsed: float) -> VerifyResult:
+    live = search.total_volume() - search.volume[EXCLUDED]
+    shares = {v: (search.volume[v] / live if live > 0 else 0.0) for v in (PROVED, COUNTEREXAMPLE, UNKNOWN)}
+    if live <= 0:
+        shares[PROVED] = 1.0
+    if search.n_counterexamples:
+        verdict = COUNTEREXAMPLE
+    elif search.cells[UNKNOWN] or shares[UNKNOWN] > 0:
+        verdict = UNKNOWN
+    else:
+        verdict = PROVED
+    cexs = sorted(search.counterexamples, key=lambda c: -c.violation)[:100]
+    return VerifyResult(
+        verdict=verdict,
+        mode="by-construction" if by_construction else "network",
+        property=opt.property,
+        shares=shares,
+        cells=dict(search.cells),
+        excluded_share=search.volume[EXCLUDED] / search.total_volume(),
+        counterexamples=[c.to_json() for c in cexs],
+        n_counterexamples=search.n_counterexamples,
+        history=search.history,
+        elapsed_s=elapsed,
+        agent={"path": str(agent.source), "sha256": agent.sha256, "algo": agent.algo,
+               "policy_class": agent.policy_class, "network": net.description},
+        spec={"name": spec.name, "hash": spec.content_hash, "source": str(spec.source),
+              "obs": list(spec.obs_names), "obs_low": spec.obs_low.tolist(), "obs_high": spec.obs_high.tolist(),
+              "relations": [str(r) for r in spec.relations]},
+        options=dataclasses.asdict(opt),
+        backend={"bound_propagation": "IBP + CROWN" if opt.crown else "IBP",
+                 "marabou": None if backend is None else backend.version,
+                 "marabou_available": bool(backend is not None and backend.available),
+                 "marabou_reason": "" if backend is None else backend.reason},
+        stats=dict(search.stats),
+        by_construction=by_construction,
+        search=search,
+    )

@@ -1,0 +1,172 @@
+"""The actor of a loaded agent as plain affine/activation layers (float64 copies of its float32 weights).
+
+What the verifier reasons about is exactly what ``LoadedAgent.predict(obs, deterministic=True)``
+computes: the observation cast to float32, the MLP in float32, the output squash ``tanh`` and SB3's
+affine ``unscale_action`` to the action box (or the identity for sdab's bounded policies).
+Anything else (normalization statistics, state-dependent exploration, a non-flatten features
+extractor, an activation without a sound relaxation here) is refused with one
+:class:`~sdab_verify.errors.SdabError` line, never approximated.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from sdab_verify.errors import SdabError
+
+#: activation name (as in the layer list) -> torch.nn class name
+ACTIVATIONS = {"relu": "ReLU", "tanh": "Tanh"}
+
+
+@dataclasses.dataclass
+class ActorNet:
+    """A feed-forward actor ``a = affine(tanh(net(float32(obs))))``.
+
+    :param weights: per layer, W of shape (out, in), float64 (exact copies of float32 values).
+    :param biases: per layer, b of shape (out,).
+    :param activations: per layer, ``"relu"``, ``"tanh"`` or ``"identity"`` (the last is ``"identity"``:
+        the output squash is separate).
+    :param squash: ``"tanh"`` (SAC/TD3) -- the pre-activation output goes through tanh.
+    :param action_low: the action box the squashed output is mapped to (float32 values).
+    :param action_high: its upper corner.
+    :param identity_scaling: True when the squashed output *is* the action (sdab's bounded policies).
+    """
+
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    activations: list[str]
+    squash: str
+    action_low: np.ndarray
+    action_high: np.ndarray
+    identity_scaling: bool
+    description: str = ""
+
+    @property
+    def in_dim(self) -> int:
+        return int(self.weights[0].shape[1])
+
+    @property
+    def out_dim(self) -> int:
+        return int(self.weights[-1].shape[0])
+
+    def pre_activation(self, x: np.ndarray) -> np.ndarray:
+        """The real-valued (float64) pre-squash output for inputs ``x`` (batch, in_dim)."""
+        h = np.asarray(x, dtype=np.float64)
+        for W, b, act in zip(self.weights, self.biases, self.activations):
+            h = h @ W.T + b
+            if act == "relu":
+                h = np.maximum(h, 0.0)
+            elif act == "tanh":
+                h = np.tanh(h)
+        return h
+
+    def to_torch(self) -> Any:
+        """The pre-squash network as a float64 ``torch.nn.Sequential`` (for the ONNX export)."""
+        import torch
+
+        modules: list[Any] = []
+        for W, b, act in zip(self.weights, self.biases, self.activations):
+            linear = torch.nn.Linear(W.shape[1], W.shape[0]).double()
+            with torch.no_grad():
+                linear.weight.copy_(torch.from_numpy(W))
+                linear.bias.copy_(torch.from_numpy(b))
+            modules.append(linear)
+            if act in ACTIVATIONS:
+                modules.append(getattr(torch.nn, ACTIVATIONS[act])())
+        return torch.nn.Sequential(*modules)
+
+
+def _layers_of(module: Any, what: str) -> list[tuple[Any, str]]:
+    """``[(Linear, following activation), ...]`` of a Sequential/Linear; anything else is refused."""
+    import torch
+
+    children = list(module) if isinstance(module, torch.nn.Sequential) else [module]
+    out: list[tuple[Any, str]] = []
+    for child in children:
+        if isinstance(child, torch.nn.Linear):
+            out.append((child, "identity"))
+        elif isinstance(child, (torch.nn.ReLU, torch.nn.Tanh)) and out and out[-1][1] == "identity":
+            out[-1] = (out[-1][0], "relu" if isinstance(child, torch.nn.ReLU) else "tanh")
+        elif isinstance(child, torch.nn.Identity):
+            continue
+        else:
+            raise SdabError(f"verify: unsupported layer {type(child).__name__} in {what} "
+                            f"(supported: Linear, ReLU, Tanh)")
+    return out
+
+
+def _check_flatten(actor: Any) -> None:
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    extractor = getattr(actor, "features_extractor", None)
+    if extractor is not None and not isinstance(extractor, FlattenExtractor):
+        raise SdabError(f"verify: unsupported features extractor {type(extractor).__name__} (only FlattenExtractor)")
+
+
+def extract_actor(agent: Any) -> ActorNet:
+    """The deterministic actor of a :class:`~sdab_verify.loading.LoadedAgent` as an :class:`ActorNet`.
+
+    :param agent: a loaded agent (SAC, TD3/DDPG, sdab's bsac/btd3).
+    :raises SdabError: an actor this verifier cannot represent exactly.
+    """
+    if agent.normalization is not None:
+        raise SdabError("verify: agents with observation normalization (vecnormalize) are not supported yet")
+    policy = agent.policy
+    actor = getattr(policy, "actor", None)
+    if actor is None:
+        raise SdabError(f"verify: {agent.algo} has no deterministic actor (supported: SAC, TD3/DDPG, bsac, btd3)")
+    _check_flatten(actor)
+    if getattr(actor, "use_sde", False):
+        raise SdabError("verify: SAC with state-dependent exploration (use_sde) is not supported")
+    if hasattr(actor, "latent_pi") and hasattr(actor, "mu"):  # SAC-style: tanh(mu(latent_pi(obs)))
+        layers = _layers_of(actor.latent_pi, "actor.latent_pi") + _layers_of(actor.mu, "actor.mu")
+        if layers[-1][1] != "identity":
+            raise SdabError("verify: actor.mu must end in a Linear layer")
+    elif hasattr(actor, "mu"):  # TD3-style: mu = MLP ending in Tanh
+        layers = _layers_of(actor.mu, "actor.mu")
+        if layers[-1][1] != "tanh":
+            raise SdabError("verify: a TD3/DDPG actor must end in Tanh")
+        layers[-1] = (layers[-1][0], "identity")
+    else:
+        raise SdabError(f"verify: unrecognised actor {type(actor).__name__}")
+    if not getattr(policy, "squash_output", True) and not agent.algo.startswith("sdab:"):
+        raise SdabError("verify: the policy does not squash its output with tanh")
+    space = agent.action_space
+    low = np.asarray(space.low, dtype=np.float64).reshape(-1)
+    high = np.asarray(space.high, dtype=np.float64).reshape(-1)
+    identity = type(policy).unscale_action is not _sb3_unscale()
+    weights = [lin.weight.detach().cpu().double().numpy().copy() for lin, _ in layers]
+    biases = [lin.bias.detach().cpu().double().numpy().copy() if lin.bias is not None
+              else np.zeros(lin.weight.shape[0]) for lin, _ in layers]
+    net = ActorNet(weights, biases, [act for _, act in layers], "tanh", low, high, identity,
+                   description=" -> ".join(f"{w.shape[1]}x{w.shape[0]} {a}" for w, (_, a) in zip(weights, layers)))
+    _check_shapes(net, agent)
+    return net
+
+
+def _sb3_unscale() -> Any:
+    from stable_baselines3.common.policies import BasePolicy
+
+    return BasePolicy.unscale_action
+
+
+def _check_shapes(net: ActorNet, agent: Any) -> None:
+    obs_shape = getattr(agent.observation_space, "shape", None)
+    if obs_shape is None or len(obs_shape) != 1 or obs_shape[0] != net.in_dim:
+        raise SdabError(f"verify: observation shape {obs_shape} does not match the actor's input {net.in_dim}")
+    if net.out_dim != net.action_low.size:
+        raise SdabError(f"verify: the actor has {net.out_dim} outputs, the action space {net.action_low.size} dims")
+    for W, b in zip(net.weights, net.biases):
+        if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))):
+            raise SdabError("verify: the actor's weights are not all finite")
+
+
+def policy_actions(agent: Any, states: np.ndarray) -> np.ndarray:
+    """The real policy's deterministic actions (batch, act_dim) for float states (batch, obs_dim)."""
+    import torch
+
+    with torch.no_grad():
+        actions, _ = agent.predict(np.asarray(states, dtype=np.float32), deterministic=True)
+    return np.asarray(actions, dtype=np.float64).reshape(len(states), -1)

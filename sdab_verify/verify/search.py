@@ -1,0 +1,434 @@
+"""Branch and bound over the spec's domain: every cell ends proved, counterexample, excluded or unknown.
+
+Per batch of cells (largest first, so the decided share grows fastest):
+
+1. **excluded** -- a relation (e.g. cos²θ + sin²θ - 1) is, by ``mpmath.iv``, farther than the
+   tolerance from 0 on the whole cell: no state of the domain lies in it;
+2. **proved** -- the sound action bounds (:mod:`.propagate`) lie inside the sound bound enclosures
+   (:mod:`.spec_bounds`) with a margin for the spec's float64 evaluator, in every action dim;
+3. otherwise candidate states (centre, corners of the linear bounds' extremes, random points),
+   projected onto the relations, rounded to float32 and re-executed through the real policy and
+   the spec's evaluator: a confirmed violation makes the cell a **counterexample** (split further
+   while coarser than the resolution, so the violation region gets its shape);
+4. otherwise split along the dimension with the largest normalised width times sensitivity; a cell
+   at the minimum width is a leaf and goes to Marabou (:mod:`.marabou`); a Marabou witness that is
+   not a confirmed violation (spurious: relations, the spec varying over the cell) refines the cell
+   down to a hard floor; whatever is left when the budget is spent is **unknown**.
+
+Every split is recorded in a tree (:class:`CellTree`) so that points can be located in the final
+partition (the pictures).
+"""
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sdab_verify.spec import Spec
+from sdab_verify.verify.network import ActorNet, policy_actions
+from sdab_verify.verify.propagate import action_bounds, float32_box, pre_activation_bounds, squash_error
+from sdab_verify.verify.spec_bounds import SpecEnclosure
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN
+
+EXCLUDED = "excluded"
+#: verdict code per leaf in :class:`CellTree` (``OPEN`` while still queued)
+CODES = {"open": 0, PROVED: 1, COUNTEREXAMPLE: 2, UNKNOWN: 3, EXCLUDED: 4}
+SPEC_REL = 2.0**-40  # the spec's float64 evaluator vs its exact value (relative, + absolute tiny)
+
+
+@dataclasses.dataclass
+class Options:
+    """Knobs of the search (defaults documented in docs/verify.md).
+
+    :param budget_s: wall-clock budget for the whole search.
+    :param batch: cells bounded together (vectorized).
+    :param relation_tol: a state satisfies a relation r when |r(s)| <= this.
+    :param min_width: leaf size, as a fraction of the domain's width in every dim.
+    :param resolution: counterexample cells are split until this fraction of the domain width.
+    :param samples: random candidate states per undecided cell (besides centre and extremes).
+    :param marabou: send leaves to Marabou (when it is installed and reads the network).
+    :param leaf_timeout_s: Marabou timeout per query.
+    :param crown: tighten IBP with CROWN.
+    :param property: ``"bounds"`` (a_L <= a <= a_U) or ``"finite"`` (the action is a finite number).
+    :param seed: seed of the random candidates.
+    """
+
+    budget_s: float = 600.0
+    batch: int = 128
+    relation_tol: float = 1e-6
+    min_width: float = 2.0**-9
+    resolution: float = 2.0**-6
+    samples: int = 4
+    marabou: bool = True
+    leaf_timeout_s: float = 5.0
+    crown: bool = True
+    property: str = "bounds"
+    seed: int = 0
+
+
+class CellTree:
+    """The partition: node i has a box, and either two children (split dim, value) or a verdict."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        self.lo, self.hi = [lo], [hi]
+        self.split_dim, self.split_val = [-1], [0.0]
+        self.left, self.right = [-1], [-1]
+        self.verdict = [CODES["open"]]
+
+    def add(self, lo: np.ndarray, hi: np.ndarray) -> int:
+        self.lo.append(lo)
+        self.hi.append(hi)
+        self.split_dim.append(-1)
+        self.split_val.append(0.0)
+        self.left.append(-1)
+        self.right.append(-1)
+        self.verdict.append(CODES["open"])
+        return len(self.lo) - 1
+
+    def split(self, node: int, dim: int) -> tuple[int, int]:
+        lo, hi = self.lo[node], self.hi[node]
+        mid = 0.5 * (lo[dim] + hi[dim])
+        left_hi, right_lo = hi.copy(), lo.copy()
+        left_hi[dim], right_lo[dim] = mid, mid
+        a, b = self.add(lo, left_hi), self.add(right_lo, hi)
+        self.split_dim[node], self.split_val[node] = dim, mid
+        self.left[node], self.right[node] = a, b
+        return a, b
+
+    def locate(self, points: np.ndarray) -> np.ndarray:
+        """Leaf verdict code of every point (batch, dim); points outside the root get ``open``."""
+        sd, sv = np.array(self.split_dim), np.array(self.split_val)
+        left, right, verdict = np.array(self.left), np.array(self.right), np.array(self.verdict)
+        node = np.zeros(len(points), dtype=np.int64)
+        for _ in range(200):
+            inner = sd[node] >= 0
+            if not inner.any():
+                break
+            idx = np.where(inner)[0]
+            go_right = points[idx, sd[node[idx]]] >= sv[node[idx]]
+            node[idx] = np.where(go_right, right[node[idx]], left[node[idx]])
+        return verdict[node]
+
+    def leaves(self) -> list[int]:
+        return [i for i, d in enumerate(self.split_dim) if d < 0]
+
+
+@dataclasses.dataclass
+class Counterexample:
+    """A confirmed violation: the float32 state, the policy's action and the spec's bounds there."""
+
+    state: list[float]
+    action: list[float]
+    low: list[float]
+    high: list[float]
+    violation: float
+    dim: int
+    side: str
+    found_by: str
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+class Search:
+    """One verification run (see the module docstring).
+
+    :param agent: the loaded agent (re-executes candidates).
+    :param net: its actor.
+    :param spec: the spec (domain, bounds, relations).
+    :param options: :class:`Options`.
+    :param marabou: a :class:`~sdab_verify.verify.marabou.MarabouBackend` or None.
+    :param on_progress: called with (elapsed_s, decided_share) after every batch.
+    """
+
+    def __init__(self, agent: Any, net: ActorNet, spec: Spec, options: Options, marabou: Any = None,
+                 on_progress: Callable[[float, float], None] | None = None) -> None:
+        self.agent, self.net, self.spec, self.opt = agent, net, spec, options
+        self.marabou = marabou
+        self.enclosure = SpecEnclosure(spec)
+        self.domain_lo = np.asarray(spec.obs_low, dtype=np.float64)
+        self.domain_hi = np.asarray(spec.obs_high, dtype=np.float64)
+        self.width = np.where(self.domain_hi > self.domain_lo, self.domain_hi - self.domain_lo, 1.0)
+        self.tree = CellTree(self.domain_lo.copy(), self.domain_hi.copy())
+        self.volume = {PROVED: 0.0, COUNTEREXAMPLE: 0.0, UNKNOWN: 0.0, EXCLUDED: 0.0}
+        self.cells = {PROVED: 0, COUNTEREXAMPLE: 0, UNKNOWN: 0, EXCLUDED: 0}
+        self.counterexamples: list[Counterexample] = []
+        self.n_counterexamples = 0
+        self.stats = {"batches": 0, "marabou_queries": 0, "marabou_proved": 0, "marabou_sat": 0,
+                      "marabou_spurious": 0, "spurious_refinements": 0}
+        self.history: list[tuple[float, float]] = []
+        self.rng = np.random.default_rng(options.seed)
+        self.on_progress = on_progress
+        self._sensitivity = self._input_sensitivity()
+        self._depends = np.array(self.enclosure.depends_on(), dtype=float)
+        self._relations = _compile_relations(spec)
+
+    # -- shares --------------------------------------------------------------------------------
+    def total_volume(self) -> float:
+        return float(np.prod(self.width))
+
+    def decided_share(self) -> float:
+        live = self.total_volume() - self.volume[EXCLUDED]
+        return 1.0 if live <= 0 else (self.volume[PROVED] + self.volume[COUNTEREXAMPLE]) / live
+
+    def _cell_volume(self, node: int) -> float:
+        return float(np.prod(np.where(self.width > 0, (self.tree.hi[node] - self.tree.lo[node]), 1.0)))
+
+    def _finish(self, node: int, verdict: str) -> None:
+        self.tree.verdict[node] = CODES[verdict]
+        self.volume[verdict] += self._cell_volume(node)
+        self.cells[verdict] += 1
+
+    # -- main loop ---------------------------------------------------------------------------------
+    def run(self) -> None:
+        start = time.monotonic()
+        deadline = start + self.opt.budget_s
+        heap: list[tuple[float, int]] = [(-self._cell_volume(0), 0)]
+        while heap and time.monotonic() < deadline:
+            nodes = [heapq.heappop(heap)[1] for _ in range(min(self.opt.batch, len(heap)))]
+            for child in self._process(nodes, deadline):
+                heapq.heappush(heap, (-self._cell_volume(child), child))
+            self.stats["batches"] += 1
+            elapsed = time.monotonic() - start
+            self.history.append((elapsed, self.decided_share()))
+            if self.on_progress is not None:
+                self.on_progress(elapsed, self.decided_share())
+        for _, node in heap:
+            self._finish(node, UNKNOWN)
+        self.history.append((time.monotonic() - start, self.decided_share()))
+
+    def _process(self, nodes: list[int], deadline: float) -> list[int]:
+        """Decide or split a batch of cells; returns the new (child) cells."""
+        live = [n for n in nodes if not self._excluded(n)]
+        if not live:
+            return []
+        lo = np.stack([self.tree.lo[n] for n in live])
+        hi = np.stack([self.tree.hi[n] for n in live])
+        a_lo, a_hi = action_bounds(self.net, lo, hi, crown=self.opt.crown)
+        undecided = []
+        for i, node in enumerate(live):
+            if self._proved(node, a_lo[i], a_hi[i]):
+                self._finish(node, PROVED)
+            else:
+                undecided.append(node)
+        found = self._search_candidates(undecided)
+        children: list[int] = []
+        for node in undecided:
+            if node in found:
+                if self._coarser_than(node, self.opt.resolution):
+                    children += self._split(node)
+                else:
+                    self._finish(node, COUNTEREXAMPLE)
+            elif self._coarser_than(node, self.opt.min_width):
+                children += self._split(node)
+            else:
+                children += self._leaf(node, deadline)
+        return children
+
+    # -- decisions ---------------------------------------------------------------------------------
+    def _excluded(self, node: int) -> bool:
+        if not self.spec.relations:
+            return False
+        if self.enclosure.relations_exclude(self.tree.lo[node], self.tree.hi[node], self.opt.relation_tol):
+            self._finish(node, EXCLUDED)
+            return True
+        return False
+
+    def _proved(self, node: int, a_lo: np.ndarray, a_hi: np.ndarray) -> bool:
+        if not (np.all(np.isfinite(a_lo)) and np.all(np.isfinite(a_hi))):
+            return False
+        if self.opt.property == "finite":
+            return True
+        encl = self.enclosure.bounds(self.tree.lo[node], self.tree.hi[node])
+        for j, e in enumerate(encl):
+            if e is None:
+                return False
+            (_, L_hi), (U_lo, _) = e
+            if not (a_lo[j] >= L_hi + _spec_margin(L_hi) and a_hi[j] <= U_lo - _spec_margin(U_lo)):
+                return False
+        return True
+
+    def _coarser_than(self, node: int, fraction: float) -> bool:
+        rel = (self.tree.hi[node] - self.tree.lo[node]) / self.width
+        return bool(np.max(rel) > fraction)
+
+    def _split(self, node: int) -> list[int]:
+        rel = (self.tree.hi[node] - self.tree.lo[node]) / self.width
+        score = rel * (self._sensitivity + self._depends + 1e-3)
+        score[rel <= 0] = -1
+        return list(self.tree.split(node, int(np.argmax(score))))
+
+    def _input_sensitivity(self) -> np.ndarray:
+        """Per input dim: |W_K|...|W_1| column sums times the domain width, normalised to max 1."""
+        M = np.abs(self.net.weights[0])
+        for W in self.net.weights[1:]:
+            M = np.abs(W) @ M
+        s = M.sum(axis=0) * self.width
+        return s / max(float(s.max()), 1e-300)
+
+    # -- counterexamples ------------------------------------------------------------------------------
+    def _search_candidates(self, nodes: list[int]) -> set[int]:
+        """Concrete candidate states for each cell; returns the cells with a confirmed violation."""
+        if not nodes:
+            return set()
+        points, owners = [], []
+        for node in nodes:
+            lo, hi = self.tree.lo[node], self.tree.hi[node]
+            cands = [0.5 * (lo + hi)] + list(self.rng.uniform(lo, hi, size=(self.opt.samples, lo.size)))
+            for c in cands:
+                points.append(c)
+                owners.append(node)
+        states, ok = self._concretize(np.array(points), np.array([self.tree.lo[n] for n in owners]),
+                                      np.array([self.tree.hi[n] for n in owners]))
+        found = set()
+        if ok.any():
+            for idx in self._confirm(states[ok], "bound propagation + sampling"):
+                found.add(owners[int(np.where(ok)[0][idx])])
+        return found
+
+    def _concretize(self, points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project onto the relations, round to float32 inside the cell; ok = relations hold within tol."""
+        x = points.copy()
+        if self._relations is not None:
+            x = self._relations.project(x)
+        x = np.clip(x, lo, hi)
+        lo32, hi32 = float32_box(lo, hi)
+        x32 = np.clip(x.astype(np.float32).astype(np.float64), lo32, hi32)
+        x32 = np.clip(x32, float32_box(self.domain_lo, self.domain_hi)[0], self.domain_hi)
+        inside = np.all((x32 >= self.domain_lo) & (x32 <= self.domain_hi), axis=1)
+        ok = inside & np.all(np.isfinite(x32), axis=1)
+        if self._relations is not None:
+            ok &= self._relations.satisfied(x32, self.opt.relation_tol)
+        return x32, ok
+
+    def _confirm(self, states: np.ndarray, how: str) -> list[int]:
+        """Re-execute states through the real policy and the spec's evaluator; indices of violations."""
+        actions = policy_actions(self.agent, states)
+        if self.opt.property == "finite":
+            bad = ~np.all(np.isfinite(actions), axis=1)
+            hits = np.where(bad)[0]
+            for i in hits:
+                self._record(Counterexample(states[i].tolist(), actions[i].tolist(), [], [], math.inf, 0,
+                                            "non-finite", how))
+            return hits.tolist()
+        low, high = self.spec.evaluate_unguarded(states)
+        with np.errstate(invalid="ignore"):
+            below, above = low - actions, actions - high
+            gap = np.fmax(below, above)
+            gap = np.where(np.isnan(actions) | np.isnan(low) | np.isnan(high) | (low > high), np.inf, gap)
+        worst = np.max(gap, axis=1)
+        hits = np.where(worst > 0)[0]
+        for i in hits:
+            j = int(np.argmax(gap[i]))
+            side = "lower" if below[i, j] >= above[i, j] else "upper"
+            self._record(Counterexample(states[i].tolist(), actions[i].tolist(), low[i].tolist(), high[i].tolist(),
+                                        float(worst[i]), j, side, how))
+        return hits.tolist()
+
+    def _record(self, cex: Counterexample) -> None:
+        self.n_counterexamples += 1
+        self.counterexamples.append(cex)
+        if len(self.counterexamples) > 4000:
+            self.counterexamples.sort(key=lambda c: -c.violation)
+            del self.counterexamples[1000:]
+
+    # -- leaves: Marabou -------------------------------------------------------------------------------
+    def _leaf(self, node: int, deadline: float) -> list[int]:
+        """A minimum-size cell: Marabou per failing side; a spurious witness refines (to a floor)."""
+        if self.marabou is None or not getattr(self.marabou, "available", False) or self.opt.property != "bounds":
+            self._finish(node, UNKNOWN)
+            return []
+        lo, hi = self.tree.lo[node], self.tree.hi[node]
+        encl = self.enclosure.bounds(lo, hi)
+        lo32, hi32 = float32_box(lo[None], hi[None])
+        m_lo, m_hi, err = pre_activation_bounds(self.net, lo32, hi32, crown=self.opt.crown, with_error=True)
+        sq = squash_error(self.net)
+        from sdab_verify.verify.marabou import pre_threshold
+
+        for j, e in enumerate(encl):
+            if e is None:
+                self._finish(node, UNKNOWN)
+                return []
+            (_, L_hi), (U_lo, _) = e
+            for side, target in (("lower", L_hi + _spec_margin(L_hi) + sq[j]), ("upper", U_lo - _spec_margin(U_lo) - sq[j])):
+                thr = pre_threshold(self.net, j, target, side)
+                if thr is None:
+                    self._finish(node, UNKNOWN)
+                    return []
+                thr = thr + err[0, j] if side == "lower" else thr - err[0, j]
+                if (side == "lower" and m_lo[0, j] > thr) or (side == "upper" and m_hi[0, j] < thr):
+                    continue  # this side already holds by the propagated bounds
+                remaining = deadline - time.monotonic()
+                if remaining < 1:
+                    self._finish(node, UNKNOWN)
+                    return []
+                self.stats["marabou_queries"] += 1
+                answer, witness = self.marabou.query(lo32[0], hi32[0], j, thr, side,
+                                                     min(self.opt.leaf_timeout_s, remaining))
+                if answer == "unsat":
+                    continue
+                if answer == "sat":
+                    self.stats["marabou_sat"] += 1
+                    return self._witness(node, witness)
+                self._finish(node, UNKNOWN)
+                return []
+        self.stats["marabou_proved"] += 1
+        self._finish(node, PROVED)
+        return []
+
+    def _witness(self, node: int, witness: np.ndarray) -> list[int]:
+        lo, hi = self.tree.lo[node], self.tree.hi[node]
+        states, ok = self._concretize(witness[None], lo[None], hi[None])
+        if ok[0] and self._confirm(states, "Marabou"):
+            self._finish(node, COUNTEREXAMPLE)
+            return []
+        self.stats["marabou_spurious"] += 1
+        if self._coarser_than(node, self.opt.min_width / 16):
+            self.stats["spurious_refinements"] += 1
+            return self._split(node)
+        self._finish(node, UNKNOWN)
+        return []
+
+
+def _spec_margin(value: float) -> float:
+    return SPEC_REL * (1.0 + abs(value))
+
+
+class _Relations:
+    """The spec's relations compiled to numpy with their gradients (for projecting candidates)."""
+
+    def __init__(self, spec: Spec) -> None:
+        import sympy as sp
+
+        self.fns = [sp.lambdify(spec.symbols, r, "numpy") for r in spec.relations]
+        self.grads = [[sp.lambdify(spec.symbols, sp.diff(r, s), "numpy") for s in spec.symbols] for r in spec.relations]
+
+    def values(self, x: np.ndarray) -> np.ndarray:
+        cols = x.T
+        return np.stack([np.broadcast_to(np.asarray(f(*cols), dtype=np.float64), (len(x),)) for f in self.fns], axis=1)
+
+    def project(self, x: np.ndarray, steps: int = 6) -> np.ndarray:
+        """Gauss-Newton steps towards the zero set of the relations."""
+        with np.errstate(all="ignore"):
+            for _ in range(steps):
+                r = self.values(x)
+                J = np.stack([np.stack([np.broadcast_to(np.asarray(g(*x.T), dtype=np.float64), (len(x),)) for g in row],
+                                       axis=1) for row in self.grads], axis=1)  # (n, m, d)
+                JJt = J @ np.transpose(J, (0, 2, 1)) + 1e-12 * np.eye(J.shape[1])
+                step = np.transpose(J, (0, 2, 1)) @ np.linalg.solve(JJt, r[:, :, None])
+                x_new = x - step[:, :, 0]
+                x = np.where(np.isfinite(x_new), x_new, x)
+        return x
+
+    def satisfied(self, x: np.ndarray, tol: float) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            return np.all(np.abs(self.values(x)) <= tol, axis=1)
+
+
+def _compile_relations(spec: Spec) -> _Relations | None:
+    return _Relations(spec) if spec.relations else None
