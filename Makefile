@@ -4,28 +4,42 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
-# CPU wheel first, so no multi-GB CUDA build is ever pulled; pyproject keeps a torch range.
+# torch is installed first, CPU build by choice: pyproject only asks for a torch range, and PyPI's
+# Linux wheel of torch is the multi-GB CUDA build.
 TORCH  ?= torch==2.13.0
+# TORCH_INDEX: the wheel index torch comes from, added with --extra-index-url. PyTorch's CPU index
+# publishes torch 2.13.0+cpu, which pip prefers to PyPI's 2.13.0. Where that index is unreachable
+# (only your package index answers) pip warns, retries once and uses your package index.
+#   make TORCH_INDEX=                                          only your package index
+#   make TORCH_INDEX=https://download.pytorch.org/whl/cu124    a CUDA build
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
+TORCH_INDEX_ARGS := $(if $(strip $(TORCH_INDEX)),--extra-index-url $(TORCH_INDEX) --retries 1)
 
-.PHONY: install demo test test-slow bench clean
+.PHONY: install demo test test-slow lint bench clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
-	$(PIP) install -q $(TORCH)
+	$(PIP) install -q $(TORCH) $(TORCH_INDEX_ARGS)
 	$(PIP) install -q -e '.[dev]'
 	@touch $(STAMP)
 
 demo: install
 	$(VENV)/bin/sdab certify --budget demo
 
+# the default suite, with the >>> examples of the public modules (tests/test_doctests.py)
 test: install
 	$(PY) -m pytest -q
 
 test-slow: install
 	$(PY) -m pytest -q -m slow
+
+# lint and format check (config in pyproject.toml); `.ci/run` runs it before the tests
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 bench: install
 	$(VENV)/bin/sdab bench rescale

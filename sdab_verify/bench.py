@@ -142,13 +142,17 @@ def run_bench(target: str) -> dict:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("target", choices=sorted(TARGETS), help="what to benchmark")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
-    parser.add_argument("--no-record", action="store_true", help=f"do not update {REPORT}")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--record", default=str(REPORT), metavar="PATH",
+                       help="Markdown file whose section for TARGET is replaced (default: %(default)s, "
+                            "relative to the current directory)")
+    where.add_argument("--no-record", action="store_true", help="print only, record nowhere")
 
 
 def run_cli(args: argparse.Namespace) -> int:
     result = run_bench(args.target)
     if not args.no_record:
-        path = record(args.target, result)
+        path = record(args.target, result, Path(args.record))
         print(f"recorded in {path}", file=sys.stderr)
     if args.json:
         print(json.dumps({"rows": result["rows"]}, indent=2))

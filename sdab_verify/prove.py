@@ -20,9 +20,11 @@ from typing import Any
 
 from sdab_verify.atomic import write_text_atomic
 from sdab_verify.errors import SdabError
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, SIGMAS, UNKNOWN
 
+#: where ``sdab prove`` writes its report unless told otherwise (relative to the current directory)
 DEFAULT_REPORT = "reports/proofs.md"
-RESCALER_GROUPS = ("lin", "pwl", "hyp")
+RESCALER_GROUPS = SIGMAS
 GROUPS = RESCALER_GROUPS + ("rss",)
 
 
@@ -49,7 +51,7 @@ class ProveResult:
 
     def failed(self) -> list[tuple[str, str, str]]:
         """(id, rescaler, method) of every required row that is not proved."""
-        return [(r.id, r.rescaler, r.method) for r in self.rows if r.required and r.verdict != "proved"]
+        return [(r.id, r.rescaler, r.method) for r in self.rows if r.required and r.verdict != PROVED]
 
     def as_json(self) -> dict[str, Any]:
         return {"obligations": [r.as_json() for r in self.rows],
@@ -117,7 +119,13 @@ def _write(path: Path, text: str) -> Path:
 # --------------------------------------------------------------------------------------------
 # Report
 # --------------------------------------------------------------------------------------------
-_MARK = {"proved": "proved", "failed": "**FAILED**", "unknown": "**unknown**"}
+# "failed" is the proof engine's word for a refuted obligation (with a witness), as COUNTEREXAMPLE is
+# the shared vocabulary's; any verdict other than PROVED is marked loudly, so a new word cannot pass silently.
+_MARK = {PROVED: "proved", COUNTEREXAMPLE: "**COUNTEREXAMPLE**", "failed": "**FAILED**", UNKNOWN: "**unknown**"}
+
+
+def _mark(verdict: str) -> str:
+    return _MARK.get(verdict, f"**{verdict}**")
 
 
 def _cell(text: str) -> str:
@@ -130,7 +138,7 @@ def _matrix(rows: list) -> list[str]:
     ids = sorted(dict.fromkeys(r.id for r in rows), key=lambda i: ("OCR".index(i[0]), int(i[1:])))
     cell: dict[tuple[str, str], list[str]] = {}
     for r in rows:
-        mark = "✓" if r.verdict == "proved" else ("✗" if r.verdict == "failed" else "?")
+        mark = "✓" if r.verdict == PROVED else ("?" if r.verdict == UNKNOWN else "✗")
         cell.setdefault((r.id, r.rescaler), []).append(f"{r.method} {mark}")
     out = ["| obligation | " + " | ".join(groups) + " |", "|---" * (len(groups) + 1) + "|"]
     for i in ids:
@@ -141,7 +149,7 @@ def _matrix(rows: list) -> list[str]:
 def render_markdown(result: ProveResult) -> str:
     """The report: verdict, method, obligation matrix and table, paper audit, errata, limits."""
     n_required = sum(r.required for r in result.rows)
-    proved = sum(r.required and r.verdict == "proved" for r in result.rows)
+    proved = sum(r.required and r.verdict == PROVED for r in result.rows)
     both = {(r.id, r.rescaler) for r in result.rows if r.method == "z3"}
     verdict = "PASS (exit 0)" if result.ok else "FAIL (exit 1)"
     lines = [
@@ -174,7 +182,7 @@ def render_markdown(result: ProveResult) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in result.rows:
-        lines.append(f"| {r.id} | {r.rescaler} | {_cell(r.statement)} | {r.method} | {_MARK[r.verdict]} "
+        lines.append(f"| {r.id} | {r.rescaler} | {_cell(r.statement)} | {r.method} | {_mark(r.verdict)} "
                      f"| {r.seconds:.3f} | {_cell(r.detail)} |")
     lines += _audit_section(result.audit) + _limits()
     return "\n".join(lines) + "\n"
@@ -229,24 +237,33 @@ def _limits() -> list[str]:
 # CLI
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``sdab prove [--json] [--report PATH]``."""
+    """``sdab prove [--json] [--report PATH | --no-report]``.
+
+    :param parser: the ``prove`` subparser.
+    """
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    parser.add_argument("--report", default=DEFAULT_REPORT, metavar="PATH",
-                        help=f"Markdown report to write (default {DEFAULT_REPORT})")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--report", default=DEFAULT_REPORT, metavar="PATH",
+                       help="Markdown report to write, atomically (default: %(default)s, relative to the "
+                            "current directory)")
+    where.add_argument("--no-report", action="store_true", help="write no report file")
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    """Run :func:`prove`; print JSON or a short table; return the exit code."""
-    result = prove(report=args.report)
+    """Run :func:`prove`; print JSON or a short table; return the exit code.
+
+    :param args: the parsed ``sdab prove`` options.
+    """
+    result = prove(report=None if args.no_report else args.report)
     if args.json:
         print(json.dumps(result.as_json(), indent=2, ensure_ascii=False))
         return result.exit_code
     for r in result.rows:
         print(f"{r.id:3} {r.rescaler:4} {r.method:7} {r.verdict:8} {r.seconds:7.3f}s"
-              + ("" if r.verdict == "proved" else f"  {r.detail}"))
+              + ("" if r.verdict == PROVED else f"  {r.detail}"))
     for a in result.audit:
         print(f"audit  {a.as_printed:9} {a.item.formula}" + ("" if a.ok else "  (NOT OK)"))
     print(f"{'PASS' if result.ok else 'FAIL'}: {len(result.failed())} required rows not proved, "
           f"{len(result.disagreements)} disagreements, {sum(not a.ok for a in result.audit)} audit items "
-          f"not ok; {result.seconds:.1f} s; report {result.report_path}")
+          f"not ok; {result.seconds:.1f} s; report {result.report_path or 'not written'}")
     return result.exit_code

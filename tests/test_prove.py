@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -170,6 +171,37 @@ def test_cli_json_and_exit_code(monkeypatch, tmp_path, capsys):
     assert code == 0 and data["exit_code"] == 0
     assert {o["rescaler"] for o in data["obligations"]} == {"lin"}
     assert (tmp_path / "p.md").read_text(encoding="utf-8").startswith("# `sdab prove`")
+
+
+def test_cli_no_report_writes_nothing(monkeypatch, tmp_path, capsys):
+    real = P.prove
+    seen = {}
+
+    def spy(report):
+        seen["report"] = report
+        return real(report=report, groups=("lin",), audit=False)
+
+    monkeypatch.setattr(P, "prove", spy)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["prove", "--no-report"]) == 0
+    assert seen["report"] is None and not list(tmp_path.iterdir())
+    assert "report not written" in capsys.readouterr().out
+    assert cli.main(["prove", "--no-report", "--report", "x.md"]) == 2  # one or the other
+
+
+def test_default_report_is_relative_to_the_current_directory():
+    assert not Path(P.DEFAULT_REPORT).is_absolute()
+
+
+def test_report_marks_every_verdict_that_is_not_proved():
+    rows = [engine.Row("O1", "lin", "s", "sympy", verdict, 0.0) for verdict in ("proved", "counterexample",
+                                                                                  "failed", "unknown", "odd")]
+    text = P.render_markdown(P.ProveResult(rows, [], 0.0, False))
+    table = [line for line in text.splitlines() if line.startswith("| O1 | lin |")]
+    assert [line.split(" | ")[4] for line in table] == ["proved", "**COUNTEREXAMPLE**", "**FAILED**",
+                                                         "**unknown**", "**odd**"]
+    matrix = next(line for line in text.splitlines() if line.startswith("| O1 | sympy"))
+    assert matrix.count("✓") == 1 and matrix.count("?") == 1 and matrix.count("✗") == 3
 
 
 def test_bad_group_and_unwritable_report_are_one_line_errors(tmp_path):
