@@ -418,7 +418,7 @@ def test_zip_bomb_is_refused_before_decompressing(agents, env, tmp_path):
     members["data"] = b" " * (64 * 1024 * 1024)  # 64 MiB that deflates to ~64 KiB
     path = write_zip(tmp_path / "bomb.zip", members, compression=zipfile.ZIP_DEFLATED)
     assert path.stat().st_size < 1024 * 1024
-    with pytest.raises(AgentFileError, match="over the 16777216-byte limit") as info:
+    with pytest.raises(AgentFileError, match="over the 4194304-byte limit") as info:
         load_agent(path, env)
     assert_one_line(info.value)
 

@@ -1,0 +1,266 @@
+"""The agent zip and its members, read under caps fixed before anything is decompressed or allocated.
+
+* the zip: size on disk, entry count, each member's decompressed size *and* its expansion over the
+  compressed bytes (a zip bomb is refused by ratio, so a small file can never expand to much);
+* ``data``: plain JSON, integers of at most :data:`MAX_INT_DIGITS` digits, nesting bounded;
+* ``policy.pth``: the inner ``torch.save`` archive is inspected (stored entries, entry count, sizes)
+  before ``torch.load(weights_only=True)``; every tensor is then checked as metadata only -- plain
+  strided CPU tensor, real floating dtype, contiguous (no stride-0 expansion), element count capped --
+  before anything computes on it, and only then for NaN/inf.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import re
+import warnings
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Any
+
+from sdab_verify.errors import AgentFileError
+
+MiB = 1024 * 1024
+#: longest integer literal accepted in ``data`` (SB3 writes seeds and step counts: < 40 digits).
+MAX_INT_DIGITS = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class ZipLimits:
+    """Caps on what an agent file may make us read or allocate; all are checked *before* the
+    corresponding decompression, allocation or module construction.
+
+    :param max_file_bytes: the zip file on disk.
+    :param max_members: entries in the zip's central directory.
+    :param max_data_bytes: the ``data`` JSON member, decompressed.
+    :param max_weights_bytes: the ``policy.pth`` member, decompressed.
+    :param max_pickle_bytes: a ``vecnormalize.pkl`` file.
+    :param max_compression_ratio: a member may expand to at most this many times its compressed
+        size (beyond ``ratio_slack_bytes``); real weights barely compress (~1.1x).
+    :param ratio_slack_bytes: members up to this size are exempt from the ratio rule.
+    :param max_parameters: parameters the rebuilt network may have (computed from ``net_arch``,
+        ``n_critics`` and the spaces before any module is built).
+    :param max_tensors: tensors in ``policy.pth``.
+    :param max_tensor_elements: elements of one tensor.
+    :param max_space_elements: elements of an observation/action space rebuilt from the file.
+    :param max_layers: hidden layers of one network in ``net_arch``.
+    :param max_critics: ``n_critics``.
+    :param max_width: units of one layer (and ``n_quantiles``).
+
+    >>> ZipLimits(max_parameters=10_000).max_parameters
+    10000
+    """
+
+    max_file_bytes: int = 1024 * MiB
+    max_members: int = 256
+    max_data_bytes: int = 4 * MiB
+    max_weights_bytes: int = 512 * MiB
+    max_pickle_bytes: int = 16 * MiB
+    max_compression_ratio: float = 20.0
+    ratio_slack_bytes: int = 4 * MiB
+    max_parameters: int = 25_000_000
+    max_tensors: int = 4096
+    max_tensor_elements: int = 25_000_000
+    max_space_elements: int = 1_000_000
+    max_layers: int = 64
+    max_critics: int = 64
+    max_width: int = 65_536
+
+
+DEFAULT_LIMITS = ZipLimits()
+
+
+def first_line(err: BaseException) -> str:
+    """One short line of an exception's text (never torch's multi-line advice)."""
+    text = str(err).strip() or type(err).__name__
+    return text.splitlines()[0][:300]
+
+
+# --------------------------------------------------------------------------------------------
+# The zip
+# --------------------------------------------------------------------------------------------
+def read_agent_zip(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) -> dict[str, bytes]:
+    """Read the members we need from an agent zip, each capped in decompressed size.
+
+    :returns: ``{"data": ..., "policy.pth": ..., ["_stable_baselines3_version": ...]}``.
+    :raises AgentFileError: not a zip, truncated, corrupt, oversized, encrypted, missing member.
+    """
+    return read_agent(Path(path), limits)[0]
+
+
+def read_agent(path: Path, limits: ZipLimits) -> tuple[dict[str, bytes], str]:
+    """The members and the sha256 of the very bytes they were read from (the file is read once)."""
+    if not path.is_file():
+        raise AgentFileError(f"agent file not found: {path}")
+    if path.stat().st_size > limits.max_file_bytes:
+        raise AgentFileError(f"{path}: {path.stat().st_size} bytes exceeds the {limits.max_file_bytes}-byte limit")
+    raw = path.read_bytes()
+    caps = {"data": limits.max_data_bytes, "policy.pth": limits.max_weights_bytes, "_stable_baselines3_version": 256}
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as archive:
+            infos = archive.infolist()
+            if len(infos) > limits.max_members:
+                raise AgentFileError(f"{path}: {len(infos)} zip entries exceeds the limit of {limits.max_members}")
+            names = [info.filename for info in infos]
+            out: dict[str, bytes] = {}
+            for name, cap in caps.items():
+                if names.count(name) > 1:
+                    raise AgentFileError(f"{path}: zip holds {name!r} twice (ambiguous; refusing)")
+                if name in names:
+                    out[name] = _read_capped(archive, archive.getinfo(name), cap, path, limits)
+    except AgentFileError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error, OSError, RuntimeError,
+            NotImplementedError, ValueError, KeyError, OverflowError) as err:
+        raise AgentFileError(f"{path}: not a readable agent zip ({first_line(err)})") from None
+    for required in ("data", "policy.pth"):
+        if required not in out:
+            raise AgentFileError(f"{path}: not an SB3 agent zip (member {required!r} is missing)")
+    return out, hashlib.sha256(raw).hexdigest()
+
+
+def _read_capped(archive: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int, path: Path, limits: ZipLimits) -> bytes:
+    """Decompress one member, stopping as soon as it exceeds its cap (headers may lie)."""
+    if info.file_size > cap:
+        raise AgentFileError(f"{path}: member {info.filename!r} is {info.file_size} bytes, over the {cap}-byte limit")
+    by_ratio = max(limits.ratio_slack_bytes, int(limits.max_compression_ratio * info.compress_size))
+    allowed = min(cap, by_ratio)
+    if info.file_size > allowed:
+        raise AgentFileError(f"{path}: member {info.filename!r} expands {info.file_size} bytes from "
+                             f"{info.compress_size} (over {limits.max_compression_ratio:g}x; a zip bomb?)")
+    with archive.open(info) as handle:
+        blob = handle.read(allowed + 1)
+    if len(blob) > allowed:
+        raise AgentFileError(f"{path}: member {info.filename!r} decompresses past the {allowed}-byte limit")
+    return blob
+
+
+# --------------------------------------------------------------------------------------------
+# data: bounded JSON
+# --------------------------------------------------------------------------------------------
+def _bounded_int(text: str) -> int:
+    digits = len(text.lstrip("-"))
+    if digits > MAX_INT_DIGITS:
+        raise AgentFileError(f"agent 'data' holds a {digits}-digit integer (more than {MAX_INT_DIGITS}); refusing")
+    return int(text)
+
+
+def parse_data_json(blob: bytes) -> dict[str, Any]:
+    """The ``data`` member as a JSON object (ints bounded, nesting bounded by Python's recursion limit)."""
+    try:
+        data = json.loads(blob.decode("utf-8"), parse_int=_bounded_int)
+    except (UnicodeDecodeError, ValueError, RecursionError) as err:  # JSONDecodeError is a ValueError
+        raise AgentFileError(f"agent 'data' member is not valid JSON ({first_line(err)})") from None
+    if not isinstance(data, dict):
+        raise AgentFileError("agent 'data' member is not a JSON object")
+    return data
+
+
+def readable(data: dict[str, Any]) -> dict[str, Any]:
+    """The metadata with every cloudpickle blob removed (safe to show, log or re-serialize)."""
+    out = {}
+    for key, value in data.items():
+        if isinstance(value, dict) and ":serialized:" in value:
+            value = {k: v for k, v in value.items() if k != ":serialized:"}
+        out[key] = value
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# policy.pth: weights only, tensors checked as metadata before any computation
+# --------------------------------------------------------------------------------------------
+_UNSUPPORTED = re.compile(r"Unsupported (?:global|operand)[^A-Za-z0-9]*(?:GLOBAL )?([\w.<>]+)")
+
+
+def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
+    """``torch.load(weights_only=True)`` of policy.pth; a state dict of plain, finite, real tensors."""
+    import torch
+
+    _check_inner_torch_zip(blob, limits)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch warns about the pickle protocol of crafted files
+            state = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any failure here is a refused/corrupt file
+        raise AgentFileError(_weights_refusal(err)) from None
+    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in state.items()):
+        raise AgentFileError("policy.pth does not hold a state dict (str -> tensor)")
+    if len(state) > limits.max_tensors:
+        raise AgentFileError(f"policy.pth holds {len(state)} tensors, over the limit of {limits.max_tensors}")
+    for key, tensor in state.items():
+        _check_tensor(key, tensor, limits)
+    for key, tensor in state.items():  # only now compute on them: each is a dense, bounded float tensor
+        if not bool(torch.isfinite(tensor).all()):
+            raise AgentFileError(f"policy.pth: weight {key!r} holds NaN or inf")
+    return state
+
+
+def _weights_refusal(err: BaseException) -> str:
+    """Our own one line; torch's text advises retrying with the unsafe loader, which we never repeat."""
+    match = _UNSUPPORTED.search(str(err))
+    if match:
+        return (f"policy.pth is not a weights-only PyTorch state dict: it references {match.group(1)}, "
+                f"which plain weights never do (refused; nothing in it was run)")
+    lines = [line for line in str(err).splitlines() if line.strip()]
+    safe = next((line.strip() for line in lines if "weights_only" not in line and "Weights only" not in line
+                 and "trust" not in line), type(err).__name__)
+    return f"policy.pth is not a weights-only PyTorch state dict (refused: {safe[:200]})"
+
+
+#: dtypes a weight may have: real floating point only (complex would slip past a NaN check on
+#: its real part and be silently truncated by ``load_state_dict``).
+def _real_float_dtypes() -> frozenset:
+    import torch
+
+    return frozenset({torch.float16, torch.bfloat16, torch.float32, torch.float64})
+
+
+def _check_tensor(key: str, tensor: Any, limits: ZipLimits) -> None:
+    """Metadata checks only: nothing here reads or materializes the tensor's values."""
+    import torch
+
+    what = f"policy.pth: weight {key[:80]!r}"
+    if type(tensor) not in (torch.Tensor, torch.nn.Parameter):
+        raise AgentFileError(f"{what} is a {type(tensor).__name__}, not a plain tensor")
+    if tensor.layout != torch.strided or tensor.is_quantized or tensor.is_nested:
+        raise AgentFileError(f"{what} is a {tensor.layout} tensor; weights are dense (strided) tensors")
+    if tensor.device.type != "cpu":
+        raise AgentFileError(f"{what} is on the {tensor.device.type} device, not materialized weights")
+    if tensor.dtype not in _real_float_dtypes():
+        raise AgentFileError(f"{what} has dtype {tensor.dtype}; weights are real floating point")
+    if tensor.numel() > limits.max_tensor_elements:
+        raise AgentFileError(f"{what} has {tensor.numel()} elements, over the limit of {limits.max_tensor_elements}")
+    if not tensor.is_contiguous():
+        raise AgentFileError(f"{what} is a strided or expanded view (strides {tuple(tensor.stride())[:8]}), "
+                             "not a plain weight")
+    needed = (tensor.storage_offset() + tensor.numel()) * tensor.element_size()
+    if tensor.untyped_storage().nbytes() < needed:
+        raise AgentFileError(f"{what} points past its storage")
+
+
+def storage_elements(tensors: list[Any]) -> int:
+    """Elements actually stored behind ``tensors``, each storage counted once (views may alias)."""
+    seen: dict[int, int] = {}
+    for tensor in tensors:
+        storage = tensor.untyped_storage()
+        seen[storage.data_ptr()] = max(seen.get(storage.data_ptr(), 0), storage.nbytes() // tensor.element_size())
+    return sum(seen.values())
+
+
+def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> None:
+    """torch.save writes an uncompressed zip; a compressed one could hide a second zip bomb."""
+    if not blob.startswith(b"PK"):
+        return  # legacy torch format: a plain pickle, handled by the weights-only unpickler
+    try:
+        with zipfile.ZipFile(io.BytesIO(blob)) as inner:
+            infos = inner.infolist()
+    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as err:
+        raise AgentFileError(f"policy.pth is a corrupt archive ({first_line(err)})") from None
+    if len(infos) > limits.max_tensors + 16 or any(i.compress_type != zipfile.ZIP_STORED for i in infos):
+        raise AgentFileError("policy.pth is not a plain torch.save archive (compressed or too many entries)")
+    if sum(i.file_size for i in infos) > min(limits.max_weights_bytes, len(blob)):
+        raise AgentFileError("policy.pth declares more data than it holds")

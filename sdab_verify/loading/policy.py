@@ -1,0 +1,367 @@
+"""The policy: an allowlisted class, ``policy_kwargs`` from plain JSON, a parameter count computed
+from ``net_arch``/``n_critics``/the spaces and capped *before* any module is built, then the module
+and a strict ``load_state_dict``.
+
+sb3-contrib's TQC is rebuilt as its actor alone -- SB3's SAC ``Actor``, which TQC's actor copies
+layer for layer -- so auditing a TQC agent needs neither sb3-contrib nor its critics.
+"""
+from __future__ import annotations
+
+import base64
+import binascii
+import importlib
+import math
+import pickletools
+import re
+import warnings
+from typing import Any
+
+from sdab_verify.errors import AgentFileError
+from sdab_verify.loading.archive import ZipLimits, first_line, storage_elements
+
+#: (module, class name) of policies we rebuild. sdab-verify's own policies (module
+#: ``sdab_verify.algos``) are admitted by :func:`resolve_policy_class` as well.
+SB3_POLICY_CLASSES: dict[tuple[str, str], str] = {
+    ("stable_baselines3.sac.policies", "SACPolicy"): "SAC",
+    ("stable_baselines3.td3.policies", "TD3Policy"): "TD3",  # TD3 and DDPG
+    ("stable_baselines3.common.policies", "ActorCriticPolicy"): "PPO/A2C",
+    ("stable_baselines3.dqn.policies", "DQNPolicy"): "DQN",
+}
+#: sb3-contrib policies rebuilt from SB3 classes (never imported from sb3-contrib).
+CONTRIB_POLICY_CLASSES: dict[tuple[str, str], str] = {("sb3_contrib.tqc.policies", "TQCPolicy"): "TQC"}
+SDAB_POLICY_MODULE = "sdab_verify.algos"
+
+#: activation functions a ``policy_kwargs`` string repr may name (torch.nn attribute names).
+ACTIVATIONS = frozenset(
+    {"ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Mish", "SELU", "Identity"}
+)
+#: ``policy_kwargs`` keys that only matter for training; dropped (we never train).
+TRAINING_ONLY_KWARGS = frozenset({"optimizer_class", "optimizer_kwargs"})
+_BOOL_KWARGS = ("use_sde", "full_std", "use_expln", "squash_output", "ortho_init", "share_features_extractor",
+                "normalize_images")
+_FLOAT_KWARGS = ("log_std_init", "clip_mean")
+_TQC_ACTOR_KWARGS = ("net_arch", "activation_fn", "use_sde", "log_std_init", "use_expln", "clip_mean",
+                     "normalize_images")
+
+
+# --------------------------------------------------------------------------------------------
+# The class: a static look at a class-reference pickle, then an allowlist
+# --------------------------------------------------------------------------------------------
+_STRING_OPS = {"SHORT_BINUNICODE", "BINUNICODE", "BINUNICODE8", "UNICODE"}
+_NOOP_OPS = {"PROTO", "FRAME", "MEMOIZE", "PUT", "BINPUT", "LONG_BINPUT"}
+
+
+def pickled_global(blob: bytes) -> tuple[str, str]:
+    """``(module, name)`` of a pickle that is nothing but one global reference.
+
+    Parses opcodes with :func:`pickletools.genops` (which executes nothing); any other opcode
+    (a call, an object build) means the blob is not a bare class reference.
+
+    :raises AgentFileError: anything but a bare reference.
+
+    >>> import pickle, collections
+    >>> pickled_global(pickle.dumps(collections.OrderedDict))
+    ('collections', 'OrderedDict')
+    """
+    strings: list[str] = []
+    found: tuple[str, str] | None = None
+    try:
+        for opcode, arg, _pos in pickletools.genops(blob):
+            name = opcode.name
+            if name in _NOOP_OPS:
+                continue
+            if name in _STRING_OPS and found is None:
+                strings.append(arg)
+            elif name == "STACK_GLOBAL" and found is None and len(strings) == 2:
+                found, strings = (strings[0], strings[1]), []
+            elif name == "GLOBAL" and found is None and not strings:
+                module, _, qualname = str(arg).partition(" ")
+                found = (module, qualname)
+            elif name == "STOP" and found is not None and not strings:
+                return found
+            else:
+                break
+    except (ValueError, EOFError, UnicodeDecodeError) as err:
+        raise AgentFileError(f"policy_class: malformed serialized value ({first_line(err)})") from None
+    raise AgentFileError("policy_class is not a plain class reference; refusing (it may contain code)")
+
+
+def policy_class_name(entry: Any) -> tuple[str, str]:
+    """``(module, name)`` the zip's ``policy_class`` entry refers to (checked, never imported)."""
+    if not isinstance(entry, dict) or not isinstance(entry.get(":serialized:"), str):
+        raise AgentFileError("agent metadata has no policy_class")
+    module, name = pickled_global(_b64decode(entry[":serialized:"], "policy_class"))
+    readable_module = entry.get("__module__")
+    if readable_module is not None and readable_module != module:
+        raise AgentFileError(f"policy_class is inconsistent ({str(readable_module)[:80]!r} vs {module!r}); refusing")
+    return module, name
+
+
+def resolve_policy_class(entry: Any) -> tuple[type, str]:
+    """Map the zip's ``policy_class`` entry to an allowlisted class (imported by us, not the file).
+
+    :returns: the class we build and the short algorithm name ("SAC", "TQC", "sdab:BSACPolicy", ...).
+    """
+    module, name = policy_class_name(entry)
+    if (module, name) in SB3_POLICY_CLASSES:
+        return getattr(importlib.import_module(module), name), SB3_POLICY_CLASSES[(module, name)]
+    if (module, name) in CONTRIB_POLICY_CLASSES:
+        from stable_baselines3.sac.policies import Actor
+
+        return Actor, CONTRIB_POLICY_CLASSES[(module, name)]
+    if module == SDAB_POLICY_MODULE or module.startswith(SDAB_POLICY_MODULE + "."):
+        return _sdab_policy_class(module, name), f"sdab:{name}"
+    raise AgentFileError(
+        f"policy class {module[:80]}.{name[:80]} is not supported (allowed: SB3 SAC/TD3/DDPG/PPO/A2C/DQN "
+        f"MlpPolicy, sb3-contrib TQC MlpPolicy and {SDAB_POLICY_MODULE} policies)"
+    )
+
+
+def _sdab_policy_class(module: str, name: str) -> type:
+    from stable_baselines3.common.policies import BasePolicy
+
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        raise AgentFileError(f"policy class {module[:80]}.{name[:80]} does not exist in this sdab-verify") from None
+    if not (isinstance(cls, type) and issubclass(cls, BasePolicy)):
+        raise AgentFileError(f"{module}.{name} is not a policy class")
+    return cls
+
+
+def _b64decode(text: str, what: str) -> bytes:
+    try:
+        return base64.b64decode(text.encode("ascii"), validate=True)
+    except (binascii.Error, UnicodeEncodeError):
+        raise AgentFileError(f"{what}: serialized value is not base64") from None
+
+
+# --------------------------------------------------------------------------------------------
+# policy_kwargs: JSON values, or the readable fields of a cloudpickled dict
+# --------------------------------------------------------------------------------------------
+_REPR = re.compile(r"^<(?:class|function) '?([A-Za-z_][\w.]*)'?(?: at 0x[0-9a-f]+)?>$")
+_DROP = object()
+
+
+def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: ZipLimits) -> dict[str, Any]:
+    """The constructor keywords, each validated; SB3-load conventions applied (``device`` dropped,
+    the pre-1.8 ``[dict(pi=..., vf=...)]`` net_arch unwrapped)."""
+    raw = data.get("policy_kwargs") or {}
+    if not isinstance(raw, dict):
+        raise AgentFileError("policy_kwargs is not a mapping")
+    pickled = ":serialized:" in raw
+    kwargs: dict[str, Any] = {}
+    for key, value in raw.items():
+        if not isinstance(key, str) or key.startswith(":"):
+            continue
+        resolved = _kwarg_value(key, value, pickled, notes)
+        if resolved is not _DROP:
+            kwargs[key] = resolved
+    if algo == "PPO/A2C" and "use_sde" not in kwargs:  # on-policy: passed outside policy_kwargs
+        kwargs["use_sde"] = data.get("use_sde", False)
+    _validate_kwargs(kwargs, limits)
+    return kwargs
+
+
+def _kwarg_value(key: str, value: Any, pickled: bool, notes: list[str]) -> Any:
+    """A readable value; in a cloudpickled dict, non-JSON values are only their ``str()``."""
+    if key == "device":  # SB3 0.x stored the device here; SB3's own load drops it
+        notes.append("policy_kwargs['device'] dropped (as SB3's load does)")
+        return _DROP
+    if key in TRAINING_ONLY_KWARGS:
+        notes.append(f"policy_kwargs[{key!r}] ignored (only used for training)")
+        return _DROP
+    if key == "sde_net_arch" and value is None:  # SB3 < 1.7 default; removed since
+        return _DROP
+    if not (pickled and isinstance(value, str)):
+        return value
+    match = _REPR.match(value)
+    if key == "activation_fn" and match and match.group(1).startswith("torch.nn."):
+        short = match.group(1).rsplit(".", 1)[-1]
+        if short in ACTIVATIONS:
+            import torch
+
+            return getattr(torch.nn, short)
+    if key == "features_extractor_class" and match and match.group(1).endswith(".FlattenExtractor"):
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        return FlattenExtractor
+    if match or value.startswith("<"):
+        raise AgentFileError(f"policy_kwargs[{key!r}] = {value[:80]} is not supported (only plain values, "
+                             f"torch.nn activations and FlattenExtractor are rebuilt)")
+    return value  # a plain string kwarg
+
+
+def _validate_kwargs(kwargs: dict[str, Any], limits: ZipLimits) -> None:
+    for key in _BOOL_KWARGS:
+        if key in kwargs and not isinstance(kwargs[key], bool):
+            raise AgentFileError(f"policy_kwargs[{key!r}] = {str(kwargs[key])[:40]} is not true/false")
+    for key in _FLOAT_KWARGS:
+        value = kwargs.get(key, 0.0)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise AgentFileError(f"policy_kwargs[{key!r}] = {str(value)[:40]} is not a finite number")
+    for key, highest in (("n_critics", limits.max_critics), ("n_quantiles", limits.max_width)):
+        if key in kwargs:
+            _check_count(f"policy_kwargs[{key!r}]", kwargs[key], highest)
+    if "sde_net_arch" in kwargs:
+        raise AgentFileError("policy_kwargs['sde_net_arch'] is not supported (removed in SB3 1.7)")
+    net_arch = kwargs.get("net_arch")
+    if isinstance(net_arch, list) and net_arch and isinstance(net_arch[0], dict):
+        kwargs["net_arch"] = net_arch = net_arch[0]  # SB3 < 1.8 on-policy format, as SB3's load converts it
+    if net_arch is not None:
+        _check_net_arch(net_arch, limits)
+
+
+def _check_count(what: str, value: Any, highest: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= highest:
+        raise AgentFileError(f"{what} = {str(value)[:40]} is not an integer in [1, {highest}]")
+
+
+def _check_net_arch(net_arch: Any, limits: ZipLimits) -> None:
+    nets = net_arch.values() if isinstance(net_arch, dict) else [net_arch]
+    if isinstance(net_arch, dict) and not set(net_arch) <= {"pi", "qf", "vf"}:
+        raise AgentFileError(f"policy_kwargs['net_arch'] has keys {sorted(map(str, net_arch))[:5]}; "
+                             "expected pi/qf/vf")
+    for layers in nets:
+        if not isinstance(layers, list) or len(layers) > limits.max_layers:
+            raise AgentFileError(f"policy_kwargs['net_arch'] = {str(net_arch)[:60]} is not a list (or pi/qf/vf "
+                                 f"lists) of at most {limits.max_layers} layer sizes")
+        for width in layers:
+            _check_count("a net_arch layer size", width, limits.max_width)
+
+
+# --------------------------------------------------------------------------------------------
+# The parameter count, before anything is built
+# --------------------------------------------------------------------------------------------
+def _mlp(inputs: int, layers: list[int], outputs: int = 0) -> int:
+    """Parameters of SB3's ``create_mlp(inputs, outputs, layers)`` (Linear layers with biases)."""
+    total, last = 0, inputs
+    for width in layers:
+        total, last = total + (last + 1) * width, width
+    return total + ((last + 1) * outputs if outputs > 0 else 0)
+
+
+def _arch(net_arch: Any, default: Any, keys: tuple[str, str], require_both: bool) -> tuple[list[int], list[int]]:
+    net_arch = default if net_arch is None else net_arch
+    if isinstance(net_arch, list):
+        return net_arch, net_arch
+    if require_both and not all(key in net_arch for key in keys):
+        raise AgentFileError(f"policy_kwargs['net_arch'] needs both {keys[0]!r} and {keys[1]!r}")
+    return net_arch.get(keys[0], []), net_arch.get(keys[1], [])
+
+
+def _action_outputs(action_space: Any) -> int:
+    """Units of the layer that parameterizes the action distribution."""
+    import numpy as np
+    from gymnasium import spaces
+
+    if isinstance(action_space, spaces.Discrete):
+        return int(action_space.n)
+    if isinstance(action_space, spaces.MultiDiscrete):
+        return int(np.sum(action_space.nvec))
+    return int(np.prod(action_space.shape))
+
+
+def parameter_count(policy_cls: type, algo: str, obs_space: Any, act_space: Any, kwargs: dict[str, Any]) -> int:
+    """Parameters the module :func:`build_policy` would allocate, from metadata alone.
+
+    Exact for the supported MLP policies (tested against real builds); never an overestimate.
+    """
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.preprocessing import get_flattened_obs_dim
+    from stable_baselines3.dqn.policies import DQNPolicy
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    try:
+        features = int(get_flattened_obs_dim(obs_space))
+    except (AssertionError, NotImplementedError, TypeError, ValueError, AttributeError):
+        raise AgentFileError(f"observation space {type(obs_space).__name__} is not supported by MLP policies") \
+            from None
+    actions = _action_outputs(act_space)
+    net_arch, sde, full_std = kwargs.get("net_arch"), kwargs.get("use_sde", False), kwargs.get("full_std", True)
+    if algo == "TQC" or issubclass(policy_cls, SACPolicy):
+        pi, qf = _arch(net_arch, [256, 256], ("pi", "qf"), require_both=True)
+        last = pi[-1] if pi else features
+        head = (last + 1) * actions + (last * actions if sde else (last + 1) * actions)
+        actor = _mlp(features, pi) + head
+        critics = kwargs.get("n_critics", 2) * _mlp(features + actions, qf, 1)
+        return actor if algo == "TQC" else actor + 2 * critics
+    if issubclass(policy_cls, TD3Policy):
+        pi, qf = _arch(net_arch, [400, 300], ("pi", "qf"), require_both=True)
+        return 2 * _mlp(features, pi, actions) + 2 * kwargs.get("n_critics", 2) * _mlp(features + actions, qf, 1)
+    if issubclass(policy_cls, DQNPolicy):
+        return 2 * _mlp(features, net_arch if net_arch is not None else [64, 64], actions)
+    if issubclass(policy_cls, ActorCriticPolicy):
+        pi, vf = _arch(net_arch, {"pi": [64, 64], "vf": [64, 64]}, ("pi", "vf"), require_both=False)
+        last_pi, last_vf = (pi[-1] if pi else features), (vf[-1] if vf else features)
+        head = (last_pi + 1) * actions
+        from gymnasium import spaces
+
+        if isinstance(act_space, spaces.Box):
+            head += last_pi * (actions if full_std else 1) if sde else actions  # log_std
+        return _mlp(features, pi) + _mlp(features, vf) + head + (last_vf + 1)
+    raise AgentFileError(f"{policy_cls.__name__}: no parameter-count rule; refusing to build it")
+
+
+def check_parameter_budget(count: int, state: dict[str, Any], algo: str, limits: ZipLimits) -> None:
+    """Refuse before building when the metadata implies more parameters than allowed, or than the
+    weights file actually stores (then ``load_state_dict`` could only fail, after the allocation)."""
+    if count > limits.max_parameters:
+        raise AgentFileError(f"the agent metadata implies a network of {count} parameters, over the limit of "
+                             f"{limits.max_parameters} (net_arch/n_critics/spaces)")
+    tensors = [t for k, t in state.items() if algo != "TQC" or k.startswith("actor.")]
+    stored = storage_elements(tensors)
+    if count > stored:
+        raise AgentFileError(f"the agent metadata implies {count} parameters but policy.pth stores {stored}; "
+                             "the file does not describe its weights")
+
+
+# --------------------------------------------------------------------------------------------
+# Building
+# --------------------------------------------------------------------------------------------
+def build_policy(policy_cls: type, algo: str, obs_space: Any, act_space: Any, kwargs: dict[str, Any],
+                 state: dict) -> Any:
+    """The module, its weights loaded with ``strict=True``, in evaluation mode."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # SB3's net_arch format deprecation for old zips
+            if algo == "TQC":
+                policy, state = _tqc_actor(obs_space, act_space, kwargs, state)
+            else:
+                policy = policy_cls(obs_space, act_space, lambda _progress: 0.0, **kwargs)
+    except AgentFileError:
+        raise
+    except Exception as err:  # noqa: BLE001 - our own class, fed the file's validated JSON kwargs
+        raise AgentFileError(
+            f"cannot rebuild {policy_cls.__name__} from the agent metadata ({first_line(err)})") from None
+    try:
+        policy.load_state_dict(state, strict=True)
+    except RuntimeError as err:
+        raise AgentFileError(
+            f"policy.pth does not match {policy_cls.__name__} for these spaces ({first_line(err)})") from None
+    policy.set_training_mode(False)
+    return policy
+
+
+def _tqc_actor(obs_space: Any, act_space: Any, kwargs: dict[str, Any], state: dict) -> tuple[Any, dict]:
+    """TQC's actor as SB3's SAC ``Actor`` (same layers, same forward) and its share of the weights."""
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+    from stable_baselines3.sac.policies import Actor
+
+    extractor_cls = kwargs.get("features_extractor_class", FlattenExtractor)
+    if extractor_cls is not FlattenExtractor or kwargs.get("features_extractor_kwargs"):
+        raise AgentFileError("TQC: only the default FlattenExtractor is supported")
+    unknown = set(kwargs) - set(_TQC_ACTOR_KWARGS) - {"n_critics", "n_quantiles", "share_features_extractor",
+                                                     "features_extractor_class", "features_extractor_kwargs"}
+    if unknown:
+        raise AgentFileError(f"TQC policy_kwargs {sorted(unknown)[:5]} are not supported")
+    strangers = [k for k in state if not k.startswith(("actor.", "critic.", "critic_target."))]
+    if strangers:
+        raise AgentFileError(f"policy.pth holds {strangers[0][:80]!r}, which is not part of a TQC policy")
+    actor_kwargs = {k: kwargs[k] for k in _TQC_ACTOR_KWARGS if k in kwargs}
+    actor_kwargs["net_arch"] = _arch(actor_kwargs.get("net_arch"), [256, 256], ("pi", "qf"), True)[0]
+    extractor = FlattenExtractor(obs_space)
+    actor = Actor(obs_space, act_space, features_extractor=extractor, features_dim=extractor.features_dim,
+                  **actor_kwargs)
+    return actor, {k[len("actor."):]: v for k, v in state.items() if k.startswith("actor.")}

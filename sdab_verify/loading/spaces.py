@@ -1,0 +1,205 @@
+"""Observation/action spaces: the environment's, checked against the file's readable fields, or
+rebuilt from them. Every readable field is validated before use: shapes are small non-negative
+integers with a capped element count, dtypes come from an allowlist, bounds are numbers with
+low <= high. Pickled spaces (``gym`` or ``gymnasium``) are never unpickled.
+"""
+from __future__ import annotations
+
+import re
+from typing import Any
+
+import numpy as np
+
+from sdab_verify.errors import AgentFileError
+from sdab_verify.loading.archive import ZipLimits
+
+#: dtypes a space may declare (what SB3 writes: ``str(space.dtype)``).
+SPACE_DTYPES = frozenset({"float16", "float32", "float64", "int8", "int16", "int32", "int64",
+                          "uint8", "uint16", "uint32", "uint64", "bool"})
+_NUMBER = re.compile(r"[-+]?(?:inf|nan|(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
+_MAX_DIMS = 8
+
+
+def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: bool, limits: ZipLimits) -> Any:
+    """The given space if it matches the file's readable description, else the described one."""
+    described = describe_space(what, entry, limits)
+    if given is None:
+        return space_from_description(what, described)
+    if described is None:
+        notes.append(f"{what}: no readable description in the file; using the environment's")
+        return given
+    kind = type(given).__name__
+    if described["kind"] is not None and described["kind"] != kind:
+        raise AgentFileError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
+    if kind == "Box":
+        _check_box(what, described, given, notes, strict)
+    elif kind == "Discrete" and described["n"] is not None and (described["n"], described["start"]) != (
+            int(given.n), int(given.start)):
+        raise AgentFileError(f"{what}: agent has {described['n']} discrete actions from {described['start']}, "
+                             f"the environment {given.n} from {given.start}")
+    return given
+
+
+def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] | None:
+    """Kind, shape, dtype, low/high (float64 or None), n/start from SB3's readable space fields.
+
+    :raises AgentFileError: a field that is present but malformed (one line naming it).
+    """
+    if not isinstance(entry, dict):
+        return None
+    type_text = str(entry.get(":type:", ""))[:200]
+    kind_match = re.search(r"\.(\w+)'>$", type_text)
+    shape = _parse_shape(what, entry.get("_shape", entry.get("shape")), limits)
+    size = int(np.prod(shape)) if shape is not None else None
+    described = {
+        "kind": kind_match.group(1) if kind_match else None,
+        "shape": shape,
+        "dtype": _parse_dtype(what, entry.get("dtype")),
+        "low": _parse_array(what, "low", entry.get("low"), size, limits),
+        "high": _parse_array(what, "high", entry.get("high"), size, limits),
+        "n": _parse_int(what, "n", entry.get("n"), 1, limits.max_space_elements),
+        "start": _parse_int(what, "start", entry.get("start"), -(2**62), 2**62) or 0,
+    }
+    low, high = described["low"], described["high"]
+    if low is not None and high is not None and (low.size == high.size or 1 in (low.size, high.size)):
+        if bool(np.any(low > high)):
+            raise AgentFileError(f"{what}: low > high in the file's bounds; refusing")
+    return described
+
+
+def _parse_shape(what: str, value: Any, limits: ZipLimits) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    if not isinstance(value, (list, tuple)) or len(value) > _MAX_DIMS:
+        raise AgentFileError(f"{what}: shape {str(value)[:60]} is not a list of at most {_MAX_DIMS} integers")
+    if not all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= limits.max_space_elements for n in value):
+        raise AgentFileError(f"{what}: shape {str(value)[:60]} holds an entry that is not an integer in "
+                             f"[0, {limits.max_space_elements}]")
+    size = 1
+    for n in value:
+        size *= n
+    if size > limits.max_space_elements:
+        raise AgentFileError(f"{what}: shape {tuple(value)} has {size} elements, over the limit of "
+                             f"{limits.max_space_elements}")
+    return tuple(value)
+
+
+def _parse_dtype(what: str, value: Any) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or value not in SPACE_DTYPES:
+        raise AgentFileError(f"{what}: dtype {str(value)[:40]!r} is not a numeric dtype "
+                             f"({', '.join(sorted(SPACE_DTYPES))})")
+    return value
+
+
+def _parse_int(what: str, field: str, value: Any, lowest: int, highest: int) -> int | None:
+    """An int stored as JSON or as ``str(numpy.int64)``, within [lowest, highest]."""
+    if value is None:
+        return None
+    if isinstance(value, str) and re.fullmatch(r"\s*-?\d{1,19}\s*", value):
+        value = int(value)
+    if not isinstance(value, int) or isinstance(value, bool) or not lowest <= value <= highest:
+        raise AgentFileError(f"{what}: {field} = {str(value)[:40]} is not an integer in [{lowest}, {highest}]")
+    return value
+
+
+def _parse_array(what: str, side: str, value: Any, size: int | None, limits: ZipLimits) -> np.ndarray | None:
+    """Numbers from JSON or ``str(ndarray)`` (numpy may abbreviate with '...': then unknown).
+
+    At most ``size`` (or ``max_space_elements``) numbers are parsed; NaN bounds are refused.
+    """
+    most = size if size is not None else limits.max_space_elements
+    if isinstance(value, bool):
+        value = None
+    if isinstance(value, (int, float)):
+        numbers = [float(value)]
+    elif isinstance(value, list):
+        if len(value) > most or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise AgentFileError(f"{what}.{side}: not a list of at most {most} numbers")
+        numbers = [float(v) for v in value]
+    elif isinstance(value, str) and "..." not in value:
+        numbers = []
+        for match in _NUMBER.finditer(value):
+            numbers.append(float(match.group()))
+            if len(numbers) > most:
+                raise AgentFileError(f"{what}.{side}: more than {most} numbers for the declared shape")
+        if not numbers:
+            return None
+    else:
+        return None
+    array = np.array(numbers, dtype=np.float64)
+    if np.isnan(array).any():
+        raise AgentFileError(f"{what}.{side}: NaN bound in the file; refusing")
+    return array
+
+
+def _check_box(what: str, described: dict, given: Any, notes: list[str], strict: bool) -> None:
+    shape = tuple(given.shape)
+    if described["shape"] is not None and described["shape"] != shape:
+        raise AgentFileError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}")
+    for side in ("low", "high"):
+        recorded = described[side]
+        if recorded is None:
+            continue
+        actual = np.asarray(getattr(given, side), dtype=np.float64).ravel()
+        if recorded.size != actual.size:
+            raise AgentFileError(f"{what}: agent's {side} has {recorded.size} entries, the environment's {actual.size}")
+        # str(ndarray) prints ~8 significant digits, so compare with a matching tolerance.
+        if not np.allclose(recorded, actual, rtol=1e-6, atol=1e-7, equal_nan=True):
+            message = f"{what}.{side} differs: agent {_short(recorded)}, environment {_short(actual)}"
+            if strict:
+                raise AgentFileError(message)
+            notes.append(message)
+
+
+def _short(values: np.ndarray) -> str:
+    text = str(values.tolist())
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def space_from_description(what: str, described: dict[str, Any] | None) -> Any:
+    """A gymnasium Box/Discrete from validated readable fields (sizes were capped when parsed)."""
+    from gymnasium import spaces
+
+    if described is None:
+        raise AgentFileError(f"{what}: not readable in the file; pass the environment")
+    if described["kind"] == "Discrete" and described["n"] is not None:
+        return spaces.Discrete(described["n"], start=described["start"])
+    if described["kind"] == "Box" and described["shape"] is not None and described["low"] is not None \
+            and described["high"] is not None:
+        shape = described["shape"]
+        size = int(np.prod(shape))
+        low, high = described["low"], described["high"]
+        if low.size not in (1, size) or high.size not in (1, size):
+            raise AgentFileError(f"{what}: readable low/high do not match shape {shape}; pass the environment")
+        dtype = np.dtype(described["dtype"] or "float32")
+        _check_representable(what, dtype, low, high)
+        low = np.broadcast_to(low, shape) if low.size == 1 else low.reshape(shape)
+        high = np.broadcast_to(high, shape) if high.size == 1 else high.reshape(shape)
+        if bool(np.any(low > high)):
+            raise AgentFileError(f"{what}: low > high in the file's bounds; refusing")
+        try:
+            with np.errstate(all="ignore"):  # float16 overflow -> inf is the intended reading
+                low, high = low.astype(dtype), high.astype(dtype)
+            return spaces.Box(low, high, shape=shape, dtype=dtype)
+        except (ValueError, TypeError, AssertionError, OverflowError) as err:
+            raise AgentFileError(f"{what}: cannot rebuild the Box from the file ({str(err)[:120]})") from None
+    raise AgentFileError(f"{what}: cannot rebuild a {described['kind']} space from the file; pass the environment")
+
+
+def _check_representable(what: str, dtype: np.dtype, low: np.ndarray, high: np.ndarray) -> None:
+    """Integer (and bool) spaces need finite bounds inside the dtype's range."""
+    if dtype.kind not in "iub":
+        return
+    info = np.iinfo(dtype) if dtype.kind != "b" else np.iinfo(np.uint8)
+    lowest, highest = (0, 1) if dtype.kind == "b" else (info.min, info.max)
+    for side in (low, high):
+        if not (np.isfinite(side).all() and side.min() >= lowest and side.max() <= highest):
+            raise AgentFileError(f"{what}: bounds do not fit the {dtype} dtype; refusing")
+
+
+def shape_of(space: Any) -> tuple[int, ...] | None:
+    """The space's shape, or None when it has none."""
+    shape = getattr(space, "shape", None)
+    return tuple(shape) if shape else None
