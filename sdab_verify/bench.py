@@ -32,6 +32,7 @@ TARGETS: dict[str, str] = {
     "certify": "sdab_verify.certify:bench_certify",
     "audit": "sdab_verify.audit:bench_audit",
     "highway": "sdab_verify.envs.highway:bench_highway_env",
+    "verify": "sdab_verify.verify:bench_verify",
 }
 
 

@@ -1,0 +1,100 @@
+"""``sdab verify AGENT --spec SPEC [--budget S] [--out DIR] [--enforce R]``: the command line."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+from sdab_verify.errors import SdabError
+from sdab_verify.vocab import RESCALERS
+
+#: default output folder, relative to the current directory
+DEFAULT_OUT = Path("verify-out")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``sdab verify``."""
+    from sdab_verify.verify.search import Options
+
+    d = Options()
+    parser.add_argument("agent", help="agent .zip (SB3 SAC/TD3/DDPG or sdab-verify bsac/btd3)")
+    parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
+    parser.add_argument("--budget", type=float, default=d.budget_s, metavar="SECONDS",
+                        help=f"wall-clock budget of the search (default {d.budget_s:.0f})")
+    parser.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
+                        help=f"output folder: verify.json, verify.md, regions.png, verify.rrd (default ./{DEFAULT_OUT})")
+    parser.add_argument("--enforce", default=None, choices=RESCALERS,
+                        help="the agent runs behind this rescaler: the bound holds by construction (cited), "
+                             "verify that the actor is finite on the domain")
+    parser.add_argument("--relation-tol", type=float, default=d.relation_tol,
+                        help=f"a state satisfies a relation r when |r(s)| <= this (default {d.relation_tol:g})")
+    parser.add_argument("--min-width", type=float, default=d.min_width,
+                        help=f"leaf cell size as a fraction of the domain width (default {d.min_width:g})")
+    parser.add_argument("--resolution", type=float, default=d.resolution,
+                        help=f"counterexample cells are refined down to this fraction (default {d.resolution:g})")
+    parser.add_argument("--leaf-timeout", type=float, default=d.leaf_timeout_s,
+                        help=f"Marabou timeout per leaf query in seconds (default {d.leaf_timeout_s:g})")
+    parser.add_argument("--no-marabou", action="store_true", help="bound propagation only (leaves stay unknown)")
+    parser.add_argument("--no-png", action="store_true", help="do not write regions.png")
+    parser.add_argument("--no-rrd", action="store_true", help="do not write verify.rrd")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print verify.json to stdout")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random candidate states (default 0)")
+
+
+def _positive(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise SdabError(f"verify: {name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    """Run the verification; exit 0 all proved, 1 counterexample or unknown left, 2 bad input."""
+    from sdab_verify import spec as specs
+    from sdab_verify.verify.api import verify_agent
+    from sdab_verify.verify.output import summary_markdown, write_all
+    from sdab_verify.verify.search import Options
+    from sdab_verify.vocab import dumps
+
+    options = Options(relation_tol=_positive("--relation-tol", args.relation_tol),
+                      min_width=_positive("--min-width", args.min_width),
+                      resolution=_positive("--resolution", args.resolution),
+                      leaf_timeout_s=_positive("--leaf-timeout", args.leaf_timeout), seed=args.seed)
+    budget = _positive("--budget", args.budget)
+    if not Path(args.agent).is_file():
+        raise SdabError(f"verify: agent file {args.agent} not found")
+    spec = specs.load(args.spec)
+    bar = None if args.no_progress else _ProgressBar()
+    try:
+        result = verify_agent(args.agent, spec, budget_s=budget, enforce=args.enforce,
+                              options=dataclasses.replace(options, budget_s=budget), marabou=not args.no_marabou,
+                              on_progress=None if bar is None else bar.update)
+    finally:
+        if bar is not None:
+            bar.close()
+    paths = write_all(result, spec, Path(args.out), png=not args.no_png, rrd=not args.no_rrd)
+    if args.json:
+        print(dumps(result.to_json(), indent=2, sort_keys=True))
+    else:
+        print(summary_markdown(result) + "\nwritten: " + ", ".join(paths.values()))
+    return result.exit_code
+
+
+class _ProgressBar:
+    """tqdm bar on stderr, in per-mille of the domain volume decided."""
+
+    def __init__(self) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=1000, desc="decided", unit="‰", file=sys.stderr, leave=True,
+                        bar_format="{desc}: {percentage:6.2f}%|{bar}| {elapsed} {postfix}")
+
+    def update(self, elapsed: float, share: float) -> None:
+        self.bar.n = int(1000 * min(max(share, 0.0), 1.0))
+        self.bar.set_postfix_str(f"{share:.4%}", refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
