@@ -17,9 +17,14 @@ Parameters (ε, θ_T, ...) are substituted as the *exact* rational value of the 
 Python float 0.3 becomes the rational 5404319552844595/2**54, the very number the compiled
 evaluator uses), so predicate thresholds in the proof and in floating point are the same numbers.
 
-Runtime guard: a non-finite observation, a bound that is not a finite number, or an empty
-interval (a_L > a_U) raises :class:`~sdab_verify.errors.SpecError`; an inverted interval is never
-returned.
+Runtime guard (:meth:`Spec.bounds`, :meth:`Spec.bounds_torch`) -- it enforces at run time every
+bound obligation ``sdab check`` proves, so a float effect never yields an action outside the
+action space: a non-finite observation or bound raises :class:`~sdab_verify.errors.SpecError`; a
+bound outside the action space or an inverted interval (a_L > a_U) raises too, unless it is off by
+at most :data:`ROUNDING_TOLERANCE` (relative), the size of a rounding effect of a proved
+obligation: then the bound is moved onto the action limit / the interval collapses to its
+midpoint. Every returned interval is finite and satisfies act_low <= a_L <= a_U <= act_high.
+Anchor feasibility is enforced by the rescalers (:func:`sdab_verify.rescale.anchor_feasible`).
 """
 from __future__ import annotations
 
@@ -429,6 +434,7 @@ class Spec:
         self.act_high = _as_vector("act_high", act_high, self.act_dim)
         if np.any(self.act_low > self.act_high):
             raise _FieldError("act_low", "action space is empty: act_low > act_high")
+        self._act_low_list, self._act_high_list = self.act_low.tolist(), self.act_high.tolist()
 
         self.parameters, substitution = self._parameters(parameters)
         self._substitution = substitution
@@ -616,11 +622,13 @@ class Spec:
         return self._evaluate_batch(arr)
 
     def bounds(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Evaluate a_L(s), a_U(s).
+        """Evaluate a_L(s), a_U(s) behind the runtime guard (see the module docstring).
 
         :param obs: shape (batch, obs_dim) or (obs_dim,).
-        :returns: ``(low, high)`` float64, shape (batch, act_dim) or (act_dim,).
-        :raises SpecError: non-finite obs, a bound that is not a finite number, or low > high.
+        :returns: ``(low, high)`` float64, shape (batch, act_dim) or (act_dim,), finite, with
+            ``act_low <= low <= high <= act_high`` in every row.
+        :raises SpecError: non-finite obs, a bound that is not a finite number, low > high or a
+            bound outside the action space by more than the rounding tolerance.
         """
         if isinstance(obs, np.ndarray) and obs.ndim == 1 and obs.shape[0] == self.obs_dim:
             result = self._bounds_single(obs.tolist())
@@ -628,11 +636,11 @@ class Spec:
                 return result
         arr, single = self._as_batch(obs)
         low, high = self._evaluate_batch(arr)
-        self._guard(arr, low, high)
+        low, high = self._guard(arr, low, high)
         return (low[0], high[0]) if single else (low, high)
 
     def _bounds_single(self, values: list) -> tuple[np.ndarray, np.ndarray] | None:
-        """The batch-1 fast path; None -> let the vectorized path produce the diagnosis."""
+        """The batch-1 fast path; None -> let the vectorized path repair or diagnose."""
         for v in values:
             if not (-math.inf < v < math.inf):
                 return None
@@ -641,14 +649,21 @@ class Spec:
         except (ValueError, ZeroDivisionError, OverflowError, TypeError):
             return None  # sqrt of a negative etc.: the vectorized path reports it
         d = self.act_dim
+        act_low, act_high = self._act_low_list, self._act_high_list
         for j in range(d):
             lo, hi = out[j], out[j + d]
-            if not (-math.inf < lo <= hi < math.inf):
+            if not (act_low[j] <= lo <= hi <= act_high[j]):  # also False for NaN
                 return None
         both = np.array(out, dtype=np.float64)
         return both[:d], both[d:]
 
-    def _guard(self, arr: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
+    def _guard(self, arr: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Enforce at run time what ``sdab check`` proves: finite, inside the action space, a_L <= a_U.
+
+        A deviation within :data:`ROUNDING_TOLERANCE` (relative, at least absolute) is a float
+        effect of an obligation that holds exactly: the bound is moved onto the action limit, and an
+        interval inverted by rounding collapses to its midpoint. Anything larger raises.
+        """
         finite = np.isfinite(low) & np.isfinite(high)
         if not finite.all():
             i, j = (int(k) for k in np.argwhere(~finite)[0])
@@ -656,13 +671,29 @@ class Spec:
                 f"spec '{self.name}': bound is not a finite number in action dim {j} at obs "
                 f"{arr[i].tolist()} (a_L={float(low[i, j])}, a_U={float(high[i, j])}): no Piecewise case matches, "
                 f"or sqrt/log/division is out of its domain; run `sdab check {self.name}`")
-        empty = low > high
-        if empty.any():
-            i, j = (int(k) for k in np.argwhere(empty)[0])
-            raise SpecError(
-                f"spec '{self.name}': empty action interval in dim {j} at obs {arr[i].tolist()}: "
-                f"a_L={float(low[i, j])!r} > a_U={float(high[i, j])!r}; refusing to hand an inverted interval to a "
-                f"rescaler; run `sdab check {self.name}`")
+        act_low, act_high = self.act_low[None, :], self.act_high[None, :]
+        for bound, limit, outside in ((low, act_low, low < act_low), (high, act_high, high > act_high)):
+            far = outside & (np.abs(bound - limit) > _tolerance(limit))
+            if far.any():
+                i, j = (int(k) for k in np.argwhere(far)[0])
+                raise SpecError(
+                    f"spec '{self.name}': bounds outside the action space in dim {j} at obs {arr[i].tolist()}: "
+                    f"[a_L, a_U] = [{float(low[i, j])!r}, {float(high[i, j])!r}] not inside "
+                    f"[{float(self.act_low[j])!r}, {float(self.act_high[j])!r}]; run `sdab check {self.name}`")
+        if (low < act_low).any() or (high > act_high).any():
+            low, high = np.maximum(low, act_low), np.minimum(high, act_high)
+        inverted = low > high
+        if inverted.any():
+            far = inverted & (low - high > _tolerance(np.maximum(np.abs(low), np.abs(high))))
+            if far.any():
+                i, j = (int(k) for k in np.argwhere(far)[0])
+                raise SpecError(
+                    f"spec '{self.name}': empty action interval in dim {j} at obs {arr[i].tolist()}: "
+                    f"a_L={float(low[i, j])!r} > a_U={float(high[i, j])!r}; refusing to hand an inverted interval to "
+                    f"a rescaler; run `sdab check {self.name}`")
+            middle = np.clip(high + (low - high) / 2, act_low, act_high)
+            low, high = np.where(inverted, middle, low), np.where(inverted, middle, high)
+        return low, high
 
     def anchor_unguarded(self, obs: Any) -> np.ndarray | None:
         """a_0(s) (batch, act_dim) without the finiteness guard (for the verifier); None if none."""
@@ -718,10 +749,29 @@ class Spec:
         low64 = torch.stack(cols[: self.act_dim], dim=1)
         high64 = torch.stack(cols[self.act_dim:], dim=1)
         low, high = _inward(low64, high64, obs.dtype)
-        if not bool((torch.isfinite(low) & torch.isfinite(high)).all()) or bool((low > high).any()):
-            self._guard(x64.detach().cpu().numpy(), low.detach().to(torch.float64).cpu().numpy(),
-                        high.detach().to(torch.float64).cpu().numpy())
+        act_low = torch.as_tensor(self.act_low, dtype=torch.float64, device=x.device)
+        act_high = torch.as_tensor(self.act_high, dtype=torch.float64, device=x.device)
+        low_back, high_back = low.to(torch.float64), high.to(torch.float64)
+        if not bool((torch.isfinite(low) & torch.isfinite(high)).all()) or bool((low > high).any()) \
+                or bool((low_back < act_low).any()) or bool((high_back > act_high).any()):
+            low_np, high_np = self._guard(x64.detach().cpu().numpy(), low64.detach().cpu().numpy(),
+                                          high64.detach().cpu().numpy())
+            low, high = _inward(torch.as_tensor(low_np, device=x.device), torch.as_tensor(high_np, device=x.device),
+                                obs.dtype)
+            if bool((low > high).any()):
+                i, j = (int(k) for k in torch.nonzero(low > high)[0])
+                raise SpecError(f"spec '{self.name}': no {obs.dtype} number inside the interval [{low_np[i, j]!r}, "
+                                f"{high_np[i, j]!r}] in dim {j}")
         return (low[0], high[0]) if single else (low, high)
+
+
+#: a bound outside the action space, or an inverted interval, by at most this much (relative to
+#: max(1, |value|)) is a rounding effect of the compiled float evaluator; the guard repairs it.
+ROUNDING_TOLERANCE = 1e-12
+
+
+def _tolerance(value: Any) -> Any:
+    return ROUNDING_TOLERANCE * np.maximum(1.0, np.abs(value))
 
 
 def switching_expressions(spec: Spec, domain_zeros: bool = True) -> list[Any]:

@@ -257,7 +257,7 @@ def test_cli_exit_codes_and_json_shape(capsys):
 
     assert main(["check", "lunar-stabilize", "--rescale", "lin", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"spec", "rescale", "obligations", "seconds"}
+    assert set(out) == {"spec", "rescale", "obligations", "seconds", "environment"}
     assert out["spec"] == "lunar-stabilize" and out["rescale"] == "lin"
     for o in out["obligations"]:
         assert {"name", "verdict", "counterexample", "method"} <= set(o)

@@ -6,6 +6,7 @@ import argparse
 import json
 
 from sdab_verify.check.core import check, check_all
+from sdab_verify.check.fuzz import run_fuzzer
 from sdab_verify.check.report import write_report
 from sdab_verify.check.results import CheckResult
 from sdab_verify.errors import SdabError
@@ -24,6 +25,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--report", metavar="PATH", help="with --all: write the markdown report (atomically)")
     parser.add_argument("--seed", type=int, default=0, help="falsifier seed")
+    parser.add_argument(
+        "--no-env",
+        action="store_true",
+        help="do not compare the spec with gymnasium.make(env_id, **env_kwargs) (for envs not installed)",
+    )
+    parser.add_argument(
+        "--fuzz",
+        type=int,
+        default=200,
+        metavar="N",
+        help="with --all --report: also run the soundness fuzzer on N generated specs and record the counts",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -32,9 +45,10 @@ def run_cli(args: argparse.Namespace) -> int:
         if args.spec:
             raise SdabError("give either SPEC or --all, not both")
         rescalers = (args.rescale,) if args.rescale else RESCALERS
-        results = check_all(rescalers=rescalers, seed=args.seed)
+        results = check_all(rescalers=rescalers, seed=args.seed, env=not args.no_env)
         if args.report:
-            write_report(args.report, results)
+            fuzz = run_fuzzer(args.fuzz, seed=args.seed) if args.fuzz > 0 else None
+            write_report(args.report, results, fuzz=fuzz)
         if args.json:
             print(json.dumps([r.to_json() for r in results], indent=2, allow_nan=False))
         else:
@@ -47,7 +61,7 @@ def run_cli(args: argparse.Namespace) -> int:
         raise SdabError("missing SPEC (a shipped name, path/to/spec.py[:NAME]) or --all")
     if args.report:
         raise SdabError("--report needs --all")
-    result = check(args.spec, args.rescale, seed=args.seed)
+    result = check(args.spec, args.rescale, seed=args.seed, env=not args.no_env)
     if args.json:
         print(json.dumps(result.to_json(), indent=2, allow_nan=False))
     else:
@@ -58,6 +72,11 @@ def run_cli(args: argparse.Namespace) -> int:
 def _print_human(result: CheckResult) -> None:
     marks = {"proved": "proved        ", "counterexample": "COUNTEREXAMPLE", "unknown": "unknown       "}
     print(f"{result.spec} (rescale {result.rescale}): {result.seconds:.2f} s")
+    env = result.environment
+    if env.get("compared"):
+        print(f"  environment {env['env_id']}: action box {env['action_box']}; observation box: {env['observation_box']}")
+    elif env:
+        print(f"  environment {env.get('env_id')}: {env.get('note')}")
     for o in result.obligations:
         line = f"  {marks[o.verdict]}  {o.name:<28} {o.method}"
         if o.counterexample:

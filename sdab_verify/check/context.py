@@ -22,7 +22,8 @@ class _Context:
         self._feasible_cache: dict[frozenset, bool | None] = {}
         self.lp = _LPSolver(self.n)
         self.stats = {"lp": 0, "z3": 0, "interval": 0}
-        self.proved_goals: set = set()
+        #: (goal, assume_defined) -> the methods that proved it (unsat does not depend on the obligation)
+        self.proved_goals: dict = {}
 
     def affine(self, expr: Any) -> tuple[tuple[Fraction, ...], Fraction] | None:
         if expr not in self._affine_cache:

@@ -8,16 +8,19 @@ from collections.abc import Sequence
 from typing import Any
 
 from sdab_verify.check.context import _Context
+from sdab_verify.check.environment import compare_environment
 from sdab_verify.check.falsify import _falsify
 from sdab_verify.check.goals import _GoalSolver, _obligation_goals
 from sdab_verify.check.obligations import _key, _Obligation, _obligations
 from sdab_verify.check.results import CheckResult, ObligationResult
+from sdab_verify.check.z3enc import _z3_decide
 from sdab_verify.errors import SdabError
-from sdab_verify.vocab import RESCALERS
+from sdab_verify.spec import Spec
+from sdab_verify.vocab import PROVED, RESCALERS, UNKNOWN
 
 
 def check(
-    spec: Any,
+    spec: Spec | str,
     rescale: str | None = None,
     *,
     seed: int = 0,
@@ -25,6 +28,7 @@ def check(
     z3_timeout_ms: int = 5000,
     region_budget: int = 2000,
     time_budget: float = 10.0,
+    env: bool | None = None,
     _shared: dict | None = None,
 ) -> CheckResult:
     """Prove or refute a spec's obligations for every state of its declared domain.
@@ -37,10 +41,17 @@ def check(
     :param z3_timeout_ms: per-query z3 time limit; a timeout gives ``unknown``.
     :param region_budget: split nodes per piecewise-affine goal before z3 takes over the goal.
     :param time_budget: seconds per obligation; when spent, the verdict is ``unknown``.
+    :param env: compare the spec with ``gymnasium.make(env_id, **env_kwargs)``: True (``sdab
+        check``'s default) requires the env; None compares only when the id is registered; False skips.
     :param _shared: a dict reused across calls for the *same* spec (``check_all``): falsification
         and verdicts of obligations that several rescalers share are computed once.
     :returns: a :class:`CheckResult` (``exit_code`` 0 when every obligation is proved).
-    :raises SdabError: unknown rescaler; :class:`SpecError` for a malformed spec.
+    :raises SdabError: unknown rescaler, an empty domain, a spec that does not match its env
+        (exit 2); :class:`SpecError` for a malformed spec.
+
+    >>> result = check("pendulum-stabilize", "lin", env=False)
+    >>> result.exit_code, [o.verdict for o in result.obligations]
+    (0, ['proved', 'proved', 'proved'])
     """
     from sdab_verify.spec import load
 
@@ -50,6 +61,11 @@ def check(
     spec = load(spec)
     obligations = _obligations(spec, rescale)
     shared = _shared if _shared is not None else {}
+    if "environment" not in shared:
+        shared["environment"] = compare_environment(spec, env)
+    ctx = shared.setdefault("ctx", _Context(spec))
+    if "domain" not in shared:
+        shared["domain"] = _domain(spec, ctx)  # raises SdabError when provably empty
     falsified: dict = shared.setdefault("falsified", {})
     if falsify:
         # with a shared cache, falsify every rescaler's obligations in one pass (one set of states)
@@ -59,9 +75,8 @@ def check(
             else list({_key(ob): ob for r in RESCALERS for ob in _obligations(spec, r)}.values())
         )
         todo = [ob for ob in pool if _key(ob) not in falsified]
-        found = _falsify(spec, todo, seed=seed) if todo else {}
+        found = _guarded_falsify(spec, todo, seed) if todo else {}
         falsified.update({_key(ob): found.get(_key(ob)) for ob in todo})
-    ctx = shared.setdefault("ctx", _Context(spec))
     done: dict = shared.setdefault("results", {})
     results = []
     defined_dims: set[int] = set()
@@ -69,7 +84,7 @@ def check(
         t0 = time.perf_counter()
         if _key(ob) not in done:
             found = {_key(ob): falsified[_key(ob)]} if falsify and falsified.get(_key(ob)) else {}
-            done[_key(ob)] = _check_one(
+            done[_key(ob)] = _guarded_check_one(
                 spec,
                 ob,
                 ctx,
@@ -80,16 +95,59 @@ def check(
                 time_budget=time_budget,
             )
         result = dataclasses.replace(done[_key(ob)], name=ob.name, seconds=time.perf_counter() - t0)
+        if result.verdict == PROVED and shared["domain"] is not None:
+            result = dataclasses.replace(result, verdict=UNKNOWN, reason=shared["domain"])
         if ob.kind == "well-defined" and result.verdict == "proved":
             defined_dims.add(ob.dim)
         elif ob.kind != "well-defined" and ob.dim not in defined_dims and result.verdict == "proved":
             result.reason = f"holds wherever the bounds are defined; see well-defined[{ob.dim}]"
         results.append(result)
-    return CheckResult(spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash)
+    return CheckResult(
+        spec.name, rescale or "all", results, time.perf_counter() - start, spec.content_hash, shared["environment"]
+    )
+
+
+def _domain(spec: Spec, ctx: _Context) -> str | None:
+    """None when the domain (box ∧ relations) provably contains a state; else the reason why the
+    proofs cannot be trusted (undecided). A provably empty domain is a spec error: every obligation
+    would hold vacuously."""
+    if not spec.relations:
+        return None  # the box is non-empty (validated by Spec)
+    try:
+        status, info = _z3_decide(ctx, [], relations=True, timeout_ms=10000)
+    except Exception as err:  # noqa: BLE001  (internal failure: never a traceback, never "proved")
+        status, info = "unknown", f"{type(err).__name__}: {err}"
+    if status == "empty":
+        raise SdabError(
+            f"spec '{spec.name}': the domain is empty: no state in the observation box satisfies the relations "
+            f"({', '.join(f'{r} = 0' for r in spec.relations)}); every obligation would hold vacuously"
+        )
+    if status == "point":
+        return None
+    return f"non-emptiness of the domain (box and relations) is undecided ({info}); a proof could be vacuous"
+
+
+def _guarded_falsify(spec: Spec, todo: list[_Obligation], seed: int) -> dict:
+    """The falsifier; an internal failure only loses its counterexamples (the prover still decides)."""
+    try:
+        return _falsify(spec, todo, seed=seed)
+    except Exception:  # noqa: BLE001  (user specs can make numpy/sympy raise; proofs do not depend on it)
+        return {}
+
+
+def _guarded_check_one(spec: Spec, ob: _Obligation, ctx: _Context, *args: Any, **kwargs: Any) -> ObligationResult:
+    """:func:`_check_one`, with an internal failure turned into ``unknown`` with a one-line reason."""
+    try:
+        return _check_one(spec, ob, ctx, *args, **kwargs)
+    except RecursionError:
+        return ObligationResult(ob.name, UNKNOWN, "none", reason="internal error: expression too deeply nested")
+    except Exception as err:  # noqa: BLE001  (never a traceback, never "proved")
+        text = str(err).splitlines()[0][:200] if str(err) else ""
+        return ObligationResult(ob.name, UNKNOWN, "none", reason=f"internal error: {type(err).__name__}: {text}")
 
 
 def _check_one(
-    spec: Any,
+    spec: Spec,
     ob: _Obligation,
     ctx: _Context,
     falsified: dict,
@@ -128,11 +186,20 @@ def shipped_specs() -> list[str]:
 
 
 def check_all(
-    specs: Sequence[str] | None = None, rescalers: Sequence[str] = RESCALERS, seed: int = 0
+    specs: Sequence[str | Spec] | None = None,
+    rescalers: Sequence[str] = RESCALERS,
+    seed: int = 0,
+    env: bool | None = None,
 ) -> list[CheckResult]:
-    """Check every spec x rescaler; obligations that rescalers share are decided once per spec."""
+    """Check every spec x rescaler; obligations that rescalers share are decided once per spec.
+
+    :param specs: names, paths or loaded specs (default: every shipped spec).
+    :param rescalers: the rescalers whose obligations are checked.
+    :param seed: falsifier seed.
+    :param env: as for :func:`check`.
+    """
     results = []
     for name in specs or shipped_specs():
         shared: dict = {}
-        results += [check(name, r, seed=seed, _shared=shared) for r in rescalers]
+        results += [check(name, r, seed=seed, env=env, _shared=shared) for r in rescalers]
     return results

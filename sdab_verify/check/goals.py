@@ -124,6 +124,20 @@ def _obligation_goals(ob: _Obligation, spec: Any) -> list[_Goal]:
     ]
 
 
+def _power_domain_goals(guards: tuple, base: Any, exp: Any) -> list[_Goal]:
+    """Goals for the states where ``base**exp`` is undefined in real semantics (NaN or inf in numpy).
+
+    A negative integer exponent divides by ``base``; any other constant exponent (odd denominators
+    too: sympy's ``(-8)**(1/3)`` is complex, numpy's is NaN) needs ``base >= 0``, and ``base > 0``
+    when negative. A symbolic exponent is over-approximated: ``base < 0``, or ``base = 0`` with
+    ``exp <= 0`` (a witness that the float evaluator does not reproduce is reported as unknown)."""
+    if exp.is_Integer:
+        return [_Goal(guards, ((base, "=="),))]
+    if exp.is_number:
+        return [_Goal(guards, ((base, "<" if exp.is_positive else "<="),))]
+    return [_Goal(guards, ((base, "<"),)), _Goal(guards, ((base, "=="), (exp, "<=")))]
+
+
 class _GoalSolver:
     """Decides goals exactly: monotone / case decomposition first (Min, Max, Piecewise on top of a
     violation split into smaller goals, exactly), then a region split + exact LP for piecewise-
@@ -132,7 +146,8 @@ class _GoalSolver:
     def __init__(self, ctx: _Context, spec: Any, ob: _Obligation, z3_timeout_ms: int, budget: int) -> None:
         self.ctx, self.spec, self.ob = ctx, spec, ob
         self.z3_timeout_ms, self.budget = z3_timeout_ms, budget
-        self.methods: set[str] = set()
+        #: every method that decided a part of this obligation, in order (cached proofs included)
+        self._method_log: list[str] = []
         self.unknown: list[str] = []
         self.regions = 0
         self._memo: dict[_Goal, tuple[str, Any]] = {}
@@ -159,12 +174,19 @@ class _GoalSolver:
             return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
         key = (goal, self.assume_defined)
         if key in self.ctx.proved_goals:  # unsat does not depend on the obligation
+            self._method_log.extend(self.ctx.proved_goals[key])  # label: the methods that proved it
             return "proved", None
         if goal not in self._memo:
+            start = len(self._method_log)
             self._memo[goal] = self._solve(goal)
             if self._memo[goal][0] == "proved":
-                self.ctx.proved_goals.add(key)
+                self.ctx.proved_goals[key] = tuple(self._method_log[start:])
         return self._memo[goal]
+
+    @property
+    def methods(self) -> set[str]:
+        """The methods that decided this obligation's goals."""
+        return set(self._method_log)
 
     def _solve(self, goal: _Goal) -> tuple[str, Any]:
         import sympy as sp
@@ -214,11 +236,8 @@ class _GoalSolver:
                 subs.append(_Goal(guards + tuple(sp.Not(p) for p in previous), undefined=_UNDEF))
             return self.any_of(subs)
         subs = [_Goal(guards, undefined=a) for a in e.args if not a.is_Atom or _undefined_value(a)]
-        if e.is_Pow and not (e.exp.is_Integer and e.exp > 0):
-            if e.exp.is_Integer:
-                subs.append(_Goal(guards, ((e.base, "=="),)))
-            elif not e.exp.is_Rational or e.exp.q % 2 == 0:
-                subs.append(_Goal(guards, ((e.base, "<" if e.exp > 0 else "<="),)))
+        if e.is_Pow and not (e.exp.is_Integer and e.exp.is_positive):
+            subs += _power_domain_goals(guards, e.base, e.exp)
         elif isinstance(e, sp.log):
             subs.append(_Goal(guards, ((e.args[0], "<="),)))
         elif isinstance(e, sp.Function) and type(e).__name__ not in (
@@ -383,7 +402,7 @@ class _GoalSolver:
     def _affine(self, goal: _Goal, atoms: tuple[_Atom, ...]) -> tuple[str, Any]:
         status, info = _decide_affine(atoms, self.ctx)
         if status == "empty":
-            self.methods.add(info + (" (relations over-approximated by the box)" if self.spec.relations else ""))
+            self._method_log.append(info + (" (relations over-approximated by the box)" if self.spec.relations else ""))
             return "proved", None
         if status == "point":
             cex = _confirm(self.spec, self.ob, [info], self.ctx, keep=_atom_vars(atoms, self.ctx))
@@ -417,7 +436,7 @@ class _GoalSolver:
             timeout_ms=min(self.z3_timeout_ms, remaining_ms),
         )
         if status == "empty":
-            self.methods.add(info + (" (with the relations)" if self.spec.relations else ""))
+            self._method_log.append(info + (" (with the relations)" if self.spec.relations else ""))
             return "proved", None
         if status == "point":
             floats = np.array([float(v) for v in info])

@@ -8,7 +8,7 @@ from fractions import Fraction
 from typing import Any
 
 from sdab_verify.check.context import _Context
-from sdab_verify.check.forms import _UNDEF, _Atom
+from sdab_verify.check.forms import _UNDEF, _Atom, _undefined_value
 from sdab_verify.check.lp import _decide_affine
 
 
@@ -155,7 +155,7 @@ class _RegionSplitter:
         self.count += 1
         if self.count > self.budget:
             raise _Budget()
-        exprs = tuple(None if e is None else (_UNDEF if e.has(_UNDEF, sp.nan, sp.zoo) else e) for e in exprs)
+        exprs = tuple(None if e is None else _propagate_undefined(e) for e in exprs)
         split = _next_split(exprs, self.ctx)
         if split is None:
             yield _Region(atoms, exprs)
@@ -183,6 +183,30 @@ class _RegionSplitter:
             for extended in self.sat(cond, atoms):
                 replaced = tuple(None if e is None else _subs(e, {payload: replacement}) for e in exprs)
                 yield from self.regions(replaced, extended)
+
+
+def _propagate_undefined(e: Any) -> Any:
+    """``e`` with undefinedness (``_UNDEF``, sympy's ``nan`` for a Piecewise left with no true case)
+    propagated through the operations that are strict in it (arithmetic, Min/Max, functions), but
+    not out of a Piecewise branch: whether that branch is taken depends on the region. So a ``nan``
+    in a branch that is never selected does not make the expression undefined."""
+    import sympy as sp
+
+    if _undefined_value(e):
+        return _UNDEF
+    if e.is_Atom or not e.args or not e.has(_UNDEF, sp.nan, sp.zoo):
+        return e
+    if isinstance(e, sp.Piecewise):
+        pieces = [(_propagate_undefined(v), c) for v, c in e.args]
+        if all(v is _UNDEF for v, _ in pieces):
+            return _UNDEF
+        return sp.Piecewise(*pieces, evaluate=False)
+    if isinstance(e, sp.logic.boolalg.Boolean):
+        return e  # conditions: undefined sides are handled by the definedness goals
+    args = [_propagate_undefined(a) for a in e.args]
+    if any(a is _UNDEF for a in args):
+        return _UNDEF
+    return e.func(*args, evaluate=False) if isinstance(e, (sp.Min, sp.Max)) else e.func(*args)
 
 
 class _Budget(Exception):

@@ -5,14 +5,19 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from sdab_verify.check.results import CheckResult
+
+if TYPE_CHECKING:
+    from sdab_verify.check.fuzz import FuzzCounts
 from sdab_verify.vocab import VERDICTS
 
 
-def render_report(results: Sequence[CheckResult]) -> str:
+def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None) -> str:
     """Markdown: a verdict matrix spec x rescaler, then each spec's obligations and every
-    counterexample / unknown with the violating state (deterministic: no timings)."""
+    counterexample / unknown with the violating state (deterministic: no timings); with ``fuzz``,
+    the soundness fuzzer's counts."""
     from sdab_verify.spec import load
 
     lines = [
@@ -30,6 +35,8 @@ def render_report(results: Sequence[CheckResult]) -> str:
         "Cells: ✅ every obligation proved · ❌ counterexample(s) · ❓ unknown.",
         "",
     ]
+    if fuzz is not None:
+        lines += _fuzz_section(fuzz)
     specs = list(dict.fromkeys(r.spec for r in results))
     rescalers = list(dict.fromkeys(r.rescale for r in results))
     by_key = {(r.spec, r.rescale): r for r in results}
@@ -119,7 +126,22 @@ def _relative(path: str) -> str:
         return path
 
 
-def write_report(path: str, results: Sequence[CheckResult]) -> None:
+def _fuzz_section(fuzz: FuzzCounts) -> list[str]:
+    lines = [
+        "## Soundness fuzzer",
+        "",
+        f"{fuzz.specs} generated specs ({fuzz.spec_errors} more rejected as spec errors, e.g. an empty domain), "
+        f"{fuzz.obligations} obligations tried, {fuzz.proved} proved; every proved obligation searched for a "
+        f"violation by exact rational evaluation at {fuzz.points} probe states (random, threshold roots and their "
+        f"float neighbours). {fuzz.planted} planted-violation specs (regions 1e-9 .. 1e-1 wide), "
+        f"{fuzz.planted_proved} proved. **False proofs: {len(fuzz.false_proofs)}.**",
+        "",
+    ]
+    return lines + [f"- {text}" for text in fuzz.false_proofs[:20]] + ([""] if fuzz.false_proofs else [])
+
+
+def write_report(path: str, results: Sequence[CheckResult], fuzz: FuzzCounts | None = None) -> None:
+    """Write :func:`render_report` to ``path`` atomically."""
     from sdab_verify.atomic import write_text_atomic
 
-    write_text_atomic(path, render_report(results))
+    write_text_atomic(path, render_report(results, fuzz))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from sdab_verify.vocab import json_safe
 
@@ -43,6 +43,8 @@ class CheckResult:
     obligations: list[ObligationResult]
     seconds: float
     content_hash: str = ""
+    #: how the spec relates to its installed environment (:mod:`sdab_verify.check.environment`)
+    environment: dict = field(default_factory=dict)
 
     @property
     def exit_code(self) -> int:
@@ -66,5 +68,6 @@ class CheckResult:
                 "rescale": self.rescale,
                 "obligations": [o.to_json() for o in self.obligations],
                 "seconds": round(self.seconds, 4),
+                "environment": self.environment,
             }
         )

@@ -49,7 +49,7 @@ class _Z3Encoder:
             return self.vars[self.ctx.symbols.index(e)], T
         if e.is_Rational:
             return self.num(e), T
-        if e is _UNDEF:
+        if e is _UNDEF or e is sp.nan or e is sp.zoo:  # no Piecewise case matches: undefined here
             return self.num(0), z3.BoolVal(False)
         if e.is_Add:
             parts = [self.term(a) for a in e.args]
