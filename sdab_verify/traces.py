@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.errors import SdabError
+from sdab_verify.vocab import dumps
 
 SCHEMA_VERSION = 1
 TIMELINES = ("step", "episode", "episode_step")
@@ -274,7 +275,7 @@ class TraceWriter:
             pass
         self._tmp.unlink(missing_ok=True)
 
-    def __enter__(self) -> "TraceWriter":
+    def __enter__(self) -> TraceWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -325,7 +326,7 @@ class TraceWriter:
         self._rec.log("meta", rr.AnyValues(
             schema_version=SCHEMA_VERSION, obs_names=list(self.obs_names), obs_paths=list(self.obs_paths),
             action_names=list(self.action_names), act_dim=self.act_dim,
-            metadata_json=json.dumps(metadata, sort_keys=True, default=str),
+            metadata_json=dumps(metadata, sort_keys=True, default=str),  # strict: no NaN/Infinity literals
         ), static=True, strict=True)
         for j, name in enumerate(self.action_names):
             base = f"action/{j}"
@@ -438,7 +439,8 @@ def _entity_names(names: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def _fmt(x: Any) -> str:
-    return "None" if x is None else f"{float(x):.6g}"
+    """Exact: Python's repr round-trips every float (0.5 + 1 ulp is not printed as 0.5)."""
+    return "None" if x is None else repr(float(x))
 
 
 # --------------------------------------------------------------------------------------------
@@ -486,7 +488,9 @@ def read_trace(path: str | os.PathLike) -> Trace:
     action_names = tuple(static["/meta:action_names"])
     act_dim = int(static["/meta:act_dim"][0])
     metadata = json.loads(static["/meta:metadata_json"][0])
-    table = store.reader(index="step").to_arrow_table()
+    table = _step_table(store)
+    if table is None:  # nothing was logged on the step timeline (a zero-step trace)
+        return _empty_trace(len(obs_names), act_dim, obs_names, action_names, metadata)
     columns = set(table.column_names)
     # A step row is one where the executed action was logged (its value may itself be NaN).
     step_rows = _present(table, "/action/0/a") if act_dim else np.ones(table.num_rows, bool)
@@ -514,6 +518,23 @@ def read_trace(path: str | os.PathLike) -> Trace:
         frame_steps=_index(table, "step")[_present(table, "/frames")],
         obs_names=obs_names, action_names=action_names, metadata=metadata,
     )
+
+
+def _step_table(store: Any) -> Any:
+    """The dataframe on the ``step`` timeline, or None when the trace never logged on it."""
+    try:
+        return store.reader(index="step").to_arrow_table()
+    except ValueError as err:
+        if "does not exist" in str(err):
+            return None
+        raise
+
+
+def _empty_trace(obs_dim: int, act_dim: int, obs_names: tuple, action_names: tuple, metadata: dict) -> Trace:
+    none = np.zeros(0, dtype=np.int64)
+    return Trace(t=none, episode=none, episode_step=none, obs=np.zeros((0, obs_dim)), action=np.zeros((0, act_dim)),
+                 low=np.zeros((0, act_dim)), high=np.zeros((0, act_dim)), action_norm=None, violations=[],
+                 episodes=[], frame_steps=none, obs_names=obs_names, action_names=action_names, metadata=metadata)
 
 
 def read_blueprint_views(path: str | os.PathLike) -> list[tuple[str, str, str]]:
@@ -619,24 +640,36 @@ def _read_events(table: Any, entity: str) -> list[dict[str, Any]]:
 # sdab inspect
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``sdab inspect TRACE.rrd [--no-viewer]``."""
+    """``sdab inspect TRACE.rrd [--no-viewer] [--violations N]``."""
     parser.add_argument("trace", help="an .rrd trace written by `sdab audit --rerun` or `sdab certify`")
     parser.add_argument("--no-viewer", action="store_true", help="only print a summary and how to open it")
+    parser.add_argument("--violations", type=int, default=SHOWN_VIOLATIONS, metavar="N",
+                        help=f"violations listed when no viewer opens (default {SHOWN_VIOLATIONS})")
+
+
+SHOWN_VIOLATIONS = 10
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    return inspect_trace(args.trace, open_viewer=not args.no_viewer)
+    if args.violations < 0:
+        raise SdabError(f"--violations must be >= 0, got {args.violations}")
+    return inspect_trace(args.trace, open_viewer=not args.no_viewer, shown=args.violations)
 
 
-def inspect_trace(path: str | os.PathLike, open_viewer: bool = True) -> int:
+def inspect_trace(path: str | os.PathLike, open_viewer: bool = True, shown: int = SHOWN_VIOLATIONS) -> int:
     """Summarize a trace and open it in the Rerun viewer when a display and the viewer exist.
 
-    :returns: 0 (viewer closed normally, or no display: instructions printed), 1 viewer failed.
+    Without a viewer (no display, no binary, ``open_viewer=False``) it lists the first ``shown``
+    violations -- step, state, action and bounds, every number exact (``repr``) -- and how to open
+    the file.
+
+    :returns: 0 (viewer closed normally, or no display: the summary printed), 1 viewer failed.
     :raises TraceError: missing or corrupt trace (exit code 2).
     """
     trace = read_trace(path)
     episodes = len(set(trace.episode.tolist()))
-    print(f"{path}: {trace.t.size} steps, {episodes} episodes, {len(trace.violations)} violating steps, "
+    where = Path(path).resolve()
+    print(f"{where}: {trace.t.size} steps, {episodes} episodes, {len(trace.violations)} violating steps, "
           f"{trace.frame_steps.size} frames")
     viewer = find_viewer()
     if open_viewer and viewer is not None and has_display():
@@ -645,13 +678,38 @@ def inspect_trace(path: str | os.PathLike, open_viewer: bool = True) -> int:
             print(f"the Rerun viewer exited with code {code}; open the trace yourself with: rerun {path}")
             return 1
         return 0
+    for line in violation_lines(trace, shown):
+        print(line)
     reason = "no viewer binary found" if viewer is None else ("no display" if open_viewer else "--no-viewer")
-    print(f"({reason}) open it with:  rerun {path}    or in a browser:  rerun --web-viewer {path}")
+    command = viewer or "rerun"
+    print(f"({reason}) open it with:  {command} {path}    or in a browser:  {command} --web-viewer {path}")
     return 0
 
 
+def violation_lines(trace: Trace, shown: int = SHOWN_VIOLATIONS) -> list[str]:
+    """One line per violation (the first ``shown``): where, the action and bounds per dim, the state."""
+    lines = []
+    for v in trace.violations[:shown]:
+        dims = "; ".join(f"{trace.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
+                         for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins))
+        state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(trace.obs_names, v.obs))
+        lines.append(f"  t={v.t} episode {v.episode} step {v.step}: {dims} | state: {state}")
+    if len(trace.violations) > shown:
+        lines.append(f"  ... {len(trace.violations) - shown} more (--violations N lists more)")
+    return lines
+
+
 def find_viewer() -> str | None:
-    """The Rerun viewer binary shipped with rerun-sdk (``rerun_cli``), else ``rerun`` on PATH."""
+    """The Rerun viewer: next to this interpreter (a venv's ``bin/``, activated or not), the binary
+    shipped with rerun-sdk (``rerun_cli``), else ``rerun`` on PATH."""
+    name = "rerun.exe" if sys.platform.startswith("win") else "rerun"
+    beside = Path(sys.executable).parent / name
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return str(beside)
+    return _bundled_viewer() or shutil.which("rerun")
+
+
+def _bundled_viewer() -> str | None:
     import importlib.util
 
     spec = importlib.util.find_spec("rerun_cli")
@@ -659,7 +717,7 @@ def find_viewer() -> str | None:
         bundled = Path(spec.origin).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
         if bundled.is_file() and os.access(bundled, os.X_OK):
             return str(bundled)
-    return shutil.which("rerun")
+    return None
 
 
 def has_display() -> bool:

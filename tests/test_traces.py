@@ -47,7 +47,7 @@ def rollout(seed: int = 0, episodes: int = 3, length: int = 40):
 
 def write(path: Path, steps, **kwargs) -> TraceWriter:
     with TraceWriter(path, OBS_NAMES, 2, metadata={"agent": "test.zip", "spec": "s"}, frames=True, **kwargs) as w:
-        last = None
+        last, step_count = None, 0
         for episode, step, obs, action, low, high, norm, frame in steps:
             if last is not None and episode != last:
                 w.log_episode_end(last, episode_return=float(last), length=step_count, crashed=last == 1)
@@ -221,3 +221,61 @@ def test_disabled_rerun_is_an_error_not_an_empty_trace(tmp_path, monkeypatch):
     with pytest.raises(TraceError, match="disabled"):
         TraceWriter(tmp_path / "t.rrd", OBS_NAMES, 2)
     assert list(tmp_path.iterdir()) == []
+
+
+def _no_display(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+
+
+def test_inspect_lists_the_first_violations_exactly(tmp_path, monkeypatch, capsys):
+    """Without a display: step, state, action and bounds of the first violations, printed exactly (repr)."""
+    _no_display(monkeypatch)
+    path = tmp_path / "exact.rrd"
+    above = np.nextafter(0.5, 1.0)  # 0.5 + 1 ulp: prints as 0.5 with %g
+    with TraceWriter(path, OBS_NAMES, 1, metadata={"spec": "s"}) as w:
+        w.log_step(0, 0, [0.1, 0.2, 0.3], [0.25], [-0.5], [0.5])
+        w.log_step(0, 1, [0.1, 0.2, 1 / 3], [above], [-0.5], [0.5])
+        w.log_step(0, 2, [0.0, 0.0, 0.0], [np.nan], [-0.5], [0.5])
+    assert sdab_main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "2 violating steps" in out and str(path.resolve()) in out
+    assert repr(float(above)) in out and repr(1 / 3) in out and "nan" in out
+    assert "episode 0 step 1" in out and "[-0.5, 0.5]" in out
+
+
+def test_inspect_never_crashes_on_a_zero_step_trace(tmp_path, monkeypatch, capsys):
+    _no_display(monkeypatch)
+    path = tmp_path / "empty.rrd"
+    TraceWriter(path, OBS_NAMES, 2, metadata={"producer": "sdab certify"}).close()
+    trace = read_trace(path)
+    assert trace.t.size == 0 and trace.obs.shape == (0, 3) and trace.action.shape == (0, 2)
+    assert sdab_main(["inspect", str(path), "--no-viewer"]) == 0
+    assert "0 steps" in capsys.readouterr().out
+
+
+def test_the_viewer_next_to_the_interpreter_is_found(tmp_path, monkeypatch):
+    """A venv that is not activated: its bin/ is not on PATH, but sys.executable is in it."""
+    from sdab_verify import traces
+
+    bin_dir = tmp_path / "venv" / "bin"
+    bin_dir.mkdir(parents=True)
+    viewer = fake_viewer(bin_dir, 0).rename(bin_dir / "rerun")
+    monkeypatch.setattr("sys.executable", str(bin_dir / "python"))
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.setattr(traces, "_bundled_viewer", lambda: None)
+    assert traces.find_viewer() == str(viewer)
+
+
+def test_trace_metadata_is_strict_json(tmp_path):
+    from sdab_verify.vocab import loads_strict
+
+    path = tmp_path / "m.rrd"
+    TraceWriter(path, OBS_NAMES, 2, metadata={"worst": float("inf"), "nan": float("nan")}).close()
+    import rerun as rr
+
+    store = rr.chunk.RrdReader(path).stream().collect()
+    table = store.reader(index=None).to_arrow_table()
+    text = table.column("/meta:metadata_json")[0].as_py()[0]
+    assert loads_strict(text) == {"worst": "inf", "nan": "nan"}
