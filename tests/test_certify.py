@@ -14,9 +14,10 @@ import pytest
 
 from sdab_verify import certify as C
 from sdab_verify import wrappers
+from sdab_verify.certify import campaign
 from sdab_verify.cli import main
 from sdab_verify.errors import SdabError
-from sdab_verify.strategies import EnvCase, RolloutCase, _Constant
+from sdab_verify.fuzz.cases import Constant, EnvCase, RolloutCase
 from sdab_verify.traces import read_trace
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,12 +60,12 @@ def test_clopper_pearson_upper_bound():
 # -- the runners ---------------------------------------------------------------------------------
 def test_run_rollout_counts_executed_steps_and_refusals():
     ok = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 1), EnvCase("Pendulum-v1", 2)],
-                     _Constant({"value": [1.0], "dtype": "float32"}), 30)
+                     Constant({"value": [1.0], "dtype": "float32"}), 30)
     outcome = C.run_rollout(ok, record=True)
     assert not outcome.failed and outcome.steps == 60 and outcome.refusals == 0
     assert outcome.worst_margin <= 0 and len(outcome.records) == 2 and len(outcome.records[0]) == 30
     nan = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 1)],
-                      _Constant({"value": [float("nan")], "dtype": "float32"}), 10)
+                      Constant({"value": [float("nan")], "dtype": "float32"}), 10)
     outcome = C.run_rollout(nan)
     assert not outcome.failed and outcome.steps == 0 and outcome.refusals == 10  # refused, nothing executed
 
@@ -72,7 +73,7 @@ def test_run_rollout_counts_executed_steps_and_refusals():
 def test_initial_state_is_set_directly():
     case = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 0, {"g": 9.0}, {"theta": 0.25,
                                                                                            "theta_dot": -1.5})],
-                       _Constant({"value": [0.0], "dtype": "float32"}), 1)
+                       Constant({"value": [0.0], "dtype": "float32"}), 1)
     first = C.run_rollout(case, record=True).records[0][0]["obs"]
     np.testing.assert_allclose(first, [np.cos(0.25), np.sin(0.25), -1.5], rtol=1e-6)
 
@@ -93,6 +94,7 @@ def test_states_case_round_trips_and_flags_a_valid_action_refused_for_an_infeasi
 def _content(cert_path: Path) -> dict:
     data = json.loads(cert_path.read_text())
     data.pop("timing")
+    data["hashes"].pop("code")  # the working tree's code may change between the two runs (parallel edits)
     return data
 
 
@@ -229,7 +231,7 @@ def test_example_database_replays_the_failure_first(tmp_path, monkeypatch):
 
 def test_replay_cli_exit_codes(tmp_path, monkeypatch, capsys):
     case = {"case": RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 3)],
-                                _Constant({"value": [1.0], "dtype": "float32"}), 2).to_json()}
+                                Constant({"value": [1.0], "dtype": "float32"}), 2).to_json()}
     path = tmp_path / "case.json"
     path.write_text(json.dumps(case))
     assert main(["certify", "--replay", str(path)]) == 0
@@ -247,7 +249,7 @@ def test_an_interrupted_run_leaves_a_certificate_that_reads_as_failing(tmp_path,
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(C, "_stage_fuzz", interrupted)
+    monkeypatch.setattr(campaign.FuzzStage, "start", interrupted)
     with pytest.raises(KeyboardInterrupt):
         C.certify(path, quiet=True)
     data = json.loads((tmp_path / "certificate.json").read_text())  # ... is replaced by the marker first
@@ -264,7 +266,7 @@ def test_a_killed_run_leaves_a_certificate_that_reads_as_failing(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and b"fuzz:" not in (proc.stderr.readline() or b"fuzz:"):
+        while time.monotonic() < deadline and b"worker(s)" not in (proc.stderr.readline() or b"worker(s)"):
             pass
         time.sleep(1.0)  # mid-campaign
         assert proc.poll() is None, "the campaign ended before it could be killed"
@@ -305,10 +307,10 @@ def test_budget_argument():
 
 
 def test_default_config_lists_only_existing_agents():
-    cfg = C.load_config()
-    assert cfg.checks and cfg.fuzz and cfg.output_dir == Path("reports/certify")
+    cfg = C.load_config(None, {"agents_dir": str(ROOT / "reports" / "agents")})
+    assert cfg.checks and cfg.fuzz
     assert all(Path(a).is_file() for t in cfg.fuzz for a in t["agents"])
-    assert all(Path(a).is_file() for a, _ in C._configured_agents(cfg))
+    assert all(Path(a).is_file() for a, _ in campaign.configured_agents(cfg))
 
 
 def test_bench_certify_measures_both_sides_in_one_run():

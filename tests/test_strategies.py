@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, find, given, settings
-from hypothesis import strategies as st
 
 from sdab_verify import strategies as sst
 from sdab_verify.errors import SdabError
+from sdab_verify.fuzz.cases import MLP, RandomExtremes, TruncNormal
 from sdab_verify.spec import load
 
 PENDULUM = load("pendulum-stabilize")
@@ -100,8 +100,8 @@ def test_truncated_normal_samples_stay_in_the_unit_box_for_extreme_parameters(po
 
 def test_random_sources_keep_one_stream_per_env_seed():
     """A sub-env replays alone: its actions do not depend on the other sub-envs of the batch."""
-    for policy in (sst._RandomExtremes({"seed": 5, "act_dim": 2, "dtype": "float32", "valid_only": False}),
-                   sst._TruncNormal({"mu": [0.0, 3.0], "sigma": [1.0, 0.1], "seed": 5, "dtype": "float32"})):
+    for policy in (RandomExtremes({"seed": 5, "act_dim": 2, "dtype": "float32", "valid_only": False}),
+                   TruncNormal({"mu": [0.0, 3.0], "sigma": [1.0, 0.1], "seed": 5, "dtype": "float32"})):
         policy.reset([10, 11, 12])
         batch = policy(np.zeros((3, 8)), 0)
         policy.reset([12])
@@ -114,7 +114,7 @@ def test_mlp_heads_saturate_or_not():
     obs = _obs_batch(50)
     outputs = {}
     for head in ("tanh", "clip", "sin", "raw"):
-        policy = sst._MLP({**base, "head": head})
+        policy = MLP({**base, "head": head})
         policy.reset([0])
         outputs[head] = policy(obs, 0)
     assert all(np.all(np.abs(outputs[h]) <= 1) for h in ("tanh", "clip", "sin"))

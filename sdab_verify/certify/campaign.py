@@ -1,0 +1,603 @@
+"""The campaign: the stages of :data:`STAGES` on one backend, then the certificate.
+
+Stages, in certificate order (:data:`STAGES`; a new stage, e.g. formal ``verify``, is one more
+:class:`Stage` subclass in that list plus its kind in :mod:`sdab_verify.certify.kinds`):
+
+1. **prove** -- :func:`sdab_verify.prove.prove`, here in the campaign process.
+2. **check** -- :func:`sdab_verify.check.check` per configured (spec, rescaler) pair; required
+   pairs must be proved for all states, *informational* ones are recorded.
+3. **fuzz** -- per (spec, rescaler) a ``fuzz-rollouts`` and a ``fuzz-states`` check: hypothesis
+   searches (:func:`sdab_verify.fuzz.search`) in shards of ``shard_steps`` steps, each shard a
+   task with its own seed, merged in order up to the first failure (deterministic).
+4. **audit** -- :func:`sdab_verify.audit.audit` per configured agent.
+
+All tasks of all stages share one backend (:mod:`sdab_verify.certify.backends`): check and
+audit tasks are submitted first, prove runs here meanwhile, fuzz waves follow as each check's
+shards return. Nothing here depends on hash order (the switching points the falsifier and the
+strategies probe are sorted), so no process-wide ``PYTHONHASHSEED`` is set.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sdab_verify.certify.backends import Interrupted, make_backend, stop_on_signals
+from sdab_verify.certify.certificate import (
+    COUNTS,
+    Certificate,
+    build_certificate,
+    certificate_paths,
+    clopper_pearson_upper,
+    entry,
+    sampled_entry,
+    save_counterexample,
+    write_all,
+    write_error,
+    write_incomplete,
+)
+from sdab_verify.certify.config import Budget, Config, expand_agents, load_config, resolve_budget
+from sdab_verify.certify.progress import Progress
+from sdab_verify.errors import SdabError
+from sdab_verify.fuzz.harness import RolloutOutcome, events_json, isolate, replay_case_data, run_rollout, run_states
+
+__all__ = ["certify", "Stage", "STAGES", "shard_seed"]
+
+
+@dataclass
+class Context:
+    """What every stage sees: the config, the budget, the output folder, the progress reporter."""
+
+    cfg: Config
+    budget: Budget
+    out: Path
+    progress: Progress
+    skipped: list[dict] = field(default_factory=list)
+
+
+Submit = list[tuple[Callable[[dict], dict], dict]]
+
+
+class Stage:
+    """One stage: tasks to submit, results to take in, entries to report (in a deterministic order)."""
+
+    name = "stage"
+    unit = "tasks"
+
+    def start(self, ctx: Context) -> Submit:
+        """Initial tasks (``(fn, task)``; ``fn`` a module-level function run by the backend)."""
+        return []
+
+    def run_here(self, ctx: Context) -> None:
+        """Work done in the campaign process while the submitted tasks run."""
+
+    def total(self, ctx: Context) -> float:
+        """Expected units of work (for the ETA)."""
+        return 0.0
+
+    def on_result(self, ctx: Context, task: dict, result: dict) -> tuple[float, Submit]:
+        """Take in a task's result; return (units done, follow-up tasks)."""
+        return 1.0, []
+
+    def entries(self, ctx: Context) -> list[dict]:
+        """The check entries, once every task is back."""
+        return []
+
+    def summary(self, entries: list[dict]) -> str:
+        ok = sum(e["passed"] for e in entries if e["required"])
+        info = sum(not e["required"] for e in entries)
+        return f"{len(entries)} checks, {ok} of {len(entries) - info} required passed, {info} informational"
+
+
+# =============================================================================================
+# prove
+# =============================================================================================
+class ProveStage(Stage):
+    name = "prove"
+
+    def __init__(self) -> None:
+        self._entries: list[dict] = []
+
+    def total(self, ctx: Context) -> float:
+        return 1.0 if ctx.cfg.prove.get("enabled", True) else 0.0
+
+    def run_here(self, ctx: Context) -> None:
+        if not ctx.cfg.prove.get("enabled", True):
+            return
+        from sdab_verify.prove import prove
+
+        t0 = time.perf_counter()
+        report = ctx.out / "proofs.md"
+        result = prove(report=report, groups=tuple(ctx.cfg.prove["groups"]))
+        self._entries = [entry("prove", "prove", result.ok, required=True, obligations=len(result.rows),
+                               failed=[f"{i} ({r}, {m})" for i, r, m in result.failed()],
+                               disagreements=[f"{i} ({r})" for i, r in result.disagreements],
+                               audit_not_ok=sum(not a.ok for a in result.audit), report=str(report),
+                               seconds=time.perf_counter() - t0)]
+        ctx.progress.advance(self.name)
+
+    def entries(self, ctx: Context) -> list[dict]:
+        return self._entries
+
+    def summary(self, entries: list[dict]) -> str:
+        if not entries:
+            return "disabled"
+        e = entries[0]
+        return f"{e['obligations']} obligations, {'all proved' if e['passed'] else 'NOT all proved'}"
+
+
+# =============================================================================================
+# check
+# =============================================================================================
+def run_check_task(task: dict) -> dict:
+    """One (spec, rescaler) check (in a worker, or in-process)."""
+    from sdab_verify.check import check
+
+    t0 = time.perf_counter()
+    result = check(task["spec"], task["rescale"], seed=task["seed"])
+    bad = [o for o in result.obligations if o.verdict != "proved"]
+    return entry(f"check/{result.spec}/{task['rescale']}", "check", result.proved, required=task["required"],
+                 spec=result.spec, rescale=task["rescale"], spec_hash=result.content_hash,
+                 verdicts={o.name: o.verdict for o in result.obligations},
+                 counterexamples=[{"obligation": o.name, "verdict": o.verdict, "counterexample": o.counterexample,
+                                   "reason": o.reason} for o in bad], seconds=time.perf_counter() - t0)
+
+
+class CheckStage(Stage):
+    name = "check"
+    unit = "pairs"
+
+    def __init__(self) -> None:
+        self._results: dict[int, dict] = {}
+
+    def _tasks(self, ctx: Context) -> list[dict]:
+        pairs = [(c["spec"], r, req) for c in ctx.cfg.checks
+                 for r, req in [(r, True) for r in c["rescale"]] + [(r, False) for r in c["informational"]]]
+        return [{"spec": s, "rescale": r, "required": req, "seed": ctx.cfg.seed, "index": i}
+                for i, (s, r, req) in enumerate(pairs)]
+
+    def total(self, ctx: Context) -> float:
+        return float(len(self._tasks(ctx)))
+
+    def start(self, ctx: Context) -> Submit:
+        return [(run_check_task, t) for t in self._tasks(ctx)]
+
+    def on_result(self, ctx: Context, task: dict, result: dict) -> tuple[float, Submit]:
+        self._results[task["index"]] = result
+        ctx.progress.advance(self.name, 0, count=len(self._results), count_total=int(self.total(ctx)))
+        return 1.0, []
+
+    def entries(self, ctx: Context) -> list[dict]:
+        return [self._results[i] for i in sorted(self._results)]
+
+    def summary(self, entries: list[dict]) -> str:
+        req = [e for e in entries if e["required"]]
+        info = [e for e in entries if not e["required"]]
+        return (f"{sum(e['passed'] for e in req)} of {len(req)} required pairs proved; "
+                f"{sum(not e['passed'] for e in info)} of {len(info)} informational pairs have counterexamples")
+
+
+# =============================================================================================
+# fuzz
+# =============================================================================================
+@dataclass
+class _Plan:
+    """One fuzz check: what to draw, how much, and where its shards stand."""
+
+    name: str
+    kind: str  # fuzz-rollouts | fuzz-states
+    target: dict[str, Any]
+    rescale: str
+    steps: int  # rollouts: executed steps wanted
+    examples: int  # states: examples wanted
+    shards: list[dict] = field(default_factory=list)
+    waves: int = 0
+
+
+def shard_seed(seed: int, name: str, index: int) -> int:
+    """The seed of shard ``index`` of check ``name`` (independent of scheduling and backend)."""
+    import hashlib
+
+    return int.from_bytes(hashlib.sha256(f"{seed}:{name}:{index}".encode()).digest()[:4], "big")
+
+
+def _spec_name(ref: str) -> str:
+    from sdab_verify.spec import load
+
+    return load(ref).name
+
+
+def run_shard_task(task: dict) -> dict:
+    """One hypothesis run of one fuzz check (in a worker, or in-process)."""
+    from sdab_verify import strategies as sst
+    from sdab_verify.fuzz.harness import env_dtypes
+    from sdab_verify.fuzz.search import search
+    from sdab_verify.spec import load
+
+    t, t0 = task["target"], time.perf_counter()
+    if task["kind"] == "fuzz-states":
+        obs_dtype, _ = env_dtypes(load(t["spec"]))
+        strategy = sst.state_cases(t["spec"], task["rescale"], anchor_fallback=t["anchor_fallback"],
+                                   reference_every=t["state_reference_every"], obs_dtype=obs_dtype)
+        run: Callable[[Any], RolloutOutcome] = run_states
+    else:
+        strategy = sst.rollouts(t["spec"], task["rescale"], horizon=t["horizon"], max_envs=t["max_envs"],
+                                kinds=t["policies"], agents=t["agents"], anchor_fallback=t["anchor_fallback"],
+                                reference_every=t["reference_every"], perturb=t["perturb"],
+                                initial_states=t["initial_states"])
+        run = run_rollout
+    try:
+        result = search(strategy, run, seed=task["seed"], max_examples=task["max_examples"],
+                        database=task["database"], key=task["plan"], reuse=task["reuse"])
+    except SdabError as err:
+        return {"fatal": str(err), "exit_code": err.exit_code, "failure": None, "examples": 0, "steps": 0,
+                "seconds": time.perf_counter() - t0}
+    totals = result.totals
+    failure = None
+    if result.failed:
+        case, outcome = isolate(result.case, result.outcome, run)
+        failure = {"case": case.to_json(), "summary": outcome.summary(), "note": result.note,
+                   "events": events_json(outcome.events)}
+    return {"fatal": None, "failure": failure, "examples": result.examples, "steps": totals.steps,
+            "refusals": totals.refusals, "violations": totals.violations,
+            "outside_action_space": totals.outside_action_space, "reference_checks": totals.reference_checks,
+            "reference_disagreements": totals.reference_disagreements,
+            "reference_max_deviation": totals.reference_max_deviation,
+            "worst_margin": totals.worst_margin if math.isfinite(totals.worst_margin) else None,
+            "seconds": time.perf_counter() - t0}
+
+
+class FuzzStage(Stage):
+    name = "fuzz"
+    unit = "shards"
+
+    def __init__(self) -> None:
+        self.plans: dict[str, _Plan] = {}
+        self._submitted = 0
+        self._returned = 0
+
+    def _plans(self, ctx: Context) -> list[_Plan]:
+        if not self.plans:
+            units = [(t, r) for t in ctx.cfg.fuzz for r in t["rescale"]]
+            weight = sum(t["weight"] for t, _ in units) or 1.0
+            for t, r in units:
+                spec = _spec_name(t["spec"])
+                p = _Plan(f"fuzz-rollouts/{spec}/{r}", "fuzz-rollouts", t, r,
+                          steps=max(1, round(ctx.budget.steps * t["weight"] / weight)), examples=0)
+                self.plans[p.name] = p
+                if t["states"]:
+                    q = _Plan(f"fuzz-states/{spec}/{r}", "fuzz-states", t, r, steps=0,
+                              examples=max(1, round(ctx.budget.state_examples * t["state_scale"])))
+                    self.plans[q.name] = q
+        return list(self.plans.values())
+
+    def total(self, ctx: Context) -> float:
+        # rollout steps, plus state examples counted as 10 steps each (a rough cost model for the ETA)
+        return float(sum(p.steps + 10 * p.examples for p in self._plans(ctx)))
+
+    def start(self, ctx: Context) -> Submit:
+        return [(run_shard_task, s) for p in self._plans(ctx) for s in self._next_wave(p, ctx.cfg)]
+
+    def _next_wave(self, plan: _Plan, config: Config) -> list[dict]:
+        """Shards for the plan's next wave (sized from what earlier waves measured); [] when done."""
+        done = [s for s in plan.shards if "result" in s]
+        if len(done) < len(plan.shards):
+            return []
+        if any(s["result"]["failure"] or s["result"]["fatal"] for s in done) or plan.waves >= 4:
+            return []
+        if plan.kind == "fuzz-states":
+            if plan.waves:
+                return []
+            count = math.ceil(plan.examples / 200)
+            sizes = [plan.examples // count + (1 if i < plan.examples % count else 0) for i in range(count)]
+        else:
+            executed = sum(s["result"]["steps"] for s in done)
+            remaining = plan.steps - executed
+            if remaining <= 0.1 * plan.steps:
+                return []
+            examples = sum(s["result"]["examples"] for s in done)
+            per_example = executed / examples if examples else plan.target["max_envs"] * plan.target["horizon"] / 4
+            shard_steps = min(config.shard_steps, remaining)
+            count = math.ceil(remaining / shard_steps)
+            sizes = [max(1, math.ceil(shard_steps / max(per_example, 1.0)))] * count
+        start = len(plan.shards)
+        wave = [{"plan": plan.name, "kind": plan.kind, "target": plan.target, "rescale": plan.rescale,
+                 "index": start + i, "seed": shard_seed(config.seed, plan.name, start + i), "max_examples": n,
+                 "database": str(config.output_dir / "hypothesis-db"), "reuse": start + i == 0}
+                for i, n in enumerate(sizes)]
+        plan.waves += 1
+        plan.shards += wave
+        self._submitted += len(wave)
+        return wave
+
+    def on_result(self, ctx: Context, task: dict, result: dict) -> tuple[float, Submit]:
+        plan = self.plans[task["plan"]]
+        plan.shards[task["index"]]["result"] = result
+        self._returned += 1
+        more = [(run_shard_task, s) for s in self._next_wave(plan, ctx.cfg)]
+        ctx.progress.advance(self.name, 0, count=self._returned, count_total=self._submitted)
+        units = result["steps"] if plan.kind == "fuzz-rollouts" else 10 * task["max_examples"]
+        if not more and plan.kind == "fuzz-rollouts":  # the plan is done: count what it did not need
+            units += max(0, plan.steps - sum(s["result"]["steps"] for s in plan.shards))
+        return float(units), more
+
+    def entries(self, ctx: Context) -> list[dict]:
+        out = [self._entry(p, ctx) for p in self._plans(ctx)]
+        ctx.skipped += [{"stage": "fuzz", "reason": f"{t['spec']}: {n}"} for t in ctx.cfg.fuzz for n in t["notes"]]
+        return out
+
+    def _entry(self, plan: _Plan, ctx: Context) -> dict:
+        """Merge shards in order, up to and including the first failing one (deterministic)."""
+        used = []
+        for shard in plan.shards:
+            used.append(shard["result"])
+            if shard["result"]["failure"] or shard["result"]["fatal"]:
+                break
+        fatal = next((r for r in used if r["fatal"]), None)
+        if fatal:
+            raise SdabError(f"{plan.name}: {fatal['fatal']}", exit_code=fatal["exit_code"])
+        total = {k: sum(r.get(k, 0) for r in used) for k in COUNTS}
+        margins = [r["worst_margin"] for r in used if r.get("worst_margin") is not None]
+        failure = next((r["failure"] for r in used if r["failure"]), None)
+        t = plan.target
+        result = sampled_entry(plan.name, plan.kind, total, max(margins) if margins else None, failure is None,
+                               spec=_spec_name(t["spec"]), spec_hash=_spec_hash(t["spec"]), rescale=plan.rescale,
+                               anchor_fallback=t["anchor_fallback"], shards=len(used),
+                               reference_max_deviation=max((r.get("reference_max_deviation", 0.0) for r in used),
+                                                           default=0.0),
+                               seconds=sum(r["seconds"] for r in used))
+        if failure is not None:
+            result["counterexample"] = save_counterexample(
+                plan.name, failure, ctx.out, lambda: replay_case_data(failure["case"], record=True), t["spec"],
+                plan.rescale, seed=ctx.cfg.seed, config=ctx.cfg.source, config_sha256=ctx.cfg.sha256, target=t)
+        return result
+
+    def summary(self, entries: list[dict]) -> str:
+        bad = [e["name"] for e in entries if not e["passed"]]
+        return (f"{len(entries)} checks, {sum(e['steps'] for e in entries):,} executed steps, "
+                f"{self._returned} shards, " + (f"{len(bad)} FAILED ({', '.join(bad[:3])})" if bad else "all passed"))
+
+
+def _spec_hash(ref: str) -> str:
+    from sdab_verify.spec import load
+
+    return load(ref).content_hash
+
+
+# =============================================================================================
+# audit
+# =============================================================================================
+def run_audit_task(task: dict) -> dict:
+    """One agent's audit (in a worker, or in-process)."""
+    from sdab_verify.audit import audit
+
+    t0 = time.perf_counter()
+    try:
+        result = audit(task["agent"], task["spec"], episodes=task["episodes"], seed=task["seed"],
+                       max_steps=task["max_steps"], rerun=task["trace"], report_dir=task["report_dir"])
+    except SdabError as err:
+        return {"fatal": str(err), "exit_code": err.exit_code}
+    return {"fatal": None, "result": result, "seconds": time.perf_counter() - t0}
+
+
+class AuditStage(Stage):
+    name = "audit"
+    unit = "agents"
+
+    def __init__(self) -> None:
+        self._results: dict[int, tuple[dict, dict]] = {}
+        self._tasks: list[dict] | None = None
+
+    def tasks(self, ctx: Context) -> list[dict]:
+        if self._tasks is None:
+            agents = configured_agents(ctx.cfg)
+            if ctx.budget.audit_per_spec:
+                per_spec: dict[str, int] = {}
+                kept = []
+                for path, spec in agents:
+                    per_spec[spec] = per_spec.get(spec, 0) + 1
+                    if per_spec[spec] <= ctx.budget.audit_per_spec:
+                        kept.append((path, spec))
+                agents = kept
+            episodes = ctx.budget.audit_episodes or int(ctx.cfg.audit["episodes"])
+            self._tasks = [
+                {"agent": path, "spec": spec, "episodes": episodes, "seed": int(ctx.cfg.audit["seed"]),
+                 "max_steps": ctx.budget.audit_max_steps, "index": i,
+                 "trace": str(ctx.out / "traces" / f"audit__{Path(path).parent.name}__{Path(path).stem}.rrd"),
+                 "report_dir": str(ctx.out / "audits")} for i, (path, spec) in enumerate(agents)]
+            if not self._tasks:
+                ctx.skipped.append({"stage": "audit", "reason": self._why_none(ctx.cfg)})
+        return self._tasks
+
+    @staticmethod
+    def _why_none(cfg: Config) -> str:
+        pattern = cfg.audit.get("glob")
+        if not pattern and not cfg.audit.get("agents"):
+            return "no agents configured"
+        if pattern and "{agents}" in pattern and cfg.agents_dir is None:
+            return "no agents directory given (sdab certify --agents DIR)"
+        return f"no agent matches {pattern!r} (train one with `sdab train`)"
+
+    def total(self, ctx: Context) -> float:
+        return float(len(self.tasks(ctx)))
+
+    def start(self, ctx: Context) -> Submit:
+        return [(run_audit_task, t) for t in self.tasks(ctx)]
+
+    def on_result(self, ctx: Context, task: dict, result: dict) -> tuple[float, Submit]:
+        if result.get("fatal"):
+            raise SdabError(f"audit of {task['agent']}: {result['fatal']}", exit_code=result["exit_code"])
+        self._results[task["index"]] = (task, result)
+        ctx.progress.advance(self.name, 0, count=len(self._results), count_total=len(self.tasks(ctx)))
+        return 1.0, []
+
+    def entries(self, ctx: Context) -> list[dict]:
+        return [_audit_entry(*self._results[i]) for i in sorted(self._results)]
+
+    def summary(self, entries: list[dict]) -> str:
+        enforced = [e for e in entries if e["required"]]
+        return (f"{len(enforced)} enforced agents, {sum(e['violations'] for e in enforced)} violations in "
+                f"{sum(e['steps'] for e in enforced):,} steps; {len(entries) - len(enforced)} unconstrained "
+                f"baselines (informational)")
+
+
+def _audit_entry(task: dict, done: dict) -> dict:
+    """Enforced (sdab-verify) agents must have no violation; unconstrained ones are informational."""
+    result = done["result"]
+    steps, violations = int(result["steps"]), int(result["violations"])
+    stem = Path(task["agent"]).stem
+    return entry(f"audit/{result['spec']}/{stem}", "audit", violations == 0, required=result.get("mode") == "enforced",
+                 agent=task["agent"], agent_sha256=result.get("agent_sha256"), spec=result["spec"],
+                 spec_hash=result.get("spec_hash"), spec_mismatch=result.get("spec_mismatch"), mode=result.get("mode"),
+                 rescale=result.get("rescale"), steps=steps, examples=int(result["episodes"]), violations=violations,
+                 violation_rate=result.get("violation_rate"), max_violation=result.get("max_violation"),
+                 mean_return=result.get("mean_return"), crashes=result.get("crashes"),
+                 p_upper_95=clopper_pearson_upper(0, steps) if violations == 0 else None,
+                 trace=result.get("trace"), report=result.get("report"), seconds=done.get("seconds", 0.0))
+
+
+def configured_agents(config: Config) -> list[tuple[str, str]]:
+    """(agent zip, spec) pairs: explicit ``[[audit.agents]]`` plus ``audit.glob`` matches.
+
+    A glob match ``.../<spec>/<name>.zip`` takes its spec from its folder (the layout
+    ``<agents>/<env>/<spec>/``) unless its ``.json`` metadata names one.
+
+    :param config: the config.
+    :raises SdabError: an explicit agent entry that is malformed or missing.
+    """
+    pairs = []
+    for a in config.audit.get("agents") or []:
+        if not isinstance(a, dict) or "agent" not in a or "spec" not in a:
+            raise SdabError(f"{config.source}: audit.agents entries need agent = \"path.zip\" and spec = \"name\"")
+        found, _ = expand_agents([str(a["agent"])], config.agents_dir)
+        if not found or not Path(found[0]).is_file():
+            raise SdabError(f"{config.source}: audit agent not found: {a['agent']}")
+        pairs.append((found[0], str(a["spec"])))
+    pattern = config.audit.get("glob")
+    paths, _ = expand_agents([pattern], config.agents_dir) if pattern else ([], [])
+    for path in paths:
+        if not Path(path).is_file():
+            continue
+        meta = Path(path).with_suffix(".json")
+        spec = Path(path).parent.name
+        if meta.is_file():
+            try:
+                spec = json.loads(meta.read_text()).get("spec", spec) or spec
+            except (OSError, ValueError, AttributeError):
+                pass
+        pairs.append((path, spec))
+    return pairs
+
+
+#: the stages, in certificate order; add a stage here (and its kind in sdab_verify.certify.kinds)
+STAGES: list[type[Stage]] = [ProveStage, CheckStage, FuzzStage, AuditStage]
+
+
+# =============================================================================================
+# The campaign
+# =============================================================================================
+def certify(config: Config | str | os.PathLike | None = None, *, budget: str | int | None = None,
+            quiet: bool = False, write: bool = True) -> Certificate:
+    """Run every stage and write the certificate (``.json``, ``.md``, ``.junit.xml``).
+
+    :param config: a :class:`~sdab_verify.certify.config.Config`, a TOML path, or None for the
+        packaged default.
+    :param budget: ``"demo"``, a profile name, or a number of executed rollout steps.
+    :param quiet: no progress on stderr.
+    :param write: write the certificate files (the incomplete marker first).
+    :returns: the :class:`~sdab_verify.certify.certificate.Certificate` (``exit_code`` 0 only if
+        every required check passed).
+    :raises SdabError: bad config, spec or agent file (exit code 2); the certificate then says
+        ``passed: false`` with the error.
+    :raises Interrupted: SIGTERM or SIGINT; every worker is stopped and the certificate says
+        INCOMPLETE with the signal.
+    """
+    cfg = config if isinstance(config, Config) else load_config(config)
+    chosen = resolve_budget(cfg, budget)
+    paths = certificate_paths(cfg.certificate)
+    head = {"config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed},
+            "budget": {"name": chosen.name, "steps": chosen.steps}}
+    started = time.time()
+    if write:
+        write_incomplete(paths, head, started)
+    t0 = time.perf_counter()
+    ctx = Context(cfg, chosen, cfg.output_dir, Progress(quiet))
+    workers = cfg.workers or os.cpu_count() or 1
+    try:
+        with stop_on_signals(), make_backend(cfg.backend, workers, cfg.address) as backend:
+            ctx.progress.note(f"{cfg.source}, budget {chosen.name} ({chosen.steps:,} rollout steps), "
+                              f"{backend.workers} worker(s) on the {backend.name} backend; output in {cfg.output_dir}/")
+            checks = _run_stages(ctx, backend)
+    except SdabError as err:
+        ctx.progress.close()
+        if write:
+            write_error(paths, head, started, err, err.exit_code)
+        raise
+    except KeyboardInterrupt as err:
+        ctx.progress.close()
+        if write:
+            what = f"interrupted by {err.args[0]}" if isinstance(err, Interrupted) else "interrupted"
+            write_incomplete(paths, head, started, f"sdab certify started at {time.strftime('%H:%M:%S')} was "
+                                                   f"{what} before it finished")
+        raise
+    ctx.progress.close()
+    data = build_certificate(checks, source=cfg.source, sha256=cfg.sha256, seed=cfg.seed, output_dir=str(cfg.output_dir),
+                             budget={"name": chosen.name, "steps": chosen.steps, "state_examples": chosen.state_examples,
+                                     "audit_episodes": chosen.audit_episodes or cfg.audit["episodes"],
+                                     "audit_max_steps": chosen.audit_max_steps,
+                                     "audit_per_spec": chosen.audit_per_spec},
+                             spec_refs=[t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks],
+                             agents=[a for t in cfg.fuzz for a in t["agents"]], skipped=ctx.skipped, started=started,
+                             seconds=time.perf_counter() - t0, workers=cfg.workers)
+    data["timing"]["backend"] = cfg.backend  # where it ran is not content: the same seeds give the same checks
+    cert = Certificate(data, paths)
+    if write:
+        write_all(cert)
+    return cert
+
+
+def _run_stages(ctx: Context, backend: Any) -> list[dict]:
+    """Submit every stage's tasks, run the in-process work, take results in as they come."""
+    stages = [cls() for cls in STAGES]
+    pending: list[tuple[Stage, dict, Any]] = []
+    open_tasks = {s.name: 0 for s in stages}
+
+    def submit(stage: Stage, work: Submit) -> None:
+        for fn, task in work:
+            open_tasks[stage.name] += 1
+            pending.append((stage, task, backend.submit(fn, task)))
+
+    for stage in stages:
+        ctx.progress.start(stage.name, stage.total(ctx), stage.unit)
+    for stage in stages:
+        submit(stage, stage.start(ctx))
+    entries: dict[str, list[dict]] = {}
+
+    def finish_if_done(stage: Stage) -> None:
+        if open_tasks[stage.name] == 0 and stage.name not in entries:
+            entries[stage.name] = stage.entries(ctx)
+            ctx.progress.finish(stage.name, stage.summary(entries[stage.name]))
+
+    for stage in stages:
+        stage.run_here(ctx)
+    while pending:
+        done = [p for p in pending if p[2].done()]
+        if not done:
+            backend.wait([p[2] for p in pending])
+            continue
+        for item in done:
+            pending.remove(item)
+            stage, task, handle = item
+            units, more = stage.on_result(ctx, task, handle.result())
+            open_tasks[stage.name] -= 1
+            ctx.progress.advance(stage.name, units)
+            submit(stage, more)
+            finish_if_done(stage)
+    for stage in stages:
+        finish_if_done(stage)
+    return [e for s in stages for e in entries[s.name]]

@@ -1,0 +1,284 @@
+"""The certify config: a TOML file (default: the packaged ``certify_default.toml``), validated once.
+
+Every path a campaign writes is derived from two settings, both explicit and documented:
+
+* ``out`` (``--out DIR``, default :data:`DEFAULT_OUT` relative to the current directory): the
+  certificate ``<out>/certificate.{json,md,junit.xml}`` and the campaign files (counterexamples/,
+  traces/, hypothesis-db/, proofs.md, audits/). ``output_dir`` and ``certificate`` override the
+  two parts separately.
+* ``agents_dir`` (``--agents DIR``, default none): where trained agents are looked for. Agent
+  globs in the config are written ``{agents}/...``; without an agents directory they match
+  nothing, and the certificate notes that the agent source and the audits were not used.
+
+>>> cfg = load_config(None, {"out": "/tmp/x"})
+>>> str(cfg.certificate), str(cfg.output_dir), cfg.agents_dir
+('/tmp/x/certificate', '/tmp/x', None)
+"""
+from __future__ import annotations
+
+import glob
+import hashlib
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sdab_verify.errors import SdabError
+
+__all__ = ["DEFAULT_CONFIG", "DEFAULT_OUT", "BACKENDS", "Budget", "Config", "load_config", "resolve_budget"]
+
+DEFAULT_CONFIG = "certify_default.toml"
+#: where a campaign writes when neither the config nor ``--out`` says otherwise (relative to the cwd)
+DEFAULT_OUT = ".sdab/certify"
+#: how the fuzz shards and audits are executed
+BACKENDS = ("process", "ray")
+AGENTS_PLACEHOLDER = "{agents}"
+
+
+@dataclass
+class Budget:
+    """How much the campaign runs.
+
+    :param name: the profile (``demo``, ``default``, ...) or ``steps`` for ``--budget N``.
+    :param steps: executed env steps in the rollout checks, all together (> 0).
+    :param state_examples: examples per fuzz-states check (1-8 states each).
+    :param audit_episodes: episodes per audited agent (None: the config's ``[audit] episodes``).
+    :param audit_max_steps: cap on steps per audit episode (None: the environment's limit).
+    :param audit_per_spec: audit only the first agents (by path) of each spec (None: all).
+    """
+
+    name: str
+    steps: int
+    state_examples: int
+    audit_episodes: int | None = None
+    audit_max_steps: int | None = None
+    audit_per_spec: int | None = None
+
+
+@dataclass
+class Config:
+    """A parsed certify config (see ``sdab_verify/certify_default.toml`` for every key)."""
+
+    source: str
+    sha256: str
+    seed: int
+    output_dir: Path
+    certificate: Path
+    workers: int
+    shard_steps: int
+    budgets: dict[str, Budget]
+    prove: dict[str, Any]
+    checks: list[dict[str, Any]]
+    fuzz: list[dict[str, Any]]
+    audit: dict[str, Any]
+    raw: dict[str, Any]
+    agents_dir: Path | None = None
+    backend: str = "process"
+    address: str | None = None
+
+
+_TOP_KEYS = {"seed", "out", "output_dir", "certificate", "agents_dir", "workers", "backend", "address", "shard_steps",
+             "budget", "prove", "check", "fuzz", "audit"}
+_FUZZ_DEFAULTS: dict[str, Any] = {
+    "rescale": ["lin"], "anchor_fallback": None, "horizon": 200, "max_envs": 4,
+    "policies": ["adversarial", "mlp", "truncated_normal"], "agents": [], "weight": 1.0, "reference_every": 0,
+    "perturb": True, "initial_states": True, "states": True, "state_scale": 1.0, "state_reference_every": 1,
+}
+_FUZZ_INTERNAL = {"notes"}
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None) -> Config:
+    """Read and validate a TOML config (None: the packaged default).
+
+    :param path: the config file.
+    :param overrides: top-level keys to replace (``seed``, ``out``, ``output_dir``, ``certificate``,
+        ``agents_dir``, ``workers``, ``backend``, ``address``); None values are ignored.
+    :raises SdabError: unreadable file, TOML syntax, unknown keys or bad values (exit code 2).
+    """
+    import tomllib
+
+    if path is None:
+        from importlib.resources import files
+
+        resource = files("sdab_verify") / DEFAULT_CONFIG
+        text, source = resource.read_text(encoding="utf-8"), f"<packaged {DEFAULT_CONFIG}>"
+    else:
+        try:
+            text, source = Path(path).read_text(encoding="utf-8"), str(path)
+        except OSError as err:
+            raise SdabError(f"{path}: cannot read the certify config ({err.strerror or err})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SdabError(f"{source}: invalid TOML: {err}") from None
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if "out" in given:  # --out replaces both locations unless they are given too
+        raw.pop("output_dir", None)
+        raw.pop("certificate", None)
+    raw.update(given)
+    return _validate(raw, source, hashlib.sha256(text.encode()).hexdigest())
+
+
+def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
+    def fail(msg: str) -> SdabError:
+        return SdabError(f"{source}: {msg}")
+
+    unknown = sorted(set(raw) - _TOP_KEYS)
+    if unknown:
+        raise fail(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_TOP_KEYS))}")
+    budgets = {name: _budget(name, b, fail) for name, b in (raw.get("budget") or {}).items()}
+    budgets.setdefault("default", Budget("default", 100_000, 100))
+    budgets.setdefault("demo", Budget("demo", 10_000, 10))
+    workers = raw.get("workers", 1)
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 0:
+        raise fail(f"workers must be an int >= 0 (0 = all cores), got {workers!r}")
+    shard_steps = raw.get("shard_steps", 20_000)
+    if not isinstance(shard_steps, int) or shard_steps < 1:
+        raise fail(f"shard_steps must be an int >= 1, got {shard_steps!r}")
+    backend = raw.get("backend", "process")
+    if backend not in BACKENDS:
+        raise fail(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    agents_dir = Path(raw["agents_dir"]) if raw.get("agents_dir") else None
+    if agents_dir is not None and not agents_dir.is_dir():
+        raise fail(f"agents directory not found: {agents_dir}")
+    checks = [_check_entry(c, i, fail) for i, c in enumerate(raw.get("check") or [])]
+    fuzz = [_fuzz_entry(f, i, fail, agents_dir) for i, f in enumerate(raw.get("fuzz") or [])]
+    prove = {"enabled": True, "groups": ["lin", "pwl", "hyp", "rss"], **(raw.get("prove") or {})}
+    audit = {"agents": [], "glob": None, "episodes": 5, "seed": 0, "optional": True, **(raw.get("audit") or {})}
+    if not isinstance(audit["episodes"], int) or audit["episodes"] < 1:
+        raise fail(f"audit.episodes must be an int >= 1, got {audit['episodes']!r}")
+    out = Path(raw.get("out", DEFAULT_OUT))
+    return Config(source, sha, int(raw.get("seed", 0)), Path(raw.get("output_dir", out)),
+                  Path(raw.get("certificate", out / "certificate")), workers, shard_steps, budgets, prove, checks,
+                  fuzz, audit, raw, agents_dir, backend, raw.get("address"))
+
+
+def _budget(name: str, b: Any, fail: Callable[[str], SdabError]) -> Budget:
+    """A budget profile; every amount must be positive (a budget of nothing would certify nothing)."""
+    if not isinstance(b, dict) or not _positive_int(b.get("steps")):
+        raise fail(f"budget.{name}: needs steps = <int > 0> (and optionally state_examples, audit_episodes, "
+                   f"audit_max_steps)")
+    unknown = sorted(set(b) - {"steps", "state_examples", "audit_episodes", "audit_max_steps", "audit_per_spec"})
+    if unknown:
+        raise fail(f"budget.{name}: unknown key(s) {', '.join(unknown)}")
+    for key in ("state_examples", "audit_episodes", "audit_max_steps", "audit_per_spec"):
+        if key in b and not _positive_int(b[key]):
+            raise fail(f"budget.{name}.{key} must be an int > 0, got {b[key]!r}")
+    return Budget(name, int(b["steps"]), int(b.get("state_examples", 20)), b.get("audit_episodes"),
+                  b.get("audit_max_steps"), b.get("audit_per_spec"))
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value > 0
+
+
+def _check_entry(entry: Any, i: int, fail: Callable[[str], SdabError]) -> dict[str, Any]:
+    from sdab_verify.vocab import RESCALERS
+
+    if not isinstance(entry, dict) or not isinstance(entry.get("spec"), str):
+        raise fail(f"check[{i}]: needs spec = \"<name or path>\"")
+    out = {"spec": entry["spec"], "rescale": _str_list(entry.get("rescale", ["lin"])),
+           "informational": _str_list(entry.get("informational", []))}
+    bad = [r for r in out["rescale"] + out["informational"] if r not in RESCALERS]
+    if bad:
+        raise fail(f"check[{i}]: unknown rescaler(s) {bad}; choose from {', '.join(RESCALERS)}")
+    return out
+
+
+def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir: Path | None) -> dict[str, Any]:
+    from sdab_verify.fuzz.cases import POLICY_KINDS
+    from sdab_verify.vocab import RESCALERS
+
+    if not isinstance(entry, dict) or not isinstance(entry.get("spec"), str):
+        raise fail(f"fuzz[{i}]: needs spec = \"<name or path>\"")
+    unknown = sorted(set(entry) - set(_FUZZ_DEFAULTS) - {"spec"} - _FUZZ_INTERNAL)
+    if unknown:
+        raise fail(f"fuzz[{i}]: unknown key(s) {', '.join(unknown)}; known: spec, {', '.join(_FUZZ_DEFAULTS)}")
+    out = {**_FUZZ_DEFAULTS, **entry}
+    out["rescale"] = _str_list(out["rescale"])
+    out["policies"] = _str_list(out["policies"])
+    patterns = _str_list(out["agents"])
+    out["agents"], out["notes"] = expand_agents(patterns, agents_dir)
+    if "agent" in out["policies"] and not out["agents"] and all(_is_pattern(p) for p in patterns):
+        out["policies"] = [p for p in out["policies"] if p != "agent"] or ["adversarial"]
+        if not out["notes"]:
+            out["notes"].append(f"no agent matches {', '.join(patterns) or '(none given)'}: "
+                                f"the agent source is not used")
+    if [r for r in out["rescale"] if r not in RESCALERS]:
+        raise fail(f"fuzz[{i}]: unknown rescaler in {out['rescale']}; choose from {', '.join(RESCALERS)}")
+    if [p for p in out["policies"] if p not in POLICY_KINDS]:
+        raise fail(f"fuzz[{i}]: unknown policy kind in {out['policies']}; choose from {', '.join(POLICY_KINDS)}")
+    if out["anchor_fallback"] not in (None, "clip"):
+        raise fail(f"fuzz[{i}]: anchor_fallback must be \"clip\" or absent")
+    for key in ("horizon", "max_envs"):
+        if not _positive_int(out[key]):
+            raise fail(f"fuzz[{i}]: {key} must be an int >= 1")
+    if not isinstance(out["weight"], (int, float)) or not out["weight"] > 0:
+        raise fail(f"fuzz[{i}]: weight must be a number > 0")
+    missing = [p for p in out["agents"] if not Path(p).is_file()]
+    if missing:
+        raise fail(f"fuzz[{i}]: agent file(s) not found: {', '.join(missing)}")
+    if "agent" in out["policies"] and not out["agents"]:
+        raise fail(f"fuzz[{i}]: policy kind 'agent' needs agents = [\"path.zip\", ...]")
+    return out
+
+
+def _is_pattern(p: str) -> bool:
+    return glob.has_magic(p) or AGENTS_PLACEHOLDER in p
+
+
+def expand_agents(patterns: list[str], agents_dir: Path | None) -> tuple[list[str], list[str]]:
+    """Agent files for ``patterns`` (globs; ``{agents}`` = ``agents_dir``) and notes on what was not used.
+
+    :param patterns: paths or globs.
+    :param agents_dir: the agents directory, or None (then ``{agents}/...`` patterns match nothing).
+    :returns: (sorted matching files, notes).
+    """
+    found, notes = set(), []
+    for pattern in patterns:
+        if AGENTS_PLACEHOLDER in pattern:
+            if agents_dir is None:
+                notes.append(f"{pattern}: no agents directory given (--agents DIR): the agent source is not used")
+                continue
+            pattern = pattern.replace(AGENTS_PLACEHOLDER, str(agents_dir))
+        found |= set(glob.glob(pattern)) if glob.has_magic(pattern) else {pattern}
+    return sorted(found), notes
+
+
+def _str_list(value: Any) -> list[str]:
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+        return list(value)
+    raise SdabError(f"expected a string or a list of strings, got {value!r}")
+
+
+def resolve_budget(config: Config, budget: str | int | float | None) -> Budget:
+    """``None`` -> the ``default`` profile; a profile name; or a number of executed steps (> 0).
+
+    :param config: the config (its profiles).
+    :param budget: the ``--budget`` argument.
+    :raises SdabError: neither a profile nor a positive number (exit code 2).
+
+    >>> resolve_budget(load_config(), "2e4").steps
+    20000
+    """
+    if budget is None:
+        return config.budgets["default"]
+    if isinstance(budget, str) and budget in config.budgets:
+        return config.budgets[budget]
+    try:
+        value = float(budget)
+    except (TypeError, ValueError):
+        raise SdabError(f"--budget: expected a number of steps or one of {', '.join(sorted(config.budgets))}, "
+                        f"got {budget!r}") from None
+    if not value >= 1:  # also NaN
+        raise SdabError(f"--budget must be a number of steps >= 1, got {budget!r}")
+    if value > 1e12:
+        raise SdabError(f"--budget {budget!r} is beyond any campaign (at most 1e12 steps)")
+    steps = int(value)
+    base = config.budgets["default"]
+    scaled = round(base.state_examples * steps / base.steps)
+    return Budget("steps", steps, max(1, min(scaled, 20 * base.state_examples)), base.audit_episodes,
+                  base.audit_max_steps)
