@@ -31,7 +31,9 @@ import copy
 import inspect
 import json
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -42,8 +44,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import LinearSchedule
-from stable_baselines3.sac.policies import Actor as SACActor, SACPolicy
-from stable_baselines3.td3.policies import Actor as TD3Actor, TD3Policy
+from stable_baselines3.sac.policies import Actor as SACActor
+from stable_baselines3.sac.policies import SACPolicy
+from stable_baselines3.td3.policies import Actor as TD3Actor
+from stable_baselines3.td3.policies import TD3Policy
 
 from sdab_verify.distributions import TruncatedNormal
 from sdab_verify.errors import SdabError
@@ -342,22 +346,193 @@ CPU_HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
 }
 PROFILES = {"paper": DEFAULT_HYPERPARAMS, "cpu": CPU_HYPERPARAMS}
 
+#: Any environment with a Box action space: Stable-Baselines3's own defaults (SAC: lr 3e-4,
+#: [256, 256]; TD3: lr 1e-3, [400, 300]) with 1,000 warm-up steps and rl-zoo's TD3 exploration
+#: noise. Generic, not tuned for any task -- metadata says so (``profile: "generic"``).
+GENERIC_HYPERPARAMS: dict[str, dict[str, Any]] = _profile(
+    {"batch_size": 256, "tau": 5e-3, "gamma": 0.99, "learning_rate": 3e-4, "buffer_size": 1_000_000,
+     "learning_starts": 1_000, "ent_coef": "auto", "train_freq": 1, "gradient_steps": 1,
+     "policy_kwargs": {"net_arch": [256, 256]}, "n_timesteps": 100_000},
+    {"batch_size": 256, "tau": 5e-3, "gamma": 0.99, "learning_rate": 1e-3, "buffer_size": 1_000_000,
+     "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1, "exploration_std": 0.1,
+     "target_policy_noise": 0.2, "target_noise_clip": 0.5, "policy_kwargs": {"net_arch": [400, 300]},
+     "n_timesteps": 100_000},
+)
+PROFILE_NAMES = ("paper", "cpu", "generic")
+
 
 def hyperparams_for(env_id: str, algo: str, profile: str = "paper") -> dict[str, Any]:
     """A fresh copy of the default hyperparameters.
 
-    :param env_id: a key of :data:`DEFAULT_HYPERPARAMS` (e.g. ``"Pendulum-v1"``).
+    :param env_id: a key of :data:`DEFAULT_HYPERPARAMS` (e.g. ``"Pendulum-v1"``); any gymnasium id
+        with ``profile="generic"``.
     :param algo: ``bsac``, ``btd3``, ``sac`` or ``td3``.
-    :param profile: ``"paper"`` (Tables 1-2) or ``"cpu"`` (:data:`CPU_HYPERPARAMS`).
+    :param profile: ``"paper"`` (Tables 1-2), ``"cpu"`` (:data:`CPU_HYPERPARAMS`) or ``"generic"``
+        (:data:`GENERIC_HYPERPARAMS`, the same for every environment).
+
+    >>> hyperparams_for("MountainCarContinuous-v0", "bsac", "generic")["policy_kwargs"]
+    {'net_arch': [256, 256]}
     """
+    if profile == "generic":
+        if algo not in GENERIC_HYPERPARAMS:
+            raise SdabError(f"unknown algorithm {algo!r}; choose from {sorted(ALGOS)}")
+        return copy.deepcopy(GENERIC_HYPERPARAMS[algo])
     table = PROFILES.get(profile)
     if table is None:
-        raise SdabError(f"unknown hyperparameter profile {profile!r}; choose from {sorted(PROFILES)}")
+        raise SdabError(f"unknown hyperparameter profile {profile!r}; choose from {list(PROFILE_NAMES)}")
     if env_id not in table or algo not in table[env_id]:
         raise SdabError(
             f"no default hyperparameters for {algo!r} on {env_id!r}; known: {sorted(table)} x {sorted(ALGOS)}"
         )
     return copy.deepcopy(table[env_id][algo])
+
+
+def resolve_hyperparams(env_id: str, algo: str, profile: str) -> tuple[dict[str, Any], str, str | None]:
+    """``(hyperparameters, profile used, note)``: the tuned profile where one exists, else the generic one.
+
+    :param env_id: gymnasium id.
+    :param algo: ``bsac``, ``btd3``, ``sac`` or ``td3``.
+    :param profile: the profile asked for (``paper``, ``cpu`` or ``generic``).
+
+    >>> resolve_hyperparams("MountainCarContinuous-v0", "sac", "paper")[1:]  # doctest: +ELLIPSIS
+    ('generic', 'no paper hyperparameters for MountainCarContinuous-v0: ...')
+    """
+    if profile in PROFILES and env_id not in PROFILES[profile]:
+        note = (f"no {profile} hyperparameters for {env_id}: using the generic profile "
+                "(Stable-Baselines3 defaults, not tuned for this task)")
+        return hyperparams_for(env_id, algo, "generic"), "generic", note
+    return hyperparams_for(env_id, algo, profile), profile, None
+
+
+# --------------------------------------------------------------------------------------------
+# rl-zoo3 hyperparameter files
+# --------------------------------------------------------------------------------------------
+MAX_HYPERPARAMS_BYTES = 1024 * 1024
+#: rl-zoo3 keys ``sdab train`` cannot honour (they configure rl-zoo3's own env pipeline).
+_ZOO_UNSUPPORTED = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "normalize_kwargs")
+
+
+def load_zoo_hyperparams(path: str | Path, env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Hyperparameters for ``env_id`` from an rl-zoo3 YAML file (``hyperparams/<algo>.yml`` format).
+
+    The file maps env ids to settings. rl-zoo3's ``policy_kwargs`` strings (``"dict(net_arch=[64,
+    64])"``) are parsed as literals, never evaluated; ``noise_type: normal`` + ``noise_std`` becomes
+    ``exploration_std``; ``normalize: "{'norm_obs': False, 'norm_reward': True}"`` becomes the
+    ``norm_reward`` training option (observation normalization is refused: the spec bounds raw
+    observations, and an audit would need the statistics).
+
+    :param path: the YAML file (at most 1 MiB).
+    :param env_id: the entry to use.
+    :returns: ``(hyperparameters, training options)``.
+    :raises SdabError: unreadable file, no entry for ``env_id``, or a setting that cannot be honoured.
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        if path.stat().st_size > MAX_HYPERPARAMS_BYTES:
+            raise SdabError(f"{path}: larger than {MAX_HYPERPARAMS_BYTES} bytes")
+        table = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise SdabError(f"cannot read hyperparameters {path}: {str(err).splitlines()[0]}") from None
+    if not isinstance(table, dict) or not isinstance(table.get(env_id), dict):
+        keys = sorted(map(str, table)) if isinstance(table, dict) else []
+        raise SdabError(f"{path} has no hyperparameters for {env_id} (entries: {', '.join(keys) or 'none'})")
+    return _from_zoo(dict(table[env_id]), path)
+
+
+def _from_zoo(entry: dict[str, Any], path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    options: dict[str, Any] = {}
+    for key in _ZOO_UNSUPPORTED:
+        if entry.get(key) not in (None, False):
+            raise SdabError(f"{path}: {key!r} is not supported by sdab train (use rl-zoo3 with the sdab wrapper)")
+        entry.pop(key, None)
+    if entry.pop("policy", "MlpPolicy") != "MlpPolicy":
+        raise SdabError(f"{path}: only policy 'MlpPolicy' is supported")
+    if int(entry.pop("n_envs", 1)) != 1:
+        raise SdabError(f"{path}: n_envs other than 1 is not supported by sdab train")
+    if "n_timesteps" in entry:
+        entry["n_timesteps"] = _integral(entry["n_timesteps"], f"{path}: n_timesteps")
+    if isinstance(entry.get("policy_kwargs"), str):
+        entry["policy_kwargs"] = _literal_kwargs(entry["policy_kwargs"], path)
+    noise = entry.pop("noise_type", None)
+    std = entry.pop("noise_std", None)
+    if noise not in (None, "normal"):
+        raise SdabError(f"{path}: noise_type {noise!r} is not supported (only 'normal')")
+    if noise == "normal":
+        entry["exploration_std"] = float(std if std is not None else 0.1)
+    normalize = entry.pop("normalize", False)
+    if isinstance(normalize, str):
+        normalize = _literal(normalize, path)
+    if normalize is True or (isinstance(normalize, dict) and normalize.get("norm_obs", True)):
+        raise SdabError(f"{path}: observation normalization is not supported (the spec bounds raw observations); "
+                        "use normalize: \"{'norm_obs': False, 'norm_reward': True}\"")
+    if isinstance(normalize, dict) and normalize.get("norm_reward", True):
+        options["norm_reward"] = True
+    return entry, options
+
+
+def _integral(value: Any, what: str) -> int:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise SdabError(f"{what} must be a number, got {value!r}") from None
+    if not number.is_integer() or number <= 0:
+        raise SdabError(f"{what} must be a positive whole number, got {value!r}")
+    return int(number)
+
+
+def _literal(text: str, path: Path) -> Any:
+    import ast
+
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        raise SdabError(f"{path}: {text[:80]!r} is not a literal") from None
+
+
+#: activation names rl-zoo3 files use for SB3's default (ReLU); other activations are refused
+#: because :func:`policy_metadata` (and the safe loader) assume ReLU.
+_RELU_NAMES = ("nn.ReLU", "th.nn.ReLU", "torch.nn.ReLU")
+
+
+def _literal_kwargs(text: str, path: Path) -> dict[str, Any]:
+    """``"dict(a=1, b=[2])"`` or ``"{'a': 1}"`` -> dict, through the AST (nothing is evaluated)."""
+    import ast
+
+    try:
+        node = ast.parse(text.strip(), mode="eval").body
+    except (SyntaxError, ValueError, MemoryError, RecursionError):
+        raise SdabError(f"{path}: policy_kwargs {text[:80]!r} does not parse") from None
+    if isinstance(node, ast.Dict):
+        return _literal(text, path)
+    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args):
+        raise SdabError(f"{path}: policy_kwargs must be dict(...) of literals, got {text[:80]!r}")
+    out: dict[str, Any] = {}
+    for kw in node.keywords:
+        source = ast.get_source_segment(text.strip(), kw.value) or ""
+        if kw.arg == "activation_fn":
+            if source not in _RELU_NAMES:
+                raise SdabError(f"{path}: activation_fn {source!r} is not supported (only ReLU)")
+            continue
+        if isinstance(kw.value, ast.Call) and isinstance(kw.value.func, ast.Name) and kw.value.func.id == "dict":
+            out[kw.arg] = _literal_kwargs(source, path)
+        else:
+            out[kw.arg] = _literal(source, path)
+    return out
+
+
+def register_with_rl_zoo() -> None:
+    """Add ``bsac`` and ``btd3`` to rl-zoo3's algorithm table, so ``rl_zoo3.train`` accepts ``--algo bsac``.
+
+    ``python -m sdab_verify.algos train --algo bsac --env ...`` does this and then runs rl-zoo3's
+    own ``train`` (pass ``--gym-packages sdab_verify.envs`` for ``sdab/Bounded-v0``).
+    """
+    import rl_zoo3
+    import rl_zoo3.utils
+
+    for table in (rl_zoo3.ALGOS, rl_zoo3.utils.ALGOS):
+        table.update({"bsac": BSAC, "btd3": BTD3})
 
 
 def _learning_rate(value: Any) -> float | Callable[[float], float]:
@@ -553,3 +728,18 @@ def _bench_pairs(steps: int, net_arch: list[int], chunks: int, seed: int) -> dic
                 "warmup_steps_untimed": warmup, "chunks": chunks, "torch_threads": torch.get_num_threads(),
                 "torch": torch.__version__}
     return {"rows": rows, "ratios": ratios, "settings": settings}
+
+
+if __name__ == "__main__":  # rl-zoo3's train, with bsac/btd3 registered
+    import sys
+
+    from rl_zoo3.train import train as _zoo_train
+
+    # the importable module's classes, not this __main__ copy's (saved models name their class)
+    from sdab_verify.algos import register_with_rl_zoo as _register
+
+    _register()
+
+    if sys.argv[1:2] == ["train"]:
+        del sys.argv[1]
+    _zoo_train()

@@ -1,24 +1,45 @@
 """``sdab train``: train a bounded (bsac, btd3) or baseline (sac, td3) agent, resumably.
 
-Layout of one run, for ``--out STEM`` (default ``reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>``):
+Any gymnasium environment with a ``Box`` action space trains, given a bound spec for it: Pendulum,
+LunarLander and ``sdab/Highway-v0`` have tuned profiles (``paper``: Tables 1-2; ``cpu``: smaller),
+every other environment gets the ``generic`` profile (Stable-Baselines3's defaults, stated in the
+metadata), or an rl-zoo3 hyperparameter file (``--hyperparams FILE.yml``).
+
+Layout of one run, for ``--out STEM`` (default ``reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>``
+relative to the current directory):
 
 * ``STEM.zip``        the final model (Stable-Baselines3 format),
-* ``STEM.json``       metadata: spec name and content hash, rescaler, algorithm, hyperparameters,
-                      steps, seed, package versions, the monitor's counts during training,
+* ``STEM.json``       metadata: spec name and content hash, rescaler, algorithm, hyperparameters and
+                      the training options, steps, seed, package versions, the monitor's counts during
+                      training (violations, reference cross-checks and disagreements),
 * ``STEM.eval.jsonl`` one line per periodic evaluation (return, crash/astray fractions for the
                       lunar lander, the independent monitor's violations),
-* ``runs/<STEM name>/`` (outside git) checkpoints -- an interrupted run resumes from the last one.
+* ``RUNS/<STEM name>-<hash of STEM's absolute path>/`` checkpoints (``--runs-dir``, default ``runs``
+  relative to the current directory): an interrupted run resumes from the last one; ``progress.json``
+  there says how far it is (what ``sdab campaign`` shows); a lock keeps two processes off one run.
 
 Bounded agents train on the enforcement wrapper (normalized actions, paper §3), with the monitor
 directly around the raw env, so the random warm-up actions are enforced and checked too.
 Unconstrained baselines (``--rescale none``) train on the raw action space, monitored: the monitor
 counts how often they would leave the bounds.
+
+Options where our defaults differ from the paper's reference implementation (issue 18.3), each
+recorded under ``options`` in the metadata: ``norm_reward`` (``VecNormalize(norm_obs=False,
+norm_reward=True)`` during training), ``update_per_episode`` (``train_freq=(1, "episode")``,
+``gradient_steps=-1``), ``eval_action`` (``mode`` -- what the agent deploys -- or the truncated
+normal's ``mean``, bsac only, for the evaluation curves) and ``allow_bounded_clip`` (the reference's
+clip baseline, bsac/btd3 acting through ``clip``).
+
+Module length: the CLI, the run and the training benchmark share the run's pieces (~600 lines).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import fcntl
 import hashlib
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -27,28 +48,52 @@ import numpy as np
 
 from sdab_verify.atomic import write_json_atomic, write_text_atomic
 from sdab_verify.errors import SdabError
+from sdab_verify.vocab import RESCALERS as ENFORCED_RESCALERS
+from sdab_verify.vocab import versions
 
 BOUNDED_ALGOS = ("bsac", "btd3")
 BASELINE_ALGOS = ("sac", "td3")
-RESCALERS = ("lin", "pwl", "hyp", "clip", "none")
+#: the wrapper's rescalers, and ``none``: the raw action space (an unconstrained baseline)
+RESCALERS = (*ENFORCED_RESCALERS, "none")
 ENV_SHORT = {"Pendulum-v1": "pendulum", "LunarLander-v3": "lunar", "sdab/Highway-v0": "highway"}
 RUNS_DIR = Path("runs")
+PROGRESS_EVERY = 1000  # steps between progress.json updates
 
 
 def default_stem(env_id: str, spec_name: str, algo: str, rescale: str, seed: int) -> Path:
-    short = ENV_SHORT.get(env_id, env_id.replace("/", "-").lower())
-    return Path("reports/agents") / short / spec_name / f"{algo}_{rescale}_seed{seed}"
+    """``reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>`` (relative to the current directory).
+
+    >>> default_stem("MountainCarContinuous-v0", "my-spec", "bsac", "lin", 0).as_posix()
+    'reports/agents/mountaincarcontinuous-v0/my-spec/bsac_lin_seed0'
+    """
+    return Path("reports/agents") / env_short(env_id) / spec_name / f"{algo}_{rescale}_seed{seed}"
 
 
-def _versions() -> dict[str, str]:
-    import gymnasium
-    import stable_baselines3
-    import torch
+def env_short(env_id: str) -> str:
+    """The folder name of an environment (``pendulum``, ``lunar``, ``highway``, else the id)."""
+    return ENV_SHORT.get(env_id, env_id.replace("/", "-").lower())
 
-    import sdab_verify
 
-    return {"sdab_verify": sdab_verify.__version__, "stable_baselines3": stable_baselines3.__version__,
-            "gymnasium": gymnasium.__version__, "torch": torch.__version__, "numpy": np.__version__}
+@dataclasses.dataclass(frozen=True)
+class TrainOptions:
+    """Training settings where the paper's reference implementation differs from our defaults.
+
+    :param norm_reward: train on ``VecNormalize(norm_obs=False, norm_reward=True)`` rewards.
+    :param update_per_episode: ``train_freq=(1, "episode")``, ``gradient_steps=-1`` (as the reference's SAC).
+    :param eval_action: ``"mode"`` (the deterministic action the agent deploys) or ``"mean"`` of the
+        truncated normal (bsac only) for the periodic evaluations.
+    :param allow_bounded_clip: allow bsac/btd3 with the ``clip`` rescaler (the reference's clip baseline).
+    """
+
+    norm_reward: bool = False
+    update_per_episode: bool = False
+    eval_action: str = "mode"
+    allow_bounded_clip: bool = False
+
+    def nondefault(self) -> dict[str, Any]:
+        """The settings that differ from the defaults (what a checkpoint must match)."""
+        default = TrainOptions()
+        return {k: v for k, v in dataclasses.asdict(self).items() if getattr(default, k) != v}
 
 
 def episode_outcome(env_id: str, obs: np.ndarray, reward: float, terminated: bool, info: dict) -> str:
@@ -63,8 +108,21 @@ def episode_outcome(env_id: str, obs: np.ndarray, reward: float, terminated: boo
     return "crash" if info.get("crashed") else "done"
 
 
-def evaluate(model: Any, env: Any, episodes: int, seed: int, env_id: str) -> dict:
-    """Deterministic evaluation: mean/std return, length, outcome fractions, monitor counts."""
+def _policy_action(model: Any, obs: np.ndarray, action: str) -> np.ndarray:
+    if action == "mode":
+        return model.predict(obs, deterministic=True)[0]
+    import torch
+
+    with torch.no_grad():  # bsac: the truncated normal's mean (the reference implementation's choice)
+        obs_tensor, _ = model.policy.obs_to_tensor(obs)
+        return model.policy.actor.distribution(obs_tensor).mean.cpu().numpy().reshape(model.action_space.shape)
+
+
+def evaluate(model: Any, env: Any, episodes: int, seed: int, env_id: str, action: str = "mode") -> dict:
+    """Deterministic evaluation: mean/std return, length, outcome fractions, monitor counts.
+
+    :param action: ``"mode"`` (``predict(deterministic=True)``) or ``"mean"`` (bsac's truncated normal).
+    """
     from sdab_verify.wrappers import find_monitor
 
     returns, lengths, outcomes = [], [], []
@@ -72,8 +130,7 @@ def evaluate(model: Any, env: Any, episodes: int, seed: int, env_id: str) -> dic
         obs, _ = env.reset(seed=seed + k)
         done, total, length = False, 0.0, 0
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action)
+            obs, reward, terminated, truncated, info = env.step(_policy_action(model, obs, action))
             total, length, done = total + float(reward), length + 1, terminated or truncated
         returns.append(total)
         lengths.append(length)
@@ -83,7 +140,7 @@ def evaluate(model: Any, env: Any, episodes: int, seed: int, env_id: str) -> dic
     return {"mean_return": float(np.mean(returns)), "std_return": float(np.std(returns)),
             "mean_length": float(np.mean(lengths)), "outcomes": fractions,
             "crashes": outcomes.count("crash"), "monitor_steps": stats.steps,
-            "monitor_violations": stats.violations}
+            "monitor_violations": stats.violations, "eval_action": action}
 
 
 def _episode_outcomes_wrapper() -> type:
@@ -110,11 +167,11 @@ def EpisodeOutcomes(env: Any, env_id: str) -> Any:  # noqa: N802 -- a class buil
     return _episode_outcomes_wrapper()(env, env_id)
 
 
-def _callback(run: "TrainRun") -> Any:
+def _callback(run: TrainRun) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class EvalAndCheckpoint(BaseCallback):
-        """Periodic evaluation (appended to the eval log) and checkpoints (model + replay buffer)."""
+        """Periodic evaluation (appended to the eval log), checkpoints (model + replay buffer), progress."""
 
         def _on_step(self) -> bool:
             t = self.num_timesteps
@@ -122,106 +179,204 @@ def _callback(run: "TrainRun") -> Any:
                 run.log_eval(self.model, t)
             if run.checkpoint_every and t % run.checkpoint_every == 0:
                 run.checkpoint(self.model)
+            if t % PROGRESS_EVERY == 0:
+                run.write_progress(t, "running")
             return True
 
     return EvalAndCheckpoint()
 
 
+def monitor_counts(monitor: Any) -> dict[str, Any]:
+    """The monitor's counts as JSON: steps, violations, episodes, worst margins, reference cross-checks.
+
+    ``reference_checks``/``reference_disagreements`` count the steps whose compiled bounds were
+    re-derived by the independent symbolic evaluator and how many disagreed (issue 13.6); None where
+    the monitor in use does not report them.
+    """
+    stats = monitor.stats
+    checks = getattr(stats, "reference_checks", getattr(monitor, "reference_checks", None))
+    deviation = getattr(stats, "reference_max_deviation", None)
+    return {"steps": stats.steps, "violations": stats.violations, "episodes": stats.episodes,
+            # None: no step seen (JSON has no -inf)
+            "worst_margin": [m if np.isfinite(m) else None for m in stats.worst_margin],
+            "reference_checks": checks,
+            "reference_disagreements": getattr(stats, "reference_disagreements", None),
+            "reference_max_deviation": deviation if deviation is None or np.isfinite(deviation) else None}
+
+
 class TrainRun:
     """One training run: environments, algorithm, evaluation log, checkpoints, metadata.
 
-    :param env_id: gymnasium id (must be the spec's environment).
-    :param spec_name: bound spec name or path (``sdab_verify.spec.load``).
+    :param env_id: gymnasium id (must be the spec's environment; any env with a Box action space).
+    :param spec_name: bound spec name or path (``sdab_verify.spec.load``), or a loaded spec.
     :param algo: ``bsac``, ``btd3``, ``sac`` or ``td3``.
     :param rescale: ``lin``/``pwl``/``hyp`` (bounded algos), ``clip`` or ``none`` (baselines).
-    :param steps: total environment steps.
+    :param steps: total environment steps (None: the hyperparameters' ``n_timesteps``).
     :param seed: RNG seed for the algorithm, the env and the evaluations.
     :param out: path stem of the outputs (see the module docstring).
-    :param profile: hyperparameter profile, ``paper`` (Tables 1-2) or ``cpu`` (smaller, stated).
+    :param profile: hyperparameter profile: ``paper`` (Tables 1-2), ``cpu`` (smaller, stated) or
+        ``generic`` (any env; also used, with a note, where the env has no tuned profile).
     :param eval_every: steps between evaluations (0: only at the end).
     :param eval_episodes: episodes per evaluation.
+    :param checkpoint_every: steps between checkpoints (0: none).
     :param anchor_fallback: ``None`` or ``"clip"`` (see :class:`~sdab_verify.wrappers.BoundedActionWrapper`).
-    :param overrides: hyperparameters that replace the profile's.
+    :param overrides: hyperparameters that replace the profile's (or the file's).
+    :param hyperparams_file: an rl-zoo3 YAML file; its entry for ``env_id`` replaces the profile.
+    :param options: :class:`TrainOptions` (reference-implementation settings).
+    :param runs_dir: parent folder of the checkpoint folders (default ``runs`` in the current directory).
     """
 
-    def __init__(self, env_id: str, spec_name: str, algo: str, rescale: str, steps: int, seed: int,
+    def __init__(self, env_id: str, spec_name: Any, algo: str, rescale: str, steps: int | None, seed: int,
                  out: str | Path | None = None, profile: str = "cpu", eval_every: int = 0,
                  eval_episodes: int = 5, checkpoint_every: int = 0, anchor_fallback: str | None = None,
-                 overrides: dict | None = None, progress_bar: bool = False, threads: int = 1) -> None:
+                 overrides: dict | None = None, progress_bar: bool = False, threads: int = 1,
+                 hyperparams_file: str | Path | None = None, options: TrainOptions | None = None,
+                 runs_dir: str | Path | None = None) -> None:
         from sdab_verify.spec import load
 
+        self.options = options or TrainOptions()
+        self._check_choices(algo, rescale)
+        self.spec = load(spec_name)
+        if env_id != self.spec.env_id:
+            raise SdabError(f"spec {self.spec.name!r} is for {self.spec.env_id}, not {env_id}")
+        self.env_id, self.algo, self.rescale, self.seed = env_id, algo, rescale, seed
+        self.method = None if rescale == "none" else rescale
+        self.overrides = dict(overrides or {})
+        self.hyperparams_file = Path(hyperparams_file) if hyperparams_file else None
+        self._base, self.profile, self.profile_note = self._base_hyperparameters(profile)
+        self.steps = int(steps if steps is not None else self._base.get("n_timesteps", 0))
+        if self.steps <= 0:
+            raise SdabError("--steps must be positive")
+        for name, value in (("--eval-every", eval_every), ("--checkpoint-every", checkpoint_every)):
+            if value < 0:
+                raise SdabError(f"{name} must be >= 0, got {value}")
+        if eval_episodes < 1:
+            raise SdabError(f"--eval-episodes must be >= 1, got {eval_episodes}")
+        self.stem = Path(out) if out else default_stem(env_id, self.spec.name, algo, rescale, seed)
+        self.eval_every, self.eval_episodes = eval_every, eval_episodes
+        self.checkpoint_every = checkpoint_every
+        self.anchor_fallback, self.progress_bar, self.threads = anchor_fallback, progress_bar, threads
+        self.runs_dir = Path(runs_dir) if runs_dir is not None else RUNS_DIR
+        # unique per output path: the same file name under two specs must not share checkpoints
+        digest = hashlib.sha1(str(self.stem.resolve()).encode()).hexdigest()[:10]
+        self.run_dir = self.runs_dir / f"{self.stem.name}-{digest}"
+        self.eval_log = self.stem.with_suffix(".eval.jsonl")
+
+    def _check_choices(self, algo: str, rescale: str) -> None:
         if algo not in BOUNDED_ALGOS + BASELINE_ALGOS:
             raise SdabError(f"unknown algorithm {algo!r}; choose one of {', '.join(BOUNDED_ALGOS + BASELINE_ALGOS)}")
         if rescale not in RESCALERS:
             raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(RESCALERS)}")
-        if algo in BOUNDED_ALGOS and rescale in ("none", "clip"):
-            raise SdabError(f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for '{rescale}'")
+        if algo in BOUNDED_ALGOS and rescale == "clip" and not self.options.allow_bounded_clip:
+            raise SdabError(f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for 'clip', "
+                            "or --allow-bounded-clip for the reference implementation's bsac + clip baseline")
+        if algo in BOUNDED_ALGOS and rescale == "none":
+            raise SdabError(f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for 'none'")
         if algo in BASELINE_ALGOS and rescale not in ("none", "clip"):
             raise SdabError(f"{algo} is the unconstrained baseline: use --rescale none or clip, or bsac/btd3")
-        if steps <= 0:
-            raise SdabError("--steps must be positive")
-        self.spec = load(spec_name)
-        if env_id != self.spec.env_id:
-            raise SdabError(f"spec {self.spec.name!r} is for {self.spec.env_id}, not {env_id}")
-        self.env_id, self.algo, self.rescale, self.steps, self.seed = env_id, algo, rescale, steps, seed
-        self.method = None if rescale == "none" else rescale
-        self.stem = Path(out) if out else default_stem(env_id, self.spec.name, algo, rescale, seed)
-        self.profile, self.overrides = profile, dict(overrides or {})
-        self.eval_every, self.eval_episodes = eval_every, eval_episodes
-        self.checkpoint_every = checkpoint_every
-        self.anchor_fallback, self.progress_bar, self.threads = anchor_fallback, progress_bar, threads
-        # unique per output path: the same file name under two specs must not share checkpoints
-        digest = hashlib.sha1(str(self.stem.resolve()).encode()).hexdigest()[:10]
-        self.run_dir = RUNS_DIR / f"{self.stem.name}-{digest}"
-        self.eval_log = self.stem.with_suffix(".eval.jsonl")
+        if self.options.eval_action not in ("mode", "mean"):
+            raise SdabError(f"eval_action must be 'mode' or 'mean', got {self.options.eval_action!r}")
+        if self.options.eval_action == "mean" and algo != "bsac":
+            raise SdabError("--eval-action mean is the truncated normal's mean: bsac only")
+
+    def _base_hyperparameters(self, profile: str) -> tuple[dict, str, str | None]:
+        from sdab_verify.algos import load_zoo_hyperparams, resolve_hyperparams
+
+        if self.hyperparams_file is None:
+            return resolve_hyperparams(self.env_id, self.algo, profile)
+        params, file_options = load_zoo_hyperparams(self.hyperparams_file, self.env_id)
+        if file_options.get("norm_reward"):
+            self.options = dataclasses.replace(self.options, norm_reward=True)
+        return params, f"file:{self.hyperparams_file.name}", None
 
     # -- pieces ------------------------------------------------------------------------------
     def make_env(self, seed: int) -> Any:
+        import gymnasium as gym
+
         from sdab_verify.wrappers import make_env
 
-        env = EpisodeOutcomes(make_env(self.spec, self.method, monitor=True, anchor_fallback=self.anchor_fallback),
-                              self.env_id)
+        try:
+            env = make_env(self.spec, self.method, monitor=True, anchor_fallback=self.anchor_fallback)
+        except (ValueError, gym.error.Error) as err:  # no Box action space of the spec's shape, unknown id
+            raise SdabError(f"cannot train on {self.env_id}: {str(err).splitlines()[0]}") from None
+        env = EpisodeOutcomes(env, self.env_id)
         env.reset(seed=seed)
         env.action_space.seed(seed)
         return env
 
     def hyperparameters(self) -> dict:
-        from sdab_verify.algos import hyperparams_for
-
-        params = hyperparams_for(self.env_id, self.algo, self.profile)
+        """The constructor arguments: profile (or file), options, ``--set`` overrides, budget clamps."""
+        params = dict(self._base)
+        if self.options.update_per_episode:
+            params.update(train_freq=[1, "episode"], gradient_steps=-1)
         params.update(self.overrides)
-        params["learning_starts"] = min(int(params.get("learning_starts", 0)), max(self.steps // 5, 1))
+        params["learning_starts"] = min(int(params.get("learning_starts", 100)), max(self.steps // 5, 1))
         params["buffer_size"] = min(int(params.get("buffer_size", self.steps)), self.steps)
         return params
 
     def log_eval(self, model: Any, timesteps: int) -> dict:
         from sdab_verify.wrappers import find_monitor
 
-        record = evaluate(model, self.make_env(self.seed + 10_000), self.eval_episodes, self.seed + 10_000, self.env_id)
-        train_stats = find_monitor(model.get_env().envs[0]).stats
+        record = evaluate(model, self.make_env(self.seed + 10_000), self.eval_episodes, self.seed + 10_000,
+                          self.env_id, self.options.eval_action)
+        train_stats = find_monitor(self._train_env).stats
         record.update({"timesteps": timesteps, "wall_s": round(time.time() - self._t0, 1),
                        "train_monitor_steps": train_stats.steps,
                        "train_monitor_violations": train_stats.violations,
-                       "train_crashes": self._train_crashes()})
+                       "train_crashes": self._train_env.outcomes.get("crash", 0)})
         lines = self.eval_log.read_text() if self.eval_log.exists() else ""
         write_text_atomic(self.eval_log, lines + json.dumps(record) + "\n")
         self.evals.append(record)
         return record
 
-    def _train_crashes(self) -> int:
-        return sum(e.outcomes.get("crash", 0) for e in self._train_outcomes)
+    def write_progress(self, timesteps: int, state: str) -> None:
+        """``run_dir/progress.json``: how far this run is (read by ``sdab campaign``)."""
+        write_json_atomic(self.run_dir / "progress.json",
+                          {"state": state, "timesteps": int(timesteps), "total": self.steps, "pid": os.getpid(),
+                           "updated": time.time(), "stem": str(self.stem)})
 
     def checkpoint(self, model: Any) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         model.save(self.run_dir / "checkpoint.zip")
         if hasattr(model, "save_replay_buffer"):
             model.save_replay_buffer(self.run_dir / "replay_buffer.pkl")
+        if self.options.norm_reward:
+            model.get_env().save(str(self.run_dir / "vecnormalize.pkl"))
         write_json_atomic(self.run_dir / "checkpoint.json", {"timesteps": int(model.num_timesteps), **self.identity()})
 
     def identity(self) -> dict:
         """What a checkpoint must match to be resumed by this run."""
-        return {"env_id": self.env_id, "spec_hash": self.spec.content_hash, "algo": self.algo,
-                "rescale": self.rescale, "seed": self.seed, "stem": str(self.stem)}
+        ident = {"env_id": self.env_id, "spec_hash": self.spec.content_hash, "algo": self.algo,
+                 "rescale": self.rescale, "seed": self.seed, "stem": str(self.stem),
+                 "stem_abs": str(self.stem.resolve())}
+        if self.options.nondefault():
+            ident["options"] = self.options.nondefault()
+        return ident
+
+    def _same_run(self, saved: dict) -> bool:
+        mine = self.identity()
+        if any(saved.get(k) != mine[k] for k in mine if k not in ("stem", "stem_abs", "options")):
+            return False
+        if saved.get("options", {}) != mine.get("options", {}):
+            return False
+        if "stem_abs" in saved:
+            return saved["stem_abs"] == mine["stem_abs"]
+        # older checkpoints: a relative stem was relative to the folder holding runs/ (the command's cwd)
+        theirs = Path(saved.get("stem", ""))
+        base = self.runs_dir.resolve().parent
+        return (theirs if theirs.is_absolute() else base / theirs).resolve() == self.stem.resolve()
+
+    def _training_env(self, env: Any, resume: bool) -> Any:
+        if not self.options.norm_reward:
+            return env
+        from stable_baselines3.common.monitor import Monitor
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+        venv = DummyVecEnv([lambda: Monitor(env)])
+        stats = self.run_dir / "vecnormalize.pkl"
+        if resume and stats.exists():
+            return VecNormalize.load(str(stats), venv)  # our own checkpoint: trusted
+        return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=float(self.hyperparameters().get("gamma", 0.99)))
 
     def _resume_or_new(self, env: Any) -> Any:
         from sdab_verify.algos import ALGOS, make_algo
@@ -229,114 +384,207 @@ class TrainRun:
         ckpt = self.run_dir / "checkpoint.zip"
         if ckpt.exists():
             saved = json.loads((self.run_dir / "checkpoint.json").read_text())
-            theirs = {k: saved.get(k) for k in self.identity()}
-            if theirs != self.identity():
+            if not self._same_run(saved):
+                theirs = {k: saved.get(k) for k in self.identity() if k != "stem_abs"}
                 raise SdabError(f"checkpoint {ckpt} belongs to another run ({theirs}); delete {self.run_dir} "
                                 "or choose another --out")
             # our own checkpoint from an interrupted run of this command: trusted, SB3's loader
-            model = ALGOS[self.algo].load(ckpt, env=env, seed=self.seed)
+            model = ALGOS[self.algo].load(ckpt, env=self._training_env(env, resume=True), seed=self.seed)
             buffer = self.run_dir / "replay_buffer.pkl"
             if buffer.exists():
                 model.load_replay_buffer(buffer)
-            print(f"resuming {self.stem.name} from {model.num_timesteps} steps")
+            print(f"resuming {self.stem.name} from {model.num_timesteps} steps", flush=True)
             return model
-        return make_algo(self.algo, env, self.seed, self.hyperparameters())
+        return make_algo(self.algo, self._training_env(env, resume=False), self.seed, self.hyperparameters())
+
+    def _lock(self) -> Any:
+        """An exclusive lock on the run folder (released when the process ends, even when killed)."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        handle = open(self.run_dir / "lock", "w")  # noqa: SIM115 -- held for the whole run
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            raise SdabError(f"{self.stem} is being trained by another process (lock {self.run_dir / 'lock'})") from None
+        return handle
 
     # -- the run -----------------------------------------------------------------------------
     def run(self) -> dict:
-        from stable_baselines3.common.monitor import Monitor  # noqa: F401 -- SB3 wraps envs itself
-
         import torch
-
-        from sdab_verify.wrappers import find_monitor
 
         # small networks: one thread is faster than two fighting over 2 shared cores
         torch.set_num_threads(self.threads)
+        lock = self._lock()
+        try:
+            return self._run()
+        finally:
+            lock.close()
+
+    def _run(self) -> dict:
         self._t0 = time.time()
         self.evals: list[dict] = []
-        env = self.make_env(self.seed)
-        self._train_outcomes = [env]
+        env = self._train_env = self.make_env(self.seed)
         model = self._resume_or_new(env)
         if model.num_timesteps == 0 and self.eval_log.exists():
             self.eval_log.unlink()  # a fresh run starts a fresh log
+        self.write_progress(model.num_timesteps, "running")
         if model.num_timesteps == 0 and self.eval_every:
             self.log_eval(model, 0)
         remaining = self.steps - model.num_timesteps
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=_callback(self), reset_num_timesteps=False,
                         progress_bar=self.progress_bar)
-        final = self.log_eval(model, model.num_timesteps) if not self.evals or self.evals[-1]["timesteps"] != model.num_timesteps else self.evals[-1]
+        last = self.evals[-1] if self.evals else None
+        final = last if last and last["timesteps"] == model.num_timesteps else self.log_eval(model, model.num_timesteps)
         self.stem.parent.mkdir(parents=True, exist_ok=True)
         model.save(self.stem.with_suffix(".zip"))
-        stats = find_monitor(model.get_env().envs[0]).stats
-        meta = self.metadata(model, stats, final)
+        meta = self.metadata(model, final)
         write_json_atomic(self.stem.with_suffix(".json"), meta)
+        self.write_progress(model.num_timesteps, "finished")
         return meta
 
-    def metadata(self, model: Any, stats: Any, final: dict) -> dict:
+    def metadata(self, model: Any, final: dict) -> dict:
+        from sdab_verify.wrappers import find_monitor
+
         params = {k: (v if isinstance(v, (int, float, str, bool, type(None), list, dict)) else repr(v))
                   for k, v in self.hyperparameters().items()}
         return {
             "format": "sdab-agent/1", "env_id": self.env_id, "spec": self.spec.name,
             "spec_hash": self.spec.content_hash, "algo": self.algo, "rescale": self.rescale,
             "anchor_fallback": self.anchor_fallback, "seed": self.seed, "steps": int(model.num_timesteps),
-            "profile": self.profile, "hyperparameters": params, "versions": _versions(),
-            "train_monitor": {"steps": stats.steps, "violations": stats.violations, "episodes": stats.episodes,
-                              # None: no step seen (JSON has no -inf)
-                              "worst_margin": [m if np.isfinite(m) else None for m in stats.worst_margin]},
-            "train_outcomes": dict(self._train_outcomes[0].outcomes),
+            "profile": self.profile, "profile_note": self.profile_note, "hyperparameters": params,
+            "options": dataclasses.asdict(self.options), "versions": versions(),
+            "train_monitor": monitor_counts(find_monitor(self._train_env)),
+            "train_outcomes": dict(self._train_env.outcomes),
             "final_eval": final, "eval_log": self.eval_log.name,
             "model": self.stem.with_suffix(".zip").name,
         }
 
 
-def train(env_id: str, spec: str, algo: str, rescale: str, steps: int, seed: int = 0, **kwargs: Any) -> dict:
+def train(env_id: str, spec: Any, algo: str, rescale: str, steps: int | None, seed: int = 0, **kwargs: Any) -> dict:
     """Train one agent (see :class:`TrainRun`); returns its metadata."""
     return TrainRun(env_id, spec, algo, rescale, steps, seed, **kwargs).run()
 
 
+# --------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------
+class _DefaultsShown(argparse.HelpFormatter):
+    """Appends ``(default: X)`` to an option's help where X says something (not None/False/[])."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or any(action.default is v for v in (None, False, argparse.SUPPRESS)) or action.default == []:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("env", help="gymnasium id, e.g. Pendulum-v1, LunarLander-v3, sdab/Highway-v0")
-    parser.add_argument("--spec", required=True, help="bound spec name or path.py:NAME")
-    parser.add_argument("--algo", required=True, choices=BOUNDED_ALGOS + BASELINE_ALGOS)
+    """``sdab train [ENV] --env ENV --spec SPEC --algo ALGO [--steps N] ...`` (defaults in ``--help``)."""
+    from sdab_verify.algos import PROFILE_NAMES
+
+    parser.formatter_class = _DefaultsShown
+    parser.add_argument("env_positional", nargs="?", default=None, metavar="ENV",
+                        help="gymnasium id (the same as --env; kept for older command lines)")
+    parser.add_argument("--env", default=None,
+                        help="gymnasium id with a Box action space, e.g. Pendulum-v1, LunarLander-v3, sdab/Highway-v0")
+    parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
+    parser.add_argument("--algo", required=True, choices=BOUNDED_ALGOS + BASELINE_ALGOS,
+                        help="bsac/btd3 (bounded) or sac/td3 (unconstrained baselines)")
     parser.add_argument("--rescale", default=None, choices=RESCALERS,
                         help="rescaler (default: lin for bsac/btd3, none for sac/td3)")
-    parser.add_argument("--steps", type=int, required=True)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None, help="output path stem (default reports/agents/<env>/<spec>/...)")
-    parser.add_argument("--profile", default="cpu", choices=("cpu", "paper"),
-                        help="hyperparameters: paper Tables 1-2, or the smaller CPU budget profile")
-    parser.add_argument("--eval-every", type=int, default=0, help="steps between evaluations")
-    parser.add_argument("--eval-episodes", type=int, default=5)
-    parser.add_argument("--checkpoint-every", type=int, default=0)
+    parser.add_argument("--steps", default=None,
+                        help="environment steps, e.g. 50000 or 5e4 (default: the hyperparameters' n_timesteps)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the algorithm, the env and the evaluations")
+    parser.add_argument("--out", default=None,
+                        help="output path stem (default reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>, "
+                             "relative to the current directory)")
+    parser.add_argument("--runs-dir", default=str(RUNS_DIR),
+                        help="checkpoint folders go here (relative to the current directory)")
+    parser.add_argument("--profile", default="cpu", choices=PROFILE_NAMES,
+                        help="hyperparameters: paper Tables 1-2, the smaller CPU budget, or generic (any env; "
+                             "used with a note where the env has no tuned profile)")
+    parser.add_argument("--hyperparams", default=None, metavar="FILE.yml",
+                        help="rl-zoo3 hyperparameter file; its entry for the env replaces --profile")
+    parser.add_argument("--eval-every", type=int, default=0, help="steps between evaluations (0: only at the end)")
+    parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
+    parser.add_argument("--checkpoint-every", type=int, default=0, help="steps between checkpoints (0: none)")
     parser.add_argument("--anchor-fallback", default=None, choices=("clip",),
                         help="pwl/hyp: move the anchor into [a_L, a_U] where the spec's is infeasible")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                        help="override a hyperparameter, e.g. --set learning_rate=0.001")
+                        help="override a hyperparameter, e.g. --set learning_rate=0.001 (repeatable)")
+    parser.add_argument("--norm-reward", action="store_true",
+                        help="train on VecNormalize(norm_obs=False, norm_reward=True) rewards (reference code)")
+    parser.add_argument("--update-per-episode", action="store_true",
+                        help='train_freq=(1, "episode"), gradient_steps=-1 (the reference code\'s SAC)')
+    parser.add_argument("--eval-action", default="mode", choices=("mode", "mean"),
+                        help="evaluate with the deployed action (mode) or the truncated normal's mean (bsac)")
+    parser.add_argument("--allow-bounded-clip", action="store_true",
+                        help="allow bsac/btd3 with --rescale clip (the reference code's clip baseline)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def run_cli(args: argparse.Namespace) -> int:
+def parse_steps(text: str | int | float | None) -> int | None:
+    """``"5e4"`` -> 50000; a positive whole number, as ``certify --budget 1e6`` accepts.
+
+    >>> parse_steps("1e4"), parse_steps("300"), parse_steps(None)
+    (10000, 300, None)
+    """
+    if text is None:
+        return None
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise SdabError(f"--steps must be a number such as 50000 or 5e4, got {text!r}") from None
+    if not (value.is_integer() and 0 < value < 2**53):
+        raise SdabError(f"--steps must be a positive whole number, got {text!r}")
+    return int(value)
+
+
+def _env_argument(args: argparse.Namespace) -> str:
+    given = {e for e in (args.env_positional, args.env) if e}
+    if len(given) > 1:
+        raise SdabError(f"two environments given: {args.env_positional!r} and --env {args.env!r}")
+    if not given:
+        raise SdabError("no environment: give --env ID (e.g. --env Pendulum-v1)")
+    return given.pop()
+
+
+def _overrides(items: list[str]) -> dict[str, Any]:
     overrides = {}
-    for item in args.set:
+    for item in items:
         key, _, value = item.partition("=")
         try:
             overrides[key] = json.loads(value)
         except json.JSONDecodeError:
             raise SdabError(f"--set {item!r}: value must be JSON (e.g. 0.001, [64, 64], \"auto\")") from None
+    return overrides
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    env_id = _env_argument(args)
     rescale = args.rescale or ("lin" if args.algo in BOUNDED_ALGOS else "none")
-    meta = train(args.env, args.spec, args.algo, rescale, args.steps, args.seed, out=args.out,
-                 profile=args.profile, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                 checkpoint_every=args.checkpoint_every, anchor_fallback=args.anchor_fallback,
-                 overrides=overrides, progress_bar=not args.no_progress)
+    options = TrainOptions(norm_reward=args.norm_reward, update_per_episode=args.update_per_episode,
+                           eval_action=args.eval_action, allow_bounded_clip=args.allow_bounded_clip)
+    run = TrainRun(env_id, args.spec, args.algo, rescale, parse_steps(args.steps), args.seed, out=args.out,
+                   profile=args.profile, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                   checkpoint_every=args.checkpoint_every, anchor_fallback=args.anchor_fallback,
+                   overrides=_overrides(args.set), progress_bar=not args.no_progress,
+                   hyperparams_file=args.hyperparams, options=options, runs_dir=args.runs_dir)
+    if run.profile_note:
+        print(f"note: {run.profile_note}", flush=True)
+    meta = run.run()
     final = meta["final_eval"]
     print(f"trained {meta['algo']} ({meta['rescale']}) on {meta['env_id']} / {meta['spec']} for {meta['steps']} steps: "
           f"mean return {final['mean_return']:.1f}, monitor violations train {meta['train_monitor']['violations']} "
           f"eval {final['monitor_violations']}")
-    print(f"model: {Path(args.out or default_stem(args.env, meta['spec'], args.algo, rescale, args.seed)).with_suffix('.zip')}")
+    print(f"model: {run.stem.with_suffix('.zip')}")
     return 0
 
 
+# --------------------------------------------------------------------------------------------
+# Benchmark
+# --------------------------------------------------------------------------------------------
 def _env_steps_per_s(makers: dict[str, Any], steps: int, rounds: int = 5, seed: int = 0) -> dict[str, float]:
     """Steps/s of each env, measured interleaved: ``rounds`` rounds of ``steps`` steps per env, the
     envs taking turns, best round kept (so a burst of load on a shared machine hits one round of
@@ -371,18 +619,16 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
     from sdab_verify.wrappers import make_env
 
     rows = []
-    variants = (("wrapped lin", "lin", False), ("wrapped pwl", "pwl", False), ("wrapped hyp", "hyp", False),
-                ("wrapped lin + monitor", "lin", True))
     for env_id, spec_name in (("Pendulum-v1", "pendulum-stabilize"), ("LunarLander-v3", "lunar-stabilize")):
         spec = load(spec_name)
-        makers = {"raw": lambda: gym.make(env_id, **spec.env_kwargs)}
-        for label, method, monitor in variants:
+        makers = {"raw": lambda e=env_id, s=spec: gym.make(e, **s.env_kwargs)}
+        for label, method, monitor_kwargs in _BENCH_VARIANTS:
             fallback = "clip" if method in ("pwl", "hyp") else None
-            makers[label] = (lambda m=method, mon=monitor, fb=fallback:
-                             make_env(spec, m, monitor=mon, anchor_fallback=fb))
+            makers[label] = (lambda s=spec, m=method, kw=monitor_kwargs, fb=fallback:
+                             make_env(s, m, anchor_fallback=fb, **kw))
         rates = _env_steps_per_s(makers, env_steps)
         raw = rates["raw"]
-        for label, _, _ in variants:
+        for label, _, _ in _BENCH_VARIANTS:
             wrapped = rates[label]
             rows.append({"what": f"{env_id} {label}", "raw_steps_per_s": raw, "steps_per_s": wrapped,
                          "ratio": wrapped / raw, "overhead_us_per_step": 1e6 * (1 / wrapped - 1 / raw)})
@@ -394,8 +640,22 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
         rows.append({"what": f"training {r['algo']} steps/s", "raw_steps_per_s": "", "steps_per_s": r["steps_per_s"],
                      "ratio": "", "overhead_us_per_step": ""})
     notes = ("Env rows: random actions, raw = gymnasium.make alone; the wrapper evaluates the spec and "
-             "rescales every step (pwl/hyp with anchor_fallback=clip); raw and wrapped envs take turns, "
+             "rescales every step (pwl/hyp with anchor_fallback=clip); 'monitor' = the training monitor as "
+             "make_env builds it by default (with its default symbolic reference sampling, issue 13.6), "
+             "'no reference' = the monitor without the symbolic cross-check, 'reference every step' = the "
+             "cross-check on all steps; raw and wrapped envs take turns, "
              f"5 rounds of {env_steps} steps each, best round per env. Training rows: "
              f"{algos.get('settings', {})}. Targets (issue 4): bsac/sac >= 0.9; wrapper overhead <= 20 us/step "
              "on Pendulum.")
     return {"rows": rows, "notes": notes}
+
+
+#: (label, rescaler, make_env monitor arguments) of the env rows of ``sdab bench train``
+_BENCH_VARIANTS = (
+    ("wrapped lin", "lin", {"monitor": False}),
+    ("wrapped pwl", "pwl", {"monitor": False}),
+    ("wrapped hyp", "hyp", {"monitor": False}),
+    ("wrapped lin + monitor, no reference", "lin", {"monitor": True, "reference": False}),
+    ("wrapped lin + monitor", "lin", {"monitor": True}),
+    ("wrapped lin + monitor, reference every step", "lin", {"monitor": True, "reference": True, "reference_every": 1}),
+)
