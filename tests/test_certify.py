@@ -326,3 +326,189 @@ def test_demo_budget_passes_on_the_shipped_defaults(tmp_path):
     cfg = C.load_config(None, {"output_dir": str(tmp_path / "out"), "certificate": str(tmp_path / "cert")})
     cert = C.certify(cfg, budget="demo", quiet=True)
     assert cert.passed, cert.data["summary"]
+
+
+# -- no pass without evidence (issue 13.2) ------------------------------------------------------------------
+def test_a_sampled_check_with_no_executed_step_fails_as_no_evidence():
+    from sdab_verify.certify.certificate import entry, sampled_entry
+    from sdab_verify.certify.render import check_line
+
+    empty = {k: 0 for k in ("examples", "steps", "refusals", "violations", "outside_action_space",
+                            "reference_checks", "reference_disagreements")}
+    e = sampled_entry("fuzz-states/x/lin", "fuzz-states", empty, None, True, seconds=0.0)
+    assert not e["passed"] and e["no_evidence"] and e["p_upper_95"] is None
+    assert "no evidence" in check_line(e) and "FAILED" in check_line(e)
+    audit = entry("audit/x/a", "audit", True, required=True, steps=0, violations=0)
+    assert not audit["passed"]
+    assert entry("check/x/lin", "check", True, required=True)["passed"]  # a proof needs no steps
+
+
+def test_a_policy_whose_every_action_is_refused_has_no_evidence(tmp_path):
+    def nan_policy(obs):
+        return np.full((obs.shape[0], 1), np.nan, np.float32)
+
+    result = C.certify_policy("pendulum-stabilize", nan_policy, steps=200, horizon=20, max_envs=1,
+                              output_dir=tmp_path / "out")
+    assert result["steps"] == 0 and result["refusals"] > 0
+    assert not result["passed"] and result["reason"].startswith("no evidence")
+
+
+@pytest.mark.parametrize("budget", ["0", "-5", "nan", "0.5"])
+def test_a_budget_of_nothing_is_exit_2_one_line(budget, capsys):
+    with pytest.raises(SdabError, match="budget"):
+        C.resolve_budget(C.load_config(), budget)
+    assert main(["certify", "--budget", budget]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.mark.parametrize("text", ["[budget.default]\nsteps = 0\n", "[budget.x]\nsteps = 5\nstate_examples = 0\n",
+                                  "[budget.x]\nsteps = 5\naudit_episodes = -1\n", "workers = -1\n",
+                                  "backend = \"slurm\"\n", "[audit]\nepisodes = 0\n"])
+def test_config_amounts_must_be_positive(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(SdabError) as err:
+        C.load_config(path)
+    assert err.value.exit_code == 2
+
+
+# -- output locations: a pip-installed user, no repository paths (issue 14.3) ---------------------------------
+def test_packaged_config_refers_to_no_repository_path(tmp_path, monkeypatch):
+    from importlib.resources import files
+
+    assert "reports/" not in (files("sdab_verify") / "certify_default.toml").read_text()
+    monkeypatch.chdir(tmp_path)  # anywhere but a checkout
+    cfg = C.load_config()
+    assert cfg.output_dir == Path(".sdab/certify") and cfg.certificate == Path(".sdab/certify/certificate")
+    assert cfg.agents_dir is None and not any(t["agents"] for t in cfg.fuzz)
+    assert all("agent" not in t["policies"] and t["notes"] for t in cfg.fuzz if t["spec"].startswith("pendulum"))
+    assert campaign.configured_agents(cfg) == []
+    out = C.load_config(None, {"out": "x"})
+    assert out.output_dir == Path("x") and out.certificate == Path("x/certificate")
+    with pytest.raises(SdabError, match="agents directory not found"):
+        C.load_config(None, {"agents_dir": str(tmp_path / "missing")})
+
+
+def test_out_puts_every_file_there_and_nothing_in_the_working_directory(tmp_path, monkeypatch, capsys):
+    text = textwrap.dedent("""
+        workers = 1
+        [budget.default]
+        steps = 100
+        state_examples = 2
+        [prove]
+        enabled = false
+    """) + textwrap.dedent(PENDULUM_LIN)
+    (tmp_path / "cfg").mkdir()
+    (tmp_path / "cfg" / "c.toml").write_text(text)
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["certify", str(tmp_path / "cfg" / "c.toml"), "--out", str(tmp_path / "result")]) == 0
+    assert list(work.iterdir()) == []
+    assert {p.name for p in (tmp_path / "result").iterdir()} >= {"certificate.json", "certificate.md",
+                                                                 "certificate.junit.xml"}
+    captured = capsys.readouterr()
+    assert str(tmp_path / "result" / "certificate.json") in captured.out
+
+
+# -- progress and the closing summary (issues 16, 17.2) -----------------------------------------------------
+def test_progress_is_one_line_per_stage_in_logs_and_the_end_states_what_was_shown(tmp_path, capsys):
+    path = _config(tmp_path, PENDULUM_LIN, steps=200, state_examples=2, extra=CHECK_STAGE)
+    assert main(["certify", str(path)]) == 0
+    captured = capsys.readouterr()
+    stage_lines = [line for line in captured.err.splitlines() if line.startswith("[certify")]
+    for stage in ("prove", "check", "fuzz", "audit"):
+        assert sum(f"] {stage}: " in line for line in stage_lines) == 1, (stage, stage_lines)
+    assert "\r" not in captured.err  # no live line outside a terminal
+    out = captured.out
+    assert "informational (recorded, not required):" in out
+    info = next(line for line in out.splitlines() if "check/pendulum-stabilize/pwl" in line)
+    assert "FAILED" not in info and "counterexample: anchor-feasible[0]" in info
+    assert "check: 1 of 1 required (spec, rescaler) pairs proved" in out
+    assert "fuzz: 2 checks" in out and "no action outside its bounds" in out and out.rstrip().splitlines()[-1].startswith("PASSED")
+
+
+def test_live_progress_line_has_an_eta_on_a_terminal():
+    import io
+
+    from sdab_verify.certify.progress import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    stream = Terminal()
+    progress = Progress(stream=stream)
+    progress.start("fuzz", 100, "shards")
+    progress.stages["fuzz"].started -= 10  # 10 s in, 25 % done
+    progress.advance("fuzz", 25, count=1, count_total=4)
+    assert "fuzz 25% (1/4 shards)" in progress.status() and "ETA 30s" in progress.status()
+    progress.finish("fuzz", "done")
+    assert "\r" in stream.getvalue() and "fuzz: done" in stream.getvalue()
+
+
+def test_informational_audits_read_as_findings_not_failures():
+    from sdab_verify.certify.certificate import entry
+    from sdab_verify.certify.render import check_line, junit
+
+    baseline = entry("audit/pendulum-stabilize/sac_none_seed0", "audit", False, required=False, steps=1000,
+                     examples=5, violations=588, max_violation=2.8, mode="monitor")
+    line = check_line(baseline)
+    assert "FAILED" not in line and "informational" in line and "588 violating steps of 1000" in line
+    assert "max violation 0" not in line and 'failures="0"' in junit([baseline])
+
+
+# -- interrupted runs leave nothing running (issue 13.7) ------------------------------------------------------
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stops_the_workers_and_leaves_an_incomplete_certificate(tmp_path, signum):
+    psutil = pytest.importorskip("psutil")
+    path = _config(tmp_path, PENDULUM_LIN, steps=10**7, state_examples=10**5)
+    proc = subprocess.Popen([sys.executable, "-m", "sdab_verify.cli", "certify", str(path), "--workers", "2"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        parent = psutil.Process(proc.pid)
+        deadline, workers = time.monotonic() + 120, []
+        while time.monotonic() < deadline and len(workers) < 2:
+            workers = [c for c in parent.children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
+            time.sleep(0.5)
+        assert len(workers) >= 2, "the campaign never started its workers"
+        children = parent.children(recursive=True)
+        time.sleep(2.0)  # the workers are fuzzing
+        assert proc.poll() is None
+        proc.send_signal(signum)
+        assert proc.wait(60) == 128 + signum
+        gone, alive = psutil.wait_procs(children, timeout=10)
+        assert not alive, f"left running: {alive}"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    data = json.loads((tmp_path / "certificate.json").read_text())
+    assert data["passed"] is False and data["incomplete"] is True and signal.Signals(signum).name in data["reason"]
+    assert "INCOMPLETE" in (tmp_path / "certificate.md").read_text()
+    assert b"Traceback" not in proc.stderr.read()
+
+
+# -- the Ray backend (issue 18) -----------------------------------------------------------------------------
+@pytest.mark.slow
+def test_ray_backend_gives_the_same_certificate_as_the_process_backend(tmp_path):
+    """A sharded campaign on a local Ray instance (127.0.0.1, 2 CPUs) vs spawned processes, same seeds."""
+    pytest.importorskip("ray")
+    fuzz = PENDULUM_LIN + """
+    [[fuzz]]
+    spec = "lunar-stabilize"
+    rescale = ["hyp"]
+    anchor_fallback = "clip"
+    horizon = 30
+    max_envs = 2
+    """
+    path = _config(tmp_path, fuzz, steps=3000, state_examples=30, extra="shard_steps = 500\n" + CHECK_STAGE)
+    contents = {}
+    for backend in ("process", "ray"):
+        out = tmp_path / backend
+        cfg = C.load_config(path, {"backend": backend, "workers": 2, "out": str(out)})
+        cert = C.certify(cfg, quiet=True)
+        assert cert.passed and cert.data["timing"]["backend"] == backend
+        assert all(c["shards"] > 1 for c in cert.data["checks"] if c["kind"] == "fuzz-rollouts")
+        contents[backend] = _content(out / "certificate.json")
+        contents[backend]["config"].pop("output_dir")
+    assert contents["ray"] == contents["process"]

@@ -178,6 +178,8 @@ class CheckStage(Stage):
     def summary(self, entries: list[dict]) -> str:
         req = [e for e in entries if e["required"]]
         info = [e for e in entries if not e["required"]]
+        if not entries:
+            return "none configured"
         return (f"{sum(e['passed'] for e in req)} of {len(req)} required pairs proved; "
                 f"{sum(not e['passed'] for e in info)} of {len(info)} informational pairs have counterexamples")
 
@@ -392,8 +394,10 @@ class AuditStage(Stage):
     def __init__(self) -> None:
         self._results: dict[int, tuple[dict, dict]] = {}
         self._tasks: list[dict] | None = None
+        self._cfg: Config | None = None
 
     def tasks(self, ctx: Context) -> list[dict]:
+        self._cfg = ctx.cfg
         if self._tasks is None:
             agents = configured_agents(ctx.cfg)
             if ctx.budget.audit_per_spec:
@@ -441,6 +445,8 @@ class AuditStage(Stage):
 
     def summary(self, entries: list[dict]) -> str:
         enforced = [e for e in entries if e["required"]]
+        if not entries:
+            return f"skipped ({self._why_none(self._cfg)})" if self._cfg else "skipped"
         return (f"{len(enforced)} enforced agents, {sum(e['violations'] for e in enforced)} violations in "
                 f"{sum(e['steps'] for e in enforced):,} steps; {len(entries) - len(enforced)} unconstrained "
                 f"baselines (informational)")
@@ -562,42 +568,54 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
 
 
 def _run_stages(ctx: Context, backend: Any) -> list[dict]:
-    """Submit every stage's tasks, run the in-process work, take results in as they come."""
+    """Run the stages: in-process one after the other; on workers, every stage's tasks submitted
+    up front (check and audit first, the in-process work meanwhile) and results taken as they come."""
     stages = [cls() for cls in STAGES]
     pending: list[tuple[Stage, dict, Any]] = []
     open_tasks = {s.name: 0 for s in stages}
+    entries: dict[str, list[dict]] = {}
 
     def submit(stage: Stage, work: Submit) -> None:
         for fn, task in work:
             open_tasks[stage.name] += 1
             pending.append((stage, task, backend.submit(fn, task)))
 
-    for stage in stages:
-        ctx.progress.start(stage.name, stage.total(ctx), stage.unit)
-    for stage in stages:
-        submit(stage, stage.start(ctx))
-    entries: dict[str, list[dict]] = {}
-
     def finish_if_done(stage: Stage) -> None:
         if open_tasks[stage.name] == 0 and stage.name not in entries:
             entries[stage.name] = stage.entries(ctx)
             ctx.progress.finish(stage.name, stage.summary(entries[stage.name]))
 
-    for stage in stages:
-        stage.run_here(ctx)
-    while pending:
-        done = [p for p in pending if p[2].done()]
-        if not done:
-            backend.wait([p[2] for p in pending])
-            continue
-        for item in done:
-            pending.remove(item)
-            stage, task, handle = item
-            units, more = stage.on_result(ctx, task, handle.result())
-            open_tasks[stage.name] -= 1
-            ctx.progress.advance(stage.name, units)
-            submit(stage, more)
+    def drain(until: Callable[[], bool]) -> None:
+        while pending and not until():
+            done = [p for p in pending if p[2].done()]
+            if not done:
+                backend.wait([p[2] for p in pending])
+                continue
+            for item in done:
+                pending.remove(item)
+                stage, task, handle = item
+                units, more = stage.on_result(ctx, task, handle.result())
+                open_tasks[stage.name] -= 1
+                ctx.progress.advance(stage.name, units)
+                submit(stage, more)
+                finish_if_done(stage)
+
+    if getattr(backend, "workers", 1) <= 1:
+        for stage in stages:
+            ctx.progress.start(stage.name, stage.total(ctx), stage.unit)
+            stage.run_here(ctx)
+            submit(stage, stage.start(ctx))
+            drain(lambda stage=stage: open_tasks[stage.name] == 0)
             finish_if_done(stage)
+    else:
+        for stage in stages:
+            ctx.progress.start(stage.name, stage.total(ctx), stage.unit)
+            submit(stage, stage.start(ctx))
+            finish_if_done(stage)  # nothing to do: say so now
+        for stage in stages:
+            stage.run_here(ctx)
+            finish_if_done(stage)
+        drain(lambda: False)
     for stage in stages:
         finish_if_done(stage)
     return [e for s in stages for e in entries[s.name]]
