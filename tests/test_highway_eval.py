@@ -125,6 +125,43 @@ def test_crash_case_replays_exactly_and_a_tampered_one_does_not(unconstrained, t
         he.load_case({"format": "something else"})
 
 
+def _copied_evaluation(unconstrained, directory: Path) -> dict:
+    """The unconstrained evaluation with its case files copied to ``directory`` (others keep theirs)."""
+    result, _ = unconstrained
+    directory.mkdir()
+    copied = []
+    for path in result["cases"]:
+        target = directory / Path(path).name
+        target.write_bytes(Path(path).read_bytes())
+        copied.append(str(target))
+    return json.loads(json.dumps(dict(result, cases=copied)))
+
+
+def test_light_cases_become_digests_and_the_report_still_counts_every_crash(unconstrained, agents, tmp_path):
+    evaluation = _copied_evaluation(unconstrained, tmp_path / "crashes")
+    kept = _copied_evaluation(unconstrained, tmp_path / "kept")
+    digests = he.record_crashes(evaluation)
+    assert [d["full"] for d in digests] == [True, True, False] and len(digests) == evaluation["crashes"] == 3
+    assert evaluation["cases"] == [d["case"] for d in digests[:2]] and digests[2]["case"] is None
+    assert sorted(p.name for p in (tmp_path / "crashes").iterdir()) == sorted(Path(p).name for p in evaluation["cases"])
+    assert all(d["assumption"] == "bounds-left" and d["collision"] != d["offroad"] for d in digests)
+    assert he.record_crashes(json.loads(json.dumps(evaluation))) == digests  # again: the stored digest is kept
+    assert len(he.record_crashes(kept, keep_light_cases=True)) == 3 and len(list((tmp_path / "kept").iterdir())) == 3
+    out = tmp_path / "highway.md"
+    he.write_report({"evaluations": [evaluation], "crash_dir": str(tmp_path / "crashes")}, [agents["td3"]], out,
+                    tmp_path / "figures")
+    text = out.read_text()
+    assert "2 of the 3 crashes are replayable case files" in text
+    assert f"| `td3_none_seed0` | `highway-braking` | {he.ASSUMPTIONS['bounds-left']} | 3 |" in text
+    geometry = [he.crash_geometry(he.load_case(p)) for p in kept["cases"]]
+    row = "| `td3_none_seed0` | `highway-braking` | " + " | ".join(str(geometry.count(g)) for g in he.CRASH_GEOMETRY)
+    assert row + " |" in text  # the light crash is counted from its digest
+    Path(evaluation["cases"][0]).unlink()
+    del evaluation["crashes_detail"]
+    with pytest.raises(SdabError, match="missing and not summarized"):
+        he.record_crashes(evaluation)
+
+
 def test_closeness_measures_speed_above_v_U_and_the_smallest_overlapping_gap():
     from sdab_verify.envs import highway_layout as hl
 

@@ -132,3 +132,15 @@ def crash_geometry(case: dict) -> str:
     if f["lateral_approach"]:
         return "side: into a car ahead" if ahead else "side: a car behind"
     return "ran into a car ahead" if ahead else "hit by a car behind"
+
+
+def case_digest(case: dict[str, Any], path: str | None) -> dict[str, Any]:
+    """What the report needs of one crash, small enough to keep for every crash in ``summary.json``.
+
+    :param case: a crash case (see :func:`sdab_verify.reproduction.highway_cases.load_case`).
+    :param path: where its file is, or None once the file is dropped (a light case: regenerable by
+        re-running the evaluation, whose episodes are deterministic in their seed and configuration).
+    """
+    return {"case": path, "episode": case["episode"], "seed": case["seed"], "full": bool(case.get("full")),
+            "collision": bool(case["collision"]), "offroad": bool(case["offroad"]),
+            "assumption": case["diagnosis"]["assumption"], "geometry": crash_geometry(case)}

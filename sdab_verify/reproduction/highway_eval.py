@@ -62,7 +62,8 @@ from sdab_verify.reproduction.highway_agents import (
     find_agents,
     sha256_of,
 )
-from sdab_verify.reproduction.highway_cases import evaluate_agent, replay_case
+from sdab_verify.reproduction.highway_cases import evaluate_agent, load_case, replay_case
+from sdab_verify.reproduction.highway_diagnose import case_digest
 from sdab_verify.reproduction.highway_report import write_report
 
 
@@ -147,7 +148,7 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
                    seed: int = EVAL_SEED, duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR,
                    out: str | Path = REPORT, figures_dir: str | Path = FIGURES_DIR, skip_eval: bool = False,
                    run_check_s: float = 0.0, bench_steps: int = 1000, seeds: Iterable[int] | None = None,
-                   log: Any = print) -> dict[str, Any]:
+                   keep_light_cases: bool = False, log: Any = print) -> dict[str, Any]:
     """Evaluate (unless ``skip_eval``), replay one crash, optionally run the checker and the env
     benchmark, store ``summary.json`` and write the report. Returns the summary.
 
@@ -158,6 +159,10 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
     :param run_check_s: > 0: run ``sdab check`` on both specs with this time limit each.
     :param bench_steps: > 0: run ``bench_highway_env(bench_steps)`` for the report.
     :param seeds: the agents' training seeds (None: all found); stored, and reused with ``skip_eval``.
+    :param keep_light_cases: keep the case file of every crash. By default a *light* case (an
+        unconstrained agent's crash after its first few, see ``full_cases`` of :func:`evaluate_agent`) is
+        reduced to its digest in the summary and its file removed: it is regenerable, since the
+        episodes are deterministic in their seed and configuration.
     """
     crash_dir = Path(crash_dir)
     summary_path = crash_dir / "summary.json"
@@ -170,6 +175,9 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
                             "episodes": episodes, "rss_episodes": rss_episodes,
                             "training_seeds": None if seeds is None else sorted(seeds)}
         summary["replay"] = _replay_one(summary["evaluations"], log)
+    for evaluation in summary.get("evaluations", []):
+        record_crashes(evaluation, keep_light_cases)
+    summary["crash_dir"] = str(crash_dir)
     if run_check_s > 0:
         summary["checks"] = run_checks([SPEC, RSS_SPEC], run_check_s)
     if bench_steps > 0:
@@ -181,6 +189,35 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
     chosen = summary.get("setup", {}).get("training_seeds") if skip_eval else seeds
     write_report(summary, find_agents(agent_dir, chosen), out, figures_dir)
     return summary
+
+
+def record_crashes(evaluation: dict[str, Any], keep_light_cases: bool = False) -> list[dict[str, Any]]:
+    """Store a digest of every crash in ``evaluation["crashes_detail"]``; drop light case files.
+
+    Digests already stored are kept (their files may be gone); a case file that exists is (re)read.
+    Full cases (every constrained crash, an unconstrained agent's first few) always keep their file.
+
+    :param evaluation: one entry of the summary's ``evaluations`` (changed in place).
+    :param keep_light_cases: keep light case files too.
+    :return: the digests.
+    """
+    stored = {d["case"]: d for d in evaluation.get("crashes_detail", []) if d.get("case")}
+    digests = [d for d in evaluation.get("crashes_detail", []) if not d.get("case")]
+    for path in evaluation.get("cases", []):
+        if Path(path).exists():
+            digests.append(case_digest(load_case(path), path))
+        elif path in stored:
+            digests.append(stored[path])
+        else:
+            raise SdabError(f"{path}: crash case missing and not summarized; re-run the evaluation")
+    for d in digests:
+        if d["case"] and not d["full"] and not keep_light_cases:
+            Path(d["case"]).unlink()
+            d["case"] = None
+    digests.sort(key=lambda d: d["episode"])
+    evaluation["crashes_detail"] = digests
+    evaluation["cases"] = [d["case"] for d in digests if d["case"]]
+    return digests
 
 
 def _stored_summary(path: Path) -> dict[str, Any]:
@@ -260,6 +297,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bench-steps", type=int, default=1000, help="bench_highway_env steps per row (0: skip)")
     parser.add_argument("--seeds", default=None, metavar="S,S,...",
                         help="only the agents trained with these seeds (default: all found)")
+    parser.add_argument("--keep-light-cases", action="store_true",
+                        help="keep a case file for every crash (default: an unconstrained agent's crashes after "
+                             "its first few are kept as digests in summary.json, their files removed)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -272,7 +312,7 @@ def run_cli(args: argparse.Namespace) -> int:
     summary = highway_report(args.agents, episodes=args.episodes, rss_episodes=args.rss_episodes, seed=args.seed,
                              duration=args.duration, crash_dir=args.crash_dir, out=args.out,
                              figures_dir=args.figures, skip_eval=args.skip_eval, run_check_s=args.run_check,
-                             bench_steps=args.bench_steps, seeds=seeds)
+                             bench_steps=args.bench_steps, seeds=seeds, keep_light_cases=args.keep_light_cases)
     print(f"wrote {args.out}")
     constrained_crashes = sum(e["crashes"] + e["violating_steps"] for e in summary.get("evaluations", [])
                               if e["constrained"])

@@ -12,7 +12,7 @@ from sdab_verify.atomic import write_bytes_atomic, write_text_atomic
 from sdab_verify.errors import SdabError
 from sdab_verify.reproduction.highway_agents import DURATION_S, FIGURES_DIR, ORDER, REPORT, RSS_SPEC, Agent
 from sdab_verify.reproduction.highway_cases import load_case
-from sdab_verify.reproduction.highway_diagnose import ASSUMPTIONS, CRASH_GEOMETRY, crash_geometry
+from sdab_verify.reproduction.highway_diagnose import ASSUMPTIONS, CRASH_GEOMETRY, case_digest
 
 # --------------------------------------------------------------------------------------------
 # Report
@@ -324,12 +324,23 @@ def _closeness_table(evals: list[dict]) -> list[str]:
     return lines
 
 
-def _crash_kinds(e: dict) -> dict[str, int]:
-    kinds = {"collision": 0, "offroad": 0}
+def crash_digests(e: dict) -> list[dict[str, Any]]:
+    """One :func:`~sdab_verify.reproduction.highway_diagnose.case_digest` per crash of an evaluation:
+    stored in the summary, or (a summary written before digests were stored) read from the case files."""
+    if "crashes_detail" in e:
+        return e["crashes_detail"]
+    digests = []
     for path in e.get("cases", []):
         case = _read_case_quiet(path)
-        if case is not None:
-            kinds["collision" if case["collision"] else "offroad"] += 1
+        digests.append(case_digest(case, path) if case is not None else {"case": path, "assumption": "unreadable"})
+    return digests
+
+
+def _crash_kinds(e: dict) -> dict[str, int]:
+    kinds = {"collision": 0, "offroad": 0}
+    for d in crash_digests(e):
+        if "collision" in d:
+            kinds["collision" if d["collision"] else "offroad"] += 1
     return kinds
 
 
@@ -342,32 +353,37 @@ def _read_case_quiet(path: str) -> dict | None:
 
 def _section_crashes(summary: dict, evals: list[dict]) -> str:
     lines = ["## Crash cases and the assumption that failed\n"]
-    cases = [(e, p) for e in evals for p in e.get("cases", [])]
-    if not cases:
+    crashes = [(e, d) for e in evals for d in crash_digests(e)]
+    if not crashes:
         return "\n".join(lines + ["No crash in the evaluation.\n"])
-    lines.append("Each crash is a replayable case in `reports/highway_crashes/` (seed, configuration, step count, "
-                 "every observation/action/bound, the ego's road state and 3 s of the whole traffic) and an "
-                 "episode of the `.crashes.rrd` Rerun trace (`sdab inspect FILE.rrd`). Replay: "
+    files = sum(d.get("case") is not None for _, d in crashes)
+    crash_dir = summary.get("crash_dir", "the crash folder (`--crash-dir`)")
+    lines.append(f"{files} of the {len(crashes)} crashes are replayable case files in `{crash_dir}` (seed, "
+                 "configuration, step count, every observation/action/bound, the ego's road state and 3 s of the "
+                 "whole traffic), each also an episode of its agent's `.crashes.rrd` Rerun trace (`sdab inspect "
+                 "FILE.rrd`): every crash of a constrained agent and the first few of an unconstrained one. The "
+                 "other crashes are summarized in `summary.json` (seed, configuration, diagnosis) and regenerable: "
+                 "the episodes are deterministic, and `sdab highway-report --keep-light-cases` writes a case for "
+                 "every crash. Replay: "
                  "`python -c \"from sdab_verify.highway_eval import replay_case; print(replay_case('CASE.json'))\"`. "
                  "The assumption is named by heuristic rules over the recorded facts "
                  "(`sdab_verify.highway_eval.diagnose`); read the facts, not only the label.\n")
     counts: dict[tuple[str, str, str], int] = {}
-    for e, path in cases:
-        case = _read_case_quiet(path)
-        key = case["diagnosis"]["assumption"] if case else "unreadable"
-        counts[(e["agent"], e["spec"], key)] = counts.get((e["agent"], e["spec"], key), 0) + 1
+    for e, d in crashes:
+        key = (e["agent"], e["spec"], d["assumption"])
+        counts[key] = counts.get(key, 0) + 1
     lines += ["| agent | spec | assumption that failed | crashes |", "|---|---|---|---|"]
     for (agent, spec, key), n in sorted(counts.items()):
         lines.append(f"| `{agent}` | `{spec}` | {ASSUMPTIONS.get(key, key)} | {n} |")
     lines += ["", "What physically happened (the vehicle hit, from the recorded traffic):\n",
               "| agent | spec | " + " | ".join(CRASH_GEOMETRY) + " |", "|---|---|" + "---|" * len(CRASH_GEOMETRY)]
-    for agent, spec in dict.fromkeys((e["agent"], e["spec"]) for e, _ in cases):
+    for agent, spec in dict.fromkeys((e["agent"], e["spec"]) for e, _ in crashes):
         tally = dict.fromkeys(CRASH_GEOMETRY, 0)
-        for e, path in cases:
-            case = _read_case_quiet(path) if (e["agent"], e["spec"]) == (agent, spec) else None
-            if case:
-                tally[crash_geometry(case)] += 1
+        for e, d in crashes:
+            if (e["agent"], e["spec"]) == (agent, spec) and d.get("geometry") in tally:
+                tally[d["geometry"]] += 1
         lines.append(f"| `{agent}` | `{spec}` | " + " | ".join(str(tally[k]) for k in CRASH_GEOMETRY) + " |")
+    cases = [(e, d["case"]) for e, d in crashes if d.get("case") is not None]
     constrained = [(e, p) for e, p in cases if e["constrained"]]
     if constrained:
         lines.append("\nConstrained crashes, one by one:\n")
