@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "paper reproduction: write the reproduction report and its figures from the agents' logs"),
     "highway-report": ("sdab_verify.reproduction.highway_eval",
                        "paper reproduction: evaluate the highway agents on randomized traffic, write the report"),
+    "verify": ("sdab_verify.verify", "formally verify a policy network against a bound spec: proved / counterexample / unknown regions"),
     "bench": ("sdab_verify.bench", "benchmarks measured side by side (rescale, check, train, ...)"),
 }
 
@@ -117,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(selected)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help, --version or a usage error: argparse has printed what to say
+        return stop.code if isinstance(stop.code, int) else 0
     if args.command is None:
         parser.print_help()
         return 0
