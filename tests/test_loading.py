@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import base64
 import hashlib
-import importlib.abc
 import io
 import json
 import pickle
@@ -21,6 +20,18 @@ gym = pytest.importorskip("gymnasium")
 torch = pytest.importorskip("torch")
 sb3 = pytest.importorskip("stable_baselines3")
 
+from agent_files import (  # noqa: E402
+    OLD_NAMES,
+    ImportRecorder,
+    Payload,
+    flip_member_byte,
+    old_gym_zip,
+    payload_bytes,
+    rewrite_pickle_strings,
+    with_data,
+    write_zip,
+    zip_members,
+)
 from gymnasium import spaces  # noqa: E402
 
 from sdab_verify.errors import AgentFileError  # noqa: E402
@@ -34,77 +45,6 @@ from sdab_verify.loading import (  # noqa: E402
 
 PENDULUM_OBS = spaces.Box(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.float32), dtype=np.float32)
 PENDULUM_ACT = spaces.Box(-2.0, 2.0, (1,), np.float32)
-
-
-# --------------------------------------------------------------------------------------------
-# helpers: payloads, zip surgery, pickle string rewriting, an import blocker
-# --------------------------------------------------------------------------------------------
-class Payload:
-    """Unpickling this runs code: it writes ``marker``."""
-
-    def __init__(self, marker: Path) -> None:
-        self.marker = str(marker)
-
-    def __reduce__(self):
-        return (exec, (f"open({self.marker!r}, 'w').write('payload ran')",))
-
-
-def payload_bytes(marker: Path) -> bytes:
-    return pickle.dumps(Payload(marker))
-
-
-def zip_members(path: Path) -> dict[str, bytes]:
-    with zipfile.ZipFile(path) as archive:
-        return {name: archive.read(name) for name in archive.namelist()}
-
-
-def write_zip(path: Path, members: dict[str, bytes], compression: int = zipfile.ZIP_STORED) -> Path:
-    with zipfile.ZipFile(path, "w", compression=compression) as archive:
-        for name, blob in members.items():
-            archive.writestr(name, blob)
-    return path
-
-
-def with_data(src: Path, dst: Path, edit) -> Path:
-    """Copy an agent zip, passing its data JSON through ``edit(dict) -> dict``."""
-    members = zip_members(src)
-    members["data"] = json.dumps(edit(json.loads(members["data"]))).encode()
-    return write_zip(dst, members)
-
-
-def rewrite_pickle_strings(blob: bytes, mapping: dict[str, str]) -> bytes:
-    """Rename SHORT_BINUNICODE strings in a pickle (dropping FRAME hints, whose lengths change)."""
-    out, last = bytearray(), 0
-    for op, arg, pos in pickletools.genops(blob):
-        if op.name == "FRAME":
-            out += blob[last:pos]
-            last = pos + 9
-        elif op.name == "SHORT_BINUNICODE" and arg in mapping:
-            new = mapping[arg].encode()
-            out += blob[last:pos] + b"\x8c" + bytes([len(new)]) + new
-            last = pos + 2 + len(arg.encode())
-    return bytes(out + blob[last:])
-
-
-OLD_NAMES = {
-    "gymnasium.spaces.box": "gym.spaces.box",
-    "gymnasium.spaces.discrete": "gym.spaces.discrete",
-    "numpy._core.numeric": "numpy.core.numeric",
-    "numpy._core.multiarray": "numpy.core.multiarray",
-}
-
-
-class ImportRecorder(importlib.abc.MetaPathFinder):
-    """Records (and blocks) every attempt to import the old ``gym`` package."""
-
-    def __init__(self) -> None:
-        self.attempts: list[str] = []
-
-    def find_spec(self, name, path=None, target=None):
-        if name == "gym" or name.startswith("gym."):
-            self.attempts.append(name)
-            raise ImportError(f"{name} is blocked in this test")
-        return None
 
 
 @pytest.fixture
@@ -205,25 +145,6 @@ def test_observation_bound_differences_are_warnings(agents):
 # --------------------------------------------------------------------------------------------
 # zips in the layout of older SB3/gym releases (pickled spaces reference `gym`, not installed)
 # --------------------------------------------------------------------------------------------
-def old_gym_zip(src: Path, dst: Path, old_net_arch: bool = False) -> Path:
-    members = zip_members(src)
-    data = json.loads(members["data"])
-    for key in ("observation_space", "action_space"):
-        entry = data[key]
-        blob = base64.b64decode(entry[":serialized:"])
-        entry[":serialized:"] = base64.b64encode(rewrite_pickle_strings(blob, OLD_NAMES)).decode()
-        entry[":type:"] = entry[":type:"].replace("gymnasium.", "gym.")
-        entry["shape"] = entry.pop("_shape")  # gym < 0.21 named it `shape`
-        entry["np_random"] = entry.pop("_np_random")
-        entry.pop("low_repr", None), entry.pop("high_repr", None)
-    if old_net_arch:  # SB3 < 1.8 on-policy format: a list holding one dict
-        data["policy_kwargs"]["net_arch"] = [{"pi": [8], "vf": [8]}]
-    members["data"] = json.dumps(data).encode()
-    members["_stable_baselines3_version"] = b"1.6.2"
-    members["system_info.txt"] = b"- OS: Linux\n- Python: 3.8.10\n- Stable-Baselines3: 1.6.2\n- Gym: 0.21.0\n"
-    return write_zip(dst, members)
-
-
 @pytest.mark.parametrize("name", ["sac", "td3", "ppo"])
 def test_old_gym_layout_loads_without_importing_gym(agents, env, tmp_path, gym_blocker, name):
     path = old_gym_zip(agents[name], tmp_path / f"{name}-oldgym.zip", old_net_arch=name == "ppo")
@@ -361,16 +282,6 @@ def assert_one_line(err: AgentFileError) -> None:
     assert "\n" not in str(err) and 0 < len(str(err)) < 600
 
 
-def flip_member_byte(path: Path, member: str) -> Path:
-    blob = bytearray(path.read_bytes())
-    with zipfile.ZipFile(path) as archive:
-        info = archive.getinfo(member)
-    name_len, extra_len = struct.unpack("<HH", blob[info.header_offset + 26: info.header_offset + 30])
-    blob[info.header_offset + 30 + name_len + extra_len + 10] ^= 0xFF
-    path.write_bytes(bytes(blob))
-    return path
-
-
 def corrupt_variants(src: Path, folder: Path) -> dict[str, Path]:
     whole = src.read_bytes()
     members = zip_members(src)
@@ -389,8 +300,7 @@ def corrupt_variants(src: Path, folder: Path) -> dict[str, Path]:
     out["empty"].write_bytes(b"")
     out["not a zip"].write_bytes(np.random.default_rng(1).bytes(4096))
     out["truncated"].write_bytes(whole[: len(whole) * 6 // 10])
-    out["bad crc"].write_bytes(whole)
-    flip_member_byte(out["bad crc"], "data")
+    out["bad crc"].write_bytes(flip_member_byte(whole, src, "data"))
     return out
 
 

@@ -1,0 +1,275 @@
+"""Hostile agent files (issue 13.4): a corpus of crafted files, each refused with one line and exit
+code 2 through the CLI, none running its payload, and loading any of them (each <= 1 MB) staying
+under 500 MB peak RSS, measured in a child process."""
+from __future__ import annotations
+
+import io
+import json
+import resource
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+torch = pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+from agent_files import (  # noqa: E402
+    Payload,
+    hostile_corpus,
+    hostile_vecnormalize,
+    state_of,
+    torch_bytes,
+    with_data,
+    with_weights,
+)
+
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.errors import AgentFileError  # noqa: E402
+from sdab_verify.loading import ZipLimits, load_agent, parameter_count  # noqa: E402
+
+RSS_BUDGET_MB = 500
+SPEC = "pendulum-stabilize"
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    from stable_baselines3 import SAC, TD3
+
+    folder = tmp_path_factory.mktemp("base")
+    env = gym.make("Pendulum-v1")
+    SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0, device="cpu").save(folder / "sac")
+    TD3("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0, device="cpu").save(folder / "td3")
+    return folder / "sac.zip", folder / "td3.zip"
+
+
+@pytest.fixture(scope="module")
+def corpus(base, tmp_path_factory):
+    root = tmp_path_factory.mktemp("hostile")
+    files = hostile_corpus(*base, root / "files", root / "markers")
+    return files, root / "markers"
+
+
+def assert_one_line(err: AgentFileError) -> str:
+    text = str(err)
+    assert err.exit_code == 2 and "\n" not in text and 0 < len(text) < 600, text
+    return text
+
+
+# --------------------------------------------------------------------------------------------
+# the corpus: one line, exit 2, no payload run, through the CLI and the API
+# --------------------------------------------------------------------------------------------
+def test_corpus_is_large_and_small_files(corpus):
+    files, _ = corpus
+    assert len(files) >= 40
+    sizes = {label: path.stat().st_size for label, path in files.items() if path.exists()}
+    assert max(sizes.values()) <= 1024 * 1024, max(sizes.items(), key=lambda kv: kv[1])
+
+
+def test_corpus_is_refused_by_the_cli_in_one_line(corpus, tmp_path, monkeypatch, capsys):
+    files, markers = corpus
+    monkeypatch.chdir(tmp_path)
+    for label, path in files.items():
+        code = sdab_main(["audit", str(path), "--spec", SPEC, "--episodes", "1", "--no-report"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2, (label, code, err)
+        assert err.startswith("sdab: error:") and "\n" not in err and "Traceback" not in err, (label, err)
+    assert list(markers.iterdir()) == [], "a payload ran"
+
+
+def test_corpus_is_refused_by_the_api_with_and_without_env(corpus):
+    files, markers = corpus
+    env = gym.make("Pendulum-v1")
+    for label, path in files.items():
+        for given in (None, env):
+            with pytest.raises(AgentFileError) as info:
+                load_agent(path, given)
+            assert "\n" not in str(info.value) and info.value.exit_code == 2, label
+    assert list(markers.iterdir()) == []
+
+
+def test_hostile_vecnormalize_through_the_cli(base, tmp_path, monkeypatch, capsys):
+    markers = tmp_path / "markers"
+    monkeypatch.chdir(tmp_path)
+    for label, path in hostile_vecnormalize(tmp_path / "vn", markers).items():
+        code = sdab_main(["audit", str(base[0]), "--spec", SPEC, "--episodes", "1", "--no-report",
+                          "--vecnormalize", str(path)])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.startswith("sdab: error:") and "\n" not in err, (label, err)
+    assert list(markers.iterdir()) == []
+
+
+RSS_CHILD = textwrap.dedent("""
+    import json, resource, sys
+    import gymnasium as gym
+    from sdab_verify.errors import AgentFileError
+    from sdab_verify.loading import load_agent
+
+    env = gym.make("Pendulum-v1")
+    peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux -> MiB
+    out = {"baseline": peak(), "files": {}}
+    for label, path in json.loads(sys.stdin.read()).items():
+        for given in (None, env):
+            try:
+                load_agent(path, given)
+                out["files"][label] = "loaded"
+            except AgentFileError:
+                pass
+        out["files"][label] = peak()
+    print(json.dumps(out))
+""")
+
+
+def test_peak_rss_of_loading_the_corpus_is_bounded(corpus):
+    """One child loads every file (with and without env); its peak RSS covers all of them."""
+    files, markers = corpus
+    limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
+    child = subprocess.run(
+        [sys.executable, "-c", RSS_CHILD], input=json.dumps({k: str(v) for k, v in files.items()}),
+        capture_output=True, text=True, timeout=600,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
+    )
+    assert child.returncode == 0, child.stderr[-2000:]
+    result = json.loads(child.stdout)
+    assert "loaded" not in result["files"].values()
+    worst = max(result["files"].items(), key=lambda kv: kv[1])
+    print(f"peak RSS: baseline {result['baseline']:.0f} MiB, worst {worst[1]:.0f} MiB ({worst[0]})")
+    assert worst[1] < RSS_BUDGET_MB, worst
+    assert list(markers.iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------------
+# the individual guards, with what they say
+# --------------------------------------------------------------------------------------------
+def test_crafted_data_messages(corpus):
+    files, _ = corpus
+    expected = {
+        "int 5000 digits": "5000-digit integer",
+        "shape infinity": "not valid JSON|not an integer",
+        "shape string": "not an integer",
+        "shape huge": "over the limit",
+        "dtype bogus": "not a numeric dtype",
+        "dtype object": "not a numeric dtype",
+        "low nan": "NaN bound",
+        "bounds string bomb": "more than 3 numbers",
+        "nesting bomb": "not valid JSON",
+    }
+    for label, pattern in expected.items():
+        with pytest.raises(AgentFileError, match=pattern):
+            load_agent(files[label])
+    with pytest.raises(AgentFileError, match="low > high"):
+        load_agent(files["low > high"])
+
+
+def test_exotic_tensor_messages(corpus):
+    files, _ = corpus
+    expected = {
+        "weights meta tensor": "meta device",
+        "weights sparse": "sparse_coo",
+        "weights complex": "complex64",
+        "weights complex NaN": "complex64",
+        "weights expanded 1e12": "elements, over the limit",
+        "weights expanded small": "expanded view",
+        "weights int": "int32",
+        "weights quantized": "strided|qint8|quantized",
+        "weights aliasing views": "stores 25000",
+    }
+    for label, pattern in expected.items():
+        with pytest.raises(AgentFileError, match=pattern):
+            load_agent(files[label])
+
+
+def test_refusal_does_not_repeat_torchs_unsafe_advice(corpus, tmp_path):
+    files, _ = corpus
+    buffer = io.BytesIO(torch_bytes({"w": Payload(tmp_path / "control")}))
+    with pytest.raises(Exception) as torch_error:  # control: torch's own message gives the advice
+        torch.load(buffer, weights_only=True)
+    assert "can still be loaded" in str(torch_error.value) and "weights_only" in str(torch_error.value)
+    for label in ("weights torch.save payload", "weights raw pickle payload"):
+        with pytest.raises(AgentFileError) as info:
+            load_agent(files[label])
+        text = assert_one_line(info.value)
+        assert "weights-only" in text and "weights_only" not in text, text
+        assert "can still be loaded" not in text and "trust" not in text, text
+    assert not (tmp_path / "control").exists()
+
+
+def test_complex_weights_would_pass_a_real_only_nan_check(base):
+    """Planted-bug control: the old check (``is_floating_point`` first) skips complex tensors."""
+    state = state_of(base[0])
+    key = next(iter(state))
+    tensor = torch.complex(state[key], torch.zeros_like(state[key]))
+    tensor.view(-1)[0] = complex(0.0, float("nan"))
+    assert not tensor.is_floating_point() and not bool(torch.isfinite(tensor).all())
+
+
+def test_parameter_count_cap_is_checked_before_building(base, tmp_path, monkeypatch):
+    from stable_baselines3.sac import policies
+
+    built = []
+    monkeypatch.setattr(policies.SACPolicy, "_build", lambda self, lr: built.append(1))
+    path = with_data(base[0], tmp_path / "wide.zip", lambda d: {**d, "policy_kwargs": {"net_arch": [4096, 4096]}})
+    with pytest.raises(AgentFileError, match="over the limit of 25000000"):
+        load_agent(path)
+    with pytest.raises(AgentFileError, match="policy.pth stores"):
+        load_agent(path, limits=ZipLimits(max_parameters=10**9))
+    assert built == []
+    with pytest.raises(AgentFileError, match="over the limit of 100"):  # configurable
+        load_agent(base[0], limits=ZipLimits(max_parameters=100))
+
+
+def test_parameter_limits_are_configurable(base, tmp_path):
+    path = with_data(base[0], tmp_path / "c.zip", lambda d: {**d, "policy_kwargs": {"net_arch": [8], "n_critics": 3}})
+    with pytest.raises(AgentFileError, match=r"n_critics.*\[1, 2\]"):
+        load_agent(path, limits=ZipLimits(max_critics=2))
+    with pytest.raises(AgentFileError, match="at most 0 layer"):
+        load_agent(base[0], limits=ZipLimits(max_layers=0))
+    with pytest.raises(AgentFileError, match="elements, over the limit of 10"):
+        load_agent(base[0], limits=ZipLimits(max_tensor_elements=10))
+
+
+def test_compression_ratio_cap(base, tmp_path):
+    zeros = with_weights(base[0], tmp_path / "zeros.zip", {"w": torch.zeros(2 * 2**20)})
+    assert zeros.stat().st_size < 100_000
+    with pytest.raises(AgentFileError, match="zip bomb"):
+        load_agent(zeros)
+    with pytest.raises(AgentFileError, match="does not match|stores"):  # lifted: refused further on
+        load_agent(zeros, limits=ZipLimits(max_compression_ratio=10**6))
+
+
+def test_real_weights_pass_the_tensor_checks(base):
+    agent = load_agent(base[0])
+    assert agent.kind == "sac" and agent.warnings == []
+    obs = np.zeros((2, 3), np.float32)
+    assert agent.predict(obs)[0].shape == (2, 1)
+
+
+def test_parameter_count_matches_the_implied_network(base):
+    agent = load_agent(base[0])
+    total = sum(t.numel() for t in agent.policy.state_dict().values())
+    from stable_baselines3.sac.policies import SACPolicy
+
+    count = parameter_count(SACPolicy, "SAC", agent.observation_space, agent.action_space, {"net_arch": [8]})
+    assert count == total
+
+
+def test_legacy_torch_format_still_loads(base, tmp_path):
+    """Early SB3 ran on torch < 1.6, whose ``torch.save`` wrote the legacy (non-zip) format."""
+    buffer = io.BytesIO()
+    torch.save(state_of(base[0]), buffer, _use_new_zipfile_serialization=False)
+    legacy = with_weights(base[0], tmp_path / "legacy.zip", buffer.getvalue())
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    np.testing.assert_array_equal(load_agent(legacy).predict(obs)[0], load_agent(base[0]).predict(obs)[0])
+
+
+def test_old_refusals_still_name_the_file(corpus):
+    files, _ = corpus
+    for label in ("empty file", "truncated", "bad crc", "random bytes"):
+        with pytest.raises(AgentFileError) as info:
+            load_agent(files[label])
+        assert str(files[label]) in assert_one_line(info.value), label
+    assert Path(files["empty file"]).stat().st_size == 0
