@@ -12,9 +12,6 @@ import sdab_verify
 from sdab_verify.cli import COMMANDS, DefaultsHelpFormatter, build_parser, main
 
 SDAB = str(Path(sys.executable).parent / "sdab")
-#: subcommands whose modules this test holds to "help text for every option" today; the others'
-#: owners add theirs to this set once every option of theirs has help text.
-HELP_COMPLETE = {"prove", "report", "highway-report", "bench", "check", "audit", "inspect"}
 
 
 def _subparser(name: str) -> argparse.ArgumentParser:
@@ -61,7 +58,7 @@ def test_every_option_with_a_default_shows_it_in_help(name):
     assert "usage: sdab " + name in text
 
 
-@pytest.mark.parametrize("name", sorted(HELP_COMPLETE & set(COMMANDS)))
+@pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_option_has_help_text(name):
     missing = [a.option_strings or [a.dest] for a in _options(_subparser(name))
                if not a.help or a.help.startswith("(default")]
