@@ -152,7 +152,7 @@ def early_sb3_zip(src: Path, dst: Path) -> Path:
     _to_old_gym(data)
     kwargs = data.get("policy_kwargs") or {}
     kwargs = {k: v for k, v in kwargs.items() if not k.startswith(":")}
-    readable = {k: (v if not k.endswith("_fn") else f"<class 'torch.nn.modules.activation.{v}'>")
+    readable = {k: (f"<class 'torch.nn.modules.activation.{v}'>" if k.endswith("_fn") and "<" not in v else v)
                 for k, v in kwargs.items()}
     data["policy_kwargs"] = {":type:": "<class 'dict'>",
                              ":serialized:": base64.b64encode(pickle.dumps({"device": "cpu"})).decode(),
