@@ -41,6 +41,7 @@ class VerifyResult:
     shares: dict[str, float]
     cells: dict[str, int]
     excluded_share: float
+    measure: str
     counterexamples: list[dict[str, Any]]
     n_counterexamples: int
     history: list[tuple[float, float]]
@@ -64,7 +65,7 @@ class VerifyResult:
 
     def to_json(self) -> dict[str, Any]:
         """The documented JSON document (strict JSON through :func:`sdab_verify.vocab.dumps`)."""
-        out = {k: v for k, v in dataclasses.asdict(self).items() if k != "search"}
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "search"}
         out["schema"] = SCHEMA
         out["decided_share"] = self.decided_share
         out["history"] = [list(h) for h in self.history]
@@ -174,6 +175,7 @@ def _result(search: Search, agent: Any, net: Any, spec: Spec, opt: Options, back
         shares=shares,
         cells=dict(search.cells),
         excluded_share=search.volume[EXCLUDED] / search.total_volume(),
+        measure=search.measure.kind,
         counterexamples=[c.to_json() for c in cexs],
         n_counterexamples=search.n_counterexamples,
         history=search.history,

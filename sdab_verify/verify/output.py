@@ -22,25 +22,13 @@ import numpy as np
 
 from sdab_verify.atomic import write_bytes_atomic, write_text_atomic
 from sdab_verify.spec import Spec
+from sdab_verify.verify.measure import angle_pair
 from sdab_verify.verify.search import CODES
 from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN, dumps
 
 #: RGB per verdict code (open/excluded are light grey: not a state of the domain / not reached)
 COLOURS = {CODES["open"]: (0.85, 0.85, 0.85), CODES[PROVED]: (0.30, 0.69, 0.31), CODES[COUNTEREXAMPLE]: (0.86, 0.15, 0.15),
            CODES[UNKNOWN]: (1.0, 0.65, 0.0), CODES["excluded"]: (0.95, 0.95, 0.95)}
-
-
-def angle_pair(spec: Spec) -> tuple[int, int] | None:
-    """(cos index, sin index) when a relation is c² + s² - 1 for two observations, else None."""
-    import itertools
-
-    import sympy as sp
-
-    for rel in spec.relations:
-        for (i, c), (j, s) in itertools.permutations(enumerate(spec.symbols), 2):
-            if sp.expand(rel - (c**2 + s**2 - 1)) == 0 and i < len(spec.symbols):
-                return (i, j) if str(c).startswith("cos") or not str(s).startswith("cos") else (j, i)
-    return None
 
 
 def slice_grid(spec: Spec, nx: int = 360, ny: int = 240) -> dict[str, Any]:
@@ -179,8 +167,7 @@ def summary_markdown(result: Any) -> str:
              f"relations {result.spec['relations'] or 'none'})",
              f"- mode: {result.mode} (property: {result.property})",
              f"- shares of the domain volume: proved {s[PROVED]:.4%}, violating {s[COUNTEREXAMPLE]:.4%}, "
-             f"unknown {s[UNKNOWN]:.4%} (decided {result.decided_share:.4%}; "
-             f"{result.excluded_share:.2%} of the box excluded by the relations)",
+             f"unknown {s[UNKNOWN]:.4%} (decided {result.decided_share:.4%}; measure: {result.measure})",
              f"- cells: {result.cells}; {result.elapsed_s:.1f} s of a {result.options['budget_s']:.0f} s budget",
              f"- Marabou: {result.backend['marabou'] or 'not installed'}"
              f"{'' if result.backend['marabou_available'] else ' (unavailable: ' + (result.backend['marabou_reason'] or 'off') + ')'}; "

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.spec import Spec
+from sdab_verify.verify.measure import Measure
 from sdab_verify.verify.network import ActorNet, policy_actions
 from sdab_verify.verify.propagate import action_bounds, float32_box, pre_activation_bounds, squash_error
 from sdab_verify.verify.spec_bounds import SpecEnclosure
@@ -155,6 +156,7 @@ class Search:
         self.domain_hi = np.asarray(spec.obs_high, dtype=np.float64)
         self.width = np.where(self.domain_hi > self.domain_lo, self.domain_hi - self.domain_lo, 1.0)
         self.tree = CellTree(self.domain_lo.copy(), self.domain_hi.copy())
+        self.measure = Measure(spec)
         self.volume = {PROVED: 0.0, COUNTEREXAMPLE: 0.0, UNKNOWN: 0.0, EXCLUDED: 0.0}
         self.cells = {PROVED: 0, COUNTEREXAMPLE: 0, UNKNOWN: 0, EXCLUDED: 0}
         self.counterexamples: list[Counterexample] = []
@@ -170,14 +172,15 @@ class Search:
 
     # -- shares --------------------------------------------------------------------------------
     def total_volume(self) -> float:
-        return float(np.prod(self.width))
+        """Measures are fractions of the domain (:mod:`.measure`): the whole domain is 1."""
+        return 1.0
 
     def decided_share(self) -> float:
         live = self.total_volume() - self.volume[EXCLUDED]
         return 1.0 if live <= 0 else (self.volume[PROVED] + self.volume[COUNTEREXAMPLE]) / live
 
     def _cell_volume(self, node: int) -> float:
-        return float(np.prod(np.where(self.width > 0, (self.tree.hi[node] - self.tree.lo[node]), 1.0)))
+        return self.measure(self.tree.lo[node], self.tree.hi[node])
 
     def _finish(self, node: int, verdict: str) -> None:
         self.tree.verdict[node] = CODES[verdict]
@@ -220,12 +223,12 @@ class Search:
         children: list[int] = []
         for node in undecided:
             if node in found:
-                if self._coarser_than(node, self.opt.resolution):
-                    children += self._split(node)
+                if self._split_dim(node, self.opt.resolution) is not None:
+                    children += self._split(node, self.opt.resolution)
                 else:
                     self._finish(node, COUNTEREXAMPLE)
-            elif self._coarser_than(node, self.opt.min_width):
-                children += self._split(node)
+            elif self._split_dim(node, self.opt.min_width) is not None:
+                children += self._split(node, self.opt.min_width)
             else:
                 children += self._leaf(node, deadline)
         return children
@@ -253,15 +256,19 @@ class Search:
                 return False
         return True
 
-    def _coarser_than(self, node: int, fraction: float) -> bool:
+    def _split_dim(self, node: int, fraction: float) -> int | None:
+        """The dim to split: largest normalised width x (network sensitivity + spec dependence), among
+        the dims wider than ``fraction`` of the domain that the network or the spec depends on."""
         rel = (self.tree.hi[node] - self.tree.lo[node]) / self.width
-        return bool(np.max(rel) > fraction)
+        weight = self._sensitivity + self._depends
+        score = np.where((rel > fraction) & (weight > 0), rel * weight, -1.0)
+        best = int(np.argmax(score))
+        return best if score[best] > 0 else None
 
-    def _split(self, node: int) -> list[int]:
-        rel = (self.tree.hi[node] - self.tree.lo[node]) / self.width
-        score = rel * (self._sensitivity + self._depends + 1e-3)
-        score[rel <= 0] = -1
-        return list(self.tree.split(node, int(np.argmax(score))))
+    def _split(self, node: int, fraction: float) -> list[int]:
+        dim = self._split_dim(node, fraction)
+        assert dim is not None
+        return list(self.tree.split(node, dim))
 
     def _input_sensitivity(self) -> np.ndarray:
         """Per input dim: |W_K|...|W_1| column sums times the domain width, normalised to max 1."""
@@ -279,7 +286,8 @@ class Search:
         points, owners = [], []
         for node in nodes:
             lo, hi = self.tree.lo[node], self.tree.hi[node]
-            cands = [0.5 * (lo + hi)] + list(self.rng.uniform(lo, hi, size=(self.opt.samples, lo.size)))
+            # centre, the two extreme corners (split planes such as sin θ = 0 are on them), random points
+            cands = [0.5 * (lo + hi), lo, hi] + list(self.rng.uniform(lo, hi, size=(self.opt.samples, lo.size)))
             for c in cands:
                 points.append(c)
                 owners.append(node)
@@ -374,23 +382,46 @@ class Search:
                     continue
                 if answer == "sat":
                     self.stats["marabou_sat"] += 1
-                    return self._witness(node, witness)
+                    deepest = m_hi[0, j] if side == "upper" else m_lo[0, j]
+                    witnesses = [witness] + self._deeper(lo32[0], hi32[0], j, thr, deepest, side, deadline)
+                    return self._witness(node, np.array(witnesses))
                 self._finish(node, UNKNOWN)
                 return []
         self.stats["marabou_proved"] += 1
         self._finish(node, PROVED)
         return []
 
-    def _witness(self, node: int, witness: np.ndarray) -> list[int]:
+    def _deeper(self, lo: np.ndarray, hi: np.ndarray, dim: int, thr: float, deepest: float, side: str,
+                deadline: float) -> list[np.ndarray]:
+        """Witnesses farther past the threshold (halfway to the propagated extreme, twice): a witness on
+        the threshold itself rarely survives float32 rounding and the margins."""
+        found = []
+        for _ in range(2):
+            thr = 0.5 * (thr + deepest)
+            remaining = deadline - time.monotonic()
+            if remaining < 1:
+                break
+            self.stats["marabou_queries"] += 1
+            answer, witness = self.marabou.query(lo, hi, dim, thr, side, min(self.opt.leaf_timeout_s, remaining))
+            if answer != "sat":
+                break
+            found.append(witness)
+        return found
+
+    def _witness(self, node: int, witnesses: np.ndarray) -> list[int]:
+        """Re-execute Marabou's witnesses and tiny perturbations of them (float32 rounding moves them)."""
         lo, hi = self.tree.lo[node], self.tree.hi[node]
-        states, ok = self._concretize(witness[None], lo[None], hi[None])
-        if ok[0] and self._confirm(states, "Marabou"):
+        scale = (hi - lo) * np.logspace(-7, -2, 6)[:, None]
+        noise = self.rng.uniform(-1, 1, size=(len(witnesses), 6, 8, lo.size)) * scale[None, :, None, :]
+        points = np.concatenate([witnesses, (witnesses[:, None, None, :] + noise).reshape(-1, lo.size)])
+        states, ok = self._concretize(points, np.broadcast_to(lo, points.shape), np.broadcast_to(hi, points.shape))
+        if ok.any() and self._confirm(states[ok], "Marabou"):
             self._finish(node, COUNTEREXAMPLE)
             return []
         self.stats["marabou_spurious"] += 1
-        if self._coarser_than(node, self.opt.min_width / 16):
+        if self._split_dim(node, self.opt.min_width / 16) is not None:
             self.stats["spurious_refinements"] += 1
-            return self._split(node)
+            return self._split(node, self.opt.min_width / 16)
         self._finish(node, UNKNOWN)
         return []
 

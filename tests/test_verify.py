@@ -1,0 +1,202 @@
+"""sdab verify: planted bugs are never proved, proved cells survive dense sampling, no Marabou -> unknown."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from sdab_verify.errors import SdabError
+from sdab_verify.spec import Spec
+from sdab_verify.verify import Options, verify_agent
+from sdab_verify.verify.network import policy_actions
+from sdab_verify.verify.search import CODES
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN, loads_strict
+
+REPO = Path(__file__).resolve().parents[1]
+AGENTS = REPO / "reports" / "agents" / "pendulum" / "pendulum-stabilize"
+X0, HALF_WIDTH = 0.123456, 1e-4  # the planted bug: a spike of the action around cos_theta = X0
+
+
+def _box_spec(upper: float = 1.0) -> Spec:
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    return Spec(name="planted", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.nsimplify(upper)])
+
+
+def _sac(tmp_path: Path, name: str, set_weights) -> Path:
+    """A real SB3 SAC (Pendulum spaces, net_arch [3, 3]) with hand-set actor weights, saved as a zip."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3]}, buffer_size=10,
+                learning_starts=0, device="cpu", seed=0)
+    actor = model.policy.actor
+    with torch.no_grad():
+        set_weights(actor.latent_pi[0], actor.latent_pi[2], actor.mu)
+    path = tmp_path / f"{name}.zip"
+    model.save(path)
+    return path
+
+
+def _spike(l1, l2, mu) -> None:
+    """pre-activation = -3 + (6/d)·tri(cos_theta), tri the hat of half-width d at X0 (peak 3: action 1.99)."""
+    import torch
+
+    d = HALF_WIDTH
+    l1.weight.zero_()
+    l1.weight[:, 0] = 1.0
+    l1.bias.copy_(torch.tensor([-X0 + d, -X0, -X0 - d]))
+    l2.weight.copy_(torch.eye(3))
+    l2.bias.zero_()
+    mu.weight.copy_(torch.tensor([[1.0, -2.0, 1.0]]) * (6 / d))
+    mu.bias.fill_(-3.0)
+
+
+def _constant(l1, l2, mu) -> None:
+    for layer in (l1, l2, mu):
+        layer.weight.zero_()
+        layer.bias.zero_()
+
+
+@pytest.fixture(scope="module")
+def planted(tmp_path_factory) -> Path:
+    return _sac(tmp_path_factory.mktemp("planted"), "spike", _spike)
+
+
+def _cell_of(result, state) -> int:
+    return int(result.search.tree.locate(np.asarray(state, dtype=np.float64)[None])[0])
+
+
+def test_planted_spike_is_never_proved(planted):
+    opt = Options(min_width=2.0**-8, resolution=2.0**-8, samples=0)  # centre/corners only: they miss the spike
+    result = verify_agent(planted, _box_spec(), budget_s=60, options=opt)
+    assert result.verdict != PROVED
+    assert _cell_of(result, [X0, 0.0, 0.0]) != CODES[PROVED]
+    assert result.exit_code == 1
+    if result.backend["marabou_available"]:  # Marabou finds the spike; it is re-executed and confirmed
+        assert result.verdict == COUNTEREXAMPLE
+        worst = result.counterexamples[0]
+        assert abs(worst["state"][0] - X0) <= HALF_WIDTH and worst["action"][0] > 1.0
+        assert worst["found_by"] == "Marabou"
+    _dense_check(result, _box_spec(), n=20000, around=X0)
+
+
+def test_without_marabou_leaves_are_unknown_never_proved(planted, monkeypatch):
+    monkeypatch.setitem(sys.modules, "maraboupy", None)  # `import maraboupy` raises ImportError
+    opt = Options(min_width=2.0**-8, resolution=2.0**-8, samples=0)
+    result = verify_agent(planted, _box_spec(), budget_s=60, options=opt)
+    assert not result.backend["marabou_available"] and "maraboupy" in result.backend["marabou_reason"]
+    assert _cell_of(result, [X0, 0.0, 0.0]) == CODES[UNKNOWN]
+    assert result.verdict == UNKNOWN and result.shares[UNKNOWN] > 0 and result.exit_code == 1
+    _dense_check(result, _box_spec(), n=20000, around=X0)
+
+
+def test_a_lying_marabou_is_not_believed(planted, monkeypatch):
+    """A 'sat' with a bogus witness refines/unknowns; an 'unsat' is only asked where bounds are needed."""
+    from sdab_verify.verify import marabou
+
+    monkeypatch.setattr(marabou.MarabouBackend, "query", lambda self, lo, hi, *a, **k: ("sat", (lo + hi) / 2 + 10))
+    result = verify_agent(planted, _box_spec(), budget_s=30,
+                          options=Options(min_width=2.0**-8, resolution=2.0**-8, samples=0))
+    assert _cell_of(result, [X0, 0.0, 0.0]) != CODES[PROVED]
+    assert result.stats["marabou_spurious"] > 0
+
+
+def test_safe_constant_network_is_proved_everywhere(tmp_path):
+    path = _sac(tmp_path, "zero", _constant)  # action 0 everywhere, bounds [-2, 1]
+    result = verify_agent(path, _box_spec(), budget_s=30)
+    assert result.verdict == PROVED and result.exit_code == 0 and result.shares[PROVED] == 1.0
+    _dense_check(result, _box_spec(), n=5000)
+
+
+def test_bound_just_below_the_action_is_a_counterexample(tmp_path):
+    """The float32 action of the zero network is exactly 0: an upper bound of -1e-9 is violated everywhere."""
+    path = _sac(tmp_path, "zero", _constant)
+    result = verify_agent(path, _box_spec(upper=-1e-9), budget_s=20)
+    assert result.verdict == COUNTEREXAMPLE and result.shares[PROVED] == 0.0
+
+
+def _dense_check(result, spec, n: int, around: float | None = None) -> None:
+    """Every sampled state in a proved cell keeps its bounds when re-executed (the policy and the spec)."""
+    rng = np.random.default_rng(1)
+    states = rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
+    if around is not None:
+        states[: n // 2, 0] = rng.uniform(around - 2 * HALF_WIDTH, around + 2 * HALF_WIDTH, n // 2)
+    if spec.relations:
+        theta = rng.uniform(-np.pi, np.pi, n)
+        states[:, 0], states[:, 1] = np.cos(theta), np.sin(theta)
+    states = states.astype(np.float32).astype(np.float64)
+    actions = policy_actions(result.search.agent, states)
+    low, high = spec.evaluate_unguarded(states)
+    violating = np.any((actions < low) | (actions > high), axis=1)
+    proved = result.search.tree.locate(states) == CODES[PROVED]
+    assert not np.any(violating & proved), states[violating & proved][:3]
+
+
+@pytest.mark.skipif(not (AGENTS / "sac_none_seed1.zip").exists(), reason="shipped agents not present")
+def test_shipped_pendulum_sac_proved_cells_survive_dense_sampling():
+    from sdab_verify import spec as specs
+
+    spec = specs.load("pendulum-stabilize")
+    result = verify_agent(AGENTS / "sac_none_seed1.zip", spec, budget_s=15)
+    assert result.n_counterexamples > 0 and result.verdict == COUNTEREXAMPLE
+    assert result.shares[PROVED] > 0.5
+    for c in result.counterexamples[:20]:  # confirmed: re-executed here once more
+        state = np.array([c["state"]])
+        low, high = spec.evaluate_unguarded(state)
+        action = policy_actions(result.search.agent, state)
+        assert np.any((action < low) | (action > high))
+        assert abs(state[0, 0] ** 2 + state[0, 1] ** 2 - 1) <= 1e-6
+    _dense_check(result, spec, n=50000)
+
+
+@pytest.mark.skipif(not (AGENTS / "bsac_lin_seed0.zip").exists(), reason="shipped agents not present")
+def test_bounded_agent_by_construction_and_refused_without_the_flag(tmp_path):
+    from sdab_verify import spec as specs
+
+    spec = specs.load("pendulum-stabilize")
+    with pytest.raises(SdabError, match="--enforce"):
+        verify_agent(AGENTS / "bsac_lin_seed0.zip", spec, budget_s=5)
+    result = verify_agent(AGENTS / "bsac_lin_seed0.zip", spec, budget_s=20, enforce="lin")
+    assert result.mode == "by-construction" and result.property == "finite"
+    assert result.verdict == PROVED and result.exit_code == 0
+    assert any("sdab prove" in p for p in result.by_construction["proofs"])
+    assert any("sdab check pendulum-stabilize --rescale lin" in p for p in result.by_construction["proofs"])
+
+
+def test_enforce_refused_for_an_agent_acting_in_the_raw_action_box(planted):
+    with pytest.raises(SdabError, match="normalized actions"):
+        verify_agent(planted, _box_spec(), budget_s=5, enforce="lin")
+
+
+def test_cli_writes_strict_json_png_rrd_and_exit_codes(planted, tmp_path, monkeypatch, capsys):
+    from sdab_verify.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    spec_file = tmp_path / "planted_spec.py"
+    spec_file.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n"
+        "c, s, w = sp.symbols('cos_theta sin_theta theta_dot', real=True)\n"
+        "SPEC = Spec(name='planted', env_id='Pendulum-v1', obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],\n"
+        "            act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(1)])\n")
+    out = tmp_path / "out"
+    rc = main(["verify", str(planted), "--spec", str(spec_file), "--budget", "30", "--out", str(out),
+               "--min-width", str(2.0**-8), "--no-progress"])
+    assert rc == 1
+    doc = loads_strict((out / "verify.json").read_text())
+    assert doc["schema"] == "sdab-verify/verify/1" and set(doc["shares"]) == {PROVED, COUNTEREXAMPLE, UNKNOWN}
+    assert abs(sum(doc["shares"].values()) - 1) < 1e-9 and doc["history"]
+    assert (out / "regions.png").stat().st_size > 1000 and (out / "verify.rrd").stat().st_size > 0
+    assert main(["verify", str(planted), "--spec", "no-such-spec", "--out", str(out)]) == 2
+    assert main(["verify", str(tmp_path / "missing.zip"), "--spec", str(spec_file)]) == 2
+    assert main(["verify", str(planted), "--spec", str(spec_file), "--budget", "nan"]) == 2
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"PK\x03\x04 not really a zip")
+    assert main(["verify", str(corrupt), "--spec", str(spec_file)]) == 2
+    assert not list(Path(tmp_path).glob("verify-out"))  # nothing written to the default folder
+    json.dumps(doc)
