@@ -155,6 +155,11 @@ def ema_smooth(values: Iterable[float], counts: Iterable[int], alpha: float = SM
     :param values: one value per evaluation, in time order.
     :param counts: datapoints each value represents (>= 1).
     :param alpha: weight of a new datapoint.
+
+    >>> ema_smooth([0.0, 1.0], [1, 1], alpha=0.5).tolist()  # (0.5·0 + 1·1) / (0.5 + 1)
+    [0.0, 0.6666666666666666]
+    >>> ema_smooth([0.0, 1.0], [1, 2], alpha=0.5).tolist() == ema_smooth([0.0, 1.0, 1.0], [1, 1, 1], alpha=0.5)[[0, 2]].tolist()
+    True
     """
     num = den = 0.0
     out = []
@@ -192,6 +197,7 @@ def _at(run: Run, timesteps: int) -> dict:
 
 
 def outcome_metric(name: str) -> Callable[[dict], float]:
+    """The eval-log metric ``outcomes[name]`` (an episode outcome fraction), 0 where absent."""
     return lambda record: float(record.get("outcomes", {}).get(name, 0.0))
 
 
@@ -213,18 +219,21 @@ class Section:
 
 
 def new_figure(width: float, height: float) -> Any:
+    """A matplotlib ``Figure`` of ``width`` × ``height`` inches, without pyplot's global state."""
     from matplotlib.figure import Figure  # no pyplot: no global backend state (Agg canvas)
 
     return Figure(figsize=(width, height), layout="constrained")
 
 
 def save_figure(fig: Any, path: Path) -> Path:
+    """Write ``fig`` as a PNG atomically (no timestamp metadata: same figure, same bytes); return ``path``."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
     return write_bytes_atomic(path, buf.getvalue())
 
 
 def skipped_section(key: str, title: str, figures_dir: Path, reason: str) -> Section:
+    """A report section saying why figure ``key`` is not drawn; its old PNG is removed."""
     stale = figures_dir / FIGURE_FILES[key]
     if stale.exists():
         stale.unlink()  # never leave an image the current logs do not support
@@ -232,11 +241,21 @@ def skipped_section(key: str, title: str, figures_dir: Path, reason: str) -> Sec
 
 
 def image_markdown(section_title: str, path: Path, report_dir: Path) -> str:
+    """The section title and the image, linked relative to the report's folder.
+
+    >>> image_markdown("## Fig 3", Path("out/figures/fig3.png"), Path("out"))
+    '## Fig 3\\n\\n![fig3](figures/fig3.png)\\n'
+    """
     rel = os.path.relpath(path, report_dir)
     return f"{section_title}\n\n![{path.stem}]({Path(rel).as_posix()})\n"
 
 
-def format_number(value: float, digits: int = 1) -> str:
+def format_number(value: float | None, digits: int = 1) -> str:
+    """``value`` with ``digits`` decimals; ``n/a`` for None and non-finite values.
+
+    >>> format_number(2.345, 2), format_number(float("nan")), format_number(None)
+    ('2.35', 'n/a', 'n/a')
+    """
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
@@ -244,6 +263,7 @@ def format_number(value: float, digits: int = 1) -> str:
 # Returns over training (Fig 8, Fig 11)
 # --------------------------------------------------------------------------------------------
 def plot_returns(ax: Any, groups: dict[tuple[str, str], list[Run]], title: str) -> None:
+    """Draw each (algo, rescale) group's smoothed seed-mean return, raw means as dots, min-max band."""
     drawn: list[tuple[np.ndarray, np.ndarray]] = []
     for (algo, rescale), runs in groups.items():
         curve = seed_curve(runs, _mean_return)
@@ -291,6 +311,7 @@ def return_stats(runs: list[Run], threshold: float) -> ReturnStats:
 
 
 def returns_table(groups: dict[tuple[str, str], list[Run]], threshold: float) -> str:
+    """Markdown table of the groups' returns at t = 0, early, and at the last evaluation."""
     lines = [f"| agent | seeds | steps | return at t=0 | early (0 < t ≤ T/4) | last evaluation (± episode std) "
              f"| return ≥ {threshold:g} from t on |", "|---|---|---|---|---|---|---|"]
     for (algo, rescale), runs in groups.items():
@@ -324,6 +345,7 @@ LUNAR_SOLVED = 200.0  # the environment's own "solved" score
 
 
 def smoothing_note() -> str:
+    """The sentence under a return figure that says how its lines are smoothed."""
     return ("Lines: exponential average, α = 0.1 as in the paper, over the per-episode datapoints (each "
             "evaluation counts as its S·E episodes at their mean — the logs keep only the mean); dots: the raw "
             "evaluation means (over seeds); band: min–max over seeds where there are several.\n")
@@ -333,6 +355,7 @@ def smoothing_note() -> str:
 # Budget, monitor table, missing agents
 # --------------------------------------------------------------------------------------------
 def budget_paragraph(runs: list[Run], env: str) -> str:
+    """Our budget for ``env`` next to the paper's, read from the finished runs' metadata."""
     finished = [r for r in runs if r.finished and r.env == env]
     paper = PAPER_BUDGET[env]
     if not finished:
@@ -357,10 +380,12 @@ def budget_paragraph(runs: list[Run], env: str) -> str:
 
 
 def join_values(values: Iterable[Any]) -> str:
+    """Comma-joined values (integers with thousands separators); ``n/a`` when empty."""
     return ", ".join(f"{v:,}" if isinstance(v, int) else str(v) for v in values) or "n/a"
 
 
 def missing_list(runs: list[Run], env: str) -> str:
+    """The expected ``env`` agents without a finished run, joined; ``none missing`` otherwise."""
     missing = [m for m in missing_agents(runs) if m.startswith(env + "/")]
     return "; ".join(missing) if missing else "none missing"
 
@@ -383,5 +408,6 @@ def missing_agents(runs: list[Run]) -> list[str]:
 
 
 def unfinished_note(run: Run) -> str:
+    """Why a run without metadata is not used, with how far its eval log got."""
     logged = f"{len(run.evals)} evaluations, last at t={run.evals[-1]['timesteps']}" if run.evals else "no evaluation"
     return f"unfinished: no metadata .json, in progress or failed ({logged}); not used"
