@@ -155,6 +155,11 @@ def test_bound_proved_at_the_action_limit_never_rounds_outside_the_action_space(
     for p in pts[(raw_hi[:, 0] > 2) | (raw_lo[:, 0] < -2)][:50]:
         lo1, hi1 = spec.bounds(p)
         assert -2 <= lo1[0] <= hi1[0] <= 2
+    import torch
+
+    for dtype in (torch.float64, torch.float32):
+        lo_t, hi_t = spec.bounds_torch(torch.tensor(pts, dtype=dtype))
+        assert lo_t.dtype == dtype and bool((lo_t >= -2).all()) and bool((hi_t <= 2).all())
 
 
 def test_touching_bounds_computed_by_different_float_expressions_never_invert(tmp_path):

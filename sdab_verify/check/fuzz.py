@@ -130,7 +130,7 @@ def _on_circle(spec: Spec, row: list[Fraction]) -> list[Fraction]:
     return out
 
 
-def false_proofs(spec: Spec, rescale: str, *, seed: int = 0, falsify: bool = True,
+def false_proofs(spec: Spec, rescale: str, *, seed: int = 0, falsify: bool = False,
                  counts: FuzzCounts | None = None) -> list[str]:
     """Run the checker; every proved obligation with an exact violation at a probe point, as text."""
     counts = counts if counts is not None else FuzzCounts()
@@ -183,21 +183,41 @@ def spec_strategy() -> Any:
             return st.one_of(atom, st.builds(lambda p, q: sp.And(p, q), atom, atom),
                              st.builds(lambda p, q: sp.Or(p, q), atom, atom))
 
+        def safe(fn: Any) -> Any:
+            """fn(a, ...) or a when sympy refuses (a constant power that is complex, an incomparable Min)."""
+            def apply(a: Any, *rest: Any) -> Any:
+                try:
+                    out = fn(a, *rest)
+                except (TypeError, ValueError):
+                    return a
+                return out if out.is_real is not False and not out.has(sp.I, sp.nan, sp.zoo) else a
+            return apply
+
+        def power(a: Any, k: Any) -> Any:
+            return a**k if a.free_symbols else a
+
+        def piecewise(pieces: list, default: Any) -> Any:
+            """Piecewise with gaps (no default: no case may match) and overlaps (earlier cases win)."""
+            try:
+                return sp.Piecewise(*pieces, *([(default, True)] if default is not None else []))
+            except (TypeError, ValueError):
+                return pieces[0][0]
+
         def extend(inner: Any) -> Any:
             pieces = st.lists(st.tuples(inner, cond(leaf())), min_size=1, max_size=3)
             return st.one_of(
-                st.builds(lambda a, b: a + b, inner, inner),
-                st.builds(lambda k, a: k * a, number, inner),
-                st.builds(lambda a, b: sp.Min(a, b), inner, inner),
-                st.builds(lambda a, b: sp.Max(a, b), inner, inner),
-                st.builds(sp.Abs, inner),
-                st.builds(lambda a, b: a / (1 + b * b), inner, inner),
-                st.builds(lambda a, k: a ** k, inner, st.sampled_from([2, 3, -1])),
-                st.builds(lambda a, k: a ** k, inner,
+                st.builds(safe(lambda a, b: a + b), inner, inner),
+                st.builds(safe(lambda a, k: k * a), inner, number),
+                st.builds(safe(sp.Min), inner, inner),
+                st.builds(safe(sp.Max), inner, inner),
+                st.builds(safe(sp.Abs), inner),
+                st.builds(safe(lambda a, b: a / (1 + b * b)), inner, inner),
+                st.builds(safe(lambda a, b: a / b), inner, inner),
+                st.builds(safe(power), inner, st.sampled_from([2, 3, -1])),
+                st.builds(safe(power), inner,
                           st.sampled_from([sp.Rational(1, 2), sp.Rational(1, 3), sp.Rational(-1, 3),
                                            sp.Rational(2, 3)])),
-                st.builds(lambda ps, default: sp.Piecewise(*ps, *([(default, True)] if default is not None else [])),
-                          pieces, st.one_of(st.none(), inner)),
+                st.builds(piecewise, pieces, st.one_of(st.none(), inner)),
             )
 
         expr = st.recursive(leaf(), extend, max_leaves=6)
@@ -258,13 +278,13 @@ def run_fuzzer(n_specs: int, seed: int = 0) -> FuzzCounts:
     @config
     @given(spec_strategy())
     def generated(pair: tuple[Spec, str]) -> None:
-        false_proofs(pair[0], pair[1], seed=seed, falsify=counts.specs % 2 == 0, counts=counts)
+        false_proofs(pair[0], pair[1], seed=seed, counts=counts)  # the prover alone: it makes every "proved"
 
     @settings(config, max_examples=max(1, n_specs // 4))
     @given(planted_strategy())
     def planted(spec: Spec) -> None:
         counts.planted += 1
-        if planted_is_proved(spec, falsify=counts.planted % 2 == 0):
+        if planted_is_proved(spec, falsify=False):
             counts.planted_proved += 1
             counts.false_proofs.append(f"planted violation proved: {spec!r}")
 

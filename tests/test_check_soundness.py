@@ -1,0 +1,83 @@
+"""Issue 12: the soundness fuzzer -- generated specs, every "proved" obligation hunted exactly.
+
+Default suite: >= 200 generated specs and 50 planted-violation specs; ``-m slow``: 2,000 more,
+not derandomized. A false proof fails with the (shrunk) spec in the message.
+"""
+
+from __future__ import annotations
+
+import pytest
+import sympy as sp
+from hypothesis import HealthCheck, given, settings
+
+from sdab_verify.check import fuzz
+from sdab_verify.check.results import CheckResult, ObligationResult
+from sdab_verify.spec import Spec
+
+_FAST = settings(max_examples=200, deadline=None, database=None, derandomize=True,
+                 suppress_health_check=list(HealthCheck))
+_SLOW = settings(max_examples=2000, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+
+
+@_FAST
+@given(fuzz.spec_strategy())
+def test_generated_specs_have_no_false_proofs(pair):
+    spec, rescale = pair
+    found = fuzz.false_proofs(spec, rescale)  # prover alone: the falsifier never turns a verdict into "proved"
+    assert not found, found
+
+
+@settings(_FAST, max_examples=50)
+@given(fuzz.planted_strategy())
+def test_planted_violations_down_to_1e9_wide_are_never_proved(spec):
+    assert not fuzz.planted_is_proved(spec, falsify=False), spec
+
+
+@pytest.mark.slow
+@_SLOW
+@given(fuzz.spec_strategy())
+def test_many_generated_specs_have_no_false_proofs(pair):
+    spec, rescale = pair
+    found = fuzz.false_proofs(spec, rescale, falsify=hash(repr(spec)) % 4 == 0)
+    assert not found, found
+
+
+@pytest.mark.slow
+@settings(_SLOW, max_examples=500)
+@given(fuzz.planted_strategy())
+def test_many_planted_violations_are_never_proved(spec):
+    assert not fuzz.planted_is_proved(spec, falsify=False), spec
+
+
+# -- the hunter itself must catch a false proof (a planted bug in the checker) -------------------------
+def _planted_spec() -> Spec:
+    x, y = sp.symbols("x y", real=True)
+    return Spec(name="hunt", env_id="Fuzz-v0", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-1],
+                act_high=[0.5], lower=[sp.Piecewise((2, x > sp.Rational(1, 3)), (0, True))], upper=[x**sp.Rational(1, 3)])
+
+
+def test_the_hunt_reports_a_checker_that_proves_everything(monkeypatch):
+    def proves_everything(spec, rescale, **kwargs):
+        names = ["well-defined[0]", "non-empty[0]", "inside-action-space[0]"]
+        return CheckResult(spec.name, rescale, [ObligationResult(n, "proved", "fake") for n in names], 0.0)
+
+    monkeypatch.setattr(fuzz, "check", proves_everything)
+    found = fuzz.false_proofs(_planted_spec(), "lin")
+    assert {text.split(" ")[0] for text in found} == {"well-defined[0]", "non-empty[0]", "inside-action-space[0]"}
+
+
+def test_exact_evaluation_sees_what_floats_hide():
+    spec = _planted_spec()
+    x, y = spec.symbols
+    at = {x: sp.Rational(-1, 8), y: 0}
+    assert fuzz.exact_value(spec.upper[0], at) is None       # (-1/8)**(1/3): not a real number
+    assert fuzz.exact_violation(spec, "well-defined", 0, at)
+    just_above = {x: sp.Rational(1, 8) + sp.Rational(1, 10**12), y: 0}   # (1/8)**(1/3) = 1/2 = act_high
+    assert fuzz.exact_violation(spec, "inside-action-space", 0, just_above)
+    assert not fuzz.exact_violation(spec, "inside-action-space", 0, {x: sp.Rational(1, 8), y: 0})
+
+
+def test_run_fuzzer_counts_what_it_tried():
+    counts = fuzz.run_fuzzer(4)
+    assert counts.specs + counts.spec_errors >= 1 and counts.obligations >= 3 * counts.specs
+    assert counts.planted == 1 and counts.points > 0 and counts.false_proofs == []
