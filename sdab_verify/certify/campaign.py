@@ -68,6 +68,8 @@ class Stage:
 
     name = "stage"
     unit = "tasks"
+    #: with workers, stages submit their first tasks in this order (long, fixed tasks first)
+    submit_order = 5
 
     def start(self, ctx: Context) -> Submit:
         """Initial tasks (``(fn, task)``; ``fn`` a module-level function run by the backend)."""
@@ -151,6 +153,7 @@ def run_check_task(task: dict) -> dict:
 class CheckStage(Stage):
     name = "check"
     unit = "pairs"
+    submit_order = 0
 
     def __init__(self) -> None:
         self._results: dict[int, dict] = {}
@@ -390,6 +393,7 @@ def run_audit_task(task: dict) -> dict:
 class AuditStage(Stage):
     name = "audit"
     unit = "agents"
+    submit_order = 1
 
     def __init__(self) -> None:
         self._results: dict[int, tuple[dict, dict]] = {}
@@ -610,8 +614,8 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
     else:
         for stage in stages:
             ctx.progress.start(stage.name, stage.total(ctx), stage.unit)
+        for stage in sorted(stages, key=lambda s: s.submit_order):
             submit(stage, stage.start(ctx))
-            finish_if_done(stage)  # nothing to do: say so now
         for stage in stages:
             stage.run_here(ctx)
             finish_if_done(stage)
