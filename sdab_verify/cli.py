@@ -13,6 +13,7 @@ default (:class:`DefaultsHelpFormatter`); a usage error is one line on stderr an
 >>> parser.prog
 'sdab'
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,11 +33,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certify": ("sdab_verify.certify", "run the CI safety certification campaign"),
     "audit": ("sdab_verify.audit", "audit a trained agent's actions against a bound spec"),
     "inspect": ("sdab_verify.traces", "open a Rerun trace written by audit or certify"),
-    "report": ("sdab_verify.reproduction.report",
-               "paper reproduction: write the reproduction report and its figures from the agents' logs"),
-    "highway-report": ("sdab_verify.reproduction.highway_eval",
-                       "paper reproduction: evaluate the highway agents on randomized traffic, write the report"),
-    "verify": ("sdab_verify.verify", "formally verify a policy network against a bound spec: proved / counterexample / unknown regions"),
+    "report": (
+        "sdab_verify.reproduction.report",
+        "paper reproduction: write the reproduction report and its figures from the agents' logs",
+    ),
+    "highway-report": (
+        "sdab_verify.reproduction.highway_eval",
+        "paper reproduction: evaluate the highway agents on randomized traffic, write the report",
+    ),
+    "verify": (
+        "sdab_verify.verify",
+        "formally verify a policy network against a bound spec: proved / counterexample / unknown regions",
+    ),
+    "campaign": ("sdab_verify.campaign.cli", "run a grid of training runs (on Ray), then audits and reports"),
     "bench": ("sdab_verify.bench", "benchmarks measured side by side (rescale, check, train, ...)"),
 }
 
@@ -44,7 +53,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def _available() -> dict[str, tuple[str, str]]:
     found = {}
     for name, (module, help_text) in COMMANDS.items():
-        if importlib.util.find_spec(module) is not None:
+        try:
+            present = importlib.util.find_spec(module) is not None
+        except ModuleNotFoundError:  # its parent package is not installed in this build
+            present = False
+        if present:
             found[name] = (module, help_text)
     return found
 
@@ -66,8 +79,12 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
 
 def _default_worth_showing(action: argparse.Action) -> bool:
     default = action.default
-    nothing_to_show = (default is None or default is False or default is argparse.SUPPRESS
-                       or (isinstance(default, (list, tuple, dict)) and not default))
+    nothing_to_show = (
+        default is None
+        or default is False
+        or default is argparse.SUPPRESS
+        or (isinstance(default, (list, tuple, dict)) and not default)
+    )
     positional_required = not action.option_strings and action.nargs not in ("?", "*")
     return not (nothing_to_show or positional_required)
 
@@ -87,15 +104,16 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     :param selected: the subcommand whose options are added (None: only the list of subcommands).
     """
     parser = OneLineErrorParser(
-        prog="sdab", formatter_class=DefaultsHelpFormatter,
+        prog="sdab",
+        formatter_class=DefaultsHelpFormatter,
         description="sdab-verify: prove, check, enforce, certify and audit state-dependent action bounds.",
     )
-    parser.add_argument("--version", action="version", version=f"sdab-verify {__version__}",
-                        help="print the version and exit")
+    parser.add_argument(
+        "--version", action="version", version=f"sdab-verify {__version__}", help="print the version and exit"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineErrorParser)
     for name, (module, help_text) in _available().items():
-        sub_parser = sub.add_parser(name, help=help_text, description=help_text,
-                                    formatter_class=DefaultsHelpFormatter)
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text, formatter_class=DefaultsHelpFormatter)
         sub_parser.set_defaults(_module=module)
         if name == selected:
             importlib.import_module(module).add_arguments(sub_parser)

@@ -69,6 +69,17 @@ def default_stem(env_id: str, spec_name: str, algo: str, rescale: str, seed: int
     return Path("reports/agents") / env_short(env_id) / spec_name / f"{algo}_{rescale}_seed{seed}"
 
 
+def run_dir_for(stem: str | Path, runs_dir: str | Path = RUNS_DIR) -> Path:
+    """The checkpoint folder of the run with output stem ``stem``: ``runs_dir/<name>-<hash>``.
+
+    The hash is of the stem's absolute path: the same file name under two specs never shares
+    checkpoints, and the folder is the same whichever directory the command runs from.
+    """
+    stem = Path(stem)
+    digest = hashlib.sha1(str(stem.resolve()).encode()).hexdigest()[:10]
+    return Path(runs_dir) / f"{stem.name}-{digest}"
+
+
 def env_short(env_id: str) -> str:
     """The folder name of an environment (``pendulum``, ``lunar``, ``highway``, else the id)."""
     return ENV_SHORT.get(env_id, env_id.replace("/", "-").lower())
@@ -257,9 +268,7 @@ class TrainRun:
         self.checkpoint_every = checkpoint_every
         self.anchor_fallback, self.progress_bar, self.threads = anchor_fallback, progress_bar, threads
         self.runs_dir = Path(runs_dir) if runs_dir is not None else RUNS_DIR
-        # unique per output path: the same file name under two specs must not share checkpoints
-        digest = hashlib.sha1(str(self.stem.resolve()).encode()).hexdigest()[:10]
-        self.run_dir = self.runs_dir / f"{self.stem.name}-{digest}"
+        self.run_dir = run_dir_for(self.stem, self.runs_dir)
         self.eval_log = self.stem.with_suffix(".eval.jsonl")
 
     def _check_choices(self, algo: str, rescale: str) -> None:
@@ -401,12 +410,14 @@ class TrainRun:
         """An exclusive lock on the run folder (released when the process ends, even when killed)."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         handle = open(self.run_dir / "lock", "w")  # noqa: SIM115 -- held for the whole run
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            raise SdabError(f"{self.stem} is being trained by another process (lock {self.run_dir / 'lock'})") from None
-        return handle
+        for attempt in range(20):  # a status probe (sdab campaign --plan) holds it for microseconds
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return handle
+            except BlockingIOError:
+                time.sleep(0.1 * (attempt < 19))
+        handle.close()
+        raise SdabError(f"{self.stem} is being trained by another process (lock {self.run_dir / 'lock'})")
 
     # -- the run -----------------------------------------------------------------------------
     def run(self) -> dict:
