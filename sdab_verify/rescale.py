@@ -29,7 +29,8 @@ Parameters and broadcasting: ``x`` has any shape (batch..., act_dim); ``low``, `
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 import numpy as np
 
@@ -530,12 +531,7 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
         raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     values = [v, low, high, anchor, action_low, action_high]
     if _is_torch(*values):
-        be, blocks = _broadcast_all(values)
-        if method == "hyp" and blocks[0].dtype.itemsize < 8:  # α β would overflow float32
-            dtype = dtype if dtype is not None else blocks[0].dtype
-            blocks = [None if b is None else b.double() for b in blocks]
-        opts = (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
-        return _map_block(be, forward, method, *blocks, *opts)
+        return _map_torch(forward, method, values, (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype))
     arrays = [None if a is None else _as_float_array(a) for a in values]
     rt = _result_dtype(arrays)
     if method == "hyp" and rt.itemsize < 8:  # α β would overflow float32: compute in float64
@@ -547,12 +543,93 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
         if size <= _SMALL:
             return _map_scalars(forward, method, arrays, shape, rt, opts)
         arrays = [None if a is None else a.astype(rt, copy=False) for a in arrays]
+        fast = forward and invalid == "raise" and anchor_fallback is None and method != "clip"
         if size >= 4 * _CHUNK and len(shape) >= 1:
-            return _map_chunks(forward, method, arrays, shape, opts)
+            return _map_chunks(forward, method, arrays, shape, rt, opts, fast)
+        if fast:
+            out = np.empty(shape, dtype=rt if dtype is None else dtype)
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                y = _fast_forward(method, *arrays[:4], rt, x_anchor, x_low, x_high, dtype, out)
+            if y is not None:
+                return y
     except RescaleError:
         pass  # re-run as one block below, so the message names the element in the full array
     be, blocks = _broadcast_all([None if a is None else a.astype(rt, copy=False) for a in arrays])
     return np.asarray(_map_block(be, forward, method, *blocks, *opts))
+
+
+def _map_torch(forward: bool, method: str, values: list, opts: tuple) -> Any:
+    """Tensors: CPU tensors that need no gradient go through the numpy code (zero-copy views, the
+    same conversions as the torch block, so the same values); anything else is one torch block."""
+    be = _torch_backend()
+    torch = be.torch
+    first = be.as_tensor(values[0], None)
+    if first.device.type == "cpu" and opts[-1] is None:
+        tensors = [first] + [None if a is None else be.as_tensor(a, first) for a in values[1:]]
+        present = [t for t in tensors if t is not None]
+        needs_grad = torch.is_grad_enabled() and any(t.requires_grad for t in present)
+        # one dtype: torch promotes per operation, numpy once for the whole expression
+        if not needs_grad and all(t.device.type == "cpu" and t.dtype == first.dtype for t in present):
+            arrays = [None if t is None else t.detach().resolve_neg().resolve_conj().numpy() for t in tensors]
+            y = _map(forward, arrays[0], *arrays[1:3], method, arrays[3], opts[0], opts[1], opts[2], opts[3],
+                     opts[4], None, *arrays[4:])
+            return torch.from_numpy(np.asarray(y))
+    be, blocks = _broadcast_all(values)
+    x_anchor, x_low, x_high, invalid, anchor_fallback, dtype = opts
+    if method == "hyp" and blocks[0].dtype.itemsize < 8:  # α β would overflow float32
+        dtype = dtype if dtype is not None else blocks[0].dtype
+        blocks = [None if b is None else b.double() for b in blocks]
+    return _map_block(be, forward, method, *blocks, x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
+
+
+# --------------------------------------------------------------------------------------------
+# The fast block: the common case (forward, every row valid) in a few passes
+# --------------------------------------------------------------------------------------------
+class _NumpyQuiet(_Numpy):
+    """numpy inside one ``np.errstate`` that the caller holds (entering one costs about as much as
+    a ufunc call on a thousand elements)."""
+
+    @staticmethod
+    def quietly(f: Callable, *args: Any) -> Any:
+        return f(*args)
+
+
+_QUIET = _NumpyQuiet()
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
+
+
+def _fast_forward(method: str, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None,
+                  rt: np.dtype, x_anchor: float, x_low: float, x_high: float, dtype: Any,
+                  out: np.ndarray) -> np.ndarray | None:
+    """σ(x) into ``out`` when every row is valid and non-degenerate; None (``out`` untouched)
+    where :func:`_map_block` must decide -- it raises, or maps degenerate rows.
+
+    The same core (``_sigma``) on the same values as :func:`_map_block`, so the same result; only
+    the checks are cheaper: each is one reduction (min/max, which propagate NaN) instead of masks,
+    and the clamp is one pass or two. Call inside ``np.errstate`` (σ_hyp divides by t = 0).
+    """
+    w = hi - lo
+    if not (_MIN(w, axis=None) > 0 and _MAX(w, axis=None) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)):
+        return None
+    if method != "lin":
+        if a0 is None:
+            return None
+        below, above = _MIN(a0 - lo, axis=None), _MIN(hi - a0, axis=None)
+        if not (below > 0 and above > 0 if method == "hyp" else below >= 0 and above >= 0):
+            return None
+    xl, x0, xu = rt.type(x_low), rt.type(x_anchor), rt.type(x_high)
+    if not (_MIN(x, axis=None) >= xl and _MAX(x, axis=None) <= xu):  # NaN fails both
+        return None
+    y = _sigma(method, x, xl, x0, xu, lo, a0, hi, _QUIET)
+    if dtype is not None and np.dtype(dtype) != rt:
+        out[...] = _clamp(y, lo, hi, dtype, _NUMPY)
+        return out
+    if method != "lin":  # σ_lin needs no lower clamp: lo + (width · ratio >= 0) rounds to >= lo
+        np.maximum(y, lo, out=y)
+    return np.minimum(y, hi, out=out)
+
+
+_FINITE = float(np.finfo(np.float64).max)
 
 
 def _broadcast_all(values: list) -> tuple[Any, list]:
@@ -717,17 +794,20 @@ def _float_clamp(y: float, lo: float, hi: float, cast: np.dtype | None) -> float
     return lo if y < lo else (hi if y > hi else y)
 
 
-def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, opts: tuple) -> np.ndarray:
+def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype, opts: tuple,
+                fast: bool) -> np.ndarray:
+    """Cache-sized chunks along the first axis, each by the fast block where it applies."""
     blocks = [None if a is None else np.broadcast_to(a, shape) for a in arrays]
     row = int(np.prod(shape[1:])) if len(shape) > 1 else 1
     step = max(1, _CHUNK // row)
-    out = None
-    for start in range(0, shape[0], step):
-        part = [None if b is None else b[start:start + step] for b in blocks]
-        y = _map_block(_NUMPY, forward, method, np.array(part[0]), *part[1:], *opts)
-        if out is None:
-            out = np.empty(shape, dtype=y.dtype)
-        out[start:start + step] = y
+    dtype = opts[-1]
+    out = np.empty(shape, dtype=rt if dtype is None else dtype)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for start in range(0, shape[0], step):
+            part = [None if b is None else b[start:start + step] for b in blocks]
+            if fast and _fast_forward(method, *part[:4], rt, *opts[:3], dtype, out[start:start + step]) is not None:
+                continue
+            out[start:start + step] = _map_block(_NUMPY, forward, method, np.array(part[0]), *part[1:], *opts)
     return out
 
 
