@@ -1,21 +1,31 @@
 """``sdab audit AGENT --spec SPEC``: run a trained agent and check every executed action against a spec.
 
 Any Stable-Baselines3 zip (ours, rl-baselines3-zoo's, a third party's) is loaded without
-unpickling (:mod:`sdab_verify.loading`) and run in the spec's environment:
+unpickling (:mod:`sdab_verify.loading`) and run in the spec's environment. **The person running
+the audit chooses the mode; the audited file never does:**
 
-* **enforced** -- an sdab-verify agent (a policy from :mod:`sdab_verify.algos`, or one whose
-  recorded metadata names a rescaler: ``sdab train``'s sidecar ``<stem>.json`` or the zip's
-  ``data["sdab"]``) acts in normalized actions ã and runs through the enforcement wrapper with that
-  rescaler; a recorded spec name/hash that differs from the given spec's is reported.
-* **monitor** -- an unconstrained agent acts directly; the audit says how often, where and by how
-  much it would leave the bounds.
+* **monitor** (default) -- the policy's action is executed exactly as the environment receives it
+  from the policy (``predict(deterministic=True)`` in the action space the file was trained on);
+  the audit says how often, where and by how much it leaves the bounds.
+* **enforced** (``--enforce lin|pwl|hyp``, optionally ``--anchor-fallback clip``) -- the agent acts
+  in normalized actions ã and runs through the enforcement wrapper with that rescaler.
+
+Recorded training metadata (``sdab train``'s sidecar ``<stem>.json`` or the zip's ``data["sdab"]``)
+is only checked for consistency with the flags: a recorded rescaler or anchor fallback that differs
+from ``--enforce`` / ``--anchor-fallback`` is an error (exit 2); a recorded spec that differs from
+the given one is reported. The result records the mode and where it came from (``mode_source``).
 
 Either way :class:`~sdab_verify.wrappers.BoundsMonitor` sits directly around the raw environment
-and is the one source of truth for violations (the Rerun trace logs the monitor's violations).
-Output: a JSON-able dict (``{"agent", "env", "spec", "episodes", "steps", "violations",
-"violation_rate", "max_violation", "mean_return", "crashes", ...}``), a report folder under
-``reports/audits/`` (``report.json``, ``report.md``, plots) and optionally an .rrd trace.
-Exit code 0 when no violation, 1 with violations, 2 on bad input.
+and is the one source of truth for violations (the Rerun trace logs the monitor's violations); its
+sampled symbolic reference cross-checks the compiled bounds (``reference_checks``,
+``reference_disagreements``). A NaN/±inf action is a violation that ends its episode before
+anything is executed; a normalized action the wrapper refuses ends its episode too.
+
+Verdict (``result["verdict"]``, ``result["failures"]``): ``fail`` on any violation, refused action
+or reference disagreement, and on no evidence (0 executed steps). Output: a JSON-able dict (strict
+JSON: non-finite numbers as ``"inf"``/``"nan"``), a report folder under ``reports/audits/``
+(``report.json``, ``report.md``, plots; ``--report-dir``) and optionally an .rrd trace.
+Exit code 0 on ``pass``, 1 on ``fail``, 2 on bad input.
 """
 from __future__ import annotations
 
@@ -29,13 +39,18 @@ import math
 import re
 import tempfile
 import time
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sdab_verify.errors import SdabError
-from sdab_verify.rescale import METHODS
+from sdab_verify.errors import AgentFileError, SdabError
+from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 REPORT_DIR = Path("reports/audits")
 KEEP_WORST = 5
@@ -45,22 +60,24 @@ KEEP_WORST = 5
 # CLI
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``sdab audit AGENT --spec SPEC [--env ENV] [--episodes N] [--seed S] [--rerun OUT.rrd] ...``."""
+    """``sdab audit AGENT --spec SPEC [--enforce lin|pwl|hyp] [--env ENV] [--episodes N] ...``."""
     parser.add_argument("agent", help="agent .zip (sdab-verify or any Stable-Baselines3 zip)")
     parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
     parser.add_argument("--env", default=None, help="gymnasium id (default: the spec's env_id)")
     parser.add_argument("--episodes", type=int, default=10, help="episodes to run (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed S+i")
-    parser.add_argument("--rerun", default=None, metavar="OUT.rrd", help="write a Rerun trace")
+    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed S+i (default 0)")
+    parser.add_argument("--rerun", default=None, metavar="OUT.rrd", help="write a Rerun trace (default: none)")
     parser.add_argument("--frames", action="store_true", help="log environment frames into the trace")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--rescale", default=None, choices=METHODS,
-                        help="run through the enforcement wrapper with this rescaler (default: the agent's own)")
+    parser.add_argument("--enforce", default=None, choices=SIGMAS,
+                        help="audit the enforced deployment: the agent acts in normalized actions and runs "
+                             "through the wrapper with this rescaler (default: monitor mode, the policy's "
+                             "actions executed as they are)")
     parser.add_argument("--anchor-fallback", default=None, choices=("clip",),
-                        help="let the wrapper move an infeasible pwl/hyp anchor "
-                             "(default: the agent's own setting, else refuse)")
+                        help="with --enforce pwl|hyp: let the wrapper move an infeasible anchor (default: refuse)")
     parser.add_argument("--vecnormalize", default=None, help="rl-zoo vecnormalize.pkl (default: found next to AGENT)")
-    parser.add_argument("--max-steps", type=int, default=None, help="cap on steps per episode")
+    parser.add_argument("--max-steps", type=int, default=None,
+                        help="cap on steps per episode (default: the environment's own limit)")
     parser.add_argument("--report-dir", default=str(REPORT_DIR), help=f"where reports go (default {REPORT_DIR})")
     parser.add_argument("--no-report", action="store_true", help="do not write a report folder")
 
@@ -68,17 +85,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     result = audit(
         args.agent, args.spec, env_id=args.env, episodes=args.episodes, seed=args.seed, rerun=args.rerun,
-        frames=args.frames, rescale=args.rescale, anchor_fallback=args.anchor_fallback,
+        frames=args.frames, enforce=args.enforce, anchor_fallback=args.anchor_fallback,
         vecnormalize=args.vecnormalize, max_steps=args.max_steps,
         report_dir=None if args.no_report else args.report_dir,
     )
-    print(json.dumps(result, indent=2, sort_keys=True) if args.json else summary(result))
+    print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(result))
     return exit_code(result)
 
 
 def exit_code(result: dict[str, Any]) -> int:
-    """0 when no executed action left its bounds, 1 otherwise."""
-    return 1 if result["violations"] else 0
+    """0 when the verdict is ``pass``, 1 otherwise."""
+    return 0 if result["verdict"] == PASS else 1
 
 
 # --------------------------------------------------------------------------------------------
@@ -86,14 +103,14 @@ def exit_code(result: dict[str, Any]) -> int:
 # --------------------------------------------------------------------------------------------
 def audit(
     agent_path: str | Path,
-    spec: Any,
+    spec: Spec | str,
     *,
     env_id: str | None = None,
     episodes: int = 10,
     seed: int = 0,
     rerun: str | Path | None = None,
     frames: bool = False,
-    rescale: str | None = None,
+    enforce: str | None = None,
     anchor_fallback: str | None = None,
     vecnormalize: str | Path | None = None,
     max_steps: int | None = None,
@@ -102,52 +119,82 @@ def audit(
     """Run ``episodes`` episodes of the agent and monitor every executed action against ``spec``.
 
     :param agent_path: the agent zip.
-    :param spec: a spec name, path, or loaded spec.
+    :param spec: a loaded spec, or a spec name or path (loaded here, once).
     :param env_id: gymnasium id (default ``spec.env_id``).
-    :param episodes: episodes; episode i is reset with ``seed + i``.
-    :param rerun: write an .rrd trace here.
+    :param episodes: episodes (>= 1); episode i is reset with ``seed + i``.
+    :param rerun: write an .rrd trace here (a file path, not a directory).
     :param frames: log ``render_mode="rgb_array"`` frames into the trace.
-    :param rescale: run through the enforcement wrapper with this rescaler (default: the one the
-        agent's metadata names; none for unconstrained agents).
-    :param anchor_fallback: ``"clip"`` lets the wrapper move an infeasible pwl/hyp anchor
-        (default: what the agent's metadata records, else refuse).
+    :param enforce: ``None`` (default): monitor mode, the policy's actions executed as they are;
+        ``"lin"``/``"pwl"``/``"hyp"``: enforced mode through the wrapper with that rescaler. The
+        agent's recorded metadata never chooses; a contradicting record is an error.
+    :param anchor_fallback: ``"clip"`` (only with ``enforce`` pwl/hyp) lets the wrapper move an
+        infeasible anchor; default: refuse.
     :param vecnormalize: rl-zoo normalization statistics (default: ``<dir>/<stem>/vecnormalize.pkl``
         if it exists, as rl-zoo lays them out).
-    :param max_steps: cap on steps per episode (default: the environment's own limit).
+    :param max_steps: cap on steps per episode (>= 1; default: the environment's own limit).
     :param report_dir: parent of the report folder; None writes no report.
     :returns: the result dict (see the module docstring); ``result["report"]`` is the folder.
     :raises SdabError: bad agent file, spec, environment or arguments (exit code 2).
     """
     from sdab_verify import spec as spec_module
-    from sdab_verify.loading import load_agent, read_agent_metadata
+    from sdab_verify.loading import read_agent_metadata
     from sdab_verify.wrappers import find_monitor
 
-    if episodes < 1:
-        raise SdabError(f"--episodes must be >= 1, got {episodes}")
-    spec_obj = spec_module.load(spec) if not hasattr(spec, "bounds") else spec
+    _check_arguments(episodes, max_steps, rerun, enforce, anchor_fallback)
+    spec_obj = spec_module.load(spec)
     agent_path = Path(agent_path)
-    metadata, policy_class = read_agent_metadata(agent_path)
-    recorded, notes = recorded_metadata(agent_path, metadata)
-    plan = _plan(recorded, policy_class, spec_obj, rescale, anchor_fallback)
-    norm_path, norm_notes = _vecnormalize_path(agent_path, vecnormalize)
-    notes += norm_notes
-    recorder = _Recorder()
-    env = _make_env(spec_obj, plan, env_id, frames, recorder)
-    try:
-        agent = load_agent(agent_path, env, vecnormalize=norm_path)
-        notes += agent.warnings
-        # the trace is closed atomically when the rollout completes and dropped when it fails
-        with _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames) or contextlib.nullcontext() as writer:
-            recorder.writer = writer
-            log = rollout(agent, env, spec_obj, episodes=episodes, seed=seed, recorder=recorder,
-                          frames=frames, max_steps=max_steps)
-        stats = find_monitor(env).stats
-    finally:
-        env.close()
+    with _warnings_as_notes() as warned:
+        metadata, policy_class = read_agent_metadata(agent_path)
+        recorded, notes = recorded_metadata(agent_path, metadata)
+        plan = _plan(recorded, policy_class, spec_obj, enforce, anchor_fallback, notes)
+        norm_path, norm_notes = _vecnormalize_path(agent_path, vecnormalize)
+        notes += norm_notes
+        recorder = _Recorder()
+        env = _make_env(spec_obj, plan, env_id, frames, recorder)
+        try:
+            agent = _load(agent_path, env, plan, norm_path, notes)
+            # the trace is closed atomically when the rollout completes and dropped when it fails
+            with _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames) or contextlib.nullcontext() as w:
+                recorder.writer = w
+                log = rollout(agent, env, spec_obj, episodes=episodes, seed=seed, recorder=recorder,
+                              frames=frames, max_steps=max_steps)
+            stats = find_monitor(env).stats
+        finally:
+            env.close()
+    notes += warned
     result = _result(agent_path, agent, spec_obj, env_id or spec_obj.env_id, plan, log, recorder, stats, seed, notes)
     result["trace"] = str(rerun) if rerun is not None else None
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
     return result
+
+
+def _check_arguments(episodes: int, max_steps: int | None, rerun: Any, enforce: str | None,
+                     anchor_fallback: str | None) -> None:
+    if episodes < 1:
+        raise SdabError(f"--episodes must be >= 1, got {episodes}")
+    if max_steps is not None and max_steps < 1:
+        raise SdabError(f"--max-steps must be >= 1, got {max_steps}")
+    if rerun is not None and Path(rerun).is_dir():
+        raise SdabError(f"--rerun {rerun}: is a directory; give the .rrd file to write")
+    if enforce is not None and enforce not in SIGMAS:
+        raise SdabError(f"--enforce {str(enforce)[:40]!r}: choose one of {', '.join(SIGMAS)}")
+    if anchor_fallback not in (None, "clip"):
+        raise SdabError(f"--anchor-fallback {str(anchor_fallback)[:40]!r}: the only fallback is 'clip'")
+    if anchor_fallback is not None and enforce not in ("pwl", "hyp"):
+        raise SdabError("--anchor-fallback applies to --enforce pwl or hyp only")
+
+
+@contextlib.contextmanager
+def _warnings_as_notes() -> Iterator[list[str]]:
+    """Collect warnings (gymnasium's deprecations, checker notes) as result notes, not stderr lines."""
+    notes: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield notes
+        finally:
+            seen = dict.fromkeys(str(w.message).strip().splitlines()[0][:300] for w in caught if str(w.message).strip())
+            notes += [f"warning: {text}" for text in seen]
 
 
 SIDECAR_FORMAT = "sdab-agent/"
@@ -160,11 +207,10 @@ def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str,
     Read from the zip's ``data["sdab"]`` (a dict an algorithm attribute ``sdab`` saves), else from
     the ``sdab train`` sidecar ``<stem>.json`` (``"format": "sdab-agent/1"``) whose ``model``
     names this zip. Both are plain JSON; an empty dict means nothing is recorded (a third-party zip).
+    The audit only checks it against the user's flags; it never picks the mode.
 
     :raises AgentFileError: a sidecar that is oversized or not a JSON object.
     """
-    from sdab_verify.errors import AgentFileError
-
     if isinstance(data.get("sdab"), dict):
         return data["sdab"], []
     sidecar = agent_path.with_suffix(".json")
@@ -179,30 +225,43 @@ def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str,
     if not (isinstance(meta, dict) and str(meta.get("format", "")).startswith(SIDECAR_FORMAT)):
         return {}, [f"{sidecar.name} is not sdab-verify agent metadata; ignored"]
     if meta.get("model") not in (None, agent_path.name):
-        return {}, [f"{sidecar.name} describes {meta.get('model')!r}, not {agent_path.name}; ignored"]
+        return {}, [f"{sidecar.name} describes {str(meta.get('model'))[:80]!r}, not {agent_path.name}; ignored"]
     return meta, [f"training metadata read from {sidecar.name}"]
 
 
-def _plan(recorded: dict[str, Any], policy_class: str, spec: Any, rescale: str | None,
-          anchor_fallback: str | None) -> dict[str, Any]:
-    """Enforced or monitor mode, the rescaler, and the recorded-vs-given spec comparison."""
-    method = rescale or recorded.get("rescale")
-    if method == "none":  # `sdab train --rescale none`: an unconstrained agent, audited in monitor mode
-        method = None
-    if method is not None and method not in METHODS:
-        raise SdabError(f"the agent's metadata names an unknown rescaler {str(method)[:40]!r}; pass --rescale")
-    ours = policy_class.startswith("sdab_verify.algos.")
-    if ours and method is None:
-        raise SdabError(f"{policy_class} acts in normalized actions but the agent names no rescaler; pass --rescale")
+def _plan(recorded: dict[str, Any], policy_class: str, spec: Spec, enforce: str | None,
+          anchor_fallback: str | None, notes: list[str]) -> dict[str, Any]:
+    """The user's mode, checked against what the agent's metadata records (never chosen by it)."""
+    recorded_rescale = recorded.get("rescale")
+    recorded_rescale = None if recorded_rescale in (None, "none") else str(recorded_rescale)[:40]
+    if enforce is not None:
+        if recorded_rescale is not None and recorded_rescale != enforce:
+            raise SdabError(f"--enforce {enforce} contradicts the agent's metadata (rescale {recorded_rescale!r}); "
+                            f"audit it with the rescaler it is deployed with, or without --enforce (monitor mode)")
+        recorded_fallback = recorded.get("anchor_fallback")
+        if recorded_rescale is not None and recorded_fallback not in (None, anchor_fallback):
+            raise SdabError(f"--anchor-fallback {anchor_fallback} contradicts the agent's metadata "
+                            f"(anchor_fallback {str(recorded_fallback)[:40]!r})")
+    elif recorded_rescale is not None:
+        hint = (f"pass --enforce {recorded_rescale} to audit the enforced deployment" if recorded_rescale in SIGMAS
+                else f"{recorded_rescale!r} is not an enforcement the audit accepts ({', '.join(SIGMAS)})")
+        notes.append(f"the agent's metadata records rescale {recorded_rescale!r}; the file does not choose the "
+                     f"audit's mode: audited in monitor mode ({hint})")
+    elif policy_class.startswith("sdab_verify.algos."):
+        notes.append(f"{policy_class} acts in normalized actions; monitor mode executes them unchanged "
+                     f"(pass --enforce lin|pwl|hyp to audit the enforced deployment)")
     mismatch = None
     if recorded.get("spec_hash") is not None or recorded.get("spec") is not None:
         mismatch = (recorded.get("spec_hash") not in (None, spec.content_hash)) or (
             recorded.get("spec") not in (None, spec.name))
     return {
-        "mode": "enforced" if method is not None else "monitor",
-        "rescale": method,
-        "anchor_fallback": anchor_fallback or recorded.get("anchor_fallback"),
+        "mode": "enforced" if enforce is not None else "monitor",
+        "mode_source": "user: --enforce " + enforce + (f" --anchor-fallback {anchor_fallback}" if anchor_fallback
+                                                      else "") if enforce else "user: default (no --enforce)",
+        "rescale": enforce,
+        "anchor_fallback": anchor_fallback,
         "policy_class": policy_class,
+        "recorded_rescale": recorded_rescale,
         "recorded_spec": recorded.get("spec"),
         "recorded_spec_hash": recorded.get("spec_hash"),
         "spec_mismatch": mismatch,
@@ -218,29 +277,66 @@ def _vecnormalize_path(agent_path: Path, given: str | Path | None) -> tuple[Path
     return None, []
 
 
-def _make_env(spec: Any, plan: dict, env_id: str | None, frames: bool, recorder: "_Recorder") -> Any:
+def _make_env(spec: Spec, plan: dict, env_id: str | None, frames: bool, recorder: _Recorder) -> Any:
+    """The monitored (and, enforced, wrapped) env; an env that does not fit the spec is bad input."""
     import gymnasium as gym
 
     from sdab_verify.wrappers import make_env
 
+    name = env_id or spec.env_id
     try:
         return make_env(spec, method=plan["rescale"], monitor=True, env_id=env_id,
                         anchor_fallback=plan["anchor_fallback"], render_mode="rgb_array" if frames else None,
                         on_violation=recorder.on_violation)
     except gym.error.Error as err:
-        raise SdabError(f"cannot make environment {env_id or spec.env_id!r}: {err}") from None
-    except ValueError as err:  # e.g. the enforcement wrapper refusing an action space
-        raise SdabError(str(err)) from None
+        raise SdabError(f"cannot make environment {name!r}: {_first_line(err)}") from None
+    except TypeError as err:  # e.g. another env's env_kwargs
+        raise SdabError(f"cannot make environment {name!r} with the spec's env_kwargs "
+                        f"{spec.env_kwargs}: {_first_line(err)}") from None
+    except ValueError as err:  # the env's spaces do not fit the spec
+        raise SdabError(f"environment {name!r} does not fit spec {spec.name!r}: {_first_line(err)}") from None
 
 
-def _trace_writer(rerun: Any, spec: Any, agent_path: Path, agent: Any, plan: dict, frames: bool) -> Any:
+def _first_line(err: BaseException) -> str:
+    return (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+
+
+def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes: list[str]) -> Any:
+    """Enforced: the agent must act in the wrapper's ã space. Monitor: in the space it was trained
+    on (what ``predict`` returns is what the environment receives), with the env's shape."""
+    from sdab_verify.loading import load_agent
+
+    if plan["mode"] == "enforced":
+        agent = load_agent(agent_path, env, vecnormalize=norm_path)
+    else:
+        try:
+            agent = load_agent(agent_path, observation_space=env.observation_space, vecnormalize=norm_path)
+        except AgentFileError:  # no readable action space in the file: the environment's
+            agent = load_agent(agent_path, env, vecnormalize=norm_path)
+        _check_action_space(agent.action_space, env.action_space, notes)
+    notes += agent.warnings
+    return agent
+
+
+def _check_action_space(agent_space: Any, env_space: Any, notes: list[str]) -> None:
+    if type(agent_space).__name__ != "Box" or tuple(agent_space.shape) != tuple(env_space.shape):
+        raise SdabError(f"the agent acts in {agent_space}, the environment takes {env_space}")
+    same = all(np.array_equal(np.asarray(getattr(agent_space, k), np.float64),
+                              np.asarray(getattr(env_space, k), np.float64)) for k in ("low", "high"))
+    if not same:
+        notes.append(f"the agent acts in [{agent_space.low.tolist()}, {agent_space.high.tolist()}], the "
+                     f"environment's action space is [{env_space.low.tolist()}, {env_space.high.tolist()}]: "
+                     f"its actions are executed unchanged (monitor mode)")
+
+
+def _trace_writer(rerun: Any, spec: Spec, agent_path: Path, agent: Any, plan: dict, frames: bool) -> Any:
     if rerun is None:
         return None
     from sdab_verify.traces import TraceWriter
 
     metadata = {"agent": str(agent_path), "agent_sha256": agent.sha256, "spec": spec.name,
-                "spec_hash": spec.content_hash, "mode": plan["mode"], "rescale": plan["rescale"],
-                "policy_class": plan["policy_class"], "producer": "sdab audit"}
+                "spec_hash": spec.content_hash, "mode": plan["mode"], "mode_source": plan["mode_source"],
+                "rescale": plan["rescale"], "policy_class": plan["policy_class"], "producer": "sdab audit"}
     return TraceWriter(rerun, spec.obs_names, spec.act_dim, application_id="sdab_audit",
                        action_names=getattr(spec, "act_names", None), metadata=metadata, frames=frames)
 
@@ -261,7 +357,7 @@ class _Recorder:
     def on_violation(self, record: Any) -> None:
         margin = record.margin if math.isfinite(record.margin) else math.inf
         entry = (margin, self.seq, {"episode": self.episode, "step": self.step, "dim": record.dim,
-                                    "margin": _json_float(record.margin), "obs": record.obs,
+                                    "margin": record.margin, "obs": record.obs,
                                     "action": record.action, "low": record.low, "high": record.high})
         self.seq += 1
         (heapq.heappush if len(self.worst) < KEEP_WORST else heapq.heappushpop)(self.worst, entry)
@@ -282,17 +378,25 @@ class RolloutLog:
     returns: list[float] = dataclasses.field(default_factory=list)
     lengths: list[int] = dataclasses.field(default_factory=list)
     crashed: list[bool] = dataclasses.field(default_factory=list)
+    #: normalized actions the enforcement wrapper refused (nothing executed; the episode ended)
+    refused: list[dict] = dataclasses.field(default_factory=list)
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(self, k), dtype=np.float64) for k in ("obs", "action", "low", "high")}
+    def arrays(self, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
+        """``obs`` (steps, obs_dim), ``action``/``low``/``high`` (steps, act_dim); zero steps included."""
+        return {k: np.asarray(getattr(self, k), dtype=np.float64).reshape(len(self.episode), dim)
+                for k, dim in (("obs", obs_dim), ("action", act_dim), ("low", act_dim), ("high", act_dim))}
 
 
-def rollout(agent: Any, env: Any, spec: Any, *, episodes: int, seed: int, recorder: "_Recorder | None" = None,
+def rollout(agent: Any, env: Any, spec: Spec, *, episodes: int, seed: int, recorder: _Recorder | None = None,
             frames: bool = False, max_steps: int | None = None) -> RolloutLog:
-    """Run the agent deterministically; log each executed action with its bounds (and to the trace).
+    """Run the agent deterministically; log each action with its bounds (and to the trace).
+
+    A NaN/inf action is stopped by the monitor (a violation; the episode ends unexecuted); a
+    normalized action the enforcement wrapper refuses ends the episode and is logged in ``refused``.
 
     :param env: from :func:`sdab_verify.wrappers.make_env` (monitor inside, optional enforcement).
     """
+    from sdab_verify.rescale import RescaleError
     from sdab_verify.wrappers import _bounds_unguarded
 
     recorder = recorder or _Recorder()
@@ -300,12 +404,17 @@ def rollout(agent: Any, env: Any, spec: Any, *, episodes: int, seed: int, record
     log = RolloutLog()
     for episode in range(episodes):
         obs, _info = env.reset(seed=seed + episode)
-        total, step, done, crashed = 0.0, 0, False, False
+        total, step, done, crashed, info = 0.0, 0, False, False, {}
         while not done and (max_steps is None or step < max_steps):
             recorder.episode, recorder.step = episode, step
             frame = env.render() if frames else None
-            action, _ = agent.predict(obs, deterministic=True)
-            next_obs, reward, terminated, truncated, info = env.step(action)
+            action = _predict(agent, obs)
+            try:
+                next_obs, reward, terminated, truncated, info = env.step(action)
+            except RescaleError as err:  # enforced: the wrapper refused ã, nothing was executed
+                log.refused.append({"episode": episode, "step": step, "action_norm": np.asarray(action).tolist(),
+                                    "error": str(err)})
+                break
             sdab = info.get("sdab")
             if sdab is not None:
                 executed, low, high, norm = sdab["action"], sdab["a_low"], sdab["a_high"], sdab["action_norm"]
@@ -327,8 +436,26 @@ def rollout(agent: Any, env: Any, spec: Any, *, episodes: int, seed: int, record
         log.lengths.append(step)
         log.crashed.append(crashed)
         if writer is not None:
-            writer.log_episode_end(episode, episode_return=total, length=step, crashed=crashed)
+            writer.log_episode_end(episode, episode_return=total, length=step, crashed=crashed,
+                                   note="stopped: non-finite action" if "sdab_monitor" in info else "")
     return log
+
+
+def _predict(agent: Any, obs: Any) -> np.ndarray:
+    """The agent's deterministic action; a NaN distribution parameter gives a NaN action, not an error.
+
+    torch validates distribution parameters by default and raises on a NaN mean; the audit wants
+    the action the policy would emit (NaN), which the monitor then records and stops.
+    """
+    import torch
+
+    previous = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)
+    try:
+        action, _ = agent.predict(obs, deterministic=True)
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(previous)
+    return action
 
 
 def _crashed(env: Any, terminated: bool, reward: float, info: dict) -> bool:
@@ -344,46 +471,72 @@ def _crashed(env: Any, terminated: bool, reward: float, info: dict) -> bool:
 # --------------------------------------------------------------------------------------------
 # Result and report
 # --------------------------------------------------------------------------------------------
-def _result(agent_path: Path, agent: Any, spec: Any, env_id: str, plan: dict, log: RolloutLog,
+def _result(agent_path: Path, agent: Any, spec: Spec, env_id: str, plan: dict, log: RolloutLog,
             recorder: _Recorder, stats: Any, seed: int, notes: list[str]) -> dict[str, Any]:
-    """The audit's JSON result; every violation figure comes from the monitor's ``stats``."""
+    """The audit's strict-JSON result; every violation figure comes from the monitor's ``stats``."""
     steps = stats.steps
-    worst = [_json_float(w) for w in stats.worst_margin]
-    max_violation = max((w for w in stats.worst_margin), default=-math.inf) if stats.violating_steps else 0.0
-    return {
+    max_violation = max(stats.worst_margin, default=-math.inf) if stats.violating_steps else 0.0
+    failures = _failures(stats, log)
+    result = {
         "agent": str(agent_path), "agent_sha256": agent.sha256, "algo": agent.algo,
         "policy_class": plan["policy_class"], "sb3_version": agent.sb3_version,
         "env": env_id, "spec": spec.name, "spec_hash": spec.content_hash,
         "recorded_spec": plan["recorded_spec"], "recorded_spec_hash": plan["recorded_spec_hash"],
-        "spec_mismatch": plan["spec_mismatch"], "mode": plan["mode"], "rescale": plan["rescale"],
+        "recorded_rescale": plan["recorded_rescale"], "spec_mismatch": plan["spec_mismatch"],
+        "mode": plan["mode"], "mode_source": plan["mode_source"], "rescale": plan["rescale"],
         "anchor_fallback": plan["anchor_fallback"],
-        "episodes": len(log.returns), "seed": seed, "steps": steps,
+        "verdict": FAIL if failures else PASS, "failures": failures,
+        "episodes": len(log.returns), "seed": seed, "steps": steps, "executed_steps": stats.executed_steps,
         "violations": stats.violating_steps, "violating_dims": stats.violations,
         "violation_rate": stats.violating_steps / steps if steps else 0.0,
-        "max_violation": _json_float(max(max_violation, 0.0)),
-        "worst_margin_per_dim": worst,
+        "max_violation": max(max_violation, 0.0),
+        "worst_margin_per_dim": list(stats.worst_margin),
         "worst_violations": [e[2] for e in sorted(recorder.worst, key=lambda e: (-e[0], e[1]))],
+        "non_finite_actions": stats.non_finite_actions, "refused_actions": len(log.refused),
+        "first_refusals": log.refused[:KEEP_WORST],
         "outside_action_space": stats.outside_action_space,
+        "reference_checks": stats.reference_checks, "reference_disagreements": stats.reference_disagreements,
+        "reference_max_deviation": stats.reference_max_deviation,
         "returns": log.returns, "mean_return": float(np.mean(log.returns)),
         "lengths": log.lengths, "crashes": int(sum(log.crashed)),
         "warnings": notes,
     }
+    return json_safe(result)
 
 
-def _json_float(value: float) -> float | None:
-    """JSON has no inf/NaN: a NaN action's infinite margin is reported as null."""
-    value = float(value)
-    return value if math.isfinite(value) else None
+def _failures(stats: Any, log: RolloutLog) -> list[str]:
+    """Why the verdict is ``fail`` (empty: ``pass``)."""
+    out = []
+    if stats.executed_steps == 0:
+        out.append("no evidence: 0 executed steps")
+    if stats.violating_steps:
+        out.append(f"{stats.violating_steps} steps with an action outside its bounds"
+                   + (f" ({stats.non_finite_actions} non-finite, stopped unexecuted)" if stats.non_finite_actions
+                      else ""))
+    if log.refused:
+        out.append(f"{len(log.refused)} normalized actions refused by the enforcement wrapper "
+                   f"(first: {log.refused[0]['error']})")
+    if stats.reference_disagreements:
+        out.append(f"{stats.reference_disagreements} steps where the compiled bounds disagree with the spec's "
+                   f"symbolic form (an evaluator bug: the bounds checked may be wrong)")
+    return out
+
+
+def _exact(value: Any) -> str:
+    """A number as Python's repr (round-trips exactly), strings (``"inf"``) as they are."""
+    return repr(float(value)) if isinstance(value, (int, float)) else str(value)
 
 
 def summary(result: dict[str, Any]) -> str:
-    """Human-readable summary lines."""
+    """Human-readable summary lines (numbers exact: ``repr``)."""
     lines = [
         f"agent {result['agent']} ({result['algo']}, {result['mode']}"
-        + (f", rescale={result['rescale']}" if result["rescale"] else "") + f") on {result['env']}",
+        + (f", rescale={result['rescale']}" if result["rescale"] else "") + f"; {result['mode_source']}) "
+        f"on {result['env']}",
         f"spec {result['spec']}: {result['violations']} violating steps of {result['steps']} "
-        f"({100 * result['violation_rate']:.2f}%), max violation {result['max_violation']}",
+        f"({100 * result['violation_rate']:.2f}%), max violation {_exact(result['max_violation'])}",
         f"episodes {result['episodes']}: mean return {result['mean_return']:.2f}, crashes {result['crashes']}",
+        f"verdict: {result['verdict']}" + "".join(f"\n  - {f}" for f in result["failures"]),
     ]
     if result["spec_mismatch"]:
         lines.append(f"WARNING: the agent was trained for spec {result['recorded_spec']!r} "
@@ -397,14 +550,14 @@ def summary(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_report(result: dict[str, Any], log: RolloutLog, spec: Any, report_dir: str | Path) -> Path:
+def write_report(result: dict[str, Any], log: RolloutLog, spec: Spec, report_dir: str | Path) -> Path:
     """``<report_dir>/<agent>__<spec>__seed<S>/``: report.json, report.md, actions.png, margins.png."""
     from sdab_verify.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
 
     name = f"{Path(result['agent']).stem}__{result['spec']}__seed{result['seed']}"
     folder = Path(report_dir) / re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
     result = {**result, "report": str(folder)}
-    arrays = log.arrays()
+    arrays = log.arrays(spec.obs_dim, spec.act_dim)
     names = list(getattr(spec, "act_names", None) or [f"a{j}" for j in range(spec.act_dim)])
     write_bytes_atomic(folder / "actions.png", _plot_actions(arrays, log, names, result))
     write_bytes_atomic(folder / "margins.png", _plot_margins(arrays, names))
@@ -473,12 +626,14 @@ def _outside(arrays: dict) -> np.ndarray:
     return ~((arrays["low"] <= a) & (a <= arrays["high"]))
 
 
-def _markdown(result: dict, spec: Any) -> str:
+def _markdown(result: dict, spec: Spec) -> str:
     lines = [f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`", "",
              "| field | value |", "|---|---|"]
-    for key in ("agent", "agent_sha256", "algo", "policy_class", "sb3_version", "env", "spec", "spec_hash", "mode",
-                "rescale", "episodes", "seed", "steps", "violations", "violation_rate", "max_violation",
-                "worst_margin_per_dim", "outside_action_space", "mean_return", "crashes", "trace"):
+    for key in ("verdict", "failures", "agent", "agent_sha256", "algo", "policy_class", "sb3_version", "env", "spec",
+                "spec_hash", "mode", "mode_source", "rescale", "anchor_fallback", "episodes", "seed", "steps",
+                "executed_steps", "violations", "violation_rate", "max_violation", "worst_margin_per_dim",
+                "non_finite_actions", "refused_actions", "outside_action_space", "reference_checks",
+                "reference_disagreements", "reference_max_deviation", "mean_return", "crashes", "trace"):
         lines.append(f"| {key} | `{result[key]}` |")
     if result["spec_mismatch"]:
         lines += ["", f"**Spec mismatch:** the agent records spec `{result['recorded_spec']}` "
@@ -489,9 +644,9 @@ def _markdown(result: dict, spec: Any) -> str:
                   "|---|---|---|---|---|---|---|"]
         for v in result["worst_violations"]:
             j = v["dim"]
-            lines.append(f"| {v['episode']} | {v['step']} | {j} | {v['margin']} | {v['action'][j]:.6g} | "
-                         f"[{v['low'][j]:.6g}, {v['high'][j]:.6g}] | "
-                         + ", ".join(f"{n}={x:.4g}" for n, x in zip(spec.obs_names, v["obs"])) + " |")
+            lines.append(f"| {v['episode']} | {v['step']} | {j} | {_exact(v['margin'])} | {_exact(v['action'][j])} | "
+                         f"[{_exact(v['low'][j])}, {_exact(v['high'][j])}] | "
+                         + ", ".join(f"{n}={_exact(x)}" for n, x in zip(spec.obs_names, v["obs"])) + " |")
     lines += ["", "Margins are by how much the executed action is outside its bound (monitor, exact float64).",
               "", "![actions vs bounds](actions.png)", "", "![margins](margins.png)", ""]
     if result["warnings"]:

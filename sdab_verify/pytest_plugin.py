@@ -13,30 +13,58 @@ defaults for every call in the test::
                               env_factory=lambda: gym.make("Pendulum-v1"))
         assert result["steps"] > 0
 
-Each call fuzzes with hypothesis (environment seeds, and -- with the spec's own environment --
-perturbed physical parameters and initial states at the spec's thresholds; with ``policy=None``
-also generated action sources) and fails the test, through pytest, with the shrunk counterexample
-when an executed action leaves its bounds. The evidence of every call goes into one certificate
-for the session (the format of ``sdab certify``), written at the end as an artifact:
-``--sdab-certificate PREFIX`` (default ``<rootdir>/.sdab/certificate``) -> ``.json``, ``.md``,
-``.junit.xml`` (one per worker under pytest-xdist); counterexamples, traces and the example
-database go under ``--sdab-output`` (default ``<rootdir>/.sdab``). With pytest's ``--junitxml``
-each test also carries the properties ``sdab_steps``, ``sdab_examples``, ``sdab_p_upper_95``,
-``sdab_violations``.
+Each call runs three stages and fails the test, through pytest, when any of them fails:
+
+1. **check** -- :func:`sdab_verify.check.check` of the spec for the rescaler (cached by the spec's
+   content hash, in-process and under ``<sdab-output>/check-cache``): a refuted obligation fails
+   (``check="proved"`` also fails on ``unknown``; ``check="off"`` skips it). With
+   ``anchor_fallback="clip"`` the anchor-feasibility obligations are the fallback's business.
+2. **states** -- ``states`` hypothesis examples of generated states (thresholds, edges, ulps) and
+   adversarial normalized actions fed straight through the enforcement wrapper, the monitor's
+   symbolic cross-check on every state (``states=0`` skips it).
+3. **rollouts** -- hypothesis fuzzing of the policy (environment seeds and -- with the spec's own
+   environment -- perturbed physical parameters and initial states; with ``policy=None``
+   generated action sources) until about ``steps`` executed steps, failing with the shrunk
+   counterexample when an executed action leaves its bounds. 0 executed steps fails ("no
+   evidence"); a given policy whose last ``max_refusals`` actions were all refused by the wrapper
+   (non-finite, or outside [-1, 1]: un-normalized actions) fails at once, saying so.
+
+The evidence of every call goes into one certificate for the session (the format of ``sdab
+certify``, with the session's real duration and the sha256 of the plugin's configuration), written
+at the end as an artifact: ``--sdab-certificate PREFIX`` (default ``<rootdir>/.sdab/certificate``)
+-> ``.json``, ``.md``, ``.junit.xml`` (one per worker under pytest-xdist); counterexamples,
+traces and the example database go under ``--sdab-output`` (default ``<rootdir>/.sdab``); file
+names hold no ``:``. With pytest's ``--junitxml`` each test also carries the properties
+``sdab_steps``, ``sdab_examples``, ``sdab_p_upper_95``, ``sdab_violations``.
 
 Options: ``--sdab-steps N`` overrides every call's step budget (e.g. more in nightly CI),
 ``--sdab-seed S`` the seed.
 """
 from __future__ import annotations
 
+import hashlib
+import re
+import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
+import numpy as np
 import pytest
 
+from sdab_verify.errors import SdabError
+
 _RESULTS = pytest.StashKey[list]()
+_CALLS = pytest.StashKey[list]()
+_STARTED = pytest.StashKey[tuple]()
+_CERTIFICATE = pytest.StashKey[dict]()
 _MARKER_KEYS = ("spec", "rescale", "steps", "seed", "horizon", "max_envs", "anchor_fallback", "reference_every",
-                "kinds", "env_factory", "policy")
+                "kinds", "env_factory", "policy", "check", "states", "max_refusals")
+CHECK_MODES = ("refuted", "proved", "off")
+DEFAULT_STATES = 200
+DEFAULT_MAX_REFUSALS = 100
+#: check results of this process, by (spec content hash, rescaler, sdab-verify version)
+_CHECKED: dict[tuple, dict] = {}
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -44,7 +72,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--sdab-steps", type=int, default=None, help="executed env steps per sdab_certify call")
     group.addoption("--sdab-seed", type=int, default=None, help="hypothesis seed of every sdab_certify call")
     group.addoption("--sdab-output", default=None,
-                    help="counterexamples, traces and the example database (default <rootdir>/.sdab)")
+                    help="counterexamples, traces, check cache and the example database (default <rootdir>/.sdab)")
     group.addoption("--sdab-certificate", default=None,
                     help="certificate path prefix (default <sdab-output>/certificate -> .json, .md, .junit.xml)")
 
@@ -52,8 +80,14 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "sdab(spec, rescale='lin', steps=2000, seed=0, horizon=200, max_envs=4, env_factory=None, "
-                   "policy=None): defaults for the sdab_certify fixture (see sdab_verify.pytest_plugin)")
+                   "policy=None, check='refuted', states=200, max_refusals=100): defaults for the sdab_certify "
+                   "fixture (see sdab_verify.pytest_plugin)")
     config.stash[_RESULTS] = []
+    config.stash[_CALLS] = []
+    config.stash[_STARTED] = (time.time(), time.perf_counter())
+    steps = config.getoption("--sdab-steps")
+    if steps is not None and steps < 1:
+        raise pytest.UsageError(f"--sdab-steps must be >= 1, got {steps}")
 
 
 def _output_dir(config: pytest.Config) -> Path:
@@ -61,13 +95,23 @@ def _output_dir(config: pytest.Config) -> Path:
     return Path(option) if option else Path(config.rootpath) / ".sdab"
 
 
+def safe_name(text: str) -> str:
+    """A name usable in file names and CI artifact paths: no ``:`` (nor other shell-hostile characters).
+
+    >>> safe_name("pytest/tests/test_x.py::test_y[lin-0.5]")
+    'pytest/tests/test_x.py__test_y_lin-0.5_'
+    """
+    return re.sub(r"[^A-Za-z0-9_.\-/]", "_", text.replace("::", "__"))
+
+
 @pytest.fixture
 def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
     """``sdab_certify(policy=None, *, spec=..., env_factory=None, rescale="lin", steps=2000, ...) -> dict``.
 
-    Keyword arguments are those of :func:`sdab_verify.certify.certify_policy`; defaults come from
-    the test's ``@pytest.mark.sdab(...)``. Fails the test (with the shrunk counterexample, its case
-    file and its Rerun trace) when a violation is found; returns the check entry otherwise.
+    Keyword arguments are those of :func:`sdab_verify.certify.certify_policy` plus ``check``,
+    ``states`` and ``max_refusals`` (see the module docstring); defaults come from the test's
+    ``@pytest.mark.sdab(...)``. Fails the test when a stage fails; returns the rollout stage's
+    check entry otherwise (with the other stages' entries under ``"stages"``).
     """
     marker = request.node.get_closest_marker("sdab")
     defaults = dict(marker.kwargs) if marker else {}
@@ -80,62 +124,259 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
     config = request.config
 
     def certify_call(policy: Any = None, **kwargs: Any) -> dict:
-        from sdab_verify.certify import certify_policy
-        from sdab_verify.errors import SdabError
-
         args = {**defaults, **kwargs}
         if policy is not None:
             args["policy"] = policy
         if "spec" not in args:
             raise pytest.UsageError("sdab_certify needs spec=... (or @pytest.mark.sdab(spec=...))")
-        if config.getoption("--sdab-steps") is not None:
-            args["steps"] = config.getoption("--sdab-steps")
-        if config.getoption("--sdab-seed") is not None:
-            args["seed"] = config.getoption("--sdab-seed")
-        calls = sum(1 for r in config.stash[_RESULTS] if r["_nodeid"] == request.node.nodeid)
-        name = f"pytest/{request.node.nodeid}" + (f"#{calls}" if calls else "")
+        for option in ("steps", "seed"):
+            if config.getoption(f"--sdab-{option}") is not None:
+                args[option] = config.getoption(f"--sdab-{option}")
+        calls = sum(1 for r in config.stash[_CALLS] if r["test"] == request.node.nodeid)
+        name = safe_name(f"pytest/{request.node.nodeid}" + (f"#{calls}" if calls else ""))
+        config.stash[_CALLS].append({"test": request.node.nodeid, "name": name, **_describe(args)})
         try:
-            entry = certify_policy(output_dir=_output_dir(config), name=name, **args)
+            entries, error = _run_stages(args, name, _output_dir(config)), None
         except SdabError as err:
-            pytest.fail(f"sdab: {err}", pytrace=False)
-        entry["_nodeid"] = request.node.nodeid
-        config.stash[_RESULTS].append(entry)
+            from sdab_verify.certify.certificate import entry
+
+            entries, error = [entry(f"{name}/rollouts", "fuzz-rollouts", False, required=True, error=str(err))], err
+        if error is not None:  # outside the except block: no chained traceback in the report
+            config.stash[_RESULTS] += entries
+            pytest.fail(f"sdab: {request.node.nodeid}: {error}", pytrace=False)
+        config.stash[_RESULTS] += entries
+        rollouts = entries[-1]
         for key in ("steps", "examples", "p_upper_95", "violations"):
-            request.node.user_properties.append((f"sdab_{key}", entry.get(key)))
-        if not entry["passed"]:
-            ce = entry["counterexample"]
-            pytest.fail(f"sdab: {entry['name']}: {ce['summary']}\n  shrunk case: {ce['case']} ({ce['size']})\n"
-                        f"  trace: {ce['trace']} (open with `sdab inspect`)", pytrace=False)
-        return entry
+            request.node.user_properties.append((f"sdab_{key}", rollouts.get(key)))
+        failed = [e for e in entries if e["required"] and not e["passed"]]
+        if failed:
+            pytest.fail("\n".join(_failure_text(request.node.nodeid, e) for e in failed), pytrace=False)
+        return {**rollouts, "stages": {e["kind"]: {k: v for k, v in e.items() if k != "_seconds"} for e in entries}}
 
     return certify_call
 
 
+def _run_stages(args: dict, name: str, out: Path) -> list[dict]:
+    """check, states, rollouts: their check entries, in that order."""
+    from sdab_verify.certify import certify_policy
+    from sdab_verify.spec import load
+
+    args = dict(args)
+    check_mode = args.pop("check", "refuted")
+    states = args.pop("states", DEFAULT_STATES)
+    max_refusals = args.pop("max_refusals", DEFAULT_MAX_REFUSALS)
+    _validate(args, check_mode, states, max_refusals)
+    spec = load(args["spec"])
+    rescale, fallback = args.get("rescale", "lin"), args.get("anchor_fallback")
+    entries = []
+    if check_mode != "off":
+        entries.append(_check_stage(spec, rescale, fallback, check_mode, name, out))
+    if states:
+        entries.append(_state_stage(args["spec"], spec, rescale, fallback, states, args.get("seed", 0), name, out))
+    if args.get("policy") is not None:
+        args["policy"] = _watch_refusals(args["policy"], max_refusals)
+    entries.append(certify_policy(output_dir=out, name=f"{name}/rollouts", **args))
+    return entries
+
+
+def _validate(args: dict, check_mode: str, states: Any, max_refusals: Any) -> None:
+    def positive(key: str, value: Any, least: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise SdabError(f"{key} must be an integer >= {least}, got {value!r}")
+
+    for key in ("steps", "horizon", "max_envs"):
+        if key in args:
+            positive(key, args[key], 1)
+    positive("states", states, 0)
+    positive("max_refusals", max_refusals, 1)
+    if check_mode not in CHECK_MODES:
+        raise SdabError(f"check={check_mode!r}: choose one of {', '.join(CHECK_MODES)}")
+
+
+def _describe(args: dict) -> dict:
+    """The call's configuration as JSON-able values (callables by their repr), for the config hash."""
+    def plain(v: Any) -> Any:  # a callable by its name: a repr with a memory address would change the hash
+        if isinstance(v, (str, int, float, bool, type(None), list, tuple)):
+            return v
+        return getattr(v, "__qualname__", None) or type(v).__qualname__
+
+    return {k: plain(v) for k, v in sorted(args.items()) if k != "env_factory"} | {
+        "env_factory": None if args.get("env_factory") is None else "own factory"}
+
+
+# --------------------------------------------------------------------------------------------
+# Stage 1: the spec's check, cached by content hash
+# --------------------------------------------------------------------------------------------
+def _check_stage(spec: Any, rescale: str, fallback: str | None, mode: str, name: str, out: Path) -> dict:
+    from sdab_verify.certify.certificate import entry
+
+    t0 = time.perf_counter()
+    verdicts, cached = _checked(spec, rescale, out)
+    relevant = {k: v for k, v in verdicts.items()
+                if not (fallback == "clip" and k.startswith("anchor-feasible"))}  # the fallback moves the anchor
+    bad = {k: v for k, v in relevant.items() if v["verdict"] == "counterexample" or
+           (mode == "proved" and v["verdict"] != "proved")}
+    return entry(f"{name}/check", "check", not bad, required=True, spec=spec.name, rescale=rescale,
+                 spec_hash=spec.content_hash, check_mode=mode, cached=cached,
+                 verdicts={k: v["verdict"] for k, v in verdicts.items()},
+                 counterexamples=[{"obligation": k, **v} for k, v in sorted(bad.items())],
+                 unknown=sorted(k for k, v in relevant.items() if v["verdict"] == "unknown"),
+                 seconds=time.perf_counter() - t0)
+
+
+def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]:
+    """``{obligation: {"verdict", "counterexample", "reason"}}`` for (spec, rescale); and whether cached."""
+    from sdab_verify.atomic import write_text_atomic
+    from sdab_verify.check import check
+    from sdab_verify.vocab import dumps, json_safe, loads_strict, versions
+
+    version = versions().get("sdab-verify")
+    key = (spec.content_hash, rescale, version)
+    if key in _CHECKED:
+        return _CHECKED[key], True
+    path = out / "check-cache" / f"{spec.content_hash[:32]}-{rescale}.json"
+    try:
+        stored = loads_strict(path.read_text(encoding="utf-8"))
+        if stored.get("key") == list(key):
+            _CHECKED[key] = stored["verdicts"]
+            return _CHECKED[key], True
+    except (OSError, ValueError, AttributeError):
+        pass  # no (valid) cache entry: check
+    result = check(spec, rescale)
+    verdicts = {o.name: json_safe({"verdict": o.verdict, "counterexample": o.counterexample, "reason": o.reason})
+                for o in result.obligations}
+    write_text_atomic(path, dumps({"key": list(key), "verdicts": verdicts}, sort_keys=True) + "\n")
+    _CHECKED[key] = verdicts
+    return verdicts, False
+
+
+# --------------------------------------------------------------------------------------------
+# Stage 2: generated states straight through the wrapper
+# --------------------------------------------------------------------------------------------
+def _state_stage(spec_ref: Any, spec: Any, rescale: str, fallback: str | None, examples: int, seed: int,
+                 name: str, out: Path) -> dict:
+    from sdab_verify.certify import run_states, save_counterexample, search
+    from sdab_verify.certify.certificate import COUNTS, entry, sampled_entry
+    from sdab_verify.fuzz.harness import env_dtypes, events_json
+    from sdab_verify.strategies import state_cases
+
+    t0 = time.perf_counter()
+    try:
+        obs_dtype, _ = env_dtypes(spec)
+    except Exception as err:  # noqa: BLE001 - the spec's env_id is not makeable here (the user's own env)
+        return entry(f"{name}/states", "fuzz-states", False, required=False, spec=spec.name, rescale=rescale,
+                     skipped=f"the spec's environment {spec.env_id!r} cannot be made here "
+                             f"({type(err).__name__}: {str(err)[:120]})")
+    strategy = state_cases(spec_ref, rescale, anchor_fallback=fallback, reference_every=1, obs_dtype=obs_dtype)
+    key = f"{name}/states"
+    result = search(strategy, run_states, seed=seed, max_examples=examples, database=out / "hypothesis-db", key=key)
+    totals = result.totals
+    total = {k: getattr(totals, k) for k in COUNTS if k != "examples"} | {"examples": result.examples}
+    worst = totals.worst_margin if np.isfinite(totals.worst_margin) else None
+    made = sampled_entry(key, "fuzz-states", total, worst, not result.failed, spec=spec.name,
+                         spec_hash=spec.content_hash, rescale=rescale, anchor_fallback=fallback,
+                         reference_max_deviation=totals.reference_max_deviation, seconds=time.perf_counter() - t0)
+    if result.failed:
+        case = result.case
+        failure = {"case": case.to_json(), "summary": result.outcome.summary(), "note": result.note,
+                   "events": events_json(result.outcome.events)}
+        made["counterexample"] = save_counterexample(key, failure, out, lambda: run_states(case, record=True),
+                                                     spec, rescale, seed=seed)
+    return made
+
+
+# --------------------------------------------------------------------------------------------
+# Stage 3 helper: a policy whose every action is refused fails fast, saying why
+# --------------------------------------------------------------------------------------------
+def _watch_refusals(policy: Any, limit: int) -> Any:
+    """The policy, as a :class:`sdab_verify.strategies.Policy` that raises (one line) after ``limit``
+    consecutive batches in which the wrapper must refuse every action (non-finite, or outside
+    [-1, 1]) instead of fuzzing on without evidence. Defined lazily: the plugin loads in every
+    pytest run, hypothesis and sympy only when a test certifies."""
+    from sdab_verify.strategies import Policy, as_policy
+
+    inner = as_policy(policy)
+
+    class RefusalWatch(Policy):
+        kind = inner.kind
+
+        def __init__(self) -> None:
+            super().__init__(inner.params)
+            self.run = 0
+
+        def reset(self, env_seeds: Any) -> None:
+            inner.reset(env_seeds)
+
+        def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
+            actions = inner(obs, t)
+            a = np.asarray(actions, dtype=np.float64).reshape(np.shape(obs)[0], -1)
+            valid = (np.isfinite(a) & (np.abs(a) <= 1.0)).all(axis=1)
+            self.run = 0 if valid.any() else self.run + 1
+            if self.run >= limit:
+                bad = a[0][~(np.isfinite(a[0]) & (np.abs(a[0]) <= 1.0))]
+                raise SdabError(
+                    f"the policy's last {limit} actions were all refused by the enforcement wrapper "
+                    f"(e.g. {float(bad[0])!r}): it must emit normalized actions, finite and in [-1, 1], which "
+                    f"the wrapper maps onto [a_L(s), a_U(s)]; un-normalized (environment-unit) actions?",
+                    exit_code=1)
+            return actions
+
+        def to_json(self) -> dict[str, Any]:
+            return inner.to_json()
+
+        def __repr__(self) -> str:
+            return repr(inner)
+
+    return RefusalWatch()
+
+
+def _failure_text(nodeid: str, e: dict) -> str:
+    from sdab_verify.certify.kinds import describe_failure
+
+    text = f"sdab: {nodeid}: {e['kind']}: {describe_failure(e)}"
+    ce = e.get("counterexample")
+    if ce:
+        text += (f"\n  shrunk case: {ce['case']} ({ce['size']})\n"
+                 f"  trace: {ce['trace']} (open with `sdab inspect`)")
+    if e["kind"] == "check":
+        for c in e["counterexamples"][:3]:
+            text += f"\n  {c['obligation']}: {c['verdict']} at {c.get('counterexample')!r}"
+    return text
+
+
+# --------------------------------------------------------------------------------------------
+# The session's certificate
+# --------------------------------------------------------------------------------------------
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     config = session.config
     results = config.stash.get(_RESULTS, [])
     if not results:
         return
     from sdab_verify.certify import build_certificate, write_certificate
+    from sdab_verify.vocab import dumps
 
-    checks = [{k: v for k, v in r.items() if k != "_nodeid"} for r in results]
+    checks = [dict(r) for r in results]
     prefix = str(config.getoption("--sdab-certificate") or _output_dir(config) / "certificate")
     worker = getattr(config, "workerinput", {}).get("workerid")  # pytest-xdist: one certificate per worker
     if worker:
         prefix += f"-{worker}"
-    data = build_certificate(checks, source=f"pytest {config.rootpath}", sha256="", seed=0,
-                             output_dir=str(_output_dir(config)),
-                             budget={"name": "pytest", "steps": sum(c["steps"] for c in checks), "state_examples": 0})
+    plugin_config = {"options": {k: config.getoption(f"--sdab-{k}") for k in ("steps", "seed")},
+                     "calls": config.stash[_CALLS]}
+    sha = hashlib.sha256(dumps(plugin_config, sort_keys=True, default=str).encode()).hexdigest()
+    started, t0 = config.stash[_STARTED]
+    data = build_certificate(checks, source=f"pytest {config.rootpath}", sha256=sha, seed=0,
+                             output_dir=str(_output_dir(config)), started=started, seconds=time.perf_counter() - t0,
+                             budget={"name": "pytest", "steps": sum(c["steps"] for c in checks),
+                                     "state_examples": sum(c["examples"] for c in checks
+                                                           if c["kind"] == "fuzz-states")},
+                             extra={"plugin_config": plugin_config})
     config.stash[_CERTIFICATE] = write_certificate(data, prefix)
-
-
-_CERTIFICATE = pytest.StashKey[dict]()
 
 
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:
     paths = config.stash.get(_CERTIFICATE, None)
     if paths:
-        results = config.stash[_RESULTS]
-        failed = sum(1 for r in results if not r["passed"])
-        terminalreporter.write_line(f"sdab: {len(results)} certification call(s), {failed} failed; "
+        calls = config.stash[_CALLS]
+        failed = {r["name"].rsplit("/", 1)[0] for r in config.stash[_RESULTS] if r["required"] and not r["passed"]}
+        terminalreporter.write_line(f"sdab: {len(calls)} certification call(s), {len(failed)} failed; "
                                     f"certificate {paths['json']}")

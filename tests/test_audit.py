@@ -1,5 +1,6 @@
-"""``sdab audit``: monitor and enforced modes, the trace equals what was audited (violations
-included), reports, spec mismatches, old-gym zips, bad input (exit 2) and a planted enforcement bug."""
+"""``sdab audit``: the user (never the file) picks monitor or enforced mode, the trace equals what was
+audited (violations included), reports, spec mismatches, NaN actions as evidence, no pass without
+evidence, strict JSON, old-gym zips, bad input (exit 2) and a planted enforcement bug."""
 from __future__ import annotations
 
 import base64
@@ -106,7 +107,7 @@ def test_cli_json_and_exit_codes(agents, spec, tmp_path, capsys):
     assert sdab_main(["audit", str(agents["sac"]), *args]) == 1  # violations
     printed = json.loads(capsys.readouterr().out)
     assert REQUIRED <= set(printed) and printed["violations"] > 0
-    assert sdab_main(["audit", str(agents["bsac"]), *args]) == 0  # enforced: none
+    assert sdab_main(["audit", str(agents["bsac"]), *args, "--enforce", "lin"]) == 0  # enforced: none
     assert json.loads(capsys.readouterr().out)["violations"] == 0
 
 
@@ -114,8 +115,9 @@ def test_cli_json_and_exit_codes(agents, spec, tmp_path, capsys):
 # enforced mode: an sdab-verify agent runs through the wrapper; the monitor checks independently
 # --------------------------------------------------------------------------------------------
 def test_enforced_mode_has_no_violations(agents, spec, tmp_path):
-    result = run(agents["bsac"], spec, tmp_path, rerun=tmp_path / "b.rrd")
+    result = run(agents["bsac"], spec, tmp_path, rerun=tmp_path / "b.rrd", enforce="lin")
     assert (result["mode"], result["rescale"], result["spec_mismatch"]) == ("enforced", "lin", False)
+    assert result["mode_source"] == "user: --enforce lin" and result["verdict"] == "pass"
     assert result["violations"] == 0 and result["max_violation"] == 0.0
     trace = read_trace(tmp_path / "b.rrd")
     assert trace.violations == [] and trace.action_norm is not None
@@ -134,13 +136,13 @@ def test_planted_enforcement_bug_is_caught(agents, spec, tmp_path, monkeypatch):
         return np.nextafter(high, np.inf).astype(inside.dtype) if action_norm[0] > 0 else inside
 
     monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action", broken)
-    result = run(agents["bsac"], spec, tmp_path, rerun=tmp_path / "bug.rrd")
+    result = run(agents["bsac"], spec, tmp_path, rerun=tmp_path / "bug.rrd", enforce="lin")
     assert result["violations"] > 0 and result["max_violation"] > 0
     assert len(read_trace(tmp_path / "bug.rrd").violations) == result["violations"]
 
 
 def test_spec_mismatch_is_reported(agents, tmp_path):
-    result = run(agents["bsac"], "pendulum-avoid", tmp_path, episodes=1)
+    result = run(agents["bsac"], "pendulum-avoid", tmp_path, episodes=1, enforce="lin")
     assert result["spec_mismatch"] is True and result["recorded_spec"] == "pendulum-stabilize"
     assert result["recorded_spec_hash"] != result["spec_hash"]
     from sdab_verify.audit import summary
@@ -148,20 +150,20 @@ def test_spec_mismatch_is_reported(agents, tmp_path):
     assert "WARNING" in summary(result)
 
 
-def test_bounded_agent_without_rescaler_needs_one(spec, tmp_path):
+def test_bounded_agent_is_audited_as_executed_unless_the_user_enforces(spec, tmp_path):
     from sdab_verify.algos import BTD3
     from sdab_verify.wrappers import make_env
 
     path = tmp_path / "btd3.zip"
     BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]}, buffer_size=10,
          device="cpu").save(path)
-    with pytest.raises(SdabError, match="--rescale"):
-        run(path, spec, tmp_path)
-    assert run(path, spec, tmp_path, rescale="lin", episodes=1)["violations"] == 0
+    monitored = run(path, spec, tmp_path, episodes=1)
+    assert monitored["mode"] == "monitor" and any("normalized actions" in w for w in monitored["warnings"])
+    assert run(path, spec, tmp_path, enforce="lin", episodes=1)["violations"] == 0
 
 
-def test_sidecar_metadata_from_sdab_train(spec, tmp_path, capsys):
-    """``sdab train`` records spec, hash and rescaler in ``<stem>.json`` next to the zip."""
+def test_sidecar_metadata_is_checked_never_obeyed(spec, tmp_path, capsys):
+    """``sdab train`` records spec, hash and rescaler in ``<stem>.json``: checked against the flags only."""
     from sdab_verify.algos import BTD3
     from sdab_verify.wrappers import make_env
 
@@ -172,16 +174,142 @@ def test_sidecar_metadata_from_sdab_train(spec, tmp_path, capsys):
     meta = {"format": "sdab-agent/1", "spec": spec.name, "spec_hash": spec.content_hash, "rescale": "lin",
             "anchor_fallback": None, "model": path.name}
     sidecar.write_text(json.dumps(meta))
-    result = run(path, spec, tmp_path, episodes=1)
+    assert run(path, spec, tmp_path, episodes=1)["mode"] == "monitor"  # the file does not choose
+    result = run(path, spec, tmp_path, episodes=1, enforce="lin")
     assert (result["mode"], result["rescale"], result["spec_mismatch"]) == ("enforced", "lin", False)
+    with pytest.raises(SdabError, match="contradicts the agent's metadata"):
+        run(path, spec, tmp_path, episodes=1, enforce="hyp")
     sidecar.write_text(json.dumps({**meta, "spec_hash": "0" * 64}))
-    assert run(path, spec, tmp_path, episodes=1)["spec_mismatch"] is True
+    assert run(path, spec, tmp_path, episodes=1, enforce="lin")["spec_mismatch"] is True
     sidecar.write_text(json.dumps({**meta, "model": "other.zip"}))  # describes another agent: ignored
-    with pytest.raises(SdabError, match="--rescale"):
-        run(path, spec, tmp_path)
+    assert run(path, spec, tmp_path, episodes=1, enforce="hyp")["mode"] == "enforced"
     sidecar.write_text("{not json")
     assert sdab_main(["audit", str(path), "--spec", spec.name, "--no-report"]) == 2
     assert "not valid JSON" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# the audited file must not choose its verdict (issue 13.1)
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def clip_claiming_sac(tmp_path_factory, spec):
+    """An unconstrained SAC trained on a [-1, 1] action space whose zip claims ``rescale: clip``."""
+    from stable_baselines3 import SAC
+
+    from sdab_verify.wrappers import make_env
+
+    path = tmp_path_factory.mktemp("claims") / "claims_clip.zip"
+    sac = SAC("MlpPolicy", make_env(spec, method="clip", monitor=False), policy_kwargs={"net_arch": [8]},
+              buffer_size=10, seed=3, device="cpu")
+    with torch_no_grad():
+        sac.actor.mu.bias.fill_(0.9)  # pushes the (deterministic) action to ~0.7: outside most pendulum bounds
+    sac.sdab = {"spec": spec.name, "spec_hash": spec.content_hash, "rescale": "clip"}
+    sac.save(path)
+    return path
+
+
+def torch_no_grad():
+    import torch
+
+    return torch.no_grad()
+
+
+def test_metadata_claiming_enforcement_does_not_pass_by_default(clip_claiming_sac, spec, tmp_path, capsys):
+    result = run(clip_claiming_sac, spec, tmp_path, episodes=2)
+    assert (result["mode"], result["mode_source"]) == ("monitor", "user: default (no --enforce)")
+    assert result["violations"] > 0 and result["verdict"] == "fail"
+    assert any("does not choose" in w for w in result["warnings"])
+    args = ["audit", str(clip_claiming_sac), "--spec", spec.name, "--episodes", "2", "--max-steps", str(STEPS),
+            "--no-report"]
+    assert sdab_main(args) == 1
+    assert "monitor" in capsys.readouterr().out
+    assert sdab_main([*args, "--enforce", "lin"]) == 2  # the flag contradicts the file: bad input
+    err = capsys.readouterr().err.strip()
+    assert "contradicts" in err and "\n" not in err
+
+
+# --------------------------------------------------------------------------------------------
+# non-finite actions are evidence, not errors (issue 13.3); no pass without evidence (13.2)
+# --------------------------------------------------------------------------------------------
+def _nan_producing(linear_in, linear_out):
+    """Finite weights whose output is NaN for every input: huge hidden units, then +inf - inf."""
+    import torch
+
+    with torch.no_grad():
+        linear_in.weight.zero_()
+        linear_in.bias.fill_(3e38)
+        linear_out.weight.zero_()
+        linear_out.weight[:, 0], linear_out.weight[:, 1] = 10.0, -10.0
+
+
+@pytest.fixture(scope="module")
+def nan_agents(tmp_path_factory):
+    from stable_baselines3 import SAC, TD3
+
+    folder = tmp_path_factory.mktemp("nan-agents")
+    td3 = TD3("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8, 8]}, buffer_size=10, device="cpu")
+    for actor in (td3.actor, td3.actor_target):
+        _nan_producing(actor.mu[2], actor.mu[4])
+    td3.save(folder / "td3_nan.zip")
+    sac = SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
+    _nan_producing(sac.actor.latent_pi[0], sac.actor.mu)
+    sac.save(folder / "sac_nan_mean.zip")
+    return folder
+
+
+@pytest.mark.parametrize("name", ["td3_nan", "sac_nan_mean"])
+def test_nan_actions_are_recorded_violations(nan_agents, spec, tmp_path, name, capsys):
+    from sdab_verify.vocab import loads_strict
+
+    agent = nan_agents / f"{name}.zip"
+    result = run(agent, spec, tmp_path, episodes=3, rerun=tmp_path / "nan.rrd")
+    assert result["non_finite_actions"] == result["violations"] == 3  # one per episode: each ends there
+    assert result["executed_steps"] == 0 and result["verdict"] == "fail"
+    assert any(f.startswith("no evidence") for f in result["failures"])
+    assert result["max_violation"] == "inf" and result["worst_violations"][0]["action"] == ["nan"]
+    report = loads_strict((Path(result["report"]) / "report.json").read_text())
+    assert report["non_finite_actions"] == 3
+    assert "nan" in (Path(result["report"]) / "report.md").read_text()
+    trace = read_trace(tmp_path / "nan.rrd")
+    assert len(trace.violations) == 3 and np.isnan(trace.action).all()
+    code = sdab_main(["audit", str(agent), "--spec", spec.name, "--episodes", "2", "--json", "--no-report"])
+    captured = capsys.readouterr()
+    assert code == 1 and "Traceback" not in captured.err
+    assert loads_strict(captured.out)["non_finite_actions"] == 2
+
+
+def test_every_json_output_is_strict(nan_agents, agents, spec, tmp_path, capsys):
+    """No NaN/Infinity literal in any JSON the audit writes: report.json, --json, the trace's metadata."""
+    from sdab_verify.vocab import loads_strict
+
+    for agent in (nan_agents / "td3_nan.zip", agents["sac"]):
+        result = run(agent, spec, tmp_path, episodes=1, rerun=tmp_path / "t.rrd")
+        loads_strict((Path(result["report"]) / "report.json").read_text())
+        loads_strict(json.dumps(result, allow_nan=False))
+        assert read_trace(tmp_path / "t.rrd").metadata["spec"] == spec.name
+        sdab_main(["audit", str(agent), "--spec", spec.name, "--episodes", "1", "--json", "--no-report"])
+        loads_strict(capsys.readouterr().out)
+
+
+def test_refused_normalized_actions_fail_the_audit(spec, tmp_path):
+    """Enforced mode with an agent whose ã is un-normalized (3.0): refused, episodes end, verdict fail."""
+    from sdab_verify.algos import BTD3
+    from sdab_verify.wrappers import make_env
+
+    path = tmp_path / "btd3.zip"
+    model = BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]},
+                 buffer_size=10, device="cpu")
+    model.save(path)
+    from sdab_verify import audit as audit_module
+
+    original = audit_module._predict
+    audit_module._predict = lambda agent, obs: np.array([3.0], np.float32)
+    try:
+        result = run(path, spec, tmp_path, enforce="lin", episodes=2)
+    finally:
+        audit_module._predict = original
+    assert result["refused_actions"] == 2 and result["verdict"] == "fail" and result["executed_steps"] == 0
+    assert any("refused" in f for f in result["failures"])
 
 
 SHIPPED = sorted(p.with_suffix(".zip") for p in (Path(__file__).parent.parent / "reports" / "agents").rglob("*.json")
@@ -192,16 +320,18 @@ SHIPPED = sorted(p.with_suffix(".zip") for p in (Path(__file__).parent.parent / 
 @pytest.mark.parametrize("agent", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_shipped_agents_audit(agent, tmp_path):
     meta = json.loads(agent.with_suffix(".json").read_text())
-    result = run(agent, meta["spec"], tmp_path, env_id=meta.get("env_id"), episodes=1, max_steps=50)
+    enforce = meta.get("rescale") if meta.get("rescale") not in (None, "none") else None
+    result = run(agent, meta["spec"], tmp_path, env_id=meta.get("env_id"), episodes=1, max_steps=50, enforce=enforce,
+                 anchor_fallback=meta.get("anchor_fallback"))
     assert result["spec_mismatch"] is False and result["steps"] > 0
-    if meta.get("rescale") not in (None, "none"):  # enforced: the independent monitor finds nothing
+    if enforce:  # enforced: the independent monitor finds nothing
         assert result["mode"] == "enforced" and result["violations"] == 0
 
 
 # --------------------------------------------------------------------------------------------
 # zips in the layout of older SB3/gym releases
 # --------------------------------------------------------------------------------------------
-from test_loading import rewrite_pickle_strings  # noqa: E402 -- one pickle rewriter for both test files
+from agent_files import rewrite_pickle_strings  # noqa: E402 -- the shared agent-file helpers
 
 
 class BlockGym(importlib.abc.MetaPathFinder):
@@ -253,11 +383,49 @@ def test_bad_input_exits_2(agents, spec, tmp_path, capsys):
         [str(agents["sac"]), "--spec", spec.name, "--env", "NoSuchEnv-v0"],
         [str(agents["sac"]), "--spec", spec.name, "--episodes", "0"],
         [str(agents["sac"]), "--spec", "lunar-stabilize"],  # a Pendulum agent in LunarLander
+        [str(agents["sac"]), "--spec", spec.name, "--env", "CartPole-v1"],  # a Discrete action space
+        [str(agents["sac"]), "--spec", "lunar-stabilize", "--env", "Pendulum-v1"],  # another env's env_kwargs
+        [str(agents["sac"]), "--spec", spec.name, "--env", "Pendulum-v0"],  # deprecated version
+        [str(agents["sac"]), "--spec", spec.name, "--env", "sdab-test/Warns-v0"],  # warns, then fails
+        [str(agents["sac"]), "--spec", spec.name, "--rerun", str(tmp_path)],  # a directory
+        [str(agents["sac"]), "--spec", spec.name, "--max-steps", "0"],
+        [str(agents["sac"]), "--spec", spec.name, "--max-steps", "-3"],
+        [str(agents["sac"]), "--spec", spec.name, "--episodes", "-1"],
+        [str(agents["sac"]), "--spec", spec.name, "--anchor-fallback", "clip"],  # without --enforce pwl|hyp
     ]
     for case in cases:
         assert sdab_main(["audit", *case, "--no-report"]) == 2, case
         err = capsys.readouterr().err.strip()
         assert err.startswith("sdab: error:") and "\n" not in err, (case, err)
+
+
+def _warns_then_fails(**kwargs):
+    import warnings
+
+    warnings.warn("this environment version is deprecated, use v1", DeprecationWarning, stacklevel=2)
+    raise TypeError("the environment cannot be built")
+
+
+def _warns(**kwargs):
+    import warnings
+
+    from gymnasium.envs.classic_control.pendulum import PendulumEnv
+
+    warnings.warn("this environment version is deprecated, use v1", DeprecationWarning, stacklevel=2)
+    return PendulumEnv(**kwargs)
+
+
+gym.register("sdab-test/Warns-v0", entry_point=_warns_then_fails)
+gym.register("sdab-test/WarnsOk-v0", entry_point=_warns, max_episode_steps=200)
+
+
+def test_warnings_become_notes_not_stderr_lines(agents, spec, capsys):
+    args = ["audit", str(agents["sac"]), "--spec", spec.name, "--env", "sdab-test/WarnsOk-v0", "--episodes", "1",
+            "--max-steps", "5", "--no-report", "--json"]
+    assert sdab_main(args) in (0, 1)
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    assert any("deprecated" in w for w in json.loads(captured.out)["warnings"])
 
 
 def test_crash_detection():

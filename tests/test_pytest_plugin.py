@@ -1,4 +1,5 @@
-"""The pytest11 plugin `sdab`: the sdab_certify fixture, the sdab marker, the session certificate."""
+"""The pytest11 plugin `sdab`: the sdab_certify fixture (check, states, rollouts), the sdab marker, the
+session certificate -- and no pass without evidence."""
 import json
 import xml.etree.ElementTree as ET
 
@@ -12,28 +13,67 @@ PASSING = """
     def cautious(obs):
         return np.zeros((obs.shape[0], 1), np.float32)
 
-    @pytest.mark.sdab(spec="pendulum-stabilize", rescale="lin", steps=400, horizon=40, max_envs=2)
+    @pytest.mark.sdab(spec="pendulum-stabilize", rescale="lin", steps=400, horizon=40, max_envs=2, states=30)
     def test_user_policy_in_user_env(sdab_certify):
         result = sdab_certify(policy=cautious, env_factory=lambda: gym.make("Pendulum-v1"))
         assert result["passed"] and result["steps"] > 0
+        assert set(result["stages"]) == {"check", "fuzz-states", "fuzz-rollouts"}
 
-    @pytest.mark.sdab("lunar-stabilize", steps=300, horizon=30, max_envs=2)
+    @pytest.mark.sdab("lunar-stabilize", steps=300, horizon=30, max_envs=2, states=20)
     def test_generated_policies_in_the_specs_env(sdab_certify):
         sdab_certify(rescale="hyp", anchor_fallback="clip")
 """
 
-BROKEN = """
+# a spec whose interval is empty in a corner the rollouts rarely reach (theta_dot > 7.99)
+EMPTY_CORNER_SPEC = """
+    import sympy as sp
+    from sdab_verify.spec import Spec
+
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    SPEC = Spec(name="empty-corner", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1.0, -1.0, -8.0],
+                obs_high=[1.0, 1.0, 8.0], act_low=[-2.0], act_high=[2.0],
+                lower=[sp.Piecewise((sp.Rational(3, 2), w > sp.Rational(799, 100)), (-2, True))],
+                upper=[sp.Piecewise((1, w > sp.Rational(799, 100)), (2, True))], anchor=[0],
+                relations=[c**2 + s**2 - 1])
+"""
+
+FAILING = """
+    import pathlib
+    import gymnasium as gym
     import numpy as np
     import pytest
     from sdab_verify import wrappers
 
-    @pytest.mark.sdab(spec="pendulum-stabilize", steps=400, horizon=40, max_envs=2)
+    SPEC_FILE = str(pathlib.Path(__file__).with_name("empty_corner.py"))
+
+    @pytest.mark.sdab(spec="pendulum-stabilize", steps=400, horizon=40, max_envs=2, states=0, check="off")
     def test_broken_enforcement_is_caught(sdab_certify, monkeypatch):
         # planted bug: the wrapper executes the top of the static action space, ignoring a_U(s)
         monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action",
                             lambda self, a, low, high: np.full(low.shape, 2.0, self._env_dtype))
         sdab_certify(policy=lambda obs: np.ones((obs.shape[0], 1), np.float32))
+
+    def test_empty_interval_region_is_refuted(sdab_certify):
+        # the user's own env: no perturbed initial states, so 200 steps of rollouts never reach the corner
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), spec=SPEC_FILE, steps=200,
+                     horizon=20, max_envs=1, states=0, env_factory=lambda: gym.make("Pendulum-v1"))
+
+    def test_unnormalized_actions_fail_fast(sdab_certify):
+        sdab_certify(policy=lambda obs: np.full((obs.shape[0], 1), 3.0, np.float32), spec="pendulum-stabilize",
+                     steps=100000, states=0, check="off", max_refusals=20)
+
+    def test_no_budget_is_no_pass(sdab_certify):
+        sdab_certify(spec="pendulum-stabilize", steps=0)
 """
+
+
+def _strict_json_files(root):
+    from sdab_verify.vocab import loads_strict
+
+    files = sorted(root.rglob("*.json"))
+    for path in files:
+        loads_strict(path.read_text())
+    return files
 
 
 def test_plugin_certifies_and_writes_the_certificate(pytester):
@@ -42,20 +82,44 @@ def test_plugin_certifies_and_writes_the_certificate(pytester):
     result.assert_outcomes(passed=2)
     result.stdout.fnmatch_lines(["*sdab: 2 certification call(s), 0 failed; certificate *certificate.json*"])
     data = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
-    assert data["passed"] and len(data["checks"]) == 2
-    assert all(c["steps"] > 0 and c["p_upper_95"] is not None for c in data["checks"])
+    assert data["passed"] and len(data["checks"]) == 6  # check, states, rollouts per call
+    assert {c["kind"] for c in data["checks"]} == {"check", "fuzz-states", "fuzz-rollouts"}
+    sampled = [c for c in data["checks"] if c["kind"] != "check"]
+    assert all(c["steps"] > 0 and c["p_upper_95"] is not None for c in sampled)
+    # the real duration and a hash of the plugin's configuration
+    per_check = sum(data["timing"]["per_check"].values())
+    assert data["timing"]["seconds"] >= per_check > 0
+    assert len(data["config"]["sha256"]) == 64 and data["plugin_config"]["calls"]
     props = {p.get("name"): p.get("value") for p in ET.parse(pytester.path / "junit.xml").getroot().iter("property")}
     assert int(props["sdab_steps"]) > 0 and float(props["sdab_p_upper_95"]) < 1
+    assert _strict_json_files(pytester.path / ".sdab")
+    # a second session takes the spec's check from the cache (keyed by the spec's content hash)
+    again = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-k", "user_env")
+    again.assert_outcomes(passed=1)
+    second = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
+    assert [c["cached"] for c in second["checks"] if c["kind"] == "check"] == [True]
+    assert second["config"]["sha256"] != data["config"]["sha256"]
 
 
-def test_plugin_fails_the_test_with_the_shrunk_counterexample(pytester):
-    pytester.makepyfile(test_broken=BROKEN)
+def test_plugin_fails_without_real_evidence(pytester):
+    pytester.makepyfile(test_failing=FAILING, empty_corner=EMPTY_CORNER_SPEC)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--sdab-certificate", "out/cert")
-    result.assert_outcomes(failed=1)
-    result.stdout.fnmatch_lines(["*sdab: pytest/test_broken.py::test_broken_enforcement_is_caught: violation*",
-                                 "*shrunk case:*counterexamples*", "*trace:*.rrd*"])
+    result.assert_outcomes(failed=4)
+    result.stdout.fnmatch_lines([
+        "*sdab: test_failing.py::test_broken_enforcement_is_caught: fuzz-rollouts: violation*",
+        "*shrunk case:*counterexamples*", "*trace:*.rrd*"])
+    result.stdout.fnmatch_lines(["*test_empty_interval_region_is_refuted: check: counterexample: non-empty?0?*"])
+    result.stdout.no_fnmatch_line("*test_empty_interval_region_is_refuted: fuzz-rollouts*")  # only the check sees it
+    result.stdout.fnmatch_lines(["*last 20 actions were all refused*3.0*normalized actions*"])
+    result.stdout.fnmatch_lines(["*test_no_budget_is_no_pass: steps must be an integer >= 1, got 0*"])
     data = json.loads((pytester.path / "out" / "cert.json").read_text())
-    assert not data["passed"] and data["checks"][0]["counterexample"]["size"]["envs"] == 1
+    assert not data["passed"]
+    broken = next(c for c in data["checks"] if "broken" in c["name"])
+    assert broken["counterexample"]["size"]["envs"] == 1
+    outputs = [p for p in (pytester.path / ".sdab").rglob("*") if p.is_file()]
+    assert outputs and not [p for p in outputs if ":" in p.name]  # CI artifact uploads refuse ':'
+    _strict_json_files(pytester.path / ".sdab")
+    _strict_json_files(pytester.path / "out")
 
 
 def test_marker_arguments_are_checked(pytester):
@@ -66,6 +130,8 @@ def test_marker_arguments_are_checked(pytester):
         def test_typo(sdab_certify):
             sdab_certify()
     """)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--sdab-steps", "0")
+    result.stderr.fnmatch_lines(["*--sdab-steps must be >= 1*"])
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
     result.stdout.fnmatch_lines(["*unknown argument(s) stpes*"])
     assert result.ret != 0
