@@ -81,17 +81,6 @@ def test_corpus_is_refused_by_the_cli_in_one_line(corpus, tmp_path, monkeypatch,
     assert list(markers.iterdir()) == [], "a payload ran"
 
 
-def test_corpus_is_refused_by_the_api_with_and_without_env(corpus):
-    files, markers = corpus
-    env = gym.make("Pendulum-v1")
-    for label, path in files.items():
-        for given in (None, env):
-            with pytest.raises(AgentFileError) as info:
-                load_agent(path, given)
-            assert "\n" not in str(info.value) and info.value.exit_code == 2, label
-    assert list(markers.iterdir()) == []
-
-
 def test_hostile_vecnormalize_through_the_cli(base, tmp_path, monkeypatch, capsys):
     markers = tmp_path / "markers"
     monkeypatch.chdir(tmp_path)
@@ -117,15 +106,16 @@ RSS_CHILD = textwrap.dedent("""
             try:
                 load_agent(path, given)
                 out["files"][label] = "loaded"
-            except AgentFileError:
-                pass
+            except AgentFileError as err:  # anything else ends the child with a traceback: the test fails
+                assert "\n" not in str(err) and err.exit_code == 2, (label, str(err))
         out["files"][label] = peak()
     print(json.dumps(out))
 """)
 
 
-def test_peak_rss_of_loading_the_corpus_is_bounded(corpus):
-    """One child loads every file (with and without env); its peak RSS covers all of them."""
+def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus):
+    """One child loads every file with and without env: each is refused (AgentFileError, one line,
+    exit code 2; any other exception fails the child), and its peak RSS covers all of them."""
     files, markers = corpus
     limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
     child = subprocess.run(
