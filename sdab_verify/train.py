@@ -480,21 +480,10 @@ def train(env_id: str, spec: Any, algo: str, rescale: str, steps: int | None, se
 # --------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------
-class _DefaultsShown(argparse.HelpFormatter):
-    """Appends ``(default: X)`` to an option's help where X says something (not None/False/[])."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        if "default" in text or any(action.default is v for v in (None, False, argparse.SUPPRESS)) or action.default == []:
-            return text
-        return f"{text} (default: %(default)s)"
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``sdab train [ENV] --env ENV --spec SPEC --algo ALGO [--steps N] ...`` (defaults in ``--help``)."""
+    """``sdab train [ENV] --env ENV --spec SPEC --algo ALGO [--steps N] ...`` (the CLI's formatter shows defaults)."""
     from sdab_verify.algos import PROFILE_NAMES
 
-    parser.formatter_class = _DefaultsShown
     parser.add_argument("env_positional", nargs="?", default=None, metavar="ENV",
                         help="gymnasium id (the same as --env; kept for older command lines)")
     parser.add_argument("--env", default=None,

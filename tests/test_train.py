@@ -256,3 +256,87 @@ def test_one_run_one_process(tmp_path, monkeypatch):
     assert first.run()["steps"] == 100
     progress = json.loads(next((tmp_path / "runs").glob("s-*/progress.json")).read_text())
     assert progress["state"] == "finished" and progress["timesteps"] == 100 == progress["total"]
+
+
+# --------------------------------------------------------------------------------------------
+# issue 17.1: bounded training from plain SB3 and rl-zoo3
+# --------------------------------------------------------------------------------------------
+def test_registered_bounded_env_trains_with_plain_sb3(tmp_path, monkeypatch):
+    """``gym.make("sdab/Bounded-v0", env_id=..., spec=..., rescale=...)``: a plain SB3 script, monitored."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import SAC
+
+    import sdab_verify.envs  # noqa: F401 -- registers sdab/Bounded-v0
+
+    monkeypatch.chdir(tmp_path)
+    env = gym.make("sdab/Bounded-v0", env_id="Pendulum-v1", spec="pendulum-stabilize", rescale="lin")
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    assert env.unwrapped.inner.unwrapped.spec.id == "Pendulum-v1"  # the inner env keeps its identity
+    SAC("MlpPolicy", env, learning_starts=50, batch_size=16, policy_kwargs={"net_arch": [16]}, seed=0).learn(150)
+    stats = env.unwrapped.monitor_stats()
+    assert stats.steps == 150 and stats.violations == 0
+    # the same stack without enforcement: an unconstrained agent, counted
+    raw = gym.make("sdab/Bounded-v0", spec="pendulum-stabilize", rescale="none")
+    raw.reset(seed=0)
+    for _ in range(50):
+        raw.step(np.array([2.0], np.float32))
+    assert raw.unwrapped.monitor_stats().violations > 0
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"env_id": "LunarLander-v3", "spec": "pendulum-stabilize"}, "is for Pendulum-v1, not LunarLander-v3"),
+    ({"spec": "pendulum-stabilize", "rescale": "sigmoid"}, "unknown rescale"),
+    ({"spec": "no-such-spec"}, "no-such-spec"),
+])
+def test_bounded_env_refuses_what_does_not_fit(kwargs, message):
+    import gymnasium as gym
+
+    import sdab_verify.envs  # noqa: F401
+
+    with pytest.raises(SdabError, match=message):
+        gym.make("sdab/Bounded-v0", **kwargs)
+
+
+def test_rl_zoo_env_wrapper_refuses_another_env():
+    import gymnasium as gym
+
+    from sdab_verify.envs.bounded import bounded_wrapper
+
+    with pytest.raises(SdabError, match="is for Pendulum-v1, not MountainCarContinuous-v0"):
+        bounded_wrapper(gym.make("MountainCarContinuous-v0"), "pendulum-stabilize")
+
+
+ZOO_WRAPPER_FILE = """
+Pendulum-v1:
+  n_timesteps: 300
+  policy: 'MlpPolicy'
+  learning_starts: 100
+  batch_size: 32
+  policy_kwargs: "dict(net_arch=[16])"
+  env_wrapper:
+    - sdab_verify.envs.bounded.bounded_wrapper:
+        spec: pendulum-stabilize
+        rescale: hyp
+        anchor_fallback: clip
+"""
+
+
+@pytest.mark.slow
+def test_rl_zoo_trains_a_bounded_agent(tmp_path):
+    """rl-zoo3's own ``train`` (bsac registered) with sdab's env_wrapper; the agent audits clean, enforced."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("rl_zoo3")
+    from sdab_verify.audit import audit
+
+    (tmp_path / "bsac.yml").write_text(ZOO_WRAPPER_FILE)
+    proc = subprocess.run([sys.executable, "-m", "sdab_verify.algos", "train", "--algo", "bsac", "--env",
+                           "Pendulum-v1", "-conf", "bsac.yml", "-f", "logs", "--seed", "0", "--eval-freq", "-1",
+                           "--device", "cpu", "--vec-env", "dummy"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    (model,) = (tmp_path / "logs" / "bsac").glob("Pendulum-v1_*/Pendulum-v1.zip")
+    result = audit(model, "pendulum-stabilize", enforce="hyp", anchor_fallback="clip", episodes=1, report_dir=None)
+    assert result["verdict"] == "pass" and result["steps"] == 200 and result["violations"] == 0
