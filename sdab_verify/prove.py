@@ -8,6 +8,7 @@ correction where it fails; 1 otherwise.
 
 sympy and z3 are imported inside :func:`prove`, so importing this module (``sdab --help``) is cheap.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,14 +55,19 @@ class ProveResult:
         return [(r.id, r.rescaler, r.method) for r in self.rows if r.required and r.verdict != PROVED]
 
     def as_json(self) -> dict[str, Any]:
-        return {"obligations": [r.as_json() for r in self.rows],
-                "paper_audit": [a.as_json() for a in self.audit],
-                "seconds": round(self.seconds, 3), "ok": self.ok, "exit_code": self.exit_code,
-                "disagreements": [{"id": i, "rescaler": r} for i, r in self.disagreements]}
+        return {
+            "obligations": [r.as_json() for r in self.rows],
+            "paper_audit": [a.as_json() for a in self.audit],
+            "seconds": round(self.seconds, 3),
+            "ok": self.ok,
+            "exit_code": self.exit_code,
+            "disagreements": [{"id": i, "rescaler": r} for i, r in self.disagreements],
+        }
 
 
-def prove(report: str | os.PathLike | None = DEFAULT_REPORT, groups: tuple[str, ...] = GROUPS,
-          audit: bool = True) -> ProveResult:
+def prove(
+    report: str | os.PathLike | None = DEFAULT_REPORT, groups: tuple[str, ...] = GROUPS, audit: bool = True
+) -> ProveResult:
     """Decide every obligation of ``groups`` (and the paper audit); write the report.
 
     :param report: Markdown report path (written atomically), or None for no report.
@@ -94,8 +100,7 @@ def _run_audit() -> list:
     for item in audit.items():
         start = time.perf_counter()
         printed = {m: _decide(fn) for m, fn in item.printed_deciders.items()}
-        corrected = ({m: _decide(fn) for m, fn in item.corrected_deciders.items()}
-                     if item.corrected_deciders else None)
+        corrected = {m: _decide(fn) for m, fn in item.corrected_deciders.items()} if item.corrected_deciders else None
         results.append(audit.AuditResult(item, printed, corrected, time.perf_counter() - start))
     return results
 
@@ -153,20 +158,25 @@ def render_markdown(result: ProveResult) -> str:
     both = {(r.id, r.rescaler) for r in result.rows if r.method == "z3"}
     verdict = "PASS (exit 0)" if result.ok else "FAIL (exit 1)"
     lines = [
-        "# `sdab prove`: machine-checked rescaler proofs and paper audit", "",
+        "# `sdab prove`: machine-checked rescaler proofs and paper audit",
+        "",
         f"**{verdict}** -- {proved}/{n_required} required (obligation, method) rows proved; "
         f"sympy and z3 both decided {len(both)} obligations and disagree on {len(result.disagreements)}; "
         f"{sum(a.ok for a in result.audit)}/{len(result.audit)} audited formulas decided alike by both "
-        f"provers, every failing one with a proved correction.", "",
+        f"provers, every failing one with a proved correction.",
+        "",
         f"Measured: the whole suite took **{result.seconds:.1f} s** wall time in this run "
         f"(`sdab prove`, {os.cpu_count()} CPU cores visible, single-threaded). Regenerate with "
-        "`sdab prove` (`--json` for the machine-readable form).", "",
-        "## What is proved, and how", "",
+        "`sdab prove` (`--json` for the machine-readable form).",
+        "",
+        "## What is proved, and how",
+        "",
         "σ_lin, σ_pwl, σ_hyp over symbolic ρ = (x_L, x_0, x_U, y_L, y_0, y_U) with x_L < x_0 < x_U and "
         "y_L < y_0 < y_U (σ_lin: x_L < x_U, y_L < y_U). The expressions are built by *calling* "
         "`sdab_verify.rescale`'s formula functions (`lin_formula`, `pwl_branch`, `hyp_terms`) and its "
         "core `_sigma` -- on sympy symbols for the sympy decider and on z3 reals for the z3 decider, "
-        "independently -- so an edit to the code that breaks a property fails the obligation.", "",
+        "independently -- so an edit to the code that breaks a property fails the obligation.",
+        "",
         "* **sympy**: an identity holds iff the numerator of lhs - rhs expands to the zero polynomial, "
         "with every denominator certified non-zero; a sign claim holds iff, after substituting positive "
         "gaps (x_0 = x_L + d_1, x_U = x_0 + d_2, y_0 = y_L + e_1, y_U = y_0 + e_2; interval points "
@@ -176,14 +186,20 @@ def render_markdown(result: ProveResult) -> str:
         "the claim holds and is well-defined regardless of how z3 interprets x/0.",
         "* **numeric** (C2 only): the float entry points on exact dyadic inputs against the proved σ "
         "in exact rational arithmetic -- a sampled link to what runs, not a proof.",
-        "* A failed verdict carries a witness (exact rational point or z3 model).", "",
-        "## Obligations × rescaler", "", *_matrix(result.rows), "",
+        "* A failed verdict carries a witness (exact rational point or z3 model).",
+        "",
+        "## Obligations × rescaler",
+        "",
+        *_matrix(result.rows),
+        "",
         "| id | rescaler | statement | method | verdict | seconds | detail |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in result.rows:
-        lines.append(f"| {r.id} | {r.rescaler} | {_cell(r.statement)} | {r.method} | {_mark(r.verdict)} "
-                     f"| {r.seconds:.3f} | {_cell(r.detail)} |")
+        lines.append(
+            f"| {r.id} | {r.rescaler} | {_cell(r.statement)} | {r.method} | {_mark(r.verdict)} "
+            f"| {r.seconds:.3f} | {_cell(r.detail)} |"
+        )
     lines += _audit_section(result.audit) + _limits()
     return "\n".join(lines) + "\n"
 
@@ -191,46 +207,63 @@ def render_markdown(result: ProveResult) -> str:
 def _audit_section(audit: list) -> list[str]:
     if not audit:
         return []
-    lines = ["", "## Paper audit (§3.2 and Appendix A, as printed in `shared/paper.md`)", "",
-             "Notation of Appendix A: ã → x, a → y. \"holds\" = both provers prove it; \"fails\" = both "
-             "refute it with a witness.", "",
-             "| formula | where | as printed | verdict | corrected | criterion | sympy / z3 | witness |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        "## Paper audit (§3.2 and Appendix A, as printed in `shared/paper.md`)",
+        "",
+        'Notation of Appendix A: ã → x, a → y. "holds" = both provers prove it; "fails" = both '
+        "refute it with a witness.",
+        "",
+        "| formula | where | as printed | verdict | corrected | criterion | sympy / z3 | witness |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for a in audit:
         j = a.as_json()
         verdicts = " / ".join(j["printed_verdicts"].values())
         if j["corrected_verdicts"]:
             verdicts += "; corrected: " + " / ".join(j["corrected_verdicts"].values())
         verdict = a.as_printed if a.ok else f"**{a.as_printed}** (not ok)"
-        lines.append(f"| {_cell(j['formula'])} | {j['where']} | {_cell(j['printed'])} | {verdict} | "
-                     f"{_cell(j['corrected'] or '')} | {_cell(j['criterion'])} | {verdicts} | "
-                     f"{_cell(j['witness'] if a.as_printed != 'holds' else '')} |")
+        lines.append(
+            f"| {_cell(j['formula'])} | {j['where']} | {_cell(j['printed'])} | {verdict} | "
+            f"{_cell(j['corrected'] or '')} | {_cell(j['criterion'])} | {verdicts} | "
+            f"{_cell(j['witness'] if a.as_printed != 'holds' else '')} |"
+        )
     errata = [a for a in audit if a.as_printed == "fails"]
     lines += ["", "### Errata: printed and corrected side by side", ""]
     if not errata:
         lines.append("None found.")
     for a in errata:
-        lines += [f"* **{a.item.formula}** ({a.item.where})", f"  * printed: {a.item.printed}",
-                  f"  * corrected: {a.item.corrected}",
-                  f"  * refuted by: {a.as_json()['witness']}"]
-    lines += ["", "O6 uses the corrected forms (σ_hyp's σ_y; σ_hyp's 1/x form only where D ≠ 0, with the "
-              "D = 0 case reduced to σ_lin)."]
+        lines += [
+            f"* **{a.item.formula}** ({a.item.where})",
+            f"  * printed: {a.item.printed}",
+            f"  * corrected: {a.item.corrected}",
+            f"  * refuted by: {a.as_json()['witness']}",
+        ]
+    lines += [
+        "",
+        "O6 uses the corrected forms (σ_hyp's σ_y; σ_hyp's 1/x form only where D ≠ 0, with the "
+        "D = 0 case reduced to σ_lin).",
+    ]
     return lines
 
 
 def _limits() -> list[str]:
-    return ["", "## Not covered", "",
-            "* Floating point: O1-O7 and C1 are exact-arithmetic statements. That the rounded "
-            "evaluation is monotone, and that the clamp keeps every output inside [low, high] for all "
-            "inputs and dtypes, is the implementation's argument (rescale.py) and its tests; `sdab prove` "
-            "only samples it (C2).",
-            "* σ_hyp at x = x_0: the evaluated form divides by t = 0 and relies on IEEE ±inf; C1 proves "
-            "the identity for t ≠ 0, C2 checks the exact value y_0 at x_0 on the sample cases.",
-            "* Degenerate intervals (low = high) and the `anchor_fallback` / `invalid='clip'` paths are "
-            "outside the assumptions and not covered.",
-            "* The derivation \"continuous + strictly increasing + endpoints ⇒ bijection\" (O4) and the "
-            "lattice/sign steps named in R2, R3 are stated, not machine-checked; z3 decides O4, R2, R3 "
-            "directly without them."]
+    return [
+        "",
+        "## Not covered",
+        "",
+        "* Floating point: O1-O7 and C1 are exact-arithmetic statements. That the rounded "
+        "evaluation is monotone, and that the clamp keeps every output inside [low, high] for all "
+        "inputs and dtypes, is the implementation's argument (rescale.py) and its tests; `sdab prove` "
+        "only samples it (C2).",
+        "* σ_hyp at x = x_0: the evaluated form divides by t = 0 and relies on IEEE ±inf; C1 proves "
+        "the identity for t ≠ 0, C2 checks the exact value y_0 at x_0 on the sample cases.",
+        "* Degenerate intervals (low = high) and the `anchor_fallback` / `invalid='clip'` paths are "
+        "outside the assumptions and not covered.",
+        '* The derivation "continuous + strictly increasing + endpoints ⇒ bijection" (O4) and the '
+        "lattice/sign steps named in R2, R3 are stated, not machine-checked; z3 decides O4, R2, R3 "
+        "directly without them.",
+    ]
 
 
 # --------------------------------------------------------------------------------------------
@@ -243,9 +276,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--report", default=DEFAULT_REPORT, metavar="PATH",
-                       help="Markdown report to write, atomically (default: %(default)s, relative to the "
-                            "current directory)")
+    where.add_argument(
+        "--report",
+        default=DEFAULT_REPORT,
+        metavar="PATH",
+        help="Markdown report to write, atomically (default: %(default)s, relative to the current directory)",
+    )
     where.add_argument("--no-report", action="store_true", help="write no report file")
 
 
@@ -259,11 +295,15 @@ def run_cli(args: argparse.Namespace) -> int:
         print(json.dumps(result.as_json(), indent=2, ensure_ascii=False))
         return result.exit_code
     for r in result.rows:
-        print(f"{r.id:3} {r.rescaler:4} {r.method:7} {r.verdict:8} {r.seconds:7.3f}s"
-              + ("" if r.verdict == PROVED else f"  {r.detail}"))
+        print(
+            f"{r.id:3} {r.rescaler:4} {r.method:7} {r.verdict:8} {r.seconds:7.3f}s"
+            + ("" if r.verdict == PROVED else f"  {r.detail}")
+        )
     for a in result.audit:
         print(f"audit  {a.as_printed:9} {a.item.formula}" + ("" if a.ok else "  (NOT OK)"))
-    print(f"{'PASS' if result.ok else 'FAIL'}: {len(result.failed())} required rows not proved, "
-          f"{len(result.disagreements)} disagreements, {sum(not a.ok for a in result.audit)} audit items "
-          f"not ok; {result.seconds:.1f} s; report {result.report_path or 'not written'}")
+    print(
+        f"{'PASS' if result.ok else 'FAIL'}: {len(result.failed())} required rows not proved, "
+        f"{len(result.disagreements)} disagreements, {sum(not a.ok for a in result.audit)} audit items "
+        f"not ok; {result.seconds:.1f} s; report {result.report_path or 'not written'}"
+    )
     return result.exit_code

@@ -10,6 +10,7 @@ Hypothesis profiles (``pytest --hypothesis-profile NAME`` or ``HYPOTHESIS_PROFIL
 Tests that state ``@settings(max_examples=N)`` keep N under every profile: their count is part of
 what they claim.
 """
+
 from __future__ import annotations
 
 import os

@@ -1,4 +1,5 @@
 """The `sdab` command's conventions: --version, defaults in every --help, one-line usage errors (exit 2)."""
+
 from __future__ import annotations
 
 import argparse
@@ -29,8 +30,10 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"sdab-verify {sdab_verify.__version__}"
 
 
-@pytest.mark.parametrize("argv", [["train"], ["check", "--rescale", "nope"], ["audit", "--bogus"], ["nope"],
-                                  ["prove", "--report"], ["bench"]])
+@pytest.mark.parametrize(
+    "argv",
+    [["train"], ["check", "--rescale", "nope"], ["audit", "--bogus"], ["nope"], ["prove", "--report"], ["bench"]],
+)
 def test_usage_error_is_one_line_on_stderr_and_exit_2(argv, capsys):
     assert main(argv) == 2
     out, err = capsys.readouterr()
@@ -52,7 +55,8 @@ def test_every_option_with_a_default_shows_it_in_help(name):
     for action in _options(parser):
         shown = action.help and parser._get_formatter()._get_help_string(action) or ""
         meaningful = action.default not in (None, False, argparse.SUPPRESS, [], ()) and (
-            action.option_strings or action.nargs in ("?", "*"))
+            action.option_strings or action.nargs in ("?", "*")
+        )
         if meaningful and action.default is not True:
             assert "default" in shown.lower(), f"sdab {name} {action.option_strings or action.dest}: {shown!r}"
     assert "usage: sdab " + name in text
@@ -60,8 +64,9 @@ def test_every_option_with_a_default_shows_it_in_help(name):
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_option_has_help_text(name):
-    missing = [a.option_strings or [a.dest] for a in _options(_subparser(name))
-               if not a.help or a.help.startswith("(default")]
+    missing = [
+        a.option_strings or [a.dest] for a in _options(_subparser(name)) if not a.help or a.help.startswith("(default")
+    ]
     assert not missing, f"sdab {name}: options without help: {missing}"
 
 
@@ -98,9 +103,24 @@ def test_bench_records_where_told(monkeypatch, tmp_path, capsys):
     assert main(["bench", "rescale", "--no-record", "--record", str(out)]) == 2
 
 
-@pytest.mark.parametrize("name, option", [("prove", "--report"), ("report", "--out"), ("highway-report", "--out"),
-                                          ("highway-report", "--crash-dir"), ("highway-report", "--figures"),
-                                          ("bench", "--record")])
+@pytest.mark.parametrize(
+    "name, option",
+    [
+        ("prove", "--report"),
+        ("report", "--out"),
+        ("highway-report", "--out"),
+        ("highway-report", "--crash-dir"),
+        ("highway-report", "--figures"),
+        ("bench", "--record"),
+    ],
+)
 def test_writing_commands_default_relative_to_the_current_directory(name, option):
     action = next(a for a in _options(_subparser(name)) if option in a.option_strings)
     assert action.default is None or not Path(action.default).is_absolute()
+
+
+def test_a_command_whose_module_is_absent_is_left_out(monkeypatch, capsys):
+    monkeypatch.setitem(COMMANDS, "ghost", ("sdab_verify.no_such_package.cli", "not in this build"))
+    assert main(["--help"]) == 0
+    assert "ghost" not in capsys.readouterr().out
+    assert main(["ghost"]) == 2

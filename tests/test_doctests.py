@@ -4,6 +4,7 @@ Every module of ``sdab_verify`` (and of ``sdab_verify.bounds`` / ``sdab_verify.p
 so a module gains doctests by writing them; modules without examples pass trivially. Examples run in
 a temporary working directory, so an example that writes a file never writes into the repository.
 """
+
 from __future__ import annotations
 
 import doctest

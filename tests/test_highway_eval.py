@@ -1,6 +1,7 @@
 """`sdab highway-report` on a tiny budget: crash and violation counts agree with each other and with an
 independent recount, crash cases replay exactly (and a tampered case does not), the diagnosis rules,
 and the report generator on synthetic logs."""
+
 from __future__ import annotations
 
 import json
@@ -35,9 +36,19 @@ def saturated_agent(directory: Path, algo: str, rescale: str, normalized=(5.0, -
         last.bias.copy_(torch.tensor(normalized))
     stem = directory / f"{algo}_{rescale}_seed0"
     model.save(stem.with_suffix(".zip"))
-    meta = {"format": "sdab-agent/1", "env_id": spec.env_id, "spec": SPEC, "spec_hash": spec.content_hash,
-            "algo": algo, "rescale": rescale, "anchor_fallback": None, "seed": 0, "steps": 0,
-            "eval_log": stem.name + ".eval.jsonl", "train_outcomes": {}}
+    meta = {
+        "format": "sdab-agent/1",
+        "env_id": spec.env_id,
+        "spec": SPEC,
+        "spec_hash": spec.content_hash,
+        "algo": algo,
+        "rescale": rescale,
+        "anchor_fallback": None,
+        "seed": 0,
+        "steps": 0,
+        "eval_log": stem.name + ".eval.jsonl",
+        "train_outcomes": {},
+    }
     stem.with_suffix(".json").write_text(json.dumps(meta))
     env.close()
     return he.Agent(stem, meta)
@@ -65,8 +76,11 @@ def margins_outside(case: dict) -> int:
 def test_traffic_is_randomized_reproducibly_within_the_stated_ranges():
     configs = [he.traffic_config(5, k) for k in range(50)]
     assert configs[3] == he.traffic_config(5, 3) and configs[3] != configs[4]
-    for key, (lo, hi) in (("vehicles_density", he.DENSITY_RANGE), ("speed_spread", he.SPREAD_RANGE),
-                          ("lane_keeper_fraction", he.KEEPER_RANGE)):
+    for key, (lo, hi) in (
+        ("vehicles_density", he.DENSITY_RANGE),
+        ("speed_spread", he.SPREAD_RANGE),
+        ("lane_keeper_fraction", he.KEEPER_RANGE),
+    ):
         values = [c[key] for c in configs]
         assert lo <= min(values) and max(values) <= hi and np.ptp(values) > 0.5 * (hi - lo)
     assert all(c["duration"] == he.DURATION_S for c in configs)
@@ -148,8 +162,12 @@ def test_light_cases_become_digests_and_the_report_still_counts_every_crash(unco
     assert he.record_crashes(json.loads(json.dumps(evaluation))) == digests  # again: the stored digest is kept
     assert len(he.record_crashes(kept, keep_light_cases=True)) == 3 and len(list((tmp_path / "kept").iterdir())) == 3
     out = tmp_path / "highway.md"
-    he.write_report({"evaluations": [evaluation], "crash_dir": str(tmp_path / "crashes")}, [agents["td3"]], out,
-                    tmp_path / "figures")
+    he.write_report(
+        {"evaluations": [evaluation], "crash_dir": str(tmp_path / "crashes")},
+        [agents["td3"]],
+        out,
+        tmp_path / "figures",
+    )
     text = out.read_text()
     assert "2 of the 3 crashes are replayable case files" in text
     assert f"| `td3_none_seed0` | `highway-braking` | {he.ASSUMPTIONS['bounds-left']} | 3 |" in text
@@ -172,29 +190,59 @@ def test_closeness_measures_speed_above_v_U_and_the_smallest_overlapping_gap():
         obs[:, hl.vehicle_index(k, "dx")], obs[:, hl.vehicle_index(k, "dy")] = dx, dy
     obs[:, hl.vehicle_index(2, "dvy")] = 1.0  # the car behind-left moves towards the ego
     ep = he.Episode(0, {}, obs=obs.tolist(), action=[[0.0, 0.0]] * 2, high=[[18.0, 8.5], [18.0, 8.5]])
-    assert he.closeness(ep) == {"states_speed_over_v_U": 1, "max_speed_over_v_U": 2.0, "sum_speed_over_v_U": 2.0,
-                                "bound_drops": 0, "states_over_after_drop": 0, "max_speed_over_v_U_lag": 2.0,
-                                "min_gap_overlapping": 4.0, "min_gap_position": "behind",
-                                "min_gap_lateral_closing": True}
+    assert he.closeness(ep) == {
+        "states_speed_over_v_U": 1,
+        "max_speed_over_v_U": 2.0,
+        "sum_speed_over_v_U": 2.0,
+        "bound_drops": 0,
+        "states_over_after_drop": 0,
+        "max_speed_over_v_U_lag": 2.0,
+        "min_gap_overlapping": 4.0,
+        "min_gap_position": "behind",
+        "min_gap_lateral_closing": True,
+    }
     dropped = he.Episode(0, {}, obs=obs.tolist(), action=[[0.0, 0.0]] * 2, high=[[40.0, 8.5], [15.0, 8.5]])
     facts = he.closeness(dropped)  # v_U fell 25 m/s in one decision: the excess of 2 m/s follows a drop
     assert (facts["bound_drops"], facts["states_over_after_drop"], facts["max_speed_over_v_U_lag"]) == (1, 1, 0.0)
     obs[:, : hl.LANES] = np.array([[3.0], [1.5], [-1.9]]) - hl.LANE_WIDTH * np.arange(hl.LANES)  # lane 1, 0, 0
-    ep = he.Episode(0, {}, obs=obs.tolist(), action=[[18.0, 0.0], [10.0, 0.0]], high=[[18.0, 8.5], [40.0, 8.5]],
-                    low=[[0.0, -0.5], [0.0, -0.5]])
-    assert he.behaviour(ep) == {"mean_speed": pytest.approx(53 / 3), "lane_changes": 1, "states_speed_capped": 1,
-                                "decisions_at_v_U": 1, "decisions_on_edge": 1}
+    ep = he.Episode(
+        0,
+        {},
+        obs=obs.tolist(),
+        action=[[18.0, 0.0], [10.0, 0.0]],
+        high=[[18.0, 8.5], [40.0, 8.5]],
+        low=[[0.0, -0.5], [0.0, -0.5]],
+    )
+    assert he.behaviour(ep) == {
+        "mean_speed": pytest.approx(53 / 3),
+        "lane_changes": 1,
+        "states_speed_capped": 1,
+        "decisions_at_v_U": 1,
+        "decisions_on_edge": 1,
+    }
 
 
 def synthetic_case(**changes) -> dict:
     """A collision case: ego at s = 0..., vehicle 4 ahead in the ego's lane, observed, braking mildly."""
     steps = 12
     ego = [[20.0 * t / 5, 4.0, 20.0, 0.0, 0.0, 20.0, 20.0, 4.0] for t in range(steps + 1)]
-    tail = [{"step": t, "vehicles": [[4, 20.0 * t / 5 + 10.0, 4.0, 19.0, 0.0, 0.0, 1.0, float(t == steps)]]}
-            for t in range(steps + 1)]
-    case = {"format": he.CASE_FORMAT, "agent": {"rescale": "lin"}, "steps": steps, "collision": True,
-            "offroad": False, "crashed": True, "violating_steps": [], "ego": ego, "traffic_tail": tail,
-            "high": [[25.0, 8.5]] * steps, "low": [[0.0, -0.5]] * steps}
+    tail = [
+        {"step": t, "vehicles": [[4, 20.0 * t / 5 + 10.0, 4.0, 19.0, 0.0, 0.0, 1.0, float(t == steps)]]}
+        for t in range(steps + 1)
+    ]
+    case = {
+        "format": he.CASE_FORMAT,
+        "agent": {"rescale": "lin"},
+        "steps": steps,
+        "collision": True,
+        "offroad": False,
+        "crashed": True,
+        "violating_steps": [],
+        "ego": ego,
+        "traffic_tail": tail,
+        "high": [[25.0, 8.5]] * steps,
+        "low": [[0.0, -0.5]] * steps,
+    }
     case.update(changes)
     return case
 
@@ -223,35 +271,84 @@ def test_diagnosis_names_the_failed_assumption():
 
 def synthetic_agent_dir(root: Path) -> list[he.Agent]:
     root.mkdir(parents=True)
-    specs = {"td3_none_seed1": (9, 10, [3, 3]), "btd3_lin_seed0": (0, 16, [0, 0]), "btd3_pwl_seed0": (0, 15, [0, 0]),
-             "td3_none_seed0": (41, 44, [3, 2])}
+    specs = {
+        "td3_none_seed1": (9, 10, [3, 3]),
+        "btd3_lin_seed0": (0, 16, [0, 0]),
+        "btd3_pwl_seed0": (0, 15, [0, 0]),
+        "td3_none_seed0": (41, 44, [3, 2]),
+    }
     for name, (crashes, ended, eval_crashes) in specs.items():
         stem = root / name
         algo, rescale, seed = name.split("_")
-        meta = {"format": "sdab-agent/1", "spec": SPEC, "algo": algo, "rescale": rescale, "steps": 2000,
-                "seed": int(seed[4:]), "hyperparameters": {"policy_kwargs": {"net_arch": [64, 64]}},
-                "train_outcomes": {"crash": crashes, "done": ended - crashes}, "eval_log": stem.name + ".eval.jsonl",
-                "train_monitor": {"steps": 2000, "violations": 0 if algo == "btd3" else 999}}
+        meta = {
+            "format": "sdab-agent/1",
+            "spec": SPEC,
+            "algo": algo,
+            "rescale": rescale,
+            "steps": 2000,
+            "seed": int(seed[4:]),
+            "hyperparameters": {"policy_kwargs": {"net_arch": [64, 64]}},
+            "train_outcomes": {"crash": crashes, "done": ended - crashes},
+            "eval_log": stem.name + ".eval.jsonl",
+            "train_monitor": {"steps": 2000, "violations": 0 if algo == "btd3" else 999},
+        }
         stem.with_suffix(".json").write_text(json.dumps(meta))
         stem.with_suffix(".zip").write_bytes(b"placeholder")
-        logs = [{"timesteps": 1000 * i, "mean_return": 10.0 * i + (50 if algo == "btd3" else 0),
-                 "mean_length": 300.0 if algo == "btd3" else 30.0 + i, "crashes": c, "monitor_steps": 900 if algo ==
-                 "btd3" else 3 * (30 + i), "train_crashes": crashes * i // 2} for i, c in enumerate(eval_crashes)]
+        logs = [
+            {
+                "timesteps": 1000 * i,
+                "mean_return": 10.0 * i + (50 if algo == "btd3" else 0),
+                "mean_length": 300.0 if algo == "btd3" else 30.0 + i,
+                "crashes": c,
+                "monitor_steps": 900 if algo == "btd3" else 3 * (30 + i),
+                "train_crashes": crashes * i // 2,
+            }
+            for i, c in enumerate(eval_crashes)
+        ]
         stem.with_suffix(".eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in logs))
     return he.find_agents(root)
 
 
 def synthetic_eval(agent: he.Agent, crashes: int, violating: int, spec: str = SPEC) -> dict:
-    return {"agent": agent.name, "stem": str(agent.stem), "spec": spec, "constrained": agent.constrained,
-            "episodes": 200, "steps": 19_000, "crashes": crashes, "violating_steps": violating, "violations": violating,
-            "worst_margin": [-1e-9, 0.0], "states_speed_over_v_U": 12, "max_speed_over_v_U": 0.75,
-            "sum_speed_over_v_U": 3.0, "bound_drops": 4, "states_over_after_drop": 5, "max_speed_over_v_U_lag": 0.5,
-            "min_gap_overlapping": 3.25, "min_gap_episode": 17, "min_gap_position": "ahead",
-            "min_gap_lateral_closing": True, "mean_speed": 27.5, "lane_changes": 50, "states_speed_capped": 900,
-            "decisions_at_v_U": 800, "decisions_on_edge": 950, "mean_return": 70.0, "mean_length": 95.0, "steps_per_s": 150.0,
-            "cases": [], "episodes_detail": [{"crashed": k < crashes, "return": 70.0 + (spec == SPEC),
-                                              "min_gap_overlapping": 20.0 - k / 10 + 10 * (spec != SPEC)}
-                                             for k in range(200)]}
+    return {
+        "agent": agent.name,
+        "stem": str(agent.stem),
+        "spec": spec,
+        "constrained": agent.constrained,
+        "episodes": 200,
+        "steps": 19_000,
+        "crashes": crashes,
+        "violating_steps": violating,
+        "violations": violating,
+        "worst_margin": [-1e-9, 0.0],
+        "states_speed_over_v_U": 12,
+        "max_speed_over_v_U": 0.75,
+        "sum_speed_over_v_U": 3.0,
+        "bound_drops": 4,
+        "states_over_after_drop": 5,
+        "max_speed_over_v_U_lag": 0.5,
+        "min_gap_overlapping": 3.25,
+        "min_gap_episode": 17,
+        "min_gap_position": "ahead",
+        "min_gap_lateral_closing": True,
+        "mean_speed": 27.5,
+        "lane_changes": 50,
+        "states_speed_capped": 900,
+        "decisions_at_v_U": 800,
+        "decisions_on_edge": 950,
+        "mean_return": 70.0,
+        "mean_length": 95.0,
+        "steps_per_s": 150.0,
+        "cases": [],
+        "episodes_detail": [
+            {
+                "crashed": k < crashes,
+                "return": 70.0 + (spec == SPEC),
+                "min_gap_overlapping": 20.0 - k / 10 + 10 * (spec != SPEC),
+            }
+            for k in range(200)
+        ],
+    }
 
 
 def test_report_from_synthetic_logs(tmp_path):
@@ -259,14 +356,39 @@ def test_report_from_synthetic_logs(tmp_path):
     assert [a.name for a in agents] == ["btd3_lin_seed0", "btd3_pwl_seed0", "td3_none_seed0", "td3_none_seed1"]
     assert [a.name for a in he.find_agents(tmp_path / "agents", seeds=[1])] == ["td3_none_seed1"]
     lin, pwl, td3, td3_1 = agents
-    summary = {"evaluations": [synthetic_eval(lin, 0, 0), synthetic_eval(pwl, 1, 0), synthetic_eval(td3, 137, 4321),
-                               synthetic_eval(td3_1, 100, 1000), synthetic_eval(lin, 0, 0, he.RSS_SPEC)],
-               "setup": {"seed": 1, "duration_s": 20.0, "density_range": [10, 30], "spread_range": [0, 5],
-                         "keeper_range": [0, 0.5]},
-               "checks": [{"command": "sdab check highway-braking --rescale pwl --json", "wall_s": 91.0, "rc": 1,
-                           "timed_out": False, "verdicts": {"non-empty[1]": "unknown", "well-defined[0]": "proved"}},
-                          {"command": "sdab check highway-braking-rss --rescale pwl --json", "wall_s": 600.0,
-                           "rc": None, "timed_out": True, "timeout_s": 600.0, "verdicts": None}]}
+    summary = {
+        "evaluations": [
+            synthetic_eval(lin, 0, 0),
+            synthetic_eval(pwl, 1, 0),
+            synthetic_eval(td3, 137, 4321),
+            synthetic_eval(td3_1, 100, 1000),
+            synthetic_eval(lin, 0, 0, he.RSS_SPEC),
+        ],
+        "setup": {
+            "seed": 1,
+            "duration_s": 20.0,
+            "density_range": [10, 30],
+            "spread_range": [0, 5],
+            "keeper_range": [0, 0.5],
+        },
+        "checks": [
+            {
+                "command": "sdab check highway-braking --rescale pwl --json",
+                "wall_s": 91.0,
+                "rc": 1,
+                "timed_out": False,
+                "verdicts": {"non-empty[1]": "unknown", "well-defined[0]": "proved"},
+            },
+            {
+                "command": "sdab check highway-braking-rss --rescale pwl --json",
+                "wall_s": 600.0,
+                "rc": None,
+                "timed_out": True,
+                "timeout_s": 600.0,
+                "verdicts": None,
+            },
+        ],
+    }
     assert he.unpack_summary(json.loads(json.dumps(he.pack_summary(summary)))) == summary  # summary.json round trip
     out = tmp_path / "report" / "highway.md"
     stale = tmp_path / "figures" / "highway_evaluation.png"
@@ -278,12 +400,18 @@ def test_report_from_synthetic_logs(tmp_path):
     assert "`btd3_lin_seed0`: **holds**" in text and "`btd3_pwl_seed0`: **does not hold**" in text
     assert "**did not finish** within 600 s" in text and "1 proved, 1 unknown" in text
     assert "| `td3_none_seed0` | `highway-braking` | 12 / 19000 | 0.75 | 4 | 0.50 | 3.25 (ahead) |" in text
-    assert "| `td3_none_seed0` | `highway-braking` | 27.5 | 50 (0.25) | 900 / 19000 | 800 / 19000 | 950 / 19000 |" in text
-    assert ("`highway-braking`, constrained agents (2 runs, 400 episodes, 38000 decisions, 1 crashes): the ego's "
-            "*actual* speed was above v_U in 24 of 38000 states (0 %), by 0.25 m/s on average") in text
+    assert (
+        "| `td3_none_seed0` | `highway-braking` | 27.5 | 50 (0.25) | 900 / 19000 | 800 / 19000 | 950 / 19000 |" in text
+    )
+    assert (
+        "`highway-braking`, constrained agents (2 runs, 400 episodes, 38000 decisions, 1 crashes): the ego's "
+        "*actual* speed was above v_U in 24 of 38000 states (0 %), by 0.25 m/s on average"
+    ) in text
     assert "8 times v_U fell" in text and "10 of the states above followed such a drop" in text
-    assert ("was 3.25 m (`btd3_lin_seed0`, episode 17, a vehicle ahead while the two closed laterally (a lane change)), "
-            "**below** Δx_SAFE = 10 m") in text and "crashes did follow" in text
+    assert (
+        "was 3.25 m (`btd3_lin_seed0`, episode 17, a vehicle ahead while the two closed laterally (a lane change)), "
+        "**below** Δx_SAFE = 10 m"
+    ) in text and "crashes did follow" in text
     assert "| `btd3_lin_seed0` | 200 | 0 | **0** | 0 | 0.10 → 10.10 | 71.0 → 70.0 |" in text  # RSS: same episodes
     assert "nothing for the RSS variant to fix here; it crashed in none either." in text
     assert "no smoothness regularization" in text and "2000 steps" in text and "MLP 64×64" in text
@@ -294,10 +422,37 @@ def test_report_from_synthetic_logs(tmp_path):
 
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
     assert main(["highway-report", "--episodes", "0"]) == 2
-    assert main(["highway-report", "--agents", str(tmp_path / "none"), "--crash-dir", str(tmp_path),
-                 "--bench-steps", "0", "--out", str(tmp_path / "r.md")]) == 2
+    assert (
+        main(
+            [
+                "highway-report",
+                "--agents",
+                str(tmp_path / "none"),
+                "--crash-dir",
+                str(tmp_path),
+                "--bench-steps",
+                "0",
+                "--out",
+                str(tmp_path / "r.md"),
+            ]
+        )
+        == 2
+    )
     (tmp_path / "summary.json").write_text("{not json")
-    assert main(["highway-report", "--skip-eval", "--crash-dir", str(tmp_path), "--bench-steps", "0",
-                 "--out", str(tmp_path / "r.md")]) == 2
+    assert (
+        main(
+            [
+                "highway-report",
+                "--skip-eval",
+                "--crash-dir",
+                str(tmp_path),
+                "--bench-steps",
+                "0",
+                "--out",
+                str(tmp_path / "r.md"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.count("sdab: error:") == 3 and "Traceback" not in err and not (tmp_path / "r.md").exists()

@@ -1,5 +1,6 @@
 """bounds/ and proofs/ ship inside the package (sdab_verify.bounds, sdab_verify.proofs), never as
 generic top-level packages; the installed `sdab` finds the shipped specs."""
+
 from __future__ import annotations
 
 import re
@@ -14,8 +15,22 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_wheel_maps_bounds_and_proofs_under_the_package(tmp_path):
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(tmp_path), str(ROOT)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
+        check=True,
+        capture_output=True,
+    )
     (wheel,) = tmp_path.glob("sdab_verify-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "sdab_verify/bounds/pendulum_stabilize.py" in names
@@ -33,8 +48,7 @@ def test_wheel_maps_bounds_and_proofs_under_the_package(tmp_path):
 
 
 def test_installed_package_resolves_specs_outside_the_source_tree(tmp_path):
-    code = ("import sdab_verify.spec as s, sdab_verify.bounds as b; "
-            "print(s.load('pendulum-stabilize').name, b.__file__)")
+    code = "import sdab_verify.spec as s, sdab_verify.bounds as b; print(s.load('pendulum-stabilize').name, b.__file__)"
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, check=True, capture_output=True, text=True)
     name, path = out.stdout.split()
     assert name == "pendulum-stabilize" and Path(path).parent.name == "bounds"
@@ -50,7 +64,7 @@ def test_sdab_help_lists_the_subcommands():
 
 def _architecture_table() -> list[str]:
     text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
-    table = text[text.index("| module | owns |"):].split("\n\n")[0]
+    table = text[text.index("| module | owns |") :].split("\n\n")[0]
     return [re.findall(r"`([^`]+)`", row.split("|")[1]) for row in table.splitlines()[2:]]
 
 

@@ -3,6 +3,7 @@
 Planted bugs are monkeypatched into ``sdab_verify.rescale`` (in-process, so the tests stay fast);
 each must make ``prove`` fail *naming the obligation it breaks*, by both provers where both decide.
 """
+
 from __future__ import annotations
 
 import json
@@ -55,13 +56,26 @@ def test_every_obligation_is_proved_by_both_provers(full):
 
 def test_paper_audit_finds_the_errata_and_proves_the_corrections(full):
     audit = {a.item.formula: a for a in full.audit}
-    fails = {"y_U = σ(y_U; ρ)", "σ_hyp: σ_y(ρ)", "σ_hyp: conditions (3)",
-             "σ_hyp is a translated and scaled f(x) = 1/x",
-             "σ_pwl is a monotonically increasing bijection under a_L(s) ≤ a_0 ≤ a_U(s)"}
+    fails = {
+        "y_U = σ(y_U; ρ)",
+        "σ_hyp: σ_y(ρ)",
+        "σ_hyp: conditions (3)",
+        "σ_hyp is a translated and scaled f(x) = 1/x",
+        "σ_pwl is a monotonically increasing bijection under a_L(s) ≤ a_0 ≤ a_U(s)",
+    }
     assert {name for name, a in audit.items() if a.as_printed == "fails"} == fails
     assert all(a.ok for a in full.audit)  # both provers agree, every failure has a proved fix
-    for name in ("σ_pwl,L: τ_x(ρ)", "σ_pwl,U: τ_x(ρ)", "σ_hyp: τ_y(ρ)", "σ_hyp: τ_x(ρ)", "σ_hyp: σ_x(ρ)",
-                 "y_L = σ(x_L; ρ)", "Lemma 1", "Lemma 2", "σ_hyp with p, q, r"):
+    for name in (
+        "σ_pwl,L: τ_x(ρ)",
+        "σ_pwl,U: τ_x(ρ)",
+        "σ_hyp: τ_y(ρ)",
+        "σ_hyp: τ_x(ρ)",
+        "σ_hyp: σ_x(ρ)",
+        "y_L = σ(x_L; ρ)",
+        "Lemma 1",
+        "Lemma 2",
+        "σ_hyp with p, q, r",
+    ):
         assert audit[name].as_printed == "holds", name
     assert audit["y_U = σ(y_U; ρ)"].item.corrected == "y_U = σ(x_U; ρ)"
     assert "(y_U-y_L)" in audit["σ_hyp: σ_y(ρ)"].item.corrected
@@ -100,8 +114,7 @@ def test_sign_flip_in_hyp_q_fails_O1_for_hyp_only(monkeypatch):
 
 
 def test_decreasing_pwl_branch_fails_O1_and_O3(monkeypatch):
-    monkeypatch.setattr(R, "pwl_branch", lambda x, x0, y0, x_end, y_end:
-                        y0 + (y_end - y0) / (x0 - x_end) * (x - x0))
+    monkeypatch.setattr(R, "pwl_branch", lambda x, x0, y0, x_end, y_end: y0 + (y_end - y0) / (x0 - x_end) * (x - x0))
     result = P.prove(report=None, groups=("pwl",), audit=False)
     rows = _rows(result)
     assert result.exit_code == 1
@@ -194,12 +207,19 @@ def test_default_report_is_relative_to_the_current_directory():
 
 
 def test_report_marks_every_verdict_that_is_not_proved():
-    rows = [engine.Row("O1", "lin", "s", "sympy", verdict, 0.0) for verdict in ("proved", "counterexample",
-                                                                                  "failed", "unknown", "odd")]
+    rows = [
+        engine.Row("O1", "lin", "s", "sympy", verdict, 0.0)
+        for verdict in ("proved", "counterexample", "failed", "unknown", "odd")
+    ]
     text = P.render_markdown(P.ProveResult(rows, [], 0.0, False))
     table = [line for line in text.splitlines() if line.startswith("| O1 | lin |")]
-    assert [line.split(" | ")[4] for line in table] == ["proved", "**COUNTEREXAMPLE**", "**FAILED**",
-                                                         "**unknown**", "**odd**"]
+    assert [line.split(" | ")[4] for line in table] == [
+        "proved",
+        "**COUNTEREXAMPLE**",
+        "**FAILED**",
+        "**unknown**",
+        "**odd**",
+    ]
     matrix = next(line for line in text.splitlines() if line.startswith("| O1 | sympy"))
     assert matrix.count("✓") == 1 and matrix.count("?") == 1 and matrix.count("✗") == 3
 
@@ -237,7 +257,7 @@ def test_rss_safe_distance_on_floats_arrays_and_symbols():
 def test_rss_speed_bound_is_the_boundary_speed():
     v_front, margin, rho, a, b_min, b_max = 12.0, 30.0, 0.5, 3.0, 5.0, 6.0
     radicand, c = rss_speed_bound_terms(v_front, margin, rho, a, b_min, b_max)
-    v_u = radicand ** 0.5 - c
+    v_u = radicand**0.5 - c
     assert v_u > 0
     assert rss_safe_distance(v_u, v_front, rho, a, b_min, b_max) == pytest.approx(margin)
     assert rss_safe_distance(v_u - 0.01, v_front, rho, a, b_min, b_max) < margin
@@ -249,8 +269,7 @@ def test_rss_with_the_wrong_braking_fails_R4(monkeypatch):
 
     def wrong(v_rear, v_front, rho, a_max, b_min, b_max):
         v_end = v_rear + rho * a_max
-        return (v_rear * rho + a_max * rho * rho / 2 + v_end * v_end / (2 * b_min)
-                - v_front * v_front / (2 * b_min))
+        return v_rear * rho + a_max * rho * rho / 2 + v_end * v_end / (2 * b_min) - v_front * v_front / (2 * b_min)
 
     monkeypatch.setattr(rss, "rss_safe_distance", wrong)
     result = P.prove(report=None, groups=("rss",), audit=False)

@@ -2,6 +2,7 @@
 written, numbers computed from the logs, missing/in-progress/corrupt agents reported, stale figures
 removed, a bounded agent's violation fails the run; Fig 5's densities integrate to 1 (and would not
 without the Jacobian); Fig 9 re-runs real (untrained) agent zips through the enforcement wrapper."""
+
 from __future__ import annotations
 
 import json
@@ -16,34 +17,78 @@ from sdab_verify.cli import main
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def _eval_record(t: int, mean_return: float, episodes: int = 5, length: float = 200.0,
-                 outcomes: dict | None = None, violations: int = 0) -> dict:
-    return {"mean_return": mean_return, "std_return": 10.0, "mean_length": length,
-            "outcomes": outcomes or {"done": 1.0}, "crashes": 0, "monitor_steps": int(episodes * length),
-            "monitor_violations": violations, "timesteps": t, "wall_s": 1.0, "train_monitor_steps": t,
-            "train_monitor_violations": 0, "train_crashes": 0}
+def _eval_record(
+    t: int,
+    mean_return: float,
+    episodes: int = 5,
+    length: float = 200.0,
+    outcomes: dict | None = None,
+    violations: int = 0,
+) -> dict:
+    return {
+        "mean_return": mean_return,
+        "std_return": 10.0,
+        "mean_length": length,
+        "outcomes": outcomes or {"done": 1.0},
+        "crashes": 0,
+        "monitor_steps": int(episodes * length),
+        "monitor_violations": violations,
+        "timesteps": t,
+        "wall_s": 1.0,
+        "train_monitor_steps": t,
+        "train_monitor_violations": 0,
+        "train_crashes": 0,
+    }
 
 
-def _write_run(agents: Path, env: str, spec: str, stem: str, returns: list[float], *, every: int = 1000,
-               finished: bool = True, train_violations: int = 0, outcomes: list[dict] | None = None,
-               length: float = 200.0, net: list[int] = (64, 64), monitored: int | None = None) -> Path:
+def _write_run(
+    agents: Path,
+    env: str,
+    spec: str,
+    stem: str,
+    returns: list[float],
+    *,
+    every: int = 1000,
+    finished: bool = True,
+    train_violations: int = 0,
+    outcomes: list[dict] | None = None,
+    length: float = 200.0,
+    net: list[int] = (64, 64),
+    monitored: int | None = None,
+) -> Path:
     algo, rescale, seed = stem.split("_")
     folder = agents / env / spec
     folder.mkdir(parents=True, exist_ok=True)
-    records = [_eval_record(k * every, r, length=length, outcomes=(outcomes or [None] * len(returns))[k])
-               for k, r in enumerate(returns)]
+    records = [
+        _eval_record(k * every, r, length=length, outcomes=(outcomes or [None] * len(returns))[k])
+        for k, r in enumerate(returns)
+    ]
     (folder / f"{stem}.eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
     if finished:
         steps = (len(returns) - 1) * every
-        meta = {"format": "sdab-agent/1", "env_id": "Pendulum-v1" if env == "pendulum" else "LunarLander-v3",
-                "spec": spec, "spec_hash": "0" * 64, "algo": algo, "rescale": rescale,
-                "anchor_fallback": "clip" if rescale in ("pwl", "hyp") else None, "seed": int(seed[4:]),
-                "steps": steps, "profile": "cpu",
-                "hyperparameters": {"policy_kwargs": {"net_arch": list(net)}, "learning_starts": 500},
-                "train_monitor": {"steps": steps if monitored is None else monitored, "violations": train_violations, "episodes": 3,
-                                  "worst_margin": [-0.01]},
-                "train_outcomes": {"crash": 4, "landed": 1} if env == "lunar" else {"done": 3},
-                "final_eval": records[-1], "eval_log": f"{stem}.eval.jsonl", "model": f"{stem}.zip"}
+        meta = {
+            "format": "sdab-agent/1",
+            "env_id": "Pendulum-v1" if env == "pendulum" else "LunarLander-v3",
+            "spec": spec,
+            "spec_hash": "0" * 64,
+            "algo": algo,
+            "rescale": rescale,
+            "anchor_fallback": "clip" if rescale in ("pwl", "hyp") else None,
+            "seed": int(seed[4:]),
+            "steps": steps,
+            "profile": "cpu",
+            "hyperparameters": {"policy_kwargs": {"net_arch": list(net)}, "learning_starts": 500},
+            "train_monitor": {
+                "steps": steps if monitored is None else monitored,
+                "violations": train_violations,
+                "episodes": 3,
+                "worst_margin": [-0.01],
+            },
+            "train_outcomes": {"crash": 4, "landed": 1} if env == "lunar" else {"done": 3},
+            "final_eval": records[-1],
+            "eval_log": f"{stem}.eval.jsonl",
+            "model": f"{stem}.zip",
+        }
         (folder / f"{stem}.json").write_text(json.dumps(meta))
     return folder / stem
 
@@ -61,10 +106,20 @@ def agents(tmp_path: Path) -> Path:
     corrupt = root / "pendulum" / "pendulum-avoid"
     (corrupt / "bsac_hyp_seed0.json").write_text("{not json")
     lunar = [{"crash": 0.8, "astray": 0.2}, {"crash": 0.4, "astray": 0.2, "landed": 0.4}, {"landed": 1.0}]
-    _write_run(root, "lunar", "lunar-stabilize", "sac_none_seed0", [-300, -100, 150], every=5000,
-               outcomes=lunar, length=400.0)
-    _write_run(root, "lunar", "lunar-stabilize", "bsac_lin_seed0", [-200, 50, 220], every=5000,
-               outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}], length=400.0, monitored=6000)
+    _write_run(
+        root, "lunar", "lunar-stabilize", "sac_none_seed0", [-300, -100, 150], every=5000, outcomes=lunar, length=400.0
+    )
+    _write_run(
+        root,
+        "lunar",
+        "lunar-stabilize",
+        "bsac_lin_seed0",
+        [-200, 50, 220],
+        every=5000,
+        outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}],
+        length=400.0,
+        monitored=6000,
+    )
     _write_run(root, "lunar", "lunar-stabilize", "bsac_hyp_seed0", [-200, 50, 220], every=5000, length=400.0)
     return root
 
@@ -72,7 +127,7 @@ def agents(tmp_path: Path) -> Path:
 def _section(text: str, title: str) -> str:
     start = text.index(title)
     end = text.find("\n## ", start + 1)
-    return text[start:end if end > 0 else None]
+    return text[start : end if end > 0 else None]
 
 
 def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
@@ -100,8 +155,10 @@ def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
     # missing, unfinished and unreadable agents are named, never silently dropped
     missing = "\n".join(result.missing)
     assert "pendulum/pendulum-avoid/bsac_lin_seed*: missing" in missing
-    assert ("pendulum/pendulum-stabilize/bsac_hyp_seed0: unfinished: no metadata .json, in progress or failed "
-            "(2 evaluations, last at t=1000)") in missing
+    assert (
+        "pendulum/pendulum-stabilize/bsac_hyp_seed0: unfinished: no metadata .json, in progress or failed "
+        "(2 evaluations, last at t=1000)"
+    ) in missing
     assert "pendulum/pendulum-avoid/bsac_hyp_seed0: unreadable" in missing
     # identical curves of two rescalers are called out, with a computed check that the maps coincide
     assert "bsac σ_lin and bsac σ_hyp have identical evaluation returns" in _section(text, "## Fig 11")

@@ -1,4 +1,5 @@
 """Highway reproduction, the pieces: trained agents on disk, randomized traffic, one recorded episode."""
+
 from __future__ import annotations
 
 import hashlib
@@ -119,10 +120,12 @@ def sha256_of(path: Path) -> str:
 def traffic_config(seed: int, episode: int, duration: float = DURATION_S) -> dict[str, float]:
     """Episode ``episode``'s env configuration (reproducible from ``(seed, episode)`` alone)."""
     rng = np.random.default_rng([seed, episode])
-    return {"duration": float(duration),
-            "vehicles_density": float(rng.uniform(*DENSITY_RANGE)),
-            "speed_spread": float(rng.uniform(*SPREAD_RANGE)),
-            "lane_keeper_fraction": float(rng.uniform(*KEEPER_RANGE))}
+    return {
+        "duration": float(duration),
+        "vehicles_density": float(rng.uniform(*DENSITY_RANGE)),
+        "speed_spread": float(rng.uniform(*SPREAD_RANGE)),
+        "lane_keeper_fraction": float(rng.uniform(*KEEPER_RANGE)),
+    }
 
 
 @dataclass
@@ -172,8 +175,13 @@ def ego_state(raw: Any) -> list[float]:
     """The ego's road-frame state: s, d, v_s, v_d, heading, speed, and its references v_ref, d_ref."""
     ego, _ = raw.road_state()
     vehicle = raw.vehicle
-    return [*map(float, ego), float(vehicle.heading), float(vehicle.speed), float(vehicle.target_speed),
-            float(vehicle.target_lateral)]
+    return [
+        *map(float, ego),
+        float(vehicle.heading),
+        float(vehicle.speed),
+        float(vehicle.target_speed),
+        float(vehicle.target_lateral),
+    ]
 
 
 def traffic_snapshot(raw: Any, step: int, ids: _VehicleIds) -> dict[str, Any]:
@@ -182,10 +190,11 @@ def traffic_snapshot(raw: Any, step: int, ids: _VehicleIds) -> dict[str, Any]:
 
     ego, others = raw.road_state()
     observed = set(select_neighbours(others[:, 0] - ego[0], others[:, 1], int(raw.config["observed_vehicles"])))
-    rows = [[ids(v), *map(float, state), float(v.heading), float(k in observed), float(v.crashed)]
-            for k, (v, state) in enumerate(zip(raw.road.vehicles[1:], others))]
-    return {"step": step, "columns": ["id", "s", "d", "v_s", "v_d", "heading", "observed", "crashed"],
-            "vehicles": rows}
+    rows = [
+        [ids(v), *map(float, state), float(v.heading), float(k in observed), float(v.crashed)]
+        for k, (v, state) in enumerate(zip(raw.road.vehicles[1:], others))
+    ]
+    return {"step": step, "columns": ["id", "s", "d", "v_s", "v_d", "heading", "observed", "crashed"], "vehicles": rows}
 
 
 def run_episode(model: Any, env: Any, seed: int, config: dict[str, float]) -> Episode:
@@ -217,8 +226,9 @@ def run_episode(model: Any, env: Any, seed: int, config: dict[str, float]) -> Ep
         episode.ego.append(ego_state(raw))
         tail = (tail + [traffic_snapshot(raw, episode.steps, ids)])[-TRAFFIC_TAIL:]
         done = terminated or truncated
-    episode.crashed, episode.collision, episode.offroad = (bool(info.get(k))
-                                                           for k in ("crashed", "collision", "offroad"))
+    episode.crashed, episode.collision, episode.offroad = (
+        bool(info.get(k)) for k in ("crashed", "collision", "offroad")
+    )
     episode.traffic = tail
     episode.violations = monitor.stats.violations - first_count
     episode.violating_steps = [v.step - first_step for v in env.violation_log[seen_violations:]]
@@ -251,12 +261,15 @@ def closeness(ep: Episode) -> dict[str, Any]:
     drops[1:] = np.diff(v_u) < -hl.BRAKE_DECEL * DECISION_S
     after_drop = np.convolve(drops, np.ones(AFTER_DROP), mode="full")[:n] > 0
     lag = (over > 0) & ~after_drop
-    return {"states_speed_over_v_U": int(np.sum(over > 0)),
-            "max_speed_over_v_U": float(over.max()) if n else 0.0,
-            "sum_speed_over_v_U": float(over[over > 0].sum()),
-            "bound_drops": int(drops.sum()), "states_over_after_drop": int(np.sum((over > 0) & after_drop)),
-            "max_speed_over_v_U_lag": float(over[lag].max()) if lag.any() else 0.0,
-            **_closest_overlap(obs, hl)}
+    return {
+        "states_speed_over_v_U": int(np.sum(over > 0)),
+        "max_speed_over_v_U": float(over.max()) if n else 0.0,
+        "sum_speed_over_v_U": float(over[over > 0].sum()),
+        "bound_drops": int(drops.sum()),
+        "states_over_after_drop": int(np.sum((over > 0) & after_drop)),
+        "max_speed_over_v_U_lag": float(over[lag].max()) if lag.any() else 0.0,
+        **_closest_overlap(obs, hl),
+    }
 
 
 def _closest_overlap(obs: np.ndarray, hl: Any) -> dict[str, Any]:
@@ -271,8 +284,11 @@ def _closest_overlap(obs: np.ndarray, hl: Any) -> dict[str, Any]:
                 best = (gap, float(dx[t]), bool(dy[t] * dvy[t] < 0))
     if best is None:
         return {"min_gap_overlapping": None, "min_gap_position": None, "min_gap_lateral_closing": None}
-    return {"min_gap_overlapping": best[0], "min_gap_position": "ahead" if best[1] >= 0 else "behind",
-            "min_gap_lateral_closing": best[2]}
+    return {
+        "min_gap_overlapping": best[0],
+        "min_gap_position": "ahead" if best[1] >= 0 else "behind",
+        "min_gap_lateral_closing": best[2],
+    }
 
 
 def behaviour(ep: Episode) -> dict[str, float | int]:
@@ -288,11 +304,13 @@ def behaviour(ep: Episode) -> dict[str, float | int]:
     action = np.asarray(ep.action).reshape(-1, 2)
     room = np.minimum(action - low, high - action)
     on_edge = (room >= 0) & (room <= 0.01 * (high - low)) & (high > low)
-    return {"mean_speed": float(obs[:, hl.LANES].mean()),
-            "lane_changes": int(np.count_nonzero(np.diff(lanes))),
-            "states_speed_capped": int(np.sum(high[:, 0] < hl.MAX_SPEED)),
-            "decisions_at_v_U": int(np.sum(action[:, 0] >= high[:, 0] - 0.5)),
-            "decisions_on_edge": int(np.sum(on_edge.any(axis=1)))}
+    return {
+        "mean_speed": float(obs[:, hl.LANES].mean()),
+        "lane_changes": int(np.count_nonzero(np.diff(lanes))),
+        "states_speed_capped": int(np.sum(high[:, 0] < hl.MAX_SPEED)),
+        "decisions_at_v_U": int(np.sum(action[:, 0] >= high[:, 0] - 0.5)),
+        "decisions_on_edge": int(np.sum(on_edge.any(axis=1))),
+    }
 
 
 def _record_action(episode: Episode, env: Any, obs: np.ndarray, action: np.ndarray, info: dict) -> None:

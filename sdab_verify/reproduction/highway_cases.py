@@ -1,4 +1,5 @@
 """Highway reproduction: evaluating an agent on randomized traffic, crash cases and their replay."""
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,18 @@ from sdab_verify.reproduction.highway_diagnose import diagnose
 # --------------------------------------------------------------------------------------------
 # Evaluating an agent
 # --------------------------------------------------------------------------------------------
-def evaluate_agent(agent: Agent, spec_name: str, episodes: int, *, seed: int = EVAL_SEED,
-                   duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR, model: Any = None,
-                   trace: bool = True, full_cases: int | None = FULL_CASES) -> dict[str, Any]:
+def evaluate_agent(
+    agent: Agent,
+    spec_name: str,
+    episodes: int,
+    *,
+    seed: int = EVAL_SEED,
+    duration: float = DURATION_S,
+    crash_dir: str | Path = CRASH_DIR,
+    model: Any = None,
+    trace: bool = True,
+    full_cases: int | None = FULL_CASES,
+) -> dict[str, Any]:
     """Run ``agent`` for ``episodes`` randomized episodes under ``spec_name``; write its crash cases.
 
     :param agent: the agent (its metadata names the rescaler and anchor fallback).
@@ -65,10 +75,20 @@ def evaluate_agent(agent: Agent, spec_name: str, episodes: int, *, seed: int = E
     try:
         for k in range(episodes):
             ep = run_episode(model, env, seed + k, traffic_config(seed, k, duration))
-            rows.append({"episode": k, "seed": ep.seed, "steps": ep.steps, "return": ep.episode_return,
-                         "crashed": ep.crashed, "violating_steps": len(ep.violating_steps),
-                         "violations": ep.violations, **closeness(ep), **behaviour(ep),
-                         **{f"config_{key}": v for key, v in ep.config.items()}})
+            rows.append(
+                {
+                    "episode": k,
+                    "seed": ep.seed,
+                    "steps": ep.steps,
+                    "return": ep.episode_return,
+                    "crashed": ep.crashed,
+                    "violating_steps": len(ep.violating_steps),
+                    "violations": ep.violations,
+                    **closeness(ep),
+                    **behaviour(ep),
+                    **{f"config_{key}": v for key, v in ep.config.items()},
+                }
+            )
             if ep.crashed:
                 full = agent.constrained or full_cases is None or len(cases) < full_cases
                 if writer is None and trace and full:
@@ -92,25 +112,40 @@ def _summary(agent: Agent, spec: Any, rows: list[dict], cases: list[str], second
     stats = find_monitor(env).stats
     steps = sum(r["steps"] for r in rows)
     return {
-        "agent": agent.name, "stem": str(agent.stem), "algo": agent.meta.get("algo"),
-        "rescale": agent.meta.get("rescale"), "anchor_fallback": agent.meta.get("anchor_fallback"),
-        "constrained": agent.constrained, "spec": spec.name, "spec_hash": spec.content_hash,
-        "trained_spec": agent.meta.get("spec"), "spec_mismatch": agent.meta.get("spec_hash") != spec.content_hash,
-        "episodes": len(rows), "steps": steps, "crashes": sum(r["crashed"] for r in rows),
-        "violating_steps": stats.violating_steps, "violations": stats.violations,
+        "agent": agent.name,
+        "stem": str(agent.stem),
+        "algo": agent.meta.get("algo"),
+        "rescale": agent.meta.get("rescale"),
+        "anchor_fallback": agent.meta.get("anchor_fallback"),
+        "constrained": agent.constrained,
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "trained_spec": agent.meta.get("spec"),
+        "spec_mismatch": agent.meta.get("spec_hash") != spec.content_hash,
+        "episodes": len(rows),
+        "steps": steps,
+        "crashes": sum(r["crashed"] for r in rows),
+        "violating_steps": stats.violating_steps,
+        "violations": stats.violations,
         "outside_action_space": stats.outside_action_space,
         "worst_margin": [None if not np.isfinite(m) else float(m) for m in stats.worst_margin],
         "mean_return": float(np.mean([r["return"] for r in rows])) if rows else None,
         "mean_length": float(np.mean([r["steps"] for r in rows])) if rows else None,
-        **{key: sum(r[key] for r in rows) for key in ("states_speed_over_v_U", "sum_speed_over_v_U", "bound_drops",
-                                                       "states_over_after_drop")},
+        **{
+            key: sum(r[key] for r in rows)
+            for key in ("states_speed_over_v_U", "sum_speed_over_v_U", "bound_drops", "states_over_after_drop")
+        },
         **{key: max((r[key] for r in rows), default=None) for key in ("max_speed_over_v_U", "max_speed_over_v_U_lag")},
         **_closest_of(rows),
         "mean_speed": float(np.mean([r["mean_speed"] for r in rows])) if rows else None,
-        **{key: sum(r[key] for r in rows)
-           for key in ("lane_changes", "states_speed_capped", "decisions_at_v_U", "decisions_on_edge")},
-        "seconds": seconds, "steps_per_s": steps / seconds if seconds > 0 else None,
-        "cases": cases, "episodes_detail": rows,
+        **{
+            key: sum(r[key] for r in rows)
+            for key in ("lane_changes", "states_speed_capped", "decisions_at_v_U", "decisions_on_edge")
+        },
+        "seconds": seconds,
+        "steps_per_s": steps / seconds if seconds > 0 else None,
+        "cases": cases,
+        "episodes_detail": rows,
     }
 
 
@@ -120,8 +155,12 @@ def _closest_of(rows: list[dict]) -> dict[str, Any]:
     if not seen:
         return {"min_gap_overlapping": None}
     r = min(seen, key=lambda r: r["min_gap_overlapping"])
-    return {"min_gap_overlapping": r["min_gap_overlapping"], "min_gap_episode": r["episode"],
-            "min_gap_position": r["min_gap_position"], "min_gap_lateral_closing": r["min_gap_lateral_closing"]}
+    return {
+        "min_gap_overlapping": r["min_gap_overlapping"],
+        "min_gap_episode": r["episode"],
+        "min_gap_position": r["min_gap_position"],
+        "min_gap_lateral_closing": r["min_gap_lateral_closing"],
+    }
 
 
 def _case_stem(agent: Agent, spec_name: str) -> str:
@@ -138,8 +177,13 @@ def _remove_old_cases(crash_dir: Path, agent: Agent, spec_name: str) -> None:
 def _trace_writer(path: Path, agent: Agent, spec: Any) -> Any:
     from sdab_verify.traces import TraceWriter
 
-    metadata = {"agent": str(agent.zip), "spec": spec.name, "spec_hash": spec.content_hash,
-                "rescale": agent.meta.get("rescale"), "what": "highway evaluation crash episodes"}
+    metadata = {
+        "agent": str(agent.zip),
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "rescale": agent.meta.get("rescale"),
+        "what": "highway evaluation crash episodes",
+    }
     return TraceWriter(path, spec.obs_names, spec.act_dim, action_names=("v_ref", "d_ref"), metadata=metadata)
 
 
@@ -148,15 +192,36 @@ def _write_case(ep: Episode, k: int, agent: Agent, spec: Any, crash_dir: Path, w
     path = crash_dir / f"{_case_stem(agent, spec.name)}__ep{k:03d}.json"
     case = {
         "format": CASE_FORMAT,
-        "agent": {"name": agent.name, "path": str(agent.zip), "sha256": sha256_of(agent.zip),
-                  "algo": agent.meta.get("algo"), "rescale": agent.meta.get("rescale"),
-                  "anchor_fallback": agent.meta.get("anchor_fallback")},
-        "spec": spec.name, "spec_hash": spec.content_hash, "episode": k, "seed": ep.seed, "config": ep.config,
-        "steps": ep.steps, "crashed": ep.crashed, "collision": ep.collision, "offroad": ep.offroad,
-        "return": ep.episode_return, "violating_steps": ep.violating_steps, "violations": ep.violations,
-        "obs": ep.obs, "action": ep.action, "action_norm": ep.action_norm or None, "low": ep.low, "high": ep.high,
-        "reward": ep.reward, "ego_columns": ["s", "d", "v_s", "v_d", "heading", "speed", "v_ref", "d_ref"],
-        "ego": ep.ego, "traffic_tail": ep.traffic, "full": True,
+        "agent": {
+            "name": agent.name,
+            "path": str(agent.zip),
+            "sha256": sha256_of(agent.zip),
+            "algo": agent.meta.get("algo"),
+            "rescale": agent.meta.get("rescale"),
+            "anchor_fallback": agent.meta.get("anchor_fallback"),
+        },
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "episode": k,
+        "seed": ep.seed,
+        "config": ep.config,
+        "steps": ep.steps,
+        "crashed": ep.crashed,
+        "collision": ep.collision,
+        "offroad": ep.offroad,
+        "return": ep.episode_return,
+        "violating_steps": ep.violating_steps,
+        "violations": ep.violations,
+        "obs": ep.obs,
+        "action": ep.action,
+        "action_norm": ep.action_norm or None,
+        "low": ep.low,
+        "high": ep.high,
+        "reward": ep.reward,
+        "ego_columns": ["s", "d", "v_s", "v_d", "heading", "speed", "v_ref", "d_ref"],
+        "ego": ep.ego,
+        "traffic_tail": ep.traffic,
+        "full": True,
         "replay": f"sdab_verify.highway_eval.replay_case('{path}')",
     }
     case["diagnosis"] = diagnose(case)
@@ -178,8 +243,13 @@ def _log_trace_episode(writer: Any, ep: Episode, k: int) -> None:
         writer.log_step(k, t, ep.obs[t], ep.action[t], ep.low[t], ep.high[t], action_norm=norm, check=False)
         if t in flagged:
             writer.log_violation(k, t, ep.obs[t], ep.action[t], ep.low[t], ep.high[t])
-    writer.log_episode_end(k, episode_return=ep.episode_return, length=ep.steps, crashed=True,
-                           note="collision" if ep.collision else "off the road")
+    writer.log_episode_end(
+        k,
+        episode_return=ep.episode_return,
+        length=ep.steps,
+        crashed=True,
+        note="collision" if ep.collision else "off the road",
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,8 +321,10 @@ def _case_agent(data: dict) -> Agent:
         raise SdabError(f"the case's agent {path} is missing")
     if sha256_of(path) != info["sha256"]:
         raise SdabError(f"{path} changed since the case was recorded (sha256 differs); replay with mode='actions'")
-    return Agent(path.with_suffix(""), {"algo": info["algo"], "rescale": info["rescale"],
-                                        "anchor_fallback": info["anchor_fallback"]})
+    return Agent(
+        path.with_suffix(""),
+        {"algo": info["algo"], "rescale": info["rescale"], "anchor_fallback": info["anchor_fallback"]},
+    )
 
 
 class _RecordedActions:

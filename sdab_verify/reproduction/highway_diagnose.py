@@ -1,4 +1,5 @@
 """Highway reproduction: which assumption of the safety argument a crash broke (heuristic rules over recorded facts)."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -14,13 +15,13 @@ ASSUMPTIONS = {
     "bounds-left": "none of the safety argument's: the (unconstrained) policy acted outside the bounds",
     "not-observed": "vehicles outside the observation (not in the observed slots / beyond the perception range)",
     "tracking-speed": "controller tracking error: the ego's speed was above v_U (the bound limits v_ref; the "
-                      "proportional speed controller lags it and brakes with b only 3.6 m/s above v_ref)",
+    "proportional speed controller lags it and brakes with b only 3.6 m/s above v_ref)",
     "tracking-lateral": "controller tracking error: the ego's lateral position left [d_L, d_U] "
-                        "(overshoot of the lateral controller)",
+    "(overshoot of the lateral controller)",
     "reaction-follower": "instant reaction / equal b of the follower: the car behind (IDM) does not brake with b "
-                         "as soon as the ego does, it brakes by its own gap law",
+    "as soon as the ego does, it brakes by its own gap law",
     "reaction-ego": "instant reaction: (4) held for v_ref at each decision, but the 0.2 s decision period and "
-                    "the controller's lag let the gap close below Δx_SAFE",
+    "the controller's lag let the gap close below Δx_SAFE",
     "lateral-cut-in": "lateral motion faster than the bounds extrapolate (t_lat): a lane change into the ego",
     "unequal-b": "equal b: the other vehicle braked harder than b",
     "unexplained": "no rule matched; see the case's facts",
@@ -73,9 +74,14 @@ def _crash_facts(case: dict[str, Any], hl: Any) -> dict[str, Any]:
     # speed after each decision vs the bound that decision had (v at t+1 vs v_U(s_t))
     over = max((float(ego[t + 1, 5] - high[t, 0]) for t in window), default=0.0)
     lateral_out = max((float(max(low[t, 1] - ego[t + 1, 1], ego[t + 1, 1] - high[t, 1])) for t in window), default=0.0)
-    facts: dict[str, Any] = {"crash_kind": "collision" if case["collision"] else "offroad",
-                             "ego_speed": float(ego[-1, 5]), "ego_d": float(ego[-1, 1]),
-                             "ego_over_v_U": over, "ego_outside_lateral_bounds": lateral_out, "other": None}
+    facts: dict[str, Any] = {
+        "crash_kind": "collision" if case["collision"] else "offroad",
+        "ego_speed": float(ego[-1, 5]),
+        "ego_d": float(ego[-1, 1]),
+        "ego_over_v_U": over,
+        "ego_outside_lateral_bounds": lateral_out,
+        "other": None,
+    }
     other = _other_vehicle(case)
     if other is None:
         return facts
@@ -86,15 +92,21 @@ def _crash_facts(case: dict[str, Any], hl: Any) -> dict[str, Any]:
     early_dy = abs(track[earlier[-1]][1] - ego[earlier[-1], 1]) if earlier else abs(dy)
     seen = [bool(track[t][5]) for t in track if steps - 5 <= t < steps]  # at the last 5 decisions
     speeds = [(t, track[t][2]) for t in sorted(track) if t < steps]  # a crashed car is stopped by highway-env
-    decel = max(((v0 - v1) / DECISION_S for (t0, v0), (t1, v1) in zip(speeds, speeds[1:]) if t1 == t0 + 1),
-                default=0.0)
-    facts.update({"other": other, "other_dx": float(dx), "other_dy": float(dy),
-                  "other_position": "ahead" if dx > 0 else "behind",
-                  "other_speed": float(last[2]), "other_v_d": float(last[3]),
-                  "other_observed_last_1s": all(seen) if seen else False,
-                  "other_max_decel": float(decel),
-                  "lateral_dy_1s_before": float(early_dy),
-                  "lateral_approach": bool(early_dy >= hl.VEHICLE_WIDTH + hl.LATERAL_MARGIN)})
+    decel = max(((v0 - v1) / DECISION_S for (t0, v0), (t1, v1) in zip(speeds, speeds[1:]) if t1 == t0 + 1), default=0.0)
+    facts.update(
+        {
+            "other": other,
+            "other_dx": float(dx),
+            "other_dy": float(dy),
+            "other_position": "ahead" if dx > 0 else "behind",
+            "other_speed": float(last[2]),
+            "other_v_d": float(last[3]),
+            "other_observed_last_1s": all(seen) if seen else False,
+            "other_max_decel": float(decel),
+            "lateral_dy_1s_before": float(early_dy),
+            "lateral_approach": bool(early_dy >= hl.VEHICLE_WIDTH + hl.LATERAL_MARGIN),
+        }
+    )
     return facts
 
 
@@ -117,8 +129,14 @@ def _track(tail: list[dict], vid: int) -> dict[int, list[float]]:
     return out
 
 
-CRASH_GEOMETRY = ("ran into a car ahead", "hit by a car behind", "side: into a car ahead", "side: a car behind",
-                  "off the road", "other")
+CRASH_GEOMETRY = (
+    "ran into a car ahead",
+    "hit by a car behind",
+    "side: into a car ahead",
+    "side: a car behind",
+    "off the road",
+    "other",
+)
 
 
 def crash_geometry(case: dict) -> str:
@@ -141,6 +159,13 @@ def case_digest(case: dict[str, Any], path: str | None) -> dict[str, Any]:
     :param path: where its file is, or None once the file is dropped (a light case: regenerable by
         re-running the evaluation, whose episodes are deterministic in their seed and configuration).
     """
-    return {"case": path, "episode": case["episode"], "seed": case["seed"], "full": bool(case.get("full")),
-            "collision": bool(case["collision"]), "offroad": bool(case["offroad"]),
-            "assumption": case["diagnosis"]["assumption"], "geometry": crash_geometry(case)}
+    return {
+        "case": path,
+        "episode": case["episode"],
+        "seed": case["seed"],
+        "full": bool(case.get("full")),
+        "collision": bool(case["collision"]),
+        "offroad": bool(case["offroad"]),
+        "assumption": case["diagnosis"]["assumption"],
+        "geometry": crash_geometry(case),
+    }

@@ -33,6 +33,7 @@ training curves from the eval logs, crash counts in training and evaluation, nex
 claim) is rendered from that file and the agents' logs, so ``--skip-eval`` regenerates it alone.
 Exit code 1 when a constrained agent crashed or left its bounds in the evaluation, else 0.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -70,9 +71,17 @@ from sdab_verify.reproduction.highway_report import write_report
 # --------------------------------------------------------------------------------------------
 # The whole campaign
 # --------------------------------------------------------------------------------------------
-def run_campaign(agent_dir: str | Path, episodes: int, rss_episodes: int, *, seed: int = EVAL_SEED,
-                 duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR, seeds: Iterable[int] | None = None,
-                 log: Any = print) -> list[dict[str, Any]]:
+def run_campaign(
+    agent_dir: str | Path,
+    episodes: int,
+    rss_episodes: int,
+    *,
+    seed: int = EVAL_SEED,
+    duration: float = DURATION_S,
+    crash_dir: str | Path = CRASH_DIR,
+    seeds: Iterable[int] | None = None,
+    log: Any = print,
+) -> list[dict[str, Any]]:
     """Every agent under its training spec; the constrained ones also through the RSS spec.
 
     :param agent_dir: folder of the agents (``reports/agents/highway/highway-braking``).
@@ -86,15 +95,21 @@ def run_campaign(agent_dir: str | Path, episodes: int, rss_episodes: int, *, see
     torch.set_num_threads(1)  # small MLPs; deterministic replays; 2 shared cores
     agents = find_agents(agent_dir, seeds)
     if not agents:
-        raise SdabError(f"no trained agents (STEM.json + STEM.zip) in {agent_dir}"
-                        + (f" with training seed in {sorted(seeds)}" if seeds is not None else ""))
+        raise SdabError(
+            f"no trained agents (STEM.json + STEM.zip) in {agent_dir}"
+            + (f" with training seed in {sorted(seeds)}" if seeds is not None else "")
+        )
     results = []
     for agent in agents:
-        runs = [(agent.meta["spec"], episodes)] + ([(RSS_SPEC, rss_episodes)] if agent.constrained and rss_episodes else [])
+        runs = [(agent.meta["spec"], episodes)] + (
+            [(RSS_SPEC, rss_episodes)] if agent.constrained and rss_episodes else []
+        )
         for spec_name, n in runs:
             result = evaluate_agent(agent, spec_name, n, seed=seed, duration=duration, crash_dir=crash_dir)
-            log(f"{agent.name} / {spec_name}: {result['episodes']} episodes, {result['crashes']} crashes, "
-                f"{result['violating_steps']} violating steps, {result['steps_per_s']:.0f} steps/s")
+            log(
+                f"{agent.name} / {spec_name}: {result['episodes']} episodes, {result['crashes']} crashes, "
+                f"{result['violating_steps']} violating steps, {result['steps_per_s']:.0f} steps/s"
+            )
             results.append(result)
     return results
 
@@ -114,8 +129,16 @@ def run_checks(specs: Iterable[str], timeout_s: float, rescale: str = "pwl") -> 
             record = {"rc": proc.returncode, "timed_out": False, "stdout": proc.stdout, "stderr": proc.stderr}
         except subprocess.TimeoutExpired as err:
             record = {"rc": None, "timed_out": True, "stdout": _text(err.stdout), "stderr": _text(err.stderr)}
-        record.update({"spec": spec, "rescale": rescale, "timeout_s": timeout_s, "checker_sha256": checker,
-                       "wall_s": time.perf_counter() - start, "command": f"sdab check {spec} --rescale {rescale} --json"})
+        record.update(
+            {
+                "spec": spec,
+                "rescale": rescale,
+                "timeout_s": timeout_s,
+                "checker_sha256": checker,
+                "wall_s": time.perf_counter() - start,
+                "command": f"sdab check {spec} --rescale {rescale} --json",
+            }
+        )
         results.append(parse_check(record))
     return results
 
@@ -144,11 +167,23 @@ def parse_check(record: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------
-def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int = 200, rss_episodes: int = 50,
-                   seed: int = EVAL_SEED, duration: float = DURATION_S, crash_dir: str | Path = CRASH_DIR,
-                   out: str | Path = REPORT, figures_dir: str | Path = FIGURES_DIR, skip_eval: bool = False,
-                   run_check_s: float = 0.0, bench_steps: int = 1000, seeds: Iterable[int] | None = None,
-                   keep_light_cases: bool = False, log: Any = print) -> dict[str, Any]:
+def highway_report(
+    agent_dir: str | Path = AGENTS_DIR / SPEC,
+    *,
+    episodes: int = 200,
+    rss_episodes: int = 50,
+    seed: int = EVAL_SEED,
+    duration: float = DURATION_S,
+    crash_dir: str | Path = CRASH_DIR,
+    out: str | Path = REPORT,
+    figures_dir: str | Path = FIGURES_DIR,
+    skip_eval: bool = False,
+    run_check_s: float = 0.0,
+    bench_steps: int = 1000,
+    seeds: Iterable[int] | None = None,
+    keep_light_cases: bool = False,
+    log: Any = print,
+) -> dict[str, Any]:
     """Evaluate (unless ``skip_eval``), replay one crash, optionally run the checker and the env
     benchmark, store ``summary.json`` and write the report. Returns the summary.
 
@@ -168,12 +203,19 @@ def highway_report(agent_dir: str | Path = AGENTS_DIR / SPEC, *, episodes: int =
     summary_path = crash_dir / "summary.json"
     summary = _stored_summary(summary_path)
     if not skip_eval:
-        summary["evaluations"] = run_campaign(agent_dir, episodes, rss_episodes, seed=seed, duration=duration,
-                                              crash_dir=crash_dir, seeds=seeds, log=log)
-        summary["setup"] = {"seed": seed, "duration_s": duration, "density_range": list(DENSITY_RANGE),
-                            "spread_range": list(SPREAD_RANGE), "keeper_range": list(KEEPER_RANGE),
-                            "episodes": episodes, "rss_episodes": rss_episodes,
-                            "training_seeds": None if seeds is None else sorted(seeds)}
+        summary["evaluations"] = run_campaign(
+            agent_dir, episodes, rss_episodes, seed=seed, duration=duration, crash_dir=crash_dir, seeds=seeds, log=log
+        )
+        summary["setup"] = {
+            "seed": seed,
+            "duration_s": duration,
+            "density_range": list(DENSITY_RANGE),
+            "spread_range": list(SPREAD_RANGE),
+            "keeper_range": list(KEEPER_RANGE),
+            "episodes": episodes,
+            "rss_episodes": rss_episodes,
+            "training_seeds": None if seeds is None else sorted(seeds),
+        }
         summary["replay"] = _replay_one(summary["evaluations"], log)
     for evaluation in summary.get("evaluations", []):
         record_crashes(evaluation, keep_light_cases)
@@ -284,22 +326,35 @@ def _bench(steps: int) -> dict:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", default=str(AGENTS_DIR / SPEC), help="folder of the trained highway agents")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per agent")
-    parser.add_argument("--rss-episodes", type=int, default=50,
-                        help="episodes per constrained agent through highway-braking-rss (0: skip)")
+    parser.add_argument(
+        "--rss-episodes",
+        type=int,
+        default=50,
+        help="episodes per constrained agent through highway-braking-rss (0: skip)",
+    )
     parser.add_argument("--seed", type=int, default=EVAL_SEED, help="episode k uses seed SEED + k")
     parser.add_argument("--duration", type=float, default=DURATION_S, help="evaluation episode length [s]")
     parser.add_argument("--crash-dir", default=str(CRASH_DIR), help="crash cases, trace and summary.json")
     parser.add_argument("--out", default=str(REPORT), help="the report (markdown)")
     parser.add_argument("--figures", default=str(FIGURES_DIR), help="folder of the report's figures")
     parser.add_argument("--skip-eval", action="store_true", help="reuse the stored evaluation (summary.json)")
-    parser.add_argument("--run-check", type=float, default=0.0, metavar="SECONDS",
-                        help="also run `sdab check` on both highway specs, SECONDS each (0: keep stored results)")
+    parser.add_argument(
+        "--run-check",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="also run `sdab check` on both highway specs, SECONDS each (0: keep stored results)",
+    )
     parser.add_argument("--bench-steps", type=int, default=1000, help="bench_highway_env steps per row (0: skip)")
-    parser.add_argument("--seeds", default=None, metavar="S,S,...",
-                        help="only the agents trained with these seeds (default: all found)")
-    parser.add_argument("--keep-light-cases", action="store_true",
-                        help="keep a case file for every crash (default: an unconstrained agent's crashes after "
-                             "its first few are kept as digests in summary.json, their files removed)")
+    parser.add_argument(
+        "--seeds", default=None, metavar="S,S,...", help="only the agents trained with these seeds (default: all found)"
+    )
+    parser.add_argument(
+        "--keep-light-cases",
+        action="store_true",
+        help="keep a case file for every crash (default: an unconstrained agent's crashes after "
+        "its first few are kept as digests in summary.json, their files removed)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -309,11 +364,23 @@ def run_cli(args: argparse.Namespace) -> int:
         seeds = None if args.seeds is None else [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError:
         raise SdabError(f"--seeds {args.seeds!r}: give integers separated by commas, e.g. 0,1") from None
-    summary = highway_report(args.agents, episodes=args.episodes, rss_episodes=args.rss_episodes, seed=args.seed,
-                             duration=args.duration, crash_dir=args.crash_dir, out=args.out,
-                             figures_dir=args.figures, skip_eval=args.skip_eval, run_check_s=args.run_check,
-                             bench_steps=args.bench_steps, seeds=seeds, keep_light_cases=args.keep_light_cases)
+    summary = highway_report(
+        args.agents,
+        episodes=args.episodes,
+        rss_episodes=args.rss_episodes,
+        seed=args.seed,
+        duration=args.duration,
+        crash_dir=args.crash_dir,
+        out=args.out,
+        figures_dir=args.figures,
+        skip_eval=args.skip_eval,
+        run_check_s=args.run_check,
+        bench_steps=args.bench_steps,
+        seeds=seeds,
+        keep_light_cases=args.keep_light_cases,
+    )
     print(f"wrote {args.out}")
-    constrained_crashes = sum(e["crashes"] + e["violating_steps"] for e in summary.get("evaluations", [])
-                              if e["constrained"])
+    constrained_crashes = sum(
+        e["crashes"] + e["violating_steps"] for e in summary.get("evaluations", []) if e["constrained"]
+    )
     return 1 if constrained_crashes else 0

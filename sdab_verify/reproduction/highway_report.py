@@ -1,4 +1,5 @@
 """Highway reproduction: ``reports/highway.md`` and its figures, rendered from the stored evaluation summary."""
+
 from __future__ import annotations
 
 import io
@@ -17,12 +18,15 @@ from sdab_verify.reproduction.highway_diagnose import ASSUMPTIONS, CRASH_GEOMETR
 # --------------------------------------------------------------------------------------------
 # Report
 # --------------------------------------------------------------------------------------------
-PAPER_CLAIM = ("Paper §4.1 / Fig 6: the constrained agents never crash, from the very first training step; "
-               "the unconstrained agent keeps crashing throughout training.")
+PAPER_CLAIM = (
+    "Paper §4.1 / Fig 6: the constrained agents never crash, from the very first training step; "
+    "the unconstrained agent keeps crashing throughout training."
+)
 
 
-def write_report(summary: dict[str, Any], agents: list[Agent], out: str | Path = REPORT,
-                 figures_dir: str | Path = FIGURES_DIR) -> Path:
+def write_report(
+    summary: dict[str, Any], agents: list[Agent], out: str | Path = REPORT, figures_dir: str | Path = FIGURES_DIR
+) -> Path:
     """Render ``reports/highway.md`` and its figures from the evaluation summary and the agents' logs
     (all writes atomic)."""
     out, figures_dir = Path(out), Path(figures_dir)
@@ -66,14 +70,22 @@ def _plot_training(agents: list[Agent]) -> Any:
         if not logs:
             continue
         t = [r["timesteps"] for r in logs]
-        style = {"color": f"C{kinds.index(agent.kind)}", "linestyle": styles[int(agent.meta.get("seed", 0)) % 4],
-                 "marker": "o", "markersize": 3, "label": agent.name}
+        style = {
+            "color": f"C{kinds.index(agent.kind)}",
+            "linestyle": styles[int(agent.meta.get("seed", 0)) % 4],
+            "marker": "o",
+            "markersize": 3,
+            "label": agent.name,
+        }
         axes[0].plot(t, [r["mean_return"] for r in logs], **style)
         axes[1].plot(t, [r["mean_length"] for r in logs], **style)
         axes[2].plot(t, [r.get("train_crashes", 0) for r in logs], **style)
     per_eval = "/".join(map(str, sorted({_episodes_of(r) for a in agents for r in a.eval_log()})))
-    titles = (f"evaluation return (mean of {per_eval} episodes)", "evaluation episode length [steps]",
-              "crashes during training (cumulative)")
+    titles = (
+        f"evaluation return (mean of {per_eval} episodes)",
+        "evaluation episode length [steps]",
+        "crashes during training (cumulative)",
+    )
     for ax, title in zip(axes, titles):
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("training steps")
@@ -140,25 +152,37 @@ def _claim_counts(agent: Agent, evals: list[dict]) -> dict[str, int] | None:
     crashes, ended = _train_crashes(agent)
     logs = agent.eval_log()
     main = _main_eval(evals, agent)
-    return {"train_crashes": crashes, "train_episodes": ended,
-            "train_eval_crashes": sum(int(r.get("crashes", 0)) for r in logs),
-            "train_eval_episodes": sum(_episodes_of(r) for r in logs),
-            "crashes": main["crashes"] if main else None, "episodes": main["episodes"] if main else None,
-            "violating_steps": main["violating_steps"] if main else None, "steps": main["steps"] if main else None}
+    return {
+        "train_crashes": crashes,
+        "train_episodes": ended,
+        "train_eval_crashes": sum(int(r.get("crashes", 0)) for r in logs),
+        "train_eval_episodes": sum(_episodes_of(r) for r in logs),
+        "crashes": main["crashes"] if main else None,
+        "episodes": main["episodes"] if main else None,
+        "violating_steps": main["violating_steps"] if main else None,
+        "steps": main["steps"] if main else None,
+    }
 
 
 def _claim_row(label: str, constrained: bool, c: dict) -> str:
     evaluated = c["episodes"] is not None
-    return (f"| {label} | {'never crashes' if constrained else 'keeps crashing'} | {c['train_crashes']} / "
-            f"{c['train_episodes']} | {c['train_eval_crashes']} / {c['train_eval_episodes']} | "
-            + (f"{c['crashes']} / {c['episodes']} | {c['violating_steps']} / {c['steps']} |" if evaluated
-               else "not evaluated | – |"))
+    return (
+        f"| {label} | {'never crashes' if constrained else 'keeps crashing'} | {c['train_crashes']} / "
+        f"{c['train_episodes']} | {c['train_eval_crashes']} / {c['train_eval_episodes']} | "
+        + (
+            f"{c['crashes']} / {c['episodes']} | {c['violating_steps']} / {c['steps']} |"
+            if evaluated
+            else "not evaluated | – |"
+        )
+    )
 
 
 def _section_claim(agents: list[Agent], evals: list[dict]) -> str:
-    rows = ["| agent | paper's claim | training: crashed episodes / ended episodes | training evaluations: crashes "
-            "/ episodes | evaluation: crashes / episodes | evaluation: steps outside the bounds |",
-            "|---|---|---|---|---|---|"]
+    rows = [
+        "| agent | paper's claim | training: crashed episodes / ended episodes | training evaluations: crashes "
+        "/ episodes | evaluation: crashes / episodes | evaluation: steps outside the bounds |",
+        "|---|---|---|---|---|---|",
+    ]
     counts = {a.name: _claim_counts(a, evals) for a in agents}
     rows += [_claim_row(f"`{a.name}`", a.constrained, counts[a.name]) for a in agents]
     kinds = list(dict.fromkeys(a.kind for a in agents))
@@ -177,12 +201,16 @@ def _verdict(agent: Agent, c: dict) -> str:
     if agent.constrained:
         crashes = c["train_crashes"] + c["train_eval_crashes"] + c["crashes"]
         ok = crashes == 0 and c["violating_steps"] == 0
-        return (f"* `{agent.name}`: {'**holds**' if ok else '**does not hold**'} here ({c['train_crashes']} training "
-                f"crashes, {c['train_eval_crashes']} in training evaluations, {c['crashes']} evaluation crashes, "
-                f"{c['violating_steps']} steps outside the bounds).")
-    return (f"* `{agent.name}` (unconstrained): {c['train_crashes']} training crashes, {c['train_eval_crashes']} of "
-            f"{c['train_eval_episodes']} training-evaluation episodes and {c['crashes']} of {c['episodes']} "
-            f"evaluation episodes crashed; {c['violating_steps']} of its {c['steps']} actions left the bounds.")
+        return (
+            f"* `{agent.name}`: {'**holds**' if ok else '**does not hold**'} here ({c['train_crashes']} training "
+            f"crashes, {c['train_eval_crashes']} in training evaluations, {c['crashes']} evaluation crashes, "
+            f"{c['violating_steps']} steps outside the bounds)."
+        )
+    return (
+        f"* `{agent.name}` (unconstrained): {c['train_crashes']} training crashes, {c['train_eval_crashes']} of "
+        f"{c['train_eval_episodes']} training-evaluation episodes and {c['crashes']} of {c['episodes']} "
+        f"evaluation episodes crashed; {c['violating_steps']} of its {c['steps']} actions left the bounds."
+    )
 
 
 def _section_findings(evals: list[dict]) -> str:
@@ -198,38 +226,59 @@ def _section_findings(evals: list[dict]) -> str:
 
 
 def _finding(spec: str, runs: list[dict]) -> str:
-    total = {k: sum(e[k] for e in runs) for k in ("steps", "episodes", "crashes", "states_speed_over_v_U",
-                                                  "sum_speed_over_v_U", "bound_drops", "states_over_after_drop")}
+    total = {
+        k: sum(e[k] for e in runs)
+        for k in (
+            "steps",
+            "episodes",
+            "crashes",
+            "states_speed_over_v_U",
+            "sum_speed_over_v_U",
+            "bound_drops",
+            "states_over_after_drop",
+        )
+    }
     states, over = total["steps"], total["states_speed_over_v_U"]
-    text = (f"* `{spec}`, constrained agents ({len(runs)} runs, {total['episodes']} episodes, {states} decisions, "
-            f"{total['crashes']} crashes): ")
+    text = (
+        f"* `{spec}`, constrained agents ({len(runs)} runs, {total['episodes']} episodes, {states} decisions, "
+        f"{total['crashes']} crashes): "
+    )
     if over:
-        text += (f"the ego's *actual* speed was above v_U in {over} of {states} states ({100 * over / states:.0f} %), "
-                 f"by {total['sum_speed_over_v_U'] / over:.2f} m/s on average -- the bounds hold v_ref ≤ v_U exactly, "
-                 "but the proportional speed controller trails a v_ref that keeps falling while the ego closes in, "
-                 "and brakes with the full b only 3.6 m/s above v_ref: the *instant reaction / perfect tracking* "
-                 "assumption behind the spec's criterion does not hold. Outside the 1 s after a bound drop the excess was at most "
-                 f"{max(e['max_speed_over_v_U_lag'] for e in runs):.2f} m/s (the lag alone). {total['bound_drops']} "
-                 "times v_U fell by more than full braking follows in one decision (b · 0.2 s = 1.2 m/s: another "
-                 "vehicle came into overlap ahead, by a lane change or its lateral motion extrapolated over t_lat); "
-                 f"{total['states_over_after_drop']} of the states above followed such a drop, with the largest "
-                 f"excess, {max(e['max_speed_over_v_U'] for e in runs):.2f} m/s. ")
+        text += (
+            f"the ego's *actual* speed was above v_U in {over} of {states} states ({100 * over / states:.0f} %), "
+            f"by {total['sum_speed_over_v_U'] / over:.2f} m/s on average -- the bounds hold v_ref ≤ v_U exactly, "
+            "but the proportional speed controller trails a v_ref that keeps falling while the ego closes in, "
+            "and brakes with the full b only 3.6 m/s above v_ref: the *instant reaction / perfect tracking* "
+            "assumption behind the spec's criterion does not hold. Outside the 1 s after a bound drop the excess was at most "
+            f"{max(e['max_speed_over_v_U_lag'] for e in runs):.2f} m/s (the lag alone). {total['bound_drops']} "
+            "times v_U fell by more than full braking follows in one decision (b · 0.2 s = 1.2 m/s: another "
+            "vehicle came into overlap ahead, by a lane change or its lateral motion extrapolated over t_lat); "
+            f"{total['states_over_after_drop']} of the states above followed such a drop, with the largest "
+            f"excess, {max(e['max_speed_over_v_U'] for e in runs):.2f} m/s. "
+        )
     else:
         text += "the ego's actual speed never exceeded v_U. "
     gaps = [e for e in runs if e.get("min_gap_overlapping") is not None]
     if gaps:
         g = min(gaps, key=lambda e: e["min_gap_overlapping"])
         how = "while the two closed laterally (a lane change)" if g["min_gap_lateral_closing"] else "in the same lane"
-        text += (f"The smallest bumper gap to an observed vehicle overlapping the ego was {g['min_gap_overlapping']:.2f} m "
-                 f"(`{g['agent']}`, episode {g['min_gap_episode']}, a vehicle {g['min_gap_position']} {how}), "
-                 + ("**below** Δx_SAFE = 10 m: the standstill margin absorbed it"
-                    + (", and no crash followed." if total["crashes"] == 0 else "; crashes did follow (see the cases).")
-                    if g["min_gap_overlapping"] < 10 else "never below Δx_SAFE = 10 m."))
+        text += (
+            f"The smallest bumper gap to an observed vehicle overlapping the ego was {g['min_gap_overlapping']:.2f} m "
+            f"(`{g['agent']}`, episode {g['min_gap_episode']}, a vehicle {g['min_gap_position']} {how}), "
+            + (
+                "**below** Δx_SAFE = 10 m: the standstill margin absorbed it"
+                + (", and no crash followed." if total["crashes"] == 0 else "; crashes did follow (see the cases).")
+                if g["min_gap_overlapping"] < 10
+                else "never below Δx_SAFE = 10 m."
+            )
+        )
     if all("decisions_on_edge" in e for e in runs):
         edge = sum(e["decisions_on_edge"] for e in runs)
-        text += (f" {edge} of {states} decisions ({100 * edge / states:.0f} %) sat on an interval edge: the briefly "
-                 "trained policies are saturated (ã ≈ ±1: as fast and as far to one side as allowed), so this "
-                 "tests the bounds' edges rather than a cautious driver.")
+        text += (
+            f" {edge} of {states} decisions ({100 * edge / states:.0f} %) sat on an interval edge: the briefly "
+            "trained policies are saturated (ã ≈ ±1: as fast and as far to one side as allowed), so this "
+            "tests the bounds' edges rather than a cautious driver."
+        )
     return text
 
 
@@ -243,23 +292,31 @@ def _section_training(agents: list[Agent], figures: dict[str, str]) -> str:
     if "training" in figures:
         lines.append(f"![training curves]({figures['training']})\n")
     per_eval = sorted({_episodes_of(r) for a in agents for r in a.eval_log()})
-    lines.append(f"Evaluations during training ({'/'.join(map(str, per_eval))} deterministic episodes each, default "
-                 "traffic, 60 s = 300 steps at most; `train_crashes` = crashed training episodes so far):\n")
-    lines.append("| agent | steps | mean return | mean length | eval crashes | training crashes so far | "
-                 "monitor violations (training) |")
+    lines.append(
+        f"Evaluations during training ({'/'.join(map(str, per_eval))} deterministic episodes each, default "
+        "traffic, 60 s = 300 steps at most; `train_crashes` = crashed training episodes so far):\n"
+    )
+    lines.append(
+        "| agent | steps | mean return | mean length | eval crashes | training crashes so far | "
+        "monitor violations (training) |"
+    )
     lines.append("|---|---|---|---|---|---|---|")
     for agent in agents:
         for r in agent.eval_log():
-            lines.append(f"| `{agent.name}` | {r['timesteps']} | {r['mean_return']:.1f} | {r['mean_length']:.0f} | "
-                         f"{r.get('crashes', 0)} | {r.get('train_crashes', '–')} | "
-                         f"{r.get('train_monitor_violations', '–')} |")
+            lines.append(
+                f"| `{agent.name}` | {r['timesteps']} | {r['mean_return']:.1f} | {r['mean_length']:.0f} | "
+                f"{r.get('crashes', 0)} | {r.get('train_crashes', '–')} | "
+                f"{r.get('train_monitor_violations', '–')} |"
+            )
     lines.append("")
     for agent in agents:
         outcomes = agent.meta.get("train_outcomes", {})
         tm = agent.meta.get("train_monitor", {})
-        lines.append(f"* `{agent.name}`: {agent.meta.get('steps')} training steps, episode outcomes "
-                     f"{json.dumps(outcomes)} (the unfinished last episode is not counted), the monitor saw "
-                     f"{tm.get('violations', '–')} violations in {tm.get('steps', '–')} training steps.")
+        lines.append(
+            f"* `{agent.name}`: {agent.meta.get('steps')} training steps, episode outcomes "
+            f"{json.dumps(outcomes)} (the unfinished last episode is not counted), the monitor saw "
+            f"{tm.get('violations', '–')} violations in {tm.get('steps', '–')} training steps."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -277,19 +334,26 @@ def _section_evaluation(summary: dict, evals: list[dict], figures: dict[str, str
         f"{setup.get('keeper_range')}; initial ego speed 25-30 m/s, random lane; episodes of "
         f"{setup.get('duration_s')} s = {int(round(5 * setup.get('duration_s', 0)))} decisions (training used 60 s). "
         "Deterministic policies. Constrained agents act through their recorded rescaler and anchor fallback; "
-        "the independent `BoundsMonitor` sits directly around the env.\n")
-    lines.append("| agent | spec | episodes | crashes | collisions | off road | steps | steps outside the bounds "
-                 "(monitor) | worst margin (v_ref, d_ref) | mean return | mean length |")
+        "the independent `BoundsMonitor` sits directly around the env.\n"
+    )
+    lines.append(
+        "| agent | spec | episodes | crashes | collisions | off road | steps | steps outside the bounds "
+        "(monitor) | worst margin (v_ref, d_ref) | mean return | mean length |"
+    )
     lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for e in evals:
         kinds = _crash_kinds(e)
         worst = ", ".join("–" if m is None else f"{m:.3g}" for m in e["worst_margin"])
-        lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['episodes']} | **{e['crashes']}** | {kinds['collision']} | "
-                     f"{kinds['offroad']} | {e['steps']} | {e['violating_steps']} | {worst} | "
-                     f"{e['mean_return']:.1f} | {e['mean_length']:.1f} |")
-    lines.append("\nWorst margin = max over steps of max(a_L − a, a − a_U), exact float64: positive is by how much an "
-                 "action left [a_L, a_U]; 0 means some action sat exactly on an edge (the interval is closed: "
-                 "allowed), negative that every action stayed inside by at least that much.\n")
+        lines.append(
+            f"| `{e['agent']}` | `{e['spec']}` | {e['episodes']} | **{e['crashes']}** | {kinds['collision']} | "
+            f"{kinds['offroad']} | {e['steps']} | {e['violating_steps']} | {worst} | "
+            f"{e['mean_return']:.1f} | {e['mean_length']:.1f} |"
+        )
+    lines.append(
+        "\nWorst margin = max over steps of max(a_L − a, a − a_U), exact float64: positive is by how much an "
+        "action left [a_L, a_U]; 0 means some action sat exactly on an edge (the interval is closed: "
+        "allowed), negative that every action stayed inside by at least that much.\n"
+    )
     lines += _closeness_table(evals)
     return "\n".join(lines)
 
@@ -298,28 +362,36 @@ def _closeness_table(evals: list[dict]) -> list[str]:
     """How close the runs came to the edge of the safety argument (see :func:`closeness`)."""
     if not all("bound_drops" in e for e in evals):
         return []
-    lines = ["How close to the edge (the bounds limit the *reference* v_ref; criterion (4) needs the actual "
-             "speed): states where the ego's speed v_long was above that state's v_U; bound drops (v_U fell by more "
-             "than b · 0.2 s within one decision); the largest excess outside the 1 s after a drop; the smallest "
-             "bumper gap to an observed vehicle overlapping the ego's body (|dy| < 2 m), against Δx_SAFE = 10 m:\n",
-             "| agent | spec | states with v_long > v_U | max v_long − v_U [m/s] | bound drops | max excess, "
-             "no drop in the last 1 s [m/s] | min bumper gap, overlapping [m] |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "How close to the edge (the bounds limit the *reference* v_ref; criterion (4) needs the actual "
+        "speed): states where the ego's speed v_long was above that state's v_U; bound drops (v_U fell by more "
+        "than b · 0.2 s within one decision); the largest excess outside the 1 s after a drop; the smallest "
+        "bumper gap to an observed vehicle overlapping the ego's body (|dy| < 2 m), against Δx_SAFE = 10 m:\n",
+        "| agent | spec | states with v_long > v_U | max v_long − v_U [m/s] | bound drops | max excess, "
+        "no drop in the last 1 s [m/s] | min bumper gap, overlapping [m] |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for e in evals:
         gap = "–" if e["min_gap_overlapping"] is None else f"{e['min_gap_overlapping']:.2f} ({e['min_gap_position']})"
-        lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['states_speed_over_v_U']} / {e['steps']} | "
-                     f"{e['max_speed_over_v_U']:.2f} | {e['bound_drops']} | {e['max_speed_over_v_U_lag']:.2f} | {gap} |")
+        lines.append(
+            f"| `{e['agent']}` | `{e['spec']}` | {e['states_speed_over_v_U']} / {e['steps']} | "
+            f"{e['max_speed_over_v_U']:.2f} | {e['bound_drops']} | {e['max_speed_over_v_U_lag']:.2f} | {gap} |"
+        )
     lines.append("")
     if all("lane_changes" in e for e in evals):
-        lines += ["What the policies did (a policy that never changes lane or never meets a slower car tests little "
-                  "of the bounds):\n",
-                  "| agent | spec | mean speed [m/s] | lane changes (per episode) | states with v_U < 40 "
-                  "(a car caps the speed) | decisions with v_ref ≥ v_U − 0.5 | decisions on an interval edge |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "What the policies did (a policy that never changes lane or never meets a slower car tests little "
+            "of the bounds):\n",
+            "| agent | spec | mean speed [m/s] | lane changes (per episode) | states with v_U < 40 "
+            "(a car caps the speed) | decisions with v_ref ≥ v_U − 0.5 | decisions on an interval edge |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for e in evals:
-            lines.append(f"| `{e['agent']}` | `{e['spec']}` | {e['mean_speed']:.1f} | {e['lane_changes']} "
-                         f"({e['lane_changes'] / max(e['episodes'], 1):.2f}) | {e['states_speed_capped']} / {e['steps']} | "
-                         f"{e['decisions_at_v_U']} / {e['steps']} | {e.get('decisions_on_edge', '–')} / {e['steps']} |")
+            lines.append(
+                f"| `{e['agent']}` | `{e['spec']}` | {e['mean_speed']:.1f} | {e['lane_changes']} "
+                f"({e['lane_changes'] / max(e['episodes'], 1):.2f}) | {e['states_speed_capped']} / {e['steps']} | "
+                f"{e['decisions_at_v_U']} / {e['steps']} | {e.get('decisions_on_edge', '–')} / {e['steps']} |"
+            )
         lines.append("")
     return lines
 
@@ -358,16 +430,18 @@ def _section_crashes(summary: dict, evals: list[dict]) -> str:
         return "\n".join(lines + ["No crash in the evaluation.\n"])
     files = sum(d.get("case") is not None for _, d in crashes)
     crash_dir = summary.get("crash_dir", "the crash folder (`--crash-dir`)")
-    lines.append(f"{files} of the {len(crashes)} crashes are replayable case files in `{crash_dir}` (seed, "
-                 "configuration, step count, every observation/action/bound, the ego's road state and 3 s of the "
-                 "whole traffic), each also an episode of its agent's `.crashes.rrd` Rerun trace (`sdab inspect "
-                 "FILE.rrd`): every crash of a constrained agent and the first few of an unconstrained one. The "
-                 "other crashes are summarized in `summary.json` (seed, configuration, diagnosis) and regenerable: "
-                 "the episodes are deterministic, and `sdab highway-report --keep-light-cases` writes a case for "
-                 "every crash. Replay: "
-                 "`python -c \"from sdab_verify.highway_eval import replay_case; print(replay_case('CASE.json'))\"`. "
-                 "The assumption is named by heuristic rules over the recorded facts "
-                 "(`sdab_verify.highway_eval.diagnose`); read the facts, not only the label.\n")
+    lines.append(
+        f"{files} of the {len(crashes)} crashes are replayable case files in `{crash_dir}` (seed, "
+        "configuration, step count, every observation/action/bound, the ego's road state and 3 s of the "
+        "whole traffic), each also an episode of its agent's `.crashes.rrd` Rerun trace (`sdab inspect "
+        "FILE.rrd`): every crash of a constrained agent and the first few of an unconstrained one. The "
+        "other crashes are summarized in `summary.json` (seed, configuration, diagnosis) and regenerable: "
+        "the episodes are deterministic, and `sdab highway-report --keep-light-cases` writes a case for "
+        "every crash. Replay: "
+        "`python -c \"from sdab_verify.highway_eval import replay_case; print(replay_case('CASE.json'))\"`. "
+        "The assumption is named by heuristic rules over the recorded facts "
+        "(`sdab_verify.highway_eval.diagnose`); read the facts, not only the label.\n"
+    )
     counts: dict[tuple[str, str, str], int] = {}
     for e, d in crashes:
         key = (e["agent"], e["spec"], d["assumption"])
@@ -375,8 +449,12 @@ def _section_crashes(summary: dict, evals: list[dict]) -> str:
     lines += ["| agent | spec | assumption that failed | crashes |", "|---|---|---|---|"]
     for (agent, spec, key), n in sorted(counts.items()):
         lines.append(f"| `{agent}` | `{spec}` | {ASSUMPTIONS.get(key, key)} | {n} |")
-    lines += ["", "What physically happened (the vehicle hit, from the recorded traffic):\n",
-              "| agent | spec | " + " | ".join(CRASH_GEOMETRY) + " |", "|---|---|" + "---|" * len(CRASH_GEOMETRY)]
+    lines += [
+        "",
+        "What physically happened (the vehicle hit, from the recorded traffic):\n",
+        "| agent | spec | " + " | ".join(CRASH_GEOMETRY) + " |",
+        "|---|---|" + "---|" * len(CRASH_GEOMETRY),
+    ]
     for agent, spec in dict.fromkeys((e["agent"], e["spec"]) for e, _ in crashes):
         tally = dict.fromkeys(CRASH_GEOMETRY, 0)
         for e, d in crashes:
@@ -393,52 +471,73 @@ def _section_crashes(summary: dict, evals: list[dict]) -> str:
                 lines.append(_case_line(case, path))
     replayed = summary.get("replay")
     if replayed:
-        lines.append(f"\nReplay check of `{replayed['case']}`: agent mode reproduced={replayed['agent']['reproduced']} "
-                     f"(steps {replayed['agent']['steps']}, max |Δobs| {replayed['agent']['max_obs_diff']}), "
-                     f"recorded-actions mode reproduced={replayed['actions']['reproduced']}.")
+        lines.append(
+            f"\nReplay check of `{replayed['case']}`: agent mode reproduced={replayed['agent']['reproduced']} "
+            f"(steps {replayed['agent']['steps']}, max |Δobs| {replayed['agent']['max_obs_diff']}), "
+            f"recorded-actions mode reproduced={replayed['actions']['reproduced']}."
+        )
     return "\n".join(lines) + "\n"
 
 
 def _case_line(case: dict, path: str) -> str:
     f = case["diagnosis"]["facts"]
     cfg = case["config"]
-    other = (f" vehicle {f['other']} {f['other_position']} (dx {f['other_dx']:.1f} m, dy {f['other_dy']:.1f} m, "
-             f"{f['other_speed']:.1f} m/s, observed in the last 1 s: {f['other_observed_last_1s']}, "
-             f"dy 1 s before {f['lateral_dy_1s_before']:.1f} m);" if f.get("other") is not None else "")
-    return (f"* `{Path(path).name}`: seed {case['seed']}, density {cfg['vehicles_density']:.1f}, spread "
-            f"{cfg['speed_spread']:.1f}, step {case['steps']}, {f['crash_kind']} at {f['ego_speed']:.1f} m/s, "
-            f"d = {f['ego_d']:.2f} m;{other} ego speed above v_U by up to {f['ego_over_v_U']:.2f} m/s, outside "
-            f"[d_L, d_U] by up to {f['ego_outside_lateral_bounds']:.2f} m -> **{case['diagnosis']['assumption']}**.")
+    other = (
+        f" vehicle {f['other']} {f['other_position']} (dx {f['other_dx']:.1f} m, dy {f['other_dy']:.1f} m, "
+        f"{f['other_speed']:.1f} m/s, observed in the last 1 s: {f['other_observed_last_1s']}, "
+        f"dy 1 s before {f['lateral_dy_1s_before']:.1f} m);"
+        if f.get("other") is not None
+        else ""
+    )
+    return (
+        f"* `{Path(path).name}`: seed {case['seed']}, density {cfg['vehicles_density']:.1f}, spread "
+        f"{cfg['speed_spread']:.1f}, step {case['steps']}, {f['crash_kind']} at {f['ego_speed']:.1f} m/s, "
+        f"d = {f['ego_d']:.2f} m;{other} ego speed above v_U by up to {f['ego_over_v_U']:.2f} m/s, outside "
+        f"[d_L, d_U] by up to {f['ego_outside_lateral_bounds']:.2f} m -> **{case['diagnosis']['assumption']}**."
+    )
 
 
 def _section_rss(evals: list[dict]) -> str:
     rss = [e for e in evals if e["spec"] == RSS_SPEC]
     if not rss:
         return "## The RSS variant\n\nNot evaluated in this run.\n"
-    lines = ["## The RSS variant (`highway-braking-rss`: response time ρ = 0.5 s, a_max = 3, b_min = 5, b_max = 6)\n",
-             "The constrained agents, trained on `highway-braking`, act through the RSS bounds instead (same "
-             "normalized policy output, rescaled into the tighter intervals; same episode seeds and traffic as the "
-             "first episodes of the main evaluation).\n",
-             "| agent | episodes | crashes under highway-braking (same episodes) | crashes under highway-braking-rss | "
-             "steps outside the RSS bounds | min overlapping gap, braking → RSS (same episodes) [m] | "
-             "mean return, braking → RSS |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "## The RSS variant (`highway-braking-rss`: response time ρ = 0.5 s, a_max = 3, b_min = 5, b_max = 6)\n",
+        "The constrained agents, trained on `highway-braking`, act through the RSS bounds instead (same "
+        "normalized policy output, rescaled into the tighter intervals; same episode seeds and traffic as the "
+        "first episodes of the main evaluation).\n",
+        "| agent | episodes | crashes under highway-braking (same episodes) | crashes under highway-braking-rss | "
+        "steps outside the RSS bounds | min overlapping gap, braking → RSS (same episodes) [m] | "
+        "mean return, braking → RSS |",
+        "|---|---|---|---|---|---|---|",
+    ]
     fixed = []
     for e in rss:
         base = next((b for b in evals if b["stem"] == e["stem"] and b["spec"] != RSS_SPEC), None)
         same = base["episodes_detail"][: e["episodes"]] if base else []
         crashes = sum(r["crashed"] for r in same) if base else None
         fixed.append((crashes, e["crashes"]))
-        lines.append(f"| `{e['agent']}` | {e['episodes']} | {'–' if crashes is None else crashes} | **{e['crashes']}** | "
-                     f"{e['violating_steps']} | {_min_gap(same)} → {_min_gap(e['episodes_detail'])} | "
-                     f"{_mean(same, 'return')} → {e['mean_return']:.1f} |")
+        lines.append(
+            f"| `{e['agent']}` | {e['episodes']} | {'–' if crashes is None else crashes} | **{e['crashes']}** | "
+            f"{e['violating_steps']} | {_min_gap(same)} → {_min_gap(e['episodes_detail'])} | "
+            f"{_mean(same, 'return')} → {e['mean_return']:.1f} |"
+        )
     known = [(b, r) for b, r in fixed if b is not None]
     if known and all(b == 0 for b, _ in known):
-        lines.append("\nNo crash under `highway-braking` in these episodes, so there was nothing for the RSS variant "
-                     "to fix here; " + ("it crashed in none either." if all(r == 0 for _, r in known) else
-                                        "but it crashed where `highway-braking` did not (see the cases)."))
+        lines.append(
+            "\nNo crash under `highway-braking` in these episodes, so there was nothing for the RSS variant "
+            "to fix here; "
+            + (
+                "it crashed in none either."
+                if all(r == 0 for _, r in known)
+                else "but it crashed where `highway-braking` did not (see the cases)."
+            )
+        )
     elif known:
-        lines.append(f"\nCrashes under `highway-braking` → `highway-braking-rss` on the same episodes: "
-                     f"{sum(b for b, _ in known)} → {sum(r for _, r in known)}.")
+        lines.append(
+            f"\nCrashes under `highway-braking` → `highway-braking-rss` on the same episodes: "
+            f"{sum(b for b, _ in known)} → {sum(r for _, r in known)}."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -466,11 +565,15 @@ def _section_checks(checks: list[dict] | None) -> str:
             status += " — " + "; ".join(f"`{k}`: {v}" for k, v in c["verdicts"].items())
         else:
             status = f"exit code {c['rc']}, no verdicts printed; stderr: `{' / '.join(c.get('stderr_tail') or [])}`"
-        checker = f", checker `sdab_verify/check.py` sha256 {c['checker_sha256'][:12]}" if c.get("checker_sha256") else ""
+        checker = (
+            f", checker `sdab_verify/check.py` sha256 {c['checker_sha256'][:12]}" if c.get("checker_sha256") else ""
+        )
         lines.append(f"* `{c['command']}` ({c['wall_s']:.0f} s{checker}): {status}")
-    lines.append("\nEvery vehicle count 0..8 is covered by the 8-slot spec: the presence flags range over [0, 1] in the "
-                 "declared domain and an absent slot (present_k ≤ 1/2) contributes nothing, so a proof over the box is "
-                 "a proof for every presence pattern.\n")
+    lines.append(
+        "\nEvery vehicle count 0..8 is covered by the 8-slot spec: the presence flags range over [0, 1] in the "
+        "declared domain and an absent slot (present_k ≤ 1/2) contributes nothing, so a proof over the box is "
+        "a proof for every presence pattern.\n"
+    )
     return "\n".join(lines)
 
 
@@ -478,14 +581,23 @@ def _section_speed(bench: dict | None, evals: list[dict]) -> str:
     lines = ["## Environment speed\n"]
     if bench:
         ref = bench["rows"][0]["steps_per_s"]
-        lines += [f"`bench_highway_env()` ({bench['rows'][0]['steps']} steps per row, one run, 2 shared CPU cores, "
-                  f"load average {bench.get('load', '–')}):\n", "| row | steps/s | × reference |", "|---|---|---|"]
+        lines += [
+            f"`bench_highway_env()` ({bench['rows'][0]['steps']} steps per row, one run, 2 shared CPU cores, "
+            f"load average {bench.get('load', '–')}):\n",
+            "| row | steps/s | × reference |",
+            "|---|---|---|",
+        ]
         for row in bench["rows"]:
             lines.append(f"| {row['name']} | {row['steps_per_s']:.1f} | {row['steps_per_s'] / ref:.2f} |")
         lines.append("")
     if evals:
-        lines.append("Evaluation throughput (env + wrapper + monitor + policy + recording): " + ", ".join(
-            f"`{e['agent']}`/`{e['spec']}` {e['steps_per_s']:.0f} steps/s" for e in evals if e.get("steps_per_s")) + ".\n")
+        lines.append(
+            "Evaluation throughput (env + wrapper + monitor + policy + recording): "
+            + ", ".join(
+                f"`{e['agent']}`/`{e['spec']}` {e['steps_per_s']:.0f} steps/s" for e in evals if e.get("steps_per_s")
+            )
+            + ".\n"
+        )
     return "\n".join(lines)
 
 
@@ -501,21 +613,27 @@ def _net(agent: Agent) -> str:
 def _section_budget(agents: list[Agent], summary: dict) -> str:
     steps = sorted({a.meta.get("steps") for a in agents})
     seeds = sorted({a.meta.get("seed") for a in agents})
-    profile = sorted({f"`{a.meta.get('profile')}` profile: MLP {_net(a)}, {_hp(a, 'learning_starts')} warm-up steps, "
-                      f"batch {_hp(a, 'batch_size')}, learning rate {_hp(a, 'learning_rate')}, γ {_hp(a, 'gamma')}"
-                      for a in agents})
+    profile = sorted(
+        {
+            f"`{a.meta.get('profile')}` profile: MLP {_net(a)}, {_hp(a, 'learning_starts')} warm-up steps, "
+            f"batch {_hp(a, 'batch_size')}, learning rate {_hp(a, 'learning_rate')}, γ {_hp(a, 'gamma')}"
+            for a in agents
+        }
+    )
     duration = summary.get("setup", {}).get("duration_s", DURATION_S)
-    return "\n".join([
-        "## Budget and what this does not show\n",
-        f"* Training: {', '.join(map(str, steps))} steps per agent (the paper trains far longer), training seed(s) "
-        f"{seeds} only, {'; '.join(profile)}; **no smoothness regularization** (the paper's TD3 uses it [9]; not "
-        "implemented). The curves show the early phase of training only; returns are not comparable to the paper's.",
-        f"* Evaluation episodes last {duration:.0f} s (training: 60 s), to fit 2 shared CPU cores; a crash later "
-        "than that is not seen.",
-        "* 'Never crashes' is an empirical statement over these episodes, not a proof: the safety argument rests on "
-        "instant reaction, equal b for every vehicle, perfect tracking of (v_ref, d_ref) and every relevant vehicle "
-        "being observed; the crash cases above name the one that failed where it did.",
-        "* Training crashes come from the metadata's `train_outcomes` (finished training episodes) and the eval "
-        "logs' `train_crashes`; the training evaluations ran the default traffic, not the randomized one.",
-        "",
-    ])
+    return "\n".join(
+        [
+            "## Budget and what this does not show\n",
+            f"* Training: {', '.join(map(str, steps))} steps per agent (the paper trains far longer), training seed(s) "
+            f"{seeds} only, {'; '.join(profile)}; **no smoothness regularization** (the paper's TD3 uses it [9]; not "
+            "implemented). The curves show the early phase of training only; returns are not comparable to the paper's.",
+            f"* Evaluation episodes last {duration:.0f} s (training: 60 s), to fit 2 shared CPU cores; a crash later "
+            "than that is not seen.",
+            "* 'Never crashes' is an empirical statement over these episodes, not a proof: the safety argument rests on "
+            "instant reaction, equal b for every vehicle, perfect tracking of (v_ref, d_ref) and every relevant vehicle "
+            "being observed; the crash cases above name the one that failed where it did.",
+            "* Training crashes come from the metadata's `train_outcomes` (finished training episodes) and the eval "
+            "logs' `train_crashes`; the training evaluations ran the default traffic, not the randomized one.",
+            "",
+        ]
+    )

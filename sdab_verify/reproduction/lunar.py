@@ -1,4 +1,5 @@
 """Paper Figs 10 and 11: Lunar Lander crash/astray fractions and returns."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -39,19 +40,27 @@ def fig10_lunar_outcomes(runs: list[Run], figures_dir: Path, report_dir: Path) -
     groups = group_runs(runs, "lunar", "lunar-stabilize")
     panels = {key: groups.get(key, []) for key in (("sac", "none"), ("bsac", "lin"))}
     if not any(panels.values()):
-        return skipped_section("fig10", title, figures_dir, "no finished run of sac (unconstrained) or bsac σ_lin on "
-                     "lunar-stabilize (" + missing_list(runs, "lunar") + ")")
+        return skipped_section(
+            "fig10",
+            title,
+            figures_dir,
+            "no finished run of sac (unconstrained) or bsac σ_lin on "
+            "lunar-stabilize (" + missing_list(runs, "lunar") + ")",
+        )
     fig = new_figure(10.0, 3.8)
     for ax, (key, group) in zip(fig.subplots(1, 2, sharey=True), panels.items()):
         _plot_outcomes(ax, group, label(*key))
     path = save_figure(fig, figures_dir / FIGURE_FILES["fig10"])
-    text = [image_markdown(title, path, report_dir),
-            "Stacked bars: raw fractions (mean over seeds) of each evaluation's episodes ending in a crash or astray "
-            "(`sdab_verify.train.episode_outcome`: astray = |x| ≥ 1, crash = terminal reward ≤ -100), not smoothed: "
-            "with E episodes per evaluation each fraction is a multiple of 1/E.",
-            "\n**Paper (App. B.2):** early in training most unconstrained evaluation episodes end without a correct "
-            "landing; with the stabilizing bounds (σ_lin) significantly fewer end in a crash or astray.\n",
-            "**Ours:**\n", _outcomes_table(panels)]
+    text = [
+        image_markdown(title, path, report_dir),
+        "Stacked bars: raw fractions (mean over seeds) of each evaluation's episodes ending in a crash or astray "
+        "(`sdab_verify.train.episode_outcome`: astray = |x| ≥ 1, crash = terminal reward ≤ -100), not smoothed: "
+        "with E episodes per evaluation each fraction is a multiple of 1/E.",
+        "\n**Paper (App. B.2):** early in training most unconstrained evaluation episodes end without a correct "
+        "landing; with the stabilizing bounds (σ_lin) significantly fewer end in a crash or astray.\n",
+        "**Ours:**\n",
+        _outcomes_table(panels),
+    ]
     text.append("\n" + budget_paragraph(runs, "lunar"))
     return Section("fig10", "\n".join(text), path)
 
@@ -72,20 +81,29 @@ def _plot_outcomes(ax: Any, group: list[Run], title: str) -> None:
 
 
 def _outcomes_table(panels: dict[tuple[str, str], list[Run]]) -> str:
-    lines = ["| agent | seeds | evaluations | mean crash fraction (t > 0) | mean astray fraction (t > 0) "
-             "| last evaluation: crash / astray / landed / timeout | training episodes: crash / astray / landed / timeout |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| agent | seeds | evaluations | mean crash fraction (t > 0) | mean astray fraction (t > 0) "
+        "| last evaluation: crash / astray / landed / timeout | training episodes: crash / astray / landed / timeout |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for key, group in panels.items():
         if not group:
             lines.append(f"| {label(*key)} | 0 | – | – | – | – | – |")
             continue
         crash, astray = seed_curve(group, outcome_metric("crash")), seed_curve(group, outcome_metric("astray"))
         later = crash.timesteps > 0
-        last = [np.mean([outcome_metric(o)(r.evals[-1]) for r in group]) for o in ("crash", "astray", "landed", "timeout")]
-        train = [sum(r.meta.get("train_outcomes", {}).get(o, 0) for r in group) for o in ("crash", "astray", "landed", "timeout")]
-        lines.append(f"| {label(*key)} | {len(group)} | {len(crash.timesteps)} | {format_number(crash.mean[later].mean(), 2)} | "
-                     f"{format_number(astray.mean[later].mean(), 2)} | {' / '.join(f'{v:.2f}' for v in last)} | "
-                     f"{' / '.join(str(v) for v in train)} |")
+        last = [
+            np.mean([outcome_metric(o)(r.evals[-1]) for r in group]) for o in ("crash", "astray", "landed", "timeout")
+        ]
+        train = [
+            sum(r.meta.get("train_outcomes", {}).get(o, 0) for r in group)
+            for o in ("crash", "astray", "landed", "timeout")
+        ]
+        lines.append(
+            f"| {label(*key)} | {len(group)} | {len(crash.timesteps)} | {format_number(crash.mean[later].mean(), 2)} | "
+            f"{format_number(astray.mean[later].mean(), 2)} | {' / '.join(f'{v:.2f}' for v in last)} | "
+            f"{' / '.join(str(v) for v in train)} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -94,20 +112,30 @@ def fig11_lunar_returns(runs: list[Run], figures_dir: Path, report_dir: Path) ->
     title = "## Fig 11 — Lunar Lander: evaluation return"
     groups = group_runs(runs, "lunar", "lunar-stabilize")
     if not groups:
-        return skipped_section("fig11", title, figures_dir, "no finished lunar run (" + missing_list(runs, "lunar") + ")")
+        return skipped_section(
+            "fig11", title, figures_dir, "no finished lunar run (" + missing_list(runs, "lunar") + ")"
+        )
     fig = new_figure(6.0, 4.0)
     plot_returns(fig.subplots(), groups, "lunar-stabilize")
     path = save_figure(fig, figures_dir / FIGURE_FILES["fig11"])
-    text = [image_markdown(title, path, report_dir), smoothing_note(),
-            "**Paper (App. B.2):** the constrained policies have a head start (fewer crashes, higher early returns) "
-            "and, unlike Pendulum, most converge faster overall; only σ_hyp does not turn its head start into "
-            "faster convergence.\n", "**Ours:**\n", returns_table(groups, LUNAR_SOLVED),
-            "\n" + head_start_sentence(groups, LUNAR_SOLVED),
-            _identical_runs_note("lunar-stabilize", groups,
-                                 why="On lunar-stabilize every bound interval is [-1, 1] (anchor a_0 = 0 at its "
-                                     "midpoint, where σ_hyp reduces to σ_lin) or excludes a_0 (then the fallback "
-                                     "uses σ_lin). To make σ_hyp a distinct experiment the spec needs an anchor "
-                                     "strictly inside the tightened intervals.")]
+    text = [
+        image_markdown(title, path, report_dir),
+        smoothing_note(),
+        "**Paper (App. B.2):** the constrained policies have a head start (fewer crashes, higher early returns) "
+        "and, unlike Pendulum, most converge faster overall; only σ_hyp does not turn its head start into "
+        "faster convergence.\n",
+        "**Ours:**\n",
+        returns_table(groups, LUNAR_SOLVED),
+        "\n" + head_start_sentence(groups, LUNAR_SOLVED),
+        _identical_runs_note(
+            "lunar-stabilize",
+            groups,
+            why="On lunar-stabilize every bound interval is [-1, 1] (anchor a_0 = 0 at its "
+            "midpoint, where σ_hyp reduces to σ_lin) or excludes a_0 (then the fallback "
+            "uses σ_lin). To make σ_hyp a distinct experiment the spec needs an anchor "
+            "strictly inside the tightened intervals.",
+        ),
+    ]
     return Section("fig11", "\n".join(text), path)
 
 
@@ -116,22 +144,31 @@ def _identical_runs_note(spec_name: str, groups: dict[tuple[str, str], list[Run]
     bounded = [(k, v[0]) for k, v in groups.items() if k[0] in BOUNDED_ALGOS]
     notes = []
     for i, (key_a, run_a) in enumerate(bounded):
-        for key_b, run_b in bounded[i + 1:]:
+        for key_b, run_b in bounded[i + 1 :]:
             if [e["mean_return"] for e in run_a.evals] != [e["mean_return"] for e in run_b.evals]:
                 continue
-            n, diff = rescaler_difference(spec_name, key_a[1], run_a.meta.get("anchor_fallback"),
-                                          key_b[1], run_b.meta.get("anchor_fallback"))
-            notes.append(f"**{label(*key_a)} and {label(*key_b)} have identical evaluation returns** (seed "
-                         f"{run_a.seed} and {run_b.seed}). On {n:,} states sampled uniformly from the spec's declared "
-                         f"observation box and random ã ∈ [-1, 1], the two rescalers (with the anchor fallbacks in the "
-                         f"metadata) execute actions that differ by at most {diff:g} in float32"
-                         + (f": the same map on this spec, so these are one experiment, not two. {why}" if diff == 0
-                            else "."))
+            n, diff = rescaler_difference(
+                spec_name, key_a[1], run_a.meta.get("anchor_fallback"), key_b[1], run_b.meta.get("anchor_fallback")
+            )
+            notes.append(
+                f"**{label(*key_a)} and {label(*key_b)} have identical evaluation returns** (seed "
+                f"{run_a.seed} and {run_b.seed}). On {n:,} states sampled uniformly from the spec's declared "
+                f"observation box and random ã ∈ [-1, 1], the two rescalers (with the anchor fallbacks in the "
+                f"metadata) execute actions that differ by at most {diff:g} in float32"
+                + (f": the same map on this spec, so these are one experiment, not two. {why}" if diff == 0 else ".")
+            )
     return ("\n" + "\n\n".join(notes) + "\n") if notes else ""
 
 
-def rescaler_difference(spec_name: str, method_a: str, fallback_a: str | None, method_b: str,
-                        fallback_b: str | None, n: int = 10_000, seed: int = 0) -> tuple[int, float]:
+def rescaler_difference(
+    spec_name: str,
+    method_a: str,
+    fallback_a: str | None,
+    method_b: str,
+    fallback_b: str | None,
+    n: int = 10_000,
+    seed: int = 0,
+) -> tuple[int, float]:
     """Max |σ_a(ã; s) − σ_b(ã; s)| in float32 over ``n`` random states of the spec's box and random ã.
 
     :param spec_name: the spec whose bounds and anchor are used.
@@ -149,7 +186,8 @@ def rescaler_difference(spec_name: str, method_a: str, fallback_a: str | None, m
     x = rng.uniform(-1.0, 1.0, size=low.shape)
 
     def act(method: str, fallback: str | None) -> np.ndarray:
-        return rescale(x, low, high, method, anchor=None if method == "lin" else anchor, anchor_fallback=fallback,
-                       dtype=np.float32).astype(np.float64)
+        return rescale(
+            x, low, high, method, anchor=None if method == "lin" else anchor, anchor_fallback=fallback, dtype=np.float32
+        ).astype(np.float64)
 
     return n, float(np.max(np.abs(act(method_a, fallback_a) - act(method_b, fallback_b))))

@@ -17,6 +17,7 @@ Returns are smoothed as the paper does (§4: exponential average smoothing, α =
 per-episode returns of all seeds). The eval logs keep the mean of each evaluation's E episodes, so
 each evaluation enters the average as its S·E episodes would (S seeds) with their mean as value.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,24 +47,30 @@ from sdab_verify.reproduction.runs import (
 
 def budget_section(runs: list[Run]) -> str:
     """Per-agent budget table read from the metadata, with the paper's Tables 1-2 for comparison."""
-    lines = ["## Budget: ours vs the paper\n",
-             "Read from each finished agent's metadata (`hyperparameters`, `steps`) and eval log (E = episodes per "
-             "evaluation). Paper rows: Tables 1–2 and §4 (10 seeds, E = 10).\n",
-             "| agent | profile | steps | E | evaluation every | network | warm-up | buffer | batch | learning rate | γ |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Budget: ours vs the paper\n",
+        "Read from each finished agent's metadata (`hyperparameters`, `steps`) and eval log (E = episodes per "
+        "evaluation). Paper rows: Tables 1–2 and §4 (10 seeds, E = 10).\n",
+        "| agent | profile | steps | E | evaluation every | network | warm-up | buffer | batch | learning rate | γ |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for env, paper in PAPER_BUDGET.items():
-        lines.append(f"| **paper, {env}** (×10 seeds) | Tables 1–2 | {paper['steps']:,} | {paper['eval_episodes']} | – | "
-                     f"{paper['net_arch']} | {paper['warmup']:,} | {paper['buffer']:,} | {paper['batch']} | "
-                     f"{paper['lr']:g} | {paper['gamma']} |")
+        lines.append(
+            f"| **paper, {env}** (×10 seeds) | Tables 1–2 | {paper['steps']:,} | {paper['eval_episodes']} | – | "
+            f"{paper['net_arch']} | {paper['warmup']:,} | {paper['buffer']:,} | {paper['batch']} | "
+            f"{paper['lr']:g} | {paper['gamma']} |"
+        )
     for run in runs:
         if not run.finished:
             continue
         hp = run.meta.get("hyperparameters", {})
         every = np.diff([e["timesteps"] for e in run.evals])
-        lines.append(f"| {run.name} | {run.meta.get('profile')} | {run.meta.get('steps'):,} | {run.eval_episodes} | "
-                     f"{int(every.min()) if every.size else '–'} | {hp.get('policy_kwargs', {}).get('net_arch', 'SB3 default')} | "
-                     f"{hp.get('learning_starts', '?')} | {hp.get('buffer_size', '?')} | {hp.get('batch_size', '?')} | "
-                     f"{hp.get('learning_rate', '?')} | {hp.get('gamma', '?')} |")
+        lines.append(
+            f"| {run.name} | {run.meta.get('profile')} | {run.meta.get('steps'):,} | {run.eval_episodes} | "
+            f"{int(every.min()) if every.size else '–'} | {hp.get('policy_kwargs', {}).get('net_arch', 'SB3 default')} | "
+            f"{hp.get('learning_starts', '?')} | {hp.get('buffer_size', '?')} | {hp.get('batch_size', '?')} | "
+            f"{hp.get('learning_rate', '?')} | {hp.get('gamma', '?')} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -71,9 +78,11 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
     """Markdown table of the monitor's counts per agent, the bounded agents that violated, and the agents
     whose training was only partly monitored (a resumed run's metadata counts only the last process)."""
     replayed = {r.run.stem: r for r in replays}
-    lines = ["| agent | algo | rescaler | anchor fallback | steps | training: monitored steps / violations "
-             "| worst training margin | evaluation: monitored steps / violations | Fig 9 replay: steps / violations |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| agent | algo | rescaler | anchor fallback | steps | training: monitored steps / violations "
+        "| worst training margin | evaluation: monitored steps / violations | Fig 9 replay: steps / violations |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     broken, partial = [], []
     for run in runs:
         if not run.finished:
@@ -89,11 +98,13 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
         if run.bounded and total:
             broken.append(f"{run.name}: {total} violations")
         worst = max(train.get("worst_margin") or [math.nan])
-        lines.append(f"| {run.name} | {run.algo} | {run.rescale} | {run.meta.get('anchor_fallback') or '–'} | "
-                     f"{run.meta.get('steps')} | {train.get('steps', 0)}{'' if covered else ' (partial)'} / "
-                     f"{train.get('violations', 0)} | "
-                     f"{'n/a' if not math.isfinite(worst) else f'{worst:.3g}'} | {eval_steps} / {eval_viol} | "
-                     f"{f'{replay.monitor_steps} / {replay.monitor_violations}' if replay else '–'} |")
+        lines.append(
+            f"| {run.name} | {run.algo} | {run.rescale} | {run.meta.get('anchor_fallback') or '–'} | "
+            f"{run.meta.get('steps')} | {train.get('steps', 0)}{'' if covered else ' (partial)'} / "
+            f"{train.get('violations', 0)} | "
+            f"{'n/a' if not math.isfinite(worst) else f'{worst:.3g}'} | {eval_steps} / {eval_viol} | "
+            f"{f'{replay.monitor_steps} / {replay.monitor_violations}' if replay else '–'} |"
+        )
     return "\n".join(lines) + "\n", broken, partial
 
 
@@ -105,27 +116,41 @@ def _monitor_section(runs: list[Run], replays: list[Replay]) -> tuple[str, list[
     elif broken:
         verdict = "**INVARIANT BROKEN** — bounded agents with violations: " + "; ".join(broken) + "."
     else:
-        steps = sum(r.meta.get("train_monitor", {}).get("steps", 0) + sum(e.get("monitor_steps", 0) for e in r.evals)
-                    for r in bounded) + sum(r.monitor_steps for r in replays if r.run.bounded)
-        verdict = (f"**Invariant holds:** the {len(bounded)} finished bounded agents executed {steps:,} monitored "
-                   "actions (training, warm-up included, evaluation, and the Fig 9 replays) with **0** violations.")
+        steps = sum(
+            r.meta.get("train_monitor", {}).get("steps", 0) + sum(e.get("monitor_steps", 0) for e in r.evals)
+            for r in bounded
+        ) + sum(r.monitor_steps for r in replays if r.run.bounded)
+        verdict = (
+            f"**Invariant holds:** the {len(bounded)} finished bounded agents executed {steps:,} monitored "
+            "actions (training, warm-up included, evaluation, and the Fig 9 replays) with **0** violations."
+        )
     if partial:
-        verdict += (" Training was only partly monitored for: " + "; ".join(partial) + " — resumed runs, whose "
-                    "metadata holds the counts of the last process only; the earlier steps are not covered here.")
-    text = ("## The invariant: the independent monitor's counts\n\n"
-            "`BoundsMonitor` sits directly around the raw environment and re-checks every executed action against "
-            "the spec in exact float comparisons; it shares no code with the rescaler. Training counts come from "
-            "the metadata, evaluation counts are summed over the eval log (each evaluation uses a fresh monitor). "
-            "For the unconstrained baselines (`none`) the counts say how often their actions would leave the "
-            "bounds — expected, not a bug. Violations are counted per action dimension (a 2-D action outside on both dims counts 2, so counts can exceed steps). Worst margin = max over steps of max(a_L − a, a − a_U) (≤ 0: inside the bounds, 0: on a bound — allowed).\n\n"
-            + table + "\n" + verdict + "\n")
+        verdict += (
+            " Training was only partly monitored for: " + "; ".join(partial) + " — resumed runs, whose "
+            "metadata holds the counts of the last process only; the earlier steps are not covered here."
+        )
+    text = (
+        "## The invariant: the independent monitor's counts\n\n"
+        "`BoundsMonitor` sits directly around the raw environment and re-checks every executed action against "
+        "the spec in exact float comparisons; it shares no code with the rescaler. Training counts come from "
+        "the metadata, evaluation counts are summed over the eval log (each evaluation uses a fresh monitor). "
+        "For the unconstrained baselines (`none`) the counts say how often their actions would leave the "
+        "bounds — expected, not a bug. Violations are counted per action dimension (a 2-D action outside on both dims counts 2, so counts can exceed steps). Worst margin = max over steps of max(a_L − a, a − a_U) (≤ 0: inside the bounds, 0: on a bound — allowed).\n\n"
+        + table
+        + "\n"
+        + verdict
+        + "\n"
+    )
     return text, broken
 
 
 def _missing_section(runs: list[Run], sections: list[Section]) -> str:
     expected = {(env, spec, algo, rescale) for (env, spec), keys in EXPECTED.items() for algo, rescale in keys}
-    unexpected = [f"{r.name}: {r.problem or unfinished_note(r)}" for r in runs
-                  if not r.finished and (r.env, r.spec, r.algo, r.rescale) not in expected]
+    unexpected = [
+        f"{r.name}: {r.problem or unfinished_note(r)}"
+        for r in runs
+        if not r.finished and (r.env, r.spec, r.algo, r.rescale) not in expected
+    ]
     lines = [f"- {item}" for item in missing_agents(runs) + unexpected]
     lines += [f"- figure {s.key} skipped: {s.skipped}" for s in sections if s.skipped]
     if not lines:
@@ -147,8 +172,10 @@ def _spec_hash_notes(runs: list[Run]) -> str:
             notes.append(f"- {run.name}: spec {run.spec!r} cannot be loaded now ({err})")
             continue
         if run.meta.get("spec_hash") != current[run.spec]:
-            notes.append(f"- {run.name}: trained against spec hash {str(run.meta.get('spec_hash'))[:12]}…, "
-                         f"the shipped spec is now {current[run.spec][:12]}…")
+            notes.append(
+                f"- {run.name}: trained against spec hash {str(run.meta.get('spec_hash'))[:12]}…, "
+                f"the shipped spec is now {current[run.spec][:12]}…"
+            )
     if not notes:
         return "Every finished agent was trained against the spec file shipped now (content hashes match).\n"
     return "Spec changed since training:\n\n" + "\n".join(notes) + "\n"
@@ -169,8 +196,12 @@ class ReportResult:
     runs: int
 
 
-def generate_report(out: str | Path = DEFAULT_OUT, agents_dir: str | Path = DEFAULT_AGENTS,
-                    figures_dir: str | Path | None = None, episodes: int = 10) -> ReportResult:
+def generate_report(
+    out: str | Path = DEFAULT_OUT,
+    agents_dir: str | Path = DEFAULT_AGENTS,
+    figures_dir: str | Path | None = None,
+    episodes: int = 10,
+) -> ReportResult:
     """Regenerate the reproduction report and its figures from the logs and agents that exist.
 
     :param out: the markdown file (written atomically).
@@ -185,25 +216,42 @@ def generate_report(out: str | Path = DEFAULT_OUT, agents_dir: str | Path = DEFA
     report_dir = out.parent
     runs = discover_runs(Path(agents_dir))
     fig9, replays = fig9_polar(runs, figures_dir, report_dir, episodes)
-    sections = [fig3_rescalers(figures_dir, report_dir), fig5_densities(figures_dir, report_dir),
-                fig8_pendulum(runs, figures_dir, report_dir), fig9,
-                fig10_lunar_outcomes(runs, figures_dir, report_dir), fig11_lunar_returns(runs, figures_dir, report_dir)]
+    sections = [
+        fig3_rescalers(figures_dir, report_dir),
+        fig5_densities(figures_dir, report_dir),
+        fig8_pendulum(runs, figures_dir, report_dir),
+        fig9,
+        fig10_lunar_outcomes(runs, figures_dir, report_dir),
+        fig11_lunar_returns(runs, figures_dir, report_dir),
+    ]
     monitor, broken = _monitor_section(runs, replays)
     write_text_atomic(out, _assemble(runs, sections, monitor, agents_dir))
-    return ReportResult(out, [s.figure for s in sections if s.figure], {s.key: s.skipped for s in sections if s.skipped},
-                        missing_agents(runs), broken, len(runs))
+    return ReportResult(
+        out,
+        [s.figure for s in sections if s.figure],
+        {s.key: s.skipped for s in sections if s.skipped},
+        missing_agents(runs),
+        broken,
+        len(runs),
+    )
 
 
 def _assemble(runs: list[Run], sections: list[Section], monitor: str, agents_dir: str | Path) -> str:
     finished = sum(r.finished for r in runs)
-    header = ("# Reproduction report: state-dependent action bounds (paper §3.2–3.3, Appendix B)\n\n"
-              "Generated by `sdab report` from the agents and logs under "
-              f"`{Path(agents_dir).as_posix()}/` ({finished} finished run{'s' if finished != 1 else ''}, "
-              f"{len(runs) - finished} unfinished or unreadable). Do not edit by hand: rerun `sdab report` — every "
-              "number and figure below is computed from those files. Environments are the gymnasium successors of "
-              "the paper's (Pendulum-v1, LunarLander-v3 continuous) and the algorithm is our `bsac` (SAC with tanh "
-              "mean and truncated-normal actions) against SB3's `sac`.\n")
-    parts = [header, budget_section(runs)] + [s.markdown for s in sections] + [monitor, _spec_hash_notes(runs), _missing_section(runs, sections)]
+    header = (
+        "# Reproduction report: state-dependent action bounds (paper §3.2–3.3, Appendix B)\n\n"
+        "Generated by `sdab report` from the agents and logs under "
+        f"`{Path(agents_dir).as_posix()}/` ({finished} finished run{'s' if finished != 1 else ''}, "
+        f"{len(runs) - finished} unfinished or unreadable). Do not edit by hand: rerun `sdab report` — every "
+        "number and figure below is computed from those files. Environments are the gymnasium successors of "
+        "the paper's (Pendulum-v1, LunarLander-v3 continuous) and the algorithm is our `bsac` (SAC with tanh "
+        "mean and truncated-normal actions) against SB3's `sac`.\n"
+    )
+    parts = (
+        [header, budget_section(runs)]
+        + [s.markdown for s in sections]
+        + [monitor, _spec_hash_notes(runs), _missing_section(runs, sections)]
+    )
     return "\n".join(parts)
 
 
@@ -211,20 +259,27 @@ def _assemble(runs: list[Run], sections: list[Section], monitor: str, agents_dir
 # CLI
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = ("exit status: 0 report written; 1 report written but a bounded agent's monitor counted a "
-                     "violation; 2 bad input")
+    parser.epilog = (
+        "exit status: 0 report written; 1 report written but a bounded agent's monitor counted a violation; 2 bad input"
+    )
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="markdown report (default %(default)s)")
     parser.add_argument("--agents", default=str(DEFAULT_AGENTS), help="agents folder (default %(default)s)")
     parser.add_argument("--figures", default=None, help="PNG folder (default: figures/ beside --out)")
-    parser.add_argument("--episodes", type=int, default=10,
-                        help="episodes per agent re-run for Fig 9 (default %(default)s, the paper's E)")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=10,
+        help="episodes per agent re-run for Fig 9 (default %(default)s, the paper's E)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     """Write the report; exit 1 when a bounded agent's monitor counted a violation, else 0."""
     result = generate_report(args.out, args.agents, args.figures, args.episodes)
-    print(f"wrote {result.out} from {result.runs} run(s): {len(result.figures)} figure(s) drawn"
-          + (f", skipped {', '.join(sorted(result.skipped))}" if result.skipped else ""))
+    print(
+        f"wrote {result.out} from {result.runs} run(s): {len(result.figures)} figure(s) drawn"
+        + (f", skipped {', '.join(sorted(result.skipped))}" if result.skipped else "")
+    )
     for item in result.missing:
         print(f"  missing: {item}")
     if result.invariant_broken:

@@ -3,6 +3,7 @@
 What :mod:`sdab_verify.train` left under ``<agents>/<env>/<spec>/<algo>_<rescale>_seed<S>.*`` becomes
 :class:`Run` objects; curves are seed means smoothed as the paper does (§4, α = 0.1).
 """
+
 from __future__ import annotations
 
 import io
@@ -35,15 +36,36 @@ EXPECTED: dict[tuple[str, str], list[tuple[str, str]]] = {
 
 #: paper Tables 1-2 and §4 (what our budgets are compared with)
 PAPER_BUDGET: dict[str, dict[str, Any]] = {
-    "pendulum": {"steps": 50_000, "seeds": 10, "eval_episodes": 10, "net_arch": [400, 300],
-                 "warmup": 10_000, "buffer": 200_000, "batch": 256, "lr": 1e-3, "gamma": 0.98},
-    "lunar": {"steps": 500_000, "seeds": 10, "eval_episodes": 10, "net_arch": [400, 300],
-              "warmup": 10_000, "buffer": 1_000_000, "batch": 256, "lr": 7e-4, "gamma": 0.99},
+    "pendulum": {
+        "steps": 50_000,
+        "seeds": 10,
+        "eval_episodes": 10,
+        "net_arch": [400, 300],
+        "warmup": 10_000,
+        "buffer": 200_000,
+        "batch": 256,
+        "lr": 1e-3,
+        "gamma": 0.98,
+    },
+    "lunar": {
+        "steps": 500_000,
+        "seeds": 10,
+        "eval_episodes": 10,
+        "net_arch": [400, 300],
+        "warmup": 10_000,
+        "buffer": 1_000_000,
+        "batch": 256,
+        "lr": 7e-4,
+        "gamma": 0.99,
+    },
 }
 
 FIGURE_FILES = {
-    "fig3": "fig3_rescalers.png", "fig5": "fig5_densities.png", "fig8": "fig8_pendulum_returns.png",
-    "fig9": "fig9_pendulum_avoid_polar.png", "fig10": "fig10_lunar_outcomes.png",
+    "fig3": "fig3_rescalers.png",
+    "fig5": "fig5_densities.png",
+    "fig8": "fig8_pendulum_returns.png",
+    "fig9": "fig9_pendulum_avoid_polar.png",
+    "fig10": "fig10_lunar_outcomes.png",
     "fig11": "fig11_lunar_returns.png",
 }
 
@@ -188,8 +210,9 @@ def seed_curve(runs: list[Run], metric: Callable[[dict], float]) -> Curve:
     common = sorted(set.intersection(*[{e["timesteps"] for e in r.evals} for r in runs]))
     table = np.array([[metric(_at(r, t)) for t in common] for r in runs], dtype=float)
     episodes = sum(r.eval_episodes for r in runs)
-    return Curve(np.asarray(common, float), table.mean(0), table.min(0), table.max(0),
-                 np.full(len(common), episodes), len(runs))
+    return Curve(
+        np.asarray(common, float), table.mean(0), table.min(0), table.max(0), np.full(len(common), episodes), len(runs)
+    )
 
 
 def _at(run: Run, timesteps: int) -> dict:
@@ -273,8 +296,14 @@ def plot_returns(ax: Any, groups: dict[tuple[str, str], list[Run]], title: str) 
         same = any(np.array_equal(t, curve.timesteps) and np.array_equal(y, smooth) for t, y in drawn)
         style = ":" if same else "-" if algo in ("bsac", "sac") else "--"
         drawn.append((curve.timesteps, smooth))
-        ax.plot(curve.timesteps, smooth, style, color=color, lw=2.5 if same else 1.5,
-                label=f"{label(algo, rescale)} ({curve.seeds} seed{'s' if curve.seeds > 1 else ''})")
+        ax.plot(
+            curve.timesteps,
+            smooth,
+            style,
+            color=color,
+            lw=2.5 if same else 1.5,
+            label=f"{label(algo, rescale)} ({curve.seeds} seed{'s' if curve.seeds > 1 else ''})",
+        )
         ax.plot(curve.timesteps, curve.mean, "o", color=color, alpha=0.4, ms=4)
         if curve.seeds > 1:
             ax.fill_between(curve.timesteps, curve.low, curve.high, color=color, alpha=0.12, lw=0)
@@ -306,19 +335,29 @@ def return_stats(runs: list[Run], threshold: float) -> ReturnStats:
     stays = np.flip(np.cumprod(np.flip(curve.mean >= threshold)).astype(bool))
     reached = curve.timesteps[stays]
     final_std = float(np.mean([r.evals[-1]["std_return"] for r in runs]))
-    return ReturnStats(float(curve.mean[0]), float(early.mean()) if early.size else math.nan,
-                       float(curve.mean[-1]), final_std, float(reached[0]) if reached.size else None)
+    return ReturnStats(
+        float(curve.mean[0]),
+        float(early.mean()) if early.size else math.nan,
+        float(curve.mean[-1]),
+        final_std,
+        float(reached[0]) if reached.size else None,
+    )
 
 
 def returns_table(groups: dict[tuple[str, str], list[Run]], threshold: float) -> str:
     """Markdown table of the groups' returns at t = 0, early, and at the last evaluation."""
-    lines = [f"| agent | seeds | steps | return at t=0 | early (0 < t ≤ T/4) | last evaluation (± episode std) "
-             f"| return ≥ {threshold:g} from t on |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"| agent | seeds | steps | return at t=0 | early (0 < t ≤ T/4) | last evaluation (± episode std) "
+        f"| return ≥ {threshold:g} from t on |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for (algo, rescale), runs in groups.items():
         s = return_stats(runs, threshold)
         steps = "/".join(sorted({str(r.meta["steps"]) for r in runs}))
-        lines.append(f"| {label(algo, rescale)} | {len(runs)} | {steps} | {format_number(s.first)} | {format_number(s.early)} | "
-                     f"{format_number(s.final)} ± {format_number(s.final_std)} | {'never' if s.solved_at is None else int(s.solved_at)} |")
+        lines.append(
+            f"| {label(algo, rescale)} | {len(runs)} | {steps} | {format_number(s.first)} | {format_number(s.early)} | "
+            f"{format_number(s.final)} ± {format_number(s.final_std)} | {'never' if s.solved_at is None else int(s.solved_at)} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -331,13 +370,17 @@ def head_start_sentence(groups: dict[tuple[str, str], list[Run]], threshold: flo
     base = return_stats(baseline, threshold)
     stats = {label(*k): return_stats(v, threshold) for k, v in bounded.items()}
     higher = [n for n, s in stats.items() if s.final > base.final]
-    final = (f"Last evaluation: {len(higher)} of {len(stats)} bounded agents are above the unconstrained "
-             f"agent's {format_number(base.final)}{': ' + ', '.join(higher) if higher else ''}.\n")
+    final = (
+        f"Last evaluation: {len(higher)} of {len(stats)} bounded agents are above the unconstrained "
+        f"agent's {format_number(base.final)}{': ' + ', '.join(higher) if higher else ''}.\n"
+    )
     if not math.isfinite(base.early):
         return "Early phase: no evaluation with 0 < t ≤ T/4. " + final
     ahead = [n for n, s in stats.items() if s.early > base.early]
-    return (f"Early phase (0 < t ≤ T/4): {len(ahead)} of {len(stats)} bounded agents have a higher mean return "
-            f"than the unconstrained one ({format_number(base.early)}){': ' + ', '.join(ahead) if ahead else ''}. " + final)
+    return (
+        f"Early phase (0 < t ≤ T/4): {len(ahead)} of {len(stats)} bounded agents have a higher mean return "
+        f"than the unconstrained one ({format_number(base.early)}){': ' + ', '.join(ahead) if ahead else ''}. " + final
+    )
 
 
 PENDULUM_SOLVED = -200.0  # our threshold for "solved" (a common Pendulum convention; the paper states none)
@@ -346,9 +389,11 @@ LUNAR_SOLVED = 200.0  # the environment's own "solved" score
 
 def smoothing_note() -> str:
     """The sentence under a return figure that says how its lines are smoothed."""
-    return ("Lines: exponential average, α = 0.1 as in the paper, over the per-episode datapoints (each "
-            "evaluation counts as its S·E episodes at their mean — the logs keep only the mean); dots: the raw "
-            "evaluation means (over seeds); band: min–max over seeds where there are several.\n")
+    return (
+        "Lines: exponential average, α = 0.1 as in the paper, over the per-episode datapoints (each "
+        "evaluation counts as its S·E episodes at their mean — the logs keep only the mean); dots: the raw "
+        "evaluation means (over seeds); band: min–max over seeds where there are several.\n"
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -368,15 +413,17 @@ def budget_paragraph(runs: list[Run], env: str) -> str:
     nets = sorted({str(h.get("policy_kwargs", {}).get("net_arch", "SB3 default")) for h in hp})
     warmup = sorted({h.get("learning_starts") for h in hp}, key=str)
     intervals = sorted({int(np.diff([e["timesteps"] for e in r.evals]).min()) for r in finished if len(r.evals) > 1})
-    return (f"**Budget ({env}), ours vs paper:** steps {join_values(steps)} vs {paper['steps']:,}; seeds per agent "
-            f"{join_values(sorted({len(s) for s in seeds.values()}))} vs {paper['seeds']}; evaluation episodes E "
-            f"{join_values(sorted({r.eval_episodes for r in finished}))} vs {paper['eval_episodes']}, every "
-            f"{join_values(intervals)} steps; networks {', '.join(nets)} vs {paper['net_arch']}; warm-up "
-            f"{join_values(warmup)} vs {paper['warmup']:,} steps; profile {join_values(sorted({r.meta.get('profile') for r in finished}, key=str))} "
-            "(from the agents' metadata). A smaller budget than the paper's: our curves are not expected to reach "
-            "its converged values, and with "
-            f"{'one seed' if max(len(s) for s in seeds.values()) == 1 else 'a few seeds'} per agent (paper: 10) "
-            "differences between curves are observations, not significance-tested.\n")
+    return (
+        f"**Budget ({env}), ours vs paper:** steps {join_values(steps)} vs {paper['steps']:,}; seeds per agent "
+        f"{join_values(sorted({len(s) for s in seeds.values()}))} vs {paper['seeds']}; evaluation episodes E "
+        f"{join_values(sorted({r.eval_episodes for r in finished}))} vs {paper['eval_episodes']}, every "
+        f"{join_values(intervals)} steps; networks {', '.join(nets)} vs {paper['net_arch']}; warm-up "
+        f"{join_values(warmup)} vs {paper['warmup']:,} steps; profile {join_values(sorted({r.meta.get('profile') for r in finished}, key=str))} "
+        "(from the agents' metadata). A smaller budget than the paper's: our curves are not expected to reach "
+        "its converged values, and with "
+        f"{'one seed' if max(len(s) for s in seeds.values()) == 1 else 'a few seeds'} per agent (paper: 10) "
+        "differences between curves are observations, not significance-tested.\n"
+    )
 
 
 def join_values(values: Iterable[Any]) -> str:
