@@ -107,7 +107,7 @@ RSS_CHILD = textwrap.dedent("""
                 load_agent(path, given)
                 out["files"][label] = "loaded"
             except AgentFileError as err:  # anything else ends the child with a traceback: the test fails
-                assert "\n" not in str(err) and err.exit_code == 2, (label, str(err))
+                assert "\\n" not in str(err) and err.exit_code == 2, (label, str(err))
         out["files"][label] = peak()
     print(json.dumps(out))
 """)
@@ -127,7 +127,10 @@ def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus):
     result = json.loads(child.stdout)
     assert "loaded" not in result["files"].values()
     worst = max(result["files"].items(), key=lambda kv: kv[1])
-    print(f"peak RSS: baseline {result['baseline']:.0f} MiB, worst {worst[1]:.0f} MiB ({worst[0]})")
+    peaks = [result["baseline"], *result["files"].values()]
+    jump, label = max(zip(np.diff(peaks), result["files"]))
+    print(f"peak RSS: baseline {result['baseline']:.0f} MiB, peak {worst[1]:.0f} MiB, "
+          f"largest rise {jump:.0f} MiB ({label})")
     assert worst[1] < RSS_BUDGET_MB, worst
     assert list(markers.iterdir()) == []
 
