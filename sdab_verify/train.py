@@ -198,21 +198,20 @@ def _callback(run: TrainRun) -> Any:
 
 
 def monitor_counts(monitor: Any) -> dict[str, Any]:
-    """The monitor's counts as JSON: steps, violations, episodes, worst margins, reference cross-checks.
+    """The monitor's counts as JSON (``MonitorStats.counts()``) plus the worst margin per action dim.
 
-    ``reference_checks``/``reference_disagreements`` count the steps whose compiled bounds were
-    re-derived by the independent symbolic evaluator and how many disagreed (issue 13.6); None where
-    the monitor in use does not report them.
+    Includes ``reference_checks``/``reference_disagreements``: the steps whose compiled bounds the
+    independent symbolic evaluator re-derived (sampled, on by default in ``make_env``) and how many
+    disagreed -- a compiler bug the bounds check itself cannot see (issue 13.6).
     """
     stats = monitor.stats
-    checks = getattr(stats, "reference_checks", getattr(monitor, "reference_checks", None))
-    deviation = getattr(stats, "reference_max_deviation", None)
-    return {"steps": stats.steps, "violations": stats.violations, "episodes": stats.episodes,
-            # None: no step seen (JSON has no -inf)
-            "worst_margin": [m if np.isfinite(m) else None for m in stats.worst_margin],
-            "reference_checks": checks,
-            "reference_disagreements": getattr(stats, "reference_disagreements", None),
-            "reference_max_deviation": deviation if deviation is None or np.isfinite(deviation) else None}
+    counts = dict(stats.counts())
+    deviation = counts.get("reference_max_deviation")
+    if deviation is not None and not np.isfinite(deviation):
+        counts["reference_max_deviation"] = None
+    # None: no step seen (JSON has no -inf)
+    counts["worst_margin"] = [m if np.isfinite(m) else None for m in stats.worst_margin]
+    return counts
 
 
 class TrainRun:

@@ -46,8 +46,7 @@ def test_short_bounded_training_run(tmp_path, monkeypatch):
     assert meta["options"] == {"norm_reward": False, "update_per_episode": False, "eval_action": "mode",
                                "allow_bounded_clip": False}
     # issue 13.6: the training monitor's independent cross-check counts are recorded (None = not reported)
-    assert {"reference_checks", "reference_disagreements"} <= set(meta["train_monitor"])
-    assert meta["train_monitor"]["reference_disagreements"] in (0, None)
+    assert meta["train_monitor"]["reference_checks"] > 0 and meta["train_monitor"]["reference_disagreements"] == 0
     assert meta["train_monitor"] == {**meta["train_monitor"], "steps": 300, "violations": 0}
     evals = [json.loads(line) for line in out.with_suffix(".eval.jsonl").read_text().splitlines()]
     assert [e["timesteps"] for e in evals] == [0, 150, 300]
@@ -340,3 +339,27 @@ def test_rl_zoo_trains_a_bounded_agent(tmp_path):
     (model,) = (tmp_path / "logs" / "bsac").glob("Pendulum-v1_*/Pendulum-v1.zip")
     result = audit(model, "pendulum-stabilize", enforce="hyp", anchor_fallback="clip", episodes=1, report_dir=None)
     assert result["verdict"] == "pass" and result["steps"] == 200 and result["violations"] == 0
+
+
+def test_training_metadata_counts_a_compiler_bug_the_monitor_cannot_see(tmp_path, monkeypatch):
+    """issue 13.6: wrapper and monitor share the compiled evaluator; a planted bug there gives 0
+    violations, and the training metadata's reference disagreements show it."""
+    import numpy as np
+
+    from sdab_verify.spec import load
+
+    monkeypatch.chdir(tmp_path)
+    spec = load("pendulum-stabilize")
+    original = spec.bounds
+
+    def compiled(obs):  # the upper bound a quarter of the interval too low, everywhere
+        low, high = original(obs)
+        return low, high - 0.25 * (high - low)
+
+    monkeypatch.setattr(spec, "bounds", compiled)
+    meta = TrainRun("Pendulum-v1", spec, "bsac", "lin", 300, 0, out=tmp_path / "b", overrides=TINY,
+                    eval_episodes=1).run()
+    monitor = meta["train_monitor"]
+    assert monitor["violations"] == 0  # invisible to the bounds check
+    assert monitor["reference_checks"] > 0 and monitor["reference_disagreements"] > 0
+    assert np.isfinite(monitor["reference_max_deviation"]) and monitor["reference_max_deviation"] > 0
