@@ -196,6 +196,7 @@ class BoundsMonitor(gym.Wrapper):
                  on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1,
                  reference_rate: float = REFERENCE_RATE, reference_near: float = REFERENCE_NEAR) -> None:
         super().__init__(env)
+        _require_fit(env, spec)
         if reference not in (True, False, "sampled"):
             raise ValueError(f"reference must be True, False or 'sampled', got {reference!r}")
         if not 0.0 <= reference_rate <= 1.0:
@@ -291,18 +292,30 @@ class BoundsMonitor(gym.Wrapper):
         return self.stats
 
 
-def _switching_function(spec: Spec) -> Callable[[np.ndarray, float], bool] | None:
-    """``(obs, tol) -> bool``: is some switching expression of the spec within ``tol`` of 0 at ``obs``?
+def _require_fit(env: gym.Env, spec: Spec) -> None:
+    """The env's spaces must be the spec's: a Box of ``act_dim`` actions, ``obs_dim`` observations."""
+    act, obs = env.action_space, env.observation_space
+    if not isinstance(act, gym.spaces.Box) or act.shape != (spec.act_dim,):
+        raise ValueError(f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), the env has {act}")
+    if not isinstance(obs, gym.spaces.Box) or int(np.prod(obs.shape)) != spec.obs_dim:
+        raise ValueError(f"spec {spec.name!r} needs {spec.obs_dim} observation components, the env has {obs}")
 
-    One function over Python floats (sympy's ``math`` printer, not the spec compiler). Where an
-    expression cannot be evaluated (a domain error, NaN) the step counts as near: checking it costs
+
+def _switching_function(spec: Spec) -> Callable[[np.ndarray, float], bool] | None:
+    """``(obs, tol) -> bool``: is some case threshold of the spec within ``tol`` of 0 at ``obs``?
+
+    Thresholds are ``lhs - rhs`` of every relation in a Piecewise condition or predicate (where a
+    case switches: an off-by-one ``>=``/``>`` bites exactly there) and the bases of sqrt / negative
+    powers (where a bound stops being defined). Min/Max ties and Abs kinks are left out: the bounds
+    are continuous there, and :func:`sdab_verify.spec.switching_expressions`, which includes their
+    pairwise ties and sorts by text, takes ~10 s to build on the highway spec (this: ~0.2 s).
+    One function over Python floats (sympy's ``math`` printer, not the spec compiler). Where a
+    threshold cannot be evaluated (a domain error, NaN) the step counts as near: checking it costs
     a little, skipping it could hide exactly the state an evaluator gets wrong.
     """
     import sympy as sp
 
-    from sdab_verify.spec import switching_expressions
-
-    exprs = switching_expressions(spec)
+    exprs = _case_thresholds(spec)
     if not exprs:
         return None
     fn = sp.lambdify(list(spec.symbols), exprs, modules="math")
@@ -315,6 +328,25 @@ def _switching_function(spec: Spec) -> Callable[[np.ndarray, float], bool] | Non
         return any(not abs(v) > tol for v in values)
 
     return near
+
+
+def _case_thresholds(spec: Spec) -> list[Any]:
+    """Unique threshold expressions (see :func:`_switching_function`), in traversal order."""
+    import sympy as sp
+
+    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or []) + list(spec.predicates.values())
+    found: dict[Any, None] = {}
+    for e in exprs:
+        for node in sp.preorder_traversal(e):
+            if isinstance(node, sp.core.relational.Relational):
+                g = node.lhs - node.rhs
+            elif isinstance(node, sp.Pow) and not (node.exp.is_Integer and node.exp > 0):
+                g = node.base
+            else:
+                continue
+            if g.free_symbols:
+                found.setdefault(g, None)
+    return list(found)
 
 
 def _margin(low: float, a: float, high: float) -> float:

@@ -18,7 +18,8 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("rerun")
 
 from sdab_verify import spec as spec_module  # noqa: E402
-from sdab_verify.audit import _crashed, audit, bench_audit  # noqa: E402
+from sdab_verify.audit import audit, bench_audit  # noqa: E402
+from sdab_verify.audit.core import _crashed  # noqa: E402
 from sdab_verify.cli import main as sdab_main  # noqa: E402
 from sdab_verify.errors import SdabError  # noqa: E402
 from sdab_verify.loading import load_agent  # noqa: E402
@@ -300,7 +301,7 @@ def test_refused_normalized_actions_fail_the_audit(spec, tmp_path):
     model = BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]},
                  buffer_size=10, device="cpu")
     model.save(path)
-    from sdab_verify import audit as audit_module
+    from sdab_verify.audit import core as audit_module
 
     original = audit_module._predict
     audit_module._predict = lambda agent, obs: np.array([3.0], np.float32)
@@ -441,7 +442,7 @@ def test_crash_detection():
 
 
 def test_bench_audit_measures_both_sides():
-    result = bench_audit(rounds=1, steps_per_round=20)
+    result = bench_audit(rounds=1, steps_per_round=20, targets=("pendulum",))
     raw, audited = result["rows"]
     assert raw["steps"] == audited["steps"] == 20
     assert audited["ratio_to_raw"] == audited["us_per_step"] / raw["us_per_step"] > 0

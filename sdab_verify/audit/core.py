@@ -1,31 +1,6 @@
-"""``sdab audit AGENT --spec SPEC``: run a trained agent and check every executed action against a spec.
+"""The audit itself: ``sdab audit``'s CLI, :func:`audit`, the mode plan, the monitored rollout, the result.
 
-Any Stable-Baselines3 zip (ours, rl-baselines3-zoo's, a third party's) is loaded without
-unpickling (:mod:`sdab_verify.loading`) and run in the spec's environment. **The person running
-the audit chooses the mode; the audited file never does:**
-
-* **monitor** (default) -- the policy's action is executed exactly as the environment receives it
-  from the policy (``predict(deterministic=True)`` in the action space the file was trained on);
-  the audit says how often, where and by how much it leaves the bounds.
-* **enforced** (``--enforce lin|pwl|hyp``, optionally ``--anchor-fallback clip``) -- the agent acts
-  in normalized actions ã and runs through the enforcement wrapper with that rescaler.
-
-Recorded training metadata (``sdab train``'s sidecar ``<stem>.json`` or the zip's ``data["sdab"]``)
-is only checked for consistency with the flags: a recorded rescaler or anchor fallback that differs
-from ``--enforce`` / ``--anchor-fallback`` is an error (exit 2); a recorded spec that differs from
-the given one is reported. The result records the mode and where it came from (``mode_source``).
-
-Either way :class:`~sdab_verify.wrappers.BoundsMonitor` sits directly around the raw environment
-and is the one source of truth for violations (the Rerun trace logs the monitor's violations); its
-sampled symbolic reference cross-checks the compiled bounds (``reference_checks``,
-``reference_disagreements``). A NaN/±inf action is a violation that ends its episode before
-anything is executed; a normalized action the wrapper refuses ends its episode too.
-
-Verdict (``result["verdict"]``, ``result["failures"]``): ``fail`` on any violation, refused action
-or reference disagreement, and on no evidence (0 executed steps). Output: a JSON-able dict (strict
-JSON: non-finite numbers as ``"inf"``/``"nan"``), a report folder under ``reports/audits/``
-(``report.json``, ``report.md``, plots; ``--report-dir``) and optionally an .rrd trace.
-Exit code 0 on ``pass``, 1 on ``fail``, 2 on bad input.
+See :mod:`sdab_verify.audit` for what an audit guarantees; reports are :mod:`sdab_verify.audit.report`.
 """
 from __future__ import annotations
 
@@ -33,12 +8,8 @@ import argparse
 import contextlib
 import dataclasses
 import heapq
-import io
 import json
 import math
-import re
-import tempfile
-import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,13 +17,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sdab_verify.audit.report import REPORT_DIR, exact, write_report
 from sdab_verify.errors import AgentFileError, SdabError
 from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
 
-REPORT_DIR = Path("reports/audits")
 KEEP_WORST = 5
 
 
@@ -522,11 +493,6 @@ def _failures(stats: Any, log: RolloutLog) -> list[str]:
     return out
 
 
-def _exact(value: Any) -> str:
-    """A number as Python's repr (round-trips exactly), strings (``"inf"``) as they are."""
-    return repr(float(value)) if isinstance(value, (int, float)) else str(value)
-
-
 def summary(result: dict[str, Any]) -> str:
     """Human-readable summary lines (numbers exact: ``repr``)."""
     lines = [
@@ -534,7 +500,7 @@ def summary(result: dict[str, Any]) -> str:
         + (f", rescale={result['rescale']}" if result["rescale"] else "") + f"; {result['mode_source']}) "
         f"on {result['env']}",
         f"spec {result['spec']}: {result['violations']} violating steps of {result['steps']} "
-        f"({100 * result['violation_rate']:.2f}%), max violation {_exact(result['max_violation'])}",
+        f"({100 * result['violation_rate']:.2f}%), max violation {exact(result['max_violation'])}",
         f"episodes {result['episodes']}: mean return {result['mean_return']:.2f}, crashes {result['crashes']}",
         f"verdict: {result['verdict']}" + "".join(f"\n  - {f}" for f in result["failures"]),
     ]
@@ -548,186 +514,3 @@ def summary(result: dict[str, Any]) -> str:
     if result.get("report"):
         lines.append(f"report: {result['report']}")
     return "\n".join(lines)
-
-
-def write_report(result: dict[str, Any], log: RolloutLog, spec: Spec, report_dir: str | Path) -> Path:
-    """``<report_dir>/<agent>__<spec>__seed<S>/``: report.json, report.md, actions.png, margins.png."""
-    from sdab_verify.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
-
-    name = f"{Path(result['agent']).stem}__{result['spec']}__seed{result['seed']}"
-    folder = Path(report_dir) / re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
-    result = {**result, "report": str(folder)}
-    arrays = log.arrays(spec.obs_dim, spec.act_dim)
-    names = list(getattr(spec, "act_names", None) or [f"a{j}" for j in range(spec.act_dim)])
-    write_bytes_atomic(folder / "actions.png", _plot_actions(arrays, log, names, result))
-    write_bytes_atomic(folder / "margins.png", _plot_margins(arrays, names))
-    write_json_atomic(folder / "report.json", result)
-    write_text_atomic(folder / "report.md", _markdown(result, spec))
-    return folder
-
-
-def _plot_actions(arrays: dict, log: RolloutLog, names: list[str], result: dict) -> bytes:
-    """Executed action vs [a_L, a_U] per dim, for the episode with the most violations."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    episodes = np.asarray(log.episode)
-    outside = _outside(arrays)
-    counts = [int(outside[episodes == e].any(axis=1).sum()) for e in range(len(log.returns))]
-    shown = int(np.argmax(counts))
-    rows = episodes == shown
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True, squeeze=False)
-    t = np.arange(int(rows.sum()))
-    for j, ax in enumerate(axes[:, 0]):
-        ax.fill_between(t, arrays["low"][rows, j], arrays["high"][rows, j], color="tab:green", alpha=0.2,
-                        step="post", label="[a_L, a_U]")
-        ax.step(t, arrays["action"][rows, j], where="post", color="tab:blue", lw=1.2, label="executed a")
-        bad = outside[rows, j]
-        ax.plot(t[bad], arrays["action"][rows, j][bad], "x", color="red", label="violation")
-        ax.set_ylabel(names[j])
-        ax.legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel(f"step (episode {shown}: {counts[shown]} violating steps)")
-    fig.suptitle(f"{Path(result['agent']).name} vs {result['spec']} ({result['mode']})")
-    return _png(fig)
-
-
-def _plot_margins(arrays: dict, names: list[str]) -> bytes:
-    """Histogram of signed margins min(a - a_L, a_U - a) per dim (< 0 = outside)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    margins = np.minimum(arrays["action"] - arrays["low"], arrays["high"] - arrays["action"])
-    fig, axes = plt.subplots(1, len(names), figsize=(4.5 * len(names), 3), squeeze=False)
-    for j, ax in enumerate(axes[0]):
-        finite = margins[:, j][np.isfinite(margins[:, j])]
-        ax.hist(finite, bins=50, color="tab:blue")
-        ax.axvline(0.0, color="red", lw=1)
-        ax.set_title(f"{names[j]}: {int((~(margins[:, j] >= 0)).sum())} outside")
-        ax.set_xlabel("margin (< 0: outside the bounds)")
-    fig.tight_layout()
-    return _png(fig)
-
-
-def _png(fig: Any) -> bytes:
-    import matplotlib.pyplot as plt
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    return buffer.getvalue()
-
-
-def _outside(arrays: dict) -> np.ndarray:
-    a = arrays["action"]
-    return ~((arrays["low"] <= a) & (a <= arrays["high"]))
-
-
-def _markdown(result: dict, spec: Spec) -> str:
-    lines = [f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`", "",
-             "| field | value |", "|---|---|"]
-    for key in ("verdict", "failures", "agent", "agent_sha256", "algo", "policy_class", "sb3_version", "env", "spec",
-                "spec_hash", "mode", "mode_source", "rescale", "anchor_fallback", "episodes", "seed", "steps",
-                "executed_steps", "violations", "violation_rate", "max_violation", "worst_margin_per_dim",
-                "non_finite_actions", "refused_actions", "outside_action_space", "reference_checks",
-                "reference_disagreements", "reference_max_deviation", "mean_return", "crashes", "trace"):
-        lines.append(f"| {key} | `{result[key]}` |")
-    if result["spec_mismatch"]:
-        lines += ["", f"**Spec mismatch:** the agent records spec `{result['recorded_spec']}` "
-                      f"(sha256 `{result['recorded_spec_hash']}`); it was audited against `{result['spec']}` "
-                      f"(sha256 `{result['spec_hash']}`)."]
-    if result["worst_violations"]:
-        lines += ["", "## Worst violations", "", "| episode | step | dim | margin | action | [a_L, a_U] | state |",
-                  "|---|---|---|---|---|---|---|"]
-        for v in result["worst_violations"]:
-            j = v["dim"]
-            lines.append(f"| {v['episode']} | {v['step']} | {j} | {_exact(v['margin'])} | {_exact(v['action'][j])} | "
-                         f"[{_exact(v['low'][j])}, {_exact(v['high'][j])}] | "
-                         + ", ".join(f"{n}={_exact(x)}" for n, x in zip(spec.obs_names, v["obs"])) + " |")
-    lines += ["", "Margins are by how much the executed action is outside its bound (monitor, exact float64).",
-              "", "![actions vs bounds](actions.png)", "", "![margins](margins.png)", ""]
-    if result["warnings"]:
-        lines += ["## Notes", ""] + [f"- {w}" for w in result["warnings"]] + [""]
-    return "\n".join(lines)
-
-
-# --------------------------------------------------------------------------------------------
-# Benchmark: audit (monitor + Rerun trace) vs a raw rollout of the same agent, same run
-# --------------------------------------------------------------------------------------------
-def bench_audit(rounds: int = 5, steps_per_round: int = 200, seed: int = 0) -> dict[str, Any]:
-    """Seconds per step of a raw rollout vs ``audit``'s rollout (monitor + Rerun logging) on Pendulum.
-
-    Same loaded agent (an untrained SB3 SAC with the paper's [400, 300] networks, loaded safely),
-    same seeds, torch on one thread; raw and audited episodes alternate ``rounds`` times so machine
-    load hits both sides. The audit side is timed like a real audit of ``rounds`` episodes: making
-    the monitored env and opening the trace once, each episode, and closing the trace.
-    """
-    import gymnasium as gym
-    import rerun  # noqa: F401 -- a process start-up cost, paid before timing like torch's and SB3's
-    import torch
-    from stable_baselines3 import SAC
-
-    from sdab_verify import spec as spec_module
-    from sdab_verify.loading import load_agent
-    from sdab_verify.traces import TraceWriter
-    from sdab_verify.wrappers import make_env
-
-    torch.set_num_threads(1)
-    spec = spec_module.load("pendulum-stabilize")
-    seconds = {"raw": 0.0, "audit": 0.0}
-    steps = {"raw": 0, "audit": 0}
-    with tempfile.TemporaryDirectory() as tmp:
-        zip_path = Path(tmp) / "sac.zip"
-        SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [400, 300]}, buffer_size=1,
-            seed=seed, device="cpu").save(zip_path)
-        raw_env = gym.make("Pendulum-v1", max_episode_steps=steps_per_round)
-        agent = load_agent(zip_path, raw_env)
-        _raw_rollout(agent, raw_env, seed)  # untimed warm-ups: torch's first calls, rerun's lazy imports
-        TraceWriter(Path(tmp) / "warmup.rrd", spec.obs_names, spec.act_dim).close()
-
-        start = time.perf_counter()
-        recorder = _Recorder()
-        env = make_env(spec, method=None, monitor=True, on_violation=recorder.on_violation,
-                       max_episode_steps=steps_per_round)
-        recorder.writer = writer = TraceWriter(Path(tmp) / "audit.rrd", spec.obs_names, spec.act_dim)
-        seconds["audit"] += time.perf_counter() - start
-        for r in range(rounds):
-            start = time.perf_counter()
-            steps["raw"] += _raw_rollout(agent, raw_env, seed + r)
-            seconds["raw"] += time.perf_counter() - start
-
-            start = time.perf_counter()
-            steps["audit"] += len(rollout(agent, env, spec, episodes=1, seed=seed + r, recorder=recorder).episode)
-            seconds["audit"] += time.perf_counter() - start
-        start = time.perf_counter()
-        writer.close()
-        seconds["audit"] += time.perf_counter() - start
-        env.close()
-    raw_us, audit_us = (1e6 * seconds[k] / steps[k] for k in ("raw", "audit"))
-    rows = [
-        {"mode": "raw rollout (predict + env.step)", "steps": steps["raw"], "seconds": seconds["raw"],
-         "us_per_step": raw_us, "ratio_to_raw": 1.0},
-        {"mode": "audit (monitor + Rerun trace)", "steps": steps["audit"], "seconds": seconds["audit"],
-         "us_per_step": audit_us, "ratio_to_raw": audit_us / raw_us},
-    ]
-    notes = (f"Pendulum-v1, spec pendulum-stabilize, untrained SB3 SAC [400, 300] loaded by sdab_verify.loading, "
-             f"torch 1 thread, {rounds} alternating episodes of {steps_per_round} steps each side, deterministic "
-             f"actions; the audit side includes making the monitored env, opening and closing the .rrd trace "
-             f"(once, as one audit of {rounds} episodes does); imports and one warm-up of each side are not timed. "
-             f"Target (issue 7): audit <= 2x raw.")
-    return {"rows": rows, "notes": notes}
-
-
-def _raw_rollout(agent: Any, env: Any, seed: int) -> int:
-    obs, _ = env.reset(seed=seed)
-    steps, done = 0, False
-    while not done:
-        action, _ = agent.predict(obs, deterministic=True)
-        obs, _reward, terminated, truncated, _info = env.step(action)
-        done = terminated or truncated
-        steps += 1
-    return steps
-

@@ -1,0 +1,132 @@
+"""The audit's report folder: ``report.json`` (strict JSON), ``report.md``, ``actions.png``, ``margins.png``.
+
+Every number a reader may plug back in is printed exactly (:func:`exact`: Python's ``repr``).
+"""
+from __future__ import annotations
+
+import io
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from sdab_verify.audit.core import RolloutLog
+    from sdab_verify.spec import Spec
+
+#: the default parent of report folders, relative to the current directory (``--report-dir``)
+REPORT_DIR = Path("reports/audits")
+
+
+def exact(value: Any) -> str:
+    """A number as Python's repr (round-trips exactly), strings (``"inf"``) as they are.
+
+    >>> exact(0.5000000000000001), exact("inf")
+    ('0.5000000000000001', 'inf')
+    """
+    return repr(float(value)) if isinstance(value, (int, float)) else str(value)
+
+
+def write_report(result: dict[str, Any], log: RolloutLog, spec: Spec, report_dir: str | Path) -> Path:
+    """``<report_dir>/<agent>__<spec>__seed<S>/``: report.json, report.md, actions.png, margins.png."""
+    from sdab_verify.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
+
+    name = f"{Path(result['agent']).stem}__{result['spec']}__seed{result['seed']}"
+    folder = Path(report_dir) / re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+    result = {**result, "report": str(folder)}
+    arrays = log.arrays(spec.obs_dim, spec.act_dim)
+    names = list(getattr(spec, "act_names", None) or [f"a{j}" for j in range(spec.act_dim)])
+    write_bytes_atomic(folder / "actions.png", _plot_actions(arrays, log, names, result))
+    write_bytes_atomic(folder / "margins.png", _plot_margins(arrays, names))
+    write_json_atomic(folder / "report.json", result)
+    write_text_atomic(folder / "report.md", _markdown(result, spec))
+    return folder
+
+
+def _plot_actions(arrays: dict, log: RolloutLog, names: list[str], result: dict) -> bytes:
+    """Executed action vs [a_L, a_U] per dim, for the episode with the most violations."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    episodes = np.asarray(log.episode)
+    outside = _outside(arrays)
+    counts = [int(outside[episodes == e].any(axis=1).sum()) for e in range(len(log.returns))]
+    shown = int(np.argmax(counts))
+    rows = episodes == shown
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True, squeeze=False)
+    t = np.arange(int(rows.sum()))
+    for j, ax in enumerate(axes[:, 0]):
+        ax.fill_between(t, arrays["low"][rows, j], arrays["high"][rows, j], color="tab:green", alpha=0.2,
+                        step="post", label="[a_L, a_U]")
+        ax.step(t, arrays["action"][rows, j], where="post", color="tab:blue", lw=1.2, label="executed a")
+        bad = outside[rows, j]
+        ax.plot(t[bad], arrays["action"][rows, j][bad], "x", color="red", label="violation")
+        ax.set_ylabel(names[j])
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel(f"step (episode {shown}: {counts[shown]} violating steps)")
+    fig.suptitle(f"{Path(result['agent']).name} vs {result['spec']} ({result['mode']})")
+    return _png(fig)
+
+
+def _plot_margins(arrays: dict, names: list[str]) -> bytes:
+    """Histogram of signed margins min(a - a_L, a_U - a) per dim (< 0 = outside)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    margins = np.minimum(arrays["action"] - arrays["low"], arrays["high"] - arrays["action"])
+    fig, axes = plt.subplots(1, len(names), figsize=(4.5 * len(names), 3), squeeze=False)
+    for j, ax in enumerate(axes[0]):
+        finite = margins[:, j][np.isfinite(margins[:, j])]
+        ax.hist(finite, bins=50, color="tab:blue")
+        ax.axvline(0.0, color="red", lw=1)
+        ax.set_title(f"{names[j]}: {int((~(margins[:, j] >= 0)).sum())} outside")
+        ax.set_xlabel("margin (< 0: outside the bounds)")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _png(fig: Any) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def _outside(arrays: dict) -> np.ndarray:
+    a = arrays["action"]
+    return ~((arrays["low"] <= a) & (a <= arrays["high"]))
+
+
+def _markdown(result: dict, spec: Spec) -> str:
+    lines = [f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`", "",
+             "| field | value |", "|---|---|"]
+    for key in ("verdict", "failures", "agent", "agent_sha256", "algo", "policy_class", "sb3_version", "env", "spec",
+                "spec_hash", "mode", "mode_source", "rescale", "anchor_fallback", "episodes", "seed", "steps",
+                "executed_steps", "violations", "violation_rate", "max_violation", "worst_margin_per_dim",
+                "non_finite_actions", "refused_actions", "outside_action_space", "reference_checks",
+                "reference_disagreements", "reference_max_deviation", "mean_return", "crashes", "trace"):
+        lines.append(f"| {key} | `{result[key]}` |")
+    if result["spec_mismatch"]:
+        lines += ["", f"**Spec mismatch:** the agent records spec `{result['recorded_spec']}` "
+                      f"(sha256 `{result['recorded_spec_hash']}`); it was audited against `{result['spec']}` "
+                      f"(sha256 `{result['spec_hash']}`)."]
+    if result["worst_violations"]:
+        lines += ["", "## Worst violations", "", "| episode | step | dim | margin | action | [a_L, a_U] | state |",
+                  "|---|---|---|---|---|---|---|"]
+        for v in result["worst_violations"]:
+            j = v["dim"]
+            lines.append(f"| {v['episode']} | {v['step']} | {j} | {exact(v['margin'])} | {exact(v['action'][j])} | "
+                         f"[{exact(v['low'][j])}, {exact(v['high'][j])}] | "
+                         + ", ".join(f"{n}={exact(x)}" for n, x in zip(spec.obs_names, v["obs"])) + " |")
+    lines += ["", "Margins are by how much the executed action is outside its bound (monitor, exact float64).",
+              "", "![actions vs bounds](actions.png)", "", "![margins](margins.png)", ""]
+    if result["warnings"]:
+        lines += ["## Notes", ""] + [f"- {w}" for w in result["warnings"]] + [""]
+    return "\n".join(lines)
