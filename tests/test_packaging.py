@@ -15,22 +15,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_wheel_maps_bounds_and_proofs_under_the_package(tmp_path):
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "--no-deps",
-            "--no-build-isolation",
-            "-q",
-            "-w",
-            str(tmp_path),
-            str(ROOT),
-        ],
-        check=True,
-        capture_output=True,
-    )
+    build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-v", "-w", str(tmp_path)]
+    run = subprocess.run([*build, str(ROOT)], check=True, capture_output=True, text=True)
+    # setuptools warns about deprecated metadata (e.g. `project.license` as a table) only in the build log
+    deprecated = [line for line in (run.stdout + run.stderr).splitlines() if "deprecated" in line.lower()]
+    assert not deprecated, deprecated
     (wheel,) = tmp_path.glob("sdab_verify-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "sdab_verify/bounds/pendulum_stabilize.py" in names
