@@ -310,7 +310,9 @@ def test_default_config_lists_only_existing_agents():
     cfg = C.load_config(None, {"agents_dir": str(ROOT / "reports" / "agents")})
     assert cfg.checks and cfg.fuzz
     assert all(Path(a).is_file() for t in cfg.fuzz for a in t["agents"])
-    assert all(Path(a).is_file() for a, _ in campaign.configured_agents(cfg))
+    audits = campaign.configured_agents(cfg)
+    assert all(Path(a["agent"]).is_file() for a in audits)
+    assert {a["enforce"] for a in audits} == {"lin", "pwl", "hyp", None}
 
 
 def test_bench_certify_measures_both_sides_in_one_run():
@@ -323,9 +325,10 @@ def test_bench_certify_measures_both_sides_in_one_run():
 @pytest.mark.slow
 def test_demo_budget_passes_on_the_shipped_defaults(tmp_path):
     """What `make demo` runs, with its output redirected (minutes; run with -m slow)."""
-    cfg = C.load_config(None, {"output_dir": str(tmp_path / "out"), "certificate": str(tmp_path / "cert")})
+    cfg = C.load_config(None, {"out": str(tmp_path / "out"), "agents_dir": str(ROOT / "reports" / "agents")})
     cert = C.certify(cfg, budget="demo", quiet=True)
     assert cert.passed, cert.data["summary"]
+    assert {c["kind"] for c in cert.data["checks"]} == {"prove", "check", "fuzz-rollouts", "fuzz-states", "audit"}
 
 
 # -- no pass without evidence (issue 13.2) ------------------------------------------------------------------
@@ -512,3 +515,36 @@ def test_ray_backend_gives_the_same_certificate_as_the_process_backend(tmp_path)
         contents[backend] = _content(out / "certificate.json")
         contents[backend]["config"].pop("output_dir")
     assert contents["ray"] == contents["process"]
+
+
+# -- audits: the config chooses the mode, never the agent file (issue 13.1) -------------------------------------
+def test_audit_mode_is_chosen_by_the_config(tmp_path):
+    agents = ROOT / "reports" / "agents"
+    if not (agents / "pendulum" / "pendulum-stabilize" / "bsac_lin_seed0.zip").is_file():
+        pytest.skip("the shipped pendulum agents are not in this checkout")
+    extra = """
+        [budget.default]
+        steps = 1
+        audit_episodes = 1
+        audit_max_steps = 5
+        [[audit.agents]]
+        agent = "{agents}/pendulum/pendulum-stabilize/bsac_lin_seed0.zip"
+        enforce = "lin"
+        [[audit.agents]]
+        glob = "{agents}/pendulum/pendulum-stabilize/*_seed0.zip"
+    """
+    path = tmp_path / "c.toml"
+    path.write_text(f'out = "{tmp_path / "out"}"\nworkers = 1\n[prove]\nenabled = false\n' + textwrap.dedent(extra))
+    cfg = C.load_config(path, {"agents_dir": str(agents)})
+    found = {Path(a["agent"]).stem: a for a in campaign.configured_agents(cfg)}
+    assert found["bsac_lin_seed0"]["enforce"] == "lin"  # the first entry wins
+    assert found["sac_none_seed0"]["enforce"] is None and found["bsac_hyp_seed0"]["enforce"] is None
+    cfg.audit["agents"] = cfg.audit["agents"][:1]
+    cert = C.certify(cfg, quiet=True)
+    audit = cert.check("audit/pendulum-stabilize/bsac_lin_seed0")
+    assert audit["required"] and audit["mode"] == "enforced" and audit["passed"] and audit["steps"] == 5
+    assert "enforce lin" in audit["mode_source"]
+    for bad in ('enforce = "nope"', 'anchor_fallback = "clip"'):
+        path.write_text(f'[[audit.agents]]\nglob = "*.zip"\n{bad}\n')
+        with pytest.raises(SdabError, match="audit.agents"):
+            campaign.configured_agents(C.load_config(path))

@@ -22,8 +22,11 @@ def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0, rounds: int
     sides take turns for ``rounds`` rounds; each keeps its best round (a burst of load on a
     shared machine then costs one round, not the ratio).
     """
+    import os
+
     from sdab_verify.spec import load
 
+    load_average = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     rows = []
     for name in ("pendulum-stabilize", "lunar-stabilize"):
         spec = load(name)
@@ -47,7 +50,9 @@ def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0, rounds: int
     notes = ("checked = the certify campaign's SyncVectorEnv of raw env -> BoundsMonitor -> BoundedActionWrapper "
              "(lin) -> refusal guard, policy included; raw = SyncVectorEnv of the bare env with the same policy; "
              f"one process, the two sides taking turns for {rounds} rounds, best round each (steps per round "
-             "in the last columns). Target (issue 6): ratio >= 0.3.")
+             "in the last columns). Target (issue 6): ratio >= 0.3. "
+             f"1-minute load average when the benchmark started: {load_average:.1f} (absolute rates scale with it; "
+             "the ratios much less).")
     return {"rows": rows, "notes": notes}
 
 

@@ -378,13 +378,14 @@ def _spec_hash(ref: str) -> str:
 # audit
 # =============================================================================================
 def run_audit_task(task: dict) -> dict:
-    """One agent's audit (in a worker, or in-process)."""
+    """One agent's audit (in a worker, or in-process), in the mode the config chose."""
     from sdab_verify.audit import audit
 
     t0 = time.perf_counter()
     try:
         result = audit(task["agent"], task["spec"], episodes=task["episodes"], seed=task["seed"],
-                       max_steps=task["max_steps"], rerun=task["trace"], report_dir=task["report_dir"])
+                       max_steps=task["max_steps"], rerun=task["trace"], report_dir=task["report_dir"],
+                       enforce=task["enforce"], anchor_fallback=task["anchor_fallback"])
     except SdabError as err:
         return {"fatal": str(err), "exit_code": err.exit_code}
     return {"fatal": None, "result": result, "seconds": time.perf_counter() - t0}
@@ -407,29 +408,29 @@ class AuditStage(Stage):
             if ctx.budget.audit_per_spec:
                 per_spec: dict[str, int] = {}
                 kept = []
-                for path, spec in agents:
-                    per_spec[spec] = per_spec.get(spec, 0) + 1
-                    if per_spec[spec] <= ctx.budget.audit_per_spec:
-                        kept.append((path, spec))
+                for a in agents:
+                    per_spec[a["spec"]] = per_spec.get(a["spec"], 0) + 1
+                    if per_spec[a["spec"]] <= ctx.budget.audit_per_spec:
+                        kept.append(a)
                 agents = kept
             episodes = ctx.budget.audit_episodes or int(ctx.cfg.audit["episodes"])
             self._tasks = [
-                {"agent": path, "spec": spec, "episodes": episodes, "seed": int(ctx.cfg.audit["seed"]),
-                 "max_steps": ctx.budget.audit_max_steps, "index": i,
-                 "trace": str(ctx.out / "traces" / f"audit__{Path(path).parent.name}__{Path(path).stem}.rrd"),
-                 "report_dir": str(ctx.out / "audits")} for i, (path, spec) in enumerate(agents)]
+                {**a, "episodes": episodes, "seed": int(ctx.cfg.audit["seed"]), "max_steps": ctx.budget.audit_max_steps,
+                 "index": i, "report_dir": str(ctx.out / "audits"),
+                 "trace": str(ctx.out / "traces" / f"audit__{Path(a['agent']).parent.name}__{Path(a['agent']).stem}.rrd")}
+                for i, a in enumerate(agents)]
             if not self._tasks:
                 ctx.skipped.append({"stage": "audit", "reason": self._why_none(ctx.cfg)})
         return self._tasks
 
     @staticmethod
     def _why_none(cfg: Config) -> str:
-        pattern = cfg.audit.get("glob")
-        if not pattern and not cfg.audit.get("agents"):
+        groups = _audit_groups(cfg)
+        if not groups:
             return "no agents configured"
-        if pattern and "{agents}" in pattern and cfg.agents_dir is None:
+        if cfg.agents_dir is None and all("{agents}" in g.get("glob", g.get("agent", "")) for g in groups):
             return "no agents directory given (sdab certify --agents DIR)"
-        return f"no agent matches {pattern!r} (train one with `sdab train`)"
+        return "no configured agent found (train one with `sdab train`)"
 
     def total(self, ctx: Context) -> float:
         return float(len(self.tasks(ctx)))
@@ -452,56 +453,89 @@ class AuditStage(Stage):
         if not entries:
             return f"skipped ({self._why_none(self._cfg)})" if self._cfg else "skipped"
         return (f"{len(enforced)} enforced agents, {sum(e['violations'] for e in enforced)} violations in "
-                f"{sum(e['steps'] for e in enforced):,} steps; {len(entries) - len(enforced)} unconstrained "
-                f"baselines (informational)")
+                f"{sum(e['steps'] for e in enforced):,} steps; {len(entries) - len(enforced)} in monitor mode "
+                f"(informational)")
 
 
 def _audit_entry(task: dict, done: dict) -> dict:
-    """Enforced (sdab-verify) agents must have no violation; unconstrained ones are informational."""
+    """Enforced audits (the config chose ``enforce``) are required; monitor-mode ones are informational."""
     result = done["result"]
     steps, violations = int(result["steps"]), int(result["violations"])
+    passed = result.get("verdict", "pass" if violations == 0 else "fail") == "pass" and violations == 0
     stem = Path(task["agent"]).stem
-    return entry(f"audit/{result['spec']}/{stem}", "audit", violations == 0, required=result.get("mode") == "enforced",
+    return entry(f"audit/{result['spec']}/{stem}", "audit", passed, required=task["enforce"] is not None,
                  agent=task["agent"], agent_sha256=result.get("agent_sha256"), spec=result["spec"],
                  spec_hash=result.get("spec_hash"), spec_mismatch=result.get("spec_mismatch"), mode=result.get("mode"),
-                 rescale=result.get("rescale"), steps=steps, examples=int(result["episodes"]), violations=violations,
-                 violation_rate=result.get("violation_rate"), max_violation=result.get("max_violation"),
-                 mean_return=result.get("mean_return"), crashes=result.get("crashes"),
-                 p_upper_95=clopper_pearson_upper(0, steps) if violations == 0 else None,
+                 mode_source=f"certify config: {task['source']}", rescale=result.get("rescale"),
+                 anchor_fallback=task["anchor_fallback"], steps=steps, examples=int(result["episodes"]),
+                 violations=violations, failures=result.get("failures"), violation_rate=result.get("violation_rate"),
+                 max_violation=result.get("max_violation"), mean_return=result.get("mean_return"),
+                 crashes=result.get("crashes"), p_upper_95=clopper_pearson_upper(0, steps) if passed else None,
                  trace=result.get("trace"), report=result.get("report"), seconds=done.get("seconds", 0.0))
 
 
-def configured_agents(config: Config) -> list[tuple[str, str]]:
-    """(agent zip, spec) pairs: explicit ``[[audit.agents]]`` plus ``audit.glob`` matches.
+def _audit_groups(config: Config) -> list[dict]:
+    """``[[audit.agents]]`` entries, plus the legacy ``[audit] glob`` (monitor mode)."""
+    groups = list(config.audit.get("agents") or [])
+    if config.audit.get("glob"):
+        groups.append({"glob": config.audit["glob"]})
+    return groups
 
-    A glob match ``.../<spec>/<name>.zip`` takes its spec from its folder (the layout
-    ``<agents>/<env>/<spec>/``) unless its ``.json`` metadata names one.
+
+def configured_agents(config: Config) -> list[dict]:
+    """The audits to run: ``{agent, spec, enforce, anchor_fallback, source}``, sorted by path.
+
+    Each ``[[audit.agents]]`` entry names ``agent = "path.zip"`` or ``glob = "..."`` (``{agents}``
+    = ``--agents DIR``), optionally ``spec`` (default: a glob match ``.../<spec>/<name>.zip`` takes
+    its folder's name, unless its ``.json`` metadata names one) and the mode *the config* chooses:
+    ``enforce = "lin"|"pwl"|"hyp"`` (with ``anchor_fallback = "clip"``) audits the enforced
+    deployment (required: no violation); without it, monitor mode (informational). An agent
+    matched by several entries is audited once, by the first.
 
     :param config: the config.
-    :raises SdabError: an explicit agent entry that is malformed or missing.
+    :raises SdabError: a malformed entry, or an explicit agent file that does not exist.
     """
-    pairs = []
-    for a in config.audit.get("agents") or []:
-        if not isinstance(a, dict) or "agent" not in a or "spec" not in a:
-            raise SdabError(f"{config.source}: audit.agents entries need agent = \"path.zip\" and spec = \"name\"")
-        found, _ = expand_agents([str(a["agent"])], config.agents_dir)
-        if not found or not Path(found[0]).is_file():
-            raise SdabError(f"{config.source}: audit agent not found: {a['agent']}")
-        pairs.append((found[0], str(a["spec"])))
-    pattern = config.audit.get("glob")
-    paths, _ = expand_agents([pattern], config.agents_dir) if pattern else ([], [])
-    for path in paths:
-        if not Path(path).is_file():
-            continue
-        meta = Path(path).with_suffix(".json")
-        spec = Path(path).parent.name
-        if meta.is_file():
-            try:
-                spec = json.loads(meta.read_text()).get("spec", spec) or spec
-            except (OSError, ValueError, AttributeError):
-                pass
-        pairs.append((path, spec))
-    return pairs
+    from sdab_verify.vocab import SIGMAS
+
+    found: dict[str, dict] = {}
+    for i, g in enumerate(_audit_groups(config)):
+        where = f"{config.source}: audit.agents[{i}]"
+        if not isinstance(g, dict) or ("agent" in g) == ("glob" in g):
+            raise SdabError(f"{where}: needs agent = \"path.zip\" or glob = \"pattern\"")
+        unknown = sorted(set(g) - {"agent", "glob", "spec", "enforce", "anchor_fallback"})
+        if unknown:
+            raise SdabError(f"{where}: unknown key(s) {', '.join(unknown)}")
+        enforce, fallback = g.get("enforce"), g.get("anchor_fallback")
+        if enforce is not None and enforce not in SIGMAS:
+            raise SdabError(f"{where}: enforce must be one of {', '.join(SIGMAS)} (or absent: monitor mode)")
+        if fallback not in (None, "clip") or (fallback is not None and enforce not in ("pwl", "hyp")):
+            raise SdabError(f"{where}: anchor_fallback = \"clip\" applies to enforce = \"pwl\" or \"hyp\" only")
+        pattern = str(g.get("agent") or g.get("glob"))
+        paths, _ = expand_agents([pattern], config.agents_dir)
+        if "agent" in g and AGENTS_MARK not in pattern and not (paths and Path(paths[0]).is_file()):
+            raise SdabError(f"{where}: audit agent not found: {g['agent']}")
+        source = f"audit.agents[{i}]: " + (f"enforce {enforce}" + (f" + anchor_fallback {fallback}" if fallback else "")
+                                           if enforce else "monitor mode")
+        for path in paths:
+            if path in found or not Path(path).is_file():
+                continue
+            found[path] = {"agent": path, "spec": str(g.get("spec") or _spec_of(Path(path))), "enforce": enforce,
+                           "anchor_fallback": fallback, "source": source}
+    return [found[p] for p in sorted(found)]
+
+
+AGENTS_MARK = "{agents}"
+
+
+def _spec_of(path: Path) -> str:
+    """The spec of an agent found by a glob: its ``.json`` metadata's, else its folder's name."""
+    meta = path.with_suffix(".json")
+    if meta.is_file():
+        try:
+            return str(json.loads(meta.read_text()).get("spec") or path.parent.name)
+        except (OSError, ValueError, AttributeError):
+            pass
+    return path.parent.name
 
 
 #: the stages, in certificate order; add a stage here (and its kind in sdab_verify.certify.kinds)
