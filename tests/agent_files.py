@@ -351,6 +351,8 @@ def _weights_cases(sac: Path, td3: Path, folder: Path, markers: Path) -> dict[st
         "weights legacy huge storage": with_weights(sac, folder / "w-legacy.zip", _legacy_huge_storage()),
         "weights zero bomb": with_weights(sac, folder / "w-zeros.zip", {first: torch.zeros(8 * 2**20)}),
         "weights inner deflated": with_weights(sac, folder / "w-inner.zip", _deflated_torch_zip(state)),
+        "weights pickle set bomb": with_weights(sac, folder / "w-sets.zip", _set_bomb_torch_zip()),
+        "weights legacy set bomb": with_weights(sac, folder / "w-lsets.zip", _set_bomb_pickle()),
     }
     return d
 
@@ -365,6 +367,24 @@ def _legacy_huge_storage() -> bytes:
     two = struct.pack("<Q", 2)
     assert two in blob
     return blob.replace(two, struct.pack("<Q", 2**40))
+
+
+def _set_bomb_pickle(count: int = 4 * 2**20 - 64) -> bytes:
+    """A pickle of ~4 M empty-set opcodes: 1 byte each in the file, ~200 bytes each in memory."""
+    return b"\x80\x04" + b"\x8f" * count + b"."
+
+
+def _set_bomb_torch_zip() -> bytes:
+    """A torch.save archive whose data.pkl is :func:`_set_bomb_pickle`."""
+    import torch
+
+    inner = zipfile.ZipFile(io.BytesIO(torch_bytes({"w": torch.zeros(1)})))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as archive:
+        for info in inner.infolist():
+            bomb = info.filename.endswith("data.pkl")
+            archive.writestr(info.filename, _set_bomb_pickle(4 * 2**20 - 4096) if bomb else inner.read(info))
+    return out.getvalue()
 
 
 def _deflated_torch_zip(state: dict) -> bytes:
@@ -451,7 +471,8 @@ def hostile_vecnormalize(folder: Path, markers: Path) -> dict[str, Path]:
     files = {"vecnormalize payload": payload_bytes(markers / "vecnormalize"),
              "vecnormalize os.system": pickle.dumps(os.system),
              "vecnormalize object array": pickle.dumps(np.array([Payload(markers / "objarray"), 1.0], dtype=object)),
-             "vecnormalize truncated": pickle.dumps({"a": np.arange(100.0)})[:50]}
+             "vecnormalize truncated": pickle.dumps({"a": np.arange(100.0)})[:50],
+             "vecnormalize set bomb": _set_bomb_pickle()}
     out = {}
     for index, (label, blob) in enumerate(files.items()):
         out[label] = folder / f"vn{index}.pkl"

@@ -96,12 +96,20 @@ RSS_CHILD = textwrap.dedent("""
     import json, resource, sys
     import gymnasium as gym
     from sdab_verify.errors import AgentFileError
-    from sdab_verify.loading import load_agent
+    from sdab_verify.loading import load_agent, load_vecnormalize
 
     env = gym.make("Pendulum-v1")
     peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux -> MiB
     out = {"baseline": peak(), "files": {}}
-    for label, path in json.loads(sys.stdin.read()).items():
+    request = json.loads(sys.stdin.read())
+    for label, path in request["vecnormalize"].items():
+        try:
+            load_vecnormalize(path)
+            out["files"][label] = "loaded"
+        except AgentFileError as err:
+            assert "\\n" not in str(err) and err.exit_code == 2, (label, str(err))
+        out["files"][label] = peak()
+    for label, path in request["agents"].items():
         for given in (None, env):
             try:
                 load_agent(path, given)
@@ -113,13 +121,15 @@ RSS_CHILD = textwrap.dedent("""
 """)
 
 
-def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus):
+def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus, tmp_path):
     """One child loads every file with and without env: each is refused (AgentFileError, one line,
     exit code 2; any other exception fails the child), and its peak RSS covers all of them."""
     files, markers = corpus
+    vecnormalize = hostile_vecnormalize(tmp_path / "vn", markers)
+    request = {"agents": {k: str(v) for k, v in files.items()}, "vecnormalize": {k: str(v) for k, v in vecnormalize.items()}}
     limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
     child = subprocess.run(
-        [sys.executable, "-c", RSS_CHILD], input=json.dumps({k: str(v) for k, v in files.items()}),
+        [sys.executable, "-c", RSS_CHILD], input=json.dumps(request),
         capture_output=True, text=True, timeout=600,
         preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
     )

@@ -3,8 +3,8 @@
 * the zip: size on disk, entry count, each member's decompressed size *and* its expansion over the
   compressed bytes (a zip bomb is refused by ratio, so a small file can never expand to much);
 * ``data``: plain JSON, integers of at most :data:`MAX_INT_DIGITS` digits, nesting bounded;
-* ``policy.pth``: the inner ``torch.save`` archive is inspected (stored entries, entry count, sizes)
-  before ``torch.load(weights_only=True)``; every tensor is then checked as metadata only -- plain
+* ``policy.pth``: the inner ``torch.save`` archive is inspected (stored entries, entry count, sizes,
+  the opcode count of its pickle) before ``torch.load(weights_only=True)``; every tensor is then checked as metadata only -- plain
   strided CPU tensor, real floating dtype, contiguous (no stride-0 expansion), element count capped --
   before anything computes on it, and only then for NaN/inf.
 """
@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import io
 import json
+import pickletools
 import re
 import warnings
 import zipfile
@@ -49,6 +50,9 @@ class ZipLimits:
     :param max_layers: hidden layers of one network in ``net_arch``.
     :param max_critics: ``n_critics``.
     :param max_width: units of one layer (and ``n_quantiles``).
+    :param max_pickle_ops: opcodes in the pickles of ``policy.pth`` and ``vecnormalize.pkl``,
+        counted by a static scan before unpickling (each opcode can allocate an object; a real
+        state dict needs ~30 per tensor).
 
     >>> ZipLimits(max_parameters=10_000).max_parameters
     10000
@@ -68,6 +72,7 @@ class ZipLimits:
     max_layers: int = 64
     max_critics: int = 64
     max_width: int = 65_536
+    max_pickle_ops: int = 300_000
 
 
 DEFAULT_LIMITS = ZipLimits()
@@ -254,7 +259,8 @@ def storage_elements(tensors: list[Any]) -> int:
 def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> None:
     """torch.save writes an uncompressed zip; a compressed one could hide a second zip bomb."""
     if not blob.startswith(b"PK"):
-        return  # legacy torch format: a plain pickle, handled by the weights-only unpickler
+        _check_legacy_pickles(blob, limits)
+        return
     try:
         with zipfile.ZipFile(io.BytesIO(blob)) as inner:
             infos = inner.infolist()
@@ -264,3 +270,36 @@ def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> None:
         raise AgentFileError("policy.pth is not a plain torch.save archive (compressed or too many entries)")
     if sum(i.file_size for i in infos) > min(limits.max_weights_bytes, len(blob)):
         raise AgentFileError("policy.pth declares more data than it holds")
+    pickles = [i for i in infos if i.filename.endswith("/data.pkl") or i.filename == "data.pkl"]
+    if len(pickles) != 1:
+        raise AgentFileError("policy.pth is not a torch.save archive (no single data.pkl)")
+    with zipfile.ZipFile(io.BytesIO(blob)) as inner:
+        count_pickle_ops(io.BytesIO(inner.read(pickles[0])), limits.max_pickle_ops, "policy.pth")
+
+
+def _check_legacy_pickles(blob: bytes, limits: ZipLimits) -> None:
+    """torch's legacy format is five pickles (magic, protocol, sys info, objects, storage keys)
+    followed by raw storage bytes; the pickles are scanned like data.pkl."""
+    stream = io.BytesIO(blob)
+    budget = limits.max_pickle_ops
+    for _ in range(5):
+        if stream.tell() >= len(blob):
+            return  # fewer pickles than the format has: torch's loader says what is wrong
+        budget -= count_pickle_ops(stream, budget, "policy.pth")
+
+
+def count_pickle_ops(stream: io.BytesIO, max_ops: int, what: str) -> int:
+    """Opcodes of the pickle at the stream's position, read statically (``pickletools.genops``
+    executes nothing), refusing past ``max_ops``: each opcode may allocate an object, so a small
+    file of empty-set opcodes could otherwise expand ~200x in memory."""
+    count = 0
+    try:
+        for _op, _arg, _pos in pickletools.genops(stream):
+            count += 1
+            if count > max_ops:
+                raise AgentFileError(f"{what}: its pickle has more than {max_ops} opcodes; refusing (a memory bomb?)")
+    except AgentFileError:
+        raise
+    except (ValueError, EOFError, UnicodeDecodeError, KeyError, IndexError, OverflowError) as err:
+        raise AgentFileError(f"{what}: not a readable pickle ({first_line(err)})") from None
+    return count

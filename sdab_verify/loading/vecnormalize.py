@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.errors import AgentFileError
-from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits
+from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits, count_pickle_ops
 from sdab_verify.loading.archive import first_line as _first_line
 
 
@@ -66,7 +66,9 @@ def load_vecnormalize(
         raise AgentFileError(f"normalization file not found: {path}")
     if path.stat().st_size > limits.max_pickle_bytes:
         raise AgentFileError(f"{path}: larger than the {limits.max_pickle_bytes}-byte limit for normalization stats")
-    root = restricted_loads(path.read_bytes(), what=str(path))
+    blob = path.read_bytes()
+    count_pickle_ops(io.BytesIO(blob), limits.max_pickle_ops, str(path))
+    root = restricted_loads(blob, what=str(path))
     return _normalization_from_state(root, path, obs_shape)
 
 
