@@ -128,7 +128,9 @@ def test_variants_and_profiles_get_their_own_folders(tmp_path):
 def test_quick_campaign_in_process(tmp_path, capsys):
     """Two runs trained, audited (bounded one enforced, baseline monitored), summarized; a rerun does nothing."""
     out = tmp_path / "out"
-    assert main(["campaign", str(tiny_config(tmp_path)), "--out", str(out), "--backend", "inprocess"]) == 0
+    config = tiny_config(tmp_path)
+    config.write_text(config.read_text().replace("[report]\nenabled = false", "[report]\nepisodes = 1"))
+    assert main(["campaign", str(config), "--out", str(out), "--backend", "inprocess"]) == 0
     text = capsys.readouterr().out
     assert "2 runs, 0 finished, 0 to resume, 2 new" in text and "2 done, 0 running, 0 queued, 0 failed" in text
     bsac = out / "agents/pendulum/pendulum-stabilize/bsac_lin_seed0"
@@ -145,8 +147,10 @@ def test_quick_campaign_in_process(tmp_path, capsys):
         "agents/pendulum/pendulum-stabilize/sac_none_seed0": "finished"}
     assert "| `agents/pendulum/pendulum-stabilize/bsac_lin_seed0` | cpu | defaults | finished | 200/200 | enforced | pass" \
         in (out / "summary.md").read_text()
+    assert "monitor | fail (informational) |" in (out / "summary.md").read_text()  # a baseline's violations don't count
+    assert "2 finished runs" in (out / "reports/reproduction.md").read_text()
     mtime = bsac.with_suffix(".zip").stat().st_mtime_ns
-    assert main(["campaign", str(tiny_config(tmp_path)), "--out", str(out), "--backend", "inprocess"]) == 0
+    assert main(["campaign", str(config), "--out", str(out), "--backend", "inprocess"]) == 0
     assert "2 finished, 0 to resume, 0 new" in capsys.readouterr().out
     assert bsac.with_suffix(".zip").stat().st_mtime_ns == mtime  # neither retrained nor re-audited
 
