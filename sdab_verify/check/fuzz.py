@@ -118,6 +118,8 @@ def probe_points(spec: Spec, rng: np.random.Generator, n_random: int = 12) -> li
                 rows.append(row)
     if spec.relations:
         rows = [_on_circle(spec, row) for row in rows]
+    box = [(Fraction(float(lo)), Fraction(float(hi))) for lo, hi in zip(low, high)]
+    rows = [row for row in rows if all(lo <= v <= hi for v, (lo, hi) in zip(row, box))]  # the domain only
     return [{s: sp.Rational(v.numerator, v.denominator) for s, v in zip(spec.symbols, row)} for row in rows]
 
 
@@ -170,7 +172,7 @@ def spec_strategy() -> Any:
     def build(draw: Any) -> tuple[Spec, str]:
         circle = draw(st.booleans()) and draw(st.booleans())
         syms = (c, s) if circle else (x, y)
-        scale = draw(st.sampled_from([1, 1, 1, 10**-6, 10**6]))
+        scale = 1 if circle else draw(st.sampled_from([1, 1, 1, sp.Rational(1, 10**6), 10**6]))
         number = st.fractions(-3, 3, max_denominator=8).map(lambda f: sp.Rational(f.numerator, f.denominator))
         threshold = st.one_of(number, number.map(lambda v: v + sp.Rational(1, 10**9)))
 
@@ -249,12 +251,17 @@ def planted_strategy() -> Any:
     @st.composite
     def build(draw: Any) -> Spec:
         width = sp.Rational(1, 10 ** draw(st.integers(1, 9)))
-        start = sp.Rational(draw(st.integers(-90, 80)), 100)
+        nested = draw(st.booleans())
+        # nested: the region lies where an inner Piecewise that is never selected has no true case
+        start = sp.Rational(draw(st.integers(55, 85) if nested else st.integers(-90, 80)), 100)
         var = draw(st.sampled_from([x, x + y, x - y / 2]))
         region = sp.And(var > start, var < start + width)
-        nested = draw(st.booleans())
-        body = sp.Piecewise((sp.Piecewise((0, x < 2)), sp.Abs(y) < sp.Rational(1, 100)), (2, region), (0, True)) \
-            if nested else sp.Piecewise((2, region), (0, True))
+        if nested:
+            inner = sp.Piecewise((0, x < sp.Rational(1, 2)))
+            body = sp.Piecewise((inner, sp.Abs(x) < sp.Rational(3, 10)), (2, sp.And(region, x > sp.Rational(1, 2))),
+                                (0, True))
+        else:
+            body = sp.Piecewise((2, region), (0, True))
         return Spec(name="planted", env_id="Fuzz-v0", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1],
                     act_low=[-3], act_high=[3], lower=[body], upper=[sp.Integer(1)])
 
