@@ -263,3 +263,31 @@ def test_a_cached_solver_proof_keeps_its_method_label(tmp_path):
         ob = results[rescale].verdict("well-defined[0]")
         assert ob.verdict == "proved" and "z3" in ob.method, (rescale, ob)
         assert "decomposition" not in ob.method
+
+
+def test_env_that_cannot_be_made_is_bad_input(tmp_path, capsys):
+    path = _spec_file(tmp_path, PENDULUM, """
+    SPEC = Spec(name="env-kwargs", env_id="Pendulum-v1", env_kwargs={"no_such_option": 1}, act_low=[-2],
+                act_high=[2], **COMMON)
+    """)
+    assert main(["check", path, "--rescale", "lin"]) == 2
+    err = capsys.readouterr().err
+    assert "gymnasium.make" in err and err.count("\n") == 1
+
+
+# -- no traceback: an internal failure is "unknown" with a one-line reason (exit 1) -----------------
+def test_internal_failure_is_unknown_with_a_one_line_reason(tmp_path, monkeypatch, capsys):
+    from sdab_verify.check import goals
+
+    def boom(self, goals_):
+        raise RuntimeError("planted internal failure\nsecond line")
+
+    monkeypatch.setattr(goals._GoalSolver, "any_of", boom)
+    path = _spec_file(tmp_path, BOX_1D, """
+    SPEC = Spec(name="boom", lower=[-x], upper=[x + 2], **COMMON)
+    """)
+    result = chk.check(path, "lin", falsify=False, env=False)
+    assert all(o.verdict == "unknown" for o in result.obligations)
+    assert result.obligations[0].reason == "internal error: RuntimeError: planted internal failure"
+    assert main(["check", path, "--rescale", "lin", "--no-env"]) == 1
+    assert "Traceback" not in capsys.readouterr().err
