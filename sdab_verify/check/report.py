@@ -63,6 +63,8 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
             "",
             f"Source `{_relative(spec.source)}`, sha256 `{spec.content_hash[:16]}…`.",
             "",
+            _environment_line(next(r for r in results if r.spec == s).environment),
+            "",
             "| obligation | " + " | ".join(rescalers) + " |",
             "|---|" + "---|" * len(rescalers),
         ]
@@ -124,6 +126,13 @@ def _relative(path: str) -> str:
         return os.path.relpath(path, os.getcwd())
     except ValueError:
         return path
+
+
+def _environment_line(env: dict) -> str:
+    if env.get("compared"):
+        return (f"Environment `{env['env_id']}` (gymnasium.make): action box {env['action_box']}; "
+                f"observation box: {env['observation_box']}.")
+    return f"Environment `{env.get('env_id', '?')}`: {env.get('note') or 'not compared'}."
 
 
 def _fuzz_section(fuzz: FuzzCounts) -> list[str]:
