@@ -312,3 +312,23 @@ def test_bench_algos_measures_both_pairs_side_by_side() -> None:
 
 def test_truncated_normal_is_the_distribution_the_module_uses() -> None:
     assert algos.TruncatedNormal is TruncatedNormal
+
+
+def test_generic_profile_stands_in_where_no_tuned_one_exists():
+    """issue 17.1: any env trains; the generic profile is named as such, tuned profiles are unchanged."""
+    from sdab_verify.algos import DEFAULT_HYPERPARAMS, resolve_hyperparams
+
+    params, profile, note = resolve_hyperparams("MountainCarContinuous-v0", "btd3", "cpu")
+    assert profile == "generic" and "not tuned" in note and params["exploration_std"] == 0.1
+    params, profile, note = resolve_hyperparams("Pendulum-v1", "bsac", "paper")
+    assert (profile, note) == ("paper", None) and params == DEFAULT_HYPERPARAMS["Pendulum-v1"]["bsac"]
+    with pytest.raises(SdabError, match="unknown hyperparameter profile"):
+        resolve_hyperparams("Pendulum-v1", "bsac", "papr")
+
+
+def test_bsac_and_btd3_registered_with_rl_zoo():
+    rl_zoo3 = pytest.importorskip("rl_zoo3")
+    from sdab_verify.algos import register_with_rl_zoo
+
+    register_with_rl_zoo()
+    assert rl_zoo3.ALGOS["bsac"] is BSAC and rl_zoo3.ALGOS["btd3"] is BTD3

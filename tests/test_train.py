@@ -143,6 +143,15 @@ def test_any_box_env_trains_with_the_generic_profile(tmp_path, monkeypatch, moun
     assert meta["hyperparameters"]["learning_rate"] == 3e-4 and meta["train_monitor"]["violations"] == 0
 
 
+def test_unregistered_env_is_one_line(tmp_path, monkeypatch, capsys):
+    spec = tmp_path / "nosuch.py"
+    spec.write_text(MOUNTAIN_CAR_SPEC.replace("MountainCarContinuous-v0", "NoSuchEnv-v0"))
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--env", "NoSuchEnv-v0", "--spec", f"{spec}:SPEC", "--algo", "bsac", "--steps", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot train on NoSuchEnv-v0" in err and err.count("\n") == 1
+
+
 def test_env_without_a_box_action_space_is_refused(tmp_path, monkeypatch):
     spec = tmp_path / "cartpole.py"
     spec.write_text(MOUNTAIN_CAR_SPEC.replace("MountainCarContinuous-v0", "CartPole-v1").replace(
