@@ -192,8 +192,9 @@ def test_refusal_does_not_repeat_torchs_unsafe_advice(corpus, tmp_path):
     with pytest.raises(Exception) as torch_error:  # control: torch's own message gives the advice
         torch.load(buffer, weights_only=True)
     assert "can still be loaded" in str(torch_error.value) and "weights_only" in str(torch_error.value)
-    for label in ("weights torch.save payload", "weights raw pickle payload"):
-        with pytest.raises(AgentFileError) as info:
+    for label, reason in (("weights torch.save payload", "references exec"),
+                          ("weights raw pickle payload", "uses pickle opcode")):
+        with pytest.raises(AgentFileError, match=reason) as info:
             load_agent(files[label])
         text = assert_one_line(info.value)
         assert "weights-only" in text and "weights_only" not in text, text

@@ -177,7 +177,8 @@ def readable(data: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # policy.pth: weights only, tensors checked as metadata before any computation
 # --------------------------------------------------------------------------------------------
-_UNSUPPORTED = re.compile(r"Unsupported (?:global|operand)[^A-Za-z0-9]*(?:GLOBAL )?([\w.<>]+)")
+_UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global[^A-Za-z0-9]*(?:GLOBAL )?([\w.<>]+)")
+_UNSUPPORTED_OPCODE = re.compile(r"Unsupported operand (\d+)")
 
 
 def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
@@ -206,10 +207,14 @@ def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
 
 def _weights_refusal(err: BaseException) -> str:
     """Our own one line; torch's text advises retrying with the unsafe loader, which we never repeat."""
-    match = _UNSUPPORTED.search(str(err))
+    match = _UNSUPPORTED_GLOBAL.search(str(err))
     if match:
         return (f"policy.pth is not a weights-only PyTorch state dict: it references {match.group(1)}, "
                 f"which plain weights never do (refused; nothing in it was run)")
+    match = _UNSUPPORTED_OPCODE.search(str(err))
+    if match:
+        return (f"policy.pth is not a weights-only PyTorch state dict: it uses pickle opcode {match.group(1)}, "
+                f"which torch's weights-only reader does not run (refused; nothing in it was run)")
     lines = [line for line in str(err).splitlines() if line.strip()]
     safe = next((line.strip() for line in lines if "weights_only" not in line and "Weights only" not in line
                  and "trust" not in line), type(err).__name__)
