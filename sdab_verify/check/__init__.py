@@ -3,7 +3,8 @@
 Obligations, per action dim d (``rescale`` selects which apply):
 
 * ``well-defined[d]`` -- a_L, a_U (and a_0 for pwl/hyp) are finite real numbers: some Piecewise
-  case matches, no sqrt of a negative, no division by zero, no log of a non-positive number;
+  case matches (decided on the branch actually taken), no division by zero, no non-integer power of
+  a negative number (odd roots too) or negative power of 0, no log of a non-positive number;
 * ``non-empty[d]`` -- a_L(s) <= a_U(s);
 * ``inside-action-space[d]`` -- act_low <= a_L(s) and a_U(s) <= act_high;
 * ``anchor-feasible[d]`` -- pwl: a_L <= a_0 <= a_U; hyp: a_L < a_0 < a_U or a_L = a_0 = a_U
@@ -12,6 +13,10 @@ Obligations, per action dim d (``rescale`` selects which apply):
 
 The non-well-defined obligations are checked where the bounds are defined (a state where a bound is
 undefined is a counterexample of ``well-defined``).
+
+Before any obligation: the spec is compared with its environment (when installed; a mismatch is
+exit 2) and the domain -- box and relations -- must provably contain a state (an empty domain is a
+spec error, exit 2: it would prove everything vacuously).
 
 Method (sound first):
 
@@ -42,15 +47,18 @@ Method (sound first):
    *with* the relations (exact); only if z3 cannot, the verdict is ``unknown`` with the reason.
 
 Proofs are about the exact real semantics (parameters are exact rationals, see
-:mod:`sdab_verify.spec`); rounding in the compiled float evaluator is covered by the falsifier's
-threshold ± 1 ulp points and, at run time, by the spec's runtime guard.
+:mod:`sdab_verify.spec`); rounding in the compiled float evaluator is probed by the falsifier's
+threshold ± 1 ulp points and, at run time, the spec's runtime guard enforces every proved bound
+obligation on the float values (docs/check.md, "What proved guarantees at run time").
 
 Every ``counterexample`` is a concrete state re-evaluated with the compiled evaluator; a violation
 that only exists in exact arithmetic at a point no float reproduces is reported as ``unknown``.
-Exit codes: 0 all proved, 1 a counterexample or unknown, 2 bad input.
+Exit codes: 0 all proved, 1 a counterexample or unknown (an internal failure is ``unknown`` with a
+one-line reason), 2 bad input.
 
 Layout of this package (one stage per module, in the order a check runs):
 
+* :mod:`~sdab_verify.check.environment` -- the spec compared with ``gymnasium.make(env_id)``;
 * :mod:`~sdab_verify.check.obligations` -- the obligations and their float violation masks;
 * :mod:`~sdab_verify.check.falsify` -- the falsifier and the confirmation of witnesses;
 * :mod:`~sdab_verify.check.forms`, :mod:`~sdab_verify.check.context` -- exact affine forms, atoms, caches;
@@ -58,7 +66,8 @@ Layout of this package (one stage per module, in the order a check runs):
 * :mod:`~sdab_verify.check.regions` -- the region splitter;
 * :mod:`~sdab_verify.check.lp` -- exact intervals and the LP with exactly checked certificates;
 * :mod:`~sdab_verify.check.z3enc` -- the z3 encoder;
-* :mod:`~sdab_verify.check.core` -- :func:`check` / :func:`check_all`;
+* :mod:`~sdab_verify.check.core` -- :func:`check` / :func:`check_all` (the domain must contain a state);
+* :mod:`~sdab_verify.check.fuzz` -- the soundness fuzzer (generated specs, exact re-evaluation);
 * :mod:`~sdab_verify.check.results`, :mod:`~sdab_verify.check.report`, :mod:`~sdab_verify.check.bench`,
   :mod:`~sdab_verify.check.cli` -- results, the Markdown report, the benchmark and ``sdab check``.
 """
