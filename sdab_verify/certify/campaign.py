@@ -58,6 +58,14 @@ class Context:
     out: Path
     progress: Progress
     skipped: list[dict] = field(default_factory=list)
+    cpu_seconds: dict[str, float] = field(default_factory=dict)
+
+
+def timed_call(call: dict) -> dict:
+    """``call["fn"](call["task"])`` and the CPU seconds it took (in whatever process runs it)."""
+    t0 = time.process_time()
+    value = call["fn"](call["task"])
+    return {"value": value, "cpu": time.process_time() - t0}
 
 
 Submit = list[tuple[Callable[[dict], dict], dict]]
@@ -599,10 +607,18 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
                              agents=[a for t in cfg.fuzz for a in t["agents"]], skipped=ctx.skipped, started=started,
                              seconds=time.perf_counter() - t0, workers=cfg.workers)
     data["timing"]["backend"] = cfg.backend  # where it ran is not content: the same seeds give the same checks
+    # CPU seconds of each stage's tasks (wherever they ran): what the run costs independent of the machine's load
+    data["timing"]["cpu_seconds"] = {k: round(v, 1) for k, v in ctx.cpu_seconds.items()}
     cert = Certificate(data, paths)
     if write:
         write_all(cert)
     return cert
+
+
+def _run_here(stage: Stage, ctx: Context) -> None:
+    t0 = time.process_time()
+    stage.run_here(ctx)
+    ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + time.process_time() - t0
 
 
 def _run_stages(ctx: Context, backend: Any) -> list[dict]:
@@ -616,7 +632,7 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
     def submit(stage: Stage, work: Submit) -> None:
         for fn, task in work:
             open_tasks[stage.name] += 1
-            pending.append((stage, task, backend.submit(fn, task)))
+            pending.append((stage, task, backend.submit(timed_call, {"fn": fn, "task": task})))
 
     def finish_if_done(stage: Stage) -> None:
         if open_tasks[stage.name] == 0 and stage.name not in entries:
@@ -632,7 +648,9 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
             for item in done:
                 pending.remove(item)
                 stage, task, handle = item
-                units, more = stage.on_result(ctx, task, handle.result())
+                done_call = handle.result()
+                ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + done_call["cpu"]
+                units, more = stage.on_result(ctx, task, done_call["value"])
                 open_tasks[stage.name] -= 1
                 ctx.progress.advance(stage.name, units)
                 submit(stage, more)
@@ -641,7 +659,7 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
     if getattr(backend, "workers", 1) <= 1:
         for stage in stages:
             ctx.progress.start(stage.name, stage.total(ctx), stage.unit)
-            stage.run_here(ctx)
+            _run_here(stage, ctx)
             submit(stage, stage.start(ctx))
             drain(lambda stage=stage: open_tasks[stage.name] == 0)
             finish_if_done(stage)
@@ -651,7 +669,7 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
         for stage in sorted(stages, key=lambda s: s.submit_order):
             submit(stage, stage.start(ctx))
         for stage in stages:
-            stage.run_here(ctx)
+            _run_here(stage, ctx)
             finish_if_done(stage)
         drain(lambda: False)
     for stage in stages:

@@ -79,8 +79,9 @@ def run_cli(args: argparse.Namespace) -> int:
     print(closing_summary(cert.data))
     verdict = "PASSED" if cert.passed else "FAILED"
     failed = cert.data["summary"]["failed"]
+    cpu = sum(cert.data["timing"].get("cpu_seconds", {}).values())
     print(f"{verdict}: {len(required) - len(failed)} of {len(required)} required checks passed in "
-          f"{cert.data['timing']['seconds']:.0f} s; certificate {cert.paths['json']} "
+          f"{cert.data['timing']['seconds']:.0f} s ({cpu:.0f} CPU s); certificate {cert.paths['json']} "
           f"(+ {cert.paths['md'].name}, {cert.paths['junit'].name}); campaign files in {config.output_dir}/")
     return cert.exit_code
 
