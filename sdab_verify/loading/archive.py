@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import hashlib
 import io
 import json
@@ -155,10 +156,15 @@ def _bounded_int(text: str) -> int:
 
 def parse_data_json(blob: bytes) -> dict[str, Any]:
     """The ``data`` member as a JSON object (ints bounded, nesting bounded by Python's recursion limit)."""
+    collecting = gc.isenabled()
+    gc.disable()  # a JSON of a million empty lists makes the cyclic GC quadratic (seconds per load)
     try:
         data = json.loads(blob.decode("utf-8"), parse_int=_bounded_int)
     except (UnicodeDecodeError, ValueError, RecursionError) as err:  # JSONDecodeError is a ValueError
         raise AgentFileError(f"agent 'data' member is not valid JSON ({first_line(err)})") from None
+    finally:
+        if collecting:
+            gc.enable()
     if not isinstance(data, dict):
         raise AgentFileError("agent 'data' member is not a JSON object")
     return data
@@ -199,6 +205,9 @@ def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
         raise AgentFileError(f"policy.pth holds {len(state)} tensors, over the limit of {limits.max_tensors}")
     for key, tensor in state.items():
         _check_tensor(key, tensor, limits)
+    total = sum(tensor.numel() for tensor in state.values())
+    if total > 4 * limits.max_parameters:  # views may alias one storage: bound the work below too
+        raise AgentFileError(f"policy.pth's tensors hold {total} elements, over 4x the parameter limit")
     for key, tensor in state.items():  # only now compute on them: each is a dense, bounded float tensor
         if not bool(torch.isfinite(tensor).all()):
             raise AgentFileError(f"policy.pth: weight {key!r} holds NaN or inf")
