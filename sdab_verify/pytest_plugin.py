@@ -63,7 +63,7 @@ _MARKER_KEYS = ("spec", "rescale", "steps", "seed", "horizon", "max_envs", "anch
 CHECK_MODES = ("refuted", "proved", "off")
 DEFAULT_STATES = 200
 DEFAULT_MAX_REFUSALS = 100
-#: check results of this process, by (spec content hash, rescaler, sdab-verify version)
+#: check results of this process, by (spec content digest, rescaler, sdab-verify version)
 _CHECKED: dict[tuple, dict] = {}
 
 
@@ -231,10 +231,15 @@ def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]
     from sdab_verify.vocab import dumps, json_safe, loads_strict, versions
 
     version = versions().get("sdab-verify")
-    key = (spec.content_hash, rescale, version)
+    # the source file's hash, and the spec's own content: one file may define several specs
+    content = hashlib.sha256(f"{spec.content_hash}|{spec.name}|{spec.act_dim}|{list(spec.lower)}|"
+                             f"{list(spec.upper)}|{spec.anchor_exprs}|{sorted(spec.predicates.items())}|"
+                             f"{spec.obs_low.tolist()}|{spec.obs_high.tolist()}|{spec.act_low.tolist()}|"
+                             f"{spec.act_high.tolist()}|{list(spec.relations)}".encode()).hexdigest()
+    key = (content, rescale, version)
     if key in _CHECKED:
         return _CHECKED[key], True
-    path = out / "check-cache" / f"{spec.content_hash[:32]}-{rescale}.json"
+    path = out / "check-cache" / f"{content[:32]}-{rescale}.json"
     try:
         stored = loads_strict(path.read_text(encoding="utf-8"))
         if stored.get("key") == list(key):

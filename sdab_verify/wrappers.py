@@ -207,8 +207,10 @@ class BoundsMonitor(gym.Wrapper):
         self._sample_below = int(self.reference_rate * (1 << 64))
         self.stats = MonitorStats(worst_margin=[-np.inf] * spec.act_dim)
         self._obs: np.ndarray | None = None
-        self._reference_fn = symbolic_evaluator(spec) if reference else None
-        self._switching = _switching_function(spec) if reference == "sampled" and reference_near >= 0 else None
+        self.last_bounds: tuple[np.ndarray, np.ndarray] | None = None
+        self._reference_fn = _cached(symbolic_evaluator, spec) if reference else None
+        self._switching = (_cached(_switching_function, spec) if reference == "sampled" and reference_near >= 0
+                           else None)
         space = env.action_space
         self._space = (np.asarray(space.low, np.float64).reshape(-1).tolist(),
                        np.asarray(space.high, np.float64).reshape(-1).tolist())
@@ -245,6 +247,7 @@ class BoundsMonitor(gym.Wrapper):
         a = (action if action.dtype.kind == "f" else action.astype(np.float64)).reshape(-1).tolist()
         finite = all(-math.inf < x < math.inf for x in a)
         low, high = _bounds_unguarded(self.bound_spec, self._obs)
+        self.last_bounds = (low, high)  # what this step was checked against (audits log exactly these)
         if self._reference_fn is not None and self._reference_due(stats.steps):
             self._cross_check(low, high)
         # Python floats, not numpy ops: a handful of action dims, checked every step
@@ -290,6 +293,24 @@ class BoundsMonitor(gym.Wrapper):
 
     def monitor_stats(self) -> MonitorStats:
         return self.stats
+
+
+#: built reference functions by (builder, the spec's symbolic content): every sub-env of a vector
+#: env, every audit of one process, shares them (building costs ~0.5 s on the highway spec). Keyed
+#: by the expressions themselves (sympy compares them structurally), not by the source file's
+#: hash: one file may define several specs.
+_REFERENCE_CACHE: dict[tuple, Any] = {}
+_REFERENCE_CACHE_SIZE = 32
+
+
+def _cached(build: Callable[[Spec], Any], spec: Spec) -> Any:
+    key = (build.__name__, spec.name, tuple(spec.symbols), tuple(spec.lower), tuple(spec.upper),
+           tuple(spec.anchor_exprs or ()), tuple(sorted(spec.predicates.items())), spec.act_dim)
+    if key not in _REFERENCE_CACHE:
+        if len(_REFERENCE_CACHE) >= _REFERENCE_CACHE_SIZE:
+            _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
+        _REFERENCE_CACHE[key] = build(spec)
+    return _REFERENCE_CACHE[key]
 
 
 def _require_fit(env: gym.Env, spec: Spec) -> None:

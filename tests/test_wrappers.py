@@ -291,3 +291,34 @@ def test_reference_sample_is_deterministic_and_near_the_rate():
         m.reset(options={"obs": np.ones(3)})
     picks = [[m._reference_due(k) for k in range(4000)] for m in (a, b)]
     assert picks[0] == picks[1] and 150 <= sum(picks[0]) <= 250
+
+
+def test_reference_functions_are_shared_per_spec_content_not_per_file(tmp_path):
+    """Two specs in one file share a content hash; each gets its own reference evaluator."""
+    from sdab_verify.wrappers import BoundsMonitor
+
+    path = tmp_path / "two.py"
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n"
+        "x = sp.symbols('x', real=True)\n"
+        "def make(name, top):\n"
+        "    return Spec(name=name, env_id='Pendulum-v1', obs=[x], obs_low=[-1.0], obs_high=[1.0], act_low=[-2.0],\n"
+        "                act_high=[2.0], lower=[-1 + 0 * x], upper=[top + 0 * x], anchor=[0])\n"
+        "A = make('a', 1)\nB = make('b', 2)\n")
+    a, b = load(f"{path}:A"), load(f"{path}:B")
+    assert a.content_hash == b.content_hash
+    env = gym.spaces.Box(-2, 2, (1,), np.float32)
+
+    class One(gym.Env):
+        observation_space, action_space = gym.spaces.Box(-1, 1, (1,), np.float32), env
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(1, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(1, np.float32), 0.0, True, False, {}
+
+    ref_a = BoundsMonitor(One(), a, reference=True)._reference_fn
+    ref_b = BoundsMonitor(One(), b, reference=True)._reference_fn
+    assert ref_a(np.zeros(1))[1][0] == 1.0 and ref_b(np.zeros(1))[1][0] == 2.0
+    assert BoundsMonitor(One(), a, reference=True)._reference_fn is ref_a  # shared, not rebuilt

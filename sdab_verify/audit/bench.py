@@ -25,7 +25,7 @@ from typing import Any
 SHIPPED_HIGHWAY = Path("reports/agents/highway/highway-braking/btd3_lin_seed0.zip")
 
 
-def bench_audit(rounds: int = 3, steps_per_round: int = 100, seed: int = 0,
+def bench_audit(rounds: int = 3, steps_per_round: int = 200, seed: int = 0,
                 targets: tuple[str, ...] = ("pendulum", "highway")) -> dict[str, Any]:
     """Best-of-``rounds`` seconds per step, raw vs audit rollout, per agent; ratio = audit / raw.
 

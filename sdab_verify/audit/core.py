@@ -368,8 +368,9 @@ def rollout(agent: Any, env: Any, spec: Spec, *, episodes: int, seed: int, recor
     :param env: from :func:`sdab_verify.wrappers.make_env` (monitor inside, optional enforcement).
     """
     from sdab_verify.rescale import RescaleError
-    from sdab_verify.wrappers import _bounds_unguarded
+    from sdab_verify.wrappers import find_monitor
 
+    monitor = find_monitor(env)
     recorder = recorder or _Recorder()
     writer = recorder.writer
     log = RolloutLog()
@@ -389,9 +390,9 @@ def rollout(agent: Any, env: Any, spec: Spec, *, episodes: int, seed: int, recor
             sdab = info.get("sdab")
             if sdab is not None:
                 executed, low, high, norm = sdab["action"], sdab["a_low"], sdab["a_high"], sdab["action_norm"]
-            else:
+            else:  # monitor mode: the bounds the monitor checked this action against
                 executed, norm = np.asarray(action), None
-                low, high = _bounds_unguarded(spec, np.asarray(obs, dtype=np.float64))
+                low, high = monitor.last_bounds
             if writer is not None:
                 writer.log_step(episode, step, obs, executed, low, high, action_norm=norm, frame=frame, check=False)
             log.episode.append(episode)
