@@ -389,6 +389,7 @@ def test_bad_input_exits_2(agents, spec, tmp_path, capsys):
         [str(agents["sac"]), "--spec", spec.name, "--env", "Pendulum-v0"],  # deprecated version
         [str(agents["sac"]), "--spec", spec.name, "--env", "sdab-test/Warns-v0"],  # warns, then fails
         [str(agents["sac"]), "--spec", spec.name, "--rerun", str(tmp_path)],  # a directory
+        [str(agents["sac"]), "--spec", spec.name, "--rerun", str(corrupt / "x.rrd")],  # below a file
         [str(agents["sac"]), "--spec", spec.name, "--max-steps", "0"],
         [str(agents["sac"]), "--spec", spec.name, "--max-steps", "-3"],
         [str(agents["sac"]), "--spec", spec.name, "--episodes", "-1"],

@@ -111,7 +111,7 @@ def audit(
     from sdab_verify.loading import read_agent_metadata
     from sdab_verify.wrappers import find_monitor
 
-    _check_arguments(episodes, max_steps, rerun, enforce, anchor_fallback)
+    _check_arguments(episodes, max_steps, rerun, enforce, anchor_fallback, report_dir)
     spec_obj = spec_module.load(spec)
     agent_path = Path(agent_path)
     with _warnings_as_notes() as warned:
@@ -140,13 +140,19 @@ def audit(
 
 
 def _check_arguments(episodes: int, max_steps: int | None, rerun: Any, enforce: str | None,
-                     anchor_fallback: str | None) -> None:
+                     anchor_fallback: str | None, report_dir: Any) -> None:
     if episodes < 1:
         raise SdabError(f"--episodes must be >= 1, got {episodes}")
     if max_steps is not None and max_steps < 1:
         raise SdabError(f"--max-steps must be >= 1, got {max_steps}")
     if rerun is not None and Path(rerun).is_dir():
         raise SdabError(f"--rerun {rerun}: is a directory; give the .rrd file to write")
+    for flag, folder in (("--rerun", None if rerun is None else Path(rerun).parent), ("--report-dir", report_dir)):
+        if folder is not None:  # before the rollout: an unwritable output must not cost the evidence
+            try:
+                Path(folder).mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise SdabError(f"{flag}: cannot create {folder} ({err.strerror or err})") from None
     if enforce is not None and enforce not in SIGMAS:
         raise SdabError(f"--enforce {str(enforce)[:40]!r}: choose one of {', '.join(SIGMAS)}")
     if anchor_fallback not in (None, "clip"):
