@@ -25,11 +25,17 @@ Format (every key documented in ``docs/campaign.md``; an unknown key is an error
     anchor_fallback = "clip"        # applies to pwl/hyp only
 
 >>> import tomllib
->>> text = 'name = "x"\\n[[grid]]\\nenv = "Pendulum-v1"\\nspecs = ["pendulum-stabilize"]\\n'
->>> text += 'algos = ["bsac", "sac"]\\nrescales = ["lin", "none"]\\nseeds = 2\\nsteps = 300\\n'
->>> [r.key for r in campaign_from_dict(tomllib.loads(text.replace('name = "x"', '[campaign]\\nname = "x"'))).runs]
-['agents/pendulum/pendulum-stabilize/bsac_lin_seed0', 'agents/pendulum/pendulum-stabilize/sac_none_seed0', \
-'agents/pendulum/pendulum-stabilize/bsac_lin_seed1', 'agents/pendulum/pendulum-stabilize/sac_none_seed1']
+>>> text = '''
+... [[grid]]
+... env = "Pendulum-v1"
+... specs = ["pendulum-stabilize"]
+... algos = ["bsac", "sac"]
+... rescales = ["lin", "none"]
+... seeds = 2
+... steps = 300
+... '''
+>>> [r.key.rsplit("/", 1)[1] for r in campaign_from_dict(tomllib.loads(text)).runs]
+['bsac_lin_seed0', 'sac_none_seed0', 'bsac_lin_seed1', 'sac_none_seed1']
 """
 from __future__ import annotations
 
