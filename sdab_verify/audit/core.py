@@ -161,16 +161,29 @@ def _check_arguments(episodes: int, max_steps: int | None, rerun: Any, enforce: 
         raise SdabError("--anchor-fallback applies to --enforce pwl or hyp only")
 
 
+MAX_WARNING_NOTES = 20
+
+
 @contextlib.contextmanager
 def _warnings_as_notes() -> Iterator[list[str]]:
-    """Collect warnings (gymnasium's deprecations, checker notes) as result notes, not stderr lines."""
+    """Collect warnings (gymnasium's deprecations, checker notes) as result notes, not stderr lines.
+
+    Deduplicated as they arrive (an env that warns every step costs no memory), at most
+    :data:`MAX_WARNING_NOTES` distinct ones."""
+    seen: dict[str, None] = {}
+
+    def collect(message: Any, *_args: Any, **_kwargs: Any) -> None:
+        text = (str(message).strip().splitlines() or [""])[0][:300]
+        if text and len(seen) < MAX_WARNING_NOTES:
+            seen.setdefault(text, None)
+
     notes: list[str] = []
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings():
         warnings.simplefilter("always")
+        warnings.showwarning = collect
         try:
             yield notes
         finally:
-            seen = dict.fromkeys(str(w.message).strip().splitlines()[0][:300] for w in caught if str(w.message).strip())
             notes += [f"warning: {text}" for text in seen]
 
 
