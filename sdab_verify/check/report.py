@@ -35,8 +35,7 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
         "Cells: ✅ every obligation proved · ❌ counterexample(s) · ❓ unknown.",
         "",
     ]
-    if fuzz is not None:
-        lines += _fuzz_section(fuzz)
+
     specs = list(dict.fromkeys(r.spec for r in results))
     rescalers = list(dict.fromkeys(r.rescale for r in results))
     by_key = {(r.spec, r.rescale): r for r in results}
@@ -96,6 +95,8 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
                 else:
                     lines.append(f"- **{o.name}** ({rs}): {o.verdict} -- {o.reason}")
         lines.append("")
+    if fuzz is not None:
+        lines += _fuzz_section(fuzz)
     return "\n".join(lines) + "\n"
 
 
