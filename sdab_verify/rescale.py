@@ -530,6 +530,10 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
     if method not in METHODS:
         raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     values = [v, low, high, anchor, action_low, action_high]
+    if type(v) in _SMALL_TYPES:
+        y = _map_small(forward, method, values, x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
+        if y is not None:
+            return y
     if _is_torch(*values):
         return _map_torch(forward, method, values, (x_anchor, x_low, x_high, invalid, anchor_fallback, dtype))
     arrays = [None if a is None else _as_float_array(a) for a in values]
@@ -542,13 +546,16 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
     try:
         if size <= _SMALL:
             return _map_scalars(forward, method, arrays, shape, rt, opts)
-        arrays = [None if a is None else a.astype(rt, copy=False) for a in arrays]
+        arrays = [a if a is None or a.dtype == rt else a.astype(rt) for a in arrays]
         fast = forward and invalid == "raise" and anchor_fallback is None and method != "clip"
         if size >= 4 * _CHUNK and len(shape) >= 1:
             return _map_chunks(forward, method, arrays, shape, rt, opts, fast)
         if fast:
             out = np.empty(shape, dtype=rt if dtype is None else dtype)
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            if method == "hyp":  # σ_hyp divides by t = 0 at the anchor: IEEE ±inf, by design
+                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                    y = _fast_forward(method, *arrays[:4], rt, x_anchor, x_low, x_high, dtype, out)
+            else:
                 y = _fast_forward(method, *arrays[:4], rt, x_anchor, x_low, x_high, dtype, out)
             if y is not None:
                 return y
@@ -556,6 +563,59 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
         pass  # re-run as one block below, so the message names the element in the full array
     be, blocks = _broadcast_all([None if a is None else a.astype(rt, copy=False) for a in arrays])
     return np.asarray(_map_block(be, forward, method, *blocks, *opts))
+
+
+_SMALL_TYPES = frozenset({np.ndarray, float, int, np.float64})
+_F64, _F32 = np.dtype(np.float64), np.dtype(np.float32)  # numpy's canonical instances
+
+
+def _map_small(forward: bool, method: str, values: list, x_anchor: float, x_low: float, x_high: float,
+               invalid: str, anchor_fallback: str | None, dtype: Any) -> np.ndarray | None:
+    """The batch-1 entry: up to ``_SMALL`` elements of numpy float arrays of one shape (or Python
+    floats), computed in float64 by :func:`_float_element`. None where that does not apply or an
+    element is declined: the general code then decides. Skips the general dispatch, which costs
+    several times the arithmetic at this size."""
+    shape, wide, cols = None, False, []
+    for a in values:
+        if a is None:
+            cols.append(None)
+        elif type(a) is np.ndarray:
+            d = a.dtype
+            if d is _F64:
+                wide = True
+            elif d is not _F32:
+                return None
+            if shape is None:
+                shape = a.shape
+                if a.size > _SMALL:
+                    return None
+            elif a.shape != shape:
+                return None
+            cols.append(a.item() if a.size == 1 else a.reshape(-1).tolist())  # all one shape: one size
+        elif type(a) in _SMALL_TYPES:
+            wide = True  # a Python float is float64, as np.asarray makes it
+            cols.append(float(a))
+        else:
+            return None
+    if not wide:
+        return None  # all float32: computed in float32 by the general code
+    plan = _SCALAR_PLANS.get((_F64, dtype)) or _scalar_plan(_F64, dtype)
+    if plan[1] is False:
+        return None
+    opts = (x_anchor, x_low, x_high, invalid, anchor_fallback, plan[1])
+    if shape is None or shape == (1,):  # one element: cols holds it
+        y = _float_element(forward, method, *cols, *opts)
+        return None if y is None else np.array([y] if shape else y, dtype=plan[0])
+    if math.prod(shape) == 1:
+        y = _float_element(forward, method, *cols, *opts)
+        return None if y is None else np.array(y, dtype=plan[0]).reshape(shape)
+    ys = []
+    for i in range(math.prod(shape)):
+        y = _float_element(forward, method, *[c[i] if type(c) is list else c for c in cols], *opts)
+        if y is None:
+            return None
+        ys.append(y)
+    return np.array(ys, dtype=plan[0]).reshape(shape)
 
 
 def _map_torch(forward: bool, method: str, values: list, opts: tuple) -> Any:
@@ -695,6 +755,8 @@ def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.
         cols = [None if a is None else _python_floats(a, shape, n) for a in arrays]
         ys = [_float_element(forward, method, *(None if c is None else c[i] for c in cols), *opts[:-1], cast)
               for i in range(n)]
+        if None not in ys:
+            return np.array(ys, dtype=out_dtype).reshape(shape)
     else:
         ys = [None] * n
     out = np.empty(shape, dtype=out_dtype)
@@ -754,11 +816,12 @@ def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a
         if method in ANCHORED:
             if a0 is None or a0 != a0:
                 return None
+            # _feasible(lo, hi, a0, method), written out for lo < hi (this is every step of an env)
             if anchor_fallback == "clip":
                 a0 = lo if a0 < lo else (hi if a0 > hi else a0)
-                if not _feasible(lo, hi, a0, method):  # hyp with the anchor moved onto an end
+                if method == "hyp" and not lo < a0 < hi:  # hyp with the anchor moved onto an end
                     use_lin, a0 = True, (lo + hi) / 2
-            elif anchor_fallback is not None or not _feasible(lo, hi, a0, method):
+            elif anchor_fallback is not None or not (lo < a0 < hi if method == "hyp" else lo <= a0 <= hi):
                 return None
             if method == "hyp" and hi - lo > HYP_MAX_WIDTH:
                 return None
@@ -780,18 +843,38 @@ def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a
 
 
 def _float_clamp(y: float, lo: float, hi: float, cast: np.dtype | None) -> float | None:
-    """``_clamp`` for one float: into [lo, hi] shrunk inward to the grid of ``cast``, rounded to it."""
+    """``_clamp`` for one float: into [lo, hi] shrunk inward to the grid of ``cast``; the caller
+    rounds the result to ``cast``. Clamping y before rounding it gives the same value as after:
+    the shrunk ends are values of ``cast``, and rounding is monotone and keeps them fixed."""
     if cast is not None:
-        y, lo_c, hi_c = np.array((y, lo, hi), dtype=cast).tolist()  # one rounding each, in one call
-        # compared as Python floats (numpy's NEP 50 would round the float64 side to ``cast`` first)
-        if lo_c < lo:
-            lo_c = float(np.nextafter(cast.type(lo_c), cast.type(_INF)))
-        if hi_c > hi:
-            hi_c = float(np.nextafter(cast.type(hi_c), cast.type(-_INF)))
-        if not lo_c <= hi_c:
+        ends = _INWARD.get((lo, hi, cast), _MISSING)
+        if ends is _MISSING:
+            ends = _inward_ends(lo, hi, cast)
+        if ends is None:
             return None
-        lo, hi = lo_c, hi_c
+        lo, hi = ends
     return lo if y < lo else (hi if y > hi else y)
+
+
+_MISSING = object()
+#: (lo, hi, dtype) -> [lo, hi] shrunk to dtype's grid: bounds that take few values (piecewise
+#: constant specs) are rounded once; bounded, so state-dependent bounds only cost the lookup
+_INWARD: dict[tuple, tuple[float, float] | None] = {}
+_INWARD_MAX = 4096
+
+
+def _inward_ends(lo: float, hi: float, cast: np.dtype) -> tuple[float, float] | None:
+    lo_c, hi_c = np.array((lo, hi), dtype=cast).tolist()  # one rounding each, in one call
+    # compared as Python floats (numpy's NEP 50 would round the float64 side to ``cast`` first)
+    if lo_c < lo:
+        lo_c = float(np.nextafter(cast.type(lo_c), cast.type(_INF)))
+    if hi_c > hi:
+        hi_c = float(np.nextafter(cast.type(hi_c), cast.type(-_INF)))
+    ends = (lo_c, hi_c) if lo_c <= hi_c else None
+    if len(_INWARD) >= _INWARD_MAX:
+        _INWARD.clear()
+    _INWARD[(lo, hi, cast)] = ends
+    return ends
 
 
 def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype, opts: tuple,
@@ -848,7 +931,19 @@ def rescale(
     :param action_low: static action-space lower end (``"clip"`` only).
     :param action_high: static action-space upper end (``"clip"`` only).
     :return: rescaled actions, same backend as ``x``, inside [low, high].
+
+    >>> import numpy as np
+    >>> rescale(np.array([-1.0, 0.0, 1.0]), -2.0, 5.0, "pwl", anchor=0.0)
+    array([-2.,  0.,  5.])
+    >>> y = rescale(np.array([0.25, 1.0]), np.array([0.0, 0.1]), np.array([1.0, 0.3]), dtype=np.float32)
+    >>> y.dtype, bool(np.all((y >= np.array([0.0, 0.1])) & (y <= np.array([1.0, 0.3]))))
+    (dtype('float32'), True)
     """
+    if type(x) in _SMALL_TYPES and x_low < x_anchor < x_high and method in METHODS:  # the batch-1 entry
+        y = _map_small(True, method, [x, low, high, anchor, action_low, action_high], x_anchor, x_low, x_high,
+                       invalid, anchor_fallback, dtype)
+        if y is not None:
+            return y
     return _map(True, x, low, high, method, anchor, x_anchor, x_low, x_high, invalid,
                 anchor_fallback, dtype, action_low, action_high)
 
@@ -922,6 +1017,11 @@ def log_abs_derivative(x: Any, low: Any, high: Any, method: Method = "lin", anch
 
 def anchor_feasible(low: Any, high: Any, anchor: Any, method: Method) -> Any:
     """Boolean mask: where ``anchor`` is admissible for ``method`` (hyp: strictly inside or degenerate)."""
+    if (type(low) is np.ndarray and type(high) is np.ndarray and type(anchor) is np.ndarray and low.ndim == 1
+            and low.size <= _SMALL and low.shape == high.shape == anchor.shape
+            and low.dtype.kind == high.dtype.kind == anchor.dtype.kind == "f"):  # the wrapper's call, each step
+        return np.array([_feasible(lo, hi, a0, method)
+                         for lo, hi, a0 in zip(low.tolist(), high.tolist(), anchor.tolist())], dtype=bool)
     values = [low, high, anchor]
     if not _is_torch(*values):
         arrays = [_as_float_array(a) for a in values]
