@@ -1,6 +1,7 @@
 """Hostile agent files (issue 13.4): a corpus of crafted files, each refused with one line and exit
 code 2 through the CLI, none running its payload, and loading any of them (each <= 1 MB) staying
-under 500 MB peak RSS, measured in a child process."""
+under 500 MB peak RSS, measured in a child process; the individual guards; property tests (any JSON
+value in any field the loader reads, flipped bytes in the weights: loaded or refused in one line)."""
 from __future__ import annotations
 
 import io
@@ -277,3 +278,57 @@ def test_old_refusals_still_name_the_file(corpus):
             load_agent(files[label])
         assert str(files[label]) in assert_one_line(info.value), label
     assert Path(files["empty file"]).stat().st_size == 0
+
+
+# --------------------------------------------------------------------------------------------
+# property: any JSON value in any field the loader reads, any flipped byte in the weights ->
+# an agent or one AgentFileError line, never another exception
+# --------------------------------------------------------------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+FIELDS = [("observation_space", k) for k in ("_shape", "low", "high", "dtype", ":type:", "n", "start")] + \
+         [("action_space", k) for k in ("_shape", "low", "high", "dtype", ":type:", "n")] + \
+         [("policy_kwargs", k) for k in ("net_arch", "n_critics", "use_sde", "log_std_init", "activation_fn",
+                                         "full_std", "clip_mean", "share_features_extractor", "n_quantiles")] + \
+         [(None, k) for k in ("policy_kwargs", "observation_space", "action_space", "use_sde", "policy_class")]
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**30), 10**30) | st.floats() | st.text(max_size=12)
+    | st.sampled_from(["float32", "[-1. -1.]", "inf", "-8.0", "<class 'torch.nn.modules.activation.ReLU'>"]),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.sampled_from(["pi", "qf", "vf", "x"]), inner,
+                                                                 max_size=3),
+    max_leaves=8,
+)
+
+
+def _loads_or_refuses(path: Path, env) -> None:
+    try:
+        load_agent(path, env)
+    except AgentFileError as err:
+        assert_one_line(err)
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(field=st.sampled_from(FIELDS), value=JSON, with_env=st.booleans())
+def test_any_value_in_any_read_field_is_loaded_or_refused(base, tmp_path, field, value, with_env):
+    section, key = field
+
+    def edit(data):
+        target = data if section is None else data.setdefault(section, {})
+        if isinstance(target, dict):
+            target[key] = value
+        return data
+
+    path = with_data(base[0], tmp_path / "fuzz.zip", edit)
+    _loads_or_refuses(path, gym.make("Pendulum-v1") if with_env else None)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(1, 255)), min_size=1, max_size=4))
+def test_flipped_bytes_in_the_weights_are_loaded_or_refused(base, tmp_path, flips):
+    from agent_files import zip_members
+
+    blob = bytearray(zip_members(base[0])["policy.pth"])
+    for position, mask in flips:
+        blob[position % len(blob)] ^= mask
+    _loads_or_refuses(with_weights(base[0], tmp_path / "flip.zip", bytes(blob)), None)

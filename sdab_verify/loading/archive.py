@@ -278,17 +278,19 @@ def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> None:
     try:
         with zipfile.ZipFile(io.BytesIO(blob)) as inner:
             infos = inner.infolist()
-    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as err:
-        raise AgentFileError(f"policy.pth is a corrupt archive ({first_line(err)})") from None
-    if len(infos) > limits.max_tensors + 16 or any(i.compress_type != zipfile.ZIP_STORED for i in infos):
-        raise AgentFileError("policy.pth is not a plain torch.save archive (compressed or too many entries)")
-    if sum(i.file_size for i in infos) > min(limits.max_weights_bytes, len(blob)):
-        raise AgentFileError("policy.pth declares more data than it holds")
-    pickles = [i for i in infos if i.filename.endswith("/data.pkl") or i.filename == "data.pkl"]
-    if len(pickles) != 1:
-        raise AgentFileError("policy.pth is not a torch.save archive (no single data.pkl)")
-    with zipfile.ZipFile(io.BytesIO(blob)) as inner:
-        count_pickle_ops(io.BytesIO(inner.read(pickles[0])), limits.max_pickle_ops, "policy.pth")
+            if len(infos) > limits.max_tensors + 16 or any(i.compress_type != zipfile.ZIP_STORED for i in infos):
+                raise AgentFileError("policy.pth is not a plain torch.save archive (compressed or too many entries)")
+            if sum(i.file_size for i in infos) > min(limits.max_weights_bytes, len(blob)):
+                raise AgentFileError("policy.pth declares more data than it holds")
+            pickles = [i for i in infos if i.filename.endswith("/data.pkl") or i.filename == "data.pkl"]
+            if len(pickles) != 1:
+                raise AgentFileError("policy.pth is not a torch.save archive (no single data.pkl)")
+            data_pkl = inner.read(pickles[0])
+    except AgentFileError:
+        raise
+    except Exception as err:  # noqa: BLE001 - zipfile raises many types on crafted archives
+        raise AgentFileError(f"policy.pth is a corrupt archive ({type(err).__name__}: {first_line(err)})") from None
+    count_pickle_ops(io.BytesIO(data_pkl), limits.max_pickle_ops, "policy.pth")
 
 
 def _check_legacy_pickles(blob: bytes, limits: ZipLimits) -> None:
