@@ -125,6 +125,8 @@ RSS_CHILD = textwrap.dedent("""
 def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus, tmp_path):
     """One child loads every file with and without env: each is refused (AgentFileError, one line,
     exit code 2; any other exception fails the child), and its peak RSS covers all of them."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("ru_maxrss is in KiB on Linux only")
     files, markers = corpus
     vecnormalize = hostile_vecnormalize(tmp_path / "vn", markers)
     request = {"agents": {k: str(v) for k, v in files.items()}, "vecnormalize": {k: str(v) for k, v in vecnormalize.items()}}
