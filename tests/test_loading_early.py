@@ -261,3 +261,24 @@ def test_dqn_actor_is_the_q_network(tmp_path):
         greedy = agent.actor(torch.as_tensor(obs)).argmax(dim=1).numpy()
     assert agent.kind == "dqn"
     np.testing.assert_array_equal(greedy, agent.predict(obs)[0])
+
+
+# --------------------------------------------------------------------------------------------
+# end to end: what `sdab audit` executes is what SB3 / sb3-contrib would
+# --------------------------------------------------------------------------------------------
+def test_audited_actions_are_sb3s_own(tmp_path):
+    pytest.importorskip("sb3_contrib")
+    from sdab_verify.audit import audit
+    from sdab_verify.traces import read_trace
+
+    cases = {"tqc": ("TQC", TQC_CASES["tqc"]), "sac-gsde": EARLY["sac-gsde"]}
+    for name, (algo, kwargs) in cases.items():
+        original = _make(algo, kwargs, tmp_path / f"{name}.zip")
+        audited = original if algo == "TQC" else early_sb3_zip(original, tmp_path / f"{name}-0x.zip")
+        result = audit(audited, "pendulum-stabilize", episodes=1, max_steps=25, rerun=tmp_path / f"{name}.rrd",
+                       report_dir=None)
+        assert result["steps"] == 25 and result["algo"] == algo.replace("DDPG", "TD3")
+        trace = read_trace(tmp_path / f"{name}.rrd")
+        model = _algorithm(algo).load(original, device="cpu")
+        expected = np.stack([model.predict(o.astype(np.float32), deterministic=True)[0] for o in trace.obs])
+        np.testing.assert_array_equal(trace.action, expected.astype(np.float64))
