@@ -93,12 +93,27 @@ def test_plugin_certifies_and_writes_the_certificate(pytester):
     props = {p.get("name"): p.get("value") for p in ET.parse(pytester.path / "junit.xml").getroot().iter("property")}
     assert int(props["sdab_steps"]) > 0 and float(props["sdab_p_upper_95"]) < 1
     assert _strict_json_files(pytester.path / ".sdab")
-    # a second session takes the spec's check from the cache (keyed by the spec's content hash)
-    again = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-k", "user_env")
-    again.assert_outcomes(passed=1)
-    second = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
-    assert [c["cached"] for c in second["checks"] if c["kind"] == "check"] == [True]
-    assert second["config"]["sha256"] != data["config"]["sha256"]
+
+
+def test_check_stage_is_cached_by_spec_content(tmp_path, monkeypatch):
+    """In-process and on disk (a later session); a changed spec is checked again."""
+    from sdab_verify import pytest_plugin
+    from sdab_verify.spec import load
+
+    calls = []
+    import sdab_verify.check as check_module
+
+    real = check_module.check
+    monkeypatch.setattr(check_module, "check", lambda *a, **k: calls.append(a) or real(*a, **k))
+    monkeypatch.setattr(pytest_plugin, "_CHECKED", {})
+    spec = load("pendulum-stabilize")
+    first, cached = pytest_plugin._checked(spec, "lin", tmp_path)
+    assert not cached and len(calls) == 1 and first["non-empty[0]"]["verdict"] == "proved"
+    assert pytest_plugin._checked(spec, "lin", tmp_path) == (first, True)
+    monkeypatch.setattr(pytest_plugin, "_CHECKED", {})  # a new session: from the disk cache
+    assert pytest_plugin._checked(spec, "lin", tmp_path) == (first, True) and len(calls) == 1
+    pytest_plugin._checked(load("pendulum-avoid"), "lin", tmp_path)
+    assert len(calls) == 2
 
 
 def test_plugin_fails_without_real_evidence(pytester):
