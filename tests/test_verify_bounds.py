@@ -23,13 +23,14 @@ from sdab_verify.verify.spec_bounds import SpecEnclosure
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _random_net(seed: int, act: str, depth: int, width: int, scale: float) -> ActorNet:
+def _random_net(seed: int, act: str, depth: int, width: int, scale: float, box: tuple = (-2.0, 2.0)) -> ActorNet:
     rng = np.random.default_rng(seed)
     dims = [3] + [width] * depth + [1]
     Ws = [rng.normal(0, scale, (o, i)).astype(np.float32).astype(np.float64) for i, o in zip(dims, dims[1:])]
     bs = [rng.normal(0, 0.5, o).astype(np.float32).astype(np.float64) for o in dims[1:]]
     acts = [act] * depth + ["identity"]
-    return ActorNet(Ws, bs, acts, "tanh", np.array([-2.0]), np.array([2.0]), False)
+    low, high = (float(np.float32(v)) for v in box)
+    return ActorNet(Ws, bs, acts, "tanh", np.array([low]), np.array([high]), False)
 
 
 def _torch_actions(net: ActorNet, x: np.ndarray) -> np.ndarray:
@@ -49,9 +50,9 @@ def _torch_actions(net: ActorNet, x: np.ndarray) -> np.ndarray:
 @SETTINGS
 @given(seed=st.integers(0, 10_000), act=st.sampled_from(["relu", "tanh"]), depth=st.integers(1, 3),
        width=st.sampled_from([2, 8, 32]), scale=st.sampled_from([0.3, 1.0, 3.0]),
-       log_width=st.floats(-9, 0.5))
-def test_action_bounds_contain_float32_execution(seed, act, depth, width, scale, log_width):
-    net = _random_net(seed, act, depth, width, scale)
+       log_width=st.floats(-9, 0.5), box=st.sampled_from([(-2.0, 2.0), (-1.0, 1.0), (-0.3, 3.7), (0.1, 0.7)]))
+def test_action_bounds_contain_float32_execution(seed, act, depth, width, scale, log_width, box):
+    net = _random_net(seed, act, depth, width, scale * (30 if seed % 3 == 0 else 1), box)  # 1/3 saturated
     rng = np.random.default_rng(seed + 1)
     centre = rng.uniform(-1, 1, 3)
     half = 10.0**log_width * rng.uniform(0.1, 1, 3)
@@ -76,6 +77,19 @@ def test_point_box_off_the_float32_grid_is_widened():
     a = _torch_actions(net, x)
     assert a[0, 0] == 0.0 and net.pre_activation(x)[0, 0] < -1e-9
     assert a_lo[0, 0] <= a[0, 0] <= a_hi[0, 0]
+
+
+@pytest.mark.parametrize("box", [(-2.0, 2.0), (-0.3, 3.7), (0.1, 0.7)])
+def test_saturated_actor_is_inside_its_action_box_exactly(box):
+    """tanh(±100) = ±1 in float32: the executed action is the box end, and the bound is that end, not beyond."""
+    net = ActorNet([np.array([[100.0, 0.0, 0.0]])], [np.array([0.0])], ["identity"], "tanh",
+                   np.array([float(np.float32(box[0]))]), np.array([float(np.float32(box[1]))]), False)
+    for x in (1.0, -1.0):
+        pt = np.array([[x, 0.0, 0.0]])
+        a = _torch_actions(net, pt)[0, 0]
+        a_lo, a_hi = action_bounds(net, pt, pt)
+        assert a_lo[0, 0] <= a <= a_hi[0, 0]
+        assert (a_hi[0, 0] == a) if x > 0 else (a_lo[0, 0] == a)
 
 
 def test_pre_activation_error_bound_is_part_of_the_interval():

@@ -192,4 +192,18 @@ def squash_interval(net: ActorNet, m_lo: np.ndarray, m_hi: np.ndarray) -> tuple[
         a_lo, a_hi = net.action_low + (t_lo + 1) * half, net.action_low + (t_hi + 1) * half
     a_lo, a_hi = _widen(a_lo, a_hi, 1e-15)
     err = squash_error(net)
-    return a_lo - err, a_hi + err
+    ext_lo, ext_hi = executed_extremes(net)
+    return np.maximum(a_lo - err, ext_lo), np.minimum(a_hi + err, ext_hi)
+
+
+def executed_extremes(net: ActorNet) -> tuple[np.ndarray, np.ndarray]:
+    """The executed action at tanh = -1 and +1, computed exactly as SB3 does (numpy float32).
+
+    Every operation of ``low + (0.5 * (t + 1.0) * (high - low))`` is monotone in t under
+    round-to-nearest and float32 tanh lies in [-1, 1], so no executed action lies outside these:
+    a saturated actor is provably inside its action box, without the rounding margin."""
+    if net.identity_scaling:
+        return -np.ones(net.out_dim), np.ones(net.out_dim)
+    low, high = net.action_low.astype(np.float32), net.action_high.astype(np.float32)
+    ends = [low + (np.float32(0.5) * (np.float32(t) + np.float32(1.0)) * (high - low)) for t in (-1.0, 1.0)]
+    return ends[0].astype(np.float64), ends[1].astype(np.float64)

@@ -92,12 +92,17 @@ class CellTree:
         return len(self.lo) - 1
 
     def split(self, node: int, dim: int) -> tuple[int, int]:
+        """Bisect at the midpoint (both children hold it)."""
+        mid = 0.5 * (self.lo[node][dim] + self.hi[node][dim])
+        return self.split_at(node, dim, mid, mid)
+
+    def split_at(self, node: int, dim: int, left_hi: float, right_lo: float) -> tuple[int, int]:
+        """Children [lo, left_hi] and [right_lo, hi] in ``dim``; a point goes right when >= right_lo."""
         lo, hi = self.lo[node], self.hi[node]
-        mid = 0.5 * (lo[dim] + hi[dim])
-        left_hi, right_lo = hi.copy(), lo.copy()
-        left_hi[dim], right_lo[dim] = mid, mid
-        a, b = self.add(lo, left_hi), self.add(right_lo, hi)
-        self.split_dim[node], self.split_val[node] = dim, mid
+        lh, rl = hi.copy(), lo.copy()
+        lh[dim], rl[dim] = left_hi, right_lo
+        a, b = self.add(lo, lh), self.add(rl, hi)
+        self.split_dim[node], self.split_val[node] = dim, right_lo
         self.left[node], self.right[node] = a, b
         return a, b
 
@@ -169,6 +174,7 @@ class Search:
         self._sensitivity = self._input_sensitivity()
         self._depends = np.array(self.enclosure.depends_on(), dtype=float)
         self._relations = _compile_relations(spec)
+        self._thresholds = _axis_thresholds(spec, self.domain_lo, self.domain_hi)
 
     # -- shares --------------------------------------------------------------------------------
     def total_volume(self) -> float:
@@ -251,8 +257,8 @@ class Search:
         for j, e in enumerate(encl):
             if e is None:
                 return False
-            (_, L_hi), (U_lo, _) = e
-            if not (a_lo[j] >= L_hi + _spec_margin(L_hi) and a_hi[j] <= U_lo - _spec_margin(U_lo)):
+            (L_lo, L_hi), (U_lo, U_hi) = e
+            if not (a_lo[j] >= L_hi + _spec_margin(L_lo, L_hi) and a_hi[j] <= U_lo - _spec_margin(U_lo, U_hi)):
                 return False
         return True
 
@@ -266,9 +272,36 @@ class Search:
         return best if score[best] > 0 else None
 
     def _split(self, node: int, fraction: float) -> list[int]:
+        """Peel a switching plane of the spec off the cell if one crosses it, else bisect."""
+        peeled = self._split_at_threshold(node)
+        if peeled is not None:
+            return peeled
         dim = self._split_dim(node, fraction)
         assert dim is not None
         return list(self.tree.split(node, dim))
+
+    def _split_at_threshold(self, node: int) -> list[int] | None:
+        """Where x_d = t switches the spec (t a float64), split into [lo, t⁻], [t, t], [t⁺, hi].
+
+        A closed cell touching the plane holds states on both sides of the switch, so bisection
+        never decides it; the three pieces cover every float64 state and each decides its
+        comparisons. The middle piece has measure 0 (a state exactly on the plane, e.g.
+        sin θ = 0, is still checked by its candidates)."""
+        lo, hi = self.tree.lo[node], self.tree.hi[node]
+        for dim, t in self._thresholds:
+            if not (lo[dim] <= t <= hi[dim]) or lo[dim] == hi[dim]:
+                continue
+            pieces, rest = [], node
+            if lo[dim] < t:
+                left, rest = self.tree.split_at(rest, dim, float(np.nextafter(t, -np.inf)), t)
+                pieces.append(left)
+            if t < hi[dim]:
+                point, right = self.tree.split_at(rest, dim, t, float(np.nextafter(t, np.inf)))
+                pieces += [point, right]
+            else:
+                pieces.append(rest)
+            return pieces
+        return None
 
     def _input_sensitivity(self) -> np.ndarray:
         """Per input dim: |W_K|...|W_1| column sums times the domain width, normalised to max 1."""
@@ -362,8 +395,9 @@ class Search:
             if e is None:
                 self._finish(node, UNKNOWN)
                 return []
-            (_, L_hi), (U_lo, _) = e
-            for side, target in (("lower", L_hi + _spec_margin(L_hi) + sq[j]), ("upper", U_lo - _spec_margin(U_lo) - sq[j])):
+            (L_lo, L_hi), (U_lo, U_hi) = e
+            for side, target in (("lower", L_hi + _spec_margin(L_lo, L_hi) + sq[j]),
+                                 ("upper", U_lo - _spec_margin(U_lo, U_hi) - sq[j])):
                 thr = pre_threshold(self.net, j, target, side)
                 if thr is None:
                     self._finish(node, UNKNOWN)
@@ -426,8 +460,35 @@ class Search:
         return []
 
 
-def _spec_margin(value: float) -> float:
-    return SPEC_REL * (1.0 + abs(value))
+def _axis_thresholds(spec: Spec, lo: np.ndarray, hi: np.ndarray) -> list[tuple[int, float]]:
+    """(dim, t) for every switching expression of the spec that is affine in one observation."""
+    import sympy as sp
+
+    from sdab_verify.spec import switching_expressions
+
+    found: list[tuple[int, float]] = []
+    for g in switching_expressions(spec):
+        if len(g.free_symbols) != 1:
+            continue
+        (x,) = g.free_symbols
+        try:
+            poly = sp.Poly(g, x)
+        except sp.PolynomialError:
+            continue
+        if poly.degree() != 1 or x not in spec.symbols:
+            continue
+        a, b = poly.all_coeffs()
+        t = float(-b / a)
+        dim = spec.symbols.index(x)
+        if lo[dim] <= t <= hi[dim] and (dim, t) not in found:
+            found.append((dim, t))
+    return found
+
+
+def _spec_margin(lo: float, hi: float) -> float:
+    """Room for the spec's float64 evaluator: none where the enclosure is one number (iv computed it
+    without a single rounding, so the float64 evaluator's operations are exact too)."""
+    return 0.0 if lo == hi else SPEC_REL * (1.0 + max(abs(lo), abs(hi)))
 
 
 class _Relations:
