@@ -6,8 +6,8 @@ bounds" -- with evidence, a certificate and a non-zero exit code when it does no
 What this package owns (the fuzzing itself is :mod:`sdab_verify.fuzz`):
 
 * :mod:`~sdab_verify.certify.config` -- the TOML config, budgets, output and agent locations;
-* :mod:`~sdab_verify.certify.campaign` -- the stages (prove, check, fuzz, audit; :data:`STAGES`)
-  on one backend, and :func:`certify`;
+* :mod:`~sdab_verify.certify.stages` -- the stages (prove, check, fuzz, audit; :data:`STAGES`);
+* :mod:`~sdab_verify.certify.campaign` -- :func:`certify`: the stages on one backend, then the certificate;
 * :mod:`~sdab_verify.certify.kinds` -- the registry of check kinds (how each is judged and told);
 * :mod:`~sdab_verify.certify.backends` -- in-process, spawned processes, Ray; stopping on signals;
 * :mod:`~sdab_verify.certify.certificate` -- entries, the certificate, atomic writing, counterexamples;
@@ -20,7 +20,7 @@ Exit codes: 0 every required check passed, 1 otherwise, 2 bad input (config, spe
 budget), 128 + signal when interrupted (the certificate then says INCOMPLETE). See docs/certify.md.
 """
 from sdab_verify.certify.bench import bench_certify
-from sdab_verify.certify.campaign import STAGES, Stage, certify
+from sdab_verify.certify.campaign import certify
 from sdab_verify.certify.certificate import (
     Certificate,
     build_certificate,
@@ -33,6 +33,7 @@ from sdab_verify.certify.config import Budget, Config, load_config, resolve_budg
 from sdab_verify.certify.kinds import KINDS, CheckKind
 from sdab_verify.certify.policy import certify_policy
 from sdab_verify.certify.render import render_markdown
+from sdab_verify.certify.stages import STAGES, Stage
 from sdab_verify.fuzz.cases import StateCase
 from sdab_verify.fuzz.harness import RolloutOutcome, replay_case_data, run_rollout, run_states
 from sdab_verify.fuzz.search import SearchResult, search

@@ -6,7 +6,7 @@ monitored steps: then 0 steps is "no evidence" and fails, and a clean run gets a
 bound) or a *decision* (a proof or a counterexample), and how a failure reads in one line.
 
 Adding a kind (e.g. a formal ``verify`` stage) is one :func:`register` call plus the stage that
-produces its entries (see :data:`sdab_verify.certify.campaign.STAGES`)::
+produces its entries (see :data:`sdab_verify.certify.stages.STAGES`)::
 
     register(CheckKind("verify", stage="verify", sampled=False, describe=lambda e: e.get("reason", "")))
 
