@@ -266,6 +266,19 @@ def parameter_count(policy_cls: type, algo: str, obs_space: Any, act_space: Any,
     """Parameters the module :func:`build_policy` would allocate, from metadata alone.
 
     Exact for the supported MLP policies (tested against real builds); never an overestimate.
+
+    :param policy_cls: the class :func:`resolve_policy_class` returned.
+    :param algo: its short name ("TQC" counts the actor only: that is all that is built).
+    :param obs_space: the observation space the policy is built for.
+    :param act_space: the action space.
+    :param kwargs: validated ``policy_kwargs`` (:func:`policy_kwargs`).
+    :raises AgentFileError: a policy or space without a counting rule.
+
+    >>> import gymnasium as gym
+    >>> from stable_baselines3.td3.policies import TD3Policy
+    >>> box = gym.spaces.Box(-1, 1, (2,))
+    >>> parameter_count(TD3Policy, "TD3", box, box, {"net_arch": [4], "n_critics": 1})  # 2 x 22 (actors) + 2 x 25 (critics)
+    94
     """
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.preprocessing import get_flattened_obs_dim
