@@ -394,6 +394,7 @@ def test_bad_input_exits_2(agents, spec, tmp_path, capsys):
         [str(agents["sac"]), "--spec", spec.name, "--max-steps", "-3"],
         [str(agents["sac"]), "--spec", spec.name, "--episodes", "-1"],
         [str(agents["sac"]), "--spec", spec.name, "--anchor-fallback", "clip"],  # without --enforce pwl|hyp
+        [str(agents["sac"]), "--spec", spec.name, "--enforce", "lin"],  # acts on [-2, 2], not in normalized ã
     ]
     for case in cases:
         assert sdab_main(["audit", *case, "--no-report"]) == 2, case

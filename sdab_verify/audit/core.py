@@ -297,7 +297,14 @@ def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes:
     from sdab_verify.loading import load_agent
 
     if plan["mode"] == "enforced":
-        agent = load_agent(agent_path, env, vecnormalize=norm_path)
+        try:
+            agent = load_agent(agent_path, env, vecnormalize=norm_path)
+        except AgentFileError as err:
+            if "action_space" not in str(err):
+                raise
+            raise AgentFileError(f"--enforce {plan['rescale']} needs an agent that acts in normalized actions "
+                                 f"[-1, 1] (the wrapper's space); this one does not ({err}); audit it without "
+                                 f"--enforce (monitor mode)") from None
     else:
         try:
             agent = load_agent(agent_path, observation_space=env.observation_space, vecnormalize=norm_path)
