@@ -200,11 +200,12 @@ def test_monitor_margin_counts_nan_and_infinite_margins_as_violations(low, a, hi
 # --------------------------------------------------------------------------------------------
 # The monitor stops non-finite actions, and its sampled symbolic reference is independent
 # --------------------------------------------------------------------------------------------
-def test_monitor_stops_a_non_finite_action_and_records_it():
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_monitor_stops_a_non_finite_action_and_records_it(bad):
     env = make_env(load("pendulum-stabilize"), method=None)
     env.reset(seed=0)
     before = env.unwrapped.state.copy()
-    _, reward, terminated, truncated, info = env.step(np.array([np.nan], np.float32))
+    _, reward, terminated, truncated, info = env.step(np.array([bad], np.float32))
     assert terminated and not truncated and reward == 0.0 and info["sdab_monitor"]["stopped"]
     np.testing.assert_array_equal(env.unwrapped.state, before)  # nothing was executed
     stats = find_monitor(env).stats
