@@ -444,7 +444,7 @@ def test_vecnormalize_corrupt_or_missing(vecnormalize, tmp_path):
         load_vecnormalize(restricted)
 
 
-def test_restricted_unpickler_rebuilds_plain_arrays_only():
+def test_restricted_unpickler_rebuilds_plain_arrays_only(tmp_path):
     array = np.arange(6, dtype=np.float32).reshape(2, 3)
     for protocol in (3, 4, 5):
         loaded = restricted_loads(pickle.dumps(array, protocol=protocol))
@@ -455,7 +455,8 @@ def test_restricted_unpickler_rebuilds_plain_arrays_only():
     with pytest.raises(pickle.UnpicklingError, match="not allowed"):
         record.to_array()
     with pytest.raises(AgentFileError, match="not allowed"):  # protocol 2 encodes bytes via _codecs
-        restricted_loads(pickle.dumps(Payload(Path("unused")), protocol=2))
+        restricted_loads(pickle.dumps(Payload(tmp_path / "marker"), protocol=2))
+    assert not (tmp_path / "marker").exists()
 
 
 def test_dqn_on_a_discrete_env(tmp_path):
