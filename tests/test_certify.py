@@ -23,9 +23,10 @@ from sdab_verify.traces import read_trace
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _config(tmp_path: Path, fuzz: str, *, steps: int = 1500, state_examples: int = 15, extra: str = "") -> Path:
-    """A small in-process config (no prove/check/audit unless ``extra`` adds them)."""
-    text = textwrap.dedent(f"""
+def _config(tmp_path: Path, fuzz: str, *, steps: int = 1500, state_examples: int = 15, extra: str = "",
+            top: str = "") -> Path:
+    """A small in-process config (no prove/check/audit unless ``extra`` adds them; ``top``: top-level keys)."""
+    text = top + textwrap.dedent(f"""
         seed = 0
         output_dir = "{tmp_path / 'out'}"
         certificate = "{tmp_path / 'certificate'}"
@@ -107,11 +108,12 @@ CHECK_STAGE = """
 
 
 def test_passing_campaign_writes_all_three_files_and_is_deterministic_across_processes(tmp_path):
-    path = _config(tmp_path, PENDULUM_LIN, extra=CHECK_STAGE)
+    path = _config(tmp_path, PENDULUM_LIN, extra=CHECK_STAGE, top="shard_steps = 500\n")  # several shards
     first = C.certify(path, quiet=True)
     assert first.exit_code == 0 and first.passed
     rollouts = first.check("fuzz-rollouts/pendulum-stabilize/lin")
     assert rollouts["steps"] >= 0.9 * 1500 and rollouts["violations"] == 0  # the budget is executed steps
+    assert rollouts["shards"] >= 3
     assert rollouts["p_upper_95"] == pytest.approx(C.clopper_pearson_upper(0, rollouts["steps"]))
     states = first.check("fuzz-states/pendulum-stabilize/lin")
     assert states["reference_checks"] == states["steps"] > 0  # every state cross-checked symbolically
@@ -504,7 +506,7 @@ def test_ray_backend_gives_the_same_certificate_as_the_process_backend(tmp_path)
     horizon = 30
     max_envs = 2
     """
-    path = _config(tmp_path, fuzz, steps=3000, state_examples=30, extra="shard_steps = 500\n" + CHECK_STAGE)
+    path = _config(tmp_path, fuzz, steps=3000, state_examples=30, extra=CHECK_STAGE, top="shard_steps = 500\n")
     contents = {}
     for backend in ("process", "ray"):
         out = tmp_path / backend

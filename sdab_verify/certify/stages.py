@@ -311,7 +311,8 @@ class FuzzStage(Stage):
         more = [(run_shard_task, s) for s in self._next_wave(plan, ctx.cfg)]
         ctx.progress.advance(self.name, 0, count=self._returned, count_total=self._submitted)
         units = result["steps"] if plan.kind == "fuzz-rollouts" else 10 * task["max_examples"]
-        if not more and plan.kind == "fuzz-rollouts":  # the plan is done: count what it did not need
+        finished = not more and all("result" in s for s in plan.shards)
+        if finished and plan.kind == "fuzz-rollouts":  # the plan is done: count what it did not need
             units += max(0, plan.steps - sum(s["result"]["steps"] for s in plan.shards))
         return float(units), more
 
