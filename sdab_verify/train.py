@@ -632,6 +632,7 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
             rows.append({"what": f"{env_id} {label}", "raw_steps_per_s": raw, "steps_per_s": wrapped,
                          "ratio": wrapped / raw, "overhead_us_per_step": 1e6 * (1 / wrapped - 1 / raw)})
     algos = bench_algos(steps=train_steps)
+    rows += _reference_cost_rows(rows, algos)
     for r in algos["ratios"]:
         rows.append({"what": f"training {r['name']}", "raw_steps_per_s": "", "steps_per_s": "",
                      "ratio": r["value"], "overhead_us_per_step": ""})
@@ -642,11 +643,31 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
              "rescales every step (pwl/hyp with anchor_fallback=clip); 'monitor' = the training monitor as "
              "make_env builds it by default (with its default symbolic reference sampling, issue 13.6), "
              "'no reference' = the monitor without the symbolic cross-check, 'reference every step' = the "
-             "cross-check on all steps; raw and wrapped envs take turns, "
+             "cross-check on all steps ('reference cost' rows: their difference as a fraction of one sac training "
+             "step at the training rows' rate); raw and wrapped envs take turns, "
              f"5 rounds of {env_steps} steps each, best round per env. Training rows: "
              f"{algos.get('settings', {})}. Targets (issue 4): bsac/sac >= 0.9; wrapper overhead <= 20 us/step "
              "on Pendulum.")
     return {"rows": rows, "notes": notes}
+
+
+def _reference_cost_rows(rows: list[dict], algos: dict) -> list[dict]:
+    """The symbolic cross-check's cost (issue 13.6) as a fraction of one sac training step, per env."""
+    sac = next(r["steps_per_s"] for r in algos["rows"] if r["algo"] == "sac")
+    per_env: dict[str, dict[str, float]] = {}
+    for row in rows:
+        env_id, _, label = row["what"].partition(" ")
+        per_env.setdefault(env_id, {})[label] = row["steps_per_s"]
+    out = []
+    for env_id, rates in per_env.items():
+        off = rates.get("wrapped lin + monitor, no reference")
+        for label in ("wrapped lin + monitor", "wrapped lin + monitor, reference every step"):
+            if off and rates.get(label):
+                cost = 1 / rates[label] - 1 / off  # seconds per env step
+                out.append({"what": f"{env_id} reference cost ({label.split(', ')[-1] if ', ' in label else 'sampled'})"
+                            " per sac training step", "raw_steps_per_s": "", "steps_per_s": "",
+                            "ratio": cost * sac, "overhead_us_per_step": 1e6 * cost})
+    return out
 
 
 #: (label, rescaler, make_env monitor arguments) of the env rows of ``sdab bench train``
