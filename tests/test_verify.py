@@ -200,3 +200,39 @@ def test_cli_writes_strict_json_png_rrd_and_exit_codes(planted, tmp_path, monkey
     assert main(["verify", str(corrupt), "--spec", str(spec_file)]) == 2
     assert not list(Path(tmp_path).glob("verify-out"))  # nothing written to the default folder
     json.dumps(doc)
+
+
+def test_a_violation_exactly_on_a_switching_plane_is_found(tmp_path):
+    """a_U = -1 only at cos_theta == 1/4 (a plane of measure 0): the zero network violates there and
+    nowhere else; bisection never isolates the plane, the switching-plane split does."""
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    spec = Spec(name="plane", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)],
+                upper=[sp.Piecewise((-1, sp.Eq(c, sp.Rational(1, 4))), (1, True))])
+    result = verify_agent(_sac(tmp_path, "zero", _constant), spec, budget_s=30)
+    assert result.verdict == COUNTEREXAMPLE
+    assert all(cex["state"][0] == 0.25 for cex in result.counterexamples)
+    assert _cell_of(result, [0.25, 0.3, 1.0]) == CODES[COUNTEREXAMPLE]
+    assert result.shares[PROVED] == pytest.approx(1.0)  # the plane has measure 0
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac-tanh"])
+def test_td3_and_tanh_hidden_layers_are_verified_soundly(tmp_path, algo):
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC, TD3
+
+    env = gym.make("Pendulum-v1")
+    if algo == "td3":
+        model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": [8, 8]}, buffer_size=10, device="cpu", seed=1)
+    else:
+        model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8, 8], "activation_fn": torch.nn.Tanh},
+                    buffer_size=10, device="cpu", seed=1)
+    path = tmp_path / f"{algo}.zip"
+    model.save(path)
+    spec = _box_spec(upper=1.2)
+    result = verify_agent(path, spec, budget_s=15)
+    assert result.shares[PROVED] > 0 and abs(sum(result.shares.values()) - 1) < 1e-9
+    _dense_check(result, spec, n=20000)
+    for cex in result.counterexamples[:10]:
+        assert cex["action"][0] > 1.2

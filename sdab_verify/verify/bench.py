@@ -49,6 +49,10 @@ def _sampling(agent, spec, seconds: float, tree, seed: int) -> dict:
             "leaves_hit": leaves_hit, "grid_cells_hit": len(cells_hit)}
 
 
+def _pct(share: float) -> str:
+    return f"{100 * share:.5f} %"
+
+
 def _leaf_ids(tree, points: np.ndarray) -> np.ndarray:
     sd, sv = np.array(tree.split_dim), np.array(tree.split_val)
     left, right = np.array(tree.left), np.array(tree.right)
@@ -88,8 +92,8 @@ def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> di
         t999 = next((t for t, d in result.history if d >= 0.999), None)
         rows.append({
             "agent": path.name, "wall_s": wall, "t_99.9%_s": t999 if t999 is not None else float("nan"),
-            "decided": result.decided_share, "proved": result.shares["proved"],
-            "violating": result.shares["counterexample"], "unknown": result.shares["unknown"],
+            "decided": _pct(result.decided_share), "proved": _pct(result.shares["proved"]),
+            "violating": _pct(result.shares["counterexample"]), "unknown": _pct(result.shares["unknown"]),
             "verifier_violation_cells": len(cex_leaves),
             "sampling_hit_cells": len(sampled["leaves_hit"] & cex_leaves),
             "sampling_samples": sampled["samples"], "sampling_violating": sampled["violating_samples"],
@@ -98,7 +102,7 @@ def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> di
             "marabou_queries": result.stats["marabou_queries"],
         })
         for c in CHECKPOINTS_S:  # decided share vs time, one column per checkpoint
-            rows[-1][f"decided@{c}s"] = max((d for t, d in result.history if t <= c), default=0.0)
+            rows[-1][f"decided@{c}s"] = _pct(max((d for t, d in result.history if t <= c), default=0.0))
     notes = ("Verifier (IBP+CROWN, mpmath.iv spec enclosures, Marabou leaves) on pendulum-stabilize's whole domain "
              "(the angle measure: share of theta x theta_dot), budget 600 s, torch 1 thread, 2 shared cores; "
              "then uniform sampling for the same wall time. Violation cells: leaves of the verifier's partition "

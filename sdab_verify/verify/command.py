@@ -83,18 +83,16 @@ def run_cli(args: argparse.Namespace) -> int:
 
 
 class _ProgressBar:
-    """tqdm bar on stderr, in per-mille of the domain volume decided."""
+    """tqdm bar on stderr: the decided share of the domain (1e-5 steps)."""
 
     def __init__(self) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=1000, desc="decided", unit="‰", file=sys.stderr, leave=True,
-                        bar_format="{desc}: {percentage:6.2f}%|{bar}| {elapsed} {postfix}")
+        self.bar = tqdm(total=100_000, desc="decided", file=sys.stderr, leave=True, mininterval=0.5,
+                        bar_format="{desc}: {percentage:7.3f}% of the domain |{bar}| {elapsed}")
 
     def update(self, elapsed: float, share: float) -> None:
-        self.bar.n = int(1000 * min(max(share, 0.0), 1.0))
-        self.bar.set_postfix_str(f"{share:.4%}", refresh=False)
-        self.bar.refresh()
+        self.bar.update(int(100_000 * min(max(share, 0.0), 1.0)) - self.bar.n)
 
     def close(self) -> None:
         self.bar.close()

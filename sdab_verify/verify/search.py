@@ -165,6 +165,7 @@ class Search:
         self.volume = {PROVED: 0.0, COUNTEREXAMPLE: 0.0, UNKNOWN: 0.0, EXCLUDED: 0.0}
         self.cells = {PROVED: 0, COUNTEREXAMPLE: 0, UNKNOWN: 0, EXCLUDED: 0}
         self.counterexamples: list[Counterexample] = []
+        self.known_cex: dict[int, np.ndarray] = {}  # cell -> a confirmed violating state in it
         self.n_counterexamples = 0
         self.stats = {"batches": 0, "marabou_queries": 0, "marabou_proved": 0, "marabou_sat": 0,
                       "marabou_spurious": 0, "spurious_refinements": 0}
@@ -207,8 +208,8 @@ class Search:
             self.history.append((elapsed, self.decided_share()))
             if self.on_progress is not None:
                 self.on_progress(elapsed, self.decided_share())
-        for _, node in heap:
-            self._finish(node, UNKNOWN)
+        for _, node in heap:  # budget spent: a queued cell known to hold a confirmed violation says so
+            self._finish(node, COUNTEREXAMPLE if node in self.known_cex else UNKNOWN)
         self.history.append((time.monotonic() - start, self.decided_share()))
 
     def _process(self, nodes: list[int], deadline: float) -> list[int]:
@@ -225,12 +226,14 @@ class Search:
                 self._finish(node, PROVED)
             else:
                 undecided.append(node)
-        found = self._search_candidates(undecided)
+        self._search_candidates([n for n in undecided if n not in self.known_cex])
         children: list[int] = []
         for node in undecided:
-            if node in found:
+            if node in self.known_cex:
                 if self._split_dim(node, self.opt.resolution) is not None:
-                    children += self._split(node, self.opt.resolution)
+                    parts = self._split(node, self.opt.resolution)
+                    self._inherit(node, parts)
+                    children += parts
                 else:
                     self._finish(node, COUNTEREXAMPLE)
             elif self._split_dim(node, self.opt.min_width) is not None:
@@ -312,10 +315,18 @@ class Search:
         return s / max(float(s.max()), 1e-300)
 
     # -- counterexamples ------------------------------------------------------------------------------
-    def _search_candidates(self, nodes: list[int]) -> set[int]:
-        """Concrete candidate states for each cell; returns the cells with a confirmed violation."""
+    def _inherit(self, node: int, parts: list[int]) -> None:
+        """The piece holding the parent's confirmed violation is known to hold one too."""
+        state = self.known_cex[node]
+        for part in parts:
+            if np.all(self.tree.lo[part] <= state) and np.all(state <= self.tree.hi[part]):
+                self.known_cex[part] = state
+                return
+
+    def _search_candidates(self, nodes: list[int]) -> None:
+        """Concrete candidate states for each cell; cells with a confirmed violation go to ``known_cex``."""
         if not nodes:
-            return set()
+            return
         points, owners = [], []
         for node in nodes:
             lo, hi = self.tree.lo[node], self.tree.hi[node]
@@ -326,11 +337,10 @@ class Search:
                 owners.append(node)
         states, ok = self._concretize(np.array(points), np.array([self.tree.lo[n] for n in owners]),
                                       np.array([self.tree.hi[n] for n in owners]))
-        found = set()
         if ok.any():
+            kept = np.where(ok)[0]
             for idx in self._confirm(states[ok], "bound propagation + sampling"):
-                found.add(owners[int(np.where(ok)[0][idx])])
-        return found
+                self.known_cex.setdefault(owners[int(kept[idx])], states[kept[idx]])
 
     def _concretize(self, points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project onto the relations, round to float32 inside the cell; ok = relations hold within tol."""
