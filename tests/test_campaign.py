@@ -72,6 +72,15 @@ def test_paper_campaign_is_the_background_queue(tmp_path):
         assert run.anchor_fallback == ("clip" if run.rescale in ("pwl", "hyp") else None)
 
 
+def test_reference_options_campaign():
+    """campaigns/reference-options.toml: the paper's reference-implementation settings, in their own folder."""
+    runs = load_campaign(ROOT / "campaigns" / "reference-options.toml").runs
+    assert len(runs) == 24 and {r.rescale for r in runs} == {"lin", "pwl", "hyp", "clip"}
+    assert all(r.key.startswith("variants/reference/agents/pendulum/") for r in runs)
+    assert {tuple(sorted(r.options.nondefault().items())) for r in runs} == {
+        (("allow_bounded_clip", True), ("eval_action", "mean"), ("norm_reward", True), ("update_per_episode", True))}
+
+
 def test_queue_metadata_counts_as_finished(tmp_path):
     """A finished run of the queue (``sdab train ... --profile paper --out <stem>``) is skipped, not redone."""
     campaign = load_campaign(tiny_config(tmp_path))
