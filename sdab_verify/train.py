@@ -42,7 +42,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from sdab_verify.atomic import write_json_atomic, write_text_atomic
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS as ENFORCED_RESCALERS
 from sdab_verify.vocab import versions
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 BOUNDED_ALGOS = ("bsac", "btd3")
 BASELINE_ALGOS = ("sac", "td3")
@@ -236,7 +239,7 @@ class TrainRun:
     :param runs_dir: parent folder of the checkpoint folders (default ``runs`` in the current directory).
     """
 
-    def __init__(self, env_id: str, spec_name: Any, algo: str, rescale: str, steps: int | None, seed: int,
+    def __init__(self, env_id: str, spec_name: Spec | str, algo: str, rescale: str, steps: int | None, seed: int,
                  out: str | Path | None = None, profile: str = "cpu", eval_every: int = 0,
                  eval_episodes: int = 5, checkpoint_every: int = 0, anchor_fallback: str | None = None,
                  overrides: dict | None = None, progress_bar: bool = False, threads: int = 1,
@@ -471,7 +474,7 @@ class TrainRun:
         }
 
 
-def train(env_id: str, spec: Any, algo: str, rescale: str, steps: int | None, seed: int = 0, **kwargs: Any) -> dict:
+def train(env_id: str, spec: Spec | str, algo: str, rescale: str, steps: int | None, seed: int = 0, **kwargs: Any) -> dict:
     """Train one agent (see :class:`TrainRun`); returns its metadata."""
     return TrainRun(env_id, spec, algo, rescale, steps, seed, **kwargs).run()
 
