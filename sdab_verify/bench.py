@@ -10,12 +10,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import platform
 import re
 import sys
 import timeit
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -44,8 +46,33 @@ def best_seconds(fn: Callable[[], Any], min_total: float = 0.2, repeat: int = 5)
     return min(timer.repeat(repeat=repeat, number=number)) / number
 
 
-def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000)) -> dict:
-    """Throughput and latency of every rescaler vs the bare numpy expression of σ_lin, same run."""
+def _interleaved(fns: dict[str, Callable[[], Any]], rounds: int, slice_s: float = 0.002,
+                 repeat: int = 5) -> dict[str, float]:
+    """Best seconds per call of each function, the functions taking turns for ``rounds`` rounds;
+    each round times ``repeat`` short slices of about ``slice_s`` per function and keeps the best,
+    so a burst of load on a shared machine costs one slice, not a whole column."""
+    numbers = {}
+    for name, fn in fns.items():
+        fn()  # warm-up (imports, caches)
+        number, seconds = timeit.Timer(fn).autorange()
+        numbers[name] = max(1, int(number * slice_s / seconds))
+    best: dict[str, float] = {}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            seconds = min(timeit.Timer(fn).repeat(repeat=repeat, number=numbers[name])) / numbers[name]
+            best[name] = min(best.get(name, math.inf), seconds)
+    return best
+
+
+RESCALE_TARGETS = {  # issue 16: ratio to bare numpy, by (batch, backend) -> (lin, pwl, hyp)
+    (1, "numpy"): (0.5, 0.5, 0.5), (1_000, "numpy"): (0.5, 0.3, 0.3), (1_000_000, "numpy"): (1.0, 0.5, 0.5),
+    (1_000_000, "torch"): (0.5, 0.5, 0.5),
+}
+
+
+def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int = 15) -> dict:
+    """Every rescaler vs the bare numpy expression of σ_lin on the same arrays, interleaved; then
+    the LunarLander-v3 enforcement wrapper's overhead per step (raw env vs wrapped, interleaved)."""
     import torch
 
     from sdab_verify.rescale import rescale
@@ -57,24 +84,86 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000)) -> dict:
         x = rng.uniform(-1, 1, batch)
         lo, hi = rng.uniform(-3, -0.5, batch), rng.uniform(0.5, 3, batch)
         a0 = np.zeros(batch)
-        bare = best_seconds(lambda: lo + (hi - lo) * (x + 1) / 2)
         tensors = {k: torch.from_numpy(v) for k, v in dict(x=x, lo=lo, hi=hi, a0=a0).items()}
+        fns: dict[str, Callable[[], Any]] = {"bare": lambda lo=lo, hi=hi, x=x: lo + (hi - lo) * (x + 1) / 2}
         for backend, args in (("numpy", dict(x=x, lo=lo, hi=hi, a0=a0)), ("torch", tensors)):
             for method in ("lin", "pwl", "hyp", "clip"):
                 kwargs = {"anchor": args["a0"]} if method in ("pwl", "hyp") else {}
                 if method == "clip":
                     kwargs = {"action_low": -3.0, "action_high": 3.0}
-                call = lambda: rescale(args["x"], args["lo"], args["hi"], method, **kwargs)  # noqa: E731
-                seconds = best_seconds(call)
-                rows.append({
-                    "method": method, "backend": backend, "batch": batch,
-                    "elements_per_s": batch / seconds, "ratio_to_bare": bare / seconds,
-                    "us_per_call": seconds * 1e6, "bare_us_per_call": bare * 1e6,
-                })
-    notes = ("bare = `low + (high - low) * (x + 1) / 2` in numpy at the same batch, timed in the same run; "
-             "bounds are per-element arrays (state-dependent); torch limited to 1 thread. "
-             "Targets (issue 2): batch 1e6 ratio >= 0.5 (lin), >= 0.25 (hyp); batch-1 numpy <= 10 us.")
+                fns[f"{method} {backend}"] = (lambda a=args, m=method, k=kwargs: rescale(a["x"], a["lo"], a["hi"], m, **k))
+        best = _interleaved(fns, rounds if batch < 100_000 else max(3, rounds // 3))
+        bare = best.pop("bare")
+        for name, seconds in best.items():
+            method, backend = name.split()
+            target = RESCALE_TARGETS.get((batch, backend))
+            rows.append({
+                "what": f"rescale {backend}", "method": method, "batch": batch, "ratio_to_bare": bare / seconds,
+                "target": "" if target is None or method == "clip" else target[("lin", "pwl", "hyp").index(method)],
+                "us_per_call": seconds * 1e6, "bare_us_per_call": bare * 1e6,
+            })
+    rows += _bench_wrapper_overhead()
+    notes = ("bare = `low + (high - low) * (x + 1) / 2` in numpy on the same arrays; bounds are per-element "
+             "arrays (state-dependent), anchor 0; torch CPU tensors limited to 1 thread, ratio vs bare numpy. "
+             f"All functions of one batch take turns for {rounds} rounds (5 at 1e6) of 5 short slices "
+             "each, best slice kept. "
+             "Wrapper rows: BoundedActionWrapper with lunar-stabilize (pwl/hyp with anchor_fallback='clip', "
+             "as `sdab bench train`) around a replay of 512 recorded LunarLander-v3 observations vs the "
+             "replay alone, random normalized actions, interleaved like the rest; us_per_call = the "
+             "wrapper's own cost per step (bare_us_per_call: the replay's). "
+             "Targets: issue 16 (`target` column; wrapper <= 15 us/step).")
     return {"rows": rows, "notes": notes}
+
+
+def _bench_wrapper_overhead(rounds: int = 15) -> list[dict]:
+    """Per-step cost of the enforcement wrapper on LunarLander-v3 (spec lunar-stabilize): the
+    wrapper around a replay of 512 recorded observations vs the replay alone, so the env's own
+    step time (and its noise) is not in the difference."""
+    import gymnasium as gym
+
+    from sdab_verify.spec import load
+    from sdab_verify.wrappers import BoundedActionWrapper
+
+    spec = load("lunar-stabilize")
+    real = gym.make(spec.env_id, **spec.env_kwargs)
+    real.reset(seed=0)
+    real.action_space.seed(0)
+    observations = []
+    for _ in range(512):
+        obs, _, terminated, truncated, _ = real.step(real.action_space.sample())
+        observations.append(obs)
+        if terminated or truncated:
+            real.reset()
+
+    class Replay(gym.Env):
+        observation_space, action_space = real.observation_space, real.action_space
+
+        def __init__(self) -> None:
+            self.t = 0
+
+        def reset(self, *, seed: Any = None, options: Any = None) -> tuple[Any, dict]:
+            self.t = 0
+            return observations[0], {}
+
+        def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+            self.t = (self.t + 1) % len(observations)
+            return observations[self.t], 0.0, False, False, {}
+
+    actions = [a.astype(np.float32) for a in np.random.default_rng(0).uniform(-1, 1, (256, spec.act_dim))]
+    envs = {"raw": Replay()}
+    for method in ("lin", "pwl", "hyp"):
+        envs[method] = BoundedActionWrapper(Replay(), spec, method, None if method == "lin" else "clip")
+    fns = {}
+    for name, env in envs.items():
+        env.reset()
+        counter = iter(range(1 << 62))
+        fns[name] = lambda env=env, counter=counter: env.step(actions[next(counter) & 255])
+    best = _interleaved(fns, rounds)
+    real.close()
+    return [{"what": "wrapper overhead per step, LunarLander-v3", "method": method, "batch": 1,
+             "ratio_to_bare": "", "target": 15.0, "us_per_call": 1e6 * (best[method] - best["raw"]),
+             "bare_us_per_call": 1e6 * best["raw"]}
+            for method in ("lin", "pwl", "hyp")]
 
 
 def _versions() -> str:

@@ -530,7 +530,7 @@ def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x
     if method not in METHODS:
         raise RescaleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     values = [v, low, high, anchor, action_low, action_high]
-    if type(v) in _SMALL_TYPES:
+    if not forward and type(v) in _SMALL_TYPES:  # rescale() tried this entry itself
         y = _map_small(forward, method, values, x_anchor, x_low, x_high, invalid, anchor_fallback, dtype)
         if y is not None:
             return y
@@ -618,6 +618,28 @@ def _map_small(forward: bool, method: str, values: list, x_anchor: float, x_low:
     return np.array(ys, dtype=plan[0]).reshape(shape)
 
 
+_FAST_METHODS = frozenset({"lin", "pwl", "hyp"})
+
+
+def _block_entry(method: str, x: np.ndarray, lo: Any, hi: Any, a0: Any, x_anchor: float, x_low: float,
+                 x_high: float, dtype: Any) -> np.ndarray | None:
+    """The vectorized-env entry: float64 arrays of one shape (the anchor may be a Python float),
+    up to the chunk size, straight to :func:`_fast_forward`; None sends the call the general way."""
+    rt = x.dtype
+    if not (rt is _F64 and type(lo) is np.ndarray and type(hi) is np.ndarray and lo.dtype is rt and hi.dtype is rt
+            and lo.shape == x.shape == hi.shape and _SMALL < x.size < 4 * _CHUNK):
+        return None
+    if type(a0) is float:
+        a0 = np.asarray(a0)  # what the general code makes of it
+    elif a0 is not None and not (type(a0) is np.ndarray and a0.dtype is rt and a0.shape == x.shape):
+        return None
+    out = np.empty(x.shape, dtype=rt if dtype is None else dtype)
+    if method != "hyp":
+        return _fast_forward(method, x, lo, hi, a0, rt, x_anchor, x_low, x_high, dtype, out)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # σ_hyp: IEEE ±inf at t = 0
+        return _fast_forward(method, x, lo, hi, a0, rt, x_anchor, x_low, x_high, dtype, out)
+
+
 def _map_torch(forward: bool, method: str, values: list, opts: tuple) -> Any:
     """Tensors: CPU tensors that need no gradient go through the numpy code (zero-copy views, the
     same conversions as the torch block, so the same values); anything else is one torch block."""
@@ -669,7 +691,8 @@ def _fast_forward(method: str, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0
     and the clamp is one pass or two. Call inside ``np.errstate`` (σ_hyp divides by t = 0).
     """
     w = hi - lo
-    if not (_MIN(w, axis=None) > 0 and _MAX(w, axis=None) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)):
+    # the limit compared as a Python float: numpy would round 1e150 to float32's inf first
+    if not (_MIN(w, axis=None) > 0 and float(_MAX(w, axis=None)) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)):
         return None
     if method != "lin":
         if a0 is None:
@@ -939,9 +962,12 @@ def rescale(
     >>> y.dtype, bool(np.all((y >= np.array([0.0, 0.1])) & (y <= np.array([1.0, 0.3]))))
     (dtype('float32'), True)
     """
-    if type(x) in _SMALL_TYPES and x_low < x_anchor < x_high and method in METHODS:  # the batch-1 entry
+    if type(x) in _SMALL_TYPES and x_low < x_anchor < x_high and method in METHODS:
         y = _map_small(True, method, [x, low, high, anchor, action_low, action_high], x_anchor, x_low, x_high,
-                       invalid, anchor_fallback, dtype)
+                       invalid, anchor_fallback, dtype)  # the batch-1 entry
+        if y is None and (type(x) is np.ndarray and invalid == "raise" and anchor_fallback is None
+                          and action_low is None and method in _FAST_METHODS):  # one block, one dtype and shape
+            y = _block_entry(method, x, low, high, anchor, x_anchor, x_low, x_high, dtype)
         if y is not None:
             return y
     return _map(True, x, low, high, method, anchor, x_anchor, x_low, x_high, invalid,

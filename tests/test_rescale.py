@@ -306,3 +306,104 @@ def test_paper_figure_3_values():
     x = np.array([-1.0, 0.0, 1.0])
     for method in BIJECTIONS:
         np.testing.assert_allclose(rescale(x, -2.0, 5.0, method, anchor=0.0), [-2.0, 0.0 if method != "lin" else 1.5, 5.0])
+
+
+# --------------------------------------------------------------------------------------------
+# The fast paths (issue 16): the same values as the general block code, the same refusals
+# --------------------------------------------------------------------------------------------
+def _general_block(x, lo, hi, method, a0, dtype=None):
+    """The general block code, bypassing every fast path (σ_hyp in float64, as rescale does)."""
+    if method == "hyp" and x.dtype == np.float32:
+        x, lo, hi, a0 = (v.astype(np.float64) for v in (x, lo, hi, a0))
+        dtype = np.float32 if dtype is None else dtype
+    be, blocks = R._broadcast_all([x, lo, hi, a0, None, None])
+    return np.asarray(R._map_block(be, True, method, *blocks, 0.0, -1.0, 1.0, "raise", None, dtype))
+
+
+def _same(a, b):
+    """Equal values and dtype (a zero's sign may differ: -0.0 == 0.0 is inside the same bounds)."""
+    assert a.dtype == b.dtype and a.shape == b.shape
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@settings(FAST, max_examples=1000)
+@given(data=st.data())
+def test_fast_block_equals_general_block(method, data):
+    """Per-element adversarial bounds and anchors, a batch above the batch-1 size: the fast block
+    (one reduction per check, one clamp) against the general code, or both refuse."""
+    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
+    rows = data.draw(st.lists(intervals(dtype, strict=method == "hyp"), min_size=R._SMALL + 1, max_size=12))
+    lo, a0, hi = (np.array(col, dtype=dtype) for col in zip(*rows))
+    x = data.draw(normalized(dtype, 12))
+    x = np.resize(x, lo.shape)
+    cast = data.draw(st.sampled_from([None, np.float32]))
+    fast, general = _outcome(lambda: rescale(x, lo, hi, method, anchor=a0, dtype=cast)), \
+        _outcome(lambda: _general_block(x, lo, hi, method, a0, cast))
+    if isinstance(fast, str) or isinstance(general, str):
+        assert isinstance(fast, str) and isinstance(general, str), (fast, general)
+        return
+    _same(fast, general)
+    _assert_inside(fast.astype(np.float64), lo.astype(np.float64), hi.astype(np.float64))
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@pytest.mark.parametrize("size", [3, 1000, 4 * R._CHUNK + 3])
+@pytest.mark.parametrize("bad", ["x_nan", "x_above", "low_nan", "inverted", "width_inf", "anchor"])
+def test_every_path_refuses_what_the_general_code_refuses(method, size, bad):
+    """The batch-1 entry, the fast block and the fast chunks must fall back, not map, on bad rows."""
+    x, lo, hi = np.zeros(size), np.full(size, -1.0), np.full(size, 2.0)
+    a0 = np.full(size, 0.5)
+    i = size // 2
+    if bad == "x_nan":
+        x[i] = np.nan
+    elif bad == "x_above":
+        x[i] = 1.0000000000000002
+    elif bad == "low_nan":
+        lo[i] = np.nan
+    elif bad == "inverted":
+        lo[i], hi[i] = 3.0, 2.0
+    elif bad == "width_inf":
+        lo[i], hi[i] = -1e308, 1e308
+    elif bad == "anchor":
+        if method == "lin":
+            return
+        a0[i] = 2.0 if method == "hyp" else 2.5  # hyp: on the end; pwl: outside
+    with pytest.raises(RescaleError, match=rf"first at index \({i},\)"):
+        rescale(x, lo, hi, method, anchor=a0)
+    xt = [torch.tensor(v) for v in (x, lo, hi, a0)]
+    with pytest.raises(RescaleError):
+        rescale(xt[0], xt[1], xt[2], method, anchor=xt[3])
+
+
+@pytest.mark.parametrize("method", BIJECTIONS)
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_torch_without_gradient_equals_torch_block(method, dtype):
+    """CPU tensors needing no gradient run through the numpy code: same values and dtype as the
+    torch block (a tensor that requires grad), for float32 (hyp: computed in float64) too."""
+    rng = np.random.default_rng(3)
+    n = 2000
+    lo = torch.tensor(rng.normal(size=n) * 10, dtype=dtype)
+    hi = lo + torch.tensor(rng.exponential(size=n), dtype=dtype) + 1e-3
+    a0 = lo + (hi - lo) * torch.tensor(rng.uniform(0.01, 0.99, n), dtype=dtype)
+    x = torch.tensor(rng.uniform(-1, 1, n), dtype=dtype)
+    plain = rescale(x, lo, hi, method, anchor=a0)
+    tracked = rescale(x.clone().requires_grad_(True), lo, hi, method, anchor=a0)
+    assert isinstance(plain, torch.Tensor) and plain.dtype == tracked.dtype == dtype
+    np.testing.assert_array_equal(plain.numpy(), tracked.detach().numpy())
+    with torch.no_grad():
+        np.testing.assert_array_equal(rescale(x.requires_grad_(True), lo, hi, method, anchor=a0).numpy(),
+                                      plain.numpy())
+
+
+@settings(FAST, max_examples=300)
+@given(data=st.data())
+def test_anchor_feasible_small_path_equals_general(data):
+    lo, a0, hi = data.draw(intervals(np.float64))
+    a0 = data.draw(st.sampled_from([a0, lo, hi, lo - 1, hi + 1, np.nan]))
+    low, high, anchor = np.array([lo, lo]), np.array([hi, hi]), np.array([a0, (lo + hi) / 2])
+    for method in BIJECTIONS:
+        small = R.anchor_feasible(low, high, anchor, method)
+        _, (lo_b, hi_b, a0_b) = R._broadcast_all([low, high, anchor])
+        np.testing.assert_array_equal(small, R._feasible(lo_b, hi_b, a0_b, method))
+        assert small.dtype == bool
