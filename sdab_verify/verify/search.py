@@ -166,6 +166,7 @@ class Search:
         self.cells = {PROVED: 0, COUNTEREXAMPLE: 0, UNKNOWN: 0, EXCLUDED: 0}
         self.counterexamples: list[Counterexample] = []
         self.known_cex: dict[int, np.ndarray] = {}  # cell -> a confirmed violating state in it
+        self._seen_states: set[tuple[float, ...]] = set()
         self.n_counterexamples = 0
         self.stats = {"batches": 0, "marabou_queries": 0, "marabou_proved": 0, "marabou_sat": 0,
                       "marabou_spurious": 0, "spurious_refinements": 0}
@@ -382,6 +383,10 @@ class Search:
         return hits.tolist()
 
     def _record(self, cex: Counterexample) -> None:
+        key = tuple(cex.state)
+        if key in self._seen_states:
+            return
+        self._seen_states.add(key)
         self.n_counterexamples += 1
         self.counterexamples.append(cex)
         if len(self.counterexamples) > 4000:
