@@ -81,3 +81,14 @@ def test_run_fuzzer_counts_what_it_tried():
     counts = fuzz.run_fuzzer(4)
     assert counts.specs + counts.spec_errors >= 1 and counts.obligations >= 3 * counts.specs
     assert counts.planted == 1 and counts.points > 0 and counts.false_proofs == []
+
+
+def test_report_records_the_fuzzer_counts(tmp_path):
+    from sdab_verify.check import check_all, write_report
+
+    counts = fuzz.FuzzCounts(specs=3, obligations=9, proved=5, points=40, planted=1)
+    path = tmp_path / "specs.md"
+    write_report(str(path), check_all(["pendulum-stabilize"], rescalers=["lin"]), fuzz=counts)
+    text = path.read_text()
+    assert "## Soundness fuzzer" in text and "3 generated specs" in text and "9 obligations tried" in text
+    assert "**False proofs: 0.**" in text and "Environment `Pendulum-v1`" in text
