@@ -328,7 +328,7 @@ def test_generic_profile_stands_in_where_no_tuned_one_exists():
 
 def test_bsac_and_btd3_registered_with_rl_zoo():
     rl_zoo3 = pytest.importorskip("rl_zoo3")
-    from sdab_verify.algos import register_with_rl_zoo
+    from sdab_verify.zoo import register_with_rl_zoo
 
     register_with_rl_zoo()
     assert rl_zoo3.ALGOS["bsac"] is BSAC and rl_zoo3.ALGOS["btd3"] is BTD3

@@ -201,7 +201,7 @@ def test_rl_zoo_hyperparameter_file(tmp_path, monkeypatch):
 ])
 def test_rl_zoo_file_refusals(tmp_path, monkeypatch, entry, message):
     """Hostile or unsupported entries: one clear error, nothing evaluated."""
-    from sdab_verify.algos import load_zoo_hyperparams
+    from sdab_verify.zoo import load_zoo_hyperparams
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "h.yml").write_text("Pendulum-v1:\n" + entry + "\n")
@@ -340,7 +340,7 @@ def test_rl_zoo_trains_a_bounded_agent(tmp_path):
     from sdab_verify.audit import audit
 
     (tmp_path / "bsac.yml").write_text(ZOO_WRAPPER_FILE)
-    proc = subprocess.run([sys.executable, "-m", "sdab_verify.algos", "train", "--algo", "bsac", "--env",
+    proc = subprocess.run([sys.executable, "-m", "sdab_verify.zoo", "train", "--algo", "bsac", "--env",
                            "Pendulum-v1", "-conf", "bsac.yml", "-f", "logs", "--seed", "0", "--eval-freq", "-1",
                            "--device", "cpu", "--vec-env", "dummy"], cwd=tmp_path, capture_output=True, text=True,
                           timeout=600)

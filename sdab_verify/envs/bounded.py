@@ -10,7 +10,7 @@ enforcement wrapper outside it (normalized actions Box(-1, 1) in, bounded action
         env_wrapper:
           - sdab_verify.envs.bounded.bounded_wrapper: {spec: pendulum-stabilize, rescale: lin}
 
-  and ``python -m sdab_verify.algos train --algo bsac --env Pendulum-v1 -conf FILE.yml`` (rl-zoo3's
+  and ``python -m sdab_verify.zoo train --algo bsac --env Pendulum-v1 -conf FILE.yml`` (rl-zoo3's
   own ``train`` with bsac/btd3 registered; ``--algo sac`` etc. work with plain ``python -m rl_zoo3.train``).
 * Plain gymnasium / SB3::
 

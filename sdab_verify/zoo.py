@@ -1,0 +1,160 @@
+"""rl-zoo3 integration: its hyperparameter files for ``sdab train``, and its ``train`` with bsac/btd3.
+
+* :func:`load_zoo_hyperparams` reads an rl-zoo3 ``hyperparams/<algo>.yml``-style file for
+  ``sdab train --hyperparams FILE.yml`` (parsed as data; nothing in it is evaluated).
+* :func:`register_with_rl_zoo` adds ``bsac``/``btd3`` to rl-zoo3's algorithm table;
+  ``python -m sdab_verify.zoo train --algo bsac --env Pendulum-v1 -conf FILE.yml`` runs rl-zoo3's own
+  ``train`` with them (rl-zoo3 is the optional extra ``sdab-verify[zoo]``). The environment side is
+  :mod:`sdab_verify.envs.bounded` (``env_wrapper`` and ``sdab/Bounded-v0``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sdab_verify.errors import SdabError
+
+MAX_HYPERPARAMS_BYTES = 1024 * 1024
+#: rl-zoo3 keys ``sdab train`` cannot honour (they configure rl-zoo3's own env pipeline).
+_ZOO_UNSUPPORTED = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "normalize_kwargs")
+
+
+def load_zoo_hyperparams(path: str | Path, env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Hyperparameters for ``env_id`` from an rl-zoo3 YAML file (``hyperparams/<algo>.yml`` format).
+
+    The file maps env ids to settings. rl-zoo3's ``policy_kwargs`` strings (``"dict(net_arch=[64,
+    64])"``) are parsed as literals, never evaluated; ``noise_type: normal`` + ``noise_std`` becomes
+    ``exploration_std``; ``normalize: "{'norm_obs': False, 'norm_reward': True}"`` becomes the
+    ``norm_reward`` training option (observation normalization is refused: the spec bounds raw
+    observations, and an audit would need the statistics).
+
+    :param path: the YAML file (at most 1 MiB).
+    :param env_id: the entry to use.
+    :returns: ``(hyperparameters, training options)``.
+    :raises SdabError: unreadable file, no entry for ``env_id``, or a setting that cannot be honoured.
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        if path.stat().st_size > MAX_HYPERPARAMS_BYTES:
+            raise SdabError(f"{path}: larger than {MAX_HYPERPARAMS_BYTES} bytes")
+        table = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise SdabError(f"cannot read hyperparameters {path}: {str(err).splitlines()[0]}") from None
+    if not isinstance(table, dict) or not isinstance(table.get(env_id), dict):
+        keys = sorted(map(str, table)) if isinstance(table, dict) else []
+        raise SdabError(f"{path} has no hyperparameters for {env_id} (entries: {', '.join(keys) or 'none'})")
+    return _from_zoo(dict(table[env_id]), path)
+
+
+def _from_zoo(entry: dict[str, Any], path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    options: dict[str, Any] = {}
+    for key in _ZOO_UNSUPPORTED:
+        if entry.get(key) not in (None, False):
+            raise SdabError(f"{path}: {key!r} is not supported by sdab train (use rl-zoo3 with the sdab wrapper)")
+        entry.pop(key, None)
+    if entry.pop("policy", "MlpPolicy") != "MlpPolicy":
+        raise SdabError(f"{path}: only policy 'MlpPolicy' is supported")
+    if int(entry.pop("n_envs", 1)) != 1:
+        raise SdabError(f"{path}: n_envs other than 1 is not supported by sdab train")
+    if "n_timesteps" in entry:
+        entry["n_timesteps"] = _integral(entry["n_timesteps"], f"{path}: n_timesteps")
+    if isinstance(entry.get("policy_kwargs"), str):
+        entry["policy_kwargs"] = _literal_kwargs(entry["policy_kwargs"], path)
+    noise = entry.pop("noise_type", None)
+    std = entry.pop("noise_std", None)
+    if noise not in (None, "normal"):
+        raise SdabError(f"{path}: noise_type {noise!r} is not supported (only 'normal')")
+    if noise == "normal":
+        entry["exploration_std"] = float(std if std is not None else 0.1)
+    normalize = entry.pop("normalize", False)
+    if isinstance(normalize, str):
+        normalize = _literal(normalize, path)
+    if normalize is True or (isinstance(normalize, dict) and normalize.get("norm_obs", True)):
+        raise SdabError(f"{path}: observation normalization is not supported (the spec bounds raw observations); "
+                        "use normalize: \"{'norm_obs': False, 'norm_reward': True}\"")
+    if isinstance(normalize, dict) and normalize.get("norm_reward", True):
+        options["norm_reward"] = True
+    return entry, options
+
+
+def _integral(value: Any, what: str) -> int:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise SdabError(f"{what} must be a number, got {value!r}") from None
+    if not number.is_integer() or number <= 0:
+        raise SdabError(f"{what} must be a positive whole number, got {value!r}")
+    return int(number)
+
+
+def _literal(text: str, path: Path) -> Any:
+    import ast
+
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        raise SdabError(f"{path}: {text[:80]!r} is not a literal") from None
+
+
+#: activation names rl-zoo3 files use for SB3's default (ReLU); other activations are refused
+#: because :func:`policy_metadata` (and the safe loader) assume ReLU.
+_RELU_NAMES = ("nn.ReLU", "th.nn.ReLU", "torch.nn.ReLU")
+
+
+def _literal_kwargs(text: str, path: Path) -> dict[str, Any]:
+    """``"dict(a=1, b=[2])"`` or ``"{'a': 1}"`` -> dict, through the AST (nothing is evaluated)."""
+    import ast
+
+    try:
+        node = ast.parse(text.strip(), mode="eval").body
+    except (SyntaxError, ValueError, MemoryError, RecursionError):
+        raise SdabError(f"{path}: policy_kwargs {text[:80]!r} does not parse") from None
+    if isinstance(node, ast.Dict):
+        return _literal(text, path)
+    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args):
+        raise SdabError(f"{path}: policy_kwargs must be dict(...) of literals, got {text[:80]!r}")
+    out: dict[str, Any] = {}
+    for kw in node.keywords:
+        source = ast.get_source_segment(text.strip(), kw.value) or ""
+        if kw.arg == "activation_fn":
+            if source not in _RELU_NAMES:
+                raise SdabError(f"{path}: activation_fn {source!r} is not supported (only ReLU)")
+            continue
+        if isinstance(kw.value, ast.Call) and isinstance(kw.value.func, ast.Name) and kw.value.func.id == "dict":
+            out[kw.arg] = _literal_kwargs(source, path)
+        else:
+            out[kw.arg] = _literal(source, path)
+    return out
+
+
+def register_with_rl_zoo() -> None:
+    """Add ``bsac`` and ``btd3`` to rl-zoo3's algorithm table, so ``rl_zoo3.train`` accepts ``--algo bsac``.
+
+    ``python -m sdab_verify.zoo train --algo bsac --env ...`` does this and then runs rl-zoo3's
+    own ``train`` (pass ``--gym-packages sdab_verify.envs`` for ``sdab/Bounded-v0``).
+    """
+    import rl_zoo3
+    import rl_zoo3.utils
+
+    from sdab_verify.algos import BSAC, BTD3
+
+    for table in (rl_zoo3.ALGOS, rl_zoo3.utils.ALGOS):
+        table.update({"bsac": BSAC, "btd3": BTD3})
+
+
+def main() -> None:
+    """``python -m sdab_verify.zoo train ARGS``: rl-zoo3's ``train`` with bsac/btd3 registered."""
+    import sys
+
+    from rl_zoo3.train import train
+
+    register_with_rl_zoo()
+    if sys.argv[1:2] == ["train"]:
+        del sys.argv[1]
+    train()
+
+
+if __name__ == "__main__":
+    main()
