@@ -167,6 +167,17 @@ def test_bounded_agent_by_construction_and_refused_without_the_flag(tmp_path):
     assert result.verdict == PROVED and result.exit_code == 0
     assert any("sdab prove" in p for p in result.by_construction["proofs"])
     assert any("sdab check pendulum-stabilize --rescale lin" in p for p in result.by_construction["proofs"])
+    assert result.by_construction["spec_check"]["proved"]
+
+
+@pytest.mark.skipif(not (AGENTS / "bsac_pwl_seed0.zip").exists(), reason="shipped agents not present")
+def test_by_construction_is_not_proved_when_the_spec_check_refutes_the_anchor():
+    """pendulum-stabilize's anchor 0 is infeasible in S.1: sigma_pwl's guarantee does not apply."""
+    from sdab_verify import spec as specs
+
+    result = verify_agent(AGENTS / "bsac_pwl_seed0.zip", specs.load("pendulum-stabilize"), budget_s=10, enforce="pwl")
+    assert result.verdict == COUNTEREXAMPLE and result.exit_code == 1
+    assert not result.by_construction["spec_check"]["proved"]
 
 
 def test_enforce_refused_for_an_agent_acting_in_the_raw_action_box(planted):

@@ -132,6 +132,27 @@ def test_relation_never_excludes_a_box_around_a_real_state(theta, dtheta, half):
     assert not enc.relations_exclude(s - half, s + half, 1e-6)
 
 
+@pytest.mark.parametrize("fn", ["atan", "tanh", "exp", "Abs", "floor", "sign"])
+def test_elementary_function_enclosures(fn):
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+
+    x, y = sp.symbols("x y", real=True)
+    f = getattr(sp, fn)
+    spec = Spec(name="fn", env_id="Pendulum-v1", obs=[x, y], obs_low=[-3, -1], obs_high=[3, 1], act_low=[-30.0],
+                act_high=[30.0], lower=[f(x) - 5], upper=[f(x) * y + 25])
+    enc = SpecEnclosure(spec)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        lo = rng.uniform([-3, -1], [2.9, 0.9])
+        hi = lo + rng.uniform(0, [3 - lo[0], 1 - lo[1]])
+        (L0, L1), (U0, U1) = enc.bounds(lo, hi)[0]
+        pts = np.concatenate([rng.uniform(lo, hi, (200, 2)), lo[None], hi[None]])
+        low, high = spec.evaluate_unguarded(pts)
+        assert np.all((low[:, 0] >= L0) & (low[:, 0] <= L1) & (high[:, 0] >= U0) & (high[:, 0] <= U1))
+
+
 def test_relation_excludes_a_box_off_the_circle():
     enc = SpecEnclosure(specs.load("pendulum-stabilize"))
     assert enc.relations_exclude([0.0, 0.0, -8.0], [0.5, 0.5, 8.0], 1e-6)

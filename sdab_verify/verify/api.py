@@ -142,7 +142,14 @@ def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> 
 
 
 def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
+    """The claim, its citations and the spec check's verdicts (run here: it takes about a second)."""
+    from sdab_verify.check import check
+
+    checked = check(spec, rescale=rescaler, env=False)
     return {
+        "spec_check": {"proved": bool(checked.proved),
+                       "obligations": [{"name": o.name, "verdict": o.verdict, "method": o.method}
+                                       for o in checked.obligations]},
         "rescaler": rescaler,
         "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
                  f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
@@ -161,7 +168,11 @@ def _result(search: Search, agent: Any, net: Any, spec: Spec, opt: Options, back
     shares = {v: (search.volume[v] / live if live > 0 else 0.0) for v in (PROVED, COUNTEREXAMPLE, UNKNOWN)}
     if live <= 0:
         shares[PROVED] = 1.0
-    if search.n_counterexamples:
+    if by_construction is not None and not by_construction["spec_check"]["proved"]:
+        # the rescaler's guarantee needs the spec's obligations: refuted -> counterexample, open -> unknown
+        refuted = any(o["verdict"] == COUNTEREXAMPLE for o in by_construction["spec_check"]["obligations"])
+        verdict = COUNTEREXAMPLE if refuted else UNKNOWN
+    elif search.n_counterexamples:
         verdict = COUNTEREXAMPLE
     elif search.cells[UNKNOWN] or shares[UNKNOWN] > 0:
         verdict = UNKNOWN

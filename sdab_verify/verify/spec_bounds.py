@@ -55,8 +55,8 @@ class SpecEnclosure:
             try:
                 L, U = self._eval(lower, env, cache), self._eval(upper, env, cache)
                 out.append(((float(L.a), float(L.b)), (float(U.a), float(U.b))))
-            except (_Undefined, ValueError, ZeroDivisionError, ArithmeticError):
-                out.append(None)
+            except (_Undefined, ValueError, ZeroDivisionError, ArithmeticError, TypeError, AttributeError):
+                out.append(None)  # cannot enclose: the cell cannot be proved (never a crash, never a proof)
         return out
 
     def relations_exclude(self, lo: Sequence[float], hi: Sequence[float], tol: float) -> bool:
@@ -67,8 +67,8 @@ class SpecEnclosure:
         for rel in self.spec.relations:
             try:
                 r = self._eval(rel, env, cache)
-            except (_Undefined, ValueError, ZeroDivisionError, ArithmeticError):
-                continue
+            except (_Undefined, ValueError, ZeroDivisionError, ArithmeticError, TypeError, AttributeError):
+                continue  # cannot enclose: keep the cell
             if float(r.a) > tol or float(r.b) < -tol:
                 return True
         return False
@@ -156,8 +156,10 @@ class SpecEnclosure:
         lo, hi = float(x.a), float(x.b)
         if head == "Abs":
             return abs(x)
-        if head in ("exp", "sin", "cos", "atan"):
+        if head in ("exp", "sin", "cos"):
             return getattr(iv, head)(x)
+        if head == "atan":  # monotone; iv has atan2 only
+            return iv.mpf([float(iv.atan2(iv.mpf(lo), 1).a), float(iv.atan2(iv.mpf(hi), 1).b)])
         if head == "tan":
             if hi - lo >= 3.14 or iv.cos(x).a <= 0 <= iv.cos(x).b:
                 raise _Undefined("tan over a pole")
