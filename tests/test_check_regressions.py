@@ -194,6 +194,23 @@ def test_guard_still_refuses_a_real_inversion_and_a_bound_far_outside_the_action
         spec.bounds(np.array([[-0.75], [0.0]]))
 
 
+def test_conditions_equal_in_exact_arithmetic_but_not_in_floats_are_reported_and_refused(tmp_path):
+    # x + y > 3/10 and x > 3/10 - y are the same set of reals; in floats they disagree next to the
+    # threshold, so the compiled bounds select different branches there: [1, 0], inverted by 1
+    path = _spec_file(tmp_path, """
+    x, y = sp.symbols("x y", real=True)
+    SPEC = Spec(name="branches", env_id="Toy-v0", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-3],
+                act_high=[3], lower=[sp.Piecewise((1, x + y > sp.Rational(3, 10)), (-1, True))],
+                upper=[sp.Piecewise((2, x > sp.Rational(3, 10) - y), (0, True))])
+    """)
+    spec = load(path)
+    ob = chk.check(spec, "lin", env=False).verdict("non-empty[0]")
+    assert ob.verdict == "counterexample" and "floating-point effect" in ob.counterexample["exact"]
+    with pytest.raises(SpecError, match="empty action interval"):
+        spec.bounds(np.array(ob.counterexample["obs_vector"]))
+    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict == "proved"  # exact
+
+
 # -- 5. the spec is compared with its environment -----------------------------------------------
 PENDULUM = """
 c, s, w = sp.symbols("c s w", real=True)
