@@ -11,6 +11,7 @@ import argparse
 import importlib
 import json
 import math
+import os
 import platform
 import re
 import sys
@@ -103,7 +104,9 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int 
                 "us_per_call": seconds * 1e6, "bare_us_per_call": bare * 1e6,
             })
     rows += _bench_wrapper_overhead()
-    notes = ("bare = `low + (high - low) * (x + 1) / 2` in numpy on the same arrays; bounds are per-element "
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    notes = (f"Load average when it finished: {load:.1f} on {os.cpu_count()} cores. "
+             "bare = `low + (high - low) * (x + 1) / 2` in numpy on the same arrays; bounds are per-element "
              "arrays (state-dependent), anchor 0; torch CPU tensors limited to 1 thread, ratio vs bare numpy. "
              f"All functions of one batch take turns for {rounds} rounds (5 at 1e6) of 5 short slices "
              "each, best slice kept. "
