@@ -202,7 +202,11 @@ def test_cli_writes_strict_json_png_rrd_and_exit_codes(planted, tmp_path, monkey
     doc = loads_strict((out / "verify.json").read_text())
     assert doc["schema"] == "sdab-verify/verify/1" and set(doc["shares"]) == {PROVED, COUNTEREXAMPLE, UNKNOWN}
     assert abs(sum(doc["shares"].values()) - 1) < 1e-9 and doc["history"]
-    assert (out / "regions.png").stat().st_size > 1000 and (out / "verify.rrd").stat().st_size > 0
+    assert (out / "regions.png").stat().st_size > 1000
+    import rerun as rr
+
+    columns = rr.chunk.RrdReader(out / "verify.rrd").stream().collect().reader(index=None).to_arrow_table().column_names
+    assert "/verify/slice:Image:buffer" in columns and "/verify/summary:TextDocument:text" in columns
     assert main(["verify", str(planted), "--spec", "no-such-spec", "--out", str(out)]) == 2
     assert main(["verify", str(tmp_path / "missing.zip"), "--spec", str(spec_file)]) == 2
     assert main(["verify", str(planted), "--spec", str(spec_file), "--budget", "nan"]) == 2
@@ -247,3 +251,18 @@ def test_td3_and_tanh_hidden_layers_are_verified_soundly(tmp_path, algo):
     _dense_check(result, spec, n=20000)
     for cex in result.counterexamples[:10]:
         assert cex["action"][0] > 1.2
+
+
+def test_huge_layers_bound_the_batch_memory():
+    from sdab_verify.verify.network import ActorNet
+    from sdab_verify.verify.search import BATCH_BYTES, _batch_for_memory
+
+    def net(width: int) -> ActorNet:
+        return ActorNet([np.zeros((width, 3)), np.zeros((1, width))], [np.zeros(width), np.zeros(1)],
+                        ["relu", "identity"], "tanh", np.array([-1.0]), np.array([1.0]), False)
+
+    assert _batch_for_memory(net(64), 128, True) == (128, True)
+    batch, crown = _batch_for_memory(net(2048), 128, True)
+    assert crown and batch * 8 * 6 * 2048**2 <= BATCH_BYTES
+    batch, crown = _batch_for_memory(net(10**5), 128, True)
+    assert not crown and batch >= 1

@@ -177,6 +177,10 @@ class Search:
         self._depends = np.array(self.enclosure.depends_on(), dtype=float)
         self._relations = _compile_relations(spec)
         self._thresholds = _axis_thresholds(spec, self.domain_lo, self.domain_hi)
+        self.batch, crown = _batch_for_memory(net, options.batch, options.crown)
+        if crown != options.crown:
+            self.opt = dataclasses.replace(options, crown=False)
+            self.stats["crown_off_for_memory"] = 1
 
     # -- shares --------------------------------------------------------------------------------
     def total_volume(self) -> float:
@@ -201,7 +205,7 @@ class Search:
         deadline = start + self.opt.budget_s
         heap: list[tuple[float, int]] = [(-self._cell_volume(0), 0)]
         while heap and time.monotonic() < deadline:
-            nodes = [heapq.heappop(heap)[1] for _ in range(min(self.opt.batch, len(heap)))]
+            nodes = [heapq.heappop(heap)[1] for _ in range(min(self.batch, len(heap)))]
             for child in self._process(nodes, deadline):
                 heapq.heappush(heap, (-self._cell_volume(child), child))
             self.stats["batches"] += 1
@@ -473,6 +477,20 @@ class Search:
             return self._split(node, self.opt.min_width / 16)
         self._finish(node, UNKNOWN)
         return []
+
+
+#: memory for the CROWN matrices of one batch (a hostile agent file may have huge layers)
+BATCH_BYTES = 256 * 2**20
+
+
+def _batch_for_memory(net: ActorNet, batch: int, crown: bool) -> tuple[int, bool]:
+    """Cells per batch so that CROWN's (batch, width, width) float64 matrices stay in BATCH_BYTES;
+    CROWN off (IBP only) when even one cell would not fit."""
+    widest = max(max(W.shape) for W in net.weights)
+    per_cell = 8 * 6 * widest * widest if crown else 8 * 6 * widest
+    if per_cell > BATCH_BYTES:
+        return max(1, min(batch, BATCH_BYTES // (8 * 6 * widest))), False
+    return max(1, min(batch, BATCH_BYTES // per_cell)), crown
 
 
 def _axis_thresholds(spec: Spec, lo: np.ndarray, hi: np.ndarray) -> list[tuple[int, float]]:
