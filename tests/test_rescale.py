@@ -392,8 +392,13 @@ def test_torch_without_gradient_equals_torch_block(method, dtype):
     assert isinstance(plain, torch.Tensor) and plain.dtype == tracked.dtype == dtype
     np.testing.assert_array_equal(plain.numpy(), tracked.detach().numpy())
     with torch.no_grad():
-        np.testing.assert_array_equal(rescale(x.requires_grad_(True), lo, hi, method, anchor=a0).numpy(),
+        np.testing.assert_array_equal(rescale(x.clone().requires_grad_(True), lo, hi, method, anchor=a0).numpy(),
                                       plain.numpy())
+    y = plain.clamp(lo, hi)
+    back = inverse(y, lo, hi, method, anchor=a0)
+    back_tracked = inverse(y.clone().requires_grad_(True), lo, hi, method, anchor=a0)
+    assert back.dtype == back_tracked.dtype == dtype
+    np.testing.assert_array_equal(back.numpy(), back_tracked.detach().numpy())
 
 
 @settings(FAST, max_examples=300)
