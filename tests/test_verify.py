@@ -246,7 +246,7 @@ def test_td3_and_tanh_hidden_layers_are_verified_soundly(tmp_path, algo):
     path = tmp_path / f"{algo}.zip"
     model.save(path)
     spec = _box_spec(upper=1.2)
-    result = verify_agent(path, spec, budget_s=15)
+    result = verify_agent(path, spec, budget_s=6)
     assert result.shares[PROVED] > 0 and abs(sum(result.shares.values()) - 1) < 1e-9
     _dense_check(result, spec, n=20000)
     for cex in result.counterexamples[:10]:
@@ -266,3 +266,23 @@ def test_huge_layers_bound_the_batch_memory():
     assert crown and batch * 8 * 6 * 2048**2 <= BATCH_BYTES
     batch, crown = _batch_for_memory(net(10**5), 128, True)
     assert not crown and batch >= 1
+
+
+def test_marabou_failing_to_read_the_network_leaves_unknowns(planted, monkeypatch):
+    from maraboupy import Marabou
+
+    def broken(*_args, **_kwargs):
+        raise RuntimeError("parser crashed")
+
+    monkeypatch.setattr(Marabou, "read_onnx", broken)
+    result = verify_agent(planted, _box_spec(), budget_s=30, options=Options(min_width=2.0**-8, samples=0))
+    assert not result.backend["marabou_available"] and "parser crashed" in result.backend["marabou_reason"]
+    assert _cell_of(result, [X0, 0.0, 0.0]) == CODES[UNKNOWN] and result.verdict == UNKNOWN
+
+
+def test_spec_of_other_dimensions_is_bad_input(planted):
+    x, y = sp.symbols("x y", real=True)
+    spec = Spec(name="two", env_id="Pendulum-v1", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1],
+                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(2)])
+    with pytest.raises(SdabError, match="observes 3 dims"):
+        verify_agent(planted, spec, budget_s=5)
