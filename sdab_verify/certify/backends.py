@@ -184,24 +184,35 @@ class RayBackend:
 
         if ray.is_initialized():
             return
-        try:
-            import sdab_verify
+        from pathlib import Path
 
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                      "configure_logging": False, "ignore_reinit_error": True}
-            if self.address is None:
-                kwargs.update(num_cpus=self.workers, _node_ip_address="127.0.0.1")
-            else:
-                kwargs["address"] = self.address
-            from pathlib import Path
+        import sdab_verify
 
-            source = str(Path(sdab_verify.__file__).resolve().parents[1])
-            ray.init(runtime_env={"env_vars": {"PYTHONPATH": source}}, **kwargs)
-        except Exception as err:  # noqa: BLE001 - ray's errors are many; the user needs one line
-            from sdab_verify.errors import SdabError
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False,
+                                  "ignore_reinit_error": True,
+                                  # workers import this very source tree (an editable install or a checkout)
+                                  "runtime_env": {"env_vars": {
+                                      "PYTHONPATH": str(Path(sdab_verify.__file__).resolve().parents[1])}}}
+        if self.address is None:
+            kwargs.update(num_cpus=self.workers, _node_ip_address="127.0.0.1")
+        else:
+            kwargs["address"] = self.address
+        # a local node must register within Ray's fixed 30 s; on a loaded machine it may not: try again
+        attempts = 3 if self.address is None else 1
+        for attempt in range(attempts):
+            try:
+                ray.init(**kwargs)
+                break
+            except Exception as err:  # noqa: BLE001 - ray's errors are many; the user needs one line
+                with contextlib.suppress(Exception):
+                    ray.shutdown()
+                if attempt + 1 < attempts:
+                    continue
+                from sdab_verify.errors import SdabError
 
-            raise SdabError(f"cannot start Ray ({'local instance' if self.address is None else self.address}): "
-                            f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
+                where = "local instance" if self.address is None else self.address
+                first = str(err).splitlines()[0] if str(err) else ""
+                raise SdabError(f"cannot start Ray ({where}): {type(err).__name__}: {first}") from None
         self._started = True
 
     def submit(self, fn: Fn, task: Task) -> Any:
