@@ -74,7 +74,9 @@ def _print_human(result: CheckResult) -> None:
     print(f"{result.spec} (rescale {result.rescale}): {result.seconds:.2f} s")
     env = result.environment
     if env.get("compared"):
-        print(f"  environment {env['env_id']}: action box {env['action_box']}; observation box: {env['observation_box']}")
+        print(
+            f"  environment {env['env_id']}: action box {env['action_box']}; observation box: {env['observation_box']}"
+        )
     elif env:
         print(f"  environment {env.get('env_id')}: {env.get('note')}")
     for o in result.obligations:

@@ -49,13 +49,17 @@ def _spaces(spec: Spec, required: bool | None) -> dict:
     import sdab_verify.envs  # noqa: F401  (registers sdab/Highway-v0)
 
     if spec.env_id not in gym.envs.registry:
-        return {"missing": f"spec '{spec.name}': env id {spec.env_id!r} is not registered in gymnasium "
-                           f"(install the package that provides it, or {_SKIP_HINT})"}
+        return {
+            "missing": f"spec '{spec.name}': env id {spec.env_id!r} is not registered in gymnasium "
+            f"(install the package that provides it, or {_SKIP_HINT})"
+        }
     try:
         env = gym.make(spec.env_id, **spec.env_kwargs)
     except Exception as err:  # noqa: BLE001  (a third-party constructor: report in one line)
-        return {"missing": f"spec '{spec.name}': gymnasium.make({spec.env_id!r}, **{spec.env_kwargs!r}) failed: "
-                           f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''} ({_SKIP_HINT})"}
+        return {
+            "missing": f"spec '{spec.name}': gymnasium.make({spec.env_id!r}, **{spec.env_kwargs!r}) failed: "
+            f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''} ({_SKIP_HINT})"
+        }
     try:
         return {"observation": env.observation_space, "action": env.action_space}
     finally:
@@ -79,11 +83,18 @@ def _relate(spec: Spec, obs_space: Any, act_space: Any) -> dict:
     declared_low = spec.act_low.astype(dtype).astype(np.float64)
     declared_high = spec.act_high.astype(dtype).astype(np.float64)
     if not (np.array_equal(declared_low, low) and np.array_equal(declared_high, high)):
-        raise SdabError(f"{where}: declared action box [{spec.act_low.tolist()}, {spec.act_high.tolist()}] != the "
-                        f"env's [{low.tolist()}, {high.tolist()}] ({dtype}); the proofs are about the declared box "
-                        f"({_SKIP_HINT})")
-    return {"compared": True, "env_id": spec.env_id, "action_box": "equal",
-            "observation_box": _observation_relation(spec, obs_space), "note": ""}
+        raise SdabError(
+            f"{where}: declared action box [{spec.act_low.tolist()}, {spec.act_high.tolist()}] != the "
+            f"env's [{low.tolist()}, {high.tolist()}] ({dtype}); the proofs are about the declared box "
+            f"({_SKIP_HINT})"
+        )
+    return {
+        "compared": True,
+        "env_id": spec.env_id,
+        "action_box": "equal",
+        "observation_box": _observation_relation(spec, obs_space),
+        "note": "",
+    }
 
 
 def _observation_relation(spec: Spec, space: Any) -> str:
@@ -93,10 +104,15 @@ def _observation_relation(spec: Spec, space: Any) -> str:
     high = spec.obs_high.astype(space.dtype).astype(np.float64)
     if np.array_equal(low, env_low) and np.array_equal(high, env_high):
         return "equal"
-    narrower = [f"{n} [{lo:g}, {hi:g}] vs env [{el:g}, {eh:g}]"
-                for n, lo, hi, el, eh in zip(spec.obs_names, spec.obs_low, spec.obs_high, env_low, env_high)
-                if lo > el or hi < eh]
+    narrower = [
+        f"{n} [{lo:g}, {hi:g}] vs env [{el:g}, {eh:g}]"
+        for n, lo, hi, el, eh in zip(spec.obs_names, spec.obs_low, spec.obs_high, env_low, env_high)
+        if lo > el or hi < eh
+    ]
     if not narrower:
         return "declared box contains the env's observation space"
-    return ("declared box is narrower than the env's observation space in " + "; ".join(narrower)
-            + ": states outside the declared box are not covered by the proofs")
+    return (
+        "declared box is narrower than the env's observation space in "
+        + "; ".join(narrower)
+        + ": states outside the declared box are not covered by the proofs"
+    )

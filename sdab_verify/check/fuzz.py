@@ -132,8 +132,9 @@ def _on_circle(spec: Spec, row: list[Fraction]) -> list[Fraction]:
     return out
 
 
-def false_proofs(spec: Spec, rescale: str, *, seed: int = 0, falsify: bool = False,
-                 counts: FuzzCounts | None = None) -> list[str]:
+def false_proofs(
+    spec: Spec, rescale: str, *, seed: int = 0, falsify: bool = False, counts: FuzzCounts | None = None
+) -> list[str]:
     """Run the checker; every proved obligation with an exact violation at a probe point, as text."""
     counts = counts if counts is not None else FuzzCounts()
     try:
@@ -152,8 +153,9 @@ def false_proofs(spec: Spec, rescale: str, *, seed: int = 0, falsify: bool = Fal
         counts.proved += 1
         for p in points:
             if exact_violation(spec, ob.kind, ob.dim, p):
-                found.append(f"{res.name} proved but violated at {dict((k.name, str(v)) for k, v in p.items())}: "
-                             f"{spec!r}")
+                found.append(
+                    f"{res.name} proved but violated at {dict((k.name, str(v)) for k, v in p.items())}: {spec!r}"
+                )
                 break
     counts.false_proofs += found
     return found
@@ -182,17 +184,20 @@ def spec_strategy() -> Any:
         def cond(e: Any) -> Any:
             rel = st.sampled_from([sp.Lt, sp.Le, sp.Gt, sp.Ge])
             atom = st.builds(lambda r, a, t: r(a, t), rel, e, threshold)
-            return st.one_of(atom, st.builds(lambda p, q: sp.And(p, q), atom, atom),
-                             st.builds(lambda p, q: sp.Or(p, q), atom, atom))
+            return st.one_of(
+                atom, st.builds(lambda p, q: sp.And(p, q), atom, atom), st.builds(lambda p, q: sp.Or(p, q), atom, atom)
+            )
 
         def safe(fn: Any) -> Any:
             """fn(a, ...) or a when sympy refuses (a constant power that is complex, an incomparable Min)."""
+
             def apply(a: Any, *rest: Any) -> Any:
                 try:
                     out = fn(a, *rest)
                 except (TypeError, ValueError):
                     return a
                 return out if out.is_real is not False and not out.has(sp.I, sp.nan, sp.zoo) else a
+
             return apply
 
         def power(a: Any, k: Any) -> Any:
@@ -216,9 +221,11 @@ def spec_strategy() -> Any:
                 st.builds(safe(lambda a, b: a / (1 + b * b)), inner, inner),
                 st.builds(safe(lambda a, b: a / b), inner, inner),
                 st.builds(safe(power), inner, st.sampled_from([2, 3, -1])),
-                st.builds(safe(power), inner,
-                          st.sampled_from([sp.Rational(1, 2), sp.Rational(1, 3), sp.Rational(-1, 3),
-                                           sp.Rational(2, 3)])),
+                st.builds(
+                    safe(power),
+                    inner,
+                    st.sampled_from([sp.Rational(1, 2), sp.Rational(1, 3), sp.Rational(-1, 3), sp.Rational(2, 3)]),
+                ),
                 st.builds(piecewise, pieces, st.one_of(st.none(), inner)),
             )
 
@@ -229,9 +236,19 @@ def spec_strategy() -> Any:
         bound = draw(st.sampled_from([1, 3, 100]))
         box = [-1, 1] if circle else sorted(draw(st.lists(number, min_size=2, max_size=2, unique=True)))
         try:
-            spec = Spec(name="fuzz", env_id="Fuzz-v0", obs=list(syms), obs_low=[box[0] * scale] * 2,
-                        obs_high=[box[1] * scale] * 2, act_low=[-bound], act_high=[bound], lower=[lower],
-                        upper=[upper], anchor=anchor, relations=[c**2 + s**2 - 1] if circle else None)
+            spec = Spec(
+                name="fuzz",
+                env_id="Fuzz-v0",
+                obs=list(syms),
+                obs_low=[box[0] * scale] * 2,
+                obs_high=[box[1] * scale] * 2,
+                act_low=[-bound],
+                act_high=[bound],
+                lower=[lower],
+                upper=[upper],
+                anchor=anchor,
+                relations=[c**2 + s**2 - 1] if circle else None,
+            )
         except SdabError:
             from hypothesis import reject
 
@@ -258,12 +275,22 @@ def planted_strategy() -> Any:
         region = sp.And(var > start, var < start + width)
         if nested:
             inner = sp.Piecewise((0, x < sp.Rational(1, 2)))
-            body = sp.Piecewise((inner, sp.Abs(x) < sp.Rational(3, 10)), (2, sp.And(region, x > sp.Rational(1, 2))),
-                                (0, True))
+            body = sp.Piecewise(
+                (inner, sp.Abs(x) < sp.Rational(3, 10)), (2, sp.And(region, x > sp.Rational(1, 2))), (0, True)
+            )
         else:
             body = sp.Piecewise((2, region), (0, True))
-        return Spec(name="planted", env_id="Fuzz-v0", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1],
-                    act_low=[-3], act_high=[3], lower=[body], upper=[sp.Integer(1)])
+        return Spec(
+            name="planted",
+            env_id="Fuzz-v0",
+            obs=[x, y],
+            obs_low=[-1, -1],
+            obs_high=[1, 1],
+            act_low=[-3],
+            act_high=[3],
+            lower=[body],
+            upper=[sp.Integer(1)],
+        )
 
     return build()
 
@@ -279,8 +306,14 @@ def run_fuzzer(n_specs: int, seed: int = 0) -> FuzzCounts:
     from hypothesis import HealthCheck, Phase, given, settings
 
     counts = FuzzCounts()
-    config = settings(max_examples=n_specs, database=None, deadline=None, derandomize=True,
-                      phases=[Phase.generate], suppress_health_check=list(HealthCheck))
+    config = settings(
+        max_examples=n_specs,
+        database=None,
+        deadline=None,
+        derandomize=True,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
 
     @config
     @given(spec_strategy())

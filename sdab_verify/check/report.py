@@ -131,8 +131,10 @@ def _relative(path: str) -> str:
 
 def _environment_line(env: dict) -> str:
     if env.get("compared"):
-        return (f"Environment `{env['env_id']}` (gymnasium.make): action box {env['action_box']}; "
-                f"observation box: {env['observation_box']}.")
+        return (
+            f"Environment `{env['env_id']}` (gymnasium.make): action box {env['action_box']}; "
+            f"observation box: {env['observation_box']}."
+        )
     return f"Environment `{env.get('env_id', '?')}`: {env.get('note') or 'not compared'}."
 
 
