@@ -26,6 +26,7 @@ obligation: then the bound is moved onto the action limit / the interval collaps
 midpoint. Every returned interval is finite and satisfies act_low <= a_L <= a_U <= act_high.
 Anchor feasibility is enforced by the rescalers (:func:`sdab_verify.rescale.anchor_feasible`).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -35,9 +36,10 @@ import math
 import pkgutil
 import re
 import sys
+from collections.abc import Callable, Iterable, Sequence
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -60,8 +62,19 @@ _ELEMENTARY: dict[str, tuple[str, str, str]] = {
 }
 #: the structural heads the printers understand (besides the elementary functions)
 _STRUCTURAL = {"Add", "Mul", "Pow", "Abs", "Min", "Max", "Piecewise"}
-_BOOLEAN_HEADS = {"And", "Or", "Not", "StrictLessThan", "LessThan", "StrictGreaterThan",
-                  "GreaterThan", "Equality", "Unequality", "BooleanTrue", "BooleanFalse"}
+_BOOLEAN_HEADS = {
+    "And",
+    "Or",
+    "Not",
+    "StrictLessThan",
+    "LessThan",
+    "StrictGreaterThan",
+    "GreaterThan",
+    "Equality",
+    "Unequality",
+    "BooleanTrue",
+    "BooleanFalse",
+}
 
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _ANCHORED = ("pwl", "hyp")
@@ -256,8 +269,15 @@ def _compile(exprs: Sequence[Any], symbols: Sequence[Any], backend: str) -> Call
     bodies = [printer.emit(e) for e in exprs]
     args = ", ".join(variables.values())
     src = f"def _f({args}):\n    return ({', '.join(bodies)},)\n"
-    namespace: dict[str, Any] = {"_np": np, "_m": math, "_nan": math.nan, "_inf": math.inf,
-                                 "_min2": _min2, "_max2": _max2, "_sign": _sign}
+    namespace: dict[str, Any] = {
+        "_np": np,
+        "_m": math,
+        "_nan": math.nan,
+        "_inf": math.inf,
+        "_min2": _min2,
+        "_max2": _max2,
+        "_sign": _sign,
+    }
     if backend == "torch":
         import torch
 
@@ -327,8 +347,7 @@ def _check_heads(field: str, expr: Any, boolean: bool) -> None:
         if node is sp.I or node in (sp.nan, sp.zoo):
             raise _FieldError(field, f"{node} is not a real number (in {expr})")
         if node.is_Atom:
-            if not (node.is_Symbol or node.is_Number or node.is_NumberSymbol
-                    or node in (sp.S.true, sp.S.false)):
+            if not (node.is_Symbol or node.is_Number or node.is_NumberSymbol or node in (sp.S.true, sp.S.false)):
                 raise _FieldError(field, f"unsupported atom {node!r}")
             continue
         head = type(node).__name__
@@ -348,7 +367,9 @@ def _sympify(field: str, value: Any, boolean: bool = False) -> Any:
     except (sp.SympifyError, TypeError, ValueError) as err:
         raise _FieldError(field, f"not a symbolic expression: {type(value).__name__} ({err})") from None
     if boolean:
-        if not isinstance(expr, sp.logic.boolalg.Boolean) or not (expr.is_Relational or isinstance(expr, sp.logic.boolalg.BooleanFunction) or expr in (sp.S.true, sp.S.false)):
+        if not isinstance(expr, sp.logic.boolalg.Boolean) or not (
+            expr.is_Relational or isinstance(expr, sp.logic.boolalg.BooleanFunction) or expr in (sp.S.true, sp.S.false)
+        ):
             raise _FieldError(field, f"expected a boolean condition (e.g. x > 0), got {expr}")
     elif not isinstance(expr, sp.Expr):
         raise _FieldError(field, f"expected a number-valued expression, got {type(expr).__name__} {expr}")
@@ -386,27 +407,80 @@ class Spec:
     :param relations: expressions known to be 0 on every real state (e.g. cos²+sin²-1).
     """
 
-    def __init__(self, *, name: Any = None, env_id: Any = None, obs: Any = None, obs_low: Any = None,
-                 obs_high: Any = None, act_low: Any = None, act_high: Any = None, lower: Any = None,
-                 upper: Any = None, env_kwargs: Any = None, description: str = "",
-                 parameters: Any = None, predicates: Any = None, anchor: Any = None,
-                 relations: Any = None) -> None:
+    def __init__(
+        self,
+        *,
+        name: Any = None,
+        env_id: Any = None,
+        obs: Any = None,
+        obs_low: Any = None,
+        obs_high: Any = None,
+        act_low: Any = None,
+        act_high: Any = None,
+        lower: Any = None,
+        upper: Any = None,
+        env_kwargs: Any = None,
+        description: str = "",
+        parameters: Any = None,
+        predicates: Any = None,
+        anchor: Any = None,
+        relations: Any = None,
+    ) -> None:
         self.source = self._built_in = _caller_file()
         try:
-            self._build(name, env_id, obs, obs_low, obs_high, act_low, act_high, lower, upper,
-                        env_kwargs, description, parameters, predicates, anchor, relations)
+            self._build(
+                name,
+                env_id,
+                obs,
+                obs_low,
+                obs_high,
+                act_low,
+                act_high,
+                lower,
+                upper,
+                env_kwargs,
+                description,
+                parameters,
+                predicates,
+                anchor,
+                relations,
+            )
         except _FieldError as err:
             label = f"spec '{name}'" if isinstance(name, str) else "spec"
             raise SpecError(f"{self.source}: {label}: {err}") from None
 
     # -- construction ---------------------------------------------------------------------------
-    def _build(self, name, env_id, obs, obs_low, obs_high, act_low, act_high, lower, upper,
-               env_kwargs, description, parameters, predicates, anchor, relations) -> None:
+    def _build(
+        self,
+        name,
+        env_id,
+        obs,
+        obs_low,
+        obs_high,
+        act_low,
+        act_high,
+        lower,
+        upper,
+        env_kwargs,
+        description,
+        parameters,
+        predicates,
+        anchor,
+        relations,
+    ) -> None:
         import sympy as sp
 
-        for field, value in (("name", name), ("env_id", env_id), ("obs", obs), ("obs_low", obs_low),
-                             ("obs_high", obs_high), ("act_low", act_low), ("act_high", act_high),
-                             ("lower", lower), ("upper", upper)):
+        for field, value in (
+            ("name", name),
+            ("env_id", env_id),
+            ("obs", obs),
+            ("obs_low", obs_low),
+            ("obs_high", obs_high),
+            ("act_low", act_low),
+            ("act_high", act_high),
+            ("lower", lower),
+            ("upper", upper),
+        ):
             if value is None:
                 raise _FieldError(field, "missing (required)")
         if not isinstance(name, str) or not re.match(r"^[a-z0-9][a-z0-9._-]*$", name):
@@ -428,7 +502,9 @@ class Spec:
         self.obs_high = _as_vector("obs_high", obs_high, self.obs_dim)
         if np.any(self.obs_low > self.obs_high):
             i = int(np.argmax(self.obs_low > self.obs_high))
-            raise _FieldError("obs_low", f"domain is empty: obs_low[{i}]={self.obs_low[i]} > obs_high[{i}]={self.obs_high[i]}")
+            raise _FieldError(
+                "obs_low", f"domain is empty: obs_low[{i}]={self.obs_low[i]} > obs_high[{i}]={self.obs_high[i]}"
+            )
         self.act_low = _as_vector("act_low", act_low)
         self.act_dim = self.act_low.size
         self.act_high = _as_vector("act_high", act_high, self.act_dim)
@@ -559,7 +635,9 @@ class Spec:
             try:
                 values = self._np_fn(*centre[:, None])
             except Exception as err:  # noqa: BLE001  (user code: report, never a traceback)
-                raise _FieldError("lower/upper", f"evaluating at the domain centre failed: {type(err).__name__}: {err}") from None
+                raise _FieldError(
+                    "lower/upper", f"evaluating at the domain centre failed: {type(err).__name__}: {err}"
+                ) from None
         for j, v in enumerate(values):
             arr = np.asarray(v)
             if arr.dtype.kind not in "fiub":
@@ -584,8 +662,10 @@ class Spec:
         return self.anchor_exprs is not None
 
     def __repr__(self) -> str:
-        return (f"Spec(name={self.name!r}, env_id={self.env_id!r}, obs={self.obs_names}, "
-                f"lower={self.lower}, upper={self.upper}, anchor={self.anchor_exprs})")
+        return (
+            f"Spec(name={self.name!r}, env_id={self.env_id!r}, obs={self.obs_names}, "
+            f"lower={self.lower}, upper={self.upper}, anchor={self.anchor_exprs})"
+        )
 
     # -- evaluation ----------------------------------------------------------------------------------
     def _as_batch(self, obs: Any) -> tuple[np.ndarray, bool]:
@@ -597,8 +677,10 @@ class Spec:
         if single:
             arr = arr[None, :]
         if arr.ndim != 2 or arr.shape[1] != self.obs_dim:
-            raise SpecError(f"spec '{self.name}': expected obs of shape (batch, {self.obs_dim}) or "
-                            f"({self.obs_dim},), got {np.shape(obs)}")
+            raise SpecError(
+                f"spec '{self.name}': expected obs of shape (batch, {self.obs_dim}) or "
+                f"({self.obs_dim},), got {np.shape(obs)}"
+            )
         if not np.all(np.isfinite(arr)):
             row = int(np.argmax(~np.all(np.isfinite(arr), axis=1)))
             raise SpecError(f"spec '{self.name}': non-finite observation at row {row}: {arr[row].tolist()}")
@@ -611,7 +693,7 @@ class Spec:
         out = np.empty((2 * self.act_dim, n), dtype=np.float64)
         for j, v in enumerate(values):
             out[j] = v
-        return out[: self.act_dim].T, out[self.act_dim:].T
+        return out[: self.act_dim].T, out[self.act_dim :].T
 
     def evaluate_unguarded(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
         """(low, high), each (batch, act_dim), **without** the runtime guard (NaN / empty allowed).
@@ -670,7 +752,8 @@ class Spec:
             raise SpecError(
                 f"spec '{self.name}': bound is not a finite number in action dim {j} at obs "
                 f"{arr[i].tolist()} (a_L={float(low[i, j])}, a_U={float(high[i, j])}): no Piecewise case matches, "
-                f"or sqrt/log/division is out of its domain; run `sdab check {self.name}`")
+                f"or sqrt/log/division is out of its domain; run `sdab check {self.name}`"
+            )
         act_low, act_high = self.act_low[None, :], self.act_high[None, :]
         for bound, limit, outside in ((low, act_low, low < act_low), (high, act_high, high > act_high)):
             far = outside & (np.abs(bound - limit) > _tolerance(limit))
@@ -679,7 +762,8 @@ class Spec:
                 raise SpecError(
                     f"spec '{self.name}': bounds outside the action space in dim {j} at obs {arr[i].tolist()}: "
                     f"[a_L, a_U] = [{float(low[i, j])!r}, {float(high[i, j])!r}] not inside "
-                    f"[{float(self.act_low[j])!r}, {float(self.act_high[j])!r}]; run `sdab check {self.name}`")
+                    f"[{float(self.act_low[j])!r}, {float(self.act_high[j])!r}]; run `sdab check {self.name}`"
+                )
         if (low < act_low).any() or (high > act_high).any():
             low, high = np.maximum(low, act_low), np.minimum(high, act_high)
         inverted = low > high
@@ -690,7 +774,8 @@ class Spec:
                 raise SpecError(
                     f"spec '{self.name}': empty action interval in dim {j} at obs {arr[i].tolist()}: "
                     f"a_L={float(low[i, j])!r} > a_U={float(high[i, j])!r}; refusing to hand an inverted interval to "
-                    f"a rescaler; run `sdab check {self.name}`")
+                    f"a rescaler; run `sdab check {self.name}`"
+                )
             middle = np.clip(high + (low - high) / 2, act_low, act_high)
             low, high = np.where(inverted, middle, low), np.where(inverted, middle, high)
         return low, high
@@ -737,8 +822,10 @@ class Spec:
         single = obs.dim() == 1
         x = obs.unsqueeze(0) if single else obs
         if x.dim() != 2 or x.shape[1] != self.obs_dim:
-            raise SpecError(f"spec '{self.name}': expected obs of shape (batch, {self.obs_dim}) or "
-                            f"({self.obs_dim},), got {tuple(obs.shape)}")
+            raise SpecError(
+                f"spec '{self.name}': expected obs of shape (batch, {self.obs_dim}) or "
+                f"({self.obs_dim},), got {tuple(obs.shape)}"
+            )
         if not bool(torch.isfinite(x).all()):
             raise SpecError(f"spec '{self.name}': non-finite observation")
         x64 = x.to(torch.float64)
@@ -747,21 +834,29 @@ class Spec:
         values = self._torch_fn(*x64.unbind(1))
         cols = [torch.as_tensor(v, dtype=torch.float64, device=x.device).expand(x.shape[0]) for v in values]
         low64 = torch.stack(cols[: self.act_dim], dim=1)
-        high64 = torch.stack(cols[self.act_dim:], dim=1)
+        high64 = torch.stack(cols[self.act_dim :], dim=1)
         low, high = _inward(low64, high64, obs.dtype)
         act_low = torch.as_tensor(self.act_low, dtype=torch.float64, device=x.device)
         act_high = torch.as_tensor(self.act_high, dtype=torch.float64, device=x.device)
         low_back, high_back = low.to(torch.float64), high.to(torch.float64)
-        if not bool((torch.isfinite(low) & torch.isfinite(high)).all()) or bool((low > high).any()) \
-                or bool((low_back < act_low).any()) or bool((high_back > act_high).any()):
-            low_np, high_np = self._guard(x64.detach().cpu().numpy(), low64.detach().cpu().numpy(),
-                                          high64.detach().cpu().numpy())
-            low, high = _inward(torch.as_tensor(low_np, device=x.device), torch.as_tensor(high_np, device=x.device),
-                                obs.dtype)
+        if (
+            not bool((torch.isfinite(low) & torch.isfinite(high)).all())
+            or bool((low > high).any())
+            or bool((low_back < act_low).any())
+            or bool((high_back > act_high).any())
+        ):
+            low_np, high_np = self._guard(
+                x64.detach().cpu().numpy(), low64.detach().cpu().numpy(), high64.detach().cpu().numpy()
+            )
+            low, high = _inward(
+                torch.as_tensor(low_np, device=x.device), torch.as_tensor(high_np, device=x.device), obs.dtype
+            )
             if bool((low > high).any()):
                 i, j = (int(k) for k in torch.nonzero(low > high)[0])
-                raise SpecError(f"spec '{self.name}': no {obs.dtype} number inside the interval [{low_np[i, j]!r}, "
-                                f"{high_np[i, j]!r}] in dim {j}")
+                raise SpecError(
+                    f"spec '{self.name}': no {obs.dtype} number inside the interval [{low_np[i, j]!r}, "
+                    f"{high_np[i, j]!r}] in dim {j}"
+                )
         return (low[0], high[0]) if single else (low, high)
 
 
@@ -836,12 +931,17 @@ def names(include_as_printed: bool = False) -> list[str]:
 
     :param include_as_printed: also list ``<name>-as-printed`` (``bounds/paper_as_printed/*.py``).
     """
-    found = [m.name.replace("_", "-") for m in pkgutil.iter_modules([str(_bounds_dir())])
-             if not m.ispkg and not m.name.startswith("_")]
+    found = [
+        m.name.replace("_", "-")
+        for m in pkgutil.iter_modules([str(_bounds_dir())])
+        if not m.ispkg and not m.name.startswith("_")
+    ]
     if include_as_printed:
-        found += [m.name.replace("_", "-") + _AS_PRINTED_SUFFIX
-                  for m in pkgutil.iter_modules([str(_bounds_dir("paper_as_printed"))])
-                  if not m.ispkg and not m.name.startswith("_")]
+        found += [
+            m.name.replace("_", "-") + _AS_PRINTED_SUFFIX
+            for m in pkgutil.iter_modules([str(_bounds_dir("paper_as_printed"))])
+            if not m.ispkg and not m.name.startswith("_")
+        ]
     return sorted(found)
 
 
@@ -877,8 +977,9 @@ def _load_shipped(name: str) -> Spec:
     if name.endswith(_AS_PRINTED_SUFFIX):
         sub, base = "paper_as_printed", name[: -len(_AS_PRINTED_SUFFIX)]
     if name not in names(include_as_printed=True):
-        raise SpecError(f"unknown spec {name!r}; shipped: {', '.join(names(True))} "
-                        f"(or give a path like my_spec.py:SPEC)")
+        raise SpecError(
+            f"unknown spec {name!r}; shipped: {', '.join(names(True))} (or give a path like my_spec.py:SPEC)"
+        )
     module_name = f"{_BOUNDS_PACKAGE}.{sub + '.' if sub else ''}{base.replace('-', '_')}"
     path = _bounds_dir(sub) / f"{base.replace('-', '_')}.py"
     key = (str(path), "SPEC")

@@ -1,4 +1,5 @@
 """`sdab check`: verdicts of the shipped specs, planted bugs, exact certificates, CLI and JSON."""
+
 from __future__ import annotations
 
 import json
@@ -15,8 +16,9 @@ from sdab_verify.spec import load
 
 def _spec_file(tmp_path, header: str, body: str, name: str = "planted.py") -> str:
     path = tmp_path / name
-    path.write_text("import sympy as sp\nfrom sdab_verify.spec import Spec\n" + textwrap.dedent(header)
-                    + textwrap.dedent(body))
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n" + textwrap.dedent(header) + textwrap.dedent(body)
+    )
     return str(path)
 
 
@@ -42,7 +44,10 @@ def test_corrected_specs_are_proved_for_lin_and_clip(name):
         result = chk.check(name, rescale)
         assert result.exit_code == 0, [(o.name, o.verdict, o.reason) for o in result.obligations]
         assert {o.name.split("[")[0] for o in result.obligations} == {
-            "well-defined", "non-empty", "inside-action-space"}
+            "well-defined",
+            "non-empty",
+            "inside-action-space",
+        }
 
 
 @pytest.mark.parametrize("name", ["pendulum-stabilize", "pendulum-avoid", "lunar-stabilize"])
@@ -71,14 +76,23 @@ def test_as_printed_lunar_interval_is_empty_and_avoid_is_undefined():
     assert not (np.isfinite(lo[0]) and np.isfinite(hi[0]))
 
 
-@pytest.mark.parametrize("name", ["pendulum-stabilize", "pendulum-avoid", "lunar-stabilize",
-                                  "lunar-stabilize-as-printed", "pendulum-avoid-as-printed"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "pendulum-stabilize",
+        "pendulum-avoid",
+        "lunar-stabilize",
+        "lunar-stabilize-as-printed",
+        "pendulum-avoid-as-printed",
+    ],
+)
 def test_prover_alone_reaches_the_same_verdicts_as_with_the_falsifier(name):
     """Cross-check: the sound prover finds the counterexamples itself, and proves the rest."""
     with_falsifier = chk.check(name)
     prover_only = chk.check(name, falsify=False)
-    assert [(o.name, o.verdict) for o in prover_only.obligations] == \
-           [(o.name, o.verdict) for o in with_falsifier.obligations]
+    assert [(o.name, o.verdict) for o in prover_only.obligations] == [
+        (o.name, o.verdict) for o in with_falsifier.obligations
+    ]
     spec = load(name)
     for o in prover_only.obligations:
         if o.verdict == "counterexample":
@@ -97,11 +111,15 @@ COMMON = dict(env_id="Toy-v0", obs=[x, y], obs_low=[0, -1], obs_high=[1, 1], act
 
 @pytest.mark.parametrize("falsify", [True, False])
 def test_planted_branch_whose_upper_drops_below_its_lower(tmp_path, falsify):
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     # the upper bound's branch starts at x > 0.75, the lower one's at x > 0.7: empty on (0.75, 1]
     SPEC = Spec(name="planted-branch", lower=[sp.Piecewise((0.5, x > 0.7), (-1, True))],
                 upper=[sp.Piecewise((0.4, sp.And(x > 0.75, y < 0.1)), (1, True))], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=falsify)
     x, lo, hi = _assert_real_violation(spec, result, "non-empty[0]")
@@ -112,34 +130,50 @@ def test_planted_branch_whose_upper_drops_below_its_lower(tmp_path, falsify):
 
 @pytest.mark.parametrize("falsify", [True, False])
 def test_planted_sqrt_that_can_go_negative(tmp_path, falsify):
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     SPEC = Spec(name="planted-sqrt", lower=[-sp.sqrt(x + y / 4 + sp.Rational(1, 5))],
                 upper=[sp.Min(1, sp.sqrt(x + y / 4 + sp.Rational(1, 5)))], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=falsify)
     x, lo, hi = _assert_real_violation(spec, result, "well-defined[0]")
     assert x[0] + x[1] / 4 + 0.2 < 0 and np.isnan(lo[0])
     if not falsify:
-        assert result.verdict("well-defined[0]").method in ("region witness (LP)", "region witness (exact interval)", "z3 model")
+        assert result.verdict("well-defined[0]").method in (
+            "region witness (LP)",
+            "region witness (exact interval)",
+            "z3 model",
+        )
 
 
 def test_planted_sqrt_guarded_by_max_is_proved(tmp_path):
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     r = sp.sqrt(sp.Max(0, x + y / 4 + sp.Rational(1, 5)))
     SPEC = Spec(name="guarded-sqrt", lower=[-sp.Min(1, r)], upper=[sp.Min(1, r)], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(load(path), "lin")
     assert result.exit_code == 0, [(o.name, o.verdict, o.reason) for o in result.obligations]
 
 
 @pytest.mark.parametrize("falsify", [True, False])
 def test_planted_anchor_outside_a_branch(tmp_path, falsify):
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     SPEC = Spec(name="planted-anchor", anchor=[0],
                 lower=[sp.Piecewise((sp.Rational(1, 5), sp.And(x > 0.9, y < -0.9)), (-1, True))],
                 upper=[sp.Integer(1)], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "pwl", falsify=falsify)
     x, lo, hi = _assert_real_violation(spec, result, "anchor-feasible[0]")
@@ -159,18 +193,26 @@ COMMON = dict(env_id="Toy-v0", obs=[v, dx1, dx2, p1, p2], obs_low=[0, 0, 0, 0, 0
 
 
 def test_highway_like_sqrt_min_piecewise_is_proved_when_clamped(tmp_path):
-    path = _spec_file(tmp_path, HIGHWAY_LIKE, """
+    path = _spec_file(
+        tmp_path,
+        HIGHWAY_LIKE,
+        """
     SPEC = Spec(name="hw-ok", upper=[sp.Min(v_max, cap(dx1, p1, True), cap(dx2, p2, True))], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(load(path), "lin", falsify=False)
     assert result.exit_code == 0, [(o.name, o.verdict, o.reason) for o in result.obligations]
 
 
 @pytest.mark.parametrize("falsify", [True, False])
 def test_highway_like_unclamped_sqrt_is_a_real_counterexample(tmp_path, falsify):
-    path = _spec_file(tmp_path, HIGHWAY_LIKE, """
+    path = _spec_file(
+        tmp_path,
+        HIGHWAY_LIKE,
+        """
     SPEC = Spec(name="hw-bug", upper=[sp.Min(v_max, cap(dx1, p1, True), cap(dx2, p2, False))], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=falsify)
     x, lo, hi = _assert_real_violation(spec, result, "well-defined[0]")
@@ -189,21 +231,29 @@ COMMON = dict(env_id="Toy-v0", obs=[c, s], obs_low=[-1, -1], obs_high=[1, 1], ac
 
 
 def test_violation_only_off_the_circle_is_proved_with_the_relation(tmp_path):
-    path = _spec_file(tmp_path, CIRCLE, """
+    path = _spec_file(
+        tmp_path,
+        CIRCLE,
+        """
     # empty only where c > 0.8 and s > 0.8: in the box, but never on the circle
     SPEC = Spec(name="circle-ok", lower=[sp.Piecewise((1, sp.And(c > 0.8, s > 0.8)), (-1, True))],
                 upper=[sp.Integer(0)], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(load(path), "lin", falsify=False)
     ob = result.verdict("non-empty[0]")
     assert ob.verdict == "proved" and "z3-nra (with the relations)" in ob.method
 
 
 def test_violation_on_the_circle_is_projected_onto_a_real_state(tmp_path):
-    path = _spec_file(tmp_path, CIRCLE, """
+    path = _spec_file(
+        tmp_path,
+        CIRCLE,
+        """
     SPEC = Spec(name="circle-bug", lower=[sp.Piecewise((1, sp.And(c > 0.6, s > 0.6)), (-1, True))],
                 upper=[sp.Integer(0)], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=False)
     x, lo, hi = _assert_real_violation(spec, result, "non-empty[0]")
@@ -214,10 +264,14 @@ def test_violation_on_the_circle_is_projected_onto_a_real_state(tmp_path):
 # exact LP certificates
 # ---------------------------------------------------------------------------------------------
 def test_multivariable_affine_region_is_proved_by_an_exact_dual_certificate(tmp_path):
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     # a_U - a_L = (1 + x - y)/4 >= 0 on the box, touching 0 at (0, 1): the LP optimum is exactly 0
     SPEC = Spec(name="lp-touch", lower=[(x + y) / 4], upper=[(1 + 2 * x) / 4], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(load(path), "lin", falsify=False)
     ob = result.verdict("non-empty[0]")
     assert ob.verdict == "proved" and "lp+exact-dual" in ob.method, ob
@@ -225,12 +279,18 @@ def test_multivariable_affine_region_is_proved_by_an_exact_dual_certificate(tmp_
 
 def test_certificate_checker_rejects_a_wrong_dual_and_accepts_the_right_one():
     # system: -x + t <= 0 (x > 0), x <= 0, box 0 <= x <= 1, -1 <= t <= 1: empty (t <= 0)
-    M = [[Fraction(-1), Fraction(1)], [Fraction(1), Fraction(0)], [Fraction(1), Fraction(0)],
-         [Fraction(-1), Fraction(0)], [Fraction(0), Fraction(1)], [Fraction(0), Fraction(-1)]]
+    M = [
+        [Fraction(-1), Fraction(1)],
+        [Fraction(1), Fraction(0)],
+        [Fraction(1), Fraction(0)],
+        [Fraction(-1), Fraction(0)],
+        [Fraction(0), Fraction(1)],
+        [Fraction(0), Fraction(-1)],
+    ]
     h = [Fraction(0), Fraction(0), Fraction(1), Fraction(0), Fraction(1), Fraction(1)]
     good = [Fraction(1), Fraction(1), 0, 0, 0, 0]
     assert chk_lp._verify(M, h, good, [Fraction(0), Fraction(1)], strict_objective=False)
-    wrong = [Fraction(1), Fraction(1, 2), 0, 0, 0, 0]      # Mᵀy != e_t
+    wrong = [Fraction(1), Fraction(1, 2), 0, 0, 0, 0]  # Mᵀy != e_t
     assert not chk_lp._verify(M, h, wrong, [Fraction(0), Fraction(1)], strict_objective=False)
     negative = [Fraction(1), Fraction(1), 0, 0, Fraction(-1), Fraction(1)]  # y >= 0 violated
     assert not chk_lp._verify(M, h, negative, [Fraction(0), Fraction(1)], strict_objective=False)
@@ -242,9 +302,13 @@ def test_certificate_checker_rejects_a_wrong_dual_and_accepts_the_right_one():
 def test_lp_failure_of_the_certificate_falls_back_to_exact_z3(tmp_path, monkeypatch):
     monkeypatch.setattr(chk_lp, "_check_bound_certificate", lambda *a: False)
     monkeypatch.setattr(chk_lp, "_check_farkas_certificate", lambda *a: False)
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     SPEC = Spec(name="lp-fallback", lower=[(x + y) / 4], upper=[(1 + 2 * x) / 4], **COMMON)
-    """)
+    """,
+    )
     ob = chk.check(load(path), "lin", falsify=False).verdict("non-empty[0]")
     assert ob.verdict == "proved" and "z3-lra" in ob.method and "lp+exact" not in ob.method
 
@@ -301,9 +365,13 @@ def test_json_of_an_undefined_bound_is_strict_json(capsys):
 
 
 def test_anchored_rescaler_without_a_declared_anchor_is_unknown_with_the_reason(tmp_path):
-    path = _spec_file(tmp_path, BOX_2D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_2D,
+        """
     SPEC = Spec(name="no-anchor", lower=[-1], upper=[1], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(load(path), "hyp")
     ob = result.verdict("anchor-feasible[0]")
     assert ob.verdict == "unknown" and "declares no anchor" in ob.reason and result.exit_code == 1

@@ -19,7 +19,9 @@ from sdab_verify.spec import load
 
 def _spec_file(tmp_path, *parts: str, name: str = "adversarial.py") -> str:
     path = tmp_path / name
-    path.write_text("import sympy as sp\nfrom sdab_verify.spec import Spec\n" + "".join(textwrap.dedent(p) for p in parts))
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n" + "".join(textwrap.dedent(p) for p in parts)
+    )
     return str(path)
 
 
@@ -36,11 +38,15 @@ def _verdicts(result) -> dict[str, str]:
 # -- 1. a nested Piecewise with no true case must not hide a region ------------------------------
 @pytest.mark.parametrize("falsify", [False, True])
 def test_nested_piecewise_without_a_true_case_does_not_hide_an_empty_interval(tmp_path, falsify):
-    path = _spec_file(tmp_path, BOX_1D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
     inner = sp.Piecewise((0, x < 0.5))          # no case for x >= 0.5, but only used where |x| < 0.3
     lower = sp.Piecewise((inner, sp.Abs(x) < 0.3), (2, sp.And(x > 0.9, x < 0.9 + 1e-9)), (0, True))
     SPEC = Spec(name="nested-nan", lower=[lower], upper=[sp.Integer(1)], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=falsify, env=False)
     assert result.verdict("well-defined[0]").verdict == "proved"
@@ -53,16 +59,23 @@ def test_nested_piecewise_without_a_true_case_does_not_hide_an_empty_interval(tm
 
 # -- 2. non-integer powers: odd denominators, negative exponents, symbolic exponents -------------
 @pytest.mark.parametrize("falsify", [False, True])
-@pytest.mark.parametrize("upper", [
-    "sp.Min(3, sp.Max(-3, x**sp.Rational(1, 3)))",
-    "sp.Min(3, sp.Max(-3, x**sp.Rational(-1, 3)))",
-    "sp.Min(3, sp.Max(-3, x**sp.Rational(2, 3)))",
-    "(x + 1)**sp.Rational(-1, 5) / (1 + (x + 1)**sp.Rational(-1, 5))",   # undefined only at x = -1
-])
+@pytest.mark.parametrize(
+    "upper",
+    [
+        "sp.Min(3, sp.Max(-3, x**sp.Rational(1, 3)))",
+        "sp.Min(3, sp.Max(-3, x**sp.Rational(-1, 3)))",
+        "sp.Min(3, sp.Max(-3, x**sp.Rational(2, 3)))",
+        "(x + 1)**sp.Rational(-1, 5) / (1 + (x + 1)**sp.Rational(-1, 5))",  # undefined only at x = -1
+    ],
+)
 def test_rational_power_of_a_possibly_negative_or_zero_base_is_not_well_defined(tmp_path, falsify, upper):
-    path = _spec_file(tmp_path, BOX_1D, f"""
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        f"""
     SPEC = Spec(name="odd-root", lower=[-sp.Integer(3)], upper=[{upper}], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=falsify, env=False)
     ob = result.verdict("well-defined[0]")
@@ -73,18 +86,26 @@ def test_rational_power_of_a_possibly_negative_or_zero_base_is_not_well_defined(
 
 def test_power_undefined_only_where_the_float_evaluator_hides_it_is_not_proved(tmp_path):
     # exact: (x+1)**(-1/5) is undefined at x = -1; numpy: inf, clamped to 3 by Min -- a finite float
-    path = _spec_file(tmp_path, BOX_1D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
     SPEC = Spec(name="hidden", lower=[-sp.Integer(3)], upper=[sp.Min(3, (x + 1)**sp.Rational(-1, 5))], **COMMON)
-    """)
+    """,
+    )
     ob = chk.check(load(path), "lin", env=False).verdict("well-defined[0]")
     assert ob.verdict == "unknown" and "not reproduced" in ob.reason, ob
 
 
 def test_rational_power_of_a_positive_base_is_proved(tmp_path):
-    path = _spec_file(tmp_path, BOX_1D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
     SPEC = Spec(name="pos-root", lower=[-(x + 2)**sp.Rational(1, 3)], upper=[(x + 2)**sp.Rational(-1, 3)],
                 **COMMON)
-    """)
+    """,
+    )
     result = chk.check(load(path), "lin", env=False)
     assert result.verdict("well-defined[0]").verdict == "proved", result.obligations
     assert result.verdict("non-empty[0]").verdict in ("proved", "unknown")
@@ -92,11 +113,14 @@ def test_rational_power_of_a_positive_base_is_proved(tmp_path):
 
 @pytest.mark.parametrize("low, expect", [(-1, ("counterexample", "unknown")), (0.5, ("proved", "unknown"))])
 def test_symbolic_exponent_gives_a_verdict_not_a_traceback(tmp_path, capsys, low, expect):
-    path = _spec_file(tmp_path, f"""
+    path = _spec_file(
+        tmp_path,
+        f"""
     x, y = sp.symbols("x y", real=True)
     SPEC = Spec(name="sym-exp", env_id="Toy-v0", obs=[x, y], obs_low=[{low}, 0], obs_high=[1, 1],
                 act_low=[-3], act_high=[3], lower=[-sp.Integer(3)], upper=[sp.Min(3, x**y)])
-    """)
+    """,
+    )
     code = main(["check", path, "--rescale", "lin", "--no-env"])
     out = capsys.readouterr()
     assert code in (0, 1) and "Traceback" not in out.err + out.out
@@ -107,9 +131,13 @@ def test_symbolic_exponent_gives_a_verdict_not_a_traceback(tmp_path, capsys, low
 
 # -- 3. an empty domain is a spec error, not a vacuous proof ---------------------------------------
 def test_relation_that_never_holds_in_the_box_is_an_empty_domain_error(tmp_path, capsys):
-    path = _spec_file(tmp_path, BOX_1D.replace("COMMON = dict(", "COMMON = dict(relations=[x - 5], "), """
+    path = _spec_file(
+        tmp_path,
+        BOX_1D.replace("COMMON = dict(", "COMMON = dict(relations=[x - 5], "),
+        """
     SPEC = Spec(name="empty-domain", lower=[sp.Integer(2)], upper=[sp.Integer(1)], **COMMON)
-    """)
+    """,
+    )
     with pytest.raises(SdabError, match="domain is empty"):
         chk.check(path, "lin", env=False)
     assert main(["check", path, "--no-env"]) == 2
@@ -118,11 +146,14 @@ def test_relation_that_never_holds_in_the_box_is_an_empty_domain_error(tmp_path,
 
 
 def test_relations_with_no_common_state_are_an_empty_domain_error(tmp_path):
-    path = _spec_file(tmp_path, """
+    path = _spec_file(
+        tmp_path,
+        """
     c, s = sp.symbols("c s", real=True)
     SPEC = Spec(name="empty-circle", env_id="Toy-v0", obs=[c, s], obs_low=[0.9, 0.9], obs_high=[1, 1],
                 act_low=[-1], act_high=[1], relations=[c**2 + s**2 - 1], lower=[1], upper=[-1])
-    """)
+    """,
+    )
     with pytest.raises(SdabError, match="domain is empty"):
         chk.check(path, "lin", env=False)
 
@@ -141,9 +172,13 @@ def _circle(n: int = 20000) -> np.ndarray:
 
 
 def test_bound_proved_at_the_action_limit_never_rounds_outside_the_action_space(tmp_path):
-    path = _spec_file(tmp_path, CIRCLE, """
+    path = _spec_file(
+        tmp_path,
+        CIRCLE,
+        """
     SPEC = Spec(name="round-out", lower=[-2 * (c**2 + s**2)], upper=[2 * (c**2 + s**2)], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=False, env=False)
     assert result.verdict("inside-action-space[0]").verdict == "proved"
@@ -163,11 +198,14 @@ def test_bound_proved_at_the_action_limit_never_rounds_outside_the_action_space(
 
 
 def test_touching_bounds_computed_by_different_float_expressions_never_invert(tmp_path):
-    path = _spec_file(tmp_path, """
+    path = _spec_file(
+        tmp_path,
+        """
     x, y, z = sp.symbols("x y z", real=True)
     SPEC = Spec(name="touch", env_id="Toy-v0", obs=[x, y, z], obs_low=[-1, -1, -1], obs_high=[1, 1, 1],
                 act_low=[-3], act_high=[3], lower=[x * y + x * z], upper=[x * (y + z)])
-    """)
+    """,
+    )
     spec = load(path)
     pts = np.random.default_rng(1).uniform(-1, 1, (20000, 3))
     raw_lo, raw_hi = spec.evaluate_unguarded(pts)
@@ -181,10 +219,14 @@ def test_touching_bounds_computed_by_different_float_expressions_never_invert(tm
 
 
 def test_guard_still_refuses_a_real_inversion_and_a_bound_far_outside_the_action_space(tmp_path):
-    path = _spec_file(tmp_path, BOX_1D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
     SPEC = Spec(name="real-bugs", lower=[sp.Piecewise((1, x > 0.5), (-1, True))],
                 upper=[sp.Piecewise((0, x > 0.5), (5, x < -0.5), (1, True))], **COMMON)
-    """)
+    """,
+    )
     spec = load(path)
     with pytest.raises(SpecError, match="empty action interval"):
         spec.bounds(np.array([0.75]))
@@ -197,12 +239,15 @@ def test_guard_still_refuses_a_real_inversion_and_a_bound_far_outside_the_action
 def test_conditions_equal_in_exact_arithmetic_but_not_in_floats_are_reported_and_refused(tmp_path):
     # x + y > 3/10 and x > 3/10 - y are the same set of reals; in floats they disagree next to the
     # threshold, so the compiled bounds select different branches there: [1, 0], inverted by 1
-    path = _spec_file(tmp_path, """
+    path = _spec_file(
+        tmp_path,
+        """
     x, y = sp.symbols("x y", real=True)
     SPEC = Spec(name="branches", env_id="Toy-v0", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-3],
                 act_high=[3], lower=[sp.Piecewise((1, x + y > sp.Rational(3, 10)), (-1, True))],
                 upper=[sp.Piecewise((2, x > sp.Rational(3, 10) - y), (0, True))])
-    """)
+    """,
+    )
     spec = load(path)
     ob = chk.check(spec, "lin", env=False).verdict("non-empty[0]")
     assert ob.verdict == "counterexample" and "floating-point effect" in ob.counterexample["exact"]
@@ -218,18 +263,25 @@ COMMON = dict(obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8], lower=[-1
 """
 
 
-@pytest.mark.parametrize("fields, message", [
-    ('env_id="NoSuchEnv-v0", act_low=[-2], act_high=[2]', "not registered"),
-    ('env_id="Pendulum-v1", act_low=[-3], act_high=[3]', "action box"),
-    ('env_id="Pendulum-v1", act_low=[-2, -2], act_high=[2, 2]', "action dim"),
-])
+@pytest.mark.parametrize(
+    "fields, message",
+    [
+        ('env_id="NoSuchEnv-v0", act_low=[-2], act_high=[2]', "not registered"),
+        ('env_id="Pendulum-v1", act_low=[-3], act_high=[3]', "action box"),
+        ('env_id="Pendulum-v1", act_low=[-2, -2], act_high=[2, 2]', "action dim"),
+    ],
+)
 def test_spec_that_does_not_match_its_environment_is_bad_input(tmp_path, capsys, fields, message):
     body = PENDULUM
     if "-2, -2" in fields:
         body = body.replace("lower=[-1], upper=[1]", "lower=[-1, -1], upper=[1, 1]")
-    path = _spec_file(tmp_path, body, f"""
+    path = _spec_file(
+        tmp_path,
+        body,
+        f"""
     SPEC = Spec(name="env-mismatch", {fields}, **COMMON)
-    """)
+    """,
+    )
     assert main(["check", path, "--rescale", "lin"]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and "--no-env" in err
@@ -238,11 +290,14 @@ def test_spec_that_does_not_match_its_environment_is_bad_input(tmp_path, capsys,
 
 
 def test_observation_dim_mismatch_is_bad_input(tmp_path):
-    path = _spec_file(tmp_path, """
+    path = _spec_file(
+        tmp_path,
+        """
     x, y = sp.symbols("x y", real=True)
     SPEC = Spec(name="obs-mismatch", env_id="Pendulum-v1", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1],
                 act_low=[-2], act_high=[2], lower=[-1], upper=[1])
-    """)
+    """,
+    )
     with pytest.raises(SdabError, match="observation dim"):
         chk.check(path, "lin", env=True)
 
@@ -259,9 +314,13 @@ def test_matching_environment_is_reported_with_the_observation_box_relation(caps
 
 
 def test_declared_box_smaller_than_the_env_observation_space_is_reported(tmp_path):
-    path = _spec_file(tmp_path, PENDULUM.replace("obs_high=[1, 1, 8]", "obs_high=[1, 1, 4]"), """
+    path = _spec_file(
+        tmp_path,
+        PENDULUM.replace("obs_high=[1, 1, 8]", "obs_high=[1, 1, 4]"),
+        """
     SPEC = Spec(name="env-narrow", env_id="Pendulum-v1", act_low=[-2], act_high=[2], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(path, "lin", env=True)
     assert result.exit_code == 0
     assert "not covered" in result.environment["observation_box"]
@@ -269,12 +328,15 @@ def test_declared_box_smaller_than_the_env_observation_space_is_reported(tmp_pat
 
 # -- 6. method labels name the method that decided ------------------------------------------------
 def test_a_cached_solver_proof_keeps_its_method_label(tmp_path):
-    path = _spec_file(tmp_path, """
+    path = _spec_file(
+        tmp_path,
+        """
     x, y = sp.symbols("x y", real=True)
     SPEC = Spec(name="cached-z3", env_id="Toy-v0", obs=[x, y], obs_low=[0, 0], obs_high=[1, 1],
                 act_low=[-3], act_high=[3], anchor=[0],
                 lower=[-sp.sqrt(x * y + 1)], upper=[sp.sqrt(x * y + 1)])
-    """)
+    """,
+    )
     results = {r.rescale: r for r in chk.check_all([path], env=False)}
     for rescale in ("lin", "pwl"):
         ob = results[rescale].verdict("well-defined[0]")
@@ -283,10 +345,14 @@ def test_a_cached_solver_proof_keeps_its_method_label(tmp_path):
 
 
 def test_env_that_cannot_be_made_is_bad_input(tmp_path, capsys):
-    path = _spec_file(tmp_path, PENDULUM, """
+    path = _spec_file(
+        tmp_path,
+        PENDULUM,
+        """
     SPEC = Spec(name="env-kwargs", env_id="Pendulum-v1", env_kwargs={"no_such_option": 1}, act_low=[-2],
                 act_high=[2], **COMMON)
-    """)
+    """,
+    )
     assert main(["check", path, "--rescale", "lin"]) == 2
     err = capsys.readouterr().err
     assert "gymnasium.make" in err and err.count("\n") == 1
@@ -300,9 +366,13 @@ def test_internal_failure_is_unknown_with_a_one_line_reason(tmp_path, monkeypatc
         raise RuntimeError("planted internal failure\nsecond line")
 
     monkeypatch.setattr(goals._GoalSolver, "any_of", boom)
-    path = _spec_file(tmp_path, BOX_1D, """
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
     SPEC = Spec(name="boom", lower=[-x], upper=[x + 2], **COMMON)
-    """)
+    """,
+    )
     result = chk.check(path, "lin", falsify=False, env=False)
     assert all(o.verdict == "unknown" for o in result.obligations)
     assert result.obligations[0].reason == "internal error: RuntimeError: planted internal failure"

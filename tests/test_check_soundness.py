@@ -14,8 +14,9 @@ from sdab_verify.check import fuzz
 from sdab_verify.check.results import CheckResult, ObligationResult
 from sdab_verify.spec import Spec
 
-_FAST = settings(max_examples=200, deadline=None, database=None, derandomize=True,
-                 suppress_health_check=list(HealthCheck))
+_FAST = settings(
+    max_examples=200, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck)
+)
 _SLOW = settings(max_examples=2000, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 
 
@@ -52,8 +53,17 @@ def test_many_planted_violations_are_never_proved(spec):
 # -- the hunter itself must catch a false proof (a planted bug in the checker) -------------------------
 def _planted_spec() -> Spec:
     x, y = sp.symbols("x y", real=True)
-    return Spec(name="hunt", env_id="Fuzz-v0", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-1],
-                act_high=[0.5], lower=[sp.Piecewise((2, x > sp.Rational(1, 3)), (0, True))], upper=[x**sp.Rational(1, 3)])
+    return Spec(
+        name="hunt",
+        env_id="Fuzz-v0",
+        obs=[x, y],
+        obs_low=[-1, -1],
+        obs_high=[1, 1],
+        act_low=[-1],
+        act_high=[0.5],
+        lower=[sp.Piecewise((2, x > sp.Rational(1, 3)), (0, True))],
+        upper=[x ** sp.Rational(1, 3)],
+    )
 
 
 def test_the_hunt_reports_a_checker_that_proves_everything(monkeypatch):
@@ -70,9 +80,9 @@ def test_exact_evaluation_sees_what_floats_hide():
     spec = _planted_spec()
     x, y = spec.symbols
     at = {x: sp.Rational(-1, 8), y: 0}
-    assert fuzz.exact_value(spec.upper[0], at) is None       # (-1/8)**(1/3): not a real number
+    assert fuzz.exact_value(spec.upper[0], at) is None  # (-1/8)**(1/3): not a real number
     assert fuzz.exact_violation(spec, "well-defined", 0, at)
-    just_above = {x: sp.Rational(1, 8) + sp.Rational(1, 10**12), y: 0}   # (1/8)**(1/3) = 1/2 = act_high
+    just_above = {x: sp.Rational(1, 8) + sp.Rational(1, 10**12), y: 0}  # (1/8)**(1/3) = 1/2 = act_high
     assert fuzz.exact_violation(spec, "inside-action-space", 0, just_above)
     assert not fuzz.exact_violation(spec, "inside-action-space", 0, {x: sp.Rational(1, 8), y: 0})
 

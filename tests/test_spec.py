@@ -1,4 +1,5 @@
 """The spec contract: loading, the three compiled evaluators, and the runtime guard."""
+
 from __future__ import annotations
 
 import math
@@ -101,13 +102,13 @@ def test_pendulum_stabilize_values_match_the_paper():
 def test_lunar_mapping_downward_velocity_and_tilt():
     s = spec_mod.load("lunar-stabilize")
     obs = np.zeros(8)
-    obs[3] = -0.5                     # vy = -0.5: falling at v = 0.5 > v_T -> main engine on
+    obs[3] = -0.5  # vy = -0.5: falling at v = 0.5 > v_T -> main engine on
     lo, hi = s.bounds(obs)
     assert lo[0] == pytest.approx(0.01) and hi[0] == 1.0
-    obs[4] = 0.3                      # tilted left, not spinning back -> a_2 >= 0.5 + ε
+    obs[4] = 0.3  # tilted left, not spinning back -> a_2 >= 0.5 + ε
     lo, hi = s.bounds(obs)
     assert lo[1] == pytest.approx(0.51) and hi[1] == 1.0
-    obs[5] = -0.5                     # already spinning back (SpinRight): no forcing
+    obs[5] = -0.5  # already spinning back (SpinRight): no forcing
     assert s.bounds(obs)[0][1] == -1.0
 
 
@@ -116,7 +117,8 @@ def test_load_by_path_with_attribute(tmp_path):
     path.write_text(
         "import sympy as sp\nfrom sdab_verify.spec import Spec\nx = sp.Symbol('x')\n"
         "MINE = Spec(name='toy', env_id='Toy-v0', obs=[x], obs_low=[-1], obs_high=[1],\n"
-        "            act_low=[-1], act_high=[1], lower=[sp.Min(x, 0)], upper=[1])\n")
+        "            act_low=[-1], act_high=[1], lower=[sp.Min(x, 0)], upper=[1])\n"
+    )
     s = spec_mod.load(f"{path}:MINE")
     assert s.name == "toy" and s.source == str(path)
     lo, hi = s.bounds(np.array([[0.5], [-0.25]]))
@@ -140,14 +142,17 @@ def test_runtime_guard_never_returns_an_inverted_or_undefined_interval():
     printed = spec_mod.load("lunar-stabilize-as-printed")
     obs = np.zeros(8)
     obs[4] = 0.3  # TiltLeft: printed a_U,2 'else -1' gives [0.51, -1]
-    for evaluate in (lambda o: printed.bounds(o), lambda o: printed.bounds(o[None]),
-                     lambda o: printed.bounds_torch(torch.tensor(o))):
+    for evaluate in (
+        lambda o: printed.bounds(o),
+        lambda o: printed.bounds(o[None]),
+        lambda o: printed.bounds_torch(torch.tensor(o)),
+    ):
         with pytest.raises(SpecError, match="empty action interval in dim 1"):
             evaluate(obs)
     avoid = spec_mod.load("pendulum-avoid-as-printed")
     with pytest.raises(SpecError, match="not a finite number"):
         avoid.bounds(np.array([-1.0, 0.0, 0.0]))  # no case active: undefined
-    low, high = printed.evaluate_unguarded(obs)   # the verifier's view: the violation itself
+    low, high = printed.evaluate_unguarded(obs)  # the verifier's view: the violation itself
     assert low[0, 1] > high[0, 1]
 
 

@@ -13,11 +13,29 @@ from sdab_verify.errors import SpecError
 from sdab_verify.spec import Spec, load
 
 c, s, x = sp.symbols("c s x", real=True)
-ROUND_OUT = Spec(name="round-out", env_id="Toy-v0", obs=[c, s], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-2],
-                 act_high=[2], lower=[-2 * (c**2 + s**2)], upper=[2 * (c**2 + s**2)],
-                 relations=[c**2 + s**2 - 1])
-WILD = Spec(name="wild", env_id="Toy-v0", obs=[c, s], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-1], act_high=[1],
-            lower=[sp.Piecewise((c * s + c * c, c > s), (-3, True))], upper=[c * (s + c) + s / 10**13])
+ROUND_OUT = Spec(
+    name="round-out",
+    env_id="Toy-v0",
+    obs=[c, s],
+    obs_low=[-1, -1],
+    obs_high=[1, 1],
+    act_low=[-2],
+    act_high=[2],
+    lower=[-2 * (c**2 + s**2)],
+    upper=[2 * (c**2 + s**2)],
+    relations=[c**2 + s**2 - 1],
+)
+WILD = Spec(
+    name="wild",
+    env_id="Toy-v0",
+    obs=[c, s],
+    obs_low=[-1, -1],
+    obs_high=[1, 1],
+    act_low=[-1],
+    act_high=[1],
+    lower=[sp.Piecewise((c * s + c * c, c > s), (-3, True))],
+    upper=[c * (s + c) + s / 10**13],
+)
 
 
 def _hard(spec: Spec, obs: np.ndarray) -> None:

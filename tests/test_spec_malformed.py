@@ -1,4 +1,5 @@
 """Malformed specs: one clear line naming the file and the field, exit code 2, no traceback."""
+
 from __future__ import annotations
 
 import pytest
@@ -8,8 +9,17 @@ from sdab_verify.errors import SpecError
 from sdab_verify.spec import load
 
 HEADER = "import sympy as sp\nfrom sdab_verify.spec import Spec\nx, y = sp.symbols('x y', real=True)\n"
-GOOD = dict(name="'toy'", env_id="'Toy-v0'", obs="[x, y]", obs_low="[0, 0]", obs_high="[1, 1]",
-            act_low="[-1]", act_high="[1]", lower="[sp.Min(x, 0)]", upper="[1]")
+GOOD = dict(
+    name="'toy'",
+    env_id="'Toy-v0'",
+    obs="[x, y]",
+    obs_low="[0, 0]",
+    obs_high="[1, 1]",
+    act_low="[-1]",
+    act_high="[1]",
+    lower="[sp.Min(x, 0)]",
+    upper="[1]",
+)
 
 
 def _spec_source(**overrides: str | None) -> str:
@@ -25,7 +35,11 @@ MALFORMED = [
     ("wrong-act-dims", _spec_source(lower="[x, y]"), "field 'lower': expected 1 expression"),
     ("wrong-obs-dims", _spec_source(obs_low="[0, 0, 0]"), "field 'obs_low': expected 2 entries"),
     ("unknown-name", _spec_source(lower="[sp.Symbol('z') + x]"), "field 'lower[0]': unknown name 'z'"),
-    ("python-code", _spec_source(lower="[lambda s: s[0]]"), "field 'lower[0]': expected a sympy expression, got Python code"),
+    (
+        "python-code",
+        _spec_source(lower="[lambda s: s[0]]"),
+        "field 'lower[0]': expected a sympy expression, got Python code",
+    ),
     ("string-bound", _spec_source(upper="['x + 1']"), "field 'upper[0]': expected a sympy expression, got a string"),
     ("boolean-bound", _spec_source(lower="[x > 0]"), "field 'lower[0]': expected a number-valued expression"),
     ("complex-bound", _spec_source(upper="[sp.I * x]"), "field 'upper[0]'"),
@@ -69,7 +83,8 @@ def test_sdab_check_exits_2_without_traceback(tmp_path, capsys, label, source, e
 
 def test_the_good_baseline_loads():
     """The malformed variants differ from this valid spec in one field each."""
-    import tempfile, os
+    import os
+    import tempfile
 
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "good.py")
