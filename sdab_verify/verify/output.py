@@ -166,12 +166,11 @@ def summary_markdown(result: Any) -> str:
              f"- spec: `{result.spec['name']}` (domain {result.spec['obs_low']} .. {result.spec['obs_high']}, "
              f"relations {result.spec['relations'] or 'none'})",
              f"- mode: {result.mode} (property: {result.property})",
+             *_construction_gap(result),
              f"- shares of the domain volume: proved {s[PROVED]:.4%}, violating {s[COUNTEREXAMPLE]:.4%}, "
              f"unknown {s[UNKNOWN]:.4%} (decided {result.decided_share:.4%}; measure: {result.measure})",
              f"- cells: {result.cells}; {result.elapsed_s:.1f} s of a {result.options['budget_s']:.0f} s budget",
-             f"- Marabou: {result.backend['marabou'] or 'not installed'}"
-             f"{'' if result.backend['marabou_available'] else ' (unavailable: ' + (result.backend['marabou_reason'] or 'off') + ')'}; "
-             f"{result.stats.get('marabou_queries', 0)} leaf queries",
+             f"- Marabou: {_marabou_line(result)}",
              f"- confirmed counterexamples: {result.n_counterexamples}"]
     for c in result.counterexamples[:5]:
         lines.append(f"  - state {np.round(c['state'], 6).tolist()}: action {np.round(c['action'], 6).tolist()} "
@@ -179,9 +178,29 @@ def summary_markdown(result: Any) -> str:
                      f"by {c['violation']:.6g} ({c['side']}, found by {c['found_by']})")
     if result.by_construction:
         bc = result.by_construction
+        checked = ", ".join(f"{o['name']} {o['verdict']}" for o in bc["spec_check"]["obligations"])
         lines += ["", f"By construction ({bc['rescaler']}): {bc['claim']}.", "Proofs: " + "; ".join(bc["proofs"]) + ".",
-                  f"Verified here: {bc['verified_here']}."]
+                  f"Spec check run here: {checked}.", f"Verified here: {bc['verified_here']}."]
     return "\n".join(lines) + "\n"
+
+
+def _construction_gap(result: Any) -> list[str]:
+    """Why a by-construction verdict is not proved although every cell is (the spec check)."""
+    bc = result.by_construction
+    if not bc or bc["spec_check"]["proved"]:
+        return []
+    failed = [f"{o['name']} {o['verdict']}" for o in bc["spec_check"]["obligations"] if o["verdict"] != PROVED]
+    return [f"- the spec check for sigma_{bc['rescaler']} does not pass ({', '.join(failed)}): the rescaler's "
+            f"guarantee does not cover this spec (`sdab check {result.spec['name']} --rescale {bc['rescaler']}`)"]
+
+
+def _marabou_line(result: Any) -> str:
+    backend = result.backend
+    if result.property != "bounds":
+        return "not needed (property: finite)"
+    if not backend["marabou_available"]:
+        return f"unavailable ({backend['marabou_reason'] or 'turned off'}): leaves stay unknown"
+    return f"{backend['marabou']}, {result.stats.get('marabou_queries', 0)} leaf queries"
 
 
 def write_all(result: Any, spec: Spec, out: Path, png: bool = True, rrd: bool = True) -> dict[str, str]:
