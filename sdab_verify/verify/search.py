@@ -241,6 +241,8 @@ class Search:
                     children += parts
                 else:
                     self._finish(node, COUNTEREXAMPLE)
+            elif (peeled := self._split_at_threshold(node)) is not None:  # at any width: bisection never isolates it
+                children += peeled
             elif self._split_dim(node, self.opt.min_width) is not None:
                 children += self._split(node, self.opt.min_width)
             else:
