@@ -37,6 +37,7 @@ Exit code 1 when a constrained agent crashed or left its bounds in the evaluatio
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -61,7 +62,6 @@ from sdab_verify.reproduction.highway_agents import (
     SPREAD_RANGE,
     SUMMARY_FORMAT,
     find_agents,
-    sha256_of,
 )
 from sdab_verify.reproduction.highway_cases import evaluate_agent, load_case, replay_case
 from sdab_verify.reproduction.highway_diagnose import case_digest
@@ -119,7 +119,11 @@ def run_checks(specs: Iterable[str], timeout_s: float, rescale: str = "pwl") -> 
     (verdicts, or the error / time-out) recorded as it is."""
     from sdab_verify import check
 
-    checker = sha256_of(Path(check.__file__))  # which checker gave the verdicts (it is still evolving)
+    # which checker gave the verdicts (it is still evolving): every module of the check package
+    digest = hashlib.sha256()
+    for module in sorted(Path(check.__file__).parent.glob("*.py")):
+        digest.update(module.name.encode() + b"\0" + module.read_bytes())
+    checker = digest.hexdigest()
     results = []
     for spec in specs:
         cmd = [sys.executable, "-m", "sdab_verify.cli", "check", spec, "--rescale", rescale, "--json"]
