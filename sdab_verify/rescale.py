@@ -691,8 +691,10 @@ def _fast_forward(method: str, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0
     and the clamp is one pass or two. Call inside ``np.errstate`` (σ_hyp divides by t = 0).
     """
     w = hi - lo
-    # the limit compared as a Python float: numpy would round 1e150 to float32's inf first
-    if not (_MIN(w, axis=None) > 0 and float(_MAX(w, axis=None)) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)):
+    # the limit compared as a Python float: numpy would round 1e150 to float32's inf first; for σ_hyp
+    # w > 0 follows from low < anchor < high (a float difference has the exact sign)
+    if not ((method == "hyp" or _MIN(w, axis=None) > 0)
+            and float(_MAX(w, axis=None)) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)):
         return None
     if method != "lin":
         if a0 is None:
