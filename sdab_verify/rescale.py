@@ -25,6 +25,13 @@ returns x_0 (lin: the midpoint), the one pre-image that is symmetric in the inte
 
 Parameters and broadcasting: ``x`` has any shape (batch..., act_dim); ``low``, ``high`` and
 ``anchor`` broadcast against it. ``x_low``/``x_high``/``x_anchor`` are scalars.
+
+Speed (docs/performance.md, ``sdab bench rescale``): one env step (up to 4 elements) runs on Python
+floats, a vectorized env's block as one reduction per check around the same core, large arrays in
+cache-sized chunks, CPU tensors without gradient through the numpy code; every fast path hands
+anything it does not cover to the general block code, and is tested equal to it. The module is
+longer than ~600 lines on purpose: the formulas, the core, its backends and every path that calls
+it are one unit that ``sdab prove`` (C1, C2) and tests/test_rescale.py check together.
 """
 from __future__ import annotations
 
