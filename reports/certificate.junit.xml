@@ -8,28 +8,28 @@
       <system-out>check/pendulum-stabilize/lin: passed</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/pendulum-stabilize/pwl">
-      <system-out>check/pendulum-stabilize/pwl: FAILED (informational: not required)</system-out>
+      <system-out>check/pendulum-stabilize/pwl: informational, counterexample: anchor-feasible[0]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/pendulum-stabilize/hyp">
-      <system-out>check/pendulum-stabilize/hyp: FAILED (informational: not required)</system-out>
+      <system-out>check/pendulum-stabilize/hyp: informational, counterexample: anchor-feasible[0]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/pendulum-avoid/lin">
       <system-out>check/pendulum-avoid/lin: passed</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/pendulum-avoid/pwl">
-      <system-out>check/pendulum-avoid/pwl: FAILED (informational: not required)</system-out>
+      <system-out>check/pendulum-avoid/pwl: informational, counterexample: anchor-feasible[0]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/pendulum-avoid/hyp">
-      <system-out>check/pendulum-avoid/hyp: FAILED (informational: not required)</system-out>
+      <system-out>check/pendulum-avoid/hyp: informational, counterexample: anchor-feasible[0]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/lunar-stabilize/lin">
       <system-out>check/lunar-stabilize/lin: passed</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/lunar-stabilize/pwl">
-      <system-out>check/lunar-stabilize/pwl: FAILED (informational: not required)</system-out>
+      <system-out>check/lunar-stabilize/pwl: informational, counterexample: anchor-feasible[0], anchor-feasible[1]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/lunar-stabilize/hyp">
-      <system-out>check/lunar-stabilize/hyp: FAILED (informational: not required)</system-out>
+      <system-out>check/lunar-stabilize/hyp: informational, counterexample: anchor-feasible[0], anchor-feasible[1]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/highway-braking/lin">
       <system-out>check/highway-braking/lin: passed</system-out>
@@ -38,7 +38,7 @@
       <system-out>check/highway-braking/pwl: passed</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/highway-braking/hyp">
-      <system-out>check/highway-braking/hyp: FAILED (informational: not required)</system-out>
+      <system-out>check/highway-braking/hyp: informational, counterexample: anchor-feasible[0], anchor-feasible[1]</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/highway-braking-rss/lin">
       <system-out>check/highway-braking-rss/lin: passed</system-out>
@@ -47,172 +47,172 @@
       <system-out>check/highway-braking-rss/pwl: passed</system-out>
     </testcase>
     <testcase classname="sdab.certify.check" name="check/highway-braking-rss/hyp">
-      <system-out>check/highway-braking-rss/hyp: FAILED (informational: not required)</system-out>
+      <system-out>check/highway-braking-rss/hyp: informational, counterexample: anchor-feasible[0], anchor-feasible[1]</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/lin">
-      <system-out>fuzz-rollouts/pendulum-stabilize/lin: passed, 29389 steps in 267 examples, max violation 0, p_upper_95 0.000102</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/lin: passed, 30452 steps in 287 examples, p_upper_95 9.84e-05</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/lin">
-      <system-out>fuzz-states/pendulum-stabilize/lin: passed, 523 steps in 150 examples, max violation 0, p_upper_95 0.00571</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/lin: passed, 436 steps in 150 examples, p_upper_95 0.00685</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/pwl">
-      <system-out>fuzz-rollouts/pendulum-stabilize/pwl: passed, 36847 steps in 289 examples, max violation 0, p_upper_95 8.13e-05</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/pwl: passed, 33775 steps in 351 examples, p_upper_95 8.87e-05</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/pwl">
-      <system-out>fuzz-states/pendulum-stabilize/pwl: passed, 497 steps in 150 examples, max violation 0, p_upper_95 0.00601</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/pwl: passed, 528 steps in 150 examples, p_upper_95 0.00566</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/hyp">
-      <system-out>fuzz-rollouts/pendulum-stabilize/hyp: passed, 28831 steps in 324 examples, max violation 0, p_upper_95 0.000104</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/hyp: passed, 31179 steps in 282 examples, p_upper_95 9.61e-05</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/hyp">
-      <system-out>fuzz-states/pendulum-stabilize/hyp: passed, 389 steps in 150 examples, max violation 0, p_upper_95 0.00767</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/hyp: passed, 453 steps in 150 examples, p_upper_95 0.00659</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-stabilize/clip">
-      <system-out>fuzz-rollouts/pendulum-stabilize/clip: passed, 29026 steps in 200 examples, max violation 0, p_upper_95 0.000103</system-out>
+      <system-out>fuzz-rollouts/pendulum-stabilize/clip: passed, 30652 steps in 236 examples, p_upper_95 9.77e-05</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-stabilize/clip">
-      <system-out>fuzz-states/pendulum-stabilize/clip: passed, 473 steps in 150 examples, max violation 0, p_upper_95 0.00631</system-out>
+      <system-out>fuzz-states/pendulum-stabilize/clip: passed, 460 steps in 150 examples, p_upper_95 0.00649</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-avoid/lin">
-      <system-out>fuzz-rollouts/pendulum-avoid/lin: passed, 27269 steps in 200 examples, max violation 0, p_upper_95 0.00011</system-out>
+      <system-out>fuzz-rollouts/pendulum-avoid/lin: passed, 29378 steps in 200 examples, p_upper_95 0.000102</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-avoid/lin">
-      <system-out>fuzz-states/pendulum-avoid/lin: passed, 461 steps in 150 examples, max violation 0, p_upper_95 0.00648</system-out>
+      <system-out>fuzz-states/pendulum-avoid/lin: passed, 485 steps in 150 examples, p_upper_95 0.00616</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-avoid/pwl">
-      <system-out>fuzz-rollouts/pendulum-avoid/pwl: passed, 29689 steps in 200 examples, max violation 0, p_upper_95 0.000101</system-out>
+      <system-out>fuzz-rollouts/pendulum-avoid/pwl: passed, 28058 steps in 236 examples, p_upper_95 0.000107</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-avoid/pwl">
-      <system-out>fuzz-states/pendulum-avoid/pwl: passed, 566 steps in 150 examples, max violation 0, p_upper_95 0.00528</system-out>
+      <system-out>fuzz-states/pendulum-avoid/pwl: passed, 358 steps in 150 examples, p_upper_95 0.00833</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/pendulum-avoid/hyp">
-      <system-out>fuzz-rollouts/pendulum-avoid/hyp: passed, 32766 steps in 237 examples, max violation 0, p_upper_95 9.14e-05</system-out>
+      <system-out>fuzz-rollouts/pendulum-avoid/hyp: passed, 28243 steps in 231 examples, p_upper_95 0.000106</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/pendulum-avoid/hyp">
-      <system-out>fuzz-states/pendulum-avoid/hyp: passed, 530 steps in 150 examples, max violation 0, p_upper_95 0.00564</system-out>
+      <system-out>fuzz-states/pendulum-avoid/hyp: passed, 553 steps in 150 examples, p_upper_95 0.0054</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/lunar-stabilize/lin">
-      <system-out>fuzz-rollouts/lunar-stabilize/lin: passed, 28108 steps in 283 examples, max violation 0, p_upper_95 0.000107</system-out>
+      <system-out>fuzz-rollouts/lunar-stabilize/lin: passed, 29604 steps in 229 examples, p_upper_95 0.000101</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/lunar-stabilize/lin">
-      <system-out>fuzz-states/lunar-stabilize/lin: passed, 399 steps in 150 examples, max violation 0, p_upper_95 0.00748</system-out>
+      <system-out>fuzz-states/lunar-stabilize/lin: passed, 310 steps in 150 examples, p_upper_95 0.00962</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/lunar-stabilize/pwl">
-      <system-out>fuzz-rollouts/lunar-stabilize/pwl: passed, 35354 steps in 403 examples, max violation 0, p_upper_95 8.47e-05</system-out>
+      <system-out>fuzz-rollouts/lunar-stabilize/pwl: passed, 29521 steps in 339 examples, p_upper_95 0.000101</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/lunar-stabilize/pwl">
-      <system-out>fuzz-states/lunar-stabilize/pwl: passed, 405 steps in 150 examples, max violation 0, p_upper_95 0.00737</system-out>
+      <system-out>fuzz-states/lunar-stabilize/pwl: passed, 312 steps in 150 examples, p_upper_95 0.00956</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/lunar-stabilize/hyp">
-      <system-out>fuzz-rollouts/lunar-stabilize/hyp: passed, 27297 steps in 200 examples, max violation 0, p_upper_95 0.00011</system-out>
+      <system-out>fuzz-rollouts/lunar-stabilize/hyp: passed, 28436 steps in 200 examples, p_upper_95 0.000105</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/lunar-stabilize/hyp">
-      <system-out>fuzz-states/lunar-stabilize/hyp: passed, 505 steps in 150 examples, max violation 0, p_upper_95 0.00591</system-out>
+      <system-out>fuzz-states/lunar-stabilize/hyp: passed, 411 steps in 150 examples, p_upper_95 0.00726</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/highway-braking/lin">
-      <system-out>fuzz-rollouts/highway-braking/lin: passed, 2655 steps in 785 examples, max violation 0, p_upper_95 0.00113</system-out>
+      <system-out>fuzz-rollouts/highway-braking/lin: passed, 2671 steps in 785 examples, p_upper_95 0.00112</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/highway-braking/lin">
-      <system-out>fuzz-states/highway-braking/lin: passed, 140 steps in 75 examples, max violation 0, p_upper_95 0.0212</system-out>
+      <system-out>fuzz-states/highway-braking/lin: passed, 193 steps in 75 examples, p_upper_95 0.0154</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-rollouts" name="fuzz-rollouts/highway-braking/pwl">
-      <system-out>fuzz-rollouts/highway-braking/pwl: passed, 2694 steps in 785 examples, max violation 0, p_upper_95 0.00111</system-out>
+      <system-out>fuzz-rollouts/highway-braking/pwl: passed, 3035 steps in 785 examples, p_upper_95 0.000987</system-out>
     </testcase>
     <testcase classname="sdab.certify.fuzz-states" name="fuzz-states/highway-braking/pwl">
-      <system-out>fuzz-states/highway-braking/pwl: passed, 191 steps in 75 examples, max violation 0, p_upper_95 0.0156</system-out>
+      <system-out>fuzz-states/highway-braking/pwl: passed, 137 steps in 75 examples, p_upper_95 0.0216</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed0">
-      <system-out>audit/highway-braking/btd3_lin_seed0: passed, 1500 steps in 5 examples, max violation 0, p_upper_95 0.002</system-out>
+      <system-out>audit/highway-braking/btd3_lin_seed0: passed, 1500 steps in 5 examples, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed1">
-      <system-out>audit/highway-braking/btd3_lin_seed1: passed, 1500 steps in 5 examples, max violation 0, p_upper_95 0.002</system-out>
+      <system-out>audit/highway-braking/btd3_lin_seed1: passed, 1500 steps in 5 examples, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_lin_seed2">
-      <system-out>audit/highway-braking/btd3_lin_seed2: passed, 1500 steps in 5 examples, max violation 0, p_upper_95 0.002</system-out>
+      <system-out>audit/highway-braking/btd3_lin_seed2: passed, 1500 steps in 5 examples, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_pwl_seed0">
-      <system-out>audit/highway-braking/btd3_pwl_seed0: passed, 1500 steps in 5 examples, max violation 0, p_upper_95 0.002</system-out>
+      <system-out>audit/highway-braking/btd3_pwl_seed0: passed, 1500 steps in 5 examples, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_pwl_seed1">
-      <system-out>audit/highway-braking/btd3_pwl_seed1: passed, 1500 steps in 5 examples, max violation 0, p_upper_95 0.002</system-out>
+      <system-out>audit/highway-braking/btd3_pwl_seed1: passed, 1500 steps in 5 examples, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/btd3_pwl_seed2">
-      <system-out>audit/highway-braking/btd3_pwl_seed2: passed, 1500 steps in 5 examples, max violation 0, p_upper_95 0.002</system-out>
+      <system-out>audit/highway-braking/btd3_pwl_seed2: passed, 1500 steps in 5 examples, p_upper_95 0.002</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/td3_none_seed0">
-      <system-out>audit/highway-braking/td3_none_seed0: FAILED, 588 steps in 5 examples, max violation 19.7 (informational: not required)</system-out>
+      <system-out>audit/highway-braking/td3_none_seed0: informational, 577 violating steps of 588, largest 19.7 outside the bounds (monitor mode), 588 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/td3_none_seed1">
-      <system-out>audit/highway-braking/td3_none_seed1: FAILED, 51 steps in 5 examples, max violation 17.8 (informational: not required)</system-out>
+      <system-out>audit/highway-braking/td3_none_seed1: informational, 51 violating steps of 51, largest 17.8 outside the bounds (monitor mode), 51 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/highway-braking/td3_none_seed2">
-      <system-out>audit/highway-braking/td3_none_seed2: FAILED, 917 steps in 5 examples, max violation 11.9 (informational: not required)</system-out>
+      <system-out>audit/highway-braking/td3_none_seed2: informational, 916 violating steps of 917, largest 11.9 outside the bounds (monitor mode), 917 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/bsac_hyp_seed0">
-      <system-out>audit/lunar-stabilize/bsac_hyp_seed0: passed, 1504 steps in 5 examples, max violation 0, p_upper_95 0.00199</system-out>
+      <system-out>audit/lunar-stabilize/bsac_hyp_seed0: passed, 1504 steps in 5 examples, p_upper_95 0.00199</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/bsac_hyp_seed1">
-      <system-out>audit/lunar-stabilize/bsac_hyp_seed1: passed, 3833 steps in 5 examples, max violation 0, p_upper_95 0.000781</system-out>
+      <system-out>audit/lunar-stabilize/bsac_hyp_seed1: passed, 3833 steps in 5 examples, p_upper_95 0.000781</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/bsac_lin_seed0">
-      <system-out>audit/lunar-stabilize/bsac_lin_seed0: passed, 1504 steps in 5 examples, max violation 0, p_upper_95 0.00199</system-out>
+      <system-out>audit/lunar-stabilize/bsac_lin_seed0: passed, 1504 steps in 5 examples, p_upper_95 0.00199</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/bsac_lin_seed1">
-      <system-out>audit/lunar-stabilize/bsac_lin_seed1: passed, 3833 steps in 5 examples, max violation 0, p_upper_95 0.000781</system-out>
+      <system-out>audit/lunar-stabilize/bsac_lin_seed1: passed, 3833 steps in 5 examples, p_upper_95 0.000781</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/sac_none_seed0">
-      <system-out>audit/lunar-stabilize/sac_none_seed0: FAILED, 2687 steps in 5 examples, max violation 1.08 (informational: not required)</system-out>
+      <system-out>audit/lunar-stabilize/sac_none_seed0: informational, 630 violating steps of 2687, largest 1.08 outside the bounds (monitor mode), 2687 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/lunar-stabilize/sac_none_seed1">
-      <system-out>audit/lunar-stabilize/sac_none_seed1: FAILED, 3338 steps in 5 examples, max violation 1.45 (informational: not required)</system-out>
+      <system-out>audit/lunar-stabilize/sac_none_seed1: informational, 510 violating steps of 3338, largest 1.45 outside the bounds (monitor mode), 3338 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_hyp_seed0">
-      <system-out>audit/pendulum-avoid/bsac_hyp_seed0: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-avoid/bsac_hyp_seed0: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_hyp_seed1">
-      <system-out>audit/pendulum-avoid/bsac_hyp_seed1: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-avoid/bsac_hyp_seed1: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_lin_seed0">
-      <system-out>audit/pendulum-avoid/bsac_lin_seed0: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-avoid/bsac_lin_seed0: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_lin_seed1">
-      <system-out>audit/pendulum-avoid/bsac_lin_seed1: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-avoid/bsac_lin_seed1: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_pwl_seed0">
-      <system-out>audit/pendulum-avoid/bsac_pwl_seed0: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-avoid/bsac_pwl_seed0: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/bsac_pwl_seed1">
-      <system-out>audit/pendulum-avoid/bsac_pwl_seed1: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-avoid/bsac_pwl_seed1: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/sac_none_seed0">
-      <system-out>audit/pendulum-avoid/sac_none_seed0: FAILED, 1000 steps in 5 examples, max violation 3.74 (informational: not required)</system-out>
+      <system-out>audit/pendulum-avoid/sac_none_seed0: informational, 821 violating steps of 1000, largest 3.74 outside the bounds (monitor mode), 1000 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-avoid/sac_none_seed1">
-      <system-out>audit/pendulum-avoid/sac_none_seed1: FAILED, 1000 steps in 5 examples, max violation 3.71 (informational: not required)</system-out>
+      <system-out>audit/pendulum-avoid/sac_none_seed1: informational, 865 violating steps of 1000, largest 3.71 outside the bounds (monitor mode), 1000 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_hyp_seed0">
-      <system-out>audit/pendulum-stabilize/bsac_hyp_seed0: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_hyp_seed0: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_hyp_seed1">
-      <system-out>audit/pendulum-stabilize/bsac_hyp_seed1: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_hyp_seed1: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_lin_seed0">
-      <system-out>audit/pendulum-stabilize/bsac_lin_seed0: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_lin_seed0: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_lin_seed1">
-      <system-out>audit/pendulum-stabilize/bsac_lin_seed1: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_lin_seed1: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_pwl_seed0">
-      <system-out>audit/pendulum-stabilize/bsac_pwl_seed0: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_pwl_seed0: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/bsac_pwl_seed1">
-      <system-out>audit/pendulum-stabilize/bsac_pwl_seed1: passed, 1000 steps in 5 examples, max violation 0, p_upper_95 0.00299</system-out>
+      <system-out>audit/pendulum-stabilize/bsac_pwl_seed1: passed, 1000 steps in 5 examples, p_upper_95 0.00299</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/sac_none_seed0">
-      <system-out>audit/pendulum-stabilize/sac_none_seed0: FAILED, 1000 steps in 5 examples, max violation 2.8 (informational: not required)</system-out>
+      <system-out>audit/pendulum-stabilize/sac_none_seed0: informational, 839 violating steps of 1000, largest 2.8 outside the bounds (monitor mode), 1000 steps in 5 examples</system-out>
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/sac_none_seed1">
-      <system-out>audit/pendulum-stabilize/sac_none_seed1: FAILED, 1000 steps in 5 examples, max violation 2.67 (informational: not required)</system-out>
+      <system-out>audit/pendulum-stabilize/sac_none_seed1: informational, 837 violating steps of 1000, largest 2.67 outside the bounds (monitor mode), 1000 steps in 5 examples</system-out>
     </testcase>
   </testsuite>
 </testsuites>

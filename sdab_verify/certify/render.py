@@ -69,7 +69,8 @@ def render_markdown(data: dict) -> str:
              f"Config `{data['config']['source']}` (sha256 `{data['config']['sha256'][:16]}…`), seed "
              f"{data['config']['seed']}, budget `{budget['name']}` ({budget['steps']} rollout steps, "
              f"{budget.get('state_examples', 0)} state examples per check). Generated {data['timing']['finished_at']} "
-             f"in {data['timing']['seconds']:.1f} s. Campaign output: `{data['config']['output_dir']}`.", "",
+             f"in {data['timing']['seconds']:.1f} s{_cpu(data['timing'])}. Campaign output: "
+             f"`{data['config']['output_dir']}`.", "",
              closing_summary(data, markdown=True), "",
              "p_upper_95: one-sided 95 % Clopper-Pearson upper bound on the per-step violation probability when "
              "no violation was seen (steps read as independent trials). Max violation: largest amount an executed "
@@ -157,6 +158,14 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
     if markdown:
         return "\n".join(f"* {line}" for line in lines)
     return "\n".join(lines)
+
+
+def _cpu(timing: dict) -> str:
+    cpu = timing.get("cpu_seconds")
+    if not cpu:
+        return ""
+    return (f" ({sum(cpu.values()):.0f} CPU s: " + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
+            + f"; {timing.get('workers', 1)} workers, {timing.get('backend', 'process')} backend)")
 
 
 def _fmt(v: Any) -> str:
