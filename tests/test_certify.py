@@ -550,3 +550,9 @@ def test_audit_mode_is_chosen_by_the_config(tmp_path):
         path.write_text(f'[[audit.agents]]\nglob = "*.zip"\n{bad}\n')
         with pytest.raises(SdabError, match="audit.agents"):
             campaign.configured_agents(C.load_config(path))
+
+
+@pytest.mark.parametrize("argv", [["--address", "auto"], ["--workers", "-1"], ["--agents", "/nonexistent/agents"]])
+def test_bad_cli_options_are_exit_2_one_line(argv, capsys):
+    assert main(["certify", *argv]) == 2
+    assert capsys.readouterr().err.count("\n") == 1

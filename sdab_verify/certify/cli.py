@@ -58,6 +58,8 @@ def run_cli(args: argparse.Namespace) -> int:
                  "certificate": args.certificate, "agents_dir": args.agents, "backend": args.backend,
                  "address": args.address}
     config = load_config(args.config, overrides)
+    if config.address is not None and config.backend != "ray":
+        raise SdabError(f"--address {config.address} needs --backend ray")
     try:
         cert = certify(config, budget=args.budget, quiet=args.json)
     except Interrupted as err:
