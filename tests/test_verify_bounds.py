@@ -176,3 +176,42 @@ def test_marabou_threshold_is_on_the_safe_side(action, side):
     m = pre_threshold(net, 0, action, side)
     real = -2.0 + (np.tanh(m) + 1) * 2.0
     assert (real >= action - 1e-12) if side == "lower" else (real <= action + 1e-12)
+
+
+class _TorchAgent:
+    """A stand-in for LoadedAgent: predict runs the ActorNet exactly as SB3 would (float32 torch)."""
+
+    def __init__(self, net: ActorNet) -> None:
+        self.net = net
+        self.normalization = None
+
+    def predict(self, obs, deterministic=True):
+        return _torch_actions(self.net, np.asarray(obs, dtype=np.float64)), None
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), act=st.sampled_from(["relu", "tanh"]),
+       t=st.floats(-0.9, 0.9), u=st.floats(-1.5, 1.9), k=st.floats(-1, 1))
+def test_end_to_end_proved_cells_survive_dense_sampling(seed, act, t, u, k):
+    """Random networks x random piecewise specs: no sampled violation ever lies in a proved cell."""
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+    from sdab_verify.verify.search import CODES, Options, Search
+
+    x, y, z = sp.symbols("x y z", real=True)
+    spec = Spec(name="random", env_id="Pendulum-v1", obs=[x, y, z], obs_low=[-1, -1, -1], obs_high=[1, 1, 1],
+                act_low=[-2.0], act_high=[2.0], lower=[sp.nsimplify(k) * y - 1],
+                upper=[sp.Piecewise((sp.nsimplify(u), x < sp.nsimplify(t)), (2, True))])
+    net = _random_net(seed, act, 2, 8, 1.0)
+    agent = _TorchAgent(net)
+    search = Search(agent, net, spec, Options(budget_s=1.5, seed=seed), marabou=None)
+    search.run()
+    rng = np.random.default_rng(seed)
+    states = rng.uniform(-1, 1, (20000, 3)).astype(np.float32).astype(np.float64)
+    states[:2000, 0] = np.float32(t)  # on the switching plane
+    actions = agent.predict(states)[0]
+    low, high = spec.evaluate_unguarded(states)
+    violating = np.any((actions < low) | (actions > high), axis=1)
+    proved = search.tree.locate(states) == CODES["proved"]
+    assert not np.any(violating & proved)
