@@ -682,6 +682,14 @@ class _NumpyQuiet(_Numpy):
     def quietly(f: Callable, *args: Any) -> Any:
         return f(*args)
 
+    @staticmethod
+    def where(cond: Any, a: Any, b: Any) -> Any:
+        """np.where; between two scalars of one dtype as a table look-up, which picks the same bits
+        (np.where branches per element: ~8x slower on conditions of random sign, σ_pwl's case)."""
+        if type(a) is type(b) and isinstance(a, np.floating) and type(cond) is np.ndarray and cond.dtype == bool:
+            return np.array([b, a]).take(cond.view(np.uint8))
+        return np.where(cond, a, b)
+
 
 _QUIET = _NumpyQuiet()
 _MIN, _MAX = np.minimum.reduce, np.maximum.reduce
