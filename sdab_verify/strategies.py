@@ -52,6 +52,7 @@ policy classes, the runners) live in :mod:`sdab_verify.fuzz`.
 >>> find(normalized_actions(1, valid_only=True), lambda a: a[0] == 1.0).tolist()
 [1.0]
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -82,17 +83,33 @@ from sdab_verify.fuzz.observations import float_width, observation_strategy
 from sdab_verify.spec import Spec
 
 __all__ = [
-    "observations", "normalized_actions", "policies", "adversarial_policies", "mlp_policies",
-    "truncated_normal_policies", "agent_policies", "environments", "rollouts",
-    "state_cases", "Policy", "EnvCase", "RolloutCase", "StateCase", "policy_from_json", "as_policy",
-    "PARAMETER_RANGES", "POLICY_KINDS",
+    "observations",
+    "normalized_actions",
+    "policies",
+    "adversarial_policies",
+    "mlp_policies",
+    "truncated_normal_policies",
+    "agent_policies",
+    "environments",
+    "rollouts",
+    "state_cases",
+    "Policy",
+    "EnvCase",
+    "RolloutCase",
+    "StateCase",
+    "policy_from_json",
+    "as_policy",
+    "PARAMETER_RANGES",
+    "POLICY_KINDS",
 ]
+
 
 # =============================================================================================
 # Public strategies
 # =============================================================================================
-def observations(spec: str | Spec, *, dtype: Any = np.float64, thresholds: bool = True,
-                 relations: bool = True) -> st.SearchStrategy[np.ndarray]:
+def observations(
+    spec: str | Spec, *, dtype: Any = np.float64, thresholds: bool = True, relations: bool = True
+) -> st.SearchStrategy[np.ndarray]:
     """States in ``spec``'s declared domain (shape ``(obs_dim,)``), weighted toward its edges.
 
     Each coordinate is a float in [obs_low, obs_high], or one of the domain edges, the floats
@@ -110,8 +127,9 @@ def observations(spec: str | Spec, *, dtype: Any = np.float64, thresholds: bool 
     return observation_strategy(_spec(spec), np.dtype(dtype), thresholds, relations)
 
 
-def normalized_actions(spec: int | str | Spec, *, dtype: Any = np.float32,
-                       valid_only: bool = False) -> st.SearchStrategy[np.ndarray]:
+def normalized_actions(
+    spec: int | str | Spec, *, dtype: Any = np.float32, valid_only: bool = False
+) -> st.SearchStrategy[np.ndarray]:
     """One normalized action ã of shape ``(act_dim,)``, adversarial values weighted.
 
     :param spec: a spec (for ``act_dim``), or an int ``act_dim``.
@@ -126,7 +144,9 @@ def normalized_actions(spec: int | str | Spec, *, dtype: Any = np.float32,
     return st.lists(coord, min_size=act_dim, max_size=act_dim).map(lambda v: np.array(v, dtype=dt))
 
 
-def adversarial_policies(spec: str | Spec, *, dtype: Any = np.float32, valid_only: bool = False) -> st.SearchStrategy[Policy]:
+def adversarial_policies(
+    spec: str | Spec, *, dtype: Any = np.float32, valid_only: bool = False
+) -> st.SearchStrategy[Policy]:
     """Adversarial emitters: constant ã, alternating extremes, short cycles, random extremes.
 
     :param spec: a spec (for ``act_dim``).
@@ -139,11 +159,14 @@ def adversarial_policies(spec: str | Spec, *, dtype: Any = np.float32, valid_onl
     constant = one.map(lambda a: Constant({"value": _floats(a), "dtype": name}))
     extremes = st.lists(st.sampled_from([-1.0, 1.0]), min_size=spec.act_dim, max_size=spec.act_dim)
     alternating = st.tuples(extremes, st.integers(1, 8)).map(
-        lambda p: Cycle({"values": [p[0], [-v for v in p[0]]], "period": p[1], "dtype": name}))
+        lambda p: Cycle({"values": [p[0], [-v for v in p[0]]], "period": p[1], "dtype": name})
+    )
     cycle = st.tuples(st.lists(one, min_size=2, max_size=6), st.integers(1, 4)).map(
-        lambda p: Cycle({"values": [_floats(a) for a in p[0]], "period": p[1], "dtype": name}))
+        lambda p: Cycle({"values": [_floats(a) for a in p[0]], "period": p[1], "dtype": name})
+    )
     random_extremes = st.integers(0, 2**32 - 1).map(
-        lambda s: RandomExtremes({"seed": s, "act_dim": spec.act_dim, "dtype": name, "valid_only": valid_only}))
+        lambda s: RandomExtremes({"seed": s, "act_dim": spec.act_dim, "dtype": name, "valid_only": valid_only})
+    )
     return st.one_of(constant, alternating, cycle, random_extremes)
 
 
@@ -156,9 +179,19 @@ def mlp_policies(spec: str | Spec) -> st.SearchStrategy[Policy]:
     """
     spec = _spec(spec)
     return st.builds(
-        lambda seed, widths, scale, activation, head, dtype: MLP({
-            "seed": seed, "widths": widths, "scale": scale, "activation": activation, "head": head, "dtype": dtype,
-            "act_dim": spec.act_dim, "obs_low": _floats(spec.obs_low), "obs_high": _floats(spec.obs_high)}),
+        lambda seed, widths, scale, activation, head, dtype: MLP(
+            {
+                "seed": seed,
+                "widths": widths,
+                "scale": scale,
+                "activation": activation,
+                "head": head,
+                "dtype": dtype,
+                "act_dim": spec.act_dim,
+                "obs_low": _floats(spec.obs_low),
+                "obs_high": _floats(spec.obs_high),
+            }
+        ),
         st.integers(0, 2**32 - 1),
         st.lists(st.integers(1, 64), min_size=0, max_size=3),
         st.sampled_from([1.0, 0.01, 0.1, 3.0, 10.0, 100.0]) | st.floats(0.01, 100.0),
@@ -178,8 +211,13 @@ def truncated_normal_policies(spec: str | Spec) -> st.SearchStrategy[Policy]:
     mu = st.sampled_from([0.0, 1.0, -1.0, 1e3, -1e3, 10.0, -10.0, 0.999]) | st.floats(-1e3, 1e3)
     sigma = st.sampled_from([1.0, 1e-6, 1e3, 1e-3, 0.1, 10.0]) | st.floats(1e-6, 1e3)
     dims = lambda s: st.lists(s, min_size=spec.act_dim, max_size=spec.act_dim)  # noqa: E731
-    return st.builds(lambda m, s, seed, dtype: TruncNormal({"mu": m, "sigma": s, "seed": seed, "dtype": dtype}),
-                     dims(mu), dims(sigma), st.integers(0, 2**32 - 1), st.sampled_from(["float32", "float64"]))
+    return st.builds(
+        lambda m, s, seed, dtype: TruncNormal({"mu": m, "sigma": s, "seed": seed, "dtype": dtype}),
+        dims(mu),
+        dims(sigma),
+        st.integers(0, 2**32 - 1),
+        st.sampled_from(["float32", "float64"]),
+    )
 
 
 def agent_policies(paths: Sequence[str]) -> st.SearchStrategy[Policy]:
@@ -193,8 +231,13 @@ def agent_policies(paths: Sequence[str]) -> st.SearchStrategy[Policy]:
     return st.sampled_from(sorted(str(p) for p in paths)).map(lambda p: AgentPolicy({"path": p}))
 
 
-def policies(spec: str | Spec, kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"),
-             agents: Sequence[str] = (), *, valid_only: bool = False) -> st.SearchStrategy[Policy]:
+def policies(
+    spec: str | Spec,
+    kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"),
+    agents: Sequence[str] = (),
+    *,
+    valid_only: bool = False,
+) -> st.SearchStrategy[Policy]:
     """One of the normalized-action sources named in ``kinds`` (order = shrinking preference).
 
     :param spec: the spec.
@@ -208,14 +251,18 @@ def policies(spec: str | Spec, kinds: Sequence[str] = ("adversarial", "mlp", "tr
         raise SdabError(f"unknown policy kind(s) {unknown or kinds!r}; choose from {', '.join(POLICY_KINDS)}")
     if "agent" in kinds and not agents:
         raise SdabError("policy kind 'agent' needs agent .zip paths (agents=[...])")
-    table = {"adversarial": lambda: adversarial_policies(spec, valid_only=valid_only),
-             "mlp": lambda: mlp_policies(spec), "truncated_normal": lambda: truncated_normal_policies(spec),
-             "agent": lambda: agent_policies(agents)}
+    table = {
+        "adversarial": lambda: adversarial_policies(spec, valid_only=valid_only),
+        "mlp": lambda: mlp_policies(spec),
+        "truncated_normal": lambda: truncated_normal_policies(spec),
+        "agent": lambda: agent_policies(agents),
+    }
     return st.one_of([table[k]() for k in kinds])
 
 
-def environments(spec: str | Spec, *, perturb: bool = True, initial_states: bool = True,
-                 env_id: str | None = None) -> st.SearchStrategy[EnvCase]:
+def environments(
+    spec: str | Spec, *, perturb: bool = True, initial_states: bool = True, env_id: str | None = None
+) -> st.SearchStrategy[EnvCase]:
     """An :class:`EnvCase` for ``spec``'s environment: seed, perturbed parameters, initial state.
 
     Environments without an entry in :data:`PARAMETER_RANGES` get seeds only.
@@ -237,10 +284,20 @@ def environments(spec: str | Spec, *, perturb: bool = True, initial_states: bool
     return st.builds(lambda s, p, x: EnvCase(env_id, s, p, x), seeds, params, state)
 
 
-def rollouts(spec: str | Spec, rescale: str = "lin", *, horizon: int = 200, max_envs: int = 4,
-             kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"), agents: Sequence[str] = (),
-             anchor_fallback: str | None = None, reference_every: int = 0, perturb: bool = True,
-             initial_states: bool = True, policy: Policy | None = None) -> st.SearchStrategy[RolloutCase]:
+def rollouts(
+    spec: str | Spec,
+    rescale: str = "lin",
+    *,
+    horizon: int = 200,
+    max_envs: int = 4,
+    kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"),
+    agents: Sequence[str] = (),
+    anchor_fallback: str | None = None,
+    reference_every: int = 0,
+    perturb: bool = True,
+    initial_states: bool = True,
+    policy: Policy | None = None,
+) -> st.SearchStrategy[RolloutCase]:
     """A :class:`RolloutCase`: 1..``max_envs`` environments, a policy, 1..``horizon`` steps.
 
     :param spec: the spec (a name or path is kept in the case, so it replays in another process).
@@ -262,17 +319,28 @@ def rollouts(spec: str | Spec, rescale: str = "lin", *, horizon: int = 200, max_
         raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(METHODS)}")
     if horizon < 1 or max_envs < 1:
         raise SdabError(f"horizon and max_envs must be >= 1, got {horizon} and {max_envs}")
-    envs = st.lists(environments(spec_obj, perturb=perturb, initial_states=initial_states),
-                    min_size=1, max_size=max_envs)
+    envs = st.lists(
+        environments(spec_obj, perturb=perturb, initial_states=initial_states), min_size=1, max_size=max_envs
+    )
     source = st.just(policy) if policy is not None else policies(spec_obj, kinds, agents)
     keep = spec if isinstance(spec, str) else spec_obj  # an object stays in-process (it may be patched)
-    return st.builds(lambda e, p, h: RolloutCase(keep, rescale, e, p, h, anchor_fallback, reference_every),
-                     envs, source, st.integers(1, horizon))
+    return st.builds(
+        lambda e, p, h: RolloutCase(keep, rescale, e, p, h, anchor_fallback, reference_every),
+        envs,
+        source,
+        st.integers(1, horizon),
+    )
 
 
-def state_cases(spec: str | Spec, rescale: str = "lin", *, anchor_fallback: str | None = None,
-                reference_every: int = 1, max_states: int = 8,
-                obs_dtype: Any = np.float32) -> st.SearchStrategy[StateCase]:
+def state_cases(
+    spec: str | Spec,
+    rescale: str = "lin",
+    *,
+    anchor_fallback: str | None = None,
+    reference_every: int = 1,
+    max_states: int = 8,
+    obs_dtype: Any = np.float32,
+) -> st.SearchStrategy[StateCase]:
     """A :class:`StateCase`: 1..``max_states`` (state, ã) pairs fed straight through the wrapper.
 
     States come from :func:`observations` (in the env's observation dtype), actions from
@@ -289,8 +357,10 @@ def state_cases(spec: str | Spec, rescale: str = "lin", *, anchor_fallback: str 
     action = normalized_actions(spec_obj, dtype=np.float32) | normalized_actions(spec_obj, dtype=np.float64)
     pair = st.tuples(observations(spec_obj, dtype=obs_dtype), action)
     return st.lists(pair, min_size=1, max_size=max_states).map(
-        lambda pairs: StateCase(spec, rescale, [p[0] for p in pairs], [p[1] for p in pairs],
-                                anchor_fallback, reference_every))
+        lambda pairs: StateCase(
+            spec, rescale, [p[0] for p in pairs], [p[1] for p in pairs], anchor_fallback, reference_every
+        )
+    )
 
 
 def _spec(spec: str | Spec) -> Spec:
@@ -301,4 +371,3 @@ def _spec(spec: str | Spec) -> Spec:
 
 def _floats(a: Any) -> list[float]:
     return [float(v) for v in np.asarray(a).reshape(-1)]
-

@@ -1,4 +1,5 @@
 """sdab certify: the property, shrunk counterexamples, negative controls, determinism, atomicity, JUnit."""
+
 import json
 import os
 import signal
@@ -23,20 +24,26 @@ from sdab_verify.traces import read_trace
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _config(tmp_path: Path, fuzz: str, *, steps: int = 1500, state_examples: int = 15, extra: str = "",
-            top: str = "") -> Path:
+def _config(
+    tmp_path: Path, fuzz: str, *, steps: int = 1500, state_examples: int = 15, extra: str = "", top: str = ""
+) -> Path:
     """A small in-process config (no prove/check/audit unless ``extra`` adds them; ``top``: top-level keys)."""
-    text = top + textwrap.dedent(f"""
+    text = (
+        top
+        + textwrap.dedent(f"""
         seed = 0
-        output_dir = "{tmp_path / 'out'}"
-        certificate = "{tmp_path / 'certificate'}"
+        output_dir = "{tmp_path / "out"}"
+        certificate = "{tmp_path / "certificate"}"
         workers = 1
         [budget.default]
         steps = {steps}
         state_examples = {state_examples}
         [prove]
         enabled = false
-    """) + textwrap.dedent(extra) + textwrap.dedent(fuzz)
+    """)
+        + textwrap.dedent(extra)
+        + textwrap.dedent(fuzz)
+    )
     path = tmp_path / "certify.toml"
     path.write_text(text)
     return path
@@ -60,21 +67,35 @@ def test_clopper_pearson_upper_bound():
 
 # -- the runners ---------------------------------------------------------------------------------
 def test_run_rollout_counts_executed_steps_and_refusals():
-    ok = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 1), EnvCase("Pendulum-v1", 2)],
-                     Constant({"value": [1.0], "dtype": "float32"}), 30)
+    ok = RolloutCase(
+        "pendulum-stabilize",
+        "lin",
+        [EnvCase("Pendulum-v1", 1), EnvCase("Pendulum-v1", 2)],
+        Constant({"value": [1.0], "dtype": "float32"}),
+        30,
+    )
     outcome = C.run_rollout(ok, record=True)
     assert not outcome.failed and outcome.steps == 60 and outcome.refusals == 0
     assert outcome.worst_margin <= 0 and len(outcome.records) == 2 and len(outcome.records[0]) == 30
-    nan = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 1)],
-                      Constant({"value": [float("nan")], "dtype": "float32"}), 10)
+    nan = RolloutCase(
+        "pendulum-stabilize",
+        "lin",
+        [EnvCase("Pendulum-v1", 1)],
+        Constant({"value": [float("nan")], "dtype": "float32"}),
+        10,
+    )
     outcome = C.run_rollout(nan)
     assert not outcome.failed and outcome.steps == 0 and outcome.refusals == 10  # refused, nothing executed
 
 
 def test_initial_state_is_set_directly():
-    case = RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 0, {"g": 9.0}, {"theta": 0.25,
-                                                                                           "theta_dot": -1.5})],
-                       Constant({"value": [0.0], "dtype": "float32"}), 1)
+    case = RolloutCase(
+        "pendulum-stabilize",
+        "lin",
+        [EnvCase("Pendulum-v1", 0, {"g": 9.0}, {"theta": 0.25, "theta_dot": -1.5})],
+        Constant({"value": [0.0], "dtype": "float32"}),
+        1,
+    )
     first = C.run_rollout(case, record=True).records[0][0]["obs"]
     np.testing.assert_allclose(first, [np.cos(0.25), np.sin(0.25), -1.5], rtol=1e-6)
 
@@ -130,8 +151,14 @@ def test_passing_campaign_writes_all_three_files_and_is_deterministic_across_pro
 
     # same config and seed, another process: other imports, hash seed and number of workers
     env = {**os.environ, "PYTHONHASHSEED": "7"}
-    done = subprocess.run([sys.executable, "-m", "sdab_verify.cli", "certify", str(path), "--workers", "2"],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "sdab_verify.cli", "certify", str(path), "--workers", "2"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert str(tmp_path / "certificate.json") in done.stdout  # says where its output went
     assert _content(tmp_path / "certificate.json") == content
@@ -221,8 +248,11 @@ def test_negative_control_runtime_evaluator_disagrees_with_the_symbolic_form(tmp
 
 
 def test_example_database_replays_the_failure_first(tmp_path, monkeypatch):
-    monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action",
-                        lambda self, a, low, high: np.full(low.shape, 2.0, self._env_dtype))
+    monkeypatch.setattr(
+        wrappers.BoundedActionWrapper,
+        "executed_action",
+        lambda self, a, low, high: np.full(low.shape, 2.0, self._env_dtype),
+    )
     path = _config(tmp_path, PENDULUM_LIN, state_examples=5)
     first = C.certify(path, quiet=True).check("fuzz-rollouts/pendulum-stabilize/lin")
     assert any((tmp_path / "out" / "hypothesis-db").rglob("*"))
@@ -232,13 +262,19 @@ def test_example_database_replays_the_failure_first(tmp_path, monkeypatch):
 
 
 def test_replay_cli_exit_codes(tmp_path, monkeypatch, capsys):
-    case = {"case": RolloutCase("pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 3)],
-                                Constant({"value": [1.0], "dtype": "float32"}), 2).to_json()}
+    case = {
+        "case": RolloutCase(
+            "pendulum-stabilize", "lin", [EnvCase("Pendulum-v1", 3)], Constant({"value": [1.0], "dtype": "float32"}), 2
+        ).to_json()
+    }
     path = tmp_path / "case.json"
     path.write_text(json.dumps(case))
     assert main(["certify", "--replay", str(path)]) == 0
-    monkeypatch.setattr(wrappers.BoundedActionWrapper, "executed_action",
-                        lambda self, a, low, high: np.full(low.shape, 3.0, self._env_dtype))
+    monkeypatch.setattr(
+        wrappers.BoundedActionWrapper,
+        "executed_action",
+        lambda self, a, low, high: np.full(low.shape, 3.0, self._env_dtype),
+    )
     assert main(["certify", "--replay", str(path)]) == 1
     assert "violation" in capsys.readouterr().out
 
@@ -264,8 +300,13 @@ def test_a_killed_run_leaves_a_certificate_that_reads_as_failing(tmp_path):
     path = _config(tmp_path, PENDULUM_LIN, steps=10**7, state_examples=10**5)
     cert = tmp_path / "certificate.json"
     cert.write_text(json.dumps({"passed": True}))  # a stale passing certificate
-    proc = subprocess.Popen([sys.executable, "-m", "sdab_verify.cli", "certify", str(path)], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sdab_verify.cli", "certify", str(path)],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and b"worker(s)" not in (proc.stderr.readline() or b"worker(s)"):
@@ -283,13 +324,16 @@ def test_a_killed_run_leaves_a_certificate_that_reads_as_failing(tmp_path):
 
 
 # -- configuration errors ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("text, message", [
-    ("bogus = 1\n", "unknown key"),
-    ("seed = [\n", "invalid TOML"),
-    ('[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = ["nope"]\n', "unknown rescaler"),
-    ('[[fuzz]]\nspec = "pendulum-stabilize"\nagents = ["missing.zip"]\npolicies = ["agent"]\n', "not found"),
-    ('[[fuzz]]\nspec = "pendulum-stabilize"\nhorizon = 0\n', "horizon must be"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("bogus = 1\n", "unknown key"),
+        ("seed = [\n", "invalid TOML"),
+        ('[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = ["nope"]\n', "unknown rescaler"),
+        ('[[fuzz]]\nspec = "pendulum-stabilize"\nagents = ["missing.zip"]\npolicies = ["agent"]\n', "not found"),
+        ('[[fuzz]]\nspec = "pendulum-stabilize"\nhorizon = 0\n', "horizon must be"),
+    ],
+)
 def test_bad_config_is_one_line_and_exit_code_2(tmp_path, capsys, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -338,8 +382,18 @@ def test_a_sampled_check_with_no_executed_step_fails_as_no_evidence():
     from sdab_verify.certify.certificate import entry, sampled_entry
     from sdab_verify.certify.render import check_line
 
-    empty = {k: 0 for k in ("examples", "steps", "refusals", "violations", "outside_action_space",
-                            "reference_checks", "reference_disagreements")}
+    empty = {
+        k: 0
+        for k in (
+            "examples",
+            "steps",
+            "refusals",
+            "violations",
+            "outside_action_space",
+            "reference_checks",
+            "reference_disagreements",
+        )
+    }
     e = sampled_entry("fuzz-states/x/lin", "fuzz-states", empty, None, True, seconds=0.0)
     assert not e["passed"] and e["no_evidence"] and e["p_upper_95"] is None
     assert "no evidence" in check_line(e) and "FAILED" in check_line(e)
@@ -352,8 +406,9 @@ def test_a_policy_whose_every_action_is_refused_has_no_evidence(tmp_path):
     def nan_policy(obs):
         return np.full((obs.shape[0], 1), np.nan, np.float32)
 
-    result = C.certify_policy("pendulum-stabilize", nan_policy, steps=200, horizon=20, max_envs=1,
-                              output_dir=tmp_path / "out")
+    result = C.certify_policy(
+        "pendulum-stabilize", nan_policy, steps=200, horizon=20, max_envs=1, output_dir=tmp_path / "out"
+    )
     assert result["steps"] == 0 and result["refusals"] > 0
     assert not result["passed"] and result["reason"].startswith("no evidence")
 
@@ -366,9 +421,17 @@ def test_a_budget_of_nothing_is_exit_2_one_line(budget, capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
-@pytest.mark.parametrize("text", ["[budget.default]\nsteps = 0\n", "[budget.x]\nsteps = 5\nstate_examples = 0\n",
-                                  "[budget.x]\nsteps = 5\naudit_episodes = -1\n", "workers = -1\n",
-                                  "backend = \"slurm\"\n", "[audit]\nepisodes = 0\n"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "[budget.default]\nsteps = 0\n",
+        "[budget.x]\nsteps = 5\nstate_examples = 0\n",
+        "[budget.x]\nsteps = 5\naudit_episodes = -1\n",
+        "workers = -1\n",
+        'backend = "slurm"\n',
+        "[audit]\nepisodes = 0\n",
+    ],
+)
 def test_config_amounts_must_be_positive(tmp_path, text):
     path = tmp_path / "c.toml"
     path.write_text(text)
@@ -410,8 +473,11 @@ def test_out_puts_every_file_there_and_nothing_in_the_working_directory(tmp_path
     monkeypatch.chdir(work)
     assert main(["certify", str(tmp_path / "cfg" / "c.toml"), "--out", str(tmp_path / "result")]) == 0
     assert list(work.iterdir()) == []
-    assert {p.name for p in (tmp_path / "result").iterdir()} >= {"certificate.json", "certificate.md",
-                                                                 "certificate.junit.xml"}
+    assert {p.name for p in (tmp_path / "result").iterdir()} >= {
+        "certificate.json",
+        "certificate.md",
+        "certificate.junit.xml",
+    }
     captured = capsys.readouterr()
     assert str(tmp_path / "result" / "certificate.json") in captured.out
 
@@ -430,7 +496,11 @@ def test_progress_is_one_line_per_stage_in_logs_and_the_end_states_what_was_show
     info = next(line for line in out.splitlines() if "check/pendulum-stabilize/pwl" in line)
     assert "FAILED" not in info and "counterexample: anchor-feasible[0]" in info
     assert "check: 1 of 1 required (spec, rescaler) pairs proved" in out
-    assert "fuzz: 2 checks" in out and "no action outside its bounds" in out and out.rstrip().splitlines()[-1].startswith("PASSED")
+    assert (
+        "fuzz: 2 checks" in out
+        and "no action outside its bounds" in out
+        and out.rstrip().splitlines()[-1].startswith("PASSED")
+    )
 
 
 def test_live_progress_line_has_an_eta_on_a_terminal():
@@ -456,8 +526,17 @@ def test_informational_audits_read_as_findings_not_failures():
     from sdab_verify.certify.certificate import entry
     from sdab_verify.certify.render import check_line, junit
 
-    baseline = entry("audit/pendulum-stabilize/sac_none_seed0", "audit", False, required=False, steps=1000,
-                     examples=5, violations=588, max_violation=2.8, mode="monitor")
+    baseline = entry(
+        "audit/pendulum-stabilize/sac_none_seed0",
+        "audit",
+        False,
+        required=False,
+        steps=1000,
+        examples=5,
+        violations=588,
+        max_violation=2.8,
+        mode="monitor",
+    )
     line = check_line(baseline)
     assert "FAILED" not in line and "informational" in line and "588 violating steps of 1000" in line
     assert "max violation 0" not in line and 'failures="0"' in junit([baseline])
@@ -468,8 +547,13 @@ def test_informational_audits_read_as_findings_not_failures():
 def test_a_signal_stops_the_workers_and_leaves_an_incomplete_certificate(tmp_path, signum):
     psutil = pytest.importorskip("psutil")
     path = _config(tmp_path, PENDULUM_LIN, steps=10**7, state_examples=10**5)
-    proc = subprocess.Popen([sys.executable, "-m", "sdab_verify.cli", "certify", str(path), "--workers", "2"],
-                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sdab_verify.cli", "certify", str(path), "--workers", "2"],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         parent = psutil.Process(proc.pid)
         deadline, workers = time.monotonic() + 120, []
@@ -498,7 +582,9 @@ def test_a_signal_stops_the_workers_and_leaves_an_incomplete_certificate(tmp_pat
 def test_ray_backend_gives_the_same_certificate_as_the_process_backend(tmp_path):
     """A sharded campaign on a local Ray instance (127.0.0.1, 2 CPUs) vs spawned processes, same seeds."""
     pytest.importorskip("ray")
-    fuzz = PENDULUM_LIN + """
+    fuzz = (
+        PENDULUM_LIN
+        + """
     [[fuzz]]
     spec = "lunar-stabilize"
     rescale = ["hyp"]
@@ -506,6 +592,7 @@ def test_ray_backend_gives_the_same_certificate_as_the_process_backend(tmp_path)
     horizon = 30
     max_envs = 2
     """
+    )
     path = _config(tmp_path, fuzz, steps=3000, state_examples=30, extra=CHECK_STAGE, top="shard_steps = 500\n")
     contents = {}
     for backend in ("process", "ray"):

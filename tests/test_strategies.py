@@ -1,4 +1,5 @@
 """sdab_verify.strategies: states at thresholds, adversarial action sources, environments, replayable policies."""
+
 import json
 import math
 
@@ -100,8 +101,10 @@ def test_truncated_normal_samples_stay_in_the_unit_box_for_extreme_parameters(po
 
 def test_random_sources_keep_one_stream_per_env_seed():
     """A sub-env replays alone: its actions do not depend on the other sub-envs of the batch."""
-    for policy in (RandomExtremes({"seed": 5, "act_dim": 2, "dtype": "float32", "valid_only": False}),
-                   TruncNormal({"mu": [0.0, 3.0], "sigma": [1.0, 0.1], "seed": 5, "dtype": "float32"})):
+    for policy in (
+        RandomExtremes({"seed": 5, "act_dim": 2, "dtype": "float32", "valid_only": False}),
+        TruncNormal({"mu": [0.0, 3.0], "sigma": [1.0, 0.1], "seed": 5, "dtype": "float32"}),
+    ):
         policy.reset([10, 11, 12])
         batch = policy(np.zeros((3, 8)), 0)
         policy.reset([12])
@@ -109,8 +112,16 @@ def test_random_sources_keep_one_stream_per_env_seed():
 
 
 def test_mlp_heads_saturate_or_not():
-    base = {"seed": 3, "widths": [8], "scale": 100.0, "activation": "tanh", "dtype": "float64", "act_dim": 1,
-            "obs_low": list(PENDULUM.obs_low), "obs_high": list(PENDULUM.obs_high)}
+    base = {
+        "seed": 3,
+        "widths": [8],
+        "scale": 100.0,
+        "activation": "tanh",
+        "dtype": "float64",
+        "act_dim": 1,
+        "obs_low": list(PENDULUM.obs_low),
+        "obs_high": list(PENDULUM.obs_high),
+    }
     obs = _obs_batch(50)
     outputs = {}
     for head in ("tanh", "clip", "sin", "raw"):

@@ -12,6 +12,7 @@ the campaign. Results never depend on the backend: tasks carry their own seeds.
 * ``ray`` (:class:`RayBackend`): Ray tasks, on an existing cluster (``address="auto"`` or an
   address) or on a local instance with ``workers`` CPUs started (and shut down) here.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -113,7 +114,8 @@ class ProcessBackend:
             import multiprocessing
 
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+                self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
+            )
         return self._pool.submit(fn, task)
 
     def wait(self, handles: Sequence[Any]) -> None:
@@ -188,11 +190,14 @@ class RayBackend:
 
         import sdab_verify
 
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False,
-                                  "ignore_reinit_error": True,
-                                  # workers import this very source tree (an editable install or a checkout)
-                                  "runtime_env": {"env_vars": {
-                                      "PYTHONPATH": str(Path(sdab_verify.__file__).resolve().parents[1])}}}
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": False,
+            "ignore_reinit_error": True,
+            # workers import this very source tree (an editable install or a checkout)
+            "runtime_env": {"env_vars": {"PYTHONPATH": str(Path(sdab_verify.__file__).resolve().parents[1])}},
+        }
         if self.address is None:
             kwargs.update(num_cpus=self.workers, _node_ip_address="127.0.0.1")
         else:

@@ -1,4 +1,5 @@
 """``sdab bench certify``: checked env steps/s of the campaign's harness vs raw env steps/s, same run."""
+
 from __future__ import annotations
 
 import time
@@ -30,9 +31,19 @@ def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0, rounds: int
     rows = []
     for name in ("pendulum-stabilize", "lunar-stabilize"):
         spec = load(name)
-        policy = MLP({"seed": seed, "widths": [16], "scale": 1.0, "activation": "tanh", "head": "tanh",
-                       "dtype": "float32", "act_dim": spec.act_dim, "obs_low": list(spec.obs_low),
-                       "obs_high": list(spec.obs_high)})
+        policy = MLP(
+            {
+                "seed": seed,
+                "widths": [16],
+                "scale": 1.0,
+                "activation": "tanh",
+                "head": "tanh",
+                "dtype": "float32",
+                "act_dim": spec.act_dim,
+                "obs_low": list(spec.obs_low),
+                "obs_high": list(spec.obs_high),
+            }
+        )
         horizon = max(1, steps // n_envs)
         case = RolloutCase(name, "lin", [EnvCase(spec.env_id, seed + i) for i in range(n_envs)], policy, horizon)
         run_rollout(RolloutCase(name, "lin", case.envs, policy, 5))  # build the cached stacks first
@@ -43,16 +54,27 @@ def bench_certify(steps: int = 4000, n_envs: int = 4, seed: int = 0, rounds: int
             checked_rate = max(checked_rate, outcome.steps / (time.perf_counter() - t0))
             raw_steps, raw = _raw_rollout(spec, policy, n_envs, horizon, seed)
             raw_rate = max(raw_rate, raw_steps / raw)
-        rows.append({"env": spec.env_id, "spec": name, "n_envs": n_envs,
-                     "checked_steps_per_s": checked_rate, "raw_steps_per_s": raw_rate,
-                     "ratio": checked_rate / raw_rate, "target_ratio": 0.3,
-                     "checked_steps": outcome.steps, "raw_steps": raw_steps})
-    notes = ("checked = the certify campaign's SyncVectorEnv of raw env -> BoundsMonitor -> BoundedActionWrapper "
-             "(lin) -> refusal guard, policy included; raw = SyncVectorEnv of the bare env with the same policy; "
-             f"one process, the two sides taking turns for {rounds} rounds, best round each (steps per round "
-             "in the last columns). Target (issue 6): ratio >= 0.3. "
-             f"1-minute load average when the benchmark started: {load_average:.1f} (absolute rates scale with it; "
-             "the ratios much less).")
+        rows.append(
+            {
+                "env": spec.env_id,
+                "spec": name,
+                "n_envs": n_envs,
+                "checked_steps_per_s": checked_rate,
+                "raw_steps_per_s": raw_rate,
+                "ratio": checked_rate / raw_rate,
+                "target_ratio": 0.3,
+                "checked_steps": outcome.steps,
+                "raw_steps": raw_steps,
+            }
+        )
+    notes = (
+        "checked = the certify campaign's SyncVectorEnv of raw env -> BoundsMonitor -> BoundedActionWrapper "
+        "(lin) -> refusal guard, policy included; raw = SyncVectorEnv of the bare env with the same policy; "
+        f"one process, the two sides taking turns for {rounds} rounds, best round each (steps per round "
+        "in the last columns). Target (issue 6): ratio >= 0.3. "
+        f"1-minute load average when the benchmark started: {load_average:.1f} (absolute rates scale with it; "
+        "the ratios much less)."
+    )
     return {"rows": rows, "notes": notes}
 
 

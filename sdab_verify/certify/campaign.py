@@ -16,6 +16,7 @@ audit tasks are submitted first, prove runs here meanwhile, fuzz waves follow as
 shards return. Nothing here depends on hash order (the switching points the falsifier and the
 strategies probe are sorted), so no process-wide ``PYTHONHASHSEED`` is set.
 """
+
 from __future__ import annotations
 
 import os
@@ -51,8 +52,22 @@ from sdab_verify.certify.stages import (  # re-exported: the stage API lives in 
 )
 from sdab_verify.errors import SdabError
 
-__all__ = ["certify", "timed_call", "Stage", "STAGES", "Context", "ProveStage", "CheckStage", "FuzzStage",
-           "AuditStage", "shard_seed", "configured_agents", "run_check_task", "run_shard_task", "run_audit_task"]
+__all__ = [
+    "certify",
+    "timed_call",
+    "Stage",
+    "STAGES",
+    "Context",
+    "ProveStage",
+    "CheckStage",
+    "FuzzStage",
+    "AuditStage",
+    "shard_seed",
+    "configured_agents",
+    "run_check_task",
+    "run_shard_task",
+    "run_audit_task",
+]
 
 
 def timed_call(call: dict) -> dict:
@@ -62,12 +77,16 @@ def timed_call(call: dict) -> dict:
     return {"value": value, "cpu": time.process_time() - t0}
 
 
-
 # =============================================================================================
 # The campaign
 # =============================================================================================
-def certify(config: Config | str | os.PathLike | None = None, *, budget: str | int | None = None,
-            quiet: bool = False, write: bool = True) -> Certificate:
+def certify(
+    config: Config | str | os.PathLike | None = None,
+    *,
+    budget: str | int | None = None,
+    quiet: bool = False,
+    write: bool = True,
+) -> Certificate:
     """Run every stage and write the certificate (``.json``, ``.md``, ``.junit.xml``).
 
     :param config: a :class:`~sdab_verify.certify.config.Config`, a TOML path, or None for the
@@ -85,8 +104,10 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
     cfg = config if isinstance(config, Config) else load_config(config)
     chosen = resolve_budget(cfg, budget)
     paths = certificate_paths(cfg.certificate)
-    head = {"config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed},
-            "budget": {"name": chosen.name, "steps": chosen.steps}}
+    head = {
+        "config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed},
+        "budget": {"name": chosen.name, "steps": chosen.steps},
+    }
     started = time.time()
     if write:
         write_incomplete(paths, head, started)
@@ -95,8 +116,10 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
     workers = cfg.workers or os.cpu_count() or 1
     try:
         with stop_on_signals(), make_backend(cfg.backend, workers, cfg.address) as backend:
-            ctx.progress.note(f"{cfg.source}, budget {chosen.name} ({chosen.steps:,} rollout steps), "
-                              f"{backend.workers} worker(s) on the {backend.name} backend; output in {cfg.output_dir}/")
+            ctx.progress.note(
+                f"{cfg.source}, budget {chosen.name} ({chosen.steps:,} rollout steps), "
+                f"{backend.workers} worker(s) on the {backend.name} backend; output in {cfg.output_dir}/"
+            )
             checks = _run_stages(ctx, backend)
     except SdabError as err:
         ctx.progress.close()
@@ -107,18 +130,35 @@ def certify(config: Config | str | os.PathLike | None = None, *, budget: str | i
         ctx.progress.close()
         if write:
             what = f"interrupted by {err.args[0]}" if isinstance(err, Interrupted) else "interrupted"
-            write_incomplete(paths, head, started, f"sdab certify started at {time.strftime('%H:%M:%S')} was "
-                                                   f"{what} before it finished")
+            write_incomplete(
+                paths,
+                head,
+                started,
+                f"sdab certify started at {time.strftime('%H:%M:%S')} was {what} before it finished",
+            )
         raise
     ctx.progress.close()
-    data = build_certificate(checks, source=cfg.source, sha256=cfg.sha256, seed=cfg.seed, output_dir=str(cfg.output_dir),
-                             budget={"name": chosen.name, "steps": chosen.steps, "state_examples": chosen.state_examples,
-                                     "audit_episodes": chosen.audit_episodes or cfg.audit["episodes"],
-                                     "audit_max_steps": chosen.audit_max_steps,
-                                     "audit_per_spec": chosen.audit_per_spec},
-                             spec_refs=[t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks],
-                             agents=[a for t in cfg.fuzz for a in t["agents"]], skipped=ctx.skipped, started=started,
-                             seconds=time.perf_counter() - t0, workers=cfg.workers)
+    data = build_certificate(
+        checks,
+        source=cfg.source,
+        sha256=cfg.sha256,
+        seed=cfg.seed,
+        output_dir=str(cfg.output_dir),
+        budget={
+            "name": chosen.name,
+            "steps": chosen.steps,
+            "state_examples": chosen.state_examples,
+            "audit_episodes": chosen.audit_episodes or cfg.audit["episodes"],
+            "audit_max_steps": chosen.audit_max_steps,
+            "audit_per_spec": chosen.audit_per_spec,
+        },
+        spec_refs=[t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks],
+        agents=[a for t in cfg.fuzz for a in t["agents"]],
+        skipped=ctx.skipped,
+        started=started,
+        seconds=time.perf_counter() - t0,
+        workers=cfg.workers,
+    )
     data["timing"]["backend"] = cfg.backend  # where it ran is not content: the same seeds give the same checks
     # CPU seconds of each stage's tasks (wherever they ran): what the run costs independent of the machine's load
     data["timing"]["cpu_seconds"] = {k: round(v, 1) for k, v in ctx.cpu_seconds.items()}

@@ -13,6 +13,7 @@ it atomically, the JSON last -- an interrupted or killed run never leaves a pass
 >>> round(clopper_pearson_upper(0, 1000), 6)
 0.002991
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -29,9 +30,20 @@ from sdab_verify.fuzz.harness import RolloutOutcome, events_json
 from sdab_verify.spec import Spec
 from sdab_verify.vocab import json_safe, versions
 
-__all__ = ["SCHEMA_VERSION", "Certificate", "clopper_pearson_upper", "entry", "sampled_entry", "build_certificate",
-           "write_certificate", "write_incomplete", "write_error", "write_all", "certificate_paths",
-           "save_counterexample"]
+__all__ = [
+    "SCHEMA_VERSION",
+    "Certificate",
+    "clopper_pearson_upper",
+    "entry",
+    "sampled_entry",
+    "build_certificate",
+    "write_certificate",
+    "write_incomplete",
+    "write_error",
+    "write_all",
+    "certificate_paths",
+    "save_counterexample",
+]
 
 SCHEMA_VERSION = 1
 
@@ -87,8 +99,16 @@ def entry(name: str, kind: str, passed: bool, *, required: bool, seconds: float 
     :param required: whether the certificate's verdict depends on it.
     :param seconds: its duration (moves into ``timing``).
     """
-    base = {"name": name, "kind": kind, "passed": bool(passed), "required": required, "steps": 0, "examples": 0,
-            "max_violation": None, "p_upper_95": None}
+    base = {
+        "name": name,
+        "kind": kind,
+        "passed": bool(passed),
+        "required": required,
+        "steps": 0,
+        "examples": 0,
+        "max_violation": None,
+        "p_upper_95": None,
+    }
     base.update(data)
     if kind_of(base).sampled and not base["steps"]:
         base.update(passed=False, no_evidence=True, reason=NO_EVIDENCE, p_upper_95=None)
@@ -96,25 +116,54 @@ def entry(name: str, kind: str, passed: bool, *, required: bool, seconds: float 
     return base
 
 
-COUNTS = ("examples", "steps", "refusals", "violations", "outside_action_space", "reference_checks",
-          "reference_disagreements")
+COUNTS = (
+    "examples",
+    "steps",
+    "refusals",
+    "violations",
+    "outside_action_space",
+    "reference_checks",
+    "reference_disagreements",
+)
 
 
-def sampled_entry(name: str, kind: str, total: dict, worst: float | None, passed: bool, *, seconds: float,
-                  **data: Any) -> dict:
+def sampled_entry(
+    name: str, kind: str, total: dict, worst: float | None, passed: bool, *, seconds: float, **data: Any
+) -> dict:
     """A check entry for sampled evidence: counts, worst margin, and the CP bound when nothing failed."""
     clean = passed and not total["violations"]
-    return entry(name, kind, passed, required=True, **total,
-                 violation_rate=total["violations"] / total["steps"] if total["steps"] else 0.0,
-                 worst_margin=worst, max_violation=max(worst, 0.0) if worst is not None else None,
-                 p_upper_95=clopper_pearson_upper(0, total["steps"]) if clean else None, counterexample=None,
-                 seconds=seconds, **data)
+    return entry(
+        name,
+        kind,
+        passed,
+        required=True,
+        **total,
+        violation_rate=total["violations"] / total["steps"] if total["steps"] else 0.0,
+        worst_margin=worst,
+        max_violation=max(worst, 0.0) if worst is not None else None,
+        p_upper_95=clopper_pearson_upper(0, total["steps"]) if clean else None,
+        counterexample=None,
+        seconds=seconds,
+        **data,
+    )
 
 
-def build_certificate(checks: list[dict], *, source: str, sha256: str, seed: int, output_dir: str, budget: dict,
-                      spec_refs: Sequence[str] = (), agents: Sequence[str] = (), skipped: Sequence[dict] = (),
-                      started: float | None = None, seconds: float = 0.0, workers: int = 1,
-                      extra: dict | None = None) -> dict:
+def build_certificate(
+    checks: list[dict],
+    *,
+    source: str,
+    sha256: str,
+    seed: int,
+    output_dir: str,
+    budget: dict,
+    spec_refs: Sequence[str] = (),
+    agents: Sequence[str] = (),
+    skipped: Sequence[dict] = (),
+    started: float | None = None,
+    seconds: float = 0.0,
+    workers: int = 1,
+    extra: dict | None = None,
+) -> dict:
     """The certificate dict from check entries (shared by ``sdab certify`` and the pytest plugin).
 
     Everything but ``timing`` is a function of the inputs (deterministic content). Passing needs
@@ -131,19 +180,34 @@ def build_certificate(checks: list[dict], *, source: str, sha256: str, seed: int
     required = [c for c in checks if c["required"]]
     passed = bool(required) and all(c["passed"] for c in required)
     started = time.time() if started is None else started
-    timing = {"started_at": _iso(started), "finished_at": _iso(time.time()), "seconds": round(seconds, 3),
-              "per_check": {c["name"]: round(c.pop("_seconds", 0.0), 3) for c in checks}, "workers": workers}
+    timing = {
+        "started_at": _iso(started),
+        "finished_at": _iso(time.time()),
+        "seconds": round(seconds, 3),
+        "per_check": {c["name"]: round(c.pop("_seconds", 0.0), 3) for c in checks},
+        "workers": workers,
+    }
     return {
-        "schema": SCHEMA_VERSION, "passed": passed, "complete": True, "exit_code": 0 if passed else 1,
+        "schema": SCHEMA_VERSION,
+        "passed": passed,
+        "complete": True,
+        "exit_code": 0 if passed else 1,
         "config": {"source": source, "sha256": sha256, "seed": seed, "output_dir": output_dir},
         "budget": budget,
-        "summary": {"checks": len(checks), "required": len(required),
-                    "failed": [c["name"] for c in required if not c["passed"]],
-                    "informational_failed": [c["name"] for c in checks if not c["required"] and not c["passed"]],
-                    "fuzz_steps": sum(c["steps"] for c in checks if c["kind"].startswith("fuzz")),
-                    "audit_steps": sum(c["steps"] for c in checks if c["kind"] == "audit")},
-        "checks": checks, "skipped": list(skipped), "hashes": _hashes(sha256, spec_refs, agents, checks),
-        "versions": versions(), "timing": timing, **(extra or {}),
+        "summary": {
+            "checks": len(checks),
+            "required": len(required),
+            "failed": [c["name"] for c in required if not c["passed"]],
+            "informational_failed": [c["name"] for c in checks if not c["required"] and not c["passed"]],
+            "fuzz_steps": sum(c["steps"] for c in checks if c["kind"].startswith("fuzz")),
+            "audit_steps": sum(c["steps"] for c in checks if c["kind"] == "audit"),
+        },
+        "checks": checks,
+        "skipped": list(skipped),
+        "hashes": _hashes(sha256, spec_refs, agents, checks),
+        "versions": versions(),
+        "timing": timing,
+        **(extra or {}),
     }
 
 
@@ -182,11 +246,22 @@ def write_incomplete(paths: dict[str, Path], head: dict, started: float, reason:
     from sdab_verify.atomic import write_json_atomic, write_text_atomic
     from sdab_verify.certify.render import junit
 
-    reason = reason or (f"sdab certify started at {_iso(started)} and has not finished; if no run is in progress "
-                        f"it was interrupted")
+    reason = reason or (
+        f"sdab certify started at {_iso(started)} and has not finished; if no run is in progress it was interrupted"
+    )
     reason += " -- this is NOT a passing certificate"
-    marker = {"schema": SCHEMA_VERSION, "passed": False, "complete": False, "incomplete": True, "exit_code": 1,
-              "reason": reason, **head, "checks": [], "hashes": {}, "timing": {"started_at": _iso(started)}}
+    marker = {
+        "schema": SCHEMA_VERSION,
+        "passed": False,
+        "complete": False,
+        "incomplete": True,
+        "exit_code": 1,
+        "reason": reason,
+        **head,
+        "checks": [],
+        "hashes": {},
+        "timing": {"started_at": _iso(started)},
+    }
     write_json_atomic(paths["json"], json_safe(marker))  # first: the JSON is what CI reads
     write_text_atomic(paths["md"], f"# sdab certify: INCOMPLETE -- not a certificate\n\n{reason}.\n")
     write_text_atomic(paths["junit"], junit([], incomplete=reason))
@@ -197,9 +272,17 @@ def write_error(paths: dict[str, Path], head: dict, started: float, error: Excep
     from sdab_verify.atomic import write_json_atomic, write_text_atomic
     from sdab_verify.certify.render import junit
 
-    data = {"schema": SCHEMA_VERSION, "passed": False, "complete": False, "exit_code": exit_code,
-            "error": str(error), **head, "checks": [], "hashes": {},
-            "timing": {"started_at": _iso(started), "finished_at": _iso(time.time())}}
+    data = {
+        "schema": SCHEMA_VERSION,
+        "passed": False,
+        "complete": False,
+        "exit_code": exit_code,
+        "error": str(error),
+        **head,
+        "checks": [],
+        "hashes": {},
+        "timing": {"started_at": _iso(started), "finished_at": _iso(time.time())},
+    }
     write_text_atomic(paths["md"], f"# sdab certify: ERROR -- not a certificate\n\n{error}\n")
     write_text_atomic(paths["junit"], junit([], incomplete=f"error: {error}"))
     write_json_atomic(paths["json"], json_safe(data))
@@ -210,8 +293,20 @@ def _iso(t: float) -> str:
 
 
 #: the code a certificate vouches for: modules and subpackages of sdab_verify (hashed file by file)
-CERTIFYING_CODE = ("rescale", "spec", "wrappers", "check", "prove", "strategies", "fuzz", "certify", "distributions",
-                   "audit", "loading", "verify")
+CERTIFYING_CODE = (
+    "rescale",
+    "spec",
+    "wrappers",
+    "check",
+    "prove",
+    "strategies",
+    "fuzz",
+    "certify",
+    "distributions",
+    "audit",
+    "loading",
+    "verify",
+)
 
 
 def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], checks: list[dict]) -> dict:
@@ -228,20 +323,36 @@ def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], ch
     package = Path(__file__).resolve().parents[1]
     code = {}
     for name in CERTIFYING_CODE:
-        files = [package / f"{name}.py"] if (package / f"{name}.py").is_file() else \
-            sorted((package / name).rglob("*.py")) if (package / name).is_dir() else []
+        files = (
+            [package / f"{name}.py"]
+            if (package / f"{name}.py").is_file()
+            else sorted((package / name).rglob("*.py"))
+            if (package / name).is_dir()
+            else []
+        )
         for f in files:
             code[f"sdab_verify/{f.relative_to(package).as_posix()}"] = hashlib.sha256(f.read_bytes()).hexdigest()
     hashed = {c["agent"]: c.get("agent_sha256") for c in checks if c["kind"] == "audit"}
     for a in agents:
         hashed[a] = hashlib.sha256(Path(a).read_bytes()).hexdigest()
-    return {"config": config_sha, "specs": dict(sorted(specs.items())), "code": dict(sorted(code.items())),
-            "agents": dict(sorted(hashed.items()))}
+    return {
+        "config": config_sha,
+        "specs": dict(sorted(specs.items())),
+        "code": dict(sorted(code.items())),
+        "agents": dict(sorted(hashed.items())),
+    }
 
 
 # -- counterexamples ----------------------------------------------------------------------------------
-def save_counterexample(name: str, failure: dict, out: Path, replay: Callable[[], RolloutOutcome],
-                        spec_ref: str | Spec, rescale: str, **context: Any) -> dict:
+def save_counterexample(
+    name: str,
+    failure: dict,
+    out: Path,
+    replay: Callable[[], RolloutOutcome],
+    spec_ref: str | Spec,
+    rescale: str,
+    **context: Any,
+) -> dict:
     """Write the shrunk case (``counterexamples/<name>.json``) and its Rerun trace (``traces/<name>.rrd``).
 
     :param failure: ``{"case": case JSON, "summary": str, "events": [...], "note": str}``.
@@ -257,17 +368,33 @@ def save_counterexample(name: str, failure: dict, out: Path, replay: Callable[[]
     env_index = events[0].get("env", 0) if events else 0
     records = outcome.records[env_index] if outcome.records and env_index < len(outcome.records) else []
     replayable = failure["case"].get("policy", {}).get("kind") != "callable" and not context.get("env_factory")
-    document = {"schema": SCHEMA_VERSION, "check": name, **json_safe(context), "case": failure["case"],
-                "summary": failure["summary"], "note": failure.get("note", ""), "events": failure["events"],
-                "failing_env": env_index, "states": json_safe([vec(r["obs"]) for r in records]),
-                "failing_state": events[0].get("obs") if events else None, "reproduced": outcome.failed,
-                "replay": f"sdab certify --replay {case_path}" if replayable else
-                "not replayable from the file alone (the policy or environment is your own code)"}
+    document = {
+        "schema": SCHEMA_VERSION,
+        "check": name,
+        **json_safe(context),
+        "case": failure["case"],
+        "summary": failure["summary"],
+        "note": failure.get("note", ""),
+        "events": failure["events"],
+        "failing_env": env_index,
+        "states": json_safe([vec(r["obs"]) for r in records]),
+        "failing_state": events[0].get("obs") if events else None,
+        "reproduced": outcome.failed,
+        "replay": f"sdab certify --replay {case_path}"
+        if replayable
+        else "not replayable from the file alone (the policy or environment is your own code)",
+    }
     write_json_atomic(case_path, json_safe(document))
     _write_trace(trace_path, name, spec_ref, rescale, failure["summary"], events, records)
-    return {"case": str(case_path), "trace": str(trace_path), "summary": failure["summary"],
-            "events": failure["events"][:3], "shrunk": True, "reproduced": outcome.failed,
-            "size": _case_size(failure["case"])}
+    return {
+        "case": str(case_path),
+        "trace": str(trace_path),
+        "summary": failure["summary"],
+        "events": failure["events"][:3],
+        "shrunk": True,
+        "reproduced": outcome.failed,
+        "size": _case_size(failure["case"]),
+    }
 
 
 def _case_size(case: dict) -> dict:
@@ -276,27 +403,46 @@ def _case_size(case: dict) -> dict:
     return {"envs": len(case["envs"]), "horizon": case["horizon"], "policy": case["policy"]["kind"]}
 
 
-def _write_trace(path: Path, name: str, spec_ref: str | Spec, rescale: str, summary: str, events: list[dict],
-                 records: list[dict]) -> Path:
+def _write_trace(
+    path: Path, name: str, spec_ref: str | Spec, rescale: str, summary: str, events: list[dict], records: list[dict]
+) -> Path:
     """The failing sub-env's steps, with the monitor's violations (and symbolic bounds where they disagree)."""
     from sdab_verify.spec import load
     from sdab_verify.traces import TraceWriter
 
     spec = load(spec_ref)
-    meta = {"producer": "sdab certify", "check": name, "spec": spec.name, "spec_hash": spec.content_hash,
-            "rescale": rescale, "summary": summary, "events": events}
+    meta = {
+        "producer": "sdab certify",
+        "check": name,
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "rescale": rescale,
+        "summary": summary,
+        "events": events,
+    }
     with TraceWriter(path, spec.obs_names, spec.act_dim, application_id="sdab_certify", metadata=meta) as writer:
         by_t, logged = {}, set()
         for r in records:
-            writer.log_step(r["episode"], r["step"], r["obs"], r["action"], r["low"], r["high"],
-                            action_norm=r["action_norm"], check=False)
+            writer.log_step(
+                r["episode"],
+                r["step"],
+                r["obs"],
+                r["action"],
+                r["low"],
+                r["high"],
+                action_norm=r["action_norm"],
+                check=False,
+            )
             by_t[r["t"]] = writer.steps_logged - 1
         failing_env = events[0].get("env", 0) if events else 0
         for e in events:
             if e.get("env", 0) != failing_env or e.get("t") not in by_t or e.get("action") is None or e["t"] in logged:
                 continue
-            low, high = (e.get("symbolic_low"), e.get("symbolic_high")) if e["kind"] == "reference-disagreement" \
+            low, high = (
+                (e.get("symbolic_low"), e.get("symbolic_high"))
+                if e["kind"] == "reference-disagreement"
                 else (e.get("low"), e.get("high"))
+            )
             if low is not None and high is not None:
                 logged.add(e["t"])
                 writer.log_violation(e["episode"], e["step"], e["obs"], e["action"], low, high, t=by_t[e["t"]])

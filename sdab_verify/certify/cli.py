@@ -1,4 +1,5 @@
 """``sdab certify [CONFIG] [--budget N|demo] [--out DIR] [--agents DIR] [--backend process|ray] ...``."""
+
 from __future__ import annotations
 
 import argparse
@@ -19,52 +20,91 @@ __all__ = ["add_arguments", "run_cli", "replay_case"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``sdab certify`` options."""
-    parser.add_argument("config", nargs="?", default=None,
-                        help="TOML config (default: the packaged sdab_verify/certify_default.toml)")
-    parser.add_argument("--budget", default=None,
-                        help="'demo', a profile of the config, or executed rollout steps, e.g. 1e6 "
-                             "(default: the 'default' profile)")
-    parser.add_argument("--out", default=None, metavar="DIR",
-                        help=f"where the certificate (DIR/certificate.json, .md, .junit.xml) and the campaign files "
-                             f"go (default: the config's, else ./{DEFAULT_OUT})")
-    parser.add_argument("--agents", default=None, metavar="DIR",
-                        help="trained agents, laid out DIR/<env>/<spec>/*.zip: fuzzed as a policy source and "
-                             "audited (default: none -- the agent source and the audits are skipped)")
-    parser.add_argument("--backend", choices=BACKENDS, default=None,
-                        help="where fuzz shards and audits run: spawned processes, or Ray (default: process)")
-    parser.add_argument("--address", default=None,
-                        help="with --backend ray: 'auto' or a cluster address (default: start a local instance)")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="worker processes / local Ray CPUs (0 = all cores, 1 = in-process; default: the config's)")
+    parser.add_argument(
+        "config", nargs="?", default=None, help="TOML config (default: the packaged sdab_verify/certify_default.toml)"
+    )
+    parser.add_argument(
+        "--budget",
+        default=None,
+        help="'demo', a profile of the config, or executed rollout steps, e.g. 1e6 (default: the 'default' profile)",
+    )
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help=f"where the certificate (DIR/certificate.json, .md, .junit.xml) and the campaign files "
+        f"go (default: the config's, else ./{DEFAULT_OUT})",
+    )
+    parser.add_argument(
+        "--agents",
+        default=None,
+        metavar="DIR",
+        help="trained agents, laid out DIR/<env>/<spec>/*.zip: fuzzed as a policy source and "
+        "audited (default: none -- the agent source and the audits are skipped)",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default=None,
+        help="where fuzz shards and audits run: spawned processes, or Ray (default: process)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: 'auto' or a cluster address (default: start a local instance)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes / local Ray CPUs (0 = all cores, 1 = in-process; default: the config's)",
+    )
     parser.add_argument("--seed", type=int, default=None, help="override the config's seed")
     parser.add_argument("--output-dir", default=None, help="campaign files only (overrides --out for them)")
-    parser.add_argument("--certificate", default=None, metavar="PREFIX",
-                        help="certificate path prefix only (overrides --out for it)")
+    parser.add_argument(
+        "--certificate", default=None, metavar="PREFIX", help="certificate path prefix only (overrides --out for it)"
+    )
     parser.add_argument("--json", action="store_true", help="print the certificate JSON on stdout")
-    parser.add_argument("--replay", default=None, metavar="CASE.json",
-                        help="re-run a saved counterexample; exit 1 if it still fails")
+    parser.add_argument(
+        "--replay", default=None, metavar="CASE.json", help="re-run a saved counterexample; exit 1 if it still fails"
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run the campaign (or a replay); print a summary; return the exit code."""
     if args.replay:
         outcome = replay_case(args.replay)
-        print(dumps({"failed": outcome.failed, "summary": outcome.summary(),
-                     "events": events_json(outcome.events)}, indent=2) if args.json else outcome.summary())
+        print(
+            dumps(
+                {"failed": outcome.failed, "summary": outcome.summary(), "events": events_json(outcome.events)},
+                indent=2,
+            )
+            if args.json
+            else outcome.summary()
+        )
         return 1 if outcome.failed else 0
     if args.workers is not None and args.workers < 0:
         raise SdabError(f"--workers must be >= 0, got {args.workers}")
-    overrides = {"workers": args.workers, "seed": args.seed, "out": args.out, "output_dir": args.output_dir,
-                 "certificate": args.certificate, "agents_dir": args.agents, "backend": args.backend,
-                 "address": args.address}
+    overrides = {
+        "workers": args.workers,
+        "seed": args.seed,
+        "out": args.out,
+        "output_dir": args.output_dir,
+        "certificate": args.certificate,
+        "agents_dir": args.agents,
+        "backend": args.backend,
+        "address": args.address,
+    }
     config = load_config(args.config, overrides)
     if config.address is not None and config.backend != "ray":
         raise SdabError(f"--address {config.address} needs --backend ray")
     try:
         cert = certify(config, budget=args.budget, quiet=args.json)
     except Interrupted as err:
-        print(f"sdab: interrupted by {err.args[0]}: the workers are stopped; {config.certificate}.json says "
-              f"INCOMPLETE", file=sys.stderr)
+        print(
+            f"sdab: interrupted by {err.args[0]}: the workers are stopped; {config.certificate}.json says INCOMPLETE",
+            file=sys.stderr,
+        )
         return 128 + err.signum
     if args.json:
         print(json.dumps(json_safe(cert.data), indent=2, sort_keys=True, allow_nan=False))
@@ -82,9 +122,11 @@ def run_cli(args: argparse.Namespace) -> int:
     verdict = "PASSED" if cert.passed else "FAILED"
     failed = cert.data["summary"]["failed"]
     cpu = sum(cert.data["timing"].get("cpu_seconds", {}).values())
-    print(f"{verdict}: {len(required) - len(failed)} of {len(required)} required checks passed in "
-          f"{cert.data['timing']['seconds']:.0f} s ({cpu:.0f} CPU s); certificate {cert.paths['json']} "
-          f"(+ {cert.paths['md'].name}, {cert.paths['junit'].name}); campaign files in {config.output_dir}/")
+    print(
+        f"{verdict}: {len(required) - len(failed)} of {len(required)} required checks passed in "
+        f"{cert.data['timing']['seconds']:.0f} s ({cpu:.0f} CPU s); certificate {cert.paths['json']} "
+        f"(+ {cert.paths['md'].name}, {cert.paths['junit'].name}); campaign files in {config.output_dir}/"
+    )
     return cert.exit_code
 
 

@@ -14,6 +14,7 @@ Every path a campaign writes is derived from two settings, both explicit and doc
 >>> str(cfg.certificate), str(cfg.output_dir), cfg.agents_dir
 ('/tmp/x/certificate', '/tmp/x', None)
 """
+
 from __future__ import annotations
 
 import glob
@@ -78,12 +79,36 @@ class Config:
     address: str | None = None
 
 
-_TOP_KEYS = {"seed", "out", "output_dir", "certificate", "agents_dir", "workers", "backend", "address", "shard_steps",
-             "budget", "prove", "check", "fuzz", "audit"}
+_TOP_KEYS = {
+    "seed",
+    "out",
+    "output_dir",
+    "certificate",
+    "agents_dir",
+    "workers",
+    "backend",
+    "address",
+    "shard_steps",
+    "budget",
+    "prove",
+    "check",
+    "fuzz",
+    "audit",
+}
 _FUZZ_DEFAULTS: dict[str, Any] = {
-    "rescale": ["lin"], "anchor_fallback": None, "horizon": 200, "max_envs": 4,
-    "policies": ["adversarial", "mlp", "truncated_normal"], "agents": [], "weight": 1.0, "reference_every": 0,
-    "perturb": True, "initial_states": True, "states": True, "state_scale": 1.0, "state_reference_every": 1,
+    "rescale": ["lin"],
+    "anchor_fallback": None,
+    "horizon": 200,
+    "max_envs": 4,
+    "policies": ["adversarial", "mlp", "truncated_normal"],
+    "agents": [],
+    "weight": 1.0,
+    "reference_every": 0,
+    "perturb": True,
+    "initial_states": True,
+    "states": True,
+    "state_scale": 1.0,
+    "state_reference_every": 1,
 }
 _FUZZ_INTERNAL = {"notes"}
 
@@ -149,24 +174,46 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
     if not isinstance(audit["episodes"], int) or audit["episodes"] < 1:
         raise fail(f"audit.episodes must be an int >= 1, got {audit['episodes']!r}")
     out = Path(raw.get("out", DEFAULT_OUT))
-    return Config(source, sha, int(raw.get("seed", 0)), Path(raw.get("output_dir", out)),
-                  Path(raw.get("certificate", out / "certificate")), workers, shard_steps, budgets, prove, checks,
-                  fuzz, audit, raw, agents_dir, backend, raw.get("address"))
+    return Config(
+        source,
+        sha,
+        int(raw.get("seed", 0)),
+        Path(raw.get("output_dir", out)),
+        Path(raw.get("certificate", out / "certificate")),
+        workers,
+        shard_steps,
+        budgets,
+        prove,
+        checks,
+        fuzz,
+        audit,
+        raw,
+        agents_dir,
+        backend,
+        raw.get("address"),
+    )
 
 
 def _budget(name: str, b: Any, fail: Callable[[str], SdabError]) -> Budget:
     """A budget profile; every amount must be positive (a budget of nothing would certify nothing)."""
     if not isinstance(b, dict) or not _positive_int(b.get("steps")):
-        raise fail(f"budget.{name}: needs steps = <int > 0> (and optionally state_examples, audit_episodes, "
-                   f"audit_max_steps)")
+        raise fail(
+            f"budget.{name}: needs steps = <int > 0> (and optionally state_examples, audit_episodes, audit_max_steps)"
+        )
     unknown = sorted(set(b) - {"steps", "state_examples", "audit_episodes", "audit_max_steps", "audit_per_spec"})
     if unknown:
         raise fail(f"budget.{name}: unknown key(s) {', '.join(unknown)}")
     for key in ("state_examples", "audit_episodes", "audit_max_steps", "audit_per_spec"):
         if key in b and not _positive_int(b[key]):
             raise fail(f"budget.{name}.{key} must be an int > 0, got {b[key]!r}")
-    return Budget(name, int(b["steps"]), int(b.get("state_examples", 20)), b.get("audit_episodes"),
-                  b.get("audit_max_steps"), b.get("audit_per_spec"))
+    return Budget(
+        name,
+        int(b["steps"]),
+        int(b.get("state_examples", 20)),
+        b.get("audit_episodes"),
+        b.get("audit_max_steps"),
+        b.get("audit_per_spec"),
+    )
 
 
 def _positive_int(value: Any) -> bool:
@@ -177,9 +224,12 @@ def _check_entry(entry: Any, i: int, fail: Callable[[str], SdabError]) -> dict[s
     from sdab_verify.vocab import RESCALERS
 
     if not isinstance(entry, dict) or not isinstance(entry.get("spec"), str):
-        raise fail(f"check[{i}]: needs spec = \"<name or path>\"")
-    out = {"spec": entry["spec"], "rescale": _str_list(entry.get("rescale", ["lin"])),
-           "informational": _str_list(entry.get("informational", []))}
+        raise fail(f'check[{i}]: needs spec = "<name or path>"')
+    out = {
+        "spec": entry["spec"],
+        "rescale": _str_list(entry.get("rescale", ["lin"])),
+        "informational": _str_list(entry.get("informational", [])),
+    }
     bad = [r for r in out["rescale"] + out["informational"] if r not in RESCALERS]
     if bad:
         raise fail(f"check[{i}]: unknown rescaler(s) {bad}; choose from {', '.join(RESCALERS)}")
@@ -191,7 +241,7 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir
     from sdab_verify.vocab import RESCALERS
 
     if not isinstance(entry, dict) or not isinstance(entry.get("spec"), str):
-        raise fail(f"fuzz[{i}]: needs spec = \"<name or path>\"")
+        raise fail(f'fuzz[{i}]: needs spec = "<name or path>"')
     unknown = sorted(set(entry) - set(_FUZZ_DEFAULTS) - {"spec"} - _FUZZ_INTERNAL)
     if unknown:
         raise fail(f"fuzz[{i}]: unknown key(s) {', '.join(unknown)}; known: spec, {', '.join(_FUZZ_DEFAULTS)}")
@@ -203,14 +253,15 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir
     if "agent" in out["policies"] and not out["agents"] and all(_is_pattern(p) for p in patterns):
         out["policies"] = [p for p in out["policies"] if p != "agent"] or ["adversarial"]
         if not out["notes"]:
-            out["notes"].append(f"no agent matches {', '.join(patterns) or '(none given)'}: "
-                                f"the agent source is not used")
+            out["notes"].append(
+                f"no agent matches {', '.join(patterns) or '(none given)'}: the agent source is not used"
+            )
     if [r for r in out["rescale"] if r not in RESCALERS]:
         raise fail(f"fuzz[{i}]: unknown rescaler in {out['rescale']}; choose from {', '.join(RESCALERS)}")
     if [p for p in out["policies"] if p not in POLICY_KINDS]:
         raise fail(f"fuzz[{i}]: unknown policy kind in {out['policies']}; choose from {', '.join(POLICY_KINDS)}")
     if out["anchor_fallback"] not in (None, "clip"):
-        raise fail(f"fuzz[{i}]: anchor_fallback must be \"clip\" or absent")
+        raise fail(f'fuzz[{i}]: anchor_fallback must be "clip" or absent')
     for key in ("horizon", "max_envs"):
         if not _positive_int(out[key]):
             raise fail(f"fuzz[{i}]: {key} must be an int >= 1")
@@ -271,8 +322,9 @@ def resolve_budget(config: Config, budget: str | int | float | None) -> Budget:
     try:
         value = float(budget)
     except (TypeError, ValueError):
-        raise SdabError(f"--budget: expected a number of steps or one of {', '.join(sorted(config.budgets))}, "
-                        f"got {budget!r}") from None
+        raise SdabError(
+            f"--budget: expected a number of steps or one of {', '.join(sorted(config.budgets))}, got {budget!r}"
+        ) from None
     if not value >= 1:  # also NaN
         raise SdabError(f"--budget must be a number of steps >= 1, got {budget!r}")
     if value > 1e12:
@@ -280,5 +332,6 @@ def resolve_budget(config: Config, budget: str | int | float | None) -> Budget:
     steps = int(value)
     base = config.budgets["default"]
     scaled = round(base.state_examples * steps / base.steps)
-    return Budget("steps", steps, max(1, min(scaled, 20 * base.state_examples)), base.audit_episodes,
-                  base.audit_max_steps)
+    return Budget(
+        "steps", steps, max(1, min(scaled, 20 * base.state_examples)), base.audit_episodes, base.audit_max_steps
+    )

@@ -13,6 +13,7 @@ produces its entries (see :data:`sdab_verify.certify.stages.STAGES`)::
 >>> describe_failure({"kind": "fuzz-states", "steps": 0, "passed": False})
 'no evidence: 0 executed steps'
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable

@@ -5,6 +5,7 @@ under ``output_dir``) until about ``steps`` executed steps or a failure, shrinks
 failure, and returns a check entry in the certificate's format. A run with 0 executed steps
 fails ("no evidence"), e.g. a policy whose every action the wrapper refuses.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,11 +26,22 @@ from sdab_verify.spec import Spec
 __all__ = ["certify_policy"]
 
 
-def certify_policy(spec: str | Spec, policy: Any = None, *, env_factory: Callable[[], gym.Env] | None = None,
-                   rescale: str = "lin", steps: int = 2000, seed: int = 0, horizon: int = 200, max_envs: int = 4,
-                   anchor_fallback: str | None = None, reference_every: int = 0,
-                   kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"),
-                   output_dir: str | os.PathLike = ".sdab", name: str | None = None) -> dict:
+def certify_policy(
+    spec: str | Spec,
+    policy: Any = None,
+    *,
+    env_factory: Callable[[], gym.Env] | None = None,
+    rescale: str = "lin",
+    steps: int = 2000,
+    seed: int = 0,
+    horizon: int = 200,
+    max_envs: int = 4,
+    anchor_fallback: str | None = None,
+    reference_every: int = 0,
+    kinds: Sequence[str] = ("adversarial", "mlp", "truncated_normal"),
+    output_dir: str | os.PathLike = ".sdab",
+    name: str | None = None,
+) -> dict:
     """Fuzz one policy (or, with ``policy=None``, generated ones) in one environment; return its check entry.
 
     The building block of the pytest plugin, usable on its own. Runs hypothesis in-process until
@@ -62,9 +74,18 @@ def certify_policy(spec: str | Spec, policy: Any = None, *, env_factory: Callabl
     name = name or f"fuzz-rollouts/{spec_obj.name}/{rescale}"
     fixed = None if policy is None else sst.as_policy(policy)
     own_env = env_factory is not None
-    strategy = sst.rollouts(spec, rescale, horizon=horizon, max_envs=max_envs, kinds=kinds,
-                            anchor_fallback=anchor_fallback, reference_every=reference_every, perturb=not own_env,
-                            initial_states=not own_env, policy=fixed)
+    strategy = sst.rollouts(
+        spec,
+        rescale,
+        horizon=horizon,
+        max_envs=max_envs,
+        kinds=kinds,
+        anchor_fallback=anchor_fallback,
+        reference_every=reference_every,
+        perturb=not own_env,
+        initial_states=not own_env,
+        policy=fixed,
+    )
 
     def run(case: Any, record: bool = False) -> RolloutOutcome:
         return run_rollout(case, env_factory=env_factory, record=record)
@@ -75,8 +96,15 @@ def certify_policy(spec: str | Spec, policy: Any = None, *, env_factory: Callabl
     try:
         while totals.steps < 0.9 * steps and waves < 4:
             wanted = max(1, math.ceil((steps - totals.steps) / max(per_example, 1.0)))
-            result = search(strategy, run, seed=shard_seed(seed, name, waves), max_examples=wanted,
-                            database=out / "hypothesis-db", key=name, reuse=waves == 0)
+            result = search(
+                strategy,
+                run,
+                seed=shard_seed(seed, name, waves),
+                max_examples=wanted,
+                database=out / "hypothesis-db",
+                key=name,
+                reuse=waves == 0,
+            )
             totals.add(result.totals)
             examples, waves = examples + result.examples, waves + 1
             per_example = totals.steps / examples if examples else per_example
@@ -85,19 +113,32 @@ def certify_policy(spec: str | Spec, policy: Any = None, *, env_factory: Callabl
         failure = None
         if result is not None and result.failed:
             case, outcome = isolate(result.case, result.outcome, run)
-            failure = {"case": case.to_json(), "summary": outcome.summary(), "note": result.note,
-                       "events": events_json(outcome.events)}
+            failure = {
+                "case": case.to_json(),
+                "summary": outcome.summary(),
+                "note": result.note,
+                "events": events_json(outcome.events),
+            }
         total = {k: getattr(totals, k) for k in COUNTS if k != "examples"} | {"examples": examples}
-        result_entry = sampled_entry(name, "fuzz-rollouts", total,
-                               totals.worst_margin if math.isfinite(totals.worst_margin) else None, failure is None,
-                               spec=spec_obj.name, spec_hash=spec_obj.content_hash, rescale=rescale,
-                               anchor_fallback=anchor_fallback, reference_max_deviation=totals.reference_max_deviation,
-                               policy=repr(fixed) if fixed else list(kinds),
-                               env="own factory" if own_env else spec_obj.env_id, seconds=time.perf_counter() - t0)
+        result_entry = sampled_entry(
+            name,
+            "fuzz-rollouts",
+            total,
+            totals.worst_margin if math.isfinite(totals.worst_margin) else None,
+            failure is None,
+            spec=spec_obj.name,
+            spec_hash=spec_obj.content_hash,
+            rescale=rescale,
+            anchor_fallback=anchor_fallback,
+            reference_max_deviation=totals.reference_max_deviation,
+            policy=repr(fixed) if fixed else list(kinds),
+            env="own factory" if own_env else spec_obj.env_id,
+            seconds=time.perf_counter() - t0,
+        )
         if failure is not None:
             result_entry["counterexample"] = save_counterexample(
-                name, failure, out, lambda: run(case, record=True), spec_obj, rescale, seed=seed,
-                env_factory=own_env)
+                name, failure, out, lambda: run(case, record=True), spec_obj, rescale, seed=seed, env_factory=own_env
+            )
         return result_entry
     finally:
         if own_env:

@@ -5,6 +5,7 @@ On a terminal (``stream.isatty()``) one status line is redrawn at most every hal
 Elsewhere (CI logs) each stage writes exactly one line when it finishes, with what it found and
 how long it took. ``quiet`` writes nothing.
 """
+
 from __future__ import annotations
 
 import sys

@@ -7,6 +7,7 @@ never as "FAILED". A required check that failed is the only thing marked as a fa
 ...             "counterexamples": [{"obligation": "anchor-feasible[0]", "verdict": "counterexample"}]})
 'check/x/pwl: informational, counterexample: anchor-feasible[0]'
 """
+
 from __future__ import annotations
 
 import json
@@ -40,8 +41,14 @@ def junit(checks: list[dict], *, skipped: Sequence[dict] = (), incomplete: str |
 
     failures = sum(1 for c in checks if c["required"] and not c["passed"]) + (1 if incomplete else 0)
     tests = len(checks) + len(skipped) + (1 if incomplete else 0)
-    suite = ET.Element("testsuite", name="sdab-certify", tests=str(tests), failures=str(failures), errors="0",
-                       skipped=str(len(skipped)))
+    suite = ET.Element(
+        "testsuite",
+        name="sdab-certify",
+        tests=str(tests),
+        failures=str(failures),
+        errors="0",
+        skipped=str(len(skipped)),
+    )
     if incomplete:
         case = ET.SubElement(suite, "testcase", classname="sdab.certify", name="certificate")
         ET.SubElement(case, "failure", message=incomplete)
@@ -65,24 +72,32 @@ def render_markdown(data: dict) -> str:
     """The human-readable certificate."""
     verdict = "PASSED" if data["passed"] else "FAILED"
     budget = data["budget"]
-    lines = [f"# sdab certify: {verdict}", "",
-             f"Config `{data['config']['source']}` (sha256 `{data['config']['sha256'][:16]}…`), seed "
-             f"{data['config']['seed']}, budget `{budget['name']}` ({budget['steps']} rollout steps, "
-             f"{budget.get('state_examples', 0)} state examples per check). Generated {data['timing']['finished_at']} "
-             f"in {data['timing']['seconds']:.1f} s{_cpu(data['timing'])}. Campaign output: "
-             f"`{data['config']['output_dir']}`.", "",
-             closing_summary(data, markdown=True), "",
-             "p_upper_95: one-sided 95 % Clopper-Pearson upper bound on the per-step violation probability when "
-             "no violation was seen (steps read as independent trials). Max violation: largest amount an executed "
-             "action left its bounds (0 = none). Informational checks are recorded, not required: their findings "
-             "are listed with their kind below.", "",
-             "| check | kind | required | verdict | examples | steps | refusals | max violation | p_upper_95 |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# sdab certify: {verdict}",
+        "",
+        f"Config `{data['config']['source']}` (sha256 `{data['config']['sha256'][:16]}…`), seed "
+        f"{data['config']['seed']}, budget `{budget['name']}` ({budget['steps']} rollout steps, "
+        f"{budget.get('state_examples', 0)} state examples per check). Generated {data['timing']['finished_at']} "
+        f"in {data['timing']['seconds']:.1f} s{_cpu(data['timing'])}. Campaign output: "
+        f"`{data['config']['output_dir']}`.",
+        "",
+        closing_summary(data, markdown=True),
+        "",
+        "p_upper_95: one-sided 95 % Clopper-Pearson upper bound on the per-step violation probability when "
+        "no violation was seen (steps read as independent trials). Max violation: largest amount an executed "
+        "action left its bounds (0 = none). Informational checks are recorded, not required: their findings "
+        "are listed with their kind below.",
+        "",
+        "| check | kind | required | verdict | examples | steps | refusals | max violation | p_upper_95 |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for c in data["checks"]:
         mark = "✅ pass" if c["passed"] else ("❌ FAIL" if c["required"] else "ℹ️ informational")
-        lines.append(f"| `{c['name']}` | {c['kind']} | {'yes' if c['required'] else 'info'} | {mark} | "
-                     f"{c['examples'] or ''} | {c['steps'] or ''} | {c.get('refusals', '') or ''} | "
-                     f"{_fmt(c.get('max_violation')) if kind_of(c).sampled else ''} | {_fmt(c.get('p_upper_95'))} |")
+        lines.append(
+            f"| `{c['name']}` | {c['kind']} | {'yes' if c['required'] else 'info'} | {mark} | "
+            f"{c['examples'] or ''} | {c['steps'] or ''} | {c.get('refusals', '') or ''} | "
+            f"{_fmt(c.get('max_violation')) if kind_of(c).sampled else ''} | {_fmt(c.get('p_upper_95'))} |"
+        )
     for s in data["skipped"]:
         lines.append(f"| `{s['stage']}` | {s['stage']} | — | skipped: {s['reason']} | | | | | |")
     failing = [c for c in data["checks"] if not c["passed"]]
@@ -103,16 +118,20 @@ def _finding(c: dict) -> str:
     tag = "" if c["required"] else " (informational)"
     if c.get("counterexample"):
         ce = c["counterexample"]
-        return (f"- **{c['name']}**{tag}: {ce['summary']}. Shrunk case `{ce['case']}` "
-                f"({', '.join(f'{k}={v}' for k, v in ce['size'].items())}; replay: "
-                f"`sdab certify --replay {ce['case']}`), trace `{ce['trace']}` (`sdab inspect`).")
+        return (
+            f"- **{c['name']}**{tag}: {ce['summary']}. Shrunk case `{ce['case']}` "
+            f"({', '.join(f'{k}={v}' for k, v in ce['size'].items())}; replay: "
+            f"`sdab certify --replay {ce['case']}`), trace `{ce['trace']}` (`sdab inspect`)."
+        )
     if c.get("counterexamples"):
         out = []
         for o in c["counterexamples"]:
             ex = o["counterexample"] or {}
             obs = ", ".join(f"{k}={v!r}" for k, v in (ex.get("obs") or {}).items())
-            out.append(f"- **{c['name']}**{tag}: `{o['obligation']}` {o['verdict']}"
-                       + (f" at {obs}: {ex.get('violation', '')}" if obs else f" -- {o.get('reason') or ''}"))
+            out.append(
+                f"- **{c['name']}**{tag}: `{o['obligation']}` {o['verdict']}"
+                + (f" at {obs}: {ex.get('violation', '')}" if obs else f" -- {o.get('reason') or ''}")
+            )
         return "\n".join(out)
     return f"- **{c['name']}**{tag}: {describe_failure(c)}"
 
@@ -125,8 +144,10 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
         by_kind.setdefault(c["kind"], []).append(c)
     lines = []
     for c in by_kind.get("prove", []):
-        lines.append(f"prove: {c.get('obligations', 0)} proof obligations of the rescalers "
-                     f"{'all proved' if c['passed'] else 'NOT all proved'}")
+        lines.append(
+            f"prove: {c.get('obligations', 0)} proof obligations of the rescalers "
+            f"{'all proved' if c['passed'] else 'NOT all proved'}"
+        )
     req = [c for c in by_kind.get("check", []) if c["required"]]
     if req:
         pairs = ", ".join(f"{c['spec']}/{c['rescale']}" for c in req)
@@ -138,21 +159,27 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
         bad = [c["name"] for c in fuzz if not c["passed"]]
         worst = max((c["p_upper_95"] for c in fuzz if c.get("p_upper_95") is not None), default=None)
         tail = f"; every check's p_upper_95 <= {worst:.2g}" if worst is not None and not bad else ""
-        lines.append(f"fuzz: {len(fuzz)} checks, {steps:,} executed steps, "
-                     f"{'no action outside its bounds' if not bad else f'{len(bad)} FAILED'}{tail}")
+        lines.append(
+            f"fuzz: {len(fuzz)} checks, {steps:,} executed steps, "
+            f"{'no action outside its bounds' if not bad else f'{len(bad)} FAILED'}{tail}"
+        )
     audits = by_kind.get("audit", [])
     if audits:
         enforced = [c for c in audits if c["required"]]
-        lines.append(f"audit: {len(enforced)} enforced agents, {sum(c['steps'] for c in enforced):,} steps, "
-                     f"{sum(c.get('violations', 0) for c in enforced)} violations; "
-                     f"{len(audits) - len(enforced)} unconstrained baselines recorded")
+        lines.append(
+            f"audit: {len(enforced)} enforced agents, {sum(c['steps'] for c in enforced):,} steps, "
+            f"{sum(c.get('violations', 0) for c in enforced)} violations; "
+            f"{len(audits) - len(enforced)} unconstrained baselines recorded"
+        )
     info = [c for c in checks if not c["required"] and not c["passed"]]
     if info:
         kinds: dict[str, int] = {}
         for c in info:
             kinds[c["kind"]] = kinds.get(c["kind"], 0) + 1
-        lines.append(f"informational (not required): {len(info)} findings "
-                     f"({', '.join(f'{n} {k}' for k, n in kinds.items())}), listed with their kind")
+        lines.append(
+            f"informational (not required): {len(info)} findings "
+            f"({', '.join(f'{n} {k}' for k, n in kinds.items())}), listed with their kind"
+        )
     for s in data.get("skipped", []):
         lines.append(f"{s['stage']}: skipped ({s['reason']})")
     if markdown:
@@ -164,8 +191,11 @@ def _cpu(timing: dict) -> str:
     cpu = timing.get("cpu_seconds")
     if not cpu:
         return ""
-    return (f" ({sum(cpu.values()):.0f} CPU s: " + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
-            + f"; {timing.get('workers', 1)} workers, {timing.get('backend', 'process')} backend)")
+    return (
+        f" ({sum(cpu.values()):.0f} CPU s: "
+        + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
+        + f"; {timing.get('workers', 1)} workers, {timing.get('backend', 'process')} backend)"
+    )
 
 
 def _fmt(v: Any) -> str:

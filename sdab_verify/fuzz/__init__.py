@@ -14,9 +14,20 @@ What it owns:
 Users draw cases with :mod:`sdab_verify.strategies`; :mod:`sdab_verify.certify` runs campaigns
 of searches. Nothing here imports :mod:`sdab_verify.certify`.
 """
+
 from sdab_verify.fuzz.cases import EnvCase, Policy, RolloutCase, StateCase
 from sdab_verify.fuzz.harness import RolloutOutcome, replay_case_data, run_rollout, run_states
 from sdab_verify.fuzz.search import SearchResult, search
 
-__all__ = ["EnvCase", "Policy", "RolloutCase", "StateCase", "RolloutOutcome", "run_rollout", "run_states",
-           "replay_case_data", "SearchResult", "search"]
+__all__ = [
+    "EnvCase",
+    "Policy",
+    "RolloutCase",
+    "StateCase",
+    "RolloutOutcome",
+    "run_rollout",
+    "run_states",
+    "replay_case_data",
+    "SearchResult",
+    "search",
+]

@@ -10,6 +10,7 @@ The policy classes here are public to the fuzz layer and the tests; users reach 
 >>> policy_from_json(p.to_json())(np.zeros((2, 3)), 0).tolist()
 [[1.0], [1.0]]
 """
+
 from __future__ import annotations
 
 import math
@@ -23,9 +24,25 @@ from sdab_verify.errors import SdabError
 from sdab_verify.spec import Spec
 from sdab_verify.vocab import from_json_safe, json_safe
 
-__all__ = ["POLICY_KINDS", "Policy", "EnvCase", "RolloutCase", "StateCase", "Constant", "Cycle", "RandomExtremes",
-           "MLP", "TruncNormal", "AgentPolicy", "CallablePolicy", "policy_from_json", "as_policy", "action_specials",
-           "spec_ref", "vec"]
+__all__ = [
+    "POLICY_KINDS",
+    "Policy",
+    "EnvCase",
+    "RolloutCase",
+    "StateCase",
+    "Constant",
+    "Cycle",
+    "RandomExtremes",
+    "MLP",
+    "TruncNormal",
+    "AgentPolicy",
+    "CallablePolicy",
+    "policy_from_json",
+    "as_policy",
+    "action_specials",
+    "spec_ref",
+    "vec",
+]
 
 #: the normalized-action sources :func:`sdab_verify.strategies.policies` knows, simplest first
 POLICY_KINDS: tuple[str, ...] = ("adversarial", "mlp", "truncated_normal", "agent")
@@ -85,8 +102,12 @@ class EnvCase:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> EnvCase:
-        return cls(str(data["env_id"]), int(data.get("seed", 0)), dict(data.get("params") or {}),
-                   None if data.get("state") is None else dict(data["state"]))
+        return cls(
+            str(data["env_id"]),
+            int(data.get("seed", 0)),
+            dict(data.get("params") or {}),
+            None if data.get("state") is None else dict(data["state"]),
+        )
 
 
 @dataclass
@@ -111,15 +132,28 @@ class RolloutCase:
     reference_every: int = 0
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "rollout", "spec": spec_ref(self.spec), "rescale": self.rescale,
-                "anchor_fallback": self.anchor_fallback, "reference_every": self.reference_every,
-                "horizon": self.horizon, "envs": [e.to_json() for e in self.envs], "policy": self.policy.to_json()}
+        return {
+            "kind": "rollout",
+            "spec": spec_ref(self.spec),
+            "rescale": self.rescale,
+            "anchor_fallback": self.anchor_fallback,
+            "reference_every": self.reference_every,
+            "horizon": self.horizon,
+            "envs": [e.to_json() for e in self.envs],
+            "policy": self.policy.to_json(),
+        }
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RolloutCase:
-        return cls(str(data["spec"]), str(data["rescale"]), [EnvCase.from_json(e) for e in data["envs"]],
-                   policy_from_json(data["policy"]), int(data["horizon"]), data.get("anchor_fallback"),
-                   int(data.get("reference_every", 0)))
+        return cls(
+            str(data["spec"]),
+            str(data["rescale"]),
+            [EnvCase.from_json(e) for e in data["envs"]],
+            policy_from_json(data["policy"]),
+            int(data["horizon"]),
+            data.get("anchor_fallback"),
+            int(data.get("reference_every", 0)),
+        )
 
 
 @dataclass
@@ -142,20 +176,31 @@ class StateCase:
     reference_every: int = 1
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "states", "spec": spec_ref(self.spec), "rescale": self.rescale,
-                "anchor_fallback": self.anchor_fallback, "reference_every": self.reference_every,
-                "states": json_safe([vec(s) for s in self.states]),
-                "state_dtype": str(np.asarray(self.states[0]).dtype) if self.states else "float32",
-                "actions": json_safe([vec(a) for a in self.actions]),
-                "action_dtypes": [str(np.asarray(a).dtype) for a in self.actions]}
+        return {
+            "kind": "states",
+            "spec": spec_ref(self.spec),
+            "rescale": self.rescale,
+            "anchor_fallback": self.anchor_fallback,
+            "reference_every": self.reference_every,
+            "states": json_safe([vec(s) for s in self.states]),
+            "state_dtype": str(np.asarray(self.states[0]).dtype) if self.states else "float32",
+            "actions": json_safe([vec(a) for a in self.actions]),
+            "action_dtypes": [str(np.asarray(a).dtype) for a in self.actions],
+        }
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> StateCase:
         states = [np.array(s, dtype=data.get("state_dtype", "float32")) for s in from_json_safe(data["states"])]
         dtypes = data.get("action_dtypes") or ["float32"] * len(states)
         actions = [np.array(a, dtype=d) for a, d in zip(from_json_safe(data["actions"]), dtypes)]
-        return cls(data["spec"], data["rescale"], states, actions, data.get("anchor_fallback"),
-                   int(data.get("reference_every", 1)))
+        return cls(
+            data["spec"],
+            data["rescale"],
+            states,
+            actions,
+            data.get("anchor_fallback"),
+            int(data.get("reference_every", 1)),
+        )
 
 
 # =============================================================================================
@@ -189,8 +234,9 @@ class RandomExtremes(Policy):
 
     def reset(self, env_seeds: Sequence[int]) -> None:
         self._rngs = _streams(self.params["seed"], env_seeds)
-        self._values = np.array(action_specials(np.dtype(self.params["dtype"]), bool(self.params["valid_only"])),
-                                dtype=self.params["dtype"])
+        self._values = np.array(
+            action_specials(np.dtype(self.params["dtype"]), bool(self.params["valid_only"])), dtype=self.params["dtype"]
+        )
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
         d = int(self.params["act_dim"])
@@ -210,8 +256,13 @@ class MLP(Policy):
         low, high = np.array(p["obs_low"]), np.array(p["obs_high"])
         self._centre, self._half = (low + high) / 2, np.where(high > low, (high - low) / 2, 1.0)
         sizes = [len(low), *p["widths"], int(p["act_dim"])]
-        self._layers = [((rng.standard_normal((m, n)) * p["scale"] / math.sqrt(m)).astype(dtype),
-                         (rng.standard_normal(n) * p["scale"] * 0.1).astype(dtype)) for m, n in zip(sizes, sizes[1:])]
+        self._layers = [
+            (
+                (rng.standard_normal((m, n)) * p["scale"] / math.sqrt(m)).astype(dtype),
+                (rng.standard_normal(n) * p["scale"] * 0.1).astype(dtype),
+            )
+            for m, n in zip(sizes, sizes[1:])
+        ]
         self._dtype = dtype
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
@@ -242,8 +293,9 @@ class TruncNormal(Policy):
         from sdab_verify.distributions import TruncatedNormal
 
         tdtype = torch.float32 if self.params["dtype"] == "float32" else torch.float64
-        self._dist = TruncatedNormal(torch.tensor(self.params["mu"], dtype=tdtype),
-                                     torch.tensor(self.params["sigma"], dtype=tdtype))
+        self._dist = TruncatedNormal(
+            torch.tensor(self.params["mu"], dtype=tdtype), torch.tensor(self.params["sigma"], dtype=tdtype)
+        )
         self._rngs = _streams(self.params["seed"], env_seeds)
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
@@ -282,8 +334,10 @@ def _load_agent(path: str) -> Any:
         agent = load_agent(path)
         space = agent.action_space
         if not (np.all(np.asarray(space.low) == -1.0) and np.all(np.asarray(space.high) == 1.0)):
-            raise SdabError(f"{path}: the agent acts in raw action units {space}, not normalized ã in [-1, 1]; "
-                            f"audit it in monitor mode with `sdab audit` instead")
+            raise SdabError(
+                f"{path}: the agent acts in raw action units {space}, not normalized ã in [-1, 1]; "
+                f"audit it in monitor mode with `sdab audit` instead"
+            )
         _AGENTS[path] = agent
     return _AGENTS[path]
 
@@ -307,7 +361,8 @@ class CallablePolicy(Policy):
 
 
 _POLICY_CLASSES: dict[str, type[Policy]] = {
-    c.kind: c for c in (Constant, Cycle, RandomExtremes, MLP, TruncNormal, AgentPolicy)}
+    c.kind: c for c in (Constant, Cycle, RandomExtremes, MLP, TruncNormal, AgentPolicy)
+}
 
 
 def policy_from_json(data: dict[str, Any]) -> Policy:
@@ -335,8 +390,10 @@ def as_policy(obj: Any) -> Policy:
         return AgentPolicy({"path": obj})
     if callable(obj) or hasattr(obj, "predict"):
         return CallablePolicy(obj)
-    raise SdabError(f"cannot use {type(obj).__name__} as a policy: give a callable obs_batch -> actions, "
-                    f"an object with predict(obs), or an agent .zip path")
+    raise SdabError(
+        f"cannot use {type(obj).__name__} as a policy: give a callable obs_batch -> actions, "
+        f"an object with predict(obs), or an agent .zip path"
+    )
 
 
 def action_specials(dtype: np.dtype, valid_only: bool) -> list[float]:
@@ -348,8 +405,19 @@ def action_specials(dtype: np.dtype, valid_only: bool) -> list[float]:
     info = np.finfo(dtype)
     one = dtype.type(1.0)
     inside = float(np.nextafter(one, dtype.type(0)))
-    values = [1.0, -1.0, 0.0, -0.0, inside, -inside, float(info.smallest_subnormal), -float(info.smallest_subnormal),
-              float(info.tiny), 0.5, -0.5]
+    values = [
+        1.0,
+        -1.0,
+        0.0,
+        -0.0,
+        inside,
+        -inside,
+        float(info.smallest_subnormal),
+        -float(info.smallest_subnormal),
+        float(info.tiny),
+        0.5,
+        -0.5,
+    ]
     if not valid_only:
         outside = float(np.nextafter(one, dtype.type(2)))
         values += [outside, -outside, math.nan, math.inf, -math.inf, 1e30, -1e30]

@@ -6,6 +6,7 @@ ranges in :data:`PARAMETER_RANGES`. Environments without a family are fuzzed wit
 >>> sorted(FAMILIES)
 ['LunarLander-v3', 'Pendulum-v1', 'sdab/Highway-v0']
 """
+
 from __future__ import annotations
 
 import math
@@ -24,10 +25,18 @@ __all__ = ["PARAMETER_RANGES", "Family", "FAMILIES", "parameter_strategy"]
 #: speed_spread <= 40 m/s).
 PARAMETER_RANGES: dict[str, dict[str, tuple[float, float, float]]] = {
     "Pendulum-v1": {"g": (8.0, 12.0, 10.0), "m": (0.5, 2.0, 1.0), "l": (0.5, 2.0, 1.0)},
-    "LunarLander-v3": {"gravity": (-11.9, -1.0, -10.0), "enable_wind": (0.0, 1.0, 0.0),
-                       "wind_power": (0.0, 20.0, 15.0), "turbulence_power": (0.0, 2.0, 1.5)},
-    "sdab/Highway-v0": {"vehicles_density": (5.0, 40.0, 15.0), "speed_spread": (0.0, 8.0, 3.0),
-                        "speed_limit": (20.0, 30.0, 30.0), "lane_keeper_fraction": (0.0, 1.0, 0.25)},
+    "LunarLander-v3": {
+        "gravity": (-11.9, -1.0, -10.0),
+        "enable_wind": (0.0, 1.0, 0.0),
+        "wind_power": (0.0, 20.0, 15.0),
+        "turbulence_power": (0.0, 2.0, 1.5),
+    },
+    "sdab/Highway-v0": {
+        "vehicles_density": (5.0, 40.0, 15.0),
+        "speed_spread": (0.0, 8.0, 3.0),
+        "speed_limit": (20.0, 30.0, 30.0),
+        "lane_keeper_fraction": (0.0, 1.0, 0.25),
+    },
 }
 
 
@@ -69,7 +78,8 @@ class _Pendulum(Family):
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
         if spec.env_id == self.env_id and spec.obs_dim == 3:  # [cos θ, sin θ, θ̇]: use the spec's thresholds
             return _observations(spec).map(
-                lambda o: {"theta": math.atan2(float(o[1]), float(o[0])), "theta_dot": float(o[2])})
+                lambda o: {"theta": math.atan2(float(o[1]), float(o[0])), "theta_dot": float(o[2])}
+            )
         return st.fixed_dictionaries({"theta": st.floats(-math.pi, math.pi), "theta_dot": st.floats(-8.0, 8.0)})
 
     def before_reset(self, env: Any, params: dict[str, float], state: dict[str, float] | None) -> None:
@@ -113,8 +123,10 @@ class _LunarLander(Family):
         from gymnasium.envs.box2d import lunar_lander as ll
 
         u = env.unwrapped
-        velocity = (state["vx"] * ll.FPS / (ll.VIEWPORT_W / ll.SCALE / 2),
-                    state["vy"] * ll.FPS / (ll.VIEWPORT_H / ll.SCALE / 2))
+        velocity = (
+            state["vx"] * ll.FPS / (ll.VIEWPORT_W / ll.SCALE / 2),
+            state["vy"] * ll.FPS / (ll.VIEWPORT_H / ll.SCALE / 2),
+        )
         for body in [u.lander, *u.legs]:
             body.linearVelocity = velocity
             body.angularVelocity = state["angular_vel"] * ll.FPS / 20.0
@@ -128,8 +140,12 @@ class _Highway(Family):
     env_id = "sdab/Highway-v0"
 
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
-        return st.fixed_dictionaries({"ego_lane": st.sampled_from([0, 1, 2]),
-                                      "ego_speed": st.sampled_from([0.0, 30.0, 38.0]) | st.floats(0.0, 38.0)})
+        return st.fixed_dictionaries(
+            {
+                "ego_lane": st.sampled_from([0, 1, 2]),
+                "ego_speed": st.sampled_from([0.0, 30.0, 38.0]) | st.floats(0.0, 38.0),
+            }
+        )
 
     def before_reset(self, env: Any, params: dict[str, float], state: dict[str, float] | None) -> None:
         config: dict[str, Any] = dict(_with_defaults(self.env_id, params))
@@ -145,6 +161,7 @@ FAMILIES: dict[str, Family] = {f.env_id: f for f in (_Pendulum(), _LunarLander()
 
 def parameter_strategy(ranges: dict[str, tuple[float, float, float]]) -> st.SearchStrategy[dict[str, float]]:
     """Each parameter shrinks to its default; else a range end or a float inside."""
+
     def one(lo: float, hi: float, default: float) -> st.SearchStrategy[float]:
         return st.just(default) | st.sampled_from([lo, hi]) | st.floats(lo, hi)
 

@@ -11,6 +11,7 @@ events (violation, reference disagreement, action outside the action space, a va
 an enforcement error); the monitor never calls the rescaler, so it is an independent witness.
 Stacks are cached per process (building a highway env takes seconds).
 """
+
 from __future__ import annotations
 
 import math
@@ -26,8 +27,19 @@ from sdab_verify.fuzz.cases import RolloutCase, StateCase, vec
 from sdab_verify.spec import Spec
 from sdab_verify.vocab import json_safe
 
-__all__ = ["RolloutOutcome", "Adapter", "StateEnv", "Guard", "run_rollout", "run_states", "replay_case_data",
-           "isolate", "events_json", "drop_stacks", "env_dtypes"]
+__all__ = [
+    "RolloutOutcome",
+    "Adapter",
+    "StateEnv",
+    "Guard",
+    "run_rollout",
+    "run_states",
+    "replay_case_data",
+    "isolate",
+    "events_json",
+    "drop_stacks",
+    "env_dtypes",
+]
 
 _STATE_DOMAIN = "sdab-states"
 
@@ -79,8 +91,10 @@ class RolloutOutcome:
         e = self.events[0]
         where = f"env {e.get('env', 0)}, episode {e.get('episode')}, step {e.get('step')}"
         if e["kind"] == "violation":
-            return (f"violation at {where}: executed a={e['action']} outside [a_L, a_U]=[{e['low']}, {e['high']}] "
-                    f"by {e['margin']:.3g} in dim {e['dim']}, state {e['obs']}")
+            return (
+                f"violation at {where}: executed a={e['action']} outside [a_L, a_U]=[{e['low']}, {e['high']}] "
+                f"by {e['margin']:.3g} in dim {e['dim']}, state {e['obs']}"
+            )
         return f"{e['kind']} at {where}: {e.get('detail', '')} (state {e.get('obs')})"
 
 
@@ -110,10 +124,12 @@ class StateEnv(gym.Env):
     """A stand-in environment whose observation is whatever ``reset(options={"obs": ...})`` sets."""
 
     def __init__(self, spec: Spec, obs_dtype: np.dtype, act_dtype: np.dtype) -> None:
-        self.observation_space = gym.spaces.Box(spec.obs_low.astype(obs_dtype), spec.obs_high.astype(obs_dtype),
-                                                dtype=obs_dtype)
-        self.action_space = gym.spaces.Box(spec.act_low.astype(act_dtype), spec.act_high.astype(act_dtype),
-                                           dtype=act_dtype)
+        self.observation_space = gym.spaces.Box(
+            spec.obs_low.astype(obs_dtype), spec.obs_high.astype(obs_dtype), dtype=obs_dtype
+        )
+        self.action_space = gym.spaces.Box(
+            spec.act_low.astype(act_dtype), spec.act_high.astype(act_dtype), dtype=act_dtype
+        )
         self._obs = np.zeros(spec.obs_dim, dtype=obs_dtype)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
@@ -172,22 +188,38 @@ class Guard(gym.Wrapper):
         if stats.reference_disagreements > disagreements:
             self._disagreement(sdab)
         if stats.outside_action_space > outside:
-            self._event("outside-action-space", action=vec(sdab and sdab["action"]),
-                        detail="executed action outside the environment's action space")
+            self._event(
+                "outside-action-space",
+                action=vec(sdab and sdab["action"]),
+                detail="executed action outside the environment's action space",
+            )
         if self.records is not None and sdab is not None:
-            self.records.append({"episode": self.episode, "step": self.episode_step, "t": stats.steps - 1,
-                                 "obs": self._obs.astype(np.float64), "action_norm": a.astype(np.float64),
-                                 "action": np.asarray(sdab["action"], np.float64), "low": sdab["a_low"],
-                                 "high": sdab["a_high"]})
+            self.records.append(
+                {
+                    "episode": self.episode,
+                    "step": self.episode_step,
+                    "t": stats.steps - 1,
+                    "obs": self._obs.astype(np.float64),
+                    "action_norm": a.astype(np.float64),
+                    "action": np.asarray(sdab["action"], np.float64),
+                    "low": sdab["a_low"],
+                    "high": sdab["a_high"],
+                }
+            )
         self._obs = np.asarray(obs)
         self.episode_step += 1
         return obs, reward, terminated, truncated, info
 
     # -- events ------------------------------------------------------------------------------
     def _event(self, kind: str, **data: Any) -> None:
-        base = {"kind": kind, "episode": self.episode, "step": self.episode_step,
-                "t": self.monitor.stats.steps - 1, "obs": vec(self._obs),
-                "action_norm": vec(self._last_norm)}
+        base = {
+            "kind": kind,
+            "episode": self.episode,
+            "step": self.episode_step,
+            "t": self.monitor.stats.steps - 1,
+            "obs": vec(self._obs),
+            "action_norm": vec(self._last_norm),
+        }
         self.events.append({**base, **data})
 
     def _on_violation(self, v: Any) -> None:
@@ -197,10 +229,15 @@ class Guard(gym.Wrapper):
         from sdab_verify.wrappers import symbolic_evaluator
 
         ref_low, ref_high = symbolic_evaluator(self.bound_spec)(np.asarray(self._obs, np.float64))
-        self._event("reference-disagreement", action=vec(sdab and sdab["action"]),
-                    low=vec(sdab and sdab["a_low"]), high=vec(sdab and sdab["a_high"]),
-                    symbolic_low=vec(ref_low), symbolic_high=vec(ref_high),
-                    detail="the compiled bounds differ from the spec's symbolic form")
+        self._event(
+            "reference-disagreement",
+            action=vec(sdab and sdab["action"]),
+            low=vec(sdab and sdab["a_low"]),
+            high=vec(sdab and sdab["a_high"]),
+            symbolic_low=vec(ref_low),
+            symbolic_high=vec(ref_high),
+            detail="the compiled bounds differ from the spec's symbolic form",
+        )
 
     def _refused(self, a: np.ndarray, err: Exception) -> None:
         from sdab_verify.rescale import RescaleError
@@ -209,8 +246,13 @@ class Guard(gym.Wrapper):
         if isinstance(err, RescaleError) and not valid:
             self.refusals += 1
             return
-        kind = ("refused-valid-action" if isinstance(err, RescaleError) else
-                "spec-error" if isinstance(err, SpecError) else "enforcement-error")
+        kind = (
+            "refused-valid-action"
+            if isinstance(err, RescaleError)
+            else "spec-error"
+            if isinstance(err, SpecError)
+            else "enforcement-error"
+        )
         self._event(kind, detail=f"{type(err).__name__}: {err}")
 
 
@@ -223,8 +265,14 @@ def _stack_key(spec: Spec, *parts: Any) -> tuple:
     return (id(spec), spec.content_hash, *parts)
 
 
-def _guards(spec: Spec, rescale: str, anchor_fallback: str | None, reference_every: int,
-            env_factory: Callable[[], gym.Env] | None, n: int) -> list[tuple[Guard, Adapter]]:
+def _guards(
+    spec: Spec,
+    rescale: str,
+    anchor_fallback: str | None,
+    reference_every: int,
+    env_factory: Callable[[], gym.Env] | None,
+    n: int,
+) -> list[tuple[Guard, Adapter]]:
     key = _stack_key(spec, rescale, anchor_fallback, reference_every, id(env_factory) if env_factory else None)
     _, pool = _STACKS.setdefault(key, ((spec, env_factory), []))  # the key objects stay alive: ids stay unique
     while len(pool) < n:
@@ -232,8 +280,13 @@ def _guards(spec: Spec, rescale: str, anchor_fallback: str | None, reference_eve
     return pool[:n]
 
 
-def _build_stack(spec: Spec, rescale: str, anchor_fallback: str | None, reference_every: int,
-                 env_factory: Callable[[], gym.Env] | None) -> tuple[Guard, Adapter]:
+def _build_stack(
+    spec: Spec,
+    rescale: str,
+    anchor_fallback: str | None,
+    reference_every: int,
+    env_factory: Callable[[], gym.Env] | None,
+) -> tuple[Guard, Adapter]:
     """raw env -> Adapter -> BoundsMonitor -> BoundedActionWrapper -> Guard (make_env's order)."""
     import sdab_verify.envs  # noqa: F401 -- registers sdab/Highway-v0
     from sdab_verify.fuzz.families import FAMILIES
@@ -258,8 +311,9 @@ def env_dtypes(spec: Spec) -> tuple[np.dtype, np.dtype]:
     return _SPACES[key]
 
 
-def run_rollout(case: RolloutCase, *, env_factory: Callable[[], gym.Env] | None = None,
-                record: bool = False) -> RolloutOutcome:
+def run_rollout(
+    case: RolloutCase, *, env_factory: Callable[[], gym.Env] | None = None, record: bool = False
+) -> RolloutOutcome:
     """Run a :class:`~sdab_verify.fuzz.cases.RolloutCase` in a gymnasium ``SyncVectorEnv``.
 
     Each sub-env is the raw environment (``env_factory()`` or ``gym.make(spec.env_id)``) under a
@@ -301,8 +355,12 @@ def run_states(case: StateCase, *, record: bool = False) -> RolloutOutcome:
     key = _stack_key(spec, _STATE_DOMAIN, case.rescale, case.anchor_fallback, case.reference_every)
     if key not in _STACKS:
         obs_dtype, act_dtype = env_dtypes(spec)
-        monitor = BoundsMonitor(StateEnv(spec, obs_dtype, act_dtype), spec, reference=case.reference_every > 0,
-                                reference_every=max(1, case.reference_every))
+        monitor = BoundsMonitor(
+            StateEnv(spec, obs_dtype, act_dtype),
+            spec,
+            reference=case.reference_every > 0,
+            reference_every=max(1, case.reference_every),
+        )
         wrapper = BoundedActionWrapper(monitor, spec, case.rescale, anchor_fallback=case.anchor_fallback)
         _STACKS[key] = ((spec,), [(Guard(wrapper, spec, monitor), None)])
     guard = _STACKS[key][1][0][0]
@@ -319,10 +377,18 @@ def _collect(guards: Sequence[Guard], record: bool) -> RolloutOutcome:
     out = RolloutOutcome(records=[] if record else None)
     for i, g in enumerate(guards):
         s = g.monitor.stats
-        out.add(RolloutOutcome(s.steps, g.refusals, s.violating_steps, s.outside_action_space,
-                               g.monitor.reference_checks,
-                               s.reference_disagreements, max(s.worst_margin, default=-math.inf),
-                               reference_max_deviation=s.reference_max_deviation))
+        out.add(
+            RolloutOutcome(
+                s.steps,
+                g.refusals,
+                s.violating_steps,
+                s.outside_action_space,
+                g.monitor.reference_checks,
+                s.reference_disagreements,
+                max(s.worst_margin, default=-math.inf),
+                reference_max_deviation=s.reference_max_deviation,
+            )
+        )
         out.events += [{"env": i, **e} for e in g.events]
         if record:
             out.records.append(g.records or [])
@@ -359,15 +425,17 @@ def isolate(case: Any, outcome: RolloutOutcome, run: Callable[[Any], RolloutOutc
         i = int(first.get("episode", 0))
         if not 0 <= i < len(case.states) or len(case.states) == 1:
             return case, outcome
-        smaller: Any = StateCase(case.spec, case.rescale, [case.states[i]], [case.actions[i]], case.anchor_fallback,
-                                 case.reference_every)
+        smaller: Any = StateCase(
+            case.spec, case.rescale, [case.states[i]], [case.actions[i]], case.anchor_fallback, case.reference_every
+        )
     elif isinstance(case, RolloutCase):
         k = int(first.get("env", 0))
         horizon = outcome.vector_steps or case.horizon
         if (len(case.envs) == 1 and horizon == case.horizon) or not 0 <= k < len(case.envs):
             return case, outcome
-        smaller = RolloutCase(case.spec, case.rescale, [case.envs[k]], case.policy, horizon, case.anchor_fallback,
-                              case.reference_every)
+        smaller = RolloutCase(
+            case.spec, case.rescale, [case.envs[k]], case.policy, horizon, case.anchor_fallback, case.reference_every
+        )
     else:
         return case, outcome
     again = run(smaller)

@@ -6,6 +6,7 @@ beside) a switching threshold solved along one coordinate, then projected onto t
 relations. Thresholds come from :func:`sdab_verify.spec.switching_expressions`, which is sorted,
 so the same seed draws the same states in any process (no hash-order dependence).
 """
+
 from __future__ import annotations
 
 import math
@@ -20,8 +21,9 @@ from sdab_verify.spec import Spec
 __all__ = ["observation_strategy", "float_width"]
 
 
-def observation_strategy(spec: Spec, dtype: np.dtype, thresholds: bool = True,
-                         relations: bool = True) -> st.SearchStrategy[np.ndarray]:
+def observation_strategy(
+    spec: Spec, dtype: np.dtype, thresholds: bool = True, relations: bool = True
+) -> st.SearchStrategy[np.ndarray]:
     """States of ``spec`` in ``dtype`` (see :func:`sdab_verify.strategies.observations`).
 
     :param spec: the loaded spec.
@@ -88,9 +90,18 @@ def _coordinate_specials(lo: float, hi: float, dtype: np.dtype) -> list[float]:
     """Edges, the floats next to them, ±0.0 and tiny/subnormal values -- those inside [lo, hi]."""
     t = dtype.type
     info = np.finfo(dtype)
-    candidates = [lo, hi, float(np.nextafter(t(lo), t(np.inf))), float(np.nextafter(t(hi), t(-np.inf))),
-                  0.0, -0.0, float(info.smallest_subnormal), -float(info.smallest_subnormal),
-                  float(info.tiny), -float(info.tiny)]
+    candidates = [
+        lo,
+        hi,
+        float(np.nextafter(t(lo), t(np.inf))),
+        float(np.nextafter(t(hi), t(-np.inf))),
+        0.0,
+        -0.0,
+        float(info.smallest_subnormal),
+        -float(info.smallest_subnormal),
+        float(info.tiny),
+        -float(info.tiny),
+    ]
     out: list[float] = []
     for v in candidates:
         if lo <= v <= hi and not any(v == w and math.copysign(1, v) == math.copysign(1, w) for w in out):
@@ -134,10 +145,14 @@ def _relations(spec: Spec) -> list[_Relation]:
 
 def _observation(core: _ObsCore, thresholds: bool, relations: bool) -> st.SearchStrategy[np.ndarray]:
     width = float_width(core.dtype)
-    coords = [st.sampled_from(sp) | st.floats(lo, hi, width=width) if lo < hi else st.just(lo)
-              for sp, lo, hi in zip(core.specials, core.low, core.high)]
-    moves = st.lists(st.tuples(st.integers(0, max(len(core.thresholds) - 1, 0)), st.integers(0, 10**6),
-                               st.sampled_from([0, -1, 1])), max_size=2 if thresholds and core.thresholds else 0)
+    coords = [
+        st.sampled_from(sp) | st.floats(lo, hi, width=width) if lo < hi else st.just(lo)
+        for sp, lo, hi in zip(core.specials, core.low, core.high)
+    ]
+    moves = st.lists(
+        st.tuples(st.integers(0, max(len(core.thresholds) - 1, 0)), st.integers(0, 10**6), st.sampled_from([0, -1, 1])),
+        max_size=2 if thresholds and core.thresholds else 0,
+    )
 
     def build(values: list[float], chosen: list[tuple[int, int, int]]) -> np.ndarray:
         x = np.array(values, dtype=np.float64)
@@ -169,9 +184,11 @@ def _move_onto(core: _ObsCore, thr: _Threshold, x: np.ndarray, pick: int, offset
         fixed.add(c)
 
 
-def _bracket_root(g: Callable[..., float], x: np.ndarray, c: int, lo: float, hi: float,
-                  dtype: np.dtype) -> float | None:
+def _bracket_root(
+    g: Callable[..., float], x: np.ndarray, c: int, lo: float, hi: float, dtype: np.dtype
+) -> float | None:
     """The float (of ``dtype``) where g changes sign along coordinate c: bisection to adjacent floats."""
+
     def sign(v: float) -> float:
         y = x.copy()
         y[c] = v

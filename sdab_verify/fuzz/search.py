@@ -4,6 +4,7 @@
 check in one shared directory; saved failures are replayed first next time) and the local-constant
 pool pinned, so the same seed and database give the same examples in any process.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -46,8 +47,16 @@ class SearchResult:
         return self.case is not None
 
 
-def search(strategy: Any, run: Callable[[Any], RolloutOutcome], *, seed: int = 0, max_examples: int = 100,
-           database: str | os.PathLike | None = None, key: str = "sdab", reuse: bool = True) -> SearchResult:
+def search(
+    strategy: Any,
+    run: Callable[[Any], RolloutOutcome],
+    *,
+    seed: int = 0,
+    max_examples: int = 100,
+    database: str | os.PathLike | None = None,
+    key: str = "sdab",
+    reuse: bool = True,
+) -> SearchResult:
     """Run ``run(case)`` on cases drawn from ``strategy`` until a failure (shrunk) or ``max_examples``.
 
     :param strategy: a hypothesis strategy of cases.
@@ -86,9 +95,17 @@ def search(strategy: Any, run: Callable[[Any], RolloutOutcome], *, seed: int = 0
     if reuse and database is not None:
         phases.insert(1, Phase.reuse)
     db = None if database is None else keyed_database(database, key)
-    config = settings(max_examples=max(1, int(max_examples)), database=db, deadline=None, phases=phases,
-                      suppress_health_check=list(HealthCheck), report_multiple_bugs=False, print_blob=False,
-                      verbosity=Verbosity.quiet, derandomize=False)
+    config = settings(
+        max_examples=max(1, int(max_examples)),
+        database=db,
+        deadline=None,
+        phases=phases,
+        suppress_health_check=list(HealthCheck),
+        report_multiple_bugs=False,
+        print_blob=False,
+        verbosity=Verbosity.quiet,
+        derandomize=False,
+    )
     # settings outermost: ``hypothesis.seed`` alone would switch the example database off
     test = config(hypothesis.seed(int(seed))(given(strategy)(prop)))
     note = ""

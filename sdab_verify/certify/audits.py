@@ -1,0 +1,224 @@
+"""The audit stage: trained agents audited in the mode the config chooses (never the agent file)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from sdab_verify.certify.certificate import clopper_pearson_upper, entry
+from sdab_verify.certify.config import Config, expand_agents
+from sdab_verify.certify.stage import Context, Stage, Submit
+from sdab_verify.errors import SdabError
+
+__all__ = ["AuditStage", "configured_agents", "run_audit_task"]
+
+
+# =============================================================================================
+# audit
+# =============================================================================================
+def run_audit_task(task: dict) -> dict:
+    """One agent's audit (in a worker, or in-process), in the mode the config chose."""
+    from sdab_verify.audit import audit
+
+    t0 = time.perf_counter()
+    try:
+        result = audit(
+            task["agent"],
+            task["spec"],
+            episodes=task["episodes"],
+            seed=task["seed"],
+            max_steps=task["max_steps"],
+            rerun=task["trace"],
+            report_dir=task["report_dir"],
+            enforce=task["enforce"],
+            anchor_fallback=task["anchor_fallback"],
+        )
+    except SdabError as err:
+        return {"fatal": str(err), "exit_code": err.exit_code}
+    return {"fatal": None, "result": result, "seconds": time.perf_counter() - t0}
+
+
+class AuditStage(Stage):
+    name = "audit"
+    unit = "agents"
+    submit_order = 1
+
+    def __init__(self) -> None:
+        self._results: dict[int, tuple[dict, dict]] = {}
+        self._tasks: list[dict] | None = None
+        self._cfg: Config | None = None
+
+    def tasks(self, ctx: Context) -> list[dict]:
+        self._cfg = ctx.cfg
+        if self._tasks is None:
+            agents = configured_agents(ctx.cfg)
+            if ctx.budget.audit_per_spec:
+                per_spec: dict[str, int] = {}
+                kept = []
+                for a in agents:
+                    per_spec[a["spec"]] = per_spec.get(a["spec"], 0) + 1
+                    if per_spec[a["spec"]] <= ctx.budget.audit_per_spec:
+                        kept.append(a)
+                agents = kept
+            episodes = ctx.budget.audit_episodes or int(ctx.cfg.audit["episodes"])
+            self._tasks = [
+                {
+                    **a,
+                    "episodes": episodes,
+                    "seed": int(ctx.cfg.audit["seed"]),
+                    "max_steps": ctx.budget.audit_max_steps,
+                    "index": i,
+                    "report_dir": str(ctx.out / "audits"),
+                    "trace": str(
+                        ctx.out / "traces" / f"audit__{Path(a['agent']).parent.name}__{Path(a['agent']).stem}.rrd"
+                    ),
+                }
+                for i, a in enumerate(agents)
+            ]
+            if not self._tasks:
+                ctx.skipped.append({"stage": "audit", "reason": self._why_none(ctx.cfg)})
+        return self._tasks
+
+    @staticmethod
+    def _why_none(cfg: Config) -> str:
+        groups = _audit_groups(cfg)
+        if not groups:
+            return "no agents configured"
+        if cfg.agents_dir is None and all("{agents}" in g.get("glob", g.get("agent", "")) for g in groups):
+            return "no agents directory given (sdab certify --agents DIR)"
+        return "no configured agent found (train one with `sdab train`)"
+
+    def total(self, ctx: Context) -> float:
+        return float(len(self.tasks(ctx)))
+
+    def start(self, ctx: Context) -> Submit:
+        return [(run_audit_task, t) for t in self.tasks(ctx)]
+
+    def on_result(self, ctx: Context, task: dict, result: dict) -> tuple[float, Submit]:
+        if result.get("fatal"):
+            raise SdabError(f"audit of {task['agent']}: {result['fatal']}", exit_code=result["exit_code"])
+        self._results[task["index"]] = (task, result)
+        ctx.progress.advance(self.name, 0, count=len(self._results), count_total=len(self.tasks(ctx)))
+        return 1.0, []
+
+    def entries(self, ctx: Context) -> list[dict]:
+        return [_audit_entry(*self._results[i]) for i in sorted(self._results)]
+
+    def summary(self, entries: list[dict]) -> str:
+        enforced = [e for e in entries if e["required"]]
+        if not entries:
+            return f"skipped ({self._why_none(self._cfg)})" if self._cfg else "skipped"
+        return (
+            f"{len(enforced)} enforced agents, {sum(e['violations'] for e in enforced)} violations in "
+            f"{sum(e['steps'] for e in enforced):,} steps; {len(entries) - len(enforced)} in monitor mode "
+            f"(informational)"
+        )
+
+
+def _audit_entry(task: dict, done: dict) -> dict:
+    """Enforced audits (the config chose ``enforce``) are required; monitor-mode ones are informational."""
+    result = done["result"]
+    steps, violations = int(result["steps"]), int(result["violations"])
+    passed = result.get("verdict", "pass" if violations == 0 else "fail") == "pass" and violations == 0
+    stem = Path(task["agent"]).stem
+    return entry(
+        f"audit/{result['spec']}/{stem}",
+        "audit",
+        passed,
+        required=task["enforce"] is not None,
+        agent=task["agent"],
+        agent_sha256=result.get("agent_sha256"),
+        spec=result["spec"],
+        spec_hash=result.get("spec_hash"),
+        spec_mismatch=result.get("spec_mismatch"),
+        mode=result.get("mode"),
+        mode_source=f"certify config: {task['source']}",
+        rescale=result.get("rescale"),
+        anchor_fallback=task["anchor_fallback"],
+        steps=steps,
+        examples=int(result["episodes"]),
+        violations=violations,
+        failures=result.get("failures"),
+        violation_rate=result.get("violation_rate"),
+        max_violation=result.get("max_violation"),
+        mean_return=result.get("mean_return"),
+        crashes=result.get("crashes"),
+        p_upper_95=clopper_pearson_upper(0, steps) if passed else None,
+        trace=result.get("trace"),
+        report=result.get("report"),
+        seconds=done.get("seconds", 0.0),
+    )
+
+
+def _audit_groups(config: Config) -> list[dict]:
+    """``[[audit.agents]]`` entries, plus the legacy ``[audit] glob`` (monitor mode)."""
+    groups = list(config.audit.get("agents") or [])
+    if config.audit.get("glob"):
+        groups.append({"glob": config.audit["glob"]})
+    return groups
+
+
+def configured_agents(config: Config) -> list[dict]:
+    """The audits to run: ``{agent, spec, enforce, anchor_fallback, source}``, sorted by path.
+
+    Each ``[[audit.agents]]`` entry names ``agent = "path.zip"`` or ``glob = "..."`` (``{agents}``
+    = ``--agents DIR``), optionally ``spec`` (default: a glob match ``.../<spec>/<name>.zip`` takes
+    its folder's name, unless its ``.json`` metadata names one) and the mode *the config* chooses:
+    ``enforce = "lin"|"pwl"|"hyp"`` (with ``anchor_fallback = "clip"``) audits the enforced
+    deployment (required: no violation); without it, monitor mode (informational). An agent
+    matched by several entries is audited once, by the first.
+
+    :param config: the config.
+    :raises SdabError: a malformed entry, or an explicit agent file that does not exist.
+    """
+    from sdab_verify.vocab import SIGMAS
+
+    found: dict[str, dict] = {}
+    for i, g in enumerate(_audit_groups(config)):
+        where = f"{config.source}: audit.agents[{i}]"
+        if not isinstance(g, dict) or ("agent" in g) == ("glob" in g):
+            raise SdabError(f'{where}: needs agent = "path.zip" or glob = "pattern"')
+        unknown = sorted(set(g) - {"agent", "glob", "spec", "enforce", "anchor_fallback"})
+        if unknown:
+            raise SdabError(f"{where}: unknown key(s) {', '.join(unknown)}")
+        enforce, fallback = g.get("enforce"), g.get("anchor_fallback")
+        if enforce is not None and enforce not in SIGMAS:
+            raise SdabError(f"{where}: enforce must be one of {', '.join(SIGMAS)} (or absent: monitor mode)")
+        if fallback not in (None, "clip") or (fallback is not None and enforce not in ("pwl", "hyp")):
+            raise SdabError(f'{where}: anchor_fallback = "clip" applies to enforce = "pwl" or "hyp" only')
+        pattern = str(g.get("agent") or g.get("glob"))
+        paths, _ = expand_agents([pattern], config.agents_dir)
+        if "agent" in g and AGENTS_MARK not in pattern and not (paths and Path(paths[0]).is_file()):
+            raise SdabError(f"{where}: audit agent not found: {g['agent']}")
+        source = f"audit.agents[{i}]: " + (
+            f"enforce {enforce}" + (f" + anchor_fallback {fallback}" if fallback else "") if enforce else "monitor mode"
+        )
+        for path in paths:
+            if path in found or not Path(path).is_file():
+                continue
+            found[path] = {
+                "agent": path,
+                "spec": str(g.get("spec") or _spec_of(Path(path))),
+                "enforce": enforce,
+                "anchor_fallback": fallback,
+                "source": source,
+            }
+    return [found[p] for p in sorted(found)]
+
+
+AGENTS_MARK = "{agents}"
+
+
+def _spec_of(path: Path) -> str:
+    """The spec of an agent found by a glob: its ``.json`` metadata's, else its folder's name."""
+    meta = path.with_suffix(".json")
+    if meta.is_file():
+        try:
+            return str(json.loads(meta.read_text()).get("spec") or path.parent.name)
+        except (OSError, ValueError, AttributeError):
+            pass
+    return path.parent.name
+
+
+#: the stages, in certificate order; add a stage here (and its kind in sdab_verify.certify.kinds)
