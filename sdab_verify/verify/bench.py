@@ -49,6 +49,25 @@ def _sampling(agent, spec, seconds: float, tree, seed: int) -> dict:
             "leaves_hit": leaves_hit, "grid_cells_hit": len(cells_hit)}
 
 
+def _row(agent: str, config: str, wall: float, result, cex_leaves: set[int], sampled: dict | None) -> dict:
+    t999 = next((t for t, d in result.history if d >= 0.999), None)
+    row = {
+        "agent": agent, "config": config, "wall_s": wall, "t_99.9%_s": t999 if t999 is not None else float("nan"),
+        "decided": _pct(result.decided_share), "proved": _pct(result.shares["proved"]),
+        "violating": _pct(result.shares["counterexample"]), "unknown": _pct(result.shares["unknown"]),
+        "verifier_violation_cells": len(cex_leaves),
+        "sampling_hit_cells": "" if sampled is None else len(sampled["leaves_hit"] & cex_leaves),
+        "sampling_samples": "" if sampled is None else sampled["samples"],
+        "sampling_violating": "" if sampled is None else sampled["violating_samples"],
+        "sampling_grid64_cells": "" if sampled is None else sampled["grid_cells_hit"],
+        "sampled_violations_in_proved_cells": "" if sampled is None else sampled["violations_in_proved_cells"],
+        "marabou_queries": result.stats["marabou_queries"],
+    }
+    for c in CHECKPOINTS_S:  # decided share vs time, one column per checkpoint
+        row[f"decided@{c}s"] = _pct(max((d for t, d in result.history if t <= c), default=0.0))
+    return row
+
+
 def _pct(share: float) -> str:
     return f"{100 * share:.5f} %"
 
@@ -74,7 +93,7 @@ def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> di
     from sdab_verify import spec as specs
     from sdab_verify.errors import SdabError
     from sdab_verify.verify.api import verify_agent
-    from sdab_verify.verify.search import CODES
+    from sdab_verify.verify.search import CODES, Options
 
     torch.set_num_threads(1)
     spec = specs.load("pendulum-stabilize")
@@ -82,31 +101,22 @@ def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> di
     if not paths:
         raise SdabError(f"bench verify: no sac_none_seed*.zip under {agents_dir} (run it in the repository)")
     rows: list[dict] = []
+    configs = (("IBP+CROWN+Marabou", Options(), True), ("no Marabou", Options(), False),
+               ("IBP only", Options(crown=False), True))
     for k, path in enumerate(paths):
-        start = time.monotonic()
-        result = verify_agent(path, spec, budget_s=budget_s)
-        wall = time.monotonic() - start
-        tree = result.search.tree
-        cex_leaves = {i for i in tree.leaves() if tree.verdict[i] == CODES["counterexample"]}
-        sampled = _sampling(result.search.agent, spec, wall, tree, seed=k)
-        t999 = next((t for t, d in result.history if d >= 0.999), None)
-        rows.append({
-            "agent": path.name, "wall_s": wall, "t_99.9%_s": t999 if t999 is not None else float("nan"),
-            "decided": _pct(result.decided_share), "proved": _pct(result.shares["proved"]),
-            "violating": _pct(result.shares["counterexample"]), "unknown": _pct(result.shares["unknown"]),
-            "verifier_violation_cells": len(cex_leaves),
-            "sampling_hit_cells": len(sampled["leaves_hit"] & cex_leaves),
-            "sampling_samples": sampled["samples"], "sampling_violating": sampled["violating_samples"],
-            "sampling_grid64_cells": sampled["grid_cells_hit"],
-            "sampled_violations_in_proved_cells": sampled["violations_in_proved_cells"],
-            "marabou_queries": result.stats["marabou_queries"],
-        })
-        for c in CHECKPOINTS_S:  # decided share vs time, one column per checkpoint
-            rows[-1][f"decided@{c}s"] = _pct(max((d for t, d in result.history if t <= c), default=0.0))
+        for name, options, marabou in configs:  # interleaved per agent: full verifier + sampling, then ablations
+            start = time.monotonic()
+            result = verify_agent(path, spec, budget_s=budget_s, options=options, marabou=marabou)
+            wall = time.monotonic() - start
+            tree = result.search.tree
+            cex_leaves = {i for i in tree.leaves() if tree.verdict[i] == CODES["counterexample"]}
+            sampled = _sampling(result.search.agent, spec, wall, tree, seed=k) if name == configs[0][0] else None
+            rows.append(_row(path.name, name, wall, result, cex_leaves, sampled))
     notes = ("Verifier (IBP+CROWN, mpmath.iv spec enclosures, Marabou leaves) on pendulum-stabilize's whole domain "
              "(the angle measure: share of theta x theta_dot), budget 600 s, torch 1 thread, 2 shared cores; "
              "then uniform sampling for the same wall time. Violation cells: leaves of the verifier's partition "
              "with a confirmed counterexample; sampling_hit_cells: of those, the ones a violating sample fell in; "
              "sampling_grid64_cells: sampling's own count on a 64^3 grid. Target (issue 15): >= 99.9 % decided "
-             "within 10 minutes. decided@Ns: the decided share after N seconds.")
+             "within 10 minutes. decided@Ns: the decided share after N seconds. Ablations (no sampling run): the same "
+             "search without Marabou (leaves unknown) and with IBP instead of CROWN.")
     return {"rows": rows, "notes": notes}

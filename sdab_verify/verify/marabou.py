@@ -70,7 +70,9 @@ class MarabouBackend:
         self.queries = 0
         self._tmp = None
         try:
-            from maraboupy import Marabou  # noqa: F401
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "Tensorflow parser is unavailable": we read ONNX
+                from maraboupy import Marabou
 
             self._marabou = Marabou
             self.version = _version()
