@@ -286,3 +286,14 @@ def test_spec_of_other_dimensions_is_bad_input(planted):
                 act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(2)])
     with pytest.raises(SdabError, match="observes 3 dims"):
         verify_agent(planted, spec, budget_s=5)
+
+
+def test_stochastic_policy_without_a_deterministic_actor_is_refused(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    path = tmp_path / "ppo.zip"
+    PPO("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [4]}, n_steps=8, batch_size=8,
+        device="cpu").save(path)
+    with pytest.raises(SdabError, match="no deterministic actor"):
+        verify_agent(path, _box_spec(), budget_s=5)
