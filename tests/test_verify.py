@@ -253,6 +253,27 @@ def test_td3_and_tanh_hidden_layers_are_verified_soundly(tmp_path, algo):
         assert cex["action"][0] > 1.2
 
 
+def test_tqc_actor_is_verified_and_its_planted_spike_found(tmp_path):
+    """sb3-contrib TQC (the RL Zoo's best agents): the safe loader builds its actor alone; the spike is found."""
+    pytest.importorskip("sb3_contrib")
+    import gymnasium as gym
+    import torch
+    from sb3_contrib import TQC
+
+    model = TQC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3], "n_quantiles": 5},
+                buffer_size=10, device="cpu", seed=0)
+    actor = model.policy.actor
+    with torch.no_grad():
+        _spike(actor.latent_pi[0], actor.latent_pi[2], actor.mu)
+    path = tmp_path / "tqc.zip"
+    model.save(path)
+    result = verify_agent(path, _box_spec(), budget_s=60, options=Options(min_width=2.0**-8, resolution=2.0**-8))
+    assert result.shares[PROVED] < 1.0 and result.verdict != PROVED
+    assert _cell_of(result, [X0, 0.0, 0.0]) != CODES[PROVED]
+    for cex in result.counterexamples:
+        assert cex["action"][0] > 1.0
+
+
 def test_huge_layers_bound_the_batch_memory():
     from sdab_verify.verify.network import ActorNet
     from sdab_verify.verify.search import BATCH_BYTES, _batch_for_memory

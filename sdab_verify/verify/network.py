@@ -114,7 +114,8 @@ def extract_actor(agent: Any) -> ActorNet:
     if agent.normalization is not None:
         raise SdabError("verify: agents with observation normalization (vecnormalize) are not supported yet")
     policy = agent.policy
-    actor = getattr(policy, "actor", None)
+    # TQC is loaded as its actor alone (the policy *is* SB3's SAC Actor); the others hold it as .actor
+    actor = policy if agent.kind == "tqc" else getattr(policy, "actor", None)
     if actor is None:
         raise SdabError(f"verify: {agent.algo} has no deterministic actor (supported: SAC, TD3/DDPG, bsac, btd3)")
     _check_flatten(actor)
