@@ -1,8 +1,9 @@
 """``sdab audit AGENT --spec SPEC``: run a trained agent and check every executed action against a spec.
 
 This package owns the audit: :mod:`~sdab_verify.audit.core` (the CLI, :func:`audit`, the rollout,
-the result), :mod:`~sdab_verify.audit.report` (the report folder) and :mod:`~sdab_verify.audit.bench`
-(``sdab bench audit``).
+the result), :mod:`~sdab_verify.audit.report` (the report folder), :mod:`~sdab_verify.audit.formal`
+(``--formal``: the formal verifier over the whole domain after the rollouts; anything short of
+"proved" fails the audit) and :mod:`~sdab_verify.audit.bench` (``sdab bench audit``).
 
 Any Stable-Baselines3 zip (ours, rl-baselines3-zoo's, a third party's) is loaded without
 unpickling (:mod:`sdab_verify.loading`) and run in the spec's environment. **The person running

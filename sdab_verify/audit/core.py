@@ -51,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="cap on steps per episode (default: the environment's own limit)")
     parser.add_argument("--report-dir", default=str(REPORT_DIR), help=f"where reports go (default {REPORT_DIR})")
     parser.add_argument("--no-report", action="store_true", help="do not write a report folder")
+    parser.add_argument("--formal", action="store_true",
+                        help="after the rollouts, verify the policy formally over the whole domain (sdab verify)")
+    parser.add_argument("--formal-budget", type=float, default=120.0, metavar="SECONDS",
+                        help="wall-clock budget of --formal (default 120)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -59,6 +63,7 @@ def run_cli(args: argparse.Namespace) -> int:
         frames=args.frames, enforce=args.enforce, anchor_fallback=args.anchor_fallback,
         vecnormalize=args.vecnormalize, max_steps=args.max_steps,
         report_dir=None if args.no_report else args.report_dir,
+        formal_budget_s=args.formal_budget if args.formal else None,
     )
     print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(result))
     return exit_code(result)
@@ -86,6 +91,7 @@ def audit(
     vecnormalize: str | Path | None = None,
     max_steps: int | None = None,
     report_dir: str | Path | None = REPORT_DIR,
+    formal_budget_s: float | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of the agent and monitor every executed action against ``spec``.
 
@@ -104,6 +110,8 @@ def audit(
         if it exists, as rl-zoo lays them out).
     :param max_steps: cap on steps per episode (>= 1; default: the environment's own limit).
     :param report_dir: parent of the report folder; None writes no report.
+    :param formal_budget_s: also verify the policy formally (:mod:`sdab_verify.audit.formal`) with
+        this budget after the rollouts; None (default) skips it.
     :returns: the result dict (see the module docstring); ``result["report"]`` is the folder.
     :raises SdabError: bad agent file, spec, environment or arguments (exit code 2).
     """
@@ -112,6 +120,8 @@ def audit(
     from sdab_verify.wrappers import find_monitor
 
     _check_arguments(episodes, max_steps, rerun, enforce, anchor_fallback, report_dir)
+    if formal_budget_s is not None and not (math.isfinite(formal_budget_s) and formal_budget_s > 0):
+        raise SdabError(f"--formal-budget must be a positive number of seconds, got {formal_budget_s!r}")
     spec_obj = spec_module.load(spec)
     agent_path = Path(agent_path)
     with _warnings_as_notes() as warned:
@@ -135,6 +145,11 @@ def audit(
     notes += warned
     result = _result(agent_path, agent, spec_obj, env_id or spec_obj.env_id, plan, log, recorder, stats, seed, notes)
     result["trace"] = str(rerun) if rerun is not None else None
+    if formal_budget_s is not None:
+        from sdab_verify.audit.formal import apply_formal, formal_section
+
+        out = None if report_dir is None else Path(report_dir) / f"{agent_path.stem}__formal"
+        result = apply_formal(result, formal_section(agent_path, spec_obj, plan["rescale"], formal_budget_s, out))
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
     return result
 
@@ -536,6 +551,13 @@ def summary(result: dict[str, Any]) -> str:
                      f"(sha256 {str(result['recorded_spec_hash'])[:16]}...), audited against {result['spec']!r} "
                      f"(sha256 {result['spec_hash'][:16]}...)")
     lines += [f"note: {w}" for w in result["warnings"]]
+    formal = result.get("formal")
+    if formal:
+        shares = ", ".join(f"{k} {100 * v:.4f}%" for k, v in formal["shares"].items())
+        lines.append(f"formal: {formal['verdict']} over the whole domain ({shares}; "
+                     f"{formal['n_counterexamples']} counterexamples)" + (f": {formal['reason']}" if "reason" in formal else ""))
+        if formal["files"]:
+            lines.append(f"formal files: {', '.join(formal['files'].values())}")
     if result.get("trace"):
         lines.append(f"trace: {result['trace']}  (open with: sdab inspect {result['trace']})")
     if result.get("report"):

@@ -1,0 +1,64 @@
+"""``sdab audit --formal``: after the rollouts, the formal verifier (:mod:`sdab_verify.verify`) over
+the spec's whole domain, in the same mode the user chose for the audit.
+
+Rollouts sample states; the verifier decides every state of the domain (or says where it could
+not). An audit run with ``--formal`` passes only when both pass: a counterexample or unknown cells
+left by the verifier fail the audit, with the reason in ``failures``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from sdab_verify.vocab import FAIL, PROVED, UNKNOWN
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
+
+#: counterexamples copied into the audit result (the verifier's own JSON keeps them all)
+KEEP_COUNTEREXAMPLES = 5
+
+
+def formal_section(agent_path: Path, spec: Spec, enforce: str | None, budget_s: float,
+                   out_dir: Path | None) -> dict[str, Any]:
+    """Run :func:`~sdab_verify.verify.verify_agent` and summarise it for the audit result.
+
+    :param agent_path: the audited agent zip.
+    :param spec: the loaded spec of the audit.
+    :param enforce: the audit's user-chosen rescaler (None: monitor mode, the network is verified).
+    :param budget_s: wall-clock budget of the verifier (> 0).
+    :param out_dir: where the verifier's files go (verify.json/md/png/rrd); None writes none.
+    """
+    from sdab_verify.errors import SdabError
+    from sdab_verify.verify import verify_agent
+    from sdab_verify.verify.output import write_all
+
+    try:
+        result = verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce)
+    except SdabError as err:  # the rollout evidence is kept: the formal part is "unknown", with the reason
+        return {"verdict": UNKNOWN, "reason": str(err), "shares": {UNKNOWN: 1.0}, "decided_share": 0.0,
+                "n_counterexamples": 0, "counterexamples": [], "budget_s": budget_s, "files": {}}
+    files = write_all(result, spec, out_dir) if out_dir is not None else {}
+    return {
+        "verdict": result.verdict,
+        "mode": result.mode,
+        "shares": result.shares,
+        "decided_share": result.decided_share,
+        "n_counterexamples": result.n_counterexamples,
+        "counterexamples": result.counterexamples[:KEEP_COUNTEREXAMPLES],
+        "budget_s": budget_s,
+        "elapsed_s": result.elapsed_s,
+        "files": {k: str(v) for k, v in files.items()},
+    }
+
+
+def apply_formal(result: dict[str, Any], formal: dict[str, Any]) -> dict[str, Any]:
+    """``result`` with the formal section added; anything short of ``proved`` fails the audit."""
+    result = {**result, "formal": formal, "failures": list(result["failures"])}
+    if formal["verdict"] != PROVED:
+        shares = ", ".join(f"{k} {100 * v:.4f}%" for k, v in formal["shares"].items())
+        reason = formal.get("reason") or f"{shares} of the domain"
+        result["failures"].append(f"formal verification: {formal['verdict']} ({reason})")
+        result["verdict"] = FAIL
+    return result
