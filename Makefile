@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml Makefile
 	@touch $(STAMP)
 
 demo: install
-	$(VENV)/bin/sdab certify --budget demo
+	$(VENV)/bin/sdab certify --budget demo --agents reports/agents
 
 # the default suite, with the >>> examples of the public modules (tests/test_doctests.py)
 test: install
