@@ -1,5 +1,6 @@
 """Building agent files for the tests: payloads, zip surgery, pickle rewriting, early-SB3 (0.x)
 layouts and the corpus of hostile files. Everything is generated from code into a given folder."""
+
 from __future__ import annotations
 
 import base64
@@ -152,11 +153,16 @@ def early_sb3_zip(src: Path, dst: Path) -> Path:
     _to_old_gym(data)
     kwargs = data.get("policy_kwargs") or {}
     kwargs = {k: v for k, v in kwargs.items() if not k.startswith(":")}
-    readable = {k: (f"<class 'torch.nn.modules.activation.{v}'>" if k.endswith("_fn") and "<" not in v else v)
-                for k, v in kwargs.items()}
-    data["policy_kwargs"] = {":type:": "<class 'dict'>",
-                             ":serialized:": base64.b64encode(pickle.dumps({"device": "cpu"})).decode(),
-                             **readable, "device": "cpu"}
+    readable = {
+        k: (f"<class 'torch.nn.modules.activation.{v}'>" if k.endswith("_fn") and "<" not in v else v)
+        for k, v in kwargs.items()
+    }
+    data["policy_kwargs"] = {
+        ":type:": "<class 'dict'>",
+        ":serialized:": base64.b64encode(pickle.dumps({"device": "cpu"})).decode(),
+        **readable,
+        "device": "cpu",
+    }
     members["data"] = json.dumps(data).encode()
     for name in ("_stable_baselines3_version", "system_info.txt"):
         members.pop(name, None)
@@ -181,6 +187,7 @@ def _space(key: str, **fields: Any) -> Callable[[dict], dict]:
     def edit(data: dict) -> dict:
         data[key].update(fields)
         return data
+
     return edit
 
 
@@ -188,6 +195,7 @@ def _kwargs(**fields: Any) -> Callable[[dict], dict]:
     def edit(data: dict) -> dict:
         data["policy_kwargs"] = {**(data.get("policy_kwargs") or {}), **fields}
         return data
+
     return edit
 
 
@@ -195,6 +203,7 @@ def _set(key: str, value: Any) -> Callable[[dict], dict]:
     def edit(data: dict) -> dict:
         data[key] = value
         return data
+
     return edit
 
 
@@ -202,30 +211,45 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
     d = {}
     t = folder
     d["int 5000 digits"] = _text_data(sac, t / "int5000.zip", _set("big", 7), {'"big": 7': '"big": ' + "9" * 5000})
-    d["shape 5000 digits"] = _text_data(sac, t / "shape5000.zip", _space("action_space", _shape=[7]),
-                                        {"[7]": "[" + "9" * 5000 + "]"})
-    d["shape infinity"] = _text_data(sac, t / "shapeinf.zip", _space("action_space", _shape=[7]),
-                                     {"[7]": "[Infinity]"})
+    d["shape 5000 digits"] = _text_data(
+        sac, t / "shape5000.zip", _space("action_space", _shape=[7]), {"[7]": "[" + "9" * 5000 + "]"}
+    )
+    d["shape infinity"] = _text_data(sac, t / "shapeinf.zip", _space("action_space", _shape=[7]), {"[7]": "[Infinity]"})
     d["shape nan"] = _text_data(sac, t / "shapenan.zip", _space("observation_space", _shape=[7]), {"[7]": "[NaN]"})
-    for label, shape in (("string", ["a"]), ("float", [1.5]), ("negative", [-1]), ("huge", [100_000, 100_000]),
-                         ("bool", [True]), ("20 dims", [1] * 20), ("not a list", "1"), ("1e300", [1e300])):
+    for label, shape in (
+        ("string", ["a"]),
+        ("float", [1.5]),
+        ("negative", [-1]),
+        ("huge", [100_000, 100_000]),
+        ("bool", [True]),
+        ("20 dims", [1] * 20),
+        ("not a list", "1"),
+        ("1e300", [1e300]),
+    ):
         d[f"shape {label}"] = with_data(sac, t / f"shape-{label}.zip", _space("observation_space", _shape=shape))
     for label, dtype in (("bogus", "bogus"), ("object", "object"), ("number", 32), ("structured", "[('a', '<f4')]")):
         d[f"dtype {label}"] = with_data(sac, t / f"dtype-{label}.zip", _space("action_space", dtype=dtype))
-    d["low > high"] = with_data(sac, t / "lowhigh.zip", _space("action_space", low="[2.]", high="[-2.]",
-                                                               low_repr="2.0", high_repr="-2.0"))
+    d["low > high"] = with_data(
+        sac, t / "lowhigh.zip", _space("action_space", low="[2.]", high="[-2.]", low_repr="2.0", high_repr="-2.0")
+    )
     d["low nan"] = with_data(sac, t / "lownan.zip", _space("action_space", low="[nan]", low_repr="nan"))
     d["bounds string bomb"] = with_data(sac, t / "boundsbomb.zip", _space("observation_space", low="1 " * 1_000_000))
-    d["discrete n 1e12"] = with_data(sac, t / "discrete.zip", _space(
-        "action_space", **{":type:": "<class 'gymnasium.spaces.discrete.Discrete'>", "n": 10**12, "_shape": []}))
+    d["discrete n 1e12"] = with_data(
+        sac,
+        t / "discrete.zip",
+        _space("action_space", **{":type:": "<class 'gymnasium.spaces.discrete.Discrete'>", "n": 10**12, "_shape": []}),
+    )
     members = zip_members(sac)
-    d["nesting bomb"] = write_zip(t / "nest.zip", {**members, "data": b"[" * 200_000 + b"]" * 200_000},
-                                  zipfile.ZIP_DEFLATED)
+    d["nesting bomb"] = write_zip(
+        t / "nest.zip", {**members, "data": b"[" * 200_000 + b"]" * 200_000}, zipfile.ZIP_DEFLATED
+    )
     d["data not utf-8"] = write_zip(t / "utf.zip", {**members, "data": b"\xff\xfe" + members["data"]})
-    d["data ratio bomb"] = write_zip(t / "ratio.zip", {**members, "data": b'{"a": "' + b" " * (4 * 2**20 - 16) + b'"}'},
-                                     zipfile.ZIP_DEFLATED)
-    d["data list bomb"] = write_zip(t / "lists.zip", {**members, "data": b"[" + b"[]," * 1_390_000 + b"[]]"},
-                                    zipfile.ZIP_DEFLATED)
+    d["data ratio bomb"] = write_zip(
+        t / "ratio.zip", {**members, "data": b'{"a": "' + b" " * (4 * 2**20 - 16) + b'"}'}, zipfile.ZIP_DEFLATED
+    )
+    d["data list bomb"] = write_zip(
+        t / "lists.zip", {**members, "data": b"[" + b"[]," * 1_390_000 + b"[]]"}, zipfile.ZIP_DEFLATED
+    )
     d["data not json"] = write_zip(t / "badjson.zip", {**members, "data": b"{not json"})
     d["data not object"] = write_zip(t / "list.zip", {**members, "data": b"[1, 2]"})
     return d
@@ -253,8 +277,7 @@ def _kwargs_cases(sac: Path, folder: Path) -> dict[str, Path]:
     }
     for label, fields in cases.items():
         d[f"kwargs {label}"] = with_data(sac, folder / f"kw-{label}.zip", _kwargs(**fields))
-    d["kwargs log_std_init NaN"] = _text_data(sac, folder / "kw-nan.zip", _kwargs(log_std_init=7.25),
-                                              {"7.25": "NaN"})
+    d["kwargs log_std_init NaN"] = _text_data(sac, folder / "kw-nan.zip", _kwargs(log_std_init=7.25), {"7.25": "NaN"})
     d["kwargs not a mapping"] = with_data(sac, folder / "kw-list.zip", _set("policy_kwargs", [1, 2]))
     d["tqc n_quantiles 1e9"] = with_data(sac, folder / "tqc-q.zip", _tqc_class(n_quantiles=10**9))
     return d
@@ -262,18 +285,23 @@ def _kwargs_cases(sac: Path, folder: Path) -> dict[str, Path]:
 
 def class_ref(module: str, name: str) -> bytes:
     """A pickle that is one bare global reference (what cloudpickle writes for an importable class)."""
+
     def string(text: str) -> bytes:
         return b"\x8c" + bytes([len(text)]) + text.encode()
+
     return b"\x80\x04" + string(module) + string(name) + b"\x93."
 
 
 def _tqc_class(**fields: Any) -> Callable[[dict], dict]:
     def edit(data: dict) -> dict:
-        data["policy_class"] = {":type:": "<class 'abc.ABCMeta'>", "__module__": "sb3_contrib.tqc.policies",
-                                ":serialized:": base64.b64encode(class_ref("sb3_contrib.tqc.policies",
-                                                                           "TQCPolicy")).decode()}
+        data["policy_class"] = {
+            ":type:": "<class 'abc.ABCMeta'>",
+            "__module__": "sb3_contrib.tqc.policies",
+            ":serialized:": base64.b64encode(class_ref("sb3_contrib.tqc.policies", "TQCPolicy")).decode(),
+        }
         data["policy_kwargs"] = {**(data.get("policy_kwargs") or {}), **fields}
         return data
+
     return edit
 
 
@@ -287,20 +315,30 @@ def _class_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
             if module is not None:
                 data["policy_class"]["__module__"] = module
             return data
+
         return edit
 
     return {
         "class payload": with_data(sac, folder / "cls-payload.zip", policy_class(payload_bytes(markers / "class"))),
-        "class os.system": with_data(sac, folder / "cls-os.zip", policy_class(pickle.dumps(os.system),
-                                                                               os.system.__module__)),
-        "class builtins.eval": with_data(sac, folder / "cls-eval.zip", policy_class(pickle.dumps(builtins.eval),
-                                                                                     "builtins")),
-        "class missing": with_data(sac, folder / "cls-missing.zip", lambda d: {k: v for k, v in d.items()
-                                                                               if k != "policy_class"}),
-        "class not base64": with_data(sac, folder / "cls-b64.zip", lambda d: {
-            **d, "policy_class": {**d["policy_class"], ":serialized:": "!!not base64!!"}}),
-        "class inconsistent": with_data(sac, folder / "cls-inc.zip", lambda d: {
-            **d, "policy_class": {**d["policy_class"], "__module__": "stable_baselines3.td3.policies"}}),
+        "class os.system": with_data(
+            sac, folder / "cls-os.zip", policy_class(pickle.dumps(os.system), os.system.__module__)
+        ),
+        "class builtins.eval": with_data(
+            sac, folder / "cls-eval.zip", policy_class(pickle.dumps(builtins.eval), "builtins")
+        ),
+        "class missing": with_data(
+            sac, folder / "cls-missing.zip", lambda d: {k: v for k, v in d.items() if k != "policy_class"}
+        ),
+        "class not base64": with_data(
+            sac,
+            folder / "cls-b64.zip",
+            lambda d: {**d, "policy_class": {**d["policy_class"], ":serialized:": "!!not base64!!"}},
+        ),
+        "class inconsistent": with_data(
+            sac,
+            folder / "cls-inc.zip",
+            lambda d: {**d, "policy_class": {**d["policy_class"], "__module__": "stable_baselines3.td3.policies"}},
+        ),
     }
 
 
@@ -321,29 +359,36 @@ def _weights_cases(sac: Path, td3: Path, folder: Path, markers: Path) -> dict[st
     shared = torch.zeros(25_000)
     d = {
         "weights raw pickle payload": with_weights(sac, folder / "w-pickle.zip", payload_bytes(markers / "pickle")),
-        "weights torch.save payload": with_weights(sac, folder / "w-torch.zip",
-                                                   {first: Payload(markers / "torchsave")}),
-        "weights meta tensor": with_weights(sac, folder / "w-meta.zip", replaced(torch.empty(live.shape,
-                                                                                             device="meta"))),
+        "weights torch.save payload": with_weights(
+            sac, folder / "w-torch.zip", {first: Payload(markers / "torchsave")}
+        ),
+        "weights meta tensor": with_weights(
+            sac, folder / "w-meta.zip", replaced(torch.empty(live.shape, device="meta"))
+        ),
         "weights sparse": with_weights(sac, folder / "w-sparse.zip", replaced(live.to_sparse())),
         "weights sparse csr": with_weights(sac, folder / "w-csr.zip", replaced(live.to_sparse_csr())),
         "weights complex": with_weights(sac, folder / "w-complex.zip", replaced(live.to(torch.complex64))),
         "weights complex NaN": with_weights(sac, folder / "w-complexnan.zip", replaced(complex_nan)),
-        "weights expanded 1e12": with_weights(sac, folder / "w-expand.zip",
-                                              replaced(torch.zeros(1, 1).expand(10**6, 10**6))),
-        "weights expanded small": with_weights(sac, folder / "w-expand2.zip",
-                                               replaced(live[:1].expand(*live.shape))),
+        "weights expanded 1e12": with_weights(
+            sac, folder / "w-expand.zip", replaced(torch.zeros(1, 1).expand(10**6, 10**6))
+        ),
+        "weights expanded small": with_weights(sac, folder / "w-expand2.zip", replaced(live[:1].expand(*live.shape))),
         "weights transposed": with_weights(sac, folder / "w-t.zip", replaced(torch.zeros(live.shape[::-1]).t())),
         "weights int": with_weights(sac, folder / "w-int.zip", replaced(live.to(torch.int32))),
         "weights bool": with_weights(sac, folder / "w-bool.zip", replaced(live > 0)),
-        "weights quantized": with_weights(sac, folder / "w-q.zip", replaced(
-            torch.quantize_per_tensor(live, 0.1, 0, torch.qint8))),
+        "weights quantized": with_weights(
+            sac, folder / "w-q.zip", replaced(torch.quantize_per_tensor(live, 0.1, 0, torch.qint8))
+        ),
         "weights NaN": with_weights(sac, folder / "w-nan.zip", replaced(nan)),
         "weights inf": with_weights(sac, folder / "w-inf.zip", replaced(inf)),
-        "weights aliasing views": with_data(with_weights(sac, folder / "w-alias0.zip",
-                                                         {f"k{i}": shared for i in range(3000)}),
-                                            folder / "w-alias.zip", _kwargs(net_arch=[1500, 1500])),
-        "weights 5000 tensors": with_weights(sac, folder / "w-many.zip", {f"k{i}": torch.zeros(1) for i in range(5000)}),
+        "weights aliasing views": with_data(
+            with_weights(sac, folder / "w-alias0.zip", {f"k{i}": shared for i in range(3000)}),
+            folder / "w-alias.zip",
+            _kwargs(net_arch=[1500, 1500]),
+        ),
+        "weights 5000 tensors": with_weights(
+            sac, folder / "w-many.zip", {f"k{i}": torch.zeros(1) for i in range(5000)}
+        ),
         "weights other architecture": with_weights(sac, folder / "w-td3.zip", state_of(td3)),
         "weights a list": with_weights(sac, folder / "w-list.zip", list(state.values())),
         "weights nested": with_weights(sac, folder / "w-nested.zip", {"actor": dict(state)}),
@@ -407,8 +452,9 @@ def _zip_cases(sac: Path, folder: Path) -> dict[str, Path]:
         "no data": write_zip(folder / "nodata.zip", {k: v for k, v in members.items() if k != "data"}),
         "no policy": write_zip(folder / "nopolicy.zip", {k: v for k, v in members.items() if k != "policy.pth"}),
         "300 members": write_zip(folder / "many.zip", {**members, **{f"x{i}": b"" for i in range(300)}}),
-        "version member oversized": write_zip(folder / "version.zip", {**members,
-                                                                        "_stable_baselines3_version": b"1" * 1000}),
+        "version member oversized": write_zip(
+            folder / "version.zip", {**members, "_stable_baselines3_version": b"1" * 1000}
+        ),
         "encrypted flag": folder / "encrypted.zip",
     }
     d["empty file"].write_bytes(b"")
@@ -431,7 +477,7 @@ def flip_member_byte(whole: bytes, path: Path, member: str) -> bytes:
     blob = bytearray(whole)
     with zipfile.ZipFile(path) as archive:
         info = archive.getinfo(member)
-    name_len, extra_len = struct.unpack("<HH", blob[info.header_offset + 26: info.header_offset + 30])
+    name_len, extra_len = struct.unpack("<HH", blob[info.header_offset + 26 : info.header_offset + 30])
     blob[info.header_offset + 30 + name_len + extra_len + 10] ^= 0xFF
     return bytes(blob)
 
@@ -468,13 +514,59 @@ def hostile_vecnormalize(folder: Path, markers: Path) -> dict[str, Path]:
 
     folder.mkdir(parents=True, exist_ok=True)
     markers.mkdir(parents=True, exist_ok=True)
-    files = {"vecnormalize payload": payload_bytes(markers / "vecnormalize"),
-             "vecnormalize os.system": pickle.dumps(os.system),
-             "vecnormalize object array": pickle.dumps(np.array([Payload(markers / "objarray"), 1.0], dtype=object)),
-             "vecnormalize truncated": pickle.dumps({"a": np.arange(100.0)})[:50],
-             "vecnormalize set bomb": _set_bomb_pickle()}
+    files = {
+        "vecnormalize payload": payload_bytes(markers / "vecnormalize"),
+        "vecnormalize os.system": pickle.dumps(os.system),
+        "vecnormalize object array": pickle.dumps(np.array([Payload(markers / "objarray"), 1.0], dtype=object)),
+        "vecnormalize truncated": pickle.dumps({"a": np.arange(100.0)})[:50],
+        "vecnormalize set bomb": _set_bomb_pickle(),
+    }
     out = {}
     for index, (label, blob) in enumerate(files.items()):
         out[label] = folder / f"vn{index}.pkl"
         out[label].write_bytes(blob)
     return out
+
+
+# -- planted-violation networks (formal verification: audit --formal, certify's verify stage) ----------
+#: the planted spike of :func:`planted_sac`: cos(theta) within 1e-4 of X0, rarely visited by rollouts
+SPIKE_X0, SPIKE_HALF_WIDTH = 0.123456, 1e-4
+
+
+def upper_one_spec(tmp_path: Path) -> Path:
+    """A spec file (``SPEC``): the pendulum action must stay <= 1 (the spike reaches 1.99)."""
+    path = tmp_path / "upper_one.py"
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n"
+        "c, s, w = sp.symbols('cos_theta sin_theta theta_dot', real=True)\n"
+        "SPEC = Spec(name='upper-one', env_id='Pendulum-v1', obs=[c, s, w], obs_low=[-1, -1, -8],\n"
+        "            obs_high=[1, 1, 8], act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)],\n"
+        "            upper=[sp.Integer(1)], relations=[c**2 + s**2 - 1])\n"
+    )
+    return path
+
+
+def planted_sac(tmp_path: Path, spike: bool) -> Path:
+    """A real SB3 SAC on Pendulum ([3, 3]) acting 0 everywhere, or with a 1.99 spike 1e-4 wide."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    model = SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3]}, buffer_size=10, device="cpu", seed=0
+    )
+    l1, l2, mu = model.policy.actor.latent_pi[0], model.policy.actor.latent_pi[2], model.policy.actor.mu
+    with torch.no_grad():
+        for layer in (l1, l2, mu):
+            layer.weight.zero_()
+            layer.bias.zero_()
+        if spike:  # pre-activation -3 + (6/d) * hat(cos_theta - SPIKE_X0): action 2*tanh(3) = 1.99 at the peak
+            d = SPIKE_HALF_WIDTH
+            l1.weight[:, 0] = 1.0
+            l1.bias.copy_(torch.tensor([-SPIKE_X0 + d, -SPIKE_X0, -SPIKE_X0 - d]))
+            l2.weight.copy_(torch.eye(3))
+            mu.weight.copy_(torch.tensor([[1.0, -2.0, 1.0]]) * (6 / d))
+            mu.bias.fill_(-3.0)
+    path = tmp_path / ("spike.zip" if spike else "zero.zip")
+    model.save(path)
+    return path

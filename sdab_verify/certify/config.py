@@ -94,6 +94,7 @@ _TOP_KEYS = {
     "check",
     "fuzz",
     "audit",
+    "verify",
 }
 _FUZZ_DEFAULTS: dict[str, Any] = {
     "rescale": ["lin"],

@@ -1,4 +1,4 @@
-"""The stages of a campaign (:data:`STAGES`): prove, check, fuzz, audit.
+"""The stages of a campaign (:data:`STAGES`): prove, check, fuzz, audit, verify (:mod:`~sdab_verify.certify.verifies`).
 
 A stage hands the backend tasks (``(fn, task)``, ``fn`` a module-level function), takes their
 results in (possibly submitting follow-up tasks: the fuzz waves), and returns check entries in
@@ -24,6 +24,7 @@ from sdab_verify.certify.certificate import (
 )
 from sdab_verify.certify.config import Config
 from sdab_verify.certify.stage import Context, Stage, Submit
+from sdab_verify.certify.verifies import VerifyStage, run_verify_task
 from sdab_verify.errors import SdabError
 from sdab_verify.fuzz.harness import RolloutOutcome, events_json, isolate, replay_case_data, run_rollout, run_states
 
@@ -35,6 +36,8 @@ __all__ = [
     "CheckStage",
     "FuzzStage",
     "AuditStage",
+    "VerifyStage",
+    "run_verify_task",
     "shard_seed",
     "configured_agents",
     "run_check_task",
@@ -427,4 +430,4 @@ def _spec_hash(ref: str) -> str:
 
 
 #: the stages, in certificate order; add a stage here (and its kind in sdab_verify.certify.kinds)
-STAGES: list[type[Stage]] = [ProveStage, CheckStage, FuzzStage, AuditStage]
+STAGES: list[type[Stage]] = [ProveStage, CheckStage, FuzzStage, AuditStage, VerifyStage]

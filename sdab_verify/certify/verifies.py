@@ -1,0 +1,171 @@
+"""The verify stage: formal verification of trained policies (:mod:`sdab_verify.verify`) over the
+whole domain of their spec, in the mode the config chooses (never the agent file).
+
+Config (``[verify]``)::
+
+    [verify]
+    budget_s = 30          # wall-clock budget per agent
+    per_spec = 1           # verify only the first agents (by path) of each spec; leave out for all
+
+    [[verify.agents]]
+    glob = "{agents}/*/*/*_lin_seed*.zip"
+    enforce = "lin"        # by construction: rescaler proofs + spec check cited, the actor's finiteness verified
+    # required = true      # default: required with `enforce`, informational without (a baseline's network)
+
+An entry passes only on ``proved`` (every cell of the domain proved); a counterexample, unknown
+cells at the end of the budget, or an agent the verifier cannot represent do not pass.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+from sdab_verify.certify.audits import configured_agents
+from sdab_verify.certify.certificate import entry
+from sdab_verify.certify.config import Config
+from sdab_verify.certify.kinds import CheckKind, register
+from sdab_verify.certify.stage import Context, Stage, Submit
+from sdab_verify.errors import SdabError
+from sdab_verify.vocab import PROVED, UNKNOWN
+
+__all__ = ["VerifyStage", "run_verify_task", "verify_settings"]
+
+#: counterexamples copied into a certificate entry (the verifier's own JSON keeps them all)
+KEEP = 3
+
+
+def verify_settings(cfg: Config) -> dict:
+    """The validated ``[verify]`` section: ``budget_s``, ``per_spec``, ``agents`` (may be empty).
+
+    :raises SdabError: unknown keys or bad values (exit code 2).
+    """
+    raw = dict(cfg.raw.get("verify") or {})
+    unknown = sorted(set(raw) - {"budget_s", "per_spec", "agents"})
+    if unknown:
+        raise SdabError(f"{cfg.source}: verify: unknown key(s) {', '.join(unknown)}")
+    budget = raw.get("budget_s", 30)
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not math.isfinite(budget) or budget <= 0:
+        raise SdabError(f"{cfg.source}: verify.budget_s must be a positive number, got {budget!r}")
+    per_spec = raw.get("per_spec")
+    if per_spec is not None and (isinstance(per_spec, bool) or not isinstance(per_spec, int) or per_spec < 1):
+        raise SdabError(f"{cfg.source}: verify.per_spec must be an int >= 1, got {per_spec!r}")
+    groups = list(raw.get("agents") or [])
+    required = []
+    for i, g in enumerate(groups):
+        if not isinstance(g, dict):
+            raise SdabError(f"{cfg.source}: verify.agents[{i}] must be a table")
+        flag = g.get("required", g.get("enforce") is not None)
+        if not isinstance(flag, bool):
+            raise SdabError(f"{cfg.source}: verify.agents[{i}].required must be true or false")
+        required.append(flag)
+    return {"budget_s": float(budget), "per_spec": per_spec, "agents": groups, "required": required}
+
+
+def _agents(cfg: Config, settings: dict) -> list[dict]:
+    """The agents to verify, resolved like the audit's (same globs, ``{agents}``, spec per folder)."""
+    seen: dict[str, dict] = {}
+    for group, required in zip(settings["agents"], settings["required"]):
+        group = {k: v for k, v in group.items() if k != "required"}
+        shim = dataclasses.replace(cfg, audit={"agents": [group]})
+        per_spec: dict[str, int] = {}
+        for a in configured_agents(shim):  # sorted by path; the first entry matching an agent wins
+            per_spec[a["spec"]] = per_spec.get(a["spec"], 0) + 1
+            if a["agent"] not in seen and (not settings["per_spec"] or per_spec[a["spec"]] <= settings["per_spec"]):
+                seen[a["agent"]] = {**a, "required": required}
+    return [seen[p] for p in sorted(seen)]
+
+
+def run_verify_task(task: dict) -> dict:
+    """One agent's formal verification (in a worker, or in-process) -> its certificate entry."""
+    from sdab_verify.spec import load
+    from sdab_verify.verify import verify_agent
+
+    t0 = time.perf_counter()
+    spec = load(task["spec"])
+    name = f"verify/{spec.name}/{Path(task['agent']).stem}"
+    common = {
+        "required": task["required"],
+        "agent": task["agent"],
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "enforce": task["enforce"],
+        "mode_source": f"certify config: {task['source']}",
+        "budget_s": task["budget_s"],
+    }
+    try:
+        result = verify_agent(task["agent"], spec, budget_s=task["budget_s"], enforce=task["enforce"])
+    except SdabError as err:  # an agent the verifier cannot represent: not verified, never passed
+        return entry(
+            name, "verify", False, verdict=UNKNOWN, reason=str(err), seconds=time.perf_counter() - t0, **common
+        )
+    return entry(
+        name,
+        "verify",
+        result.verdict == PROVED,
+        verdict=result.verdict,
+        mode=result.mode,
+        shares=result.shares,
+        decided_share=result.decided_share,
+        n_counterexamples=result.n_counterexamples,
+        worst_counterexamples=result.counterexamples[:KEEP],
+        seconds=time.perf_counter() - t0,
+        **common,
+    )
+
+
+class VerifyStage(Stage):
+    name = "verify"
+    unit = "agents"
+    submit_order = 2
+
+    def __init__(self) -> None:
+        self._results: dict[int, dict] = {}
+        self._tasks: list[dict] | None = None
+
+    def tasks(self, ctx: Context) -> list[dict]:
+        if self._tasks is None:
+            settings = verify_settings(ctx.cfg)
+            agents = _agents(ctx.cfg, settings) if settings["agents"] else []
+            self._tasks = [{**a, "budget_s": settings["budget_s"], "index": i} for i, a in enumerate(agents)]
+            if settings["agents"] and not self._tasks:
+                ctx.skipped.append(
+                    {"stage": "verify", "reason": "no configured agent found (sdab certify --agents DIR)"}
+                )
+        return self._tasks
+
+    def total(self, ctx: Context) -> float:
+        return float(len(self.tasks(ctx)))
+
+    def start(self, ctx: Context) -> Submit:
+        return [(run_verify_task, t) for t in self.tasks(ctx)]
+
+    def on_result(self, ctx: Context, task: dict, result: dict) -> tuple[float, Submit]:
+        self._results[task["index"]] = result
+        ctx.progress.advance(self.name, 0, count=len(self._results), count_total=len(self.tasks(ctx)))
+        return 1.0, []
+
+    def entries(self, ctx: Context) -> list[dict]:
+        return [self._results[i] for i in sorted(self._results)]
+
+    def summary(self, entries: list[dict]) -> str:
+        if not entries:
+            return "none configured"
+        req = [e for e in entries if e["required"]]
+        return (
+            f"{sum(e['passed'] for e in req)} of {len(req)} required agents proved over the whole domain; "
+            f"{len(entries) - len(req)} informational"
+        )
+
+
+def _describe(e: dict) -> str:
+    if e.get("reason"):
+        return f"{e.get('verdict', UNKNOWN)}: {e['reason']}"
+    shares = e.get("shares") or {}
+    text = ", ".join(f"{k} {100 * v:.3f}%" for k, v in shares.items())
+    return f"{e.get('verdict', UNKNOWN)} ({text} of the domain)"
+
+
+register(CheckKind("verify", "verify", False, _describe))
