@@ -18,11 +18,12 @@ neither prover can settle is ``unknown``. A decider that raises (e.g. a planted 
 divide by zero) is a ``failed`` verdict whose detail names the error: the obligation could not be
 established about the code as it is.
 """
+
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 PROVED, FAILED, UNKNOWN = "proved", "failed", "unknown"
 
@@ -96,9 +97,16 @@ class Row:
     required: bool = True
 
     def as_json(self) -> dict:
-        return {"id": self.id, "rescaler": self.rescaler, "statement": self.statement,
-                "method": self.method, "verdict": self.verdict, "seconds": round(self.seconds, 4),
-                "detail": self.detail, "required": self.required}
+        return {
+            "id": self.id,
+            "rescaler": self.rescaler,
+            "statement": self.statement,
+            "method": self.method,
+            "verdict": self.verdict,
+            "seconds": round(self.seconds, 4),
+            "detail": self.detail,
+            "required": self.required,
+        }
 
 
 def _run_one(fn: Callable[[], Outcome]) -> tuple[Outcome, float]:
@@ -117,14 +125,12 @@ def decide_all(obligations: list[Obligation]) -> list[Row]:
     for ob in obligations:
         for method, fn in ob.deciders.items():
             out, seconds = _run_one(fn)
-            deps = [verdicts.get((d, ob.rescaler, method), Outcome(UNKNOWN, f"{d} not decided"))
-                    for d in ob.depends]
+            deps = [verdicts.get((d, ob.rescaler, method), Outcome(UNKNOWN, f"{d} not decided")) for d in ob.depends]
             if deps:
                 named = [Outcome(o.verdict, f"via {d}: {o.detail}") for d, o in zip(ob.depends, deps)]
                 out = all_of([out, *named], out.detail)
             verdicts[(ob.id, ob.rescaler, method)] = out
-            rows.append(Row(ob.id, ob.rescaler, ob.statement, method, out.verdict, seconds,
-                            out.detail, ob.required))
+            rows.append(Row(ob.id, ob.rescaler, ob.statement, method, out.verdict, seconds, out.detail, ob.required))
     return rows
 
 
@@ -146,6 +152,9 @@ def summarize(rows: list[Row]) -> Summary:
     by_key: dict[tuple[str, str], dict[str, str]] = {}
     for r in rows:
         by_key.setdefault((r.id, r.rescaler), {})[r.method] = r.verdict
-    disagreements = [key for key, methods in by_key.items()
-                     if "sympy" in methods and "z3" in methods and methods["sympy"] != methods["z3"]]
+    disagreements = [
+        key
+        for key, methods in by_key.items()
+        if "sympy" in methods and "z3" in methods and methods["sympy"] != methods["z3"]
+    ]
     return Summary(not not_proved and not disagreements, not_proved, disagreements)

@@ -9,10 +9,12 @@ call the proved core as claimed (e.g. ``inverse`` not swapping ρ, a wrong ancho
 chunk path) and it checks, exactly, that σ(x_0) = y_0 and that every output lies in [low, high]
 (also after the cast to float32).
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable
 from fractions import Fraction as F
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -28,8 +30,8 @@ CASES: tuple[tuple[F, ...], ...] = (
     (F(0), F(1, 4), F(1), F(-1024), F(3), F(2048)),
     (F(-1), F(-3, 4), F(1), F(-1, 8), F(-1, 16), F(1, 2)),
 )
-ULPS = 16          # allowed rounding error, in units of 2^-52 of the interval's scale
-EPS = 2.0 ** -52
+ULPS = 16  # allowed rounding error, in units of 2^-52 of the interval's scale
+EPS = 2.0**-52
 CHUNKED = 1 << 16  # elements: enough to take the chunked path
 
 
@@ -40,8 +42,15 @@ def grid(lo: F, mid: F, hi: F) -> list[F]:
 
 def _kwargs(method: str, rho: tuple) -> dict:
     xl, x0, xu, yl, y0, yu = (float(v) for v in rho)
-    return dict(low=yl, high=yu, method=method, anchor=None if method == "lin" else y0,
-                x_anchor=x0 if method != "lin" else (xl + xu) / 2, x_low=xl, x_high=xu)
+    return dict(
+        low=yl,
+        high=yu,
+        method=method,
+        anchor=None if method == "lin" else y0,
+        x_anchor=x0 if method != "lin" else (xl + xu) / 2,
+        x_low=xl,
+        x_high=xu,
+    )
 
 
 def _paths(fn: Callable, values: list[float], kwargs: dict) -> dict[str, np.ndarray]:
@@ -79,8 +88,7 @@ def _forward(method: str, rho: tuple) -> str | None:
         for x, y in zip(xs, ys):
             exact = sigmas.exact(method, x, rho)
             if not _close(y, exact, scale):
-                return (f"rescale[{path}]({float(x)}; ρ={_fmt(rho)}) = {float(y)!r}, "
-                        f"proved σ = {float(exact)!r}")
+                return f"rescale[{path}]({float(x)}; ρ={_fmt(rho)}) = {float(y)!r}, proved σ = {float(exact)!r}"
             if not yl <= F(y) <= yu:
                 return f"rescale[{path}]({float(x)}) = {float(y)!r} outside [{float(yl)}, {float(yu)}]"
         if method != "lin" and ys[1] != float(y0):
@@ -100,8 +108,7 @@ def _inverse(method: str, rho: tuple) -> str | None:
         for y, x in zip(ys, xs):
             exact = sigmas.exact(method, y, swapped)
             if not _close(x, exact, scale):
-                return (f"inverse[{path}]({float(y)}; ρ={_fmt(rho)}) = {float(x)!r}, "
-                        f"σ(y; Pρ) = {float(exact)!r}")
+                return f"inverse[{path}]({float(y)}; ρ={_fmt(rho)}) = {float(x)!r}, σ(y; Pρ) = {float(exact)!r}"
     return None
 
 
@@ -165,5 +172,7 @@ def check(method: str) -> Outcome:
                 return Outcome(FAILED, problem)
         count += 1
     paths = "scalars, block, chunks" + (", torch" if _torch() is not None else "")
-    return Outcome(PROVED, f"{count} ρ × 18 points × ({paths}) within {ULPS} ulp; anchor exact; "
-                           "inside [low, high] (float64, float32)")
+    return Outcome(
+        PROVED,
+        f"{count} ρ × 18 points × ({paths}) within {ULPS} ulp; anchor exact; inside [low, high] (float64, float32)",
+    )

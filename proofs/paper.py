@@ -6,9 +6,11 @@ corrected one sits next to it under a ``corrected_`` name, and :data:`DECOMPOSIT
 obligation O6) takes the corrected forms; :data:`PRINTED_DECOMPOSITIONS` keeps the printed ones for
 the audit. Nothing is fixed silently: the audit (:mod:`proofs.audit`) decides each printed form.
 """
+
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 # --------------------------------------------------------------------------------------------
 # §3.2, the three rescalers as printed
@@ -124,8 +126,7 @@ def corrected_hyp_sigma_y(rho: tuple) -> Any:
 def hyp_tau_x(rho: tuple) -> Any:
     """App. A σ_hyp τ_x, as printed."""
     xl, x0, xu, yl, y0, yu = rho
-    return (((yu - y0) * (xl - x0) * xu - (yl - y0) * (xu - x0) * xl)
-            / ((xu - x0) * (xl - x0) * (xu - xl)))
+    return ((yu - y0) * (xl - x0) * xu - (yl - y0) * (xu - x0) * xl) / ((xu - x0) * (xl - x0) * (xu - xl))
 
 
 def hyp_sigma_x(rho: tuple) -> Any:
@@ -165,10 +166,12 @@ PRINTED_TEXT: dict[str, tuple[str, str, str, str]] = {
     "lin": ("y_L", "y_U - y_L", "-x_L / (x_U - x_L)", "1 / (x_U - x_L)"),
     "pwl,L": ("y_0", "y_L - y_0", "-x_0 / (x_L - x_0)", "1 / (x_L - x_0)"),
     "pwl,U": ("y_0", "y_U - y_0", "-x_0 / (x_U - x_0)", "1 / (x_U - x_0)"),
-    "hyp": ("((y_U-y_0)(x_L-x_0) y_L - (y_L-y_0)(x_U-x_0) y_U) / D",
-            "(y_U-y_0)(y_L-y_0)(y_U-y_0) / D",
-            "((y_U-y_0)(x_L-x_0) x_U - (y_L-y_0)(x_U-x_0) x_L) / ((x_U-x_0)(x_L-x_0)(x_U-x_L))",
-            "-D / ((x_U-x_0)(x_L-x_0)(x_U-x_L))"),
+    "hyp": (
+        "((y_U-y_0)(x_L-x_0) y_L - (y_L-y_0)(x_U-x_0) y_U) / D",
+        "(y_U-y_0)(y_L-y_0)(y_U-y_0) / D",
+        "((y_U-y_0)(x_L-x_0) x_U - (y_L-y_0)(x_U-x_0) x_L) / ((x_U-x_0)(x_L-x_0)(x_U-x_L))",
+        "-D / ((x_U-x_0)(x_L-x_0)(x_U-x_L))",
+    ),
 }
 
 #: corrected text where the printed parameter fails

@@ -5,9 +5,11 @@ works per *piece* (σ_pwl's two lines; one piece for σ_lin and σ_hyp) over the
 :class:`proofs.sym.Rho`; the z3 decider states each obligation directly, σ_pwl as ``If``.
 The code's numeric entry points are checked against the same σ by :mod:`proofs.numeric` (C2).
 """
+
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -63,16 +65,19 @@ def o1(method: str) -> Obligation:
     def by_sympy() -> Outcome:
         parts = pieces(method, rho)
         lower, upper = parts[0][0], parts[-1][0]
-        return all_of([sym.identity(lower(P.xL, rho), P.yL, P.anywhere(), "σ(x_L) = y_L"),
-                       sym.identity(upper(P.xU, rho), P.yU, P.anywhere(), "σ(x_U) = y_U")],
-                      "σ(x_L) - y_L and σ(x_U) - y_U have zero numerators")
+        return all_of(
+            [
+                sym.identity(lower(P.xL, rho), P.yL, P.anywhere(), "σ(x_L) = y_L"),
+                sym.identity(upper(P.xU, rho), P.yU, P.anywhere(), "σ(x_U) = y_U"),
+            ],
+            "σ(x_L) - y_L and σ(x_U) - y_U have zero numerators",
+        )
 
     def by_z3() -> Outcome:
         claim = z3.And(zsigma(method, Z.xL, Z.rho) == Z.yL, zsigma(method, Z.xU, Z.rho) == Z.yU)
         return zsolve.prove(_assume(method), claim)
 
-    return Obligation("O1", method, "endpoints: σ(x_L; ρ) = y_L and σ(x_U; ρ) = y_U",
-                      {"sympy": by_sympy, "z3": by_z3})
+    return Obligation("O1", method, "endpoints: σ(x_L; ρ) = y_L and σ(x_U; ρ) = y_U", {"sympy": by_sympy, "z3": by_z3})
 
 
 def o2(method: str) -> Obligation:
@@ -100,13 +105,20 @@ def o3(method: str) -> Obligation:
             slope = sp.diff(fn(P.x, rho), P.x)
             claims.append(sym.sign(slope, ">0", P.on(P.x, lo, hi), f"dσ/dx > 0 on [{lo}, {hi}]"))
         if method == "pwl":
-            claims.append(sym.identity(sigmas.pwl_lower(P.x0, rho), sigmas.pwl_upper(P.x0, rho),
-                                       P.anywhere(), "continuity at x_0"))
+            claims.append(
+                sym.identity(
+                    sigmas.pwl_lower(P.x0, rho), sigmas.pwl_upper(P.x0, rho), P.anywhere(), "continuity at x_0"
+                )
+            )
         if method == "hyp":
-            claims.append(sym.sign(sigmas.hyp_den(P.x, rho), "!=0", P.on(P.x, P.xL, P.xU),
-                                   "q (x - x_0) + r ≠ 0 on [x_L, x_U]"))
-        return all_of(claims, "derivative is a ratio of sign-definite polynomials in positive gaps"
-                      + (" (each piece, continuous at x_0)" if method == "pwl" else ""))
+            claims.append(
+                sym.sign(sigmas.hyp_den(P.x, rho), "!=0", P.on(P.x, P.xL, P.xU), "q (x - x_0) + r ≠ 0 on [x_L, x_U]")
+            )
+        return all_of(
+            claims,
+            "derivative is a ratio of sign-definite polynomials in positive gaps"
+            + (" (each piece, continuous at x_0)" if method == "pwl" else ""),
+        )
 
     def by_z3() -> Outcome:
         hyps = _assume(method) + _x_in(Z.x, Z.rho) + _x_in(Z.x2, Z.rho) + [Z.x < Z.x2]
@@ -115,12 +127,17 @@ def o3(method: str) -> Obligation:
             claim = z3.And(claim, sigmas.hyp_den(Z.x, Z.rho) != 0)
         return zsolve.prove(hyps, claim)
 
-    extra = {"lin": "", "pwl": " (each piece, and continuity at x_0)",
-             "hyp": "; the denominator q (x - x_0) + r has no root in [x_L, x_U]"}[method]
-    return Obligation("O3", method,
-                      "strictly increasing on [x_L, x_U]: sympy dσ/dx > 0" + extra
-                      + "; z3 x < x' ⇒ σ(x) < σ(x')",
-                      {"sympy": by_sympy, "z3": by_z3})
+    extra = {
+        "lin": "",
+        "pwl": " (each piece, and continuity at x_0)",
+        "hyp": "; the denominator q (x - x_0) + r has no root in [x_L, x_U]",
+    }[method]
+    return Obligation(
+        "O3",
+        method,
+        "strictly increasing on [x_L, x_U]: sympy dσ/dx > 0" + extra + "; z3 x < x' ⇒ σ(x) < σ(x')",
+        {"sympy": by_sympy, "z3": by_z3},
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -148,10 +165,11 @@ def _compose_z3(method: str, rho_in: tuple, var: Any) -> Outcome:
 
 def o7(method: str) -> Obligation:
     return Obligation(
-        "O7", method,
+        "O7",
+        method,
         "Lemma 2: σ(σ(x; ρ); P ρ) = x on [x_L, x_U] (rescale.inverse is the core σ with ρ swapped)",
-        {"sympy": lambda: _compose_sympy(method, P.rho, P.x),
-         "z3": lambda: _compose_z3(method, Z.rho, Z.x)})
+        {"sympy": lambda: _compose_sympy(method, P.rho, P.x), "z3": lambda: _compose_z3(method, Z.rho, Z.x)},
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,23 +185,26 @@ def o4(method: str) -> Obligation:
             claims.append(sym.sign(fn(P.x, rho) - P.yL, ">=0", domain, "σ(x) >= y_L"))
             claims.append(sym.sign(P.yU - fn(P.x, rho), ">=0", domain, "σ(x) <= y_U"))
         claims.append(_compose_sympy(method, P.swapped, P.y))
-        return all_of(claims, "into [y_L, y_U] (sign certificates); onto: σ(σ(y; Pρ); ρ) = y; "
-                      "one-to-one by O3")
+        return all_of(claims, "into [y_L, y_U] (sign certificates); onto: σ(σ(y; Pρ); ρ) = y; one-to-one by O3")
 
     def by_z3() -> Outcome:
         s1, s2 = zsigma(method, Z.x, Z.rho), zsigma(method, Z.x2, Z.rho)
         into = zsolve.prove(_assume(method) + _x_in(Z.x, Z.rho), z3.And(Z.yL <= s1, s1 <= Z.yU))
-        one_to_one = zsolve.prove(_assume(method) + _x_in(Z.x, Z.rho) + _x_in(Z.x2, Z.rho)
-                                  + [Z.x != Z.x2], s1 != s2)
+        one_to_one = zsolve.prove(_assume(method) + _x_in(Z.x, Z.rho) + _x_in(Z.x2, Z.rho) + [Z.x != Z.x2], s1 != s2)
         pre = zsigma(method, Z.y, Z.swapped)
-        onto = zsolve.prove(_assume(method) + [Z.yL <= Z.y, Z.y <= Z.yU],
-                            z3.And(Z.xL <= pre, pre <= Z.xU, zsigma(method, pre, Z.rho) == Z.y))
+        onto = zsolve.prove(
+            _assume(method) + [Z.yL <= Z.y, Z.y <= Z.yU],
+            z3.And(Z.xL <= pre, pre <= Z.xU, zsigma(method, pre, Z.rho) == Z.y),
+        )
         return all_of([into, one_to_one, onto], "into, one-to-one, and onto with pre-image σ(y; Pρ)")
 
-    return Obligation("O4", method,
-                      "bijection [x_L, x_U] → [y_L, y_U]: into, one-to-one, onto "
-                      "(pre-image σ(y; P ρ) ∈ [x_L, x_U])",
-                      {"sympy": by_sympy, "z3": by_z3}, depends=("O3",))
+    return Obligation(
+        "O4",
+        method,
+        "bijection [x_L, x_U] → [y_L, y_U]: into, one-to-one, onto (pre-image σ(y; P ρ) ∈ [x_L, x_U])",
+        {"sympy": by_sympy, "z3": by_z3},
+        depends=("O3",),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -212,41 +233,49 @@ def o5(method: str) -> Obligation:
         theta, (x, y, z) = _THETA, (P.x, P.y, sp.Symbol("z", real=True))
         inv = paper.lemma1_inverse_params(theta)
         _, fwd, back = hypotheses(theta, x, y)
-        return all_of([
-            sym.identity(f(f(z)), z, sym.Domain(nonzero=(z,) if reciprocal else ()), "f(f(z)) = z"),
-            sym.identity(paper.m(paper.m(x, theta, f), inv, f), x, sym.Domain(nonzero=tuple(fwd)),
-                         "m⁻¹(m(x))"),
-            sym.identity(paper.m(paper.m(y, inv, f), theta, f), y, sym.Domain(nonzero=tuple(back)),
-                         "m(m⁻¹(y))"),
-        ], "f∘f = id; m(·; θ') is a two-sided inverse of m(·; θ)")
+        return all_of(
+            [
+                sym.identity(f(f(z)), z, sym.Domain(nonzero=(z,) if reciprocal else ()), "f(f(z)) = z"),
+                sym.identity(paper.m(paper.m(x, theta, f), inv, f), x, sym.Domain(nonzero=tuple(fwd)), "m⁻¹(m(x))"),
+                sym.identity(paper.m(paper.m(y, inv, f), theta, f), y, sym.Domain(nonzero=tuple(back)), "m(m⁻¹(y))"),
+            ],
+            "f∘f = id; m(·; θ') is a two-sided inverse of m(·; θ)",
+        )
 
     def by_z3() -> Outcome:
         theta, (x, y, zz) = _ZTHETA, (Z.x, Z.y, z3.Real("z"))
         inv = paper.lemma1_inverse_params(theta)
         _, fwd, back = hypotheses(theta, x, y)
-        return all_of([
-            zsolve.prove([zz != 0] if reciprocal else [], f(f(zz)) == zz),
-            zsolve.prove([h != 0 for h in fwd], paper.m(paper.m(x, theta, f), inv, f) == x),
-            zsolve.prove([h != 0 for h in back], paper.m(paper.m(y, inv, f), theta, f) == y),
-        ])
+        return all_of(
+            [
+                zsolve.prove([zz != 0] if reciprocal else [], f(f(zz)) == zz),
+                zsolve.prove([h != 0 for h in fwd], paper.m(paper.m(x, theta, f), inv, f) == x),
+                zsolve.prove([h != 0 for h in back], paper.m(paper.m(y, inv, f), theta, f) == y),
+            ]
+        )
 
-    return Obligation("O5", method,
-                      f"Lemma 1 for {f_name}: f∘f = id, and m⁻¹(y; θ) = m(y; -τ_x/σ_x, 1/σ_x, "
-                      "-τ_y/σ_y, 1/σ_y) both ways (σ_x, σ_y ≠ 0"
-                      + (", arguments of f ≠ 0)" if reciprocal else ")"),
-                      {"sympy": by_sympy, "z3": by_z3})
+    return Obligation(
+        "O5",
+        method,
+        f"Lemma 1 for {f_name}: f∘f = id, and m⁻¹(y; θ) = m(y; -τ_x/σ_x, 1/σ_x, "
+        "-τ_y/σ_y, 1/σ_y) both ways (σ_x, σ_y ≠ 0" + (", arguments of f ≠ 0)" if reciprocal else ")"),
+        {"sympy": by_sympy, "z3": by_z3},
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # O6 translated/scaled involution with the (corrected) Appendix A parameters, conditions (3)
 # --------------------------------------------------------------------------------------------
-_DECOMPOSED = {"lin": [("lin", sigmas.lin, 0, 2)],
-               "pwl": [("pwl,L", sigmas.pwl_lower, 0, 1), ("pwl,U", sigmas.pwl_upper, 1, 2)],
-               "hyp": [("hyp", sigmas.hyp, 0, 2)]}
+_DECOMPOSED = {
+    "lin": [("lin", sigmas.lin, 0, 2)],
+    "pwl": [("pwl,L", sigmas.pwl_lower, 0, 1), ("pwl,U", sigmas.pwl_upper, 1, 2)],
+    "hyp": [("hyp", sigmas.hyp, 0, 2)],
+}
 
 
-def decomposition_claims_sympy(method: str, table: dict, only: str | None = None,
-                               with_identity: bool = True) -> list[Outcome]:
+def decomposition_claims_sympy(
+    method: str, table: dict, only: str | None = None, with_identity: bool = True
+) -> list[Outcome]:
     """σ = τ_y + σ_y f(σ_x x + τ_x) on each piece, conditions (3), σ_x σ_y ≠ 0 (and f's argument
     ≠ 0 on the piece for 1/x), with the parameters of ``table`` (corrected or printed); ``only``
     restricts to one decomposition (e.g. "pwl,L"); ``with_identity=False`` leaves out σ = m(x; θ).
@@ -268,8 +297,7 @@ def decomposition_claims_sympy(method: str, table: dict, only: str | None = None
         domain = sym.Domain(on_piece.cases, nonzero, on_piece.description)
         anywhere = sym.Domain(P.anywhere().cases, nonzero, "ρ")
         if with_identity:
-            claims.append(sym.identity(piece(P.x, rho), paper.m(P.x, theta, f), domain,
-                                       f"{name}: σ = m(x; θ(ρ))"))
+            claims.append(sym.identity(piece(P.x, rho), paper.m(P.x, theta, f), domain, f"{name}: σ = m(x; θ(ρ))"))
         for k, label in enumerate(paper.PARAM_NAMES):
             claims.append(sym.identity(theta_p[k], inv[k], anywhere, f"{name}: (3) for {label}"))
         claims.append(sym.sign(theta[1], "!=0", anywhere, f"{name}: σ_y ≠ 0"))
@@ -287,8 +315,9 @@ def hyp_degenerate_sympy() -> Outcome:
     return sym.identity(lhs, rhs, sym.Domain(description="D = 0"), "D = 0: σ_hyp = σ_lin")
 
 
-def decomposition_claims_z3(method: str, table: dict, only: str | None = None,
-                            with_identity: bool = True) -> list[Outcome]:
+def decomposition_claims_z3(
+    method: str, table: dict, only: str | None = None, with_identity: bool = True
+) -> list[Outcome]:
     rho, swapped = Z.rho, Z.swapped
     claims = []
     for name, piece, lo_i, hi_i in _DECOMPOSED[method]:
@@ -320,20 +349,23 @@ def o6(method: str) -> Obligation:
 
     def by_sympy() -> Outcome:
         claims = decomposition_claims_sympy(method, paper.DECOMPOSITIONS)
-        return all_of(claims + ([hyp_degenerate_sympy()] if degenerate else []),
-                      "identity and (3) by expansion; σ_x, σ_y sign-definite"
-                      + ("; D = 0: σ_hyp = σ_lin" if degenerate else ""))
+        return all_of(
+            claims + ([hyp_degenerate_sympy()] if degenerate else []),
+            "identity and (3) by expansion; σ_x, σ_y sign-definite" + ("; D = 0: σ_hyp = σ_lin" if degenerate else ""),
+        )
 
     def by_z3() -> Outcome:
         claims = decomposition_claims_z3(method, paper.DECOMPOSITIONS)
-        return all_of(claims + ([hyp_degenerate_z3()] if degenerate else []),
-                      f"{len(claims) + degenerate} queries unsat")
+        return all_of(
+            claims + ([hyp_degenerate_z3()] if degenerate else []), f"{len(claims) + degenerate} queries unsat"
+        )
 
-    statement = (f"σ = τ_y + σ_y f(σ_x x + τ_x), {f_name}, with the Appendix A parameters of {names} "
-                 "(corrected forms, see the audit); they satisfy conditions (3) and σ_x, σ_y ≠ 0")
+    statement = (
+        f"σ = τ_y + σ_y f(σ_x x + τ_x), {f_name}, with the Appendix A parameters of {names} "
+        "(corrected forms, see the audit); they satisfy conditions (3) and σ_x, σ_y ≠ 0"
+    )
     if degenerate:
-        statement += ("; valid for D ≠ 0 only: for D = 0 σ_hyp = σ_lin (q = 0), whose f(x) = x form "
-                      "is O6 of lin")
+        statement += "; valid for D ≠ 0 only: for D = 0 σ_hyp = σ_lin (q = 0), whose f(x) = x form is O6 of lin"
     return Obligation("O6", method, statement, {"sympy": by_sympy, "z3": by_z3})
 
 
@@ -366,8 +398,9 @@ class _Backend:
         return f(*args)  # exact arithmetic: no floating-point warnings to silence
 
     def __getattr__(self, name: str) -> Any:
-        raise AttributeError(f"rescale._sigma uses backend.{name}, which the proofs do not model "
-                             "(update proofs/rescalers.py)")
+        raise AttributeError(
+            f"rescale._sigma uses backend.{name}, which the proofs do not model (update proofs/rescalers.py)"
+        )
 
 
 def _sympy_ite(cond: Any, a: Any, b: Any) -> Any:
@@ -431,29 +464,44 @@ def _c1_sympy(method: str) -> Outcome:
             continue
         off_anchor = P.union(P.on(P.x, P.xL, P.x0, (True, False)), P.on(P.x, P.x0, P.xU, (False, True)))
         claims.append(sym.identity(value, sigmas.hyp(P.x, g), off_anchor, f"{layout}: value, x ≠ x_0"))
-        claims += [sym.identity(form, sigmas.hyp(P.x, g), P.on(P.x, P.xL, P.xU), f"{layout}: gradient form")
-                   for form in be.gradient_forms]
-    return all_of(claims, {"lin": "_sigma = lin_formula",
-                           "pwl": "the code's branches agree with σ_pwl below, at and above x_0",
-                           "hyp": "value form = rational form for x ≠ x_0; gradient form = "
-                                  "rational form"}[method] + " (scalar, forward and inverse layouts)")
+        claims += [
+            sym.identity(form, sigmas.hyp(P.x, g), P.on(P.x, P.xL, P.xU), f"{layout}: gradient form")
+            for form in be.gradient_forms
+        ]
+    return all_of(
+        claims,
+        {
+            "lin": "_sigma = lin_formula",
+            "pwl": "the code's branches agree with σ_pwl below, at and above x_0",
+            "hyp": "value form = rational form for x ≠ x_0; gradient form = rational form",
+        }[method]
+        + " (scalar, forward and inverse layouts)",
+    )
 
 
 def _c1_sympy_pwl(g: tuple, be: _Backend, layout: str) -> list[Outcome]:
     x0 = g[1]
     frac_l, frac_u = P.mu / (P.lam + P.mu), P.lam / (P.lam + P.mu)
-    points = [(x0 - P.d1 * frac_l, sigmas.pwl_lower), (g[0], sigmas.pwl_lower),
-              (x0, sigmas.pwl_upper), (x0 + P.d2 * frac_u, sigmas.pwl_upper), (g[2], sigmas.pwl_upper)]
-    return [sym.identity(core("pwl", point, g, be, layout), expected(point, g), sym.Domain(),
-                         f"{layout}: _sigma at x = {point}")
-            for point, expected in points]
+    points = [
+        (x0 - P.d1 * frac_l, sigmas.pwl_lower),
+        (g[0], sigmas.pwl_lower),
+        (x0, sigmas.pwl_upper),
+        (x0 + P.d2 * frac_u, sigmas.pwl_upper),
+        (g[2], sigmas.pwl_upper),
+    ]
+    return [
+        sym.identity(
+            core("pwl", point, g, be, layout), expected(point, g), sym.Domain(), f"{layout}: _sigma at x = {point}"
+        )
+        for point, expected in points
+    ]
 
 
 def _c1_z3(method: str) -> Outcome:
     """The core executed on z3 values; ``if``s in the code are decided from the assumptions and,
     for σ_pwl, from the region of x (below, at, above x_0)."""
     base = _assume(method) + _x_in(Z.x, Z.rho)
-    regions = ([[Z.x < Z.x0], [Z.x == Z.x0], [Z.x > Z.x0]] if method == "pwl" else [[]])
+    regions = [[Z.x < Z.x0], [Z.x == Z.x0], [Z.x > Z.x0]] if method == "pwl" else [[]]
     claims = []
     for layout in LAYOUTS:
         for region in regions:
@@ -475,23 +523,32 @@ def _c1_z3(method: str) -> Outcome:
 
 
 def c1(method: str) -> Obligation:
-    extra = {"lin": "", "pwl": " (its branch tests included, x below, at and above x_0)",
-             "hyp": ": the evaluated form (hyp_formula) equals y_0 + p t/(q t + r) for t = x - x_0 ≠ 0, "
-                    "and the gradient form (hyp_formula_rational) equals it on [x_L, x_U]; the value "
-                    "at t = 0 comes from IEEE ±inf arithmetic, checked exactly in C2"}[method]
-    return Obligation("C1", method,
-                      "code: rescale._sigma, the one core of rescale() (ρ) and inverse() (P ρ), run on "
-                      "symbols in scalar and array layouts, is the σ of O1-O7" + extra,
-                      {"sympy": lambda: _c1_sympy(method), "z3": lambda: _c1_z3(method)})
+    extra = {
+        "lin": "",
+        "pwl": " (its branch tests included, x below, at and above x_0)",
+        "hyp": ": the evaluated form (hyp_formula) equals y_0 + p t/(q t + r) for t = x - x_0 ≠ 0, "
+        "and the gradient form (hyp_formula_rational) equals it on [x_L, x_U]; the value "
+        "at t = 0 comes from IEEE ±inf arithmetic, checked exactly in C2",
+    }[method]
+    return Obligation(
+        "C1",
+        method,
+        "code: rescale._sigma, the one core of rescale() (ρ) and inverse() (P ρ), run on "
+        "symbols in scalar and array layouts, is the σ of O1-O7" + extra,
+        {"sympy": lambda: _c1_sympy(method), "z3": lambda: _c1_z3(method)},
+    )
 
 
 def c2(method: str) -> Obligation:
-    return Obligation("C2", method,
-                      "code: rescale(), inverse(), derivative() (numpy scalar, block, chunked and torch "
-                      "paths) on exact dyadic ρ and points agree with σ(x; ρ), σ(y; P ρ), dσ/dx of "
-                      "O1-O7 within 16 ulp, σ(x_0) = y_0 exactly, outputs inside [low, high] "
-                      "(float64 and float32) -- sampled, not a proof",
-                      {"numeric": lambda: numeric.check(method)})
+    return Obligation(
+        "C2",
+        method,
+        "code: rescale(), inverse(), derivative() (numpy scalar, block, chunked and torch "
+        "paths) on exact dyadic ρ and points agree with σ(x; ρ), σ(y; P ρ), dσ/dx of "
+        "O1-O7 within 16 ulp, σ(x_0) = y_0 exactly, outputs inside [low, high] "
+        "(float64 and float32) -- sampled, not a proof",
+        {"numeric": lambda: numeric.check(method)},
+    )
 
 
 def obligations(methods: tuple[str, ...] = RESCALERS) -> list[Obligation]:

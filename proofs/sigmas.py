@@ -10,9 +10,11 @@ another algebraically equal form (``hyp_formula``, chosen for floating-point mon
 gradients from a third (``hyp_formula_rational``); obligation C1 proves those equal this one, so
 O1-O7 apply to what the code computes.
 """
+
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from sdab_verify import rescale as R
 

@@ -20,12 +20,14 @@ so a divisor can vanish from the expression before it is inspected. The z3 decid
 division the code performs (z3 terms are not rewritten on construction) and proves each divisor
 non-zero, which is why definedness is stated as a z3 result too.
 """
+
 from __future__ import annotations
 
 import itertools
 import random
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 import sympy as sp
 
@@ -45,13 +47,16 @@ class Rho(RhoOrder):
     """
 
     def __init__(self) -> None:
-        self.xL, self.x0, self.xU, self.yL, self.y0, self.yU = sp.symbols(
-            "x_L x_0 x_U y_L y_0 y_U", real=True)
+        self.xL, self.x0, self.xU, self.yL, self.y0, self.yU = sp.symbols("x_L x_0 x_U y_L y_0 y_U", real=True)
         self.x, self.x2, self.y = sp.symbols("x x' y", real=True)
         self.d1, self.d2, self.e1, self.e2 = sp.symbols("d_1 d_2 e_1 e_2", positive=True)
         self.lam, self.mu = sp.symbols("lambda mu", positive=True)
-        self.gaps = {self.x0: self.xL + self.d1, self.xU: self.xL + self.d1 + self.d2,
-                     self.y0: self.yL + self.e1, self.yU: self.yL + self.e1 + self.e2}
+        self.gaps = {
+            self.x0: self.xL + self.d1,
+            self.xU: self.xL + self.d1 + self.d2,
+            self.y0: self.yL + self.e1,
+            self.yU: self.yL + self.e1 + self.e2,
+        }
 
     def g(self, expr: Any) -> Any:
         """``expr`` with the gap substitution applied."""
@@ -62,7 +67,7 @@ class Rho(RhoOrder):
         lo, hi = self.g(lo), self.g(hi)
         return lo + (hi - lo) * self.lam / (self.lam + self.mu)
 
-    def on(self, var: Any, lo: Any, hi: Any, closed: tuple[bool, bool] = (True, True)) -> "Domain":
+    def on(self, var: Any, lo: Any, hi: Any, closed: tuple[bool, bool] = (True, True)) -> Domain:
         """The domain ``var`` ∈ [lo, hi] (ends included per ``closed``) with ρ gap-substituted."""
         points = [self.interior(lo, hi)]
         points += [self.g(lo)] if closed[0] else []
@@ -71,13 +76,12 @@ class Rho(RhoOrder):
         ends = ("[" if closed[0] else "(") + f"{lo}, {hi}" + ("]" if closed[1] else ")")
         return Domain(cases, description=f"{var} in {ends}")
 
-    def anywhere(self) -> "Domain":
+    def anywhere(self) -> Domain:
         """Only the assumptions on ρ (no variable x)."""
         return Domain([dict(self.gaps)], description="ρ")
 
-    def union(self, *domains: "Domain") -> "Domain":
-        return Domain([c for d in domains for c in d.cases],
-                      description=" ∪ ".join(d.description for d in domains))
+    def union(self, *domains: Domain) -> Domain:
+        return Domain([c for d in domains for c in d.cases], description=" ∪ ".join(d.description for d in domains))
 
 
 @dataclass
@@ -126,7 +130,7 @@ def _poly_sign(poly: Any, hypotheses: tuple = ()) -> int | None:
     """Sign of a polynomial from its checked factorization: +1 / -1 if every factor is
     sign-definite, 2 if some factors are only known non-zero (``hypotheses``), else None."""
     coeff, factors = sp.factor_list(poly)
-    rebuilt = coeff * sp.Mul(*[f ** k for f, k in factors])
+    rebuilt = coeff * sp.Mul(*[f**k for f, k in factors])
     if sp.expand(rebuilt - poly) != 0:  # never trust the factorization unchecked
         return None
     sign, definite = (1 if coeff > 0 else -1), True
@@ -137,7 +141,7 @@ def _poly_sign(poly: Any, hypotheses: tuple = ()) -> int | None:
                 return None
             definite = False
             continue
-        sign *= s ** k
+        sign *= s**k
     return sign if definite else 2
 
 
@@ -212,8 +216,9 @@ def _original_point(case: dict, values: dict) -> str:
         unset |= point[k].free_symbols
     zeros = {s: 0 for s in unset}  # symbols the value does not depend on: any value will do
     point.update(zeros)
-    return ", ".join(f"{k}={sp.sympify(v).xreplace(zeros)}"
-                     for k, v in sorted(point.items(), key=lambda kv: str(kv[0])))
+    return ", ".join(
+        f"{k}={sp.sympify(v).xreplace(zeros)}" for k, v in sorted(point.items(), key=lambda kv: str(kv[0]))
+    )
 
 
 # --------------------------------------------------------------------------------------------

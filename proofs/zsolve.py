@@ -9,10 +9,12 @@ is ``unsat``: the claim holds *and* is well-defined everywhere the hypotheses ho
 as an unspecified value, so without the divisor disjunct a claim could only fail at a pole; with
 it, ``unsat`` does not depend on how division by zero is interpreted.
 """
+
 from __future__ import annotations
 
 import operator
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 import z3
@@ -75,8 +77,7 @@ def prove(hypotheses: Iterable, claim: Any, timeout_ms: int = TIMEOUT_MS) -> Out
 
 def _describe_model(model: Any, divs: list) -> str:
     zero = [str(d) for d in divs if z3.is_true(model.eval(d == 0, model_completion=True))]
-    values = ", ".join(f"{d.name()}={_short(model[d])}" for d in sorted(model.decls(), key=str)
-                       if d.arity() == 0)
+    values = ", ".join(f"{d.name()}={_short(model[d])}" for d in sorted(model.decls(), key=str) if d.arity() == 0)
     if zero:
         return f"undefined: divisor {zero[0]} = 0 at z3 model {values}"
     return f"counterexample (z3 model) {values}"
@@ -100,11 +101,13 @@ class Unresolved(Exception):
 def _op(op: Any, result: str, reflected: bool = False) -> Any:
     """A dunder method of :class:`Traced`: apply ``op`` to the z3 terms (arrays defer to numpy,
     which then applies the operation element by element)."""
-    def method(self: "Traced", other: Any) -> Any:
+
+    def method(self: Traced, other: Any) -> Any:
         if isinstance(other, np.ndarray):
             return NotImplemented
         a, b = (Traced.raw(other), self.e) if reflected else (self.e, Traced.raw(other))
         return (Traced if result == "value" else TracedBool)(op(a, b), self.hyps)
+
     return method
 
 
@@ -135,10 +138,10 @@ class Traced:
     __eq__, __ne__ = _op(operator.eq, "bool"), _op(operator.ne, "bool")  # type: ignore[assignment]
     __hash__ = object.__hash__
 
-    def __neg__(self) -> "Traced":
+    def __neg__(self) -> Traced:
         return Traced(-self.e, self.hyps)
 
-    def __pos__(self) -> "Traced":
+    def __pos__(self) -> Traced:
         return self
 
 
@@ -150,23 +153,23 @@ class TracedBool:
     def __init__(self, e: Any, hyps: list) -> None:
         self.e, self.hyps = e, hyps
 
-    def _join(self, join: Any, other: Any, reflected: bool = False) -> "TracedBool":
+    def _join(self, join: Any, other: Any, reflected: bool = False) -> TracedBool:
         a, b = (Traced.raw(other), self.e) if reflected else (self.e, Traced.raw(other))
         return TracedBool(join(a, b), self.hyps)
 
-    def __and__(self, other: Any) -> "TracedBool":
+    def __and__(self, other: Any) -> TracedBool:
         return self._join(z3.And, other)
 
-    def __rand__(self, other: Any) -> "TracedBool":
+    def __rand__(self, other: Any) -> TracedBool:
         return self._join(z3.And, other, True)
 
-    def __or__(self, other: Any) -> "TracedBool":
+    def __or__(self, other: Any) -> TracedBool:
         return self._join(z3.Or, other)
 
-    def __ror__(self, other: Any) -> "TracedBool":
+    def __ror__(self, other: Any) -> TracedBool:
         return self._join(z3.Or, other, True)
 
-    def __invert__(self) -> "TracedBool":
+    def __invert__(self) -> TracedBool:
         return TracedBool(z3.Not(self.e), self.hyps)
 
     def __bool__(self) -> bool:

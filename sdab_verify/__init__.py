@@ -8,6 +8,7 @@ Public surface (kept small):
 * :mod:`sdab_verify.wrappers` -- the enforcement wrapper and the independent monitor.
 * :mod:`sdab_verify.strategies` -- hypothesis strategies for users' own tests.
 """
+
 __version__ = "0.1.0"
 
 import sdab_verify.envs  # noqa: E402,F401 -- registers "sdab/Highway-v0" (imports neither highway-env nor the env)

@@ -25,6 +25,7 @@ JSON types; :func:`policy_metadata` describes a model in JSON and :func:`rebuild
 an untrained policy from that description, so a safe loader needs only the weights (e.g.
 ``torch.load(..., weights_only=True)``) and never SB3's pickled data.
 """
+
 from __future__ import annotations
 
 import copy
@@ -54,11 +55,7 @@ from sdab_verify.errors import SdabError
 
 def _require_normalized_box(action_space: spaces.Space, algo: str) -> None:
     """The bounded algorithms act in Box(-1, 1) exactly; anything else is a wiring mistake."""
-    ok = (
-        isinstance(action_space, spaces.Box)
-        and np.all(action_space.low == -1.0)
-        and np.all(action_space.high == 1.0)
-    )
+    ok = isinstance(action_space, spaces.Box) and np.all(action_space.low == -1.0) and np.all(action_space.high == 1.0)
     if not ok:
         raise SdabError(
             f"{algo} needs the normalized action space Box(-1, 1), got {action_space}; "
@@ -133,8 +130,15 @@ class BSAC(SAC):
 
     policy_aliases = {"MlpPolicy": BSACPolicy}
 
-    def __init__(self, policy: str | type[BSACPolicy] = "MlpPolicy", env: Any = None, *args: Any,
-                 action_noise: Any = None, use_sde: bool = False, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        policy: str | type[BSACPolicy] = "MlpPolicy",
+        env: Any = None,
+        *args: Any,
+        action_noise: Any = None,
+        use_sde: bool = False,
+        **kwargs: Any,
+    ) -> None:
         if action_noise is not None:
             raise SdabError("bsac explores with its truncated normal; action_noise is not supported")
         if use_sde:
@@ -177,8 +181,15 @@ class BTD3Policy(_IdentityScalingMixin, TD3Policy):
         [a - clip, a + clip] is not empty in float32.
     """
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, *args: Any,
-                 target_smoothing_std: float = 0.2, target_smoothing_clip: float = 0.5, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        *args: Any,
+        target_smoothing_std: float = 0.2,
+        target_smoothing_clip: float = 0.5,
+        **kwargs: Any,
+    ) -> None:
         _require_normalized_box(action_space, "btd3")
         if target_smoothing_std < 0 or not (target_smoothing_clip == 0 or target_smoothing_clip >= 1e-6):
             raise SdabError(
@@ -225,10 +236,19 @@ class BTD3(TD3):
 
     policy_aliases = {"MlpPolicy": BTD3Policy}
 
-    def __init__(self, policy: str | type[BTD3Policy] = "MlpPolicy", env: Any = None, *args: Any,
-                 exploration_std: float = 0.1, exploration_std_final: float | None = None,
-                 target_policy_noise: float = 0.2, target_noise_clip: float = 0.5,
-                 action_noise: Any = None, policy_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        policy: str | type[BTD3Policy] = "MlpPolicy",
+        env: Any = None,
+        *args: Any,
+        exploration_std: float = 0.1,
+        exploration_std_final: float | None = None,
+        target_policy_noise: float = 0.2,
+        target_noise_clip: float = 0.5,
+        action_noise: Any = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
         if action_noise is not None:
             raise SdabError("btd3 explores with a truncated normal; use exploration_std instead of action_noise")
         if exploration_std <= 0 or (exploration_std_final is not None and exploration_std_final <= 0):
@@ -238,8 +258,9 @@ class BTD3(TD3):
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("target_smoothing_std", float(target_policy_noise))
         policy_kwargs.setdefault("target_smoothing_clip", float(target_noise_clip))
-        super().__init__(policy, env, *args, target_policy_noise=0.0, target_noise_clip=0.0,
-                         policy_kwargs=policy_kwargs, **kwargs)
+        super().__init__(
+            policy, env, *args, target_policy_noise=0.0, target_noise_clip=0.0, policy_kwargs=policy_kwargs, **kwargs
+        )
 
     def current_exploration_std(self) -> float:
         """σ now (decayed linearly with SB3's progress_remaining when ``exploration_std_final`` is set)."""
@@ -321,10 +342,24 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         {**_TD3_COMMON, "gamma": 0.98, "buffer_size": 200_000, "learning_rate": 1e-3, "n_timesteps": 300_000},
     ),
     "sdab/Highway-v0": _profile(
-        {**_SAC_COMMON, "gamma": 0.95, "buffer_size": 100_000, "learning_rate": 1e-3, "learning_starts": 1_000,
-         "policy_kwargs": {"net_arch": [256, 256]}, "n_timesteps": 50_000},
-        {**_TD3_COMMON, "gamma": 0.95, "buffer_size": 100_000, "learning_rate": 1e-3, "learning_starts": 1_000,
-         "policy_kwargs": {"net_arch": [256, 256]}, "n_timesteps": 50_000},
+        {
+            **_SAC_COMMON,
+            "gamma": 0.95,
+            "buffer_size": 100_000,
+            "learning_rate": 1e-3,
+            "learning_starts": 1_000,
+            "policy_kwargs": {"net_arch": [256, 256]},
+            "n_timesteps": 50_000,
+        },
+        {
+            **_TD3_COMMON,
+            "gamma": 0.95,
+            "buffer_size": 100_000,
+            "learning_rate": 1e-3,
+            "learning_starts": 1_000,
+            "policy_kwargs": {"net_arch": [256, 256]},
+            "n_timesteps": 50_000,
+        },
     ),
 }
 
@@ -337,8 +372,12 @@ def _cpu(paper: dict[str, Any], **changes: Any) -> dict[str, Any]:
 #: not the paper's -- results trained with it must say so.
 CPU_HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
     env_id: {
-        algo: _cpu(hp, policy_kwargs={"net_arch": [64, 64]}, learning_starts=1_000,
-                   n_timesteps=min(hp["n_timesteps"], 20_000 if env_id == "Pendulum-v1" else 100_000))
+        algo: _cpu(
+            hp,
+            policy_kwargs={"net_arch": [64, 64]},
+            learning_starts=1_000,
+            n_timesteps=min(hp["n_timesteps"], 20_000 if env_id == "Pendulum-v1" else 100_000),
+        )
         for algo, hp in algos.items()
     }
     for env_id, algos in DEFAULT_HYPERPARAMS.items()
@@ -349,13 +388,34 @@ PROFILES = {"paper": DEFAULT_HYPERPARAMS, "cpu": CPU_HYPERPARAMS}
 #: [256, 256]; TD3: lr 1e-3, [400, 300]) with 1,000 warm-up steps and rl-zoo's TD3 exploration
 #: noise. Generic, not tuned for any task -- metadata says so (``profile: "generic"``).
 GENERIC_HYPERPARAMS: dict[str, dict[str, Any]] = _profile(
-    {"batch_size": 256, "tau": 5e-3, "gamma": 0.99, "learning_rate": 3e-4, "buffer_size": 1_000_000,
-     "learning_starts": 1_000, "ent_coef": "auto", "train_freq": 1, "gradient_steps": 1,
-     "policy_kwargs": {"net_arch": [256, 256]}, "n_timesteps": 100_000},
-    {"batch_size": 256, "tau": 5e-3, "gamma": 0.99, "learning_rate": 1e-3, "buffer_size": 1_000_000,
-     "learning_starts": 1_000, "train_freq": 1, "gradient_steps": 1, "exploration_std": 0.1,
-     "target_policy_noise": 0.2, "target_noise_clip": 0.5, "policy_kwargs": {"net_arch": [400, 300]},
-     "n_timesteps": 100_000},
+    {
+        "batch_size": 256,
+        "tau": 5e-3,
+        "gamma": 0.99,
+        "learning_rate": 3e-4,
+        "buffer_size": 1_000_000,
+        "learning_starts": 1_000,
+        "ent_coef": "auto",
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [256, 256]},
+        "n_timesteps": 100_000,
+    },
+    {
+        "batch_size": 256,
+        "tau": 5e-3,
+        "gamma": 0.99,
+        "learning_rate": 1e-3,
+        "buffer_size": 1_000_000,
+        "learning_starts": 1_000,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "exploration_std": 0.1,
+        "target_policy_noise": 0.2,
+        "target_noise_clip": 0.5,
+        "policy_kwargs": {"net_arch": [400, 300]},
+        "n_timesteps": 100_000,
+    },
 )
 PROFILE_NAMES = ("paper", "cpu", "generic")
 
@@ -397,8 +457,10 @@ def resolve_hyperparams(env_id: str, algo: str, profile: str) -> tuple[dict[str,
     ('generic', 'no paper hyperparameters for MountainCarContinuous-v0: ...')
     """
     if profile in PROFILES and env_id not in PROFILES[profile]:
-        note = (f"no {profile} hyperparameters for {env_id}: using the generic profile "
-                "(Stable-Baselines3 defaults, not tuned for this task)")
+        note = (
+            f"no {profile} hyperparameters for {env_id}: using the generic profile "
+            "(Stable-Baselines3 defaults, not tuned for this task)"
+        )
         return hyperparams_for(env_id, algo, "generic"), "generic", note
     return hyperparams_for(env_id, algo, profile), profile, None
 
@@ -506,7 +568,10 @@ def _box_json(space: spaces.Space) -> dict[str, Any]:
     if not isinstance(space, spaces.Box):
         raise SdabError(f"only Box spaces are supported, got {space}")
     return {
-        "shape": list(space.shape), "dtype": str(space.dtype), "low": space.low.tolist(), "high": space.high.tolist()
+        "shape": list(space.shape),
+        "dtype": str(space.dtype),
+        "low": space.low.tolist(),
+        "high": space.high.tolist(),
     }
 
 
@@ -543,8 +608,9 @@ def _bench_env() -> gym.Env:
     return gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -one, one)
 
 
-def bench_algos(steps: int = 2000, net_arch: list[int] | None = None, chunks: int = 4, seed: int = 0,
-                threads: int | None = 1) -> dict[str, Any]:
+def bench_algos(
+    steps: int = 2000, net_arch: list[int] | None = None, chunks: int = 4, seed: int = 0, threads: int | None = 1
+) -> dict[str, Any]:
     """Training steps/s of bsac vs sac and btd3 vs td3 at equal budgets, measured side by side.
 
     Each model first fills its buffer untimed (``learning_starts`` = 256 random steps), then
@@ -573,8 +639,14 @@ def bench_algos(steps: int = 2000, net_arch: list[int] | None = None, chunks: in
 
 def _bench_pairs(steps: int, net_arch: list[int], chunks: int, seed: int) -> dict[str, Any]:
     warmup = 256
-    common = {"learning_starts": warmup, "batch_size": 256, "buffer_size": warmup + steps + 10,
-              "policy_kwargs": {"net_arch": net_arch}, "train_freq": 1, "gradient_steps": 1}
+    common = {
+        "learning_starts": warmup,
+        "batch_size": 256,
+        "buffer_size": warmup + steps + 10,
+        "policy_kwargs": {"net_arch": net_arch},
+        "train_freq": 1,
+        "gradient_steps": 1,
+    }
     rows, ratios = [], []
     for baseline, bounded in (("sac", "bsac"), ("td3", "btd3")):
         extra = {"exploration_std": 0.1} if baseline == "td3" else {}
@@ -592,8 +664,13 @@ def _bench_pairs(steps: int, net_arch: list[int], chunks: int, seed: int) -> dic
         for name in models:
             rows.append({"algo": name, "steps": done, "seconds": seconds[name], "steps_per_s": done / seconds[name]})
         ratios.append({"name": f"{bounded}/{baseline}", "value": seconds[baseline] / seconds[bounded]})
-    settings = {"env": "Pendulum-v1 + RescaleAction(-1, 1)", "net_arch": net_arch, "batch_size": 256,
-                "warmup_steps_untimed": warmup, "chunks": chunks, "torch_threads": torch.get_num_threads(),
-                "torch": torch.__version__}
+    settings = {
+        "env": "Pendulum-v1 + RescaleAction(-1, 1)",
+        "net_arch": net_arch,
+        "batch_size": 256,
+        "warmup_steps_untimed": warmup,
+        "chunks": chunks,
+        "torch_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+    }
     return {"rows": rows, "ratios": ratios, "settings": settings}
-

@@ -3,6 +3,7 @@
 Write to a temporary file in the same directory, flush and fsync, then ``os.replace`` it over
 the target (atomic on POSIX). A process killed mid-write leaves at most a stray ``.tmp`` file.
 """
+
 from __future__ import annotations
 
 import json

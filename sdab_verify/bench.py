@@ -5,6 +5,7 @@ JSON with ``--json``) and recorded in ``reports/bench.md`` under the target's ow
 machine and package versions, replacing only that section. Nothing here is a test: the machines
 are shared and noisy, so numbers are recorded, never asserted.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,8 +48,9 @@ def best_seconds(fn: Callable[[], Any], min_total: float = 0.2, repeat: int = 5)
     return min(timer.repeat(repeat=repeat, number=number)) / number
 
 
-def _interleaved(fns: dict[str, Callable[[], Any]], rounds: int, slice_s: float = 0.002,
-                 repeat: int = 5) -> dict[str, float]:
+def _interleaved(
+    fns: dict[str, Callable[[], Any]], rounds: int, slice_s: float = 0.002, repeat: int = 5
+) -> dict[str, float]:
     """Best seconds per call of each function, the functions taking turns for ``rounds`` rounds;
     each round times ``repeat`` short slices of about ``slice_s`` per function and keeps the best,
     so a burst of load on a shared machine costs one slice, not a whole column."""
@@ -66,7 +68,9 @@ def _interleaved(fns: dict[str, Callable[[], Any]], rounds: int, slice_s: float 
 
 
 RESCALE_TARGETS = {  # issue 16: ratio to bare numpy, by (batch, backend) -> (lin, pwl, hyp)
-    (1, "numpy"): (0.5, 0.5, 0.5), (1_000, "numpy"): (0.5, 0.3, 0.3), (1_000_000, "numpy"): (1.0, 0.5, 0.5),
+    (1, "numpy"): (0.5, 0.5, 0.5),
+    (1_000, "numpy"): (0.5, 0.3, 0.3),
+    (1_000_000, "numpy"): (1.0, 0.5, 0.5),
     (1_000_000, "torch"): (0.5, 0.5, 0.5),
 }
 
@@ -92,29 +96,39 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int 
                 kwargs = {"anchor": args["a0"]} if method in ("pwl", "hyp") else {}
                 if method == "clip":
                     kwargs = {"action_low": -3.0, "action_high": 3.0}
-                fns[f"{method} {backend}"] = (lambda a=args, m=method, k=kwargs: rescale(a["x"], a["lo"], a["hi"], m, **k))
+                fns[f"{method} {backend}"] = lambda a=args, m=method, k=kwargs: rescale(
+                    a["x"], a["lo"], a["hi"], m, **k
+                )
         best = _interleaved(fns, rounds if batch < 100_000 else max(3, rounds // 3))
         bare = best.pop("bare")
         for name, seconds in best.items():
             method, backend = name.split()
             target = RESCALE_TARGETS.get((batch, backend))
-            rows.append({
-                "what": f"rescale {backend}", "method": method, "batch": batch, "ratio_to_bare": bare / seconds,
-                "target": "" if target is None or method == "clip" else target[("lin", "pwl", "hyp").index(method)],
-                "us_per_call": seconds * 1e6, "bare_us_per_call": bare * 1e6,
-            })
+            rows.append(
+                {
+                    "what": f"rescale {backend}",
+                    "method": method,
+                    "batch": batch,
+                    "ratio_to_bare": bare / seconds,
+                    "target": "" if target is None or method == "clip" else target[("lin", "pwl", "hyp").index(method)],
+                    "us_per_call": seconds * 1e6,
+                    "bare_us_per_call": bare * 1e6,
+                }
+            )
     rows += _bench_wrapper_overhead()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    notes = (f"Load average when it finished: {load:.1f} on {os.cpu_count()} cores. "
-             "bare = `low + (high - low) * (x + 1) / 2` in numpy on the same arrays; bounds are per-element "
-             "arrays (state-dependent), anchor 0; torch CPU tensors limited to 1 thread, ratio vs bare numpy. "
-             f"All functions of one batch take turns for {rounds} rounds (5 at 1e6) of 5 short slices "
-             "each, best slice kept. "
-             "Wrapper rows: BoundedActionWrapper with lunar-stabilize (pwl/hyp with anchor_fallback='clip', "
-             "as `sdab bench train`) around a replay of 512 recorded LunarLander-v3 observations vs the "
-             "replay alone, random normalized actions, interleaved like the rest; us_per_call = the "
-             "wrapper's own cost per step (bare_us_per_call: the replay's). "
-             "Targets: issue 16 (`target` column; wrapper <= 15 us/step).")
+    notes = (
+        f"Load average when it finished: {load:.1f} on {os.cpu_count()} cores. "
+        "bare = `low + (high - low) * (x + 1) / 2` in numpy on the same arrays; bounds are per-element "
+        "arrays (state-dependent), anchor 0; torch CPU tensors limited to 1 thread, ratio vs bare numpy. "
+        f"All functions of one batch take turns for {rounds} rounds (5 at 1e6) of 5 short slices "
+        "each, best slice kept. "
+        "Wrapper rows: BoundedActionWrapper with lunar-stabilize (pwl/hyp with anchor_fallback='clip', "
+        "as `sdab bench train`) around a replay of 512 recorded LunarLander-v3 observations vs the "
+        "replay alone, random normalized actions, interleaved like the rest; us_per_call = the "
+        "wrapper's own cost per step (bare_us_per_call: the replay's). "
+        "Targets: issue 16 (`target` column; wrapper <= 15 us/step)."
+    )
     return {"rows": rows, "notes": notes}
 
 
@@ -163,10 +177,18 @@ def _bench_wrapper_overhead(rounds: int = 15) -> list[dict]:
         fns[name] = lambda env=env, counter=counter: env.step(actions[next(counter) & 255])
     best = _interleaved(fns, rounds)
     real.close()
-    return [{"what": "wrapper overhead per step, LunarLander-v3", "method": method, "batch": 1,
-             "ratio_to_bare": "", "target": 15.0, "us_per_call": 1e6 * (best[method] - best["raw"]),
-             "bare_us_per_call": 1e6 * best["raw"]}
-            for method in ("lin", "pwl", "hyp")]
+    return [
+        {
+            "what": "wrapper overhead per step, LunarLander-v3",
+            "method": method,
+            "batch": 1,
+            "ratio_to_bare": "",
+            "target": 15.0,
+            "us_per_call": 1e6 * (best[method] - best["raw"]),
+            "bare_us_per_call": 1e6 * best["raw"],
+        }
+        for method in ("lin", "pwl", "hyp")
+    ]
 
 
 def _versions() -> str:
@@ -213,9 +235,13 @@ def markdown_table(rows: list[dict]) -> str:
 
 def record(target: str, result: dict, report: Path = REPORT) -> Path:
     """Replace the ``## <target>`` section of the report with this run's table (atomically)."""
-    section = (f"## {target}\n\nMeasured: `sdab bench {target}` on {machine()}.\n"
-               f"Versions: {_versions()}.\n\n{result.get('notes', '')}\n\n{markdown_table(result['rows'])}\n")
-    text = report.read_text() if report.exists() else "# Benchmarks\n\nRegenerate a section with `sdab bench TARGET`.\n\n"
+    section = (
+        f"## {target}\n\nMeasured: `sdab bench {target}` on {machine()}.\n"
+        f"Versions: {_versions()}.\n\n{result.get('notes', '')}\n\n{markdown_table(result['rows'])}\n"
+    )
+    text = (
+        report.read_text() if report.exists() else "# Benchmarks\n\nRegenerate a section with `sdab bench TARGET`.\n\n"
+    )
     pattern = re.compile(rf"^## {re.escape(target)}\n.*?(?=^## |\Z)", re.S | re.M)
     text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + section
     return write_text_atomic(report, text)
@@ -236,9 +262,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("target", choices=sorted(TARGETS), help="what to benchmark")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--record", default=str(REPORT), metavar="PATH",
-                       help="Markdown file whose section for TARGET is replaced (default: %(default)s, "
-                            "relative to the current directory)")
+    where.add_argument(
+        "--record",
+        default=str(REPORT),
+        metavar="PATH",
+        help="Markdown file whose section for TARGET is replaced (default: %(default)s, "
+        "relative to the current directory)",
+    )
     where.add_argument("--no-record", action="store_true", help="print only, record nowhere")
 
 

@@ -33,6 +33,7 @@ excess e(z) = 1/R(z) - z, by continued fraction for large z), attached by a cust
 tails, against 80-digit mpmath. (torch's own ``log_ndtr`` backward is wrong far in the left tail --
 0.399 instead of ~1e9 at x = -1e9 -- so no differentiated path here goes through it.)
 """
+
 from __future__ import annotations
 
 import functools
@@ -114,8 +115,9 @@ class _ImplicitSample(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: Any, mu: torch.Tensor, sigma: torch.Tensor, x: torch.Tensor, d_mu: torch.Tensor,
-                d_sigma: torch.Tensor) -> torch.Tensor:
+    def forward(
+        ctx: Any, mu: torch.Tensor, sigma: torch.Tensor, x: torch.Tensor, d_mu: torch.Tensor, d_sigma: torch.Tensor
+    ) -> torch.Tensor:
         ctx.save_for_backward(d_mu, d_sigma)
         ctx.shapes = (mu.shape, sigma.shape)
         return x.clone()
@@ -248,11 +250,14 @@ class TruncatedNormal(Distribution):
     def support(self) -> constraints.Constraint:
         return constraints.interval(self.low, self.high)
 
-    def expand(self, batch_shape: torch.Size, _instance: Any = None) -> "TruncatedNormal":
+    def expand(self, batch_shape: torch.Size, _instance: Any = None) -> TruncatedNormal:
         shape = torch.Size(batch_shape)
         bound = lambda b: b if isinstance(b, float) else b.expand(shape)  # noqa: E731
         return TruncatedNormal(
-            self.loc.expand(shape), self.scale.expand(shape), bound(self._low64), bound(self._high64),
+            self.loc.expand(shape),
+            self.scale.expand(shape),
+            bound(self._low64),
+            bound(self._high64),
             validate_args=False,
         )
 
@@ -283,8 +288,9 @@ class TruncatedNormal(Distribution):
                 log_c, log_r = torch.where(centre, zero, log_c), torch.where(centre, zero, log_r)
             else:
                 log_z = log_z_tail
-        return _Std(mu, sigma, low, high, alpha, beta, centre, left, w, span, log_z, log_c, log_r,
-                    all_centre, any_centre)
+        return _Std(
+            mu, sigma, low, high, alpha, beta, centre, left, w, span, log_z, log_c, log_r, all_centre, any_centre
+        )
 
     @staticmethod
     def _centre_log_z(alpha: torch.Tensor, beta: torch.Tensor, sanitize: bool = True) -> torch.Tensor:
@@ -414,8 +420,9 @@ class TruncatedNormal(Distribution):
             x[tail] = torch.where(left, high - sigma * s, low + sigma * s)
         return torch.clamp(x, p.low, p.high)
 
-    def _implicit_grads(self, p: _Std, x: torch.Tensor, log_u: torch.Tensor,
-                        log_1mu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _implicit_grads(
+        self, p: _Std, x: torch.Tensor, log_u: torch.Tensor, log_1mu: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """dx/dμ and dx/dσ at the fixed CDF level u of each sample x: -(∂F/∂θ)/(∂F/∂x)."""
         shape = x.shape
         bs = lambda t: t.expand(shape)  # noqa: E731

@@ -4,6 +4,7 @@ The CLI turns an :class:`SdabError` into a single ``sdab: error: ...`` line and 
 ``exit_code``; nothing a user can cause (a malformed spec, a corrupt agent file, NaN input)
 should surface as a traceback.
 """
+
 from __future__ import annotations
 
 

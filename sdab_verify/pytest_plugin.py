@@ -40,6 +40,7 @@ names hold no ``:``. With pytest's ``--junitxml`` each test also carries the pro
 Options: ``--sdab-steps N`` overrides every call's step budget (e.g. more in nightly CI),
 ``--sdab-seed S`` the seed.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -58,8 +59,22 @@ _RESULTS = pytest.StashKey[list]()
 _CALLS = pytest.StashKey[list]()
 _STARTED = pytest.StashKey[tuple]()
 _CERTIFICATE = pytest.StashKey[dict]()
-_MARKER_KEYS = ("spec", "rescale", "steps", "seed", "horizon", "max_envs", "anchor_fallback", "reference_every",
-                "kinds", "env_factory", "policy", "check", "states", "max_refusals")
+_MARKER_KEYS = (
+    "spec",
+    "rescale",
+    "steps",
+    "seed",
+    "horizon",
+    "max_envs",
+    "anchor_fallback",
+    "reference_every",
+    "kinds",
+    "env_factory",
+    "policy",
+    "check",
+    "states",
+    "max_refusals",
+)
 CHECK_MODES = ("refuted", "proved", "off")
 DEFAULT_STATES = 200
 DEFAULT_MAX_REFUSALS = 100
@@ -71,17 +86,25 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("sdab", "sdab-verify: certify state-dependent action bounds")
     group.addoption("--sdab-steps", type=int, default=None, help="executed env steps per sdab_certify call")
     group.addoption("--sdab-seed", type=int, default=None, help="hypothesis seed of every sdab_certify call")
-    group.addoption("--sdab-output", default=None,
-                    help="counterexamples, traces, check cache and the example database (default <rootdir>/.sdab)")
-    group.addoption("--sdab-certificate", default=None,
-                    help="certificate path prefix (default <sdab-output>/certificate -> .json, .md, .junit.xml)")
+    group.addoption(
+        "--sdab-output",
+        default=None,
+        help="counterexamples, traces, check cache and the example database (default <rootdir>/.sdab)",
+    )
+    group.addoption(
+        "--sdab-certificate",
+        default=None,
+        help="certificate path prefix (default <sdab-output>/certificate -> .json, .md, .junit.xml)",
+    )
 
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
-        "markers", "sdab(spec, rescale='lin', steps=2000, seed=0, horizon=200, max_envs=4, env_factory=None, "
-                   "policy=None, check='refuted', states=200, max_refusals=100): defaults for the sdab_certify "
-                   "fixture (see sdab_verify.pytest_plugin)")
+        "markers",
+        "sdab(spec, rescale='lin', steps=2000, seed=0, horizon=200, max_envs=4, env_factory=None, "
+        "policy=None, check='refuted', states=200, max_refusals=100): defaults for the sdab_certify "
+        "fixture (see sdab_verify.pytest_plugin)",
+    )
     config.stash[_RESULTS] = []
     config.stash[_CALLS] = []
     config.stash[_STARTED] = (time.time(), time.perf_counter())
@@ -119,8 +142,9 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
         defaults.setdefault("spec", marker.args[0])
     unknown = sorted(set(defaults) - set(_MARKER_KEYS))
     if unknown:
-        raise pytest.UsageError(f"@pytest.mark.sdab: unknown argument(s) {', '.join(unknown)}; "
-                                f"known: {', '.join(_MARKER_KEYS)}")
+        raise pytest.UsageError(
+            f"@pytest.mark.sdab: unknown argument(s) {', '.join(unknown)}; known: {', '.join(_MARKER_KEYS)}"
+        )
     config = request.config
 
     def certify_call(policy: Any = None, **kwargs: Any) -> dict:
@@ -195,13 +219,15 @@ def _validate(args: dict, check_mode: str, states: Any, max_refusals: Any) -> No
 
 def _describe(args: dict) -> dict:
     """The call's configuration as JSON-able values (callables by their repr), for the config hash."""
+
     def plain(v: Any) -> Any:  # a callable by its name: a repr with a memory address would change the hash
         if isinstance(v, (str, int, float, bool, type(None), list, tuple)):
             return v
         return getattr(v, "__qualname__", None) or type(v).__qualname__
 
     return {k: plain(v) for k, v in sorted(args.items()) if k != "env_factory"} | {
-        "env_factory": None if args.get("env_factory") is None else "own factory"}
+        "env_factory": None if args.get("env_factory") is None else "own factory"
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -212,16 +238,29 @@ def _check_stage(spec: Any, rescale: str, fallback: str | None, mode: str, name:
 
     t0 = time.perf_counter()
     verdicts, cached = _checked(spec, rescale, out)
-    relevant = {k: v for k, v in verdicts.items()
-                if not (fallback == "clip" and k.startswith("anchor-feasible"))}  # the fallback moves the anchor
-    bad = {k: v for k, v in relevant.items() if v["verdict"] == "counterexample" or
-           (mode == "proved" and v["verdict"] != "proved")}
-    return entry(f"{name}/check", "check", not bad, required=True, spec=spec.name, rescale=rescale,
-                 spec_hash=spec.content_hash, check_mode=mode, cached=cached,
-                 verdicts={k: v["verdict"] for k, v in verdicts.items()},
-                 counterexamples=[{"obligation": k, **v} for k, v in sorted(bad.items())],
-                 unknown=sorted(k for k, v in relevant.items() if v["verdict"] == "unknown"),
-                 seconds=time.perf_counter() - t0)
+    relevant = {
+        k: v for k, v in verdicts.items() if not (fallback == "clip" and k.startswith("anchor-feasible"))
+    }  # the fallback moves the anchor
+    bad = {
+        k: v
+        for k, v in relevant.items()
+        if v["verdict"] == "counterexample" or (mode == "proved" and v["verdict"] != "proved")
+    }
+    return entry(
+        f"{name}/check",
+        "check",
+        not bad,
+        required=True,
+        spec=spec.name,
+        rescale=rescale,
+        spec_hash=spec.content_hash,
+        check_mode=mode,
+        cached=cached,
+        verdicts={k: v["verdict"] for k, v in verdicts.items()},
+        counterexamples=[{"obligation": k, **v} for k, v in sorted(bad.items())],
+        unknown=sorted(k for k, v in relevant.items() if v["verdict"] == "unknown"),
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]:
@@ -232,10 +271,12 @@ def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]
 
     version = versions().get("sdab-verify")
     # the source file's hash, and the spec's own content: one file may define several specs
-    content = hashlib.sha256(f"{spec.content_hash}|{spec.name}|{spec.act_dim}|{list(spec.lower)}|"
-                             f"{list(spec.upper)}|{spec.anchor_exprs}|{sorted(spec.predicates.items())}|"
-                             f"{spec.obs_low.tolist()}|{spec.obs_high.tolist()}|{spec.act_low.tolist()}|"
-                             f"{spec.act_high.tolist()}|{list(spec.relations)}".encode()).hexdigest()
+    content = hashlib.sha256(
+        f"{spec.content_hash}|{spec.name}|{spec.act_dim}|{list(spec.lower)}|"
+        f"{list(spec.upper)}|{spec.anchor_exprs}|{sorted(spec.predicates.items())}|"
+        f"{spec.obs_low.tolist()}|{spec.obs_high.tolist()}|{spec.act_low.tolist()}|"
+        f"{spec.act_high.tolist()}|{list(spec.relations)}".encode()
+    ).hexdigest()
     key = (content, rescale, version)
     if key in _CHECKED:
         return _CHECKED[key], True
@@ -248,8 +289,10 @@ def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]
     except (OSError, ValueError, AttributeError):
         pass  # no (valid) cache entry: check
     result = check(spec, rescale)
-    verdicts = {o.name: json_safe({"verdict": o.verdict, "counterexample": o.counterexample, "reason": o.reason})
-                for o in result.obligations}
+    verdicts = {
+        o.name: json_safe({"verdict": o.verdict, "counterexample": o.counterexample, "reason": o.reason})
+        for o in result.obligations
+    }
     write_text_atomic(path, dumps({"key": list(key), "verdicts": verdicts}, sort_keys=True) + "\n")
     _CHECKED[key] = verdicts
     return verdicts, False
@@ -258,8 +301,9 @@ def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]
 # --------------------------------------------------------------------------------------------
 # Stage 2: generated states straight through the wrapper
 # --------------------------------------------------------------------------------------------
-def _state_stage(spec_ref: Any, spec: Any, rescale: str, fallback: str | None, examples: int, seed: int,
-                 name: str, out: Path) -> dict:
+def _state_stage(
+    spec_ref: Any, spec: Any, rescale: str, fallback: str | None, examples: int, seed: int, name: str, out: Path
+) -> dict:
     from sdab_verify.certify import run_states, save_counterexample, search
     from sdab_verify.certify.certificate import COUNTS, entry, sampled_entry
     from sdab_verify.fuzz.harness import env_dtypes, events_json
@@ -269,24 +313,46 @@ def _state_stage(spec_ref: Any, spec: Any, rescale: str, fallback: str | None, e
     try:
         obs_dtype, _ = env_dtypes(spec)
     except Exception as err:  # noqa: BLE001 - the spec's env_id is not makeable here (the user's own env)
-        return entry(f"{name}/states", "fuzz-states", False, required=False, spec=spec.name, rescale=rescale,
-                     skipped=f"the spec's environment {spec.env_id!r} cannot be made here "
-                             f"({type(err).__name__}: {str(err)[:120]})")
+        return entry(
+            f"{name}/states",
+            "fuzz-states",
+            False,
+            required=False,
+            spec=spec.name,
+            rescale=rescale,
+            skipped=f"the spec's environment {spec.env_id!r} cannot be made here "
+            f"({type(err).__name__}: {str(err)[:120]})",
+        )
     strategy = state_cases(spec_ref, rescale, anchor_fallback=fallback, reference_every=1, obs_dtype=obs_dtype)
     key = f"{name}/states"
     result = search(strategy, run_states, seed=seed, max_examples=examples, database=out / "hypothesis-db", key=key)
     totals = result.totals
     total = {k: getattr(totals, k) for k in COUNTS if k != "examples"} | {"examples": result.examples}
     worst = totals.worst_margin if np.isfinite(totals.worst_margin) else None
-    made = sampled_entry(key, "fuzz-states", total, worst, not result.failed, spec=spec.name,
-                         spec_hash=spec.content_hash, rescale=rescale, anchor_fallback=fallback,
-                         reference_max_deviation=totals.reference_max_deviation, seconds=time.perf_counter() - t0)
+    made = sampled_entry(
+        key,
+        "fuzz-states",
+        total,
+        worst,
+        not result.failed,
+        spec=spec.name,
+        spec_hash=spec.content_hash,
+        rescale=rescale,
+        anchor_fallback=fallback,
+        reference_max_deviation=totals.reference_max_deviation,
+        seconds=time.perf_counter() - t0,
+    )
     if result.failed:
         case = result.case
-        failure = {"case": case.to_json(), "summary": result.outcome.summary(), "note": result.note,
-                   "events": events_json(result.outcome.events)}
-        made["counterexample"] = save_counterexample(key, failure, out, lambda: run_states(case, record=True),
-                                                     spec, rescale, seed=seed)
+        failure = {
+            "case": case.to_json(),
+            "summary": result.outcome.summary(),
+            "note": result.note,
+            "events": events_json(result.outcome.events),
+        }
+        made["counterexample"] = save_counterexample(
+            key, failure, out, lambda: run_states(case, record=True), spec, rescale, seed=seed
+        )
     return made
 
 
@@ -323,7 +389,8 @@ def _watch_refusals(policy: Any, limit: int) -> Any:
                     f"the policy's last {limit} actions were all refused by the enforcement wrapper "
                     f"(e.g. {float(bad[0])!r}): it must emit normalized actions, finite and in [-1, 1], which "
                     f"the wrapper maps onto [a_L(s), a_U(s)]; un-normalized (environment-unit) actions?",
-                    exit_code=1)
+                    exit_code=1,
+                )
             return actions
 
         def to_json(self) -> dict[str, Any]:
@@ -341,8 +408,7 @@ def _failure_text(nodeid: str, e: dict) -> str:
     text = f"sdab: {nodeid}: {e['kind']}: {describe_failure(e)}"
     ce = e.get("counterexample")
     if ce:
-        text += (f"\n  shrunk case: {ce['case']} ({ce['size']})\n"
-                 f"  trace: {ce['trace']} (open with `sdab inspect`)")
+        text += f"\n  shrunk case: {ce['case']} ({ce['size']})\n  trace: {ce['trace']} (open with `sdab inspect`)"
     if e["kind"] == "check":
         for c in e["counterexamples"][:3]:
             text += f"\n  {c['obligation']}: {c['verdict']} at {c.get('counterexample')!r}"
@@ -365,16 +431,27 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     worker = getattr(config, "workerinput", {}).get("workerid")  # pytest-xdist: one certificate per worker
     if worker:
         prefix += f"-{worker}"
-    plugin_config = {"options": {k: config.getoption(f"--sdab-{k}") for k in ("steps", "seed")},
-                     "calls": config.stash[_CALLS]}
+    plugin_config = {
+        "options": {k: config.getoption(f"--sdab-{k}") for k in ("steps", "seed")},
+        "calls": config.stash[_CALLS],
+    }
     sha = hashlib.sha256(dumps(plugin_config, sort_keys=True, default=str).encode()).hexdigest()
     started, t0 = config.stash[_STARTED]
-    data = build_certificate(checks, source=f"pytest {config.rootpath}", sha256=sha, seed=0,
-                             output_dir=str(_output_dir(config)), started=started, seconds=time.perf_counter() - t0,
-                             budget={"name": "pytest", "steps": sum(c["steps"] for c in checks),
-                                     "state_examples": sum(c["examples"] for c in checks
-                                                           if c["kind"] == "fuzz-states")},
-                             extra={"plugin_config": plugin_config})
+    data = build_certificate(
+        checks,
+        source=f"pytest {config.rootpath}",
+        sha256=sha,
+        seed=0,
+        output_dir=str(_output_dir(config)),
+        started=started,
+        seconds=time.perf_counter() - t0,
+        budget={
+            "name": "pytest",
+            "steps": sum(c["steps"] for c in checks),
+            "state_examples": sum(c["examples"] for c in checks if c["kind"] == "fuzz-states"),
+        },
+        extra={"plugin_config": plugin_config},
+    )
     config.stash[_CERTIFICATE] = write_certificate(data, prefix)
 
 
@@ -383,5 +460,6 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
     if paths:
         calls = config.stash[_CALLS]
         failed = {r["name"].rsplit("/", 1)[0] for r in config.stash[_RESULTS] if r["required"] and not r["passed"]}
-        terminalreporter.write_line(f"sdab: {len(calls)} certification call(s), {len(failed)} failed; "
-                                    f"certificate {paths['json']}")
+        terminalreporter.write_line(
+            f"sdab: {len(calls)} certification call(s), {len(failed)} failed; certificate {paths['json']}"
+        )

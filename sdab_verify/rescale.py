@@ -33,6 +33,7 @@ anything it does not cover to the general block code, and is tested equal to it.
 longer than ~600 lines on purpose: the formulas, the core, its backends and every path that calls
 it are one unit that ``sdab prove`` (C1, C2) and tests/test_rescale.py check together.
 """
+
 from __future__ import annotations
 
 import math
@@ -347,17 +348,14 @@ def _check_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any, has_degenerat
     if not ok:
         bad = ~((lo < a0) & (a0 < hi)) if method == "hyp" else ~((lo <= a0) & (a0 <= hi))
         bad = bad & ~((lo == hi) & (a0 == lo))
-        raise _row_error(
-            f"{what}; check the spec with `sdab check`, or opt into anchor_fallback='clip'", bad, be
-        )
+        raise _row_error(f"{what}; check the spec with `sdab check`, or opt into anchor_fallback='clip'", bad, be)
 
 
 def _fallback_anchor(lo: Any, a0: Any, hi: Any, method: str, be: Any) -> tuple[Any, Any]:
     """The opt-in fallback: clamp a0 into [low, high]; σ_hyp rows whose clamped anchor is not
     strictly inside use σ_lin instead. Returns (anchor, use_lin mask or None)."""
     if be.any(a0 != a0):  # NaN cannot be clamped anywhere: a spec bug, not an infeasible anchor
-        raise _row_error("anchor is NaN (anchor_fallback='clip' moves anchors, it cannot invent one)",
-                         a0 != a0, be)
+        raise _row_error("anchor is NaN (anchor_fallback='clip' moves anchors, it cannot invent one)", a0 != a0, be)
     a = be.clamp(a0 + 0 * lo, lo, hi)
     if method != "hyp":
         return a, None
@@ -447,8 +445,11 @@ def _sigma_slope(method: str, v: Any, il: Any, i0: Any, iu: Any, ol: Any, o0: An
 def _standin(degenerate: Any, lo: Any, a0: Any, hi: Any, be: Any) -> tuple[Any, Any, Any]:
     """Degenerate rows (low == high) get the stand-in interval (-1, 0, 1): it keeps the unselected
     arithmetic finite (no 0/0, so no NaN gradients through ``where``); their output is set apart."""
-    return (be.where(degenerate, 0 * lo - 1, lo), be.where(degenerate, 0 * a0, a0),
-            be.where(degenerate, 0 * hi + 1, hi))
+    return (
+        be.where(degenerate, 0 * lo - 1, lo),
+        be.where(degenerate, 0 * a0, a0),
+        be.where(degenerate, 0 * hi + 1, hi),
+    )
 
 
 def _clamp(y: Any, lo: Any, hi: Any, dtype: Any, be: Any) -> Any:
@@ -458,9 +459,23 @@ def _clamp(y: Any, lo: Any, hi: Any, dtype: Any, be: Any) -> Any:
     return be.clamp(be.cast(y, dtype), lo_c, hi_c)
 
 
-def _map_block(be: Any, forward: bool, method: str, v: Any, lo: Any, hi: Any, a0: Any, alo: Any, ahi: Any,
-               x_anchor: float, x_low: float, x_high: float, invalid: str, anchor_fallback: str | None,
-               dtype: Any) -> Any:
+def _map_block(
+    be: Any,
+    forward: bool,
+    method: str,
+    v: Any,
+    lo: Any,
+    hi: Any,
+    a0: Any,
+    alo: Any,
+    ahi: Any,
+    x_anchor: float,
+    x_low: float,
+    x_high: float,
+    invalid: str,
+    anchor_fallback: str | None,
+    dtype: Any,
+) -> Any:
     """σ or σ⁻¹ on one block of already-broadcast values with backend ``be``."""
     x_low, x_anchor, x_high = (be.scalar_like(v, c) for c in (x_low, x_anchor, x_high))
     if method == "clip":
@@ -524,14 +539,27 @@ def _clip_block(be, forward, v, lo, hi, alo, ahi, x_low, x_high, invalid, dtype)
 # --------------------------------------------------------------------------------------------
 # Dispatch: torch tensors as one block; numpy by size (scalar loop, one block, or cache-sized chunks)
 # --------------------------------------------------------------------------------------------
-_SMALL = 4            # up to this many elements: numpy scalars, no array overhead
-_CHUNK = 1 << 14      # elements per chunk for large arrays: the temporaries stay in cache
+_SMALL = 4  # up to this many elements: numpy scalars, no array overhead
+_CHUNK = 1 << 14  # elements per chunk for large arrays: the temporaries stay in cache
 _FLOAT_KINDS = "f"
 
 
-def _map(forward: bool, v: Any, low: Any, high: Any, method: str, anchor: Any, x_anchor: float,
-         x_low: float, x_high: float, invalid: str, anchor_fallback: str | None, dtype: Any,
-         action_low: Any, action_high: Any) -> Any:
+def _map(
+    forward: bool,
+    v: Any,
+    low: Any,
+    high: Any,
+    method: str,
+    anchor: Any,
+    x_anchor: float,
+    x_low: float,
+    x_high: float,
+    invalid: str,
+    anchor_fallback: str | None,
+    dtype: Any,
+    action_low: Any,
+    action_high: Any,
+) -> Any:
     if not (x_low < x_anchor < x_high):
         raise RescaleError(f"need x_low < x_anchor < x_high, got {x_low}, {x_anchor}, {x_high}")
     if method not in METHODS:
@@ -576,8 +604,17 @@ _SMALL_TYPES = frozenset({np.ndarray, float, int, np.float64})
 _F64, _F32 = np.dtype(np.float64), np.dtype(np.float32)  # numpy's canonical instances
 
 
-def _map_small(forward: bool, method: str, values: list, x_anchor: float, x_low: float, x_high: float,
-               invalid: str, anchor_fallback: str | None, dtype: Any) -> np.ndarray | None:
+def _map_small(
+    forward: bool,
+    method: str,
+    values: list,
+    x_anchor: float,
+    x_low: float,
+    x_high: float,
+    invalid: str,
+    anchor_fallback: str | None,
+    dtype: Any,
+) -> np.ndarray | None:
     """The batch-1 entry: up to ``_SMALL`` elements of numpy float arrays of one shape (or Python
     floats), computed in float64 by :func:`_float_element`. None where that does not apply or an
     element is declined: the general code then decides. Skips the general dispatch, which costs
@@ -628,13 +665,21 @@ def _map_small(forward: bool, method: str, values: list, x_anchor: float, x_low:
 _FAST_METHODS = frozenset({"lin", "pwl", "hyp"})
 
 
-def _block_entry(method: str, x: np.ndarray, lo: Any, hi: Any, a0: Any, x_anchor: float, x_low: float,
-                 x_high: float, dtype: Any) -> np.ndarray | None:
+def _block_entry(
+    method: str, x: np.ndarray, lo: Any, hi: Any, a0: Any, x_anchor: float, x_low: float, x_high: float, dtype: Any
+) -> np.ndarray | None:
     """The vectorized-env entry: float64 arrays of one shape (the anchor may be a Python float),
     up to the chunk size, straight to :func:`_fast_forward`; None sends the call the general way."""
     rt = x.dtype
-    if not (rt is _F64 and type(lo) is np.ndarray and type(hi) is np.ndarray and lo.dtype is rt and hi.dtype is rt
-            and lo.shape == x.shape == hi.shape and _SMALL < x.size < 4 * _CHUNK):
+    if not (
+        rt is _F64
+        and type(lo) is np.ndarray
+        and type(hi) is np.ndarray
+        and lo.dtype is rt
+        and hi.dtype is rt
+        and lo.shape == x.shape == hi.shape
+        and _SMALL < x.size < 4 * _CHUNK
+    ):
         return None
     if type(a0) is float:
         a0 = np.asarray(a0)  # what the general code makes of it
@@ -660,8 +705,20 @@ def _map_torch(forward: bool, method: str, values: list, opts: tuple) -> Any:
         # one dtype: torch promotes per operation, numpy once for the whole expression
         if not needs_grad and all(t.device.type == "cpu" and t.dtype == first.dtype for t in present):
             arrays = [None if t is None else t.detach().resolve_neg().resolve_conj().numpy() for t in tensors]
-            y = _map(forward, arrays[0], *arrays[1:3], method, arrays[3], opts[0], opts[1], opts[2], opts[3],
-                     opts[4], None, *arrays[4:])
+            y = _map(
+                forward,
+                arrays[0],
+                *arrays[1:3],
+                method,
+                arrays[3],
+                opts[0],
+                opts[1],
+                opts[2],
+                opts[3],
+                opts[4],
+                None,
+                *arrays[4:],
+            )
             return torch.from_numpy(np.asarray(y))
     be, blocks = _broadcast_all(values)
     x_anchor, x_low, x_high, invalid, anchor_fallback, dtype = opts
@@ -695,9 +752,19 @@ _QUIET = _NumpyQuiet()
 _MIN, _MAX = np.minimum.reduce, np.maximum.reduce
 
 
-def _fast_forward(method: str, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None,
-                  rt: np.dtype, x_anchor: float, x_low: float, x_high: float, dtype: Any,
-                  out: np.ndarray) -> np.ndarray | None:
+def _fast_forward(
+    method: str,
+    x: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a0: np.ndarray | None,
+    rt: np.dtype,
+    x_anchor: float,
+    x_low: float,
+    x_high: float,
+    dtype: Any,
+    out: np.ndarray,
+) -> np.ndarray | None:
     """σ(x) into ``out`` when every row is valid and non-degenerate; None (``out`` untouched)
     where :func:`_map_block` must decide -- it raises, or maps degenerate rows.
 
@@ -708,8 +775,10 @@ def _fast_forward(method: str, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0
     w = hi - lo
     # the limit compared as a Python float: numpy would round 1e150 to float32's inf first; for σ_hyp
     # w > 0 follows from low < anchor < high (a float difference has the exact sign)
-    if not ((method == "hyp" or _MIN(w, axis=None) > 0)
-            and float(_MAX(w, axis=None)) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)):
+    if not (
+        (method == "hyp" or _MIN(w, axis=None) > 0)
+        and float(_MAX(w, axis=None)) <= (HYP_MAX_WIDTH if method == "hyp" else _FINITE)
+    ):
         return None
     if method != "lin":
         if a0 is None:
@@ -781,8 +850,7 @@ def _as_float_array(a: Any) -> np.ndarray:
     return arr if arr.dtype.kind in _FLOAT_KINDS else arr.astype(np.float64)
 
 
-def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype,
-                 opts: tuple) -> np.ndarray:
+def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype, opts: tuple) -> np.ndarray:
     """Up to ``_SMALL`` elements one at a time, computed in ``rt``: float64 ones on Python floats
     (:func:`_float_element`), anything it declines on numpy scalars through the general block code."""
     out_dtype, cast = _scalar_plan(rt, opts[-1])
@@ -793,8 +861,10 @@ def _map_scalars(forward: bool, method: str, arrays: list, shape: tuple, rt: np.
             if y is not None:
                 return np.array(y, dtype=out_dtype).reshape(shape)
         cols = [None if a is None else _python_floats(a, shape, n) for a in arrays]
-        ys = [_float_element(forward, method, *(None if c is None else c[i] for c in cols), *opts[:-1], cast)
-              for i in range(n)]
+        ys = [
+            _float_element(forward, method, *(None if c is None else c[i] for c in cols), *opts[:-1], cast)
+            for i in range(n)
+        ]
         if None not in ys:
             return np.array(ys, dtype=out_dtype).reshape(shape)
     else:
@@ -826,16 +896,28 @@ def _python_floats(a: np.ndarray, shape: tuple, n: int) -> list[float]:
     return (a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1).tolist()
 
 
-def _general_element(forward: bool, method: str, arrays: list, shape: tuple, i: int, rt: np.dtype,
-                     opts: tuple) -> Any:
+def _general_element(forward: bool, method: str, arrays: list, shape: tuple, i: int, rt: np.dtype, opts: tuple) -> Any:
     index = np.unravel_index(i, shape) if shape else ()
     vals = [None if a is None else rt.type(np.broadcast_to(a, shape)[index]) for a in arrays]
     return _map_block(_SCALAR, forward, method, *vals, *opts)
 
 
-def _float_element(forward: bool, method: str, v: float, lo: float, hi: float, a0: float | None,
-                   alo: float | None, ahi: float | None, x_anchor: float, x_low: float, x_high: float,
-                   invalid: str, anchor_fallback: str | None, cast: np.dtype | None) -> float | None:
+def _float_element(
+    forward: bool,
+    method: str,
+    v: float,
+    lo: float,
+    hi: float,
+    a0: float | None,
+    alo: float | None,
+    ahi: float | None,
+    x_anchor: float,
+    x_low: float,
+    x_high: float,
+    invalid: str,
+    anchor_fallback: str | None,
+    cast: np.dtype | None,
+) -> float | None:
     """The batch-1 fast path: σ or σ⁻¹ of one float64 element with Python floats, the result
     rounded to ``cast`` (a numpy float dtype; None: stay float64).
 
@@ -917,8 +999,9 @@ def _inward_ends(lo: float, hi: float, cast: np.dtype) -> tuple[float, float] | 
     return ends
 
 
-def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype, opts: tuple,
-                fast: bool) -> np.ndarray:
+def _map_chunks(
+    forward: bool, method: str, arrays: list, shape: tuple, rt: np.dtype, opts: tuple, fast: bool
+) -> np.ndarray:
     """Cache-sized chunks along the first axis, each by the fast block where it applies."""
     blocks = [None if a is None else np.broadcast_to(a, shape) for a in arrays]
     row = int(np.prod(shape[1:])) if len(shape) > 1 else 1
@@ -927,10 +1010,10 @@ def _map_chunks(forward: bool, method: str, arrays: list, shape: tuple, rt: np.d
     out = np.empty(shape, dtype=rt if dtype is None else dtype)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for start in range(0, shape[0], step):
-            part = [None if b is None else b[start:start + step] for b in blocks]
-            if fast and _fast_forward(method, *part[:4], rt, *opts[:3], dtype, out[start:start + step]) is not None:
+            part = [None if b is None else b[start : start + step] for b in blocks]
+            if fast and _fast_forward(method, *part[:4], rt, *opts[:3], dtype, out[start : start + step]) is not None:
                 continue
-            out[start:start + step] = _map_block(_NUMPY, forward, method, np.array(part[0]), *part[1:], *opts)
+            out[start : start + step] = _map_block(_NUMPY, forward, method, np.array(part[0]), *part[1:], *opts)
     return out
 
 
@@ -980,15 +1063,43 @@ def rescale(
     (dtype('float32'), True)
     """
     if type(x) in _SMALL_TYPES and x_low < x_anchor < x_high and method in METHODS:
-        y = _map_small(True, method, [x, low, high, anchor, action_low, action_high], x_anchor, x_low, x_high,
-                       invalid, anchor_fallback, dtype)  # the batch-1 entry
-        if y is None and (type(x) is np.ndarray and invalid == "raise" and anchor_fallback is None
-                          and action_low is None and method in _FAST_METHODS):  # one block, one dtype and shape
+        y = _map_small(
+            True,
+            method,
+            [x, low, high, anchor, action_low, action_high],
+            x_anchor,
+            x_low,
+            x_high,
+            invalid,
+            anchor_fallback,
+            dtype,
+        )  # the batch-1 entry
+        if y is None and (
+            type(x) is np.ndarray
+            and invalid == "raise"
+            and anchor_fallback is None
+            and action_low is None
+            and method in _FAST_METHODS
+        ):  # one block, one dtype and shape
             y = _block_entry(method, x, low, high, anchor, x_anchor, x_low, x_high, dtype)
         if y is not None:
             return y
-    return _map(True, x, low, high, method, anchor, x_anchor, x_low, x_high, invalid,
-                anchor_fallback, dtype, action_low, action_high)
+    return _map(
+        True,
+        x,
+        low,
+        high,
+        method,
+        anchor,
+        x_anchor,
+        x_low,
+        x_high,
+        invalid,
+        anchor_fallback,
+        dtype,
+        action_low,
+        action_high,
+    )
 
 
 def inverse(
@@ -1013,8 +1124,22 @@ def inverse(
     :func:`rescale`. Degenerate rows (low == high) return x_anchor (lin: the midpoint).
     Parameters as :func:`rescale`.
     """
-    return _map(False, y, low, high, method, anchor, x_anchor, x_low, x_high, invalid,
-                anchor_fallback, dtype, action_low, action_high)
+    return _map(
+        False,
+        y,
+        low,
+        high,
+        method,
+        anchor,
+        x_anchor,
+        x_low,
+        x_high,
+        invalid,
+        anchor_fallback,
+        dtype,
+        action_low,
+        action_high,
+    )
 
 
 def derivative(
@@ -1049,8 +1174,9 @@ def derivative(
     return be.where(degenerate, 0 * slope, slope)
 
 
-def log_abs_derivative(x: Any, low: Any, high: Any, method: Method = "lin", anchor: Any = None,
-                       x_anchor: float = 0.0, **kwargs: Any) -> Any:
+def log_abs_derivative(
+    x: Any, low: Any, high: Any, method: Method = "lin", anchor: Any = None, x_anchor: float = 0.0, **kwargs: Any
+) -> Any:
     """log|dσ/dx| (the change-of-variables term of paper §3.3); -inf where σ is flat."""
     d = derivative(x, low, high, method, anchor, x_anchor, **kwargs)
     be = _torch_backend() if _is_torch(d) else _NUMPY
@@ -1060,11 +1186,19 @@ def log_abs_derivative(x: Any, low: Any, high: Any, method: Method = "lin", anch
 
 def anchor_feasible(low: Any, high: Any, anchor: Any, method: Method) -> Any:
     """Boolean mask: where ``anchor`` is admissible for ``method`` (hyp: strictly inside or degenerate)."""
-    if (type(low) is np.ndarray and type(high) is np.ndarray and type(anchor) is np.ndarray and low.ndim == 1
-            and low.size <= _SMALL and low.shape == high.shape == anchor.shape
-            and low.dtype.kind == high.dtype.kind == anchor.dtype.kind == "f"):  # the wrapper's call, each step
-        return np.array([_feasible(lo, hi, a0, method)
-                         for lo, hi, a0 in zip(low.tolist(), high.tolist(), anchor.tolist())], dtype=bool)
+    if (
+        type(low) is np.ndarray
+        and type(high) is np.ndarray
+        and type(anchor) is np.ndarray
+        and low.ndim == 1
+        and low.size <= _SMALL
+        and low.shape == high.shape == anchor.shape
+        and low.dtype.kind == high.dtype.kind == anchor.dtype.kind == "f"
+    ):  # the wrapper's call, each step
+        return np.array(
+            [_feasible(lo, hi, a0, method) for lo, hi, a0 in zip(low.tolist(), high.tolist(), anchor.tolist())],
+            dtype=bool,
+        )
     values = [low, high, anchor]
     if not _is_torch(*values):
         arrays = [_as_float_array(a) for a in values]

@@ -18,6 +18,7 @@ violation list and the frames. Step data is buffered and sent column-wise (``sen
 cheap enough to log every step of an audit. :meth:`TraceWriter.close` is atomic: the data goes
 to a temporary file that replaces ``path`` only when complete.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -144,8 +145,9 @@ class TraceWriter:
         try:
             self._rec = rr.RecordingStream(application_id, recording_id=str(uuid.uuid4()))
             if not rr.is_enabled(self._rec):
-                raise TraceError("Rerun logging is disabled (environment variable RERUN=off?); "
-                                 "unset it to write traces")
+                raise TraceError(
+                    "Rerun logging is disabled (environment variable RERUN=off?); unset it to write traces"
+                )
             self._rec.save(self._tmp, default_blueprint=self.blueprint(frames))
             self._log_static(metadata or {})
         except BaseException:
@@ -203,15 +205,23 @@ class TraceWriter:
         :returns: the violation, or None when every dim is inside its bounds.
         """
         self._require_open()
-        t = (self.steps_logged - 1 if t is None else int(t))
+        t = self.steps_logged - 1 if t is None else int(t)
         if t < 0:
             raise ValueError("log_violation needs a logged step (call log_step first or pass t)")
         act_v, low_v, high_v = (np.asarray(x, dtype=np.float64).reshape(-1) for x in (action, low, high))
         obs_v = np.asarray(obs, dtype=np.float64).reshape(-1)
         return self._check(t, int(episode), int(step), obs_v, act_v, low_v, high_v)
 
-    def _check(self, t: int, episode: int, step: int, obs_v: np.ndarray, act_v: np.ndarray, low_v: np.ndarray,
-               high_v: np.ndarray) -> Violation | None:
+    def _check(
+        self,
+        t: int,
+        episode: int,
+        step: int,
+        obs_v: np.ndarray,
+        act_v: np.ndarray,
+        low_v: np.ndarray,
+        high_v: np.ndarray,
+    ) -> Violation | None:
         m = margins(act_v, low_v, high_v)
         if (m >= 0.0).all():
             return None
@@ -220,17 +230,28 @@ class TraceWriter:
             raise ValueError(f"a violation is already logged at step {t}")
         self._violation_ts.add(t)
         violation = Violation(
-            t=t, episode=episode, step=step, dims=tuple(int(d) for d in dims),
-            values=tuple(act_v[dims].tolist()), lows=tuple(low_v[dims].tolist()),
-            highs=tuple(high_v[dims].tolist()), margins=tuple(m[dims].tolist()), obs=tuple(obs_v.tolist()),
+            t=t,
+            episode=episode,
+            step=step,
+            dims=tuple(int(d) for d in dims),
+            values=tuple(act_v[dims].tolist()),
+            lows=tuple(low_v[dims].tolist()),
+            highs=tuple(high_v[dims].tolist()),
+            margins=tuple(m[dims].tolist()),
+            obs=tuple(obs_v.tolist()),
         )
         self.violations.append(violation)
         self._log_violation_event(violation)
         return violation
 
     def log_episode_end(
-        self, episode: int, *, episode_return: float | None = None, length: int | None = None,
-        crashed: bool = False, note: str = ""
+        self,
+        episode: int,
+        *,
+        episode_return: float | None = None,
+        length: int | None = None,
+        crashed: bool = False,
+        note: str = "",
     ) -> None:
         """Mark the end of ``episode`` (at the last logged step) with its return, length and crash flag."""
         self._require_open()
@@ -240,11 +261,16 @@ class TraceWriter:
         text = f"episode {episode} ended: return={_fmt(episode_return)} length={length} crashed={crashed}"
         self._rec.log(
             "episodes/end",
-            rr.TextLog(text + (f" ({note})" if note else ""),
-                       level=rr.TextLogLevel.WARN if crashed else rr.TextLogLevel.INFO),
-            rr.AnyValues(event="end", episode_index=int(episode), episode_return=float(
-                np.nan if episode_return is None else episode_return), length=int(-1 if length is None else length),
-                crashed=bool(crashed)),
+            rr.TextLog(
+                text + (f" ({note})" if note else ""), level=rr.TextLogLevel.WARN if crashed else rr.TextLogLevel.INFO
+            ),
+            rr.AnyValues(
+                event="end",
+                episode_index=int(episode),
+                episode_return=float(np.nan if episode_return is None else episode_return),
+                length=int(-1 if length is None else length),
+                crashed=bool(crashed),
+            ),
             strict=True,
         )
 
@@ -296,13 +322,16 @@ class TraceWriter:
         side: list[Any] = [rrb.TextLogView(origin="/violations", name="violations")]
         if frames:
             side.append(rrb.Spatial2DView(origin="/frames", name="frames"))
-        side.append(rrb.Tabs(
-            rrb.TimeSeriesView(origin="/obs", name="observations"),
-            rrb.TimeSeriesView(origin="/action_norm", name="normalized action ã"),
-            rrb.TextLogView(origin="/episodes", name="episodes"),
-        ))
-        return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*plots), rrb.Vertical(*side), column_shares=[3, 2]),
-                             collapse_panels=False)
+        side.append(
+            rrb.Tabs(
+                rrb.TimeSeriesView(origin="/obs", name="observations"),
+                rrb.TimeSeriesView(origin="/action_norm", name="normalized action ã"),
+                rrb.TextLogView(origin="/episodes", name="episodes"),
+            )
+        )
+        return rrb.Blueprint(
+            rrb.Horizontal(rrb.Vertical(*plots), rrb.Vertical(*side), column_shares=[3, 2]), collapse_panels=False
+        )
 
     # -- internals ---------------------------------------------------------------------------
     def _require_open(self) -> None:
@@ -323,27 +352,45 @@ class TraceWriter:
 
     def _log_static(self, metadata: dict[str, Any]) -> None:
         rr = self._rr
-        self._rec.log("meta", rr.AnyValues(
-            schema_version=SCHEMA_VERSION, obs_names=list(self.obs_names), obs_paths=list(self.obs_paths),
-            action_names=list(self.action_names), act_dim=self.act_dim,
-            metadata_json=dumps(metadata, sort_keys=True, default=str),  # strict: no NaN/Infinity literals
-        ), static=True, strict=True)
+        self._rec.log(
+            "meta",
+            rr.AnyValues(
+                schema_version=SCHEMA_VERSION,
+                obs_names=list(self.obs_names),
+                obs_paths=list(self.obs_paths),
+                action_names=list(self.action_names),
+                act_dim=self.act_dim,
+                metadata_json=dumps(metadata, sort_keys=True, default=str),  # strict: no NaN/Infinity literals
+            ),
+            static=True,
+            strict=True,
+        )
         for j, name in enumerate(self.action_names):
             base = f"action/{j}"
-            self._rec.log(f"{base}/a", rr.SeriesLines(colors=[[31, 119, 180]], names=[f"{name} (executed)"],
-                                                      widths=[2.0]), static=True)
+            self._rec.log(
+                f"{base}/a",
+                rr.SeriesLines(colors=[[31, 119, 180]], names=[f"{name} (executed)"], widths=[2.0]),
+                static=True,
+            )
             self._rec.log(f"{base}/low", rr.SeriesLines(colors=[[214, 39, 40]], names=["a_L"]), static=True)
             self._rec.log(f"{base}/high", rr.SeriesLines(colors=[[214, 39, 40]], names=["a_U"]), static=True)
-            self._rec.log(f"{base}/violation", rr.SeriesPoints(colors=[[255, 0, 0]], names=["violation"],
-                                                               markers=["cross"], marker_sizes=[6.0]), static=True)
+            self._rec.log(
+                f"{base}/violation",
+                rr.SeriesPoints(colors=[[255, 0, 0]], names=["violation"], markers=["cross"], marker_sizes=[6.0]),
+                static=True,
+            )
             self._rec.log(f"action_norm/{j}", rr.SeriesLines(names=[f"ã {name}"]), static=True)
 
     def _mark_episode_start(self, episode: int, t: int, step: int) -> None:
         rr = self._rr
         self._episode = episode
         self._set_time(t, episode, step)
-        self._rec.log("episodes/start", rr.TextLog(f"episode {episode} starts", level=rr.TextLogLevel.INFO),
-                      rr.AnyValues(event="start", episode_index=episode), strict=True)
+        self._rec.log(
+            "episodes/start",
+            rr.TextLog(f"episode {episode} starts", level=rr.TextLogLevel.INFO),
+            rr.AnyValues(event="start", episode_index=episode),
+            strict=True,
+        )
 
     def _log_frame(self, t: int, episode: int, step: int, frame: Any) -> None:
         rr = self._rr
@@ -365,8 +412,10 @@ class TraceWriter:
             self._flush_violations()
 
     def _violation_text(self, v: Violation) -> str:
-        parts = [f"{self.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
-                 for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins)]
+        parts = [
+            f"{self.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
+            for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins)
+        ]
         state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(self.obs_names, v.obs))
         return f"episode {v.episode} step {v.step}: " + "; ".join(parts) + f" | state: {state}"
 
@@ -377,10 +426,14 @@ class TraceWriter:
             return
         rr = self._rr
         indexes = self._time_columns([v.t for v in pending], [v.episode for v in pending], [v.step for v in pending])
-        columns = list(rr.TextLog.columns(text=[self._violation_text(v) for v in pending],
-                                          level=["ERROR"] * len(pending)))
-        columns += list(rr.AnyValues.columns(episode_index=np.array([v.episode for v in pending]),
-                                             episode_step=np.array([v.step for v in pending])))
+        columns = list(
+            rr.TextLog.columns(text=[self._violation_text(v) for v in pending], level=["ERROR"] * len(pending))
+        )
+        columns += list(
+            rr.AnyValues.columns(
+                episode_index=np.array([v.episode for v in pending]), episode_step=np.array([v.step for v in pending])
+            )
+        )
         for name in ("dims", "values", "lows", "highs", "margins", "obs"):
             rows = [getattr(v, name) for v in pending]
             flat = np.concatenate([np.asarray(r, dtype=np.int64 if name == "dims" else np.float64) for r in rows])
@@ -390,15 +443,20 @@ class TraceWriter:
             marks = [(v, v.values[v.dims.index(d)]) for v in pending if d in v.dims]
             marks = [(v, x) for v, x in marks if np.isfinite(x)]
             if marks:
-                self._send_series(f"action/{d}/violation",
-                                  self._time_columns([v.t for v, _ in marks], [v.episode for v, _ in marks],
-                                                     [v.step for v, _ in marks]),
-                                  np.array([x for _, x in marks]))
+                self._send_series(
+                    f"action/{d}/violation",
+                    self._time_columns(
+                        [v.t for v, _ in marks], [v.episode for v, _ in marks], [v.step for v, _ in marks]
+                    ),
+                    np.array([x for _, x in marks]),
+                )
 
     def _time_columns(self, t: Any, episode: Any, step: Any) -> list:
         rr = self._rr
-        return [rr.TimeColumn(name, sequence=np.asarray(values, dtype=np.int64))
-                for name, values in zip(TIMELINES, (t, episode, step))]
+        return [
+            rr.TimeColumn(name, sequence=np.asarray(values, dtype=np.int64))
+            for name, values in zip(TIMELINES, (t, episode, step))
+        ]
 
     def _flush_steps(self) -> None:
         if not self._buffer:
@@ -505,7 +563,8 @@ def read_trace(path: str | os.PathLike) -> Trace:
 
     norm = matrix([f"/action_norm/{j}" for j in range(act_dim)])
     return Trace(
-        t=_index(table, "step")[step_rows], episode=_index(table, "episode")[step_rows],
+        t=_index(table, "step")[step_rows],
+        episode=_index(table, "episode")[step_rows],
         episode_step=_index(table, "episode_step")[step_rows],
         obs=matrix([f"/obs/{p}" for p in obs_paths]),
         action=matrix([f"/action/{j}/a" for j in range(act_dim)]),
@@ -513,10 +572,14 @@ def read_trace(path: str | os.PathLike) -> Trace:
         high=matrix([f"/action/{j}/high" for j in range(act_dim)]),
         action_norm=None if norm.size == 0 or np.isnan(norm).all() else norm,
         violations=_read_violations(table),
-        episodes=sorted(_read_events(table, "/episodes/start") + _read_events(table, "/episodes/end"),
-                        key=lambda e: (e["t"], e["event"] != "start")),
+        episodes=sorted(
+            _read_events(table, "/episodes/start") + _read_events(table, "/episodes/end"),
+            key=lambda e: (e["t"], e["event"] != "start"),
+        ),
         frame_steps=_index(table, "step")[_present(table, "/frames")],
-        obs_names=obs_names, action_names=action_names, metadata=metadata,
+        obs_names=obs_names,
+        action_names=action_names,
+        metadata=metadata,
     )
 
 
@@ -532,9 +595,22 @@ def _step_table(store: Any) -> Any:
 
 def _empty_trace(obs_dim: int, act_dim: int, obs_names: tuple, action_names: tuple, metadata: dict) -> Trace:
     none = np.zeros(0, dtype=np.int64)
-    return Trace(t=none, episode=none, episode_step=none, obs=np.zeros((0, obs_dim)), action=np.zeros((0, act_dim)),
-                 low=np.zeros((0, act_dim)), high=np.zeros((0, act_dim)), action_norm=None, violations=[],
-                 episodes=[], frame_steps=none, obs_names=obs_names, action_names=action_names, metadata=metadata)
+    return Trace(
+        t=none,
+        episode=none,
+        episode_step=none,
+        obs=np.zeros((0, obs_dim)),
+        action=np.zeros((0, act_dim)),
+        low=np.zeros((0, act_dim)),
+        high=np.zeros((0, act_dim)),
+        action_norm=None,
+        violations=[],
+        episodes=[],
+        frame_steps=none,
+        obs_names=obs_names,
+        action_names=action_names,
+        metadata=metadata,
+    )
 
 
 def read_blueprint_views(path: str | os.PathLike) -> list[tuple[str, str, str]]:
@@ -549,8 +625,10 @@ def read_blueprint_views(path: str | os.PathLike) -> list[tuple[str, str, str]]:
             batch = chunk.to_record_batch()
             if "ViewBlueprint:class_identifier" not in batch.schema.names:
                 continue
-            cells = [batch.column(f"ViewBlueprint:{k}").to_pylist()[0] for k in
-                     ("class_identifier", "display_name", "space_origin")]
+            cells = [
+                batch.column(f"ViewBlueprint:{k}").to_pylist()[0]
+                for k in ("class_identifier", "display_name", "space_origin")
+            ]
             views.append(tuple(c[0] if c else "" for c in cells))
     return views
 
@@ -587,14 +665,18 @@ def _index(table: Any, name: str) -> np.ndarray:
 
 def _scalar(table: Any, name: str) -> np.ndarray:
     """First element of a list<double> column per row; NaN where the row has no value."""
-    return np.array([np.nan if v is None or len(v) == 0 else v[0] for v in table.column(name).to_pylist()],
-                    dtype=np.float64)
+    return np.array(
+        [np.nan if v is None or len(v) == 0 else v[0] for v in table.column(name).to_pylist()], dtype=np.float64
+    )
 
 
 def _present(table: Any, entity: str) -> np.ndarray:
     """Rows where ``entity`` has a (non-static) value."""
-    names = [n for n in table.column_names if n.startswith(entity + ":") and ":SeriesLines:" not in n
-             and ":SeriesPoints:" not in n]
+    names = [
+        n
+        for n in table.column_names
+        if n.startswith(entity + ":") and ":SeriesLines:" not in n and ":SeriesPoints:" not in n
+    ]
     if not names:
         return np.zeros(table.num_rows, bool)
     return np.array([v is not None for v in table.column(names[0]).to_pylist()], dtype=bool)
@@ -603,19 +685,28 @@ def _present(table: Any, entity: str) -> np.ndarray:
 def _read_violations(table: Any) -> list[Violation]:
     if "/violations:margins" not in table.column_names:
         return []
-    cols = {k: table.column(f"/violations:{k}").to_pylist()
-            for k in ("episode_index", "episode_step", "dims", "values", "lows", "highs", "margins", "obs")}
+    cols = {
+        k: table.column(f"/violations:{k}").to_pylist()
+        for k in ("episode_index", "episode_step", "dims", "values", "lows", "highs", "margins", "obs")
+    }
     steps = table.column("step").to_pylist()
     out = []
     for row, t in enumerate(steps):
         if cols["margins"][row] is None:
             continue
-        out.append(Violation(
-            t=int(t), episode=int(cols["episode_index"][row][0]), step=int(cols["episode_step"][row][0]),
-            dims=tuple(int(d) for d in cols["dims"][row]), values=tuple(cols["values"][row]),
-            lows=tuple(cols["lows"][row]), highs=tuple(cols["highs"][row]),
-            margins=tuple(np.nan if m is None else m for m in cols["margins"][row]), obs=tuple(cols["obs"][row]),
-        ))
+        out.append(
+            Violation(
+                t=int(t),
+                episode=int(cols["episode_index"][row][0]),
+                step=int(cols["episode_step"][row][0]),
+                dims=tuple(int(d) for d in cols["dims"][row]),
+                values=tuple(cols["values"][row]),
+                lows=tuple(cols["lows"][row]),
+                highs=tuple(cols["highs"][row]),
+                margins=tuple(np.nan if m is None else m for m in cols["margins"][row]),
+                obs=tuple(cols["obs"][row]),
+            )
+        )
     return out
 
 
@@ -643,8 +734,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``sdab inspect TRACE.rrd [--no-viewer] [--violations N]``."""
     parser.add_argument("trace", help="an .rrd trace written by `sdab audit --rerun` or `sdab certify`")
     parser.add_argument("--no-viewer", action="store_true", help="only print a summary and how to open it")
-    parser.add_argument("--violations", type=int, default=SHOWN_VIOLATIONS, metavar="N",
-                        help=f"violations listed when no viewer opens (default {SHOWN_VIOLATIONS})")
+    parser.add_argument(
+        "--violations",
+        type=int,
+        default=SHOWN_VIOLATIONS,
+        metavar="N",
+        help=f"violations listed when no viewer opens (default {SHOWN_VIOLATIONS})",
+    )
 
 
 SHOWN_VIOLATIONS = 10
@@ -669,8 +765,10 @@ def inspect_trace(path: str | os.PathLike, open_viewer: bool = True, shown: int 
     trace = read_trace(path)
     episodes = len(set(trace.episode.tolist()))
     where = Path(path).resolve()
-    print(f"{where}: {trace.t.size} steps, {episodes} episodes, {len(trace.violations)} violating steps, "
-          f"{trace.frame_steps.size} frames")
+    print(
+        f"{where}: {trace.t.size} steps, {episodes} episodes, {len(trace.violations)} violating steps, "
+        f"{trace.frame_steps.size} frames"
+    )
     viewer = find_viewer()
     if open_viewer and viewer is not None and has_display():
         code = subprocess.call([viewer, str(path)])
@@ -690,8 +788,10 @@ def violation_lines(trace: Trace, shown: int = SHOWN_VIOLATIONS) -> list[str]:
     """One line per violation (the first ``shown``): where, the action and bounds per dim, the state."""
     lines = []
     for v in trace.violations[:shown]:
-        dims = "; ".join(f"{trace.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
-                         for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins))
+        dims = "; ".join(
+            f"{trace.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
+            for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins)
+        )
         state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(trace.obs_names, v.obs))
         lines.append(f"  t={v.t} episode {v.episode} step {v.step}: {dims} | state: {state}")
     if len(trace.violations) > shown:

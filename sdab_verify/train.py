@@ -33,6 +33,7 @@ clip baseline, bsac/btd3 acting through ``clip``).
 Module length (~580 lines): the run and its CLI share the run's pieces; the benchmark is
 :mod:`sdab_verify.train_bench`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -152,10 +153,16 @@ def evaluate(model: Any, env: Any, episodes: int, seed: int, env_id: str, action
         outcomes.append(episode_outcome(env_id, obs, float(reward), terminated, info))
     stats = find_monitor(env).stats
     fractions = {o: outcomes.count(o) / episodes for o in sorted(set(outcomes))}
-    return {"mean_return": float(np.mean(returns)), "std_return": float(np.std(returns)),
-            "mean_length": float(np.mean(lengths)), "outcomes": fractions,
-            "crashes": outcomes.count("crash"), "monitor_steps": stats.steps,
-            "monitor_violations": stats.violations, "eval_action": action}
+    return {
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
+        "mean_length": float(np.mean(lengths)),
+        "outcomes": fractions,
+        "crashes": outcomes.count("crash"),
+        "monitor_steps": stats.steps,
+        "monitor_violations": stats.violations,
+        "eval_action": action,
+    }
 
 
 def _episode_outcomes_wrapper() -> type:
@@ -240,12 +247,27 @@ class TrainRun:
     :param runs_dir: parent folder of the checkpoint folders (default ``runs`` in the current directory).
     """
 
-    def __init__(self, env_id: str, spec_name: Spec | str, algo: str, rescale: str, steps: int | None, seed: int,
-                 out: str | Path | None = None, profile: str = "cpu", eval_every: int = 0,
-                 eval_episodes: int = 5, checkpoint_every: int = 0, anchor_fallback: str | None = None,
-                 overrides: dict | None = None, progress_bar: bool = False, threads: int = 1,
-                 hyperparams_file: str | Path | None = None, options: TrainOptions | None = None,
-                 runs_dir: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        env_id: str,
+        spec_name: Spec | str,
+        algo: str,
+        rescale: str,
+        steps: int | None,
+        seed: int,
+        out: str | Path | None = None,
+        profile: str = "cpu",
+        eval_every: int = 0,
+        eval_episodes: int = 5,
+        checkpoint_every: int = 0,
+        anchor_fallback: str | None = None,
+        overrides: dict | None = None,
+        progress_bar: bool = False,
+        threads: int = 1,
+        hyperparams_file: str | Path | None = None,
+        options: TrainOptions | None = None,
+        runs_dir: str | Path | None = None,
+    ) -> None:
         from sdab_verify.spec import load
 
         self.options = options or TrainOptions()
@@ -280,8 +302,10 @@ class TrainRun:
         if rescale not in RESCALERS:
             raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(RESCALERS)}")
         if algo in BOUNDED_ALGOS and rescale == "clip" and not self.options.allow_bounded_clip:
-            raise SdabError(f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for 'clip', "
-                            "or --allow-bounded-clip for the reference implementation's bsac + clip baseline")
+            raise SdabError(
+                f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for 'clip', "
+                "or --allow-bounded-clip for the reference implementation's bsac + clip baseline"
+            )
         if algo in BOUNDED_ALGOS and rescale == "none":
             raise SdabError(f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for 'none'")
         if algo in BASELINE_ALGOS and rescale not in ("none", "clip"):
@@ -330,13 +354,24 @@ class TrainRun:
     def log_eval(self, model: Any, timesteps: int) -> dict:
         from sdab_verify.wrappers import find_monitor
 
-        record = evaluate(model, self.make_env(self.seed + 10_000), self.eval_episodes, self.seed + 10_000,
-                          self.env_id, self.options.eval_action)
+        record = evaluate(
+            model,
+            self.make_env(self.seed + 10_000),
+            self.eval_episodes,
+            self.seed + 10_000,
+            self.env_id,
+            self.options.eval_action,
+        )
         train_stats = find_monitor(self._train_env).stats
-        record.update({"timesteps": timesteps, "wall_s": round(time.time() - self._t0, 1),
-                       "train_monitor_steps": train_stats.steps,
-                       "train_monitor_violations": train_stats.violations,
-                       "train_crashes": self._train_env.outcomes.get("crash", 0)})
+        record.update(
+            {
+                "timesteps": timesteps,
+                "wall_s": round(time.time() - self._t0, 1),
+                "train_monitor_steps": train_stats.steps,
+                "train_monitor_violations": train_stats.violations,
+                "train_crashes": self._train_env.outcomes.get("crash", 0),
+            }
+        )
         lines = self.eval_log.read_text() if self.eval_log.exists() else ""
         write_text_atomic(self.eval_log, lines + json.dumps(record) + "\n")
         self.evals.append(record)
@@ -344,9 +379,17 @@ class TrainRun:
 
     def write_progress(self, timesteps: int, state: str) -> None:
         """``run_dir/progress.json``: how far this run is (read by ``sdab campaign``)."""
-        write_json_atomic(self.run_dir / "progress.json",
-                          {"state": state, "timesteps": int(timesteps), "total": self.steps, "pid": os.getpid(),
-                           "updated": time.time(), "stem": str(self.stem)})
+        write_json_atomic(
+            self.run_dir / "progress.json",
+            {
+                "state": state,
+                "timesteps": int(timesteps),
+                "total": self.steps,
+                "pid": os.getpid(),
+                "updated": time.time(),
+                "stem": str(self.stem),
+            },
+        )
 
     def checkpoint(self, model: Any) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -359,9 +402,15 @@ class TrainRun:
 
     def identity(self) -> dict:
         """What a checkpoint must match to be resumed by this run."""
-        ident = {"env_id": self.env_id, "spec_hash": self.spec.content_hash, "algo": self.algo,
-                 "rescale": self.rescale, "seed": self.seed, "stem": str(self.stem),
-                 "stem_abs": str(self.stem.resolve())}
+        ident = {
+            "env_id": self.env_id,
+            "spec_hash": self.spec.content_hash,
+            "algo": self.algo,
+            "rescale": self.rescale,
+            "seed": self.seed,
+            "stem": str(self.stem),
+            "stem_abs": str(self.stem.resolve()),
+        }
         if self.options.nondefault():
             ident["options"] = self.options.nondefault()
         return ident
@@ -389,7 +438,9 @@ class TrainRun:
         stats = self.run_dir / "vecnormalize.pkl"
         if resume and stats.exists():
             return VecNormalize.load(str(stats), venv)  # our own checkpoint: trusted
-        return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=float(self.hyperparameters().get("gamma", 0.99)))
+        return VecNormalize(
+            venv, norm_obs=False, norm_reward=True, gamma=float(self.hyperparameters().get("gamma", 0.99))
+        )
 
     def _resume_or_new(self, env: Any) -> Any:
         from sdab_verify.algos import ALGOS, make_algo
@@ -399,8 +450,10 @@ class TrainRun:
             saved = json.loads((self.run_dir / "checkpoint.json").read_text())
             if not self._same_run(saved):
                 theirs = {k: saved.get(k) for k in self.identity() if k != "stem_abs"}
-                raise SdabError(f"checkpoint {ckpt} belongs to another run ({theirs}); delete {self.run_dir} "
-                                "or choose another --out")
+                raise SdabError(
+                    f"checkpoint {ckpt} belongs to another run ({theirs}); delete {self.run_dir} "
+                    "or choose another --out"
+                )
             # our own checkpoint from an interrupted run of this command: trusted, SB3's loader
             model = ALGOS[self.algo].load(ckpt, env=self._training_env(env, resume=True), seed=self.seed)
             buffer = self.run_dir / "replay_buffer.pkl"
@@ -447,8 +500,12 @@ class TrainRun:
             self.log_eval(model, 0)
         remaining = self.steps - model.num_timesteps
         if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=_callback(self), reset_num_timesteps=False,
-                        progress_bar=self.progress_bar)
+            model.learn(
+                total_timesteps=remaining,
+                callback=_callback(self),
+                reset_num_timesteps=False,
+                progress_bar=self.progress_bar,
+            )
         last = self.evals[-1] if self.evals else None
         final = last if last and last["timesteps"] == model.num_timesteps else self.log_eval(model, model.num_timesteps)
         self.stem.parent.mkdir(parents=True, exist_ok=True)
@@ -461,22 +518,36 @@ class TrainRun:
     def metadata(self, model: Any, final: dict) -> dict:
         from sdab_verify.wrappers import find_monitor
 
-        params = {k: (v if isinstance(v, (int, float, str, bool, type(None), list, dict)) else repr(v))
-                  for k, v in self.hyperparameters().items()}
+        params = {
+            k: (v if isinstance(v, (int, float, str, bool, type(None), list, dict)) else repr(v))
+            for k, v in self.hyperparameters().items()
+        }
         return {
-            "format": "sdab-agent/1", "env_id": self.env_id, "spec": self.spec.name,
-            "spec_hash": self.spec.content_hash, "algo": self.algo, "rescale": self.rescale,
-            "anchor_fallback": self.anchor_fallback, "seed": self.seed, "steps": int(model.num_timesteps),
-            "profile": self.profile, "profile_note": self.profile_note, "hyperparameters": params,
-            "options": dataclasses.asdict(self.options), "versions": versions(),
+            "format": "sdab-agent/1",
+            "env_id": self.env_id,
+            "spec": self.spec.name,
+            "spec_hash": self.spec.content_hash,
+            "algo": self.algo,
+            "rescale": self.rescale,
+            "anchor_fallback": self.anchor_fallback,
+            "seed": self.seed,
+            "steps": int(model.num_timesteps),
+            "profile": self.profile,
+            "profile_note": self.profile_note,
+            "hyperparameters": params,
+            "options": dataclasses.asdict(self.options),
+            "versions": versions(),
             "train_monitor": monitor_counts(find_monitor(self._train_env)),
             "train_outcomes": dict(self._train_env.outcomes),
-            "final_eval": final, "eval_log": self.eval_log.name,
+            "final_eval": final,
+            "eval_log": self.eval_log.name,
             "model": self.stem.with_suffix(".zip").name,
         }
 
 
-def train(env_id: str, spec: Spec | str, algo: str, rescale: str, steps: int | None, seed: int = 0, **kwargs: Any) -> dict:
+def train(
+    env_id: str, spec: Spec | str, algo: str, rescale: str, steps: int | None, seed: int = 0, **kwargs: Any
+) -> dict:
     """Train one agent (see :class:`TrainRun`); returns its metadata."""
     return TrainRun(env_id, spec, algo, rescale, steps, seed, **kwargs).run()
 
@@ -488,43 +559,91 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``sdab train [ENV] --env ENV --spec SPEC --algo ALGO [--steps N] ...`` (the CLI's formatter shows defaults)."""
     from sdab_verify.algos import PROFILE_NAMES
 
-    parser.add_argument("env_positional", nargs="?", default=None, metavar="ENV",
-                        help="gymnasium id (the same as --env; kept for older command lines)")
-    parser.add_argument("--env", default=None,
-                        help="gymnasium id with a Box action space, e.g. Pendulum-v1, LunarLander-v3, sdab/Highway-v0")
+    parser.add_argument(
+        "env_positional",
+        nargs="?",
+        default=None,
+        metavar="ENV",
+        help="gymnasium id (the same as --env; kept for older command lines)",
+    )
+    parser.add_argument(
+        "--env",
+        default=None,
+        help="gymnasium id with a Box action space, e.g. Pendulum-v1, LunarLander-v3, sdab/Highway-v0",
+    )
     parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
-    parser.add_argument("--algo", required=True, choices=BOUNDED_ALGOS + BASELINE_ALGOS,
-                        help="bsac/btd3 (bounded) or sac/td3 (unconstrained baselines)")
-    parser.add_argument("--rescale", default=None, choices=RESCALERS,
-                        help="rescaler (default: lin for bsac/btd3, none for sac/td3)")
-    parser.add_argument("--steps", default=None,
-                        help="environment steps, e.g. 50000 or 5e4 (default: the hyperparameters' n_timesteps)")
+    parser.add_argument(
+        "--algo",
+        required=True,
+        choices=BOUNDED_ALGOS + BASELINE_ALGOS,
+        help="bsac/btd3 (bounded) or sac/td3 (unconstrained baselines)",
+    )
+    parser.add_argument(
+        "--rescale", default=None, choices=RESCALERS, help="rescaler (default: lin for bsac/btd3, none for sac/td3)"
+    )
+    parser.add_argument(
+        "--steps", default=None, help="environment steps, e.g. 50000 or 5e4 (default: the hyperparameters' n_timesteps)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the algorithm, the env and the evaluations")
-    parser.add_argument("--out", default=None,
-                        help="output path stem (default reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>, "
-                             "relative to the current directory)")
-    parser.add_argument("--runs-dir", default=str(RUNS_DIR),
-                        help="checkpoint folders go here (relative to the current directory)")
-    parser.add_argument("--profile", default="cpu", choices=PROFILE_NAMES,
-                        help="hyperparameters: paper Tables 1-2, the smaller CPU budget, or generic (any env; "
-                             "used with a note where the env has no tuned profile)")
-    parser.add_argument("--hyperparams", default=None, metavar="FILE.yml",
-                        help="rl-zoo3 hyperparameter file; its entry for the env replaces --profile")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="output path stem (default reports/agents/<env>/<spec>/<algo>_<rescale>_seed<S>, "
+        "relative to the current directory)",
+    )
+    parser.add_argument(
+        "--runs-dir", default=str(RUNS_DIR), help="checkpoint folders go here (relative to the current directory)"
+    )
+    parser.add_argument(
+        "--profile",
+        default="cpu",
+        choices=PROFILE_NAMES,
+        help="hyperparameters: paper Tables 1-2, the smaller CPU budget, or generic (any env; "
+        "used with a note where the env has no tuned profile)",
+    )
+    parser.add_argument(
+        "--hyperparams",
+        default=None,
+        metavar="FILE.yml",
+        help="rl-zoo3 hyperparameter file; its entry for the env replaces --profile",
+    )
     parser.add_argument("--eval-every", type=int, default=0, help="steps between evaluations (0: only at the end)")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
     parser.add_argument("--checkpoint-every", type=int, default=0, help="steps between checkpoints (0: none)")
-    parser.add_argument("--anchor-fallback", default=None, choices=("clip",),
-                        help="pwl/hyp: move the anchor into [a_L, a_U] where the spec's is infeasible")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                        help="override a hyperparameter, e.g. --set learning_rate=0.001 (repeatable)")
-    parser.add_argument("--norm-reward", action="store_true",
-                        help="train on VecNormalize(norm_obs=False, norm_reward=True) rewards (reference code)")
-    parser.add_argument("--update-per-episode", action="store_true",
-                        help='train_freq=(1, "episode"), gradient_steps=-1 (the reference code\'s SAC)')
-    parser.add_argument("--eval-action", default="mode", choices=("mode", "mean"),
-                        help="evaluate with the deployed action (mode) or the truncated normal's mean (bsac)")
-    parser.add_argument("--allow-bounded-clip", action="store_true",
-                        help="allow bsac/btd3 with --rescale clip (the reference code's clip baseline)")
+    parser.add_argument(
+        "--anchor-fallback",
+        default=None,
+        choices=("clip",),
+        help="pwl/hyp: move the anchor into [a_L, a_U] where the spec's is infeasible",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override a hyperparameter, e.g. --set learning_rate=0.001 (repeatable)",
+    )
+    parser.add_argument(
+        "--norm-reward",
+        action="store_true",
+        help="train on VecNormalize(norm_obs=False, norm_reward=True) rewards (reference code)",
+    )
+    parser.add_argument(
+        "--update-per-episode",
+        action="store_true",
+        help='train_freq=(1, "episode"), gradient_steps=-1 (the reference code\'s SAC)',
+    )
+    parser.add_argument(
+        "--eval-action",
+        default="mode",
+        choices=("mode", "mean"),
+        help="evaluate with the deployed action (mode) or the truncated normal's mean (bsac)",
+    )
+    parser.add_argument(
+        "--allow-bounded-clip",
+        action="store_true",
+        help="allow bsac/btd3 with --rescale clip (the reference code's clip baseline)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -561,27 +680,47 @@ def _overrides(items: list[str]) -> dict[str, Any]:
         try:
             overrides[key] = json.loads(value)
         except json.JSONDecodeError:
-            raise SdabError(f"--set {item!r}: value must be JSON (e.g. 0.001, [64, 64], \"auto\")") from None
+            raise SdabError(f'--set {item!r}: value must be JSON (e.g. 0.001, [64, 64], "auto")') from None
     return overrides
 
 
 def run_cli(args: argparse.Namespace) -> int:
     env_id = _env_argument(args)
     rescale = args.rescale or ("lin" if args.algo in BOUNDED_ALGOS else "none")
-    options = TrainOptions(norm_reward=args.norm_reward, update_per_episode=args.update_per_episode,
-                           eval_action=args.eval_action, allow_bounded_clip=args.allow_bounded_clip)
-    run = TrainRun(env_id, args.spec, args.algo, rescale, parse_steps(args.steps), args.seed, out=args.out,
-                   profile=args.profile, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                   checkpoint_every=args.checkpoint_every, anchor_fallback=args.anchor_fallback,
-                   overrides=_overrides(args.set), progress_bar=not args.no_progress,
-                   hyperparams_file=args.hyperparams, options=options, runs_dir=args.runs_dir)
+    options = TrainOptions(
+        norm_reward=args.norm_reward,
+        update_per_episode=args.update_per_episode,
+        eval_action=args.eval_action,
+        allow_bounded_clip=args.allow_bounded_clip,
+    )
+    run = TrainRun(
+        env_id,
+        args.spec,
+        args.algo,
+        rescale,
+        parse_steps(args.steps),
+        args.seed,
+        out=args.out,
+        profile=args.profile,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        checkpoint_every=args.checkpoint_every,
+        anchor_fallback=args.anchor_fallback,
+        overrides=_overrides(args.set),
+        progress_bar=not args.no_progress,
+        hyperparams_file=args.hyperparams,
+        options=options,
+        runs_dir=args.runs_dir,
+    )
     if run.profile_note:
         print(f"note: {run.profile_note}", flush=True)
     meta = run.run()
     final = meta["final_eval"]
-    print(f"trained {meta['algo']} ({meta['rescale']}) on {meta['env_id']} / {meta['spec']} for {meta['steps']} steps: "
-          f"mean return {final['mean_return']:.1f}, monitor violations train {meta['train_monitor']['violations']} "
-          f"eval {final['monitor_violations']}")
+    print(
+        f"trained {meta['algo']} ({meta['rescale']}) on {meta['env_id']} / {meta['spec']} for {meta['steps']} steps: "
+        f"mean return {final['mean_return']:.1f}, monitor violations train {meta['train_monitor']['violations']} "
+        f"eval {final['monitor_violations']}"
+    )
     print(f"model: {run.stem.with_suffix('.zip')}")
     return 0
 

@@ -1,5 +1,6 @@
 """``sdab bench train``: env steps/s raw vs wrapped (enforcement, the monitor with and without its
 symbolic cross-check) and training steps/s of bsac vs sac and btd3 vs td3, measured side by side."""
+
 from __future__ import annotations
 
 import time
@@ -45,31 +46,55 @@ def bench_train(env_steps: int = 4000, train_steps: int = 1000) -> dict:
         makers = {"raw": lambda e=env_id, s=spec: gym.make(e, **s.env_kwargs)}
         for label, method, monitor_kwargs in _BENCH_VARIANTS:
             fallback = "clip" if method in ("pwl", "hyp") else None
-            makers[label] = (lambda s=spec, m=method, kw=monitor_kwargs, fb=fallback:
-                             make_env(s, m, anchor_fallback=fb, **kw))
+            makers[label] = lambda s=spec, m=method, kw=monitor_kwargs, fb=fallback: make_env(
+                s, m, anchor_fallback=fb, **kw
+            )
         rates = _env_steps_per_s(makers, env_steps)
         raw = rates["raw"]
         for label, _, _ in _BENCH_VARIANTS:
             wrapped = rates[label]
-            rows.append({"what": f"{env_id} {label}", "raw_steps_per_s": raw, "steps_per_s": wrapped,
-                         "ratio": wrapped / raw, "overhead_us_per_step": 1e6 * (1 / wrapped - 1 / raw)})
+            rows.append(
+                {
+                    "what": f"{env_id} {label}",
+                    "raw_steps_per_s": raw,
+                    "steps_per_s": wrapped,
+                    "ratio": wrapped / raw,
+                    "overhead_us_per_step": 1e6 * (1 / wrapped - 1 / raw),
+                }
+            )
     algos = bench_algos(steps=train_steps)
     rows += _reference_cost_rows(rows, algos)
     for r in algos["ratios"]:
-        rows.append({"what": f"training {r['name']}", "raw_steps_per_s": "", "steps_per_s": "",
-                     "ratio": r["value"], "overhead_us_per_step": ""})
+        rows.append(
+            {
+                "what": f"training {r['name']}",
+                "raw_steps_per_s": "",
+                "steps_per_s": "",
+                "ratio": r["value"],
+                "overhead_us_per_step": "",
+            }
+        )
     for r in algos["rows"]:
-        rows.append({"what": f"training {r['algo']} steps/s", "raw_steps_per_s": "", "steps_per_s": r["steps_per_s"],
-                     "ratio": "", "overhead_us_per_step": ""})
-    notes = ("Env rows: random actions, raw = gymnasium.make alone; the wrapper evaluates the spec and "
-             "rescales every step (pwl/hyp with anchor_fallback=clip); 'monitor' = the training monitor as "
-             "make_env builds it by default (with its default symbolic reference sampling, issue 13.6), "
-             "'no reference' = the monitor without the symbolic cross-check, 'reference every step' = the "
-             "cross-check on all steps ('reference cost' rows: their difference as a fraction of one sac training "
-             "step at the training rows' rate); raw and wrapped envs take turns, "
-             f"5 rounds of {env_steps} steps each, best round per env. Training rows: "
-             f"{algos.get('settings', {})}. Targets (issue 4): bsac/sac >= 0.9; wrapper overhead <= 20 us/step "
-             "on Pendulum.")
+        rows.append(
+            {
+                "what": f"training {r['algo']} steps/s",
+                "raw_steps_per_s": "",
+                "steps_per_s": r["steps_per_s"],
+                "ratio": "",
+                "overhead_us_per_step": "",
+            }
+        )
+    notes = (
+        "Env rows: random actions, raw = gymnasium.make alone; the wrapper evaluates the spec and "
+        "rescales every step (pwl/hyp with anchor_fallback=clip); 'monitor' = the training monitor as "
+        "make_env builds it by default (with its default symbolic reference sampling, issue 13.6), "
+        "'no reference' = the monitor without the symbolic cross-check, 'reference every step' = the "
+        "cross-check on all steps ('reference cost' rows: their difference as a fraction of one sac training "
+        "step at the training rows' rate); raw and wrapped envs take turns, "
+        f"5 rounds of {env_steps} steps each, best round per env. Training rows: "
+        f"{algos.get('settings', {})}. Targets (issue 4): bsac/sac >= 0.9; wrapper overhead <= 20 us/step "
+        "on Pendulum."
+    )
     return {"rows": rows, "notes": notes}
 
 
@@ -86,9 +111,16 @@ def _reference_cost_rows(rows: list[dict], algos: dict) -> list[dict]:
         for label in ("wrapped lin + monitor", "wrapped lin + monitor, reference every step"):
             if off and rates.get(label):
                 cost = 1 / rates[label] - 1 / off  # seconds per env step
-                out.append({"what": f"{env_id} reference cost ({label.split(', ')[-1] if ', ' in label else 'sampled'})"
-                            " per sac training step", "raw_steps_per_s": "", "steps_per_s": "",
-                            "ratio": cost * sac, "overhead_us_per_step": 1e6 * cost})
+                out.append(
+                    {
+                        "what": f"{env_id} reference cost ({label.split(', ')[-1] if ', ' in label else 'sampled'})"
+                        " per sac training step",
+                        "raw_steps_per_s": "",
+                        "steps_per_s": "",
+                        "ratio": cost * sac,
+                        "overhead_us_per_step": 1e6 * cost,
+                    }
+                )
     return out
 
 

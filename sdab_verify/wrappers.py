@@ -18,6 +18,7 @@ Bad input: a NaN/inf/out-of-range normalized action raises :class:`~sdab_verify.
 (one line, exit code 2 in the CLI) and nothing is executed; a non-finite observation or an empty
 interval raises :class:`~sdab_verify.errors.SpecError`. Never an out-of-bounds action.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,8 +60,9 @@ class BoundedActionWrapper(gym.Wrapper):
             raise ValueError(f"unknown rescaler {method!r}; choose one of {', '.join(METHODS)}")
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or space.shape != (spec.act_dim,):
-            raise ValueError(f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), "
-                             f"the env has {space}")
+            raise ValueError(
+                f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), the env has {space}"
+            )
         self.bound_spec, self.method, self.anchor_fallback = spec, method, anchor_fallback
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
         self._env_dtype = space.dtype
@@ -93,8 +95,17 @@ class BoundedActionWrapper(gym.Wrapper):
         if anchor is not None and self.anchor_fallback is not None:
             self.anchor_moved += False in anchor_feasible(low, high, anchor, self.method).tolist()
         static = self._static if self.method == "clip" else (None, None)  # only the baseline maps onto it
-        return rescale(action_norm, low, high, self.method, anchor=anchor, anchor_fallback=self.anchor_fallback,
-                       dtype=self._env_dtype, action_low=static[0], action_high=static[1])
+        return rescale(
+            action_norm,
+            low,
+            high,
+            self.method,
+            anchor=anchor,
+            anchor_fallback=self.anchor_fallback,
+            dtype=self._env_dtype,
+            action_low=static[0],
+            action_high=static[1],
+        )
 
 
 @dataclass
@@ -143,23 +154,33 @@ class MonitorStats:
     def merge(self, other: MonitorStats) -> MonitorStats:
         worst = [max(a, b) for a, b in zip(self.worst_margin, other.worst_margin)] or other.worst_margin
         return MonitorStats(
-            steps=self.steps + other.steps, episodes=self.episodes + other.episodes,
+            steps=self.steps + other.steps,
+            episodes=self.episodes + other.episodes,
             violations=self.violations + other.violations,
             violating_steps=self.violating_steps + other.violating_steps,
             outside_action_space=self.outside_action_space + other.outside_action_space,
             reference_disagreements=self.reference_disagreements + other.reference_disagreements,
-            worst_margin=worst, first_violations=(self.first_violations + other.first_violations)[:KEEP_VIOLATIONS],
+            worst_margin=worst,
+            first_violations=(self.first_violations + other.first_violations)[:KEEP_VIOLATIONS],
             reference_max_deviation=max(self.reference_max_deviation, other.reference_max_deviation),
             reference_checks=self.reference_checks + other.reference_checks,
-            non_finite_actions=self.non_finite_actions + other.non_finite_actions)
+            non_finite_actions=self.non_finite_actions + other.non_finite_actions,
+        )
 
     def counts(self) -> dict[str, Any]:
         """The stable counters as a plain dict (for metadata and reports)."""
-        return {"steps": self.steps, "executed_steps": self.executed_steps, "episodes": self.episodes,
-                "violating_steps": self.violating_steps, "violations": self.violations,
-                "non_finite_actions": self.non_finite_actions, "outside_action_space": self.outside_action_space,
-                "reference_checks": self.reference_checks, "reference_disagreements": self.reference_disagreements,
-                "reference_max_deviation": self.reference_max_deviation}
+        return {
+            "steps": self.steps,
+            "executed_steps": self.executed_steps,
+            "episodes": self.episodes,
+            "violating_steps": self.violating_steps,
+            "violations": self.violations,
+            "non_finite_actions": self.non_finite_actions,
+            "outside_action_space": self.outside_action_space,
+            "reference_checks": self.reference_checks,
+            "reference_disagreements": self.reference_disagreements,
+            "reference_max_deviation": self.reference_max_deviation,
+        }
 
 
 KEEP_VIOLATIONS = 100
@@ -192,9 +213,16 @@ class BoundsMonitor(gym.Wrapper):
     :param on_violation: optional callback ``f(violation)`` (e.g. a trace writer).
     """
 
-    def __init__(self, env: gym.Env, spec: Spec, reference: bool | str = False,
-                 on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1,
-                 reference_rate: float = REFERENCE_RATE, reference_near: float = REFERENCE_NEAR) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        spec: Spec,
+        reference: bool | str = False,
+        on_violation: Callable[[Violation], None] | None = None,
+        reference_every: int = 1,
+        reference_rate: float = REFERENCE_RATE,
+        reference_near: float = REFERENCE_NEAR,
+    ) -> None:
         super().__init__(env)
         _require_fit(env, spec)
         if reference not in (True, False, "sampled"):
@@ -209,11 +237,12 @@ class BoundsMonitor(gym.Wrapper):
         self._obs: np.ndarray | None = None
         self.last_bounds: tuple[np.ndarray, np.ndarray] | None = None
         self._reference_fn = _cached(symbolic_evaluator, spec) if reference else None
-        self._switching = (_cached(_switching_function, spec) if reference == "sampled" and reference_near >= 0
-                           else None)
+        self._switching = _cached(_switching_function, spec) if reference == "sampled" and reference_near >= 0 else None
         space = env.action_space
-        self._space = (np.asarray(space.low, np.float64).reshape(-1).tolist(),
-                       np.asarray(space.high, np.float64).reshape(-1).tolist())
+        self._space = (
+            np.asarray(space.low, np.float64).reshape(-1).tolist(),
+            np.asarray(space.high, np.float64).reshape(-1).tolist(),
+        )
 
     @property
     def reference_checks(self) -> int:
@@ -257,15 +286,15 @@ class BoundsMonitor(gym.Wrapper):
         stats.non_finite_actions += not finite
         stats.worst_margin = [w if w >= m else m for w, m in zip(stats.worst_margin, margins)]
         space_lo, space_hi = self._space
-        stats.outside_action_space += int(any(not (lo <= x <= hi and -math.inf < x < math.inf)
-                                               for lo, x, hi in zip(space_lo, a, space_hi)))
+        stats.outside_action_space += int(
+            any(not (lo <= x <= hi and -math.inf < x < math.inf) for lo, x, hi in zip(space_lo, a, space_hi))
+        )
         bad = sum(m > 0 for m in margins)
         if bad:
             stats.violating_steps += 1
             stats.violations += bad
             dim = max(range(len(margins)), key=margins.__getitem__)
-            record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), a,
-                               low, high, margins[dim], dim)
+            record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), a, low, high, margins[dim], dim)
             if len(stats.first_violations) < KEEP_VIOLATIONS:
                 stats.first_violations.append(record)
             if self.on_violation is not None:
@@ -304,8 +333,16 @@ _REFERENCE_CACHE_SIZE = 32
 
 
 def _cached(build: Callable[[Spec], Any], spec: Spec) -> Any:
-    key = (build.__name__, spec.name, tuple(spec.symbols), tuple(spec.lower), tuple(spec.upper),
-           tuple(spec.anchor_exprs or ()), tuple(sorted(spec.predicates.items())), spec.act_dim)
+    key = (
+        build.__name__,
+        spec.name,
+        tuple(spec.symbols),
+        tuple(spec.lower),
+        tuple(spec.upper),
+        tuple(spec.anchor_exprs or ()),
+        tuple(sorted(spec.predicates.items())),
+        spec.act_dim,
+    )
     if key not in _REFERENCE_CACHE:
         if len(_REFERENCE_CACHE) >= _REFERENCE_CACHE_SIZE:
             _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
@@ -419,7 +456,7 @@ def symbolic_evaluator(spec: Any) -> Callable[[np.ndarray], tuple[np.ndarray, np
         with mpmath.workdps(30):
             args = [mpmath.mpf(float(v)) for v in np.asarray(obs, dtype=np.float64).reshape(-1)]
             out = np.array([_real_value(f, args) for f in fns], dtype=np.float64)
-        return out[: spec.act_dim], out[spec.act_dim:]
+        return out[: spec.act_dim], out[spec.act_dim :]
 
     return evaluate
 
@@ -447,11 +484,20 @@ def find_monitor(env: gym.Env) -> BoundsMonitor | None:
     return None
 
 
-def make_env(spec: Spec, method: str | None = "lin", monitor: bool = True, reference: bool | str = "sampled",
-             anchor_fallback: str | None = None, env_id: str | None = None, render_mode: str | None = None,
-             on_violation: Callable[[Violation], None] | None = None, reference_every: int = 1,
-             reference_rate: float = REFERENCE_RATE, reference_near: float = REFERENCE_NEAR,
-             **env_kwargs: Any) -> gym.Env:
+def make_env(
+    spec: Spec,
+    method: str | None = "lin",
+    monitor: bool = True,
+    reference: bool | str = "sampled",
+    anchor_fallback: str | None = None,
+    env_id: str | None = None,
+    render_mode: str | None = None,
+    on_violation: Callable[[Violation], None] | None = None,
+    reference_every: int = 1,
+    reference_rate: float = REFERENCE_RATE,
+    reference_near: float = REFERENCE_NEAR,
+    **env_kwargs: Any,
+) -> gym.Env:
     """``gymnasium.make(spec.env_id)`` -> [BoundsMonitor] -> [BoundedActionWrapper].
 
     :param spec: the bound spec; its ``env_id``/``env_kwargs`` pick the environment.
@@ -480,16 +526,23 @@ def make_env(spec: Spec, method: str | None = "lin", monitor: bool = True, refer
     kwargs = {**spec.env_kwargs, **env_kwargs}
     env = gym.make(env_id or spec.env_id, render_mode=render_mode, **kwargs)
     if monitor:
-        env = BoundsMonitor(env, spec, reference=reference, on_violation=on_violation,
-                            reference_every=reference_every, reference_rate=reference_rate,
-                            reference_near=reference_near)
+        env = BoundsMonitor(
+            env,
+            spec,
+            reference=reference,
+            on_violation=on_violation,
+            reference_every=reference_every,
+            reference_rate=reference_rate,
+            reference_near=reference_near,
+        )
     if method is not None:
         env = BoundedActionWrapper(env, spec, method, anchor_fallback=anchor_fallback)
     return env
 
 
-def make_vec_env(spec: Any, num_envs: int, method: str | None = "lin", asynchronous: bool = False,
-                 **kwargs: Any) -> gym.vector.VectorEnv:
+def make_vec_env(
+    spec: Any, num_envs: int, method: str | None = "lin", asynchronous: bool = False, **kwargs: Any
+) -> gym.vector.VectorEnv:
     """``num_envs`` copies of :func:`make_env` in a gymnasium vector env (each sub-env monitored).
 
     Read the monitors back with ``envs.call("monitor_stats")``.

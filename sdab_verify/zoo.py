@@ -7,6 +7,7 @@
   ``train`` with them (rl-zoo3 is the optional extra ``sdab-verify[zoo]``). The environment side is
   :mod:`sdab_verify.envs.bounded` (``env_wrapper`` and ``sdab/Bounded-v0``).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -72,8 +73,10 @@ def _from_zoo(entry: dict[str, Any], path: Path) -> tuple[dict[str, Any], dict[s
     if isinstance(normalize, str):
         normalize = _literal(normalize, path)
     if normalize is True or (isinstance(normalize, dict) and normalize.get("norm_obs", True)):
-        raise SdabError(f"{path}: observation normalization is not supported (the spec bounds raw observations); "
-                        "use normalize: \"{'norm_obs': False, 'norm_reward': True}\"")
+        raise SdabError(
+            f"{path}: observation normalization is not supported (the spec bounds raw observations); "
+            "use normalize: \"{'norm_obs': False, 'norm_reward': True}\""
+        )
     if isinstance(normalize, dict) and normalize.get("norm_reward", True):
         options["norm_reward"] = True
     return entry, options
@@ -113,7 +116,9 @@ def _literal_kwargs(text: str, path: Path) -> dict[str, Any]:
         raise SdabError(f"{path}: policy_kwargs {text[:80]!r} does not parse") from None
     if isinstance(node, ast.Dict):
         return _literal(text, path)
-    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args):
+    if not (
+        isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args
+    ):
         raise SdabError(f"{path}: policy_kwargs must be dict(...) of literals, got {text[:80]!r}")
     out: dict[str, Any] = {}
     for kw in node.keywords:

@@ -3,6 +3,7 @@ explored, executed and stored -- lies in [-1, 1]; SB3's scaling is the exact ide
 the JSON rebuild give identical deterministic actions; TD3 exploration and target smoothing are
 truncated, not clipped. Short trainings on Pendulum-v1 behind gymnasium's RescaleAction (a stand-in
 for the enforcement wrapper, exposing Box(-1, 1))."""
+
 from __future__ import annotations
 
 import json
@@ -85,7 +86,7 @@ def test_executed_and_stored_actions_are_inside_and_identical(trained, name: str
     # Bit-identical: SB3's scale/unscale did not touch the policy's actions.
     np.testing.assert_array_equal(stored, executed)
     # Not vacuous: the policy phase (after the warm-up) explored, and reached close to the bounds.
-    policy_phase = executed[SMALL["learning_starts"]:]
+    policy_phase = executed[SMALL["learning_starts"] :]
     assert np.unique(policy_phase).size > 100 and np.abs(policy_phase).max() > 0.9
 
 

@@ -1,6 +1,7 @@
 """``sdab audit``: the user (never the file) picks monitor or enforced mode, the trace equals what was
 audited (violations included), reports, spec mismatches, NaN actions as evidence, no pass without
 evidence, strict JSON, old-gym zips, bad input (exit 2) and a planted enforcement bug."""
+
 from __future__ import annotations
 
 import base64
@@ -25,8 +26,18 @@ from sdab_verify.errors import SdabError  # noqa: E402
 from sdab_verify.loading import load_agent  # noqa: E402
 from sdab_verify.traces import read_trace  # noqa: E402
 
-REQUIRED = {"agent", "env", "spec", "episodes", "steps", "violations", "violation_rate", "max_violation",
-            "mean_return", "crashes"}
+REQUIRED = {
+    "agent",
+    "env",
+    "spec",
+    "episodes",
+    "steps",
+    "violations",
+    "violation_rate",
+    "max_violation",
+    "mean_return",
+    "crashes",
+}
 STEPS = 60  # per episode: enough for the pendulum to swing through the bounds' cases
 
 
@@ -44,11 +55,18 @@ def agents(tmp_path_factory, spec):
     from sdab_verify.wrappers import make_env
 
     folder = tmp_path_factory.mktemp("audit-agents")
-    sac = SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=1,
-              device="cpu")
+    sac = SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=1, device="cpu"
+    )
     sac.save(folder / "sac.zip")
-    bsac = BSAC("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]},
-                buffer_size=10, seed=1, device="cpu")
+    bsac = BSAC(
+        "MlpPolicy",
+        make_env(spec, method="lin", monitor=False),
+        policy_kwargs={"net_arch": [8]},
+        buffer_size=10,
+        seed=1,
+        device="cpu",
+    )
     bsac.sdab = {"spec": spec.name, "spec_hash": spec.content_hash, "rescale": "lin"}  # saved into data["sdab"]
     bsac.save(folder / "bsac.zip")
     return {"sac": folder / "sac.zip", "bsac": folder / "bsac.zip"}
@@ -156,8 +174,13 @@ def test_bounded_agent_is_audited_as_executed_unless_the_user_enforces(spec, tmp
     from sdab_verify.wrappers import make_env
 
     path = tmp_path / "btd3.zip"
-    BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]}, buffer_size=10,
-         device="cpu").save(path)
+    BTD3(
+        "MlpPolicy",
+        make_env(spec, method="lin", monitor=False),
+        policy_kwargs={"net_arch": [8]},
+        buffer_size=10,
+        device="cpu",
+    ).save(path)
     monitored = run(path, spec, tmp_path, episodes=1)
     assert monitored["mode"] == "monitor" and any("normalized actions" in w for w in monitored["warnings"])
     assert run(path, spec, tmp_path, enforce="lin", episodes=1)["violations"] == 0
@@ -169,11 +192,22 @@ def test_sidecar_metadata_is_checked_never_obeyed(spec, tmp_path, capsys):
     from sdab_verify.wrappers import make_env
 
     path = tmp_path / "btd3.zip"
-    BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]}, buffer_size=10,
-         device="cpu").save(path)
+    BTD3(
+        "MlpPolicy",
+        make_env(spec, method="lin", monitor=False),
+        policy_kwargs={"net_arch": [8]},
+        buffer_size=10,
+        device="cpu",
+    ).save(path)
     sidecar = path.with_suffix(".json")
-    meta = {"format": "sdab-agent/1", "spec": spec.name, "spec_hash": spec.content_hash, "rescale": "lin",
-            "anchor_fallback": None, "model": path.name}
+    meta = {
+        "format": "sdab-agent/1",
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "rescale": "lin",
+        "anchor_fallback": None,
+        "model": path.name,
+    }
     sidecar.write_text(json.dumps(meta))
     assert run(path, spec, tmp_path, episodes=1)["mode"] == "monitor"  # the file does not choose
     result = run(path, spec, tmp_path, episodes=1, enforce="lin")
@@ -200,8 +234,14 @@ def clip_claiming_sac(tmp_path_factory, spec):
     from sdab_verify.wrappers import make_env
 
     path = tmp_path_factory.mktemp("claims") / "claims_clip.zip"
-    sac = SAC("MlpPolicy", make_env(spec, method="clip", monitor=False), policy_kwargs={"net_arch": [8]},
-              buffer_size=10, seed=3, device="cpu")
+    sac = SAC(
+        "MlpPolicy",
+        make_env(spec, method="clip", monitor=False),
+        policy_kwargs={"net_arch": [8]},
+        buffer_size=10,
+        seed=3,
+        device="cpu",
+    )
     with torch_no_grad():
         sac.actor.mu.bias.fill_(0.9)  # pushes the (deterministic) action to ~0.7: outside most pendulum bounds
     sac.sdab = {"spec": spec.name, "spec_hash": spec.content_hash, "rescale": "clip"}
@@ -220,8 +260,17 @@ def test_metadata_claiming_enforcement_does_not_pass_by_default(clip_claiming_sa
     assert (result["mode"], result["mode_source"]) == ("monitor", "user: default (no --enforce)")
     assert result["violations"] > 0 and result["verdict"] == "fail"
     assert any("does not choose" in w for w in result["warnings"])
-    args = ["audit", str(clip_claiming_sac), "--spec", spec.name, "--episodes", "2", "--max-steps", str(STEPS),
-            "--no-report"]
+    args = [
+        "audit",
+        str(clip_claiming_sac),
+        "--spec",
+        spec.name,
+        "--episodes",
+        "2",
+        "--max-steps",
+        str(STEPS),
+        "--no-report",
+    ]
     assert sdab_main(args) == 1
     assert "monitor" in capsys.readouterr().out
     assert sdab_main([*args, "--enforce", "lin"]) == 2  # the flag contradicts the file: bad input
@@ -298,8 +347,13 @@ def test_refused_normalized_actions_fail_the_audit(spec, tmp_path):
     from sdab_verify.wrappers import make_env
 
     path = tmp_path / "btd3.zip"
-    model = BTD3("MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]},
-                 buffer_size=10, device="cpu")
+    model = BTD3(
+        "MlpPolicy",
+        make_env(spec, method="lin", monitor=False),
+        policy_kwargs={"net_arch": [8]},
+        buffer_size=10,
+        device="cpu",
+    )
     model.save(path)
     from sdab_verify.audit import core as audit_module
 
@@ -313,8 +367,11 @@ def test_refused_normalized_actions_fail_the_audit(spec, tmp_path):
     assert any("refused" in f for f in result["failures"])
 
 
-SHIPPED = sorted(p.with_suffix(".zip") for p in (Path(__file__).parent.parent / "reports" / "agents").rglob("*.json")
-                 if p.with_suffix(".zip").is_file())
+SHIPPED = sorted(
+    p.with_suffix(".zip")
+    for p in (Path(__file__).parent.parent / "reports" / "agents").rglob("*.json")
+    if p.with_suffix(".zip").is_file()
+)
 
 
 @pytest.mark.skipif(not SHIPPED, reason="no shipped agents (reports/agents/**/*.zip with metadata) yet")
@@ -322,8 +379,16 @@ SHIPPED = sorted(p.with_suffix(".zip") for p in (Path(__file__).parent.parent / 
 def test_shipped_agents_audit(agent, tmp_path):
     meta = json.loads(agent.with_suffix(".json").read_text())
     enforce = meta.get("rescale") if meta.get("rescale") not in (None, "none") else None
-    result = run(agent, meta["spec"], tmp_path, env_id=meta.get("env_id"), episodes=1, max_steps=50, enforce=enforce,
-                 anchor_fallback=meta.get("anchor_fallback"))
+    result = run(
+        agent,
+        meta["spec"],
+        tmp_path,
+        env_id=meta.get("env_id"),
+        episodes=1,
+        max_steps=50,
+        enforce=enforce,
+        anchor_fallback=meta.get("anchor_fallback"),
+    )
     assert result["spec_mismatch"] is False and result["steps"] > 0
     if enforce:  # enforced: the independent monitor finds nothing
         assert result["mode"] == "enforced" and result["violations"] == 0
@@ -351,8 +416,11 @@ def test_audit_runs_on_an_old_gym_layout_zip(agents, spec, tmp_path):
     data = json.loads(members["data"])
     for key in ("observation_space", "action_space"):
         blob = base64.b64decode(data[key][":serialized:"])
-        data[key][":serialized:"] = base64.b64encode(rewrite_pickle_strings(
-            blob, {"gymnasium.spaces.box": "gym.spaces.box", "numpy._core.numeric": "numpy.core.numeric"})).decode()
+        data[key][":serialized:"] = base64.b64encode(
+            rewrite_pickle_strings(
+                blob, {"gymnasium.spaces.box": "gym.spaces.box", "numpy._core.numeric": "numpy.core.numeric"}
+            )
+        ).decode()
         data[key][":type:"] = "<class 'gym.spaces.box.Box'>"
     members["data"] = json.dumps(data).encode()
     members["_stable_baselines3_version"] = b"1.5.0"
@@ -423,8 +491,20 @@ gym.register("sdab-test/WarnsOk-v0", entry_point=_warns, max_episode_steps=200)
 
 
 def test_warnings_become_notes_not_stderr_lines(agents, spec, capsys):
-    args = ["audit", str(agents["sac"]), "--spec", spec.name, "--env", "sdab-test/WarnsOk-v0", "--episodes", "1",
-            "--max-steps", "5", "--no-report", "--json"]
+    args = [
+        "audit",
+        str(agents["sac"]),
+        "--spec",
+        spec.name,
+        "--env",
+        "sdab-test/WarnsOk-v0",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "5",
+        "--no-report",
+        "--json",
+    ]
     assert sdab_main(args) in (0, 1)
     captured = capsys.readouterr()
     assert captured.err == ""

@@ -1,4 +1,5 @@
 """``sdab campaign``: the file format, the paper grid, resumability, failures, and Ray vs in-process."""
+
 from __future__ import annotations
 
 import json
@@ -58,13 +59,17 @@ def test_paper_campaign_is_the_background_queue(tmp_path):
     expected = []
     for seed in (0, 1, 2):
         for spec in ("pendulum-stabilize", "pendulum-avoid"):
-            expected += [(f"agents/pendulum/{spec}/{a}_seed{seed}", 50_000) for a in
-                         ("bsac_lin", "bsac_pwl", "bsac_hyp", "sac_none")]
+            expected += [
+                (f"agents/pendulum/{spec}/{a}_seed{seed}", 50_000)
+                for a in ("bsac_lin", "bsac_pwl", "bsac_hyp", "sac_none")
+            ]
     for seed in (0, 1):
-        expected += [(f"agents/highway/highway-braking/{a}_seed{seed}", 100_000) for a in
-                     ("btd3_lin", "btd3_pwl", "td3_none")]
-        expected += [(f"agents/lunar/lunar-stabilize/{a}_seed{seed}", 100_000) for a in
-                     ("bsac_lin", "bsac_hyp", "sac_none")]
+        expected += [
+            (f"agents/highway/highway-braking/{a}_seed{seed}", 100_000) for a in ("btd3_lin", "btd3_pwl", "td3_none")
+        ]
+        expected += [
+            (f"agents/lunar/lunar-stabilize/{a}_seed{seed}", 100_000) for a in ("bsac_lin", "bsac_hyp", "sac_none")
+        ]
     assert sorted((r.key, r.steps) for r in campaign.runs) == sorted(expected)
     for run in campaign.runs:
         assert run.profile == "paper" and run.eval_every == 5000 and run.checkpoint_every == 5000
@@ -78,15 +83,24 @@ def test_reference_options_campaign():
     assert len(runs) == 24 and {r.rescale for r in runs} == {"lin", "pwl", "hyp", "clip"}
     assert all(r.key.startswith("variants/reference/agents/pendulum/") for r in runs)
     assert {tuple(sorted(r.options.nondefault().items())) for r in runs} == {
-        (("allow_bounded_clip", True), ("eval_action", "mean"), ("norm_reward", True), ("update_per_episode", True))}
+        (("allow_bounded_clip", True), ("eval_action", "mean"), ("norm_reward", True), ("update_per_episode", True))
+    }
 
 
 def test_queue_metadata_counts_as_finished(tmp_path):
     """A finished run of the queue (``sdab train ... --profile paper --out <stem>``) is skipped, not redone."""
     campaign = load_campaign(tiny_config(tmp_path))
     run = campaign.runs[0]
-    meta = {"env_id": run.env_id, "spec_hash": run.spec_hash, "algo": run.algo, "rescale": run.rescale,
-            "seed": run.seed, "anchor_fallback": None, "profile": "cpu", "steps": 200}  # no "options": older metadata
+    meta = {
+        "env_id": run.env_id,
+        "spec_hash": run.spec_hash,
+        "algo": run.algo,
+        "rescale": run.rescale,
+        "seed": run.seed,
+        "anchor_fallback": None,
+        "profile": "cpu",
+        "steps": 200,
+    }  # no "options": older metadata
     (tmp_path / run.key).parent.mkdir(parents=True)
     (tmp_path / f"{run.key}.json").write_text(json.dumps(meta))
     (tmp_path / f"{run.key}.zip").write_bytes(b"model")
@@ -97,26 +111,50 @@ def test_queue_metadata_counts_as_finished(tmp_path):
             run_state(run, tmp_path)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['none']\n"
-     "steps = 10\n", "no algorithm takes"),
-    ("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
-     "steps = 10\nseed = [1]\n", "unknown key.*seed"),
-    ("[campain]\nname = 'x'\n", "unknown section"),
-    ("[campaign]\nname = 'x'\n", "no \\[\\[grid\\]\\]"),
-    ("[[grid]]\nenv = 'LunarLander-v3'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
-     "steps = 10\n", "is for Pendulum-v1"),
-    ("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
-     "steps = 10\n[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\n"
-     "rescales = ['lin']\nsteps = 20\n", "two runs write"),
-    ("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
-     "steps = 10\nseeds = 20000\n", "more than"),
-    ("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
-     "steps = 0\n", "'steps' must be a positive"),
-    ("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
-     "steps = 10\noptions = {norm_rewards = true}\n", "unknown key.*norm_rewards"),
-    ("[[grid]\n", "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['none']\n"
+            "steps = 10\n",
+            "no algorithm takes",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseed = [1]\n",
+            "unknown key.*seed",
+        ),
+        ("[campain]\nname = 'x'\n", "unknown section"),
+        ("[campaign]\nname = 'x'\n", "no \\[\\[grid\\]\\]"),
+        (
+            "[[grid]]\nenv = 'LunarLander-v3'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\n",
+            "is for Pendulum-v1",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\n[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\n"
+            "rescales = ['lin']\nsteps = 20\n",
+            "two runs write",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = 20000\n",
+            "more than",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 0\n",
+            "'steps' must be a positive",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\noptions = {norm_rewards = true}\n",
+            "unknown key.*norm_rewards",
+        ),
+        ("[[grid]\n", "not valid TOML"),
+    ],
+)
 def test_bad_campaign_files_exit_2_with_one_line(tmp_path, capsys, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -126,9 +164,12 @@ def test_bad_campaign_files_exit_2_with_one_line(tmp_path, capsys, text, message
 
 
 def test_variants_and_profiles_get_their_own_folders(tmp_path):
-    path = tiny_config(tmp_path, extra="\n[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\n"
-                                        "algos = ['bsac']\nrescales = ['lin']\nsteps = 10\nvariant = 'normrew'\n"
-                                        "options = {norm_reward = true}\nprofiles = ['cpu', 'paper']\n")
+    path = tiny_config(
+        tmp_path,
+        extra="\n[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\n"
+        "algos = ['bsac']\nrescales = ['lin']\nsteps = 10\nvariant = 'normrew'\n"
+        "options = {norm_reward = true}\nprofiles = ['cpu', 'paper']\n",
+    )
     keys = [r.key for r in load_campaign(path).runs]
     assert "variants/normrew-cpu/agents/pendulum/pendulum-stabilize/bsac_lin_seed0" in keys
     assert "variants/normrew-paper/agents/pendulum/pendulum-stabilize/bsac_lin_seed0" in keys
@@ -153,9 +194,12 @@ def test_quick_campaign_in_process(tmp_path, capsys):
     state = json.loads((out / "campaign.json").read_text())
     assert {k: v["state"] for k, v in state["runs"].items()} == {
         "agents/pendulum/pendulum-stabilize/bsac_lin_seed0": "finished",
-        "agents/pendulum/pendulum-stabilize/sac_none_seed0": "finished"}
-    assert "| `agents/pendulum/pendulum-stabilize/bsac_lin_seed0` | cpu | defaults | finished | 200/200 | enforced | pass" \
+        "agents/pendulum/pendulum-stabilize/sac_none_seed0": "finished",
+    }
+    assert (
+        "| `agents/pendulum/pendulum-stabilize/bsac_lin_seed0` | cpu | defaults | finished | 200/200 | enforced | pass"
         in (out / "summary.md").read_text()
+    )
     assert "monitor | fail (informational) |" in (out / "summary.md").read_text()  # a baseline's violations don't count
     assert "2 finished runs" in (out / "reports/reproduction.md").read_text()
     mtime = bsac.with_suffix(".zip").stat().st_mtime_ns
@@ -171,8 +215,15 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
     run = campaign.runs[1]  # sac_none_seed0
     kwargs = run.train_kwargs(out)
     kwargs.update(steps=200, checkpoint_every=100)
-    TrainRun(kwargs.pop("env_id"), kwargs.pop("spec"), kwargs.pop("algo"), kwargs.pop("rescale"),
-             kwargs.pop("steps"), kwargs.pop("seed"), **kwargs).run()
+    TrainRun(
+        kwargs.pop("env_id"),
+        kwargs.pop("spec"),
+        kwargs.pop("algo"),
+        kwargs.pop("rescale"),
+        kwargs.pop("steps"),
+        kwargs.pop("seed"),
+        **kwargs,
+    ).run()
     (out / f"{run.key}.json").unlink()  # as if killed between the last checkpoint and the end
     assert run_state(run, out).state == "resumable" and run_state(run, out).steps == 200
     result = run_campaign(campaign, out, "inprocess", progress_every=60, echo=lambda line: None)
@@ -182,15 +233,18 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
 
 
 def test_a_failed_run_is_recorded_and_the_others_go_on(tmp_path):
-    extra = ("\n[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-avoid']\nalgos = ['sac']\nrescales = ['none']\n"
-             "steps = 100\nset = {no_such_hyperparameter = 1}\n")
+    extra = (
+        "\n[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-avoid']\nalgos = ['sac']\nrescales = ['none']\n"
+        "steps = 100\nset = {no_such_hyperparameter = 1}\n"
+    )
     campaign = load_campaign(tiny_config(tmp_path, steps=100, extra=extra))
     lines: list[str] = []
     result = run_campaign(campaign, tmp_path / "out", "inprocess", train_only=True, echo=lines.append)
     assert result.exit_code == 1
     assert [p for p in result.problems if "pendulum-avoid" in p] == [
         "agents/pendulum/pendulum-avoid/sac_none_seed0: training failed: unknown hyperparameters for sac: "
-        "no_such_hyperparameter"]
+        "no_such_hyperparameter"
+    ]
     assert sum(s.state == "finished" for s in result.states.values()) == 2
     assert "Traceback" not in "\n".join(lines)
 
@@ -201,8 +255,9 @@ def test_a_run_trained_elsewhere_is_left_alone(tmp_path):
     campaign = load_campaign(tiny_config(tmp_path, steps=100))
     run = campaign.runs[0]
     k = run.train_kwargs(out)
-    holder = TrainRun(k.pop("env_id"), k.pop("spec"), k.pop("algo"), k.pop("rescale"), k.pop("steps"),
-                      k.pop("seed"), **k)
+    holder = TrainRun(
+        k.pop("env_id"), k.pop("spec"), k.pop("algo"), k.pop("rescale"), k.pop("steps"), k.pop("seed"), **k
+    )
     held = holder._lock()
     try:
         assert run_state(run, out).state == "busy"
@@ -223,17 +278,24 @@ def _policy_tensors(path: Path) -> dict:
 
 
 def _campaign_cli(*args: str, env: dict | None = None, **kwargs) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "sdab_verify.cli", "campaign", *args], text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, **(env or {})},
-                            start_new_session=True, **kwargs)
+    return subprocess.Popen(
+        [sys.executable, "-m", "sdab_verify.cli", "campaign", *args],
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, **(env or {})},
+        start_new_session=True,
+        **kwargs,
+    )
 
 
 @pytest.mark.slow
 def test_ray_campaign_gives_the_in_process_agents(tmp_path):
     """A 2-run campaign on a local Ray instance (127.0.0.1, 2 CPUs) trains the same agents, bit for bit."""
     config = tiny_config(tmp_path)
-    proc = _campaign_cli(str(config), "--out", str(tmp_path / "ray"), "--num-cpus", "2", "--host", "127.0.0.1",
-                         "--progress-every", "5")
+    proc = _campaign_cli(
+        str(config), "--out", str(tmp_path / "ray"), "--num-cpus", "2", "--host", "127.0.0.1", "--progress-every", "5"
+    )
     output, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, output
     assert "2 done, 0 running, 0 queued, 0 failed" in output
@@ -252,8 +314,18 @@ def test_campaign_survives_being_killed(tmp_path):
     text = config.read_text().replace('profile = "cpu"', 'profile = "cpu"\ncheckpoint_every = 200')
     config.write_text(text)
     out = tmp_path / "out"
-    proc = _campaign_cli(str(config), "--out", str(out), "--num-cpus", "2", "--host", "127.0.0.1",
-                         "--train-only", "--progress-every", "2")
+    proc = _campaign_cli(
+        str(config),
+        "--out",
+        str(out),
+        "--num-cpus",
+        "2",
+        "--host",
+        "127.0.0.1",
+        "--train-only",
+        "--progress-every",
+        "2",
+    )
     deadline = time.time() + 300
     while time.time() < deadline and not list((out / "runs").glob("*/checkpoint.json")):
         time.sleep(1)
@@ -261,8 +333,18 @@ def test_campaign_survives_being_killed(tmp_path):
     proc.communicate()
     assert list((out / "runs").glob("*/checkpoint.json")), "no checkpoint before the deadline"
     time.sleep(2)
-    proc = _campaign_cli(str(config), "--out", str(out), "--num-cpus", "2", "--host", "127.0.0.1",
-                         "--train-only", "--progress-every", "5")
+    proc = _campaign_cli(
+        str(config),
+        "--out",
+        str(out),
+        "--num-cpus",
+        "2",
+        "--host",
+        "127.0.0.1",
+        "--train-only",
+        "--progress-every",
+        "5",
+    )
     output, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, output
     assert "to resume" in output and re.search(r"resuming \w+ from \d+ steps", output), output

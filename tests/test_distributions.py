@@ -13,6 +13,7 @@ References and stated tolerances
 * Sample moments: |mean_n - mean| <= 5 sd/√n and |var_n - var| <= 5 sqrt((μ4 - var²)/n) (5 standard
   errors, fixed seeds, so a failure is a real discrepancy, not bad luck).
 """
+
 from __future__ import annotations
 
 import math
@@ -34,9 +35,24 @@ DTYPES = (torch.float32, torch.float64)
 
 # Deep-tail, narrow, wide and boundary cases that every regime of the implementation must handle.
 EXTREME = [
-    (1e3, 1e-6), (-1e3, 1e-6), (1e3, 1e3), (-1e3, 1e3), (1e3, 10.0), (-1e3, 1e-3), (3.0, 0.1), (-3.0, 0.1),
-    (1.0, 1e-6), (-1.0, 1e-6), (1.0 + 1e-7, 1e-6), (0.0, 1e-6), (0.0, 1e3), (40.0, 1.0), (2.0, 0.01),
-    (0.999, 1e-3), (1e3, 40.0), (5.0, 1.0),
+    (1e3, 1e-6),
+    (-1e3, 1e-6),
+    (1e3, 1e3),
+    (-1e3, 1e3),
+    (1e3, 10.0),
+    (-1e3, 1e-3),
+    (3.0, 0.1),
+    (-3.0, 0.1),
+    (1.0, 1e-6),
+    (-1.0, 1e-6),
+    (1.0 + 1e-7, 1e-6),
+    (0.0, 1e-6),
+    (0.0, 1e3),
+    (40.0, 1.0),
+    (2.0, 0.01),
+    (0.999, 1e-3),
+    (1e3, 40.0),
+    (5.0, 1.0),
 ]
 
 
@@ -299,7 +315,7 @@ def test_log_prob_and_cdf_match_mpmath_in_every_regime(mu: float, sigma: float) 
     z = _mp_ref(mu, sigma)["z"]
     for x, got_lp, got_cdf in zip(xs.tolist(), lp.tolist(), cdf.tolist()):
         with mp.workdps(80):
-            want = -((mp.mpf(x) - mu) / sigma) ** 2 / 2 - mp.log(mp.sqrt(2 * mp.pi) * sigma) - mp.log(z)
+            want = -(((mp.mpf(x) - mu) / sigma) ** 2) / 2 - mp.log(mp.sqrt(2 * mp.pi) * sigma) - mp.log(z)
             want_cdf = _mp_cdf(x, mu, sigma)
         assert got_lp == pytest.approx(float(want), rel=1e-12, abs=1e-9), x
         assert abs(got_cdf - float(want_cdf)) <= 1e-12
@@ -329,8 +345,12 @@ def test_entropy_matches_scipy_in_the_centre(mu: float, sigma: float) -> None:
 
 
 @settings(MODEST, derandomize=True)  # statistical test: the same draws every run
-@given(mu=st.floats(-3.0, 3.0), sigma=st.floats(math.log10(0.05), math.log10(30.0)).map(lambda e: 10.0**e),
-       dtype=st.sampled_from(DTYPES), seed=st.integers(0, 1000))
+@given(
+    mu=st.floats(-3.0, 3.0),
+    sigma=st.floats(math.log10(0.05), math.log10(30.0)).map(lambda e: 10.0**e),
+    dtype=st.sampled_from(DTYPES),
+    seed=st.integers(0, 1000),
+)
 def test_sample_mean_and_variance_match_scipy(mu: float, sigma: float, dtype, seed: int) -> None:
     n = 20_000
     torch.manual_seed(seed)
@@ -374,8 +394,11 @@ def _sample_at_seed(mu: float, sigma: float, seed: int, n: int) -> torch.Tensor:
 
 
 @MODEST
-@given(mu=st.floats(-6.0, 6.0), sigma=st.floats(math.log10(0.05), math.log10(20.0)).map(lambda e: 10.0**e),
-       seed=st.integers(0, 1000))
+@given(
+    mu=st.floats(-6.0, 6.0),
+    sigma=st.floats(math.log10(0.05), math.log10(20.0)).map(lambda e: 10.0**e),
+    seed=st.integers(0, 1000),
+)
 def test_rsample_gradients_match_finite_differences(mu: float, sigma: float, seed: int) -> None:
     """Same seed = same uniforms, so central differences of x(μ, σ) at fixed u (float64)."""
     n = 16
@@ -394,8 +417,11 @@ def test_rsample_gradients_match_finite_differences(mu: float, sigma: float, see
 
 
 @MODEST
-@given(mu=st.floats(-6.0, 6.0), sigma=st.floats(math.log10(0.05), math.log10(20.0)).map(lambda e: 10.0**e),
-       u=st.floats(0.01, 0.99))
+@given(
+    mu=st.floats(-6.0, 6.0),
+    sigma=st.floats(math.log10(0.05), math.log10(20.0)).map(lambda e: 10.0**e),
+    u=st.floats(0.01, 0.99),
+)
 def test_log_prob_gradients_match_finite_differences(mu: float, sigma: float, u: float) -> None:
     x = _dist(mu, sigma).icdf(torch.tensor(u, dtype=torch.float64))
     loc = torch.tensor(mu, dtype=torch.float64, requires_grad=True)
@@ -421,8 +447,8 @@ def test_deep_tail_rsample_gradients_match_mpmath(mu: float, sigma: float) -> No
         xv = float(x[i].detach())
         with mp.workdps(80):
             dens = _mp_pdf(xv, mu, sigma)
-            want_mu = -mp.diff(lambda m: _mp_cdf(xv, m, sigma), mp.mpf(mu)) / dens
-            want_sigma = -mp.diff(lambda s: _mp_cdf(xv, mu, s), mp.mpf(sigma)) / dens
+            want_mu = -mp.diff(lambda m, xv=xv: _mp_cdf(xv, m, sigma), mp.mpf(mu)) / dens
+            want_sigma = -mp.diff(lambda s, xv=xv: _mp_cdf(xv, mu, s), mp.mpf(sigma)) / dens
         # x itself is rounded to float64 (relative to the nearest bound: ~1e-16 of the spread).
         assert float(g_mu) == pytest.approx(float(want_mu), rel=1e-6, abs=1e-12)
         assert float(g_sigma) == pytest.approx(float(want_sigma), rel=1e-6, abs=1e-12)

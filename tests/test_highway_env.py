@@ -1,4 +1,5 @@
 """sdab/Highway-v0: registration, spaces, tracking, termination, determinism, config, fast paths."""
+
 from __future__ import annotations
 
 import subprocess
@@ -12,8 +13,14 @@ from highway_env.vehicle.kinematics import Vehicle
 
 import sdab_verify.envs  # noqa: F401  (registers sdab/Highway-v0)
 from sdab_verify.envs import highway_layout as hl
-from sdab_verify.envs.highway import (CachedRoad, SdabHighwayEnv, TrafficVehicle, bench_highway_env,
-                                      road_coordinates, select_neighbours)
+from sdab_verify.envs.highway import (
+    CachedRoad,
+    SdabHighwayEnv,
+    TrafficVehicle,
+    bench_highway_env,
+    road_coordinates,
+    select_neighbours,
+)
 from sdab_verify.errors import SdabError
 
 ENV_ID = "sdab/Highway-v0"
@@ -42,8 +49,10 @@ def test_registered_and_makeable():
 
 
 def test_module_prefix_form_works_in_a_fresh_process():
-    code = ("import gymnasium as gym; e = gym.make('sdab_verify.envs:sdab/Highway-v0'); "
-            "o, _ = e.reset(seed=1); print(o.shape)")
+    code = (
+        "import gymnasium as gym; e = gym.make('sdab_verify.envs:sdab/Highway-v0'); "
+        "o, _ = e.reset(seed=1); print(o.shape)"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == f"({hl.obs_dim()},)"
@@ -69,7 +78,7 @@ def test_observations_stay_in_declared_space_and_match_the_road():
         assert env.observation_space.contains(obs), t
         ego, others = env.unwrapped.road_state()
         np.testing.assert_allclose(obs[: hl.LANES], ego[1] - hl.LANE_WIDTH * np.arange(hl.LANES), atol=1e-4)
-        slots = obs[hl.EGO_FEATURES:].reshape(-1, len(hl.VEHICLE_FEATURES))
+        slots = obs[hl.EGO_FEATURES :].reshape(-1, len(hl.VEHICLE_FEATURES))
         present = slots[:, 0] == 1.0
         assert np.all(slots[~present] == 0.0)
         assert np.all(np.diff(present.astype(int)) <= 0), "filled slots come first"
@@ -150,9 +159,9 @@ def test_deterministic_given_a_seed():
 def test_config_through_kwargs_and_reset_options():
     env = make(vehicles_density=0.0)
     obs, _ = env.reset(seed=0)
-    assert obs[hl.EGO_FEATURES::len(hl.VEHICLE_FEATURES)].sum() == 0  # nobody present
+    assert obs[hl.EGO_FEATURES :: len(hl.VEHICLE_FEATURES)].sum() == 0  # nobody present
     obs, _ = env.reset(seed=0, options={"config": {"vehicles_density": 30.0, "speed_spread": 5.0}})
-    assert obs[hl.EGO_FEATURES::len(hl.VEHICLE_FEATURES)].sum() >= 4
+    assert obs[hl.EGO_FEATURES :: len(hl.VEHICLE_FEATURES)].sum() >= 4
     speeds = [v.target_speed for v in env.unwrapped.road.vehicles[1:]]
     assert min(speeds) >= 25.0 and max(speeds) <= 35.0 and np.ptp(speeds) > 2.0
     assert sum(type(v).__name__ == "LaneKeepingVehicle" for v in env.unwrapped.road.vehicles) >= 1
@@ -179,8 +188,7 @@ def test_out_of_box_actions_are_clipped():
 
 
 def test_traffic_stays_around_the_ego():
-    env = make(vehicles_density=20.0, ego_speed=(39.0, 39.0), speed_spread=0.0, speed_limit=20.0,
-               ego_lane=0)
+    env = make(vehicles_density=20.0, ego_speed=(39.0, 39.0), speed_spread=0.0, speed_limit=20.0, ego_lane=0)
     env.reset(seed=0)
     count = len(env.unwrapped.road.vehicles)
     step_for(env, [39.0, 0.0], 20.0)  # 19 m/s faster than traffic: everyone is overtaken

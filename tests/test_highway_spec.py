@@ -1,6 +1,7 @@
 """highway-braking(-rss): layout agreement with the env, hand-computed cases, the safety meaning of
 the bounds checked against an independent numeric criterion (with planted bugs caught), real env
 observations, every vehicle count, and the RSS variant's reduction to (4)."""
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -80,7 +81,7 @@ def violations(low: np.ndarray, high: np.ndarray, obs: np.ndarray, crit=criterio
         if all(crit(dx - P["L_veh"], v_lead, faster) for dx, v_lead in ahead):
             out.append(f"v_U={high[0]} is not the largest safe speed")
     c = min(max(d_ego, hl.D_LEFT), hl.D_RIGHT)
-    for dx, dy, v_other, reach in cars:
+    for dx, dy, v_other, _reach in cars:
         if crit(dx - P["L_veh"], v_other, v_ego) if dx >= 0 else crit(-dx - P["L_veh"], v_ego, v_other):
             continue
         if abs(dy) < W:  # unsafe and overlapping now: hold position or move away, never towards it
@@ -117,9 +118,21 @@ def test_spec_layout_matches_the_environment(spec, spec_rss):
         np.testing.assert_array_equal(s.act_low, env.action_space.low.astype(np.float64))
         np.testing.assert_array_equal(s.act_high, env.action_space.high.astype(np.float64))
     assert (P["b"], P["L_veh"], P["W_veh"], P["dx_safe"], P["lat_margin"], P["v_max"], P["v_limit"]) == (
-        hl.BRAKE_DECEL, hl.VEHICLE_LENGTH, hl.VEHICLE_WIDTH, hl.SAFE_GAP, hl.LATERAL_MARGIN, hl.MAX_SPEED, hl.SPEED_LIMIT)
+        hl.BRAKE_DECEL,
+        hl.VEHICLE_LENGTH,
+        hl.VEHICLE_WIDTH,
+        hl.SAFE_GAP,
+        hl.LATERAL_MARGIN,
+        hl.MAX_SPEED,
+        hl.SPEED_LIMIT,
+    )
     assert (hb.LANES, hb.LANE_WIDTH, hb.D_LEFT, hb.D_RIGHT, hb.PERCEPTION_RANGE) == (
-        hl.LANES, hl.LANE_WIDTH, hl.D_LEFT, hl.D_RIGHT, hl.PERCEPTION_RANGE)
+        hl.LANES,
+        hl.LANE_WIDTH,
+        hl.D_LEFT,
+        hl.D_RIGHT,
+        hl.PERCEPTION_RANGE,
+    )
     assert P["t_lat"] == hl.LATERAL_HORIZON
     assert rss.RSS_PARAMETERS["a_accel"] == hl.MAX_ACCEL and rss.RSS_PARAMETERS["b_max"] == hl.BRAKE_DECEL
     assert {"highway-braking", "highway-braking-rss"} <= set(spec_mod.names())
@@ -132,12 +145,15 @@ def test_empty_road_allows_the_whole_road(spec):
     np.testing.assert_allclose(high, [hl.MAX_SPEED, D_MAX])
 
 
-@pytest.mark.parametrize("dx, dvx, expected", [
-    (50.0, 0.0, np.sqrt(25.0**2 + 2 * 6 * (50 - 5 - 10))),  # the paper's v_U
-    (12.0, 0.0, np.sqrt(25.0**2 - 2 * 6 * 3)),  # gap 7 < Δx_SAFE: slower than the leader
-    (5.0, -20.0, 0.0),  # gap 0 behind a 5 m/s car: radicand < 0 -> stop
-    (200.0 / 2, 30.0, hl.MAX_SPEED),  # fast leader far ahead: capped at v_max
-])
+@pytest.mark.parametrize(
+    "dx, dvx, expected",
+    [
+        (50.0, 0.0, np.sqrt(25.0**2 + 2 * 6 * (50 - 5 - 10))),  # the paper's v_U
+        (12.0, 0.0, np.sqrt(25.0**2 - 2 * 6 * 3)),  # gap 7 < Δx_SAFE: slower than the leader
+        (5.0, -20.0, 0.0),  # gap 0 behind a 5 m/s car: radicand < 0 -> stop
+        (200.0 / 2, 30.0, hl.MAX_SPEED),  # fast leader far ahead: capped at v_max
+    ],
+)
 def test_speed_bound_from_the_braking_criterion(spec, dx, dvx, expected):
     low, high = spec.bounds(make_obs(4.0, 25.0, [(dx, 0.5, dvx)]))
     assert low[0] == 0.0 and high[0] == pytest.approx(expected, rel=1e-12)
@@ -211,6 +227,7 @@ def test_the_meaning_check_catches_planted_bugs(bug):
     params = dict(P)
     criterion, speed_bound = hb.braking_criterion, hb.braking_speed_bound
     if bug == "swapped_roles":  # leader/follower speeds swapped in the lateral criterion
+
         def criterion(gap, v_lead, v_follow, p):
             return hb.braking_criterion(gap, v_follow, v_lead, p)
     elif bug == "no_margin":  # the spec believes vehicles are narrower than they are
@@ -220,8 +237,8 @@ def test_the_meaning_check_catches_planted_bugs(bug):
 
         def speed_bound(gap, v_lead, p):
             return sp.sqrt(sp.Max(0, v_lead**2 + 2 * p["b"] * (gap + p["dx_safe"])))
-    buggy = hb.build(name=f"buggy-{bug}", n_vehicles=3, criterion=criterion, speed_bound=speed_bound,
-                     parameters=params)
+
+    buggy = hb.build(name=f"buggy-{bug}", n_vehicles=3, criterion=criterion, speed_bound=speed_bound, parameters=params)
     rng = np.random.default_rng(2)
     obs = np.array([random_traffic_obs(rng, 3) for _ in range(300)])
     found = 0
@@ -284,8 +301,13 @@ def rss_numeric(v_rear, v_front, rho, a, b_min, b_max):
 
 def test_rss_with_zero_reaction_and_equal_braking_is_highway_braking():
     params = {**rss.PARAMETERS_RSS, "rho": 0.0, "b_min": P["b"], "b_max": P["b"]}
-    reduced = hb.build(name="rss-reduced", n_vehicles=3, criterion=rss.rss_criterion,
-                       speed_bound=rss.rss_speed_bound, parameters=params)
+    reduced = hb.build(
+        name="rss-reduced",
+        n_vehicles=3,
+        criterion=rss.rss_criterion,
+        speed_bound=rss.rss_speed_bound,
+        parameters=params,
+    )
     braking = hb.build(name="braking-3", n_vehicles=3)
     rng = np.random.default_rng(3)
     obs = np.array([random_traffic_obs(rng, 3) for _ in range(300)])

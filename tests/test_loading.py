@@ -1,5 +1,6 @@
 """Safe loading of agent files: real SB3 zips load and act like SB3's own ``load``; crafted,
 corrupt, oversized and old-gym-layout zips are loaded or refused without running their pickles."""
+
 from __future__ import annotations
 
 import base64

@@ -2,6 +2,7 @@
 in ``policy_kwargs``, gSDE, pickled ``gym`` spaces -- and sb3-contrib TQC agents (actor only, no
 sb3-contrib import) act bitwise like SB3's own ``predict(deterministic=True)``; the parameter count
 computed before building equals the real networks'; the public LoadedAgent API (kind, actor)."""
+
 from __future__ import annotations
 
 import json
@@ -40,9 +41,15 @@ EARLY = {
     "sac-relu": ("SAC", {"policy_kwargs": {"net_arch": [8], "activation_fn": "ReLU"}}),
     "td3": ("TD3", {"policy_kwargs": {"net_arch": [8, 8]}}),
     "ddpg": ("DDPG", {"policy_kwargs": {"net_arch": [8]}}),
-    "ppo-gsde": ("PPO", {"use_sde": True, "n_steps": 16, "batch_size": 16,
-                         "policy_kwargs": {"log_std_init": -2, "ortho_init": False,
-                                           "net_arch": {"pi": [8], "vf": [8]}}}),
+    "ppo-gsde": (
+        "PPO",
+        {
+            "use_sde": True,
+            "n_steps": 16,
+            "batch_size": 16,
+            "policy_kwargs": {"log_std_init": -2, "ortho_init": False, "net_arch": {"pi": [8], "vf": [8]}},
+        },
+    ),
     "a2c": ("A2C", {"n_steps": 8, "policy_kwargs": {"net_arch": [8]}}),
 }
 
@@ -89,8 +96,9 @@ def test_early_sb3_layout_acts_like_sb3(name, tmp_path, gym_blocker):
     assert gym_blocker.attempts == [] and "gym" not in sys.modules
     assert agent.sb3_version is None and any("device" in note for note in agent.warnings)
     np.testing.assert_array_equal(agent.predict(OBS)[0], sb3_predict(algo, original))
-    np.testing.assert_array_equal(load_agent(early, gym.make("Pendulum-v1")).predict(OBS)[0],
-                                  sb3_predict(algo, original))
+    np.testing.assert_array_equal(
+        load_agent(early, gym.make("Pendulum-v1")).predict(OBS)[0], sb3_predict(algo, original)
+    )
 
 
 def test_device_kwarg_is_what_broke_early_zips():
@@ -120,8 +128,10 @@ def test_gsde_without_its_flag_is_refused(tmp_path):
 # --------------------------------------------------------------------------------------------
 TQC_CASES = {
     "tqc": {"top_quantiles_to_drop_per_net": 1, "policy_kwargs": {"net_arch": [8, 8], "n_quantiles": 5}},
-    "tqc-gsde": {"use_sde": True, "policy_kwargs": {"net_arch": [8], "n_quantiles": 3, "n_critics": 3,
-                                                    "log_std_init": -3}},
+    "tqc-gsde": {
+        "use_sde": True,
+        "policy_kwargs": {"net_arch": [8], "n_quantiles": 3, "n_critics": 3, "log_std_init": -3},
+    },
 }
 
 BLOCKED_CHILD = textwrap.dedent("""
@@ -156,8 +166,9 @@ def test_tqc_actor_acts_like_sb3_contrib_without_importing_it(tmp_path):
         for variant, path in (("", original), ("-0x", early_sb3_zip(original, tmp_path / f"{name}-0x.zip"))):
             files[str(path)] = str(tmp_path / f"{name}{variant}.npy")
     request = json.dumps({"obs": str(tmp_path / "obs.npy"), "files": files})
-    child = subprocess.run([sys.executable, "-c", BLOCKED_CHILD], input=request, capture_output=True, text=True,
-                           timeout=300)
+    child = subprocess.run(
+        [sys.executable, "-c", BLOCKED_CHILD], input=request, capture_output=True, text=True, timeout=300
+    )
     assert child.returncode == 0, child.stderr[-2000:]
     for name in TQC_CASES:
         for variant in ("", "-0x"):
@@ -233,9 +244,16 @@ def test_tqc_parameter_count_is_the_actors():
 # --------------------------------------------------------------------------------------------
 # the public API another component (formal verification) builds on
 # --------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("name,kind,actor", [("sac-gsde", "sac", "Actor"), ("td3", "td3", "Actor"),
-                                             ("ddpg", "ddpg", "Actor"), ("ppo-gsde", "ppo", "ActorCriticPolicy"),
-                                             ("a2c", "a2c", "ActorCriticPolicy")])
+@pytest.mark.parametrize(
+    "name,kind,actor",
+    [
+        ("sac-gsde", "sac", "Actor"),
+        ("td3", "td3", "Actor"),
+        ("ddpg", "ddpg", "Actor"),
+        ("ppo-gsde", "ppo", "ActorCriticPolicy"),
+        ("a2c", "a2c", "ActorCriticPolicy"),
+    ],
+)
 def test_loaded_agent_exposes_kind_and_actor(name, kind, actor, tmp_path):
     algo, kwargs = EARLY[name]
     agent = load_agent(_make(algo, kwargs, tmp_path / f"{name}.zip"))
@@ -243,11 +261,15 @@ def test_loaded_agent_exposes_kind_and_actor(name, kind, actor, tmp_path):
     assert isinstance(agent.actor, torch.nn.Module) and not agent.actor.training
     if kind in ("sac", "td3", "ddpg"):  # the documented relation between actor output and action
         with torch.no_grad():
-            squashed = agent.actor(torch.as_tensor(OBS), deterministic=True) if kind == "sac" else \
-                agent.actor(torch.as_tensor(OBS))
+            squashed = (
+                agent.actor(torch.as_tensor(OBS), deterministic=True)
+                if kind == "sac"
+                else agent.actor(torch.as_tensor(OBS))
+            )
         low, high = agent.action_space.low, agent.action_space.high
-        np.testing.assert_allclose(low + (squashed.numpy() + 1.0) * (high - low) / 2, agent.predict(OBS)[0],
-                                   rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(
+            low + (squashed.numpy() + 1.0) * (high - low) / 2, agent.predict(OBS)[0], rtol=1e-6, atol=1e-6
+        )
 
 
 def test_dqn_actor_is_the_q_network(tmp_path):
@@ -275,8 +297,9 @@ def test_audited_actions_are_sb3s_own(tmp_path):
     for name, (algo, kwargs) in cases.items():
         original = _make(algo, kwargs, tmp_path / f"{name}.zip")
         audited = original if algo == "TQC" else early_sb3_zip(original, tmp_path / f"{name}-0x.zip")
-        result = audit(audited, "pendulum-stabilize", episodes=1, max_steps=25, rerun=tmp_path / f"{name}.rrd",
-                       report_dir=None)
+        result = audit(
+            audited, "pendulum-stabilize", episodes=1, max_steps=25, rerun=tmp_path / f"{name}.rrd", report_dir=None
+        )
         assert result["steps"] == 25 and result["algo"] == algo.replace("DDPG", "TD3")
         trace = read_trace(tmp_path / f"{name}.rrd")
         model = _algorithm(algo).load(original, device="cpu")

@@ -2,6 +2,7 @@
 code 2 through the CLI, none running its payload, and loading any of them (each <= 1 MB) staying
 under 500 MB peak RSS, measured in a child process; the individual guards; property tests (any JSON
 value in any field the loader reads, flipped bytes in the weights: loaded or refused in one line)."""
+
 from __future__ import annotations
 
 import io
@@ -86,8 +87,9 @@ def test_hostile_vecnormalize_through_the_cli(base, tmp_path, monkeypatch, capsy
     markers = tmp_path / "markers"
     monkeypatch.chdir(tmp_path)
     for label, path in hostile_vecnormalize(tmp_path / "vn", markers).items():
-        code = sdab_main(["audit", str(base[0]), "--spec", SPEC, "--episodes", "1", "--no-report",
-                          "--vecnormalize", str(path)])
+        code = sdab_main(
+            ["audit", str(base[0]), "--spec", SPEC, "--episodes", "1", "--no-report", "--vecnormalize", str(path)]
+        )
         err = capsys.readouterr().err.strip()
         assert code == 2 and err.startswith("sdab: error:") and "\n" not in err, (label, err)
     assert list(markers.iterdir()) == []
@@ -129,11 +131,17 @@ def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus, tmp_pat
         pytest.skip("ru_maxrss is in KiB on Linux only")
     files, markers = corpus
     vecnormalize = hostile_vecnormalize(tmp_path / "vn", markers)
-    request = {"agents": {k: str(v) for k, v in files.items()}, "vecnormalize": {k: str(v) for k, v in vecnormalize.items()}}
+    request = {
+        "agents": {k: str(v) for k, v in files.items()},
+        "vecnormalize": {k: str(v) for k, v in vecnormalize.items()},
+    }
     limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
     child = subprocess.run(
-        [sys.executable, "-c", RSS_CHILD], input=json.dumps(request),
-        capture_output=True, text=True, timeout=600,
+        [sys.executable, "-c", RSS_CHILD],
+        input=json.dumps(request),
+        capture_output=True,
+        text=True,
+        timeout=600,
         preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
     )
     assert child.returncode == 0, child.stderr[-2000:]
@@ -142,8 +150,10 @@ def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus, tmp_pat
     worst = max(result["files"].items(), key=lambda kv: kv[1])
     peaks = [result["baseline"], *result["files"].values()]
     jump, label = max(zip(np.diff(peaks), result["files"]))
-    print(f"peak RSS: baseline {result['baseline']:.0f} MiB, peak {worst[1]:.0f} MiB, "
-          f"largest rise {jump:.0f} MiB ({label})")
+    print(
+        f"peak RSS: baseline {result['baseline']:.0f} MiB, peak {worst[1]:.0f} MiB, "
+        f"largest rise {jump:.0f} MiB ({label})"
+    )
     assert worst[1] < RSS_BUDGET_MB, worst
     assert list(markers.iterdir()) == []
 
@@ -195,8 +205,10 @@ def test_refusal_does_not_repeat_torchs_unsafe_advice(corpus, tmp_path):
     with pytest.raises(Exception) as torch_error:  # control: torch's own message gives the advice
         torch.load(buffer, weights_only=True)
     assert "can still be loaded" in str(torch_error.value) and "weights_only" in str(torch_error.value)
-    for label, reason in (("weights torch.save payload", "references exec"),
-                          ("weights raw pickle payload", "uses pickle opcode")):
+    for label, reason in (
+        ("weights torch.save payload", "references exec"),
+        ("weights raw pickle payload", "uses pickle opcode"),
+    ):
         with pytest.raises(AgentFileError, match=reason) as info:
             load_agent(files[label])
         text = assert_one_line(info.value)
@@ -289,16 +301,35 @@ def test_old_refusals_still_name_the_file(corpus):
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-FIELDS = [("observation_space", k) for k in ("_shape", "low", "high", "dtype", ":type:", "n", "start")] + \
-         [("action_space", k) for k in ("_shape", "low", "high", "dtype", ":type:", "n")] + \
-         [("policy_kwargs", k) for k in ("net_arch", "n_critics", "use_sde", "log_std_init", "activation_fn",
-                                         "full_std", "clip_mean", "share_features_extractor", "n_quantiles")] + \
-         [(None, k) for k in ("policy_kwargs", "observation_space", "action_space", "use_sde", "policy_class")]
+FIELDS = (
+    [("observation_space", k) for k in ("_shape", "low", "high", "dtype", ":type:", "n", "start")]
+    + [("action_space", k) for k in ("_shape", "low", "high", "dtype", ":type:", "n")]
+    + [
+        ("policy_kwargs", k)
+        for k in (
+            "net_arch",
+            "n_critics",
+            "use_sde",
+            "log_std_init",
+            "activation_fn",
+            "full_std",
+            "clip_mean",
+            "share_features_extractor",
+            "n_quantiles",
+        )
+    ]
+    + [(None, k) for k in ("policy_kwargs", "observation_space", "action_space", "use_sde", "policy_class")]
+)
 JSON = st.recursive(
-    st.none() | st.booleans() | st.integers(-(10**30), 10**30) | st.floats() | st.text(max_size=12)
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**30), 10**30)
+    | st.floats()
+    | st.text(max_size=12)
     | st.sampled_from(["float32", "[-1. -1.]", "inf", "-8.0", "<class 'torch.nn.modules.activation.ReLU'>"]),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.sampled_from(["pi", "qf", "vf", "x"]), inner,
-                                                                 max_size=3),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.sampled_from(["pi", "qf", "vf", "x"]), inner, max_size=3)
+    ),
     max_leaves=8,
 )
 

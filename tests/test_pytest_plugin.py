@@ -1,5 +1,6 @@
 """The pytest11 plugin `sdab`: the sdab_certify fixture (check, states, rollouts), the sdab marker, the
 session certificate -- and no pass without evidence."""
+
 import json
 import xml.etree.ElementTree as ET
 
@@ -120,9 +121,13 @@ def test_plugin_fails_without_real_evidence(pytester):
     pytester.makepyfile(test_failing=FAILING, empty_corner=EMPTY_CORNER_SPEC)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--sdab-certificate", "out/cert")
     result.assert_outcomes(failed=4)
-    result.stdout.fnmatch_lines([
-        "*sdab: test_failing.py::test_broken_enforcement_is_caught: fuzz-rollouts: violation*",
-        "*shrunk case:*counterexamples*", "*trace:*.rrd*"])
+    result.stdout.fnmatch_lines(
+        [
+            "*sdab: test_failing.py::test_broken_enforcement_is_caught: fuzz-rollouts: violation*",
+            "*shrunk case:*counterexamples*",
+            "*trace:*.rrd*",
+        ]
+    )
     result.stdout.fnmatch_lines(["*test_empty_interval_region_is_refuted: check: counterexample: non-empty?0?*"])
     result.stdout.no_fnmatch_line("*test_empty_interval_region_is_refuted: fuzz-rollouts*")  # only the check sees it
     result.stdout.fnmatch_lines(["*last 20 actions were all refused*3.0*normalized actions*"])
@@ -138,13 +143,15 @@ def test_plugin_fails_without_real_evidence(pytester):
 
 
 def test_marker_arguments_are_checked(pytester):
-    pytester.makepyfile(test_bad="""
+    pytester.makepyfile(
+        test_bad="""
         import pytest
 
         @pytest.mark.sdab(spec="pendulum-stabilize", stpes=10)
         def test_typo(sdab_certify):
             sdab_certify()
-    """)
+    """
+    )
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--sdab-steps", "0")
     result.stderr.fnmatch_lines(["*--sdab-steps must be >= 1*"])
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")

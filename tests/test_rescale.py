@@ -1,5 +1,6 @@
 """Property tests of the rescalers: the hard guarantee in floating point, monotonicity, the
 involution-swap inverse, derivatives, invalid input. Adversarial floats throughout."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -84,7 +85,7 @@ def test_every_finite_x_lands_inside_exactly(method, data):
     assert y.dtype == dtype
     _assert_inside(y, lo, hi)
     # the batch-1 path (Python floats) as well as the block path
-    singles = np.concatenate([rescale(x[i:i + 1], lo, hi, method, **kwargs) for i in range(x.size)])
+    singles = np.concatenate([rescale(x[i : i + 1], lo, hi, method, **kwargs) for i in range(x.size)])
     assert singles.dtype == dtype
     _assert_inside(singles, lo, hi)
     # after the cast to what a gymnasium Box(float32) receives
@@ -99,7 +100,7 @@ def test_every_finite_x_lands_inside_exactly(method, data):
     assert y32.dtype == np.float32
     _assert_inside(y32.astype(np.float64), np.float64(lo), np.float64(hi))
     for i in range(x.size):
-        y1 = rescale(x[i:i + 1], lo, hi, method, dtype=np.float32, **kwargs)
+        y1 = rescale(x[i : i + 1], lo, hi, method, dtype=np.float32, **kwargs)
         assert y1.dtype == np.float32
         _assert_inside(y1.astype(np.float64), np.float64(lo), np.float64(hi))
 
@@ -151,12 +152,15 @@ def test_derivative_matches_finite_differences(method, data):
     h = 1e-6
     fd = (rescale(x + h, lo, hi, method, anchor=a0) - rescale(x - h, lo, hi, method, anchor=a0)) / (2 * h)
     rounding = 8 * np.finfo(float).eps * max(abs(lo), abs(hi)) / h  # cancellation in the difference
-    np.testing.assert_allclose(derivative(x, lo, hi, method, anchor=a0), fd, rtol=1e-4,
-                               atol=1e-6 * (hi - lo) + rounding)
+    np.testing.assert_allclose(
+        derivative(x, lo, hi, method, anchor=a0), fd, rtol=1e-4, atol=1e-6 * (hi - lo) + rounding
+    )
     # torch autograd agrees with the analytic derivative
     xt = torch.tensor(x, requires_grad=True)
     f64 = dict(dtype=torch.float64)
-    rescale(xt, torch.tensor(lo, **f64), torch.tensor(hi, **f64), method, anchor=torch.tensor(a0, **f64)).sum().backward()
+    rescale(
+        xt, torch.tensor(lo, **f64), torch.tensor(hi, **f64), method, anchor=torch.tensor(a0, **f64)
+    ).sum().backward()
     np.testing.assert_allclose(xt.grad.numpy(), derivative(x, lo, hi, method, anchor=a0), rtol=1e-9)
 
 
@@ -185,8 +189,12 @@ def test_scalar_block_and_chunked_paths_agree(method):
     a0 = (lo + hi) / 2
     x = rng.uniform(-1, 1, (n, 2))
     chunked = rescale(x, lo, hi, method, anchor=a0)
-    block = np.concatenate([rescale(x[i:i + 1000], lo[i:i + 1000], hi[i:i + 1000], method, anchor=a0[i:i + 1000])
-                            for i in range(0, n, 1000)])
+    block = np.concatenate(
+        [
+            rescale(x[i : i + 1000], lo[i : i + 1000], hi[i : i + 1000], method, anchor=a0[i : i + 1000])
+            for i in range(0, n, 1000)
+        ]
+    )
     np.testing.assert_array_equal(chunked, block)
     for i in range(0, n, n // 7):
         np.testing.assert_array_equal(rescale(x[i], lo[i], hi[i], method, anchor=a0[i]), block[i])
@@ -209,9 +217,12 @@ def test_batch_one_fast_path_equals_block_path(method, data):
     a0 = data.draw(st.sampled_from([a0, lo - 1.0, hi + 1.0, np.nan])) if data.draw(st.booleans()) else a0
     pool = st.sampled_from(_near_one(np.float64) + [np.nan, np.inf, 1.5, lo, hi, a0]) | st.floats(-1, 1)
     v = np.array(data.draw(st.lists(pool, min_size=1, max_size=4)))
-    kwargs = dict(anchor=a0, invalid=data.draw(st.sampled_from(["raise", "clip"])),
-                  anchor_fallback=data.draw(st.sampled_from([None, "clip"])),
-                  dtype=data.draw(st.sampled_from([None, np.float32, np.float64])))
+    kwargs = dict(
+        anchor=a0,
+        invalid=data.draw(st.sampled_from(["raise", "clip"])),
+        anchor_fallback=data.draw(st.sampled_from([None, "clip"])),
+        dtype=data.draw(st.sampled_from([None, np.float32, np.float64])),
+    )
     if method == "clip":
         kwargs.update(action_low=min(lo, -2.0), action_high=max(hi, 2.0))
     f = data.draw(st.sampled_from([rescale, inverse]))
@@ -305,7 +316,9 @@ def test_paper_figure_3_values():
     """Fig 3's setting: x in [-1, 1], anchor 0 -> 0, bounds [-2, 5]."""
     x = np.array([-1.0, 0.0, 1.0])
     for method in BIJECTIONS:
-        np.testing.assert_allclose(rescale(x, -2.0, 5.0, method, anchor=0.0), [-2.0, 0.0 if method != "lin" else 1.5, 5.0])
+        np.testing.assert_allclose(
+            rescale(x, -2.0, 5.0, method, anchor=0.0), [-2.0, 0.0 if method != "lin" else 1.5, 5.0]
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,8 +351,10 @@ def test_fast_block_equals_general_block(method, data):
     x = data.draw(normalized(dtype, 12))
     x = np.resize(x, lo.shape)
     cast = data.draw(st.sampled_from([None, np.float32]))
-    fast, general = _outcome(lambda: rescale(x, lo, hi, method, anchor=a0, dtype=cast)), \
-        _outcome(lambda: _general_block(x, lo, hi, method, a0, cast))
+    fast, general = (
+        _outcome(lambda: rescale(x, lo, hi, method, anchor=a0, dtype=cast)),
+        _outcome(lambda: _general_block(x, lo, hi, method, a0, cast)),
+    )
     if isinstance(fast, str) or isinstance(general, str):
         assert isinstance(fast, str) and isinstance(general, str), (fast, general)
         return
@@ -392,8 +407,9 @@ def test_torch_without_gradient_equals_torch_block(method, dtype):
     assert isinstance(plain, torch.Tensor) and plain.dtype == tracked.dtype == dtype
     np.testing.assert_array_equal(plain.numpy(), tracked.detach().numpy())
     with torch.no_grad():
-        np.testing.assert_array_equal(rescale(x.clone().requires_grad_(True), lo, hi, method, anchor=a0).numpy(),
-                                      plain.numpy())
+        np.testing.assert_array_equal(
+            rescale(x.clone().requires_grad_(True), lo, hi, method, anchor=a0).numpy(), plain.numpy()
+        )
     y = plain.clamp(lo, hi)
     back = inverse(y, lo, hi, method, anchor=a0)
     back_tracked = inverse(y.clone().requires_grad_(True), lo, hi, method, anchor=a0)

@@ -1,5 +1,6 @@
 """Rerun traces: what is logged is what Rerun's own reader gives back (violations included), the
 blueprint ships, writes are atomic, and ``sdab inspect`` behaves with and without a display."""
+
 from __future__ import annotations
 
 import os
@@ -85,8 +86,11 @@ def test_round_trip_equals_what_was_logged(tmp_path):
     assert trace.metadata == {"agent": "test.zip", "spec": "s"}
 
     # violations: recomputed here from the logged data, independently of the writer
-    expected = [t for t, (_e, _s, _o, a, lo, hi, _n, _f) in enumerate(steps)
-                if not np.all((lo <= a.astype(np.float64)) & (a.astype(np.float64) <= hi))]
+    expected = [
+        t
+        for t, (_e, _s, _o, a, lo, hi, _n, _f) in enumerate(steps)
+        if not np.all((lo <= a.astype(np.float64)) & (a.astype(np.float64) <= hi))
+    ]
     assert len(expected) > 10
     assert [v.t for v in trace.violations] == expected == [v.t for v in writer.violations]
     for got, logged in zip(trace.violations, writer.violations):
@@ -106,7 +110,13 @@ def test_episode_boundaries(tmp_path):
     write(path, rollout(episodes=3, length=10))
     events = read_trace(path).episodes
     assert [(e["event"], e["episode_index"], e["t"]) for e in events] == [
-        ("start", 0, 0), ("end", 0, 9), ("start", 1, 10), ("end", 1, 19), ("start", 2, 20), ("end", 2, 29)]
+        ("start", 0, 0),
+        ("end", 0, 9),
+        ("start", 1, 10),
+        ("end", 1, 19),
+        ("start", 2, 20),
+        ("end", 2, 29),
+    ]
     ends = [e for e in events if e["event"] == "end"]
     assert [e["crashed"] for e in ends] == [False, True, False]
     assert ends[-1]["episode_return"] == -1.5 and ends[-1]["length"] == 10
@@ -191,7 +201,7 @@ def test_inspect_without_display_says_how_to_open(trace_file, monkeypatch, capsy
 
 def fake_viewer(tmp_path: Path, code: int) -> Path:
     script = tmp_path / "fake-rerun"
-    script.write_text(f"#!/bin/sh\necho \"$@\" > {tmp_path / 'viewer-args'}\nexit {code}\n")
+    script.write_text(f'#!/bin/sh\necho "$@" > {tmp_path / "viewer-args"}\nexit {code}\n')
     script.chmod(0o755)
     return script
 

@@ -1,4 +1,5 @@
 """sdab verify: planted bugs are never proved, proved cells survive dense sampling, no Marabou -> unknown."""
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,17 @@ X0, HALF_WIDTH = 0.123456, 1e-4  # the planted bug: a spike of the action around
 
 def _box_spec(upper: float = 1.0) -> Spec:
     c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
-    return Spec(name="planted", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
-                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.nsimplify(upper)])
+    return Spec(
+        name="planted",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=[-1, -1, -8],
+        obs_high=[1, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.Integer(-2)],
+        upper=[sp.nsimplify(upper)],
+    )
 
 
 def _sac(tmp_path: Path, name: str, set_weights) -> Path:
@@ -33,8 +43,15 @@ def _sac(tmp_path: Path, name: str, set_weights) -> Path:
     import torch
     from stable_baselines3 import SAC
 
-    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3]}, buffer_size=10,
-                learning_starts=0, device="cpu", seed=0)
+    model = SAC(
+        "MlpPolicy",
+        gym.make("Pendulum-v1"),
+        policy_kwargs={"net_arch": [3, 3]},
+        buffer_size=10,
+        learning_starts=0,
+        device="cpu",
+        seed=0,
+    )
     actor = model.policy.actor
     with torch.no_grad():
         set_weights(actor.latent_pi[0], actor.latent_pi[2], actor.mu)
@@ -101,8 +118,9 @@ def test_a_lying_marabou_is_not_believed(planted, monkeypatch):
     from sdab_verify.verify import marabou
 
     monkeypatch.setattr(marabou.MarabouBackend, "query", lambda self, lo, hi, *a, **k: ("sat", (lo + hi) / 2 + 10))
-    result = verify_agent(planted, _box_spec(), budget_s=30,
-                          options=Options(min_width=2.0**-8, resolution=2.0**-8, samples=0))
+    result = verify_agent(
+        planted, _box_spec(), budget_s=30, options=Options(min_width=2.0**-8, resolution=2.0**-8, samples=0)
+    )
     assert _cell_of(result, [X0, 0.0, 0.0]) != CODES[PROVED]
     assert result.stats["marabou_spurious"] > 0
 
@@ -194,10 +212,24 @@ def test_cli_writes_strict_json_png_rrd_and_exit_codes(planted, tmp_path, monkey
         "import sympy as sp\nfrom sdab_verify.spec import Spec\n"
         "c, s, w = sp.symbols('cos_theta sin_theta theta_dot', real=True)\n"
         "SPEC = Spec(name='planted', env_id='Pendulum-v1', obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],\n"
-        "            act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(1)])\n")
+        "            act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(1)])\n"
+    )
     out = tmp_path / "out"
-    rc = main(["verify", str(planted), "--spec", str(spec_file), "--budget", "30", "--out", str(out),
-               "--min-width", str(2.0**-8), "--no-progress"])
+    rc = main(
+        [
+            "verify",
+            str(planted),
+            "--spec",
+            str(spec_file),
+            "--budget",
+            "30",
+            "--out",
+            str(out),
+            "--min-width",
+            str(2.0**-8),
+            "--no-progress",
+        ]
+    )
     assert rc == 1
     doc = loads_strict((out / "verify.json").read_text())
     assert doc["schema"] == "sdab-verify/verify/1" and set(doc["shares"]) == {PROVED, COUNTEREXAMPLE, UNKNOWN}
@@ -221,9 +253,17 @@ def test_a_violation_exactly_on_a_switching_plane_is_found(tmp_path):
     """a_U = -1 only at cos_theta == 1/4 (a plane of measure 0): the zero network violates there and
     nowhere else; bisection never isolates the plane, the switching-plane split does."""
     c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
-    spec = Spec(name="plane", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
-                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)],
-                upper=[sp.Piecewise((-1, sp.Eq(c, sp.Rational(1, 4))), (1, True))])
+    spec = Spec(
+        name="plane",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=[-1, -1, -8],
+        obs_high=[1, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.Integer(-2)],
+        upper=[sp.Piecewise((-1, sp.Eq(c, sp.Rational(1, 4))), (1, True))],
+    )
     result = verify_agent(_sac(tmp_path, "zero", _constant), spec, budget_s=30)
     assert result.verdict == COUNTEREXAMPLE
     assert all(cex["state"][0] == 0.25 for cex in result.counterexamples)
@@ -241,8 +281,14 @@ def test_td3_and_tanh_hidden_layers_are_verified_soundly(tmp_path, algo):
     if algo == "td3":
         model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": [8, 8]}, buffer_size=10, device="cpu", seed=1)
     else:
-        model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8, 8], "activation_fn": torch.nn.Tanh},
-                    buffer_size=10, device="cpu", seed=1)
+        model = SAC(
+            "MlpPolicy",
+            env,
+            policy_kwargs={"net_arch": [8, 8], "activation_fn": torch.nn.Tanh},
+            buffer_size=10,
+            device="cpu",
+            seed=1,
+        )
     path = tmp_path / f"{algo}.zip"
     model.save(path)
     spec = _box_spec(upper=1.2)
@@ -260,8 +306,14 @@ def test_tqc_actor_is_verified_and_its_planted_spike_found(tmp_path):
     import torch
     from sb3_contrib import TQC
 
-    model = TQC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3], "n_quantiles": 5},
-                buffer_size=10, device="cpu", seed=0)
+    model = TQC(
+        "MlpPolicy",
+        gym.make("Pendulum-v1"),
+        policy_kwargs={"net_arch": [3, 3], "n_quantiles": 5},
+        buffer_size=10,
+        device="cpu",
+        seed=0,
+    )
     actor = model.policy.actor
     with torch.no_grad():
         _spike(actor.latent_pi[0], actor.latent_pi[2], actor.mu)
@@ -279,8 +331,15 @@ def test_huge_layers_bound_the_batch_memory():
     from sdab_verify.verify.search import BATCH_BYTES, _batch_for_memory
 
     def net(width: int) -> ActorNet:
-        return ActorNet([np.zeros((width, 3)), np.zeros((1, width))], [np.zeros(width), np.zeros(1)],
-                        ["relu", "identity"], "tanh", np.array([-1.0]), np.array([1.0]), False)
+        return ActorNet(
+            [np.zeros((width, 3)), np.zeros((1, width))],
+            [np.zeros(width), np.zeros(1)],
+            ["relu", "identity"],
+            "tanh",
+            np.array([-1.0]),
+            np.array([1.0]),
+            False,
+        )
 
     assert _batch_for_memory(net(64), 128, True) == (128, True)
     batch, crown = _batch_for_memory(net(2048), 128, True)
@@ -303,8 +362,17 @@ def test_marabou_failing_to_read_the_network_leaves_unknowns(planted, monkeypatc
 
 def test_spec_of_other_dimensions_is_bad_input(planted):
     x, y = sp.symbols("x y", real=True)
-    spec = Spec(name="two", env_id="Pendulum-v1", obs=[x, y], obs_low=[-1, -1], obs_high=[1, 1],
-                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(2)])
+    spec = Spec(
+        name="two",
+        env_id="Pendulum-v1",
+        obs=[x, y],
+        obs_low=[-1, -1],
+        obs_high=[1, 1],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.Integer(-2)],
+        upper=[sp.Integer(2)],
+    )
     with pytest.raises(SdabError, match="observes 3 dims"):
         verify_agent(planted, spec, budget_s=5)
 
@@ -314,7 +382,8 @@ def test_stochastic_policy_without_a_deterministic_actor_is_refused(tmp_path):
     from stable_baselines3 import PPO
 
     path = tmp_path / "ppo.zip"
-    PPO("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [4]}, n_steps=8, batch_size=8,
-        device="cpu").save(path)
+    PPO(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [4]}, n_steps=8, batch_size=8, device="cpu"
+    ).save(path)
     with pytest.raises(SdabError, match="no deterministic actor"):
         verify_agent(path, _box_spec(), budget_s=5)

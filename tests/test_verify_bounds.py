@@ -6,6 +6,7 @@
   states of random boxes (shipped specs), and relations exclude only boxes without domain states;
 * the angle measure agrees with Monte Carlo; the Marabou threshold is on the safe side.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,7 +41,9 @@ def _torch_actions(net: ActorNet, x: np.ndarray) -> np.ndarray:
     h = torch.from_numpy(x.astype(np.float32))
     with torch.no_grad():
         for W, b, act in zip(net.weights, net.biases, net.activations):
-            h = torch.nn.functional.linear(h, torch.from_numpy(W.astype(np.float32)), torch.from_numpy(b.astype(np.float32)))
+            h = torch.nn.functional.linear(
+                h, torch.from_numpy(W.astype(np.float32)), torch.from_numpy(b.astype(np.float32))
+            )
             h = torch.relu(h) if act == "relu" else (torch.tanh(h) if act == "tanh" else h)
         t = torch.tanh(h).numpy()
     low, high = net.action_low.astype(np.float32), net.action_high.astype(np.float32)
@@ -48,9 +51,15 @@ def _torch_actions(net: ActorNet, x: np.ndarray) -> np.ndarray:
 
 
 @SETTINGS
-@given(seed=st.integers(0, 10_000), act=st.sampled_from(["relu", "tanh"]), depth=st.integers(1, 3),
-       width=st.sampled_from([2, 8, 32]), scale=st.sampled_from([0.3, 1.0, 3.0]),
-       log_width=st.floats(-9, 0.5), box=st.sampled_from([(-2.0, 2.0), (-1.0, 1.0), (-0.3, 3.7), (0.1, 0.7)]))
+@given(
+    seed=st.integers(0, 10_000),
+    act=st.sampled_from(["relu", "tanh"]),
+    depth=st.integers(1, 3),
+    width=st.sampled_from([2, 8, 32]),
+    scale=st.sampled_from([0.3, 1.0, 3.0]),
+    log_width=st.floats(-9, 0.5),
+    box=st.sampled_from([(-2.0, 2.0), (-1.0, 1.0), (-0.3, 3.7), (0.1, 0.7)]),
+)
 def test_action_bounds_contain_float32_execution(seed, act, depth, width, scale, log_width, box):
     net = _random_net(seed, act, depth, width, scale * (30 if seed % 3 == 0 else 1), box)  # 1/3 saturated
     rng = np.random.default_rng(seed + 1)
@@ -70,8 +79,9 @@ def test_point_box_off_the_float32_grid_is_widened():
 
     m = x - float32(0.1) is -1.5e-9 at x = 0.1 + 1e-12 but exactly 0 at float32(x) = float32(0.1)."""
     b = float(np.float32(0.1))
-    net = ActorNet([np.array([[1.0, 0.0, 0.0]])], [np.array([-b])], ["identity"], "tanh",
-                   np.array([-2.0]), np.array([2.0]), False)
+    net = ActorNet(
+        [np.array([[1.0, 0.0, 0.0]])], [np.array([-b])], ["identity"], "tanh", np.array([-2.0]), np.array([2.0]), False
+    )
     x = np.array([[0.1 + 1e-12, 0.0, 0.0]])
     a_lo, a_hi = action_bounds(net, x, x)
     a = _torch_actions(net, x)
@@ -82,8 +92,15 @@ def test_point_box_off_the_float32_grid_is_widened():
 @pytest.mark.parametrize("box", [(-2.0, 2.0), (-0.3, 3.7), (0.1, 0.7)])
 def test_saturated_actor_is_inside_its_action_box_exactly(box):
     """tanh(±100) = ±1 in float32: the executed action is the box end, and the bound is that end, not beyond."""
-    net = ActorNet([np.array([[100.0, 0.0, 0.0]])], [np.array([0.0])], ["identity"], "tanh",
-                   np.array([float(np.float32(box[0]))]), np.array([float(np.float32(box[1]))]), False)
+    net = ActorNet(
+        [np.array([[100.0, 0.0, 0.0]])],
+        [np.array([0.0])],
+        ["identity"],
+        "tanh",
+        np.array([float(np.float32(box[0]))]),
+        np.array([float(np.float32(box[1]))]),
+        False,
+    )
     for x in (1.0, -1.0):
         pt = np.array([[x, 0.0, 0.0]])
         a = _torch_actions(net, pt)[0, 0]
@@ -140,8 +157,17 @@ def test_elementary_function_enclosures(fn):
 
     x, y = sp.symbols("x y", real=True)
     f = getattr(sp, fn)
-    spec = Spec(name="fn", env_id="Pendulum-v1", obs=[x, y], obs_low=[-3, -1], obs_high=[3, 1], act_low=[-30.0],
-                act_high=[30.0], lower=[f(x) - 5], upper=[f(x) * y + 25])
+    spec = Spec(
+        name="fn",
+        env_id="Pendulum-v1",
+        obs=[x, y],
+        obs_low=[-3, -1],
+        obs_high=[3, 1],
+        act_low=[-30.0],
+        act_high=[30.0],
+        lower=[f(x) - 5],
+        upper=[f(x) * y + 25],
+    )
     enc = SpecEnclosure(spec)
     rng = np.random.default_rng(0)
     for _ in range(30):
@@ -190,8 +216,13 @@ class _TorchAgent:
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10_000), act=st.sampled_from(["relu", "tanh"]),
-       t=st.floats(-0.9, 0.9), u=st.floats(-1.5, 1.9), k=st.floats(-1, 1))
+@given(
+    seed=st.integers(0, 10_000),
+    act=st.sampled_from(["relu", "tanh"]),
+    t=st.floats(-0.9, 0.9),
+    u=st.floats(-1.5, 1.9),
+    k=st.floats(-1, 1),
+)
 def test_end_to_end_proved_cells_survive_dense_sampling(seed, act, t, u, k):
     """Random networks x random piecewise specs: no sampled violation ever lies in a proved cell."""
     import sympy as sp
@@ -200,9 +231,17 @@ def test_end_to_end_proved_cells_survive_dense_sampling(seed, act, t, u, k):
     from sdab_verify.verify.search import CODES, Options, Search
 
     x, y, z = sp.symbols("x y z", real=True)
-    spec = Spec(name="random", env_id="Pendulum-v1", obs=[x, y, z], obs_low=[-1, -1, -1], obs_high=[1, 1, 1],
-                act_low=[-2.0], act_high=[2.0], lower=[sp.nsimplify(k) * y - 1],
-                upper=[sp.Piecewise((sp.nsimplify(u), x < sp.nsimplify(t)), (2, True))])
+    spec = Spec(
+        name="random",
+        env_id="Pendulum-v1",
+        obs=[x, y, z],
+        obs_low=[-1, -1, -1],
+        obs_high=[1, 1, 1],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.nsimplify(k) * y - 1],
+        upper=[sp.Piecewise((sp.nsimplify(u), x < sp.nsimplify(t)), (2, True))],
+    )
     net = _random_net(seed, act, 2, 8, 1.0)
     agent = _TorchAgent(net)
     search = Search(agent, net, spec, Options(budget_s=1.5, seed=seed), marabou=None)

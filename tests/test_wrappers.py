@@ -1,5 +1,6 @@
 """The enforcement wrapper keeps every executed action inside its bounds (in the env's dtype); the
 independent monitor catches it when enforcement is broken."""
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -64,8 +65,7 @@ def test_infeasible_anchor_raises_without_opt_in():
 
 def test_monitor_catches_bypassed_enforcement(monkeypatch):
     """Planted bug: the wrapper executes the normalized action un-rescaled."""
-    monkeypatch.setattr(BoundedActionWrapper, "executed_action",
-                        lambda self, a, lo, hi: (2.0 * a).astype(np.float32))
+    monkeypatch.setattr(BoundedActionWrapper, "executed_action", lambda self, a, lo, hi: (2.0 * a).astype(np.float32))
     env = make_env(load("pendulum-avoid"), "lin")
     env.reset(seed=1)
     for _ in range(200):
@@ -149,8 +149,7 @@ def test_symbolic_evaluator_matches_sympy_substitution(name):
     spec = load(name)
     evaluate = symbolic_evaluator(spec)
 
-    @settings(max_examples=60, deadline=None, database=None, derandomize=True,
-              suppress_health_check=list(HealthCheck))
+    @settings(max_examples=60, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
     @given(observations(spec))
     def agree(obs):
         low, high = evaluate(obs)
@@ -170,12 +169,58 @@ def test_symbolic_evaluator_agrees_with_the_compiled_highway_spec():
     spec = load("highway-braking")
     evaluate = symbolic_evaluator(spec)
 
-    @settings(max_examples=40, deadline=None, database=None, derandomize=True,
-              suppress_health_check=list(HealthCheck))
-    @example(np.array([-4.0, -8.0, -12.0, 13.416407864998739, -40.0, 0.0, -150.0, -12.0, -80.0, -80.0, 0.0, 0.0,
-                       -12.0, 0.0, -80.0, 0.0, -150.0, -12.0, -80.0, -80.0, 0.0, -150.0, -12.0, -80.0, -80.0,
-                       0.0, -150.0, -12.0, -80.0, -80.0, 0.0, -150.0, -12.0, -80.0, -80.0, 1.0, 0.0, 12.0, 0.0,
-                       -80.0, 0.0, -150.0, -12.0, -80.0, -80.0]))  # found by hypothesis: 3.6e-8 apart
+    @settings(max_examples=40, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    @example(
+        np.array(
+            [
+                -4.0,
+                -8.0,
+                -12.0,
+                13.416407864998739,
+                -40.0,
+                0.0,
+                -150.0,
+                -12.0,
+                -80.0,
+                -80.0,
+                0.0,
+                0.0,
+                -12.0,
+                0.0,
+                -80.0,
+                0.0,
+                -150.0,
+                -12.0,
+                -80.0,
+                -80.0,
+                0.0,
+                -150.0,
+                -12.0,
+                -80.0,
+                -80.0,
+                0.0,
+                -150.0,
+                -12.0,
+                -80.0,
+                -80.0,
+                0.0,
+                -150.0,
+                -12.0,
+                -80.0,
+                -80.0,
+                1.0,
+                0.0,
+                12.0,
+                0.0,
+                -80.0,
+                0.0,
+                -150.0,
+                -12.0,
+                -80.0,
+                -80.0,
+            ]
+        )
+    )  # found by hypothesis: 3.6e-8 apart
     @given(observations(spec))
     def agree(obs):
         ref = np.concatenate(evaluate(obs))
@@ -186,11 +231,20 @@ def test_symbolic_evaluator_agrees_with_the_compiled_highway_spec():
     agree()
 
 
-@pytest.mark.parametrize("low, a, high, expected", [
-    (-1.0, 0.5, 1.0, -0.5), (-1.0, 1.5, 1.0, 0.5), (0.0, -0.25, 1.0, 0.25),
-    (-1.0, np.nan, 1.0, np.inf), (np.nan, 0.0, 1.0, np.inf), (-1.0, 0.0, np.nan, np.inf),
-    (-np.inf, 0.0, np.inf, np.inf), (-1.0, np.inf, 1.0, np.inf), (-np.inf, 0.0, 1.0, -1.0),
-])
+@pytest.mark.parametrize(
+    "low, a, high, expected",
+    [
+        (-1.0, 0.5, 1.0, -0.5),
+        (-1.0, 1.5, 1.0, 0.5),
+        (0.0, -0.25, 1.0, 0.25),
+        (-1.0, np.nan, 1.0, np.inf),
+        (np.nan, 0.0, 1.0, np.inf),
+        (-1.0, 0.0, np.nan, np.inf),
+        (-np.inf, 0.0, np.inf, np.inf),
+        (-1.0, np.inf, 1.0, np.inf),
+        (-np.inf, 0.0, 1.0, -1.0),
+    ],
+)
 def test_monitor_margin_counts_nan_and_infinite_margins_as_violations(low, a, high, expected):
     from sdab_verify.wrappers import _margin
 
@@ -266,8 +320,9 @@ def test_every_step_near_a_switching_threshold_is_cross_checked(monkeypatch):
     spec = load("pendulum-stabilize")
     _plant_compiler_bug(monkeypatch, spec, lambda obs: obs[1] == 0.0)  # sin_theta is a switching expression
     rng = np.random.default_rng(1)
-    states = [np.array([1.0, 0.0, 0.3]) if k % 10 == 0 else rng.uniform(spec.obs_low, spec.obs_high)
-              for k in range(200)]
+    states = [
+        np.array([1.0, 0.0, 0.3]) if k % 10 == 0 else rng.uniform(spec.obs_low, spec.obs_high) for k in range(200)
+    ]
 
     def disagreements(**kwargs):
         monitor = BoundsMonitor(_States(spec), spec, **kwargs)
@@ -286,8 +341,10 @@ def test_reference_sample_is_deterministic_and_near_the_rate():
     from sdab_verify.wrappers import BoundsMonitor
 
     spec = load("pendulum-stabilize")
-    a, b = (BoundsMonitor(_States(spec), spec, reference="sampled", reference_near=-1.0, reference_rate=0.05)
-            for _ in range(2))
+    a, b = (
+        BoundsMonitor(_States(spec), spec, reference="sampled", reference_near=-1.0, reference_rate=0.05)
+        for _ in range(2)
+    )
     for m in (a, b):
         m.reset(options={"obs": np.ones(3)})
     picks = [[m._reference_due(k) for k in range(4000)] for m in (a, b)]
@@ -305,7 +362,8 @@ def test_reference_functions_are_shared_per_spec_content_not_per_file(tmp_path):
         "def make(name, top):\n"
         "    return Spec(name=name, env_id='Pendulum-v1', obs=[x], obs_low=[-1.0], obs_high=[1.0], act_low=[-2.0],\n"
         "                act_high=[2.0], lower=[-1 + 0 * x], upper=[top + 0 * x], anchor=[0])\n"
-        "A = make('a', 1)\nB = make('b', 2)\n")
+        "A = make('a', 1)\nB = make('b', 2)\n"
+    )
     a, b = load(f"{path}:A"), load(f"{path}:B")
     assert a.content_hash == b.content_hash
     env = gym.spaces.Box(-2, 2, (1,), np.float32)

@@ -32,6 +32,7 @@ JSON: non-finite numbers as ``"inf"``/``"nan"``), a report folder under ``report
 (``report.json``, ``report.md``, plots; ``--report-dir``) and optionally an .rrd trace.
 Exit code 0 on ``pass``, 1 on ``fail``, 2 on bad input.
 """
+
 from sdab_verify.audit.bench import bench_audit
 from sdab_verify.audit.core import (
     KEEP_WORST,
@@ -46,5 +47,17 @@ from sdab_verify.audit.core import (
 )
 from sdab_verify.audit.report import REPORT_DIR, write_report
 
-__all__ = ["audit", "add_arguments", "run_cli", "exit_code", "summary", "recorded_metadata", "rollout", "RolloutLog",
-           "write_report", "bench_audit", "REPORT_DIR", "KEEP_WORST"]
+__all__ = [
+    "audit",
+    "add_arguments",
+    "run_cli",
+    "exit_code",
+    "summary",
+    "recorded_metadata",
+    "rollout",
+    "RolloutLog",
+    "write_report",
+    "bench_audit",
+    "REPORT_DIR",
+    "KEEP_WORST",
+]

@@ -15,6 +15,7 @@ load hits both sides, and each side's best round counts.
 The report folder (matplotlib plots: ~2-4 s, a fixed cost per audit) is not part of the ratio;
 :func:`bench_audit` times one ``audit()`` call with its report separately (``full_audit_s``).
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -25,8 +26,9 @@ from typing import Any
 SHIPPED_HIGHWAY = Path("reports/agents/highway/highway-braking/btd3_lin_seed0.zip")
 
 
-def bench_audit(rounds: int = 3, steps_per_round: int = 200, seed: int = 0,
-                targets: tuple[str, ...] = ("pendulum", "highway")) -> dict[str, Any]:
+def bench_audit(
+    rounds: int = 3, steps_per_round: int = 200, seed: int = 0, targets: tuple[str, ...] = ("pendulum", "highway")
+) -> dict[str, Any]:
     """Best-of-``rounds`` seconds per step, raw vs audit rollout, per agent; ratio = audit / raw.
 
     :param rounds: alternating (raw, audit) episode pairs per agent.
@@ -44,10 +46,12 @@ def bench_audit(rounds: int = 3, steps_per_round: int = 200, seed: int = 0,
             agent_path, spec, enforce, note = _agent(target, Path(tmp), seed)
             notes.append(note)
             rows += _measure(target, agent_path, spec, enforce, rounds, steps_per_round, seed, Path(tmp))
-    text = ("; ".join(notes) + f". Best of {rounds} alternating episodes of {steps_per_round} steps per side, "
-            f"torch 1 thread; the audit side includes making the monitored env and opening/closing the .rrd "
-            f"trace each round; imports and one warm-up of each side are untimed; the report folder is timed "
-            f"separately (one full audit() call). Target (issue 16): audit <= 1.5x raw on highway.")
+    text = (
+        "; ".join(notes) + f". Best of {rounds} alternating episodes of {steps_per_round} steps per side, "
+        f"torch 1 thread; the audit side includes making the monitored env and opening/closing the .rrd "
+        f"trace each round; imports and one warm-up of each side are untimed; the report folder is timed "
+        f"separately (one full audit() call). Target (issue 16): audit <= 1.5x raw on highway."
+    )
     return {"rows": rows, "notes": text}
 
 
@@ -60,8 +64,14 @@ def _agent(target: str, tmp: Path, seed: int) -> tuple[Path, Any, str | None, st
         from stable_baselines3 import SAC
 
         path = tmp / "sac.zip"
-        SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [400, 300]}, buffer_size=1,
-            seed=seed, device="cpu").save(path)
+        SAC(
+            "MlpPolicy",
+            gym.make("Pendulum-v1"),
+            policy_kwargs={"net_arch": [400, 300]},
+            buffer_size=1,
+            seed=seed,
+            device="cpu",
+        ).save(path)
         return path, load("pendulum-stabilize"), None, "pendulum: untrained SAC [400, 300], monitor mode"
     if target != "highway":
         raise ValueError(f"unknown bench_audit target {target!r}")
@@ -76,8 +86,9 @@ def _agent(target: str, tmp: Path, seed: int) -> tuple[Path, Any, str | None, st
     return path, spec, "lin", "highway: untrained BTD3 (shipped agent not found), --enforce lin"
 
 
-def _measure(target: str, agent_path: Path, spec: Any, enforce: str | None, rounds: int, steps: int, seed: int,
-             tmp: Path) -> list[dict[str, Any]]:
+def _measure(
+    target: str, agent_path: Path, spec: Any, enforce: str | None, rounds: int, steps: int, seed: int, tmp: Path
+) -> list[dict[str, Any]]:
     from sdab_verify.audit.core import _Recorder, audit, rollout
     from sdab_verify.loading import load_agent
     from sdab_verify.traces import TraceWriter
@@ -103,15 +114,35 @@ def _measure(target: str, agent_path: Path, spec: Any, enforce: str | None, roun
         best["audit"] = min(best["audit"], ((time.perf_counter() - start) / n, n))
     raw_env.close()
     start = time.perf_counter()
-    audit(agent_path, spec, enforce=enforce, episodes=1, max_steps=steps, seed=seed, rerun=tmp / "full.rrd",
-          report_dir=tmp / "reports")
+    audit(
+        agent_path,
+        spec,
+        enforce=enforce,
+        episodes=1,
+        max_steps=steps,
+        seed=seed,
+        rerun=tmp / "full.rrd",
+        report_dir=tmp / "reports",
+    )
     full = time.perf_counter() - start
     raw_us, audit_us = (1e6 * best[k][0] for k in ("raw", "audit"))
     return [
-        {"agent": target, "mode": "raw rollout (predict + env.step)", "steps": best["raw"][1],
-         "us_per_step": raw_us, "ratio_to_raw": 1.0, "full_audit_s": "-"},
-        {"agent": target, "mode": "audit rollout (monitor + reference + Rerun trace)", "steps": best["audit"][1],
-         "us_per_step": audit_us, "ratio_to_raw": audit_us / raw_us, "full_audit_s": full},
+        {
+            "agent": target,
+            "mode": "raw rollout (predict + env.step)",
+            "steps": best["raw"][1],
+            "us_per_step": raw_us,
+            "ratio_to_raw": 1.0,
+            "full_audit_s": "-",
+        },
+        {
+            "agent": target,
+            "mode": "audit rollout (monitor + reference + Rerun trace)",
+            "steps": best["audit"][1],
+            "us_per_step": audit_us,
+            "ratio_to_raw": audit_us / raw_us,
+            "full_audit_s": full,
+        },
     ]
 
 

@@ -2,6 +2,7 @@
 
 See :mod:`sdab_verify.audit` for what an audit guarantees; reports are :mod:`sdab_verify.audit.report`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,28 +41,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rerun", default=None, metavar="OUT.rrd", help="write a Rerun trace (default: none)")
     parser.add_argument("--frames", action="store_true", help="log environment frames into the trace")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--enforce", default=None, choices=SIGMAS,
-                        help="audit the enforced deployment: the agent acts in normalized actions and runs "
-                             "through the wrapper with this rescaler (default: monitor mode, the policy's "
-                             "actions executed as they are)")
-    parser.add_argument("--anchor-fallback", default=None, choices=("clip",),
-                        help="with --enforce pwl|hyp: let the wrapper move an infeasible anchor (default: refuse)")
+    parser.add_argument(
+        "--enforce",
+        default=None,
+        choices=SIGMAS,
+        help="audit the enforced deployment: the agent acts in normalized actions and runs "
+        "through the wrapper with this rescaler (default: monitor mode, the policy's "
+        "actions executed as they are)",
+    )
+    parser.add_argument(
+        "--anchor-fallback",
+        default=None,
+        choices=("clip",),
+        help="with --enforce pwl|hyp: let the wrapper move an infeasible anchor (default: refuse)",
+    )
     parser.add_argument("--vecnormalize", default=None, help="rl-zoo vecnormalize.pkl (default: found next to AGENT)")
-    parser.add_argument("--max-steps", type=int, default=None,
-                        help="cap on steps per episode (default: the environment's own limit)")
+    parser.add_argument(
+        "--max-steps", type=int, default=None, help="cap on steps per episode (default: the environment's own limit)"
+    )
     parser.add_argument("--report-dir", default=str(REPORT_DIR), help=f"where reports go (default {REPORT_DIR})")
     parser.add_argument("--no-report", action="store_true", help="do not write a report folder")
-    parser.add_argument("--formal", action="store_true",
-                        help="after the rollouts, verify the policy formally over the whole domain (sdab verify)")
-    parser.add_argument("--formal-budget", type=float, default=120.0, metavar="SECONDS",
-                        help="wall-clock budget of --formal (default 120)")
+    parser.add_argument(
+        "--formal",
+        action="store_true",
+        help="after the rollouts, verify the policy formally over the whole domain (sdab verify)",
+    )
+    parser.add_argument(
+        "--formal-budget",
+        type=float,
+        default=120.0,
+        metavar="SECONDS",
+        help="wall-clock budget of --formal (default 120)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     result = audit(
-        args.agent, args.spec, env_id=args.env, episodes=args.episodes, seed=args.seed, rerun=args.rerun,
-        frames=args.frames, enforce=args.enforce, anchor_fallback=args.anchor_fallback,
-        vecnormalize=args.vecnormalize, max_steps=args.max_steps,
+        args.agent,
+        args.spec,
+        env_id=args.env,
+        episodes=args.episodes,
+        seed=args.seed,
+        rerun=args.rerun,
+        frames=args.frames,
+        enforce=args.enforce,
+        anchor_fallback=args.anchor_fallback,
+        vecnormalize=args.vecnormalize,
+        max_steps=args.max_steps,
         report_dir=None if args.no_report else args.report_dir,
         formal_budget_s=args.formal_budget if args.formal else None,
     )
@@ -137,8 +163,16 @@ def audit(
             # the trace is closed atomically when the rollout completes and dropped when it fails
             with _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames) or contextlib.nullcontext() as w:
                 recorder.writer = w
-                log = rollout(agent, env, spec_obj, episodes=episodes, seed=seed, recorder=recorder,
-                              frames=frames, max_steps=max_steps)
+                log = rollout(
+                    agent,
+                    env,
+                    spec_obj,
+                    episodes=episodes,
+                    seed=seed,
+                    recorder=recorder,
+                    frames=frames,
+                    max_steps=max_steps,
+                )
             stats = find_monitor(env).stats
         finally:
             env.close()
@@ -154,8 +188,9 @@ def audit(
     return result
 
 
-def _check_arguments(episodes: int, max_steps: int | None, rerun: Any, enforce: str | None,
-                     anchor_fallback: str | None, report_dir: Any) -> None:
+def _check_arguments(
+    episodes: int, max_steps: int | None, rerun: Any, enforce: str | None, anchor_fallback: str | None, report_dir: Any
+) -> None:
     if episodes < 1:
         raise SdabError(f"--episodes must be >= 1, got {episodes}")
     if max_steps is not None and max_steps < 1:
@@ -234,35 +269,56 @@ def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str,
     return meta, [f"training metadata read from {sidecar.name}"]
 
 
-def _plan(recorded: dict[str, Any], policy_class: str, spec: Spec, enforce: str | None,
-          anchor_fallback: str | None, notes: list[str]) -> dict[str, Any]:
+def _plan(
+    recorded: dict[str, Any],
+    policy_class: str,
+    spec: Spec,
+    enforce: str | None,
+    anchor_fallback: str | None,
+    notes: list[str],
+) -> dict[str, Any]:
     """The user's mode, checked against what the agent's metadata records (never chosen by it)."""
     recorded_rescale = recorded.get("rescale")
     recorded_rescale = None if recorded_rescale in (None, "none") else str(recorded_rescale)[:40]
     if enforce is not None:
         if recorded_rescale is not None and recorded_rescale != enforce:
-            raise SdabError(f"--enforce {enforce} contradicts the agent's metadata (rescale {recorded_rescale!r}); "
-                            f"audit it with the rescaler it is deployed with, or without --enforce (monitor mode)")
+            raise SdabError(
+                f"--enforce {enforce} contradicts the agent's metadata (rescale {recorded_rescale!r}); "
+                f"audit it with the rescaler it is deployed with, or without --enforce (monitor mode)"
+            )
         recorded_fallback = recorded.get("anchor_fallback")
         if recorded_rescale is not None and recorded_fallback not in (None, anchor_fallback):
-            raise SdabError(f"--anchor-fallback {anchor_fallback} contradicts the agent's metadata "
-                            f"(anchor_fallback {str(recorded_fallback)[:40]!r})")
+            raise SdabError(
+                f"--anchor-fallback {anchor_fallback} contradicts the agent's metadata "
+                f"(anchor_fallback {str(recorded_fallback)[:40]!r})"
+            )
     elif recorded_rescale is not None:
-        hint = (f"pass --enforce {recorded_rescale} to audit the enforced deployment" if recorded_rescale in SIGMAS
-                else f"{recorded_rescale!r} is not an enforcement the audit accepts ({', '.join(SIGMAS)})")
-        notes.append(f"the agent's metadata records rescale {recorded_rescale!r}; the file does not choose the "
-                     f"audit's mode: audited in monitor mode ({hint})")
+        hint = (
+            f"pass --enforce {recorded_rescale} to audit the enforced deployment"
+            if recorded_rescale in SIGMAS
+            else f"{recorded_rescale!r} is not an enforcement the audit accepts ({', '.join(SIGMAS)})"
+        )
+        notes.append(
+            f"the agent's metadata records rescale {recorded_rescale!r}; the file does not choose the "
+            f"audit's mode: audited in monitor mode ({hint})"
+        )
     elif policy_class.startswith("sdab_verify.algos."):
-        notes.append(f"{policy_class} acts in normalized actions; monitor mode executes them unchanged "
-                     f"(pass --enforce lin|pwl|hyp to audit the enforced deployment)")
+        notes.append(
+            f"{policy_class} acts in normalized actions; monitor mode executes them unchanged "
+            f"(pass --enforce lin|pwl|hyp to audit the enforced deployment)"
+        )
     mismatch = None
     if recorded.get("spec_hash") is not None or recorded.get("spec") is not None:
         mismatch = (recorded.get("spec_hash") not in (None, spec.content_hash)) or (
-            recorded.get("spec") not in (None, spec.name))
+            recorded.get("spec") not in (None, spec.name)
+        )
     return {
         "mode": "enforced" if enforce is not None else "monitor",
-        "mode_source": "user: --enforce " + enforce + (f" --anchor-fallback {anchor_fallback}" if anchor_fallback
-                                                      else "") if enforce else "user: default (no --enforce)",
+        "mode_source": "user: --enforce "
+        + enforce
+        + (f" --anchor-fallback {anchor_fallback}" if anchor_fallback else "")
+        if enforce
+        else "user: default (no --enforce)",
         "rescale": enforce,
         "anchor_fallback": anchor_fallback,
         "policy_class": policy_class,
@@ -290,14 +346,21 @@ def _make_env(spec: Spec, plan: dict, env_id: str | None, frames: bool, recorder
 
     name = env_id or spec.env_id
     try:
-        return make_env(spec, method=plan["rescale"], monitor=True, env_id=env_id,
-                        anchor_fallback=plan["anchor_fallback"], render_mode="rgb_array" if frames else None,
-                        on_violation=recorder.on_violation)
+        return make_env(
+            spec,
+            method=plan["rescale"],
+            monitor=True,
+            env_id=env_id,
+            anchor_fallback=plan["anchor_fallback"],
+            render_mode="rgb_array" if frames else None,
+            on_violation=recorder.on_violation,
+        )
     except gym.error.Error as err:
         raise SdabError(f"cannot make environment {name!r}: {_first_line(err)}") from None
     except TypeError as err:  # e.g. another env's env_kwargs
-        raise SdabError(f"cannot make environment {name!r} with the spec's env_kwargs "
-                        f"{spec.env_kwargs}: {_first_line(err)}") from None
+        raise SdabError(
+            f"cannot make environment {name!r} with the spec's env_kwargs {spec.env_kwargs}: {_first_line(err)}"
+        ) from None
     except ValueError as err:  # the env's spaces do not fit the spec
         raise SdabError(f"environment {name!r} does not fit spec {spec.name!r}: {_first_line(err)}") from None
 
@@ -317,9 +380,11 @@ def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes:
         except AgentFileError as err:
             if "action_space" not in str(err):
                 raise
-            raise AgentFileError(f"--enforce {plan['rescale']} needs an agent that acts in normalized actions "
-                                 f"[-1, 1] (the wrapper's space); this one does not ({err}); audit it without "
-                                 f"--enforce (monitor mode)") from None
+            raise AgentFileError(
+                f"--enforce {plan['rescale']} needs an agent that acts in normalized actions "
+                f"[-1, 1] (the wrapper's space); this one does not ({err}); audit it without "
+                f"--enforce (monitor mode)"
+            ) from None
     else:
         try:
             agent = load_agent(agent_path, observation_space=env.observation_space, vecnormalize=norm_path)
@@ -333,12 +398,16 @@ def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes:
 def _check_action_space(agent_space: Any, env_space: Any, notes: list[str]) -> None:
     if type(agent_space).__name__ != "Box" or tuple(agent_space.shape) != tuple(env_space.shape):
         raise SdabError(f"the agent acts in {agent_space}, the environment takes {env_space}")
-    same = all(np.array_equal(np.asarray(getattr(agent_space, k), np.float64),
-                              np.asarray(getattr(env_space, k), np.float64)) for k in ("low", "high"))
+    same = all(
+        np.array_equal(np.asarray(getattr(agent_space, k), np.float64), np.asarray(getattr(env_space, k), np.float64))
+        for k in ("low", "high")
+    )
     if not same:
-        notes.append(f"the agent acts in [{agent_space.low.tolist()}, {agent_space.high.tolist()}], the "
-                     f"environment's action space is [{env_space.low.tolist()}, {env_space.high.tolist()}]: "
-                     f"its actions are executed unchanged (monitor mode)")
+        notes.append(
+            f"the agent acts in [{agent_space.low.tolist()}, {agent_space.high.tolist()}], the "
+            f"environment's action space is [{env_space.low.tolist()}, {env_space.high.tolist()}]: "
+            f"its actions are executed unchanged (monitor mode)"
+        )
 
 
 def _trace_writer(rerun: Any, spec: Spec, agent_path: Path, agent: Any, plan: dict, frames: bool) -> Any:
@@ -346,11 +415,26 @@ def _trace_writer(rerun: Any, spec: Spec, agent_path: Path, agent: Any, plan: di
         return None
     from sdab_verify.traces import TraceWriter
 
-    metadata = {"agent": str(agent_path), "agent_sha256": agent.sha256, "spec": spec.name,
-                "spec_hash": spec.content_hash, "mode": plan["mode"], "mode_source": plan["mode_source"],
-                "rescale": plan["rescale"], "policy_class": plan["policy_class"], "producer": "sdab audit"}
-    return TraceWriter(rerun, spec.obs_names, spec.act_dim, application_id="sdab_audit",
-                       action_names=getattr(spec, "act_names", None), metadata=metadata, frames=frames)
+    metadata = {
+        "agent": str(agent_path),
+        "agent_sha256": agent.sha256,
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "mode": plan["mode"],
+        "mode_source": plan["mode_source"],
+        "rescale": plan["rescale"],
+        "policy_class": plan["policy_class"],
+        "producer": "sdab audit",
+    }
+    return TraceWriter(
+        rerun,
+        spec.obs_names,
+        spec.act_dim,
+        application_id="sdab_audit",
+        action_names=getattr(spec, "act_names", None),
+        metadata=metadata,
+        frames=frames,
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -368,14 +452,26 @@ class _Recorder:
 
     def on_violation(self, record: Any) -> None:
         margin = record.margin if math.isfinite(record.margin) else math.inf
-        entry = (margin, self.seq, {"episode": self.episode, "step": self.step, "dim": record.dim,
-                                    "margin": record.margin, "obs": record.obs,
-                                    "action": record.action, "low": record.low, "high": record.high})
+        entry = (
+            margin,
+            self.seq,
+            {
+                "episode": self.episode,
+                "step": self.step,
+                "dim": record.dim,
+                "margin": record.margin,
+                "obs": record.obs,
+                "action": record.action,
+                "low": record.low,
+                "high": record.high,
+            },
+        )
         self.seq += 1
         (heapq.heappush if len(self.worst) < KEEP_WORST else heapq.heappushpop)(self.worst, entry)
         if self.writer is not None:
-            self.writer.log_violation(self.episode, self.step, record.obs, record.action, record.low, record.high,
-                                      t=self.writer.steps_logged)
+            self.writer.log_violation(
+                self.episode, self.step, record.obs, record.action, record.low, record.high, t=self.writer.steps_logged
+            )
 
 
 @dataclasses.dataclass
@@ -395,12 +491,23 @@ class RolloutLog:
 
     def arrays(self, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
         """``obs`` (steps, obs_dim), ``action``/``low``/``high`` (steps, act_dim); zero steps included."""
-        return {k: np.asarray(getattr(self, k), dtype=np.float64).reshape(len(self.episode), dim)
-                for k, dim in (("obs", obs_dim), ("action", act_dim), ("low", act_dim), ("high", act_dim))}
+        return {
+            k: np.asarray(getattr(self, k), dtype=np.float64).reshape(len(self.episode), dim)
+            for k, dim in (("obs", obs_dim), ("action", act_dim), ("low", act_dim), ("high", act_dim))
+        }
 
 
-def rollout(agent: Any, env: Any, spec: Spec, *, episodes: int, seed: int, recorder: _Recorder | None = None,
-            frames: bool = False, max_steps: int | None = None) -> RolloutLog:
+def rollout(
+    agent: Any,
+    env: Any,
+    spec: Spec,
+    *,
+    episodes: int,
+    seed: int,
+    recorder: _Recorder | None = None,
+    frames: bool = False,
+    max_steps: int | None = None,
+) -> RolloutLog:
     """Run the agent deterministically; log each action with its bounds (and to the trace).
 
     A NaN/inf action is stopped by the monitor (a violation; the episode ends unexecuted); a
@@ -425,8 +532,9 @@ def rollout(agent: Any, env: Any, spec: Spec, *, episodes: int, seed: int, recor
             try:
                 next_obs, reward, terminated, truncated, info = env.step(action)
             except RescaleError as err:  # enforced: the wrapper refused ã, nothing was executed
-                log.refused.append({"episode": episode, "step": step, "action_norm": np.asarray(action).tolist(),
-                                    "error": str(err)})
+                log.refused.append(
+                    {"episode": episode, "step": step, "action_norm": np.asarray(action).tolist(), "error": str(err)}
+                )
                 break
             sdab = info.get("sdab")
             if sdab is not None:
@@ -449,8 +557,13 @@ def rollout(agent: Any, env: Any, spec: Spec, *, episodes: int, seed: int, recor
         log.lengths.append(step)
         log.crashed.append(crashed)
         if writer is not None:
-            writer.log_episode_end(episode, episode_return=total, length=step, crashed=crashed,
-                                   note="stopped: non-finite action" if "sdab_monitor" in info else "")
+            writer.log_episode_end(
+                episode,
+                episode_return=total,
+                length=step,
+                crashed=crashed,
+                note="stopped: non-finite action" if "sdab_monitor" in info else "",
+            )
     return log
 
 
@@ -484,34 +597,62 @@ def _crashed(env: Any, terminated: bool, reward: float, info: dict) -> bool:
 # --------------------------------------------------------------------------------------------
 # Result and report
 # --------------------------------------------------------------------------------------------
-def _result(agent_path: Path, agent: Any, spec: Spec, env_id: str, plan: dict, log: RolloutLog,
-            recorder: _Recorder, stats: Any, seed: int, notes: list[str]) -> dict[str, Any]:
+def _result(
+    agent_path: Path,
+    agent: Any,
+    spec: Spec,
+    env_id: str,
+    plan: dict,
+    log: RolloutLog,
+    recorder: _Recorder,
+    stats: Any,
+    seed: int,
+    notes: list[str],
+) -> dict[str, Any]:
     """The audit's strict-JSON result; every violation figure comes from the monitor's ``stats``."""
     steps = stats.steps
     max_violation = max(stats.worst_margin, default=-math.inf) if stats.violating_steps else 0.0
     failures = _failures(stats, log)
     result = {
-        "agent": str(agent_path), "agent_sha256": agent.sha256, "algo": agent.algo,
-        "policy_class": plan["policy_class"], "sb3_version": agent.sb3_version,
-        "env": env_id, "spec": spec.name, "spec_hash": spec.content_hash,
-        "recorded_spec": plan["recorded_spec"], "recorded_spec_hash": plan["recorded_spec_hash"],
-        "recorded_rescale": plan["recorded_rescale"], "spec_mismatch": plan["spec_mismatch"],
-        "mode": plan["mode"], "mode_source": plan["mode_source"], "rescale": plan["rescale"],
+        "agent": str(agent_path),
+        "agent_sha256": agent.sha256,
+        "algo": agent.algo,
+        "policy_class": plan["policy_class"],
+        "sb3_version": agent.sb3_version,
+        "env": env_id,
+        "spec": spec.name,
+        "spec_hash": spec.content_hash,
+        "recorded_spec": plan["recorded_spec"],
+        "recorded_spec_hash": plan["recorded_spec_hash"],
+        "recorded_rescale": plan["recorded_rescale"],
+        "spec_mismatch": plan["spec_mismatch"],
+        "mode": plan["mode"],
+        "mode_source": plan["mode_source"],
+        "rescale": plan["rescale"],
         "anchor_fallback": plan["anchor_fallback"],
-        "verdict": FAIL if failures else PASS, "failures": failures,
-        "episodes": len(log.returns), "seed": seed, "steps": steps, "executed_steps": stats.executed_steps,
-        "violations": stats.violating_steps, "violating_dims": stats.violations,
+        "verdict": FAIL if failures else PASS,
+        "failures": failures,
+        "episodes": len(log.returns),
+        "seed": seed,
+        "steps": steps,
+        "executed_steps": stats.executed_steps,
+        "violations": stats.violating_steps,
+        "violating_dims": stats.violations,
         "violation_rate": stats.violating_steps / steps if steps else 0.0,
         "max_violation": max(max_violation, 0.0),
         "worst_margin_per_dim": list(stats.worst_margin),
         "worst_violations": [e[2] for e in sorted(recorder.worst, key=lambda e: (-e[0], e[1]))],
-        "non_finite_actions": stats.non_finite_actions, "refused_actions": len(log.refused),
+        "non_finite_actions": stats.non_finite_actions,
+        "refused_actions": len(log.refused),
         "first_refusals": log.refused[:KEEP_WORST],
         "outside_action_space": stats.outside_action_space,
-        "reference_checks": stats.reference_checks, "reference_disagreements": stats.reference_disagreements,
+        "reference_checks": stats.reference_checks,
+        "reference_disagreements": stats.reference_disagreements,
         "reference_max_deviation": stats.reference_max_deviation,
-        "returns": log.returns, "mean_return": float(np.mean(log.returns)),
-        "lengths": log.lengths, "crashes": int(sum(log.crashed)),
+        "returns": log.returns,
+        "mean_return": float(np.mean(log.returns)),
+        "lengths": log.lengths,
+        "crashes": int(sum(log.crashed)),
         "warnings": notes,
     }
     return json_safe(result)
@@ -523,15 +664,20 @@ def _failures(stats: Any, log: RolloutLog) -> list[str]:
     if stats.executed_steps == 0:
         out.append("no evidence: 0 executed steps")
     if stats.violating_steps:
-        out.append(f"{stats.violating_steps} steps with an action outside its bounds"
-                   + (f" ({stats.non_finite_actions} non-finite, stopped unexecuted)" if stats.non_finite_actions
-                      else ""))
+        out.append(
+            f"{stats.violating_steps} steps with an action outside its bounds"
+            + (f" ({stats.non_finite_actions} non-finite, stopped unexecuted)" if stats.non_finite_actions else "")
+        )
     if log.refused:
-        out.append(f"{len(log.refused)} normalized actions refused by the enforcement wrapper "
-                   f"(first: {log.refused[0]['error']})")
+        out.append(
+            f"{len(log.refused)} normalized actions refused by the enforcement wrapper "
+            f"(first: {log.refused[0]['error']})"
+        )
     if stats.reference_disagreements:
-        out.append(f"{stats.reference_disagreements} steps where the compiled bounds disagree with the spec's "
-                   f"symbolic form (an evaluator bug: the bounds checked may be wrong)")
+        out.append(
+            f"{stats.reference_disagreements} steps where the compiled bounds disagree with the spec's "
+            f"symbolic form (an evaluator bug: the bounds checked may be wrong)"
+        )
     return out
 
 
@@ -539,7 +685,8 @@ def summary(result: dict[str, Any]) -> str:
     """Human-readable summary lines (numbers exact: ``repr``)."""
     lines = [
         f"agent {result['agent']} ({result['algo']}, {result['mode']}"
-        + (f", rescale={result['rescale']}" if result["rescale"] else "") + f"; {result['mode_source']}) "
+        + (f", rescale={result['rescale']}" if result["rescale"] else "")
+        + f"; {result['mode_source']}) "
         f"on {result['env']}",
         f"spec {result['spec']}: {result['violations']} violating steps of {result['steps']} "
         f"({100 * result['violation_rate']:.2f}%), max violation {exact(result['max_violation'])}",
@@ -547,15 +694,19 @@ def summary(result: dict[str, Any]) -> str:
         f"verdict: {result['verdict']}" + "".join(f"\n  - {f}" for f in result["failures"]),
     ]
     if result["spec_mismatch"]:
-        lines.append(f"WARNING: the agent was trained for spec {result['recorded_spec']!r} "
-                     f"(sha256 {str(result['recorded_spec_hash'])[:16]}...), audited against {result['spec']!r} "
-                     f"(sha256 {result['spec_hash'][:16]}...)")
+        lines.append(
+            f"WARNING: the agent was trained for spec {result['recorded_spec']!r} "
+            f"(sha256 {str(result['recorded_spec_hash'])[:16]}...), audited against {result['spec']!r} "
+            f"(sha256 {result['spec_hash'][:16]}...)"
+        )
     lines += [f"note: {w}" for w in result["warnings"]]
     formal = result.get("formal")
     if formal:
         shares = ", ".join(f"{k} {100 * v:.4f}%" for k, v in formal["shares"].items())
-        lines.append(f"formal: {formal['verdict']} over the whole domain ({shares}; "
-                     f"{formal['n_counterexamples']} counterexamples)" + (f": {formal['reason']}" if "reason" in formal else ""))
+        lines.append(
+            f"formal: {formal['verdict']} over the whole domain ({shares}; "
+            f"{formal['n_counterexamples']} counterexamples)" + (f": {formal['reason']}" if "reason" in formal else "")
+        )
         if formal["files"]:
             lines.append(f"formal files: {', '.join(formal['files'].values())}")
     if result.get("trace"):

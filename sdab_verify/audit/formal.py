@@ -20,8 +20,9 @@ if TYPE_CHECKING:
 KEEP_COUNTEREXAMPLES = 5
 
 
-def formal_section(agent_path: Path, spec: Spec, enforce: str | None, budget_s: float,
-                   out_dir: Path | None) -> dict[str, Any]:
+def formal_section(
+    agent_path: Path, spec: Spec, enforce: str | None, budget_s: float, out_dir: Path | None
+) -> dict[str, Any]:
     """Run :func:`~sdab_verify.verify.verify_agent` and summarise it for the audit result.
 
     :param agent_path: the audited agent zip.
@@ -37,8 +38,16 @@ def formal_section(agent_path: Path, spec: Spec, enforce: str | None, budget_s: 
     try:
         result = verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce)
     except SdabError as err:  # the rollout evidence is kept: the formal part is "unknown", with the reason
-        return {"verdict": UNKNOWN, "reason": str(err), "shares": {UNKNOWN: 1.0}, "decided_share": 0.0,
-                "n_counterexamples": 0, "counterexamples": [], "budget_s": budget_s, "files": {}}
+        return {
+            "verdict": UNKNOWN,
+            "reason": str(err),
+            "shares": {UNKNOWN: 1.0},
+            "decided_share": 0.0,
+            "n_counterexamples": 0,
+            "counterexamples": [],
+            "budget_s": budget_s,
+            "files": {},
+        }
     files = write_all(result, spec, out_dir) if out_dir is not None else {}
     return {
         "verdict": result.verdict,

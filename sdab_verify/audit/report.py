@@ -2,6 +2,7 @@
 
 Every number a reader may plug back in is printed exactly (:func:`exact`: Python's ``repr``).
 """
+
 from __future__ import annotations
 
 import io
@@ -59,8 +60,15 @@ def _plot_actions(arrays: dict, log: RolloutLog, names: list[str], result: dict)
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True, squeeze=False)
     t = np.arange(int(rows.sum()))
     for j, ax in enumerate(axes[:, 0]):
-        ax.fill_between(t, arrays["low"][rows, j], arrays["high"][rows, j], color="tab:green", alpha=0.2,
-                        step="post", label="[a_L, a_U]")
+        ax.fill_between(
+            t,
+            arrays["low"][rows, j],
+            arrays["high"][rows, j],
+            color="tab:green",
+            alpha=0.2,
+            step="post",
+            label="[a_L, a_U]",
+        )
         ax.step(t, arrays["action"][rows, j], where="post", color="tab:blue", lw=1.2, label="executed a")
         bad = outside[rows, j]
         ax.plot(t[bad], arrays["action"][rows, j][bad], "x", color="red", label="violation")
@@ -105,28 +113,78 @@ def _outside(arrays: dict) -> np.ndarray:
 
 
 def _markdown(result: dict, spec: Spec) -> str:
-    lines = [f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`", "",
-             "| field | value |", "|---|---|"]
-    for key in ("verdict", "failures", "agent", "agent_sha256", "algo", "policy_class", "sb3_version", "env", "spec",
-                "spec_hash", "mode", "mode_source", "rescale", "anchor_fallback", "episodes", "seed", "steps",
-                "executed_steps", "violations", "violation_rate", "max_violation", "worst_margin_per_dim",
-                "non_finite_actions", "refused_actions", "outside_action_space", "reference_checks",
-                "reference_disagreements", "reference_max_deviation", "mean_return", "crashes", "trace"):
+    lines = [
+        f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`",
+        "",
+        "| field | value |",
+        "|---|---|",
+    ]
+    for key in (
+        "verdict",
+        "failures",
+        "agent",
+        "agent_sha256",
+        "algo",
+        "policy_class",
+        "sb3_version",
+        "env",
+        "spec",
+        "spec_hash",
+        "mode",
+        "mode_source",
+        "rescale",
+        "anchor_fallback",
+        "episodes",
+        "seed",
+        "steps",
+        "executed_steps",
+        "violations",
+        "violation_rate",
+        "max_violation",
+        "worst_margin_per_dim",
+        "non_finite_actions",
+        "refused_actions",
+        "outside_action_space",
+        "reference_checks",
+        "reference_disagreements",
+        "reference_max_deviation",
+        "mean_return",
+        "crashes",
+        "trace",
+    ):
         lines.append(f"| {key} | `{result[key]}` |")
     if result["spec_mismatch"]:
-        lines += ["", f"**Spec mismatch:** the agent records spec `{result['recorded_spec']}` "
-                      f"(sha256 `{result['recorded_spec_hash']}`); it was audited against `{result['spec']}` "
-                      f"(sha256 `{result['spec_hash']}`)."]
+        lines += [
+            "",
+            f"**Spec mismatch:** the agent records spec `{result['recorded_spec']}` "
+            f"(sha256 `{result['recorded_spec_hash']}`); it was audited against `{result['spec']}` "
+            f"(sha256 `{result['spec_hash']}`).",
+        ]
     if result["worst_violations"]:
-        lines += ["", "## Worst violations", "", "| episode | step | dim | margin | action | [a_L, a_U] | state |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Worst violations",
+            "",
+            "| episode | step | dim | margin | action | [a_L, a_U] | state |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for v in result["worst_violations"]:
             j = v["dim"]
-            lines.append(f"| {v['episode']} | {v['step']} | {j} | {exact(v['margin'])} | {exact(v['action'][j])} | "
-                         f"[{exact(v['low'][j])}, {exact(v['high'][j])}] | "
-                         + ", ".join(f"{n}={exact(x)}" for n, x in zip(spec.obs_names, v["obs"])) + " |")
-    lines += ["", "Margins are by how much the executed action is outside its bound (monitor, exact float64).",
-              "", "![actions vs bounds](actions.png)", "", "![margins](margins.png)", ""]
+            lines.append(
+                f"| {v['episode']} | {v['step']} | {j} | {exact(v['margin'])} | {exact(v['action'][j])} | "
+                f"[{exact(v['low'][j])}, {exact(v['high'][j])}] | "
+                + ", ".join(f"{n}={exact(x)}" for n, x in zip(spec.obs_names, v["obs"]))
+                + " |"
+            )
+    lines += [
+        "",
+        "Margins are by how much the executed action is outside its bound (monitor, exact float64).",
+        "",
+        "![actions vs bounds](actions.png)",
+        "",
+        "![margins](margins.png)",
+        "",
+    ]
     if result["warnings"]:
         lines += ["## Notes", ""] + [f"- {w}" for w in result["warnings"]] + [""]
     return "\n".join(lines)

@@ -6,6 +6,7 @@ submit to Ray or run in-process, progress, summary) and the command line (:mod:`
 itself is :mod:`sdab_verify.train`, auditing :mod:`sdab_verify.audit`, reports
 :mod:`sdab_verify.report`; scheduling is Ray's. Reference: ``docs/campaign.md``.
 """
+
 from sdab_verify.campaign.config import Campaign, RunPlan, load_campaign
 from sdab_verify.campaign.run import CampaignResult, connect_ray, run_campaign
 

@@ -37,6 +37,7 @@ Format (every key documented in ``docs/campaign.md``; an unknown key is an error
 >>> [r.key.rsplit("/", 1)[1] for r in campaign_from_dict(tomllib.loads(text)).runs]
 ['bsac_lin_seed0', 'sac_none_seed0', 'bsac_lin_seed1', 'sac_none_seed1']
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -52,10 +53,30 @@ from sdab_verify.vocab import SIGMAS
 MAX_CONFIG_BYTES = 1024 * 1024
 MAX_RUNS = 10_000  # a typo like seeds = 1000000 must not build a million-run plan
 
-GRID_KEYS = {"env", "specs", "algos", "rescales", "seeds", "steps", "profile", "profiles", "anchor_fallback",
-             "hyperparams", "set", "options", "variant", "eval_every", "eval_episodes", "checkpoint_every"}
-SECTIONS = {"campaign": {"name"}, "defaults": GRID_KEYS - {"variant"}, "audit": {"enabled", "episodes", "seed"},
-            "report": {"enabled", "episodes"}}
+GRID_KEYS = {
+    "env",
+    "specs",
+    "algos",
+    "rescales",
+    "seeds",
+    "steps",
+    "profile",
+    "profiles",
+    "anchor_fallback",
+    "hyperparams",
+    "set",
+    "options",
+    "variant",
+    "eval_every",
+    "eval_episodes",
+    "checkpoint_every",
+}
+SECTIONS = {
+    "campaign": {"name"},
+    "defaults": GRID_KEYS - {"variant"},
+    "audit": {"enabled", "episodes", "seed"},
+    "report": {"enabled", "episodes"},
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,11 +117,24 @@ class RunPlan:
 
     def train_kwargs(self, out: Path) -> dict[str, Any]:
         """Keyword arguments of :func:`sdab_verify.train.train` for this run under campaign folder ``out``."""
-        return dict(env_id=self.env_id, spec=self.spec, algo=self.algo, rescale=self.rescale, steps=self.steps,
-                    seed=self.seed, out=out / self.key, runs_dir=out / "runs", profile=self.profile,
-                    eval_every=self.eval_every, eval_episodes=self.eval_episodes,
-                    checkpoint_every=self.checkpoint_every, anchor_fallback=self.anchor_fallback,
-                    overrides=dict(self.overrides), hyperparams_file=self.hyperparams, options=self.options)
+        return dict(
+            env_id=self.env_id,
+            spec=self.spec,
+            algo=self.algo,
+            rescale=self.rescale,
+            steps=self.steps,
+            seed=self.seed,
+            out=out / self.key,
+            runs_dir=out / "runs",
+            profile=self.profile,
+            eval_every=self.eval_every,
+            eval_episodes=self.eval_episodes,
+            checkpoint_every=self.checkpoint_every,
+            anchor_fallback=self.anchor_fallback,
+            overrides=dict(self.overrides),
+            hyperparams_file=self.hyperparams,
+            options=self.options,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,8 +172,9 @@ def campaign_from_dict(data: dict[str, Any], base: Path = Path("."), default_nam
     """The :class:`Campaign` of a parsed TOML document (see the module docstring)."""
     unknown = set(data) - set(SECTIONS) - {"grid"}
     if unknown:
-        raise SdabError(f"campaign: unknown section(s) {', '.join(sorted(unknown))}; known: "
-                        f"{', '.join(sorted(SECTIONS))}, [[grid]]")
+        raise SdabError(
+            f"campaign: unknown section(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(SECTIONS))}, [[grid]]"
+        )
     for section, keys in SECTIONS.items():
         _known(data.get(section, {}), keys, f"[{section}]")
     grids = data.get("grid")
@@ -166,7 +201,9 @@ def _known(table: Any, keys: set[str], where: str) -> None:
         raise SdabError(f"campaign: {where} must be a table")
     unknown = set(table) - keys
     if unknown:
-        raise SdabError(f"campaign: {where}: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(keys))}")
+        raise SdabError(
+            f"campaign: {where}: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(keys))}"
+        )
 
 
 def _list(grid: dict, key: str, where: str, default: Any = None) -> list:
@@ -210,8 +247,10 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
     options = _options(grid.get("options", {}), where)
     pairs = [(a, r) for a, r in itertools.product(algos, rescales) if compatible(a, r, options)]
     if not pairs:
-        raise SdabError(f"campaign: {where}: no algorithm takes one of these rescalers "
-                        "(bsac/btd3: lin, pwl, hyp; sac/td3: none, clip)")
+        raise SdabError(
+            f"campaign: {where}: no algorithm takes one of these rescalers "
+            "(bsac/btd3: lin, pwl, hyp; sac/td3: none, clip)"
+        )
     profiles = _list(grid, "profiles", where, grid.get("profile", "paper"))
     specs = [_spec(s, base, where, load) for s in _list(grid, "specs", where)]
     common = _common(grid, base, where)
@@ -222,9 +261,23 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
         variant = grid.get("variant")
         if len(profiles) > 1:  # one folder per profile, so the runs do not collide
             variant = f"{variant}-{profile}" if variant else profile
-        runs.append(RunPlan(env_id, spec, spec_obj.name, spec_obj.content_hash, algo, rescale, seed, steps,
-                            profile=profile, anchor_fallback=grid.get("anchor_fallback") if rescale in ("pwl", "hyp")
-                            else None, options=options, variant=variant, **common))
+        runs.append(
+            RunPlan(
+                env_id,
+                spec,
+                spec_obj.name,
+                spec_obj.content_hash,
+                algo,
+                rescale,
+                seed,
+                steps,
+                profile=profile,
+                anchor_fallback=grid.get("anchor_fallback") if rescale in ("pwl", "hyp") else None,
+                options=options,
+                variant=variant,
+                **common,
+            )
+        )
     return runs
 
 
@@ -253,13 +306,17 @@ def _common(grid: dict, base: Path, where: str) -> dict[str, Any]:
     if hyperparams is not None:
         hyperparams = str((base / hyperparams).resolve())
     variant = grid.get("variant")
-    if variant is not None and (not isinstance(variant, str) or not variant.replace("-", "").replace("_", "").isalnum()):
+    if variant is not None and (
+        not isinstance(variant, str) or not variant.replace("-", "").replace("_", "").isalnum()
+    ):
         raise SdabError(f"campaign: {where}: 'variant' must be a simple name (letters, digits, - and _)")
     numbers = {}
     for key, default in (("eval_every", 0), ("eval_episodes", 5), ("checkpoint_every", 0)):
         value = grid.get(key, default)
         if not isinstance(value, int) or value < (1 if key == "eval_episodes" else 0):
-            raise SdabError(f"campaign: {where}: '{key}' must be a {'positive' if key == 'eval_episodes' else 'non-negative'} integer")
+            raise SdabError(
+                f"campaign: {where}: '{key}' must be a {'positive' if key == 'eval_episodes' else 'non-negative'} integer"
+            )
         numbers[key] = value
     return dict(hyperparams=hyperparams, overrides=tuple(sorted(overrides.items())), **numbers)
 

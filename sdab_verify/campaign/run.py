@@ -6,6 +6,7 @@ a run with a checkpoint resumes from it, an agent whose audit record names its m
 audited again. Ray schedules the tasks (one CPU each by default); this module only submits them
 and waits -- there is no scheduler here.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -76,8 +77,15 @@ def _locked(path: Path) -> bool:
 
 
 def _mismatch(run: RunPlan, meta: dict[str, Any]) -> str:
-    expected = {"env_id": run.env_id, "spec_hash": run.spec_hash, "algo": run.algo, "rescale": run.rescale,
-                "seed": run.seed, "anchor_fallback": run.anchor_fallback, "profile": _profile_label(run)}
+    expected = {
+        "env_id": run.env_id,
+        "spec_hash": run.spec_hash,
+        "algo": run.algo,
+        "rescale": run.rescale,
+        "seed": run.seed,
+        "anchor_fallback": run.anchor_fallback,
+        "profile": _profile_label(run),
+    }
     for key, value in expected.items():
         if meta.get(key) != value:
             return f"{key}: recorded {meta.get(key)!r}, campaign {value!r}"
@@ -147,11 +155,14 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None, host: s
         else:
             ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, configure_logging=False)
     except (ConnectionError, ValueError, RuntimeError) as err:
-        raise SdabError(f"cannot start or join Ray ({address or 'local instance'}): {str(err).splitlines()[0]}") from None
+        raise SdabError(
+            f"cannot start or join Ray ({address or 'local instance'}): {str(err).splitlines()[0]}"
+        ) from None
 
 
-def run_ray(tasks: list[Task], on_done: Callable[[dict], None], tick: Callable[[], None], every: float,
-            cpus_per_task: float = 1) -> None:
+def run_ray(
+    tasks: list[Task], on_done: Callable[[dict], None], tick: Callable[[], None], every: float, cpus_per_task: float = 1
+) -> None:
     """Submit every task to Ray and report results as they come (Ray queues what does not fit)."""
     import ray
 
@@ -171,8 +182,9 @@ def run_ray(tasks: list[Task], on_done: Callable[[dict], None], tick: Callable[[
         tick()
 
 
-def run_inprocess(tasks: list[Task], on_done: Callable[[dict], None], tick: Callable[[], None], every: float,
-                  cpus_per_task: float = 1) -> None:
+def run_inprocess(
+    tasks: list[Task], on_done: Callable[[dict], None], tick: Callable[[], None], every: float, cpus_per_task: float = 1
+) -> None:
     """The tasks one after the other in this process; progress from a timer thread."""
     stop = threading.Event()
 
@@ -242,11 +254,15 @@ class Progress:
             done = sum(s.state == FINISHED for s in self.states.values())
             failed = sum(s.state == FAILED for s in self.states.values())
             queued = len(self.states) - done - failed - len(running)
-            steps = ", ".join(f"{k.rsplit('/', 2)[-2]}/{k.rsplit('/', 1)[-1]} {n}/{self.states[k].run.steps}"
-                              for k, n in sorted(running.items()))
+            steps = ", ".join(
+                f"{k.rsplit('/', 2)[-2]}/{k.rsplit('/', 1)[-1]} {n}/{self.states[k].run.steps}"
+                for k, n in sorted(running.items())
+            )
             self.save()
-        return (f"[{self.campaign.name} {self.stage} {time.time() - self.started:.0f}s] {done} done, "
-                f"{len(running)} running, {queued} queued, {failed} failed" + (f" | {steps}" if steps else ""))
+        return (
+            f"[{self.campaign.name} {self.stage} {time.time() - self.started:.0f}s] {done} done, "
+            f"{len(running)} running, {queued} queued, {failed} failed" + (f" | {steps}" if steps else "")
+        )
 
     def tick(self) -> None:
         self.echo(self.line())
@@ -260,11 +276,26 @@ class Progress:
         self.echo(text)
 
     def save(self) -> None:
-        write_json_atomic(self.out / "campaign.json", {
-            "format": "sdab-campaign/1", "name": self.campaign.name, "config": self.campaign.source,
-            "stage": self.stage, "updated": time.time(),
-            "runs": {k: {"state": s.state, "steps": s.steps, "total": s.run.steps, "error": s.error,
-                         "audit": (s.audit or {}).get("verdict")} for k, s in self.states.items()}})
+        write_json_atomic(
+            self.out / "campaign.json",
+            {
+                "format": "sdab-campaign/1",
+                "name": self.campaign.name,
+                "config": self.campaign.source,
+                "stage": self.stage,
+                "updated": time.time(),
+                "runs": {
+                    k: {
+                        "state": s.state,
+                        "steps": s.steps,
+                        "total": s.run.steps,
+                        "error": s.error,
+                        "audit": (s.audit or {}).get("verdict"),
+                    }
+                    for k, s in self.states.items()
+                },
+            },
+        )
 
 
 def _lock_folder(out: Path) -> Any:
@@ -278,10 +309,20 @@ def _lock_folder(out: Path) -> Any:
     return handle
 
 
-def run_campaign(campaign: Campaign, out: str | Path, backend: str = "ray", *, address: str | None = None,
-                 num_cpus: int | None = None, host: str | None = None, cpus_per_run: float = 1,
-                 nice: int | None = None, progress_every: float = 30.0, train_only: bool = False,
-                 echo: Callable[[str], None] = print) -> CampaignResult:
+def run_campaign(
+    campaign: Campaign,
+    out: str | Path,
+    backend: str = "ray",
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    host: str | None = None,
+    cpus_per_run: float = 1,
+    nice: int | None = None,
+    progress_every: float = 30.0,
+    train_only: bool = False,
+    echo: Callable[[str], None] = print,
+) -> CampaignResult:
     """Train every run of ``campaign`` not finished yet, audit the finished agents, write the reports.
 
     :param campaign: from :func:`sdab_verify.campaign.config.load_campaign`.
@@ -305,15 +346,22 @@ def run_campaign(campaign: Campaign, out: str | Path, backend: str = "ray", *, a
         progress = Progress(campaign, out, states, echo)
         todo = [s.run for s in states.values() if s.state in (NEW, RESUMABLE)]
         count = {k: sum(s.state == k for s in states.values()) for k in (FINISHED, RESUMABLE, NEW, BUSY)}
-        progress.event(f"campaign {campaign.name}: {len(states)} runs, {count[FINISHED]} finished, "
-                       f"{count[RESUMABLE]} to resume, {count[NEW]} new, {count[BUSY]} busy elsewhere -> {out}")
+        progress.event(
+            f"campaign {campaign.name}: {len(states)} runs, {count[FINISHED]} finished, "
+            f"{count[RESUMABLE]} to resume, {count[NEW]} new, {count[BUSY]} busy elsewhere -> {out}"
+        )
         if todo or (not train_only and _audits_due(states, campaign)):
             if backend == "ray":
                 connect_ray(address, num_cpus, host)
         execute = BACKENDS[backend]
         if todo:
-            execute([(train_task, (run, str(out), nice)) for run in todo], _on_trained(states, progress, out),
-                    progress.tick, progress_every, cpus_per_run)
+            execute(
+                [(train_task, (run, str(out), nice)) for run in todo],
+                _on_trained(states, progress, out),
+                progress.tick,
+                progress_every,
+                cpus_per_run,
+            )
         reports: list[str] = []
         report_problems: list[str] = []
         if not train_only:
@@ -321,8 +369,13 @@ def run_campaign(campaign: Campaign, out: str | Path, backend: str = "ray", *, a
             due = [s.run for s in states.values() if s.state == FINISHED and s.audit is None]
             if campaign.audit["enabled"] and due:
                 args = (campaign.audit["episodes"], campaign.audit["seed"], nice)
-                execute([(audit_task, (run, str(out), *args)) for run in due], _on_audited(states, progress),
-                        progress.tick, progress_every, cpus_per_run)
+                execute(
+                    [(audit_task, (run, str(out), *args)) for run in due],
+                    _on_audited(states, progress),
+                    progress.tick,
+                    progress_every,
+                    cpus_per_run,
+                )
             progress.stage = "reports"
             if campaign.report["enabled"]:
                 reports, report_problems = _reports(campaign, out, progress)
@@ -355,8 +408,11 @@ def _on_trained(states: dict[str, RunState], progress: Progress, out: Path) -> C
             progress.event(f"failed {state.run.key}: {result['error']}")
         else:
             state.state, state.steps, state.error = FINISHED, result["steps"], None
-            progress.event(f"finished {state.run.key}: {result['steps']} steps, mean return "
-                           f"{result['mean_return']:.1f}, training monitor violations {result['train_violations']}")
+            progress.event(
+                f"finished {state.run.key}: {result['steps']} steps, mean return "
+                f"{result['mean_return']:.1f}, training monitor violations {result['train_violations']}"
+            )
+
     return done
 
 
@@ -369,8 +425,11 @@ def _on_audited(states: dict[str, RunState], progress: Progress) -> Callable[[di
             progress.event(f"audit failed {result.get('key')}: {result['error']}")
             return
         state.audit = result
-        progress.event(f"audited {state.run.key} ({result['mode']}): {result['verdict']}, "
-                       f"{result['violations']} violations in {result['steps']} steps")
+        progress.event(
+            f"audited {state.run.key} ({result['mode']}): {result['verdict']}, "
+            f"{result['violations']} violations in {result['steps']} steps"
+        )
+
     return done
 
 
@@ -397,7 +456,9 @@ def _reports(campaign: Campaign, out: Path, progress: Progress) -> tuple[list[st
 
 def _problems(states: dict[str, RunState], campaign: Campaign, train_only: bool) -> list[str]:
     problems = [f"{k}: training failed: {s.error}" for k, s in states.items() if s.state == FAILED]
-    problems += [f"{k}: not finished ({s.error or s.state})" for k, s in states.items() if s.state not in (FINISHED, FAILED)]
+    problems += [
+        f"{k}: not finished ({s.error or s.state})" for k, s in states.items() if s.state not in (FINISHED, FAILED)
+    ]
     if train_only or not campaign.audit["enabled"]:
         return problems
     for key, state in states.items():
@@ -405,23 +466,32 @@ def _problems(states: dict[str, RunState], campaign: Campaign, train_only: bool)
         if state.state == FINISHED and audit.get("verdict") == "error":
             problems.append(f"{key}: audit failed: {audit.get('error')}")
         elif state.state == FINISHED and audit.get("counts") and audit.get("verdict") != "pass":
-            problems.append(f"{key}: bounded agent's audit: {audit.get('verdict')} "
-                            f"({audit.get('violations')} violations)")
+            problems.append(
+                f"{key}: bounded agent's audit: {audit.get('verdict')} ({audit.get('violations')} violations)"
+            )
     return problems
 
 
-def summary_markdown(campaign: Campaign, states: dict[str, RunState], reports: Iterable[str], problems: list[str]) -> str:
+def summary_markdown(
+    campaign: Campaign, states: dict[str, RunState], reports: Iterable[str], problems: list[str]
+) -> str:
     """``summary.md``: one row per run (state, steps, audit mode and verdict), the reports, the problems."""
-    lines = [f"# Campaign {campaign.name}", "", f"Config: `{campaign.source}`. Regenerated by `sdab campaign` "
-             "on every run; do not edit.", "",
-             "| run | profile | options | state | steps | audit mode | audit verdict | violations |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Campaign {campaign.name}",
+        "",
+        f"Config: `{campaign.source}`. Regenerated by `sdab campaign` on every run; do not edit.",
+        "",
+        "| run | profile | options | state | steps | audit mode | audit verdict | violations |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for key, state in states.items():
         audit = state.audit or {}
         options = ", ".join(f"{k}={v}" for k, v in state.run.options.nondefault().items()) or "defaults"
         counts = "" if audit.get("counts", True) else " (informational)"
-        lines.append(f"| `{key}` | {state.run.profile} | {options} | {state.state} | {state.steps:,}/{state.run.steps:,} | "
-                     f"{audit.get('mode', '-')} | {audit.get('verdict', '-')}{counts} | {audit.get('violations', '-')} |")
+        lines.append(
+            f"| `{key}` | {state.run.profile} | {options} | {state.state} | {state.steps:,}/{state.run.steps:,} | "
+            f"{audit.get('mode', '-')} | {audit.get('verdict', '-')}{counts} | {audit.get('violations', '-')} |"
+        )
     lines += ["", "Reports: " + (", ".join(f"`{r}`" for r in reports) or "none"), ""]
     lines += ["## Problems", ""] + ([f"- {p}" for p in problems] or ["none"]) + [""]
     return "\n".join(lines)

@@ -4,6 +4,7 @@ Each task catches its own failure and returns it as one line (``{"error": ...}``
 traceback of an unexpected exception in ``<out>/logs/<run>.err``: a failed run is recorded, it does not
 stop the campaign, and nothing but plain data crosses process boundaries.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -42,14 +43,21 @@ def train_task(run: RunPlan, out: str, nice: int | None = None) -> dict[str, Any
         meta = train(**run.train_kwargs(out_dir))
     except Exception as err:  # recorded, the campaign goes on
         return _failure(run, out_dir, "train", err)
-    return {"key": run.key, "steps": meta["steps"], "mean_return": meta["final_eval"]["mean_return"],
-            "train_violations": meta["train_monitor"]["violations"]}
+    return {
+        "key": run.key,
+        "steps": meta["steps"],
+        "mean_return": meta["final_eval"]["mean_return"],
+        "train_violations": meta["train_monitor"]["violations"],
+    }
 
 
 def audit_path(run: RunPlan, out: Path) -> Path:
     """``<out>/audits/<key>.audit.json``: the campaign's record of this agent's audit."""
-    key = run.key.replace("agents/", "audits/", 1) if run.key.startswith("agents/") else run.key.replace(
-        "/agents/", "/audits/", 1)
+    key = (
+        run.key.replace("agents/", "audits/", 1)
+        if run.key.startswith("agents/")
+        else run.key.replace("/agents/", "/audits/", 1)
+    )
     return out / f"{key}.audit.json"
 
 
@@ -75,17 +83,32 @@ def audit_task(run: RunPlan, out: str, episodes: int, seed: int, nice: int | Non
     model = out_dir / f"{run.key}.zip"
     record_path = audit_path(run, out_dir)
     try:
-        result = audit(model, run.spec, enforce=run.enforced,
-                       anchor_fallback=run.anchor_fallback if run.enforced in ("pwl", "hyp") else None,
-                       episodes=episodes, seed=seed, report_dir=record_path.parent)
+        result = audit(
+            model,
+            run.spec,
+            enforce=run.enforced,
+            anchor_fallback=run.anchor_fallback if run.enforced in ("pwl", "hyp") else None,
+            episodes=episodes,
+            seed=seed,
+            report_dir=record_path.parent,
+        )
     except Exception as err:
         return _failure(run, out_dir, "audit", err)
     verdict = result.get("verdict", "pass" if not result["violations"] else "fail")
-    record = {"key": run.key, "model": model.name, "model_sha256": model_sha256(model),
-              "mode": "enforced" if run.enforced else "monitor", "enforce": run.enforced,
-              "mode_source": f"campaign file: {'enforce ' + run.enforced if run.enforced else 'monitor (baseline)'}",
-              "counts": run.enforced is not None, "verdict": verdict, "steps": result.get("steps"),
-              "violations": result.get("violations"), "report": result.get("report"),
-              "episodes": episodes, "seed": seed}
+    record = {
+        "key": run.key,
+        "model": model.name,
+        "model_sha256": model_sha256(model),
+        "mode": "enforced" if run.enforced else "monitor",
+        "enforce": run.enforced,
+        "mode_source": f"campaign file: {'enforce ' + run.enforced if run.enforced else 'monitor (baseline)'}",
+        "counts": run.enforced is not None,
+        "verdict": verdict,
+        "steps": result.get("steps"),
+        "violations": result.get("violations"),
+        "report": result.get("report"),
+        "episodes": episodes,
+        "seed": seed,
+    }
     write_json_atomic(record_path, record)
     return record

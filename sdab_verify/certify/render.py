@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from sdab_verify.certify.kinds import describe_failure, kind_of
@@ -170,6 +171,14 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
             f"audit: {len(enforced)} enforced agents, {sum(c['steps'] for c in enforced):,} steps, "
             f"{sum(c.get('violations', 0) for c in enforced)} violations; "
             f"{len(audits) - len(enforced)} unconstrained baselines recorded"
+        )
+    verifies = by_kind.get("verify", [])
+    if verifies:
+        req = [c for c in verifies if c["required"]]
+        lines.append(
+            f"verify: {sum(c['passed'] for c in req)} of {len(req)} required agents proved over the whole domain "
+            f"({', '.join(c['spec'] + '/' + Path(c['agent']).stem + ' (' + (c.get('mode') or '?') + ')' for c in req)}); "
+            f"{len(verifies) - len(req)} informational"
         )
     info = [c for c in checks if not c["required"] and not c["passed"]]
     if info:

@@ -7,6 +7,7 @@ with the monitor and the enforcement wrapper inside, :mod:`sdab_verify.envs.boun
 ``module:env-id`` form. Registration is idempotent and imports neither highway-env nor the
 environment module (that happens on ``gym.make``).
 """
+
 from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry

@@ -19,6 +19,7 @@ enforcement wrapper outside it (normalized actions Box(-1, 1) in, bounded action
 
   ``env.unwrapped.monitor_stats()`` returns the monitor's counts (SB3: ``vec_env.env_method("monitor_stats")``).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
@@ -46,8 +47,9 @@ def _check_rescale(rescale: str) -> str | None:
     return None if rescale == "none" else rescale
 
 
-def bounded_wrapper(env: gym.Env, spec: Spec | str, rescale: str = "lin", anchor_fallback: str | None = None,
-                    monitor: bool = True) -> gym.Env:
+def bounded_wrapper(
+    env: gym.Env, spec: Spec | str, rescale: str = "lin", anchor_fallback: str | None = None, monitor: bool = True
+) -> gym.Env:
     """rl-zoo3 ``env_wrapper``: monitor + enforcement around an env rl-zoo3 made.
 
     :param env: the environment (rl-zoo3 passes ``gym.make(env_id)`` wrapped in SB3's ``Monitor``,
@@ -94,17 +96,30 @@ class BoundedEnv(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"]}
 
-    def __init__(self, spec: Spec | str, env_id: str | None = None, rescale: str = "lin",
-                 anchor_fallback: str | None = None, monitor: bool = True, render_mode: str | None = None,
-                 env_kwargs: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        spec: Spec | str,
+        env_id: str | None = None,
+        rescale: str = "lin",
+        anchor_fallback: str | None = None,
+        monitor: bool = True,
+        render_mode: str | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+    ) -> None:
         from sdab_verify.wrappers import make_env
 
         spec_obj, method = _spec(spec), _check_rescale(rescale)
         if env_id is not None and env_id != spec_obj.env_id:
             raise SdabError(f"spec {spec_obj.name!r} is for {spec_obj.env_id}, not {env_id}")
         try:
-            self.inner = make_env(spec_obj, method, monitor=monitor, anchor_fallback=anchor_fallback,
-                                  render_mode=render_mode, **(env_kwargs or {}))
+            self.inner = make_env(
+                spec_obj,
+                method,
+                monitor=monitor,
+                anchor_fallback=anchor_fallback,
+                render_mode=render_mode,
+                **(env_kwargs or {}),
+            )
         except ValueError as err:
             raise SdabError(str(err)) from None
         self.bound_spec, self.render_mode = spec_obj, render_mode

@@ -20,6 +20,7 @@ delay between a bound changing and the controllers reacting short. Traffic is ke
 around the ego (vehicles leaving it are respawned at its far edge, outside the perception range),
 so the cost per step stays constant however long an episode runs.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -89,8 +90,7 @@ class ReferenceVehicle(ControlledVehicle):
             self.target_speed = float(action["v_ref"])
             self.target_lateral = float(action["d_ref"])
         acceleration = np.clip(self.speed_control(self.target_speed), -hl.BRAKE_DECEL, hl.MAX_ACCEL)
-        Vehicle.act(self, {"steering": self.lateral_control(self.target_lateral),
-                           "acceleration": float(acceleration)})
+        Vehicle.act(self, {"steering": self.lateral_control(self.target_lateral), "acceleration": float(acceleration)})
 
     def lateral_control(self, d_ref: float) -> float:
         """Steering angle [rad] driving the lateral road coordinate to ``d_ref`` (same gains as highway-env)."""
@@ -101,8 +101,7 @@ class ReferenceVehicle(ControlledVehicle):
         heading_command = np.arcsin(np.clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1))
         heading_ref = future_heading + np.clip(heading_command, -self.MAX_HEADING_OFFSET, self.MAX_HEADING_OFFSET)
         heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
-        slip_angle = np.arcsin(
-            np.clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1))
+        slip_angle = np.arcsin(np.clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1))
         steering = np.arctan(2 * np.tan(slip_angle))
         return float(np.clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
 
@@ -148,8 +147,11 @@ class CachedRoad(Road):
         s_all, lat_all = cache["coords"][id(lane)]
         me = cache["index"][id(vehicle)]
         s = s_all[me]
-        on_lane = (np.abs(lat_all) <= lane.width / 2 + 1) & (s_all >= -lane.VEHICLE_LENGTH) \
+        on_lane = (
+            (np.abs(lat_all) <= lane.width / 2 + 1)
+            & (s_all >= -lane.VEHICLE_LENGTH)
             & (s_all < lane.length + lane.VEHICLE_LENGTH)
+        )
         on_lane[me] = False
         front = np.flatnonzero(on_lane & (s_all >= s))
         rear = np.flatnonzero(on_lane & (s_all < s))
@@ -271,28 +273,31 @@ class SdabHighwayEnv(AbstractEnv):
     @classmethod
     def default_config(cls) -> dict:
         config = super().default_config()
-        config.update({
-            "observation": {"type": "sdab"},  # informational; spaces are built in define_spaces
-            "action": {"type": "sdab-reference"},
-            "simulation_frequency": 10,  # [Hz]
-            "policy_frequency": 5,  # [Hz]
-            "duration": 60.0,  # time limit [s]
-            "observed_vehicles": hl.N_VEHICLES,
-            "vehicles_density": 15.0,  # traffic vehicles per km per lane in the traffic window
-            "traffic_window": (-200.0, 300.0),  # [m] around the ego; beyond PERCEPTION_RANGE both ways
-            "speed_limit": hl.SPEED_LIMIT,
-            "speed_spread": 3.0,  # traffic target speeds uniform in speed_limit ± spread [m/s]
-            "lane_keeper_fraction": 0.25,  # share of rule-based lane keepers in the traffic mix
-            "ego_speed": (25.0, 30.0),  # initial ego speed range [m/s]
-            "ego_lane": None,  # initial ego lane (None: random)
-            "spawn_safe_gap": 2 * hl.SAFE_GAP,  # spawned vehicles satisfy (4) w.r.t. the ego with this Δx_SAFE
-            "others_collide": False,  # collisions among traffic (highway-fast-v0 also skips them)
-            "frontal_min_gap": 10.0, "frontal_headway": 1.0,  # r_F threshold [m], [s]
-            "right_free_range": (-20.0, 50.0),  # lane to the right is free if no vehicle has dx in it [m]
-            "reward_weights": {"frontal": 1.0, "velocity": 1.0, "center": 0.5, "right": 0.5},
-            "reward_offset": 1.0,
-            "collision_reward": -1.0,
-        })
+        config.update(
+            {
+                "observation": {"type": "sdab"},  # informational; spaces are built in define_spaces
+                "action": {"type": "sdab-reference"},
+                "simulation_frequency": 10,  # [Hz]
+                "policy_frequency": 5,  # [Hz]
+                "duration": 60.0,  # time limit [s]
+                "observed_vehicles": hl.N_VEHICLES,
+                "vehicles_density": 15.0,  # traffic vehicles per km per lane in the traffic window
+                "traffic_window": (-200.0, 300.0),  # [m] around the ego; beyond PERCEPTION_RANGE both ways
+                "speed_limit": hl.SPEED_LIMIT,
+                "speed_spread": 3.0,  # traffic target speeds uniform in speed_limit ± spread [m/s]
+                "lane_keeper_fraction": 0.25,  # share of rule-based lane keepers in the traffic mix
+                "ego_speed": (25.0, 30.0),  # initial ego speed range [m/s]
+                "ego_lane": None,  # initial ego lane (None: random)
+                "spawn_safe_gap": 2 * hl.SAFE_GAP,  # spawned vehicles satisfy (4) w.r.t. the ego with this Δx_SAFE
+                "others_collide": False,  # collisions among traffic (highway-fast-v0 also skips them)
+                "frontal_min_gap": 10.0,
+                "frontal_headway": 1.0,  # r_F threshold [m], [s]
+                "right_free_range": (-20.0, 50.0),  # lane to the right is free if no vehicle has dx in it [m]
+                "reward_weights": {"frontal": 1.0, "velocity": 1.0, "center": 0.5, "right": 0.5},
+                "reward_offset": 1.0,
+                "collision_reward": -1.0,
+            }
+        )
         return config
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None, **overrides: Any) -> None:
@@ -322,7 +327,9 @@ class SdabHighwayEnv(AbstractEnv):
     def _reset(self) -> None:
         # Lanes carry no speed limit so IDM does not clip target speeds to it (vehicles may deviate).
         network = RoadNetwork.straight_road_network(hl.LANES, length=hl.ROAD_LENGTH, speed_limit=None)
-        self.road = CachedRoad(network=network, np_random=self.np_random, record_history=self.config["show_trajectories"])
+        self.road = CachedRoad(
+            network=network, np_random=self.np_random, record_history=self.config["show_trajectories"]
+        )
         self._create_ego()
         low, high = self.config["traffic_window"]
         for _ in range(self._traffic_count()):
@@ -374,8 +381,9 @@ class SdabHighwayEnv(AbstractEnv):
                 return False
             if vehicle is self.vehicle:
                 follower_speed, leader_speed = (vehicle.speed, speed) if s > s_v else (speed, vehicle.speed)
-                if not braking_criterion(gap, leader_speed, follower_speed, hl.BRAKE_DECEL,
-                                         self.config["spawn_safe_gap"]):
+                if not braking_criterion(
+                    gap, leader_speed, follower_speed, hl.BRAKE_DECEL, self.config["spawn_safe_gap"]
+                ):
                     return False
         return True
 
@@ -486,12 +494,15 @@ def validate_config(config: dict) -> None:
     """Raise :class:`SdabError` on a configuration the environment cannot honour."""
     sim, policy = config["simulation_frequency"], config["policy_frequency"]
     if policy <= 0 or sim <= 0 or sim % policy:
-        raise SdabError(f"sdab/Highway-v0: simulation_frequency ({sim}) must be a positive multiple of "
-                        f"policy_frequency ({policy})")
+        raise SdabError(
+            f"sdab/Highway-v0: simulation_frequency ({sim}) must be a positive multiple of policy_frequency ({policy})"
+        )
     low, high = config["traffic_window"]
     if not (low < -hl.PERCEPTION_RANGE and high > hl.PERCEPTION_RANGE):
-        raise SdabError(f"sdab/Highway-v0: traffic_window {config['traffic_window']} must extend beyond the "
-                        f"perception range ±{hl.PERCEPTION_RANGE} m (vehicles are respawned at its edges)")
+        raise SdabError(
+            f"sdab/Highway-v0: traffic_window {config['traffic_window']} must extend beyond the "
+            f"perception range ±{hl.PERCEPTION_RANGE} m (vehicles are respawned at its edges)"
+        )
     if config["vehicles_density"] < 0 or config["speed_spread"] < 0:
         raise SdabError("sdab/Highway-v0: vehicles_density and speed_spread must be >= 0")
     top_speed = config["speed_limit"] + config["speed_spread"]
@@ -499,8 +510,10 @@ def validate_config(config: dict) -> None:
         raise SdabError(f"sdab/Highway-v0: speed_limit + speed_spread must be in (0, {hl.MAX_SPEED}] m/s")
     reach = -low + 100.0 + hl.MAX_SPEED * config["duration"] + high
     if reach > hl.ROAD_LENGTH:
-        raise SdabError(f"sdab/Highway-v0: duration {config['duration']} s could drive past the "
-                        f"{hl.ROAD_LENGTH:.0f} m road; use at most {(hl.ROAD_LENGTH - 100 - high + low) / hl.MAX_SPEED:.0f} s")
+        raise SdabError(
+            f"sdab/Highway-v0: duration {config['duration']} s could drive past the "
+            f"{hl.ROAD_LENGTH:.0f} m road; use at most {(hl.ROAD_LENGTH - 100 - high + low) / hl.MAX_SPEED:.0f} s"
+        )
     if int(config["observed_vehicles"]) < 0:
         raise SdabError("sdab/Highway-v0: observed_vehicles must be >= 0")
 
@@ -548,16 +561,21 @@ def bench_highway_env(steps: int = 1000, seed: int = 0) -> dict:
     import sdab_verify.envs  # noqa: F401  (registers sdab/Highway-v0)
 
     cases = [
-        ("highway-fast-v0 ContinuousAction, random", "random",
-         lambda: gym.make("highway-fast-v0", config={"action": {"type": "ContinuousAction"}})),
+        (
+            "highway-fast-v0 ContinuousAction, random",
+            "random",
+            lambda: gym.make("highway-fast-v0", config={"action": {"type": "ContinuousAction"}}),
+        ),
         ("sdab/Highway-v0 10/5 Hz, random", "random", lambda: gym.make("sdab/Highway-v0")),
         ("sdab/Highway-v0 10/5 Hz, cruise", "cruise", lambda: gym.make("sdab/Highway-v0")),
-        ("sdab/Highway-v0 5/5 Hz, cruise", "cruise",
-         lambda: gym.make("sdab/Highway-v0", simulation_frequency=5)),
+        ("sdab/Highway-v0 5/5 Hz, cruise", "cruise", lambda: gym.make("sdab/Highway-v0", simulation_frequency=5)),
     ]
     rows = []
     for name, policy, make in cases:
         rows.append({"name": name, "policy": policy, **_time_env(make(), steps, policy, seed)})
     reference = rows[0]["steps_per_s"]
-    return {"rows": rows, "ratios": {row["name"]: row["steps_per_s"] / reference for row in rows[1:]},
-            "reference": rows[0]["name"]}
+    return {
+        "rows": rows,
+        "ratios": {row["name"]: row["steps_per_s"] / reference for row in rows[1:]},
+        "reference": rows[0]["name"],
+    }

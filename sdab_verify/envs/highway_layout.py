@@ -29,6 +29,7 @@ Slots are sorted by ``|dx|`` (nearest first); filled slots come first. Which veh
 is decided by the environment (see :mod:`sdab_verify.envs.highway`), always within
 ``PERCEPTION_RANGE`` longitudinally.
 """
+
 from __future__ import annotations
 
 import numpy as np

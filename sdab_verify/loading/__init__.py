@@ -26,6 +26,7 @@ objects, and unpickling runs code. Here nothing is ever unpickled:
 Normalization statistics (rl-zoo's ``vecnormalize.pkl``) go through :class:`RestrictedUnpickler`
 (:mod:`~sdab_verify.loading.vecnormalize`). What is guaranteed, and the limits: docs/security.md.
 """
+
 from __future__ import annotations
 
 from sdab_verify.loading.agent import LoadedAgent, load_agent, read_agent_metadata
@@ -47,8 +48,22 @@ from sdab_verify.loading.vecnormalize import (
 )
 
 __all__ = [
-    "ACTIVATIONS", "CONTRIB_POLICY_CLASSES", "DEFAULT_LIMITS", "LoadedAgent", "MiB", "NormalizationStats",
-    "RestrictedUnpickler", "SB3_POLICY_CLASSES", "SDAB_POLICY_MODULE", "TRAINING_ONLY_KWARGS", "ZipLimits",
-    "load_agent", "load_vecnormalize", "parameter_count", "pickled_global", "read_agent_metadata",
-    "read_agent_zip", "restricted_loads",
+    "ACTIVATIONS",
+    "CONTRIB_POLICY_CLASSES",
+    "DEFAULT_LIMITS",
+    "LoadedAgent",
+    "MiB",
+    "NormalizationStats",
+    "RestrictedUnpickler",
+    "SB3_POLICY_CLASSES",
+    "SDAB_POLICY_MODULE",
+    "TRAINING_ONLY_KWARGS",
+    "ZipLimits",
+    "load_agent",
+    "load_vecnormalize",
+    "parameter_count",
+    "pickled_global",
+    "read_agent_metadata",
+    "read_agent_zip",
+    "restricted_loads",
 ]

@@ -1,4 +1,5 @@
 """The loaded agent and the entry points: :func:`load_agent`, :func:`read_agent_metadata`."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -10,8 +11,15 @@ from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits
 from sdab_verify.loading.vecnormalize import NormalizationStats, load_vecnormalize
 
 #: the lower-case algorithm kind per allowlisted policy (see :func:`_kind`).
-_KINDS = {"SAC": "sac", "TD3": "td3", "TQC": "tqc", "DQN": "dqn", "PPO/A2C": "ppo",
-          "sdab:BSACPolicy": "bsac", "sdab:BTD3Policy": "btd3"}
+_KINDS = {
+    "SAC": "sac",
+    "TD3": "td3",
+    "TQC": "tqc",
+    "DQN": "dqn",
+    "PPO/A2C": "ppo",
+    "sdab:BSACPolicy": "bsac",
+    "sdab:BTD3Policy": "btd3",
+}
 
 
 @dataclasses.dataclass
@@ -112,10 +120,12 @@ def load_agent(
     obs_space = observation_space if observation_space is not None else getattr(env, "observation_space", None)
     act_space = action_space if action_space is not None else getattr(env, "action_space", None)
     notes: list[str] = []
-    obs_space = spaces.checked_space("observation_space", data.get("observation_space"), obs_space, notes,
-                                     strict=False, limits=limits)
-    act_space = spaces.checked_space("action_space", data.get("action_space"), act_space, notes,
-                                     strict=True, limits=limits)
+    obs_space = spaces.checked_space(
+        "observation_space", data.get("observation_space"), obs_space, notes, strict=False, limits=limits
+    )
+    act_space = spaces.checked_space(
+        "action_space", data.get("action_space"), act_space, notes, strict=True, limits=limits
+    )
     policy_cls, algo = policy.resolve_policy_class(data.get("policy_class"))
     kwargs = policy.policy_kwargs(data, algo, notes, limits)
     count = policy.parameter_count(policy_cls, algo, obs_space, act_space, kwargs)
@@ -165,4 +175,3 @@ def read_agent_metadata(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) ->
     data = archive.parse_data_json(members["data"])
     module, name = policy.policy_class_name(data.get("policy_class"))
     return archive.readable(data), f"{module}.{name}"
-

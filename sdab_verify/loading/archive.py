@@ -8,6 +8,7 @@
   strided CPU tensor, real floating dtype, contiguous (no stride-0 expansion), element count capped --
   before anything computes on it, and only then for NaN/inf.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -119,8 +120,18 @@ def read_agent(path: Path, limits: ZipLimits) -> tuple[dict[str, bytes], str]:
                     out[name] = _read_capped(archive, archive.getinfo(name), cap, path, limits)
     except AgentFileError:
         raise
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error, OSError, RuntimeError,
-            NotImplementedError, ValueError, KeyError, OverflowError) as err:
+    except (
+        zipfile.BadZipFile,
+        zipfile.LargeZipFile,
+        EOFError,
+        zlib.error,
+        OSError,
+        RuntimeError,
+        NotImplementedError,
+        ValueError,
+        KeyError,
+        OverflowError,
+    ) as err:
         raise AgentFileError(f"{path}: not a readable agent zip ({first_line(err)})") from None
     for required in ("data", "policy.pth"):
         if required not in out:
@@ -135,8 +146,10 @@ def _read_capped(archive: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int, path
     by_ratio = max(limits.ratio_slack_bytes, int(limits.max_compression_ratio * info.compress_size))
     allowed = min(cap, by_ratio)
     if info.file_size > allowed:
-        raise AgentFileError(f"{path}: member {info.filename!r} expands {info.file_size} bytes from "
-                             f"{info.compress_size} (over {limits.max_compression_ratio:g}x; a zip bomb?)")
+        raise AgentFileError(
+            f"{path}: member {info.filename!r} expands {info.file_size} bytes from "
+            f"{info.compress_size} (over {limits.max_compression_ratio:g}x; a zip bomb?)"
+        )
     with archive.open(info) as handle:
         blob = handle.read(allowed + 1)
     if len(blob) > allowed:
@@ -198,8 +211,9 @@ def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
             state = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any failure here is a refused/corrupt file
         raise AgentFileError(_weights_refusal(err)) from None
-    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
-                                              for k, v in state.items()):
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
         raise AgentFileError("policy.pth does not hold a state dict (str -> tensor)")
     if len(state) > limits.max_tensors:
         raise AgentFileError(f"policy.pth holds {len(state)} tensors, over the limit of {limits.max_tensors}")
@@ -218,15 +232,25 @@ def _weights_refusal(err: BaseException) -> str:
     """Our own one line; torch's text advises retrying with the unsafe loader, which we never repeat."""
     match = _UNSUPPORTED_GLOBAL.search(str(err))
     if match:
-        return (f"policy.pth is not a weights-only PyTorch state dict: it references {match.group(1)}, "
-                f"which plain weights never do (refused; nothing in it was run)")
+        return (
+            f"policy.pth is not a weights-only PyTorch state dict: it references {match.group(1)}, "
+            f"which plain weights never do (refused; nothing in it was run)"
+        )
     match = _UNSUPPORTED_OPCODE.search(str(err))
     if match:
-        return (f"policy.pth is not a weights-only PyTorch state dict: it uses pickle opcode {match.group(1)}, "
-                f"which torch's weights-only reader does not run (refused; nothing in it was run)")
+        return (
+            f"policy.pth is not a weights-only PyTorch state dict: it uses pickle opcode {match.group(1)}, "
+            f"which torch's weights-only reader does not run (refused; nothing in it was run)"
+        )
     lines = [line for line in str(err).splitlines() if line.strip()]
-    safe = next((line.strip() for line in lines if "weights_only" not in line and "Weights only" not in line
-                 and "trust" not in line), type(err).__name__)
+    safe = next(
+        (
+            line.strip()
+            for line in lines
+            if "weights_only" not in line and "Weights only" not in line and "trust" not in line
+        ),
+        type(err).__name__,
+    )
     return f"policy.pth is not a weights-only PyTorch state dict (refused: {safe[:200]})"
 
 
@@ -254,8 +278,9 @@ def _check_tensor(key: str, tensor: Any, limits: ZipLimits) -> None:
     if tensor.numel() > limits.max_tensor_elements:
         raise AgentFileError(f"{what} has {tensor.numel()} elements, over the limit of {limits.max_tensor_elements}")
     if not tensor.is_contiguous():
-        raise AgentFileError(f"{what} is a strided or expanded view (strides {tuple(tensor.stride())[:8]}), "
-                             "not a plain weight")
+        raise AgentFileError(
+            f"{what} is a strided or expanded view (strides {tuple(tensor.stride())[:8]}), not a plain weight"
+        )
     needed = (tensor.storage_offset() + tensor.numel()) * tensor.element_size()
     if tensor.untyped_storage().nbytes() < needed:
         raise AgentFileError(f"{what} points past its storage")

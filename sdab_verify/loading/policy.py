@@ -5,6 +5,7 @@ and a strict ``load_state_dict``.
 sb3-contrib's TQC is rebuilt as its actor alone -- SB3's SAC ``Actor``, which TQC's actor copies
 layer for layer -- so auditing a TQC agent needs neither sb3-contrib nor its critics.
 """
+
 from __future__ import annotations
 
 import base64
@@ -37,11 +38,25 @@ ACTIVATIONS = frozenset(
 )
 #: ``policy_kwargs`` keys that only matter for training; dropped (we never train).
 TRAINING_ONLY_KWARGS = frozenset({"optimizer_class", "optimizer_kwargs"})
-_BOOL_KWARGS = ("use_sde", "full_std", "use_expln", "squash_output", "ortho_init", "share_features_extractor",
-                "normalize_images")
+_BOOL_KWARGS = (
+    "use_sde",
+    "full_std",
+    "use_expln",
+    "squash_output",
+    "ortho_init",
+    "share_features_extractor",
+    "normalize_images",
+)
 _FLOAT_KWARGS = ("log_std_init", "clip_mean")
-_TQC_ACTOR_KWARGS = ("net_arch", "activation_fn", "use_sde", "log_std_init", "use_expln", "clip_mean",
-                     "normalize_images")
+_TQC_ACTOR_KWARGS = (
+    "net_arch",
+    "activation_fn",
+    "use_sde",
+    "log_std_init",
+    "use_expln",
+    "clip_mean",
+    "normalize_images",
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -187,8 +202,10 @@ def _kwarg_value(key: str, value: Any, pickled: bool, notes: list[str]) -> Any:
 
         return FlattenExtractor
     if match or value.startswith("<"):
-        raise AgentFileError(f"policy_kwargs[{key!r}] = {value[:80]} is not supported (only plain values, "
-                             f"torch.nn activations and FlattenExtractor are rebuilt)")
+        raise AgentFileError(
+            f"policy_kwargs[{key!r}] = {value[:80]} is not supported (only plain values, "
+            f"torch.nn activations and FlattenExtractor are rebuilt)"
+        )
     return value  # a plain string kwarg
 
 
@@ -220,12 +237,13 @@ def _check_count(what: str, value: Any, highest: int) -> None:
 def _check_net_arch(net_arch: Any, limits: ZipLimits) -> None:
     nets = net_arch.values() if isinstance(net_arch, dict) else [net_arch]
     if isinstance(net_arch, dict) and not set(net_arch) <= {"pi", "qf", "vf"}:
-        raise AgentFileError(f"policy_kwargs['net_arch'] has keys {sorted(map(str, net_arch))[:5]}; "
-                             "expected pi/qf/vf")
+        raise AgentFileError(f"policy_kwargs['net_arch'] has keys {sorted(map(str, net_arch))[:5]}; expected pi/qf/vf")
     for layers in nets:
         if not isinstance(layers, list) or len(layers) > limits.max_layers:
-            raise AgentFileError(f"policy_kwargs['net_arch'] = {str(net_arch)[:60]} is not a list (or pi/qf/vf "
-                                 f"lists) of at most {limits.max_layers} layer sizes")
+            raise AgentFileError(
+                f"policy_kwargs['net_arch'] = {str(net_arch)[:60]} is not a list (or pi/qf/vf "
+                f"lists) of at most {limits.max_layers} layer sizes"
+            )
         for width in layers:
             _check_count("a net_arch layer size", width, limits.max_width)
 
@@ -289,8 +307,7 @@ def parameter_count(policy_cls: type, algo: str, obs_space: Any, act_space: Any,
     try:
         features = int(get_flattened_obs_dim(obs_space))
     except (AssertionError, NotImplementedError, TypeError, ValueError, AttributeError):
-        raise AgentFileError(f"observation space {type(obs_space).__name__} is not supported by MLP policies") \
-            from None
+        raise AgentFileError(f"observation space {type(obs_space).__name__} is not supported by MLP policies") from None
     actions = _action_outputs(act_space)
     net_arch, sde, full_std = kwargs.get("net_arch"), kwargs.get("use_sde", False), kwargs.get("full_std", True)
     if algo == "TQC" or issubclass(policy_cls, SACPolicy):
@@ -321,20 +338,25 @@ def check_parameter_budget(count: int, state: dict[str, Any], algo: str, limits:
     """Refuse before building when the metadata implies more parameters than allowed, or than the
     weights file actually stores (then ``load_state_dict`` could only fail, after the allocation)."""
     if count > limits.max_parameters:
-        raise AgentFileError(f"the agent metadata implies a network of {count} parameters, over the limit of "
-                             f"{limits.max_parameters} (net_arch/n_critics/spaces)")
+        raise AgentFileError(
+            f"the agent metadata implies a network of {count} parameters, over the limit of "
+            f"{limits.max_parameters} (net_arch/n_critics/spaces)"
+        )
     tensors = [t for k, t in state.items() if algo != "TQC" or k.startswith("actor.")]
     stored = storage_elements(tensors)
     if count > stored:
-        raise AgentFileError(f"the agent metadata implies {count} parameters but policy.pth stores {stored}; "
-                             "the file does not describe its weights")
+        raise AgentFileError(
+            f"the agent metadata implies {count} parameters but policy.pth stores {stored}; "
+            "the file does not describe its weights"
+        )
 
 
 # --------------------------------------------------------------------------------------------
 # Building
 # --------------------------------------------------------------------------------------------
-def build_policy(policy_cls: type, algo: str, obs_space: Any, act_space: Any, kwargs: dict[str, Any],
-                 state: dict) -> Any:
+def build_policy(
+    policy_cls: type, algo: str, obs_space: Any, act_space: Any, kwargs: dict[str, Any], state: dict
+) -> Any:
     """The module, its weights loaded with ``strict=True``, in evaluation mode."""
     try:
         with warnings.catch_warnings():
@@ -347,12 +369,14 @@ def build_policy(policy_cls: type, algo: str, obs_space: Any, act_space: Any, kw
         raise
     except Exception as err:  # noqa: BLE001 - our own class, fed the file's validated JSON kwargs
         raise AgentFileError(
-            f"cannot rebuild {policy_cls.__name__} from the agent metadata ({first_line(err)})") from None
+            f"cannot rebuild {policy_cls.__name__} from the agent metadata ({first_line(err)})"
+        ) from None
     try:
         policy.load_state_dict(state, strict=True)
     except RuntimeError as err:
         raise AgentFileError(
-            f"policy.pth does not match {policy_cls.__name__} for these spaces ({first_line(err)})") from None
+            f"policy.pth does not match {policy_cls.__name__} for these spaces ({first_line(err)})"
+        ) from None
     policy.set_training_mode(False)
     return policy
 
@@ -365,8 +389,17 @@ def _tqc_actor(obs_space: Any, act_space: Any, kwargs: dict[str, Any], state: di
     extractor_cls = kwargs.get("features_extractor_class", FlattenExtractor)
     if extractor_cls is not FlattenExtractor or kwargs.get("features_extractor_kwargs"):
         raise AgentFileError("TQC: only the default FlattenExtractor is supported")
-    unknown = set(kwargs) - set(_TQC_ACTOR_KWARGS) - {"n_critics", "n_quantiles", "share_features_extractor",
-                                                     "features_extractor_class", "features_extractor_kwargs"}
+    unknown = (
+        set(kwargs)
+        - set(_TQC_ACTOR_KWARGS)
+        - {
+            "n_critics",
+            "n_quantiles",
+            "share_features_extractor",
+            "features_extractor_class",
+            "features_extractor_kwargs",
+        }
+    )
     if unknown:
         raise AgentFileError(f"TQC policy_kwargs {sorted(unknown)[:5]} are not supported")
     strangers = [k for k in state if not k.startswith(("actor.", "critic.", "critic_target."))]
@@ -375,6 +408,7 @@ def _tqc_actor(obs_space: Any, act_space: Any, kwargs: dict[str, Any], state: di
     actor_kwargs = {k: kwargs[k] for k in _TQC_ACTOR_KWARGS if k in kwargs}
     actor_kwargs["net_arch"] = _arch(actor_kwargs.get("net_arch"), [256, 256], ("pi", "qf"), True)[0]
     extractor = FlattenExtractor(obs_space)
-    actor = Actor(obs_space, act_space, features_extractor=extractor, features_dim=extractor.features_dim,
-                  **actor_kwargs)
-    return actor, {k[len("actor."):]: v for k, v in state.items() if k.startswith("actor.")}
+    actor = Actor(
+        obs_space, act_space, features_extractor=extractor, features_dim=extractor.features_dim, **actor_kwargs
+    )
+    return actor, {k[len("actor.") :]: v for k, v in state.items() if k.startswith("actor.")}

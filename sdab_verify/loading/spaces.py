@@ -3,6 +3,7 @@ rebuilt from them. Every readable field is validated before use: shapes are smal
 integers with a capped element count, dtypes come from an allowlist, bounds are numbers with
 low <= high. Pickled spaces (``gym`` or ``gymnasium``) are never unpickled.
 """
+
 from __future__ import annotations
 
 import re
@@ -14,8 +15,9 @@ from sdab_verify.errors import AgentFileError
 from sdab_verify.loading.archive import ZipLimits
 
 #: dtypes a space may declare (what SB3 writes: ``str(space.dtype)``).
-SPACE_DTYPES = frozenset({"float16", "float32", "float64", "int8", "int16", "int32", "int64",
-                          "uint8", "uint16", "uint32", "uint64", "bool"})
+SPACE_DTYPES = frozenset(
+    {"float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "bool"}
+)
 _NUMBER = re.compile(r"[-+]?(?:inf|nan|(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
 _MAX_DIMS = 8
 
@@ -33,10 +35,15 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
         raise AgentFileError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
     if kind == "Box":
         _check_box(what, described, given, notes, strict)
-    elif kind == "Discrete" and described["n"] is not None and (described["n"], described["start"]) != (
-            int(given.n), int(given.start)):
-        raise AgentFileError(f"{what}: agent has {described['n']} discrete actions from {described['start']}, "
-                             f"the environment {given.n} from {given.start}")
+    elif (
+        kind == "Discrete"
+        and described["n"] is not None
+        and (described["n"], described["start"]) != (int(given.n), int(given.start))
+    ):
+        raise AgentFileError(
+            f"{what}: agent has {described['n']} discrete actions from {described['start']}, "
+            f"the environment {given.n} from {given.start}"
+        )
     return given
 
 
@@ -73,14 +80,16 @@ def _parse_shape(what: str, value: Any, limits: ZipLimits) -> tuple[int, ...] | 
     if not isinstance(value, (list, tuple)) or len(value) > _MAX_DIMS:
         raise AgentFileError(f"{what}: shape {str(value)[:60]} is not a list of at most {_MAX_DIMS} integers")
     if not all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= limits.max_space_elements for n in value):
-        raise AgentFileError(f"{what}: shape {str(value)[:60]} holds an entry that is not an integer in "
-                             f"[0, {limits.max_space_elements}]")
+        raise AgentFileError(
+            f"{what}: shape {str(value)[:60]} holds an entry that is not an integer in [0, {limits.max_space_elements}]"
+        )
     size = 1
     for n in value:
         size *= n
     if size > limits.max_space_elements:
-        raise AgentFileError(f"{what}: shape {tuple(value)} has {size} elements, over the limit of "
-                             f"{limits.max_space_elements}")
+        raise AgentFileError(
+            f"{what}: shape {tuple(value)} has {size} elements, over the limit of {limits.max_space_elements}"
+        )
     return tuple(value)
 
 
@@ -88,8 +97,9 @@ def _parse_dtype(what: str, value: Any) -> str | None:
     if value is None:
         return None
     if not isinstance(value, str) or value not in SPACE_DTYPES:
-        raise AgentFileError(f"{what}: dtype {str(value)[:40]!r} is not a numeric dtype "
-                             f"({', '.join(sorted(SPACE_DTYPES))})")
+        raise AgentFileError(
+            f"{what}: dtype {str(value)[:40]!r} is not a numeric dtype ({', '.join(sorted(SPACE_DTYPES))})"
+        )
     return value
 
 
@@ -166,8 +176,12 @@ def space_from_description(what: str, described: dict[str, Any] | None) -> Any:
         raise AgentFileError(f"{what}: not readable in the file; pass the environment")
     if described["kind"] == "Discrete" and described["n"] is not None:
         return spaces.Discrete(described["n"], start=described["start"])
-    if described["kind"] == "Box" and described["shape"] is not None and described["low"] is not None \
-            and described["high"] is not None:
+    if (
+        described["kind"] == "Box"
+        and described["shape"] is not None
+        and described["low"] is not None
+        and described["high"] is not None
+    ):
         shape = described["shape"]
         size = int(np.prod(shape))
         low, high = described["low"], described["high"]

@@ -4,6 +4,7 @@ inert stand-ins for SB3's ``VecNormalize`` / ``RunningMeanStd`` state; the stati
 plain numpy arrays (:class:`NormalizationStats`). numpy never sees the file's array state: arrays
 are rebuilt from validated raw bytes.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -213,16 +214,22 @@ def _allowed_globals() -> dict[tuple[str, str], Any]:
     for qualified in (
         "stable_baselines3.common.vec_env.vec_normalize.VecNormalize",
         "stable_baselines3.common.running_mean_std.RunningMeanStd",
-        "gymnasium.spaces.box.Box", "gym.spaces.box.Box",
-        "gymnasium.spaces.discrete.Discrete", "gym.spaces.discrete.Discrete",
+        "gymnasium.spaces.box.Box",
+        "gym.spaces.box.Box",
+        "gymnasium.spaces.discrete.Discrete",
+        "gym.spaces.discrete.Discrete",
     ):
         module, name = qualified.rsplit(".", 1)
         allowed[(module, name)] = _record_class(qualified)
     ignored = [("numpy.random._pickle", n) for n in ("__generator_ctor", "__bit_generator_ctor", "__randomstate_ctor")]
-    ignored += [("numpy.random._pcg64", "PCG64"), ("numpy.random._mt19937", "MT19937"),
-                ("numpy.random.bit_generator", "SeedSequence"),
-                ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
-                ("numpy.random._generator", "Generator"), ("numpy.random.mtrand", "RandomState")]
+    ignored += [
+        ("numpy.random._pcg64", "PCG64"),
+        ("numpy.random._mt19937", "MT19937"),
+        ("numpy.random.bit_generator", "SeedSequence"),
+        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
+        ("numpy.random._generator", "Generator"),
+        ("numpy.random.mtrand", "RandomState"),
+    ]
     allowed.update({key: _Ignored for key in ignored})
     return allowed
 
@@ -252,10 +259,12 @@ def restricted_loads(blob: bytes, what: str = "pickle") -> Any:
         return RestrictedUnpickler(io.BytesIO(blob)).load()
     except pickle.UnpicklingError as err:
         raise AgentFileError(
-            f"{what}: refused ({_first_line(err)}); it is not plain normalization statistics") from None
+            f"{what}: refused ({_first_line(err)}); it is not plain normalization statistics"
+        ) from None
     except Exception as err:  # noqa: BLE001 - truncated/corrupt pickles raise many types
         raise AgentFileError(
-            f"{what}: not a readable normalization pickle ({type(err).__name__}: {_first_line(err)})") from None
+            f"{what}: not a readable normalization pickle ({type(err).__name__}: {_first_line(err)})"
+        ) from None
 
 
 def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] | None) -> NormalizationStats:
@@ -277,12 +286,17 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
         mean, var, _ = _rms_arrays(ret_rms, path, "ret_rms")
         ret_mean, ret_var = float(mean.reshape(-1)[0]), float(var.reshape(-1)[0])
     return NormalizationStats(
-        obs_mean=obs_mean, obs_var=obs_var, obs_count=obs_count, ret_mean=ret_mean, ret_var=ret_var,
+        obs_mean=obs_mean,
+        obs_var=obs_var,
+        obs_count=obs_count,
+        ret_mean=ret_mean,
+        ret_var=ret_var,
         clip_obs=_finite_float(state.get("clip_obs", 10.0), path, "clip_obs"),
         clip_reward=_finite_float(state.get("clip_reward", 10.0), path, "clip_reward"),
         epsilon=_finite_float(state.get("epsilon", 1e-8), path, "epsilon"),
         gamma=_finite_float(state.get("gamma", 0.99), path, "gamma"),
-        norm_obs=norm_obs, norm_reward=bool(state.get("norm_reward", False)),
+        norm_obs=norm_obs,
+        norm_reward=bool(state.get("norm_reward", False)),
     )
 
 

@@ -7,6 +7,7 @@ bound), :mod:`.api` (:func:`verify_agent`, :class:`VerifyResult`), :mod:`.output
 Rerun), :mod:`.command` (the CLI) and :mod:`.bench` (``sdab bench verify``). Reference:
 docs/verify.md.
 """
+
 from sdab_verify.verify.api import SCHEMA, VerifyResult, verify_agent
 from sdab_verify.verify.command import add_arguments, run_cli
 from sdab_verify.verify.search import Options

@@ -9,6 +9,7 @@ Two modes:
   (``sdab prove``) and the spec's check (``sdab check SPEC --rescale R``), both cited; what
   remains to verify is that the actor's output is a finite number everywhere on the domain.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -134,11 +135,15 @@ def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> 
         raise SdabError(f"verify: the agent acts in {net.out_dim} dims, spec '{spec.name}' has {spec.act_dim}")
     normalized = bool(net.identity_scaling or (all(net.action_low == -1) and all(net.action_high == 1)))
     if enforce is None and agent.algo.startswith("sdab:"):
-        raise SdabError(f"verify: {agent.algo} acts in normalized actions in [-1, 1] behind a rescaler; "
-                        f"pass --enforce RESCALER (the one it runs behind) to verify it by construction")
+        raise SdabError(
+            f"verify: {agent.algo} acts in normalized actions in [-1, 1] behind a rescaler; "
+            f"pass --enforce RESCALER (the one it runs behind) to verify it by construction"
+        )
     if enforce is not None and not normalized:
-        raise SdabError("verify: --enforce needs an actor with normalized actions in [-1, 1] "
-                        f"(this one acts in [{net.action_low.tolist()}, {net.action_high.tolist()}])")
+        raise SdabError(
+            "verify: --enforce needs an actor with normalized actions in [-1, 1] "
+            f"(this one acts in [{net.action_low.tolist()}, {net.action_high.tolist()}])"
+        )
 
 
 def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
@@ -147,23 +152,34 @@ def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
 
     checked = check(spec, rescale=rescaler, env=False)
     return {
-        "spec_check": {"proved": bool(checked.proved),
-                       "obligations": [{"name": o.name, "verdict": o.verdict, "method": o.method}
-                                       for o in checked.obligations]},
+        "spec_check": {
+            "proved": bool(checked.proved),
+            "obligations": [{"name": o.name, "verdict": o.verdict, "method": o.method} for o in checked.obligations],
+        },
         "rescaler": rescaler,
         "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
-                 f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
-        "proofs": [f"sdab prove  (the rescaler proofs, sigma_{rescaler})",
-                   f"sdab check {spec.name} --rescale {rescaler}  (the spec's bounds: defined, non-empty"
-                   f"{', anchor feasible' if rescaler in ('pwl', 'hyp') else ''})"],
+        f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
+        "proofs": [
+            f"sdab prove  (the rescaler proofs, sigma_{rescaler})",
+            f"sdab check {spec.name} --rescale {rescaler}  (the spec's bounds: defined, non-empty"
+            f"{', anchor feasible' if rescaler in ('pwl', 'hyp') else ''})",
+        ],
         "verified_here": "the actor's output is a finite number on the whole domain (sound bound propagation "
-                         "of the float32 network)",
+        "of the float32 network)",
         "decided_by": "the user's --enforce flag (the agent file's own metadata is not trusted)",
     }
 
 
-def _result(search: Search, agent: Any, net: Any, spec: Spec, opt: Options, backend: Any,
-            by_construction: dict[str, Any] | None, elapsed: float) -> VerifyResult:
+def _result(
+    search: Search,
+    agent: Any,
+    net: Any,
+    spec: Spec,
+    opt: Options,
+    backend: Any,
+    by_construction: dict[str, Any] | None,
+    elapsed: float,
+) -> VerifyResult:
     live = search.total_volume() - search.volume[EXCLUDED]
     shares = {v: (search.volume[v] / live if live > 0 else 0.0) for v in (PROVED, COUNTEREXAMPLE, UNKNOWN)}
     if live <= 0:
@@ -191,16 +207,29 @@ def _result(search: Search, agent: Any, net: Any, spec: Spec, opt: Options, back
         n_counterexamples=search.n_counterexamples,
         history=search.history,
         elapsed_s=elapsed,
-        agent={"path": str(agent.source), "sha256": agent.sha256, "algo": agent.algo,
-               "policy_class": agent.policy_class, "network": net.description},
-        spec={"name": spec.name, "hash": spec.content_hash, "source": str(spec.source),
-              "obs": list(spec.obs_names), "obs_low": spec.obs_low.tolist(), "obs_high": spec.obs_high.tolist(),
-              "relations": [str(r) for r in spec.relations]},
+        agent={
+            "path": str(agent.source),
+            "sha256": agent.sha256,
+            "algo": agent.algo,
+            "policy_class": agent.policy_class,
+            "network": net.description,
+        },
+        spec={
+            "name": spec.name,
+            "hash": spec.content_hash,
+            "source": str(spec.source),
+            "obs": list(spec.obs_names),
+            "obs_low": spec.obs_low.tolist(),
+            "obs_high": spec.obs_high.tolist(),
+            "relations": [str(r) for r in spec.relations],
+        },
         options=dataclasses.asdict(opt),
-        backend={"bound_propagation": "IBP + CROWN" if opt.crown else "IBP",
-                 "marabou": None if backend is None else backend.version,
-                 "marabou_available": bool(backend is not None and backend.available),
-                 "marabou_reason": "" if backend is None else backend.reason},
+        backend={
+            "bound_propagation": "IBP + CROWN" if opt.crown else "IBP",
+            "marabou": None if backend is None else backend.version,
+            "marabou_available": bool(backend is not None and backend.available),
+            "marabou_reason": "" if backend is None else backend.reason,
+        },
         stats=dict(search.stats),
         by_construction=by_construction,
         search=search,

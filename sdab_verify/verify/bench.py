@@ -7,6 +7,7 @@ the verifier found (confirmed counterexample inside) and how many of those cells
 sampled violations inside proved cells must be 0 (a soundness cross-check, reported, not asserted).
 The decided share over time is one row per checkpoint. Numbers are recorded, never asserted.
 """
+
 from __future__ import annotations
 
 import time
@@ -45,16 +46,26 @@ def _sampling(agent, spec, seconds: float, tree, seed: int) -> dict:
                 leaves_hit.add(int(leaf))
             for s in states[bad]:  # a grid of the same resolution, for sampling's own region count
                 cells_hit.add(tuple(np.floor((s - spec.obs_low) / (spec.obs_high - spec.obs_low) * 64).astype(int)))
-    return {"samples": n, "violating_samples": violating, "violations_in_proved_cells": in_proved,
-            "leaves_hit": leaves_hit, "grid_cells_hit": len(cells_hit)}
+    return {
+        "samples": n,
+        "violating_samples": violating,
+        "violations_in_proved_cells": in_proved,
+        "leaves_hit": leaves_hit,
+        "grid_cells_hit": len(cells_hit),
+    }
 
 
 def _row(agent: str, config: str, wall: float, result, cex_leaves: set[int], sampled: dict | None) -> dict:
     t999 = next((t for t, d in result.history if d >= 0.999), None)
     row = {
-        "agent": agent, "config": config, "wall_s": wall, "t_99.9%_s": t999 if t999 is not None else float("nan"),
-        "decided": _pct(result.decided_share), "proved": _pct(result.shares["proved"]),
-        "violating": _pct(result.shares["counterexample"]), "unknown": _pct(result.shares["unknown"]),
+        "agent": agent,
+        "config": config,
+        "wall_s": wall,
+        "t_99.9%_s": t999 if t999 is not None else float("nan"),
+        "decided": _pct(result.decided_share),
+        "proved": _pct(result.shares["proved"]),
+        "violating": _pct(result.shares["counterexample"]),
+        "unknown": _pct(result.shares["unknown"]),
         "verifier_violation_cells": len(cex_leaves),
         "sampling_hit_cells": "" if sampled is None else len(sampled["leaves_hit"] & cex_leaves),
         "sampling_samples": "" if sampled is None else sampled["samples"],
@@ -101,8 +112,11 @@ def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> di
     if not paths:
         raise SdabError(f"bench verify: no sac_none_seed*.zip under {agents_dir} (run it in the repository)")
     rows: list[dict] = []
-    configs = (("IBP+CROWN+Marabou", Options(), True), ("no Marabou", Options(), False),
-               ("IBP only", Options(crown=False), True))
+    configs = (
+        ("IBP+CROWN+Marabou", Options(), True),
+        ("no Marabou", Options(), False),
+        ("IBP only", Options(crown=False), True),
+    )
     for k, path in enumerate(paths):
         for name, options, marabou in configs:  # interleaved per agent: full verifier + sampling, then ablations
             start = time.monotonic()
@@ -112,11 +126,13 @@ def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> di
             cex_leaves = {i for i in tree.leaves() if tree.verdict[i] == CODES["counterexample"]}
             sampled = _sampling(result.search.agent, spec, wall, tree, seed=k) if name == configs[0][0] else None
             rows.append(_row(path.name, name, wall, result, cex_leaves, sampled))
-    notes = ("Verifier (IBP+CROWN, mpmath.iv spec enclosures, Marabou leaves) on pendulum-stabilize's whole domain "
-             "(the angle measure: share of theta x theta_dot), budget 600 s, torch 1 thread, 2 shared cores; "
-             "then uniform sampling for the same wall time. Violation cells: leaves of the verifier's partition "
-             "with a confirmed counterexample; sampling_hit_cells: of those, the ones a violating sample fell in; "
-             "sampling_grid64_cells: sampling's own count on a 64^3 grid. Target (issue 15): >= 99.9 % decided "
-             "within 10 minutes. decided@Ns: the decided share after N seconds. Ablations (no sampling run): the same "
-             "search without Marabou (leaves unknown) and with IBP instead of CROWN.")
+    notes = (
+        "Verifier (IBP+CROWN, mpmath.iv spec enclosures, Marabou leaves) on pendulum-stabilize's whole domain "
+        "(the angle measure: share of theta x theta_dot), budget 600 s, torch 1 thread, 2 shared cores; "
+        "then uniform sampling for the same wall time. Violation cells: leaves of the verifier's partition "
+        "with a confirmed counterexample; sampling_hit_cells: of those, the ones a violating sample fell in; "
+        "sampling_grid64_cells: sampling's own count on a 64^3 grid. Target (issue 15): >= 99.9 % decided "
+        "within 10 minutes. decided@Ns: the decided share after N seconds. Ablations (no sampling run): the same "
+        "search without Marabou (leaves unknown) and with IBP instead of CROWN."
+    )
     return {"rows": rows, "notes": notes}

@@ -1,4 +1,5 @@
 """``sdab verify AGENT --spec SPEC [--budget S] [--out DIR] [--enforce R]``: the command line."""
+
 from __future__ import annotations
 
 import argparse
@@ -21,21 +22,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = Options()
     parser.add_argument("agent", help="agent .zip (SB3 SAC/TD3/DDPG or sdab-verify bsac/btd3)")
     parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
-    parser.add_argument("--budget", type=float, default=d.budget_s, metavar="SECONDS",
-                        help=f"wall-clock budget of the search (default {d.budget_s:.0f})")
-    parser.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
-                        help=f"output folder: verify.json, verify.md, regions.png, verify.rrd (default ./{DEFAULT_OUT})")
-    parser.add_argument("--enforce", default=None, choices=RESCALERS,
-                        help="the agent runs behind this rescaler: the bound holds by construction (cited), "
-                             "verify that the actor is finite on the domain")
-    parser.add_argument("--relation-tol", type=float, default=d.relation_tol,
-                        help=f"a state satisfies a relation r when |r(s)| <= this (default {d.relation_tol:g})")
-    parser.add_argument("--min-width", type=float, default=d.min_width,
-                        help=f"leaf cell size as a fraction of the domain width (default {d.min_width:g})")
-    parser.add_argument("--resolution", type=float, default=d.resolution,
-                        help=f"counterexample cells are refined down to this fraction (default {d.resolution:g})")
-    parser.add_argument("--leaf-timeout", type=float, default=d.leaf_timeout_s,
-                        help=f"Marabou timeout per leaf query in seconds (default {d.leaf_timeout_s:g})")
+    parser.add_argument(
+        "--budget",
+        type=float,
+        default=d.budget_s,
+        metavar="SECONDS",
+        help=f"wall-clock budget of the search (default {d.budget_s:.0f})",
+    )
+    parser.add_argument(
+        "--out",
+        default=str(DEFAULT_OUT),
+        metavar="DIR",
+        help=f"output folder: verify.json, verify.md, regions.png, verify.rrd (default ./{DEFAULT_OUT})",
+    )
+    parser.add_argument(
+        "--enforce",
+        default=None,
+        choices=RESCALERS,
+        help="the agent runs behind this rescaler: the bound holds by construction (cited), "
+        "verify that the actor is finite on the domain",
+    )
+    parser.add_argument(
+        "--relation-tol",
+        type=float,
+        default=d.relation_tol,
+        help=f"a state satisfies a relation r when |r(s)| <= this (default {d.relation_tol:g})",
+    )
+    parser.add_argument(
+        "--min-width",
+        type=float,
+        default=d.min_width,
+        help=f"leaf cell size as a fraction of the domain width (default {d.min_width:g})",
+    )
+    parser.add_argument(
+        "--resolution",
+        type=float,
+        default=d.resolution,
+        help=f"counterexample cells are refined down to this fraction (default {d.resolution:g})",
+    )
+    parser.add_argument(
+        "--leaf-timeout",
+        type=float,
+        default=d.leaf_timeout_s,
+        help=f"Marabou timeout per leaf query in seconds (default {d.leaf_timeout_s:g})",
+    )
     parser.add_argument("--no-marabou", action="store_true", help="bound propagation only (leaves stay unknown)")
     parser.add_argument("--no-png", action="store_true", help="do not write regions.png")
     parser.add_argument("--no-rrd", action="store_true", help="do not write verify.rrd")
@@ -58,19 +88,28 @@ def run_cli(args: argparse.Namespace) -> int:
     from sdab_verify.verify.search import Options
     from sdab_verify.vocab import dumps
 
-    options = Options(relation_tol=_positive("--relation-tol", args.relation_tol),
-                      min_width=_positive("--min-width", args.min_width),
-                      resolution=_positive("--resolution", args.resolution),
-                      leaf_timeout_s=_positive("--leaf-timeout", args.leaf_timeout), seed=args.seed)
+    options = Options(
+        relation_tol=_positive("--relation-tol", args.relation_tol),
+        min_width=_positive("--min-width", args.min_width),
+        resolution=_positive("--resolution", args.resolution),
+        leaf_timeout_s=_positive("--leaf-timeout", args.leaf_timeout),
+        seed=args.seed,
+    )
     budget = _positive("--budget", args.budget)
     if not Path(args.agent).is_file():
         raise SdabError(f"verify: agent file {args.agent} not found")
     spec = specs.load(args.spec)
     bar = None if args.no_progress else _ProgressBar()
     try:
-        result = verify_agent(args.agent, spec, budget_s=budget, enforce=args.enforce,
-                              options=dataclasses.replace(options, budget_s=budget), marabou=not args.no_marabou,
-                              on_progress=None if bar is None else bar.update)
+        result = verify_agent(
+            args.agent,
+            spec,
+            budget_s=budget,
+            enforce=args.enforce,
+            options=dataclasses.replace(options, budget_s=budget),
+            marabou=not args.no_marabou,
+            on_progress=None if bar is None else bar.update,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -88,8 +127,14 @@ class _ProgressBar:
     def __init__(self) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=100_000, desc="decided", file=sys.stderr, leave=True, mininterval=0.5,
-                        bar_format="{desc}: {percentage:7.3f}% of the domain |{bar}| {elapsed}")
+        self.bar = tqdm(
+            total=100_000,
+            desc="decided",
+            file=sys.stderr,
+            leave=True,
+            mininterval=0.5,
+            bar_format="{desc}: {percentage:7.3f}% of the domain |{bar}| {elapsed}",
+        )
 
     def update(self, elapsed: float, share: float) -> None:
         self.bar.update(int(100_000 * min(max(share, 0.0), 1.0)) - self.bar.n)

@@ -9,6 +9,7 @@ plus the float32 execution error and :data:`MARGIN` for Marabou's own floating-p
 ``unsat`` proves the side; ``sat`` gives a witness for the caller to re-execute; anything else
 (timeout, error, Marabou missing) is ``unknown`` -- never a proof.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -93,16 +94,18 @@ class MarabouBackend:
         dummy = torch.zeros(1, self.net.in_dim, dtype=torch.float64)
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
-            torch.onnx.export(model, (dummy,), str(self.path), dynamo=False, input_names=["obs"],
-                              output_names=["pre_squash"])
+            torch.onnx.export(
+                model, (dummy,), str(self.path), dynamo=False, input_names=["obs"], output_names=["pre_squash"]
+            )
 
     def _read(self) -> Any:
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             return self._marabou.read_onnx(str(self.path))
 
-    def query(self, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str,
-              timeout_s: float) -> tuple[str, np.ndarray | None]:
+    def query(
+        self, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str, timeout_s: float
+    ) -> tuple[str, np.ndarray | None]:
         """Is there x in [lo, hi] with m_dim(x) <= threshold (side "lower") / >= threshold ("upper")?
 
         :returns: ``("unsat", None)`` (no such x: the side is proved), ``("sat", x)`` or ``("unknown", None)``.

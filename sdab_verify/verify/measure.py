@@ -14,6 +14,7 @@ relations fall back to box volume (said in the result).
 >>> round(arc_fraction(-1.0, 1.0, -1.0, 1.0), 6)
 1.0
 """
+
 from __future__ import annotations
 
 import itertools

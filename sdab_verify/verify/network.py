@@ -7,6 +7,7 @@ Anything else (normalization statistics, state-dependent exploration, a non-flat
 extractor, an activation without a sound relaxation here) is refused with one
 :class:`~sdab_verify.errors.SdabError` line, never approximated.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -92,8 +93,9 @@ def _layers_of(module: Any, what: str) -> list[tuple[Any, str]]:
         elif isinstance(child, torch.nn.Identity):
             continue
         else:
-            raise SdabError(f"verify: unsupported layer {type(child).__name__} in {what} "
-                            f"(supported: Linear, ReLU, Tanh)")
+            raise SdabError(
+                f"verify: unsupported layer {type(child).__name__} in {what} (supported: Linear, ReLU, Tanh)"
+            )
     return out
 
 
@@ -139,10 +141,20 @@ def extract_actor(agent: Any) -> ActorNet:
     high = np.asarray(space.high, dtype=np.float64).reshape(-1)
     identity = type(policy).unscale_action is not _sb3_unscale()
     weights = [lin.weight.detach().cpu().double().numpy().copy() for lin, _ in layers]
-    biases = [lin.bias.detach().cpu().double().numpy().copy() if lin.bias is not None
-              else np.zeros(lin.weight.shape[0]) for lin, _ in layers]
-    net = ActorNet(weights, biases, [act for _, act in layers], "tanh", low, high, identity,
-                   description=" -> ".join(f"{w.shape[1]}x{w.shape[0]} {a}" for w, (_, a) in zip(weights, layers)))
+    biases = [
+        lin.bias.detach().cpu().double().numpy().copy() if lin.bias is not None else np.zeros(lin.weight.shape[0])
+        for lin, _ in layers
+    ]
+    net = ActorNet(
+        weights,
+        biases,
+        [act for _, act in layers],
+        "tanh",
+        low,
+        high,
+        identity,
+        description=" -> ".join(f"{w.shape[1]}x{w.shape[0]} {a}" for w, (_, a) in zip(weights, layers)),
+    )
     _check_shapes(net, agent)
     return net
 

@@ -11,6 +11,7 @@ cos/sin, e.g. Pendulum-v1), the picture is the angle θ = atan2(s, c) against th
 (θ vs θ̇ for pendulum) -- every state of the domain, nothing sliced away; otherwise the first two
 observations with the others at the domain's centre.
 """
+
 from __future__ import annotations
 
 import os
@@ -27,8 +28,13 @@ from sdab_verify.verify.search import CODES
 from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN, dumps
 
 #: RGB per verdict code (open/excluded are light grey: not a state of the domain / not reached)
-COLOURS = {CODES["open"]: (0.85, 0.85, 0.85), CODES[PROVED]: (0.30, 0.69, 0.31), CODES[COUNTEREXAMPLE]: (0.86, 0.15, 0.15),
-           CODES[UNKNOWN]: (1.0, 0.65, 0.0), CODES["excluded"]: (0.95, 0.95, 0.95)}
+COLOURS = {
+    CODES["open"]: (0.85, 0.85, 0.85),
+    CODES[PROVED]: (0.30, 0.69, 0.31),
+    CODES[COUNTEREXAMPLE]: (0.86, 0.15, 0.15),
+    CODES[UNKNOWN]: (1.0, 0.65, 0.0),
+    CODES["excluded"]: (0.95, 0.95, 0.95),
+}
 
 
 def slice_grid(spec: Spec, nx: int = 360, ny: int = 240) -> dict[str, Any]:
@@ -51,15 +57,27 @@ def slice_grid(spec: Spec, nx: int = 360, ny: int = 240) -> dict[str, Any]:
         def to_xy(s: np.ndarray) -> np.ndarray:
             return np.stack([np.arctan2(s[:, si], s[:, ci]), s[:, other] if other is not None else 0 * s[:, 0]], 1)
 
-        return {"states": states, "x": xs, "y": ys, "xlabel": f"{name} = atan2({spec.obs_names[si]}, {spec.obs_names[ci]})",
-                "ylabel": spec.obs_names[other] if other is not None else "", "to_xy": to_xy}
+        return {
+            "states": states,
+            "x": xs,
+            "y": ys,
+            "xlabel": f"{name} = atan2({spec.obs_names[si]}, {spec.obs_names[ci]})",
+            "ylabel": spec.obs_names[other] if other is not None else "",
+            "to_xy": to_xy,
+        }
     i, j = 0, 1 if spec.obs_dim > 1 else 0
     xs, ys = np.linspace(lo[i], hi[i], nx), np.linspace(lo[j], hi[j], ny)
     X, Y = np.meshgrid(xs, ys)
     states = np.tile(centre, (X.size, 1))
     states[:, i], states[:, j] = X.ravel(), Y.ravel()
-    return {"states": states, "x": xs, "y": ys, "xlabel": spec.obs_names[i], "ylabel": spec.obs_names[j],
-            "to_xy": lambda s: s[:, [i, j]]}
+    return {
+        "states": states,
+        "x": xs,
+        "y": ys,
+        "xlabel": spec.obs_names[i],
+        "ylabel": spec.obs_names[j],
+        "to_xy": lambda s: s[:, [i, j]],
+    }
 
 
 def raster(result: Any, grid: dict[str, Any]) -> np.ndarray:
@@ -82,14 +100,20 @@ def write_png(result: Any, spec: Spec, path: Path) -> Path:
     grid = slice_grid(spec)
     image = raster(result, grid)
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
-    ax.imshow(image, origin="lower", aspect="auto", interpolation="nearest",
-              extent=(grid["x"][0], grid["x"][-1], grid["y"][0], grid["y"][-1]))
+    ax.imshow(
+        image,
+        origin="lower",
+        aspect="auto",
+        interpolation="nearest",
+        extent=(grid["x"][0], grid["x"][-1], grid["y"][0], grid["y"][-1]),
+    )
     if result.counterexamples:
         xy = grid["to_xy"](np.array([c["state"] for c in result.counterexamples]))
         ax.scatter(xy[:, 0], xy[:, 1], s=6, c="black", marker="x", linewidths=0.6, label="counterexamples (worst 100)")
     s = result.shares
-    ax.set_title(f"{spec.name}: proved {s[PROVED]:.4%}, violating {s[COUNTEREXAMPLE]:.4%}, unknown {s[UNKNOWN]:.4%}",
-                 fontsize=9)
+    ax.set_title(
+        f"{spec.name}: proved {s[PROVED]:.4%}, violating {s[COUNTEREXAMPLE]:.4%}, unknown {s[UNKNOWN]:.4%}", fontsize=9
+    )
     ax.set_xlabel(grid["xlabel"])
     ax.set_ylabel(grid["ylabel"])
     handles = [Patch(color=COLOURS[CODES[v]], label=v) for v in (PROVED, COUNTEREXAMPLE, UNKNOWN)]
@@ -124,8 +148,11 @@ def write_rrd(result: Any, spec: Spec, path: Path) -> Path:
             xy = grid["to_xy"](np.array([c["state"] for c in result.counterexamples]))
             px = (xy[:, 0] - grid["x"][0]) / (grid["x"][-1] - grid["x"][0] + 1e-300) * (len(grid["x"]) - 1)
             py = (1 - (xy[:, 1] - grid["y"][0]) / (grid["y"][-1] - grid["y"][0] + 1e-300)) * (len(grid["y"]) - 1)
-            rec.log("verify/slice/counterexamples", rr.Points2D(np.stack([px, py], 1), radii=1.5, colors=(0, 0, 0)),
-                    static=True)
+            rec.log(
+                "verify/slice/counterexamples",
+                rr.Points2D(np.stack([px, py], 1), radii=1.5, colors=(0, 0, 0)),
+                static=True,
+            )
         _log_boxes(rec, result, spec)
         for t, share in result.history:
             rec.set_time("elapsed", duration=float(t))
@@ -154,33 +181,46 @@ def _log_boxes(rec: Any, result: Any, spec: Spec) -> None:
             colour = tuple(int(255 * c) for c in COLOURS[code])
             rec.log(f"verify/cells/{name}", rr.Boxes3D(mins=mins, sizes=sizes, colors=colour), static=True)
     if result.counterexamples:
-        rec.log("verify/cells/counterexamples", rr.Points3D(np.array([c["state"] for c in result.counterexamples]),
-                                                            radii=0.01, colors=(0, 0, 0)), static=True)
+        rec.log(
+            "verify/cells/counterexamples",
+            rr.Points3D(np.array([c["state"] for c in result.counterexamples]), radii=0.01, colors=(0, 0, 0)),
+            static=True,
+        )
 
 
 def summary_markdown(result: Any) -> str:
     """A short human-readable summary (also ``verify.md`` and the CLI's output)."""
     s = result.shares
-    lines = [f"# sdab verify: {result.verdict}", "",
-             f"- agent: `{result.agent['path']}` ({result.agent['algo']}, {result.agent['network']})",
-             f"- spec: `{result.spec['name']}` (domain {result.spec['obs_low']} .. {result.spec['obs_high']}, "
-             f"relations {result.spec['relations'] or 'none'})",
-             f"- mode: {result.mode} (property: {result.property})",
-             *_construction_gap(result),
-             f"- shares of the domain volume: proved {s[PROVED]:.4%}, violating {s[COUNTEREXAMPLE]:.4%}, "
-             f"unknown {s[UNKNOWN]:.4%} (decided {result.decided_share:.4%}; measure: {result.measure})",
-             f"- cells: {result.cells}; {result.elapsed_s:.1f} s of a {result.options['budget_s']:.0f} s budget",
-             f"- Marabou: {_marabou_line(result)}",
-             f"- confirmed counterexamples: {result.n_counterexamples}"]
+    lines = [
+        f"# sdab verify: {result.verdict}",
+        "",
+        f"- agent: `{result.agent['path']}` ({result.agent['algo']}, {result.agent['network']})",
+        f"- spec: `{result.spec['name']}` (domain {result.spec['obs_low']} .. {result.spec['obs_high']}, "
+        f"relations {result.spec['relations'] or 'none'})",
+        f"- mode: {result.mode} (property: {result.property})",
+        *_construction_gap(result),
+        f"- shares of the domain volume: proved {s[PROVED]:.4%}, violating {s[COUNTEREXAMPLE]:.4%}, "
+        f"unknown {s[UNKNOWN]:.4%} (decided {result.decided_share:.4%}; measure: {result.measure})",
+        f"- cells: {result.cells}; {result.elapsed_s:.1f} s of a {result.options['budget_s']:.0f} s budget",
+        f"- Marabou: {_marabou_line(result)}",
+        f"- confirmed counterexamples: {result.n_counterexamples}",
+    ]
     for c in result.counterexamples[:5]:
-        lines.append(f"  - state {np.round(c['state'], 6).tolist()}: action {np.round(c['action'], 6).tolist()} "
-                     f"outside [{np.round(c['low'], 6).tolist()}, {np.round(c['high'], 6).tolist()}] "
-                     f"by {c['violation']:.6g} ({c['side']}, found by {c['found_by']})")
+        lines.append(
+            f"  - state {np.round(c['state'], 6).tolist()}: action {np.round(c['action'], 6).tolist()} "
+            f"outside [{np.round(c['low'], 6).tolist()}, {np.round(c['high'], 6).tolist()}] "
+            f"by {c['violation']:.6g} ({c['side']}, found by {c['found_by']})"
+        )
     if result.by_construction:
         bc = result.by_construction
         checked = ", ".join(f"{o['name']} {o['verdict']}" for o in bc["spec_check"]["obligations"])
-        lines += ["", f"By construction ({bc['rescaler']}): {bc['claim']}.", "Proofs: " + "; ".join(bc["proofs"]) + ".",
-                  f"Spec check run here: {checked}.", f"Verified here: {bc['verified_here']}."]
+        lines += [
+            "",
+            f"By construction ({bc['rescaler']}): {bc['claim']}.",
+            "Proofs: " + "; ".join(bc["proofs"]) + ".",
+            f"Spec check run here: {checked}.",
+            f"Verified here: {bc['verified_here']}.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -190,8 +230,10 @@ def _construction_gap(result: Any) -> list[str]:
     if not bc or bc["spec_check"]["proved"]:
         return []
     failed = [f"{o['name']} {o['verdict']}" for o in bc["spec_check"]["obligations"] if o["verdict"] != PROVED]
-    return [f"- the spec check for sigma_{bc['rescaler']} does not pass ({', '.join(failed)}): the rescaler's "
-            f"guarantee does not cover this spec (`sdab check {result.spec['name']} --rescale {bc['rescaler']}`)"]
+    return [
+        f"- the spec check for sigma_{bc['rescaler']} does not pass ({', '.join(failed)}): the rescaler's "
+        f"guarantee does not cover this spec (`sdab check {result.spec['name']} --rescale {bc['rescaler']}`)"
+    ]
 
 
 def _marabou_line(result: Any) -> str:
@@ -206,8 +248,10 @@ def _marabou_line(result: Any) -> str:
 def write_all(result: Any, spec: Spec, out: Path, png: bool = True, rrd: bool = True) -> dict[str, str]:
     """Write every output file into ``out``; returns name -> path."""
     out = Path(out)
-    paths = {"json": str(write_text_atomic(out / "verify.json", dumps(result.to_json(), indent=2, sort_keys=True) + "\n")),
-             "md": str(write_text_atomic(out / "verify.md", summary_markdown(result)))}
+    paths = {
+        "json": str(write_text_atomic(out / "verify.json", dumps(result.to_json(), indent=2, sort_keys=True) + "\n")),
+        "md": str(write_text_atomic(out / "verify.md", summary_markdown(result))),
+    }
     if png:
         paths["png"] = str(write_png(result, spec, out / "regions.png"))
     if rrd:

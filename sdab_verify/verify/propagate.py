@@ -23,6 +23,7 @@ The float64 arithmetic of this module itself rounds too; every bound is widened 
 >>> bool(lo[0, 0] <= 0.0 and hi[0, 0] >= 2 * np.tanh(0.5))
 True
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -102,8 +103,9 @@ def _bmv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.matmul(A, v[:, :, None])[:, :, 0]
 
 
-def _backward(net: ActorNet, k: int, relax: list[tuple[np.ndarray, ...]], lo: np.ndarray, hi: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _backward(
+    net: ActorNet, k: int, relax: list[tuple[np.ndarray, ...]], lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of layer k's pre-activation z_k (batch, n_k) from linear bounds back to the input box."""
     batch = lo.shape[0]
     A_lo = np.broadcast_to(net.weights[k], (batch, *net.weights[k].shape)).copy()
@@ -128,8 +130,9 @@ def _backward(net: ActorNet, k: int, relax: list[tuple[np.ndarray, ...]], lo: np
     return low, high
 
 
-def pre_activation_bounds(net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = True,
-                          with_error: bool = False) -> tuple[np.ndarray, ...]:
+def pre_activation_bounds(
+    net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = True, with_error: bool = False
+) -> tuple[np.ndarray, ...]:
     """Bounds of the *computed* (float32) pre-squash output for every float32 input in [lo, hi].
 
     :param lo: lower corners of the boxes, (batch, in_dim) float64 (already float32 values).
@@ -165,8 +168,7 @@ def pre_activation_bounds(net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: 
     return z_lo - err, z_hi + err
 
 
-def action_bounds(net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = True
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def action_bounds(net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the executed float32 action for every observation in the boxes [lo, hi] (float64 in).
 
     :returns: ``(low, high)`` (batch, act_dim); NaN/inf never appear for finite weights.

@@ -18,6 +18,7 @@ Per batch of cells (largest first, so the decided share grows fastest):
 Every split is recorded in a tree (:class:`CellTree`) so that points can be located in the final
 partition (the pictures).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -152,8 +153,15 @@ class Search:
     :param on_progress: called with (elapsed_s, decided_share) after every batch.
     """
 
-    def __init__(self, agent: Any, net: ActorNet, spec: Spec, options: Options, marabou: Any = None,
-                 on_progress: Callable[[float, float], None] | None = None) -> None:
+    def __init__(
+        self,
+        agent: Any,
+        net: ActorNet,
+        spec: Spec,
+        options: Options,
+        marabou: Any = None,
+        on_progress: Callable[[float, float], None] | None = None,
+    ) -> None:
         self.agent, self.net, self.spec, self.opt = agent, net, spec, options
         self.marabou = marabou
         self.enclosure = SpecEnclosure(spec)
@@ -168,8 +176,14 @@ class Search:
         self.known_cex: dict[int, np.ndarray] = {}  # cell -> a confirmed violating state in it
         self._seen_states: set[tuple[float, ...]] = set()
         self.n_counterexamples = 0
-        self.stats = {"batches": 0, "marabou_queries": 0, "marabou_proved": 0, "marabou_sat": 0,
-                      "marabou_spurious": 0, "spurious_refinements": 0}
+        self.stats = {
+            "batches": 0,
+            "marabou_queries": 0,
+            "marabou_proved": 0,
+            "marabou_sat": 0,
+            "marabou_spurious": 0,
+            "spurious_refinements": 0,
+        }
         self.history: list[tuple[float, float]] = []
         self.rng = np.random.default_rng(options.seed)
         self.on_progress = on_progress
@@ -342,8 +356,9 @@ class Search:
             for c in cands:
                 points.append(c)
                 owners.append(node)
-        states, ok = self._concretize(np.array(points), np.array([self.tree.lo[n] for n in owners]),
-                                      np.array([self.tree.hi[n] for n in owners]))
+        states, ok = self._concretize(
+            np.array(points), np.array([self.tree.lo[n] for n in owners]), np.array([self.tree.hi[n] for n in owners])
+        )
         if ok.any():
             kept = np.where(ok)[0]
             for idx in self._confirm(states[ok], "bound propagation + sampling"):
@@ -371,8 +386,9 @@ class Search:
             bad = ~np.all(np.isfinite(actions), axis=1)
             hits = np.where(bad)[0]
             for i in hits:
-                self._record(Counterexample(states[i].tolist(), actions[i].tolist(), [], [], math.inf, 0,
-                                            "non-finite", how))
+                self._record(
+                    Counterexample(states[i].tolist(), actions[i].tolist(), [], [], math.inf, 0, "non-finite", how)
+                )
             return hits.tolist()
         low, high = self.spec.evaluate_unguarded(states)
         with np.errstate(invalid="ignore"):
@@ -384,8 +400,18 @@ class Search:
         for i in hits:
             j = int(np.argmax(gap[i]))
             side = "lower" if below[i, j] >= above[i, j] else "upper"
-            self._record(Counterexample(states[i].tolist(), actions[i].tolist(), low[i].tolist(), high[i].tolist(),
-                                        float(worst[i]), j, side, how))
+            self._record(
+                Counterexample(
+                    states[i].tolist(),
+                    actions[i].tolist(),
+                    low[i].tolist(),
+                    high[i].tolist(),
+                    float(worst[i]),
+                    j,
+                    side,
+                    how,
+                )
+            )
         return hits.tolist()
 
     def _record(self, cex: Counterexample) -> None:
@@ -417,8 +443,10 @@ class Search:
                 self._finish(node, UNKNOWN)
                 return []
             (L_lo, L_hi), (U_lo, U_hi) = e
-            for side, target in (("lower", L_hi + _spec_margin(L_lo, L_hi) + sq[j]),
-                                 ("upper", U_lo - _spec_margin(U_lo, U_hi) - sq[j])):
+            for side, target in (
+                ("lower", L_hi + _spec_margin(L_lo, L_hi) + sq[j]),
+                ("upper", U_lo - _spec_margin(U_lo, U_hi) - sq[j]),
+            ):
                 thr = pre_threshold(self.net, j, target, side)
                 if thr is None:
                     self._finish(node, UNKNOWN)
@@ -431,8 +459,9 @@ class Search:
                     self._finish(node, UNKNOWN)
                     return []
                 self.stats["marabou_queries"] += 1
-                answer, witness = self.marabou.query(lo32[0], hi32[0], j, thr, side,
-                                                     min(self.opt.leaf_timeout_s, remaining))
+                answer, witness = self.marabou.query(
+                    lo32[0], hi32[0], j, thr, side, min(self.opt.leaf_timeout_s, remaining)
+                )
                 if answer == "unsat":
                     continue
                 if answer == "sat":
@@ -446,8 +475,9 @@ class Search:
         self._finish(node, PROVED)
         return []
 
-    def _deeper(self, lo: np.ndarray, hi: np.ndarray, dim: int, thr: float, deepest: float, side: str,
-                deadline: float) -> list[np.ndarray]:
+    def _deeper(
+        self, lo: np.ndarray, hi: np.ndarray, dim: int, thr: float, deepest: float, side: str, deadline: float
+    ) -> list[np.ndarray]:
         """Witnesses farther past the threshold (halfway to the propagated extreme, twice): a witness on
         the threshold itself rarely survives float32 rounding and the margins."""
         found = []
@@ -544,8 +574,15 @@ class _Relations:
         with np.errstate(all="ignore"):
             for _ in range(steps):
                 r = self.values(x)
-                J = np.stack([np.stack([np.broadcast_to(np.asarray(g(*x.T), dtype=np.float64), (len(x),)) for g in row],
-                                       axis=1) for row in self.grads], axis=1)  # (n, m, d)
+                J = np.stack(
+                    [
+                        np.stack(
+                            [np.broadcast_to(np.asarray(g(*x.T), dtype=np.float64), (len(x),)) for g in row], axis=1
+                        )
+                        for row in self.grads
+                    ],
+                    axis=1,
+                )  # (n, m, d)
                 JJt = J @ np.transpose(J, (0, 2, 1)) + 1e-12 * np.eye(J.shape[1])
                 step = np.transpose(J, (0, 2, 1)) @ np.linalg.solve(JJt, r[:, :, None])
                 x_new = x - step[:, :, 0]

@@ -16,6 +16,7 @@ caller cannot decide that box by bounds.
 >>> (lo_L, hi_L, lo_U, hi_U)
 (-2.0, -2.0, 2.0, 2.0)
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -42,7 +43,9 @@ class SpecEnclosure:
         self._constants: dict[Any, Any] = {}
 
     # -- public ---------------------------------------------------------------------------
-    def bounds(self, lo: Sequence[float], hi: Sequence[float]) -> list[tuple[tuple[float, float], tuple[float, float]] | None]:
+    def bounds(
+        self, lo: Sequence[float], hi: Sequence[float]
+    ) -> list[tuple[tuple[float, float], tuple[float, float]] | None]:
         """Per action dim: ((min a_L, max a_L), (min a_U, max a_U)) over the box, or None (undefined).
 
         :param lo: the box's lower corner (obs_dim floats).
@@ -178,7 +181,9 @@ class SpecEnclosure:
             fn = math.floor if head == "floor" else math.ceil
             return iv.mpf([float(fn(lo)), float(fn(hi))])
         if head == "sign":
-            return iv.mpf([-1.0 if lo < 0 else (0.0 if lo == 0 else 1.0), 1.0 if hi > 0 else (0.0 if hi == 0 else -1.0)])
+            return iv.mpf(
+                [-1.0 if lo < 0 else (0.0 if lo == 0 else 1.0), 1.0 if hi > 0 else (0.0 if hi == 0 else -1.0)]
+            )
         raise _Undefined(f"no interval rule for {head}")
 
     # -- booleans: True / False / None (undecided) -------------------------------------------
@@ -205,7 +210,11 @@ class SpecEnclosure:
     def _compare(self, c: Any, env: dict[Any, Any], cache: dict[Any, Any]) -> bool | None:
         import sympy as sp
 
-        d = self._eval(c.lhs - c.rhs, env, cache) if not (c.rhs.is_Number and c.rhs == 0) else self._eval(c.lhs, env, cache)
+        d = (
+            self._eval(c.lhs - c.rhs, env, cache)
+            if not (c.rhs.is_Number and c.rhs == 0)
+            else self._eval(c.lhs, env, cache)
+        )
         lo, hi = float(d.a), float(d.b)
         if isinstance(c, sp.StrictLessThan):
             return True if hi < 0 else (False if lo >= 0 else None)
