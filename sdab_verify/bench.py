@@ -25,6 +25,7 @@ import numpy as np
 
 from sdab_verify.atomic import write_text_atomic
 from sdab_verify.errors import SdabError
+from sdab_verify.vocab import RESCALERS, SIGMAS
 
 REPORT = Path("reports/bench.md")
 
@@ -92,7 +93,7 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int 
         tensors = {k: torch.from_numpy(v) for k, v in dict(x=x, lo=lo, hi=hi, a0=a0).items()}
         fns: dict[str, Callable[[], Any]] = {"bare": lambda lo=lo, hi=hi, x=x: lo + (hi - lo) * (x + 1) / 2}
         for backend, args in (("numpy", dict(x=x, lo=lo, hi=hi, a0=a0)), ("torch", tensors)):
-            for method in ("lin", "pwl", "hyp", "clip"):
+            for method in RESCALERS:
                 kwargs = {"anchor": args["a0"]} if method in ("pwl", "hyp") else {}
                 if method == "clip":
                     kwargs = {"action_low": -3.0, "action_high": 3.0}
@@ -110,7 +111,7 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int 
                     "method": method,
                     "batch": batch,
                     "ratio_to_bare": bare / seconds,
-                    "target": "" if target is None or method == "clip" else target[("lin", "pwl", "hyp").index(method)],
+                    "target": "" if target is None or method == "clip" else target[SIGMAS.index(method)],
                     "us_per_call": seconds * 1e6,
                     "bare_us_per_call": bare * 1e6,
                 }
@@ -168,7 +169,7 @@ def _bench_wrapper_overhead(rounds: int = 15) -> list[dict]:
 
     actions = [a.astype(np.float32) for a in np.random.default_rng(0).uniform(-1, 1, (256, spec.act_dim))]
     envs = {"raw": Replay()}
-    for method in ("lin", "pwl", "hyp"):
+    for method in SIGMAS:
         envs[method] = BoundedActionWrapper(Replay(), spec, method, None if method == "lin" else "clip")
     fns = {}
     for name, env in envs.items():
@@ -187,7 +188,7 @@ def _bench_wrapper_overhead(rounds: int = 15) -> list[dict]:
             "us_per_call": 1e6 * (best[method] - best["raw"]),
             "bare_us_per_call": 1e6 * best["raw"],
         }
-        for method in ("lin", "pwl", "hyp")
+        for method in SIGMAS
     ]
 
 

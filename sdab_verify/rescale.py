@@ -43,9 +43,10 @@ from typing import Any, Literal
 import numpy as np
 
 from sdab_verify.errors import SdabError
+from sdab_verify.vocab import RESCALERS
 
 Method = Literal["lin", "pwl", "hyp", "clip"]
-METHODS: tuple[str, ...] = ("lin", "pwl", "hyp", "clip")
+METHODS: tuple[str, ...] = RESCALERS
 ANCHORED: tuple[str, ...] = ("pwl", "hyp")
 
 

@@ -27,12 +27,13 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 
 from sdab_verify.errors import SdabError
+from sdab_verify.vocab import RESCALERS
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
     from sdab_verify.wrappers import MonitorStats
 
-_RESCALES = ("lin", "pwl", "hyp", "clip", "none")
+_RESCALES = (*RESCALERS, "none")
 
 
 def _spec(spec: Spec | str) -> Spec:

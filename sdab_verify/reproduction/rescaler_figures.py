@@ -17,6 +17,7 @@ from sdab_verify.reproduction.runs import (
     new_figure,
     save_figure,
 )
+from sdab_verify.vocab import SIGMAS
 
 # --------------------------------------------------------------------------------------------
 # Fig 3 and Fig 5: the rescalers and the change of variables (no agents needed)
@@ -37,7 +38,7 @@ def fig3_rescalers(figures_dir: Path, report_dir: Path) -> Section:
     x = np.linspace(-1.0, 1.0, 801)
     fig = new_figure(5.5, 4.0)
     ax = fig.subplots()
-    for method in ("lin", "pwl", "hyp"):
+    for method in SIGMAS:
         ax.plot(x, rescale(x, low, high, method, anchor=_anchor_for(method)), color=COLORS[method], label=f"σ_{method}")
     ax.plot([0], [anchor], "k.", label="anchor (ã_0, a_0) = (0, 0)")
     ax.axhline(low, color="grey", lw=0.6, ls=":")
@@ -66,7 +67,7 @@ def _fig3_table(x: np.ndarray) -> str:
 
     low, _, high = FIG3_BOUNDS
     lines = ["| rescaler | σ(-1) | σ(0) | σ(1) | strictly increasing on the plotted grid |", "|---|---|---|---|---|"]
-    for method in ("lin", "pwl", "hyp"):
+    for method in SIGMAS:
         y = rescale(x, low, high, method, anchor=_anchor_for(method))
         ends = rescale(np.array([-1.0, 0.0, 1.0]), low, high, method, anchor=_anchor_for(method))
         lines.append(
@@ -121,7 +122,7 @@ def density_integrals() -> dict[str, tuple[float, float]]:
             lambda x: float(np.exp(log_pdf(np.atleast_1d(x)))[0]), -1, 1, epsabs=1e-12, epsrel=1e-12, limit=200
         )
     }
-    for method in ("lin", "pwl", "hyp"):
+    for method in SIGMAS:
         density = lambda a, m=method: float(rescaled_density(a, m, log_pdf)[0])  # noqa: E731
         out[method] = integrate.quad(density, low, high, points=[anchor], epsabs=1e-12, epsrel=1e-12, limit=200)
     return out
@@ -143,7 +144,7 @@ def fig5_densities(figures_dir: Path, report_dir: Path) -> Section:
         title=f"normalized: truncated N(μ={mu}, σ={sigma}) on [-1, 1]",
     )
     a = np.linspace(low, high, 2001)
-    for method in ("lin", "pwl", "hyp"):
+    for method in SIGMAS:
         right.plot(a, rescaled_density(a, method, log_pdf), color=COLORS[method], label=f"σ_{method}")
     right.axvline(anchor, color="grey", lw=0.6, ls=":")
     right.set(xlabel="action a", ylabel="π(a | s)", xlim=(low, high), title="rescaled, a_L = -2, a_0 = 0, a_U = 5")
