@@ -8,7 +8,8 @@ One format for every producer (``sdab audit``, the certification fuzzer's counte
   a_L, a_U per action dimension; ``/action/<j>/violation`` -- a red point where a leaves them;
 * ``/action_norm/<j>`` -- the normalized action ã (when the producer knows it);
 * ``/violations`` -- one ERROR text-log event per violating step, carrying the state, the violating
-  dims, values, bounds and signed margins (``min(a - a_L, a_U - a)``, negative = outside);
+  dims, values, bounds and margins (``max(a_L - a, a - a_U)``, > 0 = outside by that much: the
+  monitor's convention, :data:`sdab_verify.vocab.MARGIN`);
 * ``/episodes`` -- episode starts and ends (return, length, crash);
 * ``/frames`` -- environment frames (JPEG) when given;
 * ``/meta`` (static) -- names, dims and the producer's metadata (JSON).
@@ -17,6 +18,10 @@ A blueprint ships with the file, so the viewer opens on the action-vs-bounds plo
 violation list and the frames. Step data is buffered and sent column-wise (``send_columns``) --
 cheap enough to log every step of an audit. :meth:`TraceWriter.close` is atomic: the data goes
 to a temporary file that replaces ``path`` only when complete.
+
+Schema versions (``/meta:schema_version``): 1 stored margins with the opposite sign
+(``min(a - a_L, a_U - a)``, NaN for a NaN action); :func:`read_trace` converts them, so every
+:class:`Violation` read back uses the one convention.
 """
 
 from __future__ import annotations
@@ -40,7 +45,8 @@ import numpy as np
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import dumps
 
-SCHEMA_VERSION = 1
+#: 2: margins max(a_L - a, a - a_U) (> 0 outside); 1: min(a - a_L, a_U - a) (< 0 outside)
+SCHEMA_VERSION = 2
 TIMELINES = ("step", "episode", "episode_step")
 
 
@@ -54,7 +60,8 @@ class Violation:
 
     :param t: the global step index (the ``step`` timeline).
     :param dims: the violating action dims.
-    :param margins: signed margins ``min(a - a_L, a_U - a)`` of those dims (< 0, or NaN for NaN a).
+    :param margins: margins ``max(a_L - a, a - a_U)`` of those dims (> 0: by how much a is outside;
+        ``inf`` for a NaN or infinite a), as in :func:`sdab_verify.vocab.margin`.
     :param obs: the state the action was taken in.
     """
 
@@ -70,22 +77,29 @@ class Violation:
 
     @property
     def worst_margin(self) -> float:
-        """The most negative margin (NaN actions count as -inf)."""
-        return float(np.nanmin(np.where(np.isnan(self.margins), -np.inf, self.margins)))
+        """The largest margin: by how much the action is outside its bounds (> 0; NaN a: inf)."""
+        return float(np.max(np.where(np.isnan(self.margins), np.inf, self.margins)))
 
 
 def margins(action: Any, low: Any, high: Any) -> np.ndarray:
-    """Signed distance of ``action`` inside ``[low, high]`` per dim, in float64 (exact for float32 a).
+    """:func:`sdab_verify.vocab.margin` per element, vectorized, in float64 (exact for float32 a).
 
-    Negative = outside by that much; NaN where the action (or a bound) is NaN.
+    ``max(low - a, a - high)``: > 0 = outside by that much, <= 0 inside (0: on a bound); ``inf``
+    where anything is NaN, the action is infinite, or the bounds are ``(-inf, inf)``.
+
+    >>> margins([1.0, -2.5, float("nan")], [-1.0, -2.0, -1.0], [1.0, 2.0, 1.0]).tolist()
+    [0.0, 0.5, inf]
     """
     a = np.asarray(action, dtype=np.float64)
-    return np.minimum(a - np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64) - a)
+    with np.errstate(invalid="ignore"):  # inf - inf is NaN: counted as a violation below
+        below, above = np.asarray(low, dtype=np.float64) - a, a - np.asarray(high, dtype=np.float64)
+        worst = np.maximum(below, above)  # NaN propagates
+    return np.where(np.isfinite(worst), worst, np.inf)
 
 
 def violated_dims(m: np.ndarray) -> np.ndarray:
-    """Indices of dims whose margin is negative or NaN (a NaN action is never inside its bounds)."""
-    return np.flatnonzero(~(m >= 0.0))
+    """Indices of dims whose margin is > 0 or NaN (a NaN margin is never inside its bounds)."""
+    return np.flatnonzero(~(m <= 0.0))
 
 
 # --------------------------------------------------------------------------------------------
@@ -199,7 +213,7 @@ class TraceWriter:
     def log_violation(
         self, episode: int, step: int, obs: Any, action: Any, low: Any, high: Any, *, t: int | None = None
     ) -> Violation | None:
-        """Log a violation event for the dims where ``action`` leaves ``[low, high]`` (margins < 0 or NaN).
+        """Log a violation event for the dims where ``action`` leaves ``[low, high]`` (margins > 0).
 
         :param t: the global step (default: the last step logged with :meth:`log_step`).
         :returns: the violation, or None when every dim is inside its bounds.
@@ -223,7 +237,7 @@ class TraceWriter:
         high_v: np.ndarray,
     ) -> Violation | None:
         m = margins(act_v, low_v, high_v)
-        if (m >= 0.0).all():
+        if (m <= 0.0).all():
             return None
         dims = violated_dims(m)
         if t in self._violation_ts:
@@ -528,7 +542,7 @@ class Trace:
 
     @property
     def margins(self) -> np.ndarray:
-        """Signed margins per step and dim (negative = outside the bounds)."""
+        """Margins per step and dim, ``max(a_L - a, a - a_U)`` (> 0 = outside the bounds)."""
         return margins(self.action, self.low, self.high)
 
 
@@ -546,6 +560,9 @@ def read_trace(path: str | os.PathLike) -> Trace:
     action_names = tuple(static["/meta:action_names"])
     act_dim = int(static["/meta:act_dim"][0])
     metadata = json.loads(static["/meta:metadata_json"][0])
+    version = int((static.get("/meta:schema_version") or [1])[0])
+    if version > SCHEMA_VERSION:
+        raise TraceError(f"{path}: trace schema {version} is newer than this sdab-verify's ({SCHEMA_VERSION}); upgrade")
     table = _step_table(store)
     if table is None:  # nothing was logged on the step timeline (a zero-step trace)
         return _empty_trace(len(obs_names), act_dim, obs_names, action_names, metadata)
@@ -571,7 +588,7 @@ def read_trace(path: str | os.PathLike) -> Trace:
         low=matrix([f"/action/{j}/low" for j in range(act_dim)]),
         high=matrix([f"/action/{j}/high" for j in range(act_dim)]),
         action_norm=None if norm.size == 0 or np.isnan(norm).all() else norm,
-        violations=_read_violations(table),
+        violations=_read_violations(table, version),
         episodes=sorted(
             _read_events(table, "/episodes/start") + _read_events(table, "/episodes/end"),
             key=lambda e: (e["t"], e["event"] != "start"),
@@ -682,7 +699,8 @@ def _present(table: Any, entity: str) -> np.ndarray:
     return np.array([v is not None for v in table.column(names[0]).to_pylist()], dtype=bool)
 
 
-def _read_violations(table: Any) -> list[Violation]:
+def _read_violations(table: Any, version: int = SCHEMA_VERSION) -> list[Violation]:
+    """The /violations events; schema-1 margins (``min(a - a_L, a_U - a)``, NaN for NaN a) converted."""
     if "/violations:margins" not in table.column_names:
         return []
     cols = {
@@ -703,11 +721,18 @@ def _read_violations(table: Any) -> list[Violation]:
                 values=tuple(cols["values"][row]),
                 lows=tuple(cols["lows"][row]),
                 highs=tuple(cols["highs"][row]),
-                margins=tuple(np.nan if m is None else m for m in cols["margins"][row]),
+                margins=tuple(_stored_margin(m, version) for m in cols["margins"][row]),
                 obs=tuple(cols["obs"][row]),
             )
         )
     return out
+
+
+def _stored_margin(m: float | None, version: int) -> float:
+    """A margin as read back, in the one convention (NaN/None never is inside: inf)."""
+    if m is None or m != m:
+        return np.inf
+    return -float(m) if version < 2 else float(m)
 
 
 def _read_events(table: Any, entity: str) -> list[dict[str, Any]]:

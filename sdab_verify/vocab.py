@@ -7,7 +7,15 @@
   that judges evidence (audit, certify, the pytest plugin);
 * strict JSON -- :func:`json_safe` / :func:`from_json_safe` and :func:`dumps`: non-finite
   floats are the strings ``"nan"``, ``"inf"``, ``"-inf"``; no ``NaN`` literal is ever written;
-* :func:`versions` -- the package versions recorded in certificates, metadata and reports.
+* :func:`versions` -- the package versions recorded in certificates, metadata and reports;
+* :func:`margin` -- the one sign convention for margins (see :data:`MARGIN`).
+
+MARGIN: the margin of an executed action ``a`` to its bounds ``[a_L, a_U]`` (per action dim) is
+``max(a_L - a, a - a_U)``: ``> 0`` is by how much ``a`` is outside its bounds (a violation), ``<= 0``
+inside (``0``: on a bound, allowed). A NaN or infinite action, a NaN bound, and bounds that are
+``(-inf, inf)`` give ``+inf`` (a violation: such a step is never evidence of being inside). The
+monitor, the traces, the audit's report (``report.json``, ``report.md``, ``margins.png``),
+``worst_margin`` metadata and certificates all use it.
 
 >>> dumps({"x": float("nan"), "y": [1.0, float("-inf")]})
 '{"x": "nan", "y": [1.0, "-inf"]}'
@@ -84,6 +92,28 @@ def _reject_constant(name: str) -> Any:
 def loads_strict(text: str | bytes) -> Any:
     """Parse JSON, refusing ``NaN``/``Infinity`` literals (what every file we write must pass)."""
     return json.loads(text, parse_constant=_reject_constant)
+
+
+#: the margin sign convention, in words (the module docstring has the full definition)
+MARGIN: Final = "max(a_L - a, a - a_U): > 0 outside the bounds by that much, <= 0 inside (0: on a bound)"
+
+
+def margin(low: float, a: float, high: float) -> float:
+    """The margin ``max(low - a, a - high)`` of one action component (see :data:`MARGIN`).
+
+    Python floats: exact for every float32 and float64 input. NaN anywhere, an infinite action
+    and the bounds ``(-inf, inf)`` give ``inf`` (a violation).
+
+    >>> margin(-1.0, 0.5, 1.0), margin(-1.0, 1.5, 1.0), margin(0.0, 0.0, 1.0)
+    (-0.5, 0.5, 0.0)
+    >>> margin(-1.0, float("nan"), 1.0)
+    inf
+    """
+    below, above = low - a, a - high
+    if below != below or above != above:  # NaN: Python's max() would drop it depending on order
+        return math.inf
+    worst = below if below >= above else above
+    return worst if -math.inf < worst < math.inf else math.inf  # -inf: the bounds are (-inf, inf)
 
 
 #: distributions recorded wherever versions are recorded (missing ones are ``None``).

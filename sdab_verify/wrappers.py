@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from sdab_verify.rescale import METHODS, anchor_feasible, rescale
+from sdab_verify.vocab import margin
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
@@ -407,13 +408,8 @@ def _case_thresholds(spec: Spec) -> list[Any]:
     return list(found)
 
 
-def _margin(low: float, a: float, high: float) -> float:
-    """max(low - a, a - high): > 0 is a violation; a NaN or infinite margin counts as one (inf)."""
-    below, above = low - a, a - high
-    if below != below or above != above:  # NaN: Python's max() would drop it depending on order
-        return math.inf
-    margin = below if below >= above else above
-    return margin if -math.inf < margin < math.inf else math.inf  # -inf: the bounds are (-inf, inf)
+#: max(low - a, a - high): > 0 is a violation; NaN/infinite counts as one (the one definition: vocab)
+_margin = margin
 
 
 def _bounds_unguarded(spec: Any, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -102,7 +102,7 @@ def test_monitor_mode_trace_equals_the_audit(agents, spec, tmp_path):
     outside = ~((trace.low <= trace.action) & (trace.action <= trace.high))
     assert int(outside.any(axis=1).sum()) == result["violations"] == len(trace.violations)
     assert [v.t for v in trace.violations] == np.flatnonzero(outside.any(axis=1)).tolist()
-    assert max(-v.worst_margin for v in trace.violations) == result["max_violation"]
+    assert max(v.worst_margin for v in trace.violations) == result["max_violation"] > 0
     assert result["violation_rate"] == result["violations"] / result["steps"]
     worst = result["worst_violations"][0]
     assert worst["margin"] == result["max_violation"]
@@ -119,6 +119,33 @@ def test_report_folder(agents, spec, tmp_path):
     for png in ("actions.png", "margins.png"):
         assert (folder / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not any(p.name.endswith(".tmp") for p in folder.iterdir())
+
+
+def test_a_violation_has_one_margin_everywhere(agents, spec, tmp_path, monkeypatch, capsys):
+    """max(a_L - a, a - a_U) > 0, the same float in the monitor's stats, report.json, report.md,
+    the trace read back and ``sdab inspect``'s listing (the old traces/plot used the opposite sign)."""
+    from sdab_verify.audit.report import step_margins
+    from sdab_verify.traces import violation_lines
+
+    result = run(agents["sac"], spec, tmp_path, rerun=tmp_path / "out.rrd")
+    folder = Path(result["report"])
+    stored = json.loads((folder / "report.json").read_text())
+    worst = stored["worst_violations"][0]
+    j, margin = worst["dim"], worst["margin"]
+    a, low, high = worst["action"][j], worst["low"][j], worst["high"][j]
+    assert margin == max(low - a, a - high) > 0  # recomputed here, by the definition
+    assert margin == stored["max_violation"] == stored["worst_margin_per_dim"][j]  # the monitor's stats
+    assert f"| {j} | {margin!r} |" in (folder / "report.md").read_text()
+
+    trace = read_trace(tmp_path / "out.rrd")
+    (v,) = [v for v in trace.violations if (v.episode, v.step) == (worst["episode"], worst["step"])]
+    assert v.margins[v.dims.index(j)] == margin and v.worst_margin == margin
+    assert step_margins({"action": trace.action, "low": trace.low, "high": trace.high})[v.t, j] == margin  # margins.png
+    assert f"(margin {margin!r})" in "\n".join(violation_lines(trace, shown=len(trace.violations)))
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert sdab_main(["inspect", str(tmp_path / "out.rrd"), "--violations", str(len(trace.violations))]) == 0
+    assert f"(margin {margin!r})" in capsys.readouterr().out
 
 
 def test_cli_json_and_exit_codes(agents, spec, tmp_path, capsys):

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("rerun")
 
@@ -59,10 +61,28 @@ def write(path: Path, steps, **kwargs) -> TraceWriter:
 
 
 def test_margins_and_violations():
-    m = margins(np.float32([1.0, -2.5, np.nan, 0.0]), [-1.0, -2.0, -1.0, 0.0], [1.0, 2.0, 1.0, 0.0])
-    np.testing.assert_array_equal(m[[0, 1, 3]], [0.0, -0.5, 0.0])
-    assert np.isnan(m[2])
+    """The monitor's convention: max(a_L - a, a - a_U), > 0 outside by that much, 0 on a bound."""
+    m = margins(np.float32([1.0, -2.5, np.nan, 0.0, 0.25]), [-1.0, -2.0, -1.0, 0.0, -1.0], [1.0, 2.0, 1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(m, [0.0, 0.5, np.inf, 0.0, -0.75])
     assert violated_dims(m).tolist() == [1, 2]
+    assert violated_dims(np.array([np.nan, -1.0])).tolist() == [0]
+
+
+_floats = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.sampled_from([0.0, -0.0, 1.0, -1.0])
+
+
+@settings(max_examples=300, deadline=None)
+@given(_floats, _floats, _floats)
+def test_vectorized_margins_equal_the_monitors_definition(low, a, high):
+    """traces.margins (numpy) is vocab.margin, the monitor's, element by element (NaN/inf included)."""
+    from sdab_verify.vocab import margin
+    from sdab_verify.wrappers import _margin  # what the monitor checks each step with
+
+    expected = margin(low, a, high)
+    assert _margin(low, a, high) == expected or expected != expected
+    got = float(margins([a], [low], [high])[0])
+    assert got == expected or (got != got and expected != expected)
+    assert (violated_dims(np.array([got])).size == 1) == (expected > 0)
 
 
 def test_round_trip_equals_what_was_logged(tmp_path):
@@ -99,9 +119,14 @@ def test_round_trip_equals_what_was_logged(tmp_path):
             np.testing.assert_array_equal(getattr(got, field), getattr(logged, field))
         a = np.asarray(steps[got.t][3], dtype=np.float64)
         np.testing.assert_array_equal(got.values, a[list(got.dims)])
-        assert got.worst_margin < 0
+        assert got.worst_margin > 0
+        lo, hi = np.asarray(steps[got.t][4])[list(got.dims)], np.asarray(steps[got.t][5])[list(got.dims)]
+        finite = np.isfinite(got.values)
+        np.testing.assert_array_equal(
+            np.asarray(got.margins)[finite], np.maximum(lo - got.values, got.values - hi)[finite]
+        )
     nan_step = next(v for v in trace.violations if v.episode == 1 and v.step == 7)
-    assert 1 in nan_step.dims and nan_step.worst_margin == -np.inf
+    assert 1 in nan_step.dims and nan_step.worst_margin == np.inf
     assert all(not (v.episode == 2 and v.step == 3 and 0 in v.dims) for v in trace.violations)
 
 
@@ -289,3 +314,37 @@ def test_trace_metadata_is_strict_json(tmp_path):
     table = store.reader(index=None).to_arrow_table()
     text = table.column("/meta:metadata_json")[0].as_py()[0]
     assert loads_strict(text) == {"worst": "inf", "nan": "nan"}
+
+
+def test_schema_1_traces_read_back_in_the_one_margin_convention(tmp_path, monkeypatch):
+    """Traces written before the sign flip (schema 1: min(a - a_L, a_U - a), NaN for NaN a) read back
+    with margins > 0 outside, equal to those of a trace written now."""
+    import dataclasses
+
+    from sdab_verify import traces
+
+    steps = rollout(episodes=2, length=12)
+    new = read_trace(write(tmp_path / "new.rrd", steps).path)
+
+    def old_event(self, v):  # what the schema-1 writer stored
+        a, lo, hi = (np.asarray(x, dtype=np.float64) for x in (v.values, v.lows, v.highs))
+        self._pending_violations.append(dataclasses.replace(v, margins=tuple(np.minimum(a - lo, hi - a).tolist())))
+
+    monkeypatch.setattr(traces, "SCHEMA_VERSION", 1)
+    monkeypatch.setattr(TraceWriter, "_log_violation_event", old_event)
+    write(tmp_path / "old.rrd", steps)
+    monkeypatch.undo()
+    old = read_trace(tmp_path / "old.rrd")
+    assert len(old.violations) == len(new.violations) > 0
+    assert [v.margins for v in old.violations] == [v.margins for v in new.violations]
+    assert all(v.worst_margin > 0 for v in old.violations)
+
+
+def test_a_trace_from_a_newer_schema_is_refused(tmp_path, monkeypatch):
+    from sdab_verify import traces
+
+    monkeypatch.setattr(traces, "SCHEMA_VERSION", traces.SCHEMA_VERSION + 1)
+    TraceWriter(tmp_path / "future.rrd", OBS_NAMES, 2).close()
+    monkeypatch.undo()
+    with pytest.raises(TraceError, match="newer"):
+        read_trace(tmp_path / "future.rrd")

@@ -80,20 +80,20 @@ def _plot_actions(arrays: dict, log: RolloutLog, names: list[str], result: dict)
 
 
 def _plot_margins(arrays: dict, names: list[str]) -> bytes:
-    """Histogram of signed margins min(a - a_L, a_U - a) per dim (< 0 = outside)."""
+    """Histogram of margins max(a_L - a, a - a_U) per dim (> 0 = outside; :data:`sdab_verify.vocab.MARGIN`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    margins = np.minimum(arrays["action"] - arrays["low"], arrays["high"] - arrays["action"])
+    margins = step_margins(arrays)
     fig, axes = plt.subplots(1, len(names), figsize=(4.5 * len(names), 3), squeeze=False)
     for j, ax in enumerate(axes[0]):
         finite = margins[:, j][np.isfinite(margins[:, j])]
         ax.hist(finite, bins=50, color="tab:blue")
         ax.axvline(0.0, color="red", lw=1)
-        ax.set_title(f"{names[j]}: {int((~(margins[:, j] >= 0)).sum())} outside")
-        ax.set_xlabel("margin (< 0: outside the bounds)")
+        ax.set_title(f"{names[j]}: {int((margins[:, j] > 0).sum())} outside")
+        ax.set_xlabel("margin max(a_L - a, a - a_U)  (> 0: outside the bounds)")
     fig.tight_layout()
     return _png(fig)
 
@@ -107,9 +107,15 @@ def _png(fig: Any) -> bytes:
     return buffer.getvalue()
 
 
+def step_margins(arrays: dict) -> np.ndarray:
+    """The margin of every logged step and dim, in the monitor's convention (> 0: outside)."""
+    from sdab_verify.traces import margins
+
+    return margins(arrays["action"], arrays["low"], arrays["high"])
+
+
 def _outside(arrays: dict) -> np.ndarray:
-    a = arrays["action"]
-    return ~((arrays["low"] <= a) & (a <= arrays["high"]))
+    return step_margins(arrays) > 0
 
 
 def _markdown(result: dict, spec: Spec) -> str:
@@ -178,7 +184,8 @@ def _markdown(result: dict, spec: Spec) -> str:
             )
     lines += [
         "",
-        "Margins are by how much the executed action is outside its bound (monitor, exact float64).",
+        "Margin = max(a_L − a, a − a_U), exact float64 (the monitor's): > 0 is by how much the executed "
+        "action is outside its bounds, ≤ 0 inside (0: on a bound, allowed); a NaN or infinite action is inf.",
         "",
         "![actions vs bounds](actions.png)",
         "",
