@@ -534,6 +534,10 @@ def test_warnings_become_notes_not_stderr_lines(agents, spec, capsys):
     ]
     assert sdab_main(args) in (0, 1)
     captured = capsys.readouterr()
+    assert all(line.startswith("[audit ") for line in captured.err.splitlines())  # progress lines only
+    assert "deprecated" not in captured.err
+    assert sdab_main([*args, "--no-progress"]) in (0, 1)
+    captured = capsys.readouterr()
     assert captured.err == ""
     assert any("deprecated" in w for w in json.loads(captured.out)["warnings"])
 

@@ -14,10 +14,11 @@ import math
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
+from sdab_verify.audit.progress import RolloutProgress
 from sdab_verify.audit.report import REPORT_DIR, exact, write_report
 from sdab_verify.errors import AgentFileError, SdabError
 from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
@@ -73,6 +74,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SECONDS",
         help="wall-clock budget of --formal (default 120)",
     )
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (default: a live line with an ETA on a terminal, "
+        "one line per episode or per ~10%% of them in logs)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -90,6 +97,7 @@ def run_cli(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         report_dir=None if args.no_report else args.report_dir,
         formal_budget_s=args.formal_budget if args.formal else None,
+        progress=not args.no_progress,
     )
     print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(result))
     return exit_code(result)
@@ -118,6 +126,7 @@ def audit(
     max_steps: int | None = None,
     report_dir: str | Path | None = REPORT_DIR,
     formal_budget_s: float | None = None,
+    progress: bool | TextIO = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of the agent and monitor every executed action against ``spec``.
 
@@ -138,6 +147,9 @@ def audit(
     :param report_dir: parent of the report folder; None writes no report.
     :param formal_budget_s: also verify the policy formally (:mod:`sdab_verify.audit.formal`) with
         this budget after the rollouts; None (default) skips it.
+    :param progress: show progress on stderr (or on this stream): episodes, steps and an ETA, live
+        on a terminal, one line per episode (at most ~10 lines) elsewhere. Default False (the CLI
+        turns it on; ``--no-progress`` turns it off).
     :returns: the result dict (see the module docstring); ``result["report"]`` is the folder.
     :raises SdabError: bad agent file, spec, environment or arguments (exit code 2).
     """
@@ -163,20 +175,30 @@ def audit(
             # the trace is closed atomically when the rollout completes and dropped when it fails
             with _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames) or contextlib.nullcontext() as w:
                 recorder.writer = w
-                log = rollout(
-                    agent,
-                    env,
-                    spec_obj,
-                    episodes=episodes,
-                    seed=seed,
-                    recorder=recorder,
-                    frames=frames,
-                    max_steps=max_steps,
-                )
+                shown = RolloutProgress(episodes, max_steps or _time_limit(env), progress) if progress else None
+                try:
+                    log = rollout(
+                        agent,
+                        env,
+                        spec_obj,
+                        episodes=episodes,
+                        seed=seed,
+                        recorder=recorder,
+                        frames=frames,
+                        max_steps=max_steps,
+                        progress=shown,
+                    )
+                    if shown is not None:
+                        shown.finish()
+                finally:
+                    if shown is not None:
+                        shown.close()
             stats = find_monitor(env).stats
         finally:
             env.close()
     notes += warned
+    if shown is not None and formal_budget_s is not None:
+        shown.note(f"formal verification over the whole domain (budget {formal_budget_s:g} s) ...")
     result = _result(agent_path, agent, spec_obj, env_id or spec_obj.env_id, plan, log, recorder, stats, seed, notes)
     result["trace"] = str(rerun) if rerun is not None else None
     if formal_budget_s is not None:
@@ -507,6 +529,7 @@ def rollout(
     recorder: _Recorder | None = None,
     frames: bool = False,
     max_steps: int | None = None,
+    progress: RolloutProgress | None = None,
 ) -> RolloutLog:
     """Run the agent deterministically; log each action with its bounds (and to the trace).
 
@@ -553,6 +576,10 @@ def rollout(
             crashed = crashed or _crashed(env, terminated, reward, info)
             done = terminated or truncated
             obs, step = next_obs, step + 1
+            if progress is not None:
+                progress.step(monitor.stats.violating_steps)
+        if progress is not None:
+            progress.episode_end(episode, step, monitor.stats.violating_steps, total)
         log.returns.append(total)
         log.lengths.append(step)
         log.crashed.append(crashed)
@@ -565,6 +592,13 @@ def rollout(
                 note="stopped: non-finite action" if "sdab_monitor" in info else "",
             )
     return log
+
+
+def _time_limit(env: Any) -> int | None:
+    """The environment's own episode limit (gymnasium's TimeLimit), if registered with one."""
+    spec = getattr(env, "spec", None)
+    limit = getattr(spec, "max_episode_steps", None)
+    return int(limit) if limit else None
 
 
 def _predict(agent: Any, obs: Any) -> np.ndarray:

@@ -38,9 +38,11 @@ class Progress:
 
     :param quiet: write nothing.
     :param stream: where to write (default stderr).
+    :param label: the command named at the start of every line (``sdab audit`` uses it too).
     """
 
-    def __init__(self, quiet: bool = False, stream: TextIO | None = None) -> None:
+    def __init__(self, quiet: bool = False, stream: TextIO | None = None, label: str = "certify") -> None:
+        self.label = label
         self.stream = stream or sys.stderr
         self.quiet = quiet
         self.live = not quiet and _isatty(self.stream)
@@ -74,7 +76,7 @@ class Progress:
         if self.quiet:
             return
         self._clear()
-        self.stream.write(f"[certify {time.perf_counter() - self.t0:6.1f}s] {name}: {summary} ({seconds:.1f} s)\n")
+        self.stream.write(f"[{self.label} {time.perf_counter() - self.t0:6.1f}s] {name}: {summary} ({seconds:.1f} s)\n")
         self.stream.flush()
         self._draw(force=True)
 
@@ -83,7 +85,7 @@ class Progress:
         if self.quiet:
             return
         self._clear()
-        self.stream.write(f"[certify {time.perf_counter() - self.t0:6.1f}s] {text}\n")
+        self.stream.write(f"[{self.label} {time.perf_counter() - self.t0:6.1f}s] {text}\n")
         self.stream.flush()
 
     def close(self) -> None:
@@ -93,7 +95,7 @@ class Progress:
     # -- the live line ------------------------------------------------------------------------------
     def status(self) -> str:
         """The live line's text."""
-        parts = [f"certify {time.perf_counter() - self.t0:.0f}s"]
+        parts = [f"{self.label} {time.perf_counter() - self.t0:.0f}s"]
         etas = []
         for s in self.stages.values():
             if s.finished is not None:
