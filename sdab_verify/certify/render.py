@@ -11,6 +11,7 @@ never as "FAILED". A required check that failed is the only thing marked as a fa
 from __future__ import annotations
 
 import json
+import shlex
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,19 @@ from typing import Any
 from sdab_verify.certify.kinds import describe_failure, kind_of
 from sdab_verify.vocab import json_safe
 
-__all__ = ["check_line", "junit", "render_markdown", "closing_summary"]
+__all__ = ["check_line", "junit", "render_markdown", "closing_summary", "replay_command"]
+
+
+def replay_command(case_path: str | Path) -> str:
+    """The command that re-runs a saved fuzz counterexample, quoted for the shell.
+
+    Run it in the directory ``sdab certify`` ran in: the case keeps the spec reference exactly as
+    the config gave it (a shipped name or ``path/to/spec.py:NAME``).
+
+    >>> replay_command("out dir/counterexamples/fuzz__x.json")
+    "sdab certify --replay 'out dir/counterexamples/fuzz__x.json'"
+    """
+    return f"sdab certify --replay {shlex.quote(str(case_path))}"
 
 
 def check_line(c: dict) -> str:
@@ -122,16 +135,24 @@ def _finding(c: dict) -> str:
         return (
             f"- **{c['name']}**{tag}: {ce['summary']}. Shrunk case `{ce['case']}` "
             f"({', '.join(f'{k}={v}' for k, v in ce['size'].items())}; replay: "
-            f"`sdab certify --replay {ce['case']}`), trace `{ce['trace']}` (`sdab inspect`)."
+            f"`{replay_command(ce['case'])}`), trace `{ce['trace']}` (`sdab inspect`)."
         )
     if c.get("counterexamples"):
+        from sdab_verify.check.cli import replay_hint
+
         out = []
+        ref = c.get("spec_ref") or c.get("spec")  # the reference the config gave (a name or a path)
         for o in c["counterexamples"]:
             ex = o["counterexample"] or {}
-            obs = ", ".join(f"{k}={v!r}" for k, v in (ex.get("obs") or {}).items())
+            obs = ", ".join(f"{k}={float(v)!r}" for k, v in (ex.get("obs") or {}).items())
+            hint = (
+                f" (replay: `{replay_hint(ref, ex.get('obs_vector') or list(ex['obs'].values()))}`)"
+                if obs and ref
+                else ""
+            )
             out.append(
                 f"- **{c['name']}**{tag}: `{o['obligation']}` {o['verdict']}"
-                + (f" at {obs}: {ex.get('violation', '')}" if obs else f" -- {o.get('reason') or ''}")
+                + (f" at {obs}: {ex.get('violation', '')}{hint}" if obs else f" -- {o.get('reason') or ''}")
             )
         return "\n".join(out)
     return f"- **{c['name']}**{tag}: {describe_failure(c)}"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+from pathlib import Path
 
 from sdab_verify.check.core import check, check_all
 from sdab_verify.check.fuzz import run_fuzzer
@@ -53,7 +55,7 @@ def run_cli(args: argparse.Namespace) -> int:
             print(json.dumps([r.to_json() for r in results], indent=2, allow_nan=False))
         else:
             for r in results:
-                _print_human(r)
+                _print_human(r, r.spec)
             if args.report:
                 print(f"report written to {args.report}")
         return max(r.exit_code for r in results)
@@ -65,11 +67,35 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result.to_json(), indent=2, allow_nan=False))
     else:
-        _print_human(result)
+        _print_human(result, args.spec)
     return result.exit_code
 
 
-def _print_human(result: CheckResult) -> None:
+def replay_hint(spec_ref: str, obs: list[float]) -> str:
+    """A shell command that re-evaluates the spec's bounds (and anchor) at ``obs``, exactly.
+
+    ``spec_ref`` is what the user gave (a shipped name or ``path/to/spec.py[:NAME]``; a path is
+    made absolute, so the command works from any directory); every number is its ``repr``, and
+    the code is quoted for the shell.
+
+    >>> print(replay_hint("pendulum-stabilize", [0.5000000000000001, 0.0, 1.0]))  # doctest: +ELLIPSIS
+    python -c 'from sdab_verify.spec import load; s = load("pendulum-stabilize"); ...([[0.5000000000000001, 0.0, 1.0]])...'
+    """
+    head, sep, tail = spec_ref.rpartition(":")
+    path, suffix = (head, sep + tail) if sep and head.endswith(".py") else (spec_ref, "")
+    if Path(path).is_file():
+        spec_ref = str(Path(path).resolve()) + suffix
+    state = "[[" + ", ".join(repr(float(v)) for v in obs) + "]]"
+    code = (
+        f"from sdab_verify.spec import load; s = load({json.dumps(spec_ref)}); "
+        f"lo, hi = s.evaluate_unguarded({state}); a0 = s.anchor_unguarded({state}); "
+        'print("a_L", lo[0].tolist(), "a_U", hi[0].tolist(), "anchor", None if a0 is None else a0[0].tolist())'
+    )
+    return f"python -c {shlex.quote(code)}"
+
+
+def _print_human(result: CheckResult, spec_ref: str) -> None:
+    """Verdicts per obligation; a counterexample's state exactly (``repr``) with a replay command."""
     marks = {"proved": "proved        ", "counterexample": "COUNTEREXAMPLE", "unknown": "unknown       "}
     print(f"{result.spec} (rescale {result.rescale}): {result.seconds:.2f} s")
     env = result.environment
@@ -83,8 +109,9 @@ def _print_human(result: CheckResult) -> None:
         line = f"  {marks[o.verdict]}  {o.name:<28} {o.method}"
         if o.counterexample:
             c = o.counterexample
-            obs = ", ".join(f"{k}={v:.6g}" for k, v in c["obs"].items())
+            obs = ", ".join(f"{k}={float(v)!r}" for k, v in c["obs"].items())
             line += f"\n      at {obs}: {c['violation']} ({c['exact']})"
+            line += f"\n      replay: {replay_hint(spec_ref, c.get('obs_vector') or list(c['obs'].values()))}"
         elif o.reason:
             line += f"\n      reason: {o.reason}"
         print(line)
