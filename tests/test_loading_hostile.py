@@ -102,7 +102,12 @@ RSS_CHILD = textwrap.dedent("""
     from sdab_verify.loading import load_agent, load_vecnormalize
 
     env = gym.make("Pendulum-v1")
-    peak = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux -> MiB
+    # VmHWM: this process image's own peak RSS. (ru_maxrss survives execve on Linux, so a child forked
+    # from a big pytest process would start at the parent's peak.)
+    def peak():
+        with open("/proc/self/status") as status:
+            line = next(l for l in status if l.startswith("VmHWM:"))
+        return int(line.split()[1]) / 1024  # kB -> MiB
     out = {"baseline": peak(), "files": {}}
     request = json.loads(sys.stdin.read())
     for label, path in request["vecnormalize"].items():
