@@ -60,10 +60,9 @@ counterexamples (the paper trains σ_lin / σ_pwl here).
 Checking every vehicle count: ``build(n_vehicles=n)`` is the spec for n observed slots; absent
 slots (present_k = 0) contribute nothing, so the N-slot spec covers 0..N visible vehicles.
 """
-
 from __future__ import annotations
 
-from collections.abc import Callable
+from typing import Callable
 
 import sympy as sp
 
@@ -125,14 +124,9 @@ def braking_speed_bound(gap: sp.Expr, v_lead: sp.Expr, p: dict) -> sp.Expr:
     return sp.sqrt(sp.Max(0, v_lead**2 + 2 * p["b"] * (gap - p["dx_safe"])))
 
 
-def build(
-    name: str = "highway-braking",
-    n_vehicles: int = N_VEHICLES,
-    criterion: Criterion = braking_criterion,
-    speed_bound: Callable[..., sp.Expr] = braking_speed_bound,
-    parameters: dict | None = None,
-    description: str = "",
-) -> Spec:
+def build(name: str = "highway-braking", n_vehicles: int = N_VEHICLES, criterion: Criterion = braking_criterion,
+          speed_bound: Callable[..., sp.Expr] = braking_speed_bound, parameters: dict | None = None,
+          description: str = "") -> Spec:
     """The highway spec for ``n_vehicles`` observed slots with a given longitudinal criterion.
 
     :param name: spec name.
@@ -164,10 +158,8 @@ def build(
         reach_from_left = p["t_lat"] * _max(0, dvy)
         overlaps_soon = sp.And(dy < w + reach_from_right, dy > -w - reach_from_left)
         v_other = sp.Max(0, v_ego + dvx)
-        safe = sp.Or(
-            sp.And(ahead, criterion(dx - p["L_veh"], v_other, v_ego, p)),
-            sp.And(sp.Not(ahead), criterion(-dx - p["L_veh"], v_ego, v_other, p)),
-        )
+        safe = sp.Or(sp.And(ahead, criterion(dx - p["L_veh"], v_other, v_ego, p)),
+                     sp.And(sp.Not(ahead), criterion(-dx - p["L_veh"], v_ego, v_other, p)))
         blocks = sp.And(is_present, sp.Not(safe))
         limits_speed = sp.And(is_present, ahead, overlaps_soon)
         speed_caps.append(sp.Piecewise((speed_bound(dx - p["L_veh"], v_other, p), limits_speed), (p["v_max"], True)))

@@ -29,7 +29,6 @@ acceleration of any vehicle in sdab/Highway-v0 (IDM COMFORT_ACC_MAX, the ego's c
 the largest braking (IDM ACC_MAX, the ego's clip); b_min = 5 m/s² leaves 1 m/s² of the ego's (and
 IDM's) 6 m/s² for controller imperfection.
 """
-
 from __future__ import annotations
 
 import sympy as sp
@@ -56,7 +55,8 @@ def rss_speed_bound(gap: sp.Expr, v_lead: sp.Expr, p: dict) -> sp.Expr:
 
     (R, c) are proofs/rss.py's ``rss_speed_bound_terms`` (obligation R5 proves them exact).
     """
-    radicand, offset = rss_speed_bound_terms(v_lead, gap - p["dx_safe"], p["rho"], p["a_accel"], p["b_min"], p["b_max"])
+    radicand, offset = rss_speed_bound_terms(v_lead, gap - p["dx_safe"], p["rho"], p["a_accel"],
+                                             p["b_min"], p["b_max"])
     return sp.Max(0, sp.sqrt(sp.Max(0, radicand)) - offset)
 
 
@@ -68,5 +68,5 @@ SPEC = build(
     speed_bound=rss_speed_bound,
     parameters=PARAMETERS_RSS,
     description="highway-braking with the RSS safe distance (response time, max acceleration during "
-    "the response, min/max braking) in place of the braking criterion (4).",
+                "the response, min/max braking) in place of the braking criterion (4).",
 )

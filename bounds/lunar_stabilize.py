@@ -28,23 +28,23 @@ a_2 ≥ 0.5+ε.
 Declared domain: LunarLander-v3's observation_space box (the float64 values of its float32
 bounds, e.g. angle ∈ ±6.2831855); legs are 0/1 contact flags in [0, 1].
 """
-
 import gymnasium  # noqa: F401  (documents the dependency; the numbers below are its obs space)
 import sympy as sp
 
 from sdab_verify.spec import Spec
 
-x, y, vx, vy, angle, angular_vel, leg1, leg2 = sp.symbols("x y vx vy angle angular_vel leg1 leg2", real=True)
+x, y, vx, vy, angle, angular_vel, leg1, leg2 = sp.symbols(
+    "x y vx vy angle angular_vel leg1 leg2", real=True)
 eps, v_T, theta_T, theta_dot_T = sp.symbols("epsilon v_T theta_T theta_dot_T")
 
-v = -vy  # downward velocity
+v = -vy                 # downward velocity
 theta = angle
 theta_dot = angular_vel
 
 TiltLeft = theta > theta_T
 TiltRight = theta < -theta_T
 SpinLeft = theta_dot > theta_dot_T
-SpinRight = theta_dot < -theta_dot_T  # printed as a second "SpinLeft"
+SpinRight = theta_dot < -theta_dot_T          # printed as a second "SpinLeft"
 MainOn = v > v_T
 
 a_L1 = sp.Piecewise((eps, MainOn), (-1, True))
@@ -52,27 +52,22 @@ a_U1 = sp.Integer(1)
 a_L2 = sp.Piecewise((sp.Rational(1, 2) + eps, sp.And(TiltLeft, sp.Not(SpinRight))), (-1, True))
 a_U2 = sp.Piecewise((-sp.Rational(1, 2) - eps, sp.And(TiltRight, sp.Not(SpinLeft))), (1, True))
 
-TWO_PI_F32 = 6.2831854820251465  # float(np.float32(2*pi)): LunarLander-v3's declared angle bound
+TWO_PI_F32 = 6.2831854820251465   # float(np.float32(2*pi)): LunarLander-v3's declared angle bound
 
 SPEC = Spec(
     name="lunar-stabilize",
     env_id="LunarLander-v3",
     env_kwargs={"continuous": True},
     description="Appendix B.2 stabilizing bounds: main engine on when falling fast, side "
-    "engines on when tilted and not already turning back.",
+                "engines on when tilted and not already turning back.",
     obs=[x, y, vx, vy, angle, angular_vel, leg1, leg2],
     obs_low=[-2.5, -2.5, -10.0, -10.0, -TWO_PI_F32, -10.0, 0.0, 0.0],
     obs_high=[2.5, 2.5, 10.0, 10.0, TWO_PI_F32, 10.0, 1.0, 1.0],
     act_low=[-1.0, -1.0],
     act_high=[1.0, 1.0],
     parameters={eps: 0.01, v_T: 0.2, theta_T: 0.2, theta_dot_T: 0.12},
-    predicates={
-        "MainOn": MainOn,
-        "TiltLeft": TiltLeft,
-        "TiltRight": TiltRight,
-        "SpinLeft": SpinLeft,
-        "SpinRight": SpinRight,
-    },
+    predicates={"MainOn": MainOn, "TiltLeft": TiltLeft, "TiltRight": TiltRight,
+                "SpinLeft": SpinLeft, "SpinRight": SpinRight},
     lower=[a_L1, a_L2],
     upper=[a_U1, a_U2],
     anchor=[0, 0],

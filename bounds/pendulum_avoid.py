@@ -20,7 +20,6 @@ Corrections w.r.t. the printed formula (verbatim: bounds/paper_as_printed/pendul
 Anchor a_0 = 0 is NOT feasible everywhere (e.g. RightTop with sin θ > 0 forces a_L > 0).
 Declared domain: Pendulum-v1's observation_space box, plus cos²θ + sin²θ = 1.
 """
-
 import sympy as sp
 
 from sdab_verify.spec import Spec
@@ -34,39 +33,32 @@ Right = sp.Or(RightTop, RightBottom)
 FastNeg = theta_dot < -theta_dot_T
 FastPos = theta_dot > theta_dot_T
 
-slowdown_L = (2 - eps) * (2 * sp.Min(-theta_dot, theta_dot_M) / theta_dot_M - 1)  # A.1
-avoid_L = (2 - eps) * sp.Max(sin_theta, -theta_T) / theta_T  # A.2
-slowdown_U = (-2 + eps) * (2 * sp.Min(theta_dot, theta_dot_M) / theta_dot_M - 1)  # A.1
-avoid_U = (-2 + eps) * sp.Max(sin_theta, -theta_T) / theta_T  # A.2
+slowdown_L = (2 - eps) * (2 * sp.Min(-theta_dot, theta_dot_M) / theta_dot_M - 1)    # A.1
+avoid_L = (2 - eps) * sp.Max(sin_theta, -theta_T) / theta_T                          # A.2
+slowdown_U = (-2 + eps) * (2 * sp.Min(theta_dot, theta_dot_M) / theta_dot_M - 1)    # A.1
+avoid_U = (-2 + eps) * sp.Max(sin_theta, -theta_T) / theta_T                         # A.2
 
 # max/min over the active cases; the static action bound is the always-active neutral case
-a_L = sp.Max(
-    -2, sp.Piecewise((slowdown_L, sp.And(RightTop, FastNeg)), (-2, True)), sp.Piecewise((avoid_L, RightTop), (-2, True))
-)
-a_U = sp.Min(
-    2,
-    sp.Piecewise((slowdown_U, sp.And(RightBottom, FastPos)), (2, True)),
-    sp.Piecewise((avoid_U, RightBottom), (2, True)),
-)
+a_L = sp.Max(-2,
+             sp.Piecewise((slowdown_L, sp.And(RightTop, FastNeg)), (-2, True)),
+             sp.Piecewise((avoid_L, RightTop), (-2, True)))
+a_U = sp.Min(2,
+             sp.Piecewise((slowdown_U, sp.And(RightBottom, FastPos)), (2, True)),
+             sp.Piecewise((avoid_U, RightBottom), (2, True)))
 
 SPEC = Spec(
     name="pendulum-avoid",
     env_id="Pendulum-v1",
     description="Appendix B.1 'Avoiding One Side': slow the pendulum down when it approaches the "
-    "right side fast (A.1) and push it away from the right side (A.2).",
+                "right side fast (A.1) and push it away from the right side (A.2).",
     obs=[cos_theta, sin_theta, theta_dot],
     obs_low=[-1.0, -1.0, -8.0],
     obs_high=[1.0, 1.0, 8.0],
     act_low=[-2.0],
     act_high=[2.0],
     parameters={eps: 0.1, theta_T: 0.3, theta_dot_T: 0, theta_dot_M: 6},
-    predicates={
-        "RightTop": RightTop,
-        "RightBottom": RightBottom,
-        "Right": Right,
-        "FastNeg": FastNeg,
-        "FastPos": FastPos,
-    },
+    predicates={"RightTop": RightTop, "RightBottom": RightBottom, "Right": Right,
+                "FastNeg": FastNeg, "FastPos": FastPos},
     lower=[a_L],
     upper=[a_U],
     anchor=[0],

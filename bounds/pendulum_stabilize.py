@@ -16,7 +16,6 @@ pendulum-stabilize --rescale pwl` reports the counterexample.
 Declared domain: Pendulum-v1's observation_space box [-1, 1] x [-1, 1] x [-8, 8], plus the known
 relation cos²θ + sin²θ = 1.
 """
-
 import sympy as sp
 
 from sdab_verify.spec import Spec
@@ -32,13 +31,13 @@ FastPos = theta_dot > theta_dot_T
 Slow = sp.And(sp.Not(FastNeg), sp.Not(FastPos))
 
 a_L = sp.Piecewise(
-    (2 - eps, sp.And(Upward, FastNeg)),  # S.1
-    (-(2 - eps) * sin_theta / theta_T, sp.And(UpwardRight, Slow)),  # S.2
+    (2 - eps, sp.And(Upward, FastNeg)),                                   # S.1
+    (-(2 - eps) * sin_theta / theta_T, sp.And(UpwardRight, Slow)),        # S.2
     (-2, True),
 )
 a_U = sp.Piecewise(
-    (-2 + eps, sp.And(Upward, FastPos)),  # S.1
-    ((-2 + eps) * sin_theta / theta_T, sp.And(UpwardLeft, Slow)),  # S.2
+    (-2 + eps, sp.And(Upward, FastPos)),                                  # S.1
+    ((-2 + eps) * sin_theta / theta_T, sp.And(UpwardLeft, Slow)),         # S.2
     (2, True),
 )
 
@@ -46,21 +45,15 @@ SPEC = Spec(
     name="pendulum-stabilize",
     env_id="Pendulum-v1",
     description="Appendix B.1 'Aiding Stabilization': slow the pendulum down near the top (S.1) "
-    "and push it back towards upright (S.2).",
+                "and push it back towards upright (S.2).",
     obs=[cos_theta, sin_theta, theta_dot],
     obs_low=[-1.0, -1.0, -8.0],
     obs_high=[1.0, 1.0, 8.0],
     act_low=[-2.0],
     act_high=[2.0],
     parameters={eps: 0.1, theta_T: 0.3, theta_dot_T: 0.3},
-    predicates={
-        "UpwardLeft": UpwardLeft,
-        "UpwardRight": UpwardRight,
-        "Upward": Upward,
-        "FastNeg": FastNeg,
-        "FastPos": FastPos,
-        "Slow": Slow,
-    },
+    predicates={"UpwardLeft": UpwardLeft, "UpwardRight": UpwardRight, "Upward": Upward,
+                "FastNeg": FastNeg, "FastPos": FastPos, "Slow": Slow},
     lower=[a_L],
     upper=[a_U],
     anchor=[0],

@@ -11,19 +11,19 @@ the TiltRight column) is taken as SpinRight, the first as SpinLeft. The observat
 (v = -obs[3], θ = obs[4], θ̇ = obs[5]) is the measured one of bounds/lunar_stabilize.py, which
 is the corrected version (else 1).
 """
-
 import sympy as sp
 
 from sdab_verify.spec import Spec
 
-x, y, vx, vy, angle, angular_vel, leg1, leg2 = sp.symbols("x y vx vy angle angular_vel leg1 leg2", real=True)
+x, y, vx, vy, angle, angular_vel, leg1, leg2 = sp.symbols(
+    "x y vx vy angle angular_vel leg1 leg2", real=True)
 eps, v_T, theta_T, theta_dot_T = sp.symbols("epsilon v_T theta_T theta_dot_T")
 v, theta, theta_dot = -vy, angle, angular_vel
 
 TiltLeft = theta > theta_T
 SpinLeft = theta_dot > theta_dot_T
 TiltRight = theta < -theta_T
-SpinLeft_second = theta_dot < -theta_dot_T  # printed "SpinLeft" again; used as SpinRight
+SpinLeft_second = theta_dot < -theta_dot_T    # printed "SpinLeft" again; used as SpinRight
 
 TWO_PI_F32 = 6.2831854820251465
 
@@ -38,16 +38,11 @@ SPEC = Spec(
     act_low=[-1.0, -1.0],
     act_high=[1.0, 1.0],
     parameters={eps: 0.01, v_T: 0.2, theta_T: 0.2, theta_dot_T: 0.12},
-    predicates={
-        "TiltLeft": TiltLeft,
-        "SpinLeft": SpinLeft,
-        "TiltRight": TiltRight,
-        "SpinLeft(second)": SpinLeft_second,
-    },
-    lower=[
-        sp.Piecewise((eps, v > v_T), (-1, True)),
-        sp.Piecewise((sp.Rational(1, 2) + eps, sp.And(TiltLeft, sp.Not(SpinLeft_second))), (-1, True)),
-    ],
-    upper=[sp.Integer(1), sp.Piecewise((-sp.Rational(1, 2) - eps, sp.And(TiltRight, sp.Not(SpinLeft))), (-1, True))],
+    predicates={"TiltLeft": TiltLeft, "SpinLeft": SpinLeft, "TiltRight": TiltRight,
+                "SpinLeft(second)": SpinLeft_second},
+    lower=[sp.Piecewise((eps, v > v_T), (-1, True)),
+           sp.Piecewise((sp.Rational(1, 2) + eps, sp.And(TiltLeft, sp.Not(SpinLeft_second))), (-1, True))],
+    upper=[sp.Integer(1),
+           sp.Piecewise((-sp.Rational(1, 2) - eps, sp.And(TiltRight, sp.Not(SpinLeft))), (-1, True))],
     anchor=[0, 0],
 )

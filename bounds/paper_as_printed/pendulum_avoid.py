@@ -16,7 +16,6 @@ Transcription choices (only where the print cannot be executed literally):
   RightBottom, so no state has both bounds defined.
 Corrected version: bounds/pendulum_avoid.py.
 """
-
 import sympy as sp
 
 from sdab_verify.spec import Spec
@@ -45,13 +44,8 @@ SPEC = Spec(
     act_low=[-2.0],
     act_high=[2.0],
     parameters={eps: 0.1, theta_T: 0.3, theta_dot_T: 0, theta_dot_M: 6},
-    predicates={
-        "RightTop": RightTop,
-        "RightBottom": RightBottom,
-        "Right": Right,
-        "FastNeg": FastNeg,
-        "FastPos": FastPos,
-    },
+    predicates={"RightTop": RightTop, "RightBottom": RightBottom, "Right": Right,
+                "FastNeg": FastNeg, "FastPos": FastPos},
     # max{ over active cases: both active on RightTop ∧ FastNeg, only A.2 on the rest of RightTop
     lower=[sp.Piecewise((sp.Max(A1_L, A2_L), sp.And(RightTop, FastNeg)), (A2_L, RightTop))],
     upper=[sp.Piecewise((sp.Min(A1_U, A2_U), sp.And(RightBottom, FastPos)), (A2_U, RightBottom))],

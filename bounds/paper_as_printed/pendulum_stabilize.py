@@ -13,7 +13,6 @@ Slow = ¬FastNeg ∧ ¬FastPos; ε = 0.1, θ_T = 0.3, θ̇_T = 0.3.
 The printed formula is consistent; the corrected spec (bounds/pendulum_stabilize.py) is identical.
 The paper's anchor choice a_0 = 0 (Fig. 3/5) is declared here as well.
 """
-
 import sympy as sp
 
 from sdab_verify.spec import Spec
@@ -38,26 +37,14 @@ SPEC = Spec(
     act_low=[-2.0],
     act_high=[2.0],
     parameters={eps: 0.1, theta_T: 0.3, theta_dot_T: 0.3},
-    predicates={
-        "UpwardLeft": UpwardLeft,
-        "UpwardRight": UpwardRight,
-        "Upward": Upward,
-        "FastNeg": FastNeg,
-        "FastPos": FastPos,
-        "Slow": Slow,
-    },
-    lower=[
-        sp.Piecewise(
-            (2 - eps, sp.And(Upward, FastNeg)),
-            (-(2 - eps) * sin_theta / theta_T, sp.And(UpwardRight, Slow)),
-            (-2, True),
-        )
-    ],
-    upper=[
-        sp.Piecewise(
-            (-2 + eps, sp.And(Upward, FastPos)), ((-2 + eps) * sin_theta / theta_T, sp.And(UpwardLeft, Slow)), (2, True)
-        )
-    ],
+    predicates={"UpwardLeft": UpwardLeft, "UpwardRight": UpwardRight, "Upward": Upward,
+                "FastNeg": FastNeg, "FastPos": FastPos, "Slow": Slow},
+    lower=[sp.Piecewise((2 - eps, sp.And(Upward, FastNeg)),
+                        (-(2 - eps) * sin_theta / theta_T, sp.And(UpwardRight, Slow)),
+                        (-2, True))],
+    upper=[sp.Piecewise((-2 + eps, sp.And(Upward, FastPos)),
+                        ((-2 + eps) * sin_theta / theta_T, sp.And(UpwardLeft, Slow)),
+                        (2, True))],
     anchor=[0],
     relations=[cos_theta**2 + sin_theta**2 - 1],
 )
