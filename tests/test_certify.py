@@ -187,7 +187,7 @@ def test_negative_control_rescaling_bypassed(tmp_path, monkeypatch):
     entry, case = _assert_shrunk_counterexample(cert, "fuzz-rollouts/pendulum-stabilize/lin", envs=1)
     assert case["events"][0]["kind"] == "violation" and len(case["states"]) == case["case"]["horizon"]
     trace = read_trace(entry["counterexample"]["trace"])
-    assert len(trace.violations) == 1 and trace.violations[0].margins[0] < 0
+    assert len(trace.violations) == 1 and trace.violations[0].margins[0] > 0  # max(a_L - a, a - a_U): > 0 outside
     np.testing.assert_array_equal(trace.obs[-1], np.float64(np.float32(case["failing_state"])))
     _assert_shrunk_counterexample(cert, "fuzz-states/pendulum-stabilize/lin", states=1)
 
