@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 from collections.abc import Iterator, Sequence
 from fractions import Fraction
 from typing import TYPE_CHECKING, Any
@@ -12,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sdab_verify.check.forms import _Atom
+from sdab_verify.quiet import silenced_stdout
 
 if TYPE_CHECKING:
     from sdab_verify.check.context import _Context
@@ -142,26 +140,12 @@ def _quiet_solve(prob: Any) -> str:
         if _BANNER_SILENCED:
             prob.solve(solver=cp.HIGHS)
         else:
-            with _silenced_stdout():
+            with silenced_stdout():
                 prob.solve(solver=cp.HIGHS)
             _BANNER_SILENCED = True
     except cp.error.SolverError:
         return "error"
     return prob.status
-
-
-@contextlib.contextmanager
-def _silenced_stdout() -> Iterator[None]:
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _check_bound_certificate(M: list[list[Fraction]], h: list[Fraction], y: np.ndarray, n: int) -> bool:

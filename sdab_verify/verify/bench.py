@@ -42,7 +42,7 @@ def _sampling(agent, spec, seconds: float, tree, seed: int) -> dict:
         if bad.any():
             codes = tree.locate(states[bad])
             in_proved += int(np.sum(codes == CODES["proved"]))
-            for leaf in _leaf_ids(tree, states[bad]):
+            for leaf in tree.leaf_ids(states[bad]):
                 leaves_hit.add(int(leaf))
             for s in states[bad]:  # a grid of the same resolution, for sampling's own region count
                 cells_hit.add(tuple(np.floor((s - spec.obs_low) / (spec.obs_high - spec.obs_low) * 64).astype(int)))
@@ -81,20 +81,6 @@ def _row(agent: str, config: str, wall: float, result, cex_leaves: set[int], sam
 
 def _pct(share: float) -> str:
     return f"{100 * share:.5f} %"
-
-
-def _leaf_ids(tree, points: np.ndarray) -> np.ndarray:
-    sd, sv = np.array(tree.split_dim), np.array(tree.split_val)
-    left, right = np.array(tree.left), np.array(tree.right)
-    node = np.zeros(len(points), dtype=np.int64)
-    for _ in range(200):
-        inner = sd[node] >= 0
-        if not inner.any():
-            break
-        idx = np.where(inner)[0]
-        go_right = points[idx, sd[node[idx]]] >= sv[node[idx]]
-        node[idx] = np.where(go_right, right[node[idx]], left[node[idx]])
-    return node
 
 
 def bench_verify(budget_s: float = 600.0, agents_dir: str | Path = AGENTS) -> dict:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import os
 import tempfile
 import warnings
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from sdab_verify.quiet import silenced_stdout
 from sdab_verify.verify.network import ActorNet
 
 #: added to every threshold in the direction that makes ``unsat`` harder (Marabou's LP tolerances)
@@ -126,7 +126,7 @@ class MarabouBackend:
             else:
                 network.addInequality([y], [-1.0], float(-(threshold - MARGIN)))
             options = self._marabou.createOptions(timeoutInSeconds=max(1, int(np.ceil(timeout_s))), verbosity=0)
-            with _quiet():
+            with silenced_stdout():
                 exit_code, values, _stats = network.solve(options=options, verbose=False)
         except Exception:  # noqa: BLE001 -- a failing query is unknown, never a proof
             return "unknown", None
@@ -135,24 +135,6 @@ class MarabouBackend:
         if exit_code == "sat":
             return "sat", np.array([values[int(v)] for v in inputs], dtype=np.float64)
         return "unknown", None
-
-
-@contextlib.contextmanager
-def _quiet():
-    """Marabou's C++ core prints to file descriptor 1; silence it for the progress bar's sake."""
-    try:
-        saved = os.dup(1)
-    except OSError:
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _version() -> str | None:

@@ -109,8 +109,12 @@ class CellTree:
 
     def locate(self, points: np.ndarray) -> np.ndarray:
         """Leaf verdict code of every point (batch, dim); points outside the root get ``open``."""
+        return np.array(self.verdict)[self.leaf_ids(points)]
+
+    def leaf_ids(self, points: np.ndarray) -> np.ndarray:
+        """The leaf cell index of every point (batch, dim)."""
         sd, sv = np.array(self.split_dim), np.array(self.split_val)
-        left, right, verdict = np.array(self.left), np.array(self.right), np.array(self.verdict)
+        left, right = np.array(self.left), np.array(self.right)
         node = np.zeros(len(points), dtype=np.int64)
         for _ in range(200):
             inner = sd[node] >= 0
@@ -119,7 +123,7 @@ class CellTree:
             idx = np.where(inner)[0]
             go_right = points[idx, sd[node[idx]]] >= sv[node[idx]]
             node[idx] = np.where(go_right, right[node[idx]], left[node[idx]])
-        return verdict[node]
+        return node
 
     def leaves(self) -> list[int]:
         return [i for i, d in enumerate(self.split_dim) if d < 0]
