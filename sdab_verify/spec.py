@@ -427,6 +427,8 @@ class Spec:
         relations: Any = None,
     ) -> None:
         self.source = self._built_in = _caller_file()
+        #: how to reload this spec in another process (set by :func:`load`: a shipped name or "path.py:NAME")
+        self.reference: str | None = None
         try:
             self._build(
                 name,
@@ -987,6 +989,7 @@ def _load_shipped(name: str) -> Spec:
         module = _execute(path, lambda: importlib.import_module(module_name))
         _CACHE[key] = _spec_attribute(module, "SPEC", path)
         _CACHE[key].source = str(path)
+        _CACHE[key].reference = name
     return _CACHE[key]
 
 
@@ -1007,6 +1010,7 @@ def _load_file(path: Path, attr: str) -> Spec:
     module = _execute(path, run)
     spec = _spec_attribute(module, attr, path)
     spec.source = str(path)
+    spec.reference = f"{path.resolve()}:{attr}"  # reloads this very spec from any directory
     return spec
 
 

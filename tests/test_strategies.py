@@ -185,3 +185,23 @@ def test_agent_acting_in_raw_units_is_refused(tmp_path):
     policy = sst.policy_from_json({"kind": "agent", "path": path})
     with pytest.raises(SdabError, match="raw action units"):
         policy.reset([0])
+
+
+def test_spec_ref_of_a_spec_loaded_by_path_keeps_its_attribute_name(tmp_path, monkeypatch):
+    """A spec object loaded from ``file.py:MINE`` is referred to (for worker processes, replays) as that."""
+    from sdab_verify.fuzz.cases import spec_ref
+    from sdab_verify.spec import load
+
+    path = tmp_path / "two.py"
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\nx = sp.Symbol('x', real=True)\n"
+        "def make(name, hi):\n"
+        "    return Spec(name=name, env_id='Pendulum-v1', obs=[x], obs_low=[-1], obs_high=[1],\n"
+        "                act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-1)], upper=[sp.Integer(hi)])\n"
+        "SPEC = make('first', 1)\nMINE = make('mine', 2)\n"
+    )
+    spec = load(f"{path}:MINE")
+    monkeypatch.chdir(tmp_path.parent)  # the reference works from any directory
+    again = load(spec_ref(spec))
+    assert again.name == "mine" and again.upper == spec.upper
+    assert spec_ref(load("pendulum-stabilize")) == "pendulum-stabilize"

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.certify.kinds import NO_EVIDENCE, kind_of
+from sdab_verify.certify.render import replay_command
 from sdab_verify.fuzz.cases import vec
 from sdab_verify.fuzz.harness import RolloutOutcome, events_json
 from sdab_verify.spec import Spec
@@ -380,7 +381,7 @@ def save_counterexample(
         "states": json_safe([vec(r["obs"]) for r in records]),
         "failing_state": events[0].get("obs") if events else None,
         "reproduced": outcome.failed,
-        "replay": f"sdab certify --replay {case_path}"
+        "replay": replay_command(case_path)
         if replayable
         else "not replayable from the file alone (the policy or environment is your own code)",
     }

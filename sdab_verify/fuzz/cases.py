@@ -431,6 +431,9 @@ def spec_ref(spec: str | Spec) -> str:
     """
     if isinstance(spec, str):
         return spec
+    reference = getattr(spec, "reference", None)  # set by spec.load: the shipped name or "path.py:NAME"
+    if reference:
+        return reference
     from sdab_verify.spec import load
 
     try:
