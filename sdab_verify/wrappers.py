@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import zip_longest
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -153,7 +154,15 @@ class MonitorStats:
         return self.steps - self.non_finite_actions
 
     def merge(self, other: MonitorStats) -> MonitorStats:
-        worst = [max(a, b) for a, b in zip(self.worst_margin, other.worst_margin)] or other.worst_margin
+        """The counts of both; margins per dim the larger (a dim only one side saw keeps its margin).
+
+        >>> a = MonitorStats(steps=2, violating_steps=1, worst_margin=[0.5])
+        >>> a.merge(MonitorStats(steps=1, worst_margin=[-1.0, 2.0])).counts()["steps"]
+        3
+        >>> a.merge(MonitorStats(worst_margin=[-1.0, 2.0])).worst_margin
+        [0.5, 2.0]
+        """
+        worst = [max(a, b) for a, b in zip_longest(self.worst_margin, other.worst_margin, fillvalue=-math.inf)]
         return MonitorStats(
             steps=self.steps + other.steps,
             episodes=self.episodes + other.episodes,

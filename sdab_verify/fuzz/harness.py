@@ -26,6 +26,7 @@ from sdab_verify.errors import SdabError, SpecError
 from sdab_verify.fuzz.cases import RolloutCase, StateCase, vec
 from sdab_verify.spec import Spec
 from sdab_verify.vocab import json_safe
+from sdab_verify.wrappers import MonitorStats
 
 __all__ = [
     "RolloutOutcome",
@@ -48,41 +49,70 @@ _STATE_DOMAIN = "sdab-states"
 class RolloutOutcome:
     """What the monitors saw in one (or, summed, many) runs.
 
-    :param steps: executed (monitored) steps.
+    The counters are the monitors' own :class:`~sdab_verify.wrappers.MonitorStats` (one
+    definition); this adds only what the harness itself sees around the wrapper.
+
+    :param stats: the monitors' counters, merged over sub-envs (and runs, by :meth:`add`).
     :param refusals: invalid normalized actions the wrapper refused (nothing executed).
-    :param violations: executed steps with an action outside its bounds.
     :param events: the failures, in order: ``violation``, ``reference-disagreement``,
         ``outside-action-space``, ``refused-valid-action``, ``spec-error``, ``enforcement-error``,
         ``error`` (each a dict with the env index, episode, step, state, actions, bounds, detail).
     :param records: with ``record=True``, every executed step per sub-env (for traces and cases).
+    :param vector_steps: steps of the vector env in a rollout (its horizon, cut at a failure).
+
+    >>> from sdab_verify.wrappers import MonitorStats
+    >>> total = RolloutOutcome()
+    >>> total.add(RolloutOutcome(MonitorStats(steps=3, violating_steps=1, worst_margin=[0.5, -1.0]), refusals=2))
+    >>> total.steps, total.violations, total.refusals, total.worst_margin
+    (3, 1, 2, 0.5)
     """
 
-    steps: int = 0
+    stats: MonitorStats = field(default_factory=MonitorStats)
     refusals: int = 0
-    violations: int = 0
-    outside_action_space: int = 0
-    reference_checks: int = 0
-    reference_disagreements: int = 0
-    worst_margin: float = -math.inf
     events: list[dict] = field(default_factory=list)
     records: list[list[dict]] | None = None
     vector_steps: int = 0
-    reference_max_deviation: float = 0.0
+
+    # -- the monitors' counters, under the names the certificate records ------------------------
+    @property
+    def steps(self) -> int:
+        """Monitored steps (non-finite actions included: they are stopped, and counted)."""
+        return self.stats.steps
+
+    @property
+    def violations(self) -> int:
+        """Steps with an action outside its bounds (``stats.violating_steps``, not violating dims)."""
+        return self.stats.violating_steps
+
+    @property
+    def outside_action_space(self) -> int:
+        return self.stats.outside_action_space
+
+    @property
+    def reference_checks(self) -> int:
+        return self.stats.reference_checks
+
+    @property
+    def reference_disagreements(self) -> int:
+        return self.stats.reference_disagreements
+
+    @property
+    def reference_max_deviation(self) -> float:
+        return self.stats.reference_max_deviation
+
+    @property
+    def worst_margin(self) -> float:
+        """The largest margin over all dims and steps (``-inf`` when nothing was checked)."""
+        return max(self.stats.worst_margin, default=-math.inf)
 
     @property
     def failed(self) -> bool:
         return bool(self.events)
 
     def add(self, other: RolloutOutcome) -> None:
-        """Accumulate counts (events are not accumulated)."""
-        self.steps += other.steps
+        """Accumulate counts (events, records and vector steps are not accumulated)."""
+        self.stats = self.stats.merge(other.stats)
         self.refusals += other.refusals
-        self.violations += other.violations
-        self.outside_action_space += other.outside_action_space
-        self.reference_checks += other.reference_checks
-        self.reference_disagreements += other.reference_disagreements
-        self.worst_margin = max(self.worst_margin, other.worst_margin)
-        self.reference_max_deviation = max(self.reference_max_deviation, other.reference_max_deviation)
 
     def summary(self) -> str:
         """One line: the first failure, or the counts."""
@@ -155,12 +185,9 @@ class Guard(gym.Wrapper):
         self.begin(None, False)
 
     def begin(self, env_case: Any, record: bool, adapter: Adapter | None = None) -> None:
-        from sdab_verify.wrappers import MonitorStats
-
         if adapter is not None and env_case is not None:
             adapter.set_case(env_case)
         self.monitor.stats = MonitorStats(worst_margin=[-math.inf] * self.bound_spec.act_dim)
-        self.monitor.reference_checks = 0
         self.events: list[dict] = []
         self.refusals = 0
         self.records: list[dict] | None = [] if record else None
@@ -376,19 +403,7 @@ def run_states(case: StateCase, *, record: bool = False) -> RolloutOutcome:
 def _collect(guards: Sequence[Guard], record: bool) -> RolloutOutcome:
     out = RolloutOutcome(records=[] if record else None)
     for i, g in enumerate(guards):
-        s = g.monitor.stats
-        out.add(
-            RolloutOutcome(
-                s.steps,
-                g.refusals,
-                s.violating_steps,
-                s.outside_action_space,
-                g.monitor.reference_checks,
-                s.reference_disagreements,
-                max(s.worst_margin, default=-math.inf),
-                reference_max_deviation=s.reference_max_deviation,
-            )
-        )
+        out.add(RolloutOutcome(g.monitor.stats, g.refusals))
         out.events += [{"env": i, **e} for e in g.events]
         if record:
             out.records.append(g.records or [])
