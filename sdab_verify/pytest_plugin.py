@@ -48,12 +48,15 @@ import re
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
 
 from sdab_verify.errors import SdabError
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 _RESULTS = pytest.StashKey[list]()
 _CALLS = pytest.StashKey[list]()
@@ -233,7 +236,7 @@ def _describe(args: dict) -> dict:
 # --------------------------------------------------------------------------------------------
 # Stage 1: the spec's check, cached by content hash
 # --------------------------------------------------------------------------------------------
-def _check_stage(spec: Any, rescale: str, fallback: str | None, mode: str, name: str, out: Path) -> dict:
+def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name: str, out: Path) -> dict:
     from sdab_verify.certify.certificate import entry
 
     t0 = time.perf_counter()
@@ -263,7 +266,7 @@ def _check_stage(spec: Any, rescale: str, fallback: str | None, mode: str, name:
     )
 
 
-def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]:
+def _checked(spec: Spec, rescale: str, out: Path) -> tuple[dict[str, dict], bool]:
     """``{obligation: {"verdict", "counterexample", "reason"}}`` for (spec, rescale); and whether cached."""
     from sdab_verify.atomic import write_text_atomic
     from sdab_verify.check import check
@@ -302,7 +305,7 @@ def _checked(spec: Any, rescale: str, out: Path) -> tuple[dict[str, dict], bool]
 # Stage 2: generated states straight through the wrapper
 # --------------------------------------------------------------------------------------------
 def _state_stage(
-    spec_ref: Any, spec: Any, rescale: str, fallback: str | None, examples: int, seed: int, name: str, out: Path
+    spec_ref: str | Spec, spec: Spec, rescale: str, fallback: str | None, examples: int, seed: int, name: str, out: Path
 ) -> dict:
     from sdab_verify.certify import run_states, save_counterexample, search
     from sdab_verify.certify.certificate import COUNTS, entry, sampled_entry

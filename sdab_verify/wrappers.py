@@ -56,7 +56,7 @@ class BoundedActionWrapper(gym.Wrapper):
         pwl/hyp; ``"clip"`` opts into moving it (counted in ``anchor_moved``, shown in ``info``).
     """
 
-    def __init__(self, env: gym.Env, spec: Any, method: str = "lin", anchor_fallback: str | None = None) -> None:
+    def __init__(self, env: gym.Env, spec: Spec, method: str = "lin", anchor_fallback: str | None = None) -> None:
         super().__init__(env)
         if method not in METHODS:
             raise ValueError(f"unknown rescaler {method!r}; choose one of {', '.join(METHODS)}")
@@ -421,7 +421,7 @@ def _case_thresholds(spec: Spec) -> list[Any]:
 _margin = margin
 
 
-def _bounds_unguarded(spec: Any, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _bounds_unguarded(spec: Spec, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The spec's bounds at one observation, NaN or inverted intervals included (they are violations).
 
     The guarded batch-1 path is the fast one; only where it refuses do we ask for the raw values."""
@@ -434,7 +434,7 @@ def _bounds_unguarded(spec: Any, obs: np.ndarray) -> tuple[np.ndarray, np.ndarra
         return low[0], high[0]
 
 
-def _constant_anchor(spec: Any) -> np.ndarray | None:
+def _constant_anchor(spec: Spec) -> np.ndarray | None:
     """The spec's anchor as an array when it does not depend on the state (evaluated once)."""
     exprs = getattr(spec, "anchor_exprs", None)
     if exprs is None or any(getattr(e, "free_symbols", None) for e in exprs):
@@ -442,7 +442,7 @@ def _constant_anchor(spec: Any) -> np.ndarray | None:
     return np.array([float(e) for e in exprs], dtype=np.float64)
 
 
-def symbolic_evaluator(spec: Any) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+def symbolic_evaluator(spec: Spec) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """``obs -> (low, high)`` from the spec's symbolic form in 30-digit mpmath arithmetic.
 
     A code path separate from the spec's compiled float evaluators: sympy's own printer
@@ -546,7 +546,7 @@ def make_env(
 
 
 def make_vec_env(
-    spec: Any, num_envs: int, method: str | None = "lin", asynchronous: bool = False, **kwargs: Any
+    spec: Spec, num_envs: int, method: str | None = "lin", asynchronous: bool = False, **kwargs: Any
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of :func:`make_env` in a gymnasium vector env (each sub-env monitored).
 

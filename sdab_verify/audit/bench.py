@@ -21,7 +21,10 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 SHIPPED_HIGHWAY = Path("reports/agents/highway/highway-braking/btd3_lin_seed0.zip")
 
@@ -87,7 +90,7 @@ def _agent(target: str, tmp: Path, seed: int) -> tuple[Path, Any, str | None, st
 
 
 def _measure(
-    target: str, agent_path: Path, spec: Any, enforce: str | None, rounds: int, steps: int, seed: int, tmp: Path
+    target: str, agent_path: Path, spec: Spec, enforce: str | None, rounds: int, steps: int, seed: int, tmp: Path
 ) -> list[dict[str, Any]]:
     from sdab_verify.audit.core import _Recorder, audit, rollout
     from sdab_verify.loading import load_agent

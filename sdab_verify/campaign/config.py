@@ -43,12 +43,16 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sdab_verify.errors import SdabError
 from sdab_verify.train import BASELINE_ALGOS, BOUNDED_ALGOS, RESCALERS, TrainOptions, env_short
 from sdab_verify.vocab import SIGMAS
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 MAX_CONFIG_BYTES = 1024 * 1024
 MAX_RUNS = 10_000  # a typo like seeds = 1000000 must not build a million-run plan
@@ -281,7 +285,8 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
     return runs
 
 
-def _spec(spec: Any, base: Path, where: str, load: Any) -> tuple[str, Any]:
+def _spec(spec: object, base: Path, where: str, load: Callable[[str], Spec]) -> tuple[str, Spec]:
+    """(the spec's reference, relative paths made absolute; the spec loaded once) from a TOML value."""
     if not isinstance(spec, str):
         raise SdabError(f"campaign: {where}: specs must be names or paths")
     file, sep, attr = spec.partition(":")

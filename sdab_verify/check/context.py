@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 from fractions import Fraction
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sdab_verify.check.forms import _Atom, _linear_form
 from sdab_verify.check.lp import _LPSolver
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 
 class _Context:
     """Per-spec symbolic context: symbols, the box, caches."""
 
-    def __init__(self, spec: Any) -> None:
+    def __init__(self, spec: Spec) -> None:
         self.spec = spec
         self.symbols = tuple(spec.symbols)
         self.n = len(self.symbols)

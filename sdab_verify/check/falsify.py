@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from fractions import Fraction
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,11 +14,14 @@ from sdab_verify.check.context import _Context
 from sdab_verify.check.forms import _frac, _linear_form
 from sdab_verify.check.obligations import _key, _Obligation, _violated, _violation_text
 
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
+
 
 class _Relations:
     """The spec's relations compiled for projection of points onto them."""
 
-    def __init__(self, spec: Any) -> None:
+    def __init__(self, spec: Spec) -> None:
         from sdab_verify.spec import _compile
 
         self.exprs = list(spec.relations)
@@ -58,7 +61,7 @@ class _Relations:
         return out
 
 
-def _real_states(spec: Any, X: np.ndarray, keep: set[int], relations: _Relations | None = None) -> np.ndarray:
+def _real_states(spec: Spec, X: np.ndarray, keep: set[int], relations: _Relations | None = None) -> np.ndarray:
     """Rows of X (and projections of them) that are real states: in the box, relations hold."""
     relations = relations or _Relations(spec)
     candidates = [X] if not spec.relations else relations.project(X, keep)
@@ -72,7 +75,7 @@ def _real_states(spec: Any, X: np.ndarray, keep: set[int], relations: _Relations
 
 
 def _confirm(
-    spec: Any, ob: _Obligation, points: Sequence[np.ndarray], ctx: _Context | None, keep: set[int] = frozenset()
+    spec: Spec, ob: _Obligation, points: Sequence[np.ndarray], ctx: _Context | None, keep: set[int] = frozenset()
 ) -> dict | None:
     """Re-evaluate candidate points (plus small snaps/projections) with the compiled evaluator."""
     X = np.atleast_2d(np.asarray(points, dtype=np.float64))
@@ -94,7 +97,7 @@ def _snapped(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _first_violation(spec: Any, ob: _Obligation, R: np.ndarray) -> dict | None:
+def _first_violation(spec: Spec, ob: _Obligation, R: np.ndarray) -> dict | None:
     if len(R) == 0:
         return None
     lo, hi = spec.evaluate_unguarded(R)
@@ -107,7 +110,7 @@ def _first_violation(spec: Any, ob: _Obligation, R: np.ndarray) -> dict | None:
 
 
 def _counterexample(
-    spec: Any, ob: _Obligation, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None
+    spec: Spec, ob: _Obligation, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None
 ) -> dict:
     d = ob.dim
     a = None if a0 is None else float(a0[d])
@@ -123,7 +126,7 @@ def _counterexample(
     }
 
 
-def _exact_recheck(spec: Any, ob: _Obligation, x: np.ndarray) -> str:
+def _exact_recheck(spec: Spec, ob: _Obligation, x: np.ndarray) -> str:
     """Re-evaluate the violation in exact rational arithmetic at the float state."""
     import sympy as sp
 
@@ -156,7 +159,7 @@ def _exact_recheck(spec: Any, ob: _Obligation, x: np.ndarray) -> str:
         return "not decidable exactly at this point"
 
 
-def _thresholds(spec: Any) -> list[Any]:
+def _thresholds(spec: Spec) -> list[Any]:
     """Expressions g whose zero set is a switching point: predicates, Min/Max ties, sqrt/denominator zeros."""
     from sdab_verify.spec import switching_expressions
 
@@ -164,7 +167,7 @@ def _thresholds(spec: Any) -> list[Any]:
 
 
 def _threshold_points(
-    spec: Any, rng: np.random.Generator, per_threshold: int = 16, max_nonaffine: int = 40, max_corners: int = 6000
+    spec: Spec, rng: np.random.Generator, per_threshold: int = 16, max_nonaffine: int = 40, max_corners: int = 6000
 ) -> tuple[list, list, dict]:
     """Points on and one ulp beside every threshold (moving one coordinate), plus corners of
     pairs of single-variable thresholds. Returns (blocks, kept coordinates, threshold values)."""
@@ -221,7 +224,7 @@ def _affine_root(form: tuple, v: int, base: np.ndarray) -> np.ndarray | None:
     return -(const + others) / coeffs[v]
 
 
-def _solve_along(spec: Any, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
+def _solve_along(spec: Spec, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
     """Roots of a nonlinear threshold g along coordinate v for each base row (secant Newton)."""
     from sdab_verify.spec import _compile
 
@@ -250,12 +253,12 @@ def _newton(f: Any, X: np.ndarray, v: int, iterations: int = 30, tol: float = 1e
     return X
 
 
-def _uniform(spec: Any, rng: np.random.Generator, n: int) -> np.ndarray:
+def _uniform(spec: Spec, rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
 
 
 def _falsify(
-    spec: Any,
+    spec: Spec,
     obligations: Sequence[_Obligation],
     *,
     seed: int = 0,
@@ -298,7 +301,14 @@ def _falsify(
     return found
 
 
-def _hypothesis_search(spec, obligations, values, examples: int, seed: int, scan) -> None:
+def _hypothesis_search(
+    spec: Spec,
+    obligations: Sequence[_Obligation],
+    values: dict[int, set[float]],
+    examples: int,
+    seed: int,
+    scan: Callable[[np.ndarray, set[int], str], None],
+) -> None:
     """A hypothesis search over the box, biased to threshold values; violations go to ``scan``."""
     try:
         from hypothesis import HealthCheck, Phase, find, settings

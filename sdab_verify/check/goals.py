@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from sdab_verify.check.regions import (
     _subs,
 )
 from sdab_verify.check.z3enc import _z3_decide
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 
 def _push(D: Any, kind: Any) -> Any:
@@ -98,7 +101,7 @@ class _Goal:
     undefined: Any = None
 
 
-def _obligation_goals(ob: _Obligation, spec: Any) -> list[_Goal]:
+def _obligation_goals(ob: _Obligation, spec: Spec) -> list[_Goal]:
     """The obligation's violation as a disjunction of goals."""
     import sympy as sp
 
@@ -143,7 +146,7 @@ class _GoalSolver:
     violation split into smaller goals, exactly), then a region split + exact LP for piecewise-
     affine goals, z3 for the rest. Every witness is confirmed on the full obligation."""
 
-    def __init__(self, ctx: _Context, spec: Any, ob: _Obligation, z3_timeout_ms: int, budget: int) -> None:
+    def __init__(self, ctx: _Context, spec: Spec, ob: _Obligation, z3_timeout_ms: int, budget: int) -> None:
         self.ctx, self.spec, self.ob = ctx, spec, ob
         self.z3_timeout_ms, self.budget = z3_timeout_ms, budget
         #: every method that decided a part of this obligation, in order (cached proofs included)

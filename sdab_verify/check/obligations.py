@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sdab_verify.vocab import RESCALERS
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 
 @dataclass(frozen=True)
@@ -18,7 +21,7 @@ class _Obligation:
     anchored: bool  # does this obligation involve a_0 (pwl / hyp in scope)
 
 
-def _obligations(spec: Any, rescale: str | None) -> list[_Obligation]:
+def _obligations(spec: Spec, rescale: str | None) -> list[_Obligation]:
     methods = RESCALERS if rescale is None else (rescale,)
     anchored = any(m in ("pwl", "hyp") for m in methods)
     out: list[_Obligation] = []
@@ -38,7 +41,7 @@ def _key(ob: _Obligation) -> tuple:
     return ob.kind, ob.dim, ob.anchored if ob.kind == "well-defined" else None
 
 
-def _violated(ob: _Obligation, spec: Any, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None) -> np.ndarray:
+def _violated(ob: _Obligation, spec: Spec, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None) -> np.ndarray:
     """Float violation mask of one obligation for evaluated bounds (rows = states)."""
     d = ob.dim
     l, h = lo[:, d], hi[:, d]
@@ -61,7 +64,7 @@ def _violated(ob: _Obligation, spec: Any, lo: np.ndarray, hi: np.ndarray, a0: np
     return finite & ~(((l < a) & (a < h)) | ((l == a) & (a == h)))
 
 
-def _violation_text(ob: _Obligation, spec: Any, l: float, h: float, a: float | None) -> str:
+def _violation_text(ob: _Obligation, spec: Spec, l: float, h: float, a: float | None) -> str:
     d = ob.dim
     if ob.kind == "well-defined":
         return f"a_L[{d}]={l!r}, a_U[{d}]={h!r}" + (f", a0[{d}]={a!r}" if a is not None else "") + " is not finite"

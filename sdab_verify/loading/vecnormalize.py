@@ -118,7 +118,7 @@ class _DtypeRecord(_Record):
 
     _sdab_name = "numpy.dtype"
 
-    def __init__(self, spec: Any = None, *_args: Any) -> None:
+    def __init__(self, spec: object = None, *_args: Any) -> None:  # numpy's dtype spec ("f8"), not a bound Spec
         self.spec = spec
 
     def __setstate__(self, state: Any) -> None:

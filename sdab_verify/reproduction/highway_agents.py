@@ -7,11 +7,14 @@ import json
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sdab_verify.errors import SdabError
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 AGENTS_DIR = Path("reports/agents/highway")
 CRASH_DIR = Path("reports/highway_crashes")
@@ -331,7 +334,7 @@ def _floats(x: Any) -> list[float]:
     return [float(v) for v in np.asarray(x, dtype=np.float64).reshape(-1)]
 
 
-def make_eval_env(spec: Any, method: str | None, anchor_fallback: str | None) -> Any:
+def make_eval_env(spec: Spec, method: str | None, anchor_fallback: str | None) -> Any:
     """``make_env`` with the monitor's violations collected in ``env.violation_log`` (and ``env.bound_spec``)."""
     from sdab_verify.wrappers import make_env
 

@@ -6,7 +6,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from sdab_verify.reproduction.highway_agents import (
     traffic_config,
 )
 from sdab_verify.reproduction.highway_diagnose import diagnose
+
+if TYPE_CHECKING:
+    from sdab_verify.spec import Spec
 
 
 # --------------------------------------------------------------------------------------------
@@ -106,7 +109,7 @@ def evaluate_agent(
     return _summary(agent, spec, rows, cases, seconds, env)
 
 
-def _summary(agent: Agent, spec: Any, rows: list[dict], cases: list[str], seconds: float, env: Any) -> dict:
+def _summary(agent: Agent, spec: Spec, rows: list[dict], cases: list[str], seconds: float, env: Any) -> dict:
     from sdab_verify.wrappers import find_monitor
 
     stats = find_monitor(env).stats
@@ -174,7 +177,7 @@ def _remove_old_cases(crash_dir: Path, agent: Agent, spec_name: str) -> None:
         old.unlink()
 
 
-def _trace_writer(path: Path, agent: Agent, spec: Any) -> Any:
+def _trace_writer(path: Path, agent: Agent, spec: Spec) -> Any:
     from sdab_verify.traces import TraceWriter
 
     metadata = {
@@ -187,7 +190,7 @@ def _trace_writer(path: Path, agent: Agent, spec: Any) -> Any:
     return TraceWriter(path, spec.obs_names, spec.act_dim, action_names=("v_ref", "d_ref"), metadata=metadata)
 
 
-def _write_case(ep: Episode, k: int, agent: Agent, spec: Any, crash_dir: Path, writer: Any, full: bool) -> Path:
+def _write_case(ep: Episode, k: int, agent: Agent, spec: Spec, crash_dir: Path, writer: Any, full: bool) -> Path:
     """The case file (compact JSON); ``full`` keeps every state, else the replay key and actions."""
     path = crash_dir / f"{_case_stem(agent, spec.name)}__ep{k:03d}.json"
     case = {
