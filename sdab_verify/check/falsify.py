@@ -22,7 +22,7 @@ class _Relations:
     """The spec's relations compiled for projection of points onto them."""
 
     def __init__(self, spec: Spec) -> None:
-        from sdab_verify.spec import _compile
+        from sdab_verify.spec_compile import compile_exprs as _compile
 
         self.exprs = list(spec.relations)
         self.symbols = spec.symbols
@@ -226,7 +226,7 @@ def _affine_root(form: tuple, v: int, base: np.ndarray) -> np.ndarray | None:
 
 def _solve_along(spec: Spec, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
     """Roots of a nonlinear threshold g along coordinate v for each base row (secant Newton)."""
-    from sdab_verify.spec import _compile
+    from sdab_verify.spec_compile import compile_exprs as _compile
 
     try:
         fn = _compile([g], spec.symbols, "numpy")
