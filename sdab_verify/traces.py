@@ -22,13 +22,15 @@ to a temporary file that replaces ``path`` only when complete.
 Schema versions (``/meta:schema_version``): 1 stored margins with the opposite sign
 (``min(a - a_L, a_U - a)``, NaN for a NaN action); :func:`read_trace` converts them, so every
 :class:`Violation` read back uses the one convention.
+
+This module owns the format and writes it (and runs ``sdab inspect``); reading back is
+:mod:`sdab_verify.trace_reader`, whose names are re-exported here.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import re
 import shutil
@@ -36,14 +38,29 @@ import subprocess
 import sys
 import tempfile
 import uuid
-import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import dumps
+
+if TYPE_CHECKING:
+    from sdab_verify.trace_reader import Trace
+
+#: the reader lives in :mod:`sdab_verify.trace_reader` (it imports this module's schema); its
+#: public names stay importable from here, resolved on first use
+_READER_NAMES = ("Trace", "read_trace", "read_blueprint_views")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _READER_NAMES:
+        from sdab_verify import trace_reader
+
+        return getattr(trace_reader, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 #: 2: margins max(a_L - a, a - a_U) (> 0 outside); 1: min(a - a_L, a_U - a) (< 0 outside)
 SCHEMA_VERSION = 2
@@ -516,243 +533,6 @@ def _fmt(x: Any) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# Reader
-# --------------------------------------------------------------------------------------------
-@dataclasses.dataclass
-class Trace:
-    """A trace read back from an .rrd: per-step arrays indexed by the global step ``t``.
-
-    ``action_norm`` is NaN where ã was not logged (None when never logged).
-    """
-
-    t: np.ndarray
-    episode: np.ndarray
-    episode_step: np.ndarray
-    obs: np.ndarray
-    action: np.ndarray
-    low: np.ndarray
-    high: np.ndarray
-    action_norm: np.ndarray | None
-    violations: list[Violation]
-    episodes: list[dict[str, Any]]
-    frame_steps: np.ndarray
-    obs_names: tuple[str, ...]
-    action_names: tuple[str, ...]
-    metadata: dict[str, Any]
-
-    @property
-    def margins(self) -> np.ndarray:
-        """Margins per step and dim, ``max(a_L - a, a - a_U)`` (> 0 = outside the bounds)."""
-        return margins(self.action, self.low, self.high)
-
-
-def read_trace(path: str | os.PathLike) -> Trace:
-    """Read an sdab-verify .rrd back through Rerun's own chunk/dataframe API.
-
-    :raises TraceError: missing, corrupt, or not written by :class:`TraceWriter`.
-    """
-    store = _open_store(path)
-    static = _first_row(store.reader(index=None).to_arrow_table())
-    if "/meta:obs_names" not in static:
-        raise TraceError(f"{path}: not an sdab-verify trace (no /meta)")
-    obs_names = tuple(static["/meta:obs_names"])
-    obs_paths = tuple(static["/meta:obs_paths"])
-    action_names = tuple(static["/meta:action_names"])
-    act_dim = int(static["/meta:act_dim"][0])
-    metadata = json.loads(static["/meta:metadata_json"][0])
-    version = int((static.get("/meta:schema_version") or [1])[0])
-    if version > SCHEMA_VERSION:
-        raise TraceError(f"{path}: trace schema {version} is newer than this sdab-verify's ({SCHEMA_VERSION}); upgrade")
-    table = _step_table(store)
-    if table is None:  # nothing was logged on the step timeline (a zero-step trace)
-        return _empty_trace(len(obs_names), act_dim, obs_names, action_names, metadata)
-    columns = set(table.column_names)
-    # A step row is one where the executed action was logged (its value may itself be NaN).
-    step_rows = _present(table, "/action/0/a") if act_dim else np.ones(table.num_rows, bool)
-    n = int(step_rows.sum())
-
-    def series(entity: str) -> np.ndarray:
-        name = f"{entity}:Scalars:scalars"
-        return _scalar(table, name)[step_rows] if name in columns else np.full(n, np.nan)
-
-    def matrix(entities: list[str]) -> np.ndarray:
-        return np.stack([series(e) for e in entities], axis=1) if entities else np.zeros((n, 0))
-
-    norm = matrix([f"/action_norm/{j}" for j in range(act_dim)])
-    return Trace(
-        t=_index(table, "step")[step_rows],
-        episode=_index(table, "episode")[step_rows],
-        episode_step=_index(table, "episode_step")[step_rows],
-        obs=matrix([f"/obs/{p}" for p in obs_paths]),
-        action=matrix([f"/action/{j}/a" for j in range(act_dim)]),
-        low=matrix([f"/action/{j}/low" for j in range(act_dim)]),
-        high=matrix([f"/action/{j}/high" for j in range(act_dim)]),
-        action_norm=None if norm.size == 0 or np.isnan(norm).all() else norm,
-        violations=_read_violations(table, version),
-        episodes=sorted(
-            _read_events(table, "/episodes/start") + _read_events(table, "/episodes/end"),
-            key=lambda e: (e["t"], e["event"] != "start"),
-        ),
-        frame_steps=_index(table, "step")[_present(table, "/frames")],
-        obs_names=obs_names,
-        action_names=action_names,
-        metadata=metadata,
-    )
-
-
-def _step_table(store: Any) -> Any:
-    """The dataframe on the ``step`` timeline, or None when the trace never logged on it."""
-    try:
-        return store.reader(index="step").to_arrow_table()
-    except ValueError as err:
-        if "does not exist" in str(err):
-            return None
-        raise
-
-
-def _empty_trace(obs_dim: int, act_dim: int, obs_names: tuple, action_names: tuple, metadata: dict) -> Trace:
-    none = np.zeros(0, dtype=np.int64)
-    return Trace(
-        t=none,
-        episode=none,
-        episode_step=none,
-        obs=np.zeros((0, obs_dim)),
-        action=np.zeros((0, act_dim)),
-        low=np.zeros((0, act_dim)),
-        high=np.zeros((0, act_dim)),
-        action_norm=None,
-        violations=[],
-        episodes=[],
-        frame_steps=none,
-        obs_names=obs_names,
-        action_names=action_names,
-        metadata=metadata,
-    )
-
-
-def read_blueprint_views(path: str | os.PathLike) -> list[tuple[str, str, str]]:
-    """``(view class, name, origin)`` of each view in the trace's shipped blueprint."""
-    import rerun as rr
-
-    _open_store(path)  # validates the file
-    reader = rr.chunk.RrdReader(Path(path))
-    views = []
-    for store in reader.blueprints():
-        for chunk in reader.stream(store=store):
-            batch = chunk.to_record_batch()
-            if "ViewBlueprint:class_identifier" not in batch.schema.names:
-                continue
-            cells = [
-                batch.column(f"ViewBlueprint:{k}").to_pylist()[0]
-                for k in ("class_identifier", "display_name", "space_origin")
-            ]
-            views.append(tuple(c[0] if c else "" for c in cells))
-    return views
-
-
-def _open_store(path: str | os.PathLike) -> Any:
-    import rerun as rr
-
-    path = Path(path)
-    if not path.is_file():
-        raise TraceError(f"trace file not found: {path}")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # rerun warns about footer-less files; we refuse them below
-            reader = rr.chunk.RrdReader(path)
-            if not reader.recordings():
-                raise TraceError(f"{path}: holds no recording")
-            reader.store()  # needs the footer TraceWriter always writes: catches a cut at a message boundary
-            return reader.stream().collect()
-    except TraceError:
-        raise
-    except Exception as err:  # noqa: BLE001 - the bindings raise assorted errors on bad files
-        first = (str(err).strip() or type(err).__name__).splitlines()[0][:200]
-        raise TraceError(f"{path}: not a readable Rerun .rrd file ({first})") from None
-
-
-def _first_row(table: Any) -> dict[str, Any]:
-    return {name: table.column(name)[0].as_py() for name in table.column_names} if table.num_rows else {}
-
-
-def _index(table: Any, name: str) -> np.ndarray:
-    col = table.column(name)
-    return np.array([-1 if v is None else v for v in col.to_pylist()], dtype=np.int64)
-
-
-def _scalar(table: Any, name: str) -> np.ndarray:
-    """First element of a list<double> column per row; NaN where the row has no value."""
-    return np.array(
-        [np.nan if v is None or len(v) == 0 else v[0] for v in table.column(name).to_pylist()], dtype=np.float64
-    )
-
-
-def _present(table: Any, entity: str) -> np.ndarray:
-    """Rows where ``entity`` has a (non-static) value."""
-    names = [
-        n
-        for n in table.column_names
-        if n.startswith(entity + ":") and ":SeriesLines:" not in n and ":SeriesPoints:" not in n
-    ]
-    if not names:
-        return np.zeros(table.num_rows, bool)
-    return np.array([v is not None for v in table.column(names[0]).to_pylist()], dtype=bool)
-
-
-def _read_violations(table: Any, version: int = SCHEMA_VERSION) -> list[Violation]:
-    """The /violations events; schema-1 margins (``min(a - a_L, a_U - a)``, NaN for NaN a) converted."""
-    if "/violations:margins" not in table.column_names:
-        return []
-    cols = {
-        k: table.column(f"/violations:{k}").to_pylist()
-        for k in ("episode_index", "episode_step", "dims", "values", "lows", "highs", "margins", "obs")
-    }
-    steps = table.column("step").to_pylist()
-    out = []
-    for row, t in enumerate(steps):
-        if cols["margins"][row] is None:
-            continue
-        out.append(
-            Violation(
-                t=int(t),
-                episode=int(cols["episode_index"][row][0]),
-                step=int(cols["episode_step"][row][0]),
-                dims=tuple(int(d) for d in cols["dims"][row]),
-                values=tuple(cols["values"][row]),
-                lows=tuple(cols["lows"][row]),
-                highs=tuple(cols["highs"][row]),
-                margins=tuple(_stored_margin(m, version) for m in cols["margins"][row]),
-                obs=tuple(cols["obs"][row]),
-            )
-        )
-    return out
-
-
-def _stored_margin(m: float | None, version: int) -> float:
-    """A margin as read back, in the one convention (NaN/None never is inside: inf)."""
-    if m is None or m != m:
-        return np.inf
-    return -float(m) if version < 2 else float(m)
-
-
-def _read_events(table: Any, entity: str) -> list[dict[str, Any]]:
-    """The AnyValues fields of ``entity`` per row where it was logged, with the global step ``t``."""
-    names = [n for n in table.column_names if n.startswith(entity + ":") and ":TextLog:" not in n]
-    if f"{entity}:event" not in names:
-        return []
-    cols = {n.split(":", 1)[1]: table.column(n).to_pylist() for n in names}
-    steps = table.column("step").to_pylist()
-    out = []
-    for row, t in enumerate(steps):
-        if cols["event"][row] is None:
-            continue
-        entry: dict[str, Any] = {"t": int(t)}
-        entry.update({k: v[row][0] for k, v in cols.items() if v[row]})
-        out.append(entry)
-    return out
-
-
-# --------------------------------------------------------------------------------------------
 # sdab inspect
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -787,6 +567,8 @@ def inspect_trace(path: str | os.PathLike, open_viewer: bool = True, shown: int 
     :returns: 0 (viewer closed normally, or no display: the summary printed), 1 viewer failed.
     :raises TraceError: missing or corrupt trace (exit code 2).
     """
+    from sdab_verify.trace_reader import read_trace
+
     trace = read_trace(path)
     episodes = len(set(trace.episode.tolist()))
     where = Path(path).resolve()
