@@ -24,6 +24,10 @@ Saved models load with SB3's own ``BSAC.load`` / ``BTD3.load``. Their ``policy_k
 JSON types; :func:`policy_metadata` describes a model in JSON and :func:`rebuild_policy` rebuilds
 an untrained policy from that description, so a safe loader needs only the weights (e.g.
 ``torch.load(..., weights_only=True)``) and never SB3's pickled data.
+
+Module length (~680 lines): the policies, their hyperparameter profiles and the JSON description the
+safe loader rebuilds them from change together (:func:`policy_metadata` records the ``policy_kwargs``
+the profiles set, :func:`rebuild_policy` reads them back), so they stay one module.
 """
 
 from __future__ import annotations

@@ -32,6 +32,9 @@ excess e(z) = 1/R(z) - z, by continued fraction for large z), attached by a cust
 (first order only: no second derivatives). Tested against finite differences and, deep in the
 tails, against 80-digit mpmath. (torch's own ``log_ndtr`` backward is wrong far in the left tail --
 0.399 instead of ~1e9 at x = -1e9 -- so no differentiated path here goes through it.)
+
+Module length (~640 lines): one distribution; its regimes (centre, tails, narrow, deep tail) share
+the standardized parameters and are chosen per element in one place, so they stay together.
 """
 
 from __future__ import annotations

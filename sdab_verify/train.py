@@ -30,8 +30,9 @@ norm_reward=True)`` during training), ``update_per_episode`` (``train_freq=(1, "
 normal's ``mean``, bsac only, for the evaluation curves) and ``allow_bounded_clip`` (the reference's
 clip baseline, bsac/btd3 acting through ``clip``).
 
-Module length (~580 lines): the run and its CLI share the run's pieces; the benchmark is
-:mod:`sdab_verify.train_bench`.
+Module length (~740 lines): one :class:`TrainRun` -- resume, checkpoints, evaluation log, metadata --
+and the CLI that builds it share the run's pieces (options, stems, run folders, the monitor's counts);
+splitting them would put one run's layout in two places. The benchmark is :mod:`sdab_verify.train_bench`.
 """
 
 from __future__ import annotations

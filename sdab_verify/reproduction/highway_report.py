@@ -1,4 +1,8 @@
-"""Highway reproduction: ``reports/highway.md`` and its figures, rendered from the stored evaluation summary."""
+"""Highway reproduction: ``reports/highway.md`` and its figures, rendered from the stored evaluation summary.
+
+Module length (~640 lines): one report, one short function per section, all reading the same summary;
+the evaluation that produces the summary is :mod:`sdab_verify.reproduction.highway_eval`.
+"""
 
 from __future__ import annotations
 
