@@ -24,7 +24,8 @@ Schema versions (``/meta:schema_version``): 1 stored margins with the opposite s
 :class:`Violation` read back uses the one convention.
 
 This module owns the format and writes it (and runs ``sdab inspect``); reading back is
-:mod:`sdab_verify.trace_reader`, whose names are re-exported here.
+:mod:`sdab_verify.trace_reader`, whose names are re-exported here. It stays ~630 lines because the
+writer's buffering, blueprint and atomic close are one :class:`TraceWriter`.
 """
 
 from __future__ import annotations
