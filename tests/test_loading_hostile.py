@@ -303,7 +303,7 @@ def test_old_refusals_still_name_the_file(corpus):
 # property: any JSON value in any field the loader reads, any flipped byte in the weights ->
 # an agent or one AgentFileError line, never another exception
 # --------------------------------------------------------------------------------------------
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import HealthCheck, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 FIELDS = (
@@ -348,6 +348,8 @@ def _loads_or_refuses(path: Path, env) -> None:
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(field=st.sampled_from(FIELDS), value=JSON, with_env=st.booleans())
+@example(field=("action_space", "_shape"), value=[], with_env=False)  # found by CI: a Box of shape ()
+@example(field=("observation_space", "_shape"), value=[], with_env=False)
 def test_any_value_in_any_read_field_is_loaded_or_refused(base, tmp_path, field, value, with_env):
     section, key = field
 

@@ -183,14 +183,16 @@ def space_from_description(what: str, described: dict[str, Any] | None) -> Any:
         and described["high"] is not None
     ):
         shape = described["shape"]
+        if len(shape) == 0:  # SB3 policies flatten observations/actions into at least one dimension
+            raise AgentFileError(f"{what}: a Box of shape () is not an SB3 space; pass the environment")
         size = int(np.prod(shape))
         low, high = described["low"], described["high"]
         if low.size not in (1, size) or high.size not in (1, size):
             raise AgentFileError(f"{what}: readable low/high do not match shape {shape}; pass the environment")
         dtype = np.dtype(described["dtype"] or "float32")
         _check_representable(what, dtype, low, high)
-        low = np.broadcast_to(low, shape) if low.size == 1 else low.reshape(shape)
-        high = np.broadcast_to(high, shape) if high.size == 1 else high.reshape(shape)
+        low = np.broadcast_to(low.reshape(()), shape) if low.size == 1 else low.reshape(shape)
+        high = np.broadcast_to(high.reshape(()), shape) if high.size == 1 else high.reshape(shape)
         if bool(np.any(low > high)):
             raise AgentFileError(f"{what}: low > high in the file's bounds; refusing")
         try:
