@@ -15,7 +15,7 @@ TORCH  ?= torch==2.13.0
 TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 TORCH_INDEX_ARGS := $(if $(strip $(TORCH_INDEX)),--extra-index-url $(TORCH_INDEX) --retries 1)
 
-.PHONY: install demo test test-slow lint bench clean
+.PHONY: install demo test test-slow zoo lint bench clean
 
 install: $(STAMP)
 
@@ -33,7 +33,13 @@ demo: install
 test: install
 	$(PY) -m pytest -q
 
-test-slow: install
+# rl-zoo3 for the slow test that trains a bounded agent with it. rl-zoo3 is installed without its
+# pinned dependencies (they would downgrade pillow through moviepy); what its train needs comes next.
+zoo: install
+	$(PIP) install -q --no-deps 'rl-zoo3>=2.3'
+	$(PIP) install -q optuna pytablewriter pyyaml sb3-team-hf-integration shimmy huggingface_hub wasabi
+
+test-slow: zoo
 	$(PY) -m pytest -q -m slow
 
 # lint and format check (config in pyproject.toml); `.ci/run` runs it before the tests
