@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<testsuites name="sdab certify" tests="71" failures="0">
-  <testsuite name="sdab-certify" tests="71" failures="0" errors="0" skipped="0">
+<testsuites name="sdab certify" tests="76" failures="0">
+  <testsuite name="sdab-certify" tests="76" failures="0" errors="0" skipped="0">
     <testcase classname="sdab.certify.prove" name="prove">
       <system-out>prove: passed</system-out>
     </testcase>
@@ -213,6 +213,21 @@
     </testcase>
     <testcase classname="sdab.certify.audit" name="audit/pendulum-stabilize/sac_none_seed1">
       <system-out>audit/pendulum-stabilize/sac_none_seed1: informational, 837 violating steps of 1000, largest 2.67 outside the bounds (monitor mode), 1000 steps in 5 examples</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.verify" name="verify/highway-braking/btd3_lin_seed0">
+      <system-out>verify/highway-braking/btd3_lin_seed0: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.verify" name="verify/lunar-stabilize/bsac_lin_seed0">
+      <system-out>verify/lunar-stabilize/bsac_lin_seed0: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.verify" name="verify/pendulum-avoid/bsac_lin_seed0">
+      <system-out>verify/pendulum-avoid/bsac_lin_seed0: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.verify" name="verify/pendulum-stabilize/bsac_lin_seed0">
+      <system-out>verify/pendulum-stabilize/bsac_lin_seed0: passed</system-out>
+    </testcase>
+    <testcase classname="sdab.certify.verify" name="verify/pendulum-stabilize/sac_none_seed0">
+      <system-out>verify/pendulum-stabilize/sac_none_seed0: informational, counterexample (proved 99.072%, counterexample 0.928%, unknown 0.000% of the domain)</system-out>
     </testcase>
   </testsuite>
 </testsuites>
