@@ -19,7 +19,7 @@ import gymnasium as gym
 
 from sdab_verify.certify.campaign import shard_seed
 from sdab_verify.certify.certificate import COUNTS, sampled_entry, save_counterexample
-from sdab_verify.fuzz.harness import RolloutOutcome, drop_stacks, events_json, isolate, run_rollout
+from sdab_verify.fuzz.harness import RolloutOutcome, drop_stacks, failure_record, run_rollout
 from sdab_verify.fuzz.search import search
 from sdab_verify.spec import Spec
 
@@ -112,13 +112,7 @@ def certify_policy(
                 break
         failure = None
         if result is not None and result.failed:
-            case, outcome = isolate(result.case, result.outcome, run)
-            failure = {
-                "case": case.to_json(),
-                "summary": outcome.summary(),
-                "note": result.note,
-                "events": events_json(outcome.events),
-            }
+            case, failure = failure_record(result.case, result.outcome, result.note, run)
         total = {k: getattr(totals, k) for k in COUNTS if k != "examples"} | {"examples": examples}
         result_entry = sampled_entry(
             name,

@@ -26,7 +26,7 @@ from sdab_verify.certify.config import Config
 from sdab_verify.certify.stage import Context, Stage, Submit
 from sdab_verify.certify.verifies import VerifyStage, run_verify_task
 from sdab_verify.errors import SdabError
-from sdab_verify.fuzz.harness import RolloutOutcome, events_json, isolate, replay_case_data, run_rollout, run_states
+from sdab_verify.fuzz.harness import RolloutOutcome, failure_record, replay_case_data, run_rollout, run_states
 
 __all__ = [
     "Context",
@@ -247,13 +247,7 @@ def run_shard_task(task: dict) -> dict:
     totals = result.totals
     failure = None
     if result.failed:
-        case, outcome = isolate(result.case, result.outcome, run)
-        failure = {
-            "case": case.to_json(),
-            "summary": outcome.summary(),
-            "note": result.note,
-            "events": events_json(outcome.events),
-        }
+        case, failure = failure_record(result.case, result.outcome, result.note, run)
     return {
         "fatal": None,
         "failure": failure,

@@ -457,6 +457,16 @@ def isolate(case: Any, outcome: RolloutOutcome, run: Callable[[Any], RolloutOutc
     return (smaller, again) if again.failed else (case, outcome)
 
 
+def failure_record(
+    case: Any, outcome: RolloutOutcome, note: str, run: Callable[[Any], RolloutOutcome]
+) -> tuple[Any, dict]:
+    """A failing search result as certify records it: the :func:`isolate`-d case, and its record
+    (the case's JSON, the summary, the search's note and the first events, JSON-safe)."""
+    case, outcome = isolate(case, outcome, run)
+    record = {"case": case.to_json(), "summary": outcome.summary(), "note": note, "events": events_json(outcome.events)}
+    return case, record
+
+
 def events_json(events: list[dict]) -> list[dict]:
     """The first ten events, JSON-safe (for case files and certificates)."""
     return json_safe([{k: v for k, v in e.items()} for e in events[:10]])
