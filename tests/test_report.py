@@ -5,92 +5,16 @@ without the Jacobian); Fig 9 re-runs real (untrained) agent zips through the enf
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from report_runs import write_run as _write_run
 
 from sdab_verify import report
 from sdab_verify.cli import main
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def _eval_record(
-    t: int,
-    mean_return: float,
-    episodes: int = 5,
-    length: float = 200.0,
-    outcomes: dict | None = None,
-    violations: int = 0,
-) -> dict:
-    return {
-        "mean_return": mean_return,
-        "std_return": 10.0,
-        "mean_length": length,
-        "outcomes": outcomes or {"done": 1.0},
-        "crashes": 0,
-        "monitor_steps": int(episodes * length),
-        "monitor_violations": violations,
-        "timesteps": t,
-        "wall_s": 1.0,
-        "train_monitor_steps": t,
-        "train_monitor_violations": 0,
-        "train_crashes": 0,
-    }
-
-
-def _write_run(
-    agents: Path,
-    env: str,
-    spec: str,
-    stem: str,
-    returns: list[float],
-    *,
-    every: int = 1000,
-    finished: bool = True,
-    train_violations: int = 0,
-    outcomes: list[dict] | None = None,
-    length: float = 200.0,
-    net: list[int] = (64, 64),
-    monitored: int | None = None,
-) -> Path:
-    algo, rescale, seed = stem.split("_")
-    folder = agents / env / spec
-    folder.mkdir(parents=True, exist_ok=True)
-    records = [
-        _eval_record(k * every, r, length=length, outcomes=(outcomes or [None] * len(returns))[k])
-        for k, r in enumerate(returns)
-    ]
-    (folder / f"{stem}.eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
-    if finished:
-        steps = (len(returns) - 1) * every
-        meta = {
-            "format": "sdab-agent/1",
-            "env_id": "Pendulum-v1" if env == "pendulum" else "LunarLander-v3",
-            "spec": spec,
-            "spec_hash": "0" * 64,
-            "algo": algo,
-            "rescale": rescale,
-            "anchor_fallback": "clip" if rescale in ("pwl", "hyp") else None,
-            "seed": int(seed[4:]),
-            "steps": steps,
-            "profile": "cpu",
-            "hyperparameters": {"policy_kwargs": {"net_arch": list(net)}, "learning_starts": 500},
-            "train_monitor": {
-                "steps": steps if monitored is None else monitored,
-                "violations": train_violations,
-                "episodes": 3,
-                "worst_margin": [-0.01],
-            },
-            "train_outcomes": {"crash": 4, "landed": 1} if env == "lunar" else {"done": 3},
-            "final_eval": records[-1],
-            "eval_log": f"{stem}.eval.jsonl",
-            "model": f"{stem}.zip",
-        }
-        (folder / f"{stem}.json").write_text(json.dumps(meta))
-    return folder / stem
 
 
 @pytest.fixture
@@ -140,7 +64,7 @@ def test_report_from_synthetic_logs(agents: Path, tmp_path: Path):
         assert path.parent == out.parent / "figures" and path.read_bytes()[:8] == PNG_MAGIC
         assert f"](figures/{path.name})" in text
     # Fig 9: sac's zip is corrupt, bsac σ_pwl has none -> skipped with both reasons, no image
-    assert set(result.skipped) == {"fig9"}
+    assert set(result.skipped) == {"fig6", "fig9"}  # fig6: no highway run
     fig9 = _section(text, "## Fig 9")
     assert "Figure skipped" in fig9 and "sac (unconstrained): its .zip could not be re-run" in fig9
     assert "bsac σ_pwl: finished but its .zip is missing" in fig9
@@ -175,11 +99,11 @@ def test_no_agents_skips_agent_figures_and_removes_stale_images(tmp_path: Path):
     stale = figures / report.FIGURE_FILES["fig8"]
     stale.write_bytes(PNG_MAGIC + b"old")
     result = report.generate_report(tmp_path / "reproduction.md", tmp_path / "nothing-here", episodes=1)
-    assert set(result.skipped) == {"fig8", "fig9", "fig10", "fig11"}
+    assert set(result.skipped) == {"fig6", "fig8", "fig9", "fig10", "fig11"}
     assert not stale.exists()
     assert [p.name for p in result.figures] == [report.FIGURE_FILES["fig3"], report.FIGURE_FILES["fig5"]]
     text = (tmp_path / "reproduction.md").read_text()
-    assert text.count("**Figure skipped:**") == 4 and "invariant has nothing to be checked" in text
+    assert text.count("**Figure skipped:**") == 5 and "invariant has nothing to be checked" in text
     assert len(result.missing) == sum(len(v) for v in report.EXPECTED.values())
 
 

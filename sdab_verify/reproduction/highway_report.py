@@ -84,7 +84,7 @@ def _plot_training(agents: list[Agent]) -> Any:
         axes[0].plot(t, [r["mean_return"] for r in logs], **style)
         axes[1].plot(t, [r["mean_length"] for r in logs], **style)
         axes[2].plot(t, [r.get("train_crashes", 0) for r in logs], **style)
-    per_eval = "/".join(map(str, sorted({_episodes_of(r) for a in agents for r in a.eval_log()})))
+    per_eval = "/".join(map(str, sorted({episodes_of(r) for a in agents for r in a.eval_log()})))
     titles = (
         f"evaluation return (mean of {per_eval} episodes)",
         "evaluation episode length [steps]",
@@ -144,7 +144,8 @@ def render_markdown(summary: dict[str, Any], agents: list[Agent], figures: dict[
     return "\n".join(p for p in parts if p)
 
 
-def _train_crashes(agent: Agent) -> tuple[int, int]:
+def train_crashes(agent: Agent) -> tuple[int, int]:
+    """(crashed, ended) training episodes from the metadata (the unfinished last episode not counted)."""
     outcomes = agent.meta.get("train_outcomes", {})
     return int(outcomes.get("crash", 0)), int(sum(outcomes.values()))
 
@@ -155,14 +156,14 @@ def _main_eval(evals: list[dict], agent: Agent) -> dict | None:
 
 def _claim_counts(agent: Agent, evals: list[dict]) -> dict[str, int] | None:
     """Crash and violation counts of one agent: training, training evaluations, evaluation (None: not evaluated)."""
-    crashes, ended = _train_crashes(agent)
+    crashes, ended = train_crashes(agent)
     logs = agent.eval_log()
     main = _main_eval(evals, agent)
     return {
         "train_crashes": crashes,
         "train_episodes": ended,
         "train_eval_crashes": sum(int(r.get("crashes", 0)) for r in logs),
-        "train_eval_episodes": sum(_episodes_of(r) for r in logs),
+        "train_eval_episodes": sum(episodes_of(r) for r in logs),
         "crashes": main["crashes"] if main else None,
         "episodes": main["episodes"] if main else None,
         "violating_steps": main["violating_steps"] if main else None,
@@ -288,7 +289,7 @@ def _finding(spec: str, runs: list[dict]) -> str:
     return text
 
 
-def _episodes_of(record: dict) -> int:
+def episodes_of(record: dict) -> int:
     """Episodes of one training evaluation (the log keeps the monitor's steps and the mean length)."""
     return int(round(record["monitor_steps"] / record["mean_length"])) if record.get("mean_length") else 0
 
@@ -297,7 +298,7 @@ def _section_training(agents: list[Agent], figures: dict[str, str]) -> str:
     lines = ["## Training (Fig 6, qualitatively)\n"]
     if "training" in figures:
         lines.append(f"![training curves]({figures['training']})\n")
-    per_eval = sorted({_episodes_of(r) for a in agents for r in a.eval_log()})
+    per_eval = sorted({episodes_of(r) for a in agents for r in a.eval_log()})
     lines.append(
         f"Evaluations during training ({'/'.join(map(str, per_eval))} deterministic episodes each, default "
         "traffic, 60 s = 300 steps at most; `train_crashes` = crashed training episodes so far):\n"

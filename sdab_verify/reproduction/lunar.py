@@ -127,7 +127,7 @@ def fig11_lunar_returns(runs: list[Run], figures_dir: Path, report_dir: Path) ->
         "**Ours:**\n",
         returns_table(groups, LUNAR_SOLVED),
         "\n" + head_start_sentence(groups, LUNAR_SOLVED),
-        _identical_runs_note(
+        identical_runs_note(
             "lunar-stabilize",
             groups,
             why="On lunar-stabilize every bound interval is [-1, 1] (anchor a_0 = 0 at its "
@@ -139,8 +139,13 @@ def fig11_lunar_returns(runs: list[Run], figures_dir: Path, report_dir: Path) ->
     return Section("fig11", "\n".join(text), path)
 
 
-def _identical_runs_note(spec_name: str, groups: dict[tuple[str, str], list[Run]], why: str = "") -> str:
-    """Bounded agents with identical evaluation returns: say so, and check whether their rescalers differ at all."""
+def identical_runs_note(spec_name: str, groups: dict[tuple[str, str], list[Run]], why: str = "") -> str:
+    """Bounded agents with identical evaluation returns: say so, and check whether their rescalers differ at all.
+
+    :param spec_name: the spec both trained on (its bounds and anchor are sampled).
+    :param groups: the finished runs by (algo, rescale); the first seed of each is compared.
+    :param why: a sentence appended when the two maps coincide on the spec.
+    """
     bounded = [(k, v[0]) for k, v in groups.items() if k[0] in BOUNDED_ALGOS]
     notes = []
     for i, (key_a, run_a) in enumerate(bounded):

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from sdab_verify.reproduction.lunar import identical_runs_note
 from sdab_verify.reproduction.runs import (
     FIGURE_FILES,
     PENDULUM_SOLVED,
@@ -62,6 +63,7 @@ def fig8_pendulum(runs: list[Run], figures_dir: Path, report_dir: Path) -> Secti
             continue
         text.append(returns_table(groups, PENDULUM_SOLVED))
         text.append("\n" + head_start_sentence(groups, PENDULUM_SOLVED))
+        text.append(identical_runs_note(spec, groups))
     text.append("\n" + _baseline_identity_note(panels))
     text.append("\n" + budget_paragraph(runs, "pendulum"))
     return Section("fig8", "\n".join(text), path)

@@ -7,11 +7,16 @@ exists; a run with only an eval log is *unfinished* (in progress, or failed befo
 is listed, not plotted. An expected agent that is absent is reported as missing, and a figure with
 no data is skipped with the reason (its old PNG is removed: the report never links a stale image).
 
-Figures (paper numbering): 3 the rescalers, 5 normalized vs rescaled densities (change of
-variables, integrals checked numerically), 8 Pendulum returns, 9 polar state histogram of the
-avoid agents (re-run deterministically from their zips), 10 lunar crash/astray fractions, 11 lunar
-returns. The report ends with the independent monitor's violation counts per agent: the invariant
-"bounded agents never violate" is stated from those counts, and ``run_cli`` exits 1 when it fails.
+The report opens with the runs (seeds per agent against ``--grid``, a campaign file, or the paper's
+agents with any seed), the paper's statements checked one by one (:mod:`.claims`, rules in
+:mod:`.statements`), the budget and, per curve, the settings where we differ from the paper's reference
+implementation (:mod:`.settings`). Figures (paper numbering): 3 the rescalers, 5 normalized vs rescaled
+densities (change of variables, integrals checked numerically), 8 Pendulum returns, 9 polar state
+histogram of the avoid agents (re-run deterministically from their zips), 10 lunar crash/astray
+fractions, 11 lunar returns, 6 highway return and episode length with the final policies' share of
+decisions on an interval edge (:mod:`.highway_training`). The report ends with the independent
+monitor's violation counts per agent: the invariant "bounded agents never violate" is stated from
+those counts, and ``run_cli`` exits 1 when it fails.
 
 Returns are smoothed as the paper does (§4: exponential average smoothing, α = 0.1, over the
 per-episode returns of all seeds). The eval logs keep the mean of each evaluation's E episodes, so
@@ -29,20 +34,26 @@ import numpy as np
 
 from sdab_verify.atomic import write_text_atomic
 from sdab_verify.errors import SdabError
+from sdab_verify.reproduction.claims import paper_statements
+from sdab_verify.reproduction.highway_training import fig6_highway
 from sdab_verify.reproduction.lunar import fig10_lunar_outcomes, fig11_lunar_returns
 from sdab_verify.reproduction.pendulum import Replay, fig8_pendulum, fig9_polar
 from sdab_verify.reproduction.rescaler_figures import fig3_rescalers, fig5_densities
 from sdab_verify.reproduction.runs import (
     DEFAULT_AGENTS,
     DEFAULT_OUT,
-    EXPECTED,
     PAPER_BUDGET,
+    Expected,
     Run,
     Section,
+    default_expected,
     discover_runs,
+    expected_from_campaign,
     missing_agents,
     unfinished_note,
 )
+from sdab_verify.reproduction.settings import buffer_note, reference_section, runs_table
+from sdab_verify.reproduction.statements import RULES, Statement, statements_table, tally
 
 
 def budget_section(runs: list[Run]) -> str:
@@ -71,7 +82,14 @@ def budget_section(runs: list[Run]) -> str:
             f"{hp.get('learning_starts', '?')} | {hp.get('buffer_size', '?')} | {hp.get('batch_size', '?')} | "
             f"{hp.get('learning_rate', '?')} | {hp.get('gamma', '?')} |"
         )
-    return "\n".join(lines) + "\n"
+    note = buffer_note(runs, {env: paper["buffer"] for env, paper in PAPER_BUDGET.items()})
+    highway = (
+        "The paper gives no hyperparameter table for highway (§4.1: 10 seeds, E = 5, curves to ~10⁶ steps; "
+        "converged after ~2·10⁵ constrained, ~8·10⁵ unconstrained)."
+        if any(r.finished and r.env == "highway" for r in runs)
+        else ""
+    )
+    return "\n".join(lines) + "\n" + "".join(f"\n{x}\n" for x in (note, highway) if x)
 
 
 def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str], list[str]]:
@@ -144,18 +162,25 @@ def _monitor_section(runs: list[Run], replays: list[Replay]) -> tuple[str, list[
     return text, broken
 
 
-def _missing_section(runs: list[Run], sections: list[Section]) -> str:
-    expected = {(env, spec, algo, rescale) for (env, spec), keys in EXPECTED.items() for algo, rescale in keys}
+def _missing_section(runs: list[Run], sections: list[Section], expected: Expected) -> str:
     unexpected = [
         f"{r.name}: {r.problem or unfinished_note(r)}"
         for r in runs
         if not r.finished and (r.env, r.spec, r.algo, r.rescale) not in expected
     ]
-    lines = [f"- {item}" for item in missing_agents(runs) + unexpected]
+    lines = [f"- {item}" for item in missing_agents(runs, expected) + unexpected]
     lines += [f"- figure {s.key} skipped: {s.skipped}" for s in sections if s.skipped]
     if not lines:
-        lines = ["Nothing: every agent of issue 4 §5 has a finished run and every figure is drawn."]
+        lines = ["Nothing: every expected run is finished and every figure is drawn."]
     return "## Missing, incomplete and skipped\n\n" + "\n".join(lines) + "\n"
+
+
+def statements_section(statements: list[Statement]) -> str:
+    """The paper's statements checked one by one (the table and its rules)."""
+    return (
+        "## The paper's statements, checked one by one\n\n"
+        f"{tally(statements)}. " + RULES + "\n\n" + statements_table(statements)
+    )
 
 
 def _spec_hash_notes(runs: list[Run]) -> str:
@@ -194,6 +219,7 @@ class ReportResult:
     missing: list[str]
     invariant_broken: list[str]
     runs: int
+    statements: list[Statement]
 
 
 def generate_report(
@@ -201,6 +227,8 @@ def generate_report(
     agents_dir: str | Path = DEFAULT_AGENTS,
     figures_dir: str | Path | None = None,
     episodes: int = 10,
+    grid: str | Path | None = None,
+    highway_episodes: int = 3,
 ) -> ReportResult:
     """Regenerate the reproduction report and its figures from the logs and agents that exist.
 
@@ -208,14 +236,19 @@ def generate_report(
     :param agents_dir: where ``sdab train`` left the agents (``<env>/<spec>/<stem>.*``).
     :param figures_dir: PNG folder (default ``<out's folder>/figures``).
     :param episodes: evaluation episodes per agent re-run for Fig 9 (the paper's E = 10).
+    :param grid: a campaign file (``sdab campaign``'s TOML) naming the expected runs and seeds; default:
+        the paper's agents, any seed.
+    :param highway_episodes: randomized episodes per highway agent re-run for the interval-edge share.
     """
-    if episodes < 1:
-        raise SdabError("--episodes must be at least 1")
+    if episodes < 1 or highway_episodes < 1:
+        raise SdabError("--episodes and --highway-episodes must be at least 1")
+    expected = expected_from_campaign(grid) if grid is not None else default_expected()
     out = Path(out)
     figures_dir = Path(figures_dir) if figures_dir is not None else out.parent / "figures"
     report_dir = out.parent
     runs = discover_runs(Path(agents_dir))
     fig9, replays = fig9_polar(runs, figures_dir, report_dir, episodes)
+    fig6, _ = fig6_highway(runs, figures_dir, report_dir, highway_episodes)
     sections = [
         fig3_rescalers(figures_dir, report_dir),
         fig5_densities(figures_dir, report_dir),
@@ -223,20 +256,40 @@ def generate_report(
         fig9,
         fig10_lunar_outcomes(runs, figures_dir, report_dir),
         fig11_lunar_returns(runs, figures_dir, report_dir),
+        fig6,
     ]
     monitor, broken = _monitor_section(runs, replays)
-    write_text_atomic(out, _assemble(runs, sections, monitor, agents_dir))
+    statements = paper_statements(runs, expected, replays, broken)
+    front = [
+        runs_table(runs, expected, None if grid is None else Path(grid).as_posix()),
+        statements_section(statements),
+        budget_section(runs),
+        reference_section(runs),
+    ]
+    write_text_atomic(
+        out,
+        _assemble(
+            runs,
+            front,
+            sections,
+            [monitor, _spec_hash_notes(runs), _missing_section(runs, sections, expected)],
+            agents_dir,
+        ),
+    )
     return ReportResult(
         out,
         [s.figure for s in sections if s.figure],
         {s.key: s.skipped for s in sections if s.skipped},
-        missing_agents(runs),
+        missing_agents(runs, expected),
         broken,
         len(runs),
+        statements,
     )
 
 
-def _assemble(runs: list[Run], sections: list[Section], monitor: str, agents_dir: str | Path) -> str:
+def _assemble(
+    runs: list[Run], front: list[str], sections: list[Section], back: list[str], agents_dir: str | Path
+) -> str:
     finished = sum(r.finished for r in runs)
     header = (
         "# Reproduction report: state-dependent action bounds (paper §3.2–3.3, Appendix B)\n\n"
@@ -247,12 +300,7 @@ def _assemble(runs: list[Run], sections: list[Section], monitor: str, agents_dir
         "the paper's (Pendulum-v1, LunarLander-v3 continuous) and the algorithm is our `bsac` (SAC with tanh "
         "mean and truncated-normal actions) against SB3's `sac`.\n"
     )
-    parts = (
-        [header, budget_section(runs)]
-        + [s.markdown for s in sections]
-        + [monitor, _spec_hash_notes(runs), _missing_section(runs, sections)]
-    )
-    return "\n".join(parts)
+    return "\n".join([header, *front, *(s.markdown for s in sections), *back])
 
 
 # --------------------------------------------------------------------------------------------
@@ -266,6 +314,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", default=str(DEFAULT_AGENTS), help="agents folder (default %(default)s)")
     parser.add_argument("--figures", default=None, help="PNG folder (default: figures/ beside --out)")
     parser.add_argument(
+        "--grid",
+        default=None,
+        metavar="CAMPAIGN.toml",
+        help="campaign file naming the expected runs and seeds (default: the paper's agents, any seed)",
+    )
+    parser.add_argument(
+        "--highway-episodes",
+        type=int,
+        default=3,
+        help="randomized episodes per highway agent re-run for the interval-edge share (default %(default)s)",
+    )
+    parser.add_argument(
         "--episodes",
         type=int,
         default=10,
@@ -275,7 +335,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_cli(args: argparse.Namespace) -> int:
     """Write the report; exit 1 when a bounded agent's monitor counted a violation, else 0."""
-    result = generate_report(args.out, args.agents, args.figures, args.episodes)
+    result = generate_report(args.out, args.agents, args.figures, args.episodes, args.grid, args.highway_episodes)
     print(
         f"wrote {result.out} from {result.runs} run(s): {len(result.figures)} figure(s) drawn"
         + (f", skipped {', '.join(sorted(result.skipped))}" if result.skipped else "")

@@ -27,12 +27,18 @@ DENSITY_TOL = 1e-6  # |∫ π(a) da - 1| allowed for the Fig 5 densities (quad's
 REPLAY_SEED = 20_000  # Fig 9 episode seeds: REPLAY_SEED + k, apart from training (seed) and eval (seed+10000)
 BOUNDED_ALGOS = ("bsac", "btd3")
 
-#: the agents issue 4 §5 asks for: (env dir, spec) -> [(algo, rescale)]
+#: the agents of the paper's experiments (issue 4 §5, issue 5 for highway): (env dir, spec) -> [(algo, rescale)]
 EXPECTED: dict[tuple[str, str], list[tuple[str, str]]] = {
     ("pendulum", "pendulum-stabilize"): [("bsac", "lin"), ("bsac", "pwl"), ("bsac", "hyp"), ("sac", "none")],
     ("pendulum", "pendulum-avoid"): [("bsac", "lin"), ("bsac", "pwl"), ("bsac", "hyp"), ("sac", "none")],
     ("lunar", "lunar-stabilize"): [("bsac", "lin"), ("bsac", "hyp"), ("sac", "none")],
+    ("highway", "highway-braking"): [("btd3", "lin"), ("btd3", "pwl"), ("td3", "none")],
 }
+
+#: one expected agent: (env dir, spec, algo, rescale)
+AgentKey = tuple[str, str, str, str]
+#: expected agents -> their expected seeds (None: any seed, at least one)
+Expected = dict[AgentKey, "tuple[int, ...] | None"]
 
 #: paper Tables 1-2 and §4 (what our budgets are compared with)
 PAPER_BUDGET: dict[str, dict[str, Any]] = {
@@ -67,6 +73,7 @@ FIGURE_FILES = {
     "fig9": "fig9_pendulum_avoid_polar.png",
     "fig10": "fig10_lunar_outcomes.png",
     "fig11": "fig11_lunar_returns.png",
+    "fig6": "fig6_highway_training.png",
 }
 
 _STEM = re.compile(r"^(?P<algo>[a-z0-9]+)_(?P<rescale>[a-z]+)_seed(?P<seed>\d+)$")
@@ -285,11 +292,18 @@ def format_number(value: float | None, digits: int = 1) -> str:
 # --------------------------------------------------------------------------------------------
 # Returns over training (Fig 8, Fig 11)
 # --------------------------------------------------------------------------------------------
-def plot_returns(ax: Any, groups: dict[tuple[str, str], list[Run]], title: str) -> None:
-    """Draw each (algo, rescale) group's smoothed seed-mean return, raw means as dots, min-max band."""
+def plot_returns(
+    ax: Any,
+    groups: dict[tuple[str, str], list[Run]],
+    title: str,
+    metric: Callable[[dict], float] | None = None,
+    ylabel: str = "average evaluation return",
+) -> None:
+    """Draw each (algo, rescale) group's smoothed seed-mean ``metric`` (default: the evaluation return),
+    raw means as dots, min-max band over seeds where there are several."""
     drawn: list[tuple[np.ndarray, np.ndarray]] = []
     for (algo, rescale), runs in groups.items():
-        curve = seed_curve(runs, _mean_return)
+        curve = seed_curve(runs, metric or _mean_return)
         color = COLORS.get(rescale)
         smooth = ema_smooth(curve.mean, curve.datapoints)
         # td3-family agents dashed; a curve identical to one already drawn dotted, so both stay visible
@@ -309,7 +323,7 @@ def plot_returns(ax: Any, groups: dict[tuple[str, str], list[Run]], title: str) 
             ax.fill_between(curve.timesteps, curve.low, curve.high, color=color, alpha=0.12, lw=0)
     if not groups:
         ax.text(0.5, 0.5, "no finished runs", ha="center", va="center", transform=ax.transAxes)
-    ax.set(xlabel="training steps", ylabel="average evaluation return", title=title)
+    ax.set(xlabel="training steps", ylabel=ylabel, title=title)
     ax.grid(alpha=0.3)
     if groups:
         ax.legend(fontsize=8)
@@ -437,20 +451,47 @@ def missing_list(runs: list[Run], env: str) -> str:
     return "; ".join(missing) if missing else "none missing"
 
 
-def missing_agents(runs: list[Run]) -> list[str]:
-    """Expected agents (issue 4 §5) with no finished run, with what exists instead."""
+def default_expected() -> Expected:
+    """:data:`EXPECTED` with any seed: every agent of the paper's experiments, at least one seed each."""
+    return {(env, spec, algo, rescale): None for (env, spec), keys in EXPECTED.items() for algo, rescale in keys}
+
+
+def expected_from_campaign(path: str | Path) -> Expected:
+    """The runs of a campaign file (``sdab campaign``'s TOML) as expected agents with their seeds.
+
+    Only the grid's base runs count (``agents/...``; a variant's runs live in another folder).
+
+    :param path: the campaign file.
+    :raises SdabError: unreadable or invalid campaign file.
+    """
+    from sdab_verify.campaign.config import load_campaign
+
+    out: dict[AgentKey, set[int]] = {}
+    for plan in load_campaign(path).runs:
+        parts = plan.key.split("/")
+        if parts[0] != "agents":
+            continue
+        out.setdefault((parts[1], parts[2], plan.algo, plan.rescale), set()).add(plan.seed)
+    return {key: tuple(sorted(seeds)) for key, seeds in out.items()}
+
+
+def missing_agents(runs: list[Run], expected: Expected | None = None) -> list[str]:
+    """Expected agents (default :func:`default_expected`) or expected seeds with no finished run,
+    with what exists instead (an unfinished or unreadable run)."""
     out = []
-    for (env, spec), keys in EXPECTED.items():
-        for algo, rescale in keys:
-            mine = [r for r in runs if (r.env, r.spec, r.algo, r.rescale) == (env, spec, algo, rescale)]
-            if any(r.finished for r in mine):
+    for (env, spec, algo, rescale), seeds in (expected if expected is not None else default_expected()).items():
+        mine = [r for r in runs if (r.env, r.spec, r.algo, r.rescale) == (env, spec, algo, rescale)]
+        if seeds is None:  # any seed: missing when none finished; unfinished and unreadable ones named
+            if not any(r.finished for r in mine):
+                out += [] if mine else [f"{env}/{spec}/{algo}_{rescale}_seed*: missing"]
+            out += [f"{env}/{spec}/{r.stem.name}: {r.problem or unfinished_note(r)}" for r in mine if not r.finished]
+            continue
+        for seed in seeds:
+            found = [r for r in mine if r.seed == seed]
+            if any(r.finished for r in found):
                 continue
-            where = f"{env}/{spec}/{algo}_{rescale}_seed*"
-            if not mine:
-                out.append(f"{where}: missing")
-            for r in mine:
-                state = r.problem or unfinished_note(r)
-                out.append(f"{env}/{spec}/{r.stem.name}: {state}")
+            stem = f"{env}/{spec}/{algo}_{rescale}_seed{seed}"
+            out.append(f"{stem}: " + ("; ".join(r.problem or unfinished_note(r) for r in found) or "missing"))
     return out
 
 

@@ -1,0 +1,310 @@
+"""The paper's statements on Pendulum (App. B.1), Lunar Lander (App. B.2) and highway (§4.1), one by one.
+
+Each function returns :class:`~sdab_verify.reproduction.statements.Statement` objects whose verdicts
+follow the rules of :mod:`sdab_verify.reproduction.statements`; :func:`paper_statements` collects them
+for the report.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sdab_verify.reproduction.highway_agents import SPEC as HIGHWAY_SPEC
+from sdab_verify.reproduction.highway_training import (
+    PAPER_CONVERGENCE,
+    eval_crashes,
+    quarter_crashes,
+    standing,
+    training_crashes,
+)
+from sdab_verify.reproduction.pendulum import Replay, away_right_by_episode, side_use
+from sdab_verify.reproduction.runs import (
+    LUNAR_SOLVED,
+    PENDULUM_SOLVED,
+    Expected,
+    Run,
+    group_runs,
+    label,
+    outcome_metric,
+)
+from sdab_verify.reproduction.statements import (
+    ALPHA,
+    Builder,
+    Statement,
+    against_baseline,
+    baseline_group,
+    between_rescalers,
+    bounded_groups,
+    converged_at,
+    convergence_against_baseline,
+    early_value,
+    final_return,
+    horizon,
+    judge_difference,
+    undecided_reason,
+    welch,
+)
+from sdab_verify.vocab import FAIL, PASS, UNKNOWN
+
+PENDULUM_BUDGET = 50_000  # "all policies solve the environment in less than 50000 training steps"
+SYMMETRIC_SHARE = (0.4, 0.6)  # "roughly equally": right-side share of the away-from-upright states
+
+
+def missing_kinds(runs: list[Run], expected: Expected, env: str, spec: str) -> str:
+    """Expected agents of ``env``/``spec`` without any finished run ('' when none)."""
+    have = {(r.algo, r.rescale) for r in runs if r.finished and (r.env, r.spec) == (env, spec)}
+    gone = [label(a, r) for (e, s, a, r) in expected if (e, s) == (env, spec) and (a, r) not in have]
+    return ", ".join(gone)
+
+
+# --------------------------------------------------------------------------------------------
+# Pendulum (App. B.1, Figs 8 and 9)
+# --------------------------------------------------------------------------------------------
+def pendulum_statements(runs: list[Run], expected: Expected, replays: list[Replay]) -> list[Statement]:
+    """App. B.1's statements on Fig 8 (both specs) and Fig 9."""
+    stab, avoid = (group_runs(runs, "pendulum", s) for s in ("pendulum-stabilize", "pendulum-avoid"))
+    out = []
+    for spec, groups in (("pendulum-stabilize", stab), ("pendulum-avoid", avoid)):
+        b = Builder(f"B.1, Fig 8 ({spec.split('-')[1]})", "No significant differences between the rescaling functions.")
+        between_rescalers(b, groups, final_return, "final return")
+        if len(bounded_groups(groups)) < 2:
+            b.add(UNKNOWN, f"{len(bounded_groups(groups))} rescaler(s) with finished runs: nothing to compare")
+        out.append(b.build(_missing_bounded(runs, expected, "pendulum", spec)))
+    out.append(_all_solve(runs, expected))
+    b = Builder("B.1, Fig 8 (stabilize)", "The stabilizing bounds give higher returns in the initial training phase.")
+    against_baseline(b, stab, early_value, +1, "early return (0 < t ≤ T/4)")
+    out.append(b.build(missing_kinds(runs, expected, "pendulum", "pendulum-stabilize")))
+    b = Builder("B.1, Fig 8 (stabilize)", "… but this does not lead to faster training convergence.")
+    convergence_against_baseline(b, stab, PENDULUM_SOLVED, claimed=0)
+    out.append(b.build(missing_kinds(runs, expected, "pendulum", "pendulum-stabilize")))
+    out.append(_avoid_slightly_lower(runs, expected, avoid))
+    out += fig9_statements(replays)
+    return out
+
+
+def _missing_bounded(runs: list[Run], expected: Expected, env: str, spec: str) -> str:
+    return ", ".join(m for m in missing_kinds(runs, expected, env, spec).split(", ") if m and "unconstrained" not in m)
+
+
+def _all_solve(runs: list[Run], expected: Expected) -> Statement:
+    b = Builder("B.1, Fig 8", f"All policies solve the environment in less than {PENDULUM_BUDGET:,} training steps.")
+    pendulum = [r for r in runs if r.finished and r.env == "pendulum"]
+    solved = [r for r in pendulum if (converged_at(r, PENDULUM_SOLVED) or PENDULUM_BUDGET) < PENDULUM_BUDGET]
+    failed = [r for r in pendulum if r not in solved and horizon(r) >= PENDULUM_BUDGET]
+    short = [r for r in pendulum if r not in solved and r not in failed]
+    rule = f"solved = every evaluation from some t < {PENDULUM_BUDGET:,} on has return ≥ {PENDULUM_SOLVED:g} (our threshold)"
+    if failed:
+        b.add(FAIL, f"{rule}; not solved: " + ", ".join(f"{r.spec}/{r.stem.name}" for r in failed))
+    elif short:
+        b.add(UNKNOWN, f"{rule}; {len(short)} run(s) shorter than {PENDULUM_BUDGET:,} steps and not solved yet")
+    elif solved:
+        latest = max(converged_at(r, PENDULUM_SOLVED) for r in solved)
+        b.add(PASS, f"{rule}; {len(solved)} of {len(pendulum)} runs solved, the latest at t = {latest:,}")
+    missing = "; ".join(
+        f"{spec}: {m}"
+        for spec in ("pendulum-stabilize", "pendulum-avoid")
+        if (m := missing_kinds(runs, expected, "pendulum", spec))
+    )
+    return b.build(missing)
+
+
+def _avoid_slightly_lower(runs: list[Run], expected: Expected, groups: dict) -> Statement:
+    b = Builder(
+        "B.1, Fig 8 (avoid)",
+        "With the avoidance bounds the constrained policies end slightly lower (a harder problem).",
+    )
+    base = baseline_group(groups)
+    bounded = bounded_groups(groups)
+    for key, group in bounded.items() if base else ():
+        c = welch([final_return(r) for r in group], [final_return(r) for r in base], ALPHA / len(bounded))
+        verdict = judge_difference(c, -1)
+        mean = float(np.mean(c.a))
+        note = f" ({undecided_reason(c)})" if verdict == UNKNOWN else ""
+        if verdict == PASS and mean < PENDULUM_SOLVED:  # lower, but not "slightly": it does not solve the task
+            verdict, note = FAIL, f" (not slightly: below the solved threshold {PENDULUM_SOLVED:g})"
+        b.add(verdict, f"final return {label(*key)} vs unconstrained: {c.numbers()}{note}")
+    return b.build(missing_kinds(runs, expected, "pendulum", "pendulum-avoid"))
+
+
+def fig9_statements(replays: list[Replay]) -> list[Statement]:
+    """Fig 9: the unconstrained agent uses both sides about equally; σ_pwl uses the right side less."""
+    free = [r for r in replays if r.run.rescale == "none"]
+    pwl = [r for r in replays if r.run.rescale == "pwl"]
+    sym = Builder("B.1, Fig 9", "The unconstrained policy uses the left and right side roughly equally.")
+    less = Builder(
+        "B.1, Fig 9",
+        "The constrained σ_pwl policy uses the right side only to swing up and to leave initial states there.",
+    )
+    if free:
+        share = side_use(np.concatenate([r.states for r in free])).away_right
+        lo, hi = SYMMETRIC_SHARE
+        sym.add(
+            PASS if lo <= share <= hi else FAIL,
+            f"share of the away-from-upright states on the right: {share:.1%} (roughly equal: {lo:.0%}–{hi:.0%}), "
+            f"{sum(r.episodes for r in free)} re-run episodes of {len(free)} seed(s)",
+        )
+    if free and pwl:
+        shares = [np.concatenate([away_right_by_episode(r) for r in group]) for group in (pwl, free)]
+        c = welch(*[(100 * s[np.isfinite(s)]).tolist() for s in shares])  # the unit: one re-run episode
+        verdict = judge_difference(c, -1)
+        less.add(
+            verdict,
+            "per-episode share of the away-from-upright states on the right, σ_pwl vs unconstrained: "
+            + c.numbers(" %").replace("n=", "episodes=")
+            + " (the unit here is a re-run episode, not a seed)"
+            + (f" ({undecided_reason(c)})" if verdict == UNKNOWN else ""),
+        )
+    missing = ", ".join(n for n, group in (("sac (unconstrained)", free), ("bsac σ_pwl", pwl)) if not group)
+    return [
+        sym.build("" if free else "sac (unconstrained) not re-run"),
+        less.build(missing + (" not re-run" if missing else "")),
+    ]
+
+
+# --------------------------------------------------------------------------------------------
+# Lunar Lander (App. B.2, Figs 10 and 11)
+# --------------------------------------------------------------------------------------------
+def _crash_or_astray(run: Run) -> float:
+    """Mean over the evaluations with t > 0 of the fraction ending in a crash or astray."""
+    crash, astray = outcome_metric("crash"), outcome_metric("astray")
+    values = [crash(e) + astray(e) for e in run.evals if e["timesteps"] > 0]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def lunar_statements(runs: list[Run], expected: Expected) -> list[Statement]:
+    """App. B.2's statements on Figs 10 and 11."""
+    groups = group_runs(runs, "lunar", "lunar-stabilize")
+    missing = missing_kinds(runs, expected, "lunar", "lunar-stabilize")
+    out = []
+    b = Builder(
+        "B.2, Fig 10",
+        "With the stabilizing bounds (σ_lin) significantly fewer evaluation episodes end in a crash or astray.",
+    )
+    against_baseline(b, groups, _crash_or_astray, -1, "crash-or-astray fraction (t > 0)", kinds=[("bsac", "lin")])
+    out.append(b.build(", ".join(m for m in missing.split(", ") if m in ("bsac σ_lin", "sac (unconstrained)"))))
+    b = Builder("B.2, Fig 11", "The constrained policies have a head start: higher returns early in training.")
+    against_baseline(b, groups, early_value, +1, "early return (0 < t ≤ T/4)")
+    out.append(b.build(missing))
+    b = Builder("B.2, Fig 11", "Most constrained policies converge faster overall (σ_lin here).")
+    convergence_against_baseline(b, groups, LUNAR_SOLVED, claimed=-1, kinds=[("bsac", "lin")])
+    out.append(b.build(", ".join(m for m in missing.split(", ") if m in ("bsac σ_lin", "sac (unconstrained)"))))
+    b = Builder("B.2, Fig 11", "Only σ_hyp does not turn its head start into faster convergence.")
+    convergence_against_baseline(b, groups, LUNAR_SOLVED, claimed=0, kinds=[("bsac", "hyp")])
+    out.append(b.build(", ".join(m for m in missing.split(", ") if m in ("bsac σ_hyp", "sac (unconstrained)"))))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Highway (§4.1, Fig 6)
+# --------------------------------------------------------------------------------------------
+def highway_statements(runs: list[Run], expected: Expected) -> list[Statement]:
+    """§4.1's statements on Fig 6."""
+    groups = group_runs(runs, "highway", HIGHWAY_SPEC)
+    missing = missing_kinds(runs, expected, "highway", HIGHWAY_SPEC)
+    constrained = [r for k, v in bounded_groups(groups).items() for r in v]
+    free = baseline_group(groups)
+    out = [_never_crash(constrained, missing), _keeps_crashing(free, missing)]
+    b = Builder("§4.1, Fig 6", "The best unconstrained policies never reach the constrained policies' performance.")
+    if free and constrained:
+        best = max(final_return(r) for r in free)
+        worst_kind = min(float(np.mean([final_return(r) for r in v])) for v in bounded_groups(groups).values())
+        t_end = max(horizon(r) for r in free)
+        numbers = (
+            f"best unconstrained seed's final return {best:.1f} vs the lowest constrained seed mean {worst_kind:.1f}"
+        )
+        if best >= worst_kind:
+            b.add(FAIL, numbers + f" at T = {t_end:,}")
+        elif t_end < PAPER_CONVERGENCE["unconstrained"]:
+            b.add(
+                UNKNOWN,
+                numbers + f", but T = {t_end:,} < the ~{PAPER_CONVERGENCE['unconstrained']:,} steps the "
+                "unconstrained policy needs to converge in the paper",
+            )
+        else:
+            b.add(PASS, numbers + f" at T = {t_end:,}")
+    out.append(b.build(missing))
+    for kind, runs_of in (("constrained", constrained), ("unconstrained", free)):
+        paper_t = PAPER_CONVERGENCE[kind]
+        b = Builder("§4.1, Fig 6", f"The {kind} policies converge after roughly {paper_t // 10**5}·10⁵ training steps.")
+        if runs_of:
+            t_end = max(horizon(r) for r in runs_of)
+            verdict = UNKNOWN if t_end < paper_t else _flat_after(runs_of, paper_t)
+            why = f" (our budget ends before {paper_t:,})" if t_end < paper_t else ""
+            b.add(verdict, standing(runs_of, kind == "constrained") + why)
+        out.append(b.build(missing))
+    return out
+
+
+def _flat_after(runs: list[Run], t_star: int) -> str:
+    """After ``t_star``: no significant rise from the first to the second half of [t_star, T] (per seed)."""
+    from scipy.stats import ttest_rel
+
+    halves = []
+    for run in runs:
+        mid = (t_star + horizon(run)) / 2
+        first = [e["mean_return"] for e in run.evals if t_star <= e["timesteps"] <= mid]
+        second = [e["mean_return"] for e in run.evals if e["timesteps"] > mid]
+        if first and second:
+            halves.append((float(np.mean(first)), float(np.mean(second))))
+    if len(halves) < 3:
+        return UNKNOWN
+    a, b = np.array(halves).T
+    if np.all(a == b):
+        return PASS
+    rising = float(np.mean(b - a)) > 0 and float(ttest_rel(b, a).pvalue) < ALPHA
+    return FAIL if rising else PASS
+
+
+def _never_crash(constrained: list[Run], missing: str) -> Statement:
+    b = Builder(
+        "§4.1, Fig 6", "The constrained policies never crash, during the whole training, even at the very start."
+    )
+    if constrained:
+        crashed = [(r, training_crashes(r), eval_crashes(r)[0]) for r in constrained]
+        bad = [f"{r.stem.name}: {t} training / {e} evaluation crashes" for r, t, e in crashed if t or e]
+        episodes = sum(eval_crashes(r)[1] for r in constrained)
+        total = sum(sum((r.meta or {}).get("train_outcomes", {}).values()) for r in constrained)
+        b.add(
+            FAIL if bad else PASS,
+            "; ".join(bad)
+            if bad
+            else f"{len(constrained)} runs: 0 crashes in {total:,} ended training episodes and {episodes:,} evaluation episodes",
+        )
+    gone = ", ".join(m for m in missing.split(", ") if m and "unconstrained" not in m)
+    return b.build(gone)
+
+
+def _keeps_crashing(free: list[Run], missing: str) -> Statement:
+    b = Builder("§4.1, Fig 6", "The unconstrained policy crashes often early on, and its crashes never truly vanish.")
+    for run in free:
+        first, last = quarter_crashes(run)
+        b.add(
+            PASS if first and last else FAIL,
+            f"{run.stem.name}: {first} crashed training episodes in the first quarter, {last} in the last "
+            f"(T = {horizon(run):,})",
+        )
+    return b.build("td3 (unconstrained)" if "unconstrained" in missing else "")
+
+
+# --------------------------------------------------------------------------------------------
+# All of them
+# --------------------------------------------------------------------------------------------
+def invariant_statement(bounded_runs: int, broken: list[str]) -> Statement:
+    """§4.1's conclusion: the bounds are always satisfied, in training and in evaluation (the monitor)."""
+    b = Builder("§4.1", "Hard bounds: always satisfied by the sampled actions, both during training and evaluation.")
+    if broken:
+        b.add(FAIL, "violations: " + "; ".join(broken))
+    elif bounded_runs:
+        b.add(PASS, f"the independent monitor counted 0 violations over {bounded_runs} finished bounded runs")
+    return b.build()
+
+
+def paper_statements(runs: list[Run], expected: Expected, replays: list[Replay], broken: list[str]) -> list[Statement]:
+    """Every statement, in the paper's order of appendix B, then §4.1."""
+    bounded = sum(r.finished and r.bounded for r in runs)
+    return (
+        pendulum_statements(runs, expected, replays)
+        + lunar_statements(runs, expected)
+        + highway_statements(runs, expected)
+        + [invariant_statement(bounded, broken)]
+    )
