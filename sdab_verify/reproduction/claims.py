@@ -29,6 +29,7 @@ from sdab_verify.reproduction.runs import (
 )
 from sdab_verify.reproduction.statements import (
     ALPHA,
+    MIN_SEEDS_FOR_NO_DIFFERENCE,
     Builder,
     Statement,
     against_baseline,
@@ -236,7 +237,10 @@ def highway_statements(runs: list[Run], expected: Expected) -> list[Statement]:
 
 
 def _flat_after(runs: list[Run], t_star: int) -> str:
-    """After ``t_star``: no significant rise from the first to the second half of [t_star, T] (per seed)."""
+    """After ``t_star``: no significant rise (paired t-test over seeds) from the first to the second half
+    of [t_star, T]; needs 3 seeds, like any claimed absence of a difference."""
+    import warnings
+
     from scipy.stats import ttest_rel
 
     halves = []
@@ -246,13 +250,18 @@ def _flat_after(runs: list[Run], t_star: int) -> str:
         second = [e["mean_return"] for e in run.evals if e["timesteps"] > mid]
         if first and second:
             halves.append((float(np.mean(first)), float(np.mean(second))))
-    if len(halves) < 3:
+    if len(halves) < MIN_SEEDS_FOR_NO_DIFFERENCE:
         return UNKNOWN
-    a, b = np.array(halves).T
-    if np.all(a == b):
+    before, after = np.array(halves).T
+    rise = after - before
+    if np.all(rise == 0):
         return PASS
-    rising = float(np.mean(b - a)) > 0 and float(ttest_rel(b, a).pvalue) < ALPHA
-    return FAIL if rising else PASS
+    if np.var(rise) == 0:  # the same rise in every seed: no spread, no test
+        return UNKNOWN
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        p = float(ttest_rel(after, before).pvalue)
+    return FAIL if float(np.mean(rise)) > 0 and p < ALPHA else PASS
 
 
 def _never_crash(constrained: list[Run], missing: str) -> Statement:

@@ -123,7 +123,7 @@ def buffer_note(runs: list[Run], paper_buffers: dict[str, int]) -> str:
     """The replay buffer is capped at the step count (``sdab train``): say when that equals the paper's."""
     notes = []
     for env, paper in paper_buffers.items():
-        mine = [r for r in runs if r.finished and r.env == env]
+        mine = [r for r in runs if r.finished and r.env == env and "buffer_size" in r.meta.get("hyperparameters", {})]
         sizes = {int(r.meta.get("hyperparameters", {}).get("buffer_size", 0)) for r in mine}
         steps = {int(r.meta.get("steps", 0)) for r in mine}
         if not mine:
