@@ -400,3 +400,27 @@ def test_bad_highway_episodes_is_a_one_line_error(tmp_path: Path):
 
     with pytest.raises(SdabError):
         generate_report(tmp_path / "r.md", tmp_path, highway_episodes=0)
+
+
+class _Constant:
+    """A policy that always answers ``action`` (normalized): stands in for a trained agent's zip."""
+
+    def __init__(self, action: float) -> None:
+        self.action = np.full(2, action, dtype=np.float32)
+
+    def predict(self, obs, deterministic: bool = True):
+        return self.action, None
+
+
+def test_edge_share_of_a_saturated_and_a_centred_policy(tmp_path: Path, monkeypatch):
+    from sdab_verify.reproduction import highway_agents, highway_training
+
+    stem = write_run(tmp_path, "highway", "highway-braking", "btd3_lin_seed0", [150.0, 150.0], length=300.0)
+    stem.with_suffix(".zip").write_bytes(b"")  # never read: load_model is replaced below
+    (run,) = discover_runs(tmp_path)
+    monkeypatch.setattr(highway_agents, "load_model", lambda agent: _Constant(1.0))
+    saturated = highway_training.edge_use(run, 1)
+    assert saturated.decisions > 0 and saturated.share == 1.0 and saturated.violations == 0
+    monkeypatch.setattr(highway_agents, "load_model", lambda agent: _Constant(0.0))  # σ_lin: the middle
+    centred = highway_training.edge_use(run, 1)
+    assert centred.share < 0.5

@@ -95,7 +95,11 @@ def _all_solve(runs: list[Run], expected: Expected) -> Statement:
     short = [r for r in pendulum if r not in solved and r not in failed]
     rule = f"solved = every evaluation from some t < {PENDULUM_BUDGET:,} on has return ≥ {PENDULUM_SOLVED:g} (our threshold)"
     if failed:
-        b.add(FAIL, f"{rule}; not solved: " + ", ".join(f"{r.spec}/{r.stem.name}" for r in failed))
+        b.add(
+            FAIL,
+            f"{rule}; not solved: "
+            + ", ".join(f"{r.spec}/{r.stem.name} (final return {final_return(r):.1f})" for r in failed),
+        )
     elif short:
         b.add(UNKNOWN, f"{rule}; {len(short)} run(s) shorter than {PENDULUM_BUDGET:,} steps and not solved yet")
     elif solved:

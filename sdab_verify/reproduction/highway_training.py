@@ -226,5 +226,14 @@ def _edge_table(edges: list[EdgeUse], episodes: int, problems: list[str]) -> str
             f"| {e.run.stem.name} | {e.episodes} | {e.decisions} | {e.on_edge} ({format_number(100 * e.share, 1)} %) | "
             f"{e.crashes} | {e.violations} |"
         )
+    kinds: dict[str, list[EdgeUse]] = {}
+    for e in edges:
+        kinds.setdefault(label(e.run.algo, e.run.rescale), []).append(e)
+    pooled = [
+        f"{name} {format_number(100 * sum(e.on_edge for e in group) / max(1, sum(e.decisions for e in group)), 1)} % "
+        f"({len(group)} run{'s' if len(group) > 1 else ''})"
+        for name, group in kinds.items()
+    ]
+    summary = ("\nOn an edge, per agent (all its re-run decisions): " + "; ".join(pooled) + ".\n") if pooled else ""
     tail = ("\nNot re-run: " + "; ".join(problems) + ".\n") if problems else ""
-    return head + "\n".join(lines) + "\n" + tail
+    return head + "\n".join(lines) + "\n" + summary + tail
