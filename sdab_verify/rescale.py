@@ -37,6 +37,7 @@ it are one unit that ``sdab prove`` (C1, C2) and tests/test_rescale.py check tog
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from typing import Any, Literal
 
@@ -584,6 +585,10 @@ def _map(
             return _map_scalars(forward, method, arrays, shape, rt, opts)
         arrays = [a if a is None or a.dtype == rt else a.astype(rt) for a in arrays]
         fast = forward and invalid == "raise" and anchor_fallback is None and method != "clip"
+        if fast and _COMPILED_ON:
+            y = _compiled_forward(method, *arrays[:4], shape, rt, x_anchor, x_low, x_high, dtype)
+            if y is not None:
+                return y
         if size >= 4 * _CHUNK and len(shape) >= 1:
             return _map_chunks(forward, method, arrays, shape, rt, opts, fast)
         if fast:
@@ -686,6 +691,10 @@ def _block_entry(
         a0 = np.asarray(a0)  # what the general code makes of it
     elif a0 is not None and not (type(a0) is np.ndarray and a0.dtype is rt and a0.shape == x.shape):
         return None
+    if _COMPILED_ON:
+        y = _compiled_forward(method, x, lo, hi, a0, x.shape, rt, x_anchor, x_low, x_high, dtype)
+        if y is not None:
+            return y
     out = np.empty(x.shape, dtype=rt if dtype is None else dtype)
     if method != "hyp":
         return _fast_forward(method, x, lo, hi, a0, rt, x_anchor, x_low, x_high, dtype, out)
@@ -800,6 +809,113 @@ def _fast_forward(
 
 
 _FINITE = float(np.finfo(np.float64).max)
+
+
+# --------------------------------------------------------------------------------------------
+# The compiled block (numba, sdab_verify/_rescale_kernels.py): the fast block in one pass
+# --------------------------------------------------------------------------------------------
+#: False: numpy only (``use_compiled(False)``, or SDAB_RESCALE_NUMBA=0 in the environment)
+_COMPILED_ON = os.environ.get("SDAB_RESCALE_NUMBA", "1") != "0"
+#: the kernels by the formula functions they compile (an edited or patched formula gets its own
+#: build, so what runs is always the current formula); {} where numba is missing or failed
+_KERNELS: dict[tuple, dict] = {}
+_COMPILED_WHY = ""  # why the compiled kernels last failed, if they did
+
+
+def use_compiled(enabled: bool | None = None) -> bool:
+    """Whether :func:`rescale` runs blocks of more than 4 elements through compiled (numba) kernels.
+
+    The kernels compile the same formula functions, check and clamp per element as the numpy
+    block does, and give the same bits (tests/test_rescale_kernels.py); anything they do not
+    cover runs the numpy code. Without numba, or if it fails, everything runs the numpy code.
+
+    :param enabled: False to use the numpy code only, True to use the kernels again; None asks.
+    :return: whether the kernels are enabled (before this call changed it).
+
+    >>> previous = use_compiled(False)
+    >>> use_compiled(), use_compiled(previous) is False
+    (False, True)
+    """
+    global _COMPILED_ON
+    before = _COMPILED_ON
+    if enabled is not None:
+        _COMPILED_ON = bool(enabled)
+    return before
+
+
+def _kernels(formulas: tuple) -> dict:
+    """The kernels compiling ``formulas``, by (method, cast); numba is imported here, on the first
+    block above batch 4, not with the package."""
+    global _COMPILED_WHY
+    kernels = _KERNELS.get(formulas)
+    if kernels is None:
+        try:
+            from sdab_verify import _rescale_kernels
+
+            kernels = _rescale_kernels.build(*formulas, HYP_MAX_WIDTH)
+        except Exception as err:  # noqa: BLE001 -- no numba, or a broken one: the numpy code
+            kernels, _COMPILED_WHY = {}, f"numba unavailable: {type(err).__name__}: {err}"
+        _KERNELS[formulas] = kernels
+    return kernels
+
+
+def _compiled_forward(
+    method: str,
+    x: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a0: np.ndarray | None,
+    shape: tuple,
+    rt: np.dtype,
+    x_anchor: float,
+    x_low: float,
+    x_high: float,
+    dtype: Any,
+) -> np.ndarray | None:
+    """:func:`_fast_forward` as one compiled pass: σ(x) when the kernel covers every element;
+    None -- the numpy code then decides -- for an element it does not cover (the checks of
+    ``_fast_forward``, and a NaN result) and for layouts and dtypes it does not take.
+
+    Taken: float64 or float32 blocks (σ_hyp: float64), output in the block's dtype or float32,
+    x C-contiguous in the full shape, low/high/anchor each C-contiguous in the full shape or of
+    size 1 (anything else may meet numpy's clip in another loop order, which can pick the other
+    zero on ties)."""
+    cast = dtype is not None and np.dtype(dtype) != rt
+    if not (
+        (rt is _F64 or rt is _F32 and method != "hyp")
+        and (not cast or rt is _F64 and np.dtype(dtype) == _F32)
+        and x.shape == shape
+        and x.flags.c_contiguous
+    ):
+        return None
+    formulas = (lin_formula, pwl_branch, hyp_formula)
+    kernel = (_KERNELS.get(formulas) or _kernels(formulas)).get((method, cast))
+    if kernel is None:
+        return None
+    flat = len(shape) == 1
+    bounds = [lo, hi, a0 if a0 is not None else lo]
+    for i, b in enumerate(bounds):
+        if b.size == 1:
+            bounds[i] = b.reshape(1)  # one value for every element (a view)
+        elif b.shape != shape or not b.flags.c_contiguous:
+            return None
+        elif not flat:
+            bounds[i] = b.reshape(-1)
+    out = np.empty(shape, dtype=_F32 if cast else rt)
+    try:
+        covered = kernel(
+            x if flat else x.reshape(-1),
+            *bounds,
+            float(x_low),
+            float(x_anchor),
+            float(x_high),
+            out if flat else out.reshape(-1),
+        )
+    except Exception as err:  # noqa: BLE001 -- numba failed to compile or run: the numpy code from now on
+        global _COMPILED_WHY
+        _KERNELS[formulas], _COMPILED_WHY = {}, f"numba kernel failed: {type(err).__name__}: {err}"
+        return None
+    return out if covered else None
 
 
 def _broadcast_all(values: list) -> tuple[Any, list]:

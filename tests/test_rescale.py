@@ -307,6 +307,7 @@ def test_inverse_is_the_swapped_core(monkeypatch):
         return real(method, v, il, i0, iu, ol, o0, ou, be)
 
     monkeypatch.setattr(R, "_sigma", spy)
+    monkeypatch.setattr(R, "_COMPILED_ON", False)  # the compiled forward: tests/test_rescale_kernels.py
     lo, hi = np.linspace(-2, -1, 10), np.linspace(1, 3, 10)
     inverse(rescale(np.zeros(10), lo, hi, "hyp", anchor=0.0), lo, hi, "hyp", anchor=0.0)
     assert calls == [(0, 1), (1, 0)]  # forward: scalar x-params in; inverse: the bounds go in
