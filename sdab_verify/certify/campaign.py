@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from sdab_verify.certify.backends import Interrupted, make_backend, stop_on_signals
@@ -54,6 +55,7 @@ from sdab_verify.errors import SdabError
 
 __all__ = [
     "certify",
+    "planned_tasks",
     "timed_call",
     "Stage",
     "STAGES",
@@ -71,10 +73,22 @@ __all__ = [
 
 
 def timed_call(call: dict) -> dict:
-    """``call["fn"](call["task"])`` and the CPU seconds it took (in whatever process runs it)."""
-    t0 = time.process_time()
+    """``call["fn"](call["task"])``, the CPU seconds it took, and where and when it ran (its process id,
+    wall-clock start and end: the campaign's schedule, for finding idle workers)."""
+    start, t0 = time.time(), time.process_time()
     value = call["fn"](call["task"])
-    return {"value": value, "cpu": time.process_time() - t0}
+    return {"value": value, "cpu": time.process_time() - t0, "pid": os.getpid(), "start": start, "end": time.time()}
+
+
+def task_label(stage: str, task: dict) -> str:
+    """A short name for one task in the schedule (``fuzz-rollouts/highway-braking/lin#0``, an agent's stem, ...)."""
+    if "plan" in task:
+        return f"{task['plan']}#{task['index']}"
+    if "agent" in task:
+        return f"{stage}/{Path(task['agent']).parent.name}/{Path(task['agent']).stem}"
+    if "spec" in task and "rescale" in task:
+        return f"{stage}/{task['spec']}/{task['rescale']}"
+    return stage
 
 
 # =============================================================================================
@@ -162,16 +176,74 @@ def certify(
     data["timing"]["backend"] = cfg.backend  # where it ran is not content: the same seeds give the same checks
     # CPU seconds of each stage's tasks (wherever they ran): what the run costs independent of the machine's load
     data["timing"]["cpu_seconds"] = {k: round(v, 1) for k, v in ctx.cpu_seconds.items()}
+    data["timing"]["schedule"] = _schedule(ctx.schedule, started)
     cert = Certificate(data, paths)
     if write:
         write_all(cert)
     return cert
 
 
+def planned_tasks(cfg: Config, budget: str | int | None = None) -> dict:
+    """What a campaign will run, without running it: every stage's initial tasks and the fuzz budgets.
+
+    The evidence of a campaign is fixed by this plan (the fuzz checks' later waves follow from their
+    own shards' seeded results), so a change to scheduling can be tested not to change it.
+
+    :param cfg: the config.
+    :param budget: as for :func:`certify`.
+    :returns: ``{"tasks": {stage: [task, ...]}, "fuzz": {check: {"steps", "examples"}}}``, every
+        task in submission-independent order (its label's), the campaign's own paths left out.
+
+    >>> plan = planned_tasks(load_config(None), "demo")
+    >>> plan["fuzz"]["fuzz-rollouts/pendulum-stabilize/lin"]["steps"] > 0
+    True
+    """
+    ctx = Context(cfg, resolve_budget(cfg, budget), cfg.output_dir, Progress(True))
+    stages = [cls() for cls in STAGES]
+    volatile = {"database", "report_dir", "trace"}
+    tasks = {
+        s.name: sorted(
+            (
+                {"label": task_label(s.name, t), **{k: v for k, v in t.items() if k not in volatile}}
+                for _, t in s.start(ctx)
+            ),
+            key=lambda t: t["label"],
+        )
+        for s in stages
+    }
+    fuzz = next(s for s in stages if isinstance(s, FuzzStage))
+    return {
+        "tasks": tasks,
+        "fuzz": {p.name: {"steps": p.steps, "examples": p.examples} for p in fuzz.plans.values()},
+        "prove": dict(cfg.prove),
+    }
+
+
+def _schedule(rows: list[dict], started: float) -> list[dict]:
+    """The tasks in start order, times relative to the campaign start; workers numbered 0, 1, ...
+    in order of their first task, ``"campaign"`` for the campaign process itself (prove; in-process runs)."""
+    workers: dict[int, int | str] = {os.getpid(): "campaign"}
+    out = []
+    for r in sorted(rows, key=lambda r: r["start"]):
+        out.append(
+            {
+                "task": r["task"],
+                "worker": workers.setdefault(r["pid"], len(workers) - 1),
+                "start": round(r["start"] - started, 2),
+                "end": round(r["end"] - started, 2),
+                "cpu": round(r["cpu"], 2),
+            }
+        )
+    return out
+
+
 def _run_here(stage: Stage, ctx: Context) -> None:
-    t0 = time.process_time()
+    start, t0 = time.time(), time.process_time()
     stage.run_here(ctx)
-    ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + time.process_time() - t0
+    cpu = time.process_time() - t0
+    ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + cpu
+    if cpu > 0.01:
+        ctx.schedule.append({"task": stage.name, "pid": os.getpid(), "start": start, "end": time.time(), "cpu": cpu})
 
 
 def _run_stages(ctx: Context, backend: Any) -> list[dict]:
@@ -203,6 +275,9 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
                 stage, task, handle = item
                 done_call = handle.result()
                 ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + done_call["cpu"]
+                ctx.schedule.append(
+                    {"task": task_label(stage.name, task), **{k: done_call[k] for k in ("pid", "start", "end", "cpu")}}
+                )
                 units, more = stage.on_result(ctx, task, done_call["value"])
                 open_tasks[stage.name] -= 1
                 ctx.progress.advance(stage.name, units)

@@ -22,6 +22,8 @@ class Context:
     progress: Progress
     skipped: list[dict] = field(default_factory=list)
     cpu_seconds: dict[str, float] = field(default_factory=dict)
+    #: one row per finished task: stage, label, worker pid, start/end (s since the campaign start), CPU s
+    schedule: list[dict] = field(default_factory=list)
 
 
 Submit = list[tuple[Callable[[dict], dict], dict]]

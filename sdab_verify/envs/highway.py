@@ -354,11 +354,14 @@ class SdabHighwayEnv(AbstractEnv):
         """Add one traffic vehicle at dx in [dx_low, dx_high] from the ego, if a safe spot is found."""
         ego_s = road_coordinates(self.road, self.vehicle.position)[0]
         limit, spread = self.config["speed_limit"], self.config["speed_spread"]
+        # the road coordinates of the vehicles already placed, once per spawn rather than once per
+        # attempt and vehicle (the same values: resets were ~25 % of a highway fuzz shard's CPU)
+        placed = [(vehicle, *road_coordinates(self.road, vehicle.position)) for vehicle in self.road.vehicles]
         for _ in range(attempts):
             lane_id = int(self.np_random.integers(hl.LANES))
             s = ego_s + float(self.np_random.uniform(dx_low, dx_high))
             speed = float(self.np_random.uniform(limit - spread, limit + spread))
-            if self._spawn_is_safe(lane_id * hl.LANE_WIDTH, s, speed):
+            if self._spawn_is_safe(lane_id * hl.LANE_WIDTH, s, speed, placed):
                 keeper = self.np_random.uniform() < self.config["lane_keeper_fraction"]
                 cls = LaneKeepingVehicle if keeper else TrafficVehicle
                 lane = self.road.network.get_lane(("0", "1", lane_id))
@@ -369,11 +372,15 @@ class SdabHighwayEnv(AbstractEnv):
                 return True
         return False
 
-    def _spawn_is_safe(self, d: float, s: float, speed: float) -> bool:
-        """A spawn keeps a comfortable gap to traffic and satisfies criterion (4) w.r.t. the ego."""
+    def _spawn_is_safe(self, d: float, s: float, speed: float, placed: list | None = None) -> bool:
+        """A spawn keeps a comfortable gap to traffic and satisfies criterion (4) w.r.t. the ego.
+
+        :param placed: ``(vehicle, s_v, d_v)`` of every vehicle on the road (default: computed here).
+        """
         overlap = hl.VEHICLE_WIDTH + hl.LATERAL_MARGIN
-        for vehicle in self.road.vehicles:
-            s_v, d_v = road_coordinates(self.road, vehicle.position)
+        if placed is None:
+            placed = [(v, *road_coordinates(self.road, v.position)) for v in self.road.vehicles]
+        for vehicle, s_v, d_v in placed:
             if abs(d_v - d) >= overlap:
                 continue
             gap = abs(s_v - s) - hl.VEHICLE_LENGTH
