@@ -424,3 +424,10 @@ def test_edge_share_of_a_saturated_and_a_centred_policy(tmp_path: Path, monkeypa
     monkeypatch.setattr(highway_agents, "load_model", lambda agent: _Constant(0.0))  # σ_lin: the middle
     centred = highway_training.edge_use(run, 1)
     assert centred.share < 0.5
+
+
+def test_rescalers_that_are_the_same_map_are_called_out(tmp_path: Path):
+    found = pendulum_statements(pendulum_folder(tmp_path, seeds=1, stab_only=True))
+    stab = by_claim(found, "B.1, Fig 8 (stabilize)", "No significant differences")
+    assert "bsac σ_lin and bsac σ_hyp execute the same actions on pendulum-stabilize" in stab.evidence
+    assert "bsac σ_lin and bsac σ_pwl execute the same" not in stab.evidence  # σ_pwl differs there

@@ -68,6 +68,7 @@ def pendulum_statements(runs: list[Run], expected: Expected, replays: list[Repla
     for spec, groups in (("pendulum-stabilize", stab), ("pendulum-avoid", avoid)):
         b = Builder(f"B.1, Fig 8 ({spec.split('-')[1]})", "No significant differences between the rescaling functions.")
         between_rescalers(b, groups, final_return, "final return")
+        b.notes += same_maps(spec, groups)
         if len(bounded_groups(groups)) < 2:
             b.add(UNKNOWN, f"{len(bounded_groups(groups))} rescaler(s) with finished runs: nothing to compare")
         out.append(b.build(_missing_bounded(runs, expected, "pendulum", spec)))
@@ -81,6 +82,23 @@ def pendulum_statements(runs: list[Run], expected: Expected, replays: list[Repla
     out.append(_avoid_slightly_lower(runs, expected, avoid))
     out += fig9_statements(replays)
     return out
+
+
+def same_maps(spec: str, groups: dict) -> list[str]:
+    """Pairs of rescalers that execute the same actions on ``spec`` (then comparing them tests nothing)."""
+    from sdab_verify.reproduction.lunar import rescaler_difference
+
+    bounded = [(k, v[0].meta.get("anchor_fallback")) for k, v in bounded_groups(groups).items()]
+    notes = []
+    for i, ((algo_a, ra), fa) in enumerate(bounded):
+        for (algo_b, rb), fb in bounded[i + 1 :]:
+            n, diff = rescaler_difference(spec, ra, fa, rb, fb)
+            if diff == 0:
+                notes.append(
+                    f"{label(algo_a, ra)} and {label(algo_b, rb)} execute the same actions on {spec} (max difference "
+                    f"0 over {n:,} sampled states): their comparison does not test two rescalers"
+                )
+    return notes
 
 
 def _missing_bounded(runs: list[Run], expected: Expected, env: str, spec: str) -> str:

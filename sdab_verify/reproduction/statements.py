@@ -274,6 +274,7 @@ class Builder:
     where: str
     claim: str
     parts: list[Part] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # context that decides nothing
 
     def add(self, verdict: str, text: str) -> None:
         self.parts.append(Part(verdict, text))
@@ -285,6 +286,7 @@ class Builder:
         text = "; ".join(f"{p.text} → {VERDICT_WORDS[p.verdict]}" for p in self.parts) or "no runs to compare"
         if missing:
             text += f". Missing: {missing}"
+        text += "".join(f". {note}" for note in self.notes)
         return Statement(self.where, self.claim, verdict, text + ".")
 
 
