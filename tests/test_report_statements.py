@@ -431,3 +431,23 @@ def test_rescalers_that_are_the_same_map_are_called_out(tmp_path: Path):
     stab = by_claim(found, "B.1, Fig 8 (stabilize)", "No significant differences")
     assert "bsac σ_lin and bsac σ_hyp execute the same actions on pendulum-stabilize" in stab.evidence
     assert "bsac σ_lin and bsac σ_pwl execute the same" not in stab.evidence  # σ_pwl differs there
+
+
+def test_cli_grid_errors_are_one_line(tmp_path: Path, capsys):
+    from sdab_verify.cli import main
+
+    args = ["report", "--out", str(tmp_path / "r.md"), "--agents", str(tmp_path), "--episodes", "1"]
+    assert main([*args, "--grid", str(tmp_path / "absent.toml")]) == 2
+    (tmp_path / "bad.toml").write_text("[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['no-such-spec']\n")
+    assert main([*args, "--grid", str(tmp_path / "bad.toml")]) == 2
+    assert "Traceback" not in capsys.readouterr().err
+    assert not (tmp_path / "r.md").exists()  # no half-written report
+
+
+def test_budget_sentence_follows_the_steps(tmp_path: Path):
+    from sdab_verify.reproduction.runs import budget_paragraph
+
+    pendulum_folder(tmp_path / "full", seeds=1, stab_only=True)  # 50,000 steps: the paper's
+    assert "The paper's step budget" in budget_paragraph(discover_runs(tmp_path / "full"), "pendulum")
+    write_run(tmp_path / "short", "pendulum", STAB, "bsac_lin_seed0", [-900.0, -100.0], every=5000)
+    assert "A smaller budget than the paper's" in budget_paragraph(discover_runs(tmp_path / "short"), "pendulum")

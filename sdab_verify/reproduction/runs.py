@@ -433,10 +433,15 @@ def budget_paragraph(runs: list[Run], env: str) -> str:
         f"{join_values(sorted({r.eval_episodes for r in finished}))} vs {paper['eval_episodes']}, every "
         f"{join_values(intervals)} steps; networks {', '.join(nets)} vs {paper['net_arch']}; warm-up "
         f"{join_values(warmup)} vs {paper['warmup']:,} steps; profile {join_values(sorted({r.meta.get('profile') for r in finished}, key=str))} "
-        "(from the agents' metadata). A smaller budget than the paper's: our curves are not expected to reach "
-        "its converged values, and with "
-        f"{'one seed' if max(len(s) for s in seeds.values()) == 1 else 'a few seeds'} per agent (paper: 10) "
-        "differences between curves are observations, not significance-tested.\n"
+        "(from the agents' metadata). "
+        + (
+            "The paper's step budget"
+            if min(steps) >= paper["steps"]
+            else "A smaller budget than the paper's: our curves are not expected to reach its converged values"
+        )
+        + f"; with {'one seed' if max(len(s) for s in seeds.values()) == 1 else 'a few seeds'} per agent (paper: "
+        f"{paper['seeds']}) differences between curves are observations; the statements table says what the "
+        "seeds we have can decide.\n"
     )
 
 
