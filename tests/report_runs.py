@@ -53,12 +53,15 @@ def write_run(
     train_crashes: list[int] | None = None,
     options: dict | None = None,
     hyperparameters: dict | None = None,
+    monitor_log: list[int | None] | None = None,
 ) -> Path:
     """One run ``agents/env/spec/stem.{eval.jsonl,json}`` with evaluations every ``every`` steps.
 
     :param crashes: crashed evaluation episodes per evaluation; :param train_crashes: the running count
         of crashed training episodes at each evaluation (the eval log's ``train_crashes``).
     :param options: the metadata's ``options`` (None: not recorded, as before the trainer had them).
+    :param monitor_log: each record's ``train_monitor_steps`` (default: its timestep, one process; None
+        in the list: the key is absent, as in older logs); a resumed run's counter restarts per process.
     """
     algo, rescale, seed = stem.split("_")
     folder = agents / env / spec
@@ -75,6 +78,10 @@ def write_run(
         )
         for k, r in enumerate(returns)
     ]
+    for record, logged in zip(records, monitor_log or [r["timesteps"] for r in records]):
+        record["train_monitor_steps"] = logged
+        if logged is None:
+            del record["train_monitor_steps"], record["train_monitor_violations"]
     (folder / f"{stem}.eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
     if finished:
         steps = (n - 1) * every

@@ -43,6 +43,7 @@ def agents(tmp_path: Path) -> Path:
         outcomes=[{"crash": 0.2}, {"landed": 1.0}, {"landed": 1.0}],
         length=400.0,
         monitored=6000,
+        monitor_log=[None, None, 6000],  # an older log: the first process left no counts
     )
     _write_run(root, "lunar", "lunar-stabilize", "bsac_hyp_seed0", [-200, 50, 220], every=5000, length=400.0)
     return root
@@ -172,3 +173,35 @@ def test_side_use_separates_balancing_from_swinging():
 def test_rescaler_difference_sees_maps_that_differ():
     assert report.rescaler_difference("lunar-stabilize", "hyp", "clip", "lin", None, n=2000)[1] == 0.0
     assert report.rescaler_difference("lunar-stabilize", "pwl", "clip", "lin", None, n=2000)[1] > 0.1
+
+
+def test_a_resumed_runs_training_counts_add_up_over_its_processes(tmp_path: Path):
+    root = tmp_path / "agents"
+    # the paper-budget pendulum-avoid bsac σ_pwl seed 0: resumed at 25,000 and at 35,000 (eval log counters)
+    counters = [0, 5000, 10000, 15000, 20000, 25000, 5000, 10000, 5000, 10000, 15000]
+    _write_run(
+        root,
+        "pendulum",
+        "pendulum-avoid",
+        "bsac_pwl_seed0",
+        [-900.0] * 11,
+        every=5000,
+        monitored=15000,
+        monitor_log=counters,
+    )
+    (run,) = report.discover_runs(root)
+    counts = report.training_counts(run)
+    assert (counts.steps, counts.processes, counts.covered) == (50_000, 3, True)
+    # planted: the middle process's evaluations lost -> a gap from 25,000 to 35,000, not covered
+    _write_run(
+        root,
+        "pendulum",
+        "pendulum-avoid",
+        "bsac_pwl_seed0",
+        [-900.0] * 11,
+        every=5000,
+        monitored=15000,
+        monitor_log=counters[:6] + [None, None] + counters[8:],
+    )
+    counts = report.training_counts(report.discover_runs(root)[0])
+    assert (counts.steps, counts.covered) == (40_000, False)

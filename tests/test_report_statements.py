@@ -288,6 +288,8 @@ def test_invariant_statement():
     assert claims.invariant_statement(3, []).verdict == PASS
     assert claims.invariant_statement(3, ["x: 2 violations"]).verdict == FAIL
     assert claims.invariant_statement(0, []).verdict == UNKNOWN
+    partly = claims.invariant_statement(3, [], ["pendulum/pendulum-avoid/bsac_pwl_seed0"])
+    assert partly.verdict == UNKNOWN and "partly covered" in partly.evidence
 
 
 # --------------------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ for the report.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from sdab_verify.reproduction.highway_agents import SPEC as HIGHWAY_SPEC
@@ -26,6 +28,7 @@ from sdab_verify.reproduction.runs import (
     group_runs,
     label,
     outcome_metric,
+    training_counts,
 )
 from sdab_verify.reproduction.statements import (
     ALPHA,
@@ -320,11 +323,18 @@ def _keeps_crashing(free: list[Run], missing: str) -> Statement:
 # --------------------------------------------------------------------------------------------
 # All of them
 # --------------------------------------------------------------------------------------------
-def invariant_statement(bounded_runs: int, broken: list[str]) -> Statement:
-    """§4.1's conclusion: the bounds are always satisfied, in training and in evaluation (the monitor)."""
+def invariant_statement(bounded_runs: int, broken: list[str], partial: Sequence[str] = ()) -> Statement:
+    """§4.1's conclusion: the bounds are always satisfied, in training and in evaluation (the monitor).
+
+    :param partial: bounded runs whose training the monitor's counts do not cover (then undecided).
+    """
     b = Builder("§4.1", "Hard bounds: always satisfied by the sampled actions, both during training and evaluation.")
     if broken:
         b.add(FAIL, "violations: " + "; ".join(broken))
+    elif partial:
+        b.add(
+            UNKNOWN, "0 violations counted, but training only partly covered by the counts for: " + ", ".join(partial)
+        )
     elif bounded_runs:
         b.add(PASS, f"the independent monitor counted 0 violations over {bounded_runs} finished bounded runs")
     return b.build()
@@ -332,10 +342,11 @@ def invariant_statement(bounded_runs: int, broken: list[str]) -> Statement:
 
 def paper_statements(runs: list[Run], expected: Expected, replays: list[Replay], broken: list[str]) -> list[Statement]:
     """Every statement, in the paper's order of appendix B, then §4.1."""
-    bounded = sum(r.finished and r.bounded for r in runs)
+    bounded = [r for r in runs if r.finished and r.bounded]
+    partial = [r.name for r in bounded if not training_counts(r).covered]
     return (
         pendulum_statements(runs, expected, replays)
         + lunar_statements(runs, expected)
         + highway_statements(runs, expected)
-        + [invariant_statement(bounded, broken)]
+        + [invariant_statement(len(bounded), broken, partial)]
     )

@@ -50,6 +50,7 @@ from sdab_verify.reproduction.runs import (
     discover_runs,
     expected_from_campaign,
     missing_agents,
+    training_counts,
     unfinished_note,
 )
 from sdab_verify.reproduction.settings import buffer_note, reference_section, runs_table
@@ -106,20 +107,21 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
         if not run.finished:
             continue
         train = run.meta.get("train_monitor", {})
-        covered = int(train.get("steps", 0)) >= int(run.meta.get("steps", 0))
-        if not covered:
-            partial.append(f"{run.name} ({train.get('steps', 0)} of {run.meta.get('steps')} training steps)")
+        counts = training_counts(run)
+        if not counts.covered:
+            partial.append(f"{run.name} ({counts.steps} of {run.meta.get('steps')} training steps)")
         eval_steps = sum(int(e.get("monitor_steps", 0)) for e in run.evals)
         eval_viol = sum(int(e.get("monitor_violations", 0)) for e in run.evals)
         replay = replayed.get(run.stem)
-        total = int(train.get("violations", 0)) + eval_viol + (replay.monitor_violations if replay else 0)
+        total = counts.violations + eval_viol + (replay.monitor_violations if replay else 0)
         if run.bounded and total:
             broken.append(f"{run.name}: {total} violations")
         worst = max(train.get("worst_margin") or [math.nan])
+        how = "" if counts.covered else " (partial)"
+        how += f" ({counts.processes} processes)" if counts.processes > 1 else ""
         lines.append(
             f"| {run.name} | {run.algo} | {run.rescale} | {run.meta.get('anchor_fallback') or '–'} | "
-            f"{run.meta.get('steps')} | {train.get('steps', 0)}{'' if covered else ' (partial)'} / "
-            f"{train.get('violations', 0)} | "
+            f"{run.meta.get('steps')} | {counts.steps}{how} / {counts.violations} | "
             f"{'n/a' if not math.isfinite(worst) else f'{worst:.3g}'} | {eval_steps} / {eval_viol} | "
             f"{f'{replay.monitor_steps} / {replay.monitor_violations}' if replay else '–'} |"
         )
@@ -134,18 +136,22 @@ def _monitor_section(runs: list[Run], replays: list[Replay]) -> tuple[str, list[
     elif broken:
         verdict = "**INVARIANT BROKEN** — bounded agents with violations: " + "; ".join(broken) + "."
     else:
-        steps = sum(
-            r.meta.get("train_monitor", {}).get("steps", 0) + sum(e.get("monitor_steps", 0) for e in r.evals)
-            for r in bounded
-        ) + sum(r.monitor_steps for r in replays if r.run.bounded)
+        steps = sum(training_counts(r).steps + sum(e.get("monitor_steps", 0) for e in r.evals) for r in bounded) + sum(
+            r.monitor_steps for r in replays if r.run.bounded
+        )
         verdict = (
             f"**Invariant holds:** the {len(bounded)} finished bounded agents executed {steps:,} monitored "
             "actions (training, warm-up included, evaluation, and the Fig 9 replays) with **0** violations."
         )
     if partial:
         verdict += (
-            " Training was only partly monitored for: " + "; ".join(partial) + " — resumed runs, whose "
-            "metadata holds the counts of the last process only; the earlier steps are not covered here."
+            " Training was only partly monitored for: " + "; ".join(partial) + " — resumed runs whose "
+            "earlier processes left no counts in the eval log; those steps are not covered here."
+        )
+    if any(training_counts(r).processes > 1 for r in runs if r.finished):
+        verdict += (
+            " A resumed run's training counts add its earlier processes' counts at their last evaluation "
+            "(eval log) to the last process's (metadata)."
         )
     text = (
         "## The invariant: the independent monitor's counts\n\n"

@@ -122,6 +122,46 @@ class Run:
         return max(1, round(first["monitor_steps"] / first["mean_length"])) if first.get("mean_length") else 1
 
 
+@dataclass
+class TrainingCounts:
+    """The monitor's training counts of one run over all its processes (a resumed run has several)."""
+
+    steps: int  # monitored executed steps, summed over the processes
+    violations: int
+    processes: int
+    covered: bool  # every training timestep of the final agent's lineage lies in some process's counts
+
+
+def training_counts(run: Run) -> TrainingCounts:
+    """Training counts of ``run``: the last process from the metadata, earlier ones from the eval log.
+
+    The monitor's counters restart with each process, so ``timesteps - train_monitor_steps`` of an eval
+    record is the timestep its process started at: records group by process, and each earlier process
+    counts up to its last evaluation. (Steps a killed process executed after its last evaluation were
+    redone by the next one from a checkpoint; their first execution is in no record.)
+    """
+    train = run.meta.get("train_monitor", {})
+    last_steps, total = int(train.get("steps", 0)), int(run.meta.get("steps", 0))
+    last_start = total - last_steps
+    processes: dict[int, tuple[int, int]] = {}  # start timestep -> (steps, violations) at its last evaluation
+    for e in run.evals:
+        if "train_monitor_steps" not in e:  # an older log: this evaluation says nothing about training
+            continue
+        steps, start = int(e["train_monitor_steps"]), int(e["timesteps"]) - int(e["train_monitor_steps"])
+        if start < last_start and steps >= processes.get(start, (-1, 0))[0]:
+            processes[start] = (steps, int(e.get("train_monitor_violations", 0)))
+    reach, covered = 0, True
+    for start, (steps, _) in sorted(processes.items()):
+        covered, reach = covered and start <= reach, max(reach, start + steps)
+    covered = covered and last_start <= reach
+    return TrainingCounts(
+        sum(s for s, _ in processes.values()) + last_steps,
+        sum(v for _, v in processes.values()) + int(train.get("violations", 0)),
+        len(processes) + 1,
+        covered,
+    )
+
+
 def label(algo: str, rescale: str) -> str:
     """Legend text: ``bsac σ_lin`` or ``sac (unconstrained)``."""
     if rescale == "none":
