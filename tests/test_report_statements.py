@@ -105,6 +105,7 @@ def test_pendulum_statements_hold_on_a_clean_three_seed_grid(tmp_path: Path):
     assert by_claim(found, "B.1, Fig 8", "All policies solve").verdict == PASS
     early = by_claim(found, "B.1, Fig 8 (stabilize)", "The stabilizing bounds give higher")
     assert early.verdict == PASS and "-897.0 (n=3) vs -1,097.0 (n=3)" in early.evidence
+    assert "lies in the warm-up" not in early.evidence  # learning_starts 500 < t = 5,000
     # every seed of every agent converges at the same evaluation: equal times, no faster convergence
     slower = by_claim(found, "B.1, Fig 8 (stabilize)", "… but this does not")
     assert slower.verdict == PASS and "15,000 steps (n=3) vs 15,000 steps (n=3)" in slower.evidence
@@ -453,3 +454,19 @@ def test_budget_sentence_follows_the_steps(tmp_path: Path):
     assert "The paper's step budget" in budget_paragraph(discover_runs(tmp_path / "full"), "pendulum")
     write_run(tmp_path / "short", "pendulum", STAB, "bsac_lin_seed0", [-900.0, -100.0], every=5000)
     assert "A smaller budget than the paper's" in budget_paragraph(discover_runs(tmp_path / "short"), "pendulum")
+
+
+def test_early_evaluations_inside_the_warm_up_are_said_to_be(tmp_path: Path):
+    for seed in range(2):
+        for stem in (f"sac_none_seed{seed}", f"bsac_lin_seed{seed}"):
+            write_run(
+                tmp_path,
+                "pendulum",
+                STAB,
+                stem,
+                curve(-900, -100, seed),
+                every=5000,
+                hyperparameters={"learning_starts": 10_000},
+            )
+    early = by_claim(pendulum_statements(tmp_path), "B.1, Fig 8 (stabilize)", "The stabilizing bounds give higher")
+    assert "Every early evaluation lies in the warm-up (learning_starts ≥ 10,000" in early.evidence

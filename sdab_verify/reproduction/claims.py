@@ -32,6 +32,7 @@ from sdab_verify.reproduction.runs import (
 )
 from sdab_verify.reproduction.statements import (
     ALPHA,
+    EARLY_UNTIL,
     MIN_SEEDS_FOR_NO_DIFFERENCE,
     Builder,
     Statement,
@@ -78,6 +79,7 @@ def pendulum_statements(runs: list[Run], expected: Expected, replays: list[Repla
     out.append(_all_solve(runs, expected))
     b = Builder("B.1, Fig 8 (stabilize)", "The stabilizing bounds give higher returns in the initial training phase.")
     against_baseline(b, stab, early_value, +1, "early return (0 < t ≤ T/4)")
+    b.notes += warmup_note(stab)
     out.append(b.build(missing_kinds(runs, expected, "pendulum", "pendulum-stabilize")))
     b = Builder("B.1, Fig 8 (stabilize)", "… but this does not lead to faster training convergence.")
     convergence_against_baseline(b, stab, PENDULUM_SOLVED, claimed=0)
@@ -85,6 +87,19 @@ def pendulum_statements(runs: list[Run], expected: Expected, replays: list[Repla
     out.append(_avoid_slightly_lower(runs, expected, avoid))
     out += fig9_statements(replays)
     return out
+
+
+def warmup_note(groups: dict) -> list[str]:
+    """Say so when every early evaluation (0 < t <= T/4) falls inside the warm-up (random actions, no update)."""
+    runs = [r for v in groups.values() for r in v]
+    early = [e["timesteps"] for r in runs for e in r.evals if 0 < e["timesteps"] <= EARLY_UNTIL * horizon(r)]
+    starts = [int(r.meta.get("hyperparameters", {}).get("learning_starts", 0)) for r in runs]
+    if not early or not starts or max(early) > min(starts):
+        return []
+    return [
+        f"Every early evaluation lies in the warm-up (learning_starts ≥ {min(starts):,}: no update yet), so this "
+        "compares the untrained initial policies acting through the bounds or not"
+    ]
 
 
 def same_maps(spec: str, groups: dict) -> list[str]:
@@ -210,6 +225,7 @@ def lunar_statements(runs: list[Run], expected: Expected) -> list[Statement]:
     out.append(b.build(", ".join(m for m in missing.split(", ") if m in ("bsac σ_lin", "sac (unconstrained)"))))
     b = Builder("B.2, Fig 11", "The constrained policies have a head start: higher returns early in training.")
     against_baseline(b, groups, early_value, +1, "early return (0 < t ≤ T/4)")
+    b.notes += warmup_note(groups)
     out.append(b.build(missing))
     b = Builder("B.2, Fig 11", "Most constrained policies converge faster overall (σ_lin here).")
     convergence_against_baseline(b, groups, LUNAR_SOLVED, claimed=-1, kinds=[("bsac", "lin")])
