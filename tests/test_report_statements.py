@@ -69,6 +69,9 @@ def test_welch_and_the_verdict_rules():
     flat = statements.welch([5000.0, 5000.0, 5000.0], [10000.0, 10000.0, 10000.0])
     assert flat.direction is None and "test is undefined" in statements.undecided_reason(flat)
     assert statements.combine([PASS, PASS]) == PASS and statements.combine([PASS, UNKNOWN]) == UNKNOWN
+    # a missing value (no early evaluation: NaN) is never a significant difference
+    gap = statements.welch([float("nan"), 1.0, 1.1], [5.0, 5.1, 5.2])
+    assert gap.direction is None and statements.judge_difference(gap, -1) == UNKNOWN
 
 
 def test_censored_times_only_decide_in_the_direction_they_support():

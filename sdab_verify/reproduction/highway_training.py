@@ -89,10 +89,10 @@ def late_change(runs: list[Run]) -> float:
 def standing(runs: list[Run], constrained: bool) -> str:
     """Where the curve stands against the paper's convergence point."""
     paper_t = PAPER_CONVERGENCE["constrained" if constrained else "unconstrained"]
-    t_end = max(horizon(r) for r in runs)
+    t_end, change = max(horizon(r) for r in runs), late_change(runs)
     return (
         f"T = {t_end:,} steps = {t_end / paper_t:.0%} of the paper's ~{paper_t:,} to convergence; last quarter "
-        f"vs third quarter of training: {late_change(runs):+.1f} return"
+        f"vs third quarter of training: {f'{change:+.1f}' if math.isfinite(change) else 'n/a'} return"
     )
 
 

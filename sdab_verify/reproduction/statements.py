@@ -165,6 +165,8 @@ def welch(a: Sequence[float], b: Sequence[float], alpha: float = ALPHA) -> Compa
     (0, None)
     """
     a, b = [float(x) for x in a], [float(x) for x in b]
+    if not all(math.isfinite(x) for x in a + b):  # e.g. no early evaluation: nothing to test, never "significant"
+        return Comparison(a, b, None, None, alpha, "a missing (non-finite) value")
     if len(a) < 2 or len(b) < 2:
         return Comparison(a, b, None, None, alpha)
     diff = float(np.mean(a) - np.mean(b))
@@ -245,7 +247,7 @@ def combine(verdicts: Sequence[str]) -> str:
 def undecided_reason(c: Comparison) -> str:
     """Why a comparison did not decide, in words."""
     if c.direction is None and c.untested:
-        return f"{c.untested} within the seeds of either side: the test is undefined"
+        return f"{c.untested} among the seeds: the test is undefined"
     if c.direction is None:
         return f"{c.seeds} seed{'s' if c.seeds != 1 else ''} on a side: no test"
     if c.direction == 0:
