@@ -77,11 +77,13 @@ RESCALE_TARGETS = {  # issue 16: ratio to bare numpy, by (batch, backend) -> (li
 
 
 def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int = 15) -> dict:
-    """Every rescaler vs the bare numpy expression of σ_lin on the same arrays, interleaved; then
-    the LunarLander-v3 enforcement wrapper's overhead per step (raw env vs wrapped, interleaved)."""
+    """Every rescaler vs the bare numpy expression of σ_lin on the same arrays, interleaved, with
+    the compiled (numba) block and without it ("numpy only", the same call with
+    ``use_compiled(False)``); the kernels' compile time in a fresh process; then the LunarLander-v3
+    enforcement wrapper's overhead per step (raw env vs wrapped, interleaved)."""
     import torch
 
-    from sdab_verify.rescale import rescale
+    from sdab_verify.rescale import rescale, use_compiled
 
     torch.set_num_threads(1)  # like the bare numpy expression: one core
     rows = []
@@ -97,33 +99,40 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int 
                 kwargs = {"anchor": args["a0"]} if method in ("pwl", "hyp") else {}
                 if method == "clip":
                     kwargs = {"action_low": -3.0, "action_high": 3.0}
-                fns[f"{method} {backend}"] = lambda a=args, m=method, k=kwargs: rescale(
-                    a["x"], a["lo"], a["hi"], m, **k
-                )
+                fn = lambda a=args, m=method, k=kwargs: rescale(a["x"], a["lo"], a["hi"], m, **k)
+                fns[f"{method}|rescale {backend}"] = fn
+                if batch > 4 and method != "clip":  # the compiled block serves batches above 4
+                    fns[f"{method}|rescale {backend}, numpy only"] = _without_compiled(fn, use_compiled)
         best = _interleaved(fns, rounds if batch < 100_000 else max(3, rounds // 3))
         bare = best.pop("bare")
         for name, seconds in best.items():
-            method, backend = name.split()
-            target = RESCALE_TARGETS.get((batch, backend))
+            method, what = name.split("|")
+            target = RESCALE_TARGETS.get((batch, what.split()[1]))
+            target = "" if target is None or method == "clip" or "only" in what else target[SIGMAS.index(method)]
             rows.append(
                 {
-                    "what": f"rescale {backend}",
+                    "what": what,
                     "method": method,
                     "batch": batch,
                     "ratio_to_bare": bare / seconds,
-                    "target": "" if target is None or method == "clip" else target[SIGMAS.index(method)],
+                    "target": target,
                     "us_per_call": seconds * 1e6,
                     "bare_us_per_call": bare * 1e6,
                 }
             )
+    rows += _compile_seconds()
     rows += _bench_wrapper_overhead()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     notes = (
         f"Load average when it finished: {load:.1f} on {os.cpu_count()} cores. "
         "bare = `low + (high - low) * (x + 1) / 2` in numpy on the same arrays; bounds are per-element "
         "arrays (state-dependent), anchor 0; torch CPU tensors limited to 1 thread, ratio vs bare numpy. "
+        "`rescale numpy`: as shipped (blocks above 4 elements through the numba kernels); `numpy only`: "
+        "the same call with `use_compiled(False)` (the numpy block, the code before the kernels). "
         f"All functions of one batch take turns for {rounds} rounds (5 at 1e6) of 5 short slices "
         "each, best slice kept. "
+        "Compile rows: us_per_call = the first call of each rescaler in a fresh process (lin's also "
+        "imports numba), float64 blocks of 1000, no on-disk cache. "
         "Wrapper rows: BoundedActionWrapper with lunar-stabilize (pwl/hyp with anchor_fallback='clip', "
         "as `sdab bench train`) around a replay of 512 recorded LunarLander-v3 observations vs the "
         "replay alone, random normalized actions, interleaved like the rest; us_per_call = the "
@@ -131,6 +140,52 @@ def bench_rescale(batches: tuple[int, ...] = (1, 1_000, 1_000_000), rounds: int 
         "Targets: issue 16 (`target` column; wrapper <= 15 us/step)."
     )
     return {"rows": rows, "notes": notes}
+
+
+def _without_compiled(fn: Callable[[], Any], use_compiled: Callable[[bool | None], bool]) -> Callable[[], Any]:
+    def numpy_only() -> Any:
+        previous = use_compiled(False)
+        try:
+            return fn()
+        finally:
+            use_compiled(previous)
+
+    return numpy_only
+
+
+_COMPILE_PROBE = """
+import json, sys, time
+import numpy as np
+from sdab_verify.rescale import rescale
+x, lo, hi, a0 = np.linspace(-1, 1, 1000), np.full(1000, -2.0), np.full(1000, 3.0), np.zeros(1000)
+seconds = {}
+for method in ("lin", "pwl", "hyp"):
+    start = time.perf_counter()
+    rescale(x, lo, hi, method, anchor=a0)
+    seconds[method] = time.perf_counter() - start
+print(json.dumps(seconds))
+"""
+
+
+def _compile_seconds() -> list[dict]:
+    """First-call seconds of each compiled kernel, in a fresh process (so nothing is compiled yet)."""
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:
+        raise SdabError(f"the compile-time probe failed: {done.stderr.strip()[-300:]}")
+    return [
+        {
+            "what": "rescale numba compile, first call" + (" (+ numba import)" if method == "lin" else ""),
+            "method": method,
+            "batch": 1000,
+            "ratio_to_bare": "",
+            "target": "",
+            "us_per_call": seconds * 1e6,
+            "bare_us_per_call": "",
+        }
+        for method, seconds in json.loads(done.stdout).items()
+    ]
 
 
 def _bench_wrapper_overhead(rounds: int = 15) -> list[dict]:

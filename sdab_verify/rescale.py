@@ -29,7 +29,13 @@ Parameters and broadcasting: ``x`` has any shape (batch..., act_dim); ``low``, `
 Speed (docs/performance.md, ``sdab bench rescale``): one env step (up to 4 elements) runs on Python
 floats, a vectorized env's block as one reduction per check around the same core, large arrays in
 cache-sized chunks, CPU tensors without gradient through the numpy code; every fast path hands
-anything it does not cover to the general block code, and is tested equal to it. The module is
+anything it does not cover to the general block code, and is tested equal to it. Blocks of more
+than 4 elements run first through compiled kernels (numba, :mod:`sdab_verify._rescale_kernels`,
+built on first use) that compile *these* formula functions and apply ``_sigma``'s scalar branch
+rule, checks and clamp per element: what ``sdab prove`` says of ``_sigma`` holds for them because
+tests/test_rescale_kernels.py checks them bit for bit against the numpy block (``_sigma`` plus the
+clamp) on adversarial input, and C2 samples the block and chunk entry points, which they serve;
+without numba, or where it fails, the numpy code runs (:func:`use_compiled`). The module is
 longer than ~600 lines on purpose: the formulas, the core, its backends and every path that calls
 it are one unit that ``sdab prove`` (C1, C2) and tests/test_rescale.py check together.
 """
