@@ -63,3 +63,25 @@ def test_default_plan_budgets(plans):
 def test_plan_sees_a_changed_budget(plans):
     """The pin can fail: another budget is another plan."""
     assert plans["default"]["fuzz"] != plans[200_000]["fuzz"]
+
+
+def test_certificate_records_the_schedule_and_the_load(tmp_path):
+    """timing.schedule: every task once, where it ran, its CPU seconds (they add up to timing.cpu_seconds)."""
+    from sdab_verify.certify.campaign import certify
+
+    config = tmp_path / "certify.toml"
+    config.write_text(
+        f'seed = 0\nout = "{tmp_path / "out"}"\nworkers = 1\n[budget.default]\nsteps = 100\nstate_examples = 2\n'
+        '[prove]\nenabled = false\n[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = ["lin"]\nhorizon = 10\nmax_envs = 1\npolicies = ["adversarial"]\n'
+    )
+    cert = certify(config, quiet=True)
+    timing = cert.data["timing"]
+    rows = timing["schedule"]
+    assert {r["task"].split("#")[0] for r in rows} == {
+        "fuzz-rollouts/pendulum-stabilize/lin",
+        "fuzz-states/pendulum-stabilize/lin",
+    }
+    assert all(r["worker"] == "campaign" and 0 <= r["start"] <= r["end"] <= timing["seconds"] for r in rows)
+    assert sum(r["cpu"] for r in rows) == pytest.approx(timing["cpu_seconds"]["fuzz"], abs=0.1)
+    assert set(timing["load_average"]) == {"start", "end", "cpus"}
+    assert sum(c["steps"] for c in cert.data["checks"] if c["kind"] == "fuzz-rollouts") >= 100

@@ -122,7 +122,7 @@ def certify(
         "config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed},
         "budget": {"name": chosen.name, "steps": chosen.steps},
     }
-    started = time.time()
+    started, load_at_start = time.time(), _load_average()
     if write:
         write_incomplete(paths, head, started)
     t0 = time.perf_counter()
@@ -177,6 +177,8 @@ def certify(
     # CPU seconds of each stage's tasks (wherever they ran): what the run costs independent of the machine's load
     data["timing"]["cpu_seconds"] = {k: round(v, 1) for k, v in ctx.cpu_seconds.items()}
     data["timing"]["schedule"] = _schedule(ctx.schedule, started)
+    # what else ran on the machine: a loaded machine stretches the wall time, not the CPU seconds
+    data["timing"]["load_average"] = {"start": load_at_start, "end": _load_average(), "cpus": os.cpu_count()}
     cert = Certificate(data, paths)
     if write:
         write_all(cert)
@@ -217,6 +219,11 @@ def planned_tasks(cfg: Config, budget: str | int | None = None) -> dict:
         "fuzz": {p.name: {"steps": p.steps, "examples": p.examples} for p in fuzz.plans.values()},
         "prove": dict(cfg.prove),
     }
+
+
+def _load_average() -> float | None:
+    """The 1-minute load average (None where the platform has none)."""
+    return round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
 
 
 def _schedule(rows: list[dict], started: float) -> list[dict]:

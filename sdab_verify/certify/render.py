@@ -224,8 +224,15 @@ def _cpu(timing: dict) -> str:
     return (
         f" ({sum(cpu.values()):.0f} CPU s: "
         + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
-        + f"; {timing.get('workers', 1)} workers, {timing.get('backend', 'process')} backend)"
+        + f"; {timing.get('workers', 1)} workers, {timing.get('backend', 'process')} backend{_load(timing)})"
     )
+
+
+def _load(timing: dict) -> str:
+    load = timing.get("load_average") or {}
+    if load.get("start") is None:
+        return ""
+    return f"; load average {load['start']:.1f} at the start, {load['end']:.1f} at the end on {load['cpus']} CPUs"
 
 
 def _fmt(v: Any) -> str:
