@@ -886,6 +886,7 @@ def _compiled_forward(
     x C-contiguous in the full shape, low/high/anchor each C-contiguous in the full shape or of
     size 1 (anything else may meet numpy's clip in another loop order, which can pick the other
     zero on ties)."""
+    global _COMPILED_WHY
     cast = dtype is not None and np.dtype(dtype) != rt
     if not (
         (rt is _F64 or rt is _F32 and method != "hyp")
@@ -901,9 +902,9 @@ def _compiled_forward(
     flat = len(shape) == 1
     bounds = [lo, hi, a0 if a0 is not None else lo]
     for i, b in enumerate(bounds):
-        if b.size == 1:
+        if b.size == 1 and b.dtype == rt:
             bounds[i] = b.reshape(1)  # one value for every element (a view)
-        elif b.shape != shape or not b.flags.c_contiguous:
+        elif b.shape != shape or not b.flags.c_contiguous or b.dtype != rt:
             return None
         elif not flat:
             bounds[i] = b.reshape(-1)
@@ -918,7 +919,6 @@ def _compiled_forward(
             out if flat else out.reshape(-1),
         )
     except Exception as err:  # noqa: BLE001 -- numba failed to compile or run: the numpy code from now on
-        global _COMPILED_WHY
         _KERNELS[formulas], _COMPILED_WHY = {}, f"numba kernel failed: {type(err).__name__}: {err}"
         return None
     return out if covered else None
