@@ -444,7 +444,9 @@ def _reports(campaign: Campaign, out: Path, progress: Progress) -> tuple[list[st
     for root in _report_roots(campaign):
         target = out / root / "reports" / "reproduction.md"
         try:
-            result = generate_report(target, out / root / "agents", episodes=campaign.report["episodes"])
+            result = generate_report(
+                target, out / root / "agents", episodes=campaign.report["episodes"], grid=campaign.source or None
+            )
         except SdabError as err:
             problems.append(f"report {target}: {err}")
             continue
