@@ -61,6 +61,12 @@ def _paths(fn: Callable, values: list[float], kwargs: dict) -> dict[str, np.ndar
         "block": np.asarray(fn(arr, **kwargs), dtype=np.float64),
         "chunks": np.asarray(fn(np.tile(arr, CHUNKED // len(arr) + 1), **kwargs))[: len(arr)],
     }
+    # "block" runs the compiled kernels where they apply: sample the numpy block as well
+    previous = R.use_compiled(False)
+    try:
+        out["block (numpy)"] = np.asarray(fn(arr, **kwargs), dtype=np.float64)
+    finally:
+        R.use_compiled(previous)
     torch = _torch()
     if torch is not None:
         out["torch"] = fn(torch.tensor(arr, dtype=torch.float64), **kwargs).detach().numpy()

@@ -276,3 +276,19 @@ def test_rss_with_the_wrong_braking_fails_R4(monkeypatch):
     rows = _rows(result)
     assert rows[("R4", "rss", "sympy")].verdict == rows[("R4", "rss", "z3")].verdict == "failed"
     assert rows[("R1", "rss", "z3")].verdict == "proved"  # at b_min = b_max nothing changes
+
+
+def test_a_bug_in_the_numpy_block_alone_fails_C2(monkeypatch):
+    """The compiled kernels take the block path where they apply; C2 samples the numpy block too,
+    so a bug only there (here: the fast block's clamp lets values drift up) is still caught."""
+    original = R._fast_forward
+
+    def drifting(*args):
+        out = original(*args)
+        return None if out is None else out + 1e-6
+
+    monkeypatch.setattr(R, "_fast_forward", drifting)
+    result = P.prove(report=None, groups=("lin",), audit=False)
+    rows = _rows(result)
+    assert rows[("C2", "lin", "numeric")].verdict == "failed"
+    assert "block (numpy)" in rows[("C2", "lin", "numeric")].detail
