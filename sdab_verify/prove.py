@@ -185,7 +185,9 @@ def render_markdown(result: ProveResult) -> str:
         "* **z3** (nonlinear real arithmetic): hypotheses ∧ (¬claim ∨ some divisor = 0) is unsat, so "
         "the claim holds and is well-defined regardless of how z3 interprets x/0.",
         "* **numeric** (C2 only): the float entry points on exact dyadic inputs against the proved σ "
-        "in exact rational arithmetic -- a sampled link to what runs, not a proof.",
+        "in exact rational arithmetic -- a sampled link to what runs, not a proof. Every dispatch path "
+        "is sampled: scalars, the block (numba kernels that compile the same formula functions), the "
+        "numpy block, cache-sized chunks and torch.",
         "* A failed verdict carries a witness (exact rational point or z3 model).",
         "",
         "## Obligations × rescaler",
