@@ -33,6 +33,8 @@ class ActorNet:
     :param action_low: the action box the squashed output is mapped to (float32 values).
     :param action_high: its upper corner.
     :param identity_scaling: True when the squashed output *is* the action (sdab's bounded policies).
+    :param action_dtype: the action Box's dtype (``float32`` or ``float64``): SB3's ``unscale_action``
+        runs in it.
     """
 
     weights: list[np.ndarray]
@@ -43,6 +45,7 @@ class ActorNet:
     action_high: np.ndarray
     identity_scaling: bool
     description: str = ""
+    action_dtype: str = "float32"
 
     @property
     def in_dim(self) -> int:
@@ -137,6 +140,9 @@ def extract_actor(agent: Any) -> ActorNet:
     if not getattr(policy, "squash_output", True) and not agent.algo.startswith("sdab:"):
         raise SdabError("verify: the policy does not squash its output with tanh")
     space = agent.action_space
+    dtype = np.dtype(getattr(space, "dtype", None) or np.float32)
+    if dtype not in (np.float32, np.float64):  # float16: SB3's high - low rounds far above the float32 margin
+        raise SdabError(f"verify: action space dtype {dtype} is not supported (float32 or float64)")
     low = np.asarray(space.low, dtype=np.float64).reshape(-1)
     high = np.asarray(space.high, dtype=np.float64).reshape(-1)
     identity = type(policy).unscale_action is not _sb3_unscale()
@@ -154,6 +160,7 @@ def extract_actor(agent: Any) -> ActorNet:
         high,
         identity,
         description=" -> ".join(f"{w.shape[1]}x{w.shape[0]} {a}" for w, (_, a) in zip(weights, layers)),
+        action_dtype=str(dtype),
     )
     _check_shapes(net, agent)
     return net
@@ -177,9 +184,25 @@ def _check_shapes(net: ActorNet, agent: Any) -> None:
 
 
 def policy_actions(agent: Any, states: np.ndarray) -> np.ndarray:
-    """The real policy's deterministic actions (batch, act_dim) for float states (batch, obs_dim)."""
+    """The real policy's deterministic actions (batch, act_dim) for float states (batch, obs_dim).
+
+    A state on which the policy raises (SB3's distributions refuse a NaN mean, e.g. after a float32
+    overflow inside the network) gets NaN actions: it acts no number, a violation of any bound."""
     import torch
 
+    states32 = np.asarray(states, dtype=np.float32)
     with torch.no_grad():
-        actions, _ = agent.predict(np.asarray(states, dtype=np.float32), deterministic=True)
+        try:
+            actions, _ = agent.predict(states32, deterministic=True)
+        except Exception:  # noqa: BLE001 -- find the rows that raise, one at a time
+            return np.stack([_one_action(agent, s) for s in states32]) if len(states32) else np.zeros((0, 1))
     return np.asarray(actions, dtype=np.float64).reshape(len(states), -1)
+
+
+def _one_action(agent: Any, state: np.ndarray) -> np.ndarray:
+    size = int(np.prod(getattr(agent.action_space, "shape", (1,)) or (1,)))
+    try:
+        action, _ = agent.predict(state[None], deterministic=True)
+    except Exception:  # noqa: BLE001 -- the policy fails on this state: no action
+        return np.full(size, np.nan)
+    return np.asarray(action, dtype=np.float64).reshape(-1)

@@ -12,6 +12,10 @@ Three layers of soundness, each an outward margin:
    the real one on the same input: ``|fl(Wx+b) - (Wx+b)| <= γ_{n+1}(|W||x| + |b|)`` for any
    summation order (γ_k = k·u/(1-k·u), u = 2⁻²⁴), ReLU exact, tanh within 8 ulp, propagated
    through ``|W|``; the final tanh and SB3's affine map within 16 u of the action scale.
+   The γ model holds only between underflow and overflow: each layer adds an absolute 2⁻¹²⁶ term
+   per product and sum (subnormals, gradual or flushed to zero), and a box on which any product
+   or partial sum of any layer may exceed half the float32 range gets NaN bounds (an overflowing
+   network computes inf - inf = NaN, and tanh of an infinite bound would look like a finite action).
 
 The float64 arithmetic of this module itself rounds too; every bound is widened by a relative
 2⁻⁴⁰ (many orders above float64's accumulated error for these sizes, many below the float32 margin).
@@ -31,8 +35,18 @@ import numpy as np
 from sdab_verify.verify.network import ActorNet
 
 U32 = 2.0**-24
+TINY32 = 2.0**-126  # the smallest normal float32
+F32_MAX = float(np.finfo(np.float32).max)
 F64_REL = 2.0**-40
 TANH_ULPS = 8
+
+
+def _underflow(W: np.ndarray, abs_in: np.ndarray) -> np.ndarray:
+    """Absolute error of one float32 layer from underflow, gradual or flushed to zero (FTZ/DAZ): each
+    product errs by at most 2⁻¹²⁶·(|w| + |x| + 1) (a subnormal result, weight or input replaced by
+    0 or rounded to the subnormal grid), each addition by 2⁻¹²⁶ -- the relative γ model misses it."""
+    fan_in = W.shape[1]
+    return TINY32 * (np.abs(W).sum(axis=1) + abs_in.sum(axis=1, keepdims=True) + 2 * fan_in + 2)
 
 
 def _gamma(n: int) -> float:
@@ -145,6 +159,7 @@ def pre_activation_bounds(
     relax: list[tuple[np.ndarray, ...]] = []
     h_lo, h_hi = lo, hi
     err = np.zeros_like(lo)  # |computed - real| bound of the current layer's input
+    overflow = np.zeros(lo.shape[0], dtype=bool)  # a float32 value may overflow: no bound at all
     for k, (W, b, act) in enumerate(zip(net.weights, net.biases, net.activations)):
         centre, radius = (h_lo + h_hi) / 2, (h_hi - h_lo) / 2
         z_lo = centre @ W.T - radius @ np.abs(W).T + b
@@ -155,14 +170,19 @@ def pre_activation_bounds(
         z_lo, z_hi = _widen(z_lo, z_hi)
         # float32 execution error of this layer, on the computed input (real bounds widened by err)
         abs_in = np.maximum(np.abs(h_lo - err), np.abs(h_hi + err))
-        err = err @ np.abs(W).T + _gamma(W.shape[1]) * (abs_in @ np.abs(W).T + np.abs(b))
+        magnitude = abs_in @ np.abs(W).T + np.abs(b)  # bounds every product and partial sum of the layer
+        err = err @ np.abs(W).T + _gamma(W.shape[1]) * magnitude + _underflow(W, abs_in)
         err = err * (1 + 1e-9)
+        overflow |= ~np.all(magnitude + err < F32_MAX / 2, axis=1)
         if act == "tanh":
             err = err + TANH_ULPS * U32
         relax.append(_relax(act, z_lo, z_hi))
         h_lo, h_hi = _activate(act, z_lo), _activate(act, z_hi)
         if act == "tanh":
             h_lo, h_hi = _widen(h_lo, h_hi, 1e-15)
+    # NaN, not ±inf: tanh(±inf) is a finite action, but an overflowing float32 network may compute
+    # inf - inf = NaN (or raise); every caller treats a NaN bound as "cannot prove"
+    z_lo, z_hi, err = (np.where(overflow[:, None], np.nan, v) for v in (z_lo, z_hi, err))
     if with_error:
         return z_lo - err, z_hi + err, err
     return z_lo - err, z_hi + err
@@ -199,13 +219,16 @@ def squash_interval(net: ActorNet, m_lo: np.ndarray, m_hi: np.ndarray) -> tuple[
 
 
 def executed_extremes(net: ActorNet) -> tuple[np.ndarray, np.ndarray]:
-    """The executed action at tanh = -1 and +1, computed exactly as SB3 does (numpy float32).
+    """The executed action at tanh = -1 and +1, computed exactly as SB3 does (numpy, the float32
+    network output against the action space's dtype).
 
     Every operation of ``low + (0.5 * (t + 1.0) * (high - low))`` is monotone in t under
     round-to-nearest and float32 tanh lies in [-1, 1], so no executed action lies outside these:
     a saturated actor is provably inside its action box, without the rounding margin."""
     if net.identity_scaling:
         return -np.ones(net.out_dim), np.ones(net.out_dim)
-    low, high = net.action_low.astype(np.float32), net.action_high.astype(np.float32)
-    ends = [low + (np.float32(0.5) * (np.float32(t) + np.float32(1.0)) * (high - low)) for t in (-1.0, 1.0)]
+    dtype = np.dtype(net.action_dtype)
+    low, high = net.action_low.astype(dtype), net.action_high.astype(dtype)
+    with np.errstate(all="ignore"):  # a box too wide for its dtype gives inf/NaN: never a proof
+        ends = [low + (0.5 * (np.full(low.shape, t, dtype=np.float32) + 1.0) * (high - low)) for t in (-1.0, 1.0)]
     return ends[0].astype(np.float64), ends[1].astype(np.float64)

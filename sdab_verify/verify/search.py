@@ -439,6 +439,9 @@ class Search:
         encl = self.enclosure.bounds(lo, hi)
         lo32, hi32 = float32_box(lo[None], hi[None])
         m_lo, m_hi, err = pre_activation_bounds(self.net, lo32, hi32, crown=self.opt.crown, with_error=True)
+        if not np.all(np.isfinite(err)):  # float32 overflow possible: Marabou's real network says nothing
+            self._finish(node, UNKNOWN)
+            return []
         sq = squash_error(self.net)
         from sdab_verify.verify.marabou import pre_threshold
 

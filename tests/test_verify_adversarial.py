@@ -1,0 +1,267 @@
+"""Adversarial inputs for ``sdab verify``: networks and action spaces built so that a careless bound
+would say "proved" while the real SB3 policy leaves the bounds (or crashes). Each planted input first
+checks its own premise (the real policy does violate), then that the verifier never proves it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from sdab_verify.errors import SdabError
+from sdab_verify.spec import Spec
+from sdab_verify.verify import Options, verify_agent
+from sdab_verify.verify.network import policy_actions
+from sdab_verify.verify.search import CODES
+from sdab_verify.vocab import PROVED
+
+F32_MAX = float(np.finfo(np.float32).max)
+
+
+class _BoxEnv:
+    """A gymnasium env with pendulum-like observations and a chosen action Box (never stepped)."""
+
+    def __new__(cls, low: float, high: float, dtype: type = np.float32):
+        import gymnasium as gym
+
+        class Env(gym.Env):
+            observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
+            action_space = gym.spaces.Box(np.array([low]), np.array([high]), dtype=dtype)
+
+            def reset(self, *, seed=None, options=None):
+                return np.zeros(3, dtype=np.float32), {}
+
+            def step(self, action):
+                return np.zeros(3, dtype=np.float32), 0.0, False, False, {}
+
+        return Env()
+
+
+def _spec(lower: float, upper: float, obs_low=(-1, -1, -8), obs_high=(1, 1, 8), act=(-2.0, 2.0)) -> Spec:
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    return Spec(
+        name="adversarial",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=list(obs_low),
+        obs_high=list(obs_high),
+        act_low=[act[0]],
+        act_high=[act[1]],
+        lower=[sp.nsimplify(lower)],
+        upper=[sp.nsimplify(upper)],
+    )
+
+
+def _sac(tmp_path: Path, name: str, net_arch: list[int], layers: list[tuple], env=None, **kwargs) -> Path:
+    """A real SB3 SAC whose actor layers (latent_pi Linears, then mu) get the given (W, b)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    model = SAC(
+        "MlpPolicy",
+        env if env is not None else gym.make("Pendulum-v1"),
+        policy_kwargs={"net_arch": net_arch, **kwargs},
+        buffer_size=10,
+        device="cpu",
+        seed=0,
+    )
+    actor = model.policy.actor
+    linears = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
+    assert len(linears) == len(layers)
+    with torch.no_grad():
+        for lin, (W, b) in zip(linears, layers):
+            lin.weight.copy_(torch.tensor(np.asarray(W, dtype=np.float64).reshape(lin.weight.shape)))
+            lin.bias.copy_(torch.tensor(np.asarray(b, dtype=np.float64).reshape(lin.bias.shape)))
+    path = tmp_path / f"{name}.zip"
+    model.save(path)
+    return path
+
+
+def _states(spec: Spec, cos_values: np.ndarray) -> np.ndarray:
+    states = np.zeros((len(cos_values), 3))
+    states[:, 0] = cos_values
+    return states.astype(np.float32).astype(np.float64)
+
+
+def _assert_not_proved_where(result, states: np.ndarray) -> None:
+    assert result.verdict != PROVED
+    codes = result.search.tree.locate(states)
+    assert not np.any(codes == CODES[PROVED]), states[codes == CODES[PROVED]][:3]
+
+
+def _violating(path: Path, spec: Spec, states: np.ndarray) -> np.ndarray:
+    from sdab_verify.loading import load_agent
+
+    actions = policy_actions(load_agent(path), states)
+    low, high = spec.evaluate_unguarded(states)
+    with np.errstate(invalid="ignore"):
+        return ~np.all((actions >= low) & (actions <= high), axis=1)
+
+
+# -- float32 overflow inside the network ---------------------------------------------------------------
+C0, D0 = 0.3, 1e-4  # a tent of half-width D0 at cos_theta = C0
+
+
+def test_float32_overflow_inside_the_network_is_never_proved(tmp_path):
+    """Two neurons relu(F32_MAX * t) overflow to inf where the tent t > 1, their difference is inf - inf
+    = NaN: the real network is 0 everywhere (action 0), the float32 policy acts NaN on a 1e-4 band.
+    Bounds in float64 stay finite and tanh maps them into [-1, 1]: a bound check that ignores overflow
+    proves the action box [-2, 2]."""
+    d = D0
+    layers = [
+        ([[1, 0, 0]] * 3, [-C0 + d, -C0, -C0 - d]),  # relu(x - c + d), relu(x - c), relu(x - c - d)
+        ([[2 / d, -4 / d, 2 / d]], [0.0]),  # t = 2 tent / d in [0, 2]
+        ([[F32_MAX], [F32_MAX]], [0.0, 0.0]),  # both overflow where t > 1
+        ([[1.0, -1.0]], [0.0]),  # inf - inf = NaN
+    ]
+    path = _sac(tmp_path, "overflow", [3, 1, 2], layers)
+    spec = _spec(-2, 2)
+    band = _states(spec, np.linspace(C0 - d / 4, C0 + d / 4, 50))
+    assert _violating(path, spec, band).all()  # the premise: NaN actions there
+    result = verify_agent(path, spec, budget_s=20, options=Options(samples=0, min_width=2.0**-6), marabou=False)
+    _assert_not_proved_where(result, band)
+
+
+def test_float32_overflow_is_not_finite_by_construction(tmp_path):
+    """The same network behind a rescaler: its output is NaN on the band, so "finite" is not proved."""
+    d = D0
+    layers = [
+        ([[1, 0, 0]] * 3, [-C0 + d, -C0, -C0 - d]),
+        ([[2 / d, -4 / d, 2 / d]], [0.0]),
+        ([[F32_MAX], [F32_MAX]], [0.0, 0.0]),
+        ([[1.0, -1.0]], [0.0]),
+    ]
+    path = _sac(tmp_path, "overflow01", [3, 1, 2], layers, env=_BoxEnv(-1.0, 1.0))
+    spec = _spec(-1, 1)
+    result = verify_agent(path, spec, budget_s=20, enforce="lin", options=Options(samples=0, min_width=2.0**-6))
+    _assert_not_proved_where(result, _states(spec, np.linspace(C0 - d / 4, C0 + d / 4, 50)))
+
+
+# -- float32 underflow (subnormals) ------------------------------------------------------------------------
+def test_subnormal_rounding_inside_the_network_is_never_proved(tmp_path):
+    """A = fl(3·2⁻¹⁴² x) and B = fl(2⁻¹⁴² x) are subnormal: rounded to multiples of 2⁻¹⁴⁹, an absolute
+    error the relative model |fl(v) - v| <= u|v| does not cover. The real 2⁷⁵(A - 3B) is 0, the float32
+    one is ±2⁻⁷⁴ on a third of the states; scaled by 2⁷⁴ the pre-activation is 1 (action 1.52 > 1)."""
+    layers = [
+        ([[3 * 2.0**-142, 0, 0], [2.0**-142, 0, 0]], [0.0, 0.0]),
+        ([[2.0**75, -3 * 2.0**75]], [0.0]),
+        ([[2.0**74]], [0.0]),
+    ]
+    path = _sac(tmp_path, "subnormal", [2, 1], layers)
+    spec = _spec(-2, 1, obs_low=(0.01, -1, -8))
+    states = _states(spec, np.linspace(0.01, 1, 2001))
+    bad = _violating(path, spec, states)
+    if not bad.any():
+        pytest.skip("this CPU flushes float32 subnormals to zero: the planted rounding does not happen")
+    result = verify_agent(path, spec, budget_s=20, options=Options(samples=0), marabou=False)
+    _assert_not_proved_where(result, states[bad])
+
+
+# -- the action map in the action space's dtype -------------------------------------------------------------
+def test_float64_action_box_extremes_are_the_executed_ones(tmp_path):
+    """A float64 action box [-2.0000001, 2.0000001]: SB3's unscale runs in float64, so a saturated actor
+    (tanh = 1) acts 2.0000001; in float32 the box corner rounds to 2.0. a_U = 2.00000005 is violated."""
+    env = _BoxEnv(-2.0000001, 2.0000001, np.float64)
+    layers = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [20.0])]
+    path = _sac(tmp_path, "f64box", [3, 3], layers, env=env)
+    spec = _spec(-2.0000001, 2.00000005, act=(-2.0000001, 2.0000001))
+    states = _states(spec, np.linspace(-1, 1, 11))
+    assert _violating(path, spec, states).all()
+    try:
+        result = verify_agent(path, spec, budget_s=10, marabou=False)
+    except SdabError:
+        return  # refusing the dtype is sound too
+    _assert_not_proved_where(result, states)
+
+
+def test_float16_action_box_is_not_proved_wrongly(tmp_path):
+    """float16 box [-1e-4, 3]: SB3 computes high - low in float16 (3.0001 -> 3.0), an error far above the
+    float32 margin. The zero network acts low + 1.5 = 1.4999 (float32), the real map says 1.49995."""
+    env = _BoxEnv(-1e-4, 3.0, np.float16)
+    layers = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [0.0])]
+    path = _sac(tmp_path, "f16box", [3, 3], layers, env=env)
+    spec = _spec(1.49993, 3.0, act=(-1e-4, 3.0))
+    states = _states(spec, np.linspace(-1, 1, 11))
+    assert _violating(path, spec, states).all()
+    try:
+        result = verify_agent(path, spec, budget_s=10, marabou=False)
+    except SdabError as err:
+        assert "\n" not in str(err)
+        return
+    _assert_not_proved_where(result, states)
+
+
+# -- activations and architectures: verified soundly or refused with one line -------------------------------
+@pytest.mark.parametrize("activation", ["ReLU", "Tanh", "LeakyReLU", "ELU", "SiLU", "Softplus", "Sigmoid", "GELU"])
+def test_activations_are_verified_or_refused_in_one_line(tmp_path, activation):
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    model = SAC(
+        "MlpPolicy",
+        gym.make("Pendulum-v1"),
+        policy_kwargs={"net_arch": [4], "activation_fn": getattr(torch.nn, activation)},
+        buffer_size=10,
+        device="cpu",
+        seed=3,
+    )
+    path = tmp_path / f"{activation}.zip"
+    model.save(path)
+    spec = _spec(-2, 0.5)
+    try:
+        result = verify_agent(path, spec, budget_s=3, marabou=False)
+    except SdabError as err:
+        assert activation not in ("ReLU", "Tanh") and "\n" not in str(err) and activation in str(err)
+        return
+    assert activation in ("ReLU", "Tanh")
+    rng = np.random.default_rng(0)
+    states = rng.uniform(spec.obs_low, spec.obs_high, size=(5000, 3)).astype(np.float32).astype(np.float64)
+    bad = _violating(path, spec, states)
+    assert not np.any(bad & (result.search.tree.locate(states) == CODES[PROVED]))
+
+
+@pytest.mark.parametrize("net_arch", [[], [1], {"pi": [5, 2], "qf": [7]}])
+def test_net_arch_variants_are_verified_soundly(tmp_path, net_arch):
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": net_arch}, device="cpu", seed=4)
+    path = tmp_path / "arch.zip"
+    model.save(path)
+    spec = _spec(-2, 0.3)
+    result = verify_agent(path, spec, budget_s=3, marabou=False)
+    rng = np.random.default_rng(0)
+    states = rng.uniform(spec.obs_low, spec.obs_high, size=(5000, 3)).astype(np.float32).astype(np.float64)
+    bad = _violating(path, spec, states)
+    assert not np.any(bad & (result.search.tree.locate(states) == CODES[PROVED]))
+
+
+def test_gsde_sac_is_refused_in_one_line(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    path = tmp_path / "sde.zip"
+    SAC("MlpPolicy", gym.make("Pendulum-v1"), use_sde=True, policy_kwargs={"net_arch": [4]}, device="cpu").save(path)
+    with pytest.raises(SdabError, match="use_sde"):
+        verify_agent(path, _spec(-2, 2), budget_s=3)
+
+
+def test_a_policy_raising_on_a_state_is_a_counterexample_not_a_traceback(tmp_path):
+    """The overflow tent at the domain's centre (a candidate state): SB3's Normal refuses the NaN mean
+    and raises; that state is a violation (no action), reported as a counterexample."""
+    d = D0
+    layers = [
+        ([[1, 0, 0]] * 3, [d, 0.0, -d]),
+        ([[2 / d, -4 / d, 2 / d]], [0.0]),
+        ([[F32_MAX], [F32_MAX]], [0.0, 0.0]),
+        ([[1.0, -1.0]], [0.0]),
+    ]
+    path = _sac(tmp_path, "raising", [3, 1, 2], layers)
+    result = verify_agent(path, _spec(-2, 1.9), budget_s=20, options=Options(samples=0), marabou=False)
+    assert result.verdict == "counterexample"
+    worst = result.counterexamples[0]
+    assert abs(worst["state"][0]) < d and np.isnan(worst["action"][0])
