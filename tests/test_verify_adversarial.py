@@ -265,3 +265,55 @@ def test_a_policy_raising_on_a_state_is_a_counterexample_not_a_traceback(tmp_pat
     assert result.verdict == "counterexample"
     worst = result.counterexamples[0]
     assert abs(worst["state"][0]) < d and np.isnan(worst["action"][0])
+
+
+# -- the spec's float64 evaluator at a jump ---------------------------------------------------------------
+X_CUBE, C_CUBE = 0.7756394903856387, 0.4666376078041325  # fl(fl(x*x)*x) == C, but x³ > C by 1.04 ulp
+
+
+def test_a_jump_decided_by_iv_but_not_by_the_float_evaluator_is_never_proved(tmp_path):
+    """a_U = -1 where x³ == C, else 2. iv (one rounding of x³) says x³ > C on the whole domain [X, 1],
+    so the jump never applies; the spec's float64 evaluator computes x*x*x == C at X and gives -1 there:
+    the zero policy violates at the state X (a float64 observation)."""
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    spec = Spec(
+        name="jump",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=[X_CUBE, -1, -8],
+        obs_high=[1, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.Integer(-2)],
+        upper=[sp.Piecewise((-1, sp.Eq(c**3, sp.Rational(C_CUBE))), (2, True))],
+    )
+    state = np.array([[X_CUBE, 0.0, 0.0]])
+    assert spec.evaluate_unguarded(state)[1][0, 0] == -1  # the premise: the runtime bound is -1 at X
+    zero = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [0.0])]
+    result = verify_agent(_sac(tmp_path, "zero", [3, 3], zero), spec, budget_s=10, marabou=False)
+    _assert_not_proved_where(result, state)
+
+
+X_DOWN, C_DOWN = 0.7329666205821321, 0.39377903626791644  # fl(fl(x*x)*x) == C, but x³ < C by > 1 ulp
+
+
+def test_floor_of_a_rounded_argument_is_widened():
+    """a_L = floor(x³ - C) at X: exactly -1 (iv's one rounding of x³ stays below C), but the float64
+    evaluator computes x*x*x - C = 0, floor 0: the enclosure must hold the runtime's 0."""
+    from sdab_verify.verify.spec_bounds import SpecEnclosure
+
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    spec = Spec(
+        name="floor",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=[-1, -1, -8],
+        obs_high=[1, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.floor(c**3 - sp.Rational(C_DOWN))],
+        upper=[sp.Integer(2)],
+    )
+    assert spec.evaluate_unguarded(np.array([[X_DOWN, 0.0, 0.0]]))[0][0, 0] == 0.0  # the runtime's a_L
+    (L_lo, L_hi), _ = SpecEnclosure(spec).bounds([X_DOWN, 0, 0], [X_DOWN, 0, 0])[0]
+    assert L_lo <= 0.0 <= L_hi

@@ -34,13 +34,12 @@ from sdab_verify.spec import Spec
 from sdab_verify.verify.measure import Measure
 from sdab_verify.verify.network import ActorNet, policy_actions
 from sdab_verify.verify.propagate import action_bounds, float32_box, pre_activation_bounds, squash_error
-from sdab_verify.verify.spec_bounds import SpecEnclosure
+from sdab_verify.verify.spec_bounds import SPEC_REL, SpecEnclosure
 from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN
 
 EXCLUDED = "excluded"
 #: verdict code per leaf in :class:`CellTree` (``OPEN`` while still queued)
 CODES = {"open": 0, PROVED: 1, COUNTEREXAMPLE: 2, UNKNOWN: 3, EXCLUDED: 4}
-SPEC_REL = 2.0**-40  # the spec's float64 evaluator vs its exact value (relative, + absolute tiny)
 
 
 @dataclasses.dataclass

@@ -25,6 +25,29 @@ from typing import Any
 from sdab_verify.spec import Spec
 
 
+#: the spec's float64 evaluator vs its exact value (relative, + absolute tiny); see :func:`float_margin`
+SPEC_REL = 2.0**-40
+
+
+def float_margin(*values: Any) -> float:
+    """Room for the spec's float64 evaluator around iv enclosures of these magnitudes.
+
+    >>> float_margin() == SPEC_REL
+    True
+    """
+    return SPEC_REL * (1.0 + max([max(abs(float(v.a)), abs(float(v.b))) for v in values], default=0.0))
+
+
+def _float_exact(e: Any) -> bool:
+    """The float64 evaluator reads this operand of a comparison without rounding: an observation,
+    its negation, or a constant (whose float is inside iv's enclosure of it)."""
+    import sympy as sp
+
+    if e.is_Symbol or e.is_Number:
+        return True
+    return isinstance(e, sp.Mul) and len(e.args) == 2 and e.args[0] == -1 and e.args[1].is_Symbol
+
+
 class _Undefined(Exception):
     """The expression may be undefined somewhere in the box."""
 
@@ -137,6 +160,10 @@ class SpecEnclosure:
             pick = min if isinstance(e, sp.Min) else max
             return iv.mpf([pick(float(v.a) for v in vals), pick(float(v.b) for v in vals)])
         x = self._eval(args[0], env, cache)
+        if type(e).__name__ in ("floor", "ceiling", "sign") and not _float_exact(args[0]):
+            # a jump: the float evaluator's rounding of the argument may land on the other side
+            m = float_margin(x)
+            x = iv.mpf([float(x.a) - m, float(x.b) + m])
         return self._function(type(e).__name__, x)
 
     def _pow(self, e: Any, env: dict[Any, Any], cache: dict[Any, Any]) -> Any:
@@ -216,6 +243,11 @@ class SpecEnclosure:
             else self._eval(c.lhs, env, cache)
         )
         lo, hi = float(d.a), float(d.b)
+        if not (_float_exact(c.lhs) and _float_exact(c.rhs)):
+            # decided only where the float64 evaluator decides the same way: its rounding of each side
+            # (a different operation order than iv's, e.g. x*x*x against x**3) may cross the threshold
+            m = float_margin(self._eval(c.lhs, env, cache), self._eval(c.rhs, env, cache))
+            lo, hi = lo - m, hi + m
         if isinstance(c, sp.StrictLessThan):
             return True if hi < 0 else (False if lo >= 0 else None)
         if isinstance(c, sp.LessThan):
