@@ -24,7 +24,6 @@ from typing import Any
 
 from sdab_verify.spec import Spec
 
-
 #: the spec's float64 evaluator vs its exact value (relative, + absolute tiny); see :func:`float_margin`
 SPEC_REL = 2.0**-40
 
