@@ -81,7 +81,8 @@ def test_certificate_records_the_schedule_and_the_load(tmp_path):
         "fuzz-rollouts/pendulum-stabilize/lin",
         "fuzz-states/pendulum-stabilize/lin",
     }
-    assert all(r["worker"] == "campaign" and 0 <= r["start"] <= r["end"] <= timing["seconds"] for r in rows)
+    # schedule times count from timing.started_at; timing.seconds from after the incomplete marker is written
+    assert all(r["worker"] == "campaign" and 0 <= r["start"] <= r["end"] <= timing["seconds"] + 1.0 for r in rows)
     assert sum(r["cpu"] for r in rows) == pytest.approx(timing["cpu_seconds"]["fuzz"], abs=0.1)
     assert set(timing["load_average"]) == {"start", "end", "cpus"}
     assert sum(c["steps"] for c in cert.data["checks"] if c["kind"] == "fuzz-rollouts") >= 100
