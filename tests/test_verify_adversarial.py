@@ -317,3 +317,92 @@ def test_floor_of_a_rounded_argument_is_widened():
     assert spec.evaluate_unguarded(np.array([[X_DOWN, 0.0, 0.0]]))[0][0, 0] == 0.0  # the runtime's a_L
     (L_lo, L_hi), _ = SpecEnclosure(spec).bounds([X_DOWN, 0, 0], [X_DOWN, 0, 0])[0]
     assert L_lo <= 0.0 <= L_hi
+
+
+def test_amplified_rounding_of_a_bound_is_never_proved(tmp_path):
+    """a_L = 2⁴⁰(x³ - C) - 1 on the zero-width domain cos_theta = X (a float64 observation): exactly
+    -1 - 6e-5 (iv rounds x³ once), the float64 evaluator's x*x*x - C is 0, so at run time a_L = -1.
+    A policy acting -1.00003 keeps the exact bound and violates the runtime one."""
+    import torch
+
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    spec = Spec(
+        name="amplified",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=[X_DOWN, -1, -8],
+        obs_high=[X_DOWN, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[2**40 * (c**3 - sp.Rational(C_DOWN)) - 1],
+        upper=[sp.Integer(2)],
+    )
+    state = np.array([[X_DOWN, 0.0, 0.0]])
+    assert spec.evaluate_unguarded(state)[0][0, 0] == -1.0  # the runtime's a_L
+    m = float(torch.atanh(torch.tensor(-1.00003 / 2, dtype=torch.float64)))
+    layers = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [m])]
+    path = _sac(tmp_path, "amplified", [3, 3], layers)
+    assert _violating(path, spec, state).all()  # the premise
+    result = verify_agent(path, spec, budget_s=10, marabou=False)
+    _assert_not_proved_where(result, state)
+
+
+# -- differential: the enclosure of a point holds the float64 evaluator's value, with no margin ---------------
+def _expressions():
+    from hypothesis import strategies as st
+
+    c, s, _ = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    leaves = st.sampled_from([c, s, sp.Rational(1, 3), sp.Rational(7, 5), sp.Integer(3), sp.Rational(-5, 7)])
+
+    def extend(inner):
+        return st.one_of(
+            st.tuples(inner, inner).map(lambda t: sp.Add(*t)),
+            st.tuples(inner, inner).map(lambda t: sp.Mul(*t)),
+            st.tuples(inner, inner).map(lambda t: t[0] / (t[1] ** 2 + 1)),
+            st.tuples(inner, st.sampled_from([2, 3, 4, -1, -2, -3])).map(lambda t: (t[0] ** 2 + 1) ** t[1]),
+            inner.map(lambda e: sp.exp(sp.sin(e))),
+            inner.map(lambda e: sp.sqrt(e**2 + 1)),
+            inner.map(lambda e: sp.tanh(e)),
+        )
+
+    return st.recursive(leaves, extend, max_leaves=6)
+
+
+CHECKED: list[int] = []
+
+
+def test_point_enclosures_hold_the_float64_evaluator():
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from sdab_verify.verify.spec_bounds import SpecEnclosure
+
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    @given(expr=_expressions(), x=st.floats(0.5, 2.0), y=st.floats(0.5, 2.0))
+    def check(expr, x, y):
+        if not expr.free_symbols or expr.has(sp.zoo, sp.nan, sp.oo):
+            return
+        spec = Spec(
+            name="diff",
+            env_id="Pendulum-v1",
+            obs=[c, s, w],
+            obs_low=[0.5, 0.5, -8],
+            obs_high=[2, 2, 8],
+            act_low=[-1e300],
+            act_high=[1e300],
+            lower=[expr],
+            upper=[sp.Integer(10) ** 300],
+        )
+        value = spec.evaluate_unguarded(np.array([[x, y, 0.0]]))[0][0, 0]
+        e = SpecEnclosure(spec).bounds([x, y, 0.0], [x, y, 0.0])[0]
+        if e is None or not np.isfinite(value):
+            return
+        (lo, hi), _ = e
+        assert lo <= value <= hi, (expr, x, y, lo, value, hi)
+        CHECKED.append(1)
+
+    CHECKED.clear()
+    check()
+    assert len(CHECKED) > 50

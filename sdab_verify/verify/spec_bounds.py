@@ -9,6 +9,13 @@ points. Anything that may be undefined over the box (sqrt/log of a possibly nega
 division by an interval holding 0, no Piecewise case certainly applying) gives ``None``: the
 caller cannot decide that box by bounds.
 
+What is enclosed is both the exact value and what the spec's float64 evaluator
+(:mod:`sdab_verify.spec_compile`, the one the monitors run) computes: iv follows the evaluator's
+operation order (sums left to right, ``(n1*n2)/(d1*d2)`` products, ``b*b*b`` for small powers),
+so each correctly rounded float operation lands inside iv's outward-rounded interval; libm
+functions and float powers get a few ulp more. Comparisons and floor/ceiling/sign whose operands
+are not read exactly get a further relative margin (:func:`float_margin`).
+
 >>> from sdab_verify import spec as specs
 >>> s = specs.load("pendulum-stabilize")
 >>> enc = SpecEnclosure(s)
@@ -45,6 +52,19 @@ def _float_exact(e: Any) -> bool:
     if e.is_Symbol or e.is_Number:
         return True
     return isinstance(e, sp.Mul) and len(e.args) == 2 and e.args[0] == -1 and e.args[1].is_Symbol
+
+
+#: functions the evaluator takes from numpy/libm (not correctly rounded: a few ulp)
+_LIBM = frozenset({"exp", "sin", "cos", "tan", "tanh", "atan", "log"})
+
+
+def _widen_ulps(v: Any) -> Any:
+    """``v`` widened by a relative 2⁻⁵⁰ (4 to 8 ulp) and the smallest subnormal: an iv enclosure of
+    the exact value that then also holds what a libm function or float power returns."""
+    from mpmath import iv
+
+    lo, hi = float(v.a), float(v.b)
+    return iv.mpf([lo - 2.0**-50 * abs(lo) - 5e-324, hi + 2.0**-50 * abs(hi) + 5e-324])
 
 
 class _Undefined(Exception):
@@ -146,10 +166,7 @@ class SpecEnclosure:
                 total = total + self._eval(a, env, cache)
             return total
         if isinstance(e, sp.Mul):
-            prod = self._eval(args[0], env, cache)
-            for a in args[1:]:
-                prod = prod * self._eval(a, env, cache)
-            return prod
+            return self._mul(args, env, cache)
         if isinstance(e, sp.Pow):
             return self._pow(e, env, cache)
         if isinstance(e, sp.Piecewise):
@@ -165,22 +182,53 @@ class SpecEnclosure:
             x = iv.mpf([float(x.a) - m, float(x.b) + m])
         return self._function(type(e).__name__, x)
 
+    def _mul(self, args: Any, env: dict[Any, Any], cache: dict[Any, Any]) -> Any:
+        """As the evaluator computes it (:mod:`sdab_verify.spec_compile`): (n1*n2*...)/(d1*d2*...), the
+        factors with negative integer exponents below the line, each product rounded in turn."""
+        numer = [a for a in args if not (a.is_Pow and a.exp.is_Integer and a.exp < 0)]
+        denom = [a.base ** (-a.exp) for a in args if a.is_Pow and a.exp.is_Integer and a.exp < 0]
+        prod = self._eval(numer[0], env, cache) if numer else self.iv.mpf(1)
+        for a in numer[1:]:
+            prod = prod * self._eval(a, env, cache)
+        if not denom:
+            return prod
+        below = self._eval(denom[0], env, cache)
+        for a in denom[1:]:
+            below = below * self._eval(a, env, cache)
+        if float(below.a) <= 0 <= float(below.b):
+            raise _Undefined("division by an interval holding 0")
+        return prod / below
+
+    def _int_power(self, base: Any, n: int) -> Any:
+        """base**n (n >= 1) as the evaluator computes it: b*b*b for n <= 3 (two roundings for the cube,
+        which iv's one-rounding cube would not enclose), its float power for n > 3 (within 1 ulp)."""
+        if n > 3:
+            return _widen_ulps(base**n)
+        square = base**2 if n >= 2 else base  # b*b: one rounding of the exact square (iv keeps it >= 0)
+        return square * base if n == 3 else square
+
     def _pow(self, e: Any, env: dict[Any, Any], cache: dict[Any, Any]) -> Any:
         base = self._eval(e.base, env, cache)
         if e.exp.is_Integer:
             n = int(e.exp)
             if n < 0 and float(base.a) <= 0 <= float(base.b):
                 raise _Undefined("division by an interval holding 0")
-            return base**n
+            if n == 0:
+                return self.iv.mpf(1)
+            return self._int_power(base, n) if n > 0 else 1 / self._int_power(base, -n)
         if float(base.a) < 0:
             raise _Undefined("fractional power of a possibly negative number")
         if e.exp == 1 / 2 or str(e.exp) == "1/2":
             return self.iv.sqrt(base)
         if float(base.a) <= 0 and float(self._eval(e.exp, env, cache).a) <= 0:
             raise _Undefined("0 to a non-positive power")
-        return base ** self._eval(e.exp, env, cache)
+        return _widen_ulps(base ** self._eval(e.exp, env, cache))
 
     def _function(self, head: str, x: Any) -> Any:
+        value = self._function_exact(head, x)
+        return _widen_ulps(value) if head in _LIBM else value
+
+    def _function_exact(self, head: str, x: Any) -> Any:
         iv = self.iv
         lo, hi = float(x.a), float(x.b)
         if head == "Abs":
