@@ -60,3 +60,30 @@ def test_formal_audit_of_a_bounded_agent_without_enforce_keeps_the_rollout_evide
         pytest.skip("shipped agent missing")
     result = audit(agent, "pendulum-stabilize", episodes=1, max_steps=20, report_dir=None, formal_budget_s=10)
     assert result["verdict"] == FAIL and result["steps"] == 20 and "formal" in result
+
+
+def _vecnormalize_beside(agent: Path, shift: float) -> Path:
+    """rl-zoo's layout: ``<dir>/<stem>/vecnormalize.pkl``, observation statistics that shift cos_theta."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    norm = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=True)
+    norm.obs_rms.mean = np.array([shift, 0.0, 0.0])
+    norm.obs_rms.var = np.ones(3)
+    path = agent.parent / agent.stem / "vecnormalize.pkl"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    norm.save(str(path))
+    return path
+
+
+def test_formal_audit_of_a_normalized_agent_is_never_proved_on_the_raw_network(tmp_path):
+    """The zero network is safe on raw observations; behind the audit's normalization statistics the
+    deployed policy is another function. The verifier checks the raw network only, so it must not
+    say "proved" for the normalized agent (unknown, with the reason)."""
+    spec = f"{_spec(tmp_path)}:SPEC"
+    agent = _sac(tmp_path, spike=False)
+    _vecnormalize_beside(agent, shift=0.5)
+    result = audit(agent, spec, episodes=1, max_steps=10, report_dir=None, formal_budget_s=20)
+    assert result["formal"]["verdict"] != PROVED and "normaliz" in result["formal"]["reason"]
+    assert result["verdict"] == FAIL

@@ -209,7 +209,8 @@ def audit(
         from sdab_verify.audit.formal import apply_formal, formal_section
 
         out = None if report_dir is None else Path(report_dir) / f"{agent_path.stem}__formal"
-        result = apply_formal(result, formal_section(agent_path, spec_obj, plan["rescale"], formal_budget_s, out))
+        formal = formal_section(agent_path, spec_obj, plan["rescale"], formal_budget_s, out, vecnormalize=norm_path)
+        result = apply_formal(result, formal)
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
     return result
 

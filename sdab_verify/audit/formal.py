@@ -21,7 +21,12 @@ KEEP_COUNTEREXAMPLES = 5
 
 
 def formal_section(
-    agent_path: Path, spec: Spec, enforce: str | None, budget_s: float, out_dir: Path | None
+    agent_path: Path,
+    spec: Spec,
+    enforce: str | None,
+    budget_s: float,
+    out_dir: Path | None,
+    vecnormalize: Path | None = None,
 ) -> dict[str, Any]:
     """Run :func:`~sdab_verify.verify.verify_agent` and summarise it for the audit result.
 
@@ -30,13 +35,15 @@ def formal_section(
     :param enforce: the audit's user-chosen rescaler (None: monitor mode, the network is verified).
     :param budget_s: wall-clock budget of the verifier (> 0).
     :param out_dir: where the verifier's files go (verify.json/md/png/rrd); None writes none.
+    :param vecnormalize: the normalization statistics the audit ran the agent with (the verifier
+        refuses observation normalization: the formal part is then "unknown", with the reason).
     """
     from sdab_verify.errors import SdabError
     from sdab_verify.verify import verify_agent
     from sdab_verify.verify.output import write_all
 
     try:
-        result = verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce)
+        result = verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce, vecnormalize=vecnormalize)
     except SdabError as err:  # the rollout evidence is kept: the formal part is "unknown", with the reason
         return {
             "verdict": UNKNOWN,

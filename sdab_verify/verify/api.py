@@ -83,6 +83,7 @@ def verify_agent(
     options: Options | None = None,
     marabou: bool = True,
     on_progress: Callable[[float, float], None] | None = None,
+    vecnormalize: str | Path | None = None,
 ) -> VerifyResult:
     """Verify an agent's deterministic policy against ``spec`` over the spec's whole domain.
 
@@ -94,6 +95,9 @@ def verify_agent(
     :param options: search knobs (:class:`~sdab_verify.verify.search.Options`).
     :param marabou: send leaf cells to Marabou when it is installed.
     :param on_progress: called with (elapsed_s, decided_share) after each batch of cells.
+    :param vecnormalize: the agent's rl-zoo ``vecnormalize.pkl`` (default: ``<dir>/<stem>/vecnormalize.pkl``
+        when it exists). Statistics that normalize observations are refused: the deployed policy is
+        the network after the normalization, and the verifier checks the network alone.
     :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
 
     >>> from sdab_verify import spec as specs
@@ -110,7 +114,7 @@ def verify_agent(
     if not (budget_s > 0):
         raise SdabError(f"verify: the budget must be a positive number of seconds, got {budget_s!r}")
     opt = dataclasses.replace(options or Options(), budget_s=float(budget_s))
-    agent = load_agent(agent_path)
+    agent = load_agent(agent_path, vecnormalize=normalization_path(agent_path, vecnormalize))
     net = extract_actor(agent)
     _check_agent_fits(agent, net, spec, enforce)
     by_construction = None
@@ -126,6 +130,14 @@ def verify_agent(
     search = Search(agent, net, spec, opt, backend, on_progress=on_progress)
     search.run()
     return _result(search, agent, net, spec, opt, backend, by_construction, time.monotonic() - start)
+
+
+def normalization_path(agent_path: str | Path, given: str | Path | None) -> Path | None:
+    """``given``, else rl-baselines3-zoo's ``<dir>/<stem>/vecnormalize.pkl`` when it exists (as ``sdab audit``)."""
+    if given is not None:
+        return Path(given)
+    candidate = Path(agent_path).parent / Path(agent_path).stem / "vecnormalize.pkl"
+    return candidate if candidate.is_file() else None
 
 
 def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> None:

@@ -66,6 +66,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.leaf_timeout_s,
         help=f"Marabou timeout per leaf query in seconds (default {d.leaf_timeout_s:g})",
     )
+    parser.add_argument(
+        "--vecnormalize",
+        default=None,
+        metavar="PKL",
+        help="the agent's rl-zoo vecnormalize.pkl (default: AGENT_DIR/AGENT_STEM/vecnormalize.pkl when it "
+        "exists); observation normalization is refused (the raw network is not the deployed policy)",
+    )
     parser.add_argument("--no-marabou", action="store_true", help="bound propagation only (leaves stay unknown)")
     parser.add_argument("--no-png", action="store_true", help="do not write regions.png")
     parser.add_argument("--no-rrd", action="store_true", help="do not write verify.rrd")
@@ -109,6 +116,7 @@ def run_cli(args: argparse.Namespace) -> int:
             options=dataclasses.replace(options, budget_s=budget),
             marabou=not args.no_marabou,
             on_progress=None if bar is None else bar.update,
+            vecnormalize=args.vecnormalize,
         )
     finally:
         if bar is not None:

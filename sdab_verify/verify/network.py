@@ -116,8 +116,12 @@ def extract_actor(agent: Any) -> ActorNet:
     :param agent: a loaded agent (SAC, TD3/DDPG, sdab's bsac/btd3).
     :raises SdabError: an actor this verifier cannot represent exactly.
     """
-    if agent.normalization is not None:
-        raise SdabError("verify: agents with observation normalization (vecnormalize) are not supported yet")
+    norm = agent.normalization
+    if norm is not None and norm.norm_obs and norm.obs_mean is not None:
+        raise SdabError(
+            "verify: the agent normalizes its observations (vecnormalize.pkl); the verifier checks the raw "
+            "network only, which is not the deployed policy: not supported yet"
+        )
     policy = agent.policy
     # TQC is loaded as its actor alone (the policy *is* SB3's SAC Actor); the others hold it as .actor
     actor = policy if agent.kind == "tqc" else getattr(policy, "actor", None)
