@@ -54,6 +54,20 @@ def _spec(lower: float, upper: float, obs_low=(-1, -1, -8), obs_high=(1, 1, 8), 
     )
 
 
+def _fields(spec: Spec) -> dict:
+    return dict(
+        name=spec.name,
+        env_id=spec.env_id,
+        obs=list(spec.symbols),
+        obs_low=spec.obs_low.tolist(),
+        obs_high=spec.obs_high.tolist(),
+        act_low=spec.act_low.tolist(),
+        act_high=spec.act_high.tolist(),
+        lower=list(spec.lower),
+        upper=list(spec.upper),
+    )
+
+
 def _sac(tmp_path: Path, name: str, net_arch: list[int], layers: list[tuple], env=None, **kwargs) -> Path:
     """A real SB3 SAC whose actor layers (latent_pi Linears, then mu) get the given (W, b)."""
     import gymnasium as gym
@@ -425,3 +439,22 @@ def test_normalization_statistics_beside_the_agent_are_refused(tmp_path):
     reward_only = tmp_path / "reward_only.pkl"  # statistics that leave observations alone are fine
     VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=False).save(str(reward_only))
     assert verify_agent(path, _spec(-2, 2), budget_s=3, marabou=False, vecnormalize=reward_only).verdict == PROVED
+
+
+def test_the_runtime_guard_clamping_a_bound_onto_the_action_limit_is_respected(tmp_path):
+    """a_U = A over an action limit of 0, A = float32(5e-13): within the rounding tolerance, so
+    Spec.bounds (what the monitors run) moves a_U onto 0. The saturated agent (its own box [0, A])
+    acts exactly A: inside the evaluator's a_U, outside the runtime one."""
+    top = float(np.float32(5e-13))
+    env = _BoxEnv(0.0, top)
+    layers = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [20.0])]
+    path = _sac(tmp_path, "clamped", [3, 3], layers, env=env)
+    spec = _spec(-2, 0, act=(-2.0, 0.0))
+    spec = Spec(**{**_fields(spec), "upper": [sp.Rational(top)]})  # exactly the float, no decimal rounding
+    state = np.zeros((1, 3))
+    from sdab_verify.loading import load_agent
+
+    action = policy_actions(load_agent(path), state)[0, 0]
+    assert action == top and spec.bounds(state)[1][0, 0] == 0.0  # the premise: a runtime violation
+    result = verify_agent(path, spec, budget_s=10, marabou=False)
+    _assert_not_proved_where(result, state)

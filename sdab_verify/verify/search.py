@@ -280,7 +280,7 @@ class Search:
             return False
         if self.opt.property == "finite":
             return True
-        encl = self.enclosure.bounds(self.tree.lo[node], self.tree.hi[node])
+        encl = self._guarded_bounds(self.tree.lo[node], self.tree.hi[node])
         for j, e in enumerate(encl):
             if e is None:
                 return False
@@ -288,6 +288,19 @@ class Search:
             if not (a_lo[j] >= L_hi + _spec_margin(L_lo, L_hi) and a_hi[j] <= U_lo - _spec_margin(U_lo, U_hi)):
                 return False
         return True
+
+    def _guarded_bounds(self, lo: np.ndarray, hi: np.ndarray) -> list[Any]:
+        """The enclosures of a_L, a_U over the box as the monitors see them: ``Spec.bounds``'s guard
+        moves a bound that leaves the action space by a rounding tolerance onto the limit."""
+        out: list[Any] = []
+        for j, e in enumerate(self.enclosure.bounds(lo, hi)):
+            if e is None:
+                out.append(None)
+                continue
+            (L_lo, L_hi), (U_lo, U_hi) = e
+            a, b = float(self.spec.act_low[j]), float(self.spec.act_high[j])
+            out.append(((max(L_lo, a), max(L_hi, a)), (min(U_lo, b), min(U_hi, b))))
+        return out
 
     def _split_dim(self, node: int, fraction: float) -> int | None:
         """The dim to split: largest normalised width x (network sensitivity + spec dependence), among
@@ -435,7 +448,7 @@ class Search:
             self._finish(node, UNKNOWN)
             return []
         lo, hi = self.tree.lo[node], self.tree.hi[node]
-        encl = self.enclosure.bounds(lo, hi)
+        encl = self._guarded_bounds(lo, hi)
         lo32, hi32 = float32_box(lo[None], hi[None])
         m_lo, m_hi, err = pre_activation_bounds(self.net, lo32, hi32, crown=self.opt.crown, with_error=True)
         if not np.all(np.isfinite(err)):  # float32 overflow possible: Marabou's real network says nothing
