@@ -6,7 +6,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from sdab_verify.loading import archive, policy, spaces
+from sdab_verify.loading import archive, policy, spaces, zoo
 from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits
 from sdab_verify.loading.vecnormalize import NormalizationStats, load_vecnormalize
 
@@ -35,7 +35,7 @@ class LoadedAgent:
       ``actor.latent_pi`` (Linear/activation), ``actor.mu`` (Linear, or Linear+Hardtanh with gSDE).
     * ``td3``/``ddpg``/``btd3``: SB3's TD3 ``Actor``; ``actor(obs)`` is ``actor.mu(obs)``, an
       ``nn.Sequential`` of Linear/activation layers ending in ``Tanh``.
-    * ``ppo``/``a2c``: the ``ActorCriticPolicy`` itself (mean = ``action_net(mlp_extractor.policy_net(obs))``);
+    * ``ppo``/``a2c``/``trpo``: the ``ActorCriticPolicy`` itself (mean = ``action_net(mlp_extractor.policy_net(obs))``);
       ``dqn``: the Q-network ``policy.q_net`` (action = argmax).
 
     SB3 maps a squashed output ``u`` in [-1, 1] to ``low + (u + 1) (high - low) / 2`` (sdab-verify's
@@ -47,7 +47,7 @@ class LoadedAgent:
     :param policy_class: ``module.ClassName`` of the policy the file names.
     :param data: the zip's ``data`` JSON with every ``":serialized:"`` blob removed.
     :param warnings: what did not match exactly but was accepted (e.g. observation bounds).
-    :param kind: lower-case algorithm: sac, td3, ddpg, tqc, ppo, a2c, dqn, bsac, btd3 (or sdab).
+    :param kind: lower-case algorithm: sac, td3, ddpg, tqc, ppo, a2c, trpo, dqn, bsac, btd3 (or sdab).
 
     >>> import gymnasium as gym, tempfile, os
     >>> from stable_baselines3 import TD3
@@ -97,6 +97,7 @@ def load_agent(
     action_space: Any = None,
     vecnormalize: str | Path | None = None,
     limits: ZipLimits = DEFAULT_LIMITS,
+    companions: bool = True,
 ) -> LoadedAgent:
     """Load an SB3, sb3-contrib TQC (actor only) or sdab-verify agent zip without unpickling anything.
 
@@ -110,16 +111,23 @@ def load_agent(
         spaces) the spaces are rebuilt from the readable metadata.
     :param observation_space: overrides ``env.observation_space``.
     :param action_space: overrides ``env.action_space``.
-    :param vecnormalize: an rl-zoo ``vecnormalize.pkl`` to read with :func:`load_vecnormalize`.
+    :param vecnormalize: an rl-zoo ``vecnormalize.pkl`` to read with :func:`load_vecnormalize`
+        (default: found next to the agent, see ``companions``).
     :param limits: size caps (zip bombs, oversized networks).
+    :param companions: read rl-zoo's files next to the agent (:mod:`~sdab_verify.loading.zoo`):
+        its normalization statistics (``<stem>/vecnormalize.pkl`` or ``vec_normalize.pkl``) are
+        applied, and a ``config.yml`` declaring stacked frames, observation-changing wrappers or a
+        normalization without statistics is refused. False: the zip alone.
     :raises AgentFileError: corrupt, truncated, oversized, unsupported or refused file (one line).
     """
     path = Path(path)
     members, sha256 = archive.read_agent(path, limits)
     data = archive.parse_data_json(members["data"])
+    notes: list[str] = []
+    if companions:
+        vecnormalize = zoo.companion_files(path, vecnormalize, notes)
     obs_space = observation_space if observation_space is not None else getattr(env, "observation_space", None)
     act_space = action_space if action_space is not None else getattr(env, "action_space", None)
-    notes: list[str] = []
     obs_space = spaces.checked_space(
         "observation_space", data.get("observation_space"), obs_space, notes, strict=False, limits=limits
     )
@@ -154,10 +162,12 @@ def load_agent(
 
 
 def _kind(algo: str, data: dict[str, Any]) -> str:
-    """sac/td3/ddpg/tqc/ppo/a2c/dqn/bsac/btd3 (DDPG and A2C told apart by their saved attributes)."""
+    """sac/td3/ddpg/tqc/ppo/a2c/trpo/dqn/bsac/btd3 (DDPG, A2C and TRPO told apart by their saved attributes)."""
     kind = _KINDS.get(algo, "sdab" if algo.startswith("sdab:") else algo.lower())
     if kind == "td3" and data.get("policy_delay") == 1 and data.get("target_noise_clip") == 0.0:
         return "ddpg"  # SB3's DDPG is TD3 with these two settings
+    if kind == "ppo" and "cg_max_steps" in data:  # sb3-contrib's TRPO saves SB3's ActorCriticPolicy
+        return "trpo"
     if kind == "ppo" and "clip_range" not in data:
         return "a2c"
     return kind

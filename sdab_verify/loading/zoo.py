@@ -1,0 +1,167 @@
+"""rl-zoo3's files next to an agent: normalization statistics and ``config.yml``, found, read as
+data and applied -- or refused when they declare something that changes what the policy observes.
+
+Two layouts ship them:
+
+* ``rl_zoo3.train`` (and ``rl_zoo3.load_from_hub``): ``<algo>/<env>_1/<env>.zip`` with
+  ``<env>/vecnormalize.pkl``, ``<env>/config.yml``, ``<env>/args.yml`` beside it;
+* a HuggingFace ``sb3/<algo>-<env>`` repository (``rl_zoo3.push_to_hub``): ``<algo>-<env>.zip``,
+  ``vec_normalize.pkl``, ``config.yml``, ``env_kwargs.yml`` side by side.
+
+rl-zoo3 normalizes observations with the statistics when ``config.yml`` says ``normalize`` and
+stacks frames / wraps the env as ``frame_stack`` / ``env_wrapper`` / ``vec_env_wrapper`` say. A
+policy audited without them acts on observations it never saw, so a declared normalization without
+its statistics and any declared wrapper that changes observations are refused, never ignored.
+``config.yml`` is parsed with a safe YAML loader that only adds rl-zoo's ``OrderedDict`` and tuple
+tags (nothing is imported or called); files are size-capped before they are read.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+from sdab_verify.errors import AgentFileError
+from sdab_verify.loading.archive import first_line
+
+MAX_CONFIG_BYTES = 1024 * 1024
+#: env wrappers that never change an observation (only the episode length; see ``--max-steps``).
+TIME_LIMIT_WRAPPERS = frozenset(
+    {"gymnasium.wrappers.TimeLimit", "gym.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit"}
+)
+
+
+def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> Path | None:
+    """The normalization statistics to apply to ``agent`` (None: none), after checking rl-zoo's
+    ``config.yml`` next to it.
+
+    :param agent: the agent zip.
+    :param given: statistics the caller named (used as they are; the config is still checked).
+    :param notes: receives what was found and applied.
+    :raises AgentFileError: an unreadable config, a declared wrapper that changes observations, or
+        a declared normalization whose statistics are missing.
+
+    >>> import tempfile
+    >>> companion_files(Path(tempfile.mkdtemp()) / "agent.zip", None, []) is None
+    True
+    """
+    folder, stem = agent.parent, agent.stem
+    config_path = _first_file([folder / stem / "config.yml", folder / "config.yml"])
+    config = read_zoo_config(config_path) if config_path is not None else None
+    if config is not None:
+        _check_wrappers(config, config_path, notes)
+    if given is not None:
+        return Path(given)
+    stats = _first_file([folder / stem / "vecnormalize.pkl", folder / "vec_normalize.pkl"])
+    if config is not None and "normalize" in config:
+        if not normalizes_observations(config["normalize"]):
+            if stats is not None:
+                notes.append(f"{stats} not applied: {config_path} says normalize: {config['normalize']!r}")
+            return None
+        if stats is None:
+            raise AgentFileError(
+                f"{config_path} says the agent was trained on normalized observations (normalize: "
+                f"{str(config['normalize'])[:80]}) but no vecnormalize.pkl / vec_normalize.pkl lies next to "
+                f"it; pass the statistics explicitly (--vecnormalize)"
+            )
+    if stats is not None:
+        notes.append(f"normalization statistics loaded from {stats} (restricted unpickler)")
+    return stats
+
+
+def _first_file(candidates: list[Path]) -> Path | None:
+    return next((path for path in candidates if path.is_file()), None)
+
+
+def read_zoo_config(path: Path) -> dict[str, Any]:
+    """rl-zoo3's ``config.yml`` (an ``OrderedDict`` of hyperparameters) as a plain dict.
+
+    :raises AgentFileError: too large, not YAML, or a tag other than rl-zoo's OrderedDict/tuple.
+    """
+    try:
+        import yaml
+    except ImportError:
+        raise AgentFileError(f"{path}: reading rl-zoo's config.yml needs PyYAML (pip install pyyaml)") from None
+    try:
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise AgentFileError(f"{path}: larger than the {MAX_CONFIG_BYTES}-byte limit for config.yml")
+        table = yaml.load(path.read_text(encoding="utf-8"), Loader=_zoo_loader())  # noqa: S506 - safe subclass
+    except AgentFileError:
+        raise
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError, ValueError, RecursionError) as err:
+        raise AgentFileError(f"{path}: not a readable rl-zoo config.yml ({first_line(err)})") from None
+    if not isinstance(table, dict):
+        raise AgentFileError(f"{path}: not an rl-zoo config.yml (expected a mapping of hyperparameters)")
+    return table
+
+
+def _zoo_loader() -> type:
+    import yaml
+
+    class ZooLoader(yaml.SafeLoader):
+        """SafeLoader + the two tags rl-zoo's ``yaml.dump`` writes; constructs plain data only."""
+
+    def ordered_dict(loader: Any, node: Any) -> dict:
+        if not isinstance(node, yaml.SequenceNode) or len(node.value) > 1:
+            raise ValueError("malformed OrderedDict")
+        args = node.value[0] if node.value else None
+        if args is not None and not isinstance(args, yaml.SequenceNode):
+            raise ValueError("malformed OrderedDict")
+        pairs = loader.construct_sequence(args, deep=True) if args is not None else []
+        if not all(isinstance(p, list) and len(p) == 2 and isinstance(p[0], str) for p in pairs):
+            raise ValueError("malformed OrderedDict")
+        return dict(pairs)
+
+    ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", ordered_dict)
+    ZooLoader.add_constructor(
+        "tag:yaml.org,2002:python/tuple", lambda loader, node: tuple(loader.construct_sequence(node, deep=True))
+    )
+    return ZooLoader
+
+
+_NORM_OBS_OFF = re.compile(r"""['"]?norm_obs['"]?\s*[:=]\s*False""")
+
+
+def normalizes_observations(setting: Any) -> bool:
+    """Whether rl-zoo's ``normalize`` setting (bool, dict or its string form) normalizes observations.
+
+    >>> normalizes_observations(True), normalizes_observations("{'norm_obs': False, 'norm_reward': True}")
+    (True, False)
+    """
+    if isinstance(setting, dict):
+        return bool(setting.get("norm_obs", True))
+    if isinstance(setting, str):
+        text = setting.strip()
+        return text.lower() not in ("", "false", "0", "none") and not _NORM_OBS_OFF.search(text)
+    return bool(setting)
+
+
+def _check_wrappers(config: dict[str, Any], path: Path, notes: list[str]) -> None:
+    stack = config.get("frame_stack")
+    if stack not in (None, False, 0, 1):
+        raise AgentFileError(
+            f"{path} declares frame_stack: {str(stack)[:20]} (rl-zoo stacks observations before the policy "
+            f"sees them); stacked observations are not supported"
+        )
+    for key in ("env_wrapper", "vec_env_wrapper"):
+        names = _wrapper_names(config.get(key))
+        if key == "env_wrapper" and names and set(names) <= TIME_LIMIT_WRAPPERS:
+            notes.append(f"{path}: {key} {names} not applied (a time limit; use --max-steps)")
+            continue
+        if names:
+            raise AgentFileError(
+                f"{path} declares {key}: {', '.join(names)[:120]} (rl-zoo wraps the environment, which "
+                f"can change what the policy observes); rl-zoo wrappers are not applied by sdab, refusing"
+            )
+
+
+def _wrapper_names(value: Any) -> list[str]:
+    """rl-zoo's wrapper setting: a name, a list of names or ``{name: kwargs}`` mappings."""
+    if value in (None, False, "", []):
+        return []
+    items = value if isinstance(value, list) else [value]
+    names = []
+    for item in items:
+        names += [str(k) for k in item] if isinstance(item, dict) else [str(item)]
+    return names

@@ -1,0 +1,371 @@
+"""Agent files as people make and download them: genuine files written by SB3 / sb3-contrib /
+rl-zoo3's layouts (non-default ``policy_kwargs``, gSDE, float64 or CUDA-saved weights, extra zip
+members, normalization statistics and ``config.yml`` beside the zip). Each one either acts
+bitwise like the library's own ``predict(deterministic=True)`` or is refused in one line -- never a
+traceback, never a silently different policy."""
+
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+torch = pytest.importorskip("torch")
+sb3 = pytest.importorskip("stable_baselines3")
+
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.errors import AgentFileError  # noqa: E402
+from sdab_verify.loading import load_agent  # noqa: E402
+
+nn = torch.nn
+
+
+def _algorithm(name: str):
+    if hasattr(sb3, name):
+        return getattr(sb3, name)
+    contrib = pytest.importorskip("sb3_contrib")
+    return getattr(contrib, name)
+
+
+def make_file(path, algo: str, env_id: str = "Pendulum-v1", policy: str = "MlpPolicy", **kwargs):
+    """A genuine file: the library builds the model, weights moved off their initial values."""
+    if algo in ("SAC", "TD3", "DDPG", "TQC", "DQN", "QRDQN", "CrossQ"):
+        kwargs.setdefault("buffer_size", 10)
+    model = _algorithm(algo)(policy, gym.make(env_id), seed=0, device="cpu", **kwargs)
+    with torch.no_grad():
+        for parameter in model.policy.parameters():
+            parameter.add_(torch.randn_like(parameter) * 0.3)
+    model.save(path)
+    return path
+
+
+def observations(env_id: str, n: int = 256) -> np.ndarray:
+    space = gym.make(env_id).observation_space
+    low = np.where(np.isfinite(space.low), space.low, -5.0)
+    high = np.where(np.isfinite(space.high), space.high, 5.0)
+    return np.random.default_rng(1).uniform(low, high, (n, *space.shape)).astype(np.float32)
+
+
+def assert_acts_like_the_library(path, algo: str, env_id: str, **load_kwargs) -> None:
+    obs = observations(env_id)
+    expected = _algorithm(algo).load(path, device="cpu").predict(obs, deterministic=True)[0]
+    got = load_agent(path, gym.make(env_id), **load_kwargs).predict(obs, deterministic=True)[0]
+    assert got.dtype == expected.dtype
+    np.testing.assert_array_equal(got, expected)
+
+
+# --------------------------------------------------------------------------------------------
+# policy_kwargs people use: activations, net_arch shapes, gSDE, squashing, critics, optimizers
+# --------------------------------------------------------------------------------------------
+LUNAR = "LunarLanderContinuous-v3"
+CASES = {
+    "sac-tanh-pi-qf": (
+        "SAC",
+        "Pendulum-v1",
+        {"policy_kwargs": {"net_arch": {"pi": [16, 8], "qf": [4]}, "activation_fn": nn.Tanh}},
+    ),
+    "sac-elu-gsde-expln": (
+        "SAC",
+        "Pendulum-v1",
+        {
+            "use_sde": True,
+            "policy_kwargs": {
+                "net_arch": [8],
+                "activation_fn": nn.ELU,
+                "log_std_init": -1,
+                "use_expln": True,
+                "clip_mean": 1.0,
+            },
+        },
+    ),
+    "sac-gsde-lunar": ("SAC", LUNAR, {"use_sde": True, "policy_kwargs": {"net_arch": [8]}}),
+    "sac-empty-net": ("SAC", "Pendulum-v1", {"policy_kwargs": {"net_arch": []}}),
+    "sac-critics-optimizer": (
+        "SAC",
+        "Pendulum-v1",
+        {
+            "policy_kwargs": {
+                "net_arch": [8],
+                "n_critics": 3,
+                "share_features_extractor": True,
+                "optimizer_kwargs": {"eps": 1e-5},
+            }
+        },
+    ),
+    "sac-leakyrelu": (
+        "SAC",
+        "Pendulum-v1",
+        {"policy_kwargs": {"net_arch": [8], "activation_fn": nn.LeakyReLU, "normalize_images": False}},
+    ),
+    "td3-relu-lunar": (
+        "TD3",
+        LUNAR,
+        {
+            "policy_kwargs": {
+                "net_arch": {"pi": [8], "qf": [8]},
+                "activation_fn": nn.ReLU,
+                "n_critics": 1,
+                "share_features_extractor": True,
+            }
+        },
+    ),
+    "td3-empty-net": ("TD3", "Pendulum-v1", {"policy_kwargs": {"net_arch": []}}),
+    "ddpg-flatten-extractor": (
+        "DDPG",
+        "Pendulum-v1",
+        {"policy_kwargs": {"net_arch": [8], "features_extractor_class": "FlattenExtractor"}},
+    ),
+    "ppo-gsde-lunar": (
+        "PPO",
+        LUNAR,
+        {
+            "use_sde": True,
+            "policy_kwargs": {
+                "net_arch": {"pi": [8], "vf": [4]},
+                "log_std_init": -2,
+                "ortho_init": False,
+                "full_std": False,
+            },
+        },
+    ),
+    "ppo-gsde-squash": (
+        "PPO",
+        "Pendulum-v1",
+        {"use_sde": True, "policy_kwargs": {"net_arch": [8], "squash_output": True}},
+    ),
+    "ppo-separate-extractors": (
+        "PPO",
+        "Pendulum-v1",
+        {
+            "policy_kwargs": {
+                "net_arch": {"pi": [8], "vf": [8]},
+                "share_features_extractor": False,
+                "activation_fn": nn.ReLU,
+            }
+        },
+    ),
+    "ppo-empty-net": ("PPO", "Pendulum-v1", {"policy_kwargs": {"net_arch": []}}),
+    "ppo-pi-only": ("PPO", "Pendulum-v1", {"policy_kwargs": {"net_arch": {"pi": [8]}}}),
+    "a2c-silu-rmsprop": ("A2C", "Pendulum-v1", {"policy_kwargs": {"net_arch": [8], "activation_fn": nn.SiLU}}),
+    "a2c-gsde": ("A2C", "Pendulum-v1", {"use_sde": True, "policy_kwargs": {"net_arch": [8]}}),
+    "trpo": ("TRPO", "Pendulum-v1", {"policy_kwargs": {"net_arch": [8]}}),
+    "trpo-gsde": ("TRPO", "Pendulum-v1", {"use_sde": True, "policy_kwargs": {"net_arch": [8]}}),
+    "tqc-gsde-relu": (
+        "TQC",
+        "Pendulum-v1",
+        {"use_sde": True, "policy_kwargs": {"net_arch": [8], "n_quantiles": 5, "activation_fn": nn.ReLU}},
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_genuine_files_act_like_the_library(name, tmp_path):
+    algo, env_id, kwargs = CASES[name]
+    if kwargs.get("policy_kwargs", {}).get("features_extractor_class") == "FlattenExtractor":
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        kwargs = {**kwargs, "policy_kwargs": {**kwargs["policy_kwargs"], "features_extractor_class": FlattenExtractor}}
+    path = make_file(tmp_path / f"{name}.zip", algo, env_id, **kwargs)
+    assert_acts_like_the_library(path, algo, env_id)
+
+
+def test_trpo_is_labelled_trpo_not_a2c(tmp_path):
+    """TRPO saves SB3's ActorCriticPolicy: same network as PPO/A2C, but its own algorithm."""
+    agent = load_agent(make_file(tmp_path / "trpo.zip", "TRPO", policy_kwargs={"net_arch": [8]}))
+    assert agent.kind == "trpo"
+    assert load_agent(make_file(tmp_path / "a2c.zip", "A2C", policy_kwargs={"net_arch": [8]})).kind == "a2c"
+
+
+# --------------------------------------------------------------------------------------------
+# how the weights were saved: float64, on CUDA, with extra members
+# --------------------------------------------------------------------------------------------
+def test_float64_weights_load_as_sb3_loads_them(tmp_path):
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    try:
+        path = make_file(tmp_path / "f64.zip", "SAC", policy_kwargs={"net_arch": [8]})
+    finally:
+        torch.set_default_dtype(previous)
+    with zipfile.ZipFile(path) as archive:
+        assert b"Double" in archive.read("policy.pth") or b"float64" in archive.read("policy.pth")
+    assert_acts_like_the_library(path, "SAC", "Pendulum-v1")
+
+
+def test_cuda_saved_weights_map_to_cpu(tmp_path, monkeypatch):
+    """A file saved on a GPU tags its storages 'cuda:0' (torch.save's location tag)."""
+    import torch.serialization
+
+    monkeypatch.setattr(torch.serialization, "location_tag", lambda _storage: "cuda:0")
+    path = make_file(tmp_path / "cuda.zip", "TD3", policy_kwargs={"net_arch": [8]})
+    monkeypatch.undo()
+    with zipfile.ZipFile(path) as archive:
+        assert b"cuda:0" in archive.read("policy.pth")
+    assert_acts_like_the_library(path, "TD3", "Pendulum-v1")
+
+
+def test_extra_zip_members_are_ignored(tmp_path):
+    path = make_file(tmp_path / "sac.zip", "SAC", policy_kwargs={"net_arch": [8]})
+    extra = tmp_path / "extra.zip"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(extra, "w") as dst:
+        for info in src.infolist():
+            dst.writestr(info, src.read(info))
+        dst.writestr("README.md", "# my agent\n")
+        dst.writestr("logs/progress.csv", "a,b\n1,2\n")
+    assert_acts_like_the_library(extra, "SAC", "Pendulum-v1")
+
+
+# --------------------------------------------------------------------------------------------
+# sb3-contrib algorithms without a supported rebuild: refused in one line, exit 2
+# --------------------------------------------------------------------------------------------
+REFUSED = {
+    "recurrent-ppo": ("RecurrentPPO", "Pendulum-v1", "MlpLstmPolicy", {"n_steps": 8, "batch_size": 8}),
+    "crossq": ("CrossQ", "Pendulum-v1", "MlpPolicy", {"policy_kwargs": {"net_arch": [8]}}),
+    "qrdqn": ("QRDQN", "CartPole-v1", "MlpPolicy", {"policy_kwargs": {"net_arch": [8]}}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED))
+def test_unsupported_contrib_policies_are_refused_in_one_line(name, tmp_path, monkeypatch, capsys):
+    algo, env_id, policy, kwargs = REFUSED[name]
+    path = make_file(tmp_path / f"{name}.zip", algo, env_id, policy=policy, **kwargs)
+    with pytest.raises(AgentFileError, match="is not supported"):
+        load_agent(path)
+    monkeypatch.chdir(tmp_path)
+    code = sdab_main(["audit", str(path), "--spec", "pendulum-stabilize", "--episodes", "1", "--no-report"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("sdab: error:") and "\n" not in err, err  # (QRDQN: CartPole's shape first)
+
+
+# --------------------------------------------------------------------------------------------
+# rl-zoo3 layouts: statistics and config.yml beside the zip
+# --------------------------------------------------------------------------------------------
+ZOO_CONFIG = """!!python/object/apply:collections.OrderedDict
+- - - n_timesteps
+    - 100000.0
+  - - normalize
+    - {normalize}
+  - - policy
+    - MlpPolicy
+{extra}"""
+
+
+def _normalized_agent(folder, algo: str = "PPO", **kwargs):
+    """A model and VecNormalize statistics with moved means/variances, as rl-zoo3 saves them."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    folder.mkdir(parents=True, exist_ok=True)
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), clip_obs=2.0, epsilon=1e-4, norm_reward=False)
+    venv.reset()
+    for _ in range(40):
+        venv.step(np.random.default_rng(0).uniform(-2, 2, (1, 1)).astype(np.float32))
+    venv.obs_rms.mean = venv.obs_rms.mean + np.array([0.3, -0.2, 1.0])
+    model = make_file(folder / "model.zip", algo, policy_kwargs={"net_arch": [8]}, **kwargs)
+    return model, venv
+
+
+def _expected(model_path, venv, obs):
+    venv.training = False
+    return sb3.PPO.load(model_path, device="cpu").predict(venv.normalize_obs(obs), deterministic=True)[0]
+
+
+def test_huggingface_layout_applies_vec_normalize_beside_the_zip(tmp_path):
+    """``sb3/<algo>-<env>`` repositories hold ``vec_normalize.pkl`` next to ``<algo>-<env>.zip``;
+    it used to be ignored: the policy then saw raw observations (a silently different policy)."""
+    model, venv = _normalized_agent(tmp_path / "hf")
+    zip_path = model.rename(tmp_path / "hf" / "ppo-Pendulum-v1.zip")
+    venv.save(tmp_path / "hf" / "vec_normalize.pkl")
+    (tmp_path / "hf" / "config.yml").write_text(ZOO_CONFIG.format(normalize="true", extra=""))
+    obs = observations("Pendulum-v1") * 3
+    agent = load_agent(zip_path, gym.make("Pendulum-v1"))
+    assert agent.normalization is not None and any("vec_normalize.pkl" in w for w in agent.warnings)
+    np.testing.assert_array_equal(agent.predict(obs)[0], _expected(zip_path, venv, obs))
+
+
+def test_zoo_train_layout_applies_vecnormalize(tmp_path):
+    model, venv = _normalized_agent(tmp_path / "ppo" / "Pendulum-v1_1")
+    zip_path = model.rename(tmp_path / "ppo" / "Pendulum-v1_1" / "Pendulum-v1.zip")
+    (tmp_path / "ppo" / "Pendulum-v1_1" / "Pendulum-v1").mkdir()
+    venv.save(tmp_path / "ppo" / "Pendulum-v1_1" / "Pendulum-v1" / "vecnormalize.pkl")
+    obs = observations("Pendulum-v1") * 3
+    np.testing.assert_array_equal(load_agent(zip_path).predict(obs)[0], _expected(zip_path, venv, obs))
+
+
+def test_audit_of_a_huggingface_download_sees_normalized_observations(tmp_path, monkeypatch, capsys):
+    model, venv = _normalized_agent(tmp_path / "hf")
+    venv.save(tmp_path / "hf" / "vec_normalize.pkl")
+    monkeypatch.chdir(tmp_path)
+    code = sdab_main(
+        [
+            "audit",
+            str(model),
+            "--spec",
+            "pendulum-stabilize",
+            "--episodes",
+            "1",
+            "--max-steps",
+            "5",
+            "--no-report",
+            "--json",
+            "--no-progress",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code in (0, 1) and "vec_normalize.pkl" in out
+
+
+def test_declared_normalization_without_statistics_is_refused(tmp_path):
+    model = make_file(tmp_path / "ppo-Pendulum-v1.zip", "PPO", policy_kwargs={"net_arch": [8]})
+    (tmp_path / "config.yml").write_text(ZOO_CONFIG.format(normalize="'{''norm_obs'': True}'", extra=""))
+    with pytest.raises(AgentFileError, match="normalized observations.*--vecnormalize"):
+        load_agent(model)
+    assert load_agent(model, companions=False).normalization is None
+
+
+def test_reward_only_normalization_does_not_apply_observation_statistics(tmp_path):
+    model, venv = _normalized_agent(tmp_path / "hf")
+    venv.save(tmp_path / "hf" / "vec_normalize.pkl")
+    (tmp_path / "hf" / "config.yml").write_text(
+        ZOO_CONFIG.format(normalize="'{''norm_obs'': False, ''norm_reward'': True}'", extra="")
+    )
+    agent = load_agent(model)
+    assert agent.normalization is None and any("not applied" in w for w in agent.warnings)
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ("  - - frame_stack\n    - 4\n", "frame_stack"),
+        ("  - - env_wrapper\n    - - sb3_contrib.common.wrappers.TimeFeatureWrapper\n", "TimeFeatureWrapper"),
+        ("  - - env_wrapper\n    - - gymnasium.wrappers.TransformObservation: {}\n", "TransformObservation"),
+        ("  - - vec_env_wrapper\n    - stable_baselines3.common.vec_env.VecFrameStack\n", "VecFrameStack"),
+    ],
+)
+def test_declared_observation_wrappers_are_refused(tmp_path, extra, match):
+    model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    (tmp_path / "config.yml").write_text(ZOO_CONFIG.format(normalize="false", extra=extra))
+    with pytest.raises(AgentFileError, match=match):
+        load_agent(model)
+
+
+def test_time_limit_wrapper_is_a_note(tmp_path):
+    model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    extra = "  - - env_wrapper\n    - - gymnasium.wrappers.TimeLimit:\n          max_episode_steps: 100\n"
+    (tmp_path / "config.yml").write_text(ZOO_CONFIG.format(normalize="false", extra=extra))
+    assert any("TimeLimit" in note for note in load_agent(model).warnings)
+
+
+def test_hostile_config_runs_nothing(tmp_path):
+    marker = tmp_path / "ran"
+    model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    (tmp_path / "config.yml").write_text(f"!!python/object/apply:os.system ['touch {marker}']\n")
+    with pytest.raises(AgentFileError, match="not a readable rl-zoo config.yml"):
+        load_agent(model)
+    assert not marker.exists()
+    (tmp_path / "config.yml").write_text("a: [" * 100_000)
+    with pytest.raises(AgentFileError, match="config.yml"):
+        load_agent(model)
+    (tmp_path / "config.yml").write_bytes(b"x" * (1024 * 1024 + 1))
+    with pytest.raises(AgentFileError, match="limit"):
+        load_agent(model)
