@@ -87,3 +87,18 @@ def test_formal_audit_of_a_normalized_agent_is_never_proved_on_the_raw_network(t
     result = audit(agent, spec, episodes=1, max_steps=10, report_dir=None, formal_budget_s=20)
     assert result["formal"]["verdict"] != PROVED and "normaliz" in result["formal"]["reason"]
     assert result["verdict"] == FAIL
+
+
+def test_an_internal_failure_of_the_verifier_is_unknown_and_keeps_the_rollouts(tmp_path, monkeypatch):
+    """A bug inside the verifier (any exception) must not lose the rollout evidence with a traceback."""
+    import sdab_verify.verify as verify
+
+    def broken(*_args, **_kwargs):
+        raise RuntimeError("planted internal failure\nsecond line")
+
+    monkeypatch.setattr(verify, "verify_agent", broken)
+    spec = f"{_spec(tmp_path)}:SPEC"
+    result = audit(_sac(tmp_path, spike=False), spec, episodes=1, max_steps=10, report_dir=None, formal_budget_s=5)
+    assert result["steps"] > 0 and result["verdict"] == FAIL
+    assert result["formal"]["verdict"] != PROVED and "planted internal failure" in result["formal"]["reason"]
+    assert "\n" not in result["formal"]["reason"]

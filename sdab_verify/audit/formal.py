@@ -44,10 +44,11 @@ def formal_section(
 
     try:
         result = verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce, vecnormalize=vecnormalize)
-    except SdabError as err:  # the rollout evidence is kept: the formal part is "unknown", with the reason
+    except Exception as err:  # noqa: BLE001 -- the rollout evidence is kept: the formal part is "unknown"
+        reason = str(err) if isinstance(err, SdabError) else f"internal error: {type(err).__name__}: {err}"
         return {
             "verdict": UNKNOWN,
-            "reason": str(err),
+            "reason": (reason.splitlines() or [""])[0][:500],
             "shares": {UNKNOWN: 1.0},
             "decided_share": 0.0,
             "n_counterexamples": 0,
