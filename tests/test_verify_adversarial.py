@@ -458,3 +458,20 @@ def test_the_runtime_guard_clamping_a_bound_onto_the_action_limit_is_respected(t
     assert action == top and spec.bounds(state)[1][0, 0] == 0.0  # the premise: a runtime violation
     result = verify_agent(path, spec, budget_s=10, marabou=False)
     _assert_not_proved_where(result, state)
+
+
+def test_cli_internal_failure_is_unknown_in_one_line(tmp_path, monkeypatch, capsys):
+    import sdab_verify.verify.api as api
+    from sdab_verify.cli import main
+
+    def broken(*_args, **_kwargs):
+        raise RuntimeError("planted\nsecond line")
+
+    zero = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [0.0])]
+    path = _sac(tmp_path, "zero", [3, 3], zero)
+    monkeypatch.setattr(api, "verify_agent", broken)
+    monkeypatch.chdir(tmp_path)
+    rc = main(["verify", str(path), "--spec", "pendulum-stabilize", "--budget", "2", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "unknown" in err[0] and "planted" in err[0]
+    assert not (tmp_path / "verify-out").exists()

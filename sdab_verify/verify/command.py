@@ -7,6 +7,7 @@ import dataclasses
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS
@@ -108,7 +109,8 @@ def run_cli(args: argparse.Namespace) -> int:
     spec = specs.load(args.spec)
     bar = None if args.no_progress else _ProgressBar()
     try:
-        result = verify_agent(
+        result = _verify_or_unknown(
+            verify_agent,
             args.agent,
             spec,
             budget_s=budget,
@@ -121,12 +123,27 @@ def run_cli(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+    if result is None:
+        return 1
     paths = write_all(result, spec, Path(args.out), png=not args.no_png, rrd=not args.no_rrd)
     if args.json:
         print(dumps(result.to_json(), indent=2, sort_keys=True))
     else:
         print(summary_markdown(result) + "\nwritten: " + ", ".join(paths.values()))
     return result.exit_code
+
+
+def _verify_or_unknown(verify_agent: Any, *args: Any, **kwargs: Any) -> Any:
+    """``verify_agent(...)``; a failure that is not bad input is "unknown" (exit 1) with one line on
+    stderr, never a traceback (nothing is proved)."""
+    try:
+        return verify_agent(*args, **kwargs)
+    except SdabError:
+        raise
+    except Exception as err:  # noqa: BLE001
+        line = (f"{type(err).__name__}: {err}".splitlines() or [""])[0][:300]
+        print(f"verify: unknown -- internal error ({line}); nothing was proved", file=sys.stderr)
+        return None
 
 
 class _ProgressBar:
