@@ -475,3 +475,14 @@ def test_cli_internal_failure_is_unknown_in_one_line(tmp_path, monkeypatch, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and len(err) == 1 and "unknown" in err[0] and "planted" in err[0]
     assert not (tmp_path / "verify-out").exists()
+
+
+@pytest.mark.parametrize("relation", ["c**2 + s**2 + 1", "c**2 + s**2 - 3"])
+def test_an_empty_domain_is_bad_input_not_a_vacuous_proof(tmp_path, relation):
+    """No state of the box satisfies the relation: every cell is excluded. "proved" would be vacuous
+    (the zero network violates a_U = -1 on the whole box); like ``sdab check``, it is bad input."""
+    c, s, _ = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    zero = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [0.0])]
+    spec = Spec(**_fields(_spec(-2, -1)), relations=[sp.sympify(relation, locals={"c": c, "s": s})])
+    with pytest.raises(SdabError, match="empty"):
+        verify_agent(_sac(tmp_path, "zero", [3, 3], zero), spec, budget_s=5, marabou=False)

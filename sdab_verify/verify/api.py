@@ -129,6 +129,13 @@ def verify_agent(
     start = time.monotonic()
     search = Search(agent, net, spec, opt, backend, on_progress=on_progress)
     search.run()
+    if search.cells[EXCLUDED] and not any(search.cells[v] for v in (PROVED, COUNTEREXAMPLE, UNKNOWN)):
+        # iv excluded every cell: provably no state of the box satisfies the relations -- a "proved"
+        # would be vacuous (as `sdab check`, an empty domain is bad input)
+        raise SdabError(
+            f"verify: the domain of spec '{spec.name}' is empty: no state in its box satisfies the relations "
+            f"within --relation-tol {opt.relation_tol:g}"
+        )
     return _result(search, agent, net, spec, opt, backend, by_construction, time.monotonic() - start)
 
 
