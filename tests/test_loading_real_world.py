@@ -157,6 +157,21 @@ CASES = {
         "Pendulum-v1",
         {"use_sde": True, "policy_kwargs": {"net_arch": [8], "n_quantiles": 5, "activation_fn": nn.ReLU}},
     ),
+    # sb3-contrib ARS (rebuilt without sb3-contrib: sdab_verify.loading.ars)
+    "ars-linear": ("ARS", "Pendulum-v1", {"policy": "LinearPolicy"}),
+    "ars-linear-bias-squash": (
+        "ARS",
+        LUNAR,
+        {"policy": "LinearPolicy", "policy_kwargs": {"with_bias": True, "squash_output": True}},
+    ),
+    "ars-mlp-default": ("ARS", "Pendulum-v1", {}),
+    "ars-mlp-tanh-clipped": (
+        "ARS",
+        LUNAR,
+        {"policy_kwargs": {"net_arch": [8, 4], "activation_fn": nn.Tanh, "squash_output": False}},
+    ),
+    "ars-mlp-no-bias": ("ARS", "Pendulum-v1", {"policy_kwargs": {"net_arch": [8], "with_bias": False}}),
+    "ars-discrete": ("ARS", "CartPole-v1", {"policy_kwargs": {"net_arch": [8]}}),
 }
 
 
@@ -169,6 +184,21 @@ def test_genuine_files_act_like_the_library(name, tmp_path):
         kwargs = {**kwargs, "policy_kwargs": {**kwargs["policy_kwargs"], "features_extractor_class": FlattenExtractor}}
     path = make_file(tmp_path / f"{name}.zip", algo, env_id, **kwargs)
     assert_acts_like_the_library(path, algo, env_id)
+
+
+def test_ars_parameter_count_is_exact_and_linear_takes_no_net_arch(tmp_path):
+    from sdab_verify.loading import parameter_count
+    from sdab_verify.loading.ars import ars_kwargs, ars_policy_class
+
+    env = gym.make(LUNAR)
+    for name, kwargs in [("ARSPolicy", {"net_arch": [8, 4], "with_bias": False}), ("ARSLinearPolicy", {})]:
+        full = ars_kwargs(name, kwargs)
+        built = ars_policy_class()(env.observation_space, env.action_space, **full)
+        algo = "ARS" if name == "ARSPolicy" else "ARSLinear"
+        count = parameter_count(type(built), algo, env.observation_space, env.action_space, full)
+        assert count == sum(p.numel() for p in built.parameters())
+    with pytest.raises(AgentFileError, match="net_arch"):
+        ars_kwargs("ARSLinearPolicy", {"net_arch": [8]})
 
 
 def test_trpo_is_labelled_trpo_not_a2c(tmp_path):

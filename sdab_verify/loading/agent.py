@@ -15,6 +15,8 @@ _KINDS = {
     "SAC": "sac",
     "TD3": "td3",
     "TQC": "tqc",
+    "ARS": "ars",
+    "ARSLinear": "ars",
     "DQN": "dqn",
     "PPO/A2C": "ppo",
     "sdab:BSACPolicy": "bsac",

@@ -18,6 +18,7 @@ import warnings
 from typing import Any
 
 from sdab_verify.errors import AgentFileError
+from sdab_verify.loading import ars
 from sdab_verify.loading.archive import ZipLimits, first_line, storage_elements
 
 #: (module, class name) of policies we rebuild. sdab-verify's own policies (module
@@ -29,7 +30,13 @@ SB3_POLICY_CLASSES: dict[tuple[str, str], str] = {
     ("stable_baselines3.dqn.policies", "DQNPolicy"): "DQN",
 }
 #: sb3-contrib policies rebuilt from SB3 classes (never imported from sb3-contrib).
-CONTRIB_POLICY_CLASSES: dict[tuple[str, str], str] = {("sb3_contrib.tqc.policies", "TQCPolicy"): "TQC"}
+CONTRIB_POLICY_CLASSES: dict[tuple[str, str], str] = {
+    ("sb3_contrib.tqc.policies", "TQCPolicy"): "TQC",
+    ("sb3_contrib.ars.policies", "ARSPolicy"): "ARS",
+    ("sb3_contrib.ars.policies", "ARSLinearPolicy"): "ARSLinear",
+}
+#: the sb3-contrib class behind each ARS algorithm name (see :mod:`~sdab_verify.loading.ars`).
+_ARS_CLASSES = {"ARS": "ARSPolicy", "ARSLinear": "ARSLinearPolicy"}
 SDAB_POLICY_MODULE = "sdab_verify.algos"
 
 #: activation functions a ``policy_kwargs`` string repr may name (torch.nn attribute names).
@@ -46,6 +53,7 @@ _BOOL_KWARGS = (
     "ortho_init",
     "share_features_extractor",
     "normalize_images",
+    "with_bias",
 )
 _FLOAT_KWARGS = ("log_std_init", "clip_mean")
 _TQC_ACTOR_KWARGS = (
@@ -123,12 +131,13 @@ def resolve_policy_class(entry: Any) -> tuple[type, str]:
     if (module, name) in CONTRIB_POLICY_CLASSES:
         from stable_baselines3.sac.policies import Actor
 
-        return Actor, CONTRIB_POLICY_CLASSES[(module, name)]
+        algo = CONTRIB_POLICY_CLASSES[(module, name)]
+        return (ars.ars_policy_class() if algo in _ARS_CLASSES else Actor), algo
     if module == SDAB_POLICY_MODULE or module.startswith(SDAB_POLICY_MODULE + "."):
         return _sdab_policy_class(module, name), f"sdab:{name}"
     raise AgentFileError(
         f"policy class {module[:80]}.{name[:80]} is not supported (allowed: SB3 SAC/TD3/DDPG/PPO/A2C/DQN "
-        f"MlpPolicy, sb3-contrib TQC MlpPolicy and {SDAB_POLICY_MODULE} policies)"
+        f"MlpPolicy, sb3-contrib TQC MlpPolicy and ARS Mlp/LinearPolicy, and {SDAB_POLICY_MODULE} policies)"
     )
 
 
@@ -175,6 +184,9 @@ def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: Zip
     if algo == "PPO/A2C" and "use_sde" not in kwargs:  # on-policy: passed outside policy_kwargs
         kwargs["use_sde"] = data.get("use_sde", False)
     _validate_kwargs(kwargs, limits)
+    if algo in _ARS_CLASSES:
+        kwargs = ars.ars_kwargs(_ARS_CLASSES[algo], kwargs)
+        _check_net_arch(kwargs["net_arch"], limits)
     return kwargs
 
 
@@ -309,6 +321,8 @@ def parameter_count(policy_cls: type, algo: str, obs_space: Any, act_space: Any,
     except (AssertionError, NotImplementedError, TypeError, ValueError, AttributeError):
         raise AgentFileError(f"observation space {type(obs_space).__name__} is not supported by MLP policies") from None
     actions = _action_outputs(act_space)
+    if algo in _ARS_CLASSES:
+        return ars.ars_parameter_count(features, actions, kwargs)
     net_arch, sde, full_std = kwargs.get("net_arch"), kwargs.get("use_sde", False), kwargs.get("full_std", True)
     if algo == "TQC" or issubclass(policy_cls, SACPolicy):
         pi, qf = _arch(net_arch, [256, 256], ("pi", "qf"), require_both=True)
@@ -363,6 +377,8 @@ def build_policy(
             warnings.simplefilter("ignore")  # SB3's net_arch format deprecation for old zips
             if algo == "TQC":
                 policy, state = _tqc_actor(obs_space, act_space, kwargs, state)
+            elif algo in _ARS_CLASSES:  # no learning-rate schedule
+                policy = policy_cls(obs_space, act_space, **kwargs)
             else:
                 policy = policy_cls(obs_space, act_space, lambda _progress: 0.0, **kwargs)
     except AgentFileError:
