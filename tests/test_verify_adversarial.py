@@ -486,3 +486,31 @@ def test_an_empty_domain_is_bad_input_not_a_vacuous_proof(tmp_path, relation):
     spec = Spec(**_fields(_spec(-2, -1)), relations=[sp.sympify(relation, locals={"c": c, "s": s})])
     with pytest.raises(SdabError, match="empty"):
         verify_agent(_sac(tmp_path, "zero", [3, 3], zero), spec, budget_s=5, marabou=False)
+
+
+def test_overflow_in_the_log_std_head_is_never_proved(tmp_path):
+    """SAC's deterministic action is tanh(mu), but predict still builds the Gaussian: a log_std head
+    F32_MAX·(h1 - h2) is inf - inf = NaN on a 1e-4 band and torch's Normal raises there. The mu path
+    (all zero) is safe; the policy acts nothing on the band."""
+    import torch
+
+    d = D0
+    layers = [
+        ([[1, 0, 0]] * 3, [-C0 + d, -C0, -C0 - d]),
+        ([[2 / d, -4 / d, 2 / d]], [0.0]),
+        ([[1.0], [1.0]], [0.0, 0.0]),
+        ([[0.0, 0.0]], [0.0]),
+    ]
+    path = _sac(tmp_path, "logstd", [3, 1, 2], layers)
+    from stable_baselines3 import SAC
+
+    model = SAC.load(path, device="cpu")
+    with torch.no_grad():
+        model.policy.actor.log_std.weight.copy_(torch.tensor([[F32_MAX, -F32_MAX]]))
+        model.policy.actor.log_std.bias.zero_()
+    model.save(path)
+    spec = _spec(-2, 2)
+    band = _states(spec, np.linspace(C0 - d / 4, C0 + d / 4, 50))
+    assert _violating(path, spec, band).all()  # the premise: predict raises there (no action)
+    result = verify_agent(path, spec, budget_s=20, options=Options(samples=0, min_width=2.0**-6), marabou=False)
+    _assert_not_proved_where(result, band)

@@ -35,6 +35,9 @@ class ActorNet:
     :param identity_scaling: True when the squashed output *is* the action (sdab's bounded policies).
     :param action_dtype: the action Box's dtype (``float32`` or ``float64``): SB3's ``unscale_action``
         runs in it.
+    :param aux_heads: (W, b) of Linear heads on the last hidden layer that ``predict`` computes too
+        (SAC's ``log_std``): they do not change the action, but one that overflows to NaN makes
+        torch's Normal raise, so they are bounded for overflow like the actor's own layers.
     """
 
     weights: list[np.ndarray]
@@ -46,6 +49,7 @@ class ActorNet:
     identity_scaling: bool
     description: str = ""
     action_dtype: str = "float32"
+    aux_heads: list[tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
 
     @property
     def in_dim(self) -> int:
@@ -165,9 +169,21 @@ def extract_actor(agent: Any) -> ActorNet:
         identity,
         description=" -> ".join(f"{w.shape[1]}x{w.shape[0]} {a}" for w, (_, a) in zip(weights, layers)),
         action_dtype=str(dtype),
+        aux_heads=_aux_heads(actor),
     )
     _check_shapes(net, agent)
     return net
+
+
+def _aux_heads(actor: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+    import torch
+
+    head = getattr(actor, "log_std", None)
+    if not isinstance(head, torch.nn.Linear):
+        return []
+    W = head.weight.detach().cpu().double().numpy().copy()
+    b = head.bias.detach().cpu().double().numpy().copy() if head.bias is not None else np.zeros(W.shape[0])
+    return [(W, b)]
 
 
 def _sb3_unscale() -> Any:
@@ -182,7 +198,7 @@ def _check_shapes(net: ActorNet, agent: Any) -> None:
         raise SdabError(f"verify: observation shape {obs_shape} does not match the actor's input {net.in_dim}")
     if net.out_dim != net.action_low.size:
         raise SdabError(f"verify: the actor has {net.out_dim} outputs, the action space {net.action_low.size} dims")
-    for W, b in zip(net.weights, net.biases):
+    for W, b in list(zip(net.weights, net.biases)) + net.aux_heads:
         if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))):
             raise SdabError("verify: the actor's weights are not all finite")
 

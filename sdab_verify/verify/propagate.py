@@ -170,10 +170,14 @@ def pre_activation_bounds(
         z_lo, z_hi = _widen(z_lo, z_hi)
         # float32 execution error of this layer, on the computed input (real bounds widened by err)
         abs_in = np.maximum(np.abs(h_lo - err), np.abs(h_hi + err))
-        magnitude = abs_in @ np.abs(W).T + np.abs(b)  # bounds every product and partial sum of the layer
-        err = err @ np.abs(W).T + _gamma(W.shape[1]) * magnitude + _underflow(W, abs_in)
-        err = err * (1 + 1e-9)
-        overflow |= ~np.all(magnitude + err < F32_MAX / 2, axis=1)
+        heads = [(W, b)] + (net.aux_heads if k == len(net.weights) - 1 else [])  # heads reading the same input
+        for i, (Wh, bh) in enumerate(heads):
+            magnitude = abs_in @ np.abs(Wh).T + np.abs(bh)  # bounds every product and partial sum of the layer
+            err_h = (err @ np.abs(Wh).T + _gamma(Wh.shape[1]) * magnitude + _underflow(Wh, abs_in)) * (1 + 1e-9)
+            overflow |= ~np.all(magnitude + err_h < F32_MAX / 2, axis=1)
+            if i == 0:
+                new_err = err_h
+        err = new_err
         if act == "tanh":
             err = err + TANH_ULPS * U32
         relax.append(_relax(act, z_lo, z_hi))
