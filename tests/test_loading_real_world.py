@@ -246,6 +246,15 @@ def test_extra_zip_members_are_ignored(tmp_path):
     assert_acts_like_the_library(extra, "SAC", "Pendulum-v1")
 
 
+def test_a_zip_recompressed_with_deflate_loads(tmp_path):
+    path = make_file(tmp_path / "sac.zip", "SAC", policy_kwargs={"net_arch": [8]})
+    deflated = tmp_path / "deflated.zip"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(deflated, "w", zipfile.ZIP_DEFLATED, compresslevel=9) as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, src.read(info))
+    assert_acts_like_the_library(deflated, "SAC", "Pendulum-v1")
+
+
 # --------------------------------------------------------------------------------------------
 # sb3-contrib algorithms without a supported rebuild: refused in one line, exit 2
 # --------------------------------------------------------------------------------------------
@@ -377,6 +386,19 @@ def test_declared_observation_wrappers_are_refused(tmp_path, extra, match):
     (tmp_path / "config.yml").write_text(ZOO_CONFIG.format(normalize="false", extra=extra))
     with pytest.raises(AgentFileError, match=match):
         load_agent(model)
+
+
+def test_declared_frame_stack_is_exit_2_in_one_line_through_the_cli(tmp_path, monkeypatch, capsys):
+    folder = tmp_path / "a2c" / "Pendulum-v1_1"
+    (folder / "Pendulum-v1").mkdir(parents=True)
+    model = make_file(folder / "Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    (folder / "Pendulum-v1" / "config.yml").write_text(
+        ZOO_CONFIG.format(normalize="false", extra="  - - frame_stack\n    - 2\n")
+    )
+    monkeypatch.chdir(tmp_path)
+    code = sdab_main(["audit", str(model), "--spec", "pendulum-stabilize", "--episodes", "1", "--no-report"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("sdab: error:") and "\n" not in err and "frame_stack" in err
 
 
 def test_time_limit_wrapper_is_a_note(tmp_path):

@@ -20,7 +20,11 @@ objects, and unpickling runs code. Here nothing is ever unpickled:
   files saved with the old ``gym`` package load without ``gym`` installed; without an environment
   they are rebuilt from the readable fields. Early SB3 (0.x) files load as SB3's own ``load``
   reads them (``device`` in ``policy_kwargs`` dropped, gSDE, no version member); sb3-contrib TQC
-  agents load as their actor, without sb3-contrib.
+  agents load as their actor and ARS agents as a rebuilt ARS policy
+  (:mod:`~sdab_verify.loading.ars`), without sb3-contrib.
+* rl-zoo3's files next to the zip (:mod:`~sdab_verify.loading.zoo`): normalization statistics are
+  applied, and a ``config.yml`` declaring what the policy's observations went through (frame
+  stacking, wrappers, normalization without statistics) is refused, never ignored.
 * Any corrupt, truncated or crafted file ends in one :class:`AgentFileError` line (exit code 2).
 
 Normalization statistics (rl-zoo's ``vecnormalize.pkl``) go through :class:`RestrictedUnpickler`
