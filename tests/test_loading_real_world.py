@@ -421,3 +421,14 @@ def test_hostile_config_runs_nothing(tmp_path):
     (tmp_path / "config.yml").write_bytes(b"x" * (1024 * 1024 + 1))
     with pytest.raises(AgentFileError, match="limit"):
         load_agent(model)
+
+
+@pytest.mark.parametrize("key", ["frame_stack", "env_wrapper", "normalize"])
+def test_yaml_alias_bombs_in_config_are_refused_at_once(tmp_path, key):
+    """Ten levels of ten aliases: a 1 KB file standing for 10^9 items (printing it never ends)."""
+    model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 9)]
+    (tmp_path / "config.yml").write_text("\n".join([*lines, f"{key}: *a8", "recursive: &r [*r, *r, *r]"]))
+    with pytest.raises(AgentFileError, match="alias"):
+        load_agent(model)

@@ -93,7 +93,26 @@ def read_zoo_config(path: Path) -> dict[str, Any]:
         raise AgentFileError(f"{path}: not a readable rl-zoo config.yml ({first_line(err)})") from None
     if not isinstance(table, dict):
         raise AgentFileError(f"{path}: not an rl-zoo config.yml (expected a mapping of hyperparameters)")
+    if _expanded_size(table, MAX_CONFIG_BYTES) > MAX_CONFIG_BYTES:
+        raise AgentFileError(f"{path}: YAML aliases expand it past {MAX_CONFIG_BYTES} characters (an alias bomb?)")
     return table
+
+
+def _expanded_size(value: Any, budget: int) -> int:
+    """Size of ``value`` with every YAML alias expanded (what ``str`` would print), counted up to
+    just over ``budget``: aliases let a 1 KB file stand for 10^9 list items."""
+    total, stack = 1, [value]
+    while stack and total <= budget:
+        item = stack.pop()
+        if isinstance(item, str):
+            total += len(item)
+            continue
+        children = [*item.keys(), *item.values()] if isinstance(item, dict) else item
+        if isinstance(children, (list, tuple)):
+            total += len(children)  # counted before they are pushed: the stack stays under the budget
+            if total <= budget:
+                stack += children
+    return total
 
 
 def _zoo_loader() -> type:
