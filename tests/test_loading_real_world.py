@@ -7,6 +7,7 @@ traceback, never a silently different policy."""
 from __future__ import annotations
 
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -432,3 +433,36 @@ def test_yaml_alias_bombs_in_config_are_refused_at_once(tmp_path, key):
     (tmp_path / "config.yml").write_text("\n".join([*lines, f"{key}: *a8", "recursive: &r [*r, *r, *r]"]))
     with pytest.raises(AgentFileError, match="alias"):
         load_agent(model)
+
+
+# --------------------------------------------------------------------------------------------
+# files written by older releases themselves (tests/data/README.md says how)
+# --------------------------------------------------------------------------------------------
+OLD = Path(__file__).parent / "data"
+OLD_FILES = sorted(str(p.relative_to(OLD)) for p in OLD.glob("sb3-*/*.zip"))
+
+
+def test_old_release_files_are_present():
+    assert len(OLD_FILES) >= 5
+
+
+@pytest.mark.parametrize("name", OLD_FILES)
+def test_files_of_older_releases_act_as_those_releases_did(name):
+    path = OLD / name
+    obs, expected = np.load(path.with_suffix(".obs.npy")), np.load(path.with_suffix(".act.npy"))
+    agent = load_agent(path)
+    assert agent.sb3_version == name.split("-")[1]
+    got = agent.predict(obs)[0]
+    assert got.dtype == expected.dtype
+    np.testing.assert_array_equal(got, expected)
+    if "lunar" not in name:  # with today's environment: its spaces checked against the old file's
+        np.testing.assert_array_equal(load_agent(path, gym.make("Pendulum-v1")).predict(obs)[0], expected)
+
+
+@pytest.mark.parametrize("release", sorted(p.name for p in OLD.glob("sb3-*")))
+def test_vecnormalize_of_older_releases_normalizes_as_they_did(release):
+    from sdab_verify.loading import load_vecnormalize
+
+    folder = OLD / release
+    stats = load_vecnormalize(folder / "vn.pkl", obs_shape=(3,))
+    np.testing.assert_array_equal(stats.normalize_obs(np.load(folder / "vn.obs.npy")), np.load(folder / "vn.norm.npy"))
