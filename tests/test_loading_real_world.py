@@ -373,6 +373,26 @@ def test_reward_only_normalization_does_not_apply_observation_statistics(tmp_pat
     assert agent.normalization is None and any("not applied" in w for w in agent.warnings)
 
 
+def test_a_config_without_normalize_means_raw_observations_as_in_rl_zoo(tmp_path):
+    """rl_zoo3.enjoy applies statistics only where config.yml says normalize."""
+    model, venv = _normalized_agent(tmp_path / "hf")
+    venv.save(tmp_path / "hf" / "vec_normalize.pkl")
+    (tmp_path / "hf" / "config.yml").write_text(
+        "!!python/object/apply:collections.OrderedDict\n- - - policy\n    - MlpPolicy\n"
+    )
+    assert load_agent(model).normalization is None
+
+
+def test_training_env_and_env_kwargs_are_noted(tmp_path):
+    model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    (tmp_path / "env_kwargs.yml").write_text("g: 9.81\n")
+    (tmp_path / "args.yml").write_text(
+        "!!python/object/apply:collections.OrderedDict\n- - - env\n    - Pendulum-v1\n  - - env_kwargs\n    - null\n"
+    )
+    notes = load_agent(model).warnings
+    assert any("Pendulum-v1 with env_kwargs {'g': 9.81}" in note for note in notes), notes
+
+
 @pytest.mark.parametrize(
     ("extra", "match"),
     [

@@ -51,13 +51,14 @@ def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> 
     config = read_zoo_config(config_path) if config_path is not None else None
     if config is not None:
         _check_wrappers(config, config_path, notes)
+    _note_training_env(folder, stem, notes)
     if given is not None:
         return Path(given)
     stats = _first_file([folder / stem / "vecnormalize.pkl", folder / "vec_normalize.pkl"])
-    if config is not None and "normalize" in config:
-        if not normalizes_observations(config["normalize"]):
+    if config is not None:  # as rl_zoo3.enjoy: statistics only where the config says normalize
+        if not normalizes_observations(config.get("normalize", False)):
             if stats is not None:
-                notes.append(f"{stats} not applied: {config_path} says normalize: {config['normalize']!r}")
+                notes.append(f"{stats} not applied: {config_path} says normalize: {config.get('normalize', False)!r}")
             return None
         if stats is None:
             raise AgentFileError(
@@ -74,8 +75,22 @@ def _first_file(candidates: list[Path]) -> Path | None:
     return next((path for path in candidates if path.is_file()), None)
 
 
-def read_zoo_config(path: Path) -> dict[str, Any]:
-    """rl-zoo3's ``config.yml`` (an ``OrderedDict`` of hyperparameters) as a plain dict.
+def _note_training_env(folder: Path, stem: str, notes: list[str]) -> None:
+    """rl-zoo records the env id (``args.yml``) and ``env_kwargs`` (there, or ``env_kwargs.yml``) the
+    agent was trained with; they are noted, not compared (the caller's environment is the one run)."""
+    args_path = _first_file([folder / stem / "args.yml", folder / "args.yml"])
+    args = read_zoo_config(args_path) if args_path is not None else {}
+    kwargs_path = _first_file([folder / stem / "env_kwargs.yml", folder / "env_kwargs.yml"])
+    env_kwargs = read_zoo_config(kwargs_path, mapping_only=False) if kwargs_path is not None else None
+    env_kwargs = env_kwargs or args.get("env_kwargs")
+    if args.get("env") or env_kwargs:
+        trained = f"{args.get('env') or 'its environment'}" + (f" with env_kwargs {env_kwargs}" if env_kwargs else "")
+        notes.append(f"rl-zoo: trained on {str(trained)[:200]} (not compared with the environment it runs in)")
+
+
+def read_zoo_config(path: Path, mapping_only: bool = True) -> Any:
+    """rl-zoo3's ``config.yml`` (an ``OrderedDict`` of hyperparameters) as a plain dict; also its
+    ``args.yml`` and ``env_kwargs.yml`` (``mapping_only=False``: an empty file is None).
 
     :raises AgentFileError: too large, not YAML, or a tag other than rl-zoo's OrderedDict/tuple.
     """
@@ -91,6 +106,8 @@ def read_zoo_config(path: Path) -> dict[str, Any]:
         raise
     except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError, ValueError, RecursionError) as err:
         raise AgentFileError(f"{path}: not a readable rl-zoo config.yml ({first_line(err)})") from None
+    if table is None and not mapping_only:
+        return None
     if not isinstance(table, dict):
         raise AgentFileError(f"{path}: not an rl-zoo config.yml (expected a mapping of hyperparameters)")
     if _expanded_size(table, MAX_CONFIG_BYTES) > MAX_CONFIG_BYTES:
