@@ -422,6 +422,19 @@ def test_declared_frame_stack_is_exit_2_in_one_line_through_the_cli(tmp_path, mo
     assert code == 2 and err.startswith("sdab: error:") and "\n" not in err and "frame_stack" in err
 
 
+def test_genuine_a2c_config_with_python_tags_loads(tmp_path):
+    """rl-zoo's A2C writes its RMSprop class into config.yml (A2C mutates the policy_kwargs dict
+    rl-zoo dumps): ``!!python/name:`` tags. They were refused: every zoo A2C agent was unloadable."""
+    model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
+    extra = (
+        "  - - policy_kwargs\n    - net_arch:\n      - 8\n"
+        "      optimizer_class: !!python/name:torch.optim.rmsprop.RMSprop ''\n"
+        "      optimizer_kwargs:\n        alpha: 0.99\n        eps: 1.0e-05\n        weight_decay: 0\n"
+    )
+    (tmp_path / "config.yml").write_text(ZOO_CONFIG.format(normalize="false", extra=extra))
+    assert_acts_like_the_library(model, "A2C", "Pendulum-v1")
+
+
 def test_time_limit_wrapper_is_a_note(tmp_path):
     model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
     extra = "  - - env_wrapper\n    - - gymnasium.wrappers.TimeLimit:\n          max_episode_steps: 100\n"
@@ -433,7 +446,11 @@ def test_hostile_config_runs_nothing(tmp_path):
     marker = tmp_path / "ran"
     model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
     (tmp_path / "config.yml").write_text(f"!!python/object/apply:os.system ['touch {marker}']\n")
-    with pytest.raises(AgentFileError, match="not a readable rl-zoo config.yml"):
+    with pytest.raises(AgentFileError, match="not an rl-zoo config.yml"):
+        load_agent(model)
+    assert not marker.exists()
+    (tmp_path / "config.yml").write_text(f"frame_stack: !!python/object/apply:os.system ['touch {marker}']\n")
+    with pytest.raises(AgentFileError, match="frame_stack: <python/object/apply"):
         load_agent(model)
     assert not marker.exists()
     (tmp_path / "config.yml").write_text("a: [" * 100_000)

@@ -12,8 +12,9 @@ rl-zoo3 normalizes observations with the statistics when ``config.yml`` says ``n
 stacks frames / wraps the env as ``frame_stack`` / ``env_wrapper`` / ``vec_env_wrapper`` say. A
 policy audited without them acts on observations it never saw, so a declared normalization without
 its statistics and any declared wrapper that changes observations are refused, never ignored.
-``config.yml`` is parsed with a safe YAML loader that only adds rl-zoo's ``OrderedDict`` and tuple
-tags (nothing is imported or called); files are size-capped before they are read.
+``config.yml`` is parsed with a safe YAML loader that adds rl-zoo's ``OrderedDict`` and tuple tags
+and reads every other Python tag (``!!python/name:torch.optim.rmsprop.RMSprop``) as an inert string:
+nothing is imported or called. Files are size-capped before they are read, aliases after.
 """
 
 from __future__ import annotations
@@ -136,7 +137,7 @@ def _zoo_loader() -> type:
     import yaml
 
     class ZooLoader(yaml.SafeLoader):
-        """SafeLoader + the two tags rl-zoo's ``yaml.dump`` writes; constructs plain data only."""
+        """SafeLoader + rl-zoo's OrderedDict/tuple tags; any other Python tag is an inert string."""
 
     def ordered_dict(loader: Any, node: Any) -> dict:
         if not isinstance(node, yaml.SequenceNode) or len(node.value) > 1:
@@ -153,6 +154,10 @@ def _zoo_loader() -> type:
     ZooLoader.add_constructor(
         "tag:yaml.org,2002:python/tuple", lambda loader, node: tuple(loader.construct_sequence(node, deep=True))
     )
+    # rl-zoo's yaml.dump writes the objects it holds too (A2C's policy_kwargs gets
+    # ``optimizer_class: !!python/name:torch.optim.rmsprop.RMSprop``): each becomes an inert string
+    # naming it; nothing is imported or called.
+    ZooLoader.add_multi_constructor("tag:yaml.org,2002:python/", lambda _loader, suffix, _node: f"<python/{suffix}>")
     return ZooLoader
 
 
