@@ -456,14 +456,14 @@ def test_hostile_config_runs_nothing(tmp_path):
     (tmp_path / "config.yml").write_text("a: [" * 100_000)
     with pytest.raises(AgentFileError, match="config.yml"):
         load_agent(model)
-    (tmp_path / "config.yml").write_bytes(b"x" * (1024 * 1024 + 1))
+    (tmp_path / "config.yml").write_bytes(b"x" * (64 * 1024 + 1))
     with pytest.raises(AgentFileError, match="limit"):
         load_agent(model)
 
 
 @pytest.mark.parametrize("key", ["frame_stack", "env_wrapper", "normalize"])
 def test_yaml_alias_bombs_in_config_are_refused_at_once(tmp_path, key):
-    """Ten levels of ten aliases: a 1 KB file standing for 10^9 items (printing it never ends)."""
+    """Nine levels of ten aliases: a 1 KB file standing for 10^9 items (printing it never ends)."""
     model = make_file(tmp_path / "a2c-Pendulum-v1.zip", "A2C", policy_kwargs={"net_arch": [8]})
     lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
     lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 9)]
@@ -503,3 +503,22 @@ def test_vecnormalize_of_older_releases_normalizes_as_they_did(release):
     folder = OLD / release
     stats = load_vecnormalize(folder / "vn.pkl", obs_shape=(3,))
     np.testing.assert_array_equal(stats.normalize_obs(np.load(folder / "vn.obs.npy")), np.load(folder / "vn.norm.npy"))
+
+
+def test_largest_config_parses_in_bounded_time_and_memory(tmp_path):
+    """The worst YAML under the cap (empty flow lists: ~400 bytes of objects per input byte)."""
+
+    import subprocess
+    import sys
+
+    from sdab_verify.loading.zoo import MAX_CONFIG_BYTES
+
+    (tmp_path / "config.yml").write_text("a: [" + "[]," * ((MAX_CONFIG_BYTES - 10) // 3) + "]\n")
+    child = (
+        "import sys; from pathlib import Path; from sdab_verify.loading.zoo import companion_files; "
+        "companion_files(Path(sys.argv[1]) / 'x.zip', None, []); "
+        "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])"
+    )
+    out = subprocess.run([sys.executable, "-c", child, str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[-1]) < 200 * 1024  # KiB; the interpreter alone is ~40 MiB

@@ -26,7 +26,8 @@ from typing import Any
 from sdab_verify.errors import AgentFileError
 from sdab_verify.loading.archive import first_line
 
-MAX_CONFIG_BYTES = 1024 * 1024
+#: rl-zoo writes a few KB; parsing YAML costs ~400 bytes of memory per input byte, so the cap is small.
+MAX_CONFIG_BYTES = 64 * 1024
 #: env wrappers that never change an observation (only the episode length; see ``--max-steps``).
 TIME_LIMIT_WRAPPERS = frozenset(
     {"gymnasium.wrappers.TimeLimit", "gym.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit"}
