@@ -522,3 +522,15 @@ def test_largest_config_parses_in_bounded_time_and_memory(tmp_path):
     out = subprocess.run([sys.executable, "-c", child, str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert int(out.stdout.split()[-1]) < 200 * 1024  # KiB; the interpreter alone is ~40 MiB
+
+
+def test_a_payload_pickle_beside_the_agent_is_refused_and_never_run(tmp_path):
+    """Statistics found by the layout go through the restricted unpickler like given ones."""
+    from agent_files import payload_bytes
+
+    marker = tmp_path / "ran"
+    model = make_file(tmp_path / "ppo-Pendulum-v1.zip", "PPO", policy_kwargs={"net_arch": [8]})
+    (tmp_path / "vec_normalize.pkl").write_bytes(payload_bytes(marker))
+    with pytest.raises(AgentFileError, match="refused"):
+        load_agent(model)
+    assert not marker.exists()
