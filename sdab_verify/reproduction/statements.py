@@ -318,8 +318,7 @@ def against_baseline(
     :param claimed: ``+1`` the bounded agent's value is claimed larger, ``-1`` smaller, ``0`` claimed
         not larger (a claimed absence of an increase).
     """
-    base = baseline_group(groups)
-    chosen = {k: v for k, v in bounded_groups(groups).items() if kinds is None or k in kinds}
+    base, chosen = _against_baseline(groups, kinds)
     if not base or not chosen:
         return
     alpha = ALPHA / len(chosen)
@@ -327,6 +326,12 @@ def against_baseline(
         c = welch([value(r) for r in runs], [value(r) for r in base], alpha)
         verdict = judge_difference(c, claimed) if claimed else judge_no_difference(c, excluded=+1)
         builder.add(verdict, _comparison_text(f"{what} {label(*key)} vs unconstrained", c, verdict))
+
+
+def _against_baseline(groups: Groups, kinds: Sequence[tuple[str, str]] | None) -> tuple[list[Run], Groups]:
+    """The unconstrained agent's runs and the bounded agents (those of ``kinds``) compared with it."""
+    chosen = {k: v for k, v in bounded_groups(groups).items() if kinds is None or k in kinds}
+    return baseline_group(groups), chosen
 
 
 def convergence_against_baseline(
@@ -340,8 +345,7 @@ def convergence_against_baseline(
 
     :param claimed: ``-1`` claimed faster (smaller times), ``0`` claimed not faster.
     """
-    base = baseline_group(groups)
-    chosen = {k: v for k, v in bounded_groups(groups).items() if kinds is None or k in kinds}
+    base, chosen = _against_baseline(groups, kinds)
     if not base or not chosen:
         return
     alpha = ALPHA / len(chosen)
