@@ -36,7 +36,8 @@ class _Context:
     def atom(self, expr: Any, strict: bool) -> _Atom:
         import sympy as sp
 
-        expr = sp.expand(expr) if expr.is_polynomial(*self.symbols) else expr
+        if expr.is_polynomial(*self.symbols) and not _huge_power(expr):  # expanding u**(10**7) would hang
+            expr = sp.expand(expr)
         return _Atom(expr, strict, self.affine(expr))
 
     # -- relations -> atoms (DNF) -----------------------------------------------------------
@@ -64,3 +65,10 @@ class _Context:
         if kind == "Equality":
             return [[self.atom(d, False), self.atom(-d, False)]]
         return [[self.atom(d, True)], [self.atom(-d, True)]]
+
+
+def _huge_power(expr: Any) -> bool:
+    """Does ``expr`` hold an integer power above 64 (too large to expand or to encode)?"""
+    import sympy as sp
+
+    return any(p.exp.is_Integer and abs(int(p.exp)) > 64 for p in expr.atoms(sp.Pow))

@@ -254,7 +254,15 @@ def _newton(f: Any, X: np.ndarray, v: int, iterations: int = 30, tol: float = 1e
 
 
 def _uniform(spec: Spec, rng: np.random.Generator, n: int) -> np.ndarray:
-    return rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
+    """Uniform states of the box. Written as low·(1-u) + high·u, which cannot overflow: a box wider
+    than the float range (high - low = inf, e.g. [-1e308, 1e308]) made ``rng.uniform`` raise, and the
+    falsifier -- the cross-check of the float evaluator -- silently ran no state at all."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(spec.obs_high - spec.obs_low).all():  # the usual box: rng.uniform's own states
+            return rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim))
+        u = rng.uniform(0.0, 1.0, size=(n, spec.obs_dim))
+        X = spec.obs_low * (1.0 - u) + spec.obs_high * u
+    return np.clip(np.nan_to_num(X, nan=0.0), spec.obs_low, spec.obs_high)
 
 
 def _falsify(

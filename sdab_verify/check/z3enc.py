@@ -9,6 +9,9 @@ from typing import Any
 from sdab_verify.check.context import _Context
 from sdab_verify.check.forms import _UNDEF, _Atom, _frac
 
+#: the largest |integer exponent| encoded (as a product): u**(10**7) took minutes and GBs to build
+_MAX_POWER = 64
+
 
 class _Z3Encoder:
     """sympy -> z3 with sqrt/division as auxiliary variables and definedness tracked per term."""
@@ -65,6 +68,8 @@ class _Z3Encoder:
         if e.is_Pow:
             base, bdef = self.term(e.base)
             exp = e.exp
+            if exp.is_Integer and abs(int(exp)) > _MAX_POWER:  # hostile input: bound the encoding's size
+                raise _Unsupported(f"power {e.base}**{exp} (integer exponents up to {_MAX_POWER})")
             if exp.is_Integer and exp > 0:
                 self.nonlinear = self.nonlinear or int(exp) > 1
                 out = base
