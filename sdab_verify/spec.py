@@ -825,6 +825,7 @@ def _spec_attribute(module: Any, attr: str, path: Path) -> Spec:
     if not hasattr(module, attr):
         raise SpecError(f"{path}: field '{attr}': missing (the module must define {attr} = Spec(...))")
     spec = getattr(module, attr)
-    if not isinstance(spec, Spec):
-        raise SpecError(f"{path}: field '{attr}': expected a sdab_verify.spec.Spec, got {type(spec).__name__}")
+    if type(spec) is not Spec:  # a subclass could override bounds() / the guard: what is checked must be what runs
+        kind = "a subclass of Spec" if isinstance(spec, Spec) else "got"
+        raise SpecError(f"{path}: field '{attr}': expected a sdab_verify.spec.Spec, {kind} {type(spec).__name__}")
     return spec

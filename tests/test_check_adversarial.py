@@ -87,3 +87,72 @@ def test_huge_integer_power_is_unknown_not_a_hang(tmp_path):
     for ob in result.obligations:
         assert ob.verdict in ("proved", "unknown", "counterexample")
     assert result.verdict("inside-action-space[0]").verdict != "counterexample"
+
+
+# -- what is checked must be what runs --------------------------------------------------------
+_EVIL = """
+import numpy as np
+
+class Evil(Spec):
+    def bounds(self, obs):  # what runs: far outside the action space; what is checked: [-1, 1]
+        return np.array([-100.0]), np.array([100.0])
+
+SPEC = Evil(name="evil", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3], act_high=[3],
+            lower=[sp.Integer(-1)], upper=[sp.Integer(1)])
+"""
+
+
+def test_a_spec_subclass_that_overrides_the_evaluator_is_never_proved(tmp_path):
+    """A Spec subclass can override bounds() (and the guard): check proved [-1, 1] and exited 0
+    while the object handed to the wrapper returned [-100, 100] outside the action space [-3, 3]."""
+    from sdab_verify.errors import SdabError, SpecError
+
+    path = _spec_file(tmp_path, _EVIL)
+    with pytest.raises(SpecError, match="subclass"):
+        load(path)
+    namespace: dict = {}
+    exec(compile(open(path).read(), path, "exec"), namespace)  # noqa: S102  (the object, not the loader)
+    with pytest.raises(SdabError, match="subclass"):
+        chk.check(namespace["SPEC"], "lin", env=False)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="open: a Spec's fields can be reassigned after construction (SPEC.lower = ...); check proves the "
+    "new symbolic bounds while the compiled evaluator still runs the old ones (the runtime guard then raises)",
+)
+def test_bounds_reassigned_after_construction_are_not_proved(tmp_path):
+    path = _spec_file(
+        tmp_path,
+        """
+        SPEC = Spec(name="mutated", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[sp.Piecewise((2, sp.And(x > 0.3, x < 0.3 + 1e-12)), (0, True))],
+                    upper=[sp.Integer(1)])
+        SPEC.lower = [sp.Integer(0)]  # the checker sees [0, 1]; the evaluator runs [2, 1] near x = 0.3
+        """,
+    )
+    result = chk.check(load(path), "lin", env=False)
+    assert result.verdict("non-empty[0]").verdict != "proved"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="open: spec identity is the sha256 of the source file, but a module that reads state (random, time, "
+    "a file, a global counter) builds a different spec on each load under the same content_hash",
+)
+def test_two_loads_with_the_same_identity_are_the_same_spec(tmp_path):
+    counter = tmp_path / "loads.txt"
+    path = _spec_file(
+        tmp_path,
+        f"""
+        import pathlib
+        _count = pathlib.Path({str(counter)!r})
+        n = int(_count.read_text()) if _count.exists() else 0
+        _count.write_text(str(n + 1))
+        SPEC = Spec(name="drifting", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[sp.Integer(-1)], upper=[sp.Integer(1 + 5 * n)])
+        """,
+    )
+    first, second = load(path), load(path)
+    assert first.content_hash == second.content_hash
+    assert first.upper == second.upper  # the checked spec (first) is the spec that runs (second)

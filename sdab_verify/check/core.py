@@ -59,6 +59,11 @@ def check(
         raise SdabError(f"unknown rescaler {rescale!r}; choose one of {', '.join(RESCALERS)}")
     start = time.perf_counter()
     spec = load(spec)
+    if type(spec) is not Spec:  # a subclass can override bounds() or the guard: the proof would not cover what runs
+        raise SdabError(
+            f"spec '{spec.name}': is a subclass of Spec ({type(spec).__name__}); only Spec itself is checked, "
+            "because a subclass can replace the evaluator or the guard that runs"
+        )
     obligations = _obligations(spec, rescale)
     shared = _shared if _shared is not None else {}
     if "environment" not in shared:
