@@ -171,6 +171,19 @@ def _caller_file(depth: int = 2) -> str:
 # ---------------------------------------------------------------------------------------------
 # The spec
 # ---------------------------------------------------------------------------------------------
+class _ReadOnlyList(list):
+    """A list (so it still equals one) that refuses every change: a built Spec's expressions."""
+
+    def _refuse(self, *args: Any, **kwargs: Any) -> None:
+        raise SpecError("a Spec's fields are read-only after construction; build it with its final values")
+
+    __setitem__ = __delitem__ = __iadd__ = __imul__ = _refuse
+    append = extend = insert = pop = remove = clear = sort = reverse = _refuse
+
+    def __reduce__(self) -> tuple:
+        return (_ReadOnlyList, (list(self),))
+
+
 class Spec:
     """A state-dependent action-bound spec (see the module docstring and the README).
 
@@ -234,6 +247,35 @@ class Spec:
         except _FieldError as err:
             label = f"spec '{name}'" if isinstance(name, str) else "spec"
             raise SpecError(f"{self.source}: {label}: {err}") from None
+        self._freeze()
+
+    # -- immutability: what is checked is what runs ---------------------------------------------
+    #: fields fixed at construction; the compiled evaluators were built from them, so a later
+    #: ``SPEC.lower = ...`` would make the checker prove expressions that never run
+    _FROZEN = frozenset(
+        {
+            "name", "env_id", "description", "obs_names", "symbols", "obs_dim", "obs_low", "obs_high",
+            "act_low", "act_dim", "act_high", "lower", "upper", "anchor_exprs", "relations",
+            "_act_low_list", "_act_high_list", "_np_fn", "_scalar_fn", "_np_anchor", "_substitution",
+        }
+    )  # fmt: skip
+
+    def _freeze(self) -> None:
+        for field in ("lower", "upper", "anchor_exprs", "relations"):
+            value = getattr(self, field, None)
+            if isinstance(value, list):
+                object.__setattr__(self, field, _ReadOnlyList(value))
+        for field in ("obs_low", "obs_high", "act_low", "act_high"):
+            getattr(self, field).flags.writeable = False
+        object.__setattr__(self, "_frozen", True)
+
+    def __setattr__(self, field: str, value: Any) -> None:
+        if field in Spec._FROZEN and self.__dict__.get("_frozen", False):
+            raise SpecError(
+                f"{self.source}: spec '{self.name}': {field} is read-only after construction; build the "
+                "Spec with its final values (the checker and the evaluators must see the same spec)"
+            )
+        object.__setattr__(self, field, value)
 
     # -- construction ---------------------------------------------------------------------------
     def _build(

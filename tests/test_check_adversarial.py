@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from sdab_verify import check as chk
+from sdab_verify.errors import SpecError
 from sdab_verify.spec import load
 
 
@@ -116,23 +117,33 @@ def test_a_spec_subclass_that_overrides_the_evaluator_is_never_proved(tmp_path):
         chk.check(namespace["SPEC"], "lin", env=False)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: a Spec's fields can be reassigned after construction (SPEC.lower = ...); check proves the "
-    "new symbolic bounds while the compiled evaluator still runs the old ones (the runtime guard then raises)",
+_MUTATED = """
+SPEC = Spec(name="mutated", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+            act_high=[3], lower=[sp.Piecewise((2, sp.And(x > 0.3, x < 0.3 + 1e-12)), (0, True))],
+            upper=[sp.Integer(1)])
+"""
+
+
+@pytest.mark.parametrize(
+    "mutation",
+    [
+        "SPEC.lower = [sp.Integer(0)]",  # the checker would see [0, 1]; the evaluator runs [2, 1] near x = 0.3
+        "SPEC.lower[0] = sp.Integer(0)",
+        "SPEC.act_high[0] = 100.0",
+        "SPEC._np_fn = lambda *a: 0",
+    ],
 )
-def test_bounds_reassigned_after_construction_are_not_proved(tmp_path):
-    path = _spec_file(
-        tmp_path,
-        """
-        SPEC = Spec(name="mutated", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
-                    act_high=[3], lower=[sp.Piecewise((2, sp.And(x > 0.3, x < 0.3 + 1e-12)), (0, True))],
-                    upper=[sp.Integer(1)])
-        SPEC.lower = [sp.Integer(0)]  # the checker sees [0, 1]; the evaluator runs [2, 1] near x = 0.3
-        """,
-    )
-    result = chk.check(load(path), "lin", env=False)
-    assert result.verdict("non-empty[0]").verdict != "proved"
+def test_a_spec_mutated_after_construction_is_refused_at_load(tmp_path, mutation):
+    """Was a false proof: the checker read the reassigned expressions while the compiled evaluator
+    kept running the constructed ones. The built fields are read-only, so the file is refused."""
+    path = _spec_file(tmp_path, _MUTATED + mutation + "\n")
+    with pytest.raises(SpecError):
+        load(path)
+
+
+def test_the_constructed_spec_is_still_the_one_checked(tmp_path):
+    spec = load(_spec_file(tmp_path, _MUTATED))
+    assert chk.check(spec, "lin", env=False).verdict("non-empty[0]").verdict != "proved"
 
 
 @pytest.mark.xfail(
