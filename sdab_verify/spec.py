@@ -664,8 +664,8 @@ class Spec:
         low64 = torch.stack(cols[: self.act_dim], dim=1)
         high64 = torch.stack(cols[self.act_dim :], dim=1)
         low, high = _inward(low64, high64, obs.dtype)
-        act_low = torch.as_tensor(self.act_low, dtype=torch.float64, device=x.device)
-        act_high = torch.as_tensor(self.act_high, dtype=torch.float64, device=x.device)
+        act_low = torch.tensor(self._act_low_list, dtype=torch.float64, device=x.device)
+        act_high = torch.tensor(self._act_high_list, dtype=torch.float64, device=x.device)
         low_back, high_back = low.to(torch.float64), high.to(torch.float64)
         if (
             not bool((torch.isfinite(low) & torch.isfinite(high)).all())
