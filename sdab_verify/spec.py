@@ -267,7 +267,30 @@ class Spec:
                 object.__setattr__(self, field, _ReadOnlyList(value))
         for field in ("obs_low", "obs_high", "act_low", "act_high"):
             getattr(self, field).flags.writeable = False
+        object.__setattr__(self, "_as_built", self._fingerprint())
         object.__setattr__(self, "_frozen", True)
+
+    def _fingerprint(self) -> tuple:
+        """Identity of every built field (objects, list items, array bytes): changes if anything
+        rewrites them behind ``__setattr__`` (``object.__setattr__``, ``__dict__``, ``list.__setitem__``)."""
+        parts: list[Any] = []
+        for field in sorted(Spec._FROZEN):
+            value = self.__dict__.get(field)
+            parts.append(id(value))
+            if isinstance(value, list):
+                parts.append(tuple(map(id, value)))
+            elif isinstance(value, np.ndarray):
+                parts.append((value.flags.writeable, value.tobytes()))
+        return tuple(parts)
+
+    def ensure_as_built(self) -> None:
+        """Raise :class:`SpecError` if a built field was changed after construction (by any means):
+        the compiled evaluators run what was built, so only that may be checked."""
+        if self.__dict__.get("_as_built") != self._fingerprint():
+            raise SpecError(
+                f"{self.source}: spec '{self.name}': changed after construction; build the Spec with its "
+                "final values (the checker and the evaluators must see the same spec)"
+            )
 
     def __setattr__(self, field: str, value: Any) -> None:
         if field in Spec._FROZEN and self.__dict__.get("_frozen", False):
@@ -870,4 +893,5 @@ def _spec_attribute(module: Any, attr: str, path: Path) -> Spec:
     if type(spec) is not Spec:  # a subclass could override bounds() / the guard: what is checked must be what runs
         kind = "a subclass of Spec" if isinstance(spec, Spec) else "got"
         raise SpecError(f"{path}: field '{attr}': expected a sdab_verify.spec.Spec, {kind} {type(spec).__name__}")
+    spec.ensure_as_built()
     return spec

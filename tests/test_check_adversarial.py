@@ -11,6 +11,7 @@ import threading
 
 import numpy as np
 import pytest
+import sympy as sp
 
 from sdab_verify import check as chk
 from sdab_verify.errors import SpecError
@@ -131,6 +132,9 @@ SPEC = Spec(name="mutated", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1]
         "SPEC.lower[0] = sp.Integer(0)",
         "SPEC.act_high[0] = 100.0",
         "SPEC._np_fn = lambda *a: 0",
+        "object.__setattr__(SPEC, 'lower', [sp.Integer(0)])",  # behind __setattr__
+        "SPEC.__dict__['upper'] = [sp.Integer(2)]",
+        "list.__setitem__(SPEC.lower, 0, sp.Integer(0))",
     ],
 )
 def test_a_spec_mutated_after_construction_is_refused_at_load(tmp_path, mutation):
@@ -167,3 +171,10 @@ def test_two_loads_with_the_same_identity_are_the_same_spec(tmp_path):
     first, second = load(path), load(path)
     assert first.content_hash == second.content_hash
     assert first.upper == second.upper  # the checked spec (first) is the spec that runs (second)
+
+
+def test_a_spec_changed_behind_setattr_after_loading_is_not_checked(tmp_path):
+    spec = load(_spec_file(tmp_path, _MUTATED))
+    object.__setattr__(spec, "lower", [sp.Integer(0)])  # what the proof would read; the evaluator runs the old
+    with pytest.raises(SpecError, match="changed after construction"):
+        chk.check(spec, "lin", env=False)

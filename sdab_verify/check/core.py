@@ -64,6 +64,7 @@ def check(
             f"spec '{spec.name}': is a subclass of Spec ({type(spec).__name__}); only Spec itself is checked, "
             "because a subclass can replace the evaluator or the guard that runs"
         )
+    spec.ensure_as_built()  # the proofs read the fields, the evaluators run what was built
     obligations = _obligations(spec, rescale)
     shared = _shared if _shared is not None else {}
     if "environment" not in shared:
