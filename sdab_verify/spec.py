@@ -509,6 +509,45 @@ class Spec:
         return digest.hexdigest()
 
     @property
+    def built_hash(self) -> str:
+        """sha256 hex of the spec *as built*: name, env, domain, action box, parameters and the exact
+        expressions (sympy ``srepr``). :attr:`content_hash` names the source; this names what it
+        built, so two loads of one source that built different specs (a module reading ``random``,
+        the time or a file) differ here. Compare it where a spec crosses processes.
+
+        >>> load("pendulum-stabilize").built_hash == load("pendulum-stabilize").built_hash
+        True
+        """
+        self.ensure_as_built()  # so the cached digest is still the spec's
+        if "_built_hash" not in self.__dict__:
+            object.__setattr__(self, "_built_hash", hashlib.sha256(self._canonical().encode()).hexdigest())
+        return self.__dict__["_built_hash"]
+
+    def _canonical(self) -> str:
+        import sympy as sp
+
+        def arrays(*values: np.ndarray) -> list[str]:
+            return [f"{v.dtype.str}:{v.shape}:{v.tobytes().hex()}" for v in values]
+
+        def exprs(values: Any) -> list[str] | None:
+            return None if values is None else [sp.srepr(v) for v in values]
+
+        parts = {
+            "name": self.name,
+            "env_id": self.env_id,
+            "env_kwargs": repr(sorted(self.env_kwargs.items(), key=repr)),
+            "obs": list(self.obs_names),
+            "boxes": arrays(self.obs_low, self.obs_high, self.act_low, self.act_high),
+            "parameters": sorted((k, sp.srepr(v)) for k, v in self._substitution.items()),
+            "lower": exprs(self.lower),
+            "upper": exprs(self.upper),
+            "anchor": exprs(self.anchor_exprs),
+            "relations": exprs(self.relations),
+            "predicates": sorted((k, sp.srepr(v)) for k, v in self.predicates.items()),
+        }
+        return repr(sorted(parts.items()))
+
+    @property
     def has_anchor(self) -> bool:
         return self.anchor_exprs is not None
 
@@ -856,11 +895,30 @@ def _load_file(path: Path, attr: str) -> Spec:
         spec_obj.loader.exec_module(module)
         return module
 
-    module = _execute(path, run)
-    spec = _spec_attribute(module, attr, path)
+    # run twice: a module that builds a different spec on each run (random, the time, a counter
+    # file) has no identity -- what is checked would not be what runs
+    spec, again = (_spec_attribute(_execute(path, run), attr, path) for _ in range(2))
+    if spec.built_hash != again.built_hash:
+        raise SpecError(
+            f"{path}: spec '{spec.name}': builds a different spec each time the module runs ({_first_difference(spec, again)}); "
+            "a spec file must be a pure module (no random, time or changing files): the same source must build the same Spec"
+        )
     spec.source = str(path)
     spec.reference = f"{path.resolve()}:{attr}"  # reloads this very spec from any directory
     return spec
+
+
+def _first_difference(first: Spec, second: Spec) -> str:
+    for field in ("name", "env_id", "obs_low", "obs_high", "act_low", "act_high", "lower", "upper", "anchor_exprs"):
+        a, b = getattr(first, field), getattr(second, field)
+        if (a.tobytes() != b.tobytes()) if isinstance(a, np.ndarray) else (str(a) != str(b)):
+            return f"{field}: {_short(a)} then {_short(b)}"
+    return "parameters, predicates, relations or env_kwargs differ"
+
+
+def _short(value: Any) -> str:
+    text = str(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _execute(path: Path, run: Callable[[], Any]) -> Any:

@@ -150,27 +150,45 @@ def test_the_constructed_spec_is_still_the_one_checked(tmp_path):
     assert chk.check(spec, "lin", env=False).verdict("non-empty[0]").verdict != "proved"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: spec identity is the sha256 of the source file, but a module that reads state (random, time, "
-    "a file, a global counter) builds a different spec on each load under the same content_hash",
-)
-def test_two_loads_with_the_same_identity_are_the_same_spec(tmp_path):
-    counter = tmp_path / "loads.txt"
-    path = _spec_file(
-        tmp_path,
-        f"""
-        import pathlib
-        _count = pathlib.Path({str(counter)!r})
-        n = int(_count.read_text()) if _count.exists() else 0
-        _count.write_text(str(n + 1))
-        SPEC = Spec(name="drifting", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
-                    act_high=[3], lower=[sp.Integer(-1)], upper=[sp.Integer(1 + 5 * n)])
-        """,
+_DRIFTING = """
+import pathlib
+_count = pathlib.Path({counter!r})
+n = int(_count.read_text()) if _count.exists() else 0
+_count.write_text(str(n + 1))
+SPEC = Spec(name="drifting", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+            act_high=[3], lower=[sp.Integer(-1)], upper=[sp.Integer(1 + 5 * n)])
+"""
+
+
+def test_a_module_that_builds_a_different_spec_per_run_is_refused(tmp_path):
+    """Was open (strict xfail): the identity was the sha256 of the source, so a module reading state
+    (a counter file here; random or the time alike) was checked as one spec and ran as another."""
+    path = _spec_file(tmp_path, _DRIFTING.format(counter=str(tmp_path / "loads.txt")))
+    with pytest.raises(SpecError, match=r"builds a different spec each time.*upper: \[1\] then \[6\]"):
+        load(path)
+
+
+def test_a_spec_that_drifts_between_processes_changes_its_built_hash(tmp_path):
+    """Stable within a process, different in the next (a parameter file edited in between): the source
+    hash is unchanged, the built hash is not -- that is what certify and audit compare."""
+    params = tmp_path / "width.txt"
+    source = _DRIFTING.replace(
+        "n = int(_count.read_text()) if _count.exists() else 0", f"n = int(pathlib.Path({str(params)!r}).read_text())"
     )
-    first, second = load(path), load(path)
+    path = _spec_file(tmp_path, source.format(counter=str(tmp_path / "loads.txt")))
+    params.write_text("0")
+    first = load(path)
+    params.write_text("1")
+    second = load(path)
     assert first.content_hash == second.content_hash
-    assert first.upper == second.upper  # the checked spec (first) is the spec that runs (second)
+    assert first.built_hash != second.built_hash
+    assert load(path).built_hash == second.built_hash
+
+
+def test_a_pure_spec_file_loads_with_the_shipped_specs_built_hash():
+    from sdab_verify.spec import _bounds_dir
+
+    assert load(str(_bounds_dir() / "pendulum_avoid.py")).built_hash == load("pendulum-avoid").built_hash
 
 
 def test_a_spec_changed_behind_setattr_after_loading_is_not_checked(tmp_path):
