@@ -406,6 +406,7 @@ class TrainRun:
         ident = {
             "env_id": self.env_id,
             "spec_hash": self.spec.content_hash,
+            "spec_built_hash": self.spec.built_hash,
             "algo": self.algo,
             "rescale": self.rescale,
             "seed": self.seed,
@@ -528,6 +529,7 @@ class TrainRun:
             "env_id": self.env_id,
             "spec": self.spec.name,
             "spec_hash": self.spec.content_hash,
+            "spec_built_hash": self.spec.built_hash,
             "algo": self.algo,
             "rescale": self.rescale,
             "anchor_fallback": self.anchor_fallback,

@@ -19,7 +19,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("rerun")
 
 from sdab_verify import spec as spec_module  # noqa: E402
-from sdab_verify.audit import audit, bench_audit  # noqa: E402
+from sdab_verify.audit import audit, bench_audit, summary  # noqa: E402
 from sdab_verify.audit.core import _crashed  # noqa: E402
 from sdab_verify.cli import main as sdab_main  # noqa: E402
 from sdab_verify.errors import SdabError  # noqa: E402
@@ -191,8 +191,6 @@ def test_spec_mismatch_is_reported(agents, tmp_path):
     result = run(agents["bsac"], "pendulum-avoid", tmp_path, episodes=1, enforce="lin")
     assert result["spec_mismatch"] is True and result["recorded_spec"] == "pendulum-stabilize"
     assert result["recorded_spec_hash"] != result["spec_hash"]
-    from sdab_verify.audit import summary
-
     assert "WARNING" in summary(result)
 
 
@@ -243,6 +241,13 @@ def test_sidecar_metadata_is_checked_never_obeyed(spec, tmp_path, capsys):
         run(path, spec, tmp_path, episodes=1, enforce="hyp")
     sidecar.write_text(json.dumps({**meta, "spec_hash": "0" * 64}))
     assert run(path, spec, tmp_path, episodes=1, enforce="lin")["spec_mismatch"] is True
+    # the same source built another spec (a module reading a changed file): the built hash tells
+    sidecar.write_text(json.dumps({**meta, "spec_built_hash": "1" * 64}))
+    drifted = run(path, spec, tmp_path, episodes=1, enforce="lin")
+    assert drifted["spec_mismatch"] is True and drifted["recorded_spec_hash"] == drifted["spec_hash"]
+    assert "built 1111111111111111" in summary(drifted)
+    sidecar.write_text(json.dumps({**meta, "spec_built_hash": spec.built_hash}))
+    assert run(path, spec, tmp_path, episodes=1, enforce="lin")["spec_mismatch"] is False
     sidecar.write_text(json.dumps({**meta, "model": "other.zip"}))  # describes another agent: ignored
     assert run(path, spec, tmp_path, episodes=1, enforce="hyp")["mode"] == "enforced"
     sidecar.write_text("{not json")

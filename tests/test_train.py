@@ -9,6 +9,7 @@ import pytest
 
 from sdab_verify.cli import main
 from sdab_verify.errors import SdabError
+from sdab_verify.spec import load as load_spec
 from sdab_verify.train import TrainOptions, TrainRun, parse_steps
 
 TINY = {"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
@@ -69,6 +70,7 @@ def test_short_bounded_training_run(tmp_path, monkeypatch):
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["steps"] == 300 and meta["seed"] == 3 and meta["algo"] == "bsac" and meta["rescale"] == "hyp"
     assert len(meta["spec_hash"]) == 64 and meta["versions"]["stable-baselines3"]
+    assert meta["spec_built_hash"] == load_spec("pendulum-stabilize").built_hash
     assert meta["options"] == {
         "norm_reward": False,
         "update_per_episode": False,

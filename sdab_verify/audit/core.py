@@ -336,8 +336,10 @@ def _plan(
         )
     mismatch = None
     if recorded.get("spec_hash") is not None or recorded.get("spec") is not None:
-        mismatch = (recorded.get("spec_hash") not in (None, spec.content_hash)) or (
-            recorded.get("spec") not in (None, spec.name)
+        mismatch = (
+            recorded.get("spec_hash") not in (None, spec.content_hash)
+            or recorded.get("spec_built_hash") not in (None, spec.built_hash)  # same source, other spec
+            or recorded.get("spec") not in (None, spec.name)
         )
     return {
         "mode": "enforced" if enforce is not None else "monitor",
@@ -352,6 +354,7 @@ def _plan(
         "recorded_rescale": recorded_rescale,
         "recorded_spec": recorded.get("spec"),
         "recorded_spec_hash": recorded.get("spec_hash"),
+        "recorded_spec_built_hash": recorded.get("spec_built_hash"),
         "spec_mismatch": mismatch,
     }
 
@@ -661,8 +664,10 @@ def _result(
         "env": env_id,
         "spec": spec.name,
         "spec_hash": spec.content_hash,
+        "spec_built_hash": spec.built_hash,
         "recorded_spec": plan["recorded_spec"],
         "recorded_spec_hash": plan["recorded_spec_hash"],
+        "recorded_spec_built_hash": plan["recorded_spec_built_hash"],
         "recorded_rescale": plan["recorded_rescale"],
         "spec_mismatch": plan["spec_mismatch"],
         "mode": plan["mode"],
@@ -735,8 +740,8 @@ def summary(result: dict[str, Any]) -> str:
     if result["spec_mismatch"]:
         lines.append(
             f"WARNING: the agent was trained for spec {result['recorded_spec']!r} "
-            f"(sha256 {str(result['recorded_spec_hash'])[:16]}...), audited against {result['spec']!r} "
-            f"(sha256 {result['spec_hash'][:16]}...)"
+            f"(sha256 {str(result['recorded_spec_hash'])[:16]}...{_built(result.get('recorded_spec_built_hash'))}), "
+            f"audited against {result['spec']!r} (sha256 {result['spec_hash'][:16]}...{_built(result.get('spec_built_hash'))})"
         )
     lines += [f"note: {w}" for w in result["warnings"]]
     formal = result.get("formal")
@@ -753,3 +758,7 @@ def summary(result: dict[str, Any]) -> str:
     if result.get("report"):
         lines.append(f"report: {result['report']}")
     return "\n".join(lines)
+
+
+def _built(digest: str | None) -> str:
+    return f", built {digest[:16]}..." if digest else ""
