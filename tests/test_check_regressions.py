@@ -378,3 +378,47 @@ def test_internal_failure_is_unknown_with_a_one_line_reason(tmp_path, monkeypatc
     assert result.obligations[0].reason == "internal error: RuntimeError: planted internal failure"
     assert main(["check", path, "--rescale", "lin", "--no-env"]) == 1
     assert "Traceback" not in capsys.readouterr().err
+
+
+# -- a falsifier crash is visible, never silent (verdicts stay the prover's) ----------------------
+def test_a_crashing_falsifier_is_reported_on_every_affected_obligation(tmp_path, monkeypatch, capsys):
+    """``_guarded_falsify`` swallowed any falsifier exception (``return {}``): the float cross-check
+    -- the only check of float effects -- silently ran on no state and nothing said so."""
+    import json
+
+    from sdab_verify.check import core
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("planted falsifier failure\nsecond line")
+
+    monkeypatch.setattr(core, "_falsify", crash)
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
+    SPEC = Spec(name="crash", lower=[-x - 1], upper=[x + 2], **COMMON)
+    """,
+    )
+    result = chk.check(path, "lin", env=False)
+    assert [o.verdict for o in result.obligations] == ["proved"] * 3  # the prover's verdicts
+    for o in result.obligations:
+        assert o.falsifier == "failed: RuntimeError: planted falsifier failure", o
+        assert o.to_json()["falsifier"] == o.falsifier
+    assert main(["check", path, "--rescale", "lin", "--no-env"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("falsifier failed: RuntimeError: planted falsifier failure") == 3, out
+    assert main(["check", path, "--rescale", "lin", "--no-env", "--json"]) == 0
+    obligations = json.loads(capsys.readouterr().out)["obligations"]
+    assert all(o["falsifier"].startswith("failed: RuntimeError") for o in obligations)
+
+
+def test_a_falsifier_that_runs_leaves_no_failure_note(tmp_path):
+    path = _spec_file(
+        tmp_path,
+        BOX_1D,
+        """
+    SPEC = Spec(name="no-crash", lower=[-x - 1], upper=[x + 2], **COMMON)
+    """,
+    )
+    result = chk.check(path, "lin", env=False)
+    assert all(o.falsifier is None and "falsifier" not in o.to_json() for o in result.obligations)

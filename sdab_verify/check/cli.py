@@ -11,6 +11,7 @@ from sdab_verify.check.core import check, check_all
 from sdab_verify.check.fuzz import run_fuzzer
 from sdab_verify.check.report import write_report
 from sdab_verify.check.results import CheckResult
+from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS
 
@@ -26,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--all", action="store_true", help="check every shipped spec (corrected and as printed) x every rescaler"
     )
     parser.add_argument("--report", metavar="PATH", help="with --all: write the markdown report (atomically)")
-    parser.add_argument("--seed", type=int, default=0, help="falsifier seed")
+    parser.add_argument("--seed", type=cli_seed, default=0, help="falsifier seed")
     parser.add_argument(
         "--no-env",
         action="store_true",
@@ -114,4 +115,6 @@ def _print_human(result: CheckResult, spec_ref: str) -> None:
             line += f"\n      replay: {replay_hint(spec_ref, c.get('obs_vector') or list(c['obs'].values()))}"
         elif o.reason:
             line += f"\n      reason: {o.reason}"
+        if o.falsifier:
+            line += f"\n      falsifier {o.falsifier} (no float cross-check ran; the verdict is the prover's)"
         print(line)

@@ -81,8 +81,10 @@ def check(
             else list({_key(ob): ob for r in RESCALERS for ob in _obligations(spec, r)}.values())
         )
         todo = [ob for ob in pool if _key(ob) not in falsified]
-        found = _guarded_falsify(spec, todo, seed) if todo else {}
+        found, failure = _guarded_falsify(spec, todo, seed) if todo else ({}, None)
         falsified.update({_key(ob): found.get(_key(ob)) for ob in todo})
+        if failure is not None:
+            shared.setdefault("falsifier_failed", {}).update({_key(ob): failure for ob in todo})
     done: dict = shared.setdefault("results", {})
     results = []
     defined_dims: set[int] = set()
@@ -101,6 +103,8 @@ def check(
                 time_budget=time_budget,
             )
         result = dataclasses.replace(done[_key(ob)], name=ob.name, seconds=time.perf_counter() - t0)
+        if falsify and _key(ob) in shared.get("falsifier_failed", {}):
+            result = dataclasses.replace(result, falsifier=shared["falsifier_failed"][_key(ob)])
         if result.verdict == PROVED and shared["domain"] is not None:
             result = dataclasses.replace(result, verdict=UNKNOWN, reason=shared["domain"])
         if ob.kind == "well-defined" and result.verdict == "proved":
@@ -133,12 +137,21 @@ def _domain(spec: Spec, ctx: _Context) -> str | None:
     return f"non-emptiness of the domain (box and relations) is undecided ({info}); a proof could be vacuous"
 
 
-def _guarded_falsify(spec: Spec, todo: list[_Obligation], seed: int) -> dict:
-    """The falsifier; an internal failure only loses its counterexamples (the prover still decides)."""
+def _guarded_falsify(spec: Spec, todo: list[_Obligation], seed: int) -> tuple[dict, str | None]:
+    """The falsifier's counterexamples, and None -- or ``"failed: <one line>"`` when it crashed.
+
+    A crash loses only the falsifier's counterexamples (the prover still decides every verdict),
+    but it is never silent: the float cross-check did not run, so each affected obligation says so
+    (``ObligationResult.falsifier``, ``"falsifier"`` in the JSON, a line in the human output)."""
     try:
-        return _falsify(spec, todo, seed=seed)
-    except Exception:  # noqa: BLE001  (user specs can make numpy/sympy raise; proofs do not depend on it)
-        return {}
+        return _falsify(spec, todo, seed=seed), None
+    except Exception as err:  # noqa: BLE001  (user specs can make numpy/sympy raise; proofs do not depend on it)
+        return {}, f"failed: {_one_line(err)}"
+
+
+def _one_line(err: BaseException) -> str:
+    text = str(err).splitlines()[0][:200] if str(err) else ""
+    return f"{type(err).__name__}: {text}"
 
 
 def _guarded_check_one(spec: Spec, ob: _Obligation, ctx: _Context, *args: Any, **kwargs: Any) -> ObligationResult:
@@ -148,8 +161,7 @@ def _guarded_check_one(spec: Spec, ob: _Obligation, ctx: _Context, *args: Any, *
     except RecursionError:
         return ObligationResult(ob.name, UNKNOWN, "none", reason="internal error: expression too deeply nested")
     except Exception as err:  # noqa: BLE001  (never a traceback, never "proved")
-        text = str(err).splitlines()[0][:200] if str(err) else ""
-        return ObligationResult(ob.name, UNKNOWN, "none", reason=f"internal error: {type(err).__name__}: {text}")
+        return ObligationResult(ob.name, UNKNOWN, "none", reason=f"internal error: {_one_line(err)}")
 
 
 def _check_one(

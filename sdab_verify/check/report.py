@@ -80,8 +80,8 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
         seen = set()
         for rs in rescalers:
             for o in by_key[(s, rs)].obligations if (s, rs) in by_key else []:
-                key = (o.name, o.verdict, json.dumps(o.counterexample, sort_keys=True), o.reason)
-                if key in seen or (o.verdict == "proved" and not o.reason):
+                key = (o.name, o.verdict, json.dumps(o.counterexample, sort_keys=True), o.reason, o.falsifier)
+                if key in seen or (o.verdict == "proved" and not o.reason and not o.falsifier):
                     continue
                 seen.add(key)
                 if o.counterexample:
@@ -92,8 +92,10 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
                         f"(found by {c.get('found_by', o.method)}; re-evaluated by the "
                         f"{c['confirmed_by']}; {c['exact']})."
                     )
-                else:
+                elif o.reason:
                     lines.append(f"- **{o.name}** ({rs}): {o.verdict} -- {o.reason}")
+                if o.falsifier:
+                    lines.append(f"- **{o.name}** ({rs}): falsifier {o.falsifier} (no float cross-check ran)")
         lines.append("")
     if fuzz is not None:
         lines += _fuzz_section(fuzz)

@@ -16,6 +16,8 @@ class ObligationResult:
     :param method: how the verdict was reached (e.g. ``lp+exact-dual``).
     :param counterexample: the violating state and the evaluated bounds, or None.
     :param reason: why the verdict is ``unknown`` (or a note on a proof/counterexample).
+    :param falsifier: None when the falsifier ran (or was not asked to); ``"failed: <reason>"`` when
+        it crashed, so this obligation's float cross-check did not run (the verdict is the prover's).
     """
 
     name: str
@@ -25,12 +27,15 @@ class ObligationResult:
     reason: str | None = None
     regions: int = 0
     seconds: float = 0.0
+    falsifier: str | None = None
 
     def to_json(self) -> dict:
         out = {"name": self.name, "verdict": self.verdict, "counterexample": self.counterexample, "method": self.method}
         if self.reason:
             out["reason"] = self.reason
         out["regions"] = self.regions
+        if self.falsifier:
+            out["falsifier"] = self.falsifier
         return out
 
 
