@@ -398,6 +398,10 @@ def _weights_cases(sac: Path, td3: Path, folder: Path, markers: Path) -> dict[st
         "weights inner deflated": with_weights(sac, folder / "w-inner.zip", _deflated_torch_zip(state)),
         "weights pickle set bomb": with_weights(sac, folder / "w-sets.zip", _set_bomb_torch_zip()),
         "weights legacy set bomb": with_weights(sac, folder / "w-lsets.zip", _set_bomb_pickle()),
+        # finite as float64, inf once cast to the float32 policy (the NaN check ran on the float64)
+        "weights float64 beyond float32": with_weights(
+            sac, folder / "w-f64big.zip", {k: v.double() * (1e300 if k == first else 1) for k, v in state.items()}
+        ),
     }
     return d
 
@@ -520,12 +524,32 @@ def hostile_vecnormalize(folder: Path, markers: Path) -> dict[str, Path]:
         "vecnormalize object array": pickle.dumps(np.array([Payload(markers / "objarray"), 1.0], dtype=object)),
         "vecnormalize truncated": pickle.dumps({"a": np.arange(100.0)})[:50],
         "vecnormalize set bomb": _set_bomb_pickle(),
+        "vecnormalize empty return statistics": _vecnormalize_pickle(ret_rms={"mean": np.zeros(0), "var": np.zeros(0)}),
+        "vecnormalize clip_obs 10**400": _vecnormalize_pickle(clip_obs=10**400),
+        "vecnormalize count 10**400": _vecnormalize_pickle(obs_rms={"count": -(10**400)}),
+        "vecnormalize var + epsilon = 0": _vecnormalize_pickle(obs_rms={"var": np.zeros(3)}, epsilon=0.0),
+        "vecnormalize negative epsilon": _vecnormalize_pickle(epsilon=-1.0),
+        "vecnormalize clip_obs 0": _vecnormalize_pickle(clip_obs=0.0),
     }
     out = {}
     for index, (label, blob) in enumerate(files.items()):
         out[label] = folder / f"vn{index}.pkl"
         out[label].write_bytes(blob)
     return out
+
+
+def _vecnormalize_pickle(obs_rms: dict | None = None, ret_rms: dict | None = None, **state: Any) -> bytes:
+    """A Pendulum ``VecNormalize`` pickle as SB3 writes it, with fields of its state replaced."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    normalizer = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    for stats, fields in ((normalizer.obs_rms, obs_rms), (normalizer.ret_rms, ret_rms)):
+        for key, value in (fields or {}).items():
+            setattr(stats, key, value)
+    for key, value in state.items():
+        setattr(normalizer, key, value)
+    return pickle.dumps(normalizer)  # VecNormalize.__getstate__ drops the env, as save() does
 
 
 # -- planted-violation networks (formal verification: audit --formal, certify's verify stage) ----------

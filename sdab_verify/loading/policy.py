@@ -393,8 +393,22 @@ def build_policy(
         raise AgentFileError(
             f"policy.pth does not match {policy_cls.__name__} for these spaces ({first_line(err)})"
         ) from None
+    _check_finite_after_cast(policy)
     policy.set_training_mode(False)
     return policy
+
+
+def _check_finite_after_cast(policy: Any) -> None:
+    """The weights were finite in the file's dtype; ``load_state_dict`` casts them to the policy's
+    (float64 1e300 becomes float32 inf), so the module itself is checked once more."""
+    import torch
+
+    for name, tensor in [*policy.named_parameters(), *policy.named_buffers()]:
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise AgentFileError(
+                f"policy.pth: weight {name[:80]!r} is not finite in the policy's {tensor.dtype} "
+                "(out of its range in the file's dtype)"
+            )
 
 
 def _tqc_actor(obs_space: Any, act_space: Any, kwargs: dict[str, Any], state: dict) -> tuple[Any, dict]:

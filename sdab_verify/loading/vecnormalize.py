@@ -284,8 +284,10 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
     ret_mean = ret_var = None
     if isinstance(ret_rms, _Record):
         mean, var, _ = _rms_arrays(ret_rms, path, "ret_rms")
+        if mean.size != 1:  # SB3's return statistics are one scalar
+            raise AgentFileError(f"{path}: ret_rms holds {mean.size} numbers, not one")
         ret_mean, ret_var = float(mean.reshape(-1)[0]), float(var.reshape(-1)[0])
-    return NormalizationStats(
+    stats = NormalizationStats(
         obs_mean=obs_mean,
         obs_var=obs_var,
         obs_count=obs_count,
@@ -298,6 +300,25 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
         norm_obs=norm_obs,
         norm_reward=bool(state.get("norm_reward", False)),
     )
+    _check_usable(stats, path)
+    return stats
+
+
+def _check_usable(stats: NormalizationStats, path: Path) -> None:
+    """Statistics VecNormalize would apply but no training produces: a zero or negative
+    ``var + epsilon`` divides by zero or roots a negative (NaN observations, blamed on the policy),
+    ``clip_obs <= 0`` shows the policy one constant observation."""
+    if not stats.norm_obs or stats.obs_var is None:
+        return
+    if not bool(np.all(stats.obs_var + stats.epsilon > 0)):
+        raise AgentFileError(
+            f"{path}: var + epsilon is not positive (epsilon {stats.epsilon:g}); normalizing would divide "
+            "by zero or take the root of a negative number"
+        )
+    if stats.clip_obs <= 0:
+        raise AgentFileError(
+            f"{path}: clip_obs {stats.clip_obs:g} is not positive; every normalized observation would be one constant"
+        )
 
 
 def _rms_arrays(record: Any, path: Path, what: str) -> tuple[np.ndarray, np.ndarray, float]:
@@ -324,7 +345,7 @@ def _float_array(value: Any, path: Path, what: str) -> np.ndarray:
 def _finite_float(value: Any, path: Path, what: str) -> float:
     try:
         number = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: a pickled 10**400
         raise AgentFileError(f"{path}: {what} is not a number") from None
     if not np.isfinite(number):
         raise AgentFileError(f"{path}: {what} is not finite")
