@@ -89,6 +89,36 @@ def _default_worth_showing(action: argparse.Action) -> bool:
     return not (nothing_to_show or positional_required)
 
 
+#: the seeds every subcommand accepts: what numpy's legacy seeding, SB3 and gymnasium all take
+SEED_RANGE = (0, 2**32 - 1)
+
+
+def seed(text: str) -> int:
+    """argparse ``type=`` for a ``--seed`` option: an integer in :data:`SEED_RANGE`.
+
+    :param text: the option's value as typed.
+
+    >>> seed("7")
+    7
+    """
+    try:
+        return check_seed(int(text))
+    except (ValueError, SdabError) as err:
+        message = str(err) if isinstance(err, SdabError) else f"expected an integer seed, got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def check_seed(value: int) -> int:
+    """Return ``value`` if it is a seed in :data:`SEED_RANGE`, else raise :class:`SdabError`.
+
+    :param value: a seed given to the Python API or on the command line.
+    """
+    low, high = SEED_RANGE
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise SdabError(f"seed must be an integer in [{low}, 2**32 - 1], got {value!r}")
+    return value
+
+
 class OneLineErrorParser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose usage errors are one line on stderr and exit code 2 (no usage dump)."""
 

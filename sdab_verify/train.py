@@ -50,6 +50,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sdab_verify.atomic import write_json_atomic, write_text_atomic
+from sdab_verify.cli import check_seed
+from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS as ENFORCED_RESCALERS
 from sdab_verify.vocab import versions
@@ -289,6 +291,7 @@ class TrainRun:
                 raise SdabError(f"{name} must be >= 0, got {value}")
         if eval_episodes < 1:
             raise SdabError(f"--eval-episodes must be >= 1, got {eval_episodes}")
+        check_seed(seed)
         self.stem = Path(out) if out else default_stem(env_id, self.spec.name, algo, rescale, seed)
         self.eval_every, self.eval_episodes = eval_every, eval_episodes
         self.checkpoint_every = checkpoint_every
@@ -587,7 +590,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--steps", default=None, help="environment steps, e.g. 50000 or 5e4 (default: the hyperparameters' n_timesteps)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the algorithm, the env and the evaluations")
+    parser.add_argument("--seed", type=cli_seed, default=0, help="seed of the algorithm, the env and the evaluations")
     parser.add_argument(
         "--out",
         default=None,

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import sdab_verify
-from sdab_verify.cli import COMMANDS, DefaultsHelpFormatter, build_parser, main
+from sdab_verify.cli import COMMANDS, DefaultsHelpFormatter, build_parser, main, seed
 
 SDAB = str(Path(sys.executable).parent / "sdab")
 
@@ -124,3 +124,30 @@ def test_a_command_whose_module_is_absent_is_left_out(monkeypatch, capsys):
     assert main(["--help"]) == 0
     assert "ghost" not in capsys.readouterr().out
     assert main(["ghost"]) == 2
+
+
+def test_every_seed_option_refuses_seeds_the_libraries_reject(capsys):
+    """Was a traceback (gymnasium: negative seed; SB3: >= 2**32) or, in check, a silently broken falsifier."""
+    with_seed = [n for n in sorted(COMMANDS) if any("--seed" in a.option_strings for a in _options(_subparser(n)))]
+    assert {"audit", "certify", "check", "train", "verify"} <= set(with_seed)
+    for name in with_seed:
+        action = next(a for a in _options(_subparser(name)) if "--seed" in a.option_strings)
+        assert action.type is seed, f"sdab {name} --seed"
+    for bad in ("-1", str(2**32), "1.5", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="seed"):
+            seed(bad)
+    assert seed(str(2**32 - 1)) == 2**32 - 1
+    assert main(["audit", "agent.zip", "--spec", "pendulum-stabilize", "--seed", "-1"]) == 2
+    assert "seed must be an integer in [0, 2**32 - 1], got -1" in capsys.readouterr().err
+
+
+def test_the_python_apis_refuse_a_negative_seed(tmp_path):
+    from sdab_verify.audit import audit
+    from sdab_verify.errors import SdabError
+    from sdab_verify.train import TrainRun
+
+    agent = Path(__file__).resolve().parents[1] / "reports/agents/pendulum/pendulum-stabilize/sac_none_seed0.zip"
+    with pytest.raises(SdabError, match="seed must be"):
+        audit(agent, "pendulum-stabilize", episodes=1, seed=-1, report_dir=None)
+    with pytest.raises(SdabError, match="seed must be"):
+        TrainRun("Pendulum-v1", "pendulum-stabilize", "sac", "none", 10, seed=-1, out=str(tmp_path / "a"))

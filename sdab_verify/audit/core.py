@@ -24,6 +24,8 @@ import numpy as np
 
 from sdab_verify.audit.progress import RolloutProgress
 from sdab_verify.audit.report import REPORT_DIR, exact, write_report
+from sdab_verify.cli import check_seed
+from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import AgentFileError, SdabError
 from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
 
@@ -42,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
     parser.add_argument("--env", default=None, help="gymnasium id (default: the spec's env_id)")
     parser.add_argument("--episodes", type=int, default=10, help="episodes to run (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed S+i (default 0)")
+    parser.add_argument("--seed", type=cli_seed, default=0, help="episode i is reset with seed S+i (default 0)")
     parser.add_argument("--rerun", default=None, metavar="OUT.rrd", help="write a Rerun trace (default: none)")
     parser.add_argument("--frames", action="store_true", help="log environment frames into the trace")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -162,6 +164,7 @@ def audit(
     from sdab_verify.wrappers import find_monitor
 
     _check_arguments(episodes, max_steps, rerun, enforce, anchor_fallback, report_dir)
+    check_seed(seed)
     if formal_budget_s is not None and not (math.isfinite(formal_budget_s) and formal_budget_s > 0):
         raise SdabError(f"--formal-budget must be a positive number of seconds, got {formal_budget_s!r}")
     spec_obj = spec_module.load(spec)

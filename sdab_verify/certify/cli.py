@@ -11,6 +11,7 @@ from sdab_verify.certify.backends import Interrupted
 from sdab_verify.certify.campaign import certify
 from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config
 from sdab_verify.certify.render import check_line, closing_summary
+from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.fuzz.harness import RolloutOutcome, events_json, replay_case_data
 from sdab_verify.vocab import dumps, json_safe
@@ -59,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="worker processes / local Ray CPUs (0 = all cores, 1 = in-process; default: the config's)",
     )
-    parser.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    parser.add_argument("--seed", type=cli_seed, default=None, help="override the config's seed")
     parser.add_argument("--output-dir", default=None, help="campaign files only (overrides --out for them)")
     parser.add_argument(
         "--certificate", default=None, metavar="PREFIX", help="certificate path prefix only (overrides --out for it)"

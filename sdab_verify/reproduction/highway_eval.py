@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.atomic import write_text_atomic
+from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.reproduction.highway_agents import (
     AGENTS_DIR,
@@ -336,7 +337,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=50,
         help="episodes per constrained agent through highway-braking-rss (0: skip)",
     )
-    parser.add_argument("--seed", type=int, default=EVAL_SEED, help="episode k uses seed SEED + k")
+    parser.add_argument("--seed", type=cli_seed, default=EVAL_SEED, help="episode k uses seed SEED + k")
     parser.add_argument("--duration", type=float, default=DURATION_S, help="evaluation episode length [s]")
     parser.add_argument("--crash-dir", default=str(CRASH_DIR), help="crash cases, trace and summary.json")
     parser.add_argument("--out", default=str(REPORT), help="the report (markdown)")

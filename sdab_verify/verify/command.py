@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS
 
@@ -79,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-rrd", action="store_true", help="do not write verify.rrd")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print verify.json to stdout")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random candidate states (default 0)")
+    parser.add_argument("--seed", type=cli_seed, default=0, help="seed of the random candidate states (default 0)")
 
 
 def _positive(name: str, value: float) -> float:
