@@ -643,3 +643,58 @@ def test_audit_mode_is_chosen_by_the_config(tmp_path):
 def test_bad_cli_options_are_exit_2_one_line(argv, capsys):
     assert main(["certify", *argv]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+# -- passes that rest on no evidence (adversarial inputs) ---------------------------------------------------------
+_DRIFTING_SPEC = """
+import pathlib
+import sympy as sp
+from sdab_verify.spec import Spec
+c, s, w = sp.symbols("c s w", real=True)
+_count = pathlib.Path({counter!r})
+n = int(_count.read_text()) if _count.exists() else 0
+_count.write_text(str(n + 1))
+# the same within one load (a load runs the module twice), another bound on the next load
+SPEC = Spec(name="drifting-pendulum", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8],
+            obs_high=[1, 1, 8], act_low=[-2], act_high=[2], lower=[sp.Integer(-2)],
+            upper=[sp.Rational(2) - sp.Rational(n // 2, 10)])
+"""
+
+
+def _drifting_spec(tmp_path: Path) -> str:
+    path = tmp_path / "drifting.py"
+    path.write_text(_DRIFTING_SPEC.format(counter=str(tmp_path / "loads.txt")))
+    return str(path)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_spec_built_differently_in_two_places_fails_the_certificate(tmp_path, capsys, workers):
+    """Was a pass: each load of the module was consistent, but the campaign checked, fuzzed and
+    replayed a different spec in each place (a module reading a counter file; random or the time alike)."""
+    spec = _drifting_spec(tmp_path)
+    fuzz = f'\n[[fuzz]]\nspec = "{spec}"\nrescale = ["lin"]\nhorizon = 10\nmax_envs = 1\nstates = false\n'
+    extra = f'\n[[check]]\nspec = "{spec}"\nrescale = ["lin"]\n'
+    path = _config(tmp_path, fuzz, steps=50, extra=extra)
+    with pytest.raises(SdabError, match="drifting-pendulum.*built differently") as err:
+        C.certify(C.load_config(path, {"workers": workers}), quiet=True)
+    assert "\n" not in str(err.value)
+    data = json.loads((tmp_path / "certificate.json").read_text())
+    assert data["passed"] is False and "drifting-pendulum" in data["error"]
+    capsys.readouterr()
+    assert main(["certify", str(path), "--workers", str(workers)]) == 2
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last.startswith("sdab: ") and "drifting-pendulum" in last and "built differently" in last
+
+
+def test_a_pure_spec_file_records_one_built_hash(tmp_path):
+    spec = tmp_path / "pure.py"
+    spec.write_text(_DRIFTING_SPEC.format(counter=str(tmp_path / "loads.txt")).replace("n // 2", "0"))
+    fuzz = f'\n[[fuzz]]\nspec = "{spec}"\nrescale = ["lin"]\nhorizon = 10\nmax_envs = 1\nstates = false\n'
+    cert = C.certify(
+        _config(tmp_path, fuzz, steps=50, extra=f'\n[[check]]\nspec = "{spec}"\nrescale = ["lin"]\n'), quiet=True
+    )
+    assert cert.passed
+    from sdab_verify.spec import load
+
+    assert cert.data["hashes"]["built"] == {"drifting-pendulum": load(str(spec)).built_hash}
+    assert cert.check("check/drifting-pendulum/lin")["built_hash"] == load(str(spec)).built_hash

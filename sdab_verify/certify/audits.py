@@ -36,7 +36,8 @@ def run_audit_task(task: dict) -> dict:
         )
     except SdabError as err:
         return {"fatal": str(err), "exit_code": err.exit_code}
-    return {"fatal": None, "result": result, "seconds": time.perf_counter() - t0}
+    built = {result["spec"]: result["spec_built_hash"]} if result.get("spec_built_hash") else {}
+    return {"fatal": None, "result": result, "seconds": time.perf_counter() - t0, "built": built}
 
 
 class AuditStage(Stage):
@@ -131,6 +132,7 @@ def _audit_entry(task: dict, done: dict) -> dict:
         agent_sha256=result.get("agent_sha256"),
         spec=result["spec"],
         spec_hash=result.get("spec_hash"),
+        built_hash=result.get("spec_built_hash"),
         spec_mismatch=result.get("spec_mismatch"),
         mode=result.get("mode"),
         mode_source=f"certify config: {task['source']}",

@@ -169,6 +169,7 @@ def certify(
         spec_refs=[t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks],
         agents=[a for t in cfg.fuzz for a in t["agents"]],
         skipped=ctx.skipped,
+        built={name: digest for name, (digest, _) in ctx.built.items()},
         started=started,
         seconds=time.perf_counter() - t0,
         workers=cfg.workers,
@@ -281,10 +282,10 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
                 pending.remove(item)
                 stage, task, handle = item
                 done_call = handle.result()
+                label = task_label(stage.name, task)
                 ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + done_call["cpu"]
-                ctx.schedule.append(
-                    {"task": task_label(stage.name, task), **{k: done_call[k] for k in ("pid", "start", "end", "cpu")}}
-                )
+                ctx.schedule.append({"task": label, **{k: done_call[k] for k in ("pid", "start", "end", "cpu")}})
+                ctx.record_built(done_call["value"].pop("built", None), label)
                 units, more = stage.on_result(ctx, task, done_call["value"])
                 open_tasks[stage.name] -= 1
                 ctx.progress.advance(stage.name, units)

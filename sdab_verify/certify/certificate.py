@@ -160,6 +160,7 @@ def build_certificate(
     spec_refs: Sequence[str] = (),
     agents: Sequence[str] = (),
     skipped: Sequence[dict] = (),
+    built: dict[str, str] | None = None,
     started: float | None = None,
     seconds: float = 0.0,
     workers: int = 1,
@@ -176,6 +177,7 @@ def build_certificate(
     :param budget: the budget's description.
     :param spec_refs: specs whose source hashes to record; ``agents`` agent files to hash.
     :param skipped: stages skipped, with reasons.
+    :param built: ``{spec name: Spec.built_hash}`` of the specs the checks ran on (``hashes.built``).
     :param extra: more top-level fields (e.g. the backend).
     """
     required = [c for c in checks if c["required"]]
@@ -205,7 +207,7 @@ def build_certificate(
         },
         "checks": checks,
         "skipped": list(skipped),
-        "hashes": _hashes(sha256, spec_refs, agents, checks),
+        "hashes": {**_hashes(sha256, spec_refs, agents, checks), "built": dict(sorted((built or {}).items()))},
         "versions": versions(),
         "timing": timing,
         **(extra or {}),

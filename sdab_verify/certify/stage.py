@@ -8,6 +8,7 @@ from pathlib import Path
 
 from sdab_verify.certify.config import Budget, Config
 from sdab_verify.certify.progress import Progress
+from sdab_verify.errors import SdabError
 
 __all__ = ["Context", "Stage", "Submit"]
 
@@ -24,6 +25,27 @@ class Context:
     cpu_seconds: dict[str, float] = field(default_factory=dict)
     #: one row per finished task: stage, label, worker pid, start/end (s since the campaign start), CPU s
     schedule: list[dict] = field(default_factory=list)
+    #: spec name -> (``Spec.built_hash``, the first place that built it): one spec everywhere
+    built: dict[str, tuple[str, str]] = field(default_factory=dict)
+
+    def record_built(self, built: dict[str, str] | None, place: str) -> None:
+        """Note the specs a task (or the campaign process) built; the same name built differently
+        in two places (a spec module reading random, the time or a file) is refused: what was
+        checked would not be what ran.
+
+        :param built: ``{spec name: Spec.built_hash}``.
+        :param place: where (a task's label, or ``campaign``).
+        :raises SdabError: one line naming the spec and both places (exit code 2).
+        """
+        for name, digest in sorted((built or {}).items()):
+            first = self.built.setdefault(name, (digest, place))
+            if first[0] != digest:
+                raise SdabError(
+                    f"spec '{name}' was built differently in two places ({first[1]}: {first[0][:12]}..., "
+                    f"{place}: {digest[:12]}...): its module must be pure (no random, time or changing "
+                    f"files), else what is checked is not what runs",
+                    exit_code=2,
+                )
 
 
 Submit = list[tuple[Callable[[dict], dict], dict]]

@@ -27,6 +27,7 @@ from sdab_verify.certify.stage import Context, Stage, Submit
 from sdab_verify.certify.verifies import VerifyStage, run_verify_task
 from sdab_verify.errors import SdabError
 from sdab_verify.fuzz.harness import RolloutOutcome, failure_record, replay_case_data, run_rollout, run_states
+from sdab_verify.spec import Spec
 
 __all__ = [
     "Context",
@@ -98,9 +99,11 @@ class ProveStage(Stage):
 def run_check_task(task: dict) -> dict:
     """One (spec, rescaler) check (in a worker, or in-process)."""
     from sdab_verify.check import check
+    from sdab_verify.spec import load
 
     t0 = time.perf_counter()
-    result = check(task["spec"], task["rescale"], seed=task["seed"])
+    spec = load(task["spec"])  # once: the spec checked is the one whose built_hash is recorded
+    result = check(spec, task["rescale"], seed=task["seed"])
     bad = [o for o in result.obligations if o.verdict != "proved"]
     return entry(
         f"check/{result.spec}/{task['rescale']}",
@@ -110,6 +113,8 @@ def run_check_task(task: dict) -> dict:
         spec=result.spec,
         rescale=task["rescale"],
         spec_hash=result.content_hash,
+        built_hash=spec.built_hash,
+        built={spec.name: spec.built_hash},
         verdicts={o.name: o.verdict for o in result.obligations},
         counterexamples=[
             {"obligation": o.name, "verdict": o.verdict, "counterexample": o.counterexample, "reason": o.reason}
@@ -187,12 +192,6 @@ def shard_seed(seed: int, name: str, index: int) -> int:
     return int.from_bytes(hashlib.sha256(f"{seed}:{name}:{index}".encode()).digest()[:4], "big")
 
 
-def _spec_name(ref: str) -> str:
-    from sdab_verify.spec import load
-
-    return load(ref).name
-
-
 def run_shard_task(task: dict) -> dict:
     """One hypothesis run of one fuzz check (in a worker, or in-process)."""
     from sdab_verify import strategies as sst
@@ -201,10 +200,11 @@ def run_shard_task(task: dict) -> dict:
     from sdab_verify.spec import load
 
     t, t0 = task["target"], time.perf_counter()
+    spec = load(t["spec"])  # once: every example of the shard runs this very spec (its built_hash is recorded)
     if task["kind"] == "fuzz-states":
-        obs_dtype, _ = env_dtypes(load(t["spec"]))
+        obs_dtype, _ = env_dtypes(spec)
         strategy = sst.state_cases(
-            t["spec"],
+            spec,
             task["rescale"],
             anchor_fallback=t["anchor_fallback"],
             reference_every=t["state_reference_every"],
@@ -213,7 +213,7 @@ def run_shard_task(task: dict) -> dict:
         run: Callable[[Any], RolloutOutcome] = run_states
     else:
         strategy = sst.rollouts(
-            t["spec"],
+            spec,
             task["rescale"],
             horizon=t["horizon"],
             max_envs=t["max_envs"],
@@ -243,6 +243,7 @@ def run_shard_task(task: dict) -> dict:
             "examples": 0,
             "steps": 0,
             "seconds": time.perf_counter() - t0,
+            "built": {spec.name: spec.built_hash},
         }
     totals = result.totals
     failure = None
@@ -261,6 +262,7 @@ def run_shard_task(task: dict) -> dict:
         "reference_max_deviation": totals.reference_max_deviation,
         "worst_margin": totals.worst_margin if math.isfinite(totals.worst_margin) else None,
         "seconds": time.perf_counter() - t0,
+        "built": {spec.name: spec.built_hash},
     }
 
 
@@ -270,15 +272,24 @@ class FuzzStage(Stage):
 
     def __init__(self) -> None:
         self.plans: dict[str, _Plan] = {}
+        self._specs: dict[str, Spec] = {}  # each target's spec, loaded once in the campaign process
         self._submitted = 0
         self._returned = 0
+
+    def _spec(self, ctx: Context, ref: str) -> Spec:
+        from sdab_verify.spec import load
+
+        if ref not in self._specs:
+            self._specs[ref] = load(ref)
+            ctx.record_built({self._specs[ref].name: self._specs[ref].built_hash}, "campaign")
+        return self._specs[ref]
 
     def _plans(self, ctx: Context) -> list[_Plan]:
         if not self.plans:
             units = [(t, r) for t in ctx.cfg.fuzz for r in t["rescale"]]
             weight = sum(t["weight"] for t, _ in units) or 1.0
             for t, r in units:
-                spec = _spec_name(t["spec"])
+                spec = self._spec(ctx, t["spec"]).name
                 p = _Plan(
                     f"fuzz-rollouts/{spec}/{r}",
                     "fuzz-rollouts",
@@ -380,14 +391,16 @@ class FuzzStage(Stage):
         margins = [r["worst_margin"] for r in used if r.get("worst_margin") is not None]
         failure = next((r["failure"] for r in used if r["failure"]), None)
         t = plan.target
+        spec = self._spec(ctx, t["spec"])
         result = sampled_entry(
             plan.name,
             plan.kind,
             total,
             max(margins) if margins else None,
             failure is None,
-            spec=_spec_name(t["spec"]),
-            spec_hash=_spec_hash(t["spec"]),
+            spec=spec.name,
+            spec_hash=spec.content_hash,
+            built_hash=spec.built_hash,
             rescale=plan.rescale,
             anchor_fallback=t["anchor_fallback"],
             shards=len(used),
@@ -415,12 +428,6 @@ class FuzzStage(Stage):
             f"{len(entries)} checks, {sum(e['steps'] for e in entries):,} executed steps, "
             f"{self._returned} shards, " + (f"{len(bad)} FAILED ({', '.join(bad[:3])})" if bad else "all passed")
         )
-
-
-def _spec_hash(ref: str) -> str:
-    from sdab_verify.spec import load
-
-    return load(ref).content_hash
 
 
 #: the stages, in certificate order; add a stage here (and its kind in sdab_verify.certify.kinds)

@@ -91,6 +91,8 @@ def run_verify_task(task: dict) -> dict:
         "agent": task["agent"],
         "spec": spec.name,
         "spec_hash": spec.content_hash,
+        "built_hash": spec.built_hash,
+        "built": {spec.name: spec.built_hash},
         "enforce": task["enforce"],
         "mode_source": f"certify config: {task['source']}",
         "budget_s": task["budget_s"],
