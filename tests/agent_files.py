@@ -239,6 +239,11 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
         t / "discrete.zip",
         _space("action_space", **{":type:": "<class 'gymnasium.spaces.discrete.Discrete'>", "n": 10**12, "_shape": []}),
     )
+    for label, box in _pickled_boxes().items():  # the readable fields stay Pendulum's [-2, 2]
+        serialized = base64.b64encode(pickle.dumps(box)).decode()
+        d[label] = with_data(
+            sac, t / f"{label.replace(' ', '-')}.zip", _space("action_space", **{":serialized:": serialized})
+        )
     members = zip_members(sac)
     d["nesting bomb"] = write_zip(
         t / "nest.zip", {**members, "data": b"[" * 200_000 + b"]" * 200_000}, zipfile.ZIP_DEFLATED
@@ -253,6 +258,24 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
     d["data not json"] = write_zip(t / "badjson.zip", {**members, "data": b"{not json"})
     d["data not object"] = write_zip(t / "list.zip", {**members, "data": b"[1, 2]"})
     return d
+
+
+def _pickled_boxes() -> dict[str, Any]:
+    """gymnasium Boxes for the pickled ``action_space`` blob, each contradicting the readable fields."""
+    from gymnasium import spaces
+
+    other = spaces.Box(-1.0, 1.0, (1,), np.float32)
+    nan = spaces.Box(-2.0, 2.0, (1,), np.float32)
+    nan.low = np.array([np.nan], np.float32)
+    huge = spaces.Box(-2.0, 2.0, (1,), np.float32)
+    huge._shape = (10**6, 10**6)
+    wide = spaces.Box(-2.0, 2.0, (1,), np.float64)
+    return {
+        "pickled box other bounds": other,
+        "pickled box nan": nan,
+        "pickled box huge shape": huge,
+        "pickled box float64": wide,
+    }
 
 
 def _kwargs_cases(sac: Path, folder: Path) -> dict[str, Path]:

@@ -187,6 +187,40 @@ def test_genuine_files_act_like_the_library(name, tmp_path):
     assert_acts_like_the_library(path, algo, env_id)
 
 
+class _OddBoundsEnv(gym.Env):
+    """Bounds whose ``str()`` (SB3's readable field) is rounded (0.0123456789 prints as 0.01234568),
+    and an observation too long for numpy to print in full (the field then holds '...')."""
+
+    def __init__(self, obs_dim: int = 3) -> None:
+        high = np.linspace(0.1, 1.0, obs_dim, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-1.0, high, (obs_dim,), np.float32)
+        low, high = np.array([-0.0123456789, -2.0], np.float32), np.array([0.0123456789, 3.3333333], np.float32)
+        self.action_space = gym.spaces.Box(low, high, (2,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        return np.zeros(self.observation_space.shape, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(self.observation_space.shape, np.float32), 0.0, False, False, {}
+
+
+@pytest.mark.parametrize("obs_dim", [3, 1200])
+def test_without_an_environment_the_spaces_are_exactly_the_trained_ones(obs_dim, tmp_path):
+    """Without an environment (``load_agent(path)``, and the audit's monitor mode for the action
+    space) the spaces must be the ones the agent was trained on to the bit: rebuilt from the rounded
+    readable field, the rescaled actions differed from SB3's in the last digits."""
+    env = _OddBoundsEnv(obs_dim)
+    model = sb3.TD3("MlpPolicy", env, policy_kwargs={"net_arch": [4]}, buffer_size=10, seed=0, device="cpu")
+    model.save(tmp_path / "odd.zip")
+    agent = load_agent(tmp_path / "odd.zip")
+    for side in ("low", "high"):
+        np.testing.assert_array_equal(getattr(agent.action_space, side), getattr(env.action_space, side))
+        np.testing.assert_array_equal(getattr(agent.observation_space, side), getattr(env.observation_space, side))
+    obs = np.random.default_rng(0).uniform(-1, 0.1, (64, obs_dim)).astype(np.float32)
+    expected = sb3.TD3.load(tmp_path / "odd.zip", device="cpu").predict(obs, deterministic=True)[0]
+    np.testing.assert_array_equal(agent.predict(obs)[0], expected)
+
+
 def test_ars_parameter_count_is_exact_and_linear_takes_no_net_arch(tmp_path):
     from sdab_verify.loading import parameter_count
     from sdab_verify.loading.ars import ars_kwargs, ars_policy_class

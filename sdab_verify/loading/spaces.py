@@ -71,7 +71,46 @@ def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] |
     if low is not None and high is not None and (low.size == high.size or 1 in (low.size, high.size)):
         if bool(np.any(low > high)):
             raise AgentFileError(f"{what}: low > high in the file's bounds; refusing")
+    if described["kind"] == "Box" and isinstance(entry.get(":serialized:"), str):
+        _use_pickled_bounds(what, entry[":serialized:"], described, limits)
     return described
+
+
+def _use_pickled_bounds(what: str, serialized: str, described: dict[str, Any], limits: ZipLimits) -> None:
+    """Replace the readable bounds (``str(ndarray)``: ~8 digits, '...' past 1000 entries) by the
+    exact arrays of the pickled Box, read with :class:`RestrictedUnpickler` (stand-ins, arrays from
+    validated bytes; nothing runs). A blob it cannot read (another space class) keeps the readable
+    fields; one that disagrees with them is refused."""
+    import base64
+    import binascii
+    import io
+
+    from sdab_verify.loading.archive import count_pickle_ops
+    from sdab_verify.loading.vecnormalize import restricted_box_state
+
+    try:
+        blob = base64.b64decode(serialized.encode("ascii"), validate=True)
+    except (binascii.Error, UnicodeEncodeError):
+        raise AgentFileError(f"{what}: serialized value is not base64") from None
+    count_pickle_ops(io.BytesIO(blob), limits.max_pickle_ops, what)
+    state = restricted_box_state(blob, what)
+    if state is None:
+        return
+    shape, dtype, low, high = state
+    shape = _parse_shape(what, list(shape), limits)
+    if described["shape"] not in (None, shape) or described["dtype"] not in (None, dtype):
+        raise AgentFileError(f"{what}: the pickled Box ({shape}, {dtype}) is not the readable one; refusing")
+    size = int(np.prod(shape))
+    if low.shape != shape or high.shape != shape or np.isnan(low).any() or np.isnan(high).any() or (low > high).any():
+        raise AgentFileError(f"{what}: the pickled Box's bounds are malformed; refusing")
+    for side, exact in (("low", low.astype(np.float64).ravel()), ("high", high.astype(np.float64).ravel())):
+        readable = described[side]
+        if readable is not None and not (
+            readable.size in (1, size) and np.allclose(readable, exact, rtol=1e-6, atol=1e-7, equal_nan=True)
+        ):
+            raise AgentFileError(f"{what}.{side}: the pickled bounds are not the readable ones; refusing")
+        described[side] = exact
+    described["shape"], described["dtype"] = shape, dtype
 
 
 def _parse_shape(what: str, value: Any, limits: ZipLimits) -> tuple[int, ...] | None:
