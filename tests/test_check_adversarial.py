@@ -196,3 +196,75 @@ def test_a_spec_changed_behind_setattr_after_loading_is_not_checked(tmp_path):
     object.__setattr__(spec, "lower", [sp.Integer(0)])  # what the proof would read; the evaluator runs the old
     with pytest.raises(SpecError, match="changed after construction"):
         chk.check(spec, "lin", env=False)
+
+
+# -- an interval that holds no number of the env's action dtype: the wrapper cannot act -----------
+def _float32_runtime_failure(spec, state) -> str | None:
+    """What the wrapper does at ``state`` in a float32 env: bounds() -> rescale(dtype=float32)."""
+    from sdab_verify.rescale import RescaleError, rescale
+
+    lo, hi = spec.bounds(np.array(state))
+    try:
+        rescale(np.zeros(spec.act_dim), lo, hi, "lin", dtype=np.float32)
+    except RescaleError as err:
+        return str(err)
+    return None
+
+
+@pytest.mark.parametrize(
+    "lower, upper",
+    [
+        ("sp.Rational(1, 3)", "sp.Rational(1, 3)"),  # the action is fixed to 1/3: no float32 is 1/3
+        ("sp.Piecewise((x / 3, x > 0.5), (-1, True))", "sp.Piecewise((x / 3, x > 0.5), (1, True))"),
+        ("x**2", "2 * x**2"),  # touch at x = 0 only, but [x², 2x²] holds no float32 for |x| < ~1e-23
+    ],
+)
+def test_an_interval_with_no_float32_value_is_not_proved(tmp_path, lower, upper):
+    """Was proved (a_L <= a_U holds exactly) while every wrapper step there raised RescaleError:
+    the rescaler must return an action of the env's dtype inside [a_L, a_U], and none exists."""
+    path = _spec_file(
+        tmp_path,
+        f"""
+        SPEC = Spec(name="no-float32", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[{lower}], upper=[{upper}])
+        """,
+    )
+    spec = load(path)
+    ob = chk.check(spec, "lin", env=False).verdict("non-empty[0]")
+    assert ob.verdict == "counterexample", ob
+    assert "float32" in ob.counterexample["violation"] and "floating-point effect" in ob.counterexample["exact"]
+    assert _float32_runtime_failure(spec, ob.counterexample["obs_vector"]) is not None  # the runtime truth
+
+
+@pytest.mark.parametrize("value", ["sp.Rational(1, 4)", "sp.Integer(3)", "x * 0"])
+def test_a_degenerate_interval_on_a_float32_value_is_still_proved(tmp_path, value):
+    path = _spec_file(
+        tmp_path,
+        f"""
+        SPEC = Spec(name="fixed", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[{value}], upper=[{value}], anchor=[{value}])
+        """,
+    )
+    result = chk.check(load(path), None, env=False)
+    assert all(o.verdict == "proved" for o in result.obligations), result.obligations
+
+
+def test_a_float64_env_accepts_an_interval_of_one_float64_value(tmp_path):
+    from sdab_verify.check.obligations import _Obligation, _violated
+
+    spec = load(
+        _spec_file(
+            tmp_path,
+            """
+        SPEC = Spec(name="third", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[sp.Rational(1, 3)], upper=[sp.Rational(1, 3)])
+        """,
+        )
+    )
+    ob = _Obligation("non-empty", 0, "non-empty[0]", False)
+    states = np.array([[0.0], [0.1]])  # 0.0 is a float32 observation, 0.1 is not
+    lo, hi = spec.evaluate_unguarded(states)
+    assert _violated(ob, spec, lo, hi, None, states, ("float32", "float32")).tolist() == [True, False]
+    assert _violated(ob, spec, lo, hi, None, states, ("float32", "float64")).tolist() == [True, True]
+    assert not _violated(ob, spec, lo, hi, None, states, ("float64", "float64")).any()
+    assert not _violated(ob, spec, lo, hi, None).any()  # no states: exact-only meaning (a_L > a_U)

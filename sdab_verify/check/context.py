@@ -27,6 +27,9 @@ class _Context:
         self.stats = {"lp": 0, "z3": 0, "interval": 0}
         #: (goal, assume_defined) -> the methods that proved it (unsat does not depend on the obligation)
         self.proved_goals: dict = {}
+        #: the env's (action, observation) dtypes (set by check from the environment comparison;
+        #: float32 when not compared, gymnasium's Box default)
+        self.dtypes = ("float32", "float32")
 
     def affine(self, expr: Any) -> tuple[tuple[Fraction, ...], Fraction] | None:
         if expr not in self._affine_cache:

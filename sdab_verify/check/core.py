@@ -11,7 +11,7 @@ from sdab_verify.check.context import _Context
 from sdab_verify.check.environment import compare_environment
 from sdab_verify.check.falsify import _falsify
 from sdab_verify.check.goals import _GoalSolver, _obligation_goals
-from sdab_verify.check.obligations import _key, _Obligation, _obligations
+from sdab_verify.check.obligations import DEFAULT_ACTION_DTYPE, _key, _Obligation, _obligations
 from sdab_verify.check.results import CheckResult, ObligationResult
 from sdab_verify.check.z3enc import _z3_decide
 from sdab_verify.errors import SdabError
@@ -70,6 +70,11 @@ def check(
     if "environment" not in shared:
         shared["environment"] = compare_environment(spec, env)
     ctx = shared.setdefault("ctx", _Context(spec))
+    env_info = shared["environment"]
+    ctx.dtypes = (
+        env_info.get("action_dtype", DEFAULT_ACTION_DTYPE),
+        env_info.get("observation_dtype", DEFAULT_ACTION_DTYPE),
+    )
     if "domain" not in shared:
         shared["domain"] = _domain(spec, ctx)  # raises SdabError when provably empty
     falsified: dict = shared.setdefault("falsified", {})
@@ -81,7 +86,7 @@ def check(
             else list({_key(ob): ob for r in RESCALERS for ob in _obligations(spec, r)}.values())
         )
         todo = [ob for ob in pool if _key(ob) not in falsified]
-        found, failure = _guarded_falsify(spec, todo, seed) if todo else ({}, None)
+        found, failure = _guarded_falsify(spec, todo, seed, ctx.dtypes) if todo else ({}, None)
         falsified.update({_key(ob): found.get(_key(ob)) for ob in todo})
         if failure is not None:
             shared.setdefault("falsifier_failed", {}).update({_key(ob): failure for ob in todo})
@@ -137,14 +142,16 @@ def _domain(spec: Spec, ctx: _Context) -> str | None:
     return f"non-emptiness of the domain (box and relations) is undecided ({info}); a proof could be vacuous"
 
 
-def _guarded_falsify(spec: Spec, todo: list[_Obligation], seed: int) -> tuple[dict, str | None]:
+def _guarded_falsify(
+    spec: Spec, todo: list[_Obligation], seed: int, dtypes: tuple[str, str]
+) -> tuple[dict, str | None]:
     """The falsifier's counterexamples, and None -- or ``"failed: <one line>"`` when it crashed.
 
     A crash loses only the falsifier's counterexamples (the prover still decides every verdict),
     but it is never silent: the float cross-check did not run, so each affected obligation says so
     (``ObligationResult.falsifier``, ``"falsifier"`` in the JSON, a line in the human output)."""
     try:
-        return _falsify(spec, todo, seed=seed), None
+        return _falsify(spec, todo, seed=seed, dtypes=dtypes), None
     except Exception as err:  # noqa: BLE001  (user specs can make numpy/sympy raise; proofs do not depend on it)
         return {}, f"failed: {_one_line(err)}"
 

@@ -92,6 +92,8 @@ def _relate(spec: Spec, obs_space: Any, act_space: Any) -> dict:
         "compared": True,
         "env_id": spec.env_id,
         "action_box": "equal",
+        "action_dtype": np.dtype(dtype).name,
+        "observation_dtype": np.dtype(obs_space.dtype).name,
         "observation_box": _observation_relation(spec, obs_space),
         "note": "",
     }

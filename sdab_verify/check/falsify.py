@@ -12,7 +12,7 @@ import numpy as np
 
 from sdab_verify.check.context import _Context
 from sdab_verify.check.forms import _frac, _linear_form
-from sdab_verify.check.obligations import _key, _Obligation, _violated, _violation_text
+from sdab_verify.check.obligations import DEFAULT_ACTION_DTYPE, _key, _Obligation, _violated, _violation_text
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
@@ -80,9 +80,10 @@ def _confirm(
     """Re-evaluate candidate points (plus small snaps/projections) with the compiled evaluator."""
     X = np.atleast_2d(np.asarray(points, dtype=np.float64))
     variants = [X, _snapped(X)]
+    dtypes = getattr(ctx, "dtypes", (DEFAULT_ACTION_DTYPE, DEFAULT_ACTION_DTYPE))
     for V in variants:
         R = _real_states(spec, np.clip(V, spec.obs_low, spec.obs_high), set(keep))
-        cex = _first_violation(spec, ob, R)
+        cex = _first_violation(spec, ob, R, dtypes)
         if cex is not None:
             return cex
     return None
@@ -97,20 +98,26 @@ def _snapped(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _first_violation(spec: Spec, ob: _Obligation, R: np.ndarray) -> dict | None:
+def _first_violation(spec: Spec, ob: _Obligation, R: np.ndarray, dtypes: tuple[str, str]) -> dict | None:
     if len(R) == 0:
         return None
     lo, hi = spec.evaluate_unguarded(R)
     a0 = spec.anchor_unguarded(R)
-    mask = _violated(ob, spec, lo, hi, a0)
+    mask = _violated(ob, spec, lo, hi, a0, R, dtypes)
     if not mask.any():
         return None
     i = int(np.argmax(mask))
-    return _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
+    return _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i], dtypes[0])
 
 
 def _counterexample(
-    spec: Spec, ob: _Obligation, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None
+    spec: Spec,
+    ob: _Obligation,
+    x: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a0: np.ndarray | None,
+    dtype: str = DEFAULT_ACTION_DTYPE,
 ) -> dict:
     d = ob.dim
     a = None if a0 is None else float(a0[d])
@@ -120,7 +127,7 @@ def _counterexample(
         "a_low": [float(v) for v in lo],
         "a_high": [float(v) for v in hi],
         "anchor": None if a0 is None else [float(v) for v in a0],
-        "violation": _violation_text(ob, spec, float(lo[d]), float(hi[d]), a if ob.anchored else None),
+        "violation": _violation_text(ob, spec, float(lo[d]), float(hi[d]), a if ob.anchored else None, dtype),
         "confirmed_by": "compiled evaluator",
         "exact": _exact_recheck(spec, ob, x),
     }
@@ -214,6 +221,35 @@ def _threshold_points(
     return blocks, keeps, {v: sorted(vals) for v, vals in values.items()}
 
 
+#: magnitudes where float evaluation breaks first: float64 / float32 subnormals and normals, squares
+#: that underflow (1e-160), and 1e-300 (a reciprocal that overflows)
+_TINY = (5e-324, 1e-300, 2.2250738585072014e-308, 1e-160, 1.401298464324817e-45, 1.1754943508222875e-38, 1e-20)
+
+
+def _boundary_points(spec: Spec, rng: np.random.Generator, max_corners: int = 1024) -> tuple[np.ndarray, dict]:
+    """The box's corners (a random subset in high dimensions) and, per coordinate, its ends, their
+    inner neighbours, 0 and tiny magnitudes (where products underflow, reciprocals overflow and
+    an interval holds no float32), the other coordinates uniform. Bounds that overflow only at a
+    corner (exp of the largest state) or break only next to 0 are found here, not by uniform states.
+    Returns (states, per-coordinate special values)."""
+    low, high, n = spec.obs_low, spec.obs_high, spec.obs_dim
+    if n <= 10:
+        corners = np.array(list(itertools.product(*zip(low, high))), dtype=np.float64)
+    else:
+        corners = np.where(rng.random((max_corners, n)) < 0.5, low, high)
+    specials: dict[int, list[float]] = {}
+    blocks = [corners]
+    for i in range(n):
+        candidates = [low[i], high[i], np.nextafter(low[i], np.inf), np.nextafter(high[i], -np.inf), 0.0]
+        candidates += [s * t for t in _TINY for s in (1.0, -1.0)]
+        vals = sorted({float(v) for v in candidates if low[i] <= v <= high[i]})
+        specials[i] = vals
+        block = _uniform(spec, rng, 4 * len(vals))
+        block[:, i] = np.repeat(vals, 4)
+        blocks.append(block)
+    return np.concatenate(blocks), specials
+
+
 def _affine_root(form: tuple, v: int, base: np.ndarray) -> np.ndarray | None:
     """Root of the affine threshold along coordinate v for each base row."""
     coeffs = np.array([float(c) for c in form[0]])
@@ -272,8 +308,13 @@ def _falsify(
     seed: int = 0,
     n_random: int = 20000,
     hypothesis_examples: int = 150,
+    dtypes: tuple[str, str] = (DEFAULT_ACTION_DTYPE, DEFAULT_ACTION_DTYPE),
 ) -> dict[str, dict]:
-    """First counterexample per obligation from random, threshold and hypothesis states."""
+    """First counterexample per obligation from random, threshold, boundary and hypothesis states.
+
+    :param dtypes: the env's (action, observation) dtypes: at a state of the observation dtype, an
+        interval with no number of the action dtype is a violation of non-empty (the rescaler raises);
+        every state is also scanned rounded to the observation dtype (what the env emits)."""
     rng = np.random.default_rng(seed)
     relations = _Relations(spec)
     # base points per threshold: fewer in high dimensions, where there are many thresholds
@@ -281,6 +322,9 @@ def _falsify(
     found: dict[str, dict] = {}
 
     def scan(X: np.ndarray, keep: set[int], label: str) -> None:
+        if np.dtype(dtypes[1]) != np.float64:
+            with np.errstate(all="ignore"):
+                X = np.concatenate([X, X.astype(dtypes[1]).astype(np.float64)])
         R = _real_states(spec, np.clip(X, spec.obs_low, spec.obs_high), keep, relations)
         if len(R) == 0:
             return
@@ -289,10 +333,10 @@ def _falsify(
         for ob in obligations:
             if _key(ob) in found:
                 continue
-            mask = _violated(ob, spec, lo, hi, a0)
+            mask = _violated(ob, spec, lo, hi, a0, R, dtypes)
             if mask.any():
                 i = int(np.argmax(mask))
-                cex = _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i])
+                cex = _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i], dtypes[0])
                 cex["found_by"] = label
                 found[_key(ob)] = cex
 
@@ -302,6 +346,10 @@ def _falsify(
         groups.setdefault(frozenset(keep & related), []).append(block)
     for keep, group in groups.items():
         scan(np.concatenate(group), set(keep), "threshold points")
+    boundary, specials = _boundary_points(spec, rng)
+    scan(boundary, set(), "boundary points")
+    for i, vals in specials.items():
+        values[i] = sorted(set(values.get(i, [])) | set(vals))
     scan(_uniform(spec, rng, n_random), set(), "random states")
     examples = min(hypothesis_examples, max(30, 3000 // spec.obs_dim))  # hypothesis is slow per dim
     if examples and len(found) < len(obligations):

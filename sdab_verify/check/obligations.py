@@ -41,8 +41,26 @@ def _key(ob: _Obligation) -> tuple:
     return ob.kind, ob.dim, ob.anchored if ob.kind == "well-defined" else None
 
 
-def _violated(ob: _Obligation, spec: Spec, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray | None) -> np.ndarray:
-    """Float violation mask of one obligation for evaluated bounds (rows = states)."""
+#: the action (and observation) dtype assumed when the env was not compared (gymnasium's Box default)
+DEFAULT_ACTION_DTYPE = "float32"
+
+
+def _violated(
+    ob: _Obligation,
+    spec: Spec,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a0: np.ndarray | None,
+    states: np.ndarray | None = None,
+    dtypes: tuple[str, str] = (DEFAULT_ACTION_DTYPE, DEFAULT_ACTION_DTYPE),
+) -> np.ndarray:
+    """Float violation mask of one obligation for evaluated bounds (rows = states).
+
+    With ``states`` given, ``non-empty`` is also violated where [a_L, a_U] holds no number of the
+    env's action dtype at a state the env can produce (its coordinates are numbers of the env's
+    observation dtype): the rescaler must return an action of that dtype inside the interval, and
+    raises instead (a_L = a_U = 1/3 is non-empty exactly and in float64, but no float32 is 1/3).
+    ``dtypes`` = (action dtype, observation dtype)."""
     d = ob.dim
     l, h = lo[:, d], hi[:, d]
     a = a0[:, d] if a0 is not None else None
@@ -53,7 +71,10 @@ def _violated(ob: _Obligation, spec: Spec, lo: np.ndarray, hi: np.ndarray, a0: n
             bad |= ~np.isfinite(a)
         return bad
     if ob.kind == "non-empty":
-        return finite & (l > h)
+        bad = finite & (l > h)
+        if states is not None:
+            bad |= finite & _no_dtype_value(spec, d, l, h, dtypes[0]) & _of_dtype(states, dtypes[1])
+        return bad
     if ob.kind == "inside-action-space":
         return finite & ((l < spec.act_low[d]) | (h > spec.act_high[d]))
     if a is None:
@@ -64,11 +85,38 @@ def _violated(ob: _Obligation, spec: Spec, lo: np.ndarray, hi: np.ndarray, a0: n
     return finite & ~(((l < a) & (a < h)) | ((l == a) & (a == h)))
 
 
-def _violation_text(ob: _Obligation, spec: Spec, l: float, h: float, a: float | None) -> str:
+def _of_dtype(states: np.ndarray, dtype: str) -> np.ndarray:
+    """Rows whose every coordinate is a number of ``dtype`` (an observation the env can emit)."""
+    with np.errstate(all="ignore"):
+        return np.all(states.astype(dtype).astype(np.float64) == states, axis=1)
+
+
+def _no_dtype_value(spec: Spec, d: int, l: np.ndarray, h: np.ndarray, dtype: str) -> np.ndarray:
+    """Rows where the interval the rescaler gets (a_L <= a_U, clipped to the action space as the
+    guard does) contains no number of ``dtype`` -- what ``rescale(..., dtype=)`` refuses."""
+    if np.dtype(dtype) == np.float64:
+        return np.zeros(len(l), dtype=bool)
+    with np.errstate(all="ignore"):
+        lg = np.clip(l, spec.act_low[d], spec.act_high[d])
+        hg = np.clip(h, spec.act_low[d], spec.act_high[d])
+        lc, hc = lg.astype(dtype), hg.astype(dtype)
+        lc = np.where(lc.astype(np.float64) < lg, np.nextafter(lc, np.array(np.inf, dtype)), lc)
+        hc = np.where(hc.astype(np.float64) > hg, np.nextafter(hc, np.array(-np.inf, dtype)), hc)
+        return (l <= h) & (lc.astype(np.float64) > hc.astype(np.float64))
+
+
+def _violation_text(
+    ob: _Obligation, spec: Spec, l: float, h: float, a: float | None, dtype: str = DEFAULT_ACTION_DTYPE
+) -> str:
     d = ob.dim
     if ob.kind == "well-defined":
         return f"a_L[{d}]={l!r}, a_U[{d}]={h!r}" + (f", a0[{d}]={a!r}" if a is not None else "") + " is not finite"
     if ob.kind == "non-empty":
+        if l <= h:
+            return (
+                f"[a_L[{d}], a_U[{d}]] = [{l!r}, {h!r}] contains no {np.dtype(dtype).name} value (the env's action "
+                "dtype): the rescaler cannot return an action inside it"
+            )
         return f"a_L[{d}]={l!r} > a_U[{d}]={h!r}"
     if ob.kind == "inside-action-space":
         if l < spec.act_low[d]:
