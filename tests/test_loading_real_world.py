@@ -366,6 +366,28 @@ def test_zoo_train_layout_applies_vecnormalize(tmp_path):
     np.testing.assert_array_equal(load_agent(zip_path).predict(obs)[0], _expected(zip_path, venv, obs))
 
 
+@pytest.mark.parametrize("name", ["best_model", "rl_model_2000_steps"])
+def test_zoo_best_model_and_checkpoints_use_the_env_folder(name, tmp_path):
+    """``rl_zoo3.enjoy --load-best`` / ``--load-checkpoint`` run ``<algo>/<env>_<n>/best_model.zip`` /
+    ``rl_model_<N>_steps.zip`` with the statistics and config of ``<algo>/<env>_<n>/<env>/``; they
+    were looked for in ``best_model/`` and not found: the policy silently saw raw observations."""
+    run = tmp_path / "ppo" / "Pendulum-v1_1"
+    model, venv = _normalized_agent(run)
+    zip_path = model.rename(run / f"{name}.zip")
+    (run / "Pendulum-v1").mkdir()
+    venv.save(run / "Pendulum-v1" / "vecnormalize.pkl")
+    (run / "Pendulum-v1" / "config.yml").write_text(ZOO_CONFIG.format(normalize="true", extra=""))
+    obs = observations("Pendulum-v1") * 3
+    agent = load_agent(zip_path)
+    assert agent.normalization is not None
+    np.testing.assert_array_equal(agent.predict(obs)[0], _expected(zip_path, venv, obs))
+    (run / "Pendulum-v1" / "config.yml").write_text(
+        ZOO_CONFIG.format(normalize="true", extra="  - - frame_stack\n    - 4\n")
+    )
+    with pytest.raises(AgentFileError, match="frame_stack"):
+        load_agent(zip_path)
+
+
 def test_audit_of_a_huggingface_download_sees_normalized_observations(tmp_path, monkeypatch, capsys):
     model, venv = _normalized_agent(tmp_path / "hf")
     venv.save(tmp_path / "hf" / "vec_normalize.pkl")

@@ -4,7 +4,8 @@ data and applied -- or refused when they declare something that changes what the
 Two layouts ship them:
 
 * ``rl_zoo3.train`` (and ``rl_zoo3.load_from_hub``): ``<algo>/<env>_1/<env>.zip`` with
-  ``<env>/vecnormalize.pkl``, ``<env>/config.yml``, ``<env>/args.yml`` beside it;
+  ``<env>/vecnormalize.pkl``, ``<env>/config.yml``, ``<env>/args.yml`` beside it (also for the
+  run's ``best_model.zip`` and ``rl_model_<N>_steps.zip``, as ``rl_zoo3.enjoy`` reads them);
 * a HuggingFace ``sb3/<algo>-<env>`` repository (``rl_zoo3.push_to_hub``): ``<algo>-<env>.zip``,
   ``vec_normalize.pkl``, ``config.yml``, ``env_kwargs.yml`` side by side.
 
@@ -48,15 +49,16 @@ def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> 
     >>> companion_files(Path(tempfile.mkdtemp()) / "agent.zip", None, []) is None
     True
     """
-    folder, stem = agent.parent, agent.stem
-    config_path = _first_file([folder / stem / "config.yml", folder / "config.yml"])
+    folder = agent.parent
+    params = _params_folders(agent)
+    config_path = _first_file([*(d / "config.yml" for d in params), folder / "config.yml"])
     config = read_zoo_config(config_path) if config_path is not None else None
     if config is not None:
         _check_wrappers(config, config_path, notes)
-    _note_training_env(folder, stem, notes)
+    _note_training_env(folder, params, notes)
     if given is not None:
         return Path(given)
-    stats = _first_file([folder / stem / "vecnormalize.pkl", folder / "vec_normalize.pkl"])
+    stats = _first_file([*(d / "vecnormalize.pkl" for d in params), folder / "vec_normalize.pkl"])
     if config is not None:  # as rl_zoo3.enjoy: statistics only where the config says normalize
         if not normalizes_observations(config.get("normalize", False)):
             if stats is not None:
@@ -73,16 +75,30 @@ def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> 
     return stats
 
 
+_RUN_FOLDER = re.compile(r"^(.+)_\d+$")
+
+
+def _params_folders(agent: Path) -> list[Path]:
+    """Where rl-zoo keeps the files of ``agent``: ``<stem>/``, and for any other zip of a run
+    folder ``<env>_<n>/`` (``best_model.zip``, ``rl_model_<N>_steps.zip``) ``<env>_<n>/<env>/``,
+    which is where ``rl_zoo3.enjoy --load-best/--load-checkpoint`` takes them from."""
+    folders = [agent.parent / agent.stem]
+    run = _RUN_FOLDER.match(agent.parent.name)
+    if run and run.group(1) != agent.stem:
+        folders.append(agent.parent / run.group(1))
+    return folders
+
+
 def _first_file(candidates: list[Path]) -> Path | None:
     return next((path for path in candidates if path.is_file()), None)
 
 
-def _note_training_env(folder: Path, stem: str, notes: list[str]) -> None:
+def _note_training_env(folder: Path, params: list[Path], notes: list[str]) -> None:
     """rl-zoo records the env id (``args.yml``) and ``env_kwargs`` (there, or ``env_kwargs.yml``) the
     agent was trained with; they are noted, not compared (the caller's environment is the one run)."""
-    args_path = _first_file([folder / stem / "args.yml", folder / "args.yml"])
+    args_path = _first_file([*(d / "args.yml" for d in params), folder / "args.yml"])
     args = read_zoo_config(args_path) if args_path is not None else {}
-    kwargs_path = _first_file([folder / stem / "env_kwargs.yml", folder / "env_kwargs.yml"])
+    kwargs_path = _first_file([*(d / "env_kwargs.yml" for d in params), folder / "env_kwargs.yml"])
     env_kwargs = read_zoo_config(kwargs_path, mapping_only=False) if kwargs_path is not None else None
     env_kwargs = env_kwargs or args.get("env_kwargs")
     if args.get("env") or env_kwargs:
