@@ -255,6 +255,19 @@ def test_sidecar_metadata_is_checked_never_obeyed(spec, tmp_path, capsys):
     assert "not valid JSON" in capsys.readouterr().err
 
 
+def test_hostile_sidecar_is_one_line_exit_2(agents, spec, tmp_path, capsys):
+    """A sidecar ``<stem>.json`` with a 5000-digit integer was a ValueError traceback (Python's
+    int-string limit), not one of the JSON errors caught."""
+    import shutil
+
+    path = tmp_path / "sac.zip"
+    shutil.copy(agents["sac"], path)
+    path.with_suffix(".json").write_text('{"format": "sdab-agent/1", "spec_hash": ' + "9" * 5000 + "}")
+    assert sdab_main(["audit", str(path), "--spec", spec.name, "--no-report", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("sdab: error:") and "\n" not in err and "not valid JSON" in err, err
+
+
 # --------------------------------------------------------------------------------------------
 # the audited file must not choose its verdict (issue 13.1)
 # --------------------------------------------------------------------------------------------

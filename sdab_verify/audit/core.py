@@ -290,7 +290,7 @@ def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str,
         raise AgentFileError(f"{sidecar}: larger than {MAX_SIDECAR_BYTES} bytes; not agent metadata")
     try:
         meta = json.loads(sidecar.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+    except (UnicodeDecodeError, ValueError, RecursionError) as err:  # ValueError: JSON, 5000-digit ints
         raise AgentFileError(f"{sidecar}: agent metadata is not valid JSON ({str(err).splitlines()[0]})") from None
     if not (isinstance(meta, dict) and str(meta.get("format", "")).startswith(SIDECAR_FORMAT)):
         return {}, [f"{sidecar.name} is not sdab-verify agent metadata; ignored"]
