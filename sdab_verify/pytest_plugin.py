@@ -62,6 +62,8 @@ _RESULTS = pytest.StashKey[list]()
 _CALLS = pytest.StashKey[list]()
 _STARTED = pytest.StashKey[tuple]()
 _CERTIFICATE = pytest.StashKey[dict]()
+#: spec name -> (Spec.built_hash, the first call that built it): one spec per name in a session
+_BUILT = pytest.StashKey[dict]()
 _MARKER_KEYS = (
     "spec",
     "rescale",
@@ -111,6 +113,7 @@ def pytest_configure(config: pytest.Config) -> None:
     config.stash[_RESULTS] = []
     config.stash[_CALLS] = []
     config.stash[_STARTED] = (time.time(), time.perf_counter())
+    config.stash[_BUILT] = {}
     steps = config.getoption("--sdab-steps")
     if steps is not None and steps < 1:
         raise pytest.UsageError(f"--sdab-steps must be >= 1, got {steps}")
@@ -161,9 +164,14 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
                 args[option] = config.getoption(f"--sdab-{option}")
         calls = sum(1 for r in config.stash[_CALLS] if r["test"] == request.node.nodeid)
         name = safe_name(f"pytest/{request.node.nodeid}" + (f"#{calls}" if calls else ""))
+        if not config.stash[_CALLS]:  # the first call: no earlier session's certificate stays readable
+            _write_marker(config)
         config.stash[_CALLS].append({"test": request.node.nodeid, "name": name, **_describe(args)})
         try:
-            entries, error = _run_stages(args, name, _output_dir(config)), None
+            entries, error = (
+                _run_stages(args, name, _output_dir(config), config.stash[_BUILT], request.node.nodeid),
+                None,
+            )
         except SdabError as err:
             from sdab_verify.certify.certificate import entry
 
@@ -183,8 +191,12 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
     return certify_call
 
 
-def _run_stages(args: dict, name: str, out: Path) -> list[dict]:
-    """check, states, rollouts: their check entries, in that order."""
+def _run_stages(args: dict, name: str, out: Path, built: dict, place: str) -> list[dict]:
+    """check, states, rollouts: their check entries, in that order, all on one load of the spec.
+
+    :param built: the session's ``{spec name: (built_hash, first call)}``; a spec name built
+        differently than in an earlier call is refused (its module is not pure).
+    """
     from sdab_verify.certify import certify_policy
     from sdab_verify.spec import load
 
@@ -194,16 +206,41 @@ def _run_stages(args: dict, name: str, out: Path) -> list[dict]:
     max_refusals = args.pop("max_refusals", DEFAULT_MAX_REFUSALS)
     _validate(args, check_mode, states, max_refusals)
     spec = load(args["spec"])
+    first = built.setdefault(spec.name, (spec.built_hash, place))
+    if first[0] != spec.built_hash:
+        raise SdabError(
+            f"spec '{spec.name}' was built differently here than in {first[1]} ({first[0][:12]}... then "
+            f"{spec.built_hash[:12]}...): its module must be pure (no random, time or changing files)"
+        )
+    args["spec"] = spec  # every stage runs this very object (a module is run again on each load)
     rescale, fallback = args.get("rescale", "lin"), args.get("anchor_fallback")
     entries = []
     if check_mode != "off":
         entries.append(_check_stage(spec, rescale, fallback, check_mode, name, out))
     if states:
-        entries.append(_state_stage(args["spec"], spec, rescale, fallback, states, args.get("seed", 0), name, out))
+        entries.append(_state_stage(spec, spec, rescale, fallback, states, args.get("seed", 0), name, out))
     if args.get("policy") is not None:
         args["policy"] = _watch_refusals(args["policy"], max_refusals)
     entries.append(certify_policy(output_dir=out, name=f"{name}/rollouts", **args))
+    for e in entries:
+        e["built_hash"] = spec.built_hash
     return entries
+
+
+def _certificate_prefix(config: pytest.Config) -> str:
+    prefix = str(config.getoption("--sdab-certificate") or _output_dir(config) / "certificate")
+    worker = getattr(config, "workerinput", {}).get("workerid")  # pytest-xdist: one certificate per worker
+    return prefix + f"-{worker}" if worker else prefix
+
+
+def _write_marker(config: pytest.Config) -> None:
+    """The ``passed: false, complete: false`` marker in place of any earlier certificate, until the
+    session's end replaces it: a session killed after its calls never leaves an old pass readable."""
+    from sdab_verify.certify.certificate import certificate_paths, write_incomplete
+
+    started = config.stash[_STARTED][0]
+    head = {"config": {"source": f"pytest {config.rootpath}"}, "budget": {"name": "pytest"}}
+    write_incomplete(certificate_paths(_certificate_prefix(config)), head, started)
 
 
 def _validate(args: dict, check_mode: str, states: Any, max_refusals: Any) -> None:
@@ -269,18 +306,15 @@ def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name
 def _checked(spec: Spec, rescale: str, out: Path) -> tuple[dict[str, dict], bool]:
     """``{obligation: {"verdict", "counterexample", "reason"}}`` for (spec, rescale); and whether cached."""
     from sdab_verify.atomic import write_text_atomic
+    from sdab_verify.certify.certificate import code_digest
     from sdab_verify.check import check
     from sdab_verify.vocab import dumps, json_safe, loads_strict, versions
 
-    version = versions().get("sdab-verify")
-    # the source file's hash, and the spec's own content: one file may define several specs
-    content = hashlib.sha256(
-        f"{spec.content_hash}|{spec.name}|{spec.act_dim}|{list(spec.lower)}|"
-        f"{list(spec.upper)}|{spec.anchor_exprs}|{sorted(spec.predicates.items())}|"
-        f"{spec.obs_low.tolist()}|{spec.obs_high.tolist()}|{spec.act_low.tolist()}|"
-        f"{spec.act_high.tolist()}|{list(spec.relations)}".encode()
-    ).hexdigest()
-    key = (content, rescale, version)
+    # everything the verdicts depend on: the spec as built (one file may define several specs), the
+    # rescaler, the dependencies' versions and the certifying code itself -- a version string alone
+    # would reuse verdicts that older code of the same version computed
+    content = hashlib.sha256(f"{spec.built_hash}|{spec.content_hash}".encode()).hexdigest()
+    key = (content, rescale, dumps(versions(), sort_keys=True), code_digest())
     if key in _CHECKED:
         return _CHECKED[key], True
     path = out / "check-cache" / f"{content[:32]}-{rescale}.json"
@@ -430,10 +464,7 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     from sdab_verify.vocab import dumps
 
     checks = [dict(r) for r in results]
-    prefix = str(config.getoption("--sdab-certificate") or _output_dir(config) / "certificate")
-    worker = getattr(config, "workerinput", {}).get("workerid")  # pytest-xdist: one certificate per worker
-    if worker:
-        prefix += f"-{worker}"
+    prefix = _certificate_prefix(config)
     plugin_config = {
         "options": {k: config.getoption(f"--sdab-{k}") for k in ("steps", "seed")},
         "calls": config.stash[_CALLS],
@@ -453,6 +484,7 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
             "steps": sum(c["steps"] for c in checks),
             "state_examples": sum(c["examples"] for c in checks if c["kind"] == "fuzz-states"),
         },
+        built={name: digest for name, (digest, _) in config.stash[_BUILT].items()},
         extra={"plugin_config": plugin_config},
     )
     config.stash[_CERTIFICATE] = write_certificate(data, prefix)

@@ -2,6 +2,7 @@
 session certificate -- and no pass without evidence."""
 
 import json
+import textwrap
 import xml.etree.ElementTree as ET
 
 pytest_plugins = ["pytester"]
@@ -157,3 +158,94 @@ def test_marker_arguments_are_checked(pytester):
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
     result.stdout.fnmatch_lines(["*unknown argument(s) stpes*"])
     assert result.ret != 0
+
+
+# -- passes that rest on no evidence (adversarial inputs) ---------------------------------------------------------
+def test_a_check_cache_entry_that_does_not_name_the_code_is_not_trusted(tmp_path, monkeypatch):
+    """Was a pass: the disk cache was keyed by the package *version*, so verdicts stored by older code
+    (the same version string; here planted as all 'proved') were reused for a spec they refute."""
+    from sdab_verify import pytest_plugin
+    from sdab_verify.spec import load
+    from sdab_verify.vocab import versions
+
+    spec_file = tmp_path / "empty_corner.py"
+    spec_file.write_text(textwrap.dedent(EMPTY_CORNER_SPEC))
+    spec = load(str(spec_file))
+    monkeypatch.setattr(pytest_plugin, "_CHECKED", {})
+    verdicts, cached = pytest_plugin._checked(spec, "lin", tmp_path)
+    assert not cached and verdicts["non-empty[0]"]["verdict"] == "counterexample"
+    (entry_file,) = (tmp_path / "check-cache").iterdir()
+    stored = json.loads(entry_file.read_text())
+    planted = {k: {**v, "verdict": "proved"} for k, v in stored["verdicts"].items()}
+    # what the old code wrote: (spec content, rescaler, package version), nothing about the code
+    old_key = [stored["key"][0], "lin", versions().get("sdab-verify")]
+    for key in (old_key, [*stored["key"][:-1], "0" * 64]):  # ... and an entry written by other code
+        entry_file.write_text(json.dumps({"key": key, "verdicts": planted}))
+        monkeypatch.setattr(pytest_plugin, "_CHECKED", {})
+        again, cached = pytest_plugin._checked(spec, "lin", tmp_path)
+        assert not cached and again["non-empty[0]"]["verdict"] == "counterexample"
+
+
+SMALL = """
+    import os, signal
+    import numpy as np
+    import pytest
+
+    @pytest.mark.sdab(spec="pendulum-stabilize", steps=60, horizon=20, max_envs=1, states=5, check="off")
+    def test_small(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32))
+        if os.environ.get("KILL_AFTER_CALL"):
+            os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_killed_session_does_not_leave_the_last_passing_certificate(pytester, monkeypatch):
+    """Was a pass: the certificate was written only at the session's end, so a session killed after
+    its calls (CI timeout, OOM) left the previous session's passing certificate in place."""
+    pytester.makepyfile(test_small=SMALL)
+    pytester.runpytest_subprocess("-p", "no:cacheprovider").assert_outcomes(passed=1)
+    cert = pytester.path / ".sdab" / "certificate.json"
+    assert json.loads(cert.read_text())["passed"] is True
+    monkeypatch.setenv("KILL_AFTER_CALL", "1")
+    pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    data = json.loads(cert.read_text())
+    assert data["passed"] is False and data["complete"] is False and "NOT a passing certificate" in data["reason"]
+
+
+DRIFTING = """
+    import pathlib
+    import sympy as sp
+    from sdab_verify.spec import Spec
+    c, s, w = sp.symbols("c s w", real=True)
+    _count = pathlib.Path(__file__).with_name("loads.txt")
+    n = int(_count.read_text()) if _count.exists() else 0
+    _count.write_text(str(n + 1))
+    # the same within one load (a load runs the module twice), another bound on the next load
+    SPEC = Spec(name="drifting-pendulum", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8],
+                obs_high=[1, 1, 8], act_low=[-2], act_high=[2], lower=[sp.Integer(-2)],
+                upper=[sp.Rational(2) - sp.Rational(n // 2, 10)])
+"""
+
+TWO_CALLS = """
+    import pathlib
+    import numpy as np
+    import pytest
+
+    SPEC_FILE = str(pathlib.Path(__file__).with_name("drifting.py"))
+
+    @pytest.mark.sdab(spec=SPEC_FILE, steps=40, horizon=20, max_envs=1, states=3)
+    @pytest.mark.parametrize("i", [0, 1])
+    def test_call(sdab_certify, i):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32))
+"""
+
+
+def test_a_spec_built_differently_by_two_calls_fails(pytester):
+    """Was a pass: each call loaded the module again (and its rollouts once more per example), so the
+    session certified several different specs under one name."""
+    pytester.makepyfile(test_two=TWO_CALLS, drifting=DRIFTING)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.fnmatch_lines(["*spec 'drifting-pendulum' was built differently*test_two.py::test_call?0?*"])
+    data = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
+    assert data["passed"] is False

@@ -16,6 +16,7 @@ it atomically, the JSON last -- an interrupted or killed run never leaves a pass
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import time
@@ -44,6 +45,8 @@ __all__ = [
     "write_all",
     "certificate_paths",
     "save_counterexample",
+    "code_hashes",
+    "code_digest",
 ]
 
 SCHEMA_VERSION = 1
@@ -298,7 +301,11 @@ def _iso(t: float) -> str:
 #: the code a certificate vouches for: modules and subpackages of sdab_verify (hashed file by file)
 CERTIFYING_CODE = (
     "rescale",
+    "_rescale_kernels",
     "spec",
+    "spec_compile",
+    "envs",
+    "vocab",
     "wrappers",
     "check",
     "prove",
@@ -312,17 +319,12 @@ CERTIFYING_CODE = (
 )
 
 
-def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], checks: list[dict]) -> dict:
-    """sha256 of the config, every referenced spec's source, the certifying code, and every agent."""
-    from sdab_verify.spec import load
+def code_hashes() -> dict[str, str]:
+    """sha256 of every file of the certifying code (:data:`CERTIFYING_CODE`), by package path.
 
-    specs = {}
-    for ref in spec_refs:
-        s = load(ref)
-        specs[s.name] = s.content_hash
-    for c in checks:
-        if c.get("spec") and c.get("spec_hash"):
-            specs.setdefault(c["spec"], c["spec_hash"])
+    >>> "sdab_verify/spec.py" in code_hashes()
+    True
+    """
     package = Path(__file__).resolve().parents[1]
     code = {}
     for name in CERTIFYING_CODE:
@@ -335,6 +337,28 @@ def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], ch
         )
         for f in files:
             code[f"sdab_verify/{f.relative_to(package).as_posix()}"] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return dict(sorted(code.items()))
+
+
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """One sha256 over :func:`code_hashes`: names the certifying code (e.g. in cache keys: results
+    computed by other code, of the same version string, are not reused)."""
+    return hashlib.sha256(repr(sorted(code_hashes().items())).encode()).hexdigest()
+
+
+def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], checks: list[dict]) -> dict:
+    """sha256 of the config, every referenced spec's source, the certifying code, and every agent."""
+    from sdab_verify.spec import load
+
+    specs = {}
+    for ref in spec_refs:
+        s = load(ref)
+        specs[s.name] = s.content_hash
+    for c in checks:
+        if c.get("spec") and c.get("spec_hash"):
+            specs.setdefault(c["spec"], c["spec_hash"])
+    code = code_hashes()
     hashed = {c["agent"]: c.get("agent_sha256") for c in checks if c["kind"] == "audit"}
     for a in agents:
         hashed[a] = hashlib.sha256(Path(a).read_bytes()).hexdigest()
