@@ -268,3 +268,47 @@ def test_a_float64_env_accepts_an_interval_of_one_float64_value(tmp_path):
     assert _violated(ob, spec, lo, hi, None, states, ("float32", "float64")).tolist() == [True, True]
     assert not _violated(ob, spec, lo, hi, None, states, ("float64", "float64")).any()
     assert not _violated(ob, spec, lo, hi, None).any()  # no states: exact-only meaning (a_L > a_U)
+
+
+# -- a bound that breaks only at a corner of the box, or only next to 0 ---------------------------
+def test_overflow_only_at_a_corner_of_the_box_is_found(tmp_path):
+    """exp(x0 + ... + x5 - 10) · (x0 - x1) is finite in exact arithmetic, but the float evaluator
+    gives inf · 0 = NaN where the sum exceeds ~719.8 -- a sliver at the corner of [0, 120]⁶ that no
+    uniform or hypothesis state reached: well-defined[0] was proved (exit 0) and bounds() raised
+    SpecError there. The falsifier now probes the box's corners and ends."""
+    path = tmp_path / "corner.py"
+    path.write_text(
+        textwrap.dedent(
+            """
+            import sympy as sp
+            from sdab_verify.spec import Spec
+            xs = sp.symbols("x0:6", real=True)
+            SPEC = Spec(name="corner", env_id="Toy-v0", obs=list(xs), obs_low=[0] * 6, obs_high=[120] * 6,
+                        act_low=[-3], act_high=[3], lower=[sp.Integer(-1)],
+                        upper=[sp.Max(-1, sp.Min(1, sp.exp(sum(xs) - 10) * (xs[0] - xs[1])))])
+            """
+        )
+    )
+    spec = load(str(path))
+    ob = chk.check(spec, "lin", env=False).verdict("well-defined[0]")
+    assert ob.verdict == "counterexample", ob
+    state = np.array([ob.counterexample["obs_vector"]])
+    assert not np.isfinite(spec.evaluate_unguarded(state)[1]).all()
+    with pytest.raises(SpecError, match="not a finite number"):
+        spec.bounds(state)
+
+
+def test_the_falsifier_probes_corners_ends_zero_and_tiny_magnitudes():
+    from sdab_verify.check.falsify import _boundary_points
+
+    class _Box:
+        obs_low = np.array([-1.0, 0.0, 2.0])
+        obs_high = np.array([1.0, 5.0, 2.0])
+        obs_dim = 3
+
+    states, specials = _boundary_points(_Box, np.random.default_rng(0))
+    assert (states >= _Box.obs_low).all() and (states <= _Box.obs_high).all()
+    corners = {tuple(r) for r in states}
+    assert (-1.0, 0.0, 2.0) in corners and (1.0, 5.0, 2.0) in corners
+    assert {0.0, 5e-324, -5e-324, 1.401298464324817e-45, 1e-160, -1.0, 1.0} <= set(specials[0])
+    assert min(v for v in specials[1] if v > 0) == 5e-324 and max(specials[1]) == 5.0 and specials[2] == [2.0]
