@@ -312,3 +312,29 @@ def test_the_falsifier_probes_corners_ends_zero_and_tiny_magnitudes():
     assert (-1.0, 0.0, 2.0) in corners and (1.0, 5.0, 2.0) in corners
     assert {0.0, 5e-324, -5e-324, 1.401298464324817e-45, 1e-160, -1.0, 1.0} <= set(specials[0])
     assert min(v for v in specials[1] if v > 0) == 5e-324 and max(specials[1]) == 5.0 and specials[2] == [2.0]
+
+
+# -- a constant with more precision than the evaluator runs (open: needs sdab_verify/spec.py) ------
+_HIGH_PRECISION = """
+c = sp.Float("0.50000000000000000000000001", 50)  # 50 digits; the compiled evaluator runs float(c) = 0.5
+SPEC = Spec(name="hi-prec", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3], act_high=[3],
+            lower=[sp.Piecewise((2, x >= c), (0, True))], upper=[sp.Piecewise((3, x > sp.Rational(1, 2)), (1, True))])
+"""
+
+
+def test_a_high_precision_float_threshold_is_refuted_by_the_falsifier(tmp_path):
+    spec = load(_spec_file(tmp_path, _HIGH_PRECISION))
+    ob = chk.check(spec, "lin", env=False).verdict("non-empty[0]")
+    assert ob.verdict == "counterexample" and ob.counterexample["obs_vector"] == [0.5], ob
+    with pytest.raises(SpecError, match="empty action interval"):
+        spec.bounds(np.array([0.5]))  # the runtime truth: [2, 1] at x = 0.5
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="open (sdab_verify/spec.py): _float_to_rational turns a Float of 50 digits into its 50-digit rational, "
+    "the evaluator runs the nearest double, so the prover alone proves a threshold that never runs",
+)
+def test_a_high_precision_float_means_the_double_that_runs(tmp_path):
+    spec = load(_spec_file(tmp_path, _HIGH_PRECISION))
+    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict != "proved"
