@@ -698,3 +698,44 @@ def test_a_pure_spec_file_records_one_built_hash(tmp_path):
 
     assert cert.data["hashes"]["built"] == {"drifting-pendulum": load(str(spec)).built_hash}
     assert cert.check("check/drifting-pendulum/lin")["built_hash"] == load(str(spec)).built_hash
+
+
+_KILLS_WORKERS_SPEC = """
+import os, signal
+import sympy as sp
+from sdab_verify.spec import Spec
+if os.environ.get("SDAB_TEST_CAMPAIGN_PID") not in (None, str(os.getpid())):
+    os.kill(os.getpid(), signal.SIGKILL)  # a worker dies (as under the OOM killer) while loading the spec
+c, s, w = sp.symbols("c s w", real=True)
+SPEC = Spec(name="deadly-pendulum", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8],
+            obs_high=[1, 1, 8], act_low=[-2], act_high=[2], lower=[sp.Integer(-2)], upper=[sp.Integer(2)])
+"""
+
+
+def test_a_worker_killed_mid_campaign_is_a_one_line_failure_not_a_traceback(tmp_path, monkeypatch, capsys):
+    """Was a traceback (BrokenProcessPool) and a certificate saying 'interrupted' at best."""
+    spec = tmp_path / "deadly.py"
+    spec.write_text(_KILLS_WORKERS_SPEC)
+    monkeypatch.setenv("SDAB_TEST_CAMPAIGN_PID", str(os.getpid()))
+    fuzz = f'\n[[fuzz]]\nspec = "{spec}"\nrescale = ["lin"]\nhorizon = 10\nmax_envs = 1\nstates = false\n'
+    path = _config(tmp_path, fuzz, steps=50)
+    assert main(["certify", str(path), "--workers", "2"]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith("sdab: ") and "fuzz-rollouts/deadly-pendulum/lin#0: BrokenProcessPool" in err[-1]
+    data = json.loads((tmp_path / "certificate.json").read_text())
+    assert data["passed"] is False and data["exit_code"] == 1 and "BrokenProcessPool" in data["error"]
+
+
+def test_a_task_that_raises_is_a_failure_naming_the_task(tmp_path, monkeypatch, capsys):
+    import sdab_verify.check as check_module
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the checker crashed\nsecond line")
+
+    monkeypatch.setattr(check_module, "check", broken)
+    path = _config(tmp_path, PENDULUM_LIN, steps=50, extra=CHECK_STAGE)
+    with pytest.raises(SdabError, match=r"^check/pendulum-stabilize/lin: RuntimeError: the checker crashed$") as err:
+        C.certify(path, quiet=True)
+    assert err.value.exit_code == 1
+    data = json.loads((tmp_path / "certificate.json").read_text())
+    assert data["passed"] is False and "the checker crashed" in data["error"]

@@ -56,16 +56,19 @@ def stop_on_signals() -> Iterator[None]:
 
 
 class _Done:
-    """A finished in-process task, with the two methods of a future the campaign uses."""
+    """A finished in-process task, with the two methods of a future the campaign uses (``result``
+    raises what the task raised, as a future does)."""
 
-    def __init__(self, value: dict) -> None:
-        self._value = value
+    def __init__(self, value: dict | None, error: Exception | None = None) -> None:
+        self._value, self._error = value, error
 
     def done(self) -> bool:
         return True
 
     def result(self) -> dict:
-        return self._value
+        if self._error is not None:
+            raise self._error
+        return self._value  # type: ignore[return-value]
 
 
 class InProcessBackend:
@@ -75,7 +78,10 @@ class InProcessBackend:
     workers = 1
 
     def submit(self, fn: Fn, task: Task) -> Any:
-        return _Done(fn(task))
+        try:
+            return _Done(fn(task))
+        except Exception as err:  # noqa: BLE001 - taken in like a worker's: the campaign names the task
+            return _Done(None, err)
 
     def wait(self, handles: Sequence[Any]) -> None:
         return None

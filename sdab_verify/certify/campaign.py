@@ -245,6 +245,19 @@ def _schedule(rows: list[dict], started: float) -> list[dict]:
     return out
 
 
+def _task_result(handle: Any, label: str) -> dict:
+    """A task's result; a task that raised, or whose worker died (``BrokenProcessPool`` under the
+    OOM killer, a Ray task error), fails the campaign with one line naming the task (exit code 1):
+    its evidence is missing, never dropped."""
+    try:
+        return handle.result()
+    except SdabError as err:
+        raise SdabError(f"{label}: {err}", exit_code=err.exit_code) from None
+    except Exception as err:  # noqa: BLE001 - whatever a worker or the backend raised
+        text = str(err).strip().splitlines()
+        raise SdabError(f"{label}: {type(err).__name__}: {text[0] if text else ''}".rstrip(": "), exit_code=1) from None
+
+
 def _run_here(stage: Stage, ctx: Context) -> None:
     start, t0 = time.time(), time.process_time()
     stage.run_here(ctx)
@@ -281,8 +294,8 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
             for item in done:
                 pending.remove(item)
                 stage, task, handle = item
-                done_call = handle.result()
                 label = task_label(stage.name, task)
+                done_call = _task_result(handle, label)
                 ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + done_call["cpu"]
                 ctx.schedule.append({"task": label, **{k: done_call[k] for k in ("pid", "start", "end", "cpu")}})
                 ctx.record_built(done_call["value"].pop("built", None), label)
