@@ -221,6 +221,59 @@ def test_without_an_environment_the_spaces_are_exactly_the_trained_ones(obs_dim,
     np.testing.assert_array_equal(agent.predict(obs)[0], expected)
 
 
+class _SpacesEnv(gym.Env):
+    def __init__(self, observation_space, action_space) -> None:
+        self.observation_space, self.action_space = observation_space, action_space
+
+    def reset(self, seed=None, options=None):
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, False, False, {}
+
+
+_BOX3, _BOX2 = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (2,), np.float32)
+MULTI_SPACES = {
+    "ppo-multidiscrete-actions": ("PPO", _BOX3, gym.spaces.MultiDiscrete([3, 4])),
+    "ppo-multibinary-actions": ("PPO", _BOX3, gym.spaces.MultiBinary(3)),
+    "sac-multidiscrete-observations": ("SAC", gym.spaces.MultiDiscrete([3, 4]), _BOX2),
+    "sac-multibinary-observations": ("SAC", gym.spaces.MultiBinary(5), _BOX2),
+}
+
+
+@pytest.mark.parametrize("name", sorted(MULTI_SPACES))
+def test_multi_spaces_with_their_environment_act_like_the_library(name, tmp_path):
+    """MultiDiscrete's readable ``start`` is an array; it was parsed as Discrete's integer and the
+    file refused with a misleading 'start = [0 0] is not an integer'."""
+    algo, obs_space, act_space = MULTI_SPACES[name]
+    env = _SpacesEnv(obs_space, act_space)
+    extra = {"n_steps": 32, "batch_size": 32} if algo == "PPO" else {"buffer_size": 10}
+    _algorithm(algo)("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, seed=0, device="cpu", **extra).save(
+        tmp_path / "m.zip"
+    )
+    obs = np.stack([obs_space.sample() for _ in range(64)])
+    expected = _algorithm(algo).load(tmp_path / "m.zip", device="cpu").predict(obs, deterministic=True)[0]
+    np.testing.assert_array_equal(load_agent(tmp_path / "m.zip", env).predict(obs)[0], expected)
+
+
+def test_a_policy_save_file_is_refused_saying_what_it_is(tmp_path):
+    model = sb3.SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
+    model.policy.save(tmp_path / "policy.zip")
+    with pytest.raises(AgentFileError, match=r"policy\.save\(\)") as err:
+        load_agent(tmp_path / "policy.zip")
+    assert "\n" not in str(err.value)
+
+
+def test_an_action_dtype_other_than_the_trained_one_is_noted(tmp_path):
+    """SB3's load refuses such an environment; the actions then come out in the env's dtype."""
+    model = sb3.SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
+    model.save(tmp_path / "sac.zip")
+    env = gym.make("Pendulum-v1")
+    wide = gym.spaces.Box(-2.0, 2.0, (1,), np.float64)
+    agent = load_agent(tmp_path / "sac.zip", observation_space=env.observation_space, action_space=wide)
+    assert any("dtype float32" in w and "float64" in w for w in agent.warnings), agent.warnings
+
+
 def test_ars_parameter_count_is_exact_and_linear_takes_no_net_arch(tmp_path):
     from sdab_verify.loading import parameter_count
     from sdab_verify.loading.ars import ars_kwargs, ars_policy_class

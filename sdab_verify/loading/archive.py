@@ -135,6 +135,11 @@ def read_agent(path: Path, limits: ZipLimits) -> tuple[dict[str, bytes], str]:
         raise AgentFileError(f"{path}: not a readable agent zip ({first_line(err)})") from None
     for required in ("data", "policy.pth"):
         if required not in out:
+            if any(name.endswith("/data.pkl") for name in names):  # torch.save's layout
+                raise AgentFileError(
+                    f"{path}: a torch.save file (SB3's policy.save()?), not an SB3 agent zip; "
+                    "save the whole model with model.save()"
+                )
             raise AgentFileError(f"{path}: not an SB3 agent zip (member {required!r} is missing)")
     return out, hashlib.sha256(raw).hexdigest()
 

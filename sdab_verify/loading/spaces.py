@@ -64,9 +64,12 @@ def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] |
         "dtype": _parse_dtype(what, entry.get("dtype")),
         "low": _parse_array(what, "low", entry.get("low"), size, limits),
         "high": _parse_array(what, "high", entry.get("high"), size, limits),
-        "n": _parse_int(what, "n", entry.get("n"), 1, limits.max_space_elements),
-        "start": _parse_int(what, "start", entry.get("start"), -(2**62), 2**62) or 0,
+        "n": None,
+        "start": 0,
     }
+    if described["kind"] in (None, "Discrete"):  # MultiDiscrete's n/start are arrays (its nvec is not checked)
+        described["n"] = _parse_int(what, "n", entry.get("n"), 1, limits.max_space_elements)
+        described["start"] = _parse_int(what, "start", entry.get("start"), -(2**62), 2**62) or 0
     low, high = described["low"], described["high"]
     if low is not None and high is not None and (low.size == high.size or 1 in (low.size, high.size)):
         if bool(np.any(low > high)):
@@ -187,6 +190,11 @@ def _check_box(what: str, described: dict, given: Any, notes: list[str], strict:
     shape = tuple(given.shape)
     if described["shape"] is not None and described["shape"] != shape:
         raise AgentFileError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}")
+    if described["dtype"] is not None and described["dtype"] != str(given.dtype):
+        notes.append(
+            f"{what}: agent was trained on dtype {described['dtype']}, the environment's is {given.dtype} "
+            "(SB3's load refuses this environment; the environment's space is used)"
+        )
     for side in ("low", "high"):
         recorded = described[side]
         if recorded is None:
