@@ -393,7 +393,7 @@ def test_point_enclosures_hold_the_float64_evaluator():
 
     c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
 
-    @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    @settings(max_examples=250, deadline=None, suppress_health_check=list(HealthCheck), database=None)
     @given(expr=_expressions(), x=st.floats(0.5, 2.0), y=st.floats(0.5, 2.0))
     def check(expr, x, y):
         if not expr.free_symbols or expr.has(sp.zoo, sp.nan, sp.oo):
@@ -514,3 +514,96 @@ def test_overflow_in_the_log_std_head_is_never_proved(tmp_path):
     assert _violating(path, spec, band).all()  # the premise: predict raises there (no action)
     result = verify_agent(path, spec, budget_s=20, options=Options(samples=0, min_width=2.0**-6), marabou=False)
     _assert_not_proved_where(result, band)
+
+
+# -- Marabou's preprocessor snaps narrow variables to a point ---------------------------------------------
+def _narrow_neuron_net(eps: float):
+    """y = (h1 - 1)/eps + h2 = 2x on x in [0, 1], h1 = relu(eps x + 1) varies by eps over the box."""
+    from sdab_verify.verify.network import ActorNet
+
+    return ActorNet(
+        [np.array([[eps], [1.0]]), np.array([[1 / eps, 1.0]])],
+        [np.array([1.0, 0.0]), np.array([-1 / eps])],
+        ["relu", "identity"],
+        "tanh",
+        np.array([-1.0]),
+        np.array([1.0]),
+        False,
+    )
+
+
+@pytest.mark.parametrize("eps", [1e-6, 1e-5])
+def test_marabou_is_not_asked_with_a_variable_it_would_snap(eps):
+    """Marabou 2.0 fixes a variable whose bounds are closer than 1e-5 (PREPROCESSOR_ALMOST_FIXED_THRESHOLD)
+    to its lower bound: h1 in [1, 1 + eps] pins x to 0 through h1 = eps x + 1, so y >= 1.5 (true for
+    x >= 0.75) came back unsat. The query is scaled (exactly, by a power of two) so that no varying
+    variable is that narrow."""
+    from sdab_verify.verify.marabou import MarabouBackend
+
+    backend = MarabouBackend(_narrow_neuron_net(eps))
+    if not backend.available:
+        pytest.skip(backend.reason)
+    answer, witness = backend.query(np.array([0.0]), np.array([1.0]), 0, 1.5, "upper", 5)
+    assert answer == "sat" and 0.74 <= witness[0] <= 1.0
+    assert backend.query(np.array([0.0]), np.array([1.0]), 0, 2.5, "upper", 5)[0] == "unsat"
+
+
+def test_marabou_is_not_asked_on_an_input_box_it_would_snap():
+    """An input interval narrower than 1e-5 is snapped too: y = 1e4 (x - c) on [c - 4.5e-6, c + 4.5e-6]."""
+    from sdab_verify.verify.network import ActorNet
+    from sdab_verify.verify.marabou import MarabouBackend
+
+    c, K = 0.25, 1e4
+    net = ActorNet(
+        [np.array([[1.0], [-1.0]]), np.array([[K, -K]])],
+        [np.array([-c, c]), np.zeros(1)],
+        ["relu", "identity"],
+        "tanh",
+        np.array([-1.0]),
+        np.array([1.0]),
+        False,
+    )
+    backend = MarabouBackend(net)
+    if not backend.available:
+        pytest.skip(backend.reason)
+    answer, witness = backend.query(np.array([c - 4.5e-6]), np.array([c + 4.5e-6]), 0, 0.0405, "upper", 5)
+    assert answer == "sat" and witness[0] >= c + 4e-6
+
+
+def test_a_narrow_tanh_neuron_is_unknown_not_snapped():
+    """tanh is not homogeneous: a query with a tanh neuron Marabou would snap is not asked at all."""
+    from sdab_verify.verify.network import ActorNet
+    from sdab_verify.verify.marabou import MarabouBackend
+
+    eps = 1e-6
+    net = ActorNet(
+        [np.array([[eps], [1.0]]), np.array([[1 / eps, 1.0]])],
+        [np.array([0.0, 0.0]), np.zeros(1)],
+        ["tanh", "identity"],
+        "tanh",
+        np.array([-1.0]),
+        np.array([1.0]),
+        False,
+    )
+    backend = MarabouBackend(net)
+    if not backend.available:
+        pytest.skip(backend.reason)
+    assert backend.query(np.array([0.0]), np.array([1.0]), 0, 1.5, "upper", 5)[0] != "unsat"
+
+
+def test_a_spike_behind_a_narrow_neuron_is_never_proved(tmp_path):
+    """End to end: a SAC actor with one almost-dead neuron (input weight 1e-6, output weight 0) and a
+    1e-4 spike above a_U = 1. Marabou snapped the neuron in every leaf, which pinned cos_theta to the
+    leaf's lower face, and answered unsat: the verdict was "proved" (exit 0) with the spike inside."""
+    x0, d = 0.123456, 1e-4
+    layers = [
+        ([[1, 0, 0], [1, 0, 0], [1, 0, 0], [1e-6, 0, 0]], [-x0 + d, -x0, -x0 - d, 1.0]),
+        ([[6 / d, -12 / d, 6 / d, 0.0]], [-3.0]),
+    ]
+    path = _sac(tmp_path, "snapped", [4], layers)
+    spec = _spec(-2, 1)
+    band = _states(spec, np.linspace(x0 - d / 2, x0 + d / 2, 101))
+    bad = _violating(path, spec, band)
+    assert bad.mean() > 0.5  # the premise
+    result = verify_agent(path, spec, budget_s=60, options=Options(min_width=2.0**-8, resolution=2.0**-8, samples=0))
+    _assert_not_proved_where(result, band[bad])

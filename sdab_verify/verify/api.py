@@ -249,7 +249,7 @@ def _result(
             "marabou_available": bool(backend is not None and backend.available),
             "marabou_reason": "" if backend is None else backend.reason,
         },
-        stats=dict(search.stats),
+        stats={**search.stats, "marabou_refused": 0 if backend is None else backend.refused},
         by_construction=by_construction,
         search=search,
     )

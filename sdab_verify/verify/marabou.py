@@ -8,12 +8,22 @@ monotonicity of tanh and the affine map (:func:`pre_threshold`, outward-rounded 
 plus the float32 execution error and :data:`MARGIN` for Marabou's own floating-point tolerances).
 ``unsat`` proves the side; ``sat`` gives a witness for the caller to re-execute; anything else
 (timeout, error, Marabou missing) is ``unknown`` -- never a proof.
+
+Marabou 2.0's preprocessor treats a variable whose bounds are closer than 1e-5 as fixed and snaps
+it to its lower bound (``PREPROCESSOR_ALMOST_FIXED_THRESHOLD``, absolute): an input interval or a
+neuron that varies by less over the box pins the input to a face of the box (through the neuron's
+equation) and ``unsat`` is then wrong. So every query is scaled (:func:`query_scale`): a
+ReLU network computes ``s·m(x/s)`` when every bias is multiplied by s, so with s a power of two the
+inputs, biases, threshold and witness are scaled exactly and every varying variable (by interval
+bounds over the box) is at least :data:`MIN_VARIABLE_WIDTH` wide. A query that cannot be scaled
+so (a narrow tanh neuron, values beyond :data:`MAX_SCALED_MAGNITUDE`) is not asked: ``unknown``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import math
 import tempfile
 import warnings
 from pathlib import Path
@@ -26,6 +36,13 @@ from sdab_verify.verify.network import ActorNet
 
 #: added to every threshold in the direction that makes ``unsat`` harder (Marabou's LP tolerances)
 MARGIN = 1e-5
+#: Marabou 2.0 snaps a variable whose bounds are closer than this (GlobalConfiguration.cpp)
+SNAP_THRESHOLD = 1e-5
+#: every varying variable of a query is scaled to at least this width (780 x the snap threshold: Marabou
+#: tightens bounds beyond the interval bounds measured here)
+MIN_VARIABLE_WIDTH = 2.0**-7
+#: ... unless the scaled values would exceed this (the tableau's absolute tolerances are ~1e-9)
+MAX_SCALED_MAGNITUDE = 1e6
 
 
 def pre_threshold(net: ActorNet, dim: int, action: float, side: str) -> float | None:
@@ -69,7 +86,9 @@ class MarabouBackend:
         self.reason = ""
         self.version: str | None = None
         self.queries = 0
+        self.refused = 0  # queries not asked: Marabou would snap a variable (see the module docstring)
         self._tmp = None
+        self._paths: dict[float, Path] = {}
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # "Tensorflow parser is unavailable": we read ONNX
@@ -80,28 +99,31 @@ class MarabouBackend:
             if workdir is None:
                 self._tmp = tempfile.TemporaryDirectory(prefix="sdab-verify-")
                 workdir = self._tmp.name
-            self.path = Path(workdir) / "actor_pre_squash.onnx"
-            self._export()
-            self._read()  # fail early (unsupported layer, parser error)
+            self.workdir = Path(workdir)
+            self._read(1.0)  # fail early (unsupported layer, parser error)
             self.available = True
         except Exception as err:  # noqa: BLE001 -- any failure means "no complete verifier", never a proof
             self.reason = f"{type(err).__name__}: {err}".splitlines()[0][:300]
 
-    def _export(self) -> None:
+    def _export(self, bias_scale: float) -> Path:
         import torch
 
-        model = self.net.to_torch().eval()
+        path = self.workdir / f"actor_pre_squash_x{bias_scale:.0f}.onnx"
+        model = self.net.to_torch(bias_scale).eval()
         dummy = torch.zeros(1, self.net.in_dim, dtype=torch.float64)
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             torch.onnx.export(
-                model, (dummy,), str(self.path), dynamo=False, input_names=["obs"], output_names=["pre_squash"]
+                model, (dummy,), str(path), dynamo=False, input_names=["obs"], output_names=["pre_squash"]
             )
+        return path
 
-    def _read(self) -> Any:
+    def _read(self, bias_scale: float) -> Any:
+        if bias_scale not in self._paths:
+            self._paths[bias_scale] = self._export(bias_scale)
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
-            return self._marabou.read_onnx(str(self.path))
+            return self._marabou.read_onnx(str(self._paths[bias_scale]))
 
     def query(
         self, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str, timeout_s: float
@@ -112,29 +134,85 @@ class MarabouBackend:
         """
         if not self.available:
             return "unknown", None
+        scale = query_scale(self.net, lo, hi, dim, threshold, side)
+        if scale is None:  # Marabou would snap a variable to a point: its unsat would not be a proof
+            self.refused += 1
+            return "unknown", None
         self.queries += 1
         try:
-            network = self._read()
+            network = self._read(scale)
             inputs = np.asarray(network.inputVars[0]).reshape(-1)
             outputs = np.asarray(network.outputVars[0]).reshape(-1)
-            for var, a, b in zip(inputs, lo, hi):
-                network.setLowerBound(int(var), float(a))
-                network.setUpperBound(int(var), float(b))
+            for var, a, b in zip(inputs, lo, hi):  # the scaled network reads s·x: exact for s = 2^k
+                network.setLowerBound(int(var), float(a) * scale)
+                network.setUpperBound(int(var), float(b) * scale)
             y = int(outputs[dim])
             if side == "lower":
-                network.addInequality([y], [1.0], float(threshold + MARGIN))
+                network.addInequality([y], [1.0], float(threshold + MARGIN) * scale)
             else:
-                network.addInequality([y], [-1.0], float(-(threshold - MARGIN)))
+                network.addInequality([y], [-1.0], -float(threshold - MARGIN) * scale)
             options = self._marabou.createOptions(timeoutInSeconds=max(1, int(np.ceil(timeout_s))), verbosity=0)
             with silenced_stdout():
                 exit_code, values, _stats = network.solve(options=options, verbose=False)
+            if exit_code == "unsat":
+                return "unsat", None
+            if exit_code == "sat":
+                return "sat", np.array([values[int(v)] for v in inputs], dtype=np.float64) / scale
         except Exception:  # noqa: BLE001 -- a failing query is unknown, never a proof
             return "unknown", None
-        if exit_code == "unsat":
-            return "unsat", None
-        if exit_code == "sat":
-            return "sat", np.array([values[int(v)] for v in inputs], dtype=np.float64)
         return "unknown", None
+
+
+def query_scale(net: ActorNet, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str) -> float | None:
+    """The power of two s that makes every varying variable of a query at least
+    :data:`MIN_VARIABLE_WIDTH` wide: the inputs, every pre- and post-activation (interval bounds over
+    the box) and the queried output up to its threshold; None when no exact scaling does that.
+
+    >>> net = ActorNet([np.array([[1e-6]])], [np.zeros(1)], ["identity"], "tanh", -np.ones(1), np.ones(1), False)
+    >>> query_scale(net, np.zeros(1), np.ones(1), 0, 0.5, "upper")  # z = 1e-6 x varies by 1e-6: x 2^13
+    8192.0
+    """
+    ranges = _interval_ranges(net, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64))
+    y_lo, y_hi = ranges[-1][0][dim], ranges[-1][1][dim]
+    if side == "lower":  # the query's constraint y <= threshold + MARGIN narrows the output too
+        y_hi = min(y_hi, threshold + MARGIN)
+    else:
+        y_lo = max(y_lo, threshold - MARGIN)
+    ranges.append((np.array([y_lo]), np.array([y_hi])))
+    bounds = np.concatenate([np.concatenate([a, b]) for a, b in ranges] + [np.array([threshold])])
+    if not np.all(np.isfinite(bounds)):
+        return None
+    widths = np.concatenate([b - a for a, b in ranges])
+    varying = widths[widths > 0]
+    narrowest = float(varying.min()) if varying.size else math.inf
+    if narrowest >= MIN_VARIABLE_WIDTH:
+        return 1.0
+    if any(act not in ("relu", "identity") for act in net.activations):
+        return None  # tanh(s z) != s tanh(z): no exact scaling
+    s = 2.0 ** math.ceil(math.log2(MIN_VARIABLE_WIDTH / narrowest))
+    return s if float(np.max(np.abs(bounds))) * s <= MAX_SCALED_MAGNITUDE else None
+
+
+def _interval_ranges(net: ActorNet, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Interval bounds of the input, every layer's pre-activation and every hidden post-activation,
+    as Marabou's preprocessor propagates them (a constant stays exactly constant: width 0)."""
+    ranges = [(lo, hi)]
+    h_lo, h_hi = lo, hi
+    with np.errstate(all="ignore"):
+        for W, b, act in zip(net.weights, net.biases, net.activations):
+            centre, radius = (h_lo + h_hi) / 2, (h_hi - h_lo) / 2
+            spread = np.abs(W) @ radius
+            z_lo, z_hi = W @ centre - spread + b, W @ centre + spread + b
+            ranges.append((z_lo, z_hi))
+            if act == "relu":
+                h_lo, h_hi = np.maximum(z_lo, 0.0), np.maximum(z_hi, 0.0)
+            elif act == "tanh":
+                h_lo, h_hi = np.tanh(z_lo), np.tanh(z_hi)
+            else:
+                h_lo, h_hi = z_lo, z_hi
+            if act != "identity":
+                ranges.append((h_lo, h_hi))
+    return ranges
 
 
 def _version() -> str | None:

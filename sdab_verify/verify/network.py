@@ -70,8 +70,11 @@ class ActorNet:
                 h = np.tanh(h)
         return h
 
-    def to_torch(self) -> Any:
-        """The pre-squash network as a float64 ``torch.nn.Sequential`` (for the ONNX export)."""
+    def to_torch(self, bias_scale: float = 1.0) -> Any:
+        """The pre-squash network as a float64 ``torch.nn.Sequential`` (for the ONNX export).
+
+        :param bias_scale: multiplies every bias (a power of two: exact). For a ReLU network this
+            computes ``bias_scale * m(x / bias_scale)``, every neuron scaled by the same factor."""
         import torch
 
         modules: list[Any] = []
@@ -79,7 +82,7 @@ class ActorNet:
             linear = torch.nn.Linear(W.shape[1], W.shape[0]).double()
             with torch.no_grad():
                 linear.weight.copy_(torch.from_numpy(W))
-                linear.bias.copy_(torch.from_numpy(b))
+                linear.bias.copy_(torch.from_numpy(b * bias_scale))
             modules.append(linear)
             if act in ACTIVATIONS:
                 modules.append(getattr(torch.nn, ACTIVATIONS[act])())

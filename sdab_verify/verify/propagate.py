@@ -145,7 +145,12 @@ def _backward(
 
 
 def pre_activation_bounds(
-    net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = True, with_error: bool = False
+    net: ActorNet,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    crown: bool = True,
+    with_error: bool = False,
+    layers: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[np.ndarray, ...]:
     """Bounds of the *computed* (float32) pre-squash output for every float32 input in [lo, hi].
 
@@ -154,6 +159,8 @@ def pre_activation_bounds(
     :param crown: tighten by CROWN (else IBP only; kept for tests and the benchmark).
     :param with_error: also return the float32 execution error bound (batch, out_dim) that is
         already included in ``low``/``high`` (the Marabou queries bound the real network).
+    :param layers: when given, every layer's real pre-activation bounds ``(z_lo, z_hi)`` are
+        appended to it (the Marabou backend sizes its queries by them).
     :returns: ``(low, high)`` of shape (batch, out_dim) (and the error bound).
     """
     relax: list[tuple[np.ndarray, ...]] = []
@@ -168,6 +175,8 @@ def pre_activation_bounds(
             c_lo, c_hi = _backward(net, k, relax, lo, hi)
             z_lo, z_hi = np.maximum(z_lo, c_lo), np.minimum(z_hi, c_hi)
         z_lo, z_hi = _widen(z_lo, z_hi)
+        if layers is not None:
+            layers.append((z_lo, z_hi))
         # float32 execution error of this layer, on the computed input (real bounds widened by err)
         abs_in = np.maximum(np.abs(h_lo - err), np.abs(h_hi + err))
         heads = [(W, b)] + (net.aux_heads if k == len(net.weights) - 1 else [])  # heads reading the same input
