@@ -550,8 +550,8 @@ def test_marabou_is_not_asked_with_a_variable_it_would_snap(eps):
 
 def test_marabou_is_not_asked_on_an_input_box_it_would_snap():
     """An input interval narrower than 1e-5 is snapped too: y = 1e4 (x - c) on [c - 4.5e-6, c + 4.5e-6]."""
-    from sdab_verify.verify.network import ActorNet
     from sdab_verify.verify.marabou import MarabouBackend
+    from sdab_verify.verify.network import ActorNet
 
     c, K = 0.25, 1e4
     net = ActorNet(
@@ -572,8 +572,8 @@ def test_marabou_is_not_asked_on_an_input_box_it_would_snap():
 
 def test_a_narrow_tanh_neuron_is_unknown_not_snapped():
     """tanh is not homogeneous: a query with a tanh neuron Marabou would snap is not asked at all."""
-    from sdab_verify.verify.network import ActorNet
     from sdab_verify.verify.marabou import MarabouBackend
+    from sdab_verify.verify.network import ActorNet
 
     eps = 1e-6
     net = ActorNet(
