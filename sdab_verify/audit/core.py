@@ -15,6 +15,7 @@ import dataclasses
 import heapq
 import json
 import math
+import sys
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,7 +27,7 @@ from sdab_verify.audit.progress import RolloutProgress
 from sdab_verify.audit.report import REPORT_DIR, exact, write_report
 from sdab_verify.cli import check_seed
 from sdab_verify.cli import seed as cli_seed
-from sdab_verify.errors import AgentFileError, SdabError
+from sdab_verify.errors import AgentFileError, SdabError, SpecError
 from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
 
 if TYPE_CHECKING:
@@ -88,8 +89,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+class AuditInterrupted(KeyboardInterrupt):
+    """Ctrl-C during an audit's rollout, raised once the evidence of what ran is written (the trace,
+    the report). ``result`` is that partial result: verdict ``fail`` ("incomplete: ...")."""
+
+    def __init__(self, result: dict[str, Any]) -> None:
+        super().__init__(result["interrupted"])
+        self.result = result
+
+
 def run_cli(args: argparse.Namespace) -> int:
-    result = audit(
+    try:
+        result = _audit_from_args(args)
+    except AuditInterrupted as stop:  # the partial evidence is written: say what it holds
+        print(json.dumps(stop.result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(stop.result))
+        print(f"sdab: {stop}: the evidence so far is kept (verdict fail, incomplete)", file=sys.stderr)
+        return 130
+    print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(result))
+    return exit_code(result)
+
+
+def _audit_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    return audit(
         args.agent,
         args.spec,
         env_id=args.env,
@@ -105,8 +126,6 @@ def run_cli(args: argparse.Namespace) -> int:
         formal_budget_s=args.formal_budget if args.formal else None,
         progress=not args.no_progress,
     )
-    print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(result))
-    return exit_code(result)
 
 
 def exit_code(result: dict[str, Any]) -> int:
@@ -208,13 +227,15 @@ def audit(
         shown.note(f"formal verification over the whole domain (budget {formal_budget_s:g} s) ...")
     result = _result(agent_path, agent, spec_obj, env_id or spec_obj.env_id, plan, log, recorder, stats, seed, notes)
     result["trace"] = str(rerun) if rerun is not None else None
-    if formal_budget_s is not None:
+    if formal_budget_s is not None and not log.interrupted:
         from sdab_verify.audit.formal import apply_formal, formal_section
 
         out = None if report_dir is None else Path(report_dir) / f"{agent_path.stem}__formal"
         formal = formal_section(agent_path, spec_obj, plan["rescale"], formal_budget_s, out, vecnormalize=norm_path)
         result = apply_formal(result, formal)
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
+    if log.interrupted:
+        raise AuditInterrupted(result)
     return result
 
 
@@ -521,6 +542,11 @@ class RolloutLog:
     crashed: list[bool] = dataclasses.field(default_factory=list)
     #: normalized actions the enforcement wrapper refused (nothing executed; the episode ended)
     refused: list[dict] = dataclasses.field(default_factory=list)
+    #: steps whose bounds could not be evaluated (a non-finite observation, or bounds the guard
+    #: refuses): nothing executed, the episode ended there -- evidence the audit keeps
+    unchecked: list[dict] = dataclasses.field(default_factory=list)
+    #: where the user interrupted the rollout (None: it ran to the end)
+    interrupted: str | None = None
 
     def arrays(self, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
         """``obs`` (steps, obs_dim), ``action``/``low``/``high`` (steps, act_dim); zero steps included."""
@@ -545,20 +571,45 @@ def rollout(
     """Run the agent deterministically; log each action with its bounds (and to the trace).
 
     A NaN/inf action is stopped by the monitor (a violation; the episode ends unexecuted); a
-    normalized action the enforcement wrapper refuses ends the episode and is logged in ``refused``.
+    normalized action the enforcement wrapper refuses ends the episode and is logged in ``refused``;
+    a state whose bounds cannot be evaluated (a non-finite observation; in enforced mode also bounds
+    the spec's guard refuses) ends the episode unexecuted and is logged in ``unchecked``. An
+    interrupt (Ctrl-C) ends the rollout: the log keeps what ran and says where (``interrupted``).
 
     :param env: from :func:`sdab_verify.wrappers.make_env` (monitor inside, optional enforcement).
     """
-    from sdab_verify.rescale import RescaleError
     from sdab_verify.wrappers import find_monitor
 
     monitor = find_monitor(env)
     recorder = recorder or _Recorder()
-    writer = recorder.writer
     log = RolloutLog()
-    for episode in range(episodes):
-        obs, _info = env.reset(seed=seed + episode)
-        total, step, done, crashed, info = 0.0, 0, False, False, {}
+    episode = 0
+    try:
+        for episode in range(episodes):
+            _episode(agent, env, monitor, recorder, log, episode, seed, frames, max_steps, progress)
+    except KeyboardInterrupt:  # keep what ran: the trace and the report say where it stopped
+        log.interrupted = f"interrupted by the user in episode {episode} ({episode} of {episodes} episodes complete)"
+    return log
+
+
+def _episode(
+    agent: Any,
+    env: Any,
+    monitor: Any,
+    recorder: _Recorder,
+    log: RolloutLog,
+    episode: int,
+    seed: int,
+    frames: bool,
+    max_steps: int | None,
+    progress: RolloutProgress | None,
+) -> None:
+    from sdab_verify.rescale import RescaleError
+
+    writer = recorder.writer
+    obs, _info = env.reset(seed=seed + episode)
+    total, step, done, crashed, info, stopped = 0.0, 0, False, False, {}, ""
+    try:
         while not done and (max_steps is None or step < max_steps):
             recorder.episode, recorder.step = episode, step
             frame = env.render() if frames else None
@@ -569,6 +620,12 @@ def rollout(
                 log.refused.append(
                     {"episode": episode, "step": step, "action_norm": np.asarray(action).tolist(), "error": str(err)}
                 )
+                break
+            except SpecError as err:  # the bounds at this state are undefined: nothing was executed
+                log.unchecked.append(
+                    {"episode": episode, "step": step, "obs": np.asarray(obs, np.float64).tolist(), "error": str(err)}
+                )
+                stopped = "stopped: bounds undefined at this state"
                 break
             sdab = info.get("sdab")
             if sdab is not None:
@@ -589,20 +646,31 @@ def rollout(
             obs, step = next_obs, step + 1
             if progress is not None:
                 progress.step(monitor.stats.violating_steps)
-        if progress is not None:
-            progress.episode_end(episode, step, monitor.stats.violating_steps, total)
-        log.returns.append(total)
-        log.lengths.append(step)
-        log.crashed.append(crashed)
-        if writer is not None:
-            writer.log_episode_end(
-                episode,
-                episode_return=total,
-                length=step,
-                crashed=crashed,
-                note="stopped: non-finite action" if "sdab_monitor" in info else "",
-            )
-    return log
+    except KeyboardInterrupt:  # an interrupted episode is logged as far as it ran
+        _end_episode(log, recorder.writer, monitor, progress, episode, total, step, crashed, "interrupted")
+        raise
+    note = "stopped: non-finite action" if "sdab_monitor" in info else stopped
+    _end_episode(log, recorder.writer, monitor, progress, episode, total, step, crashed, note)
+
+
+def _end_episode(
+    log: RolloutLog,
+    writer: Any,
+    monitor: Any,
+    progress: RolloutProgress | None,
+    episode: int,
+    total: float,
+    step: int,
+    crashed: bool,
+    note: str,
+) -> None:
+    if progress is not None:
+        progress.episode_end(episode, step, monitor.stats.violating_steps, total)
+    log.returns.append(total)
+    log.lengths.append(step)
+    log.crashed.append(crashed)
+    if writer is not None:
+        writer.log_episode_end(episode, episode_return=total, length=step, crashed=crashed, note=note)
 
 
 def _time_limit(env: Any) -> int | None:
@@ -692,6 +760,9 @@ def _result(
         "non_finite_actions": stats.non_finite_actions,
         "refused_actions": len(log.refused),
         "first_refusals": log.refused[:KEEP_WORST],
+        "unchecked_states": len(log.unchecked),
+        "first_unchecked": log.unchecked[:KEEP_WORST],
+        "interrupted": log.interrupted,
         "outside_action_space": stats.outside_action_space,
         "reference_checks": stats.reference_checks,
         "reference_disagreements": stats.reference_disagreements,
@@ -720,6 +791,13 @@ def _failures(stats: Any, log: RolloutLog) -> list[str]:
             f"{len(log.refused)} normalized actions refused by the enforcement wrapper "
             f"(first: {log.refused[0]['error']})"
         )
+    if log.unchecked:
+        out.append(
+            f"{len(log.unchecked)} states where the bounds could not be evaluated, nothing executed "
+            f"(first: episode {log.unchecked[0]['episode']} step {log.unchecked[0]['step']}: {log.unchecked[0]['error']})"
+        )
+    if log.interrupted:
+        out.append(f"incomplete: {log.interrupted}")
     if stats.reference_disagreements:
         out.append(
             f"{stats.reference_disagreements} steps where the compiled bounds disagree with the spec's "

@@ -150,6 +150,8 @@ def _markdown(result: dict, spec: Spec) -> str:
         "worst_margin_per_dim",
         "non_finite_actions",
         "refused_actions",
+        "unchecked_states",
+        "interrupted",
         "outside_action_space",
         "reference_checks",
         "reference_disagreements",
@@ -158,7 +160,7 @@ def _markdown(result: dict, spec: Spec) -> str:
         "crashes",
         "trace",
     ):
-        lines.append(f"| {key} | `{result[key]}` |")
+        lines.append(f"| {key} | `{result.get(key)}` |")
     if result["spec_mismatch"]:
         lines += [
             "",
