@@ -264,6 +264,16 @@ def test_a_policy_save_file_is_refused_saying_what_it_is(tmp_path):
     assert "\n" not in str(err.value)
 
 
+def test_an_unzipped_model_folder_is_refused_saying_so(tmp_path):
+    """HuggingFace sb3/* repositories hold ``<name>.zip`` and the same model unzipped in ``<name>/``."""
+    path = make_file(tmp_path / "ppo-Pendulum-v1.zip", "TD3", policy_kwargs={"net_arch": [8]})
+    with zipfile.ZipFile(path) as archive:
+        archive.extractall(tmp_path / "ppo-Pendulum-v1")
+    with pytest.raises(AgentFileError, match="is a folder"):
+        load_agent(tmp_path / "ppo-Pendulum-v1")
+    assert load_agent(path).kind == "td3"  # the folder beside the zip changes nothing
+
+
 def test_an_action_dtype_other_than_the_trained_one_is_noted(tmp_path):
     """SB3's load refuses such an environment; the actions then come out in the env's dtype."""
     model = sb3.SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
@@ -309,6 +319,24 @@ def test_float64_weights_load_as_sb3_loads_them(tmp_path):
     with zipfile.ZipFile(path) as archive:
         assert b"Double" in archive.read("policy.pth") or b"float64" in archive.read("policy.pth")
     assert_acts_like_the_library(path, "SAC", "Pendulum-v1")
+
+
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
+def test_half_precision_weights_load_as_sb3_loads_them(dtype, tmp_path):
+    """Weights stored in half precision (a model shrunk for upload) are cast to float32 exactly."""
+    import io
+
+    path = make_file(tmp_path / "full.zip", "SAC", policy_kwargs={"net_arch": [8]})
+    with zipfile.ZipFile(path) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    state = torch.load(io.BytesIO(members["policy.pth"]), weights_only=True)
+    buffer = io.BytesIO()
+    torch.save({k: v.to(getattr(torch, dtype)) for k, v in state.items()}, buffer)
+    members["policy.pth"] = buffer.getvalue()
+    with zipfile.ZipFile(tmp_path / "half.zip", "w") as archive:
+        for name, blob in members.items():
+            archive.writestr(name, blob)
+    assert_acts_like_the_library(tmp_path / "half.zip", "SAC", "Pendulum-v1")
 
 
 def test_cuda_saved_weights_map_to_cpu(tmp_path, monkeypatch):

@@ -100,6 +100,8 @@ def read_agent_zip(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) -> dict
 
 def read_agent(path: Path, limits: ZipLimits) -> tuple[dict[str, bytes], str]:
     """The members and the sha256 of the very bytes they were read from (the file is read once)."""
+    if path.is_dir():  # a HuggingFace sb3/* download holds the model unzipped in <name>/ too
+        raise AgentFileError(f"{path} is a folder (an unzipped model or an rl-zoo run?); pass the agent's .zip")
     if not path.is_file():
         raise AgentFileError(f"agent file not found: {path}")
     if path.stat().st_size > limits.max_file_bytes:
