@@ -460,6 +460,30 @@ def test_restricted_unpickler_rebuilds_plain_arrays_only(tmp_path):
     assert not (tmp_path / "marker").exists()
 
 
+class _HugeShapeArray:
+    """Pickles as numpy's own array reconstruction with a shape of two huge integers and no data."""
+
+    def __init__(self, side: int) -> None:
+        self.side = side
+
+    def __reduce__(self):
+        from numpy.core import multiarray  # numpy 2 pickles it under numpy._core
+
+        return multiarray._reconstruct, (np.ndarray, (0,), b"b"), (1, (self.side, self.side), np.dtype("f8"), False, b"")
+
+
+def test_array_shapes_are_bounded_before_their_size_is_computed():
+    """The size of a pickled shape was computed with exact integers first: two 12-million-bit
+    dimensions (3 MB of pickle) took ~9 s of big-integer multiplication before the refusal."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        blob = pickle.dumps(_HugeShapeArray(2**64))
+    with pytest.raises(pickle.UnpicklingError, match="dimension"):
+        restricted_loads(blob).to_array()
+
+
 def test_dqn_on_a_discrete_env(tmp_path):
     from stable_baselines3 import DQN
 

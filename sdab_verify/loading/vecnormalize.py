@@ -167,6 +167,9 @@ def _array_from_bytes(raw: Any, dtype: np.dtype, shape: Any, order: str) -> np.n
         raise pickle.UnpicklingError("array data must be raw bytes")
     if not (isinstance(shape, tuple) and all(isinstance(n, int) and n >= 0 for n in shape)):
         raise pickle.UnpicklingError("malformed array shape")
+    # bounded before the product: exact products of huge pickled integers take seconds
+    if len(shape) > 32 or any(n > 2**48 for n in shape):
+        raise pickle.UnpicklingError("array shape has too many or too large dimensions")
     if math.prod(shape) * dtype.itemsize != len(raw):  # exact integers: no int64 wrap-around
         raise pickle.UnpicklingError("array data does not match its shape")
     return np.frombuffer(bytes(raw), dtype=dtype).reshape(shape, order=order).copy()
