@@ -469,7 +469,11 @@ class _HugeShapeArray:
     def __reduce__(self):
         from numpy.core import multiarray  # numpy 2 pickles it under numpy._core
 
-        return multiarray._reconstruct, (np.ndarray, (0,), b"b"), (1, (self.side, self.side), np.dtype("f8"), False, b"")
+        return (
+            multiarray._reconstruct,
+            (np.ndarray, (0,), b"b"),
+            (1, (self.side, self.side), np.dtype("f8"), False, b""),
+        )
 
 
 def test_array_shapes_are_bounded_before_their_size_is_computed():
