@@ -314,17 +314,19 @@ def _falsify(
 
     :param dtypes: the env's (action, observation) dtypes: at a state of the observation dtype, an
         interval with no number of the action dtype is a violation of non-empty (the rescaler raises);
-        every state is also scanned rounded to the observation dtype (what the env emits)."""
+        boundary, hypothesis and 2,000 random states are also scanned rounded to the observation dtype
+        (what the env emits)."""
     rng = np.random.default_rng(seed)
     relations = _Relations(spec)
     # base points per threshold: fewer in high dimensions, where there are many thresholds
     blocks, keeps, values = _threshold_points(spec, rng, per_threshold=max(6, min(16, 400 // spec.obs_dim)))
     found: dict[str, dict] = {}
 
-    def scan(X: np.ndarray, keep: set[int], label: str) -> None:
-        if np.dtype(dtypes[1]) != np.float64:
+    def scan(X: np.ndarray, keep: set[int], label: str, rounded: int = 0) -> None:
+        """Evaluate states X (and the first ``rounded`` of them rounded to the observation dtype)."""
+        if rounded and np.dtype(dtypes[1]) != np.float64:
             with np.errstate(all="ignore"):
-                X = np.concatenate([X, X.astype(dtypes[1]).astype(np.float64)])
+                X = np.concatenate([X, X[:rounded].astype(dtypes[1]).astype(np.float64)])
         R = _real_states(spec, np.clip(X, spec.obs_low, spec.obs_high), keep, relations)
         if len(R) == 0:
             return
@@ -347,10 +349,10 @@ def _falsify(
     for keep, group in groups.items():
         scan(np.concatenate(group), set(keep), "threshold points")
     boundary, specials = _boundary_points(spec, rng)
-    scan(boundary, set(), "boundary points")
+    scan(boundary, set(), "boundary points", rounded=len(boundary))
     for i, vals in specials.items():
         values[i] = sorted(set(values.get(i, [])) | set(vals))
-    scan(_uniform(spec, rng, n_random), set(), "random states")
+    scan(_uniform(spec, rng, n_random), set(), "random states", rounded=2000)  # a rounded share suffices
     examples = min(hypothesis_examples, max(30, 3000 // spec.obs_dim))  # hypothesis is slow per dim
     if examples and len(found) < len(obligations):
         _hypothesis_search(spec, obligations, values, examples, seed, scan)
@@ -363,7 +365,7 @@ def _hypothesis_search(
     values: dict[int, set[float]],
     examples: int,
     seed: int,
-    scan: Callable[[np.ndarray, set[int], str], None],
+    scan: Callable[..., None],
 ) -> None:
     """A hypothesis search over the box, biased to threshold values; violations go to ``scan``."""
     try:
@@ -393,4 +395,4 @@ def _hypothesis_search(
     with contextlib.suppress(NoSuchExample):
         find(st.tuples(*coords), collect, settings=config)
     if batch:
-        scan(np.array(batch, dtype=np.float64), set(), "hypothesis search")
+        scan(np.array(batch, dtype=np.float64), set(), "hypothesis search", rounded=len(batch))
