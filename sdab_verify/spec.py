@@ -102,6 +102,8 @@ def _exact(field: str, value: Any) -> Any:
     import sympy as sp
 
     if isinstance(value, bool) or not isinstance(value, (int, float, Fraction, sp.Rational, np.number)):
+        if isinstance(value, sp.Float):  # the double that runs (see _float_to_rational)
+            return _double(field, value)
         if isinstance(value, sp.Basic) and value.is_Number and value.is_finite:
             return sp.Rational(value)
         raise _FieldError(field, f"expected a finite number, got {type(value).__name__} {value!r}")
@@ -115,12 +117,25 @@ def _exact(field: str, value: Any) -> Any:
     return sp.Rational(value)
 
 
-def _float_to_rational(expr: Any) -> Any:
-    """Replace every sympy Float by its exact binary rational value (proof == evaluator)."""
+def _float_to_rational(field: str, expr: Any) -> Any:
+    """Replace every sympy Float by the exact value of the double the evaluator runs (proof ==
+    evaluator). A Float of more than 53 bits (``sp.Float("0.5000...01", 50)``) is that double, not
+    its own value: the compiled code computes in float64, so its extra digits never run."""
     import sympy as sp
 
     floats = expr.atoms(sp.Float)
-    return expr.xreplace({f: sp.Rational(f) for f in floats}) if floats else expr
+    return expr.xreplace({f: _double(field, f) for f in floats}) if floats else expr
+
+
+def _double(field: str, number: Any) -> Any:
+    import sympy as sp
+
+    value = float(number)
+    if not math.isfinite(value):
+        raise _FieldError(
+            field, f"the constant {number} is outside the float64 range (the evaluator would run {value})"
+        )
+    return sp.Rational(value)
 
 
 def _check_heads(field: str, expr: Any, boolean: bool) -> None:
@@ -160,7 +175,7 @@ def _sympify(field: str, value: Any, boolean: bool = False) -> Any:
     if not boolean and expr.has(sp.I):
         raise _FieldError(field, f"{expr} is complex, not a real number")
     _check_heads(field, expr, boolean)
-    return _float_to_rational(expr)
+    return _float_to_rational(field, expr)
 
 
 def _caller_file(depth: int = 2) -> str:

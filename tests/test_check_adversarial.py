@@ -314,7 +314,7 @@ def test_the_falsifier_probes_corners_ends_zero_and_tiny_magnitudes():
     assert min(v for v in specials[1] if v > 0) == 5e-324 and max(specials[1]) == 5.0 and specials[2] == [2.0]
 
 
-# -- a constant with more precision than the evaluator runs (open: needs sdab_verify/spec.py) ------
+# -- a constant with more precision than the evaluator runs ----------------------------------------
 _HIGH_PRECISION = """
 c = sp.Float("0.50000000000000000000000001", 50)  # 50 digits; the compiled evaluator runs float(c) = 0.5
 SPEC = Spec(name="hi-prec", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3], act_high=[3],
@@ -330,11 +330,25 @@ def test_a_high_precision_float_threshold_is_refuted_by_the_falsifier(tmp_path):
         spec.bounds(np.array([0.5]))  # the runtime truth: [2, 1] at x = 0.5
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (sdab_verify/spec.py): _float_to_rational turns a Float of 50 digits into its 50-digit rational, "
-    "the evaluator runs the nearest double, so the prover alone proves a threshold that never runs",
-)
 def test_a_high_precision_float_means_the_double_that_runs(tmp_path):
+    """Was a strict xfail: the 50-digit Float became its 50-digit rational for the prover while the
+    evaluator ran 0.5, so non-empty[0] was proved with [2, 1] at x = 0.5."""
     spec = load(_spec_file(tmp_path, _HIGH_PRECISION))
     assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict != "proved"
+
+
+def test_a_high_precision_float_parameter_is_the_double_that_runs_and_a_huge_one_is_refused(tmp_path):
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+
+    def build(value):
+        c = sp.Symbol("c", real=True)
+        return Spec(name="p", env_id="Toy-v0", obs=["x"], obs_low=[-1], obs_high=[1], act_low=[-3], act_high=[3],
+                    lower=[sp.Integer(0) * c], upper=[c], parameters={"c": value})  # fmt: skip
+
+    assert build(sp.Float("0.50000000000000000000000001", 50)).upper == [sp.Rational(1, 2)]
+    with pytest.raises(SpecError, match="outside the float64 range"):
+        build(sp.Float("1e400", 20))
+    with pytest.raises(SpecError, match="outside the float64 range"):
+        load(_spec_file(tmp_path, _HIGH_PRECISION.replace('"0.50000000000000000000000001", 50', '"1e400", 20')))
