@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -675,7 +676,9 @@ def test_a_spec_built_differently_in_two_places_fails_the_certificate(tmp_path, 
     fuzz = f'\n[[fuzz]]\nspec = "{spec}"\nrescale = ["lin"]\nhorizon = 10\nmax_envs = 1\nstates = false\n'
     extra = f'\n[[check]]\nspec = "{spec}"\nrescale = ["lin"]\n'
     path = _config(tmp_path, fuzz, steps=50, extra=extra)
-    with pytest.raises(SdabError, match="drifting-pendulum.*built differently") as err:
+    # with 2 workers, two concurrent loads may also interleave inside one load: refused by load itself
+    refused = "drifting-pendulum.*(built differently in two places|builds a different spec each time)"
+    with pytest.raises(SdabError, match=refused) as err:
         C.certify(C.load_config(path, {"workers": workers}), quiet=True)
     assert "\n" not in str(err.value)
     data = json.loads((tmp_path / "certificate.json").read_text())
@@ -683,7 +686,7 @@ def test_a_spec_built_differently_in_two_places_fails_the_certificate(tmp_path, 
     capsys.readouterr()
     assert main(["certify", str(path), "--workers", str(workers)]) == 2
     last = capsys.readouterr().err.splitlines()[-1]
-    assert last.startswith("sdab: ") and "drifting-pendulum" in last and "built differently" in last
+    assert last.startswith("sdab: ") and re.search(refused, last)
 
 
 def test_a_pure_spec_file_records_one_built_hash(tmp_path):
@@ -739,3 +742,35 @@ def test_a_task_that_raises_is_a_failure_naming_the_task(tmp_path, monkeypatch, 
     assert err.value.exit_code == 1
     data = json.loads((tmp_path / "certificate.json").read_text())
     assert data["passed"] is False and "the checker crashed" in data["error"]
+
+
+def test_two_fuzz_entries_for_one_spec_and_rescaler_are_refused_not_merged_away(tmp_path):
+    """Was a pass: both entries made the check fuzz-rollouts/pendulum-stabilize/pwl and the second
+    replaced the first, so the first entry's settings (here: no anchor fallback, whose refusals of a
+    valid action fail) were never fuzzed."""
+    fuzz = """
+        [[fuzz]]
+        spec = "pendulum-stabilize"
+        rescale = ["pwl"]
+        horizon = 10
+        max_envs = 1
+        [[fuzz]]
+        spec = "pendulum-stabilize"
+        rescale = ["pwl", "lin"]
+        anchor_fallback = "clip"
+        horizon = 10
+        max_envs = 1
+    """
+    with pytest.raises(SdabError, match=r"fuzz\[1\].*fuzz-rollouts/pendulum-stabilize/pwl.*fuzz\[0\]") as err:
+        C.certify(_config(tmp_path, fuzz, steps=50, state_examples=3), quiet=True)
+    assert err.value.exit_code == 2
+    assert json.loads((tmp_path / "certificate.json").read_text())["passed"] is False
+
+
+def test_a_sampled_entry_with_a_counted_violation_never_passes():
+    from sdab_verify.certify.certificate import COUNTS, sampled_entry
+
+    for key in ("violations", "outside_action_space", "reference_disagreements"):
+        total = {k: 0 for k in COUNTS} | {"steps": 100, "examples": 5, key: 1}
+        e = sampled_entry("fuzz-rollouts/x/lin", "fuzz-rollouts", total, -0.1, True, seconds=0.0)
+        assert not e["passed"] and e["p_upper_95"] is None, key

@@ -134,12 +134,19 @@ COUNTS = (
 def sampled_entry(
     name: str, kind: str, total: dict, worst: float | None, passed: bool, *, seconds: float, **data: Any
 ) -> dict:
-    """A check entry for sampled evidence: counts, worst margin, and the CP bound when nothing failed."""
-    clean = passed and not total["violations"]
+    """A check entry for sampled evidence: counts, worst margin, and the CP bound when nothing failed.
+
+    A counted violation, action outside the action space or symbolic disagreement fails it whatever
+    ``passed`` says (the counts are the monitors' own; a lost counterexample is no pass).
+    """
+    counted = [k for k in ("violations", "outside_action_space", "reference_disagreements") if total.get(k)]
+    clean = passed and not counted
+    if passed and counted:
+        data.setdefault("reason", f"{', '.join(counted)} counted by the monitors")
     return entry(
         name,
         kind,
-        passed,
+        clean,
         required=True,
         **total,
         violation_rate=total["violations"] / total["steps"] if total["steps"] else 0.0,

@@ -286,12 +286,19 @@ class FuzzStage(Stage):
 
     def _plans(self, ctx: Context) -> list[_Plan]:
         if not self.plans:
-            units = [(t, r) for t in ctx.cfg.fuzz for r in t["rescale"]]
-            weight = sum(t["weight"] for t, _ in units) or 1.0
-            for t, r in units:
+            units = [(i, t, r) for i, t in enumerate(ctx.cfg.fuzz) for r in t["rescale"]]
+            weight = sum(t["weight"] for _, t, _ in units) or 1.0
+            origin: dict[str, int] = {}
+            for i, t, r in units:
                 spec = self._spec(ctx, t["spec"]).name
+                name = f"fuzz-rollouts/{spec}/{r}"
+                if origin.setdefault(name, i) != i:  # one check per name: a second would replace the first
+                    raise SdabError(
+                        f"{ctx.cfg.source}: fuzz[{i}]: {name} is already fuzzed by fuzz[{origin[name]}]; "
+                        "one [[fuzz]] entry per (spec, rescaler): merge them (policies is a list) or drop one"
+                    )
                 p = _Plan(
-                    f"fuzz-rollouts/{spec}/{r}",
+                    name,
                     "fuzz-rollouts",
                     t,
                     r,
