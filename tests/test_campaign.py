@@ -149,6 +149,41 @@ def test_queue_metadata_counts_as_finished(tmp_path):
         ),
         (
             "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = 1000000000000\n",
+            "more than 10000 runs",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = [-1]\n",
+            "'seeds' must be",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = [4294967296]\n",
+            "'seeds' must be",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = [true]\n",
+            "'seeds' must be",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = 0\n",
+            "'seeds' must be",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = '3'\n",
+            "'seeds' must be",
+        ),
+        (  # the product is bounded before any spec is loaded or any run built
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
+            "steps = 10\nseeds = 10000\nprofiles = [" + ", ".join(["'paper'"] * 1000) + "]\n",  # 1e7 runs
+            "more than 10000 runs",
+        ),
+        (
+            "[[grid]]\nenv = 'Pendulum-v1'\nspecs = ['pendulum-stabilize']\nalgos = ['bsac']\nrescales = ['lin']\n"
             "steps = 10\noptions = {norm_rewards = true}\n",
             "unknown key.*norm_rewards",
         ),

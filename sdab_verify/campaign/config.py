@@ -47,6 +47,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sdab_verify.cli import SEED_RANGE
 from sdab_verify.errors import SdabError
 from sdab_verify.train import BASELINE_ALGOS, BOUNDED_ALGOS, RESCALERS, TrainOptions, env_short
 from sdab_verify.vocab import SIGMAS
@@ -227,6 +228,10 @@ def compatible(algo: str, rescale: str, options: TrainOptions) -> bool:
     return algo in BASELINE_ALGOS and rescale in ("none", "clip")
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
     from sdab_verify.spec import load
 
@@ -235,9 +240,15 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
     if not isinstance(env_id, str):
         raise SdabError(f"campaign: {where}: 'env' (a gymnasium id) is required")
     seeds = grid.get("seeds", [0])
-    seeds = list(range(seeds)) if isinstance(seeds, int) else seeds
-    if not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
-        raise SdabError(f"campaign: {where}: 'seeds' must be a count or a list of non-negative integers")
+    if _is_int(seeds) and seeds > MAX_RUNS:  # before range() builds it
+        raise SdabError(f"campaign: {where}: more than {MAX_RUNS} runs (seeds = {seeds})")
+    if _is_int(seeds) and seeds >= 1:
+        seeds = list(range(seeds))
+    low, high = SEED_RANGE
+    if not isinstance(seeds, list) or not seeds or not all(_is_int(s) and low <= s <= high for s in seeds):
+        raise SdabError(
+            f"campaign: {where}: 'seeds' must be a count or a list of seeds (integers in [0, 2**32 - 1])"
+        )
     steps = grid.get("steps")
     if not isinstance(steps, int) or steps <= 0:
         raise SdabError(f"campaign: {where}: 'steps' must be a positive integer")
@@ -256,7 +267,10 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
             "(bsac/btd3: lin, pwl, hyp; sac/td3: none, clip)"
         )
     profiles = _list(grid, "profiles", where, grid.get("profile", "paper"))
-    specs = [_spec(s, base, where, load) for s in _list(grid, "specs", where)]
+    spec_names = _list(grid, "specs", where)
+    if len(profiles) * len(seeds) * len(spec_names) * len(pairs) > MAX_RUNS:  # before anything is built
+        raise SdabError(f"campaign: {where}: more than {MAX_RUNS} runs")
+    specs = [_spec(s, base, where, load) for s in spec_names]
     common = _common(grid, base, where)
     runs = []
     for profile, seed, (spec, spec_obj), (algo, rescale) in itertools.product(profiles, seeds, specs, pairs):
