@@ -352,3 +352,23 @@ def test_a_high_precision_float_parameter_is_the_double_that_runs_and_a_huge_one
         build(sp.Float("1e400", 20))
     with pytest.raises(SpecError, match="outside the float64 range"):
         load(_spec_file(tmp_path, _HIGH_PRECISION.replace('"0.50000000000000000000000001", 50', '"1e400", 20')))
+
+
+def test_a_constant_beyond_the_float_range_does_not_crash_the_falsifier(tmp_path):
+    """x·10⁴⁰⁰: the evaluator runs x·inf, NaN at x = 0, so bounds() raises there; the falsifier
+    crashed converting the threshold's coefficient to a float (OverflowError), which was swallowed,
+    and well-defined[0] was proved (exit 0) with no float cross-check at all."""
+    path = _spec_file(
+        tmp_path,
+        """
+        SPEC = Spec(name="huge-constant", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[sp.Integer(-1)], upper=[sp.Min(1, sp.Max(-1, x * sp.Integer(10)**400))])
+        """,
+    )
+    spec = load(path)
+    result = chk.check(spec, "lin", env=False)
+    assert all(o.falsifier is None for o in result.obligations), result.obligations
+    ob = result.verdict("well-defined[0]")
+    assert ob.verdict == "counterexample", ob
+    with pytest.raises(SpecError, match="not a finite number"):
+        spec.bounds(np.array(ob.counterexample["obs_vector"]))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from fractions import Fraction
 from typing import TYPE_CHECKING, Any
@@ -162,7 +163,7 @@ def _exact_recheck(spec: Spec, ob: _Obligation, x: np.ndarray) -> str:
         else:
             bad = not ((L < A < H) or (L == A == H))
         return "also violated in exact arithmetic" if bad else "holds in exact arithmetic: a floating-point effect"
-    except (TypeError, ValueError, AttributeError):
+    except Exception:  # noqa: BLE001  (sympy on a user's expression: a label, never the falsifier's crash)
         return "not decidable exactly at this point"
 
 
@@ -251,13 +252,23 @@ def _boundary_points(spec: Spec, rng: np.random.Generator, max_corners: int = 10
 
 
 def _affine_root(form: tuple, v: int, base: np.ndarray) -> np.ndarray | None:
-    """Root of the affine threshold along coordinate v for each base row."""
-    coeffs = np.array([float(c) for c in form[0]])
-    const = float(form[1])
+    """Root of the affine threshold along coordinate v for each base row (NaN where not a float)."""
+    coeffs = np.array([_to_float(c) for c in form[0]])
+    const = _to_float(form[1])
     if coeffs[v] == 0:
         return None
-    others = base @ coeffs - base[:, v] * coeffs[v]
-    return -(const + others) / coeffs[v]
+    with np.errstate(all="ignore"):
+        others = base @ coeffs - base[:, v] * coeffs[v]
+        return -(const + others) / coeffs[v]
+
+
+def _to_float(value: Fraction) -> float:
+    """float(value), ±inf beyond the float range (float(Fraction(10**400)) raises OverflowError, which
+    crashed the whole falsifier on a spec with a constant like 10**400)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 def _solve_along(spec: Spec, g: Any, s: Any, v: int, base: np.ndarray) -> np.ndarray | None:
