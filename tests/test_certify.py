@@ -774,3 +774,21 @@ def test_a_sampled_entry_with_a_counted_violation_never_passes():
         total = {k: 0 for k in COUNTS} | {"steps": 100, "examples": 5, key: 1}
         e = sampled_entry("fuzz-rollouts/x/lin", "fuzz-rollouts", total, -0.1, True, seconds=0.0)
         assert not e["passed"] and e["p_upper_95"] is None, key
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[prove]\ngroups = []\n", "prove.groups"),  # was a pass: 'prove: 0 obligations, all proved'
+        ('[prove]\ngroups = ["lin", "nope"]\n', "prove.groups"),
+        ('[prove]\nenabled = "no"\n', "prove.enabled"),
+        ("[prove]\ncolor = 1\n", "prove: unknown key"),
+        ("[audit]\ncolor = 1\n", "audit: unknown key"),
+    ],
+)
+def test_a_prove_stage_that_would_decide_nothing_is_refused(tmp_path, text, message):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(SdabError, match=message) as err:
+        C.load_config(path)
+    assert err.value.exit_code == 2

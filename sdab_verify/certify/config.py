@@ -170,8 +170,11 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
         raise fail(f"agents directory not found: {agents_dir}")
     checks = [_check_entry(c, i, fail) for i, c in enumerate(raw.get("check") or [])]
     fuzz = [_fuzz_entry(f, i, fail, agents_dir) for i, f in enumerate(raw.get("fuzz") or [])]
-    prove = {"enabled": True, "groups": ["lin", "pwl", "hyp", "rss"], **(raw.get("prove") or {})}
+    prove = _prove_section(raw.get("prove") or {}, fail)
     audit = {"agents": [], "glob": None, "episodes": 5, "seed": 0, "optional": True, **(raw.get("audit") or {})}
+    unknown = sorted(set(audit) - {"agents", "glob", "episodes", "seed", "optional"})
+    if unknown:  # a misspelt key (agent = ...) would silently audit nothing
+        raise fail(f"audit: unknown key(s) {', '.join(unknown)}; known: agents, glob, episodes, seed")
     if not isinstance(audit["episodes"], int) or audit["episodes"] < 1:
         raise fail(f"audit.episodes must be an int >= 1, got {audit['episodes']!r}")
     out = Path(raw.get("out", DEFAULT_OUT))
@@ -193,6 +196,25 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
         backend,
         raw.get("address"),
     )
+
+
+def _prove_section(section: Any, fail: Callable[[str], SdabError]) -> dict[str, Any]:
+    """``[prove]``: ``enabled`` (bool) and a non-empty list of known ``groups`` -- no groups would be
+    a prove check of 0 obligations reading as "all proved"."""
+    from sdab_verify.prove import GROUPS
+
+    if not isinstance(section, dict):
+        raise fail("prove must be a table")
+    unknown = sorted(set(section) - {"enabled", "groups"})
+    if unknown:
+        raise fail(f"prove: unknown key(s) {', '.join(unknown)}; known: enabled, groups")
+    out = {"enabled": True, "groups": list(GROUPS), **section}
+    if not isinstance(out["enabled"], bool):
+        raise fail(f"prove.enabled must be true or false, got {out['enabled']!r}")
+    groups = out["groups"]
+    if not (isinstance(groups, list) and groups and all(g in GROUPS for g in groups)):
+        raise fail(f"prove.groups must be a non-empty list of {', '.join(GROUPS)} (or enabled = false), got {groups!r}")
+    return out
 
 
 def _budget(name: str, b: Any, fail: Callable[[str], SdabError]) -> Budget:
