@@ -387,3 +387,24 @@ def test_stochastic_policy_without_a_deterministic_actor_is_refused(tmp_path):
     ).save(path)
     with pytest.raises(SdabError, match="no deterministic actor"):
         verify_agent(path, _box_spec(), budget_s=5)
+
+
+def test_the_budget_bounds_the_search_when_cells_are_slow(planted, monkeypatch):
+    """A wide actor costs about a second of CROWN per cell: a batch of 128 cells started just before
+    the deadline ran minutes past --budget. On a fake clock where each cell costs 1 s, the search
+    stops within one cell of its budget and leaves the rest unknown (never proved)."""
+    import types
+
+    import sdab_verify.verify.search as search_mod
+
+    clock = [0.0]
+    monkeypatch.setattr(search_mod, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
+
+    def slow(self, nodes, deadline):
+        clock[0] += 1.0 * len(nodes)
+        return [child for node in nodes for child in self.tree.split(node, 0)]
+
+    monkeypatch.setattr(search_mod.Search, "_process", slow)
+    result = verify_agent(planted, _box_spec(), budget_s=10, marabou=False)
+    assert clock[0] <= 10 + 1
+    assert result.verdict == UNKNOWN and result.shares[UNKNOWN] == pytest.approx(1.0)

@@ -221,10 +221,18 @@ class Search:
         start = time.monotonic()
         deadline = start + self.opt.budget_s
         heap: list[tuple[float, int]] = [(-self._cell_volume(0), 0)]
+        per_cell = 0.0  # seconds per cell in the last batch: a wide actor costs ~1 s of CROWN per cell
         while heap and time.monotonic() < deadline:
-            nodes = [heapq.heappop(heap)[1] for _ in range(min(self.batch, len(heap)))]
+            size = min(self.batch, len(heap))
+            if per_cell > 0:  # start no batch that would run past the deadline
+                size = min(size, int((deadline - time.monotonic()) / per_cell))
+                if size < 1:
+                    break
+            nodes = [heapq.heappop(heap)[1] for _ in range(size)]
+            began = time.monotonic()
             for child in self._process(nodes, deadline):
                 heapq.heappush(heap, (-self._cell_volume(child), child))
+            per_cell = (time.monotonic() - began) / len(nodes)
             self.stats["batches"] += 1
             elapsed = time.monotonic() - start
             self.history.append((elapsed, self.decided_share()))
