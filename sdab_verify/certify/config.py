@@ -114,6 +114,10 @@ _FUZZ_DEFAULTS: dict[str, Any] = {
 _FUZZ_INTERNAL = {"notes"}
 
 
+#: the largest certify config read (the packaged one is ~3 KiB)
+MAX_CONFIG_BYTES = 1024 * 1024
+
+
 def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None) -> Config:
     """Read and validate a TOML config (None: the packaged default).
 
@@ -131,9 +135,13 @@ def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any]
         text, source = resource.read_text(encoding="utf-8"), f"<packaged {DEFAULT_CONFIG}>"
     else:
         try:
+            if Path(path).stat().st_size > MAX_CONFIG_BYTES:  # a config is a page of TOML, not a dataset
+                raise SdabError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes; not a certify config")
             text, source = Path(path).read_text(encoding="utf-8"), str(path)
         except OSError as err:
             raise SdabError(f"{path}: cannot read the certify config ({err.strerror or err})") from None
+        except UnicodeDecodeError as err:
+            raise SdabError(f"{path}: not a UTF-8 text file ({err.reason} at byte {err.start})") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -248,6 +256,9 @@ def _check_entry(entry: Any, i: int, fail: Callable[[str], SdabError]) -> dict[s
 
     if not isinstance(entry, dict) or not isinstance(entry.get("spec"), str):
         raise fail(f'check[{i}]: needs spec = "<name or path>"')
+    unknown = sorted(set(entry) - {"spec", "rescale", "informational"})
+    if unknown:
+        raise fail(f"check[{i}]: unknown key(s) {', '.join(unknown)}; known: spec, rescale, informational")
     out = {
         "spec": entry["spec"],
         "rescale": _str_list(entry.get("rescale", ["lin"])),
@@ -256,6 +267,8 @@ def _check_entry(entry: Any, i: int, fail: Callable[[str], SdabError]) -> dict[s
     bad = [r for r in out["rescale"] + out["informational"] if r not in RESCALERS]
     if bad:
         raise fail(f"check[{i}]: unknown rescaler(s) {bad}; choose from {', '.join(RESCALERS)}")
+    if not out["rescale"] + out["informational"]:
+        raise fail(f"check[{i}]: checks nothing (rescale and informational are both empty)")
     return out
 
 
@@ -279,6 +292,9 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir
             out["notes"].append(
                 f"no agent matches {', '.join(patterns) or '(none given)'}: the agent source is not used"
             )
+    for key in ("rescale", "policies"):
+        if not out[key]:
+            raise fail(f"fuzz[{i}]: {key} is empty: the entry would fuzz nothing")
     if [r for r in out["rescale"] if r not in RESCALERS]:
         raise fail(f"fuzz[{i}]: unknown rescaler in {out['rescale']}; choose from {', '.join(RESCALERS)}")
     if [p for p in out["policies"] if p not in POLICY_KINDS]:
