@@ -792,3 +792,20 @@ def test_a_prove_stage_that_would_decide_nothing_is_refused(tmp_path, text, mess
     with pytest.raises(SdabError, match=message) as err:
         C.load_config(path)
     assert err.value.exit_code == 2
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [  # each was silently nothing: no check, no fuzz, or a typo'd key ignored
+        ('[[check]]\nspec = "pendulum-stabilize"\nrescale = []\n', "check\\[0\\]: checks nothing"),
+        ('[[check]]\nspec = "pendulum-stabilize"\nrescales = ["pwl"]\n', "check\\[0\\]: unknown key"),
+        ('[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = []\n', "fuzz\\[0\\]: rescale"),
+        ('[[fuzz]]\nspec = "pendulum-stabilize"\npolicies = []\n', "fuzz\\[0\\]: policies"),
+    ],
+)
+def test_config_entries_that_run_nothing_are_refused(tmp_path, text, message):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(SdabError, match=message) as err:
+        C.load_config(path)
+    assert err.value.exit_code == 2
