@@ -205,3 +205,20 @@ def test_spec_ref_of_a_spec_loaded_by_path_keeps_its_attribute_name(tmp_path, mo
     again = load(spec_ref(spec))
     assert again.name == "mine" and again.upper == spec.upper
     assert spec_ref(load("pendulum-stabilize")) == "pendulum-stabilize"
+
+
+def test_two_specs_of_one_file_and_name_get_their_own_thresholds(tmp_path):
+    """Was: the states' thresholds were cached by (name, source hash, path), so the second spec of a
+    file, under the same name, was fuzzed at the first one's switching points -- never at its own."""
+    path = tmp_path / "twins.py"
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\nx = sp.Symbol('x', real=True)\n"
+        "def make(t):\n"
+        "    return Spec(name='twins', env_id='Toy-v0', obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],\n"
+        "                act_high=[3], lower=[sp.Piecewise((0, x > t), (-1, True))], upper=[sp.Integer(1)])\n"
+        "SPEC = make(sp.Rational(1, 2))\nOTHER = make(sp.Rational(-7, 10))\n"
+    )
+    first, second = load(f"{path}:SPEC"), load(f"{path}:OTHER")
+    _find(sst.observations(first, dtype=np.float64), lambda o: o[0] == 0.5)
+    found = _find(sst.observations(second, dtype=np.float64), lambda o: o[0] == -0.7)
+    assert found[0] == -0.7

@@ -70,7 +70,7 @@ _MAX_THRESHOLDS = 300
 
 
 def _obs_core(spec: Spec, dtype: np.dtype) -> _ObsCore:
-    key = (spec.name, spec.content_hash, str(spec.source), dtype.name)
+    key = (spec.built_hash, dtype.name)  # the spec as built: one file may build several specs of one name
     if key not in _OBS_CORES:
         low, high = _inward(spec.obs_low, spec.obs_high, dtype)
         specials = [_coordinate_specials(lo, hi, dtype) for lo, hi in zip(low, high)]
