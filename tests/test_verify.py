@@ -408,3 +408,20 @@ def test_the_budget_bounds_the_search_when_cells_are_slow(planted, monkeypatch):
     result = verify_agent(planted, _box_spec(), budget_s=10, marabou=False)
     assert clock[0] <= 10 + 1
     assert result.verdict == UNKNOWN and result.shares[UNKNOWN] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("failure", ["TIMEOUT", "ERROR", "raise"])
+def test_a_marabou_timeout_or_error_is_unknown_never_proved(planted, monkeypatch, failure):
+    from maraboupy.MarabouNetwork import MarabouNetwork
+
+    def solve(*_args, **_kwargs):
+        if failure == "raise":
+            raise RuntimeError("solver crashed")
+        return failure, {}, None
+
+    monkeypatch.setattr(MarabouNetwork, "solve", solve)
+    result = verify_agent(planted, _box_spec(), budget_s=30, options=Options(min_width=2.0**-8, samples=0))
+    if not result.backend["marabou_available"]:
+        pytest.skip(result.backend["marabou_reason"])
+    assert result.stats["marabou_queries"] > 0 and result.stats["marabou_proved"] == 0
+    assert _cell_of(result, [X0, 0.0, 0.0]) == CODES[UNKNOWN] and result.verdict == UNKNOWN
