@@ -372,3 +372,25 @@ def test_a_constant_beyond_the_float_range_does_not_crash_the_falsifier(tmp_path
     assert ob.verdict == "counterexample", ob
     with pytest.raises(SpecError, match="not a finite number"):
         spec.bounds(np.array(ob.counterexample["obs_vector"]))
+
+
+@pytest.mark.parametrize(
+    "upper",
+    [
+        "sp.Min(1, sp.Max(-1, x * sp.Integer(10)**400))",  # the evaluator runs x·inf
+        "sp.Min(1, x * sp.Rational(3, 10**400))",  # the evaluator runs 0.0·x
+    ],
+)
+def test_a_constant_the_evaluator_cannot_represent_is_never_proved(tmp_path, upper):
+    """The prover used 10**400 (and 10**-400) exactly, the compiled evaluator runs inf (and 0.0):
+    the prover alone proved obligations about constants that never run."""
+    path = _spec_file(
+        tmp_path,
+        f"""
+        SPEC = Spec(name="huge-constant", env_id="Toy-v0", obs=[x], obs_low=[-1], obs_high=[1], act_low=[-3],
+                    act_high=[3], lower=[sp.Integer(-1)], upper=[{upper}])
+        """,
+    )
+    result = chk.check(load(path), "lin", env=False, falsify=False)
+    assert all(o.verdict != "proved" for o in result.obligations), result.obligations
+    assert all("float64" in (o.reason or "") for o in result.obligations if o.verdict == "unknown")

@@ -7,6 +7,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from sdab_verify.check.context import _Context
 from sdab_verify.check.environment import compare_environment
 from sdab_verify.check.falsify import _falsify
@@ -76,7 +78,7 @@ def check(
         env_info.get("observation_dtype", DEFAULT_ACTION_DTYPE),
     )
     if "domain" not in shared:
-        shared["domain"] = _domain(spec, ctx)  # raises SdabError when provably empty
+        shared["domain"] = _domain(spec, ctx) or _unrepresentable(spec)  # raises SdabError when provably empty
     falsified: dict = shared.setdefault("falsified", {})
     if falsify:
         # with a shared cache, falsify every rescaler's obligations in one pass (one set of states)
@@ -140,6 +142,25 @@ def _domain(spec: Spec, ctx: _Context) -> str | None:
     if status == "point":
         return None
     return f"non-emptiness of the domain (box and relations) is undecided ({info}); a proof could be vacuous"
+
+
+def _unrepresentable(spec: Spec) -> str | None:
+    """Why no proof covers what runs, when a constant of the bounds is beyond float64: the evaluator
+    runs inf for 10**400 and 0.0 for 10**-400, the prover the exact numbers (None when none is)."""
+    import sympy as sp
+
+    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or [])
+    for r in sorted({n for e in exprs for n in e.atoms(sp.Number)}, key=str):
+        try:
+            value = float(r)
+        except (OverflowError, TypeError, ValueError):
+            value = float("inf")
+        if not np.isfinite(value) or (value == 0.0 and r != 0):
+            return (
+                f"the constant {str(r)[:40]} is beyond float64 (the compiled evaluator runs {value!r}); the proofs "
+                "are about the exact number, which never runs"
+            )
+    return None
 
 
 def _guarded_falsify(
