@@ -151,7 +151,11 @@ def early_sb3_zip(src: Path, dst: Path) -> Path:
     members = zip_members(src)
     data = json.loads(members["data"])
     _to_old_gym(data)
+    import torch
+
     kwargs = data.get("policy_kwargs") or {}
+    # the real values, as SB3 0.x pickled them (this file is ours: unpickling it here is safe)
+    values = pickle.loads(base64.b64decode(kwargs[":serialized:"])) if ":serialized:" in kwargs else dict(kwargs)
     kwargs = {k: v for k, v in kwargs.items() if not k.startswith(":")}
     readable = {
         k: (f"<class 'torch.nn.modules.activation.{v}'>" if k.endswith("_fn") and "<" not in v else v)
@@ -159,7 +163,7 @@ def early_sb3_zip(src: Path, dst: Path) -> Path:
     }
     data["policy_kwargs"] = {
         ":type:": "<class 'dict'>",
-        ":serialized:": base64.b64encode(pickle.dumps({"device": "cpu"})).decode(),
+        ":serialized:": base64.b64encode(pickle.dumps({**values, "device": torch.device("cpu")})).decode(),
         **readable,
         "device": "cpu",
     }

@@ -197,11 +197,18 @@ def test_payloads_in_other_entries_are_never_decoded(agents, env, tmp_path):
         data["observation_space"][":serialized:"] = blob
         data["action_space"][":serialized:"] = blob
         data["lr_schedule"] = {":type:": "<class 'function'>", ":serialized:": blob}
-        data["policy_kwargs"] = {":type:": "<class 'dict'>", ":serialized:": blob, "net_arch": [8]}
         return data
 
     agent = load_agent(with_data(agents["sac"], tmp_path / "evil.zip", edit), env)
     np.testing.assert_array_equal(agent.predict(OBS)[0], sb3_actions(agents["sac"], OBS))
+    assert not marker.exists()
+
+    def kwargs_edit(data):  # SB3's load builds the policy from this blob: refused, never run
+        data["policy_kwargs"] = {":type:": "<class 'dict'>", ":serialized:": blob, "net_arch": [8]}
+        return data
+
+    with pytest.raises(AgentFileError, match="pickled value cannot be read as plain data"):
+        load_agent(with_data(agents["sac"], tmp_path / "evil-kwargs.zip", kwargs_edit), env)
     assert not marker.exists()
 
 

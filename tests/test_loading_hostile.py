@@ -231,6 +231,54 @@ def test_complex_weights_would_pass_a_real_only_nan_check(base):
     assert not tensor.is_floating_point() and not bool(torch.isfinite(tensor).all())
 
 
+@pytest.fixture(scope="module")
+def tanh_sac(tmp_path_factory):
+    """A genuine SAC whose policy_kwargs are pickled (a class inside): Tanh, gSDE, clip_mean."""
+    from stable_baselines3 import SAC
+
+    path = tmp_path_factory.mktemp("tanh") / "sac-tanh.zip"
+    kwargs = {"net_arch": [8], "activation_fn": torch.nn.Tanh, "clip_mean": 0.5}
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), use_sde=True, policy_kwargs=kwargs, buffer_size=10, device="cpu")
+    with torch.no_grad():
+        for parameter in model.policy.parameters():
+            parameter.add_(torch.randn_like(parameter))
+    model.save(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        {"activation_fn": "<class 'torch.nn.modules.activation.ReLU'>"},
+        {"activation_fn": None},  # the key removed from the readable fields
+        {"clip_mean": 2.0},
+        {"use_expln": True},
+    ],
+    ids=["other activation", "hidden activation", "other clip_mean", "added key"],
+)
+def test_readable_policy_kwargs_that_contradict_the_pickled_ones_are_refused(tanh_sac, tmp_path, edit):
+    """SB3's load builds the policy from the pickled ``policy_kwargs``, the loader from the readable
+    fields beside it: a file whose fields say ReLU over a pickled Tanh was audited as a ReLU policy
+    while SB3 deploys the Tanh one (same weights, other actions)."""
+    from stable_baselines3 import SAC
+
+    def change(data):
+        for key, value in edit.items():
+            if value is None:
+                data["policy_kwargs"].pop(key)
+            else:
+                data["policy_kwargs"][key] = value
+        return data
+
+    path = with_data(tanh_sac, tmp_path / "lying.zip", change)
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, 3)).astype(np.float32)
+    deployed = SAC.load(path, device="cpu").predict(obs, deterministic=True)[0]  # the pickled kwargs
+    np.testing.assert_array_equal(deployed, load_agent(tanh_sac).predict(obs)[0])  # the honest file
+    with pytest.raises(AgentFileError, match="pickled") as err:
+        load_agent(path, gym.make("Pendulum-v1"))
+    assert_one_line(err.value)
+
+
 def test_parameter_count_cap_is_checked_before_building(base, tmp_path, monkeypatch):
     from stable_baselines3.sac import policies
 

@@ -12,6 +12,7 @@ import base64
 import binascii
 import importlib
 import math
+import pickle
 import pickletools
 import re
 import warnings
@@ -174,6 +175,8 @@ def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: Zip
     if not isinstance(raw, dict):
         raise AgentFileError("policy_kwargs is not a mapping")
     pickled = ":serialized:" in raw
+    if pickled:
+        _check_pickled_kwargs(raw, limits)
     kwargs: dict[str, Any] = {}
     for key, value in raw.items():
         if not isinstance(key, str) or key.startswith(":"):
@@ -188,6 +191,72 @@ def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: Zip
         kwargs = ars.ars_kwargs(_ARS_CLASSES[algo], kwargs)
         _check_net_arch(kwargs["net_arch"], limits)
     return kwargs
+
+
+class _KwargsUnpickler(pickle.Unpickler):
+    """Reads a pickled ``policy_kwargs`` dict as data. A class it names is never imported: it
+    becomes the string SB3 writes as its readable field (``"<class 'torch.nn.modules.activation.Tanh'>"``),
+    which refuses to be called; only ``torch.device("cpu")`` (SB3 0.x kept the device here) is
+    rebuilt, as its string."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) == ("torch", "device"):
+            return _device
+        return _ClassName(f"<class '{module}.{name}'>")
+
+    def persistent_load(self, pid: Any) -> Any:
+        raise pickle.UnpicklingError("persistent ids are not allowed")
+
+
+class _ClassName(str):
+    """A class named by the pickle, kept as SB3's ``str()`` of it; calling it is refused."""
+
+    def __call__(self, *_args: Any, **_kwargs: Any) -> Any:
+        raise pickle.UnpicklingError(f"it calls {self[:120]}")
+
+
+def _device(kind: Any, index: Any = None) -> str:
+    """``str(torch.device(kind, index))`` for the pickled arguments, without torch."""
+    if not isinstance(kind, str) or not (index is None or (isinstance(index, int) and not isinstance(index, bool))):
+        raise pickle.UnpicklingError("malformed torch.device")
+    return kind if index is None else f"{kind}:{index}"
+
+
+def _plain(value: Any) -> Any:
+    """JSON's view of a value (tuples are lists), as SB3's readable fields hold it."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return str(value) if isinstance(value, _ClassName) else value
+
+
+def _check_pickled_kwargs(raw: dict[str, Any], limits: ZipLimits) -> None:
+    """SB3's load builds the policy from the *pickled* ``policy_kwargs``, this loader from the
+    readable fields beside it: they must say the same (a file saying ReLU over a pickled Tanh
+    would be audited as another policy than SB3 deploys)."""
+    import io
+
+    from sdab_verify.loading.archive import count_pickle_ops
+
+    blob = _b64decode(raw[":serialized:"], "policy_kwargs") if isinstance(raw[":serialized:"], str) else b""
+    count_pickle_ops(io.BytesIO(blob), limits.max_pickle_ops, "policy_kwargs")
+    try:
+        pickled = _KwargsUnpickler(io.BytesIO(blob)).load()
+    except Exception as err:  # noqa: BLE001 - any failure: the pickled kwargs cannot be compared
+        raise AgentFileError(
+            f"policy_kwargs: the pickled value cannot be read as plain data ({first_line(err)}); refusing"
+        ) from None
+    readable = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith(":"))}
+    if not isinstance(pickled, dict) or _plain(pickled) != readable:
+        keys = sorted(set(pickled) ^ set(readable)) if isinstance(pickled, dict) else []
+        keys += [
+            k for k in readable if isinstance(pickled, dict) and k in pickled and _plain(pickled[k]) != readable[k]
+        ]
+        raise AgentFileError(
+            f"policy_kwargs: the readable fields are not the pickled ones SB3's load uses "
+            f"(differing: {', '.join(map(str, keys))[:120] or 'the whole value'}); refusing"
+        )
 
 
 def _kwarg_value(key: str, value: Any, pickled: bool, notes: list[str]) -> Any:
