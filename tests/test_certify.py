@@ -809,3 +809,39 @@ def test_config_entries_that_run_nothing_are_refused(tmp_path, text, message):
     with pytest.raises(SdabError, match=message) as err:
         C.load_config(path)
     assert err.value.exit_code == 2
+
+
+class _ResetRaises:
+    """An environment whose reset raises (a broken user env)."""
+
+    def __new__(cls):
+        import gymnasium as gym
+
+        class Broken(gym.Wrapper):
+            def reset(self, **kwargs):
+                raise RuntimeError("reset broke")
+
+        return Broken(gym.make("Pendulum-v1"))
+
+
+def _raising_policy(obs):
+    raise ValueError("policy broke")
+
+
+@pytest.mark.parametrize(
+    "policy, env_factory, detail",
+    [
+        (lambda obs: np.zeros((obs.shape[0], 1), np.float32), _ResetRaises, "reset broke"),
+        (_raising_policy, None, "policy broke"),
+    ],
+)
+def test_an_env_or_policy_that_raises_is_a_failing_check_with_its_case(tmp_path, policy, env_factory, detail):
+    """Was a traceback: the search recorded the error as a failure, then cutting the case down and
+    replaying it for the case file ran it again outside any guard."""
+    kwargs = {"env_factory": env_factory} if env_factory else {}
+    e = C.certify_policy(
+        "pendulum-stabilize", policy, steps=100, horizon=10, max_envs=3, output_dir=tmp_path / "out", **kwargs
+    )
+    assert not e["passed"] and detail in e["counterexample"]["summary"]
+    assert e["counterexample"]["events"][0]["kind"] == "error"
+    assert Path(e["counterexample"]["case"]).is_file()

@@ -28,7 +28,7 @@ from typing import Any
 from sdab_verify.certify.kinds import NO_EVIDENCE, kind_of
 from sdab_verify.certify.render import replay_command
 from sdab_verify.fuzz.cases import vec
-from sdab_verify.fuzz.harness import RolloutOutcome, events_json
+from sdab_verify.fuzz.harness import RolloutOutcome, events_json, guarded
 from sdab_verify.spec import Spec
 from sdab_verify.vocab import json_safe, versions
 
@@ -397,7 +397,7 @@ def save_counterexample(
 
     stem = name.replace("/", "__").replace(":", "_")
     case_path, trace_path = out / "counterexamples" / f"{stem}.json", out / "traces" / f"{stem}.rrd"
-    outcome = replay()
+    outcome = guarded(lambda _: replay(), None)
     events = events_json(outcome.events) if outcome.failed else failure["events"]
     env_index = events[0].get("env", 0) if events else 0
     records = outcome.records[env_index] if outcome.records and env_index < len(outcome.records) else []

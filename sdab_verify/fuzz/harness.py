@@ -37,6 +37,7 @@ __all__ = [
     "run_states",
     "replay_case_data",
     "isolate",
+    "guarded",
     "events_json",
     "drop_stacks",
     "env_dtypes",
@@ -429,6 +430,25 @@ def replay_case_data(case: dict, *, record: bool = False) -> RolloutOutcome:
     return run_rollout(parsed, record=record)
 
 
+def guarded(run: Callable[..., RolloutOutcome], case: Any, **kwargs: Any) -> RolloutOutcome:
+    """``run(case, **kwargs)``, a crash of the rollout (the environment's reset or step, the policy)
+    turned into an ``error`` event: a failure to report, never a traceback, wherever a case is run
+    (the search, cutting the case down, the replay for its case file). Bad input (:class:`SdabError`)
+    is raised as is.
+
+    >>> def broken(case):
+    ...     raise ValueError("boom")
+    >>> guarded(broken, None).events[0]["detail"]
+    'ValueError: boom'
+    """
+    try:
+        return run(case, **kwargs)
+    except SdabError:
+        raise
+    except Exception as err:  # noqa: BLE001 - whatever the user's env or policy raised
+        return RolloutOutcome(events=[{"kind": "error", "detail": f"{type(err).__name__}: {err}"}])
+
+
 def isolate(case: Any, outcome: RolloutOutcome, run: Callable[[Any], RolloutOutcome]) -> tuple[Any, RolloutOutcome]:
     """After hypothesis's shrinking: keep only the failing sub-env / state, cut the horizon at the failure.
 
@@ -453,7 +473,7 @@ def isolate(case: Any, outcome: RolloutOutcome, run: Callable[[Any], RolloutOutc
         )
     else:
         return case, outcome
-    again = run(smaller)
+    again = guarded(run, smaller)
     return (smaller, again) if again.failed else (case, outcome)
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sdab_verify.errors import SdabError
-from sdab_verify.fuzz.harness import RolloutOutcome
+from sdab_verify.fuzz.harness import RolloutOutcome, guarded
 
 __all__ = ["PropertyFailed", "SearchResult", "search", "keyed_database"]
 
@@ -79,12 +79,10 @@ def search(
         if fatal:
             raise fatal[0]
         try:
-            outcome = run(case)
+            outcome = guarded(run, case)  # a crash of the rollout is a failure to report, shrunk
         except SdabError as err:
             fatal.append(err)
             raise
-        except Exception as err:  # noqa: BLE001 - a crash of the rollout is a failure to report, shrunk
-            outcome = RolloutOutcome(events=[{"kind": "error", "detail": f"{type(err).__name__}: {err}"}])
         count[0] += 1
         totals.add(outcome)
         if outcome.failed:
