@@ -55,6 +55,7 @@ from stable_baselines3.td3.policies import TD3Policy
 
 from sdab_verify.distributions import TruncatedNormal
 from sdab_verify.errors import SdabError
+from sdab_verify.hyperparams import check_hyperparams
 
 
 def _require_normalized_box(action_space: spaces.Space, algo: str) -> None:
@@ -497,6 +498,7 @@ def make_algo(name: str, env: gym.Env | Any, seed: int | None, hyperparams: dict
     except (TypeError, ValueError) as err:
         raise SdabError(f"hyperparameters for {name} must be JSON-simple: {err}") from None
     hp = {k: copy.deepcopy(v) for k, v in hyperparams.items() if k not in BUDGET_KEYS}
+    check_hyperparams(name, hp)  # ranges, before SB3 allocates a buffer or a network
     exploration_std = hp.pop("exploration_std", None)
     if exploration_std is not None:
         if name == "btd3":
@@ -514,7 +516,11 @@ def make_algo(name: str, env: gym.Env | Any, seed: int | None, hyperparams: dict
     unknown = sorted(set(hp) - accepted)
     if unknown:
         raise SdabError(f"unknown hyperparameters for {name}: {', '.join(unknown)}")
-    return cls("MlpPolicy", env, seed=seed, **hp)
+    try:
+        return cls("MlpPolicy", env, seed=seed, **hp)
+    except (ValueError, AssertionError) as err:  # a combination SB3 refuses: the user's input, one line
+        text = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise SdabError(f"Stable-Baselines3 refused the hyperparameters for {name}: {text}") from None
 
 
 def _constructor_keys(cls: type) -> set[str]:

@@ -43,6 +43,8 @@ def load_zoo_hyperparams(path: str | Path, env_id: str) -> tuple[dict[str, Any],
         table = yaml.safe_load(path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise SdabError(f"cannot read hyperparameters {path}: {str(err).splitlines()[0]}") from None
+    except RecursionError:  # "[[[[..." nested beyond the parser's stack
+        raise SdabError(f"cannot read hyperparameters {path}: nested too deeply") from None
     if not isinstance(table, dict) or not isinstance(table.get(env_id), dict):
         keys = sorted(map(str, table)) if isinstance(table, dict) else []
         raise SdabError(f"{path} has no hyperparameters for {env_id} (entries: {', '.join(keys) or 'none'})")

@@ -1,0 +1,118 @@
+"""Range checks of training hyperparameters, before Stable-Baselines3 builds (and allocates) anything.
+
+Values come from ``--set``, rl-zoo YAML files and campaign configs: user input. SB3 answers a bad
+value with a traceback (``batch_size=-1``: numpy's "negative dimensions"; ``train_freq=0``: an
+assert deep inside ``learn``) or with the allocation itself (``net_arch=[100000, 100000]``: 40 GB of
+weights). Here each known key gets its range and a one-line error; unknown keys are left to
+:func:`sdab_verify.algos.make_algo`, which refuses them.
+
+>>> check_hyperparams("sac", {"batch_size": 256, "policy_kwargs": {"net_arch": [400, 300]}})
+>>> check_hyperparams("sac", {"batch_size": 0})
+Traceback (most recent call last):
+...
+sdab_verify.errors.SdabError: hyperparameter batch_size for sac: must be an integer >= 1, got 0
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from sdab_verify.errors import SdabError
+
+#: the largest network built from user hyperparameters (weights of consecutive hidden layers), as
+#: :mod:`sdab_verify.loading` caps the agents it reads
+MAX_WEIGHTS = 25_000_000
+MAX_WIDTH = 65_536
+
+
+def check_hyperparams(algo: str, hp: dict[str, Any]) -> None:
+    """Raise :class:`SdabError` (one line naming the key) for a value outside its range.
+
+    :param algo: the algorithm's name, for the message.
+    :param hp: constructor arguments as given (before SB3 sees them).
+    """
+    for key, check in _CHECKS.items():
+        if key in hp and (problem := check(hp[key])) is not None:
+            raise SdabError(f"hyperparameter {key} for {algo}: {problem}, got {hp[key]!r}")
+    kwargs = hp.get("policy_kwargs")
+    if kwargs is not None and not isinstance(kwargs, dict):
+        raise SdabError(f"hyperparameter policy_kwargs for {algo}: must be a dict, got {kwargs!r}")
+    if isinstance(kwargs, dict) and "net_arch" in kwargs and (problem := _net_arch(kwargs["net_arch"])):
+        raise SdabError(f"hyperparameter policy_kwargs.net_arch for {algo}: {problem}")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _integer(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _int_at_least(low: int) -> Any:
+    return lambda v: None if _integer(v) and v >= low else f"must be an integer >= {low}"
+
+
+def _in_range(low: float, high: float, open_low: bool = False) -> Any:
+    def check(v: Any) -> str | None:
+        inside = _number(v) and (low < v if open_low else low <= v) and v <= high
+        return None if inside else f"must be a number in {'(' if open_low else '['}{low}, {high}]"
+
+    return check
+
+
+def _learning_rate(value: Any) -> str | None:
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            value = float(value[4:])
+        except ValueError:
+            return "must be a positive number or 'lin_<positive number>'"
+    return None if _number(value) and value > 0 else "must be a positive number or 'lin_<positive number>'"
+
+
+def _train_freq(value: Any) -> str | None:
+    if _integer(value) and value >= 1:
+        return None
+    if isinstance(value, (list, tuple)) and len(value) == 2 and _integer(value[0]) and value[0] >= 1:
+        return None if value[1] in ("step", "episode") else "the unit must be 'step' or 'episode'"
+    return "must be an integer >= 1 or [n >= 1, 'step' | 'episode']"
+
+
+def _gradient_steps(value: Any) -> str | None:
+    return None if _integer(value) and (value >= 1 or value == -1) else "must be an integer >= 1, or -1"
+
+
+def _ent_coef(value: Any) -> str | None:
+    if value == "auto" or (isinstance(value, str) and value.startswith("auto_")):
+        return None
+    return None if _number(value) and value >= 0 else "must be 'auto', 'auto_<init>' or a number >= 0"
+
+
+def _net_arch(value: Any) -> str | None:
+    layers = list(value.values()) if isinstance(value, dict) else [value]
+    for widths in layers:
+        if not isinstance(widths, list) or not all(_integer(w) and 1 <= w <= MAX_WIDTH for w in widths):
+            return f"must be a list of layer widths (integers 1 to {MAX_WIDTH}), or a dict of such lists"
+        weights = sum(a * b for a, b in zip(widths, widths[1:]))
+        if weights > MAX_WEIGHTS:
+            return f"{widths} has {weights:,} hidden weights, more than {MAX_WEIGHTS:,}"
+    return None
+
+
+_CHECKS = {
+    "learning_rate": _learning_rate,
+    "batch_size": _int_at_least(1),
+    "buffer_size": _int_at_least(1),
+    "learning_starts": _int_at_least(0),
+    "gamma": _in_range(0.0, 1.0),
+    "tau": _in_range(0.0, 1.0, open_low=True),
+    "train_freq": _train_freq,
+    "gradient_steps": _gradient_steps,
+    "ent_coef": _ent_coef,
+    "target_entropy": lambda v: None if v == "auto" or _number(v) else "must be 'auto' or a number",
+    "policy_delay": _int_at_least(1),
+    "target_policy_noise": _in_range(0.0, math.inf),
+    "target_noise_clip": _in_range(0.0, math.inf),
+    "exploration_std": _in_range(0.0, math.inf),
+}
