@@ -607,3 +607,42 @@ def test_a_spike_behind_a_narrow_neuron_is_never_proved(tmp_path):
     assert bad.mean() > 0.5  # the premise
     result = verify_agent(path, spec, budget_s=60, options=Options(min_width=2.0**-8, resolution=2.0**-8, samples=0))
     _assert_not_proved_where(result, band[bad])
+
+
+def test_a_fixed_action_dim_does_not_hide_a_violation_in_the_next_one(tmp_path):
+    """Action box [2, 2] x [-3, 1]: dim 0 is the constant 2 (SB3 maps every output onto it, proved by
+    the bounds), dim 1 has a 2e-3 spike above a_U = 0. The leaf gave up on dim 0 (no pre-squash
+    threshold exists for an empty range) before asking Marabou about dim 1: unknown, not the
+    counterexample."""
+    import gymnasium as gym
+
+    class Env(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        action_space = gym.spaces.Box(np.array([2.0, -3.0]), np.array([2.0, 1.0]), dtype=np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(2, dtype=np.float32), {}
+
+        def step(self, action):
+            return np.zeros(2, dtype=np.float32), 0.0, False, False, {}
+
+    x0, d = 0.3, 1e-3
+    layers = [([[1, 0], [1, 0], [1, 0]], [-x0 + d, -x0, -x0 - d]), ([[0, 0, 0], [6 / d, -12 / d, 6 / d]], [0.0, -3.0])]
+    path = _sac(tmp_path, "fixed_dim", [3], layers, env=Env())
+    x, y = sp.symbols("x y", real=True)
+    spec = Spec(
+        name="fixed",
+        env_id="Pendulum-v1",
+        obs=[x, y],
+        obs_low=[-1, -1],
+        obs_high=[1, 1],
+        act_low=[2.0, -3.0],
+        act_high=[2.0, 1.0],
+        lower=[sp.Integer(2), sp.Integer(-3)],
+        upper=[sp.Integer(2), sp.Integer(0)],
+    )
+    result = verify_agent(path, spec, budget_s=30, options=Options(min_width=2.0**-7, resolution=2.0**-7, samples=0))
+    if not result.backend["marabou_available"]:
+        pytest.skip(result.backend["marabou_reason"])
+    assert result.verdict == "counterexample"
+    assert all(c["dim"] == 1 and abs(c["state"][0] - x0) <= d for c in result.counterexamples)

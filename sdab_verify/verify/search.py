@@ -33,7 +33,13 @@ import numpy as np
 from sdab_verify.spec import Spec
 from sdab_verify.verify.measure import Measure
 from sdab_verify.verify.network import ActorNet, policy_actions
-from sdab_verify.verify.propagate import action_bounds, float32_box, pre_activation_bounds, squash_error
+from sdab_verify.verify.propagate import (
+    action_bounds,
+    float32_box,
+    pre_activation_bounds,
+    squash_error,
+    squash_interval,
+)
 from sdab_verify.verify.spec_bounds import SPEC_REL, SpecEnclosure
 from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN
 
@@ -463,6 +469,7 @@ class Search:
             self._finish(node, UNKNOWN)
             return []
         sq = squash_error(self.net)
+        a_lo, a_hi = squash_interval(self.net, m_lo, m_hi)  # what _proved checks, per side
         from sdab_verify.verify.marabou import pre_threshold
 
         for j, e in enumerate(encl):
@@ -470,10 +477,10 @@ class Search:
                 self._finish(node, UNKNOWN)
                 return []
             (L_lo, L_hi), (U_lo, U_hi) = e
-            for side, target in (
-                ("lower", L_hi + _spec_margin(L_lo, L_hi) + sq[j]),
-                ("upper", U_lo - _spec_margin(U_lo, U_hi) - sq[j]),
-            ):
+            for side, bound in (("lower", L_hi + _spec_margin(L_lo, L_hi)), ("upper", U_lo - _spec_margin(U_lo, U_hi))):
+                if a_lo[0, j] >= bound if side == "lower" else a_hi[0, j] <= bound:
+                    continue  # the executed action keeps this side by the bounds (e.g. a box [2, 2]: no threshold)
+                target = bound + sq[j] if side == "lower" else bound - sq[j]
                 thr = pre_threshold(self.net, j, target, side)
                 if thr is None:
                     self._finish(node, UNKNOWN)
