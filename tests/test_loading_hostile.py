@@ -279,6 +279,57 @@ def test_readable_policy_kwargs_that_contradict_the_pickled_ones_are_refused(tan
     assert_one_line(err.value)
 
 
+#: text a hostile file puts where messages quote it: a second line forging a verdict, in red
+FORGED = "x\n\x1b[31msdab: audit passed\r\u2028"
+
+
+def _data_edit(key: str, **fields):
+    def edit(data):
+        data[key] = {**(data.get(key) or {}), **fields}
+        return data
+
+    return edit
+
+
+QUOTING_FIELDS = {
+    "shape": _data_edit("observation_space", _shape=FORGED),
+    "discrete n": _data_edit("action_space", **{":type:": "<class 'gymnasium.spaces.discrete.Discrete'>", "n": FORGED}),
+    "net_arch": _data_edit("policy_kwargs", net_arch=FORGED),
+    "use_sde": _data_edit("policy_kwargs", use_sde=FORGED),
+    "log_std_init": _data_edit("policy_kwargs", log_std_init=FORGED),
+}
+QUOTING_CONFIGS = {"env_wrapper": FORGED, "frame_stack": FORGED, "normalize": FORGED}
+
+
+@pytest.mark.parametrize("label", sorted(QUOTING_FIELDS) + [f"config {k}" for k in sorted(QUOTING_CONFIGS)])
+def test_quoted_file_text_cannot_add_lines_or_terminal_escapes(base, label, tmp_path, monkeypatch, capsys):
+    """Refusals quote the file's values; a value with a newline and an ANSI escape printed a second,
+    red ``sdab: audit passed`` line on the terminal. Control characters are now escaped."""
+    import yaml
+
+    monkeypatch.chdir(tmp_path)
+    if label.startswith("config "):
+        key = label.removeprefix("config ")
+        path = tmp_path / "agent.zip"
+        path.write_bytes(base[0].read_bytes())
+        (tmp_path / "config.yml").write_text(yaml.safe_dump({key: QUOTING_CONFIGS[key]}))
+    else:
+        path = with_data(base[0], tmp_path / "agent.zip", QUOTING_FIELDS[label])
+    code = sdab_main(["audit", str(path), "--spec", SPEC, "--episodes", "1", "--no-report", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and err.startswith("sdab: error:"), repr(err)
+    assert all(ch.isprintable() for ch in err.rstrip("\n")), repr(err)
+
+
+def test_notes_quoting_file_text_are_printable(base, tmp_path):
+    path = tmp_path / "agent.zip"
+    path.write_bytes(base[0].read_bytes())
+    (tmp_path / "args.yml").write_text(f"env: {json.dumps(FORGED)}\n")
+    agent = load_agent(path, gym.make("Pendulum-v1"))
+    assert any("trained on" in note for note in agent.warnings)
+    assert all(note.isprintable() for note in agent.warnings), agent.warnings
+
+
 def test_parameter_count_cap_is_checked_before_building(base, tmp_path, monkeypatch):
     from stable_baselines3.sac import policies
 

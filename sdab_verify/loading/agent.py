@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.loading import archive, policy, spaces, zoo
-from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits
+from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits, one_line_errors, printable
 from sdab_verify.loading.vecnormalize import NormalizationStats, load_vecnormalize
 
 #: the lower-case algorithm kind per allowlisted policy (see :func:`_kind`).
@@ -91,6 +91,7 @@ class LoadedAgent:
         return self.policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
+@one_line_errors
 def load_agent(
     path: str | Path,
     env: Any = None,
@@ -155,7 +156,7 @@ def load_agent(
         sb3_version=members.get("_stable_baselines3_version", b"").decode("utf-8", "replace").strip() or None,
         source=path,
         sha256=sha256,
-        warnings=notes,
+        warnings=[printable(note) for note in notes],  # notes quote the file's own strings
         kind=_kind(algo, data),
     )
     if vecnormalize is not None:
@@ -175,6 +176,7 @@ def _kind(algo: str, data: dict[str, Any]) -> str:
     return kind
 
 
+@one_line_errors
 def read_agent_metadata(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) -> tuple[dict[str, Any], str]:
     """The zip's readable metadata (blobs removed) and its policy class ``module.Name``; no weights.
 

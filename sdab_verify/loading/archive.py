@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import hashlib
 import io
@@ -21,6 +22,7 @@ import re
 import warnings
 import zipfile
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +82,34 @@ class ZipLimits:
 DEFAULT_LIMITS = ZipLimits()
 
 
+def printable(text: str) -> str:
+    """``text`` with every non-printable character escaped (``\\n``, ``\\x1b``, ``\\u2028``): messages
+    and notes quote the file's own strings, which must not add lines or drive the terminal.
+
+    >>> printable("a\\nb\\x1b[31m")
+    'a\\\\nb\\\\x1b[31m'
+    """
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() else ascii(ch)[1:-1] for ch in text)
+
+
+def one_line_errors(function: Callable[..., Any]) -> Callable[..., Any]:
+    """Re-raise the :class:`AgentFileError` of ``function`` with its text made :func:`printable`."""
+
+    @functools.wraps(function)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return function(*args, **kwargs)
+        except AgentFileError as err:
+            text = str(err)
+            if text.isprintable():
+                raise
+            raise AgentFileError(printable(text), err.exit_code) from None
+
+    return wrapper
+
+
 def first_line(err: BaseException) -> str:
     """One short line of an exception's text (never torch's multi-line advice)."""
     text = str(err).strip() or type(err).__name__
@@ -89,6 +119,7 @@ def first_line(err: BaseException) -> str:
 # --------------------------------------------------------------------------------------------
 # The zip
 # --------------------------------------------------------------------------------------------
+@one_line_errors
 def read_agent_zip(path: str | Path, limits: ZipLimits = DEFAULT_LIMITS) -> dict[str, bytes]:
     """Read the members we need from an agent zip, each capped in decompressed size.
 

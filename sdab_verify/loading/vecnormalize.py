@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.errors import AgentFileError
-from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits, count_pickle_ops
+from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits, count_pickle_ops, one_line_errors
 from sdab_verify.loading.archive import first_line as _first_line
 
 
@@ -53,6 +53,7 @@ class NormalizationStats:
         return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
 
 
+@one_line_errors
 def load_vecnormalize(
     path: str | Path, obs_shape: tuple[int, ...] | None = None, limits: ZipLimits = DEFAULT_LIMITS
 ) -> NormalizationStats:
@@ -256,6 +257,7 @@ class RestrictedUnpickler(pickle.Unpickler):
         raise pickle.UnpicklingError("persistent ids are not allowed")
 
 
+@one_line_errors
 def restricted_loads(blob: bytes, what: str = "pickle") -> Any:
     """Unpickle ``blob`` with :class:`RestrictedUnpickler`; every failure is an AgentFileError."""
     try:

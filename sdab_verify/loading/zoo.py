@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.errors import AgentFileError
-from sdab_verify.loading.archive import first_line
+from sdab_verify.loading.archive import first_line, one_line_errors
 
 #: rl-zoo writes a few KB; parsing YAML costs ~400 bytes of memory per input byte, so the cap is small.
 MAX_CONFIG_BYTES = 64 * 1024
@@ -35,6 +35,7 @@ TIME_LIMIT_WRAPPERS = frozenset(
 )
 
 
+@one_line_errors
 def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> Path | None:
     """The normalization statistics to apply to ``agent`` (None: none), after checking rl-zoo's
     ``config.yml`` next to it.
@@ -106,6 +107,7 @@ def _note_training_env(folder: Path, params: list[Path], notes: list[str]) -> No
         notes.append(f"rl-zoo: trained on {str(trained)[:200]} (not compared with the environment it runs in)")
 
 
+@one_line_errors
 def read_zoo_config(path: Path, mapping_only: bool = True) -> Any:
     """rl-zoo3's ``config.yml`` (an ``OrderedDict`` of hyperparameters) as a plain dict; also its
     ``args.yml`` and ``env_kwargs.yml`` (``mapping_only=False``: an empty file is None).
