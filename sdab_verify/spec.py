@@ -944,7 +944,12 @@ def _execute(path: Path, run: Callable[[], Any]) -> Any:
         raise
     except SyntaxError as err:
         raise SpecError(f"{path}: syntax error at line {err.lineno}: {err.msg}") from None
-    except Exception as err:  # noqa: BLE001  (user code: report, never a traceback)
+    except KeyboardInterrupt:
+        raise
+    except SystemExit as err:  # sys.exit(0) in a spec would end `sdab check` "successfully", unchecked
+        line = _user_line(err, path)
+        raise SpecError(f"{path}{line}: the spec module called sys.exit({err.code!r}) while loading") from None
+    except BaseException as err:  # noqa: BLE001  (user code: report, never a traceback)
         line = _user_line(err, path)
         raise SpecError(f"{path}{line}: error while executing the spec: {type(err).__name__}: {err}") from None
 

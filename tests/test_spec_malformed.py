@@ -91,3 +91,29 @@ def test_the_good_baseline_loads():
         with open(path, "w") as f:
             f.write(_spec_source())
         assert load(path).name == "toy"
+
+
+@pytest.mark.parametrize(
+    "body,message",
+    [
+        ("import sys\nsys.exit(0)\n", r"called sys.exit\(0\) while loading"),
+        ("raise SystemExit\n", r"called sys.exit\(None\)"),
+        ("raise GeneratorExit\n", "GeneratorExit"),
+    ],
+)
+def test_a_spec_that_exits_while_loading_is_exit_2_never_a_silent_0(tmp_path, capsys, body, message):
+    """Was exit 0 with no output: `sdab check` "passed" a spec it never loaded (a CI step green)."""
+    path = tmp_path / "exits.py"
+    path.write_text(body)
+    assert main(["check", str(path), "--rescale", "lin"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    with pytest.raises(SpecError, match=message):
+        load(str(path))
+
+
+def test_ctrl_c_while_a_spec_loads_is_still_an_interrupt(tmp_path):
+    path = tmp_path / "interrupts.py"
+    path.write_text("raise KeyboardInterrupt\n")
+    with pytest.raises(KeyboardInterrupt):
+        load(str(path))
