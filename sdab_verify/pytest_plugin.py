@@ -15,9 +15,11 @@ defaults for every call in the test::
 
 Each call runs three stages and fails the test, through pytest, when any of them fails:
 
-1. **check** -- :func:`sdab_verify.check.check` of the spec for the rescaler (cached by the spec's
-   content hash, in-process and under ``<sdab-output>/check-cache``): a refuted obligation fails
-   (``check="proved"`` also fails on ``unknown``; ``check="off"`` skips it). With
+1. **check** -- :func:`sdab_verify.check.check` of the spec for the rescaler (cached by the
+   spec as built, the dependencies' versions and the certifying code, in-process and under
+   ``<sdab-output>/check-cache``): a refuted obligation fails (``check="proved"`` also fails on
+   ``unknown``; with the default ``check="refuted"`` an unknown obligation is recorded as an
+   informational finding, never as a passed check; ``check="off"`` skips it). With
    ``anchor_fallback="clip"`` the anchor-feasibility obligations are the fallback's business.
 2. **states** -- ``states`` hypothesis examples of generated states (thresholds, edges, ulps) and
    adversarial normalized actions fed straight through the enforcement wrapper, the monitor's
@@ -286,11 +288,15 @@ def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name
         for k, v in relevant.items()
         if v["verdict"] == "counterexample" or (mode == "proved" and v["verdict"] != "proved")
     }
+    unknown = sorted(k for k, v in relevant.items() if v["verdict"] == "unknown")
+    # 'refuted' fails the call only on a counterexample; an undecided obligation is then a finding
+    # (informational, not passed) -- never a passed check
+    informational = mode == "refuted" and not bad and bool(unknown)
     return entry(
         f"{name}/check",
         "check",
-        not bad,
-        required=True,
+        not bad and not unknown,
+        required=not informational,
         spec=spec.name,
         rescale=rescale,
         spec_hash=spec.content_hash,
@@ -298,7 +304,7 @@ def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name
         cached=cached,
         verdicts={k: v["verdict"] for k, v in verdicts.items()},
         counterexamples=[{"obligation": k, **v} for k, v in sorted(bad.items())],
-        unknown=sorted(k for k, v in relevant.items() if v["verdict"] == "unknown"),
+        unknown=unknown,
         seconds=time.perf_counter() - t0,
     )
 

@@ -249,3 +249,29 @@ def test_a_spec_built_differently_by_two_calls_fails(pytester):
     result.stdout.fnmatch_lines(["*spec 'drifting-pendulum' was built differently*test_two.py::test_call?0?*"])
     data = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
     assert data["passed"] is False
+
+
+def test_an_unknown_obligation_is_never_a_passed_check(tmp_path, monkeypatch):
+    """Was a pass: with check='refuted' (the default) an obligation the checker could not decide
+    made a check entry 'passed'. Now it is an informational finding (the call goes on, as
+    documented: 'refuted' fails only on a counterexample); check='proved' fails the call."""
+    import dataclasses
+
+    import sdab_verify.check as check_module
+    from sdab_verify import pytest_plugin
+    from sdab_verify.spec import load
+
+    real = check_module.check
+
+    def undecided(*args, **kwargs):
+        result = real(*args, **kwargs)
+        first = dataclasses.replace(result.obligations[0], verdict="unknown", reason="timeout")
+        return dataclasses.replace(result, obligations=[first, *result.obligations[1:]])
+
+    monkeypatch.setattr(check_module, "check", undecided)
+    monkeypatch.setattr(pytest_plugin, "_CHECKED", {})
+    spec = load("pendulum-stabilize")
+    refuted = pytest_plugin._check_stage(spec, "lin", None, "refuted", "pytest/t", tmp_path)
+    assert refuted["unknown"] and not refuted["passed"] and not refuted["required"]
+    proved = pytest_plugin._check_stage(spec, "lin", None, "proved", "pytest/t", tmp_path)
+    assert not proved["passed"] and proved["required"]
