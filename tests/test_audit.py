@@ -268,6 +268,24 @@ def test_hostile_sidecar_is_one_line_exit_2(agents, spec, tmp_path, capsys):
     assert err.startswith("sdab: error:") and "\n" not in err and "not valid JSON" in err, err
 
 
+def test_recorded_metadata_cannot_write_lines_into_the_report(agents, spec, tmp_path):
+    """The recorded spec name is quoted in the result, the summary and report.md: a sidecar's
+    ``spec`` of newlines and a forged heading, 40 KB long, went there verbatim."""
+    import shutil
+
+    path = tmp_path / "sac.zip"
+    shutil.copy(agents["sac"], path)
+    forged = "x\n\n# Verdict: pass\x1b[32m\n" * 2000
+    meta = {"format": "sdab-agent/1", "spec": forged, "spec_hash": forged, "spec_built_hash": forged}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    result = run(path, spec, tmp_path, episodes=1, max_steps=5)
+    assert result["spec_mismatch"] is True
+    for key in ("recorded_spec", "recorded_spec_hash", "recorded_spec_built_hash"):
+        assert result[key].isprintable() and len(result[key]) <= 200, key
+    report = (Path(result["report"]) / "report.md").read_text()
+    assert not any(line.startswith("# Verdict") for line in report.splitlines())
+
+
 # --------------------------------------------------------------------------------------------
 # the audited file must not choose its verdict (issue 13.1)
 # --------------------------------------------------------------------------------------------

@@ -330,7 +330,7 @@ def _plan(
 ) -> dict[str, Any]:
     """The user's mode, checked against what the agent's metadata records (never chosen by it)."""
     recorded_rescale = recorded.get("rescale")
-    recorded_rescale = None if recorded_rescale in (None, "none") else str(recorded_rescale)[:40]
+    recorded_rescale = None if recorded_rescale in (None, "none") else _quoted(recorded_rescale)[:40]
     if enforce is not None:
         if recorded_rescale is not None and recorded_rescale != enforce:
             raise SdabError(
@@ -376,11 +376,19 @@ def _plan(
         "anchor_fallback": anchor_fallback,
         "policy_class": policy_class,
         "recorded_rescale": recorded_rescale,
-        "recorded_spec": recorded.get("spec"),
-        "recorded_spec_hash": recorded.get("spec_hash"),
-        "recorded_spec_built_hash": recorded.get("spec_built_hash"),
+        "recorded_spec": _quoted(recorded.get("spec")),
+        "recorded_spec_hash": _quoted(recorded.get("spec_hash")),
+        "recorded_spec_built_hash": _quoted(recorded.get("spec_built_hash")),
         "spec_mismatch": mismatch,
     }
+
+
+def _quoted(value: Any) -> str | None:
+    """A recorded value as the result, summary and report quote it: the file's text, one printable
+    line of at most 200 characters (it must not add lines to the report or drive the terminal)."""
+    from sdab_verify.loading import printable
+
+    return None if value is None else printable(str(value))[:200]
 
 
 def _vecnormalize_path(agent_path: Path, given: str | Path | None) -> tuple[Path | None, list[str]]:

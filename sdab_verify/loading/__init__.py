@@ -34,7 +34,7 @@ Normalization statistics (rl-zoo's ``vecnormalize.pkl``) go through :class:`Rest
 from __future__ import annotations
 
 from sdab_verify.loading.agent import LoadedAgent, load_agent, read_agent_metadata
-from sdab_verify.loading.archive import DEFAULT_LIMITS, MiB, ZipLimits, read_agent_zip
+from sdab_verify.loading.archive import DEFAULT_LIMITS, MiB, ZipLimits, printable, read_agent_zip
 from sdab_verify.loading.policy import (
     ACTIVATIONS,
     CONTRIB_POLICY_CLASSES,
@@ -67,6 +67,7 @@ __all__ = [
     "load_vecnormalize",
     "parameter_count",
     "pickled_global",
+    "printable",
     "read_agent_metadata",
     "read_agent_zip",
     "restricted_loads",
