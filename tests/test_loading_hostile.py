@@ -330,6 +330,16 @@ def test_notes_quoting_file_text_are_printable(base, tmp_path):
     assert all(note.isprintable() for note in agent.warnings), agent.warnings
 
 
+def test_the_version_member_is_quoted_as_one_printable_line(base, tmp_path):
+    """``_stable_baselines3_version`` goes into the audit's result and report.md table."""
+    from agent_files import write_zip, zip_members
+
+    members = zip_members(base[0])
+    members["_stable_baselines3_version"] = FORGED.encode()
+    agent = load_agent(write_zip(tmp_path / "v.zip", members))
+    assert agent.sb3_version.isprintable() and agent.sb3_version.startswith("x"), agent.sb3_version
+
+
 def test_parameter_count_cap_is_checked_before_building(base, tmp_path, monkeypatch):
     from stable_baselines3.sac import policies
 

@@ -153,7 +153,8 @@ def load_agent(
         observation_space=obs_space,
         action_space=act_space,
         data=archive.readable(data),
-        sb3_version=members.get("_stable_baselines3_version", b"").decode("utf-8", "replace").strip() or None,
+        sb3_version=printable(members.get("_stable_baselines3_version", b"").decode("utf-8", "replace").strip())[:64]
+        or None,
         source=path,
         sha256=sha256,
         warnings=[printable(note) for note in notes],  # notes quote the file's own strings
