@@ -248,6 +248,9 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
         d[label] = with_data(
             sac, t / f"{label.replace(' ', '-')}.zip", _space("action_space", **{":serialized:": serialized})
         )
+    d["pickled policy_kwargs nested 100k deep"] = with_data(
+        sac, t / "kwargs-deep.zip", _set("policy_kwargs", _deep_kwargs())
+    )
     members = zip_members(sac)
     d["nesting bomb"] = write_zip(
         t / "nest.zip", {**members, "data": b"[" * 200_000 + b"]" * 200_000}, zipfile.ZIP_DEFLATED
@@ -262,6 +265,13 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
     d["data not json"] = write_zip(t / "badjson.zip", {**members, "data": b"{not json"})
     d["data not object"] = write_zip(t / "list.zip", {**members, "data": b"[1, 2]"})
     return d
+
+
+def _deep_kwargs(depth: int = 100_000) -> dict:
+    """A pickled ``policy_kwargs`` of ``{"net_arch": [[[...]]]}``, ``depth`` lists deep (pickle builds
+    it without recursion; comparing it recursively with the readable fields would not)."""
+    blob = b"\x80\x02}X\x08\x00\x00\x00net_arch" + b"]" * depth + b"a" * (depth - 1) + b"s."
+    return {":type:": "<class 'dict'>", ":serialized:": base64.b64encode(blob).decode(), "net_arch": [8]}
 
 
 def _pickled_boxes() -> dict[str, Any]:

@@ -248,7 +248,11 @@ def _check_pickled_kwargs(raw: dict[str, Any], limits: ZipLimits) -> None:
             f"policy_kwargs: the pickled value cannot be read as plain data ({first_line(err)}); refusing"
         ) from None
     readable = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith(":"))}
-    if not isinstance(pickled, dict) or _plain(pickled) != readable:
+    try:
+        same = isinstance(pickled, dict) and _plain(pickled) == readable
+    except RecursionError:  # pickle builds 100 000-deep lists without recursing; comparing them recurses
+        raise AgentFileError("policy_kwargs: the pickled value is nested too deeply; refusing") from None
+    if not same:
         keys = sorted(set(pickled) ^ set(readable)) if isinstance(pickled, dict) else []
         keys += [
             k for k in readable if isinstance(pickled, dict) and k in pickled and _plain(pickled[k]) != readable[k]
