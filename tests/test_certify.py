@@ -845,3 +845,36 @@ def test_an_env_or_policy_that_raises_is_a_failing_check_with_its_case(tmp_path,
     assert not e["passed"] and detail in e["counterexample"]["summary"]
     assert e["counterexample"]["events"][0]["kind"] == "error"
     assert Path(e["counterexample"]["case"]).is_file()
+
+
+def test_states_outside_the_declared_domain_are_counted(tmp_path):
+    """A user environment whose states leave the spec's domain (here θ̇ = 50 > 8: the check's proofs
+    cover [-8, 8] only) is executed and monitored, and the entry says how often."""
+    import gymnasium as gym
+
+    class Outside(gym.Wrapper):
+        def _out(self, obs):
+            obs = obs.copy()
+            obs[2] = 50.0
+            return obs
+
+        def reset(self, **kwargs):
+            obs, info = self.env.reset(**kwargs)
+            return self._out(obs), info
+
+        def step(self, action):
+            obs, *rest = self.env.step(action)
+            return (self._out(obs), *rest)
+
+    e = C.certify_policy(
+        "pendulum-stabilize",
+        lambda obs: np.zeros((obs.shape[0], 1), np.float32),
+        env_factory=lambda: Outside(gym.make("Pendulum-v1")),
+        steps=100,
+        horizon=10,
+        max_envs=1,
+        output_dir=tmp_path / "out",
+    )
+    assert e["steps"] > 0 and e["outside_domain"] == e["steps"]
+    inside = C.certify_policy("pendulum-stabilize", steps=100, horizon=10, max_envs=1, output_dir=tmp_path / "out")
+    assert inside["steps"] > 0 and inside["outside_domain"] == 0

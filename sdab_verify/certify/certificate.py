@@ -124,6 +124,7 @@ COUNTS = (
     "examples",
     "steps",
     "refusals",
+    "outside_domain",
     "violations",
     "outside_action_space",
     "reference_checks",

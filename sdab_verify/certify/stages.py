@@ -255,6 +255,7 @@ def run_shard_task(task: dict) -> dict:
         "examples": result.examples,
         "steps": totals.steps,
         "refusals": totals.refusals,
+        "outside_domain": totals.outside_domain,
         "violations": totals.violations,
         "outside_action_space": totals.outside_action_space,
         "reference_checks": totals.reference_checks,

@@ -55,6 +55,8 @@ class RolloutOutcome:
 
     :param stats: the monitors' counters, merged over sub-envs (and runs, by :meth:`add`).
     :param refusals: invalid normalized actions the wrapper refused (nothing executed).
+    :param outside_domain: executed steps whose state lies outside the spec's declared domain (the
+        check stage's proofs do not cover them; a wrong environment shows here).
     :param events: the failures, in order: ``violation``, ``reference-disagreement``,
         ``outside-action-space``, ``refused-valid-action``, ``spec-error``, ``enforcement-error``,
         ``error`` (each a dict with the env index, episode, step, state, actions, bounds, detail).
@@ -70,6 +72,7 @@ class RolloutOutcome:
 
     stats: MonitorStats = field(default_factory=MonitorStats)
     refusals: int = 0
+    outside_domain: int = 0
     events: list[dict] = field(default_factory=list)
     records: list[list[dict]] | None = None
     vector_steps: int = 0
@@ -114,6 +117,7 @@ class RolloutOutcome:
         """Accumulate counts (events, records and vector steps are not accumulated)."""
         self.stats = self.stats.merge(other.stats)
         self.refusals += other.refusals
+        self.outside_domain += other.outside_domain
 
     def summary(self) -> str:
         """One line: the first failure, or the counts."""
@@ -191,6 +195,7 @@ class Guard(gym.Wrapper):
         self.monitor.stats = MonitorStats(worst_margin=[-math.inf] * self.bound_spec.act_dim)
         self.events: list[dict] = []
         self.refusals = 0
+        self.outside_domain = 0
         self.records: list[dict] | None = [] if record else None
         self.episode, self.episode_step = -1, 0
         self._obs: np.ndarray | None = None
@@ -213,6 +218,8 @@ class Guard(gym.Wrapper):
             self._refused(a, err)
             return self._obs, 0.0, False, False, {}
         sdab = info.pop("sdab", None)
+        if self._obs is not None and self._outside_domain(self._obs):
+            self.outside_domain += 1
         if stats.reference_disagreements > disagreements:
             self._disagreement(sdab)
         if stats.outside_action_space > outside:
@@ -237,6 +244,11 @@ class Guard(gym.Wrapper):
         self._obs = np.asarray(obs)
         self.episode_step += 1
         return obs, reward, terminated, truncated, info
+
+    def _outside_domain(self, obs: np.ndarray) -> bool:
+        x = np.asarray(obs, np.float64).reshape(-1)
+        spec = self.bound_spec
+        return x.shape != spec.obs_low.shape or not bool(np.all((x >= spec.obs_low) & (x <= spec.obs_high)))
 
     # -- events ------------------------------------------------------------------------------
     def _event(self, kind: str, **data: Any) -> None:
@@ -404,7 +416,7 @@ def run_states(case: StateCase, *, record: bool = False) -> RolloutOutcome:
 def _collect(guards: Sequence[Guard], record: bool) -> RolloutOutcome:
     out = RolloutOutcome(records=[] if record else None)
     for i, g in enumerate(guards):
-        out.add(RolloutOutcome(g.monitor.stats, g.refusals))
+        out.add(RolloutOutcome(g.monitor.stats, g.refusals, g.outside_domain))
         out.events += [{"env": i, **e} for e in g.events]
         if record:
             out.records.append(g.records or [])
