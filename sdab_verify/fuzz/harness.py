@@ -186,6 +186,7 @@ class Guard(gym.Wrapper):
     def __init__(self, env: gym.Env, spec: Spec, monitor: Any) -> None:
         super().__init__(env)
         self.bound_spec, self.monitor = spec, monitor
+        self._domain = list(zip(spec.obs_low.tolist(), spec.obs_high.tolist()))
         monitor.on_violation = self._on_violation
         self.begin(None, False)
 
@@ -246,9 +247,8 @@ class Guard(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
     def _outside_domain(self, obs: np.ndarray) -> bool:
-        x = np.asarray(obs, np.float64).reshape(-1)
-        spec = self.bound_spec
-        return x.shape != spec.obs_low.shape or not bool(np.all((x >= spec.obs_low) & (x <= spec.obs_high)))
+        x = obs.reshape(-1).tolist()  # Python floats: ~1.5 us a step where numpy takes ~9
+        return len(x) != len(self._domain) or not all(lo <= v <= hi for (lo, hi), v in zip(self._domain, x))
 
     # -- events ------------------------------------------------------------------------------
     def _event(self, kind: str, **data: Any) -> None:
