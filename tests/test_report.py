@@ -205,3 +205,34 @@ def test_a_resumed_runs_training_counts_add_up_over_its_processes(tmp_path: Path
     )
     counts = report.training_counts(report.discover_runs(root)[0])
     assert (counts.steps, counts.covered) == (40_000, False)
+
+
+@pytest.mark.parametrize(
+    "file,mutate,problem",
+    [
+        (".json", lambda m: {**m, "steps": "many"}, "'steps' is str"),
+        (".json", lambda m: {**m, "seed": 1.5}, "'seed' is float"),
+        (".json", lambda m: {**m, "options": [1]}, "'options' is list"),
+        (".eval.jsonl", lambda r: {**r, "mean_return": float("nan")}, "non-strict JSON constant 'NaN'"),
+        (".eval.jsonl", lambda r: {**r, "mean_return": "-200"}, "'mean_return' is str"),
+        (".eval.jsonl", lambda r: {k: v for k, v in r.items() if k != "timesteps"}, "no 'timesteps'"),
+        (".eval.jsonl", lambda r: [r], "is not a JSON object"),
+    ],
+)
+def test_a_malformed_run_file_is_named_unreadable_never_a_traceback_or_a_number(tmp_path: Path, file, mutate, problem):
+    """Was a TypeError traceback out of `sdab report` (a str step count), or a NaN return taken as data."""
+    import json
+
+    root = tmp_path / "agents"
+    _write_run(root, "pendulum", "pendulum-stabilize", "sac_none_seed0", [-900.0, -300.0])
+    path = root / "pendulum/pendulum-stabilize" / f"sac_none_seed0{file}"
+    if file == ".json":
+        path.write_text(json.dumps(mutate(json.loads(path.read_text()))))
+    else:
+        lines = [json.loads(line) for line in path.read_text().splitlines()]
+        path.write_text("\n".join(json.dumps(mutate(r)) for r in lines) + "\n")
+    (run,) = report.discover_runs(root)
+    assert run.problem and problem in run.problem and not run.finished
+    argv = ["report", "--agents", str(root), "--out", str(tmp_path / "r.md"), "--figures", str(tmp_path / "f")]
+    assert main(argv) in (0, 1)
+    assert "unreadable" in (tmp_path / "r.md").read_text()

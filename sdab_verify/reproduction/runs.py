@@ -7,7 +7,6 @@ What :mod:`sdab_verify.train` left under ``<agents>/<env>/<spec>/<algo>_<rescale
 from __future__ import annotations
 
 import io
-import json
 import math
 import os
 import re
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.atomic import write_bytes_atomic
+from sdab_verify.vocab import loads_strict
 
 DEFAULT_OUT = Path("reports/reproduction.md")
 DEFAULT_AGENTS = Path("reports/agents")
@@ -187,18 +187,54 @@ def load_run(stem: Path) -> Run:
     try:
         meta_path = stem.with_suffix(".json")
         if meta_path.exists():
-            run.meta = json.loads(meta_path.read_text())
+            run.meta = loads_strict(meta_path.read_text())
             if not isinstance(run.meta, dict) or run.meta.get("format") != "sdab-agent/1":
                 raise ValueError("metadata is not in format sdab-agent/1")
+            _check_types(run.meta, _META_TYPES, "metadata")
         log = stem.with_suffix(".eval.jsonl")
         if log.exists():
-            records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+            records = [loads_strict(line) for line in log.read_text().splitlines() if line.strip()]
+            for number, record in enumerate(records, 1):
+                if not isinstance(record, dict):
+                    raise ValueError(f"eval log line {number} is not a JSON object")
+                _check_types(record, _EVAL_TYPES, f"eval log line {number}")
             run.evals = sorted(records, key=lambda r: r["timesteps"])
         elif run.meta is not None:
             raise ValueError("metadata without its eval log")
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        run.problem = f"unreadable ({type(err).__name__}: {err})"
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as err:
+        run.problem = f"unreadable ({type(err).__name__}: {str(err)[:200]})"
     return run
+
+
+_INT, _NUMBER, _TEXT, _TABLE = (int,), (int, float), (str,), (dict,)
+#: the fields the report reads, and their JSON types (a file is data: a wrong type is "unreadable")
+_META_TYPES = {
+    "steps": _INT, "seed": _INT, "algo": _TEXT, "rescale": _TEXT, "spec": _TEXT, "spec_hash": _TEXT,
+    "anchor_fallback": _TEXT, "profile": _TEXT, "options": _TABLE, "hyperparameters": _TABLE,
+    "train_monitor": _TABLE, "train_outcomes": _TABLE, "final_eval": _TABLE,
+}  # fmt: skip
+_EVAL_TYPES = {
+    "timesteps": _INT, "mean_return": _NUMBER, "std_return": _NUMBER, "mean_length": _NUMBER, "crashes": _INT,
+    "monitor_steps": _INT, "monitor_violations": _INT, "train_monitor_steps": _INT,
+    "train_monitor_violations": _INT, "train_crashes": _INT, "outcomes": _TABLE,
+}  # fmt: skip
+
+
+def _check_types(record: dict, types: dict[str, tuple[type, ...]], where: str) -> None:
+    if where.startswith("eval") and "timesteps" not in record:
+        raise ValueError(f"{where}: no 'timesteps'")
+    for key, allowed in types.items():
+        value = record.get(key)
+        if value is None:
+            continue
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, allowed)
+            or (isinstance(value, float) and not math.isfinite(value))
+        ):
+            raise ValueError(
+                f"{where}: '{key}' is {type(value).__name__} {str(value)[:40]!r}, not {allowed[-1].__name__}"
+            )
 
 
 def group_runs(runs: Iterable[Run], env: str, spec: str) -> dict[tuple[str, str], list[Run]]:
