@@ -646,3 +646,34 @@ def test_a_fixed_action_dim_does_not_hide_a_violation_in_the_next_one(tmp_path):
         pytest.skip(result.backend["marabou_reason"])
     assert result.verdict == "counterexample"
     assert all(c["dim"] == 1 and abs(c["state"][0] - x0) <= d for c in result.counterexamples)
+
+
+@pytest.mark.slow
+def test_marabou_unsat_never_contradicts_a_sampled_output_on_random_small_boxes():
+    """Random float32 ReLU networks (weights 1e-4 to 1e2), boxes 1e-7 to 1 wide, thresholds 2e-5 past a
+    sampled output: every answer must be sat or unknown. Before the query scaling half were unsat."""
+    from sdab_verify.verify.marabou import MarabouBackend
+    from sdab_verify.verify.network import ActorNet
+
+    rng = np.random.default_rng(1)
+    answers = []
+    for _ in range(20):
+        dims = [3] + [int(rng.integers(2, 12)) for _ in range(int(rng.integers(1, 4)))] + [1]
+        scales = 10.0 ** rng.uniform(-4, 2, size=len(dims) - 1)
+        Ws = [
+            np.float32(rng.normal(size=(dims[i + 1], dims[i])) * scales[i]).astype(np.float64)
+            for i in range(len(dims) - 1)
+        ]
+        bs = [
+            np.float32(rng.normal(size=dims[i + 1]) * scales[i] * 0.3).astype(np.float64) for i in range(len(dims) - 1)
+        ]
+        net = ActorNet(Ws, bs, ["relu"] * (len(dims) - 2) + ["identity"], "tanh", -np.ones(1), np.ones(1), False)
+        backend = MarabouBackend(net)
+        if not backend.available:
+            pytest.skip(backend.reason)
+        centre, half = rng.uniform(-1, 1, 3), 10.0 ** rng.uniform(-7, 0, 3)
+        lo, hi = centre - half, centre + half
+        y = net.pre_activation(np.concatenate([rng.uniform(lo, hi, size=(5000, 3)), [lo, hi]]))[:, 0]
+        answers.append(backend.query(lo, hi, 0, y.max() - 2e-5, "upper", 5)[0])
+        answers.append(backend.query(lo, hi, 0, y.min() + 2e-5, "lower", 5)[0])
+    assert "unsat" not in answers and answers.count("sat") >= len(answers) // 2
