@@ -878,3 +878,24 @@ def test_states_outside_the_declared_domain_are_counted(tmp_path):
     assert e["steps"] > 0 and e["outside_domain"] == e["steps"]
     inside = C.certify_policy("pendulum-stabilize", steps=100, horizon=10, max_envs=1, output_dir=tmp_path / "out")
     assert inside["steps"] > 0 and inside["outside_domain"] == 0
+
+
+def test_an_audit_entry_that_matches_no_agent_is_noted(tmp_path):
+    """Was silent: an enforced audit group whose glob matched nothing (renamed agents) simply
+    disappeared from a certificate whose other audits ran."""
+    from sdab_verify.certify.progress import Progress
+    from sdab_verify.certify.stage import Context
+
+    agents = tmp_path / "agents" / "pendulum" / "pendulum-stabilize"
+    agents.mkdir(parents=True)
+    (agents / "bsac_lin_seed0.zip").write_bytes(b"")  # listed only: nothing is loaded here
+    path = tmp_path / "c.toml"
+    path.write_text(
+        '[[audit.agents]]\nglob = "{agents}/*/*/*_lin_seed*.zip"\nenforce = "lin"\n'
+        '[[audit.agents]]\nglob = "{agents}/*/*/*_hyp_seed*.zip"\nenforce = "hyp"\n'
+    )
+    cfg = C.load_config(path, {"agents_dir": str(tmp_path / "agents"), "out": str(tmp_path / "out")})
+    ctx = Context(cfg, C.resolve_budget(cfg, None), cfg.output_dir, Progress(True))
+    assert len(campaign.AuditStage().tasks(ctx)) == 1
+    (note,) = [s["reason"] for s in ctx.skipped if s["stage"] == "audit"]
+    assert "audit.agents[1]" in note and "enforce hyp" in note and "_hyp_seed" in note

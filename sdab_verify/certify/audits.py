@@ -79,6 +79,8 @@ class AuditStage(Stage):
             ]
             if not self._tasks:
                 ctx.skipped.append({"stage": "audit", "reason": self._why_none(ctx.cfg)})
+            else:  # some ran: say which entries found nothing (e.g. renamed agents), never drop them silently
+                ctx.skipped += [{"stage": "audit", "reason": note} for note in _unmatched_groups(ctx.cfg)]
         return self._tasks
 
     @staticmethod
@@ -159,6 +161,18 @@ def _audit_groups(config: Config) -> list[dict]:
     if config.audit.get("glob"):
         groups.append({"glob": config.audit["glob"]})
     return groups
+
+
+def _unmatched_groups(config: Config) -> list[str]:
+    """One note per audit entry whose agent or glob matches no file."""
+    notes = []
+    for i, g in enumerate(_audit_groups(config)):
+        pattern = str(g.get("agent") or g.get("glob"))
+        paths, _ = expand_agents([pattern], config.agents_dir)
+        if not [p for p in paths if Path(p).is_file()]:
+            mode = f"enforce {g['enforce']}" if g.get("enforce") else "monitor mode"
+            notes.append(f"audit.agents[{i}] ({mode}): no agent matches {pattern}: not audited")
+    return notes
 
 
 def configured_agents(config: Config) -> list[dict]:
