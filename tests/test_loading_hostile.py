@@ -481,3 +481,24 @@ def test_flipped_bytes_in_the_weights_are_loaded_or_refused(base, tmp_path, flip
     for position, mask in flips:
         blob[position % len(blob)] ^= mask
     _loads_or_refuses(with_weights(base[0], tmp_path / "flip.zip", bytes(blob)), None)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    field=st.sampled_from(["observation_space", "action_space", "policy_kwargs"]),
+    flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(1, 255)), min_size=1, max_size=4),
+    with_env=st.booleans(),
+)
+def test_flipped_bytes_in_the_pickled_blobs_read_are_loaded_or_refused(tanh_sac, tmp_path, field, flips, with_env):
+    """The pickled Boxes and policy_kwargs are read (restricted unpicklers): any corruption of them
+    is loaded or refused in one line, never run."""
+    import base64
+
+    def edit(data):
+        blob = bytearray(base64.b64decode(data[field][":serialized:"]))
+        for position, mask in flips:
+            blob[position % len(blob)] ^= mask
+        data[field][":serialized:"] = base64.b64encode(bytes(blob)).decode()
+        return data
+
+    _loads_or_refuses(with_data(tanh_sac, tmp_path / "flip.zip", edit), gym.make("Pendulum-v1") if with_env else None)
