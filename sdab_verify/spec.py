@@ -41,6 +41,7 @@ import math
 import pkgutil
 import re
 import sys
+import warnings
 from collections.abc import Callable, Iterable
 from fractions import Fraction
 from pathlib import Path
@@ -912,7 +913,10 @@ def _load_file(path: Path, attr: str) -> Spec:
 
     # run twice: a module that builds a different spec on each run (random, the time, a counter
     # file) has no identity -- what is checked would not be what runs
-    spec, again = (_spec_attribute(_execute(path, run), attr, path) for _ in range(2))
+    spec = _spec_attribute(_execute(path, run), attr, path)
+    with warnings.catch_warnings():  # the first run said it all (gym.register's "Overriding environment")
+        warnings.simplefilter("ignore")
+        again = _spec_attribute(_execute(path, run), attr, path)
     if spec.built_hash != again.built_hash:
         raise SpecError(
             f"{path}: spec '{spec.name}': builds a different spec each time the module runs ({_first_difference(spec, again)}); "

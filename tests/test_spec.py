@@ -168,3 +168,24 @@ def test_as_printed_specs_are_listed_and_loadable():
     for name in SHIPPED:
         assert f"{name}-as-printed" in all_names
         assert spec_mod.load(f"{name}-as-printed").name == f"{name}-as-printed"
+
+
+def test_loading_a_spec_file_runs_it_twice_without_repeating_its_warnings(tmp_path):
+    """load() runs a spec file twice (a spec must build the same way each run); the second run must
+    not repeat the first one's side effects' warnings, e.g. gymnasium's 'Overriding environment'."""
+    import uuid
+    import warnings
+
+    env_id = f"SdabTwiceLoaded{uuid.uuid4().hex}-v0"  # never registered before this load
+    path = tmp_path / "registers.py"
+    path.write_text(
+        "import gymnasium as gym, sympy as sp\nfrom sdab_verify.spec import Spec\n"
+        f"gym.register({env_id!r}, entry_point='gymnasium.envs.classic_control:PendulumEnv')\n"
+        "x = sp.Symbol('x', real=True)\n"
+        f"SPEC = Spec(name='twice', env_id={env_id!r}, obs=[x], obs_low=[-1], obs_high=[1], act_low=[-2],\n"
+        "            act_high=[2], lower=[sp.Integer(-1)], upper=[sp.Integer(1)])\n"
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert spec_mod.load(str(path)).env_id == env_id
+    assert not [w for w in caught if "Overriding environment" in str(w.message)]
