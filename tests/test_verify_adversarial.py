@@ -677,3 +677,31 @@ def test_marabou_unsat_never_contradicts_a_sampled_output_on_random_small_boxes(
         answers.append(backend.query(lo, hi, 0, y.max() - 2e-5, "upper", 5)[0])
         answers.append(backend.query(lo, hi, 0, y.min() + 2e-5, "lower", 5)[0])
     assert "unsat" not in answers and answers.count("sat") >= len(answers) // 2
+
+
+def test_a_box_one_float32_step_wide_is_asked_at_its_two_float32_ends():
+    """A switching-plane piece [t, t] with t = 0.1 (not a float32) becomes the float32 box [down, up],
+    one float32 step wide: Marabou snaps it to its lower end (wrong unsat), and no scaling of a 7e-9
+    interval at 0.1 stays below the magnitude cap. The policy only ever sees the two float32 ends:
+    each is asked as a fixed input."""
+    from sdab_verify.verify.marabou import MarabouBackend
+    from sdab_verify.verify.network import ActorNet
+
+    down = float(np.float32(0.1))
+    up = float(np.nextafter(np.float32(0.1), np.float32(1)))
+    net = ActorNet(
+        [np.array([[1e4, 0.0], [0.0, 1.0]]), np.array([[1.0, 1.0]])],
+        [np.array([-1e4 * down + 5, 0.0]), np.array([-5.0])],
+        ["relu", "identity"],
+        "tanh",
+        -np.ones(1),
+        np.ones(1),
+        False,
+    )
+    backend = MarabouBackend(net)
+    if not backend.available:
+        pytest.skip(backend.reason)
+    lo, hi = np.array([down, 0.0]), np.array([up, 1.0])
+    answer, witness = backend.query(lo, hi, 0, 1 + 5e-5, "upper", 5)  # only at x0 = up: 1 + 7.45e-5
+    assert answer == "sat" and witness[0] == up
+    assert backend.query(lo, hi, 0, 1 + 2e-4, "upper", 5)[0] == "unsat"

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import math
 import tempfile
 import warnings
@@ -41,8 +42,11 @@ SNAP_THRESHOLD = 1e-5
 #: every varying variable of a query is scaled to at least this width (780 x the snap threshold: Marabou
 #: tightens bounds beyond the interval bounds measured here)
 MIN_VARIABLE_WIDTH = 2.0**-7
-#: ... unless the scaled values would exceed this (the tableau's absolute tolerances are ~1e-9)
+#: ... unless the scaled values would exceed this (the tableau's absolute tolerances are ~1e-9; on random
+#: networks and boxes, 1e8 gave a wrong unsat)
 MAX_SCALED_MAGNITUDE = 1e6
+#: a box one float32 step wide in at most this many dims is asked at its float32 corners (2^n queries)
+MAX_ENDPOINT_DIMS = 3
 
 
 def pre_threshold(net: ActorNet, dim: int, action: float, side: str) -> float | None:
@@ -134,6 +138,23 @@ class MarabouBackend:
         """
         if not self.available:
             return "unknown", None
+        ends = _one_step_dims(lo, hi)
+        if 0 < len(ends) <= MAX_ENDPOINT_DIMS:  # the policy sees only the two float32 ends: ask each
+            answers = []
+            for corner in itertools.product((0, 1), repeat=len(ends)):
+                a, b = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+                for i, end in zip(ends, corner):
+                    a[i] = b[i] = (lo[i], hi[i])[end]
+                answer, witness = self._query_box(a, b, dim, threshold, side, timeout_s)
+                if answer == "sat":
+                    return answer, witness
+                answers.append(answer)
+            return ("unsat", None) if all(x == "unsat" for x in answers) else ("unknown", None)
+        return self._query_box(lo, hi, dim, threshold, side, timeout_s)
+
+    def _query_box(
+        self, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str, timeout_s: float
+    ) -> tuple[str, np.ndarray | None]:
         scale = query_scale(self.net, lo, hi, dim, threshold, side)
         if scale is None:  # Marabou would snap a variable to a point: its unsat would not be a proof
             self.refused += 1
@@ -161,6 +182,14 @@ class MarabouBackend:
         except Exception:  # noqa: BLE001 -- a failing query is unknown, never a proof
             return "unknown", None
         return "unknown", None
+
+
+def _one_step_dims(lo: np.ndarray, hi: np.ndarray) -> list[int]:
+    """Dims whose box is two adjacent float32 numbers (a switching-plane piece [t, t] with t not a
+    float32, widened to the float32 numbers around it): every input the policy sees there is an end."""
+    lo32, hi32 = np.asarray(lo, dtype=np.float32), np.asarray(hi, dtype=np.float32)
+    exact = (lo32.astype(np.float64) == lo) & (hi32.astype(np.float64) == hi)
+    return np.flatnonzero(exact & (lo32 < hi32) & (np.nextafter(lo32, np.float32(np.inf)) == hi32)).tolist()
 
 
 def query_scale(net: ActorNet, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str) -> float | None:
