@@ -181,11 +181,28 @@ def spec_strategy() -> Any:
         def leaf() -> Any:
             return st.one_of(number, st.sampled_from(syms).map(lambda v: v / scale))
 
-        def cond(e: Any) -> Any:
-            rel = st.sampled_from([sp.Lt, sp.Le, sp.Gt, sp.Ge])
-            atom = st.builds(lambda r, a, t: r(a, t), rel, e, threshold)
+        def compound() -> Any:
+            """Condition sides beyond a leaf: sums of two dims, Abs / Min / Max, a product (nonlinear)."""
+            var = st.sampled_from(syms).map(lambda v: v / scale)
             return st.one_of(
-                atom, st.builds(lambda p, q: sp.And(p, q), atom, atom), st.builds(lambda p, q: sp.Or(p, q), atom, atom)
+                st.builds(lambda a, b: a + b, var, leaf()),
+                st.builds(lambda a, b: a - 2 * b, var, var),
+                st.builds(lambda a, b: sp.Abs(a + b), var, leaf()),
+                st.builds(safe(sp.Min), var, leaf()),
+                st.builds(safe(sp.Max), var, leaf()),
+                st.builds(lambda a, b: a * b, var, var),
+            )
+
+        def cond(e: Any) -> Any:
+            rel = st.sampled_from([sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Eq, sp.Ne])
+            atom = st.builds(lambda r, a, t: r(a, t), rel, st.one_of(e, e, compound()), threshold).filter(
+                lambda c: c not in (sp.S.true, sp.S.false)
+            )
+            return st.one_of(
+                atom,
+                st.builds(lambda p, q: sp.And(p, q), atom, atom),
+                st.builds(lambda p, q: sp.Or(p, q), atom, atom),
+                st.builds(sp.Not, atom),
             )
 
         def safe(fn: Any) -> Any:
