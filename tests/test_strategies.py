@@ -222,3 +222,30 @@ def test_two_specs_of_one_file_and_name_get_their_own_thresholds(tmp_path):
     _find(sst.observations(first, dtype=np.float64), lambda o: o[0] == 0.5)
     found = _find(sst.observations(second, dtype=np.float64), lambda o: o[0] == -0.7)
     assert found[0] == -0.7
+
+
+def test_an_agent_file_replaced_at_the_same_path_is_loaded_again(tmp_path):
+    """Was stale: agents were cached by path for the process, so a test session that saved a new
+    agent over an old file (same name, other bytes) fuzzed the old one under the new one's name."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    from sdab_verify.fuzz.cases import AgentPolicy
+
+    path = tmp_path / "agent.zip"
+    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)  # acts in normalized ã
+    obs = np.zeros((1, 3), np.float32)
+    actions = []
+    for bias in (0.0, 3.0):  # tanh(0) = 0, then tanh(3) = 0.995
+        model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [2]}, buffer_size=10, device="cpu", seed=0)
+        with torch.no_grad():
+            for layer in (model.policy.actor.latent_pi[0], model.policy.actor.mu):
+                layer.weight.zero_()
+                layer.bias.zero_()
+            model.policy.actor.mu.bias.fill_(bias)
+        model.save(path)
+        policy = AgentPolicy({"path": str(path)})
+        policy.reset([0])
+        actions.append(float(policy(obs, 0)[0, 0]))
+    assert actions[0] == pytest.approx(0.0, abs=1e-6) and actions[1] == pytest.approx(np.tanh(3.0), rel=1e-5)

@@ -310,7 +310,7 @@ def _streams(seed: int, env_seeds: Sequence[int]) -> list[np.random.Generator]:
     return [np.random.default_rng([int(seed), int(s)]) for s in env_seeds]
 
 
-_AGENTS: dict[str, Any] = {}
+_AGENTS: dict[tuple, Any] = {}
 
 
 class AgentPolicy(Policy):
@@ -327,8 +327,19 @@ class AgentPolicy(Policy):
 
 
 def _load_agent(path: str) -> Any:
-    """Load once per process; refuse agents that do not act in normalized actions [-1, 1]."""
-    if path not in _AGENTS:
+    """Load once per process and file version; refuse agents that do not act in normalized actions [-1, 1].
+
+    The cache key holds the file's identity (inode, size, modification time): an agent saved over
+    an earlier one at the same path is loaded again, never the old one fuzzed under its name.
+    """
+    import os
+
+    try:
+        st = os.stat(path)
+        key = (path, st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = (path, None, None, None)  # load_agent says what is wrong with it
+    if key not in _AGENTS:
         from sdab_verify.loading import load_agent
 
         agent = load_agent(path)
@@ -338,8 +349,8 @@ def _load_agent(path: str) -> Any:
                 f"{path}: the agent acts in raw action units {space}, not normalized ã in [-1, 1]; "
                 f"audit it in monitor mode with `sdab audit` instead"
             )
-        _AGENTS[path] = agent
-    return _AGENTS[path]
+        _AGENTS[key] = agent
+    return _AGENTS[key]
 
 
 class CallablePolicy(Policy):
