@@ -240,13 +240,14 @@ def _boundary_points(spec: Spec, rng: np.random.Generator, max_corners: int = 10
         corners = np.where(rng.random((max_corners, n)) < 0.5, low, high)
     specials: dict[int, list[float]] = {}
     blocks = [corners]
+    per_value = max(1, min(4, 20000 // (n * 20)))  # ~ as many rows as the random block in high dimensions
     for i in range(n):
         candidates = [low[i], high[i], np.nextafter(low[i], np.inf), np.nextafter(high[i], -np.inf), 0.0]
         candidates += [s * t for t in _TINY for s in (1.0, -1.0)]
         vals = sorted({float(v) for v in candidates if low[i] <= v <= high[i]})
         specials[i] = vals
-        block = _uniform(spec, rng, 4 * len(vals))
-        block[:, i] = np.repeat(vals, 4)
+        block = _uniform(spec, rng, per_value * len(vals))
+        block[:, i] = np.repeat(vals, per_value)
         blocks.append(block)
     return np.concatenate(blocks), specials
 
