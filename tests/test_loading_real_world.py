@@ -469,6 +469,17 @@ def test_zoo_best_model_and_checkpoints_use_the_env_folder(name, tmp_path):
         load_agent(zip_path)
 
 
+def test_statistics_beside_a_discrete_observation_agent_are_refused(tmp_path):
+    """VecNormalize normalizes Box observations only; Pendulum's 3-number statistics beside a
+    FrozenLake agent broadcast its one observation into a batch of three actions."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    make_file(tmp_path / "dqn.zip", "DQN", "FrozenLake-v1", policy_kwargs={"net_arch": [8]})
+    VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")])).save(tmp_path / "vec_normalize.pkl")
+    with pytest.raises(AgentFileError, match="Box observations"):
+        load_agent(tmp_path / "dqn.zip")
+
+
 def test_audit_of_a_huggingface_download_sees_normalized_observations(tmp_path, monkeypatch, capsys):
     model, venv = _normalized_agent(tmp_path / "hf")
     venv.save(tmp_path / "hf" / "vec_normalize.pkl")

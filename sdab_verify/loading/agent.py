@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from sdab_verify.errors import AgentFileError
 from sdab_verify.loading import archive, policy, spaces, zoo
 from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits, one_line_errors, printable
 from sdab_verify.loading.vecnormalize import NormalizationStats, load_vecnormalize
@@ -161,7 +162,12 @@ def load_agent(
         kind=_kind(algo, data),
     )
     if vecnormalize is not None:
-        agent.normalization = load_vecnormalize(vecnormalize, obs_shape=spaces.shape_of(obs_space), limits=limits)
+        if type(obs_space).__name__ != "Box":  # VecNormalize asserts Box (or Dict) observations
+            raise AgentFileError(
+                f"{vecnormalize}: normalization statistics apply to Box observations only, "
+                f"this agent observes a {type(obs_space).__name__}"
+            )
+        agent.normalization = load_vecnormalize(vecnormalize, obs_shape=tuple(obs_space.shape), limits=limits)
     return agent
 
 
