@@ -260,9 +260,3 @@ def _check_representable(what: str, dtype: np.dtype, low: np.ndarray, high: np.n
     for side in (low, high):
         if not (np.isfinite(side).all() and side.min() >= lowest and side.max() <= highest):
             raise AgentFileError(f"{what}: bounds do not fit the {dtype} dtype; refusing")
-
-
-def shape_of(space: Any) -> tuple[int, ...] | None:
-    """The space's shape, or None when it has none."""
-    shape = getattr(space, "shape", None)
-    return tuple(shape) if shape else None
