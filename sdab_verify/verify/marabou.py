@@ -208,7 +208,8 @@ def query_scale(net: ActorNet, lo: np.ndarray, hi: np.ndarray, dim: int, thresho
     else:
         y_lo = max(y_lo, threshold - MARGIN)
     ranges.append((np.array([y_lo]), np.array([y_hi])))
-    bounds = np.concatenate([np.concatenate([a, b]) for a, b in ranges] + [np.array([threshold])])
+    # every value the scaled query holds: the variables' bounds, the threshold and the scaled biases
+    bounds = np.concatenate([np.concatenate([a, b]) for a, b in ranges] + [np.array([threshold])] + list(net.biases))
     if not np.all(np.isfinite(bounds)):
         return None
     widths = np.concatenate([b - a for a, b in ranges])
