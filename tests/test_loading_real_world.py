@@ -151,6 +151,32 @@ CASES = {
     "ppo-pi-only": ("PPO", "Pendulum-v1", {"policy_kwargs": {"net_arch": {"pi": [8]}}}),
     "a2c-silu-rmsprop": ("A2C", "Pendulum-v1", {"policy_kwargs": {"net_arch": [8], "activation_fn": nn.SiLU}}),
     "a2c-gsde": ("A2C", "Pendulum-v1", {"use_sde": True, "policy_kwargs": {"net_arch": [8]}}),
+    # rl-zoo's A2C hyperparameters: a non-torch optimizer class in the pickled policy_kwargs
+    "a2c-rmsproptflike-tanh": (
+        "A2C",
+        "Pendulum-v1",
+        {
+            "policy_kwargs": {
+                "net_arch": [8],
+                "activation_fn": nn.Tanh,
+                "optimizer_class": "RMSpropTFLike",
+                "optimizer_kwargs": {"eps": 1e-5},
+                "ortho_init": False,
+                "log_std_init": -2.0,
+            }
+        },
+    ),
+    "sac-adamw-betas": (
+        "SAC",
+        "Pendulum-v1",
+        {
+            "policy_kwargs": {
+                "net_arch": [8],
+                "optimizer_class": torch.optim.AdamW,
+                "optimizer_kwargs": {"betas": (0.9, 0.99)},
+            }
+        },
+    ),
     "trpo": ("TRPO", "Pendulum-v1", {"policy_kwargs": {"net_arch": [8]}}),
     "trpo-gsde": ("TRPO", "Pendulum-v1", {"use_sde": True, "policy_kwargs": {"net_arch": [8]}}),
     "tqc-gsde-relu": (
@@ -179,6 +205,10 @@ CASES = {
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_genuine_files_act_like_the_library(name, tmp_path):
     algo, env_id, kwargs = CASES[name]
+    if kwargs.get("policy_kwargs", {}).get("optimizer_class") == "RMSpropTFLike":
+        from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
+
+        kwargs = {**kwargs, "policy_kwargs": {**kwargs["policy_kwargs"], "optimizer_class": RMSpropTFLike}}
     if kwargs.get("policy_kwargs", {}).get("features_extractor_class") == "FlattenExtractor":
         from stable_baselines3.common.torch_layers import FlattenExtractor
 
