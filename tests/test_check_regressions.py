@@ -422,3 +422,33 @@ def test_a_falsifier_that_runs_leaves_no_failure_note(tmp_path):
     )
     result = chk.check(path, "lin", env=False)
     assert all(o.falsifier is None and "falsifier" not in o.to_json() for o in result.obligations)
+
+
+def test_a_bound_that_relies_on_a_relation_is_refuted_at_the_float32_observations_the_env_emits(tmp_path):
+    """The env emits (cos θ, sin θ) rounded to float32, where cos² + sin² = 1 is off by ~1e-7, far
+    more than the guard's rounding tolerance: 2(c² + s²) - 1e-10 <= 2 was proved, no float64 state
+    near the circle refuted it (off by ~1e-16 there), yet bounds() raised SpecError on real Pendulum
+    observations."""
+    path = _spec_file(
+        tmp_path,
+        CIRCLE,
+        """
+    margin = sp.Rational(1, 10**10)  # covers float64 rounding next to the circle, not float32's
+    SPEC = Spec(name="relies-on-relation", lower=[margin - 2 * (c**2 + s**2)], upper=[2 * (c**2 + s**2) - margin],
+                **COMMON)
+    """,
+    )
+    spec = load(path)
+    assert chk.check(spec, "lin", falsify=False, env=False).verdict("inside-action-space[0]").verdict == "proved"
+    ob = chk.check(spec, "lin", env=False).verdict("inside-action-space[0]")
+    assert ob.verdict == "counterexample", ob
+    state = np.array(ob.counterexample["obs_vector"])
+    assert np.array_equal(state.astype(np.float32).astype(np.float64), state)  # an observation the env emits
+    with pytest.raises(SpecError, match="outside the action space"):
+        spec.bounds(state)
+    theta = np.random.default_rng(0).uniform(-math.pi, math.pi, 1000)  # what Pendulum-v1 emits
+    emitted = np.stack([np.cos(theta), np.sin(theta)], axis=1).astype(np.float32).astype(np.float64)
+    raw_lo, raw_hi = spec.evaluate_unguarded(emitted)
+    assert (raw_hi[:, 0] - 2 > 1e-12 * 2).any()  # the runtime truth, independent of the checker
+    on_circle = _circle(1000)  # float64 states next to the circle: no violation at all
+    assert (spec.evaluate_unguarded(on_circle)[1][:, 0] <= 2).all()

@@ -335,11 +335,14 @@ def _falsify(
     found: dict[str, dict] = {}
 
     def scan(X: np.ndarray, keep: set[int], label: str, rounded: int = 0) -> None:
-        """Evaluate states X (and the first ``rounded`` of them rounded to the observation dtype)."""
-        if rounded and np.dtype(dtypes[1]) != np.float64:
-            with np.errstate(all="ignore"):
-                X = np.concatenate([X, X[:rounded].astype(dtypes[1]).astype(np.float64)])
+        """Evaluate states X, and the first ``rounded`` real states rounded to the observation dtype:
+        what the env emits -- a real state cast to float32, where a relation such as cos² + sin² = 1
+        no longer holds exactly (off by ~1e-7), so a bound that relies on it can leave the action space."""
         R = _real_states(spec, np.clip(X, spec.obs_low, spec.obs_high), keep, relations)
+        if rounded and len(R) and np.dtype(dtypes[1]) != np.float64:
+            with np.errstate(all="ignore"):
+                emitted = np.clip(R[:rounded].astype(dtypes[1]).astype(np.float64), spec.obs_low, spec.obs_high)
+            R = np.concatenate([R, emitted[np.all(np.isfinite(emitted), axis=1)]])
         if len(R) == 0:
             return
         lo, hi = spec.evaluate_unguarded(R)
