@@ -415,7 +415,8 @@ def test_a_policy_whose_every_action_is_refused_has_no_evidence(tmp_path):
 
 
 @pytest.mark.parametrize("budget", ["0", "-5", "nan", "0.5"])
-def test_a_budget_of_nothing_is_exit_2_one_line(budget, capsys):
+def test_a_budget_of_nothing_is_exit_2_one_line(budget, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the error certificate goes to ./.sdab/certify
     with pytest.raises(SdabError, match="budget"):
         C.resolve_budget(C.load_config(), budget)
     assert main(["certify", "--budget", budget]) == 2
@@ -641,7 +642,8 @@ def test_audit_mode_is_chosen_by_the_config(tmp_path):
 
 
 @pytest.mark.parametrize("argv", [["--address", "auto"], ["--workers", "-1"], ["--agents", "/nonexistent/agents"]])
-def test_bad_cli_options_are_exit_2_one_line(argv, capsys):
+def test_bad_cli_options_are_exit_2_one_line(argv, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # an error certificate goes to ./.sdab/certify
     assert main(["certify", *argv]) == 2
     assert capsys.readouterr().err.count("\n") == 1
 
@@ -899,3 +901,23 @@ def test_an_audit_entry_that_matches_no_agent_is_noted(tmp_path):
     assert len(campaign.AuditStage().tasks(ctx)) == 1
     (note,) = [s["reason"] for s in ctx.skipped if s["stage"] == "audit"]
     assert "audit.agents[1]" in note and "enforce hyp" in note and "_hyp_seed" in note
+
+
+def test_bad_input_never_leaves_an_old_passing_certificate(tmp_path):
+    """Was: a bad --budget, or a config that did not parse, exited 2 before the marker was written,
+    so the previous run's passing certificate stayed in place for CI to read."""
+    path = _config(tmp_path, PENDULUM_LIN, steps=100, state_examples=2)
+    assert C.certify(path, quiet=True).passed
+    cert = tmp_path / "certificate.json"
+    assert main(["certify", str(path), "--budget", "lots"]) == 2
+    data = json.loads(cert.read_text())
+    assert data["passed"] is False and "--budget" in data["error"]
+
+    out = tmp_path / "ci"
+    good = C.load_config(path, {"out": str(out)})
+    assert C.certify(good, quiet=True).passed
+    broken = tmp_path / "broken.toml"
+    broken.write_text("seed = [\n")
+    assert main(["certify", str(broken), "--out", str(out)]) == 2
+    data = json.loads((out / "certificate.json").read_text())
+    assert data["passed"] is False and "invalid TOML" in data["error"]

@@ -116,13 +116,16 @@ def certify(
         INCOMPLETE with the signal.
     """
     cfg = config if isinstance(config, Config) else load_config(config)
-    chosen = resolve_budget(cfg, budget)
     paths = certificate_paths(cfg.certificate)
-    head = {
-        "config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed},
-        "budget": {"name": chosen.name, "steps": chosen.steps},
-    }
+    head: dict[str, Any] = {"config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed}}
     started, load_at_start = time.time(), _load_average()
+    try:
+        chosen = resolve_budget(cfg, budget)
+    except SdabError as err:  # an earlier run's certificate must not stay readable (nothing new is created)
+        if write and paths["json"].exists():
+            write_error(paths, {**head, "budget": {"name": str(budget)}}, started, err, err.exit_code)
+        raise
+    head["budget"] = {"name": chosen.name, "steps": chosen.steps}
     if write:
         write_incomplete(paths, head, started)
     t0 = time.perf_counter()

@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from sdab_verify.certify.backends import Interrupted
 from sdab_verify.certify.campaign import certify
+from sdab_verify.certify.certificate import certificate_paths, write_error
 from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config
 from sdab_verify.certify.render import check_line, closing_summary
 from sdab_verify.cli import seed as cli_seed
@@ -96,9 +98,17 @@ def run_cli(args: argparse.Namespace) -> int:
         "backend": args.backend,
         "address": args.address,
     }
-    config = load_config(args.config, overrides)
-    if config.address is not None and config.backend != "ray":
-        raise SdabError(f"--address {config.address} needs --backend ray")
+    prefix = args.certificate or (Path(args.out) / "certificate" if args.out else None)
+    try:
+        config = load_config(args.config, overrides)
+        prefix = config.certificate
+        if config.address is not None and config.backend != "ray":
+            raise SdabError(f"--address {config.address} needs --backend ray")
+    except SdabError as err:  # bad input: an earlier run's certificate where this one goes must not stay
+        paths = certificate_paths(prefix) if prefix is not None else None  # readable (nothing new is created)
+        if paths is not None and paths["json"].exists():
+            write_error(paths, {"config": {"source": str(args.config)}}, time.time(), err, 2)
+        raise
     try:
         cert = certify(config, budget=args.budget, quiet=args.json)
     except Interrupted as err:
