@@ -410,7 +410,7 @@ def test_a_crashing_falsifier_is_reported_on_every_affected_obligation(tmp_path,
     assert main(["check", path, "--rescale", "lin", "--no-env", "--json"]) == 0
     obligations = json.loads(capsys.readouterr().out)["obligations"]
     assert all(o["falsifier"].startswith("failed: RuntimeError") for o in obligations)
-    report = chk.render_report([result])
+    report = chk.render_report(chk.check_all(["pendulum-stabilize"], rescalers=["lin"], env=False))
     assert "falsifier failed: RuntimeError: planted falsifier failure (no float cross-check ran)" in report
 
 
