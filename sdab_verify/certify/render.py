@@ -174,13 +174,19 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
     if req:
         pairs = ", ".join(f"{c['spec']}/{c['rescale']}" for c in req)
         ok = sum(c["passed"] for c in req)
-        lines.append(f"check: {ok} of {len(req)} required (spec, rescaler) pairs proved for every state ({pairs})")
+        lines.append(
+            f"check: {ok} of {len(req)} required (spec, rescaler) pairs proved for every state of the declared "
+            f"domain ({pairs})"
+        )
     fuzz = [c for k in ("fuzz-rollouts", "fuzz-states") for c in by_kind.get(k, [])]
     if fuzz:
         steps = sum(c["steps"] for c in fuzz)
         bad = [c["name"] for c in fuzz if not c["passed"]]
         worst = max((c["p_upper_95"] for c in fuzz if c.get("p_upper_95") is not None), default=None)
         tail = f"; every check's p_upper_95 <= {worst:.2g}" if worst is not None and not bad else ""
+        outside = sum(c.get("outside_domain") or 0 for c in fuzz)
+        if outside:  # executed and monitored, but outside what the check stage proved
+            tail += f"; {outside:,} steps in states outside the spec's declared domain"
         lines.append(
             f"fuzz: {len(fuzz)} checks, {steps:,} executed steps, "
             f"{'no action outside its bounds' if not bad else f'{len(bad)} FAILED'}{tail}"
