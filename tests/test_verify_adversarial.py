@@ -517,13 +517,13 @@ def test_overflow_in_the_log_std_head_is_never_proved(tmp_path):
 
 
 # -- Marabou's preprocessor snaps narrow variables to a point ---------------------------------------------
-def _narrow_neuron_net(eps: float):
-    """y = (h1 - 1)/eps + h2 = 2x on x in [0, 1], h1 = relu(eps x + 1) varies by eps over the box."""
+def _narrow_neuron_net(eps: float, gain: float):
+    """y = gain (h1 - 1) + h2 on x in [0, 1], h1 = relu(eps x + 1) varies by eps over the box."""
     from sdab_verify.verify.network import ActorNet
 
     return ActorNet(
-        [np.array([[eps], [1.0]]), np.array([[1 / eps, 1.0]])],
-        [np.array([1.0, 0.0]), np.array([-1 / eps])],
+        [np.array([[eps], [1.0]]), np.array([[gain, 1.0]])],
+        [np.array([1.0, 0.0]), np.array([-gain])],
         ["relu", "identity"],
         "tanh",
         np.array([-1.0]),
@@ -535,17 +535,20 @@ def _narrow_neuron_net(eps: float):
 @pytest.mark.parametrize("eps", [1e-6, 1e-5])
 def test_marabou_is_not_asked_with_a_variable_it_would_snap(eps):
     """Marabou 2.0 fixes a variable whose bounds are closer than 1e-5 (PREPROCESSOR_ALMOST_FIXED_THRESHOLD)
-    to its lower bound: h1 in [1, 1 + eps] pins x to 0 through h1 = eps x + 1, so y >= 1.5 (true for
-    x >= 0.75) came back unsat. The query is scaled (exactly, by a power of two) so that no varying
-    variable is that narrow."""
+    to its lower bound: h1 in [1, 1 + eps] pins x to 0 through h1 = eps x + 1, so y >= 0.75 (true for
+    x >= 0.75) came back unsat, whatever h1's output weight. The query is scaled (exactly, by a power
+    of two) so that no varying variable is that narrow; where the scaled terms would be too large
+    (gain 1/eps: 1e6 x 2^13) it is not asked."""
     from sdab_verify.verify.marabou import MarabouBackend
 
-    backend = MarabouBackend(_narrow_neuron_net(eps))
+    backend = MarabouBackend(_narrow_neuron_net(eps, 1.0))
     if not backend.available:
         pytest.skip(backend.reason)
-    answer, witness = backend.query(np.array([0.0]), np.array([1.0]), 0, 1.5, "upper", 5)
+    answer, witness = backend.query(np.array([0.0]), np.array([1.0]), 0, 0.75, "upper", 5)
     assert answer == "sat" and 0.74 <= witness[0] <= 1.0
-    assert backend.query(np.array([0.0]), np.array([1.0]), 0, 2.5, "upper", 5)[0] == "unsat"
+    assert backend.query(np.array([0.0]), np.array([1.0]), 0, 1.5, "upper", 5)[0] == "unsat"
+    large = MarabouBackend(_narrow_neuron_net(eps, 1 / eps))  # y = 2x
+    assert large.query(np.array([0.0]), np.array([1.0]), 0, 1.5, "upper", 5)[0] != "unsat"
 
 
 def test_marabou_is_not_asked_on_an_input_box_it_would_snap():

@@ -201,15 +201,16 @@ def query_scale(net: ActorNet, lo: np.ndarray, hi: np.ndarray, dim: int, thresho
     >>> query_scale(net, np.zeros(1), np.ones(1), 0, 0.5, "upper")  # z = 1e-6 x varies by 1e-6: x 2^13
     8192.0
     """
-    ranges = _interval_ranges(net, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64))
+    ranges, sums = _interval_ranges(net, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64))
     y_lo, y_hi = ranges[-1][0][dim], ranges[-1][1][dim]
     if side == "lower":  # the query's constraint y <= threshold + MARGIN narrows the output too
         y_hi = min(y_hi, threshold + MARGIN)
     else:
         y_lo = max(y_lo, threshold - MARGIN)
     ranges.append((np.array([y_lo]), np.array([y_hi])))
-    # every value the scaled query holds: the variables' bounds, the threshold and the scaled biases
-    bounds = np.concatenate([np.concatenate([a, b]) for a, b in ranges] + [np.array([threshold])] + list(net.biases))
+    # every value the scaled query holds: the variables' bounds, the threshold and each equation's
+    # terms (|W||h| + |b|: a sum that cancels to a small neuron still holds its large terms)
+    bounds = np.concatenate([np.concatenate([a, b]) for a, b in ranges] + [np.array([threshold])] + sums)
     if not np.all(np.isfinite(bounds)):
         return None
     widths = np.concatenate([b - a for a, b in ranges])
@@ -223,14 +224,19 @@ def query_scale(net: ActorNet, lo: np.ndarray, hi: np.ndarray, dim: int, thresho
     return s if float(np.max(np.abs(bounds))) * s <= MAX_SCALED_MAGNITUDE else None
 
 
-def _interval_ranges(net: ActorNet, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+def _interval_ranges(
+    net: ActorNet, lo: np.ndarray, hi: np.ndarray
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray]]:
     """Interval bounds of the input, every layer's pre-activation and every hidden post-activation,
-    as Marabou's preprocessor propagates them (a constant stays exactly constant: width 0)."""
+    as Marabou's preprocessor propagates them (a constant stays exactly constant: width 0), and per
+    layer the magnitude |W||h| + |b| of its equations' terms."""
     ranges = [(lo, hi)]
+    sums: list[np.ndarray] = []
     h_lo, h_hi = lo, hi
     with np.errstate(all="ignore"):
         for W, b, act in zip(net.weights, net.biases, net.activations):
             centre, radius = (h_lo + h_hi) / 2, (h_hi - h_lo) / 2
+            sums.append(np.abs(W) @ np.maximum(np.abs(h_lo), np.abs(h_hi)) + np.abs(b))
             spread = np.abs(W) @ radius
             z_lo, z_hi = W @ centre - spread + b, W @ centre + spread + b
             ranges.append((z_lo, z_hi))
@@ -242,7 +248,7 @@ def _interval_ranges(net: ActorNet, lo: np.ndarray, hi: np.ndarray) -> list[tupl
                 h_lo, h_hi = z_lo, z_hi
             if act != "identity":
                 ranges.append((h_lo, h_hi))
-    return ranges
+    return ranges, sums
 
 
 def _version() -> str | None:
