@@ -251,6 +251,24 @@ def test_without_an_environment_the_spaces_are_exactly_the_trained_ones(obs_dim,
     np.testing.assert_array_equal(agent.predict(obs)[0], expected)
 
 
+def test_with_an_environment_the_trained_action_bounds_rescale_as_in_sb3(tmp_path):
+    """SB3's ``load(path, env)`` accepts an environment whose bounds are close to the trained ones
+    and keeps rescaling with the *saved* Box; the loader rescaled with the environment's (one ulp
+    off here), so the actions differed from SB3's in the last bits."""
+    env = _OddBoundsEnv()
+    sb3.TD3("MlpPolicy", env, policy_kwargs={"net_arch": [4]}, buffer_size=10, seed=0, device="cpu").save(
+        tmp_path / "odd.zip"
+    )
+    close = _OddBoundsEnv()
+    high = np.nextafter(env.action_space.high, np.float32(np.inf))
+    close.action_space = gym.spaces.Box(env.action_space.low, high, (2,), np.float32)
+    obs = np.random.default_rng(0).uniform(-1, 0.1, (64, 3)).astype(np.float32)
+    expected = sb3.TD3.load(tmp_path / "odd.zip", env=close, device="cpu").predict(obs, deterministic=True)[0]
+    agent = load_agent(tmp_path / "odd.zip", close)
+    np.testing.assert_array_equal(agent.predict(obs)[0], expected)
+    assert any("action_space" in note and "trained" in note for note in agent.warnings), agent.warnings
+
+
 class _SpacesEnv(gym.Env):
     def __init__(self, observation_space, action_space) -> None:
         self.observation_space, self.action_space = observation_space, action_space

@@ -35,6 +35,17 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
         raise AgentFileError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
     if kind == "Box":
         _check_box(what, described, given, notes, strict)
+        if (
+            strict
+            and described.get("exact")
+            and described["dtype"] == str(given.dtype)
+            and not _same_bounds(described, given)
+        ):
+            # SB3's load(path, env) keeps rescaling with the saved Box; so does the agent
+            notes.append(
+                f"{what}: bounds within tolerance of the environment's; the trained (saved) ones are used, as SB3 does"
+            )
+            return space_from_description(what, described)
     elif (
         kind == "Discrete"
         and described["n"] is not None
@@ -113,7 +124,7 @@ def _use_pickled_bounds(what: str, serialized: str, described: dict[str, Any], l
         ):
             raise AgentFileError(f"{what}.{side}: the pickled bounds are not the readable ones; refusing")
         described[side] = exact
-    described["shape"], described["dtype"] = shape, dtype
+    described["shape"], described["dtype"], described["exact"] = shape, dtype, True
 
 
 def _parse_shape(what: str, value: Any, limits: ZipLimits) -> tuple[int, ...] | None:
@@ -208,6 +219,13 @@ def _check_box(what: str, described: dict, given: Any, notes: list[str], strict:
             if strict:
                 raise AgentFileError(message)
             notes.append(message)
+
+
+def _same_bounds(described: dict, given: Any) -> bool:
+    return all(
+        np.array_equal(described[side], np.asarray(getattr(given, side), dtype=np.float64).ravel())
+        for side in ("low", "high")
+    )
 
 
 def _short(values: np.ndarray) -> str:
