@@ -451,7 +451,8 @@ def _failure_text(nodeid: str, e: dict) -> str:
     text = f"sdab: {nodeid}: {e['kind']}: {describe_failure(e)}"
     ce = e.get("counterexample")
     if ce:
-        text += f"\n  shrunk case: {ce['case']} ({ce['size']})\n  trace: {ce['trace']} (open with `sdab inspect`)"
+        trace = f"{ce['trace']} (open with `sdab inspect`)" if ce.get("trace") else f"none ({ce.get('trace_error')})"
+        text += f"\n  shrunk case: {ce['case']} ({ce['size']})\n  trace: {trace}"
     if e["kind"] == "check":
         for c in e["counterexamples"][:3]:
             text += f"\n  {c['obligation']}: {c['verdict']} at {c.get('counterexample')!r}"

@@ -921,3 +921,22 @@ def test_bad_input_never_leaves_an_old_passing_certificate(tmp_path):
     assert main(["certify", str(broken), "--out", str(out)]) == 2
     data = json.loads((out / "certificate.json").read_text())
     assert data["passed"] is False and "invalid TOML" in data["error"]
+
+
+def test_a_trace_that_cannot_be_written_does_not_lose_the_failure(tmp_path, monkeypatch):
+    """Was a traceback: a planted bug executing an action of the wrong shape was caught, but writing
+    its Rerun trace raised, and the failing check was lost."""
+    monkeypatch.setattr(
+        wrappers.BoundedActionWrapper, "executed_action", lambda self, a, low, high: np.zeros(2, self._env_dtype)
+    )
+    e = C.certify_policy(
+        "pendulum-stabilize",
+        lambda obs: np.zeros((obs.shape[0], 1), np.float32),
+        steps=100,
+        horizon=10,
+        max_envs=1,
+        output_dir=tmp_path / "out",
+    )
+    ce = e["counterexample"]
+    assert not e["passed"] and Path(ce["case"]).is_file()
+    assert ce["trace"] is None and "ValueError" in ce["trace_error"]

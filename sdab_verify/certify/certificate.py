@@ -420,10 +420,15 @@ def save_counterexample(
         else "not replayable from the file alone (the policy or environment is your own code)",
     }
     write_json_atomic(case_path, json_safe(document))
-    _write_trace(trace_path, name, spec_ref, rescale, failure["summary"], events, records)
+    trace_error = None
+    try:
+        _write_trace(trace_path, name, spec_ref, rescale, failure["summary"], events, records)
+    except Exception as err:  # noqa: BLE001 - a broken step (e.g. an action of the wrong shape) must not lose the failure
+        trace_error = f"{type(err).__name__}: {str(err)[:200]}"
     return {
         "case": str(case_path),
-        "trace": str(trace_path),
+        "trace": None if trace_error else str(trace_path),
+        "trace_error": trace_error,
         "summary": failure["summary"],
         "events": failure["events"][:3],
         "shrunk": True,

@@ -135,7 +135,12 @@ def _finding(c: dict) -> str:
         return (
             f"- **{c['name']}**{tag}: {ce['summary']}. Shrunk case `{ce['case']}` "
             f"({', '.join(f'{k}={v}' for k, v in ce['size'].items())}; replay: "
-            f"`{replay_command(ce['case'])}`), trace `{ce['trace']}` (`sdab inspect`)."
+            f"`{replay_command(ce['case'])}`), "
+            + (
+                f"trace `{ce['trace']}` (`sdab inspect`)."
+                if ce.get("trace")
+                else f"no trace ({ce.get('trace_error')})."
+            )
         )
     if c.get("counterexamples"):
         from sdab_verify.check.cli import replay_hint
