@@ -304,6 +304,29 @@ def test_multi_spaces_with_their_environment_act_like_the_library(name, tmp_path
     np.testing.assert_array_equal(load_agent(tmp_path / "m.zip", env).predict(obs)[0], expected)
 
 
+class _CustomExtractor(sb3.common.torch_layers.BaseFeaturesExtractor):
+    def __init__(self, space) -> None:
+        super().__init__(space, 4)
+        self.linear = nn.Linear(3, 4)
+
+    def forward(self, obs):
+        return self.linear(obs)
+
+
+def test_unsupported_policies_are_named_in_the_refusal(tmp_path):
+    """The refusal names what is unsupported, not a symptom: a MultiInputPolicy was refused for
+    its Dict space ('pass the environment', which could not help), a custom extractor as an
+    unreadable pickle."""
+    dict_env = _SpacesEnv(gym.spaces.Dict({"a": _BOX3}), _BOX2)
+    sb3.SAC("MultiInputPolicy", dict_env, buffer_size=10, device="cpu").save(tmp_path / "multi.zip")
+    with pytest.raises(AgentFileError, match="MultiInputPolicy is not supported"):
+        load_agent(tmp_path / "multi.zip")
+    kwargs = {"features_extractor_class": _CustomExtractor}
+    sb3.SAC("MlpPolicy", "Pendulum-v1", buffer_size=10, device="cpu", policy_kwargs=kwargs).save(tmp_path / "x.zip")
+    with pytest.raises(AgentFileError, match="features_extractor_class.*_CustomExtractor"):
+        load_agent(tmp_path / "x.zip")
+
+
 def test_a_policy_save_file_is_refused_saying_what_it_is(tmp_path):
     model = sb3.SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
     model.policy.save(tmp_path / "policy.zip")

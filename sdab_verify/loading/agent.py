@@ -130,6 +130,7 @@ def load_agent(
     notes: list[str] = []
     if companions:
         vecnormalize = zoo.companion_files(path, vecnormalize, notes)
+    policy_cls, algo = policy.resolve_policy_class(data.get("policy_class"))  # first: the clearest refusal
     obs_space = observation_space if observation_space is not None else getattr(env, "observation_space", None)
     act_space = action_space if action_space is not None else getattr(env, "action_space", None)
     obs_space = spaces.checked_space(
@@ -138,7 +139,6 @@ def load_agent(
     act_space = spaces.checked_space(
         "action_space", data.get("action_space"), act_space, notes, strict=True, limits=limits
     )
-    policy_cls, algo = policy.resolve_policy_class(data.get("policy_class"))
     kwargs = policy.policy_kwargs(data, algo, notes, limits)
     count = policy.parameter_count(policy_cls, algo, obs_space, act_space, kwargs)
     if count > limits.max_parameters:  # before the weights are even read

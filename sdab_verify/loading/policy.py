@@ -175,8 +175,6 @@ def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: Zip
     if not isinstance(raw, dict):
         raise AgentFileError("policy_kwargs is not a mapping")
     pickled = ":serialized:" in raw
-    if pickled:
-        _check_pickled_kwargs(raw, limits)
     kwargs: dict[str, Any] = {}
     for key, value in raw.items():
         if not isinstance(key, str) or key.startswith(":"):
@@ -184,6 +182,8 @@ def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: Zip
         resolved = _kwarg_value(key, value, pickled, notes)
         if resolved is not _DROP:
             kwargs[key] = resolved
+    if pickled:  # after the readable fields: an unsupported class is named there in plain words
+        _check_pickled_kwargs(raw, limits)
     if algo == "PPO/A2C" and "use_sde" not in kwargs:  # on-policy: passed outside policy_kwargs
         kwargs["use_sde"] = data.get("use_sde", False)
     _validate_kwargs(kwargs, limits)
