@@ -6,6 +6,7 @@ traceback, never a silently different policy."""
 
 from __future__ import annotations
 
+import collections
 import zipfile
 from pathlib import Path
 
@@ -165,6 +166,11 @@ CASES = {
                 "log_std_init": -2.0,
             }
         },
+    ),
+    "sac-ordereddict-kwargs": (
+        "SAC",
+        "Pendulum-v1",
+        {"policy_kwargs": collections.OrderedDict(net_arch=[8], activation_fn=nn.Tanh)},
     ),
     "sac-adamw-betas": (
         "SAC",

@@ -197,11 +197,13 @@ class _KwargsUnpickler(pickle.Unpickler):
     """Reads a pickled ``policy_kwargs`` dict as data. A class it names is never imported: it
     becomes the string SB3 writes as its readable field (``"<class 'torch.nn.modules.activation.Tanh'>"``),
     which refuses to be called; only ``torch.device("cpu")`` (SB3 0.x kept the device here) is
-    rebuilt, as its string."""
+    rebuilt, as its string, and an ``OrderedDict`` as a dict."""
 
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) == ("torch", "device"):
             return _device
+        if (module, name) == ("collections", "OrderedDict"):  # policy_kwargs=OrderedDict(...): SB3 reads it as a dict
+            return dict
         return _ClassName(f"<class '{module}.{name}'>")
 
     def persistent_load(self, pid: Any) -> Any:
