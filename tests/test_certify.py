@@ -940,3 +940,19 @@ def test_a_trace_that_cannot_be_written_does_not_lose_the_failure(tmp_path, monk
     ce = e["counterexample"]
     assert not e["passed"] and Path(ce["case"]).is_file()
     assert ce["trace"] is None and "ValueError" in ce["trace_error"]
+
+
+def test_a_worker_running_other_code_fails_the_campaign(tmp_path, monkeypatch):
+    """Was unchecked: on a Ray cluster (--address) a worker may import another installed sdab-verify
+    (or other dependency versions) than the campaign process whose code the certificate hashes."""
+    calls = []
+
+    def identity():
+        calls.append(1)
+        return "campaign-code" if len(calls) == 1 else "other-code"  # the campaign's first, then a worker's
+
+    monkeypatch.setattr(campaign, "worker_identity", identity)
+    with pytest.raises(SdabError, match=r"fuzz-rollouts/pendulum-stabilize/lin#0: ran other code") as err:
+        C.certify(_config(tmp_path, PENDULUM_LIN, steps=50, state_examples=2), quiet=True)
+    assert err.value.exit_code == 1
+    assert json.loads((tmp_path / "certificate.json").read_text())["passed"] is False

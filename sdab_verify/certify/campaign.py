@@ -19,6 +19,8 @@ strategies probe are sorted), so no process-wide ``PYTHONHASHSEED`` is set.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import time
 from collections.abc import Callable
@@ -57,6 +59,7 @@ __all__ = [
     "certify",
     "planned_tasks",
     "timed_call",
+    "worker_identity",
     "Stage",
     "STAGES",
     "Context",
@@ -72,12 +75,30 @@ __all__ = [
 ]
 
 
+@functools.lru_cache(maxsize=1)
+def worker_identity() -> str:
+    """sha256 of this process's certifying code (:func:`~sdab_verify.certify.certificate.code_digest`)
+    and dependency versions: every task must run what the certificate hashes (a Ray cluster's worker
+    may have another sdab-verify installed)."""
+    from sdab_verify.certify.certificate import code_digest
+    from sdab_verify.vocab import dumps, versions
+
+    return hashlib.sha256(f"{code_digest()}|{dumps(versions(), sort_keys=True)}".encode()).hexdigest()
+
+
 def timed_call(call: dict) -> dict:
     """``call["fn"](call["task"])``, the CPU seconds it took, and where and when it ran (its process id,
-    wall-clock start and end: the campaign's schedule, for finding idle workers)."""
+    wall-clock start and end: the campaign's schedule, for finding idle workers), and what code ran it."""
     start, t0 = time.time(), time.process_time()
     value = call["fn"](call["task"])
-    return {"value": value, "cpu": time.process_time() - t0, "pid": os.getpid(), "start": start, "end": time.time()}
+    return {
+        "value": value,
+        "cpu": time.process_time() - t0,
+        "pid": os.getpid(),
+        "start": start,
+        "end": time.time(),
+        "identity": worker_identity(),
+    }
 
 
 def task_label(stage: str, task: dict) -> str:
@@ -274,6 +295,7 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
     """Run the stages: in-process one after the other; on workers, every stage's tasks submitted
     up front (check and audit first, the in-process work meanwhile) and results taken as they come."""
     stages = [cls() for cls in STAGES]
+    identity = worker_identity()
     pending: list[tuple[Stage, dict, Any]] = []
     open_tasks = {s.name: 0 for s in stages}
     entries: dict[str, list[dict]] = {}
@@ -299,6 +321,12 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
                 stage, task, handle = item
                 label = task_label(stage.name, task)
                 done_call = _task_result(handle, label)
+                if done_call.get("identity") != identity:
+                    raise SdabError(
+                        f"{label}: ran other code than the campaign (sdab-verify or its dependencies differ: "
+                        f"{str(done_call.get('identity'))[:12]}... vs {identity[:12]}...); install the same on every worker",
+                        exit_code=1,
+                    )
                 ctx.cpu_seconds[stage.name] = ctx.cpu_seconds.get(stage.name, 0.0) + done_call["cpu"]
                 ctx.schedule.append({"task": label, **{k: done_call[k] for k in ("pid", "start", "end", "cpu")}})
                 ctx.record_built(done_call["value"].pop("built", None), label)
