@@ -89,6 +89,7 @@ def worker_identity() -> str:
 def timed_call(call: dict) -> dict:
     """``call["fn"](call["task"])``, the CPU seconds it took, and where and when it ran (its process id,
     wall-clock start and end: the campaign's schedule, for finding idle workers), and what code ran it."""
+    identity = worker_identity()  # before the task: as close as can be to when this worker imported the code
     start, t0 = time.time(), time.process_time()
     value = call["fn"](call["task"])
     return {
@@ -97,7 +98,7 @@ def timed_call(call: dict) -> dict:
         "pid": os.getpid(),
         "start": start,
         "end": time.time(),
-        "identity": worker_identity(),
+        "identity": identity,
     }
 
 
