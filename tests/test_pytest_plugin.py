@@ -275,3 +275,18 @@ def test_an_unknown_obligation_is_never_a_passed_check(tmp_path, monkeypatch):
     assert refuted["unknown"] and not refuted["passed"] and not refuted["required"]
     proved = pytest_plugin._check_stage(spec, "lin", None, "proved", "pytest/t", tmp_path)
     assert not proved["passed"] and proved["required"]
+
+
+def test_an_interrupted_session_writes_no_passing_certificate(pytester):
+    """Was a pass: ^C (or a CI cancel sending SIGINT) after some calls still wrote a complete,
+    passing certificate of whatever had run."""
+    pytester.makepyfile(
+        test_small=SMALL.replace(
+            'if os.environ.get("KILL_AFTER_CALL"):\n            os.kill(os.getpid(), signal.SIGKILL)',
+            "raise KeyboardInterrupt",
+        )
+    )
+    pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    data = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
+    assert data["passed"] is False and data["complete"] is False and data["checks"]
+    assert "interrupted" in data["reason"]
