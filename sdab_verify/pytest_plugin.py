@@ -494,12 +494,13 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
         built={name: digest for name, (digest, _) in config.stash[_BUILT].items()},
         extra={"plugin_config": plugin_config},
     )
-    if exitstatus == pytest.ExitCode.INTERRUPTED:  # what ran is recorded, but it is not a certificate
+    if exitstatus in (pytest.ExitCode.INTERRUPTED, pytest.ExitCode.INTERNAL_ERROR):  # recorded, not a certificate
         data.update(
             passed=False,
             complete=False,
             exit_code=1,
-            reason="the pytest session was interrupted before it finished -- this is NOT a passing certificate",
+            reason="the pytest session was interrupted (or hit an internal error) before it finished -- "
+            "this is NOT a passing certificate",
         )
     config.stash[_CERTIFICATE] = write_certificate(data, prefix)
 
