@@ -333,6 +333,23 @@ def test_unsupported_policies_are_named_in_the_refusal(tmp_path):
         load_agent(tmp_path / "x.zip")
 
 
+@pytest.mark.parametrize("side", ["actions", "observations"])
+def test_a_multidiscrete_space_with_other_nvec_is_refused(side, tmp_path):
+    """[3, 4] and [4, 3] have the same one-hot width, so the weights fit either: SB3's load refuses
+    the environment, the loader ran the policy with the wrong meaning of every output/input."""
+    trained, other = gym.spaces.MultiDiscrete([3, 4]), gym.spaces.MultiDiscrete([4, 3])
+    if side == "actions":
+        env, run = _SpacesEnv(_BOX3, trained), _SpacesEnv(_BOX3, other)
+        model = sb3.PPO("MlpPolicy", env, n_steps=32, batch_size=32, policy_kwargs={"net_arch": [8]}, device="cpu")
+    else:
+        env, run = _SpacesEnv(trained, _BOX2), _SpacesEnv(other, _BOX2)
+        model = sb3.SAC("MlpPolicy", env, buffer_size=10, policy_kwargs={"net_arch": [8]}, device="cpu")
+    model.save(tmp_path / "m.zip")
+    with pytest.raises(AgentFileError, match="nvec"):
+        load_agent(tmp_path / "m.zip", run)
+    load_agent(tmp_path / "m.zip", env)  # its own spaces load
+
+
 def test_a_policy_save_file_is_refused_saying_what_it_is(tmp_path):
     model = sb3.SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
     model.policy.save(tmp_path / "policy.zip")

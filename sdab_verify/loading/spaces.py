@@ -33,6 +33,12 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
     kind = type(given).__name__
     if described["kind"] is not None and described["kind"] != kind:
         raise AgentFileError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
+    if kind in ("MultiDiscrete", "MultiBinary") and described["shape"] not in (None, tuple(given.shape)):
+        raise AgentFileError(
+            f"{what}: agent expects shape {described['shape']}, the environment has {tuple(given.shape)}"
+        )
+    if kind == "MultiDiscrete":
+        _check_multi_discrete(what, described, given)
     if kind == "Box":
         _check_box(what, described, given, notes, strict)
         if (
@@ -78,9 +84,12 @@ def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] |
         "n": None,
         "start": 0,
     }
-    if described["kind"] in (None, "Discrete"):  # MultiDiscrete's n/start are arrays (its nvec is not checked)
+    if described["kind"] in (None, "Discrete"):
         described["n"] = _parse_int(what, "n", entry.get("n"), 1, limits.max_space_elements)
         described["start"] = _parse_int(what, "start", entry.get("start"), -(2**62), 2**62) or 0
+    elif described["kind"] == "MultiDiscrete":  # its nvec/start are arrays
+        described["nvec"] = _parse_array(what, "nvec", entry.get("nvec"), size, limits)
+        described["mstart"] = _parse_array(what, "start", entry.get("start"), size, limits)
     low, high = described["low"], described["high"]
     if low is not None and high is not None and (low.size == high.size or 1 in (low.size, high.size)):
         if bool(np.any(low > high)):
@@ -219,6 +228,15 @@ def _check_box(what: str, described: dict, given: Any, notes: list[str], strict:
             if strict:
                 raise AgentFileError(message)
             notes.append(message)
+
+
+def _check_multi_discrete(what: str, described: dict, given: Any) -> None:
+    """nvec [3, 4] and [4, 3] have the same one-hot width: the weights fit, the meaning does not."""
+    for field, key, actual in (("nvec", "nvec", given.nvec), ("start", "mstart", getattr(given, "start", 0))):
+        recorded = described.get(key)
+        actual = np.broadcast_to(np.asarray(actual, dtype=np.float64), np.shape(given.nvec)).ravel()
+        if recorded is not None and not (recorded.size == actual.size and np.array_equal(recorded, actual)):
+            raise AgentFileError(f"{what}: agent has {field} {_short(recorded)}, the environment {_short(actual)}")
 
 
 def _same_bounds(described: dict, given: Any) -> bool:
