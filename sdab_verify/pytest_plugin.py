@@ -295,7 +295,7 @@ def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name
     return entry(
         f"{name}/check",
         "check",
-        not bad and not unknown,
+        not bad and not unknown and bool(relevant),
         required=not informational,
         spec=spec.name,
         rescale=rescale,

@@ -956,3 +956,17 @@ def test_a_worker_running_other_code_fails_the_campaign(tmp_path, monkeypatch):
         C.certify(_config(tmp_path, PENDULUM_LIN, steps=50, state_examples=2), quiet=True)
     assert err.value.exit_code == 1
     assert json.loads((tmp_path / "certificate.json").read_text())["passed"] is False
+
+
+def test_a_check_that_decided_no_obligation_is_not_proved(tmp_path, monkeypatch):
+    """all([]) is True: a check result with no obligation read as 'proved' (defence in depth: no
+    shipped rescaler has none, a checker regression could)."""
+    import dataclasses
+
+    import sdab_verify.check as check_module
+
+    real = check_module.check
+    monkeypatch.setattr(check_module, "check", lambda *a, **k: dataclasses.replace(real(*a, **k), obligations=[]))
+    cert = C.certify(_config(tmp_path, "", extra=CHECK_STAGE), quiet=True)
+    entry = cert.check("check/pendulum-stabilize/lin")
+    assert not entry["passed"] and not cert.passed

@@ -108,7 +108,7 @@ def run_check_task(task: dict) -> dict:
     return entry(
         f"check/{result.spec}/{task['rescale']}",
         "check",
-        result.proved,
+        result.proved and bool(result.obligations),  # all([]) is True: nothing decided is not proved
         required=task["required"],
         spec=result.spec,
         rescale=task["rescale"],
