@@ -350,6 +350,19 @@ def test_a_multidiscrete_space_with_other_nvec_is_refused(side, tmp_path):
     load_agent(tmp_path / "m.zip", env)  # its own spaces load
 
 
+def test_an_image_space_seen_as_floats_is_refused(tmp_path):
+    """SB3 divides uint8 image observations by 255 (``normalize_images``); the same Box as float32
+    is fed raw. Only a note said so, and the policy saw inputs 255x too large."""
+    image = gym.spaces.Box(0, 255, (3, 8, 8), np.uint8)  # channels first: SB3 does not transpose it
+    sb3.PPO(
+        "MlpPolicy", _SpacesEnv(image, _BOX2), n_steps=16, batch_size=16, policy_kwargs={"net_arch": [8]}, device="cpu"
+    ).save(tmp_path / "img.zip")
+    floats = gym.spaces.Box(0.0, 255.0, (3, 8, 8), np.float32)
+    with pytest.raises(AgentFileError, match="uint8"):
+        load_agent(tmp_path / "img.zip", _SpacesEnv(floats, _BOX2))
+    load_agent(tmp_path / "img.zip", _SpacesEnv(image, _BOX2))
+
+
 def test_a_policy_save_file_is_refused_saying_what_it_is(tmp_path):
     model = sb3.SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}, buffer_size=10, device="cpu")
     model.policy.save(tmp_path / "policy.zip")

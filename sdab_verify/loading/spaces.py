@@ -211,6 +211,11 @@ def _check_box(what: str, described: dict, given: Any, notes: list[str], strict:
     if described["shape"] is not None and described["shape"] != shape:
         raise AgentFileError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}")
     if described["dtype"] is not None and described["dtype"] != str(given.dtype):
+        if "uint8" in (described["dtype"], str(given.dtype)):  # SB3 divides uint8 images by 255, nothing else
+            raise AgentFileError(
+                f"{what}: agent was trained on dtype {described['dtype']}, the environment's is {given.dtype}; "
+                "SB3 scales uint8 image observations, so the policy would see other inputs"
+            )
         notes.append(
             f"{what}: agent was trained on dtype {described['dtype']}, the environment's is {given.dtype} "
             "(SB3's load refuses this environment; the environment's space is used)"
