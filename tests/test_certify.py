@@ -970,3 +970,14 @@ def test_a_check_that_decided_no_obligation_is_not_proved(tmp_path, monkeypatch)
     cert = C.certify(_config(tmp_path, "", extra=CHECK_STAGE), quiet=True)
     entry = cert.check("check/pendulum-stabilize/lin")
     assert not entry["passed"] and not cert.passed
+
+
+def test_a_prove_stage_that_decided_nothing_is_not_proved(tmp_path, monkeypatch):
+    import sdab_verify.prove as prove_module
+
+    monkeypatch.setattr(prove_module, "prove", lambda **kw: prove_module.ProveResult([], [], 0.0, True))
+    path = _config(tmp_path, PENDULUM_LIN, steps=50, state_examples=2)
+    cfg = C.load_config(path)
+    cfg.prove["enabled"] = True
+    cert = C.certify(cfg, quiet=True)
+    assert not cert.check("prove")["passed"] and not cert.passed

@@ -71,7 +71,7 @@ class ProveStage(Stage):
             entry(
                 "prove",
                 "prove",
-                result.ok,
+                result.ok and bool(result.rows),  # no obligation decided is nothing proved
                 required=True,
                 obligations=len(result.rows),
                 failed=[f"{i} ({r}, {m})" for i, r, m in result.failed()],
