@@ -361,6 +361,12 @@ def test_an_image_space_seen_as_floats_is_refused(tmp_path):
     with pytest.raises(AgentFileError, match="uint8"):
         load_agent(tmp_path / "img.zip", _SpacesEnv(floats, _BOX2))
     load_agent(tmp_path / "img.zip", _SpacesEnv(image, _BOX2))
+    last = gym.spaces.Box(0, 255, (8, 8, 3), np.uint8)  # SB3 trains it through VecTransposeImage
+    sb3.PPO(
+        "MlpPolicy", _SpacesEnv(last, _BOX2), n_steps=16, batch_size=16, policy_kwargs={"net_arch": [8]}, device="cpu"
+    ).save(tmp_path / "last.zip")
+    with pytest.raises(AgentFileError, match="transposed channel-last"):
+        load_agent(tmp_path / "last.zip", _SpacesEnv(last, _BOX2))
 
 
 def test_a_policy_save_file_is_refused_saying_what_it_is(tmp_path):

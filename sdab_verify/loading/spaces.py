@@ -209,7 +209,11 @@ def _parse_array(what: str, side: str, value: Any, size: int | None, limits: Zip
 def _check_box(what: str, described: dict, given: Any, notes: list[str], strict: bool) -> None:
     shape = tuple(given.shape)
     if described["shape"] is not None and described["shape"] != shape:
-        raise AgentFileError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}")
+        transposed = len(shape) == 3 and described["shape"] == (shape[2], shape[0], shape[1])
+        hint = (
+            " (SB3 transposed channel-last images to train it; that wrapper is not applied here)" if transposed else ""
+        )
+        raise AgentFileError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}{hint}")
     if described["dtype"] is not None and described["dtype"] != str(given.dtype):
         if "uint8" in (described["dtype"], str(given.dtype)):  # SB3 divides uint8 images by 255, nothing else
             raise AgentFileError(
