@@ -2,7 +2,10 @@
 rl-zoo3's layouts (non-default ``policy_kwargs``, gSDE, float64 or CUDA-saved weights, extra zip
 members, normalization statistics and ``config.yml`` beside the zip). Each one either acts
 bitwise like the library's own ``predict(deterministic=True)`` or is refused in one line -- never a
-traceback, never a silently different policy."""
+traceback, never a silently different policy.
+
+Length (~800 lines): one catalogue of genuine formats (policies, weights, spaces, rl-zoo and
+HuggingFace layouts, older releases) sharing its file builders and the library comparison."""
 
 from __future__ import annotations
 
