@@ -708,3 +708,78 @@ def test_a_box_one_float32_step_wide_is_asked_at_its_two_float32_ends():
     answer, witness = backend.query(lo, hi, 0, 1 + 5e-5, "upper", 5)  # only at x0 = up: 1 + 7.45e-5
     assert answer == "sat" and witness[0] == up
     assert backend.query(lo, hi, 0, 1 + 2e-4, "upper", 5)[0] == "unsat"
+
+
+MARABOU_WRONG_UNSAT = {  # found by the random stress: Marabou 2.0 answers unsat for y1 >= max - 0.1
+    "Ws": [
+        [
+            [12.788119316101074, -17.907255172729492, -6.857649803161621],
+            [-8.234597206115723, 17.836252212524414, 34.64759826660156],
+        ],
+        [
+            [7.60344123840332, -8.157930374145508],
+            [-2.601055145263672, -3.270071268081665],
+            [-8.047491073608398, 3.9348299503326416],
+            [6.76206111907959, -0.09671840071678162],
+            [-3.2389633655548096, 6.855132579803467],
+            [-12.417531967163086, 4.1725873947143555],
+            [1.8064440488815308, 5.265807628631592],
+        ],
+        [
+            [
+                54.762184143066406,
+                189.2125244140625,
+                -106.81069946289062,
+                162.14462280273438,
+                280.93865966796875,
+                -302.7206115722656,
+                -362.85565185546875,
+            ],
+            [
+                -343.7575378417969,
+                418.3089904785156,
+                406.87725830078125,
+                -454.299072265625,
+                -187.97189331054688,
+                -657.4352416992188,
+                -315.7821350097656,
+            ],
+        ],
+    ],
+    "bs": [
+        [-4.245693206787109, -3.254265546798706],
+        [
+            -2.2143073081970215,
+            -4.361878871917725,
+            0.24549143016338348,
+            -0.5573433041572571,
+            1.0222073793411255,
+            1.4208862781524658,
+            1.5837689638137817,
+        ],
+        [-71.582763671875, 164.1056671142578],
+    ],
+    "lo": [-0.3419959105632986, 0.12964252732125103, -0.5289567885009006],
+    "hi": [0.10694828855780769, 1.1906330596996555, -0.46327846431687464],
+}
+
+
+def test_a_marabou_unsat_that_a_sampled_input_refutes_is_not_believed():
+    """Marabou 2.0 answers unsat for y1 >= max - 0.1 on this 3-2-7-2 ReLU network although the maximum
+    (-1362.42) is attained on 90 % of the box (any scaling up to 2^8 too; an upstream bug, not the
+    snapping): each unsat is checked against 515 sampled inputs of the box, and one that a sample
+    refutes is unknown, never a proof."""
+    from sdab_verify.verify.marabou import MarabouBackend
+    from sdab_verify.verify.network import ActorNet
+
+    case = MARABOU_WRONG_UNSAT
+    Ws = [np.array(W, dtype=np.float64) for W in case["Ws"]]
+    bs = [np.array(b, dtype=np.float64) for b in case["bs"]]
+    net = ActorNet(Ws, bs, ["relu", "relu", "identity"], "tanh", -np.ones(2), np.ones(2), False)
+    lo, hi = np.array(case["lo"]), np.array(case["hi"])
+    top = float(net.pre_activation(np.array([[-0.17186122973255855, 0.3110397309541354, -0.48035002237381336]]))[0, 1])
+    backend = MarabouBackend(net)
+    if not backend.available:
+        pytest.skip(backend.reason)
+    assert backend.query(lo, hi, 1, top - 0.1, "upper", 5)[0] != "unsat"
+    assert backend.query(lo, hi, 1, top + 1.0, "upper", 5)[0] == "unsat"  # a true unsat is still believed

@@ -249,7 +249,11 @@ def _result(
             "marabou_available": bool(backend is not None and backend.available),
             "marabou_reason": "" if backend is None else backend.reason,
         },
-        stats={**search.stats, "marabou_refused": 0 if backend is None else backend.refused},
+        stats={
+            **search.stats,
+            "marabou_refused": 0 if backend is None else backend.refused,
+            "marabou_contradicted": 0 if backend is None else backend.contradicted,
+        },
         by_construction=by_construction,
         search=search,
     )

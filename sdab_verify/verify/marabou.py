@@ -91,6 +91,8 @@ class MarabouBackend:
         self.version: str | None = None
         self.queries = 0
         self.refused = 0  # queries not asked: Marabou would snap a variable (see the module docstring)
+        self.contradicted = 0  # unsat answers a sampled input refutes (not believed)
+        self._rng = np.random.default_rng(0)
         self._tmp = None
         self._paths: dict[float, Path] = {}
         try:
@@ -121,6 +123,18 @@ class MarabouBackend:
                 model, (dummy,), str(path), dynamo=False, input_names=["obs"], output_names=["pre_squash"]
             )
         return path
+
+    def _refuted(self, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str) -> bool:
+        """Whether a sampled input of the box (corners, centre, random) crosses the threshold, which
+        Marabou's unsat says none does. Marabou 2.0 answered unsat for y >= max - 0.1 on a 3-2-7-2 ReLU
+        network whose maximum is attained on 90 % of the box (tests): a cheap check, not a proof."""
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        points = np.concatenate(
+            [np.stack([lo, hi, 0.5 * (lo + hi)]), self._rng.uniform(lo, hi, size=(UNSAT_CHECK_SAMPLES, lo.size))]
+        )
+        with np.errstate(all="ignore"):
+            y = self.net.pre_activation(points)[:, dim]
+        return bool(np.any(y <= threshold + MARGIN) if side == "lower" else np.any(y >= threshold - MARGIN))
 
     def _read(self, bias_scale: float) -> Any:
         if bias_scale not in self._paths:
@@ -176,12 +190,19 @@ class MarabouBackend:
             with silenced_stdout():
                 exit_code, values, _stats = network.solve(options=options, verbose=False)
             if exit_code == "unsat":
+                if self._refuted(lo, hi, dim, threshold, side):
+                    self.contradicted += 1
+                    return "unknown", None
                 return "unsat", None
             if exit_code == "sat":
                 return "sat", np.array([values[int(v)] for v in inputs], dtype=np.float64) / scale
         except Exception:  # noqa: BLE001 -- a failing query is unknown, never a proof
             return "unknown", None
         return "unknown", None
+
+
+#: random inputs that check each unsat answer (the real network at them must not cross the threshold)
+UNSAT_CHECK_SAMPLES = 512
 
 
 def _one_step_dims(lo: np.ndarray, hi: np.ndarray) -> list[int]:
@@ -194,43 +215,70 @@ def _one_step_dims(lo: np.ndarray, hi: np.ndarray) -> list[int]:
 
 def query_scale(net: ActorNet, lo: np.ndarray, hi: np.ndarray, dim: int, threshold: float, side: str) -> float | None:
     """The power of two s that makes every varying variable of a query at least
-    :data:`MIN_VARIABLE_WIDTH` wide: the inputs, every pre- and post-activation (interval bounds over
-    the box) and the queried output up to its threshold; None when no exact scaling does that.
+    :data:`MIN_VARIABLE_WIDTH` wide; None when no exact scaling does that.
+
+    The widths are those Marabou's preprocessor can reach by propagating interval bounds through
+    the equations both ways: forward from the box, and backward from the query's output constraint
+    (y <= threshold + MARGIN narrows y, and through y's equation every variable it depends on, by
+    y's remaining width over the weights on the way: a query that is tight relative to the
+    network's gain pins the hidden neurons).
 
     >>> net = ActorNet([np.array([[1e-6]])], [np.zeros(1)], ["identity"], "tanh", -np.ones(1), np.ones(1), False)
     >>> query_scale(net, np.zeros(1), np.ones(1), 0, 0.5, "upper")  # z = 1e-6 x varies by 1e-6: x 2^13
     8192.0
     """
-    ranges, sums = _interval_ranges(net, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64))
-    y_lo, y_hi = ranges[-1][0][dim], ranges[-1][1][dim]
-    if side == "lower":  # the query's constraint y <= threshold + MARGIN narrows the output too
+    layers, sums = _interval_layers(net, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64))
+    y_lo, y_hi = layers[-1][2][dim], layers[-1][3][dim]
+    if side == "lower":  # the query's constraint y <= threshold + MARGIN
         y_hi = min(y_hi, threshold + MARGIN)
     else:
         y_lo = max(y_lo, threshold - MARGIN)
-    ranges.append((np.array([y_lo]), np.array([y_hi])))
     # every value the scaled query holds: the variables' bounds, the threshold and each equation's
     # terms (|W||h| + |b|: a sum that cancels to a small neuron still holds its large terms)
-    bounds = np.concatenate([np.concatenate([a, b]) for a, b in ranges] + [np.array([threshold])] + sums)
-    if not np.all(np.isfinite(bounds)):
+    values = [np.concatenate([x_lo, x_hi, z_lo, z_hi]) for x_lo, x_hi, z_lo, z_hi in layers]
+    magnitude = np.concatenate([*values, *sums, np.array([threshold, y_lo, y_hi])])
+    if not np.all(np.isfinite(magnitude)):
         return None
-    widths = np.concatenate([b - a for a, b in ranges])
+    widths = _backward_widths(net, layers, dim, y_hi - y_lo)
     varying = widths[widths > 0]
     narrowest = float(varying.min()) if varying.size else math.inf
-    if narrowest >= MIN_VARIABLE_WIDTH:
-        return 1.0
-    if any(act not in ("relu", "identity") for act in net.activations):
+    s = 1.0 if narrowest >= MIN_VARIABLE_WIDTH else 2.0 ** math.ceil(math.log2(MIN_VARIABLE_WIDTH / narrowest))
+    if s > 1 and any(act not in ("relu", "identity") for act in net.activations):
         return None  # tanh(s z) != s tanh(z): no exact scaling
-    s = 2.0 ** math.ceil(math.log2(MIN_VARIABLE_WIDTH / narrowest))
-    return s if float(np.max(np.abs(bounds))) * s <= MAX_SCALED_MAGNITUDE else None
+    # large terms are a risk whether scaled or not: unscaled queries with terms ~1e9 were wrongly unsat too
+    return s if float(np.max(np.abs(magnitude))) * s <= MAX_SCALED_MAGNITUDE else None
 
 
-def _interval_ranges(
+def _backward_widths(net: ActorNet, layers: list[tuple[np.ndarray, ...]], dim: int, y_width: float) -> np.ndarray:
+    """Every variable's width after one backward pass of interval tightening from the output constraint
+    (the forward widths where that does not narrow them)."""
+    z_lo, z_hi = layers[-1][2], layers[-1][3]
+    S_z = z_hi - z_lo
+    if y_width > 0:
+        S_z = S_z.copy()
+        S_z[dim] = min(S_z[dim], y_width)
+    found = []
+    with np.errstate(all="ignore"):
+        for k in range(len(layers) - 1, -1, -1):
+            x_lo, x_hi = layers[k][0], layers[k][1]
+            A = np.abs(net.weights[k])
+            back = np.where(A > 0, S_z[:, None] / np.where(A > 0, A, 1.0), np.inf).min(axis=0)
+            S_x = np.minimum(x_hi - x_lo, back)
+            found += [S_z, S_x]
+            if k > 0:  # x is layer k-1's post-activation: its pre-activation narrows as far as x does
+                pz_lo, pz_hi = layers[k - 1][2], layers[k - 1][3]
+                slack = np.maximum(0.0, -pz_lo) if net.activations[k - 1] == "relu" else 0.0  # relu(z < 0) = 0
+                S_z = np.minimum(pz_hi - pz_lo, S_x + slack)
+    return np.concatenate(found)
+
+
+def _interval_layers(
     net: ActorNet, lo: np.ndarray, hi: np.ndarray
-) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray]]:
-    """Interval bounds of the input, every layer's pre-activation and every hidden post-activation,
-    as Marabou's preprocessor propagates them (a constant stays exactly constant: width 0), and per
-    layer the magnitude |W||h| + |b| of its equations' terms."""
-    ranges = [(lo, hi)]
+) -> tuple[list[tuple[np.ndarray, ...]], list[np.ndarray]]:
+    """Per layer the interval bounds (x_lo, x_hi, z_lo, z_hi) of its input x and pre-activation z, as
+    Marabou's preprocessor propagates them (a constant stays exactly constant: width 0), and the
+    magnitude |W||x| + |b| of its equations' terms."""
+    layers: list[tuple[np.ndarray, ...]] = []
     sums: list[np.ndarray] = []
     h_lo, h_hi = lo, hi
     with np.errstate(all="ignore"):
@@ -239,16 +287,14 @@ def _interval_ranges(
             sums.append(np.abs(W) @ np.maximum(np.abs(h_lo), np.abs(h_hi)) + np.abs(b))
             spread = np.abs(W) @ radius
             z_lo, z_hi = W @ centre - spread + b, W @ centre + spread + b
-            ranges.append((z_lo, z_hi))
+            layers.append((h_lo, h_hi, z_lo, z_hi))
             if act == "relu":
                 h_lo, h_hi = np.maximum(z_lo, 0.0), np.maximum(z_hi, 0.0)
             elif act == "tanh":
                 h_lo, h_hi = np.tanh(z_lo), np.tanh(z_hi)
             else:
                 h_lo, h_hi = z_lo, z_hi
-            if act != "identity":
-                ranges.append((h_lo, h_hi))
-    return ranges, sums
+    return layers, sums
 
 
 def _version() -> str | None:
