@@ -1,4 +1,5 @@
-"""The policy: an allowlisted class, ``policy_kwargs`` from plain JSON, a parameter count computed
+"""The policy: an allowlisted class, ``policy_kwargs`` from plain JSON (and equal to their pickle,
+read as inert data: SB3 builds from that one), a parameter count computed
 from ``net_arch``/``n_critics``/the spaces and capped *before* any module is built, then the module
 and a strict ``load_state_dict``.
 

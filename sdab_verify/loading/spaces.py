@@ -1,7 +1,9 @@
 """Observation/action spaces: the environment's, checked against the file's readable fields, or
 rebuilt from them. Every readable field is validated before use: shapes are small non-negative
 integers with a capped element count, dtypes come from an allowlist, bounds are numbers with
-low <= high. Pickled spaces (``gym`` or ``gymnasium``) are never unpickled.
+low <= high. A pickled Box (``gym`` or ``gymnasium``) is read only by the restricted unpickler of
+:mod:`~sdab_verify.loading.vecnormalize` (inert stand-ins, arrays from validated bytes) for its exact
+bounds, which must agree with the readable ones; nothing in it runs.
 """
 
 from __future__ import annotations
