@@ -981,3 +981,27 @@ def test_a_prove_stage_that_decided_nothing_is_not_proved(tmp_path, monkeypatch)
     cfg.prove["enabled"] = True
     cert = C.certify(cfg, quiet=True)
     assert not cert.check("prove")["passed"] and not cert.passed
+
+
+def test_the_junit_file_fails_whenever_the_certificate_does(tmp_path):
+    """Was green: a certificate with no required check (passed: false), or an incomplete one whose
+    listed checks passed, wrote a JUnit file with 0 failures -- what a CI test report shows."""
+    from sdab_verify.certify.certificate import entry
+
+    info = entry("check/x/pwl", "check", False, required=False, spec="x", rescale="pwl")
+    ok = entry("check/x/lin", "check", True, required=True, spec="x", rescale="lin")
+    for checks, complete in (([info], True), ([ok], False)):
+        data = C.build_certificate(
+            [dict(c) for c in checks],
+            source="t",
+            sha256="0" * 64,
+            seed=0,
+            output_dir=str(tmp_path),
+            budget={"name": "t", "steps": 1},
+        )
+        if not complete:
+            data.update(passed=False, complete=False, reason="interrupted")
+        paths = C.write_certificate(data, tmp_path / "cert")
+        assert not data["passed"]
+        suite = ET.parse(paths["junit"]).getroot().find("testsuite")
+        assert int(suite.get("failures")) >= 1

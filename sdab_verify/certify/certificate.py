@@ -247,8 +247,21 @@ def write_all(cert: Certificate) -> None:
     from sdab_verify.certify.render import junit, render_markdown
 
     write_text_atomic(cert.paths["md"], render_markdown(cert.data))
-    write_text_atomic(cert.paths["junit"], junit(cert.data["checks"], skipped=cert.data["skipped"]))
+    junit_text = junit(cert.data["checks"], skipped=cert.data["skipped"], incomplete=_not_passed_otherwise(cert.data))
+    write_text_atomic(cert.paths["junit"], junit_text)
     write_json_atomic(cert.paths["json"], json_safe(cert.data))
+
+
+def _not_passed_otherwise(data: dict) -> str | None:
+    """Why a certificate that failed no required check does not pass (the JUnit file must fail whenever
+    the certificate does: a CI test report reads it): incomplete, or nothing required."""
+    if data["passed"]:
+        return None
+    if not data.get("complete", True):
+        return str(data.get("reason") or "incomplete: NOT a passing certificate")
+    if not any(c["required"] and not c["passed"] for c in data["checks"]):
+        return "no required check: nothing was certified"
+    return None
 
 
 def write_incomplete(paths: dict[str, Path], head: dict, started: float, reason: str | None = None) -> None:
