@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,3 +43,26 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
     """Atomically replace ``path`` with ``obj`` as indented, key-sorted JSON."""
     return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def save_atomic(path: str | os.PathLike, save: Callable[[Path], Any]) -> Path:
+    """Atomically replace ``path`` with what ``save(tmp)`` writes to a temporary path beside it.
+
+    For savers that only take a path (Stable-Baselines3's ``model.save``, ``save_replay_buffer``):
+    a process killed mid-save leaves the previous file intact. The temporary name keeps ``path``'s
+    suffix, because SB3 appends ``.zip`` / ``.pkl`` to a path without it.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}")
+    os.close(fd)
+    try:
+        save(Path(tmp))
+        with open(tmp, "rb") as handle:
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sdab_verify.atomic import write_json_atomic, write_text_atomic
+from sdab_verify.atomic import save_atomic, write_json_atomic, write_text_atomic
 from sdab_verify.cli import check_seed
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
@@ -293,6 +293,11 @@ class TrainRun:
             raise SdabError(f"--eval-episodes must be >= 1, got {eval_episodes}")
         check_seed(seed)
         self.stem = Path(out) if out else default_stem(env_id, self.spec.name, algo, rescale, seed)
+        for suffix in (".zip", ".json", ".eval.jsonl"):  # SB3 would save to "<dir>_2" and say nothing
+            if self.stem.with_suffix(suffix).is_dir():
+                raise SdabError(
+                    f"--out {out}: {self.stem.with_suffix(suffix)} is a directory; give the agent's file stem"
+                )
         self.eval_every, self.eval_episodes = eval_every, eval_episodes
         self.checkpoint_every = checkpoint_every
         self.anchor_fallback, self.progress_bar, self.threads = anchor_fallback, progress_bar, threads
@@ -397,11 +402,12 @@ class TrainRun:
 
     def checkpoint(self, model: Any) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        model.save(self.run_dir / "checkpoint.zip")
+        # each file atomically: a session killed mid-checkpoint must leave a checkpoint that resumes
+        save_atomic(self.run_dir / "checkpoint.zip", model.save)
         if hasattr(model, "save_replay_buffer"):
-            model.save_replay_buffer(self.run_dir / "replay_buffer.pkl")
+            save_atomic(self.run_dir / "replay_buffer.pkl", model.save_replay_buffer)
         if self.options.norm_reward:
-            model.get_env().save(str(self.run_dir / "vecnormalize.pkl"))
+            save_atomic(self.run_dir / "vecnormalize.pkl", lambda tmp: model.get_env().save(str(tmp)))
         write_json_atomic(self.run_dir / "checkpoint.json", {"timesteps": int(model.num_timesteps), **self.identity()})
 
     def identity(self) -> dict:
@@ -514,7 +520,7 @@ class TrainRun:
         last = self.evals[-1] if self.evals else None
         final = last if last and last["timesteps"] == model.num_timesteps else self.log_eval(model, model.num_timesteps)
         self.stem.parent.mkdir(parents=True, exist_ok=True)
-        model.save(self.stem.with_suffix(".zip"))
+        save_atomic(self.stem.with_suffix(".zip"), model.save)
         meta = self.metadata(model, final)
         write_json_atomic(self.stem.with_suffix(".json"), meta)
         self.write_progress(model.num_timesteps, "finished")

@@ -4,6 +4,7 @@ included), metadata, evaluation log, resume from a checkpoint, clean errors."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -530,3 +531,35 @@ def test_training_metadata_counts_a_compiler_bug_the_monitor_cannot_see(tmp_path
     assert monitor["violations"] == 0  # invisible to the bounds check
     assert monitor["reference_checks"] > 0 and monitor["reference_disagreements"] > 0
     assert np.isfinite(monitor["reference_max_deviation"]) and monitor["reference_max_deviation"] > 0
+
+
+def test_a_checkpoint_killed_mid_save_leaves_the_previous_one(tmp_path, monkeypatch):
+    """SB3's model.save writes in place: a session killed mid-checkpoint left a truncated
+    checkpoint.zip that the next session could not resume from. Each file is now replaced atomically."""
+    monkeypatch.chdir(tmp_path)
+    kwargs = dict(out=tmp_path / "td3_none_seed0", checkpoint_every=100, overrides={"learning_starts": 50})
+    TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", 100, 0, **kwargs).run()
+    (folder,) = (tmp_path / "runs").glob("td3_none_seed0-*")
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.suffix in (".zip", ".pkl")}
+    assert set(before) == {"checkpoint.zip", "replay_buffer.pkl"}
+
+    from stable_baselines3 import TD3
+
+    def killed_mid_save(self, path, *args, **kwargs):
+        Path(path).write_bytes(b"PK\x03\x04 truncated")  # what a kill in the middle of the zip leaves
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(TD3, "save", killed_mid_save)
+    with pytest.raises(KeyboardInterrupt):
+        TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", 200, 0, **kwargs).run()
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.suffix in (".zip", ".pkl")} == before
+    assert not [p for p in folder.iterdir() if ".tmp" in p.name]
+
+
+def test_an_output_stem_that_is_a_directory_is_refused(tmp_path, capsys):
+    """SB3 saved to '<dir>_2' with a warning while the metadata named '<dir>': the agent was lost."""
+    (tmp_path / "agent.zip").mkdir()
+    argv = ["train", "Pendulum-v1", "--spec", "pendulum-stabilize", "--algo", "sac", "--rescale", "none"]
+    assert main([*argv, "--steps", "10", "--out", str(tmp_path / "agent"), "--no-progress"]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert not (tmp_path / "agent.json").exists()
