@@ -16,7 +16,8 @@ Per batch of cells (largest first, so the decided share grows fastest):
    down to a hard floor; whatever is left when the budget is spent is **unknown**.
 
 Every split is recorded in a tree (:class:`CellTree`) so that points can be located in the final
-partition (the pictures).
+partition (the pictures). (Somewhat over 600 lines: the search, its candidates and its leaf queries
+share one cell tree and its bookkeeping.)
 """
 
 from __future__ import annotations
