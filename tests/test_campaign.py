@@ -385,3 +385,19 @@ def test_campaign_survives_being_killed(tmp_path):
     assert "to resume" in output and re.search(r"resuming \w+ from \d+ steps", output), output
     for path in (out / "agents/pendulum/pendulum-stabilize").glob("*.json"):
         assert json.loads(path.read_text())["steps"] == 2000
+
+
+def test_finished_metadata_without_its_model_or_step_count_is_refused(tmp_path):
+    """Was 'finished' (skipped for good, audited later with a traceback or not at all)."""
+    run = load_campaign(tiny_config(tmp_path)).runs[0]
+    meta = {"env_id": run.env_id, "spec_hash": run.spec_hash, "algo": run.algo, "rescale": run.rescale}
+    meta |= {"seed": run.seed, "anchor_fallback": None, "profile": "cpu", "steps": 200}
+    (tmp_path / run.key).parent.mkdir(parents=True)
+    (tmp_path / f"{run.key}.json").write_text(json.dumps(meta))
+    with pytest.raises(SdabError, match="without its model"):
+        run_state(run, tmp_path)
+    (tmp_path / f"{run.key}.zip").write_bytes(b"model")
+    for broken in ({**meta, "steps": "200"}, [meta]):
+        (tmp_path / f"{run.key}.json").write_text(json.dumps(broken))
+        with pytest.raises(SdabError, match="no step count"):
+            run_state(run, tmp_path)

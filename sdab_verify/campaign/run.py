@@ -53,10 +53,16 @@ def run_state(run: RunPlan, out: Path) -> RunState:
             meta = json.loads(meta_path.read_text())
         except (OSError, ValueError) as err:
             raise SdabError(f"{meta_path}: unreadable metadata ({err}); move it away to retrain") from None
+        if not isinstance(meta, dict) or not isinstance(meta.get("steps"), int):
+            raise SdabError(f"{meta_path}: not a finished run's metadata (no step count); move it away to retrain")
         mismatch = _mismatch(run, meta)
         if mismatch:
             raise SdabError(f"{meta_path} differs from the campaign ({mismatch}); move it away or use another --out")
-        return RunState(run, FINISHED, int(meta["steps"]), audit=_audit_record(run, out))
+        if not (out / f"{run.key}.zip").is_file():  # the evidence the metadata describes must be there
+            raise SdabError(
+                f"{meta_path}: a finished run without its model {run.key}.zip; move the metadata away to retrain"
+            )
+        return RunState(run, FINISHED, meta["steps"], audit=_audit_record(run, out))
     progress = _progress(run, out)
     if _locked(run_dir_for(out / run.key, out / "runs") / "lock"):
         return RunState(run, BUSY, progress, error="being trained by another process")
