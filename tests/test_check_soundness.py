@@ -102,3 +102,22 @@ def test_report_records_the_fuzzer_counts(tmp_path):
     text = path.read_text()
     assert "## Soundness fuzzer" in text and "3 generated specs" in text and "9 obligations tried" in text
     assert "**False proofs: 0.**" in text and "Environment `Pendulum-v1`" in text
+
+
+def test_exact_evaluation_follows_the_checker_semantics_of_undefined_subexpressions():
+    """Found by the slow fuzzer: |sqrt(s)| at s < 0 is sympy's |0.8 i| = 0.8, a real number, so the
+    hunt reported non-empty[0] of lower = Max(c, |sqrt(s)|) as a false proof -- but sqrt(s) is
+    undefined there (NaN in the evaluator), so the bound is undefined and non-empty holds "wherever
+    the bounds are defined" (well-defined[0] is the counterexample)."""
+    c, s = sp.symbols("c s", real=True)
+    assert fuzz.exact_value(sp.Abs(sp.sqrt(s)), {s: sp.Rational(-16, 25)}) is None
+    assert fuzz.exact_value(sp.Abs(sp.sqrt(s)), {s: sp.Rational(16, 25)}) == sp.Rational(4, 5)
+    chosen = sp.Piecewise((sp.sqrt(s), s > 0), (0, True))  # an undefined branch that is not taken
+    assert fuzz.exact_value(chosen, {s: sp.Rational(-1, 4)}) == 0
+    assert fuzz.exact_value(sp.Piecewise((1, sp.sqrt(s) > 0), (0, True)), {s: sp.Rational(-1, 4)}) is None
+    assert fuzz.exact_value(sp.Piecewise((1, s > 1)), {s: 0}) is None
+    spec = Spec(
+        name="fuzz", env_id="Fuzz-v0", obs=[c, s], obs_low=[-1, -1], obs_high=[1, 1], act_low=[-1], act_high=[1],
+        lower=[sp.Max(c, sp.Abs(sp.sqrt(s)))], upper=[s + 1], relations=[c**2 + s**2 - 1],
+    )  # fmt: skip
+    assert fuzz.false_proofs(spec, "lin") == []

@@ -45,18 +45,61 @@ class FuzzCounts:
 
 # -- exact evaluation ----------------------------------------------------------------------------
 def exact_value(expr: Any, point: dict) -> Any:
-    """The exact value of ``expr`` at a rational point; None where it is not a finite real number."""
+    """The exact value of ``expr`` at a rational point; None where it is not a finite real number.
+
+    Evaluated bottom-up with the checker's semantics: a subexpression that is not a finite real
+    (sqrt of a negative, a division by zero) makes everything above it undefined -- sympy alone
+    would call |sqrt(-0.64)| = |0.8 i| = 0.8 real -- except in a Piecewise branch that is not taken;
+    a condition with an undefined side is undefined."""
+    try:
+        return _exact(expr, point)
+    except (TypeError, ValueError, ZeroDivisionError, AttributeError):
+        return None
+
+
+def _exact(e: Any, point: dict) -> Any:
     import sympy as sp
 
-    try:
-        value = expr.xreplace(point)
-        if value.has(sp.nan, sp.zoo, sp.oo, -sp.oo, sp.I) or not value.is_number:
+    if e.is_Atom:
+        value = e.xreplace(point)
+    elif isinstance(e, sp.Piecewise):
+        for v, c in e.args:
+            truth = _exact_condition(c, point)
+            if truth is None:
+                return None
+            if truth:
+                return _exact(v, point)
+        return None  # no case matches
+    else:
+        args = [_exact(a, point) for a in e.args]
+        if any(a is None for a in args):
             return None
-        if value.is_extended_real is not True or value.is_finite is not True:
+        value = e.func(*args)
+    return value if _finite_real(value) else None
+
+
+def _exact_condition(c: Any, point: dict) -> bool | None:
+    import sympy as sp
+
+    if c in (sp.S.true, sp.S.false):
+        return bool(c)
+    if isinstance(c, (sp.And, sp.Or, sp.Not)):
+        parts = [_exact_condition(a, point) for a in c.args]
+        if any(p is None for p in parts):
             return None
-        return value
-    except (TypeError, ValueError, ZeroDivisionError):
+        return not parts[0] if isinstance(c, sp.Not) else (all(parts) if isinstance(c, sp.And) else any(parts))
+    lhs, rhs = _exact(c.lhs, point), _exact(c.rhs, point)
+    if lhs is None or rhs is None:
         return None
+    return bool(c.func(lhs, rhs))
+
+
+def _finite_real(value: Any) -> bool:
+    import sympy as sp
+
+    if value.has(sp.nan, sp.zoo, sp.oo, -sp.oo, sp.I) or not value.is_number:
+        return False
+    return value.is_extended_real is True and value.is_finite is True
 
 
 def exact_violation(spec: Spec, kind: str, dim: int, point: dict) -> bool:
