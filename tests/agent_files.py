@@ -243,6 +243,11 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
         t / "discrete.zip",
         _space("action_space", **{":type:": "<class 'gymnasium.spaces.discrete.Discrete'>", "n": 10**12, "_shape": []}),
     )
+    discrete = {":type:": "<class 'gymnasium.spaces.discrete.Discrete'>", "n": 3, "_shape": [], "dtype": "int64"}
+    discrete.update(dict.fromkeys(("low", "high", "bounded_below", "bounded_above", "low_repr", "high_repr")))
+    d["pickled box, readable discrete"] = with_data(  # one-hot of 3 = the Box's 3 inputs: the weights fit both
+        sac, t / "box-as-discrete.zip", _space("observation_space", **discrete)
+    )
     for label, box in _pickled_boxes().items():  # the readable fields stay Pendulum's [-2, 2]
         serialized = base64.b64encode(pickle.dumps(box)).decode()
         d[label] = with_data(

@@ -340,6 +340,16 @@ def test_the_version_member_is_quoted_as_one_printable_line(base, tmp_path):
     assert agent.sb3_version.isprintable() and agent.sb3_version.startswith("x"), agent.sb3_version
 
 
+def test_a_pickled_box_described_as_another_space_is_refused(corpus):
+    """SB3 builds from the pickled Box (3 raw inputs); readable fields saying Discrete(3) made the
+    loader one-hot encode instead, with weights that fit both. Without an environment (verify,
+    fuzzing) nothing else notices."""
+    files, _ = corpus
+    with pytest.raises(AgentFileError, match="pickled space is a Box") as err:
+        load_agent(files["pickled box, readable discrete"])
+    assert_one_line(err.value)
+
+
 def test_parameter_count_cap_is_checked_before_building(base, tmp_path, monkeypatch):
     from stable_baselines3.sac import policies
 

@@ -96,7 +96,7 @@ def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] |
     if low is not None and high is not None and (low.size == high.size or 1 in (low.size, high.size)):
         if bool(np.any(low > high)):
             raise AgentFileError(f"{what}: low > high in the file's bounds; refusing")
-    if described["kind"] == "Box" and isinstance(entry.get(":serialized:"), str):
+    if isinstance(entry.get(":serialized:"), str):
         _use_pickled_bounds(what, entry[":serialized:"], described, limits)
     return described
 
@@ -121,6 +121,10 @@ def _use_pickled_bounds(what: str, serialized: str, described: dict[str, Any], l
     state = restricted_box_state(blob, what)
     if state is None:
         return
+    if described["kind"] not in (None, "Box"):  # SB3 builds from the pickle: a Box fed raw, not one-hot
+        raise AgentFileError(
+            f"{what}: the pickled space is a Box, the readable fields say {described['kind']}; refusing"
+        )
     shape, dtype, low, high = state
     shape = _parse_shape(what, list(shape), limits)
     if described["shape"] not in (None, shape) or described["dtype"] not in (None, dtype):
@@ -135,7 +139,7 @@ def _use_pickled_bounds(what: str, serialized: str, described: dict[str, Any], l
         ):
             raise AgentFileError(f"{what}.{side}: the pickled bounds are not the readable ones; refusing")
         described[side] = exact
-    described["shape"], described["dtype"], described["exact"] = shape, dtype, True
+    described["shape"], described["dtype"], described["exact"], described["kind"] = shape, dtype, True, "Box"
 
 
 def _parse_shape(what: str, value: Any, limits: ZipLimits) -> tuple[int, ...] | None:
