@@ -27,3 +27,12 @@ def test_an_oversized_config_is_refused_before_it_is_read(tmp_path, capsys, comm
     assert main([command, str(path), "--out", str(tmp_path / "out")]) == 2
     assert "larger than 1048576 bytes" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("text", ["seed = 'abc'\n", "seed = -5\n", "seed = 4294967296\n", "[audit]\nseed = true\n"])
+def test_a_certify_seed_outside_the_seed_range_is_one_line(tmp_path, capsys, text):
+    """'abc' was a ValueError traceback; -5 certified with a seed the libraries refuse."""
+    path = tmp_path / "seed.toml"
+    path.write_text(text)
+    assert main(["certify", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "must be an integer in [0, 2**32 - 1]" in capsys.readouterr().err
