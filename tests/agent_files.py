@@ -248,6 +248,12 @@ def _data_cases(sac: Path, folder: Path, markers: Path) -> dict[str, Path]:
     d["pickled box, readable discrete"] = with_data(  # one-hot of 3 = the Box's 3 inputs: the weights fit both
         sac, t / "box-as-discrete.zip", _space("observation_space", **discrete)
     )
+    from gymnasium import spaces
+
+    onehot = base64.b64encode(pickle.dumps(spaces.Discrete(3))).decode()  # one-hot of 3 = the Box's 3 inputs
+    d["pickled discrete, readable box"] = with_data(
+        sac, t / "discrete-as-box.zip", _space("observation_space", **{":serialized:": onehot})
+    )
     for label, box in _pickled_boxes().items():  # the readable fields stay Pendulum's [-2, 2]
         serialized = base64.b64encode(pickle.dumps(box)).decode()
         d[label] = with_data(

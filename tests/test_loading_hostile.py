@@ -348,6 +348,8 @@ def test_a_pickled_box_described_as_another_space_is_refused(corpus):
     with pytest.raises(AgentFileError, match="pickled space is a Box") as err:
         load_agent(files["pickled box, readable discrete"])
     assert_one_line(err.value)
+    with pytest.raises(AgentFileError, match="pickled space is a Discrete"):  # the reverse: SB3 one-hot encodes
+        load_agent(files["pickled discrete, readable box"])
 
 
 def test_parameter_count_cap_is_checked_before_building(base, tmp_path, monkeypatch):

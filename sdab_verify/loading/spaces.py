@@ -104,27 +104,35 @@ def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] |
 def _use_pickled_bounds(what: str, serialized: str, described: dict[str, Any], limits: ZipLimits) -> None:
     """Replace the readable bounds (``str(ndarray)``: ~8 digits, '...' past 1000 entries) by the
     exact arrays of the pickled Box, read with :class:`RestrictedUnpickler` (stand-ins, arrays from
-    validated bytes; nothing runs). A blob it cannot read (another space class) keeps the readable
-    fields; one that disagrees with them is refused."""
+    validated bytes; nothing runs); a pickled Discrete must have the readable ``n``. A blob it cannot
+    read (another space class) keeps the readable fields; one that disagrees with them (another
+    space kind, other bounds) is refused: SB3's load builds from the blob."""
     import base64
     import binascii
     import io
 
     from sdab_verify.loading.archive import count_pickle_ops
-    from sdab_verify.loading.vecnormalize import restricted_box_state
+    from sdab_verify.loading.vecnormalize import restricted_space
 
     try:
         blob = base64.b64decode(serialized.encode("ascii"), validate=True)
     except (binascii.Error, UnicodeEncodeError):
         raise AgentFileError(f"{what}: serialized value is not base64") from None
     count_pickle_ops(io.BytesIO(blob), limits.max_pickle_ops, what)
-    state = restricted_box_state(blob, what)
-    if state is None:
+    pickled = restricted_space(blob, what)
+    if pickled is None:
         return
-    if described["kind"] not in (None, "Box"):  # SB3 builds from the pickle: a Box fed raw, not one-hot
+    kind, state = pickled
+    if described["kind"] not in (None, kind):  # SB3 builds from the pickle (a Box fed raw, a Discrete one-hot)
         raise AgentFileError(
-            f"{what}: the pickled space is a Box, the readable fields say {described['kind']}; refusing"
+            f"{what}: the pickled space is a {kind}, the readable fields say {described['kind']}; refusing"
         )
+    if kind == "Discrete":
+        state = _parse_int(what, "n (pickled)", state, 1, limits.max_space_elements)
+        if described["n"] not in (None, state):
+            raise AgentFileError(f"{what}: the pickled Discrete has n = {state}, the readable fields {described['n']}")
+        described["kind"], described["n"] = kind, state
+        return
     shape, dtype, low, high = state
     shape = _parse_shape(what, list(shape), limits)
     if described["shape"] not in (None, shape) or described["dtype"] not in (None, dtype):

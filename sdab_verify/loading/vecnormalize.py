@@ -272,29 +272,39 @@ def restricted_loads(blob: bytes, what: str = "pickle") -> Any:
         ) from None
 
 
-def restricted_box_state(blob: bytes, what: str) -> tuple[tuple[int, ...], str, np.ndarray, np.ndarray] | None:
-    """``(shape, dtype, low, high)`` of a pickled gym(nasium) ``Box`` (SB3's ``data`` blob), read
-    with :class:`RestrictedUnpickler`; None when the blob is not one it can read (nothing runs).
+def restricted_space(blob: bytes, what: str) -> tuple[str, Any] | None:
+    """What a pickled gym(nasium) space (SB3's ``data`` blob) holds, read with
+    :class:`RestrictedUnpickler` (nothing runs): ``("Box", (shape, dtype, low, high))`` or
+    ``("Discrete", n)``; None when the blob is not one it can read.
     """
     try:
         root = restricted_loads(blob, what=what)
     except AgentFileError:
         return None
-    if not (isinstance(root, _Record) and root._sdab_name.endswith("spaces.box.Box")):
-        return None
+    name = root._sdab_name if isinstance(root, _Record) else ""
     state = getattr(root, "state", {})
     try:
-        shape, dtype = state.get("_shape", state.get("shape")), state.get("dtype")
-        low, high = state.get("low"), state.get("high")
-        arrays = (_ArrayRecord, np.ndarray)  # _frombuffer (large arrays) already built a validated one
-        if not (isinstance(dtype, _DtypeRecord) and isinstance(low, arrays) and isinstance(high, arrays)):
-            raise pickle.UnpicklingError("not a Box's state")
-        if not (isinstance(shape, tuple) and all(isinstance(n, int) and not isinstance(n, bool) for n in shape)):
-            raise pickle.UnpicklingError("malformed shape")
-        low, high = (a.to_array() if isinstance(a, _ArrayRecord) else a for a in (low, high))
-        return shape, str(dtype.to_dtype()), low, high
-    except pickle.UnpicklingError:  # a Box of another layout: the readable fields are used
+        if name.endswith("spaces.box.Box"):
+            return "Box", _box_state(state)
+        if name.endswith("spaces.discrete.Discrete"):
+            n = state.get("n")
+            if isinstance(n, (np.integer, int)) and not isinstance(n, bool):
+                return "Discrete", int(n)
+    except pickle.UnpicklingError:  # a space of another layout: the readable fields are used
         return None
+    return None
+
+
+def _box_state(state: dict) -> tuple[tuple[int, ...], str, np.ndarray, np.ndarray]:
+    shape, dtype = state.get("_shape", state.get("shape")), state.get("dtype")
+    low, high = state.get("low"), state.get("high")
+    arrays = (_ArrayRecord, np.ndarray)  # _frombuffer (large arrays) already built a validated one
+    if not (isinstance(dtype, _DtypeRecord) and isinstance(low, arrays) and isinstance(high, arrays)):
+        raise pickle.UnpicklingError("not a Box's state")
+    if not (isinstance(shape, tuple) and all(isinstance(n, int) and not isinstance(n, bool) for n in shape)):
+        raise pickle.UnpicklingError("malformed shape")
+    low, high = (a.to_array() if isinstance(a, _ArrayRecord) else a for a in (low, high))
+    return shape, str(dtype.to_dtype()), low, high
 
 
 def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] | None) -> NormalizationStats:
