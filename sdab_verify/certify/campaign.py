@@ -296,6 +296,10 @@ def _run_stages(ctx: Context, backend: Any) -> list[dict]:
     """Run the stages: in-process one after the other; on workers, every stage's tasks submitted
     up front (check and audit first, the in-process work meanwhile) and results taken as they come."""
     stages = [cls() for cls in STAGES]
+    from sdab_verify.certify.certificate import code_digest
+
+    for cached in (code_digest, worker_identity):  # this campaign's code as on disk now (a long-lived process)
+        getattr(cached, "cache_clear", lambda: None)()
     identity = worker_identity()
     pending: list[tuple[Stage, dict, Any]] = []
     open_tasks = {s.name: 0 for s in stages}
