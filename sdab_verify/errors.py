@@ -26,3 +26,7 @@ class SpecError(SdabError):
 
 class AgentFileError(SdabError):
     """An agent file is corrupt, truncated, unsupported or refused as unsafe."""
+
+
+class SpaceMismatchError(AgentFileError):
+    """A sound agent file trained on other observation/action spaces than the environment's."""

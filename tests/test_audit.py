@@ -595,3 +595,40 @@ def test_bench_audit_measures_both_sides():
     raw, audited = result["rows"]
     assert raw["steps"] == audited["steps"] == 20
     assert audited["ratio_to_raw"] == audited["us_per_step"] / raw["us_per_step"] > 0
+
+
+def test_a_refused_file_is_not_reworded_as_an_action_space_mismatch_under_enforce(spec, tmp_path, capsys):
+    """The audit rewords 'trained on another action space' as 'needs normalized actions' under --enforce;
+    it used to do so for any refusal whose text mentioned action_space, hiding a tampered file's reason."""
+    import pickle
+
+    from agent_files import with_data
+    from gymnasium import spaces
+
+    from sdab_verify.algos import BSAC
+    from sdab_verify.wrappers import make_env
+
+    path = tmp_path / "bsac.zip"
+    BSAC(
+        "MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]}, buffer_size=10
+    ).save(path)
+    blob = base64.b64encode(pickle.dumps(spaces.Box(-0.5, 0.5, (1,), np.float32))).decode()
+
+    def tamper(data):
+        data["action_space"][":serialized:"] = blob  # the readable fields still say [-1, 1]
+        return data
+
+    tampered = with_data(path, tmp_path / "tampered.zip", tamper)
+    argv = ["audit", str(tampered), "--spec", spec.name, "--enforce", "lin", "--episodes", "1", "--no-report"]
+    assert sdab_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "pickled" in err and "normalized actions" not in err
+    # a sound agent of another action space is still reworded: the sac agent acts on [-2, 2]
+    sac = tmp_path / "sac.zip"
+    from stable_baselines3 import SAC
+
+    SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10).save(sac)
+    assert (
+        sdab_main(["audit", str(sac), "--spec", spec.name, "--enforce", "lin", "--episodes", "1", "--no-report"]) == 2
+    )
+    assert "needs an agent that acts in normalized actions" in capsys.readouterr().err

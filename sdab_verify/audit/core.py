@@ -27,7 +27,7 @@ from sdab_verify.audit.progress import RolloutProgress
 from sdab_verify.audit.report import REPORT_DIR, exact, write_report
 from sdab_verify.cli import check_seed
 from sdab_verify.cli import seed as cli_seed
-from sdab_verify.errors import AgentFileError, SdabError, SpecError
+from sdab_verify.errors import AgentFileError, SdabError, SpaceMismatchError, SpecError
 from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
 
 if TYPE_CHECKING:
@@ -439,8 +439,8 @@ def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes:
     if plan["mode"] == "enforced":
         try:
             agent = load_agent(agent_path, env, vecnormalize=norm_path)
-        except AgentFileError as err:
-            if "action_space" not in str(err):
+        except SpaceMismatchError as err:  # only a sound file trained on another action space is reworded
+            if not str(err).startswith("action_space"):
                 raise
             raise AgentFileError(
                 f"--enforce {plan['rescale']} needs an agent that acts in normalized actions "

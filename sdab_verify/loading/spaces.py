@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from sdab_verify.errors import AgentFileError
+from sdab_verify.errors import AgentFileError, SpaceMismatchError
 from sdab_verify.loading.archive import ZipLimits
 
 #: dtypes a space may declare (what SB3 writes: ``str(space.dtype)``).
@@ -34,9 +34,9 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
         return given
     kind = type(given).__name__
     if described["kind"] is not None and described["kind"] != kind:
-        raise AgentFileError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
+        raise SpaceMismatchError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
     if kind in ("MultiDiscrete", "MultiBinary") and described["shape"] not in (None, tuple(given.shape)):
-        raise AgentFileError(
+        raise SpaceMismatchError(
             f"{what}: agent expects shape {described['shape']}, the environment has {tuple(given.shape)}"
         )
     if kind == "MultiDiscrete":
@@ -59,7 +59,7 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
         and described["n"] is not None
         and (described["n"], described["start"]) != (int(given.n), int(given.start))
     ):
-        raise AgentFileError(
+        raise SpaceMismatchError(
             f"{what}: agent has {described['n']} discrete actions from {described['start']}, "
             f"the environment {given.n} from {given.start}"
         )
@@ -227,10 +227,10 @@ def _check_box(what: str, described: dict, given: Any, notes: list[str], strict:
         hint = (
             " (SB3 transposed channel-last images to train it; that wrapper is not applied here)" if transposed else ""
         )
-        raise AgentFileError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}{hint}")
+        raise SpaceMismatchError(f"{what}: agent expects shape {described['shape']}, the environment has {shape}{hint}")
     if described["dtype"] is not None and described["dtype"] != str(given.dtype):
         if "uint8" in (described["dtype"], str(given.dtype)):  # SB3 divides uint8 images by 255, nothing else
-            raise AgentFileError(
+            raise SpaceMismatchError(
                 f"{what}: agent was trained on dtype {described['dtype']}, the environment's is {given.dtype}; "
                 "SB3 scales uint8 image observations, so the policy would see other inputs"
             )
@@ -244,12 +244,14 @@ def _check_box(what: str, described: dict, given: Any, notes: list[str], strict:
             continue
         actual = np.asarray(getattr(given, side), dtype=np.float64).ravel()
         if recorded.size != actual.size:
-            raise AgentFileError(f"{what}: agent's {side} has {recorded.size} entries, the environment's {actual.size}")
+            raise SpaceMismatchError(
+                f"{what}: agent's {side} has {recorded.size} entries, the environment's {actual.size}"
+            )
         # str(ndarray) prints ~8 significant digits, so compare with a matching tolerance.
         if not np.allclose(recorded, actual, rtol=1e-6, atol=1e-7, equal_nan=True):
             message = f"{what}.{side} differs: agent {_short(recorded)}, environment {_short(actual)}"
             if strict:
-                raise AgentFileError(message)
+                raise SpaceMismatchError(message)
             notes.append(message)
 
 
@@ -259,7 +261,7 @@ def _check_multi_discrete(what: str, described: dict, given: Any) -> None:
         recorded = described.get(key)
         actual = np.broadcast_to(np.asarray(actual, dtype=np.float64), np.shape(given.nvec)).ravel()
         if recorded is not None and not (recorded.size == actual.size and np.array_equal(recorded, actual)):
-            raise AgentFileError(f"{what}: agent has {field} {_short(recorded)}, the environment {_short(actual)}")
+            raise SpaceMismatchError(f"{what}: agent has {field} {_short(recorded)}, the environment {_short(actual)}")
 
 
 def _same_bounds(described: dict, given: Any) -> bool:
