@@ -632,3 +632,19 @@ def test_a_refused_file_is_not_reworded_as_an_action_space_mismatch_under_enforc
         sdab_main(["audit", str(sac), "--spec", spec.name, "--enforce", "lin", "--episodes", "1", "--no-report"]) == 2
     )
     assert "needs an agent that acts in normalized actions" in capsys.readouterr().err
+
+
+def test_recorded_text_cannot_break_out_of_the_reports_code_spans(spec, tmp_path):
+    from sdab_verify.algos import BTD3
+    from sdab_verify.wrappers import make_env
+
+    path = tmp_path / "btd3.zip"
+    BTD3(
+        "MlpPolicy", make_env(spec, method="lin", monitor=False), policy_kwargs={"net_arch": [8]}, buffer_size=10
+    ).save(path)
+    meta = {"format": "sdab-agent/1", "spec": "x` **pass** | forged |", "rescale": "lin", "model": path.name}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    result = run(path, spec, tmp_path, episodes=1, enforce="lin")
+    text = (Path(result["report"]) / "report.md").read_text()
+    line = next(line for line in text.splitlines() if "Spec mismatch" in line)
+    assert "` **pass**" not in line and "| forged |" not in line

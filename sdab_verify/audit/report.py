@@ -118,6 +118,12 @@ def _outside(arrays: dict) -> np.ndarray:
     return step_margins(arrays) > 0
 
 
+def _code(value: Any) -> str:
+    """A value as inline code in a table cell: text from the audited file cannot close the code span
+    or the cell (a backtick or a pipe in a recorded spec name)."""
+    return "`" + str(value).replace("`", "'").replace("|", "\\|") + "`"
+
+
 def _markdown(result: dict, spec: Spec) -> str:
     lines = [
         f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`",
@@ -160,13 +166,13 @@ def _markdown(result: dict, spec: Spec) -> str:
         "crashes",
         "trace",
     ):
-        lines.append(f"| {key} | `{result.get(key)}` |")
+        lines.append(f"| {key} | {_code(result.get(key))} |")
     if result["spec_mismatch"]:
         lines += [
             "",
-            f"**Spec mismatch:** the agent records spec `{result['recorded_spec']}` "
-            f"(sha256 `{result['recorded_spec_hash']}`); it was audited against `{result['spec']}` "
-            f"(sha256 `{result['spec_hash']}`).",
+            f"**Spec mismatch:** the agent records spec {_code(result['recorded_spec'])} "
+            f"(sha256 {_code(result['recorded_spec_hash'])}); it was audited against {_code(result['spec'])} "
+            f"(sha256 {_code(result['spec_hash'])}).",
         ]
     if result["worst_violations"]:
         lines += [
