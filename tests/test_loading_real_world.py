@@ -10,6 +10,7 @@ HuggingFace layouts, older releases) sharing its file builders and the library c
 from __future__ import annotations
 
 import collections
+import json
 import zipfile
 from pathlib import Path
 
@@ -583,6 +584,23 @@ def test_zoo_best_model_and_checkpoints_use_the_env_folder(name, tmp_path):
     )
     with pytest.raises(AgentFileError, match="frame_stack"):
         load_agent(zip_path)
+
+
+def test_audit_and_verify_apply_the_statistics_only_where_the_loader_does(tmp_path, capsys):
+    """audit and verify looked up ``<stem>/vecnormalize.pkl`` themselves and passed it to the loader as
+    the user's choice, so a config.yml saying ``normalize: false`` (rl_zoo3.enjoy: raw observations)
+    was overridden: the audited policy saw normalized observations, the deployed one raw ones."""
+    run = tmp_path / "ppo" / "Pendulum-v1_1"
+    model, venv = _normalized_agent(run)
+    zip_path = model.rename(run / "Pendulum-v1.zip")
+    (run / "Pendulum-v1").mkdir()
+    venv.save(run / "Pendulum-v1" / "vecnormalize.pkl")
+    (run / "Pendulum-v1" / "config.yml").write_text(ZOO_CONFIG.format(normalize="false", extra=""))
+    assert load_agent(zip_path).normalization is None
+    argv = ["audit", str(zip_path), "--spec", "pendulum-stabilize", "--episodes", "1", "--max-steps", "3"]
+    assert sdab_main([*argv, "--no-report", "--json", "--no-progress"]) in (0, 1)
+    warnings = json.loads(capsys.readouterr().out)["warnings"]
+    assert any("not applied" in w for w in warnings) and not any("loaded from" in w for w in warnings)
 
 
 def test_statistics_beside_a_discrete_observation_agent_are_refused(tmp_path):

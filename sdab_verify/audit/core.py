@@ -166,8 +166,8 @@ def audit(
         agent's recorded metadata never chooses; a contradicting record is an error.
     :param anchor_fallback: ``"clip"`` (only with ``enforce`` pwl/hyp) lets the wrapper move an
         infeasible anchor; default: refuse.
-    :param vecnormalize: rl-zoo normalization statistics (default: ``<dir>/<stem>/vecnormalize.pkl``
-        if it exists, as rl-zoo lays them out).
+    :param vecnormalize: rl-zoo normalization statistics (default: what the loader finds beside the
+        agent in rl-zoo's or HuggingFace's layout, applied where their config.yml says so).
     :param max_steps: cap on steps per episode (>= 1; default: the environment's own limit).
     :param report_dir: parent of the report folder; None writes no report.
     :param formal_budget_s: also verify the policy formally (:mod:`sdab_verify.audit.formal`) with
@@ -192,8 +192,9 @@ def audit(
         metadata, policy_class = read_agent_metadata(agent_path)
         recorded, notes = recorded_metadata(agent_path, metadata)
         plan = _plan(recorded, policy_class, spec_obj, enforce, anchor_fallback, notes)
-        norm_path, norm_notes = _vecnormalize_path(agent_path, vecnormalize)
-        notes += norm_notes
+        # the user's statistics, else None: the loader finds rl-zoo's / HuggingFace's companions itself
+        # and applies them only where their config.yml says so (one source of truth)
+        norm_path = Path(vecnormalize) if vecnormalize is not None else None
         recorder = _Recorder()
         env = _make_env(spec_obj, plan, env_id, frames, recorder)
         try:
@@ -389,15 +390,6 @@ def _quoted(value: Any) -> str | None:
     from sdab_verify.loading import printable
 
     return None if value is None else printable(str(value))[:200]
-
-
-def _vecnormalize_path(agent_path: Path, given: str | Path | None) -> tuple[Path | None, list[str]]:
-    if given is not None:
-        return Path(given), []
-    candidate = agent_path.parent / agent_path.stem / "vecnormalize.pkl"  # rl-baselines3-zoo layout
-    if candidate.is_file():
-        return candidate, [f"normalization statistics loaded from {candidate} (restricted unpickler)"]
-    return None, []
 
 
 def _make_env(spec: Spec, plan: dict, env_id: str | None, frames: bool, recorder: _Recorder) -> Any:

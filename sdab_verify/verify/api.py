@@ -95,8 +95,8 @@ def verify_agent(
     :param options: search knobs (:class:`~sdab_verify.verify.search.Options`).
     :param marabou: send leaf cells to Marabou when it is installed.
     :param on_progress: called with (elapsed_s, decided_share) after each batch of cells.
-    :param vecnormalize: the agent's rl-zoo ``vecnormalize.pkl`` (default: ``<dir>/<stem>/vecnormalize.pkl``
-        when it exists). Statistics that normalize observations are refused: the deployed policy is
+    :param vecnormalize: the agent's rl-zoo ``vecnormalize.pkl`` (default: what the loader finds beside
+        the agent, rl-zoo's and HuggingFace's layouts, where their config.yml applies it). Statistics that normalize observations are refused: the deployed policy is
         the network after the normalization, and the verifier checks the network alone.
     :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
 
@@ -114,7 +114,7 @@ def verify_agent(
     if not (budget_s > 0):
         raise SdabError(f"verify: the budget must be a positive number of seconds, got {budget_s!r}")
     opt = dataclasses.replace(options or Options(), budget_s=float(budget_s))
-    agent = load_agent(agent_path, vecnormalize=normalization_path(agent_path, vecnormalize))
+    agent = load_agent(agent_path, vecnormalize=vecnormalize)  # companions found by the loader
     net = extract_actor(agent)
     _check_agent_fits(agent, net, spec, enforce)
     by_construction = None
@@ -137,14 +137,6 @@ def verify_agent(
             f"within --relation-tol {opt.relation_tol:g}"
         )
     return _result(search, agent, net, spec, opt, backend, by_construction, time.monotonic() - start)
-
-
-def normalization_path(agent_path: str | Path, given: str | Path | None) -> Path | None:
-    """``given``, else rl-baselines3-zoo's ``<dir>/<stem>/vecnormalize.pkl`` when it exists (as ``sdab audit``)."""
-    if given is not None:
-        return Path(given)
-    candidate = Path(agent_path).parent / Path(agent_path).stem / "vecnormalize.pkl"
-    return candidate if candidate.is_file() else None
 
 
 def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> None:
