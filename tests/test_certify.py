@@ -650,13 +650,15 @@ def test_bad_cli_options_are_exit_2_one_line(argv, capsys, tmp_path, monkeypatch
 
 # -- passes that rest on no evidence (adversarial inputs) ---------------------------------------------------------
 _DRIFTING_SPEC = """
-import pathlib
+import os, pathlib
 import sympy as sp
 from sdab_verify.spec import Spec
 c, s, w = sp.symbols("c s w", real=True)
 _count = pathlib.Path({counter!r})
 n = int(_count.read_text()) if _count.exists() else 0
-_count.write_text(str(n + 1))
+_tmp = _count.with_name(f"{{_count.name}}.{{os.getpid()}}")  # atomic: two workers load at once
+_tmp.write_text(str(n + 1))
+os.replace(_tmp, _count)
 # the same within one load (a load runs the module twice), another bound on the next load
 SPEC = Spec(name="drifting-pendulum", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8],
             obs_high=[1, 1, 8], act_low=[-2], act_high=[2], lower=[sp.Integer(-2)],
