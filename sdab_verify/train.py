@@ -428,6 +428,8 @@ class TrainRun:
 
     def _same_run(self, saved: dict) -> bool:
         mine = self.identity()
+        if "spec_built_hash" not in saved:  # older checkpoints: their source hash is compared, as before
+            mine.pop("spec_built_hash")
         if any(saved.get(k) != mine[k] for k in mine if k not in ("stem", "stem_abs", "options")):
             return False
         if saved.get("options", {}) != mine.get("options", {}):
