@@ -236,6 +236,8 @@ def audit(
         result = apply_formal(result, formal)
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
     if log.interrupted:
+        if type(log.interrupt) is not KeyboardInterrupt and log.interrupt is not None:
+            raise log.interrupt  # a caller's signal (certify: SIGTERM, exit 128 + 15), the evidence written
         raise AuditInterrupted(result)
     return result
 
@@ -547,6 +549,8 @@ class RolloutLog:
     unchecked: list[dict] = dataclasses.field(default_factory=list)
     #: where the user interrupted the rollout (None: it ran to the end)
     interrupted: str | None = None
+    #: the interrupt itself: a caller's own (``sdab certify``'s SIGTERM) is raised again as it came
+    interrupt: BaseException | None = None
 
     def arrays(self, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
         """``obs`` (steps, obs_dim), ``action``/``low``/``high`` (steps, act_dim); zero steps included."""
@@ -587,8 +591,10 @@ def rollout(
     try:
         for episode in range(episodes):
             _episode(agent, env, monitor, recorder, log, episode, seed, frames, max_steps, progress)
-    except KeyboardInterrupt:  # keep what ran: the trace and the report say where it stopped
-        log.interrupted = f"interrupted by the user in episode {episode} ({episode} of {episodes} episodes complete)"
+    except KeyboardInterrupt as err:  # keep what ran: the trace and the report say where it stopped
+        who = "the user" if type(err) is KeyboardInterrupt or not str(err) else str(err)
+        log.interrupted = f"interrupted by {who} in episode {episode} ({episode} of {episodes} episodes complete)"
+        log.interrupt = err
     return log
 
 
