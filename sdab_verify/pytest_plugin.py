@@ -314,13 +314,16 @@ def _checked(spec: Spec, rescale: str, out: Path) -> tuple[dict[str, dict], bool
     from sdab_verify.atomic import write_text_atomic
     from sdab_verify.certify.certificate import code_digest
     from sdab_verify.check import check
+    from sdab_verify.check.environment import compare_environment
     from sdab_verify.vocab import dumps, json_safe, loads_strict, versions
 
     # everything the verdicts depend on: the spec as built (one file may define several specs), the
-    # rescaler, the dependencies' versions and the certifying code itself -- a version string alone
-    # would reuse verdicts that older code of the same version computed
+    # rescaler, the dependencies' versions, the certifying code itself -- a version string alone
+    # would reuse verdicts that older code of the same version computed -- and the environment as
+    # check compares it (its spaces' dtypes decide non-empty; the user's env code is not hashed)
     content = hashlib.sha256(f"{spec.built_hash}|{spec.content_hash}".encode()).hexdigest()
-    key = (content, rescale, dumps(versions(), sort_keys=True), code_digest())
+    environment = dumps(json_safe(compare_environment(spec, None)), sort_keys=True)
+    key = (content, rescale, environment, dumps(versions(), sort_keys=True), code_digest())
     if key in _CHECKED:
         return _CHECKED[key], True
     path = out / "check-cache" / f"{content[:32]}-{rescale}.json"
