@@ -162,6 +162,9 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
     unknown = sorted(set(raw) - _TOP_KEYS)
     if unknown:
         raise fail(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_TOP_KEYS))}")
+    for key, kind in (("budget", dict), ("audit", dict), ("check", list), ("fuzz", list)):  # TOML types first
+        if raw.get(key) is not None and not isinstance(raw[key], kind):
+            raise fail(f"{key} must be {'a table' if kind is dict else 'an array of tables'}, got {raw[key]!r}")
     budgets = {name: _budget(name, b, fail) for name, b in (raw.get("budget") or {}).items()}
     budgets.setdefault("default", Budget("default", 100_000, 100))
     budgets.setdefault("demo", Budget("demo", 10_000, 10))
@@ -183,7 +186,16 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
     audit = {"agents": [], "glob": None, "episodes": 5, "seed": 0, "optional": True, **(raw.get("audit") or {})}
     unknown = sorted(set(audit) - {"agents", "glob", "episodes", "seed", "optional"})
     if unknown:  # a misspelt key (agent = ...) would silently audit nothing
-        raise fail(f"audit: unknown key(s) {', '.join(unknown)}; known: agents, glob, episodes, seed")
+        raise fail(f"audit: unknown key(s) {', '.join(unknown)}; known: agents, glob, episodes, seed, optional")
+    if not isinstance(audit["agents"], list):
+        raise fail(f"audit.agents must be an array of tables, got {audit['agents']!r}")
+    if audit["glob"] is not None and not isinstance(audit["glob"], str):
+        raise fail(f"audit.glob must be a string, got {audit['glob']!r}")
+    if audit["optional"] is not True:  # nothing reads it: "false" would ask for audits that can silently not run
+        raise fail(
+            f"audit.optional = {audit['optional']!r} is not supported: audits are optional (an entry matching no "
+            "agent is listed under skipped); remove the key"
+        )
     if not isinstance(audit["episodes"], int) or audit["episodes"] < 1:
         raise fail(f"audit.episodes must be an int >= 1, got {audit['episodes']!r}")
     low, high = SEED_RANGE
