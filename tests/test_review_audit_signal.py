@@ -72,3 +72,11 @@ def test_a_ctrl_c_in_the_rollout_is_still_an_audit_interrupt(agent, tmp_path, mo
     caught = _raised(lambda: _run(agent, tmp_path, KeyboardInterrupt(), monkeypatch))
     assert isinstance(caught, AuditInterrupted), repr(caught)
     assert caught.result["verdict"] == "fail" and np.isfinite(caught.result["steps"])
+
+
+def test_an_audit_interrupt_survives_pickling():
+    """A worker hands exceptions back pickled; AuditInterrupted(result) was rebuilt from its message."""
+    import pickle
+
+    again = pickle.loads(pickle.dumps(AuditInterrupted({"interrupted": "interrupted by the user", "verdict": "fail"})))
+    assert isinstance(again, AuditInterrupted) and again.result["verdict"] == "fail"

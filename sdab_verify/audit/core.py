@@ -97,6 +97,9 @@ class AuditInterrupted(KeyboardInterrupt):
         super().__init__(result["interrupted"])
         self.result = result
 
+    def __reduce__(self) -> tuple:  # rebuilt from its result (a worker hands it back pickled)
+        return (type(self), (self.result,))
+
 
 def run_cli(args: argparse.Namespace) -> int:
     try:
