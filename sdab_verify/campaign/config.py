@@ -246,9 +246,7 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
         seeds = list(range(seeds))
     low, high = SEED_RANGE
     if not isinstance(seeds, list) or not seeds or not all(_is_int(s) and low <= s <= high for s in seeds):
-        raise SdabError(
-            f"campaign: {where}: 'seeds' must be a count or a list of seeds (integers in [0, 2**32 - 1])"
-        )
+        raise SdabError(f"campaign: {where}: 'seeds' must be a count or a list of seeds (integers in [0, 2**32 - 1])")
     steps = grid.get("steps")
     if not isinstance(steps, int) or steps <= 0:
         raise SdabError(f"campaign: {where}: 'steps' must be a positive integer")
