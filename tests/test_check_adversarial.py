@@ -394,3 +394,25 @@ def test_a_constant_the_evaluator_cannot_represent_is_never_proved(tmp_path, upp
     result = chk.check(load(path), "lin", env=False, falsify=False)
     assert all(o.verdict != "proved" for o in result.obligations), result.obligations
     assert all("float64" in (o.reason or "") for o in result.obligations if o.verdict == "unknown")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="open (docs/check.md): the float32-representability part of non-empty is found by the falsifier "
+    "only, which misses this ~2e-4 band with seed 1 (found by the session review)",
+)
+def test_a_narrow_band_without_a_float32_action_is_never_proved(tmp_path):
+    path = _spec_file(
+        tmp_path,
+        """
+        SPEC = Spec(name="narrow-band", env_id="Toy-v0", obs=[x], obs_low=[0], obs_high=[1], act_low=[-1], act_high=[1],
+                    lower=[sp.Rational(1, 3)], upper=[sp.Rational(1, 3) + (x - sp.Rational(37, 100)) ** 2])
+        """,
+    )
+    from sdab_verify.rescale import RescaleError, rescale
+
+    spec = load(path)
+    low, high = spec.bounds(np.array([np.float32(0.37)], np.float64))
+    with pytest.raises(RescaleError, match="no float32 value"):  # the runtime truth at x = float32(0.37)
+        rescale(np.zeros(1, np.float32), low, high, "lin", dtype=np.float32)
+    assert all(chk.check(spec, "lin", seed=s, env=False).verdict("non-empty[0]").verdict != "proved" for s in range(4))
