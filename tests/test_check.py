@@ -263,7 +263,33 @@ def test_violation_on_the_circle_is_projected_onto_a_real_state(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # exact LP certificates
 # ---------------------------------------------------------------------------------------------
-def test_multivariable_affine_region_is_proved_by_an_exact_dual_certificate(tmp_path):
+@pytest.fixture
+def float64_actions(monkeypatch):
+    """An env acting in float64: non-empty is then a_L <= a_U alone (in float32 the touching interval
+    below holds no float32 number near (0, 1), see test_a_touching_interval_is_not_proved_in_float32)."""
+    from sdab_verify.check import core as chk_core
+
+    monkeypatch.setattr(chk_core, "DEFAULT_ACTION_DTYPE", "float64")
+
+
+@pytest.mark.xfail(strict=True, reason="open (docs/check.md): the float32 part of non-empty rests on the falsifier")
+def test_a_touching_interval_is_not_proved_in_float32(tmp_path):
+    """[(x + y)/4, (1 + 2x)/4] touches at (0, 1); at the float32 state (1e-8, 1) it is
+    [0.2500000025, 0.250000005], which holds no float32 (the wrapper raises there): it was proved."""
+    path = _spec_file(
+        tmp_path, BOX_2D, 'SPEC = Spec(name="lp-touch", lower=[(x + y) / 4], upper=[(1 + 2 * x) / 4], **COMMON)'
+    )
+    spec = load(path)
+    from sdab_verify.rescale import RescaleError, rescale
+
+    low, high = spec.bounds(np.array([np.float32(1e-8), 1.0], np.float64))
+    with pytest.raises(RescaleError, match="no float32 value"):
+        rescale(np.zeros(1, np.float32), low, high, "lin", dtype=np.float32)
+    for seed in range(3):
+        assert chk.check(spec, "lin", seed=seed).verdict("non-empty[0]").verdict != "proved"
+
+
+def test_multivariable_affine_region_is_proved_by_an_exact_dual_certificate(tmp_path, float64_actions):
     path = _spec_file(
         tmp_path,
         BOX_2D,
@@ -299,7 +325,7 @@ def test_certificate_checker_rejects_a_wrong_dual_and_accepts_the_right_one():
     assert not chk_lp._check_bound_certificate(M[:1] + M[2:], h[:1] + h[2:], np.array([1.0, 0, 0, 0, 0]), 1)
 
 
-def test_lp_failure_of_the_certificate_falls_back_to_exact_z3(tmp_path, monkeypatch):
+def test_lp_failure_of_the_certificate_falls_back_to_exact_z3(tmp_path, monkeypatch, float64_actions):
     monkeypatch.setattr(chk_lp, "_check_bound_certificate", lambda *a: False)
     monkeypatch.setattr(chk_lp, "_check_farkas_certificate", lambda *a: False)
     path = _spec_file(
