@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from sdab_verify.atomic import write_bytes_atomic, write_text_atomic
+from sdab_verify.atomic import save_atomic, write_bytes_atomic, write_text_atomic
 from sdab_verify.spec import Spec
 from sdab_verify.verify.measure import angle_pair
 from sdab_verify.verify.search import CODES
@@ -130,41 +130,35 @@ def write_png(result: Any, spec: Spec, path: Path) -> Path:
 
 def write_rrd(result: Any, spec: Spec, path: Path) -> Path:
     """The picture, counterexample cells and decided share over time as a Rerun recording (atomic)."""
+    return save_atomic(path, lambda tmp: _record(result, spec, tmp))
+
+
+def _record(result: Any, spec: Spec, tmp: Path) -> None:
     import uuid
 
     import rerun as rr
 
     grid = slice_grid(spec)
     image = (raster(result, grid)[::-1] * 255).astype(np.uint8)  # row 0 at the top in the viewer
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
     rec = rr.RecordingStream("sdab-verify", recording_id=str(uuid.uuid4()))
-    try:
-        rec.save(tmp)
-        rec.log("verify/summary", rr.TextDocument(summary_markdown(result), media_type="text/markdown"), static=True)
-        rec.log("verify/slice", rr.Image(image), static=True)
-        if result.counterexamples:
-            xy = grid["to_xy"](np.array([c["state"] for c in result.counterexamples]))
-            px = (xy[:, 0] - grid["x"][0]) / (grid["x"][-1] - grid["x"][0] + 1e-300) * (len(grid["x"]) - 1)
-            py = (1 - (xy[:, 1] - grid["y"][0]) / (grid["y"][-1] - grid["y"][0] + 1e-300)) * (len(grid["y"]) - 1)
-            rec.log(
-                "verify/slice/counterexamples",
-                rr.Points2D(np.stack([px, py], 1), radii=1.5, colors=(0, 0, 0)),
-                static=True,
-            )
-        _log_boxes(rec, result, spec)
-        for t, share in result.history:
-            rec.set_time("elapsed", duration=float(t))
-            rec.log("verify/decided_share", rr.Scalars(float(share)))
-        rec.flush()
-        rec.disconnect()
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    rec.save(str(tmp))
+    rec.log("verify/summary", rr.TextDocument(summary_markdown(result), media_type="text/markdown"), static=True)
+    rec.log("verify/slice", rr.Image(image), static=True)
+    if result.counterexamples:
+        xy = grid["to_xy"](np.array([c["state"] for c in result.counterexamples]))
+        px = (xy[:, 0] - grid["x"][0]) / (grid["x"][-1] - grid["x"][0] + 1e-300) * (len(grid["x"]) - 1)
+        py = (1 - (xy[:, 1] - grid["y"][0]) / (grid["y"][-1] - grid["y"][0] + 1e-300)) * (len(grid["y"]) - 1)
+        rec.log(
+            "verify/slice/counterexamples",
+            rr.Points2D(np.stack([px, py], 1), radii=1.5, colors=(0, 0, 0)),
+            static=True,
+        )
+    _log_boxes(rec, result, spec)
+    for t, share in result.history:
+        rec.set_time("elapsed", duration=float(t))
+        rec.log("verify/decided_share", rr.Scalars(float(share)))
+    rec.flush()
+    rec.disconnect()
 
 
 def _log_boxes(rec: Any, result: Any, spec: Spec) -> None:
