@@ -113,10 +113,20 @@ def check_seed(value: int) -> int:
 
     :param value: a seed given to the Python API or on the command line.
     """
-    low, high = SEED_RANGE
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise SdabError(f"seed must be an integer in [{low}, 2**32 - 1], got {value!r}")
+    if not is_seed(value):
+        raise SdabError(f"seed must be an integer in [0, 2**32 - 1], got {value!r}")
     return value
+
+
+def is_seed(value: object) -> bool:
+    """Whether ``value`` is an integer (not a bool) in :data:`SEED_RANGE`: the one seed rule of
+    the CLI, the Python API and the certify / campaign files.
+
+    >>> is_seed(0), is_seed(-1), is_seed(True), is_seed(2**32)
+    (True, False, False, False)
+    """
+    low, high = SEED_RANGE
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
 
 
 class OneLineErrorParser(argparse.ArgumentParser):

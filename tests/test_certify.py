@@ -791,6 +791,10 @@ def test_a_sampled_entry_with_a_counted_violation_never_passes():
     ],
 )
 def test_a_prove_stage_that_would_decide_nothing_is_refused(tmp_path, text, message):
+    _assert_config_refused(tmp_path, text, message)
+
+
+def _assert_config_refused(tmp_path, text: str, message: str) -> None:
     path = tmp_path / "c.toml"
     path.write_text(text)
     with pytest.raises(SdabError, match=message) as err:
@@ -808,11 +812,7 @@ def test_a_prove_stage_that_would_decide_nothing_is_refused(tmp_path, text, mess
     ],
 )
 def test_config_entries_that_run_nothing_are_refused(tmp_path, text, message):
-    path = tmp_path / "c.toml"
-    path.write_text(text)
-    with pytest.raises(SdabError, match=message) as err:
-        C.load_config(path)
-    assert err.value.exit_code == 2
+    _assert_config_refused(tmp_path, text, message)
 
 
 class _ResetRaises:

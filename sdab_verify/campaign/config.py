@@ -47,7 +47,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sdab_verify.cli import SEED_RANGE
+from sdab_verify.cli import is_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.train import BASELINE_ALGOS, BOUNDED_ALGOS, RESCALERS, TrainOptions, env_short
 from sdab_verify.vocab import SIGMAS
@@ -244,8 +244,7 @@ def _grid_runs(grid: dict, number: int, base: Path) -> list[RunPlan]:
         raise SdabError(f"campaign: {where}: more than {MAX_RUNS} runs (seeds = {seeds})")
     if _is_int(seeds) and seeds >= 1:
         seeds = list(range(seeds))
-    low, high = SEED_RANGE
-    if not isinstance(seeds, list) or not seeds or not all(_is_int(s) and low <= s <= high for s in seeds):
+    if not isinstance(seeds, list) or not seeds or not all(is_seed(s) for s in seeds):
         raise SdabError(f"campaign: {where}: 'seeds' must be a count or a list of seeds (integers in [0, 2**32 - 1])")
     steps = grid.get("steps")
     if not isinstance(steps, int) or steps <= 0:

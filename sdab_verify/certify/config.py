@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sdab_verify.cli import SEED_RANGE
+from sdab_verify.cli import is_seed
 from sdab_verify.errors import SdabError
 
 __all__ = ["DEFAULT_CONFIG", "DEFAULT_OUT", "BACKENDS", "Budget", "Config", "load_config", "resolve_budget"]
@@ -198,9 +198,8 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
         )
     if not isinstance(audit["episodes"], int) or audit["episodes"] < 1:
         raise fail(f"audit.episodes must be an int >= 1, got {audit['episodes']!r}")
-    low, high = SEED_RANGE
     for name, value in (("seed", raw.get("seed", 0)), ("audit.seed", audit["seed"])):
-        if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        if not is_seed(value):
             raise fail(f"{name} must be an integer in [0, 2**32 - 1], got {value!r}")
     out = Path(raw.get("out", DEFAULT_OUT))
     return Config(
