@@ -105,11 +105,15 @@ def run_cli(args: argparse.Namespace) -> int:
     try:
         result = _audit_from_args(args)
     except AuditInterrupted as stop:  # the partial evidence is written: say what it holds
-        print(json.dumps(stop.result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(stop.result))
+        _show(stop.result, args.json)
         print(f"sdab: {stop}: the evidence so far is kept (verdict fail, incomplete)", file=sys.stderr)
         return 130
-    print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if args.json else summary(result))
+    _show(result, args.json)
     return exit_code(result)
+
+
+def _show(result: dict[str, Any], as_json: bool) -> None:
+    print(json.dumps(result, indent=2, sort_keys=True, allow_nan=False) if as_json else summary(result))
 
 
 def _audit_from_args(args: argparse.Namespace) -> dict[str, Any]:
