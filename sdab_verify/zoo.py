@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.errors import SdabError
+from sdab_verify.inputs import read_text_capped
 
 MAX_HYPERPARAMS_BYTES = 1024 * 1024
 #: rl-zoo3 keys ``sdab train`` cannot honour (they configure rl-zoo3's own env pipeline).
@@ -38,10 +39,8 @@ def load_zoo_hyperparams(path: str | Path, env_id: str) -> tuple[dict[str, Any],
 
     path = Path(path)
     try:
-        if path.stat().st_size > MAX_HYPERPARAMS_BYTES:
-            raise SdabError(f"{path}: larger than {MAX_HYPERPARAMS_BYTES} bytes")
-        table = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        table = yaml.safe_load(read_text_capped(path, MAX_HYPERPARAMS_BYTES, "hyperparameter file"))
+    except yaml.YAMLError as err:
         raise SdabError(f"cannot read hyperparameters {path}: {str(err).splitlines()[0]}") from None
     except RecursionError:  # "[[[[..." nested beyond the parser's stack
         raise SdabError(f"cannot read hyperparameters {path}: nested too deeply") from None

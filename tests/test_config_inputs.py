@@ -36,3 +36,43 @@ def test_a_certify_seed_outside_the_seed_range_is_one_line(tmp_path, capsys, tex
     path.write_text(text)
     assert main(["certify", str(path), "--out", str(tmp_path / "out")]) == 2
     assert "must be an integer in [0, 2**32 - 1]" in capsys.readouterr().err
+
+
+_CAPPED = """
+import resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (6 << 30, 6 << 30))  # the old read of /dev/zero ends in MemoryError
+from sdab_verify.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["campaign", "/dev/zero"],
+        [
+            "train",
+            "--env",
+            "Pendulum-v1",
+            "--spec",
+            "pendulum-stabilize",
+            "--algo",
+            "bsac",
+            "--steps",
+            "10",
+            "--hyperparams",
+            "/dev/zero",
+        ],
+    ],  # fmt: skip
+    ids=["campaign", "train-hyperparams"],
+)
+def test_a_device_that_never_ends_is_refused_after_the_cap(tmp_path, argv):
+    """/dev/zero reports size 0, so the size check passed and read_text() allocated until the
+    machine ran out of memory (killed, or a MemoryError traceback under a memory limit)."""
+    import subprocess
+    import sys
+
+    argv = [*argv, "--out", str(tmp_path / "out")]
+    done = subprocess.run([sys.executable, "-c", _CAPPED, *argv], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr[-1500:]
+    assert len(done.stderr.strip().splitlines()) == 1 and "larger than" in done.stderr

@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 from sdab_verify.cli import is_seed
 from sdab_verify.errors import SdabError
+from sdab_verify.inputs import read_text_capped
 from sdab_verify.train import BASELINE_ALGOS, BOUNDED_ALGOS, RESCALERS, TrainOptions, env_short
 from sdab_verify.vocab import SIGMAS
 
@@ -161,12 +162,9 @@ def load_campaign(path: str | Path) -> Campaign:
     :raises SdabError: unreadable file, unknown key, empty grid, colliding runs.
     """
     path = Path(path)
+    text = read_text_capped(path, MAX_CONFIG_BYTES, "campaign file")  # /dev/zero reports size 0
     try:
-        if path.stat().st_size > MAX_CONFIG_BYTES:
-            raise SdabError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes")
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as err:
-        raise SdabError(f"cannot read campaign {path}: {err}") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SdabError(f"{path}: not valid TOML: {err}") from None
     campaign = campaign_from_dict(data, base=path.parent, default_name=path.stem)
