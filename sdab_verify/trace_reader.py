@@ -158,8 +158,8 @@ def _open_store(path: str | os.PathLike) -> Any:
     import rerun as rr
 
     path = Path(path)
-    if not path.is_file():
-        raise TraceError(f"trace file not found: {path}")
+    if not path.is_file():  # a directory or a device is no trace either (and /dev/zero never ends)
+        raise TraceError(f"trace file not found: {path}" if not path.exists() else f"{path}: not a trace file")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # rerun warns about footer-less files; we refuse them below

@@ -249,6 +249,9 @@ def test_inspect_bad_files_exit_2(tmp_path, capsys):
         assert sdab_main(["inspect", str(path), "--no-viewer"]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("sdab: error:") and "\n" not in err
+    for path in (tmp_path, "/dev/null"):  # they exist: "not found" would send the user looking for a typo
+        assert sdab_main(["inspect", str(path), "--no-viewer"]) == 2
+        assert "not a trace file" in capsys.readouterr().err
 
 
 def test_disabled_rerun_is_an_error_not_an_empty_trace(tmp_path, monkeypatch):
