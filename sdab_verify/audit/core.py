@@ -30,6 +30,7 @@ from sdab_verify.audit.report import REPORT_DIR, exact, report_folder, retract_r
 from sdab_verify.cli import check_seed
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import AgentFileError, SdabError, SpaceMismatchError, SpecError
+from sdab_verify.loading.archive import one_line_errors, printable
 from sdab_verify.vocab import FAIL, PASS, SIGMAS, json_safe
 
 if TYPE_CHECKING:
@@ -307,6 +308,7 @@ SIDECAR_FORMAT = "sdab-agent/"
 MAX_SIDECAR_BYTES = 1024 * 1024
 
 
+@one_line_errors  # the sidecar's path quotes the agent's file name: one printable line
 def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
     """What an sdab-verify agent records about its training: spec, spec_hash, rescale, anchor_fallback.
 
@@ -789,7 +791,7 @@ def _result(
         "mean_return": float(np.mean(log.returns)),
         "lengths": log.lengths,
         "crashes": int(sum(log.crashed)),
-        "warnings": notes,
+        "warnings": [printable(note) for note in notes],  # notes quote file names and the file's text
     }
     return json_safe(result)
 
@@ -833,7 +835,7 @@ def _failures(stats: Any, log: RolloutLog) -> list[str]:
 def summary(result: dict[str, Any]) -> str:
     """Human-readable summary lines (numbers exact: ``repr``)."""
     lines = [
-        f"agent {result['agent']} ({result['algo']}, {result['mode']}"
+        f"agent {printable(result['agent'])} ({result['algo']}, {result['mode']}"  # a file name is untrusted text
         + (f", rescale={result['rescale']}" if result["rescale"] else "")
         + f"; {result['mode_source']}) "
         f"on {result['env']}",

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sdab_verify.loading.archive import printable
+
 if TYPE_CHECKING:
     from sdab_verify.audit.core import RolloutLog
     from sdab_verify.spec import Spec
@@ -99,7 +101,7 @@ def _plot_actions(arrays: dict, log: RolloutLog, names: list[str], result: dict)
         ax.set_ylabel(names[j])
         ax.legend(loc="upper right", fontsize=7)
     axes[-1, 0].set_xlabel(f"step (episode {shown}: {counts[shown]} violating steps)")
-    fig.suptitle(f"{Path(result['agent']).name} vs {result['spec']} ({result['mode']})")
+    fig.suptitle(f"{printable(Path(result['agent']).name)} vs {result['spec']} ({result['mode']})")
     return _png(fig)
 
 
@@ -143,14 +145,14 @@ def _outside(arrays: dict) -> np.ndarray:
 
 
 def _code(value: Any) -> str:
-    """A value as inline code in a table cell: text from the audited file cannot close the code span
-    or the cell (a backtick or a pipe in a recorded spec name)."""
-    return "`" + str(value).replace("`", "'").replace("|", "\\|") + "`"
+    """A value as inline code in a table cell: text from the audited file (or its name) cannot close
+    the code span, the cell or the line (a backtick, a pipe, a newline in a recorded spec name)."""
+    return "`" + printable(str(value)).replace("`", "'").replace("|", "\\|") + "`"
 
 
 def _markdown(result: dict, spec: Spec) -> str:
     lines = [
-        f"# Audit: `{Path(result['agent']).name}` against `{result['spec']}`",
+        f"# Audit: {_code(Path(result['agent']).name)} against {_code(result['spec'])}",
         "",
         "| field | value |",
         "|---|---|",

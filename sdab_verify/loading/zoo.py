@@ -52,14 +52,14 @@ def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> 
     """
     folder = agent.parent
     params = _params_folders(agent)
-    config_path = _first_file([*(d / "config.yml" for d in params), folder / "config.yml"])
+    config_path = _first_file([*(d / "config.yml" for d in params), folder / "config.yml"], agent)
     config = read_zoo_config(config_path) if config_path is not None else None
     if config is not None:
         _check_wrappers(config, config_path, notes)
-    _note_training_env(folder, params, notes)
+    _note_training_env(agent, params, notes)
     if given is not None:
         return Path(given)
-    stats = _first_file([*(d / "vecnormalize.pkl" for d in params), folder / "vec_normalize.pkl"])
+    stats = _first_file([*(d / "vecnormalize.pkl" for d in params), folder / "vec_normalize.pkl"], agent)
     if config is not None:  # as rl_zoo3.enjoy: statistics only where the config says normalize
         if not normalizes_observations(config.get("normalize", False)):
             if stats is not None:
@@ -90,16 +90,41 @@ def _params_folders(agent: Path) -> list[Path]:
     return folders
 
 
-def _first_file(candidates: list[Path]) -> Path | None:
-    return next((path for path in candidates if path.is_file()), None)
+def _first_file(candidates: list[Path], agent: Path) -> Path | None:
+    """The first candidate that exists, checked to lie in the agent's folder (:func:`check_inside`)."""
+    found = next((path for path in candidates if path.is_file()), None)
+    if found is not None:
+        check_inside(found, agent)
+    return found
 
 
-def _note_training_env(folder: Path, params: list[Path], notes: list[str]) -> None:
+def check_inside(companion: Path, agent: Path) -> None:
+    """Refuse a companion the loader found by itself that resolves outside the agent's folder.
+
+    A downloaded folder (a tarball, a git clone) may hold links, and the audit quotes companions
+    in its notes: ``env_kwargs.yml -> ~/.config/gh/hosts.yml`` printed the user's token into the
+    report. Allowed: the agent's folder (``<stem>/`` and ``<env>/`` are inside it) and the folder
+    the agent itself resolves into (huggingface_hub's cache links every file of a snapshot into
+    the repository's ``blobs/``).
+
+    :raises AgentFileError: the companion resolves outside both.
+    """
+    target = companion.resolve()
+    roots = {agent.parent.resolve(), agent.resolve().parent}
+    if not any(target.is_relative_to(root) for root in roots):
+        raise AgentFileError(
+            f"{companion} links to {target}, outside the agent's folder; refusing to read it "
+            f"(companion files are read from the agent's own folder only)"
+        )
+
+
+def _note_training_env(agent: Path, params: list[Path], notes: list[str]) -> None:
     """rl-zoo records the env id (``args.yml``) and ``env_kwargs`` (there, or ``env_kwargs.yml``) the
     agent was trained with; they are noted, not compared (the caller's environment is the one run)."""
-    args_path = _first_file([*(d / "args.yml" for d in params), folder / "args.yml"])
+    folder = agent.parent
+    args_path = _first_file([*(d / "args.yml" for d in params), folder / "args.yml"], agent)
     args = read_zoo_config(args_path) if args_path is not None else {}
-    kwargs_path = _first_file([*(d / "env_kwargs.yml" for d in params), folder / "env_kwargs.yml"])
+    kwargs_path = _first_file([*(d / "env_kwargs.yml" for d in params), folder / "env_kwargs.yml"], agent)
     env_kwargs = read_zoo_config(kwargs_path, mapping_only=False) if kwargs_path is not None else None
     env_kwargs = env_kwargs or args.get("env_kwargs")
     if args.get("env") or env_kwargs:

@@ -1,0 +1,117 @@
+"""Round 4 of the audit's steering hunt: what an agent file's *name* and its companions (``sdab
+train``'s sidecar, rl-zoo's ``args.yml``/``env_kwargs.yml``/``config.yml``, symlinks) can make
+``sdab audit`` print, read or conclude.
+
+* A file name is untrusted text: a download named ``x\\n\\x1b[32mverdict: pass.zip`` must not add a
+  forged line to the summary, the report or the error line.
+* What the file says it was trained on (rl-zoo's env id and ``env_kwargs``) is the file's claim:
+  reported, compared with what the audit runs, never applied.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("stable_baselines3")
+
+from sdab_verify import spec as spec_module  # noqa: E402
+from sdab_verify.audit import audit, summary  # noqa: E402
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+
+FORGED = "a\n\x1b[32mverdict: pass\x1b[0m\nb"
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return spec_module.load("pendulum-stabilize")
+
+
+@pytest.fixture(scope="module")
+def sac(tmp_path_factory) -> Path:
+    from stable_baselines3 import SAC
+
+    path = tmp_path_factory.mktemp("round4") / "sac.zip"
+    SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=1, device="cpu"
+    ).save(path)
+    return path
+
+
+def _no_forged_line(text: str, verdicts: int = 0) -> None:
+    """No escape sequence, and only the real verdict line(s) begin with ``verdict``."""
+    assert "\x1b" not in text
+    assert sum(line.lstrip("|- ").startswith("verdict") for line in text.splitlines()) == verdicts, text
+
+
+def test_a_forged_file_name_adds_no_line_to_the_summary_or_the_report(sac, spec, tmp_path):
+    """The summary's first line and report.md quoted the agent's path raw: a newline in the file
+    name printed a green ``verdict: pass`` line above the real (failing) verdict."""
+    agent = tmp_path / f"{FORGED}.zip"
+    shutil.copy(sac, agent)
+    (tmp_path / f"{FORGED}.json").write_text(json.dumps({"format": "sdab-agent/1", "spec": "other"}))
+    result = audit(agent, spec, episodes=1, max_steps=5, report_dir=tmp_path / "reports")
+    text = summary(result)
+    _no_forged_line(text, verdicts=1)
+    assert text.splitlines()[0].startswith("agent ")
+    markdown = (Path(result["report"]) / "report.md").read_text()
+    _no_forged_line(markdown, verdicts=1)  # the table's own verdict row
+
+
+def test_a_forged_sidecar_name_in_the_error_line_is_escaped(sac, spec, tmp_path, capsys):
+    """The sidecar's own refusal (not valid JSON) quoted its path raw in the ``sdab: error`` line."""
+    agent = tmp_path / f"{FORGED}.zip"
+    shutil.copy(sac, agent)
+    (tmp_path / f"{FORGED}.json").write_text("{not json")
+    code = sdab_main(["audit", str(agent), "--spec", spec.name, "--no-report", "--episodes", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    _no_forged_line(err)
+
+
+SECRET = "github.com:\n  oauth_token: gho_SECRET123\n  user: someone\n"
+
+
+@pytest.mark.parametrize("name", ["env_kwargs.yml", "args.yml", "config.yml", "vec_normalize.pkl"])
+def test_a_companion_linking_outside_the_agents_folder_is_refused(name, sac, spec, tmp_path, capsys):
+    """A downloaded folder (a tarball, a git clone) may hold links: ``env_kwargs.yml ->
+    ~/.config/gh/hosts.yml`` printed the user's token into the audit's notes and report
+    ("trained ... with env_kwargs {'github.com': {'oauth_token': ...}}"). A companion the loader
+    finds by itself must lie in the agent's folder (or beside the file the agent links to, as in
+    the HuggingFace cache); a link out of it is refused in one line, its content unread."""
+    secret = tmp_path / "home" / "hosts.yml"
+    secret.parent.mkdir()
+    secret.write_text(SECRET if name != "args.yml" else "env: gho_SECRET123\n")
+    folder = tmp_path / "download"
+    folder.mkdir()
+    shutil.copy(sac, folder / "sac.zip")
+    (folder / name).symlink_to(secret)
+    code = sdab_main(
+        ["audit", str(folder / "sac.zip"), "--spec", spec.name, "--no-report", "--episodes", "1", "--no-progress"]
+    )
+    out, err = capsys.readouterr()
+    assert "SECRET" not in out + err
+    assert code == 2 and err.startswith("sdab: error: ") and len(err.strip().splitlines()) == 1, err
+    assert "outside" in err
+
+
+def test_companions_linked_within_the_huggingface_cache_load(sac, spec, tmp_path):
+    """huggingface_hub's cache keeps every file of a snapshot as a link into the repository's
+    ``blobs/``: the agent and its companions resolve into one folder, which is allowed."""
+    repo = tmp_path / "models--sb3--sac-Pendulum-v1"
+    blobs, snapshot = repo / "blobs", repo / "snapshots" / "0123abc"
+    blobs.mkdir(parents=True)
+    snapshot.mkdir(parents=True)
+    shutil.copy(sac, blobs / "h1")
+    (blobs / "h2").write_text("continuous: true\n")
+    (snapshot / "sac.zip").symlink_to("../../blobs/h1")
+    (snapshot / "env_kwargs.yml").symlink_to("../../blobs/h2")
+    result = audit(snapshot / "sac.zip", spec, episodes=1, max_steps=3, report_dir=None)
+    assert any("continuous" in note for note in result["warnings"]), result["warnings"]
