@@ -96,8 +96,9 @@ def verify_agent(
     :param marabou: send leaf cells to Marabou when it is installed.
     :param on_progress: called with (elapsed_s, decided_share) after each batch of cells.
     :param vecnormalize: the agent's rl-zoo ``vecnormalize.pkl`` (default: what the loader finds beside
-        the agent, rl-zoo's and HuggingFace's layouts, where their config.yml applies it). Statistics that normalize observations are refused: the deployed policy is
-        the network after the normalization, and the verifier checks the network alone.
+        the agent, rl-zoo's and HuggingFace's layouts, where their config.yml applies it). Observation
+        statistics are verified as the deployed agent runs them: the loader's ``normalize_obs`` in
+        front of the network (the JSON's ``agent.normalization``).
     :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
 
     >>> from sdab_verify import spec as specs
@@ -155,6 +156,21 @@ def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> 
             "verify: --enforce needs an actor with normalized actions in [-1, 1] "
             f"(this one acts in [{net.action_low.tolist()}, {net.action_high.tolist()}])"
         )
+
+
+def _normalization_json(net: Any) -> dict[str, Any] | None:
+    """The observation statistics verified in front of the network (None: the network reads raw
+    observations)."""
+    norm = net.normalization
+    if norm is None:
+        return None
+    return {
+        "applied": "float32(clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)), the loader's normalize_obs",
+        "mean": norm.obs_mean.tolist(),
+        "var": norm.obs_var.tolist(),
+        "epsilon": float(norm.epsilon),
+        "clip_obs": float(norm.clip_obs),
+    }
 
 
 def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
@@ -224,6 +240,7 @@ def _result(
             "algo": agent.algo,
             "policy_class": agent.policy_class,
             "network": net.description,
+            "normalization": _normalization_json(net),
         },
         spec={
             "name": spec.name,

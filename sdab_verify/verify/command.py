@@ -74,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="PKL",
         help="the agent's rl-zoo vecnormalize.pkl (default: found beside the agent in rl-zoo's or HuggingFace's "
-        "layout); observation normalization is refused (the raw network is not the deployed policy)",
+        "layout); verified as the agent runs it: the normalization in front of the network",
     )
     parser.add_argument("--no-marabou", action="store_true", help="bound propagation only (leaves stay unknown)")
     parser.add_argument("--no-png", action="store_true", help="do not write regions.png")

@@ -1,9 +1,11 @@
 """The actor of a loaded agent as plain affine/activation layers (float64 copies of its float32 weights).
 
 What the verifier reasons about is exactly what ``LoadedAgent.predict(obs, deterministic=True)``
-computes: the observation cast to float32, the MLP in float32, the output squash ``tanh`` and SB3's
-affine ``unscale_action`` to the action box (or the identity for sdab's bounded policies).
-Anything else (normalization statistics, state-dependent exploration, a non-flatten features
+computes: the observation normalized by the loader's own ``normalize_obs`` when the agent has
+observation statistics (rl-zoo's ``vecnormalize.pkl``; a monotone map per coordinate, see
+:func:`~sdab_verify.verify.propagate.network_input_box`), cast to float32, the MLP in float32, the
+output squash ``tanh`` and SB3's affine ``unscale_action`` to the action box (or the identity for
+sdab's bounded policies). Anything else (state-dependent exploration, a non-flatten features
 extractor, an activation without a sound relaxation here) is refused with one
 :class:`~sdab_verify.errors.SdabError` line, never approximated.
 """
@@ -11,6 +13,7 @@ extractor, an activation without a sound relaxation here) is refused with one
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -38,6 +41,8 @@ class ActorNet:
     :param aux_heads: (W, b) of Linear heads on the last hidden layer that ``predict`` computes too
         (SAC's ``log_std``): they do not change the action, but one that overflows to NaN makes
         torch's Normal raise, so they are bounded for overflow like the actor's own layers.
+    :param normalization: the loader's :class:`~sdab_verify.loading.NormalizationStats` applied to
+        the observation before the network (None: the network reads the observation itself).
     """
 
     weights: list[np.ndarray]
@@ -50,6 +55,35 @@ class ActorNet:
     description: str = ""
     action_dtype: str = "float32"
     aux_heads: list[tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
+    normalization: Any = None
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        """The network's input for observations ``obs`` (batch, in_dim): the loader's own
+        ``normalize_obs`` (what ``LoadedAgent.predict`` runs; float32 values), as float64.
+
+        >>> net = ActorNet([np.eye(1)], [np.zeros(1)], ["identity"], "tanh", -np.ones(1), np.ones(1), False)
+        >>> net.normalize(np.array([[0.25]])).tolist()
+        [[0.25]]
+        """
+        obs = np.asarray(obs, dtype=np.float64)
+        if self.normalization is None:
+            return obs
+        with np.errstate(all="ignore"):  # an observation beyond float32's range normalizes to the clip
+            return np.asarray(self.normalization.normalize_obs(obs), dtype=np.float64)
+
+    def observation_of(self, inputs: np.ndarray) -> np.ndarray:
+        """An observation whose network input is (about) ``inputs`` -- the inverse of the affine part
+        of the normalization (for mapping Marabou's witnesses back; they are re-executed anyway)."""
+        inputs = np.asarray(inputs, dtype=np.float64)
+        if self.normalization is None:
+            return inputs
+        return self.normalization.obs_mean + inputs * self.input_std()
+
+    def input_std(self) -> np.ndarray:
+        """Per observation dim, what the normalization divides by (1 without one)."""
+        if self.normalization is None:
+            return np.ones(self.in_dim)
+        return np.sqrt(self.normalization.obs_var + self.normalization.epsilon)
 
     @property
     def in_dim(self) -> int:
@@ -123,12 +157,6 @@ def extract_actor(agent: Any) -> ActorNet:
     :param agent: a loaded agent (SAC, TD3/DDPG, sdab's bsac/btd3).
     :raises SdabError: an actor this verifier cannot represent exactly.
     """
-    norm = agent.normalization
-    if norm is not None and norm.norm_obs and norm.obs_mean is not None:
-        raise SdabError(
-            "verify: the agent normalizes its observations (vecnormalize.pkl); the verifier checks the raw "
-            "network only, which is not the deployed policy: not supported yet"
-        )
     policy = agent.policy
     # TQC is loaded as its actor alone (the policy *is* SB3's SAC Actor); the others hold it as .actor
     actor = policy if agent.kind == "tqc" else getattr(policy, "actor", None)
@@ -173,9 +201,56 @@ def extract_actor(agent: Any) -> ActorNet:
         description=" -> ".join(f"{w.shape[1]}x{w.shape[0]} {a}" for w, (_, a) in zip(weights, layers)),
         action_dtype=str(dtype),
         aux_heads=_aux_heads(actor),
+        normalization=_observation_normalization(agent, weights[0].shape[1]),
     )
+    if net.normalization is not None:
+        net.description = f"vecnormalize(clip {net.normalization.clip_obs:g}) -> {net.description}"
     _check_shapes(net, agent)
     return net
+
+
+def _observation_normalization(agent: Any, in_dim: int) -> Any:
+    """The agent's observation statistics as ``predict`` applies them, or None (none, or reward-only).
+
+    Only the loader's own :class:`~sdab_verify.loading.NormalizationStats` is accepted: its
+    ``normalize_obs`` is elementwise ``float32(clip((x - mean) / sqrt(var + eps), -c, c))`` in float64,
+    monotone in each coordinate under round-to-nearest, which is what the network-input box relies on."""
+    from sdab_verify.loading.vecnormalize import NormalizationStats
+
+    norm = agent.normalization
+    if norm is None or not norm.norm_obs or norm.obs_mean is None:
+        return None
+    if type(norm) is not NormalizationStats:
+        raise SdabError(f"verify: unrecognised observation normalization {type(norm).__name__}")
+    mean, var = np.asarray(norm.obs_mean), np.asarray(norm.obs_var)
+    if mean.shape != (in_dim,) or var.shape != (in_dim,) or mean.dtype != np.float64 or var.dtype != np.float64:
+        raise SdabError(
+            f"verify: normalization statistics of shape {mean.shape} do not match the actor's input ({in_dim},)"
+        )
+    std = np.sqrt(var + norm.epsilon)
+    usable = np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)
+    if not (usable and math.isfinite(norm.clip_obs) and norm.clip_obs > 0):
+        raise SdabError("verify: the normalization statistics are not finite, positive numbers")
+    _check_monotone_model(norm, mean, std)
+    return norm
+
+
+def _check_monotone_model(norm: Any, mean: np.ndarray, std: np.ndarray) -> None:
+    """Refuse when the loader's ``normalize_obs`` is not (any longer) the elementwise map the
+    network-input box assumes monotone: compared bit for bit with it on probes around the mean,
+    the clip and far out (a guard against drift of that code, not a proof)."""
+    c = norm.clip_obs
+    offsets = np.array([-1e30, -2 * c, -c, -c / 3, -1e-3, 0.0, 1e-3, c / 3, c, 2 * c, 1e30])
+    probe = mean + offsets[:, None] * std
+    with np.errstate(all="ignore"):
+        probe = np.concatenate([probe, probe.astype(np.float32).astype(np.float64)])
+        expected = np.clip((probe - mean) / std, -c, c).astype(np.float32)
+        got = np.asarray(norm.normalize_obs(probe))
+    if got.dtype != np.float32 or got.shape != expected.shape or not np.array_equal(got, expected):
+        raise SdabError(
+            "verify: the loader's observation normalization is not float32(clip((x - mean) / sqrt(var + eps))) "
+            "elementwise, which the verifier's input box assumes"
+        )
 
 
 def _aux_heads(actor: Any) -> list[tuple[np.ndarray, np.ndarray]]:

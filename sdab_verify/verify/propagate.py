@@ -2,8 +2,11 @@
 
 Three layers of soundness, each an outward margin:
 
-1. **Input rounding.** The policy sees ``float32(obs)``; the box is widened to the float32 numbers
-   that round-to-nearest can produce from it (rounding is monotone).
+1. **Input rounding and normalization.** The policy sees ``float32(obs)``; the box is widened to
+   the float32 numbers that round-to-nearest can produce from it (rounding is monotone). An agent
+   with observation statistics sees ``normalize_obs(obs)`` instead, which is monotone in each
+   coordinate too: the box between the normalized images of the widened box's corners
+   (:func:`network_input_box`).
 2. **The real network.** Interval bound propagation (IBP) and CROWN-style backward linear bounds
    (ReLU: the triangle upper line and an adaptive 0/1 lower slope; tanh: the chord slope with
    exact offsets at the tangency points), intermediate layers bounded by CROWN as well; the
@@ -60,6 +63,29 @@ def float32_box(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     lo32 = np.where(lo32.astype(np.float64) > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
     hi32 = np.where(hi32.astype(np.float64) < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
     return lo32.astype(np.float64), hi32.astype(np.float64)
+
+
+def network_input_box(net: ActorNet, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The box of float32 network inputs for every observation in [lo, hi] (batch, in_dim), float64 out.
+
+    Without normalization: :func:`float32_box`. With it, the deployed input of an observation x is
+    ``normalize_obs(x)`` -- the loader's code, elementwise ``float32(clip((x - mean) / sqrt(var + eps)))``
+    with float64 arithmetic -- for x the env's float32 observation (or a float64 one). Every step is
+    monotone under round-to-nearest (a subtraction of and a division by constants, a clip, a cast),
+    so for x in the float32-widened box [lo32, hi32] (which holds both) the input lies in
+    [normalize_obs(lo32), normalize_obs(hi32)], the loader's own output at the corners: no model of
+    the arithmetic, no margin. A non-finite end (an input beyond float32's range) gives NaN: no bound.
+
+    >>> net = ActorNet([np.eye(1)], [np.zeros(1)], ["identity"], "tanh", -np.ones(1), np.ones(1), False)
+    >>> [v.tolist() for v in network_input_box(net, np.array([[0.1]]), np.array([[0.1]]))]
+    [[[0.09999999403953552]], [[0.10000000149011612]]]
+    """
+    lo32, hi32 = float32_box(np.atleast_2d(lo), np.atleast_2d(hi))
+    if net.normalization is None:
+        return lo32, hi32
+    n_lo, n_hi = net.normalize(lo32), net.normalize(hi32)
+    bad = ~(np.isfinite(n_lo) & np.isfinite(n_hi))
+    return np.where(bad, np.nan, n_lo), np.where(bad, np.nan, n_hi)
 
 
 def _widen(lo: np.ndarray, hi: np.ndarray, extra: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +232,7 @@ def action_bounds(net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = T
 
     :returns: ``(low, high)`` (batch, act_dim); NaN/inf never appear for finite weights.
     """
-    lo32, hi32 = float32_box(np.atleast_2d(lo), np.atleast_2d(hi))
+    lo32, hi32 = network_input_box(net, lo, hi)
     m_lo, m_hi = pre_activation_bounds(net, lo32, hi32, crown=crown)
     return squash_interval(net, m_lo, m_hi)
 

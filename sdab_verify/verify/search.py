@@ -38,6 +38,7 @@ from sdab_verify.verify.network import ActorNet, policy_actions
 from sdab_verify.verify.propagate import (
     action_bounds,
     float32_box,
+    network_input_box,
     pre_activation_bounds,
     squash_error,
     squash_interval,
@@ -381,7 +382,7 @@ class Search:
         M = np.abs(self.net.weights[0])
         for W in self.net.weights[1:]:
             M = np.abs(W) @ M
-        s = M.sum(axis=0) * self.width
+        s = M.sum(axis=0) * self.width / self.net.input_std()  # per raw observation unit
         return s / max(float(s.max()), 1e-300)
 
     # -- counterexamples ------------------------------------------------------------------------------
@@ -482,7 +483,7 @@ class Search:
             return []
         lo, hi = self.tree.lo[node], self.tree.hi[node]
         encl = self._guarded_bounds(lo, hi)
-        lo32, hi32 = float32_box(lo[None], hi[None])
+        lo32, hi32 = network_input_box(self.net, lo[None], hi[None])  # the network's inputs (normalized)
         m_lo, m_hi, err = pre_activation_bounds(self.net, lo32, hi32, crown=self.opt.crown, with_error=True)
         if not np.all(np.isfinite(err)):  # float32 overflow possible: Marabou's real network says nothing
             self._finish(node, UNKNOWN)
@@ -521,7 +522,7 @@ class Search:
                     self.stats["marabou_sat"] += 1
                     deepest = m_hi[0, j] if side == "upper" else m_lo[0, j]
                     witnesses = [witness] + self._deeper(lo32[0], hi32[0], j, thr, deepest, side, deadline)
-                    return self._witness(node, np.array(witnesses))
+                    return self._witness(node, self.net.observation_of(np.array(witnesses)))
                 self._finish(node, UNKNOWN)
                 return []
         self.stats["marabou_proved"] += 1

@@ -1,0 +1,282 @@
+"""Round 4 of ``sdab verify``: agents with observation normalization (rl-zoo's ``vecnormalize.pkl``)
+are verified as they run -- the loader's ``normalize_obs`` in front of the network -- and a fresh
+soundness hunt. Each test checks its own premise (what the real, loaded agent does) before the
+verdict; a planted bug in the normalization (skipped, unclipped, var for sqrt(var + eps), the float32
+rounding ignored) makes one of them fail."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from sdab_verify.spec import Spec
+from sdab_verify.verify import Options, verify_agent
+from sdab_verify.verify.network import ActorNet
+from sdab_verify.verify.search import CODES
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED
+
+C, S, W = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+
+
+def _spec(lower: float, upper: float, name: str = "round4") -> Spec:
+    return Spec(
+        name=name,
+        env_id="Pendulum-v1",
+        obs=[C, S, W],
+        obs_low=[-1, -1, -8],
+        obs_high=[1, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.nsimplify(lower)],
+        upper=[sp.nsimplify(upper)],
+    )
+
+
+def _sac(tmp_path: Path, name: str, set_weights) -> Path:
+    """A real SB3 SAC (Pendulum spaces, net_arch [3, 3]) with hand-set actor weights."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    model = SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3]}, buffer_size=10, device="cpu", seed=0
+    )
+    actor = model.policy.actor
+    with torch.no_grad():
+        for layer in (actor.latent_pi[0], actor.latent_pi[2], actor.mu):
+            layer.weight.zero_()
+            layer.bias.zero_()
+        set_weights(actor.latent_pi[0], actor.latent_pi[2], actor.mu)
+    path = tmp_path / f"{name}.zip"
+    model.save(path)
+    return path
+
+
+def _gain(g: float):
+    """pre-squash output = g * n0 (relu(n0) - relu(-n0)), n0 the first network input: action 2 tanh(g n0)."""
+
+    def set_weights(l1, l2, mu) -> None:
+        import torch
+
+        l1.weight[0, 0], l1.weight[1, 0] = 1.0, -1.0
+        l2.weight.copy_(torch.eye(3))
+        mu.weight[0, 0], mu.weight[0, 1] = g, -g
+
+    return set_weights
+
+
+def _spike(x0: float, d: float):
+    """pre-squash output -3 + (6/d) hat(n0 - x0): a spike of half-width d (network input units) to 1.99."""
+
+    def set_weights(l1, l2, mu) -> None:
+        import torch
+
+        l1.weight[:, 0] = 1.0
+        l1.bias.copy_(torch.tensor([-x0 + d, -x0, -x0 - d]))
+        l2.weight.copy_(torch.eye(3))
+        mu.weight.copy_(torch.tensor([[1.0, -2.0, 1.0]]) * (6 / d))
+        mu.bias.fill_(-3.0)
+
+    return set_weights
+
+
+def _stats(path: Path, mean, var, clip_obs: float = 10.0, epsilon: float = 1e-8) -> Path:
+    """A real SB3 VecNormalize (Pendulum) with the given observation statistics, pickled as rl-zoo does."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    norm = VecNormalize(
+        DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=True, clip_obs=clip_obs, epsilon=epsilon
+    )
+    norm.obs_rms.mean = np.asarray(mean, dtype=np.float64)
+    norm.obs_rms.var = np.asarray(var, dtype=np.float64)
+    norm.save(str(path))
+    return path
+
+
+def _deployed(agent_path: Path, stats: Path | None, states: np.ndarray) -> np.ndarray:
+    """The action of the agent as the audit runs it: a fresh load, float32 observations, predict."""
+    from sdab_verify.loading import load_agent
+
+    agent = load_agent(agent_path, vecnormalize=stats, companions=stats is not None)
+    actions, _ = agent.predict(np.asarray(states, dtype=np.float32), deterministic=True)
+    return np.asarray(actions, dtype=np.float64).reshape(len(states), -1)
+
+
+def _violates(spec: Spec, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    low, high = spec.evaluate_unguarded(np.asarray(states, dtype=np.float64))
+    return np.any((actions < low) | (actions > high), axis=1)
+
+
+def _dense_check(result, spec: Spec, agent_path: Path, stats: Path, n: int = 20000) -> None:
+    """No sampled state of a proved cell violates, re-executed through a fresh load of the agent."""
+    rng = np.random.default_rng(3)
+    states = rng.uniform(spec.obs_low, spec.obs_high, size=(n, spec.obs_dim)).astype(np.float32).astype(np.float64)
+    states = np.concatenate([states, [spec.obs_low, spec.obs_high]])
+    bad = _violates(spec, states, _deployed(agent_path, stats, states))
+    proved = result.search.tree.locate(states) == CODES[PROVED]
+    assert not np.any(bad & proved), states[bad & proved][:3]
+
+
+# -- VecNormalize: what the deployed agent computes is what is verified ------------------------------------
+def test_the_loaders_normalization_is_sb3s_bit_for_bit(tmp_path):
+    """The verifier puts the loader's ``normalize_obs`` in front of the network; that must be exactly
+    what SB3's VecNormalize (rl-zoo's deployment) computes from the same pickle."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from sdab_verify.loading import load_vecnormalize
+
+    pkl = _stats(tmp_path / "v.pkl", [0.3, -0.1, 1.5], [4.0, 0.01, 1e-9], clip_obs=3.7, epsilon=1e-6)
+    ours = load_vecnormalize(pkl, obs_shape=(3,))
+    theirs = VecNormalize.load(str(pkl), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    rng = np.random.default_rng(0)
+    obs = (rng.standard_normal((2000, 3)) * [2, 1, 10]).astype(np.float32)
+    np.testing.assert_array_equal(ours.normalize_obs(obs), theirs.normalize_obs(obs))
+    assert ours.normalize_obs(obs).dtype == np.float32
+
+
+def _normalized_net(mean, var, clip_obs: float, epsilon: float) -> ActorNet:
+    from sdab_verify.loading.vecnormalize import NormalizationStats
+
+    stats = NormalizationStats(
+        obs_mean=np.asarray(mean, dtype=np.float64),
+        obs_var=np.asarray(var, dtype=np.float64),
+        obs_count=1.0,
+        ret_mean=None,
+        ret_var=None,
+        clip_obs=clip_obs,
+        clip_reward=10.0,
+        epsilon=epsilon,
+        gamma=0.99,
+        norm_obs=True,
+        norm_reward=False,
+    )
+    d = len(mean)
+    return ActorNet(
+        [np.eye(d)], [np.zeros(d)], ["identity"], "tanh", -np.ones(d), np.ones(d), False, normalization=stats
+    )
+
+
+def test_the_network_input_box_holds_every_normalized_float32_observation():
+    """For raw boxes (some zero-width, some huge, the clip active or not) the network-input box holds
+    the normalized observation of every state in the box -- float32 observations (the env's) and
+    float64 ones -- as the loader computes it; its ends are such observations (tight)."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from sdab_verify.verify.propagate import network_input_box
+
+    finite = st.floats(-1e6, 1e6, allow_nan=False, width=64)
+
+    @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    @given(
+        mean=finite,
+        var=st.floats(0.0, 1e6),
+        eps=st.sampled_from([1e-8, 1e-6, 0.1]),
+        clip=st.floats(1e-3, 1e3),
+        a=finite,
+        width=st.one_of(st.just(0.0), st.floats(0.0, 1e-6), st.floats(0.0, 1e7)),
+    )
+    def check(mean, var, eps, clip, a, width):
+        net = _normalized_net([mean], [var], clip, eps)
+        lo, hi = np.array([[a]]), np.array([[a + width]])
+        n_lo, n_hi = network_input_box(net, lo, hi)
+        rng = np.random.default_rng(0)
+        raw = np.concatenate([[a, a + width], rng.uniform(a, a + width, 64)])
+        states = np.concatenate([raw, raw.astype(np.float32).astype(np.float64)])[:, None]
+        seen = net.normalization.normalize_obs(states).astype(np.float64)
+        assert np.all(seen >= n_lo) and np.all(seen <= n_hi), (seen.min(), seen.max(), n_lo, n_hi)
+        assert n_lo.dtype == np.float64 and np.float32(n_lo[0, 0]) == n_lo[0, 0]  # float32 values
+
+    check()
+
+
+def test_a_violation_behind_the_normalization_is_found_where_the_deployed_agent_violates(tmp_path):
+    """The raw network is safe (2 tanh(x) <= 1.53 < 1.6: proved without the statistics); behind
+    std 0.5 it acts 2 tanh(2x), up to 1.93. The counterexamples are raw observations at which a fresh
+    load of the agent, normalization included, really acts above 1.6 (and the raw network does not)."""
+    agent = _sac(tmp_path, "gain", _gain(1.0))
+    stats = _stats(tmp_path / "v.pkl", [0.0, 0.0, 0.0], [0.25 - 1e-8, 1.0, 1.0])
+    spec = _spec(-2, 1.6)
+    assert verify_agent(agent, spec, budget_s=20, marabou=False).verdict == PROVED  # the raw network
+    result = verify_agent(agent, spec, budget_s=20, vecnormalize=stats)
+    assert result.verdict == COUNTEREXAMPLE and result.counterexamples
+    states = np.array([c["state"] for c in result.counterexamples])
+    assert np.all(states >= spec.obs_low) and np.all(states <= spec.obs_high)
+    assert np.all(_violates(spec, states, _deployed(agent, stats, states)))
+    assert not np.any(_violates(spec, states, _deployed(agent, None, states)))
+    np.testing.assert_array_equal(
+        np.array([c["action"] for c in result.counterexamples]), _deployed(agent, stats, states)
+    )
+    assert result.agent["normalization"]["clip_obs"] == 10.0
+    _dense_check(result, spec, agent, stats, n=5000)
+
+
+def test_var_is_not_taken_for_the_standard_deviation(tmp_path):
+    """var 4: the agent sees x / 2 and acts up to 2 tanh(1/2) = 0.92 > 0.7. Dividing by var (x / 4:
+    at most 0.49) would prove it."""
+    agent = _sac(tmp_path, "gain", _gain(1.0))
+    stats = _stats(tmp_path / "v.pkl", [0.0, 0.0, 0.0], [4.0, 1.0, 1.0])
+    spec = _spec(-2, 0.7)
+    top = np.array([[1.0, 0.0, 0.0]])
+    assert _violates(spec, top, _deployed(agent, stats, top))[0]  # the premise
+    result = verify_agent(agent, spec, budget_s=20, vecnormalize=stats)
+    assert result.verdict == COUNTEREXAMPLE
+    assert result.search.tree.locate(top)[0] != CODES[PROVED]
+
+
+def test_the_clip_is_what_keeps_the_normalized_agent_inside(tmp_path):
+    """std 0.1 stretches cos_theta to [-10, 10], the clip at 1 keeps the action within 2 tanh(1) = 1.52
+    < 1.6: proved (an unclipped normalization reaches 1.99), and dense sampling of the deployed agent
+    finds no violation in a proved cell."""
+    agent = _sac(tmp_path, "gain", _gain(1.0))
+    stats = _stats(tmp_path / "v.pkl", [0.0, 0.0, 0.0], [0.01 - 1e-8, 1.0, 1.0], clip_obs=1.0)
+    spec = _spec(-1.6, 1.6)
+    result = verify_agent(agent, spec, budget_s=20, vecnormalize=stats)
+    assert result.verdict == PROVED and result.shares[PROVED] == 1.0
+    _dense_check(result, spec, agent, stats)
+
+
+def test_a_narrow_spike_behind_the_normalization_is_found_by_marabou_and_mapped_back(tmp_path):
+    """A spike 1e-4 wide in normalized units (5e-5 raw) that sampling misses: Marabou's witness is
+    a normalized input; mapped back to a raw observation it is re-executed and confirmed."""
+    pytest.importorskip("maraboupy")
+    mean, std, x0 = 0.1, 0.5, 0.4321
+    agent = _sac(tmp_path, "spike", _spike(x0, 1e-4))
+    stats = _stats(tmp_path / "v.pkl", [mean, 0.0, 0.0], [std**2 - 1e-8, 1.0, 1.0])
+    spec = _spec(-2, 1.0)
+    peak = np.array([[mean + x0 * std, 0.0, 0.0]])
+    assert _violates(spec, peak, _deployed(agent, stats, peak))[0]  # the premise
+    opt = Options(min_width=2.0**-8, resolution=2.0**-8, samples=0)
+    result = verify_agent(agent, spec, budget_s=60, options=opt, vecnormalize=stats)
+    assert result.verdict == COUNTEREXAMPLE
+    assert result.search.tree.locate(peak)[0] != CODES[PROVED]
+    found = [c for c in result.counterexamples if c["found_by"] == "Marabou"]
+    assert found and abs(found[0]["state"][0] - peak[0, 0]) <= 1e-4
+    states = np.array([c["state"] for c in found])
+    assert np.all(_violates(spec, states, _deployed(agent, stats, states)))
+    _dense_check(result, spec, agent, stats, n=5000)
+
+
+def test_statistics_beside_the_agent_in_rl_zoos_layout_are_applied_and_reward_only_ones_ignored(tmp_path):
+    """rl-zoo keeps ``<stem>/vecnormalize.pkl`` beside the zip: found by the loader and verified in front
+    of the network (this agent is safe raw and violates behind std 0.5); statistics that leave the
+    observations alone change nothing."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    agent = _sac(tmp_path, "gain", _gain(1.0))
+    spec = _spec(-2, 1.6)
+    reward_only = tmp_path / "reward_only.pkl"
+    VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=False).save(str(reward_only))
+    plain = verify_agent(agent, spec, budget_s=10, marabou=False, vecnormalize=reward_only)
+    assert plain.verdict == PROVED and plain.agent["normalization"] is None
+    (tmp_path / "gain").mkdir()
+    _stats(tmp_path / "gain" / "vecnormalize.pkl", [0.0, 0.0, 0.0], [0.25 - 1e-8, 1.0, 1.0])
+    found = verify_agent(agent, spec, budget_s=10, marabou=False)
+    assert found.verdict == COUNTEREXAMPLE and found.agent["normalization"]["var"][0] == 0.25 - 1e-8
+    assert found.agent["network"].startswith("vecnormalize(clip 10)")
