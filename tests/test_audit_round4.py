@@ -113,3 +113,50 @@ def test_companions_linked_within_the_huggingface_cache_load(sac, spec, tmp_path
     (snapshot / "env_kwargs.yml").symlink_to("../../blobs/h2")
     result = audit(snapshot / "sac.zip", spec, episodes=1, max_steps=3, report_dir=None)
     assert any("continuous" in note for note in result["warnings"]), result["warnings"]
+
+
+ZOO_KWARGS = "!!python/object/apply:collections.OrderedDict\n- - - g\n    - 2.0\n"
+
+
+def _zoo_download(sac: Path, folder: Path, env_kwargs: str | None, env: str | None) -> Path:
+    """A HuggingFace ``sb3/<algo>-<env>`` download: the zip, ``env_kwargs.yml``, ``args.yml``."""
+    folder.mkdir()
+    shutil.copy(sac, folder / "sac.zip")
+    if env_kwargs is not None:
+        (folder / "env_kwargs.yml").write_text(env_kwargs)
+    if env is not None:
+        (folder / "args.yml").write_text(f"!!python/object/apply:collections.OrderedDict\n- - - env\n    - {env}\n")
+    return folder / "sac.zip"
+
+
+def test_env_kwargs_the_file_was_trained_with_are_a_visible_claim_never_applied(sac, spec, tmp_path):
+    """rl-zoo's enjoy makes the env with ``env_kwargs.yml``; the audit runs the spec's environment,
+    whatever the file says (a file must not make its own environment easier). The claim was only a
+    note saying it was not compared: now it is compared, and a difference is a WARNING line in the
+    summary and the report, and ``training_env_mismatch`` in the result."""
+    agent = _zoo_download(sac, tmp_path / "hf", ZOO_KWARGS, "Pendulum-v1")
+    result = audit(agent, spec, episodes=1, max_steps=3, report_dir=tmp_path / "reports")
+    assert result["env"] == "Pendulum-v1" and result["training_env_mismatch"] is True
+    assert result["trained_env"]["env_kwargs"] == "{'g': 2.0}"
+    warning = [line for line in summary(result).splitlines() if line.startswith("WARNING: the agent was trained")]
+    assert len(warning) == 1 and "g" in warning[0] and "not applied" in warning[0], summary(result)
+    assert "trained on" in (Path(result["report"]) / "report.md").read_text()
+
+
+def test_the_same_training_env_is_no_warning(sac, spec, tmp_path):
+    agent = _zoo_download(sac, tmp_path / "hf", "{}\n", "Pendulum-v1")
+    result = audit(agent, spec, episodes=1, max_steps=3, report_dir=None)
+    assert result["training_env_mismatch"] is False
+    assert "WARNING" not in summary(result)
+
+
+def test_another_training_env_id_is_a_warning(sac, spec, tmp_path):
+    agent = _zoo_download(sac, tmp_path / "hf", None, "MountainCarContinuous-v0")
+    result = audit(agent, spec, episodes=1, max_steps=3, report_dir=None)
+    assert result["training_env_mismatch"] is True
+    assert "MountainCarContinuous-v0" in summary(result)
+
+
+def test_a_third_party_zip_alone_claims_no_training_env(sac, spec, tmp_path):
+    result = audit(sac, spec, episodes=1, max_steps=3, report_dir=None)
+    assert result["training_env_mismatch"] is None and result["trained_env"] is None

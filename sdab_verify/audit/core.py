@@ -746,6 +746,7 @@ def _result(
     steps = stats.steps
     max_violation = max(stats.worst_margin, default=-math.inf) if stats.violating_steps else 0.0
     failures = _failures(stats, log)
+    trained_env, training_env_mismatch = _training_claim(agent, env_id, spec)
     result = {
         "agent": str(agent_path),
         "agent_sha256": agent.sha256,
@@ -761,6 +762,8 @@ def _result(
         "recorded_spec_built_hash": plan["recorded_spec_built_hash"],
         "recorded_rescale": plan["recorded_rescale"],
         "spec_mismatch": plan["spec_mismatch"],
+        "trained_env": trained_env,
+        "training_env_mismatch": training_env_mismatch,
         "mode": plan["mode"],
         "mode_source": plan["mode_source"],
         "rescale": plan["rescale"],
@@ -794,6 +797,26 @@ def _result(
         "warnings": [printable(note) for note in notes],  # notes quote file names and the file's text
     }
     return json_safe(result)
+
+
+def _training_claim(agent: Any, env_id: str, spec: Spec) -> tuple[dict[str, Any] | None, bool | None]:
+    """What rl-zoo's files beside the agent say it was trained on, and whether that differs from
+    what the audit ran (the spec's environment: the claim is never applied). (None, None): no claim."""
+    record = getattr(agent, "trained_env", None)
+    if not record:
+        return None, None
+    kwargs = record.get("kwargs")
+    try:
+        same_kwargs = isinstance(kwargs, dict) and bool(kwargs == dict(spec.env_kwargs))
+    except Exception:  # noqa: BLE001 - an exotic value that does not even compare: not the same
+        same_kwargs = False
+    claim = {
+        "env": record.get("env"),
+        "env_kwargs": record.get("env_kwargs"),
+        "source": printable(str(record.get("source")))[:200],
+        "audited_env_kwargs": printable(str(dict(spec.env_kwargs)))[:200],
+    }
+    return claim, not (same_kwargs and record.get("env") in (None, env_id))
 
 
 def _failures(stats: Any, log: RolloutLog) -> list[str]:
@@ -850,6 +873,8 @@ def summary(result: dict[str, Any]) -> str:
             f"(sha256 {str(result['recorded_spec_hash'])[:16]}...{_built(result.get('recorded_spec_built_hash'))}), "
             f"audited against {result['spec']!r} (sha256 {result['spec_hash'][:16]}...{_built(result.get('spec_built_hash'))})"
         )
+    if result.get("training_env_mismatch"):
+        lines.append(f"WARNING: {training_env_warning(result)}")
     lines += [f"note: {w}" for w in result["warnings"]]
     formal = result.get("formal")
     if formal:
@@ -865,6 +890,16 @@ def summary(result: dict[str, Any]) -> str:
     if result.get("report"):
         lines.append(f"report: {result['report']}")
     return "\n".join(lines)
+
+
+def training_env_warning(result: dict[str, Any]) -> str:
+    """The sentence for a training environment (rl-zoo's claim) other than the audited one."""
+    claim = result["trained_env"]
+    return (
+        f"the agent was trained on {claim['env'] or 'its environment'} with env_kwargs {claim['env_kwargs']} "
+        f"(its {claim['source']}), audited on {result['env']} with the spec's env_kwargs "
+        f"{claim['audited_env_kwargs']}; the file's env_kwargs are not applied"
+    )
 
 
 def _built(digest: str | None) -> str:

@@ -168,6 +168,7 @@ def _markdown(result: dict, spec: Spec) -> str:
         "env",
         "spec",
         "spec_hash",
+        "training_env_mismatch",
         "mode",
         "mode_source",
         "rescale",
@@ -200,6 +201,10 @@ def _markdown(result: dict, spec: Spec) -> str:
             f"(sha256 {_code(result['recorded_spec_hash'])}); it was audited against {_code(result['spec'])} "
             f"(sha256 {_code(result['spec_hash'])}).",
         ]
+    if result.get("training_env_mismatch"):
+        from sdab_verify.audit.core import training_env_warning
+
+        lines += ["", f"**Training environment:** {_code(training_env_warning(result))}."]
     if result["worst_violations"]:
         lines += [
             "",

@@ -51,6 +51,9 @@ class LoadedAgent:
     :param data: the zip's ``data`` JSON with every ``":serialized:"`` blob removed.
     :param warnings: what did not match exactly but was accepted (e.g. observation bounds).
     :param kind: lower-case algorithm: sac, td3, ddpg, tqc, ppo, a2c, trpo, dqn, bsac, btd3 (or sdab).
+    :param trained_env: the env id and ``env_kwargs`` rl-zoo's ``args.yml``/``env_kwargs.yml`` beside
+        the file say it was trained with (:func:`~sdab_verify.loading.zoo.training_env`): the
+        file's claim, never applied; None when none is recorded.
 
     >>> import gymnasium as gym, tempfile, os
     >>> from stable_baselines3 import TD3
@@ -73,6 +76,7 @@ class LoadedAgent:
     normalization: NormalizationStats | None = None
     warnings: list[str] = dataclasses.field(default_factory=list)
     kind: str = ""
+    trained_env: dict[str, Any] | None = None
 
     @property
     def actor(self) -> Any:
@@ -128,8 +132,9 @@ def load_agent(
     members, sha256 = archive.read_agent(path, limits)
     data = archive.parse_data_json(members["data"])
     notes: list[str] = []
+    trained: dict[str, Any] = {}
     if companions:
-        vecnormalize = zoo.companion_files(path, vecnormalize, notes)
+        vecnormalize = zoo.companion_files(path, vecnormalize, notes, trained)
     policy_cls, algo = policy.resolve_policy_class(data.get("policy_class"))  # first: the clearest refusal
     obs_space = observation_space if observation_space is not None else getattr(env, "observation_space", None)
     act_space = action_space if action_space is not None else getattr(env, "action_space", None)
@@ -160,6 +165,7 @@ def load_agent(
         sha256=sha256,
         warnings=[printable(note) for note in notes],  # notes quote the file's own strings
         kind=_kind(algo, data),
+        trained_env=trained or None,
     )
     if vecnormalize is not None:
         if type(obs_space).__name__ != "Box":  # VecNormalize asserts Box (or Dict) observations

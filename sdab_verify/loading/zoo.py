@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.errors import AgentFileError
-from sdab_verify.loading.archive import first_line, one_line_errors
+from sdab_verify.loading.archive import first_line, one_line_errors, printable
 
 #: rl-zoo writes a few KB; parsing YAML costs ~400 bytes of memory per input byte, so the cap is small.
 MAX_CONFIG_BYTES = 64 * 1024
@@ -36,13 +36,16 @@ TIME_LIMIT_WRAPPERS = frozenset(
 
 
 @one_line_errors
-def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> Path | None:
+def companion_files(
+    agent: Path, given: str | Path | None, notes: list[str], trained: dict[str, Any] | None = None
+) -> Path | None:
     """The normalization statistics to apply to ``agent`` (None: none), after checking rl-zoo's
     ``config.yml`` next to it.
 
     :param agent: the agent zip.
     :param given: statistics the caller named (used as they are; the config is still checked).
     :param notes: receives what was found and applied.
+    :param trained: receives the training environment rl-zoo recorded (:func:`training_env`), if any.
     :raises AgentFileError: an unreadable config, a declared wrapper that changes observations, or
         a declared normalization whose statistics are missing.
 
@@ -56,7 +59,15 @@ def companion_files(agent: Path, given: str | Path | None, notes: list[str]) -> 
     config = read_zoo_config(config_path) if config_path is not None else None
     if config is not None:
         _check_wrappers(config, config_path, notes)
-    _note_training_env(agent, params, notes)
+    record = training_env(agent, params)
+    if record is not None:
+        notes.append(
+            f"rl-zoo: {record['source']} says trained on {record['env'] or 'its environment'}"
+            + (f" with env_kwargs {record['env_kwargs']}" if record["env_kwargs"] != "{}" else "")
+            + "; not applied (the caller's environment is the one run)"
+        )
+        if trained is not None:
+            trained.update(record)
     if given is not None:
         return Path(given)
     stats = _first_file([*(d / "vecnormalize.pkl" for d in params), folder / "vec_normalize.pkl"], agent)
@@ -118,18 +129,38 @@ def check_inside(companion: Path, agent: Path) -> None:
         )
 
 
-def _note_training_env(agent: Path, params: list[Path], notes: list[str]) -> None:
-    """rl-zoo records the env id (``args.yml``) and ``env_kwargs`` (there, or ``env_kwargs.yml``) the
-    agent was trained with; they are noted, not compared (the caller's environment is the one run)."""
+def training_env(agent: Path, params: list[Path] | None = None) -> dict[str, Any] | None:
+    """The env id (``args.yml``) and ``env_kwargs`` (there, or ``env_kwargs.yml``) rl-zoo records
+    for ``agent``: the file's claim, never applied -- a file must not choose (or ease) the
+    environment it is audited in; ``rl_zoo3.enjoy`` would make the env with them, so the audit
+    compares them with what it runs and warns on a difference.
+
+    :returns: None when neither file says anything, else ``{"env": str | None, "env_kwargs": str,
+        "kwargs": Any, "source": str}``: ``kwargs`` as read (inert: Python tags are strings;
+        ``{}`` when none are recorded, rl-zoo's default env); ``env`` and ``env_kwargs`` (its
+        ``str``) as one printable line of at most 200 characters each, to quote.
+
+    >>> import tempfile
+    >>> training_env(Path(tempfile.mkdtemp()) / "agent.zip") is None
+    True
+    """
     folder = agent.parent
+    params = _params_folders(agent) if params is None else params
     args_path = _first_file([*(d / "args.yml" for d in params), folder / "args.yml"], agent)
     args = read_zoo_config(args_path) if args_path is not None else {}
     kwargs_path = _first_file([*(d / "env_kwargs.yml" for d in params), folder / "env_kwargs.yml"], agent)
     env_kwargs = read_zoo_config(kwargs_path, mapping_only=False) if kwargs_path is not None else None
-    env_kwargs = env_kwargs or args.get("env_kwargs")
-    if args.get("env") or env_kwargs:
-        trained = f"{args.get('env') or 'its environment'}" + (f" with env_kwargs {env_kwargs}" if env_kwargs else "")
-        notes.append(f"rl-zoo: trained on {str(trained)[:200]} (not compared with the environment it runs in)")
+    env_kwargs = env_kwargs or args.get("env_kwargs") or {}
+    env = args.get("env")
+    if env in (None, "") and not env_kwargs:
+        return None
+    sources = [p.name for p in (args_path, kwargs_path) if p is not None]
+    return {
+        "env": None if env in (None, "") else printable(str(env))[:200],
+        "env_kwargs": printable(str(env_kwargs))[:200],
+        "kwargs": env_kwargs,
+        "source": " and ".join(sources),
+    }
 
 
 @one_line_errors
