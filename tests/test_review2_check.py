@@ -56,16 +56,10 @@ def test_a_rational_threshold_the_double_rounds_is_caught_by_the_falsifier():
     assert chk.check(spec, "lin", env=False).verdict("non-empty[0]").verdict == "counterexample"
 
 
-import pytest  # noqa: E402
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: a non-dyadic Rational in a condition keeps its exact value for the prover while the evaluator "
-    "compares against its double (irrational constants were moved to their double; rationals were not, which "
-    "would change shipped built hashes); only the falsifier's threshold points catch it",
-)
 def test_a_rational_threshold_the_double_rounds_is_not_proved_by_the_prover_alone():
+    """Was a strict xfail: the prover kept 1/10 exact in the condition while the evaluator compares
+    against 0.1; the prover now reads each condition constant as its double (check/as_run.py) and
+    finds the float state 0.1 itself."""
     from sdab_verify import check as chk
 
     assert chk.check(_threshold_spec(), "lin", env=False, falsify=False).verdict("non-empty[0]").verdict != "proved"

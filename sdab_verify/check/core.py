@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from sdab_verify.check.as_run import ProverSpec
 from sdab_verify.check.context import _Context
 from sdab_verify.check.dtype_gap import dtype_gap
 from sdab_verify.check.environment import compare_environment
@@ -94,6 +95,8 @@ def check(
         if failure is not None:
             shared.setdefault("falsifier_failed", {}).update({_key(ob): failure for ob in todo})
     done: dict = shared.setdefault("results", {})
+    # the prover reads the conditions with the constants the evaluator compares against (as_run.py)
+    prover = shared.setdefault("prover", ProverSpec(spec))
     results = []
     defined_dims: set[int] = set()
     for ob in obligations:  # well-defined[d] comes first: once proved, the rest may assume it
@@ -101,7 +104,7 @@ def check(
         if _key(ob) not in done:
             found = {_key(ob): falsified[_key(ob)]} if falsify and falsified.get(_key(ob)) else {}
             done[_key(ob)] = _guarded_check_one(
-                spec,
+                prover,
                 ob,
                 ctx,
                 found,

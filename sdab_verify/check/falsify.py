@@ -140,6 +140,7 @@ def _exact_recheck(spec: Spec, ob: _Obligation, x: np.ndarray) -> str:
     Rational arithmetic only (:func:`_rational`): sympy's own evaluation at a point could take
     unbounded time (``log(Max(x, x**2))`` at a negative x ran into complex ``as_real_imag`` for
     minutes, outside every time budget), so anything not rational there is "not decidable"."""
+    spec = getattr(spec, "built", spec)  # the label is about the spec as written, not the prover's view
     point = {s: Fraction(float(v)) for s, v in zip(spec.symbols, x)}
     d = ob.dim
     try:

@@ -189,6 +189,49 @@ def _finite_where_undefined(e: Any, absorbed: bool = False) -> str | None:
     return None
 
 
+def _nan_by_rounding(e: Any) -> str | None:
+    """Why a condition of ``e`` may compare a NaN at a state where its sides are defined exactly, or
+    None: a root, log or non-integer power of a base the evaluator can round below 0 (``sqrt(x**2 -
+    2*x*y + y**2)`` is NaN for x ≈ y in floats). NaN >= 0 is False: the evaluator takes another case,
+    though ``well-defined`` is proved -- exactly, the base is a square."""
+    import sympy as sp
+
+    for pw in e.atoms(sp.Piecewise):
+        for _, c in pw.args:
+            for rel in c.atoms(sp.core.relational.Relational):
+                for node in sp.preorder_traversal(rel):
+                    rooted = (node.is_Pow and not node.exp.is_Integer) or isinstance(node, sp.log)
+                    base = node.args[0] if rooted else None
+                    if rooted and not _sign_exact(base):
+                        return (
+                            f"the condition {rel} takes a root or log of {base}, which floats can round below 0 "
+                            "where it is >= 0 exactly (NaN compares False: the evaluator takes another case)"
+                        )
+    return None
+
+
+def _sign_exact(u: Any) -> bool:
+    """Does the float value of ``u`` have the sign of its exact value (or 0 by underflow) wherever
+    both are defined? Observations and doubles are exact, one rounded +/- of two of them keeps the
+    sign, and so do products, quotients, powers, roots, Abs, exp, Min and Max of such terms."""
+    import sympy as sp
+
+    def exact_float(a: Any) -> bool:
+        if a.is_Mul and len(a.args) == 2 and a.args[0] == -1:
+            a = a.args[1]
+        return a.is_Symbol or (a.is_Rational and sp.Rational(float(a)) == a)
+
+    if u.is_Symbol or u.is_Number or isinstance(u, (sp.Abs, sp.exp)):
+        return True
+    if u.is_Add:
+        return len(u.args) == 2 and all(exact_float(a) for a in u.args)
+    if u.is_Pow:
+        return (u.exp.is_Integer and u.exp.is_even) or _sign_exact(u.base)
+    if u.is_Mul or isinstance(u, (sp.Min, sp.Max)):
+        return all(_sign_exact(a) for a in u.args)
+    return False
+
+
 def _power_domain_goals(guards: tuple, base: Any, exp: Any) -> list[_Goal]:
     """Goals for the states where ``base**exp`` is undefined in real semantics (NaN or inf in numpy).
 
@@ -235,8 +278,9 @@ class _GoalSolver:
         return ("unknown", unknown) if unknown else ("proved", None)
 
     def solve(self, goal: _Goal) -> tuple[str, Any]:
-        if not self.assume_defined and self.ob.kind != "well-defined":
-            hidden = self._undefined_but_finite()
+        if self.ob.kind != "well-defined":
+            hidden = self._undefined_but_finite() if not self.assume_defined else None
+            hidden = hidden or self._nan_in_condition()
             if hidden is not None:
                 return "unknown", hidden
         if time.perf_counter() > self.deadline:
@@ -267,6 +311,17 @@ class _GoalSolver:
                 exprs.append(spec.anchor_exprs[d])
             self._hidden = next(filter(None, (_finite_where_undefined(e) for e in exprs)), None)
         return self._hidden
+
+    def _nan_in_condition(self) -> str | None:
+        """Why a condition of this dim's bounds may compare a NaN of rounding (:func:`_nan_by_rounding`)
+        -- also once well-defined is proved, which is exact -- or None."""
+        if not hasattr(self, "_rounded"):
+            d, spec = self.ob.dim, self.spec
+            exprs = [spec.lower[d], spec.upper[d]]
+            if self.ob.anchored and spec.anchor_exprs is not None:
+                exprs.append(spec.anchor_exprs[d])
+            self._rounded = next(filter(None, (_nan_by_rounding(e) for e in exprs)), None)
+        return self._rounded
 
     @property
     def methods(self) -> set[str]:

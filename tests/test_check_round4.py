@@ -1,0 +1,114 @@
+"""Review round 4: spec shapes whose ``proved`` verdict (prover alone, ``falsify=False``) was wrong
+about what runs, and the cleanups of ``dtype_gap`` / ``_no_dtype_value``.
+
+Each test first asserts that the compiled evaluator (what runs) violates the obligation at a known
+float state of the declared domain, so it cannot pass vacuously, then requires the checker not to
+call that obligation ``proved``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from sdab_verify import check as chk
+from sdab_verify.check.obligations import _obligations, _violated
+from sdab_verify.spec import Spec
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED
+
+x, y = sp.symbols("x y", real=True)
+
+
+def _spec(lower, upper, low=(-1,), high=(1,), act=(-1, 1), obs=(x,), **fields) -> Spec:
+    dims = len(lower)
+    return Spec(
+        name="round4",
+        env_id="Toy-v0",
+        obs=list(obs),
+        obs_low=list(low),
+        obs_high=list(high),
+        act_low=[act[0]] * dims,
+        act_high=[act[1]] * dims,
+        lower=lower,
+        upper=upper,
+        **fields,
+    )
+
+
+def _runs_violated(spec: Spec, name: str, state) -> bool:
+    """Does what runs (the compiled evaluator) violate obligation ``name`` at ``state``?"""
+    X = np.atleast_2d(np.asarray(state, dtype=np.float64))
+    lo, hi = spec.evaluate_unguarded(X)
+    ob = next(o for o in _obligations(spec, None) if o.name == name)
+    return bool(_violated(ob, spec, lo, hi, spec.anchor_unguarded(X), X)[0])
+
+
+def _verdict(spec: Spec, name: str, rescale: str | None = "lin", **kwargs) -> chk.ObligationResult:
+    kwargs.setdefault("falsify", False)
+    return chk.check(spec, rescale, env=False, **kwargs).verdict(name)
+
+
+# -- constants in conditions are the doubles that run -------------------------------------------------
+# The evaluator prints every constant as its double: a condition ``x > T`` compares against float(T).
+# The prover used the exact T, so for a T that is no double the two select different cases on the
+# float states between T and float(T).
+def test_an_integer_threshold_above_2_to_the_53_is_the_double_that_runs():
+    """2**53 + 3 runs as 2**53 + 4: at x = 2**53 + 4, x > T holds exactly but not in floats, and the
+    next case (exactly never taken: it needs x >= T + 1 > T) runs 5 > a_U."""
+    threshold = 2**53 + 3
+    lower = sp.Piecewise((-1, x > threshold), (5, x >= threshold + 1), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(0,), high=(2.0**54,))
+    assert _runs_violated(spec, "non-empty[0]", [2.0**53 + 4])
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict == COUNTEREXAMPLE and verdict.counterexample["obs_vector"] == [2.0**53 + 4], verdict
+
+
+def test_an_equality_with_one_third_on_the_boundary_is_the_double_that_runs():
+    """x == 1/3 never holds on [0, float(1/3)] exactly (1/3 is above the box); in floats it holds at
+    the box's corner x = 0.3333333333333333, where the case 5 runs."""
+    lower = sp.Piecewise((5, sp.Eq(x, sp.Rational(1, 3))), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(0,), high=(1 / 3,))
+    assert _runs_violated(spec, "non-empty[0]", [1 / 3])
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict == COUNTEREXAMPLE, verdict  # now the exact witness is the float state
+
+
+def test_the_built_hash_does_not_change_for_the_prover_view():
+    """The prover's doubles live in the checker only: the spec as built (and its hash) is unchanged."""
+    lower = sp.Piecewise((0, x > sp.Rational(1, 10)), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)])
+    before = spec.built_hash
+    assert _verdict(spec, "non-empty[0]").verdict == PROVED
+    assert spec.built_hash == before and spec.lower[0].has(sp.Rational(1, 10))
+
+
+# -- a condition side whose float value can be NaN where it is defined exactly -------------------------
+def test_a_root_of_a_rounded_square_in_a_condition_is_not_proved():
+    """(x - y)² written expanded is >= 0 exactly but rounds below 0 for x ≈ y: sqrt is NaN there,
+    NaN >= 0 is False and the evaluator takes the case 5 > a_U. well-defined is proved (exactly
+    true), which made the prover skip the states where the condition side is undefined."""
+    u = x**2 - 2 * x * y + y**2
+    lower = sp.Piecewise((0, sp.sqrt(u) >= 0), (5, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
+    state = [0.2739233746429086, 0.2739233746429089]
+    assert _runs_violated(spec, "non-empty[0]", state)
+    result = chk.check(spec, "lin", env=False, falsify=False)
+    assert result.verdict("well-defined[0]").verdict == PROVED  # exactly true: the base is a square
+    verdict = result.verdict("non-empty[0]")
+    assert verdict.verdict != PROVED and "round below 0" in verdict.reason, verdict
+
+
+@pytest.mark.parametrize(
+    "base",
+    [x, x - sp.Rational(1, 4), 2 * x, x * y],
+    ids=["bare", "shifted", "scaled", "product"],
+)
+def test_a_root_of_a_sign_exact_base_in_a_condition_stays_proved(base):
+    """One rounding of floats keeps the sign (x - 1/4, 2x, x*y): no NaN where the base is >= 0."""
+    lower = sp.Piecewise((0, sp.sqrt(base) < 2), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(0, 0), high=(1, 1), obs=(x, y))
+    if base == x - sp.Rational(1, 4):
+        spec = _spec([lower], [sp.Integer(1)], low=(0.25, 0), high=(1, 1), obs=(x, y))
+    result = chk.check(spec, "lin", env=False, falsify=False)
+    assert [o.verdict for o in result.obligations] == [PROVED] * 3, result.obligations
