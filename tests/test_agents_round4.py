@@ -1,0 +1,235 @@
+"""Round 4: agent files as other tools write them, against SB3's own ``load`` + ``predict``.
+
+Each file is either loaded bit for bit equal to SB3's deterministic actions (with the environment
+and from the file alone) or refused in one line, exit code 2 through the CLI:
+
+* settings people train with that earlier rounds did not build: TD3's ``policy_delay``, gSDE with
+  ``sde_sample_freq`` (SAC and PPO), ``share_features_extractor`` both ways for SAC/TD3/PPO;
+* *trained* files (``learn`` ran: the pickled spaces hold a seeded ``numpy`` Generator, the zip
+  holds optimizer states), and spaces re-pickled with every pickle protocol (0-5: SB3 1.x under
+  Python 3.7 wrote protocol 4);
+* ``save(exclude=[...])`` of gSDE attributes (``use_sde``, ``sde_sample_freq``) and of
+  ``policy_kwargs`` (SB3 itself cannot load that one: refused);
+* huggingface_sb3's ``package_to_hub`` folder, built with huggingface_sb3's own functions:
+  ``<name>.zip``, the unzipped ``<name>/``, ``config.json``, ``results.json``, ``replay.mp4``,
+  ``README.md`` and ``vec_normalize.pkl``;
+* Dict observations (``MultiInputPolicy``, ``CombinedExtractor``) and ``CnnPolicy``: refused in one
+  line, never a traceback.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+torch = pytest.importorskip("torch")
+sb3 = pytest.importorskip("stable_baselines3")
+cloudpickle = pytest.importorskip("cloudpickle")
+
+sys.path.insert(0, str(Path(__file__).parent))
+from agent_files import write_zip, zip_members  # noqa: E402
+from test_loading_differential import BoxEnv, assert_deploys_like_sb3, assert_same, box, build, observations  # noqa: E402
+
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.errors import AgentFileError  # noqa: E402
+from sdab_verify.loading import load_agent  # noqa: E402
+
+ENV = BoxEnv(  # bounds numpy prints rounded: only the exact pickled ones give SB3's actions
+    observation_space=box([-1.0123456789] * 3, [2.0123456789] * 3),
+    action_space=box([-0.3, -7.123456789], [1.7, -1.0]),
+)
+ON_POLICY = {"n_steps": 8, "batch_size": 8}
+SETTINGS = {
+    "td3-policy-delay": ("TD3", {"policy_delay": 3}),
+    "sac-sde-sample-freq": ("SAC", {"use_sde": True, "sde_sample_freq": 4}),
+    "ppo-sde-sample-freq": ("PPO", {"use_sde": True, "sde_sample_freq": 4, **ON_POLICY}),
+    "sac-shared-extractor": ("SAC", {"policy_kwargs": {"share_features_extractor": True}}),
+    "td3-shared-extractor": ("TD3", {"policy_kwargs": {"share_features_extractor": True}}),
+    "ppo-separate-extractors": ("PPO", {"policy_kwargs": {"share_features_extractor": False}, **ON_POLICY}),
+    "a2c-separate-extractors": ("A2C", {"policy_kwargs": {"share_features_extractor": False}, "n_steps": 8}),
+}
+
+
+def _kwargs(settings: dict) -> dict:
+    kwargs = {**settings, "policy_kwargs": {"net_arch": [8], **settings.get("policy_kwargs", {})}}
+    return kwargs
+
+
+@pytest.mark.parametrize("name", sorted(SETTINGS))
+def test_training_settings_deploy_like_sb3(name, tmp_path):
+    algo, settings = SETTINGS[name]
+    path = build(tmp_path / f"{name}.zip", algo, ENV, **_kwargs(settings))
+    assert_deploys_like_sb3(path, algo, ENV)
+
+
+def _trained(path: Path, algo: str, **kwargs) -> Path:
+    """A file after ``learn``: its spaces were sampled (a seeded Generator is pickled with them),
+    the optimizers stepped (their states are in the zip), the weights moved by training."""
+    if algo in ("SAC", "TD3"):
+        kwargs.update(buffer_size=64, learning_starts=8)
+    else:
+        kwargs.update(ON_POLICY)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = getattr(sb3, algo)("MlpPolicy", ENV, seed=0, device="cpu", policy_kwargs={"net_arch": [8]}, **kwargs)
+        model.learn(24)
+    ENV.action_space.sample()  # the Box's own Generator is seeded and pickled too
+    model.save(path)
+    return path
+
+
+@pytest.mark.parametrize("algo", ["SAC", "TD3", "PPO"])
+def test_trained_files_deploy_like_sb3(algo, tmp_path):
+    path = _trained(tmp_path / f"{algo}.zip", algo)
+    assert "policy.optimizer.pth" in zip_members(path) or "actor.optimizer.pth" in zip_members(path)
+    assert_deploys_like_sb3(path, algo, ENV)
+
+
+@pytest.mark.parametrize("protocol", range(6))
+def test_spaces_pickled_with_any_protocol_deploy_like_sb3(protocol, tmp_path):
+    """SB3's ``data`` holds cloudpickles of the spaces in the writer's default protocol (4 under
+    Python 3.7, 5 later); the exact bounds are read from any protocol."""
+    source = build(tmp_path / "source.zip", "SAC", ENV, policy_kwargs={"net_arch": [8]})
+    members = zip_members(source)
+    data = json.loads(members["data"])
+    for key, space in (("observation_space", ENV.observation_space), ("action_space", ENV.action_space)):
+        data[key][":serialized:"] = base64.b64encode(cloudpickle.dumps(space, protocol=protocol)).decode()
+    members["data"] = json.dumps(data).encode()
+    assert_deploys_like_sb3(write_zip(tmp_path / f"protocol{protocol}.zip", members), "SAC", ENV)
+
+
+@pytest.mark.parametrize("exclude", [["use_sde"], ["sde_sample_freq"], ["use_sde", "sde_sample_freq", "lr_schedule"]])
+def test_gsde_files_saved_without_their_flags_deploy_like_sb3(exclude, tmp_path):
+    """``policy_kwargs`` still says ``use_sde``: SB3 builds the gSDE actor from it, and so does the loader."""
+    path = build(
+        tmp_path / "sde.zip",
+        "SAC",
+        ENV,
+        save={"exclude": exclude},
+        use_sde=True,
+        sde_sample_freq=4,
+        policy_kwargs={"net_arch": [8], "log_std_init": -1.0},
+    )
+    assert_deploys_like_sb3(path, "SAC", ENV)
+
+
+def test_a_gsde_file_saved_without_policy_kwargs_is_refused_as_sb3_fails(tmp_path):
+    """SB3's load rebuilds the default (non-gSDE, [256, 256]) policy and fails on the state dict."""
+    path = build(
+        tmp_path / "sde.zip",
+        "SAC",
+        ENV,
+        save={"exclude": ["policy_kwargs"]},
+        use_sde=True,
+        policy_kwargs={"net_arch": [8]},
+    )
+    with warnings.catch_warnings(), pytest.raises(RuntimeError):
+        warnings.simplefilter("ignore")
+        sb3.SAC.load(path, device="cpu")
+    for env in (ENV, None):
+        with pytest.raises(AgentFileError, match="does not describe its weights"):
+            load_agent(path, env)
+
+
+def test_package_to_hub_folder_deploys_like_sb3(tmp_path):
+    """huggingface_sb3's ``package_to_hub`` writes, before uploading: the zip, its unzipped copy
+    (``_generate_config``), ``config.json``, ``results.json`` (``_evaluate_agent``), ``replay.mp4``,
+    ``README.md`` and the VecNormalize statistics. Loaded from that folder, the agent acts as SB3's
+    ``load`` + ``VecNormalize.load`` deploy it."""
+    push = pytest.importorskip("huggingface_sb3.push_to_hub")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    folder = tmp_path / "hub"
+    folder.mkdir()
+    env = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_reward=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = sb3.SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, buffer_size=64, learning_starts=8, seed=0)
+        model.learn(32)
+    model.save(folder / "sac-Pendulum-v1")
+    env.save(str(folder / "vec_normalize.pkl"))
+    env.training = False
+    push._generate_config("sac-Pendulum-v1", folder)
+    push._evaluate_agent(model, env, 1, True, folder)
+    (folder / "replay.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    (folder / "README.md").write_text("---\nlibrary_name: stable-baselines3\n---\n")
+    assert {"config.json", "results.json", "sac-Pendulum-v1"} <= {p.name for p in folder.iterdir()}
+
+    obs = observations(gym.make("Pendulum-v1").observation_space)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        stats = VecNormalize.load(str(folder / "vec_normalize.pkl"), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+        expected = sb3.SAC.load(folder / "sac-Pendulum-v1.zip", device="cpu").predict(
+            stats.normalize_obs(obs), deterministic=True
+        )[0]
+    for run_env in (gym.make("Pendulum-v1"), None):
+        agent = load_agent(folder / "sac-Pendulum-v1.zip", run_env)
+        assert agent.normalization is not None
+        assert_same(agent.predict(obs, deterministic=True)[0], expected)
+
+
+def _dict_env() -> BoxEnv:
+    return BoxEnv(observation_space=gym.spaces.Dict({"a": box(-1, 1, shape=(2,)), "b": box(-1, 1, shape=(3,))}))
+
+
+@pytest.mark.parametrize("algo", ["SAC", "TD3", "PPO", "A2C"])
+def test_dict_observation_agents_are_refused_in_one_line(algo, tmp_path, capsys):
+    """``MultiInputPolicy`` (``CombinedExtractor`` over a Dict space): not supported, said in one
+    line naming the class, exit 2 -- never a traceback, never loaded as something else."""
+    kwargs = {"buffer_size": 10} if algo in ("SAC", "TD3") else {"n_steps": 8}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = getattr(sb3, algo)(
+            "MultiInputPolicy", _dict_env(), device="cpu", policy_kwargs={"net_arch": [8]}, **kwargs
+        )
+    path = tmp_path / f"{algo}.zip"
+    model.save(path)
+    for env in (_dict_env(), None):
+        with pytest.raises(AgentFileError, match="MultiInput"):
+            load_agent(path, env)
+    code = sdab_main(["audit", str(path), "--spec", "pendulum-stabilize", "--no-report", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("sdab: error: ") and len(err.strip().splitlines()) == 1, err
+
+
+def test_an_mlp_file_claiming_a_combined_extractor_is_refused(tmp_path):
+    """A (crafted) MlpPolicy file whose policy_kwargs name ``CombinedExtractor``: refused, not
+    built with the flatten extractor its weights might fit."""
+    from agent_files import with_data
+
+    source = build(tmp_path / "source.zip", "SAC", ENV, policy_kwargs={"net_arch": [8]})
+
+    def edit(data: dict) -> dict:
+        data["policy_kwargs"] = {
+            "net_arch": [8],
+            "features_extractor_class": "<class 'stable_baselines3.common.torch_layers.CombinedExtractor'>",
+        }
+        return data
+
+    path = with_data(source, tmp_path / "combined.zip", edit)
+    for env in (ENV, None):
+        with pytest.raises(AgentFileError):
+            load_agent(path, env)
+
+
+def test_a_cnn_policy_is_refused_in_one_line(tmp_path):
+    image = BoxEnv(observation_space=gym.spaces.Box(0, 255, (36, 36, 3), np.uint8))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = sb3.PPO(
+            "CnnPolicy",
+            image,
+            device="cpu",
+            n_steps=8,
+            policy_kwargs={"features_extractor_kwargs": {"features_dim": 8}},
+        )
+    model.save(tmp_path / "cnn.zip")
+    with pytest.raises(AgentFileError, match="CnnPolicy"):
+        load_agent(tmp_path / "cnn.zip", image)
