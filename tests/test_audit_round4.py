@@ -160,3 +160,29 @@ def test_another_training_env_id_is_a_warning(sac, spec, tmp_path):
 def test_a_third_party_zip_alone_claims_no_training_env(sac, spec, tmp_path):
     result = audit(sac, spec, episodes=1, max_steps=3, report_dir=None)
     assert result["training_env_mismatch"] is None and result["trained_env"] is None
+
+
+def test_a_file_replaced_between_the_rollouts_and_the_proof_is_not_proved(tmp_path, monkeypatch):
+    """The audit reads the agent once for its rollouts and the formal stage reads the path again.
+    A file replaced in between (a training run re-saving it, a swapped download) had the rollouts
+    of one network and the proof of another combined into one ``pass``: here the spiked network
+    ran (its spike missed by the rollouts) and the zero network was proved. The formal stage must
+    verify the very bytes that ran (same sha256), else it is unknown."""
+    from agent_files import planted_sac, upper_one_spec
+
+    import sdab_verify.verify as verify
+
+    spec = f"{upper_one_spec(tmp_path)}:SPEC"
+    (tmp_path / "safe").mkdir()
+    safe = planted_sac(tmp_path / "safe", spike=False)
+    agent = planted_sac(tmp_path, spike=True)
+    real = verify.verify_agent
+
+    def swapped(path, *args, **kwargs):
+        shutil.copy(safe, path)  # the file changes after the rollouts
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(verify, "verify_agent", swapped)
+    result = audit(agent, spec, episodes=1, max_steps=20, report_dir=None, formal_budget_s=30)
+    assert result["formal"]["verdict"] != "proved" and "changed" in result["formal"]["reason"]
+    assert result["verdict"] == "fail"

@@ -248,7 +248,9 @@ def audit(
         from sdab_verify.audit.formal import apply_formal, formal_section
 
         out = None if report_dir is None else Path(report_dir) / f"{agent_path.stem}__formal"
-        formal = formal_section(agent_path, spec_obj, plan["rescale"], formal_budget_s, out, vecnormalize=norm_path)
+        formal = formal_section(
+            agent_path, spec_obj, plan["rescale"], formal_budget_s, out, vecnormalize=norm_path, sha256=agent.sha256
+        )
         result = apply_formal(result, formal)
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
     if log.interrupted:

@@ -27,6 +27,7 @@ def formal_section(
     budget_s: float,
     out_dir: Path | None,
     vecnormalize: Path | None = None,
+    sha256: str | None = None,
 ) -> dict[str, Any]:
     """Run :func:`~sdab_verify.verify.verify_agent` and summarise it for the audit result.
 
@@ -37,6 +38,8 @@ def formal_section(
     :param out_dir: where the verifier's files go (verify.json/md/png/rrd); None writes none.
     :param vecnormalize: the normalization statistics the audit ran the agent with (the verifier
         refuses observation normalization: the formal part is then "unknown", with the reason).
+    :param sha256: the hash of the file the rollouts ran; the verifier reads the path again, and a
+        file replaced in between (a training run re-saving it) is another agent: "unknown".
     """
     from sdab_verify import verify
     from sdab_verify.errors import SdabError
@@ -46,6 +49,12 @@ def formal_section(
         retract(out_dir, "a formal verification started here and has not finished (or was killed): not a result")
     try:
         result = verify.verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce, vecnormalize=vecnormalize)
+        verified = result.agent.get("sha256")
+        if sha256 is not None and verified != sha256:
+            raise SdabError(
+                f"the agent file changed between the rollouts (sha256 {sha256[:16]}...) and the formal "
+                f"verification (sha256 {str(verified)[:16]}...): the proof is about another agent"
+            )
     except Exception as err:  # noqa: BLE001 -- the rollout evidence is kept: the formal part is "unknown"
         reason = str(err) if isinstance(err, SdabError) else f"internal error: {type(err).__name__}: {err}"
         if out_dir is not None:  # an earlier run's files there must not say more than this run found
