@@ -112,3 +112,62 @@ def test_a_root_of_a_sign_exact_base_in_a_condition_stays_proved(base):
         spec = _spec([lower], [sp.Integer(1)], low=(0.25, 0), high=(1, 1), obs=(x, y))
     result = chk.check(spec, "lin", env=False, falsify=False)
     assert [o.verdict for o in result.obligations] == [PROVED] * 3, result.obligations
+
+
+# -- dtype_gap step 3 and the dtype mask -----------------------------------------------------------------
+def test_a_counterexample_the_witness_query_confirms_is_reported(monkeypatch):
+    """Step 3 asks the solver whether a witness (0 here) lies in [a_L, a_U] = [1/3, 1/3]; its state
+    is a confirmed no-float32 state. It was passed over and the verdict left to step 4 -- which,
+    when it cannot decide (planted: a goal z3 does not encode), said unknown."""
+    from sdab_verify.check import dtype_gap
+    from sdab_verify.check.goals import _Goal
+
+    monkeypatch.setattr(dtype_gap, "_narrow_goals", lambda *a: [_Goal(rels=((sp.tan(x) - 5, "<"),))])
+    third = sp.Rational(1, 3)
+    spec = _spec([third], [third])
+    assert _runs_violated(spec, "non-empty[0]", [0.5])  # no float32 is 1/3
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict == COUNTEREXAMPLE, verdict
+    assert "float32" in verdict.counterexample["violation"]
+
+
+def _holds_a_float32(low: float, high: float) -> bool:
+    """Oracle: a float32 in [low, high], by looking at the float32 neighbours of low."""
+    f = np.float32(low)
+    near = [f, np.nextafter(f, np.float32(np.inf)), np.nextafter(f, np.float32(-np.inf))]
+    return any(low <= float(v) <= high for v in near)
+
+
+@pytest.mark.parametrize(
+    "low, high, empty",
+    [(1 / 3, 1 / 3, True), (0.25, 0.25, False), (1 / 3, 1 / 3 + 1e-9, True), (1 / 3, 1 / 3 + 1e-7, False),
+     (-2.5, 3.0, False), (0.5, 0.4, False), (float("nan"), 1.0, False), (2.0, float("inf"), False)],
+)  # fmt: skip
+def test_the_dtype_mask_is_the_rescalers_inward_rounding(low, high, empty):
+    """_no_dtype_value now calls rescale.inward_to_dtype (was a copy of its rounding)."""
+    from sdab_verify.check.obligations import _no_dtype_value
+
+    spec = _spec([sp.Integer(-1)], [sp.Integer(1)], act=(-5, 5))
+    mask = _no_dtype_value(spec, 0, np.array([low, 0.0]), np.array([high, 0.0]), "float32")
+    assert mask.tolist() == [empty, False]
+
+
+def test_the_dtype_mask_agrees_with_an_oracle_on_narrow_intervals():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from sdab_verify.check.obligations import _no_dtype_value
+
+    spec = _spec([sp.Integer(-1)], [sp.Integer(1)], act=(-5, 5))
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.floats(-5, 5), st.integers(0, 2**31))
+    def run(low, ulps):
+        high = low
+        for _ in range(ulps % 64):
+            high = float(np.nextafter(high, np.inf))
+        high = min(high + (ulps >> 6) * 1e-12, 5.0)
+        mask = _no_dtype_value(spec, 0, np.array([low]), np.array([high]), "float32")
+        assert bool(mask[0]) == (not _holds_a_float32(low, high))
+
+    run()

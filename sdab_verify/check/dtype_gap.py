@@ -57,8 +57,11 @@ def dtype_gap(spec: Spec, ob: _Obligation, solver: _GoalSolver, dtypes: tuple[st
         return None
     solver.deadline = time.perf_counter() + solver.time_budget  # a budget of its own
     for w in witnesses[:MAX_SOLVER_WITNESSES]:
-        if solver.any_of([_Goal(rels=((w - low, "<"),)), _Goal(rels=((high - w, "<"),))])[0] == "proved":
+        status, info = solver.any_of([_Goal(rels=((w - low, "<"),)), _Goal(rels=((high - w, "<"),))])
+        if status == "proved":
             return None
+        if status == "cex":  # the solver's witness confirmed the violation itself (no dtype value there)
+            return COUNTEREXAMPLE, info
     status, info = solver.any_of(_narrow_goals(spec, d, action, witnesses[:MAX_COMBINED_WITNESSES]))
     if status == "proved":
         return None

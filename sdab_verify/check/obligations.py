@@ -93,16 +93,28 @@ def _of_dtype(states: np.ndarray, dtype: str) -> np.ndarray:
 
 def _no_dtype_value(spec: Spec, d: int, l: np.ndarray, h: np.ndarray, dtype: str) -> np.ndarray:
     """Rows where the interval the rescaler gets (a_L <= a_U, clipped to the action space as the
-    guard does) contains no number of ``dtype`` -- what ``rescale(..., dtype=)`` refuses."""
+    guard does) contains no number of ``dtype`` -- where :func:`sdab_verify.rescale.inward_to_dtype`,
+    the rescaler's own inward rounding, refuses it."""
+    from sdab_verify.rescale import RescaleError, inward_to_dtype
+
+    out = np.zeros(len(l), dtype=bool)
     if np.dtype(dtype) == np.float64:
-        return np.zeros(len(l), dtype=bool)
+        return out
     with np.errstate(all="ignore"):
-        lg = np.clip(l, spec.act_low[d], spec.act_high[d])
-        hg = np.clip(h, spec.act_low[d], spec.act_high[d])
-        lc, hc = lg.astype(dtype), hg.astype(dtype)
-        lc = np.where(lc.astype(np.float64) < lg, np.nextafter(lc, np.array(np.inf, dtype)), lc)
-        hc = np.where(hc.astype(np.float64) > hg, np.nextafter(hc, np.array(-np.inf, dtype)), hc)
-        return (l <= h) & (lc.astype(np.float64) > hc.astype(np.float64))
+        rows = np.flatnonzero(np.isfinite(l) & np.isfinite(h) & (l <= h))
+        lg = np.clip(l[rows], spec.act_low[d], spec.act_high[d])
+        hg = np.clip(h[rows], spec.act_low[d], spec.act_high[d])
+    try:
+        inward_to_dtype(lg, hg, dtype)  # one call for the common case: every interval holds one
+        return out
+    except RescaleError:
+        pass
+    for row, low, high in zip(rows, lg, hg):
+        try:
+            inward_to_dtype(low, high, dtype)
+        except RescaleError:
+            out[row] = True
+    return out
 
 
 def _violation_text(
