@@ -233,3 +233,73 @@ def test_a_cnn_policy_is_refused_in_one_line(tmp_path):
     model.save(tmp_path / "cnn.zip")
     with pytest.raises(AgentFileError, match="CnnPolicy"):
         load_agent(tmp_path / "cnn.zip", image)
+
+
+def _unreadable_action_pickle(tmp_path: Path, low_text: str) -> Path:
+    """A Pendulum SAC whose pickled action Box is replaced by a pickle the restricted unpickler does
+    not read (another class), with readable bounds ``low_text`` / its negation as ``high``."""
+    import collections
+
+    from agent_files import with_data
+
+    model = sb3.SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0)
+    model.save(tmp_path / "source.zip")
+
+    def edit(data: dict) -> dict:
+        space = data["action_space"]
+        space[":serialized:"] = base64.b64encode(cloudpickle.dumps(collections.OrderedDict())).decode()
+        space["low"], space["high"] = f"[{low_text}]", f"[{low_text.lstrip('-')}]"
+        space["low_repr"], space["high_repr"] = low_text, low_text.lstrip("-")
+        return data
+
+    return with_data(tmp_path / "source.zip", tmp_path / "crafted.zip", edit)
+
+
+def test_rounded_action_bounds_without_a_readable_pickle_are_refused_with_the_environment(tmp_path):
+    """Readable bounds ``-2.00000001`` (8 decimals: numpy may have rounded them) are within the
+    tolerance of Pendulum's -2, but the bounds SB3 would rescale with are unknown: the pickle is not
+    a Box sdab reads (SB3's own load would build whatever it holds). The environment's bounds were
+    taken silently (and ``sdab audit`` in monitor mode fell back to them): refused instead."""
+    path = _unreadable_action_pickle(tmp_path, "-2.00000001")
+    with pytest.raises(AgentFileError, match="rounded"):
+        load_agent(path, gym.make("Pendulum-v1"))
+    with pytest.raises(AgentFileError):
+        load_agent(path)
+    code = sdab_main(["audit", str(path), "--spec", "pendulum-stabilize", "--no-report", "--no-progress"])
+    assert code == 2
+
+
+def test_exact_readable_action_bounds_without_a_readable_pickle_still_load(tmp_path):
+    """``[-2.]`` cannot be rounded: the environment's equal bounds are the trained ones."""
+    path = _unreadable_action_pickle(tmp_path, "-2.")
+    agent = load_agent(path, gym.make("Pendulum-v1"))
+    assert agent.action_space.low.tolist() == [-2.0]
+
+
+HUGE_HEX = "0x" + "f" * 20_000  # YAML 1.1 reads it as an 80 000-bit int (no digit limit in base 16)
+
+
+@pytest.mark.parametrize(
+    ("name", "text"),
+    [
+        ("env_kwargs.yml", f"g: {HUGE_HEX}\n"),
+        ("args.yml", f"env: {HUGE_HEX}\n"),
+        ("config.yml", f"frame_stack: {HUGE_HEX}\n"),
+        ("config.yml", f"normalize: {HUGE_HEX}\n"),
+        ("config.yml", "n_envs: 0b" + "1" * 60_000 + "\n"),
+    ],
+    ids=["env_kwargs", "args", "frame_stack", "normalize", "binary"],
+)
+def test_huge_yaml_integers_in_companions_are_refused_in_one_line(name, text, tmp_path, capsys):
+    """Python refuses to print an int of more than 4300 decimal digits (ValueError), and quoting the
+    file's values in a note or a refusal did exactly that: a traceback out of ``sdab audit``."""
+    model = sb3.SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0)
+    model.save(tmp_path / "sac.zip")
+    (tmp_path / name).write_text(text)
+    with pytest.raises(AgentFileError, match="integer"):
+        load_agent(tmp_path / "sac.zip")
+    code = sdab_main(
+        ["audit", str(tmp_path / "sac.zip"), "--spec", "pendulum-stabilize", "--no-report", "--no-progress"]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("sdab: error: ") and len(err.strip().splitlines()) == 1, err

@@ -51,6 +51,18 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
         _check_box(what, described, given, notes, strict)
         if (
             strict
+            and described.get("rounded")
+            and not described.get("exact")
+            and not _prints_as_the_file(described, given, limits)
+        ):
+            # SB3 rescales actions with the trained Box; within tolerance is not exact
+            raise AgentFileError(
+                f"{what}: the file's readable bounds may be rounded (str() keeps 8 decimals), the environment's "
+                "do not print as them, and its pickled Box is not one sdab reads: the bounds SB3 rescales "
+                "actions with are unknown; refusing"
+            )
+        if (
+            strict
             and described.get("exact")
             and described["dtype"] == str(given.dtype)
             and not _same_bounds(described, given)
@@ -320,6 +332,25 @@ def _same_bounds(described: dict, given: Any) -> bool:
         np.array_equal(described[side], np.asarray(getattr(given, side), dtype=np.float64).ravel())
         for side in ("low", "high")
     )
+
+
+def _prints_as_the_file(described: dict, given: Any, limits: ZipLimits) -> bool:
+    """Whether the environment's bounds are the ones the file's rounded ``str()`` fields were
+    printed from: equal to them, or printing (as numpy prints the Box's arrays, which is what SB3
+    stores) to the very same numbers. ``-0.0123456789`` prints as ``-0.01234568`` and is accepted;
+    ``-2`` prints as ``-2.`` and does not explain a file saying ``-2.00000001``."""
+    for side in ("low", "high"):
+        recorded = described[side]
+        if recorded is None:
+            continue
+        actual = np.asarray(getattr(given, side))
+        printed = _parse_array("environment", side, str(actual), actual.size, limits)
+        for candidate in (actual.astype(np.float64).ravel(), printed):
+            if candidate is not None and recorded.size in (1, candidate.size) and bool(np.all(recorded == candidate)):
+                break
+        else:
+            return False
+    return True
 
 
 def _short(values: np.ndarray) -> str:

@@ -186,20 +186,34 @@ def read_zoo_config(path: Path, mapping_only: bool = True) -> Any:
         return None
     if not isinstance(table, dict):
         raise AgentFileError(f"{path}: not an rl-zoo config.yml (expected a mapping of hyperparameters)")
-    if _expanded_size(table, MAX_CONFIG_BYTES) > MAX_CONFIG_BYTES:
+    try:
+        size = _expanded_size(table, MAX_CONFIG_BYTES)
+    except AgentFileError as err:
+        raise AgentFileError(f"{path}: {err}") from None
+    if size > MAX_CONFIG_BYTES:
         raise AgentFileError(f"{path}: YAML aliases expand it past {MAX_CONFIG_BYTES} characters (an alias bomb?)")
     return table
 
 
+#: YAML 1.1 reads ``0x``/``0b`` integers of any length; Python cannot print one past 4300 decimal
+#: digits (ValueError), and notes and refusals quote the file's values. rl-zoo writes small ints.
+MAX_INT_BITS = 256
+
+
 def _expanded_size(value: Any, budget: int) -> int:
     """Size of ``value`` with every YAML alias expanded (what ``str`` would print), counted up to
-    just over ``budget``: aliases let a 1 KB file stand for 10^9 list items."""
+    just over ``budget``: aliases let a 1 KB file stand for 10^9 list items.
+
+    :raises AgentFileError: an integer of more than :data:`MAX_INT_BITS` bits.
+    """
     total, stack = 1, [value]
     while stack and total <= budget:
         item = stack.pop()
         if isinstance(item, str):
             total += len(item)
             continue
+        if isinstance(item, int) and item.bit_length() > MAX_INT_BITS:
+            raise AgentFileError(f"holds a {item.bit_length()}-bit integer (more than {MAX_INT_BITS}); refusing")
         children = [*item.keys(), *item.values()] if isinstance(item, dict) else item
         if isinstance(children, (list, tuple)):
             total += len(children)  # counted before they are pushed: the stack stays under the budget
