@@ -93,9 +93,11 @@ def _of_dtype(states: np.ndarray, dtype: str) -> np.ndarray:
 
 def _no_dtype_value(spec: Spec, d: int, l: np.ndarray, h: np.ndarray, dtype: str) -> np.ndarray:
     """Rows where the interval the rescaler gets (a_L <= a_U, clipped to the action space as the
-    guard does) contains no number of ``dtype`` -- where :func:`sdab_verify.rescale.inward_to_dtype`,
-    the rescaler's own inward rounding, refuses it."""
-    from sdab_verify.rescale import RescaleError, inward_to_dtype
+    guard does) contains no number of ``dtype`` -- what ``rescale(..., dtype=)`` refuses.
+
+    The rounding is the rescaler's own (:func:`sdab_verify.rescale.inward_to_dtype`): the smallest
+    ``dtype`` value >= a_L (its inward end of [a_L, inf], which always holds one) is above a_U."""
+    from sdab_verify.rescale import inward_to_dtype
 
     out = np.zeros(len(l), dtype=bool)
     if np.dtype(dtype) == np.float64:
@@ -104,16 +106,8 @@ def _no_dtype_value(spec: Spec, d: int, l: np.ndarray, h: np.ndarray, dtype: str
         rows = np.flatnonzero(np.isfinite(l) & np.isfinite(h) & (l <= h))
         lg = np.clip(l[rows], spec.act_low[d], spec.act_high[d])
         hg = np.clip(h[rows], spec.act_low[d], spec.act_high[d])
-    try:
-        inward_to_dtype(lg, hg, dtype)  # one call for the common case: every interval holds one
-        return out
-    except RescaleError:
-        pass
-    for row, low, high in zip(rows, lg, hg):
-        try:
-            inward_to_dtype(low, high, dtype)
-        except RescaleError:
-            out[row] = True
+        smallest_above, _ = inward_to_dtype(lg, np.full_like(lg, np.inf), dtype)
+        out[rows] = smallest_above > hg
     return out
 
 
