@@ -303,3 +303,56 @@ def test_huge_yaml_integers_in_companions_are_refused_in_one_line(name, text, tm
     )
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("sdab: error: ") and len(err.strip().splitlines()) == 1, err
+
+
+BIG = 2**20_000  # 6021 decimal digits: Python refuses to print it (ValueError past 4300)
+
+
+def _with_pickled(tmp_path: Path, key: str, value: object, base: str = "SAC") -> Path:
+    """A genuine file whose ``data[key]`` blob is replaced by ``cloudpickle(value)``."""
+    from agent_files import with_data
+
+    if base == "SAC":
+        model = sb3.SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0)
+    else:
+        env = BoxEnv(observation_space=gym.spaces.Discrete(4))
+        model = sb3.PPO("MlpPolicy", env, policy_kwargs={"net_arch": [8]}, seed=0, **ON_POLICY)
+    model.save(tmp_path / "source.zip")
+
+    def edit(data: dict) -> dict:
+        data[key][":serialized:"] = base64.b64encode(cloudpickle.dumps(value)).decode()
+        return data
+
+    return with_data(tmp_path / "source.zip", tmp_path / "crafted.zip", edit)
+
+
+def _huge_box() -> object:
+    space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    space.__dict__["_shape"] = (BIG,)
+    return space
+
+
+def _huge_discrete() -> object:
+    space = gym.spaces.Discrete(4)
+    space.__dict__["n"] = BIG
+    return space
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "base"),
+    [
+        ("action_space", _huge_box(), "SAC"),
+        ("observation_space", _huge_discrete(), "PPO"),
+        ("policy_kwargs", {"net_arch": [8], BIG: 1}, "SAC"),
+    ],
+    ids=["box-shape", "discrete-n", "policy-kwargs-key"],
+)
+def test_huge_integers_in_pickled_blobs_are_refused_in_one_line(key, value, base, tmp_path):
+    """A pickled Box shape, Discrete ``n`` or ``policy_kwargs`` key of 20 000 bits: quoting it in
+    the refusal (``str(value)[:40]``) raised Python's 4300-digit ValueError, a traceback. The static
+    scan that counts a pickle's opcodes now refuses integers past 1024 bits before unpickling."""
+    path = _with_pickled(tmp_path, key, value, base)
+    for env in (None, gym.make("Pendulum-v1") if base == "SAC" else BoxEnv(observation_space=gym.spaces.Discrete(4))):
+        with pytest.raises(AgentFileError, match="bit integer") as err:
+            load_agent(path, env)
+        assert "\n" not in str(err.value)

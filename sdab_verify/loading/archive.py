@@ -367,16 +367,26 @@ def _check_legacy_pickles(blob: bytes, limits: ZipLimits) -> None:
         budget -= count_pickle_ops(stream, budget, "policy.pth")
 
 
+#: the widest integer a pickle may hold (numpy's PCG64 state: 128 bits); Python cannot even print an
+#: int past 4300 decimal digits (ValueError), and refusals quote the values they refuse.
+MAX_PICKLE_INT_BITS = 1024
+
+
 def count_pickle_ops(stream: io.BytesIO, max_ops: int, what: str) -> int:
     """Opcodes of the pickle at the stream's position, read statically (``pickletools.genops``
     executes nothing), refusing past ``max_ops``: each opcode may allocate an object, so a small
-    file of empty-set opcodes could otherwise expand ~200x in memory."""
+    file of empty-set opcodes could otherwise expand ~200x in memory. Integers past
+    :data:`MAX_PICKLE_INT_BITS` bits are refused too."""
     count = 0
     try:
-        for _op, _arg, _pos in pickletools.genops(stream):
+        for _op, arg, _pos in pickletools.genops(stream):
             count += 1
             if count > max_ops:
                 raise AgentFileError(f"{what}: its pickle has more than {max_ops} opcodes; refusing (a memory bomb?)")
+            if type(arg) is int and arg.bit_length() > MAX_PICKLE_INT_BITS:
+                raise AgentFileError(
+                    f"{what}: its pickle holds a {arg.bit_length()}-bit integer (more than {MAX_PICKLE_INT_BITS}); refusing"
+                )
     except AgentFileError:
         raise
     except (ValueError, EOFError, UnicodeDecodeError, KeyError, IndexError, OverflowError) as err:
