@@ -171,3 +171,11 @@ def test_the_dtype_mask_agrees_with_an_oracle_on_narrow_intervals():
         assert bool(mask[0]) == (not _holds_a_float32(low, high))
 
     run()
+
+
+def test_a_root_of_a_sum_of_squares_in_a_condition_stays_proved():
+    """x**2 + y**2 + 1/4 is >= 0 in floats as well (every term is): no NaN, the proof stands."""
+    lower = sp.Piecewise((0, sp.sqrt(x**2 + y**2 + sp.Rational(1, 4)) < 2), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
+    result = chk.check(spec, "lin", env=False, falsify=False)
+    assert [o.verdict for o in result.obligations] == [PROVED] * 3, result.obligations

@@ -202,7 +202,7 @@ def _nan_by_rounding(e: Any) -> str | None:
                 for node in sp.preorder_traversal(rel):
                     rooted = (node.is_Pow and not node.exp.is_Integer) or isinstance(node, sp.log)
                     base = node.args[0] if rooted else None
-                    if rooted and not _sign_exact(base):
+                    if rooted and not (_sign_exact(base) or _float_nonnegative(base)):
                         return (
                             f"the condition {rel} takes a root or log of {base}, which floats can round below 0 "
                             "where it is >= 0 exactly (NaN compares False: the evaluator takes another case)"
@@ -226,9 +226,25 @@ def _sign_exact(u: Any) -> bool:
     if u.is_Add:
         return len(u.args) == 2 and all(exact_float(a) for a in u.args)
     if u.is_Pow:
-        return (u.exp.is_Integer and u.exp.is_even) or _sign_exact(u.base)
+        return u.exp.is_Rational and ((u.exp.is_Integer and u.exp.is_even) or _sign_exact(u.base))
     if u.is_Mul or isinstance(u, (sp.Min, sp.Max)):
         return all(_sign_exact(a) for a in u.args)
+    return False
+
+
+def _float_nonnegative(u: Any) -> bool:
+    """Is the float value of ``u`` >= 0 (or NaN) at every state, by its structure? Squares, Abs, exp,
+    roots and nonnegative constants are, and so are their sums and products (``x**2 + y**2 + 1``)."""
+    if u.is_Rational:
+        return u >= 0
+    if u.is_Pow:
+        if not u.exp.is_Rational:  # a symbolic exponent: (-2)**y is -8 at y = 3
+            return False
+        return (u.exp.is_Integer and u.exp.is_even) or not u.exp.is_Integer or _float_nonnegative(u.base)
+    if isinstance(u, (_sp().Abs, _sp().exp)):
+        return True
+    if u.is_Add or u.is_Mul:
+        return all(_float_nonnegative(a) for a in u.args)
     return False
 
 
