@@ -280,3 +280,145 @@ def test_statistics_beside_the_agent_in_rl_zoos_layout_are_applied_and_reward_on
     found = verify_agent(agent, spec, budget_s=10, marabou=False)
     assert found.verdict == COUNTEREXAMPLE and found.agent["normalization"]["var"][0] == 0.25 - 1e-8
     assert found.agent["network"].startswith("vecnormalize(clip 10)")
+
+
+def test_a_td3_actor_behind_the_normalization_is_verified_as_it_runs(tmp_path):
+    """TD3's actor (mu ending in Tanh) behind std 0.5: a spike in normalized units found and mapped
+    back, as for SAC; a budget that runs out says unknown, never proved."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import TD3
+
+    mean, std, x0, d = -0.2, 0.5, 0.3, 1e-4
+    model = TD3("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [3, 3]}, buffer_size=10, device="cpu")
+    l1, l2, mu = [m for m in model.policy.actor.mu if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for layer in (l1, l2, mu):
+            layer.weight.zero_()
+            layer.bias.zero_()
+        _spike(x0, d)(l1, l2, mu)
+    agent = tmp_path / "td3.zip"
+    model.save(agent)
+    stats = _stats(tmp_path / "v.pkl", [mean, 0.0, 0.0], [std**2 - 1e-8, 1.0, 1.0])
+    spec = _spec(-2, 1.0)
+    peak = np.array([[mean + x0 * std, 0.0, 0.0]])
+    assert _violates(spec, peak, _deployed(agent, stats, peak))[0]  # the premise
+    assert verify_agent(agent, spec, budget_s=1e-9, vecnormalize=stats).verdict != PROVED
+    opt = Options(min_width=2.0**-8, resolution=2.0**-8, samples=0)
+    result = verify_agent(agent, spec, budget_s=60, options=opt, vecnormalize=stats)
+    assert result.search.tree.locate(peak)[0] != CODES[PROVED]
+    if result.backend["marabou_available"]:
+        assert result.verdict == COUNTEREXAMPLE
+        states = np.array([c["state"] for c in result.counterexamples])
+        assert np.all(_violates(spec, states, _deployed(agent, stats, states)))
+
+
+# -- soundness hunt (round 4): cases built to break a step; each passed on the code it was written for ----
+class _BoxEnv:
+    """A gymnasium env with 3 observations and the given float32 action Box (never stepped)."""
+
+    def __new__(cls, low, high):
+        import gymnasium as gym
+
+        class Env(gym.Env):
+            observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
+            action_space = gym.spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+
+            def reset(self, *, seed=None, options=None):
+                return np.zeros(3, dtype=np.float32), {}
+
+            def step(self, action):
+                return np.zeros(3, dtype=np.float32), 0.0, False, False, {}
+
+        return Env()
+
+
+def _model(algo: str, env, net_arch=(3, 3)):
+    """(model, [the actor's Linear layers]) with every actor parameter zeroed."""
+    import torch
+    from stable_baselines3 import SAC, TD3
+
+    model = {"sac": SAC, "td3": TD3}[algo](
+        "MlpPolicy", env, policy_kwargs={"net_arch": list(net_arch)}, buffer_size=10, device="cpu"
+    )
+    actor = model.policy.actor
+    linears = [m for m in (actor.latent_pi if algo == "sac" else actor.mu) if isinstance(m, torch.nn.Linear)]
+    linears += [actor.mu] if algo == "sac" else []
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+    return model, linears
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_sb3s_affine_map_overshooting_the_box_at_saturation_is_a_counterexample(tmp_path, algo):
+    """SB3's ``low + 0.5 (t + 1) (high - low)`` in float32 at t = 1 is -0.0011634827 on the box
+    [-36.625023, -0.0011650854]: above ``high`` (the action leaves its own box). a_U = high is violated
+    everywhere by the saturated actor; at t = -1 the map gives ``low`` exactly (proved)."""
+    import torch
+
+    low, high = -36.625022888183594, -0.0011650853557512164
+    for sign, expected in ((1.0, COUNTEREXAMPLE), (-1.0, PROVED)):
+        model, linears = _model(algo, _BoxEnv([low], [high]), net_arch=(3,))
+        with torch.no_grad():
+            linears[-1].bias.fill_(50.0 * sign)
+        path = tmp_path / f"sat{sign:+.0f}.zip"
+        model.save(path)
+        spec = Spec(
+            name="saturated", env_id="Pendulum-v1", obs=[C, S, W], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+            act_low=[low], act_high=[high], lower=[sp.Rational(low)], upper=[sp.Rational(high)],
+        )  # fmt: skip
+        action = _deployed(path, None, np.zeros((1, 3)))[0, 0]
+        assert (action > high) == (sign > 0) and action >= low  # the premise: SB3 overshoots at +1 only
+        assert verify_agent(path, spec, budget_s=10).verdict == expected
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_only_the_second_action_dim_is_violated_on_a_narrow_spike(tmp_path, algo):
+    """Two action dims, the first always 0 (safe), the second spiking to 0.995 > 1/2 on 1e-4 of
+    cos_theta: found (by Marabou) in dim 1, never proved there."""
+    pytest.importorskip("maraboupy")
+    x0, d = 0.123456, 1e-4
+    model, (l1, l2, mu) = _model(algo, _BoxEnv([-2.0, -1.0], [2.0, 1.0]))
+    import torch
+
+    with torch.no_grad():
+        l1.weight[:, 0] = 1.0
+        l1.bias.copy_(torch.tensor([-x0 + d, -x0, -x0 - d]))
+        l2.weight.copy_(torch.eye(3))
+        mu.weight[1] = torch.tensor([1.0, -2.0, 1.0]) * (6 / d)
+        mu.bias[1] = -3.0
+    path = tmp_path / "two.zip"
+    model.save(path)
+    spec = Spec(
+        name="two", env_id="Pendulum-v1", obs=[C, S, W], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+        act_low=[-2.0, -1.0], act_high=[2.0, 1.0], lower=[sp.Integer(-2), sp.Integer(-1)],
+        upper=[sp.Integer(1), sp.Rational(1, 2)],
+    )  # fmt: skip
+    peak = np.array([[x0, 0.0, 0.0]])
+    action = _deployed(path, None, peak)[0]
+    assert action[0] == 0.0 and action[1] > 0.5  # the premise
+    result = verify_agent(path, spec, budget_s=30, options=Options(min_width=2.0**-8, resolution=2.0**-8, samples=0))
+    assert result.verdict == COUNTEREXAMPLE and result.search.tree.locate(peak)[0] != CODES[PROVED]
+    assert {c["dim"] for c in result.counterexamples} == {1}
+
+
+@pytest.mark.parametrize("value", [0.5, 0.1])
+def test_a_zero_width_observation_dim_is_verified_at_its_float32_observations(tmp_path, value):
+    """theta_dot fixed at one value (0.5 a float32, 0.1 not: the env emits float32(0.1)); the actor
+    acts 2 tanh(theta_dot). A bound one float64 step below the deployed action there is violated;
+    one 1e-4 above it (beyond the float32 margin of 16 u of the action scale) is proved."""
+    model, (l1, l2, mu) = _model("sac", _BoxEnv([-2.0], [2.0]))
+    import torch
+
+    with torch.no_grad():
+        l1.weight[0, 2], l2.weight[0, 0], mu.weight[0, 0] = 1.0, 1.0, 1.0
+    path = tmp_path / "fixed.zip"
+    model.save(path)
+    action = float(_deployed(path, None, np.array([[0.0, 0.0, value]]))[0, 0])
+    for upper, expected in ((np.nextafter(action, -np.inf), COUNTEREXAMPLE), (action + 1e-4, PROVED)):
+        spec = Spec(
+            name="fixed", env_id="Pendulum-v1", obs=[C, S, W], obs_low=[-1, -1, value], obs_high=[1, 1, value],
+            act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Rational(float(upper))],
+        )  # fmt: skip
+        assert verify_agent(path, spec, budget_s=10).verdict == expected
