@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import base64
 import json
+import shutil
 import sys
 import warnings
 from pathlib import Path
@@ -356,3 +357,101 @@ def test_huge_integers_in_pickled_blobs_are_refused_in_one_line(key, value, base
         with pytest.raises(AgentFileError, match="bit integer") as err:
             load_agent(path, env)
         assert "\n" not in str(err.value)
+
+
+# --------------------------------------------------------------------------------------------
+# Resource use of this round's hostile files, measured in one child process
+# --------------------------------------------------------------------------------------------
+RSS_BUDGET_MB = 500
+CHILD = """
+import json, sys, time
+import gymnasium as gym
+from sdab_verify.errors import AgentFileError
+from sdab_verify.loading import load_agent
+
+def peak():
+    with open("/proc/self/status") as status:
+        return int(next(l for l in status if l.startswith("VmHWM:")).split()[1]) / 1024
+out = {"baseline": peak(), "files": {}}
+for label, path in json.loads(sys.stdin.read()).items():
+    start = time.perf_counter()
+    for env in (None, gym.make("Pendulum-v1")):
+        try:
+            load_agent(path, env)
+        except AgentFileError as err:
+            assert "\\n" not in str(err) and err.exit_code == 2, (label, str(err))
+    out["files"][label] = [peak(), time.perf_counter() - start]
+print(json.dumps(out))
+"""
+
+
+def _hostile_companions(sac: Path, root: Path) -> dict[str, Path]:
+    """Folders holding a genuine Pendulum SAC beside one hostile companion each (each at its cap)."""
+    secret = root / "secret.yml"
+    secret.write_text(SECRET_YAML)
+    cases = {
+        "env_kwargs-huge-hex": ("env_kwargs.yml", f"g: 0x{'f' * 60_000}\n"),
+        "env_kwargs-deep-nesting": ("env_kwargs.yml", "g: " + "[" * 30_000 + "]" * 30_000 + "\n"),
+        "env_kwargs-wide-mapping": ("env_kwargs.yml", "".join(f"k{i}: {i}\n" for i in range(7_000))),
+        "env_kwargs-python-tags": ("env_kwargs.yml", "g: !!python/object/apply:os.system ['touch pwned']\n" * 900),
+        "args-alias-bomb": (
+            "args.yml",
+            "a: &a [" + ",".join(["x"] * 2000) + "]\n" + "".join(f"b{i}: *a\n" for i in range(3000)),
+        ),
+        "config-binary-int": ("config.yml", "n_envs: 0b" + "1" * 60_000 + "\n"),
+        "config-link-outside": ("config.yml", secret),
+    }
+    out = {}
+    for label, (name, content) in cases.items():
+        folder = root / label
+        folder.mkdir()
+        shutil.copy(sac, folder / "sac.zip")
+        if isinstance(content, Path):
+            (folder / name).symlink_to(content)
+        else:
+            (folder / name).write_text(content)
+        out[label] = folder / "sac.zip"
+    return out
+
+
+SECRET_YAML = "github.com:\n  oauth_token: gho_SECRET\n"
+
+
+def test_this_rounds_hostile_files_load_or_are_refused_within_the_memory_budget(tmp_path):
+    """Every file of this round, loaded with and without an environment in one child: each is
+    loaded or refused in one line (exit code 2), and the child's peak RSS stays under the budget."""
+    import resource
+    import subprocess
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("VmHWM is Linux's")
+    model = sb3.SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=0)
+    model.save(tmp_path / "sac.zip")
+    files = _hostile_companions(tmp_path / "sac.zip", tmp_path)
+    for label, key, value in (
+        ("box-shape", "action_space", _huge_box()),
+        ("policy-kwargs-key", "policy_kwargs", {BIG: 1}),
+    ):
+        (tmp_path / label).mkdir()
+        files[f"pickled-{label}"] = _with_pickled(tmp_path / label, key, value)
+    (tmp_path / "unreadable").mkdir()
+    files["unreadable-action-pickle"] = _unreadable_action_pickle(tmp_path / "unreadable", "-2.00000001")
+    limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
+    child = subprocess.run(
+        [sys.executable, "-c", CHILD],
+        input=json.dumps({k: str(v) for k, v in files.items()}),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
+    )
+    assert child.returncode == 0, child.stderr[-2000:]
+    result = json.loads(child.stdout)
+    worst = max(result["files"].items(), key=lambda kv: kv[1][0])
+    slowest = max(result["files"].items(), key=lambda kv: kv[1][1])
+    print(
+        f"baseline {result['baseline']:.0f} MiB, peak {worst[1][0]:.0f} MiB ({worst[0]}), "
+        f"slowest {slowest[1][1]:.2f} s ({slowest[0]}, two loads)"
+    )
+    assert worst[1][0] < RSS_BUDGET_MB, result
+    assert not list(tmp_path.rglob("pwned"))
