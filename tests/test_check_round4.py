@@ -179,3 +179,22 @@ def test_a_root_of_a_sum_of_squares_in_a_condition_stays_proved():
     spec = _spec([lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
     result = chk.check(spec, "lin", env=False, falsify=False)
     assert [o.verdict for o in result.obligations] == [PROVED] * 3, result.obligations
+
+
+def _tenth_threshold_spec() -> Spec:
+    tenth = sp.Rational(1, 10)  # runs as 0.1 = 1/10 + 5.6e-18
+    lower = sp.Piecewise((0, x > tenth), (10**20 * (x**2 - tenth**2), True))
+    return _spec([lower], [sp.Rational(1, 2)], low=(0,), high=(2,), act=(-(10**21), 1))
+
+
+def test_the_fuzzer_finds_the_false_proof_of_exact_condition_constants(monkeypatch):
+    """The fuzzer's ground truth (fuzz_run.run_value) compares against the doubles too: with the
+    prover's view planted out (exact constants, the old prover) it reports the false proof at the
+    float state 0.1; with the view, none."""
+    from sdab_verify.check import core, fuzz
+
+    spec = _tenth_threshold_spec()
+    assert fuzz.false_proofs(spec, "lin") == []
+    monkeypatch.setattr(core, "ProverSpec", lambda built: built)
+    found = fuzz.false_proofs(spec, "lin")
+    assert len(found) == 1 and "non-empty[0] proved but violated at {'x': '3602879701896397/36028797018963968'}" in found[0]

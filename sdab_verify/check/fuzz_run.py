@@ -1,7 +1,8 @@
 """What runs, in exact arithmetic: the soundness fuzzer's ground truth for one bound at one state.
 
 :func:`run_value` is the value the compiled numpy evaluator (:mod:`sdab_verify.spec_compile`)
-computes, with every finite value exact: NaN and ±inf propagate as IEEE 754 and C ``pow`` make
+computes, with every finite value exact (and each constant of a condition the double it is compared
+against: ``x > 1/10`` runs as ``x > 0.1``): NaN and ±inf propagate as IEEE 754 and C ``pow`` make
 them, a comparison with NaN is False (``!=`` True), ``Min`` / ``Max`` absorb an infinity, signed
 zeros decide the sign of a division by zero. Only the constructs the printer spells specially are
 modelled one by one (Add, Mul with its denominators, Pow, Min, Max, Abs, Piecewise, conditions);
@@ -31,8 +32,10 @@ def run_value(expr: Any, point: dict) -> Any:
     """
     import sympy as sp
 
-    try:
-        return _run(expr, point)[0]
+    from sdab_verify.check.as_run import conditions_as_run
+
+    try:  # a condition compares against the doubles of its constants (x > 1/10 runs as x > 0.1)
+        return _run(conditions_as_run(expr), point)[0]
     except (TypeError, ValueError, ZeroDivisionError, AttributeError):
         return sp.nan
 
