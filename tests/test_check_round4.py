@@ -197,4 +197,7 @@ def test_the_fuzzer_finds_the_false_proof_of_exact_condition_constants(monkeypat
     assert fuzz.false_proofs(spec, "lin") == []
     monkeypatch.setattr(core, "ProverSpec", lambda built: built)
     found = fuzz.false_proofs(spec, "lin")
-    assert len(found) == 1 and "non-empty[0] proved but violated at {'x': '3602879701896397/36028797018963968'}" in found[0]
+    assert (
+        len(found) == 1
+        and "non-empty[0] proved but violated at {'x': '3602879701896397/36028797018963968'}" in found[0]
+    )
