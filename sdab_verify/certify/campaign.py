@@ -36,7 +36,7 @@ from sdab_verify.certify.certificate import (
     write_error,
     write_incomplete,
 )
-from sdab_verify.certify.config import Config, load_config, resolve_budget
+from sdab_verify.certify.config import Config, load_config, require_something_to_certify, resolve_budget
 from sdab_verify.certify.progress import Progress
 from sdab_verify.certify.stages import (  # re-exported: the stage API lives in stages.py
     STAGES,
@@ -142,6 +142,7 @@ def certify(
     head: dict[str, Any] = {"config": {"source": cfg.source, "sha256": cfg.sha256, "seed": cfg.seed}}
     started, load_at_start = time.time(), _load_average()
     try:
+        require_something_to_certify(cfg)
         chosen = resolve_budget(cfg, budget)
     except SdabError as err:  # an earlier run's certificate must not stay readable (nothing new is created)
         if write and paths["json"].exists():

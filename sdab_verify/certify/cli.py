@@ -12,14 +12,18 @@ from sdab_verify.atomic import require_writable
 from sdab_verify.certify.backends import Interrupted
 from sdab_verify.certify.campaign import certify
 from sdab_verify.certify.certificate import certificate_paths, write_error
-from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config
+from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config, read_small_text
 from sdab_verify.certify.render import check_line, closing_summary
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.fuzz.harness import RolloutOutcome, events_json, replay_case_data
 from sdab_verify.vocab import dumps, json_safe
 
-__all__ = ["add_arguments", "run_cli", "replay_case"]
+__all__ = ["add_arguments", "run_cli", "replay_case", "MAX_CASE_BYTES"]
+
+#: the largest counterexample case file replayed (a case holds its states, actions and events: kilobytes
+#: to a few megabytes); a device or a FIFO is refused before it is read
+MAX_CASE_BYTES = 256 * 1024 * 1024
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run the campaign (or a replay); print a summary; return the exit code."""
-    if args.replay:
+    if args.replay is not None:  # '' too: an empty path is bad input, not "no replay" (it ran the campaign)
         outcome = replay_case(args.replay)
         print(
             dumps(
@@ -152,13 +156,12 @@ def replay_case(path: str | Path, *, record: bool = False) -> RolloutOutcome:
     :raises SdabError: unreadable or not a case file, or a case that executes no step and does not
         fail (no evidence that it no longer fails; exit code 2).
     """
+    text = read_small_text(path, "the counterexample case", MAX_CASE_BYTES)
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise SdabError(f"{path}: cannot read the counterexample case ({err.strerror or err})") from None
-    except ValueError as err:
-        raise SdabError(f"{path}: not JSON ({err})") from None
+        data = json.loads(text)
+    except (ValueError, RecursionError) as err:
+        raise SdabError(f"{path}: not JSON ({type(err).__name__}: {str(err)[:200]})") from None
     if not isinstance(data, dict):
         raise SdabError(f"{path}: not a counterexample case")
     case = data.get("case", data)

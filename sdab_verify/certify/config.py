@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +29,17 @@ from typing import Any
 from sdab_verify.cli import is_seed
 from sdab_verify.errors import SdabError
 
-__all__ = ["DEFAULT_CONFIG", "DEFAULT_OUT", "BACKENDS", "Budget", "Config", "load_config", "resolve_budget"]
+__all__ = [
+    "DEFAULT_CONFIG",
+    "DEFAULT_OUT",
+    "BACKENDS",
+    "Budget",
+    "Config",
+    "load_config",
+    "read_small_text",
+    "require_something_to_certify",
+    "resolve_budget",
+]
 
 DEFAULT_CONFIG = "certify_default.toml"
 #: where a campaign writes when neither the config nor ``--out`` says otherwise (relative to the cwd)
@@ -117,6 +128,58 @@ _FUZZ_INTERNAL = {"notes"}
 
 #: the largest certify config read (the packaged one is ~3 KiB)
 MAX_CONFIG_BYTES = 1024 * 1024
+#: more workers than any machine has is a typo, not a request (the process pool overflowed a C int)
+MAX_WORKERS = 4096
+#: the most sub-envs per fuzz example: each is built up front (a highway env takes megabytes)
+MAX_ENVS = 1024
+
+
+def read_small_text(path: str | os.PathLike, what: str, limit: int) -> str:
+    """The UTF-8 text of a *regular* file of at most ``limit`` bytes, read without blocking.
+
+    A FIFO would block the read forever and a device (``/dev/zero``, ``/dev/urandom``) has
+    ``st_size`` 0 and never ends, so the type is judged on the open descriptor (opened
+    non-blocking) and at most ``limit + 1`` bytes are read, whatever the size claims.
+
+    :param path: the file.
+    :param what: what the file is, for the error (``"the certify config"``).
+    :param limit: the most bytes accepted.
+    :raises SdabError: an empty path, not a regular file, unreadable, too large or not UTF-8 (exit 2).
+
+    >>> read_small_text("/dev/zero", "the certify config", 10)
+    Traceback (most recent call last):
+    ...
+    sdab_verify.errors.SdabError: /dev/zero: not a regular file (a character device): cannot be the certify config
+    """
+    import stat
+
+    if not str(path):
+        raise SdabError(f"an empty path cannot be {what}")
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as err:
+        raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise SdabError(f"{path}: cannot read {what} (Is a directory)")
+        mode = info.st_mode
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode) else "a special file"
+        raise SdabError(f"{path}: not a regular file ({kind}): cannot be {what}")
+    with os.fdopen(fd, "rb") as handle:
+        if info.st_size > limit:
+            raise SdabError(f"{path}: larger than {limit} bytes; not {what}")
+        try:
+            data = handle.read(limit + 1)
+        except OSError as err:
+            raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+    if len(data) > limit:  # it grew since the size was read
+        raise SdabError(f"{path}: larger than {limit} bytes; not {what}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise SdabError(f"{path}: not a UTF-8 text file ({err.reason} at byte {err.start})") from None
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None) -> Config:
@@ -134,15 +197,8 @@ def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any]
 
         resource = files("sdab_verify") / DEFAULT_CONFIG
         text, source = resource.read_text(encoding="utf-8"), f"<packaged {DEFAULT_CONFIG}>"
-    else:
-        try:
-            if Path(path).stat().st_size > MAX_CONFIG_BYTES:  # a config is a page of TOML, not a dataset
-                raise SdabError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes; not a certify config")
-            text, source = Path(path).read_text(encoding="utf-8"), str(path)
-        except OSError as err:
-            raise SdabError(f"{path}: cannot read the certify config ({err.strerror or err})") from None
-        except UnicodeDecodeError as err:
-            raise SdabError(f"{path}: not a UTF-8 text file ({err.reason} at byte {err.start})") from None
+    else:  # a config is a page of TOML, not a dataset: a bounded read of a regular file
+        text, source = read_small_text(path, "the certify config", MAX_CONFIG_BYTES), str(path)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -169,15 +225,18 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
     budgets.setdefault("default", Budget("default", 100_000, 100))
     budgets.setdefault("demo", Budget("demo", 10_000, 10))
     workers = raw.get("workers", 1)
-    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 0:
-        raise fail(f"workers must be an int >= 0 (0 = all cores), got {workers!r}")
+    if not isinstance(workers, int) or isinstance(workers, bool) or not 0 <= workers <= MAX_WORKERS:
+        raise fail(f"workers must be an int in [0, {MAX_WORKERS}] (0 = all cores), got {workers!r}")
     shard_steps = raw.get("shard_steps", 20_000)
-    if not isinstance(shard_steps, int) or shard_steps < 1:
+    if not _positive_int(shard_steps):
         raise fail(f"shard_steps must be an int >= 1, got {shard_steps!r}")
+    for key in ("out", "output_dir", "certificate", "agents_dir", "address"):  # '' would mean "here" or "none"
+        if key in raw and not (isinstance(raw[key], str) and raw[key].strip()):
+            raise fail(f"{key} must be a non-empty path, got {raw[key]!r} (an empty string is not a location)")
     backend = raw.get("backend", "process")
     if backend not in BACKENDS:
         raise fail(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    agents_dir = Path(raw["agents_dir"]) if raw.get("agents_dir") else None
+    agents_dir = Path(raw["agents_dir"]) if "agents_dir" in raw else None
     if agents_dir is not None and not agents_dir.is_dir():
         raise fail(f"agents directory not found: {agents_dir}")
     checks = [_check_entry(c, i, fail) for i, c in enumerate(raw.get("check") or [])]
@@ -220,6 +279,21 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
         backend,
         raw.get("address"),
     )
+
+
+def require_something_to_certify(cfg: Config) -> None:
+    """A campaign must name a spec or an agent: an empty config (or one with ``[prove]`` alone)
+    certified the rescaler proofs and PASSED, saying nothing about any spec or policy.
+
+    :raises SdabError: no ``[[check]]``, ``[[fuzz]]``, audit or ``[[verify.agents]]`` entry (exit 2).
+    """
+    section = cfg.raw.get("verify")
+    verify_agents = isinstance(section, dict) and bool(section.get("agents"))
+    if not (cfg.checks or cfg.fuzz or cfg.audit["agents"] or cfg.audit["glob"] or verify_agents):
+        raise SdabError(
+            f"{cfg.source}: nothing to certify: no [[check]], [[fuzz]], [[audit.agents]] (or [audit] glob) "
+            "or [[verify.agents]] entry -- the rescaler proofs alone say nothing about a spec or a policy"
+        )
 
 
 def _prove_section(section: Any, fail: Callable[[str], SdabError]) -> dict[str, Any]:
@@ -319,9 +393,14 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir
         raise fail(f'fuzz[{i}]: anchor_fallback must be "clip" or absent')
     for key in ("horizon", "max_envs"):
         if not _positive_int(out[key]):
-            raise fail(f"fuzz[{i}]: {key} must be an int >= 1")
-    if not isinstance(out["weight"], (int, float)) or not out["weight"] > 0:
-        raise fail(f"fuzz[{i}]: weight must be a number > 0")
+            raise fail(f"fuzz[{i}]: {key} must be an int >= 1, got {out[key]!r}")
+    if out["max_envs"] > MAX_ENVS:
+        raise fail(
+            f"fuzz[{i}]: max_envs must be at most {MAX_ENVS} (each sub-env is built up front), got {out['max_envs']}"
+        )
+    weight = out["weight"]
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not 0 < weight < math.inf:
+        raise fail(f"fuzz[{i}]: weight must be a finite number > 0, got {weight!r}")
     missing = [p for p in out["agents"] if not Path(p).is_file()]
     if missing:
         raise fail(f"fuzz[{i}]: agent file(s) not found: {', '.join(missing)}")

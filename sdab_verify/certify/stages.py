@@ -288,7 +288,9 @@ class FuzzStage(Stage):
     def _plans(self, ctx: Context) -> list[_Plan]:
         if not self.plans:
             units = [(i, t, r) for i, t in enumerate(ctx.cfg.fuzz) for r in t["rescale"]]
-            weight = sum(t["weight"] for _, t, _ in units) or 1.0
+            # shares of the largest weight (each <= 1): a sum of huge weights would overflow to inf
+            top = max((t["weight"] for _, t, _ in units), default=1.0)
+            weight = sum(t["weight"] / top for _, t, _ in units) or 1.0
             origin: dict[str, int] = {}
             for i, t, r in units:
                 spec = self._spec(ctx, t["spec"]).name
@@ -303,7 +305,7 @@ class FuzzStage(Stage):
                     "fuzz-rollouts",
                     t,
                     r,
-                    steps=max(1, round(ctx.budget.steps * t["weight"] / weight)),
+                    steps=max(1, round(ctx.budget.steps * (t["weight"] / top) / weight)),
                     examples=0,
                 )
                 self.plans[p.name] = p

@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import subprocess
 import sys
 import time
@@ -362,13 +363,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: the longest ``--run-check`` time limit (a day): beyond it a timer overflows
+MAX_CHECK_S = 86_400.0
+
+
 def run_cli(args: argparse.Namespace) -> int:
-    if args.episodes < 1 or args.rss_episodes < 0 or args.duration <= 0:
-        raise SdabError("--episodes must be >= 1, --rss-episodes >= 0 and --duration > 0")
+    from sdab_verify.cli import is_seed
+    from sdab_verify.reproduction.report import require_agents_folder
+
+    if args.episodes < 1 or args.rss_episodes < 0 or not 0 < args.duration < math.inf:  # NaN fails too
+        raise SdabError("--episodes must be >= 1, --rss-episodes >= 0 and --duration a finite number > 0")
+    if not 0 <= args.run_check <= MAX_CHECK_S or args.bench_steps < 0:
+        raise SdabError(f"--run-check must be in [0, {MAX_CHECK_S:g}] seconds and --bench-steps >= 0")
+    require_agents_folder(args.agents)
     try:
         seeds = None if args.seeds is None else [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError:
         raise SdabError(f"--seeds {args.seeds!r}: give integers separated by commas, e.g. 0,1") from None
+    if seeds is not None and not all(is_seed(s) for s in seeds):
+        raise SdabError(f"--seeds {args.seeds!r}: every seed must be an integer in [0, 2**32 - 1]")
     summary = highway_report(
         args.agents,
         episodes=args.episodes,

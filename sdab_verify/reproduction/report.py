@@ -345,8 +345,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def require_agents_folder(path: str | Path, option: str = "--agents") -> Path:
+    """``path`` as the agents folder: a folder, or absent (a report of no runs, every agent listed as
+    missing); anything else that exists there (a file, a FIFO, a device) is bad input, and so is ''.
+
+    :raises SdabError: an empty path, or a path that exists and is not a folder (exit code 2).
+    """
+    if not str(path).strip():
+        raise SdabError(f"{option}: an empty path is not an agents folder")
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise SdabError(f"{option} {path}: not a folder (the agents folder holds <env>/<spec>/<stem>.json files)")
+    return path
+
+
 def run_cli(args: argparse.Namespace) -> int:
     """Write the report; exit 1 when a bounded agent's monitor counted a violation, else 0."""
+    from sdab_verify.certify.config import MAX_CONFIG_BYTES, read_small_text
+
+    require_agents_folder(args.agents)
+    if args.grid is not None:  # a FIFO would block the campaign loader forever: a bounded read first
+        read_small_text(args.grid, "the campaign file (--grid)", MAX_CONFIG_BYTES)
     result = generate_report(args.out, args.agents, args.figures, args.episodes, args.grid, args.highway_episodes)
     print(
         f"wrote {result.out} from {result.runs} run(s): {len(result.figures)} figure(s) drawn"
