@@ -186,3 +186,17 @@ def test_a_file_replaced_between_the_rollouts_and_the_proof_is_not_proved(tmp_pa
     result = audit(agent, spec, episodes=1, max_steps=20, report_dir=None, formal_budget_s=30)
     assert result["formal"]["verdict"] != "proved" and "changed" in result["formal"]["reason"]
     assert result["verdict"] == "fail"
+
+
+def test_a_sidecar_linking_outside_the_agents_folder_is_refused(sac, spec, tmp_path, capsys):
+    """``sac.json`` is read as the agent's training metadata: like rl-zoo's companions, a link out
+    of the agent's folder is refused unread (it was read and quoted when it parsed)."""
+    elsewhere = tmp_path / "elsewhere.json"
+    elsewhere.write_text(json.dumps({"format": "sdab-agent/1", "spec": "gho_SECRET"}))
+    folder = tmp_path / "download"
+    folder.mkdir()
+    shutil.copy(sac, folder / "sac.zip")
+    (folder / "sac.json").symlink_to(elsewhere)
+    code = sdab_main(["audit", str(folder / "sac.zip"), "--spec", spec.name, "--no-report", "--no-progress"])
+    out, err = capsys.readouterr()
+    assert code == 2 and "outside" in err and "SECRET" not in out + err, out + err

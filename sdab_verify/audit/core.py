@@ -323,9 +323,12 @@ def recorded_metadata(agent_path: Path, data: dict[str, Any]) -> tuple[dict[str,
     """
     if isinstance(data.get("sdab"), dict):
         return data["sdab"], []
+    from sdab_verify.loading.zoo import check_inside
+
     sidecar = agent_path.with_suffix(".json")
     if not sidecar.is_file():
         return {}, []
+    check_inside(sidecar, agent_path)  # a link out of the agent's folder is not its metadata
     if sidecar.stat().st_size > MAX_SIDECAR_BYTES:
         raise AgentFileError(f"{sidecar}: larger than {MAX_SIDECAR_BYTES} bytes; not agent metadata")
     try:
