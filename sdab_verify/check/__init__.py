@@ -47,7 +47,8 @@ Method (sound first):
    *with* the relations (exact); only if z3 cannot, the verdict is ``unknown`` with the reason.
 
 Proofs are about the exact real semantics (parameters are exact rationals, see
-:mod:`sdab_verify.spec`); rounding in the compiled float evaluator is probed by the falsifier's
+:mod:`sdab_verify.spec`; a constant inside a ``Piecewise`` condition is the double the evaluator
+compares against, :mod:`~sdab_verify.check.as_run`); rounding in the compiled float evaluator is probed by the falsifier's
 threshold ± 1 ulp points and, at run time, the spec's runtime guard enforces every proved bound
 obligation on the float values (docs/check.md, "What proved guarantees at run time").
 
@@ -61,6 +62,8 @@ Layout of this package (one stage per module, in the order a check runs):
 * :mod:`~sdab_verify.check.environment` -- the spec compared with ``gymnasium.make(env_id)``;
 * :mod:`~sdab_verify.check.obligations` -- the obligations and their float violation masks;
 * :mod:`~sdab_verify.check.falsify` -- the falsifier and the confirmation of witnesses;
+* :mod:`~sdab_verify.check.as_run` -- the spec as the prover reads it (conditions compare against
+  the doubles the evaluator runs);
 * :mod:`~sdab_verify.check.forms`, :mod:`~sdab_verify.check.context` -- exact affine forms, atoms, caches;
 * :mod:`~sdab_verify.check.goals` -- the goal solver (exact decomposition);
 * :mod:`~sdab_verify.check.regions` -- the region splitter;

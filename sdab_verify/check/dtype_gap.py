@@ -15,8 +15,9 @@ states only by chance, so a proof needs a sufficient condition, decided here in 
 4. the solver proves that wherever every witness is outside, the interval is at least two spacings
    of the dtype wide (at the action box's magnitude), so it holds a dtype value.
 
-Anything else is unknown: the solver's state in 4 may be a real state between the observations
-the env emits, where the answer differs (the falsifier reports confirmed counterexamples).
+A state the solver finds in 3 or 4 that the compiled evaluator confirms (no dtype value in the
+interval at a state the env emits) is a counterexample. Anything else is unknown: the solver's
+state may be a real state between the observations the env emits, where the answer differs.
 """
 
 from __future__ import annotations
