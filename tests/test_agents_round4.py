@@ -70,6 +70,33 @@ def test_training_settings_deploy_like_sb3(name, tmp_path):
     assert_deploys_like_sb3(path, algo, ENV)
 
 
+TQC_SETTINGS = {
+    "sde-sample-freq": {"use_sde": True, "sde_sample_freq": 4},
+    "shared-extractor": {"policy_kwargs": {"net_arch": [8], "share_features_extractor": True}},
+    "quantiles-dropped": {
+        "top_quantiles_to_drop_per_net": 5,
+        "policy_kwargs": {"net_arch": [8], "n_quantiles": 10, "n_critics": 3},
+    },
+}
+
+
+@pytest.mark.parametrize("name", sorted(TQC_SETTINGS))
+def test_trained_tqc_files_deploy_like_sb3_contrib(name, tmp_path):
+    """sb3-contrib's TQC after ``learn`` (gSDE, a shared extractor, dropped quantiles): its actor's
+    actions, bit for bit, with and without the environment; sb3-contrib is the reference only."""
+    contrib = pytest.importorskip("sb3_contrib")
+    kwargs = {"policy_kwargs": {"net_arch": [8]}, **TQC_SETTINGS[name]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = contrib.TQC("MlpPolicy", ENV, buffer_size=64, learning_starts=8, seed=0, device="cpu", **kwargs)
+        model.learn(24)
+        model.save(tmp_path / "tqc.zip")
+        obs = observations(ENV.observation_space)
+        expected = contrib.TQC.load(tmp_path / "tqc.zip", device="cpu").predict(obs, deterministic=True)[0]
+    for env in (ENV, None):
+        assert_same(load_agent(tmp_path / "tqc.zip", env).predict(obs, deterministic=True)[0], expected)
+
+
 def _trained(path: Path, algo: str, **kwargs) -> Path:
     """A file after ``learn``: its spaces were sampled (a seeded Generator is pickled with them),
     the optimizers stepped (their states are in the zip), the weights moved by training."""
