@@ -422,3 +422,84 @@ def test_a_zero_width_observation_dim_is_verified_at_its_float32_observations(tm
             act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Rational(float(upper))],
         )  # fmt: skip
         assert verify_agent(path, spec, budget_s=10).verdict == expected
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(8))
+def test_random_normalized_agents_no_violation_inside_a_proved_leaf(tmp_path, seed):
+    """Stress: a random SAC/TD3 (ReLU or Tanh, weights x0.3..x10) on a random 2-D domain behind random
+    statistics (the clip active or not, the mean inside or outside the domain, std 1e-3..10 of the
+    width) against a tight spec (sampled extreme + 1e-7..1e-3 of the action range, a Piecewise jump)
+    and a loose one (a sampled quantile: violations everywhere, so a proof of the wrong function --
+    the raw network, say -- is caught); every proved leaf sampled (its corners and 200 states)
+    through a fresh load's predict."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    rng = np.random.default_rng(seed)
+    lo_a = float(np.float32(rng.uniform(-3, 0)))
+    hi_a = float(np.float32(lo_a + 10 ** rng.uniform(-2, 1)))
+
+    class Env(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32)
+        action_space = gym.spaces.Box(np.float32([lo_a]), np.float32([hi_a]), dtype=np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(2, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(2, np.float32), 0.0, False, False, {}
+
+    activation = [torch.nn.ReLU, torch.nn.Tanh][int(rng.random() < 0.3)]
+    arch = [int(rng.integers(2, 9))] * int(rng.integers(1, 3))
+    model = [SAC, TD3][seed % 2](
+        "MlpPolicy", Env(), policy_kwargs={"net_arch": arch, "activation_fn": activation}, buffer_size=10,
+        device="cpu", seed=seed,
+    )  # fmt: skip
+    with torch.no_grad():
+        for p in model.policy.actor.parameters():
+            p.mul_(float(10 ** rng.uniform(-0.5, 1)))
+    agent = tmp_path / "agent.zip"
+    model.save(agent)
+    dom_lo = rng.uniform(-5, 0, 2).astype(np.float32).astype(float)
+    dom_hi = (dom_lo + 10 ** rng.uniform(-2, 1, 2)).astype(np.float32).astype(float)
+    norm = VecNormalize(DummyVecEnv([Env]), norm_obs=True, clip_obs=float(rng.choice([0.3, 1.0, 3.0, 10.0])))
+    width = dom_hi - dom_lo
+    norm.obs_rms.mean = rng.uniform(dom_lo - width / 2, dom_hi + width / 2)
+    norm.obs_rms.var = (10 ** rng.uniform(-3, 1, 2) * width) ** 2
+    stats = tmp_path / "vecnormalize.pkl"
+    norm.save(str(stats))
+    sampled = rng.uniform(dom_lo, dom_hi, size=(20000, 2))
+    acts = _deployed(agent, stats, sampled)[:, 0]
+    delta = float(10 ** rng.uniform(-7, -3)) * (hi_a - lo_a)
+    x = sp.symbols("x0:2", real=True)
+    top = sp.Rational(float(np.float32(acts.max() + delta)))
+    upper = sp.Piecewise(
+        (top, x[0] < sp.Rational(float(np.float32(np.median(sampled[:, 0]))))), (sp.Rational(hi_a), True)
+    )
+    quantile = sp.Rational(float(np.float32(np.quantile(acts, rng.uniform(0.5, 0.95)))))
+    for bound in (upper if seed % 3 else top, quantile):
+        spec = Spec(
+            name="stress", env_id="X-v0", obs=list(x), obs_low=dom_lo.tolist(), obs_high=dom_hi.tolist(),
+            act_low=[lo_a], act_high=[hi_a], lower=[sp.Rational(lo_a)], upper=[bound],
+        )  # fmt: skip
+        options = Options(min_width=2**-7, leaf_timeout_s=2)
+        result = verify_agent(agent, spec, budget_s=10, vecnormalize=stats, options=options)
+        _sample_proved_leaves(result, spec, agent, stats, rng)
+
+
+def _sample_proved_leaves(result, spec: Spec, agent: Path, stats: Path, rng) -> None:
+    tree = result.search.tree
+    proved = [i for i in tree.leaves() if tree.verdict[i] == CODES[PROVED]]
+    points = [
+        np.concatenate([rng.uniform(tree.lo[i], tree.hi[i], size=(200, spec.obs_dim)), [tree.lo[i], tree.hi[i]]])
+        for i in proved[:300]
+    ]
+    if not points:
+        return
+    states = np.concatenate(points).astype(np.float32).astype(np.float64)
+    inside = tree.locate(states) == CODES[PROVED]
+    bad = _violates(spec, states, _deployed(agent, stats, states)) & inside
+    assert not bad.any(), states[bad][:3]
