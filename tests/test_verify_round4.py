@@ -503,3 +503,30 @@ def _sample_proved_leaves(result, spec: Spec, agent: Path, stats: Path, rng) -> 
     inside = tree.locate(states) == CODES[PROVED]
     bad = _violates(spec, states, _deployed(agent, stats, states)) & inside
     assert not bad.any(), states[bad][:3]
+
+
+def test_the_cli_verifies_a_normalized_agent_and_records_its_statistics(tmp_path, capsys):
+    """``sdab verify AGENT --vecnormalize PKL``: exit 1 with the counterexample, verify.json names the
+    statistics; the same agent without them is proved (exit 0)."""
+    import json
+
+    from sdab_verify.cli import main
+
+    agent = _sac(tmp_path, "gain", _gain(1.0))
+    stats = _stats(tmp_path / "v.pkl", [0.0, 0.0, 0.0], [0.25 - 1e-8, 1.0, 1.0])
+    spec_file = tmp_path / "spec.py"
+    spec_file.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n"
+        "c, s, w = sp.symbols('cos_theta sin_theta theta_dot', real=True)\n"
+        "SPEC = Spec(name='upper', env_id='Pendulum-v1', obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],\n"
+        "            act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Rational(8, 5)])\n"
+    )
+    argv = ["verify", str(agent), "--spec", f"{spec_file}:SPEC", "--budget", "10", "--no-png", "--no-rrd"]
+    argv += ["--no-progress", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "a"), "--vecnormalize", str(stats)]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["verdict"] == COUNTEREXAMPLE and out["agent"]["normalization"]["mean"] == [0.0, 0.0, 0.0]
+    written = json.loads((tmp_path / "a" / "verify.json").read_text())
+    assert written["agent"]["normalization"]["var"][0] == 0.25 - 1e-8
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    assert json.loads(capsys.readouterr().out)["agent"]["normalization"] is None
