@@ -1,0 +1,155 @@
+"""Round 4 of the evidence hunt (certify, fuzz harness, pytest plugin) and the hard-bound guarantee
+as one property over generated specs.
+
+The hard bound: whatever the spec (:func:`sdab_verify.check.fuzz.spec_strategy`: Piecewise with
+gaps, roots, divisions, points, narrow bands), the rescaler, the raw normalized action (NaN, ±inf,
+huge, -0.0, ±1 ± ulp) and the observation (NaN, ±inf, thresholds and one ulp beside them,
+:func:`sdab_verify.strategies.observations`), a step through :class:`BoundedActionWrapper` into a
+recording env of float32 or float64 actions either executes exactly one action -- in the env's
+dtype, inside [a_L(s), a_U(s)] as the monitor evaluates them, inside the env's action space -- or
+executes nothing and raises one :class:`~sdab_verify.errors.SdabError` line. ``tests/test_rescale.py``
+proves the rescalers on raw intervals and ``tests/test_wrappers.py`` the shipped specs; this
+closes the gap between them: generated specs through the wrapper itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sdab_verify import strategies as sst
+from sdab_verify.check.fuzz import spec_strategy
+from sdab_verify.errors import SdabError
+from sdab_verify.wrappers import BoundedActionWrapper
+
+
+class RecordingEnv(gym.Env):
+    """Executes nothing but records every action it is given; its observation is set by reset."""
+
+    def __init__(self, spec, act_dtype, obs_dtype=np.float64) -> None:
+        self.action_space = gym.spaces.Box(
+            np.asarray(spec.act_low, np.float64).astype(act_dtype),
+            np.asarray(spec.act_high, np.float64).astype(act_dtype),
+            dtype=act_dtype,
+        )
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (spec.obs_dim,), obs_dtype)
+        self.executed: list[np.ndarray] = []
+        self._obs = np.zeros(spec.obs_dim, obs_dtype)
+
+    def reset(self, *, seed=None, options=None):
+        self._obs = np.asarray(options["obs"], dtype=self.observation_space.dtype)
+        return self._obs.copy(), {}
+
+    def step(self, action):
+        self.executed.append(np.array(action, copy=True))
+        return self._obs.copy(), 0.0, False, False, {}
+
+
+RAW_SPECIALS = [math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0, -0.0, 1.0, -1.0, 5e-324]
+RAW_SPECIALS += [float(np.nextafter(1.0, 2.0)), float(np.nextafter(-1.0, -2.0)), float(np.nextafter(1.0, 0.0))]
+OBS_SPECIALS = [math.nan, math.inf, -math.inf, 1e308, -0.0, 0.0, 5e-324]
+
+
+def _raw_actions():
+    valid = st.floats(-1.0, 1.0)  # weighted: most actions must execute for the property to say much
+    return st.one_of(valid, valid, valid, st.sampled_from(RAW_SPECIALS), st.floats()).map(lambda v: np.array([v]))
+
+
+@st.composite
+def _steps(draw):
+    spec, rescale = draw(spec_strategy())
+    rescale = draw(st.sampled_from([rescale, "lin", "pwl", "hyp", "clip"]))
+    fallback = draw(st.sampled_from([None, "clip"])) if rescale in ("pwl", "hyp") else None
+    act_dtype = draw(st.sampled_from([np.float32, np.float64]))
+    obs_dtype = draw(st.sampled_from([np.float32, np.float64]))
+    inside = sst.observations(spec, dtype=obs_dtype)
+    hostile = st.lists(st.one_of(st.sampled_from(OBS_SPECIALS), st.floats()), min_size=2, max_size=2).map(np.array)
+    pairs = draw(st.lists(st.tuples(st.one_of(inside, inside, hostile), _raw_actions()), min_size=4, max_size=30))
+    action_dtype = draw(st.sampled_from([np.float32, np.float64]))  # what the policy emits
+    return spec, rescale, fallback, act_dtype, obs_dtype, pairs, action_dtype
+
+
+def _assert_hard_bound(spec, rescale, fallback, act_dtype, obs_dtype, pairs, action_dtype) -> dict:
+    raw = RecordingEnv(spec, act_dtype, obs_dtype)
+    try:
+        env = BoundedActionWrapper(raw, spec, rescale, anchor_fallback=fallback)
+    except ValueError as err:  # a spec box wider than the float32 action space it rounds to: refused up front
+        assert "outside the env's action space" in str(err), err
+        return {"refused_env": 1}
+    seen = {"executed": 0, "refused": 0}
+    space_low, space_high = raw.action_space.low.astype(np.float64), raw.action_space.high.astype(np.float64)
+    for obs, action in pairs:
+        obs_seen, _ = env.reset(options={"obs": obs})
+        before = len(raw.executed)
+        try:
+            env.step(action.astype(action_dtype))
+        except SdabError as err:
+            assert len(raw.executed) == before, "an action was executed and then an error raised"
+            assert "\n" not in str(err) and str(err), repr(err)
+            seen["refused"] += 1
+            continue
+        assert len(raw.executed) == before + 1
+        a = raw.executed[-1]
+        assert a.dtype == np.dtype(act_dtype) and a.shape == (spec.act_dim,), (a.dtype, a.shape)
+        low, high = spec.bounds(np.asarray(obs_seen, np.float64))  # what the monitor checks against
+        a64 = a.astype(np.float64)
+        assert np.all(np.isfinite(a64)), a
+        assert np.all(low <= a64) and np.all(a64 <= high), (obs_seen, action, a, low, high, rescale)
+        assert np.all(space_low <= a64) and np.all(a64 <= space_high), (a, space_low, space_high)
+        valid = bool(np.all(np.isfinite(action)) and np.all(np.abs(action.astype(action_dtype)) <= 1))
+        assert valid or rescale == "clip", f"an invalid normalized action {action} was executed as {a}"
+        seen["executed"] += 1
+    return seen
+
+
+_PROPERTY = settings(max_examples=120, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+
+
+@_PROPERTY
+@given(_steps())
+def test_every_executed_action_is_inside_its_bounds_in_the_env_dtype_or_nothing_executes(case):
+    _assert_hard_bound(*case)
+
+
+@pytest.mark.slow
+@settings(_PROPERTY, max_examples=3000)
+@given(_steps())
+def test_many_generated_specs_keep_the_hard_bound(case):
+    _assert_hard_bound(*case)
+
+
+def test_the_hard_bound_property_fails_on_a_planted_off_by_one_ulp(monkeypatch):
+    """The property must be able to fail: the executed action one ulp above a_U is caught."""
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+
+    x, y = sp.symbols("x y", real=True)
+    spec = Spec(
+        name="ulp",
+        env_id="Fuzz-v0",
+        obs=[x, y],
+        obs_low=[-1, -1],
+        obs_high=[1, 1],
+        act_low=[-3],
+        act_high=[3],
+        lower=[-1 + x / 4],
+        upper=[1 + y / 4],
+    )
+    original = BoundedActionWrapper.executed_action
+
+    def one_ulp_above(self, a, low, high):
+        out = original(self, a, low, high)
+        return np.nextafter(high.astype(out.dtype), out.dtype.type(np.inf))
+
+    monkeypatch.setattr(BoundedActionWrapper, "executed_action", one_ulp_above)
+    pairs = [(np.array([0.5, 0.25]), np.array([0.3]))]
+    with pytest.raises(AssertionError):
+        _assert_hard_bound(spec, "lin", None, np.float32, np.float64, pairs, np.float32)
+    monkeypatch.setattr(BoundedActionWrapper, "executed_action", original)
+    assert _assert_hard_bound(spec, "lin", None, np.float32, np.float64, pairs, np.float32)["executed"] == 1
