@@ -530,3 +530,33 @@ def test_the_cli_verifies_a_normalized_agent_and_records_its_statistics(tmp_path
     assert written["agent"]["normalization"]["var"][0] == 0.25 - 1e-8
     assert main([*argv, "--out", str(tmp_path / "b")]) == 0
     assert json.loads(capsys.readouterr().out)["agent"]["normalization"] is None
+
+
+def test_the_verifier_checks_the_action_box_the_agent_runs_with(tmp_path):
+    """The loader runs an agent in its environment's action Box where only the dtype differs from the
+    file's (a note; SB3's own load refuses that env). On [-55.36652, 1.3131505e-06] SB3's map at t = 1
+    gives 0.0 in float32 and 1.3e-06 in float64: verifying the file's float32 Box proves a_U = 0 for
+    the saturated actor, which the audit (the env's float64 Box) violates. ``action_space=`` verifies
+    the Box it runs with."""
+    import gymnasium as gym
+    import torch
+
+    from sdab_verify.loading import load_agent
+
+    low, high = np.float32(-55.36652), np.float32(1.3131505e-06)
+    model, linears = _model("sac", _BoxEnv([low], [high]), net_arch=(3,))
+    with torch.no_grad():
+        linears[-1].bias.fill_(50.0)
+    path = tmp_path / "saturated.zip"
+    model.save(path)
+    box64 = gym.spaces.Box(np.float64([low]), np.float64([high]), dtype=np.float64)
+    spec = Spec(
+        name="f32-vs-f64", env_id="Pendulum-v1", obs=[C, S, W], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+        act_low=[float(low)], act_high=[float(high)], lower=[sp.Rational(float(low))], upper=[sp.Integer(0)],
+    )  # fmt: skip
+    state = np.zeros((1, 3), dtype=np.float32)
+    assert load_agent(path).predict(state)[0][0, 0] == 0.0  # the premise: the file's Box acts 0 ...
+    assert load_agent(path, action_space=box64).predict(state)[0][0, 0] > 0  # ... the env's 1.3e-6
+    assert verify_agent(path, spec, budget_s=10).verdict == PROVED
+    result = verify_agent(path, spec, budget_s=10, action_space=box64)
+    assert result.verdict == COUNTEREXAMPLE and result.counterexamples[0]["action"][0] > 0

@@ -84,6 +84,8 @@ def verify_agent(
     marabou: bool = True,
     on_progress: Callable[[float, float], None] | None = None,
     vecnormalize: str | Path | None = None,
+    observation_space: Any = None,
+    action_space: Any = None,
 ) -> VerifyResult:
     """Verify an agent's deterministic policy against ``spec`` over the spec's whole domain.
 
@@ -99,6 +101,12 @@ def verify_agent(
         the agent, rl-zoo's and HuggingFace's layouts, where their config.yml applies it). Observation
         statistics are verified as the deployed agent runs them: the loader's ``normalize_obs`` in
         front of the network (the JSON's ``agent.normalization``).
+    :param observation_space: the observation space the agent runs with (``load_agent``'s; default:
+        the file's).
+    :param action_space: the action Box the agent runs with -- pass the environment's where the
+        agent is run in one (``sdab audit --formal``): the loader then uses the environment's Box
+        (e.g. one that differs from the file's in dtype only), and SB3's affine map rounds in its
+        dtype. Default: the file's Box.
     :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
 
     >>> from sdab_verify import spec as specs
@@ -115,7 +123,9 @@ def verify_agent(
     if not (budget_s > 0):
         raise SdabError(f"verify: the budget must be a positive number of seconds, got {budget_s!r}")
     opt = dataclasses.replace(options or Options(), budget_s=float(budget_s))
-    agent = load_agent(agent_path, vecnormalize=vecnormalize)  # companions found by the loader
+    agent = load_agent(  # companions found by the loader; the spaces the agent runs with
+        agent_path, vecnormalize=vecnormalize, observation_space=observation_space, action_space=action_space
+    )
     net = extract_actor(agent)
     _check_agent_fits(agent, net, spec, enforce)
     by_construction = None
