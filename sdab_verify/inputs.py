@@ -1,53 +1,63 @@
-"""Bounded reads of the small text files a user names (configs, hyperparameter tables, sidecars).
+"""Bounded reads of the small text files a user names (configs, hyperparameter tables, cases).
 
-A size check before reading (``stat().st_size``) does not bound anything: ``/dev/zero``,
-``/dev/urandom``, a FIFO or ``/proc`` files report size 0 and never end, and a file can grow between
-the check and the read. So the file is read with a cap -- at most ``limit + 1`` bytes are ever
-allocated -- and anything longer is refused in one line (exit code 2).
+A size check before reading (``stat().st_size``) bounds nothing: ``/dev/zero`` and ``/dev/urandom``
+report size 0 and never end, a FIFO blocks the read forever, and a file can grow between the check
+and the read. So only a *regular* file is read (judged on the descriptor, opened non-blocking), and
+at most ``limit + 1`` bytes are ever allocated; anything else is refused in one line (exit code 2).
 
 >>> import tempfile, pathlib
 >>> path = pathlib.Path(tempfile.mkdtemp()) / "c.toml"
 >>> _ = path.write_text("seed = 1\\n")
->>> read_text_capped(path, 1024, "certify config")
+>>> read_small_text(path, "the certify config", 1024)
 'seed = 1\\n'
->>> read_text_capped("/dev/zero", 1024, "certify config")
+>>> read_small_text("/dev/zero", "the certify config", 10)
 Traceback (most recent call last):
 ...
-sdab_verify.errors.SdabError: /dev/zero: the certify config is larger than 1024 bytes (not a certify config?)
+sdab_verify.errors.SdabError: /dev/zero: not a regular file (a character device): cannot be the certify config
 """
 
 from __future__ import annotations
 
 import os
+import stat
 
 from sdab_verify.errors import SdabError
 
+__all__ = ["read_small_text"]
 
-def read_bytes_capped(path: str | os.PathLike, limit: int, what: str) -> bytes:
-    """The bytes of ``path``, refused when it holds more than ``limit`` bytes (only ``limit + 1`` are read).
 
-    :param path: the file (any kind: a regular file, a FIFO, a device).
+def read_small_text(path: str | os.PathLike, what: str, limit: int) -> str:
+    """The UTF-8 text of a regular file of at most ``limit`` bytes, read without blocking.
+
+    :param path: the file.
+    :param what: what the file is, for the error (``"the certify config"``).
     :param limit: the most bytes accepted.
-    :param what: what the file is, for the message ("campaign file").
-    :raises SdabError: missing, unreadable, a directory, or longer than ``limit``.
+    :raises SdabError: an empty path, not a regular file, unreadable, too large or not UTF-8 (exit 2).
     """
+    if not str(path):
+        raise SdabError(f"an empty path cannot be {what}")
     try:
-        with open(path, "rb") as handle:
-            data = handle.read(limit + 1)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as err:
-        raise SdabError(f"{os.fspath(path)}: cannot read the {what} ({err.strerror or err})") from None
-    if len(data) > limit:
-        raise SdabError(f"{os.fspath(path)}: the {what} is larger than {limit} bytes (not a {what}?)")
-    return data
-
-
-def read_text_capped(path: str | os.PathLike, limit: int, what: str) -> str:
-    """The UTF-8 text of ``path``, read as :func:`read_bytes_capped` reads it.
-
-    :raises SdabError: as :func:`read_bytes_capped`, or not UTF-8 text.
-    """
-    data = read_bytes_capped(path, limit, what)
+        raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+    with os.fdopen(fd, "rb") as handle:
+        _require_regular(path, os.fstat(fd).st_mode, what)
+        try:
+            data = handle.read(limit + 1)
+        except OSError as err:
+            raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+    if len(data) > limit:  # whatever the size said before the read
+        raise SdabError(f"{path}: larger than {limit} bytes; not {what}")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
-        raise SdabError(f"{os.fspath(path)}: the {what} is not UTF-8 text ({err.reason} at byte {err.start})") from None
+        raise SdabError(f"{path}: not a UTF-8 text file ({err.reason} at byte {err.start})") from None
+
+
+def _require_regular(path: str | os.PathLike, mode: int, what: str) -> None:
+    if stat.S_ISREG(mode):
+        return
+    if stat.S_ISDIR(mode):
+        raise SdabError(f"{path}: cannot read {what} (Is a directory)")
+    kind = "a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode) else "a special file"
+    raise SdabError(f"{path}: not a regular file ({kind}): cannot be {what}")

@@ -281,7 +281,9 @@ class TrainRun:
         self.env_id, self.algo, self.rescale, self.seed = env_id, algo, rescale, seed
         self.method = None if rescale == "none" else rescale
         self.overrides = dict(overrides or {})
-        self.hyperparams_file = Path(hyperparams_file) if hyperparams_file else None
+        if hyperparams_file is not None and not str(hyperparams_file):  # '' is a typo, not "no file"
+            raise SdabError("--hyperparams: an empty path is not a hyperparameter file")
+        self.hyperparams_file = Path(hyperparams_file) if hyperparams_file is not None else None
         self._base, self.profile, self.profile_note = self._base_hyperparameters(profile)
         self.steps = int(steps if steps is not None else self._base.get("n_timesteps", 0))
         if self.steps <= 0:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.errors import SdabError
-from sdab_verify.inputs import read_text_capped
+from sdab_verify.inputs import read_small_text
 
 MAX_HYPERPARAMS_BYTES = 1024 * 1024
 #: rl-zoo3 keys ``sdab train`` cannot honour (they configure rl-zoo3's own env pipeline).
@@ -39,7 +39,7 @@ def load_zoo_hyperparams(path: str | Path, env_id: str) -> tuple[dict[str, Any],
 
     path = Path(path)
     try:
-        table = yaml.safe_load(read_text_capped(path, MAX_HYPERPARAMS_BYTES, "hyperparameter file"))
+        table = yaml.safe_load(read_small_text(path, "a hyperparameter file", MAX_HYPERPARAMS_BYTES))
     except yaml.YAMLError as err:
         raise SdabError(f"cannot read hyperparameters {path}: {str(err).splitlines()[0]}") from None
     except RecursionError:  # "[[[[..." nested beyond the parser's stack

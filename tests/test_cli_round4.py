@@ -221,7 +221,6 @@ def test_verify_of_a_non_agent_is_exactly_one_line(hostile, kind):
     [
         pytest.param(
             lambda h: ["campaign", h["fifo"], "--plan"],
-            marks=pytest.mark.xfail(strict=True, reason="hole: sdab_verify/campaign/config.py reads a FIFO (hangs)"),
             id="campaign-fifo",
         ),
         pytest.param(
@@ -230,7 +229,6 @@ def test_verify_of_a_non_agent_is_exactly_one_line(hostile, kind):
                 *("--env", "Pendulum-v1", "--spec", "pendulum-stabilize", "--algo", "bsac", "--rescale", "lin"),
                 *("--steps", "10", "--hyperparams", h["fifo"], "--out", f"{h['tmp']}/a", "--runs-dir", f"{h['tmp']}/r"),
             ],
-            marks=pytest.mark.xfail(strict=True, reason="hole: sdab_verify/hyperparams.py reads a FIFO (hangs)"),
             id="train-hyperparams-fifo",
         ),
         pytest.param(lambda h: ["campaign", h["zero"], "--plan"], id="campaign-dev-zero"),
@@ -241,7 +239,6 @@ def test_campaign_and_hyperparameter_files_are_bounded_reads(hostile, argv_of):
     assert_one_line_exit_2(argv_of(hostile), limit=3)  # a bounded read is instant; the holes hang
 
 
-@pytest.mark.xfail(strict=True, reason="hole: sdab_verify/train.py takes --hyperparams '' for none and trains")
 def test_train_with_an_empty_hyperparameter_path_is_bad_input(hostile):
     tmp = hostile["tmp"]
     argv = ["train", "--env", "Pendulum-v1", "--spec", "pendulum-stabilize", "--algo", "bsac", "--rescale", "lin"]

@@ -75,4 +75,4 @@ def test_a_device_that_never_ends_is_refused_after_the_cap(tmp_path, argv):
     argv = [*argv, "--out", str(tmp_path / "out")]
     done = subprocess.run([sys.executable, "-c", _CAPPED, *argv], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2, done.stderr[-1500:]
-    assert len(done.stderr.strip().splitlines()) == 1 and "larger than" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "not a regular file" in done.stderr

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 from sdab_verify.cli import is_seed
 from sdab_verify.errors import SdabError
-from sdab_verify.inputs import read_text_capped
+from sdab_verify.inputs import read_small_text
 from sdab_verify.train import BASELINE_ALGOS, BOUNDED_ALGOS, RESCALERS, TrainOptions, env_short
 from sdab_verify.vocab import SIGMAS
 
@@ -162,7 +162,7 @@ def load_campaign(path: str | Path) -> Campaign:
     :raises SdabError: unreadable file, unknown key, empty grid, colliding runs.
     """
     path = Path(path)
-    text = read_text_capped(path, MAX_CONFIG_BYTES, "campaign file")  # /dev/zero reports size 0
+    text = read_small_text(path, "a campaign file", MAX_CONFIG_BYTES)  # /dev/zero reports size 0
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
