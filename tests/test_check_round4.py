@@ -201,3 +201,63 @@ def test_the_fuzzer_finds_the_false_proof_of_exact_condition_constants(monkeypat
         len(found) == 1
         and "non-empty[0] proved but violated at {'x': '3602879701896397/36028797018963968'}" in found[0]
     )
+
+
+# -- a product compared with 0 underflows ---------------------------------------------------------------
+z = sp.Symbol("z", real=True)
+
+
+@pytest.mark.parametrize(
+    "condition, state",
+    [
+        (sp.And(x * y <= 0, x > 0, y > 0), [1e-200, 1e-200]),
+        (sp.And(sp.Eq(x**2, 0), x > 0), [1e-200, 0.5]),
+        (sp.And(sp.Not(-x * y < 0), x > 0, y > 0), [1e-200, 1e-200]),
+        (sp.And(sp.Abs(x * y) <= 0, x > 0, y > 0), [1e-200, 1e-200]),
+    ],
+    ids=["product", "square", "negated", "abs"],
+)
+def test_a_product_of_two_observations_underflows_to_zero_as_it_runs(condition, state):
+    """x*y is one rounded product: it is 0 in floats exactly where |x*y| <= 2**-1075 (ties to even),
+    so x*y <= 0 holds at x = y = 1e-200 (false exactly); the prover now compares x*y against that
+    threshold, as the evaluator does: never proved (z3's witness, e.g. x = 2**-1075, y = 1, need not
+    be a float state, so it may stay unknown)."""
+    spec = _spec([sp.Piecewise((5, condition), (0, True))], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
+    assert _runs_violated(spec, "non-empty[0]", state)
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict != PROVED, verdict
+    assert verdict.verdict == COUNTEREXAMPLE or "not reproduced" in verdict.reason, verdict
+
+
+def test_a_product_of_three_observations_compared_with_zero_is_unknown():
+    """x*y*z rounds twice (x*y can underflow where x*y*z is normal): not modelled, so unknown."""
+    condition = sp.And(x * y * z <= 0, x > 0, y > 0, z > 0)
+    spec = _spec(
+        [sp.Piecewise((5, condition), (0, True))], [sp.Integer(1)], low=(-1,) * 3, high=(1,) * 3, obs=(x, y, z)
+    )
+    assert _runs_violated(spec, "non-empty[0]", [1e-200, 1e-200, 1.0])
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict != PROVED and "underflow" in verdict.reason, verdict
+
+
+def test_a_sign_test_of_a_product_stays_proved():
+    """x*y > 0 selecting between two inside intervals: proved as before (the threshold moved by 2**-1075)."""
+    half = sp.Rational(1, 2)
+    spec = _spec([sp.Piecewise((0, x * y > 0), (-half, True))], [sp.Piecewise((half, x * y < 0), (1, True))],
+                 low=(-1, -1), high=(1, 1), obs=(x, y))  # fmt: skip
+    result = chk.check(spec, "lin", env=False, falsify=False)
+    assert [o.verdict for o in result.obligations] == [PROVED] * 3, result.obligations
+
+
+def test_a_quotient_of_two_observations_underflows_to_zero_as_it_runs():
+    condition = sp.And(x / y <= 0, x > 0, y > 0)  # x/y is 0 in floats at x = 1e-200, y = 1e200
+    spec = _spec([sp.Piecewise((5, condition), (0, True))], [sp.Integer(1)], low=(-1, -1), high=(1, 1e300), obs=(x, y))
+    assert _runs_violated(spec, "non-empty[0]", [1e-200, 1e200])
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
+
+def test_a_cube_compared_with_zero_is_unknown():
+    spec = _spec([sp.Piecewise((5, sp.And(x**3 <= 0, x > 0)), (0, True))], [sp.Integer(1)])
+    assert _runs_violated(spec, "non-empty[0]", [1e-200])
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict != PROVED and "underflow" in verdict.reason, verdict

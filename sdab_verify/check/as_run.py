@@ -8,7 +8,9 @@ Parameters and irrational constants are already doubles when the :class:`~sdab_v
 built; a rational written in a condition is not (moving it there would change the spec as built,
 and with it :attr:`~sdab_verify.spec.Spec.built_hash` of shipped specs). So the checker proves
 obligations on this view: the spec's own fields and evaluators, with the conditions' constants
-replaced by the exact values of their doubles. Values of the bounds keep their exact constants
+replaced by the exact values of their doubles, and a product of two observations compared with 0
+compared as it runs: ``x*y > 0`` is false in floats where x*y underflows to 0 (x = y = 1e-200), so
+the view says ``x*y > 2**-1075``. Values of the bounds keep their exact constants
 (their rounding is the rounding caveat the runtime guard repairs); exponents stay as written (z3
 encodes only integer and ±1/2 powers); a constant beyond float64 is left for
 :func:`sdab_verify.check.core._unrepresentable` to report.
@@ -26,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
 
-__all__ = ["ProverSpec", "conditions_as_run", "double_of"]
+__all__ = ["UNDERFLOW", "ProverSpec", "conditions_as_run", "double_of", "one_rounding_product"]
 
 
 def double_of(number: Any) -> Any:
@@ -72,10 +74,56 @@ def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
         return expr if base is expr.base else sp.Pow(base, expr.exp)
     args = [conditions_as_run(a, in_condition) for a in expr.args]
     if all(a is b for a, b in zip(args, expr.args)):
-        return expr
-    if isinstance(expr, (sp.Min, sp.Max)):
-        return expr.func(*args, evaluate=False)  # sympy's Min/Max simplification is slow
-    return expr.func(*args)
+        rebuilt = expr
+    elif isinstance(expr, (sp.Min, sp.Max)):
+        rebuilt = expr.func(*args, evaluate=False)  # sympy's Min/Max simplification is slow
+    else:
+        rebuilt = expr.func(*args)
+    return _underflow_as_run(rebuilt) if in_condition and rebuilt.is_Relational else rebuilt
+
+
+#: half the smallest subnormal double: a product of two doubles rounds to 0 iff |p| <= this (ties to even)
+UNDERFLOW = 2**-1075
+
+
+def one_rounding_product(p: Any) -> bool:
+    """Is ``p`` printed as one rounded product or quotient of two observations (``x*y``, ``x**2``,
+    ``x/y``, ``-x*y``, or ``Abs`` of one)? Its float value is 0 exactly where ``|p| <= 2**-1075``, and
+    has p's sign elsewhere (``x/y`` at y = 0 is undefined exactly: the definedness goals see it)."""
+    import sympy as sp
+
+    if isinstance(p, sp.Abs):
+        p = p.args[0]
+    if p.is_Mul and p.args[0] == -1:
+        p = sp.Mul(*p.args[1:])
+    if p.is_Pow:
+        return p.base.is_Symbol and p.exp == 2
+    if not (p.is_Mul and len(p.args) == 2):
+        return False
+    numerator, other = sorted(p.args, key=lambda a: not a.is_Symbol)
+    return numerator.is_Symbol and (other.is_Symbol or (other.is_Pow and other.base.is_Symbol and other.exp == -1))
+
+
+def _underflow_as_run(rel: Any) -> Any:
+    """``p op 0`` for a :func:`one_rounding_product` p, as the evaluator decides it: ``x*y > 0`` is
+    ``x*y > 2**-1075`` (x = y = 1e-200 is 0 in floats), ``x*y == 0`` is ``|x*y| <= 2**-1075``."""
+    import sympy as sp
+
+    flips = {"<": ">", "<=": ">=", ">": "<", ">=": "<=", "==": "==", "!=": "!="}
+    lhs, rhs, op = rel.lhs, rel.rhs, rel.rel_op
+    if lhs == 0:
+        lhs, rhs, op = rhs, lhs, flips[op]
+    if rhs != 0 or not one_rounding_product(lhs):
+        return rel
+    tiny = sp.Rational(1, 2**1075)
+    return {
+        ">": lambda p: p > tiny,
+        ">=": lambda p: p >= -tiny,
+        "<": lambda p: p < -tiny,
+        "<=": lambda p: p <= tiny,
+        "==": lambda p: sp.And(p >= -tiny, p <= tiny),
+        "!=": lambda p: sp.Or(p < -tiny, p > tiny),
+    }[op](lhs)
 
 
 class ProverSpec:

@@ -232,6 +232,41 @@ def _sign_exact(u: Any) -> bool:
     return False
 
 
+def _underflow_in_condition(e: Any) -> str | None:
+    """Why a condition of ``e`` may compare with 0 a product that underflows to 0 in floats, or None.
+
+    ``x*y*z <= 0`` is false exactly for x, y, z > 0 and true in floats where x*y underflows
+    (x = y = 1e-200, z = 1): the state space of that band is wide, not one ulp around the threshold.
+    One rounded product of two observations is compared as it runs (:mod:`~sdab_verify.check.as_run`,
+    ``x*y <= 2**-1075``); any other product, quotient or power of observations compared with 0 is
+    not modelled."""
+    import sympy as sp
+
+    from sdab_verify.check.as_run import one_rounding_product
+
+    for pw in e.atoms(sp.Piecewise):
+        for _, c in pw.args:
+            for rel in c.atoms(sp.core.relational.Relational):
+                for side, other in ((rel.lhs, rel.rhs), (rel.rhs, rel.lhs)):
+                    if other == 0 and _nonlinear_monomial(side) and not one_rounding_product(side):
+                        return (
+                            f"the condition {rel} compares with 0 a product that can underflow to 0 in floats "
+                            "where it is not 0 exactly (the prover does not model underflow)"
+                        )
+    return None
+
+
+def _nonlinear_monomial(p: Any) -> bool:
+    """A product, quotient or integer power (|k| >= 2) of non-constant factors (``x*y``, ``x/y``, ``x**3``)."""
+    import sympy as sp
+
+    if isinstance(p, sp.Abs):
+        p = p.args[0]
+    factors = [a for a in (p.args if p.is_Mul else (p,)) if not a.is_number]
+    powers = [a for a in factors if a.is_Pow and a.exp.is_Integer and abs(int(a.exp)) >= 2]
+    return len(factors) >= 2 or bool(powers)
+
+
 def _float_nonnegative(u: Any) -> bool:
     """Is the float value of ``u`` >= 0 (or NaN) at every state, by its structure? Squares, Abs, exp,
     roots and nonnegative constants are, and so are their sums and products (``x**2 + y**2 + 1``)."""
@@ -330,13 +365,15 @@ class _GoalSolver:
 
     def _nan_in_condition(self) -> str | None:
         """Why a condition of this dim's bounds may compare a NaN of rounding (:func:`_nan_by_rounding`)
-        -- also once well-defined is proved, which is exact -- or None."""
+        or a product that underflows (:func:`_underflow_in_condition`) -- also once well-defined is
+        proved, which is exact -- or None."""
         if not hasattr(self, "_rounded"):
             d, spec = self.ob.dim, self.spec
             exprs = [spec.lower[d], spec.upper[d]]
             if self.ob.anchored and spec.anchor_exprs is not None:
                 exprs.append(spec.anchor_exprs[d])
-            self._rounded = next(filter(None, (_nan_by_rounding(e) for e in exprs)), None)
+            reasons = (_nan_by_rounding(e) or _underflow_in_condition(e) for e in exprs)
+            self._rounded = next(filter(None, reasons), None)
         return self._rounded
 
     @property
