@@ -289,7 +289,8 @@ def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name
         for k, v in relevant.items()
         if v["verdict"] == "counterexample" or (mode == "proved" and v["verdict"] != "proved")
     }
-    unknown = sorted(k for k, v in relevant.items() if v["verdict"] == "unknown")
+    # anything but "proved" or "counterexample" is undecided: a word outside the vocabulary is no proof
+    unknown = sorted(k for k, v in relevant.items() if v["verdict"] not in ("proved", "counterexample"))
     # 'refuted' fails the call only on a counterexample; an undecided obligation is then a finding
     # (informational, not passed) -- never a passed check
     informational = mode == "refuted" and not bad and bool(unknown)
@@ -307,6 +308,21 @@ def _check_stage(spec: Spec, rescale: str, fallback: str | None, mode: str, name
         counterexamples=[{"obligation": k, **v} for k, v in sorted(bad.items())],
         unknown=unknown,
         seconds=time.perf_counter() - t0,
+    )
+
+
+def _complete_verdicts(verdicts: Any, spec: Spec, rescale: str) -> bool:
+    """Whether a cache entry read back from disk holds a verdict of the vocabulary for every
+    obligation ``check`` decides for (spec, rescale): one missing was never judged (a pass on
+    partial evidence), a word outside the vocabulary is no verdict; such an entry is checked again."""
+    from sdab_verify.vocab import VERDICTS
+
+    if not isinstance(verdicts, dict):
+        return False
+    kinds = ["well-defined", "non-empty", "inside-action-space"] + (["anchor-feasible"] * (rescale in ("pwl", "hyp")))
+    needed = {f"{kind}[{d}]" for kind in kinds for d in range(spec.act_dim)}
+    return needed <= set(verdicts) and all(
+        isinstance(v, dict) and v.get("verdict") in VERDICTS for v in verdicts.values()
     )
 
 
@@ -330,10 +346,10 @@ def _checked(spec: Spec, rescale: str, out: Path) -> tuple[dict[str, dict], bool
     path = out / "check-cache" / f"{content[:32]}-{rescale}.json"
     try:
         stored = loads_strict(path.read_text(encoding="utf-8"))
-        if stored.get("key") == list(key):
+        if stored.get("key") == list(key) and _complete_verdicts(stored.get("verdicts"), spec, rescale):
             _CHECKED[key] = stored["verdicts"]
             return _CHECKED[key], True
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RecursionError):
         pass  # no (valid) cache entry: check
     result = check(spec, rescale)
     verdicts = {

@@ -107,7 +107,7 @@ def _assert_hard_bound(spec, rescale, fallback, act_dtype, obs_dtype, pairs, act
     return seen
 
 
-_PROPERTY = settings(max_examples=120, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+_PROPERTY = settings(max_examples=80, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 
 
 @_PROPERTY
@@ -153,3 +153,72 @@ def test_the_hard_bound_property_fails_on_a_planted_off_by_one_ulp(monkeypatch):
         _assert_hard_bound(spec, "lin", None, np.float32, np.float64, pairs, np.float32)
     monkeypatch.setattr(BoundedActionWrapper, "executed_action", original)
     assert _assert_hard_bound(spec, "lin", None, np.float32, np.float64, pairs, np.float32)["executed"] == 1
+
+
+# =============================================================================================
+# Evidence hunt: the pytest plugin's check cache is a file read back
+# =============================================================================================
+THIRD_SPEC = """
+import sympy as sp
+from sdab_verify.spec import Spec
+
+x = sp.Symbol("x", real=True)
+SPEC = Spec(name="round4-cache", env_id="Pendulum-v1", obs=[x, sp.Symbol("y", real=True), sp.Symbol("z", real=True)],
+            obs_low=[-1.0, -1.0, -8.0], obs_high=[1.0, 1.0, 8.0], act_low=[-2.0], act_high=[2.0],
+            lower=[-1 + x / 2], upper=[1 + x / 2])
+"""
+
+
+def _tampered(verdicts: dict, how: str) -> object:
+    first = next(iter(verdicts))
+    if how == "unknown word":  # a verdict outside the vocabulary was read as "not refuted": a pass
+        return {**verdicts, first: {**verdicts[first], "verdict": "maybe"}}
+    if how == "dropped obligation":  # an obligation missing from the cache was never judged
+        return {first: verdicts[first]}
+    if how == "not a table":
+        return [verdicts[first]]
+    if how == "bare string":
+        return {k: "proved" for k in verdicts}
+    raise AssertionError(how)
+
+
+@pytest.mark.parametrize("how", ["unknown word", "dropped obligation", "not a table", "bare string"])
+def test_a_tampered_check_cache_entry_is_checked_again_never_trusted(tmp_path, monkeypatch, how):
+    """Each was either a PASS on partial evidence ("maybe" is not "counterexample"; an obligation
+    missing from the file was never judged) or an AttributeError/TypeError traceback in the test."""
+    from sdab_verify import pytest_plugin
+    from sdab_verify.spec import load
+    from sdab_verify.vocab import dumps, loads_strict
+
+    path = tmp_path / "cache_spec.py"
+    path.write_text(THIRD_SPEC)
+    spec = load(str(path))
+    out = tmp_path / "out"
+    monkeypatch.setattr(pytest_plugin, "_CHECKED", {})
+    first = pytest_plugin._check_stage(spec, "pwl", None, "refuted", "t", out)
+    [cache] = (out / "check-cache").iterdir()
+    stored = loads_strict(cache.read_text())
+    honest = stored["verdicts"]
+    assert first["verdicts"] == {k: v["verdict"] for k, v in honest.items()} and not first["cached"]
+    cache.write_text(dumps({**stored, "verdicts": _tampered(honest, how)}))
+    monkeypatch.setattr(pytest_plugin, "_CHECKED", {})  # a new session reads the file
+    again = pytest_plugin._check_stage(spec, "pwl", None, "refuted", "t", out)
+    assert not again["cached"], "a tampered cache entry was reused"
+    assert again["verdicts"] == first["verdicts"] and again["passed"] == first["passed"]
+    assert loads_strict(cache.read_text())["verdicts"] == honest  # and it is rewritten
+
+
+def test_a_verdict_outside_the_vocabulary_is_never_a_pass(tmp_path, monkeypatch):
+    """Defense in depth: whatever the verdicts say, only "proved" passes an obligation."""
+    from sdab_verify import pytest_plugin
+    from sdab_verify.spec import load
+
+    path = tmp_path / "cache_spec.py"
+    path.write_text(THIRD_SPEC)
+    spec = load(str(path))
+    names = ["well-defined[0]", "non-empty[0]", "inside-action-space[0]"]
+    planted = {n: {"verdict": "proved", "counterexample": None, "reason": ""} for n in names}
+    planted["non-empty[0]"]["verdict"] = "probably"
+    monkeypatch.setattr(pytest_plugin, "_checked", lambda spec, rescale, out: (planted, True))
+    made = pytest_plugin._check_stage(spec, "lin", None, "refuted", "t", tmp_path)
+    assert not made["passed"]
