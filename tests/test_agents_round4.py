@@ -15,6 +15,14 @@ and from the file alone) or refused in one line, exit code 2 through the CLI:
   ``README.md`` and ``vec_normalize.pkl``;
 * Dict observations (``MultiInputPolicy``, ``CombinedExtractor``) and ``CnnPolicy``: refused in one
   line, never a traceback.
+
+And the holes this round found in the loader, each a test that failed before its fix:
+
+* rounded readable action bounds whose pickle sdab cannot read were replaced by the environment's
+  when within 1e-6 (now: only when the environment's bounds print as the file's);
+* integers Python cannot print (past 4300 digits) in rl-zoo's YAML files (``0x...``) and in pickled
+  blobs (a Box shape, a Discrete ``n``, a ``policy_kwargs`` key) ended in a traceback;
+* this round's hostile files are loaded or refused within the memory budget, in one child.
 """
 
 from __future__ import annotations

@@ -200,3 +200,34 @@ def test_a_sidecar_linking_outside_the_agents_folder_is_refused(sac, spec, tmp_p
     code = sdab_main(["audit", str(folder / "sac.zip"), "--spec", spec.name, "--no-report", "--no-progress"])
     out, err = capsys.readouterr()
     assert code == 2 and "outside" in err and "SECRET" not in out + err, out + err
+
+
+def _normalizing_folder(sac: Path, folder: Path, *zips: str) -> None:
+    """HuggingFace's flat layout: statistics and a config saying ``normalize`` beside the zips."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    folder.mkdir()
+    for name in zips:
+        shutil.copy(sac, folder / name)
+    VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")])).save(str(folder / "vec_normalize.pkl"))
+    (folder / "config.yml").write_text("!!python/object/apply:collections.OrderedDict\n- - - normalize\n    - true\n")
+
+
+def test_flat_companions_beside_several_agents_are_refused_as_ambiguous(sac, spec, tmp_path, capsys):
+    """A folder of downloads: ``a.zip``, ``b.zip`` and one repository's ``vec_normalize.pkl`` and
+    ``config.yml``. Auditing ``b.zip`` applied ``a``'s statistics (a note named the file): another
+    agent's companions changed what was audited. Which agent flat companions belong to is
+    ambiguous there: refused in one line (``--vecnormalize`` or a folder of its own resolves it)."""
+    _normalizing_folder(sac, tmp_path / "downloads", "a.zip", "b.zip")
+    code = sdab_main(
+        ["audit", str(tmp_path / "downloads" / "b.zip"), "--spec", spec.name, "--no-report", "--no-progress"]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "ambiguous" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_huggingface_repository_with_its_metrics_zip_is_one_agent(sac, spec, tmp_path):
+    """rl-zoo's push_to_hub also uploads ``train_eval_metrics.zip``: not an agent, no ambiguity."""
+    _normalizing_folder(sac, tmp_path / "hf", "sac-Pendulum-v1.zip", "train_eval_metrics.zip")
+    result = audit(tmp_path / "hf" / "sac-Pendulum-v1.zip", spec, episodes=1, max_steps=3, report_dir=None)
+    assert any("vec_normalize.pkl" in note for note in result["warnings"])

@@ -101,12 +101,41 @@ def _params_folders(agent: Path) -> list[Path]:
     return folders
 
 
+#: zips rl-zoo's push_to_hub uploads beside the agent that are not agents
+NOT_AGENTS = frozenset({"train_eval_metrics.zip"})
+
+
 def _first_file(candidates: list[Path], agent: Path) -> Path | None:
-    """The first candidate that exists, checked to lie in the agent's folder (:func:`check_inside`)."""
+    """The first candidate that exists, checked to lie in the agent's folder (:func:`check_inside`)
+    and, when it lies flat beside the zip, to belong to it (:func:`_check_one_agent`)."""
     found = next((path for path in candidates if path.is_file()), None)
     if found is not None:
         check_inside(found, agent)
+        if found.parent == agent.parent:
+            _check_one_agent(found, agent)
     return found
+
+
+def _check_one_agent(companion: Path, agent: Path) -> None:
+    """A flat companion (HuggingFace's layout: one repository, one agent zip) beside other agent
+    zips belongs to one of them, unknown which: another agent's statistics or config would change
+    what is audited. rl-zoo's ``<stem>/`` and ``<env>/`` folders say whose they are."""
+    import os
+
+    with os.scandir(agent.parent) as entries:
+        other = next(
+            (
+                e.name
+                for e in entries
+                if e.name.lower().endswith(".zip") and e.name not in NOT_AGENTS and e.name != agent.name
+            ),
+            None,
+        )
+    if other is not None:
+        raise AgentFileError(
+            f"{companion} lies beside several agent zips ({agent.name}, {other}, ...): which agent it belongs to "
+            f"is ambiguous; move the agent and its own files into a folder of their own"
+        )
 
 
 def check_inside(companion: Path, agent: Path) -> None:
