@@ -343,8 +343,10 @@ def _prints_as_the_file(described: dict, given: Any, limits: ZipLimits) -> bool:
         recorded = described[side]
         if recorded is None:
             continue
-        actual = np.asarray(getattr(given, side))
-        printed = _parse_array("environment", side, str(actual), actual.size, limits)
+        actual = np.asarray(getattr(given, side), dtype=described["dtype"] or given.dtype)
+        with np.printoptions(precision=8, threshold=1000, floatmode="maxprec", suppress=False, legacy=False):
+            text = str(actual)  # numpy's defaults, as SB3 printed the trained Box (in its dtype)
+        printed = _parse_array("environment", side, text, actual.size, limits)
         for candidate in (actual.astype(np.float64).ravel(), printed):
             if candidate is not None and recorded.size in (1, candidate.size) and bool(np.all(recorded == candidate)):
                 break
