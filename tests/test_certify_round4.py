@@ -15,6 +15,9 @@ closes the gap between them: generated specs through the wrapper itself.
 from __future__ import annotations
 
 import math
+import os
+import shutil
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -222,3 +225,40 @@ def test_a_verdict_outside_the_vocabulary_is_never_a_pass(tmp_path, monkeypatch)
     monkeypatch.setattr(pytest_plugin, "_checked", lambda spec, rescale, out: (planted, True))
     made = pytest_plugin._check_stage(spec, "lin", None, "refuted", "t", tmp_path)
     assert not made["passed"]
+
+
+# =============================================================================================
+# Evidence hunt: an agents folder with agents that cannot be audited among good ones
+# =============================================================================================
+GOOD_AGENT = Path(__file__).resolve().parents[1] / "reports/agents/pendulum/pendulum-stabilize/bsac_lin_seed0.zip"
+
+
+def _agents_with(tmp_path, bad: str) -> Path:
+    folder = tmp_path / "agents" / "pendulum" / "pendulum-stabilize"
+    folder.mkdir(parents=True)
+    shutil.copy(GOOD_AGENT, folder / "bsac_lin_seed0.zip")
+    if bad == "dangling symlink":
+        (folder / "bsac_lin_seed1.zip").symlink_to(folder / "gone.zip")
+    elif bad == "folder":
+        (folder / "bsac_lin_seed1.zip").mkdir()
+    elif bad == "fifo":
+        os.mkfifo(folder / "bsac_lin_seed1.zip")
+    return tmp_path / "agents"
+
+
+@pytest.mark.parametrize("bad", ["dangling symlink", "folder", "fifo"])
+def test_an_agent_the_audit_glob_matches_but_cannot_read_is_never_skipped_silently(tmp_path, bad):
+    """Was PASSED on the one good agent: the matched bsac_lin_seed1.zip (a dangling link, a folder,
+    a FIFO) was dropped without a word, although a corrupt zip in its place is exit 2."""
+    from sdab_verify.certify import certify, load_config
+
+    agents = _agents_with(tmp_path, bad)
+    config = tmp_path / "c.toml"
+    config.write_text(
+        f'out = "{tmp_path / "out"}"\nworkers = 1\n[prove]\nenabled = false\n'
+        "[budget.default]\nsteps = 10\nstate_examples = 1\naudit_episodes = 1\naudit_max_steps = 3\n"
+        '[[audit.agents]]\nglob = "{agents}/*/*/*.zip"\nenforce = "lin"\n'
+    )
+    with pytest.raises(SdabError, match="bsac_lin_seed1.zip") as err:
+        certify(load_config(config, {"agents_dir": str(agents)}), quiet=True)
+    assert err.value.exit_code == 2 and "\n" not in str(err.value)

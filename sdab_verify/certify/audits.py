@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -234,8 +235,15 @@ def configured_agents(config: Config) -> list[dict]:
             f"enforce {enforce}" + (f" + anchor_fallback {fallback}" if fallback else "") if enforce else "monitor mode"
         )
         for path in paths:
-            if path in found or not Path(path).is_file():
+            if path in found:
                 continue
+            if not Path(path).is_file():
+                if not os.path.lexists(path):  # an entry naming no file: listed under skipped (_unmatched_groups)
+                    continue
+                raise SdabError(  # a dangling link, a folder or a FIFO named *.zip: never dropped silently
+                    f"{where}: {path} matches {pattern} but is not a readable agent file "
+                    "(a dangling link, a folder or a special file): remove it or narrow the pattern"
+                )
             found[path] = {
                 "agent": path,
                 "spec": str(g.get("spec") or _spec_of(Path(path))),
