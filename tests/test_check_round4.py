@@ -261,3 +261,12 @@ def test_a_cube_compared_with_zero_is_unknown():
     assert _runs_violated(spec, "non-empty[0]", [1e-200])
     verdict = _verdict(spec, "non-empty[0]")
     assert verdict.verdict != PROVED and "underflow" in verdict.reason, verdict
+
+
+def test_a_product_passed_on_by_max_and_compared_with_zero_is_unknown():
+    """Max(x*y, -1) <= 0 is x*y <= 0 where x*y > -1: it underflows too (not modelled inside Max)."""
+    condition = sp.And(sp.Max(x * y, -1) <= 0, x > 0, y > 0)
+    spec = _spec([sp.Piecewise((5, condition), (0, True))], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
+    assert _runs_violated(spec, "non-empty[0]", [1e-200, 1e-200])
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict != PROVED and "underflow" in verdict.reason, verdict

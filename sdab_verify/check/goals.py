@@ -248,12 +248,28 @@ def _underflow_in_condition(e: Any) -> str | None:
         for _, c in pw.args:
             for rel in c.atoms(sp.core.relational.Relational):
                 for side, other in ((rel.lhs, rel.rhs), (rel.rhs, rel.lhs)):
-                    if other == 0 and _nonlinear_monomial(side) and not one_rounding_product(side):
+                    if other == 0 and not one_rounding_product(side) and _reaches_a_product(side):
                         return (
                             f"the condition {rel} compares with 0 a product that can underflow to 0 in floats "
                             "where it is not 0 exactly (the prover does not model underflow)"
                         )
     return None
+
+
+def _reaches_a_product(side: Any) -> bool:
+    """Is the value of ``side`` that of a nonlinear monomial at some state -- the monomial itself, or
+    one passed on unchanged by Min, Max, Abs, a negation or a Piecewise value (``Max(x*y, z)``)?"""
+    import sympy as sp
+
+    if _nonlinear_monomial(side):
+        return True
+    if isinstance(side, (sp.Min, sp.Max, sp.Abs)):
+        return any(_reaches_a_product(a) for a in side.args)
+    if isinstance(side, sp.Piecewise):
+        return any(_reaches_a_product(v) for v, _ in side.args)
+    if side.is_Mul and len(side.args) == 2 and side.args[0] == -1:
+        return _reaches_a_product(side.args[1])
+    return False
 
 
 def _nonlinear_monomial(p: Any) -> bool:
