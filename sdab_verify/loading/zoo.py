@@ -62,7 +62,7 @@ def companion_files(
     record = training_env(agent, params)
     if record is not None:
         notes.append(
-            f"rl-zoo: {record['source']} says trained on {record['env'] or 'its environment'}"
+            f"rl-zoo ({record['source']}): trained on {record['env'] or 'its environment'}"
             + (f" with env_kwargs {record['env_kwargs']}" if record["env_kwargs"] != "{}" else "")
             + "; not applied (the caller's environment is the one run)"
         )
