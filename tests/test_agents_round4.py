@@ -401,6 +401,7 @@ RSS_BUDGET_MB = 500
 CHILD = """
 import json, sys, time
 import gymnasium as gym
+import stable_baselines3, torch  # imported first: the baseline holds them, each file's time is its own
 from sdab_verify.errors import AgentFileError
 from sdab_verify.loading import load_agent
 
@@ -427,7 +428,10 @@ def _hostile_companions(sac: Path, root: Path) -> dict[str, Path]:
     cases = {
         "env_kwargs-huge-hex": ("env_kwargs.yml", f"g: 0x{'f' * 60_000}\n"),
         "env_kwargs-deep-nesting": ("env_kwargs.yml", "g: " + "[" * 30_000 + "]" * 30_000 + "\n"),
-        "env_kwargs-wide-mapping": ("env_kwargs.yml", "".join(f"k{i}: {i}\n" for i in range(7_000))),
+        "env_kwargs-wide-mapping": (
+            "env_kwargs.yml",
+            "".join(f"k{i}: {i}\n" for i in range(5_000)),
+        ),  # under the 64 KiB cap
         "env_kwargs-python-tags": ("env_kwargs.yml", "g: !!python/object/apply:os.system ['touch pwned']\n" * 900),
         "args-alias-bomb": (
             "args.yml",
@@ -488,5 +492,6 @@ def test_this_rounds_hostile_files_load_or_are_refused_within_the_memory_budget(
         f"baseline {result['baseline']:.0f} MiB, peak {worst[1][0]:.0f} MiB ({worst[0]}), "
         f"slowest {slowest[1][1]:.2f} s ({slowest[0]}, two loads)"
     )
+    print({k: (round(v[0]), round(v[1], 2)) for k, v in result["files"].items()})
     assert worst[1][0] < RSS_BUDGET_MB, result
     assert not list(tmp_path.rglob("pwned"))
