@@ -495,3 +495,59 @@ def test_this_rounds_hostile_files_load_or_are_refused_within_the_memory_budget(
     print({k: (round(v[0]), round(v[1], 2)) for k, v in result["files"].items()})
     assert worst[1][0] < RSS_BUDGET_MB, result
     assert not list(tmp_path.rglob("pwned"))
+
+
+# --------------------------------------------------------------------------------------------
+# Property: any YAML in any companion is read, applied or refused in one line
+# --------------------------------------------------------------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+SCALARS = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=20),
+    st.sampled_from(["0x" + "f" * 5000, "0b" + "1" * 20000, "1:2:3:4:5", "!!python/name:os.system", ".nan", "~"]),
+)
+VALUES = st.recursive(
+    SCALARS,
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12,
+)
+KEYS = st.sampled_from(
+    ["env", "env_kwargs", "normalize", "frame_stack", "env_wrapper", "vec_env_wrapper", "g", "n_envs"]
+)
+TEXTS = st.one_of(
+    st.dictionaries(KEYS, VALUES, max_size=4).map(lambda d: __import__("yaml").safe_dump(d)),
+    st.dictionaries(KEYS, SCALARS.filter(lambda v: isinstance(v, str)), max_size=3).map(
+        lambda d: "".join(f"{k}: {v}\n" for k, v in d.items())  # unquoted: YAML reads ints, tags, timestamps
+    ),
+    st.text(max_size=200),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(["config.yml", "args.yml", "env_kwargs.yml"]), text=TEXTS)
+def test_any_yaml_companion_is_read_or_refused_in_one_line(name, text, tmp_path_factory):
+    """Whatever a companion holds, the loader's companion step either returns (its notes one
+    printable line each) or raises one AgentFileError line: never another exception."""
+    from sdab_verify.loading.zoo import companion_files
+
+    folder = tmp_path_factory.mktemp("yaml")
+    (folder / "sac.zip").write_bytes(b"")
+    (folder / name).write_bytes(text.encode("utf-8", "surrogatepass"))  # a lone surrogate: not UTF-8
+    notes: list[str] = []
+    trained: dict = {}
+    try:
+        companion_files(folder / "sac.zip", None, notes, trained)
+    except AgentFileError as err:
+        assert "\n" not in str(err) and str(err).isprintable(), str(err)
+        return
+    from sdab_verify.loading import printable
+
+    for note in notes:
+        assert "\n" not in printable(note)
+    if trained:
+        assert isinstance(trained["env_kwargs"], str) and len(trained["env_kwargs"]) <= 200
