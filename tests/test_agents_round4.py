@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 gym = pytest.importorskip("gymnasium")
 torch = pytest.importorskip("torch")
@@ -500,8 +502,6 @@ def test_this_rounds_hostile_files_load_or_are_refused_within_the_memory_budget(
 # --------------------------------------------------------------------------------------------
 # Property: any YAML in any companion is read, applied or refused in one line
 # --------------------------------------------------------------------------------------------
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 SCALARS = st.one_of(
     st.none(),
