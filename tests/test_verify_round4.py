@@ -560,3 +560,37 @@ def test_the_verifier_checks_the_action_box_the_agent_runs_with(tmp_path):
     assert verify_agent(path, spec, budget_s=10).verdict == PROVED
     result = verify_agent(path, spec, budget_s=10, action_space=box64)
     assert result.verdict == COUNTEREXAMPLE and result.counterexamples[0]["action"][0] > 0
+
+
+def test_a_counterexample_is_reported_only_where_one_observation_alone_violates(tmp_path):
+    """torch rounds a batch differently from one observation (1 ulp on a 256-wide actor): a state whose
+    batched action crosses a_U by less than that may act inside the bound when the audit (or an
+    environment) asks the policy one observation at a time. Such a state is no counterexample."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from sdab_verify.loading import load_agent
+
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [256, 256]}, buffer_size=10, device="cpu", seed=0)  # fmt: skip
+    path = tmp_path / "wide.zip"
+    model.save(path)
+    agent = load_agent(path)
+    states = np.random.default_rng(0).uniform(-1, 1, (2000, 3)).astype(np.float32)
+    batched = agent.predict(states)[0][:, 0]
+    single = np.array([agent.predict(s[None])[0][0, 0] for s in states[:400]])
+    differs = np.flatnonzero(batched[:400] > single)
+    assert differs.size, "premise: some batched action is above its one-observation action"
+    i = int(differs[0])
+    spec = Spec(
+        name="ulp", env_id="Pendulum-v1", obs=[C, S, W], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+        act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Rational(float(single[i]))],
+    )  # fmt: skip
+    search = verify_agent(path, spec, budget_s=1e-9, marabou=False).search
+    hits = search._confirm(states[:400].astype(np.float64), "test")
+    assert i not in hits and hits  # state i violates only in the batch
+    for h in hits:
+        assert agent.predict(states[h][None])[0][0, 0] > single[i]
+    reported = {tuple(c.state): c.action[0] for c in search.counterexamples}
+    for h in hits:  # the reported action: the one-observation one, or within rounding of it
+        alone = agent.predict(states[h][None])[0][0, 0]
+        assert abs(reported[tuple(states[h].astype(np.float64).tolist())] - alone) <= 1e-6

@@ -297,8 +297,19 @@ def policy_actions(agent: Any, states: np.ndarray) -> np.ndarray:
     return np.asarray(actions, dtype=np.float64).reshape(len(states), -1)
 
 
+def policy_actions_one_by_one(agent: Any, states: np.ndarray) -> np.ndarray:
+    """As :func:`policy_actions`, each state asked alone (as an environment asks the policy; torch
+    may round a batch differently)."""
+    import torch
+
+    states32 = np.asarray(states, dtype=np.float32)
+    with torch.no_grad():
+        rows = [_one_action(agent, s) for s in states32]
+    return np.stack(rows) if rows else np.zeros((0, 1))
+
+
 def _one_action(agent: Any, state: np.ndarray) -> np.ndarray:
-    size = int(np.prod(getattr(agent.action_space, "shape", (1,)) or (1,)))
+    size = int(np.prod(getattr(getattr(agent, "action_space", None), "shape", (1,)) or (1,)))
     try:
         action, _ = agent.predict(state[None], deterministic=True)
     except Exception:  # noqa: BLE001 -- the policy fails on this state: no action

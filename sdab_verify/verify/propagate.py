@@ -237,6 +237,19 @@ def action_bounds(net: ActorNet, lo: np.ndarray, hi: np.ndarray, crown: bool = T
     return squash_interval(net, m_lo, m_hi)
 
 
+def execution_error_at(net: ActorNet, states: np.ndarray) -> np.ndarray:
+    """Per state, a bound on |executed action - real action| over the action dims (any summation
+    order of the float32 network, tanh and the affine map); inf where it may overflow.
+
+    Two executions of the same state (a batch and one observation alone, rounded differently by
+    torch) differ by at most twice this."""
+    lo, hi = network_input_box(net, states, states)
+    _, _, err = pre_activation_bounds(net, lo, hi, crown=False, with_error=True)
+    half = np.ones(net.out_dim) if net.identity_scaling else 0.5 * np.abs(net.action_high - net.action_low)
+    total = err * half + squash_error(net)  # tanh is 1-Lipschitz
+    return np.where(np.all(np.isfinite(total), axis=1), np.max(total, axis=1), np.inf)
+
+
 def squash_error(net: ActorNet) -> np.ndarray:
     """Bound of |computed - real| of tanh and the affine map to the action box, per action dim."""
     scale = np.abs(net.action_low) + np.abs(net.action_high) + np.abs(net.action_high - net.action_low)

@@ -34,9 +34,10 @@ import numpy as np
 from sdab_verify.errors import SdabError
 from sdab_verify.spec import Spec
 from sdab_verify.verify.measure import Measure
-from sdab_verify.verify.network import ActorNet, policy_actions
+from sdab_verify.verify.network import ActorNet, policy_actions, policy_actions_one_by_one
 from sdab_verify.verify.propagate import (
     action_bounds,
+    execution_error_at,
     float32_box,
     network_input_box,
     pre_activation_bounds,
@@ -430,39 +431,49 @@ class Search:
         return x32, ok
 
     def _confirm(self, states: np.ndarray, how: str) -> list[int]:
-        """Re-execute states through the real policy and the spec's evaluator; indices of violations."""
+        """Re-execute states through the real policy and the spec's evaluator; indices of violations.
+
+        A batch is rounded differently from one observation (torch's kernels; 1 ulp on a wide actor):
+        a state that violates in the batch by less than twice the float32 execution error bound
+        there is re-executed alone, as the audit and an environment ask the policy, and is a
+        counterexample only if it violates there too (with that action)."""
         actions = policy_actions(self.agent, states)
+        worst, *_ = self._violation(states, actions)
+        suspects = np.flatnonzero(worst > 0)
+        if suspects.size == 0:
+            return []
+        close = suspects[~(worst[suspects] > 2 * execution_error_at(self.net, states[suspects]))]
+        if close.size:
+            actions = actions.copy()
+            actions[close] = policy_actions_one_by_one(self.agent, states[close])
+        worst, gap, below, above, low, high = self._violation(states[suspects], actions[suspects])
+        for k in np.flatnonzero(worst > 0):
+            i = int(suspects[k])
+            if self.opt.property == "finite":
+                cex = Counterexample(states[i].tolist(), actions[i].tolist(), [], [], math.inf, 0, "non-finite", how)
+            else:
+                j = int(np.argmax(gap[k]))
+                side = "lower" if below[k, j] >= above[k, j] else "upper"
+                cex = Counterexample(
+                    states[i].tolist(), actions[i].tolist(), low[k].tolist(), high[k].tolist(), float(worst[k]), j,
+                    side, how,
+                )  # fmt: skip
+            self._record(cex)
+        return suspects[worst > 0].tolist()
+
+    def _violation(self, states: np.ndarray, actions: np.ndarray) -> tuple[Any, ...]:
+        """Per state the largest violation (> 0: violated; inf: a NaN action or bound, an empty
+        interval), and per dim the gap, its two sides and the bounds. Property ``finite``: inf where
+        an action is not a finite number."""
         if self.opt.property == "finite":
-            bad = ~np.all(np.isfinite(actions), axis=1)
-            hits = np.where(bad)[0]
-            for i in hits:
-                self._record(
-                    Counterexample(states[i].tolist(), actions[i].tolist(), [], [], math.inf, 0, "non-finite", how)
-                )
-            return hits.tolist()
+            worst = np.where(np.all(np.isfinite(actions), axis=1), 0.0, np.inf)
+            return worst, None, None, None, None, None
         low, high = self.spec.evaluate_unguarded(states)
         with np.errstate(invalid="ignore"):
             below, above = low - actions, actions - high
             gap = np.fmax(below, above)
             gap = np.where(np.isnan(actions) | np.isnan(low) | np.isnan(high) | (low > high), np.inf, gap)
-        worst = np.max(gap, axis=1)
-        hits = np.where(worst > 0)[0]
-        for i in hits:
-            j = int(np.argmax(gap[i]))
-            side = "lower" if below[i, j] >= above[i, j] else "upper"
-            self._record(
-                Counterexample(
-                    states[i].tolist(),
-                    actions[i].tolist(),
-                    low[i].tolist(),
-                    high[i].tolist(),
-                    float(worst[i]),
-                    j,
-                    side,
-                    how,
-                )
-            )
-        return hits.tolist()
+        return np.max(gap, axis=1), gap, below, above, low, high
 
     def _record(self, cex: Counterexample) -> None:
         key = tuple(cex.state)
