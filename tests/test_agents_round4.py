@@ -90,7 +90,14 @@ TQC_SETTINGS = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(TQC_SETTINGS))
+@pytest.mark.parametrize(
+    "name",
+    [  # ~3 s each (a short learn): one in the default suite
+        "sde-sample-freq",
+        pytest.param("shared-extractor", marks=pytest.mark.slow),
+        pytest.param("quantiles-dropped", marks=pytest.mark.slow),
+    ],
+)
 def test_trained_tqc_files_deploy_like_sb3_contrib(name, tmp_path):
     """sb3-contrib's TQC after ``learn`` (gSDE, a shared extractor, dropped quantiles): its actor's
     actions, bit for bit, with and without the environment; sb3-contrib is the reference only."""
