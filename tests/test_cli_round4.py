@@ -340,3 +340,59 @@ def test_the_hostile_inputs_are_what_they_claim(hostile):
     assert stat.S_ISFIFO(os.stat(hostile["fifo"]).st_mode)
     assert stat.S_ISCHR(os.stat(hostile["zero"]).st_mode) and os.stat(hostile["zero"]).st_size == 0
     assert Path(hostile["dir"]).is_dir() and not Path(hostile["missing"]).exists()
+
+
+# -- sdab certify --replay of a malformed or tampered case file --------------------------------------
+REPLAY_BASE = {
+    "kind": "rollout",
+    "spec": "pendulum-stabilize",
+    "rescale": "lin",
+    "anchor_fallback": None,
+    "reference_every": 0,
+    "horizon": 2,
+    "envs": [{"env_id": "Pendulum-v1", "seed": 7, "params": {"m": 1.0, "l": 1.0, "g": 10.0}, "state": None}],
+    "policy": {"kind": "random-extremes", "seed": 1, "act_dim": 1, "dtype": "float32", "valid_only": False},
+}
+STATES_BASE = {"kind": "states", "spec": "pendulum-stabilize", "rescale": "lin", "states": [[1.0, 0.0, 0.5]]}
+
+
+def _env(**change):
+    return {"envs": [{**REPLAY_BASE["envs"][0], **change}]}
+
+
+@pytest.mark.parametrize(
+    "change, needle",
+    [
+        ({"rescale": "bogus"}, "rescale"),  # was a ValueError traceback
+        (_env(seed=-5), "seed"),  # was a gymnasium.error.Error traceback
+        (_env(state={"theta": 0.1}), "state"),  # was a KeyError traceback ('theta_dot')
+        ({"horizon": 10**12}, "horizon"),  # ran (practically) forever
+        (_env(env_id="CartPole-v1"), "CartPole-v1"),  # exit 0: the case's env was ignored, the spec's ran
+        ({"anchor_fallback": "bogus"}, "anchor_fallback"),  # exit 0
+        (_env(params={"g": "nan"}), "params"),  # exit 0: a parameter the fuzzer never draws
+        (_env(params={"g": 1e9}), "params"),
+        ({"reference_every": -3}, "reference_every"),
+        ({**STATES_BASE, "states": [[0.1, 0.2]], "actions": [[0.0]]}, "state"),  # exit 1: "still fails"
+        ({**STATES_BASE, "actions": [[0.0]], "state_dtype": "complex128"}, "dtype"),  # exit 0, a ComplexWarning
+        ({**STATES_BASE, "actions": [[0.0, 1.0]]}, "action"),
+    ],
+)
+def test_a_malformed_replay_case_is_bad_input_in_one_line(hostile, change, needle):
+    import json
+
+    case = Path(hostile["tmp"], "case.json")
+    case.write_text(json.dumps({**REPLAY_BASE, **change} if change.get("kind") != "states" else change))
+    line = assert_one_line_exit_2(["certify", "--replay", str(case)], needle, limit=10)
+    assert "case.json" in line
+
+
+def test_a_well_formed_replay_case_still_replays(hostile):
+    import json
+
+    case = Path(hostile["tmp"], "case.json")
+    case.write_text(json.dumps(REPLAY_BASE))
+    code, out, err, escaped = run_main(["certify", "--replay", str(case)])
+    assert escaped is None and code == 0 and "steps, no violation" in out, (code, out, err)
+    case.write_text(json.dumps({**STATES_BASE, "actions": [[0.25]]}))
+    code, out, err, escaped = run_main(["certify", "--replay", str(case)])
+    assert escaped is None and code == 0 and "1 steps, no violation" in out, (code, out, err)

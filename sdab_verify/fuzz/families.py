@@ -55,6 +55,8 @@ class Family:
     """
 
     env_id = ""
+    #: the keys of an initial state (what :meth:`states` draws and :meth:`after_reset` reads)
+    state_keys: tuple[str, ...] = ()
 
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
         raise NotImplementedError
@@ -74,6 +76,7 @@ class _Pendulum(Family):
     """Pendulum-v1: g, m, l attributes; state (θ, θ̇) set on ``unwrapped.state``."""
 
     env_id = "Pendulum-v1"
+    state_keys = ("theta", "theta_dot")
 
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
         if spec.env_id == self.env_id and spec.obs_dim == 3:  # [cos θ, sin θ, θ̇]: use the spec's thresholds
@@ -101,6 +104,7 @@ class _LunarLander(Family):
     """
 
     env_id = "LunarLander-v3"
+    state_keys = ("vx", "vy", "angular_vel")
     _RANGES = {"vx": (-3.0, 3.0), "vy": (-3.0, 1.0), "angular_vel": (-3.0, 3.0)}
 
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
@@ -138,6 +142,7 @@ class _Highway(Family):
     """sdab/Highway-v0: config overrides (density, speeds, lane keepers; ego lane and speed) before reset."""
 
     env_id = "sdab/Highway-v0"
+    state_keys = ("ego_lane", "ego_speed")
 
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
         return st.fixed_dictionaries(
