@@ -129,7 +129,10 @@ def test_a_worker_count_beyond_any_machine_is_one_line(hostile, workers):
 
 @pytest.mark.parametrize(
     "numbers",
-    ["weight = inf", "weight = nan", "weight = 1e308", "max_envs = 100000000", "horizon = -1", "max_envs = true"],
+    [
+        *("weight = inf", "weight = nan", "weight = 1e308", "max_envs = 100000000", "horizon = -1"),
+        *("max_envs = true", "horizon = 10000000000"),
+    ],
 )
 def test_hostile_numbers_in_a_fuzz_entry_are_one_line(hostile, numbers):
     config = Path(hostile["tmp"], "c.toml")

@@ -132,6 +132,8 @@ MAX_CONFIG_BYTES = 1024 * 1024
 MAX_WORKERS = 4096
 #: the most sub-envs per fuzz example: each is built up front (a highway env takes megabytes)
 MAX_ENVS = 1024
+#: the most vector-env steps per fuzz example (what ``sdab certify --replay`` accepts back)
+MAX_HORIZON = 1_000_000
 
 
 def read_small_text(path: str | os.PathLike, what: str, limit: int) -> str:
@@ -394,6 +396,10 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir
     for key in ("horizon", "max_envs"):
         if not _positive_int(out[key]):
             raise fail(f"fuzz[{i}]: {key} must be an int >= 1, got {out[key]!r}")
+    if out["horizon"] > MAX_HORIZON:
+        raise fail(
+            f"fuzz[{i}]: horizon must be at most {MAX_HORIZON} vector-env steps per example, got {out['horizon']}"
+        )
     if out["max_envs"] > MAX_ENVS:
         raise fail(
             f"fuzz[{i}]: max_envs must be at most {MAX_ENVS} (each sub-env is built up front), got {out['max_envs']}"
