@@ -251,9 +251,14 @@ def _validate(args: dict, check_mode: str, states: Any, max_refusals: Any) -> No
         if isinstance(value, bool) or not isinstance(value, int) or value < least:
             raise SdabError(f"{key} must be an integer >= {least}, got {value!r}")
 
+    from sdab_verify.certify.config import MAX_ENVS, MAX_HORIZON
+
     for key in ("steps", "horizon", "max_envs"):
         if key in args:
             positive(key, args[key], 1)
+    for key, most in (("steps", 10**12), ("horizon", MAX_HORIZON), ("max_envs", MAX_ENVS)):
+        if key in args and args[key] > most:  # built up front (sub-envs) or beyond any run: a typo
+            raise SdabError(f"{key} must be at most {most}, got {args[key]!r}")
     positive("states", states, 0)
     positive("max_refusals", max_refusals, 1)
     if check_mode not in CHECK_MODES:

@@ -262,3 +262,13 @@ def test_an_agent_the_audit_glob_matches_but_cannot_read_is_never_skipped_silent
     with pytest.raises(SdabError, match="bsac_lin_seed1.zip") as err:
         certify(load_config(config, {"agents_dir": str(agents)}), quiet=True)
     assert err.value.exit_code == 2 and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("key, value", [("max_envs", 10**6), ("horizon", 10**10), ("steps", 10**13)])
+def test_the_plugin_refuses_sizes_beyond_any_run_before_building_anything(key, value):
+    """max_envs = 10**6 built a million env stacks up front (memory), as the certify config did."""
+    from sdab_verify import pytest_plugin
+
+    with pytest.raises(SdabError, match=f"{key} must be at most"):
+        pytest_plugin._validate({key: value}, "refuted", 0, 1)
+    pytest_plugin._validate({key: 5}, "refuted", 0, 1)
