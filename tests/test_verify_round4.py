@@ -533,11 +533,11 @@ def test_the_cli_verifies_a_normalized_agent_and_records_its_statistics(tmp_path
 
 
 def test_the_verifier_checks_the_action_box_the_agent_runs_with(tmp_path):
-    """The loader runs an agent in its environment's action Box where only the dtype differs from the
-    file's (a note; SB3's own load refuses that env). On [-55.36652, 1.3131505e-06] SB3's map at t = 1
-    gives 0.0 in float32 and 1.3e-06 in float64: verifying the file's float32 Box proves a_U = 0 for
-    the saturated actor, which the audit (the env's float64 Box) violates. ``action_space=`` verifies
-    the Box it runs with."""
+    """``load_agent(path, env)`` runs an agent in its environment's action Box where only the dtype
+    differs from the file's (a note; SB3's own load refuses that env). On [-55.36652, 1.3131505e-06]
+    SB3's map at t = 1 gives 0.0 in float32 and 1.3e-06 in float64: verifying the file's float32 Box
+    proves a_U = 0 for the saturated actor, which that run violates. ``action_space=`` verifies the
+    Box it runs with."""
     import gymnasium as gym
     import torch
 
