@@ -103,10 +103,10 @@ def verify_agent(
         front of the network (the JSON's ``agent.normalization``).
     :param observation_space: the observation space the agent runs with (``load_agent``'s; default:
         the file's).
-    :param action_space: the action Box the agent runs with -- pass the environment's where the
-        agent is run in one (``sdab audit --formal``): the loader then uses the environment's Box
-        (e.g. one that differs from the file's in dtype only), and SB3's affine map rounds in its
-        dtype. Default: the file's Box.
+    :param action_space: the action Box the agent runs with -- pass the environment's where it is
+        run with ``load_agent(path, env)``: the loader then uses the environment's Box (one that
+        differs from the file's in dtype only), and SB3's affine map rounds in its dtype. Default:
+        the file's Box (what SB3's load and ``sdab audit``'s monitor mode run).
     :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
 
     >>> from sdab_verify import spec as specs
