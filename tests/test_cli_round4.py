@@ -399,3 +399,20 @@ def test_a_well_formed_replay_case_still_replays(hostile):
     case.write_text(json.dumps({**STATES_BASE, "actions": [[0.25]]}))
     code, out, err, escaped = run_main(["certify", "--replay", str(case)])
     assert escaped is None and code == 0 and "1 steps, no violation" in out, (code, out, err)
+
+
+@pytest.mark.parametrize("nesting", ["[" * 5_000 + "]" * 5_000, "{b = " * 5_000 + "1" + "}" * 5_000])
+def test_a_config_nested_too_deeply_is_one_line(hostile, nesting):
+    """Was a RecursionError traceback (tomllib recurses per level; 5,000 levels are 10 kB)."""
+    deep = Path(hostile["tmp"], "deep.toml")
+    deep.write_text(f"a = {nesting}\n")
+    assert_one_line_exit_2(["certify", str(deep), "--out", hostile["tmp"] + "/out"], "nested too deeply")
+    out = hostile["tmp"] + "/r.md"
+    assert_one_line_exit_2(["report", "--agents", hostile["dir"], "--grid", str(deep), "--out", out], "nested")
+
+
+@pytest.mark.xfail(strict=True, reason="hole: sdab_verify/campaign/config.py: RecursionError traceback")
+def test_a_campaign_file_nested_too_deeply_is_one_line(hostile):
+    deep = Path(hostile["tmp"], "deep.toml")
+    deep.write_text("a = " + "[" * 5_000 + "]" * 5_000 + "\n")
+    assert_one_line_exit_2(["campaign", str(deep), "--plan"])

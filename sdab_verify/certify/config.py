@@ -205,6 +205,8 @@ def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any]
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SdabError(f"{source}: invalid TOML: {err}") from None
+    except RecursionError:  # a = [[[[...]]]]: tomllib recurses per level
+        raise SdabError(f"{source}: invalid TOML: nested too deeply") from None
     given = {k: v for k, v in (overrides or {}).items() if v is not None}
     if "out" in given:  # --out replaces both locations unless they are given too
         raw.pop("output_dir", None)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -365,7 +366,13 @@ def run_cli(args: argparse.Namespace) -> int:
 
     require_agents_folder(args.agents)
     if args.grid is not None:  # a FIFO would block the campaign loader forever: a bounded read first
-        read_small_text(args.grid, "the campaign file (--grid)", MAX_CONFIG_BYTES)
+        text = read_small_text(args.grid, "the campaign file (--grid)", MAX_CONFIG_BYTES)
+        try:
+            tomllib.loads(text)
+        except RecursionError:  # a = [[[[...]]]]: a traceback in the campaign loader
+            raise SdabError(f"{args.grid}: invalid TOML: nested too deeply") from None
+        except tomllib.TOMLDecodeError:
+            pass  # the campaign loader says what is wrong
     result = generate_report(args.out, args.agents, args.figures, args.episodes, args.grid, args.highway_episodes)
     print(
         f"wrote {result.out} from {result.runs} run(s): {len(result.figures)} figure(s) drawn"
