@@ -77,16 +77,21 @@ def _vecnormalize_beside(agent: Path, shift: float) -> Path:
     return path
 
 
-def test_formal_audit_of_a_normalized_agent_is_never_proved_on_the_raw_network(tmp_path):
-    """The zero network is safe on raw observations; behind the audit's normalization statistics the
-    deployed policy is another function. The verifier checks the raw network only, so it must not
-    say "proved" for the normalized agent (unknown, with the reason)."""
+@pytest.mark.parametrize("shift, deployed_safe", [(-3.0, True), (0.5, False)])
+def test_formal_audit_of_a_normalized_agent_verifies_the_policy_as_deployed(tmp_path, shift, deployed_safe):
+    """Behind rl-zoo's statistics the deployed policy is pi((obs - mean) / sqrt(var + eps)), another
+    function than the raw network. With mean -3 the network's input is cos_theta + 3 in [2, 4],
+    which never reaches the spike at 0.123 (safe as deployed, though the raw network is not); with
+    mean 0.5 it is cos_theta - 0.5, which does (cos_theta = 0.623). The verdict must follow the
+    deployed policy either way (it once followed the raw network, or refused to decide)."""
     spec = f"{_spec(tmp_path)}:SPEC"
-    agent = _sac(tmp_path, spike=False)
-    _vecnormalize_beside(agent, shift=0.5)
-    result = audit(agent, spec, episodes=1, max_steps=10, report_dir=None, formal_budget_s=20)
-    assert result["formal"]["verdict"] != PROVED and "normaliz" in result["formal"]["reason"]
-    assert result["verdict"] == FAIL
+    agent = _sac(tmp_path, spike=True)
+    _vecnormalize_beside(agent, shift=shift)
+    result = audit(agent, spec, episodes=1, max_steps=10, report_dir=None, formal_budget_s=60)
+    if deployed_safe:
+        assert result["formal"]["verdict"] == PROVED and result["verdict"] == PASS, result["formal"]
+    else:
+        assert result["formal"]["verdict"] != PROVED and result["verdict"] == FAIL, result["formal"]
 
 
 def test_an_internal_failure_of_the_verifier_is_unknown_and_keeps_the_rollouts(tmp_path, monkeypatch):

@@ -37,7 +37,7 @@ def formal_section(
     :param budget_s: wall-clock budget of the verifier (> 0).
     :param out_dir: where the verifier's files go (verify.json/md/png/rrd); None writes none.
     :param vecnormalize: the normalization statistics the audit ran the agent with (the verifier
-        refuses observation normalization: the formal part is then "unknown", with the reason).
+        verifies the policy behind them, as it is deployed).
     :param sha256: the hash of the file the rollouts ran; the verifier reads the path again, and a
         file replaced in between (a training run re-saving it) is another agent: "unknown".
     """
