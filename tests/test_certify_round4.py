@@ -272,3 +272,45 @@ def test_the_plugin_refuses_sizes_beyond_any_run_before_building_anything(key, v
     with pytest.raises(SdabError, match=f"{key} must be at most"):
         pytest_plugin._validate({key: value}, "refuted", 0, 1)
     pytest_plugin._validate({key: 5}, "refuted", 0, 1)
+
+
+# =============================================================================================
+# Evidence hunt: a spec whose environment has the wrong shape
+# =============================================================================================
+CARTPOLE_SPEC = """
+import sympy as sp
+from sdab_verify.spec import Spec
+
+a, b, c, d = sp.symbols("a b c d", real=True)
+SPEC = Spec(name="round4-cartpole", env_id="CartPole-v1", obs=[a, b, c, d], obs_low=[-4.8, -10, -0.42, -10],
+            obs_high=[4.8, 10, 0.42, 10], act_low=[-1.0], act_high=[1.0], lower=[-1 + 0 * a], upper=[1 + 0 * a])
+"""
+
+
+def test_a_fuzzed_spec_whose_env_has_a_discrete_action_space_is_bad_input(tmp_path):
+    """Was fuzz-states PASSED on an int64 "action space" (Discrete(2)'s dtype) beside fuzz-rollouts
+    failing with "no evidence: 0 executed steps", exit 1: a wrong env is bad input, named in one line."""
+    from sdab_verify.certify import certify, load_config
+
+    spec = tmp_path / "cartpole_spec.py"
+    spec.write_text(CARTPOLE_SPEC)
+    config = tmp_path / "c.toml"
+    config.write_text(
+        f'workers = 1\nout = "{tmp_path / "out"}"\n[prove]\nenabled = false\n'
+        "[budget.default]\nsteps = 50\nstate_examples = 3\n"
+        f'[[fuzz]]\nspec = "{spec}:SPEC"\nrescale = ["lin"]\nhorizon = 3\nmax_envs = 1\n'
+    )
+    with pytest.raises(SdabError, match="Discrete") as err:
+        certify(load_config(config), quiet=True)
+    assert err.value.exit_code == 2 and "\n" not in str(err.value) and "CartPole-v1" in str(err.value)
+
+
+def test_a_check_with_zero_steps_names_why_its_first_example_failed():
+    """'no evidence: 0 executed steps' hid the cause (the env could not be stepped at all)."""
+    from sdab_verify.certify.certificate import sampled_entry
+    from sdab_verify.certify.kinds import describe_failure
+
+    total = {"steps": 0, "examples": 3, "violations": 0, "outside_action_space": 0, "reference_disagreements": 0}
+    e = sampled_entry("fuzz-rollouts/x/lin", "fuzz-rollouts", total, None, False, seconds=0.0)
+    e["counterexample"] = {"summary": "error at env 0: ValueError: the env has Discrete(2)"}
+    assert describe_failure(e).startswith("no evidence") and "Discrete(2)" in describe_failure(e)

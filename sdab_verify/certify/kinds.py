@@ -65,7 +65,9 @@ def describe_failure(entry: dict) -> str:
     kind = kind_of(entry)
     if kind.sampled and not entry.get("steps"):
         why = entry.get("reason")
-        return why if isinstance(why, str) and why.startswith(NO_EVIDENCE) else NO_EVIDENCE
+        text = why if isinstance(why, str) and why.startswith(NO_EVIDENCE) else NO_EVIDENCE
+        found = (entry.get("counterexample") or {}).get("summary")  # why nothing ran, e.g. an env that cannot step
+        return f"{text}; the first example failed: {found}" if found else text
     return kind.describe(entry)
 
 

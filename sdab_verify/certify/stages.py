@@ -201,8 +201,11 @@ def run_shard_task(task: dict) -> dict:
 
     t, t0 = task["target"], time.perf_counter()
     spec = load(t["spec"])  # once: every example of the shard runs this very spec (its built_hash is recorded)
+    try:
+        obs_dtype, _ = env_dtypes(spec)  # the spec's env must fit it: a wrong env is bad input (exit 2)
+    except SdabError as err:
+        return _fatal_shard(err, spec, t0)
     if task["kind"] == "fuzz-states":
-        obs_dtype, _ = env_dtypes(spec)
         strategy = sst.state_cases(
             spec,
             task["rescale"],
@@ -236,15 +239,7 @@ def run_shard_task(task: dict) -> dict:
             reuse=task["reuse"],
         )
     except SdabError as err:
-        return {
-            "fatal": str(err),
-            "exit_code": err.exit_code,
-            "failure": None,
-            "examples": 0,
-            "steps": 0,
-            "seconds": time.perf_counter() - t0,
-            "built": {spec.name: spec.built_hash},
-        }
+        return _fatal_shard(err, spec, t0)
     totals = result.totals
     failure = None
     if result.failed:
@@ -262,6 +257,19 @@ def run_shard_task(task: dict) -> dict:
         "reference_disagreements": totals.reference_disagreements,
         "reference_max_deviation": totals.reference_max_deviation,
         "worst_margin": totals.worst_margin if math.isfinite(totals.worst_margin) else None,
+        "seconds": time.perf_counter() - t0,
+        "built": {spec.name: spec.built_hash},
+    }
+
+
+def _fatal_shard(err: SdabError, spec: Spec, t0: float) -> dict:
+    """A shard stopped by bad input: the campaign raises it (exit code kept), its evidence is none."""
+    return {
+        "fatal": str(err),
+        "exit_code": err.exit_code,
+        "failure": None,
+        "examples": 0,
+        "steps": 0,
         "seconds": time.perf_counter() - t0,
         "built": {spec.name: spec.built_hash},
     }

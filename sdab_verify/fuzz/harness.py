@@ -345,10 +345,36 @@ def env_dtypes(spec: Spec) -> tuple[np.dtype, np.dtype]:
 
     key = (spec.env_id, tuple(sorted(spec.env_kwargs.items())))
     if key not in _SPACES:
-        env = gym.make(spec.env_id, **spec.env_kwargs)
-        _SPACES[key] = (np.dtype(env.observation_space.dtype), np.dtype(env.action_space.dtype))
-        env.close()
+        try:
+            env = gym.make(spec.env_id, **spec.env_kwargs)
+        except Exception as err:  # noqa: BLE001 - gymnasium's errors for an unknown or broken id are many
+            first = (str(err).splitlines() or [""])[0][:200]
+            raise SdabError(
+                f"spec {spec.name!r}: its environment {spec.env_id!r} cannot be made ({type(err).__name__}: {first})"
+            ) from None
+        try:
+            _require_box_spaces(spec, env)
+            _SPACES[key] = (np.dtype(env.observation_space.dtype), np.dtype(env.action_space.dtype))
+        finally:
+            env.close()
     return _SPACES[key]
+
+
+def _require_box_spaces(spec: Spec, env: gym.Env) -> None:
+    """The spec's env must act and observe in float Boxes of the spec's sizes: a Discrete action space
+    (whose int64 dtype the states check took for the action dtype) or image observations are a wrong
+    env for the spec, bad input -- not a check that passes or fails on something else."""
+    act, obs = env.action_space, env.observation_space
+    if not (isinstance(act, gym.spaces.Box) and act.shape == (spec.act_dim,) and act.dtype.kind == "f"):
+        raise SdabError(
+            f"spec {spec.name!r}: its environment {spec.env_id!r} has the action space {act}, "
+            f"not a float Box of shape ({spec.act_dim},)"
+        )
+    if not (isinstance(obs, gym.spaces.Box) and int(np.prod(obs.shape)) == spec.obs_dim and obs.dtype.kind == "f"):
+        raise SdabError(
+            f"spec {spec.name!r}: its environment {spec.env_id!r} observes {obs}, "
+            f"not a float Box of {spec.obs_dim} components"
+        )
 
 
 def run_rollout(
