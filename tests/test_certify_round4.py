@@ -314,3 +314,21 @@ def test_a_check_with_zero_steps_names_why_its_first_example_failed():
     e = sampled_entry("fuzz-rollouts/x/lin", "fuzz-rollouts", total, None, False, seconds=0.0)
     e["counterexample"] = {"summary": "error at env 0: ValueError: the env has Discrete(2)"}
     assert describe_failure(e).startswith("no evidence") and "Discrete(2)" in describe_failure(e)
+
+
+def test_a_fuzzed_agent_of_another_spec_is_bad_input(tmp_path):
+    """A lunar agent in a pendulum [[fuzz]] entry was exit 1, "no evidence: 0 executed steps" (SB3's
+    ValueError on the observation shape taken for a crash of the policy)."""
+    from sdab_verify.certify import certify, load_config
+
+    lunar = Path(__file__).resolve().parents[1] / "reports/agents/lunar/lunar-stabilize/bsac_lin_seed0.zip"
+    config = tmp_path / "c.toml"
+    config.write_text(
+        f'workers = 1\nout = "{tmp_path / "out"}"\n[prove]\nenabled = false\n'
+        "[budget.default]\nsteps = 20\nstate_examples = 1\n"
+        '[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = ["lin"]\nhorizon = 3\nmax_envs = 1\nstates = false\n'
+        f'policies = ["agent"]\nagents = ["{lunar}"]\n'
+    )
+    with pytest.raises(SdabError, match="another spec") as err:
+        certify(load_config(config), quiet=True)
+    assert err.value.exit_code == 2 and "bsac_lin_seed0.zip" in str(err.value)

@@ -322,6 +322,12 @@ class AgentPolicy(Policy):
         self._agent = _load_agent(self.params["path"])
 
     def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
+        space = self._agent.observation_space
+        if int(np.prod(space.shape)) != int(np.prod(np.shape(obs)[1:])):  # bad input, not a crash to report
+            raise SdabError(
+                f"{self.params['path']}: the agent observes {space}, the environment gives observations of "
+                f"shape {tuple(np.shape(obs)[1:])}: an agent of another spec or environment?"
+            )
         action, _ = self._agent.predict(np.asarray(obs, np.float32), deterministic=True)
         return np.asarray(action).reshape(obs.shape[0], -1)
 
