@@ -149,6 +149,16 @@ def test_hostile_numbers_in_a_fuzz_entry_are_one_line(hostile, numbers):
     assert_one_line_exit_2(["certify", str(config), "--out", hostile["tmp"] + "/out"], "fuzz[0]")
 
 
+@pytest.mark.parametrize("key", ["steps = 1000000000000000000", "state_examples = 100000000000000"])
+def test_a_budget_profile_beyond_any_campaign_is_one_line(hostile, key):
+    """--budget 1e13 was refused, the same steps in a profile ran (practically) forever."""
+    config = Path(hostile["tmp"], "c.toml")
+    config.write_text(f'[budget.default]\nsteps = 10\n{key}\n[[fuzz]]\nspec = "pendulum-stabilize"\n')
+    if key.startswith("steps"):
+        config.write_text(f'[budget.default]\n{key}\n[[fuzz]]\nspec = "pendulum-stabilize"\n')
+    assert_one_line_exit_2(["certify", str(config), "--out", hostile["tmp"] + "/out"], "at most")
+
+
 def test_an_empty_config_certifies_nothing_and_is_refused(hostile):
     """Was PASSED (exit 0) on the rescaler proofs alone: no spec checked, fuzzed or audited."""
     empty = Path(hostile["tmp"], "empty.toml")

@@ -134,6 +134,8 @@ MAX_WORKERS = 4096
 MAX_ENVS = 1024
 #: the most vector-env steps per fuzz example (what ``sdab certify --replay`` accepts back)
 MAX_HORIZON = 1_000_000
+#: the most executed steps a budget may ask for (``--budget N`` or a profile's ``steps``)
+MAX_BUDGET_STEPS = 10**12
 
 
 def read_small_text(path: str | os.PathLike, what: str, limit: int) -> str:
@@ -331,6 +333,9 @@ def _budget(name: str, b: Any, fail: Callable[[str], SdabError]) -> Budget:
     for key in ("state_examples", "audit_episodes", "audit_max_steps", "audit_per_spec"):
         if key in b and not _positive_int(b[key]):
             raise fail(f"budget.{name}.{key} must be an int > 0, got {b[key]!r}")
+    for key, most in (("steps", MAX_BUDGET_STEPS), ("state_examples", 10**9), ("audit_episodes", 10**9)):
+        if key in b and b[key] > most:  # what --budget N refuses too: beyond any campaign
+            raise fail(f"budget.{name}.{key} must be at most {most:.0e}, got {b[key]!r}")
     return Budget(
         name,
         int(b["steps"]),
@@ -469,7 +474,7 @@ def resolve_budget(config: Config, budget: str | int | float | None) -> Budget:
         ) from None
     if not value >= 1:  # also NaN
         raise SdabError(f"--budget must be a number of steps >= 1, got {budget!r}")
-    if value > 1e12:
+    if value > MAX_BUDGET_STEPS:
         raise SdabError(f"--budget {budget!r} is beyond any campaign (at most 1e12 steps)")
     steps = int(value)
     base = config.budgets["default"]
