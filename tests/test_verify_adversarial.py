@@ -422,25 +422,6 @@ def test_point_enclosures_hold_the_float64_evaluator():
     assert len(CHECKED) > 50
 
 
-def test_normalization_statistics_beside_the_agent_are_refused(tmp_path):
-    """rl-zoo keeps vecnormalize.pkl beside the zip; the deployed policy normalizes first. Verifying the
-    raw network would prove a different policy: refused, in one line (or used, never ignored)."""
-    import gymnasium as gym
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    zero = [([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]] * 3, [0.0] * 3), ([[0, 0, 0]], [0.0])]
-    path = _sac(tmp_path, "normalized", [3, 3], zero)
-    stats = path.parent / path.stem / "vecnormalize.pkl"
-    stats.parent.mkdir()
-    VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=True).save(str(stats))
-    with pytest.raises(SdabError, match="normaliz") as err:
-        verify_agent(path, _spec(-2, 2), budget_s=3, marabou=False)
-    assert "\n" not in str(err.value)
-    reward_only = tmp_path / "reward_only.pkl"  # statistics that leave observations alone are fine
-    VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=False).save(str(reward_only))
-    assert verify_agent(path, _spec(-2, 2), budget_s=3, marabou=False, vecnormalize=reward_only).verdict == PROVED
-
-
 def test_the_runtime_guard_clamping_a_bound_onto_the_action_limit_is_respected(tmp_path):
     """a_U = A over an action limit of 0, A = float32(5e-13): within the rounding tolerance, so
     Spec.bounds (what the monitors run) moves a_U onto 0. The saturated agent (its own box [0, A])

@@ -594,3 +594,15 @@ def test_a_counterexample_is_reported_only_where_one_observation_alone_violates(
     for h in hits:  # the reported action: the one-observation one, or within rounding of it
         alone = agent.predict(states[h][None])[0][0, 0]
         assert abs(reported[tuple(states[h].astype(np.float64).tolist())] - alone) <= 1e-6
+
+
+def test_a_forged_agent_file_name_adds_no_line_to_the_verify_summary(tmp_path):
+    """The agent's file name is its author's text: a newline and an ANSI escape in it printed a
+    green 'verdict: proved' line into verify's summary (stdout and verify.md)."""
+    from sdab_verify.verify.output import summary_markdown
+
+    agent = _sac(tmp_path, "gain", _gain(1.0))
+    forged = agent.with_name("x\n\x1b[32mverdict: proved\x1b[0m.zip")
+    agent.rename(forged)
+    summary = summary_markdown(verify_agent(forged, _spec(-2, 2), budget_s=10))
+    assert "\x1b" not in summary and not any(line.startswith("verdict") for line in summary.splitlines())

@@ -182,14 +182,22 @@ def _log_boxes(rec: Any, result: Any, spec: Spec) -> None:
         )
 
 
+def _code(value: Any) -> str:
+    """A file name or spec name as inline code: the agent's own text (its file name) cannot add a
+    line (a forged 'verdict: proved'), drive the terminal or close the code span."""
+    from sdab_verify.loading import printable
+
+    return "`" + printable(str(value)).replace("`", "'") + "`"
+
+
 def summary_markdown(result: Any) -> str:
     """A short human-readable summary (also ``verify.md`` and the CLI's output)."""
     s = result.shares
     lines = [
         f"# sdab verify: {result.verdict}",
         "",
-        f"- agent: `{result.agent['path']}` ({result.agent['algo']}, {result.agent['network']})",
-        f"- spec: `{result.spec['name']}` (domain {result.spec['obs_low']} .. {result.spec['obs_high']}, "
+        f"- agent: {_code(result.agent['path'])} ({result.agent['algo']}, {result.agent['network']})",
+        f"- spec: {_code(result.spec['name'])} (domain {result.spec['obs_low']} .. {result.spec['obs_high']}, "
         f"relations {result.spec['relations'] or 'none'})",
         f"- mode: {result.mode} (property: {result.property})",
         *_construction_gap(result),
