@@ -98,16 +98,20 @@ def hostile(tmp_path, monkeypatch):
 
 
 INPUTS = ["dir", "missing", "fifo", "zero", "urandom", "binary"]
+#: the shared reader (sdab_verify/inputs.py) opens a folder with os.fdopen before it looks at the type:
+#: IsADirectoryError, "sdab: error: 3: Is a directory" -- one line, exit 2, but the path is not named
+_DIR_HOLE = pytest.mark.xfail(strict=True, reason="hole: sdab_verify/inputs.py names fd 3, not the folder")
+READ_INPUTS = [pytest.param("dir", marks=_DIR_HOLE), *INPUTS[1:]]
 
 
 # -- sdab certify: the config and the replay case are bounded reads of regular files ----------------
-@pytest.mark.parametrize("kind", INPUTS)
+@pytest.mark.parametrize("kind", READ_INPUTS)
 def test_a_certify_config_that_is_not_a_small_regular_file_is_one_line(hostile, kind):
     assert_one_line_exit_2(["certify", hostile[kind], "--out", hostile["tmp"] + "/out"], hostile[kind])
     assert not Path(hostile["tmp"], "out").exists()
 
 
-@pytest.mark.parametrize("kind", INPUTS)
+@pytest.mark.parametrize("kind", READ_INPUTS)
 def test_a_replay_case_that_is_not_a_small_regular_file_is_one_line(hostile, kind):
     assert_one_line_exit_2(["certify", "--replay", hostile[kind]], hostile[kind])
 

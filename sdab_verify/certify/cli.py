@@ -12,11 +12,12 @@ from sdab_verify.atomic import require_writable
 from sdab_verify.certify.backends import Interrupted
 from sdab_verify.certify.campaign import certify
 from sdab_verify.certify.certificate import certificate_paths, write_error
-from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config, read_small_text
+from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config
 from sdab_verify.certify.render import check_line, closing_summary
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.fuzz.harness import RolloutOutcome, events_json, replay_case_data
+from sdab_verify.inputs import read_small_text
 from sdab_verify.vocab import dumps, json_safe
 
 __all__ = ["add_arguments", "run_cli", "replay_case", "MAX_CASE_BYTES"]

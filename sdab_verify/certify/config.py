@@ -28,6 +28,7 @@ from typing import Any
 
 from sdab_verify.cli import is_seed
 from sdab_verify.errors import SdabError
+from sdab_verify.inputs import read_small_text
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -36,7 +37,6 @@ __all__ = [
     "Budget",
     "Config",
     "load_config",
-    "read_small_text",
     "require_something_to_certify",
     "resolve_budget",
 ]
@@ -136,54 +136,6 @@ MAX_ENVS = 1024
 MAX_HORIZON = 1_000_000
 #: the most executed steps a budget may ask for (``--budget N`` or a profile's ``steps``)
 MAX_BUDGET_STEPS = 10**12
-
-
-def read_small_text(path: str | os.PathLike, what: str, limit: int) -> str:
-    """The UTF-8 text of a *regular* file of at most ``limit`` bytes, read without blocking.
-
-    A FIFO would block the read forever and a device (``/dev/zero``, ``/dev/urandom``) has
-    ``st_size`` 0 and never ends, so the type is judged on the open descriptor (opened
-    non-blocking) and at most ``limit + 1`` bytes are read, whatever the size claims.
-
-    :param path: the file.
-    :param what: what the file is, for the error (``"the certify config"``).
-    :param limit: the most bytes accepted.
-    :raises SdabError: an empty path, not a regular file, unreadable, too large or not UTF-8 (exit 2).
-
-    >>> read_small_text("/dev/zero", "the certify config", 10)
-    Traceback (most recent call last):
-    ...
-    sdab_verify.errors.SdabError: /dev/zero: not a regular file (a character device): cannot be the certify config
-    """
-    import stat
-
-    if not str(path):
-        raise SdabError(f"an empty path cannot be {what}")
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except OSError as err:
-        raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
-    info = os.fstat(fd)
-    if not stat.S_ISREG(info.st_mode):
-        os.close(fd)
-        if stat.S_ISDIR(info.st_mode):
-            raise SdabError(f"{path}: cannot read {what} (Is a directory)")
-        mode = info.st_mode
-        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode) else "a special file"
-        raise SdabError(f"{path}: not a regular file ({kind}): cannot be {what}")
-    with os.fdopen(fd, "rb") as handle:
-        if info.st_size > limit:
-            raise SdabError(f"{path}: larger than {limit} bytes; not {what}")
-        try:
-            data = handle.read(limit + 1)
-        except OSError as err:
-            raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
-    if len(data) > limit:  # it grew since the size was read
-        raise SdabError(f"{path}: larger than {limit} bytes; not {what}")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise SdabError(f"{path}: not a UTF-8 text file ({err.reason} at byte {err.start})") from None
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None) -> Config:

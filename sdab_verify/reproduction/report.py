@@ -362,7 +362,8 @@ def require_agents_folder(path: str | Path, option: str = "--agents") -> Path:
 
 def run_cli(args: argparse.Namespace) -> int:
     """Write the report; exit 1 when a bounded agent's monitor counted a violation, else 0."""
-    from sdab_verify.certify.config import MAX_CONFIG_BYTES, read_small_text
+    from sdab_verify.certify.config import MAX_CONFIG_BYTES
+    from sdab_verify.inputs import read_small_text
 
     require_agents_folder(args.agents)
     if args.grid is not None:  # a FIFO would block the campaign loader forever: a bounded read first
