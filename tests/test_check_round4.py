@@ -270,3 +270,18 @@ def test_a_product_passed_on_by_max_and_compared_with_zero_is_unknown():
     assert _runs_violated(spec, "non-empty[0]", [1e-200, 1e-200])
     verdict = _verdict(spec, "non-empty[0]")
     assert verdict.verdict != PROVED and "underflow" in verdict.reason, verdict
+
+
+def test_a_prover_view_that_cannot_be_built_proves_nothing(monkeypatch):
+    """An internal failure while building the view is unknown for every obligation, never a
+    traceback -- and never a proof on the exact constants instead; the falsifier still reports."""
+    from sdab_verify.check import core
+
+    def broken(spec):
+        raise RecursionError("planted")
+
+    monkeypatch.setattr(core, "ProverSpec", broken)
+    spec = _spec([sp.Integer(-1)], [sp.Piecewise((2, x > sp.Rational(1, 2)), (1, True))])
+    result = chk.check(spec, "lin", env=False)
+    assert [o.verdict for o in result.obligations] == ["unknown", "unknown", COUNTEREXAMPLE]
+    assert result.obligations[0].reason == "internal error: expression too deeply nested"

@@ -96,23 +96,28 @@ def check(
             shared.setdefault("falsifier_failed", {}).update({_key(ob): failure for ob in todo})
     done: dict = shared.setdefault("results", {})
     # the prover reads the conditions with the constants the evaluator compares against (as_run.py)
-    prover = shared.setdefault("prover", ProverSpec(spec))
+    if "prover" not in shared:
+        shared["prover"] = _prover_view(spec)
+    prover = shared["prover"]
     results = []
     defined_dims: set[int] = set()
     for ob in obligations:  # well-defined[d] comes first: once proved, the rest may assume it
         t0 = time.perf_counter()
         if _key(ob) not in done:
             found = {_key(ob): falsified[_key(ob)]} if falsify and falsified.get(_key(ob)) else {}
-            done[_key(ob)] = _guarded_check_one(
-                prover,
-                ob,
-                ctx,
-                found,
-                z3_timeout_ms,
-                region_budget,
-                assume_defined=ob.dim in defined_dims,
-                time_budget=time_budget,
-            )
+            if isinstance(prover, str):  # no view to prove on: the falsifier's counterexample, or unknown
+                done[_key(ob)] = _unproved(ob, found, prover)
+            else:
+                done[_key(ob)] = _guarded_check_one(
+                    prover,
+                    ob,
+                    ctx,
+                    found,
+                    z3_timeout_ms,
+                    region_budget,
+                    assume_defined=ob.dim in defined_dims,
+                    time_budget=time_budget,
+                )
         result = dataclasses.replace(done[_key(ob)], name=ob.name, seconds=time.perf_counter() - t0)
         if falsify and _key(ob) in shared.get("falsifier_failed", {}):
             result = dataclasses.replace(result, falsifier=shared["falsifier_failed"][_key(ob)])
@@ -184,6 +189,24 @@ def _guarded_falsify(
 def _one_line(err: BaseException) -> str:
     text = str(err).splitlines()[0][:200] if str(err) else ""
     return f"{type(err).__name__}: {text}"
+
+
+def _prover_view(spec: Spec) -> ProverSpec | str:
+    """The spec as the prover reads it, or why it could not be built (then nothing is proved)."""
+    try:
+        return ProverSpec(spec)
+    except RecursionError:
+        return "internal error: expression too deeply nested"
+    except Exception as err:  # noqa: BLE001  (never a traceback, never "proved")
+        return f"internal error: {_one_line(err)}"
+
+
+def _unproved(ob: _Obligation, falsified: dict, reason: str) -> ObligationResult:
+    """The verdict without a prover: the falsifier's counterexample, else unknown with ``reason``."""
+    if _key(ob) in falsified:
+        cex = falsified[_key(ob)]
+        return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
+    return ObligationResult(ob.name, UNKNOWN, "none", reason=reason)
 
 
 def _guarded_check_one(spec: Spec, ob: _Obligation, ctx: _Context, *args: Any, **kwargs: Any) -> ObligationResult:
