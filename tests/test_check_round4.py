@@ -86,15 +86,16 @@ def test_the_built_hash_does_not_change_for_the_prover_view():
 # -- a condition side whose float value can be NaN where it is defined exactly -------------------------
 def test_a_root_of_a_rounded_square_in_a_condition_is_not_proved():
     """(x - y)² written expanded is >= 0 exactly but rounds below 0 for x ≈ y: sqrt is NaN there,
-    NaN >= 0 is False and the evaluator takes the case 5 > a_U. well-defined is proved (exactly
-    true), which made the prover skip the states where the condition side is undefined."""
+    NaN >= 0 is False and the evaluator takes the case 5 > a_U. well-defined was proved (exactly
+    true), which made the prover skip the states where the condition side is undefined; now it is
+    unknown too (the case taken instead could be undefined, as in the next test)."""
     u = x**2 - 2 * x * y + y**2
     lower = sp.Piecewise((0, sp.sqrt(u) >= 0), (5, True))
     spec = _spec([lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
     state = [0.2739233746429086, 0.2739233746429089]
     assert _runs_violated(spec, "non-empty[0]", state)
     result = chk.check(spec, "lin", env=False, falsify=False)
-    assert result.verdict("well-defined[0]").verdict == PROVED  # exactly true: the base is a square
+    assert result.verdict("well-defined[0]").verdict != PROVED
     verdict = result.verdict("non-empty[0]")
     assert verdict.verdict != PROVED and "round below 0" in verdict.reason, verdict
 
@@ -285,3 +286,13 @@ def test_a_prover_view_that_cannot_be_built_proves_nothing(monkeypatch):
     result = chk.check(spec, "lin", env=False)
     assert [o.verdict for o in result.obligations] == ["unknown", "unknown", COUNTEREXAMPLE]
     assert result.obligations[0].reason == "internal error: expression too deeply nested"
+
+
+def test_well_defined_with_a_rounded_root_in_a_condition_is_not_proved():
+    """Piecewise((0, sqrt((x-y)² expanded) >= 0)) has no other case: exactly always defined, in
+    floats NaN where the base rounds below 0 (no case matches) -- the guard refuses every such call."""
+    u = x**2 - 2 * x * y + y**2
+    spec = _spec([sp.Piecewise((0, sp.sqrt(u) >= 0))], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y))
+    assert _runs_violated(spec, "well-defined[0]", [0.2739233746429086, 0.2739233746429089])
+    verdict = _verdict(spec, "well-defined[0]")
+    assert verdict.verdict != PROVED and "round below 0" in verdict.reason, verdict

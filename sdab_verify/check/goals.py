@@ -345,11 +345,11 @@ class _GoalSolver:
         return ("unknown", unknown) if unknown else ("proved", None)
 
     def solve(self, goal: _Goal) -> tuple[str, Any]:
-        if self.ob.kind != "well-defined":
-            hidden = self._undefined_but_finite() if not self.assume_defined else None
-            hidden = hidden or self._nan_in_condition()
-            if hidden is not None:
-                return "unknown", hidden
+        hidden = self._nan_in_condition()  # well-defined too: the case taken instead may be undefined
+        if hidden is None and not self.assume_defined and self.ob.kind != "well-defined":
+            hidden = self._undefined_but_finite()
+        if hidden is not None:
+            return "unknown", hidden
         if time.perf_counter() > self.deadline:
             return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
         key = (goal, self.assume_defined)
