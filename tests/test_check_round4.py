@@ -296,3 +296,25 @@ def test_well_defined_with_a_rounded_root_in_a_condition_is_not_proved():
     assert _runs_violated(spec, "well-defined[0]", [0.2739233746429086, 0.2739233746429089])
     verdict = _verdict(spec, "well-defined[0]")
     assert verdict.verdict != PROVED and "round below 0" in verdict.reason, verdict
+
+
+@pytest.mark.parametrize(
+    "side, threshold, state",
+    [
+        (x, sp.Rational(2, 7), [0.2857142857142857, -1.0]),
+        (x + y, sp.Rational(1, 3), [-8.673617379884041e-19, 0.3333333333333333]),
+        (x - y, sp.Rational(1, 3), [-8.673617379884041e-19, -0.3333333333333333]),
+        (x * y**2, sp.Rational(1, 3), [0.3333333333333333, -1.0]),
+        (x * y, sp.Rational(1, 3), [-1.0, -0.3333333333333333]),
+    ],
+    ids=["x", "sum", "difference", "cubic", "product"],
+)
+def test_a_case_after_an_exact_threshold_runs_where_the_double_differs(side, threshold, state):
+    """Found by a small generator of ``Piecewise((-1, g < c), (5, g <= float(c)), (-1, True))``: the
+    second case is exactly never taken (float(c) < c for these c), and runs at the states whose g
+    is float(c). The prover alone had proved each non-empty."""
+    double = sp.Rational(float(threshold))
+    lower = sp.Piecewise((-1, side < threshold), (5, side <= double), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y), act=(-2, 6))
+    assert _runs_violated(spec, "non-empty[0]", state)
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
