@@ -430,3 +430,13 @@ def test_a_campaign_file_nested_too_deeply_is_one_line(hostile):
     deep = Path(hostile["tmp"], "deep.toml")
     deep.write_text("a = " + "[" * 5_000 + "]" * 5_000 + "\n")
     assert_one_line_exit_2(["campaign", str(deep), "--plan"])
+
+
+@pytest.mark.parametrize(
+    "address, needle", [("127.0.0.1:1", "no Ray cluster answers"), ("nowhere", "HOST:PORT"), ("h:99999", "HOST:PORT")]
+)
+def test_a_ray_address_with_nothing_behind_it_is_one_line_before_the_work(hostile, address, needle):
+    """ray.init retried 127.0.0.1:1 for more than three minutes (and a SIGTERM left the marker)."""
+    argv = ["certify", "--backend", "ray", "--address", address, "--out", hostile["tmp"] + "/out"]
+    assert_one_line_exit_2(argv, needle, limit=15)
+    assert not Path(hostile["tmp"], "out").exists()

@@ -21,7 +21,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-__all__ = ["Interrupted", "make_backend", "InProcessBackend", "ProcessBackend", "RayBackend", "stop_on_signals"]
+__all__ = ["Interrupted", "make_backend", "require_reachable", "InProcessBackend", "ProcessBackend", "RayBackend", "stop_on_signals"]
 
 Task = dict
 Fn = Callable[[Task], dict]
@@ -207,6 +207,7 @@ class RayBackend:
         if self.address is None:
             kwargs.update(num_cpus=self.workers, _node_ip_address="127.0.0.1")
         else:
+            require_reachable(self.address)  # ray.init retries an address with nothing behind it for minutes
             kwargs["address"] = self.address
         # a local node must register within Ray's fixed 30 s; on a loaded machine it may not: try again
         attempts = 3 if self.address is None else 1
@@ -257,6 +258,32 @@ class RayBackend:
                     ray.cancel(h.ref, force=True)
         if self.address is None:  # our own local instance: stop it (its workers with it)
             ray.shutdown()
+
+
+def require_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A ``HOST:PORT`` (or ``ray://HOST:PORT``) Ray address must accept a TCP connection within
+    ``timeout_s``: with nothing there, ``ray.init`` waited minutes before failing (``auto`` is
+    resolved by Ray itself and not checked here).
+
+    :raises SdabError: not ``HOST:PORT``, or nothing answers there (exit code 2).
+
+    >>> require_reachable("auto")
+    """
+    import socket
+
+    from sdab_verify.errors import SdabError
+
+    if address == "auto":
+        return
+    where = address.split("://", 1)[-1]
+    host, _, port = where.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise SdabError(f"--address {address!r}: expected 'auto' or HOST:PORT (e.g. 10.0.0.5:6379)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as err:
+        raise SdabError(f"--address {address}: no Ray cluster answers there ({err.strerror or err})") from None
 
 
 def make_backend(kind: str, workers: int, address: str | None = None) -> Any:

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from sdab_verify.atomic import require_writable
-from sdab_verify.certify.backends import Interrupted
+from sdab_verify.certify.backends import Interrupted, require_reachable
 from sdab_verify.certify.campaign import certify
 from sdab_verify.certify.certificate import certificate_paths, write_error
 from sdab_verify.certify.config import BACKENDS, DEFAULT_OUT, load_config
@@ -110,6 +110,8 @@ def run_cli(args: argparse.Namespace) -> int:
         prefix = config.certificate
         if config.address is not None and config.backend != "ray":
             raise SdabError(f"--address {config.address} needs --backend ray")
+        if config.address is not None:
+            require_reachable(config.address)  # before the work: ray.init waits minutes on a dead address
         require_writable(config.output_dir, "--output-dir")  # before minutes of evidence
         require_writable(Path(config.certificate).parent, "--certificate")
     except SdabError as err:  # bad input: an earlier run's certificate where this one goes must not stay
