@@ -58,3 +58,37 @@ def test_a_condition_constant_inside_arithmetic_is_not_proved_on_its_double():
     assert lower.subs({x: 10, y: 10}) == 5  # exact arithmetic
     verdict = chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]")
     assert verdict.verdict != PROVED, verdict
+
+
+# -- audit --formal: the statistics the rollouts ran with (sdab_verify/audit/formal.py) --------------
+@pytest.mark.xfail(
+    strict=True,
+    reason="review: sdab_verify/audit/formal.py formal_section: only the zip's sha256 is compared; the "
+    "vecnormalize.pkl re-read by the verifier may be another file than the rollouts applied",
+)
+def test_statistics_replaced_between_the_rollouts_and_the_proof_are_not_proved(tmp_path, monkeypatch):
+    """rl-zoo's training re-saves vecnormalize.pkl (SaveVecNormalizeCallback) as it re-saves the zip.
+    The spiked network behind mean 0.5 reaches its spike (violating as deployed; the short rollouts
+    miss it); behind mean -3 it never does. The rollouts ran with 0.5; the statistics change before
+    the formal stage reads them again: the proof about the -3 policy must not pass the 0.5 agent."""
+    from agent_files import planted_sac, upper_one_spec
+    from test_audit_formal import _vecnormalize_beside
+
+    import sdab_verify.verify as verify
+    from sdab_verify.audit import audit
+
+    spec = f"{upper_one_spec(tmp_path)}:SPEC"
+    agent = planted_sac(tmp_path, spike=True)
+    _vecnormalize_beside(agent, shift=0.5)
+    real = verify.verify_agent
+    seen = {}
+
+    def swapped(path, *args, **kwargs):
+        _vecnormalize_beside(agent, shift=-3.0)  # the statistics change after the rollouts
+        seen["result"] = result = real(path, *args, **kwargs)
+        return result
+
+    monkeypatch.setattr(verify, "verify_agent", swapped)
+    result = audit(agent, spec, episodes=1, max_steps=20, report_dir=None, formal_budget_s=60)
+    assert seen["result"].agent["normalization"]["mean"][0] == -3.0  # the premise: it verified other stats
+    assert result["formal"]["verdict"] != PROVED and result["verdict"] == "fail", result["formal"]
