@@ -120,6 +120,18 @@ def pytest_configure(config: pytest.Config) -> None:
     steps = config.getoption("--sdab-steps")
     if steps is not None and steps < 1:
         raise pytest.UsageError(f"--sdab-steps must be >= 1, got {steps}")
+    for option in ("--sdab-output", "--sdab-certificate"):  # given explicitly: usable, found before any test runs
+        value = config.getoption(option)
+        if value is None:
+            continue
+        from sdab_verify.atomic import require_writable
+
+        if not str(value).strip():
+            raise pytest.UsageError(f"{option}: an empty path is not a location")
+        try:
+            require_writable(value if option == "--sdab-output" else Path(value).parent, option)
+        except SdabError as err:
+            raise pytest.UsageError(str(err)) from None
 
 
 def _output_dir(config: pytest.Config) -> Path:

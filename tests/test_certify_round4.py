@@ -30,6 +30,8 @@ from sdab_verify.check.fuzz import spec_strategy
 from sdab_verify.errors import SdabError
 from sdab_verify.wrappers import BoundedActionWrapper
 
+pytest_plugins = ["pytester"]
+
 
 class RecordingEnv(gym.Env):
     """Executes nothing but records every action it is given; its observation is set by reset."""
@@ -332,3 +334,14 @@ def test_a_fuzzed_agent_of_another_spec_is_bad_input(tmp_path):
     with pytest.raises(SdabError, match="another spec") as err:
         certify(load_config(config), quiet=True)
     assert err.value.exit_code == 2 and "bsac_lin_seed0.zip" in str(err.value)
+
+
+@pytest.mark.parametrize("option", ["--sdab-output", "--sdab-certificate"])
+def test_an_unusable_plugin_output_location_is_a_usage_error_before_any_test(pytester, option):
+    """Was a traceback inside the first sdab_certify call (the marker could not be written)."""
+    blocked = pytester.path / "a-file"
+    blocked.write_text("not a folder")
+    pytester.makepyfile(test_x="def test_x():\n    pass\n")
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider", option, str(blocked / "sub" / "x"))
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    assert "a-file" in "\n".join(result.stderr.lines) and "Traceback" not in result.stderr.str()
