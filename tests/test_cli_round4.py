@@ -292,18 +292,24 @@ FAST_NUMBERS = {
 
 def _base(name: str, tmp: str) -> list[str]:
     return {
-        "certify": ["certify", "--out", f"{tmp}/out", "--workers", "1"],
-        "audit": ["audit", AGENT, "--spec", "pendulum-stabilize", "--no-report", "--no-progress"],
+        "certify": ["certify", "--out", f"{tmp}/out", "--workers", "1", "--budget", "demo"],
+        "audit": [
+            *("audit", AGENT, "--spec", "pendulum-stabilize", "--no-report", "--no-progress"),
+            *("--episodes", "1", "--max-steps", "2"),
+        ],
         "verify": [
             *("verify", AGENT, "--spec", "pendulum-stabilize", "--enforce", "lin", "--out", f"{tmp}/v"),
-            "--no-progress",
+            *("--no-progress", "--budget", "5"),
         ],
         "train": [
             *("train", "--env", "Pendulum-v1", "--spec", "pendulum-stabilize", "--algo", "bsac", "--rescale", "lin"),
-            *("--out", f"{tmp}/a", "--runs-dir", f"{tmp}/r", "--no-progress"),
+            *("--out", f"{tmp}/a", "--runs-dir", f"{tmp}/r", "--no-progress", "--steps", "10"),
         ],
         "report": ["report", "--agents", f"{tmp}/adir", "--out", f"{tmp}/rep.md"],
-        "highway-report": ["highway-report", "--out", f"{tmp}/hw.md", "--crash-dir", f"{tmp}/c", "--skip-eval"],
+        "highway-report": [
+            *("highway-report", "--out", f"{tmp}/hw.md", "--crash-dir", f"{tmp}/c", "--skip-eval"),
+            *("--figures", f"{tmp}/f", "--bench-steps", "0", "--agents", f"{tmp}/adir"),
+        ],
         "check": ["check", "--all", "--rescale", "lin", "--report", f"{tmp}/specs.md"],
         "inspect": ["inspect", f"{tmp}/none.rrd", "--no-viewer"],
     }[name]
