@@ -345,3 +345,48 @@ def test_an_unusable_plugin_output_location_is_a_usage_error_before_any_test(pyt
     result = pytester.runpytest_inprocess("-p", "no:cacheprovider", option, str(blocked / "sub" / "x"))
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     assert "a-file" in "\n".join(result.stderr.lines) and "Traceback" not in result.stderr.str()
+
+
+# =============================================================================================
+# Evidence hunt: what "steps" counts when episodes end at once, and a policy that raises somewhere
+# =============================================================================================
+class _EndsAtOnce(gym.Env):
+    """Pendulum's spaces; every step ends the episode. Counts the actions it really executed."""
+
+    executed = 0
+
+    def __init__(self) -> None:
+        self.observation_space = gym.spaces.Box(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.float32))
+        self.action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.array([1.0, 0.0, 0.0], np.float32), {}
+
+    def step(self, action):
+        type(self).executed += 1
+        return np.array([1.0, 0.0, 0.0], np.float32), 0.0, True, False, {}
+
+
+def test_steps_count_only_what_the_environment_executed_when_every_episode_ends_at_once(tmp_path):
+    """The vector env resets an ended sub-env on the next step, ignoring its action: those must not count."""
+    from sdab_verify.certify import certify_policy
+
+    _EndsAtOnce.executed = 0
+    made = certify_policy(
+        "pendulum-stabilize", env_factory=_EndsAtOnce, steps=60, kinds=("adversarial",), output_dir=tmp_path
+    )
+    assert made["passed"] and made["steps"] == _EndsAtOnce.executed > 0, (made["steps"], _EndsAtOnce.executed)
+
+
+def test_a_policy_that_raises_on_some_states_fails_the_check_never_counts_them_as_checked(tmp_path):
+    from sdab_verify.certify import certify_policy
+
+    def policy(obs):
+        if np.any(obs[:, 2] > 1.0):  # some states: theta_dot > 1
+            raise RuntimeError("my policy cannot act here")
+        return np.zeros((obs.shape[0], 1), np.float32)
+
+    made = certify_policy("pendulum-stabilize", policy, steps=400, output_dir=tmp_path)
+    assert not made["passed"] and made["counterexample"] is not None
+    assert "RuntimeError: my policy cannot act here" in made["counterexample"]["summary"]
