@@ -281,8 +281,9 @@ FAST_NUMBERS = {
     "audit": [("--episodes", v) for v in ("nan", "-1", "0", "")] + [("--max-steps", "-1")],
     "verify": [("--budget", v) for v in ("nan", "inf", "-1")] + [("--relation-tol", "nan"), ("--leaf-timeout", "-1")],
     "train": [("--steps", v) for v in ("nan", "inf", "-1", "0", "1e999", "2.5")],
-    "report": [("--episodes", "0"), ("--highway-episodes", "-1"), ("--episodes", "nan")],
+    "report": [("--episodes", "0"), ("--highway-episodes", "-1"), ("--episodes", "nan"), ("--episodes", "10000000")],
     "highway-report": [("--episodes", "0"), ("--duration", "nan"), ("--duration", "inf"), ("--rss-episodes", "-1")]
+    + [("--episodes", "99999999999999999999"), ("--rss-episodes", "99999999999999999999")]
     + [("--run-check", v) for v in ("nan", "-1", "1e999", "99999999999999999999")]
     + [("--bench-steps", "-1"), ("--seeds", "-1"), ("--seeds", "99999999999999999999")],
     "check": [("--seed", "nan"), ("--seed", "-1")],

@@ -371,8 +371,11 @@ def run_cli(args: argparse.Namespace) -> int:
     from sdab_verify.cli import is_seed
     from sdab_verify.reproduction.report import require_agents_folder
 
-    if args.episodes < 1 or args.rss_episodes < 0 or not 0 < args.duration < math.inf:  # NaN fails too
-        raise SdabError("--episodes must be >= 1, --rss-episodes >= 0 and --duration a finite number > 0")
+    most = 1_000_000  # episodes per agent: more is a typo, not an evaluation that ends
+    if not (1 <= args.episodes <= most and 0 <= args.rss_episodes <= most and 0 < args.duration < math.inf):
+        raise SdabError(
+            f"--episodes must be in [1, {most}], --rss-episodes in [0, {most}] and --duration a finite number > 0"
+        )
     if not 0 <= args.run_check <= MAX_CHECK_S or args.bench_steps < 0:
         raise SdabError(f"--run-check must be in [0, {MAX_CHECK_S:g}] seconds and --bench-steps >= 0")
     require_agents_folder(args.agents)

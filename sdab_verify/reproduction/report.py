@@ -57,6 +57,9 @@ from sdab_verify.reproduction.runs import (
 from sdab_verify.reproduction.settings import buffer_note, reference_section, runs_table
 from sdab_verify.reproduction.statements import RULES, Statement, statements_table, tally
 
+#: the most episodes re-run per agent (the paper's E is 10): more is a typo, not a report that ends
+MAX_EPISODES = 1_000_000
+
 
 def budget_section(runs: list[Run]) -> str:
     """Per-agent budget table read from the metadata, with the paper's Tables 1-2 for comparison."""
@@ -250,8 +253,8 @@ def generate_report(
         the paper's agents, any seed.
     :param highway_episodes: randomized episodes per highway agent re-run for the interval-edge share.
     """
-    if episodes < 1 or highway_episodes < 1:
-        raise SdabError("--episodes and --highway-episodes must be at least 1")
+    if not (1 <= episodes <= MAX_EPISODES and 1 <= highway_episodes <= MAX_EPISODES):
+        raise SdabError(f"--episodes and --highway-episodes must be in [1, {MAX_EPISODES}]")
     expected = expected_from_campaign(grid) if grid is not None else default_expected()
     out = Path(out)
     figures_dir = Path(figures_dir) if figures_dir is not None else out.parent / "figures"
