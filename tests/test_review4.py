@@ -92,3 +92,22 @@ def test_statistics_replaced_between_the_rollouts_and_the_proof_are_not_proved(t
     result = audit(agent, spec, episodes=1, max_steps=20, report_dir=None, formal_budget_s=60)
     assert seen["result"].agent["normalization"]["mean"][0] == -3.0  # the premise: it verified other stats
     assert result["formal"]["verdict"] != PROVED and result["verdict"] == "fail", result["formal"]
+
+
+# -- certify --address (sdab_verify/certify/backends.py) ----------------------------------------------
+@pytest.mark.xfail(
+    strict=True,
+    reason="review: sdab_verify/certify/backends.py require_reachable: Ray's address 'local' (ray.init "
+    "starts a new local instance) is refused as not HOST:PORT",
+)
+def test_rays_local_address_is_not_refused():
+    """ray.init documents 'auto', 'local', 'ray://HOST:PORT' and 'HOST:PORT'; only the last two name a
+    port to probe (a refused valid address is over-refusal: exit 2 for a working command)."""
+    import inspect
+
+    import ray
+
+    from sdab_verify.certify.backends import require_reachable
+
+    assert '"local"' in inspect.getsource(ray.init)  # the premise: Ray accepts it
+    require_reachable("local")
