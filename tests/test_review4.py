@@ -111,3 +111,22 @@ def test_rays_local_address_is_not_refused():
 
     assert '"local"' in inspect.getsource(ray.init)  # the premise: Ray accepts it
     require_reachable("local")
+
+
+# -- certify's verify stage (sdab_verify/certify/verifies.py) -----------------------------------------
+def test_a_verify_entry_names_the_bytes_it_verified(tmp_path):
+    """An audit entry records the sha256 of the file its rollouts ran; the verify entry of the same
+    agent recorded none, so a certificate could pair a proof of one file with the audit of another
+    (a training lane re-saving the zip in between) with nothing to tell them apart."""
+    import hashlib
+
+    from agent_files import planted_sac, upper_one_spec
+
+    from sdab_verify.certify.verifies import run_verify_task
+
+    agent = planted_sac(tmp_path, spike=False)
+    task = {"agent": str(agent), "spec": f"{upper_one_spec(tmp_path)}:SPEC", "budget_s": 10.0, "enforce": None,
+            "required": True, "source": "review"}  # fmt: skip
+    entry = run_verify_task(task)
+    assert entry["verdict"] == PROVED  # the premise: a verification ran on the file
+    assert entry["agent_sha256"] == hashlib.sha256(agent.read_bytes()).hexdigest()

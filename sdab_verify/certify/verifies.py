@@ -113,6 +113,7 @@ def run_verify_task(task: dict) -> dict:
         decided_share=result.decided_share,
         n_counterexamples=result.n_counterexamples,
         worst_counterexamples=result.counterexamples[:KEEP],
+        agent_sha256=result.agent.get("sha256"),  # the bytes verified (an audit entry names the bytes it ran)
         seconds=time.perf_counter() - t0,
         **common,
     )
