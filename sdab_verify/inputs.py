@@ -40,8 +40,12 @@ def read_small_text(path: str | os.PathLike, what: str, limit: int) -> str:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as err:
         raise SdabError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+    try:
+        _require_regular(path, os.fstat(fd).st_mode, what)  # before fdopen, which refuses a folder by fd number
+    except SdabError:
+        os.close(fd)
+        raise
     with os.fdopen(fd, "rb") as handle:
-        _require_regular(path, os.fstat(fd).st_mode, what)
         try:
             data = handle.read(limit + 1)
         except OSError as err:

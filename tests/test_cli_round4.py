@@ -98,10 +98,9 @@ def hostile(tmp_path, monkeypatch):
 
 
 INPUTS = ["dir", "missing", "fifo", "zero", "urandom", "binary"]
-#: the shared reader (sdab_verify/inputs.py) opens a folder with os.fdopen before it looks at the type:
-#: IsADirectoryError, "sdab: error: 3: Is a directory" -- one line, exit 2, but the path is not named
-_DIR_HOLE = pytest.mark.xfail(strict=True, reason="hole: sdab_verify/inputs.py names fd 3, not the folder")
-READ_INPUTS = [pytest.param("dir", marks=_DIR_HOLE), *INPUTS[1:]]
+#: the shared reader once opened a folder with os.fdopen before it looked at the type:
+#: IsADirectoryError, "sdab: error: 3: Is a directory" (the path not named)
+READ_INPUTS = INPUTS
 
 
 # -- sdab certify: the config and the replay case are bounded reads of regular files ----------------
@@ -432,7 +431,6 @@ def test_a_config_nested_too_deeply_is_one_line(hostile, nesting):
     assert_one_line_exit_2(["report", "--agents", hostile["dir"], "--grid", str(deep), "--out", out], "nested")
 
 
-@pytest.mark.xfail(strict=True, reason="hole: sdab_verify/campaign/config.py: RecursionError traceback")
 def test_a_campaign_file_nested_too_deeply_is_one_line(hostile):
     deep = Path(hostile["tmp"], "deep.toml")
     deep.write_text("a = " + "[" * 5_000 + "]" * 5_000 + "\n")

@@ -167,6 +167,8 @@ def load_campaign(path: str | Path) -> Campaign:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SdabError(f"{path}: not valid TOML: {err}") from None
+    except RecursionError:  # tomllib recurses per level: 5,000 brackets are 10 kB
+        raise SdabError(f"{path}: not valid TOML: nested too deeply") from None
     campaign = campaign_from_dict(data, base=path.parent, default_name=path.stem)
     return dataclasses.replace(campaign, source=str(path))
 
