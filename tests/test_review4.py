@@ -130,3 +130,21 @@ def test_a_verify_entry_names_the_bytes_it_verified(tmp_path):
     entry = run_verify_task(task)
     assert entry["verdict"] == PROVED  # the premise: a verification ran on the file
     assert entry["agent_sha256"] == hashlib.sha256(agent.read_bytes()).hexdigest()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="review: sdab_verify/check/fuzz_run.py run_value: the soundness fuzzer's ground truth reads "
+    "conditions through the same doubles view as the prover, so it cannot catch the view's false proofs",
+)
+def test_the_fuzzers_ground_truth_is_not_the_provers_view():
+    """At (10, 10) the evaluator (and exact arithmetic) takes the case 5 of Piecewise((-1, x >
+    -y**2/10 + 2y), (5, True)); the ground truth run through conditions_as_run takes -1, agreeing
+    with the false proof above instead of with what runs."""
+    from sdab_verify.check.fuzz_run import run_value
+
+    lower = sp.Piecewise((-1, x > -(y**2) / 10 + 2 * y), (5, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(10, 7), high=(11, 12.3))
+    ran, _ = spec.evaluate_unguarded(np.array([[10.0, 10.0]]))
+    assert ran[0, 0] == 5.0  # what runs
+    assert run_value(lower, {x: sp.Integer(10), y: sp.Integer(10)}) == 5
