@@ -318,3 +318,55 @@ def test_a_case_after_an_exact_threshold_runs_where_the_double_differs(side, thr
     spec = _spec([lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y), act=(-2, 6))
     assert _runs_violated(spec, "non-empty[0]", state)
     assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
+
+# -- a side rounded once, compared with a constant ------------------------------------------------------
+def test_a_sum_that_rounds_onto_its_threshold_is_compared_as_it_runs():
+    """x + y > 1 is true exactly at x = 1 - 2**-53, y = 2**-53 + 2**-70 (sum 1 + 2**-70) and false in
+    floats (the sum rounds to 1.0), where the second case -- exactly never taken, it implies the
+    first -- runs 5. The prover's view compares x + y with 1 + 2**-53, the midpoint floats round at."""
+    lower = sp.Piecewise(
+        (-1, x + y > 1), (5, sp.And(x >= 1 - sp.Rational(1, 2**53), y > sp.Rational(1, 2**53))), (-1, True)
+    )
+    spec = _spec([lower], [sp.Integer(1)], low=(0, 0), high=(1, 1), obs=(x, y), act=(-2, 6))
+    state = [1 - 2.0**-53, 2.0**-53 + 2.0**-70]
+    assert _runs_violated(spec, "non-empty[0]", state)
+    verdict = _verdict(spec, "non-empty[0]")
+    assert verdict.verdict != PROVED, verdict
+
+
+def test_a_product_that_rounds_onto_its_threshold_is_compared_as_it_runs():
+    """x*y > 1 at x = 1 + 2**-52, y = 1 - 2**-53: x*y = 1 + 2**-53 - 2**-105 exactly (> 1), 1.0 in
+    floats; the second case, exactly never taken (it implies x*y > 1), runs 5 there. (A constant
+    multiple is no example: sympy writes 3*x > 1 as x > 1/3 when the spec is built.)"""
+    second = sp.And(x >= 1 + sp.Rational(1, 2**52), y >= 1 - sp.Rational(1, 2**53))
+    lower = sp.Piecewise((-1, x * y > 1), (5, second), (-1, True))
+    spec = _spec([lower], [sp.Integer(1)], low=(0, 0), high=(2, 2), obs=(x, y), act=(-2, 6))
+    assert _runs_violated(spec, "non-empty[0]", [1 + 2.0**-52, 1 - 2.0**-53])
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
+
+@pytest.mark.parametrize(
+    "condition",
+    [x + y > 1, x - y <= sp.Rational(1, 3), 3 * x >= 1, x * y < sp.Rational(1, 7), x / y > 2, sp.Ne(x + y, 1)],
+    ids=["sum", "difference", "multiple", "product", "quotient", "unequal"],
+)
+def test_a_side_rounded_once_is_compared_as_the_evaluator_compares(condition):
+    """The view's condition agrees with the float condition at random float states and at the
+    doubles around the threshold (ground truth: the compiled evaluator)."""
+    from sdab_verify.check.as_run import conditions_as_run
+    from sdab_verify.check.fuzz_run import run_value
+
+    spec = _spec([sp.Piecewise((1, condition), (0, True))], [sp.Integer(1)], low=(-2, 0.5), high=(2, 2), obs=(x, y))
+    rng = np.random.default_rng(0)
+    states = list(rng.uniform([-2, 0.5], [2, 2], (300, 2)))
+    for base in ([1.0, 1.0], [2 / 3, 1 / 3], [1 / 3, 1.0], [1.0, 0.5], [0.5, 1.0], [1 / 7, 1.0]):
+        for i in range(-3, 4):
+            for j in range(-3, 4):
+                states.append([base[0] + i * 2.0**-53, base[1] + j * 2.0**-53])
+    view = conditions_as_run(spec.lower[0])
+    assert view != spec.lower[0]  # the comparison was rewritten
+    for state in states:
+        ran = spec.evaluate_unguarded(np.array([state]))[0][0, 0]
+        point = {x: sp.Rational(float(state[0])), y: sp.Rational(float(state[1]))}
+        assert float(run_value(spec.lower[0], point)) == ran, (state, view)  # run_value reads the view

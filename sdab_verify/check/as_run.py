@@ -8,9 +8,10 @@ Parameters and irrational constants are already doubles when the :class:`~sdab_v
 built; a rational written in a condition is not (moving it there would change the spec as built,
 and with it :attr:`~sdab_verify.spec.Spec.built_hash` of shipped specs). So the checker proves
 obligations on this view: the spec's own fields and evaluators, with the conditions' constants
-replaced by the exact values of their doubles, and a product of two observations compared with 0
-compared as it runs: ``x*y > 0`` is false in floats where x*y underflows to 0 (x = y = 1e-200), so
-the view says ``x*y > 2**-1075``. Values of the bounds keep their exact constants
+replaced by the exact values of their doubles, and a side computed with one rounding (``x + y``,
+``3*x``, ``x*y``) compared with a constant as it runs: ``fl(x + y) > 1`` is false at x = 1 - 2**-53,
+y = 2**-53 + 2**-70, so the view says ``x + y > 1 + 2**-53``, and ``x*y > 0`` is false where x*y
+underflows to 0 (x = y = 1e-200), so the view says ``x*y > 2**-1075``. Values of the bounds keep their exact constants
 (their rounding is the rounding caveat the runtime guard repairs); exponents stay as written (z3
 encodes only integer and ±1/2 powers); a constant beyond float64 is left for
 :func:`sdab_verify.check.core._unrepresentable` to report.
@@ -23,12 +24,14 @@ Piecewise((0, x > 3602879701896397/36028797018963968), (1/3, True))
 
 from __future__ import annotations
 
+import math
+import struct
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
 
-__all__ = ["UNDERFLOW", "ProverSpec", "conditions_as_run", "double_of", "one_rounding_product"]
+__all__ = ["ProverSpec", "conditions_as_run", "double_of", "rounded_once"]
 
 
 def double_of(number: Any) -> Any:
@@ -39,8 +42,6 @@ def double_of(number: Any) -> Any:
     >>> double_of(sp.Integer(2**53 + 3)), double_of(sp.Rational(1, 4))
     (9007199254740996, 1/4)
     """
-    import math
-
     import sympy as sp
 
     try:
@@ -79,51 +80,71 @@ def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
         rebuilt = expr.func(*args, evaluate=False)  # sympy's Min/Max simplification is slow
     else:
         rebuilt = expr.func(*args)
-    return _underflow_as_run(rebuilt) if in_condition and rebuilt.is_Relational else rebuilt
+    return _comparison_as_run(rebuilt) if in_condition and rebuilt.is_Relational else rebuilt
 
 
-#: half the smallest subnormal double: a product of two doubles rounds to 0 iff |p| <= this (ties to even)
-UNDERFLOW = 2**-1075
-
-
-def one_rounding_product(p: Any) -> bool:
-    """Is ``p`` printed as one rounded product or quotient of two observations (``x*y``, ``x**2``,
-    ``x/y``, ``-x*y``, or ``Abs`` of one)? Its float value is 0 exactly where ``|p| <= 2**-1075``, and
-    has p's sign elsewhere (``x/y`` at y = 0 is undefined exactly: the definedness goals see it)."""
+def rounded_once(side: Any) -> bool:
+    """Is ``side`` printed as *one* rounded operation on exact doubles -- ``a + b``, ``a - b``,
+    ``a*b``, ``a/b``, ``a**2``, ``1/a`` of observations and double constants, a negation of one, or
+    ``Abs`` of one? Its float value is then the correctly rounded exact value (IEEE 754)."""
     import sympy as sp
 
-    if isinstance(p, sp.Abs):
-        p = p.args[0]
-    if p.is_Mul and p.args[0] == -1:
-        p = sp.Mul(*p.args[1:])
-    if p.is_Pow:
-        return p.base.is_Symbol and p.exp == 2
-    if not (p.is_Mul and len(p.args) == 2):
-        return False
-    numerator, other = sorted(p.args, key=lambda a: not a.is_Symbol)
-    return numerator.is_Symbol and (other.is_Symbol or (other.is_Pow and other.base.is_Symbol and other.exp == -1))
+    def exact(a: Any) -> bool:  # an observation or a double, possibly negated (negation is exact)
+        if a.is_Mul and len(a.args) == 2 and a.args[0] == -1:
+            a = a.args[1]
+        return a.is_Symbol or (a.is_Rational and double_of(a) == a and math.isfinite(float(a)))
+
+    if isinstance(side, sp.Abs):
+        side = side.args[0]
+    if side.is_Mul and side.args[0] == -1 and len(side.args) > 2:
+        side = sp.Mul(*side.args[1:], evaluate=False)
+    if side.is_Add:
+        return len(side.args) == 2 and all(exact(a) for a in side.args)
+    if side.is_Pow:
+        return side.base.is_Symbol and side.exp in (2, -1)
+    if side.is_Mul and len(side.args) == 2:
+        a, b = side.args
+        divides = b.is_Pow and b.exp == -1 and exact(b.base)
+        return exact(a) and (exact(b) or divides) and not (a == -1 or b == -1)
+    return False
 
 
-def _underflow_as_run(rel: Any) -> Any:
-    """``p op 0`` for a :func:`one_rounding_product` p, as the evaluator decides it: ``x*y > 0`` is
-    ``x*y > 2**-1075`` (x = y = 1e-200 is 0 in floats), ``x*y == 0`` is ``|x*y| <= 2**-1075``."""
+def _even(value: float) -> bool:
+    """Is the last bit of the double's significand 0 (where a tie rounds to)?"""
+    return struct.unpack("<q", struct.pack("<d", abs(value)))[0] & 1 == 0
+
+
+def _comparison_as_run(rel: Any) -> Any:
+    """``s op c`` for a side ``s`` :func:`rounded_once` and a double ``c``, as the evaluator decides it
+    on ``fl(s)`` (round to nearest, ties to even), written as an exact condition on ``s``:
+    ``fl(s) > c`` iff s is above the midpoint m of c and the next double up (at m when that double
+    is even); so ``x*y > 0`` is ``x*y > 2**-1075`` (x = y = 1e-200 is 0 in floats) and ``x + y > 1``
+    is ``x + y > 1 + 2**-53``. ``rel`` itself for any other comparison."""
     import sympy as sp
 
     flips = {"<": ">", "<=": ">=", ">": "<", ">=": "<=", "==": "==", "!=": "!="}
-    lhs, rhs, op = rel.lhs, rel.rhs, rel.rel_op
-    if lhs == 0:
-        lhs, rhs, op = rhs, lhs, flips[op]
-    if rhs != 0 or not one_rounding_product(lhs):
+    side, c, op = rel.lhs, rel.rhs, rel.rel_op
+    if side.is_number:
+        side, c, op = c, side, flips[op]
+    if not (c.is_Rational and rounded_once(side)) or double_of(c) != c:
         return rel
-    tiny = sp.Rational(1, 2**1075)
-    return {
-        ">": lambda p: p > tiny,
-        ">=": lambda p: p >= -tiny,
-        "<": lambda p: p < -tiny,
-        "<=": lambda p: p <= tiny,
-        "==": lambda p: sp.And(p >= -tiny, p <= tiny),
-        "!=": lambda p: sp.Or(p < -tiny, p > tiny),
-    }[op](lhs)
+    value = float(c)
+    up, down = math.nextafter(value, math.inf), math.nextafter(value, -math.inf)
+    if not (math.isfinite(value) and math.isfinite(up) and math.isfinite(down)):
+        return rel
+    above = (sp.Rational(value) + sp.Rational(up)) / 2  # fl(s) > c iff s rounds to up or beyond
+    below = (sp.Rational(down) + sp.Rational(value)) / 2  # fl(s) >= c iff s rounds to c or beyond
+    greater = side >= above if _even(up) else side > above
+    at_least = side >= below if _even(value) else side > below
+    conditions = {
+        ">": lambda: greater,
+        ">=": lambda: at_least,
+        "<": lambda: sp.Not(at_least),
+        "<=": lambda: sp.Not(greater),
+        "==": lambda: sp.And(at_least, sp.Not(greater)),
+        "!=": lambda: sp.Or(sp.Not(at_least), greater),
+    }
+    return conditions[op]()
 
 
 class ProverSpec:

@@ -242,13 +242,13 @@ def _underflow_in_condition(e: Any) -> str | None:
     not modelled."""
     import sympy as sp
 
-    from sdab_verify.check.as_run import one_rounding_product
+    from sdab_verify.check.as_run import rounded_once
 
     for pw in e.atoms(sp.Piecewise):
         for _, c in pw.args:
             for rel in c.atoms(sp.core.relational.Relational):
                 for side, other in ((rel.lhs, rel.rhs), (rel.rhs, rel.lhs)):
-                    if other == 0 and not one_rounding_product(side) and _reaches_a_product(side):
+                    if other == 0 and not rounded_once(side) and _reaches_a_product(side):
                         return (
                             f"the condition {rel} compares with 0 a product that can underflow to 0 in floats "
                             "where it is not 0 exactly (the prover does not model underflow)"
