@@ -332,6 +332,25 @@ def test_odd_argv_shapes_are_one_line(hostile, argv):
 # -- the exhaustive variant: every numeric option of every command ---------------------------------------
 #: options whose hostile-looking value is a documented valid one
 VALID_ANYWAY = {("certify", "--workers", "-0"), ("check", "--fuzz", "-0"), ("highway-report", "--rss-episodes", "-0")}
+HUGE = "99999999999999999999"
+#: holes in other helpers' files, found by this test (strict: they flip to failures when fixed)
+KNOWN_HOLES = {
+    ("audit", "--episodes", HUGE): "sdab_verify/audit: taken, runs for ever",
+    ("audit", "--max-steps", HUGE): "sdab_verify/audit: taken",
+    **{
+        ("audit", "--formal-budget", v): "sdab_verify/audit: checked only with --formal"
+        for v in ("nan", "inf", "-inf", "-1", "1e999", HUGE)
+    },
+    ("check", "--fuzz", "-1"): "sdab_verify/check/cli.py: a negative count is taken",
+    ("check", "--fuzz", HUGE): "sdab_verify/check/cli.py: taken",
+    ("train", "--eval-every", HUGE): "sdab_verify/train.py: taken",
+    ("train", "--eval-episodes", HUGE): "sdab_verify/train.py: taken, evaluates for ever",
+    ("train", "--checkpoint-every", HUGE): "sdab_verify/train.py: taken",
+    **{
+        ("verify", o, HUGE): "sdab_verify/verify: taken"
+        for o in ("--budget", "--relation-tol", "--min-width", "--resolution", "--leaf-timeout")
+    },
+}
 
 
 def _numeric_options() -> list[tuple[str, str]]:
@@ -346,9 +365,24 @@ def _numeric_options() -> list[tuple[str, str]]:
     return found
 
 
+def _numeric_cases() -> list:
+    values = ["nan", "inf", "-inf", "-1", "1e999", HUGE, "", "x"]
+    return [
+        pytest.param(
+            name,
+            option,
+            value,
+            marks=[pytest.mark.xfail(strict=True, reason=KNOWN_HOLES[(name, option, value)])]
+            if (name, option, value) in KNOWN_HOLES
+            else [],
+        )
+        for name, option in _numeric_options()
+        for value in values
+    ]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1", "1e999", "99999999999999999999", "", "x"])
-@pytest.mark.parametrize("name, option", _numeric_options())
+@pytest.mark.parametrize("name, option, value", _numeric_cases())
 def test_every_numeric_option_refuses_every_hostile_number(hostile, name, option, value):
     if name not in FAST_NUMBERS or (name, option, value) in VALID_ANYWAY:
         pytest.skip("no cheap base command line for this subcommand")

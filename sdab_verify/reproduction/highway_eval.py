@@ -376,8 +376,10 @@ def run_cli(args: argparse.Namespace) -> int:
         raise SdabError(
             f"--episodes must be in [1, {most}], --rss-episodes in [0, {most}] and --duration a finite number > 0"
         )
-    if not 0 <= args.run_check <= MAX_CHECK_S or args.bench_steps < 0:
-        raise SdabError(f"--run-check must be in [0, {MAX_CHECK_S:g}] seconds and --bench-steps >= 0")
+    if not 0 <= args.run_check <= MAX_CHECK_S or not 0 <= args.bench_steps <= 10**7 or args.duration > MAX_CHECK_S:
+        raise SdabError(
+            f"--run-check and --duration must be at most {MAX_CHECK_S:g} seconds, --bench-steps in [0, 10**7]"
+        )
     require_agents_folder(args.agents)
     try:
         seeds = None if args.seeds is None else [int(s) for s in args.seeds.split(",") if s.strip()]
