@@ -205,10 +205,34 @@ def _callback(run: TrainRun) -> Any:
             if run.checkpoint_every and t % run.checkpoint_every == 0:
                 run.checkpoint(self.model)
             if t % PROGRESS_EVERY == 0:
+                run.require_finite(self.model)  # a baseline acting NaN would go on (the monitor stops each action)
                 run.write_progress(t, "running")
             return True
 
     return EvalAndCheckpoint()
+
+
+def non_finite_parameter(model: Any) -> str | None:
+    """The name of the first NaN/infinite weight of ``model`` (policy, critics, SAC's entropy
+    coefficient), or None: a diverged update leaves them, and the agent then acts NaN."""
+    import torch
+
+    named = list(model.policy.named_parameters())
+    if getattr(model, "log_ent_coef", None) is not None:
+        named.append(("log_ent_coef", model.log_ent_coef))
+    with torch.no_grad():
+        return next((name for name, p in named if not bool(torch.isfinite(p).all())), None)
+
+
+def env_versions(env_id: str) -> dict[str, str | None]:
+    """The packages that define the environment's dynamics (a checkpoint resumes only under the same)."""
+    found = versions()
+    packages = ("gymnasium", "highway-env") if "highway" in env_id.lower() else ("gymnasium",)
+    return {name: found.get(name) for name in packages}
+
+
+#: identity keys added after the first checkpoints were written: compared only where recorded
+LATER_IDENTITY_KEYS = ("spec_built_hash", "anchor_fallback", "profile", "hyperparameters", "env_versions")
 
 
 def monitor_counts(monitor: Any) -> dict[str, Any]:
@@ -218,7 +242,7 @@ def monitor_counts(monitor: Any) -> dict[str, Any]:
     independent symbolic evaluator re-derived (sampled, on by default in ``make_env``) and how many
     disagreed -- a compiler bug the bounds check itself cannot see (issue 13.6).
     """
-    stats = monitor.stats
+    stats = getattr(monitor, "stats", monitor)  # a monitor or its MonitorStats
     counts = dict(stats.counts())
     deviation = counts.get("reference_max_deviation")
     if deviation is not None and not np.isfinite(deviation):
@@ -274,6 +298,7 @@ class TrainRun:
         from sdab_verify.spec import load
 
         self.options = options or TrainOptions()
+        self.anchor_fallback_arg = anchor_fallback
         self._check_choices(algo, rescale)
         self.spec = load(spec_name)
         if env_id != self.spec.env_id:
@@ -321,6 +346,8 @@ class TrainRun:
             raise SdabError(f"{algo} needs a bijective rescaler (lin, pwl or hyp); use sac/td3 for 'none'")
         if algo in BASELINE_ALGOS and rescale not in ("none", "clip"):
             raise SdabError(f"{algo} is the unconstrained baseline: use --rescale none or clip, or bsac/btd3")
+        if self.anchor_fallback_arg not in (None, "clip"):
+            raise SdabError(f"anchor_fallback must be None or 'clip', got {self.anchor_fallback_arg!r}")
         if self.options.eval_action not in ("mode", "mean"):
             raise SdabError(f"eval_action must be 'mode' or 'mean', got {self.options.eval_action!r}")
         if self.options.eval_action == "mean" and algo != "bsac":
@@ -352,18 +379,22 @@ class TrainRun:
         env.action_space.seed(seed)
         return env
 
-    def hyperparameters(self) -> dict:
-        """The constructor arguments: profile (or file), options, ``--set`` overrides, budget clamps."""
+    def requested_hyperparameters(self) -> dict:
+        """Profile (or file), options and ``--set`` overrides, before the budget clamps (a run's identity)."""
         params = dict(self._base)
         if self.options.update_per_episode:
             params.update(train_freq=[1, "episode"], gradient_steps=-1)
         params.update(self.overrides)
+        return params
+
+    def hyperparameters(self) -> dict:
+        """The constructor arguments: :meth:`requested_hyperparameters` with the budget clamps."""
+        params = self.requested_hyperparameters()
         params["learning_starts"] = min(int(params.get("learning_starts", 100)), max(self.steps // 5, 1))
         params["buffer_size"] = min(int(params.get("buffer_size", self.steps)), self.steps)
         return params
 
     def log_eval(self, model: Any, timesteps: int) -> dict:
-        from sdab_verify.wrappers import find_monitor
 
         record = evaluate(
             model,
@@ -373,7 +404,7 @@ class TrainRun:
             self.env_id,
             self.options.eval_action,
         )
-        train_stats = find_monitor(self._train_env).stats
+        train_stats = self.train_monitor()
         record.update(
             {
                 "timesteps": timesteps,
@@ -403,14 +434,63 @@ class TrainRun:
         )
 
     def checkpoint(self, model: Any) -> None:
+        self.require_finite(model)  # a diverged model never replaces the last good checkpoint
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        # each file atomically: a session killed mid-checkpoint must leave a checkpoint that resumes
-        save_atomic(self.run_dir / "checkpoint.zip", model.save)
+        # The run's state (monitor counts, outcomes, resumes) travels inside the model's zip, so it
+        # always describes exactly the steps the model was trained for.
+        model.sdab_run_state = self._run_state()
+        try:
+            # each file atomically: a session killed mid-checkpoint must leave a checkpoint that resumes
+            save_atomic(self.run_dir / "checkpoint.zip", model.save)
+        finally:
+            del model.sdab_run_state
         if hasattr(model, "save_replay_buffer"):
             save_atomic(self.run_dir / "replay_buffer.pkl", model.save_replay_buffer)
         if self.options.norm_reward:
             save_atomic(self.run_dir / "vecnormalize.pkl", lambda tmp: model.get_env().save(str(tmp)))
         write_json_atomic(self.run_dir / "checkpoint.json", {"timesteps": int(model.num_timesteps), **self.identity()})
+
+    def _run_state(self) -> dict:
+        from sdab_verify.wrappers import find_monitor
+
+        stats = self._prior_monitor.merge(find_monitor(self._train_env).stats)
+        counts = {f.name: getattr(stats, f.name) for f in dataclasses.fields(stats) if f.name != "first_violations"}
+        outcomes = dict(self._prior_outcomes)
+        for key, n in self._train_env.outcomes.items():
+            outcomes[key] = outcomes.get(key, 0) + n
+        return {"monitor": counts, "outcomes": outcomes, "resumed_at": list(self._resumed_at)}
+
+    def _restore_run_state(self, model: Any) -> None:
+        from sdab_verify.wrappers import MonitorStats
+
+        state = model.__dict__.pop("sdab_run_state", None)
+        if state is None:  # a checkpoint of an older layout: its sessions' counts were not kept
+            self._prior_monitor_missing = True
+            return
+        self._prior_monitor = MonitorStats(**state["monitor"])
+        self._prior_outcomes = dict(state["outcomes"])
+        self._resumed_at = [*state["resumed_at"]]
+
+    def train_monitor(self) -> Any:
+        """The monitor's stats over every session of this run (earlier sessions from the checkpoint)."""
+        from sdab_verify.wrappers import find_monitor
+
+        return self._prior_monitor.merge(find_monitor(self._train_env).stats)
+
+    def require_finite(self, model: Any) -> None:
+        """Raise (one line, exit 1) if any weight of ``model`` is NaN or infinite: training diverged."""
+        bad = non_finite_parameter(model)
+        if bad is None:
+            return
+        t = int(model.num_timesteps)
+        self.write_progress(t, "diverged")
+        kept = self.run_dir / "checkpoint.zip"
+        last = f"the last good checkpoint is kept in {self.run_dir}" if kept.exists() else "no checkpoint was written"
+        raise SdabError(
+            f"training diverged by step {t}: non-finite weights ({bad}); {self.stem.with_suffix('.zip')} "
+            f"was not saved; {last} (try a lower learning_rate)",
+            exit_code=1,
+        )
 
     def identity(self) -> dict:
         """What a checkpoint must match to be resumed by this run."""
@@ -423,25 +503,31 @@ class TrainRun:
             "seed": self.seed,
             "stem": str(self.stem),
             "stem_abs": str(self.stem.resolve()),
+            "anchor_fallback": self.anchor_fallback,
+            "profile": self.profile,
+            "hyperparameters": json.loads(json.dumps(self.requested_hyperparameters(), default=repr)),
+            "env_versions": env_versions(self.env_id),
         }
         if self.options.nondefault():
             ident["options"] = self.options.nondefault()
         return ident
 
-    def _same_run(self, saved: dict) -> bool:
+    def _differences(self, saved: dict) -> list[str]:
+        """The identity keys in which checkpoint record ``saved`` is another run (empty: the same run)."""
         mine = self.identity()
-        if "spec_built_hash" not in saved:  # older checkpoints: their source hash is compared, as before
-            mine.pop("spec_built_hash")
-        if any(saved.get(k) != mine[k] for k in mine if k not in ("stem", "stem_abs", "options")):
-            return False
+        for key in LATER_IDENTITY_KEYS:  # older checkpoints did not record these: compared where present
+            if key not in saved:
+                mine.pop(key)
+        differ = [k for k in mine if k not in ("stem", "stem_abs", "options") and saved.get(k) != mine[k]]
         if saved.get("options", {}) != mine.get("options", {}):
-            return False
+            differ.append("options")
         if "stem_abs" in saved:
-            return saved["stem_abs"] == mine["stem_abs"]
-        # older checkpoints: a relative stem was relative to the folder holding runs/ (the command's cwd)
-        theirs = Path(saved.get("stem", ""))
-        base = self.runs_dir.resolve().parent
-        return (theirs if theirs.is_absolute() else base / theirs).resolve() == self.stem.resolve()
+            same_stem = saved["stem_abs"] == mine["stem_abs"]
+        else:  # older checkpoints: a relative stem was relative to the folder holding runs/ (the command's cwd)
+            theirs = Path(saved.get("stem", ""))
+            base = self.runs_dir.resolve().parent
+            same_stem = (theirs if theirs.is_absolute() else base / theirs).resolve() == self.stem.resolve()
+        return differ + ([] if same_stem else ["stem"])
 
     def _training_env(self, env: Any, resume: bool) -> Any:
         if not self.options.norm_reward:
@@ -462,21 +548,46 @@ class TrainRun:
 
         ckpt = self.run_dir / "checkpoint.zip"
         if ckpt.exists():
-            saved = json.loads((self.run_dir / "checkpoint.json").read_text())
-            if not self._same_run(saved):
-                theirs = {k: saved.get(k) for k in self.identity() if k != "stem_abs"}
+            saved = self._checkpoint_record()
+            differ = self._differences(saved)
+            if differ:
+                theirs = {k: saved.get(k) for k in differ if k not in ("hyperparameters", "stem")}
                 raise SdabError(
-                    f"checkpoint {ckpt} belongs to another run ({theirs}); delete {self.run_dir} "
-                    "or choose another --out"
+                    f"checkpoint {ckpt} belongs to another run (it differs in {', '.join(differ)}: {theirs}); "
+                    f"delete {self.run_dir} or choose another --out"
                 )
-            # our own checkpoint from an interrupted run of this command: trusted, SB3's loader
-            model = ALGOS[self.algo].load(ckpt, env=self._training_env(env, resume=True), seed=self.seed)
-            buffer = self.run_dir / "replay_buffer.pkl"
-            if buffer.exists():
-                model.load_replay_buffer(buffer)
+            model = self._load_checkpoint(ALGOS[self.algo], ckpt, env)
+            self._restore_run_state(model)
+            self._resumed_at.append(int(model.num_timesteps))
             print(f"resuming {self.stem.name} from {model.num_timesteps} steps", flush=True)
             return model
         return make_algo(self.algo, self._training_env(env, resume=False), self.seed, self.hyperparameters())
+
+    def _checkpoint_record(self) -> dict:
+        record = self.run_dir / "checkpoint.json"
+        try:
+            saved = json.loads(record.read_text())
+        except (OSError, ValueError) as err:
+            raise self._corrupt(f"{record.name}: {type(err).__name__}") from None
+        if not isinstance(saved, dict):
+            raise self._corrupt(f"{record.name} is not a JSON object")
+        return saved
+
+    def _load_checkpoint(self, algo_class: type, ckpt: Path, env: Any) -> Any:
+        """Our own checkpoint from an interrupted run of this command: trusted, SB3's loaders."""
+        part = ckpt.name
+        try:
+            model = algo_class.load(ckpt, env=self._training_env(env, resume=True), seed=self.seed)
+            buffer = self.run_dir / "replay_buffer.pkl"
+            if buffer.exists():
+                part = buffer.name
+                model.load_replay_buffer(buffer)
+        except Exception as err:  # noqa: BLE001 -- zip, pickle, torch and SB3 each raise their own
+            raise self._corrupt(f"{part}: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
+        return model
+
+    def _corrupt(self, what: str) -> SdabError:
+        return SdabError(f"checkpoint in {self.run_dir} cannot be resumed ({what}); delete {self.run_dir} to start over")
 
     def _lock(self) -> Any:
         """An exclusive lock on the run folder (released when the process ends, even when killed)."""
@@ -506,8 +617,12 @@ class TrainRun:
             lock.close()
 
     def _run(self) -> dict:
+        from sdab_verify.wrappers import MonitorStats
+
         self._t0 = time.time()
         self.evals: list[dict] = []
+        self._prior_monitor, self._prior_outcomes, self._resumed_at = MonitorStats(), {}, []
+        self._prior_monitor_missing = False
         env = self._train_env = self.make_env(self.seed)
         model = self._resume_or_new(env)
         if model.num_timesteps == 0 and self.eval_log.exists():
@@ -517,12 +632,18 @@ class TrainRun:
             self.log_eval(model, 0)
         remaining = self.steps - model.num_timesteps
         if remaining > 0:
-            model.learn(
-                total_timesteps=remaining,
-                callback=_callback(self),
-                reset_num_timesteps=False,
-                progress_bar=self.progress_bar,
-            )
+            try:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=_callback(self),
+                    reset_num_timesteps=False,
+                    progress_bar=self.progress_bar,
+                )
+            except Exception:
+                # a NaN actor makes torch's distributions raise their own (multi-line) ValueError
+                self.require_finite(model)
+                raise
+        self.require_finite(model)
         last = self.evals[-1] if self.evals else None
         final = last if last and last["timesteps"] == model.num_timesteps else self.log_eval(model, model.num_timesteps)
         self.stem.parent.mkdir(parents=True, exist_ok=True)
@@ -533,12 +654,16 @@ class TrainRun:
         return meta
 
     def metadata(self, model: Any, final: dict) -> dict:
-        from sdab_verify.wrappers import find_monitor
-
+        used = self.hyperparameters()
+        # the budget clamps of the session that built the model (a resumed model keeps its own)
+        used.update(learning_starts=int(model.learning_starts), buffer_size=int(model.buffer_size))
         params = {
             k: (v if isinstance(v, (int, float, str, bool, type(None), list, dict)) else repr(v))
-            for k, v in self.hyperparameters().items()
+            for k, v in used.items()
         }
+        outcomes = dict(self._prior_outcomes)
+        for key, n in self._train_env.outcomes.items():
+            outcomes[key] = outcomes.get(key, 0) + n
         return {
             "format": "sdab-agent/1",
             "env_id": self.env_id,
@@ -547,16 +672,20 @@ class TrainRun:
             "spec_built_hash": self.spec.built_hash,
             "algo": self.algo,
             "rescale": self.rescale,
+            "enforced": self.method is not None,
             "anchor_fallback": self.anchor_fallback,
             "seed": self.seed,
             "steps": int(model.num_timesteps),
+            "resumed_at": list(self._resumed_at),
             "profile": self.profile,
             "profile_note": self.profile_note,
             "hyperparameters": params,
             "options": dataclasses.asdict(self.options),
             "versions": versions(),
-            "train_monitor": monitor_counts(find_monitor(self._train_env)),
-            "train_outcomes": dict(self._train_env.outcomes),
+            "train_monitor": monitor_counts(self.train_monitor()),
+            # an older checkpoint's sessions were not counted: say so rather than under-count silently
+            "train_monitor_complete": not self._prior_monitor_missing,
+            "train_outcomes": outcomes,
             "final_eval": final,
             "eval_log": self.eval_log.name,
             "model": self.stem.with_suffix(".zip").name,

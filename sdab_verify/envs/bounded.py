@@ -43,9 +43,17 @@ def _spec(spec: Spec | str) -> Spec:
 
 
 def _check_rescale(rescale: str) -> str | None:
-    if rescale not in _RESCALES:
+    if not isinstance(rescale, str) or rescale not in _RESCALES:
         raise SdabError(f"unknown rescale {rescale!r}; choose from {', '.join(_RESCALES)}")
     return None if rescale == "none" else rescale
+
+
+def _check_options(anchor_fallback: Any, monitor: Any) -> None:
+    """Checked here, not at the first infeasible anchor mid-training (``True`` is not ``"clip"``)."""
+    if anchor_fallback is not None and anchor_fallback != "clip":
+        raise SdabError(f"anchor_fallback must be None or 'clip', got {anchor_fallback!r}")
+    if not isinstance(monitor, bool):  # "no" is truthy: it would have meant yes
+        raise SdabError(f"monitor must be true or false, got {monitor!r}")
 
 
 def bounded_wrapper(
@@ -68,6 +76,7 @@ def bounded_wrapper(
     from sdab_verify.wrappers import BoundedActionWrapper, BoundsMonitor
 
     spec_obj, method = _spec(spec), _check_rescale(rescale)
+    _check_options(anchor_fallback, monitor)
     env_id = getattr(env.unwrapped.spec, "id", None)
     if env_id is not None and env_id != spec_obj.env_id:
         raise SdabError(f"spec {spec_obj.name!r} is for {spec_obj.env_id}, not {env_id}")
@@ -99,7 +108,7 @@ class BoundedEnv(gym.Env):
 
     def __init__(
         self,
-        spec: Spec | str,
+        spec: Spec | str | None = None,
         env_id: str | None = None,
         rescale: str = "lin",
         anchor_fallback: str | None = None,
@@ -109,7 +118,12 @@ class BoundedEnv(gym.Env):
     ) -> None:
         from sdab_verify.wrappers import make_env
 
+        if spec is None:
+            raise SdabError("sdab/Bounded-v0 needs spec=NAME or spec='path/to/spec.py:NAME'")
         spec_obj, method = _spec(spec), _check_rescale(rescale)
+        _check_options(anchor_fallback, monitor)
+        if env_kwargs is not None and not isinstance(env_kwargs, dict):
+            raise SdabError(f"env_kwargs must be a dict of gymnasium.make keyword arguments, got {env_kwargs!r}")
         if env_id is not None and env_id != spec_obj.env_id:
             raise SdabError(f"spec {spec_obj.name!r} is for {spec_obj.env_id}, not {env_id}")
         try:
