@@ -18,9 +18,16 @@ before its fix):
   highway-report --agents FIFO --skip-eval`` rewrote the stored summary and its figures, exit 0;
   ``--duration nan``, ``--run-check nan`` / ``-1`` / ``1e999`` (an OverflowError traceback),
   ``--bench-steps -1`` and ``--seeds -1`` were taken;
-* ``sdab report --grid FIFO`` hung in the campaign loader.
+* ``sdab report --grid FIFO`` hung in the campaign loader;
+* a config nested too deeply (``a = [[[...]]]``): a RecursionError traceback;
+* ``--replay`` of a malformed case: tracebacks (unknown rescaler, negative seed, a state with other
+  keys), a horizon of 1e12 that ran for ever, and exit 0 / 1 read as "no longer fails" / "still
+  fails" for a case of another env, a bogus ``anchor_fallback``, a parameter outside the fuzzer's
+  ranges, states of the wrong length or a complex dtype;
+* ``--backend ray --address 127.0.0.1:1`` waited minutes in ``ray.init``.
 
-Holes in files other helpers own are strict xfails naming the file (they flip to failures when fixed).
+Holes in files other helpers own are strict xfails naming the file (they flip to failures when fixed;
+the lead has fixed the campaign loader's, the hyperparameter reader's and the shared reader's).
 """
 
 from __future__ import annotations
@@ -98,19 +105,16 @@ def hostile(tmp_path, monkeypatch):
 
 
 INPUTS = ["dir", "missing", "fifo", "zero", "urandom", "binary"]
-#: the shared reader once opened a folder with os.fdopen before it looked at the type:
-#: IsADirectoryError, "sdab: error: 3: Is a directory" (the path not named)
-READ_INPUTS = INPUTS
 
 
 # -- sdab certify: the config and the replay case are bounded reads of regular files ----------------
-@pytest.mark.parametrize("kind", READ_INPUTS)
+@pytest.mark.parametrize("kind", INPUTS)
 def test_a_certify_config_that_is_not_a_small_regular_file_is_one_line(hostile, kind):
     assert_one_line_exit_2(["certify", hostile[kind], "--out", hostile["tmp"] + "/out"], hostile[kind])
     assert not Path(hostile["tmp"], "out").exists()
 
 
-@pytest.mark.parametrize("kind", READ_INPUTS)
+@pytest.mark.parametrize("kind", INPUTS)
 def test_a_replay_case_that_is_not_a_small_regular_file_is_one_line(hostile, kind):
     assert_one_line_exit_2(["certify", "--replay", hostile[kind]], hostile[kind])
 
