@@ -253,7 +253,8 @@ def test_conditions_equal_in_exact_arithmetic_but_not_in_floats_are_reported_and
     assert ob.verdict == "counterexample" and "floating-point effect" in ob.counterexample["exact"]
     with pytest.raises(SpecError, match="empty action interval"):
         spec.bounds(np.array(ob.counterexample["obs_vector"]))
-    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict == "proved"  # exact
+    # the prover alone finds it too: each side is rounded once, and compared as floats compare it
+    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict == "counterexample"
 
 
 # -- 5. the spec is compared with its environment -----------------------------------------------

@@ -41,12 +41,6 @@ def _runs_violated(spec: Spec, name: str, state) -> bool:
 
 
 # -- check: the prover's doubles view (sdab_verify/check/as_run.py) ---------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="review: sdab_verify/check/as_run.py conditions_as_run: a constant multiplying an observation "
-    "term in a condition (-y**2/10) is replaced by its double inside exact arithmetic: the view is "
-    "neither the exact spec nor what runs, and the prover alone proves a spec violated in both",
-)
 def test_a_condition_constant_inside_arithmetic_is_not_proved_on_its_double():
     """x > -y**2/10 + 2y touches x = 10 only at y = 10 (exactly, and in floats: 100/10 = 10 exactly
     and 0.1*100 rounds to 10): a_L = 5 > a_U there. The view reads -0.1000000000000000055*y**2,
@@ -132,11 +126,6 @@ def test_a_verify_entry_names_the_bytes_it_verified(tmp_path):
     assert entry["agent_sha256"] == hashlib.sha256(agent.read_bytes()).hexdigest()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="review: sdab_verify/check/fuzz_run.py run_value: the soundness fuzzer's ground truth reads "
-    "conditions through the same doubles view as the prover, so it cannot catch the view's false proofs",
-)
 def test_the_fuzzers_ground_truth_is_not_the_provers_view():
     """At (10, 10) the evaluator (and exact arithmetic) takes the case 5 of Piecewise((-1, x >
     -y**2/10 + 2y), (5, True)); the ground truth run through conditions_as_run takes -1, agreeing

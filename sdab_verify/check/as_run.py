@@ -1,4 +1,4 @@
-"""The spec as the prover reads it: every constant of a ``Piecewise`` condition is the double that runs.
+"""The spec as the prover reads it: a ``Piecewise`` condition compares what the evaluator compares.
 
 The compiled evaluator prints each constant as its float64 (:mod:`sdab_verify.spec_compile`), so a
 condition ``x > 1/10`` compares against 0.1 = 1/10 + 5.6e-18, and ``x > 2**53 + 3`` against
@@ -7,8 +7,11 @@ the evaluator takes the other case -- a jump, not a rounding-sized deviation the
 Parameters and irrational constants are already doubles when the :class:`~sdab_verify.spec.Spec` is
 built; a rational written in a condition is not (moving it there would change the spec as built,
 and with it :attr:`~sdab_verify.spec.Spec.built_hash` of shipped specs). So the checker proves
-obligations on this view: the spec's own fields and evaluators, with the conditions' constants
-replaced by the exact values of their doubles, and a side computed with one rounding (``x + y``,
+obligations on this view: the spec's own fields and evaluators, with a condition's constant
+replaced by the exact value of its double where the side's float value is then known exactly (the
+side is the constant, or one rounded operation on it: ``y + 1/10``; inside longer arithmetic such
+as ``-y**2/10 + 2*y`` the constant stays exact -- its double there is neither what runs nor exact,
+and once proved a false obligation), and a side computed with one rounding (``x + y``,
 ``3*x``, ``x*y``) compared with a constant as it runs: ``fl(x + y) > 1`` is false at x = 1 - 2**-53,
 y = 2**-53 + 2**-70, so the view says ``x + y > 1 + 2**-53``, and ``x*y > 0`` is false where x*y
 underflows to 0 (x = y = 1e-200), so the view says ``x*y > 2**-1075``. Values of the bounds keep their exact constants
@@ -55,32 +58,57 @@ def double_of(number: Any) -> Any:
 
 
 def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
-    """``expr`` with every rational constant inside a ``Piecewise`` condition replaced by
-    :func:`double_of` it (not in exponents); ``expr`` itself (the same object) when nothing changes.
+    """``expr`` with each comparison inside a ``Piecewise`` condition read as the evaluator runs it
+    (:func:`_side_as_run`, :func:`_comparison_as_run`); ``expr`` itself (the same object) when
+    nothing changes.
+
+    A constant is replaced by its double only where the evaluator's float value of the side is then
+    known exactly: a side that *is* the constant, or one rounded operation on it (``y + 1/10``,
+    ``y/3``). Inside longer arithmetic (``-y**2/10 + 2*y``) the float value is neither the exact one
+    nor the exact value with the constant's double (0.1*100 rounds to 10 exactly, -0.1d*100 + 20 is
+    below 10): such a side keeps its exact constants, the general rounding caveat.
 
     :param expr: a built bound (a sympy expression of the observation symbols).
-    :param in_condition: whether ``expr`` lies inside a condition (constants are replaced).
+    :param in_condition: whether ``expr`` is a condition (or a junction of conditions).
     """
     import sympy as sp
 
     if expr.is_Atom:
-        return double_of(expr) if in_condition and expr.is_Rational else expr
+        return expr
     if isinstance(expr, sp.Piecewise):
-        pairs = [(conditions_as_run(v, in_condition), conditions_as_run(c, True)) for v, c in expr.args]
+        pairs = [(conditions_as_run(v), conditions_as_run(c, True)) for v, c in expr.args]
         if all(v is a and c is b for (v, c), (a, b) in zip(pairs, expr.args)):
             return expr
         return sp.Piecewise(*pairs, evaluate=False)
+    if in_condition and expr.is_Relational:
+        lhs, rhs = _side_as_run(expr.lhs), _side_as_run(expr.rhs)
+        rebuilt = expr if lhs is expr.lhs and rhs is expr.rhs else expr.func(lhs, rhs)
+        return _comparison_as_run(rebuilt) if rebuilt.is_Relational else rebuilt
+    junction = in_condition and isinstance(expr, sp.logic.boolalg.Boolean)  # And / Or / Not of conditions
     if expr.is_Pow:
-        base = conditions_as_run(expr.base, in_condition)
+        base = conditions_as_run(expr.base)
         return expr if base is expr.base else sp.Pow(base, expr.exp)
-    args = [conditions_as_run(a, in_condition) for a in expr.args]
+    args = [conditions_as_run(a, junction) for a in expr.args]
     if all(a is b for a, b in zip(args, expr.args)):
-        rebuilt = expr
-    elif isinstance(expr, (sp.Min, sp.Max)):
-        rebuilt = expr.func(*args, evaluate=False)  # sympy's Min/Max simplification is slow
-    else:
-        rebuilt = expr.func(*args)
-    return _comparison_as_run(rebuilt) if in_condition and rebuilt.is_Relational else rebuilt
+        return expr
+    if isinstance(expr, (sp.Min, sp.Max)):
+        return expr.func(*args, evaluate=False)  # sympy's Min/Max simplification is slow
+    return expr.func(*args)
+
+
+def _side_as_run(side: Any) -> Any:
+    """One side of a comparison as the evaluator computes it, where that is exact: a constant is its
+    double; one rounded operation of an observation and a constant uses the constant's double (the
+    printer emits every constant as its float); anything else keeps its exact constants."""
+
+    if side.is_Rational:
+        return double_of(side)
+    side = conditions_as_run(side)  # a Piecewise inside the side has conditions of its own
+    if (side.is_Add or side.is_Mul) and len(side.args) == 2 and any(a.is_Rational for a in side.args):
+        doubles = side.func(*[double_of(a) if a.is_Rational else a for a in side.args], evaluate=False)
+        if rounded_once(doubles):
+            return doubles
+    return side
 
 
 def rounded_once(side: Any) -> bool:
