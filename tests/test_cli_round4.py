@@ -483,3 +483,27 @@ def test_a_ray_address_with_nothing_behind_it_is_one_line_before_the_work(hostil
     argv = ["certify", "--backend", "ray", "--address", address, "--out", hostile["tmp"] + "/out"]
     assert_one_line_exit_2(argv, needle, limit=15)
     assert not Path(hostile["tmp"], "out").exists()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dir", "garbage", "list", "bad rows"])
+def test_highway_report_reading_back_a_hostile_stored_summary_is_one_line(hostile, kind):
+    """--skip-eval reads crash-dir/summary.json back: a FIFO there hung; a list or malformed rows were tracebacks."""
+    import json
+
+    from sdab_verify.reproduction.highway_eval import SUMMARY_FORMAT
+
+    crash = Path(hostile["tmp"], "c")
+    crash.mkdir()
+    summary = crash / "summary.json"
+    if kind == "fifo":
+        os.mkfifo(summary)
+    elif kind == "dir":
+        summary.mkdir()
+    else:
+        text = {"garbage": "{not json", "list": "[1, 2]"}.get(kind)
+        bad = {"format": SUMMARY_FORMAT, "evaluations": [{"episodes_detail": {"columns": 5, "rows": 1}}]}
+        summary.write_text(text if text is not None else json.dumps(bad))
+    tmp = hostile["tmp"]
+    argv = ["highway-report", "--agents", hostile["dir"], "--out", f"{tmp}/hw.md", "--crash-dir", str(crash)]
+    assert_one_line_exit_2([*argv, "--figures", f"{tmp}/f", "--skip-eval", "--bench-steps", "0"], "summary", limit=10)
+    assert not Path(tmp, "hw.md").exists()

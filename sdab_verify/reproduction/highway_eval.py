@@ -40,6 +40,7 @@ import argparse
 import hashlib
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -268,16 +269,27 @@ def record_crashes(evaluation: dict[str, Any], keep_light_cases: bool = False) -
     return digests
 
 
+#: the largest stored evaluation summary read back (the committed one is ~0.6 MB)
+MAX_SUMMARY_BYTES = 256 * 1024 * 1024
+
+
 def _stored_summary(path: Path) -> dict[str, Any]:
-    if not path.exists():
+    """The stored evaluation, read back: a bounded read of a regular file (a FIFO there hung)."""
+    from sdab_verify.inputs import read_small_text
+
+    if not os.path.lexists(path):
         return {}
+    text = read_small_text(path, "a stored highway evaluation summary", MAX_SUMMARY_BYTES)
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise SdabError(f"{path}: not valid JSON ({err}); delete it and re-run the evaluation") from None
-    if data.get("format") != SUMMARY_FORMAT:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as err:
+        raise SdabError(f"{path}: not valid JSON ({str(err)[:200]}); delete it and re-run the evaluation") from None
+    if not isinstance(data, dict) or data.get("format") != SUMMARY_FORMAT:
         raise SdabError(f"{path}: not a {SUMMARY_FORMAT} summary")
-    return unpack_summary(data)
+    try:
+        return unpack_summary(data)
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise SdabError(f"{path}: a malformed {SUMMARY_FORMAT} summary ({type(err).__name__}: {err})") from None
 
 
 def pack_summary(summary: dict[str, Any]) -> dict[str, Any]:
