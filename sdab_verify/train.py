@@ -419,6 +419,22 @@ class TrainRun:
         self.evals.append(record)
         return record
 
+    def _drop_lost_evaluations(self, timesteps: int) -> None:
+        """A resumed run: drop the log's records past the checkpoint (a model that no longer exists)."""
+        kept = []
+        for line in self.eval_log.read_text().splitlines():
+            try:
+                record = json.loads(line)
+            except ValueError:
+                continue  # a line torn by an older, non-atomic write
+            if (
+                isinstance(record, dict)
+                and isinstance(record.get("timesteps"), int)
+                and record["timesteps"] <= timesteps
+            ):
+                kept.append(line + "\n")
+        write_text_atomic(self.eval_log, "".join(kept))
+
     def write_progress(self, timesteps: int, state: str) -> None:
         """``run_dir/progress.json``: how far this run is (read by ``sdab campaign``)."""
         write_json_atomic(
@@ -583,11 +599,15 @@ class TrainRun:
                 part = buffer.name
                 model.load_replay_buffer(buffer)
         except Exception as err:  # noqa: BLE001 -- zip, pickle, torch and SB3 each raise their own
-            raise self._corrupt(f"{part}: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
+            raise self._corrupt(
+                f"{part}: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+            ) from None
         return model
 
     def _corrupt(self, what: str) -> SdabError:
-        return SdabError(f"checkpoint in {self.run_dir} cannot be resumed ({what}); delete {self.run_dir} to start over")
+        return SdabError(
+            f"checkpoint in {self.run_dir} cannot be resumed ({what}); delete {self.run_dir} to start over"
+        )
 
     def _lock(self) -> Any:
         """An exclusive lock on the run folder (released when the process ends, even when killed)."""
@@ -627,6 +647,8 @@ class TrainRun:
         model = self._resume_or_new(env)
         if model.num_timesteps == 0 and self.eval_log.exists():
             self.eval_log.unlink()  # a fresh run starts a fresh log
+        elif self.eval_log.exists():
+            self._drop_lost_evaluations(model.num_timesteps)
         self.write_progress(model.num_timesteps, "running")
         if model.num_timesteps == 0 and self.eval_every:
             self.log_eval(model, 0)

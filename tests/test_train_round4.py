@@ -167,14 +167,21 @@ def test_hyperparameters_of_a_resumed_run_are_the_ones_the_model_used(tmp_path, 
     assert meta["resumed_at"] == [100]
 
 
+def test_the_eval_log_of_a_resumed_run_has_no_records_of_lost_steps(tmp_path, monkeypatch):
+    """Before: a session killed after its checkpoint at 150 had logged evaluations at 200 of a model
+    that no longer exists; the resumed session logged 200 again, so the curve had two points at 200."""
+    _interrupted(tmp_path, monkeypatch, steps=200, checkpoint_every=150, eval_every=50, eval_episodes=1)
+    _run(tmp_path, 300, checkpoint_every=150, eval_every=50, eval_episodes=1).run()
+    steps = [json.loads(line)["timesteps"] for line in (tmp_path / "agent.eval.jsonl").read_text().splitlines()]
+    assert steps == [0, 50, 100, 150, 200, 250, 300]
+
+
 def test_an_unconstrained_baseline_claims_no_enforcement(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     meta = _run(tmp_path, 100, checkpoint_every=0).run()
     assert meta["rescale"] == "none" and meta["enforced"] is False
     assert meta["train_monitor"]["violations"] > 0  # it left the bounds, and the metadata says so
-    bounded = TrainRun(
-        "Pendulum-v1", "pendulum-avoid", "bsac", "lin", 100, 0, out=tmp_path / "b", overrides=TINY
-    ).run()
+    bounded = TrainRun("Pendulum-v1", "pendulum-avoid", "bsac", "lin", 100, 0, out=tmp_path / "b", overrides=TINY).run()
     assert bounded["enforced"] is True and bounded["train_monitor"]["violations"] == 0
 
 
@@ -251,4 +258,3 @@ def test_truncated_normal_at_the_actor_extremes(dtype):
     assert bool(torch.isfinite(TruncatedNormal(loc, scale).entropy()).all())
     (log_prob.sum() + x.sum()).backward()
     assert bool(torch.isfinite(loc.grad).all() and torch.isfinite(scale.grad).all())
-
