@@ -55,11 +55,6 @@ def test_a_condition_constant_inside_arithmetic_is_not_proved_on_its_double():
 
 
 # -- audit --formal: the statistics the rollouts ran with (sdab_verify/audit/formal.py) --------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="review: sdab_verify/audit/formal.py formal_section: only the zip's sha256 is compared; the "
-    "vecnormalize.pkl re-read by the verifier may be another file than the rollouts applied",
-)
 def test_statistics_replaced_between_the_rollouts_and_the_proof_are_not_proved(tmp_path, monkeypatch):
     """rl-zoo's training re-saves vecnormalize.pkl (SaveVecNormalizeCallback) as it re-saves the zip.
     The spiked network behind mean 0.5 reaches its spike (violating as deployed; the short rollouts

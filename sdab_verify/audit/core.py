@@ -249,7 +249,14 @@ def audit(
 
         out = None if report_dir is None else Path(report_dir) / f"{agent_path.stem}__formal"
         formal = formal_section(
-            agent_path, spec_obj, plan["rescale"], formal_budget_s, out, vecnormalize=norm_path, sha256=agent.sha256
+            agent_path,
+            spec_obj,
+            plan["rescale"],
+            formal_budget_s,
+            out,
+            vecnormalize=norm_path,
+            sha256=agent.sha256,
+            normalization=agent.normalization,
         )
         result = apply_formal(result, formal)
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None

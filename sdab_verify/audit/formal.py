@@ -28,6 +28,7 @@ def formal_section(
     out_dir: Path | None,
     vecnormalize: Path | None = None,
     sha256: str | None = None,
+    normalization: Any = None,
 ) -> dict[str, Any]:
     """Run :func:`~sdab_verify.verify.verify_agent` and summarise it for the audit result.
 
@@ -40,6 +41,9 @@ def formal_section(
         verifies the policy behind them, as it is deployed).
     :param sha256: the hash of the file the rollouts ran; the verifier reads the path again, and a
         file replaced in between (a training run re-saving it) is another agent: "unknown".
+    :param normalization: the :class:`~sdab_verify.loading.NormalizationStats` the rollouts applied
+        (None: none); the verifier reads the statistics file again, and rl-zoo re-saves it while
+        training: other statistics are another deployed policy, "unknown".
     """
     from sdab_verify import verify
     from sdab_verify.errors import SdabError
@@ -54,6 +58,11 @@ def formal_section(
             raise SdabError(
                 f"the agent file changed between the rollouts (sha256 {sha256[:16]}...) and the formal "
                 f"verification (sha256 {str(verified)[:16]}...): the proof is about another agent"
+            )
+        if not _same_normalization(normalization, result.agent.get("normalization")):
+            raise SdabError(
+                "the normalization statistics changed between the rollouts and the formal verification: "
+                "the proof is about another deployed policy"
             )
     except Exception as err:  # noqa: BLE001 -- the rollout evidence is kept: the formal part is "unknown"
         reason = str(err) if isinstance(err, SdabError) else f"internal error: {type(err).__name__}: {err}"
@@ -81,6 +90,18 @@ def formal_section(
         "elapsed_s": result.elapsed_s,
         "files": {k: str(v) for k, v in files.items()},
     }
+
+
+def _same_normalization(ran: Any, verified: dict[str, Any] | None) -> bool:
+    """Are the statistics the verifier put in front of the network the ones the rollouts applied?"""
+    if ran is None or not ran.norm_obs or ran.obs_mean is None:
+        return verified is None
+    return verified is not None and (verified["mean"], verified["var"], verified["epsilon"], verified["clip_obs"]) == (
+        ran.obs_mean.tolist(),
+        ran.obs_var.tolist(),
+        float(ran.epsilon),
+        float(ran.clip_obs),
+    )
 
 
 def apply_formal(result: dict[str, Any], formal: dict[str, Any]) -> dict[str, Any]:
