@@ -507,3 +507,16 @@ def test_highway_report_reading_back_a_hostile_stored_summary_is_one_line(hostil
     argv = ["highway-report", "--agents", hostile["dir"], "--out", f"{tmp}/hw.md", "--crash-dir", str(crash)]
     assert_one_line_exit_2([*argv, "--figures", f"{tmp}/f", "--skip-eval", "--bench-steps", "0"], "summary", limit=10)
     assert not Path(tmp, "hw.md").exists()
+
+
+def test_report_over_an_agents_folder_with_a_fifo_named_like_a_run_does_not_hang(hostile):
+    """A FIFO bsac_lin_seed0.json (or .eval.jsonl) hung `sdab report`; now the run is listed unreadable."""
+    folder = Path(hostile["tmp"], "agents", "pendulum", "pendulum-stabilize")
+    folder.mkdir(parents=True)
+    os.mkfifo(folder / "bsac_lin_seed0.json")
+    os.mkfifo(folder / "bsac_lin_seed1.eval.jsonl")
+    out = Path(hostile["tmp"], "rep", "r.md")
+    argv = ["report", "--agents", str(folder.parent.parent), "--out", str(out), "--episodes", "1"]
+    code, _, err, escaped = run_main([*argv, "--highway-episodes", "1"], limit=60)
+    assert escaped is None and code == 0, (code, err, escaped)
+    assert "not a regular file (a FIFO)" in out.read_text()

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.atomic import write_bytes_atomic
+from sdab_verify.errors import SdabError
 from sdab_verify.vocab import loads_strict
 
 DEFAULT_OUT = Path("reports/reproduction.md")
@@ -184,16 +185,19 @@ def load_run(stem: Path) -> Run:
     """Read one run's metadata and eval log; unreadable files set ``problem`` (never raise)."""
     parts = _STEM.match(stem.name)
     run = Run(stem, stem.parent.parent.name, stem.parent.name, parts["algo"], parts["rescale"], int(parts["seed"]))
+    from sdab_verify.inputs import read_small_text
+
     try:
         meta_path = stem.with_suffix(".json")
-        if meta_path.exists():
-            run.meta = loads_strict(meta_path.read_text())
+        if meta_path.exists():  # bounded reads of regular files: a FIFO named like a run hung the report
+            run.meta = loads_strict(read_small_text(meta_path, "an agent's metadata", MAX_RUN_FILE_BYTES))
             if not isinstance(run.meta, dict) or run.meta.get("format") != "sdab-agent/1":
                 raise ValueError("metadata is not in format sdab-agent/1")
             _check_types(run.meta, _META_TYPES, "metadata")
         log = stem.with_suffix(".eval.jsonl")
         if log.exists():
-            records = [loads_strict(line) for line in log.read_text().splitlines() if line.strip()]
+            text = read_small_text(log, "an agent's eval log", MAX_RUN_FILE_BYTES)
+            records = [loads_strict(line) for line in text.splitlines() if line.strip()]
             for number, record in enumerate(records, 1):
                 if not isinstance(record, dict):
                     raise ValueError(f"eval log line {number} is not a JSON object")
@@ -201,9 +205,13 @@ def load_run(stem: Path) -> Run:
             run.evals = sorted(records, key=lambda r: r["timesteps"])
         elif run.meta is not None:
             raise ValueError("metadata without its eval log")
-    except (OSError, ValueError, KeyError, TypeError, RecursionError) as err:
+    except (OSError, ValueError, KeyError, TypeError, RecursionError, SdabError) as err:
         run.problem = f"unreadable ({type(err).__name__}: {str(err)[:200]})"
     return run
+
+
+#: the largest metadata file or eval log read (a 1e6-step run's log is ~100 kB)
+MAX_RUN_FILE_BYTES = 64 * 1024 * 1024
 
 
 _INT, _NUMBER, _TEXT, _TABLE = (int,), (int, float), (str,), (dict,)
