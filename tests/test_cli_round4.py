@@ -520,3 +520,11 @@ def test_report_over_an_agents_folder_with_a_fifo_named_like_a_run_does_not_hang
     code, _, err, escaped = run_main([*argv, "--highway-episodes", "1"], limit=60)
     assert escaped is None and code == 0, (code, err, escaped)
     assert "not a regular file (a FIFO)" in out.read_text()
+
+
+def test_highway_report_over_a_fifo_named_like_an_agent_is_one_line(hostile):
+    """A FIFO btd3_lin_seed0.json in the highway agents folder hung `sdab highway-report`."""
+    os.mkfifo(Path(hostile["dir"], "btd3_lin_seed0.json"))
+    tmp = hostile["tmp"]
+    argv = ["highway-report", "--agents", hostile["dir"], "--out", f"{tmp}/hw.md", "--crash-dir", f"{tmp}/c"]
+    assert_one_line_exit_2([*argv, "--figures", f"{tmp}/f", "--skip-eval", "--bench-steps", "0"], "FIFO", limit=10)

@@ -76,7 +76,18 @@ class Agent:
         path = self.stem.parent / self.meta.get("eval_log", self.stem.name + ".eval.jsonl")
         if not path.exists():
             return []
-        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        text = _read(path, "an agent's eval log")
+        try:
+            return [json.loads(line) for line in text.splitlines() if line.strip()]
+        except (ValueError, RecursionError) as err:
+            raise SdabError(f"{path}: not JSON lines ({str(err)[:200]})") from None
+
+
+def _read(path: Path, what: str) -> str:
+    """A bounded read of a regular file (a FIFO named like an agent's file hung the report)."""
+    from sdab_verify.inputs import read_small_text
+
+    return read_small_text(path, what, 64 * 1024 * 1024)
 
 
 def find_agents(agent_dir: str | Path, seeds: Iterable[int] | None = None) -> list[Agent]:
@@ -89,10 +100,12 @@ def find_agents(agent_dir: str | Path, seeds: Iterable[int] | None = None) -> li
     agents = []
     for meta_path in sorted(Path(agent_dir).glob("*_seed*.json")):
         try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as err:
-            raise SdabError(f"{meta_path}: not valid JSON ({err})") from None
-        if meta.get("format") != "sdab-agent/1" or not meta_path.with_suffix(".zip").exists():
+            meta = json.loads(_read(meta_path, "an agent's metadata"))
+        except (ValueError, RecursionError) as err:
+            raise SdabError(f"{meta_path}: not valid JSON ({str(err)[:200]})") from None
+        if not isinstance(meta, dict) or meta.get("format") != "sdab-agent/1":
+            continue
+        if not meta_path.with_suffix(".zip").exists():
             continue
         if wanted is None or meta.get("seed") in wanted:
             agents.append(Agent(meta_path.with_suffix(""), meta))

@@ -278,11 +278,14 @@ def load_case(case: str | Path | dict) -> dict[str, Any]:
     if isinstance(case, dict):
         data = case
     else:
+        from sdab_verify.inputs import read_small_text
+
+        text = read_small_text(case, "a crash case", 256 * 1024 * 1024)  # a FIFO or device: refused, not read
         try:
-            data = json.loads(Path(case).read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise SdabError(f"cannot read crash case {case}: {err}") from None
-    if data.get("format") != CASE_FORMAT:
+            data = json.loads(text)
+        except (ValueError, RecursionError) as err:
+            raise SdabError(f"cannot read crash case {case}: {str(err)[:200]}") from None
+    if not isinstance(data, dict) or data.get("format") != CASE_FORMAT:
         raise SdabError(f"{case if not isinstance(case, dict) else 'case'}: not a {CASE_FORMAT} crash case")
     return data
 
