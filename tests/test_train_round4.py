@@ -21,6 +21,14 @@ from sdab_verify.distributions import TruncatedNormal
 from sdab_verify.errors import SdabError
 from sdab_verify.train import TrainRun
 
+SPEC_FILE = """
+import sympy as sp
+from sdab_verify.spec import Spec
+
+c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+SPEC = Spec(name="my-pendulum", env_id="Pendulum-v1", obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+            act_low=[-2.0], act_high=[2.0], lower=[-1.0], upper=[{upper}], anchor=[0.0])
+"""
 TINY = {"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
 
 
@@ -84,6 +92,17 @@ def test_a_diverged_agent_is_one_line_and_keeps_the_last_good_checkpoint(tmp_pat
     assert json.loads((folder / "progress.json").read_text())["state"] == "diverged"
 
 
+def test_a_diverged_bsac_without_torch_validation_is_still_caught(tmp_path, monkeypatch):
+    """Under ``python -O`` torch does not validate distribution parameters: a NaN actor's samples
+    became 0.0 (a plausible action) and training went on silently; the weights check catches it."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(torch.distributions.Distribution, "_validate_args", False)
+    run = _poison_after(_run(tmp_path, 300, "bsac", "lin"), 150)
+    with pytest.raises(SdabError, match="diverged by step 200"):
+        run.run()
+    assert not (tmp_path / "agent.zip").exists()
+
+
 # --------------------------------------------------------------------------------------------
 # 2. resume: only the same run
 # --------------------------------------------------------------------------------------------
@@ -101,6 +120,28 @@ def test_resume_with_other_hyperparameters_is_refused(tmp_path, monkeypatch, cha
     _interrupted(tmp_path, monkeypatch)
     with pytest.raises(SdabError, match="belongs to another run"):
         _run(tmp_path, 200, **change).run()
+
+
+@pytest.mark.parametrize("change", [{"algo": "sac"}, {"rescale": "clip"}, {"seed": 1}])
+def test_resume_as_another_algorithm_rescaler_or_seed_is_refused(tmp_path, monkeypatch, change):
+    """The same --out with another algorithm, rescaler or seed is another run (guards the identity)."""
+    _interrupted(tmp_path, monkeypatch)
+    algo, rescale, seed = change.get("algo", "td3"), change.get("rescale", "none"), change.get("seed", 0)
+    run = TrainRun("Pendulum-v1", "pendulum-avoid", algo, rescale, 200, seed, out=tmp_path / "agent", overrides=TINY)
+    with pytest.raises(SdabError, match="belongs to another run"):
+        run.run()
+
+
+def test_resume_after_the_spec_file_was_edited_is_refused(tmp_path, monkeypatch):
+    spec_file = tmp_path / "my_spec.py"
+    spec_file.write_text(SPEC_FILE.format(upper=1.0))
+    monkeypatch.chdir(tmp_path)
+    kwargs = dict(out=tmp_path / "agent", overrides=TINY, checkpoint_every=100)
+    TrainRun("Pendulum-v1", f"{spec_file}:SPEC", "bsac", "lin", 100, 0, **kwargs).run()
+    (tmp_path / "agent.json").unlink()
+    spec_file.write_text(SPEC_FILE.format(upper=1.5))  # edited between sessions: other bounds
+    with pytest.raises(SdabError, match="belongs to another run.*spec"):
+        TrainRun("Pendulum-v1", f"{spec_file}:SPEC", "bsac", "lin", 200, 0, **kwargs).run()
 
 
 def test_resume_under_another_gymnasium_version_is_refused(tmp_path, monkeypatch):
