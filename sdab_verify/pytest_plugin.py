@@ -362,11 +362,13 @@ def _checked(spec: Spec, rescale: str, out: Path) -> tuple[dict[str, dict], bool
         return _CHECKED[key], True
     path = out / "check-cache" / f"{content[:32]}-{rescale}.json"
     try:
-        stored = loads_strict(path.read_text(encoding="utf-8"))
+        from sdab_verify.inputs import read_small_text
+
+        stored = loads_strict(read_small_text(path, "a check-cache entry", 64 * 1024 * 1024))  # a FIFO: refused
         if stored.get("key") == list(key) and _complete_verdicts(stored.get("verdicts"), spec, rescale):
             _CHECKED[key] = stored["verdicts"]
             return _CHECKED[key], True
-    except (OSError, ValueError, AttributeError, RecursionError):
+    except (SdabError, OSError, ValueError, AttributeError, RecursionError):
         pass  # no (valid) cache entry: check
     result = check(spec, rescale)
     verdicts = {

@@ -187,7 +187,7 @@ def _tampered(verdicts: dict, how: str) -> object:
     raise AssertionError(how)
 
 
-@pytest.mark.parametrize("how", ["unknown word", "dropped obligation", "not a table", "bare string"])
+@pytest.mark.parametrize("how", ["unknown word", "dropped obligation", "not a table", "bare string", "fifo"])
 def test_a_tampered_check_cache_entry_is_checked_again_never_trusted(tmp_path, monkeypatch, how):
     """Each was either a PASS on partial evidence ("maybe" is not "counterexample"; an obligation
     missing from the file was never judged) or an AttributeError/TypeError traceback in the test."""
@@ -205,7 +205,11 @@ def test_a_tampered_check_cache_entry_is_checked_again_never_trusted(tmp_path, m
     stored = loads_strict(cache.read_text())
     honest = stored["verdicts"]
     assert first["verdicts"] == {k: v["verdict"] for k, v in honest.items()} and not first["cached"]
-    cache.write_text(dumps({**stored, "verdicts": _tampered(honest, how)}))
+    if how == "fifo":  # a read of it would block for ever
+        cache.unlink()
+        os.mkfifo(cache)
+    else:
+        cache.write_text(dumps({**stored, "verdicts": _tampered(honest, how)}))
     monkeypatch.setattr(pytest_plugin, "_CHECKED", {})  # a new session reads the file
     again = pytest_plugin._check_stage(spec, "pwl", None, "refuted", "t", out)
     assert not again["cached"], "a tampered cache entry was reused"
