@@ -528,3 +528,14 @@ def test_highway_report_over_a_fifo_named_like_an_agent_is_one_line(hostile):
     tmp = hostile["tmp"]
     argv = ["highway-report", "--agents", hostile["dir"], "--out", f"{tmp}/hw.md", "--crash-dir", f"{tmp}/c"]
     assert_one_line_exit_2([*argv, "--figures", f"{tmp}/f", "--skip-eval", "--bench-steps", "0"], "FIFO", limit=10)
+
+
+@pytest.mark.parametrize("part", ["counterexamples", "traces", "hypothesis-db", "audits"])
+def test_a_campaign_subfolder_that_is_a_file_is_one_line_before_the_work(hostile, part):
+    """hypothesis-db as a file silently disabled the example database (saved failures never replayed);
+    counterexamples/ or traces/ as a file lost a failure's case after the whole run."""
+    out = Path(hostile["tmp"], "out")
+    out.mkdir()
+    (out / part).write_text("a file")
+    assert_one_line_exit_2(["certify", "--budget", "demo", "--out", str(out)], part)
+    assert not (out / "certificate.json").exists()

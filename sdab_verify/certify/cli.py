@@ -113,6 +113,8 @@ def run_cli(args: argparse.Namespace) -> int:
         if config.address is not None:
             require_reachable(config.address)  # before the work: ray.init waits minutes on a dead address
         require_writable(config.output_dir, "--output-dir")  # before minutes of evidence
+        for part in ("counterexamples", "traces", "hypothesis-db", "audits"):  # a file there: found now, not after
+            require_writable(config.output_dir / part, f"--output-dir ({part}/)")
         require_writable(Path(config.certificate).parent, "--certificate")
     except SdabError as err:  # bad input: an earlier run's certificate where this one goes must not stay
         paths = certificate_paths(prefix) if prefix is not None else None  # readable (nothing new is created)
