@@ -21,7 +21,15 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-__all__ = ["Interrupted", "make_backend", "require_reachable", "InProcessBackend", "ProcessBackend", "RayBackend", "stop_on_signals"]
+__all__ = [
+    "Interrupted",
+    "make_backend",
+    "require_reachable",
+    "InProcessBackend",
+    "ProcessBackend",
+    "RayBackend",
+    "stop_on_signals",
+]
 
 Task = dict
 Fn = Callable[[Task], dict]
