@@ -24,6 +24,8 @@ from sdab_verify.errors import SdabError
 #: :mod:`sdab_verify.loading` caps the agents it reads
 MAX_WEIGHTS = 25_000_000
 MAX_WIDTH = 65_536
+#: the standard deviations :class:`~sdab_verify.distributions.TruncatedNormal` is tested for
+MIN_STD, MAX_STD = 1e-6, 1e3
 
 
 def check_hyperparams(algo: str, hp: dict[str, Any]) -> None:
@@ -83,6 +85,13 @@ def _gradient_steps(value: Any) -> str | None:
     return None if _integer(value) and (value >= 1 or value == -1) else "must be an integer >= 1, or -1"
 
 
+def _truncated_normal_std(value: Any) -> str | None:
+    """A std of btd3's truncated normal: the range it is accurate in. Below, float32 rounds it to 0
+    (torch refuses, mid-training); far above, every sample came out as the mean itself."""
+    inside = _number(value) and MIN_STD <= value <= MAX_STD
+    return None if inside else f"must be a number in [{MIN_STD:g}, {MAX_STD:g}] (0 for target_policy_noise: off)"
+
+
 def _ent_coef(value: Any) -> str | None:
     if value == "auto" or (isinstance(value, str) and value.startswith("auto_")):
         return None
@@ -112,7 +121,8 @@ _CHECKS = {
     "ent_coef": _ent_coef,
     "target_entropy": lambda v: None if v == "auto" or _number(v) else "must be 'auto' or a number",
     "policy_delay": _int_at_least(1),
-    "target_policy_noise": _in_range(0.0, math.inf),
+    "target_policy_noise": lambda v: None if v == 0 else _truncated_normal_std(v),
     "target_noise_clip": _in_range(0.0, math.inf),
-    "exploration_std": _in_range(0.0, math.inf),
+    "exploration_std": _truncated_normal_std,
+    "exploration_std_final": lambda v: None if v is None else _truncated_normal_std(v),
 }

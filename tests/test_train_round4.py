@@ -282,6 +282,30 @@ def test_bounds_hold_in_sb3_vector_envs(vec):
         venv.close()
 
 
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("exploration_std", 1e-50),  # 0 in float32: torch's multi-line ValueError after the warm-up
+        ("exploration_std", 1e30),  # every exploration sample was the actor's own action
+        ("exploration_std_final", 1e-50),
+        ("target_policy_noise", 1e-50),
+        ("target_policy_noise", 1e30),
+    ],
+)
+def test_truncated_normal_std_hyperparameters_outside_the_tested_range_are_one_line(tmp_path, monkeypatch, key, value):
+    """The truncated normal is accurate for σ in [1e-6, 1e3]; a --set value outside failed mid-training."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SdabError, match=key):
+        _run(tmp_path, 100, "btd3", "lin", overrides={**TINY, key: value}).run()
+
+
+def test_truncated_normal_std_hyperparameters_inside_the_range_train(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    hp = {**TINY, "exploration_std": 1e-6, "exploration_std_final": 1e3, "target_policy_noise": 0.0}
+    meta = _run(tmp_path, 100, "btd3", "lin", overrides=hp, checkpoint_every=0).run()
+    assert meta["train_monitor"]["violations"] == 0
+
+
 # --------------------------------------------------------------------------------------------
 # truncated normal at its extremes (what bsac's actor can produce: mean = tanh in float32)
 # --------------------------------------------------------------------------------------------
