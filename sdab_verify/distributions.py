@@ -63,6 +63,7 @@ _SERIES_TERMS = 30  # truncation error < (2/w²)^n n! ~ 1e-18 for w >= 10
 _NARROW = 1.0  # intervals at most this many σ wide: moments by Gauss-Legendre quadrature
 _QUAD_NODES = 32
 _NEWTON_MAX_ITER = 60
+_FLAT = 1e-12  # span·max(|α|, |β|) below this: the density varies by < 1e-12 over the interval, uniform
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,7 +204,15 @@ class _FiniteReal(constraints.Constraint):
         return torch.isfinite(value)
 
 
+class _FinitePositive(constraints.Constraint):
+    """Finite positive reals (torch's ``positive`` lets +inf through: every sample was 0.0)."""
+
+    def check(self, value: torch.Tensor) -> torch.Tensor:
+        return torch.isfinite(value) & (value > 0)
+
+
 _FINITE = _FiniteReal()
+_FINITE_POSITIVE = _FinitePositive()
 
 
 class TruncatedNormal(Distribution):
@@ -218,7 +227,7 @@ class TruncatedNormal(Distribution):
         ``log_prob`` values lie in the support).
     """
 
-    arg_constraints = {"loc": _FINITE, "scale": constraints.positive}
+    arg_constraints = {"loc": _FINITE, "scale": _FINITE_POSITIVE}
     has_rsample = True
 
     def __init__(
@@ -421,6 +430,11 @@ class TruncatedNormal(Distribution):
             x = x.expand(shape).clone()
             low, high = _bound_at(p.low, shape, tail), _bound_at(p.high, shape, tail)
             x[tail] = torch.where(left, high - sigma * s, low + sigma * s)
+        # Where the density is flat to 1e-12 over the interval (σ >> high - low), it is uniform: the
+        # formulas above lose the sample there (with σ = 1e30, Φ(α) + uZ rounds to Φ(α): x = μ).
+        flat = p.span * torch.maximum(p.alpha.abs(), p.beta.abs()) <= _FLAT
+        if bool(flat.any()):
+            x = torch.where(bs(flat), p.low + u * (p.high - p.low), x)
         return torch.clamp(x, p.low, p.high)
 
     def _implicit_grads(

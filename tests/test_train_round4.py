@@ -323,3 +323,19 @@ def test_truncated_normal_at_the_actor_extremes(dtype):
     assert bool(torch.isfinite(TruncatedNormal(loc, scale).entropy()).all())
     (log_prob.sum() + x.sum()).backward()
     assert bool(torch.isfinite(loc.grad).all() and torch.isfinite(scale.grad).all())
+
+
+@pytest.mark.parametrize("loc, scale", [(0.3, 1e30), (-1.0, 1e12), (-1.5, 1e20), (3.0, 1e25)])
+def test_truncated_normal_with_a_huge_scale_is_uniform_not_a_point(loc, scale):
+    """Before: with σ = 1e30 every sample was the mean itself (Φ(α) + uZ rounded to Φ(α) in float64):
+    a distribution that is uniform on [-1, 1] to 1e-30 sampled one point."""
+    torch.manual_seed(0)
+    x = TruncatedNormal(torch.full((20000,), loc), torch.full((20000,), scale)).sample()
+    assert bool(((x >= -1) & (x <= 1)).all())
+    assert abs(float(x.mean())) < 0.03 and abs(float(x.std()) - 2 / 12**0.5) < 0.02
+
+
+def test_truncated_normal_refuses_an_infinite_scale():
+    """Before: σ = inf passed validation; every sample was 0.0 and log_prob NaN."""
+    with pytest.raises(ValueError, match="scale"):
+        TruncatedNormal(torch.tensor([0.0]), torch.tensor([float("inf")]), validate_args=True)
