@@ -339,3 +339,23 @@ def test_truncated_normal_refuses_an_infinite_scale():
     """Before: σ = inf passed validation; every sample was 0.0 and log_prob NaN."""
     with pytest.raises(ValueError, match="scale"):
         TruncatedNormal(torch.tensor([0.0]), torch.tensor([float("inf")]), validate_args=True)
+
+
+@pytest.mark.parametrize("wrap", [gymnasium.wrappers.ClipAction, lambda e: gymnasium.wrappers.RescaleAction(e, -2, 2)])
+def test_rl_zoo_wrapper_refuses_an_action_wrapper_between_the_monitor_and_the_env(wrap):
+    """Before: the monitor went around ClipAction(env), so it checked the actions before the clip,
+    not the ones executed (the monitor counts executed actions)."""
+    from sdab_verify.envs.bounded import bounded_wrapper
+
+    with pytest.raises(SdabError, match="ClipAction|RescaleAction"):
+        bounded_wrapper(wrap(gymnasium.make("Pendulum-v1")), "pendulum-stabilize", rescale="none")
+
+
+def test_rl_zoo_wrapper_accepts_sb3_monitor_around_the_env():
+    from stable_baselines3.common.monitor import Monitor
+
+    from sdab_verify.envs.bounded import bounded_wrapper
+
+    env = bounded_wrapper(Monitor(gymnasium.make("Pendulum-v1")), "pendulum-stabilize", rescale="lin")
+    env.reset(seed=0)
+    env.step(np.array([1.0], dtype=np.float32))

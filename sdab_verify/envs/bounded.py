@@ -80,6 +80,7 @@ def bounded_wrapper(
     env_id = getattr(env.unwrapped.spec, "id", None)
     if env_id is not None and env_id != spec_obj.env_id:
         raise SdabError(f"spec {spec_obj.name!r} is for {spec_obj.env_id}, not {env_id}")
+    _require_no_action_wrapper(env)
     if monitor:
         env = BoundsMonitor(env, spec_obj)
     if method is not None:
@@ -88,6 +89,18 @@ def bounded_wrapper(
         except ValueError as err:
             raise SdabError(str(err)) from None
     return env
+
+
+def _require_no_action_wrapper(env: gym.Env) -> None:
+    """The monitor must see the actions the raw env executes: no gymnasium action wrapper under it."""
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        if isinstance(layer, gym.ActionWrapper):
+            raise SdabError(
+                f"bounded_wrapper needs the raw environment (rl-zoo3's gym.make + Monitor), but "
+                f"{type(layer).__name__} changes actions under it: the monitor would not check the executed ones"
+            )
+        layer = layer.env
 
 
 class BoundedEnv(gym.Env):
