@@ -103,6 +103,19 @@ def test_a_diverged_bsac_without_torch_validation_is_still_caught(tmp_path, monk
     assert not (tmp_path / "agent.zip").exists()
 
 
+def test_a_learning_rate_that_diverges_is_exit_1_from_the_cli(tmp_path, monkeypatch, capsys):
+    """A real divergence, no planted NaN: --set learning_rate=1e30 makes bsac's weights NaN after
+    the first update. Before: torch's multi-line ValueError, a traceback from `sdab train`."""
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--env", "Pendulum-v1", "--spec", "pendulum-avoid", "--algo", "bsac", "--steps", "300"]
+    argv += ["--set", "learning_rate=1e30", "--set", "learning_starts=50", "--set", "batch_size=16"]
+    argv += ["--set", 'policy_kwargs={"net_arch": [16]}', "--no-progress", "--out", str(tmp_path / "agent")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "training diverged" in err
+    assert not (tmp_path / "agent.zip").exists() and not (tmp_path / "agent.json").exists()
+
+
 # --------------------------------------------------------------------------------------------
 # 2. resume: only the same run
 # --------------------------------------------------------------------------------------------
