@@ -42,6 +42,8 @@ import dataclasses
 import fcntl
 import hashlib
 import json
+import math
+import numbers
 import os
 import time
 from pathlib import Path
@@ -310,9 +312,7 @@ class TrainRun:
             raise SdabError("--hyperparams: an empty path is not a hyperparameter file")
         self.hyperparams_file = Path(hyperparams_file) if hyperparams_file is not None else None
         self._base, self.profile, self.profile_note = self._base_hyperparameters(profile)
-        self.steps = int(steps if steps is not None else self._base.get("n_timesteps", 0))
-        if self.steps <= 0:
-            raise SdabError("--steps must be positive")
+        self.steps = _step_budget(steps, self._base.get("n_timesteps"))
         for name, value in (("--eval-every", eval_every), ("--checkpoint-every", checkpoint_every)):
             if value < 0:
                 raise SdabError(f"{name} must be >= 0, got {value}")
@@ -830,6 +830,17 @@ def parse_steps(text: str | int | float | None) -> int | None:
         raise SdabError(f"--steps must be a number such as 50000 or 5e4, got {text!r}") from None
     if not (value.is_integer() and 0 < value < 2**53):
         raise SdabError(f"--steps must be a positive whole number, got {text!r}")
+    return int(value)
+
+
+def _step_budget(steps: Any, n_timesteps: Any) -> int:
+    """``steps`` (else the hyperparameters' ``n_timesteps``) as a whole number in [1, 2**53)."""
+    value, what = (steps, "--steps") if steps is not None else (n_timesteps, "the hyperparameters' n_timesteps")
+    if value is None:
+        raise SdabError("--steps must be positive (the hyperparameters give no n_timesteps)")
+    real = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if not (real and math.isfinite(value) and float(value).is_integer() and 0 < value < 2**53):
+        raise SdabError(f"{what} must be a positive whole number below 2**53, got {value!r}")
     return int(value)
 
 

@@ -372,3 +372,17 @@ def test_rl_zoo_wrapper_accepts_sb3_monitor_around_the_env():
     env = bounded_wrapper(Monitor(gymnasium.make("Pendulum-v1")), "pendulum-stabilize", rescale="lin")
     env.reset(seed=0)
     env.step(np.array([1.0], dtype=np.float32))
+
+
+@pytest.mark.parametrize("steps", [1.5, float("nan"), "100", True, 2.0**60])
+def test_train_run_refuses_a_step_budget_that_is_not_a_whole_number(tmp_path, steps):
+    """Before: TrainRun(steps=1.5) trained 1 step (int() truncated); NaN was a ValueError traceback."""
+    with pytest.raises(SdabError, match="steps"):
+        TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", steps, 0, out=tmp_path / "a")
+
+
+def test_an_rl_zoo_file_whose_n_timesteps_is_not_a_number_is_one_line(tmp_path):
+    path = tmp_path / "td3.yml"
+    path.write_text("Pendulum-v1:\n  n_timesteps: lots\n  policy: 'MlpPolicy'\n")
+    with pytest.raises(SdabError, match="n_timesteps|steps"):
+        TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", None, 0, out=tmp_path / "a", hyperparams_file=path)
