@@ -20,7 +20,8 @@ import argparse
 import importlib
 import importlib.util
 import sys
-from typing import NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 from sdab_verify import __version__
 from sdab_verify.errors import SdabError
@@ -129,6 +130,34 @@ def is_seed(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
 
 
+def number_in(kind: type, low: float, high: float) -> Callable[[str], Any]:
+    """argparse ``type=`` for a count or an amount in [``low``, ``high``]: NaN, ±inf and values past
+    any real run (10**20 episodes, a budget of 10**300 s) are usage errors, not requests that run
+    for ever or overflow later.
+
+    :param kind: ``int`` or ``float``.
+    :param low: the smallest value accepted.
+    :param high: the largest value accepted.
+
+    >>> number_in(int, 1, 10**6)("10")
+    10
+    """
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except (ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(
+                f"expected {'an integer' if kind is int else 'a number'}, got {text!r}"
+            ) from None
+        if not low <= value <= high:  # NaN fails both comparisons
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}], got {text!r}")
+        return value
+
+    parse.__name__ = f"bounded_{kind.__name__}"
+    return parse
+
+
 class OneLineErrorParser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose usage errors are one line on stderr and exit code 2 (no usage dump)."""
 
@@ -194,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:  # a location that cannot be read or written (disk full, a file as folder, ...)
         where = f"{err.filename}: " if err.filename else ""
         print(f"sdab: error: {where}{err.strerror or err} (an input or output location)", file=sys.stderr)
+        return 2
+    except (RecursionError, MemoryError) as err:  # an input nested or sized past what a parser can hold
+        what = "nested too deeply" if isinstance(err, RecursionError) else "too large for memory"
+        print(f"sdab: error: {args.command}: an input is {what} ({type(err).__name__})", file=sys.stderr)
         return 2
 
 

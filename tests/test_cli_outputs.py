@@ -83,3 +83,39 @@ def test_any_os_error_of_a_command_is_one_line(monkeypatch, capsys):
     assert main(["check", "pendulum-stabilize"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["sdab: error: /tmp/somewhere/specs.md: No space left on device (an input or output location)"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["audit", "a.zip", "--spec", "pendulum-stabilize", "--episodes", "99999999999999999999"],
+        ["audit", "a.zip", "--spec", "pendulum-stabilize", "--formal-budget", "nan"],  # without --formal too
+        ["check", "--all", "--fuzz", "-1"],
+        ["verify", "a.zip", "--spec", "pendulum-stabilize", "--budget", "1e999"],
+        ["verify", "a.zip", "--spec", "pendulum-stabilize", "--relation-tol", "inf"],
+        ["campaign", "c.toml", "--plan", "--num-cpus", "-1"],
+        ["campaign", "c.toml", "--plan", "--progress-every", "nan"],
+    ],
+)
+def test_a_count_or_amount_past_any_real_run_is_a_usage_error(argv, capsys):
+    """10**20 episodes ran 'for ever', NaN budgets were taken without --formal, -1 fuzz specs and
+    -1 CPUs were accepted: each is one line, exit 2, before anything is read."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "must be in [" in err
+
+
+def test_a_recursion_or_memory_error_of_any_command_is_one_line(monkeypatch, capsys):
+    """Parsers of hostile input (YAML, TOML, JSON, sympy) recurse per nesting level; what escaped a
+    command's own handling was a traceback."""
+    import sdab_verify.check as check_cli  # the module the CLI table names for `check`
+
+    for error in (RecursionError, MemoryError):
+
+        def explode(_args, error=error):
+            raise error("deep")
+
+        monkeypatch.setattr(check_cli, "run_cli", explode)
+        assert main(["check", "pendulum-stabilize"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "sdab: error: check:" in err and "Traceback" not in err

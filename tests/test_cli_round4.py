@@ -339,21 +339,9 @@ VALID_ANYWAY = {("certify", "--workers", "-0"), ("check", "--fuzz", "-0"), ("hig
 HUGE = "99999999999999999999"
 #: holes in other helpers' files, found by this test (strict: they flip to failures when fixed)
 KNOWN_HOLES = {
-    ("audit", "--episodes", HUGE): "sdab_verify/audit: taken, runs for ever",
-    ("audit", "--max-steps", HUGE): "sdab_verify/audit: taken",
-    **{
-        ("audit", "--formal-budget", v): "sdab_verify/audit: checked only with --formal"
-        for v in ("nan", "inf", "-inf", "-1", "1e999", HUGE)
-    },
-    ("check", "--fuzz", "-1"): "sdab_verify/check/cli.py: a negative count is taken",
-    ("check", "--fuzz", HUGE): "sdab_verify/check/cli.py: taken",
     ("train", "--eval-every", HUGE): "sdab_verify/train.py: taken",
     ("train", "--eval-episodes", HUGE): "sdab_verify/train.py: taken, evaluates for ever",
     ("train", "--checkpoint-every", HUGE): "sdab_verify/train.py: taken",
-    **{
-        ("verify", o, HUGE): "sdab_verify/verify: taken"
-        for o in ("--budget", "--relation-tol", "--min-width", "--resolution", "--leaf-timeout")
-    },
 }
 
 
@@ -363,7 +351,12 @@ def _numeric_options() -> list[tuple[str, str]]:
         parser = build_parser(name)
         sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
         for action in sub._actions:
-            typed = action.type in (int, float) or getattr(action.type, "__name__", "") in ("seed", "steps")
+            typed = action.type in (int, float) or getattr(action.type, "__name__", "") in (
+                "seed",
+                "steps",
+                "bounded_int",
+                "bounded_float",
+            )
             if action.option_strings and action.nargs != 0 and not action.choices and typed:
                 found.append((name, action.option_strings[-1]))
     return found

@@ -27,7 +27,7 @@ import numpy as np
 from sdab_verify.atomic import require_writable
 from sdab_verify.audit.progress import RolloutProgress
 from sdab_verify.audit.report import REPORT_DIR, exact, report_folder, retract_report, write_report
-from sdab_verify.cli import check_seed
+from sdab_verify.cli import check_seed, number_in
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import AgentFileError, SdabError, SpaceMismatchError, SpecError
 from sdab_verify.loading.archive import one_line_errors, printable
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("agent", help="agent .zip (sdab-verify or any Stable-Baselines3 zip)")
     parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
     parser.add_argument("--env", default=None, help="gymnasium id (default: the spec's env_id)")
-    parser.add_argument("--episodes", type=int, default=10, help="episodes to run (default 10)")
+    parser.add_argument("--episodes", type=number_in(int, 1, 10**7), default=10, help="episodes to run (default 10)")
     parser.add_argument("--seed", type=cli_seed, default=0, help="episode i is reset with seed S+i (default 0)")
     parser.add_argument("--rerun", default=None, metavar="OUT.rrd", help="write a Rerun trace (default: none)")
     parser.add_argument("--frames", action="store_true", help="log environment frames into the trace")
@@ -68,7 +68,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--vecnormalize", default=None, help="rl-zoo vecnormalize.pkl (default: found next to AGENT)")
     parser.add_argument(
-        "--max-steps", type=int, default=None, help="cap on steps per episode (default: the environment's own limit)"
+        "--max-steps",
+        type=number_in(int, 1, 10**9),
+        default=None,
+        help="cap on steps per episode (default: the environment's own limit)",
     )
     parser.add_argument("--report-dir", default=str(REPORT_DIR), help=f"where reports go (default {REPORT_DIR})")
     parser.add_argument("--no-report", action="store_true", help="do not write a report folder")
@@ -79,7 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--formal-budget",
-        type=float,
+        type=number_in(float, 1e-3, 1e7),
         default=120.0,
         metavar="SECONDS",
         help="wall-clock budget of --formal (default 120)",

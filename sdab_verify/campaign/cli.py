@@ -8,6 +8,7 @@ from pathlib import Path
 
 from sdab_verify.campaign.config import load_campaign
 from sdab_verify.campaign.run import BACKENDS, run_campaign
+from sdab_verify.cli import number_in
 
 DEFAULT_OUT = Path("campaigns-out")
 
@@ -38,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--num-cpus",
-        type=int,
+        type=number_in(int, 1, 1 << 16),
         default=None,
         help=f"CPUs of a local Ray instance (default: this machine's, {os.cpu_count()})",
     )
@@ -49,13 +50,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bind the local Ray instance to loopback only (default: Ray's choice)",
     )
     parser.add_argument(
-        "--cpus-per-run", type=float, default=1.0, help="Ray CPUs per training run and audit (default 1)"
+        "--cpus-per-run",
+        type=number_in(float, 1e-3, 1 << 16),
+        default=1.0,
+        help="Ray CPUs per training run and audit (default 1)",
     )
     parser.add_argument(
-        "--nice", type=int, default=None, help="run training and audits at this niceness (default: unchanged)"
+        "--nice",
+        type=number_in(int, 0, 19),
+        default=None,
+        help="run training and audits at this niceness (default: unchanged)",
     )
     parser.add_argument(
-        "--progress-every", type=float, default=30.0, help="seconds between progress lines (default 30)"
+        "--progress-every",
+        type=number_in(float, 0.1, 1e7),
+        default=30.0,
+        help="seconds between progress lines (default 30)",
     )
     parser.add_argument("--train-only", action="store_true", help="stop after training: no audits, no reports")
     parser.add_argument("--plan", action="store_true", help="print the runs and their states, run nothing")

@@ -12,6 +12,7 @@ from sdab_verify.check.core import check, check_all
 from sdab_verify.check.fuzz import run_fuzzer
 from sdab_verify.check.report import write_report
 from sdab_verify.check.results import CheckResult
+from sdab_verify.cli import number_in
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS
@@ -36,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--fuzz",
-        type=int,
+        type=number_in(int, 0, 10**6),
         default=200,
         metavar="N",
         help="with --all --report: also run the soundness fuzzer on N generated specs and record the counts",

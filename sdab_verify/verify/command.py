@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.atomic import require_writable
+from sdab_verify.cli import number_in
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import RESCALERS
@@ -27,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spec", required=True, help="bound spec: shipped name or path/to/spec.py[:NAME]")
     parser.add_argument(
         "--budget",
-        type=float,
+        type=number_in(float, 1e-3, 1e7),
         default=d.budget_s,
         metavar="SECONDS",
         help=f"wall-clock budget of the search (default {d.budget_s:.0f})",
@@ -47,25 +48,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--relation-tol",
-        type=float,
+        type=number_in(float, 0.0, 1.0),
         default=d.relation_tol,
         help=f"a state satisfies a relation r when |r(s)| <= this (default {d.relation_tol:g})",
     )
     parser.add_argument(
         "--min-width",
-        type=float,
+        type=number_in(float, 1e-12, 1.0),
         default=d.min_width,
         help=f"leaf cell size as a fraction of the domain width (default {d.min_width:g})",
     )
     parser.add_argument(
         "--resolution",
-        type=float,
+        type=number_in(float, 1e-12, 1.0),
         default=d.resolution,
         help=f"counterexample cells are refined down to this fraction (default {d.resolution:g})",
     )
     parser.add_argument(
         "--leaf-timeout",
-        type=float,
+        type=number_in(float, 1e-3, 1e7),
         default=d.leaf_timeout_s,
         help=f"Marabou timeout per leaf query in seconds (default {d.leaf_timeout_s:g})",
     )
