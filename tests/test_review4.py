@@ -7,7 +7,6 @@ known state, so it cannot pass vacuously, then requires the verdict not to be ``
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import sympy as sp
 
 from sdab_verify import check as chk
@@ -84,11 +83,6 @@ def test_statistics_replaced_between_the_rollouts_and_the_proof_are_not_proved(t
 
 
 # -- certify --address (sdab_verify/certify/backends.py) ----------------------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="review: sdab_verify/certify/backends.py require_reachable: Ray's address 'local' (ray.init "
-    "starts a new local instance) is refused as not HOST:PORT",
-)
 def test_rays_local_address_is_not_refused():
     """ray.init documents 'auto', 'local', 'ray://HOST:PORT' and 'HOST:PORT'; only the last two name a
     port to probe (a refused valid address is over-refusal: exit 2 for a working command)."""

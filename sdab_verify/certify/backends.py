@@ -270,8 +270,8 @@ class RayBackend:
 
 def require_reachable(address: str, timeout_s: float = 5.0) -> None:
     """A ``HOST:PORT`` (or ``ray://HOST:PORT``) Ray address must accept a TCP connection within
-    ``timeout_s``: with nothing there, ``ray.init`` waited minutes before failing (``auto`` is
-    resolved by Ray itself and not checked here).
+    ``timeout_s``: with nothing there, ``ray.init`` waited minutes before failing (``auto`` and
+    ``local``, which ``ray.init`` documents too, are resolved by Ray itself and not checked here).
 
     :raises SdabError: not ``HOST:PORT``, or nothing answers there (exit code 2).
 
@@ -281,12 +281,12 @@ def require_reachable(address: str, timeout_s: float = 5.0) -> None:
 
     from sdab_verify.errors import SdabError
 
-    if address == "auto":
+    if address in ("auto", "local"):
         return
     where = address.split("://", 1)[-1]
     host, _, port = where.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise SdabError(f"--address {address!r}: expected 'auto' or HOST:PORT (e.g. 10.0.0.5:6379)")
+        raise SdabError(f"--address {address!r}: expected 'auto', 'local' or HOST:PORT (e.g. 10.0.0.5:6379)")
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
             pass
