@@ -370,3 +370,23 @@ def test_a_side_rounded_once_is_compared_as_the_evaluator_compares(condition):
         ran = spec.evaluate_unguarded(np.array([state]))[0][0, 0]
         point = {x: sp.Rational(float(state[0])), y: sp.Rational(float(state[1]))}
         assert float(run_value(spec.lower[0], point)) == ran, (state, view)  # run_value reads the view
+
+
+def test_an_absolute_difference_with_a_rational_compared_with_zero_is_compared_as_it_runs():
+    """On the box [0.1, 1] (its low end the double 0.1 = 1/10 + 5.6e-18), |x - 1/10| > 0 holds
+    exactly at every state, so exactly a_L = -1 <= a_U; but at the float64 state 0.1 the evaluator
+    computes |0.1 - 0.1| = 0 and takes the other case (a_L = 5 > a_U = 1). The prover's view reads
+    the side as |x - 0.1|, one rounding under an exact abs, and finds that state itself."""
+    import numpy as np
+    import sympy as sp
+
+    from sdab_verify import check as chk
+    from sdab_verify.spec import Spec
+
+    x = sp.Symbol("x", real=True)
+    lower = sp.Piecewise((-1, sp.Abs(x - sp.Rational(1, 10)) > 0), (5, True))
+    spec = Spec(name="abs-threshold", env_id="Toy-v0", obs=[x], obs_low=[0.1], obs_high=[1], act_low=[-10],
+                act_high=[10], lower=[lower], upper=[sp.Integer(1)])  # fmt: skip
+    lo, hi = spec.evaluate_unguarded(np.array([[0.1]]))
+    assert lo[0, 0] > hi[0, 0]  # what runs
+    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict != "proved"

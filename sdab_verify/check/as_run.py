@@ -98,17 +98,27 @@ def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
 
 def _side_as_run(side: Any) -> Any:
     """One side of a comparison as the evaluator computes it, where that is exact: a constant is its
-    double; one rounded operation of an observation and a constant uses the constant's double (the
-    printer emits every constant as its float); anything else keeps its exact constants."""
-
+    double; one rounded operation of an observation and a constant (or ``Abs`` of one) uses the
+    constant's double (the printer emits every constant as its float); anything else keeps its
+    exact constants."""
     if side.is_Rational:
         return double_of(side)
     side = conditions_as_run(side)  # a Piecewise inside the side has conditions of its own
-    if (side.is_Add or side.is_Mul) and len(side.args) == 2 and any(a.is_Rational for a in side.args):
-        doubles = side.func(*[double_of(a) if a.is_Rational else a for a in side.args], evaluate=False)
-        if rounded_once(doubles):
-            return doubles
-    return side
+    doubles = _one_rounding_with_doubles(side)
+    return side if doubles is None else doubles
+
+
+def _one_rounding_with_doubles(side: Any) -> Any:
+    """``side`` with its constants as doubles if it then is :func:`rounded_once`, else None."""
+    import sympy as sp
+
+    if isinstance(side, sp.Abs):  # abs is exact: |fl(s)| = fl(|s|)
+        inner = _one_rounding_with_doubles(side.args[0])
+        return None if inner is None else sp.Abs(inner, evaluate=False)
+    if not ((side.is_Add or side.is_Mul) and len(side.args) == 2 and any(a.is_Rational for a in side.args)):
+        return None
+    doubles = side.func(*[double_of(a) if a.is_Rational else a for a in side.args], evaluate=False)
+    return doubles if rounded_once(doubles) else None
 
 
 def rounded_once(side: Any) -> bool:
