@@ -530,7 +530,8 @@ def test_bad_input_exits_2(agents, spec, tmp_path, capsys):
     for case in cases:
         assert sdab_main(["audit", *case, "--no-report"]) == 2, case
         err = capsys.readouterr().err.strip()
-        assert err.startswith("sdab: error:") and "\n" not in err, (case, err)
+        # a run-time refusal, or argparse's usage error for a number out of its range
+        assert err.startswith(("sdab: error:", "sdab audit: error:")) and "\n" not in err, (case, err)
 
 
 def _warns_then_fails(**kwargs):
