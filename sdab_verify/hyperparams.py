@@ -10,12 +10,13 @@ weights). Here each known key gets its range and a one-line error; unknown keys 
 >>> check_hyperparams("sac", {"batch_size": 0})
 Traceback (most recent call last):
 ...
-sdab_verify.errors.SdabError: hyperparameter batch_size for sac: must be an integer >= 1, got 0
+sdab_verify.errors.SdabError: hyperparameter batch_size for sac: must be an integer from 1 to 1,000,000, got 0
 """
 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 from sdab_verify.errors import SdabError
@@ -26,6 +27,9 @@ MAX_WEIGHTS = 25_000_000
 MAX_WIDTH = 65_536
 #: the standard deviations :class:`~sdab_verify.distributions.TruncatedNormal` is tested for
 MIN_STD, MAX_STD = 1e-6, 1e3
+MAX_CRITICS = 100
+#: SB3 draws batch_size indices per update: 1e10 would be 80 GB
+MAX_BATCH = 1_000_000
 
 
 def check_hyperparams(algo: str, hp: dict[str, Any]) -> None:
@@ -42,6 +46,8 @@ def check_hyperparams(algo: str, hp: dict[str, Any]) -> None:
         raise SdabError(f"hyperparameter policy_kwargs for {algo}: must be a dict, got {kwargs!r}")
     if isinstance(kwargs, dict) and "net_arch" in kwargs and (problem := _net_arch(kwargs["net_arch"])):
         raise SdabError(f"hyperparameter policy_kwargs.net_arch for {algo}: {problem}")
+    if isinstance(kwargs, dict) and "n_critics" in kwargs and (problem := _n_critics(kwargs)):
+        raise SdabError(f"hyperparameter policy_kwargs.n_critics for {algo}: {problem}, got {kwargs['n_critics']!r}")
 
 
 def _number(value: Any) -> bool:
@@ -98,6 +104,37 @@ def _ent_coef(value: Any) -> str | None:
     return None if _number(value) and value >= 0 else "must be 'auto', 'auto_<init>' or a number >= 0"
 
 
+def _n_critics(kwargs: dict) -> str | None:
+    """1 to MAX_CRITICS critics, and all of them together within MAX_WEIGHTS (100,000 critics of
+    [8] were 23 GB before the first step)."""
+    n = kwargs["n_critics"]
+    if not (_integer(n) and 1 <= n <= MAX_CRITICS):
+        return f"must be an integer from 1 to {MAX_CRITICS}"
+    arch = kwargs.get("net_arch", [256, 256])
+    layers = arch.get("qf", []) if isinstance(arch, dict) else arch
+    weights = sum(a * b for a, b in zip(layers, layers[1:])) if isinstance(layers, list) else 0
+    if n * weights > MAX_WEIGHTS:
+        return f"{n} critics of {layers} have {n * weights:,} hidden weights, more than {MAX_WEIGHTS:,}"
+    return None
+
+
+def _device(value: Any) -> str | None:
+    if isinstance(value, str) and (value in ("auto", "cpu", "cuda", "mps") or re.fullmatch(r"cuda:\d{1,3}", value)):
+        return None
+    return "must be 'auto', 'cpu', 'cuda', 'cuda:N' or 'mps'"
+
+
+def _tensorboard_log(value: Any) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str):
+        return "must be a folder path"
+    import importlib.util
+
+    # SB3 raises ImportError at the start of learn(), after the model was built
+    return None if importlib.util.find_spec("tensorboard") else "needs the tensorboard package (pip install tensorboard)"
+
+
 def _net_arch(value: Any) -> str | None:
     layers = list(value.values()) if isinstance(value, dict) else [value]
     for widths in layers:
@@ -111,7 +148,11 @@ def _net_arch(value: Any) -> str | None:
 
 _CHECKS = {
     "learning_rate": _learning_rate,
-    "batch_size": _int_at_least(1),
+    "batch_size": lambda v: (
+        None if _integer(v) and 1 <= v <= MAX_BATCH else f"must be an integer from 1 to {MAX_BATCH:,}"
+    ),
+    "device": _device,
+    "tensorboard_log": _tensorboard_log,
     "buffer_size": _int_at_least(1),
     "learning_starts": _int_at_least(0),
     "gamma": _in_range(0.0, 1.0),

@@ -386,3 +386,33 @@ def test_an_rl_zoo_file_whose_n_timesteps_is_not_a_number_is_one_line(tmp_path):
     path.write_text("Pendulum-v1:\n  n_timesteps: lots\n  policy: 'MlpPolicy'\n")
     with pytest.raises(SdabError, match="n_timesteps|steps"):
         TrainRun("Pendulum-v1", "pendulum-avoid", "td3", "none", None, 0, out=tmp_path / "a", hyperparams_file=path)
+
+
+@pytest.mark.parametrize(
+    "hp, key",
+    [
+        ({"policy_kwargs": {"n_critics": 100_000}}, "n_critics"),  # 23 GB, then the OOM killer
+        ({"policy_kwargs": {"n_critics": 0}}, "n_critics"),
+        ({"policy_kwargs": {"net_arch": [4000, 4000], "n_critics": 10}}, "n_critics"),
+        ({"batch_size": 10**10}, "batch_size"),  # SB3 draws 1e10 indices (80 GB) at the first update
+        ({"device": "bogus"}, "device"),  # torch's RuntimeError, a traceback
+        ({"tensorboard_log": 3}, "tensorboard_log"),
+    ],
+)
+def test_hyperparameters_that_allocate_without_bound_are_refused_before_building(hp, key):
+    """Checked with check_hyperparams itself: the old code would have allocated (this machine's OOM
+    killer ended the probe with n_critics=100000)."""
+    from sdab_verify.hyperparams import check_hyperparams
+
+    with pytest.raises(SdabError, match=key):
+        check_hyperparams("bsac", hp)
+
+
+def test_hyperparameters_of_ordinary_size_pass():
+    from sdab_verify.hyperparams import check_hyperparams
+
+    check_hyperparams(
+        "bsac", {"batch_size": 256, "device": "cpu", "policy_kwargs": {"net_arch": [400, 300], "n_critics": 10}}
+    )
+    check_hyperparams("btd3", {"device": "cuda:0", "policy_kwargs": {"n_critics": 2}})
+    check_hyperparams("sac", {"device": "auto"})
