@@ -8,40 +8,22 @@ call that obligation ``proved``.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 import sympy as sp
+from toy_specs import runs_violated, toy_spec
 
 from sdab_verify import check as chk
-from sdab_verify.check.obligations import _obligations, _violated
 from sdab_verify.spec import Spec
 from sdab_verify.vocab import COUNTEREXAMPLE, PROVED
 
 x, y = sp.symbols("x y", real=True)
 
 
-def _spec(lower, upper, low=(-1,), high=(1,), act=(-1, 1), obs=(x,), **fields) -> Spec:
-    dims = len(lower)
-    return Spec(
-        name="round4",
-        env_id="Toy-v0",
-        obs=list(obs),
-        obs_low=list(low),
-        obs_high=list(high),
-        act_low=[act[0]] * dims,
-        act_high=[act[1]] * dims,
-        lower=lower,
-        upper=upper,
-        **fields,
-    )
-
-
-def _runs_violated(spec: Spec, name: str, state) -> bool:
-    """Does what runs (the compiled evaluator) violate obligation ``name`` at ``state``?"""
-    X = np.atleast_2d(np.asarray(state, dtype=np.float64))
-    lo, hi = spec.evaluate_unguarded(X)
-    ob = next(o for o in _obligations(spec, None) if o.name == name)
-    return bool(_violated(ob, spec, lo, hi, spec.anchor_unguarded(X), X)[0])
+_spec = functools.partial(toy_spec, name="round4")
+_runs_violated = runs_violated
 
 
 def _verdict(spec: Spec, name: str, rescale: str | None = "lin", **kwargs) -> chk.ObligationResult:

@@ -6,37 +6,20 @@ known state, so it cannot pass vacuously, then requires the verdict not to be ``
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import sympy as sp
+from toy_specs import runs_violated, toy_spec
 
 from sdab_verify import check as chk
-from sdab_verify.check.obligations import _obligations, _violated
-from sdab_verify.spec import Spec
 from sdab_verify.vocab import PROVED
 
 x, y = sp.symbols("x y", real=True)
 
 
-def _spec(lower, upper, low, high, obs=(x, y)) -> Spec:
-    return Spec(
-        name="review4",
-        env_id="Toy-v0",
-        obs=list(obs),
-        obs_low=list(low),
-        obs_high=list(high),
-        act_low=[-1] * len(lower),
-        act_high=[1] * len(lower),
-        lower=lower,
-        upper=upper,
-    )
-
-
-def _runs_violated(spec: Spec, name: str, state) -> bool:
-    """Does the compiled evaluator (what runs) violate obligation ``name`` at ``state``?"""
-    X = np.atleast_2d(np.asarray(state, dtype=np.float64))
-    lo, hi = spec.evaluate_unguarded(X)
-    ob = next(o for o in _obligations(spec, None) if o.name == name)
-    return bool(_violated(ob, spec, lo, hi, spec.anchor_unguarded(X), X)[0])
+_spec = functools.partial(toy_spec, obs=(x, y), name="review4")
+_runs_violated = runs_violated
 
 
 # -- check: the prover's doubles view (sdab_verify/check/as_run.py) ---------------------------------
