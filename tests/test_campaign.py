@@ -401,3 +401,18 @@ def test_finished_metadata_without_its_model_or_step_count_is_refused(tmp_path):
         (tmp_path / f"{run.key}.json").write_text(json.dumps(broken))
         with pytest.raises(SdabError, match="no step count"):
             run_state(run, tmp_path)
+
+
+def test_a_run_whose_training_diverged_is_failed_not_resumed(tmp_path):
+    """sdab train writes progress.json state 'diverged' and exits 1 (NaN weights); resuming the same
+    seed and settings from the last good checkpoint diverges again, session after session."""
+    from sdab_verify.campaign.run import run_dir_for
+
+    run = load_campaign(tiny_config(tmp_path)).runs[0]
+    run_dir = run_dir_for(tmp_path / run.key, tmp_path / "runs")
+    run_dir.mkdir(parents=True)
+    (run_dir / "progress.json").write_text(json.dumps({"state": "running", "timesteps": 100}))
+    assert run_state(run, tmp_path).state == "resumable"
+    (run_dir / "progress.json").write_text(json.dumps({"state": "diverged", "timesteps": 100}))
+    state = run_state(run, tmp_path)
+    assert state.state == "failed" and "diverged" in state.error and str(run_dir) in state.error

@@ -64,9 +64,19 @@ def run_state(run: RunPlan, out: Path) -> RunState:
             )
         return RunState(run, FINISHED, meta["steps"], audit=_audit_record(run, out))
     progress = _progress(run, out)
-    if _locked(run_dir_for(out / run.key, out / "runs") / "lock"):
+    run_dir = run_dir_for(out / run.key, out / "runs")
+    if _locked(run_dir / "lock"):
         return RunState(run, BUSY, progress, error="being trained by another process")
+    if _diverged(run_dir):  # resuming the same seed and settings from the last good checkpoint diverges again
+        return RunState(run, FAILED, progress, error=f"training diverged (NaN weights); delete {run_dir} to retrain")
     return RunState(run, RESUMABLE if progress else NEW, progress)
+
+
+def _diverged(run_dir: Path) -> bool:
+    try:
+        return json.loads((run_dir / "progress.json").read_text()).get("state") == "diverged"
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def _locked(path: Path) -> bool:
