@@ -132,7 +132,9 @@ def _tensorboard_log(value: Any) -> str | None:
     import importlib.util
 
     # SB3 raises ImportError at the start of learn(), after the model was built
-    return None if importlib.util.find_spec("tensorboard") else "needs the tensorboard package (pip install tensorboard)"
+    return (
+        None if importlib.util.find_spec("tensorboard") else "needs the tensorboard package (pip install tensorboard)"
+    )
 
 
 def _net_arch(value: Any) -> str | None:
