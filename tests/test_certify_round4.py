@@ -394,3 +394,14 @@ def test_a_policy_that_raises_on_some_states_fails_the_check_never_counts_them_a
     made = certify_policy("pendulum-stabilize", policy, steps=400, output_dir=tmp_path)
     assert not made["passed"] and made["counterexample"] is not None
     assert "RuntimeError: my policy cannot act here" in made["counterexample"]["summary"]
+
+
+def test_an_audit_entry_carries_the_training_env_claim_the_audit_compared():
+    """The audit reports when rl-zoo's files say the agent trained on another env (never applied);
+    the certificate's entry dropped it, so the claim was invisible in CI."""
+    from sdab_verify.certify.audits import _audit_entry
+
+    result = {"steps": 10, "violations": 0, "verdict": "pass", "spec": "pendulum-stabilize", "episodes": 1,
+              "training_env_mismatch": "trained on Pendulum-v1 with {'g': 3.0}, audited without"}  # fmt: skip
+    task = {"agent": "a/b/sac.zip", "enforce": None, "source": "test", "anchor_fallback": None}
+    assert _audit_entry(task, {"result": result})["training_env_mismatch"] == result["training_env_mismatch"]

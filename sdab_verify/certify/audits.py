@@ -160,6 +160,7 @@ def _audit_entry(task: dict, done: dict) -> dict:
         spec_hash=result.get("spec_hash"),
         built_hash=result.get("spec_built_hash"),
         spec_mismatch=result.get("spec_mismatch"),
+        training_env_mismatch=result.get("training_env_mismatch"),  # the file's claim, compared, never applied
         mode=result.get("mode"),
         mode_source=f"certify config: {task['source']}",
         rescale=result.get("rescale"),
