@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sdab_verify.loading.archive import printable
+from sdab_verify.loading.archive import inline_code, printable
 
 if TYPE_CHECKING:
     from sdab_verify.audit.core import RolloutLog
@@ -147,7 +147,7 @@ def _outside(arrays: dict) -> np.ndarray:
 def _code(value: Any) -> str:
     """A value as inline code in a table cell: text from the audited file (or its name) cannot close
     the code span, the cell or the line (a backtick, a pipe, a newline in a recorded spec name)."""
-    return "`" + printable(str(value)).replace("`", "'").replace("|", "\\|") + "`"
+    return inline_code(value, table_cell=True)
 
 
 def _markdown(result: dict, spec: Spec) -> str:

@@ -36,7 +36,7 @@ Normalization statistics (rl-zoo's ``vecnormalize.pkl``) go through :class:`Rest
 from __future__ import annotations
 
 from sdab_verify.loading.agent import LoadedAgent, load_agent, read_agent_metadata
-from sdab_verify.loading.archive import DEFAULT_LIMITS, MiB, ZipLimits, printable, read_agent_zip
+from sdab_verify.loading.archive import DEFAULT_LIMITS, MiB, ZipLimits, inline_code, printable, read_agent_zip
 from sdab_verify.loading.policy import (
     ACTIVATIONS,
     CONTRIB_POLICY_CLASSES,
@@ -69,6 +69,7 @@ __all__ = [
     "load_vecnormalize",
     "parameter_count",
     "pickled_global",
+    "inline_code",
     "printable",
     "read_agent_metadata",
     "read_agent_zip",

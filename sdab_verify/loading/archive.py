@@ -94,6 +94,18 @@ def printable(text: str) -> str:
     return "".join(ch if ch.isprintable() else ascii(ch)[1:-1] for ch in text)
 
 
+def inline_code(value: Any, table_cell: bool = False) -> str:
+    """``value`` as markdown inline code that text from an agent file (or its name) cannot close,
+    end or use to drive the terminal: :func:`printable`, backticks as quotes, and in a table cell
+    pipes escaped.
+
+    >>> inline_code("a`b\\n")
+    "`a'b\\\\n`"
+    """
+    text = printable(str(value)).replace("`", "'")
+    return "`" + (text.replace("|", "\\|") if table_cell else text) + "`"
+
+
 def one_line_errors(function: Callable[..., Any]) -> Callable[..., Any]:
     """Re-raise the :class:`AgentFileError` of ``function`` with its text made :func:`printable`."""
 

@@ -185,9 +185,9 @@ def _log_boxes(rec: Any, result: Any, spec: Spec) -> None:
 def _code(value: Any) -> str:
     """A file name or spec name as inline code: the agent's own text (its file name) cannot add a
     line (a forged 'verdict: proved'), drive the terminal or close the code span."""
-    from sdab_verify.loading import printable
+    from sdab_verify.loading import inline_code
 
-    return "`" + printable(str(value)).replace("`", "'") + "`"
+    return inline_code(value)
 
 
 def summary_markdown(result: Any) -> str:
