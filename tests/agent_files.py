@@ -642,3 +642,23 @@ def planted_sac(tmp_path: Path, spike: bool) -> Path:
     path = tmp_path / ("spike.zip" if spike else "zero.zip")
     model.save(path)
     return path
+
+
+def run_capped_child(script: str, request: dict) -> dict:
+    """Run ``script`` in a child Python with ``request`` as JSON on stdin and at most 4 GiB of data
+    (a runaway allocation fails in the child instead of taking the machine); its stdout's JSON."""
+    import resource
+    import subprocess
+    import sys
+
+    limit = 4 * 1024**3
+    child = subprocess.run(
+        [sys.executable, "-c", script],
+        input=json.dumps(request),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
+    )
+    assert child.returncode == 0, child.stderr[-2000:]
+    return json.loads(child.stdout)

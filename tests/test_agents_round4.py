@@ -45,7 +45,7 @@ sb3 = pytest.importorskip("stable_baselines3")
 cloudpickle = pytest.importorskip("cloudpickle")
 
 sys.path.insert(0, str(Path(__file__).parent))
-from agent_files import write_zip, zip_members  # noqa: E402
+from agent_files import run_capped_child, write_zip, zip_members  # noqa: E402
 from test_loading_differential import BoxEnv, assert_deploys_like_sb3, assert_same, box, build, observations  # noqa: E402
 
 from sdab_verify.cli import main as sdab_main  # noqa: E402
@@ -468,8 +468,6 @@ SECRET_YAML = "github.com:\n  oauth_token: gho_SECRET\n"
 def test_this_rounds_hostile_files_load_or_are_refused_within_the_memory_budget(tmp_path):
     """Every file of this round, loaded with and without an environment in one child: each is
     loaded or refused in one line (exit code 2), and the child's peak RSS stays under the budget."""
-    import resource
-    import subprocess
 
     if not sys.platform.startswith("linux"):
         pytest.skip("VmHWM is Linux's")
@@ -484,17 +482,7 @@ def test_this_rounds_hostile_files_load_or_are_refused_within_the_memory_budget(
         files[f"pickled-{label}"] = _with_pickled(tmp_path / label, key, value)
     (tmp_path / "unreadable").mkdir()
     files["unreadable-action-pickle"] = _unreadable_action_pickle(tmp_path / "unreadable", "-2.00000001")
-    limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
-    child = subprocess.run(
-        [sys.executable, "-c", CHILD],
-        input=json.dumps({k: str(v) for k, v in files.items()}),
-        capture_output=True,
-        text=True,
-        timeout=600,
-        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
-    )
-    assert child.returncode == 0, child.stderr[-2000:]
-    result = json.loads(child.stdout)
+    result = run_capped_child(CHILD, {k: str(v) for k, v in files.items()})
     worst = max(result["files"].items(), key=lambda kv: kv[1][0])
     slowest = max(result["files"].items(), key=lambda kv: kv[1][1])
     print(

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import io
 import json
-import resource
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -24,6 +22,7 @@ from agent_files import (  # noqa: E402
     Payload,
     hostile_corpus,
     hostile_vecnormalize,
+    run_capped_child,
     state_of,
     torch_bytes,
     with_data,
@@ -140,17 +139,7 @@ def test_corpus_through_the_api_in_a_child_with_bounded_peak_rss(corpus, tmp_pat
         "agents": {k: str(v) for k, v in files.items()},
         "vecnormalize": {k: str(v) for k, v in vecnormalize.items()},
     }
-    limit = 4 * 1024**3  # a runaway allocation fails in the child instead of taking the machine
-    child = subprocess.run(
-        [sys.executable, "-c", RSS_CHILD],
-        input=json.dumps(request),
-        capture_output=True,
-        text=True,
-        timeout=600,
-        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_DATA, (limit, limit)),
-    )
-    assert child.returncode == 0, child.stderr[-2000:]
-    result = json.loads(child.stdout)
+    result = run_capped_child(RSS_CHILD, request)
     assert "loaded" not in result["files"].values()
     worst = max(result["files"].items(), key=lambda kv: kv[1])
     peaks = [result["baseline"], *result["files"].values()]
