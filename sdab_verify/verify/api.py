@@ -128,6 +128,7 @@ def verify_agent(
     )
     net = extract_actor(agent)
     _check_agent_fits(agent, net, spec, enforce)
+    _check_recorded_rescaler(agent, enforce)
     by_construction = None
     if enforce is not None:
         opt = dataclasses.replace(opt, property="finite")
@@ -165,6 +166,25 @@ def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> 
         raise SdabError(
             "verify: --enforce needs an actor with normalized actions in [-1, 1] "
             f"(this one acts in [{net.action_low.tolist()}, {net.action_high.tolist()}])"
+        )
+
+
+def _check_recorded_rescaler(agent: Any, enforce: str | None) -> None:
+    """``--enforce R`` must not contradict the rescaler the agent's metadata records (the zip's
+    ``sdab`` dict or its ``sdab train`` sidecar): the by-construction proof is of a deployment behind
+    R, and the file says it runs behind another. The metadata can refuse the flag, never grant a
+    proof (nothing recorded: the flag alone decides); ``sdab audit`` refuses the same contradiction."""
+    if enforce is None:
+        return
+    from sdab_verify.audit import recorded_metadata
+
+    recorded, _notes = recorded_metadata(Path(agent.source), agent.data)
+    rescale = recorded.get("rescale")
+    if rescale not in (None, "none") and rescale != enforce:
+        shown = str(rescale).encode("ascii", "backslashreplace").decode()[:40]
+        raise SdabError(
+            f"verify: --enforce {enforce} contradicts the agent's metadata (rescale {shown!r}): verify it with "
+            f"the rescaler it is deployed behind"
         )
 
 

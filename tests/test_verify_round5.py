@@ -1,0 +1,48 @@
+"""Round 5 of ``sdab verify``: is what is verified what runs, and does every "proved" rest on evidence?
+
+Each test was written against the code before its fix and failed there (the docstring says how)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from sdab_verify import spec as specs
+from sdab_verify.errors import SdabError
+from sdab_verify.verify import verify_agent
+
+
+def _bsac(tmp_path: Path, name: str, recorded_rescale: str | None) -> Path:
+    """A tiny real bsac agent (Pendulum in Box(-1, 1)) and, when given, the ``sdab train`` sidecar
+    recording the rescaler it was trained (and is deployed) behind."""
+    import gymnasium as gym
+
+    from sdab_verify.algos import BSAC
+
+    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    model = BSAC("MlpPolicy", env, policy_kwargs={"net_arch": [3]}, buffer_size=10, device="cpu", seed=0)
+    path = tmp_path / f"{name}.zip"
+    model.save(path)
+    if recorded_rescale is not None:
+        sidecar = {"format": "sdab-agent/1", "model": path.name, "rescale": recorded_rescale, "algo": "bsac"}
+        path.with_suffix(".json").write_text(json.dumps(sidecar))
+    return path
+
+
+def test_enforce_contradicting_the_agents_recorded_rescaler_is_refused(tmp_path):
+    """Was "proved": ``--enforce lin`` on an agent whose metadata records that it runs behind pwl cited
+    lin's proofs and lin's spec check (pendulum-stabilize: all proved) for a deployment behind pwl,
+    whose anchor is infeasible in S.1 -- the proof was of another deployment. ``sdab audit`` refuses
+    the same contradiction; the flag still decides (the metadata can refuse, never grant a proof)."""
+    spec = specs.load("pendulum-stabilize")
+    agent = _bsac(tmp_path, "bsac_pwl", "pwl")
+    with pytest.raises(SdabError, match="contradicts the agent's metadata"):
+        verify_agent(agent, spec, budget_s=2, enforce="lin", marabou=False)
+    # the recorded rescaler itself is verified (pwl: its anchor obligation is refuted on this spec)
+    result = verify_agent(agent, spec, budget_s=2, enforce="pwl", marabou=False)
+    assert result.by_construction["rescaler"] == "pwl" and result.verdict != "proved"
+    # nothing recorded (a third-party file): the flag alone decides, as before
+    bare = _bsac(tmp_path, "bsac_bare", None)
+    assert verify_agent(bare, spec, budget_s=2, enforce="lin", marabou=False).by_construction["rescaler"] == "lin"
