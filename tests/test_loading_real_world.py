@@ -646,13 +646,17 @@ def test_declared_normalization_without_statistics_is_refused(tmp_path):
 
 
 def test_reward_only_normalization_does_not_apply_observation_statistics(tmp_path):
+    """Round 5: rl_zoo3.enjoy loads the statistics (normalize is truthy) and applies *their*
+    norm_obs, here True: a reward-only config over normalizing statistics is a contradiction,
+    refused (it was loaded with raw observations, which rl-zoo does not deploy). The consistent
+    reward-only pair: tests/test_agents_round5.py."""
     model, venv = _normalized_agent(tmp_path / "hf")
     venv.save(tmp_path / "hf" / "vec_normalize.pkl")
     (tmp_path / "hf" / "config.yml").write_text(
         ZOO_CONFIG.format(normalize="'{''norm_obs'': False, ''norm_reward'': True}'", extra="")
     )
-    agent = load_agent(model)
-    assert agent.normalization is None and any("not applied" in w for w in agent.warnings)
+    with pytest.raises(AgentFileError, match="contradict"):
+        load_agent(model)
 
 
 def test_a_config_without_normalize_means_raw_observations_as_in_rl_zoo(tmp_path):

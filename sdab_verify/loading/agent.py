@@ -133,8 +133,9 @@ def load_agent(
     data = archive.parse_data_json(members["data"])
     notes: list[str] = []
     trained: dict[str, Any] = {}
+    declared: dict[str, Any] = {}
     if companions:
-        vecnormalize = zoo.companion_files(path, vecnormalize, notes, trained)
+        vecnormalize = zoo.companion_files(path, vecnormalize, notes, trained, declared)
     policy_cls, algo = policy.resolve_policy_class(data.get("policy_class"))  # first: the clearest refusal
     obs_space = observation_space if observation_space is not None else getattr(env, "observation_space", None)
     act_space = action_space if action_space is not None else getattr(env, "action_space", None)
@@ -174,6 +175,7 @@ def load_agent(
                 f"this agent observes a {type(obs_space).__name__}"
             )
         agent.normalization = load_vecnormalize(vecnormalize, obs_shape=tuple(obs_space.shape), limits=limits)
+        zoo.check_declared_normalization(declared, vecnormalize, agent.normalization.norm_obs)
     return agent
 
 

@@ -207,7 +207,12 @@ def policy_kwargs(data: dict[str, Any], algo: str, notes: list[str], limits: Zip
         # SB3's load builds from the pickle: so does this loader (read as inert data, checked
         # against the readable fields)
         kwargs = _resolved_kwargs(_pickled_kwargs(raw, limits), pickled, [])
-    if algo == "PPO/A2C" and "use_sde" not in kwargs:  # on-policy: passed outside policy_kwargs
+    if algo == "PPO/A2C":  # on-policy: SB3 passes use_sde=self.use_sde beside **policy_kwargs
+        if "use_sde" in kwargs:  # SB3's load: "got multiple values for keyword argument 'use_sde'"
+            raise AgentFileError(
+                "policy_kwargs holds use_sde, which PPO/A2C pass to the policy themselves; SB3's load "
+                "cannot build this file (multiple values for use_sde), refusing"
+            )
         kwargs["use_sde"] = data.get("use_sde", False)
     if algo == "TD3" and is_ddpg(data) and "n_critics" not in kwargs:
         kwargs["n_critics"] = 1  # DDPG's __init__ adds it; absent only from save(exclude=["policy_kwargs"])

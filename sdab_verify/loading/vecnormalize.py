@@ -327,7 +327,7 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
         raise AgentFileError(f"{path}: not a pickled VecNormalize")
     state = getattr(root, "state", {})
     obs_rms, ret_rms = state.get("obs_rms"), state.get("ret_rms")
-    norm_obs = bool(state.get("norm_obs", True))
+    norm_obs = _flag(state.get("norm_obs", True), path, "norm_obs")
     obs_mean = obs_var = None
     obs_count = 0.0
     if norm_obs:
@@ -376,22 +376,37 @@ def _check_usable(stats: NormalizationStats, path: Path) -> None:
         )
 
 
+def _flag(value: Any, path: Path, what: str) -> bool:
+    """A boolean as SB3 writes it: SB3's ``if self.norm_obs:`` raises on an array and reads any
+    other object by its truth, which no VecNormalize it saved holds."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise AgentFileError(f"{path}: {what} is a {type(value).__name__[:40]}, not true/false; refusing")
+    return bool(value)
+
+
 def _rms_arrays(record: Any, path: Path, what: str) -> tuple[np.ndarray, np.ndarray, float]:
     state = getattr(record, "state", {})
-    mean = _float_array(state.get("mean"), path, f"{what}.mean")
-    var = _float_array(state.get("var"), path, f"{what}.var")
+    mean = _float64_array(state.get("mean"), path, f"{what}.mean")
+    var = _float64_array(state.get("var"), path, f"{what}.var")
     if mean.shape != var.shape or not (np.isfinite(mean).all() and np.isfinite(var).all()) or (var < 0).any():
         raise AgentFileError(f"{path}: {what} mean/var are inconsistent, non-finite or negative")
     return mean, var, _finite_float(state.get("count", 0.0), path, f"{what}.count")
 
 
-def _float_array(value: Any, path: Path, what: str) -> np.ndarray:
-    """A restricted-unpickled array record (validated here) or number, as a float64 array."""
+def _float64_array(value: Any, path: Path, what: str) -> np.ndarray:
+    """A restricted-unpickled array record (validated here) or numpy scalar holding float64 numbers.
+
+    SB3's ``RunningMeanStd`` keeps float64 (its scalars, after an update, are ``np.float64``). In
+    another dtype SB3 normalizes in that dtype (float32 - float16 is float32; a Python number is a
+    weak scalar under NumPy 2), so computing in float64 would give other observations: refused.
+    """
     try:
         if isinstance(value, _ArrayRecord):
             value = value.to_array()
-        if not isinstance(value, (np.ndarray, np.number, int, float)) or isinstance(value, bool):
-            raise pickle.UnpicklingError(f"expected numbers, found {type(value).__name__}")
+        if not isinstance(value, (np.ndarray, np.floating)):
+            raise pickle.UnpicklingError(f"expected a float64 array, found {type(value).__name__}")
+        if not (value.dtype.kind == "f" and value.dtype.itemsize == 8):
+            raise pickle.UnpicklingError(f"dtype {value.dtype}, not the float64 SB3's RunningMeanStd keeps")
         return np.array(value, dtype=np.float64)
     except pickle.UnpicklingError as err:
         raise AgentFileError(f"{path}: {what} refused ({_first_line(err)})") from None

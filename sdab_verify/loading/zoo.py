@@ -37,7 +37,11 @@ TIME_LIMIT_WRAPPERS = frozenset(
 
 @one_line_errors
 def companion_files(
-    agent: Path, given: str | Path | None, notes: list[str], trained: dict[str, Any] | None = None
+    agent: Path,
+    given: str | Path | None,
+    notes: list[str],
+    trained: dict[str, Any] | None = None,
+    declared: dict[str, Any] | None = None,
 ) -> Path | None:
     """The normalization statistics to apply to ``agent`` (None: none), after checking rl-zoo's
     ``config.yml`` next to it.
@@ -46,6 +50,9 @@ def companion_files(
     :param given: statistics the caller named (used as they are; the config is still checked).
     :param notes: receives what was found and applied.
     :param trained: receives the training environment rl-zoo recorded (:func:`training_env`), if any.
+    :param declared: receives ``{"norm_obs": bool, "config": Path}`` when a ``config.yml`` has the
+        statistics loaded: what it says about observations, which the statistics' own ``norm_obs``
+        (the one rl-zoo applies) must agree with (:func:`check_declared_normalization`).
     :raises AgentFileError: an unreadable config, a declared wrapper that changes observations, or
         a declared normalization whose statistics are missing.
 
@@ -71,17 +78,24 @@ def companion_files(
     if given is not None:
         return Path(given)
     stats = _first_file([*(d / "vecnormalize.pkl" for d in params), folder / "vec_normalize.pkl"], agent)
-    if config is not None:  # as rl_zoo3.enjoy: statistics only where the config says normalize
-        if not normalizes_observations(config.get("normalize", False)):
+    if config is not None:
+        # rl_zoo3.enjoy: ``if hyperparams["normalize"]:`` VecNormalize.load(...), whose pickled
+        # norm_obs then decides; the config's own norm_obs is never applied, only compared
+        setting = config.get("normalize", False)
+        if not setting:
             if stats is not None:
-                notes.append(f"{stats} not applied: {config_path} says normalize: {config.get('normalize', False)!r}")
+                notes.append(f"{stats} not applied: {config_path} says normalize: {str(setting)[:80]}")
             return None
         if stats is None:
+            if not normalizes_observations(setting):
+                return None  # reward-only normalization: the observations are the raw ones
             raise AgentFileError(
                 f"{config_path} says the agent was trained on normalized observations (normalize: "
-                f"{str(config['normalize'])[:80]}) but no vecnormalize.pkl / vec_normalize.pkl lies next to "
+                f"{str(setting)[:80]}) but no vecnormalize.pkl / vec_normalize.pkl lies next to "
                 f"it; pass the statistics explicitly (--vecnormalize)"
             )
+        if declared is not None:
+            declared.update(norm_obs=normalizes_observations(setting), config=config_path, setting=setting)
     if stats is not None:
         notes.append(f"normalization statistics loaded from {stats} (restricted unpickler)")
     return stats
@@ -277,6 +291,24 @@ def _zoo_loader() -> type:
     # naming it; nothing is imported or called.
     ZooLoader.add_multi_constructor("tag:yaml.org,2002:python/", lambda _loader, suffix, _node: f"<python/{suffix}>")
     return ZooLoader
+
+
+def check_declared_normalization(declared: dict[str, Any], stats_path: Path, norm_obs: bool) -> None:
+    """Refuse statistics whose ``norm_obs`` contradicts the ``config.yml`` that had them loaded.
+
+    rl-zoo applies the pickle's own setting, so a config saying ``norm_obs: False`` over
+    statistics that normalize (or ``normalize: true`` over ones that do not) describes a run that
+    never happened: one of the two files is not this agent's (a genuine run writes both alike).
+
+    :param declared: what :func:`companion_files` recorded (empty: nothing to compare).
+    :raises AgentFileError: they disagree.
+    """
+    if declared and bool(declared["norm_obs"]) != bool(norm_obs):
+        raise AgentFileError(
+            f"{declared['config']} says normalize: {str(declared['setting'])[:80]} (norm_obs "
+            f"{bool(declared['norm_obs'])}) but {stats_path} has norm_obs {bool(norm_obs)} (rl_zoo3.enjoy "
+            f"applies the statistics' own setting); the two files contradict each other, refusing"
+        )
 
 
 _NORM_OBS_OFF = re.compile(r"""['"]?norm_obs['"]?\s*[:=]\s*False""")

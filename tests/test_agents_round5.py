@@ -1,0 +1,189 @@
+"""Round 5: what the files beside an agent and inside its statistics decide, against what
+``rl_zoo3.enjoy`` / SB3's ``VecNormalize.load`` + ``predict`` would run.
+
+Each test failed before its fix:
+
+* rl-zoo's ``config.yml`` only says *whether* ``vecnormalize.pkl`` is loaded (``if
+  hyperparams["normalize"]:``); the pickle's own ``norm_obs`` then decides whether observations are
+  normalized. The loader read the config's ``norm_obs: False`` as "raw observations" and skipped the
+  statistics even when the pickle normalizes (rl-zoo deploys normalized observations), and it took
+  ``normalize: {}`` (falsy: rl-zoo loads nothing) as "normalize";
+* statistics SB3 never writes: a non-boolean ``norm_obs`` (SB3's ``if self.norm_obs`` raises on an
+  array, the loader normalized), float32/float16 ``obs_rms`` arrays (SB3's ``RunningMeanStd`` is
+  float64; the loader computed in float64 and its observations were off SB3's by up to 1e-3);
+* PPO/A2C ``use_sde`` both in ``policy_kwargs`` and as the algorithm's attribute: SB3's ``load``
+  fails (``got multiple values for keyword argument 'use_sde'``); the loader built a policy.
+"""
+
+from __future__ import annotations
+
+import pickle
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+torch = pytest.importorskip("torch")
+sb3 = pytest.importorskip("stable_baselines3")
+
+sys.path.insert(0, str(Path(__file__).parent))
+from agent_files import with_data  # noqa: E402
+from test_loading_differential import BoxEnv, build  # noqa: E402
+
+from sdab_verify.errors import AgentFileError  # noqa: E402
+from sdab_verify.loading import load_agent, load_vecnormalize  # noqa: E402
+
+ZOO_CONFIG = """!!python/object/apply:collections.OrderedDict
+- - - normalize
+    - {normalize}
+  - - policy
+    - MlpPolicy
+"""
+
+
+def _statistics(path: Path, norm_obs: bool = True, late: dict | None = None, **fields) -> Path:
+    """Genuine SB3 statistics with moved means/variances (``fields`` set on the VecNormalize or, as
+    ``rms_<name>``, on its ``obs_rms``; ``late`` overrides constructor arguments afterwards)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([BoxEnv]), norm_obs=bool(norm_obs), clip_obs=3.0)
+    if norm_obs:  # SB3 keeps no observation statistics otherwise
+        venv.obs_rms.mean = np.array([0.3, -0.2, 1.0])
+        venv.obs_rms.var = np.array([2.0, 0.5, 3.0])
+    for name, value in {**fields, **(late or {})}.items():
+        setattr(venv.obs_rms, name[4:], value) if name.startswith("rms_") else setattr(venv, name, value)
+    venv.save(path)
+    return path
+
+
+def _sb3_normalized(path: Path, obs: np.ndarray) -> np.ndarray:
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize.load(str(path), DummyVecEnv([BoxEnv]))
+    venv.training = False
+    return venv.normalize_obs(obs)
+
+
+def _hf_folder(tmp_path: Path, normalize: str | None, norm_obs: bool = True, stats: bool = True) -> Path:
+    """A HuggingFace-layout folder: the zip, its statistics, its config.yml."""
+    folder = tmp_path / "hf"
+    folder.mkdir()
+    agent = build(folder / "ppo-Box.zip", "PPO", BoxEnv(), n_steps=8, batch_size=8, policy_kwargs={"net_arch": [8]})
+    if stats:
+        _statistics(folder / "vec_normalize.pkl", norm_obs=norm_obs)
+    if normalize is not None:
+        (folder / "config.yml").write_text(ZOO_CONFIG.format(normalize=normalize))
+    return agent
+
+
+# --------------------------------------------------------------------------------------------
+# rl-zoo: config.yml says whether the statistics are loaded, the pickle whether they normalize
+# --------------------------------------------------------------------------------------------
+REWARD_ONLY = "'{''norm_obs'': False, ''norm_reward'': True}'"
+
+
+def test_a_config_saying_norm_obs_false_over_normalizing_statistics_is_refused(tmp_path):
+    """rl_zoo3.enjoy loads the pickle whenever ``normalize`` is truthy and the pickle normalizes:
+    the loader audited raw observations where rl-zoo deploys normalized ones."""
+    agent = _hf_folder(tmp_path, REWARD_ONLY, norm_obs=True)
+    with pytest.raises(AgentFileError, match="norm_obs"):
+        load_agent(agent)
+
+
+def test_a_reward_only_config_with_reward_only_statistics_loads_raw(tmp_path):
+    agent = load_agent(_hf_folder(tmp_path, REWARD_ONLY, norm_obs=False))
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    assert agent.normalization is None or not agent.normalization.norm_obs
+    np.testing.assert_array_equal(
+        agent.predict(obs)[0], sb3.PPO.load(agent.source, device="cpu").predict(obs, deterministic=True)[0]
+    )
+
+
+def test_a_config_saying_normalize_over_non_normalizing_statistics_is_refused(tmp_path):
+    with pytest.raises(AgentFileError, match="norm_obs"):
+        load_agent(_hf_folder(tmp_path, "true", norm_obs=False))
+
+
+def test_an_empty_normalize_mapping_loads_no_statistics_as_rl_zoo(tmp_path):
+    """``normalize: {}`` is falsy: rl-zoo loads no statistics (the loader applied them)."""
+    agent = load_agent(_hf_folder(tmp_path, "{}"))
+    assert agent.normalization is None
+    assert any("not applied" in note for note in agent.warnings)
+
+
+def test_normalize_true_applies_the_statistics_exactly(tmp_path):
+    agent = load_agent(_hf_folder(tmp_path, "true"))
+    obs = np.random.default_rng(1).normal(size=(16, 3)).astype(np.float32) * 3
+    np.testing.assert_array_equal(
+        agent.normalization.normalize_obs(obs), _sb3_normalized(agent.source.parent / "vec_normalize.pkl", obs)
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Statistics SB3 never writes
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"norm_obs": np.array([True, False])},
+        {"norm_obs": "yes"},
+        {"norm_obs": None},
+        {"norm_obs": 1},
+    ],
+    ids=["array", "string", "none", "int"],
+)
+def test_a_norm_obs_that_is_not_a_boolean_is_refused(fields, tmp_path):
+    path = _statistics(tmp_path / "vn.pkl", late=fields)  # set after VecNormalize made its statistics
+    with pytest.raises(AgentFileError, match="norm_obs"):
+        load_vecnormalize(path, obs_shape=(3,))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float16, np.int64])
+@pytest.mark.parametrize("field", ["rms_mean", "rms_var"])
+def test_statistics_not_in_float64_are_refused(field, dtype, tmp_path):
+    """SB3's RunningMeanStd is float64; in float32 SB3 normalizes in float32 and the loader's
+    float64 observations were off by up to 1e-3 (float16)."""
+    value = np.array([0.3, -0.2, 1.0] if field == "rms_mean" else [2.0, 0.5, 3.0], dtype)
+    path = _statistics(tmp_path / "vn.pkl", **{field: value})
+    with pytest.raises(AgentFileError, match="float64"):
+        load_vecnormalize(path, obs_shape=(3,))
+
+
+def test_numpy_boolean_and_float_fields_still_normalize_like_sb3(tmp_path):
+    path = _statistics(
+        tmp_path / "vn.pkl", late={"norm_obs": np.bool_(True)}, epsilon=np.float32(1e-3), clip_obs=np.float32(0.7)
+    )
+    obs = np.random.default_rng(2).normal(size=(32, 3)).astype(np.float32) * 3
+    ours = load_vecnormalize(path, obs_shape=(3,)).normalize_obs(obs)
+    np.testing.assert_array_equal(ours, _sb3_normalized(path, obs))
+
+
+# --------------------------------------------------------------------------------------------
+# A file SB3's load cannot build
+# --------------------------------------------------------------------------------------------
+def test_use_sde_both_in_policy_kwargs_and_as_attribute_is_refused_as_sb3_fails(tmp_path):
+    src = build(
+        tmp_path / "ppo.zip", "PPO", BoxEnv(), n_steps=8, batch_size=8, use_sde=True, policy_kwargs={"net_arch": [8]}
+    )
+
+    def both(data: dict) -> dict:
+        data["policy_kwargs"] = {"net_arch": [8], "use_sde": True}
+        return data
+
+    dst = with_data(src, tmp_path / "both.zip", both)
+    with warnings.catch_warnings(), pytest.raises(TypeError, match="multiple values"):
+        warnings.simplefilter("ignore")
+        sb3.PPO.load(dst, device="cpu")
+    with pytest.raises(AgentFileError, match="use_sde"):
+        load_agent(dst)
+    assert load_agent(src).kind == "ppo"  # the genuine gSDE file
+
+
+def test_pickled_statistics_fixture_is_genuine(tmp_path):
+    """The helper writes what SB3 writes (guards the tests above against a broken fixture)."""
+    path = _statistics(tmp_path / "vn.pkl")
+    state = pickle.loads(path.read_bytes()).__dict__
+    assert state["obs_rms"].mean.dtype == np.float64 and state["norm_obs"] is True
