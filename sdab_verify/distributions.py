@@ -464,7 +464,9 @@ class TruncatedNormal(Distribution):
 
     @property
     def mean(self) -> torch.Tensor:
-        return self._moments()[0].to(self.loc.dtype)
+        """E[X], in the support in ``loc``'s dtype: clamped like the samples (``sdab train
+        --eval-action mean`` executes it; rounded to nearest, float32 means left [-1, -0.9999])."""
+        return torch.clamp(self._moments()[0].to(self.loc.dtype), self.low, self.high)
 
     @property
     def variance(self) -> torch.Tensor:

@@ -14,9 +14,20 @@ reports trust. Optionally (``reference=True``) it also re-derives the bounds fro
 *symbolic* form (:func:`symbolic_evaluator`: sympy's mpmath printer, 30 significant digits) and
 counts disagreements of the compiled evaluator.
 
-Bad input: a NaN/inf/out-of-range normalized action raises :class:`~sdab_verify.rescale.RescaleError`
-(one line, exit code 2 in the CLI) and nothing is executed; a non-finite observation or an empty
-interval raises :class:`~sdab_verify.errors.SpecError`. Never an out-of-bounds action.
+Bad input: a NaN/inf/out-of-range normalized action, or one that is not one real number per action
+dim (wrong size, complex, strings), raises :class:`~sdab_verify.rescale.RescaleError` (one line,
+exit code 2 in the CLI) and nothing is executed; a non-finite observation or an empty interval
+raises :class:`~sdab_verify.errors.SpecError`. Never an out-of-bounds action.
+
+What both wrappers refuse when they are built (:class:`EnvLayoutError`, one line): an action space
+that is not a float ``Box`` of the spec's shape (an integer Box: "round inward to the dtype" is a
+float rule, and int64 executed 0 in [-1.5, -0.5]), an observation space of another size, and a
+gymnasium ``ActionWrapper`` or ``ObservationWrapper`` *under* them: the spec's bounds are written
+for the raw environment's observations (``NormalizeObservation`` would feed them running-normalized
+ones) and the monitor must see the action the environment executes (``TransformAction`` would
+change it after the check). Observations are read flat, in the environment's order (a Box of shape
+``(obs_dim, 1)`` is the same state as one of shape ``(obs_dim,)``). SB3's ``VecNormalize`` wraps
+the vectorized env, outside every sub-env's enforcement, so the bounds always see raw observations.
 """
 
 from __future__ import annotations
@@ -30,7 +41,8 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from sdab_verify.rescale import METHODS, anchor_feasible, inward_to_dtype, rescale
+from sdab_verify.errors import SdabError, SpecError
+from sdab_verify.rescale import METHODS, RescaleError, anchor_feasible, inward_to_dtype, rescale
 from sdab_verify.vocab import margin
 
 if TYPE_CHECKING:
@@ -44,6 +56,16 @@ if TYPE_CHECKING:
 #: branch or constant is off by far more; the deviation actually seen is reported
 #: (``MonitorStats.reference_max_deviation``, the certificate's ``reference_max_deviation``).
 REFERENCE_RTOL = 1e-6
+
+#: numpy dtype kinds read as real numbers (bool, signed, unsigned, float); complex, strings and
+#: objects are refused rather than converted (numpy drops an imaginary part, parses "0.5")
+_REAL_KINDS = frozenset("biuf")
+
+
+class EnvLayoutError(SdabError, ValueError):
+    """The environment cannot be enforced or monitored as given (its spaces, a wrapper under us).
+
+    A ``ValueError`` (what these constructors always raised) and an :class:`SdabError` (one line)."""
 
 
 class BoundedActionWrapper(gym.Wrapper):
@@ -60,11 +82,14 @@ class BoundedActionWrapper(gym.Wrapper):
         super().__init__(env)
         if method not in METHODS:
             raise ValueError(f"unknown rescaler {method!r}; choose one of {', '.join(METHODS)}")
+        _require_fit(env, spec)
         space = env.action_space
-        if not isinstance(space, gym.spaces.Box) or space.shape != (spec.act_dim,):
-            raise ValueError(
-                f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), the env has {space}"
+        if space.dtype.kind != "f":
+            raise EnvLayoutError(
+                f"the enforcement needs a floating-point Box action space, the env's is {space.dtype} ({space}): "
+                "the rescalers map onto real intervals and round inward to a float grid"
             )
+        _require_raw_below(env, "the enforcement wrapper")
         _require_inside_action_space(spec, space)
         self.bound_spec, self.method, self.anchor_fallback = spec, method, anchor_fallback
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
@@ -72,22 +97,24 @@ class BoundedActionWrapper(gym.Wrapper):
         self._static = (np.asarray(space.low, np.float64), np.asarray(space.high, np.float64))
         self._obs: np.ndarray | None = None
         self._constant_anchor = _constant_anchor(spec)
+        # bounds lie in the spec's box: where its width is finite, every interval's is
+        self._box_overflows = not bool(np.all(np.asarray(spec.act_high, np.float64) - spec.act_low < math.inf))
         self.anchor_moved = 0
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
-        self._obs = np.asarray(obs, dtype=np.float64)
+        self._obs = _flat_obs(obs, self.bound_spec)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         if self._obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        action_norm = np.asarray(action).reshape(self.bound_spec.act_dim)
+        action_norm = _real_action(action, self.bound_spec.act_dim, "normalized action")
         low, high = self.bound_spec.bounds(self._obs)
         executed = self.executed_action(action_norm, low, high)
         obs, reward, terminated, truncated, info = self.env.step(executed)
         info["sdab"] = {"a_low": low, "a_high": high, "action_norm": action_norm, "action": executed}
-        self._obs = np.asarray(obs, dtype=np.float64)
+        self._obs = _flat_obs(obs, self.bound_spec)
         return obs, reward, terminated, truncated, info
 
     def executed_action(self, action_norm: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -98,6 +125,8 @@ class BoundedActionWrapper(gym.Wrapper):
         if anchor is not None and self.anchor_fallback is not None:
             self.anchor_moved += False in anchor_feasible(low, high, anchor, self.method).tolist()
         static = self._static if self.method == "clip" else (None, None)  # only the baseline maps onto it
+        if self._box_overflows and not bool(np.all(high - low < math.inf)):
+            return self._halved(action_norm, low, high, anchor, static)
         return rescale(
             action_norm,
             low,
@@ -109,6 +138,28 @@ class BoundedActionWrapper(gym.Wrapper):
             action_low=static[0],
             action_high=static[1],
         )
+
+    def _halved(self, action_norm: np.ndarray, low: np.ndarray, high: np.ndarray, anchor: Any, static: tuple) -> Any:
+        """σ where high - low overflows float64 (a box of ±1.7e308): 2·σ(ã; low/2, high/2), which
+        the rescaler refuses to compute on the full interval. Halving and doubling are exact for
+        normal floats, so every rounding step is the one σ would make with an unbounded exponent;
+        a subnormal end may round, hence the clamp into [low, high] rounded inward to the env's dtype
+        (what keeps the bound hard, as in :func:`~sdab_verify.rescale.rescale`). σ_hyp refuses
+        widths above 1e150 either way."""
+        half = [None if v is None else np.asarray(v, np.float64) / 2 for v in (anchor, *static)]
+        y = 2 * rescale(
+            action_norm,
+            low / 2,
+            high / 2,
+            self.method,
+            anchor=half[0],
+            anchor_fallback=self.anchor_fallback,
+            dtype=np.float64,
+            action_low=half[1],
+            action_high=half[2],
+        )
+        lo_in, hi_in = inward_to_dtype(low, high, self._env_dtype)
+        return np.clip(y, lo_in, hi_in).astype(self._env_dtype)
 
 
 @dataclass
@@ -236,6 +287,7 @@ class BoundsMonitor(gym.Wrapper):
     ) -> None:
         super().__init__(env)
         _require_fit(env, spec)
+        _require_raw_below(env, "the monitor")
         if reference not in (True, False, "sampled"):
             raise ValueError(f"reference must be True, False or 'sampled', got {reference!r}")
         if not 0.0 <= reference_rate <= 1.0:
@@ -266,25 +318,29 @@ class BoundsMonitor(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
-        self._obs = np.asarray(obs, dtype=np.float64)
+        self._obs = _flat_obs(obs, self.bound_spec)
         self._last_obs = obs
         self.stats.episodes += 1
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
-        if not self._check(np.asarray(action)):
+        if self._obs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        # one real number per action dim, or nothing is checked or executed (zip would have checked
+        # the first act_dim entries of a longer action, numpy dropped an imaginary part)
+        if not self._check(_real_action(action, self.bound_spec.act_dim, "action")):
             # a NaN/inf action: recorded as a violation, never executed; the episode ends here
             return self._last_obs, 0.0, True, False, {"sdab_monitor": {"stopped": "non-finite action"}}
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._obs = np.asarray(obs, dtype=np.float64)
+        self._obs = _flat_obs(obs, self.bound_spec)
         self._last_obs = obs
         return obs, reward, terminated, truncated, info
 
     def _check(self, action: np.ndarray) -> bool:
-        """Check one action; False when it is non-finite (and must not be executed)."""
+        """Check one action (``act_dim`` real numbers); False when it is non-finite (and must not be executed)."""
         stats = self.stats
         # Python floats: exact for every float32 and float64
-        a = (action if action.dtype.kind == "f" else action.astype(np.float64)).reshape(-1).tolist()
+        a = (action if action.dtype.kind == "f" else action.astype(np.float64)).tolist()
         finite = all(-math.inf < x < math.inf for x in a)
         low, high = _bounds_unguarded(self.bound_spec, self._obs)
         self.last_bounds = (low, high)  # what this step was checked against (audits log exactly these)
@@ -365,9 +421,43 @@ def _require_fit(env: gym.Env, spec: Spec) -> None:
     """The env's spaces must be the spec's: a Box of ``act_dim`` actions, ``obs_dim`` observations."""
     act, obs = env.action_space, env.observation_space
     if not isinstance(act, gym.spaces.Box) or act.shape != (spec.act_dim,):
-        raise ValueError(f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), the env has {act}")
+        raise EnvLayoutError(
+            f"spec {spec.name!r} needs a Box action space of shape ({spec.act_dim},), the env has {act}"
+        )
     if not isinstance(obs, gym.spaces.Box) or int(np.prod(obs.shape)) != spec.obs_dim:
-        raise ValueError(f"spec {spec.name!r} needs {spec.obs_dim} observation components, the env has {obs}")
+        raise EnvLayoutError(f"spec {spec.name!r} needs {spec.obs_dim} observation components, the env has {obs}")
+
+
+def _require_raw_below(env: gym.Env, who: str) -> None:
+    """No gymnasium action or observation wrapper under ``who``: the spec is written for the raw
+    env's observations, and the monitor must see the action the raw env executes."""
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        for kind, what in ((gym.ActionWrapper, "actions"), (gym.ObservationWrapper, "observations")):
+            if isinstance(layer, kind):
+                raise EnvLayoutError(
+                    f"{who} must sit on the raw environment, but {type(layer).__name__} under it changes {what} "
+                    "(the spec bounds the raw env's observations and actions); put such wrappers outside it"
+                )
+        layer = layer.env
+
+
+def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:
+    """The observation as float64, flat in the env's order (what the spec's symbols index)."""
+    arr = np.asarray(obs)
+    if arr.dtype.kind not in _REAL_KINDS:
+        raise SpecError(f"spec '{spec.name}': observation is not real numbers (dtype {arr.dtype})")
+    return arr.astype(np.float64, copy=False).reshape(-1)
+
+
+def _real_action(action: Any, act_dim: int, what: str) -> np.ndarray:
+    """``action`` as ``act_dim`` real numbers (a flat view), or a one-line :class:`RescaleError`."""
+    arr = np.asarray(action)
+    if arr.dtype.kind not in _REAL_KINDS or arr.size != act_dim:
+        raise RescaleError(
+            f"{what} must be {act_dim} real number(s), got shape {arr.shape} of dtype {arr.dtype}; nothing was executed"
+        )
+    return arr.reshape(act_dim)
 
 
 def _require_inside_action_space(spec: Spec, space: gym.spaces.Box) -> None:
@@ -375,10 +465,11 @@ def _require_inside_action_space(spec: Spec, space: gym.spaces.Box) -> None:
     rounded inward to the env's dtype; that must lie in the env's action space, which nothing else
     compares at run time (`sdab check` does, before training)."""
     low, high = inward_to_dtype(spec.act_low, spec.act_high, space.dtype)
-    outside = (low < np.asarray(space.low, np.float64)) | (high > np.asarray(space.high, np.float64))
+    # written as not-inside: a NaN end of the env's space counts as outside
+    outside = ~(low >= np.asarray(space.low, np.float64)) | ~(high <= np.asarray(space.high, np.float64))
     if outside.any():
         d = int(np.argmax(outside))
-        raise ValueError(
+        raise EnvLayoutError(
             f"spec {spec.name!r} declares actions in [{float(spec.act_low[d])!r}, {float(spec.act_high[d])!r}] for dim {d}, outside "
             f"the env's action space [{float(space.low[d])!r}, {float(space.high[d])!r}]: the wrapper could execute an "
             "action the env does not accept; declare the env's action box in the spec"

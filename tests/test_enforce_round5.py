@@ -1,0 +1,239 @@
+"""Round 5 of the enforcement hunt: hard bounds in the dtype and shape the environment receives.
+
+Classes found (each test fails on the code before its fix):
+
+* an integer (or bool) Box action space: the rescaler's "round inward to the dtype" is a float
+  rule; for int64 it executed 0 in [-1.5, -0.5] and uint8 0 in [0.5, 2.5] -> refused up front;
+* an observation whose shape is not flat (``(obs_dim, 1)``, ``(1, obs_dim)``; the monitor accepted
+  any shape of the right size) was a TypeError traceback -> read flat, in the env's order;
+* an observation or action wrapper *under* the enforcement or the monitor (gymnasium's
+  ``NormalizeObservation``, ``TransformAction``): the spec was evaluated on observations it was not
+  written for, or the monitor checked an action the env never received -> refused;
+* actions the enforcement cannot read as one real number per dim (wrong size, complex, strings):
+  a ValueError traceback, or silently the real part / the parsed string -> one-line ``RescaleError``;
+  the monitor checked only the first ``act_dim`` entries of a longer action -> refused;
+* the monitor stepped before ``reset`` was a TypeError -> ``gymnasium.error.ResetNeeded``;
+* the truncated normal's ``mean`` (executed by ``sdab train --eval-action mean``) was rounded to the
+  nearest float and could leave the support in float32 -> clamped like the samples;
+* a spec box whose width overflows float64 (±1.7e308): every step refused -> mapped by halving.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import sympy as sp
+import torch
+
+from sdab_verify.distributions import TruncatedNormal
+from sdab_verify.envs.bounded import bounded_wrapper
+from sdab_verify.errors import SdabError
+from sdab_verify.rescale import RescaleError
+from sdab_verify.spec import Spec, load
+from sdab_verify.wrappers import BoundedActionWrapper, BoundsMonitor, EnvLayoutError
+
+x = sp.Symbol("x", real=True)
+
+
+class Recorder(gym.Env):
+    """Records the actions it receives; its observation (any shape, any dtype) is set by reset."""
+
+    def __init__(self, act_dtype=np.float32, act_low=-5.0, act_high=5.0, act_dim=1, obs_shape=(1,)):
+        self.action_space = gym.spaces.Box(act_low, act_high, shape=(act_dim,), dtype=act_dtype)
+        self.observation_space = gym.spaces.Box(-10.0, 10.0, shape=obs_shape, dtype=np.float32)
+        self.executed: list[np.ndarray] = []
+        self._obs = np.zeros(obs_shape, np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        if options and "obs" in options:
+            self._obs = np.asarray(options["obs"], np.float32).reshape(self.observation_space.shape)
+        return self._obs.copy(), {}
+
+    def step(self, action):
+        self.executed.append(np.array(action, copy=True))
+        return self._obs.copy(), 0.0, False, False, {}
+
+
+def toy(lower, upper, act=(-5.0, 5.0), obs=(x,), anchor=None) -> Spec:
+    n = len(obs)
+    return Spec(
+        name="toy",
+        env_id="Toy-v0",
+        obs=list(obs),
+        obs_low=[-10.0] * n,
+        obs_high=[10.0] * n,
+        act_low=[act[0]] * len(lower),
+        act_high=[act[1]] * len(lower),
+        lower=lower,
+        upper=upper,
+        anchor=anchor,
+    )
+
+
+# ---- integer action spaces --------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "dtype, low, high, lower, upper",
+    [
+        (np.int64, -5, 5, -1.5, -0.5),  # executed 0 (truncation toward zero, then a float nextafter)
+        (np.uint8, 0, 5, 0.5, 2.5),  # executed 0
+        (np.int32, -5, 5, 0.25, 0.75),
+        (np.bool_, 0, 1, 0.0, 1.0),
+    ],
+)
+def test_an_integer_action_space_is_refused_before_anything_executes(dtype, low, high, lower, upper):
+    env = Recorder(act_dtype=dtype, act_low=low, act_high=high)
+    spec = toy([sp.Float(lower)], [sp.Float(upper)], act=(float(low), float(high)))
+    with pytest.raises(EnvLayoutError, match="floating-point"):
+        BoundedActionWrapper(BoundsMonitor(env, spec), spec, "lin")
+    assert env.executed == []
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32, np.float64])
+def test_every_float_action_dtype_keeps_the_bound_at_the_extremes(dtype):
+    spec = toy([x / 7 - 0.3], [x / 7 + 0.1000001], act=(-5.0, 5.0), anchor=[x / 7])
+    for method in ("lin", "pwl", "hyp", "clip"):
+        env = Recorder(act_dtype=dtype)
+        wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, method)
+        for obs in (0.0, 1.0, -3.3, 9.99):
+            wrapped.reset(options={"obs": [obs]})
+            for a in (-1.0, -0.0, np.nextafter(np.float32(-1), 0), 0.3, np.nextafter(np.float32(1), 0), 1.0):
+                wrapped.step(np.array([a], np.float32))
+                got = env.executed[-1]
+                assert got.dtype == np.dtype(dtype) and got.shape == (1,)
+                low, high = spec.bounds(np.array([obs], np.float32).astype(np.float64))
+                assert low[0] <= float(got[0]) <= high[0], (method, dtype, obs, a, got, low, high)
+        assert wrapped.env.stats.violations == 0
+
+
+# ---- observation shapes -----------------------------------------------------------------------
+@pytest.mark.parametrize("obs_shape", [(1, 1), (2, 1), (1, 2)])
+def test_an_observation_of_another_shape_is_read_flat(obs_shape):
+    y = sp.Symbol("y", real=True)
+    n = int(np.prod(obs_shape))
+    spec = toy([x / 20], [x / 10 + 0.5], obs=(x, y)[:n])
+    env = Recorder(obs_shape=obs_shape)
+    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, "lin")
+    state = np.array([4.0, -1.0][:n], np.float32)
+    wrapped.reset(options={"obs": state})
+    _, _, _, _, info = wrapped.step(np.array([1.0], np.float32))
+    assert env.executed[-1].shape == (1,)
+    assert float(env.executed[-1][0]) == pytest.approx(0.9)  # a_U at x = 4
+    assert info["sdab"]["a_high"].shape == (1,)
+    assert wrapped.env.stats.steps == 1 and wrapped.env.stats.violations == 0
+
+
+def test_an_observation_of_another_size_is_refused_by_the_enforcement_alone():
+    spec = toy([x / 20], [x / 10 + 0.5])
+    with pytest.raises(ValueError, match="observation"):
+        BoundedActionWrapper(Recorder(obs_shape=(3,)), spec, "lin")
+
+
+# ---- wrappers under the enforcement / the monitor ---------------------------------------------
+def _pendulum_layers():
+    space = gym.make("Pendulum-v1").action_space
+    yield "NormalizeObservation", lambda env: gym.wrappers.NormalizeObservation(env)
+    yield "TransformObservation", lambda env: gym.wrappers.TransformObservation(env, lambda o: o * 0.5, None)
+    yield "TransformAction", lambda env: gym.wrappers.TransformAction(env, lambda a: a * 0 + 2.0, space)
+    yield "ClipAction", lambda env: gym.wrappers.ClipAction(env)
+
+
+@pytest.mark.parametrize("name, layer", list(_pendulum_layers()))
+def test_observation_and_action_wrappers_under_the_enforcement_are_refused(name, layer):
+    spec = load("pendulum-stabilize")
+    for build in (
+        lambda env: BoundedActionWrapper(env, spec, "lin"),
+        lambda env: BoundsMonitor(env, spec),
+        lambda env: BoundedActionWrapper(BoundsMonitor(env, spec), spec, "lin"),
+    ):
+        with pytest.raises(ValueError, match=name):
+            build(layer(gym.make("Pendulum-v1")))
+    with pytest.raises(SdabError, match=name):
+        bounded_wrapper(layer(gym.make("Pendulum-v1")), spec)
+
+
+# ---- malformed actions ------------------------------------------------------------------------
+def _two_dim():
+    spec = toy([sp.Float(-1.0), sp.Float(-1.0)], [sp.Float(1.0), sp.Float(1.0)], act=(-1.0, 1.0))
+    return spec, Recorder(act_low=-1.0, act_high=1.0, act_dim=2)
+
+
+@pytest.mark.parametrize(
+    "action",
+    [
+        np.array([0.5]),  # one entry short: a ValueError traceback before
+        np.array([0.5, 0.5, 0.5]),
+        np.array([0.5 + 0.9j, 0.1]),  # the imaginary part was dropped silently
+        np.array(["0.5", "0.1"]),  # strings were parsed
+        np.array([0.5, None], dtype=object),
+        np.array([[0.5, 0.1], [0.2, 0.3]]),
+    ],
+)
+def test_an_action_the_enforcement_cannot_read_is_one_line_and_executes_nothing(action):
+    spec, env = _two_dim()
+    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, "lin")
+    wrapped.reset()
+    with pytest.raises(RescaleError) as err:
+        wrapped.step(action)
+    assert "\n" not in str(err.value)
+    assert env.executed == []
+
+
+@pytest.mark.parametrize("action", [np.array([0.5, 0.5]), [0.5, 0.5], np.array([0.5 + 1j]), np.array(["0.5"])])
+def test_the_monitor_refuses_an_action_that_is_not_one_real_number_per_dim(action):
+    spec = toy([sp.Float(-1.0)], [sp.Float(1.0)], act=(-5.0, 5.0))
+    env = Recorder()
+    monitor = BoundsMonitor(env, spec)
+    monitor.reset()
+    with pytest.raises(SdabError, match="action"):
+        monitor.step(action)
+    assert env.executed == []
+
+
+def test_the_monitor_checks_a_one_dim_action_of_any_shape_of_size_one():
+    spec = toy([sp.Float(-1.0)], [sp.Float(1.0)], act=(-5.0, 5.0))
+    env = Recorder()
+    monitor = BoundsMonitor(env, spec)
+    monitor.reset()
+    monitor.step(np.array([0.5]))
+    monitor.step(np.array([[0.5]], np.float32))
+    monitor.step(np.float64(0.5))
+    monitor.step(np.array([1.5]))  # and counts a violation of any of them
+    assert len(env.executed) == 4 and monitor.stats.steps == 4 and monitor.stats.violations == 1
+
+
+def test_the_monitor_before_reset_is_reset_needed():
+    spec = toy([sp.Float(-1.0)], [sp.Float(1.0)], act=(-5.0, 5.0))
+    env = Recorder()
+    with pytest.raises(gym.error.ResetNeeded):
+        BoundsMonitor(env, spec).step(np.array([0.0], np.float32))
+    assert env.executed == []
+
+
+# ---- the truncated normal's mean --------------------------------------------------------------
+@pytest.mark.parametrize("low, high", [(-1.0, -0.9999), (0.5, 0.5000001), (-1.0, 1.0), (0.3, 0.7)])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_truncated_normal_mean_lies_in_the_support_in_its_dtype(low, high, dtype):
+    rng = np.random.default_rng(0)
+    loc = torch.tensor(np.r_[rng.uniform(-3, 3, 200), [1.0, -1.0, 0.0, 5.0, -5.0]], dtype=dtype)
+    for scale in (2e-9, 1e-6, 1e-3, 0.1, 1.0, 7.4, 1e3):
+        d = TruncatedNormal(loc, torch.full_like(loc, scale), low, high)
+        mean = d.mean
+        assert mean.dtype == dtype
+        assert bool(torch.isfinite(mean).all())
+        assert bool(((mean >= d.low) & (mean <= d.high)).all()), (low, high, scale)
+
+
+# ---- a spec box wider than float64 can subtract -----------------------------------------------
+@pytest.mark.parametrize("method", ["lin", "pwl", "clip"])
+def test_a_box_whose_width_overflows_still_maps_inside(method):
+    big = float(np.finfo(np.float64).max)
+    spec = toy([sp.Float(-big) + 0 * x], [sp.Float(big) + 0 * x], act=(-big, big), anchor=[sp.Float(0)])
+    env = Recorder(act_dtype=np.float64, act_low=-big, act_high=big)
+    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, method)
+    wrapped.reset()
+    for a in (-1.0, -0.5, 0.0, 0.25, 1.0):
+        wrapped.step(np.array([a], np.float32))
+    got = [float(e[0]) for e in env.executed]
+    assert got == sorted(got) and got[0] == -big and got[-1] == big
+    assert all(np.isfinite(got)) and wrapped.env.stats.violations == 0
