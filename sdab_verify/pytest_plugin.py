@@ -188,9 +188,11 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
                 None,
             )
         except SdabError as err:
-            from sdab_verify.certify.certificate import entry
-
-            entries, error = [entry(f"{name}/rollouts", "fuzz-rollouts", False, required=True, error=str(err))], err
+            entries, error = [_failed_call(name, str(err))], err
+        except Exception as err:  # a misspelt keyword, an internal error: this call certified nothing --
+            # a failing entry, never a session certificate passing on the other calls alone
+            config.stash[_RESULTS].append(_failed_call(name, f"{type(err).__name__}: {err}"))
+            raise
         if error is not None:  # outside the except block: no chained traceback in the report
             config.stash[_RESULTS] += entries
             pytest.fail(f"sdab: {request.node.nodeid}: {error}", pytrace=False)
@@ -204,6 +206,13 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
         return {**rollouts, "stages": {e["kind"]: {k: v for k, v in e.items() if k != "_seconds"} for e in entries}}
 
     return certify_call
+
+
+def _failed_call(name: str, error: str) -> dict:
+    """The entry of a call that raised: required, failed, no evidence (0 steps), with the error."""
+    from sdab_verify.certify.certificate import entry
+
+    return entry(f"{name}/rollouts", "fuzz-rollouts", False, required=True, error=error.splitlines()[0][:500] if error else "")
 
 
 def _run_stages(args: dict, name: str, out: Path, built: dict, place: str) -> list[dict]:

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from sdab_verify.certify.kinds import NO_EVIDENCE, kind_of
-from sdab_verify.certify.render import replay_command
+from sdab_verify.certify.render import not_passed_reason, replay_command
 from sdab_verify.fuzz.cases import vec
 from sdab_verify.fuzz.harness import RolloutOutcome, events_json, guarded
 from sdab_verify.spec import Spec
@@ -182,7 +182,8 @@ def build_certificate(
     """The certificate dict from check entries (shared by ``sdab certify`` and the pytest plugin).
 
     Everything but ``timing`` is a function of the inputs (deterministic content). Passing needs
-    at least one required check and every required check passed.
+    at least one required check about a spec or a policy (``prove`` alone is not one: the
+    rescaler proofs say nothing about either) and every required check passed.
 
     :param checks: the entries (their ``_seconds`` move into ``timing.per_check``).
     :param source: the config's source; ``sha256`` its hash; ``seed`` its seed.
@@ -194,7 +195,8 @@ def build_certificate(
     :param extra: more top-level fields (e.g. the backend).
     """
     required = [c for c in checks if c["required"]]
-    passed = bool(required) and all(c["passed"] for c in required)
+    # the rescaler proofs alone (every other stage skipped: no --agents) certify no spec or policy
+    passed = any(c["kind"] != "prove" for c in required) and all(c["passed"] for c in required)
     started = time.time() if started is None else started
     timing = {
         "started_at": _iso(started),
@@ -261,9 +263,7 @@ def _not_passed_otherwise(data: dict) -> str | None:
         return None
     if not data.get("complete", True):
         return str(data.get("reason") or "incomplete: NOT a passing certificate")
-    if not any(c["required"] and not c["passed"] for c in data["checks"]):
-        return "no required check: nothing was certified"
-    return None
+    return not_passed_reason(data)
 
 
 def write_incomplete(paths: dict[str, Path], head: dict, started: float, reason: str | None = None) -> None:

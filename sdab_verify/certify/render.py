@@ -19,7 +19,23 @@ from typing import Any
 from sdab_verify.certify.kinds import describe_failure, kind_of
 from sdab_verify.vocab import json_safe
 
-__all__ = ["check_line", "junit", "render_markdown", "closing_summary", "replay_command"]
+__all__ = ["check_line", "junit", "render_markdown", "closing_summary", "replay_command", "not_passed_reason"]
+
+#: why a complete certificate with only passing required checks does not pass
+PROOFS_ALONE = "only the rescaler proofs were required: the rescaler proofs alone certify no spec or policy"
+
+
+def not_passed_reason(data: dict) -> str | None:
+    """Why a complete certificate that failed no required check does not pass (None: it passed, or
+    a required check failed, which says why itself).
+
+    >>> not_passed_reason({"passed": False, "checks": [{"kind": "prove", "required": True, "passed": True}]})
+    'only the rescaler proofs were required: the rescaler proofs alone certify no spec or policy'
+    """
+    required = [c for c in data["checks"] if c["required"]]
+    if data["passed"] or any(not c["passed"] for c in required):
+        return None
+    return PROOFS_ALONE if required else "no required check: nothing was certified"
 
 
 def replay_command(case_path: str | Path) -> str:
@@ -212,7 +228,10 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
             f"{sum(c.get('violations', 0) for c in enforced)} violations; "
             f"{len(audits) - len(enforced)} unconstrained baselines recorded"
         )
-    verifies = by_kind.get("verify", [])
+    for c in by_kind.get("verify", []):
+        if not c.get("agent"):  # a required entry that found no agent where the user said
+            lines.append(f"verify: FAILED, {c.get('reason')}")
+    verifies = [c for c in by_kind.get("verify", []) if c.get("agent")]
     if verifies:
         req = [c for c in verifies if c["required"]]
         lines.append(
@@ -231,6 +250,8 @@ def closing_summary(data: dict, markdown: bool = False) -> str:
         )
     for s in data.get("skipped", []):
         lines.append(f"{s['stage']}: skipped ({s['reason']})")
+    if data.get("complete", True) and (why := not_passed_reason(data)):
+        lines.append(f"not passed: {why}")
     if markdown:
         return "\n".join(f"* {line}" for line in lines)
     return "\n".join(lines)

@@ -23,7 +23,7 @@ import math
 import time
 from pathlib import Path
 
-from sdab_verify.certify.audits import configured_agents
+from sdab_verify.certify.audits import AGENTS_MARK, configured_agents
 from sdab_verify.certify.certificate import entry
 from sdab_verify.certify.config import Config
 from sdab_verify.certify.kinds import CheckKind, register
@@ -64,14 +64,21 @@ def verify_settings(cfg: Config) -> dict:
     return {"budget_s": float(budget), "per_spec": per_spec, "agents": groups, "required": required}
 
 
-def _agents(cfg: Config, settings: dict) -> list[dict]:
-    """The agents to verify, resolved like the audit's (same globs, ``{agents}``, spec per folder)."""
+def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) -> list[dict]:
+    """The agents to verify, resolved like the audit's (same globs, ``{agents}``, spec per folder).
+
+    :param unmatched: receives ``{"index", "pattern", "enforce"}`` of every required entry that matches
+        no agent where the user pointed (``--agents DIR`` given, or a pattern without ``{agents}``)."""
     seen: dict[str, dict] = {}
-    for group, required in zip(settings["agents"], settings["required"]):
+    for i, (group, required) in enumerate(zip(settings["agents"], settings["required"])):
         group = {k: v for k, v in group.items() if k != "required"}
         shim = dataclasses.replace(cfg, audit={"agents": [group]})
         per_spec: dict[str, int] = {}
-        for a in configured_agents(shim):  # sorted by path; the first entry matching an agent wins
+        found = configured_agents(shim)
+        pattern = str(group.get("agent") or group.get("glob"))
+        if not found and required and unmatched is not None and (cfg.agents_dir is not None or AGENTS_MARK not in pattern):
+            unmatched.append({"index": i, "pattern": pattern, "enforce": group.get("enforce")})
+        for a in found:  # sorted by path; the first entry matching an agent wins
             per_spec[a["spec"]] = per_spec.get(a["spec"], 0) + 1
             if a["agent"] not in seen and (not settings["per_spec"] or per_spec[a["spec"]] <= settings["per_spec"]):
                 seen[a["agent"]] = {**a, "required": required}
@@ -127,11 +134,12 @@ class VerifyStage(Stage):
     def __init__(self) -> None:
         self._results: dict[int, dict] = {}
         self._tasks: list[dict] | None = None
+        self._unmatched: list[dict] = []
 
     def tasks(self, ctx: Context) -> list[dict]:
         if self._tasks is None:
             settings = verify_settings(ctx.cfg)
-            agents = _agents(ctx.cfg, settings) if settings["agents"] else []
+            agents = _agents(ctx.cfg, settings, self._unmatched) if settings["agents"] else []
             self._tasks = [{**a, "budget_s": settings["budget_s"], "index": i} for i, a in enumerate(agents)]
             if settings["agents"] and not self._tasks:
                 ctx.skipped.append(
@@ -151,16 +159,35 @@ class VerifyStage(Stage):
         return 1.0, []
 
     def entries(self, ctx: Context) -> list[dict]:
-        return [self._results[i] for i in sorted(self._results)]
+        self.tasks(ctx)
+        return [self._results[i] for i in sorted(self._results)] + [_no_agent_entry(u) for u in self._unmatched]
 
     def summary(self, entries: list[dict]) -> str:
         if not entries:
-            return "none configured"
+            return "none configured" if self._tasks is None or not self._unmatched else "no agent"
+        missing = [e for e in entries if e.get("no_evidence")]
+        if missing:
+            return f"FAILED: {missing[0]['reason']}"
         req = [e for e in entries if e["required"]]
         return (
             f"{sum(e['passed'] for e in req)} of {len(req)} required agents proved over the whole domain; "
             f"{len(entries) - len(req)} informational"
         )
+
+
+def _no_agent_entry(unmatched: dict) -> dict:
+    """A required ``[[verify.agents]]`` entry that found no agent: the formal evidence asked for is
+    missing -- a required failure, never a silent drop (another entry's agents passing or not)."""
+    i, mode = unmatched["index"], f"enforce {unmatched['enforce']}" if unmatched["enforce"] else "network"
+    return entry(
+        f"verify/agents[{i}]",
+        "verify",
+        False,
+        required=True,
+        verdict=UNKNOWN,
+        no_evidence=True,
+        reason=f"no evidence: verify.agents[{i}] ({mode}, required) matches no agent: {unmatched['pattern'][:300]}",
+    )
 
 
 def _describe(e: dict) -> str:

@@ -1,0 +1,106 @@
+"""Round 5 of the evidence hunt (certify, its verify stage, the pytest plugin): no PASSED resting on no
+evidence or on the wrong evidence. Each test failed on the code before its fix (the docstring says how)."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+from agent_files import planted_sac, upper_one_spec
+
+from sdab_verify.certify import certify
+from sdab_verify.certify.config import load_config
+from sdab_verify.vocab import loads_strict
+
+pytest_plugins = ["pytester"]
+
+
+def _config(tmp_path, body: str, prove: str = "enabled = false") -> str:
+    text = textwrap.dedent(f"""
+        seed = 0
+        output_dir = "{tmp_path / "out"}"
+        certificate = "{tmp_path / "certificate"}"
+        workers = 1
+        [budget.default]
+        steps = 100
+        [prove]
+        {prove}
+        [verify]
+        budget_s = 20
+    """) + textwrap.dedent(body)
+    path = tmp_path / "certify.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def _certificate(tmp_path) -> dict:
+    return loads_strict((tmp_path / "certificate.json").read_text())
+
+
+def test_the_rescaler_proofs_alone_do_not_pass_a_certificate(tmp_path):
+    """Was PASSED: a config naming only agents to verify (or audit) under ``{agents}``, run without
+    ``--agents``, skipped those stages and passed on the ``prove`` check alone -- the rescaler proofs,
+    which say nothing about a spec or a policy (the hole an empty config was already refused for)."""
+    body = """
+        [[verify.agents]]
+        glob = "{agents}/*/*/*.zip"
+        enforce = "lin"
+    """
+    cert = certify(_config(tmp_path, body, prove='groups = ["pwl"]'), quiet=True)
+    data = _certificate(tmp_path)
+    assert [c["kind"] for c in data["checks"]] == ["prove"] and data["checks"][0]["passed"]
+    assert cert.exit_code == 1 and data["passed"] is False
+    assert "rescaler proofs alone" in (tmp_path / "certificate.junit.xml").read_text()
+    assert "rescaler proofs alone" in (tmp_path / "certificate.md").read_text()
+
+
+def test_a_required_verify_entry_that_finds_no_agent_fails(tmp_path):
+    """Was PASSED: with ``--agents DIR`` given, a required ``[[verify.agents]]`` entry matching no agent
+    in it was dropped without a word (another entry found its agent, so not even a 'skipped' note):
+    the certificate passed without the formal evidence the config required."""
+    spec = f"{upper_one_spec(tmp_path)}:SPEC"
+    zero = planted_sac(tmp_path, spike=False)
+    (tmp_path / "agents").mkdir()
+    body = f"""
+        [[verify.agents]]
+        agent = "{zero}"
+        spec = "{spec}"
+        required = true
+        [[verify.agents]]
+        glob = "{{agents}}/*/*/*_lin_seed*.zip"
+        enforce = "lin"
+    """
+    cfg = load_config(_config(tmp_path, body), {"agents_dir": str(tmp_path / "agents")})
+    cert = certify(cfg, quiet=True)
+    checks = {c["name"]: c for c in _certificate(tmp_path)["checks"]}
+    assert checks[f"verify/upper-one/{zero.stem}"]["passed"]
+    missing = [c for c in checks.values() if c["kind"] == "verify" and not c["passed"]]
+    assert len(missing) == 1 and missing[0]["required"] and "no evidence" in missing[0]["reason"]
+    assert "_lin_seed" in missing[0]["reason"] and cert.exit_code == 1
+
+
+CRASHING_CALL = """
+    import numpy as np
+    import pytest
+
+    @pytest.mark.sdab(spec="pendulum-stabilize", steps=40, horizon=20, max_envs=1, states=0, check="off")
+    def test_good(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32))
+
+    @pytest.mark.sdab(spec="pendulum-stabilize", steps=40, horizon=20, max_envs=1, states=0, check="off")
+    def test_crashing_call(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), horizn=20)
+"""
+
+
+def test_a_call_that_raises_is_in_the_session_certificate_as_a_failure(pytester):
+    """Was PASSED: a ``sdab_certify`` call that raised anything but SdabError (a misspelt keyword:
+    TypeError; an internal error; a failure to write its counterexample) left no entry, and the
+    session certificate passed on the other calls' evidence although one of its calls certified nothing."""
+    pytester.makepyfile(test_calls=CRASHING_CALL)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1, failed=1)
+    data = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
+    bad = [c for c in data["checks"] if not c["passed"]]
+    assert data["passed"] is False and len(bad) == 1 and bad[0]["required"]
+    assert "test_crashing_call" in bad[0]["name"] and "TypeError" in bad[0]["error"]
