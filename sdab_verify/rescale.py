@@ -406,11 +406,17 @@ def _fmt(v: Any) -> str:
 
 
 def _inward_bounds(lo: Any, hi: Any, dtype: Any, be: Any) -> tuple[Any, Any]:
-    """[lo, hi] shrunk to the nearest values representable in ``dtype`` (so a cast cannot leave it)."""
+    """[lo, hi] shrunk to the nearest values representable in ``dtype`` (so a cast cannot leave it).
+
+    An end beyond ``dtype``'s range rounds to ±inf: stepped inward it is the largest finite value,
+    or, where the whole interval lies beyond the range, the ends cross and the interval is refused.
+    The directions are ``full_like`` ±inf: ``x + 0 * v - inf`` was NaN where v = ±inf, and
+    nextafter towards NaN is NaN, which slipped past the emptiness test (rescale returned inf/NaN
+    for [1e39, 1e40] in float32)."""
     lo_c, hi_c = be.cast(lo, dtype), be.cast(hi, dtype)
     src = be.dtype_of(lo)
-    lo_c = be.where(be.cast(lo_c, src) < lo, be.nextafter(lo_c, hi_c + 0 * lo_c + _INF), lo_c)
-    hi_c = be.where(be.cast(hi_c, src) > hi, be.nextafter(hi_c, lo_c + 0 * hi_c - _INF), hi_c)
+    lo_c = be.where(be.cast(lo_c, src) < lo, be.nextafter(lo_c, be.full_like(lo_c, _INF)), lo_c)
+    hi_c = be.where(be.cast(hi_c, src) > hi, be.nextafter(hi_c, be.full_like(hi_c, -_INF)), hi_c)
     empty = lo_c > hi_c
     if be.any(empty):
         raise _row_error(f"interval contains no {_dtype_name(dtype)} value (narrower than one ulp)", empty, be)

@@ -29,7 +29,7 @@ import torch
 from sdab_verify.distributions import TruncatedNormal
 from sdab_verify.envs.bounded import bounded_wrapper
 from sdab_verify.errors import SdabError
-from sdab_verify.rescale import RescaleError
+from sdab_verify.rescale import RescaleError, inward_to_dtype, rescale
 from sdab_verify.spec import Spec, load
 from sdab_verify.wrappers import BoundedActionWrapper, BoundsMonitor, EnvLayoutError
 
@@ -237,3 +237,42 @@ def test_a_box_whose_width_overflows_still_maps_inside(method):
     got = [float(e[0]) for e in env.executed]
     assert got == sorted(got) and got[0] == -big and got[-1] == big
     assert all(np.isfinite(got)) and wrapped.env.stats.violations == 0
+
+
+# ---- bounds beyond the range of the target dtype ----------------------------------------------
+_TORCH = {np.float16: torch.float16, np.float32: torch.float32}
+
+
+@pytest.mark.parametrize(
+    "low, high, dtype",
+    [
+        (1e39, 1e40, np.float32),  # above float32's largest finite value: no float32 inside
+        (-1e40, -1e39, np.float32),
+        (4.4e229, 4.5e229, np.float32),
+        (-1e132, -1e132, np.float32),
+        (1e5, 1e6, np.float16),
+    ],
+)
+def test_an_interval_beyond_the_dtype_range_is_refused_not_inf_or_nan(low, high, dtype):
+    """rescale returned inf (outside [low, high]) or NaN: the inward rounding aimed nextafter at NaN."""
+    for n in (1, 5):
+        x, lo, hi = np.full(n, 0.5), np.full(n, low), np.full(n, high)
+        with pytest.raises(RescaleError, match="contains no"):
+            rescale(x, lo, hi, "lin", dtype=dtype)
+        with pytest.raises(RescaleError, match="contains no"):
+            rescale(torch.tensor(x), torch.tensor(lo), torch.tensor(hi), "lin", dtype=_TORCH[dtype])
+    with pytest.raises(RescaleError, match="contains no"):
+        inward_to_dtype([low], [high], dtype)
+
+
+@pytest.mark.parametrize(
+    "low, high, dtype", [(-1e39, 1e40, np.float32), (-1e5, 1e6, np.float16), (1e3, 1e39, np.float32)]
+)
+def test_an_interval_wider_than_the_dtype_range_maps_onto_its_finite_values(low, high, dtype):
+    top = float(np.finfo(dtype).max)
+    for n in (1, 5):
+        y = rescale(np.linspace(-1, 1, n), np.full(n, low), np.full(n, high), "lin", dtype=dtype).astype(np.float64)
+        assert np.all(np.isfinite(y)) and np.all(y >= low) and np.all(y <= min(high, top)), y
+    lo_in, hi_in = inward_to_dtype([low], [high], dtype)
+    assert np.isfinite(lo_in[0]) and np.isfinite(hi_in[0]) and low <= lo_in[0] <= hi_in[0] <= high
+    assert hi_in[0] == top  # the largest finite value: the top end lies beyond it
