@@ -274,6 +274,15 @@ def _validate(args: dict, check_mode: str, states: Any, max_refusals: Any) -> No
 
     from sdab_verify.certify.config import MAX_ENVS, MAX_HORIZON
 
+    unknown = sorted(set(args) - set(_MARKER_KEYS))
+    if unknown:  # a misspelt keyword was a TypeError (no entry) or, for a marker key, silently unused
+        raise SdabError(f"sdab_certify: unknown argument(s) {', '.join(unknown)}; known: {', '.join(_MARKER_KEYS)}")
+    if args.get("anchor_fallback") not in (None, "clip"):  # was recorded in the certificate, never applied
+        raise SdabError(f"anchor_fallback must be None or 'clip', got {args['anchor_fallback']!r}")
+    if "seed" in args:
+        positive("seed", args["seed"], 0)
+    if "reference_every" in args:
+        positive("reference_every", args["reference_every"], 0)
     for key in ("steps", "horizon", "max_envs"):
         if key in args:
             positive(key, args[key], 1)

@@ -88,14 +88,18 @@ CRASHING_CALL = """
         sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32))
 
     @pytest.mark.sdab(spec="pendulum-stabilize", steps=40, horizon=20, max_envs=1, states=0, check="off")
-    def test_crashing_call(sdab_certify):
-        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), horizn=20)
+    def test_crashing_call(sdab_certify, monkeypatch):
+        def internal_error(**kwargs):
+            raise RuntimeError("an internal error of the rollout stage")
+
+        monkeypatch.setattr("sdab_verify.certify.certify_policy", internal_error)
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32))
 """
 
 
 def test_a_call_that_raises_is_in_the_session_certificate_as_a_failure(pytester):
-    """Was PASSED: a ``sdab_certify`` call that raised anything but SdabError (a misspelt keyword:
-    TypeError; an internal error; a failure to write its counterexample) left no entry, and the
+    """Was PASSED: a ``sdab_certify`` call that raised anything but SdabError (an internal error, a
+    failure to write its counterexample, a misspelt keyword's TypeError) left no entry, and the
     session certificate passed on the other calls' evidence although one of its calls certified nothing."""
     pytester.makepyfile(test_calls=CRASHING_CALL)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
@@ -103,4 +107,18 @@ def test_a_call_that_raises_is_in_the_session_certificate_as_a_failure(pytester)
     data = json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
     bad = [c for c in data["checks"] if not c["passed"]]
     assert data["passed"] is False and len(bad) == 1 and bad[0]["required"]
-    assert "test_crashing_call" in bad[0]["name"] and "TypeError" in bad[0]["error"]
+    assert "test_crashing_call" in bad[0]["name"] and "RuntimeError: an internal error" in bad[0]["error"]
+
+
+def test_a_call_with_an_unknown_keyword_or_a_bad_value_is_bad_input_not_a_quiet_run(tmp_path):
+    """Was a pass or a traceback: ``anchor_fallback="bogus"`` (recorded in the certificate, never
+    applied), ``reference_every=-1`` and ``seed="x"`` ran and PASSED; an unknown keyword was a TypeError."""
+    import pytest
+
+    from sdab_verify.errors import SdabError
+    from sdab_verify.pytest_plugin import _run_stages
+
+    base = {"spec": "pendulum-stabilize", "steps": 20, "horizon": 5, "max_envs": 1, "check": "off", "states": 0}
+    for bad in ({"anchor_fallback": "bogus"}, {"reference_every": -1}, {"seed": "x"}, {"seed": 1.5}, {"horizn": 5}):
+        with pytest.raises(SdabError):
+            _run_stages({**base, **bad}, "n", tmp_path, {}, "here")
