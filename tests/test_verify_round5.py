@@ -46,3 +46,17 @@ def test_enforce_contradicting_the_agents_recorded_rescaler_is_refused(tmp_path)
     # nothing recorded (a third-party file): the flag alone decides, as before
     bare = _bsac(tmp_path, "bsac_bare", None)
     assert verify_agent(bare, spec, budget_s=2, enforce="lin", marabou=False).by_construction["rescaler"] == "lin"
+
+
+def test_by_construction_cites_only_proofs_that_exist(tmp_path):
+    """Was a citation of nothing: ``--enforce clip`` cited "sdab prove (the rescaler proofs,
+    sigma_clip)", but ``sdab prove`` has no clip group (lin, pwl, hyp, rss): the clip baseline's bound
+    rests on the rescaler's final clamp, which the record now says."""
+    from sdab_verify.prove import GROUPS
+
+    spec = specs.load("pendulum-stabilize")
+    result = verify_agent(_bsac(tmp_path, "bsac_bare", None), spec, budget_s=2, enforce="clip", marabou=False)
+    cited = result.by_construction["proofs"]
+    assert not any("sigma_clip" in c for c in cited)
+    assert {c.split("sigma_")[1][:3] for c in cited if c.startswith("sdab prove")} <= set(GROUPS)
+    assert any("clamp" in c for c in cited) and result.by_construction["rescaler"] == "clip"

@@ -21,7 +21,7 @@ from typing import Any
 from sdab_verify.errors import SdabError
 from sdab_verify.spec import Spec
 from sdab_verify.verify.search import EXCLUDED, Options, Search
-from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, RESCALERS, UNKNOWN, versions
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, RESCALERS, SIGMAS, UNKNOWN, versions
 
 SCHEMA = "sdab-verify/verify/1"
 
@@ -217,7 +217,11 @@ def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
         "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
         f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
         "proofs": [
-            f"sdab prove  (the rescaler proofs, sigma_{rescaler})",
+            f"sdab prove  (the rescaler proofs, sigma_{rescaler})"
+            if rescaler in SIGMAS
+            else "the clip baseline has no sdab prove group: its bound rests on the rescaler's final clamp onto "
+            "[a_L, a_U] rounded inward to the action dtype (sdab_verify.rescale, property-tested), as every "
+            "rescaler's does",
             f"sdab check {spec.name} --rescale {rescaler}  (the spec's bounds: defined, non-empty"
             f"{', anchor feasible' if rescaler in ('pwl', 'hyp') else ''})",
         ],
