@@ -50,23 +50,67 @@ class Trace:
         return margins(self.action, self.low, self.high)
 
 
+#: most observation or action dimensions a trace may declare (the highway spec has 25 observations);
+#: a crafted ``act_dim`` of 10**9 made the reader build a billion columns.
+MAX_TRACE_DIMS = 4096
+
+
 def read_trace(path: str | os.PathLike) -> Trace:
     """Read an sdab-verify .rrd back through Rerun's own chunk/dataframe API.
+
+    A trace is untrusted input (someone's shared counterexample): its ``/meta`` and violation
+    events are validated, and anything malformed is one :class:`TraceError` line.
 
     :raises TraceError: missing, corrupt, or not written by :class:`TraceWriter`.
     """
     store = _open_store(path)
+    try:
+        return _read_store(store, path)
+    except TraceError:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, OverflowError, RecursionError) as err:
+        first = (str(err).strip() or type(err).__name__).splitlines()[0][:200]
+        raise TraceError(f"{_shown(path)}: not a well-formed sdab-verify trace ({first})") from None
+
+
+def _shown(path: Any) -> str:
+    from sdab_verify.loading.archive import printable
+
+    return printable(str(path))
+
+
+def _names(static: dict[str, Any], key: str, path: Any) -> tuple[str, ...]:
+    names = static.get(f"/meta:{key}")
+    if not (isinstance(names, list) and len(names) <= MAX_TRACE_DIMS and all(isinstance(n, str) for n in names)):
+        raise TraceError(f"{_shown(path)}: /meta {key} is not a list of at most {MAX_TRACE_DIMS} names")
+    return tuple(names)
+
+
+def _meta(static: dict[str, Any], path: Any) -> tuple[tuple, tuple, tuple, int, dict, int]:
+    """``/meta`` checked: names, dims that agree with them, a JSON object of metadata, the schema."""
+    obs_names, obs_paths = _names(static, "obs_names", path), _names(static, "obs_paths", path)
+    action_names = _names(static, "action_names", path)
+    act_dim = (static.get("/meta:act_dim") or [None])[0]
+    version = (static.get("/meta:schema_version") or [1])[0]
+    if not all(type(v) is int for v in (act_dim, version)) or act_dim != len(action_names):
+        raise TraceError(f"{_shown(path)}: /meta act_dim {str(act_dim)[:20]} does not count its action names")
+    if len(obs_paths) != len(obs_names):
+        raise TraceError(f"{_shown(path)}: /meta has {len(obs_names)} observation names, {len(obs_paths)} paths")
+    metadata = json.loads((static.get("/meta:metadata_json") or [None])[0])
+    if not isinstance(metadata, dict):
+        raise TraceError(f"{_shown(path)}: /meta metadata is not a JSON object")
+    if version > SCHEMA_VERSION:
+        raise TraceError(
+            f"{_shown(path)}: trace schema {version} is newer than this sdab-verify's ({SCHEMA_VERSION}); upgrade"
+        )
+    return obs_names, obs_paths, action_names, act_dim, metadata, version
+
+
+def _read_store(store: Any, path: Any) -> Trace:
     static = _first_row(store.reader(index=None).to_arrow_table())
     if "/meta:obs_names" not in static:
-        raise TraceError(f"{path}: not an sdab-verify trace (no /meta)")
-    obs_names = tuple(static["/meta:obs_names"])
-    obs_paths = tuple(static["/meta:obs_paths"])
-    action_names = tuple(static["/meta:action_names"])
-    act_dim = int(static["/meta:act_dim"][0])
-    metadata = json.loads(static["/meta:metadata_json"][0])
-    version = int((static.get("/meta:schema_version") or [1])[0])
-    if version > SCHEMA_VERSION:
-        raise TraceError(f"{path}: trace schema {version} is newer than this sdab-verify's ({SCHEMA_VERSION}); upgrade")
+        raise TraceError(f"{_shown(path)}: not an sdab-verify trace (no /meta)")
+    obs_names, obs_paths, action_names, act_dim, metadata, version = _meta(static, path)
     table = _step_table(store)
     if table is None:  # nothing was logged on the step timeline (a zero-step trace)
         return _empty_trace(len(obs_names), act_dim, obs_names, action_names, metadata)
@@ -92,7 +136,7 @@ def read_trace(path: str | os.PathLike) -> Trace:
         low=matrix([f"/action/{j}/low" for j in range(act_dim)]),
         high=matrix([f"/action/{j}/high" for j in range(act_dim)]),
         action_norm=None if norm.size == 0 or np.isnan(norm).all() else norm,
-        violations=_read_violations(table, version),
+        violations=_checked_violations(_read_violations(table, version), act_dim, len(obs_names), path),
         episodes=sorted(
             _read_events(table, "/episodes/start") + _read_events(table, "/episodes/end"),
             key=lambda e: (e["t"], e["event"] != "start"),
@@ -159,20 +203,22 @@ def _open_store(path: str | os.PathLike) -> Any:
 
     path = Path(path)
     if not path.is_file():  # a directory or a device is no trace either (and /dev/zero never ends)
-        raise TraceError(f"trace file not found: {path}" if not path.exists() else f"{path}: not a trace file")
+        raise TraceError(
+            f"trace file not found: {_shown(path)}" if not path.exists() else f"{_shown(path)}: not a trace file"
+        )
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # rerun warns about footer-less files; we refuse them below
             reader = rr.chunk.RrdReader(path)
             if not reader.recordings():
-                raise TraceError(f"{path}: holds no recording")
+                raise TraceError(f"{_shown(path)}: holds no recording")
             reader.store()  # needs the footer TraceWriter always writes: catches a cut at a message boundary
             return reader.stream().collect()
     except TraceError:
         raise
     except Exception as err:  # noqa: BLE001 - the bindings raise assorted errors on bad files
         first = (str(err).strip() or type(err).__name__).splitlines()[0][:200]
-        raise TraceError(f"{path}: not a readable Rerun .rrd file ({first})") from None
+        raise TraceError(f"{_shown(path)}: not a readable Rerun .rrd file ({first})") from None
 
 
 def _first_row(table: Any) -> dict[str, Any]:
@@ -230,6 +276,22 @@ def _read_violations(table: Any, version: int = SCHEMA_VERSION) -> list[Violatio
             )
         )
     return out
+
+
+def _checked_violations(violations: list[Violation], act_dim: int, obs_dim: int, path: Any) -> list[Violation]:
+    """Violation events that fit the trace: dims of its actions, one value/bound/margin each."""
+    for v in violations:
+        n = len(v.dims)
+        if not (
+            all(0 <= d < act_dim for d in v.dims)
+            and len(v.values) == len(v.lows) == len(v.highs) == len(v.margins) == n
+            and len(v.obs) == obs_dim
+        ):
+            raise TraceError(
+                f"{_shown(path)}: the violation at step {v.t} does not fit the trace's {act_dim} action "
+                f"and {obs_dim} observation dimensions"
+            )
+    return violations
 
 
 def _stored_margin(m: float | None, version: int) -> float:

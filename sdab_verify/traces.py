@@ -568,11 +568,13 @@ def inspect_trace(path: str | os.PathLike, open_viewer: bool = True, shown: int 
     :returns: 0 (viewer closed normally, or no display: the summary printed), 1 viewer failed.
     :raises TraceError: missing or corrupt trace (exit code 2).
     """
+    from sdab_verify.loading.archive import printable
     from sdab_verify.trace_reader import read_trace
 
     trace = read_trace(path)
     episodes = len(set(trace.episode.tolist()))
-    where = Path(path).resolve()
+    where = printable(str(Path(path).resolve()))  # a shared trace's name is untrusted text
+    named = printable(str(path))
     print(
         f"{where}: {trace.t.size} steps, {episodes} episodes, {len(trace.violations)} violating steps, "
         f"{trace.frame_steps.size} frames"
@@ -581,26 +583,30 @@ def inspect_trace(path: str | os.PathLike, open_viewer: bool = True, shown: int 
     if open_viewer and viewer is not None and has_display():
         code = subprocess.call([viewer, str(path)])
         if code != 0:
-            print(f"the Rerun viewer exited with code {code}; open the trace yourself with: rerun {path}")
+            print(f"the Rerun viewer exited with code {code}; open the trace yourself with: rerun {named}")
             return 1
         return 0
     for line in violation_lines(trace, shown):
         print(line)
     reason = "no viewer binary found" if viewer is None else ("no display" if open_viewer else "--no-viewer")
     command = viewer or "rerun"
-    print(f"({reason}) open it with:  {command} {path}    or in a browser:  {command} --web-viewer {path}")
+    print(f"({reason}) open it with:  {command} {named}    or in a browser:  {command} --web-viewer {named}")
     return 0
 
 
 def violation_lines(trace: Trace, shown: int = SHOWN_VIOLATIONS) -> list[str]:
     """One line per violation (the first ``shown``): where, the action and bounds per dim, the state."""
+    from sdab_verify.loading.archive import printable
+
     lines = []
+    action_names = [printable(name)[:80] for name in trace.action_names]  # the trace's own text: escaped
+    obs_names = [printable(name)[:80] for name in trace.obs_names]
     for v in trace.violations[:shown]:
         dims = "; ".join(
-            f"{trace.action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
+            f"{action_names[d]}={_fmt(x)} outside [{_fmt(lo)}, {_fmt(hi)}] (margin {_fmt(m)})"
             for d, x, lo, hi, m in zip(v.dims, v.values, v.lows, v.highs, v.margins)
         )
-        state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(trace.obs_names, v.obs))
+        state = ", ".join(f"{n}={_fmt(x)}" for n, x in zip(obs_names, v.obs))
         lines.append(f"  t={v.t} episode {v.episode} step {v.step}: {dims} | state: {state}")
     if len(trace.violations) > shown:
         lines.append(f"  ... {len(trace.violations) - shown} more (--violations N lists more)")

@@ -1,0 +1,126 @@
+"""Round 5: traces other people send (``sdab inspect`` of a counterexample someone shares) are
+untrusted input like agent files.
+
+Each test failed before its fix: a crafted ``.rrd`` with malformed ``/meta`` (metadata that is not
+JSON, no ``act_dim``), a violation naming an action dimension the trace does not have, or an
+``act_dim`` of a billion ended in a traceback or in a loop over a billion dimensions; and
+``sdab inspect`` printed the trace's own action/observation names and the file's name raw, so a
+name holding a newline and an ANSI escape forged lines on the terminal.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.trace_reader import read_trace  # noqa: E402
+from sdab_verify.traces import TraceError, TraceWriter  # noqa: E402
+
+GOOD_META = {
+    "schema_version": 2,
+    "obs_names": ["x"],
+    "obs_paths": ["x"],
+    "action_names": ["a"],
+    "act_dim": 1,
+    "metadata_json": "{}",
+}
+
+
+def _step(rec, dims=(0,)) -> None:
+    rec.set_time("step", sequence=0)
+    rec.set_time("episode", sequence=0)
+    rec.set_time("episode_step", sequence=0)
+    rec.log("action/0/a", rr.Scalars([0.5]))
+    rec.log("action/0/low", rr.Scalars([0.0]))
+    rec.log("action/0/high", rr.Scalars([0.1]))
+    rec.log("obs/x", rr.Scalars([0.5]))
+    n = len(dims)
+    rec.log(
+        "violations",
+        rr.AnyValues(
+            episode_index=[0],
+            episode_step=[0],
+            dims=list(dims),
+            values=[0.5] * n,
+            lows=[0.0] * n,
+            highs=[0.1] * n,
+            margins=[0.4] * n,
+            obs=[0.5],
+        ),
+    )
+
+
+def crafted(path: Path, meta: dict, steps: bool = True, dims=(0,)) -> Path:
+    """An .rrd anyone can write with rerun: ``/meta`` as given, one step and one violation."""
+    rec = rr.RecordingStream("sdab_audit")
+    rec.save(path)
+    rec.log("meta", rr.AnyValues(**meta), static=True)
+    if steps:
+        _step(rec, dims)
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+CASES = {
+    "metadata-not-json": ({**GOOD_META, "metadata_json": "{not json"}, {}),
+    "metadata-a-list": ({**GOOD_META, "metadata_json": "[1, 2]"}, {}),
+    "no-act-dim": ({k: v for k, v in GOOD_META.items() if k != "act_dim"}, {}),
+    "act-dim-a-billion": ({**GOOD_META, "act_dim": 10**9}, {}),
+    "act-dim-negative": ({**GOOD_META, "act_dim": -3}, {}),
+    "names-not-dims": ({**GOOD_META, "action_names": ["a", "b", "c"]}, {}),
+    "obs-paths-short": ({**GOOD_META, "obs_names": ["x", "y"]}, {}),
+    "violation-dim-out-of-range": (GOOD_META, {"dims": (7,)}),
+    "violation-dim-negative": (GOOD_META, {"dims": (-1,)}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_crafted_traces_are_one_line_exit_2(name, tmp_path, capsys):
+    meta, step = CASES[name]
+    path = crafted(tmp_path / f"{name}.rrd", meta, **step)
+    with pytest.raises(TraceError):
+        read_trace(path)
+    assert sdab_main(["inspect", str(path), "--no-viewer"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sdab: error:"), err
+
+
+def test_a_crafted_but_well_formed_trace_still_reads(tmp_path):
+    """The guard for the cases above: the same crafting with sound /meta reads back."""
+    trace = read_trace(crafted(tmp_path / "ok.rrd", GOOD_META))
+    assert trace.t.tolist() == [0] and len(trace.violations) == 1
+
+
+FORGED = "a\n\x1b[32mno violations: trace clean"
+
+
+def test_inspect_escapes_the_traces_own_names(tmp_path, capsys):
+    path = crafted(tmp_path / "names.rrd", {**GOOD_META, "action_names": [FORGED], "obs_names": ["x\x1b[2J"]})
+    assert sdab_main(["inspect", str(path), "--no-viewer"]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\nno violations" not in out and "\\x1b" in out
+
+
+def test_inspect_escapes_the_file_name(tmp_path, capsys):
+    path = tmp_path / f"{FORGED}.rrd"
+    with TraceWriter(path, ["x"], 1, metadata={}) as writer:
+        writer.log_step(0, 0, np.zeros(1), np.array([0.5]), np.array([0.0]), np.array([0.1]))
+    assert sdab_main(["inspect", str(path), "--no-viewer"]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\nno violations" not in out
+
+
+def test_a_genuine_trace_with_several_dims_reads_back(tmp_path):
+    path = tmp_path / "ok.rrd"
+    with TraceWriter(path, ["p", "q"], 2, metadata={"agent": "x.zip"}) as writer:
+        writer.log_step(0, 0, np.zeros(2), np.array([0.5, 2.0]), np.zeros(2), np.ones(2))
+        writer.log_step(0, 1, np.ones(2), np.array([0.5, 0.5]), np.zeros(2), np.ones(2))
+    trace = read_trace(path)
+    assert trace.t.tolist() == [0, 1] and [v.dims for v in trace.violations] == [(1,)]
+    assert trace.metadata == {"agent": "x.zip"}
