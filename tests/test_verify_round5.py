@@ -60,3 +60,20 @@ def test_by_construction_cites_only_proofs_that_exist(tmp_path):
     assert not any("sigma_clip" in c for c in cited)
     assert {c.split("sigma_")[1][:3] for c in cited if c.startswith("sdab prove")} <= set(GROUPS)
     assert any("clamp" in c for c in cited) and result.by_construction["rescaler"] == "clip"
+
+
+def test_a_planted_bug_in_the_rescaler_is_never_proved_by_construction(tmp_path, monkeypatch):
+    """Was "proved": the by-construction verdict cited ``sdab prove`` for sigma_lin without running it,
+    so σ_lin returning 2⁻²⁰ too much (proved by nothing, refuted by ``sdab prove``) still verified as
+    proved. The rescaler's proof group is run now (a fraction of a second once sympy and z3 are loaded)."""
+    import sdab_verify.rescale as rescale
+
+    spec = specs.load("pendulum-stabilize")
+    agent = _bsac(tmp_path, "bsac_bare", None)
+    sound = verify_agent(agent, spec, budget_s=2, enforce="lin", marabou=False)
+    assert sound.verdict == "proved" and sound.by_construction["rescaler_proof"]["ok"]
+    exact = rescale.lin_formula
+    monkeypatch.setattr(rescale, "lin_formula", lambda x, xl, xu, yl, yu: exact(x, xl, xu, yl, yu) * (1 + 2**-20))
+    planted = verify_agent(agent, spec, budget_s=2, enforce="lin", marabou=False)
+    assert planted.verdict == "unknown" and not planted.by_construction["rescaler_proof"]["ok"]
+    assert "C2" in " ".join(planted.by_construction["rescaler_proof"]["failed"])

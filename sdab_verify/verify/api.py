@@ -5,9 +5,10 @@ Two modes:
 * **network** -- an unconstrained actor (SAC/TD3/DDPG): the property is a_L(s) <= π(s) <= a_U(s)
   on the whole domain (box ∧ relations).
 * **by construction** -- the user says the agent runs behind a rescaler (``enforce="lin"`` etc.;
-  the flag decides, never the file's own metadata): the bound holds by the rescaler's proofs
-  (``sdab prove``) and the spec's check (``sdab check SPEC --rescale R``), both cited; what
-  remains to verify is that the actor's output is a finite number everywhere on the domain.
+  the flag decides, never the file's own metadata, which can only refuse a contradicting flag):
+  the bound holds by the rescaler's proofs (``sdab prove``'s group R) and the spec's check
+  (``sdab check SPEC --rescale R``), both run here and cited; what remains to verify is that the
+  actor's output is a finite number everywhere on the domain.
 """
 
 from __future__ import annotations
@@ -209,6 +210,7 @@ def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
 
     checked = check(spec, rescale=rescaler, env=False)
     return {
+        "rescaler_proof": _rescaler_proof(rescaler),
         "spec_check": {
             "proved": bool(checked.proved),
             "obligations": [{"name": o.name, "verdict": o.verdict, "method": o.method} for o in checked.obligations],
@@ -217,7 +219,7 @@ def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
         "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
         f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
         "proofs": [
-            f"sdab prove  (the rescaler proofs, sigma_{rescaler})"
+            f"sdab prove  (the rescaler proofs, sigma_{rescaler}; run here: rescaler_proof)"
             if rescaler in SIGMAS
             else "the clip baseline has no sdab prove group: its bound rests on the rescaler's final clamp onto "
             "[a_L, a_U] rounded inward to the action dtype (sdab_verify.rescale, property-tested), as every "
@@ -228,6 +230,25 @@ def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
         "verified_here": "the actor's output is a finite number on the whole domain (sound bound propagation "
         "of the float32 network)",
         "decided_by": "the user's --enforce flag (the agent file's own metadata is not trusted)",
+    }
+
+
+def _rescaler_proof(rescaler: str) -> dict[str, Any] | None:
+    """``sdab prove``'s group for the rescaler, run here (cited, it was never run: a planted bug in
+    σ_lin still verified as proved); None for the clip baseline, which has no proof group.
+
+    >>> _rescaler_proof("pwl")["ok"]  # doctest: +SKIP
+    True
+    """
+    if rescaler not in SIGMAS:
+        return None
+    from sdab_verify.prove import prove
+
+    result = prove(report=None, groups=(rescaler,), audit=False)
+    return {
+        "ran": f"sdab prove, group {rescaler} (without the paper audit)",
+        "ok": bool(result.ok),
+        "failed": [f"{ident} ({method})" for ident, _, method in result.failed()],
     }
 
 
@@ -251,6 +272,8 @@ def _result(
         verdict = COUNTEREXAMPLE if refuted else UNKNOWN
     elif search.n_counterexamples:
         verdict = COUNTEREXAMPLE
+    elif by_construction is not None and not (by_construction["rescaler_proof"] or {"ok": True})["ok"]:
+        verdict = UNKNOWN  # the rescaler's own proof does not go through on this code: no guarantee to cite
     elif search.cells[UNKNOWN] or shares[UNKNOWN] > 0:
         verdict = UNKNOWN
     else:
