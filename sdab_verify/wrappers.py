@@ -97,8 +97,11 @@ class BoundedActionWrapper(gym.Wrapper):
         self._static = (np.asarray(space.low, np.float64), np.asarray(space.high, np.float64))
         self._obs: np.ndarray | None = None
         self._constant_anchor = _constant_anchor(spec)
-        # bounds lie in the spec's box: where its width is finite, every interval's is
-        self._box_overflows = not bool(np.all(np.asarray(spec.act_high, np.float64) - spec.act_low < math.inf))
+        # bounds lie in the spec's box: where its width is finite, every interval's is; the clipping
+        # baseline maps onto the env's box (which holds the spec's), so for it that box decides
+        box = self._static if method == "clip" else (np.asarray(spec.act_low, np.float64), spec.act_high)
+        with np.errstate(over="ignore"):
+            self._box_overflows = not bool(np.all(box[1] - box[0] < math.inf))
         self.anchor_moved = 0
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
@@ -125,7 +128,7 @@ class BoundedActionWrapper(gym.Wrapper):
         if anchor is not None and self.anchor_fallback is not None:
             self.anchor_moved += False in anchor_feasible(low, high, anchor, self.method).tolist()
         static = self._static if self.method == "clip" else (None, None)  # only the baseline maps onto it
-        if self._box_overflows and not bool(np.all(high - low < math.inf)):
+        if self._box_overflows and (self.method == "clip" or not _finite_widths(low, high)):
             return self._halved(action_norm, low, high, anchor, static)
         return rescale(
             action_norm,
@@ -147,6 +150,9 @@ class BoundedActionWrapper(gym.Wrapper):
         (what keeps the bound hard, as in :func:`~sdab_verify.rescale.rescale`). σ_hyp refuses
         widths above 1e150 either way."""
         half = [None if v is None else np.asarray(v, np.float64) / 2 for v in (anchor, *static)]
+        # the halving path runs where a width overflows: silence numpy's warnings for those steps
+        with np.errstate(over="ignore", invalid="ignore"):
+            lo_in, hi_in = inward_to_dtype(low, high, self._env_dtype)
         y = 2 * rescale(
             action_norm,
             low / 2,
@@ -158,7 +164,6 @@ class BoundedActionWrapper(gym.Wrapper):
             action_low=half[1],
             action_high=half[2],
         )
-        lo_in, hi_in = inward_to_dtype(low, high, self._env_dtype)
         return np.clip(y, lo_in, hi_in).astype(self._env_dtype)
 
 
@@ -415,6 +420,11 @@ def _cached(build: Callable[[Spec], Any], spec: Spec) -> Any:
             _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
         _REFERENCE_CACHE[key] = build(spec)
     return _REFERENCE_CACHE[key]
+
+
+def _finite_widths(low: np.ndarray, high: np.ndarray) -> bool:
+    with np.errstate(over="ignore"):
+        return bool(np.all(high - low < math.inf))
 
 
 def _require_fit(env: gym.Env, spec: Spec) -> None:

@@ -25,6 +25,8 @@ import numpy as np
 import pytest
 import sympy as sp
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from sdab_verify.distributions import TruncatedNormal
 from sdab_verify.envs.bounded import bounded_wrapper
@@ -239,6 +241,20 @@ def test_a_box_whose_width_overflows_still_maps_inside(method):
     assert all(np.isfinite(got)) and wrapped.env.stats.violations == 0
 
 
+def test_the_clipping_baseline_on_an_env_box_whose_width_overflows_maps_inside():
+    """clip maps ã linearly onto the env's static box: ±1.7e308 refused every step, even for a
+    spec box of [-1, 1]."""
+    big = float(np.finfo(np.float64).max)
+    spec = toy([x / 20], [x / 10 + 0.5], act=(-1.0, 1.0))
+    env = Recorder(act_dtype=np.float64, act_low=-big, act_high=big)
+    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, "clip")
+    wrapped.reset(options={"obs": [2.0]})
+    for a in (-1.0, -1e-300, 0.0, 1e-309, 1.0):
+        wrapped.step(np.array([a]))
+    got = [float(e[0]) for e in env.executed]
+    assert got == [0.1, 0.1, 0.1, 0.1, 0.7] and wrapped.env.stats.violations == 0, got
+
+
 # ---- bounds beyond the range of the target dtype ----------------------------------------------
 _TORCH = {np.float16: torch.float16, np.float32: torch.float32}
 
@@ -276,3 +292,99 @@ def test_an_interval_wider_than_the_dtype_range_maps_onto_its_finite_values(low,
     lo_in, hi_in = inward_to_dtype([low], [high], dtype)
     assert np.isfinite(lo_in[0]) and np.isfinite(hi_in[0]) and low <= lo_in[0] <= hi_in[0] <= high
     assert hi_in[0] == top  # the largest finite value: the top end lies beyond it
+
+
+# ---- the hard bound over dtypes, shapes and wider actions (the vectorized rescaler paths) -------
+_SPECIAL_A = [-1.0, 1.0, -0.0, 0.0, float(np.nextafter(np.float32(1), 0)), float(np.nextafter(np.float32(-1), 0))]
+
+
+@st.composite
+def _layouts(draw):
+    act_dim = draw(st.integers(1, 6))  # above 4 elements the rescaler takes its block / compiled path
+    dtype = draw(st.sampled_from([np.float16, np.float32, np.float64]))
+    column = draw(st.booleans())  # observation Box of shape (3, 1) instead of (3,)
+    obs = sp.symbols("o0 o1 o2", real=True)
+    box_lo = [draw(st.sampled_from([-2.0, -1.0, 0.0, 0.1])) for _ in range(act_dim)]
+    box_hi = [lo + draw(st.sampled_from([0.5, 1.0, 3.0])) for lo in box_lo]
+    lower, upper, anchor = [], [], []
+    for j in range(act_dim):
+        k, m = draw(st.integers(0, 2)), draw(st.integers(0, 2))  # bounds of dim j from other components
+        c = sp.Rational(draw(st.integers(-4, 4)), 4)
+        w = sp.Rational(draw(st.integers(0, 8)), 8)
+        lo_j = sp.Max(box_lo[j], sp.Min(box_hi[j], c * obs[k] + (box_lo[j] + box_hi[j]) / 2))
+        hi_j = sp.Max(lo_j, sp.Min(box_hi[j], lo_j + w * (1 + obs[m] ** 2) / 4))
+        lower.append(lo_j)
+        upper.append(hi_j)
+        anchor.append((lo_j + hi_j) / 2)
+    spec = Spec(
+        name="layout",
+        env_id="Toy-v0",
+        obs=list(obs),
+        obs_low=[-3.0] * 3,
+        obs_high=[3.0] * 3,
+        act_low=box_lo,
+        act_high=box_hi,
+        lower=lower,
+        upper=upper,
+        anchor=anchor,
+    )
+    method = draw(st.sampled_from(["lin", "pwl", "hyp", "clip"]))
+    states = draw(st.lists(st.lists(st.floats(-3, 3), min_size=3, max_size=3), min_size=1, max_size=4))
+    values = st.one_of(st.floats(-1, 1, width=32), st.sampled_from(_SPECIAL_A))
+    actions = draw(st.lists(st.lists(values, min_size=act_dim, max_size=act_dim), min_size=1, max_size=4))
+    return spec, dtype, column, method, states, actions
+
+
+_LAYOUT = settings(max_examples=6, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+
+
+@_LAYOUT
+@given(_layouts())
+def test_the_hard_bound_holds_for_every_float_dtype_shape_and_action_width(case):
+    _assert_layout(*case)
+
+
+@pytest.mark.slow
+@settings(_LAYOUT, max_examples=300)
+@given(_layouts())
+def test_the_hard_bound_holds_for_many_layouts(case):
+    _assert_layout(*case)
+
+
+def _assert_layout(spec, dtype, column, method, states, actions):
+    env = Recorder(
+        act_dtype=dtype,
+        act_low=np.asarray(spec.act_low, dtype),
+        act_high=np.asarray(spec.act_high, dtype),
+        act_dim=spec.act_dim,
+        obs_shape=(3, 1) if column else (3,),
+    )
+    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, method, anchor_fallback="clip")
+    for state in states:
+        wrapped.reset(options={"obs": state})
+        low, high = spec.bounds(np.asarray(state, np.float32).astype(np.float64))
+        for a in actions:
+            try:
+                wrapped.step(np.array(a, np.float32))
+            except RescaleError as err:  # only an interval with no number of the env's dtype
+                assert "contains no" in str(err), err
+                continue
+            got = env.executed[-1]
+            assert got.dtype == np.dtype(dtype) and got.shape == (spec.act_dim,)
+            assert np.all(low <= got.astype(np.float64)) and np.all(got.astype(np.float64) <= high), (got, low, high)
+    assert wrapped.env.stats.violations == 0
+
+
+def test_highway_executes_the_reference_the_monitor_checked():
+    """sdab/Highway-v0's action is (v_ref, d_ref), not highway-env's [-1, 1] ContinuousAction: the
+    vehicle's targets are the checked float32 action itself (an lmap or clip in between would show)."""
+    from sdab_verify.wrappers import make_env
+
+    env = make_env(load("highway-braking"), "pwl", anchor_fallback="clip", reference=False)
+    env.reset(seed=0)
+    for a in ([1, 1], [-1, -1], [1, -1], [0.3, 0.9]):
+        _, _, _, _, info = env.step(np.array(a, np.float32))
+        executed, vehicle = info["sdab"]["action"], env.unwrapped.vehicle
+        assert (vehicle.target_speed, vehicle.target_lateral) == (float(executed[0]), float(executed[1]))
+        assert np.all(info["sdab"]["a_low"] <= executed) and np.all(executed <= info["sdab"]["a_high"])
+    assert env.env.stats.violations == 0
