@@ -187,3 +187,33 @@ def test_pickled_statistics_fixture_is_genuine(tmp_path):
     path = _statistics(tmp_path / "vn.pkl")
     state = pickle.loads(path.read_bytes()).__dict__
     assert state["obs_rms"].mean.dtype == np.float64 and state["norm_obs"] is True
+
+
+class Float64Observations(BoxEnv):
+    """Returns float64 observations for its float32 space (gymnasium's checker only warns)."""
+
+    def reset(self, seed=None, options=None):
+        gym.Env.reset(self, seed=seed)
+        return self.np_random.normal(size=3) * 1.2345678901234, {}
+
+    def step(self, action):
+        return self.np_random.normal(size=3) * 1.2345678901234, 0.0, False, False, {}
+
+
+def test_float64_observations_are_normalized_from_the_spaces_dtype_as_a_vecenv_does(tmp_path):
+    """DummyVecEnv stores observations in its space's dtype (float32) before VecNormalize sees
+    them; the loader normalized the float64 values: 613 of 2000 actions were off SB3's in the
+    last bits (4.8e-07)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    agent_path = build(tmp_path / "sac.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [16]})
+    stats = _statistics(tmp_path / "vec_normalize.pkl")
+    agent = load_agent(agent_path, Float64Observations())
+    assert agent.normalization is not None
+    obs64 = np.random.default_rng(0).normal(size=(2000, 3)) * 1.2345678901234
+    buffer = np.zeros((len(obs64), 3), np.float32)  # DummyVecEnv's buf_obs
+    buffer[:] = obs64
+    venv = VecNormalize.load(str(stats), DummyVecEnv([Float64Observations]))
+    venv.training = False
+    expected = sb3.SAC.load(agent_path, device="cpu").predict(venv.normalize_obs(buffer), deterministic=True)[0]
+    np.testing.assert_array_equal(agent.predict(obs64)[0], expected)

@@ -6,6 +6,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sdab_verify.errors import AgentFileError
 from sdab_verify.loading import archive, policy, spaces, zoo
 from sdab_verify.loading.archive import DEFAULT_LIMITS, ZipLimits, one_line_errors, printable
@@ -92,7 +94,9 @@ class LoadedAgent:
         :param deterministic: the policy's mode (mean/argmax) rather than a sample.
         """
         if self.normalization is not None:
-            obs = self.normalization.normalize_obs(obs)
+            # a VecEnv stores observations in its space's dtype before VecNormalize sees them: an
+            # env returning float64 for a float32 space is normalized from the float32 values
+            obs = self.normalization.normalize_obs(np.asarray(obs).astype(self.observation_space.dtype, copy=False))
         return self.policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
