@@ -122,3 +122,25 @@ def test_a_call_with_an_unknown_keyword_or_a_bad_value_is_bad_input_not_a_quiet_
     for bad in ({"anchor_fallback": "bogus"}, {"reference_every": -1}, {"seed": "x"}, {"seed": 1.5}, {"horizn": 5}):
         with pytest.raises(SdabError):
             _run_stages({**base, **bad}, "n", tmp_path, {}, "here")
+
+
+def test_a_fuzz_entry_records_the_policy_sources_that_ran(tmp_path):
+    """Was silent: ``policies = ["agent"]`` whose agents matched nothing in ``--agents DIR`` fuzzed the
+    adversarial source instead (the wrapper's property holds for any policy) and the entry did not say
+    which sources ran: it read as the trained agents' evidence."""
+    (tmp_path / "agents").mkdir()
+    body = """
+        [[fuzz]]
+        spec = "pendulum-stabilize"
+        rescale = ["lin"]
+        policies = ["agent"]
+        agents = ["{agents}/pendulum/pendulum-stabilize/bsac_*.zip"]
+        horizon = 20
+        max_envs = 1
+    """
+    cfg = load_config(_config(tmp_path, body), {"agents_dir": str(tmp_path / "agents")})
+    certify(cfg, budget=200, quiet=True)
+    data = _certificate(tmp_path)
+    rollouts = next(c for c in data["checks"] if c["kind"] == "fuzz-rollouts")
+    assert rollouts["policies"] == ["adversarial"]
+    assert any("agent source is not used" in s["reason"] for s in data["skipped"])

@@ -421,6 +421,8 @@ class FuzzStage(Stage):
             built_hash=spec.built_hash,
             rescale=plan.rescale,
             anchor_fallback=t["anchor_fallback"],
+            # the sources that ran (an agent source that matched nothing is dropped, with a note)
+            policies=list(t["policies"]) if plan.kind == "fuzz-rollouts" else None,
             shards=len(used),
             reference_max_deviation=max((r.get("reference_max_deviation", 0.0) for r in used), default=0.0),
             seconds=sum(r["seconds"] for r in used),
