@@ -141,7 +141,7 @@ class VerifyStage(Stage):
             settings = verify_settings(ctx.cfg)
             agents = _agents(ctx.cfg, settings, self._unmatched) if settings["agents"] else []
             self._tasks = [{**a, "budget_s": settings["budget_s"], "index": i} for i, a in enumerate(agents)]
-            if settings["agents"] and not self._tasks:
+            if settings["agents"] and not self._tasks and not self._unmatched:  # else: a failing entry says it
                 ctx.skipped.append(
                     {"stage": "verify", "reason": "no configured agent found (sdab certify --agents DIR)"}
                 )
