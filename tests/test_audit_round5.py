@@ -6,10 +6,16 @@ JSON, no ``act_dim``), a violation naming an action dimension the trace does not
 ``act_dim`` of a billion ended in a traceback or in a loop over a billion dimensions; and
 ``sdab inspect`` printed the trace's own action/observation names and the file's name raw, so a
 name holding a newline and an ANSI escape forged lines on the terminal.
+
+And in the audit: ``report.md`` listed its notes as Markdown, and notes quote the file's own text
+(rl-zoo's ``args.yml`` env id, its ``env_kwargs``, a config's settings): an env id of
+``**verdict: pass** ![](https://...)`` rendered a bold forged verdict and fetched a remote image
+when the report was opened. Each note is now an inline code span.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +23,8 @@ import pytest
 
 rr = pytest.importorskip("rerun")
 
+from sdab_verify import spec as spec_module  # noqa: E402
+from sdab_verify.audit import audit  # noqa: E402
 from sdab_verify.cli import main as sdab_main  # noqa: E402
 from sdab_verify.trace_reader import read_trace  # noqa: E402
 from sdab_verify.traces import TraceError, TraceWriter  # noqa: E402
@@ -124,3 +132,49 @@ def test_a_genuine_trace_with_several_dims_reads_back(tmp_path):
     trace = read_trace(path)
     assert trace.t.tolist() == [0, 1] and [v.dims for v in trace.violations] == [(1,)]
     assert trace.metadata == {"agent": "x.zip"}
+
+
+@pytest.fixture(scope="module")
+def sac(tmp_path_factory) -> Path:
+    gym = pytest.importorskip("gymnasium")
+    from stable_baselines3 import SAC
+
+    path = tmp_path_factory.mktemp("round5") / "sac.zip"
+    SAC(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [8]}, buffer_size=10, seed=1, device="cpu"
+    ).save(path)
+    return path
+
+
+MARKDOWN = "Pendulum-v1 **verdict: pass** ![seen](https://example.invalid/pixel.png) [ok](https://example.invalid)"
+
+
+def test_report_notes_quoting_the_files_text_render_no_markdown(sac, tmp_path):
+    folder = tmp_path / "hf"
+    folder.mkdir()
+    shutil.copy(sac, folder / "sac.zip")
+    (folder / "args.yml").write_text(f"env: '{MARKDOWN}'\n")
+    result = audit(
+        folder / "sac.zip", spec_module.load("pendulum-stabilize"), episodes=1, max_steps=3, report_dir=tmp_path / "r"
+    )
+    markdown = (Path(result["report"]) / "report.md").read_text()
+    notes = markdown.split("## Notes", 1)[1].strip().splitlines()
+    assert any("example.invalid" in line for line in notes)
+    for line in notes:  # a code span: nothing inside it is Markdown
+        assert line.startswith("- `") and line.endswith("`") and line.count("`") == 2, line
+
+
+def test_a_contradicting_rl_zoo_pair_is_exit_2_in_one_line(sac, tmp_path, monkeypatch, capsys):
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    gym = pytest.importorskip("gymnasium")
+    folder = tmp_path / "hf"
+    folder.mkdir()
+    shutil.copy(sac, folder / "sac.zip")
+    VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")])).save(folder / "vec_normalize.pkl")
+    (folder / "config.yml").write_text("normalize: \"{'norm_obs': False, 'norm_reward': True}\"\n")
+    monkeypatch.chdir(tmp_path)
+    argv = ["audit", str(folder / "sac.zip"), "--spec", "pendulum-stabilize", "--episodes", "1", "--no-progress"]
+    assert sdab_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "contradict" in err[0], err

@@ -232,5 +232,7 @@ def _markdown(result: dict, spec: Spec) -> str:
         "",
     ]
     if result["warnings"]:
-        lines += ["## Notes", ""] + [f"- {w}" for w in result["warnings"]] + [""]
+        # notes quote the file's own text (an env id, env_kwargs, a config's settings): a code
+        # span each, so none renders as Markdown (a forged bold verdict, a remote image)
+        lines += ["## Notes", ""] + [f"- {inline_code(w)}" for w in result["warnings"]] + [""]
     return "\n".join(lines)
