@@ -144,3 +144,40 @@ def test_a_fuzz_entry_records_the_policy_sources_that_ran(tmp_path):
     rollouts = next(c for c in data["checks"] if c["kind"] == "fuzz-rollouts")
     assert rollouts["policies"] == ["adversarial"]
     assert any("agent source is not used" in s["reason"] for s in data["skipped"])
+
+
+def test_an_agent_matched_by_entries_of_different_modes_is_bad_input(tmp_path):
+    """Was a silent drop: the first entry matching an agent wins, so an informational (network-mode)
+    ``[[verify.agents]]`` or monitor-mode ``[[audit.agents]]`` entry listed before a required or
+    enforced one took its agents, and the required evidence was never produced -- not even noted."""
+    import pytest
+
+    from sdab_verify.certify.campaign import planned_tasks
+    from sdab_verify.errors import SdabError
+
+    zero = planted_sac(tmp_path, spike=False)
+    spec = f"{upper_one_spec(tmp_path)}:SPEC"
+    verify_body = f"""
+        [[verify.agents]]
+        glob = "{tmp_path}/*.zip"
+        spec = "{spec}"
+        [[verify.agents]]
+        agent = "{zero}"
+        spec = "{spec}"
+        required = true
+    """
+    with pytest.raises(SdabError, match=r"verify.agents\[0\].*verify.agents\[1\]"):
+        planned_tasks(load_config(_config(tmp_path, verify_body)))
+    audit_body = f"""
+        [[audit.agents]]
+        glob = "{tmp_path}/*.zip"
+        spec = "{spec}"
+        [[audit.agents]]
+        agent = "{zero}"
+        spec = "{spec}"
+        enforce = "lin"
+    """
+    with pytest.raises(SdabError, match=r"audit.agents\[0\].*audit.agents\[1\]"):
+        planned_tasks(load_config(_config(tmp_path, audit_body)))
+    same = verify_body.replace("required = true", "required = false")  # the same mode twice: the first wins
+    assert len(planned_tasks(load_config(_config(tmp_path, same)))["tasks"]["verify"]) == 1

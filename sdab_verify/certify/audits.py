@@ -208,7 +208,8 @@ def configured_agents(config: Config) -> list[dict]:
     its folder's name, unless its ``.json`` metadata names one) and the mode *the config* chooses:
     ``enforce = "lin"|"pwl"|"hyp"`` (with ``anchor_fallback = "clip"``) audits the enforced
     deployment (required: no violation); without it, monitor mode (informational). An agent
-    matched by several entries is audited once, by the first.
+    matched by several entries is audited once, by the first; entries of different modes matching
+    one agent are bad input (the first would win and the other's evidence would silently be missing).
 
     :param config: the config.
     :raises SdabError: a malformed entry, or an explicit agent file that does not exist.
@@ -237,6 +238,12 @@ def configured_agents(config: Config) -> list[dict]:
         )
         for path in paths:
             if path in found:
+                earlier = found[path]
+                if (earlier["enforce"], earlier["anchor_fallback"]) != (enforce, fallback):
+                    raise SdabError(  # the first entry would win: the other mode's evidence silently not produced
+                        f"{earlier['source'].split(':')[0]} and audit.agents[{i}] both match {path} with different "
+                        f"modes ({earlier['source'].split(': ', 1)[1]} / {source.split(': ', 1)[1]}): narrow the patterns"
+                    )
                 continue
             if not Path(path).is_file():
                 if not os.path.lexists(path):  # an entry naming no file: listed under skipped (_unmatched_groups)

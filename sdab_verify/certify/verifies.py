@@ -70,6 +70,7 @@ def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) ->
     :param unmatched: receives ``{"index", "pattern", "enforce"}`` of every required entry that matches
         no agent where the user pointed (``--agents DIR`` given, or a pattern without ``{agents}``)."""
     seen: dict[str, dict] = {}
+    owner: dict[str, int] = {}  # agent -> the entry that took it
     for i, (group, required) in enumerate(zip(settings["agents"], settings["required"])):
         group = {k: v for k, v in group.items() if k != "required"}
         shim = dataclasses.replace(cfg, audit={"agents": [group]})
@@ -79,6 +80,13 @@ def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) ->
         if not found and required and unmatched is not None and (cfg.agents_dir is not None or AGENTS_MARK not in pattern):
             unmatched.append({"index": i, "pattern": pattern, "enforce": group.get("enforce")})
         for a in found:  # sorted by path; the first entry matching an agent wins
+            j = owner.setdefault(a["agent"], i)
+            first = settings["agents"][j]
+            if j != i and (first.get("enforce"), settings["required"][j]) != (group.get("enforce"), required):
+                raise SdabError(  # the first would win: the other mode's (required) evidence silently not produced
+                    f"{cfg.source}: verify.agents[{j}] and verify.agents[{i}] both match {a['agent']} with different "
+                    "modes (enforce / required): narrow the patterns"
+                )
             per_spec[a["spec"]] = per_spec.get(a["spec"], 0) + 1
             if a["agent"] not in seen and (not settings["per_spec"] or per_spec[a["spec"]] <= settings["per_spec"]):
                 seen[a["agent"]] = {**a, "required": required}
