@@ -217,3 +217,23 @@ def test_float64_observations_are_normalized_from_the_spaces_dtype_as_a_vecenv_d
     venv.training = False
     expected = sb3.SAC.load(agent_path, device="cpu").predict(venv.normalize_obs(buffer), deterministic=True)[0]
     np.testing.assert_array_equal(agent.predict(obs64)[0], expected)
+
+
+@pytest.mark.parametrize("name", ["SACPolicy", "TD3Policy"])
+def test_sb3_classes_named_through_sdab_verify_algos_are_refused(name, tmp_path):
+    """``sdab_verify.algos`` imports SB3's SACPolicy/TD3Policy: a file naming
+    ``sdab_verify.algos.SACPolicy`` loaded as an sdab policy (algo ``sdab:SACPolicy``, kind
+    ``sdab``), which the audit and verify treat as acting in normalized actions."""
+    import base64
+
+    from agent_files import class_ref
+
+    src = build(tmp_path / "sac.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [8]})
+
+    def renamed(data: dict) -> dict:
+        blob = base64.b64encode(class_ref("sdab_verify.algos", name)).decode()
+        data["policy_class"] = {**data["policy_class"], ":serialized:": blob, "__module__": "sdab_verify.algos"}
+        return data
+
+    with pytest.raises(AgentFileError, match="not an sdab-verify policy"):
+        load_agent(with_data(src, tmp_path / "alias.zip", renamed), BoxEnv())

@@ -178,6 +178,11 @@ def _sdab_policy_class(module: str, name: str) -> type:
         raise AgentFileError(f"policy class {module[:80]}.{name[:80]} does not exist in this sdab-verify") from None
     if not (isinstance(cls, type) and issubclass(cls, BasePolicy)):
         raise AgentFileError(f"{module}.{name} is not a policy class")
+    if (cls.__module__, cls.__qualname__) != (module, name):  # SB3's SACPolicy is imported there too
+        raise AgentFileError(
+            f"{module}.{name} is {cls.__module__}.{cls.__qualname__}, not an sdab-verify policy; "
+            "a file names a class by where it is defined"
+        )
     return cls
 
 
