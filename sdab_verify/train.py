@@ -396,14 +396,11 @@ class TrainRun:
 
     def log_eval(self, model: Any, timesteps: int) -> dict:
 
-        record = evaluate(
-            model,
-            self.make_env(self.seed + 10_000),
-            self.eval_episodes,
-            self.seed + 10_000,
-            self.env_id,
-            self.options.eval_action,
-        )
+        env = self.make_env(self.seed + 10_000)
+        try:
+            record = evaluate(model, env, self.eval_episodes, self.seed + 10_000, self.env_id, self.options.eval_action)
+        finally:
+            env.close()  # one env per evaluation: highway-env holds its road and any viewer until closed
         train_stats = self.train_monitor()
         record.update(
             {

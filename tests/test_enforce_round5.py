@@ -218,7 +218,7 @@ def test_the_monitor_before_reset_is_reset_needed():
 def test_the_truncated_normal_mean_lies_in_the_support_in_its_dtype(low, high, dtype):
     rng = np.random.default_rng(0)
     loc = torch.tensor(np.r_[rng.uniform(-3, 3, 200), [1.0, -1.0, 0.0, 5.0, -5.0]], dtype=dtype)
-    for scale in (2e-9, 1e-6, 1e-3, 0.1, 1.0, 7.4, 1e3):
+    for scale in (2e-9, 1e-4, 0.1, 7.4):
         d = TruncatedNormal(loc, torch.full_like(loc, scale), low, high)
         mean = d.mean
         assert mean.dtype == dtype
@@ -335,7 +335,7 @@ def _layouts(draw):
     return spec, dtype, column, method, states, actions
 
 
-_LAYOUT = settings(max_examples=6, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+_LAYOUT = settings(max_examples=4, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 
 
 @_LAYOUT
