@@ -178,3 +178,65 @@ def test_a_contradicting_rl_zoo_pair_is_exit_2_in_one_line(sac, tmp_path, monkey
     assert sdab_main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "contradict" in err[0], err
+
+
+def _sb3_rollout(model_path: Path, algo: str, stats: Path | None, episodes: int, steps: int) -> np.ndarray:
+    """What SB3 deploys: ``Model.load`` + ``predict(deterministic=True)``, observations through a
+    VecEnv's float32 buffer and ``VecNormalize.normalize_obs``; episode i reset with seed i."""
+    import gymnasium as gym
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    model = getattr(sb3, algo).load(model_path, device="cpu")
+    venv = None
+    if stats is not None:
+        venv = VecNormalize.load(str(stats), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+        venv.training = False
+    env, actions = gym.make("Pendulum-v1"), []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=episode)
+        for _ in range(steps):
+            batch = np.asarray(obs, np.float32)[None]
+            action = model.predict(venv.normalize_obs(batch) if venv else batch, deterministic=True)[0][0]
+            actions.append(np.asarray(action, np.float64))
+            obs = env.step(action)[0]
+    return np.array(actions)
+
+
+@pytest.mark.parametrize("algo", ["SAC", "PPO"])
+@pytest.mark.parametrize("normalized", [False, True], ids=["raw", "vec_normalize"])
+def test_the_audit_executes_the_actions_sb3_deploys(algo, normalized, tmp_path):
+    """End to end, what is audited is what runs: every action the audit executed (its trace) is the
+    one SB3's load + predict gives on the same states, bit for bit (HuggingFace layout statistics)."""
+    import gymnasium as gym
+    import stable_baselines3 as sb3
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    folder = tmp_path / "hf"
+    folder.mkdir()
+    extra = {"n_steps": 8, "batch_size": 8} if algo == "PPO" else {"buffer_size": 10}
+    model = getattr(sb3, algo)(
+        "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [16]}, seed=0, device="cpu", **extra
+    )
+    with torch.no_grad():
+        for parameter in model.policy.parameters():
+            parameter.add_(torch.randn_like(parameter) * 0.5)
+    model.save(folder / "agent.zip")
+    stats = None
+    if normalized:
+        venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), clip_obs=2.0)
+        venv.obs_rms.mean, venv.obs_rms.var = np.array([0.3, -0.2, 1.0]), np.array([0.5, 2.0, 3.0])
+        stats = folder / "vec_normalize.pkl"
+        venv.save(stats)
+    trace_path = tmp_path / "t.rrd"
+    audit(
+        folder / "agent.zip",
+        spec_module.load("pendulum-stabilize"),
+        episodes=2,
+        max_steps=15,
+        rerun=trace_path,
+        report_dir=None,
+    )
+    executed = read_trace(trace_path).action
+    np.testing.assert_array_equal(executed, _sb3_rollout(folder / "agent.zip", algo, stats, 2, 15))
