@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,7 @@ def _from_zoo(entry: dict[str, Any], path: Path) -> tuple[dict[str, Any], dict[s
         entry.pop(key, None)
     if entry.pop("policy", "MlpPolicy") != "MlpPolicy":
         raise SdabError(f"{path}: only policy 'MlpPolicy' is supported")
-    if int(entry.pop("n_envs", 1)) != 1:
+    if _integral(entry.pop("n_envs", 1), f"{path}: n_envs") != 1:
         raise SdabError(f"{path}: n_envs other than 1 is not supported by sdab train")
     if "n_timesteps" in entry:
         entry["n_timesteps"] = _integral(entry["n_timesteps"], f"{path}: n_timesteps")
@@ -67,12 +68,12 @@ def _from_zoo(entry: dict[str, Any], path: Path) -> tuple[dict[str, Any], dict[s
     noise = entry.pop("noise_type", None)
     std = entry.pop("noise_std", None)
     if noise not in (None, "normal"):
-        raise SdabError(f"{path}: noise_type {noise!r} is not supported (only 'normal')")
+        raise SdabError(f"{path}: noise_type {_quote(noise)} is not supported (only 'normal')")
     if noise == "normal":
-        entry["exploration_std"] = float(std if std is not None else 0.1)
+        entry["exploration_std"] = _positive(0.1 if std is None else std, f"{path}: noise_std")
     normalize = entry.pop("normalize", False)
-    if isinstance(normalize, str):
-        normalize = _literal(normalize, path)
+    if isinstance(normalize, str):  # rl-zoo writes "{'norm_obs': ...}" and "dict(norm_obs=...)"
+        normalize = _literal_kwargs(normalize, path, "normalize") if "(" in normalize else _literal(normalize, path)
     if normalize is True or (isinstance(normalize, dict) and normalize.get("norm_obs", True)):
         raise SdabError(
             f"{path}: observation normalization is not supported (the spec bounds raw observations); "
@@ -83,14 +84,41 @@ def _from_zoo(entry: dict[str, Any], path: Path) -> tuple[dict[str, Any], dict[s
     return entry, options
 
 
+def _quote(value: Any) -> str:
+    """A file's value, quoted in one short line (Python cannot print an int past 4300 digits)."""
+    if isinstance(value, int) and value.bit_length() > 256:
+        return f"<a {value.bit_length()}-bit integer>"
+    return repr(value)[:80]
+
+
 def _integral(value: Any, what: str) -> int:
+    """A positive whole number (``1e6``, which YAML 1.1 reads as a string, included); other strings,
+    booleans, inf, NaN and integers past float's range are refused."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise SdabError(f"{what} must be a number, got {_quote(value)}")
     try:
         number = float(value)
-    except (TypeError, ValueError):
-        raise SdabError(f"{what} must be a number, got {value!r}") from None
-    if not number.is_integer() or number <= 0:
-        raise SdabError(f"{what} must be a positive whole number, got {value!r}")
+    except ValueError:
+        raise SdabError(f"{what} must be a number, got {_quote(value)}") from None
+    except OverflowError:
+        raise SdabError(f"{what} must be a positive whole number below 2**1024, got {_quote(value)}") from None
+    if not (math.isfinite(number) and number.is_integer() and number > 0):
+        raise SdabError(f"{what} must be a positive whole number, got {_quote(value)}")
     return int(number)
+
+
+def _positive(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise SdabError(f"{what} must be a number, got {_quote(value)}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise SdabError(f"{what} must be a number, got {_quote(value)}") from None
+    except OverflowError:
+        number = math.inf
+    if not (math.isfinite(number) and number > 0):
+        raise SdabError(f"{what} must be a positive finite number, got {_quote(value)}")
+    return number
 
 
 def _literal(text: str, path: Path) -> Any:
@@ -107,29 +135,31 @@ def _literal(text: str, path: Path) -> Any:
 _RELU_NAMES = ("nn.ReLU", "th.nn.ReLU", "torch.nn.ReLU")
 
 
-def _literal_kwargs(text: str, path: Path) -> dict[str, Any]:
+def _literal_kwargs(text: str, path: Path, what: str = "policy_kwargs") -> dict[str, Any]:
     """``"dict(a=1, b=[2])"`` or ``"{'a': 1}"`` -> dict, through the AST (nothing is evaluated)."""
     import ast
 
     try:
         node = ast.parse(text.strip(), mode="eval").body
     except (SyntaxError, ValueError, MemoryError, RecursionError):
-        raise SdabError(f"{path}: policy_kwargs {text[:80]!r} does not parse") from None
+        raise SdabError(f"{path}: {what} {text[:80]!r} does not parse") from None
     if isinstance(node, ast.Dict):
         return _literal(text, path)
     if not (
         isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args
     ):
-        raise SdabError(f"{path}: policy_kwargs must be dict(...) of literals, got {text[:80]!r}")
+        raise SdabError(f"{path}: {what} must be dict(...) of literals, got {text[:80]!r}")
     out: dict[str, Any] = {}
     for kw in node.keywords:
+        if kw.arg is None:  # dict(**x): the keys are not literals
+            raise SdabError(f"{path}: {what} {text[:80]!r} unpacks a mapping (**); write its keys out")
         source = ast.get_source_segment(text.strip(), kw.value) or ""
         if kw.arg == "activation_fn":
             if source not in _RELU_NAMES:
                 raise SdabError(f"{path}: activation_fn {source!r} is not supported (only ReLU)")
             continue
         if isinstance(kw.value, ast.Call) and isinstance(kw.value.func, ast.Name) and kw.value.func.id == "dict":
-            out[kw.arg] = _literal_kwargs(source, path)
+            out[kw.arg] = _literal_kwargs(source, path, what)
         else:
             out[kw.arg] = _literal(source, path)
     return out

@@ -237,3 +237,58 @@ def test_sb3_classes_named_through_sdab_verify_algos_are_refused(name, tmp_path)
 
     with pytest.raises(AgentFileError, match="not an sdab-verify policy"):
         load_agent(with_data(src, tmp_path / "alias.zip", renamed), BoxEnv())
+
+
+# --------------------------------------------------------------------------------------------
+# rl-zoo hyperparameter files (sdab train --hyperparams): bad values are one SdabError line
+# --------------------------------------------------------------------------------------------
+HYPERPARAMS = {
+    "n_envs a string": "  n_envs: abc\n",
+    "n_envs a list": "  n_envs: [1]\n",
+    "n_envs infinite": "  n_envs: .inf\n",
+    "n_envs NaN": "  n_envs: .nan\n",
+    "n_timesteps past float": "  n_timesteps: " + "9" * 400 + "\n",
+    "n_timesteps a long hex": "  n_timesteps: 0x" + "f" * 2000 + "\n",
+    "n_timesteps true": "  n_timesteps: true\n",
+    "noise_std a string": "  noise_type: normal\n  noise_std: abc\n",
+    "noise_std a list": "  noise_type: normal\n  noise_std: [0.1]\n",
+    "noise_std negative": "  noise_type: normal\n  noise_std: -0.1\n",
+    "noise_type a long hex": "  noise_type: 0x" + "f" * 5000 + "\n",
+    "policy_kwargs with **": "  policy_kwargs: \"dict(**{'net_arch': [8]})\"\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(HYPERPARAMS))
+def test_bad_values_in_an_rl_zoo_hyperparameter_file_are_one_line(name, tmp_path):
+    from sdab_verify.errors import SdabError
+    from sdab_verify.zoo import load_zoo_hyperparams
+
+    path = tmp_path / "sac.yml"
+    path.write_text("Pendulum-v1:\n" + HYPERPARAMS[name])
+    with pytest.raises(SdabError) as caught:
+        load_zoo_hyperparams(path, "Pendulum-v1")
+    assert "\n" not in str(caught.value) and len(str(caught.value)) < 400
+
+
+@pytest.mark.parametrize(
+    "normalize", ['"dict(norm_obs=False, norm_reward=True)"', "\"{'norm_obs': False, 'norm_reward': True}\""]
+)
+def test_rl_zoo_writes_normalize_both_as_a_dict_literal_and_as_dict_call(normalize, tmp_path):
+    """rl-zoo's own hyperparams/*.yml write ``normalize: "dict(norm_obs=..., ...)"`` too; it was
+    refused as 'not a literal'."""
+    from sdab_verify.zoo import load_zoo_hyperparams
+
+    path = tmp_path / "sac.yml"
+    path.write_text(f"Pendulum-v1:\n  normalize: {normalize}\n  n_timesteps: 1000\n")
+    params, options = load_zoo_hyperparams(path, "Pendulum-v1")
+    assert options == {"norm_reward": True} and params["n_timesteps"] == 1000
+
+
+def test_yaml_1_1_strings_like_1e6_are_still_step_counts(tmp_path):
+    """YAML 1.1 reads ``1e6`` (no dot) as a string; rl-zoo users write it, and it was accepted."""
+    from sdab_verify.zoo import load_zoo_hyperparams
+
+    path = tmp_path / "sac.yml"
+    path.write_text("Pendulum-v1:\n  n_timesteps: 1e6\n  noise_type: normal\n  noise_std: '0.2'\n")
+    params, _ = load_zoo_hyperparams(path, "Pendulum-v1")
+    assert params["n_timesteps"] == 1_000_000 and params["exploration_std"] == 0.2
