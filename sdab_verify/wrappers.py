@@ -646,7 +646,17 @@ def make_env(
     import sdab_verify.envs  # noqa: F401 -- registers sdab/Highway-v0
 
     kwargs = {**spec.env_kwargs, **env_kwargs}
-    env = gym.make(env_id or spec.env_id, render_mode=render_mode, **kwargs)
+    if "render_mode" in kwargs:  # gym.make takes it once: as the parameter, or from the keywords
+        if render_mode is not None and kwargs["render_mode"] != render_mode:
+            raise EnvLayoutError(f"two render modes: {render_mode!r} and env_kwargs' {kwargs['render_mode']!r}")
+        render_mode = kwargs.pop("render_mode")
+    name = env_id or spec.env_id
+    try:
+        env = gym.make(name, render_mode=render_mode, **kwargs)
+    except TypeError as err:  # the env's constructor refused a keyword (or a key is not a string)
+        raise EnvLayoutError(
+            f"{name} refused the env_kwargs {sorted(map(repr, kwargs))}: {str(err).splitlines()[0]}"
+        ) from None
     if monitor:
         env = BoundsMonitor(
             env,

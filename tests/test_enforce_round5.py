@@ -388,3 +388,42 @@ def test_highway_executes_the_reference_the_monitor_checked():
         assert (vehicle.target_speed, vehicle.target_lateral) == (float(executed[0]), float(executed[1]))
         assert np.all(info["sdab"]["a_low"] <= executed) and np.all(executed <= info["sdab"]["a_high"])
     assert env.env.stats.violations == 0
+
+
+# ---- keyword arguments the inner environment refuses --------------------------------------------
+@pytest.mark.parametrize(
+    "env_kwargs, message",
+    [
+        ({"nope": 1}, "nope"),  # PendulumEnv's TypeError was a traceback
+        ({1: 2}, "env_kwargs"),  # "keywords must be strings"
+        ({"render_mode": "rgb_array", "g": 9.81}, "two render modes"),  # with render_mode="human" below
+    ],
+)
+def test_bounded_env_kwargs_the_inner_env_refuses_are_one_line(env_kwargs, message):
+    with pytest.raises(SdabError, match=message) as err:
+        gym.make("sdab/Bounded-v0", spec="pendulum-stabilize", env_kwargs=env_kwargs, render_mode="human")
+    assert "\n" not in str(err.value)
+
+
+def test_a_render_mode_in_bounded_env_kwargs_is_the_render_mode():
+    """It was "make_env() got multiple values for keyword argument 'render_mode'" (a TypeError)."""
+    env = gym.make("sdab/Bounded-v0", spec="pendulum-stabilize", env_kwargs={"render_mode": "rgb_array"})
+    env.reset(seed=0)
+    assert env.unwrapped.inner.unwrapped.render_mode == "rgb_array"
+
+
+def test_sdab_train_with_a_spec_whose_env_kwargs_the_env_refuses_is_one_line(tmp_path, monkeypatch):
+    from sdab_verify.train import TrainRun
+
+    monkeypatch.chdir(tmp_path)
+    spec_file = tmp_path / "kw.py"
+    spec_file.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\n"
+        "c, s, w = sp.symbols('c s w', real=True)\n"
+        "SPEC = Spec(name='kw', env_id='Pendulum-v1', obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],\n"
+        "            act_low=[-2], act_high=[2], lower=[-2 + 0 * c], upper=[2 + 0 * c], env_kwargs={'nope': 1})\n"
+    )
+    run = TrainRun("Pendulum-v1", load(f"{spec_file}:SPEC"), "bsac", "lin", 10, 0, out=tmp_path / "a")
+    with pytest.raises(SdabError, match="nope") as err:
+        run.make_env(0)
+    assert "\n" not in str(err.value)

@@ -137,6 +137,14 @@ class BoundedEnv(gym.Env):
         _check_options(anchor_fallback, monitor)
         if env_kwargs is not None and not isinstance(env_kwargs, dict):
             raise SdabError(f"env_kwargs must be a dict of gymnasium.make keyword arguments, got {env_kwargs!r}")
+        env_kwargs = dict(env_kwargs or {})
+        if not all(isinstance(key, str) for key in env_kwargs):  # Python's own TypeError otherwise
+            raise SdabError(f"env_kwargs keys must be keyword names (strings), got {sorted(map(repr, env_kwargs))}")
+        if "render_mode" in env_kwargs:  # one render mode: this parameter, or the keyword
+            mode = env_kwargs.pop("render_mode")
+            if render_mode is not None and mode != render_mode:
+                raise SdabError(f"two render modes: render_mode={render_mode!r} and env_kwargs' {mode!r}")
+            render_mode = mode
         if env_id is not None and env_id != spec_obj.env_id:
             raise SdabError(f"spec {spec_obj.name!r} is for {spec_obj.env_id}, not {env_id}")
         try:
@@ -146,7 +154,7 @@ class BoundedEnv(gym.Env):
                 monitor=monitor,
                 anchor_fallback=anchor_fallback,
                 render_mode=render_mode,
-                **(env_kwargs or {}),
+                **env_kwargs,
             )
         except ValueError as err:
             raise SdabError(str(err)) from None
