@@ -212,7 +212,9 @@ def _failed_call(name: str, error: str) -> dict:
     """The entry of a call that raised: required, failed, no evidence (0 steps), with the error."""
     from sdab_verify.certify.certificate import entry
 
-    return entry(f"{name}/rollouts", "fuzz-rollouts", False, required=True, error=error.splitlines()[0][:500] if error else "")
+    return entry(
+        f"{name}/rollouts", "fuzz-rollouts", False, required=True, error=error.splitlines()[0][:500] if error else ""
+    )
 
 
 def _run_stages(args: dict, name: str, out: Path, built: dict, place: str) -> list[dict]:

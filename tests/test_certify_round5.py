@@ -40,18 +40,24 @@ def _certificate(tmp_path) -> dict:
 def test_the_rescaler_proofs_alone_do_not_pass_a_certificate(tmp_path):
     """Was PASSED: a config naming only agents to verify (or audit) under ``{agents}``, run without
     ``--agents``, skipped those stages and passed on the ``prove`` check alone -- the rescaler proofs,
-    which say nothing about a spec or a policy (the hole an empty config was already refused for)."""
-    body = """
-        [[verify.agents]]
-        glob = "{agents}/*/*/*.zip"
-        enforce = "lin"
-    """
-    cert = certify(_config(tmp_path, body, prove='groups = ["pwl"]'), quiet=True)
-    data = _certificate(tmp_path)
-    assert [c["kind"] for c in data["checks"]] == ["prove"] and data["checks"][0]["passed"]
-    assert cert.exit_code == 1 and data["passed"] is False
-    assert "rescaler proofs alone" in (tmp_path / "certificate.junit.xml").read_text()
-    assert "rescaler proofs alone" in (tmp_path / "certificate.md").read_text()
+    which say nothing about a spec or a policy (the hole an empty config was already refused for).
+    The rule lives in the certificate builder that every campaign uses; its files all say why."""
+    from sdab_verify.certify import build_certificate, write_certificate
+    from sdab_verify.certify.certificate import entry
+    from sdab_verify.certify.render import closing_summary
+
+    prove = entry("prove", "prove", True, required=True, obligations=17)
+    skipped = [{"stage": "verify", "reason": "no configured agent found (sdab certify --agents DIR)"}]
+    data = build_certificate(
+        [prove], source="c.toml", sha256="0" * 64, seed=0, output_dir="o", budget={}, skipped=skipped
+    )
+    assert data["passed"] is False and data["exit_code"] == 1
+    assert "rescaler proofs alone" in closing_summary(data)
+    data["budget"] = {"name": "default", "steps": 100}
+    paths = write_certificate(data, tmp_path / "certificate")
+    assert "rescaler proofs alone" in paths["junit"].read_text() and "FAILED" in paths["md"].read_text()
+    check = entry("check/s/lin", "check", True, required=True)  # a spec's check beside them: a pass
+    assert build_certificate([prove, check], source="c", sha256="0", seed=0, output_dir="o", budget={})["passed"]
 
 
 def test_a_required_verify_entry_that_finds_no_agent_fails(tmp_path):

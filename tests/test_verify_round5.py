@@ -35,17 +35,15 @@ def test_enforce_contradicting_the_agents_recorded_rescaler_is_refused(tmp_path)
     """Was "proved": ``--enforce lin`` on an agent whose metadata records that it runs behind pwl cited
     lin's proofs and lin's spec check (pendulum-stabilize: all proved) for a deployment behind pwl,
     whose anchor is infeasible in S.1 -- the proof was of another deployment. ``sdab audit`` refuses
-    the same contradiction; the flag still decides (the metadata can refuse, never grant a proof)."""
+    the same contradiction; the flag still decides (the metadata can refuse, never grant a proof;
+    a file recording nothing: the flag alone, see the planted-rescaler test)."""
     spec = specs.load("pendulum-stabilize")
-    agent = _bsac(tmp_path, "bsac_pwl", "pwl")
     with pytest.raises(SdabError, match="contradicts the agent's metadata"):
-        verify_agent(agent, spec, budget_s=2, enforce="lin", marabou=False)
-    # the recorded rescaler itself is verified (pwl: its anchor obligation is refuted on this spec)
-    result = verify_agent(agent, spec, budget_s=2, enforce="pwl", marabou=False)
-    assert result.by_construction["rescaler"] == "pwl" and result.verdict != "proved"
-    # nothing recorded (a third-party file): the flag alone decides, as before
-    bare = _bsac(tmp_path, "bsac_bare", None)
-    assert verify_agent(bare, spec, budget_s=2, enforce="lin", marabou=False).by_construction["rescaler"] == "lin"
+        verify_agent(_bsac(tmp_path, "bsac_pwl", "pwl"), spec, budget_s=2, enforce="lin", marabou=False)
+    recorded_lin = _bsac(tmp_path, "bsac_lin", "lin")
+    with pytest.raises(SdabError, match="contradicts the agent's metadata"):
+        verify_agent(recorded_lin, spec, budget_s=2, enforce="hyp", marabou=False)
+    assert verify_agent(recorded_lin, spec, budget_s=2, enforce="lin", marabou=False).verdict == "proved"
 
 
 def test_by_construction_cites_only_proofs_that_exist(tmp_path):

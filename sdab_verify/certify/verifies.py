@@ -77,7 +77,12 @@ def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) ->
         per_spec: dict[str, int] = {}
         found = configured_agents(shim)
         pattern = str(group.get("agent") or group.get("glob"))
-        if not found and required and unmatched is not None and (cfg.agents_dir is not None or AGENTS_MARK not in pattern):
+        if (
+            not found
+            and required
+            and unmatched is not None
+            and (cfg.agents_dir is not None or AGENTS_MARK not in pattern)
+        ):
             unmatched.append({"index": i, "pattern": pattern, "enforce": group.get("enforce")})
         for a in found:  # sorted by path; the first entry matching an agent wins
             j = owner.setdefault(a["agent"], i)
