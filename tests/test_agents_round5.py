@@ -292,3 +292,44 @@ def test_yaml_1_1_strings_like_1e6_are_still_step_counts(tmp_path):
     path.write_text("Pendulum-v1:\n  n_timesteps: 1e6\n  noise_type: normal\n  noise_std: '0.2'\n")
     params, _ = load_zoo_hyperparams(path, "Pendulum-v1")
     assert params["n_timesteps"] == 1_000_000 and params["exploration_std"] == 0.2
+
+
+# --------------------------------------------------------------------------------------------
+# Two layouts at once: which statistics run depends on the tool
+# --------------------------------------------------------------------------------------------
+def _both_layouts(tmp_path: Path, same: bool, name: str = "vecnormalize.pkl") -> Path:
+    """rl-zoo's ``<stem>/vecnormalize.pkl`` and HuggingFace's flat ``vec_normalize.pkl`` for one zip
+    (``rl_zoo3.load_from_hub`` writes the first, a snapshot download holds the second, never both)."""
+    folder = tmp_path / "run"
+    (folder / "agent").mkdir(parents=True)
+    agent = build(folder / "agent.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [8]})
+    _statistics(folder / "agent" / "vecnormalize.pkl")
+    if same:
+        (folder / "vec_normalize.pkl").write_bytes((folder / "agent" / "vecnormalize.pkl").read_bytes())
+    else:
+        _statistics(folder / "vec_normalize.pkl", rms_mean=np.array([5.0, 5.0, 5.0]))
+    return agent
+
+
+def test_different_statistics_in_both_layouts_are_refused_as_ambiguous(tmp_path):
+    """rl_zoo3.enjoy applies ``<stem>/vecnormalize.pkl``, a HuggingFace user ``vec_normalize.pkl``:
+    the loader silently took the first, so an audit could pass the statistics one tool runs while
+    the other deploys different ones."""
+    with pytest.raises(AgentFileError, match="ambiguous"):
+        load_agent(_both_layouts(tmp_path, same=False))
+
+
+def test_identical_statistics_in_both_layouts_load(tmp_path):
+    agent = load_agent(_both_layouts(tmp_path, same=True))
+    assert agent.normalization is not None
+
+
+def test_different_configs_in_both_layouts_are_refused_as_ambiguous(tmp_path):
+    folder = tmp_path / "run"
+    (folder / "agent").mkdir(parents=True)
+    agent = build(folder / "agent.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [8]})
+    (folder / "agent" / "config.yml").write_text(ZOO_CONFIG.format(normalize="false"))
+    (folder / "config.yml").write_text(ZOO_CONFIG.format(normalize="true"))
+    _statistics(folder / "vec_normalize.pkl")
+    with pytest.raises(AgentFileError, match="ambiguous"):
+        load_agent(agent)

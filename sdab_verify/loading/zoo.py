@@ -121,13 +121,43 @@ NOT_AGENTS = frozenset({"train_eval_metrics.zip"})
 
 def _first_file(candidates: list[Path], agent: Path) -> Path | None:
     """The first candidate that exists, checked to lie in the agent's folder (:func:`check_inside`)
-    and, when it lies flat beside the zip, to belong to it (:func:`_check_one_agent`)."""
-    found = next((path for path in candidates if path.is_file()), None)
-    if found is not None:
-        check_inside(found, agent)
-        if found.parent == agent.parent:
-            _check_one_agent(found, agent)
-    return found
+    and, when it lies flat beside the zip, to belong to it (:func:`_check_one_agent`).
+
+    Every other candidate that exists must hold the same bytes: rl-zoo's ``<stem>/`` (what
+    ``rl_zoo3.enjoy`` reads) and HuggingFace's flat file (what a snapshot's user loads) never
+    both exist in a genuine download, and with different contents which one runs depends on the
+    tool (refused as ambiguous)."""
+    present = [path for path in candidates if path.is_file()]
+    for path in present:
+        check_inside(path, agent)
+        if path.parent == agent.parent:
+            _check_one_agent(path, agent)
+    if not present:
+        return None
+    for other in present[1:]:
+        if not _same_bytes(present[0], other):
+            raise AgentFileError(
+                f"{present[0]} and {other} both describe {agent.name} and differ: which one runs depends on "
+                f"the tool (rl_zoo3.enjoy reads the first, a HuggingFace user the second); ambiguous, "
+                f"remove the one that is not this agent's"
+            )
+    return present[0]
+
+
+#: companions larger than this are not compared byte by byte (the loader refuses them anyway)
+MAX_COMPARED_BYTES = 256 * 1024 * 1024
+
+
+def _same_bytes(first: Path, second: Path) -> bool:
+    import filecmp
+
+    try:
+        size = first.stat().st_size
+        if size != second.stat().st_size or size > MAX_COMPARED_BYTES:
+            return False
+        return filecmp.cmp(first, second, shallow=False)
+    except OSError as err:
+        raise AgentFileError(f"{second}: cannot be read ({first_line(err)})") from None
 
 
 def _check_one_agent(companion: Path, agent: Path) -> None:
