@@ -427,3 +427,54 @@ def test_sdab_train_with_a_spec_whose_env_kwargs_the_env_refuses_is_one_line(tmp
     with pytest.raises(SdabError, match="nope") as err:
         run.make_env(0)
     assert "\n" not in str(err.value)
+
+
+# ---- hostile highway configurations -------------------------------------------------------------
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        ({"observed_vehicles": 10**9}, "observed_vehicles"),  # MemoryError (the observation box)
+        ({"vehicles_density": 1e9}, "vehicles_density"),  # ran for ever spawning vehicles
+        ({"simulation_frequency": 10**7}, "simulation_frequency"),  # 2e6 simulation steps per action
+        ({"observed_vehicles": float("nan")}, "observed_vehicles"),  # ValueError traceback
+        ({"observed_vehicles": 2.5}, "observed_vehicles"),  # silently 2
+        ({"vehicles_density": float("nan")}, "vehicles_density"),
+        ({"policy_frequency": 0.5, "simulation_frequency": 1}, "policy_frequency"),
+        ({"duration": "x"}, "duration"),  # TypeError traceback
+        ({"duration": float("nan")}, "duration"),  # never truncated
+        ({"duration": -1.0}, "duration"),
+        ({"traffic_window": "ab"}, "traffic_window"),
+        ({"traffic_window": (-1e9, 1e9)}, "traffic_window"),  # "use at most -49999752 s"
+        ({"ego_speed": (float("nan"), 30.0)}, "ego_speed"),  # OverflowError traceback
+        ({"ego_speed": (1e9, 2e9)}, "ego_speed"),
+        ({"ego_lane": 7}, "ego_lane"),  # IndexError traceback
+        ({"lane_keeper_fraction": "a"}, "lane_keeper_fraction"),
+        ({"reward_weights": {"frontal": 0, "velocity": 0, "center": 0, "right": 0}}, "reward_weights"),
+        ({"reward_weights": {"frontal": 1.0}}, "reward_weights"),
+        ({"reward_offset": float("nan")}, "reward_offset"),  # NaN rewards
+        ({"frontal_min_gap": 0.0}, "frontal_min_gap"),  # 0/0 at standstill
+        ({"spawn_safe_gap": float("nan")}, "spawn_safe_gap"),
+        ({"speed_limit": 10.0, "speed_spread": 12.0}, "speed_spread"),  # negative target speeds
+        ({"manual_control": True}, "manual_control"),  # the agent's action would not be applied
+        ({"others_collide": "no"}, "others_collide"),
+    ],
+)
+def test_a_hostile_highway_config_is_one_line_before_anything_is_built(config, message):
+    with pytest.raises(SdabError, match=message) as err:
+        gym.make("sdab/Highway-v0", **config)
+    assert "\n" not in str(err.value)
+    env = gym.make("sdab/Highway-v0")
+    with pytest.raises(SdabError, match=message):  # per episode too
+        env.reset(seed=0, options={"config": config})
+
+
+def test_the_configs_the_project_uses_are_accepted():
+    for config in (
+        {},
+        {"vehicles_density": 0.0, "duration": 2.0},
+        {"vehicles_density": 40.0, "speed_spread": 8.0, "speed_limit": 20.0, "lane_keeper_fraction": 1.0},
+        {"simulation_frequency": 5},
+        {"ego_speed": (39.0, 39.0), "speed_spread": 0.0, "speed_limit": 20.0, "ego_lane": 0},
+        {"ego_speed": (0.0, 0.0), "ego_lane": np.int64(2), "observed_vehicles": 0},
+    ):
+        gym.make("sdab/Highway-v0", **config).reset(seed=0)

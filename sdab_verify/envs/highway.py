@@ -23,6 +23,7 @@ so the cost per step stays constant however long an episode runs.
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,7 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from sdab_verify.envs import highway_layout as hl
+from sdab_verify.envs.highway_config import validate_config
 from sdab_verify.errors import SdabError
 
 # The safety argument uses these numbers; fail loudly if a highway-env upgrade changes them.
@@ -308,9 +310,17 @@ class SdabHighwayEnv(AbstractEnv):
         super().__init__(merged, render_mode=render_mode)
 
     def configure(self, config: dict) -> None:
+        """Merge ``config`` and validate the result (:mod:`sdab_verify.envs.highway_config`); a
+        refused configuration leaves the previous one in place."""
         self._check_keys(config or {})
+        previous = copy.deepcopy(self.config) if hasattr(self, "config") else None  # nested dicts merge in place
         super().configure(config)
-        validate_config(self.config)
+        try:
+            validate_config(self.config)
+        except SdabError:
+            if previous is not None:
+                self.config = previous
+            raise
 
     def _check_keys(self, config: dict) -> None:
         unknown = sorted(set(config) - set(self.default_config()))
@@ -495,34 +505,6 @@ class SdabHighwayEnv(AbstractEnv):
 def braking_criterion(gap: float, v_leader: float, v_follower: float, b: float, safe_gap: float) -> bool:
     """Criterion (4): min(Δx, Δx + v_L²/2b - v_F²/2b) > Δx_SAFE (numeric, for spawning)."""
     return gap > safe_gap and gap + (max(v_leader, 0.0) ** 2 - max(v_follower, 0.0) ** 2) / (2 * b) > safe_gap
-
-
-def validate_config(config: dict) -> None:
-    """Raise :class:`SdabError` on a configuration the environment cannot honour."""
-    sim, policy = config["simulation_frequency"], config["policy_frequency"]
-    if policy <= 0 or sim <= 0 or sim % policy:
-        raise SdabError(
-            f"sdab/Highway-v0: simulation_frequency ({sim}) must be a positive multiple of policy_frequency ({policy})"
-        )
-    low, high = config["traffic_window"]
-    if not (low < -hl.PERCEPTION_RANGE and high > hl.PERCEPTION_RANGE):
-        raise SdabError(
-            f"sdab/Highway-v0: traffic_window {config['traffic_window']} must extend beyond the "
-            f"perception range ±{hl.PERCEPTION_RANGE} m (vehicles are respawned at its edges)"
-        )
-    if config["vehicles_density"] < 0 or config["speed_spread"] < 0:
-        raise SdabError("sdab/Highway-v0: vehicles_density and speed_spread must be >= 0")
-    top_speed = config["speed_limit"] + config["speed_spread"]
-    if not 0 < top_speed <= hl.MAX_SPEED:
-        raise SdabError(f"sdab/Highway-v0: speed_limit + speed_spread must be in (0, {hl.MAX_SPEED}] m/s")
-    reach = -low + 100.0 + hl.MAX_SPEED * config["duration"] + high
-    if reach > hl.ROAD_LENGTH:
-        raise SdabError(
-            f"sdab/Highway-v0: duration {config['duration']} s could drive past the "
-            f"{hl.ROAD_LENGTH:.0f} m road; use at most {(hl.ROAD_LENGTH - 100 - high + low) / hl.MAX_SPEED:.0f} s"
-        )
-    if int(config["observed_vehicles"]) < 0:
-        raise SdabError("sdab/Highway-v0: observed_vehicles must be >= 0")
 
 
 # ---- benchmark ----------------------------------------------------------------------------------
