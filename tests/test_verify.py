@@ -189,11 +189,16 @@ def test_bounded_agent_by_construction_and_refused_without_the_flag(tmp_path):
 
 
 @pytest.mark.skipif(not (AGENTS / "bsac_pwl_seed0.zip").exists(), reason="shipped agents not present")
-def test_by_construction_is_not_proved_when_the_spec_check_refutes_the_anchor():
-    """pendulum-stabilize's anchor 0 is infeasible in S.1: sigma_pwl's guarantee does not apply."""
+def test_by_construction_is_not_proved_when_the_spec_check_refutes_the_anchor(tmp_path):
+    """pendulum-stabilize's anchor 0 is infeasible in S.1: sigma_pwl's guarantee does not apply.
+    (The zip alone: its sidecar records anchor_fallback clip, which a verification without the
+    fallback contradicts -- refused, tests/test_verify_round5.py.)"""
+    import shutil
+
     from sdab_verify import spec as specs
 
-    result = verify_agent(AGENTS / "bsac_pwl_seed0.zip", specs.load("pendulum-stabilize"), budget_s=10, enforce="pwl")
+    alone = shutil.copy(AGENTS / "bsac_pwl_seed0.zip", tmp_path / "bsac_pwl_seed0.zip")
+    result = verify_agent(alone, specs.load("pendulum-stabilize"), budget_s=10, enforce="pwl")
     assert result.verdict == COUNTEREXAMPLE and result.exit_code == 1
     assert not result.by_construction["spec_check"]["proved"]
 

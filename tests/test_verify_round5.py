@@ -14,7 +14,7 @@ from sdab_verify.errors import SdabError
 from sdab_verify.verify import verify_agent
 
 
-def _bsac(tmp_path: Path, name: str, recorded_rescale: str | None) -> Path:
+def _bsac(tmp_path: Path, name: str, recorded_rescale: str | None, fallback: str | None = None) -> Path:
     """A tiny real bsac agent (Pendulum in Box(-1, 1)) and, when given, the ``sdab train`` sidecar
     recording the rescaler it was trained (and is deployed) behind."""
     import gymnasium as gym
@@ -27,6 +27,7 @@ def _bsac(tmp_path: Path, name: str, recorded_rescale: str | None) -> Path:
     model.save(path)
     if recorded_rescale is not None:
         sidecar = {"format": "sdab-agent/1", "model": path.name, "rescale": recorded_rescale, "algo": "bsac"}
+        sidecar["anchor_fallback"] = fallback
         path.with_suffix(".json").write_text(json.dumps(sidecar))
     return path
 
@@ -75,3 +76,21 @@ def test_a_planted_bug_in_the_rescaler_is_never_proved_by_construction(tmp_path,
     planted = verify_agent(agent, spec, budget_s=2, enforce="lin", marabou=False)
     assert planted.verdict == "unknown" and not planted.by_construction["rescaler_proof"]["ok"]
     assert "C2" in " ".join(planted.by_construction["rescaler_proof"]["failed"])
+
+
+def test_the_anchor_fallback_the_agent_runs_with_is_verified(tmp_path):
+    """Was a wrong counterexample (and ``sdab audit --formal`` failed a safe deployment): an agent run
+    behind pwl with ``anchor_fallback="clip"`` -- the wrapper moves an infeasible anchor into
+    [a_L, a_U] -- could only be verified without the fallback, where pendulum-stabilize's infeasible
+    anchor (S.1) refutes it. With the fallback, the anchor obligations are the fallback's business
+    (as in the pytest plugin); a fallback the metadata contradicts is refused."""
+    spec = specs.load("pendulum-stabilize")
+    agent = _bsac(tmp_path, "bsac_pwl_clip", "pwl", fallback="clip")
+    with pytest.raises(SdabError, match="contradicts the agent's metadata"):
+        verify_agent(agent, spec, budget_s=2, enforce="pwl", marabou=False)  # the fallback left out
+    result = verify_agent(agent, spec, budget_s=2, enforce="pwl", anchor_fallback="clip", marabou=False)
+    assert result.verdict == "proved" and result.by_construction["anchor_fallback"] == "clip"
+    anchors = [o for o in result.by_construction["spec_check"]["obligations"] if o["name"].startswith("anchor")]
+    assert anchors and all(o["verdict"] == "counterexample" and not o["needed"] for o in anchors)
+    with pytest.raises(SdabError, match="anchor_fallback"):
+        verify_agent(agent, spec, budget_s=2, enforce="lin", anchor_fallback="clip", marabou=False)

@@ -9,7 +9,8 @@ Config (``[verify]``)::
 
     [[verify.agents]]
     glob = "{agents}/*/*/*_lin_seed*.zip"
-    enforce = "lin"        # by construction: rescaler proofs + spec check cited, the actor's finiteness verified
+    enforce = "lin"        # by construction: rescaler proofs + spec check run and cited, the actor's finiteness verified
+    # anchor_fallback = "clip"   # with enforce = "pwl"/"hyp": the wrapper's anchor fallback the agents run with
     # required = true      # default: required with `enforce`, informational without (a baseline's network)
 
 An entry passes only on ``proved`` (every cell of the domain proved); a counterexample, unknown
@@ -114,11 +115,18 @@ def run_verify_task(task: dict) -> dict:
         "built_hash": spec.built_hash,
         "built": {spec.name: spec.built_hash},
         "enforce": task["enforce"],
+        "anchor_fallback": task.get("anchor_fallback"),
         "mode_source": f"certify config: {task['source']}",
         "budget_s": task["budget_s"],
     }
     try:
-        result = verify_agent(task["agent"], spec, budget_s=task["budget_s"], enforce=task["enforce"])
+        result = verify_agent(
+            task["agent"],
+            spec,
+            budget_s=task["budget_s"],
+            enforce=task["enforce"],
+            anchor_fallback=task.get("anchor_fallback"),
+        )
     except SdabError as err:  # an agent the verifier cannot represent: not verified, never passed
         return entry(
             name, "verify", False, verdict=UNKNOWN, reason=str(err), seconds=time.perf_counter() - t0, **common

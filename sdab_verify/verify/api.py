@@ -87,6 +87,7 @@ def verify_agent(
     vecnormalize: str | Path | None = None,
     observation_space: Any = None,
     action_space: Any = None,
+    anchor_fallback: str | None = None,
 ) -> VerifyResult:
     """Verify an agent's deterministic policy against ``spec`` over the spec's whole domain.
 
@@ -108,6 +109,9 @@ def verify_agent(
         run with ``load_agent(path, env)``: the loader then uses the environment's Box (one that
         differs from the file's in dtype only), and SB3's affine map rounds in its dtype. Default:
         the file's Box (what SB3's load and ``sdab audit``'s monitor mode run).
+    :param anchor_fallback: ``"clip"`` when the agent runs behind pwl/hyp with the wrapper's anchor
+        fallback (an infeasible anchor moved into [a_L, a_U]): the anchor obligations are then not
+        needed, and σ_lin's proof is cited too for hyp (its end-anchored rows use σ_lin).
     :raises SdabError: bad agent file, unsupported actor, bad arguments (exit code 2).
 
     >>> from sdab_verify import spec as specs
@@ -121,6 +125,8 @@ def verify_agent(
 
     if enforce is not None and enforce not in RESCALERS:
         raise SdabError(f"verify: unknown rescaler {enforce!r} for --enforce; choose one of {', '.join(RESCALERS)}")
+    if anchor_fallback not in (None, "clip") or (anchor_fallback is not None and enforce not in ("pwl", "hyp")):
+        raise SdabError('verify: anchor_fallback = "clip" applies to --enforce pwl or hyp only')
     if not (budget_s > 0):
         raise SdabError(f"verify: the budget must be a positive number of seconds, got {budget_s!r}")
     opt = dataclasses.replace(options or Options(), budget_s=float(budget_s))
@@ -129,11 +135,11 @@ def verify_agent(
     )
     net = extract_actor(agent)
     _check_agent_fits(agent, net, spec, enforce)
-    _check_recorded_rescaler(agent, enforce)
+    _check_recorded_rescaler(agent, enforce, anchor_fallback)
     by_construction = None
     if enforce is not None:
         opt = dataclasses.replace(opt, property="finite")
-        by_construction = _by_construction(spec, enforce)
+        by_construction = _by_construction(spec, enforce, anchor_fallback)
     backend = None
     if marabou and opt.property == "bounds":
         from sdab_verify.verify.marabou import MarabouBackend
@@ -170,7 +176,7 @@ def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> 
         )
 
 
-def _check_recorded_rescaler(agent: Any, enforce: str | None) -> None:
+def _check_recorded_rescaler(agent: Any, enforce: str | None, anchor_fallback: str | None = None) -> None:
     """``--enforce R`` must not contradict the rescaler the agent's metadata records (the zip's
     ``sdab`` dict or its ``sdab train`` sidecar): the by-construction proof is of a deployment behind
     R, and the file says it runs behind another. The metadata can refuse the flag, never grant a
@@ -180,13 +186,24 @@ def _check_recorded_rescaler(agent: Any, enforce: str | None) -> None:
     from sdab_verify.audit import recorded_metadata
 
     recorded, _notes = recorded_metadata(Path(agent.source), agent.data)
-    rescale = recorded.get("rescale")
-    if rescale not in (None, "none") and rescale != enforce:
-        shown = str(rescale).encode("ascii", "backslashreplace").decode()[:40]
+    rescale, fallback = recorded.get("rescale"), recorded.get("anchor_fallback")
+    if rescale in (None, "none"):
+        return
+    if rescale != enforce:
         raise SdabError(
-            f"verify: --enforce {enforce} contradicts the agent's metadata (rescale {shown!r}): verify it with "
-            f"the rescaler it is deployed behind"
+            f"verify: --enforce {enforce} contradicts the agent's metadata (rescale {_shown(rescale)}): verify it "
+            f"with the rescaler it is deployed behind"
         )
+    if fallback not in (None, anchor_fallback):
+        raise SdabError(
+            f"verify: anchor fallback {anchor_fallback} contradicts the agent's metadata (anchor_fallback "
+            f"{_shown(fallback)}): verify it with the fallback it is deployed with"
+        )
+
+
+def _shown(value: Any) -> str:
+    """A value read from the agent's metadata as one short printable quote."""
+    return repr(str(value).encode("ascii", "backslashreplace").decode()[:40])
 
 
 def _normalization_json(net: Any) -> dict[str, Any] | None:
@@ -204,49 +221,63 @@ def _normalization_json(net: Any) -> dict[str, Any] | None:
     }
 
 
-def _by_construction(spec: Spec, rescaler: str) -> dict[str, Any]:
-    """The claim, its citations and the spec check's verdicts (run here: it takes about a second)."""
+def _by_construction(spec: Spec, rescaler: str, anchor_fallback: str | None = None) -> dict[str, Any]:
+    """The claim, its citations and the spec check's verdicts (run here: it takes about a second).
+    With the anchor fallback the anchor obligations are not needed: the wrapper moves the anchor."""
     from sdab_verify.check import check
 
     checked = check(spec, rescale=rescaler, env=False)
+    obligations = [
+        {
+            "name": o.name,
+            "verdict": o.verdict,
+            "method": o.method,
+            "needed": not (anchor_fallback == "clip" and o.name.startswith("anchor-feasible")),
+        }
+        for o in checked.obligations
+    ]
+    needed = [o for o in obligations if o["needed"]]
+    groups = (rescaler, "lin") if anchor_fallback == "clip" and rescaler == "hyp" else (rescaler,)
     return {
-        "rescaler_proof": _rescaler_proof(rescaler),
+        "rescaler_proof": _rescaler_proof(groups),
+        "anchor_fallback": anchor_fallback,
         "spec_check": {
-            "proved": bool(checked.proved),
-            "obligations": [{"name": o.name, "verdict": o.verdict, "method": o.method} for o in checked.obligations],
+            "proved": bool(needed) and all(o["verdict"] == PROVED for o in needed),
+            "obligations": obligations,
         },
         "rescaler": rescaler,
         "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
         f"a_tilde in [-1, 1] and every state where the spec's interval is non-empty",
         "proofs": [
-            f"sdab prove  (the rescaler proofs, sigma_{rescaler}; run here: rescaler_proof)"
+            f"sdab prove  (the rescaler proofs, {', '.join('sigma_' + g for g in groups)}; run here: rescaler_proof)"
             if rescaler in SIGMAS
             else "the clip baseline has no sdab prove group: its bound rests on the rescaler's final clamp onto "
             "[a_L, a_U] rounded inward to the action dtype (sdab_verify.rescale, property-tested), as every "
             "rescaler's does",
             f"sdab check {spec.name} --rescale {rescaler}  (the spec's bounds: defined, non-empty"
-            f"{', anchor feasible' if rescaler in ('pwl', 'hyp') else ''})",
+            f"{', anchor feasible' if rescaler in ('pwl', 'hyp') and not anchor_fallback else ''})",
         ],
         "verified_here": "the actor's output is a finite number on the whole domain (sound bound propagation "
         "of the float32 network)",
-        "decided_by": "the user's --enforce flag (the agent file's own metadata is not trusted)",
+        "decided_by": "the user's --enforce flag (the agent file's own metadata is not trusted)"
+        + (" and anchor fallback: the wrapper moves an infeasible anchor into [a_L, a_U]" if anchor_fallback else ""),
     }
 
 
-def _rescaler_proof(rescaler: str) -> dict[str, Any] | None:
-    """``sdab prove``'s group for the rescaler, run here (cited, it was never run: a planted bug in
+def _rescaler_proof(groups: tuple[str, ...]) -> dict[str, Any] | None:
+    """``sdab prove``'s groups for the rescaler, run here (cited, they were never run: a planted bug in
     σ_lin still verified as proved); None for the clip baseline, which has no proof group.
 
-    >>> _rescaler_proof("pwl")["ok"]  # doctest: +SKIP
+    >>> _rescaler_proof(("pwl",))["ok"]  # doctest: +SKIP
     True
     """
-    if rescaler not in SIGMAS:
+    if groups[0] not in SIGMAS:
         return None
     from sdab_verify.prove import prove
 
-    result = prove(report=None, groups=(rescaler,), audit=False)
+    result = prove(report=None, groups=groups, audit=False)
     return {
-        "ran": f"sdab prove, group {rescaler} (without the paper audit)",
+        "ran": f"sdab prove, group {', '.join(groups)} (without the paper audit)",
         "ok": bool(result.ok),
         "failed": [f"{ident} ({method})" for ident, _, method in result.failed()],
     }
@@ -268,7 +299,8 @@ def _result(
         shares[PROVED] = 1.0
     if by_construction is not None and not by_construction["spec_check"]["proved"]:
         # the rescaler's guarantee needs the spec's obligations: refuted -> counterexample, open -> unknown
-        refuted = any(o["verdict"] == COUNTEREXAMPLE for o in by_construction["spec_check"]["obligations"])
+        needed = [o for o in by_construction["spec_check"]["obligations"] if o["needed"]]
+        refuted = any(o["verdict"] == COUNTEREXAMPLE for o in needed)
         verdict = COUNTEREXAMPLE if refuted else UNKNOWN
     elif search.n_counterexamples:
         verdict = COUNTEREXAMPLE

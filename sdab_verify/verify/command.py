@@ -47,6 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "verify that the actor is finite on the domain",
     )
     parser.add_argument(
+        "--anchor-fallback",
+        default=None,
+        choices=["clip"],
+        help="with --enforce pwl|hyp: the agent runs with the wrapper's anchor fallback (an infeasible "
+        "anchor moved into [a_L, a_U]): the anchor obligations are the fallback's business",
+    )
+    parser.add_argument(
         "--relation-tol",
         type=number_in(float, 0.0, 1.0),
         default=d.relation_tol,
@@ -147,6 +154,7 @@ def _run(args: argparse.Namespace) -> tuple[int, str | None]:
             spec,
             budget_s=budget,
             enforce=args.enforce,
+            anchor_fallback=args.anchor_fallback,
             options=dataclasses.replace(options, budget_s=budget),
             marabou=not args.no_marabou,
             on_progress=None if bar is None else bar.update,
