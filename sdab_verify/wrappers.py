@@ -454,7 +454,10 @@ def _require_raw_below(env: gym.Env, who: str) -> None:
 
 def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:
     """The observation as float64, flat in the env's order (what the spec's symbols index)."""
-    arr = np.asarray(obs)
+    try:
+        arr = np.asarray(obs)
+    except (TypeError, ValueError):  # a ragged nesting, or an object numpy cannot read
+        arr = np.empty(0, dtype=object)
     if arr.dtype.kind not in _REAL_KINDS:
         raise SpecError(f"spec '{spec.name}': observation is not real numbers (dtype {arr.dtype})")
     return arr.astype(np.float64, copy=False).reshape(-1)
@@ -462,7 +465,10 @@ def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:
 
 def _real_action(action: Any, act_dim: int, what: str) -> np.ndarray:
     """``action`` as ``act_dim`` real numbers (a flat view), or a one-line :class:`RescaleError`."""
-    arr = np.asarray(action)
+    try:
+        arr = np.asarray(action)
+    except (TypeError, ValueError):  # a ragged nesting, or an object numpy cannot read
+        arr = np.empty(0, dtype=object)
     if arr.dtype.kind not in _REAL_KINDS or arr.size != act_dim:
         raise RescaleError(
             f"{what} must be {act_dim} real number(s), got shape {arr.shape} of dtype {arr.dtype}; nothing was executed"

@@ -169,6 +169,7 @@ def _two_dim():
         np.array(["0.5", "0.1"]),  # strings were parsed
         np.array([0.5, None], dtype=object),
         np.array([[0.5, 0.1], [0.2, 0.3]]),
+        [[0.5], [0.1, 0.2]],  # ragged: numpy's own ValueError before
     ],
 )
 def test_an_action_the_enforcement_cannot_read_is_one_line_and_executes_nothing(action):
@@ -478,3 +479,18 @@ def test_the_configs_the_project_uses_are_accepted():
         {"ego_speed": (0.0, 0.0), "ego_lane": np.int64(2), "observed_vehicles": 0},
     ):
         gym.make("sdab/Highway-v0", **config).reset(seed=0)
+
+
+@pytest.mark.parametrize("obs", [[[1.0], [2.0, 3.0]], np.array([1 + 1j]), {"x": 1.0}, "ab"])
+def test_an_observation_that_is_not_real_numbers_is_one_line_and_executes_nothing(obs):
+    class Odd(Recorder):
+        def reset(self, *, seed=None, options=None):
+            return obs, {}
+
+    spec = toy([sp.Float(-1.0)], [sp.Float(1.0)])
+    env = Odd()
+    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, "lin")
+    with pytest.raises(SdabError, match="observation") as err:
+        wrapped.reset()
+        wrapped.step(np.array([0.5], np.float32))
+    assert "\n" not in str(err.value) and env.executed == []
