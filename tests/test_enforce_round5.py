@@ -494,3 +494,90 @@ def test_an_observation_that_is_not_real_numbers_is_one_line_and_executes_nothin
         wrapped.reset()
         wrapped.step(np.array([0.5], np.float32))
     assert "\n" not in str(err.value) and env.executed == []
+
+
+class _Fixed(gym.Env):
+    def __init__(self, obs, dtype):
+        self.action_space = gym.spaces.Box(-2, 2, (2,), dtype)
+        self.observation_space = gym.spaces.Box(-10, 10, (2,), np.float32)
+        self.obs, self.executed = obs, []
+
+    def reset(self, *, seed=None, options=None):
+        return self.obs, {}
+
+    def step(self, action):
+        self.executed.append(np.array(action, copy=True))
+        return self.obs, 0.0, False, False, {}
+
+
+_HOSTILE_OBS = [[1.0, 2.0], (1, 2), np.array([1, 2], np.int8), np.array([[1.0], [2.0]]), np.array([[1, 2]], np.float16)]
+_HOSTILE_OBS += [np.array([True, False]), np.array([np.nan, 1.0]), np.array([1e308, 1e308]), torch.tensor([1.0, 2.0])]
+_HOSTILE_OBS += [
+    np.array([1.0, 2.0, 3.0]),
+    "ab",
+    None,
+    {"a": 1},
+    np.array([1 + 1j, 2]),
+    [[1.0, 2.0], [3.0]],
+    np.array(5.0),
+]
+_HOSTILE_ACT = [
+    np.array([1.0, -1.0], np.float32),
+    [1.0, 1.0],
+    (0.5, 0.5),
+    np.array([[1.0, 1.0]]),
+    np.array([np.nan, 0.0]),
+]
+_HOSTILE_ACT += [
+    np.array([1.0000001, 0.0], np.float32),
+    torch.tensor([0.1, 0.2]),
+    np.array([1, 0]),
+    np.array([True, False]),
+]
+_HOSTILE_ACT += [
+    None,
+    "ab",
+    np.array([1.0]),
+    3.0,
+    [[1.0], [1.0]],
+    np.array([0.5, 0.5], np.float16),
+    np.array([np.inf, 0]),
+]
+
+
+@pytest.mark.slow
+def test_every_observation_and_action_kind_executes_in_bounds_or_is_one_line():
+    """16 observation x 16 action kinds x 3 dtypes x 4 rescalers: in bounds in the env dtype, or one
+    SdabError line with nothing executed (ragged nestings were numpy's own ValueError)."""
+    o0, o1 = sp.symbols("o0 o1", real=True)
+    spec = Spec(
+        name="kinds",
+        env_id="Toy-v0",
+        obs=[o0, o1],
+        obs_low=[-10, -10],
+        obs_high=[10, 10],
+        act_low=[-2, -2],
+        act_high=[2, 2],
+        lower=[sp.Max(-2, o0 / 5 - 1), sp.Float(-1)],
+        upper=[sp.Min(2, o0 / 5 + 1), sp.Max(-1, sp.Min(2, o1))],
+        anchor=[
+            sp.Max(-2, o0 / 5 - 1) / 2 + sp.Min(2, o0 / 5 + 1) / 2,
+            sp.Max(-1, sp.Min(2, o1)) / 2 - sp.Rational(1, 2),
+        ],
+    )
+    for obs in _HOSTILE_OBS:
+        for action in _HOSTILE_ACT:
+            for dtype in (np.float16, np.float32, np.float64):
+                for method in ("lin", "pwl", "hyp", "clip"):
+                    env = _Fixed(obs, dtype)
+                    wrapped = BoundedActionWrapper(BoundsMonitor(env, spec), spec, method)
+                    try:
+                        wrapped.reset()
+                        wrapped.step(action)
+                    except SdabError as err:
+                        assert env.executed == [] and "\n" not in str(err), (obs, action, err)
+                        continue
+                    got = env.executed[-1]
+                    low, high = spec.bounds(np.asarray(obs, np.float64).reshape(-1))
+                    assert got.dtype == np.dtype(dtype) and got.shape == (2,), (obs, action, got)
+                    assert np.all(low <= got.astype(np.float64)) and np.all(got.astype(np.float64) <= high)
