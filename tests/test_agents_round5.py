@@ -333,3 +333,34 @@ def test_different_configs_in_both_layouts_are_refused_as_ambiguous(tmp_path):
     _statistics(folder / "vec_normalize.pkl")
     with pytest.raises(AgentFileError, match="ambiguous"):
         load_agent(agent)
+
+
+# --------------------------------------------------------------------------------------------
+# Genuine files of stable-baselines3 1.0 and 1.5 (tests/data_round5/sb3-1.0-and-1.5/README.md)
+# --------------------------------------------------------------------------------------------
+OLD = Path(__file__).parent / "data_round5" / "sb3-1.0-and-1.5"
+OLD_SHARED = ("1.0-a2c-sde", "1.0-ppo-sde-squash")
+OLD_FILES = sorted(p.stem for p in OLD.glob("*.zip") if p.stem not in OLD_SHARED)
+
+
+def _old_env(name: str):
+    return gym.make("LunarLander-v3", continuous=True) if "lunar" in name else gym.make("Pendulum-v1")
+
+
+@pytest.mark.parametrize("name", OLD_FILES)
+@pytest.mark.parametrize("with_env", [False, True], ids=["file", "env"])
+def test_sb3_1_0_and_1_5_files_act_as_that_release_did(name, with_env):
+    obs, expected = np.load(OLD / f"{name}.obs.npy"), np.load(OLD / f"{name}.act.npy")
+    agent = load_agent(OLD / f"{name}.zip", _old_env(name) if with_env else None)
+    got = agent.predict(obs)[0]
+    assert got.dtype == expected.dtype and got.shape == expected.shape
+    np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("name", OLD_SHARED)
+def test_sb3_before_1_8_shared_on_policy_layers_are_refused_saying_so(name):
+    """SB3 < 1.8 read an on-policy ``net_arch=[8]`` as a layer shared by actor and critic
+    (``mlp_extractor.shared_net``); the refusal said 'the metadata implies 90 parameters but
+    policy.pth stores 58', as if the file were corrupt."""
+    with pytest.raises(AgentFileError, match="SB3 < 1.8.*shared"):
+        load_agent(OLD / f"{name}.zip")

@@ -154,6 +154,7 @@ def load_agent(
     if count > limits.max_parameters:  # before the weights are even read
         policy.check_parameter_budget(count, {}, algo, limits)
     state = archive.load_weights(members["policy.pth"], limits)
+    policy.check_layout(state, algo, _version(members))
     policy.check_parameter_budget(count, state, algo, limits)
     module = policy.build_policy(policy_cls, algo, obs_space, act_space, kwargs, state)
     module_name, class_name = policy.policy_class_name(data.get("policy_class"))
@@ -164,8 +165,7 @@ def load_agent(
         observation_space=obs_space,
         action_space=act_space,
         data=archive.readable(data),
-        sb3_version=printable(members.get("_stable_baselines3_version", b"").decode("utf-8", "replace").strip())[:64]
-        or None,
+        sb3_version=_version(members),
         source=path,
         sha256=sha256,
         warnings=[printable(note) for note in notes],  # notes quote the file's own strings
@@ -181,6 +181,12 @@ def load_agent(
         agent.normalization = load_vecnormalize(vecnormalize, obs_shape=tuple(obs_space.shape), limits=limits)
         zoo.check_declared_normalization(declared, vecnormalize, agent.normalization.norm_obs)
     return agent
+
+
+def _version(members: dict[str, bytes]) -> str | None:
+    """The SB3 release the file says wrote it, as one printable line of at most 64 characters."""
+    text = members.get("_stable_baselines3_version", b"").decode("utf-8", "replace").strip()
+    return printable(text)[:64] or None
 
 
 def _kind(algo: str, data: dict[str, Any]) -> str:

@@ -534,6 +534,21 @@ def parameter_count(policy_cls: type, algo: str, obs_space: Any, act_space: Any,
     raise AgentFileError(f"{policy_cls.__name__}: no parameter-count rule; refusing to build it")
 
 
+def check_layout(state: dict[str, Any], algo: str, sb3_version: str | None) -> None:
+    """Refuse weights laid out as SB3 >= 1.8 cannot build, saying why (before the count compares
+    them with the metadata, which would only call the file inconsistent).
+
+    SB3 < 1.8 read an on-policy ``net_arch`` list (``[8]``) as layers shared by the actor and the
+    critic (``mlp_extractor.shared_net``); SB3 >= 1.8 reads the same list as separate layers.
+    """
+    if algo == "PPO/A2C" and any(key.startswith("mlp_extractor.shared_net.") for key in state):
+        raise AgentFileError(
+            f"policy.pth holds layers of SB3 < 1.8 shared by the actor and the critic "
+            f"(mlp_extractor.shared_net: an on-policy net_arch list then; the file says SB3 "
+            f"{str(sb3_version)[:20]}); SB3 >= 1.8 cannot build such a policy and neither can sdab (not supported)"
+        )
+
+
 def check_parameter_budget(count: int, state: dict[str, Any], algo: str, limits: ZipLimits) -> None:
     """Refuse before building when the metadata implies more parameters than allowed, or than the
     weights file actually stores (then ``load_state_dict`` could only fail, after the allocation)."""
