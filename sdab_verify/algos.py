@@ -35,6 +35,7 @@ from __future__ import annotations
 import copy
 import inspect
 import json
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -55,7 +56,7 @@ from stable_baselines3.td3.policies import TD3Policy
 
 from sdab_verify.distributions import TruncatedNormal
 from sdab_verify.errors import SdabError
-from sdab_verify.hyperparams import check_hyperparams
+from sdab_verify.hyperparams import MAX_STD, MIN_STD, SB3_DEFAULT_BUFFER, check_buffer, check_hyperparams
 
 
 def _require_normalized_box(action_space: spaces.Space, algo: str) -> None:
@@ -196,9 +197,12 @@ class BTD3Policy(_IdentityScalingMixin, TD3Policy):
         **kwargs: Any,
     ) -> None:
         _require_normalized_box(action_space, "btd3")
-        if target_smoothing_std < 0 or not (target_smoothing_clip == 0 or target_smoothing_clip >= 1e-6):
+        # written as "inside": NaN fails (it was accepted); the std range is the truncated normal's tested one
+        std_ok = target_smoothing_std == 0 or MIN_STD <= target_smoothing_std <= MAX_STD
+        clip_ok = target_smoothing_clip == 0 or 1e-6 <= target_smoothing_clip < math.inf
+        if not (std_ok and clip_ok):
             raise SdabError(
-                f"btd3 target smoothing needs std >= 0 and clip = 0 or >= 1e-6, "
+                f"btd3 target smoothing needs std = 0 or in [{MIN_STD:g}, {MAX_STD:g}] and clip = 0 or finite >= 1e-6, "
                 f"got std={target_smoothing_std}, clip={target_smoothing_clip}"
             )
         self.target_smoothing_std = float(target_smoothing_std)
@@ -499,6 +503,7 @@ def make_algo(name: str, env: gym.Env | Any, seed: int | None, hyperparams: dict
         raise SdabError(f"hyperparameters for {name} must be JSON-simple: {err}") from None
     hp = {k: copy.deepcopy(v) for k, v in hyperparams.items() if k not in BUDGET_KEYS}
     check_hyperparams(name, hp)  # ranges, before SB3 allocates a buffer or a network
+    check_buffer(name, hp.get("buffer_size", SB3_DEFAULT_BUFFER), env.observation_space, _action_space(env))
     exploration_std = hp.pop("exploration_std", None)
     if exploration_std is not None:
         if name == "btd3":
@@ -518,7 +523,9 @@ def make_algo(name: str, env: gym.Env | Any, seed: int | None, hyperparams: dict
         raise SdabError(f"unknown hyperparameters for {name}: {', '.join(unknown)}")
     try:
         return cls("MlpPolicy", env, seed=seed, **hp)
-    except (ValueError, AssertionError) as err:  # a combination SB3 refuses: the user's input, one line
+    except (ValueError, AssertionError, TypeError, MemoryError) as err:  # the user's input, one line
+        # TypeError: a policy_kwargs entry a constructor does not take (features_extractor_kwargs,
+        # optimizer_kwargs); MemoryError: an allocation the range checks did not foresee
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise SdabError(f"Stable-Baselines3 refused the hyperparameters for {name}: {text}") from None
 

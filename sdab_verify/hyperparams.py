@@ -30,6 +30,42 @@ MIN_STD, MAX_STD = 1e-6, 1e3
 MAX_CRITICS = 100
 #: SB3 draws batch_size indices per update: 1e10 would be 80 GB
 MAX_BATCH = 1_000_000
+#: the largest replay buffer built from user hyperparameters (SB3 allocates it whole, up front:
+#: buffer_size=1e12 on Pendulum was numpy's MemoryError for 10.9 TiB); the paper's largest
+#: (LunarLander, 1e6 transitions) takes 80 MB
+MAX_BUFFER_BYTES = 16 * 2**30
+SB3_DEFAULT_BUFFER = 1_000_000
+
+
+def replay_buffer_bytes(buffer_size: int, obs_space: Any, action_space: Any) -> int:
+    """What SB3's ``ReplayBuffer`` allocates: observations and next observations, actions,
+    rewards, dones and timeouts (float32), for ``buffer_size`` transitions.
+
+    >>> import gymnasium as gym
+    >>> replay_buffer_bytes(10**6, gym.spaces.Box(-1, 1, (8,)), gym.spaces.Box(-1, 1, (2,)))
+    84000000
+    """
+    import numpy as np
+
+    obs = int(np.prod(obs_space.shape)) * np.dtype(obs_space.dtype).itemsize
+    act = int(np.prod(action_space.shape)) * np.dtype(action_space.dtype).itemsize
+    return int(buffer_size) * (2 * obs + act + 3 * 4)
+
+
+def check_buffer(algo: str, buffer_size: Any, obs_space: Any, action_space: Any) -> None:
+    """Raise :class:`SdabError` where the replay buffer would exceed :data:`MAX_BUFFER_BYTES`.
+
+    :param algo: the algorithm's name, for the message.
+    :param buffer_size: the hyperparameter (already range-checked as an integer >= 1).
+    :param obs_space: the environment's observation space (a Box).
+    :param action_space: its action space (a Box).
+    """
+    size = replay_buffer_bytes(buffer_size, obs_space, action_space)
+    if size > MAX_BUFFER_BYTES:
+        raise SdabError(
+            f"hyperparameter buffer_size for {algo}: {buffer_size:,} transitions take {size / 2**30:,.1f} GiB, "
+            f"more than {MAX_BUFFER_BYTES / 2**30:g} GiB; use a smaller buffer"
+        )
 
 
 def check_hyperparams(algo: str, hp: dict[str, Any]) -> None:

@@ -581,3 +581,37 @@ def test_every_observation_and_action_kind_executes_in_bounds_or_is_one_line():
                     low, high = spec.bounds(np.asarray(obs, np.float64).reshape(-1))
                     assert got.dtype == np.dtype(dtype) and got.shape == (2,), (obs, action, got)
                     assert np.all(low <= got.astype(np.float64)) and np.all(got.astype(np.float64) <= high)
+
+
+# ---- constructing the algorithms from hostile hyperparameters -----------------------------------
+@pytest.fixture(scope="module")
+def pendulum_bounded():
+    from sdab_verify.wrappers import make_env
+
+    return make_env(load("pendulum-stabilize"), "lin", reference=False)
+
+
+@pytest.mark.parametrize(
+    "algo, hp, message",
+    [
+        ("bsac", {"buffer_size": 10**12}, "buffer_size"),  # numpy's MemoryError (10.9 TiB)
+        ("btd3", {"buffer_size": 2 * 10**9}, "buffer_size"),
+        ("bsac", {"policy_kwargs": {"features_extractor_kwargs": {"x": 1}}}, "refused"),  # TypeError
+        ("bsac", {"policy_kwargs": {"optimizer_kwargs": {"lr": "x"}}}, "refused"),  # TypeError
+        ("btd3", {"policy_kwargs": {"target_smoothing_std": float("nan")}}, "target smoothing"),  # accepted
+        ("btd3", {"policy_kwargs": {"target_smoothing_std": 1e-30}}, "target smoothing"),
+        ("btd3", {"policy_kwargs": {"target_smoothing_clip": float("inf")}}, "target smoothing"),
+    ],
+)
+def test_hostile_hyperparameters_are_one_line_before_allocating(pendulum_bounded, algo, hp, message):
+    from sdab_verify.algos import make_algo
+
+    with pytest.raises(SdabError, match=message) as err:
+        make_algo(algo, pendulum_bounded, 0, hp)
+    assert "\n" not in str(err.value)
+
+
+def test_a_replay_buffer_of_ordinary_size_builds(pendulum_bounded):
+    from sdab_verify.algos import make_algo
+
+    make_algo("bsac", pendulum_bounded, 0, {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [8]}})
