@@ -3,6 +3,8 @@ involution-swap inverse, derivatives, invalid input. Adversarial floats througho
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -17,6 +19,7 @@ GUARANTEE_EXAMPLES = 10_000  # per rescaler (issue: >= 10,000 in the default sui
 FAST = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
 
 SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1e-300, 1e-30, 1.0, -1.0, 2.0, 1e30, -1e30]
+DTYPES = (np.float64, np.float32)
 
 
 def _finite(dtype: type) -> st.SearchStrategy[float]:
@@ -25,25 +28,32 @@ def _finite(dtype: type) -> st.SearchStrategy[float]:
         st.sampled_from(SPECIAL),
         st.floats(-top, top, allow_nan=False, width=64 if dtype is np.float64 else 32),
         st.floats(-1e-300, 1e-300, allow_nan=False),
-    ).map(lambda v: float(dtype(v)))
+    )  # a value to round to ``dtype`` (float32: the tiny ones become 0 or subnormals)
+
+
+# Strategies are built once, not per example: hypothesis validates every new strategy object, and
+# rebuilding these inside each draw cost more than the code under test (same draws either way).
+_FINITE = {dtype: _finite(dtype) for dtype in DTYPES}
+_WIDTH_KIND = st.sampled_from(["free", "ulps", "degenerate"])
+_ULPS = st.integers(1, 4)
+_FRACTION = st.sampled_from([0.0, 1.0, 0.5, 1e-12, 1 - 1e-12]) | st.floats(0, 1)
 
 
 @st.composite
-def intervals(draw, dtype=np.float64, strict=False):
-    """(low, anchor, high) in ``dtype``: huge, tiny, subnormal, one-ulp-wide and degenerate widths."""
-    a = dtype(draw(_finite(dtype)))
-    kind = draw(st.sampled_from(["free", "ulps", "degenerate"]))
+def _intervals(draw, dtype, strict):
+    a = dtype(draw(_FINITE[dtype]))
+    kind = draw(_WIDTH_KIND)
     if kind == "free":
-        b = dtype(draw(_finite(dtype)))
+        b = dtype(draw(_FINITE[dtype]))
     elif kind == "ulps":
         b = a
-        for _ in range(draw(st.integers(1, 4))):
+        for _ in range(draw(_ULPS)):
             b = np.nextafter(b, dtype(np.inf))
     else:
         b = a
     lo, hi = (a, b) if a <= b else (b, a)
     assume(np.isfinite(hi - lo))
-    frac = draw(st.sampled_from([0.0, 1.0, 0.5, 1e-12, 1 - 1e-12]) | st.floats(0, 1))
+    frac = draw(_FRACTION)
     a0 = dtype(np.clip(lo + (hi - lo) * frac, lo, hi))
     if strict and lo < hi:
         if not lo < a0 < hi:
@@ -54,15 +64,27 @@ def intervals(draw, dtype=np.float64, strict=False):
     return lo, a0, hi
 
 
+_INTERVALS = {(dtype, strict): _intervals(dtype, strict) for dtype in DTYPES for strict in (False, True)}
+
+
+def intervals(dtype=np.float64, strict=False) -> st.SearchStrategy[tuple]:
+    """(low, anchor, high) in ``dtype``: huge, tiny, subnormal, one-ulp-wide and degenerate widths."""
+    return _INTERVALS[dtype, bool(strict)]
+
+
 def _near_one(dtype) -> list[float]:
     one, z = dtype(1), dtype(0)
     return [one, -one, np.nextafter(one, z), -np.nextafter(one, z), z, -z, dtype(1e-30), np.nextafter(z, one)]
 
 
-@st.composite
-def normalized(draw, dtype=np.float64, n=8):
+_NEAR_ONE = {dtype: np.array(_near_one(dtype), dtype) for dtype in DTYPES}
+
+
+@functools.cache
+def normalized(dtype=np.float64, n=8) -> st.SearchStrategy[np.ndarray]:
+    """1 to ``n`` normalized actions in ``dtype``: ±1, one ulp inside, ±0, tiny, and any in [-1, 1]."""
     pool = st.sampled_from(_near_one(dtype)) | st.floats(-1, 1, width=64 if dtype is np.float64 else 32)
-    return np.array(draw(st.lists(pool, min_size=1, max_size=n)), dtype=dtype)
+    return st.lists(pool, min_size=1, max_size=n).map(lambda v: np.array(v, dtype=dtype))
 
 
 def _assert_inside(y, lo, hi):
@@ -70,24 +92,35 @@ def _assert_inside(y, lo, hi):
     assert np.all(y >= lo) and np.all(y <= hi), (y, lo, hi)
 
 
+_DTYPE = st.sampled_from(DTYPES)
+
+
+@st.composite
+def _guarantee_case(draw, strict):
+    dtype = draw(_DTYPE)
+    lo, a0, hi = draw(intervals(dtype, strict))
+    return dtype, lo, a0, hi, np.concatenate([_NEAR_ONE[dtype], draw(normalized(dtype, 4))])
+
+
+_GUARANTEE_CASES = {strict: _guarantee_case(strict) for strict in (False, True)}
+
+
 @pytest.mark.parametrize("method", BIJECTIONS + ("clip",))
 @settings(FAST, max_examples=GUARANTEE_EXAMPLES)
 @given(data=st.data())
 def test_every_finite_x_lands_inside_exactly(method, data):
     """One adversarial interval per example, a batch of adversarial x inside it (cheap examples)."""
-    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
-    lo, a0, hi = data.draw(intervals(dtype, strict=method == "hyp"))
-    x = np.concatenate([np.array(_near_one(dtype), dtype), data.draw(normalized(dtype, 4))])
+    dtype, lo, a0, hi, x = data.draw(_GUARANTEE_CASES[method == "hyp"])
     kwargs = dict(anchor=a0) if method in ("pwl", "hyp") else {}
     if method == "clip":
         kwargs = dict(action_low=min(lo, dtype(-2)), action_high=max(hi, dtype(2)))
     y = rescale(x, lo, hi, method, **kwargs)
     assert y.dtype == dtype
     _assert_inside(y, lo, hi)
-    # the batch-1 path (Python floats) as well as the block path
-    singles = np.concatenate([rescale(x[i : i + 1], lo, hi, method, **kwargs) for i in range(x.size)])
-    assert singles.dtype == dtype
-    _assert_inside(singles, lo, hi)
+    # the batch-1 path (Python floats) as well as the block path, each element on its own
+    singles = [rescale(x[i : i + 1], lo, hi, method, **kwargs) for i in range(x.size)]
+    assert all(s.dtype == dtype for s in singles)
+    _assert_inside(np.concatenate(singles), lo, hi)
     # after the cast to what a gymnasium Box(float32) receives
     try:
         y32 = rescale(x, lo, hi, method, dtype=np.float32, **kwargs)
@@ -99,10 +132,9 @@ def test_every_finite_x_lands_inside_exactly(method, data):
         return
     assert y32.dtype == np.float32
     _assert_inside(y32.astype(np.float64), np.float64(lo), np.float64(hi))
-    for i in range(x.size):
-        y1 = rescale(x[i : i + 1], lo, hi, method, dtype=np.float32, **kwargs)
-        assert y1.dtype == np.float32
-        _assert_inside(y1.astype(np.float64), np.float64(lo), np.float64(hi))
+    singles32 = [rescale(x[i : i + 1], lo, hi, method, dtype=np.float32, **kwargs) for i in range(x.size)]
+    assert all(s.dtype == np.float32 for s in singles32)
+    _assert_inside(np.concatenate(singles32).astype(np.float64), np.float64(lo), np.float64(hi))
 
 
 @pytest.mark.parametrize("method", BIJECTIONS)
@@ -207,25 +239,44 @@ def _outcome(f):
         return "raises"
 
 
+_MOVE_ANCHOR = st.booleans()
+_MOVED_ANCHOR = st.sampled_from(["a0", "below", "above", "nan"])
+# "lo", "hi", "a0": the interval's ends and anchor, filled in once they are drawn
+_SMALL_X = st.lists(
+    st.sampled_from(_near_one(np.float64) + [np.nan, np.inf, 1.5, "lo", "hi", "a0"]) | st.floats(-1, 1),
+    min_size=1,
+    max_size=4,
+)
+_INVALID = st.sampled_from(["raise", "clip"])
+_FALLBACK = st.sampled_from([None, "clip"])
+_OUT_DTYPE = st.sampled_from([None, np.float32, np.float64])
+_DIRECTION = st.sampled_from([rescale, inverse])
+
+
+@st.composite
+def _batch_one_case(draw, strict):
+    """(lo, a0, hi, v, invalid, anchor_fallback, dtype, rescale or inverse), drawn in that order."""
+    lo, a0, hi = draw(intervals(np.float64, strict))
+    if draw(_MOVE_ANCHOR):
+        a0 = {"a0": a0, "below": lo - 1.0, "above": hi + 1.0, "nan": np.nan}[draw(_MOVED_ANCHOR)]
+    named = {"lo": lo, "hi": hi, "a0": a0}
+    v = np.array([named[e] if isinstance(e, str) else e for e in draw(_SMALL_X)])
+    return lo, a0, hi, v, draw(_INVALID), draw(_FALLBACK), draw(_OUT_DTYPE), draw(_DIRECTION)
+
+
+_BATCH_ONE_CASES = {strict: _batch_one_case(strict) for strict in (False, True)}
+
+
 @pytest.mark.parametrize("method", BIJECTIONS + ("clip",))
 @settings(FAST, max_examples=2000)
 @given(data=st.data())
 def test_batch_one_fast_path_equals_block_path(method, data):
     """Up to 4 elements run on Python floats (rescale._float_element); beyond, numpy blocks.
     Both must give the same values -- or both raise -- for adversarial input, both directions."""
-    lo, a0, hi = data.draw(intervals(np.float64, strict=method == "hyp"))
-    a0 = data.draw(st.sampled_from([a0, lo - 1.0, hi + 1.0, np.nan])) if data.draw(st.booleans()) else a0
-    pool = st.sampled_from(_near_one(np.float64) + [np.nan, np.inf, 1.5, lo, hi, a0]) | st.floats(-1, 1)
-    v = np.array(data.draw(st.lists(pool, min_size=1, max_size=4)))
-    kwargs = dict(
-        anchor=a0,
-        invalid=data.draw(st.sampled_from(["raise", "clip"])),
-        anchor_fallback=data.draw(st.sampled_from([None, "clip"])),
-        dtype=data.draw(st.sampled_from([None, np.float32, np.float64])),
-    )
+    lo, a0, hi, v, invalid, anchor_fallback, dtype, f = data.draw(_BATCH_ONE_CASES[method == "hyp"])
+    kwargs = dict(anchor=a0, invalid=invalid, anchor_fallback=anchor_fallback, dtype=dtype)
     if method == "clip":
         kwargs.update(action_low=min(lo, -2.0), action_high=max(hi, 2.0))
-    f = data.draw(st.sampled_from([rescale, inverse]))
     small = _outcome(lambda: f(v, lo, hi, method, **kwargs))
     block = _outcome(lambda: f(np.tile(v, 5), lo, hi, method, **kwargs))
     if isinstance(block, str) or isinstance(small, str):
