@@ -336,9 +336,9 @@ def test_different_configs_in_both_layouts_are_refused_as_ambiguous(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------
-# Genuine files of stable-baselines3 1.0 and 1.5 (tests/data_round5/sb3-1.0-and-1.5/README.md)
+# Genuine files of stable-baselines3 0.11, 1.0 and 1.5 (tests/data_round5/sb3-0.11-1.0-1.5/README.md)
 # --------------------------------------------------------------------------------------------
-OLD = Path(__file__).parent / "data_round5" / "sb3-1.0-and-1.5"
+OLD = Path(__file__).parent / "data_round5" / "sb3-0.11-1.0-1.5"
 OLD_SHARED = ("1.0-a2c-sde", "1.0-ppo-sde-squash")
 OLD_FILES = sorted(p.stem for p in OLD.glob("*.zip") if p.stem not in OLD_SHARED)
 
@@ -364,3 +364,11 @@ def test_sb3_before_1_8_shared_on_policy_layers_are_refused_saying_so(name):
     policy.pth stores 58', as if the file were corrupt."""
     with pytest.raises(AgentFileError, match="SB3 < 1.8.*shared"):
         load_agent(OLD / f"{name}.zip")
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in OLD.glob("*.pkl")))
+def test_statistics_of_sb3_0_11_and_1_0_normalize_as_those_releases_did(name):
+    obs, expected = np.load(OLD / f"{name}.obs.npy"), np.load(OLD / f"{name}.norm.npy")
+    got = load_vecnormalize(OLD / f"{name}.pkl", obs_shape=(3,)).normalize_obs(obs)
+    assert got.dtype == expected.dtype
+    np.testing.assert_array_equal(got, expected)
