@@ -187,3 +187,8 @@ def test_an_agent_matched_by_entries_of_different_modes_is_bad_input(tmp_path):
         planned_tasks(load_config(_config(tmp_path, audit_body)))
     same = verify_body.replace("required = true", "required = false")  # the same mode twice: the first wins
     assert len(planned_tasks(load_config(_config(tmp_path, same)))["tasks"]["verify"]) == 1
+    # the required/enforced entry first and a catch-all of another mode after it: the first wins, nothing lost
+    first = verify_body.split("[[verify.agents]]")
+    reordered = "[[verify.agents]]" + first[2] + "[[verify.agents]]" + first[1]
+    tasks = planned_tasks(load_config(_config(tmp_path, reordered)))["tasks"]["verify"]
+    assert len(tasks) == 1 and tasks[0]["required"]

@@ -208,8 +208,8 @@ def configured_agents(config: Config) -> list[dict]:
     its folder's name, unless its ``.json`` metadata names one) and the mode *the config* chooses:
     ``enforce = "lin"|"pwl"|"hyp"`` (with ``anchor_fallback = "clip"``) audits the enforced
     deployment (required: no violation); without it, monitor mode (informational). An agent
-    matched by several entries is audited once, by the first; entries of different modes matching
-    one agent are bad input (the first would win and the other's evidence would silently be missing).
+    matched by several entries is audited once, by the first; an enforced entry whose agent an
+    earlier entry of another mode takes is bad input (its required evidence would silently be missing).
 
     :param config: the config.
     :raises SdabError: a malformed entry, or an explicit agent file that does not exist.
@@ -239,8 +239,10 @@ def configured_agents(config: Config) -> list[dict]:
         for path in paths:
             if path in found:
                 earlier = found[path]
-                if (earlier["enforce"], earlier["anchor_fallback"]) != (enforce, fallback):
-                    raise SdabError(  # the first entry would win: the other mode's evidence silently not produced
+                # the first entry wins: an enforced (required) entry's agent taken by another mode would
+                # silently lose its evidence (an enforced entry first, a monitor catch-all after: fine)
+                if enforce is not None and (earlier["enforce"], earlier["anchor_fallback"]) != (enforce, fallback):
+                    raise SdabError(
                         f"{earlier['source'].split(':')[0]} and audit.agents[{i}] both match {path} with different "
                         f"modes ({earlier['source'].split(': ', 1)[1]} / {source.split(': ', 1)[1]}): narrow the patterns"
                     )

@@ -88,8 +88,9 @@ def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) ->
         for a in found:  # sorted by path; the first entry matching an agent wins
             j = owner.setdefault(a["agent"], i)
             first = settings["agents"][j]
-            if j != i and (first.get("enforce"), settings["required"][j]) != (group.get("enforce"), required):
-                raise SdabError(  # the first would win: the other mode's (required) evidence silently not produced
+            mode, first_mode = (group.get("enforce"), required), (first.get("enforce"), settings["required"][j])
+            if j != i and required and first_mode != mode:
+                raise SdabError(  # the first wins: this required entry's evidence would silently not be produced
                     f"{cfg.source}: verify.agents[{j}] and verify.agents[{i}] both match {a['agent']} with different "
                     "modes (enforce / required): narrow the patterns"
                 )
