@@ -256,6 +256,13 @@ class TruncatedNormal(Distribution):
             self._low64, self._high64 = low64.expand(batch_shape), high64.expand(batch_shape)
             self.low = _inward_bound(self._low64, dtype, up=True)
             self.high = _inward_bound(self._high64, dtype, up=False)
+        # an interval with no number of the dtype (narrower than its spacing, or beyond its range:
+        # [1e39, 2e39] in float32) has ends that cross once rounded inward; every sample was outside
+        empty = not self.low <= self.high if isinstance(self.low, float) else not bool((self.low <= self.high).all())
+        if empty:
+            raise ValueError(
+                f"TruncatedNormal: [{low!r}, {high!r}] contains no {str(dtype).replace('torch.', '')} value"
+            )
         super().__init__(batch_shape, validate_args=validate_args)
 
     @constraints.dependent_property(is_discrete=False, event_dim=0)

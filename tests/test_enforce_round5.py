@@ -615,3 +615,20 @@ def test_a_replay_buffer_of_ordinary_size_builds(pendulum_bounded):
     from sdab_verify.algos import make_algo
 
     make_algo("bsac", pendulum_bounded, 0, {"buffer_size": 1_000_000, "policy_kwargs": {"net_arch": [8]}})
+
+
+@pytest.mark.parametrize("low, high", [(1e39, 2e39), (-2e39, -1e39), (0.1, 0.10000000001)])
+@pytest.mark.parametrize("tensor_bounds", [False, True])
+def test_a_truncated_normal_on_an_interval_without_a_float32_value_is_refused(low, high, tensor_bounds):
+    """Every sample was outside [low, high] (3.4e38 < 1e39, -inf, 0.09999999 < 0.1)."""
+    loc, scale = torch.tensor([0.0]), torch.tensor([1.0])
+    if tensor_bounds:
+        low, high = torch.tensor([low], dtype=torch.float64), torch.tensor([high], dtype=torch.float64)
+    with pytest.raises(ValueError, match="contains no float32"):
+        TruncatedNormal(loc, scale, low, high)
+
+
+def test_a_truncated_normal_reaching_past_the_float32_range_samples_finite_values_inside():
+    d = TruncatedNormal(torch.tensor([0.0, 1e38]), torch.tensor([1.0, 1e38]), -1e39, 1e39)
+    s = d.sample((100,)).double()
+    assert bool(torch.isfinite(s).all()) and bool(((s >= -1e39) & (s <= 1e39)).all())
