@@ -94,3 +94,16 @@ def test_the_anchor_fallback_the_agent_runs_with_is_verified(tmp_path):
     assert anchors and all(o["verdict"] == "counterexample" and not o["needed"] for o in anchors)
     with pytest.raises(SdabError, match="anchor_fallback"):
         verify_agent(agent, spec, budget_s=2, enforce="lin", anchor_fallback="clip", marabou=False)
+
+
+def test_the_summary_says_what_the_rescaler_proof_found(tmp_path, monkeypatch):
+    """The summary printed by ``sdab verify`` names the rescaler proof run here and, when it fails, why
+    the verdict is not proved (it listed only the spec check)."""
+    import sdab_verify.rescale as rescale
+    from sdab_verify.verify.output import summary_markdown
+
+    exact = rescale.lin_formula
+    monkeypatch.setattr(rescale, "lin_formula", lambda x, xl, xu, yl, yu: exact(x, xl, xu, yl, yu) * (1 + 2**-20))
+    result = verify_agent(_bsac(tmp_path, "b", None), specs.load("pendulum-stabilize"), budget_s=2, enforce="lin")
+    text = summary_markdown(result)
+    assert "Rescaler proof run here" in text and "rescaler's own proofs do not go through" in text

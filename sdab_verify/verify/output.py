@@ -215,11 +215,21 @@ def summary_markdown(result: Any) -> str:
         )
     if result.by_construction:
         bc = result.by_construction
-        checked = ", ".join(f"{o['name']} {o['verdict']}" for o in bc["spec_check"]["obligations"])
+        checked = ", ".join(
+            f"{o['name']} {o['verdict']}" + ("" if o.get("needed", True) else " (not needed: the anchor fallback)")
+            for o in bc["spec_check"]["obligations"]
+        )
+        proof = bc.get("rescaler_proof")
+        ran = (
+            "none (the clip baseline has no proof group)"
+            if proof is None
+            else f"{proof['ran']}: " + ("all proved" if proof["ok"] else "NOT proved: " + ", ".join(proof["failed"]))
+        )
         lines += [
             "",
             f"By construction ({bc['rescaler']}): {bc['claim']}.",
             "Proofs: " + "; ".join(bc["proofs"]) + ".",
+            f"Rescaler proof run here: {ran}.",
             f"Spec check run here: {checked}.",
             f"Verified here: {bc['verified_here']}.",
         ]
@@ -229,10 +239,23 @@ def summary_markdown(result: Any) -> str:
 def _construction_gap(result: Any) -> list[str]:
     """Why a by-construction verdict is not proved although every cell is (the spec check)."""
     bc = result.by_construction
-    if not bc or bc["spec_check"]["proved"]:
+    if not bc:
         return []
-    failed = [f"{o['name']} {o['verdict']}" for o in bc["spec_check"]["obligations"] if o["verdict"] != PROVED]
-    return [
+    gaps = []
+    proof = bc.get("rescaler_proof")
+    if proof is not None and not proof["ok"]:
+        gaps.append(
+            f"- the rescaler's own proofs do not go through on this code ({', '.join(proof['failed'])}): "
+            "no guarantee to cite (`sdab prove`)"
+        )
+    if bc["spec_check"]["proved"]:
+        return gaps
+    failed = [
+        f"{o['name']} {o['verdict']}"
+        for o in bc["spec_check"]["obligations"]
+        if o["verdict"] != PROVED and o.get("needed", True)
+    ]
+    return gaps + [
         f"- the spec check for sigma_{bc['rescaler']} does not pass ({', '.join(failed)}): the rescaler's "
         f"guarantee does not cover this spec (`sdab check {result.spec['name']} --rescale {bc['rescaler']}`)"
     ]
