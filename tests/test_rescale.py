@@ -391,26 +391,52 @@ def _same(a, b):
     np.testing.assert_array_equal(a, b)
 
 
+_ROWS = {
+    (dtype, strict): st.lists(intervals(dtype, strict), min_size=R._SMALL + 1, max_size=12)
+    for dtype in DTYPES
+    for strict in (False, True)
+}
+_CAST = st.sampled_from([None, np.float32])
+
+
+@st.composite
+def _fast_block_case(draw, strict):
+    """(x, low, anchor, high, cast): 5 to 12 rows, each its own adversarial interval."""
+    dtype = draw(_DTYPE)
+    lo, a0, hi = (np.array(col, dtype=dtype) for col in zip(*draw(_ROWS[dtype, strict])))
+    return np.resize(draw(normalized(dtype, 12)), lo.shape), lo, a0, hi, draw(_CAST)
+
+
+_FAST_BLOCK_CASES = {strict: _fast_block_case(strict) for strict in (False, True)}
+
+
+def _numpy_only(f):
+    """``_outcome(f)`` with the compiled kernels off: the numpy fast block, where they would run."""
+    previous = R.use_compiled(False)
+    try:
+        return _outcome(f)
+    finally:
+        R.use_compiled(previous)
+
+
 @pytest.mark.parametrize("method", BIJECTIONS)
 @settings(FAST, max_examples=1000)
 @given(data=st.data())
 def test_fast_block_equals_general_block(method, data):
     """Per-element adversarial bounds and anchors, a batch above the batch-1 size: the fast block
-    (one reduction per check, one clamp) against the general code, or both refuse."""
-    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
-    rows = data.draw(st.lists(intervals(dtype, strict=method == "hyp"), min_size=R._SMALL + 1, max_size=12))
-    lo, a0, hi = (np.array(col, dtype=dtype) for col in zip(*rows))
-    x = data.draw(normalized(dtype, 12))
-    x = np.resize(x, lo.shape)
-    cast = data.draw(st.sampled_from([None, np.float32]))
-    fast, general = (
+    (one reduction per check, one clamp; compiled, and the numpy one) against the general code,
+    or all refuse."""
+    x, lo, a0, hi, cast = data.draw(_FAST_BLOCK_CASES[method == "hyp"])
+    fast, numpy_fast, general = (
         _outcome(lambda: rescale(x, lo, hi, method, anchor=a0, dtype=cast)),
+        _numpy_only(lambda: rescale(x, lo, hi, method, anchor=a0, dtype=cast)),
         _outcome(lambda: _general_block(x, lo, hi, method, a0, cast)),
     )
-    if isinstance(fast, str) or isinstance(general, str):
-        assert isinstance(fast, str) and isinstance(general, str), (fast, general)
+    if any(isinstance(out, str) for out in (fast, numpy_fast, general)):
+        assert all(isinstance(out, str) for out in (fast, numpy_fast, general)), (fast, numpy_fast, general)
         return
     _same(fast, general)
+    _same(numpy_fast, general)
     _assert_inside(fast.astype(np.float64), lo.astype(np.float64), hi.astype(np.float64))
 
 
