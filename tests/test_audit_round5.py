@@ -16,12 +16,16 @@ when the report was opened. Each note is now an inline code span.
 from __future__ import annotations
 
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 rr = pytest.importorskip("rerun")
+
+sys.path.insert(0, str(Path(__file__).parent))
+from agent_files import run_capped_child  # noqa: E402
 
 from sdab_verify import spec as spec_module  # noqa: E402
 from sdab_verify.audit import audit  # noqa: E402
@@ -240,3 +244,44 @@ def test_the_audit_executes_the_actions_sb3_deploys(algo, normalized, tmp_path):
     )
     executed = read_trace(trace_path).action
     np.testing.assert_array_equal(executed, _sb3_rollout(folder / "agent.zip", algo, stats, 2, 15))
+
+
+TRACE_CHILD = """
+import json, sys
+import rerun
+from sdab_verify.traces import TraceError
+from sdab_verify.trace_reader import read_trace
+
+def peak():
+    with open("/proc/self/status") as status:
+        return int(next(l for l in status if l.startswith("VmHWM:")).split()[1]) / 1024
+out = {"baseline": peak(), "traces": {}}
+for label, path in json.loads(sys.stdin.read()).items():
+    try:
+        read_trace(path)
+        outcome = "read"
+    except TraceError as err:
+        assert "\\n" not in str(err) and err.exit_code == 2, (label, str(err))
+        outcome = "refused"
+    out["traces"][label] = [outcome, peak()]
+print(json.dumps(out))
+"""
+
+
+def test_crafted_traces_are_read_or_refused_within_the_memory_budget(tmp_path):
+    """An ``act_dim`` of 10**9 over one logged step had the reader build a billion columns (the
+    test process was OOM-killed); in a child capped at 4 GiB each trace is read or refused and the
+    peak RSS stays under 500 MB."""
+    names = [f"a{j}" for j in range(4096)]
+    traces = {
+        "act-dim-a-billion": crafted(tmp_path / "billion.rrd", {**GOOD_META, "act_dim": 10**9}),
+        "4096-action-names": crafted(tmp_path / "wide.rrd", {**GOOD_META, "act_dim": 4096, "action_names": names}),
+        "5000-action-names": crafted(
+            tmp_path / "wider.rrd", {**GOOD_META, "act_dim": 5000, "action_names": names + names[:904]}
+        ),
+        "good": crafted(tmp_path / "ok.rrd", GOOD_META),
+    }
+    out = run_capped_child(TRACE_CHILD, {k: str(v) for k, v in traces.items()})
+    assert out["traces"]["good"][0] == "read" and out["traces"]["5000-action-names"][0] == "refused"
+    assert out["traces"]["act-dim-a-billion"][0] == "refused"
+    assert max(peak for _, peak in out["traces"].values()) < 500, out
