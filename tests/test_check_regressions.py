@@ -253,8 +253,10 @@ def test_conditions_equal_in_exact_arithmetic_but_not_in_floats_are_reported_and
     assert ob.verdict == "counterexample" and "floating-point effect" in ob.counterexample["exact"]
     with pytest.raises(SpecError, match="empty action interval"):
         spec.bounds(np.array(ob.counterexample["obs_vector"]))
-    # the prover alone finds it too: each side is rounded once, and compared as floats compare it
-    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict == "counterexample"
+    # the prover alone never proves it: x + y > 3/10 is compared as floats compare it, and x > 3/10 - y
+    # (a rounded side against a variable: no exact model) is a free truth value (round 5), so it is
+    # not proved -- its witness need not be a float state where the evaluator decides that way
+    assert chk.check(spec, "lin", env=False, falsify=False).verdict("non-empty[0]").verdict != "proved"
 
 
 # -- 5. the spec is compared with its environment -----------------------------------------------

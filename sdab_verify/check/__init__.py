@@ -63,7 +63,10 @@ Layout of this package (one stage per module, in the order a check runs):
 * :mod:`~sdab_verify.check.obligations` -- the obligations and their float violation masks;
 * :mod:`~sdab_verify.check.falsify` -- the falsifier and the confirmation of witnesses;
 * :mod:`~sdab_verify.check.as_run` -- the spec as the prover reads it (conditions compare against
-  the doubles the evaluator runs);
+  the doubles the evaluator runs; a comparison it cannot model exactly is a free truth value);
+* :mod:`~sdab_verify.check.float_order` -- when an order proved exactly holds between the float
+  values (the float32 part of ``non-empty``, ``anchor-feasible``): structure, rounding order, or
+  a margin above a rigorous float64 error bound;
 * :mod:`~sdab_verify.check.forms`, :mod:`~sdab_verify.check.context` -- exact affine forms, atoms, caches;
 * :mod:`~sdab_verify.check.goals` -- the goal solver (exact decomposition);
 * :mod:`~sdab_verify.check.regions` -- the region splitter;

@@ -31,10 +31,12 @@ import math
 import struct
 from typing import TYPE_CHECKING, Any
 
+from sympy.logic.boolalg import BooleanFunction
+
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
 
-__all__ = ["ProverSpec", "conditions_as_run", "double_of", "rounded_once"]
+__all__ = ["FloatDecided", "ProverSpec", "conditions_as_run", "double_of", "exact_as_run", "rounded_once"]
 
 
 def double_of(number: Any) -> Any:
@@ -57,7 +59,7 @@ def double_of(number: Any) -> Any:
     return number if double == number else double
 
 
-def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
+def conditions_as_run(expr: Any, in_condition: bool = False, free: bool = False) -> Any:
     """``expr`` with each comparison inside a ``Piecewise`` condition read as the evaluator runs it
     (:func:`_side_as_run`, :func:`_comparison_as_run`); ``expr`` itself (the same object) when
     nothing changes.
@@ -70,25 +72,33 @@ def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
 
     :param expr: a built bound (a sympy expression of the observation symbols).
     :param in_condition: whether ``expr`` is a condition (or a junction of conditions).
+    :param free: wrap every comparison whose float decision is neither modelled here nor exact
+        (:func:`exact_as_run` sides) in :class:`FloatDecided` -- the prover's view; the soundness
+        fuzzer's ground truth reads the comparison itself.
     """
     import sympy as sp
 
     if expr.is_Atom:
         return expr
     if isinstance(expr, sp.Piecewise):
-        pairs = [(conditions_as_run(v), conditions_as_run(c, True)) for v, c in expr.args]
+        pairs = [(conditions_as_run(v, free=free), conditions_as_run(c, True, free)) for v, c in expr.args]
         if all(v is a and c is b for (v, c), (a, b) in zip(pairs, expr.args)):
             return expr
         return sp.Piecewise(*pairs, evaluate=False)
     if in_condition and expr.is_Relational:
-        lhs, rhs = _side_as_run(expr.lhs), _side_as_run(expr.rhs)
+        lhs, rhs = _side_as_run(expr.lhs, free), _side_as_run(expr.rhs, free)
         rebuilt = expr if lhs is expr.lhs and rhs is expr.rhs else expr.func(lhs, rhs)
-        return _comparison_as_run(rebuilt) if rebuilt.is_Relational else rebuilt
+        if not rebuilt.is_Relational:
+            return rebuilt
+        modelled = _comparison_as_run(rebuilt)
+        if free and modelled is rebuilt and not (exact_as_run(rebuilt.lhs) and exact_as_run(rebuilt.rhs)):
+            return FloatDecided(rebuilt)
+        return modelled
     junction = in_condition and isinstance(expr, sp.logic.boolalg.Boolean)  # And / Or / Not of conditions
     if expr.is_Pow:
-        base = conditions_as_run(expr.base)
+        base = conditions_as_run(expr.base, free=free)
         return expr if base is expr.base else sp.Pow(base, expr.exp)
-    args = [conditions_as_run(a, junction) for a in expr.args]
+    args = [conditions_as_run(a, junction, free) for a in expr.args]
     if all(a is b for a, b in zip(args, expr.args)):
         return expr
     if isinstance(expr, (sp.Min, sp.Max)):
@@ -96,14 +106,14 @@ def conditions_as_run(expr: Any, in_condition: bool = False) -> Any:
     return expr.func(*args)
 
 
-def _side_as_run(side: Any) -> Any:
+def _side_as_run(side: Any, free: bool = False) -> Any:
     """One side of a comparison as the evaluator computes it, where that is exact: a constant is its
     double; one rounded operation of an observation and a constant (or ``Abs`` of one) uses the
     constant's double (the printer emits every constant as its float); anything else keeps its
     exact constants."""
     if side.is_Rational:
         return double_of(side)
-    side = conditions_as_run(side)  # a Piecewise inside the side has conditions of its own
+    side = conditions_as_run(side, free=free)  # a Piecewise inside the side has conditions of its own
     doubles = _one_rounding_with_doubles(side)
     return side if doubles is None else doubles
 
@@ -123,7 +133,7 @@ def _one_rounding_with_doubles(side: Any) -> Any:
 
 def rounded_once(side: Any) -> bool:
     """Is ``side`` printed as *one* rounded operation on exact doubles -- ``a + b``, ``a - b``,
-    ``a*b``, ``a/b``, ``a**2``, ``1/a`` of observations and double constants, a negation of one, or
+    ``a*b``, ``a/b``, ``a**2``, ``1/a``, ``sqrt(a)`` of observations and double constants, a negation of one, or
     ``Abs`` of one? Its float value is then the correctly rounded exact value (IEEE 754)."""
     import sympy as sp
 
@@ -139,7 +149,7 @@ def rounded_once(side: Any) -> bool:
     if side.is_Add:
         return len(side.args) == 2 and all(exact(a) for a in side.args)
     if side.is_Pow:
-        return side.base.is_Symbol and side.exp in (2, -1)
+        return side.base.is_Symbol and side.exp in (2, -1, sp.S.Half)  # IEEE sqrt is correctly rounded too
     if side.is_Mul and len(side.args) == 2:
         a, b = side.args
         divides = b.is_Pow and b.exp == -1 and exact(b.base)
@@ -185,6 +195,55 @@ def _comparison_as_run(rel: Any) -> Any:
     return conditions[op]()
 
 
+def exact_as_run(side: Any) -> bool:
+    """Is the evaluator's float value of ``side`` its exact value wherever it is defined -- no
+    rounding, no overflow, no underflow? Observations and doubles are, and so are negations,
+    ``Abs``, ``Min`` and ``Max`` of such, and a ``Piecewise`` whose values are such (its conditions
+    are read on their own). A comparison of two such sides is decided in floats as it is exactly.
+
+    >>> import sympy as sp
+    >>> x, y = sp.symbols("x y", real=True)
+    >>> exact_as_run(sp.Max(x, -y)), exact_as_run(x + y), exact_as_run(sp.Rational(1, 10))
+    (True, False, False)
+    """
+    import sympy as sp
+
+    if side.is_Symbol:
+        return True
+    if side.is_Rational:
+        return double_of(side) == side and math.isfinite(float(side))
+    if side.is_Mul and len(side.args) == 2 and side.args[0] == -1:
+        return exact_as_run(side.args[1])
+    if isinstance(side, (sp.Abs, sp.Min, sp.Max)):
+        return all(exact_as_run(a) for a in side.args)
+    if isinstance(side, sp.Piecewise):
+        return all(exact_as_run(v) for v, _ in side.args)
+    return False
+
+
+class FloatDecided(BooleanFunction):
+    """A comparison the evaluator decides in floats where the prover has no exact model of that
+    decision (``x + y + z > 1/2``: two roundings; ``x*y > z``; ``Max(x + y, z) > 1/2``;
+    ``x**2 - 2*x*y + y**2 >= 0``, NaN at x = y = 1e200). Its truth value is *free*: a proof must
+    hold whichever way the evaluator decides it -- the same way wherever the same comparison occurs
+    at one state (the compiled code computes it the same way each time). It never evaluates to True
+    or False, also when its comparison does (sympy deciding it exactly says nothing about floats).
+    The argument keeps the comparison, so its sides' definedness is still proved (``well-defined``)
+    and the syntactic checks still read them.
+
+    >>> import sympy as sp
+    >>> x, y, z = sp.symbols("x y z", real=True)
+    >>> conditions_as_run(sp.Piecewise((0, x + y + z > 1), (1, True)), free=True)
+    Piecewise((0, FloatDecided(x + y + z > 1)), (1, True))
+    """
+
+    nargs = 1
+
+    @classmethod
+    def eval(cls, arg: Any) -> None:
+        return None
+
+
 class ProverSpec:
     """A built :class:`~sdab_verify.spec.Spec` whose ``lower`` / ``upper`` / ``anchor_exprs`` have
     their conditions' constants as run (:func:`conditions_as_run`); every other attribute -- the
@@ -195,9 +254,10 @@ class ProverSpec:
 
     def __init__(self, spec: Spec) -> None:
         self.built = spec
-        self.lower = [conditions_as_run(e) for e in spec.lower]
-        self.upper = [conditions_as_run(e) for e in spec.upper]
-        self.anchor_exprs = None if spec.anchor_exprs is None else [conditions_as_run(e) for e in spec.anchor_exprs]
+        self.lower = [conditions_as_run(e, free=True) for e in spec.lower]
+        self.upper = [conditions_as_run(e, free=True) for e in spec.upper]
+        anchors = spec.anchor_exprs
+        self.anchor_exprs = None if anchors is None else [conditions_as_run(e, free=True) for e in anchors]
 
     def __getattr__(self, name: str) -> Any:
         if name == "built":  # not set yet (copy / pickle): no recursion

@@ -14,6 +14,7 @@ from sdab_verify.check.context import _Context
 from sdab_verify.check.dtype_gap import dtype_gap
 from sdab_verify.check.environment import compare_environment
 from sdab_verify.check.falsify import _falsify
+from sdab_verify.check.float_order import ordered_as_run
 from sdab_verify.check.goals import _GoalSolver, _obligation_goals
 from sdab_verify.check.obligations import DEFAULT_ACTION_DTYPE, _key, _Obligation, _obligations
 from sdab_verify.check.results import CheckResult, ObligationResult
@@ -254,8 +255,23 @@ def _check_one(
         if gap is not None:
             methods = ", ".join(sorted(solver.methods))
             return ObligationResult(ob.name, UNKNOWN, methods, reason=gap[1], regions=solver.regions)
+    if ob.kind in ("anchor-pwl", "anchor-hyp"):
+        reason = _anchor_as_run(spec, ob, solver)
+        if reason is not None:
+            return ObligationResult(ob.name, UNKNOWN, ", ".join(sorted(solver.methods)), reason=reason)
     method = ", ".join(sorted(solver.methods)) or "exact decomposition (no case can violate; no solver needed)"
     return ObligationResult(ob.name, "proved", method, regions=solver.regions)
+
+
+def _anchor_as_run(spec: Spec, ob: _Obligation, solver: _GoalSolver) -> str | None:
+    """None when the anchor's order, proved exactly, holds between the float values the rescaler
+    compares (without a tolerance); else why not: a_L = x*(y + z) - x*y - x*z is 0 exactly and
+    2**-54 at some float states, above the anchor 0 (:func:`~sdab_verify.check.float_order.ordered_as_run`)."""
+    d, strict = ob.dim, ob.kind == "anchor-hyp"
+    low, high, anchor = spec.lower[d], spec.upper[d], spec.anchor_exprs[d]
+    solver.deadline = time.perf_counter() + solver.time_budget  # a budget of its own
+    context = (low, high, anchor)
+    return ordered_as_run(low, anchor, solver, strict, context) or ordered_as_run(anchor, high, solver, strict, context)
 
 
 def shipped_specs() -> list[str]:

@@ -11,9 +11,13 @@ states only by chance, so a proof needs a sufficient condition, decided here in 
 2. a float-closed *witness* W (a sub-expression of the bounds or the anchor, 0, an action limit)
    lies in [a_L, a_U] by the structure alone, exactly in floating point too: a_L = Min(W, ...) and
    a_U = Max(W, ...), through nested Min/Max/Piecewise (highway: d_L <= clamp(d_off_0) <= d_U).
-3. the solver proves a witness inside [a_L, a_U] at every state (exact arithmetic, as every proof).
+3. the solver proves a witness inside [a_L, a_U] at every state (exact arithmetic, as every proof),
+   and both bounds round onto the witness's side of it (:func:`_rounds_in_order`: computed exactly,
+   or with one correctly rounded operation, ...) -- else a bound equal to the witness exactly can
+   round off it.
 4. the solver proves that wherever every witness is outside, the interval is at least two spacings
-   of the dtype wide (at the action box's magnitude), so it holds a dtype value.
+   of the dtype wide (at the action box's magnitude), so it holds a dtype value ("outside" only
+   for the witnesses of 3's rounding condition; the others may be outside anywhere).
 
 A state the solver finds in 3 or 4 that the compiled evaluator confirms (no dtype value in the
 interval at a state the env emits) is a counterexample. Anything else is unknown: the solver's
@@ -28,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from sdab_verify.check.float_order import at_least, at_most, error_bound, rounds_in_order
 from sdab_verify.check.goals import _Goal, _GoalSolver
 from sdab_verify.check.obligations import _Obligation
 from sdab_verify.spec import Spec
@@ -54,16 +59,23 @@ def dtype_gap(spec: Spec, ob: _Obligation, solver: _GoalSolver, dtypes: tuple[st
     if closed(low) or closed(high):
         return None
     witnesses = _witnesses(spec, d, closed)
-    if any(_at_most(low, w) and _at_least(high, w) for w in witnesses):
+    if any(at_most(low, w) and at_least(high, w) for w in witnesses):
         return None
     solver.deadline = time.perf_counter() + solver.time_budget  # a budget of its own
-    for w in witnesses[:MAX_SOLVER_WITNESSES]:
-        status, info = solver.any_of([_Goal(rels=((w - low, "<"),)), _Goal(rels=((high - w, "<"),))])
+    # a witness proved inside in exact arithmetic is inside what runs only where the bounds round
+    # onto its side of it: a_L = a_U = x*(y + z) - x*y - x*z + 1 is 1 (the action limit) exactly and
+    # 1 - 2**-53 in floats at some float32 states, an interval with no float32 in it
+    # (without that order, by a margin: fl(a_L) <= w where a_L <= w - its error bound)
+    margins = _margins(spec, solver, low, high)
+    kept = [(w, _inside(low, high, w, margins)) for w in witnesses]
+    kept = [(w, inside) for w, inside in kept if inside is not None]
+    for _, inside in kept[:MAX_SOLVER_WITNESSES]:
+        status, info = solver.any_of([_Goal(rels=(rel,)) for rel in inside])
         if status == "proved":
             return None
         if status == "cex":  # the solver's witness confirmed the violation itself (no dtype value there)
             return COUNTEREXAMPLE, info
-    status, info = solver.any_of(_narrow_goals(spec, d, action, witnesses[:MAX_COMBINED_WITNESSES]))
+    status, info = solver.any_of(_narrow_goals(spec, d, action, kept[:MAX_COMBINED_WITNESSES], margins))
     if status == "proved":
         return None
     if status == "cex":  # confirmed by the compiled evaluator at a state the env can emit
@@ -135,45 +147,42 @@ def _closed_values(expr: Any, closed: _FloatClosed) -> list[Any]:
     return []
 
 
-def _at_most(expr: Any, w: Any) -> bool:
-    """float(expr) <= float(w) at every state, by structure alone (Min and Max are exact)."""
-    return _ordered(expr, w, below=True)
-
-
-def _at_least(expr: Any, w: Any) -> bool:
-    """float(expr) >= float(w) at every state, by structure alone."""
-    return _ordered(expr, w, below=False)
-
-
-def _ordered(expr: Any, w: Any, below: bool) -> bool:
+def _margins(spec: Spec, solver: _GoalSolver, low: Any, high: Any) -> tuple[Any, Any] | None:
+    """Rigorous bounds on the float64 rounding of a_L and a_U over the box (sympy rationals), or None."""
     import sympy as sp
 
-    # "toward" is the Min/Max that moves a value to w's side: Min for expr <= w, Max for expr >= w
-    toward, away = (sp.Min, sp.Max) if below else (sp.Max, sp.Min)
-    if expr == w:
-        return True
-    if isinstance(w, away) and any(_ordered(expr, a, below) for a in w.args):
-        return True
-    if isinstance(w, toward) and all(_ordered(expr, a, below) for a in w.args):
-        return True
-    if isinstance(expr, toward):
-        return any(_ordered(a, w, below) for a in expr.args)
-    if isinstance(expr, away):
-        return all(_ordered(a, w, below) for a in expr.args)
-    if isinstance(expr, sp.Piecewise):
-        return all(_ordered(value, w, below) for value, _ in expr.args)
-    # a number on one side of a representable w rounds to that side or onto w (rounding is monotone)
-    return bool(expr.is_Number and w.is_Number and (expr <= w if below else expr >= w))
+    ctx = solver.ctx
+    bounds = [error_bound(e, ctx.symbols, ctx.box_low, ctx.box_high) for e in (low, high)]
+    return None if None in bounds else tuple(sp.Rational(b.numerator, b.denominator) for b in bounds)
 
 
-def _narrow_goals(spec: Spec, d: int, action: np.dtype, witnesses: list[Any]) -> list[_Goal]:
-    """Goals "narrower than two spacings, and every witness outside": one per side of each witness."""
+def _inside(low: Any, high: Any, w: Any, margins: tuple[Any, Any] | None) -> tuple | None:
+    """The two violations of "w inside [fl(a_L), fl(a_U)]" as (D, op) relations whose refutation
+    proves it -- exact where the bounds round in order around w, else with the margins -- or None."""
+    below = (w - low, "<") if rounds_in_order(low, w, below=True) else None
+    above = (high - w, "<") if rounds_in_order(high, w, below=False) else None
+    if margins is not None:
+        below = below or (w - margins[0] - low, "<")
+        above = above or (high - w - margins[1], "<")
+    return None if below is None or above is None else (below, above)
+
+
+def _narrow_goals(
+    spec: Spec, d: int, action: np.dtype, kept: list[tuple[Any, tuple]], margins: tuple[Any, Any] | None
+) -> list[_Goal]:
+    """Goals "narrower than two spacings, and every witness outside": one per side of each witness.
+
+    With error bounds for both bounds, "narrow" is narrower than one spacing plus both bounds
+    (then the float interval is at least one spacing wide, and holds a dtype value); without them,
+    two spacings (the general rounding caveat: a bound would have to round off by ~10**9 ulps)."""
     import sympy as sp
 
     low, high = spec.lower[d], spec.upper[d]
     magnitude = max(abs(float(spec.act_low[d])), abs(float(spec.act_high[d])))
-    narrow = (high - low - 2 * sp.Rational(float(np.spacing(action.type(magnitude)))), "<")
+    spacing = sp.Rational(float(np.spacing(action.type(magnitude))))
+    width = 2 * spacing if margins is None else spacing + margins[0] + margins[1]
+    narrow = (high - low - width, "<")
     return [
-        _Goal(rels=(narrow, *((w - low, "<") if below else (high - w, "<") for w, below in zip(witnesses, sides))))
-        for sides in itertools.product((True, False), repeat=len(witnesses))
+        _Goal(rels=(narrow, *(inside[0] if below else inside[1] for (_, inside), below in zip(kept, sides))))
+        for sides in itertools.product((True, False), repeat=len(kept))
     ]

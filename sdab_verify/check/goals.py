@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sdab_verify.check.as_run import FloatDecided
 from sdab_verify.check.context import _Context
 from sdab_verify.check.falsify import _confirm
 from sdab_verify.check.forms import _UNDEF, _Atom, _sp, _undefined_value
@@ -76,6 +77,8 @@ def _is_pwa(e: Any, ctx: _Context, cache: dict) -> bool:
         return cache[e]
     if e.is_Atom:
         ok = e.is_Symbol or e.is_Rational or e is sp.nan or e in (sp.S.true, sp.S.false)
+    elif isinstance(e, FloatDecided):  # a free truth value: z3 decides it (every region would split on it)
+        ok = False
     elif e.is_Add or isinstance(e, (sp.Min, sp.Max, sp.Abs, sp.And, sp.Or, sp.Not)):
         ok = all(_is_pwa(a, ctx, cache) for a in e.args)
     elif e.is_Mul:
@@ -392,6 +395,13 @@ class _GoalSolver:
             self._rounded = next(filter(None, reasons), None)
         return self._rounded
 
+    def _float_decided(self) -> Any:
+        """A condition of this dim's bounds whose truth value the prover leaves free
+        (:class:`~sdab_verify.check.as_run.FloatDecided`), or None."""
+        d, spec = self.ob.dim, self.spec
+        exprs = [spec.lower[d], spec.upper[d]] + ([spec.anchor_exprs[d]] if spec.anchor_exprs is not None else [])
+        return next((c for e in exprs for c in sorted(e.atoms(FloatDecided), key=str)), None)
+
     @property
     def methods(self) -> set[str]:
         """The methods that decided this obligation's goals."""
@@ -471,7 +481,7 @@ class _GoalSolver:
 
         exprs = self._exprs(goal)
         if all(e is None or _is_pwa(e, self.ctx, self._pwa) for e in exprs):
-            result = self._by_regions(goal, exprs)  # small piecewise-affine goals: split at once
+            result = self._by_regions(goal, exprs)
             if result is not None:
                 return result
         rels = list(goal.rels)
@@ -654,6 +664,12 @@ class _GoalSolver:
                 cex["found_by"] = "z3 model"
                 return "cex", cex
             point = {n: str(v) for n, v in zip(self.spec.obs_names, info)}
+            free = self._float_decided()
+            if free is not None:  # the witness may rest on a truth value the evaluator never takes
+                return "unknown", (
+                    f"not proved for either float decision of the condition {free.args[0]} (the evaluator rounds its "
+                    f"sides; the prover does not model that rounding), and the state {point} does not show a violation"
+                )
             return "unknown", f"exact violation at {point} is not reproduced by the floating-point evaluator"
         return "unknown", str(info)
 

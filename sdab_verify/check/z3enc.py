@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from fractions import Fraction
 from typing import Any
 
+from sdab_verify.check.as_run import FloatDecided
 from sdab_verify.check.context import _Context
 from sdab_verify.check.forms import _UNDEF, _Atom, _frac
 
@@ -130,6 +131,13 @@ class _Z3Encoder:
         if isinstance(c, sp.Not):
             inner, idef = self.boolean(c.args[0])
             return z3.Not(inner), idef
+        if isinstance(c, FloatDecided):  # a free truth value, one per comparison; its sides must be defined
+            if c not in self._cache:
+                self._count += 1
+                rel = c.args[0]
+                sides = [self.term(s)[1] for s in (rel.lhs, rel.rhs)] if rel.is_Relational else []
+                self._cache[c] = (z3.Bool(f"float_decided{self._count}"), z3.And(sides) if sides else z3.BoolVal(True))
+            return self._cache[c]
         if c.is_Relational:
             (l, ldef), (r, rdef) = self.term(c.lhs), self.term(c.rhs)
             ops = {
