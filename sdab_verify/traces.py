@@ -581,7 +581,7 @@ def inspect_trace(path: str | os.PathLike, open_viewer: bool = True, shown: int 
     )
     viewer = find_viewer()
     if open_viewer and viewer is not None and has_display():
-        code = subprocess.call([viewer, str(path)])
+        code = subprocess.call([viewer, str(Path(path).resolve())])  # absolute: a name like "-x" is no option
         if code != 0:
             print(f"the Rerun viewer exited with code {code}; open the trace yourself with: rerun {named}")
             return 1

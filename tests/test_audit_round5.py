@@ -285,3 +285,20 @@ def test_crafted_traces_are_read_or_refused_within_the_memory_budget(tmp_path):
     assert out["traces"]["good"][0] == "read" and out["traces"]["5000-action-names"][0] == "refused"
     assert out["traces"]["act-dim-a-billion"][0] == "refused"
     assert max(peak for _, peak in out["traces"].values()) < 500, out
+
+
+def test_the_viewer_gets_an_absolute_path_never_an_option(tmp_path, monkeypatch):
+    """A trace named ``--serve-web.rrd`` (``sdab inspect ./--serve-web.rrd``) reached the viewer as
+    its argument ``--serve-web.rrd``: an option, not a file."""
+    from sdab_verify import traces
+
+    path = tmp_path / "--serve-web.rrd"
+    with TraceWriter(path, ["x"], 1, metadata={}) as writer:
+        writer.log_step(0, 0, np.zeros(1), np.array([0.5]), np.array([0.0]), np.array([1.0]))
+    calls = []
+    monkeypatch.setattr(traces, "find_viewer", lambda: "/bin/true")
+    monkeypatch.setattr(traces, "has_display", lambda: True)
+    monkeypatch.setattr(traces.subprocess, "call", lambda argv: calls.append(argv) or 0)
+    monkeypatch.chdir(tmp_path)
+    assert traces.inspect_trace("--serve-web.rrd") == 0
+    assert calls == [["/bin/true", str(path.resolve())]]
