@@ -208,3 +208,47 @@ def test_the_anchor_rounding_guard_is_what_refuses_it(monkeypatch):
 def test_anchors_whose_order_survives_rounding_stay_proved(rescale, lower, upper, anchor):
     spec = _anchored(lower, upper, anchor, low=(0, 0), high=(1, 1))
     assert _verdict(spec, "anchor-feasible[0]", rescale).verdict == PROVED
+
+
+# -- the float64 error bound the margins rest on ----------------------------------------------------------
+ERROR_BOUND_EXPRS = [
+    ROUNDED_WITNESS,
+    (x + y) ** 3 - x**3 - 3 * x**2 * y - 3 * x * y**2 - y**3,
+    (x + y + z) ** 5 - x**5,  # numpy's pow
+    R(1, 3) * x + R(1, 7) * y * z - R(2, 11),  # constants that are no doubles
+    sp.Max(x * y, z * z - R(1, 10)) - sp.Min(x, y * y * y),
+    sp.Piecewise((x * y * z, x > 0), (x + y + z + R(1, 10), True)),
+]
+
+
+def _bound_holds(rng: np.random.Generator) -> bool:
+    """|what runs - exact| <= error_bound at random states of [-3, 3]**3 (a tenth near underflow)."""
+    from fractions import Fraction
+
+    from sdab_verify.check.float_order import error_bound
+    from sdab_verify.spec_compile import compile_exprs
+
+    states = rng.uniform(-3, 3, (40, 3))
+    states[:4] *= 1e-120
+    for expr in ERROR_BOUND_EXPRS:
+        bound = error_bound(expr, [x, y, z], [Fraction(-3)] * 3, [Fraction(3)] * 3)
+        ran = np.broadcast_to(compile_exprs([expr], [x, y, z], "numpy")(*states.T)[0], (len(states),))
+        for state, value in zip(states, ran):
+            exact = sp.Rational(expr.xreplace({s: sp.Rational(float(v)) for s, v in zip((x, y, z), state)}))
+            if abs(Fraction(float(value)) - Fraction(int(exact.p), int(exact.q))) > bound:
+                return False
+    return True
+
+
+def test_the_error_bound_holds_for_what_runs():
+    assert _bound_holds(np.random.default_rng(0))
+
+
+def test_the_error_bound_without_the_rounding_term_fails(monkeypatch):
+    """Planted bug: no relative rounding per operation -- the property above then fails."""
+    from fractions import Fraction
+
+    from sdab_verify.check import float_order
+
+    monkeypatch.setattr(float_order, "_U", Fraction(0))
+    assert not _bound_holds(np.random.default_rng(0))
