@@ -372,3 +372,52 @@ def test_statistics_of_sb3_0_11_and_1_0_normalize_as_those_releases_did(name):
     got = load_vecnormalize(OLD / f"{name}.pkl", obs_shape=(3,)).normalize_obs(obs)
     assert got.dtype == expected.dtype
     np.testing.assert_array_equal(got, expected)
+
+
+SETTINGS = [
+    "true",
+    "false",
+    "{}",
+    "0",
+    "1",
+    "''",
+    "'false'",
+    REWARD_ONLY,
+    "'{''norm_obs'': True}'",
+    "'dict(norm_obs=False, norm_reward=True)'",
+    "'dict(norm_obs=True)'",
+    "{norm_obs: false}",
+    "{norm_obs: true, norm_reward: false}",
+    "[]",
+    "null",
+]
+
+
+@pytest.fixture(scope="module")
+def zoo_agent(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("zoo-settings")
+    return build(folder / "agent.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [8]})
+
+
+@pytest.mark.parametrize("norm_obs", [True, False])
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_every_normalize_setting_runs_as_rl_zoo_or_is_refused(setting, norm_obs, zoo_agent, tmp_path):
+    """rl_zoo3.enjoy: ``if hyperparams["normalize"]: VecNormalize.load(...)``, whose own norm_obs
+    then decides. The loader must normalize exactly when rl-zoo does, or refuse."""
+    import yaml
+
+    folder = tmp_path / "run"
+    (folder / "agent").mkdir(parents=True)
+    agent_path = folder / "agent.zip"
+    agent_path.write_bytes(zoo_agent.read_bytes())
+    _statistics(folder / "agent" / "vecnormalize.pkl", norm_obs=norm_obs)
+    (folder / "agent" / "config.yml").write_text(ZOO_CONFIG.format(normalize=setting))
+    rl_zoo_loads = bool(yaml.safe_load(f"x: {setting}")["x"])
+    rl_zoo_normalizes = rl_zoo_loads and norm_obs
+    try:
+        agent = load_agent(agent_path)
+    except AgentFileError as err:
+        assert "\n" not in str(err)
+        return
+    normalizes = agent.normalization is not None and agent.normalization.norm_obs
+    assert normalizes == rl_zoo_normalizes, (setting, norm_obs)
