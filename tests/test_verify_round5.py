@@ -107,3 +107,21 @@ def test_the_summary_says_what_the_rescaler_proof_found(tmp_path, monkeypatch):
     result = verify_agent(_bsac(tmp_path, "b", None), specs.load("pendulum-stabilize"), budget_s=2, enforce="lin")
     text = summary_markdown(result)
     assert "Rescaler proof run here" in text and "rescaler's own proofs do not go through" in text
+
+
+def test_a_network_recorded_behind_a_rescaler_is_not_verified_in_its_normalized_actions(tmp_path):
+    """Was a verdict about the wrong quantity: an SB3 SAC acting in Box(-1, 1) whose metadata records
+    that it runs behind lin was verified without ``--enforce``: its normalized ã compared with the
+    physical bounds (pendulum: [-2, 2]) -- "proved" or "counterexample" about no executed action. As
+    for sdab's own policies, the flag must say how it runs (here: ``--enforce lin``)."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    path = tmp_path / "sac_lin.zip"
+    SAC("MlpPolicy", env, policy_kwargs={"net_arch": [3]}, buffer_size=10, device="cpu", seed=0).save(path)
+    path.with_suffix(".json").write_text(json.dumps({"format": "sdab-agent/1", "model": path.name, "rescale": "lin"}))
+    spec = specs.load("pendulum-stabilize")
+    with pytest.raises(SdabError, match="--enforce lin"):
+        verify_agent(path, spec, budget_s=2, marabou=False)
+    assert verify_agent(path, spec, budget_s=2, enforce="lin", marabou=False).mode == "by-construction"

@@ -177,18 +177,23 @@ def _check_agent_fits(agent: Any, net: Any, spec: Spec, enforce: str | None) -> 
 
 
 def _check_recorded_rescaler(agent: Any, enforce: str | None, anchor_fallback: str | None = None) -> None:
-    """``--enforce R`` must not contradict the rescaler the agent's metadata records (the zip's
-    ``sdab`` dict or its ``sdab train`` sidecar): the by-construction proof is of a deployment behind
-    R, and the file says it runs behind another. The metadata can refuse the flag, never grant a
-    proof (nothing recorded: the flag alone decides); ``sdab audit`` refuses the same contradiction."""
-    if enforce is None:
-        return
+    """``--enforce R`` (and the anchor fallback) must not contradict the rescaler the agent's metadata
+    records (the zip's ``sdab`` dict or its ``sdab train`` sidecar): the by-construction proof is of a
+    deployment behind R, and the file says it runs behind another; without ``--enforce`` its
+    normalized actions would be compared with the physical bounds. The metadata can refuse the
+    flag, never grant a proof (nothing recorded: the flag alone decides); ``sdab audit`` refuses the
+    same contradiction."""
     from sdab_verify.audit import recorded_metadata
 
     recorded, _notes = recorded_metadata(Path(agent.source), agent.data)
     rescale, fallback = recorded.get("rescale"), recorded.get("anchor_fallback")
     if rescale in (None, "none"):
         return
+    if enforce is None:  # its actions are normalized ã behind a rescaler: comparing them with a_L, a_U means nothing
+        raise SdabError(
+            f"verify: the agent's metadata records that it runs behind a rescaler (rescale {_shown(rescale)}): "
+            f"its actions are normalized; pass --enforce {_shown(rescale)[1:-1]} to verify that deployment"
+        )
     if rescale != enforce:
         raise SdabError(
             f"verify: --enforce {enforce} contradicts the agent's metadata (rescale {_shown(rescale)}): verify it "
