@@ -68,7 +68,26 @@ class EnvLayoutError(SdabError, ValueError):
     A ``ValueError`` (what these constructors always raised) and an :class:`SdabError` (one line)."""
 
 
-class BoundedActionWrapper(gym.Wrapper):
+class _Shared:
+    """A constructor argument that ``deepcopy`` leaves shared: gymnasium deep-copies the recorded
+    arguments of every wrapper when it builds ``env.spec`` (a highway spec takes ~4 s to copy), and
+    a spec is immutable anyway."""
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def __deepcopy__(self, memo: dict) -> _Shared:
+        return self
+
+    def __repr__(self) -> str:
+        return repr(self.value)
+
+
+def _shared(value: Any) -> Any:
+    return value.value if isinstance(value, _Shared) else value
+
+
+class BoundedActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Normalized actions in, state-dependent bounded actions out.
 
     :param env: the environment, with a ``Box`` action space matching ``spec.act_dim``.
@@ -79,6 +98,11 @@ class BoundedActionWrapper(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, spec: Spec, method: str = "lin", anchor_fallback: str | None = None) -> None:
+        # recorded, so that env.spec.make() / gymnasium.make(env.spec) rebuild the enforcement too
+        spec = _shared(spec)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, spec=_Shared(spec), method=method, anchor_fallback=anchor_fallback
+        )
         super().__init__(env)
         if method not in METHODS:
             raise ValueError(f"unknown rescaler {method!r}; choose one of {', '.join(METHODS)}")
@@ -259,7 +283,7 @@ _GOLDEN = 0x9E3779B97F4A7C15  # Fibonacci hashing: a deterministic, aperiodic sa
 _MASK64 = (1 << 64) - 1
 
 
-class BoundsMonitor(gym.Wrapper):
+class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Independently checks every executed action against the spec; counts, never corrects.
 
     Spaces are the wrapped env's, unchanged. Put it directly around the raw environment.
@@ -290,6 +314,15 @@ class BoundsMonitor(gym.Wrapper):
         reference_rate: float = REFERENCE_RATE,
         reference_near: float = REFERENCE_NEAR,
     ) -> None:
+        spec = _shared(spec)
+        gym.utils.RecordConstructorArgs.__init__(  # the callback is not recorded: a rebuilt env is a fresh one
+            self,
+            spec=_Shared(spec),
+            reference=reference,
+            reference_every=reference_every,
+            reference_rate=reference_rate,
+            reference_near=reference_near,
+        )
         super().__init__(env)
         _require_fit(env, spec)
         _require_raw_below(env, "the monitor")

@@ -632,3 +632,22 @@ def test_a_truncated_normal_reaching_past_the_float32_range_samples_finite_value
     d = TruncatedNormal(torch.tensor([0.0, 1e38]), torch.tensor([1.0, 1e38]), -1e39, 1e39)
     s = d.sample((100,)).double()
     assert bool(torch.isfinite(s).all()) and bool(((s >= -1e39) & (s <= 1e39)).all())
+
+
+def test_gymnasium_check_env_passes_and_env_spec_rebuilds_the_enforcement():
+    """env.spec.make() (and gymnasium's check_env, which calls it) raised "BoundsMonitor wrapper does
+    not inherit from RecordConstructorArgs, therefore, the wrapper cannot be recreated"."""
+    from gymnasium.utils.env_checker import check_env
+
+    from sdab_verify.wrappers import find_monitor, make_env
+
+    spec = load("pendulum-stabilize")
+    env = make_env(spec, "hyp", anchor_fallback="clip", reference=False)
+    check_env(env, skip_render_check=True)
+    rebuilt = env.spec.make()
+    assert isinstance(rebuilt, BoundedActionWrapper) and rebuilt.bound_spec is spec
+    assert (rebuilt.method, rebuilt.anchor_fallback) == ("hyp", "clip")
+    assert find_monitor(rebuilt) is not None and find_monitor(rebuilt).reference is False
+    rebuilt.reset(seed=0)
+    rebuilt.step(np.array([1.0], np.float32))
+    assert find_monitor(rebuilt).stats.steps == 1 and find_monitor(rebuilt).stats.violations == 0
