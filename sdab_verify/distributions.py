@@ -6,7 +6,11 @@ al. 2018, the paper's [11]), ``log_prob``, ``cdf``, ``icdf``, ``entropy``, ``mod
 ``variance``.
 
 Guarantee: every sample is finite and lies in [low, high] *in the dtype it is returned in* -- the
-inverse CDF is clamped after the cast, to the bounds rounded inward to the dtype's grid.
+inverse CDF is clamped after the cast, to the bounds rounded inward to the dtype's grid; ``mean``
+and ``mode`` are clamped the same way, and an interval holding no number of the dtype is refused.
+(The paper's §3.1 says that the truncated Gaussian "ensures satisfaction of the bounds for all
+sampled actions". That holds in exact arithmetic. In floating point it needs this clamp: a float32
+cast rounds to nearest, and 0.7 becomes 0.69999999, below a lower bound of 0.7.)
 
 Numerics. Everything is computed in float64, whatever the parameters' dtype, and the standardized
 interval [α, β] = [(low - μ)/σ, (high - μ)/σ] falls in one of three regimes:
