@@ -906,7 +906,14 @@ def test_bad_input_never_leaves_an_old_passing_certificate(tmp_path):
 
 def test_a_trace_that_cannot_be_written_does_not_lose_the_failure(tmp_path, monkeypatch):
     """Was a traceback: a planted bug executing an action of the wrong shape was caught, but writing
-    its Rerun trace raised, and the failing check was lost."""
+    its Rerun trace raised, and the failing check was lost. The trace writer now copes with that
+    shape, so its failure is planted too (any exception from the writer)."""
+    from sdab_verify.certify import certificate
+
+    def broken_writer(*args, **kwargs):
+        raise ValueError("planted: the trace cannot be written")
+
+    monkeypatch.setattr(certificate, "_write_trace", broken_writer)
     monkeypatch.setattr(
         wrappers.BoundedActionWrapper, "executed_action", lambda self, a, low, high: np.zeros(2, self._env_dtype)
     )
