@@ -651,3 +651,12 @@ def test_gymnasium_check_env_passes_and_env_spec_rebuilds_the_enforcement():
     rebuilt.reset(seed=0)
     rebuilt.step(np.array([1.0], np.float32))
     assert find_monitor(rebuilt).stats.steps == 1 and find_monitor(rebuilt).stats.violations == 0
+
+
+@pytest.mark.parametrize("action", ["ab", [[1.0], [2.0, 3.0]], np.array([30.0 + 1j, 4.0]), {"v_ref": 30.0}])
+def test_the_raw_highway_env_refuses_an_action_that_is_not_two_real_numbers(action):
+    env = gym.make("sdab/Highway-v0", vehicles_density=0.0)
+    env.reset(seed=0)
+    with pytest.raises(SdabError, match="action") as err:
+        env.step(action)
+    assert "\n" not in str(err.value)

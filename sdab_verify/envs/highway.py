@@ -187,7 +187,13 @@ class ReferenceAction(ActionType):
         return ReferenceVehicle
 
     def act(self, action: np.ndarray) -> None:
-        value = np.asarray(action, dtype=np.float64).reshape(-1)
+        try:
+            raw = np.asarray(action)
+        except (TypeError, ValueError):  # a ragged nesting
+            raw = np.empty(0, dtype=object)
+        if raw.dtype.kind not in "biuf":  # complex (numpy drops the imaginary part), strings, objects
+            raise SdabError(f"sdab/Highway-v0 action must be 2 real numbers (v_ref, d_ref), got {action!r:.80}")
+        value = raw.astype(np.float64).reshape(-1)
         if value.shape != (2,):
             raise SdabError(f"sdab/Highway-v0 action must have shape (2,) = (v_ref, d_ref), got {np.shape(action)}")
         if not np.all(np.isfinite(value)):
