@@ -487,6 +487,8 @@ def _require_raw_below(env: gym.Env, who: str) -> None:
 
 def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:
     """The observation as float64, flat in the env's order (what the spec's symbols index)."""
+    if type(obs) is np.ndarray and obs.ndim == 1 and obs.dtype.kind == "f":  # every step of a Box env
+        return np.asarray(obs, dtype=np.float64)
     try:
         arr = np.asarray(obs)
     except (TypeError, ValueError):  # a ragged nesting, or an object numpy cannot read
@@ -498,6 +500,8 @@ def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:
 
 def _real_action(action: Any, act_dim: int, what: str) -> np.ndarray:
     """``action`` as ``act_dim`` real numbers (a flat view), or a one-line :class:`RescaleError`."""
+    if type(action) is np.ndarray and action.ndim == 1 and action.shape[0] == act_dim and action.dtype.kind == "f":
+        return action  # every step of an agent
     try:
         arr = np.asarray(action)
     except (TypeError, ValueError):  # a ragged nesting, or an object numpy cannot read
