@@ -28,6 +28,11 @@ ones) and the monitor must see the action the environment executes (``TransformA
 change it after the check). Observations are read flat, in the environment's order (a Box of shape
 ``(obs_dim, 1)`` is the same state as one of shape ``(obs_dim,)``). SB3's ``VecNormalize`` wraps
 the vectorized env, outside every sub-env's enforcement, so the bounds always see raw observations.
+
+Module length (~720 lines): the enforcement wrapper, the monitor, the input rules both apply (one
+definition of what an observation and an action are) and the monitor's symbolic cross-check are
+audited together (tests/test_wrappers.py, tests/test_enforce_round5.py). Splitting them would put
+the two sides of one check in two files.
 """
 
 from __future__ import annotations
