@@ -60,6 +60,8 @@ def check_buffer(algo: str, buffer_size: Any, obs_space: Any, action_space: Any)
     :param obs_space: the environment's observation space (a Box).
     :param action_space: its action space (a Box).
     """
+    if getattr(obs_space, "shape", None) is None or getattr(action_space, "shape", None) is None:
+        return  # a Dict or other space without one shape: Stable-Baselines3's MlpPolicy refuses it itself
     size = replay_buffer_bytes(buffer_size, obs_space, action_space)
     if size > MAX_BUFFER_BYTES:
         raise SdabError(
