@@ -252,3 +252,16 @@ def test_the_error_bound_without_the_rounding_term_fails(monkeypatch):
 
     monkeypatch.setattr(float_order, "_U", Fraction(0))
     assert not _bound_holds(np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("case", sorted(FLOAT_DECIDED))
+def test_the_fuzzers_ground_truth_decides_those_comparisons_in_floats(case):
+    """The soundness fuzzer's "what runs" (fuzz_run.run_value) decides a comparison the prover
+    leaves free as the evaluator does, at float states: it sees each violation above (it compared
+    exactly before, and saw none)."""
+    from sdab_verify.check import fuzz
+
+    lower, upper, (low, high), name, state = FLOAT_DECIDED[case]
+    spec = _spec([lower], [upper], low=low, high=high, obs=(x, y, z)[: len(low)])
+    point = {s: sp.Rational(v) for s, v in zip(spec.symbols, state)}
+    assert fuzz.exact_violation(spec, name.split("[")[0], 0, point)

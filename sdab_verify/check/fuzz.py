@@ -206,9 +206,11 @@ def _neighbours(r: Any) -> list[Fraction]:
     f = float(r)
     out = [Fraction(int(r.p), int(r.q))] if r.is_Rational else []
     for t in (np.float64, np.float32):
-        v = t(f)
-        out += [Fraction(float(w)) for w in (v, np.nextafter(v, t(-np.inf)), np.nextafter(v, t(np.inf)))]
-    return [v for v in out if math.isfinite(v)]
+        with np.errstate(over="ignore"):  # a root beyond float32 (a box to 1e200) has no float32 rounding
+            v = t(f)
+        candidates = (v, np.nextafter(v, t(-np.inf)), np.nextafter(v, t(np.inf)))
+        out += [Fraction(float(w)) for w in candidates if math.isfinite(float(w))]
+    return out
 
 
 def _real_roots(h: Any, s: Any) -> list:
@@ -242,7 +244,9 @@ def probe_points(spec: Spec, rng: np.random.Generator, n_random: int = 12) -> li
 
     def state(float32: bool) -> list[Fraction]:
         values = rng.uniform(low, high)
-        return [Fraction(float(np.float32(v) if float32 else v)) for v in values]
+        with np.errstate(over="ignore"):  # beyond float32 (a box to 1e200): the float64 value
+            narrowed = [float(np.float32(v)) if float32 else float(v) for v in values]
+        return [Fraction(n if math.isfinite(n) else float(v)) for n, v in zip(narrowed, values)]
 
     rows: list[list[Fraction]] = [state(k % 2 == 1) for k in range(n_random)]
     rows += [[Fraction(float(v)) for v in corner] for corner in (low, high)]

@@ -2,7 +2,8 @@
 
 :func:`run_value` is the value the compiled numpy evaluator (:mod:`sdab_verify.spec_compile`)
 computes, with every finite value exact (and each constant of a condition the double it is compared
-against: ``x > 1/10`` runs as ``x > 0.1``): NaN and ±inf propagate as IEEE 754 and C ``pow`` make
+against: ``x > 1/10`` runs as ``x > 0.1``; a comparison the prover leaves free, such as
+``x + y + z > 1/2``, decided in floats at a float state): NaN and ±inf propagate as IEEE 754 and C ``pow`` make
 them, a comparison with NaN is False (``!=`` True), ``Min`` / ``Max`` absorb an infinity, signed
 zeros decide the sign of a division by zero. Only the constructs the printer spells specially are
 modelled one by one (Add, Mul with its denominators, Pow, Min, Max, Abs, Piecewise, conditions);
@@ -35,7 +36,7 @@ def run_value(expr: Any, point: dict) -> Any:
     from sdab_verify.check.as_run import conditions_as_run
 
     try:  # a condition compares against the doubles of its constants (x > 1/10 runs as x > 0.1)
-        return _run(conditions_as_run(expr), point)[0]
+        return _run(conditions_as_run(expr, free=True), point)[0]
     except (TypeError, ValueError, ZeroDivisionError, AttributeError):
         return sp.nan
 
@@ -215,15 +216,56 @@ def _run(e: Any, point: dict) -> tuple:
 def _run_condition(c: Any, point: dict) -> bool:
     import sympy as sp
 
+    from sdab_verify.check.as_run import FloatDecided
+
     if c in (sp.S.true, sp.S.false):
         return bool(c)
+    if isinstance(c, FloatDecided):
+        return _float_decision(c.args[0], point)
     if isinstance(c, sp.Not):
         return not _run_condition(c.args[0], point)
     if isinstance(c, sp.And):
         return all(_run_condition(a, point) for a in c.args)
     if isinstance(c, sp.Or):
         return any(_run_condition(a, point) for a in c.args)
-    lhs, rhs = _run(c.lhs, point)[0], _run(c.rhs, point)[0]
+    return _exact_condition(c, point)  # IEEE: NaN compares False, != True
+
+
+#: compiled sides of the comparisons decided in floats (sympy relational -> numpy function)
+_SIDES: dict = {}
+
+
+def _float_decision(rel: Any, point: dict) -> bool:
+    """A comparison the prover leaves free (:class:`~sdab_verify.check.as_run.FloatDecided`), as the
+    evaluator decides it: both sides computed by the compiled numpy evaluator at a float state
+    (every coordinate a double, as every state the evaluator sees), compared in floats (NaN
+    compares False, ``!=`` True); exactly at any other point (nothing runs there)."""
+    import math
+
+    import numpy as np
+    import sympy as sp
+
+    from sdab_verify.spec_compile import compile_exprs
+
+    if not rel.is_Relational:
+        return bool(rel)
+    symbols = sorted(point, key=lambda s: s.name)
+    values = [sp.sympify(point[s]) for s in symbols]
+    if not all(v.is_Rational and math.isfinite(float(v)) and sp.Rational(float(v)) == v for v in values):
+        return _exact_condition(rel, point)
+    key = (rel, tuple(symbols))
+    if key not in _SIDES:
+        _SIDES[key] = compile_exprs([rel.lhs, rel.rhs], symbols, "numpy")
+    with np.errstate(all="ignore"):
+        lhs, rhs = (float(v) for v in _SIDES[key](*[np.float64(float(v)) for v in values]))
+    ops = {"<": lhs < rhs, "<=": lhs <= rhs, ">": lhs > rhs, ">=": lhs >= rhs, "==": lhs == rhs, "!=": lhs != rhs}
+    return bool(ops[rel.rel_op])
+
+
+def _exact_condition(rel: Any, point: dict) -> bool:
+    import sympy as sp
+
+    lhs, rhs = _run(rel.lhs, point)[0], _run(rel.rhs, point)[0]
     if lhs is sp.nan or rhs is sp.nan:
-        return isinstance(c, sp.Ne)  # IEEE: NaN compares False, != True
-    return bool(c.func(lhs, rhs))
+        return isinstance(rel, sp.Ne)
+    return bool(rel.func(lhs, rhs))
