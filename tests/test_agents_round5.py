@@ -421,3 +421,31 @@ def test_every_normalize_setting_runs_as_rl_zoo_or_is_refused(setting, norm_obs,
         return
     normalizes = agent.normalization is not None and agent.normalization.norm_obs
     assert normalizes == rl_zoo_normalizes, (setting, norm_obs)
+
+
+@pytest.mark.parametrize("missing", ["norm_obs", "clip_obs", "epsilon"])
+def test_statistics_missing_a_field_sb3_normalizes_with_are_refused(missing, tmp_path):
+    """Every SB3 release's VecNormalize pickles norm_obs, clip_obs and epsilon; without one SB3's
+    ``normalize_obs`` fails (AttributeError) and the loader made up a default (10.0, 1e-8, True).
+    Found by a differential fuzz of flipped bytes against SB3's own load."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([BoxEnv]))
+    delattr(venv, missing)
+    venv.save(tmp_path / "vn.pkl")
+    with pytest.raises(AttributeError):
+        loaded = VecNormalize.load(str(tmp_path / "vn.pkl"), DummyVecEnv([BoxEnv]))
+        loaded.normalize_obs(np.zeros((1, 3), np.float32))
+    with pytest.raises(AgentFileError, match=missing):
+        load_vecnormalize(tmp_path / "vn.pkl", obs_shape=(3,))
+
+
+def test_an_array_state_of_an_unknown_version_is_refused(tmp_path):
+    """numpy refuses ``ndarray`` pickle states other than versions 0 and 1; the restricted
+    unpickler ignored the version."""
+    path = _statistics(tmp_path / "vn.pkl")
+    state = b"R\x94(K\x01"  # REDUCE, MEMOIZE, MARK, BININT1 1: an array state's version
+    assert state in path.read_bytes()
+    path.write_bytes(path.read_bytes().replace(state, b"R\x94(K\xb2"))
+    with pytest.raises(AgentFileError, match="version"):
+        load_vecnormalize(path, obs_shape=(3,))

@@ -157,7 +157,9 @@ class _ArrayRecord(_Record):
         # (version, shape, dtype, is_fortran, raw bytes); object arrays carry a list -> refused
         if not (isinstance(state, tuple) and len(state) == 5 and isinstance(state[2], _DtypeRecord)):
             raise pickle.UnpicklingError("malformed numpy array state")
-        _version, shape, dtype_record, fortran, raw = state
+        version, shape, dtype_record, fortran, raw = state
+        if type(version) is not int or version not in (0, 1):  # numpy: "can't handle version N"
+            raise pickle.UnpicklingError(f"numpy array state version {str(version)[:20]} (numpy reads 0 and 1)")
         return _array_from_bytes(raw, dtype_record.to_dtype(), shape, "F" if fortran else "C")
 
 
@@ -327,7 +329,10 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
         raise AgentFileError(f"{path}: not a pickled VecNormalize")
     state = getattr(root, "state", {})
     obs_rms, ret_rms = state.get("obs_rms"), state.get("ret_rms")
-    norm_obs = _flag(state.get("norm_obs", True), path, "norm_obs")
+    missing = [k for k in ("norm_obs", "clip_obs", "epsilon") if k not in state]
+    if missing:  # every SB3 release pickles them; SB3's normalize_obs fails without (AttributeError)
+        raise AgentFileError(f"{path}: the statistics lack {', '.join(missing)}, which SB3 normalizes with; refusing")
+    norm_obs = _flag(state["norm_obs"], path, "norm_obs")
     obs_mean = obs_var = None
     obs_count = 0.0
     if norm_obs:
@@ -348,9 +353,9 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
         obs_count=obs_count,
         ret_mean=ret_mean,
         ret_var=ret_var,
-        clip_obs=_finite_float(state.get("clip_obs", 10.0), path, "clip_obs"),
+        clip_obs=_finite_float(state["clip_obs"], path, "clip_obs"),
         clip_reward=_finite_float(state.get("clip_reward", 10.0), path, "clip_reward"),
-        epsilon=_finite_float(state.get("epsilon", 1e-8), path, "epsilon"),
+        epsilon=_finite_float(state["epsilon"], path, "epsilon"),
         gamma=_finite_float(state.get("gamma", 0.99), path, "gamma"),
         norm_obs=norm_obs,
         norm_reward=bool(state.get("norm_reward", False)),
