@@ -216,7 +216,7 @@ class MonitorStats:
 
     Field names are stable (training metadata and reports record them): ``steps`` (actions
     checked), ``violating_steps``, ``violations`` (violating dims), ``non_finite_actions``
-    (NaN/±inf actions stopped before execution), ``outside_action_space``, ``reference_checks``
+    (actions stopped before execution: NaN/±inf, or not ``act_dim`` real numbers), ``outside_action_space``, ``reference_checks``
     (steps cross-checked against the symbolic form), ``reference_disagreements``,
     ``reference_max_deviation``.
     """
@@ -292,8 +292,9 @@ class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Independently checks every executed action against the spec; counts, never corrects.
 
     Spaces are the wrapped env's, unchanged. Put it directly around the raw environment.
-    A non-finite action (NaN, ±inf) is a violation that is *not* passed on: the episode ends
-    there (``terminated``, reward 0, ``info["sdab_monitor"]["stopped"]``), nothing is executed.
+    A non-finite action (NaN, ±inf), or one that is not ``act_dim`` real numbers (a longer one, a
+    complex one), is a violation that is *not* passed on: the episode ends there (``terminated``,
+    reward 0, ``info["sdab_monitor"]["stopped"]``), nothing is executed.
 
     :param env: the raw environment (what actually executes actions).
     :param spec: the bound spec to check against.
@@ -369,9 +370,15 @@ class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         if self._obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        # one real number per action dim, or nothing is checked or executed (zip would have checked
-        # the first act_dim entries of a longer action, numpy dropped an imaginary part)
-        if not self._check(_real_action(action, self.bound_spec.act_dim, "action")):
+        # one real number per action dim, or it is a violation that is not executed (zip checked the
+        # first act_dim entries of a longer action, numpy dropped an imaginary part); recorded, not
+        # raised: a raise would read as the enforcement's own refusal of a bad normalized action
+        try:
+            checked = _real_action(action, self.bound_spec.act_dim, "action")
+        except RescaleError:
+            self._record_malformed(action)
+            return self._last_obs, 0.0, True, False, {"sdab_monitor": {"stopped": "malformed action"}}
+        if not self._check(checked):
             # a NaN/inf action: recorded as a violation, never executed; the episode ends here
             return self._last_obs, 0.0, True, False, {"sdab_monitor": {"stopped": "non-finite action"}}
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -410,6 +417,28 @@ class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if self.on_violation is not None:
                 self.on_violation(record)
         return finite
+
+    def _record_malformed(self, action: Any) -> None:
+        """An action that is not ``act_dim`` real numbers: a violation in every dim, stopped like a
+        non-finite one (counted in ``non_finite_actions`` and ``outside_action_space``)."""
+        stats, dims = self.stats, self.bound_spec.act_dim
+        low, high = (v.tolist() for v in _bounds_unguarded(self.bound_spec, self._obs))
+        self.last_bounds = (np.asarray(low), np.asarray(high))
+        try:  # what can be read of it, for the record
+            values = [float(v) for v in np.asarray(action).real.reshape(-1).tolist()][:KEEP_VIOLATIONS]
+        except (TypeError, ValueError):
+            values = []
+        stats.steps += 1
+        stats.non_finite_actions += 1
+        stats.outside_action_space += 1
+        stats.violating_steps += 1
+        stats.violations += dims
+        stats.worst_margin = [math.inf] * dims
+        record = Violation(stats.steps - 1, stats.episodes - 1, self._obs.tolist(), values, low, high, math.inf, 0)
+        if len(stats.first_violations) < KEEP_VIOLATIONS:
+            stats.first_violations.append(record)
+        if self.on_violation is not None:
+            self.on_violation(record)
 
     def _reference_due(self, k: int) -> bool:
         """Whether step ``k`` is cross-checked: periodic (``True``) or sampled + near a threshold."""

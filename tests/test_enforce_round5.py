@@ -11,7 +11,8 @@ Classes found (each test fails on the code before its fix):
   written for, or the monitor checked an action the env never received -> refused;
 * actions the enforcement cannot read as one real number per dim (wrong size, complex, strings):
   a ValueError traceback, or silently the real part / the parsed string -> one-line ``RescaleError``;
-  the monitor checked only the first ``act_dim`` entries of a longer action -> refused;
+  the monitor checked only the first ``act_dim`` entries of a longer action -> a recorded
+  violation, not executed;
 * the monitor stepped before ``reset`` was a TypeError -> ``gymnasium.error.ResetNeeded``;
 * the truncated normal's ``mean`` (executed by ``sdab train --eval-action mean``) was rounded to the
   nearest float and could leave the support in float32 -> clamped like the samples;
@@ -19,6 +20,8 @@ Classes found (each test fails on the code before its fix):
 """
 
 from __future__ import annotations
+
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -183,14 +186,20 @@ def test_an_action_the_enforcement_cannot_read_is_one_line_and_executes_nothing(
 
 
 @pytest.mark.parametrize("action", [np.array([0.5, 0.5]), [0.5, 0.5], np.array([0.5 + 1j]), np.array(["0.5"])])
-def test_the_monitor_refuses_an_action_that_is_not_one_real_number_per_dim(action):
+def test_the_monitor_stops_and_records_an_action_that_is_not_one_real_number_per_dim(action):
+    """Recorded as a violation and not executed, like a NaN action. It checked the first act_dim
+    entries of a longer action (and dropped an imaginary part); a raise would have read, to the
+    fuzz harness, as the enforcement's own refusal of a bad normalized action, hiding a planted bug."""
     spec = toy([sp.Float(-1.0)], [sp.Float(1.0)], act=(-5.0, 5.0))
-    env = Recorder()
-    monitor = BoundsMonitor(env, spec)
+    env, seen = Recorder(), []
+    monitor = BoundsMonitor(env, spec, on_violation=seen.append)
     monitor.reset()
-    with pytest.raises(SdabError, match="action"):
-        monitor.step(action)
-    assert env.executed == []
+    _, reward, terminated, _, info = monitor.step(action)
+    assert env.executed == [] and terminated and reward == 0.0
+    assert info["sdab_monitor"]["stopped"] == "malformed action"
+    stats = monitor.stats
+    assert (stats.steps, stats.violating_steps, stats.non_finite_actions, stats.executed_steps) == (1, 1, 1, 0)
+    assert stats.worst_margin == [math.inf] and len(seen) == 1 and seen[0].margin == math.inf
 
 
 def test_the_monitor_checks_a_one_dim_action_of_any_shape_of_size_one():
