@@ -68,6 +68,9 @@ RESCALERS = (*ENFORCED_RESCALERS, "none")
 ENV_SHORT = {"Pendulum-v1": "pendulum", "LunarLander-v3": "lunar", "sdab/Highway-v0": "highway"}
 RUNS_DIR = Path("runs")
 PROGRESS_EVERY = 1000  # steps between progress.json updates
+#: an evaluation episode ends here at the latest: an environment without a time limit (registered
+#: without max_episode_steps, never terminating) made every evaluation, and so the run, endless
+MAX_EVAL_EPISODE_STEPS = 100_000
 
 
 def default_stem(env_id: str, spec_name: str, algo: str, rescale: str, seed: int) -> Path:
@@ -152,7 +155,8 @@ def evaluate(model: Any, env: Any, episodes: int, seed: int, env_id: str, action
         done, total, length = False, 0.0, 0
         while not done:
             obs, reward, terminated, truncated, info = env.step(_policy_action(model, obs, action))
-            total, length, done = total + float(reward), length + 1, terminated or truncated
+            total, length = total + float(reward), length + 1
+            done = terminated or truncated or length >= MAX_EVAL_EPISODE_STEPS
         returns.append(total)
         lengths.append(length)
         outcomes.append(episode_outcome(env_id, obs, float(reward), terminated, info))

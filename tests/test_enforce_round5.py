@@ -669,3 +669,18 @@ def test_the_raw_highway_env_refuses_an_action_that_is_not_two_real_numbers(acti
     with pytest.raises(SdabError, match="action") as err:
         env.step(action)
     assert "\n" not in str(err.value)
+
+
+def test_an_evaluation_episode_of_an_env_without_a_time_limit_ends(monkeypatch):
+    """evaluate() looped for ever on an environment that never terminates nor truncates."""
+    from sdab_verify import train
+
+    class Zero:
+        def predict(self, obs, deterministic=True):
+            return np.zeros(1, np.float32), None
+
+    spec = toy([sp.Float(-1.0)], [sp.Float(1.0)])
+    env = BoundedActionWrapper(BoundsMonitor(Recorder(), spec), spec, "lin")  # never ends
+    monkeypatch.setattr(train, "MAX_EVAL_EPISODE_STEPS", 50)
+    record = train.evaluate(Zero(), env, episodes=2, seed=0, env_id="Toy-v0")
+    assert record["mean_length"] == 50 and record["monitor_steps"] == 100 and record["monitor_violations"] == 0
