@@ -124,6 +124,10 @@ class BoundedActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
         self._env_dtype = space.dtype
         self._static = (np.asarray(space.low, np.float64), np.asarray(space.high, np.float64))
+        if method == "clip" and not bool(np.all(np.isfinite(self._static))):
+            raise EnvLayoutError(
+                f"the clipping baseline maps ã linearly onto the env's action box, which must be finite: {space}"
+            )
         self._obs: np.ndarray | None = None
         self._constant_anchor = _constant_anchor(spec)
         # bounds lie in the spec's box: where its width is finite, every interval's is; the clipping

@@ -684,3 +684,12 @@ def test_an_evaluation_episode_of_an_env_without_a_time_limit_ends(monkeypatch):
     monkeypatch.setattr(train, "MAX_EVAL_EPISODE_STEPS", 50)
     record = train.evaluate(Zero(), env, episodes=2, seed=0, env_id="Toy-v0")
     assert record["mean_length"] == 50 and record["monitor_steps"] == 100 and record["monitor_violations"] == 0
+
+
+def test_the_clipping_baseline_on_an_unbounded_env_box_is_refused_up_front():
+    """Every step raised 'action space: interval not finite' mid-training."""
+    spec = toy([x / 20], [x / 10 + 0.5], act=(-1.0, 1.0))
+    env = Recorder(act_low=-np.inf, act_high=np.inf)
+    with pytest.raises(EnvLayoutError, match="finite"):
+        BoundedActionWrapper(BoundsMonitor(env, spec), spec, "clip")
+    BoundedActionWrapper(BoundsMonitor(Recorder(act_low=-np.inf, act_high=np.inf), spec), spec, "lin")
