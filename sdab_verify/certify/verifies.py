@@ -88,11 +88,13 @@ def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) ->
         for a in found:  # sorted by path; the first entry matching an agent wins
             j = owner.setdefault(a["agent"], i)
             first = settings["agents"][j]
-            mode, first_mode = (group.get("enforce"), required), (first.get("enforce"), settings["required"][j])
+            # the anchor fallback is part of the mode: a pwl entry without it also proves the anchor feasible
+            mode = (group.get("enforce"), group.get("anchor_fallback"), required)
+            first_mode = (first.get("enforce"), first.get("anchor_fallback"), settings["required"][j])
             if j != i and required and first_mode != mode:
                 raise SdabError(  # the first wins: this required entry's evidence would silently not be produced
                     f"{cfg.source}: verify.agents[{j}] and verify.agents[{i}] both match {a['agent']} with different "
-                    "modes (enforce / required): narrow the patterns"
+                    "modes (enforce / anchor_fallback / required): narrow the patterns"
                 )
             per_spec[a["spec"]] = per_spec.get(a["spec"], 0) + 1
             if a["agent"] not in seen and (not settings["per_spec"] or per_spec[a["spec"]] <= settings["per_spec"]):

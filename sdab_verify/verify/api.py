@@ -200,9 +200,11 @@ def _check_recorded_rescaler(agent: Any, enforce: str | None, anchor_fallback: s
             f"with the rescaler it is deployed behind"
         )
     if fallback not in (None, anchor_fallback):
+        given = "no anchor fallback" if anchor_fallback is None else f"anchor fallback {anchor_fallback}"
+        hint = "pass --anchor-fallback clip, the fallback" if fallback == "clip" else "verify it with the fallback"
         raise SdabError(
-            f"verify: anchor fallback {anchor_fallback} contradicts the agent's metadata (anchor_fallback "
-            f"{_shown(fallback)}): verify it with the fallback it is deployed with"
+            f"verify: {given} contradicts the agent's metadata (anchor_fallback {_shown(fallback)}): {hint} "
+            "it is deployed with"
         )
 
 
