@@ -17,6 +17,7 @@ Each test failed before its fix:
 
 from __future__ import annotations
 
+import io
 import pickle
 import sys
 import warnings
@@ -449,3 +450,37 @@ def test_an_array_state_of_an_unknown_version_is_refused(tmp_path):
     path.write_bytes(path.read_bytes().replace(state, b"R\x94(K\xb2"))
     with pytest.raises(AgentFileError, match="version"):
         load_vecnormalize(path, obs_shape=(3,))
+
+
+# --------------------------------------------------------------------------------------------
+# policy.pth: what torch materializes must be what the archive stores
+# --------------------------------------------------------------------------------------------
+def _altered_external_attributes(policy_pth: bytes) -> bytes:
+    """policy.pth with one storage record's central-directory external attributes marking it an
+    MS-DOS directory (0x10; Python's zipfile ignores them, torch's miniz reader reads no data)."""
+    import zipfile as zf
+
+    names = [i.filename for i in zf.ZipFile(io.BytesIO(policy_pth)).infolist() if "/data/" in i.filename]
+    name = names[1].encode()
+    blob = bytearray(policy_pth)
+    position = next(
+        i for i in range(len(blob)) if blob[i : i + 4] == b"PK\x01\x02" and blob[i + 46 : i + 46 + len(name)] == name
+    )
+    blob[position + 38] |= 0x10  # external file attributes, low byte: FILE_ATTRIBUTE_DIRECTORY
+    return bytes(blob)
+
+
+def test_a_storage_record_torch_reads_as_uninitialized_memory_is_refused(tmp_path):
+    """Found by a differential fuzz of flipped bytes against SB3's own load: one byte in the
+    external attributes of a storage record's central-directory entry (the directory bit), which
+    Python's zipfile ignores, made torch return *uninitialized memory* for that weight (other values on every load,
+    for the audit and for SB3 alike), with nothing raised; the loader loaded it."""
+    from agent_files import write_zip, zip_members
+
+    src = build(tmp_path / "ppo.zip", "PPO", BoxEnv(), n_steps=8, batch_size=8, policy_kwargs={"net_arch": [8]})
+    members = zip_members(src)
+    members["policy.pth"] = _altered_external_attributes(members["policy.pth"])
+    altered = write_zip(tmp_path / "altered.zip", members)
+    with pytest.raises(AgentFileError, match="not what the archive stores"):
+        load_agent(altered)
+    assert load_agent(src).kind == "ppo"

@@ -254,7 +254,7 @@ def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
     """``torch.load(weights_only=True)`` of policy.pth; a state dict of plain, finite, real tensors."""
     import torch
 
-    _check_inner_torch_zip(blob, limits)
+    records = _check_inner_torch_zip(blob, limits)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # torch warns about the pickle protocol of crafted files
@@ -272,10 +272,51 @@ def load_weights(blob: bytes, limits: ZipLimits) -> dict[str, Any]:
     total = sum(tensor.numel() for tensor in state.values())
     if total > 4 * limits.max_parameters:  # views may alias one storage: bound the work below too
         raise AgentFileError(f"policy.pth's tensors hold {total} elements, over 4x the parameter limit")
+    if records is not None:
+        _check_storages_hold_records(state, records)
     for key, tensor in state.items():  # only now compute on them: each is a dense, bounded float tensor
         if not bool(torch.isfinite(tensor).all()):
             raise AgentFileError(f"policy.pth: weight {key!r} holds NaN or inf")
     return state
+
+
+@dataclasses.dataclass(frozen=True)
+class _Records:
+    """What the archive's storage records hold, read (CRC-checked) by Python's zipfile."""
+
+    digests: frozenset
+    big_endian: bool
+
+
+def _storage_bytes(tensor: Any) -> bytes:
+    import torch
+
+    return torch.empty(0, dtype=torch.uint8).set_(tensor.untyped_storage()).numpy().tobytes()
+
+
+def _check_storages_hold_records(state: dict[str, Any], records: _Records) -> None:
+    """Every storage torch materialized must hold the bytes of one record of the archive.
+
+    torch's zip reader trusts headers Python's ``zipfile`` ignores: a record whose central-directory
+    attributes were altered came back as *uninitialized memory* (other weights on every load, for
+    this audit and for SB3's deployment alike), with nothing raised.
+    """
+    import numpy as np
+
+    seen: set[int] = set()
+    for key, tensor in state.items():
+        storage = tensor.untyped_storage()
+        if storage.data_ptr() in seen or storage.nbytes() == 0:
+            continue
+        seen.add(storage.data_ptr())
+        raw = _storage_bytes(tensor)
+        if records.big_endian:  # torch swapped each element to the native order after reading
+            raw = np.frombuffer(raw, dtype=np.dtype(f"u{tensor.element_size()}")).byteswap().tobytes()
+        if hashlib.sha256(raw).digest() not in records.digests:
+            raise AgentFileError(
+                f"policy.pth: weight {key[:80]!r} is not what the archive stores (torch read other bytes than "
+                f"its record holds: altered zip headers?); refusing"
+            )
 
 
 def _weights_refusal(err: BaseException) -> str:
@@ -345,11 +386,15 @@ def storage_elements(tensors: list[Any]) -> int:
     return sum(seen.values())
 
 
-def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> None:
-    """torch.save writes an uncompressed zip; a compressed one could hide a second zip bomb."""
+def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> _Records | None:
+    """torch.save writes an uncompressed zip; a compressed one could hide a second zip bomb.
+
+    :returns: the digests of its storage records (``<archive>/data/<key>``), read and CRC-checked
+        by Python's zipfile; None for torch's legacy (non-zip) format.
+    """
     if not blob.startswith(b"PK"):
         _check_legacy_pickles(blob, limits)
-        return
+        return None
     try:
         with zipfile.ZipFile(io.BytesIO(blob)) as inner:
             infos = inner.infolist()
@@ -361,11 +406,18 @@ def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> None:
             if len(pickles) != 1:
                 raise AgentFileError("policy.pth is not a torch.save archive (no single data.pkl)")
             data_pkl = inner.read(pickles[0])
+            prefix = pickles[0].filename[: -len("data.pkl")]
+            digests = frozenset(
+                hashlib.sha256(inner.read(i)).digest() for i in infos if i.filename.startswith(prefix + "data/")
+            )
+            order = [i for i in infos if i.filename == prefix + "byteorder"]
+            big_endian = bool(order) and inner.read(order[0]).strip() == b"big"
     except AgentFileError:
         raise
     except Exception as err:  # noqa: BLE001 - zipfile raises many types on crafted archives
         raise AgentFileError(f"policy.pth is a corrupt archive ({type(err).__name__}: {first_line(err)})") from None
     count_pickle_ops(io.BytesIO(data_pkl), limits.max_pickle_ops, "policy.pth")
+    return _Records(digests, big_endian)
 
 
 def _check_legacy_pickles(blob: bytes, limits: ZipLimits) -> None:
