@@ -265,3 +265,71 @@ def test_the_fuzzers_ground_truth_decides_those_comparisons_in_floats(case):
     spec = _spec([lower], [upper], low=low, high=high, obs=(x, y, z)[: len(low)])
     point = {s: sp.Rational(v) for s, v in zip(spec.symbols, state)}
     assert fuzz.exact_violation(spec, name.split("[")[0], 0, point)
+
+
+# -- a constant that is no finite double, inside arithmetic -----------------------------------------------
+def _overflowing_constant() -> Spec:
+    return _spec([sp.Integer(-1)], [sp.Min(1, sp.exp(800) * x)], low=(0,), high=(1,), obs=(x,))
+
+
+def test_a_constant_that_runs_as_inf_is_reported_not_proved():
+    """exp(800) is no double (Spec leaves it as written): x*exp(800) is 0 exactly at x = 0 and NaN
+    (0 * inf) as it runs; well-defined[0] was proved by decomposition (exp is total). Like 10**400,
+    such a constant makes every proof unknown."""
+    spec = _overflowing_constant()
+    assert runs_violated(spec, "well-defined[0]", [0.0])
+    result = chk.check(spec, "lin", env=False, falsify=False)
+    assert PROVED not in [o.verdict for o in result.obligations]
+    assert "exp(800) is no finite double" in result.verdict("well-defined[0]").reason
+
+
+def test_the_constant_report_is_what_refuses_it(monkeypatch):
+    from sdab_verify.check import core
+
+    monkeypatch.setattr(core, "_unrepresentable", lambda spec: None)
+    assert _verdict(_overflowing_constant(), "well-defined[0]").verdict == PROVED
+
+
+def test_a_condition_on_the_relations_expression_is_decided_in_floats():
+    """The open limit of round 4: x**2 + y**2 >= 1 holds on the circle exactly (the relation), but
+    float32 states on the circle have x**2 + y**2 < 1 half of the time, where 5 runs. The
+    comparison is free now (two roundings): not proved."""
+    lower = sp.Piecewise((-1, x**2 + y**2 >= 1), (5, True))
+    spec = _spec(
+        [lower], [sp.Integer(1)], low=(-1, -1), high=(1, 1), obs=(x, y), act=(-2, 6), relations=[x**2 + y**2 - 1]
+    )
+    state = [-0.6535532474517822, -0.756880521774292]  # float32 cos, sin of one angle: x² + y² < 1
+    assert runs_violated(spec, "non-empty[0]", state)
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
+
+# -- the anchor and the bounds run in different evaluators ------------------------------------------------
+#: the anchor on a_L, both exp(x)/16 - 1: the wrapper computes a_L with the scalar evaluator (libm
+#: exp) and the anchor with numpy's, which rounds differently at this state
+EXP_ANCHORED = sp.exp(x) / 16 - 1
+EXP_STATE = 2.3149915467864375
+
+
+def _exp_anchored() -> Spec:
+    upper = sp.Max(1, EXP_ANCHORED)  # 1 (E < 0), and a_0 <= a_U by structure: the solver needs no exp
+    return _spec([EXP_ANCHORED], [upper], low=(0,), high=(R(27, 10),), obs=(x,), anchor=[EXP_ANCHORED])
+
+
+def test_an_anchor_that_is_a_bound_computed_by_another_evaluator_is_not_proved_feasible():
+    from sdab_verify.rescale import anchor_feasible
+
+    spec = _exp_anchored()
+    obs = np.array([EXP_STATE])
+    low, high = spec.bounds(obs)  # what the wrapper does each step
+    anchor = spec.anchor(obs)
+    if not low[0] > anchor[0]:
+        pytest.skip("numpy's exp rounds as libm's on this machine (no vectorized exp)")
+    assert not anchor_feasible(low, high, anchor, "pwl")[0]
+    assert _verdict(spec, "anchor-feasible[0]", "pwl").verdict != PROVED
+
+
+def test_the_evaluator_guard_is_what_refuses_it(monkeypatch):
+    from sdab_verify.check import core
+
+    monkeypatch.setattr(core, "_evaluator_dependent", lambda expr: [])
+    assert _verdict(_exp_anchored(), "anchor-feasible[0]", "pwl").verdict == PROVED

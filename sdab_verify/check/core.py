@@ -134,6 +134,24 @@ def check(
     )
 
 
+def _evaluator_dependent(expr: Any) -> list:
+    """The subexpressions whose float value may differ between the evaluators (exp, log, the
+    trigonometric functions, ``pow`` for an exponent other than +-1/2 or an integer up to 3 in
+    magnitude, which the printer spells as products); +, -, *, /, sqrt, Min, Max, Abs, floor,
+    ceiling and sign are IEEE-exact or correctly rounded in all of them."""
+    import sympy as sp
+
+    out = []
+    for node in sp.preorder_traversal(expr):
+        if isinstance(node, sp.Function) and type(node).__name__ in ("exp", "log", "sin", "cos", "tan", "tanh", "atan"):
+            out.append(node)
+        elif node.is_Pow and not (
+            (node.exp.is_Integer and abs(int(node.exp)) <= 3) or node.exp in (sp.S.Half, -sp.S.Half)
+        ):
+            out.append(node)
+    return out
+
+
 def _domain(spec: Spec, ctx: _Context) -> str | None:
     """None when the domain (box ∧ relations) provably contains a state; else the reason why the
     proofs cannot be trusted (undecided). A provably empty domain is a spec error: every obligation
@@ -170,6 +188,15 @@ def _unrepresentable(spec: Spec) -> str | None:
                 f"the constant {str(r)[:40]} is beyond float64 (the compiled evaluator runs {value!r}); the proofs "
                 "are about the exact number, which never runs"
             )
+    # Spec replaces every constant that is a finite double (sqrt(2), exp(3)) by that double; what
+    # is left is none: exp(800) runs as inf, and x*exp(800) is NaN at x = 0, where exactly it is 0
+    for e in exprs:
+        for node in sp.preorder_traversal(e):
+            if isinstance(node, sp.Expr) and node.is_number and not node.is_Rational:
+                return (
+                    f"the constant {str(node)[:40]} is no finite double (the compiled evaluator runs inf or NaN "
+                    "for it); the proofs are about the exact number, which never runs"
+                )
     return None
 
 
@@ -269,6 +296,12 @@ def _anchor_as_run(spec: Spec, ob: _Obligation, solver: _GoalSolver) -> str | No
     2**-54 at some float states, above the anchor 0 (:func:`~sdab_verify.check.float_order.ordered_as_run`)."""
     d, strict = ob.dim, ob.kind == "anchor-hyp"
     low, high, anchor = spec.lower[d], spec.upper[d], spec.anchor_exprs[d]
+    varying = next((n for e in (low, high, anchor) for n in _evaluator_dependent(e)), None)
+    if varying is not None:  # the wrapper computes the bounds one observation at a time, the anchor in numpy
+        return (
+            f"{varying} may differ by an ulp between the scalar evaluator of the bounds and the numpy one of the "
+            "anchor (libm and numpy's vectorized functions round differently), which the rescaler compares exactly"
+        )
     solver.deadline = time.perf_counter() + solver.time_budget  # a budget of its own
     context = (low, high, anchor)
     return ordered_as_run(low, anchor, solver, strict, context) or ordered_as_run(anchor, high, solver, strict, context)
