@@ -484,3 +484,41 @@ def test_a_storage_record_torch_reads_as_uninitialized_memory_is_refused(tmp_pat
     with pytest.raises(AgentFileError, match="not what the archive stores"):
         load_agent(altered)
     assert load_agent(src).kind == "ppo"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["SAC", "PPO"])
+def test_flipped_files_both_loaders_read_act_the_same(algo, tmp_path):
+    """The differential fuzz that found the uninitialized-memory weights: one byte of ``data``
+    (a base64 character) or of ``policy.pth`` changed at random, each file loaded by the loader and
+    by SB3's own ``load`` + ``predict``; where both load, the actions must be equal bit for bit.
+    (SB3's load unpickles these files: they are made here from a benign one, one byte apart.)"""
+    import random
+
+    from agent_files import write_zip, zip_members
+
+    extra = {"n_steps": 8, "batch_size": 8} if algo == "PPO" else {}
+    src = build(tmp_path / "a.zip", algo, BoxEnv(), policy_kwargs={"net_arch": [8]}, **extra)
+    members, rng = zip_members(src), random.Random(0)
+    obs = np.random.default_rng(0).normal(size=(32, 3)).astype(np.float32) * 3
+    alphabet = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
+    both = 0
+    for _ in range(400):
+        name = rng.choice(["data", "data", "policy.pth"])
+        blob = bytearray(members[name])
+        blob[rng.randrange(len(blob))] = rng.choice(alphabet) if name == "data" else rng.randrange(256)
+        path = write_zip(tmp_path / "m.zip", {**members, name: bytes(blob)})
+        try:
+            ours = load_agent(path).predict(obs)[0]
+        except AgentFileError:
+            continue
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                expected = getattr(sb3, algo).load(path, device="cpu").predict(obs, deterministic=True)[0]
+        except Exception:  # noqa: BLE001 - SB3 cannot load it: nothing to compare
+            continue
+        both += 1
+        assert ours.dtype == expected.dtype
+        np.testing.assert_array_equal(ours, expected)
+    assert both > 100
