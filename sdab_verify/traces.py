@@ -23,6 +23,9 @@ Schema versions (``/meta:schema_version``): 1 stored margins with the opposite s
 (``min(a - a_L, a_U - a)``, NaN for a NaN action); :func:`read_trace` converts them, so every
 :class:`Violation` read back uses the one convention.
 
+Module length (~640 lines): the writer, its blueprint and ``sdab inspect`` share the format's
+names; the reader is :mod:`sdab_verify.trace_reader`.
+
 This module owns the format and writes it (and runs ``sdab inspect``); reading back is
 :mod:`sdab_verify.trace_reader`, whose names are re-exported here. It stays ~630 lines because the
 writer's buffering, blueprint and atomic close are one :class:`TraceWriter`.
