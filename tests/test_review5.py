@@ -105,3 +105,41 @@ def test_the_default_config_does_not_fail_an_agents_folder_without_a_lin_agent(t
     stage.tasks(ctx)
     failing = [e for e in stage.entries(ctx) if e["required"] and not e["passed"]]
     assert failing == [], failing[0]["reason"]
+
+
+_METHOD_OF_NON_EMPTY = (
+    "from sdab_verify import check, spec\n"
+    "r = check.check(spec.load('pendulum-stabilize'), 'lin', env=False, time_budget=60)\n"
+    "print(r.verdict('non-empty[0]').verdict, '|', r.verdict('non-empty[0]').method)\n"
+)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="check/dtype_gap.py + float_order.py (H-M): since 32cb5d9 the shipped required pair "
+    "pendulum-stabilize/lin needs z3-nra for non-empty[0] (hash-seed dependent, seconds): `make demo` "
+    "failed here with 'time budget of 10 s per obligation exhausted'",
+)
+def test_the_shipped_non_empty_proof_needs_no_nonlinear_solver():
+    """`make demo` (the packaged default certify, --agents reports/agents) FAILED on this 2-core
+    machine under load: check/pendulum-stabilize/lin non-empty[0] unknown, its 10 s budget spent.
+    Before 32cb5d9 the float32 part of non-empty was proved by interval reasoning alone (under every
+    PYTHONHASHSEED tried); now, under PYTHONHASHSEED 2..5, three witness queries come back unknown
+    and the narrow-interval goal needs z3-nra (~6 s of solver time on a loaded machine, against a
+    10 s budget). Cause: a_U = Piecewise((-19/10, ..), (-(19/3)*sin_theta, ..), (2, True)) does not
+    round in order around the witness 2 as a whole (its first two cases are not doubles), so
+    every case gets the error-bound margin -- also the case a_U = 2, which is exact. A per-case
+    margin keeps the old, cheap proof: in ``dtype_gap._inside``, subtract from ``high - w`` (``w - low``
+    likewise) ``M = Piecewise((0 if rounds_in_order(v, w, below=False) else margin, c) for v, c in
+    high.args)`` (recursively; ``margin`` as now) -- tried: proved by interval reasoning alone under
+    PYTHONHASHSEED=2. Sound for the same reason the whole-Piecewise rule is: the case taken is the
+    prover view's (FloatDecided) business, and the margin of the whole bounds every case's error."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONHASHSEED": "2"}
+    out = subprocess.run([sys.executable, "-c", _METHOD_OF_NON_EMPTY], env=env, capture_output=True, text=True)
+    verdict, method = out.stdout.strip().splitlines()[-1].split(" | ")
+    assert verdict == "proved" and "z3" not in method, method
