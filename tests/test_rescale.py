@@ -137,23 +137,35 @@ def test_every_finite_x_lands_inside_exactly(method, data):
     _assert_inside(np.concatenate(singles32).astype(np.float64), np.float64(lo), np.float64(hi))
 
 
+@st.composite
+def _monotone_case(draw, strict):
+    dtype = draw(_DTYPE)
+    lo, a0, hi = draw(intervals(dtype, strict))
+    return dtype, lo, a0, hi, np.concatenate([draw(normalized(dtype, 32)), _NEAR_ONE[dtype]])
+
+
+_MONOTONE_CASES = {strict: _monotone_case(strict) for strict in (False, True)}
+
+
 @pytest.mark.parametrize("method", BIJECTIONS)
 @settings(FAST, max_examples=1000)
 @given(data=st.data())
 def test_monotone_non_decreasing(method, data):
-    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
-    lo, a0, hi = data.draw(intervals(dtype, strict=method == "hyp"))
-    x = np.sort(np.concatenate([data.draw(normalized(dtype, 32)), np.array(_near_one(dtype), dtype)]))
+    dtype, lo, a0, hi, x = data.draw(_MONOTONE_CASES[method == "hyp"])
+    x = np.sort(x)
     x = np.concatenate([x, np.nextafter(x, dtype(1))]).clip(-1, 1)
     x.sort()
     y = rescale(x, lo, hi, method, anchor=a0)
     assert np.all(np.diff(y) >= 0), (lo, a0, hi, x[np.argmin(np.diff(y))])
 
 
+_WC_LOW, _WC_WIDTH, _WC_FRACTION = st.floats(-1e6, 1e6), st.floats(1e-3, 1e6), st.floats(0.05, 0.95)
+
+
 def _well_conditioned(draw):
-    lo = draw(st.floats(-1e6, 1e6))
-    width = draw(st.floats(1e-3, 1e6)) * max(1.0, abs(lo)) * 1e-3 + 1e-3
-    frac = draw(st.floats(0.05, 0.95))
+    lo = draw(_WC_LOW)
+    width = draw(_WC_WIDTH) * max(1.0, abs(lo)) * 1e-3 + 1e-3
+    frac = draw(_WC_FRACTION)
     return lo, lo + width * frac, lo + width
 
 
