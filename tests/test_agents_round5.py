@@ -522,3 +522,28 @@ def test_flipped_files_both_loaders_read_act_the_same(algo, tmp_path):
         assert ours.dtype == expected.dtype
         np.testing.assert_array_equal(ours, expected)
     assert both > 100
+
+
+def test_a_big_endian_policy_pth_loads_with_its_weights(tmp_path):
+    """torch.save on a big-endian machine writes ``byteorder: big`` and big-endian records; torch
+    swaps them on load, and the storage check compares the swapped-back bytes (no false refusal)."""
+    import zipfile as zf
+
+    from agent_files import write_zip, zip_members
+
+    src = build(tmp_path / "sac.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [8]})
+    members = zip_members(src)
+    inner = zf.ZipFile(io.BytesIO(members["policy.pth"]))
+    out = io.BytesIO()
+    with zf.ZipFile(out, "w") as archive:
+        for info in inner.infolist():
+            data = inner.read(info)
+            if info.filename.endswith("/byteorder"):
+                data = b"big"
+            elif "/data/" in info.filename:  # every tensor here is float32
+                data = np.frombuffer(data, "<f4").astype(">f4").tobytes()
+            archive.writestr(info, data)
+    members["policy.pth"] = out.getvalue()
+    swapped = write_zip(tmp_path / "big.zip", members)
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    np.testing.assert_array_equal(load_agent(swapped).predict(obs)[0], load_agent(src).predict(obs)[0])

@@ -288,10 +288,11 @@ class _Records:
     big_endian: bool
 
 
-def _storage_bytes(tensor: Any) -> bytes:
+def _storage_bytes(tensor: Any) -> Any:
+    """The bytes of the tensor's whole storage as a uint8 numpy *view* (no copy)."""
     import torch
 
-    return torch.empty(0, dtype=torch.uint8).set_(tensor.untyped_storage()).numpy().tobytes()
+    return torch.empty(0, dtype=torch.uint8).set_(tensor.untyped_storage()).numpy()
 
 
 def _check_storages_hold_records(state: dict[str, Any], records: _Records) -> None:
@@ -311,8 +312,8 @@ def _check_storages_hold_records(state: dict[str, Any], records: _Records) -> No
         seen.add(storage.data_ptr())
         raw = _storage_bytes(tensor)
         if records.big_endian:  # torch swapped each element to the native order after reading
-            raw = np.frombuffer(raw, dtype=np.dtype(f"u{tensor.element_size()}")).byteswap().tobytes()
-        if hashlib.sha256(raw).digest() not in records.digests:
+            raw = raw.view(np.dtype(f"u{tensor.element_size()}")).byteswap()
+        if hashlib.sha256(memoryview(raw).cast("B")).digest() not in records.digests:
             raise AgentFileError(
                 f"policy.pth: weight {key[:80]!r} is not what the archive stores (torch read other bytes than "
                 f"its record holds: altered zip headers?); refusing"
