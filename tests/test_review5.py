@@ -143,3 +143,42 @@ def test_the_shipped_non_empty_proof_needs_no_nonlinear_solver():
     out = subprocess.run([sys.executable, "-c", _METHOD_OF_NON_EMPTY], env=env, capture_output=True, text=True)
     verdict, method = out.stdout.strip().splitlines()[-1].split(" | ")
     assert verdict == "proved" and "z3" not in method, method
+
+
+@pytest.mark.parametrize(
+    "entry",
+    [
+        'glob = "{agents}/*/*/*_lin_seed*.zip"\nenforce = "lin"\nanchor_fallback = "clip"',  # fallback on lin
+        'glob = "{agents}/*/*/*_lin_seed*.zip"\nenforce = "lni"',  # a misspelt rescaler
+        'agent = "no/such/agent.zip"\nspec = "pendulum-stabilize"\nenforce = "lin"',
+    ],
+    ids=["fallback-on-lin", "misspelt-rescaler", "missing-file"],
+)
+def test_a_malformed_verify_entry_is_bad_input_before_any_stage_runs_and_named_as_itself(tmp_path, entry, monkeypatch):
+    """Was: ``sdab certify`` ran the prove and check stages (23 s here) before refusing a malformed
+    ``[[verify.agents]]`` entry, and the one-line error named it ``audit.agents[0]`` (the verify
+    stage resolves its entries through the audit's resolver on a one-entry copy): a user looking
+    for their mistake in [[audit.agents]] found nothing there. The entries are checked when the
+    campaign starts, and the message names ``verify.agents[1]``."""
+    from sdab_verify.certify import certify
+
+    body = """
+        [[check]]
+        spec = "pendulum-stabilize"
+        rescale = ["lin"]
+        [[verify.agents]]
+        glob = "{agents}/*/*/*_lin_seed*.zip"
+        enforce = "lin"
+        [[verify.agents]]
+    """
+    path = _config(tmp_path, textwrap.dedent(body) + entry + "\n")
+    (tmp_path / "agents").mkdir()
+    cfg = load_config(path, {"agents_dir": str(tmp_path / "agents")})
+
+    def no_stage(*args, **kwargs):
+        raise AssertionError("a stage started before the entries were checked")
+
+    monkeypatch.setattr("sdab_verify.certify.campaign.make_backend", no_stage)
+    with pytest.raises(SdabError, match=r"verify\.agents\[1\]") as err:
+        certify(cfg, quiet=True)
+    assert "audit.agents" not in str(err.value)

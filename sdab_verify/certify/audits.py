@@ -200,7 +200,7 @@ def _unmatched_groups(config: Config) -> list[str]:
     return notes
 
 
-def configured_agents(config: Config) -> list[dict]:
+def configured_agents(config: Config, label: str | None = None) -> list[dict]:
     """The audits to run: ``{agent, spec, enforce, anchor_fallback, source}``, sorted by path.
 
     Each ``[[audit.agents]]`` entry names ``agent = "path.zip"`` or ``glob = "..."`` (``{agents}``
@@ -212,13 +212,16 @@ def configured_agents(config: Config) -> list[dict]:
     earlier entry of another mode takes is bad input (its required evidence would silently be missing).
 
     :param config: the config.
+    :param label: the name of the (one) entry in error messages, for another section resolved here
+        (``verify.agents[3]``); default ``audit.agents[i]``.
     :raises SdabError: a malformed entry, or an explicit agent file that does not exist.
     """
     from sdab_verify.vocab import SIGMAS
 
     found: dict[str, dict] = {}
     for i, g in enumerate(_audit_groups(config)):
-        where = f"{config.source}: audit.agents[{i}]"
+        name = label or f"audit.agents[{i}]"
+        where = f"{config.source}: {name}"
         if not isinstance(g, dict) or ("agent" in g) == ("glob" in g):
             raise SdabError(f'{where}: needs agent = "path.zip" or glob = "pattern"')
         unknown = sorted(set(g) - {"agent", "glob", "spec", "enforce", "anchor_fallback"})
@@ -232,8 +235,8 @@ def configured_agents(config: Config) -> list[dict]:
         pattern = str(g.get("agent") or g.get("glob"))
         paths, _ = expand_agents([pattern], config.agents_dir)
         if "agent" in g and AGENTS_MARK not in pattern and not (paths and Path(paths[0]).is_file()):
-            raise SdabError(f"{where}: audit agent not found: {g['agent']}")
-        source = f"audit.agents[{i}]: " + (
+            raise SdabError(f"{where}: agent not found: {g['agent']}")
+        source = f"audit.agents[{i}]: " + (  # the plan's text (tests/test_certify_plan.py pins it)
             f"enforce {enforce}" + (f" + anchor_fallback {fallback}" if fallback else "") if enforce else "monitor mode"
         )
         for path in paths:
@@ -243,7 +246,7 @@ def configured_agents(config: Config) -> list[dict]:
                 # silently lose its evidence (an enforced entry first, a monitor catch-all after: fine)
                 if enforce is not None and (earlier["enforce"], earlier["anchor_fallback"]) != (enforce, fallback):
                     raise SdabError(
-                        f"{earlier['source'].split(':')[0]} and audit.agents[{i}] both match {path} with different "
+                        f"{earlier['source'].split(':')[0]} and {name} both match {path} with different "
                         f"modes ({earlier['source'].split(': ', 1)[1]} / {source.split(': ', 1)[1]}): narrow the patterns"
                     )
                 continue

@@ -53,6 +53,7 @@ from sdab_verify.certify.stages import (  # re-exported: the stage API lives in 
     run_shard_task,
     shard_seed,
 )
+from sdab_verify.certify.verifies import check_verify_entries
 from sdab_verify.errors import SdabError
 
 __all__ = [
@@ -144,6 +145,9 @@ def certify(
     try:
         require_something_to_certify(cfg)
         chosen = resolve_budget(cfg, budget)
+        # the agent entries are resolved now: a malformed one is bad input before minutes of stages
+        configured_agents(cfg)
+        check_verify_entries(cfg)
     except SdabError as err:  # an earlier run's certificate must not stay readable (nothing new is created)
         if write and paths["json"].exists():
             write_error(paths, {**head, "budget": {"name": str(budget)}}, started, err, err.exit_code)

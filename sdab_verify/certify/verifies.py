@@ -12,6 +12,8 @@ Config (``[verify]``)::
     enforce = "lin"        # by construction: rescaler proofs + spec check run and cited, the actor's finiteness verified
     # anchor_fallback = "clip"   # with enforce = "pwl"/"hyp": the wrapper's anchor fallback the agents run with
     # required = true      # default: required with `enforce`, informational without (a baseline's network)
+    # missing_ok = true    # a required entry matching no agent is a skip note, not a failing check
+                           # (default false; the packaged default sets it: its patterns describe sdab's layout)
 
 An entry passes only on ``proved`` (every cell of the domain proved); a counterexample, unknown
 cells at the end of the budget, or an agent the verifier cannot represent do not pass.
@@ -32,7 +34,7 @@ from sdab_verify.certify.stage import Context, Stage, Submit
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import PROVED, UNKNOWN
 
-__all__ = ["VerifyStage", "run_verify_task", "verify_settings"]
+__all__ = ["VerifyStage", "check_verify_entries", "run_verify_task", "verify_settings"]
 
 #: counterexamples copied into a certificate entry (the verifier's own JSON keeps them all)
 KEEP = 3
@@ -54,29 +56,50 @@ def verify_settings(cfg: Config) -> dict:
     if per_spec is not None and (isinstance(per_spec, bool) or not isinstance(per_spec, int) or per_spec < 1):
         raise SdabError(f"{cfg.source}: verify.per_spec must be an int >= 1, got {per_spec!r}")
     groups = list(raw.get("agents") or [])
-    required = []
+    required, missing_ok = [], []
     for i, g in enumerate(groups):
         if not isinstance(g, dict):
             raise SdabError(f"{cfg.source}: verify.agents[{i}] must be a table")
         flag = g.get("required", g.get("enforce") is not None)
         if not isinstance(flag, bool):
             raise SdabError(f"{cfg.source}: verify.agents[{i}].required must be true or false")
+        if not isinstance(g.get("missing_ok", False), bool):
+            raise SdabError(f"{cfg.source}: verify.agents[{i}].missing_ok must be true or false")
         required.append(flag)
-    return {"budget_s": float(budget), "per_spec": per_spec, "agents": groups, "required": required}
+        missing_ok.append(g.get("missing_ok", False))
+    return {
+        "budget_s": float(budget),
+        "per_spec": per_spec,
+        "agents": groups,
+        "required": required,
+        "missing_ok": missing_ok,
+    }
+
+
+def check_verify_entries(cfg: Config) -> None:
+    """Resolve the ``[verify]`` section once, when the campaign starts: a malformed entry is bad
+    input before any stage has run (the stage resolves it again when it is its turn).
+
+    :raises SdabError: a malformed section or entry, or an explicit agent file that does not exist.
+    """
+    settings = verify_settings(cfg)
+    if settings["agents"]:
+        _agents(cfg, settings)
 
 
 def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) -> list[dict]:
     """The agents to verify, resolved like the audit's (same globs, ``{agents}``, spec per folder).
 
-    :param unmatched: receives ``{"index", "pattern", "enforce"}`` of every required entry that matches
-        no agent where the user pointed (``--agents DIR`` given, or a pattern without ``{agents}``)."""
+    :param unmatched: receives ``{"index", "pattern", "enforce", "missing_ok"}`` of every required entry
+        that matches no agent where the user pointed (``--agents DIR`` given, or a pattern without
+        ``{agents}``)."""
     seen: dict[str, dict] = {}
     owner: dict[str, int] = {}  # agent -> the entry that took it
     for i, (group, required) in enumerate(zip(settings["agents"], settings["required"])):
-        group = {k: v for k, v in group.items() if k != "required"}
+        group = {k: v for k, v in group.items() if k not in ("required", "missing_ok")}
         shim = dataclasses.replace(cfg, audit={"agents": [group]})
         per_spec: dict[str, int] = {}
-        found = configured_agents(shim)
+        found = configured_agents(shim, label=f"verify.agents[{i}]")
         pattern = str(group.get("agent") or group.get("glob"))
         if (
             not found
@@ -84,7 +107,14 @@ def _agents(cfg: Config, settings: dict, unmatched: list[dict] | None = None) ->
             and unmatched is not None
             and (cfg.agents_dir is not None or AGENTS_MARK not in pattern)
         ):
-            unmatched.append({"index": i, "pattern": pattern, "enforce": group.get("enforce")})
+            unmatched.append(
+                {
+                    "index": i,
+                    "pattern": pattern,
+                    "enforce": group.get("enforce"),
+                    "missing_ok": settings["missing_ok"][i],
+                }
+            )
         for a in found:  # sorted by path; the first entry matching an agent wins
             j = owner.setdefault(a["agent"], i)
             first = settings["agents"][j]
@@ -165,6 +195,11 @@ class VerifyStage(Stage):
             settings = verify_settings(ctx.cfg)
             agents = _agents(ctx.cfg, settings, self._unmatched) if settings["agents"] else []
             self._tasks = [{**a, "budget_s": settings["budget_s"], "index": i} for i, a in enumerate(agents)]
+            for u in [u for u in self._unmatched if u["missing_ok"]]:  # said, not failed: the entry allows it
+                ctx.skipped.append(
+                    {"stage": "verify", "reason": f"verify.agents[{u['index']}] matches no agent: {u['pattern'][:300]}"}
+                )
+            self._unmatched = [u for u in self._unmatched if not u["missing_ok"]]
             if settings["agents"] and not self._tasks and not self._unmatched:  # else: a failing entry says it
                 ctx.skipped.append(
                     {"stage": "verify", "reason": "no configured agent found (sdab certify --agents DIR)"}
