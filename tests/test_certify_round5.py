@@ -6,10 +6,12 @@ from __future__ import annotations
 import json
 import textwrap
 
+import pytest
 from agent_files import planted_sac, upper_one_spec
 
 from sdab_verify.certify import certify
 from sdab_verify.certify.config import load_config
+from sdab_verify.errors import SdabError
 from sdab_verify.vocab import loads_strict
 
 pytest_plugins = ["pytester"]
@@ -83,6 +85,34 @@ def test_a_required_verify_entry_that_finds_no_agent_fails(tmp_path):
     missing = [c for c in checks.values() if c["kind"] == "verify" and not c["passed"]]
     assert len(missing) == 1 and missing[0]["required"] and "no evidence" in missing[0]["reason"]
     assert "_lin_seed" in missing[0]["reason"] and cert.exit_code == 1
+
+
+def test_missing_ok_turns_an_unmatched_required_verify_entry_into_a_skip_note_only(tmp_path):
+    """The packaged default's lin entry describes sdab train's layout (``missing_ok = true``): a folder
+    without such agents is noted, not failed. The same entry without the key still fails, and a
+    non-boolean value is bad input."""
+    spec = f"{upper_one_spec(tmp_path)}:SPEC"
+    zero = planted_sac(tmp_path, spike=False)
+    (tmp_path / "agents").mkdir()
+    body = f"""
+        [[verify.agents]]
+        agent = "{zero}"
+        spec = "{spec}"
+        required = true
+        [[verify.agents]]
+        glob = "{{agents}}/*/*/*_lin_seed*.zip"
+        enforce = "lin"
+        missing_ok = true
+    """
+    cfg = load_config(_config(tmp_path, body), {"agents_dir": str(tmp_path / "agents")})
+    cert = certify(cfg, quiet=True)
+    data = _certificate(tmp_path)
+    assert [c["name"] for c in data["checks"] if c["kind"] == "verify"] == [f"verify/upper-one/{zero.stem}"]
+    assert any("verify.agents[1] matches no agent" in s["reason"] for s in data["skipped"])
+    assert cert.exit_code == 0
+    bad = load_config(_config(tmp_path, body.replace("missing_ok = true", 'missing_ok = "yes"')), {})
+    with pytest.raises(SdabError, match=r"verify\.agents\[1\]\.missing_ok must be true or false"):
+        certify(bad, quiet=True)
 
 
 CRASHING_CALL = """

@@ -85,11 +85,6 @@ def test_a_missing_anchor_fallback_is_refused_with_the_flag_that_fixes_it(tmp_pa
 
 
 @needs_shipped
-@pytest.mark.xfail(
-    strict=True,
-    reason="certify/verifies.py + certify_default.toml (design, for the lead): the packaged default's "
-    "required [[verify.agents]] lin entry fails a folder with no *_lin_seed* agent",
-)
 def test_the_default_config_does_not_fail_an_agents_folder_without_a_lin_agent(tmp_path):
     """Over-broad (a usability regression of dc6982f): ``sdab certify --agents DIR`` with the packaged
     default, DIR holding only ``sdab train --rescale hyp`` agents (audited fine, enforced), FAILS with
