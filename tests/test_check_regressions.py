@@ -181,7 +181,10 @@ def test_bound_proved_at_the_action_limit_never_rounds_outside_the_action_space(
     )
     spec = load(path)
     result = chk.check(spec, "lin", falsify=False, env=False)
-    assert result.verdict("inside-action-space[0]").verdict == "proved"
+    # not proved (round 5): without an env the observations are float32, and at float32 states on
+    # the circle 2(c² + s²) exceeds 2 by up to ~5e-7, beyond the guard's tolerance -- the relation
+    # holds only to the observation dtype's rounding; the float64 states below stay within it
+    assert result.verdict("inside-action-space[0]").verdict != "proved"
     pts = _circle()
     raw_lo, raw_hi = spec.evaluate_unguarded(pts)
     assert (raw_hi > 2).any() and (raw_lo < -2).any()  # the float effect the guard must absorb
@@ -444,7 +447,9 @@ def test_a_bound_that_relies_on_a_relation_is_refuted_at_the_float32_observation
     """,
     )
     spec = load(path)
-    assert chk.check(spec, "lin", falsify=False, env=False).verdict("inside-action-space[0]").verdict == "proved"
+    # the prover alone no longer proves it (round 5): it uses the relation only up to the float32
+    # rounding of the observations, |c² + s² - 1| <= ~2.4e-7, where 2(c² + s²) - 1e-10 exceeds 2
+    assert chk.check(spec, "lin", falsify=False, env=False).verdict("inside-action-space[0]").verdict != "proved"
     ob = chk.check(spec, "lin", env=False).verdict("inside-action-space[0]")
     assert ob.verdict == "counterexample", ob
     state = np.array(ob.counterexample["obs_vector"])

@@ -333,3 +333,33 @@ def test_the_evaluator_guard_is_what_refuses_it(monkeypatch):
 
     monkeypatch.setattr(core, "_evaluator_dependent", lambda expr: [])
     assert _verdict(_exp_anchored(), "anchor-feasible[0]", "pwl").verdict == PROVED
+
+
+# -- the relations hold only to the observation dtype's rounding ------------------------------------------
+def _circle_spec() -> Spec:
+    """x > 3/5 iff y < 4/5 on the circle's first quadrant: exactly, a_L <= a_U."""
+    lower = sp.Piecewise((1, x > R(3, 5)), (0, True))
+    upper = sp.Piecewise((1, y < R(4, 5)), (0, True))
+    return _spec([lower], [upper], low=(0, 0), high=(1, 1), obs=(x, y), relations=[x**2 + y**2 - 1])
+
+
+def test_a_proof_that_needs_the_relation_exactly_is_not_proved():
+    """(cos θ, sin θ) = (0.6 + δ, 0.8 - 0.75δ) for δ in [9e-9, 2.7e-8] rounds to the float32 state
+    below, both coordinates rounded up: x > 3/5 and not y < 4/5, [1, 0] runs. The prover used
+    x² + y² = 1 exactly; it uses |x² + y² - 1| <= (the float32 residual bound) now."""
+    state = [0.6000000238418579, 0.800000011920929]  # float32 above 0.6 and float32(0.8), above 0.8
+    theta = np.arccos(0.6 + 2e-8)
+    assert [float(np.float32(np.cos(theta))), float(np.float32(np.sin(theta)))] == state  # an angle the env emits so
+    spec = _circle_spec()
+    assert runs_violated(spec, "non-empty[0]", state)
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
+
+def test_the_relation_slack_is_what_refuses_it(monkeypatch):
+    """Planted bug: the relation used exactly (slack 0), as before this round."""
+    from fractions import Fraction
+
+    from sdab_verify.check import z3enc
+
+    monkeypatch.setattr(z3enc, "relation_slacks", lambda ctx: [Fraction(0)] * len(ctx.spec.relations))
+    assert _verdict(_circle_spec(), "non-empty[0]").verdict == PROVED

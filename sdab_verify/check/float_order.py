@@ -24,7 +24,7 @@ from typing import Any
 
 from sdab_verify.check.as_run import double_of, exact_as_run, rounded_once
 
-__all__ = ["at_least", "at_most", "error_bound", "rounds_in_order"]
+__all__ = ["at_least", "at_most", "error_bound", "magnitude_bound", "ordered_as_run", "rounds_in_order"]
 
 #: the unit roundoff of float64 (round to nearest) and the absolute error of a result in the subnormal range
 _U = Fraction(1, 2**53)
@@ -123,6 +123,21 @@ def error_bound(expr: Any, symbols: Any, low: list[Fraction], high: list[Fractio
     magnitudes = {s: max(abs(lo), abs(hi)) for s, lo, hi in zip(symbols, low, high)}
     out = _bound(expr, magnitudes)
     return None if out is None else out[1]
+
+
+def magnitude_bound(expr: Any, symbols: Any, low: list[Fraction], high: list[Fraction]) -> Fraction | None:
+    """An upper bound on |expr| over the box [low, high] (the same structural bound as
+    :func:`error_bound`), or None.
+
+    >>> import sympy as sp
+    >>> from fractions import Fraction
+    >>> x = sp.Symbol("x", real=True)
+    >>> magnitude_bound(2 * x - 1, [x], [Fraction(0)], [Fraction(1)])
+    Fraction(3, 1)
+    """
+    magnitudes = {s: max(abs(lo), abs(hi)) for s, lo, hi in zip(symbols, low, high)}
+    out = _bound(expr, magnitudes)
+    return None if out is None else out[0]
 
 
 def _bound(e: Any, magnitudes: dict) -> tuple[Fraction, Fraction] | None:

@@ -192,9 +192,11 @@ def _z3_decide(
         for e in defined_exprs:
             constraints.append(enc.term(e)[1])
         if relations:
-            for rel in ctx.spec.relations:
+            for rel, slack in zip(ctx.spec.relations, relation_slacks(ctx)):
+                if slack is None:
+                    continue  # no bound on its float residual: the box alone (sound, weaker)
                 t, d = enc.term(rel)
-                constraints += [t == 0, d]
+                constraints += [t <= enc.num(slack), t >= -enc.num(slack), d]
     except _Unsupported as err:
         return "unknown", f"z3 encoding does not support {err}"
     nonlinear = enc.nonlinear or bool(relations and ctx.spec.relations)
@@ -216,3 +218,46 @@ def _z3_fraction(value: Any) -> Fraction:
         return Fraction(value.as_fraction())
     approx = value.approx(30)
     return Fraction(approx.as_fraction())
+
+
+#: the residual of a relation at the env's own (float64) state before the cast to the observation
+#: dtype: an assumption about the env (libm's cos² + sin² - 1 is ~1e-16), far above float64 rounding
+ENV_RESIDUAL = Fraction(1, 2**30)
+
+
+def relation_slacks(ctx: _Context) -> list[Fraction | None]:
+    """Per relation r, a bound on |r| at every state the env emits, or None (no bound: not used).
+
+    The env emits its state rounded to the observation dtype, which satisfies a relation only
+    approximately: (cos θ, sin θ) in float32 has cos² + sin² - 1 up to ~2.4e-7, so a proof that
+    needs the relation exactly (x > 3/5 iff y < 4/5 on the circle) fails at float32 states (both
+    rounded up). By the mean value theorem, |r(x̃)| <= |r(x)| + Σ_i max|∂r/∂x_i| · |x̃_i - x_i| on the
+    box widened by the rounding, with |x̃_i - x_i| <= u·|x_i| + the smallest subnormal of the dtype
+    and |r(x)| <= :data:`ENV_RESIDUAL` at the env's own state."""
+    import numpy as np
+    import sympy as sp
+
+    from sdab_verify.check.float_order import magnitude_bound
+
+    if getattr(ctx, "_relation_slacks", None) is not None and ctx._relation_slacks[0] == ctx.dtypes[1]:
+        return ctx._relation_slacks[1]
+    dtype = np.dtype(ctx.dtypes[1])
+    if np.issubdtype(dtype, np.floating):
+        info = np.finfo(dtype)
+        u, tiny = Fraction(float(info.eps)) / 2, Fraction(float(info.smallest_subnormal))
+    else:  # an integer observation is exact (the env's own residual remains)
+        u, tiny = Fraction(0), Fraction(0)
+    steps = [u * max(abs(lo), abs(hi)) + tiny for lo, hi in zip(ctx.box_low, ctx.box_high)]
+    low = [lo - h for lo, h in zip(ctx.box_low, steps)]
+    high = [hi + h for hi, h in zip(ctx.box_high, steps)]
+    out: list[Fraction | None] = []
+    for rel in ctx.spec.relations:
+        slack: Fraction | None = ENV_RESIDUAL
+        for i, s in enumerate(ctx.symbols):
+            if slack is None or not rel.has(s):
+                continue
+            gradient = magnitude_bound(sp.diff(rel, s), ctx.symbols, low, high)
+            slack = None if gradient is None else slack + gradient * steps[i]
+        out.append(slack)
+    ctx._relation_slacks = (ctx.dtypes[1], out)
+    return out
