@@ -547,3 +547,42 @@ def test_a_big_endian_policy_pth_loads_with_its_weights(tmp_path):
     swapped = write_zip(tmp_path / "big.zip", members)
     obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
     np.testing.assert_array_equal(load_agent(swapped).predict(obs)[0], load_agent(src).predict(obs)[0])
+
+
+@pytest.mark.slow
+def test_every_zip_header_byte_of_policy_pth_both_loaders_read_acts_the_same(tmp_path):
+    """Each byte of every local and central-directory header of ``policy.pth`` set to 0x00, 0x10
+    and 0xff in turn (~4800 files); where the loader and SB3's own ``load`` + ``predict`` both read
+    the file, the actions are equal. Before the storage check, 4 of them (the directory bit in a
+    record's external attributes) gave uninitialized weights."""
+    from agent_files import write_zip, zip_members
+
+    src = build(tmp_path / "a.zip", "SAC", BoxEnv(), policy_kwargs={"net_arch": [8]})
+    members = zip_members(src)
+    pth = members["policy.pth"]
+    obs = np.random.default_rng(0).normal(size=(16, 3)).astype(np.float32) * 3
+    heads = [
+        (i, 46 if pth[i + 2 : i + 4] == b"\x01\x02" else 30)
+        for i in range(len(pth) - 4)
+        if pth[i : i + 2] == b"PK" and pth[i + 2 : i + 4] in (b"\x01\x02", b"\x03\x04")
+    ]
+    both = 0
+    for start, size in heads:
+        for offset in range(4, size):
+            for value in (0x00, 0x10, 0xFF):
+                blob = bytearray(pth)
+                blob[start + offset] = value
+                path = write_zip(tmp_path / "m.zip", {**members, "policy.pth": bytes(blob)})
+                try:
+                    ours = load_agent(path).predict(obs)[0]
+                except AgentFileError:
+                    continue
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        expected = sb3.SAC.load(path, device="cpu").predict(obs, deterministic=True)[0]
+                except Exception:  # noqa: BLE001 - SB3 cannot read it: nothing to compare
+                    continue
+                both += 1
+                np.testing.assert_array_equal(ours, expected, err_msg=f"header at {start}, byte {offset} = {value}")
+    assert both > 1000
