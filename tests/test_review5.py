@@ -86,8 +86,9 @@ def test_a_missing_anchor_fallback_is_refused_with_the_flag_that_fixes_it(tmp_pa
 
 @needs_shipped
 def test_the_default_config_does_not_fail_an_agents_folder_without_a_lin_agent(tmp_path):
-    """Over-broad (a usability regression of dc6982f): ``sdab certify --agents DIR`` with the packaged
-    default, DIR holding only ``sdab train --rescale hyp`` agents (audited fine, enforced), FAILS with
+    """Over-broad (a usability regression of dc6982f; fixed by db722c7's ``missing_ok``): ``sdab certify
+    --agents DIR`` with the packaged default, DIR holding only ``sdab train --rescale hyp`` agents
+    (audited fine, enforced), FAILED with
     "no evidence: verify.agents[0] (enforce lin, required) matches no agent" -- the default config
     asks for a lin agent the user never trained; before, the stage was skipped with a note, and the
     audit stage still lists its unmatched entries under skipped. A required entry the *user* wrote
