@@ -167,6 +167,34 @@ def test_the_exactness_guard_is_what_refuses_the_rounded_witness(monkeypatch):
     assert _verdict(spec, "non-empty[0]").verdict == PROVED
 
 
+# a Piecewise bound pays the margin case by case: a case that rounds in order around the witness
+# needs none (pendulum-stabilize's a_U = 2 beside -19/10 and -(19/3)*sin_theta needed z3-nra when
+# every case paid it, and make demo's 10 s budget ran out under load), a case that rounds still does
+_CASE_LOWER = sp.Piecewise((-R(1, 3) * x, x < R(1, 4)), (1, True))
+_CASE_UPPER = sp.Piecewise((R(1, 3) * x + R(1, 2), x < R(1, 4)), (1, True))
+
+
+def test_a_piecewise_bound_pays_the_rounding_margin_only_in_its_cases_that_round():
+    spec = _spec([_CASE_LOWER], [_CASE_UPPER], low=(0, 0), high=(1, 1), obs=(x, y))
+    assert _verdict(spec, "non-empty[0]").verdict == PROVED
+
+
+def test_the_whole_piecewise_margin_leaves_it_unproved(monkeypatch):
+    """Planted: every case pays the margin (the code before) -- the exact case a_L = a_U = 1 has no
+    room for it, and the proof is lost."""
+    from sdab_verify.check import dtype_gap
+
+    monkeypatch.setattr(dtype_gap, "_case_margin", lambda bound, w, below, margin: margin)
+    spec = _spec([_CASE_LOWER], [_CASE_UPPER], low=(0, 0), high=(1, 1), obs=(x, y))
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
+
+def test_a_case_that_rounds_keeps_its_margin_inside_a_piecewise():
+    rounded = sp.Piecewise((ROUNDED_WITNESS, x < R(1, 2)), (1, True))
+    spec = _spec([rounded], [rounded], low=(-1, -1, -1), high=(1, 1, 1), obs=(x, y, z))
+    assert runs_violated(spec, "non-empty[0]", ROUNDED_WITNESS_STATE)
+    assert _verdict(spec, "non-empty[0]").verdict != PROVED
+
 # -- anchor-feasible compares float values, without a tolerance ---------------------------------------
 #: 0 exactly at every state, 2**-54 in floats at the state below: above the anchor 0
 ROUNDED_ZERO = x * (y + z) - x * y - x * z

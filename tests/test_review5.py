@@ -111,12 +111,6 @@ _METHOD_OF_NON_EMPTY = (
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="check/dtype_gap.py + float_order.py (H-M): since 32cb5d9 the shipped required pair "
-    "pendulum-stabilize/lin needs z3-nra for non-empty[0] (hash-seed dependent, seconds): `make demo` "
-    "failed here with 'time budget of 10 s per obligation exhausted'",
-)
 def test_the_shipped_non_empty_proof_needs_no_nonlinear_solver():
     """`make demo` (the packaged default certify, --agents reports/agents) FAILED on this 2-core
     machine under load: check/pendulum-stabilize/lin non-empty[0] unknown, its 10 s budget spent.

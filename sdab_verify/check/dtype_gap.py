@@ -162,9 +162,24 @@ def _inside(low: Any, high: Any, w: Any, margins: tuple[Any, Any] | None) -> tup
     below = (w - low, "<") if rounds_in_order(low, w, below=True) else None
     above = (high - w, "<") if rounds_in_order(high, w, below=False) else None
     if margins is not None:
-        below = below or (w - margins[0] - low, "<")
-        above = above or (high - w - margins[1], "<")
+        below = below or (w - _case_margin(low, w, True, margins[0]) - low, "<")
+        above = above or (high - w - _case_margin(high, w, False, margins[1]), "<")
     return None if below is None or above is None else (below, above)
+
+
+def _case_margin(bound: Any, w: Any, below: bool, margin: Any) -> Any:
+    """The margin a bound needs around ``w``, case by case: 0 for a case that rounds in order around
+    w (a_U = 2 beside cases -19/10 and -(19/3)*s: the whole Piecewise does not, so every case paid the
+    margin, and the witness 2 at a_U = 2 needed a nonlinear solver), else ``margin``, which bounds
+    the error of the whole bound and so of each case. Its conditions are the bound's own: the prover
+    view decides both alike at a state (FloatDecided)."""
+    import sympy as sp
+
+    if rounds_in_order(bound, w, below):
+        return sp.Integer(0)
+    if isinstance(bound, sp.Piecewise):
+        return sp.Piecewise(*[(_case_margin(v, w, below, margin), c) for v, c in bound.args])
+    return margin
 
 
 def _narrow_goals(
