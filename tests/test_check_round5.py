@@ -195,6 +195,7 @@ def test_a_case_that_rounds_keeps_its_margin_inside_a_piecewise():
     assert runs_violated(spec, "non-empty[0]", ROUNDED_WITNESS_STATE)
     assert _verdict(spec, "non-empty[0]").verdict != PROVED
 
+
 # -- anchor-feasible compares float values, without a tolerance ---------------------------------------
 #: 0 exactly at every state, 2**-54 in floats at the state below: above the anchor 0
 ROUNDED_ZERO = x * (y + z) - x * y - x * z
