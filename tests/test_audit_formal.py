@@ -107,3 +107,24 @@ def test_an_internal_failure_of_the_verifier_is_unknown_and_keeps_the_rollouts(t
     assert result["steps"] > 0 and result["verdict"] == FAIL
     assert result["formal"]["verdict"] != PROVED and "planted internal failure" in result["formal"]["reason"]
     assert "\n" not in result["formal"]["reason"]
+
+
+def test_formal_audit_verifies_the_anchor_fallback_the_rollouts_ran():
+    """Was: the audit's formal stage called the verifier without the audit's --anchor-fallback, so a
+    pwl agent deployed with the clip fallback (rollouts: pass) was formally "unknown" (fallback
+    contradicting its metadata) and the audit failed a safe deployment."""
+    repo = Path(__file__).resolve().parents[1]
+    agent = repo / "reports/agents/pendulum/pendulum-avoid/bsac_pwl_seed0.zip"
+    if not agent.exists():
+        pytest.skip("shipped agent missing")
+    result = audit(
+        agent,
+        "pendulum-avoid",
+        episodes=1,
+        max_steps=10,
+        report_dir=None,
+        enforce="pwl",
+        anchor_fallback="clip",
+        formal_budget_s=60,
+    )
+    assert result["formal"]["verdict"] == PROVED and result["verdict"] == PASS

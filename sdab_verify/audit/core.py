@@ -260,6 +260,7 @@ def audit(
             vecnormalize=norm_path,
             sha256=agent.sha256,
             normalization=agent.normalization,
+            anchor_fallback=plan["anchor_fallback"],
         )
         result = apply_formal(result, formal)
     result["report"] = str(write_report(result, log, spec_obj, report_dir)) if report_dir is not None else None
@@ -842,7 +843,11 @@ def _failures(stats: Any, log: RolloutLog) -> list[str]:
     if stats.violating_steps:
         out.append(
             f"{stats.violating_steps} steps with an action outside its bounds"
-            + (f" ({stats.non_finite_actions} non-finite, stopped unexecuted)" if stats.non_finite_actions else "")
+            + (
+                f" ({stats.non_finite_actions} non-finite or malformed, stopped unexecuted)"
+                if stats.non_finite_actions
+                else ""
+            )
         )
     outside = stats.outside_action_space - stats.non_finite_actions  # a non-finite one is counted there too, unexecuted
     if outside > 0:

@@ -29,6 +29,7 @@ def formal_section(
     vecnormalize: Path | None = None,
     sha256: str | None = None,
     normalization: Any = None,
+    anchor_fallback: str | None = None,
 ) -> dict[str, Any]:
     """Run :func:`~sdab_verify.verify.verify_agent` and summarise it for the audit result.
 
@@ -44,6 +45,8 @@ def formal_section(
     :param normalization: the :class:`~sdab_verify.loading.NormalizationStats` the rollouts applied
         (None: none); the verifier reads the statistics file again, and rl-zoo re-saves it while
         training: other statistics are another deployed policy, "unknown".
+    :param anchor_fallback: the audit's user-chosen anchor fallback (``"clip"`` or None): the
+        deployment the rollouts ran is verified, fallback included.
     """
     from sdab_verify import verify
     from sdab_verify.errors import SdabError
@@ -52,7 +55,14 @@ def formal_section(
     if out_dir is not None:  # until this run's files replace it, an earlier result is no result
         retract(out_dir, "a formal verification started here and has not finished (or was killed): not a result")
     try:
-        result = verify.verify_agent(agent_path, spec, budget_s=budget_s, enforce=enforce, vecnormalize=vecnormalize)
+        result = verify.verify_agent(
+            agent_path,
+            spec,
+            budget_s=budget_s,
+            enforce=enforce,
+            vecnormalize=vecnormalize,
+            anchor_fallback=anchor_fallback,
+        )
         verified = result.agent.get("sha256")
         if sha256 is not None and verified != sha256:
             raise SdabError(
