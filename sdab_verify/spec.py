@@ -355,6 +355,12 @@ class Spec:
                 "final values (the checker and the evaluators must see the same spec)"
             )
 
+    def __deepcopy__(self, memo: dict) -> Spec:
+        """A built Spec is read-only, so a copy is the spec itself: a field-by-field copy would fail
+        :meth:`ensure_as_built` (its fingerprint names the built objects) and took ~4 s for highway's
+        spec (gymnasium deep-copies ``env.spec``'s kwargs)."""
+        return self
+
     def __setattr__(self, field: str, value: Any) -> None:
         if field in Spec._FROZEN and self.__dict__.get("_frozen", False):
             raise SpecError(

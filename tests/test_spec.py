@@ -189,3 +189,14 @@ def test_loading_a_spec_file_runs_it_twice_without_repeating_its_warnings(tmp_pa
         warnings.simplefilter("always")
         assert spec_mod.load(str(path)).env_id == env_id
     assert not [w for w in caught if "Overriding environment" in str(w.message)]
+
+
+def test_a_deep_copy_of_a_built_spec_is_the_spec_and_stays_as_built():
+    """Was: copy.deepcopy rebuilt every field, and the copy failed ensure_as_built ("changed after
+    construction": its fingerprint names the built objects); gymnasium deep-copies env.spec's kwargs."""
+    import copy
+
+    spec = spec_mod.load("pendulum-stabilize")
+    clone = copy.deepcopy({"spec": spec})["spec"]
+    assert clone is spec
+    clone.ensure_as_built()
