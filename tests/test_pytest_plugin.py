@@ -153,9 +153,10 @@ def test_marker_arguments_are_checked(pytester):
             sdab_certify()
     """
     )
-    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--sdab-steps", "0")
+    # in-process (no env, no check, no fuzzing runs): a child interpreter would only add its start-up
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider", "--sdab-steps", "0")
     result.stderr.fnmatch_lines(["*--sdab-steps must be >= 1*"])
-    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider")
     result.stdout.fnmatch_lines(["*unknown argument(s) stpes*"])
     assert result.ret != 0
 
