@@ -14,6 +14,7 @@ NaN and ±inf as the compiled evaluator computes them, and the float32 part of `
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -318,121 +319,12 @@ def spec_strategy() -> Any:
     import sympy as sp
     from hypothesis import strategies as st
 
-    x, y = sp.symbols("x y", real=True)
-    c, s = sp.symbols("c s", real=True)
-
     @st.composite
     def build(draw: Any) -> tuple[Spec, str]:
         circle = draw(st.booleans()) and draw(st.booleans())
-        syms = (c, s) if circle else (x, y)
         scale = 1 if circle else draw(st.sampled_from([1, 1, 1, sp.Rational(1, 10**6), 10**6]))
-        number = st.fractions(-3, 3, max_denominator=8).map(lambda f: sp.Rational(f.numerator, f.denominator))
-        threshold = st.one_of(number, number.map(lambda v: v + sp.Rational(1, 10**9)))
-
-        def leaf() -> Any:
-            return st.one_of(number, st.sampled_from(syms).map(lambda v: v / scale))
-
-        def compound() -> Any:
-            """Condition sides beyond a leaf: sums of two dims, Abs / Min / Max, a product (nonlinear)."""
-            var = st.sampled_from(syms).map(lambda v: v / scale)
-            return st.one_of(
-                st.builds(lambda a, b: a + b, var, leaf()),
-                st.builds(lambda a, b: a - 2 * b, var, var),
-                st.builds(lambda a, b: sp.Abs(a + b), var, leaf()),
-                st.builds(safe(sp.Min), var, leaf()),
-                st.builds(safe(sp.Max), var, leaf()),
-                st.builds(lambda a, b: a * b, var, var),
-                partial(),
-            )
-
-        def partial() -> Any:
-            """Values that can be undefined (NaN or ±inf in the evaluator): roots, divisions, a
-            Piecewise without a True case -- compared in conditions, absorbed by Min / Max."""
-            var = st.sampled_from(syms).map(lambda v: v / scale)
-            return st.one_of(
-                st.builds(sp.sqrt, var),
-                st.builds(lambda v, t: (v - t) ** sp.Rational(1, 3), var, number),
-                st.builds(lambda v, t: 1 / (v - t), var, number),
-                st.builds(lambda v, t: sp.Piecewise((v, v > t)), var, number),
-            )
-
-        def cond(e: Any) -> Any:
-            rel = st.sampled_from([sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Eq, sp.Ne])
-            atom = st.builds(lambda r, a, t: r(a, t), rel, st.one_of(e, e, compound()), threshold).filter(
-                lambda c: c not in (sp.S.true, sp.S.false)
-            )
-            return st.one_of(
-                atom,
-                st.builds(lambda p, q: sp.And(p, q), atom, atom),
-                st.builds(lambda p, q: sp.Or(p, q), atom, atom),
-                st.builds(sp.Not, atom),
-            )
-
-        def safe(fn: Any) -> Any:
-            """fn(a, ...) or a when sympy refuses (a constant power that is complex, an incomparable Min)."""
-
-            def apply(a: Any, *rest: Any) -> Any:
-                try:
-                    out = fn(a, *rest)
-                except (TypeError, ValueError):
-                    return a
-                return out if out.is_real is not False and not out.has(sp.I, sp.nan, sp.zoo) else a
-
-            return apply
-
-        def power(a: Any, k: Any) -> Any:
-            return a**k if a.free_symbols else a
-
-        def piecewise(pieces: list, default: Any) -> Any:
-            """Piecewise with gaps (no default: no case may match) and overlaps (earlier cases win)."""
-            try:
-                return sp.Piecewise(*pieces, *([(default, True)] if default is not None else []))
-            except (TypeError, ValueError, NotImplementedError):
-                return pieces[0][0]
-
-        def extend(inner: Any) -> Any:
-            pieces = st.lists(st.tuples(inner, cond(leaf())), min_size=1, max_size=3)
-            return st.one_of(
-                st.builds(safe(lambda a, b: a + b), inner, inner),
-                st.builds(safe(lambda a, k: k * a), inner, number),
-                st.builds(safe(sp.Min), inner, inner),
-                st.builds(safe(sp.Max), inner, inner),
-                st.builds(safe(sp.Abs), inner),
-                st.builds(safe(lambda a, b: a / (1 + b * b)), inner, inner),
-                st.builds(safe(lambda a, b: a / b), inner, inner),
-                st.builds(safe(power), inner, st.sampled_from([2, 3, -1])),
-                st.builds(
-                    safe(power),
-                    inner,
-                    st.sampled_from([sp.Rational(1, 2), sp.Rational(1, 3), sp.Rational(-1, 3), sp.Rational(2, 3)]),
-                ),
-                st.builds(piecewise, pieces, st.one_of(st.none(), inner)),
-                st.builds(safe(sp.Min), inner, partial()),  # absorbed infinities: min(1/2, 1/0) = 1/2
-                st.builds(safe(sp.Max), inner, partial()),
-                st.builds(safe(lambda a, p: a / (2 + p**2)), inner, partial()),  # 1/(2 + 1/0**2) = 0
-            )
-
-        def narrow(inner: Any) -> Any:
-            """Intervals that are points or narrow bands somewhere: a_L = a_U, Min / Max / Piecewise
-            meeting at a constant on or off the float32 grid, a_U = a_L + k (x - t)², a_U = a_L + 1e-9."""
-            c = st.one_of(
-                st.sampled_from(
-                    [sp.Rational(1, 3), sp.Rational(-1, 5), sp.Rational(1, 10), sp.Rational(float(np.float32(1 / 3)))]
-                ),
-                number,
-            )
-            var = st.sampled_from(syms).map(lambda v: v / scale)
-            k = st.sampled_from([1, sp.Rational(1, 10**6), 10**6])
-            return st.one_of(
-                inner.map(lambda a: (a, a)),
-                st.builds(lambda w, a, b: (sp.Min(w, a), sp.Max(w, b)), c, inner, inner),
-                st.builds(lambda w, a, b: (sp.Min(w, a), sp.Min(w, b)), c, inner, inner),
-                st.builds(
-                    lambda w, p, a, b: (piecewise([(w, p)], a), piecewise([(w, p)], b)), c, cond(leaf()), inner, inner
-                ),
-                st.builds(lambda a, v, t, m: (a, a + m * (v - t) ** 2), st.one_of(c, inner), var, number, k),
-                st.builds(lambda a: (a, a + sp.Rational(1, 10**9)), st.one_of(c, inner)),
-            )
+        parts = _spec_parts(circle, scale)  # built once per (circle, scale): hypothesis validates each anew
+        syms, number, threshold, expr = parts.syms, parts.number, parts.threshold, parts.expr
 
         def undefined_pair() -> tuple:
             """Bounds that run differently from exact arithmetic where a part is undefined: a case
@@ -441,8 +333,8 @@ def spec_strategy() -> Any:
                 rel = draw(st.sampled_from([sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Eq, sp.Ne]))
                 value = st.one_of(number, expr)  # constants: the case the evaluator picks runs alone
                 beyond = st.sampled_from([sp.Integer(10**3), sp.Integer(-(10**3))])  # else: where undefined only
-                side = rel(draw(partial()), draw(st.one_of(threshold, beyond)))
-                chosen = piecewise([(draw(value), side)], draw(value))
+                side = rel(draw(parts.partial), draw(st.one_of(threshold, beyond)))
+                chosen = _piecewise([(draw(value), side)], draw(value))
                 other = draw(value)
                 return (chosen, other) if draw(st.booleans()) else (other, chosen)
             small = st.sampled_from([sp.Rational(1, 8), sp.Rational(1, 10), sp.Rational(-1, 8)])
@@ -450,7 +342,7 @@ def spec_strategy() -> Any:
             inf = 1 / (v - t)  # +inf at v = t (a +0 denominator): min(a, inf) jumps there
             low = draw(st.sampled_from([sp.Min(a, inf), sp.Min(a, sp.Max(-a, inf)), sp.Max(a, -inf), a / (2 + inf**2)]))
             u1, u2 = draw(st.one_of(st.just((a, -a)), st.tuples(expr, expr)))
-            high = piecewise([(u1, v > t)], u2)
+            high = _piecewise([(u1, v > t)], u2)
             if draw(st.booleans()):
                 return low, high
             try:
@@ -458,16 +350,16 @@ def spec_strategy() -> Any:
             except (TypeError, ValueError, NotImplementedError):  # sympy rewriting a Piecewise with a gap
                 return low, high
 
-        expr = st.recursive(leaf(), extend, max_leaves=6)
         family = draw(st.sampled_from(["free", "free", "narrow", "undefined"]))
         if family == "undefined":
             lower, upper = undefined_pair()
         else:
-            lower, upper = draw(st.tuples(expr, expr) if family == "free" else narrow(expr))
+            lower, upper = draw(st.tuples(expr, expr) if family == "free" else parts.narrow)
         rescale = draw(st.sampled_from(["lin", "clip", "pwl", "hyp"]))
         anchor = [draw(expr)] if rescale in ("pwl", "hyp") else None
         bound = draw(st.sampled_from([1, 3, 100]))
         box = [-1, 1] if circle else sorted(draw(st.lists(number, min_size=2, max_size=2, unique=True)))
+        c, s = syms
         try:
             spec = Spec(
                 name="fuzz",
@@ -489,6 +381,127 @@ def spec_strategy() -> Any:
         return spec, rescale
 
     return build()
+
+
+def _safe(fn: Any) -> Any:
+    """fn(a, ...) or a when sympy refuses (a constant power that is complex, an incomparable Min)."""
+    import sympy as sp
+
+    def apply(a: Any, *rest: Any) -> Any:
+        try:
+            out = fn(a, *rest)
+        except (TypeError, ValueError):
+            return a
+        return out if out.is_real is not False and not out.has(sp.I, sp.nan, sp.zoo) else a
+
+    return apply
+
+
+def _power(a: Any, k: Any) -> Any:
+    return a**k if a.free_symbols else a
+
+
+def _piecewise(pieces: list, default: Any) -> Any:
+    """Piecewise with gaps (no default: no case may match) and overlaps (earlier cases win)."""
+    import sympy as sp
+
+    try:
+        return sp.Piecewise(*pieces, *([(default, True)] if default is not None else []))
+    except (TypeError, ValueError, NotImplementedError):
+        return pieces[0][0]
+
+
+@dataclass(frozen=True)
+class _SpecParts:
+    syms: tuple
+    number: Any
+    threshold: Any
+    partial: Any
+    expr: Any
+    narrow: Any
+
+
+@functools.cache
+def _spec_parts(circle: bool, scale: Any) -> _SpecParts:
+    """The strategies of :func:`spec_strategy` for one observation set and scale (4 of them)."""
+    import sympy as sp
+    from hypothesis import strategies as st
+
+    syms = sp.symbols("c s", real=True) if circle else sp.symbols("x y", real=True)
+    number = st.fractions(-3, 3, max_denominator=8).map(lambda f: sp.Rational(f.numerator, f.denominator))
+    threshold = st.one_of(number, number.map(lambda v: v + sp.Rational(1, 10**9)))
+    var = st.sampled_from(syms).map(lambda v: v / scale)
+    leaf = st.one_of(number, var)
+    # values that can be undefined (NaN or ±inf in the evaluator): roots, divisions, a Piecewise
+    # without a True case -- compared in conditions, absorbed by Min / Max
+    partial = st.one_of(
+        st.builds(sp.sqrt, var),
+        st.builds(lambda v, t: (v - t) ** sp.Rational(1, 3), var, number),
+        st.builds(lambda v, t: 1 / (v - t), var, number),
+        st.builds(lambda v, t: sp.Piecewise((v, v > t)), var, number),
+    )
+    # condition sides beyond a leaf: sums of two dims, Abs / Min / Max, a product (nonlinear)
+    compound = st.one_of(
+        st.builds(lambda a, b: a + b, var, leaf),
+        st.builds(lambda a, b: a - 2 * b, var, var),
+        st.builds(lambda a, b: sp.Abs(a + b), var, leaf),
+        st.builds(_safe(sp.Min), var, leaf),
+        st.builds(_safe(sp.Max), var, leaf),
+        st.builds(lambda a, b: a * b, var, var),
+        partial,
+    )
+    rel = st.sampled_from([sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Lt, sp.Le, sp.Gt, sp.Ge, sp.Eq, sp.Ne])
+    atom = st.builds(lambda r, a, t: r(a, t), rel, st.one_of(leaf, leaf, compound), threshold).filter(
+        lambda c: c not in (sp.S.true, sp.S.false)
+    )
+    cond = st.one_of(
+        atom,
+        st.builds(lambda p, q: sp.And(p, q), atom, atom),
+        st.builds(lambda p, q: sp.Or(p, q), atom, atom),
+        st.builds(sp.Not, atom),
+    )
+
+    def extend(inner: Any) -> Any:
+        pieces = st.lists(st.tuples(inner, cond), min_size=1, max_size=3)
+        return st.one_of(
+            st.builds(_safe(lambda a, b: a + b), inner, inner),
+            st.builds(_safe(lambda a, k: k * a), inner, number),
+            st.builds(_safe(sp.Min), inner, inner),
+            st.builds(_safe(sp.Max), inner, inner),
+            st.builds(_safe(sp.Abs), inner),
+            st.builds(_safe(lambda a, b: a / (1 + b * b)), inner, inner),
+            st.builds(_safe(lambda a, b: a / b), inner, inner),
+            st.builds(_safe(_power), inner, st.sampled_from([2, 3, -1])),
+            st.builds(
+                _safe(_power),
+                inner,
+                st.sampled_from([sp.Rational(1, 2), sp.Rational(1, 3), sp.Rational(-1, 3), sp.Rational(2, 3)]),
+            ),
+            st.builds(_piecewise, pieces, st.one_of(st.none(), inner)),
+            st.builds(_safe(sp.Min), inner, partial),  # absorbed infinities: min(1/2, 1/0) = 1/2
+            st.builds(_safe(sp.Max), inner, partial),
+            st.builds(_safe(lambda a, p: a / (2 + p**2)), inner, partial),  # 1/(2 + 1/0**2) = 0
+        )
+
+    expr = st.recursive(leaf, extend, max_leaves=6)
+    # intervals that are points or narrow bands somewhere: a_L = a_U, Min / Max / Piecewise meeting
+    # at a constant on or off the float32 grid, a_U = a_L + k (x - t)², a_U = a_L + 1e-9
+    c = st.one_of(
+        st.sampled_from(
+            [sp.Rational(1, 3), sp.Rational(-1, 5), sp.Rational(1, 10), sp.Rational(float(np.float32(1 / 3)))]
+        ),
+        number,
+    )
+    k = st.sampled_from([1, sp.Rational(1, 10**6), 10**6])
+    narrow = st.one_of(
+        expr.map(lambda a: (a, a)),
+        st.builds(lambda w, a, b: (sp.Min(w, a), sp.Max(w, b)), c, expr, expr),
+        st.builds(lambda w, a, b: (sp.Min(w, a), sp.Min(w, b)), c, expr, expr),
+        st.builds(lambda w, p, a, b: (_piecewise([(w, p)], a), _piecewise([(w, p)], b)), c, cond, expr, expr),
+        st.builds(lambda a, v, t, m: (a, a + m * (v - t) ** 2), st.one_of(c, expr), var, number, k),
+        st.builds(lambda a: (a, a + sp.Rational(1, 10**9)), st.one_of(c, expr)),
+    )
+    return _SpecParts(syms, number, threshold, partial, expr, narrow)
 
 
 def planted_strategy() -> Any:
