@@ -91,32 +91,33 @@ def _quote(value: Any) -> str:
     return repr(value)[:80]
 
 
-def _integral(value: Any, what: str) -> int:
-    """A positive whole number (``1e6``, which YAML 1.1 reads as a string, included); other strings,
-    booleans, inf, NaN and integers past float's range are refused."""
+def _as_float(value: Any, what: str) -> float | None:
+    """``value`` (a number, or a string YAML 1.1 left unparsed such as ``1e6``) as a float; None
+    past float's range. Booleans, other types and other strings are refused."""
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
         raise SdabError(f"{what} must be a number, got {_quote(value)}")
     try:
-        number = float(value)
+        return float(value)
     except ValueError:
         raise SdabError(f"{what} must be a number, got {_quote(value)}") from None
     except OverflowError:
-        raise SdabError(f"{what} must be a positive whole number below 2**1024, got {_quote(value)}") from None
+        return None
+
+
+def _integral(value: Any, what: str) -> int:
+    """A positive whole number (``1e6``, which YAML 1.1 reads as a string, included); other strings,
+    booleans, inf, NaN and integers past float's range are refused."""
+    number = _as_float(value, what)
+    if number is None:
+        raise SdabError(f"{what} must be a positive whole number below 2**1024, got {_quote(value)}")
     if not (math.isfinite(number) and number.is_integer() and number > 0):
         raise SdabError(f"{what} must be a positive whole number, got {_quote(value)}")
     return int(number)
 
 
 def _positive(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise SdabError(f"{what} must be a number, got {_quote(value)}")
-    try:
-        number = float(value)
-    except ValueError:
-        raise SdabError(f"{what} must be a number, got {_quote(value)}") from None
-    except OverflowError:
-        number = math.inf
-    if not (math.isfinite(number) and number > 0):
+    number = _as_float(value, what)
+    if number is None or not (math.isfinite(number) and number > 0):
         raise SdabError(f"{what} must be a positive finite number, got {_quote(value)}")
     return number
 
