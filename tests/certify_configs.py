@@ -29,3 +29,22 @@ def write_config(
     path = tmp_path / "certify.toml"
     path.write_text(text)
     return path
+
+
+def write_verify_config(tmp_path: Path, agents: str, settings: str = "budget_s = 30") -> str:
+    """An in-process config of a ``[verify]`` section (``settings``) and its entries (``agents``), nothing else."""
+    text = textwrap.dedent(f"""
+        seed = 0
+        output_dir = "{tmp_path / "out"}"
+        certificate = "{tmp_path / "certificate"}"
+        workers = 1
+        [budget.default]
+        steps = 100
+        [prove]
+        enabled = false
+        [verify]
+        {settings}
+    """) + textwrap.dedent(agents)
+    path = tmp_path / "certify.toml"
+    path.write_text(text)
+    return str(path)

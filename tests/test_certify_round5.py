@@ -4,10 +4,10 @@ evidence or on the wrong evidence. Each test failed on the code before its fix (
 from __future__ import annotations
 
 import json
-import textwrap
 
 import pytest
 from agent_files import planted_sac, upper_one_spec
+from certify_configs import write_verify_config
 
 from sdab_verify.certify import certify
 from sdab_verify.certify.config import load_config
@@ -17,22 +17,8 @@ from sdab_verify.vocab import loads_strict
 pytest_plugins = ["pytester"]
 
 
-def _config(tmp_path, body: str, prove: str = "enabled = false") -> str:
-    text = textwrap.dedent(f"""
-        seed = 0
-        output_dir = "{tmp_path / "out"}"
-        certificate = "{tmp_path / "certificate"}"
-        workers = 1
-        [budget.default]
-        steps = 100
-        [prove]
-        {prove}
-        [verify]
-        budget_s = 20
-    """) + textwrap.dedent(body)
-    path = tmp_path / "certify.toml"
-    path.write_text(text)
-    return str(path)
+def _config(tmp_path, body: str) -> str:
+    return write_verify_config(tmp_path, body, settings="budget_s = 20")
 
 
 def _certificate(tmp_path) -> dict:
@@ -62,10 +48,9 @@ def test_the_rescaler_proofs_alone_do_not_pass_a_certificate(tmp_path):
     assert build_certificate([prove, check], source="c", sha256="0", seed=0, output_dir="o", budget={})["passed"]
 
 
-def test_a_required_verify_entry_that_finds_no_agent_fails(tmp_path):
-    """Was PASSED: with ``--agents DIR`` given, a required ``[[verify.agents]]`` entry matching no agent
-    in it was dropped without a word (another entry found its agent, so not even a 'skipped' note):
-    the certificate passed without the formal evidence the config required."""
+def _an_agent_and_an_unmatched_lin_entry(tmp_path, extra: str = "") -> tuple:
+    """A safe agent verified by a required entry, and a required lin entry that matches nothing in
+    the (empty) --agents folder; ``extra``: more keys of that entry."""
     spec = f"{upper_one_spec(tmp_path)}:SPEC"
     zero = planted_sac(tmp_path, spike=False)
     (tmp_path / "agents").mkdir()
@@ -77,7 +62,16 @@ def test_a_required_verify_entry_that_finds_no_agent_fails(tmp_path):
         [[verify.agents]]
         glob = "{{agents}}/*/*/*_lin_seed*.zip"
         enforce = "lin"
+        {extra}
     """
+    return zero, body
+
+
+def test_a_required_verify_entry_that_finds_no_agent_fails(tmp_path):
+    """Was PASSED: with ``--agents DIR`` given, a required ``[[verify.agents]]`` entry matching no agent
+    in it was dropped without a word (another entry found its agent, so not even a 'skipped' note):
+    the certificate passed without the formal evidence the config required."""
+    zero, body = _an_agent_and_an_unmatched_lin_entry(tmp_path)
     cfg = load_config(_config(tmp_path, body), {"agents_dir": str(tmp_path / "agents")})
     cert = certify(cfg, quiet=True)
     checks = {c["name"]: c for c in _certificate(tmp_path)["checks"]}
@@ -91,19 +85,7 @@ def test_missing_ok_turns_an_unmatched_required_verify_entry_into_a_skip_note_on
     """The packaged default's lin entry describes sdab train's layout (``missing_ok = true``): a folder
     without such agents is noted, not failed. The same entry without the key still fails, and a
     non-boolean value is bad input."""
-    spec = f"{upper_one_spec(tmp_path)}:SPEC"
-    zero = planted_sac(tmp_path, spike=False)
-    (tmp_path / "agents").mkdir()
-    body = f"""
-        [[verify.agents]]
-        agent = "{zero}"
-        spec = "{spec}"
-        required = true
-        [[verify.agents]]
-        glob = "{{agents}}/*/*/*_lin_seed*.zip"
-        enforce = "lin"
-        missing_ok = true
-    """
+    zero, body = _an_agent_and_an_unmatched_lin_entry(tmp_path, "missing_ok = true")
     cfg = load_config(_config(tmp_path, body), {"agents_dir": str(tmp_path / "agents")})
     cert = certify(cfg, quiet=True)
     data = _certificate(tmp_path)

@@ -2,34 +2,15 @@
 
 from __future__ import annotations
 
-import textwrap
-
 import pytest
 from agent_files import planted_sac, upper_one_spec
+from certify_configs import write_verify_config as _config
 
 from sdab_verify.certify import certify
 from sdab_verify.certify.config import load_config
 from sdab_verify.certify.verifies import verify_settings
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import PROVED, loads_strict
-
-
-def _config(tmp_path, agents: str, settings: str = "budget_s = 30") -> str:
-    text = textwrap.dedent(f"""
-        seed = 0
-        output_dir = "{tmp_path / "out"}"
-        certificate = "{tmp_path / "certificate"}"
-        workers = 1
-        [budget.default]
-        steps = 100
-        [prove]
-        enabled = false
-        [verify]
-        {settings}
-    """) + textwrap.dedent(agents)
-    path = tmp_path / "certify.toml"
-    path.write_text(text)
-    return str(path)
 
 
 def _entries(cert_path) -> list[dict]:
