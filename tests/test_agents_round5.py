@@ -508,20 +508,29 @@ def test_flipped_files_both_loaders_read_act_the_same(algo, tmp_path):
         blob = bytearray(members[name])
         blob[rng.randrange(len(blob))] = rng.choice(alphabet) if name == "data" else rng.randrange(256)
         path = write_zip(tmp_path / "m.zip", {**members, name: bytes(blob)})
-        try:
-            ours = load_agent(path).predict(obs)[0]
-        except AgentFileError:
+        actions = _actions_of_both_loaders(path, getattr(sb3, algo), obs)
+        if actions is None:
             continue
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                expected = getattr(sb3, algo).load(path, device="cpu").predict(obs, deterministic=True)[0]
-        except Exception:  # noqa: BLE001 - SB3 cannot load it: nothing to compare
-            continue
+        ours, expected = actions
         both += 1
         assert ours.dtype == expected.dtype
         np.testing.assert_array_equal(ours, expected)
     assert both > 100
+
+
+def _actions_of_both_loaders(path, algo_class, obs) -> tuple | None:
+    """(ours, SB3's) deterministic actions on ``obs`` for the file, or None where either refuses it."""
+    try:
+        ours = load_agent(path).predict(obs)[0]
+    except AgentFileError:
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            expected = algo_class.load(path, device="cpu").predict(obs, deterministic=True)[0]
+    except Exception:  # noqa: BLE001 - SB3 cannot load it: nothing to compare
+        return None
+    return ours, expected
 
 
 def test_a_big_endian_policy_pth_loads_with_its_weights(tmp_path):
@@ -573,16 +582,10 @@ def test_every_zip_header_byte_of_policy_pth_both_loaders_read_acts_the_same(tmp
                 blob = bytearray(pth)
                 blob[start + offset] = value
                 path = write_zip(tmp_path / "m.zip", {**members, "policy.pth": bytes(blob)})
-                try:
-                    ours = load_agent(path).predict(obs)[0]
-                except AgentFileError:
+                actions = _actions_of_both_loaders(path, sb3.SAC, obs)
+                if actions is None:
                     continue
-                try:
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        expected = sb3.SAC.load(path, device="cpu").predict(obs, deterministic=True)[0]
-                except Exception:  # noqa: BLE001 - SB3 cannot read it: nothing to compare
-                    continue
+                ours, expected = actions
                 both += 1
                 np.testing.assert_array_equal(ours, expected, err_msg=f"header at {start}, byte {offset} = {value}")
     assert both > 1000
