@@ -73,25 +73,6 @@ class EnvLayoutError(SdabError, ValueError):
     A ``ValueError`` (what these constructors always raised) and an :class:`SdabError` (one line)."""
 
 
-class _Shared:
-    """A constructor argument that ``deepcopy`` leaves shared: gymnasium deep-copies the recorded
-    arguments of every wrapper when it builds ``env.spec`` (a highway spec takes ~4 s to copy), and
-    a spec is immutable anyway."""
-
-    def __init__(self, value: Any) -> None:
-        self.value = value
-
-    def __deepcopy__(self, memo: dict) -> _Shared:
-        return self
-
-    def __repr__(self) -> str:
-        return repr(self.value)
-
-
-def _shared(value: Any) -> Any:
-    return value.value if isinstance(value, _Shared) else value
-
-
 class BoundedActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Normalized actions in, state-dependent bounded actions out.
 
@@ -104,10 +85,8 @@ class BoundedActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def __init__(self, env: gym.Env, spec: Spec, method: str = "lin", anchor_fallback: str | None = None) -> None:
         # recorded, so that env.spec.make() / gymnasium.make(env.spec) rebuild the enforcement too
-        spec = _shared(spec)
-        gym.utils.RecordConstructorArgs.__init__(
-            self, spec=_Shared(spec), method=method, anchor_fallback=anchor_fallback
-        )
+        # (gymnasium deep-copies the arguments: a built Spec's deep copy is the spec itself)
+        gym.utils.RecordConstructorArgs.__init__(self, spec=spec, method=method, anchor_fallback=anchor_fallback)
         super().__init__(env)
         if method not in METHODS:
             raise ValueError(f"unknown rescaler {method!r}; choose one of {', '.join(METHODS)}")
@@ -324,10 +303,9 @@ class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reference_rate: float = REFERENCE_RATE,
         reference_near: float = REFERENCE_NEAR,
     ) -> None:
-        spec = _shared(spec)
         gym.utils.RecordConstructorArgs.__init__(  # the callback is not recorded: a rebuilt env is a fresh one
             self,
-            spec=_Shared(spec),
+            spec=spec,
             reference=reference,
             reference_every=reference_every,
             reference_rate=reference_rate,
