@@ -168,8 +168,95 @@ def _fmt(rho: tuple) -> str:
     return "(" + ", ".join(str(v) for v in rho) + ")"
 
 
+#: (y_L, y_0, y_U) whose ends are no float32 (nor, for 1/3 and 0.1, dyadic) values: the clamp onto
+#: [low, high] rounded inward to the output dtype is what keeps the rounded action inside, on every
+#: path an environment step takes (the dyadic CASES above are float32 values: no rounding to catch)
+ROUNDING_CASES: tuple[tuple[float, float, float], ...] = (
+    (-1 / 3, 0.1, 1 / 3),
+    (0.1, 0.2, 0.30000000000000004),
+    (1.0 + 2.0**-30, 1.0 + 2.0**-24, 1.0 + 2.0**-22),  # a few float32 values wide
+    (-2e30 / 3, 1e29 / 3, 1e30 / 3),
+    (-(2.0**-140) / 3, 0.0, 2.0**-139 / 3),  # subnormal float32 ends
+    # σ_lin, σ_pwl and σ_hyp at x = 1 all round above y_U in float64: only the clamp keeps them inside
+    (-1.5053302322873756, -0.6606915770436046, 1.8525965936463855),
+)
+#: normalized inputs: both ends, one ulp inside them, the anchor and points between
+ROUNDING_XS: tuple[float, ...] = (-1.0, np.nextafter(-1.0, 0.0), -0.5, -1e-9, 0.0, 0.25, np.nextafter(1.0, 0.0), 1.0)
+
+
+def _rounding_paths(method: str, lo: float, a0: float, hi: float, dtype: Any) -> dict[str, np.ndarray]:
+    """``rescale`` of :data:`ROUNDING_XS` into [lo, hi] with output ``dtype``, through each entry an
+    environment step or a vector env takes: one Python float, one element (the wrapper's batch-1
+    call, float64 and float32 ã), up to 4 elements, a block (compiled and numpy), chunks, torch,
+    and the anchor fallback (feasible and infeasible anchors: the fuzz stage's pwl/hyp setting)."""
+    xs = np.array(ROUNDING_XS, dtype=np.float64)
+    n = len(xs)
+    anchor = None if method == "lin" else a0
+
+    def call(x: Any, low: Any, high: Any, **kw: Any) -> np.ndarray:
+        kw = {"anchor": anchor, "dtype": dtype, **kw}
+        return np.asarray(R.rescale(x, low, high, method, **kw))
+
+    def row(v: float) -> np.ndarray:
+        return np.full(1, v)
+
+    out = {
+        "python float": np.array([call(float(x), lo, hi) for x in xs]).reshape(-1),
+        "one element": np.concatenate([call(xs[i : i + 1], row(lo), row(hi)) for i in range(n)]),
+        "one element, float32 ã": np.concatenate(
+            [call(xs[i : i + 1].astype(np.float32), row(lo), row(hi)) for i in range(n)]
+        ),
+        "4 elements": np.concatenate([call(xs[i : i + 4], np.full(4, lo), np.full(4, hi)) for i in range(0, n, 4)]),
+        "block": call(xs, np.full(n, lo), np.full(n, hi)),
+        "chunks": call(np.tile(xs, CHUNKED // n + 1), lo, hi)[:n],
+    }
+    previous = R.use_compiled(False)
+    try:
+        out["block (numpy)"] = call(xs, np.full(n, lo), np.full(n, hi))
+    finally:
+        R.use_compiled(previous)
+    if method != "lin":
+        for label, moved in (("feasible", a0), ("infeasible", hi + (hi - lo))):
+            fb = {"anchor": moved, "anchor_fallback": "clip"}
+            out[f"fallback, {label} anchor, one element"] = np.concatenate(
+                [call(xs[i : i + 1], row(lo), row(hi), **fb) for i in range(n)]
+            )
+            out[f"fallback, {label} anchor, block"] = call(xs, np.full(n, lo), np.full(n, hi), **fb)
+    torch = _torch()
+    if torch is not None:
+        t = {np.float32: torch.float32, np.float64: torch.float64}[dtype]
+        got = R.rescale(
+            torch.tensor(xs),
+            torch.full((n,), lo, dtype=torch.float64),
+            torch.full((n,), hi, dtype=torch.float64),
+            method,
+            anchor=None if anchor is None else torch.full((n,), anchor, dtype=torch.float64),
+            dtype=t,
+        )
+        out["torch"] = got.detach().numpy()
+    return out
+
+
+def _rounded_inside(method: str) -> str | None:
+    """Every output of every path lies in [low, high] exactly after the cast to float32 / float64,
+    and has that dtype -- on bounds that are not values of the dtype."""
+    for lo, a0, hi in ROUNDING_CASES:
+        for dtype in (np.float32, np.float64):
+            for path, ys in _rounding_paths(method, lo, a0, hi, dtype).items():
+                if ys.dtype != dtype:
+                    return f"rescale[{path}](dtype={dtype.__name__}) returned {ys.dtype}"
+                outside = [float(y) for y in ys.reshape(-1) if not lo <= float(y) <= hi]
+                if outside:
+                    return (
+                        f"rescale[{path}](dtype={dtype.__name__}) = {outside[0]!r} outside "
+                        f"[{lo!r}, {hi!r}]: the clamp onto the interval rounded inward to the dtype must keep it inside"
+                    )
+    return None
+
+
 def check(method: str) -> Outcome:
-    """C2 for one rescaler: forward, inverse, derivative on every case and path."""
+    """C2 for one rescaler: forward, inverse, derivative on every case and path; the rounded
+    outputs inside [low, high] on bounds that are not values of the output dtype."""
     slopes = _slopes(method)
     count = 0
     for rho in CASES:
@@ -177,8 +264,13 @@ def check(method: str) -> Outcome:
             if problem:
                 return Outcome(FAILED, problem)
         count += 1
+    problem = _rounded_inside(method)
+    if problem:
+        return Outcome(FAILED, problem)
     paths = "scalars, block, chunks" + (", torch" if _torch() is not None else "")
     return Outcome(
         PROVED,
-        f"{count} ρ × 18 points × ({paths}) within {ULPS} ulp; anchor exact; inside [low, high] (float64, float32)",
+        f"{count} ρ × 18 points × ({paths}) within {ULPS} ulp; anchor exact; inside [low, high] (float64, float32); "
+        f"{len(ROUNDING_CASES)} non-float32 bound pairs × {len(ROUNDING_XS)} points inside [low, high] after the "
+        "cast to float32 and float64 on every entry path (one element, blocks, chunks, torch, anchor fallback)",
     )

@@ -546,7 +546,9 @@ def c2(method: str) -> Obligation:
         "code: rescale(), inverse(), derivative() (numpy scalar, block, chunked and torch "
         "paths) on exact dyadic ρ and points agree with σ(x; ρ), σ(y; P ρ), dσ/dx of "
         "O1-O7 within 16 ulp, σ(x_0) = y_0 exactly, outputs inside [low, high] "
-        "(float64 and float32) -- sampled, not a proof",
+        "(float64 and float32); on bounds that are no float32 values, every entry an env step takes "
+        "(one element, blocks, chunks, torch, anchor fallback) returns the output dtype inside "
+        "[low, high] after the cast -- sampled, not a proof",
         {"numeric": lambda: numeric.check(method)},
     )
 
