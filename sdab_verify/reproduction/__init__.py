@@ -3,7 +3,8 @@
 This subpackage is *not* the toolkit: nothing in ``sdab_verify`` outside it imports it. It owns
 
 * ``sdab report`` (:mod:`.report`): ``reproduction.md`` and the paper's Figs 3, 5, 6, 8-11, computed from
-  what ``sdab train`` left under an agents folder (:mod:`.runs`, :mod:`.rescaler_figures`,
+  what ``sdab train`` left under an agents folder (:mod:`.runs`; which runs count as evidence:
+  :mod:`.screening`; :mod:`.rescaler_figures`,
   :mod:`.pendulum`, :mod:`.lunar`, :mod:`.highway_training`), the runs against a campaign grid and the
   reference-implementation settings per curve (:mod:`.settings`), and the paper's statements checked
   one by one (:mod:`.claims`, with the verdict rules in :mod:`.statements`);

@@ -35,6 +35,7 @@ from sdab_verify.reproduction.statements import (
     EARLY_UNTIL,
     MIN_SEEDS_FOR_NO_DIFFERENCE,
     Builder,
+    Comparison,
     Statement,
     against_baseline,
     baseline_group,
@@ -46,8 +47,10 @@ from sdab_verify.reproduction.statements import (
     final_return,
     horizon,
     judge_difference,
+    mixed_settings,
     undecided_reason,
     welch,
+    welch_runs,
 )
 from sdab_verify.vocab import FAIL, PASS, UNKNOWN
 
@@ -57,16 +60,21 @@ SYMMETRIC_SHARE = (0.4, 0.6)  # "roughly equally": right-side share of the away-
 
 def missing_kinds(runs: list[Run], expected: Expected, env: str, spec: str) -> str:
     """Expected agents of ``env``/``spec`` without any finished run, and expected seeds without one
-    (``bsac σ_lin seed 3 7 missing``): a statement is not decided on fewer runs than expected ('' when none)."""
+    (``bsac σ_lin seed 3 7 missing``): a statement is not decided on fewer runs than expected ('' when none).
+
+    A seed whose files exist but are not used (unreadable, unfinished, a copy, a truncated log, another
+    budget than the grid's) is expected too, whatever the grid says: its outcome is unknown, and a
+    claim about every run must not hold by leaving it out."""
     have: dict[tuple[str, str], set[int]] = {}
+    present: dict[tuple[str, str], set[int]] = {}
     for r in runs:
-        if r.finished and (r.env, r.spec) == (env, spec):
-            have.setdefault((r.algo, r.rescale), set()).add(r.seed)
+        if (r.env, r.spec) == (env, spec):
+            (have if r.finished else present).setdefault((r.algo, r.rescale), set()).add(r.seed)
     gone = []
     for (e, s, a, r), seeds in expected.items():
         if (e, s) != (env, spec):
             continue
-        lost = sorted(set(seeds or ()) - have.get((a, r), set()))
+        lost = sorted((set(seeds or ()) | present.get((a, r), set())) - have.get((a, r), set()))
         if (a, r) not in have:
             gone.append(label(a, r))
         elif lost:
@@ -186,7 +194,7 @@ def _avoid_slightly_lower(runs: list[Run], expected: Expected, groups: dict) -> 
     base = baseline_group(groups)
     bounded = bounded_groups(groups)
     for key, group in bounded.items() if base else ():
-        c = welch([final_return(r) for r in group], [final_return(r) for r in base], ALPHA / len(bounded))
+        c = welch_runs(group, base, final_return, ALPHA / len(bounded))
         verdict = judge_difference(c, -1)
         mean = float(np.mean(c.a))
         note = f" ({undecided_reason(c)})" if verdict == UNKNOWN else ""
@@ -220,6 +228,9 @@ def fig9_statements(replays: list[Replay]) -> list[Statement]:
     if free and pwl:
         shares = [np.concatenate([away_right_by_episode(r) for r in group]) for group in (pwl, free)]
         c = welch(*[(100 * s[np.isfinite(s)]).tolist() for s in shares])  # the unit: one re-run episode
+        mixed = mixed_settings([r.run for r in pwl], [r.run for r in free])
+        if mixed:
+            c = Comparison(c.a, c.b, None, None, c.alpha, f"runs of different {mixed}")
         verdict = judge_difference(c, -1)
         less.add(
             verdict,
@@ -290,6 +301,8 @@ def highway_statements(runs: list[Run], expected: Expected) -> list[Statement]:
         )
         if not all(np.isfinite(values)):  # max/min over a NaN decide nothing (and depend on the order)
             b.add(UNKNOWN, numbers + ": a non-finite final return among the runs, nothing to compare")
+        elif mixed_settings(free, constrained):
+            b.add(UNKNOWN, numbers + f": runs of different {mixed_settings(free, constrained)}, not comparable")
         elif best >= worst_kind:
             b.add(FAIL, numbers + f" at T = {t_end:,}")
         elif t_end < PAPER_CONVERGENCE["unconstrained"]:

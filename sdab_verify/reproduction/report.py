@@ -54,6 +54,7 @@ from sdab_verify.reproduction.runs import (
     training_counts,
     unfinished_note,
 )
+from sdab_verify.reproduction.screening import screen_against_grid
 from sdab_verify.reproduction.settings import buffer_note, reference_section, runs_table
 from sdab_verify.reproduction.statements import RULES, Statement, statements_table, tally
 
@@ -242,6 +243,7 @@ def generate_report(
     episodes: int = 10,
     grid: str | Path | None = None,
     highway_episodes: int = 3,
+    require_runs: bool = False,
 ) -> ReportResult:
     """Regenerate the reproduction report and its figures from the logs and agents that exist.
 
@@ -252,6 +254,9 @@ def generate_report(
     :param grid: a campaign file (``sdab campaign``'s TOML) naming the expected runs and seeds; default:
         the paper's agents, any seed.
     :param highway_episodes: randomized episodes per highway agent re-run for the interval-edge share.
+    :param require_runs: refuse (:class:`SdabError`, nothing written) an agents folder with no run in
+        it, or, with ``grid``, with none of the grid's runs (what ``sdab report`` does: a wrong
+        ``--agents`` or ``--grid`` must not read as a report of missing runs).
     """
     if not (1 <= episodes <= MAX_EPISODES and 1 <= highway_episodes <= MAX_EPISODES):
         raise SdabError(f"--episodes and --highway-episodes must be in [1, {MAX_EPISODES}]")
@@ -262,6 +267,9 @@ def generate_report(
     require_writable(report_dir, "--out")  # before minutes of replays
     require_writable(figures_dir, "the figures folder")
     runs = discover_runs(Path(agents_dir))
+    accepted = screen_against_grid(runs, grid) if grid is not None else None
+    if require_runs:
+        _require_runs(runs, Path(agents_dir), grid, accepted)
     fig9, replays = fig9_polar(runs, figures_dir, report_dir, episodes)
     fig6, _ = fig6_highway(runs, figures_dir, report_dir, highway_episodes)
     sections = [
@@ -300,6 +308,21 @@ def generate_report(
         len(runs),
         statements,
     )
+
+
+def _require_runs(runs: list[Run], agents_dir: Path, grid: str | Path | None, accepted: int | None) -> None:
+    """Bad input (exit 2) for ``sdab report``: no run under the folder, or none of the grid's."""
+    if not runs:
+        raise SdabError(
+            f"--agents {agents_dir}: no runs there (no <env>/<spec>/<algo>_<rescale>_seed<S>.json or .eval.jsonl); "
+            "is it the agents folder sdab train or sdab campaign wrote?"
+        )
+    if grid is not None and not accepted:
+        other = sorted({r.problem.split("(", 1)[-1].rstrip(")") for r in runs if r.problem and "grid's" in r.problem})
+        raise SdabError(
+            f"--grid {Path(grid).as_posix()}: none of its runs is under --agents {agents_dir} ({len(runs)} other "
+            f"run(s){': ' + other[0] if other else ', none the grid names'}); the wrong folder or the wrong grid?"
+        )
 
 
 def _assemble(
@@ -350,8 +373,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def require_agents_folder(path: str | Path, option: str = "--agents") -> Path:
-    """``path`` as the agents folder: a folder, or absent (a report of no runs, every agent listed as
-    missing); anything else that exists there (a file, a FIFO, a device) is bad input, and so is ''.
+    """``path`` as the agents folder: a folder, or absent (for :func:`generate_report`, a report of no
+    runs; ``sdab report`` refuses a folder with no run after this check); anything else that exists
+    there (a file, a FIFO, a device) is bad input, and so is ''.
 
     :raises SdabError: an empty path, or a path that exists and is not a folder (exit code 2).
     """
@@ -377,7 +401,9 @@ def run_cli(args: argparse.Namespace) -> int:
             raise SdabError(f"{args.grid}: invalid TOML: nested too deeply") from None
         except tomllib.TOMLDecodeError:
             pass  # the campaign loader says what is wrong
-    result = generate_report(args.out, args.agents, args.figures, args.episodes, args.grid, args.highway_episodes)
+    result = generate_report(
+        args.out, args.agents, args.figures, args.episodes, args.grid, args.highway_episodes, require_runs=True
+    )
     print(
         f"wrote {result.out} from {result.runs} run(s): {len(result.figures)} figure(s) drawn"
         + (f", skipped {', '.join(sorted(result.skipped))}" if result.skipped else "")

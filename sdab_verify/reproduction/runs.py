@@ -19,6 +19,12 @@ import numpy as np
 
 from sdab_verify.atomic import write_bytes_atomic
 from sdab_verify.errors import SdabError
+from sdab_verify.reproduction.screening import (
+    complete_log_problem,
+    identity_problem,
+    mark_duplicate_seeds,
+    require_distinct_times,
+)
 from sdab_verify.vocab import loads_strict
 
 DEFAULT_OUT = Path("reports/reproduction.md")
@@ -178,7 +184,9 @@ def discover_runs(agents_dir: Path) -> list[Run]:
             stem = path.parent / path.name.split(".")[0]
             if _STEM.match(stem.name):
                 stems.add(stem)
-    return [load_run(stem) for stem in sorted(stems)]
+    runs = [load_run(stem) for stem in sorted(stems)]
+    mark_duplicate_seeds(runs)
+    return runs
 
 
 def load_run(stem: Path) -> Run:
@@ -203,10 +211,14 @@ def load_run(stem: Path) -> Run:
                     raise ValueError(f"eval log line {number} is not a JSON object")
                 _check_types(record, _EVAL_TYPES, f"eval log line {number}")
             run.evals = sorted(records, key=lambda r: r["timesteps"])
+            require_distinct_times(run.evals)
         elif run.meta is not None:
             raise ValueError("metadata without its eval log")
     except (OSError, ValueError, KeyError, TypeError, RecursionError, SdabError) as err:
         run.problem = f"unreadable ({type(err).__name__}: {str(err)[:200]})"
+        return run
+    if run.meta is not None:
+        run.problem = identity_problem(run) or complete_log_problem(run)
     return run
 
 

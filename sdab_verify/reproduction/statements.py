@@ -185,6 +185,39 @@ def welch(a: Sequence[float], b: Sequence[float], alpha: float = ALPHA) -> Compa
     return Comparison(a, b, p, direction, alpha)
 
 
+def mixed_settings(*groups: Sequence[Run]) -> str:
+    """What differs between the runs of one comparison ('' when they share one step budget, spec
+    version and profile): per-seed values of runs of other budgets or specs measure other experiments.
+
+    >>> from pathlib import Path
+    >>> a, b = (Run(Path(f"x/y/bsac_lin_seed{k}"), "x", "y", "bsac", "lin", k, meta={"steps": n}) for k, n in ((0, 5), (1, 9)))
+    >>> mixed_settings([a], [b]), mixed_settings([a], [a])
+    ('budgets 5 / 9 steps', '')
+    """
+    runs = [r for group in groups for r in group]
+    parts = []
+    for what, key, unit in (
+        ("budgets", "steps", " steps"),
+        ("spec versions", "spec_hash", ""),
+        ("profiles", "profile", ""),
+    ):
+        values = {(r.meta or {}).get(key) for r in runs}
+        if len(values) > 1:
+            shown = sorted(str(v)[:12] if key == "spec_hash" else str(v) for v in values)
+            parts.append(f"{what} {' / '.join(shown)}{unit}")
+    return ", ".join(parts)
+
+
+def welch_runs(a: Sequence[Run], b: Sequence[Run], value: Callable[[Run], float], alpha: float = ALPHA) -> Comparison:
+    """:func:`welch` of ``value`` over the runs of ``a`` and ``b``; no test (undecided) when the runs
+    differ in budget, spec version or profile (:func:`mixed_settings`)."""
+    c = welch([value(r) for r in a], [value(r) for r in b], alpha)
+    mixed = mixed_settings(a, b)
+    if mixed:
+        return Comparison(c.a, c.b, None, None, alpha, f"runs of different {mixed}")
+    return c
+
+
 def judge_difference(c: Comparison, claimed: int, censored: tuple[bool, bool] = (False, False)) -> str:
     """Verdict on a claimed difference ``sign(a - b) == claimed``.
 
@@ -248,6 +281,8 @@ def combine(verdicts: Sequence[str]) -> str:
 
 def undecided_reason(c: Comparison) -> str:
     """Why a comparison did not decide, in words."""
+    if c.direction is None and c.untested.startswith("runs of different"):
+        return f"{c.untested}: not comparable"
     if c.direction is None and c.untested:
         return f"{c.untested} among the seeds: the test is undefined"
     if c.direction is None:
@@ -325,7 +360,7 @@ def against_baseline(
         return
     alpha = ALPHA / len(chosen)
     for key, runs in chosen.items():
-        c = welch([value(r) for r in runs], [value(r) for r in base], alpha)
+        c = welch_runs(runs, base, value, alpha)
         verdict = judge_difference(c, claimed) if claimed else judge_no_difference(c, excluded=+1)
         builder.add(verdict, _comparison_text(f"{what} {label(*key)} vs unconstrained", c, verdict))
 
@@ -356,6 +391,8 @@ def convergence_against_baseline(
         base_times = [_time(r, threshold) for r in base]
         censored = (any(c for _, c in times), any(c for _, c in base_times))
         c = welch([t for t, _ in times], [t for t, _ in base_times], alpha)
+        if mixed_settings(runs, base):
+            c = Comparison(c.a, c.b, None, None, alpha, f"runs of different {mixed_settings(runs, base)}")
         if all(c for _, c in times + base_times):
             verdict, note = UNKNOWN, f"no run reached {threshold:g} by its last evaluation"
         else:
@@ -382,7 +419,7 @@ def between_rescalers(builder: Builder, groups: Groups, value: Callable[[Run], f
     bounded = list(bounded_groups(groups).items())
     pairs = [(a, b) for i, a in enumerate(bounded) for b in bounded[i + 1 :]]
     for (key_a, runs_a), (key_b, runs_b) in pairs:
-        c = welch([value(r) for r in runs_a], [value(r) for r in runs_b], ALPHA / len(pairs))
+        c = welch_runs(runs_a, runs_b, value, ALPHA / len(pairs))
         verdict = judge_no_difference(c)
         builder.add(verdict, _comparison_text(f"{what} {label(*key_a)} vs {label(*key_b)}", c, verdict))
 

@@ -1,0 +1,279 @@
+"""Round 6 of the verdict hunt: ``sdab report`` deciding the paper's statements on evidence that is not there.
+
+Classes found (each test fails on the code before its fix):
+
+* an eval log cut short (its metadata says 50,000 steps, the log stops at 25,000) was a finished run
+  whose T and final return were wherever the log stopped: a later collapse vanished and "all
+  policies solve" held -> not used, its seed missing;
+* an eval log whose last record is not the metadata's final evaluation (edited) was used as is;
+* metadata contradicting the file name (a ``sac`` run filed as ``bsac_lin_seed4``, a pendulum run in
+  the lunar folder) counted as the agent the name says;
+* an eval log with the same timestep twice weighed that evaluation twice in every mean;
+* a copied seed (seed 0's files as ``seed2``, the metadata's seed edited) was a third seed: "no
+  significant differences" held on two runs -> a copy of another seed's model file is not used;
+* a run whose files exist but are not used (any of the above, unreadable, unfinished) was left out
+  of a claim about every run, which then held on the others -> its seed counts as missing;
+* runs of different budgets (or spec versions, profiles) were compared seed against seed -> the
+  comparison is undecided, "not comparable";
+* with ``--grid``, the grid's runs trained at another budget, profile or spec version counted as the
+  grid's -> not used, their seeds missing;
+* ``sdab report`` over a missing or empty agents folder, or one with none of the ``--grid``'s runs,
+  wrote a report of missing runs and exited 0 -> exit 2, one line, nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from report_runs import write_run
+
+from sdab_verify.cli import main
+from sdab_verify.reproduction import claims
+from sdab_verify.reproduction.report import generate_report
+from sdab_verify.reproduction.runs import default_expected, discover_runs, expected_from_campaign
+from sdab_verify.vocab import PASS, UNKNOWN
+
+STAB, AVOID = "pendulum-stabilize", "pendulum-avoid"
+
+
+def curve(start: float, end: float, jitter: float, n: int = 11, solved_from: int = 3) -> list[float]:
+    return [start + jitter if k < solved_from else end + jitter for k in range(n)]
+
+
+def pendulum_grid(root: Path, seeds: int = 3, every: int = 5000, specs=(STAB, AVOID)) -> Path:
+    """bsac lin/pwl/hyp + sac on ``specs``, ``seeds`` seeds, 11 evaluations every ``every`` steps."""
+    for spec in specs:
+        for seed in range(seeds):
+            j = 3.0 * seed
+            write_run(root, "pendulum", spec, f"sac_none_seed{seed}", curve(-1100, -100, j), every=every)
+            for rescale, end in (("lin", -101), ("pwl", -102), ("hyp", -103)):
+                write_run(root, "pendulum", spec, f"bsac_{rescale}_seed{seed}", curve(-900, end, j), every=every)
+    return root
+
+
+def statement(root: Path, where: str, start: str, expected=None) -> claims.Statement:
+    found = claims.pendulum_statements(discover_runs(root), expected or default_expected(), [])
+    return next(s for s in found if s.where == where and s.claim.startswith(start))
+
+
+def run_of(root: Path, spec: str, stem: str):
+    return next(r for r in discover_runs(root) if r.spec == spec and r.stem.name == stem)
+
+
+def edit_meta(root: Path, spec: str, stem: str, **changes) -> None:
+    path = root / "pendulum" / spec / f"{stem}.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), **changes}))
+
+
+# ---- an eval log that is not the run's whole log ----------------------------------------------
+def test_a_truncated_eval_log_does_not_hide_a_collapse(tmp_path: Path):
+    root = pendulum_grid(tmp_path)
+    write_run(root, "pendulum", AVOID, "bsac_hyp_seed0", curve(-900, -103, 0)[:6] + [-600.0] * 5, every=5000)
+    assert statement(root, "B.1, Fig 8", "All policies solve").verdict == "fail"  # the whole log: not solved
+    log = root / "pendulum" / AVOID / "bsac_hyp_seed0.eval.jsonl"
+    log.write_text("".join(log.read_text().splitlines(True)[:6]))  # cut at t = 25,000, before the collapse
+    run = run_of(root, AVOID, "bsac_hyp_seed0")
+    assert not run.finished and "ends at t=25,000" in run.problem and "50,000 steps" in run.problem
+    solve = statement(root, "B.1, Fig 8", "All policies solve")
+    assert solve.verdict == UNKNOWN and "bsac σ_hyp seed 0 missing" in solve.evidence  # was "holds"
+
+
+def test_an_eval_log_whose_last_record_is_not_the_final_evaluation_is_not_used(tmp_path: Path):
+    root = pendulum_grid(tmp_path, seeds=1, specs=(STAB,))
+    log = root / "pendulum" / STAB / "bsac_lin_seed0.eval.jsonl"
+    lines = [json.loads(line) for line in log.read_text().splitlines()]
+    lines[-1]["mean_return"] = -50.0
+    log.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    run = run_of(root, STAB, "bsac_lin_seed0")
+    assert not run.finished and "differs from the metadata's final evaluation in mean_return" in run.problem
+    assert run_of(root, STAB, "bsac_pwl_seed0").finished  # the untouched ones are used
+
+
+def test_an_eval_log_with_a_timestep_twice_is_unreadable(tmp_path: Path):
+    root = pendulum_grid(tmp_path, seeds=1, specs=(STAB,))
+    log = root / "pendulum" / STAB / "bsac_lin_seed0.eval.jsonl"
+    lines = log.read_text().splitlines(True)
+    log.write_text("".join(lines + [lines[-1]] * 20))  # the final evaluation 21 times
+    run = run_of(root, STAB, "bsac_lin_seed0")
+    assert not run.finished and "two evaluations at t=50000" in run.problem
+
+
+# ---- metadata that is another run's ------------------------------------------------------------
+@pytest.mark.parametrize(
+    "stem, folder, message",
+    [
+        ("bsac_lin_seed4", ("pendulum", STAB), "names algo 'sac'"),  # the unconstrained run counted as bounded
+        ("sac_none_seed1", ("pendulum", STAB), "names seed 0"),  # seed 0 counted twice
+        ("sac_none_seed0", ("pendulum", AVOID), "names spec 'pendulum-stabilize'"),
+        ("sac_none_seed0", ("lunar", "lunar-stabilize"), "names spec"),
+    ],
+)
+def test_metadata_that_contradicts_the_file_name_is_not_used(tmp_path: Path, stem, folder, message):
+    source = tmp_path / "src"
+    write_run(source, "pendulum", STAB, "sac_none_seed0", curve(-1100, -100, 0), every=5000)
+    root = tmp_path / "agents"
+    (root / folder[0] / folder[1]).mkdir(parents=True)
+    for suffix in (".json", ".eval.jsonl"):
+        shutil.copy(
+            source / "pendulum" / STAB / f"sac_none_seed0{suffix}", root / folder[0] / folder[1] / f"{stem}{suffix}"
+        )
+    (run,) = discover_runs(root)
+    assert not run.finished and message in run.problem, run.problem
+
+
+def test_metadata_of_another_environment_is_not_used(tmp_path: Path):
+    root = pendulum_grid(tmp_path, seeds=1, specs=(STAB,))
+    edit_meta(root, STAB, "bsac_lin_seed0", env_id="LunarLander-v3")
+    assert "names env 'LunarLander-v3'" in run_of(root, STAB, "bsac_lin_seed0").problem
+    edit_meta(root, STAB, "bsac_lin_seed0", env_id="Pendulum-v1")  # the twin: the right env is used
+    assert run_of(root, STAB, "bsac_lin_seed0").finished
+
+
+# ---- a copied seed -----------------------------------------------------------------------------
+def _copy_seed(root: Path, spec: str, stem: str, seed: int, to: int) -> None:
+    folder = root / "pendulum" / spec
+    for suffix in (".json", ".eval.jsonl", ".zip"):
+        shutil.copy(folder / f"{stem}_seed{seed}{suffix}", folder / f"{stem}_seed{to}{suffix}")
+    edit_meta(root, spec, f"{stem}_seed{to}", seed=to)
+
+
+def test_a_copied_seed_is_not_a_third_seed(tmp_path: Path):
+    root = pendulum_grid(tmp_path, seeds=3, specs=(STAB,))
+    folder = root / "pendulum" / STAB
+    for seed in range(3):
+        for rescale in ("lin", "pwl", "hyp"):  # a model file each, as sdab train leaves
+            (folder / f"bsac_{rescale}_seed{seed}.zip").write_bytes(f"PK model {rescale} {seed}".encode())
+    claim = "No significant differences"
+    assert statement(root, "B.1, Fig 8 (stabilize)", claim).verdict == PASS  # the twin: 3 distinct seeds hold
+    _copy_seed(root, STAB, "bsac_lin", 0, to=2)  # seed 2 replaced by a copy of seed 0
+    run = run_of(root, STAB, "bsac_lin_seed2")
+    assert not run.finished and "the same model file as seed 0" in run.problem
+    found = statement(root, "B.1, Fig 8 (stabilize)", claim)
+    assert found.verdict == UNKNOWN and "(n=2)" in found.evidence and "bsac σ_lin seed 2 missing" in found.evidence
+
+
+# ---- runs that are not one experiment ----------------------------------------------------------
+def test_runs_of_different_budgets_are_not_compared(tmp_path: Path):
+    root = pendulum_grid(tmp_path, seeds=3, specs=(STAB,))
+    for seed in range(3):  # bsac σ_pwl trained half as long: T = 25,000
+        write_run(root, "pendulum", STAB, f"bsac_pwl_seed{seed}", curve(-900, -102, 3.0 * seed), every=2500)
+    found = statement(root, "B.1, Fig 8 (stabilize)", "No significant differences")
+    assert found.verdict == UNKNOWN, found.evidence  # was "holds"
+    assert "runs of different budgets 25000 / 50000 steps: not comparable" in found.evidence
+    assert "bsac σ_lin vs bsac σ_hyp: -98.0 (n=3) vs -100.0 (n=3), Welch p" in found.evidence  # same budget: tested
+
+
+def test_runs_of_different_spec_versions_are_not_compared(tmp_path: Path):
+    root = pendulum_grid(tmp_path, seeds=3, specs=(STAB,))
+    for seed in range(3):
+        edit_meta(root, STAB, f"sac_none_seed{seed}", spec_hash="1" * 64)
+    found = statement(root, "B.1, Fig 8 (stabilize)", "The stabilizing bounds give higher")
+    assert found.verdict == UNKNOWN and "spec versions 000000000000 / 111111111111" in found.evidence
+    assert statement(root, "B.1, Fig 8 (stabilize)", "No significant differences").verdict == PASS  # the twin
+
+
+# ---- a campaign grid ---------------------------------------------------------------------------
+GRID = """
+[campaign]
+name = "tiny"
+
+[defaults]
+profile = "paper"
+
+[[grid]]
+env = "Pendulum-v1"
+specs = ["pendulum-stabilize"]
+algos = ["bsac", "sac"]
+rescales = ["lin", "pwl", "hyp", "none"]
+seeds = [0, 1, 2]
+steps = 50000
+"""
+
+
+def _grid_folder(tmp_path: Path, every: int, spec_hash: str | None = None, profile: str = "paper") -> tuple[Path, Path]:
+    from sdab_verify.spec import load
+
+    grid = tmp_path / "tiny.toml"
+    grid.write_text(GRID)
+    root = pendulum_grid(tmp_path / "agents", seeds=3, every=every, specs=(STAB,))
+    for path in (root / "pendulum" / STAB).glob("*.json"):
+        edit_meta(root, STAB, path.stem, spec_hash=spec_hash or load(STAB).content_hash, profile=profile)
+    return grid, root
+
+
+def _grid_statement(root: Path, grid: Path) -> claims.Statement:
+    from sdab_verify.reproduction.screening import screen_against_grid
+
+    runs = discover_runs(root)
+    screen_against_grid(runs, grid)
+    found = claims.pendulum_statements(runs, expected_from_campaign(grid), [])
+    return next(s for s in found if s.claim.startswith("No significant") and "stabilize" in s.where)
+
+
+@pytest.mark.parametrize(
+    "every, spec_hash, profile, message",
+    [
+        (500, None, "paper", "trained 5000 steps, the grid's budget is 50000"),
+        (5000, "0" * 64, "paper", "spec hash 000000000000, the grid's"),
+        (5000, None, "cpu", "profile 'cpu', the grid's 'paper'"),
+    ],
+)
+def test_runs_the_grid_names_but_of_another_experiment_are_not_the_grids(tmp_path, every, spec_hash, profile, message):
+    grid, root = _grid_folder(tmp_path, every, spec_hash, profile)
+    found = _grid_statement(root, grid)
+    assert found.verdict == UNKNOWN and "Missing: bsac σ_lin, bsac σ_pwl" in found.evidence  # was "holds"
+    out = tmp_path / "r.md"
+    result = generate_report(out, root, episodes=1, grid=grid, highway_episodes=1)
+    assert any(message in m for m in result.missing), result.missing
+
+
+def test_the_grids_own_runs_still_decide(tmp_path: Path, capsys):
+    """The twin of the refusals: runs of the grid's budget, profile and spec version are used."""
+    grid, root = _grid_folder(tmp_path, 5000)
+    assert _grid_statement(root, grid).verdict == PASS
+    out = tmp_path / "r.md"
+    argv = ["report", "--agents", str(root), "--grid", str(grid), "--out", str(out), "--episodes", "1"]
+    assert main([*argv, "--highway-episodes", "1"]) == 0 and out.exists()
+
+
+# ---- sdab report over the wrong folder ---------------------------------------------------------
+def _one_line_exit_2(argv: list[str], capsys, needle: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0], err
+
+
+@pytest.mark.parametrize("layout", ["missing", "empty", "unrelated files"])
+def test_report_over_a_folder_without_runs_is_exit_2(tmp_path: Path, capsys, layout):
+    agents = tmp_path / "agents"
+    if layout != "missing":
+        (agents / "pendulum" / STAB).mkdir(parents=True)
+    if layout == "unrelated files":
+        (agents / "pendulum" / STAB / "notes.json").write_text("{}")
+        (agents / "README.md").write_text("x")
+    out = tmp_path / "out" / "r.md"
+    _one_line_exit_2(["report", "--agents", str(agents), "--out", str(out), "--episodes", "1"], capsys, "no runs there")
+    assert not out.exists() and not (tmp_path / "out").exists()
+
+
+def test_report_over_a_folder_with_none_of_the_grids_runs_is_exit_2(tmp_path: Path, capsys):
+    grid, root = _grid_folder(tmp_path, 500)  # every run trained 5,000 steps, the grid's 50,000
+    out = tmp_path / "out" / "r.md"
+    argv = ["report", "--agents", str(root), "--grid", str(grid), "--out", str(out), "--episodes", "1"]
+    _one_line_exit_2(argv, capsys, "none of its runs is under --agents")
+    assert not out.exists()
+    other = tmp_path / "lunar-only"  # runs the grid does not name at all
+    write_run(other, "lunar", "lunar-stabilize", "sac_none_seed0", [-300.0, 100.0], every=5000, length=400.0)
+    argv[2] = str(other)
+    _one_line_exit_2(argv, capsys, "none the grid names")
+
+
+def test_report_over_a_folder_with_one_run_is_written(tmp_path: Path):
+    """The twin: one run is a report (every other agent listed missing), exit 0."""
+    agents = tmp_path / "agents"
+    write_run(agents, "pendulum", STAB, "sac_none_seed0", curve(-1100, -100, 0), every=5000)
+    out = tmp_path / "r.md"
+    assert main(["report", "--agents", str(agents), "--out", str(out), "--episodes", "1"]) == 0 and out.exists()
