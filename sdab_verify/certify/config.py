@@ -366,12 +366,37 @@ def _fuzz_entry(entry: Any, i: int, fail: Callable[[str], SdabError], agents_dir
     weight = out["weight"]
     if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not 0 < weight < math.inf:
         raise fail(f"fuzz[{i}]: weight must be a finite number > 0, got {weight!r}")
+    _fuzz_settings(out, i, fail)
     missing = [p for p in out["agents"] if not Path(p).is_file()]
     if missing:
         raise fail(f"fuzz[{i}]: agent file(s) not found: {', '.join(missing)}")
     if "agent" in out["policies"] and not out["agents"]:
         raise fail(f"fuzz[{i}]: policy kind 'agent' needs agents = [\"path.zip\", ...]")
     return out
+
+
+#: the largest ``state_scale`` (x the budget's state_examples, itself at most 1e9)
+MAX_STATE_SCALE = 1e6
+
+
+def _fuzz_settings(out: dict[str, Any], i: int, fail: Callable[[str], SdabError]) -> None:
+    """The switches and periods of a ``[[fuzz]]`` entry, typed: a string ``perturb = "false"`` read
+    as true, ``reference_every = -1`` switched the symbolic cross-check off (and made the check's
+    counterexample unreplayable: ``--replay`` refuses it), ``state_scale = "x"``, NaN or inf was a
+    traceback, 1e30 a campaign that never started, and 0 ran one example (``states = false`` drops it)."""
+    for key in ("perturb", "initial_states", "states"):
+        if not isinstance(out[key], bool):
+            raise fail(f"fuzz[{i}]: {key} must be true or false, got {out[key]!r}")
+    for key in ("reference_every", "state_reference_every"):
+        value = out[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise fail(f"fuzz[{i}]: {key} must be an int >= 0 (0 = off), got {value!r}")
+    scale = out["state_scale"]
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 < scale <= MAX_STATE_SCALE:
+        raise fail(
+            f"fuzz[{i}]: state_scale must be a number in (0, {MAX_STATE_SCALE:.0e}] (x the budget's "
+            f"state_examples; states = false drops the fuzz-states check), got {scale!r}"
+        )
 
 
 def _is_pattern(p: str) -> bool:

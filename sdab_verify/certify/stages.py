@@ -275,6 +275,10 @@ def _fatal_shard(err: SdabError, spec: Spec, t0: float) -> dict:
     }
 
 
+#: the most examples one fuzz-states check may ask for (the budget's own cap on state_examples)
+MAX_STATE_EXAMPLES = 10**9
+
+
 class FuzzStage(Stage):
     name = "fuzz"
     unit = "shards"
@@ -318,14 +322,13 @@ class FuzzStage(Stage):
                 )
                 self.plans[p.name] = p
                 if t["states"]:
-                    q = _Plan(
-                        f"fuzz-states/{spec}/{r}",
-                        "fuzz-states",
-                        t,
-                        r,
-                        steps=0,
-                        examples=max(1, round(ctx.budget.state_examples * t["state_scale"])),
-                    )
+                    examples = max(1, round(ctx.budget.state_examples * t["state_scale"]))
+                    if examples > MAX_STATE_EXAMPLES:  # its shard list alone would not fit in memory
+                        raise SdabError(
+                            f"{ctx.cfg.source}: fuzz[{i}]: {examples:.3g} state examples (budget state_examples x "
+                            f"state_scale) is beyond any campaign (at most {MAX_STATE_EXAMPLES:.0e})"
+                        )
+                    q = _Plan(f"fuzz-states/{spec}/{r}", "fuzz-states", t, r, steps=0, examples=examples)
                     self.plans[q.name] = q
         return list(self.plans.values())
 
