@@ -277,3 +277,57 @@ def test_report_over_a_folder_with_one_run_is_written(tmp_path: Path):
     write_run(agents, "pendulum", STAB, "sac_none_seed0", curve(-1100, -100, 0), every=5000)
     out = tmp_path / "r.md"
     assert main(["report", "--agents", str(agents), "--out", str(out), "--episodes", "1"]) == 0 and out.exists()
+
+
+# ---- Fig 9: the unit is the seed ---------------------------------------------------------------
+def _replay(run, right_shares: list[float]):
+    """Episodes whose away-from-upright states lie on the right in the given shares (θ = ∓2.5 rad)."""
+    import numpy as np
+
+    from sdab_verify.reproduction.pendulum import Replay
+
+    states, episode_of = [], []
+    for k, share in enumerate(right_shares):
+        right = int(round(100 * share))
+        states += [[-2.5, 0.0]] * right + [[2.5, 0.0]] * (100 - right)
+        episode_of += [k] * 100
+    return Replay(run, np.asarray(states), np.asarray(episode_of), len(right_shares), -150.0, 0, 0, 0)
+
+
+def _fig9(tmp_path: Path, seeds: int, pwl_share: float):
+    root = pendulum_grid(tmp_path, seeds=seeds, specs=(AVOID,))
+    runs = {r.stem.name: r for r in discover_runs(root)}
+    replays = []
+    for seed in range(seeds):
+        replays.append(_replay(runs[f"sac_none_seed{seed}"], [0.45 + 0.02 * seed, 0.5, 0.55] * 4))
+        replays.append(_replay(runs[f"bsac_pwl_seed{seed}"], [pwl_share + 0.02 * seed, pwl_share + 0.05] * 6))
+    return root, replays
+
+
+def test_fig9_on_one_seed_each_is_undecided_however_many_episodes(tmp_path: Path):
+    """12 episodes of one σ_pwl agent against 12 of one unconstrained agent "held" (Welch over episodes:
+    repeated measures of one policy each); a seed per side is no test."""
+    _, replays = _fig9(tmp_path, seeds=1, pwl_share=0.1)
+    less = claims.fig9_statements(replays)[1]
+    assert less.verdict == UNKNOWN and "1 seed on a side: no test" in less.evidence, less.evidence
+    assert "per re-run episode 12.5 % vs 50.0 % (12 vs 12 episodes, not the unit)" in less.evidence
+    _, same = _fig9(tmp_path / "same", seeds=1, pwl_share=0.48)  # "does not hold" before: 12 >= 10 "seeds"
+    assert claims.fig9_statements(same)[1].verdict == UNKNOWN
+
+
+@pytest.mark.parametrize("pwl_share, verdict", [(0.1, PASS), (0.8, "fail")])
+def test_fig9_on_three_seeds_each_decides(tmp_path: Path, pwl_share, verdict):
+    _, replays = _fig9(tmp_path, seeds=3, pwl_share=pwl_share)
+    less = claims.fig9_statements(replays)[1]
+    assert less.verdict == verdict and "(n=3) vs" in less.evidence, less.evidence
+
+
+def test_fig9_with_a_finished_seed_not_re_run_is_undecided(tmp_path: Path):
+    """The statements are decided on the agents re-run; a finished seed without a model file left out."""
+    root, replays = _fig9(tmp_path, seeds=3, pwl_share=0.1)
+    found = claims.pendulum_statements(discover_runs(root), default_expected(), replays)
+    assert next(s for s in found if s.claim.startswith("The constrained σ_pwl")).verdict == PASS  # the twin
+    kept = [r for r in replays if r.run.stem.name != "bsac_pwl_seed2"]
+    found = claims.pendulum_statements(discover_runs(root), default_expected(), kept)
+    less = next(s for s in found if s.claim.startswith("The constrained σ_pwl"))
+    assert less.verdict == UNKNOWN and "bsac_pwl_seed2 not re-run" in less.evidence, less.evidence

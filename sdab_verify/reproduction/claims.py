@@ -116,7 +116,7 @@ def pendulum_statements(runs: list[Run], expected: Expected, replays: list[Repla
     convergence_against_baseline(b, stab, PENDULUM_SOLVED, claimed=0)
     out.append(b.build(missing_kinds(runs, expected, "pendulum", "pendulum-stabilize")))
     out.append(_avoid_slightly_lower(runs, expected, avoid))
-    out += fig9_statements(replays)
+    out += fig9_statements(replays, _fig9_missing(runs, expected, avoid, replays))
     return out
 
 
@@ -204,8 +204,30 @@ def _avoid_slightly_lower(runs: list[Run], expected: Expected, groups: dict) -> 
     return b.build(missing_kinds(runs, expected, "pendulum", "pendulum-avoid"))
 
 
-def fig9_statements(replays: list[Replay]) -> list[Statement]:
-    """Fig 9: the unconstrained agent uses both sides about equally; σ_pwl uses the right side less."""
+def _fig9_missing(runs: list[Run], expected: Expected, avoid: dict, replays: list[Replay]) -> dict[str, str]:
+    """Per Fig 9 agent (``"none"``, ``"pwl"``): its missing seeds on pendulum-avoid and its finished
+    seeds that were not re-run (no model file): Fig 9's statements are not decided without them."""
+    missing = missing_kinds(runs, expected, "pendulum", "pendulum-avoid")
+    rerun = {r.run.stem for r in replays}
+    out = {}
+    for rescale, kinds in (("none", ("sac (unconstrained)",)), ("pwl", ("bsac σ_pwl",))):
+        skipped = [r for (a, k), group in avoid.items() if k == rescale for r in group if r.stem not in rerun]
+        parts = [_missing_of(missing, kinds)] + [f"{r.stem.name} not re-run" for r in skipped]
+        out[rescale] = ", ".join(p for p in parts if p)
+    return out
+
+
+def fig9_statements(replays: list[Replay], missing: dict[str, str] | None = None) -> list[Statement]:
+    """Fig 9: the unconstrained agent uses both sides about equally; σ_pwl uses the right side less.
+
+    The unit of the comparison is the seed, as everywhere (one re-run agent: the share of its
+    away-from-upright states on the right, its episodes pooled); episodes of one agent are repeated
+    measures of one policy, not independent samples of "the constrained policies".
+
+    :param missing: per agent (``"none"``, ``"pwl"``) what is missing or was not re-run (keeps a
+        statement that would hold undecided).
+    """
+    missing = missing or {}
     free = [r for r in replays if r.run.rescale == "none"]
     pwl = [r for r in replays if r.run.rescale == "pwl"]
     sym = Builder("B.1, Fig 9", "The unconstrained policy uses the left and right side roughly equally.")
@@ -226,23 +248,32 @@ def fig9_statements(replays: list[Replay]) -> list[Statement]:
             + f", {sum(r.episodes for r in free)} re-run episodes of {len(free)} seed(s)",
         )
     if free and pwl:
-        shares = [np.concatenate([away_right_by_episode(r) for r in group]) for group in (pwl, free)]
-        c = welch(*[(100 * s[np.isfinite(s)]).tolist() for s in shares])  # the unit: one re-run episode
+        per_seed = [[100 * side_use(r.states).away_right for r in group] for group in (pwl, free)]
+        c = welch(*[[v for v in values if np.isfinite(v)] for values in per_seed])  # the unit: a seed
         mixed = mixed_settings([r.run for r in pwl], [r.run for r in free])
         if mixed:
             c = Comparison(c.a, c.b, None, None, c.alpha, f"runs of different {mixed}")
         verdict = judge_difference(c, -1)
+        episodes = [np.concatenate([away_right_by_episode(r) for r in group]) for group in (pwl, free)]
+        means = [
+            f"{100 * float(np.mean(e[np.isfinite(e)])):.1f} %" if np.isfinite(e).any() else "n/a" for e in episodes
+        ]
         less.add(
             verdict,
-            "per-episode share of the away-from-upright states on the right, σ_pwl vs unconstrained: "
-            + c.numbers(" %").replace("n=", "episodes=")
-            + " (the unit here is a re-run episode, not a seed)"
+            "share of the away-from-upright states on the right per seed (its episodes pooled), σ_pwl vs "
+            f"unconstrained: {c.numbers(' %')}; per re-run episode {means[0]} vs {means[1]} "
+            f"({sum(len(e) for e in episodes[:1])} vs {sum(len(e) for e in episodes[1:])} episodes, not the unit)"
             + (f" ({undecided_reason(c)})" if verdict == UNKNOWN else ""),
         )
-    missing = ", ".join(n for n, group in (("sac (unconstrained)", free), ("bsac σ_pwl", pwl)) if not group)
+    absent = ", ".join(n for n, group in (("sac (unconstrained)", free), ("bsac σ_pwl", pwl)) if not group)
+    gaps = ", ".join(
+        m for m in (absent + (" not re-run" if absent else ""), missing.get("none", ""), missing.get("pwl", "")) if m
+    )
     return [
-        sym.build("" if free else "sac (unconstrained) not re-run"),
-        less.build(missing + (" not re-run" if missing else "")),
+        sym.build(
+            ", ".join(m for m in ("" if free else "sac (unconstrained) not re-run", missing.get("none", "")) if m)
+        ),
+        less.build(gaps),
     ]
 
 
