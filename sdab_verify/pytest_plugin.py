@@ -36,7 +36,10 @@ certify``, with the session's real duration and the sha256 of the plugin's confi
 at the end as an artifact: ``--sdab-certificate PREFIX`` (default ``<rootdir>/.sdab/certificate``)
 -> ``.json``, ``.md``, ``.junit.xml`` (one per worker under pytest-xdist); counterexamples,
 traces and the example database go under ``--sdab-output`` (default ``<rootdir>/.sdab``); file
-names hold no ``:``. A session without any call writes nothing, but replaces an earlier session's
+names hold no ``:``. A test that requests ``sdab_certify`` and fails or errors outside its calls
+(its own assertion about the returned evidence, a fixture's setup) is a failing required entry of
+the certificate (``kind = "pytest-test"``); an xfailed one is an informational finding, a skipped one a
+skip note. A session without any call writes nothing, but replaces an earlier session's
 certificate at its prefix by a ``passed: false`` marker (no evidence). With pytest's ``--junitxml`` each test also carries the properties
 ``sdab_steps``, ``sdab_examples``, ``sdab_p_upper_95``, ``sdab_violations``.
 
@@ -67,6 +70,12 @@ _STARTED = pytest.StashKey[tuple]()
 _CERTIFICATE = pytest.StashKey[dict]()
 #: spec name -> (Spec.built_hash, the first call that built it): one spec per name in a session
 _BUILT = pytest.StashKey[dict]()
+#: node ids of tests whose own sdab_certify call left a failing required entry (their failure is said)
+_FAILED_TESTS = pytest.StashKey[set]()
+#: node id -> the outcome recorded for a test that requests sdab_certify and did not pass
+_OUTCOMES = pytest.StashKey[dict]()
+#: skip notes for the certificate: tests requesting sdab_certify that were skipped
+_SKIPPED = pytest.StashKey[list]()
 _MARKER_KEYS = (
     "spec",
     "rescale",
@@ -117,6 +126,9 @@ def pytest_configure(config: pytest.Config) -> None:
     config.stash[_CALLS] = []
     config.stash[_STARTED] = (time.time(), time.perf_counter())
     config.stash[_BUILT] = {}
+    config.stash[_FAILED_TESTS] = set()
+    config.stash[_OUTCOMES] = {}
+    config.stash[_SKIPPED] = []
     steps = config.getoption("--sdab-steps")
     if steps is not None and steps < 1:
         raise pytest.UsageError(f"--sdab-steps must be >= 1, got {steps}")
@@ -192,9 +204,11 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
         except Exception as err:  # a misspelt keyword, an internal error: this call certified nothing --
             # a failing entry, never a session certificate passing on the other calls alone
             config.stash[_RESULTS].append(_failed_call(name, f"{type(err).__name__}: {err}"))
+            config.stash[_FAILED_TESTS].add(request.node.nodeid)
             raise
         if error is not None:  # outside the except block: no chained traceback in the report
             config.stash[_RESULTS] += entries
+            config.stash[_FAILED_TESTS].add(request.node.nodeid)
             pytest.fail(f"sdab: {request.node.nodeid}: {error}", pytrace=False)
         config.stash[_RESULTS] += entries
         rollouts = entries[-1]
@@ -202,10 +216,57 @@ def sdab_certify(request: pytest.FixtureRequest) -> Callable[..., dict]:
             request.node.user_properties.append((f"sdab_{key}", rollouts.get(key)))
         failed = [e for e in entries if e["required"] and not e["passed"]]
         if failed:
+            config.stash[_FAILED_TESTS].add(request.node.nodeid)
             pytest.fail("\n".join(_failure_text(request.node.nodeid, e) for e in failed), pytrace=False)
         return {**rollouts, "stages": {e["kind"]: {k: v for k, v in e.items() if k != "_seconds"} for e in entries}}
 
     return certify_call
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Any:
+    report = yield
+    if "sdab_certify" in getattr(item, "fixturenames", ()):
+        _record_outcome(item.config, item.nodeid, report, call)
+    return report
+
+
+def _record_outcome(config: pytest.Config, nodeid: str, report: Any, call: pytest.CallInfo) -> None:
+    """A test that requests ``sdab_certify`` and does not pass is in the session certificate: the
+    certificate judged only the calls' entries, so a test whose own check of the evidence failed
+    after a passing call (``assert result["steps"] >= N``), or that errored before its call, left a
+    PASSED certificate beside a failing run. Failed or errored: a failing required entry (unless its
+    own call's failure already says it); xfailed: an informational finding; skipped: a skip note."""
+    if _OUTCOMES not in config.stash or nodeid in config.stash[_OUTCOMES]:
+        return  # one entry per test (a setup error is not repeated by its teardown)
+    why = call.excinfo.exconly().strip().splitlines()[0][:300] if call.excinfo is not None else ""
+    if report.failed:
+        if nodeid in config.stash[_FAILED_TESTS]:
+            return  # its sdab_certify call failed, and its entry says why
+        outcome, required = ("failed" if report.when == "call" else f"error in {report.when}"), True
+    elif report.skipped and hasattr(report, "wasxfail"):
+        outcome, required = "xfailed", False
+    elif report.skipped:
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else why
+        config.stash[_SKIPPED].append({"stage": "pytest", "reason": f"{nodeid}: skipped ({str(reason)[:200]})"})
+        config.stash[_OUTCOMES][nodeid] = "skipped"
+        return
+    else:
+        return
+    from sdab_verify.certify.certificate import entry
+
+    config.stash[_OUTCOMES][nodeid] = outcome
+    text = f"the test requesting sdab_certify {outcome} outside its sdab_certify calls" + (f": {why}" if why else "")
+    config.stash[_RESULTS].append(
+        entry(
+            safe_name(f"pytest/{nodeid}") + "/test",
+            "pytest-test",
+            False,
+            required=required,
+            outcome=outcome,
+            reason=text,
+        )
+    )
 
 
 def _failed_call(name: str, error: str) -> dict:
@@ -552,6 +613,7 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
             "state_examples": sum(c["examples"] for c in checks if c["kind"] == "fuzz-states"),
         },
         built={name: digest for name, (digest, _) in config.stash[_BUILT].items()},
+        skipped=config.stash.get(_SKIPPED, []),
         extra={"plugin_config": plugin_config},
     )
     if exitstatus in (pytest.ExitCode.INTERRUPTED, pytest.ExitCode.INTERNAL_ERROR):  # recorded, not a certificate

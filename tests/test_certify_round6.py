@@ -72,3 +72,83 @@ def test_the_valid_settings_still_load(tmp_path):
     lines = "perturb = false\ninitial_states = true\nstates = true\nreference_every = 0\nstate_scale = 0.5"
     cfg = load_config(write_config(tmp_path, _FUZZ.format(line=lines)))
     assert cfg.fuzz[0]["state_scale"] == 0.5 and cfg.fuzz[0]["perturb"] is False
+
+
+OUTCOMES = """
+    import numpy as np
+    import pytest
+
+    SMALL = dict(spec="pendulum-stabilize", steps=40, horizon=20, max_envs=1, states=0, check="off")
+
+    def test_good(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+
+    def test_own_evidence_check_fails(sdab_certify):
+        result = sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+        assert result["steps"] >= 10**9, "the test asks for more evidence than the call gathered"
+
+    @pytest.fixture
+    def broken_env():
+        raise RuntimeError("the environment fixture cannot be built")
+
+    def test_setup_error(broken_env, sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+"""
+
+
+def _plugin_certificate(pytester) -> dict:
+    import json
+
+    return json.loads((pytester.path / ".sdab" / "certificate.json").read_text())
+
+
+def test_a_test_that_fails_or_errors_around_its_sdab_call_fails_the_session_certificate(pytester):
+    """Was PASSED: the session certificate judged only the calls' entries, so a test whose own check of
+    the evidence failed after its call (``assert result["steps"] >= ...``), or which errored in setup
+    before its call, left a PASSED certificate beside a failing pytest run. Each such test is now a
+    failing required entry naming its outcome; the passing test's entry stays passed."""
+    pytester.makepyfile(test_outcomes=OUTCOMES)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1, failed=1, errors=1)
+    data = _plugin_certificate(pytester)
+    assert data["passed"] is False and data["exit_code"] == 1
+    bad = {c["name"]: c for c in data["checks"] if c["required"] and not c["passed"]}
+    assert any("test_own_evidence_check_fails" in n for n in bad), list(bad)
+    assert any("test_setup_error" in n for n in bad), list(bad)
+    assert all("test_good" not in n for n in bad)
+    text = " ".join(c.get("reason", "") for c in bad.values())
+    assert "failed" in text and "error" in text
+    junit = (pytester.path / ".sdab" / "certificate.junit.xml").read_text()
+    assert junit.count("<failure") == 2
+
+
+XFAIL_AND_SKIP = """
+    import numpy as np
+    import pytest
+
+    SMALL = dict(spec="pendulum-stabilize", steps=40, horizon=20, max_envs=1, states=0, check="off")
+
+    def test_good(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+
+    @pytest.mark.xfail(reason="known")
+    def test_expected_to_fail(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+        assert False
+
+    @pytest.mark.skip(reason="not today")
+    def test_skipped(sdab_certify):
+        sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+"""
+
+
+def test_an_xfailed_or_skipped_certify_test_is_said_never_silently_passed(pytester):
+    """An xfailed test (its call passed, the test failed as declared) is an informational finding and a
+    skipped one a skip note: the certificate passes on the evidence gathered and says what it lacks."""
+    pytester.makepyfile(test_xs=XFAIL_AND_SKIP)
+    pytester.runpytest_subprocess("-p", "no:cacheprovider").assert_outcomes(passed=1, xfailed=1, skipped=1)
+    data = _plugin_certificate(pytester)
+    assert data["passed"] is True
+    info = [c for c in data["checks"] if not c["required"]]
+    assert len(info) == 1 and "test_expected_to_fail" in info[0]["name"] and not info[0]["passed"]
+    assert any("test_skipped" in s["reason"] for s in data["skipped"])

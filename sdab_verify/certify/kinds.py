@@ -105,3 +105,5 @@ register(CheckKind("check", "check", False, _check))
 register(CheckKind("fuzz-rollouts", "fuzz", True, _fuzz))
 register(CheckKind("fuzz-states", "fuzz", True, _fuzz))
 register(CheckKind("audit", "audit", True, _audit))
+# the pytest plugin: a test requesting sdab_certify that failed, errored or xfailed outside its calls
+register(CheckKind("pytest-test", "pytest", False, lambda e: e.get("reason") or "the test did not pass"))
