@@ -462,7 +462,7 @@ def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes:
 
     if plan["mode"] == "enforced":
         try:
-            agent = load_agent(agent_path, env, vecnormalize=norm_path)
+            agent = load_agent(agent_path, env, vecnormalize=norm_path, exact_action_bounds=True)
         except SpaceMismatchError as err:  # only a sound file trained on another action space is reworded
             if not str(err).startswith("action_space"):
                 raise
@@ -471,11 +471,8 @@ def _load(agent_path: Path, env: Any, plan: dict, norm_path: Path | None, notes:
                 f"[-1, 1] (the wrapper's space); this one does not ({err}); audit it without "
                 f"--enforce (monitor mode)"
             ) from None
-    else:
-        try:
-            agent = load_agent(agent_path, observation_space=env.observation_space, vecnormalize=norm_path)
-        except AgentFileError:  # no readable action space in the file: the environment's
-            agent = load_agent(agent_path, env, vecnormalize=norm_path)
+    else:  # the file's own Box, exactly as SB3's load(path) rebuilds it (never the environment's)
+        agent = load_agent(agent_path, observation_space=env.observation_space, vecnormalize=norm_path)
         _check_action_space(agent.action_space, env.action_space, notes)
     notes += agent.warnings
     return agent

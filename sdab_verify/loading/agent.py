@@ -110,6 +110,7 @@ def load_agent(
     vecnormalize: str | Path | None = None,
     limits: ZipLimits = DEFAULT_LIMITS,
     companions: bool = True,
+    exact_action_bounds: bool = False,
 ) -> LoadedAgent:
     """Load an SB3, sb3-contrib TQC (actor only) or sdab-verify agent zip without unpickling anything.
 
@@ -130,6 +131,9 @@ def load_agent(
         its normalization statistics (``<stem>/vecnormalize.pkl`` or ``vec_normalize.pkl``) are
         applied, and a ``config.yml`` declaring stacked frames, observation-changing wrappers or a
         normalization without statistics is refused. False: the zip alone.
+    :param exact_action_bounds: with an environment too, refuse an action Box whose pickle sdab
+        does not read (without one it is always refused): SB3's ``load(path)`` rescales with the
+        pickled bounds, and ``sdab audit`` runs the actions SB3 deploys.
     :raises AgentFileError: corrupt, truncated, oversized, unsupported or refused file (one line).
     """
     path = Path(path)
@@ -147,13 +151,20 @@ def load_agent(
         "observation_space", data.get("observation_space"), obs_space, notes, strict=False, limits=limits
     )
     act_space = spaces.checked_space(
-        "action_space", data.get("action_space"), act_space, notes, strict=True, limits=limits
+        "action_space",
+        data.get("action_space"),
+        act_space,
+        notes,
+        strict=True,
+        limits=limits,
+        exact=exact_action_bounds,
     )
     kwargs = policy.policy_kwargs(data, algo, notes, limits)
     count = policy.parameter_count(policy_cls, algo, obs_space, act_space, kwargs)
     if count > limits.max_parameters:  # before the weights are even read
         policy.check_parameter_budget(count, {}, algo, limits)
     state = archive.load_weights(members["policy.pth"], limits)
+    archive.check_pytorch_variables(members, limits)  # SB3's load applies them after the weights
     policy.check_layout(state, algo, _version(members))
     policy.check_parameter_budget(count, state, algo, limits)
     module = policy.build_policy(policy_cls, algo, obs_space, act_space, kwargs, state)

@@ -150,7 +150,12 @@ def read_agent(path: Path, limits: ZipLimits) -> tuple[dict[str, bytes], str]:
     if path.stat().st_size > limits.max_file_bytes:
         raise AgentFileError(f"{path}: {path.stat().st_size} bytes exceeds the {limits.max_file_bytes}-byte limit")
     raw = path.read_bytes()
-    caps = {"data": limits.max_data_bytes, "policy.pth": limits.max_weights_bytes, "_stable_baselines3_version": 256}
+    caps = {
+        "data": limits.max_data_bytes,
+        "policy.pth": limits.max_weights_bytes,
+        "_stable_baselines3_version": 256,
+        **dict.fromkeys(VARIABLES_MEMBERS, MAX_VARIABLES_BYTES),
+    }
     try:
         with zipfile.ZipFile(io.BytesIO(raw)) as archive:
             infos = archive.infolist()
@@ -186,7 +191,70 @@ def read_agent(path: Path, limits: ZipLimits) -> tuple[dict[str, bytes], str]:
                     "save the whole model with model.save()"
                 )
             raise AgentFileError(f"{path}: not an SB3 agent zip (member {required!r} is missing)")
+    _check_weight_members(names, path)
     return out, hashlib.sha256(raw).hexdigest()
+
+
+#: the ``.pth`` members SB3's save writes besides ``policy.pth``: optimizer states (an optimizer's
+#: ``load_state_dict`` never touches a weight) and the variables (:data:`VARIABLES_MEMBERS`)
+OPTIMIZER_MEMBERS = frozenset(
+    {"policy.optimizer.pth", "actor.optimizer.pth", "critic.optimizer.pth", "ent_coef_optimizer.pth"}
+)
+#: ``pytorch_variables.pth`` (``tensors.pth`` before SB3 0.9): SB3's load writes each entry into the
+#: model by name, after the weights (``recursive_setattr(model, name + ".data", value)``)
+VARIABLES_MEMBERS = ("pytorch_variables.pth", "tensors.pth")
+#: what SB3's algorithms keep there (SAC/TQC: the entropy coefficient, never used to act)
+PYTORCH_VARIABLES = frozenset({"log_ent_coef", "ent_coef_tensor"})
+#: a genuine variables member is ~1 KB (one scalar tensor)
+MAX_VARIABLES_BYTES = 1 * MiB
+
+
+def _check_weight_members(names: list[str], path: Path) -> None:
+    """SB3's ``load`` applies *every* ``.pth`` member (``os.path.splitext`` ext) to the model
+    attribute its name says (``actor.pth`` into ``model.actor``): weights other than policy.pth's
+    would run where SB3 deploys the file (SB3 then refuses names it does not save; either way
+    policy.pth is not what SB3 deploys)."""
+    import os
+
+    known = {"policy.pth", *OPTIMIZER_MEMBERS, *VARIABLES_MEMBERS}
+    other = next((n for n in names if os.path.splitext(n)[1] == ".pth" and n not in known), None)
+    if other is not None:
+        raise AgentFileError(
+            f"{path}: member {other[:80]!r} holds weights SB3's load applies to the model besides policy.pth "
+            f"(it loads every .pth member into the attribute the name says); not an SB3 save, refusing"
+        )
+
+
+def check_pytorch_variables(members: dict[str, bytes], limits: ZipLimits) -> None:
+    """Refuse ``pytorch_variables.pth``/``tensors.pth`` entries other than the entropy coefficient.
+
+    SB3's ``load`` sets ``model.<name>.data`` for each entry *after* ``policy.pth`` is loaded: an
+    entry named ``policy.actor.mu.bias`` deploys other actions than the weights audited.
+
+    :raises AgentFileError: not a weights-only dict, or an entry SB3 never saves there.
+    """
+    import torch
+
+    for member in VARIABLES_MEMBERS:
+        blob = members.get(member)
+        if blob is None:
+            continue
+        _check_inner_torch_zip(blob, limits, member)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                variables = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
+        except Exception as err:  # noqa: BLE001 - any failure here is a refused/corrupt file
+            raise AgentFileError(_weights_refusal(err, member)) from None
+        if not isinstance(variables, dict):
+            raise AgentFileError(f"{member} does not hold a dict of named variables (SB3's load applies it by name)")
+        other = [str(k)[:80] for k in variables if k not in PYTORCH_VARIABLES]
+        if other:
+            raise AgentFileError(
+                f"{member} sets {other[0]!r}, which SB3's load applies to the model after policy.pth "
+                f"(SB3 keeps only {', '.join(sorted(PYTORCH_VARIABLES))} there): the deployed policy "
+                f"would not be policy.pth's; refusing"
+            )
 
 
 def _read_capped(archive: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int, path: Path, limits: ZipLimits) -> bytes:
@@ -320,18 +388,18 @@ def _check_storages_hold_records(state: dict[str, Any], records: _Records) -> No
             )
 
 
-def _weights_refusal(err: BaseException) -> str:
+def _weights_refusal(err: BaseException, what: str = "policy.pth") -> str:
     """Our own one line; torch's text advises retrying with the unsafe loader, which we never repeat."""
     match = _UNSUPPORTED_GLOBAL.search(str(err))
     if match:
         return (
-            f"policy.pth is not a weights-only PyTorch state dict: it references {match.group(1)}, "
+            f"{what} is not a weights-only PyTorch state dict: it references {match.group(1)}, "
             f"which plain weights never do (refused; nothing in it was run)"
         )
     match = _UNSUPPORTED_OPCODE.search(str(err))
     if match:
         return (
-            f"policy.pth is not a weights-only PyTorch state dict: it uses pickle opcode {match.group(1)}, "
+            f"{what} is not a weights-only PyTorch state dict: it uses pickle opcode {match.group(1)}, "
             f"which torch's weights-only reader does not run (refused; nothing in it was run)"
         )
     lines = [line for line in str(err).splitlines() if line.strip()]
@@ -343,7 +411,7 @@ def _weights_refusal(err: BaseException) -> str:
         ),
         type(err).__name__,
     )
-    return f"policy.pth is not a weights-only PyTorch state dict (refused: {safe[:200]})"
+    return f"{what} is not a weights-only PyTorch state dict (refused: {safe[:200]})"
 
 
 #: dtypes a weight may have: real floating point only (complex would slip past a NaN check on
@@ -387,25 +455,25 @@ def storage_elements(tensors: list[Any]) -> int:
     return sum(seen.values())
 
 
-def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> _Records | None:
+def _check_inner_torch_zip(blob: bytes, limits: ZipLimits, what: str = "policy.pth") -> _Records | None:
     """torch.save writes an uncompressed zip; a compressed one could hide a second zip bomb.
 
     :returns: the digests of its storage records (``<archive>/data/<key>``), read and CRC-checked
         by Python's zipfile; None for torch's legacy (non-zip) format.
     """
     if not blob.startswith(b"PK"):
-        _check_legacy_pickles(blob, limits)
+        _check_legacy_pickles(blob, limits, what)
         return None
     try:
         with zipfile.ZipFile(io.BytesIO(blob)) as inner:
             infos = inner.infolist()
             if len(infos) > limits.max_tensors + 16 or any(i.compress_type != zipfile.ZIP_STORED for i in infos):
-                raise AgentFileError("policy.pth is not a plain torch.save archive (compressed or too many entries)")
+                raise AgentFileError(f"{what} is not a plain torch.save archive (compressed or too many entries)")
             if sum(i.file_size for i in infos) > min(limits.max_weights_bytes, len(blob)):
-                raise AgentFileError("policy.pth declares more data than it holds")
+                raise AgentFileError(f"{what} declares more data than it holds")
             pickles = [i for i in infos if i.filename.endswith("/data.pkl") or i.filename == "data.pkl"]
             if len(pickles) != 1:
-                raise AgentFileError("policy.pth is not a torch.save archive (no single data.pkl)")
+                raise AgentFileError(f"{what} is not a torch.save archive (no single data.pkl)")
             data_pkl = inner.read(pickles[0])
             prefix = pickles[0].filename[: -len("data.pkl")]
             digests = frozenset(
@@ -416,12 +484,12 @@ def _check_inner_torch_zip(blob: bytes, limits: ZipLimits) -> _Records | None:
     except AgentFileError:
         raise
     except Exception as err:  # noqa: BLE001 - zipfile raises many types on crafted archives
-        raise AgentFileError(f"policy.pth is a corrupt archive ({type(err).__name__}: {first_line(err)})") from None
-    count_pickle_ops(io.BytesIO(data_pkl), limits.max_pickle_ops, "policy.pth")
+        raise AgentFileError(f"{what} is a corrupt archive ({type(err).__name__}: {first_line(err)})") from None
+    count_pickle_ops(io.BytesIO(data_pkl), limits.max_pickle_ops, what)
     return _Records(digests, big_endian)
 
 
-def _check_legacy_pickles(blob: bytes, limits: ZipLimits) -> None:
+def _check_legacy_pickles(blob: bytes, limits: ZipLimits, what: str = "policy.pth") -> None:
     """torch's legacy format is five pickles (magic, protocol, sys info, objects, storage keys)
     followed by raw storage bytes; the pickles are scanned like data.pkl."""
     stream = io.BytesIO(blob)
@@ -429,7 +497,7 @@ def _check_legacy_pickles(blob: bytes, limits: ZipLimits) -> None:
     for _ in range(5):
         if stream.tell() >= len(blob):
             return  # fewer pickles than the format has: torch's loader says what is wrong
-        budget -= count_pickle_ops(stream, budget, "policy.pth")
+        budget -= count_pickle_ops(stream, budget, what)
 
 
 #: the widest integer a pickle may hold (numpy's PCG64 state: 128 bits); Python cannot even print an

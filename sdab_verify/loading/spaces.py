@@ -24,9 +24,14 @@ _NUMBER = re.compile(r"[-+]?(?:inf|nan|(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
 _MAX_DIMS = 8
 
 
-def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: bool, limits: ZipLimits) -> Any:
+def checked_space(
+    what: str, entry: Any, given: Any, notes: list[str], strict: bool, limits: ZipLimits, exact: bool = False
+) -> Any:
     """The given space if it matches the file's readable description, else the described one.
 
+    :param strict: the action space: bounds must match (SB3 rescales actions with them); without
+        ``given`` a Box must be the exact pickled one (:func:`require_pickled_box`).
+    :param exact: with ``given`` too, a Box must be the exact pickled one (``sdab audit``).
     :raises AgentFileError: the file holds no such space (``save(exclude=[...])``: SB3's load
         refuses it too, and the policy's trained bounds are unknown).
     """
@@ -37,7 +42,14 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
         )
     described = describe_space(what, entry, limits)
     if given is None:
-        return space_from_description(what, described)
+        if strict and not (described or {}).get("rounded"):  # rounded ones: that refusal says more
+            require_pickled_box(what, described)
+        space = space_from_description(what, described)
+        if strict:
+            require_pickled_box(what, described)
+        return space
+    if strict and exact and type(given).__name__ == "Box":
+        require_pickled_box(what, described)
     kind = type(given).__name__
     if described["kind"] is not None and described["kind"] != kind:
         raise SpaceMismatchError(f"{what}: agent was trained on a {described['kind']}, the environment has a {kind}")
@@ -82,6 +94,22 @@ def checked_space(what: str, entry: Any, given: Any, notes: list[str], strict: b
             f"the environment {given.n} from {given.start}"
         )
     return given
+
+
+def require_pickled_box(what: str, described: dict[str, Any] | None) -> None:
+    """SB3's ``load(path)`` builds the action Box from its pickle, and ``predict`` rescales (or
+    clips) actions with *those* bounds; the readable ``low``/``high`` are only the file's claim. A
+    pickle sdab does not read (a Box subclass pickled by value, another class) leaves the bounds the
+    deployed policy acts in unknown: refused.
+
+    :raises AgentFileError: a Box whose pickled bounds were not read.
+    """
+    if described is not None and described["kind"] in (None, "Box") and not described.get("exact"):
+        raise AgentFileError(
+            f"{what}: SB3 rescales actions with the file's pickled Box, and this one is not a Box sdab reads "
+            "(another class, or none): the bounds the deployed policy acts in are unknown (the readable "
+            "low/high are only the file's claim); refusing"
+        )
 
 
 def describe_space(what: str, entry: Any, limits: ZipLimits) -> dict[str, Any] | None:

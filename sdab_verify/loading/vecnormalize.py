@@ -196,6 +196,14 @@ def _safe_frombuffer(raw: Any, dtype: Any, shape: Any, order: Any = "C") -> np.n
     return _array_from_bytes(raw, dtype.to_dtype(), tuple(shape), "F" if order == "F" else "C")
 
 
+def _safe_latin1(text: Any, encoding: Any = None) -> bytes:
+    """``_codecs.encode(text, "latin1")``: how protocols 0-2 pickle ``bytes``; no other codec runs
+    (``zlib_codec`` and friends would decompress on our side)."""
+    if not (isinstance(text, str) and encoding in ("latin1", "latin-1")):
+        raise pickle.UnpicklingError("_codecs.encode is allowed only as protocol 2's latin-1 bytes")
+    return text.encode("latin1")
+
+
 def _safe_reconstructor(cls: Any, base: Any, _state: Any = None) -> Any:
     """copyreg._reconstructor (pickle protocols 0-1), for our stand-ins only."""
     if isinstance(cls, type) and issubclass(cls, _Record) and base is object:
@@ -217,6 +225,10 @@ def _allowed_globals() -> dict[tuple[str, str], Any]:
     allowed.update(_numpy_names("numeric._frombuffer", _safe_frombuffer))
     allowed[("copyreg", "_reconstructor")] = _safe_reconstructor
     allowed[("builtins", "object")] = object
+    # protocols 0-2 (pickle's Python 2 names, and bytes as latin-1 text): gym spaces cloudpickled so
+    allowed[("copy_reg", "_reconstructor")] = _safe_reconstructor
+    allowed[("__builtin__", "object")] = object
+    allowed[("_codecs", "encode")] = _safe_latin1
     for qualified in (
         "stable_baselines3.common.vec_env.vec_normalize.VecNormalize",
         "stable_baselines3.common.running_mean_std.RunningMeanStd",

@@ -1,0 +1,232 @@
+"""Round 6: what SB3's own ``load`` applies from an agent zip besides ``policy.pth`` and the
+readable fields, against what the loader (and so ``sdab audit``) runs.
+
+Each test failed before its fix:
+
+* ``pytorch_variables.pth`` (``tensors.pth`` before SB3 0.9): SB3's ``load`` writes each entry into
+  the model by name *after* the weights (``recursive_setattr(model, name + ".data", value)``); SB3
+  saves only the entropy coefficient there (``log_ent_coef`` / ``ent_coef_tensor``), but a file
+  naming ``policy.actor.mu.bias`` deploys other actions than its ``policy.pth``, which alone was
+  audited. Now any other entry is refused; so is any other ``.pth`` member SB3's load would apply
+  (``actor.pth``: SB3 loads it into ``model.actor`` and then refuses the file).
+* the action Box: SB3 rescales actions with the *pickled* Box. A pickle the restricted unpickler
+  cannot read (a Box subclass pickled by value, bounds [-4, 4]) with the readable bounds deleted
+  or forged to the environment's ([-2, 2]) was loaded with the environment's bounds (and ``sdab
+  audit`` fell back to them in monitor mode): the audited actions were half the deployed ones.
+  Now the action bounds must be the exact pickled ones, or the file is refused.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+torch = pytest.importorskip("torch")
+sb3 = pytest.importorskip("stable_baselines3")
+cloudpickle = pytest.importorskip("cloudpickle")
+
+sys.path.insert(0, str(Path(__file__).parent))
+from agent_files import torch_bytes, with_data, write_zip, zip_members  # noqa: E402
+
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.errors import AgentFileError  # noqa: E402
+from sdab_verify.loading import load_agent  # noqa: E402
+
+PENDULUM_OBS = np.array([[0.3, -0.9, 2.0], [1.0, 0.0, 0.0], [-1.0, 0.0, -8.0]], np.float32)
+EXTRA = {"SAC": {"buffer_size": 10}, "TD3": {"buffer_size": 10}, "PPO": {"n_steps": 8, "batch_size": 8}}
+#: a weight of each algorithm's deterministic action path (its last bias)
+ACTION_BIAS = {"SAC": "policy.actor.mu.bias", "TD3": "policy.actor.mu.2.bias", "PPO": "policy.action_net.bias"}
+
+
+def _genuine(folder: Path, algo: str, env: gym.Env | None = None, **kwargs) -> Path:
+    path = folder / f"{algo.lower()}.zip"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = getattr(sb3, algo)(
+            "MlpPolicy",
+            env or gym.make("Pendulum-v1"),
+            policy_kwargs={"net_arch": [8]},
+            seed=0,
+            device="cpu",
+            **EXTRA[algo],
+            **kwargs,
+        )
+    model.save(path)
+    return path
+
+
+def _sb3_actions(path: Path, algo: str) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return getattr(sb3, algo).load(path, device="cpu").predict(PENDULUM_OBS, deterministic=True)[0]
+
+
+def _with_member(src: Path, dst: Path, name: str, blob: bytes) -> Path:
+    return write_zip(dst, {**zip_members(src), name: blob})
+
+
+# --------------------------------------------------------------------------------------------
+# pytorch_variables.pth and other .pth members SB3's load applies
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("member", ["pytorch_variables.pth", "tensors.pth"])
+@pytest.mark.parametrize("algo", ["SAC", "TD3", "PPO"])
+def test_variables_that_overwrite_a_weight_are_refused(algo, member, tmp_path):
+    """The crafted entry moves SB3's deployed actions to the bound (-2) while policy.pth's stay."""
+    genuine = _genuine(tmp_path, algo)
+    crafted = _with_member(
+        genuine, tmp_path / "crafted.zip", member, torch_bytes({ACTION_BIAS[algo]: torch.tensor([-50.0])})
+    )
+    deployed = _sb3_actions(crafted, algo)
+    assert not np.array_equal(deployed, _sb3_actions(genuine, algo))  # the entry is live in SB3
+    with pytest.raises(AgentFileError, match=r"pytorch_variables|tensors\.pth") as refused:
+        load_agent(crafted)
+    assert "\n" not in str(refused.value) and ACTION_BIAS[algo] in str(refused.value)
+
+
+@pytest.mark.parametrize(("algo", "kwargs"), [("SAC", {}), ("SAC", {"ent_coef": 0.1}), ("TD3", {}), ("PPO", {})])
+def test_genuine_variables_still_load_and_act_like_sb3(algo, kwargs, tmp_path):
+    """SB3 saves ``log_ent_coef`` (learned entropy), ``ent_coef_tensor`` (fixed) or nothing."""
+    path = _genuine(tmp_path, algo, **kwargs)
+    np.testing.assert_array_equal(
+        load_agent(path).predict(PENDULUM_OBS, deterministic=True)[0], _sb3_actions(path, algo)
+    )
+
+
+def test_variables_that_are_not_a_weights_only_dict_are_refused(tmp_path):
+    genuine = _genuine(tmp_path, "SAC")
+    for blob in (b"not a torch file", torch_bytes([torch.zeros(1)])):
+        crafted = _with_member(genuine, tmp_path / "crafted.zip", "pytorch_variables.pth", blob)
+        with pytest.raises(AgentFileError, match="pytorch_variables"):
+            load_agent(crafted)
+
+
+def test_an_extra_weights_member_sb3_would_apply_is_refused(tmp_path):
+    """SB3 loads ``actor.pth`` into ``model.actor`` (then fails: names do not match); never audited as policy.pth."""
+    genuine = _genuine(tmp_path, "SAC")
+    state = {
+        k[len("actor.") :]: v
+        for k, v in torch.load(io.BytesIO(zip_members(genuine)["policy.pth"])).items()
+        if k.startswith("actor.")
+    }
+    crafted = _with_member(genuine, tmp_path / "crafted.zip", "actor.pth", torch_bytes(state))
+    with pytest.raises((ValueError, KeyError)):  # names do not match (then SB3's DQN < 2.4 patch: KeyError)
+        _sb3_actions(crafted, "SAC")
+    with pytest.raises(AgentFileError, match="actor.pth"):
+        load_agent(crafted)
+
+
+def test_files_of_older_releases_still_hold_only_known_members():
+    """The committed files of SB3 0.11-2.1 (their optimizer and variables members) still load."""
+    folder = Path(__file__).parent
+    paths = sorted(folder.glob("data*/*/*.zip"))
+    assert len(paths) >= 10
+    for path in paths:
+        try:
+            load_agent(path)
+        except AgentFileError as err:  # refused for their own documented reasons, never for a member
+            assert "SB3's load applies" not in str(err), (path, err)
+
+
+# --------------------------------------------------------------------------------------------
+# The action Box SB3 rescales with is the pickled one
+# --------------------------------------------------------------------------------------------
+class WideBox(gym.spaces.Box):
+    """A Box subclass a test module defines: cloudpickle pickles it by value, SB3's load rebuilds it."""
+
+
+class NormalizedPendulum(gym.Wrapper):
+    """Pendulum acting in [-1, 1]: the enforcement wrapper's action space (``--enforce``)."""
+
+    def __init__(self) -> None:
+        super().__init__(gym.make("Pendulum-v1"))
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+
+def _wide_action_file(tmp_path: Path, readable: str, bound: float = 2.0) -> Path:
+    """A Pendulum SAC (actions in [-bound, bound]) whose pickled action space is ``WideBox(-4, 4)``;
+    its readable bounds deleted or forged to the trained ones."""
+    env = NormalizedPendulum() if bound == 1.0 else gym.make("Pendulum-v1")
+    genuine = _genuine(tmp_path, "SAC", env)
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        blob = cloudpickle.dumps(WideBox(-4.0, 4.0, (1,), np.float32))
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+    def edit(data: dict) -> dict:
+        space = data["action_space"]
+        space[":serialized:"] = base64.b64encode(blob).decode()
+        for key in ("low", "high", "low_repr", "high_repr"):
+            space.pop(key, None)
+        if readable == "forged":
+            space["low"], space["high"] = f"[-{bound:g}.]", f"[{bound:g}.]"
+            space["low_repr"], space["high_repr"] = f"-{bound:g}.0", f"{bound:g}.0"
+        return data
+
+    return with_data(genuine, tmp_path / f"wide-{readable}.zip", edit)
+
+
+@pytest.mark.parametrize("readable", ["deleted", "forged"])
+def test_an_action_box_sdab_cannot_read_is_refused_not_replaced_by_the_environments(readable, tmp_path):
+    path = _wide_action_file(tmp_path, readable)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert sb3.SAC.load(path, device="cpu").action_space.high.tolist() == [4.0]  # what SB3 deploys with
+    for kwargs in ({}, {"env": gym.make("Pendulum-v1"), "exact_action_bounds": True}):
+        with pytest.raises(AgentFileError, match="action_space: SB3 rescales actions with the file's pickled Box"):
+            load_agent(path, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("readable", "bound", "mode"), [("deleted", 2.0, []), ("forged", 2.0, []), ("forged", 1.0, ["--enforce", "lin"])]
+)
+def test_the_audit_refuses_an_action_box_it_cannot_read(readable, bound, mode, tmp_path, monkeypatch, capsys):
+    """Monitor mode fell back to the environment's Box when the file's could not be rebuilt (and
+    used the forged readable one); enforced mode took the wrapper's [-1, 1] for SB3's [-4, 4]."""
+    path = _wide_action_file(tmp_path, readable, bound)
+    monkeypatch.chdir(tmp_path)
+    argv = ["audit", str(path), "--spec", "pendulum-stabilize", "--episodes", "1", "--max-steps", "3"]
+    code = sdab_main([*argv, *mode, "--no-report", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("sdab: error:") and "\n" not in err and "pickled Box" in err, err
+
+
+def test_the_audit_of_the_genuine_files_runs(tmp_path, monkeypatch):
+    """Guard: the same files with their genuine pickles audit in both modes."""
+    from sdab_verify.audit import audit
+
+    for bound, enforce in ((2.0, None), (1.0, "lin")):
+        folder = tmp_path / str(bound)
+        folder.mkdir()
+        env = NormalizedPendulum() if bound == 1.0 else gym.make("Pendulum-v1")
+        result = audit(
+            _genuine(folder, "SAC", env),
+            "pendulum-stabilize",
+            episodes=1,
+            max_steps=3,
+            enforce=enforce,
+            report_dir=None,
+        )
+        assert result["executed_steps"] == 3
+
+
+def test_the_fixture_pickles_a_box_sb3_reads_but_sdab_does_not(tmp_path):
+    """Guard of the two tests above: the genuine file loads; the wide one differs only in its pickle."""
+    genuine = tmp_path / "genuine"
+    genuine.mkdir()
+    agent = load_agent(_genuine(genuine, "SAC"), gym.make("Pendulum-v1"))
+    assert agent.action_space.high.tolist() == [2.0]
+    from sdab_verify.loading.vecnormalize import restricted_space
+
+    members = zip_members(_wide_action_file(tmp_path, "forged"))
+    import json
+
+    blob = base64.b64decode(json.loads(members["data"])["action_space"][":serialized:"])
+    assert restricted_space(blob, "action_space") is None
