@@ -331,3 +331,94 @@ def test_fig9_with_a_finished_seed_not_re_run_is_undecided(tmp_path: Path):
     found = claims.pendulum_statements(discover_runs(root), default_expected(), kept)
     less = next(s for s in found if s.claim.startswith("The constrained σ_pwl"))
     assert less.verdict == UNKNOWN and "bsac_pwl_seed2 not re-run" in less.evidence, less.evidence
+
+
+# ---- sdab campaign: which finished runs and audits are this campaign's -------------------------
+CAMPAIGN = """
+[campaign]
+name = "tiny"
+
+[defaults]
+profile = "cpu"
+
+[audit]
+episodes = 10
+seed = 3
+
+[[grid]]
+env = "Pendulum-v1"
+specs = ["pendulum-stabilize"]
+algos = ["bsac"]
+rescales = ["lin"]
+seeds = [0]
+steps = 200
+"""
+
+
+def _finished_campaign_run(tmp_path: Path, steps: int = 200):
+    """A finished run as the campaign expects it (metadata + model), no training."""
+    from sdab_verify.campaign import load_campaign
+    from sdab_verify.campaign.run import _profile_label
+
+    config = tmp_path / "tiny.toml"
+    config.write_text(CAMPAIGN)
+    campaign = load_campaign(config)
+    (run,) = campaign.runs
+    meta = {"env_id": run.env_id, "spec_hash": run.spec_hash, "algo": run.algo, "rescale": run.rescale}
+    meta |= {"seed": run.seed, "anchor_fallback": None, "profile": _profile_label(run), "steps": steps}
+    stem = tmp_path / "out" / run.key
+    stem.parent.mkdir(parents=True)
+    stem.with_suffix(".json").write_text(json.dumps(meta))
+    stem.with_suffix(".zip").write_bytes(b"PK model")
+    return campaign, run, tmp_path / "out"
+
+
+def test_a_finished_run_of_more_steps_than_the_campaign_is_not_its_run(tmp_path: Path):
+    """A 300-step run counted as the 200-step plan's (only fewer steps were refused); the report then
+    compared it with the grid's runs."""
+    from sdab_verify.campaign.run import run_state
+    from sdab_verify.errors import SdabError
+
+    campaign, run, out = _finished_campaign_run(tmp_path, steps=300)
+    with pytest.raises(SdabError, match="steps: recorded 300, campaign 200"):
+        run_state(run, out, campaign.audit)
+    (out / f"{run.key}.json").write_text(
+        json.dumps({**json.loads((out / f"{run.key}.json").read_text()), "steps": 200})
+    )
+    assert run_state(run, out, campaign.audit).state == "finished"  # the twin: the plan's budget
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"episodes": 1},  # a 1-episode audit under a 10-episode campaign
+        {"seed": 0},
+        {
+            "mode": "monitor",
+            "enforce": None,
+            "counts": False,
+            "verdict": "fail",
+        },  # a bounded agent's violations ignored
+        {"key": "agents/pendulum/pendulum-stabilize/bsac_lin_seed9"},
+        {"verdict": "ok"},
+    ],
+)
+def test_an_audit_record_of_another_audit_is_not_this_campaigns(tmp_path: Path, change):
+    from sdab_verify.campaign.run import _problems, run_state
+    from sdab_verify.campaign.tasks import audit_path, model_sha256
+
+    campaign, run, out = _finished_campaign_run(tmp_path)
+    record = {"key": run.key, "model": f"{run.key}.zip", "model_sha256": model_sha256(out / f"{run.key}.zip")}
+    record |= {"mode": "enforced", "enforce": "lin", "counts": True, "verdict": "pass", "steps": 2000}
+    record |= {"violations": 0, "episodes": 10, "seed": 3}
+    path = audit_path(run, out)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(record))
+    assert run_state(run, out).audit == record  # the twin: this campaign's audit is kept
+    assert run_state(run, out, campaign.audit).audit == record
+    path.write_text(json.dumps({**record, **change}))
+    if not {"episodes", "seed"} & set(change):  # the record alone says it is not this run's audit
+        assert run_state(run, out).audit is None
+    state = run_state(run, out, campaign.audit)
+    assert state.audit is None  # audited again, not taken as the campaign's verdict
+    assert _problems({run.key: state}, campaign, train_only=False) == []

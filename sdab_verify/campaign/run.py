@@ -25,6 +25,7 @@ from sdab_verify.campaign.config import Campaign, RunPlan
 from sdab_verify.campaign.tasks import audit_path, audit_task, model_sha256, train_task
 from sdab_verify.errors import SdabError
 from sdab_verify.train import TrainOptions, run_dir_for
+from sdab_verify.vocab import FAIL, PASS, UNKNOWN
 
 FINISHED, RESUMABLE, NEW, FAILED = "finished", "resumable", "new", "failed"
 BUSY = "busy"  # being trained by another process (its run lock is held): left alone
@@ -41,11 +42,13 @@ class RunState:
     audit: dict[str, Any] | None = None
 
 
-def run_state(run: RunPlan, out: Path) -> RunState:
+def run_state(run: RunPlan, out: Path, audit: dict[str, Any] | None = None) -> RunState:
     """``finished`` (metadata matches the plan), ``resumable`` (a checkpoint), or ``new``.
 
+    :param audit: the campaign's ``[audit]`` settings: an audit record of other episodes or seed is
+        not this campaign's audit (the agent is audited again). None: any record of the model.
     :raises SdabError: a finished run whose metadata contradicts the plan (another spec, seed,
-        rescaler, fewer steps ...): its evidence is never overwritten.
+        rescaler, another step count ...): its evidence is never overwritten.
     """
     meta_path = out / f"{run.key}.json"
     if meta_path.exists():
@@ -62,7 +65,7 @@ def run_state(run: RunPlan, out: Path) -> RunState:
             raise SdabError(
                 f"{meta_path}: a finished run without its model {run.key}.zip; move the metadata away to retrain"
             )
-        return RunState(run, FINISHED, meta["steps"], audit=_audit_record(run, out))
+        return RunState(run, FINISHED, meta["steps"], audit=_audit_record(run, out, audit))
     progress = _progress(run, out)
     run_dir = run_dir_for(out / run.key, out / "runs")
     if _locked(run_dir / "lock"):
@@ -109,7 +112,7 @@ def _mismatch(run: RunPlan, meta: dict[str, Any]) -> str:
     recorded = TrainOptions(**{k: v for k, v in (meta.get("options") or {}).items() if k in known}).nondefault()
     if recorded != run.options.nondefault():
         return f"options: recorded {recorded}, campaign {run.options.nondefault()}"
-    if int(meta.get("steps", 0)) < run.steps:
+    if int(meta.get("steps", 0)) != run.steps:  # more steps is another experiment too (the report compares budgets)
         return f"steps: recorded {meta.get('steps')}, campaign {run.steps}"
     return ""
 
@@ -132,13 +135,33 @@ def _progress(run: RunPlan, out: Path) -> int:
     return 0
 
 
-def _audit_record(run: RunPlan, out: Path) -> dict[str, Any] | None:
-    """The audit record, if it is of this very model file (else the agent is audited again)."""
+def _audit_record(run: RunPlan, out: Path, settings: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """The audit record, if it is this campaign's audit of this very model file (else the agent is
+    audited again): the model's hash, the run's key, the mode the run gets (a bounded agent enforced
+    with its rescaler, its violations counting; a baseline in monitor mode) and, with ``settings``,
+    the campaign's audit episodes and seed. A monitor-mode record of a bounded agent (whose
+    violations do not count) or a 1-episode audit under a 10-episode campaign passed before."""
     try:
         record = json.loads(audit_path(run, out).read_text())
     except (OSError, ValueError):
         return None
-    return record if record.get("model_sha256") == model_sha256(out / f"{run.key}.zip") else None
+    if not isinstance(record, dict) or record.get("model_sha256") != model_sha256(out / f"{run.key}.zip"):
+        return None
+    wanted = {
+        "key": run.key,
+        "mode": "enforced" if run.enforced else "monitor",
+        "enforce": run.enforced,
+        "counts": run.enforced is not None,
+    }
+    if settings is not None:
+        wanted.update(episodes=settings.get("episodes"), seed=settings.get("seed"))
+    if any(record.get(k) != v for k, v in wanted.items()) or record.get("verdict") not in AUDIT_VERDICTS:
+        return None
+    return record
+
+
+#: what an audit record's verdict may be (``sdab audit``'s verdicts)
+AUDIT_VERDICTS = (PASS, FAIL, UNKNOWN)
 
 
 # --------------------------------------------------------------------------------------------
@@ -358,7 +381,7 @@ def run_campaign(
     out = Path(out).resolve()
     lock = _lock_folder(out)
     try:
-        states = {run.key: run_state(run, out) for run in campaign.runs}
+        states = {run.key: run_state(run, out, campaign.audit) for run in campaign.runs}
         progress = Progress(campaign, out, states, echo)
         todo = [s.run for s in states.values() if s.state in (NEW, RESUMABLE)]
         count = {k: sum(s.state == k for s in states.values()) for k in (FINISHED, RESUMABLE, NEW, BUSY)}
