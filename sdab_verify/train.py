@@ -237,8 +237,46 @@ def env_versions(env_id: str) -> dict[str, str | None]:
     return {name: found.get(name) for name in packages}
 
 
+def rescaler_fingerprint(method: str | None, anchor_fallback: str | None = None) -> str | None:
+    """SHA-256 of what the rescaler executes on fixed probes (normalized actions x intervals x anchors,
+    float32 and float64): the same map, the same fingerprint, whatever the code's text. A checkpoint
+    resumes only under the same map -- its replay buffer holds transitions the old map executed, and
+    a changed σ would train one agent on two enforcements. None for an unconstrained run.
+
+    >>> rescaler_fingerprint("lin") == rescaler_fingerprint("lin"), rescaler_fingerprint("lin") == rescaler_fingerprint("pwl")
+    (True, False)
+    """
+    from sdab_verify.rescale import rescale
+
+    if method is None:
+        return None
+    x = np.concatenate([np.linspace(-1.0, 1.0, 41), [-0.0, np.nextafter(1.0, 0), np.nextafter(-1.0, 0), 1e-7]])
+    cases = [(-2.0, 2.0, 0.0), (-1.0, 3.0, 0.5), (0.1, 0.7, 0.3), (-5e-3, 7.0, 6.9), (-1.0, -1.0, -1.0)]
+    if anchor_fallback is not None:
+        cases.append((-1.0, 1.0, 4.0))  # an infeasible anchor: the fallback decides
+    digest = hashlib.sha256(f"{method}/{anchor_fallback}".encode())
+    for low, high, anchor in cases:
+        if method == "hyp" and anchor_fallback is None and not low < anchor < high:
+            continue
+        for dtype in (np.float32, np.float64):
+            for value in x:  # one action dim at a time: the path an env step takes
+                y = rescale(
+                    np.array([value]), low, high, method, anchor=anchor if method in ("pwl", "hyp") else None,
+                    anchor_fallback=anchor_fallback, dtype=dtype, action_low=-9.0, action_high=9.0,
+                )  # fmt: skip
+                digest.update(np.ascontiguousarray(y).tobytes())
+    return digest.hexdigest()
+
+
 #: identity keys added after the first checkpoints were written: compared only where recorded
-LATER_IDENTITY_KEYS = ("spec_built_hash", "anchor_fallback", "profile", "hyperparameters", "env_versions")
+LATER_IDENTITY_KEYS = (
+    "spec_built_hash",
+    "anchor_fallback",
+    "profile",
+    "hyperparameters",
+    "env_versions",
+    "rescaler_fingerprint",
+)
 
 
 def monitor_counts(monitor: Any) -> dict[str, Any]:
@@ -524,6 +562,7 @@ class TrainRun:
             "profile": self.profile,
             "hyperparameters": json.loads(json.dumps(self.requested_hyperparameters(), default=repr)),
             "env_versions": env_versions(self.env_id),
+            "rescaler_fingerprint": rescaler_fingerprint(self.method, self.anchor_fallback),
         }
         if self.options.nondefault():
             ident["options"] = self.options.nondefault()
