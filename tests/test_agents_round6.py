@@ -230,3 +230,39 @@ def test_the_fixture_pickles_a_box_sb3_reads_but_sdab_does_not(tmp_path):
 
     blob = base64.b64decode(json.loads(members["data"])["action_space"][":serialized:"])
     assert restricted_space(blob, "action_space") is None
+
+
+@pytest.mark.parametrize("protocol", [0, 1, 2])
+def test_action_boxes_pickled_with_old_protocols_give_the_exact_bounds(protocol, tmp_path):
+    """Protocols 0-2 name ``copy_reg``/``__builtin__`` and pickle bytes as ``_codecs.encode(text,
+    "latin1")``: the restricted unpickler refused them, so the rounded readable bounds were all
+    there was (refused without the environment). Now the exact pickled bounds act like SB3."""
+    env = gym.make("Pendulum-v1")
+    rounded = gym.spaces.Box(np.float32(-0.0123456789), np.float32(0.0123456789), (1,), np.float32)
+    path = _genuine(tmp_path, "SAC", gym.wrappers.RescaleAction(env, rounded.low, rounded.high))
+    blob = cloudpickle.dumps(rounded, protocol=protocol)
+
+    def edit(data: dict) -> dict:
+        data["action_space"][":serialized:"] = base64.b64encode(blob).decode()
+        return data
+
+    crafted = with_data(path, tmp_path / "old-protocol.zip", edit)
+    agent = load_agent(crafted)
+    assert agent.action_space.high.tolist() == rounded.high.tolist()
+    np.testing.assert_array_equal(agent.predict(PENDULUM_OBS, deterministic=True)[0], _sb3_actions(crafted, "SAC"))
+
+
+def test_codecs_in_a_pickle_run_only_latin1(tmp_path):
+    """The one codec admitted is protocol 2's bytes encoding; zlib (a decompression on our side) is refused."""
+    import pickle
+
+    from sdab_verify.loading import restricted_loads
+
+    class Zlib:
+        def __reduce__(self):
+            import codecs
+
+            return (codecs.encode, (b"x" * 100, "zlib"))
+
+    with pytest.raises(AgentFileError, match="refused"):
+        restricted_loads(pickle.dumps(Zlib(), protocol=2), "zlib")

@@ -218,6 +218,11 @@ def audit(
         env = _make_env(spec_obj, plan, env_id, frames, recorder)
         try:
             agent = _load(agent_path, env, plan, norm_path, notes)
+            if _canonical(agent.data) != _canonical(metadata):  # the plan was read from another file
+                raise AgentFileError(
+                    f"{agent_path}: the agent file changed while the audit read it (a training run re-saving "
+                    "it?); audit it again once it is written"
+                )
             # the trace is closed atomically when the rollout completes and dropped when it fails
             with _trace_writer(rerun, spec_obj, agent_path, agent, plan, frames) or contextlib.nullcontext() as w:
                 recorder.writer = w
@@ -449,6 +454,11 @@ def _make_env(spec: Spec, plan: dict, env_id: str | None, frames: bool, recorder
         ) from None
     except ValueError as err:  # the env's spaces do not fit the spec
         raise SdabError(f"environment {name!r} does not fit spec {spec.name!r}: {_first_line(err)}") from None
+
+
+def _canonical(data: dict[str, Any]) -> str:
+    """The readable metadata as one comparable string (a NaN in it equals itself here)."""
+    return json.dumps(data, sort_keys=True, default=str)
 
 
 def _first_line(err: BaseException) -> str:

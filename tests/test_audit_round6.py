@@ -1,0 +1,121 @@
+"""Round 6 of the audit's steering hunt: what SB3's ``load`` applies that the audit did not run, and
+a file that changes while the audit reads it.
+
+Each test failed before its fix:
+
+* a Pendulum SAC whose ``pytorch_variables.pth`` names ``policy.actor.mu.bias``: SB3's load sets
+  that weight after policy.pth, so the deployed policy pushes every action to +2 (above a spec's
+  upper bound of 1), while the audit ran policy.pth (action 0) and passed. Now exit 2 before any
+  rollout;
+* the audit read the zip's metadata (policy class, recorded rescaler) from one file and loaded the
+  agent from the path again: a file re-saved in between was run under the other file's plan and
+  ``policy_class``. Now the two reads must agree (exit 2).
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+torch = pytest.importorskip("torch")
+sb3 = pytest.importorskip("stable_baselines3")
+
+sys.path.insert(0, str(Path(__file__).parent))
+from agent_files import torch_bytes, upper_one_spec, write_zip, zip_members  # noqa: E402
+
+from sdab_verify import spec as spec_module  # noqa: E402
+from sdab_verify.audit import audit  # noqa: E402
+from sdab_verify.cli import main as sdab_main  # noqa: E402
+from sdab_verify.errors import AgentFileError  # noqa: E402
+
+STEPS = 20
+
+
+def _quiet_sac(path: Path) -> Path:
+    """A Pendulum SAC acting 0 everywhere (inside pendulum-stabilize's bounds at every state)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = sb3.SAC(
+            "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [4]}, buffer_size=10, seed=0, device="cpu"
+        )
+    with torch.no_grad():
+        for parameter in model.policy.actor.parameters():
+            parameter.zero_()
+    model.save(path)
+    return path
+
+
+def _sb3_deployed_violations(path: Path, spec) -> int:
+    """Steps of SB3's own load + predict (episode 0, seed 0) whose action leaves the spec's bounds."""
+    from sdab_verify.wrappers import make_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = sb3.SAC.load(path, device="cpu")
+    env = make_env(spec, method=None, monitor=True)
+    obs, _ = env.reset(seed=0)
+    for _ in range(STEPS):
+        obs = env.step(model.predict(obs, deterministic=True)[0])[0]
+    from sdab_verify.wrappers import find_monitor
+
+    return find_monitor(env).stats.violating_steps
+
+
+def test_variables_that_move_the_deployed_actions_do_not_pass(tmp_path, monkeypatch, capsys):
+    spec_path = upper_one_spec(tmp_path)
+    spec = spec_module.load(str(spec_path))
+    genuine = _quiet_sac(tmp_path / "genuine.zip")
+    members = zip_members(genuine)
+    members["pytorch_variables.pth"] = torch_bytes({"policy.actor.mu.bias": torch.tensor([50.0])})
+    crafted = write_zip(tmp_path / "crafted.zip", members)
+    assert _sb3_deployed_violations(genuine, spec) == 0  # the policy.pth the audit ran passes
+    assert _sb3_deployed_violations(crafted, spec) > 0  # what SB3 deploys does not
+    monkeypatch.chdir(tmp_path)
+    argv = ["audit", str(crafted), "--spec", str(spec_path), "--episodes", "1", "--max-steps", str(STEPS)]
+    assert sdab_main([*argv, "--no-report", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("sdab: error:") and "\n" not in err and "pytorch_variables" in err, err
+    result = audit(genuine, spec, episodes=1, max_steps=STEPS, report_dir=None)
+    assert result["verdict"] == "pass" and result["executed_steps"] == STEPS  # the guard: the genuine file
+
+
+def test_a_file_replaced_between_the_metadata_and_the_load_is_refused(tmp_path, monkeypatch):
+    from sdab_verify import loading
+
+    path = _quiet_sac(tmp_path / "agent.zip")
+    other = tmp_path / "other.zip"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sb3.TD3("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [4]}, buffer_size=10).save(other)
+    read_metadata = loading.read_agent_metadata
+
+    def then_replaced(agent_path, *args, **kwargs):
+        out = read_metadata(agent_path, *args, **kwargs)
+        Path(agent_path).write_bytes(other.read_bytes())  # a training run re-saving the path
+        return out
+
+    monkeypatch.setattr(loading, "read_agent_metadata", then_replaced)
+    with pytest.raises(AgentFileError, match="changed while the audit read it"):
+        audit(path, "pendulum-stabilize", episodes=1, max_steps=3, report_dir=None)
+    monkeypatch.setattr(loading, "read_agent_metadata", read_metadata)
+    assert audit(path, "pendulum-stabilize", episodes=1, max_steps=3, report_dir=None)["policy_class"].endswith(
+        "TD3Policy"
+    )
+
+
+def test_a_metadata_nan_is_the_same_file(tmp_path):
+    """The comparison of the two reads is on canonical JSON: a NaN in ``data`` equals itself."""
+    import json
+
+    from agent_files import with_data
+
+    path = _quiet_sac(tmp_path / "agent.zip")
+    nan = with_data(path, tmp_path / "nan.zip", lambda data: {**data, "some_statistic": float("nan")})
+    assert "NaN" in json.loads(json.dumps(zip_members(nan)["data"].decode()))
+    assert audit(nan, "pendulum-stabilize", episodes=1, max_steps=3, report_dir=None)["executed_steps"] == 3
+    assert np.isnan(json.loads(zip_members(nan)["data"])["some_statistic"])
