@@ -152,3 +152,67 @@ def test_an_xfailed_or_skipped_certify_test_is_said_never_silently_passed(pytest
     info = [c for c in data["checks"] if not c["required"]]
     assert len(info) == 1 and "test_expected_to_fail" in info[0]["name"] and not info[0]["passed"]
     assert any("test_skipped" in s["reason"] for s in data["skipped"])
+
+
+_LOOSE_SPEC = """
+import sympy as sp
+from sdab_verify.spec import Spec
+c, s, w = sp.symbols('cos_theta sin_theta theta_dot', real=True)
+SPEC = Spec(name='loose', env_id='Pendulum-v1', obs=[c, s, w], obs_low=[-1, -1, -8], obs_high=[1, 1, 8],
+            act_low=[-2.0], act_high=[2.0], lower=[sp.Integer(-2)], upper=[sp.Integer(2)],
+            relations=[c**2 + s**2 - 1])
+"""
+
+
+def _steered_agents(tmp_path, sidecar_spec):
+    """A SAC acting 0 everywhere (outside pendulum-stabilize's bounds in S.1) in sdab train's layout,
+    its sidecar naming ``sidecar_spec`` (None: no sidecar)."""
+    import json
+    import shutil
+
+    from agent_files import planted_sac
+
+    folder = tmp_path / "agents" / "pendulum" / "pendulum-stabilize"
+    folder.mkdir(parents=True)
+    agent = folder / "sac_none_seed0.zip"
+    shutil.copy(planted_sac(tmp_path, spike=False), agent)
+    if sidecar_spec is not None:
+        agent.with_suffix(".json").write_text(json.dumps({"spec": sidecar_spec}))
+    return tmp_path / "agents"
+
+
+def _verify_network_config(tmp_path):
+    from certify_configs import write_verify_config
+
+    return write_verify_config(
+        tmp_path, '[[verify.agents]]\nglob = "{agents}/*/*/sac_none_seed*.zip"\nrequired = true\n', "budget_s = 20"
+    )
+
+
+@pytest.mark.parametrize("named", ["loose-file", "pendulum-avoid"])
+def test_an_agents_metadata_cannot_choose_the_spec_it_is_verified_against(tmp_path, named):
+    """Was PASSED: an agent found by a glob took its spec from its ``.json`` sidecar before its folder,
+    so a violating agent in ``pendulum/pendulum-stabilize/`` whose sidecar named a loose spec file
+    (whose module then ran) was verified -- required, network mode -- against that file's [-2, 2] and
+    proved. The folder decides; a sidecar naming another spec is bad input, exit 2."""
+    from sdab_verify.certify import certify
+
+    loose = tmp_path / "loose.py"
+    loose.write_text(_LOOSE_SPEC)
+    agents = _steered_agents(tmp_path, str(loose) if named == "loose-file" else named)
+    cfg = load_config(_verify_network_config(tmp_path), {"agents_dir": str(agents)})
+    with pytest.raises(SdabError, match="its metadata names spec .* its folder 'pendulum-stabilize'") as info:
+        certify(cfg, quiet=True)
+    assert info.value.exit_code == 2
+
+
+def test_a_sidecar_that_agrees_with_its_folder_is_verified_against_that_spec(tmp_path):
+    """The guard refuses only a disagreement: a sidecar naming its folder's spec (as sdab train writes
+    it) is verified against it -- here a real counterexample, so the certificate fails."""
+    from sdab_verify.certify import certify
+
+    agents = _steered_agents(tmp_path, "pendulum-stabilize")
+    cfg = load_config(_verify_network_config(tmp_path), {"agents_dir": str(agents)})
+    cert = certify(cfg, quiet=True)
+    entry = cert.check("verify/pendulum-stabilize/sac_none_seed0")
+    assert cert.exit_code == 1 and entry["required"] and entry["verdict"] == "counterexample"

@@ -259,7 +259,7 @@ def configured_agents(config: Config, label: str | None = None) -> list[dict]:
                 )
             found[path] = {
                 "agent": path,
-                "spec": str(g.get("spec") or _spec_of(Path(path))),
+                "spec": str(g.get("spec") or _spec_of(Path(path), where)),
                 "enforce": enforce,
                 "anchor_fallback": fallback,
                 "source": source,
@@ -270,15 +270,31 @@ def configured_agents(config: Config, label: str | None = None) -> list[dict]:
 AGENTS_MARK = "{agents}"
 
 
-def _spec_of(path: Path) -> str:
-    """The spec of an agent found by a glob: its ``.json`` metadata's, else its folder's name."""
+def _spec_of(path: Path, where: str) -> str:
+    """The spec of an agent found by a glob (an entry without ``spec``): its folder's name, as ``sdab
+    train`` lays agents out (``<env>/<spec>/<stem>.zip``). The agent's ``.json`` metadata can refuse
+    it, never choose: a sidecar naming another spec -- any shipped name, or a spec file whose module
+    then ran -- had the agent checked against the spec of its choice (a network-mode entry PASSED on a
+    loose spec file beside a violating agent).
+
+    :raises SdabError: the metadata names another spec than the folder (set ``spec`` in the entry).
+    """
+    folder = path.parent.name
     meta = path.with_suffix(".json")
-    if meta.is_file():
-        try:
-            return str(json.loads(meta.read_text()).get("spec") or path.parent.name)
-        except (OSError, ValueError, AttributeError):
-            pass
-    return path.parent.name
+    if not meta.is_file():
+        return folder
+    try:
+        recorded = json.loads(meta.read_text()).get("spec")
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return folder  # unreadable metadata chooses nothing (the audit's own metadata check reports it)
+    if recorded is not None and recorded != folder:
+        shown = str(recorded).encode("ascii", "backslashreplace").decode()[:80]
+        raise SdabError(
+            f"{where}: {path}: its metadata names spec {shown!r}, its folder {folder!r}: the config chooses the "
+            f"spec, never the agent file -- move the agent to a folder named after its spec, or set spec = ... "
+            "in the entry"
+        )
+    return folder
 
 
 #: the stages, in certificate order; add a stage here (and its kind in sdab_verify.certify.kinds)
