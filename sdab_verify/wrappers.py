@@ -502,16 +502,21 @@ def _require_raw_below(env: gym.Env, who: str) -> None:
 
 
 def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:
-    """The observation as float64, flat in the env's order (what the spec's symbols index)."""
+    """The observation as float64, flat in the env's order (what the spec's symbols index).
+
+    Always our own copy: the array handed on up the stack is the caller's, and a wrapper or agent
+    outside that edits it in place (``obs *= 0.1``) changed the state the next step's bounds were
+    evaluated at -- a float64 observation was kept by reference, by the enforcement and the monitor
+    alike, which then executed and passed an action outside the true state's bounds."""
     if type(obs) is np.ndarray and obs.ndim == 1 and obs.dtype.kind == "f":  # every step of a Box env
-        return np.asarray(obs, dtype=np.float64)
+        return np.array(obs, dtype=np.float64)
     try:
         arr = np.asarray(obs)
     except (TypeError, ValueError):  # a ragged nesting, or an object numpy cannot read
         arr = np.empty(0, dtype=object)
     if arr.dtype.kind not in _REAL_KINDS:
         raise SpecError(f"spec '{spec.name}': observation is not real numbers (dtype {arr.dtype})")
-    return arr.astype(np.float64, copy=False).reshape(-1)
+    return arr.astype(np.float64).reshape(-1)  # a copy (see above), read flat
 
 
 def _real_action(action: Any, act_dim: int, what: str) -> np.ndarray:

@@ -12,12 +12,16 @@ from __future__ import annotations
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
+import sympy as sp
 
 from sdab_verify import rescale as rescale_module
 from sdab_verify.errors import SdabError
+from sdab_verify.spec import Spec
 from sdab_verify.train import TrainRun, rescaler_fingerprint
+from sdab_verify.wrappers import BoundedActionWrapper, BoundsMonitor
 
 TINY = {"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
 
@@ -69,3 +73,66 @@ def test_the_fingerprint_tells_the_maps_and_fallbacks_apart():
     prints = {(m, f): rescaler_fingerprint(m, f) for m in ("lin", "pwl", "hyp", "clip") for f in (None, "clip")}
     assert len(set(prints.values())) == len(prints) and rescaler_fingerprint(None) is None
     assert rescaler_fingerprint("hyp", "clip") == rescaler_fingerprint("hyp", "clip")  # deterministic
+
+
+# ---- an observation edited in place outside the enforcement -----------------------------------
+class _Float64State(gym.Env):
+    """Observation = a copy of its float64 state (4.0), which never changes; records the actions."""
+
+    def __init__(self, obs_dtype=np.float64, obs_shape=(1,)):
+        self.action_space = gym.spaces.Box(-5, 5, (1,), np.float32)
+        self.observation_space = gym.spaces.Box(-10, 10, obs_shape, obs_dtype)
+        self.obs_dtype, self.obs_shape, self.executed = obs_dtype, obs_shape, []
+
+    def _obs(self):
+        return np.full(self.obs_shape, 4.0, self.obs_dtype)
+
+    def reset(self, *, seed=None, options=None):
+        return self._obs(), {}
+
+    def step(self, action):
+        self.executed.append(float(action[0]))
+        return self._obs(), 0.0, False, False, {}
+
+
+class _InPlace(gym.ObservationWrapper):
+    """A wrapper outside the enforcement that normalizes the observation in place."""
+
+    def observation(self, obs):
+        obs *= 0.1
+        return obs
+
+
+@pytest.mark.parametrize("obs_dtype, obs_shape", [(np.float64, (1,)), (np.float64, (1, 1)), (np.float32, (1, 1))])
+@pytest.mark.parametrize("method", ["lin", "pwl", "hyp", "clip"])
+def test_an_observation_edited_in_place_outside_does_not_move_the_bounds(obs_dtype, obs_shape, method):
+    """The enforcement and the monitor kept a float64 observation by reference (a flat float32 one
+    was converted, hence a copy): editing it in place outside moved both to another state, and at
+    the true state 4.0 (a_L = 0.4) the enforcement executed 0.04, with 0 violations counted."""
+    x = sp.Symbol("x", real=True)
+    spec = Spec(
+        name="t", env_id="T", obs=[x], obs_low=[-10], obs_high=[10], act_low=[-5], act_high=[5],
+        lower=[x / 10], upper=[x / 10 + 0.5], anchor=[x / 10 + 0.25],
+    )  # fmt: skip
+    inner = _Float64State(obs_dtype, obs_shape)
+    env = _InPlace(BoundedActionWrapper(BoundsMonitor(inner, spec), spec, method))
+    env.reset()
+    for a in (-1.0, 0.0, 1.0, -1.0):
+        env.step(np.array([a], np.float32))
+    assert all(0.4 <= a <= 0.9 for a in inner.executed), inner.executed
+    assert env.env.env.stats.steps == 4 and env.env.env.stats.violations == 0
+
+
+def test_a_monitor_alone_checks_the_true_state_after_an_in_place_edit():
+    """An unconstrained agent's action 0.2 is outside the true state's [0.4, 0.9]: the monitor alone,
+    under the same wrapper, checked it against the edited state's [0.04, 0.54] and counted nothing."""
+    x = sp.Symbol("x", real=True)
+    spec = Spec(
+        name="t", env_id="T", obs=[x], obs_low=[-10], obs_high=[10], act_low=[-5], act_high=[5],
+        lower=[x / 10], upper=[x / 10 + 0.5],
+    )  # fmt: skip
+    env = _InPlace(BoundsMonitor(_Float64State(), spec))
+    env.reset()
+    env.step(np.array([0.2], np.float32))  # inside [0.04, 0.54], outside the true [0.4, 0.9]
+    env.step(np.array([0.2], np.float32))
+    assert env.env.stats.violations == 2
