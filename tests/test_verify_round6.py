@@ -109,3 +109,52 @@ def test_verify_by_construction_is_not_proved_when_the_float32_step_path_leaves_
     planted = verify_agent(agent, spec, budget_s=2, enforce="lin", marabou=False)
     assert planted.verdict == "unknown" and not planted.by_construction["rescaler_proof"]["ok"]
     assert "C2" in " ".join(planted.by_construction["rescaler_proof"]["failed"])
+
+
+def test_by_construction_checks_the_spec_in_the_action_dtype_of_its_environment(tmp_path):
+    """Was "proved": the by-construction spec check ran without the environment (``env=False``), so
+    non-empty was decided in float32; the spec's env acts in a float16 Box, which holds no value in
+    [0.1, 0.1 + 1e-5] -- ``sdab check`` (and certify's check stage) refute non-empty there, and the
+    wrapper cannot execute any action. The spec's env is compared where it is registered, as they do."""
+    import gymnasium as gym
+    import sympy as sp
+
+    from sdab_verify.algos import BSAC
+    from sdab_verify.spec import Spec
+
+    class Half(gym.Env):
+        observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float16)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(1, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(1, np.float32), 0.0, False, False, {}
+
+    class Single(Half):
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    gym.register("Round6Half-v0", entry_point=Half)
+    try:
+        x = sp.Symbol("x", real=True)
+        spec = Spec(
+            name="half",
+            env_id="Round6Half-v0",
+            obs=[x],
+            obs_low=[0.0],
+            obs_high=[1.0],
+            act_low=[-1.0],
+            act_high=[1.0],
+            lower=[sp.Float(0.1)],
+            upper=[sp.Float(0.1) + sp.Float(1e-5)],
+        )
+        model = BSAC("MlpPolicy", Single(), policy_kwargs={"net_arch": [3]}, buffer_size=10, device="cpu", seed=0)
+        model.save(tmp_path / "half.zip")
+        result = verify_agent(tmp_path / "half.zip", spec, budget_s=5, enforce="lin", marabou=False)
+    finally:
+        gym.envs.registry.pop("Round6Half-v0", None)
+    assert result.verdict == "counterexample", result.by_construction["spec_check"]
+    check = result.by_construction["spec_check"]
+    assert check["environment"]["action_dtype"] == "float16"
+    assert {o["name"]: o["verdict"] for o in check["obligations"]}["non-empty[0]"] == "counterexample"

@@ -233,7 +233,9 @@ def _by_construction(spec: Spec, rescaler: str, anchor_fallback: str | None = No
     With the anchor fallback the anchor obligations are not needed: the wrapper moves the anchor."""
     from sdab_verify.check import check
 
-    checked = check(spec, rescale=rescaler, env=False)
+    # the spec's env where it is registered, as `sdab check` (and certify's check stage) compare it: the
+    # env's action dtype decides non-empty (a float16 Box has no value in [0.1, 0.1 + 1e-5], float32 does)
+    checked = check(spec, rescale=rescaler, env=None)
     obligations = [
         {
             "name": o.name,
@@ -251,6 +253,7 @@ def _by_construction(spec: Spec, rescaler: str, anchor_fallback: str | None = No
         "spec_check": {
             "proved": bool(needed) and all(o["verdict"] == PROVED for o in needed),
             "obligations": obligations,
+            "environment": checked.environment,
         },
         "rescaler": rescaler,
         "claim": f"a = sigma_{rescaler}(a_tilde, a_L(s), a_U(s)) lies in [a_L(s), a_U(s)] for every finite "
