@@ -266,3 +266,23 @@ def test_codecs_in_a_pickle_run_only_latin1(tmp_path):
 
     with pytest.raises(AgentFileError, match="refused"):
         restricted_loads(pickle.dumps(Zlib(), protocol=2), "zlib")
+
+
+def test_observation_statistics_that_are_not_a_running_mean_std_are_refused(tmp_path):
+    """``obs_rms`` pickled as another allowlisted class (a Box carrying ``mean``/``var``): SB3's
+    ``normalize_obs`` asserts a RunningMeanStd and fails; the loader normalized with its fields."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from sdab_verify.loading import load_vecnormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    impostor = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    impostor.mean, impostor.var, impostor.count = np.array([0.5, 0.0, 1.0]), np.ones(3), 10.0
+    venv.obs_rms = impostor
+    path = tmp_path / "vecnormalize.pkl"
+    venv.save(path)
+    loaded = VecNormalize.load(str(path), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    with pytest.raises(AssertionError):
+        loaded.normalize_obs(PENDULUM_OBS)
+    with pytest.raises(AgentFileError, match="not SB3's RunningMeanStd"):
+        load_vecnormalize(path)

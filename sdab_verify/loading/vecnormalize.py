@@ -350,6 +350,11 @@ def _normalization_from_state(root: Any, path: Path, obs_shape: tuple[int, ...] 
     if norm_obs:
         if not isinstance(obs_rms, _Record):
             raise AgentFileError(f"{path}: observation statistics are missing or not arrays (dict observations?)")
+        if not obs_rms._sdab_name.endswith(".RunningMeanStd"):  # SB3: assert isinstance(obs_rms, RunningMeanStd)
+            raise AgentFileError(
+                f"{path}: obs_rms is a pickled {obs_rms._sdab_name.rsplit('.', 1)[-1]}, not SB3's RunningMeanStd "
+                "(SB3's normalize_obs refuses it); refusing"
+            )
         obs_mean, obs_var, obs_count = _rms_arrays(obs_rms, path, "obs_rms")
         if obs_shape is not None and obs_mean.shape != tuple(obs_shape):
             raise AgentFileError(f"{path}: statistics have shape {obs_mean.shape}, observations {tuple(obs_shape)}")
