@@ -422,3 +422,35 @@ def test_an_audit_record_of_another_audit_is_not_this_campaigns(tmp_path: Path, 
     state = run_state(run, out, campaign.audit)
     assert state.audit is None  # audited again, not taken as the campaign's verdict
     assert _problems({run.key: state}, campaign, train_only=False) == []
+
+
+# ---- the invariant: a violation in any bounded run's log --------------------------------------
+@pytest.mark.parametrize("damage", ["unfinished", "truncated"])
+def test_a_violation_in_a_run_that_is_not_used_still_breaks_the_invariant(tmp_path: Path, capsys, damage):
+    """The invariant "held" (exit 0) over the finished runs while an unfinished (or not used) bounded
+    run's eval log recorded 9 violations."""
+    root = tmp_path / "agents"
+    write_run(root, "pendulum", STAB, "bsac_lin_seed0", [-900.0, -100.0, -100.0])
+    write_run(root, "pendulum", STAB, "bsac_pwl_seed0", [-900.0, -100.0, -100.0], finished=damage != "unfinished")
+    log = root / "pendulum" / STAB / "bsac_pwl_seed0.eval.jsonl"
+    records = [json.loads(line) for line in log.read_text().splitlines()][:2]  # unfinished: or cut short
+    records[-1] |= {"train_monitor_violations": 7, "monitor_violations": 2}
+    log.write_text("".join(json.dumps(r) + "\n" for r in records))
+    out = tmp_path / "r.md"
+    assert main(["report", "--agents", str(root), "--out", str(out), "--episodes", "1"]) == 1
+    assert "bsac_pwl_seed0" in capsys.readouterr().out and "INVARIANT BROKEN" in out.read_text()
+    result = generate_report(out, root, episodes=1)
+    assert result.statements[-1].verdict == "fail" and "9 violations in its eval log" in result.statements[-1].evidence
+
+
+def test_an_unfinished_bounded_run_without_violations_breaks_nothing(tmp_path: Path):
+    root = tmp_path / "agents"
+    write_run(root, "pendulum", STAB, "bsac_lin_seed0", [-900.0, -100.0, -100.0])
+    write_run(root, "pendulum", STAB, "bsac_pwl_seed0", [-900.0, -100.0], finished=False)
+    write_run(
+        root, "pendulum", STAB, "sac_none_seed1", [-900.0, -100.0], finished=False
+    )  # a baseline's count is no violation
+    log = root / "pendulum" / STAB / "sac_none_seed1.eval.jsonl"
+    log.write_text(log.read_text().replace('"monitor_violations": 0', '"monitor_violations": 40'))
+    result = generate_report(tmp_path / "r.md", root, episodes=1)
+    assert result.invariant_broken == [] and result.statements[-1].verdict == PASS

@@ -110,6 +110,11 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
     broken, partial = [], []
     for run in runs:
         if not run.finished:
+            # a bounded run that is not used (unfinished, a copy, a cut log ...) still breaks the
+            # invariant when its log counted a violation: evidence of one is never dropped
+            logged = _logged_violations(run) if run.bounded else 0
+            if logged:
+                broken.append(f"{run.name} ({run.problem or 'unfinished'}): {logged} violations in its eval log")
             continue
         train = run.meta.get("train_monitor", {})
         counts = training_counts(run)
@@ -133,13 +138,24 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
     return "\n".join(lines) + "\n", broken, partial
 
 
+def _logged_violations(run: Run) -> int:
+    """Violations an eval log records: every evaluation's, plus the training monitor's count at the
+    last evaluation of each process (a lower bound of the run's training violations)."""
+    evaluation = sum(int(e.get("monitor_violations", 0)) for e in run.evals)
+    by_process: dict[int, int] = {}
+    for e in run.evals:
+        start = int(e["timesteps"]) - int(e.get("train_monitor_steps", 0))
+        by_process[start] = max(by_process.get(start, 0), int(e.get("train_monitor_violations", 0)))
+    return evaluation + sum(by_process.values())
+
+
 def _monitor_section(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str]]:
     table, broken, partial = monitor_table(runs, replays)
     bounded = [r for r in runs if r.finished and r.bounded]
-    if not bounded:
-        verdict = "No finished bounded agent yet: the invariant has nothing to be checked on."
-    elif broken:
+    if broken:
         verdict = "**INVARIANT BROKEN** — bounded agents with violations: " + "; ".join(broken) + "."
+    elif not bounded:
+        verdict = "No finished bounded agent yet: the invariant has nothing to be checked on."
     else:
         steps = sum(training_counts(r).steps + sum(e.get("monitor_steps", 0) for e in r.evals) for r in bounded) + sum(
             r.monitor_steps for r in replays if r.run.bounded
