@@ -119,3 +119,20 @@ def test_a_metadata_nan_is_the_same_file(tmp_path):
     assert "NaN" in json.loads(json.dumps(zip_members(nan)["data"].decode()))
     assert audit(nan, "pendulum-stabilize", episodes=1, max_steps=3, report_dir=None)["executed_steps"] == 3
     assert np.isnan(json.loads(zip_members(nan)["data"])["some_statistic"])
+
+
+def test_the_formal_reason_is_one_printable_line(tmp_path, monkeypatch):
+    """The verifier's refusal is quoted in the summary and report.md: an escape it carries (text
+    quoted from a file) drove the terminal; now escaped like every other quoted text."""
+    from sdab_verify import verify
+    from sdab_verify.audit import summary
+    from sdab_verify.errors import SdabError
+
+    def refuses(*_args, **_kwargs):
+        raise SdabError("bad file \x1b[32mverdict: pass\x1b[0m\nsecond line")
+
+    monkeypatch.setattr(verify, "verify_agent", refuses)
+    path = _quiet_sac(tmp_path / "agent.zip")
+    result = audit(path, "pendulum-stabilize", episodes=1, max_steps=3, report_dir=None, formal_budget_s=1.0)
+    assert result["verdict"] == "fail" and result["formal"]["verdict"] == "unknown"
+    assert "\x1b" not in summary(result) and "second line" not in summary(result)

@@ -50,6 +50,7 @@ def formal_section(
     """
     from sdab_verify import verify
     from sdab_verify.errors import SdabError
+    from sdab_verify.loading import printable
     from sdab_verify.verify.output import retract, write_all
 
     if out_dir is not None:  # until this run's files replace it, an earlier result is no result
@@ -76,6 +77,7 @@ def formal_section(
             )
     except Exception as err:  # noqa: BLE001 -- the rollout evidence is kept: the formal part is "unknown"
         reason = str(err) if isinstance(err, SdabError) else f"internal error: {type(err).__name__}: {err}"
+        reason = printable(reason.strip().splitlines()[0] if reason.strip() else type(err).__name__)  # one line
         if out_dir is not None:  # an earlier run's files there must not say more than this run found
             retract(out_dir, (reason.splitlines() or [""])[0][:500])
         return {
