@@ -191,10 +191,12 @@ def _rounding_paths(method: str, lo: float, a0: float, hi: float, dtype: Any) ->
     and the anchor fallback (feasible and infeasible anchors: the fuzz stage's pwl/hyp setting)."""
     xs = np.array(ROUNDING_XS, dtype=np.float64)
     n = len(xs)
-    anchor = None if method == "lin" else a0
+    anchor = a0 if method in R.ANCHORED else None
+    # clip: the static action range around [lo, hi], so that both ends are clipped onto
+    static = {"action_low": lo - (hi - lo), "action_high": hi + (hi - lo)} if method == "clip" else {}
 
     def call(x: Any, low: Any, high: Any, **kw: Any) -> np.ndarray:
-        kw = {"anchor": anchor, "dtype": dtype, **kw}
+        kw = {"anchor": anchor, "dtype": dtype, **static, **kw}
         return np.asarray(R.rescale(x, low, high, method, **kw))
 
     def row(v: float) -> np.ndarray:
@@ -215,7 +217,7 @@ def _rounding_paths(method: str, lo: float, a0: float, hi: float, dtype: Any) ->
         out["block (numpy)"] = call(xs, np.full(n, lo), np.full(n, hi))
     finally:
         R.use_compiled(previous)
-    if method != "lin":
+    if method in R.ANCHORED:
         for label, moved in (("feasible", a0), ("infeasible", hi + (hi - lo))):
             fb = {"anchor": moved, "anchor_fallback": "clip"}
             out[f"fallback, {label} anchor, one element"] = np.concatenate(
@@ -232,6 +234,7 @@ def _rounding_paths(method: str, lo: float, a0: float, hi: float, dtype: Any) ->
             method,
             anchor=None if anchor is None else torch.full((n,), anchor, dtype=torch.float64),
             dtype=t,
+            **static,
         )
         out["torch"] = got.detach().numpy()
     return out
@@ -252,6 +255,23 @@ def _rounded_inside(method: str) -> str | None:
                         f"[{lo!r}, {hi!r}]: the clamp onto the interval rounded inward to the dtype must keep it inside"
                     )
     return None
+
+
+def rounded_inside(method: str) -> Outcome:
+    """The rounding part of C2 alone, for any rescaler (``"clip"`` too, which has no proof group: its
+    bound rests on this very clamp): every entry path's output inside [low, high] after the cast.
+
+    >>> rounded_inside("clip").verdict
+    'proved'
+    """
+    problem = _rounded_inside(method)
+    if problem:
+        return Outcome(FAILED, problem)
+    return Outcome(
+        PROVED,
+        f"{len(ROUNDING_CASES)} non-float32 bound pairs x {len(ROUNDING_XS)} points inside [low, high] after the "
+        "cast to float32 and float64 on every entry path (sampled, not a proof)",
+    )
 
 
 def check(method: str) -> Outcome:

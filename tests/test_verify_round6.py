@@ -158,3 +158,17 @@ def test_by_construction_checks_the_spec_in_the_action_dtype_of_its_environment(
     check = result.by_construction["spec_check"]
     assert check["environment"]["action_dtype"] == "float16"
     assert {o["name"]: o["verdict"] for o in check["obligations"]}["non-empty[0]"] == "counterexample"
+
+
+def test_the_clip_baselines_clamp_is_sampled_where_it_is_verified_by_construction(tmp_path, monkeypatch):
+    """Was "proved": ``--enforce clip`` cited the rescaler's final clamp ("property-tested") and ran
+    nothing for it -- with the batch-1 float32 clamp planted out of clip's path, the deployment
+    executed float32(1/3) > a_U and the verdict stayed proved. The clamp's rounding sample now runs."""
+    spec = specs.load("pendulum-stabilize")
+    agent = _bsac(tmp_path)
+    sound = verify_agent(agent, spec, budget_s=2, enforce="clip", marabou=False)
+    assert sound.verdict == "proved" and sound.by_construction["rescaler_proof"]["ok"]
+    _clamp_skipped_on_the_step_path(monkeypatch, "clip", np.float32)
+    planted = verify_agent(agent, spec, budget_s=2, enforce="clip", marabou=False)
+    assert planted.verdict == "unknown" and not planted.by_construction["rescaler_proof"]["ok"]
+    assert "outside" in " ".join(planted.by_construction["rescaler_proof"]["failed"])

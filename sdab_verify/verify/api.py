@@ -262,8 +262,8 @@ def _by_construction(spec: Spec, rescaler: str, anchor_fallback: str | None = No
             f"sdab prove  (the rescaler proofs, {', '.join('sigma_' + g for g in groups)}; run here: rescaler_proof)"
             if rescaler in SIGMAS
             else "the clip baseline has no sdab prove group: its bound rests on the rescaler's final clamp onto "
-            "[a_L, a_U] rounded inward to the action dtype (sdab_verify.rescale, property-tested), as every "
-            "rescaler's does",
+            "[a_L, a_U] rounded inward to the action dtype (sdab_verify.rescale, property-tested; its rounding "
+            "sampled here on every entry path: rescaler_proof), as every rescaler's does",
             f"sdab check {spec.name} --rescale {rescaler}  (the spec's bounds: defined, non-empty"
             f"{', anchor feasible' if rescaler in ('pwl', 'hyp') and not anchor_fallback else ''})",
         ],
@@ -274,15 +274,24 @@ def _by_construction(spec: Spec, rescaler: str, anchor_fallback: str | None = No
     }
 
 
-def _rescaler_proof(groups: tuple[str, ...]) -> dict[str, Any] | None:
+def _rescaler_proof(groups: tuple[str, ...]) -> dict[str, Any]:
     """``sdab prove``'s groups for the rescaler, run here (cited, they were never run: a planted bug in
-    σ_lin still verified as proved); None for the clip baseline, which has no proof group.
+    σ_lin still verified as proved). The clip baseline has no proof group: its bound rests on the
+    final clamp alone, so the clamp's rounding sample (C2's, every entry path, float32 and float64)
+    runs for it (a clamp bug planted in clip's path was "proved": nothing ran).
 
     >>> _rescaler_proof(("pwl",))["ok"]  # doctest: +SKIP
     True
     """
     if groups[0] not in SIGMAS:
-        return None
+        from sdab_verify.proofs.numeric import rounded_inside
+
+        outcome = rounded_inside(groups[0])
+        return {
+            "ran": f"the final clamp's rounding sample for {groups[0]} (sdab prove C2's; no proof group exists)",
+            "ok": outcome.verdict == PROVED,
+            "failed": [] if outcome.verdict == PROVED else [f"C2 rounding (numeric): {outcome.detail}"],
+        }
     from sdab_verify.prove import prove
 
     result = prove(report=None, groups=groups, audit=False)
@@ -314,7 +323,7 @@ def _result(
         verdict = COUNTEREXAMPLE if refuted else UNKNOWN
     elif search.n_counterexamples:
         verdict = COUNTEREXAMPLE
-    elif by_construction is not None and not (by_construction["rescaler_proof"] or {"ok": True})["ok"]:
+    elif by_construction is not None and not by_construction["rescaler_proof"]["ok"]:
         verdict = UNKNOWN  # the rescaler's own proof does not go through on this code: no guarantee to cite
     elif search.cells[UNKNOWN] or shares[UNKNOWN] > 0:
         verdict = UNKNOWN
