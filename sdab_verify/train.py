@@ -458,6 +458,21 @@ class TrainRun:
         self.evals.append(record)
         return record
 
+    def _logged_evaluation(self, timesteps: int) -> dict | None:
+        """The eval log's record at ``timesteps`` (a session killed after its final evaluation and
+        checkpoint, before the metadata): the final evaluation, not evaluated a second time (a log
+        with one timestep twice is unreadable to ``sdab report``)."""
+        if not self.eval_log.exists():
+            return None
+        for line in reversed(self.eval_log.read_text().splitlines()):
+            try:
+                record = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(record, dict) and record.get("timesteps") == timesteps:
+                return record
+        return None
+
     def _drop_lost_evaluations(self, timesteps: int) -> None:
         """A resumed run: drop the log's records past the checkpoint (a model that no longer exists)."""
         kept = []
@@ -706,7 +721,7 @@ class TrainRun:
                 self.require_finite(model)
                 raise
         self.require_finite(model)
-        last = self.evals[-1] if self.evals else None
+        last = self.evals[-1] if self.evals else self._logged_evaluation(model.num_timesteps)
         final = last if last and last["timesteps"] == model.num_timesteps else self.log_eval(model, model.num_timesteps)
         self.stem.parent.mkdir(parents=True, exist_ok=True)
         save_atomic(self.stem.with_suffix(".zip"), model.save)

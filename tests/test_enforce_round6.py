@@ -136,3 +136,23 @@ def test_a_monitor_alone_checks_the_true_state_after_an_in_place_edit():
     env.step(np.array([0.2], np.float32))  # inside [0.04, 0.54], outside the true [0.4, 0.9]
     env.step(np.array([0.2], np.float32))
     assert env.env.stats.violations == 2
+
+
+# ---- a session killed between its final evaluation and its metadata ---------------------------
+def test_a_resume_at_the_final_step_reuses_the_logged_final_evaluation(tmp_path, monkeypatch):
+    """The resumed session evaluated t = T a second time: the eval log had one timestep twice, which
+    ``sdab report`` refuses as unreadable (and the two copies weighed twice in every mean)."""
+    from sdab_verify.reproduction.runs import load_run
+
+    monkeypatch.chdir(tmp_path)
+    stem = tmp_path / "agents" / "pendulum" / "pendulum-avoid" / "bsac_lin_seed0"
+    kwargs = dict(out=stem, checkpoint_every=100, eval_every=100, eval_episodes=1, overrides=TINY)
+    TrainRun("Pendulum-v1", "pendulum-avoid", "bsac", "lin", 200, 0, **kwargs).run()
+    before = stem.with_suffix(".eval.jsonl").read_text()
+    for suffix in (".json", ".zip"):  # killed after the final evaluation and checkpoint, before these
+        stem.with_suffix(suffix).unlink()
+    meta = TrainRun("Pendulum-v1", "pendulum-avoid", "bsac", "lin", 200, 0, **kwargs).run()
+    assert stem.with_suffix(".eval.jsonl").read_text() == before  # nothing evaluated again
+    assert meta["final_eval"] == json.loads(before.splitlines()[-1])
+    run = load_run(stem)
+    assert run.finished and run.problem is None and [e["timesteps"] for e in run.evals] == [0, 100, 200]
