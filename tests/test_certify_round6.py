@@ -216,3 +216,32 @@ def test_a_sidecar_that_agrees_with_its_folder_is_verified_against_that_spec(tmp
     cert = certify(cfg, quiet=True)
     entry = cert.check("verify/pendulum-stabilize/sac_none_seed0")
     assert cert.exit_code == 1 and entry["required"] and entry["verdict"] == "counterexample"
+
+
+def _first_wave(cfg, budget):
+    from types import SimpleNamespace
+
+    from sdab_verify.certify.stages import FuzzStage
+
+    class Progress:
+        def advance(self, *args, **kwargs):
+            pass
+
+    ctx = SimpleNamespace(cfg=cfg, budget=budget, record_built=lambda *a: None, progress=Progress(), out=cfg.output_dir)
+    return FuzzStage().start(ctx)
+
+
+def test_a_huge_budget_or_tiny_shards_plan_a_bounded_number_of_shards():
+    """Was out of memory before any fuzzing: a wave planned ceil(steps / shard_steps) shard dicts up
+    front -- ``--budget 1e12`` (accepted) 5e7 per check, ``shard_steps = 1`` one per step. A wave now
+    holds at most MAX_SHARDS_PER_WAVE shards, each larger; the steps asked for are all still planned."""
+    from sdab_verify.certify.config import Budget, load_config
+    from sdab_verify.certify.stages import MAX_SHARDS_PER_WAVE
+
+    cfg = load_config(None, {"out": "unused", "shard_steps": 1})
+    cfg.fuzz = cfg.fuzz[:1]
+    cfg.fuzz[0] = {**cfg.fuzz[0], "rescale": ["lin"], "states": False}
+    wave = _first_wave(cfg, Budget("b", 100_000, 1))
+    assert 0 < len(wave) <= MAX_SHARDS_PER_WAVE
+    per_example = cfg.fuzz[0]["max_envs"] * cfg.fuzz[0]["horizon"] / 4  # the first wave's estimate
+    assert sum(task["max_examples"] for _, task in wave) * per_example >= 100_000

@@ -277,6 +277,8 @@ def _fatal_shard(err: SdabError, spec: Spec, t0: float) -> dict:
 
 #: the most examples one fuzz-states check may ask for (the budget's own cap on state_examples)
 MAX_STATE_EXAMPLES = 10**9
+#: the most shards one wave of a fuzz-rollouts check submits (its shards grow beyond shard_steps instead)
+MAX_SHARDS_PER_WAVE = 4096
 
 
 class FuzzStage(Stage):
@@ -349,7 +351,7 @@ class FuzzStage(Stage):
         if plan.kind == "fuzz-states":
             if plan.waves:
                 return []
-            count = math.ceil(plan.examples / 200)
+            count = min(math.ceil(plan.examples / 200), MAX_SHARDS_PER_WAVE)
             sizes = [plan.examples // count + (1 if i < plan.examples % count else 0) for i in range(count)]
         else:
             executed = sum(s["result"]["steps"] for s in done)
@@ -358,7 +360,9 @@ class FuzzStage(Stage):
                 return []
             examples = sum(s["result"]["examples"] for s in done)
             per_example = executed / examples if examples else plan.target["max_envs"] * plan.target["horizon"] / 4
-            shard_steps = min(config.shard_steps, remaining)
+            # at most MAX_SHARDS_PER_WAVE shards (larger ones beyond): --budget 1e12 planned 5e7 shard
+            # dicts per check up front, shard_steps = 1 one per step -- out of memory before any fuzzing
+            shard_steps = min(max(config.shard_steps, math.ceil(remaining / MAX_SHARDS_PER_WAVE)), remaining)
             count = math.ceil(remaining / shard_steps)
             sizes = [max(1, math.ceil(shard_steps / max(per_example, 1.0)))] * count
         start = len(plan.shards)
