@@ -245,3 +245,19 @@ def test_a_huge_budget_or_tiny_shards_plan_a_bounded_number_of_shards():
     assert 0 < len(wave) <= MAX_SHARDS_PER_WAVE
     per_example = cfg.fuzz[0]["max_envs"] * cfg.fuzz[0]["horizon"] / 4  # the first wave's estimate
     assert sum(task["max_examples"] for _, task in wave) * per_example >= 100_000
+
+
+def test_the_code_hash_covers_the_provers_and_the_plugin():
+    """Was a certificate whose ``hashes.code`` (and every worker's identity check, and the plugin's
+    check-cache key) left out ``sdab_verify.proofs`` -- installed from the repository's ``proofs/``,
+    so not found under the package folder -- whose provers decide the prove stage and the verify
+    stage's by-construction proofs; and the pytest plugin, whose certificate it is."""
+    import pkgutil
+
+    import sdab_verify.proofs as proofs
+    from sdab_verify.certify.certificate import code_hashes
+
+    hashed = code_hashes()
+    modules = [m.name for m in pkgutil.iter_modules(proofs.__path__)]
+    assert modules and all(f"sdab_verify/proofs/{m}.py" in hashed for m in modules)
+    assert "sdab_verify/pytest_plugin.py" in hashed

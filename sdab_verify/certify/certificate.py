@@ -339,6 +339,8 @@ CERTIFYING_CODE = (
     "audit",
     "loading",
     "verify",
+    "proofs",  # installed as sdab_verify.proofs from the repository's proofs/ (the prove stage's provers)
+    "pytest_plugin",
 )
 
 
@@ -351,16 +353,33 @@ def code_hashes() -> dict[str, str]:
     package = Path(__file__).resolve().parents[1]
     code = {}
     for name in CERTIFYING_CODE:
+        folder = _subpackage_folder(package, name)
         files = (
             [package / f"{name}.py"]
             if (package / f"{name}.py").is_file()
-            else sorted((package / name).rglob("*.py"))
-            if (package / name).is_dir()
+            else sorted(folder.rglob("*.py"))
+            if folder is not None
             else []
         )
-        for f in files:
-            code[f"sdab_verify/{f.relative_to(package).as_posix()}"] = hashlib.sha256(f.read_bytes()).hexdigest()
+        for f in files:  # a subpackage mapped from elsewhere (proofs/ in a checkout) keeps its package path
+            where = f.relative_to(package) if f.is_relative_to(package) else Path(name) / f.relative_to(folder)
+            code[f"sdab_verify/{where.as_posix()}"] = hashlib.sha256(f.read_bytes()).hexdigest()
     return dict(sorted(code.items()))
+
+
+def _subpackage_folder(package: Path, name: str) -> Path | None:
+    """Where the subpackage ``sdab_verify.<name>`` lives: inside the package, or -- ``sdab_verify.proofs``
+    in a development checkout -- wherever the package mapping puts it (it was never hashed there)."""
+    import importlib.util
+
+    if (package / name).is_dir():
+        return package / name
+    try:
+        found = importlib.util.find_spec(f"sdab_verify.{name}")
+    except (ImportError, ValueError):
+        return None
+    locations = list(getattr(found, "submodule_search_locations", None) or []) if found else []
+    return Path(locations[0]).resolve() if locations else None
 
 
 @functools.lru_cache(maxsize=1)
