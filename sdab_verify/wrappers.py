@@ -25,7 +25,9 @@ float rule, and int64 executed 0 in [-1.5, -0.5]), an observation space of anoth
 gymnasium ``ActionWrapper`` or ``ObservationWrapper`` *under* them: the spec's bounds are written
 for the raw environment's observations (``NormalizeObservation`` would feed them running-normalized
 ones) and the monitor must see the action the environment executes (``TransformAction`` would
-change it after the check). Observations are read flat, in the environment's order (a Box of shape
+change it after the check), nor one that executes an action on several states (``RepeatAction``,
+``MaxAndSkipObservation``). Observations are copied (an in-place edit outside cannot move the
+state the next bounds are evaluated at) and read flat, in the environment's order (a Box of shape
 ``(obs_dim, 1)`` is the same state as one of shape ``(obs_dim,)``). SB3's ``VecNormalize`` wraps
 the vectorized env, outside every sub-env's enforcement, so the bounds always see raw observations.
 
@@ -489,8 +491,13 @@ def _require_fit(env: gym.Env, spec: Spec) -> None:
 
 def _require_raw_below(env: gym.Env, who: str) -> None:
     """No gymnasium action or observation wrapper under ``who``: the spec is written for the raw
-    env's observations, and the monitor must see the action the raw env executes."""
+    env's observations, and the monitor must see the action the raw env executes.
+
+    Nor a plain ``gym.Wrapper`` that executes one action on several states (gymnasium's
+    ``RepeatAction``, ``MaxAndSkipObservation``, ``AtariPreprocessing``, SB3's ``MaxAndSkipEnv``): the bounds were evaluated at the first state only, and Pendulum under
+    ``RepeatAction(5)`` executed 33 of 1500 actions outside their state's bounds with 0 counted."""
     layer = env
+    repeating = _repeating_wrappers()
     while isinstance(layer, gym.Wrapper):
         for kind, what in ((gym.ActionWrapper, "actions"), (gym.ObservationWrapper, "observations")):
             if isinstance(layer, kind):
@@ -498,7 +505,26 @@ def _require_raw_below(env: gym.Env, who: str) -> None:
                     f"{who} must sit on the raw environment, but {type(layer).__name__} under it changes {what} "
                     "(the spec bounds the raw env's observations and actions); put such wrappers outside it"
                 )
+        if isinstance(layer, repeating):
+            raise EnvLayoutError(
+                f"{who} must sit on the raw environment, but {type(layer).__name__} under it executes one action "
+                "on several states (the bounds hold at the state they were evaluated at); put it outside"
+            )
         layer = layer.env
+
+
+def _repeating_wrappers() -> tuple[type, ...]:
+    """The wrappers known to step the env several times per action (SB3's once it is imported: no
+    instance of a class from a module nobody imported can exist, and importing it costs ~1.5 s)."""
+    import sys
+
+    from gymnasium import wrappers
+
+    found = [wrappers.RepeatAction, wrappers.MaxAndSkipObservation, wrappers.AtariPreprocessing]
+    sb3 = sys.modules.get("stable_baselines3.common.atari_wrappers")
+    if sb3 is not None:
+        found.append(sb3.MaxAndSkipEnv)
+    return tuple(found)
 
 
 def _flat_obs(obs: Any, spec: Spec) -> np.ndarray:

@@ -156,3 +156,61 @@ def test_a_resume_at_the_final_step_reuses_the_logged_final_evaluation(tmp_path,
     assert meta["final_eval"] == json.loads(before.splitlines()[-1])
     run = load_run(stem)
     assert run.finished and run.problem is None and [e["timesteps"] for e in run.evals] == [0, 100, 200]
+
+
+# ---- a wrapper under the enforcement that executes one action several times --------------------
+class _PhysicsCheck(gym.Wrapper):
+    """Directly on the raw env: counts the actions the physics receives outside their state's bounds."""
+
+    def __init__(self, env, spec):
+        super().__init__(env)
+        self.bound_spec, self.outside, self.steps = spec, 0, 0
+
+    def reset(self, **kwargs):
+        self.obs, info = self.env.reset(**kwargs)
+        return self.obs, info
+
+    def step(self, action):
+        low, high = self.bound_spec.evaluate_unguarded(np.asarray(self.obs, np.float64)[None])
+        self.steps += 1
+        self.outside += int(not low[0][0] <= float(action[0]) <= high[0][0])
+        self.obs, *rest = self.env.step(action)
+        return (self.obs, *rest)
+
+
+def _repeaters():
+    from stable_baselines3.common.atari_wrappers import MaxAndSkipEnv
+
+    yield "RepeatAction", lambda env: gym.wrappers.RepeatAction(env, 5)
+    yield "MaxAndSkipObservation", lambda env: gym.wrappers.MaxAndSkipObservation(env, 4)
+    yield "MaxAndSkipEnv", lambda env: MaxAndSkipEnv(env, 4)
+
+
+@pytest.mark.parametrize("name, layer", list(_repeaters()))
+def test_a_wrapper_repeating_actions_under_the_enforcement_is_refused(name, layer):
+    """Pendulum under RepeatAction(5): 33 of 1500 physics steps outside their state's bounds, the
+    monitor (which saw one action per 5 steps) counted 0."""
+    from sdab_verify.spec import load
+
+    spec = load("pendulum-stabilize")
+    for build in (
+        lambda env: BoundedActionWrapper(env, spec, "lin"),
+        lambda env: BoundsMonitor(env, spec),
+        lambda env: BoundedActionWrapper(BoundsMonitor(env, spec), spec, "lin"),
+    ):
+        with pytest.raises(ValueError, match=f"{name} under it executes one action on several states"):
+            build(layer(_PhysicsCheck(gym.make("Pendulum-v1").unwrapped, spec)))
+
+
+def test_the_same_wrappers_outside_the_enforcement_keep_every_physics_step_inside():
+    """The twin: outside the enforcement, each repeated step is rescaled at its own state."""
+    from sdab_verify.spec import load
+
+    spec = load("pendulum-stabilize")
+    raw = _PhysicsCheck(gym.make("Pendulum-v1").unwrapped, spec)
+    env = gym.wrappers.RepeatAction(BoundedActionWrapper(BoundsMonitor(raw, spec), spec, "lin"), 5)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    for _ in range(100):
+        env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+    assert raw.steps == 500 and raw.outside == 0 and env.env.env.stats.steps == 500
