@@ -136,3 +136,67 @@ def test_the_formal_reason_is_one_printable_line(tmp_path, monkeypatch):
     result = audit(path, "pendulum-stabilize", episodes=1, max_steps=3, report_dir=None, formal_budget_s=1.0)
     assert result["verdict"] == "fail" and result["formal"]["verdict"] == "unknown"
     assert "\x1b" not in summary(result) and "second line" not in summary(result)
+
+
+def _library_rollout(cls: type, path: Path, stats: Path | None, episodes: int, steps: int) -> np.ndarray:
+    """What the library deploys: ``cls.load`` + ``predict(deterministic=True)``, observations through
+    a VecEnv's float32 buffer and ``VecNormalize.normalize_obs``; episode i reset with seed i."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = cls.load(path, device="cpu")
+    venv = None
+    if stats is not None:
+        venv = VecNormalize.load(str(stats), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+        venv.training = False
+    env, actions = gym.make("Pendulum-v1"), []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=episode)
+        for _ in range(steps):
+            batch = np.asarray(obs, np.float32)[None]
+            action = model.predict(venv.normalize_obs(batch) if venv else batch, deterministic=True)[0][0]
+            actions.append(np.asarray(action, np.float64))
+            obs = env.step(action)[0]
+    return np.array(actions)
+
+
+@pytest.mark.parametrize(
+    ("name", "normalized"), [("TQC", True), ("ARS", False), ("TRPO", True), ("DDPG", False), ("A2C", True)]
+)
+def test_the_audit_executes_what_sb3_contrib_and_sb3_deploy(name, normalized, tmp_path):
+    """Round 5 checked SAC and PPO end to end; the other algorithms the loader rebuilds (TQC as its
+    actor, ARS on SB3's BasePolicy, TRPO as an ActorCriticPolicy, gSDE A2C) run the library's
+    actions bit for bit too, HuggingFace-layout statistics applied."""
+    contrib = pytest.importorskip("sb3_contrib")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from sdab_verify.trace_reader import read_trace
+
+    cls = getattr(contrib, name, None) or getattr(sb3, name)
+    extra = {
+        "TQC": {"buffer_size": 10, "use_sde": True},
+        "DDPG": {"buffer_size": 10},
+        "A2C": {"n_steps": 8, "use_sde": True},
+        "TRPO": {"n_steps": 8, "batch_size": 8},
+    }.get(name, {})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = cls(
+            "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [16]}, seed=0, device="cpu", **extra
+        )
+    with torch.no_grad():
+        for parameter in model.policy.parameters():
+            parameter.add_(torch.randn_like(parameter) * 0.5)
+    folder = tmp_path / "hf"
+    folder.mkdir()
+    model.save(folder / "agent.zip")
+    stats = None
+    if normalized:
+        venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), clip_obs=2.0)
+        venv.obs_rms.mean, venv.obs_rms.var = np.array([0.3, -0.2, 1.0]), np.array([0.5, 2.0, 3.0])
+        stats = folder / "vec_normalize.pkl"
+        venv.save(stats)
+    trace = tmp_path / "t.rrd"
+    audit(folder / "agent.zip", "pendulum-stabilize", episodes=2, max_steps=10, rerun=trace, report_dir=None)
+    np.testing.assert_array_equal(read_trace(trace).action, _library_rollout(cls, folder / "agent.zip", stats, 2, 10))
