@@ -499,7 +499,14 @@ def _require_raw_below(env: gym.Env, who: str) -> None:
     layer = env
     repeating = _repeating_wrappers()
     while isinstance(layer, gym.Wrapper):
-        for kind, what in ((gym.ActionWrapper, "actions"), (gym.ObservationWrapper, "observations")):
+        # the enforcement itself changes actions: a monitor above it checked the normalized ã
+        # against [a_L, a_U] and never saw what the env executed
+        changing = (
+            (gym.ActionWrapper, "actions"),
+            (BoundedActionWrapper, "actions"),
+            (gym.ObservationWrapper, "observations"),
+        )
+        for kind, what in changing:
             if isinstance(layer, kind):
                 raise EnvLayoutError(
                     f"{who} must sit on the raw environment, but {type(layer).__name__} under it changes {what} "

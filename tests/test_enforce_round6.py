@@ -214,3 +214,15 @@ def test_the_same_wrappers_outside_the_enforcement_keep_every_physics_step_insid
     for _ in range(100):
         env.step(rng.uniform(-1, 1, 1).astype(np.float32))
     assert raw.steps == 500 and raw.outside == 0 and env.env.env.stats.steps == 500
+
+
+def test_a_monitor_above_the_enforcement_is_refused():
+    """BoundsMonitor(BoundedActionWrapper(env)) was accepted: the monitor checked the normalized ã
+    against [a_L, a_U] -- on pendulum-stabilize's [-2, 2] box every ã in [-1, 1] is "inside", whatever
+    the rescaler executed."""
+    from sdab_verify.spec import load
+
+    spec = load("pendulum-stabilize")
+    with pytest.raises(ValueError, match="BoundedActionWrapper under it changes actions"):
+        BoundsMonitor(BoundedActionWrapper(gym.make("Pendulum-v1"), spec, "lin"), spec)
+    BoundedActionWrapper(BoundsMonitor(gym.make("Pendulum-v1"), spec), spec, "lin")  # the twin: the documented order
