@@ -22,6 +22,7 @@ import base64
 import io
 import sys
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -286,3 +287,54 @@ def test_observation_statistics_that_are_not_a_running_mean_std_are_refused(tmp_
         loaded.normalize_obs(PENDULUM_OBS)
     with pytest.raises(AgentFileError, match="not SB3's RunningMeanStd"):
         load_vecnormalize(path)
+
+
+def test_a_duplicated_or_oversized_variables_member_is_refused(tmp_path):
+    """SB3 applies every copy of a duplicated member in turn (the last wins); one that expands past
+    1 MiB (a genuine one is ~1 KB) is refused before it is decompressed further."""
+    genuine = _genuine(tmp_path, "SAC")
+    members = zip_members(genuine)
+    duplicated = tmp_path / "duplicated.zip"
+    with zipfile.ZipFile(duplicated, "w") as archive, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # zipfile warns about the duplicate name
+        for name, blob in members.items():
+            archive.writestr(name, blob)
+        archive.writestr("pytorch_variables.pth", torch_bytes({"log_ent_coef": torch.zeros(1)}))
+    with pytest.raises(AgentFileError, match="twice"):
+        load_agent(duplicated)
+    bomb = write_zip(
+        tmp_path / "bomb.zip",
+        {**members, "pytorch_variables.pth": b"\0" * (2 * 1024 * 1024)},
+        compression=zipfile.ZIP_DEFLATED,
+    )
+    with pytest.raises(AgentFileError, match="pytorch_variables.pth"):
+        load_agent(bomb)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {"norm_obs": False, "norm_reward": True},
+        {"clip_obs": 1e-30},
+        {"epsilon": 0.0},
+        {"clip_obs": 1e6, "epsilon": 1e-300},
+    ],
+    ids=["reward-only", "clip-obs-tiny", "epsilon-0", "epsilon-tiny"],
+)
+def test_edge_statistics_normalize_as_vec_normalize_does(settings, tmp_path):
+    """Statistics at the edges SB3 still runs (division by the bare root of the variance, a clip to
+    ~0) give VecNormalize's observations bit for bit (the guard of the refusals of var + eps <= 0)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from sdab_verify.loading import load_vecnormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), **settings)
+    if venv.norm_obs:  # SB3 keeps no observation statistics otherwise
+        venv.obs_rms.mean, venv.obs_rms.var = np.array([0.1, 0.2, 0.3]), np.array([1e-3, 2.0, 3.0])
+    path = tmp_path / "vecnormalize.pkl"
+    venv.save(path)
+    reference = VecNormalize.load(str(path), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    obs = np.random.default_rng(0).uniform(-10, 10, (64, 3)).astype(np.float32)
+    got, expected = load_vecnormalize(path).normalize_obs(obs), reference.normalize_obs(obs)
+    assert got.dtype == expected.dtype
+    np.testing.assert_array_equal(got, expected)
