@@ -216,6 +216,8 @@ def test_a_sidecar_that_agrees_with_its_folder_is_verified_against_that_spec(tmp
     cert = certify(cfg, quiet=True)
     entry = cert.check("verify/pendulum-stabilize/sac_none_seed0")
     assert cert.exit_code == 1 and entry["required"] and entry["verdict"] == "counterexample"
+    # hashes.agents names the bytes verified (it listed audited agents only: none here)
+    assert cert.data["hashes"]["agents"] == {entry["agent"]: entry["agent_sha256"]} and entry["agent_sha256"]
 
 
 def _first_wave(cfg, budget):

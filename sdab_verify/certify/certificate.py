@@ -402,6 +402,9 @@ def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], ch
             specs.setdefault(c["spec"], c["spec_hash"])
     code = code_hashes()
     hashed = {c["agent"]: c.get("agent_sha256") for c in checks if c["kind"] == "audit" and c.get("agent")}
+    for c in checks:  # the bytes each verify entry's proof is about (a certificate of verify entries alone listed none)
+        if c["kind"] == "verify" and c.get("agent") and c.get("agent_sha256"):
+            hashed.setdefault(c["agent"], c["agent_sha256"])
     for a in agents:
         hashed[a] = hashlib.sha256(Path(a).read_bytes()).hexdigest()
     return {
