@@ -454,3 +454,64 @@ def test_an_unfinished_bounded_run_without_violations_breaks_nothing(tmp_path: P
     log.write_text(log.read_text().replace('"monitor_violations": 0', '"monitor_violations": 40'))
     result = generate_report(tmp_path / "r.md", root, episodes=1)
     assert result.invariant_broken == [] and result.statements[-1].verdict == PASS
+
+
+# ---- highway: crash counts of a resumed run ----------------------------------------------------
+HW = "highway-braking"
+
+
+def _resumed_highway_run(root: Path, stem: str, crashes: list[int], resumed_at: int, every: int = 10_000) -> None:
+    """A run resumed from an older checkpoint at ``resumed_at``: its eval log's running counts
+    (``train_crashes``, ``train_monitor_steps``) restart at 0 in the new process."""
+    n = len(crashes)
+    log = [k * every if k * every <= resumed_at else k * every - resumed_at for k in range(n)]
+    write_run(root, "highway", HW, stem, [150.0] * n, every=every, length=300.0, train_crashes=crashes, monitor_log=log)
+
+
+def test_crashes_before_a_resume_are_not_lost_for_never_crash(tmp_path: Path):
+    """A constrained run crashed 3 times before a resume at 40,000; the new process's counts (and the
+    metadata of an old-layout resume) start at 0: "never crash" held."""
+    from sdab_verify.reproduction.highway_training import training_crashes
+
+    root = tmp_path / "agents"
+    _resumed_highway_run(root, "btd3_lin_seed0", [0, 1, 3, 3, 3, 0, 0, 0, 0, 0, 0], resumed_at=40_000)
+    _resumed_highway_run(root, "btd3_pwl_seed0", [0] * 11, resumed_at=40_000)
+    write_run(
+        root,
+        "highway",
+        HW,
+        "td3_none_seed0",
+        [20.0] * 11,
+        every=10_000,
+        length=300.0,
+        train_crashes=[0, *range(10, 110, 10)],
+    )
+    runs = {r.stem.name: r for r in discover_runs(root)}
+    assert training_crashes(runs["btd3_lin_seed0"]) == 3
+    never = next(
+        s for s in claims.highway_statements(list(runs.values()), default_expected()) if "never crash" in s.claim
+    )
+    assert never.verdict == "fail" and "btd3_lin_seed0: 3 training" in never.evidence, never.evidence
+
+
+@pytest.mark.parametrize(
+    "crashes, resumed_at, verdict",
+    [
+        # 750 crashes by 70,000 (process 1), none after the resume there: the crashes vanish
+        ([0, 100, 200, 300, 400, 500, 600, 750, 0, 0, 0], 70_000, "fail"),
+        ([0, 100, 200, 300, 400, 500, 600, 750, 5, 9, 12], 70_000, PASS),  # the twin: 12 crashes after it
+        ([0, 100, 200, 300, 400, 500, 600, 700, 800, 900, 1000], 0, PASS),  # one process
+    ],
+)
+def test_last_quarter_crashes_of_a_resumed_run(tmp_path: Path, crashes, resumed_at, verdict):
+    """Last-quarter crashes were ``count(T) - count(0.75 T)`` on a count that restarts at a resume:
+    0 - 700 = -700, truthy, so "its crashes never truly vanish" held on a run whose crashes vanished."""
+    from sdab_verify.reproduction.highway_training import quarter_crashes
+
+    root = tmp_path / "agents"
+    _resumed_highway_run(root, "td3_none_seed0", crashes, resumed_at=resumed_at or 10**9)
+    (run,) = discover_runs(root)
+    first, last = quarter_crashes(run)
+    assert first == 200 and last >= 0, (first, last)
+    keeps = next(s for s in claims.highway_statements([run], default_expected()) if "never truly vanish" in s.claim)
+    assert (keeps.verdict == "fail") == (verdict == "fail"), keeps.evidence
