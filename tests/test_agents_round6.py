@@ -338,3 +338,28 @@ def test_edge_statistics_normalize_as_vec_normalize_does(settings, tmp_path):
     got, expected = load_vecnormalize(path).normalize_obs(obs), reference.normalize_obs(obs)
     assert got.dtype == expected.dtype
     np.testing.assert_array_equal(got, expected)
+
+
+def test_an_image_observation_box_sdab_cannot_read_is_refused(tmp_path):
+    """SB3 divides uint8 3-D observations by 255 when the *pickled* Box has bounds 0..255. A pickle
+    sdab does not read (bounds 0..254: no scaling in SB3) with readable fields forged to 0..255 was
+    loaded on the environment's image space: the loader scaled, SB3 did not."""
+    from test_loading_differential import BoxEnv
+
+    image = gym.spaces.Box(0, 255, (3, 4, 4), np.uint8)
+    env = BoxEnv(observation_space=image, action_space=gym.spaces.Box(-1.0, 1.0, (1,), np.float32))
+    genuine = _genuine(tmp_path, "SAC", env)
+    load_agent(genuine, env)  # the guard: the genuine file (its pickle read) loads
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        blob = cloudpickle.dumps(WideBox(0, 254, (3, 4, 4), np.uint8))
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+    def edit(data: dict) -> dict:
+        data["observation_space"][":serialized:"] = base64.b64encode(blob).decode()
+        return data
+
+    crafted = with_data(genuine, tmp_path / "crafted.zip", edit)
+    with pytest.raises(AgentFileError, match="1/255"):
+        load_agent(crafted, env)

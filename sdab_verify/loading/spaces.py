@@ -332,6 +332,11 @@ def _check_image_scaling(what: str, described: dict, given: Any) -> None:
         return
     given_image = bool(np.all(given.low == 0) and np.all(given.high == 255))
     low, high = described["low"], described["high"]
+    if not described.get("exact"):  # SB3 decides on the pickled Box; readable bounds are the file's claim
+        raise SpaceMismatchError(
+            f"{what}: the file's pickled uint8 Box is not one sdab reads, so whether SB3 scales these image "
+            "observations by 1/255 (bounds 0..255 exactly) is unknown; refusing"
+        )
     if low is None or high is None:
         raise SpaceMismatchError(
             f"{what}: the file's uint8 bounds are not readable, so whether SB3 scaled these image "
