@@ -114,6 +114,21 @@ def _decide(fn: Any) -> Any:
         return Outcome(UNKNOWN, f"error: {type(err).__name__}: {err}")
 
 
+def _require_report_location(report: str) -> None:
+    """The report path is usable before ~10 s of proofs run (they were lost on an unwritable or
+    empty ``--report``, which read "cannot write the report .: Device or resource busy").
+
+    :raises SdabError: an empty path, a folder, or a location that cannot be written (exit 2).
+    """
+    from sdab_verify.atomic import require_writable
+
+    if not str(report).strip():
+        raise SdabError("--report: an empty path is not a location (--no-report writes none)")
+    if Path(report).is_dir():
+        raise SdabError(f"--report: {report} is a folder, not a file")
+    require_writable(Path(report).parent, "--report")
+
+
 def _write(path: Path, text: str) -> Path:
     try:
         return write_text_atomic(path, text)
@@ -292,6 +307,8 @@ def run_cli(args: argparse.Namespace) -> int:
 
     :param args: the parsed ``sdab prove`` options.
     """
+    if not args.no_report:
+        _require_report_location(args.report)
     result = prove(report=None if args.no_report else args.report)
     if args.json:
         print(json.dumps(result.as_json(), indent=2, ensure_ascii=False))

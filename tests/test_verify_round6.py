@@ -172,3 +172,17 @@ def test_the_clip_baselines_clamp_is_sampled_where_it_is_verified_by_constructio
     planted = verify_agent(agent, spec, budget_s=2, enforce="clip", marabou=False)
     assert planted.verdict == "unknown" and not planted.by_construction["rescaler_proof"]["ok"]
     assert "outside" in " ".join(planted.by_construction["rescaler_proof"]["failed"])
+
+
+@pytest.mark.parametrize("where", ["", "folder", "file/x.md"])
+def test_an_unusable_prove_report_is_bad_input_before_the_proofs_run(tmp_path, monkeypatch, where):
+    """Was ~10 s of proofs, then "cannot write the report .: Device or resource busy" for ``--report ''``
+    (the proofs' result lost): the location is checked first, one line, exit 2."""
+    import sdab_verify.prove as P
+    from sdab_verify.cli import main
+
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "file").write_text("a file, not a folder")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(P, "prove", lambda **kw: pytest.fail("the proofs ran before the report location was checked"))
+    assert main(["prove", "--report", where]) == 2
