@@ -186,3 +186,13 @@ def test_an_unusable_prove_report_is_bad_input_before_the_proofs_run(tmp_path, m
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(P, "prove", lambda **kw: pytest.fail("the proofs ran before the report location was checked"))
     assert main(["prove", "--report", where]) == 2
+
+
+def test_an_empty_verify_out_is_bad_input_not_the_current_directory(tmp_path, monkeypatch):
+    """Was exit 1 with verify.json, verify.md, regions.png and verify.rrd written into the current
+    directory: ``--out ''`` is no location (as ``sdab certify`` says of its own)."""
+    from sdab_verify.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["verify", str(_bsac(tmp_path)), "--spec", "pendulum-stabilize", "--budget", "2", "--out", ""]) == 2
+    assert not (tmp_path / "verify.json").exists()

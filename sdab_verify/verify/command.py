@@ -109,6 +109,8 @@ def run_cli(args: argparse.Namespace) -> int:
 
     from sdab_verify.verify.output import retract
 
+    if not str(args.out).strip():  # '' was the current directory: verify.json and 3 more files in it
+        raise SdabError("--out: an empty path is not a location")
     out = require_writable(args.out, "--out")
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     retract(out, f"sdab verify started at {started} and has not finished (or was killed): not a result")
