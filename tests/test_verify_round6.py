@@ -191,8 +191,13 @@ def test_an_unusable_prove_report_is_bad_input_before_the_proofs_run(tmp_path, m
 def test_an_empty_verify_out_is_bad_input_not_the_current_directory(tmp_path, monkeypatch):
     """Was exit 1 with verify.json, verify.md, regions.png and verify.rrd written into the current
     directory: ``--out ''`` is no location (as ``sdab certify`` says of its own)."""
+    from agent_files import planted_sac
+
     from sdab_verify.cli import main
 
+    agent = str(planted_sac(tmp_path, spike=False))  # an SB3 SAC: verified in network mode
     monkeypatch.chdir(tmp_path)
-    assert main(["verify", str(_bsac(tmp_path)), "--spec", "pendulum-stabilize", "--budget", "2", "--out", ""]) == 2
+    assert main(["verify", agent, "--spec", "pendulum-stabilize", "--budget", "2", "--out", ""]) == 2
     assert not (tmp_path / "verify.json").exists()
+    assert main(["verify", agent, "--spec", "pendulum-stabilize", "--budget", "2", "--out", "v"]) == 1
+    assert (tmp_path / "v" / "verify.json").exists()  # the same run with a location: its verdict (S.1)
