@@ -515,3 +515,29 @@ def test_last_quarter_crashes_of_a_resumed_run(tmp_path: Path, crashes, resumed_
     assert first == 200 and last >= 0, (first, last)
     keeps = next(s for s in claims.highway_statements([run], default_expected()) if "never truly vanish" in s.claim)
     assert (keeps.verdict == "fail") == (verdict == "fail"), keeps.evidence
+
+
+def test_highway_report_counts_crashes_before_a_resume(tmp_path: Path):
+    """sdab highway-report's "never crashes ... holds" read the metadata's crash count, which a resume
+    from an older checkpoint keeps for the last process only."""
+    from sdab_verify.reproduction.highway_agents import Agent
+    from sdab_verify.reproduction.highway_report import train_crashes
+
+    root = tmp_path / "agents"
+    _resumed_highway_run(root, "btd3_lin_seed0", [0, 1, 3, 3, 3, 0, 0, 0, 0, 0, 0], resumed_at=40_000)
+    stem = root / "highway" / HW / "btd3_lin_seed0"
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    assert meta["train_outcomes"]["crash"] == 0  # the last process's outcomes
+    assert train_crashes(Agent(stem, meta))[0] == 3
+
+
+@pytest.mark.parametrize("empty", ["episodes", "steps", "train_episodes"])
+def test_highway_report_never_crashes_on_no_episode_is_not_a_hold(empty):
+    from sdab_verify.reproduction.highway_agents import Agent
+    from sdab_verify.reproduction.highway_report import _verdict
+
+    agent = Agent(Path("a/btd3_lin_seed0"), {"rescale": "lin"})
+    counts = {"train_crashes": 0, "train_episodes": 16, "train_eval_crashes": 0, "train_eval_episodes": 6}
+    counts |= {"crashes": 0, "episodes": 200, "violating_steps": 0, "steps": 19_000}
+    assert "**holds**" in _verdict(agent, counts)  # the twin
+    assert "undecided" in _verdict(agent, {**counts, empty: 0})

@@ -145,9 +145,43 @@ def render_markdown(summary: dict[str, Any], agents: list[Agent], figures: dict[
 
 
 def train_crashes(agent: Agent) -> tuple[int, int]:
-    """(crashed, ended) training episodes from the metadata (the unfinished last episode not counted)."""
+    """(crashed, ended) training episodes from the metadata (the unfinished last episode not counted);
+    crashed is at least what the eval log counted over all processes (:func:`logged_train_crashes`: a
+    resume from an older checkpoint kept only the last process's outcomes in the metadata)."""
     outcomes = agent.meta.get("train_outcomes", {})
-    return int(outcomes.get("crash", 0)), int(sum(outcomes.values()))
+    logged = logged_train_crashes(agent.eval_log(), agent.meta)
+    return max(int(outcomes.get("crash", 0)), logged), int(sum(outcomes.values()))
+
+
+def logged_train_crashes(evals: list[dict], meta: dict, until: float = float("inf")) -> int:
+    """Crashed training episodes up to training step ``until``, summed over the run's processes.
+
+    The eval log's ``train_crashes`` is a running count of one process: it restarts at 0 when a run
+    resumes (at the steps ``resumed_at`` lists, or where ``train_monitor_steps`` restarts in a log of
+    an older layout). Taking the last count lost the crashes of earlier processes: a constrained run
+    that crashed before its resume "never crashed", and a count restarting between 0.75·T and T made
+    the last quarter's crashes negative (a truthy -700: "its crashes never vanish" held).
+    """
+    records = [e for e in evals if isinstance(e, dict) and _is_int(e.get("timesteps"))]
+    starts = {0} | {int(s) for s in meta.get("resumed_at") or [] if _is_int(s)}
+    for e in records:
+        if _is_int(e.get("train_monitor_steps")):
+            starts.add(max(0, e["timesteps"] - e["train_monitor_steps"]))
+    ordered = sorted(starts)
+    total = 0
+    for k, start in enumerate(ordered):
+        end = ordered[k + 1] if k + 1 < len(ordered) else float("inf")
+        seen = [
+            int(e["train_crashes"]) if _is_int(e.get("train_crashes")) else 0
+            for e in records
+            if (k == 0 or e["timesteps"] > start) and e["timesteps"] <= min(until, end)
+        ]
+        total += seen[-1] if seen else 0
+    return total
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _main_eval(evals: list[dict], agent: Agent) -> dict | None:
@@ -208,8 +242,12 @@ def _verdict(agent: Agent, c: dict) -> str:
     if agent.constrained:
         crashes = c["train_crashes"] + c["train_eval_crashes"] + c["crashes"]
         ok = crashes == 0 and c["violating_steps"] == 0
+        # "never crashes" on no episode is no evidence: undecided, not a hold
+        word = "**holds**" if ok else "**does not hold**"
+        if ok and not (c["episodes"] and c["steps"] and c["train_episodes"]):
+            word = "undecided (no ended training episode, or no evaluation episode: nothing to judge)"
         return (
-            f"* `{agent.name}`: {'**holds**' if ok else '**does not hold**'} here ({c['train_crashes']} training "
+            f"* `{agent.name}`: {word} here ({c['train_crashes']} training "
             f"crashes, {c['train_eval_crashes']} in training evaluations, {c['crashes']} evaluation crashes, "
             f"{c['violating_steps']} steps outside the bounds)."
         )

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sdab_verify.reproduction.highway_agents import DURATION_S, EVAL_SEED, SPEC, Agent
-from sdab_verify.reproduction.highway_report import episodes_of, train_crashes
+from sdab_verify.reproduction.highway_report import episodes_of, logged_train_crashes, train_crashes
 from sdab_verify.reproduction.runs import (
     FIGURE_FILES,
     Run,
@@ -51,34 +51,9 @@ PAPER_HIGHWAY = (
 # Numbers from the logs
 # --------------------------------------------------------------------------------------------
 def crashes_until(run: Run, t: float) -> int:
-    """Crashed training episodes up to training step ``t``, over every process of the run.
-
-    The eval log's ``train_crashes`` is a running count of one process: it restarts at 0 when a run
-    resumes (at the steps ``resumed_at`` lists, or where ``train_monitor_steps`` restarts in a log of
-    an older layout). Taking the last count up to ``t`` lost the crashes of earlier processes: a
-    constrained run that crashed before its resume "never crashed", and a count that restarted between
-    0.75·T and T made the last quarter's crashes negative (a truthy -700: "never vanish" held)."""
-    starts = _process_starts(run)
-    total = 0
-    for k, start in enumerate(starts):
-        end = starts[k + 1] if k + 1 < len(starts) else math.inf
-        seen = [
-            int(e.get("train_crashes", 0))
-            for e in run.evals
-            if (k == 0 or e["timesteps"] > start) and e["timesteps"] <= min(t, end)
-        ]
-        total += seen[-1] if seen else 0
-    return total
-
-
-def _process_starts(run: Run) -> list[int]:
-    """The timesteps each process of the run started at (0 first)."""
-    starts = {0}
-    starts.update(int(s) for s in (run.meta or {}).get("resumed_at") or [] if isinstance(s, int))
-    for e in run.evals:
-        if isinstance(e.get("train_monitor_steps"), int):
-            starts.add(max(0, int(e["timesteps"]) - int(e["train_monitor_steps"])))
-    return sorted(starts)
+    """Crashed training episodes up to training step ``t``, over every process of the run
+    (:func:`~sdab_verify.reproduction.highway_report.logged_train_crashes`)."""
+    return logged_train_crashes(run.evals, run.meta or {}, t)
 
 
 def training_crashes(run: Run) -> int:
