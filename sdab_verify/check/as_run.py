@@ -31,12 +31,22 @@ import math
 import struct
 from typing import TYPE_CHECKING, Any
 
+from sympy import Function
 from sympy.logic.boolalg import BooleanFunction
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
 
-__all__ = ["FloatDecided", "ProverSpec", "conditions_as_run", "double_of", "exact_as_run", "rounded_once"]
+__all__ = [
+    "FloatDecided",
+    "FloatJump",
+    "ProverSpec",
+    "conditions_as_run",
+    "double_of",
+    "exact_as_run",
+    "jumps_as_run",
+    "rounded_once",
+]
 
 
 def double_of(number: Any) -> Any:
@@ -244,6 +254,46 @@ class FloatDecided(BooleanFunction):
         return None
 
 
+#: the functions whose value jumps (by 1, or from 0 to ±1) where the argument crosses an integer / 0
+JUMPS = ("floor", "ceiling", "sign")
+
+
+class FloatJump(Function):
+    """``floor(u)``, ``ceiling(u)`` or ``sign(u)`` of an argument the evaluator rounds: an opaque
+    value of the state that sympy never evaluates (its argument is the original node).
+
+    The evaluator computes floor(fl(u)), which differs from floor(u) by 1 where u rounds across an
+    integer (and sign(fl(u)) from sign(u) where u rounds to or off 0, or underflows). sympy decides
+    such a node exactly as soon as a case split makes its argument a number: with P =
+    Piecewise((x + 1/10, y > 0), ...), ``floor(10*P - 10*x)`` is floor(1) = 1 in the case y > 0,
+    while 10*fl(x + 0.1) - 10*x is 0.99... at most states (floor 0) -- a spec was proved non-empty
+    and is 0.9 below its a_L there. Wrapped, the node stays a function of the state: two
+    occurrences of one node cancel (the evaluator computes both alike), and nothing decides it
+    exactly (z3 does not encode it: such a goal is unknown). Its definedness is its argument's.
+
+    >>> import sympy as sp
+    >>> x = sp.Symbol("x", real=True)
+    >>> jumps_as_run(sp.floor(x / 10) + sp.floor(x))
+    floor(x) + FloatJump(floor(x/10))
+    """
+
+    nargs = 1
+    is_extended_real = True
+
+    @classmethod
+    def eval(cls, arg: Any) -> None:
+        return None
+
+
+def jumps_as_run(expr: Any) -> Any:
+    """``expr`` with every jump function (:data:`JUMPS`) of an argument that is not computed exactly
+    (:func:`exact_as_run`) wrapped in :class:`FloatJump`; ``expr`` itself when there is none."""
+    import sympy as sp
+
+    nodes = [n for n in sp.preorder_traversal(expr) if type(n).__name__ in JUMPS and not exact_as_run(n.args[0])]
+    return expr.xreplace({n: FloatJump(n) for n in nodes}) if nodes else expr
+
+
 class ProverSpec:
     """A built :class:`~sdab_verify.spec.Spec` whose ``lower`` / ``upper`` / ``anchor_exprs`` have
     their conditions' constants as run (:func:`conditions_as_run`); every other attribute -- the
@@ -254,12 +304,18 @@ class ProverSpec:
 
     def __init__(self, spec: Spec) -> None:
         self.built = spec
-        self.lower = [conditions_as_run(e, free=True) for e in spec.lower]
-        self.upper = [conditions_as_run(e, free=True) for e in spec.upper]
+        self.lower = [_as_run(e) for e in spec.lower]
+        self.upper = [_as_run(e) for e in spec.upper]
         anchors = spec.anchor_exprs
-        self.anchor_exprs = None if anchors is None else [conditions_as_run(e, free=True) for e in anchors]
+        self.anchor_exprs = None if anchors is None else [_as_run(e) for e in anchors]
 
     def __getattr__(self, name: str) -> Any:
         if name == "built":  # not set yet (copy / pickle): no recursion
             raise AttributeError(name)
         return getattr(self.built, name)
+
+
+def _as_run(expr: Any) -> Any:
+    """One bound as the prover reads it: conditions as run (:func:`conditions_as_run`), jumps of
+    rounded arguments opaque (:func:`jumps_as_run`)."""
+    return jumps_as_run(conditions_as_run(expr, free=True))

@@ -133,7 +133,7 @@ def _obligation_goals(ob: _Obligation, spec: Spec) -> list[_Goal]:
 #: functions that map an infinite argument to a finite value (exp(-inf) = 0, atan(inf) = pi/2, ...)
 _ABSORBING = ("Min", "Max", "exp", "atan", "tanh", "sign")
 #: functions defined for every real argument (besides the structural Add, Mul, Abs, Min, Max)
-_TOTAL = ("exp", "sin", "cos", "tanh", "atan", "floor", "ceiling", "sign", "Abs", "Min", "Max")
+_TOTAL = ("exp", "sin", "cos", "tanh", "atan", "floor", "ceiling", "sign", "Abs", "Min", "Max", "FloatJump")
 
 
 def _partial(e: Any) -> bool:
@@ -459,19 +459,7 @@ class _GoalSolver:
             subs += _power_domain_goals(guards, e.base, e.exp)
         elif isinstance(e, sp.log):
             subs.append(_Goal(guards, ((e.args[0], "<="),)))
-        elif isinstance(e, sp.Function) and type(e).__name__ not in (
-            "Abs",
-            "Min",
-            "Max",
-            "sign",
-            "floor",
-            "ceiling",
-            "exp",
-            "sin",
-            "cos",
-            "tanh",
-            "atan",
-        ):
+        elif isinstance(e, sp.Function) and type(e).__name__ not in _TOTAL:
             return "unknown", f"definedness of {type(e).__name__} is not modelled"
         return self.any_of(subs)
 

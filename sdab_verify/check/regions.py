@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
 
+from sdab_verify.check.as_run import FloatJump
 from sdab_verify.check.context import _Context
 from sdab_verify.check.forms import _UNDEF, _Atom, _undefined_value
 from sdab_verify.check.lp import _decide_affine
@@ -237,7 +238,7 @@ def _subs(expr: Any, mapping: dict) -> Any:
 
     if expr in mapping:
         return mapping[expr]
-    if expr.is_Atom or not expr.args:
+    if expr.is_Atom or not expr.args or isinstance(expr, FloatJump):  # opaque: its float value is the node's
         return expr
     args = [_subs(a, mapping) for a in expr.args]
     if all(a is b for a, b in zip(args, expr.args)):

@@ -1,0 +1,89 @@
+"""Review round 6 (H-S): ``sdab check`` verdicts that were wrong about what runs, and hostile specs.
+
+Each soundness test first asserts that the compiled evaluator (what runs) violates the obligation
+at a known float state of the declared domain, so it cannot pass vacuously, then requires the
+prover (``falsify=False``: the falsifier is a cross-check, not the proof) not to call it
+``proved``; a planted twin shows the new guard is what refuses it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+import sympy as sp
+from toy_specs import runs_violated, toy_spec
+
+from sdab_verify import check as chk
+from sdab_verify.check import as_run
+from sdab_verify.spec import Spec
+from sdab_verify.vocab import PROVED
+
+x, y, z = sp.symbols("x y z", real=True)
+R = sp.Rational
+
+_spec = functools.partial(toy_spec, name="round6")
+
+
+def _verdict(spec: Spec, name: str, rescale: str | None = "lin", **kwargs) -> chk.ObligationResult:
+    kwargs.setdefault("falsify", False)
+    return chk.check(spec, rescale, env=False, **kwargs).verdict(name)
+
+
+# -- jump functions of a rounded argument ----------------------------------------------------------
+# floor / ceiling / sign jump where their argument crosses an integer (0): the evaluator computes
+# floor(fl(u)), and fl(u) rounds across. sympy decided such a node exactly once a case split made its
+# argument a number: in the case y > 0, floor(10*P - 10*x) is floor(1) = 1, while 10*fl(x + 0.1) - 10*x
+# is 0.99... (floor 0) at most states.
+_P_TENTH = sp.Piecewise((x + R(1, 10), y > 0), (x + R(1, 5), True))
+_P_SIGN = sp.Piecewise((x + R(1, 10), y > 0), (x - 1, True))
+#: (lower, upper, action box, obligation, a float state where what runs violates it)
+JUMPS = {
+    "floor-of-a-rounded-difference": (
+        sp.Integer(0),
+        sp.floor(10 * _P_TENTH - 10 * x) + _P_TENTH - x - 1,  # 1/10 exactly; -0.9 as it runs
+        (-5, 5),
+        "non-empty[0]",
+        [0.6606520087751269, 0.9398508264322651],
+    ),
+    "sign-of-a-rounded-zero": (
+        sp.Integer(-2),
+        sp.sign(3 * _P_SIGN - 3 * x - R(3, 10)) / 2 + _P_SIGN - x - R(1, 10),  # sign(0) exactly; ±1 as it runs
+        (-2, R(1, 4)),
+        "inside-action-space[0]",
+        [1.0118216247002567, 0.9009273926518706],
+    ),
+}
+
+
+def _jump_spec(case: str) -> tuple[Spec, str, list]:
+    lower, upper, act, name, state = JUMPS[case]
+    return _spec([lower], [upper], obs=(x, y), low=(0.5, -1), high=(1.5, 1), act=act), name, state
+
+
+@pytest.mark.parametrize("case", sorted(JUMPS))
+def test_a_jump_function_of_a_rounded_argument_is_not_decided_exactly(case):
+    spec, name, state = _jump_spec(case)
+    assert runs_violated(spec, name, state)
+    assert _verdict(spec, name).verdict != PROVED
+
+
+@pytest.mark.parametrize("case", sorted(JUMPS))
+def test_the_opaque_jump_is_what_refuses_those_proofs(case, monkeypatch):
+    monkeypatch.setattr(as_run, "jumps_as_run", lambda expr: expr)
+    spec, name, _ = _jump_spec(case)
+    assert _verdict(spec, name).verdict == PROVED  # the prover before this round
+
+
+def test_a_jump_of_an_exact_argument_and_one_node_twice_stay_decided():
+    # floor(x) runs exactly; one rounded node in both bounds runs the same value in both
+    exact = _spec(
+        [sp.floor(x) - 1],
+        [sp.Piecewise((sp.floor(x), y > 0), (sp.floor(x) + 1, True))],
+        obs=(x, y),
+        low=(-1, -1),
+        high=(1, 1),
+    )
+    assert _verdict(exact, "non-empty[0]").verdict == PROVED
+    twice = _spec([sp.floor(x / 3) - 1], [sp.floor(x / 3)], act=(-2, 2))
+    assert _verdict(twice, "non-empty[0]").verdict == PROVED  # the same node, the same float value in both
