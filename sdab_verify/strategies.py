@@ -78,7 +78,7 @@ from sdab_verify.fuzz.cases import (  # the public types live in the fuzz layer
     as_policy,
     policy_from_json,
 )
-from sdab_verify.fuzz.families import FAMILIES, PARAMETER_RANGES, parameter_strategy
+from sdab_verify.fuzz.families import FAMILIES, PARAMETER_RANGES, free_parameters, parameter_strategy
 from sdab_verify.fuzz.observations import float_width, observation_strategy
 from sdab_verify.spec import Spec
 
@@ -279,7 +279,9 @@ def environments(
     seeds = st.integers(0, 2**31 - 1)
     if family is None:
         return seeds.map(lambda s: EnvCase(env_id, s))
-    params = parameter_strategy(PARAMETER_RANGES[env_id]) if perturb else st.just({})
+    # the parameters the spec's env_kwargs set are the spec's environment: drawn are only the others
+    free = free_parameters(env_id, spec.env_kwargs if env_id == spec.env_id else None)
+    params = parameter_strategy(free) if perturb and free else st.just({})
     state = st.none() | family.states(spec) if initial_states else st.none()
     return st.builds(lambda s, p, x: EnvCase(env_id, s, p, x), seeds, params, state)
 

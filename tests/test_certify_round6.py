@@ -263,3 +263,66 @@ def test_the_code_hash_covers_the_provers_and_the_plugin():
     modules = [m.name for m in pkgutil.iter_modules(proofs.__path__)]
     assert modules and all(f"sdab_verify/proofs/{m}.py" in hashed for m in modules)
     assert "sdab_verify/pytest_plugin.py" in hashed
+
+
+def _low_gravity_pendulum():
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+
+    c, s, w = sp.symbols("cos_theta sin_theta theta_dot", real=True)
+    return Spec(
+        name="low-g",
+        env_id="Pendulum-v1",
+        obs=[c, s, w],
+        obs_low=[-1, -1, -8],
+        obs_high=[1, 1, 8],
+        act_low=[-2.0],
+        act_high=[2.0],
+        lower=[sp.Integer(-2)],
+        upper=[sp.Integer(2)],
+        relations=[c**2 + s**2 - 1],
+        env_kwargs={"g": 5.0},
+    )
+
+
+@pytest.mark.parametrize("params", [{}, {"g": 11.0, "m": 1.5}])
+def test_the_fuzzed_environment_is_the_specs_own_with_its_env_kwargs(monkeypatch, params):
+    """Was evidence about another environment: the pendulum family set g, m, l before every reset
+    -- the drawn values or its defaults -- over the spec's own ``env_kwargs``, so a spec declaring
+    g = 5 was fuzzed at g = 10 (perturb = false) or g in [8, 12], never at its own g. A parameter the
+    spec sets is kept (a drawn one is ignored), and the strategies no longer draw it."""
+    import numpy as np
+    from gymnasium.envs.classic_control import pendulum
+
+    from sdab_verify import strategies as sst
+    from sdab_verify.fuzz.cases import EnvCase, RolloutCase
+    from sdab_verify.fuzz.harness import run_rollout
+
+    seen = []
+    step = pendulum.PendulumEnv.step
+
+    def spy(self, action):
+        seen.append((self.g, self.m))
+        return step(self, action)
+
+    monkeypatch.setattr(pendulum.PendulumEnv, "step", spy)
+
+    class Zero(sst.Policy):
+        kind = "zero"
+
+        def __init__(self):
+            super().__init__({})
+
+        def __call__(self, obs, t):
+            return np.zeros((obs.shape[0], 1), np.float32)
+
+    spec = _low_gravity_pendulum()
+    outcome = run_rollout(RolloutCase(spec, "lin", [EnvCase("Pendulum-v1", 0, params)], Zero(), 3))
+    assert outcome.steps == 3 and {g for g, _ in seen} == {5.0}
+    assert {m for _, m in seen} == {params.get("m", 1.0)}  # a parameter the spec leaves free is still drawn
+    from hypothesis import find, settings
+
+    quiet = settings(database=None, derandomize=True)
+    drawn = find(sst.environments(spec, initial_states=False), lambda e: bool(e.params), settings=quiet).params
+    assert sorted(drawn) == ["l", "m"]

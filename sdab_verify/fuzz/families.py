@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from sdab_verify.spec import Spec
 
-__all__ = ["PARAMETER_RANGES", "Family", "FAMILIES", "parameter_strategy"]
+__all__ = ["PARAMETER_RANGES", "Family", "FAMILIES", "free_parameters", "parameter_strategy"]
 
 #: physical parameters per environment: name -> (low, high, default). Values outside these ranges
 #: are either refused by the environment (lunar gravity must be in (-12, 0)) or leave the regime
@@ -49,8 +49,9 @@ def _observations(spec: Spec, **kwargs: Any) -> st.SearchStrategy[np.ndarray]:
 class Family:
     """How to perturb one environment and set its initial state.
 
-    ``before_reset(env, params, state)`` runs before every reset (parameters that the env reads
-    on reset, restored to defaults when absent); ``after_reset(env, state)`` sets the state after
+    ``before_reset(env, params, state, fixed)`` runs before every reset (parameters that the env
+    reads on reset: the spec's ``env_kwargs`` values in ``fixed``, else the drawn ones, else the
+    defaults); ``after_reset(env, state)`` sets the state after
     the first reset and returns the new observation (or None when ``before_reset`` did it).
     """
 
@@ -61,15 +62,33 @@ class Family:
     def states(self, spec: Spec) -> st.SearchStrategy[dict[str, float]]:
         raise NotImplementedError
 
-    def before_reset(self, env: Any, params: dict[str, float], state: dict[str, float] | None) -> None:
+    def before_reset(
+        self, env: Any, params: dict[str, float], state: dict[str, float] | None, fixed: dict[str, Any] | None = None
+    ) -> None:
         raise NotImplementedError
 
     def after_reset(self, env: Any, state: dict[str, float]) -> np.ndarray | None:
         return None
 
 
-def _with_defaults(env_id: str, params: dict[str, float]) -> dict[str, float]:
-    return {name: params.get(name, default) for name, (_, _, default) in PARAMETER_RANGES[env_id].items()}
+def _with_defaults(env_id: str, params: dict[str, float], fixed: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Every parameter of the family: the spec's own ``env_kwargs`` value where it sets one (never
+    perturbed, never reset: a spec with ``g = 5`` was fuzzed at g = 10 only), else the drawn value,
+    else the family default."""
+    fixed = fixed or {}
+    return {
+        name: fixed[name] if name in fixed else params.get(name, default)
+        for name, (_, _, default) in PARAMETER_RANGES[env_id].items()
+    }
+
+
+def free_parameters(env_id: str, fixed: dict[str, Any] | None = None) -> dict[str, tuple[float, float, float]]:
+    """The family's parameter ranges less those the spec's ``env_kwargs`` fix (what the fuzzer draws).
+
+    >>> sorted(free_parameters("Pendulum-v1", {"g": 5.0}))
+    ['l', 'm']
+    """
+    return {k: r for k, r in PARAMETER_RANGES.get(env_id, {}).items() if k not in (fixed or {})}
 
 
 class _Pendulum(Family):
@@ -85,9 +104,11 @@ class _Pendulum(Family):
             )
         return st.fixed_dictionaries({"theta": st.floats(-math.pi, math.pi), "theta_dot": st.floats(-8.0, 8.0)})
 
-    def before_reset(self, env: Any, params: dict[str, float], state: dict[str, float] | None) -> None:
+    def before_reset(
+        self, env: Any, params: dict[str, float], state: dict[str, float] | None, fixed: dict[str, Any] | None = None
+    ) -> None:
         u = env.unwrapped
-        p = _with_defaults(self.env_id, params)
+        p = _with_defaults(self.env_id, params, fixed)
         u.g, u.m, u.l = float(p["g"]), float(p["m"]), float(p["l"])
 
     def after_reset(self, env: Any, state: dict[str, float]) -> np.ndarray:
@@ -116,9 +137,11 @@ class _LunarLander(Family):
             return _observations(spec, relations=False).map(clipped)
         return st.fixed_dictionaries({k: st.floats(lo, hi) for k, (lo, hi) in self._RANGES.items()})
 
-    def before_reset(self, env: Any, params: dict[str, float], state: dict[str, float] | None) -> None:
+    def before_reset(
+        self, env: Any, params: dict[str, float], state: dict[str, float] | None, fixed: dict[str, Any] | None = None
+    ) -> None:
         u = env.unwrapped
-        p = _with_defaults(self.env_id, params)
+        p = _with_defaults(self.env_id, params, fixed)
         u.gravity = float(p["gravity"])
         u.enable_wind = bool(p["enable_wind"] >= 0.5)
         u.wind_power, u.turbulence_power = float(p["wind_power"]), float(p["turbulence_power"])
@@ -152,8 +175,10 @@ class _Highway(Family):
             }
         )
 
-    def before_reset(self, env: Any, params: dict[str, float], state: dict[str, float] | None) -> None:
-        config: dict[str, Any] = dict(_with_defaults(self.env_id, params))
+    def before_reset(
+        self, env: Any, params: dict[str, float], state: dict[str, float] | None, fixed: dict[str, Any] | None = None
+    ) -> None:
+        config: dict[str, Any] = dict(_with_defaults(self.env_id, params, fixed))
         config["ego_lane"] = None if state is None else int(state["ego_lane"])
         top = config["speed_limit"] + config["speed_spread"]
         speed = None if state is None else min(float(state["ego_speed"]), top)

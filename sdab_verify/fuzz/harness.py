@@ -136,9 +136,10 @@ class RolloutOutcome:
 class Adapter(gym.Wrapper):
     """Innermost: applies an EnvCase (seed, parameters, initial state) on the first reset after ``set_case``."""
 
-    def __init__(self, env: gym.Env, family: Any) -> None:
+    def __init__(self, env: gym.Env, family: Any, fixed: dict[str, Any] | None = None) -> None:
         super().__init__(env)
         self.family, self.case, self._fresh = family, None, False
+        self.fixed = dict(fixed or {})  # the spec's env_kwargs: the family never overrides them
 
     def set_case(self, case: Any) -> None:
         self.case, self._fresh = case, True
@@ -146,7 +147,7 @@ class Adapter(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
         fresh, case = self._fresh, self.case
         if self.family is not None and case is not None:
-            self.family.before_reset(self.env, case.params, case.state if fresh else None)
+            self.family.before_reset(self.env, case.params, case.state if fresh else None, self.fixed)
         obs, info = self.env.reset(seed=case.seed if fresh else seed, options=options)
         if fresh and self.family is not None and case.state is not None:
             new = self.family.after_reset(self.env, case.state)
@@ -333,7 +334,7 @@ def _build_stack(
     from sdab_verify.wrappers import BoundedActionWrapper, BoundsMonitor
 
     raw = env_factory() if env_factory is not None else gym.make(spec.env_id, **spec.env_kwargs)
-    adapter = Adapter(raw, None if env_factory is not None else FAMILIES.get(spec.env_id))
+    adapter = Adapter(raw, None if env_factory is not None else FAMILIES.get(spec.env_id), spec.env_kwargs)
     monitor = BoundsMonitor(adapter, spec, reference=reference_every > 0, reference_every=max(1, reference_every))
     wrapper = BoundedActionWrapper(monitor, spec, rescale, anchor_fallback=anchor_fallback)
     return Guard(wrapper, spec, monitor), adapter
