@@ -541,3 +541,32 @@ def test_highway_report_never_crashes_on_no_episode_is_not_a_hold(empty):
     counts |= {"crashes": 0, "episodes": 200, "violating_steps": 0, "steps": 19_000}
     assert "**holds**" in _verdict(agent, counts)  # the twin
     assert "undecided" in _verdict(agent, {**counts, empty: 0})
+
+
+# ---- convergence times tied at the first evaluation after the warm-up --------------------------
+@pytest.mark.parametrize("seeds", [3, 10])
+def test_convergence_tied_at_the_first_evaluation_after_the_warm_up_decides_nothing(tmp_path: Path, seeds):
+    """Warm-up 10,000, evaluations every 5,000: every run reaches -200 at t = 15,000, its first
+    evaluation after the warm-up. "No faster convergence" held (p = 1 on the tie), and with 10 seeds
+    a claimed faster convergence "did not hold"; the grid cannot tell either."""
+    root = tmp_path / "agents"
+    for seed in range(seeds):
+        for stem in ("sac_none", "bsac_lin", "bsac_pwl", "bsac_hyp"):
+            write_run(
+                root, "pendulum", STAB, f"{stem}_seed{seed}", curve(-900, -101, 3.0 * seed), every=5000,
+                hyperparameters={"learning_starts": 10_000},
+            )  # fmt: skip
+    found = statement(root, "B.1, Fig 8 (stabilize)", "… but this does not")
+    assert found.verdict == UNKNOWN and "first evaluation after the warm-up" in found.evidence, found.evidence
+    groups = {k: v for k, v in claims.group_runs(discover_runs(root), "pendulum", STAB).items()}
+    from sdab_verify.reproduction.statements import Builder, convergence_against_baseline
+
+    faster = Builder("x", "faster")
+    convergence_against_baseline(faster, groups, -200.0, claimed=-1, kinds=[("bsac", "lin")])
+    assert faster.build().verdict == UNKNOWN
+
+
+def test_convergence_after_the_first_evaluation_still_decides(tmp_path: Path):
+    """The twin: warm-up 500, the same times (15,000) are two evaluations after it: a tie that holds."""
+    root = pendulum_grid(tmp_path, seeds=3, specs=(STAB,))
+    assert statement(root, "B.1, Fig 8 (stabilize)", "… but this does not").verdict == PASS

@@ -395,6 +395,14 @@ def convergence_against_baseline(
             c = Comparison(c.a, c.b, None, None, alpha, f"runs of different {mixed_settings(runs, base)}")
         if all(c for _, c in times + base_times):
             verdict, note = UNKNOWN, f"no run reached {threshold:g} by its last evaluation"
+        elif all(_at_floor(r, t) for r, (t, _) in zip([*runs, *base], times + base_times)):
+            # left-censored on both sides: each time only says "by the first evaluation after the
+            # warm-up"; p = 1 on such ties is no evidence of equal (or of unequal) convergence
+            verdict = UNKNOWN
+            note = (
+                "every run reached it at its first evaluation after the warm-up: the evaluation grid cannot "
+                "tell which converges faster"
+            )
         else:
             verdict = judge_difference(c, claimed, censored) if claimed else judge_no_difference(c, -1, censored)
             note = undecided_reason(c) if verdict == UNKNOWN else ""
@@ -407,6 +415,15 @@ def convergence_against_baseline(
             + (f", {never} run(s) never reached it (counted at T)" if never else "")
             + (f" ({note})" if note else ""),
         )
+
+
+def _at_floor(run: Run, time: float) -> bool:
+    """Whether ``time`` is the run's earliest observable convergence: its first evaluation after the
+    warm-up (``learning_starts``, 0 when not recorded), or earlier."""
+    starts = (run.meta or {}).get("hyperparameters", {}).get("learning_starts", 0)
+    warmup = starts if isinstance(starts, (int, float)) and not isinstance(starts, bool) else 0
+    after = [e["timesteps"] for e in run.evals if e["timesteps"] > warmup]
+    return bool(after) and time <= min(after)
 
 
 def _time(run: Run, threshold: float) -> tuple[float, bool]:
