@@ -570,3 +570,14 @@ def test_convergence_after_the_first_evaluation_still_decides(tmp_path: Path):
     """The twin: warm-up 500, the same times (15,000) are two evaluations after it: a tie that holds."""
     root = pendulum_grid(tmp_path, seeds=3, specs=(STAB,))
     assert statement(root, "B.1, Fig 8 (stabilize)", "… but this does not").verdict == PASS
+
+
+def test_a_seed_written_with_a_leading_zero_is_not_a_second_seed(tmp_path: Path):
+    """bsac_lin_seed00 parsed as seed 0 again and passed the metadata's seed check: one run twice."""
+    root = pendulum_grid(tmp_path, seeds=1, specs=(STAB,))
+    folder = root / "pendulum" / STAB
+    for suffix in (".json", ".eval.jsonl"):
+        shutil.copy(folder / f"bsac_lin_seed0{suffix}", folder / f"bsac_lin_seed00{suffix}")
+    runs = [r for r in discover_runs(root) if r.rescale == "lin"]
+    assert sorted((r.stem.name, r.finished) for r in runs) == [("bsac_lin_seed0", True), ("bsac_lin_seed00", False)]
+    assert "writes seed 0 as '00'" in next(r.problem for r in runs if not r.finished)

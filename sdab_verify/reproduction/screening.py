@@ -30,6 +30,8 @@ def identity_problem(run: Run) -> str | None:
     or seed 0's files copied to ``seed1``, counted as another agent or another seed)."""
     from sdab_verify.train import env_short
 
+    if run.stem.name != f"{run.algo}_{run.rescale}_seed{run.seed}":  # seed07 beside seed7: one seed twice
+        return f"not used: the file name writes seed {run.seed} as {run.stem.name.rsplit('seed', 1)[-1]!r}"
     meta = run.meta
     for key, named in (("algo", run.algo), ("rescale", run.rescale), ("seed", run.seed), ("spec", run.spec)):
         if key in meta and meta[key] != named:
