@@ -363,3 +363,136 @@ def test_an_image_observation_box_sdab_cannot_read_is_refused(tmp_path):
     crafted = with_data(genuine, tmp_path / "crafted.zip", edit)
     with pytest.raises(AgentFileError, match="1/255"):
         load_agent(crafted, env)
+
+
+# --------------------------------------------------------------------------------------------
+# policy_kwargs SB3's load cannot deserialize: it warns, drops them and builds the default policy
+# --------------------------------------------------------------------------------------------
+def _relu_ppo(tmp_path: Path, **extra) -> Path:
+    """A PPO with ReLU (PPO's default is Tanh) and SB3's default [64, 64] layers: the same weights
+    fit the default policy, so SB3's load succeeds whichever policy_kwargs it builds."""
+    path = tmp_path / "relu.zip"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = sb3.PPO(
+            "MlpPolicy",
+            gym.make("Pendulum-v1"),
+            n_steps=8,
+            batch_size=8,
+            seed=0,
+            device="cpu",
+            policy_kwargs={"activation_fn": torch.nn.ReLU, **extra},
+        )
+    with torch.no_grad():
+        for parameter in model.policy.parameters():
+            parameter.add_(torch.randn_like(parameter) * 0.5)
+    model.save(path)
+    return path
+
+
+def _rewritten_kwargs(src: Path, dst: Path, strings: dict[str, str], readable: dict[str, str]) -> Path:
+    from agent_files import rewrite_pickle_strings
+
+    def edit(data: dict) -> dict:
+        kwargs = data["policy_kwargs"]
+        blob = rewrite_pickle_strings(base64.b64decode(kwargs[":serialized:"]), strings)
+        kwargs[":serialized:"] = base64.b64encode(blob).decode()
+        kwargs.update(readable)
+        return data
+
+    return with_data(src, dst, edit)
+
+
+def _sb3_builds_the_default_policy(path: Path) -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = sb3.PPO.load(path, device="cpu")
+    assert any("Could not deserialize object policy_kwargs" in str(w.message) for w in caught)
+    assert isinstance(model.policy.mlp_extractor.policy_net[1], torch.nn.Tanh)  # the default, not the file's ReLU
+
+
+def test_a_missing_optimizer_class_drops_policy_kwargs_in_sb3_and_is_refused(tmp_path):
+    """``optimizer_class`` naming ``torch.optim.adam.AdamX`` (AttributeError in SB3's unpickling):
+    SB3 deploys Tanh, the loader (which drops optimizer_class unread) built ReLU: actions 4.0 apart."""
+    genuine = _relu_ppo(tmp_path, optimizer_class=torch.optim.Adam)
+    crafted = _rewritten_kwargs(
+        genuine,
+        tmp_path / "crafted.zip",
+        {"Adam": "AdamX"},
+        {"optimizer_class": "<class 'torch.optim.adam.AdamX'>"},
+    )
+    _sb3_builds_the_default_policy(crafted)
+    with pytest.raises(AgentFileError, match="AdamX"):
+        load_agent(crafted)
+
+
+def test_a_device_torch_refuses_drops_policy_kwargs_in_sb3_and_is_refused(tmp_path):
+    """SB3 0.x kept ``device`` in policy_kwargs; ``torch.device("bogus")`` raises RuntimeError in
+    SB3's unpickling (policy_kwargs dropped), the loader dropped the device unread."""
+    from agent_files import rewrite_pickle_strings
+
+    genuine = _relu_ppo(tmp_path)
+
+    def edit(data: dict) -> dict:
+        import cloudpickle as cp
+
+        kwargs = data["policy_kwargs"]
+        value = cp.loads(base64.b64decode(kwargs[":serialized:"]))
+        blob = rewrite_pickle_strings(cp.dumps({**value, "device": torch.device("cpu")}), {"cpu": "bogus"})
+        kwargs[":serialized:"] = base64.b64encode(blob).decode()
+        kwargs["device"] = "bogus"
+        return data
+
+    crafted = with_data(genuine, tmp_path / "crafted.zip", edit)
+    _sb3_builds_the_default_policy(crafted)
+    with pytest.raises(AgentFileError, match="device"):
+        load_agent(crafted)
+
+
+def test_an_activation_named_through_another_module_is_refused(tmp_path):
+    """``torch.nn.modules.conv.ReLU`` does not exist (AttributeError in SB3: policy_kwargs dropped,
+    Tanh deployed); the loader resolved the activation by its last name, ReLU."""
+    genuine = _relu_ppo(tmp_path)
+    crafted = _rewritten_kwargs(
+        genuine,
+        tmp_path / "crafted.zip",
+        {"torch.nn.modules.activation": "torch.nn.modules.conv"},
+        {"activation_fn": "<class 'torch.nn.modules.conv.ReLU'>"},
+    )
+    _sb3_builds_the_default_policy(crafted)
+    with pytest.raises(AgentFileError, match="conv"):
+        load_agent(crafted)
+
+
+def test_a_class_given_state_drops_policy_kwargs_in_sb3_and_is_refused(tmp_path):
+    """A BUILD opcode after the activation class: SB3's unpickler cannot set state on a class
+    (TypeError: policy_kwargs dropped), the loader's inert class name took it."""
+    import pickle
+
+    genuine = _relu_ppo(tmp_path)
+
+    def edit(data: dict) -> dict:
+        kwargs = data["policy_kwargs"]
+        blob = b"\x80\x04}\x8c\ractivation_fn\x8c\x1btorch.nn.modules.activation\x8c\x04ReLU\x93}\x8c\x01xK\x01sbs."
+        with pytest.raises(TypeError):  # what SB3's cloudpickle.loads raises (then drops policy_kwargs)
+            pickle.loads(blob)
+        kwargs[":serialized:"] = base64.b64encode(blob).decode()
+        return data
+
+    crafted = with_data(genuine, tmp_path / "crafted.zip", edit)
+    _sb3_builds_the_default_policy(crafted)
+    with pytest.raises(AgentFileError, match="policy_kwargs"):
+        load_agent(crafted)
+
+
+@pytest.mark.parametrize("optimizer", ["Adam", "RMSprop", "RMSpropTFLike"])
+def test_genuine_optimizer_classes_still_load_and_act_like_sb3(optimizer, tmp_path):
+    """The guard: rl-zoo's A2C/PPO write ``RMSpropTFLike`` (SB3's own module), others torch's."""
+    from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
+
+    cls = RMSpropTFLike if optimizer == "RMSpropTFLike" else getattr(torch.optim, optimizer)
+    path = _relu_ppo(tmp_path, optimizer_class=cls, optimizer_kwargs={"eps": 1e-5})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        expected = sb3.PPO.load(path, device="cpu").predict(PENDULUM_OBS, deterministic=True)[0]
+    np.testing.assert_array_equal(load_agent(path).predict(PENDULUM_OBS, deterministic=True)[0], expected)

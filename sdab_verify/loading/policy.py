@@ -251,10 +251,16 @@ def is_ddpg(data: dict[str, Any]) -> bool:
 class _KwargsUnpickler(pickle.Unpickler):
     """Reads a pickled ``policy_kwargs`` dict as data. A class it names is never imported: it
     becomes the string SB3 writes as its readable field (``"<class 'torch.nn.modules.activation.Tanh'>"``),
-    which refuses to be called; only ``torch.device("cpu")`` (SB3 0.x kept the device here) is
-    rebuilt, as its string, an ``OrderedDict`` as a dict, and a numpy scalar (``np.log(0.3)``,
+    which refuses to be called or given state; only ``torch.device("cpu")`` (SB3 0.x kept the device
+    here) is rebuilt, as its string, an ``OrderedDict`` as a dict, and a numpy scalar (``np.log(0.3)``,
     ``np.int64(64)``) through :class:`RestrictedUnpickler`'s checked builders (numeric dtypes, the
-    value from validated raw bytes)."""
+    value from validated raw bytes).
+
+    SB3's ``load`` unpickles the same blob for real and, where that raises (``AttributeError``,
+    ``TypeError``, ``RuntimeError``), *warns, drops policy_kwargs and builds the default policy*.
+    So every step that fails there fails here too: a named global must exist, in a module already
+    imported (:func:`existing_global`), ``torch.device`` must accept its argument, and a class
+    takes no state."""
 
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) == ("torch", "device"):
@@ -264,6 +270,7 @@ class _KwargsUnpickler(pickle.Unpickler):
         scalar = numpy_scalar_globals().get((module, name))
         if scalar is not None:
             return scalar
+        existing_global(module, name)
         return _ClassName(f"<class '{module}.{name}'>")
 
     def persistent_load(self, pid: Any) -> Any:
@@ -271,17 +278,62 @@ class _KwargsUnpickler(pickle.Unpickler):
 
 
 class _ClassName(str):
-    """A class named by the pickle, kept as SB3's ``str()`` of it; calling it is refused."""
+    """A class named by the pickle, kept as SB3's ``str()`` of it; calling it is refused, and so is
+    giving it state (a BUILD on a class raises in SB3's unpickler: policy_kwargs dropped there)."""
 
     def __call__(self, *_args: Any, **_kwargs: Any) -> Any:
         raise pickle.UnpicklingError(f"it calls {self[:120]}")
 
+    def __setstate__(self, _state: Any) -> None:
+        raise pickle.UnpicklingError(f"it sets state on {self[:120]}")
+
+
+#: SB3's own modules a ``policy_kwargs`` class comes from that importing SB3 does not import
+#: (rl-zoo's A2C/PPO hyperparameters write ``RMSpropTFLike``); sdab imports them itself.
+SB3_KWARGS_MODULES = ("stable_baselines3.common.sb2_compat.rmsprop_tf_like",)
+
+
+def existing_global(module: str, name: str) -> Any:
+    """The object SB3's unpickler finds for a pickled ``module.name``, looked up without importing
+    anything a file names: the module must already be imported (torch, SB3, numpy, gymnasium...:
+    :data:`SB3_KWARGS_MODULES` are imported here) and hold ``name`` itself (no dotted paths, no
+    module ``__getattr__``).
+
+    :raises pickle.UnpicklingError: a module sdab does not import, or a name it does not hold --
+        where SB3's load would import the module, or drop ``policy_kwargs`` and build the default
+        policy (``AttributeError``).
+
+    >>> existing_global("torch.nn.modules.activation", "Tanh").__name__
+    'Tanh'
+    """
+    import sys
+
+    if module in SB3_KWARGS_MODULES:
+        importlib.import_module(module)
+    loaded = sys.modules.get(module)
+    if loaded is None:
+        raise pickle.UnpicklingError(
+            f"it names {module[:80]}.{name[:80]}, from a module sdab does not import (SB3's load would import it)"
+        )
+    if "." in name or name not in vars(loaded):
+        raise pickle.UnpicklingError(
+            f"it names {module[:80]}.{name[:80]}, which does not exist: SB3's load cannot deserialize "
+            "policy_kwargs, drops them and builds the default policy instead"
+        )
+    return vars(loaded)[name]
+
 
 def _device(kind: Any, index: Any = None) -> str:
-    """``str(torch.device(kind, index))`` for the pickled arguments, without torch."""
+    """``str(torch.device(kind, index))`` for the pickled arguments; a device torch refuses raises
+    here as in SB3's unpickler (which then drops policy_kwargs)."""
+    import torch
+
     if not isinstance(kind, str) or not (index is None or (isinstance(index, int) and not isinstance(index, bool))):
         raise pickle.UnpicklingError("malformed torch.device")
-    return kind if index is None else f"{kind}:{index}"
+    try:
+        return str(torch.device(kind) if index is None else torch.device(kind, index))
+    except (RuntimeError, TypeError, ValueError) as err:
+        raise pickle.UnpicklingError(f"torch.device refuses {kind[:40]!r} ({first_line(err)[:80]})") from None
 
 
 def _plain(value: Any) -> Any:
@@ -388,22 +440,33 @@ def _kwarg_value(key: str, value: Any, pickled: bool, notes: list[str]) -> Any:
     if not (pickled and isinstance(value, str)):
         return value
     match = _REPR.match(value)
-    if key == "activation_fn" and match and match.group(1).startswith("torch.nn."):
-        short = match.group(1).rsplit(".", 1)[-1]
-        if short in ACTIVATIONS:
-            import torch
+    target = _named_object(match.group(1)) if match else None
+    if key == "activation_fn" and target is not None:
+        import torch
 
-            return getattr(torch.nn, short)
-    if key == "features_extractor_class" and match and match.group(1).endswith(".FlattenExtractor"):
+        short = match.group(1).rsplit(".", 1)[-1]
+        if short in ACTIVATIONS and target is getattr(torch.nn, short):  # by its full path, as SB3 finds it
+            return target
+    if key == "features_extractor_class" and target is not None:
         from stable_baselines3.common.torch_layers import FlattenExtractor
 
-        return FlattenExtractor
+        if target is FlattenExtractor:
+            return FlattenExtractor
     if match or value.startswith("<"):
         raise AgentFileError(
             f"policy_kwargs[{key!r}] = {value[:80]} is not supported (only plain values, "
             f"torch.nn activations and FlattenExtractor are rebuilt)"
         )
     return value  # a plain string kwarg
+
+
+def _named_object(path: str) -> Any:
+    """The object a readable ``module.Name`` stands for (:func:`existing_global`), or None."""
+    module, _, name = path.rpartition(".")
+    try:
+        return existing_global(module, name)
+    except pickle.UnpicklingError:
+        return None
 
 
 def _validate_kwargs(kwargs: dict[str, Any], limits: ZipLimits) -> None:
