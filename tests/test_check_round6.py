@@ -87,3 +87,37 @@ def test_a_jump_of_an_exact_argument_and_one_node_twice_stay_decided():
     assert _verdict(exact, "non-empty[0]").verdict == PROVED
     twice = _spec([sp.floor(x / 3) - 1], [sp.floor(x / 3)], act=(-2, 2))
     assert _verdict(twice, "non-empty[0]").verdict == PROVED  # the same node, the same float value in both
+
+
+# -- the time budget holds inside the region split -----------------------------------------------------
+# The split had a node budget only: one obligation of Max(0, Min(x + k*y + k²*z, k < 40)) ran 31 s
+# of LPs against its 10 s time budget (and was then proved; any verdict past the budget must be unknown).
+_MANY_FORMS = sp.Max(0, sp.Min(*[x + k * y + k * k * z for k in range(40)], evaluate=False), evaluate=False)
+
+
+def _split(deadline: float) -> list:
+    from sdab_verify.check.context import _Context
+    from sdab_verify.check.regions import _RegionSplitter
+
+    few = sp.Max(0, sp.Min(*[x + k * y + k * k * z for k in range(5)], evaluate=False), evaluate=False)
+    spec = _spec([sp.Integer(-1)], [few], obs=(x, y, z), low=(-1, -1, -1), high=(1, 1, 1))
+    return list(_RegionSplitter(_Context(spec), 2000, deadline).regions((spec.upper[0],)))
+
+
+def test_the_region_split_stops_at_the_obligations_deadline():
+    from sdab_verify.check.regions import _Budget
+
+    with pytest.raises(_Budget):
+        _split(deadline=0.0)  # long past
+
+
+def test_without_a_deadline_the_split_runs_on():
+    import math
+
+    assert _split(deadline=math.inf)  # the same split, given time, yields its regions
+
+
+def test_an_obligation_past_its_time_budget_is_unknown():
+    spec = _spec([sp.Integer(-1)], [_MANY_FORMS], obs=(x, y, z), low=(-1, -1, -1), high=(1, 1, 1))
+    result = _verdict(spec, "non-empty[0]", time_budget=0.5)  # the split alone takes seconds of LPs
+    assert result.verdict == "unknown" and "time budget" in result.reason

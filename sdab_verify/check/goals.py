@@ -578,7 +578,7 @@ class _GoalSolver:
         return self._by_z3(goal, G, atoms=())
 
     def _by_regions(self, goal: _Goal, exprs: tuple) -> tuple[str, Any] | None:
-        splitter = _RegionSplitter(self.ctx, self.budget)
+        splitter = _RegionSplitter(self.ctx, self.budget, self.deadline)
         regions: list[_Region] = []
         try:
             for region in splitter.regions(exprs):
@@ -589,6 +589,8 @@ class _GoalSolver:
         nrel = len(goal.rels)
         unknown = None
         for region in regions:
+            if time.perf_counter() > self.deadline:  # an LP per region: thousands of regions take long
+                return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
             g, *rest = region.leaves
             Ds, context = rest[:nrel], rest[nrel:]
             if g == 0 or any(e is not None and _undefined_value(e) for e in list(Ds) + list(context)):

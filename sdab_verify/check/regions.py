@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -106,16 +108,21 @@ class _RegionSplitter:
     regions are pruned only when proved empty exactly.
     """
 
-    def __init__(self, ctx: _Context, budget: int = 20000) -> None:
+    def __init__(self, ctx: _Context, budget: int = 20000, deadline: float = math.inf) -> None:
         self.ctx = ctx
         self.budget = budget
         self.count = 0
+        #: time.perf_counter() after which the split gives up (:class:`_Budget`): the node budget
+        #: alone let one obligation run 31 s of LPs against a 10 s time budget (a Min of 40 forms)
+        self.deadline = deadline
 
     def feasible(self, atoms: tuple[_Atom, ...]) -> bool:
         """False only when the affine part is *proved* empty (exactly); else True (keep)."""
         key = frozenset(atoms)
         cache = self.ctx._feasible_cache
         if key not in cache:
+            if time.perf_counter() > self.deadline:
+                raise _Budget()
             status, _ = _decide_affine([a for a in atoms if a.affine is not None], self.ctx, witness=False)
             cache[key] = status != "empty"
         return cache[key]
@@ -154,7 +161,7 @@ class _RegionSplitter:
         import sympy as sp
 
         self.count += 1
-        if self.count > self.budget:
+        if self.count > self.budget or time.perf_counter() > self.deadline:
             raise _Budget()
         exprs = tuple(None if e is None else _propagate_undefined(e) for e in exprs)
         split = _next_split(exprs, self.ctx)
