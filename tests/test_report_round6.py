@@ -581,3 +581,27 @@ def test_a_seed_written_with_a_leading_zero_is_not_a_second_seed(tmp_path: Path)
     runs = [r for r in discover_runs(root) if r.rescale == "lin"]
     assert sorted((r.stem.name, r.finished) for r in runs) == [("bsac_lin_seed0", True), ("bsac_lin_seed00", False)]
     assert "writes seed 0 as '00'" in next(r.problem for r in runs if not r.finished)
+
+
+def test_lunar_crash_fractions_without_recorded_outcomes_decide_nothing(tmp_path: Path):
+    """An eval log without ``outcomes`` read as 0 crashes: "significantly fewer crash or astray" held
+    for a bounded agent whose log recorded no outcome at all."""
+    root = tmp_path / "agents"
+    bad = [{"crash": 0.6, "astray": 0.2}] * 3
+    for seed in range(3):
+        write_run(
+            root, "lunar", "lunar-stabilize", f"sac_none_seed{seed}", [-300.0, -100.0, 150.0], every=5000, outcomes=bad
+        )
+        write_run(root, "lunar", "lunar-stabilize", f"bsac_lin_seed{seed}", [-200.0 + seed, 50.0, 220.0], every=5000)
+        log = root / "lunar" / "lunar-stabilize" / f"bsac_lin_seed{seed}.eval.jsonl"
+        records = [
+            {k: v for k, v in json.loads(line).items() if k != "outcomes"} for line in log.read_text().splitlines()
+        ]
+        log.write_text("".join(json.dumps(r) + "\n" for r in records))
+        meta = json.loads(log.with_name(f"bsac_lin_seed{seed}.json").read_text())
+        meta["final_eval"].pop("outcomes")
+        log.with_name(f"bsac_lin_seed{seed}.json").write_text(json.dumps(meta))
+    found = next(
+        s for s in claims.lunar_statements(discover_runs(root), default_expected()) if "crash or astray" in s.claim
+    )
+    assert found.verdict == UNKNOWN and "non-finite" in found.evidence, found.evidence

@@ -283,8 +283,10 @@ def fig9_statements(replays: list[Replay], missing: dict[str, str] | None = None
 def _crash_or_astray(run: Run) -> float:
     """Mean over the evaluations with t > 0 of the fraction ending in a crash or astray."""
     crash, astray = outcome_metric("crash"), outcome_metric("astray")
-    values = [crash(e) + astray(e) for e in run.evals if e["timesteps"] > 0]
-    return float(np.mean(values)) if values else float("nan")
+    later = [e for e in run.evals if e["timesteps"] > 0]
+    if not later or any(not e.get("outcomes") for e in later):  # no record of outcomes is not "no crash"
+        return float("nan")
+    return float(np.mean([crash(e) + astray(e) for e in later]))
 
 
 def lunar_statements(runs: list[Run], expected: Expected) -> list[Statement]:
