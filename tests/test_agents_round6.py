@@ -496,3 +496,29 @@ def test_genuine_optimizer_classes_still_load_and_act_like_sb3(optimizer, tmp_pa
         warnings.simplefilter("ignore")
         expected = sb3.PPO.load(path, device="cpu").predict(PENDULUM_OBS, deterministic=True)[0]
     np.testing.assert_array_equal(load_agent(path).predict(PENDULUM_OBS, deterministic=True)[0], expected)
+
+
+@pytest.mark.parametrize("key", ["activation_fn", "optimizer_class"])
+def test_a_class_from_a_module_sdab_does_not_import_is_refused_unimported(key, tmp_path):
+    """A custom class by reference (``my_lab.layers.Swish``): SB3's load would import ``my_lab``
+    (running its code) or fail; the loader refuses without importing it, also where it would have
+    dropped the value unread (``optimizer_class``)."""
+    from agent_files import ImportRecorder
+
+    genuine = _relu_ppo(tmp_path, optimizer_class=torch.optim.Adam)
+    old = {"activation_fn": ("torch.nn.modules.activation", "ReLU"), "optimizer_class": ("torch.optim.adam", "Adam")}
+    module, name = old[key]
+    crafted = _rewritten_kwargs(
+        genuine,
+        tmp_path / "crafted.zip",
+        {module: "my_lab.layers", name: "Swish"},
+        {key: "<class 'my_lab.layers.Swish'>"},
+    )
+    recorder = ImportRecorder(("my_lab",))
+    sys.meta_path.insert(0, recorder)
+    try:
+        with pytest.raises(AgentFileError, match="my_lab.layers.Swish"):
+            load_agent(crafted)
+    finally:
+        sys.meta_path.remove(recorder)
+    assert recorder.attempts == []
