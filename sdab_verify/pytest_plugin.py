@@ -251,6 +251,13 @@ def _record_outcome(config: pytest.Config, nodeid: str, report: Any, call: pytes
         config.stash[_SKIPPED].append({"stage": "pytest", "reason": f"{nodeid}: skipped ({str(reason)[:200]})"})
         config.stash[_OUTCOMES][nodeid] = "skipped"
         return
+    elif report.when == "call" and not any(c["test"] == nodeid for c in config.stash[_CALLS]):
+        # passed, but certified nothing (the call forgotten, or behind a branch that did not run): said
+        config.stash[_SKIPPED].append(
+            {"stage": "pytest", "reason": f"{nodeid}: requests sdab_certify but made no call (no evidence from it)"}
+        )
+        config.stash[_OUTCOMES][nodeid] = "no call"
+        return
     else:
         return
     from sdab_verify.certify.certificate import entry

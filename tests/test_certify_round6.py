@@ -139,19 +139,24 @@ XFAIL_AND_SKIP = """
     @pytest.mark.skip(reason="not today")
     def test_skipped(sdab_certify):
         sdab_certify(policy=lambda obs: np.zeros((obs.shape[0], 1), np.float32), **SMALL)
+
+    def test_forgot_the_call(sdab_certify):
+        result = None
 """
 
 
 def test_an_xfailed_or_skipped_certify_test_is_said_never_silently_passed(pytester):
-    """An xfailed test (its call passed, the test failed as declared) is an informational finding and a
-    skipped one a skip note: the certificate passes on the evidence gathered and says what it lacks."""
+    """An xfailed test (its call passed, the test failed as declared) is an informational finding; a
+    skipped one, and one that requests the fixture but never calls it, a skip note: the certificate
+    passes on the evidence gathered and says what it lacks (they were not mentioned at all)."""
     pytester.makepyfile(test_xs=XFAIL_AND_SKIP)
-    pytester.runpytest_subprocess("-p", "no:cacheprovider").assert_outcomes(passed=1, xfailed=1, skipped=1)
+    pytester.runpytest_subprocess("-p", "no:cacheprovider").assert_outcomes(passed=2, xfailed=1, skipped=1)
     data = _plugin_certificate(pytester)
     assert data["passed"] is True
     info = [c for c in data["checks"] if not c["required"]]
     assert len(info) == 1 and "test_expected_to_fail" in info[0]["name"] and not info[0]["passed"]
     assert any("test_skipped" in s["reason"] for s in data["skipped"])
+    assert any("test_forgot_the_call" in s["reason"] and "made no call" in s["reason"] for s in data["skipped"])
 
 
 _LOOSE_SPEC = """
