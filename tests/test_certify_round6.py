@@ -331,3 +331,11 @@ def test_the_fuzzed_environment_is_the_specs_own_with_its_env_kwargs(monkeypatch
     quiet = settings(database=None, derandomize=True)
     drawn = find(sst.environments(spec, initial_states=False), lambda e: bool(e.params), settings=quiet).params
     assert sorted(drawn) == ["l", "m"]
+
+
+@pytest.mark.parametrize("value", ["true", "0", "1.5", '"2"'])
+def test_audit_episodes_must_be_a_count(tmp_path, value):
+    """``episodes = true`` audited one episode (a bool passed the int check)."""
+    path = write_config(tmp_path, _FUZZ.format(line=""), extra=f"[audit]\nepisodes = {value}\n")
+    with pytest.raises(SdabError, match="audit.episodes"):
+        load_config(path)

@@ -213,7 +213,7 @@ def _validate(raw: dict[str, Any], source: str, sha: str) -> Config:
             f"audit.optional = {audit['optional']!r} is not supported: audits are optional (an entry matching no "
             "agent is listed under skipped); remove the key"
         )
-    if not isinstance(audit["episodes"], int) or audit["episodes"] < 1:
+    if not _positive_int(audit["episodes"]):  # a bool is no count (true was 1 episode)
         raise fail(f"audit.episodes must be an int >= 1, got {audit['episodes']!r}")
     for name, value in (("seed", raw.get("seed", 0)), ("audit.seed", audit["seed"])):
         if not is_seed(value):
