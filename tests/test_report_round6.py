@@ -605,3 +605,28 @@ def test_lunar_crash_fractions_without_recorded_outcomes_decide_nothing(tmp_path
         s for s in claims.lunar_statements(discover_runs(root), default_expected()) if "crash or astray" in s.claim
     )
     assert found.verdict == UNKNOWN and "non-finite" in found.evidence, found.evidence
+
+
+def test_highway_never_crash_without_evaluation_crash_counts_is_undecided(tmp_path: Path):
+    """Evaluations without a ``crashes`` field counted as 0 crashes: "never crash" held on them."""
+    root = tmp_path / "agents"
+    for rescale in ("lin", "pwl"):
+        write_run(root, "highway", HW, f"btd3_{rescale}_seed0", [150.0] * 3, every=10_000, length=300.0)
+    runs = discover_runs(root)
+    never = next(s for s in claims.highway_statements(runs, default_expected()) if "never crash" in s.claim)
+    assert "0 crashes in 20 ended training episodes" in never.evidence and "→ holds" in never.evidence  # the twin
+    log = root / "highway" / HW / "btd3_lin_seed0.eval.jsonl"
+    log.write_text(
+        "".join(
+            json.dumps({k: v for k, v in json.loads(line).items() if k != "crashes"}) + "\n"
+            for line in log.read_text().splitlines()
+        )
+    )
+    meta = log.with_name("btd3_lin_seed0.json")
+    meta.write_text(
+        json.dumps({**json.loads(meta.read_text()), "final_eval": json.loads(log.read_text().splitlines()[-1])})
+    )
+    never = next(
+        s for s in claims.highway_statements(discover_runs(root), default_expected()) if "never crash" in s.claim
+    )
+    assert "without a crash count in btd3_lin_seed0" in never.evidence and "→ undecided" in never.evidence

@@ -401,6 +401,10 @@ def _never_crash(constrained: list[Run], missing: str) -> Statement:
             b.add(FAIL, "; ".join(bad))
         elif not total:  # "never crash during training" rests on recorded training episodes
             b.add(UNKNOWN, clean + " (no ended training episode recorded: nothing to judge)")
+        elif unrecorded := [r.stem.name for r in constrained if any("crashes" not in e for e in r.evals)]:
+            b.add(UNKNOWN, clean + f" (evaluations without a crash count in {', '.join(unrecorded)}: not judged)")
+        elif not episodes:
+            b.add(UNKNOWN, clean + " (no evaluation episode recorded: nothing to judge)")
         else:
             b.add(PASS, clean)
     gone = ", ".join(m for m in missing.split(", ") if m and "unconstrained" not in m)
