@@ -14,7 +14,9 @@ objects, and unpickling runs code. Here no general unpickler ever sees the file:
   (:mod:`~sdab_verify.loading.policy`).
 * ``policy.pth`` is read with ``torch.load(weights_only=True)``; every tensor must be a plain,
   dense, contiguous, real floating-point CPU tensor, and finite; it is loaded into the rebuilt
-  policy with ``strict=True``.
+  policy with ``strict=True``. Nothing else in the zip may change the policy SB3's ``load``
+  deploys: ``pytorch_variables.pth`` (which SB3 writes into the model by name after the weights)
+  may hold only the entropy coefficient, and no other ``.pth`` member than the optimizer states.
 * Resources are bounded before they are used (:class:`ZipLimits`): decompressed member sizes and
   expansion ratios, tensor counts and sizes, space sizes, and the network's parameter count,
   computed from ``net_arch``/``n_critics``/the spaces before any module is built.

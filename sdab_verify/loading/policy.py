@@ -308,6 +308,8 @@ def existing_global(module: str, name: str) -> Any:
     """
     import sys
 
+    import stable_baselines3  # noqa: F401 - what any load imports anyway (torch.nn, torch.optim, SB3)
+
     if module in SB3_KWARGS_MODULES:
         importlib.import_module(module)
     loaded = sys.modules.get(module)
