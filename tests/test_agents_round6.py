@@ -522,3 +522,31 @@ def test_a_class_from_a_module_sdab_does_not_import_is_refused_unimported(key, t
     finally:
         sys.meta_path.remove(recorder)
     assert recorder.attempts == []
+
+
+def test_member_paths_and_links_are_never_followed_or_written(tmp_path, monkeypatch):
+    """Members named ``../policy.pth``, ``/tmp/policy.pth`` or ``policy.pth`` stored as a symlink
+    entry (Unix mode bits in the external attributes, the link target as content): nothing is
+    extracted or followed; the zip is refused in one line (no such member / not weights)."""
+    import os
+    import stat
+
+    genuine = _genuine(tmp_path, "SAC")
+    members = zip_members(genuine)
+    weights = members.pop("policy.pth")
+    monkeypatch.chdir(tmp_path)
+    for name in ("../policy.pth", "/tmp/sdab-round6/policy.pth", "sub/../policy.pth"):
+        path = write_zip(tmp_path / "paths.zip", {**members, name: weights})
+        with pytest.raises(AgentFileError) as refused:
+            load_agent(path)
+        assert "\n" not in str(refused.value)
+    link = tmp_path / "link.zip"
+    with zipfile.ZipFile(link, "w") as archive:
+        for name, blob in members.items():
+            archive.writestr(name, blob)
+        info = zipfile.ZipInfo("policy.pth")
+        info.external_attr = (stat.S_IFLNK | 0o777) << 16
+        archive.writestr(info, str(genuine))  # a link to a genuine file's path
+    with pytest.raises(AgentFileError, match="policy.pth"):
+        load_agent(link)
+    assert not os.path.exists("/tmp/sdab-round6") and not (tmp_path.parent / "policy.pth").exists()
