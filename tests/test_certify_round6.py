@@ -339,3 +339,40 @@ def test_audit_episodes_must_be_a_count(tmp_path, value):
     path = write_config(tmp_path, _FUZZ.format(line=""), extra=f"[audit]\nepisodes = {value}\n")
     with pytest.raises(SdabError, match="audit.episodes"):
         load_config(path)
+
+
+def _mlp_case_file(tmp_path, **params):
+    import json
+
+    from hypothesis import find, settings
+
+    from sdab_verify import strategies as sst
+
+    quiet = settings(database=None, derandomize=True)
+    case = find(sst.rollouts("pendulum-stabilize", horizon=3, max_envs=1, kinds=["mlp"]), lambda c: True, settings=quiet)
+    data = case.to_json()
+    data["policy"].update(params)
+    path = tmp_path / "case.json"
+    path.write_text(json.dumps({"case": data}))
+    return path
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"widths": [100_000, 100_000]}, {"widths": [1] * 50}, {"act_dim": 10**12}, {"act_dim": 2}, {"scale": 1e300}],
+)
+def test_a_tampered_policy_in_a_case_file_is_bad_input_before_any_allocation(tmp_path, params):
+    """Was exit 1, "still fails": a case file's MLP of two 10^5-unit layers asked numpy for 74.5 GiB
+    (a MemoryError became the case's "error" event -- or, with the memory there, swapped the machine);
+    ``act_dim`` sized the emitters' draws. The policy's sizes must be the fuzzer's: exit 2, one line."""
+    from sdab_verify.certify.cli import replay_case
+
+    with pytest.raises(SdabError, match="not a replayable sdab certify case: policy") as info:
+        replay_case(_mlp_case_file(tmp_path, **params))
+    assert info.value.exit_code == 2
+
+
+def test_an_untampered_mlp_case_still_replays(tmp_path):
+    from sdab_verify.certify.cli import replay_case
+
+    assert replay_case(_mlp_case_file(tmp_path, widths=[64, 3])).steps > 0

@@ -501,6 +501,7 @@ def _require_replayable(case: Any) -> None:
         return _require_replayable_states(case, spec, bad)
     if case.horizon > MAX_REPLAY_HORIZON:  # <= 0 runs nothing: "no evidence either way", said by the caller
         raise bad("horizon", case.horizon, f"an integer of at most {MAX_REPLAY_HORIZON}")
+    _require_replayable_policy(case.policy.kind, case.policy.params, spec, bad)
     for i, env in enumerate(case.envs):
         where = f"envs[{i}]"
         if env.env_id != spec.env_id:
@@ -518,6 +519,39 @@ def _require_replayable(case: Any) -> None:
             finite = all(isinstance(v, (int, float)) and math.isfinite(v) for v in env.state.values())
             if sorted(env.state) != sorted(keys) or not finite:
                 raise bad(f"{where}.state", env.state, f"finite numbers for {', '.join(keys) or 'no state'}")
+
+
+#: the most hidden layers / units of a fuzzed MLP (what sdab_verify.strategies.mlp_policies draws)
+MLP_MAX_LAYERS, MLP_MAX_WIDTH = 3, 64
+
+
+def _require_replayable_policy(kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError]) -> None:
+    """The policy's sizes are the fuzzer's, checked before anything is allocated: a tampered MLP of
+    two 10^5-unit layers asked for 74.5 GiB and read "still fails" (exit 1) on a MemoryError, and
+    ``act_dim`` sized the emitters' draws. The other fields are bounded by the case file's size."""
+    from sdab_verify.cli import is_seed
+
+    if "seed" in params and not is_seed(params["seed"]):
+        raise bad("policy.seed", params["seed"], "an integer in [0, 2**32 - 1]")
+    if "dtype" in params and params["dtype"] not in ("float32", "float64"):
+        raise bad("policy.dtype", params["dtype"], "float32 | float64")
+    if "act_dim" in params and not (type(params["act_dim"]) is int and params["act_dim"] == spec.act_dim):
+        raise bad("policy.act_dim", params["act_dim"], f"the spec's {spec.act_dim}")
+    if kind != "mlp":
+        return
+    widths = params.get("widths")
+    if not (
+        isinstance(widths, list)
+        and len(widths) <= MLP_MAX_LAYERS
+        and all(type(w) is int and 1 <= w <= MLP_MAX_WIDTH for w in widths)
+    ):
+        raise bad("policy.widths", widths, f"at most {MLP_MAX_LAYERS} layer widths in [1, {MLP_MAX_WIDTH}]")
+    for key in ("obs_low", "obs_high"):
+        if not (isinstance(params.get(key), list) and len(params[key]) == spec.obs_dim):
+            raise bad(f"policy.{key}", params.get(key), f"{spec.obs_dim} numbers (the spec's domain)")
+    scale = params.get("scale")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.01 <= scale <= 100.0:
+        raise bad("policy.scale", scale, "a number in the fuzzer's range [0.01, 100]")
 
 
 def _require_replayable_states(case: StateCase, spec: Spec, bad: Callable[..., SdabError]) -> None:
