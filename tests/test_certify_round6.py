@@ -349,7 +349,9 @@ def _mlp_case_file(tmp_path, **params):
     from sdab_verify import strategies as sst
 
     quiet = settings(database=None, derandomize=True)
-    case = find(sst.rollouts("pendulum-stabilize", horizon=3, max_envs=1, kinds=["mlp"]), lambda c: True, settings=quiet)
+    case = find(
+        sst.rollouts("pendulum-stabilize", horizon=3, max_envs=1, kinds=["mlp"]), lambda c: True, settings=quiet
+    )
     data = case.to_json()
     data["policy"].update(params)
     path = tmp_path / "case.json"
