@@ -1,0 +1,113 @@
+"""The fields of a saved counterexample case (``sdab certify --replay``), checked before it runs.
+
+A case file is input: every field must be one the fuzzer writes, else it is bad input (exit 2) --
+never a traceback, never a replay of something else (an env the spec does not name), never an
+allocation sized by the file (a policy's layers), and never "still fails" / "no longer fails" read
+from a malformed case. :func:`sdab_verify.fuzz.harness.replay_case_data` calls
+:func:`require_replayable` on the parsed case.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from sdab_verify.errors import SdabError
+from sdab_verify.fuzz.cases import StateCase
+from sdab_verify.spec import Spec
+
+__all__ = ["MAX_REPLAY_HORIZON", "MLP_MAX_LAYERS", "MLP_MAX_WIDTH", "require_replayable"]
+
+
+#: the most vector-env steps a replayed case may ask for (a fuzzed case has the config's horizon: hundreds)
+MAX_REPLAY_HORIZON = 1_000_000
+
+
+def require_replayable(case: Any) -> None:
+    """A case file is input: every field must be one the fuzzer writes, else it is bad input (exit 2)
+    -- never a traceback, never a replay of something else (an env the spec does not name), and
+    never "still fails" / "no longer fails" read from a malformed case.
+
+    :raises SdabError: the first field that is not replayable.
+    """
+    from sdab_verify.cli import is_seed
+    from sdab_verify.fuzz.families import FAMILIES, PARAMETER_RANGES
+    from sdab_verify.spec import load
+    from sdab_verify.vocab import RESCALERS
+
+    def bad(field: str, value: Any, want: str) -> SdabError:
+        return SdabError(f"not a replayable sdab certify case: {field} = {str(value)[:80]!r}, expected {want}")
+
+    if case.rescale not in RESCALERS:
+        raise bad("rescale", case.rescale, " | ".join(RESCALERS))
+    if case.anchor_fallback not in (None, "clip"):
+        raise bad("anchor_fallback", case.anchor_fallback, 'null or "clip"')
+    if case.reference_every < 0:
+        raise bad("reference_every", case.reference_every, "an integer >= 0")
+    spec = load(case.spec)
+    if isinstance(case, StateCase):
+        return _require_replayable_states(case, spec, bad)
+    if case.horizon > MAX_REPLAY_HORIZON:  # <= 0 runs nothing: "no evidence either way", said by the caller
+        raise bad("horizon", case.horizon, f"an integer of at most {MAX_REPLAY_HORIZON}")
+    _require_replayable_policy(case.policy.kind, case.policy.params, spec, bad)
+    for i, env in enumerate(case.envs):
+        where = f"envs[{i}]"
+        if env.env_id != spec.env_id:
+            raise bad(f"{where}.env_id", env.env_id, f"the spec's environment {spec.env_id!r}")
+        if not is_seed(env.seed):
+            raise bad(f"{where}.seed", env.seed, "an integer in [0, 2**32 - 1]")
+        ranges = PARAMETER_RANGES.get(env.env_id, {})
+        for name, value in env.params.items():
+            lo, hi, _ = ranges.get(name, (math.nan, math.nan, 0.0))
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi):
+                raise bad(f"{where}.params.{name}", value, f"a number in the fuzzer's range [{lo}, {hi}]")
+        family = FAMILIES.get(env.env_id)
+        if env.state is not None:
+            keys = tuple(family.state_keys) if family else ()
+            finite = all(isinstance(v, (int, float)) and math.isfinite(v) for v in env.state.values())
+            if sorted(env.state) != sorted(keys) or not finite:
+                raise bad(f"{where}.state", env.state, f"finite numbers for {', '.join(keys) or 'no state'}")
+
+
+#: the most hidden layers / units of a fuzzed MLP (what sdab_verify.strategies.mlp_policies draws)
+MLP_MAX_LAYERS, MLP_MAX_WIDTH = 3, 64
+
+
+def _require_replayable_policy(kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError]) -> None:
+    """The policy's sizes are the fuzzer's, checked before anything is allocated: a tampered MLP of
+    two 10^5-unit layers asked for 74.5 GiB and read "still fails" (exit 1) on a MemoryError, and
+    ``act_dim`` sized the emitters' draws. The other fields are bounded by the case file's size."""
+    from sdab_verify.cli import is_seed
+
+    if "seed" in params and not is_seed(params["seed"]):
+        raise bad("policy.seed", params["seed"], "an integer in [0, 2**32 - 1]")
+    if "dtype" in params and params["dtype"] not in ("float32", "float64"):
+        raise bad("policy.dtype", params["dtype"], "float32 | float64")
+    if "act_dim" in params and not (type(params["act_dim"]) is int and params["act_dim"] == spec.act_dim):
+        raise bad("policy.act_dim", params["act_dim"], f"the spec's {spec.act_dim}")
+    if kind != "mlp":
+        return
+    widths = params.get("widths")
+    if not (
+        isinstance(widths, list)
+        and len(widths) <= MLP_MAX_LAYERS
+        and all(type(w) is int and 1 <= w <= MLP_MAX_WIDTH for w in widths)
+    ):
+        raise bad("policy.widths", widths, f"at most {MLP_MAX_LAYERS} layer widths in [1, {MLP_MAX_WIDTH}]")
+    for key in ("obs_low", "obs_high"):
+        if not (isinstance(params.get(key), list) and len(params[key]) == spec.obs_dim):
+            raise bad(f"policy.{key}", params.get(key), f"{spec.obs_dim} numbers (the spec's domain)")
+    scale = params.get("scale")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.01 <= scale <= 100.0:
+        raise bad("policy.scale", scale, "a number in the fuzzer's range [0.01, 100]")
+
+
+def _require_replayable_states(case: StateCase, spec: Spec, bad: Callable[..., SdabError]) -> None:
+    if len(case.states) != len(case.actions):
+        raise bad("actions", len(case.actions), f"one action per state ({len(case.states)})")
+    for i, (obs, action) in enumerate(zip(case.states, case.actions)):
+        if obs.dtype.kind != "f" or obs.shape != (spec.obs_dim,):
+            raise bad(f"states[{i}]", obs.tolist(), f"{spec.obs_dim} real numbers (a float dtype)")
+        if action.dtype.kind != "f" or action.shape != (spec.act_dim,):
+            raise bad(f"actions[{i}]", action.tolist(), f"{spec.act_dim} real numbers (a float dtype)")
