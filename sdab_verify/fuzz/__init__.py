@@ -9,7 +9,8 @@ What it owns:
   initial states);
 * :mod:`~sdab_verify.fuzz.harness` -- :func:`run_rollout` / :func:`run_states` under the real
   :class:`~sdab_verify.wrappers.BoundedActionWrapper` and :class:`~sdab_verify.wrappers.BoundsMonitor`;
-* :mod:`~sdab_verify.fuzz.search` -- :func:`search` (hypothesis, seeded, keyed example database).
+* :mod:`~sdab_verify.fuzz.search` -- :func:`search` (hypothesis, seeded, keyed example database);
+* :mod:`~sdab_verify.fuzz.replay_checks` -- the fields of a saved case, checked before a replay runs it.
 
 Users draw cases with :mod:`sdab_verify.strategies`; :mod:`sdab_verify.certify` runs campaigns
 of searches. Nothing here imports :mod:`sdab_verify.certify`.
