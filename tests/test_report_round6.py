@@ -630,3 +630,33 @@ def test_highway_never_crash_without_evaluation_crash_counts_is_undecided(tmp_pa
         s for s in claims.highway_statements(discover_runs(root), default_expected()) if "never crash" in s.claim
     )
     assert "without a crash count in btd3_lin_seed0" in never.evidence and "→ undecided" in never.evidence
+
+
+# ---- runs trained with other options or hyperparameters ----------------------------------------
+def test_runs_of_other_training_options_or_hyperparameters_are_not_compared(tmp_path: Path):
+    """Reward normalization on the unconstrained seeds only, or one seed trained with another learning
+    rate: the comparison measured the settings, not the bounds."""
+    root = pendulum_grid(tmp_path, seeds=3, specs=(STAB,))
+    early = "The stabilizing bounds give higher"
+    assert statement(root, "B.1, Fig 8 (stabilize)", early).verdict == PASS
+    for seed in range(3):  # the twin: an older metadata without options is the defaults
+        edit_meta(root, STAB, f"bsac_lin_seed{seed}", options={"norm_reward": False, "eval_action": "mode"})
+    assert statement(root, "B.1, Fig 8 (stabilize)", early).verdict == PASS
+    for seed in range(3):
+        edit_meta(root, STAB, f"sac_none_seed{seed}", options={"norm_reward": True})
+    found = statement(root, "B.1, Fig 8 (stabilize)", early)
+    assert found.verdict == UNKNOWN and "training options defaults / norm_reward=True" in found.evidence
+    root = pendulum_grid(tmp_path / "hp", seeds=3, specs=(STAB,))
+    meta = json.loads((root / "pendulum" / STAB / "bsac_pwl_seed1.json").read_text())
+    edit_meta(root, STAB, "bsac_pwl_seed1", hyperparameters={**meta["hyperparameters"], "learning_rate": 0.1})
+    found = statement(root, "B.1, Fig 8 (stabilize)", "No significant differences")
+    assert found.verdict == UNKNOWN and "hyperparameters among the seeds of bsac σ_pwl" in found.evidence
+
+
+def test_the_options_defaults_are_the_trainers():
+    import dataclasses
+
+    from sdab_verify.reproduction.statements import _DEFAULT_OPTIONS
+    from sdab_verify.train import TrainOptions
+
+    assert _DEFAULT_OPTIONS == dataclasses.asdict(TrainOptions())

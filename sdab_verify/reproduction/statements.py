@@ -35,6 +35,7 @@ not, holds when all hold, and is undecided otherwise.
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -205,7 +206,30 @@ def mixed_settings(*groups: Sequence[Run]) -> str:
         if len(values) > 1:
             shown = sorted(str(v)[:12] if key == "spec_hash" else str(v) for v in values)
             parts.append(f"{what} {' / '.join(shown)}{unit}")
+    options = {_options_text(r) for r in runs}
+    if len(options) > 1:
+        parts.append(f"training options {' / '.join(sorted(options))}")
+    for group in groups:  # the seeds of one agent: one set of hyperparameters
+        if len({json.dumps((r.meta or {}).get("hyperparameters"), sort_keys=True, default=str) for r in group}) > 1:
+            parts.append(f"hyperparameters among the seeds of {label(group[0].algo, group[0].rescale)}")
     return ", ".join(parts)
+
+
+#: the reference-implementation options' defaults (``sdab_verify.train.TrainOptions``): a run whose
+#: metadata predates the ``options`` record was trained with these
+_DEFAULT_OPTIONS = {
+    "norm_reward": False,
+    "update_per_episode": False,
+    "eval_action": "mode",
+    "allow_bounded_clip": False,
+}
+
+
+def _options_text(run: Run) -> str:
+    """The run's training options that differ from the defaults, as text ('defaults' when none)."""
+    options = (run.meta or {}).get("options") or {}
+    changed = {k: v for k, v in options.items() if _DEFAULT_OPTIONS.get(k, None) != v}
+    return ", ".join(f"{k}={v}" for k, v in sorted(changed.items())) or "defaults"
 
 
 def welch_runs(a: Sequence[Run], b: Sequence[Run], value: Callable[[Run], float], alpha: float = ALPHA) -> Comparison:
