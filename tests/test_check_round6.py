@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
 import pytest
 import sympy as sp
 from toy_specs import runs_violated, toy_spec
@@ -121,3 +122,35 @@ def test_an_obligation_past_its_time_budget_is_unknown():
     spec = _spec([sp.Integer(-1)], [_MANY_FORMS], obs=(x, y, z), low=(-1, -1, -1), high=(1, 1, 1))
     result = _verdict(spec, "non-empty[0]", time_budget=0.5)  # the split alone takes seconds of LPs
     assert result.verdict == "unknown" and "time budget" in result.reason
+
+
+# -- the falsifier's memory in many dimensions -------------------------------------------------------
+# Its boundary points were one block per coordinate, each as wide as the observation: quadratic in
+# the dimension (2,000 observations: 4.3 GB and 87 s, mostly hypothesis drawing 2,000-tuples).
+def test_the_falsifier_keeps_its_states_bounded_in_many_dimensions(monkeypatch):
+    from sdab_verify.check.falsify import MAX_ELEMENTS
+
+    n = 3000
+    xs = sp.symbols(f"x0:{n}", real=True)
+    spec = Spec(
+        name="round6-wide",
+        env_id="Toy-v0",
+        obs=list(xs),
+        obs_low=[-1] * n,
+        obs_high=[1] * n,
+        act_low=[-1],
+        act_high=[1],
+        lower=[sp.Max(-1, xs[-1])],
+        upper=[sp.Piecewise((-1, xs[-1] > R(1, 2)), (1, True))],  # empty above x_2999 = 1/2
+    )
+    largest = []
+    evaluate = Spec.evaluate_unguarded
+
+    def measured(self, obs):
+        largest.append(np.asarray(obs).size)
+        return evaluate(self, obs)
+
+    monkeypatch.setattr(Spec, "evaluate_unguarded", measured)
+    result = chk.check(spec, "lin", env=False, falsify=True)
+    assert max(largest) <= 2 * MAX_ELEMENTS  # a block and its copy rounded to the observation dtype
+    assert result.verdict("non-empty[0]").verdict == "counterexample"  # the falsifier still finds it

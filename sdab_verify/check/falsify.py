@@ -260,6 +260,24 @@ def _thresholds(spec: Spec) -> list[Any]:
     return switching_expressions(spec, domain_zeros=True)
 
 
+#: at most this many coordinates (float64) in the falsifier's states of one kind (random, boundary,
+#: threshold points): 64 MiB. The blocks grew with the square of the observation dim -- a spec with
+#: 2,000 observations took 4.3 GB and 87 s, one with 10,000 would not have fit in memory.
+MAX_ELEMENTS = 2**23
+
+
+def _rows(spec: Spec, wanted: int) -> int:
+    """``wanted`` rows, or fewer (at least 16) so that they hold at most :data:`MAX_ELEMENTS` coordinates."""
+    return max(16, min(wanted, MAX_ELEMENTS // spec.obs_dim))
+
+
+def _used_coordinates(spec: Spec) -> list[int]:
+    """The coordinates the bounds, the anchor or the relations read (the others change nothing)."""
+    exprs = list(spec.lower) + list(spec.upper) + list(spec.anchor_exprs or []) + list(spec.relations)
+    used = set().union(*(e.free_symbols for e in exprs))
+    return [i for i, s in enumerate(spec.symbols) if s in used]
+
+
 def _threshold_points(
     spec: Spec, rng: np.random.Generator, per_threshold: int = 16, max_nonaffine: int = 40, max_corners: int = 6000
 ) -> tuple[list, list, dict]:
@@ -268,8 +286,10 @@ def _threshold_points(
 
     blocks, keeps = [], []
     values: dict[int, set[float]] = {}
-    nonaffine = 0
+    nonaffine = rows = 0
     for g in _thresholds(spec):
+        if rows * spec.obs_dim > MAX_ELEMENTS:  # the budget is spent (thousands of thresholds or dims)
+            break
         form = _linear_form(g, spec.symbols)
         affine = form is not None
         if not affine:
@@ -284,6 +304,7 @@ def _threshold_points(
             if root is None or not np.isfinite(root).any():
                 continue
             ok = np.isfinite(root)
+            rows += 3 * int(ok.sum())
             for shifted in (root, np.nextafter(root, -np.inf), np.nextafter(root, np.inf)):
                 block = base[ok].copy()
                 block[:, v] = shifted[ok]
@@ -294,7 +315,7 @@ def _threshold_points(
                 values.setdefault(v, set()).update({r, float(np.nextafter(r, -np.inf)), float(np.nextafter(r, np.inf))})
     pairs = list(itertools.combinations(sorted(values), 2))
     rng.shuffle(pairs)
-    budget = max_corners
+    budget = _rows(spec, max_corners)
     for v, w in pairs:
         combos = list(itertools.product(sorted(values[v]), sorted(values[w])))
         if budget < len(combos):
@@ -323,17 +344,22 @@ def _boundary_points(spec: Spec, rng: np.random.Generator, max_corners: int = 10
     if n <= 10:
         corners = np.array(list(itertools.product(*zip(low, high))), dtype=np.float64)
     else:
-        corners = np.where(rng.random((max_corners, n)) < 0.5, low, high)
+        corners = np.where(rng.random((_rows(spec, max_corners), n)) < 0.5, low, high)
     specials: dict[int, list[float]] = {}
-    blocks = [corners]
-    per_value = max(1, min(4, 20000 // (n * 20)))  # ~ as many rows as the random block in high dimensions
     for i in range(n):
         candidates = [low[i], high[i], np.nextafter(low[i], np.inf), np.nextafter(high[i], -np.inf), 0.0]
         candidates += [s * t for t in _TINY for s in (1.0, -1.0)]
-        vals = sorted({float(v) for v in candidates if low[i] <= v <= high[i]})
-        specials[i] = vals
-        block = _uniform(spec, rng, per_value * len(vals))
-        block[:, i] = np.repeat(vals, per_value)
+        specials[i] = sorted({float(v) for v in candidates if low[i] <= v <= high[i]})
+    blocks = [corners]
+    per_value = max(1, min(4, 20000 // (n * 20)))  # ~ as many rows as the random block in high dimensions
+    coordinates = list(range(n))
+    if per_value * sum(map(len, specials.values())) > _rows(spec, MAX_ELEMENTS):  # thousands of dims
+        used = _used_coordinates(spec)  # the special values of the coordinates the bounds read, as many as fit
+        fit = max(1, _rows(spec, MAX_ELEMENTS) // (per_value * (2 * len(_TINY) + 5)))
+        coordinates = sorted(rng.permutation(used)[:fit].tolist())
+    for i in coordinates:
+        block = _uniform(spec, rng, per_value * len(specials[i]))
+        block[:, i] = np.repeat(specials[i], per_value)
         blocks.append(block)
     return np.concatenate(blocks), specials
 
@@ -453,11 +479,15 @@ def _falsify(
     scan(boundary, set(), "boundary points", rounded=len(boundary))
     for i, vals in specials.items():
         values[i] = sorted(set(values.get(i, [])) | set(vals))
-    scan(_uniform(spec, rng, n_random), set(), "random states", rounded=2000)  # a rounded share suffices
+    scan(_uniform(spec, rng, _rows(spec, n_random)), set(), "random states", rounded=2000)  # a rounded share suffices
     examples = min(hypothesis_examples, max(30, 3000 // spec.obs_dim))  # hypothesis is slow per dim
     if examples and len(found) < len(obligations):
         _hypothesis_search(spec, obligations, values, examples, seed, scan)
     return found
+
+
+#: the most coordinates a hypothesis example draws
+MAX_DRAWN = 100
 
 
 def _hypothesis_search(
@@ -475,14 +505,20 @@ def _hypothesis_search(
         from hypothesis.errors import NoSuchExample
     except ImportError:  # pragma: no cover - a declared dependency
         return
+    # in many dimensions, only the coordinates the bounds read (hypothesis drew 60,000 floats per
+    # example of a 2,000-dim spec, ~100 s); the others stay at the box's centre
+    drawn = list(range(spec.obs_dim)) if spec.obs_dim <= MAX_DRAWN else _used_coordinates(spec)[:MAX_DRAWN]
+    centre = np.clip((spec.obs_low / 2 + spec.obs_high / 2), spec.obs_low, spec.obs_high)
     coords = []
-    for i in range(spec.obs_dim):
+    for i in drawn:
         floats = st.floats(float(spec.obs_low[i]), float(spec.obs_high[i]), allow_nan=False)
         coords.append(st.one_of(floats, st.sampled_from(values[i])) if values.get(i) else floats)
     batch: list[list[float]] = []
 
     def collect(point: tuple) -> bool:
-        batch.append(list(point))
+        state = centre.copy()
+        state[drawn] = point
+        batch.append(state.tolist())
         return False
 
     config = settings(
