@@ -72,6 +72,9 @@ _BOOLEAN_HEADS = {
 }
 
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+#: the largest numerator / denominator of a constant, in bits: a double needs at most 1,075
+#: (2**-1074); 10**5000 made ``built_hash`` raise a traceback (Python's 4,300-digit str limit)
+_MAX_CONSTANT_BITS = 4096
 _ANCHORED = ("pwl", "hyp")
 
 
@@ -109,12 +112,14 @@ def _exact(field: str, value: Any) -> Any:
             return sp.Rational(value)
         raise _FieldError(field, f"expected a finite number, got {type(value).__name__} {value!r}")
     if isinstance(value, Fraction):
-        return sp.Rational(value.numerator, value.denominator)
+        value = sp.Rational(value.numerator, value.denominator)
     if isinstance(value, sp.Rational):
+        _check_size(field, value)
         return value
     value = float(value) if isinstance(value, (float, np.floating)) else int(value)
     if isinstance(value, float) and not math.isfinite(value):
         raise _FieldError(field, f"expected a finite number, got {value!r}")
+    _check_size(field, sp.Rational(value))
     return sp.Rational(value)
 
 
@@ -146,6 +151,7 @@ def _check_heads(field: str, expr: Any, boolean: bool) -> None:
     for node in sp.preorder_traversal(expr):
         if node is sp.I or node in (sp.nan, sp.zoo):
             raise _FieldError(field, f"{node} is not a real number (in {expr})")
+        _check_size(field, node)
         if node.is_Atom:
             if not (node.is_Symbol or node.is_Number or node.is_NumberSymbol or node in (sp.S.true, sp.S.false)):
                 raise _FieldError(field, f"unsupported atom {node!r}")
@@ -154,6 +160,13 @@ def _check_heads(field: str, expr: Any, boolean: bool) -> None:
         if head in _STRUCTURAL or head in _ELEMENTARY or head in _BOOLEAN_HEADS or head == "ExprCondPair":
             continue
         raise _FieldError(field, f"unsupported function or construct {head} in {expr}")
+
+
+def _check_size(field: str, number: Any) -> None:
+    """Refuse a rational constant beyond :data:`_MAX_CONSTANT_BITS` (one line, not a traceback)."""
+    bits = max(abs(int(number.p)), int(number.q)).bit_length() if getattr(number, "is_Rational", False) else 0
+    if bits > _MAX_CONSTANT_BITS:
+        raise _FieldError(field, f"a constant of {bits} bits (at most {_MAX_CONSTANT_BITS}; a double needs 1,075)")
 
 
 def _sympify(field: str, value: Any, boolean: bool = False) -> Any:
@@ -481,6 +494,8 @@ class Spec:
 
     def _resolve(self, field: str, expr: Any) -> Any:
         """Map free symbols by *name* to the canonical obs symbols / parameter values."""
+        import sympy as sp
+
         mapping = {}
         by_name = dict(zip(self.obs_names, self.symbols))
         for sym in expr.free_symbols:
@@ -492,7 +507,12 @@ class Spec:
             else:
                 known = ", ".join(list(self.obs_names) + list(self._substitution))
                 raise _FieldError(field, f"unknown name {sym.name!r} (known: {known})")
-        return expr.xreplace(mapping) if mapping else expr
+        if not mapping:
+            return expr
+        resolved = expr.xreplace(mapping)
+        for number in resolved.atoms(sp.Rational):  # p**100 of a large parameter p
+            _check_size(field, number)
+        return resolved
 
     def _bound_list(self, field: str, values: Any) -> list[Any]:
         import sympy as sp

@@ -154,3 +154,33 @@ def test_the_falsifier_keeps_its_states_bounded_in_many_dimensions(monkeypatch):
     result = chk.check(spec, "lin", env=False, falsify=True)
     assert max(largest) <= 2 * MAX_ELEMENTS  # a block and its copy rounded to the observation dtype
     assert result.verdict("non-empty[0]").verdict == "counterexample"  # the falsifier still finds it
+
+
+# -- hostile constants: one line, exit 2 -------------------------------------------------------------------
+# A rational of more than 4,300 digits made Spec.built_hash (srepr -> str of the int) raise a ValueError
+# traceback out of `sdab check` (Python's integer string limit); a double needs at most 1,075 bits.
+@pytest.mark.parametrize(
+    "fields",
+    [
+        "upper=[sp.Min(1, 1 + x * sp.Rational(1, 10**5000))]",
+        "upper=[sp.Piecewise((1, x > 10**5000), (0, True))]",
+        "upper=[sp.Min(1, x**(10**5000))]",
+        "upper=[sp.Min(1, x * sp.Symbol('p')**30)], parameters={'p': 2**1000}",  # grows on substitution
+        "parameters={'p': 10**5000}",
+        "relations=[x - sp.Rational(1, 10**5000)]",
+        "anchor=[sp.Rational(1, 10**5000)]",
+    ],
+)
+def test_a_constant_of_thousands_of_digits_is_a_one_line_spec_error(fields, tmp_path, capsys):
+    from sdab_verify.cli import main
+
+    fields = ("" if fields.startswith("upper") else "upper=[sp.Integer(1)], ") + fields
+    path = tmp_path / "huge.py"
+    path.write_text(
+        "import sympy as sp\nfrom sdab_verify.spec import Spec\nx = sp.Symbol('x', real=True)\n"
+        "SPEC = Spec(name='huge', env_id='Toy-v0', obs=[x], obs_low=[-1], obs_high=[1], act_low=[-1], "
+        f"act_high=[1], lower=[sp.Integer(-1)], {fields})\n"
+    )
+    assert main(["check", str(path), "--no-env"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "bits" in err and len(err.splitlines()) == 1
