@@ -314,7 +314,9 @@ def _run_stages(args: dict, name: str, out: Path, built: dict, place: str) -> li
     if states:
         entries.append(_state_stage(spec, spec, rescale, fallback, states, args.get("seed", 0), name, out))
     if args.get("policy") is not None:
-        args["policy"] = _watch_refusals(args["policy"], max_refusals)
+        from sdab_verify.certify.policy import watch_refusals
+
+        args["policy"] = watch_refusals(args["policy"], max_refusals)
     entries.append(certify_policy(output_dir=out, name=f"{name}/rollouts", **args))
     for e in entries:
         e["built_hash"] = spec.built_hash
@@ -524,52 +526,6 @@ def _state_stage(
             key, failure, out, lambda: run_states(case, record=True), spec, rescale, seed=seed
         )
     return made
-
-
-# --------------------------------------------------------------------------------------------
-# Stage 3 helper: a policy whose every action is refused fails fast, saying why
-# --------------------------------------------------------------------------------------------
-def _watch_refusals(policy: Any, limit: int) -> Any:
-    """The policy, as a :class:`sdab_verify.strategies.Policy` that raises (one line) after ``limit``
-    consecutive batches in which the wrapper must refuse every action (non-finite, or outside
-    [-1, 1]) instead of fuzzing on without evidence. Defined lazily: the plugin loads in every
-    pytest run, hypothesis and sympy only when a test certifies."""
-    from sdab_verify.strategies import Policy, as_policy
-
-    inner = as_policy(policy)
-
-    class RefusalWatch(Policy):
-        kind = inner.kind
-
-        def __init__(self) -> None:
-            super().__init__(inner.params)
-            self.run = 0
-
-        def reset(self, env_seeds: Any) -> None:
-            inner.reset(env_seeds)
-
-        def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
-            actions = inner(obs, t)
-            a = np.asarray(actions, dtype=np.float64).reshape(np.shape(obs)[0], -1)
-            valid = (np.isfinite(a) & (np.abs(a) <= 1.0)).all(axis=1)
-            self.run = 0 if valid.any() else self.run + 1
-            if self.run >= limit:
-                bad = a[0][~(np.isfinite(a[0]) & (np.abs(a[0]) <= 1.0))]
-                raise SdabError(
-                    f"the policy's last {limit} actions were all refused by the enforcement wrapper "
-                    f"(e.g. {float(bad[0])!r}): it must emit normalized actions, finite and in [-1, 1], which "
-                    f"the wrapper maps onto [a_L(s), a_U(s)]; un-normalized (environment-unit) actions?",
-                    exit_code=1,
-                )
-            return actions
-
-        def to_json(self) -> dict[str, Any]:
-            return inner.to_json()
-
-        def __repr__(self) -> str:
-            return repr(inner)
-
-    return RefusalWatch()
 
 
 def _failure_text(nodeid: str, e: dict) -> str:

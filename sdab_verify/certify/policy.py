@@ -16,14 +16,16 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from sdab_verify.certify.campaign import shard_seed
 from sdab_verify.certify.certificate import COUNTS, sampled_entry, save_counterexample
+from sdab_verify.errors import SdabError
 from sdab_verify.fuzz.harness import RolloutOutcome, drop_stacks, failure_record, run_rollout
 from sdab_verify.fuzz.search import search
 from sdab_verify.spec import Spec
 
-__all__ = ["certify_policy"]
+__all__ = ["certify_policy", "watch_refusals"]
 
 
 def certify_policy(
@@ -137,3 +139,50 @@ def certify_policy(
     finally:
         if own_env:
             drop_stacks(env_factory)
+
+
+def watch_refusals(policy: Any, limit: int) -> Any:
+    """The policy, as a :class:`sdab_verify.strategies.Policy` that raises (one line) after ``limit``
+    consecutive batches in which the wrapper must refuse every action (non-finite, or outside
+    [-1, 1]) instead of fuzzing on without evidence (the pytest plugin's ``max_refusals``). Defined
+    lazily: the plugin loads in every pytest run, hypothesis and sympy only when a test certifies.
+
+    :param policy: anything :func:`sdab_verify.strategies.as_policy` takes.
+    :param limit: consecutive all-refused batches before it raises.
+    """
+    from sdab_verify.strategies import Policy, as_policy
+
+    inner = as_policy(policy)
+
+    class RefusalWatch(Policy):
+        kind = inner.kind
+
+        def __init__(self) -> None:
+            super().__init__(inner.params)
+            self.run = 0
+
+        def reset(self, env_seeds: Any) -> None:
+            inner.reset(env_seeds)
+
+        def __call__(self, obs: np.ndarray, t: int) -> np.ndarray:
+            actions = inner(obs, t)
+            a = np.asarray(actions, dtype=np.float64).reshape(np.shape(obs)[0], -1)
+            valid = (np.isfinite(a) & (np.abs(a) <= 1.0)).all(axis=1)
+            self.run = 0 if valid.any() else self.run + 1
+            if self.run >= limit:
+                bad = a[0][~(np.isfinite(a[0]) & (np.abs(a[0]) <= 1.0))]
+                raise SdabError(
+                    f"the policy's last {limit} actions were all refused by the enforcement wrapper "
+                    f"(e.g. {float(bad[0])!r}): it must emit normalized actions, finite and in [-1, 1], which "
+                    f"the wrapper maps onto [a_L(s), a_U(s)]; un-normalized (environment-unit) actions?",
+                    exit_code=1,
+                )
+            return actions
+
+        def to_json(self) -> dict[str, Any]:
+            return inner.to_json()
+
+        def __repr__(self) -> str:
+            return repr(inner)
+
+    return RefusalWatch()
