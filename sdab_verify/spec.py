@@ -88,6 +88,11 @@ class _FieldError(Exception):
 
 
 def _as_vector(field: str, values: Any, length: int | None = None) -> np.ndarray:
+    # numpy parses strings ("1_0" is 10, the Arabic-Indic "١" is 1) and booleans (True is 1): not numbers
+    entries = [values] if isinstance(values, (str, bytes)) else np.ravel(np.asarray(values, dtype=object)).tolist()
+    odd = next((v for v in entries if isinstance(v, (str, bytes, bool, np.bool_))), None)
+    if odd is not None:
+        raise _FieldError(field, f"expected a list of numbers, got the {type(odd).__name__} {odd!r}")
     try:
         arr = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError) as err:

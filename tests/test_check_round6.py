@@ -184,3 +184,15 @@ def test_a_constant_of_thousands_of_digits_is_a_one_line_spec_error(fields, tmp_
     assert main(["check", str(path), "--no-env"]) == 2
     err = capsys.readouterr().err.strip()
     assert "bits" in err and len(err.splitlines()) == 1
+
+
+# numpy turned strings and booleans in a box into numbers ("-1_0" is -10, the Arabic-Indic "١" is 1,
+# True is 1), where a parameter or a bound given as a string is refused
+@pytest.mark.parametrize(
+    "box", [{"low": ("-1_0",)}, {"low": ("-\u0661",)}, {"high": (True,)}, {"act": (False, 1)}, {"low": "1"}]
+)
+def test_a_string_or_boolean_in_a_box_is_a_spec_error(box):
+    from sdab_verify.errors import SpecError
+
+    with pytest.raises(SpecError, match="expected a list of numbers, got the (str|bool)"):
+        _spec([sp.Integer(-1)], [sp.Integer(1)], **box)
