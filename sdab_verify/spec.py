@@ -157,6 +157,8 @@ def _check_heads(field: str, expr: Any, boolean: bool) -> None:
         if node is sp.I or node in (sp.nan, sp.zoo):
             raise _FieldError(field, f"{node} is not a real number (in {expr})")
         _check_size(field, node)
+        if node.is_Relational and not all(isinstance(side, sp.Expr) for side in node.args):  # Eq(x > 0, y > 0)
+            raise _FieldError(field, f"{node} compares truth values, not numbers (write it with And / Or / Not)")
         if node.is_Atom:
             if not (node.is_Symbol or node.is_Number or node.is_NumberSymbol or node in (sp.S.true, sp.S.false)):
                 raise _FieldError(field, f"unsupported atom {node!r}")

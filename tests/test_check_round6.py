@@ -196,3 +196,13 @@ def test_a_string_or_boolean_in_a_box_is_a_spec_error(box):
 
     with pytest.raises(SpecError, match="expected a list of numbers, got the (str|bool)"):
         _spec([sp.Integer(-1)], [sp.Integer(1)], **box)
+
+
+# Eq(x > 0, y > 0) (a comparison of truth values, Xor's negation) was accepted and crashed the
+# falsifier on every obligation (x > 0 - y > 0 is a TypeError); Xor itself is refused
+@pytest.mark.parametrize("condition", [sp.Eq(x > 0, y > 0), sp.Ne(x > 0, y <= 0)])
+def test_a_comparison_of_truth_values_is_a_spec_error(condition):
+    from sdab_verify.errors import SpecError
+
+    with pytest.raises(SpecError, match="compares truth values"):
+        _spec([sp.Piecewise((-1, condition), (0, True))], [sp.Integer(1)], obs=(x, y), low=(-1, -1), high=(1, 1))
