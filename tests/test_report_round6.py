@@ -660,3 +660,18 @@ def test_the_options_defaults_are_the_trainers():
     from sdab_verify.train import TrainOptions
 
     assert _DEFAULT_OPTIONS == dataclasses.asdict(TrainOptions())
+
+
+def test_an_eval_log_with_records_removed_from_the_middle_is_not_used(tmp_path: Path):
+    """A collapse from t = 25,000 to 45,000 cut out of the log (its first and last records kept): the
+    run "solved" from 15,000 and "all policies solve" held; on the whole log it does not."""
+    root = pendulum_grid(tmp_path)
+    returns = [-900.0] * 3 + [-103.0] * 2 + [-600.0] * 5 + [-103.0]  # solved only at t = 50,000 = T
+    write_run(root, "pendulum", AVOID, "bsac_hyp_seed0", returns, every=5000)
+    assert statement(root, "B.1, Fig 8", "All policies solve").verdict == "fail"
+    log = root / "pendulum" / AVOID / "bsac_hyp_seed0.eval.jsonl"
+    lines = log.read_text().splitlines(True)
+    log.write_text("".join(lines[:5] + lines[10:]))  # t = 25,000 .. 45,000 gone
+    run = run_of(root, AVOID, "bsac_hyp_seed0")
+    assert not run.finished and "no evaluation at t=25,000" in run.problem
+    assert statement(root, "B.1, Fig 8", "All policies solve").verdict == UNKNOWN  # was "holds"

@@ -1,11 +1,12 @@
 """Which runs count as evidence: the checks between reading a run's files and using its numbers.
 
 A run is *used* by the report's statements only when its files describe the run their name says
-(:func:`identity_problem`), its eval log is complete and is the one its metadata summarizes
-(:func:`complete_log_problem`), it is not a copy of another seed's model
+(:func:`identity_problem`), its eval log is complete (every evaluation up to the last) and is the one
+its metadata summarizes (:func:`complete_log_problem`), it is not a copy of another seed's model
 (:func:`mark_duplicate_seeds`) and, with a campaign file, it is the grid's run
-(:func:`screen_against_grid`: its budget, profile and spec version). A run that fails gets ``problem`` set ("not used: ..."): it is listed, never counted,
-and its seed counts as missing, so a statement cannot hold by leaving it out.
+(:func:`screen_against_grid`: its budget, profile and spec version). A run that fails gets
+``problem`` set ("not used: ..."): it is listed, never counted, and its seed counts as missing, so a
+statement cannot hold by leaving it out.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ def complete_log_problem(run: Run) -> str | None:
             f"not used: the eval log ends at t={last['timesteps']:,}, the metadata's run at {steps:,} steps "
             "(a truncated log, or another run's)"
         )
+    gap = _schedule_gap([e["timesteps"] for e in run.evals], last["timesteps"])
+    if gap is not None:
+        return f"not used: the eval log has no evaluation at t={gap:,} (records removed from the middle of the log)"
     final = run.meta.get("final_eval")
     if isinstance(final, dict):
         differ = [k for k in _FINAL_FIELDS if k in final and k in last and final[k] != last[k]]
@@ -67,6 +71,19 @@ def complete_log_problem(run: Run) -> str | None:
                 f"{', '.join(differ)} (an edited or foreign log)"
             )
     return None
+
+
+def _schedule_gap(times: list[int], end: int) -> int | None:
+    """The first multiple of the evaluation period missing from ``times`` (None: complete).
+
+    ``sdab train`` evaluates at t = 0, at every multiple of ``eval_every`` and at T; the period is the
+    first positive timestep (unless that is T). A resumed run re-evaluates what its checkpoint lost,
+    so a gap is a log with records taken out (a collapse cut from between two good evaluations)."""
+    positive = [t for t in times if t > 0]
+    if not positive or positive[0] == end:
+        return None
+    period, present = positive[0], set(times)
+    return next((t for t in range(period, end, period) if t not in present), None)
 
 
 def mark_duplicate_seeds(runs: list[Run]) -> None:
