@@ -675,3 +675,18 @@ def test_an_eval_log_with_records_removed_from_the_middle_is_not_used(tmp_path: 
     run = run_of(root, AVOID, "bsac_hyp_seed0")
     assert not run.finished and "no evaluation at t=25,000" in run.problem
     assert statement(root, "B.1, Fig 8", "All policies solve").verdict == UNKNOWN  # was "holds"
+
+
+# ---- the level of a claimed absence ------------------------------------------------------------
+def test_a_claimed_absence_of_a_difference_is_tested_at_the_whole_alpha(tmp_path: Path):
+    """α/3 per pair (Bonferroni) made "no significant differences between the rescalers" hold with
+    σ_hyp 8 below σ_lin at p = 0.026: a split level finds less, so the absence held more easily."""
+    root = tmp_path / "agents"
+    for seed, (j, k) in enumerate(((0.0, 0.0), (3.0, 4.0), (6.0, 5.0))):
+        write_run(root, "pendulum", STAB, f"sac_none_seed{seed}", curve(-1100, -100, j), every=5000)
+        write_run(root, "pendulum", STAB, f"bsac_lin_seed{seed}", curve(-900, -101, j), every=5000)
+        write_run(root, "pendulum", STAB, f"bsac_pwl_seed{seed}", curve(-900, -102, j), every=5000)
+        write_run(root, "pendulum", STAB, f"bsac_hyp_seed{seed}", curve(-900, -109, k), every=5000)
+    found = statement(root, "B.1, Fig 8 (stabilize)", "No significant differences")
+    assert "bsac σ_lin vs bsac σ_hyp: -98.0 (n=3) vs -106.0 (n=3), Welch p = 0.026 (α = 0.05)" in found.evidence
+    assert found.verdict == "fail", found.evidence

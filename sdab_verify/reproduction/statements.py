@@ -9,8 +9,9 @@ written *holds*, *does not hold* and *undecided* in the report, with the numbers
   t ≥ 0.8·T, its **early** return the mean over 0 < t ≤ T/4, its **convergence time** the first
   evaluation from which its return stays at or above the threshold (never: censored at T);
 * two agents are compared with Welch's t-test on those per-seed values (scipy), two-sided, at
-  α = 0.05 split over the comparisons of one statement (Bonferroni); fewer than 2 seeds on a
-  side: no test, *undecided*;
+  α = 0.05, split over the comparisons of one statement (Bonferroni) for a claimed difference and
+  not split for a claimed absence (a split would make the absence hold more easily); fewer than 2
+  seeds on a side: no test, *undecided*;
 * a claimed **difference** (higher, fewer, faster, lower) holds when significant in its direction
   and does not hold when significant the other way; not significant, it is *undecided* below the
   paper's 10 seeds per agent and *does not hold* from 10 seeds on;
@@ -382,11 +383,19 @@ def against_baseline(
     base, chosen = _against_baseline(groups, kinds)
     if not base or not chosen:
         return
-    alpha = ALPHA / len(chosen)
+    alpha = _alpha(claimed, len(chosen))
     for key, runs in chosen.items():
         c = welch_runs(runs, base, value, alpha)
         verdict = judge_difference(c, claimed) if claimed else judge_no_difference(c, excluded=+1)
         builder.add(verdict, _comparison_text(f"{what} {label(*key)} vs unconstrained", c, verdict))
+
+
+def _alpha(claimed: int, comparisons: int) -> float:
+    """The level of one comparison: α split over a statement's comparisons (Bonferroni) for a claimed
+    difference, where it guards against a false "holds"; the full α for a claimed absence, where a
+    split makes each test find less and so the absence hold more easily (p = 0.03 "held" "no
+    significant difference" at α/3)."""
+    return ALPHA / comparisons if claimed else ALPHA
 
 
 def _against_baseline(groups: Groups, kinds: Sequence[tuple[str, str]] | None) -> tuple[list[Run], Groups]:
@@ -409,7 +418,7 @@ def convergence_against_baseline(
     base, chosen = _against_baseline(groups, kinds)
     if not base or not chosen:
         return
-    alpha = ALPHA / len(chosen)
+    alpha = _alpha(claimed, len(chosen))
     for key, runs in chosen.items():
         times = [_time(r, threshold) for r in runs]
         base_times = [_time(r, threshold) for r in base]
@@ -460,7 +469,7 @@ def between_rescalers(builder: Builder, groups: Groups, value: Callable[[Run], f
     bounded = list(bounded_groups(groups).items())
     pairs = [(a, b) for i, a in enumerate(bounded) for b in bounded[i + 1 :]]
     for (key_a, runs_a), (key_b, runs_b) in pairs:
-        c = welch_runs(runs_a, runs_b, value, ALPHA / len(pairs))
+        c = welch_runs(runs_a, runs_b, value, _alpha(0, len(pairs)))
         verdict = judge_no_difference(c)
         builder.add(verdict, _comparison_text(f"{what} {label(*key_a)} vs {label(*key_b)}", c, verdict))
 
@@ -472,7 +481,8 @@ RULES = (
     "Verdicts (`sdab_verify.vocab`: pass / fail / unknown) are computed from the runs: the unit is the seed "
     f"(final return = mean of the evaluations with t ≥ {FINAL_FROM:g}·T, early = 0 < t ≤ T/4, time to a "
     "threshold = first evaluation from which the return stays above it); two agents are compared with "
-    f"Welch's t-test, α = {ALPHA:g} split over the comparisons of a statement. A claimed difference holds "
+    f"Welch's t-test, α = {ALPHA:g} (split over the comparisons of a statement for a claimed difference, whole "
+    "for a claimed absence). A claimed difference holds "
     "when significant in its direction and is undecided when not significant with fewer than the paper's "
     f"{PAPER_SEEDS} seeds; a claimed absence of a difference needs ≥ {MIN_SEEDS_FOR_NO_DIFFERENCE} seeds per "
     "agent to hold; a claim about every run fails on one counterexample; a convergence point beyond our "
