@@ -378,3 +378,39 @@ def test_an_untampered_mlp_case_still_replays(tmp_path):
     from sdab_verify.certify.cli import replay_case
 
     assert replay_case(_mlp_case_file(tmp_path, widths=[64, 3])).steps > 0
+
+
+def _bsac_file(path, seed):
+    import gymnasium as gym
+
+    from sdab_verify.algos import BSAC
+
+    env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    BSAC("MlpPolicy", env, policy_kwargs={"net_arch": [3]}, buffer_size=10, device="cpu", seed=seed).save(path)
+    return path
+
+
+def test_a_fuzzed_agent_replaced_during_the_campaign_fails_it(tmp_path, monkeypatch):
+    """Was a certificate naming bytes some shards never fuzzed: ``hashes.agents`` hashed the fuzz
+    stage's agents when the certificate was written, so an agent re-saved while the shards ran (a
+    training run's checkpoint) was certified by evidence about the file it replaced. Exit 1, named."""
+    import sdab_verify.certify.stages as stages
+    from sdab_verify.certify import certify
+
+    agent = _bsac_file(tmp_path / "bsac_lin_seed0.zip", 0)
+    other = _bsac_file(tmp_path / "other.zip", 1)
+    fuzz = _FUZZ.format(line=f'policies = ["agent"]\nagents = ["{agent}"]\nstates = false')
+    cfg = load_config(write_config(tmp_path, fuzz, steps=20))
+    assert certify(cfg, quiet=True).passed  # unchanged: passes
+
+    shard = stages.run_shard_task
+
+    def replaced_after(task):
+        result = shard(task)
+        agent.write_bytes(other.read_bytes())  # the checkpoint lands while the campaign runs
+        return result
+
+    monkeypatch.setattr(stages, "run_shard_task", replaced_after)
+    with pytest.raises(SdabError, match="changed during the campaign") as info:
+        certify(load_config(write_config(tmp_path, fuzz, steps=20)), quiet=True)
+    assert info.value.exit_code == 1

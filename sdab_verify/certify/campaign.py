@@ -155,6 +155,7 @@ def certify(
     head["budget"] = {"name": chosen.name, "steps": chosen.steps}
     if write:
         write_incomplete(paths, head, started)
+    fuzzed = _agent_digests([a for t in cfg.fuzz for a in t["agents"]])  # the bytes the fuzz shards will load
     t0 = time.perf_counter()
     ctx = Context(cfg, chosen, cfg.output_dir, Progress(quiet))
     workers = cfg.workers or os.cpu_count() or 1
@@ -165,6 +166,7 @@ def certify(
                 f"{backend.workers} worker(s) on the {backend.name} backend; output in {cfg.output_dir}/"
             )
             checks = _run_stages(ctx, backend)
+        _require_unchanged(fuzzed)
     except SdabError as err:
         ctx.progress.close()
         if write:
@@ -250,6 +252,31 @@ def planned_tasks(cfg: Config, budget: str | int | None = None) -> dict:
         "fuzz": {p.name: {"steps": p.steps, "examples": p.examples} for p in fuzz.plans.values()},
         "prove": dict(cfg.prove),
     }
+
+
+def _agent_digests(paths: list[str]) -> dict[str, str]:
+    """sha256 of each agent file (``hashes.agents`` hashes them again when the certificate is written)."""
+    return {p: hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in sorted(set(paths))}
+
+
+def _require_unchanged(before: dict[str, str]) -> None:
+    """The fuzz stage's agents are the bytes ``hashes.agents`` names: a file replaced while the shards
+    ran (a training run saving its checkpoint) made the certificate name bytes some shards never
+    fuzzed -- its evidence is of two agents.
+
+    :raises SdabError: an agent file changed or vanished during the campaign (exit code 1).
+    """
+    for path, digest in before.items():
+        try:
+            now = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        except OSError:
+            now = None
+        if now != digest:
+            raise SdabError(
+                f"the agent {path} changed during the campaign (fuzzed as {digest[:12]}..., now "
+                f"{'gone' if now is None else now[:12] + '...'}): its evidence is of more than one file; run again",
+                exit_code=1,
+            )
 
 
 def _load_average() -> float | None:
