@@ -2,7 +2,7 @@
 
 See :mod:`sdab_verify.audit` for what an audit guarantees; reports are :mod:`sdab_verify.audit.report`.
 
-Module length (~750 lines): the plan, the environment stack, the rollout and the result are one
+Module length (~930 lines): the plan, the environment stack, the rollout and the result are one
 pipeline whose steps hand each other the same plan and notes; the report, the bench and the formal
 stage already live in their own modules of :mod:`sdab_verify.audit`.
 """

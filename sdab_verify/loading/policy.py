@@ -6,9 +6,9 @@ and a strict ``load_state_dict``.
 sb3-contrib's TQC is rebuilt as its actor alone -- SB3's SAC ``Actor``, which TQC's actor copies
 layer for layer -- so auditing a TQC agent needs neither sb3-contrib nor its critics.
 
-Module length (~650 lines): the class allowlist, the keyword checks, the parameter count and the
-build are one pipeline whose rules must agree (the count is tested against the builds); ARS lives
-in :mod:`~sdab_verify.loading.ars`.
+Module length (~720 lines): the class allowlist, the keyword checks (and the globals SB3's
+unpickling resolves), the parameter count and the build are one pipeline whose rules must agree
+(the count is tested against the builds); ARS lives in :mod:`~sdab_verify.loading.ars`.
 """
 
 from __future__ import annotations
