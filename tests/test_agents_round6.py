@@ -13,7 +13,16 @@ Each test failed before its fix:
   cannot read (a Box subclass pickled by value, bounds [-4, 4]) with the readable bounds deleted
   or forged to the environment's ([-2, 2]) was loaded with the environment's bounds (and ``sdab
   audit`` fell back to them in monitor mode): the audited actions were half the deployed ones.
-  Now the action bounds must be the exact pickled ones, or the file is refused.
+  Now the action bounds must be the exact pickled ones, or the file is refused. The same for a
+  uint8 image observation Box (SB3 divides by 255 only for pickled bounds 0..255).
+* pickle protocols 0-2 (``copy_reg``, ``__builtin__``, bytes as ``_codecs.encode(text, "latin1")``):
+  the restricted unpickler refused them, so exact pickled bounds were lost.
+* ``policy_kwargs`` SB3's real unpickling fails on (a missing ``optimizer_class``, a
+  ``torch.device`` torch refuses, an activation named through the wrong module, state given to a
+  class): SB3 warns, drops them and builds the *default* policy (a ReLU PPO deployed as Tanh,
+  actions 4.0 apart); the loader built the file's. Now refused.
+* ``obs_rms`` pickled as another allowlisted class (a Box carrying ``mean``/``var``): SB3's
+  ``normalize_obs`` asserts a RunningMeanStd and fails; the loader normalized with it.
 """
 
 from __future__ import annotations

@@ -9,7 +9,10 @@ Each test failed before its fix:
   rollout;
 * the audit read the zip's metadata (policy class, recorded rescaler) from one file and loaded the
   agent from the path again: a file re-saved in between was run under the other file's plan and
-  ``policy_class``. Now the two reads must agree (exit 2).
+  ``policy_class``. Now the two reads must agree (exit 2);
+* ``--formal``: the verifier's refusal was quoted raw in the summary (an escape drove the terminal).
+
+And end to end, what the audit executes is what SB3/sb3-contrib deploy for TQC, ARS, TRPO, DDPG, A2C.
 """
 
 from __future__ import annotations
