@@ -690,3 +690,15 @@ def test_a_claimed_absence_of_a_difference_is_tested_at_the_whole_alpha(tmp_path
     found = statement(root, "B.1, Fig 8 (stabilize)", "No significant differences")
     assert "bsac σ_lin vs bsac σ_hyp: -98.0 (n=3) vs -106.0 (n=3), Welch p = 0.026 (α = 0.05)" in found.evidence
     assert found.verdict == "fail", found.evidence
+
+
+def test_a_difference_on_two_seeds_a_side_decides_nothing(tmp_path: Path):
+    """Two seeds against two held "higher returns early" (Welch on about one degree of freedom: two
+    near-equal seeds make any gap "significant"); from three seeds on it decides, as an absence does."""
+    early = "The stabilizing bounds give higher"
+    found = statement(pendulum_grid(tmp_path / "two", seeds=2, specs=(STAB,)), "B.1, Fig 8 (stabilize)", early)
+    assert found.verdict == UNKNOWN and "(n=2) vs" in found.evidence and "on 2 seeds a side" in found.evidence, (
+        found.evidence
+    )
+    found = statement(pendulum_grid(tmp_path / "three", seeds=3, specs=(STAB,)), "B.1, Fig 8 (stabilize)", early)
+    assert found.verdict == PASS  # the twin

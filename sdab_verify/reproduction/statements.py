@@ -13,7 +13,8 @@ written *holds*, *does not hold* and *undecided* in the report, with the numbers
   not split for a claimed absence (a split would make the absence hold more easily); fewer than 2
   seeds on a side: no test, *undecided*;
 * a claimed **difference** (higher, fewer, faster, lower) holds when significant in its direction
-  and does not hold when significant the other way; not significant, it is *undecided* below the
+  and does not hold when significant the other way, both from :data:`MIN_SEEDS` seeds per agent on
+  (2 against 2 is Welch on about one degree of freedom); not significant, it is *undecided* below the
   paper's 10 seeds per agent and *does not hold* from 10 seeds on;
 * a claimed **absence** of a difference (no significant difference, no faster convergence) does
   not hold when the test finds the excluded difference, and holds with at least
@@ -50,6 +51,7 @@ from sdab_verify.vocab import FAIL, PASS, UNKNOWN
 ALPHA = 0.05  # significance level of one statement (split over its comparisons)
 PAPER_SEEDS = 10  # paper §4: every experiment repeated with ten seeds
 MIN_SEEDS_FOR_NO_DIFFERENCE = 3  # seeds per agent before "no significant difference" can hold
+MIN_SEEDS = 3  # seeds per agent before a significant difference decides (either way)
 FINAL_FROM = 0.8  # final return: evaluations with t >= FINAL_FROM * T
 EARLY_UNTIL = 0.25  # early return: evaluations with 0 < t <= EARLY_UNTIL * T
 
@@ -256,6 +258,8 @@ def judge_difference(c: Comparison, claimed: int, censored: tuple[bool, bool] = 
     """
     if c.direction is None or not _trusted(c.direction, censored):
         return UNKNOWN
+    if c.direction != 0 and c.seeds < MIN_SEEDS:  # 2 against 2: Welch on ~1 degree of freedom
+        return UNKNOWN
     if c.direction == claimed:
         return PASS
     if c.direction == -claimed:
@@ -314,6 +318,8 @@ def undecided_reason(c: Comparison) -> str:
         return f"{c.seeds} seed{'s' if c.seeds != 1 else ''} on a side: no test"
     if c.direction == 0:
         return f"not significant with {c.seeds} seeds per agent (the paper used {PAPER_SEEDS})"
+    if c.seeds < MIN_SEEDS:
+        return f"significant, but on {c.seeds} seeds a side: a decision needs {MIN_SEEDS}"
     return "the significant result rests on censored times (a run that never converged)"
 
 
@@ -483,7 +489,8 @@ RULES = (
     "threshold = first evaluation from which the return stays above it); two agents are compared with "
     f"Welch's t-test, α = {ALPHA:g} (split over the comparisons of a statement for a claimed difference, whole "
     "for a claimed absence). A claimed difference holds "
-    "when significant in its direction and is undecided when not significant with fewer than the paper's "
+    f"when significant in its direction with ≥ {MIN_SEEDS} seeds per agent and is undecided when not "
+    "significant with fewer than the paper's "
     f"{PAPER_SEEDS} seeds; a claimed absence of a difference needs ≥ {MIN_SEEDS_FOR_NO_DIFFERENCE} seeds per "
     "agent to hold; a claim about every run fails on one counterexample; a convergence point beyond our "
     "budget is undecided; a claim that would hold is undecided while an expected agent or seed has no "
