@@ -206,3 +206,61 @@ def test_a_comparison_of_truth_values_is_a_spec_error(condition):
 
     with pytest.raises(SpecError, match="compares truth values"):
         _spec([sp.Piecewise((-1, condition), (0, True))], [sp.Integer(1)], obs=(x, y), low=(-1, -1), high=(1, 1))
+
+
+# -- counterexamples that what runs does not fail on -------------------------------------------------
+# The falsifier reported every float violation, also one the runtime guard repairs: a_L = (x + y)*z
+# against a_U = x*z + y*z (equal exactly) are an ulp apart, inverted at some states, and the guard
+# hands the interval between the two ends to the rescaler -- with float64 actions a valid action, so
+# the "counterexample" was none. A repaired violation is a counterexample only where the obligation
+# fails exactly too (or where the repaired interval holds no number of the action dtype).
+def _with_dtypes(monkeypatch, action: str, observation: str) -> None:
+    import sdab_verify.check.core as core
+
+    monkeypatch.setattr(
+        core,
+        "compare_environment",
+        lambda spec, env: {
+            "compared": True,
+            "env_id": spec.env_id,
+            "action_box": "equal",
+            "action_dtype": action,
+            "observation_dtype": observation,
+            "observation_box": "equal",
+            "note": "",
+        },
+    )
+
+
+_BOX3 = {"obs": (x, y, z), "low": (-1, -1, -1), "high": (1, 1, 1), "act": (-3, 3)}
+_INVERTED_BY_AN_ULP = [0.7148085531751387, -0.9328288493890713, 0.45931089285988813]
+
+
+def test_a_violation_the_guard_repairs_is_no_counterexample(monkeypatch):
+    from sdab_verify.rescale import rescale
+
+    spec = _spec([(x + y) * z], [x * z + y * z], **_BOX3)
+    assert runs_violated(spec, "non-empty[0]", _INVERTED_BY_AN_ULP, dtype_part=False)  # a_L > a_U by an ulp
+    low, high = spec.bounds(np.array(_INVERTED_BY_AN_ULP))  # what runs: repaired, and a float64 action fits
+    assert np.isfinite(rescale(np.zeros(1), low, high, "lin", dtype=np.float64)).all()
+    _with_dtypes(monkeypatch, "float64", "float64")
+    assert chk.check(spec, "lin", env=True).verdict("non-empty[0]").verdict == PROVED
+
+
+def test_the_exact_recheck_of_repaired_violations_is_what_drops_them(monkeypatch):
+    import sdab_verify.check.falsify as falsify
+
+    _with_dtypes(monkeypatch, "float64", "float64")
+    monkeypatch.setattr(falsify, "_repaired", lambda ob, spec, lo, hi, states, dtypes: np.zeros(len(lo), dtype=bool))
+    spec = _spec([(x + y) * z], [x * z + y * z], **_BOX3)
+    assert chk.check(spec, "lin", env=True).verdict("non-empty[0]").verdict == "counterexample"  # before
+
+
+def test_a_repaired_interval_with_no_float32_and_an_exact_violation_stay_counterexamples(monkeypatch):
+    # float32 actions: the repaired interval [a_U, a_L] of two doubles an ulp apart holds no float32
+    spec = _spec([(x + y) * z], [x * z + y * z], **_BOX3)
+    assert _verdict(spec, "non-empty[0]", falsify=True).verdict == "counterexample"
+    # a_U = 3 + x/10**15 exceeds act_high = 3 within the guard's tolerance, and exactly
+    spec = _spec([sp.Integer(-3)], [3 + x / 10**15], low=(0,), high=(1,), act=(-3, 3))
+    _with_dtypes(monkeypatch, "float64", "float64")
+    assert _verdict(spec, "inside-action-space[0]", falsify=True).verdict == "counterexample"

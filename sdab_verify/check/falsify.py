@@ -13,7 +13,14 @@ import numpy as np
 
 from sdab_verify.check.context import _Context
 from sdab_verify.check.forms import _frac, _linear_form
-from sdab_verify.check.obligations import DEFAULT_ACTION_DTYPE, _key, _Obligation, _violated, _violation_text
+from sdab_verify.check.obligations import (
+    DEFAULT_ACTION_DTYPE,
+    _key,
+    _Obligation,
+    _repaired,
+    _violated,
+    _violation_text,
+)
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
@@ -104,11 +111,41 @@ def _first_violation(spec: Spec, ob: _Obligation, R: np.ndarray, dtypes: tuple[s
         return None
     lo, hi = spec.evaluate_unguarded(R)
     a0 = spec.anchor_unguarded(R)
+    i = _first_counterexample_row(spec, ob, R, lo, hi, a0, dtypes)
+    if i is None:
+        return None
+    return _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i], dtypes[0])
+
+
+#: violations the runtime guard repairs that are re-checked in exact arithmetic, per block of states
+MAX_EXACT_RECHECKS = 16
+
+
+def _first_counterexample_row(
+    spec: Spec,
+    ob: _Obligation,
+    R: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a0: np.ndarray | None,
+    dtypes: tuple[str, str],
+) -> int | None:
+    """The first row of R that is a counterexample of ``ob``: a float violation that what runs does
+    not survive, or one the runtime guard repairs (:func:`~sdab_verify.check.obligations._repaired`:
+    rounding-sized, the repaired interval takes an action) where the obligation fails exactly too."""
     mask = _violated(ob, spec, lo, hi, a0, R, dtypes)
     if not mask.any():
         return None
-    i = int(np.argmax(mask))
-    return _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i], dtypes[0])
+    repaired = mask & _repaired(ob, spec, lo, hi, R, dtypes)
+    rechecks = 0
+    for i in np.flatnonzero(mask):
+        if not repaired[i]:
+            return int(i)
+        if rechecks < MAX_EXACT_RECHECKS:
+            rechecks += 1
+            if _exact_recheck(spec, ob, R[i]) == EXACTLY_VIOLATED:
+                return int(i)
+    return None
 
 
 def _counterexample(
@@ -134,6 +171,10 @@ def _counterexample(
     }
 
 
+#: the label of a counterexample that is a violation in exact arithmetic too
+EXACTLY_VIOLATED = "also violated in exact arithmetic"
+
+
 def _exact_recheck(spec: Spec, ob: _Obligation, x: np.ndarray) -> str:
     """Re-evaluate the violation in exact rational arithmetic at the float state (a label).
 
@@ -150,7 +191,7 @@ def _exact_recheck(spec: Spec, ob: _Obligation, x: np.ndarray) -> str:
         return "not decidable exactly at this point"
     if ob.kind == "well-defined":
         ok = all(v is not None for v in vals)
-        return "also violated in exact arithmetic" if not ok else "holds in exact arithmetic: a floating-point effect"
+        return EXACTLY_VIOLATED if not ok else "holds in exact arithmetic: a floating-point effect"
     if any(v is None for v in vals):
         return "not decidable exactly at this point"
     L, H = vals[0], vals[1]
@@ -163,7 +204,7 @@ def _exact_recheck(spec: Spec, ob: _Obligation, x: np.ndarray) -> str:
         bad = not (L <= A <= H)
     else:
         bad = not ((L < A < H) or (L == A == H))
-    return "also violated in exact arithmetic" if bad else "holds in exact arithmetic: a floating-point effect"
+    return EXACTLY_VIOLATED if bad else "holds in exact arithmetic: a floating-point effect"
 
 
 #: the exact recheck gives up ("not decidable") on a power whose result would exceed this many bits
@@ -462,9 +503,8 @@ def _falsify(
         for ob in obligations:
             if _key(ob) in found:
                 continue
-            mask = _violated(ob, spec, lo, hi, a0, R, dtypes)
-            if mask.any():
-                i = int(np.argmax(mask))
+            i = _first_counterexample_row(spec, ob, R, lo, hi, a0, dtypes)
+            if i is not None:
                 cex = _counterexample(spec, ob, R[i], lo[i], hi[i], None if a0 is None else a0[i], dtypes[0])
                 cex["found_by"] = label
                 found[_key(ob)] = cex

@@ -85,6 +85,45 @@ def _violated(
     return finite & ~(((l < a) & (a < h)) | ((l == a) & (a == h)))
 
 
+def _repaired(
+    ob: _Obligation,
+    spec: Spec,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    states: np.ndarray,
+    dtypes: tuple[str, str] = (DEFAULT_ACTION_DTYPE, DEFAULT_ACTION_DTYPE),
+) -> np.ndarray:
+    """Rows whose float violation of ``inside-action-space`` / ``non-empty`` the runtime guard
+    (:meth:`sdab_verify.spec.Spec.bounds`) repairs into an interval the rescaler takes: no bound
+    beyond the action space by more than :data:`~sdab_verify.spec.ROUNDING_TOLERANCE` (it is moved
+    onto the limit), an inversion within it (the interval between the two ends), and that interval
+    holds a number of the env's action dtype. What runs there is a valid action, so such a row is a
+    counterexample only where the obligation fails in exact arithmetic too: a_L = (x + y)*z against
+    a_U = x*z + y*z was a "counterexample" of non-empty at a state where the env acting in float64
+    runs fine (the two differ by an ulp)."""
+    from sdab_verify.spec import ROUNDING_TOLERANCE
+
+    d = ob.dim
+    l, h = lo[:, d], hi[:, d]
+    low, high = spec.act_low[d], spec.act_high[d]
+
+    def tolerance(v: np.ndarray) -> np.ndarray:
+        return ROUNDING_TOLERANCE * np.maximum(1.0, np.abs(v))
+
+    with np.errstate(all="ignore"):
+        ok = np.isfinite(l) & np.isfinite(h)
+        ok &= ~((l < low) & (low - l > tolerance(low))) & ~((h > high) & (h - high > tolerance(high)))
+        if ob.kind == "inside-action-space":
+            return ok
+        if ob.kind != "non-empty":
+            return np.zeros(len(l), dtype=bool)
+        lc, hc = np.maximum(l, low), np.minimum(h, high)
+        ok &= (lc > hc) & (lc - hc <= tolerance(np.maximum(np.abs(lc), np.abs(hc))))  # an inversion, repaired
+        swapped_low, swapped_high = np.clip(hc, low, high), np.clip(lc, low, high)
+        empty = _no_dtype_value(spec, d, swapped_low, swapped_high, dtypes[0]) & _of_dtype(states, dtypes[1])
+        return ok & ~empty
+
+
 def _of_dtype(states: np.ndarray, dtype: str) -> np.ndarray:
     """Rows whose every coordinate is a number of ``dtype`` (an observation the env can emit)."""
     with np.errstate(all="ignore"):
