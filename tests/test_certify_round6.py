@@ -374,6 +374,33 @@ def test_a_tampered_policy_in_a_case_file_is_bad_input_before_any_allocation(tmp
     assert info.value.exit_code == 2
 
 
+@pytest.mark.parametrize(
+    "params",
+    [{"period": 0}, {"period": 1.5}, {"values": []}, {"values": [[0.0, 0.0]]}],
+)
+def test_a_tampered_cycle_is_bad_input_not_still_fails(tmp_path, params):
+    """Was exit 1, "still fails": a cycle of period 0 divided by zero at the first step (an "error"
+    event); actions of another size were refused and read as no evidence. Exit 2, the field named."""
+    import json
+
+    from hypothesis import find, settings
+
+    from sdab_verify import strategies as sst
+    from sdab_verify.certify.cli import replay_case
+
+    quiet = settings(database=None, derandomize=True)
+    strategy = sst.rollouts("pendulum-stabilize", horizon=3, max_envs=1, kinds=["adversarial"])
+    case = find(strategy, lambda c: c.policy.kind == "cycle", settings=quiet).to_json()
+    path = tmp_path / "case.json"
+    path.write_text(json.dumps({"case": case}))
+    assert not replay_case(path).failed  # as the fuzzer wrote it: replays
+    case["policy"].update(params)
+    path.write_text(json.dumps({"case": case}))
+    with pytest.raises(SdabError, match="not a replayable sdab certify case: policy") as info:
+        replay_case(path)
+    assert info.value.exit_code == 2
+
+
 def test_an_untampered_mlp_case_still_replays(tmp_path):
     from sdab_verify.certify.cli import replay_case
 

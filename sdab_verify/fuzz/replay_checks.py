@@ -50,7 +50,7 @@ def require_replayable(case: Any) -> None:
         return _require_replayable_states(case, spec, bad)
     if case.horizon > MAX_REPLAY_HORIZON:  # <= 0 runs nothing: "no evidence either way", said by the caller
         raise bad("horizon", case.horizon, f"an integer of at most {MAX_REPLAY_HORIZON}")
-    _require_replayable_policy(case.policy.kind, case.policy.params, spec, bad)
+    _require_replayable_policy(case.policy.kind, case.policy.params, spec, bad, acts=case.horizon > 0)
     for i, env in enumerate(case.envs):
         where = f"envs[{i}]"
         if env.env_id != spec.env_id:
@@ -74,10 +74,13 @@ def require_replayable(case: Any) -> None:
 MLP_MAX_LAYERS, MLP_MAX_WIDTH = 3, 64
 
 
-def _require_replayable_policy(kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError]) -> None:
+def _require_replayable_policy(
+    kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError], *, acts: bool = True
+) -> None:
     """The policy's sizes are the fuzzer's, checked before anything is allocated: a tampered MLP of
-    two 10^5-unit layers asked for 74.5 GiB and read "still fails" (exit 1) on a MemoryError, and
-    ``act_dim`` sized the emitters' draws. The other fields are bounded by the case file's size."""
+    two 10^5-unit layers asked for 74.5 GiB (in ``reset``, before any step) and read "still fails"
+    (exit 1) on a MemoryError, and ``act_dim`` sized the emitters' draws. The emitters' actions are
+    checked only for a case that steps (``acts``; one that does not is "no evidence either way")."""
     from sdab_verify.cli import is_seed
 
     if "seed" in params and not is_seed(params["seed"]):
@@ -86,8 +89,10 @@ def _require_replayable_policy(kind: str, params: dict, spec: Spec, bad: Callabl
         raise bad("policy.dtype", params["dtype"], "float32 | float64")
     if "act_dim" in params and not (type(params["act_dim"]) is int and params["act_dim"] == spec.act_dim):
         raise bad("policy.act_dim", params["act_dim"], f"the spec's {spec.act_dim}")
+    if kind in _EMITTER_FIELDS:
+        return _require_emitter(kind, params, spec, bad) if acts else None
     if kind != "mlp":
-        return
+        return None
     widths = params.get("widths")
     if not (
         isinstance(widths, list)
@@ -101,6 +106,34 @@ def _require_replayable_policy(kind: str, params: dict, spec: Spec, bad: Callabl
     scale = params.get("scale")
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.01 <= scale <= 100.0:
         raise bad("policy.scale", scale, "a number in the fuzzer's range [0.01, 100]")
+
+
+#: per emitter kind, its action-valued fields: one action (``value``) or a list of actions
+_EMITTER_FIELDS = {"constant": ("value",), "cycle": ("values",), "truncated-normal": ("mu", "sigma")}
+
+
+def _require_emitter(kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError]) -> None:
+    """Actions of the spec's size, a cycle period >= 1 (0 divided by zero at the first step: an
+    "error" event read as "still fails", exit 1), truncated-normal parameters in the fuzzer's ranges."""
+
+    def numbers(v: Any, n: int) -> bool:
+        return isinstance(v, list) and len(v) == n and all(type(x) in (int, float) for x in v)
+
+    d = spec.act_dim
+    if kind == "constant" and not numbers(params.get("value"), d):
+        raise bad("policy.value", params.get("value"), f"{d} numbers")
+    if kind == "cycle":
+        values, period = params.get("values"), params.get("period")
+        if not (isinstance(values, list) and values and all(numbers(v, d) for v in values)):
+            raise bad("policy.values", values, f"a non-empty list of actions of {d} numbers")
+        if type(period) is not int or period < 1:
+            raise bad("policy.period", period, "an integer >= 1")
+    if kind == "truncated-normal":
+        mu, sigma = params.get("mu"), params.get("sigma")
+        if not (numbers(mu, d) and all(math.isfinite(m) and abs(m) <= 1e3 for m in mu)):
+            raise bad("policy.mu", mu, f"{d} numbers in the fuzzer's range [-1e3, 1e3]")
+        if not (numbers(sigma, d) and all(1e-6 <= x <= 1e3 for x in sigma)):
+            raise bad("policy.sigma", sigma, f"{d} numbers in the fuzzer's range [1e-6, 1e3]")
 
 
 def _require_replayable_states(case: StateCase, spec: Spec, bad: Callable[..., SdabError]) -> None:
