@@ -119,6 +119,7 @@ class BoundedActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.anchor_moved = 0
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        self._obs = None  # a reset that raises leaves no state to bound: step() is ResetNeeded, not stale bounds
         obs, info = self.env.reset(**kwargs)
         self._obs = _flat_obs(obs, self.bound_spec)
         return obs, info
@@ -345,6 +346,7 @@ class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.stats.reference_checks = int(value)
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        self._obs = None  # as in the enforcement: no check against the last episode's state
         obs, info = self.env.reset(**kwargs)
         self._obs = _flat_obs(obs, self.bound_spec)
         self._last_obs = obs

@@ -226,3 +226,47 @@ def test_a_monitor_above_the_enforcement_is_refused():
     with pytest.raises(ValueError, match="BoundedActionWrapper under it changes actions"):
         BoundsMonitor(BoundedActionWrapper(gym.make("Pendulum-v1"), spec, "lin"), spec)
     BoundedActionWrapper(BoundsMonitor(gym.make("Pendulum-v1"), spec), spec, "lin")  # the twin: the documented order
+
+
+# ---- a reset that raises ----------------------------------------------------------------------
+class _BadReset(_Float64State):
+    """Its second reset moves the state to 9.0, then raises (a refused per-episode configuration)."""
+
+    def __init__(self):
+        super().__init__()
+        self.resets, self.state = 0, 4.0
+
+    def _obs(self):
+        return np.array([self.state], self.obs_dtype)
+
+    def reset(self, *, seed=None, options=None):
+        self.resets += 1
+        if self.resets == 2:
+            self.state = 9.0
+            raise SdabError("refused configuration")
+        return self._obs(), {}
+
+
+@pytest.mark.parametrize("method", ["lin", "clip", None])
+def test_a_step_after_a_reset_that_raised_is_reset_needed(method):
+    """The wrappers kept the last episode's observation: after the reset raised (the env now at 9.0,
+    a_L = 0.9), a step was rescaled into the old state's [0.4, 0.9] and executed 0.4, with no
+    violation counted."""
+    x = sp.Symbol("x", real=True)
+    spec = Spec(
+        name="t", env_id="T", obs=[x], obs_low=[-10], obs_high=[10], act_low=[-5], act_high=[5],
+        lower=[x / 10], upper=[x / 10 + 0.5],
+    )  # fmt: skip
+    inner = _BadReset()
+    env = BoundsMonitor(inner, spec)
+    env = env if method is None else BoundedActionWrapper(env, spec, method)
+    env.reset()
+    env.step(np.array([0.5 if method is None else -1.0], np.float32))
+    with pytest.raises(SdabError, match="refused"):
+        env.reset()
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.array([0.5 if method is None else -1.0], np.float32))
+    assert len(inner.executed) == 1  # only the step before the failed reset
+    env.reset()  # a reset that succeeds: stepping works again
+    env.step(np.array([1.0], np.float32))
+    assert len(inner.executed) == 2
