@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from sdab_verify.check.core import check_all, shipped_specs
+from sdab_verify.vocab import PROVED
 
 
 def bench_check() -> dict:
@@ -21,7 +22,7 @@ def bench_check() -> dict:
                 "spec": name,
                 "seconds": round(seconds, 4),
                 "obligations": sum(len(r.obligations) for r in results),
-                "proved": sum(o.verdict == "proved" for r in results for o in r.obligations),
+                "proved": sum(o.verdict == PROVED for r in results for o in r.obligations),
             }
         )
     total = time.perf_counter() - total_start

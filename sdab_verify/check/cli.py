@@ -15,7 +15,7 @@ from sdab_verify.check.results import CheckResult
 from sdab_verify.cli import number_in
 from sdab_verify.cli import seed as cli_seed
 from sdab_verify.errors import SdabError
-from sdab_verify.vocab import RESCALERS
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, RESCALERS, UNKNOWN
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -101,7 +101,7 @@ def replay_hint(spec_ref: str, obs: list[float]) -> str:
 
 def _print_human(result: CheckResult, spec_ref: str) -> None:
     """Verdicts per obligation; a counterexample's state exactly (``repr``) with a replay command."""
-    marks = {"proved": "proved        ", "counterexample": "COUNTEREXAMPLE", "unknown": "unknown       "}
+    marks = {PROVED: "proved        ", COUNTEREXAMPLE: "COUNTEREXAMPLE", UNKNOWN: "unknown       "}
     print(f"{result.spec} (rescale {result.rescale}): {result.seconds:.2f} s")
     env = result.environment
     if env.get("compared"):

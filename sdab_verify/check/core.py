@@ -21,7 +21,7 @@ from sdab_verify.check.results import CheckResult, ObligationResult
 from sdab_verify.check.z3enc import _z3_decide
 from sdab_verify.errors import SdabError
 from sdab_verify.spec import Spec
-from sdab_verify.vocab import PROVED, RESCALERS, UNKNOWN
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, RESCALERS, UNKNOWN
 
 
 def check(
@@ -124,9 +124,9 @@ def check(
             result = dataclasses.replace(result, falsifier=shared["falsifier_failed"][_key(ob)])
         if result.verdict == PROVED and shared["domain"] is not None:
             result = dataclasses.replace(result, verdict=UNKNOWN, reason=shared["domain"])
-        if ob.kind == "well-defined" and result.verdict == "proved":
+        if ob.kind == "well-defined" and result.verdict == PROVED:
             defined_dims.add(ob.dim)
-        elif ob.kind != "well-defined" and ob.dim not in defined_dims and result.verdict == "proved":
+        elif ob.kind != "well-defined" and ob.dim not in defined_dims and result.verdict == PROVED:
             result.reason = f"holds wherever the bounds are defined; see well-defined[{ob.dim}]"
         results.append(result)
     return CheckResult(
@@ -233,7 +233,7 @@ def _unproved(ob: _Obligation, falsified: dict, reason: str) -> ObligationResult
     """The verdict without a prover: the falsifier's counterexample, else unknown with ``reason``."""
     if _key(ob) in falsified:
         cex = falsified[_key(ob)]
-        return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
+        return ObligationResult(ob.name, COUNTEREXAMPLE, f"falsification ({cex['found_by']})", cex)
     return ObligationResult(ob.name, UNKNOWN, "none", reason=reason)
 
 
@@ -259,25 +259,25 @@ def _check_one(
 ) -> ObligationResult:
     if ob.kind.startswith("anchor") and spec.anchor_exprs is None:
         return ObligationResult(
-            ob.name, "unknown", "none", reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim"
+            ob.name, UNKNOWN, "none", reason="the spec declares no anchor; σ_pwl/σ_hyp need one per action dim"
         )
     if _key(ob) in falsified:
         cex = falsified[_key(ob)]
-        return ObligationResult(ob.name, "counterexample", f"falsification ({cex['found_by']})", cex)
+        return ObligationResult(ob.name, COUNTEREXAMPLE, f"falsification ({cex['found_by']})", cex)
     solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
     solver.assume_defined = assume_defined and ob.kind != "well-defined"
     solver.time_budget = time_budget
     solver.deadline = time.perf_counter() + time_budget
     status, info = solver.any_of(_obligation_goals(ob, spec))
     if status == "cex":
-        return ObligationResult(ob.name, "counterexample", info["found_by"], info, regions=solver.regions)
+        return ObligationResult(ob.name, COUNTEREXAMPLE, info["found_by"], info, regions=solver.regions)
     if status == "unknown":
         return ObligationResult(
-            ob.name, "unknown", ", ".join(sorted(solver.methods)) or "none", reason=str(info), regions=solver.regions
+            ob.name, UNKNOWN, ", ".join(sorted(solver.methods)) or "none", reason=str(info), regions=solver.regions
         )
     if ob.kind == "non-empty":
         gap = dtype_gap(spec, ob, solver, ctx.dtypes)
-        if gap is not None and gap[0] == "counterexample":
+        if gap is not None and gap[0] == COUNTEREXAMPLE:
             return ObligationResult(ob.name, gap[0], gap[1]["found_by"], gap[1], regions=solver.regions)
         if gap is not None:
             methods = ", ".join(sorted(solver.methods))
@@ -287,7 +287,7 @@ def _check_one(
         if reason is not None:
             return ObligationResult(ob.name, UNKNOWN, ", ".join(sorted(solver.methods)), reason=reason)
     method = ", ".join(sorted(solver.methods)) or "exact decomposition (no case can violate; no solver needed)"
-    return ObligationResult(ob.name, "proved", method, regions=solver.regions)
+    return ObligationResult(ob.name, PROVED, method, regions=solver.regions)
 
 
 def _anchor_as_run(spec: Spec, ob: _Obligation, solver: _GoalSolver) -> str | None:

@@ -11,7 +11,7 @@ from sdab_verify.check.results import CheckResult
 
 if TYPE_CHECKING:
     from sdab_verify.check.fuzz import FuzzCounts
-from sdab_verify.vocab import VERDICTS
+from sdab_verify.vocab import COUNTEREXAMPLE, PROVED, UNKNOWN, VERDICTS
 
 
 def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None) -> str:
@@ -29,8 +29,10 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
         "`inside-action-space[d]`, and for pwl / hyp `anchor-feasible[d]` (pwl: a_L <= a0 <= a_U; "
         "hyp: a_L < a0 < a_U, or a degenerate interval at a0). Proofs are exact over the reals "
         "on the declared observation box (relations such as cos²+sin² = 1 are over-approximated "
-        "by the box in the LP, and used exactly by z3); every counterexample is a concrete state "
-        "re-evaluated with the compiled evaluator. See `sdab check --help` and the README.",
+        "by the box in the LP, and used by z3 up to the rounding of the observation dtype); every "
+        "counterexample is a concrete state re-evaluated with the compiled evaluator, where what runs "
+        "fails (a float deviation the runtime guard repairs counts only where the obligation fails "
+        "exactly too). See `sdab check --help` and docs/check.md.",
         "",
         "Cells: ✅ every obligation proved · ❌ counterexample(s) · ❓ unknown.",
         "",
@@ -81,7 +83,7 @@ def render_report(results: Sequence[CheckResult], fuzz: FuzzCounts | None = None
         for rs in rescalers:
             for o in by_key[(s, rs)].obligations if (s, rs) in by_key else []:
                 key = (o.name, o.verdict, json.dumps(o.counterexample, sort_keys=True), o.reason, o.falsifier)
-                if key in seen or (o.verdict == "proved" and not o.reason and not o.falsifier):
+                if key in seen or (o.verdict == PROVED and not o.reason and not o.falsifier):
                     continue
                 seen.add(key)
                 if o.counterexample:
@@ -116,12 +118,12 @@ def _short(method: str) -> str:
 
 def _cell(r: CheckResult) -> str:
     counts = {v: sum(1 for o in r.obligations if o.verdict == v) for v in VERDICTS}
-    if counts["counterexample"]:
-        bad = [o.name for o in r.obligations if o.verdict == "counterexample"]
+    if counts[COUNTEREXAMPLE]:
+        bad = [o.name for o in r.obligations if o.verdict == COUNTEREXAMPLE]
         return "❌ " + ", ".join(bad)
-    if counts["unknown"]:
-        return "❓ " + ", ".join(o.name for o in r.obligations if o.verdict == "unknown")
-    return f"✅ {counts['proved']} proved"
+    if counts[UNKNOWN]:
+        return "❓ " + ", ".join(o.name for o in r.obligations if o.verdict == UNKNOWN)
+    return f"✅ {counts[PROVED]} {PROVED}"
 
 
 def _relative(path: str) -> str:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from sdab_verify.vocab import json_safe
+from sdab_verify.vocab import PROVED, json_safe
 
 
 @dataclass
@@ -53,7 +53,7 @@ class CheckResult:
 
     @property
     def exit_code(self) -> int:
-        return 0 if all(o.verdict == "proved" for o in self.obligations) else 1
+        return 0 if all(o.verdict == PROVED for o in self.obligations) else 1
 
     @property
     def proved(self) -> bool:
