@@ -702,3 +702,20 @@ def test_a_difference_on_two_seeds_a_side_decides_nothing(tmp_path: Path):
     )
     found = statement(pendulum_grid(tmp_path / "three", seeds=3, specs=(STAB,)), "B.1, Fig 8 (stabilize)", early)
     assert found.verdict == PASS  # the twin
+
+
+def test_training_violations_in_the_eval_log_count_beside_metadata_saying_none(tmp_path: Path):
+    """A finished bounded run whose metadata's training monitor says 0 violations while its eval log
+    recorded 3 at t = 1000: the invariant held on the metadata alone."""
+    root = tmp_path / "agents"
+    write_run(root, "pendulum", STAB, "bsac_lin_seed0", [-900.0, -100.0, -100.0])
+    log = root / "pendulum" / STAB / "bsac_lin_seed0.eval.jsonl"
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    for r in records[1:]:
+        r["train_monitor_violations"] = 3
+    log.write_text("".join(json.dumps(r) + "\n" for r in records))
+    meta = log.with_name("bsac_lin_seed0.json")
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "final_eval": records[-1]}))
+    result = generate_report(tmp_path / "r.md", root, episodes=1)
+    assert result.invariant_broken == ["pendulum/pendulum-stabilize/bsac_lin_seed0: 3 violations"]
+    assert result.statements[-1].verdict == "fail"

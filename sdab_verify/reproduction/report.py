@@ -123,7 +123,10 @@ def monitor_table(runs: list[Run], replays: list[Replay]) -> tuple[str, list[str
         eval_steps = sum(int(e.get("monitor_steps", 0)) for e in run.evals)
         eval_viol = sum(int(e.get("monitor_violations", 0)) for e in run.evals)
         replay = replayed.get(run.stem)
-        total = counts.violations + eval_viol + (replay.monitor_violations if replay else 0)
+        # the training count is at least what the eval log's records counted (metadata saying 0
+        # beside a log that counted violations is no evidence of 0)
+        training = max(counts.violations, _logged_violations(run) - eval_viol)
+        total = training + eval_viol + (replay.monitor_violations if replay else 0)
         if run.bounded and total:
             broken.append(f"{run.name}: {total} violations")
         worst = max(train.get("worst_margin") or [math.nan])
