@@ -719,3 +719,19 @@ def test_training_violations_in_the_eval_log_count_beside_metadata_saying_none(t
     result = generate_report(tmp_path / "r.md", root, episodes=1)
     assert result.invariant_broken == ["pendulum/pendulum-stabilize/bsac_lin_seed0: 3 violations"]
     assert result.statements[-1].verdict == "fail"
+
+
+@pytest.mark.parametrize("audit_enabled", [True, False])
+def test_a_bounded_run_whose_training_monitor_counted_violations_is_a_campaign_problem(tmp_path: Path, audit_enabled):
+    """With audits and reports off (or an audit that passed), the campaign exited 0 over a bounded run
+    whose training monitor had counted violations: the hard bounds broken in training went unsaid."""
+    from sdab_verify.campaign.run import _problems, run_state
+
+    campaign, run, out = _finished_campaign_run(tmp_path)
+    meta_path = out / f"{run.key}.json"
+    meta = json.loads(meta_path.read_text())
+    campaign.audit["enabled"] = audit_enabled
+    assert _problems({run.key: run_state(run, out, campaign.audit)}, campaign, train_only=True) == []  # the twin
+    meta_path.write_text(json.dumps({**meta, "train_monitor": {"steps": 200, "violations": 4}}))
+    problems = _problems({run.key: run_state(run, out, campaign.audit)}, campaign, train_only=True)
+    assert problems == [f"{run.key}: bounded run's training monitor counted 4 violations"]

@@ -40,6 +40,8 @@ class RunState:
     steps: int = 0
     error: str | None = None
     audit: dict[str, Any] | None = None
+    #: violations the training monitor counted (the metadata's): a bounded run's break the invariant
+    train_violations: int = 0
 
 
 def run_state(run: RunPlan, out: Path, audit: dict[str, Any] | None = None) -> RunState:
@@ -65,7 +67,9 @@ def run_state(run: RunPlan, out: Path, audit: dict[str, Any] | None = None) -> R
             raise SdabError(
                 f"{meta_path}: a finished run without its model {run.key}.zip; move the metadata away to retrain"
             )
-        return RunState(run, FINISHED, meta["steps"], audit=_audit_record(run, out, audit))
+        return RunState(
+            run, FINISHED, meta["steps"], audit=_audit_record(run, out, audit), train_violations=_violations(meta)
+        )
     progress = _progress(run, out)
     run_dir = run_dir_for(out / run.key, out / "runs")
     if _locked(run_dir / "lock"):
@@ -73,6 +77,14 @@ def run_state(run: RunPlan, out: Path, audit: dict[str, Any] | None = None) -> R
     if _diverged(run_dir):  # resuming the same seed and settings from the last good checkpoint diverges again
         return RunState(run, FAILED, progress, error=f"training diverged (NaN weights); delete {run_dir} to retrain")
     return RunState(run, RESUMABLE if progress else NEW, progress)
+
+
+def _violations(meta: dict[str, Any]) -> int:
+    """The training monitor's violation count of a finished run's metadata (0 when not recorded: the
+    report judges that evidence; a count that is not a count: 1, never 0)."""
+    monitor = meta.get("train_monitor", {})
+    value = monitor.get("violations", 0) if isinstance(monitor, dict) else None
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else 1
 
 
 def _diverged(run_dir: Path) -> bool:
@@ -447,6 +459,7 @@ def _on_trained(states: dict[str, RunState], progress: Progress, out: Path) -> C
             progress.event(f"failed {state.run.key}: {result['error']}")
         else:
             state.state, state.steps, state.error = FINISHED, result["steps"], None
+            state.train_violations = int(result.get("train_violations", 0))
             progress.event(
                 f"finished {state.run.key}: {result['steps']} steps, mean return "
                 f"{result['mean_return']:.1f}, training monitor violations {result['train_violations']}"
@@ -499,6 +512,11 @@ def _problems(states: dict[str, RunState], campaign: Campaign, train_only: bool)
     problems = [f"{k}: training failed: {s.error}" for k, s in states.items() if s.state == FAILED]
     problems += [
         f"{k}: not finished ({s.error or s.state})" for k, s in states.items() if s.state not in (FINISHED, FAILED)
+    ]
+    problems += [  # the hard bounds broken in training: a problem whatever the audit and report settings say
+        f"{k}: bounded run's training monitor counted {s.train_violations} violations"
+        for k, s in states.items()
+        if s.state == FINISHED and s.run.enforced and s.train_violations
     ]
     if train_only or not campaign.audit["enabled"]:
         return problems
