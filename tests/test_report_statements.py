@@ -165,10 +165,10 @@ def test_fig9_statements_planted(tmp_path: Path):
     free = _replay(runs["sac_none_seed0"], [0.45, 0.5, 0.55] * 4)
     avoiding = _replay(runs["bsac_pwl_seed0"], [0.1, 0.15, 0.2] * 4)
     symmetric, less = claims.fig9_statements([free, avoiding])
-    assert symmetric.verdict == PASS and less.verdict == PASS
+    assert symmetric.verdict == PASS and less.verdict == UNKNOWN  # one seed a side: no test (test_report_round6)
     # planted: the constrained agent swings on the right as much as the free one (12 episodes each)
     _, same = claims.fig9_statements([free, _replay(runs["bsac_pwl_seed0"], [0.5, 0.45, 0.55] * 4)])
-    assert same.verdict == FAIL
+    assert same.verdict == UNKNOWN  # the decided cases: test_report_round6::test_fig9_on_three_seeds_each_decides
     lopsided, _ = claims.fig9_statements([_replay(runs["sac_none_seed0"], [0.9] * 3), avoiding])
     assert lopsided.verdict == FAIL
     _, few = claims.fig9_statements([free, _replay(runs["bsac_pwl_seed0"], [0.1])])  # one episode
