@@ -883,9 +883,10 @@ def switching_expressions(spec: Spec, domain_zeros: bool = True) -> list[Any]:
             elif domain_zeros and isinstance(node, sp.Pow) and not (node.exp.is_Integer and node.exp > 0):
                 found.append(node.base)
     unique: dict[str, Any] = {}
-    for g in sorted(found, key=str):
-        if g.free_symbols and g not in unique.values():
-            unique.setdefault(str(g), g)
+    # each printed once (printing dominated: highway's ~2,000 candidates were printed twice, and each
+    # compared with every kept one); equal expressions print alike, so the text alone deduplicates
+    for text, g in sorted(((str(g), g) for g in found if g.free_symbols), key=lambda pair: pair[0]):
+        unique.setdefault(text, g)
     return list(unique.values())
 
 

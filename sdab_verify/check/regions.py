@@ -238,18 +238,44 @@ def _leaf_atoms(ctx: _Context, spec_expr_op: list[tuple[Any, str]]) -> list[list
     return [conj]
 
 
+#: (expression, mapping) -> :func:`_subs`'s result, across goals: the float32 part of non-empty asks
+#: a dozen goals about the same bounds, each split on the same forms (pendulum's 2.7 s were mostly
+#: sympy rebuilding the same And / Piecewise conditions); cleared when it grows past _SUBS_CACHE_SIZE
+_SUBS_CACHE: dict = {}
+_SUBS_CACHE_SIZE = 1 << 16
+
+
 def _subs(expr: Any, mapping: dict) -> Any:
     """xreplace that rebuilds Min/Max unevaluated (sympy's Min/Max simplification is quadratic
-    and very slow on large arguments); everything else (Piecewise, And, ...) evaluates."""
+    and very slow on large arguments); everything else (Piecewise, And, ...) evaluates. A pure
+    function of (expr, mapping), so its results are cached (:data:`_SUBS_CACHE`)."""
+    if not mapping or expr.is_Atom:
+        return mapping.get(expr, expr) if mapping else expr
+    key = (expr, frozenset(mapping.items()))
+    found = _SUBS_CACHE.get(key)
+    if found is None:
+        if len(_SUBS_CACHE) >= _SUBS_CACHE_SIZE:
+            _SUBS_CACHE.clear()
+        found = _SUBS_CACHE[key] = _replace(expr, mapping, {})
+    return found
+
+
+def _replace(expr: Any, mapping: dict, memo: dict) -> Any:
+    """:func:`_subs` itself, with ``memo`` for the subexpressions shared within one expression."""
     import sympy as sp
 
     if expr in mapping:
         return mapping[expr]
     if expr.is_Atom or not expr.args or isinstance(expr, FloatJump):  # opaque: its float value is the node's
         return expr
-    args = [_subs(a, mapping) for a in expr.args]
+    if expr in memo:
+        return memo[expr]
+    args = [_replace(a, mapping, memo) for a in expr.args]
     if all(a is b for a, b in zip(args, expr.args)):
-        return expr
-    if isinstance(expr, (sp.Min, sp.Max)):
-        return expr.func(*args, evaluate=False)
-    return expr.func(*args)
+        out = expr
+    elif isinstance(expr, (sp.Min, sp.Max)):
+        out = expr.func(*args, evaluate=False)
+    else:
+        out = expr.func(*args)
+    memo[expr] = out
+    return out
