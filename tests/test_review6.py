@@ -70,3 +70,94 @@ def test_review6_emitter_case_without_its_dtype_is_bad_input(tmp_path, kind):
     with pytest.raises(SdabError, match="dtype") as info:
         _replay(tmp_path, tampered)
     assert info.value.exit_code == 2
+
+
+# -- sdab certify: an agent re-saved between its audit and its verification ---------------------------
+# 09189cf fails a campaign whose fuzz-source agent changed while it ran (its evidence is of two files);
+# an agent that is audited and verified is the same hole one stage later: the audit ran file A, the
+# verify stage then proved file B at the same path, hashes.agents names A (the audit's sha256 wins,
+# the verify entry's is setdefault) and the certificate PASSED on evidence about two files.
+_AGENTS = "reports/agents/pendulum/pendulum-avoid"
+
+
+def _audit_and_verify_config(tmp_path, agents) -> str:
+    """In-process: one lin agent audited (enforced, one short episode) and verified by construction."""
+    import textwrap
+
+    glob = f"{agents}/pendulum/pendulum-avoid/bsac_lin_seed*.zip"
+    path = tmp_path / "certify.toml"
+    path.write_text(
+        textwrap.dedent(f"""
+        seed = 0
+        output_dir = "{tmp_path / "out"}"
+        certificate = "{tmp_path / "certificate"}"
+        workers = 1
+        [budget.default]
+        steps = 100
+        audit_episodes = 1
+        audit_max_steps = 20
+        [prove]
+        enabled = false
+        [verify]
+        budget_s = 30
+        [[verify.agents]]
+        glob = "{glob}"
+        enforce = "lin"
+        [audit]
+        seed = 0
+        [[audit.agents]]
+        glob = "{glob}"
+        enforce = "lin"
+        """)
+    )
+    return str(path)
+
+
+def _agent_folder(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    folder = tmp_path / "agents" / "pendulum" / "pendulum-avoid"
+    folder.mkdir(parents=True)
+    root = Path(__file__).resolve().parents[1]
+    for suffix in (".zip", ".json"):
+        shutil.copy(root / _AGENTS / f"bsac_lin_seed0{suffix}", folder / f"bsac_lin_seed0{suffix}")
+    return tmp_path / "agents", folder / "bsac_lin_seed0.zip", (root / _AGENTS / "bsac_lin_seed1.zip").read_bytes()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="certify/campaign._require_unchanged covers only the fuzz stage's agents: an agent audited and "
+    "then verified (or verified, then audited) that is re-saved in between passes, hashes.agents naming "
+    "the audit's bytes while the verify entry's agent_sha256 names others",
+)
+def test_review6_agent_replaced_between_audit_and_verify_fails_the_campaign(tmp_path, monkeypatch):
+    import hashlib
+
+    import sdab_verify.certify.audits as audits
+    from sdab_verify.certify import certify
+    from sdab_verify.certify.config import load_config
+
+    agents, agent, other = _agent_folder(tmp_path)
+    config = _audit_and_verify_config(tmp_path, agents)
+    first = certify(load_config(config), quiet=True)
+    kinds = {c["kind"] for c in first.data["checks"]}
+    assert first.passed and {"audit", "verify"} <= kinds  # unchanged: both stages ran, it passes
+
+    real = audits.run_audit_task
+
+    def resaved_after(task):
+        result = real(task)
+        agent.write_bytes(other)  # a training run saves its checkpoint after the audit read the file
+        return result
+
+    monkeypatch.setattr(audits, "run_audit_task", resaved_after)
+    before = hashlib.sha256(agent.read_bytes()).hexdigest()
+    try:
+        second = certify(load_config(config), quiet=True)
+    except SdabError as err:
+        assert err.exit_code == 1 and "changed" in str(err)
+        return
+    shas = {c["kind"]: c.get("agent_sha256") for c in second.data["checks"] if c.get("agent")}
+    assert shas["audit"] == before != shas["verify"]  # the planted re-save happened between the stages
+    assert not second.passed
