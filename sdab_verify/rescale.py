@@ -391,6 +391,39 @@ def _prepare_x(x: Any, xl: Any, x0: Any, xu: Any, invalid: str, be: Any) -> Any:
     raise RescaleError(f"invalid must be 'raise' or 'clip', not {invalid!r}")
 
 
+# the common output dtypes, passed on as given (compared by identity: a dtype may be unhashable)
+_FLOAT_DTYPES = (np.float32, np.dtype(np.float32), np.float64, np.dtype(np.float64), np.float16, np.dtype(np.float16))
+
+
+def _output_dtype(dtype: Any, x: Any) -> Any:
+    """``dtype`` as the backend of ``x`` names it, or one line: a float dtype is required (an integer
+    one would round the mapped action outside [low, high]); numpy and torch names are both accepted."""
+    torch_input, given = type(x).__module__.startswith("torch"), dtype
+    try:
+        if type(dtype).__module__.startswith("torch"):  # a torch.dtype
+            floating = dtype.is_floating_point
+            dtype = dtype if torch_input else np.dtype(str(dtype).replace("torch.", ""))
+        else:
+            dtype = np.dtype(dtype)
+            floating = dtype.kind == "f" and dtype.itemsize <= 8
+            if torch_input and floating:
+                import torch
+
+                dtype = torch.from_numpy(np.empty(0, dtype)).dtype
+    except (TypeError, ValueError, AttributeError):
+        floating = False
+    if not floating:
+        raise RescaleError(f"dtype={_dtype_name_or_repr(given)}: a float dtype is needed (float16, float32 or float64)")
+    return dtype
+
+
+def _dtype_name_or_repr(dtype: Any) -> str:
+    try:
+        return _dtype_name(dtype)
+    except Exception:  # an object whose str() raises: one line still
+        return type(dtype).__name__
+
+
 def _dtype_name(dtype: Any) -> str:
     try:
         return np.dtype(dtype).name
@@ -1205,6 +1238,8 @@ def rescale(
     >>> y.dtype, bool(np.all((y >= np.array([0.0, 0.1])) & (y <= np.array([1.0, 0.3]))))
     (dtype('float32'), True)
     """
+    if dtype is not None and (type(x) not in _SMALL_TYPES or not any(dtype is d for d in _FLOAT_DTYPES)):
+        dtype = _output_dtype(dtype, x)
     if type(x) in _SMALL_TYPES and x_low < x_anchor < x_high and method in METHODS:
         y = _map_small(
             True,
@@ -1267,6 +1302,8 @@ def inverse(
     :func:`rescale`. Degenerate rows (low == high) return x_anchor (lin: the midpoint).
     Parameters as :func:`rescale`.
     """
+    if dtype is not None:
+        dtype = _output_dtype(dtype, y)
     return _map(
         False,
         y,

@@ -270,3 +270,41 @@ def test_a_step_after_a_reset_that_raised_is_reset_needed(method):
     env.reset()  # a reset that succeeds: stepping works again
     env.step(np.array([1.0], np.float32))
     assert len(inner.executed) == 2
+
+
+# ---- rescale's dtype argument (lead, after H-U's report) ------------------------------------------
+@pytest.mark.parametrize("method", ["lin", "pwl", "hyp"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float16, "float32"])
+def test_a_numpy_dtype_for_torch_actions_is_the_same_cast_as_for_numpy(method, dtype):
+    """rescale(tensor, ..., dtype=np.float32) raised a TypeError traceback in the torch cast; it now
+    means the same dtype, and the tensor result is the numpy result, inside [low, high] after the cast."""
+    import torch
+
+    x = np.linspace(-1.0, 1.0, 41)
+    low, high = np.full(41, 1 / 3), np.full(41, 0.7 + 1e-9)
+    kw = {"anchor": np.full(41, 0.5)} if method != "lin" else {}
+    want = rescale_module.rescale(x, low, high, method, dtype=dtype, **kw)
+    got = rescale_module.rescale(
+        torch.from_numpy(x),
+        torch.from_numpy(low),
+        torch.from_numpy(high),
+        method,
+        dtype=dtype,
+        **{k: torch.from_numpy(v) for k, v in kw.items()},
+    )
+    assert got.numpy().dtype == want.dtype == np.dtype(dtype)
+    np.testing.assert_array_equal(got.numpy(), want)
+    assert np.all((want.astype(np.float64) >= low) & (want.astype(np.float64) <= high))
+
+
+@pytest.mark.parametrize("dtype", [np.int32, "bogus", np.longdouble, bool, complex, "int8"])
+@pytest.mark.parametrize("backend", ["numpy", "torch", "float"])
+def test_an_output_dtype_that_is_no_float_dtype_is_one_line(dtype, backend):
+    """An integer output dtype raised OverflowError/RuntimeError (it would round the action outside
+    [low, high]); an unknown name a TypeError."""
+    import torch
+
+    x = {"numpy": np.array([0.5]), "torch": torch.tensor([0.5]), "float": 0.5}[backend]
+    for fn in (rescale_module.rescale, rescale_module.inverse):
+        with pytest.raises(rescale_module.RescaleError, match="a float dtype is needed"):
+            fn(x, -1.0, 2.0, "lin", dtype=dtype)
