@@ -161,3 +161,25 @@ def test_review6_agent_replaced_between_audit_and_verify_fails_the_campaign(tmp_
     shas = {c["kind"]: c.get("agent_sha256") for c in second.data["checks"] if c.get("agent")}
     assert shas["audit"] == before != shas["verify"]  # the planted re-save happened between the stages
     assert not second.passed
+
+
+# -- hashes.code: the policy code the audit runs is not hashed ----------------------------------------
+# cb6333d made hashes.code (the worker identity, the pytest plugin's check-cache key) cover proofs/ and
+# the plugin. An sdab agent (policy_class sdab_verify.algos.BSACPolicy / BTD3Policy) is rebuilt by the
+# loader from sdab_verify.algos -- TruncatedNormalActor.forward is what the audit and the fuzz stage's
+# agent source execute -- and that file is in no hash: a worker running another algos.py is the same worker.
+@pytest.mark.xfail(
+    strict=True,
+    reason="certify/certificate.CERTIFYING_CODE lacks 'algos' (the policy classes the loader rebuilds "
+    "sdab agents with: what the audit and the fuzz agent source execute)",
+)
+def test_review6_the_code_that_acts_for_an_sdab_agent_is_hashed():
+    from pathlib import Path
+
+    from sdab_verify.certify.certificate import code_hashes
+    from sdab_verify.loading import load_agent
+
+    agent = load_agent(Path(__file__).resolve().parents[1] / _AGENTS / "bsac_lin_seed0.zip", companions=False)
+    acting = type(agent.actor).__module__
+    assert acting == "sdab_verify.algos"  # the actor the audit runs is that module's class
+    assert f"{acting.replace('.', '/')}.py" in code_hashes()
