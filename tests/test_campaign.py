@@ -74,7 +74,17 @@ def test_paper_campaign_is_the_background_queue(tmp_path):
     for run in campaign.runs:
         assert run.profile == "paper" and run.eval_every == 5000 and run.checkpoint_every == 5000
         assert run.eval_episodes == 5 and run.options.nondefault() == {}
-        assert run.anchor_fallback == ("clip" if run.rescale in ("pwl", "hyp") else None)
+        highway = run.key.startswith("agents/highway/")  # its pwl anchor is proved feasible: no fallback
+        assert run.anchor_fallback == ("clip" if run.rescale in ("pwl", "hyp") and not highway else None)
+    # and the grid says what the committed runs recorded (the report compares runs of one setup)
+    committed = ROOT / "reports" / "paper-budget"
+    checked = 0
+    for run in campaign.runs:
+        meta = committed / f"{run.key}.json"
+        if meta.is_file():
+            assert json.loads(meta.read_text())["anchor_fallback"] == run.anchor_fallback, run.key
+            checked += 1
+    assert checked == len(list(committed.glob("agents/*/*/*.json"))) > 0  # every committed run is the grid's
 
 
 def test_reference_options_campaign():
