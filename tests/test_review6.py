@@ -183,3 +183,30 @@ def test_review6_the_code_that_acts_for_an_sdab_agent_is_hashed():
     acting = type(agent.actor).__module__
     assert acting == "sdab_verify.algos"  # the actor the audit runs is that module's class
     assert f"{acting.replace('.', '/')}.py" in code_hashes()
+
+
+# -- an output path that is a device or a FIFO is replaced by a regular file ----------------------------
+# efe873d checks sdab prove's --report before the proofs (empty, a folder, unwritable), but every
+# report is written by sdab_verify.atomic: a temporary file os.replace'd over the target. Run as root,
+# `sdab prove --report /dev/null` (the usual "discard it") replaced the machine's /dev/null with a
+# regular file (measured in this review, then restored with mknod). A FIFO shows it without harm.
+@pytest.mark.xfail(
+    strict=True,
+    reason="atomic.write_bytes_atomic os.replace's over any existing path: a device or FIFO given as the "
+    "report location is replaced by a regular file (/dev/null as root); prove._require_report_location "
+    "and atomic.require_writable let it through",
+)
+def test_review6_a_report_path_that_is_not_a_regular_file_is_not_replaced(tmp_path):
+    import os
+    import stat
+
+    from sdab_verify.atomic import write_text_atomic
+
+    fifo = tmp_path / "report.md"
+    os.mkfifo(fifo)
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    try:
+        write_text_atomic(fifo, "# report\n")
+    except (SdabError, OSError) as err:
+        assert "\n" not in str(err)  # refused in one line: fine
+    assert stat.S_ISFIFO(fifo.stat().st_mode), "the FIFO was replaced by a regular file"
