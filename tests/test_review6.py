@@ -210,3 +210,29 @@ def test_review6_a_report_path_that_is_not_a_regular_file_is_not_replaced(tmp_pa
     except (SdabError, OSError) as err:
         assert "\n" not in str(err)  # refused in one line: fine
     assert stat.S_ISFIFO(fifo.stat().st_mode), "the FIFO was replaced by a regular file"
+
+
+# -- a shipped spec's verdict depends on the machine's load ---------------------------------------------
+# The per-obligation time budget (10 s; eb931eb makes it hold inside the region split too) is wall-clock
+# (time.perf_counter), so on a loaded machine the shipped pendulum-stabilize's non-empty[0] (about 1
+# CPU-second) reaches it and turns unknown: a `make demo` run of this review (load average 4-7 on 2
+# cores) FAILED on verify/pendulum-stabilize/bsac_lin_seed0 -- "unknown", 100% of the domain proved,
+# 2.2 CPU-s in 12.4 s wall -- and passed on the next two runs. Here the load is simulated: a wall clock
+# running 50x faster than the CPU time the check gets (b0dff4b's code turned unknown from 12x, HEAD's at 50x).
+@pytest.mark.xfail(
+    strict=True,
+    reason="check's time budget is measured in wall-clock time (time.perf_counter in check/core.py, "
+    "goals.py, regions.py, dtype_gap.py): a shipped spec's required verdict turns unknown under CPU load",
+)
+def test_review6_a_shipped_verdict_does_not_depend_on_the_machines_load(monkeypatch):
+    import time
+
+    from sdab_verify.check import check
+    from sdab_verify.spec import load
+    from sdab_verify.vocab import PROVED
+
+    spec = load("pendulum-stabilize")
+    assert check(spec, rescale="lin", env=None).verdict("non-empty[0]").verdict == PROVED  # an idle machine
+    real, origin = time.perf_counter, time.perf_counter()
+    monkeypatch.setattr(time, "perf_counter", lambda: origin + 50 * (real() - origin))
+    assert check(spec, rescale="lin", env=None).verdict("non-empty[0]").verdict == PROVED
