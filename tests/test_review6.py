@@ -57,6 +57,21 @@ def test_review6_mlp_case_with_non_numeric_domain_is_bad_input(tmp_path, entries
 
 @pytest.mark.xfail(
     strict=True,
+    reason="fuzz/replay_checks does not check policy.activation / policy.head against the fuzzer's choices "
+    "(tanh|relu, tanh|clip|sin|raw): 'foo' replays as relu / a raw head and reads 'no longer fails' (exit 0)",
+)
+@pytest.mark.parametrize("field", ["activation", "head"])
+def test_review6_mlp_case_with_an_unknown_activation_is_bad_input(tmp_path, field):
+    case = _genuine_case("mlp")
+    assert case["policy"][field] in ("tanh", "relu", "clip", "sin", "raw")
+    case["policy"][field] = "foo"
+    with pytest.raises(SdabError, match=f"policy.{field}") as info:
+        _replay(tmp_path, case)
+    assert info.value.exit_code == 2
+
+
+@pytest.mark.xfail(
+    strict=True,
     reason="fuzz/replay_checks does not require policy.dtype (every emitter case the fuzzer writes has "
     "it): without it the emitter raises KeyError('dtype') at its first step, read as 'still fails' (exit 1)",
 )
