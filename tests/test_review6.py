@@ -251,3 +251,72 @@ def test_review6_a_shipped_verdict_does_not_depend_on_the_machines_load(monkeypa
     real, origin = time.perf_counter, time.perf_counter()
     monkeypatch.setattr(time, "perf_counter", lambda: origin + 50 * (real() - origin))
     assert check(spec, rescale="lin", env=None).verdict("non-empty[0]").verdict == PROVED
+
+
+# -- a step that raises leaves the wrappers at the state before it ------------------------------------
+# a6850e7: a reset that raises leaves the enforcement and the monitor without a state (the next step
+# is ResetNeeded) -- the env had moved, the bounds were the last episode's. A *step* that raises after
+# moving the env is the same hole: both wrappers keep the observation from before that step, a caller
+# that catches the error and steps on gets actions rescaled into (and checked against) the old state's
+# bounds. Here: state 4.0 ([a_L, a_U] = [0.4, 0.9]); the failing step moves it to 9.0 ([0.9, 1.4]);
+# the next step executes 0.4 (ã = -1 into the old interval) and the monitor counts nothing.
+class _MovesThenRaises:
+    """A 1-D env at 4.0 whose first step moves it to 9.0 and raises (a physics error mid-step)."""
+
+    def __new__(cls):
+        import gymnasium as gym
+        import numpy as np
+
+        class Env(gym.Env):
+            def __init__(self):
+                self.action_space = gym.spaces.Box(-5, 5, (1,), np.float32)
+                self.observation_space = gym.spaces.Box(-10, 10, (1,), np.float64)
+                self.state, self.steps, self.executed = 4.0, 0, []
+
+            def reset(self, *, seed=None, options=None):
+                self.state = 4.0
+                return np.array([self.state]), {}
+
+            def step(self, action):
+                self.steps += 1
+                if self.steps == 1:
+                    self.state = 9.0
+                    raise RuntimeError("simulation diverged")
+                self.executed.append(float(action[0]))
+                return np.array([self.state]), 0.0, False, False, {}
+
+        return Env()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="wrappers.BoundedActionWrapper.step / BoundsMonitor.step keep self._obs when env.step raises "
+    "(a6850e7 clears it only in reset): the next step is bounded at, and checked against, the stale state",
+)
+@pytest.mark.parametrize("method", ["lin", None])
+def test_review6_a_step_after_a_step_that_raised_is_reset_needed(method):
+    import gymnasium as gym
+    import numpy as np
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+    from sdab_verify.wrappers import BoundedActionWrapper, BoundsMonitor
+
+    x = sp.Symbol("x", real=True)
+    spec = Spec(
+        name="t", env_id="T", obs=[x], obs_low=[-10], obs_high=[10], act_low=[-5], act_high=[5],
+        lower=[x / 10], upper=[x / 10 + sp.Rational(1, 2)],
+    )  # fmt: skip
+    inner = _MovesThenRaises()
+    monitor = BoundsMonitor(inner, spec)
+    env = monitor if method is None else BoundedActionWrapper(monitor, spec, method)
+    action = np.array([0.4 if method is None else -1.0], np.float32)  # 0.4 executed either way
+    env.reset()
+    with pytest.raises(RuntimeError, match="diverged"):
+        env.step(action)
+    try:
+        env.step(action)
+    except gym.error.ResetNeeded:
+        return  # the fix: no state to bound after a failed step
+    assert inner.state == 9.0 and inner.executed == [pytest.approx(0.4)]  # 0.4 ran where a_L = 0.9
+    assert monitor.stats.violations > 0, "an action below a_L(9.0) = 0.9 ran and nothing was counted"
