@@ -264,3 +264,33 @@ def test_a_repaired_interval_with_no_float32_and_an_exact_violation_stay_counter
     spec = _spec([sp.Integer(-3)], [3 + x / 10**15], low=(0,), high=(1,), act=(-3, 3))
     _with_dtypes(monkeypatch, "float64", "float64")
     assert _verdict(spec, "inside-action-space[0]", falsify=True).verdict == "counterexample"
+
+
+# -- an environment whose own code fails -------------------------------------------------------------
+# gymnasium.make was guarded, reading the spaces and env.close() were not: a spec module that
+# registers an env whose close() raises made `sdab check` end in a traceback.
+def test_an_env_that_fails_to_close_is_a_one_line_error():
+    import gymnasium as gym
+
+    from sdab_verify.errors import SdabError
+
+    class _FailsToClose(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+        def reset(self, *, seed=None, options=None):
+            return self.observation_space.sample(), {}
+
+        def close(self):
+            raise RuntimeError("the simulator crashed on close")
+
+    gym.register("Round6FailsToClose-v0", entry_point=_FailsToClose)
+    try:
+        spec = Spec(
+            name="round6-close", env_id="Round6FailsToClose-v0", obs=[x], obs_low=[-1], obs_high=[1],
+            act_low=[-1], act_high=[1], lower=[sp.Integer(-1)], upper=[sp.Integer(1)],
+        )  # fmt: skip
+        with pytest.raises(SdabError, match="closing it failed: RuntimeError: the simulator crashed on close"):
+            chk.check(spec, "lin", env=True)
+    finally:
+        gym.registry.pop("Round6FailsToClose-v0", None)

@@ -61,10 +61,16 @@ def _spaces(spec: Spec, required: bool | None) -> dict:
             "missing": f"spec '{spec.name}': gymnasium.make({spec.env_id!r}, **{spec.env_kwargs!r}) failed: "
             f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''} ({_SKIP_HINT})"
         }
-    try:
-        return {"observation": env.observation_space, "action": env.action_space, "emitted": _emitted_dtype(env)}
-    finally:
-        env.close()
+    try:  # third-party code again (a space property, close): one line, never a traceback
+        try:
+            return {"observation": env.observation_space, "action": env.action_space, "emitted": _emitted_dtype(env)}
+        finally:
+            env.close()
+    except Exception as err:  # noqa: BLE001
+        return {
+            "missing": f"spec '{spec.name}': reading the spaces of gymnasium.make({spec.env_id!r}) or closing it failed: "
+            f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''} ({_SKIP_HINT})"
+        }
 
 
 def _emitted_dtype(env: Any) -> np.dtype | None:
