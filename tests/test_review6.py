@@ -220,10 +220,13 @@ def test_review6_a_report_path_that_is_not_a_regular_file_is_not_replaced(tmp_pa
     fifo = tmp_path / "report.md"
     os.mkfifo(fifo)
     assert stat.S_ISFIFO(fifo.stat().st_mode)
+    reader = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # a fix that writes through must not block here
     try:
         write_text_atomic(fifo, "# report\n")
     except (SdabError, OSError) as err:
         assert "\n" not in str(err)  # refused in one line: fine
+    finally:
+        os.close(reader)
     assert stat.S_ISFIFO(fifo.stat().st_mode), "the FIFO was replaced by a regular file"
 
 
