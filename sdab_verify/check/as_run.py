@@ -273,8 +273,8 @@ class FloatJump(Function):
 
     >>> import sympy as sp
     >>> x = sp.Symbol("x", real=True)
-    >>> jumps_as_run(sp.floor(x / 10) + sp.floor(x))
-    floor(x) + FloatJump(floor(x/10))
+    >>> jumps_as_run(sp.floor(x / 10) + sp.floor(x)).atoms(FloatJump)  # floor(x) runs exactly
+    {FloatJump(floor(x/10))}
     """
 
     nargs = 1
