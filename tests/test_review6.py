@@ -323,3 +323,65 @@ def test_review6_a_step_after_a_step_that_raised_is_reset_needed(method):
         return  # the fix: no state to bound after a failed step
     assert inner.state == 9.0 and inner.executed == [pytest.approx(0.4)]  # 0.4 ran where a_L = 0.9
     assert monitor.stats.violations > 0, "an action below a_L(9.0) = 0.9 ran and nothing was counted"
+
+
+# -- an env whose close() raises is "not compared": a float16 env proved in float32 --------------------
+# 10ed6f3 guards reading the env's spaces *and* env.close() in one try: a close() that raises (after the
+# spaces were read) makes the env "missing". check(env=None) -- what sdab verify --enforce's spec check,
+# certify's check stage and the pytest plugin call -- then goes on without the env, in the default
+# float32, and proves non-empty for a float16 env that holds no action in [0.1, 0.1 + 1e-5] (885b177's
+# case). Before 10ed6f3 that close() was a traceback; with a close() that works it is a counterexample.
+def _half_env_spec(name: str, close_raises: bool):
+    import gymnasium as gym
+    import numpy as np
+    import sympy as sp
+
+    from sdab_verify.spec import Spec
+
+    class Half(gym.Env):
+        observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float16)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(1, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(1, np.float32), 0.0, False, False, {}
+
+        def close(self):
+            if close_raises:
+                raise RuntimeError("renderer already closed")
+
+    gym.register(name, entry_point=Half)
+    x = sp.Symbol("x", real=True)
+    return Spec(
+        name="half", env_id=name, obs=[x], obs_low=[0.0], obs_high=[1.0], act_low=[-1.0], act_high=[1.0],
+        lower=[sp.Float(0.1)], upper=[sp.Float(0.1) + sp.Float(1e-5)],
+    )  # fmt: skip
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="check/environment._spaces wraps env.close() with the reading of the spaces: a close() that "
+    "raises makes a registered env 'missing', and compare_environment(required=None) then checks in "
+    "float32 (proved) what the env's float16 action space refutes",
+)
+def test_review6_an_env_whose_close_raises_is_still_compared(monkeypatch):
+    import gymnasium as gym
+
+    from sdab_verify.check import check
+    from sdab_verify.vocab import PROVED
+
+    try:
+        working = _half_env_spec("Review6Half-v0", close_raises=False)
+        assert check(working, rescale="lin", env=None).verdict("non-empty[0]").verdict == "counterexample"
+        spec = _half_env_spec("Review6HalfBadClose-v0", close_raises=True)
+        try:
+            verdict = check(spec, rescale="lin", env=None).verdict("non-empty[0]").verdict
+        except SdabError as err:  # refusing the env in one line is sound too
+            assert err.exit_code == 2
+            return
+    finally:
+        for name in ("Review6Half-v0", "Review6HalfBadClose-v0"):
+            gym.envs.registry.pop(name, None)
+    assert verdict != PROVED
