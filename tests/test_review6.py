@@ -385,3 +385,28 @@ def test_review6_an_env_whose_close_raises_is_still_compared(monkeypatch):
         for name in ("Review6Half-v0", "Review6HalfBadClose-v0"):
             gym.envs.registry.pop(name, None)
     assert verdict != PROVED
+
+
+# -- a by-construction verify entry that is unknown says "proved 100%" and not why ------------------------
+# The `make demo` failure above read "verify/pendulum-stabilize/bsac_lin_seed0: FAILED, unknown (proved
+# 100.000%, counterexample 0.000%, unknown 0.000% of the domain)": the entry keeps the search's shares,
+# not the failed rescaler proof (or the spec check's unknown obligation) that made the verdict.
+@pytest.mark.xfail(
+    strict=True,
+    reason="certify/verifies.run_verify_task drops result.by_construction: an unknown verdict from the "
+    "spec check or the rescaler proof has no reason in the certificate (its text says 'proved 100%')",
+)
+def test_review6_an_unknown_by_construction_entry_says_why(monkeypatch):
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    import sdab_verify.prove as prove
+    from sdab_verify.certify.verifies import run_verify_task
+
+    failing = SimpleNamespace(ok=False, failed=lambda: [("L1", "sigma_lin in [a_L, a_U]", "planted")])
+    monkeypatch.setattr(prove, "prove", lambda **_kw: failing)  # the rescaler proof does not go through
+    agent = Path(__file__).resolve().parents[1] / "reports/agents/pendulum/pendulum-stabilize/bsac_lin_seed0.zip"
+    task = {"agent": str(agent), "spec": "pendulum-stabilize", "required": True, "enforce": "lin", "budget_s": 30.0}
+    e = run_verify_task({**task, "source": "test"})
+    assert e["verdict"] == "unknown" and e["shares"]["proved"] == 1.0  # the search itself proved it all
+    assert "L1" in (e.get("reason") or ""), e.get("reason")
