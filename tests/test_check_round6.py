@@ -267,16 +267,14 @@ def test_a_repaired_interval_with_no_float32_and_an_exact_violation_stay_counter
 
 
 # -- an environment whose own code fails -------------------------------------------------------------
-# gymnasium.make was guarded, reading the spaces and env.close() were not: a spec module that
-# registers an env whose close() raises made `sdab check` end in a traceback.
-def test_an_env_that_fails_to_close_is_a_one_line_error():
+# gymnasium.make was guarded, env.close() was not: a spec module that registers an env whose close()
+# raises made `sdab check` end in a traceback. The spaces were read before: the env is compared.
+def test_an_env_that_fails_to_close_is_still_compared():
     import gymnasium as gym
-
-    from sdab_verify.errors import SdabError
 
     class _FailsToClose(gym.Env):
         observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
-        action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float16)
 
         def reset(self, *, seed=None, options=None):
             return self.observation_space.sample(), {}
@@ -290,7 +288,8 @@ def test_an_env_that_fails_to_close_is_a_one_line_error():
             name="round6-close", env_id="Round6FailsToClose-v0", obs=[x], obs_low=[-1], obs_high=[1],
             act_low=[-1], act_high=[1], lower=[sp.Integer(-1)], upper=[sp.Integer(1)],
         )  # fmt: skip
-        with pytest.raises(SdabError, match="closing it failed: RuntimeError: the simulator crashed on close"):
-            chk.check(spec, "lin", env=True)
+        for env in (True, None):
+            result = chk.check(spec, "lin", env=env)
+            assert result.environment["compared"] and result.environment["action_dtype"] == "float16"
     finally:
         gym.registry.pop("Round6FailsToClose-v0", None)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from fractions import Fraction
 from typing import TYPE_CHECKING, Any
 
@@ -10,6 +11,13 @@ from sdab_verify.check.lp import _LPSolver
 
 if TYPE_CHECKING:
     from sdab_verify.spec import Spec
+
+
+def budget_clock() -> float:
+    """The clock of the per-obligation time budget: CPU seconds of this process. A verdict must not
+    depend on the machine's load -- with wall-clock seconds, the shipped pendulum-stabilize non-empty[0]
+    turned unknown on a loaded machine (2.2 CPU s in 12.4 s wall), failing a ``make demo`` run."""
+    return time.process_time()
 
 
 class _Context:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from sdab_verify.check.as_run import ProverSpec
-from sdab_verify.check.context import _Context
+from sdab_verify.check.context import _Context, budget_clock
 from sdab_verify.check.dtype_gap import dtype_gap
 from sdab_verify.check.environment import compare_environment
 from sdab_verify.check.falsify import _falsify
@@ -45,7 +45,8 @@ def check(
     :param falsify: run the falsifier first (counterexamples fast, and a cross-check of proofs).
     :param z3_timeout_ms: per-query z3 time limit; a timeout gives ``unknown``.
     :param region_budget: split nodes per piecewise-affine goal before z3 takes over the goal.
-    :param time_budget: seconds per obligation; when spent, the verdict is ``unknown``.
+    :param time_budget: CPU seconds of this process per obligation (not wall-clock: a verdict must not
+        depend on the machine's load); when spent, the verdict is ``unknown``.
     :param env: compare the spec with ``gymnasium.make(env_id, **env_kwargs)``: True (``sdab
         check``'s default) requires the env; None compares only when the id is registered; False skips.
     :param _shared: a dict reused across calls for the *same* spec (``check_all``): falsification
@@ -267,7 +268,7 @@ def _check_one(
     solver = _GoalSolver(ctx, spec, ob, z3_timeout_ms, budget)
     solver.assume_defined = assume_defined and ob.kind != "well-defined"
     solver.time_budget = time_budget
-    solver.deadline = time.perf_counter() + time_budget
+    solver.deadline = budget_clock() + time_budget
     status, info = solver.any_of(_obligation_goals(ob, spec))
     if status == "cex":
         return ObligationResult(ob.name, COUNTEREXAMPLE, info["found_by"], info, regions=solver.regions)
@@ -302,7 +303,7 @@ def _anchor_as_run(spec: Spec, ob: _Obligation, solver: _GoalSolver) -> str | No
             f"{varying} may differ by an ulp between the scalar evaluator of the bounds and the numpy one of the "
             "anchor (libm and numpy's vectorized functions round differently), which the rescaler compares exactly"
         )
-    solver.deadline = time.perf_counter() + solver.time_budget  # a budget of its own
+    solver.deadline = budget_clock() + solver.time_budget  # a budget of its own
     context = (low, high, anchor)
     return ordered_as_run(low, anchor, solver, strict, context) or ordered_as_run(anchor, high, solver, strict, context)
 

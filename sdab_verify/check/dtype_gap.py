@@ -27,11 +27,11 @@ state may be a real state between the observations the env emits, where the answ
 from __future__ import annotations
 
 import itertools
-import time
 from typing import Any
 
 import numpy as np
 
+from sdab_verify.check.context import budget_clock
 from sdab_verify.check.float_order import at_least, at_most, error_bound, rounds_in_order
 from sdab_verify.check.goals import _Goal, _GoalSolver
 from sdab_verify.check.obligations import _Obligation
@@ -61,7 +61,7 @@ def dtype_gap(spec: Spec, ob: _Obligation, solver: _GoalSolver, dtypes: tuple[st
     witnesses = _witnesses(spec, d, closed)
     if any(at_most(low, w) and at_least(high, w) for w in witnesses):
         return None
-    solver.deadline = time.perf_counter() + solver.time_budget  # a budget of its own
+    solver.deadline = budget_clock() + solver.time_budget  # a budget of its own
     # a witness proved inside in exact arithmetic is inside what runs only where the bounds round
     # onto its side of it: a_L = a_U = x*(y + z) - x*y - x*z + 1 is 1 (the action limit) exactly and
     # 1 - 2**-53 in floats at some float32 states, an interval with no float32 in it

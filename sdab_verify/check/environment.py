@@ -10,6 +10,7 @@ observation space is reported: states outside the verified box are not covered b
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from typing import Any
 
@@ -61,16 +62,19 @@ def _spaces(spec: Spec, required: bool | None) -> dict:
             "missing": f"spec '{spec.name}': gymnasium.make({spec.env_id!r}, **{spec.env_kwargs!r}) failed: "
             f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''} ({_SKIP_HINT})"
         }
-    try:  # third-party code again (a space property, close): one line, never a traceback
-        try:
-            return {"observation": env.observation_space, "action": env.action_space, "emitted": _emitted_dtype(env)}
-        finally:
-            env.close()
+    try:  # third-party code again (a space property): one line, never a traceback
+        spaces = {"observation": env.observation_space, "action": env.action_space, "emitted": _emitted_dtype(env)}
     except Exception as err:  # noqa: BLE001
         return {
-            "missing": f"spec '{spec.name}': reading the spaces of gymnasium.make({spec.env_id!r}) or closing it failed: "
+            "missing": f"spec '{spec.name}': reading the spaces of gymnasium.make({spec.env_id!r}) failed: "
             f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''} ({_SKIP_HINT})"
         }
+    finally:
+        # a close() that raises changes nothing read: the env is still compared (were it "missing",
+        # check(env=None) would prove in float32 what the env's float16 actions refute)
+        with contextlib.suppress(Exception):
+            env.close()
+    return spaces
 
 
 def _emitted_dtype(env: Any) -> np.dtype | None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -10,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sdab_verify.check.as_run import FloatDecided
-from sdab_verify.check.context import _Context
+from sdab_verify.check.context import _Context, budget_clock
 from sdab_verify.check.falsify import _confirm
 from sdab_verify.check.forms import _UNDEF, _Atom, _sp, _undefined_value
 from sdab_verify.check.lp import _decide_affine, _single_variable
@@ -333,7 +332,7 @@ class _GoalSolver:
         #: set once well-defined is proved for this dim: definedness side conditions are vacuous
         self.assume_defined = False
         self.time_budget = 20.0
-        self.deadline = time.perf_counter() + self.time_budget
+        self.deadline = budget_clock() + self.time_budget
 
     # -- combinators --------------------------------------------------------------------------
     def any_of(self, goals: Sequence[_Goal]) -> tuple[str, Any]:
@@ -353,7 +352,7 @@ class _GoalSolver:
             hidden = self._undefined_but_finite()
         if hidden is not None:
             return "unknown", hidden
-        if time.perf_counter() > self.deadline:
+        if budget_clock() > self.deadline:
             return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
         key = (goal, self.assume_defined)
         if key in self.ctx.proved_goals:  # unsat does not depend on the obligation
@@ -589,7 +588,7 @@ class _GoalSolver:
         nrel = len(goal.rels)
         unknown = None
         for region in regions:
-            if time.perf_counter() > self.deadline:  # an LP per region: thousands of regions take long
+            if budget_clock() > self.deadline:  # an LP per region: thousands of regions take long
                 return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
             g, *rest = region.leaves
             Ds, context = rest[:nrel], rest[nrel:]
@@ -632,7 +631,7 @@ class _GoalSolver:
         booleans += [sp.Eq(e, 1) for e in extra]
         rels = [] if atoms else list(goal.rels)
         defined = [] if self.assume_defined else [D for D, _ in goal.rels] + [e for e in goal.context if e is not None]
-        remaining_ms = int(1000 * (self.deadline - time.perf_counter()))
+        remaining_ms = int(1000 * (self.deadline - budget_clock()))
         if remaining_ms <= 0:
             return "unknown", f"time budget of {self.time_budget:g} s per obligation exhausted"
         status, info = _z3_decide(

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
 
 from sdab_verify.check.as_run import FloatJump
-from sdab_verify.check.context import _Context
+from sdab_verify.check.context import _Context, budget_clock
 from sdab_verify.check.forms import _UNDEF, _Atom, _undefined_value
 from sdab_verify.check.lp import _decide_affine
 
@@ -112,7 +111,7 @@ class _RegionSplitter:
         self.ctx = ctx
         self.budget = budget
         self.count = 0
-        #: time.perf_counter() after which the split gives up (:class:`_Budget`): the node budget
+        #: budget_clock() after which the split gives up (:class:`_Budget`): the node budget
         #: alone let one obligation run 31 s of LPs against a 10 s time budget (a Min of 40 forms)
         self.deadline = deadline
 
@@ -121,7 +120,7 @@ class _RegionSplitter:
         key = frozenset(atoms)
         cache = self.ctx._feasible_cache
         if key not in cache:
-            if time.perf_counter() > self.deadline:
+            if budget_clock() > self.deadline:
                 raise _Budget()
             status, _ = _decide_affine([a for a in atoms if a.affine is not None], self.ctx, witness=False)
             cache[key] = status != "empty"
@@ -161,7 +160,7 @@ class _RegionSplitter:
         import sympy as sp
 
         self.count += 1
-        if self.count > self.budget or time.perf_counter() > self.deadline:
+        if self.count > self.budget or budget_clock() > self.deadline:
             raise _Budget()
         exprs = tuple(None if e is None else _propagate_undefined(e) for e in exprs)
         split = _next_split(exprs, self.ctx)
