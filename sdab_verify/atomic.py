@@ -37,9 +37,38 @@ def require_writable(folder: str | os.PathLike, what: str) -> Path:
     return path
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
-    """Atomically replace ``path`` with ``data``; parent folders are created."""
+def require_file_location(path: str | os.PathLike, what: str) -> Path:
+    """Check, before the work whose output it receives, that ``path`` can take a file: absent or a
+    regular file, in a folder that can be written.
+
+    :raises SdabError: an empty path, or a folder, FIFO or device there (an atomic write replaces
+        the path, so ``--report /dev/null`` run as root would replace the machine's /dev/null).
+    """
+    from sdab_verify.errors import SdabError
+
+    if not str(path).strip():
+        raise SdabError(f"{what}: an empty path is not a location")
     target = Path(path)
+    _refuse_special(target, what)
+    require_writable(target.parent, what)
+    return target
+
+
+def _refuse_special(target: Path, what: str) -> None:
+    from sdab_verify.errors import SdabError
+
+    if target.exists() and not target.is_file():  # follows links: a link to /dev/null is a device
+        kind = "a folder" if target.is_dir() else "not a regular file (a FIFO or a device)"
+        raise SdabError(f"{what}: {target} is {kind}; a report is written as a new regular file, never over one")
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Atomically replace ``path`` with ``data``; parent folders are created.
+
+    :raises SdabError: ``path`` is a folder, a FIFO or a device (it is never replaced).
+    """
+    target = Path(path)
+    _refuse_special(target, "cannot write")
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
@@ -76,6 +105,7 @@ def save_atomic(path: str | os.PathLike, save: Callable[[Path], Any]) -> Path:
     suffix, because SB3 appends ``.zip`` / ``.pkl`` to a path without it.
     """
     target = Path(path)
+    _refuse_special(target, "cannot write")
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}")
     os.close(fd)

@@ -118,15 +118,13 @@ def _require_report_location(report: str) -> None:
     """The report path is usable before ~10 s of proofs run (they were lost on an unwritable or
     empty ``--report``, which read "cannot write the report .: Device or resource busy").
 
-    :raises SdabError: an empty path, a folder, or a location that cannot be written (exit 2).
+    :raises SdabError: an empty path, a folder, FIFO or device, or a location that cannot be written (exit 2).
     """
-    from sdab_verify.atomic import require_writable
+    from sdab_verify.atomic import require_file_location
 
     if not str(report).strip():
         raise SdabError("--report: an empty path is not a location (--no-report writes none)")
-    if Path(report).is_dir():
-        raise SdabError(f"--report: {report} is a folder, not a file")
-    require_writable(Path(report).parent, "--report")
+    require_file_location(report, "--report")
 
 
 def _write(path: Path, text: str) -> Path:
