@@ -130,6 +130,7 @@ class BoundedActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         action_norm = _real_action(action, self.bound_spec.act_dim, "normalized action")
         low, high = self.bound_spec.bounds(self._obs)
         executed = self.executed_action(action_norm, low, high)
+        self._obs = None  # a step that raises may have moved the env: no stale state to bound next
         obs, reward, terminated, truncated, info = self.env.step(executed)
         info["sdab"] = {"a_low": low, "a_high": high, "action_norm": action_norm, "action": executed}
         self._obs = _flat_obs(obs, self.bound_spec)
@@ -367,6 +368,7 @@ class BoundsMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not self._check(checked):
             # a NaN/inf action: recorded as a violation, never executed; the episode ends here
             return self._last_obs, 0.0, True, False, {"sdab_monitor": {"stopped": "non-finite action"}}
+        self._obs = None  # as in the enforcement: a step that raises leaves no state to check against
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._obs = _flat_obs(obs, self.bound_spec)
         self._last_obs = obs
