@@ -205,12 +205,7 @@ def test_review6_the_code_that_acts_for_an_sdab_agent_is_hashed():
 # report is written by sdab_verify.atomic: a temporary file os.replace'd over the target. Run as root,
 # `sdab prove --report /dev/null` (the usual "discard it") replaced the machine's /dev/null with a
 # regular file (measured in this review, then restored with mknod). A FIFO shows it without harm.
-@pytest.mark.xfail(
-    strict=True,
-    reason="atomic.write_bytes_atomic os.replace's over any existing path: a device or FIFO given as the "
-    "report location is replaced by a regular file (/dev/null as root); prove._require_report_location "
-    "and atomic.require_writable let it through",
-)
+# Fixed in a9b0baa (atomic refuses a location that is not a regular file): a regression test now.
 def test_review6_a_report_path_that_is_not_a_regular_file_is_not_replaced(tmp_path):
     import os
     import stat
@@ -237,11 +232,7 @@ def test_review6_a_report_path_that_is_not_a_regular_file_is_not_replaced(tmp_pa
 # cores) FAILED on verify/pendulum-stabilize/bsac_lin_seed0 -- "unknown", 100% of the domain proved,
 # 2.2 CPU-s in 12.4 s wall -- and passed on the next two runs. Here the load is simulated: a wall clock
 # running 50x faster than the CPU time the check gets (b0dff4b's code turned unknown from 12x, HEAD's at 50x).
-@pytest.mark.xfail(
-    strict=True,
-    reason="check's time budget is measured in wall-clock time (time.perf_counter in check/core.py, "
-    "goals.py, regions.py, dtype_gap.py): a shipped spec's required verdict turns unknown under CPU load",
-)
+# Fixed in 6016227 (check.context.budget_clock: CPU seconds): a regression test now.
 def test_review6_a_shipped_verdict_does_not_depend_on_the_machines_load(monkeypatch):
     import time
 
@@ -263,6 +254,7 @@ def test_review6_a_shipped_verdict_does_not_depend_on_the_machines_load(monkeypa
 # that catches the error and steps on gets actions rescaled into (and checked against) the old state's
 # bounds. Here: state 4.0 ([a_L, a_U] = [0.4, 0.9]); the failing step moves it to 9.0 ([0.9, 1.4]);
 # the next step executes 0.4 (ã = -1 into the old interval) and the monitor counts nothing.
+# Fixed in 15a5749 (a step that raises leaves no state: ResetNeeded): a regression test now.
 class _MovesThenRaises:
     """A 1-D env at 4.0 whose first step moves it to 9.0 and raises (a physics error mid-step)."""
 
@@ -291,11 +283,6 @@ class _MovesThenRaises:
         return Env()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="wrappers.BoundedActionWrapper.step / BoundsMonitor.step keep self._obs when env.step raises "
-    "(a6850e7 clears it only in reset): the next step is bounded at, and checked against, the stale state",
-)
 @pytest.mark.parametrize("method", ["lin", None])
 def test_review6_a_step_after_a_step_that_raised_is_reset_needed(method):
     import gymnasium as gym
@@ -331,6 +318,7 @@ def test_review6_a_step_after_a_step_that_raised_is_reset_needed(method):
 # certify's check stage and the pytest plugin call -- then goes on without the env, in the default
 # float32, and proves non-empty for a float16 env that holds no action in [0.1, 0.1 + 1e-5] (885b177's
 # case). Before 10ed6f3 that close() was a traceback; with a close() that works it is a counterexample.
+# Fixed in 6016227 (the spaces it showed are compared): a regression test now.
 def _half_env_spec(name: str, close_raises: bool):
     import gymnasium as gym
     import numpy as np
@@ -360,12 +348,6 @@ def _half_env_spec(name: str, close_raises: bool):
     )  # fmt: skip
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="check/environment._spaces wraps env.close() with the reading of the spaces: a close() that "
-    "raises makes a registered env 'missing', and compare_environment(required=None) then checks in "
-    "float32 (proved) what the env's float16 action space refutes",
-)
 def test_review6_an_env_whose_close_raises_is_still_compared(monkeypatch):
     import gymnasium as gym
 
