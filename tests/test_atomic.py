@@ -45,3 +45,18 @@ def test_an_absent_file_in_a_folder_to_be_created_is_a_location(tmp_path):
     assert require_file_location(tmp_path / "a" / "b.md", "--report") == tmp_path / "a" / "b.md"
     with pytest.raises(SdabError, match="empty path"):
         require_file_location(" ", "--report")
+
+
+@pytest.mark.parametrize("where", ["", "fifo", "folder"])
+def test_sdab_check_refuses_an_unusable_report_location_before_the_proofs(tmp_path, monkeypatch, where):
+    """``sdab check --all --report ''`` ran every proof and wrote nothing (an empty path read as "no
+    report"); a FIFO there was replaced after a minute of proofs."""
+    import sdab_verify.check.cli as check_cli
+    from sdab_verify.cli import main
+
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "folder").mkdir()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(check_cli, "check_all", lambda **kw: pytest.fail("the proofs ran first"))
+    assert main(["check", "--all", "--report", where]) == 2
+    assert stat.S_ISFIFO((tmp_path / "fifo").stat().st_mode)

@@ -7,7 +7,7 @@ import json
 import shlex
 from pathlib import Path
 
-from sdab_verify.atomic import require_writable
+from sdab_verify.atomic import require_file_location
 from sdab_verify.check.core import check, check_all
 from sdab_verify.check.fuzz import run_fuzzer
 from sdab_verify.check.report import write_report
@@ -50,8 +50,8 @@ def run_cli(args: argparse.Namespace) -> int:
         if args.spec:
             raise SdabError("give either SPEC or --all, not both")
         rescalers = (args.rescale,) if args.rescale else RESCALERS
-        if args.report:
-            require_writable(Path(args.report).parent, "--report")  # before a minute of proofs
+        if args.report is not None:
+            require_file_location(args.report, "--report")  # before a minute of proofs
         results = check_all(rescalers=rescalers, seed=args.seed, env=not args.no_env)
         if args.report:
             fuzz = run_fuzzer(args.fuzz, seed=args.seed) if args.fuzz > 0 else None
@@ -66,7 +66,7 @@ def run_cli(args: argparse.Namespace) -> int:
         return max(r.exit_code for r in results)
     if not args.spec:
         raise SdabError("missing SPEC (a shipped name, path/to/spec.py[:NAME]) or --all")
-    if args.report:
+    if args.report is not None:
         raise SdabError("--report needs --all")
     result = check(args.spec, args.rescale, seed=args.seed, env=not args.no_env)
     if args.json:
