@@ -74,6 +74,54 @@ def require_replayable(case: Any) -> None:
 MLP_MAX_LAYERS, MLP_MAX_WIDTH = 3, 64
 
 
+#: per policy kind, the fields its replay reads besides its actions / sizes (checked below): every
+#: one the fuzzer writes is required, with one of the values it writes (an unknown activation or
+#: head replayed as relu / a raw head; a missing dtype raised KeyError at the first step, read as
+#: "still fails")
+_POLICY_FIELDS: dict[str, tuple[str, ...]] = {
+    "constant": ("dtype",),
+    "cycle": ("dtype",),
+    "random-extremes": ("seed", "act_dim", "dtype", "valid_only"),
+    "mlp": ("seed", "act_dim", "dtype", "activation", "head"),
+    "truncated-normal": ("seed", "dtype"),
+    "agent": ("path",),
+}
+
+#: the values each of those fields may hold (what sdab_verify.strategies draws), and how to say so
+_FIELD_VALUES: dict[str, tuple[Callable[[Any, Spec], bool], Callable[[Spec], str]]] = {
+    "dtype": (lambda v, _s: v in ("float32", "float64"), lambda _s: "float32 | float64"),
+    "activation": (lambda v, _s: v in ("tanh", "relu"), lambda _s: "tanh | relu"),
+    "head": (lambda v, _s: v in ("tanh", "clip", "sin", "raw"), lambda _s: "tanh | clip | sin | raw"),
+    "valid_only": (lambda v, _s: type(v) is bool, lambda _s: "true | false"),
+    "act_dim": (lambda v, s: type(v) is int and v == s.act_dim, lambda s: f"the spec's {s.act_dim}"),
+    "path": (lambda v, _s: isinstance(v, str) and v != "", lambda _s: "an agent file's path"),
+}
+
+
+def _require_policy_fields(kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError]) -> None:
+    """Each field the kind's replay reads is present and holds a value the fuzzer writes; the same
+    fields are checked when present on any other kind (they are never read there)."""
+    from sdab_verify.cli import is_seed
+
+    required = _POLICY_FIELDS.get(kind, ())
+    for name in ("seed", *_FIELD_VALUES):
+        if name not in params and name not in required:
+            continue
+        value = params.get(name)
+        if name == "seed":
+            ok, want = name in params and is_seed(value), "an integer in [0, 2**32 - 1]"
+        else:
+            check, says = _FIELD_VALUES[name]
+            ok, want = name in params and check(value, spec), says(spec)
+        if not ok:
+            raise bad(f"policy.{name}", value if name in params else "(missing)", want)
+
+
+def _numbers(v: Any, n: int) -> bool:
+    """``v`` is a list of ``n`` numbers (int or float, never a bool: JSON true is no coordinate)."""
+    return isinstance(v, list) and len(v) == n and all(type(x) in (int, float) for x in v)
+
+
 def _require_replayable_policy(
     kind: str, params: dict, spec: Spec, bad: Callable[..., SdabError], *, acts: bool = True
 ) -> None:
@@ -81,14 +129,7 @@ def _require_replayable_policy(
     two 10^5-unit layers asked for 74.5 GiB (in ``reset``, before any step) and read "still fails"
     (exit 1) on a MemoryError, and ``act_dim`` sized the emitters' draws. The emitters' actions are
     checked only for a case that steps (``acts``; one that does not is "no evidence either way")."""
-    from sdab_verify.cli import is_seed
-
-    if "seed" in params and not is_seed(params["seed"]):
-        raise bad("policy.seed", params["seed"], "an integer in [0, 2**32 - 1]")
-    if "dtype" in params and params["dtype"] not in ("float32", "float64"):
-        raise bad("policy.dtype", params["dtype"], "float32 | float64")
-    if "act_dim" in params and not (type(params["act_dim"]) is int and params["act_dim"] == spec.act_dim):
-        raise bad("policy.act_dim", params["act_dim"], f"the spec's {spec.act_dim}")
+    _require_policy_fields(kind, params, spec, bad)
     if kind in _EMITTER_FIELDS:
         return _require_emitter(kind, params, spec, bad) if acts else None
     if kind != "mlp":
@@ -100,9 +141,9 @@ def _require_replayable_policy(
         and all(type(w) is int and 1 <= w <= MLP_MAX_WIDTH for w in widths)
     ):
         raise bad("policy.widths", widths, f"at most {MLP_MAX_LAYERS} layer widths in [1, {MLP_MAX_WIDTH}]")
-    for key in ("obs_low", "obs_high"):
-        if not (isinstance(params.get(key), list) and len(params[key]) == spec.obs_dim):
-            raise bad(f"policy.{key}", params.get(key), f"{spec.obs_dim} numbers (the spec's domain)")
+    for key in ("obs_low", "obs_high"):  # finite numbers: a string or null made the first step raise
+        if not (_numbers(params.get(key), spec.obs_dim) and all(math.isfinite(v) for v in params[key])):
+            raise bad(f"policy.{key}", params.get(key), f"{spec.obs_dim} finite numbers (the spec's domain)")
     scale = params.get("scale")
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.01 <= scale <= 100.0:
         raise bad("policy.scale", scale, "a number in the fuzzer's range [0.01, 100]")
@@ -116,23 +157,20 @@ def _require_emitter(kind: str, params: dict, spec: Spec, bad: Callable[..., Sda
     """Actions of the spec's size, a cycle period >= 1 (0 divided by zero at the first step: an
     "error" event read as "still fails", exit 1), truncated-normal parameters in the fuzzer's ranges."""
 
-    def numbers(v: Any, n: int) -> bool:
-        return isinstance(v, list) and len(v) == n and all(type(x) in (int, float) for x in v)
-
     d = spec.act_dim
-    if kind == "constant" and not numbers(params.get("value"), d):
+    if kind == "constant" and not _numbers(params.get("value"), d):
         raise bad("policy.value", params.get("value"), f"{d} numbers")
     if kind == "cycle":
         values, period = params.get("values"), params.get("period")
-        if not (isinstance(values, list) and values and all(numbers(v, d) for v in values)):
+        if not (isinstance(values, list) and values and all(_numbers(v, d) for v in values)):
             raise bad("policy.values", values, f"a non-empty list of actions of {d} numbers")
         if type(period) is not int or period < 1:
             raise bad("policy.period", period, "an integer >= 1")
     if kind == "truncated-normal":
         mu, sigma = params.get("mu"), params.get("sigma")
-        if not (numbers(mu, d) and all(math.isfinite(m) and abs(m) <= 1e3 for m in mu)):
+        if not (_numbers(mu, d) and all(math.isfinite(m) and abs(m) <= 1e3 for m in mu)):
             raise bad("policy.mu", mu, f"{d} numbers in the fuzzer's range [-1e3, 1e3]")
-        if not (numbers(sigma, d) and all(1e-6 <= x <= 1e3 for x in sigma)):
+        if not (_numbers(sigma, d) and all(1e-6 <= x <= 1e3 for x in sigma)):
             raise bad("policy.sigma", sigma, f"{d} numbers in the fuzzer's range [1e-6, 1e3]")
 
 

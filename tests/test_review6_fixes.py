@@ -1,0 +1,83 @@
+"""Regression tests of H-X's fixes for review 6 (tests/test_review6.py's strict xfails), and the
+holes found next to them: each starts from what the fuzzer / the tool writes, so it cannot pass
+vacuously, and each fails on the code before its fix."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+
+from sdab_verify.errors import SdabError
+
+
+# -- sdab certify --replay: every field of a case's policy the replay reads --------------------------
+def _genuine_case(kind: str) -> dict:
+    from hypothesis import find, settings
+
+    from sdab_verify import strategies as sst
+
+    quiet = settings(database=None, derandomize=True)
+    family = {"mlp": "mlp", "truncated-normal": "truncated_normal"}.get(kind, "adversarial")
+    strategy = sst.rollouts("pendulum-stabilize", horizon=3, max_envs=1, kinds=[family])
+    case = find(strategy, lambda c: c.policy.kind == kind and c.horizon >= 1, settings=quiet).to_json()
+    if kind == "random-extremes":  # the fuzzer's valid_only=True variant: it replays without a failure
+        case["policy"]["valid_only"] = True
+    return case
+
+
+def _replay(tmp_path, case: dict):
+    from sdab_verify.certify.cli import replay_case
+
+    path = tmp_path / "case.json"
+    path.write_text(json.dumps({"case": case}))
+    return replay_case(path)
+
+
+_MISSING = object()
+
+TAMPERED = [
+    ("mlp", "seed", _MISSING),
+    ("mlp", "seed", -1),
+    ("mlp", "act_dim", _MISSING),
+    ("mlp", "dtype", "float16"),
+    ("mlp", "activation", _MISSING),
+    ("mlp", "head", None),
+    ("mlp", "obs_high", ["nan", 1.0, 1.0]),  # the json_safe spelling of NaN: a float again when read
+    ("mlp", "obs_low", [True, False, True]),
+    ("mlp", "scale", "nan"),
+    ("random-extremes", "valid_only", _MISSING),
+    ("random-extremes", "valid_only", "no"),
+    ("random-extremes", "seed", _MISSING),
+    ("random-extremes", "act_dim", _MISSING),
+    ("random-extremes", "dtype", _MISSING),
+    ("truncated-normal", "seed", _MISSING),
+    ("truncated-normal", "dtype", _MISSING),
+    ("cycle", "dtype", "int8"),
+]
+
+
+@pytest.mark.parametrize(("kind", "field", "value"), TAMPERED, ids=[f"{k}-{f}-{'missing' if v is _MISSING else v}" for k, f, v in TAMPERED])
+def test_a_tampered_policy_field_is_bad_input_naming_it(tmp_path, kind, field, value):
+    case = _genuine_case(kind)
+    assert field in case["policy"]  # the fuzzer writes the field
+    assert not _replay(tmp_path, case).failed  # as the fuzzer wrote it: replays, no failure
+    tampered = copy.deepcopy(case)
+    if value is _MISSING:
+        del tampered["policy"][field]
+    else:
+        tampered["policy"][field] = value
+    with pytest.raises(SdabError, match=f"policy.{field}") as info:
+        _replay(tmp_path, tampered)
+    assert info.value.exit_code == 2
+
+
+@pytest.mark.parametrize("path", [3, None, ""])
+def test_an_agent_case_whose_path_is_not_a_path_is_bad_input(tmp_path, path):
+    """os.stat(3) stats file descriptor 3: an agent case's path must be a file's path."""
+    case = _genuine_case("constant")
+    case["policy"] = {"kind": "agent", "path": path}
+    with pytest.raises(SdabError, match="policy.path") as info:
+        _replay(tmp_path, case)
+    assert info.value.exit_code == 2
