@@ -129,7 +129,8 @@ def _require_replayable_policy(
     two 10^5-unit layers asked for 74.5 GiB (in ``reset``, before any step) and read "still fails"
     (exit 1) on a MemoryError, and ``act_dim`` sized the emitters' draws. The emitters' actions are
     checked only for a case that steps (``acts``; one that does not is "no evidence either way")."""
-    _require_policy_fields(kind, params, spec, bad)
+    if acts:  # one that does not step reads none of them: "no evidence either way", said by the caller
+        _require_policy_fields(kind, params, spec, bad)
     if kind in _EMITTER_FIELDS:
         return _require_emitter(kind, params, spec, bad) if acts else None
     if kind != "mlp":
