@@ -20,6 +20,7 @@ from sdab_verify.errors import SdabError
 # b8a2967 / d4f2ac0 (fuzz/replay_checks.py) promise that a case file is input: "never 'still fails' /
 # 'no longer fails' read from a malformed case". A field the checks do not look at still reaches the
 # replay, whose error event then reads as "still fails".
+# Fixed in 4cc2744 (every policy field the replay reads is checked): regression tests now.
 def _genuine_case(kind: str) -> dict:
     from hypothesis import find, settings
 
@@ -39,12 +40,6 @@ def _replay(tmp_path, case: dict):
     return replay_case(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fuzz/replay_checks._require_replayable_policy checks only the length of policy.obs_low / "
-    "obs_high: strings or nulls there make the replay's MLP raise at its first step (an 'error' event), "
-    "read as 'still fails' (exit 1) instead of bad input (exit 2)",
-)
 @pytest.mark.parametrize("entries", [["a", "b", "c"], [None, None, None], [[1.0], [2.0], [3.0]]])
 def test_review6_mlp_case_with_non_numeric_domain_is_bad_input(tmp_path, entries):
     case = _genuine_case("mlp")
@@ -55,11 +50,6 @@ def test_review6_mlp_case_with_non_numeric_domain_is_bad_input(tmp_path, entries
     assert info.value.exit_code == 2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fuzz/replay_checks does not check policy.activation / policy.head against the fuzzer's choices "
-    "(tanh|relu, tanh|clip|sin|raw): 'foo' replays as relu / a raw head and reads 'no longer fails' (exit 0)",
-)
 @pytest.mark.parametrize("field", ["activation", "head"])
 def test_review6_mlp_case_with_an_unknown_activation_is_bad_input(tmp_path, field):
     case = _genuine_case("mlp")
@@ -70,11 +60,6 @@ def test_review6_mlp_case_with_an_unknown_activation_is_bad_input(tmp_path, fiel
     assert info.value.exit_code == 2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fuzz/replay_checks does not require policy.dtype (every emitter case the fuzzer writes has "
-    "it): without it the emitter raises KeyError('dtype') at its first step, read as 'still fails' (exit 1)",
-)
 @pytest.mark.parametrize("kind", ["constant", "cycle"])
 def test_review6_emitter_case_without_its_dtype_is_bad_input(tmp_path, kind):
     case = _genuine_case(kind)
