@@ -81,3 +81,51 @@ def test_an_agent_case_whose_path_is_not_a_path_is_bad_input(tmp_path, path):
     with pytest.raises(SdabError, match="policy.path") as info:
         _replay(tmp_path, case)
     assert info.value.exit_code == 2
+
+
+# -- hashes.code: every module the certifying code runs ----------------------------------------------
+#: modules of sdab_verify the certifying code imports that decide no verdict (one-line errors, atomic
+#: writes, a silenced stdout, the package's version string -- recorded in hashes.versions)
+_DECIDES_NOTHING = {"errors", "atomic", "quiet", "__version__", ""}
+
+
+def _imported_sdab_modules(hashed: dict[str, str]) -> set[str]:
+    """The top-level sdab_verify modules / subpackages imported anywhere in the hashed files."""
+    import ast
+    from pathlib import Path
+
+    import sdab_verify
+    import sdab_verify.proofs as proofs
+
+    package, provers = Path(sdab_verify.__file__).parent, Path(proofs.__path__[0])
+    found: set[str] = set()
+    for name in hashed:
+        where = Path(name).relative_to("sdab_verify")
+        path = package / where if (package / where).is_file() else provers / where.relative_to("proofs")
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("sdab_verify"):
+                parts = node.module.split(".")
+                found |= {parts[1]} if len(parts) > 1 else {a.name for a in node.names}
+            elif isinstance(node, ast.Import):
+                found |= {a.name.split(".")[1] for a in node.names if a.name.startswith("sdab_verify.")}
+    return found
+
+
+def test_every_module_the_certifying_code_imports_is_hashed():
+    """Was: sdab_verify.algos (the policy classes an sdab agent is rebuilt with), hyperparams (their
+    std clamp), traces / trace_reader (the audit's margins), cli / inputs (the parsers of every
+    stage's input) were in no hash -- a worker running another algos.py was the same worker."""
+    from sdab_verify.certify.certificate import code_hashes
+
+    hashed = code_hashes()
+    covered = {_top(name) for name in hashed}
+    missing = _imported_sdab_modules(hashed) - covered - _DECIDES_NOTHING
+    assert not missing, f"imported by the certifying code, in no hash: {sorted(missing)}"
+    assert {"algos", "distributions", "rescale", "_rescale_kernels", "wrappers", "spec", "spec_compile"} <= covered
+    assert "loading" in covered and "sdab_verify/loading/policy.py" in hashed
+
+
+def _top(name: str) -> str:
+    """``sdab_verify/loading/policy.py`` -> ``loading``; ``sdab_verify/algos.py`` -> ``algos``."""
+    top = name.split("/")[1]
+    return top[:-3] if top.endswith(".py") else top

@@ -341,6 +341,12 @@ CERTIFYING_CODE = (
     "verify",
     "proofs",  # installed as sdab_verify.proofs from the repository's proofs/ (the prove stage's provers)
     "pytest_plugin",
+    "algos",  # the policy classes the loader rebuilds sdab agents with: what the audit and the fuzz run
+    "hyperparams",  # algos' std clamp
+    "traces",  # the audit's margins are read from its trace
+    "trace_reader",
+    "cli",  # the seed / number parsers every stage's input passes through
+    "inputs",  # how a config / case file is read
 )
 
 
