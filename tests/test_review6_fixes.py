@@ -129,3 +129,46 @@ def _top(name: str) -> str:
     """``sdab_verify/loading/policy.py`` -> ``loading``; ``sdab_verify/algos.py`` -> ``algos``."""
     top = name.split("/")[1]
     return top[:-3] if top.endswith(".py") else top
+
+
+# -- a by-construction verify entry that is not proved says why ---------------------------------------
+_STABILIZE_LIN = "reports/agents/pendulum/pendulum-stabilize/bsac_lin_seed0.zip"
+
+
+def _verify_entry() -> dict:
+    from pathlib import Path
+
+    from sdab_verify.certify.verifies import run_verify_task
+
+    agent = Path(__file__).resolve().parents[1] / _STABILIZE_LIN
+    task = {"agent": str(agent), "spec": "pendulum-stabilize", "required": True, "enforce": "lin", "budget_s": 30.0}
+    return run_verify_task({**task, "source": "test"})
+
+
+def test_an_entry_unknown_by_its_spec_check_names_the_open_obligation(monkeypatch):
+    """Was: the certificate said 'unknown (proved 100.000%, ...)' -- the spec check's unknown
+    obligation that made the verdict was in no entry."""
+    from types import SimpleNamespace
+
+    import sdab_verify.check as check_module
+    from sdab_verify.certify.kinds import kind_of
+
+    real = check_module.check
+
+    def one_open(*args, **kwargs):
+        checked = real(*args, **kwargs)
+        first = checked.obligations[0]
+        opened = SimpleNamespace(name=first.name, verdict="unknown", method=first.method)
+        return SimpleNamespace(obligations=[opened, *checked.obligations[1:]], environment=checked.environment)
+
+    monkeypatch.setattr(check_module, "check", one_open)
+    e = _verify_entry()
+    assert e["verdict"] == "unknown" and not e["passed"] and e["shares"]["proved"] == 1.0
+    assert "spec check" in e["reason"] and "unknown" in e["reason"]
+    text = kind_of(e).describe(e)
+    assert "spec check" in text and "proved 100.000%" in text  # the why, and what the search found
+
+
+def test_a_proved_entry_has_no_reason():
+    e = _verify_entry()
+    assert e["verdict"] == "proved" and e["passed"] and "reason" not in e

@@ -34,7 +34,7 @@ from sdab_verify.certify.stage import Context, Stage, Submit
 from sdab_verify.errors import SdabError
 from sdab_verify.vocab import PROVED, UNKNOWN
 
-__all__ = ["VerifyStage", "check_verify_entries", "run_verify_task", "verify_settings"]
+__all__ = ["VerifyStage", "check_verify_entries", "construction_gap", "run_verify_task", "verify_settings"]
 
 #: counterexamples copied into a certificate entry (the verifier's own JSON keeps them all)
 KEEP = 3
@@ -164,11 +164,13 @@ def run_verify_task(task: dict) -> dict:
         return entry(
             name, "verify", False, verdict=UNKNOWN, reason=str(err), seconds=time.perf_counter() - t0, **common
         )
+    gap = construction_gap(result.by_construction) if result.verdict != PROVED else None
     return entry(
         name,
         "verify",
         result.verdict == PROVED,
         verdict=result.verdict,
+        **({"reason": gap} if gap else {}),  # why a by-construction verdict is not proved: its shares do not say
         mode=result.mode,
         shares=result.shares,
         decided_share=result.decided_share,
@@ -178,6 +180,37 @@ def run_verify_task(task: dict) -> dict:
         seconds=time.perf_counter() - t0,
         **common,
     )
+
+
+def construction_gap(by_construction: dict | None) -> str | None:
+    """Why a by-construction verdict is not proved whatever the search found: the rescaler proof that
+    does not go through, or the spec check's needed obligations that are not proved (None: neither).
+
+    >>> construction_gap({"rescaler_proof": {"ok": False, "failed": ["L1 (symbolic)"]},
+    ...                   "rescaler": "lin", "spec_check": {"proved": True, "obligations": []}})
+    "the rescaler's own proofs do not go through on this code (L1 (symbolic)): no guarantee to cite"
+
+    :param by_construction: :attr:`sdab_verify.verify.VerifyResult.by_construction`.
+    """
+    if not by_construction:
+        return None
+    gaps = []
+    proof = by_construction.get("rescaler_proof") or {}
+    if proof and not proof.get("ok"):
+        failed = ", ".join(map(str, proof.get("failed") or ())) or "no detail"
+        gaps.append(f"the rescaler's own proofs do not go through on this code ({failed}): no guarantee to cite")
+    check = by_construction.get("spec_check") or {}
+    if not check.get("proved", False):
+        open_ = [
+            f"{o['name']} {o['verdict']}"
+            for o in check.get("obligations") or ()
+            if o.get("verdict") != PROVED and o.get("needed", True)
+        ]
+        gaps.append(
+            f"the spec check for sigma_{by_construction.get('rescaler')} does not pass "
+            f"({', '.join(open_) or 'no obligation needed'}): the rescaler's guarantee does not cover this spec"
+        )
+    return "; ".join(gaps) or None
 
 
 class VerifyStage(Stage):
@@ -250,10 +283,11 @@ def _no_agent_entry(unmatched: dict) -> dict:
 
 
 def _describe(e: dict) -> str:
-    if e.get("reason"):
-        return f"{e.get('verdict', UNKNOWN)}: {e['reason']}"
     shares = e.get("shares") or {}
     text = ", ".join(f"{k} {100 * v:.3f}%" for k, v in shares.items())
+    searched = f" (search: {text} of the domain)" if shares else ""
+    if e.get("reason"):
+        return f"{e.get('verdict', UNKNOWN)}: {e['reason']}{searched}"
     return f"{e.get('verdict', UNKNOWN)} ({text} of the domain)"
 
 
