@@ -172,3 +172,66 @@ def test_an_entry_unknown_by_its_spec_check_names_the_open_obligation(monkeypatc
 def test_a_proved_entry_has_no_reason():
     e = _verify_entry()
     assert e["verdict"] == "proved" and e["passed"] and "reason" not in e
+
+
+# -- an agent's bytes are the same in every stage that used it ----------------------------------------
+def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_path, monkeypatch):
+    """The review's case, the other way round and restored: the file is re-saved while the verify
+    stage reads it and put back after, so the file at the end is the audit's -- the certificate
+    named the audit's bytes and passed a proof about others."""
+    import shutil
+    import textwrap
+    from pathlib import Path
+
+    import sdab_verify.certify.verifies as verifies
+    from sdab_verify.certify import certify
+    from sdab_verify.certify.config import load_config
+
+    root = Path(__file__).resolve().parents[1] / "reports/agents/pendulum/pendulum-avoid"
+    folder = tmp_path / "agents" / "pendulum" / "pendulum-avoid"
+    folder.mkdir(parents=True)
+    for suffix in (".zip", ".json"):
+        shutil.copy(root / f"bsac_lin_seed0{suffix}", folder / f"bsac_lin_seed0{suffix}")
+    agent, other = folder / "bsac_lin_seed0.zip", (root / "bsac_lin_seed1.zip").read_bytes()
+    glob = f"{tmp_path / 'agents'}/pendulum/pendulum-avoid/bsac_lin_seed*.zip"
+    config = tmp_path / "certify.toml"
+    config.write_text(
+        textwrap.dedent(f"""
+        seed = 0
+        output_dir = "{tmp_path / "out"}"
+        certificate = "{tmp_path / "certificate"}"
+        workers = 1
+        [budget.default]
+        steps = 100
+        audit_episodes = 1
+        audit_max_steps = 20
+        [prove]
+        enabled = false
+        [verify]
+        budget_s = 30
+        [[verify.agents]]
+        glob = "{glob}"
+        enforce = "lin"
+        [audit]
+        seed = 0
+        [[audit.agents]]
+        glob = "{glob}"
+        enforce = "lin"
+        """)
+    )
+    real = verifies.run_verify_task
+
+    def swapped_while_verified(task):
+        original = agent.read_bytes()
+        agent.write_bytes(other)
+        try:
+            return real(task)
+        finally:
+            agent.write_bytes(original)  # the file at the end is the one the audit ran
+
+    monkeypatch.setattr(verifies, "run_verify_task", swapped_while_verified)
+    with pytest.raises(SdabError, match="changed during the campaign") as info:
+        certify(load_config(str(config)), quiet=True)
+    assert info.value.exit_code == 1 and str(agent) in str(info.value)
+    monkeypatch.setattr(verifies, "run_verify_task", real)  # the twin: the same campaign, untouched, passes
+    assert certify(load_config(str(config)), quiet=True).passed

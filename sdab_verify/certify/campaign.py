@@ -166,7 +166,7 @@ def certify(
                 f"{backend.workers} worker(s) on the {backend.name} backend; output in {cfg.output_dir}/"
             )
             checks = _run_stages(ctx, backend)
-        _require_unchanged(fuzzed)
+        _require_unchanged(fuzzed, checks)
     except SdabError as err:
         ctx.progress.close()
         if write:
@@ -259,13 +259,29 @@ def _agent_digests(paths: list[str]) -> dict[str, str]:
     return {p: hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in sorted(set(paths))}
 
 
-def _require_unchanged(before: dict[str, str]) -> None:
-    """The fuzz stage's agents are the bytes ``hashes.agents`` names: a file replaced while the shards
-    ran (a training run saving its checkpoint) made the certificate name bytes some shards never
-    fuzzed -- its evidence is of two agents.
+def _require_unchanged(before: dict[str, str], checks: list[dict] = ()) -> None:
+    """Every stage that used an agent used the same bytes, the ones ``hashes.agents`` names: a file
+    replaced while the campaign ran (a training run saving its checkpoint) made the certificate name
+    bytes some shards never fuzzed, or pass an agent audited as one file and verified as another --
+    its evidence is of two agents.
 
+    :param before: the fuzz stage's agents, hashed before the stages ran (and hashed again now:
+        ``hashes.agents`` hashes them when the certificate is written).
+    :param checks: the entries; each audit / verify entry names the bytes it ran (``agent_sha256``).
     :raises SdabError: an agent file changed or vanished during the campaign (exit code 1).
     """
+    used: dict[str, tuple[str, str]] = {path: (digest, "the fuzz stage loaded it") for path, digest in before.items()}
+    for c in checks:  # in certificate order: the first stage to name an agent's bytes is the one compared
+        path, digest = c.get("agent"), c.get("agent_sha256")
+        if not (isinstance(path, str) and isinstance(digest, str)):
+            continue
+        first, how = used.setdefault(path, (digest, f"{c.get('name')} ran it"))
+        if digest != first:
+            raise SdabError(
+                f"the agent {path} changed during the campaign ({how} as {first[:12]}..., {c.get('name')} "
+                f"as {digest[:12]}...): its evidence is of more than one file; run again",
+                exit_code=1,
+            )
     for path, digest in before.items():
         try:
             now = hashlib.sha256(Path(path).read_bytes()).hexdigest()
