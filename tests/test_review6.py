@@ -168,11 +168,7 @@ def test_review6_agent_replaced_between_audit_and_verify_fails_the_campaign(tmp_
 # the plugin. An sdab agent (policy_class sdab_verify.algos.BSACPolicy / BTD3Policy) is rebuilt by the
 # loader from sdab_verify.algos -- TruncatedNormalActor.forward is what the audit and the fuzz stage's
 # agent source execute -- and that file is in no hash: a worker running another algos.py is the same worker.
-@pytest.mark.xfail(
-    strict=True,
-    reason="certify/certificate.CERTIFYING_CODE lacks 'algos' (the policy classes the loader rebuilds "
-    "sdab agents with: what the audit and the fuzz agent source execute)",
-)
+# Fixed in 8515606 (hashes.code covers algos): a regression test now.
 def test_review6_the_code_that_acts_for_an_sdab_agent_is_hashed():
     from pathlib import Path
 
@@ -358,11 +354,7 @@ def test_review6_an_env_whose_close_raises_is_still_compared(monkeypatch):
 # The `make demo` failure above read "verify/pendulum-stabilize/bsac_lin_seed0: FAILED, unknown (proved
 # 100.000%, counterexample 0.000%, unknown 0.000% of the domain)": the entry keeps the search's shares,
 # not the failed rescaler proof (or the spec check's unknown obligation) that made the verdict.
-@pytest.mark.xfail(
-    strict=True,
-    reason="certify/verifies.run_verify_task drops result.by_construction: an unknown verdict from the "
-    "spec check or the rescaler proof has no reason in the certificate (its text says 'proved 100%')",
-)
+# Fixed in a64d71e (the entry keeps why): a regression test now.
 def test_review6_an_unknown_by_construction_entry_says_why(monkeypatch):
     from pathlib import Path
     from types import SimpleNamespace
