@@ -175,10 +175,12 @@ def test_a_proved_entry_has_no_reason():
 
 
 # -- an agent's bytes are the same in every stage that used it ----------------------------------------
-def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_path, monkeypatch):
+@pytest.mark.parametrize("spelled", ["absolute", "relative"])
+def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_path, monkeypatch, spelled):
     """The review's case, the other way round and restored: the file is re-saved while the verify
     stage reads it and put back after, so the file at the end is the audit's -- the certificate
-    named the audit's bytes and passed a proof about others."""
+    named the audit's bytes and passed a proof about others. ``relative``: the verify entry names
+    the file by a relative path, the audit by an absolute one -- still one file."""
     import shutil
     import textwrap
     from pathlib import Path
@@ -194,6 +196,8 @@ def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_p
         shutil.copy(root / f"bsac_lin_seed0{suffix}", folder / f"bsac_lin_seed0{suffix}")
     agent, other = folder / "bsac_lin_seed0.zip", (root / "bsac_lin_seed1.zip").read_bytes()
     glob = f"{tmp_path / 'agents'}/pendulum/pendulum-avoid/bsac_lin_seed*.zip"
+    monkeypatch.chdir(tmp_path)
+    verify_glob = "agents/pendulum/pendulum-avoid/bsac_lin_seed*.zip" if spelled == "relative" else glob
     config = tmp_path / "certify.toml"
     config.write_text(
         textwrap.dedent(f"""
@@ -210,7 +214,7 @@ def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_p
         [verify]
         budget_s = 30
         [[verify.agents]]
-        glob = "{glob}"
+        glob = "{verify_glob}"
         enforce = "lin"
         [audit]
         seed = 0
@@ -232,6 +236,6 @@ def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_p
     monkeypatch.setattr(verifies, "run_verify_task", swapped_while_verified)
     with pytest.raises(SdabError, match="changed during the campaign") as info:
         certify(load_config(str(config)), quiet=True)
-    assert info.value.exit_code == 1 and str(agent) in str(info.value)
+    assert info.value.exit_code == 1 and "bsac_lin_seed0.zip" in str(info.value)
     monkeypatch.setattr(verifies, "run_verify_task", real)  # the twin: the same campaign, untouched, passes
     assert certify(load_config(str(config)), quiet=True).passed

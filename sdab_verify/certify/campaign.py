@@ -270,12 +270,12 @@ def _require_unchanged(before: dict[str, str], checks: list[dict] = ()) -> None:
     :param checks: the entries; each audit / verify entry names the bytes it ran (``agent_sha256``).
     :raises SdabError: an agent file changed or vanished during the campaign (exit code 1).
     """
-    used: dict[str, tuple[str, str]] = {path: (digest, "the fuzz stage loaded it") for path, digest in before.items()}
+    used = {os.path.realpath(p): (digest, "the fuzz stage loaded it") for p, digest in before.items()}
     for c in checks:  # in certificate order: the first stage to name an agent's bytes is the one compared
         path, digest = c.get("agent"), c.get("agent_sha256")
         if not (isinstance(path, str) and isinstance(digest, str)):
-            continue
-        first, how = used.setdefault(path, (digest, f"{c.get('name')} ran it"))
+            continue  # one file however it is spelled (a fuzz source relative, an audit glob absolute)
+        first, how = used.setdefault(os.path.realpath(path), (digest, f"{c.get('name')} ran it"))
         if digest != first:
             raise SdabError(
                 f"the agent {path} changed during the campaign ({how} as {first[:12]}..., {c.get('name')} "
