@@ -239,3 +239,39 @@ def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_p
     assert info.value.exit_code == 1 and "bsac_lin_seed0.zip" in str(info.value)
     monkeypatch.setattr(verifies, "run_verify_task", real)  # the twin: the same campaign, untouched, passes
     assert certify(load_config(str(config)), quiet=True).passed
+
+
+def test_hashes_agents_names_the_bytes_checked_not_a_file_saved_since(tmp_path, monkeypatch):
+    """Was: the certificate hashed the fuzz stage's agents again when it was written, after the
+    check that they were unchanged -- a checkpoint saved in between was named as what was fuzzed."""
+    import hashlib
+
+    import gymnasium as gym
+    from certify_configs import write_config
+
+    import sdab_verify.certify.campaign as campaign
+    from sdab_verify.algos import BSAC
+    from sdab_verify.certify import certify
+    from sdab_verify.certify.config import load_config
+
+    def bsac(path, seed):
+        env = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+        BSAC("MlpPolicy", env, policy_kwargs={"net_arch": [3]}, buffer_size=10, device="cpu", seed=seed).save(path)
+        return path
+
+    agent, other = bsac(tmp_path / "bsac_lin_seed0.zip", 0), bsac(tmp_path / "other.zip", 1)
+    fuzzed = hashlib.sha256(agent.read_bytes()).hexdigest()
+    fuzz = (
+        '[[fuzz]]\nspec = "pendulum-stabilize"\nrescale = ["lin"]\nhorizon = 5\nmax_envs = 1\n'
+        f'policies = ["agent"]\nagents = ["{agent}"]\nstates = false\n'
+    )
+    real = campaign.build_certificate
+
+    def saved_just_before_written(*args, **kwargs):
+        agent.write_bytes(other.read_bytes())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(campaign, "build_certificate", saved_just_before_written)
+    cert = certify(load_config(write_config(tmp_path, fuzz, steps=20)), quiet=True, write=False)
+    assert hashlib.sha256(agent.read_bytes()).hexdigest() != fuzzed  # the planted save happened
+    assert cert.data["hashes"]["agents"][str(agent)] == fuzzed

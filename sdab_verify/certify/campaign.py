@@ -199,7 +199,7 @@ def certify(
             "audit_per_spec": chosen.audit_per_spec,
         },
         spec_refs=[t["spec"] for t in cfg.fuzz] + [c["spec"] for c in cfg.checks],
-        agents=[a for t in cfg.fuzz for a in t["agents"]],
+        agents=fuzzed,  # the digests _require_unchanged held to the files after the stages ran
         skipped=ctx.skipped,
         built={name: digest for name, (digest, _) in ctx.built.items()},
         started=started,

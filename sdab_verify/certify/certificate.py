@@ -171,7 +171,7 @@ def build_certificate(
     output_dir: str,
     budget: dict,
     spec_refs: Sequence[str] = (),
-    agents: Sequence[str] = (),
+    agents: Sequence[str] | dict[str, str] = (),
     skipped: Sequence[dict] = (),
     built: dict[str, str] | None = None,
     started: float | None = None,
@@ -189,7 +189,8 @@ def build_certificate(
     :param source: the config's source; ``sha256`` its hash; ``seed`` its seed.
     :param output_dir: where the campaign files went.
     :param budget: the budget's description.
-    :param spec_refs: specs whose source hashes to record; ``agents`` agent files to hash.
+    :param spec_refs: specs whose source hashes to record; ``agents`` agent files to hash, or
+        ``{path: sha256}`` of the bytes the checks ran (hashed, and checked unchanged, by the caller).
     :param skipped: stages skipped, with reasons.
     :param built: ``{spec name: Spec.built_hash}`` of the specs the checks ran on (``hashes.built``).
     :param extra: more top-level fields (e.g. the backend).
@@ -395,7 +396,9 @@ def code_digest() -> str:
     return hashlib.sha256(repr(sorted(code_hashes().items())).encode()).hexdigest()
 
 
-def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], checks: list[dict]) -> dict:
+def _hashes(
+    config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str] | dict[str, str], checks: list[dict]
+) -> dict:
     """sha256 of the config, every referenced spec's source, the certifying code, and every agent."""
     from sdab_verify.spec import load
 
@@ -411,8 +414,8 @@ def _hashes(config_sha: str, spec_refs: Sequence[Any], agents: Sequence[str], ch
     for c in checks:  # the bytes each verify entry's proof is about (a certificate of verify entries alone listed none)
         if c["kind"] == "verify" and c.get("agent") and c.get("agent_sha256"):
             hashed.setdefault(c["agent"], c["agent_sha256"])
-    for a in agents:
-        hashed[a] = hashlib.sha256(Path(a).read_bytes()).hexdigest()
+    for a in agents:  # given digests: the bytes the campaign checked, not a file re-saved since
+        hashed[a] = agents[a] if isinstance(agents, dict) else hashlib.sha256(Path(a).read_bytes()).hexdigest()
     return {
         "config": config_sha,
         "specs": dict(sorted(specs.items())),
