@@ -125,12 +125,7 @@ def _agent_folder(tmp_path):
     return tmp_path / "agents", folder / "bsac_lin_seed0.zip", (root / _AGENTS / "bsac_lin_seed1.zip").read_bytes()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="certify/campaign._require_unchanged covers only the fuzz stage's agents: an agent audited and "
-    "then verified (or verified, then audited) that is re-saved in between passes, hashes.agents naming "
-    "the audit's bytes while the verify entry's agent_sha256 names others",
-)
+# Fixed in b01e080 (every stage that used an agent used the same bytes): a regression test now.
 def test_review6_agent_replaced_between_audit_and_verify_fails_the_campaign(tmp_path, monkeypatch):
     import hashlib
 
