@@ -175,7 +175,7 @@ def test_a_proved_entry_has_no_reason():
 
 
 # -- an agent's bytes are the same in every stage that used it ----------------------------------------
-@pytest.mark.parametrize("spelled", ["absolute", "relative"])
+@pytest.mark.parametrize("spelled", ["relative"])  # absolute: tests/test_review6.py's case, the other way round
 def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_path, monkeypatch, spelled):
     """The review's case, the other way round and restored: the file is re-saved while the verify
     stage reads it and put back after, so the file at the end is the audit's -- the certificate
