@@ -275,3 +275,23 @@ def test_hashes_agents_names_the_bytes_checked_not_a_file_saved_since(tmp_path, 
     cert = certify(load_config(write_config(tmp_path, fuzz, steps=20)), quiet=True, write=False)
     assert hashlib.sha256(agent.read_bytes()).hexdigest() != fuzzed  # the planted save happened
     assert cert.data["hashes"]["agents"][str(agent)] == fuzzed
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("state_dtype", "float16"), ("state_dtype", "float64"), ("action_dtypes", "float16")]
+)
+def test_a_state_case_in_a_dtype_the_fuzzer_does_not_write_is_bad_input(tmp_path, field, value):
+    """Was replayed: a float16 state or action rounds the fuzzer's values (1 + ulp, refused, is 1.0
+    in float16), a float64 state of a float32 environment is not the state the fuzzer drew."""
+    from hypothesis import find, settings
+
+    from sdab_verify import strategies as sst
+
+    quiet = settings(database=None, derandomize=True)
+    case = find(sst.state_cases("pendulum-stabilize", max_states=2), lambda c: True, settings=quiet).to_json()
+    assert case["state_dtype"] == "float32" and set(case["action_dtypes"]) <= {"float32", "float64"}
+    assert not _replay(tmp_path, case).failed  # as the fuzzer wrote it: replays
+    case[field] = value if field == "state_dtype" else [value] * len(case["actions"])
+    with pytest.raises(SdabError, match=field) as info:
+        _replay(tmp_path, case)
+    assert info.value.exit_code == 2

@@ -176,10 +176,20 @@ def _require_emitter(kind: str, params: dict, spec: Spec, bad: Callable[..., Sda
 
 
 def _require_replayable_states(case: StateCase, spec: Spec, bad: Callable[..., SdabError]) -> None:
+    """States of the spec's size in the env's observation dtype, actions of its size in float32 or
+    float64 (what :func:`sdab_verify.strategies.state_cases` draws): a ``state_dtype`` or an
+    ``action_dtypes`` entry of float16 rounded the fuzzer's values (1 + ulp, refused, became 1.0)."""
+    from sdab_verify.fuzz.harness import env_dtypes
+
     if len(case.states) != len(case.actions):
         raise bad("actions", len(case.actions), f"one action per state ({len(case.states)})")
+    obs_dtype = env_dtypes(spec)[0] if case.states else None
     for i, (obs, action) in enumerate(zip(case.states, case.actions)):
         if obs.dtype.kind != "f" or obs.shape != (spec.obs_dim,):
             raise bad(f"states[{i}]", obs.tolist(), f"{spec.obs_dim} real numbers (a float dtype)")
+        if obs.dtype != obs_dtype:
+            raise bad("state_dtype", obs.dtype.name, f"the environment's observation dtype {obs_dtype}")
         if action.dtype.kind != "f" or action.shape != (spec.act_dim,):
             raise bad(f"actions[{i}]", action.tolist(), f"{spec.act_dim} real numbers (a float dtype)")
+        if action.dtype.name not in ("float32", "float64"):
+            raise bad(f"action_dtypes[{i}]", action.dtype.name, "float32 | float64")
