@@ -58,7 +58,9 @@ TAMPERED = [
 ]
 
 
-@pytest.mark.parametrize(("kind", "field", "value"), TAMPERED, ids=[f"{k}-{f}-{'missing' if v is _MISSING else v}" for k, f, v in TAMPERED])
+@pytest.mark.parametrize(
+    ("kind", "field", "value"), TAMPERED, ids=[f"{k}-{f}-{'missing' if v is _MISSING else v}" for k, f, v in TAMPERED]
+)
 def test_a_tampered_policy_field_is_bad_input_naming_it(tmp_path, kind, field, value):
     case = _genuine_case(kind)
     assert field in case["policy"]  # the fuzzer writes the field
