@@ -364,3 +364,36 @@ def test_review6_an_unknown_by_construction_entry_says_why(monkeypatch):
     e = run_verify_task({**task, "source": "test"})
     assert e["verdict"] == "unknown" and e["shares"]["proved"] == 1.0  # the search itself proved it all
     assert "L1" in (e.get("reason") or ""), e.get("reason")
+
+
+# -- a replayed case with a JSON integer beyond the float range --------------------------------------------
+# 4cc2744 checks policy.obs_low / obs_high with math.isfinite (and b8a2967 policy.mu so): a JSON integer
+# such as 10**400 is a "number" to _numbers (int or float) and math.isfinite(10**400) raises OverflowError
+# -- `sdab certify --replay` ends in a traceback; in a constant's value or a cycle's values it passes the
+# checks and the first step's cast raises, an "error" event read as "still fails" (exit 1).
+@pytest.mark.xfail(
+    strict=True,
+    reason="fuzz/replay_checks._numbers admits any int: 10**400 makes math.isfinite raise OverflowError "
+    "(obs_low, mu: a traceback) or passes to the replay (value, values: 'still fails'); a number must be "
+    "a float or an int within the float range (abs(x) <= sys.float_info.max)",
+)
+@pytest.mark.parametrize(
+    "kind, field",
+    [("mlp", "obs_low"), ("truncated-normal", "mu"), ("constant", "value"), ("cycle", "values")],
+)
+def test_review6_a_case_number_beyond_the_float_range_is_bad_input(tmp_path, kind, field):
+    family = {"mlp": "mlp", "truncated-normal": "truncated_normal"}.get(kind, "adversarial")
+    from hypothesis import find, settings
+
+    from sdab_verify import strategies as sst
+
+    quiet = settings(database=None, derandomize=True)
+    strategy = sst.rollouts("pendulum-stabilize", horizon=3, max_envs=1, kinds=[family])
+    case = find(strategy, lambda c: c.policy.kind == kind and c.horizon >= 1, settings=quiet).to_json()
+    assert not _replay(tmp_path, case).failed  # as the fuzzer wrote it: replays, no failure
+    entries = case["policy"][field]
+    huge = 10**400
+    case["policy"][field] = [[huge] * len(v) for v in entries] if field == "values" else [huge] * len(entries)
+    with pytest.raises(SdabError, match=f"policy.{field}") as info:
+        _replay(tmp_path, case)
+    assert info.value.exit_code == 2
