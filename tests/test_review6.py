@@ -397,3 +397,18 @@ def test_review6_a_case_number_beyond_the_float_range_is_bad_input(tmp_path, kin
     with pytest.raises(SdabError, match=f"policy.{field}") as info:
         _replay(tmp_path, case)
     assert info.value.exit_code == 2
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="fuzz/replay_checks: envs[i].state's finiteness check math.isfinite(v) raises OverflowError on a "
+    "JSON integer beyond the float range (a traceback, not bad input)",
+)
+def test_review6_an_env_state_beyond_the_float_range_is_bad_input(tmp_path):
+    case = _genuine_case("mlp")
+    case["envs"][0]["state"] = {"theta": 0.5, "theta_dot": 0.0}
+    assert not _replay(tmp_path, case).failed  # a state the fuzzer could write replays
+    case["envs"][0]["state"] = {"theta": 10**400, "theta_dot": 0.0}
+    with pytest.raises(SdabError, match="state") as info:
+        _replay(tmp_path, case)
+    assert info.value.exit_code == 2
