@@ -412,3 +412,35 @@ def test_review6_an_env_state_beyond_the_float_range_is_bad_input(tmp_path):
     with pytest.raises(SdabError, match="state") as info:
         _replay(tmp_path, case)
     assert info.value.exit_code == 2
+
+
+# -- sdab report: an eval log number beyond the float range ---------------------------------------------
+# reproduction/runs._check_types admits an int for the number fields (mean_return, std_return,
+# mean_length): a JSON integer such as 10**400 passes as "readable", and `sdab report` later ends in an
+# OverflowError traceback (float(record["mean_return"]) in the seed curve). Pre-existing (b0dff4b has it).
+@pytest.mark.xfail(
+    strict=True,
+    reason="reproduction/runs._check_types accepts a number field that is an int beyond the float range "
+    "(10**400): the run is used and float() raises OverflowError later (sdab report's traceback); it "
+    "should make the run unreadable (abs(value) <= sys.float_info.max)",
+)
+def test_review6_an_eval_log_number_beyond_the_float_range_makes_the_run_unreadable(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from sdab_verify.reproduction.runs import load_run
+
+    source = Path(__file__).resolve().parents[1] / "reports/agents/pendulum/pendulum-avoid"
+    folder = tmp_path / "pendulum" / "pendulum-avoid"
+    folder.mkdir(parents=True)
+    for suffix in (".json", ".eval.jsonl"):
+        shutil.copy(source / f"bsac_lin_seed0{suffix}", folder / f"bsac_lin_seed0{suffix}")
+    assert load_run(folder / "bsac_lin_seed0").problem is None  # the committed run is used
+    log = folder / "bsac_lin_seed0.eval.jsonl"
+    lines = log.read_text().splitlines()
+    record = json.loads(lines[1])
+    record["mean_return"] = 10**400
+    lines[1] = json.dumps(record)
+    log.write_text("\n".join(lines) + "\n")
+    run = load_run(folder / "bsac_lin_seed0")
+    assert run.problem is not None and "unreadable" in run.problem
