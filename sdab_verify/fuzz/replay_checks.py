@@ -10,6 +10,7 @@ from a malformed case. :func:`sdab_verify.fuzz.harness.replay_case_data` calls
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -65,7 +66,7 @@ def require_replayable(case: Any) -> None:
         family = FAMILIES.get(env.env_id)
         if env.state is not None:
             keys = tuple(family.state_keys) if family else ()
-            finite = all(isinstance(v, (int, float)) and math.isfinite(v) for v in env.state.values())
+            finite = all(_number(v) and math.isfinite(v) for v in env.state.values())
             if sorted(env.state) != sorted(keys) or not finite:
                 raise bad(f"{where}.state", env.state, f"finite numbers for {', '.join(keys) or 'no state'}")
 
@@ -117,9 +118,16 @@ def _require_policy_fields(kind: str, params: dict, spec: Spec, bad: Callable[..
             raise bad(f"policy.{name}", value if name in params else "(missing)", want)
 
 
+def _number(x: Any) -> bool:
+    """A float, or an int within the float range (never a bool: JSON true is no coordinate; a JSON
+    integer such as 10**400 made ``math.isfinite`` raise OverflowError, a traceback, and the first
+    step's cast raise, read as "still fails")."""
+    return type(x) is float or (type(x) is int and abs(x) <= sys.float_info.max)
+
+
 def _numbers(v: Any, n: int) -> bool:
-    """``v`` is a list of ``n`` numbers (int or float, never a bool: JSON true is no coordinate)."""
-    return isinstance(v, list) and len(v) == n and all(type(x) in (int, float) for x in v)
+    """``v`` is a list of ``n`` numbers (:func:`_number`)."""
+    return isinstance(v, list) and len(v) == n and all(_number(x) for x in v)
 
 
 def _require_replayable_policy(
