@@ -465,6 +465,8 @@ def _checked(spec: Spec, rescale: str, out: Path) -> tuple[dict[str, dict], bool
         o.name: json_safe({"verdict": o.verdict, "counterexample": o.counterexample, "reason": o.reason})
         for o in result.obligations
     }
+    if (path.is_symlink() or path.exists()) and not path.is_file() and not path.is_dir():
+        path.unlink()  # a FIFO or link planted in sdab's own cache folder: the entry is ours to replace
     write_text_atomic(path, dumps({"key": list(key), "verdicts": verdicts}, sort_keys=True) + "\n")
     _CHECKED[key] = verdicts
     return verdicts, False
