@@ -371,12 +371,7 @@ def test_review6_an_unknown_by_construction_entry_says_why(monkeypatch):
 # such as 10**400 is a "number" to _numbers (int or float) and math.isfinite(10**400) raises OverflowError
 # -- `sdab certify --replay` ends in a traceback; in a constant's value or a cycle's values it passes the
 # checks and the first step's cast raises, an "error" event read as "still fails" (exit 1).
-@pytest.mark.xfail(
-    strict=True,
-    reason="fuzz/replay_checks._numbers admits any int: 10**400 makes math.isfinite raise OverflowError "
-    "(obs_low, mu: a traceback) or passes to the replay (value, values: 'still fails'); a number must be "
-    "a float or an int within the float range (abs(x) <= sys.float_info.max)",
-)
+# Fixed in f1710a8 (a number is a float or an int within the float range): a regression test now.
 @pytest.mark.parametrize(
     "kind, field",
     [("mlp", "obs_low"), ("truncated-normal", "mu"), ("constant", "value"), ("cycle", "values")],
@@ -399,11 +394,7 @@ def test_review6_a_case_number_beyond_the_float_range_is_bad_input(tmp_path, kin
     assert info.value.exit_code == 2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fuzz/replay_checks: envs[i].state's finiteness check math.isfinite(v) raises OverflowError on a "
-    "JSON integer beyond the float range (a traceback, not bad input)",
-)
+# Fixed in f1710a8: a regression test now.
 def test_review6_an_env_state_beyond_the_float_range_is_bad_input(tmp_path):
     case = _genuine_case("mlp")
     case["envs"][0]["state"] = {"theta": 0.5, "theta_dot": 0.0}
