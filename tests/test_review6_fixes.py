@@ -297,3 +297,24 @@ def test_a_state_case_in_a_dtype_the_fuzzer_does_not_write_is_bad_input(tmp_path
     with pytest.raises(SdabError, match=field) as info:
         _replay(tmp_path, case)
     assert info.value.exit_code == 2
+
+
+# -- the case's own counts and seeds (lead, after H-X's report) --------------------------------------
+@pytest.mark.parametrize(
+    "where, value",
+    [("horizon", 1.5), ("horizon", "3"), ("horizon", True), ("reference_every", -1), ("env seed", 1.5),
+     ("env seed", "0")],
+)  # fmt: skip
+def test_a_case_count_or_seed_that_is_no_integer_is_bad_input(tmp_path, where, value):
+    """``int()`` read a tampered env seed 1.5 as 1 (another case replayed, "no longer fails") and a
+    horizon "3" as 3."""
+    case = _genuine_case("mlp")
+    assert not _replay(tmp_path, case).failed  # as the fuzzer wrote it
+    tampered = copy.deepcopy(case)
+    if where == "env seed":
+        tampered["envs"][0]["seed"] = value
+    else:
+        tampered[where] = value
+    with pytest.raises(SdabError, match="not a non-negative integer") as info:
+        _replay(tmp_path, tampered)
+    assert info.value.exit_code == 2

@@ -104,10 +104,18 @@ class EnvCase:
     def from_json(cls, data: dict[str, Any]) -> EnvCase:
         return cls(
             str(data["env_id"]),
-            int(data.get("seed", 0)),
+            _whole(data.get("seed", 0), "envs[].seed"),
             dict(data.get("params") or {}),
             None if data.get("state") is None else dict(data["state"]),
         )
+
+
+def _whole(value: Any, what: str) -> int:
+    """A case's count or seed as the fuzzer writes it (a non-negative int): ``int()`` read a tampered
+    seed 1.5 as 1 and "3" as 3, so the replay ran another case than the file says."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise SdabError(f"case field {what}: {value!r} is not a non-negative integer (the fuzzer writes one)")
+    return int(value)
 
 
 @dataclass
@@ -150,9 +158,9 @@ class RolloutCase:
             str(data["rescale"]),
             [EnvCase.from_json(e) for e in data["envs"]],
             policy_from_json(data["policy"]),
-            int(data["horizon"]),
+            _whole(data["horizon"], "horizon"),
             data.get("anchor_fallback"),
-            int(data.get("reference_every", 0)),
+            _whole(data.get("reference_every", 0), "reference_every"),
         )
 
 
@@ -199,7 +207,7 @@ class StateCase:
             states,
             actions,
             data.get("anchor_fallback"),
-            int(data.get("reference_every", 1)),
+            _whole(data.get("reference_every", 1), "reference_every"),
         )
 
 
