@@ -409,12 +409,6 @@ def test_review6_an_env_state_beyond_the_float_range_is_bad_input(tmp_path):
 # reproduction/runs._check_types admits an int for the number fields (mean_return, std_return,
 # mean_length): a JSON integer such as 10**400 passes as "readable", and `sdab report` later ends in an
 # OverflowError traceback (float(record["mean_return"]) in the seed curve). Pre-existing (b0dff4b has it).
-@pytest.mark.xfail(
-    strict=True,
-    reason="reproduction/runs._check_types accepts a number field that is an int beyond the float range "
-    "(10**400): the run is used and float() raises OverflowError later (sdab report's traceback); it "
-    "should make the run unreadable (abs(value) <= sys.float_info.max)",
-)
 def test_review6_an_eval_log_number_beyond_the_float_range_makes_the_run_unreadable(tmp_path):
     import shutil
     from pathlib import Path

@@ -10,6 +10,7 @@ import io
 import math
 import os
 import re
+import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -240,6 +241,9 @@ _EVAL_TYPES = {
 }  # fmt: skip
 
 
+_LARGEST_FLOAT = int(sys.float_info.max)
+
+
 def _check_types(record: dict, types: dict[str, tuple[type, ...]], where: str) -> None:
     if where.startswith("eval") and "timesteps" not in record:
         raise ValueError(f"{where}: no 'timesteps'")
@@ -251,6 +255,7 @@ def _check_types(record: dict, types: dict[str, tuple[type, ...]], where: str) -
             isinstance(value, bool)
             or not isinstance(value, allowed)
             or (isinstance(value, float) and not math.isfinite(value))
+            or (isinstance(value, int) and abs(value) > _LARGEST_FLOAT)  # float() of it overflows
         ):
             raise ValueError(
                 f"{where}: '{key}' is {type(value).__name__} {str(value)[:40]!r}, not {allowed[-1].__name__}"
