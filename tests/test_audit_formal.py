@@ -85,9 +85,20 @@ def test_formal_audit_of_a_normalized_agent_verifies_the_policy_as_deployed(tmp_
     mean 0.5 it is cos_theta - 0.5, which does (cos_theta = 0.623). The verdict must follow the
     deployed policy either way (it once followed the raw network, or refused to decide)."""
     spec = f"{_spec(tmp_path)}:SPEC"
+    import hashlib
+
     agent = _sac(tmp_path, spike=True)
-    _vecnormalize_beside(agent, shift=shift)
+    statistics = _vecnormalize_beside(agent, shift=shift)
     result = audit(agent, spec, episodes=1, max_steps=10, report_dir=None, formal_budget_s=60)
+    # the statistics that ran are named by their bytes (certify compares them across stages)
+    digest = hashlib.sha256(statistics.read_bytes()).hexdigest()
+    assert result["normalization_sha256"] == digest
+    if shift < 0:  # and so does a verification of it (once: the digest does not depend on the verdict)
+        from sdab_verify.spec import load
+        from sdab_verify.verify import verify_agent
+
+        verified = verify_agent(agent, load(spec), budget_s=2, marabou=False)
+        assert verified.agent["normalization_sha256"] == digest
     if deployed_safe:
         assert result["formal"]["verdict"] == PROVED and result["verdict"] == PASS, result["formal"]
     else:

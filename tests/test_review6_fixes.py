@@ -318,3 +318,45 @@ def test_a_case_count_or_seed_that_is_no_integer_is_bad_input(tmp_path, where, v
     with pytest.raises(SdabError, match="not a non-negative integer") as info:
         _replay(tmp_path, tampered)
     assert info.value.exit_code == 2
+
+
+# -- an agent's normalization statistics are part of its identity (lead, after H-X's report) ----------
+def test_the_statistics_read_are_named_by_the_digest_of_their_bytes(tmp_path):
+    import hashlib
+
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from sdab_verify.loading.vecnormalize import load_vecnormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    venv.save(tmp_path / "vecnormalize.pkl")
+    stats = load_vecnormalize(tmp_path / "vecnormalize.pkl", obs_shape=(3,))
+    assert stats.sha256 == hashlib.sha256((tmp_path / "vecnormalize.pkl").read_bytes()).hexdigest()
+
+
+def _entries(first: str | None, second: str | None) -> list[dict]:
+    agent = "agents/pendulum/pendulum-stabilize/sac_seed0.zip"
+    return [
+        {"name": "audit/a", "kind": "audit", "agent": agent, "agent_sha256": "a" * 64, "normalization_sha256": first},
+        {
+            "name": "verify/a",
+            "kind": "verify",
+            "agent": agent,
+            "agent_sha256": "a" * 64,
+            "normalization_sha256": second,
+        },
+    ]
+
+
+@pytest.mark.parametrize("second", ["c" * 64, None])
+def test_statistics_re_saved_between_the_audit_and_the_verification_fail_the_campaign(second):
+    """The zip's bytes were the same in both stages, the vecnormalize.pkl beside it not: the audit ran
+    one agent and the verification another (an agent's statistics change its actions)."""
+    from sdab_verify.certify.campaign import _require_unchanged
+
+    _require_unchanged({}, _entries("b" * 64, "b" * 64))  # the twin: the same statistics pass
+    _require_unchanged({}, _entries(None, None))  # and so does an agent without statistics
+    with pytest.raises(SdabError, match="normalization statistics of .* changed") as info:
+        _require_unchanged({}, _entries("b" * 64, second))
+    assert info.value.exit_code == 1

@@ -773,6 +773,7 @@ def _result(
     result = {
         "agent": str(agent_path),
         "agent_sha256": agent.sha256,
+        "normalization_sha256": getattr(agent.normalization, "sha256", None),  # the statistics that ran
         "algo": agent.algo,
         "policy_class": plan["policy_class"],
         "sb3_version": agent.sb3_version,

@@ -162,6 +162,7 @@ def _markdown(result: dict, spec: Spec) -> str:
         "failures",
         "agent",
         "agent_sha256",
+        "normalization_sha256",
         "algo",
         "policy_class",
         "sb3_version",

@@ -156,6 +156,7 @@ def _audit_entry(task: dict, done: dict) -> dict:
         required=task["enforce"] is not None,
         agent=task["agent"],
         agent_sha256=result.get("agent_sha256"),
+        normalization_sha256=result.get("normalization_sha256"),
         spec=result["spec"],
         spec_hash=result.get("spec_hash"),
         built_hash=result.get("spec_built_hash"),

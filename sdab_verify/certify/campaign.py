@@ -270,6 +270,7 @@ def _require_unchanged(before: dict[str, str], checks: list[dict] = ()) -> None:
     :param checks: the entries; each audit / verify entry names the bytes it ran (``agent_sha256``).
     :raises SdabError: an agent file changed or vanished during the campaign (exit code 1).
     """
+    _require_same_statistics(checks)
     used = {os.path.realpath(p): (digest, "the fuzz stage loaded it") for p, digest in before.items()}
     for c in checks:  # in certificate order: the first stage to name an agent's bytes is the one compared
         path, digest = c.get("agent"), c.get("agent_sha256")
@@ -291,6 +292,25 @@ def _require_unchanged(before: dict[str, str], checks: list[dict] = ()) -> None:
             raise SdabError(
                 f"the agent {path} changed during the campaign (fuzzed as {digest[:12]}..., now "
                 f"{'gone' if now is None else now[:12] + '...'}): its evidence is of more than one file; run again",
+                exit_code=1,
+            )
+
+
+def _require_same_statistics(checks: list[dict]) -> None:
+    """An agent's normalization statistics (rl-zoo's ``vecnormalize.pkl`` beside the zip) change its
+    actions as much as its weights: every audit / verify entry of one agent read the same bytes."""
+    used: dict[str, tuple[str | None, str]] = {}
+    for c in checks:
+        path = c.get("agent")
+        if not isinstance(path, str) or "normalization_sha256" not in c:
+            continue
+        digest = c["normalization_sha256"]
+        first, how = used.setdefault(os.path.realpath(path), (digest, f"{c.get('name')} read"))
+        if digest != first:
+            said = [("no statistics" if d is None else d[:12] + "...") for d in (first, digest)]
+            raise SdabError(
+                f"the normalization statistics of {path} changed during the campaign ({how} {said[0]}, "
+                f"{c.get('name')} {said[1]}): its evidence is of more than one agent; run again",
                 exit_code=1,
             )
 

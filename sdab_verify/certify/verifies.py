@@ -177,6 +177,7 @@ def run_verify_task(task: dict) -> dict:
         n_counterexamples=result.n_counterexamples,
         worst_counterexamples=result.counterexamples[:KEEP],
         agent_sha256=result.agent.get("sha256"),  # the bytes verified (an audit entry names the bytes it ran)
+        normalization_sha256=result.agent.get("normalization_sha256"),
         seconds=time.perf_counter() - t0,
         **common,
     )

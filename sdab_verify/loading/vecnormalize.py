@@ -8,6 +8,7 @@ are rebuilt from validated raw bytes.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import math
 import pickle
@@ -43,6 +44,9 @@ class NormalizationStats:
     gamma: float
     norm_obs: bool
     norm_reward: bool
+    #: sha256 of the file's bytes these statistics were read from (None when built in memory): an
+    #: agent's identity in a certificate is its zip *and* these bytes
+    sha256: str | None = None
 
     def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
         """Normalize ``obs`` exactly as ``VecNormalize.normalize_obs`` does (float32 result)."""
@@ -71,7 +75,9 @@ def load_vecnormalize(
     blob = path.read_bytes()
     count_pickle_ops(io.BytesIO(blob), limits.max_pickle_ops, str(path))
     root = restricted_loads(blob, what=str(path))
-    return _normalization_from_state(root, path, obs_shape)
+    stats = _normalization_from_state(root, path, obs_shape)
+    stats.sha256 = hashlib.sha256(blob).hexdigest()
+    return stats
 
 
 # --------------------------------------------------------------------------------------------

@@ -345,6 +345,7 @@ def _result(
         agent={
             "path": str(agent.source),
             "sha256": agent.sha256,
+            "normalization_sha256": getattr(agent.normalization, "sha256", None),  # the statistics verified
             "algo": agent.algo,
             "policy_class": agent.policy_class,
             "network": net.description,
