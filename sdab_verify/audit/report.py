@@ -194,6 +194,8 @@ def _markdown(result: dict, spec: Spec) -> str:
         "crashes",
         "trace",
     ):
+        if key == "normalization_sha256" and result.get(key) is None:
+            continue  # no statistics were read: nothing to name
         lines.append(f"| {key} | {_code(result.get(key))} |")
     if result["spec_mismatch"]:
         lines += [
