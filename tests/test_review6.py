@@ -82,35 +82,9 @@ _AGENTS = "reports/agents/pendulum/pendulum-avoid"
 
 def _audit_and_verify_config(tmp_path, agents) -> str:
     """In-process: one lin agent audited (enforced, one short episode) and verified by construction."""
-    import textwrap
+    from certify_configs import write_audit_and_verify_config
 
-    glob = f"{agents}/pendulum/pendulum-avoid/bsac_lin_seed*.zip"
-    path = tmp_path / "certify.toml"
-    path.write_text(
-        textwrap.dedent(f"""
-        seed = 0
-        output_dir = "{tmp_path / "out"}"
-        certificate = "{tmp_path / "certificate"}"
-        workers = 1
-        [budget.default]
-        steps = 100
-        audit_episodes = 1
-        audit_max_steps = 20
-        [prove]
-        enabled = false
-        [verify]
-        budget_s = 30
-        [[verify.agents]]
-        glob = "{glob}"
-        enforce = "lin"
-        [audit]
-        seed = 0
-        [[audit.agents]]
-        glob = "{glob}"
-        enforce = "lin"
-        """)
-    )
-    return str(path)
+    return write_audit_and_verify_config(tmp_path, f"{agents}/pendulum/pendulum-avoid/bsac_lin_seed*.zip")
 
 
 def _agent_folder(tmp_path):

@@ -184,8 +184,9 @@ def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_p
     named the audit's bytes and passed a proof about others. ``relative``: the verify entry names
     the file by a relative path, the audit by an absolute one -- still one file."""
     import shutil
-    import textwrap
     from pathlib import Path
+
+    from certify_configs import write_audit_and_verify_config
 
     import sdab_verify.certify.verifies as verifies
     from sdab_verify.certify import certify
@@ -200,31 +201,7 @@ def test_an_agent_verified_as_other_bytes_then_restored_fails_the_campaign(tmp_p
     glob = f"{tmp_path / 'agents'}/pendulum/pendulum-avoid/bsac_lin_seed*.zip"
     monkeypatch.chdir(tmp_path)
     verify_glob = "agents/pendulum/pendulum-avoid/bsac_lin_seed*.zip" if spelled == "relative" else glob
-    config = tmp_path / "certify.toml"
-    config.write_text(
-        textwrap.dedent(f"""
-        seed = 0
-        output_dir = "{tmp_path / "out"}"
-        certificate = "{tmp_path / "certificate"}"
-        workers = 1
-        [budget.default]
-        steps = 100
-        audit_episodes = 1
-        audit_max_steps = 20
-        [prove]
-        enabled = false
-        [verify]
-        budget_s = 30
-        [[verify.agents]]
-        glob = "{verify_glob}"
-        enforce = "lin"
-        [audit]
-        seed = 0
-        [[audit.agents]]
-        glob = "{glob}"
-        enforce = "lin"
-        """)
-    )
+    config = write_audit_and_verify_config(tmp_path, glob, verify_glob)
     real = verifies.run_verify_task
 
     def swapped_while_verified(task):
