@@ -26,6 +26,7 @@ rr = pytest.importorskip("rerun")
 
 sys.path.insert(0, str(Path(__file__).parent))
 from agent_files import run_capped_child  # noqa: E402
+from deployed import library_rollout  # noqa: E402
 
 from sdab_verify import spec as spec_module  # noqa: E402
 from sdab_verify.audit import audit  # noqa: E402
@@ -184,29 +185,6 @@ def test_a_contradicting_rl_zoo_pair_is_exit_2_in_one_line(sac, tmp_path, monkey
     assert len(err) == 1 and "contradict" in err[0], err
 
 
-def _sb3_rollout(model_path: Path, algo: str, stats: Path | None, episodes: int, steps: int) -> np.ndarray:
-    """What SB3 deploys: ``Model.load`` + ``predict(deterministic=True)``, observations through a
-    VecEnv's float32 buffer and ``VecNormalize.normalize_obs``; episode i reset with seed i."""
-    import gymnasium as gym
-    import stable_baselines3 as sb3
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    model = getattr(sb3, algo).load(model_path, device="cpu")
-    venv = None
-    if stats is not None:
-        venv = VecNormalize.load(str(stats), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
-        venv.training = False
-    env, actions = gym.make("Pendulum-v1"), []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=episode)
-        for _ in range(steps):
-            batch = np.asarray(obs, np.float32)[None]
-            action = model.predict(venv.normalize_obs(batch) if venv else batch, deterministic=True)[0][0]
-            actions.append(np.asarray(action, np.float64))
-            obs = env.step(action)[0]
-    return np.array(actions)
-
-
 @pytest.mark.parametrize("algo", ["SAC", "PPO"])
 @pytest.mark.parametrize("normalized", [False, True], ids=["raw", "vec_normalize"])
 def test_the_audit_executes_the_actions_sb3_deploys(algo, normalized, tmp_path):
@@ -243,7 +221,7 @@ def test_the_audit_executes_the_actions_sb3_deploys(algo, normalized, tmp_path):
         report_dir=None,
     )
     executed = read_trace(trace_path).action
-    np.testing.assert_array_equal(executed, _sb3_rollout(folder / "agent.zip", algo, stats, 2, 15))
+    np.testing.assert_array_equal(executed, library_rollout(getattr(sb3, algo), folder / "agent.zip", stats, 2, 15))
 
 
 TRACE_CHILD = """

@@ -30,6 +30,7 @@ sb3 = pytest.importorskip("stable_baselines3")
 
 sys.path.insert(0, str(Path(__file__).parent))
 from agent_files import torch_bytes, upper_one_spec, write_zip, zip_members  # noqa: E402
+from deployed import library_rollout  # noqa: E402
 
 from sdab_verify import spec as spec_module  # noqa: E402
 from sdab_verify.audit import audit  # noqa: E402
@@ -141,29 +142,6 @@ def test_the_formal_reason_is_one_printable_line(tmp_path, monkeypatch):
     assert "\x1b" not in summary(result) and "second line" not in summary(result)
 
 
-def _library_rollout(cls: type, path: Path, stats: Path | None, episodes: int, steps: int) -> np.ndarray:
-    """What the library deploys: ``cls.load`` + ``predict(deterministic=True)``, observations through
-    a VecEnv's float32 buffer and ``VecNormalize.normalize_obs``; episode i reset with seed i."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = cls.load(path, device="cpu")
-    venv = None
-    if stats is not None:
-        venv = VecNormalize.load(str(stats), DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
-        venv.training = False
-    env, actions = gym.make("Pendulum-v1"), []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=episode)
-        for _ in range(steps):
-            batch = np.asarray(obs, np.float32)[None]
-            action = model.predict(venv.normalize_obs(batch) if venv else batch, deterministic=True)[0][0]
-            actions.append(np.asarray(action, np.float64))
-            obs = env.step(action)[0]
-    return np.array(actions)
-
-
 @pytest.mark.parametrize(
     ("name", "normalized"), [("TQC", True), ("ARS", False), ("TRPO", True), ("DDPG", False), ("A2C", True)]
 )
@@ -202,4 +180,4 @@ def test_the_audit_executes_what_sb3_contrib_and_sb3_deploy(name, normalized, tm
         venv.save(stats)
     trace = tmp_path / "t.rrd"
     audit(folder / "agent.zip", "pendulum-stabilize", episodes=2, max_steps=10, rerun=trace, report_dir=None)
-    np.testing.assert_array_equal(read_trace(trace).action, _library_rollout(cls, folder / "agent.zip", stats, 2, 10))
+    np.testing.assert_array_equal(read_trace(trace).action, library_rollout(cls, folder / "agent.zip", stats, 2, 10))
