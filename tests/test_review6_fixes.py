@@ -337,3 +337,13 @@ def test_statistics_re_saved_between_the_audit_and_the_verification_fail_the_cam
     with pytest.raises(SdabError, match="normalization statistics of .* changed") as info:
         _require_unchanged({}, _entries("b" * 64, second))
     assert info.value.exit_code == 1
+
+
+def test_an_entry_that_never_loaded_the_agent_is_not_compared_for_statistics():
+    """An audit that failed before loading names no bytes (agent_sha256 None): its missing statistics
+    digest says nothing about what the verification read."""
+    from sdab_verify.certify.campaign import _require_unchanged
+
+    entries = _entries(None, "b" * 64)
+    entries[0]["agent_sha256"] = None
+    _require_unchanged({}, entries)

@@ -302,8 +302,8 @@ def _require_same_statistics(checks: list[dict]) -> None:
     used: dict[str, tuple[str | None, str]] = {}
     for c in checks:
         path = c.get("agent")
-        if not isinstance(path, str) or "normalization_sha256" not in c:
-            continue
+        if not (isinstance(path, str) and isinstance(c.get("agent_sha256"), str)) or "normalization_sha256" not in c:
+            continue  # an entry that never loaded the agent read no statistics either
         digest = c["normalization_sha256"]
         first, how = used.setdefault(os.path.realpath(path), (digest, f"{c.get('name')} read"))
         if digest != first:
