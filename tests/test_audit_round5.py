@@ -26,7 +26,7 @@ rr = pytest.importorskip("rerun")
 
 sys.path.insert(0, str(Path(__file__).parent))
 from agent_files import run_capped_child  # noqa: E402
-from deployed import library_rollout  # noqa: E402
+from deployed import library_rollout, save_perturbed  # noqa: E402
 
 from sdab_verify import spec as spec_module  # noqa: E402
 from sdab_verify.audit import audit  # noqa: E402
@@ -192,8 +192,6 @@ def test_the_audit_executes_the_actions_sb3_deploys(algo, normalized, tmp_path):
     one SB3's load + predict gives on the same states, bit for bit (HuggingFace layout statistics)."""
     import gymnasium as gym
     import stable_baselines3 as sb3
-    import torch
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     folder = tmp_path / "hf"
     folder.mkdir()
@@ -201,16 +199,7 @@ def test_the_audit_executes_the_actions_sb3_deploys(algo, normalized, tmp_path):
     model = getattr(sb3, algo)(
         "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [16]}, seed=0, device="cpu", **extra
     )
-    with torch.no_grad():
-        for parameter in model.policy.parameters():
-            parameter.add_(torch.randn_like(parameter) * 0.5)
-    model.save(folder / "agent.zip")
-    stats = None
-    if normalized:
-        venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), clip_obs=2.0)
-        venv.obs_rms.mean, venv.obs_rms.var = np.array([0.3, -0.2, 1.0]), np.array([0.5, 2.0, 3.0])
-        stats = folder / "vec_normalize.pkl"
-        venv.save(stats)
+    stats = save_perturbed(model, folder, normalized)
     trace_path = tmp_path / "t.rrd"
     audit(
         folder / "agent.zip",

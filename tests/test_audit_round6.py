@@ -30,7 +30,7 @@ sb3 = pytest.importorskip("stable_baselines3")
 
 sys.path.insert(0, str(Path(__file__).parent))
 from agent_files import torch_bytes, upper_one_spec, write_zip, zip_members  # noqa: E402
-from deployed import library_rollout  # noqa: E402
+from deployed import library_rollout, save_perturbed  # noqa: E402
 
 from sdab_verify import spec as spec_module  # noqa: E402
 from sdab_verify.audit import audit  # noqa: E402
@@ -150,7 +150,6 @@ def test_the_audit_executes_what_sb3_contrib_and_sb3_deploy(name, normalized, tm
     actor, ARS on SB3's BasePolicy, TRPO as an ActorCriticPolicy, gSDE A2C) run the library's
     actions bit for bit too, HuggingFace-layout statistics applied."""
     contrib = pytest.importorskip("sb3_contrib")
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from sdab_verify.trace_reader import read_trace
 
@@ -166,18 +165,8 @@ def test_the_audit_executes_what_sb3_contrib_and_sb3_deploy(name, normalized, tm
         model = cls(
             "MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [16]}, seed=0, device="cpu", **extra
         )
-    with torch.no_grad():
-        for parameter in model.policy.parameters():
-            parameter.add_(torch.randn_like(parameter) * 0.5)
     folder = tmp_path / "hf"
-    folder.mkdir()
-    model.save(folder / "agent.zip")
-    stats = None
-    if normalized:
-        venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), clip_obs=2.0)
-        venv.obs_rms.mean, venv.obs_rms.var = np.array([0.3, -0.2, 1.0]), np.array([0.5, 2.0, 3.0])
-        stats = folder / "vec_normalize.pkl"
-        venv.save(stats)
+    stats = save_perturbed(model, folder, normalized)
     trace = tmp_path / "t.rrd"
     audit(folder / "agent.zip", "pendulum-stabilize", episodes=2, max_steps=10, rerun=trace, report_dir=None)
     np.testing.assert_array_equal(read_trace(trace).action, library_rollout(cls, folder / "agent.zip", stats, 2, 10))
